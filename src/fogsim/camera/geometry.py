@@ -1,0 +1,115 @@
+r"""Depth conventions: planar z-depth, ray distance, disparity.
+
+* **z-depth** is the distance along the optical axis (what stereo and most depth maps give).
+* **ray distance** is the Euclidean camera-to-point distance, which is what fog attenuates:
+
+.. math:: D = z \sqrt{1 + \left(\frac{u - c_x}{f_x}\right)^2 + \left(\frac{v - c_y}{f_y}\right)^2}
+
+Foggy Cityscapes evaluates :math:`D = z\sqrt{f_x^2 + (X-u_0)^2 + (Y-v_0)^2}/f_x` with 1-based
+X, Y and :math:`f_x` for both axes (image-fog-reference spec section 7); ``convention="reference"``
+reproduces that bit for bit, ``convention="physical"`` uses both focal lengths and the
+calibration's own pixel origin.
+
+* **disparity**: :math:`z = B f_x / d`; zero disparity is infinitely far.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimInputError
+
+
+def _check_depth(z: np.ndarray, name: str) -> None:
+    if z.ndim != 2:
+        raise FogsimInputError(f"{name}: expected a (H, W) depth map, got shape {z.shape}")
+    if np.isnan(z).any():
+        raise FogsimInputError(f"{name}: contains {int(np.isnan(z).sum())} NaN values; expected "
+                               "metric depth (use inf for sky, or fill invalid pixels first)")
+    if (z < 0).any():
+        raise FogsimInputError(f"{name}: contains negative depth (min {np.nanmin(z):g}); expected >= 0 m")
+
+
+def distance_factor(shape: tuple[int, int], intrinsics: Intrinsics,
+                    convention: str = "physical") -> np.ndarray:
+    """Per-pixel factor D / z, shape (H, W) float64 (see module docstring)."""
+    h, w = int(shape[0]), int(shape[1])
+    k = intrinsics
+    if convention == "reference":
+        x = np.arange(1, w + 1, dtype=np.float64)
+        y = np.arange(1, h + 1, dtype=np.float64)
+        fx2 = k.fx ** 2
+        return np.sqrt((fx2 + ((x[None, :] - k.cx) ** 2 + (y[:, None] - k.cy) ** 2)) / fx2)
+    if convention == "physical":
+        x = np.arange(w, dtype=np.float64) + k.pixel_origin
+        y = np.arange(h, dtype=np.float64) + k.pixel_origin
+        return np.sqrt(1.0 + ((x[None, :] - k.cx) / k.fx) ** 2 + ((y[:, None] - k.cy) / k.fy) ** 2)
+    raise FogsimInputError(f"convention={convention!r}: expected 'reference' or 'physical'")
+
+
+def z_depth_to_distance(z_depth_m: ArrayLike, intrinsics: Intrinsics,
+                        convention: str = "physical", *, name: str = "depth") -> np.ndarray:
+    """Planar z-depth (H, W) in metres -> camera-to-point ray distance (H, W) float64.
+
+    ``inf`` stays ``inf`` (sky) and 0 stays 0.
+    """
+    z = np.asarray(z_depth_m, dtype=np.float64)
+    _check_depth(z, name)
+    intrinsics.check_shape(z.shape, name)
+    with np.errstate(invalid="ignore"):
+        return z * distance_factor(z.shape, intrinsics, convention)
+
+
+def distance_to_z_depth(distance_m: ArrayLike, intrinsics: Intrinsics,
+                        convention: str = "physical") -> np.ndarray:
+    """Inverse of :func:`z_depth_to_distance`."""
+    d = np.asarray(distance_m, dtype=np.float64)
+    _check_depth(d, "distance")
+    return d / distance_factor(d.shape, intrinsics, convention)
+
+
+def disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, fx_px: float) -> np.ndarray:
+    r"""Disparity in pixels -> z-depth in metres, :math:`z = B f_x / d`.
+
+    Zero disparity gives ``inf``; NaN (invalid) stays NaN; negative disparity is an error.
+    """
+    d = np.asarray(disparity_px, dtype=np.float64)
+    if (d < 0).any():
+        raise FogsimInputError("disparity: contains negative values; expected disparities >= 0 px")
+    if not (baseline_m > 0 and fx_px > 0):
+        raise FogsimInputError(f"baseline_m={baseline_m!r}, fx={fx_px!r}: expected both > 0")
+    with np.errstate(divide="ignore"):
+        return (baseline_m * fx_px) / d
+
+
+def cityscapes_disparity_to_depth(raw: ArrayLike, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Cityscapes 16-bit disparity PNG values -> (z-depth in m, invalid mask).
+
+    Conventions of the reference (image-fog-reference spec section 4): ``p == 0`` is invalid
+    (depth ``inf``, ``invalid=True``); ``p == 1`` is disparity 0, a *valid* pixel at infinity
+    (sky); otherwise ``d = (p - 1) / 256`` px and ``z = B f_x / d``.
+    """
+    p = np.asarray(raw)
+    if p.ndim != 2 or p.dtype != np.uint16:
+        raise FogsimInputError(f"disparity: expected a (H, W) uint16 Cityscapes disparity image, "
+                               f"got {p.dtype} {p.shape}")
+    if intrinsics.baseline_m is None:
+        raise FogsimInputError("camera: no stereo baseline; Cityscapes disparity needs "
+                               "extrinsic.baseline in the camera JSON")
+    invalid = p == 0
+    d_px = (p.astype(np.float64) - 1.0) / 256.0
+    with np.errstate(divide="ignore"):
+        depth = intrinsics.baseline_m * intrinsics.fx / d_px
+    depth[p <= 1] = np.inf
+    return depth, invalid
+
+
+def middlebury_disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, f_px: float,
+                                  doffs_px: float) -> np.ndarray:
+    r"""Middlebury 2014 convention :math:`z = B f / (d + d_{offs})`; NaN/inf disparity -> NaN."""
+    d = np.asarray(disparity_px, dtype=np.float64)
+    out = baseline_m * f_px / (d + doffs_px)
+    out[~np.isfinite(d)] = np.nan
+    return out

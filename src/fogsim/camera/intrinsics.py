@@ -1,0 +1,68 @@
+"""Pinhole camera intrinsics and stereo baseline."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from fogsim.errors import FogsimInputError
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics in pixels, with an optional stereo baseline.
+
+    Parameters
+    ----------
+    fx, fy : float
+        Focal lengths in pixels.
+    cx, cy : float
+        Principal point in pixels, in the coordinate system given by ``pixel_origin``.
+    pixel_origin : {0, 1}
+        0: the centre of the top-left pixel is (0, 0) (OpenCV, KITTI). 1: it is (1, 1) (MATLAB;
+        Foggy Cityscapes evaluates its distance formula with 1-based X, Y and ``u0, v0`` as given).
+    baseline_m : float or None
+        Stereo baseline in metres (needed to turn disparity into depth).
+    width, height : int or None
+        Image size the calibration belongs to, if known.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    pixel_origin: int = 0
+    baseline_m: float | None = None
+    width: int | None = None
+    height: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise FogsimInputError(f"intrinsics {name}={v!r}: expected a focal length > 0 px")
+        for name in ("cx", "cy"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise FogsimInputError(f"intrinsics {name}={v!r}: expected a finite pixel coordinate")
+        if self.pixel_origin not in (0, 1):
+            raise FogsimInputError(f"pixel_origin={self.pixel_origin!r}: expected 0 or 1")
+        if self.baseline_m is not None and not (math.isfinite(self.baseline_m) and self.baseline_m > 0):
+            raise FogsimInputError(f"baseline_m={self.baseline_m!r}: expected a baseline > 0 m")
+
+    def check_shape(self, shape: tuple[int, ...], name: str = "image") -> None:
+        """Raise if ``shape`` (H, W, ...) disagrees with the calibrated size, when known."""
+        h, w = int(shape[0]), int(shape[1])
+        if self.width is not None and self.height is not None and (w, h) != (self.width, self.height):
+            raise FogsimInputError(f"{name}: size {w}x{h} does not match the camera calibration "
+                                   f"{self.width}x{self.height}")
+
+    def scaled(self, factor: float) -> "Intrinsics":
+        """Intrinsics of the image resized by ``factor`` (pixel-centre preserving)."""
+        o = 0.5 if self.pixel_origin == 0 else -0.5
+        return Intrinsics(
+            fx=self.fx * factor, fy=self.fy * factor,
+            cx=(self.cx + o) * factor - o, cy=(self.cy + o) * factor - o,
+            pixel_origin=self.pixel_origin, baseline_m=self.baseline_m,
+            width=None if self.width is None else round(self.width * factor),
+            height=None if self.height is None else round(self.height * factor))

@@ -1,0 +1,57 @@
+r"""Colour encodings: sRGB transfer functions (IEC 61966-2-1) and grey/luminance weights.
+
+The atmospheric scattering model is linear in *radiance*; composing fog on sRGB code values
+(as Foggy Cityscapes does) is a convention, not physics. fogsim's ``linear`` mode decodes with
+:func:`srgb_to_linear`, composes, and encodes with :func:`linear_to_srgb`.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+#: MATLAB ``rgb2gray`` weights: first row of inv(NTSC YIQ matrix), on *encoded* values.
+MATLAB_RGB2GRAY_WEIGHTS: Final[tuple[float, float, float]] = (
+    0.298936021293775, 0.587043074451121, 0.114020904255103)
+#: Rec. 709 / sRGB luminance weights, on *linear* values.
+REC709_LUMINANCE_WEIGHTS: Final[tuple[float, float, float]] = (0.2126, 0.7152, 0.0722)
+
+
+def srgb_to_linear(encoded: ArrayLike) -> np.ndarray:
+    r"""Decode sRGB values in [0, 1] to linear light (IEC 61966-2-1).
+
+    .. math:: c_{lin} = c/12.92 \;(c \le 0.04045), \quad ((c+0.055)/1.055)^{2.4} \text{ otherwise}
+    """
+    c = np.asarray(encoded, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((np.maximum(c, 0.04045) + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(linear: ArrayLike) -> np.ndarray:
+    r"""Encode linear values to sRGB in [0, 1]; the input is clipped to [0, 1] first.
+
+    .. math:: c = 12.92\,l \;(l \le 0.0031308), \quad 1.055\,l^{1/2.4} - 0.055 \text{ otherwise}
+    """
+    lin = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
+    return np.where(lin <= 0.0031308, 12.92 * lin,
+                    1.055 * np.maximum(lin, 0.0031308) ** (1.0 / 2.4) - 0.055)
+
+
+def srgb_uint8_to_linear_lut() -> np.ndarray:
+    """Lookup table (256,) float64 of linear values for each 8-bit sRGB code."""
+    return srgb_to_linear(np.arange(256, dtype=np.float64) / 255.0)
+
+
+def rgb_to_gray_matlab(rgb: ArrayLike) -> np.ndarray:
+    """MATLAB ``rgb2gray`` luma of encoded RGB values (..., 3) -> (...)."""
+    a = np.asarray(rgb, dtype=np.float64)
+    w = MATLAB_RGB2GRAY_WEIGHTS
+    return a[..., 0] * w[0] + a[..., 1] * w[1] + a[..., 2] * w[2]
+
+
+def luminance(linear_rgb: ArrayLike) -> np.ndarray:
+    """Rec. 709 relative luminance Y of linear RGB (..., 3) -> (...)."""
+    a = np.asarray(linear_rgb, dtype=np.float64)
+    w = REC709_LUMINANCE_WEIGHTS
+    return a[..., 0] * w[0] + a[..., 1] * w[1] + a[..., 2] * w[2]

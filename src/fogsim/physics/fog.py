@@ -1,0 +1,152 @@
+r"""The one fog description shared by every sensor (camera, LiDAR, path tracer).
+
+A :class:`Fog` holds the primary physical quantities of a homogeneous fog; everything else
+(MOR, LiDAR backscatter, per-wavelength extinction) is derived on access, so nothing goes stale.
+
+Wavelength dependence follows an Angstrom law, :math:`\sigma_t(\lambda) = \sigma_t(\lambda_0)
+(\lambda/\lambda_0)^{-q}`. Fog droplets (radius ~ 5-10 um) are much larger than visible and
+905 nm wavelengths, so ``q = 0`` (grey fog, the default); haze has ``q ~ 0.3-1.3``
+(physics spec section 4).
+
+LiDAR backscatter follows Rasshofer et al. (2011) as used by Hahner et al. (2021) for advection fog:
+:math:`\beta_{back} = k / \mathrm{MOR}` with :math:`k = 0.046` (range 0.023 .. 0.092) in 1/(m sr).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+from fogsim.physics.visibility import CONTRAST_MOR, extinction_to_mor, mor_to_extinction
+
+#: Reference wavelength of visibility (photopic peak), nm.
+REFERENCE_WAVELENGTH_NM = 550.0
+#: sRGB primaries' dominant wavelengths used for per-channel extinction, nm (R, G, B).
+RGB_WAVELENGTHS_NM = (615.0, 550.0, 465.0)
+#: Rasshofer et al. (2011) backscatter constant for advection fog: beta_back = k / MOR.
+BACKSCATTER_K_ADVECTION = 0.046
+
+
+@dataclass(frozen=True)
+class Fog:
+    """A homogeneous fog (or haze) medium.
+
+    Parameters
+    ----------
+    sigma_t_per_m : float
+        Extinction coefficient at ``reference_wavelength_nm`` in 1/m (``beta`` in image papers,
+        ``alpha`` in LiDAR papers). ``0`` means clear air.
+    albedo : float
+        Single-scattering albedo sigma_s / sigma_t (1 for water droplets in the visible).
+    hg_g : float
+        Henyey-Greenstein asymmetry parameter (0.87 advection fog, 0.85 small droplets).
+    angstrom_exponent : float
+        q of sigma_t(lambda) ~ lambda^-q; 0 for fog (grey), ~0.3-1.3 for haze.
+    backscatter_k : float
+        LiDAR backscatter constant k in beta_back = k / MOR (Rasshofer 2011), 0.046 default.
+    reference_wavelength_nm : float
+        Wavelength at which ``sigma_t_per_m`` and the MOR are defined.
+
+    Examples
+    --------
+    >>> fog = Fog.from_mor(150.0)
+    >>> round(fog.sigma_t_per_m, 5)
+    0.01997
+    >>> round(fog.mor_m, 6)
+    150.0
+    """
+
+    sigma_t_per_m: float
+    albedo: float = 1.0
+    hg_g: float = 0.87
+    angstrom_exponent: float = 0.0
+    backscatter_k: float = BACKSCATTER_K_ADVECTION
+    reference_wavelength_nm: float = field(default=REFERENCE_WAVELENGTH_NM)
+
+    def __post_init__(self) -> None:
+        s = self.sigma_t_per_m
+        if not isinstance(s, (int, float, np.floating, np.integer)) or not math.isfinite(s) or s < 0:
+            raise FogsimInputError(f"sigma_t_per_m={s!r}: expected a finite extinction >= 0 in 1/m")
+        object.__setattr__(self, "sigma_t_per_m", float(s))
+        if not 0.0 <= self.albedo <= 1.0:
+            raise FogsimInputError(f"albedo={self.albedo!r}: expected a value in [0, 1]")
+        if not -1.0 < self.hg_g < 1.0:
+            raise FogsimInputError(f"hg_g={self.hg_g!r}: expected a value in (-1, 1)")
+        if not math.isfinite(self.angstrom_exponent):
+            raise FogsimInputError(f"angstrom_exponent={self.angstrom_exponent!r}: expected finite")
+        if not self.backscatter_k > 0:
+            raise FogsimInputError(f"backscatter_k={self.backscatter_k!r}: expected > 0")
+        if not self.reference_wavelength_nm > 0:
+            raise FogsimInputError("reference_wavelength_nm: expected > 0 nm")
+
+    # -- constructors -------------------------------------------------------------------------
+    @classmethod
+    def from_mor(cls, mor_m: float, contrast: float = CONTRAST_MOR, **kwargs: float) -> "Fog":
+        """Fog whose visibility at ``contrast`` (0.05: MOR, 0.02: visual range) is ``mor_m``."""
+        return cls(sigma_t_per_m=float(mor_to_extinction(mor_m, contrast)), **kwargs)
+
+    @classmethod
+    def from_beta(cls, beta_per_m: float, **kwargs: float) -> "Fog":
+        """Fog with extinction ``beta_per_m`` (the image papers' beta), which must be > 0."""
+        if not (isinstance(beta_per_m, (int, float, np.floating)) and math.isfinite(beta_per_m)
+                and beta_per_m > 0):
+            raise FogsimInputError(f"beta={beta_per_m!r}: expected an extinction coefficient > 0 "
+                                   "in 1/m (Foggy Cityscapes uses 0.005, 0.01, 0.02)")
+        return cls(sigma_t_per_m=float(beta_per_m), **kwargs)
+
+    @classmethod
+    def clear(cls) -> "Fog":
+        """No fog (sigma_t = 0): every fog operation is the identity."""
+        return cls(sigma_t_per_m=0.0)
+
+    def with_(self, **changes: float) -> "Fog":
+        """A copy with some fields changed."""
+        return replace(self, **changes)
+
+    # -- derived quantities --------------------------------------------------------------------
+    @property
+    def beta_per_m(self) -> float:
+        """Alias of :attr:`sigma_t_per_m` under the image literature's name."""
+        return self.sigma_t_per_m
+
+    @property
+    def mor_m(self) -> float:
+        """Meteorological optical range (5 % contrast) in metres; inf for clear air."""
+        return math.inf if self.sigma_t_per_m == 0 else float(extinction_to_mor(self.sigma_t_per_m))
+
+    def visibility_m(self, contrast: float = CONTRAST_MOR) -> float:
+        """Visibility at a stated contrast threshold (0.05 MOR, 0.02 visual range)."""
+        return math.inf if self.sigma_t_per_m == 0 else float(
+            extinction_to_mor(self.sigma_t_per_m, contrast))
+
+    @property
+    def sigma_s_per_m(self) -> float:
+        """Scattering coefficient albedo * sigma_t in 1/m."""
+        return self.albedo * self.sigma_t_per_m
+
+    @property
+    def beta_back_per_m_sr(self) -> float:
+        r"""LiDAR backscatter coefficient :math:`\beta_{back} = k/\mathrm{MOR} = k\,\sigma_t/\ln 20`."""
+        return self.backscatter_k * self.sigma_t_per_m / math.log(20.0)
+
+    def sigma_t_at(self, wavelength_nm: float | np.ndarray) -> float | np.ndarray:
+        r"""Extinction at a wavelength: :math:`\sigma_t (\lambda/\lambda_0)^{-q}`."""
+        lam = np.asarray(wavelength_nm, dtype=np.float64)
+        out = self.sigma_t_per_m * (lam / self.reference_wavelength_nm) ** (-self.angstrom_exponent)
+        return float(out) if out.ndim == 0 else out
+
+    def sigma_t_rgb(self) -> np.ndarray:
+        """Per-channel extinction (R, G, B) at :data:`RGB_WAVELENGTHS_NM`, shape (3,)."""
+        return np.asarray(self.sigma_t_at(np.asarray(RGB_WAVELENGTHS_NM)), dtype=np.float64)
+
+    @property
+    def is_grey(self) -> bool:
+        """True when extinction does not depend on wavelength (q = 0)."""
+        return self.angstrom_exponent == 0.0
+
+    def __str__(self) -> str:
+        return (f"Fog(sigma_t={self.sigma_t_per_m:.6g}/m, MOR={self.mor_m:.4g} m, "
+                f"albedo={self.albedo:g}, g={self.hg_g:g}, q={self.angstrom_exponent:g})")

@@ -1,0 +1,59 @@
+r"""Beer-Lambert transmittance of a homogeneous medium.
+
+.. math:: t(d) = \exp(-\sigma_t\, d)
+
+A camera sees one-way attenuation; a LiDAR sees the two-way value :math:`\exp(-2\alpha R)`.
+Infinite distance (sky) gives :math:`t = 0`; zero distance gives :math:`t = 1`.
+
+References
+----------
+.. [1] E. J. McCartney, *Optics of the Atmosphere*, Wiley, 1976.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fogsim.errors import FogsimInputError
+
+
+def transmittance(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, *,
+                  name: str = "distance_m") -> np.ndarray:
+    r"""One-way transmittance :math:`t = \exp(-\sigma_t d)` (float64).
+
+    Parameters
+    ----------
+    distance_m : array_like
+        Distance along the ray in metres, ``>= 0``; ``inf`` for sky (gives 0).
+    sigma_t_per_m : float or array_like
+        Extinction coefficient in 1/m, ``>= 0``. An array of shape (C,) gives a per-channel result
+        of shape ``distance.shape + (C,)`` (wavelength-dependent extinction).
+    name : str
+        Name used in error messages.
+
+    Returns
+    -------
+    t : ndarray of float64 in [0, 1]
+    """
+    d = np.asarray(distance_m, dtype=np.float64)
+    if np.isnan(d).any():
+        raise FogsimInputError(f"{name}: contains NaN; expected distances in metres (inf for sky)")
+    if (d < 0).any():
+        raise FogsimInputError(f"{name}: contains negative values (min {d.min():g}); expected >= 0 m")
+    s = np.asarray(sigma_t_per_m, dtype=np.float64)
+    if not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise FogsimInputError(f"sigma_t_per_m={sigma_t_per_m!r}: expected finite values >= 0")
+    if s.ndim == 0:
+        if s == 0:
+            return np.ones_like(d)
+        return np.exp(-s * d)
+    with np.errstate(invalid="ignore"):
+        t = np.exp(-d[..., None] * s)
+    t[..., s == 0] = 1.0
+    return t
+
+
+def optical_depth(distance_m: ArrayLike, sigma_t_per_m: ArrayLike) -> np.ndarray:
+    r"""Optical depth :math:`\tau = \sigma_t d` of a homogeneous path."""
+    return np.asarray(sigma_t_per_m, dtype=np.float64) * np.asarray(distance_m, dtype=np.float64)
