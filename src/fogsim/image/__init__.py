@@ -1,0 +1,19 @@
+"""Camera-image fog: transmittance, refinement, atmospheric light, composition, the one-call API."""
+
+from fogsim.image.airlight import (
+    AirlightEstimate,
+    dark_channel,
+    estimate_airlight,
+    estimate_airlight_dcp,
+    estimate_airlight_reference,
+)
+from fogsim.image.compose import compose_fog, to_uint8
+from fogsim.image.depth_fill import fill_invalid_nearest
+from fogsim.image.guided_filter import guided_filter
+from fogsim.image.pipeline import FogImageResult, compose, fog_image, refine_transmittance
+
+__all__ = [
+    "AirlightEstimate", "FogImageResult", "compose", "compose_fog", "dark_channel",
+    "estimate_airlight", "estimate_airlight_dcp", "estimate_airlight_reference",
+    "fill_invalid_nearest", "fog_image", "guided_filter", "refine_transmittance", "to_uint8",
+]

@@ -1,0 +1,187 @@
+r"""Atmospheric light (airlight) estimation from a clear image.
+
+Two estimators built on He et al.'s dark channel :math:`J^{dark}(x) = \min_c \min_{y\in\Omega(x)}
+I_c(y)` (15x15 window, only in-image pixels at the border):
+
+* :func:`estimate_airlight_reference` -- the Foggy Cityscapes estimator (Sakaridis et al. 2018,
+  after Tang et al. CVPR 2014): take the :math:`k = \lfloor N/1000 \rfloor` brightest dark-channel
+  pixels (``k`` made odd), ordered by a *stable* descending sort over MATLAB's column-major pixel
+  order; the airlight is the RGB of the first candidate whose grey value (MATLAB ``rgb2gray``
+  weights) equals the candidates' median. Reproduces the reference pixel exactly
+  (image-fog-reference spec section 11).
+* :func:`estimate_airlight_dcp` -- the classic dark-channel-prior choice (He et al. 2009): among
+  the top :math:`\lfloor N/1000 \rfloor` dark-channel pixels, the one of maximum grey value.
+
+References
+----------
+.. [1] K. He, J. Sun, X. Tang, "Single Image Haze Removal Using Dark Channel Prior", CVPR 2009.
+.. [2] K. Tang, J. Yang, J. Wang, "Investigating Haze-relevant Features in a Learning Framework
+       for Image Dehazing", CVPR 2014.
+.. [3] C. Sakaridis, D. Dai, L. Van Gool, "Semantic Foggy Scene Understanding with Synthetic
+       Data", IJCV 2018.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+from fogsim.physics.color import rgb_to_gray_matlab
+
+
+@dataclass(frozen=True)
+class AirlightEstimate:
+    """An airlight estimate.
+
+    Attributes
+    ----------
+    value : ndarray (3,) float64
+        RGB airlight in [0, 1], in the encoding of the image it was estimated from.
+    row, col : int
+        0-based pixel the value was taken from (-1 when user-given).
+    method : str
+        ``reference``, ``dcp`` or ``given``.
+    """
+
+    value: np.ndarray
+    row: int = -1
+    col: int = -1
+    method: str = "given"
+
+    @property
+    def index_colmajor_1based(self) -> int:
+        """MATLAB linear index of the pixel (as the reference reports it); needs the image height."""
+        raise AttributeError("use linear_index(height)")
+
+    def linear_index(self, height: int) -> int:
+        """1-based column-major (MATLAB) linear index of the source pixel."""
+        return self.col * height + self.row + 1
+
+
+def _check_rgb(image: np.ndarray, name: str = "image") -> np.ndarray:
+    a = np.asarray(image)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise FogsimInputError(f"{name}: expected an (H, W, 3) RGB image, got shape {a.shape}")
+    if a.dtype == np.uint8:
+        return a
+    if not np.issubdtype(a.dtype, np.floating):
+        raise FogsimInputError(f"{name}: expected uint8 or float RGB in [0, 1], got {a.dtype}")
+    if not np.isfinite(a).all():
+        raise FogsimInputError(f"{name}: contains NaN or inf")
+    if a.min() < 0 or a.max() > 1:
+        raise FogsimInputError(f"{name}: float values outside [0, 1] (min {a.min():g}, "
+                               f"max {a.max():g}); expected an image scaled to [0, 1]")
+    return a
+
+
+def dark_channel(image: np.ndarray, window: int = 15) -> np.ndarray:
+    """Dark channel: per-channel ``window`` x ``window`` minimum, then the minimum over channels.
+
+    Only in-image pixels count at the border (scipy ``minimum_filter`` with mode 'nearest').
+    Returns an array of the input's dtype, shape (H, W).
+    """
+    import cv2
+
+    a = _check_rgb(image)
+    if window < 1:
+        raise FogsimInputError(f"window={window}: expected >= 1")
+    kernel = np.ones((window, window), np.uint8)
+    src = a if a.dtype in (np.uint8, np.float32, np.float64) else a.astype(np.float64)
+    # the minimum over channels and over the window commute: reduce channels first (3x less work)
+    r, g, b = cv2.split(np.ascontiguousarray(src))
+    channel_min = cv2.min(cv2.min(r, g), b)
+    return cv2.erode(channel_min, kernel, borderType=cv2.BORDER_REPLICATE)
+
+
+def _top_k_stable_colmajor(dark: np.ndarray, k: int) -> np.ndarray:
+    """Column-major linear indices (0-based) of the first ``k`` pixels of a stable descending sort."""
+    flat = np.ascontiguousarray(dark.T).ravel()  # column-major order
+    n = flat.size
+    k = min(k, n)
+    if flat.dtype == np.uint8:
+        counts = np.bincount(flat, minlength=256)
+        above = np.cumsum(counts[::-1])  # above[i] = number of pixels >= 255 - i
+        v = 255 - int(np.searchsorted(above, k))
+    else:
+        v = np.partition(flat, n - k)[n - k]
+    gt = np.flatnonzero(flat > v)
+    eq = np.flatnonzero(flat == v)[: k - gt.size]
+    idx = np.concatenate([gt, eq])
+    order = np.lexsort((idx, -flat[idx].astype(np.float64)))
+    return idx[order]
+
+
+def _as_unit_float(image: np.ndarray) -> np.ndarray:
+    return image.astype(np.float64) / 255.0 if image.dtype == np.uint8 else image.astype(np.float64)
+
+
+def estimate_airlight_reference(image: np.ndarray, window: int = 15) -> AirlightEstimate:
+    """The Foggy Cityscapes airlight estimator (see module docstring); exact reference pixel.
+
+    Parameters
+    ----------
+    image : ndarray (H, W, 3)
+        Clear image, uint8 or float in [0, 1] (sRGB-encoded as the reference uses it).
+    window : int
+        Dark-channel window (15).
+    """
+    a = _check_rgb(image)
+    h, w = a.shape[:2]
+    n = h * w
+    k = n // 1000
+    if k % 2 == 0:
+        k += 1
+    dark = dark_channel(a, window)
+    cand = _top_k_stable_colmajor(dark, k)
+    rows, cols = cand % h, cand // h
+    rgb = _as_unit_float(a[rows, cols])
+    grey = rgb_to_gray_matlab(rgb)
+    med = np.median(grey)
+    hit = np.flatnonzero(grey == med)
+    j = int(hit[0]) if hit.size else int(np.argmin(np.abs(grey - med)))
+    return AirlightEstimate(value=rgb[j].copy(), row=int(rows[j]), col=int(cols[j]), method="reference")
+
+
+def estimate_airlight_dcp(image: np.ndarray, window: int = 15) -> AirlightEstimate:
+    """Classic dark-channel-prior airlight: the brightest-grey pixel among the top 0.1 %."""
+    a = _check_rgb(image)
+    h, w = a.shape[:2]
+    k = max(1, (h * w) // 1000)
+    cand = _top_k_stable_colmajor(dark_channel(a, window), k)
+    rows, cols = cand % h, cand // h
+    rgb = _as_unit_float(a[rows, cols])
+    j = int(np.argmax(rgb_to_gray_matlab(rgb)))
+    return AirlightEstimate(value=rgb[j].copy(), row=int(rows[j]), col=int(cols[j]), method="dcp")
+
+
+def parse_airlight(value: object, name: str = "airlight") -> np.ndarray:
+    """A user-given airlight as a (3,) float64 in [0, 1]: a scalar, a 3-sequence or 'R,G,B'."""
+    if isinstance(value, str):
+        try:
+            parts = [float(v) for v in value.replace(" ", "").split(",")]
+        except ValueError:
+            raise FogsimInputError(f"{name}={value!r}: expected 'auto', 'dcp' or R,G,B values "
+                                   "in [0, 1]") from None
+        arr = np.asarray(parts, dtype=np.float64)
+    else:
+        arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0 or arr.size == 1:
+        arr = np.repeat(arr.reshape(-1)[:1], 3)
+    if arr.shape != (3,):
+        raise FogsimInputError(f"{name}={value!r}: expected one value or three (R,G,B)")
+    if not np.isfinite(arr).all() or arr.min() < 0 or arr.max() > 1:
+        raise FogsimInputError(f"{name}={value!r}: expected values in [0, 1] (scale 8-bit values by 1/255)")
+    return arr
+
+
+def estimate_airlight(image: np.ndarray, method: object = "reference") -> AirlightEstimate:
+    """Dispatch: ``"reference"`` / ``"auto"``, ``"dcp"``, or a user value (see :func:`parse_airlight`)."""
+    if isinstance(method, str) and method in ("reference", "auto", "rf"):
+        return estimate_airlight_reference(image)
+    if isinstance(method, str) and method == "dcp":
+        return estimate_airlight_dcp(image)
+    if isinstance(method, AirlightEstimate):
+        return method
+    return AirlightEstimate(value=parse_airlight(method), method="given")

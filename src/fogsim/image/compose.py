@@ -1,0 +1,180 @@
+r"""Composition of a foggy image with the atmospheric scattering model (Koschmieder's law).
+
+.. math:: I(x) = t(x)\, R(x) + (1 - t(x))\, L
+
+with the clear image :math:`R`, transmittance :math:`t` and airlight :math:`L`.
+
+Two modes:
+
+* ``"reference"`` -- on sRGB code values as read (value/255), as Foggy Cityscapes does
+  (image-fog-reference spec section 12). Bit-exact with the reference for 8-bit output.
+* ``"linear"`` -- physically: decode sRGB to linear light, compose, encode once (physics spec
+  sections 2 and 8). The airlight is given (or estimated) in sRGB and decoded like the image.
+
+8-bit output is ``round_half_away(255 x)`` saturated to [0, 255] (MATLAB ``im2uint8``).
+A wavelength-dependent transmittance of shape (H, W, 3) is accepted in both modes.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+from fogsim.physics.color import linear_to_srgb, srgb_to_linear
+
+MODES = ("reference", "linear")
+
+
+@numba.njit(cache=True, inline="always")
+def _round_u8(v: float) -> np.uint8:  # pragma: no cover - numba
+    x = v * 255.0
+    if x <= 0.0:
+        return np.uint8(0)
+    if x >= 255.0:
+        return np.uint8(255)
+    f = np.floor(x)
+    if x - f >= 0.5:
+        f += 1.0
+    return np.uint8(f)
+
+
+@numba.njit(cache=True)
+def _compose_reference_u8(img, t, L, unit):  # pragma: no cover - numba
+    # unit[v] = v / 255.0 (MATLAB im2double), so the float64 operations equal the reference's
+    H, W = img.shape[0], img.shape[1]
+    C = t.shape[2]
+    out = np.empty((H, W, 3), np.uint8)
+    for y in range(H):
+        for x in range(W):
+            for c in range(3):
+                tv = t[y, x, c if C == 3 else 0]
+                out[y, x, c] = _round_u8(tv * unit[img[y, x, c]] + (1.0 - tv) * L[c])
+    return out
+
+
+_ENC_CELLS = 4096
+
+
+@numba.njit(cache=True)
+def _compose_linear_u8(img, t, L_lin, lut, bounds, start):  # pragma: no cover - numba
+    # bounds[k]: linear value where the 8-bit sRGB code switches from k to k+1 (k = 0..254);
+    # start[j]: the code of linear value j / 4096. Each 1/4096 cell holds at most one boundary
+    # (the smallest code step in linear light is 1/(12.92*255) > 1/4096), so one check is exact.
+    H, W = img.shape[0], img.shape[1]
+    C = t.shape[2]
+    out = np.empty((H, W, 3), np.uint8)
+    n = start.shape[0] - 1
+    for y in range(H):
+        for x in range(W):
+            for c in range(3):
+                tv = t[y, x, c if C == 3 else 0]
+                v = tv * lut[img[y, x, c]] + (1.0 - tv) * L_lin[c]
+                if v <= 0.0:
+                    out[y, x, c] = 0
+                    continue
+                if v >= 1.0:
+                    out[y, x, c] = 255
+                    continue
+                k = start[int(v * n)]
+                while k < 255 and v >= bounds[k]:
+                    k += 1
+                out[y, x, c] = np.uint8(k)
+    return out
+
+
+def _srgb_code_bounds() -> np.ndarray:
+    # boundary between code k and k+1 is the sRGB value (k + 0.5)/255, in linear light
+    return srgb_to_linear((np.arange(255, dtype=np.float64) + 0.5) / 255.0)
+
+
+_UNIT = np.arange(256, dtype=np.float64) / 255.0
+_LUT = srgb_to_linear(_UNIT)
+_BOUNDS = _srgb_code_bounds()
+_START = np.searchsorted(_BOUNDS, np.arange(_ENC_CELLS + 1) / _ENC_CELLS, side="right").astype(np.int64)
+
+
+def to_uint8(x: np.ndarray) -> np.ndarray:
+    """Float in [0, 1] -> uint8 with MATLAB ``im2uint8`` rounding (half away from zero, saturated)."""
+    a = np.asarray(x, dtype=np.float64) * 255.0
+    np.clip(a, 0.0, 255.0, out=a)
+    return np.floor(a + 0.5).astype(np.uint8)
+
+
+def check_transmittance(t: np.ndarray, shape: tuple[int, int], name: str = "transmittance") -> np.ndarray:
+    """Validate a transmittance map for an (H, W) image: (H, W) or (H, W, 3), uint8 or float in [0, 1]."""
+    a = np.asarray(t)
+    if a.shape not in (shape, shape + (1,), shape + (3,)):
+        raise FogsimInputError(f"{name}: shape {a.shape} does not match the image {shape} "
+                               "(expected (H, W) or (H, W, 3))")
+    if a.dtype == np.uint8:
+        return a.astype(np.float64) / 255.0
+    if a.dtype == np.uint16:
+        return a.astype(np.float64) / 65535.0
+    if not np.issubdtype(a.dtype, np.floating):
+        raise FogsimInputError(f"{name}: expected float in [0, 1] or uint8, got {a.dtype}")
+    af = a.astype(np.float64, copy=False)
+    if np.isnan(af).any():
+        raise FogsimInputError(f"{name}: contains NaN")
+    if af.min() < 0 or af.max() > 1:
+        raise FogsimInputError(f"{name}: values outside [0, 1] (min {af.min():g}, max {af.max():g})")
+    return af
+
+
+def _check_image(clear: np.ndarray) -> np.ndarray:
+    a = np.asarray(clear)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise FogsimInputError(f"image: expected an (H, W, 3) RGB image, got shape {a.shape}")
+    if a.dtype == np.uint8:
+        return a
+    if not np.issubdtype(a.dtype, np.floating):
+        raise FogsimInputError(f"image: expected uint8 or float RGB in [0, 1], got {a.dtype}")
+    if not np.isfinite(a).all() or a.min() < 0 or a.max() > 1:
+        raise FogsimInputError("image: float values must be finite and in [0, 1]")
+    return a
+
+
+def compose_fog(clear: np.ndarray, transmittance: np.ndarray, airlight: np.ndarray, *,
+                mode: str = "reference", output: str = "uint8") -> np.ndarray:
+    """Compose a foggy image, :math:`I = tR + (1-t)L` (see the module docstring).
+
+    Parameters
+    ----------
+    clear : ndarray (H, W, 3)
+        Clear image, uint8 sRGB or float sRGB-encoded in [0, 1].
+    transmittance : ndarray (H, W) or (H, W, 3)
+        t in [0, 1] (float) or as 8-bit PNG values (uint8, t = v/255).
+    airlight : array_like (3,) or float
+        Airlight L in [0, 1], sRGB-encoded (as the image).
+    mode : {"reference", "linear"}
+        Compose on sRGB code values (reference) or in linear light (physical).
+    output : {"uint8", "float"}
+        8-bit sRGB (reference rounding) or float64 sRGB-encoded in [0, 1].
+
+    Returns
+    -------
+    foggy : ndarray (H, W, 3)
+    """
+    if mode not in MODES:
+        raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
+    if output not in ("uint8", "float"):
+        raise FogsimInputError(f"output={output!r}: expected 'uint8' or 'float'")
+    img = _check_image(clear)
+    t = check_transmittance(transmittance, img.shape[:2])
+    t3 = np.ascontiguousarray(t if t.ndim == 3 else t[..., None])
+    L = np.asarray(airlight, dtype=np.float64).reshape(-1)
+    if L.size == 1:
+        L = np.repeat(L, 3)
+    if L.shape != (3,) or not np.isfinite(L).all() or L.min() < 0 or L.max() > 1:
+        raise FogsimInputError(f"airlight={airlight!r}: expected 3 values in [0, 1]")
+    if img.dtype == np.uint8 and output == "uint8":
+        if mode == "reference":
+            return _compose_reference_u8(np.ascontiguousarray(img), t3, L, _UNIT)
+        return _compose_linear_u8(np.ascontiguousarray(img), t3, srgb_to_linear(L), _LUT,
+                                  _BOUNDS, _START)
+    R = img.astype(np.float64) / 255.0 if img.dtype == np.uint8 else img.astype(np.float64)
+    if mode == "reference":
+        out = t3 * R + (1.0 - t3) * L
+    else:
+        out = linear_to_srgb(t3 * srgb_to_linear(R) + (1.0 - t3) * srgb_to_linear(L))
+    return to_uint8(out) if output == "uint8" else out

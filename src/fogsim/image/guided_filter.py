@@ -1,0 +1,230 @@
+r"""Colour guided filter (He, Sun, Tang, TPAMI 2013, eqs. 19-21) for transmittance refinement.
+
+For a grey input :math:`p` and an RGB guide :math:`I`, per window :math:`\omega_k`:
+
+.. math::
+    a_k &= (\Sigma_k + \varepsilon U)^{-1}\left(\tfrac{1}{|\omega|}\sum_{i\in\omega_k} I_i p_i
+           - \mu_k \bar p_k\right), \qquad b_k = \bar p_k - a_k^T \mu_k \\
+    q_i &= \bar a_i^T I_i + \bar b_i
+
+where :math:`\mu_k, \Sigma_k` are the mean and covariance of :math:`I` in the window.
+
+Reference behaviour of Foggy Cityscapes (MATLAB ``imguidedfilter(t, R, 'NeighborhoodSize', 41,
+'DegreeOfSmoothing', 1e-3)``, image-fog-reference spec section 9): window 41x41 (radius 20),
+``eps = 1e-3`` added to the diagonal, box means over the *full* window with replicate padding
+(every mean divides by 41^2 = 1681), and clipping to [0, 1] after filtering. He's own code divides
+by the in-image pixel count instead; ``border="shrink"`` gives that behaviour.
+
+Implementation: one fused, cache-friendly numba kernel with separable running box sums (13
+channel sums in the first pass, 4 in the second), float64 throughout.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+
+
+@numba.njit(cache=True, inline="always")
+def _clamp(i: int, n: int) -> int:
+    if i < 0:
+        return 0
+    if i >= n:
+        return n - 1
+    return i
+
+
+@numba.njit(cache=True)
+def _add_row_products(col, I, p, yy, sign):  # pragma: no cover - numba
+    W = I.shape[1]
+    for x in range(W):
+        i0 = I[yy, x, 0]
+        i1 = I[yy, x, 1]
+        i2 = I[yy, x, 2]
+        pv = p[yy, x]
+        c = col[x]
+        c[0] += sign * i0
+        c[1] += sign * i1
+        c[2] += sign * i2
+        c[3] += sign * pv
+        c[4] += sign * (i0 * pv)
+        c[5] += sign * (i1 * pv)
+        c[6] += sign * (i2 * pv)
+        c[7] += sign * (i0 * i0)
+        c[8] += sign * (i0 * i1)
+        c[9] += sign * (i0 * i2)
+        c[10] += sign * (i1 * i1)
+        c[11] += sign * (i1 * i2)
+        c[12] += sign * (i2 * i2)
+
+
+@numba.njit(cache=True)
+def _add_row_ab(col, AB, yy, sign):  # pragma: no cover - numba
+    W = AB.shape[1]
+    for x in range(W):
+        for k in range(4):
+            col[x, k] += sign * AB[yy, x, k]
+
+
+@numba.njit(cache=True)
+def _guided_filter_replicate(I, p, r, eps):  # pragma: no cover - numba
+    H, W = p.shape
+    n = float((2 * r + 1) * (2 * r + 1))
+    AB = np.empty((H, W, 4))
+    col = np.zeros((W, 13))
+    s = np.zeros(13)
+    m = np.zeros(13)
+    for dy in range(-r, r + 1):
+        _add_row_products(col, I, p, _clamp(dy, H), 1.0)
+    for y in range(H):
+        if y > 0:
+            _add_row_products(col, I, p, _clamp(y + r, H), 1.0)
+            _add_row_products(col, I, p, _clamp(y - r - 1, H), -1.0)
+        for k in range(13):
+            s[k] = 0.0
+        for dx in range(-r, r + 1):
+            xx = _clamp(dx, W)
+            for k in range(13):
+                s[k] += col[xx, k]
+        for x in range(W):
+            if x > 0:
+                xa = _clamp(x + r, W)
+                xs = _clamp(x - r - 1, W)
+                for k in range(13):
+                    s[k] += col[xa, k] - col[xs, k]
+            for k in range(13):
+                m[k] = s[k] / n
+            mu0 = m[0]
+            mu1 = m[1]
+            mu2 = m[2]
+            mp = m[3]
+            c0 = m[4] - mu0 * mp
+            c1 = m[5] - mu1 * mp
+            c2 = m[6] - mu2 * mp
+            s00 = m[7] - mu0 * mu0 + eps
+            s01 = m[8] - mu0 * mu1
+            s02 = m[9] - mu0 * mu2
+            s11 = m[10] - mu1 * mu1 + eps
+            s12 = m[11] - mu1 * mu2
+            s22 = m[12] - mu2 * mu2 + eps
+            # inverse of the symmetric 3x3 matrix via its adjugate
+            i00 = s11 * s22 - s12 * s12
+            i01 = s02 * s12 - s01 * s22
+            i02 = s01 * s12 - s02 * s11
+            i11 = s00 * s22 - s02 * s02
+            i12 = s01 * s02 - s00 * s12
+            i22 = s00 * s11 - s01 * s01
+            det = s00 * i00 + s01 * i01 + s02 * i02
+            a0 = (i00 * c0 + i01 * c1 + i02 * c2) / det
+            a1 = (i01 * c0 + i11 * c1 + i12 * c2) / det
+            a2 = (i02 * c0 + i12 * c1 + i22 * c2) / det
+            AB[y, x, 0] = a0
+            AB[y, x, 1] = a1
+            AB[y, x, 2] = a2
+            AB[y, x, 3] = mp - (a0 * mu0 + a1 * mu1 + a2 * mu2)
+    q = np.empty((H, W))
+    col2 = np.zeros((W, 4))
+    s2 = np.zeros(4)
+    for dy in range(-r, r + 1):
+        _add_row_ab(col2, AB, _clamp(dy, H), 1.0)
+    for y in range(H):
+        if y > 0:
+            _add_row_ab(col2, AB, _clamp(y + r, H), 1.0)
+            _add_row_ab(col2, AB, _clamp(y - r - 1, H), -1.0)
+        for k in range(4):
+            s2[k] = 0.0
+        for dx in range(-r, r + 1):
+            xx = _clamp(dx, W)
+            for k in range(4):
+                s2[k] += col2[xx, k]
+        for x in range(W):
+            if x > 0:
+                xa = _clamp(x + r, W)
+                xs = _clamp(x - r - 1, W)
+                for k in range(4):
+                    s2[k] += col2[xa, k] - col2[xs, k]
+            q[y, x] = ((s2[0] / n) * I[y, x, 0] + (s2[1] / n) * I[y, x, 1]
+                       + (s2[2] / n) * I[y, x, 2] + s2[3] / n)
+    return q
+
+
+def _box_mean_shrink(a: np.ndarray, r: int) -> np.ndarray:
+    import cv2
+
+    k = (2 * r + 1, 2 * r + 1)
+    num = cv2.boxFilter(a, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    ones = np.ones(a.shape[:2], dtype=np.float64)
+    den = cv2.boxFilter(ones, -1, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    return num / (den if a.ndim == 2 else den[..., None])
+
+
+def _guided_filter_shrink(I: np.ndarray, p: np.ndarray, r: int, eps: float) -> np.ndarray:
+    mean = lambda a: _box_mean_shrink(np.ascontiguousarray(a), r)  # noqa: E731
+    mu = mean(I)
+    mp = mean(p)
+    cov = mean(I * p[..., None]) - mu * mp[..., None]
+    sig = np.empty(p.shape + (3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            v = mean(I[..., i] * I[..., j]) - mu[..., i] * mu[..., j]
+            sig[..., i, j] = sig[..., j, i] = v
+    sig += eps * np.eye(3)
+    a = np.linalg.solve(sig, cov[..., None])[..., 0]
+    b = mp - np.einsum("...c,...c->...", a, mu)
+    return np.einsum("...c,...c->...", mean(a), I) + mean(b)
+
+
+def guided_filter(p: np.ndarray, guide: np.ndarray, *, radius: int = 20, eps: float = 1e-3,
+                  border: str = "replicate", clip: bool = True) -> np.ndarray:
+    """Colour guided filter of a grey map ``p`` guided by an RGB image.
+
+    Parameters
+    ----------
+    p : ndarray (H, W)
+        Map to filter, e.g. the transmittance t0 = exp(-beta d).
+    guide : ndarray (H, W, 3)
+        Guide image; uint8 is scaled by 1/255 (as MATLAB ``im2double``), floats are used as given.
+    radius : int
+        Window radius r; the window is (2r+1)^2 (the reference uses 41x41, r = 20).
+    eps : float
+        Regulariser added to the guide covariance diagonal (1e-3 in the reference).
+    border : {"replicate", "shrink"}
+        ``replicate``: replicate-padded full-window means (MATLAB ``imguidedfilter``, the
+        reference). ``shrink``: means over in-image pixels only (He et al.'s code).
+    clip : bool
+        Clip the result to [0, 1] (the reference clips after filtering).
+
+    Returns
+    -------
+    q : ndarray (H, W) float64
+
+    References
+    ----------
+    .. [1] K. He, J. Sun, X. Tang, "Guided Image Filtering", TPAMI 35(6), 2013.
+    """
+    p = np.asarray(p)
+    g = np.asarray(guide)
+    if p.ndim != 2:
+        raise FogsimInputError(f"guided_filter: input must be (H, W), got shape {p.shape}")
+    if g.shape != p.shape + (3,):
+        raise FogsimInputError(f"guided_filter: guide must be (H, W, 3) = {p.shape + (3,)}, "
+                               f"got {g.shape}")
+    if radius < 1:
+        raise FogsimInputError(f"radius={radius}: expected >= 1")
+    if not eps > 0:
+        raise FogsimInputError(f"eps={eps}: expected > 0")
+    I = g.astype(np.float64) / 255.0 if g.dtype == np.uint8 else np.ascontiguousarray(g, np.float64)
+    pf = np.ascontiguousarray(p, dtype=np.float64)
+    if not np.isfinite(pf).all():
+        raise FogsimInputError("guided_filter: input contains NaN or inf")
+    if border == "replicate":
+        q = _guided_filter_replicate(np.ascontiguousarray(I), pf, int(radius), float(eps))
+    elif border == "shrink":
+        q = _guided_filter_shrink(I, pf, int(radius), float(eps))
+    else:
+        raise FogsimInputError(f"border={border!r}: expected 'replicate' or 'shrink'")
+    if clip:
+        np.clip(q, 0.0, 1.0, out=q)
+    return q

@@ -1,0 +1,241 @@
+"""Depth and disparity readers with explicit units.
+
+Supported inputs (``read_depth``):
+
+* ``.npy`` / ``.npz`` metric arrays (float, metres). ``npz``: the ``key`` given, else the first of
+  ``depth``, ``depth_map``, ``distance``, else the only array.
+* 16-bit PNG with a stated scale, ``scale_m`` metres per unit (KITTI depth PNGs: 1/256, with 0 =
+  no measurement).
+* OpenEXR (``.exr``, channel ``Z``/``Y``/``R`` or the only one) through the maintained ``OpenEXR``
+  package (extra ``fogsim[exr]``).
+* Cityscapes disparity PNG + camera JSON: see :func:`read_cityscapes_disparity`.
+
+A depth that does not look metric is refused unless the caller states its scale: an 8-bit
+image, or float values all within [0, 1] (typical of normalised or inverse "depth").
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fogsim.camera.geometry import cityscapes_disparity_to_depth
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimDependencyError, FogsimInputError
+from fogsim.io.images import _existing, read_image_raw
+
+_NPZ_KEYS = ("depth", "depth_map", "distance", "z")
+
+
+@dataclass(frozen=True)
+class DepthMap:
+    """A metric depth map and what is known about it.
+
+    Attributes
+    ----------
+    depth_m : ndarray (H, W) float64
+        Metres; ``inf`` for sky / infinitely far; NaN where unknown (see ``invalid``).
+    invalid : ndarray (H, W) bool
+        Pixels without a measurement (to be filled before fogging).
+    source : str
+        Where it came from (file name and conversion), for manifests.
+    """
+
+    depth_m: np.ndarray
+    invalid: np.ndarray
+    source: str
+
+
+def _check_metric(d: np.ndarray, path: str, scale_given: bool) -> None:
+    finite = d[np.isfinite(d) & (d > 0)]
+    if finite.size == 0:
+        return
+    if not scale_given and float(finite.max()) <= 1.0:
+        raise FogsimInputError(
+            f"{path}: depth values all lie in [0, 1] (max {finite.max():.3g}); this looks like "
+            "normalised or relative depth, not metres. State its scale (--depth-scale M, metres "
+            "per unit) if it really is metric")
+
+
+def _read_exr(p: Path) -> np.ndarray:
+    try:
+        import OpenEXR
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise FogsimDependencyError(f"{p}: reading EXR needs the OpenEXR package: "
+                                    "pip install 'fogsim[exr]'") from None
+    try:
+        with OpenEXR.File(str(p)) as f:
+            channels = f.channels()
+            for name in ("Z", "Y", "R", "depth", "distance"):
+                if name in channels:
+                    return np.asarray(channels[name].pixels, dtype=np.float64)
+            if len(channels) == 1:
+                return np.asarray(next(iter(channels.values())).pixels, dtype=np.float64)
+            if "RGB" in channels:
+                return np.asarray(channels["RGB"].pixels, dtype=np.float64)[..., 0]
+            raise FogsimInputError(f"{p}: EXR has channels {sorted(channels)}; expected Z, Y or R")
+    except FogsimInputError:
+        raise
+    except Exception as exc:  # corrupt file
+        raise FogsimInputError(f"{p}: cannot read EXR ({exc})") from None
+
+
+def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray) -> Path:
+    """Write a float32 single-channel ``Z`` EXR (needs ``fogsim[exr]``), atomically."""
+    from fogsim.io.atomic import atomic_path
+
+    try:
+        import OpenEXR
+    except ImportError:  # pragma: no cover
+        raise FogsimDependencyError("writing EXR needs the OpenEXR package: pip install 'fogsim[exr]'") from None
+    with atomic_path(path) as tmp:
+        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+        with OpenEXR.File(header, {"Z": np.ascontiguousarray(depth_m, dtype=np.float32)}) as f:
+            f.write(str(tmp))
+    return Path(path)
+
+
+def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
+               key: str | None = None, invalid_value: float | None = None) -> DepthMap:
+    """Read a metric depth map (see the module docstring for formats).
+
+    Parameters
+    ----------
+    path : path
+        ``.npy``, ``.npz``, ``.png`` (16-bit), ``.exr``.
+    scale_m : float, optional
+        Metres per stored unit. Required for PNG; for arrays it multiplies the values (and states
+        that values in [0, 1] are meant).
+    key : str, optional
+        Array name in an ``.npz``.
+    invalid_value : float, optional
+        Stored value meaning "no measurement" (default: 0 for PNG, none for float arrays; NaN is
+        always invalid).
+    """
+    p = _existing(path, "depth")
+    suffix = p.suffix.lower()
+    if scale_m is not None and not (np.isfinite(scale_m) and scale_m > 0):
+        raise FogsimInputError(f"depth scale={scale_m!r}: expected metres per unit > 0")
+    if suffix in (".npy", ".npz"):
+        try:
+            obj = np.load(p, allow_pickle=False)
+        except Exception as exc:
+            raise FogsimInputError(f"{p}: cannot read numpy file ({exc})") from None
+        if suffix == ".npz":
+            names = list(obj.files)
+            if key is not None:
+                if key not in names:
+                    raise FogsimInputError(f"{p}: no array {key!r}; it has {names}")
+                name = key
+            else:
+                cands = [k for k in _NPZ_KEYS if k in names]
+                if cands:
+                    name = cands[0]
+                elif len(names) == 1:
+                    name = names[0]
+                else:
+                    raise FogsimInputError(f"{p}: several arrays {names}; say which with --depth-key")
+            raw = obj[name]
+        else:
+            raw = obj
+        if raw.ndim == 3 and raw.shape[2] == 1:
+            raw = raw[..., 0]
+        if raw.ndim != 2:
+            raise FogsimInputError(f"{p}: expected a (H, W) depth array, got shape {raw.shape}")
+        if not (np.issubdtype(raw.dtype, np.floating) or np.issubdtype(raw.dtype, np.integer)):
+            raise FogsimInputError(f"{p}: expected a numeric depth array, got {raw.dtype}")
+        d = raw.astype(np.float64)
+        src = f"{p.name} (array)"
+    elif suffix in (".png", ".tif", ".tiff"):
+        raw = read_image_raw(p, "depth")
+        if raw.ndim != 2:
+            raise FogsimInputError(f"{p}: expected a single-channel depth image, got shape {raw.shape}")
+        if raw.dtype == np.uint8:
+            if scale_m is None:
+                raise FogsimInputError(f"{p}: 8-bit depth image is not metric depth; give its scale "
+                                       "(--depth-scale) if it is, or use a 16-bit / float depth")
+        if scale_m is None:
+            raise FogsimInputError(f"{p}: a {raw.dtype} depth image needs its scale in metres per "
+                                   "unit (--depth-scale), e.g. 0.00390625 (1/256) for KITTI")
+        d = raw.astype(np.float64)
+        if invalid_value is None:
+            invalid_value = 0.0
+        src = f"{p.name} ({raw.dtype} x {scale_m:g} m)"
+    elif suffix == ".exr":
+        d = _read_exr(p)
+        src = f"{p.name} (EXR)"
+    else:
+        raise FogsimInputError(f"{p}: unsupported depth format {suffix!r}; expected .npy, .npz, "
+                               ".png (16-bit with --depth-scale) or .exr")
+    invalid = np.isnan(d)
+    if invalid_value is not None:
+        invalid |= d == invalid_value
+    if scale_m is not None:
+        d = d * scale_m
+    if (d[~invalid] < 0).any():
+        raise FogsimInputError(f"{p}: contains negative depth (min {np.nanmin(d):g}); expected metres >= 0")
+    _check_metric(np.where(invalid, np.nan, d), str(p), scale_m is not None)
+    d = d.copy()
+    d[invalid] = np.nan
+    return DepthMap(depth_m=d, invalid=invalid, source=src)
+
+
+def read_kitti_depth_png(path: str | os.PathLike[str]) -> DepthMap:
+    """KITTI depth benchmark PNG: uint16, depth = value / 256 m, 0 = no measurement."""
+    return read_depth(path, scale_m=1.0 / 256.0, invalid_value=0.0)
+
+
+def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
+    """Intrinsics from a camera JSON: Cityscapes, Synscapes or fogsim's own format.
+
+    * Cityscapes: ``{"extrinsic": {"baseline": B}, "intrinsic": {"fx", "fy", "u0", "v0"}}``;
+    * Synscapes: ``{"camera": {"intrinsic": {"fx", "fy", "u0", "v0", "resx", "resy"}}}``;
+    * fogsim: ``{"fx", "fy", "cx", "cy", "pixel_origin"?, "baseline_m"?, "width"?, "height"?}``.
+
+    Cityscapes and Synscapes principal points are taken as 1-based (``pixel_origin=1``), the
+    convention under which their reference code uses them.
+    """
+    p = _existing(path, "camera JSON")
+    try:
+        obj = json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FogsimInputError(f"{p}: not valid JSON ({exc})") from None
+    try:
+        if isinstance(obj, dict) and "camera" in obj and "intrinsic" in obj["camera"]:
+            k = obj["camera"]["intrinsic"]
+            return Intrinsics(fx=float(k["fx"]), fy=float(k["fy"]), cx=float(k["u0"]),
+                              cy=float(k["v0"]), pixel_origin=1,
+                              width=int(k["resx"]) if "resx" in k else None,
+                              height=int(k["resy"]) if "resy" in k else None)
+        if isinstance(obj, dict) and "intrinsic" in obj:
+            k = obj["intrinsic"]
+            base = obj.get("extrinsic", {}).get("baseline")
+            return Intrinsics(fx=float(k["fx"]), fy=float(k.get("fy", k["fx"])), cx=float(k["u0"]),
+                              cy=float(k["v0"]), pixel_origin=1,
+                              baseline_m=None if base is None else float(base))
+        if isinstance(obj, dict) and "fx" in obj:
+            return Intrinsics(fx=float(obj["fx"]), fy=float(obj.get("fy", obj["fx"])),
+                              cx=float(obj["cx"]), cy=float(obj["cy"]),
+                              pixel_origin=int(obj.get("pixel_origin", 0)),
+                              baseline_m=obj.get("baseline_m"), width=obj.get("width"),
+                              height=obj.get("height"))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FogsimInputError(f"{p}: camera JSON lacks a field or has a bad value ({exc})") from None
+    raise FogsimInputError(f"{p}: unknown camera JSON layout; expected Cityscapes "
+                           "(intrinsic.fx/u0/v0), Synscapes (camera.intrinsic) or {fx, fy, cx, cy}")
+
+
+def read_cityscapes_disparity(path: str | os.PathLike[str], intrinsics: Intrinsics) -> DepthMap:
+    """Cityscapes disparity PNG -> z-depth: p = 0 invalid, p = 1 valid infinity, z = B fx 256/(p-1)."""
+    raw = read_image_raw(path, "disparity")
+    if raw.dtype != np.uint16 or raw.ndim != 2:
+        raise FogsimInputError(f"{path}: expected a 16-bit single-channel Cityscapes disparity PNG, "
+                               f"got {raw.dtype} {raw.shape}")
+    depth, invalid = cityscapes_disparity_to_depth(raw, intrinsics)
+    depth = depth.copy()
+    depth[invalid] = np.nan
+    return DepthMap(depth_m=depth, invalid=invalid, source=f"{Path(path).name} (Cityscapes disparity)")
