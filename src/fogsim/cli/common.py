@@ -1,0 +1,79 @@
+"""Argument helpers shared by the CLI commands."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimInputError
+from fogsim.physics.fog import Fog
+from fogsim.physics.visibility import FOGGY_CITYSCAPES_BETAS_PER_M
+
+
+def positive_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text}")
+        return v
+
+    return parse
+
+
+def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True) -> None:
+    g = p.add_argument_group("fog density (give one)")
+    nargs = "+" if multiple else None
+    g.add_argument("--mor", type=positive_float("--mor"), nargs=nargs, metavar="M",
+                   help="meteorological optical range in metres (visibility at --contrast)")
+    g.add_argument("--beta", type=positive_float("--beta"), nargs=nargs, metavar="B",
+                   help="extinction coefficient in 1/m (Foggy Cityscapes: 0.005 0.01 0.02)")
+    g.add_argument("--preset", choices=sorted(FOGGY_CITYSCAPES_BETAS_PER_M), nargs=nargs,
+                   help="Foggy Cityscapes density: light (beta 0.005), medium (0.01), dense (0.02)")
+    g.add_argument("--contrast", type=float, default=0.05,
+                   help="contrast threshold that defines --mor: 0.05 (MOR, default) or 0.02 "
+                        "(Koschmieder visual range)")
+    g.add_argument("--angstrom", type=float, default=0.0, metavar="Q",
+                   help="wavelength exponent q of beta ~ lambda^-q (0: grey fog, default; "
+                        "0.3-1.3: haze)")
+
+
+def fogs_from_args(args: argparse.Namespace) -> list[Fog]:
+    chosen = [n for n in ("mor", "beta", "preset") if getattr(args, n) is not None]
+    if len(chosen) != 1:
+        raise FogsimInputError("give exactly one of --mor, --beta or --preset")
+
+    def as_list(v):
+        return v if isinstance(v, list) else [v]
+
+    kw = {"angstrom_exponent": args.angstrom}
+    if args.mor is not None:
+        return [Fog.from_mor(m, contrast=args.contrast, **kw) for m in as_list(args.mor)]
+    if args.beta is not None:
+        return [Fog.from_beta(b, **kw) for b in as_list(args.beta)]
+    return [Fog.from_beta(FOGGY_CITYSCAPES_BETAS_PER_M[n], **kw) for n in as_list(args.preset)]
+
+
+def parse_intrinsics(text: str) -> Intrinsics:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise FogsimInputError(f"--intrinsics {text!r}: expected fx,fy,cx,cy in pixels") from None
+    if len(vals) != 4:
+        raise FogsimInputError(f"--intrinsics {text!r}: expected four numbers fx,fy,cx,cy")
+    return Intrinsics(fx=vals[0], fy=vals[1], cx=vals[2], cy=vals[3], pixel_origin=0)
+
+
+def format_output(template: str, fog: Fog, many: bool) -> Path:
+    """Fill ``{beta}`` / ``{mor}`` placeholders; several fogs need at least one placeholder."""
+    if many and "{" not in template:
+        raise FogsimInputError(f"-o {template}: several fog densities need a {{mor}} or {{beta}} "
+                               "placeholder in the output name, e.g. foggy_{mor}.png")
+    try:
+        return Path(template.format(beta=f"{fog.sigma_t_per_m:.6g}", mor=f"{fog.mor_m:.4g}"))
+    except (KeyError, IndexError, ValueError):
+        raise FogsimInputError(f"-o {template}: only {{mor}} and {{beta}} placeholders are known") from None

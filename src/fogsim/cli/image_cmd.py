@@ -1,0 +1,150 @@
+"""``fogsim image``: fog one camera image from its depth, disparity or stereo pair."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fogsim.cli.common import add_fog_arguments, fogs_from_args, format_output, parse_intrinsics
+from fogsim.errors import FogsimInputError
+
+EPILOG = """examples:
+  fogsim image left.png --depth depth.npy --intrinsics 2262,2265,1096,513 --mor 150 -o foggy.png
+  fogsim image city_leftImg8bit.png --disparity city_disparity.png --camera city_camera.json \\
+      --beta 0.005 0.01 0.02 --mode reference -o out/foggy_{beta}.png --transmittance out/t_{beta}.png
+  fogsim image left.png --right right.png --camera cam.json --mor 300 -o foggy.png
+  fogsim image img.png --depth kitti_depth.png --depth-scale 0.00390625 --camera cam.json --mor 80 -o f.png
+"""
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("image", help="fog a camera image from metric depth or disparity",
+                       description="Fog a clear RGB image with the atmospheric scattering model "
+                       "I = t R + (1 - t) L, t = exp(-beta d), from metric depth, a Cityscapes "
+                       "disparity PNG or a rectified stereo pair.",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("rgb", metavar="RGB", help="clear 8-bit RGB image (left image of a stereo pair)")
+    src = p.add_argument_group("geometry (give one of --depth, --disparity, --right)")
+    src.add_argument("--depth", metavar="D", help="metric depth: .npy/.npz (metres), 16-bit PNG "
+                     "with --depth-scale, .exr")
+    src.add_argument("--depth-scale", type=float, metavar="S", help="metres per stored unit "
+                     "(required for PNG depth; KITTI: 0.00390625 = 1/256)")
+    src.add_argument("--depth-key", metavar="K", help="array name inside an .npz")
+    src.add_argument("--depth-kind", choices=("z", "distance"), default="z",
+                     help="z: planar depth along the optical axis (default; needs intrinsics); "
+                     "distance: camera-to-point ray distance")
+    src.add_argument("--disparity", metavar="P", help="Cityscapes 16-bit disparity PNG "
+                     "(needs --camera with the baseline)")
+    src.add_argument("--right", metavar="R", help="right image of a rectified stereo pair; "
+                     "disparity by OpenCV SGBM (needs --camera with baseline)")
+    src.add_argument("--camera", metavar="J", help="camera JSON (Cityscapes, Synscapes or "
+                     "{fx, fy, cx, cy, baseline_m})")
+    src.add_argument("--intrinsics", metavar="fx,fy,cx,cy", help="intrinsics in pixels "
+                     "(0-based principal point) instead of --camera")
+    src.add_argument("--baseline", type=float, metavar="B", help="stereo baseline in metres "
+                     "(overrides the camera JSON)")
+    add_fog_arguments(p)
+    g = p.add_argument_group("model")
+    g.add_argument("--mode", choices=("linear", "reference"), default="linear",
+                   help="linear: compose in linear light with the physical distance (default); "
+                   "reference: Foggy Cityscapes exactly (sRGB values, 1-based grid, fx for both axes)")
+    g.add_argument("--refine", choices=("guided", "none"), help="transmittance refinement "
+                   "(default: guided in reference mode, none in linear mode)")
+    g.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
+                   help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB values in [0,1]")
+    o = p.add_argument_group("output")
+    o.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="foggy image (.png); use {mor} or {beta} with several densities")
+    o.add_argument("--transmittance", metavar="T", help="also write the transmittance: .png "
+                   "(round(255 t)) or .npy (float32)")
+    o.add_argument("--json", action="store_true", help="print a JSON record per output on stdout")
+    p.set_defaults(func=run)
+
+
+def _intrinsics(args: argparse.Namespace):
+    from fogsim.camera.intrinsics import Intrinsics
+    from fogsim.io.depth import read_camera_json
+
+    if args.camera and args.intrinsics:
+        raise FogsimInputError("give --camera or --intrinsics, not both")
+    k = read_camera_json(args.camera) if args.camera else (
+        parse_intrinsics(args.intrinsics) if args.intrinsics else None)
+    if k is not None and args.baseline is not None:
+        k = Intrinsics(**{**k.__dict__, "baseline_m": args.baseline})
+    return k
+
+
+def _geometry(args: argparse.Namespace, rgb: np.ndarray):
+    """Return (depth_m or None, distance_m or None, intrinsics, source description)."""
+    from fogsim.camera.geometry import disparity_to_depth
+    from fogsim.camera.stereo import disparity_sgbm
+    from fogsim.io.depth import read_cityscapes_disparity, read_depth
+    from fogsim.io.images import read_rgb
+
+    given = [n for n in ("depth", "disparity", "right") if getattr(args, n)]
+    if len(given) != 1:
+        raise FogsimInputError("give exactly one of --depth, --disparity or --right")
+    k = _intrinsics(args)
+    if args.depth:
+        dm = read_depth(args.depth, scale_m=args.depth_scale, key=args.depth_key)
+        if args.depth_kind == "distance":
+            return None, dm.depth_m, k, dm.source
+        if k is None:
+            raise FogsimInputError(f"{args.depth}: z-depth needs intrinsics (--camera J or "
+                                   "--intrinsics fx,fy,cx,cy); use --depth-kind distance if the "
+                                   "values are camera-to-point distances")
+        return dm.depth_m, None, k, dm.source
+    if k is None or k.baseline_m is None:
+        raise FogsimInputError("--disparity/--right need --camera with a stereo baseline "
+                               "(or --baseline)")
+    if args.disparity:
+        dm = read_cityscapes_disparity(args.disparity, k)
+        return dm.depth_m, None, k, dm.source
+    right = read_rgb(args.right, "right image")
+    disp = disparity_sgbm(rgb, right)
+    depth = disparity_to_depth(np.nan_to_num(disp, nan=0.0), k.baseline_m, k.fx)
+    depth[np.isnan(disp)] = np.nan
+    return depth, None, k, f"{Path(args.right).name} (SGBM)"
+
+
+def run(args: argparse.Namespace) -> int:
+    from fogsim.image.airlight import estimate_airlight
+    from fogsim.image.pipeline import fog_image
+    from fogsim.io.images import read_rgb, write_image, write_npy
+
+    fogs = fogs_from_args(args)
+    rgb = read_rgb(args.rgb)
+    depth, distance, k, source = _geometry(args, rgb)
+    if args.transmittance and not args.transmittance.lower().endswith((".png", ".npy")):
+        raise FogsimInputError(f"--transmittance {args.transmittance}: expected a .png or .npy name")
+    airlight = "reference" if args.airlight == "auto" else args.airlight
+    L = estimate_airlight(rgb, airlight)  # once for all densities
+    results = []
+    for fog in fogs:  # compute everything first: bad input never leaves a partial output
+        t0 = time.perf_counter()
+        res = fog_image(rgb, depth, distance_m=distance, fog=fog, intrinsics=k, mode=args.mode,
+                        refine=args.refine, airlight=L)
+        out = format_output(args.output, fog, len(fogs) > 1)
+        tpath = format_output(args.transmittance, fog, len(fogs) > 1) if args.transmittance else None
+        results.append((fog, res, out, tpath, time.perf_counter() - t0))
+    for fog, res, out, tpath, secs in results:
+        write_image(out, res.foggy)
+        if tpath is not None:
+            if tpath.suffix.lower() == ".npy":
+                write_npy(tpath, res.transmittance.astype(np.float32))
+            else:
+                write_image(tpath, res.transmittance_uint8())
+        rec = {"output": str(out), "transmittance": str(tpath) if tpath else None,
+               "depth_source": source, "seconds": round(secs, 4), **res.parameters()}
+        if args.json:
+            print(json.dumps(rec))
+        else:
+            print(f"wrote {out}  (beta {fog.sigma_t_per_m:.4g}/m, MOR {fog.mor_m:.1f} m, "
+                  f"mode {res.mode}, refine {res.refine}, airlight "
+                  f"{np.round(res.airlight.value, 3).tolist()})"
+                  + (f" and {tpath}" if tpath else ""))
+    return 0
