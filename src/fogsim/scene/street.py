@@ -1,0 +1,792 @@
+"""A plain-data procedural urban street scene.
+
+World frame: x forward along the street, y left, z up, metres (the KITTI vehicle / LiDAR frame).
+The road is centred on ``y = 0`` and runs along +x; the ground is the plane ``z = 0`` split into
+strips along the street (road, sidewalks, terrain), sidewalks raised by a kerb.
+
+Every object is a frozen dataclass of plain floats, ints, strings and tuples, so a scene can be
+compared with ``==`` and serialised with :meth:`StreetScene.to_dict` / :meth:`StreetScene.from_dict`
+(JSON-compatible). :func:`generate_street_scene` builds a varied, seeded street.
+
+Colours (``albedo``, ``emission``, light intensities, sky) are **linear** RGB.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+import numpy as np
+
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimInputError
+from fogsim.physics.color import srgb_to_linear
+from fogsim.scene import labels as L
+
+RGB = tuple[float, float, float]
+Vec3 = tuple[float, float, float]
+
+#: Surface materials understood by the ray caster (index = material code in :class:`RayHits`).
+MATERIALS: Final[tuple[str, ...]] = ("diffuse", "metal", "glass", "emissive")
+#: Procedural texture kinds (index = texture code); ``None`` is "plain" (only subtle noise).
+TEXTURES: Final[tuple[str, ...]] = ("plain", "lanes", "windows", "paving", "grass", "foliage",
+                                    "asphalt", "bark")
+
+
+def _vec3(v: Any, name: str) -> Vec3:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.shape != (3,) or not np.isfinite(a).all():
+        raise FogsimInputError(f"{name}={v!r}: expected 3 finite numbers")
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def _check_common(obj: Any) -> None:
+    object.__setattr__(obj, "albedo", _vec3(obj.albedo, "albedo"))
+    object.__setattr__(obj, "emission", _vec3(obj.emission, "emission"))
+    if obj.label_id not in L.LABELS:
+        raise FogsimInputError(f"label_id={obj.label_id!r}: expected a Cityscapes id in "
+                               f"{sorted(L.LABELS)}")
+    if obj.material not in MATERIALS:
+        raise FogsimInputError(f"material={obj.material!r}: expected one of {MATERIALS}")
+    if obj.texture is not None and obj.texture not in TEXTURES:
+        raise FogsimInputError(f"texture={obj.texture!r}: expected None or one of {TEXTURES}")
+    if not (isinstance(obj.instance_id, int) and obj.instance_id >= 0):
+        raise FogsimInputError(f"instance_id={obj.instance_id!r}: expected an int >= 0")
+
+
+@dataclass(frozen=True)
+class Box:
+    """Axis-aligned box between corners ``min_m`` and ``max_m`` (world metres).
+
+    Parameters
+    ----------
+    min_m, max_m : tuple of 3 float
+        Lower and upper corners, ``min_m < max_m`` on every axis.
+    label_id : int
+        Cityscapes label id (see :mod:`fogsim.scene.labels`).
+    instance_id : int
+        0 for "stuff" (building, road, ...), a unique id > 0 per object instance.
+    albedo : tuple of 3 float
+        Linear-RGB diffuse reflectance in [0, 1].
+    material : str
+        One of :data:`MATERIALS`.
+    texture : str or None
+        Procedural texture kind, one of :data:`TEXTURES`.
+    emission : tuple of 3 float
+        Emitted linear-RGB radiance (for ``material="emissive"``), in the renderer's units.
+    """
+
+    min_m: Vec3
+    max_m: Vec3
+    label_id: int
+    instance_id: int = 0
+    albedo: RGB = (0.5, 0.5, 0.5)
+    material: str = "diffuse"
+    texture: str | None = None
+    emission: RGB = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        lo, hi = _vec3(self.min_m, "min_m"), _vec3(self.max_m, "max_m")
+        if not all(a < b for a, b in zip(lo, hi)):
+            raise FogsimInputError(f"box min_m={lo}, max_m={hi}: expected min < max on every axis")
+        object.__setattr__(self, "min_m", lo)
+        object.__setattr__(self, "max_m", hi)
+        _check_common(self)
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """Sphere of ``radius_m`` around ``center_m``; other fields as in :class:`Box`."""
+
+    center_m: Vec3
+    radius_m: float
+    label_id: int
+    instance_id: int = 0
+    albedo: RGB = (0.5, 0.5, 0.5)
+    material: str = "diffuse"
+    texture: str | None = None
+    emission: RGB = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center_m", _vec3(self.center_m, "center_m"))
+        if not (math.isfinite(self.radius_m) and self.radius_m > 0):
+            raise FogsimInputError(f"radius_m={self.radius_m!r}: expected a radius > 0 m")
+        object.__setattr__(self, "radius_m", float(self.radius_m))
+        _check_common(self)
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """Vertical capped cylinder: axis through ``center_xy_m``, from ``z_min_m`` to ``z_max_m``."""
+
+    center_xy_m: tuple[float, float]
+    z_min_m: float
+    z_max_m: float
+    radius_m: float
+    label_id: int
+    instance_id: int = 0
+    albedo: RGB = (0.5, 0.5, 0.5)
+    material: str = "diffuse"
+    texture: str | None = None
+    emission: RGB = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.center_xy_m, dtype=np.float64).reshape(-1)
+        if c.shape != (2,) or not np.isfinite(c).all():
+            raise FogsimInputError(f"center_xy_m={self.center_xy_m!r}: expected 2 finite numbers")
+        object.__setattr__(self, "center_xy_m", (float(c[0]), float(c[1])))
+        if not (self.z_min_m < self.z_max_m):
+            raise FogsimInputError(f"cylinder z_min_m={self.z_min_m!r}, z_max_m={self.z_max_m!r}: "
+                                   "expected z_min_m < z_max_m")
+        if not (math.isfinite(self.radius_m) and self.radius_m > 0):
+            raise FogsimInputError(f"radius_m={self.radius_m!r}: expected a radius > 0 m")
+        for n in ("z_min_m", "z_max_m", "radius_m"):
+            object.__setattr__(self, n, float(getattr(self, n)))
+        _check_common(self)
+
+
+@dataclass(frozen=True)
+class GroundStrip:
+    """A strip of ground ``y_min_m <= y < y_max_m``, infinite along x.
+
+    ``height_m > 0`` raises the strip (a sidewalk with a kerb) between ``Ground.x_min_m`` and
+    ``Ground.x_max_m``; outside that range, and for ``height_m == 0``, it lies on ``z = 0``.
+    """
+
+    y_min_m: float
+    y_max_m: float
+    label_id: int
+    albedo: RGB = (0.1, 0.1, 0.1)
+    texture: str | None = None
+    height_m: float = 0.0
+    material: str = "diffuse"
+    instance_id: int = 0
+    emission: RGB = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (self.y_min_m < self.y_max_m):
+            raise FogsimInputError(f"ground strip y_min_m={self.y_min_m!r}, y_max_m={self.y_max_m!r}: "
+                                   "expected y_min_m < y_max_m")
+        if not (self.height_m >= 0):
+            raise FogsimInputError(f"height_m={self.height_m!r}: expected >= 0 m")
+        for n in ("y_min_m", "y_max_m", "height_m"):
+            object.__setattr__(self, n, float(getattr(self, n)))
+        _check_common(self)
+
+
+@dataclass(frozen=True)
+class LaneMarking:
+    """A painted line along x at ``y_m`` on the ground (texture ``"lanes"`` strips only).
+
+    ``dash_length_m == 0`` draws a solid line; otherwise dashes of ``dash_length_m`` separated
+    by ``gap_length_m``, starting at x = 0.
+    """
+
+    y_m: float
+    width_m: float = 0.15
+    dash_length_m: float = 0.0
+    gap_length_m: float = 0.0
+    albedo: RGB = (0.62, 0.62, 0.60)
+
+    def __post_init__(self) -> None:
+        if not (self.width_m > 0 and self.dash_length_m >= 0 and self.gap_length_m >= 0):
+            raise FogsimInputError(f"lane marking width_m={self.width_m!r}, dash_length_m="
+                                   f"{self.dash_length_m!r}, gap_length_m={self.gap_length_m!r}: "
+                                   "expected width > 0 and lengths >= 0")
+        for n in ("y_m", "width_m", "dash_length_m", "gap_length_m"):
+            object.__setattr__(self, n, float(getattr(self, n)))
+        object.__setattr__(self, "albedo", _vec3(self.albedo, "albedo"))
+
+
+@dataclass(frozen=True)
+class Ground:
+    """The ground plane ``z = 0``: strips along the street, ``default_*`` elsewhere."""
+
+    strips: tuple[GroundStrip, ...]
+    markings: tuple[LaneMarking, ...] = ()
+    x_min_m: float = -50.0
+    x_max_m: float = 250.0
+    default_label_id: int = L.TERRAIN
+    default_albedo: RGB = (0.07, 0.09, 0.04)
+    default_texture: str | None = "grass"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "strips", tuple(self.strips))
+        object.__setattr__(self, "markings", tuple(self.markings))
+        object.__setattr__(self, "default_albedo", _vec3(self.default_albedo, "default_albedo"))
+
+
+@dataclass(frozen=True)
+class PointLight:
+    """Isotropic point light; ``intensity_w_sr`` is linear-RGB radiant intensity in W/sr."""
+
+    position_m: Vec3
+    intensity_w_sr: RGB
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_m", _vec3(self.position_m, "position_m"))
+        object.__setattr__(self, "intensity_w_sr", _vec3(self.intensity_w_sr, "intensity_w_sr"))
+
+
+@dataclass(frozen=True)
+class SpotLight:
+    """Spot light (street-lamp head, headlight) emitting into a cone around ``direction``.
+
+    ``cone_half_angle_rad`` is the half opening angle; ``intensity_w_sr`` is the on-axis
+    linear-RGB radiant intensity; ``kind`` says what it belongs to (``"street_lamp"``,
+    ``"headlight"``, ``"taillight"``).
+    """
+
+    position_m: Vec3
+    direction: Vec3
+    cone_half_angle_rad: float
+    intensity_w_sr: RGB
+    kind: str = "street_lamp"
+    instance_id: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_m", _vec3(self.position_m, "position_m"))
+        d = np.asarray(_vec3(self.direction, "direction"))
+        n = float(np.linalg.norm(d))
+        if n == 0:
+            raise FogsimInputError("direction: expected a non-zero vector")
+        object.__setattr__(self, "direction", _vec3(d / n, "direction"))
+        if not (0 < self.cone_half_angle_rad < math.pi):
+            raise FogsimInputError(f"cone_half_angle_rad={self.cone_half_angle_rad!r}: "
+                                   "expected an angle in (0, pi)")
+        object.__setattr__(self, "intensity_w_sr", _vec3(self.intensity_w_sr, "intensity_w_sr"))
+
+
+@dataclass(frozen=True)
+class Sun:
+    """Directional light: unit ``direction`` *towards* the sun, linear-RGB ``irradiance_w_m2``."""
+
+    direction: Vec3
+    irradiance_w_m2: RGB
+
+    def __post_init__(self) -> None:
+        d = np.asarray(_vec3(self.direction, "direction"))
+        n = float(np.linalg.norm(d))
+        if n == 0:
+            raise FogsimInputError("sun direction: expected a non-zero vector")
+        object.__setattr__(self, "direction", _vec3(d / n, "direction"))
+        object.__setattr__(self, "irradiance_w_m2", _vec3(self.irradiance_w_m2, "irradiance_w_m2"))
+
+
+@dataclass(frozen=True)
+class CameraPose:
+    """Camera position and orientation in the world frame.
+
+    Parameters
+    ----------
+    position_m : tuple of 3 float
+        Optical centre (x forward, y left, z up).
+    yaw_rad : float
+        Heading about +z; 0 looks along +x, positive turns left (towards +y).
+    pitch_rad : float
+        Elevation of the optical axis; positive looks up.
+    roll_rad : float
+        Rotation about the optical axis; positive turns the image clockwise as seen by the camera.
+
+    Notes
+    -----
+    Camera axes follow OpenCV: x right, y down, z forward (optical axis).
+    """
+
+    position_m: Vec3 = (0.0, -1.75, 1.5)
+    yaw_rad: float = 0.0
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_m", _vec3(self.position_m, "position_m"))
+        for n in ("yaw_rad", "pitch_rad", "roll_rad"):
+            v = getattr(self, n)
+            if not math.isfinite(v):
+                raise FogsimInputError(f"{n}={v!r}: expected a finite angle")
+            object.__setattr__(self, n, float(v))
+
+    def rotation(self) -> np.ndarray:
+        """Rotation (3, 3) float64 from camera (OpenCV) axes to world axes: ``d_w = R @ d_c``."""
+        # camera x right -> world -y, camera y down -> world -z, camera z forward -> world +x
+        r0 = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+        cr, sr = math.cos(self.roll_rad), math.sin(self.roll_rad)
+        roll = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])  # about camera z
+        cp, sp = math.cos(self.pitch_rad), math.sin(self.pitch_rad)
+        pitch = np.array([[cp, 0.0, -sp], [0.0, 1.0, 0.0], [sp, 0.0, cp]])  # x -> (cp, 0, sp)
+        cy, sy = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        yaw = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+        return yaw @ pitch @ r0 @ roll
+
+    def pixel_rays(self, intrinsics: Intrinsics, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """World-space rays through every pixel centre.
+
+        Pixel centre (c, r) (0-based column, row) has image coordinates
+        ``(c + pixel_origin, r + pixel_origin)``.
+
+        Returns
+        -------
+        directions : numpy.ndarray
+            (height, width, 3) float64 unit world directions.
+        inv_cos : numpy.ndarray
+            (height, width) float64 ray-distance / z-depth factor (see
+            :func:`fogsim.camera.geometry.distance_factor`, ``convention="physical"``).
+        """
+        if not (isinstance(width, (int, np.integer)) and isinstance(height, (int, np.integer))
+                and width > 0 and height > 0):
+            raise FogsimInputError(f"width={width!r}, height={height!r}: expected ints > 0")
+        k = intrinsics
+        u = (np.arange(width, dtype=np.float64) + k.pixel_origin - k.cx) / k.fx
+        v = (np.arange(height, dtype=np.float64) + k.pixel_origin - k.cy) / k.fy
+        dc = np.empty((height, width, 3))
+        dc[..., 0] = u[None, :]
+        dc[..., 1] = v[:, None]
+        dc[..., 2] = 1.0
+        f = np.sqrt(1.0 + u[None, :] ** 2 + v[:, None] ** 2)
+        dw = (dc / f[..., None]) @ self.rotation().T
+        return dw, f
+
+
+@dataclass(frozen=True)
+class StreetScene:
+    """Everything a renderer needs: geometry, materials, lights, sky and a default camera.
+
+    ``sky_horizon_rgb`` / ``sky_zenith_rgb`` are linear-RGB sky radiances at the horizon and the
+    zenith (the sky is brighter at the horizon, overcast-like). ``seed`` records how the scene was
+    generated (``None`` when built by hand or from a Generator).
+    """
+
+    boxes: tuple[Box, ...] = ()
+    spheres: tuple[Sphere, ...] = ()
+    cylinders: tuple[Cylinder, ...] = ()
+    ground: Ground = field(default_factory=lambda: Ground(strips=()))
+    point_lights: tuple[PointLight, ...] = ()
+    spot_lights: tuple[SpotLight, ...] = ()
+    sun: Sun = field(default_factory=lambda: Sun((0.4, -0.3, 0.7), (2.2, 2.1, 1.9)))
+    sky_horizon_rgb: RGB = (0.80, 0.83, 0.86)
+    sky_zenith_rgb: RGB = (0.45, 0.52, 0.64)
+    camera: CameraPose = field(default_factory=CameraPose)
+    length_m: float = 0.0
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        for n in ("boxes", "spheres", "cylinders", "point_lights", "spot_lights"):
+            object.__setattr__(self, n, tuple(getattr(self, n)))
+        object.__setattr__(self, "sky_horizon_rgb", _vec3(self.sky_horizon_rgb, "sky_horizon_rgb"))
+        object.__setattr__(self, "sky_zenith_rgb", _vec3(self.sky_zenith_rgb, "sky_zenith_rgb"))
+
+    def primitives(self) -> tuple[Box | Sphere | Cylinder, ...]:
+        """All solid primitives in ray-caster order: boxes, spheres, cylinders.
+
+        Raised ground strips are not included; the ray caster adds them as boxes after these.
+        """
+        return self.boxes + self.spheres + self.cylinders
+
+    def instance_labels(self) -> dict[int, int]:
+        """Instance id -> label id of every object instance (> 0)."""
+        out: dict[int, int] = {}
+        for p in self.primitives():
+            if p.instance_id > 0:
+                out.setdefault(p.instance_id, p.label_id)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-compatible dict (nested dicts, lists, floats, ints, strings, None)."""
+        return _to_jsonable(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "StreetScene":
+        """Inverse of :meth:`to_dict`."""
+        if not isinstance(data, dict):
+            raise FogsimInputError(f"scene: expected a dict, got {type(data).__name__}")
+        try:
+            g = data["ground"]
+            ground = Ground(strips=tuple(GroundStrip(**_tup(s)) for s in g["strips"]),
+                            markings=tuple(LaneMarking(**_tup(m)) for m in g["markings"]),
+                            **_tup({k: v for k, v in g.items() if k not in ("strips", "markings")}))
+            return cls(
+                boxes=tuple(Box(**_tup(b)) for b in data["boxes"]),
+                spheres=tuple(Sphere(**_tup(s)) for s in data["spheres"]),
+                cylinders=tuple(Cylinder(**_tup(c)) for c in data["cylinders"]),
+                ground=ground,
+                point_lights=tuple(PointLight(**_tup(p)) for p in data["point_lights"]),
+                spot_lights=tuple(SpotLight(**_tup(s)) for s in data["spot_lights"]),
+                sun=Sun(**_tup(data["sun"])),
+                sky_horizon_rgb=tuple(data["sky_horizon_rgb"]),
+                sky_zenith_rgb=tuple(data["sky_zenith_rgb"]),
+                camera=CameraPose(**_tup(data["camera"])),
+                length_m=float(data["length_m"]),
+                seed=data["seed"],
+            )
+        except (KeyError, TypeError) as exc:
+            raise FogsimInputError(f"scene: not a fogsim StreetScene dict ({exc})") from None
+
+
+def _to_jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_to_jsonable(v) for v in obj]
+    return obj
+
+
+def _tup(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# procedural generation
+# --------------------------------------------------------------------------------------------
+
+_FACADE_COLORS_SRGB: Final[tuple[tuple[int, int, int], ...]] = (
+    (200, 190, 170), (180, 170, 155), (160, 155, 150), (215, 205, 185), (175, 110, 85),
+    (150, 90, 70), (200, 200, 195), (130, 130, 135), (210, 190, 140), (190, 170, 140),
+    (120, 115, 110), (225, 220, 210),
+)
+_CAR_COLORS_SRGB: Final[tuple[tuple[int, int, int], ...]] = (
+    (230, 230, 230), (30, 30, 32), (140, 140, 145), (90, 95, 100), (160, 20, 25), (20, 45, 110),
+    (200, 200, 205), (60, 60, 62), (15, 70, 45), (200, 170, 40),
+)
+_CLOTHES_SRGB: Final[tuple[tuple[int, int, int], ...]] = (
+    (40, 40, 45), (30, 40, 80), (120, 30, 30), (90, 90, 95), (200, 200, 190), (60, 80, 50),
+    (140, 110, 80),
+)
+
+
+def _lin(srgb: Any, jitter: float = 0.0, rng: np.random.Generator | None = None) -> RGB:
+    lin = srgb_to_linear(np.asarray(srgb, dtype=np.float64) / 255.0)
+    if rng is not None and jitter > 0:
+        lin = lin * (1.0 + jitter * rng.uniform(-1, 1, 3))
+    lin = np.clip(lin, 0.0, 0.9)
+    return (float(lin[0]), float(lin[1]), float(lin[2]))
+
+
+class _Builder:
+    def __init__(self) -> None:
+        self.boxes: list[Box] = []
+        self.spheres: list[Sphere] = []
+        self.cylinders: list[Cylinder] = []
+        self.spots: list[SpotLight] = []
+        self.points: list[PointLight] = []
+        self._next_instance = 1
+
+    def new_instance(self) -> int:
+        i = self._next_instance
+        self._next_instance += 1
+        return i
+
+    def box(self, lo: Any, hi: Any, label: int, *args: Any, **kw: Any) -> None:
+        self.boxes.append(Box(tuple(map(float, lo)), tuple(map(float, hi)), label, *args, **kw))
+
+
+def _overlaps(intervals: list[tuple[float, float]], a: float, b: float) -> bool:
+    return any(a < y and x < b for x, y in intervals)
+
+
+def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 120.0,
+                          road_width_m: float = 7.0, far_m: float | None = None,
+                          n_pedestrians: int | None = None, n_driving_cars: int | None = None,
+                          parked_car_density: float = 0.5) -> StreetScene:
+    """Build a varied, plausible urban street along +x.
+
+    Parameters
+    ----------
+    seed : int or numpy.random.Generator
+        All randomness comes from ``numpy.random.default_rng(seed)`` (or the Generator itself);
+        the same int seed always gives the same scene.
+    length_m : float
+        Length of the street section with cars, pedestrians, lamps and signs (from the camera at
+        x = 0). Buildings and trees continue to ``far_m``.
+    road_width_m : float
+        Width of the two driving lanes together; a parking strip of 2.2 m lies on each side.
+    far_m : float or None
+        How far buildings and trees extend along +x; default ``max(160, length_m + 80)`` so that
+        depth spans hundreds of metres (fog at MOR 50-600 m is visible).
+    n_pedestrians, n_driving_cars : int or None
+        Counts; default random (4-10 pedestrians, 2-5 driving vehicles).
+    parked_car_density : float
+        Probability in [0, 1] that a parking slot holds a car.
+
+    Returns
+    -------
+    StreetScene
+        With the default camera on the right lane at ``(0, -road_width_m/4, 1.5)`` looking +x.
+    """
+    if not (math.isfinite(length_m) and length_m >= 20):
+        raise FogsimInputError(f"length_m={length_m!r}: expected a street length >= 20 m")
+    if not (math.isfinite(road_width_m) and 5 <= road_width_m <= 20):
+        raise FogsimInputError(f"road_width_m={road_width_m!r}: expected 5 to 20 m")
+    if not (0 <= parked_car_density <= 1):
+        raise FogsimInputError(f"parked_car_density={parked_car_density!r}: expected 0 to 1")
+    far = float(far_m) if far_m is not None else max(160.0, length_m + 80.0)
+    if not (far >= length_m):
+        raise FogsimInputError(f"far_m={far_m!r}: expected >= length_m")
+    if isinstance(seed, np.random.Generator):
+        rng, seed_rec = seed, None
+    elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        rng, seed_rec = np.random.default_rng(int(seed)), int(seed)
+    else:
+        raise FogsimInputError(f"seed={seed!r}: expected an int or a numpy.random.Generator")
+
+    b = _Builder()
+    x0 = -40.0  # objects behind the camera too (a LiDAR sees 360 degrees)
+    half_lanes = road_width_m / 2.0
+    park_w = 2.2
+    road_half = half_lanes + park_w
+    kerb_h = 0.15
+    walk_w = {s: float(rng.uniform(2.5, 4.5)) for s in (1, -1)}
+    front_w = {s: float(rng.choice([0.0, 0.0, rng.uniform(1.0, 4.0)])) for s in (1, -1)}
+    asphalt = _lin((75, 75, 78), 0.05, rng)
+    paving = _lin((150, 148, 142), 0.05, rng)
+
+    strips = [GroundStrip(-road_half, road_half, L.ROAD, asphalt, "lanes")]
+    line = {}
+    for s in (1, -1):
+        w0, w1 = road_half, road_half + walk_w[s]
+        strips.append(GroundStrip(min(s * w0, s * w1), max(s * w0, s * w1), L.SIDEWALK, paving,
+                                  "paving", height_m=kerb_h))
+        f1 = w1 + front_w[s]
+        if front_w[s] > 0:
+            strips.append(GroundStrip(min(s * w1, s * f1), max(s * w1, s * f1), L.TERRAIN,
+                                      _lin((70, 90, 45), 0.1, rng), "grass"))
+        line[s] = f1  # building line |y|
+    dash = float(rng.choice([3.0, 4.0, 6.0]))
+    markings = (LaneMarking(0.0, 0.13, dash, dash * float(rng.choice([1.0, 2.0]))),
+                LaneMarking(-half_lanes, 0.15), LaneMarking(half_lanes, 0.15))
+    ground = Ground(strips=tuple(strips), markings=markings, x_min_m=x0 - 60.0, x_max_m=far + 60.0)
+
+    # --- buildings, walls, fences, hedges -----------------------------------------------------
+    for s in (1, -1):
+        x = x0 - 20.0 + float(rng.uniform(0, 10))
+        while x < far + 40.0:
+            if rng.random() < 0.18:  # a gap: fence / wall / hedge and maybe a tree behind
+                gw = float(rng.uniform(4, 14))
+                kind = rng.choice(["fence", "wall", "hedge", "none"])
+                y_in, y_out = line[s] + 0.2, line[s] + 0.45
+                lo, hi = (x, min(s * y_in, s * y_out)), (x + gw, max(s * y_in, s * y_out))
+                if kind == "fence":
+                    b.box((lo[0], lo[1], 0), (hi[0], hi[1], float(rng.uniform(1.2, 2.0))), L.FENCE,
+                          albedo=_lin((110, 100, 90), 0.1, rng), material="metal")
+                elif kind == "wall":
+                    b.box((lo[0], lo[1], 0), (hi[0], hi[1], float(rng.uniform(1.0, 2.5))), L.WALL,
+                          albedo=_lin((160, 155, 145), 0.1, rng))
+                elif kind == "hedge":
+                    b.box((lo[0], lo[1] - 0.3, 0), (hi[0], hi[1] + 0.3, float(rng.uniform(1.0, 1.8))),
+                          L.VEGETATION, albedo=_lin((45, 75, 30), 0.15, rng), texture="foliage")
+                # a building set back behind the gap
+                if rng.random() < 0.6:
+                    yb = line[s] + float(rng.uniform(8, 20))
+                    h = float(rng.uniform(8, 25))
+                    b.box((x - 2, min(s * yb, s * (yb + 15)), 0), (x + gw + 2, max(s * yb, s * (yb + 15)), h),
+                          L.BUILDING, albedo=_lin(_FACADE_COLORS_SRGB[rng.integers(len(_FACADE_COLORS_SRGB))],
+                                                  0.1, rng), texture="windows")
+                x += gw
+                continue
+            w = float(rng.uniform(8, 26))
+            h = float(rng.choice([rng.uniform(7, 14), rng.uniform(12, 24), rng.uniform(18, 32)]))
+            depth = float(rng.uniform(10, 20))
+            setback = float(rng.choice([0.0, 0.0, 0.0, rng.uniform(0.3, 2.0)]))
+            ya, yb = line[s] + setback, line[s] + setback + depth
+            col = _lin(_FACADE_COLORS_SRGB[rng.integers(len(_FACADE_COLORS_SRGB))], 0.08, rng)
+            b.box((x, min(s * ya, s * yb), 0), (x + w, max(s * ya, s * yb), h), L.BUILDING,
+                  albedo=col, texture="windows")
+            if rng.random() < 0.35:  # roof storey set back
+                b.box((x + 1.0, min(s * (ya + 2), s * yb), h), (x + w - 1.0, max(s * (ya + 2), s * yb), h + 3.0),
+                      L.BUILDING, albedo=col, texture="windows")
+            x += w + (float(rng.uniform(0.0, 1.5)) if rng.random() < 0.3 else 0.0)
+
+    # --- trees along the sidewalks (and far), street lamps, signs, traffic lights ----------
+    for s in (1, -1):
+        x = x0 + float(rng.uniform(0, 12))
+        spacing = float(rng.uniform(9, 18))
+        has_trees = rng.random() < 0.75
+        while has_trees and x < far + 20.0:
+            ty = s * (road_half + walk_w[s] - float(rng.uniform(0.6, 1.0)))
+            if rng.random() < 0.85:
+                th = float(rng.uniform(2.2, 3.5))
+                tr = float(rng.uniform(0.12, 0.22))
+                b.cylinders.append(Cylinder((x, ty), 0.0, th + 0.5, tr, L.VEGETATION,
+                                            albedo=_lin((70, 55, 40), 0.1, rng), texture="bark"))
+                cr = float(rng.uniform(1.5, 3.0))
+                b.spheres.append(Sphere((x, ty, th + cr * 0.8), cr, L.VEGETATION,
+                                        albedo=_lin((50, 80, 30), 0.2, rng), texture="foliage"))
+            x += spacing * float(rng.uniform(0.8, 1.2))
+
+    lamp_x = x0 + float(rng.uniform(0, 10))
+    lamp_sp = float(rng.uniform(24, 36))
+    side = 1 if rng.random() < 0.5 else -1
+    while lamp_x < max(length_m, far - 30.0):
+        iid = b.new_instance()
+        py = side * (road_half + 0.5)
+        ph = float(rng.uniform(7.0, 9.0))
+        grey = _lin((110, 112, 115), 0.05, rng)
+        b.cylinders.append(Cylinder((lamp_x, py), 0.0, ph, 0.09, L.POLE, iid, grey, "metal"))
+        arm = 1.8
+        b.box((lamp_x - 0.05, min(py, py - side * arm), ph - 0.15), (lamp_x + 0.05, max(py, py - side * arm), ph - 0.05),
+              L.POLE, instance_id=iid, albedo=grey, material="metal")
+        hy = py - side * arm
+        b.box((lamp_x - 0.35, hy - 0.18, ph - 0.35), (lamp_x + 0.35, hy + 0.18, ph - 0.1), L.POLE,
+              instance_id=iid, albedo=(0.8, 0.75, 0.6), material="emissive", emission=(0.9, 0.8, 0.55))
+        b.spots.append(SpotLight((lamp_x, hy, ph - 0.4), (0.0, 0.0, -1.0), math.radians(60.0),
+                                 (3000.0, 2600.0, 1900.0), "street_lamp", iid))
+        lamp_x += lamp_sp * float(rng.uniform(0.85, 1.15))
+        if rng.random() < 0.5:
+            side = -side
+
+    taken_walk: dict[int, list[tuple[float, float]]] = {1: [], -1: []}
+    for c in b.cylinders:
+        if c.label_id == L.POLE:
+            taken_walk[1 if c.center_xy_m[1] > 0 else -1].append((c.center_xy_m[0] - 1, c.center_xy_m[0] + 1))
+
+    n_signs = int(rng.integers(2, 6))
+    for _ in range(n_signs):
+        s = 1 if rng.random() < 0.5 else -1
+        sx = float(rng.uniform(8, length_m))
+        if _overlaps(taken_walk[s], sx - 1, sx + 1):
+            continue
+        taken_walk[s].append((sx - 1, sx + 1))
+        iid = b.new_instance()
+        sy = s * (road_half + 0.4)
+        b.cylinders.append(Cylinder((sx, sy), 0.0, 2.6, 0.035, L.POLE, iid, _lin((140, 140, 145)), "metal"))
+        iid = b.new_instance()  # the sign is its own instance, as in Cityscapes
+        sign_col = [(200, 30, 30), (30, 70, 170), (230, 230, 230), (230, 200, 30)][int(rng.integers(4))]
+        b.box((sx - 0.04, sy - 0.32, 2.2), (sx + 0.02, sy + 0.32, 2.84), L.TRAFFIC_SIGN, iid,
+              albedo=_lin(sign_col), material="metal")
+
+    n_tl = int(rng.integers(1, 3))
+    for k in range(n_tl):
+        s = 1 if k % 2 == 0 else -1
+        tx = float(rng.uniform(30, length_m))
+        if _overlaps(taken_walk[s], tx - 1, tx + 1):
+            continue
+        taken_walk[s].append((tx - 1, tx + 1))
+        iid = b.new_instance()
+        ty = s * (road_half + 0.6)
+        b.cylinders.append(Cylinder((tx, ty), 0.0, 3.0, 0.07, L.POLE, iid, _lin((50, 52, 55)), "metal"))
+        iid = b.new_instance()
+        b.box((tx - 0.2, ty - 0.18, 3.0), (tx + 0.1, ty + 0.18, 4.0), L.TRAFFIC_LIGHT, iid,
+              albedo=_lin((35, 35, 30)))
+        col = [(1.0, 0.05, 0.02), (0.05, 1.0, 0.3)][int(rng.integers(2))]
+        b.box((tx - 0.22, ty - 0.09, 3.55), (tx - 0.19, ty + 0.09, 3.75), L.TRAFFIC_LIGHT, iid,
+              albedo=col, material="emissive", emission=col)
+
+    # --- vehicles ----------------------------------------------------------------------------
+    def vehicle(xc: float, yc: float, heading: int, kind: str, parked: bool) -> None:
+        iid = b.new_instance()
+        if kind == "car":
+            ln, wd, label = float(rng.uniform(3.9, 4.9)), float(rng.uniform(1.7, 1.9)), L.CAR
+            body_lo, body_hi = 0.3, float(rng.uniform(0.9, 1.05))
+            cab_h = float(rng.uniform(1.38, 1.6))
+        elif kind == "truck":
+            ln, wd, label = float(rng.uniform(6.5, 9.0)), 2.4, L.TRUCK
+            body_lo, body_hi, cab_h = 0.5, float(rng.uniform(3.0, 3.6)), 0.0
+        else:
+            ln, wd, label = float(rng.uniform(11.0, 12.5)), 2.5, L.BUS
+            body_lo, body_hi, cab_h = 0.35, float(rng.uniform(3.0, 3.3)), 0.0
+        col = _lin(_CAR_COLORS_SRGB[rng.integers(len(_CAR_COLORS_SRGB))], 0.05, rng)
+        x_lo, x_hi, y_lo, y_hi = xc - ln / 2, xc + ln / 2, yc - wd / 2, yc + wd / 2
+        front = x_hi if heading > 0 else x_lo
+        tex = "windows" if kind == "bus" else None
+        b.box((x_lo, y_lo, body_lo), (x_hi, y_hi, body_hi), label, iid, col,
+              "metal" if kind == "car" else "diffuse", tex)
+        if kind == "car":
+            cl = ln * float(rng.uniform(0.45, 0.6))
+            cx0 = xc - heading * ln * 0.08 - cl / 2
+            b.box((cx0, y_lo + 0.08, body_hi), (cx0 + cl, y_hi - 0.08, cab_h), label, iid,
+                  (0.03, 0.035, 0.04), "glass")
+        elif kind == "truck":
+            # driver cab in front of the cargo box
+            cab_len = 2.0
+            cf = front - heading * cab_len
+            b.box((min(front, cf), y_lo + 0.05, body_lo), (max(front, cf), y_hi - 0.05, body_hi * 0.8),
+                  label, iid, col, "metal")
+            b.box((x_lo if heading > 0 else x_lo + cab_len, y_lo, body_lo),
+                  (x_hi - cab_len if heading > 0 else x_hi, y_hi, body_hi), label, iid,
+                  _lin((215, 215, 210), 0.05, rng))
+            b.boxes.pop(-3)  # drop the generic body: cab + cargo replace it
+        wr = 0.33 if kind == "car" else 0.5
+        for fx in (x_lo + 0.75 * wr * 2.4, x_hi - 0.75 * wr * 2.4):
+            for wy in ((y_lo - 0.02, y_lo + 0.22), (y_hi - 0.22, y_hi + 0.02)):
+                b.box((fx - wr, wy[0], 0.0), (fx + wr, wy[1], 2 * wr), label, iid, (0.02, 0.02, 0.02))
+        # head- and taillights
+        hz = body_lo + 0.35
+        on = not parked
+        for ly in (y_lo + 0.25, y_hi - 0.25):
+            fo = front + heading * 0.02
+            b.box((min(front - heading * 0.01, fo), ly - 0.15, hz - 0.06), (max(front - heading * 0.01, fo), ly + 0.15, hz + 0.06),
+                  label, iid, (0.8, 0.8, 0.8), "emissive" if on else "glass",
+                  emission=(1.0, 0.97, 0.9) if on else (0.0, 0.0, 0.0))
+            back = x_lo if heading > 0 else x_hi
+            bo = back - heading * 0.02
+            b.box((min(back + heading * 0.01, bo), ly - 0.12, hz - 0.05), (max(back + heading * 0.01, bo), ly + 0.12, hz + 0.05),
+                  label, iid, (0.5, 0.02, 0.02), "emissive" if on else "glass",
+                  emission=(0.6, 0.02, 0.01) if on else (0.0, 0.0, 0.0))
+            if on:
+                b.spots.append(SpotLight((front + heading * 0.05, ly, hz), (float(heading), 0.0, -0.03),
+                                         math.radians(20.0), (600.0, 580.0, 540.0), "headlight", iid))
+                b.spots.append(SpotLight((back - heading * 0.05, ly, hz), (-float(heading), 0.0, 0.0),
+                                         math.radians(40.0), (8.0, 0.3, 0.1), "taillight", iid))
+
+    taken_road: dict[float, list[tuple[float, float]]] = {}
+    for s in (1, -1):
+        yp = s * (half_lanes + park_w / 2)
+        x = x0 + float(rng.uniform(0, 6))
+        while x < length_m:
+            ln = 5.5 + float(rng.uniform(0.0, 1.5))
+            if rng.random() < parked_car_density and not (s < 0 and -8 < x < 6):
+                kind = "car" if rng.random() < 0.93 else "truck"
+                span = ln if kind == "car" else 9.5
+                vehicle(x + span / 2, yp + float(rng.uniform(-0.15, 0.15)),
+                        1 if rng.random() < 0.8 or s < 0 else -1, kind, True)
+                x += span
+            else:
+                x += ln
+    nd = int(rng.integers(2, 6)) if n_driving_cars is None else int(n_driving_cars)
+    lanes = {-1: [(-12.0, 8.0)], 1: []}  # keep the camera's own spot free
+    for _ in range(nd):
+        s = -1 if rng.random() < 0.5 else 1
+        yl = s * half_lanes / 2
+        kind = "car" if rng.random() < 0.8 else ("bus" if rng.random() < 0.5 else "truck")
+        span = {"car": 5.0, "truck": 9.5, "bus": 13.0}[kind]
+        for _try in range(10):
+            xc = float(rng.uniform(10.0 if s < 0 else 6.0, length_m))
+            if not _overlaps(lanes[s], xc - span / 2 - 4, xc + span / 2 + 4):
+                lanes[s].append((xc - span / 2, xc + span / 2))
+                vehicle(xc, yl + float(rng.uniform(-0.25, 0.25)), 1 if s < 0 else -1, kind, False)
+                break
+    taken_road.clear()
+
+    # --- pedestrians ---------------------------------------------------------------------
+    npd = int(rng.integers(4, 11)) if n_pedestrians is None else int(n_pedestrians)
+    for _ in range(npd):
+        s = 1 if rng.random() < 0.5 else -1
+        px = float(rng.uniform(6.0, length_m))
+        py = s * (road_half + float(rng.uniform(0.8, walk_w[s] - 0.5)))
+        if _overlaps(taken_walk[s], px - 0.5, px + 0.5):
+            continue
+        taken_walk[s].append((px - 0.4, px + 0.4))
+        iid = b.new_instance()
+        hgt = float(rng.uniform(1.55, 1.9))
+        z0 = kerb_h
+        legs = _lin(_CLOTHES_SRGB[rng.integers(len(_CLOTHES_SRGB))], 0.1, rng)
+        torso = _lin(_CLOTHES_SRGB[rng.integers(len(_CLOTHES_SRGB))], 0.1, rng)
+        skin = _lin([(230, 190, 160), (180, 130, 100), (110, 75, 55)][int(rng.integers(3))])
+        leg_h = 0.47 * hgt
+        for dy in (-0.1, 0.1):
+            b.cylinders.append(Cylinder((px, py + dy), z0, z0 + leg_h, 0.075, L.PERSON, iid, legs))
+        b.box((px - 0.13, py - 0.22, z0 + leg_h), (px + 0.13, py + 0.22, z0 + 0.83 * hgt), L.PERSON, iid, torso)
+        b.spheres.append(Sphere((px, py, z0 + 0.92 * hgt), 0.11, L.PERSON, iid, skin))
+
+    # --- sun and sky -----------------------------------------------------------------------
+    elev = float(rng.uniform(math.radians(25), math.radians(55)))
+    az = float(rng.uniform(-math.pi, math.pi))
+    sun = Sun((math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)),
+              tuple(float(v) * float(rng.uniform(0.8, 1.2)) for v in (1.9, 1.82, 1.65)))
+    return StreetScene(
+        boxes=tuple(b.boxes), spheres=tuple(b.spheres), cylinders=tuple(b.cylinders),
+        ground=ground, point_lights=tuple(b.points), spot_lights=tuple(b.spots), sun=sun,
+        sky_horizon_rgb=(0.80, 0.83, 0.87), sky_zenith_rgb=(0.42, 0.50, 0.64),
+        camera=CameraPose((0.0, -half_lanes / 2, 1.5), 0.0, 0.0, 0.0),
+        length_m=float(length_m), seed=seed_rec)
