@@ -28,28 +28,36 @@ MODES = ("reference", "linear")
 
 @numba.njit(cache=True, inline="always")
 def _round_u8(v: float) -> np.uint8:  # pragma: no cover - numba
+    # round half away from zero, saturated (MATLAB im2uint8); int() truncates = floor for x >= 0
     x = v * 255.0
     if x <= 0.0:
         return np.uint8(0)
     if x >= 255.0:
         return np.uint8(255)
-    f = np.floor(x)
-    if x - f >= 0.5:
-        f += 1.0
-    return np.uint8(f)
+    f = int(x)
+    return np.uint8(f + 1 if x - f >= 0.5 else f)
 
 
 @numba.njit(cache=True)
 def _compose_reference_u8(img, t, L, unit):  # pragma: no cover - numba
     # unit[v] = v / 255.0 (MATLAB im2double), so the float64 operations equal the reference's
     H, W = img.shape[0], img.shape[1]
-    C = t.shape[2]
     out = np.empty((H, W, 3), np.uint8)
-    for y in range(H):
-        for x in range(W):
-            for c in range(3):
-                tv = t[y, x, c if C == 3 else 0]
-                out[y, x, c] = _round_u8(tv * unit[img[y, x, c]] + (1.0 - tv) * L[c])
+    L0, L1, L2 = L[0], L[1], L[2]
+    if t.shape[2] == 1:
+        for y in range(H):
+            for x in range(W):
+                tv = t[y, x, 0]
+                u = 1.0 - tv
+                out[y, x, 0] = _round_u8(tv * unit[img[y, x, 0]] + u * L0)
+                out[y, x, 1] = _round_u8(tv * unit[img[y, x, 1]] + u * L1)
+                out[y, x, 2] = _round_u8(tv * unit[img[y, x, 2]] + u * L2)
+    else:
+        for y in range(H):
+            for x in range(W):
+                for c in range(3):
+                    tv = t[y, x, c]
+                    out[y, x, c] = _round_u8(tv * unit[img[y, x, c]] + (1.0 - tv) * L[c])
     return out
 
 

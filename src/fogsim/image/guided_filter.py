@@ -44,71 +44,79 @@ def _add_row_products(col, I, p, yy, sign):  # pragma: no cover - numba
         i1 = I[yy, x, 1]
         i2 = I[yy, x, 2]
         pv = p[yy, x]
-        c = col[x]
-        c[0] += sign * i0
-        c[1] += sign * i1
-        c[2] += sign * i2
-        c[3] += sign * pv
-        c[4] += sign * (i0 * pv)
-        c[5] += sign * (i1 * pv)
-        c[6] += sign * (i2 * pv)
-        c[7] += sign * (i0 * i0)
-        c[8] += sign * (i0 * i1)
-        c[9] += sign * (i0 * i2)
-        c[10] += sign * (i1 * i1)
-        c[11] += sign * (i1 * i2)
-        c[12] += sign * (i2 * i2)
+        col[x, 0] += sign * i0
+        col[x, 1] += sign * i1
+        col[x, 2] += sign * i2
+        col[x, 3] += sign * pv
+        col[x, 4] += sign * (i0 * pv)
+        col[x, 5] += sign * (i1 * pv)
+        col[x, 6] += sign * (i2 * pv)
+        col[x, 7] += sign * (i0 * i0)
+        col[x, 8] += sign * (i0 * i1)
+        col[x, 9] += sign * (i0 * i2)
+        col[x, 10] += sign * (i1 * i1)
+        col[x, 11] += sign * (i1 * i2)
+        col[x, 12] += sign * (i2 * i2)
 
 
 @numba.njit(cache=True)
 def _add_row_ab(col, AB, yy, sign):  # pragma: no cover - numba
     W = AB.shape[1]
     for x in range(W):
-        for k in range(4):
-            col[x, k] += sign * AB[yy, x, k]
+        col[x, 0] += sign * AB[yy, x, 0]
+        col[x, 1] += sign * AB[yy, x, 1]
+        col[x, 2] += sign * AB[yy, x, 2]
+        col[x, 3] += sign * AB[yy, x, 3]
+
+
+@numba.njit(cache=True)
+def _row_window_sums(col, r, out):  # pragma: no cover - numba
+    """out[x, k] = sum over dx in [-r, r] of col[clamp(x + dx), k] (replicate border)."""
+    W, K = col.shape
+    acc = np.zeros(K)
+    for dx in range(-r, r + 1):
+        xx = _clamp(dx, W)
+        for k in range(K):
+            acc[k] += col[xx, k]
+    for k in range(K):
+        out[0, k] = acc[k]
+    for x in range(1, W):
+        xa = _clamp(x + r, W)
+        xs = _clamp(x - r - 1, W)
+        for k in range(K):
+            acc[k] += col[xa, k] - col[xs, k]
+            out[x, k] = acc[k]
 
 
 @numba.njit(cache=True)
 def _guided_filter_replicate(I, p, r, eps):  # pragma: no cover - numba
     H, W = p.shape
     n = float((2 * r + 1) * (2 * r + 1))
+    inv_n = 1.0 / n
     AB = np.empty((H, W, 4))
     col = np.zeros((W, 13))
-    s = np.zeros(13)
-    m = np.zeros(13)
+    S = np.empty((W, 13))
     for dy in range(-r, r + 1):
         _add_row_products(col, I, p, _clamp(dy, H), 1.0)
     for y in range(H):
         if y > 0:
             _add_row_products(col, I, p, _clamp(y + r, H), 1.0)
             _add_row_products(col, I, p, _clamp(y - r - 1, H), -1.0)
-        for k in range(13):
-            s[k] = 0.0
-        for dx in range(-r, r + 1):
-            xx = _clamp(dx, W)
-            for k in range(13):
-                s[k] += col[xx, k]
+        _row_window_sums(col, r, S)
         for x in range(W):
-            if x > 0:
-                xa = _clamp(x + r, W)
-                xs = _clamp(x - r - 1, W)
-                for k in range(13):
-                    s[k] += col[xa, k] - col[xs, k]
-            for k in range(13):
-                m[k] = s[k] / n
-            mu0 = m[0]
-            mu1 = m[1]
-            mu2 = m[2]
-            mp = m[3]
-            c0 = m[4] - mu0 * mp
-            c1 = m[5] - mu1 * mp
-            c2 = m[6] - mu2 * mp
-            s00 = m[7] - mu0 * mu0 + eps
-            s01 = m[8] - mu0 * mu1
-            s02 = m[9] - mu0 * mu2
-            s11 = m[10] - mu1 * mu1 + eps
-            s12 = m[11] - mu1 * mu2
-            s22 = m[12] - mu2 * mu2 + eps
+            mu0 = S[x, 0] * inv_n
+            mu1 = S[x, 1] * inv_n
+            mu2 = S[x, 2] * inv_n
+            mp = S[x, 3] * inv_n
+            c0 = S[x, 4] * inv_n - mu0 * mp
+            c1 = S[x, 5] * inv_n - mu1 * mp
+            c2 = S[x, 6] * inv_n - mu2 * mp
+            s00 = S[x, 7] * inv_n - mu0 * mu0 + eps
+            s01 = S[x, 8] * inv_n - mu0 * mu1
+            s02 = S[x, 9] * inv_n - mu0 * mu2
+            s11 = S[x, 10] * inv_n - mu1 * mu1 + eps
+            s12 = S[x, 11] * inv_n - mu1 * mu2
+            s22 = S[x, 12] * inv_n - mu2 * mu2 + eps
             # inverse of the symmetric 3x3 matrix via its adjugate
             i00 = s11 * s22 - s12 * s12
             i01 = s02 * s12 - s01 * s22
@@ -116,37 +124,27 @@ def _guided_filter_replicate(I, p, r, eps):  # pragma: no cover - numba
             i11 = s00 * s22 - s02 * s02
             i12 = s01 * s02 - s00 * s12
             i22 = s00 * s11 - s01 * s01
-            det = s00 * i00 + s01 * i01 + s02 * i02
-            a0 = (i00 * c0 + i01 * c1 + i02 * c2) / det
-            a1 = (i01 * c0 + i11 * c1 + i12 * c2) / det
-            a2 = (i02 * c0 + i12 * c1 + i22 * c2) / det
+            inv_det = 1.0 / (s00 * i00 + s01 * i01 + s02 * i02)
+            a0 = (i00 * c0 + i01 * c1 + i02 * c2) * inv_det
+            a1 = (i01 * c0 + i11 * c1 + i12 * c2) * inv_det
+            a2 = (i02 * c0 + i12 * c1 + i22 * c2) * inv_det
             AB[y, x, 0] = a0
             AB[y, x, 1] = a1
             AB[y, x, 2] = a2
             AB[y, x, 3] = mp - (a0 * mu0 + a1 * mu1 + a2 * mu2)
     q = np.empty((H, W))
     col2 = np.zeros((W, 4))
-    s2 = np.zeros(4)
+    S2 = np.empty((W, 4))
     for dy in range(-r, r + 1):
         _add_row_ab(col2, AB, _clamp(dy, H), 1.0)
     for y in range(H):
         if y > 0:
             _add_row_ab(col2, AB, _clamp(y + r, H), 1.0)
             _add_row_ab(col2, AB, _clamp(y - r - 1, H), -1.0)
-        for k in range(4):
-            s2[k] = 0.0
-        for dx in range(-r, r + 1):
-            xx = _clamp(dx, W)
-            for k in range(4):
-                s2[k] += col2[xx, k]
+        _row_window_sums(col2, r, S2)
         for x in range(W):
-            if x > 0:
-                xa = _clamp(x + r, W)
-                xs = _clamp(x - r - 1, W)
-                for k in range(4):
-                    s2[k] += col2[xa, k] - col2[xs, k]
-            q[y, x] = ((s2[0] / n) * I[y, x, 0] + (s2[1] / n) * I[y, x, 1]
-                       + (s2[2] / n) * I[y, x, 2] + s2[3] / n)
+            q[y, x] = ((S2[x, 0] * inv_n) * I[y, x, 0] + (S2[x, 1] * inv_n) * I[y, x, 1]
+                       + (S2[x, 2] * inv_n) * I[y, x, 2] + S2[x, 3] * inv_n)
     return q
 
 

@@ -1,0 +1,36 @@
+"""``fogsim demo``: run the embedded demo (no downloads)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="run the embedded demo (procedural street, Middlebury "
+                       "motorcycle, synthetic LiDAR) and write an index.html",
+                       description="Run fogsim on data that ships with it: a procedural street "
+                       "scene, the Middlebury motorcycle stereo pair from scikit-image, and a "
+                       "synthetic LiDAR scan. Writes foggy images, transmittance maps, a "
+                       "contact sheet, index.html and manifest.json.")
+    p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    p.add_argument("--size", default="1024x512", metavar="WxH", help="street render size")
+    p.add_argument("--quick", action="store_true", help="small sizes, for a fast check")
+    p.add_argument("--no-lidar", action="store_true", help="skip the LiDAR part")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fogsim.demo.run import run_demo
+    from fogsim.errors import FogsimInputError
+
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise FogsimInputError(f"--size {args.size!r}: expected WxH, e.g. 1024x512") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise FogsimInputError(f"--size {args.size}: width and height must be in 16..8192")
+    if args.quick:
+        w, h = 320, 160
+    run_demo(args.out, seed=args.seed, width=w, height=h, lidar=not args.no_lidar)
+    return 0
