@@ -71,7 +71,7 @@ def street_part(out: Path, *, seed: int, width: int, height: int,
                       "the exact ray distance, no refinement.")
     thumbs, caps = [], []
     for cap, rel, img in (("clear", "street/clear.png", r.rgb_srgb),
-                          ("depth (inverse)", "street/depth.png", colorize_depth(r.distance_m, 2.0)),
+                          ("depth (inverse)", "street/depth.png", colorize_depth(r.distance_m, 4.0)),
                           ("labels", "street/labels.png", colorize_labels(r.label_ids))):
         thumbs.append(_save(out, rel, img, sec, cap))
         caps.append(cap)
@@ -157,7 +157,7 @@ def _html(sections: list[DemoSection], sheet: str, seconds: float) -> str:
 
 def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 1024,
              height: int = 512, street_mors: Sequence[float] = (600.0, 300.0, 150.0, 60.0),
-             motorcycle_mors: Sequence[float] = (12.0, 6.0, 3.0), lidar: bool = True,
+             motorcycle_mors: Sequence[float] = (40.0, 15.0, 6.0), lidar: bool = True,
              log: Callable[[str], None] = print) -> dict:
     """Run the demo into ``out_dir`` and return its manifest (also written as manifest.json)."""
     out = Path(out_dir)
