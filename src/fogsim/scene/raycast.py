@@ -138,6 +138,7 @@ class _Compiled:
     ncount: np.ndarray     # (M,) int64 0 for internal nodes, prim count for leaves
     naxis: np.ndarray      # (M,) int64 split axis
     order: np.ndarray      # (P,) int64 prim indices in leaf order
+    extra: np.ndarray      # prim indices tested for every ray (outside the BVH)
     g_y0: np.ndarray       # ground strips
     g_y1: np.ndarray
     g_label: np.ndarray
@@ -190,7 +191,10 @@ def _compile_uncached(scene: StreetScene) -> _Compiled:
             params[i, :5] = (cx, cy, p.z_min_m, p.z_max_m, p.radius_m)
             lo[i] = (cx - p.radius_m, cy - p.radius_m, p.z_min_m)
             hi[i] = (cx + p.radius_m, cy + p.radius_m, p.z_max_m)
-    nlo, nhi, nleft, ncount, naxis, order = _build_bvh(lo[:n], hi[:n])
+    # the raised ground strips span the whole street: tested directly, not in the BVH (their
+    # huge bounds would make every BVH node overlap every ray)
+    n_bvh = len(scene.primitives())
+    nlo, nhi, nleft, ncount, naxis, order = _build_bvh(lo[:n_bvh], hi[:n_bvh])
     tex = lambda t: _TEX[t] if t is not None else 0  # noqa: E731
     strips = [s for s in g.strips]
     return _Compiled(
@@ -202,6 +206,7 @@ def _compile_uncached(scene: StreetScene) -> _Compiled:
         pmat=np.array([_MAT[p.material] for p in prims], np.int64).reshape(n),
         ptex=np.array([tex(p.texture) for p in prims], np.int64).reshape(n),
         nlo=nlo, nhi=nhi, nleft=nleft, ncount=ncount, naxis=naxis, order=order,
+        extra=np.arange(n_bvh, n, dtype=np.int64),
         g_y0=np.array([s.y_min_m for s in strips], np.float64).reshape(-1),
         g_y1=np.array([s.y_max_m for s in strips], np.float64).reshape(-1),
         g_label=np.array([s.label_id for s in strips], np.uint8).reshape(-1),
@@ -214,7 +219,7 @@ def _compile_uncached(scene: StreetScene) -> _Compiled:
 
 
 def _build_bvh(lo: np.ndarray, hi: np.ndarray, leaf_size: int = 3):
-    """Median-split BVH over primitive bounds; flat arrays, node 0 is the root."""
+    """SAH-split BVH over primitive bounds; flat arrays, node 0 is the root."""
     n = lo.shape[0]
     if n == 0:
         e = np.zeros((1, 3))
@@ -240,11 +245,23 @@ def _build_bvh(lo: np.ndarray, hi: np.ndarray, leaf_size: int = 3):
             count[node] = int(ids.size)
             order.extend(int(i) for i in ids)
             return node
-        c = cent[ids]
-        ext = c.max(axis=0) - c.min(axis=0)
-        ax = int(np.argmax(ext))
-        srt = ids[np.argsort(c[:, ax], kind="stable")]
-        mid = srt.size // 2
+        # surface-area heuristic over the sorted centroids of each axis
+        best_cost, ax, srt, mid = np.inf, 0, ids, ids.size // 2
+        for a in range(3):
+            o_a = ids[np.argsort(cent[ids, a], kind="stable")]
+            l_lo = np.minimum.accumulate(lo[o_a], axis=0)
+            l_hi = np.maximum.accumulate(hi[o_a], axis=0)
+            r_lo = np.minimum.accumulate(lo[o_a][::-1], axis=0)[::-1]
+            r_hi = np.maximum.accumulate(hi[o_a][::-1], axis=0)[::-1]
+            ext_l = l_hi[:-1] - l_lo[:-1]
+            ext_r = r_hi[1:] - r_lo[1:]
+            area_l = ext_l[:, 0] * ext_l[:, 1] + ext_l[:, 1] * ext_l[:, 2] + ext_l[:, 0] * ext_l[:, 2]
+            area_r = ext_r[:, 0] * ext_r[:, 1] + ext_r[:, 1] * ext_r[:, 2] + ext_r[:, 0] * ext_r[:, 2]
+            cnt = np.arange(1, ids.size)
+            cost = area_l * cnt + area_r * (ids.size - cnt)
+            i = int(np.argmin(cost))
+            if cost[i] < best_cost:
+                best_cost, ax, srt, mid = float(cost[i]), a, o_a, i + 1
         axis[node] = ax
         left = build(srt[:mid])
         right = build(srt[mid:])
@@ -369,7 +386,7 @@ def _node_hit(nlo, nhi, j, ox, oy, oz, ix, iy, iz, tmin, tmax):
 
 @numba.njit(cache=True)
 def _trace(o, d, tmin, tmax, any_hit, ptype, params, nlo, nhi, nchild, ncount, naxis, order,
-           t_out, prim_out, n_out):
+           extra, t_out, prim_out, n_out):
     """Closest (or any) hit for every ray. Ground plane z = 0 is prim -2."""
     stack = np.empty(128, np.int64)
     nn = ncount.shape[0]
@@ -386,9 +403,14 @@ def _trace(o, d, tmin, tmax, any_hit, ptype, params, nlo, nhi, nchild, ncount, n
             t = -oz / dz
             if t > tlo and t < best:
                 best, bp, bnx, bny, bnz = t, -2, 0.0, 0.0, 1.0
-        if any_hit and bp == -2:
+        for q in range(extra.shape[0]):
+            k = extra[q]
+            t, hx, hy, hz = _hit_prim(k, ptype, params, ox, oy, oz, dx, dy, dz, ix, iy, iz, tlo, best)
+            if t < best:
+                best, bp, bnx, bny, bnz = t, k, hx, hy, hz
+        if any_hit and bp != -1:
             t_out[r] = best
-            prim_out[r] = -2
+            prim_out[r] = bp
             continue
         if have_prims and nn > 0:
             sp = 0
@@ -670,7 +692,7 @@ def _sky(dz, hor0, hor1, hor2, zen0, zen1, zen2):
 
 
 @numba.njit(cache=True)
-def _shade(d, nrm, prim, alb, spec, emis, vis, sun_d, sun_e, hor, zen, ground_alb, out):
+def _shade(d, nrm, prim, alb, spec, emis, vis, ao, sun_d, sun_e, hor, zen, ground_alb, out):
     sx, sy, sz = sun_d[0], sun_d[1], sun_d[2]
     avg0 = 0.5 * (hor[0] + zen[0])
     avg1 = 0.5 * (hor[1] + zen[1])
@@ -692,7 +714,7 @@ def _shade(d, nrm, prim, alb, spec, emis, vis, sun_d, sun_e, hor, zen, ground_al
         dn = 1.0 - up
         for c in range(3):
             avg = (avg0, avg1, avg2)[c]
-            amb = avg * (0.25 + 0.75 * up) * up + dn * (bounce * sun_e[c] + ground_alb * avg)
+            amb = ao[r] * (avg * (0.25 + 0.75 * up) * up + dn * (bounce * sun_e[c] + ground_alb * avg))
             out[r, c] = alb[r, c] * (sun_e[c] * direct + amb) + emis[r, c]
         sp = spec[r]
         if sp > 0:
@@ -741,7 +763,7 @@ def _cast(comp: _Compiled, o: np.ndarray, d: np.ndarray, tmin: np.ndarray, tmax:
     prim = np.empty(n, np.int64)
     nrm = np.zeros((n, 3))
     _trace(o, d, tmin, tmax, False, comp.ptype, comp.params, comp.nlo, comp.nhi, comp.nleft,
-           comp.ncount, comp.naxis, comp.order, t, prim, nrm)
+           comp.ncount, comp.naxis, comp.order, comp.extra, t, prim, nrm)
     label = np.empty(n, np.uint8)
     inst = np.empty(n, np.int32)
     alb = np.empty((n, 3), np.float32)
@@ -753,6 +775,18 @@ def _cast(comp: _Compiled, o: np.ndarray, d: np.ndarray, tmin: np.ndarray, tmax:
              comp.g_label, comp.g_albedo, comp.g_tex, comp.g_default, comp.m_params,
              label, inst, alb, mat, spec, emis)
     return t, prim, nrm, label, inst, alb, mat, spec, emis
+
+
+def _occluded(comp: _Compiled, o: np.ndarray, d: np.ndarray, t_max: float) -> np.ndarray:
+    """Any-hit test of (already unit) rays; returns a bool mask of blocked rays."""
+    m = o.shape[0]
+    st = np.empty(m)
+    sprim = np.empty(m, np.int64)
+    snrm = np.zeros((m, 3))
+    _trace(np.ascontiguousarray(o), np.ascontiguousarray(d), np.zeros(m), np.full(m, float(t_max)),
+           True, comp.ptype, comp.params, comp.nlo, comp.nhi, comp.nleft, comp.ncount, comp.naxis,
+           comp.order, comp.extra, st, sprim, snrm)
+    return sprim != -1
 
 
 def cast_rays(scene: StreetScene, origins: ArrayLike, directions: ArrayLike, *,
@@ -812,7 +846,7 @@ def default_intrinsics(width: int = 2048, height: int = 1024, hfov_deg: float = 
 def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
                   pose: CameraPose | None = None, *, width: int | None = None,
                   height: int | None = None, shadows: bool = True,
-                  exposure: float = 1.0) -> CameraRender:
+                  ambient_occlusion: bool = True, exposure: float = 1.0) -> CameraRender:
     """Render a camera view of ``scene`` with depth, labels and instances.
 
     Parameters
@@ -826,6 +860,9 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
         Image size in pixels; default the intrinsics' calibrated size (1024 x 512 without one).
     shadows : bool
         Cast shadow rays towards the sun (hard shadows).
+    ambient_occlusion : bool
+        Darken the sky/ground ambient term where a short ray (2.5 m) along the up-tilted normal
+        is blocked (under cars, at the foot of walls).
     exposure : float
         Multiplies the linear radiance before sRGB encoding.
 
@@ -855,26 +892,26 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
 
     sun = np.asarray(scene.sun.direction, np.float64)
     vis = np.ones(n)
+    ao = np.ones(n)
+    hitm = prim != -1
+    nf = nrm[hitm]
+    flip = np.einsum("ij,ij->i", nf, d[hitm]) > 0
+    nf[flip] *= -1.0
+    hit_idx = np.flatnonzero(hitm)
+    th = t[hit_idx]
+    p_off = o[hit_idx] + d[hit_idx] * th[:, None] + nf * (1e-3 + 1e-5 * th)[:, None]
     if shadows:
-        hitm = prim != -1
-        nf = nrm[hitm]
-        flip = np.einsum("ij,ij->i", nf, d[hitm]) > 0
-        nf[flip] *= -1.0
         lit = nf @ sun > 0
-        idx = np.flatnonzero(hitm)[lit]
-        if idx.size:
-            th = t[idx]
-            so = o[idx] + d[idx] * th[:, None] + nf[lit] * (1e-3 + 1e-5 * th)[:, None]
-            sd = np.ascontiguousarray(np.broadcast_to(sun, so.shape))
-            st = np.empty(idx.size)
-            sprim = np.empty(idx.size, np.int64)
-            snrm = np.zeros((idx.size, 3))
-            _trace(np.ascontiguousarray(so), sd, np.zeros(idx.size), np.full(idx.size, np.inf), True,
-                   comp.ptype, comp.params, comp.nlo, comp.nhi, comp.nleft, comp.ncount, comp.naxis,
-                   comp.order, st, sprim, snrm)
-            vis[idx[sprim != -1]] = 0.0
+        if lit.any():
+            vis[hit_idx[lit][_occluded(comp, p_off[lit], np.broadcast_to(sun, (int(lit.sum()), 3)),
+                                       np.inf)]] = 0.0
+    if ambient_occlusion and hit_idx.size:
+        # one short ray along the normal tilted up: contact darkening under cars, in corners
+        ad = nf + np.array([0.0, 0.0, 0.6])
+        ad /= np.linalg.norm(ad, axis=1, keepdims=True)
+        ao[hit_idx[_occluded(comp, p_off, ad, 2.5)]] = 0.55
     rgb = np.empty((n, 3))
-    _shade(d, nrm, prim, alb, spec, emis, vis, sun, np.asarray(scene.sun.irradiance_w_m2, np.float64),
+    _shade(d, nrm, prim, alb, spec, emis, vis, ao, sun, np.asarray(scene.sun.irradiance_w_m2, np.float64),
            np.asarray(scene.sky_horizon_rgb, np.float64), np.asarray(scene.sky_zenith_rgb, np.float64),
            0.12, rgb)
     rgb *= exposure
