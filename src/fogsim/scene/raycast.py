@@ -25,7 +25,6 @@ from numpy.typing import ArrayLike
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.physics.color import linear_to_srgb
-from fogsim.scene import labels as L
 from fogsim.scene.street import MATERIALS, TEXTURES, Box, CameraPose, Cylinder, Sphere, StreetScene
 
 #: ``RayHits.primitive_index`` of a ray that hits nothing (sky).

@@ -729,7 +729,6 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
                 b.spots.append(SpotLight((back - heading * 0.05, ly, hz), (-float(heading), 0.0, 0.0),
                                          math.radians(40.0), (8.0, 0.3, 0.1), "taillight", iid))
 
-    taken_road: dict[float, list[tuple[float, float]]] = {}
     for s in (1, -1):
         yp = s * (half_lanes + park_w / 2)
         x = x0 + float(rng.uniform(0, 6))
@@ -756,7 +755,6 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
                 lanes[s].append((xc - span / 2, xc + span / 2))
                 vehicle(xc, yl + float(rng.uniform(-0.25, 0.25)), 1 if s < 0 else -1, kind, False)
                 break
-    taken_road.clear()
 
     # --- pedestrians ---------------------------------------------------------------------
     npd = int(rng.integers(4, 11)) if n_pedestrians is None else int(n_pedestrians)
