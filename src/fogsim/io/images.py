@@ -60,7 +60,10 @@ def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
     if a.ndim == 3:
         a = a[..., ::-1]
     ext = Path(path).suffix or ".png"
-    ok, buf = cv2.imencode(ext, np.ascontiguousarray(a))
+    try:
+        ok, buf = cv2.imencode(ext, np.ascontiguousarray(a))
+    except cv2.error:  # no encoder for this suffix
+        ok = False
     if not ok:
         raise FogsimInputError(f"{path}: cannot encode an image with suffix {ext!r}")
     with atomic_path(path) as tmp:

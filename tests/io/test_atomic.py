@@ -1,0 +1,75 @@
+"""Atomic output: either the complete file exists under its final name, or nothing does."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fogsim.io.atomic import atomic_path, atomic_write_bytes, atomic_write_text
+from fogsim.io.images import write_image, write_npy
+
+
+class Boom(RuntimeError):
+    pass
+
+
+def test_body_raises_leaves_nothing(tmp_path):
+    target = tmp_path / "out.png"
+    with pytest.raises(Boom):
+        with atomic_path(target) as tmp:
+            assert tmp.parent == tmp_path and tmp != target
+            assert tmp.name.endswith(".png")  # format-sniffing writers see the suffix
+            tmp.write_bytes(b"partial")
+            raise Boom()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_body_raises_keeps_previous_file(tmp_path):
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(target) as tmp:
+            tmp.write_text("new, half written")
+            raise KeyboardInterrupt
+    assert target.read_text() == "old"
+    assert list(tmp_path.iterdir()) == [target]
+
+
+def test_body_raises_before_writing(tmp_path):
+    with pytest.raises(Boom):
+        with atomic_path(tmp_path / "x.npy") as tmp:
+            tmp.unlink()  # writer removed its own file
+            raise Boom()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_success_renames_and_creates_folders(tmp_path):
+    target = tmp_path / "a" / "b" / "out.bin"
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(b"data")
+        assert not target.exists()
+    assert target.read_bytes() == b"data"
+    assert list(target.parent.iterdir()) == [target]
+
+
+def test_write_helpers(tmp_path):
+    assert atomic_write_bytes(tmp_path / "b.bin", b"\x00\x01").read_bytes() == b"\x00\x01"
+    assert atomic_write_text(tmp_path / "t.txt", "Fog \u00b5").read_text("utf-8") == "Fog \u00b5"
+    img = np.arange(24, dtype=np.uint8).reshape(2, 4, 3)
+    write_image(tmp_path / "i.png", img)
+    write_npy(tmp_path / "a.npy", img)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npy", "b.bin", "i.png", "t.txt"]
+    from fogsim.io.images import read_rgb
+
+    np.testing.assert_array_equal(read_rgb(tmp_path / "i.png"), img)  # RGB order round trip
+    np.testing.assert_array_equal(np.load(tmp_path / "a.npy"), img)
+
+
+def test_write_image_refuses_without_leaving_files(tmp_path):
+    from fogsim.errors import FogsimInputError
+
+    with pytest.raises(FogsimInputError, match="uint8 or uint16"):
+        write_image(tmp_path / "f.png", np.zeros((2, 2), np.float32))
+    with pytest.raises(FogsimInputError, match="suffix"):
+        write_image(tmp_path / "f.notaformat", np.zeros((2, 2), np.uint8))
+    assert list(tmp_path.iterdir()) == []
