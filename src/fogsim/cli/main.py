@@ -21,13 +21,13 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fogsim.cli.compose_cmd",
     "fogsim.cli.demo_cmd",
     "fogsim.cli.lidar_cmd",
+    "fogsim.cli.cityscapes_cmd",
 )
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse's own convention)
-        self.print_usage(sys.stderr)
-        self.exit(2, f"{self.prog}: error: {message}\n")
+    def error(self, message: str) -> None:  # one line on stderr, exit 2 (argparse's exit code)
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
