@@ -1,0 +1,86 @@
+"""``fogsim cityscapes`` and ``fogsim folders``: resumable, parallel dataset generation."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from fogsim.cli.common import positive_float
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("cityscapes", help="generate Foggy Cityscapes(-DBF) from the official layout",
+                       description="Regenerate Foggy Cityscapes / Foggy Cityscapes-DBF (or new betas) "
+                       "from a Cityscapes root (leftImg8bit, rightImg8bit, disparity, camera, gtFine), "
+                       "writing the released layout and names. Resumable: a re-run skips frames "
+                       "whose outputs are complete and whose parameters match (OUT/manifest.jsonl).",
+                       epilog="example:\n  fogsim cityscapes /data/cityscapes --out /data/foggy "
+                       "--beta 0.005 0.01 0.02 --refine guided dbf --list refined.txt --workers 8",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("root", metavar="ROOT", help="Cityscapes root folder")
+    p.add_argument("--out", required=True, help="output root")
+    p.add_argument("--beta", type=positive_float("--beta"), nargs="+", default=[0.005, 0.01, 0.02],
+                   help="extinction coefficients in 1/m (default 0.005 0.01 0.02)")
+    p.add_argument("--refine", nargs="+", choices=("guided", "dbf"), default=["guided"],
+                   help="guided: Foggy Cityscapes (IJCV); dbf: Foggy Cityscapes-DBF (ECCV)")
+    p.add_argument("--split", nargs="+", default=["train", "val", "test"],
+                   help="splits to process (train val test train_extra)")
+    p.add_argument("--list", metavar="FILE", help="only the frames in this list "
+                   "(lines leftImg8bit/<split>/<city>/<id>_leftImg8bit.png, e.g. the refined 550)")
+    p.add_argument("--depth", choices=("stereoscopic", "nearest"), default="stereoscopic",
+                   help="depth completion: stereoscopic (reference) or the nearest baseline")
+    p.add_argument("--seed", type=int, default=0, help="run seed; frame seeds derive from it and the frame id")
+    p.add_argument("--workers", type=int, default=1, help="parallel workers (default 1)")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local process pool (default) or a Ray cluster (pip install 'fogsim[ray]')")
+    p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
+    p.add_argument("--limit", type=int, help="only the first N frames (for a try-out)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_cityscapes_cmd)
+
+    q = sub.add_parser("folders", help="fog paired image/depth folders of any dataset",
+                       description="Fog every image under IMAGES with the depth file of the same "
+                       "relative name under DEPTH, at each MOR. Resumable (OUT/manifest.jsonl).")
+    q.add_argument("images", metavar="IMAGES")
+    q.add_argument("depth", metavar="DEPTH")
+    q.add_argument("--out", required=True)
+    q.add_argument("--mor", type=positive_float("--mor"), nargs="+", required=True, metavar="M")
+    q.add_argument("--camera", help="camera JSON shared by all frames (needed for z-depth)")
+    q.add_argument("--depth-scale", type=float, help="metres per stored unit (PNG depth)")
+    q.add_argument("--depth-kind", choices=("z", "distance"), default="z")
+    q.add_argument("--depth-suffix", default="", help="suffix of depth names, e.g. _depth")
+    q.add_argument("--mode", choices=("linear", "reference"), default="linear")
+    q.add_argument("--refine", choices=("guided", "none"))
+    q.add_argument("--transmittance", action="store_true", help="also write transmittance PNGs")
+    q.add_argument("--workers", type=int, default=1)
+    q.add_argument("--engine", choices=("local", "ray"), default="local")
+    q.add_argument("--no-progress", action="store_true")
+    q.set_defaults(func=run_folders_cmd)
+
+
+def _report(summary: dict) -> int:
+    for f in summary["failures"]:
+        print(f"failed: {f['frame']}: {f['error']}", file=sys.stderr)
+    print(json.dumps({k: v for k, v in summary.items() if k != "failures"}))
+    return 1 if summary["failed"] else 0
+
+
+def run_cityscapes_cmd(args: argparse.Namespace) -> int:
+    from fogsim.datasets.cityscapes import run_cityscapes
+
+    return _report(run_cityscapes(args.root, args.out, betas=args.beta, refinements=args.refine,
+                                  splits=tuple(args.split), list_file=args.list, depth_method=args.depth,
+                                  seed=args.seed, workers=args.workers, engine=args.engine,
+                                  ray_address=args.ray_address, progress=not args.no_progress,
+                                  limit=args.limit))
+
+
+def run_folders_cmd(args: argparse.Namespace) -> int:
+    from fogsim.datasets.folders import run_folders
+
+    return _report(run_folders(args.images, args.depth, args.out, mors=args.mor, camera=args.camera,
+                               depth_scale=args.depth_scale, depth_kind=args.depth_kind,
+                               depth_suffix=args.depth_suffix, mode=args.mode, refine=args.refine,
+                               transmittance=args.transmittance, workers=args.workers,
+                               engine=args.engine, progress=not args.no_progress))

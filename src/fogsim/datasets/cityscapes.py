@@ -1,0 +1,238 @@
+"""Foggy Cityscapes / Foggy Cityscapes-DBF at dataset scale.
+
+Input: the official Cityscapes layout under ``ROOT``::
+
+    leftImg8bit/<split>/<city>/<id>_leftImg8bit.png       rightImg8bit/.../<id>_rightImg8bit.png
+    disparity/<split>/<city>/<id>_disparity.png           camera/.../<id>_camera.json
+    gtFine/<split>/<city>/<id>_gtFine_instanceIds.png     (DBF only)
+
+Output: the released layout and names (image-fog-reference spec section 13)::
+
+    leftImg8bit_foggy/<split>/<city>/<id>_leftImg8bit_foggy_beta_<b>.png            (guided)
+    leftImg8bit_transmittance/<split>/<city>/<id>_leftImg8bit_transmittance_beta_<b>.png
+    leftImg8bit_foggyDBF/..., leftImg8bit_transmittanceDBF/...                        (dbf)
+    depth_stereoscopic/<split>/<city>/<id>_depth_stereoscopic.npz                     (cache)
+    manifest.jsonl
+
+``<b>`` is formatted as MATLAB ``num2str`` does (0.005, 0.01, 0.02). The completed depth is cached
+per frame and reused across betas, refinements and re-runs with the same completion parameters.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fogsim import __version__
+from fogsim.errors import FogsimInputError
+from fogsim.io.atomic import atomic_path
+
+SPLITS = ("train", "val", "test", "train_extra")
+REFINE_FOLDERS = {"guided": ("leftImg8bit_foggy", "leftImg8bit_transmittance"),
+                  "dbf": ("leftImg8bit_foggyDBF", "leftImg8bit_transmittanceDBF")}
+DEPTH_METHODS = ("stereoscopic", "nearest")
+
+
+@dataclass(frozen=True)
+class CityscapesFrame:
+    split: str
+    city: str
+    frame_id: str  # e.g. aachen_000000_000019
+
+    def rel(self, folder: str, suffix: str) -> str:
+        return f"{folder}/{self.split}/{self.city}/{self.frame_id}_{suffix}"
+
+
+def beta_str(beta: float) -> str:
+    """Format beta as MATLAB num2str (up to 5 significant digits, no trailing zeros)."""
+    return f"{beta:.5g}"
+
+
+def discover_frames(root: str | Path, splits: tuple[str, ...] = ("train", "val", "test"),
+                    list_file: str | Path | None = None) -> list[CityscapesFrame]:
+    """Frames of the official layout under ``root`` (sorted), optionally only those in a list file
+    (lines ``leftImg8bit/<split>/<city>/<id>_leftImg8bit.png``, as the refined-550 list)."""
+    root = Path(root)
+    if not (root / "leftImg8bit").is_dir():
+        raise FogsimInputError(f"{root}: no leftImg8bit/ folder; expected the official Cityscapes layout")
+    for s in splits:
+        if s not in SPLITS:
+            raise FogsimInputError(f"--split {s}: expected one of {', '.join(SPLITS)}")
+    frames = []
+    if list_file is not None:
+        lp = Path(list_file)
+        if not lp.is_file():
+            raise FogsimInputError(f"{lp}: list file not found")
+        for n, line in enumerate(lp.read_text().splitlines(), 1):
+            line = line.strip()
+            if not line:
+                continue
+            parts = line.split("/")
+            if len(parts) != 4 or not parts[3].endswith("_leftImg8bit.png"):
+                raise FogsimInputError(f"{lp}:{n}: expected leftImg8bit/<split>/<city>/<id>_leftImg8bit.png")
+            f = CityscapesFrame(parts[1], parts[2], parts[3][: -len("_leftImg8bit.png")])
+            if f.split in splits:
+                frames.append(f)
+        return sorted(set(frames), key=lambda f: (f.split, f.city, f.frame_id))
+    for s in splits:
+        for p in sorted((root / "leftImg8bit" / s).glob("*/*_leftImg8bit.png")):
+            frames.append(CityscapesFrame(s, p.parent.name, p.name[: -len("_leftImg8bit.png")]))
+    return frames
+
+
+def frame_outputs(frame: CityscapesFrame, betas: list[float], refinements: list[str]) -> list[str]:
+    outs = []
+    for r in refinements:
+        foggy_dir, t_dir = REFINE_FOLDERS[r]
+        for b in betas:
+            outs.append(frame.rel(foggy_dir, f"leftImg8bit_foggy_beta_{beta_str(b)}.png"))
+            outs.append(frame.rel(t_dir, f"leftImg8bit_transmittance_beta_{beta_str(b)}.png"))
+    return outs
+
+
+def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: list[float],
+               refinements: list[str], depth_method: str, seed: int) -> list[dict]:
+    for r in refinements:
+        if r not in REFINE_FOLDERS:
+            raise FogsimInputError(f"--refine {r}: expected guided or dbf")
+    if depth_method not in DEPTH_METHODS:
+        raise FogsimInputError(f"--depth {depth_method}: expected one of {', '.join(DEPTH_METHODS)}")
+    for b in betas:
+        if not (np.isfinite(b) and b > 0):
+            raise FogsimInputError(f"--beta {b}: expected an extinction coefficient > 0 in 1/m")
+    from fogsim.datasets.manifest import params_hash
+
+    tasks = []
+    for f in frames:
+        params = {"betas": [float(b) for b in betas], "refinements": list(refinements),
+                  "depth_method": depth_method, "seed": int(seed), "mode": "reference"}
+        tasks.append({"frame": f"{f.split}/{f.city}/{f.frame_id}", "root": str(root), "out": str(out),
+                      "split": f.split, "city": f.city, "frame_id": f.frame_id, "params": params,
+                      "params_hash": params_hash(params)})
+    return tasks
+
+
+def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray, timings: dict):
+    from fogsim.datasets.seeding import frame_rng
+    from fogsim.io.depth import read_camera_json, read_cityscapes_disparity
+
+    root, out = Path(task["root"]), Path(task["out"])
+    p = task["params"]
+    cam = read_camera_json(root / frame.rel("camera", "camera.json"))
+    cache = out / frame.rel("depth_stereoscopic" if p["depth_method"] == "stereoscopic" else "depth_nearest",
+                            "depth_stereoscopic.npz" if p["depth_method"] == "stereoscopic" else "depth_nearest.npz")
+    key = json.dumps({"method": p["depth_method"], "seed": p["seed"], "v": 1}, sort_keys=True)
+    if cache.is_file():
+        try:
+            with np.load(cache, allow_pickle=False) as z:
+                if str(z["key"]) == key:
+                    timings["depth_cached"] = True
+                    return z["depth_m"], cam, str(cache.relative_to(out))
+        except Exception:  # noqa: BLE001 - a corrupt cache is recomputed
+            pass
+    t0 = time.perf_counter()
+    dm = read_cityscapes_disparity(root / frame.rel("disparity", "disparity.png"), cam)
+    if p["depth_method"] == "nearest":
+        from fogsim.image.depth_fill import fill_invalid_nearest
+
+        depth = fill_invalid_nearest(dm.depth_m)
+    else:
+        from fogsim.image.depth_completion import complete_depth_stereoscopic
+        from fogsim.io.images import read_image_raw, read_rgb
+
+        right = read_rgb(root / frame.rel("rightImg8bit", "rightImg8bit.png"), "right image")
+        raw = read_image_raw(root / frame.rel("disparity", "disparity.png"), "disparity")
+        res = complete_depth_stereoscopic(rgb, right, raw, cam, rng=frame_rng(p["seed"], task["frame"]))
+        depth = res.depth_m
+    timings["depth"] = round(time.perf_counter() - t0, 4)
+    with atomic_path(cache) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, depth_m=depth, key=np.asarray(key))
+    return depth, cam, str(cache.relative_to(out))
+
+
+def process_frame(task: dict) -> dict:
+    """Fog one Cityscapes frame at every beta and refinement of the task; write atomically."""
+    from fogsim.image.airlight import estimate_airlight_reference
+    from fogsim.image.compose import compose_fog, to_uint8
+    from fogsim.image.pipeline import refine_transmittance
+    from fogsim.io.images import read_image_raw, read_rgb, write_image
+    from fogsim.camera.geometry import z_depth_to_distance
+    from fogsim.physics.transmittance import transmittance
+
+    t_start = time.perf_counter()
+    frame = CityscapesFrame(task["split"], task["city"], task["frame_id"])
+    root, out = Path(task["root"]), Path(task["out"])
+    p = task["params"]
+    timings: dict = {}
+    rgb = read_rgb(root / frame.rel("leftImg8bit", "leftImg8bit.png"))
+    depth, cam, depth_rel = _load_or_complete_depth(task, frame, rgb, timings)
+    if depth.shape != rgb.shape[:2]:
+        raise FogsimInputError(f"{task['frame']}: depth {depth.shape} and image {rgb.shape[:2]} differ")
+    dist = z_depth_to_distance(depth, cam, "reference")
+    L = estimate_airlight_reference(rgb)
+    labels = None
+    if "dbf" in p["refinements"]:
+        from fogsim.image.dbf import dbf_labels_from_instance_ids
+
+        inst = read_image_raw(root / frame.rel("gtFine", "gtFine_instanceIds.png"), "instance ids")
+        labels = dbf_labels_from_instance_ids(inst)
+    written = []
+    t0 = time.perf_counter()
+    for r in p["refinements"]:
+        foggy_dir, t_dir = REFINE_FOLDERS[r]
+        for b in p["betas"]:
+            t = refine_transmittance(transmittance(dist, b), rgb, r, **({"labels": labels} if r == "dbf" else {}))
+            foggy = compose_fog(rgb, t, L.value, mode="reference")
+            fo = frame.rel(foggy_dir, f"leftImg8bit_foggy_beta_{beta_str(b)}.png")
+            to = frame.rel(t_dir, f"leftImg8bit_transmittance_beta_{beta_str(b)}.png")
+            write_image(out / fo, foggy)
+            write_image(out / to, to_uint8(t))
+            written += [fo, to]
+    timings["fog"] = round(time.perf_counter() - t0, 4)
+    timings["total"] = round(time.perf_counter() - t_start, 4)
+    return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
+            "outputs": written, "depth_cache": depth_rel, "fogsim_version": __version__,
+            "airlight": [float(v) for v in L.value], "airlight_pixel_rc": [L.row, L.col],
+            "timings_s": timings}
+
+
+def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.02),
+                   refinements=("guided",), splits=("train", "val", "test"), list_file=None,
+                   depth_method: str = "stereoscopic", seed: int = 0, workers: int = 1,
+                   engine: str = "local", ray_address: str | None = None, progress: bool = True,
+                   limit: int | None = None) -> dict:
+    """Generate Foggy Cityscapes(-DBF) for every frame; resumable through ``OUT/manifest.jsonl``.
+
+    Returns a summary dict: counts of done / skipped / failed frames, the failures and timings.
+    """
+    from fogsim.datasets.engine import run_tasks
+    from fogsim.datasets.manifest import Manifest
+
+    root, out = Path(root), Path(out)
+    frames = discover_frames(root, tuple(splits), list_file)
+    if limit is not None:
+        frames = frames[:limit]
+    tasks = make_tasks(root, out, frames, betas=list(betas), refinements=list(refinements),
+                       depth_method=depth_method, seed=seed)
+    manifest = Manifest(out / "manifest.jsonl")
+    previous = manifest.load()
+    todo = [t for t in tasks if not Manifest.is_complete(previous.get(t["frame"]), t["params_hash"], out)]
+    t0 = time.perf_counter()
+    records = run_tasks(process_frame, todo, workers=workers, engine=engine, ray_address=ray_address,
+                        progress=progress, desc="Foggy Cityscapes", on_result=manifest.append)
+    failed = [r for r in records if r.get("status") != "ok"]
+    secs = time.perf_counter() - t0
+    return {"frames": len(tasks), "skipped": len(tasks) - len(todo), "done": len(records) - len(failed),
+            "failed": len(failed), "failures": [{"frame": r["frame"], "error": r.get("error")} for r in failed],
+            "seconds": round(secs, 2),
+            "frames_per_hour": round(3600 * (len(records) - len(failed)) / secs, 1) if records and secs > 0 else None,
+            "manifest": str(manifest.path)}
+
+
+__all__ = ["CityscapesFrame", "beta_str", "discover_frames", "frame_outputs", "make_tasks",
+           "process_frame", "run_cityscapes", "asdict"]
