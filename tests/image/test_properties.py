@@ -199,3 +199,21 @@ def test_more_fog_is_closer_to_airlight(sc, mode, codes, b1, b2, d):
     assert np.all(np.abs(f_hi - a) <= np.abs(f_lo - a))
     # and the pixel moves toward the airlight, never across it
     assert np.all((f_hi - a) * (f_lo - a) >= 0)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_exact_half_codes_round_up(mode):
+    # image-fog-reference section 2: round half away from zero (MATLAB), not numpy's half-to-even
+    k = np.arange(255)
+    x = (k + 0.5) / 255.0
+    assert np.all(x * 255.0 == k + 0.5)
+    np.testing.assert_array_equal(to_uint8(x), k + 1)
+    img = np.zeros((1, 1, 3), np.uint8)
+    t0 = np.zeros((1, 1))
+    out = [int(compose_fog(img, t0, np.full(3, v), mode=mode)[0, 0, 0]) for v in x]
+    np.testing.assert_array_equal(out, k + 1)
+    if mode == "reference":  # t R + (1 - t) L with odd codes R = 2j + 1, t = 1/2, L = 0: halves
+        j = np.arange(128)
+        img2 = np.repeat((2 * j + 1).astype(np.uint8)[None, :, None], 3, axis=2)
+        got = compose_fog(img2, np.full((1, 128), 0.5), np.zeros(3), mode=mode)[0, :, 0]
+        np.testing.assert_array_equal(got, j + 1)
