@@ -1,0 +1,778 @@
+r"""Stereoscopic depth completion of Cityscapes disparity (Foggy Cityscapes, "stereogf" depth).
+
+This follows Wang, Jin, Yang, Yang, "Stereoscopic Inpainting: Joint Color and Depth Completion
+from Stereo Images", CVPR 2008, in the form Foggy Cityscapes uses it (Sakaridis, Dai, Van Gool,
+"Semantic Foggy Scene Understanding with Synthetic Data", IJCV 2018), written from
+image-fog-reference spec section 5:
+
+1. **Unreliable mask** :math:`M_L` (:func:`photo_consistency_mask`, spec 5.1): a pixel is
+   unreliable when its disparity is missing (p == 0) or the left/right colour check fails,
+   :math:`\sum_c (R_{L,c}(X, Y) - R_{R,c}(\mathrm{round}(X - d), Y))^2 > (12/255)^2`, or the match
+   falls outside the right image.
+2. **Segments**: SLIC superpixels of the left image, K_req = 2048, m = 10
+   (:func:`fogsim.image.slic.slic_achanta`, spec 5.2).
+3. **Planes** (:func:`fit_segment_planes`, spec 5.3): a segment is *visible* when it has at least
+   max(20, 0.6 |segment|) reliable pixels. A visible segment whose reliable infinite pixels outnumber
+   its finite ones is *at infinity*; otherwise RANSAC fits ``depth = a X + b Y + c`` (1-based
+   X, Y, column-major data order) with inlier threshold 0.01 median(depth), at most 2000
+   iterations and confidence 0.99, refitted by least squares on the best inlier set; it is at
+   infinity after all if the infinite pixels outnumber the inliers.
+4. **Descriptors** (:func:`segment_descriptors`, spec 5.4): mean CIELAB (MATLAB ``rgb2lab``
+   constants) and mean 1-based (X, Y) of every segment.
+5. **Greedy assignment** (:func:`assign_invisible_planes`, spec 5.5): invisible segments take, in
+   increasing order of cost, the plane of the visible or already assigned invisible segment that
+   minimises :math:`E = \lVert lab_s - lab_d\rVert^2 + (\lambda/S)^2 \lVert c_s - c_d\rVert^2`,
+   with :math:`S = \sqrt{HW/K}` and :math:`\lambda = 10`.
+6. **Apply** (:func:`apply_segment_planes`, spec 5.3 step 4): ``v = max(a X + b Y + c, 0)`` (inf
+   for a plane at infinity) replaces every unreliable pixel and every reliable pixel that differs
+   from it by more than 50 m.
+
+RANSAC draws its samples from an explicit :class:`numpy.random.Generator`, so results are
+deterministic for a seed but not MATLAB's ``rng('default')`` stream; the completed depth agrees with
+the reference statistically (spec section 16). The RANSAC loop is vectorised: candidate triples are
+drawn in batches and scored by one matrix product, and the sequential semantics (keep a sample only
+if it strictly improves the inlier count; stop after the first iteration k where
+:math:`1 - (1 - w^3)^k \ge 0.99`, :math:`w` the best inlier fraction so far) are evaluated on the
+batch with cumulative maxima, so the statistics equal those of the one-sample-at-a-time loop.
+
+Physical options (spec section 15, rows 1-2), off under ``preset="reference"``:
+
+* ``planes="inverse_depth"``: a 3-D plane is linear in *inverse* depth in image coordinates, so
+  fit ``a X + b Y + c = 1/depth`` (threshold 0.01 median(1/depth)); a plane value <= 0 is beyond the
+  horizon and gives ``inf``.
+* ``refill_nonpositive=True``: pixels that a plane clamped to depth <= 0 (fog-free holes, t = 1),
+  together with the other plane-set pixels of those segments (``is_depth_invalid``), are refilled
+  from the nearest remaining valid depth, with a :class:`UserWarning`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fogsim.camera.geometry import cityscapes_disparity_to_depth
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimInputError
+from fogsim.image.depth_fill import fill_invalid_nearest
+from fogsim.image.lab import rgb_to_lab_matlab
+from fogsim.image.slic import slic_achanta
+
+__all__ = [
+    "CompletionResult", "SegmentPlanes", "PRESETS", "photo_consistency_mask", "segment_pixels",
+    "fit_segment_planes", "segment_descriptors", "assign_invisible_planes",
+    "apply_segment_planes", "complete_depth_stereoscopic", "complete_depth_nearest",
+]
+
+#: Foggy Cityscapes constants (spec sections 5.1-5.5).
+PHOTO_EPS = 12.0 / 255.0
+SLIC_SEGMENTS = 2048
+SLIC_COMPACTNESS = 10.0
+MIN_KNOWN = 20
+MIN_FRACTION = 0.6
+THRESH_LARGE_M = 50.0
+RANSAC_ALPHA = 1e-2
+RANSAC_MAX_ITER = 2000
+RANSAC_P = 0.99
+LAMBDA = 10.0
+
+#: ``preset`` -> defaults of (planes, refill_nonpositive).
+PRESETS = {"reference": ("depth", False), "physical": ("inverse_depth", True)}
+PLANE_MODES = ("depth", "inverse_depth")
+
+
+@dataclass
+class CompletionResult:
+    """Output of a depth completion.
+
+    Attributes
+    ----------
+    depth_m : ndarray (H, W) float64
+        Completed z-depth in metres; ``inf`` for infinitely far (sky); 0 where a plane was clamped.
+    is_depth_invalid : ndarray (H, W) bool
+        Every pixel of every segment that contains a depth <= 0 (spec section 5.6).
+    info : dict
+        Counts (``K``, ``visible_segments``, ``invisible_segments``, ``at_infinity_by_count``,
+        ``n_unreliable``, ``n_changed``, ``n_inf``, ``n_nonpositive``, ``n_is_depth_invalid``, ...),
+        the options used and per-stage ``timings_s``.
+    labels : ndarray (H, W) int64 or None
+        Segment labels 0..K-1 (SLIC); None for the ``nearest`` variant.
+    unreliable : ndarray (H, W) bool or None
+        The mask M_L (``nearest``: the p == 0 mask).
+    """
+
+    depth_m: np.ndarray
+    is_depth_invalid: np.ndarray
+    info: dict = field(default_factory=dict)
+    labels: np.ndarray | None = None
+    unreliable: np.ndarray | None = None
+
+
+@dataclass
+class SegmentPlanes:
+    """Per-segment planes, K rows.
+
+    Attributes
+    ----------
+    coef : ndarray (K, 3) float64
+        (a, b, c) of ``a X + b Y + c`` (1-based X, Y); the value is depth in metres or inverse depth
+        in 1/m (see ``mode``). NaN where the segment has no plane (yet).
+    at_infinity : ndarray (K,) bool
+        The plane is at infinity (value ``inf``).
+    visible : ndarray (K,) bool
+        Segment visible (spec 5.3 step 2).
+    mode : {"depth", "inverse_depth"}
+    at_infinity_by_count : int
+        Visible segments at infinity from the count test alone (no RANSAC).
+    ransac_iterations : int
+        Total RANSAC iterations over all segments.
+    degenerate : int
+        Segments whose reliable finite pixels are collinear (least-squares fallback; the reference
+        would loop forever there).
+    """
+
+    coef: np.ndarray
+    at_infinity: np.ndarray
+    visible: np.ndarray
+    mode: str = "depth"
+    at_infinity_by_count: int = 0
+    ransac_iterations: int = 0
+    degenerate: int = 0
+
+
+# ------------------------------------------------------------------------------------------------
+# input checks
+
+def _check_rgb(img: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(img)
+    if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8:
+        raise FogsimInputError(f"{name}: expected an (H, W, 3) uint8 RGB image, got {a.dtype} {a.shape}")
+    return a
+
+
+def _check_mask(mask: np.ndarray, shape: tuple[int, int], name: str) -> np.ndarray:
+    m = np.asarray(mask)
+    if m.shape != shape:
+        raise FogsimInputError(f"{name}: shape {m.shape} does not match the image {shape}")
+    if m.dtype != bool:
+        raise FogsimInputError(f"{name}: expected a boolean mask, got {m.dtype}")
+    return m
+
+
+def _generator(rng: np.random.Generator | int | None) -> np.random.Generator:
+    if rng is None:
+        return np.random.default_rng(0)
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
+        return np.random.default_rng(int(rng))
+    raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, a seed >= 0 or None")
+
+
+def _round_half_away(x: np.ndarray) -> np.ndarray:
+    return np.sign(x) * np.floor(np.abs(x) + 0.5)
+
+
+# ------------------------------------------------------------------------------------------------
+# 5.1 photo-consistency
+
+def photo_consistency_mask(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray,
+                           invalid: np.ndarray, *, eps: float = PHOTO_EPS) -> np.ndarray:
+    r"""Unreliable-pixel mask :math:`M_L` of the left/right colour check (spec section 5.1).
+
+    For every pixel (1-based column X, row Y) the match is :math:`x_R = \mathrm{round}(X - d)`
+    (half away from zero). The pixel is photo-consistent iff :math:`1 \le x_R \le W` and
+    :math:`\sum_c (R_{L,c}(Y, X) - R_{R,c}(Y, x_R))^2 \le \varepsilon^2` on [0, 1] colours
+    (``value/255``). :math:`M_L` = not photo-consistent, or ``invalid``. Wang et al. (CVPR 2008)
+    use this check to find occluded and mismatched pixels.
+
+    Parameters
+    ----------
+    left, right : ndarray (H, W, 3) uint8
+        Rectified stereo pair.
+    disparity_px : ndarray (H, W) float
+        Left-image disparity in pixels (any value where ``invalid``).
+    invalid : ndarray (H, W) bool
+        Pixels without a disparity (Cityscapes p == 0); always unreliable.
+    eps : float
+        Colour threshold on [0, 1] RGB (reference 12/255).
+
+    Returns
+    -------
+    unreliable : ndarray (H, W) bool
+        On hamburg_000000_046078, 492,010 pixels.
+    """
+    L = _check_rgb(left, "left")
+    R = _check_rgb(right, "right")
+    if R.shape != L.shape:
+        raise FogsimInputError(f"right: shape {R.shape} does not match the left image {L.shape}")
+    h, w = L.shape[:2]
+    d = np.asarray(disparity_px, dtype=np.float64)
+    if d.shape != (h, w):
+        raise FogsimInputError(f"disparity_px: shape {d.shape} does not match the image {(h, w)}")
+    inv = _check_mask(invalid, (h, w), "invalid")
+    if not (np.isfinite(eps) and eps >= 0):
+        raise FogsimInputError(f"eps={eps!r}: expected a colour threshold >= 0")
+    X = np.arange(1, w + 1, dtype=np.float64)[None, :]
+    with np.errstate(invalid="ignore"):
+        xr = _round_half_away(X - np.where(inv | ~np.isfinite(d), 0.0, d))
+    inside = (xr >= 1) & (xr <= w)
+    col = (np.clip(xr, 1, w) - 1).astype(np.intp)
+    rows = np.arange(h)[:, None]
+    rw = R[rows, col]  # (H, W, 3)
+    ssd = np.zeros((h, w), dtype=np.float64)
+    for c in range(3):
+        diff = L[..., c] / 255.0 - rw[..., c] / 255.0
+        ssd += diff * diff
+    consistent = inside & (ssd <= eps * eps)
+    return ~consistent | inv
+
+
+# ------------------------------------------------------------------------------------------------
+# segments
+
+def segment_pixels(labels: np.ndarray, n_segments: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels of every segment in MATLAB column-major order.
+
+    Returns
+    -------
+    order : ndarray (N,) intp
+        0-based column-major linear indices ``col * H + row``, grouped by segment, each group in
+        increasing order.
+    starts : ndarray (K + 1,) intp
+        Segment k owns ``order[starts[k]:starts[k + 1]]``.
+    """
+    lab = np.asarray(labels)
+    k = int(lab.max()) + 1 if n_segments is None else int(n_segments)
+    flat = lab.ravel(order="F")
+    order = np.argsort(flat, kind="stable")
+    starts = np.zeros(k + 1, dtype=np.intp)
+    np.cumsum(np.bincount(flat, minlength=k), out=starts[1:])
+    return order, starts
+
+
+def _fit_normal_equations(X, Y, Z):
+    A = np.stack([X, Y, np.ones_like(X)], axis=1)
+    ata = A.T @ A
+    atz = A.T @ Z
+    try:
+        return np.linalg.solve(ata, atz)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, Z, rcond=None)[0]
+
+
+def _ransac_plane(X, Y, Z, theta, rng, max_iter, p_conf):
+    """Best-inlier mask of a sequential RANSAC, evaluated in batches (see the module docstring)."""
+    P = X.shape[0]
+    A = np.stack([X, Y, np.ones_like(X)], axis=1)
+    best = 0
+    best_mask = None
+    k = 0
+    batch = 16
+    log_fail = math.log(1.0 - p_conf)
+    empty_batches = 0
+    while k < max_iter:
+        m = min(2 * batch, 4 * (max_iter - k) + 8)
+        idx = rng.integers(0, P, size=(m, 3))
+        i0, i1, i2 = idx[:, 0], idx[:, 1], idx[:, 2]
+        x0, y0, z0 = X[i0], Y[i0], Z[i0]
+        ux, uy, uz = X[i1] - x0, Y[i1] - y0, Z[i1] - z0
+        vx, vy, vz = X[i2] - x0, Y[i2] - y0, Z[i2] - z0
+        nz = ux * vy - uy * vx  # rank 3 of [X Y 1] <=> non-collinear <=> nz != 0 (integer X, Y)
+        ok = nz != 0
+        if not ok.any():
+            empty_batches += 1
+            if empty_batches >= 4 and np.linalg.matrix_rank(A) < 3:
+                return None, k
+            continue
+        empty_batches = 0
+        sel = np.flatnonzero(ok)[: max_iter - k]
+        nzs = nz[sel]
+        nx = uy[sel] * vz[sel] - uz[sel] * vy[sel]
+        ny = uz[sel] * vx[sel] - ux[sel] * vz[sel]
+        a = -nx / nzs
+        b = -ny / nzs
+        c = z0[sel] - a * x0[sel] - b * y0[sel]
+        planes = np.stack([a, b, c])  # (3, n)
+        inl = np.abs(A @ planes - Z[:, None]) <= theta
+        counts = inl.sum(axis=0)
+        n = counts.shape[0]
+        run = np.maximum.accumulate(np.maximum(counts, best))
+        kk = k + 1 + np.arange(n)
+        w3 = (run / P) ** 3
+        with np.errstate(divide="ignore"):
+            # 1 - (1 - w^3)^k >= p  <=>  k log(1 - w^3) <= log(1 - p)
+            stop = (w3 >= 1.0) | (kk * np.log1p(-np.minimum(w3, 1.0)) <= log_fail)
+        stop_at = int(np.argmax(stop)) if stop.any() else n - 1
+        seg_best = int(run[stop_at])
+        if seg_best > best:
+            j = int(np.argmax(counts[: stop_at + 1] == seg_best))  # first strict improvement
+            best = seg_best
+            best_mask = inl[:, j]
+        k += stop_at + 1
+        if stop.any():
+            break
+        w3b = (best / P) ** 3
+        need = max_iter if w3b <= 0 else int(math.ceil(log_fail / math.log1p(-min(w3b, 1 - 1e-16))))
+        batch = int(min(max(need - k, 8), 512))
+    return best_mask, k
+
+
+def fit_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.ndarray, *,
+                       rng: np.random.Generator | int | None = None, planes: str = "depth",
+                       n_segments: int | None = None,
+                       segments: tuple[np.ndarray, np.ndarray] | None = None) -> SegmentPlanes:
+    r"""Per-segment RANSAC planes of the visible segments (spec section 5.3, steps 1-3).
+
+    Segment i is visible iff #reliable >= max(20, 0.6 #segment). Its reliable pixels split into
+    finite and infinite depth; if the infinite ones outnumber the finite ones the plane is at
+    infinity (no random numbers drawn). Otherwise RANSAC (Fischler & Bolles 1981) on the finite
+    reliable pixels in column-major order, data (X, Y, z) with 1-based X, Y and z = depth
+    (``planes="depth"``) or 1/depth (``"inverse_depth"``): threshold 0.01 median(z), samples of 3
+    non-collinear points, plane through them, inliers ``|a X + b Y + c - z| <= theta``, keep only
+    strict improvements, stop after iteration k once :math:`1 - (1 - w^3)^k \ge 0.99` or after
+    2000 iterations; final plane by least squares (normal equations) on the best inliers; at
+    infinity if the infinite pixels outnumber those inliers.
+
+    Parameters
+    ----------
+    depth_m : ndarray (H, W) float64
+        Raw depth in metres (``inf`` = infinitely far); values under ``unreliable`` are ignored.
+    unreliable : ndarray (H, W) bool
+        :math:`M_L`.
+    labels : ndarray (H, W) int
+        Segment labels 0..K-1.
+    rng : Generator or int or None
+        Random source of RANSAC (None: seed 0).
+    planes : {"depth", "inverse_depth"}
+        Quantity the planes are linear in.
+
+    Returns
+    -------
+    SegmentPlanes
+        Invisible segments have NaN coefficients.
+    """
+    if planes not in PLANE_MODES:
+        raise FogsimInputError(f"planes={planes!r}: expected one of {', '.join(PLANE_MODES)}")
+    gen = _generator(rng)
+    depth = np.asarray(depth_m, dtype=np.float64)
+    h, w = depth.shape
+    unrel = _check_mask(unreliable, (h, w), "unreliable")
+    order, starts = segments if segments is not None else segment_pixels(labels, n_segments)
+    k_seg = starts.shape[0] - 1
+    d_cm = depth.ravel(order="F")[order]
+    known = ~unrel.ravel(order="F")[order]
+    fin = known & np.isfinite(d_cm)
+    infk = known & np.isposinf(d_cm)
+    seg_id = np.repeat(np.arange(k_seg), np.diff(starts))
+    size = np.diff(starts)
+    n_known = np.bincount(seg_id, weights=known, minlength=k_seg)
+    n_fin = np.bincount(seg_id, weights=fin, minlength=k_seg).astype(np.int64)
+    n_inf = np.bincount(seg_id, weights=infk, minlength=k_seg).astype(np.int64)
+    visible = n_known >= np.maximum(MIN_KNOWN, MIN_FRACTION * size)
+    coef = np.full((k_seg, 3), np.nan)
+    at_inf = np.zeros(k_seg, dtype=bool)
+    by_count = visible & (n_inf > n_fin)
+    at_inf[by_count] = True
+    # finite reliable pixels of every segment, still grouped and column-major
+    fin_pos = np.flatnonzero(fin)
+    fin_idx = order[fin_pos]
+    fin_starts = np.zeros(k_seg + 1, dtype=np.intp)
+    np.cumsum(n_fin, out=fin_starts[1:])
+    Xall = (fin_idx // h + 1).astype(np.float64)
+    Yall = (fin_idx % h + 1).astype(np.float64)
+    Zall = d_cm[fin_pos]
+    if planes == "inverse_depth":
+        Zall = 1.0 / Zall
+    total_iter = 0
+    degenerate = 0
+    for i in np.flatnonzero(visible & ~by_count):
+        s, e = fin_starts[i], fin_starts[i + 1]
+        X, Y, Z = Xall[s:e], Yall[s:e], Zall[s:e]
+        theta = RANSAC_ALPHA * float(np.median(Z))
+        mask, iters = (None, 0) if Z.shape[0] < 3 else _ransac_plane(
+            X, Y, Z, theta, gen, RANSAC_MAX_ITER, RANSAC_P)
+        total_iter += iters
+        if mask is None:  # collinear data: least squares on all, as the only defined plane
+            degenerate += 1
+            A = np.stack([X, Y, np.ones_like(X)], axis=1)
+            pl = np.linalg.lstsq(A, Z, rcond=None)[0]
+            n_best = int((np.abs(A @ pl - Z) <= theta).sum())
+        else:
+            pl = _fit_normal_equations(X[mask], Y[mask], Z[mask])
+            n_best = int(mask.sum())
+        coef[i] = pl
+        if n_inf[i] > n_best:
+            at_inf[i] = True
+    return SegmentPlanes(coef=coef, at_infinity=at_inf, visible=visible, mode=planes,
+                         at_infinity_by_count=int(by_count.sum()), ransac_iterations=total_iter,
+                         degenerate=degenerate)
+
+
+# ------------------------------------------------------------------------------------------------
+# 5.4 descriptors and 5.5 greedy assignment
+
+def segment_descriptors(image_u8: np.ndarray, labels: np.ndarray,
+                        n_segments: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean CIELAB and 1-based centroid of every segment (spec section 5.4).
+
+    The colour is MATLAB ``rgb2lab`` of the [0, 1] image
+    (:func:`fogsim.image.lab.rgb_to_lab_matlab`), averaged over the segment; the centroid is the
+    mean 1-based (X, Y) = (column, row) of its pixels.
+
+    Returns
+    -------
+    lab_mean : ndarray (K, 3) float64
+    centroid_xy : ndarray (K, 2) float64
+    """
+    img = _check_rgb(image_u8, "image")
+    lab_img = rgb_to_lab_matlab(img)
+    lab = np.asarray(labels)
+    h, w = lab.shape
+    k = int(lab.max()) + 1 if n_segments is None else int(n_segments)
+    flat = lab.ravel()
+    cnt = np.bincount(flat, minlength=k).astype(np.float64)
+    cnt_safe = np.where(cnt > 0, cnt, 1.0)
+    lab_mean = np.stack([np.bincount(flat, weights=lab_img[..., c].ravel(), minlength=k)
+                         for c in range(3)], axis=1) / cnt_safe[:, None]
+    X = np.broadcast_to(np.arange(1, w + 1, dtype=np.float64), (h, w)).ravel()
+    Y = np.broadcast_to(np.arange(1, h + 1, dtype=np.float64)[:, None], (h, w)).ravel()
+    cen = np.stack([np.bincount(flat, weights=X, minlength=k),
+                    np.bincount(flat, weights=Y, minlength=k)], axis=1) / cnt_safe[:, None]
+    return lab_mean, cen
+
+
+def assign_invisible_planes(lab_mean: np.ndarray, centroid_xy: np.ndarray, visible: np.ndarray,
+                            image_shape: tuple[int, int], *, compactness: float = LAMBDA) -> np.ndarray:
+    r"""Greedy plane sources of the invisible segments (spec section 5.5).
+
+    Cost from source s to destination d:
+    :math:`E(s, d) = \lVert lab_s - lab_d \rVert^2 + (\lambda/S)^2 \lVert c_s - c_d \rVert^2`,
+    :math:`S = \sqrt{HW/K}`. Each round takes the unmatched invisible destination with the smallest
+    current best cost (first on ties) and copies the plane of its best visible source if that cost
+    is <= the best, else of its best already matched invisible source; the destination then becomes
+    a source (strict improvements of the invisible bests). Cf. the greedy propagation of Wang et
+    al. (CVPR 2008).
+
+    Parameters
+    ----------
+    lab_mean, centroid_xy : ndarray (K, 3), (K, 2)
+        From :func:`segment_descriptors`.
+    visible : ndarray (K,) bool
+    image_shape : (H, W)
+    compactness : float
+        lambda (reference 10).
+
+    Returns
+    -------
+    source : ndarray (K,) int64
+        For every segment the *visible* segment whose plane it ends up with (itself when visible);
+        requires at least one visible segment.
+    """
+    vis = np.asarray(visible, dtype=bool)
+    k = vis.shape[0]
+    vis_ids = np.flatnonzero(vis)
+    inv_ids = np.flatnonzero(~vis)
+    source = np.arange(k, dtype=np.int64)
+    if inv_ids.size == 0:
+        return source
+    if vis_ids.size == 0:
+        raise FogsimInputError("visible: no visible segment to take planes from")
+    h, w = int(image_shape[0]), int(image_shape[1])
+    S = math.sqrt(h * w / k)
+    wxy = (compactness / S) ** 2
+
+    def cost(src, dst):
+        dl = lab_mean[src][:, None, :] - lab_mean[dst][None, :, :]
+        dc = centroid_xy[src][:, None, :] - centroid_xy[dst][None, :, :]
+        return (dl * dl).sum(axis=2) + wxy * (dc * dc).sum(axis=2)
+
+    E_vis = cost(vis_ids, inv_ids)            # (V, U)
+    E_inv = cost(inv_ids, inv_ids)            # (U, U)
+    np.fill_diagonal(E_inv, np.inf)
+    arg_vis = np.argmin(E_vis, axis=0)
+    best_vis = E_vis[arg_vis, np.arange(inv_ids.size)]
+    best_inv = np.full(inv_ids.size, np.inf)
+    arg_inv = np.full(inv_ids.size, -1, dtype=np.int64)
+    best = best_vis.copy()
+    matched = np.zeros(inv_ids.size, dtype=bool)
+    for _ in range(inv_ids.size):
+        j = int(np.argmin(np.where(matched, np.inf, best)))
+        if matched[j]:  # every remaining best is +inf (cannot happen with finite descriptors)
+            j = int(np.flatnonzero(~matched)[0])
+        if best_vis[j] <= best[j]:
+            source[inv_ids[j]] = vis_ids[arg_vis[j]]
+        else:
+            source[inv_ids[j]] = source[inv_ids[arg_inv[j]]]
+        row = E_inv[j]
+        upd = row < best_inv
+        best_inv[upd] = row[upd]
+        arg_inv[upd] = j
+        np.minimum(best, best_inv, out=best)
+        matched[j] = True
+    return source
+
+
+# ------------------------------------------------------------------------------------------------
+# applying planes
+
+def _plane_depth(coef_px: np.ndarray, inf_px: np.ndarray, X: np.ndarray, Y: np.ndarray,
+                 mode: str) -> np.ndarray:
+    v = X * coef_px[:, 0] + Y * coef_px[:, 1] + coef_px[:, 2]
+    v = np.maximum(v, 0.0)
+    if mode == "inverse_depth":
+        with np.errstate(divide="ignore"):
+            v = 1.0 / v
+    v[inf_px] = np.inf
+    return v
+
+
+def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.ndarray,
+                         plane_coef: np.ndarray, plane_at_infinity: np.ndarray, *,
+                         mode: str = "depth") -> np.ndarray:
+    """Apply one plane per segment (spec section 5.3 step 4).
+
+    ``v = max(a X + b Y + c, 0)`` with 1-based X, Y (``inf`` for a plane at infinity; in
+    ``inverse_depth`` mode the depth is ``1/v``) replaces every unreliable pixel and every reliable
+    pixel with ``|v - depth| > 50 m``; ``inf - inf`` compares false, so infinite pixels under an
+    infinite plane stay.
+
+    Returns
+    -------
+    depth : ndarray (H, W) float64
+        A new array.
+    """
+    if mode not in PLANE_MODES:
+        raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(PLANE_MODES)}")
+    depth = np.array(depth_m, dtype=np.float64)
+    h, w = depth.shape
+    lab = np.asarray(labels)
+    X = np.broadcast_to(np.arange(1, w + 1, dtype=np.float64), (h, w)).ravel()
+    Y = np.broadcast_to(np.arange(1, h + 1, dtype=np.float64)[:, None], (h, w)).ravel()
+    flat = lab.ravel()
+    coef = np.asarray(plane_coef, dtype=np.float64)
+    has = ~np.isnan(coef).any(axis=1) | np.asarray(plane_at_infinity, dtype=bool)
+    px = has[flat]
+    v = _plane_depth(np.nan_to_num(coef)[flat[px]], np.asarray(plane_at_infinity)[flat[px]],
+                     X[px], Y[px], mode)
+    cur = depth.ravel()[px]
+    with np.errstate(invalid="ignore"):
+        repl = unreliable.ravel()[px] | (np.abs(v - cur) > THRESH_LARGE_M)
+    out = depth.ravel()
+    sel = np.flatnonzero(px)[repl]
+    out[sel] = v[repl]
+    return out.reshape(h, w)
+
+
+# ------------------------------------------------------------------------------------------------
+# entry points
+
+def _depth_and_disparity(depth: object, intrinsics: Intrinsics, invalid: np.ndarray | None,
+                         shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(depth_m with inf at invalid pixels, invalid mask, disparity_px)."""
+    if not isinstance(intrinsics, Intrinsics):
+        raise FogsimInputError(f"intrinsics={intrinsics!r}: expected a fogsim Intrinsics")
+    if hasattr(depth, "depth_m") and hasattr(depth, "invalid"):  # fogsim.io.depth.DepthMap
+        if invalid is None:
+            invalid = depth.invalid
+        depth = depth.depth_m
+    arr = np.asarray(depth)
+    if arr.shape != shape:
+        raise FogsimInputError(f"depth: shape {arr.shape} does not match the image {shape}")
+    if intrinsics.baseline_m is None:
+        raise FogsimInputError("intrinsics: no stereo baseline_m; stereoscopic completion needs "
+                               "the baseline (Cityscapes camera JSON extrinsic.baseline)")
+    bf = intrinsics.baseline_m * intrinsics.fx
+    if arr.dtype == np.uint16:
+        if invalid is not None:
+            raise FogsimInputError("invalid: not allowed with raw uint16 disparity (p == 0 is invalid)")
+        z, inv = cityscapes_disparity_to_depth(arr, intrinsics)
+        disp = (arr.astype(np.float64) - 1.0) / 256.0
+        return z, inv, disp
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise FogsimInputError(f"depth: expected raw uint16 Cityscapes disparity or float metres, "
+                               f"got {arr.dtype}")
+    z = arr.astype(np.float64)
+    inv = np.isnan(z)
+    if invalid is not None:
+        inv = inv | _check_mask(invalid, shape, "invalid")
+    if (z[~inv] <= 0).any() or np.isneginf(z).any():
+        raise FogsimInputError("depth: valid pixels must be > 0 m (inf for infinitely far)")
+    z = np.where(inv, np.inf, z)
+    with np.errstate(divide="ignore"):
+        disp = np.where(inv, 0.0, bf / z)
+    return z, inv, disp
+
+
+def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: object,
+                                intrinsics: Intrinsics, *, invalid: np.ndarray | None = None,
+                                rng: np.random.Generator | int | None = None,
+                                preset: str = "reference", planes: str | None = None,
+                                refill_nonpositive: bool | None = None) -> CompletionResult:
+    """Stereoscopic depth completion of Foggy Cityscapes (see the module docstring).
+
+    Parameters
+    ----------
+    left, right : ndarray (H, W, 3) uint8
+        Rectified stereo pair (sRGB). The left image is the SLIC input and the reference view.
+    depth : ndarray (H, W) uint16, or float ndarray, or DepthMap
+        Raw Cityscapes disparity PNG values p (p == 0 invalid, p == 1 infinitely far, else
+        d = (p - 1)/256 px); or metric z-depth (``inf`` = infinitely far, NaN or ``invalid`` =
+        unknown), converted to disparity ``B fx / z`` for the colour check; or a
+        :class:`fogsim.io.depth.DepthMap`.
+    intrinsics : Intrinsics
+        Needs ``fx`` and ``baseline_m``.
+    invalid : ndarray (H, W) bool, optional
+        Unknown pixels of a float depth.
+    rng : Generator or int or None
+        RANSAC random source or seed; None means seed 0. Same seed, same result.
+    preset : {"reference", "physical"}
+        Defaults for ``planes`` and ``refill_nonpositive``: reference = ("depth", False), the Foggy
+        Cityscapes behaviour; physical = ("inverse_depth", True), spec section 15 rows 1-2.
+    planes : {"depth", "inverse_depth"}, optional
+        Quantity the segment planes are linear in.
+    refill_nonpositive : bool, optional
+        Refill pixels that planes set in segments with depth <= 0 from the nearest other valid depth
+        (with a warning).
+
+    Returns
+    -------
+    CompletionResult
+        ``info`` holds ``K``, ``visible_segments``, ``invisible_segments``,
+        ``at_infinity_by_count``, ``n_unreliable``, ``n_changed``, ``n_inf``, ``n_nonpositive``,
+        ``n_is_depth_invalid``, ``n_refilled``, ``ransac_iterations``, the options and
+        ``timings_s`` (slic, mask, ransac, assignment, apply, total). On hamburg_000000_046078:
+        K = 2052, 1608 visible and 444 invisible segments, |M_L| = 492,010.
+    """
+    t_start = time.perf_counter()
+    if preset not in PRESETS:
+        raise FogsimInputError(f"preset={preset!r}: expected one of {', '.join(PRESETS)}")
+    planes = PRESETS[preset][0] if planes is None else planes
+    refill = PRESETS[preset][1] if refill_nonpositive is None else refill_nonpositive
+    if planes not in PLANE_MODES:
+        raise FogsimInputError(f"planes={planes!r}: expected one of {', '.join(PLANE_MODES)}")
+    if not isinstance(refill, (bool, np.bool_)):
+        raise FogsimInputError(f"refill_nonpositive={refill_nonpositive!r}: expected True or False")
+    L = _check_rgb(left, "left")
+    R = _check_rgb(right, "right")
+    if R.shape != L.shape:
+        raise FogsimInputError(f"right: shape {R.shape} does not match the left image {L.shape}")
+    h, w = L.shape[:2]
+    gen = _generator(rng)
+    z0, inv, disp = _depth_and_disparity(depth, intrinsics, invalid, (h, w))
+    timings: dict[str, float] = {}
+
+    t = time.perf_counter()
+    unrel = photo_consistency_mask(L, R, disp, inv)
+    timings["mask"] = time.perf_counter() - t
+    t = time.perf_counter()
+    labels = slic_achanta(L, SLIC_SEGMENTS, SLIC_COMPACTNESS)
+    k_seg = int(labels.max()) + 1
+    timings["slic"] = time.perf_counter() - t
+    t = time.perf_counter()
+    segs = segment_pixels(labels, k_seg)
+    pl = fit_segment_planes(z0, unrel, labels, rng=gen, planes=planes, n_segments=k_seg,
+                            segments=segs)
+    timings["ransac"] = time.perf_counter() - t
+    n_vis = int(pl.visible.sum())
+    info: dict = {"K": k_seg, "visible_segments": n_vis, "invisible_segments": k_seg - n_vis,
+                  "at_infinity_by_count": pl.at_infinity_by_count,
+                  "n_unreliable": int(unrel.sum()), "n_invalid": int(inv.sum()),
+                  "ransac_iterations": pl.ransac_iterations, "degenerate_segments": pl.degenerate,
+                  "preset": preset, "planes": planes, "refill_nonpositive": bool(refill)}
+    if n_vis == 0:
+        warnings.warn("depth completion: no visible segment; falling back to nearest-neighbour "
+                      "fill (the reference behaviour is undefined here)", UserWarning, stacklevel=2)
+        out = fill_invalid_nearest(z0, inv)
+        info["fallback"] = "nearest"
+        timings["assignment"] = timings["apply"] = 0.0
+    else:
+        t = time.perf_counter()
+        lab_mean, cen = segment_descriptors(L, labels, k_seg)
+        src = assign_invisible_planes(lab_mean, cen, pl.visible, (h, w))
+        coef = pl.coef[src]
+        at_inf = pl.at_infinity[src]
+        timings["assignment"] = time.perf_counter() - t
+        t = time.perf_counter()
+        out = apply_segment_planes(z0, unrel, labels, coef, at_inf, mode=planes)
+        timings["apply"] = time.perf_counter() - t
+    nonpos = out <= 0
+    bad_seg = np.zeros(k_seg, dtype=bool)
+    bad_seg[np.unique(labels[nonpos])] = True
+    is_invalid = bad_seg[labels]
+    info["n_nonpositive"] = int(nonpos.sum())
+    info["n_is_depth_invalid"] = int(is_invalid.sum())
+    info["n_refilled"] = 0
+    if refill and is_invalid.any():
+        with np.errstate(invalid="ignore"):
+            changed = ~((out == z0) | (np.isinf(out) & np.isinf(z0)))
+        fill = (is_invalid & changed) | nonpos
+        if (~fill).any():
+            out = fill_invalid_nearest(out, fill)
+            info["n_refilled"] = int(fill.sum())
+            warnings.warn(f"depth completion: {int(nonpos.sum())} px of {int(bad_seg.sum())} "
+                          f"segments had plane depth <= 0; refilled {int(fill.sum())} px from the "
+                          "nearest valid depth", UserWarning, stacklevel=2)
+    with np.errstate(invalid="ignore"):
+        same = (out == z0) | (np.isinf(out) & np.isinf(z0))
+    info["n_changed"] = int((~same).sum())
+    info["n_inf"] = int(np.isinf(out).sum())
+    timings["total"] = time.perf_counter() - t_start
+    info["timings_s"] = timings
+    return CompletionResult(depth_m=out, is_depth_invalid=is_invalid, info=info, labels=labels,
+                            unreliable=unrel)
+
+
+def complete_depth_nearest(depth: object, intrinsics: Intrinsics | None = None, *,
+                           invalid: np.ndarray | None = None) -> CompletionResult:
+    """The Foggy Cityscapes ``nearest`` baseline (spec section 6).
+
+    Only unknown pixels (Cityscapes p == 0) are filled, each with the depth of the
+    Euclidean-nearest known pixel (which may be ``inf``) by
+    :func:`fogsim.image.depth_fill.fill_invalid_nearest`; no colour check, no segments. Ties are
+    broken by ``scipy.ndimage.distance_transform_edt`` (MATLAB ``knnsearch`` may differ on ~0.1 %).
+
+    Parameters
+    ----------
+    depth : ndarray (H, W) uint16, or float ndarray, or DepthMap
+        Raw Cityscapes disparity (needs ``intrinsics`` with a baseline), or z-depth in metres with
+        NaN / ``invalid`` marking unknown pixels.
+    intrinsics : Intrinsics, optional
+        Needed for raw disparity.
+    invalid : ndarray (H, W) bool, optional
+
+    Returns
+    -------
+    CompletionResult
+        ``is_depth_invalid`` is all False; ``info`` has ``n_invalid``, ``n_inf``, ``timings_s``.
+    """
+    t0 = time.perf_counter()
+    if hasattr(depth, "depth_m") and hasattr(depth, "invalid"):
+        if invalid is None:
+            invalid = depth.invalid
+        depth = depth.depth_m
+    arr = np.asarray(depth)
+    if arr.ndim != 2:
+        raise FogsimInputError(f"depth: expected an (H, W) array, got shape {arr.shape}")
+    if arr.dtype == np.uint16:
+        if intrinsics is None:
+            raise FogsimInputError("intrinsics: raw Cityscapes disparity needs the camera (baseline, fx)")
+        if invalid is not None:
+            raise FogsimInputError("invalid: not allowed with raw uint16 disparity (p == 0 is invalid)")
+        z, inv = cityscapes_disparity_to_depth(arr, intrinsics)
+    elif np.issubdtype(arr.dtype, np.floating):
+        z = arr.astype(np.float64)
+        inv = np.isnan(z)
+        if invalid is not None:
+            inv = inv | _check_mask(invalid, arr.shape, "invalid")
+    else:
+        raise FogsimInputError(f"depth: expected raw uint16 Cityscapes disparity or float metres, "
+                               f"got {arr.dtype}")
+    out = fill_invalid_nearest(z, inv)
+    info = {"n_invalid": int(inv.sum()), "n_inf": int(np.isinf(out).sum()),
+            "timings_s": {"total": time.perf_counter() - t0}}
+    return CompletionResult(depth_m=out, is_depth_invalid=np.zeros(arr.shape, dtype=bool),
+                            info=info, labels=None, unreliable=inv)
