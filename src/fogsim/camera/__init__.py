@@ -6,6 +6,8 @@ from fogsim.camera.geometry import (
     distance_factor,
     distance_to_z_depth,
     middlebury_disparity_to_depth,
+    ray_directions,
+    up_component,
     z_depth_to_distance,
 )
 from fogsim.camera.intrinsics import Intrinsics
@@ -13,6 +15,6 @@ from fogsim.camera.stereo import disparity_sgbm
 
 __all__ = [
     "Intrinsics", "cityscapes_disparity_to_depth", "disparity_sgbm", "disparity_to_depth",
-    "distance_factor", "distance_to_z_depth", "middlebury_disparity_to_depth",
+    "distance_factor", "distance_to_z_depth", "middlebury_disparity_to_depth", "ray_directions", "up_component",
     "z_depth_to_distance",
 ]

@@ -113,3 +113,27 @@ def middlebury_disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, f_
     out = baseline_m * f_px / (d + doffs_px)
     out[~np.isfinite(d)] = np.nan
     return out
+
+
+def ray_directions(shape: tuple[int, int], intrinsics: Intrinsics) -> np.ndarray:
+    """Unit ray directions (H, W, 3) in OpenCV camera axes (x right, y down, z forward)."""
+    h, w = int(shape[0]), int(shape[1])
+    k = intrinsics
+    x = (np.arange(w, dtype=np.float64) + k.pixel_origin - k.cx) / k.fx
+    y = (np.arange(h, dtype=np.float64) + k.pixel_origin - k.cy) / k.fy
+    d = np.empty((h, w, 3))
+    d[..., 0] = x[None, :]
+    d[..., 1] = y[:, None]
+    d[..., 2] = 1.0
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return d
+
+
+def up_component(directions: np.ndarray, pitch_rad: float = 0.0, roll_rad: float = 0.0) -> np.ndarray:
+    """World-up component of camera-frame unit rays for a camera pitched up by ``pitch_rad`` and
+    rolled by ``roll_rad`` (level camera: up = -y of the camera)."""
+    cp, sp = np.cos(pitch_rad), np.sin(pitch_rad)
+    cr, sr = np.cos(roll_rad), np.sin(roll_rad)
+    # world up expressed in camera axes: level (0, -1, 0); pitch tilts it toward +z
+    up = np.array([-sr * cp, -cr * cp, sp])
+    return directions @ up

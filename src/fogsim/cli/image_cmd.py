@@ -54,6 +54,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "reference: Foggy Cityscapes exactly (sRGB values, 1-based grid, fx for both axes)")
     g.add_argument("--refine", choices=("guided", "none"), help="transmittance refinement "
                    "(default: guided in reference mode, none in linear mode)")
+    g.add_argument("--height-fog", type=float, metavar="H_M",
+                   help="inhomogeneous ground fog: extinction decays as exp(-z/H_M) with height; "
+                   "--mor/--beta then give the ground-level density (needs intrinsics)")
+    g.add_argument("--camera-height", type=float, default=1.5, metavar="M",
+                   help="camera height above the ground for --height-fog (default 1.5 m)")
+    g.add_argument("--pitch", type=float, default=0.0, metavar="RAD",
+                   help="camera pitch for --height-fog, radians, positive looks up (default 0)")
     g.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB values in [0,1]")
     o = p.add_argument_group("output")
@@ -124,10 +131,20 @@ def run(args: argparse.Namespace) -> int:
     airlight = "reference" if args.airlight == "auto" else args.airlight
     L = estimate_airlight(rgb, airlight)  # once for all densities
     results = []
+    if args.height_fog is not None and not args.height_fog > 0:
+        raise FogsimInputError(f"--height-fog {args.height_fog}: expected a scale height > 0 m")
     for fog in fogs:  # compute everything first: bad input never leaves a partial output
         t0 = time.perf_counter()
-        res = fog_image(rgb, depth, distance_m=distance, fog=fog, intrinsics=k, mode=args.mode,
-                        refine=args.refine, airlight=L)
+        if args.height_fog is not None:
+            from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+            hf = ExponentialHeightFog(fog.sigma_t_per_m, args.height_fog)
+            res = fog_image(rgb, depth, distance_m=distance, height_fog=hf, intrinsics=k,
+                            mode=args.mode, refine=args.refine, airlight=L,
+                            camera_height_m=args.camera_height, camera_pitch_rad=args.pitch)
+        else:
+            res = fog_image(rgb, depth, distance_m=distance, fog=fog, intrinsics=k, mode=args.mode,
+                            refine=args.refine, airlight=L)
         out = format_output(args.output, fog, len(fogs) > 1)
         tpath = format_output(args.transmittance, fog, len(fogs) > 1) if args.transmittance else None
         results.append((fog, res, out, tpath, time.perf_counter() - t0))

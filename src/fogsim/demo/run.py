@@ -88,6 +88,14 @@ def street_part(out: Path, *, seed: int, width: int, height: int,
         caps.append(cap)
         _save(out, f"street/transmittance_mor{mor:g}.png", res.transmittance_uint8(), sec,
               f"t, MOR {mor:g} m")
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    hf = ExponentialHeightFog.from_mor(40.0, 6.0)
+    ground = fog_image(r.rgb_srgb, distance_m=r.distance_m, height_fog=hf, intrinsics=k,
+                       camera_height_m=float(r.pose.position_m[2]), airlight=L)
+    cap = "ground fog: MOR 40 m at the ground, scale height 6 m"
+    thumbs.append(_save(out, "street/foggy_ground_fog.png", ground.foggy, sec, cap))
+    caps.append("ground fog (H = 6 m)")
     ref = fog_image(r.rgb_srgb, distance_m=r.distance_m, fog=Fog.from_mor(mors[-1]),
                     mode="reference", refine="guided", airlight=L)
     cap = f"MOR {mors[-1]:g} m, reference mode"

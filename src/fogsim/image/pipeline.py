@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fogsim.camera.geometry import z_depth_to_distance
+from fogsim.camera.geometry import ray_directions, up_component, z_depth_to_distance
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.image.airlight import AirlightEstimate, estimate_airlight
@@ -26,6 +26,7 @@ from fogsim.image.compose import MODES, check_transmittance, compose_fog, to_uin
 from fogsim.image.depth_fill import fill_invalid_nearest
 from fogsim.image.guided_filter import guided_filter
 from fogsim.physics.fog import Fog
+from fogsim.physics.heterogeneous import ExponentialHeightFog
 from fogsim.physics.transmittance import transmittance as beer_lambert
 
 REFINEMENTS = ("guided", "none")
@@ -115,7 +116,8 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
               intrinsics: Intrinsics | None = None, mode: str = "linear",
               refine: str | None = None, airlight: object = "reference",
               invalid: str = "nearest", guided_radius: int = 20,
-              guided_eps: float = 1e-3) -> FogImageResult:
+              guided_eps: float = 1e-3, height_fog: ExponentialHeightFog | None = None,
+              camera_height_m: float = 1.5, camera_pitch_rad: float = 0.0) -> FogImageResult:
     """Fog a clear image from its metric depth: one call.
 
     Parameters
@@ -139,6 +141,10 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
         Airlight estimator or value (sRGB-encoded, [0, 1]).
     invalid : {"nearest", "error"}
         What to do with NaN depth: fill from the nearest valid pixel, or refuse.
+    height_fog : ExponentialHeightFog, optional
+        Inhomogeneous ground fog instead of ``fog``/``mor_m``/``beta``: t = exp(-tau) with the
+        closed-form optical depth of an exponential height profile; needs ``intrinsics``,
+        ``camera_height_m`` (above the ground) and ``camera_pitch_rad`` (positive looks up).
 
     Returns
     -------
@@ -154,7 +160,14 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
     """
     if mode not in MODES:
         raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
-    f = resolve_fog(fog, mor_m, beta)
+    if height_fog is not None:
+        if any(x is not None for x in (fog, mor_m, beta)):
+            raise FogsimInputError("give either height_fog= or one of fog=/mor_m=/beta=, not both")
+        if intrinsics is None:
+            raise FogsimInputError("height_fog needs intrinsics= to know each pixel's ray elevation")
+        f = Fog(sigma_t_per_m=float(height_fog.sigma_t_at(camera_height_m)))
+    else:
+        f = resolve_fog(fog, mor_m, beta)
     img = np.asarray(clear)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise FogsimInputError(f"image: expected an (H, W, 3) uint8 RGB image, got {img.dtype} {img.shape}")
@@ -187,7 +200,14 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
         dist = z_depth_to_distance(d, intrinsics, conv, name=name)
     else:
         dist = d
-    t0 = beer_lambert(dist, _extinction_for_mode(f), name=name)
+    if height_fog is not None:
+        up = up_component(ray_directions(dist.shape, intrinsics), camera_pitch_rad)
+        t0 = height_fog.transmittance(camera_height_m, up, dist)
+        info.update({"height_fog_sigma_t_ground_per_m": height_fog.sigma_t_ground_per_m,
+                     "height_fog_scale_height_m": height_fog.scale_height_m,
+                     "camera_height_m": camera_height_m, "camera_pitch_rad": camera_pitch_rad})
+    else:
+        t0 = beer_lambert(dist, _extinction_for_mode(f), name=name)
     method = refine if refine is not None else ("guided" if mode == "reference" else "none")
     t = refine_transmittance(t0, img, method, radius=guided_radius, eps=guided_eps)
     L = estimate_airlight(img, airlight)
