@@ -98,6 +98,9 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
     k = _intrinsics(args)
     if args.depth:
         dm = read_depth(args.depth, scale_m=args.depth_scale, key=args.depth_key)
+        if dm.depth_m.shape != rgb.shape[:2]:
+            raise FogsimInputError(f"{args.depth}: depth shape {dm.depth_m.shape} does not match the "
+                                   f"image {args.rgb} {rgb.shape[:2]}")
         if args.depth_kind == "distance":
             return None, dm.depth_m, k, dm.source
         if k is None:
@@ -110,6 +113,9 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
                                "(or --baseline)")
     if args.disparity:
         dm = read_cityscapes_disparity(args.disparity, k)
+        if dm.depth_m.shape != rgb.shape[:2]:
+            raise FogsimInputError(f"{args.disparity}: disparity shape {dm.depth_m.shape} does not "
+                                   f"match the image {args.rgb} {rgb.shape[:2]}")
         return dm.depth_m, None, k, dm.source
     right = read_rgb(args.right, "right image")
     disp = disparity_sgbm(rgb, right)
