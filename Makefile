@@ -4,6 +4,11 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.fogsim-installed
 OUT    ?= demo_out
+# PyTorch for the optional torch extra. On this project's machines torch==2.13.0 is a CPU build on
+# local disk (fast); elsewhere set TORCH_SPEC="torch --index-url https://download.pytorch.org/whl/cpu"
+# or TORCH_SPEC= (empty) to skip torch (its tests are then skipped).
+TORCH_SPEC ?= torch==2.13.0
+EXTRAS ?= dev
 
 .PHONY: demo test bench install clean help
 
@@ -15,7 +20,8 @@ help:
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev]"
+	$(if $(strip $(TORCH_SPEC)),$(PY) -m pip install --quiet $(TORCH_SPEC))
+	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
 	@touch $(STAMP)
 
 install: $(STAMP)
