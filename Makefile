@@ -2,37 +2,43 @@
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
-STAMP  := $(VENV)/.fogsim-installed
 OUT    ?= demo_out
-# PyTorch for the optional torch extra. On this project's machines torch==2.13.0 is a CPU build on
-# local disk (fast); elsewhere set TORCH_SPEC="torch --index-url https://download.pytorch.org/whl/cpu"
-# or TORCH_SPEC= (empty) to skip torch (its tests are then skipped).
+# PyTorch for the optional torch extra, installed by `make test` before the other extras. On this
+# project's machines torch==2.13.0 is a CPU build on local disk. Elsewhere, pick a CPU build, e.g.
+#   make test TORCH_SPEC="torch --index-url https://download.pytorch.org/whl/cpu"
+# or skip torch with TORCH_SPEC= (its tests are then skipped).
 TORCH_SPEC ?= torch==2.13.0
-EXTRAS ?= dev
+CORE_STAMP := $(VENV)/.fogsim-core
+DEV_STAMP  := $(VENV)/.fogsim-dev
 
-.PHONY: demo test bench install clean help
+.PHONY: demo test bench install install-dev clean help
 
 help:
-	@echo "make demo   - create $(VENV), install fogsim, run 'fogsim demo' into $(OUT)/"
-	@echo "make test   - run the whole test suite in the same environment"
-	@echo "make bench  - run the benchmarks in bench/ (prints median-of-several tables)"
+	@echo "make demo   - create $(VENV), install fogsim (core only), run 'fogsim demo' into $(OUT)/"
+	@echo "make test   - install the test tools and every optional extra, run the whole test suite"
+	@echo "make bench  - run the benchmarks in bench/ (median-of-several tables)"
 
-$(STAMP): pyproject.toml
+$(CORE_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e .
+	@touch $(CORE_STAMP)
+
+$(DEV_STAMP): $(CORE_STAMP)
 	$(if $(strip $(TORCH_SPEC)),$(PY) -m pip install --quiet $(TORCH_SPEC))
-	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
-	@touch $(STAMP)
+	$(PY) -m pip install --quiet -e ".[dev]"
+	@touch $(DEV_STAMP)
 
-install: $(STAMP)
+install: $(CORE_STAMP)
+install-dev: $(DEV_STAMP)
 
-demo: $(STAMP)
+demo: $(CORE_STAMP)
 	$(VENV)/bin/fogsim demo --out $(OUT)
 
-test: $(STAMP)
+test: $(DEV_STAMP)
 	$(PY) -m pytest -q -n 2
 
-bench: $(STAMP)
+bench: $(DEV_STAMP)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
