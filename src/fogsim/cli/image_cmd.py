@@ -52,8 +52,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--mode", choices=("linear", "reference"), default="linear",
                    help="linear: compose in linear light with the physical distance (default); "
                    "reference: Foggy Cityscapes exactly (sRGB values, 1-based grid, fx for both axes)")
-    g.add_argument("--refine", choices=("guided", "none"), help="transmittance refinement "
-                   "(default: guided in reference mode, none in linear mode)")
+    g.add_argument("--refine", choices=("guided", "dbf", "none"), help="transmittance refinement "
+                   "(default: guided in reference mode, none in linear mode; dbf: Foggy "
+                   "Cityscapes-DBF, needs --instance-ids)")
+    g.add_argument("--instance-ids", metavar="PATH", help="Cityscapes gtFine_instanceIds 16-bit "
+                   "PNG: the semantic reference of --refine dbf")
     g.add_argument("--height-fog", type=float, metavar="H_M",
                    help="inhomogeneous ground fog: extinction decays as exp(-z/H_M) with height; "
                    "--mor/--beta then give the ground-level density (needs intrinsics)")
@@ -136,6 +139,14 @@ def run(args: argparse.Namespace) -> int:
         raise FogsimInputError(f"--transmittance {args.transmittance}: expected a .png or .npy name")
     airlight = "reference" if args.airlight == "auto" else args.airlight
     L = estimate_airlight(rgb, airlight)  # once for all densities
+    instance_ids = None
+    if args.instance_ids:
+        from fogsim.io.images import read_image_raw
+
+        instance_ids = read_image_raw(args.instance_ids, "instance ids")
+        if instance_ids.shape != rgb.shape[:2]:
+            raise FogsimInputError(f"--instance-ids {args.instance_ids}: expected a grey "
+                                   f"{rgb.shape[1]}x{rgb.shape[0]} PNG, got shape {instance_ids.shape}")
     results = []
     if args.height_fog is not None and not args.height_fog > 0:
         raise FogsimInputError(f"--height-fog {args.height_fog}: expected a scale height > 0 m")
@@ -147,10 +158,11 @@ def run(args: argparse.Namespace) -> int:
             hf = ExponentialHeightFog(fog.sigma_t_per_m, args.height_fog)
             res = fog_image(rgb, depth, distance_m=distance, height_fog=hf, intrinsics=k,
                             mode=args.mode, refine=args.refine, airlight=L,
-                            camera_height_m=args.camera_height, camera_pitch_rad=args.pitch)
+                            camera_height_m=args.camera_height, camera_pitch_rad=args.pitch,
+                            instance_ids=instance_ids)
         else:
             res = fog_image(rgb, depth, distance_m=distance, fog=fog, intrinsics=k, mode=args.mode,
-                            refine=args.refine, airlight=L)
+                            refine=args.refine, airlight=L, instance_ids=instance_ids)
         out = format_output(args.output, fog, len(fogs) > 1)
         tpath = format_output(args.transmittance, fog, len(fogs) > 1) if args.transmittance else None
         results.append((fog, res, out, tpath, time.perf_counter() - t0))

@@ -23,13 +23,14 @@ from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.image.airlight import AirlightEstimate, estimate_airlight
 from fogsim.image.compose import MODES, check_transmittance, compose_fog, to_uint8
+from fogsim.image.dbf import dbf_labels_from_instance_ids, dual_bilateral_filter
 from fogsim.image.depth_fill import fill_invalid_nearest
 from fogsim.image.guided_filter import guided_filter
 from fogsim.physics.fog import Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
 from fogsim.physics.transmittance import transmittance as beer_lambert
 
-REFINEMENTS = ("guided", "none")
+REFINEMENTS = ("guided", "dbf", "none")
 
 
 @dataclass
@@ -97,13 +98,26 @@ def _extinction_for_mode(fog: Fog) -> np.ndarray | float:
 
 
 def refine_transmittance(t0: np.ndarray, guide: np.ndarray, method: str = "guided", *,
-                         radius: int = 20, eps: float = 1e-3) -> np.ndarray:
-    """Refine a transmittance map: ``guided`` (reference: 41x41, eps 1e-3, clip) or ``none``."""
+                         radius: int = 20, eps: float = 1e-3, labels: np.ndarray | None = None,
+                         instance_ids: np.ndarray | None = None) -> np.ndarray:
+    """Refine a transmittance map: ``guided`` (reference: 41x41, eps 1e-3, clip), ``dbf``
+    (Foggy Cityscapes-DBF dual-reference cross-bilateral filter; needs ``labels=`` or Cityscapes
+    ``instance_ids=``, see :mod:`fogsim.image.dbf`) or ``none``."""
+    if method not in REFINEMENTS:
+        raise FogsimInputError(f"refine={method!r}: expected one of {', '.join(REFINEMENTS)}")
+    if method != "dbf" and (labels is not None or instance_ids is not None):
+        raise FogsimInputError(f"labels=/instance_ids= are only used by refine='dbf', not {method!r}")
     if method == "none":
         return t0
-    if method != "guided":
-        raise FogsimInputError(f"refine={method!r}: expected one of {', '.join(REFINEMENTS)}"
-                               " (dbf arrives with the Cityscapes pipeline)")
+    if method == "dbf":
+        if (labels is None) == (instance_ids is None):
+            raise FogsimInputError("refine='dbf': give exactly one of labels= (DBF label map) or "
+                                   "instance_ids= (Cityscapes gtFine instanceIds)")
+        lab = labels if labels is not None else dbf_labels_from_instance_ids(instance_ids)
+        if t0.ndim == 3:
+            return np.stack([dual_bilateral_filter(t0[..., c], guide, lab)
+                             for c in range(t0.shape[2])], axis=-1)
+        return dual_bilateral_filter(t0, guide, lab)
     if t0.ndim == 3:
         return np.stack([guided_filter(t0[..., c], guide, radius=radius, eps=eps)
                          for c in range(t0.shape[2])], axis=-1)
@@ -117,7 +131,9 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
               refine: str | None = None, airlight: object = "reference",
               invalid: str = "nearest", guided_radius: int = 20,
               guided_eps: float = 1e-3, height_fog: ExponentialHeightFog | None = None,
-              camera_height_m: float = 1.5, camera_pitch_rad: float = 0.0) -> FogImageResult:
+              camera_height_m: float = 1.5, camera_pitch_rad: float = 0.0,
+              labels: np.ndarray | None = None,
+              instance_ids: np.ndarray | None = None) -> FogImageResult:
     """Fog a clear image from its metric depth: one call.
 
     Parameters
@@ -135,8 +151,9 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
         Camera intrinsics, to turn z-depth into ray distance.
     mode : {"linear", "reference"}
         Physical linear-light mode (default) or the Foggy Cityscapes reference (see module doc).
-    refine : {"guided", "none"}, optional
+    refine : {"guided", "dbf", "none"}, optional
         Transmittance refinement; default ``guided`` in reference mode, ``none`` in linear mode.
+        ``dbf`` is the Foggy Cityscapes-DBF filter and needs ``labels`` or ``instance_ids``.
     airlight : "reference" | "dcp" | (3,) array | "R,G,B"
         Airlight estimator or value (sRGB-encoded, [0, 1]).
     invalid : {"nearest", "error"}
@@ -145,6 +162,11 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
         Inhomogeneous ground fog instead of ``fog``/``mor_m``/``beta``: t = exp(-tau) with the
         closed-form optical depth of an exponential height profile; needs ``intrinsics``,
         ``camera_height_m`` (above the ground) and ``camera_pitch_rad`` (positive looks up).
+    labels : ndarray (H, W) int, optional
+        Semantic labels for ``refine="dbf"`` (see :func:`~fogsim.image.dbf.dual_bilateral_filter`).
+    instance_ids : ndarray (H, W) uint16, optional
+        Cityscapes ``gtFine_instanceIds`` for ``refine="dbf"``, converted with
+        :func:`~fogsim.image.dbf.dbf_labels_from_instance_ids`.
 
     Returns
     -------
@@ -209,7 +231,8 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
     else:
         t0 = beer_lambert(dist, _extinction_for_mode(f), name=name)
     method = refine if refine is not None else ("guided" if mode == "reference" else "none")
-    t = refine_transmittance(t0, img, method, radius=guided_radius, eps=guided_eps)
+    t = refine_transmittance(t0, img, method, radius=guided_radius, eps=guided_eps,
+                             labels=labels, instance_ids=instance_ids)
     L = estimate_airlight(img, airlight)
     foggy = compose_fog(img, t, L.value, mode=mode)
     return FogImageResult(foggy=foggy, transmittance=t, transmittance_raw=t0, distance_m=dist,
