@@ -52,6 +52,7 @@ import time
 import warnings
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from fogsim.camera.geometry import cityscapes_disparity_to_depth
@@ -64,7 +65,8 @@ from fogsim.image.slic import slic_achanta
 __all__ = [
     "CompletionResult", "SegmentPlanes", "PRESETS", "photo_consistency_mask", "segment_pixels",
     "fit_segment_planes", "segment_descriptors", "assign_invisible_planes",
-    "apply_segment_planes", "complete_depth_stereoscopic", "complete_depth_nearest",
+    "apply_segment_planes", "depth_invalid_segments", "refill_nonpositive_segments",
+    "complete_depth_stereoscopic", "complete_depth_nearest",
 ]
 
 #: Foggy Cityscapes constants (spec sections 5.1-5.5).
@@ -264,61 +266,105 @@ def _fit_normal_equations(X, Y, Z):
         return np.linalg.lstsq(A, Z, rcond=None)[0]
 
 
-def _ransac_plane(X, Y, Z, theta, rng, max_iter, p_conf):
-    """Best-inlier mask of a sequential RANSAC, evaluated in batches (see the module docstring)."""
+@numba.njit(cache=True)
+def _ransac_scan(X, Y, Z, theta, tri, k0, best0, max_iter, log_fail):  # pragma: no cover - numba
+    """Run sequential RANSAC iterations on pre-drawn index triples.
+
+    Returns (iterations done, best count, a, b, c, improved, stopped). A triple whose points are
+    collinear (or repeat) is a redraw, not an iteration. Counting stops early once the candidate
+    can no longer beat ``best`` (its exact count is then irrelevant to the result).
+    """
     P = X.shape[0]
-    A = np.stack([X, Y, np.ones_like(X)], axis=1)
-    best = 0
-    best_mask = None
-    k = 0
-    batch = 16
-    log_fail = math.log(1.0 - p_conf)
-    empty_batches = 0
-    while k < max_iter:
-        m = min(2 * batch, 4 * (max_iter - k) + 8)
-        idx = rng.integers(0, P, size=(m, 3))
-        i0, i1, i2 = idx[:, 0], idx[:, 1], idx[:, 2]
-        x0, y0, z0 = X[i0], Y[i0], Z[i0]
-        ux, uy, uz = X[i1] - x0, Y[i1] - y0, Z[i1] - z0
-        vx, vy, vz = X[i2] - x0, Y[i2] - y0, Z[i2] - z0
-        nz = ux * vy - uy * vx  # rank 3 of [X Y 1] <=> non-collinear <=> nz != 0 (integer X, Y)
-        ok = nz != 0
-        if not ok.any():
-            empty_batches += 1
-            if empty_batches >= 4 and np.linalg.matrix_rank(A) < 3:
-                return None, k
+    k = k0
+    best = best0
+    ba = 0.0
+    bb = 0.0
+    bc = 0.0
+    improved = False
+    stopped = False
+    for t in range(tri.shape[0]):
+        i0 = tri[t, 0]
+        i1 = tri[t, 1]
+        i2 = tri[t, 2]
+        x0 = X[i0]
+        y0 = Y[i0]
+        z0 = Z[i0]
+        ux = X[i1] - x0
+        uy = Y[i1] - y0
+        uz = Z[i1] - z0
+        vx = X[i2] - x0
+        vy = Y[i2] - y0
+        vz = Z[i2] - z0
+        nz = ux * vy - uy * vx
+        if nz == 0.0:
             continue
-        empty_batches = 0
-        sel = np.flatnonzero(ok)[: max_iter - k]
-        nzs = nz[sel]
-        nx = uy[sel] * vz[sel] - uz[sel] * vy[sel]
-        ny = uz[sel] * vx[sel] - ux[sel] * vz[sel]
-        a = -nx / nzs
-        b = -ny / nzs
-        c = z0[sel] - a * x0[sel] - b * y0[sel]
-        planes = np.stack([a, b, c])  # (3, n)
-        inl = np.abs(A @ planes - Z[:, None]) <= theta
-        counts = inl.sum(axis=0)
-        n = counts.shape[0]
-        run = np.maximum.accumulate(np.maximum(counts, best))
-        kk = k + 1 + np.arange(n)
-        w3 = (run / P) ** 3
-        with np.errstate(divide="ignore"):
-            # 1 - (1 - w^3)^k >= p  <=>  k log(1 - w^3) <= log(1 - p)
-            stop = (w3 >= 1.0) | (kk * np.log1p(-np.minimum(w3, 1.0)) <= log_fail)
-        stop_at = int(np.argmax(stop)) if stop.any() else n - 1
-        seg_best = int(run[stop_at])
-        if seg_best > best:
-            j = int(np.argmax(counts[: stop_at + 1] == seg_best))  # first strict improvement
-            best = seg_best
-            best_mask = inl[:, j]
-        k += stop_at + 1
-        if stop.any():
+        a = -(uy * vz - uz * vy) / nz
+        b = -(uz * vx - ux * vz) / nz
+        c = z0 - a * x0 - b * y0
+        cnt = 0
+        q = 0
+        while q < P:
+            qe = min(q + 256, P)
+            for j in range(q, qe):
+                r = X[j] * a + Y[j] * b + c - Z[j]
+                if abs(r) <= theta:
+                    cnt += 1
+            q = qe
+            if cnt + (P - q) <= best:
+                break
+        k += 1
+        if cnt > best:
+            best = cnt
+            ba = a
+            bb = b
+            bc = c
+            improved = True
+        w3 = (best / P) ** 3
+        if w3 >= 1.0 or k * math.log1p(-w3) <= log_fail or k >= max_iter:
+            stopped = True
             break
-        w3b = (best / P) ** 3
-        need = max_iter if w3b <= 0 else int(math.ceil(log_fail / math.log1p(-min(w3b, 1 - 1e-16))))
-        batch = int(min(max(need - k, 8), 512))
-    return best_mask, k
+    return k, best, ba, bb, bc, improved, stopped
+
+
+@numba.njit(cache=True)
+def _inliers(X, Y, Z, a, b, c, theta):  # pragma: no cover - numba
+    out = np.empty(X.shape[0], dtype=np.bool_)
+    for j in range(X.shape[0]):
+        out[j] = abs(X[j] * a + Y[j] * b + c - Z[j]) <= theta
+    return out
+
+
+def _ransac_plane(X, Y, Z, theta, rng, max_iter, p_conf):
+    """Best-inlier mask of a sequential RANSAC on batches of random triples (module docstring)."""
+    P = X.shape[0]
+    best = 0
+    plane = (0.0, 0.0, 0.0)
+    k = 0
+    batch = 32
+    log_fail = math.log(1.0 - p_conf)
+    idle = 0
+    while k < max_iter:
+        tri = rng.integers(0, P, size=(batch, 3))
+        k_new, best_new, a, b, c, improved, stopped = _ransac_scan(
+            X, Y, Z, theta, tri, k, best, max_iter, log_fail)
+        if improved:
+            plane = (a, b, c)
+        best = best_new
+        if k_new == k:
+            idle += 1
+            if idle >= 3 and np.linalg.matrix_rank(np.stack([X, Y, np.ones_like(X)], axis=1)) < 3:
+                return None, k
+        else:
+            idle = 0
+        k = k_new
+        if stopped:
+            break
+        w3 = (best / P) ** 3
+        need = max_iter if w3 <= 0.0 else int(math.ceil(log_fail / math.log1p(-min(w3, 1 - 1e-16))))
+        batch = int(min(max(need - k, 16), max_iter - k + 16, 1024))
+    if best == 0:
+        return None, k
+    return _inliers(X, Y, Z, plane[0], plane[1], plane[2], theta), k
 
 
 def fit_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.ndarray, *,
@@ -567,6 +613,42 @@ def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np
     return out.reshape(h, w)
 
 
+def depth_invalid_segments(depth_m: np.ndarray, labels: np.ndarray,
+                           n_segments: int | None = None) -> np.ndarray:
+    """``is_depth_invalid`` (spec section 5.6): every pixel of every segment with a depth <= 0."""
+    lab = np.asarray(labels)
+    k = int(lab.max()) + 1 if n_segments is None else int(n_segments)
+    bad = np.zeros(k, dtype=bool)
+    bad[lab[np.asarray(depth_m) <= 0]] = True
+    return bad[lab]
+
+
+def refill_nonpositive_segments(depth_m: np.ndarray, raw_depth_m: np.ndarray, labels: np.ndarray,
+                                is_depth_invalid: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """Physical fix of spec section 15 rows 2-3: refill clamped planes from the nearest valid depth.
+
+    In the segments of ``is_depth_invalid`` (default: :func:`depth_invalid_segments`), the pixels
+    whose depth the completion changed, and every pixel with depth <= 0, take the depth of the
+    Euclidean-nearest other pixel (:func:`fogsim.image.depth_fill.fill_invalid_nearest`), so no
+    plane clamped at 0 leaves a fog-free hole.
+
+    Returns
+    -------
+    depth : ndarray (H, W) float64
+    n_refilled : int
+        0 (and the input unchanged) when there is nothing to refill or nothing to fill from.
+    """
+    out = np.asarray(depth_m, dtype=np.float64)
+    z0 = np.asarray(raw_depth_m, dtype=np.float64)
+    inv = depth_invalid_segments(out, labels) if is_depth_invalid is None else is_depth_invalid
+    with np.errstate(invalid="ignore"):
+        changed = ~((out == z0) | (np.isinf(out) & np.isinf(z0)))
+    fill = (inv & changed) | (out <= 0)
+    if not fill.any() or fill.all():
+        return out, 0
+    return fill_invalid_nearest(out, fill), int(fill.sum())
+
+
 # ------------------------------------------------------------------------------------------------
 # entry points
 
@@ -699,23 +781,18 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
         t = time.perf_counter()
         out = apply_segment_planes(z0, unrel, labels, coef, at_inf, mode=planes)
         timings["apply"] = time.perf_counter() - t
+    is_invalid = depth_invalid_segments(out, labels, k_seg)
     nonpos = out <= 0
-    bad_seg = np.zeros(k_seg, dtype=bool)
-    bad_seg[np.unique(labels[nonpos])] = True
-    is_invalid = bad_seg[labels]
     info["n_nonpositive"] = int(nonpos.sum())
     info["n_is_depth_invalid"] = int(is_invalid.sum())
     info["n_refilled"] = 0
     if refill and is_invalid.any():
-        with np.errstate(invalid="ignore"):
-            changed = ~((out == z0) | (np.isinf(out) & np.isinf(z0)))
-        fill = (is_invalid & changed) | nonpos
-        if (~fill).any():
-            out = fill_invalid_nearest(out, fill)
-            info["n_refilled"] = int(fill.sum())
-            warnings.warn(f"depth completion: {int(nonpos.sum())} px of {int(bad_seg.sum())} "
-                          f"segments had plane depth <= 0; refilled {int(fill.sum())} px from the "
-                          "nearest valid depth", UserWarning, stacklevel=2)
+        out, n_fill = refill_nonpositive_segments(out, z0, labels, is_invalid)
+        info["n_refilled"] = n_fill
+        if n_fill:
+            warnings.warn(f"depth completion: {info['n_nonpositive']} px had plane depth <= 0; "
+                          f"refilled {n_fill} px from the nearest valid depth", UserWarning,
+                          stacklevel=2)
     with np.errstate(invalid="ignore"):
         same = (out == z0) | (np.isinf(out) & np.isinf(z0))
     info["n_changed"] = int((~same).sum())
