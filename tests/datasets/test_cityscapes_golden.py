@@ -1,0 +1,59 @@
+"""End to end on the real Cityscapes frame: `fogsim cityscapes` with stereoscopic depth completion,
+guided and DBF refinement, against the reference Octave run (statistical: the reference's depth
+completion is RANSAC-seed dependent; thresholds from image-fog-reference spec section 16)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fogsim.cli.main import main as fogsim_main
+from fogsim.io.images import read_image_raw
+from tests.conftest import shared_path
+
+FRAME = "hamburg_000000_046078"
+pytestmark = pytest.mark.golden
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    src = shared_path("cityscapes", FRAME)
+    root = tmp_path_factory.mktemp("cityscapes")
+    for folder, suffix in (("leftImg8bit", "leftImg8bit.png"), ("rightImg8bit", "rightImg8bit.png"),
+                           ("disparity", "disparity.png"), ("camera", "camera.json"),
+                           ("gtFine", "gtFine_instanceIds.png")):
+        d = root / folder / "train" / "hamburg"
+        d.mkdir(parents=True)
+        (d / f"{FRAME}_{suffix}").symlink_to(src / f"{FRAME}_{suffix}")
+    out = tmp_path_factory.mktemp("foggy")
+    rc = fogsim_main(["cityscapes", str(root), "--out", str(out), "--refine", "guided", "dbf",
+                      "--beta", "0.005", "0.01", "0.02", "--no-progress"])
+    assert rc == 0
+    return src, out
+
+
+@pytest.mark.parametrize("beta", ["0.005", "0.01", "0.02"])
+@pytest.mark.parametrize("ours,ref", [("leftImg8bit_transmittance", "transmittance_stereogf"),
+                                      ("leftImg8bit_transmittanceDBF", "transmittance_stereoDBF")])
+def test_transmittance_statistically_matches_reference(generated, beta, ours, ref):
+    src, out = generated
+    a = read_image_raw(out / ours / "train" / "hamburg" / f"{FRAME}_leftImg8bit_transmittance_beta_{beta}.png")
+    r = read_image_raw(src / "reference" / ref / f"{FRAME}_leftImg8bit_transmittance_beta_{beta}.png")
+    d = np.abs(a.astype(int) - r.astype(int))
+    assert (d / 255).mean() <= 0.01
+    assert np.percentile(d / 255, 99) <= 0.2
+    assert (d > 1).mean() <= 0.10
+
+
+def test_released_names_and_depth_cache(generated):
+    src, out = generated
+    for folder in ("leftImg8bit_foggy", "leftImg8bit_foggyDBF"):
+        for b in ("0.005", "0.01", "0.02"):
+            assert (out / folder / "train" / "hamburg" / f"{FRAME}_leftImg8bit_foggy_beta_{b}.png").is_file()
+    cache = out / "depth_stereoscopic" / "train" / "hamburg" / f"{FRAME}_depth_stereoscopic.npz"
+    assert cache.is_file()
+    rec = [json.loads(x) for x in (out / "manifest.jsonl").read_text().splitlines()][-1]
+    assert rec["status"] == "ok" and len(rec["outputs"]) == 12
+    assert rec["airlight_pixel_rc"] == [117, 951]
