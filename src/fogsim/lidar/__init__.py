@@ -1,0 +1,50 @@
+"""LiDAR fog: the Hahner et al. (2021) pulse model, a reference mode and a physical mode.
+
+Public API::
+
+    from fogsim.lidar import fog_points, SENSOR_PRESETS
+    res = fog_points(points, Fog.from_mor(50), sensor="hdl64", intensity_scale="unit",
+                     rng=np.random.default_rng(0))
+    res.points, res.labels  # fogged cloud (input dtype/columns), per-point labels 0..3
+"""
+
+from fogsim.lidar.intensity import INTENSITY_SCALES, IntensityScaleWarning, from_unit, to_unit
+from fogsim.lidar.pulse import (
+    SPEED_OF_LIGHT_M_PER_S,
+    HahnerTable,
+    SoftPeak,
+    crossover_linear,
+    hahner_lookup_table,
+    hard_target_power,
+    pulse_sin2,
+    soft_return,
+    soft_return_peak,
+)
+from fogsim.lidar.reference import (
+    HAHNER_STALE_BETA,
+    HAHNER_TABLE_ALPHAS,
+    hahner_beta,
+    simulate_fog_reference,
+)
+from fogsim.lidar.sensors import SENSOR_PRESETS, SensorPreset, get_sensor
+from fogsim.lidar.simulate import (
+    DEFAULT_SOFT_GAIN,
+    LABEL_ATTENUATED,
+    LABEL_FOG,
+    LABEL_LOST,
+    LABEL_NAMES,
+    LABEL_UNCHANGED,
+    LidarFogResult,
+    fog_points,
+    soft_return_strength,
+)
+
+__all__ = [
+    "DEFAULT_SOFT_GAIN", "HAHNER_STALE_BETA", "HAHNER_TABLE_ALPHAS", "INTENSITY_SCALES",
+    "LABEL_ATTENUATED", "LABEL_FOG", "LABEL_LOST", "LABEL_NAMES", "LABEL_UNCHANGED",
+    "SENSOR_PRESETS", "SPEED_OF_LIGHT_M_PER_S", "HahnerTable", "IntensityScaleWarning",
+    "LidarFogResult", "SensorPreset", "SoftPeak", "crossover_linear", "fog_points", "from_unit",
+    "get_sensor", "hahner_beta", "hahner_lookup_table", "hard_target_power", "pulse_sin2",
+    "simulate_fog_reference", "soft_return", "soft_return_peak", "soft_return_strength",
+    "to_unit",
+]

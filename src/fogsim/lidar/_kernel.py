@@ -1,0 +1,92 @@
+"""Fused single-pass numba kernel of the physical mode (see :mod:`fogsim.lidar.simulate`).
+
+One loop over the points validates them (finite xyz, intensity inside the declared scale), applies
+the hard attenuation, the detection threshold, the fog-return decision, bounded range noise and
+writes the output row; numpy is used for nothing else. Equations: ``simulate`` module docstring.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, fog_s,
+                    fog_possible, sep_m, strongest, min_valid_r, z, range_acc_m, min_range_m,
+                    max_range_m, out, labels):  # pragma: no cover - compiled
+    n = arr.shape[0]
+    n_bad_xyz = 0
+    i_min = math.inf
+    i_max = -math.inf
+    n_fog = 0
+    n_lost = 0
+    n_invalid = 0
+    has_noise = z.shape[0] == n
+    fog_int = min(fog_s * fog_r * fog_r, 1.0)
+    var_fog = range_acc_m * range_acc_m / 2.0 * floor / fog_s if fog_s > 0 else 0.0
+    for i in range(n):
+        x = np.float64(arr[i, 0])
+        y = np.float64(arr[i, 1])
+        zz = np.float64(arr[i, 2])
+        inten = np.float64(arr[i, 3])
+        for c in range(arr.shape[1]):
+            out[i, c] = arr[i, c]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(zz)):
+            n_bad_xyz += 1
+            continue
+        if inten < i_min:
+            i_min = inten
+        if inten > i_max:
+            i_max = inten
+        r = math.sqrt(x * x + y * y + zz * zz)
+        if r < min_valid_r:
+            labels[i] = 0
+            n_invalid += 1
+            continue
+        u = inten / scale_max
+        att = math.exp(-2.0 * alpha * r)
+        s_clear = max(u / (r * r), clear_snr_min * floor)
+        s_hard = s_clear * att
+        hard_ok = s_hard >= floor
+        is_fog = False
+        if fog_possible and r - fog_r > sep_m:
+            if strongest:
+                is_fog = (fog_s > s_hard) or not hard_ok
+            else:
+                is_fog = not hard_ok
+        if is_fog:
+            new_r = fog_r
+            if has_noise:
+                new_r = min(max(fog_r + math.sqrt(var_fog) * min(max(np.float64(z[i]), -3.0), 3.0), min_range_m), max_range_m)
+            f = new_r / r
+            out[i, 0] = x * f
+            out[i, 1] = y * f
+            out[i, 2] = zz * f
+            v = fog_int * scale_max
+            out[i, 3] = np.rint(v) if is_int else v
+            labels[i] = 2
+            n_fog += 1
+        elif not hard_ok:
+            out[i, 3] = 0
+            labels[i] = 3
+            n_lost += 1
+        else:
+            v = u * att * scale_max
+            out[i, 3] = np.rint(v) if is_int else v
+            labels[i] = 1
+            if has_noise:
+                var_h = range_acc_m * range_acc_m / 2.0 * (floor / s_hard - floor / s_clear)
+                if var_h > 0:
+                    d = math.sqrt(var_h) * min(max(np.float64(z[i]), -3.0), 3.0)
+                    new_r = min(max(r + d, min_range_m), max_range_m)
+                    f = new_r / r
+                    out[i, 0] = x * f
+                    out[i, 1] = y * f
+                    out[i, 2] = zz * f
+            if out[i, 3] == arr[i, 3] and out[i, 0] == arr[i, 0] and out[i, 1] == arr[i, 1] \
+                    and out[i, 2] == arr[i, 2]:
+                labels[i] = 0
+    return n_bad_xyz, i_min, i_max, n_fog, n_lost, n_invalid

@@ -1,0 +1,309 @@
+r"""Fog on LiDAR point clouds: the physical mode (default) and the reference mode.
+
+:func:`fog_points` is the public entry point. One :class:`fogsim.physics.Fog` drives it, the same
+object that drives the camera fog; the LiDAR sees the fog's extinction at the sensor's wavelength,
+:math:`\alpha = \sigma_t(\lambda_{sensor})` (physics spec section 4: grey for advection fog), and
+the backscatter :math:`\beta = k\,\alpha/\ln 20` (Rasshofer 2011, ``Fog.backscatter_k``), derived at
+call time (no stale beta).
+
+Physical mode (spec ``lidar-fog-reference.md`` section 13)
+---------------------------------------------------------
+Received power is expressed in *normalised units*: a Lambertian target of normalised
+reflectivity :math:`\rho` (the input intensity on [0, 1]) at range :math:`r` in clear air returns
+:math:`S = \rho / r^2` (1/m^2). With the Jacobian :math:`2/c` of the hard-target delta included,
+hard and soft returns share this scale (spec section 13-5):
+
+* hard return in fog :math:`S_h = S_{clear}\,e^{-2\alpha r}`, with
+  :math:`S_{clear} = \max(\rho/r^2,\ s_{min} S_{floor})` (a recorded point was detected in clear
+  air, with at least ``clear_snr_min`` times the floor);
+* soft (fog) return :math:`S_{fog} = g\,\pi\,(c/2)\,\beta\,f_{max}(\alpha, \tau_H, R_1, R_2)`, with
+  :math:`f_{max}` the peak of the full-pulse soft-return integral
+  (:func:`fogsim.lidar.pulse.soft_return_peak`) and :math:`g` the calibration ``soft_gain``;
+  it depends on the sensor and the fog only, not on the replaced target;
+* noise floor :math:`S_{floor} = \rho_{det}/r_{det}^2` from the datasheet detection range.
+
+Per point (``return_mode='strongest'``): a **fog return** if the fog echo is separable from the
+target (:math:`r - R_{fog} > c\tau_H/2`), detectable (:math:`S_{fog} \ge S_{floor}`) and wins
+(:math:`S_{fog} > S_h`, or the hard echo is below the floor); otherwise **attenuated** if
+:math:`S_h \ge S_{floor}`; otherwise **lost**. ``'last'`` keeps any detectable hard echo.
+Fog returns sit at the soft-return peak :math:`R_{fog}` in the peak-referenced convention
+(``range_convention='peak'``, raw time of flight minus :math:`c\tau_H/2`) or the reference's raw
+convention (``'raw'``). Their intensity is the range-compensated :math:`S_{fog} R_{fog}^2`.
+
+Range noise (only with an explicit ``rng``): Gaussian with
+:math:`\sigma = \Delta R/\sqrt{2\,\mathrm{SNR}}` (LISA's SNR model, :math:`\Delta R` the datasheet
+accuracy, SNR = S/S_floor); for hard points only the *extra* variance the fog adds
+(:math:`\sigma^2_{fog} - \sigma^2_{clear}`), so zero fog is the identity. Draws are truncated to
+:math:`\pm 3\sigma` and ranges clamped to ``[min_range_m, max_range_m]``: bounded, never behind
+the sensor.
+
+The ``soft_gain`` default (0.07) is a calibration, **unverified** against real fog: it puts the
+onset of detectable fog returns of an HDL-64E near MOR 150 m, and is documented in docs/lidar.md.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+from fogsim.lidar.intensity import from_unit, resolve_scale, to_unit
+from fogsim.lidar.pulse import SPEED_OF_LIGHT_M_PER_S, soft_return_peak
+from fogsim.lidar.reference import HAHNER_STALE_BETA, hahner_beta, simulate_fog_reference
+from fogsim.lidar.sensors import SensorPreset, get_sensor
+from fogsim.physics.fog import Fog
+
+#: Per-point labels.
+LABEL_UNCHANGED = 0
+LABEL_ATTENUATED = 1
+LABEL_FOG = 2
+LABEL_LOST = 3
+LABEL_NAMES = {LABEL_UNCHANGED: "unchanged", LABEL_ATTENUATED: "attenuated",
+               LABEL_FOG: "fog return", LABEL_LOST: "lost"}
+
+#: Default calibration of the soft return (see module docstring; unverified).
+DEFAULT_SOFT_GAIN = 0.07
+#: Points closer than this are invalid returns (e.g. nuScenes' point at 1e-5 m): passed through.
+MIN_VALID_RANGE_M = 1e-3
+
+
+@dataclass(frozen=True)
+class LidarFogResult:
+    """Output of :func:`fog_points`.
+
+    Attributes
+    ----------
+    points : ndarray (M, F)
+        Fogged cloud, the input's dtype and columns (physical mode); M = N unless lost points were
+        dropped. Reference mode returns float64, like the reference.
+    labels : ndarray uint8 (N,)
+        Per *input* point: 0 unchanged, 1 attenuated, 2 fog return, 3 lost.
+    kept : ndarray bool (N,)
+        Input rows present in ``points`` (in order).
+    info : dict
+        alpha_per_m, beta_back_per_m_sr, fog_range_m, fog_intensity, noise_floor, counts, ...
+    """
+
+    points: np.ndarray
+    labels: np.ndarray
+    kept: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    @property
+    def labels_out(self) -> np.ndarray:
+        """Labels of the rows of :attr:`points`."""
+        return self.labels[self.kept]
+
+    @property
+    def fog_mask(self) -> np.ndarray:
+        """Input rows that became fog returns."""
+        return self.labels == LABEL_FOG
+
+    def counts(self) -> dict[str, int]:
+        """Number of points per label name."""
+        bc = np.bincount(self.labels, minlength=4)
+        return {LABEL_NAMES[k]: int(bc[k]) for k in range(4)}
+
+
+def _validate_points(points: object, name: str = "points") -> np.ndarray:
+    arr = np.asarray(points)
+    if arr.ndim != 2 or arr.shape[1] < 4:
+        raise FogsimInputError(f"{name}: expected an (N, F) array with F >= 4 columns "
+                               f"(x, y, z, intensity, ...), got shape {arr.shape}")
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise FogsimInputError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
+    if arr.shape[0] and not np.all(np.isfinite(arr[:, :3])):
+        bad = int((~np.isfinite(arr[:, :3])).any(axis=1).sum())
+        raise FogsimInputError(f"{name}: {bad} points with NaN/inf coordinates; expected finite "
+                               "x, y, z (drop them first)")
+    return arr
+
+
+def _as_fog(fog: Fog | float) -> Fog:
+    if isinstance(fog, Fog):
+        return fog
+    if isinstance(fog, (int, float, np.floating, np.integer)):
+        return Fog.from_mor(float(fog)) if math.isfinite(fog) else Fog.clear()
+    raise FogsimInputError(f"fog={fog!r}: expected a fogsim.physics.Fog or a MOR in metres")
+
+
+def soft_return_strength(alpha_per_m: float, beta_back_per_m_sr: float, sensor: SensorPreset,
+                         soft_gain: float = DEFAULT_SOFT_GAIN,
+                         range_convention: str = "peak") -> tuple[float, float]:
+    r"""Fog-return range and received power in normalised units.
+
+    :math:`S_{fog} = g\,\pi\,(c/2)\,\beta\,f_{max}` and :math:`R_{fog}` the peak range
+    (Rasshofer 2011 soft target with the hard-target Jacobian, spec sections 2 and 13-5).
+
+    Returns
+    -------
+    fog_range_m, fog_power_per_m2 : float
+    """
+    peak = soft_return_peak(float(alpha_per_m), sensor.tau_h_s, sensor.crossover_r1_m,
+                            sensor.crossover_r2_m)
+    s = soft_gain * math.pi * (SPEED_OF_LIGHT_M_PER_S / 2.0) * beta_back_per_m_sr * \
+        peak.integral_s_per_m2
+    r = peak.shifted_range_m if range_convention == "peak" else peak.range_m
+    return r, s
+
+
+def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPreset = "hdl64",
+               mode: str = "physical", intensity_scale: str = "auto",
+               rng: np.random.Generator | int | None = None, return_mode: str = "strongest",
+               lost: str = "drop", range_convention: str = "peak",
+               soft_gain: float = DEFAULT_SOFT_GAIN, clear_snr_min: float = 2.0,
+               reference_beta: str = "corrected", reference_noise_m: float = 10.0,
+               reference_noise_variant: str = "v4", reference_gain: bool = True,
+               ) -> LidarFogResult:
+    """Add fog to a LiDAR point cloud.
+
+    Parameters
+    ----------
+    points : ndarray (N, F), F >= 4
+        Columns x, y, z (metres, sensor frame), intensity, then any extra columns (kept).
+    fog : Fog or float
+        The fog (``Fog.from_mor(50)``) or a MOR in metres.
+    sensor : str or SensorPreset
+        Preset name (``hdl64``, ``hdl32``, ``vlp16``, ``vlp32c``, ``os1-64``, ``os1-128``,
+        ``pandar64``) or a preset.
+    mode : {'physical', 'reference'}
+        ``'reference'`` reproduces LiDAR_fog_sim's ``simulate_fog`` (Hahner et al. 2021).
+    intensity_scale : {'unit', 'uint8', 'uint16', 'waymo_tanh', 'auto'}
+        Convention of column 3. ``'auto'`` detects it and warns.
+    rng : numpy.random.Generator or int, optional
+        Source of range noise. None: no range noise in physical mode; in reference mode None means
+        ``default_rng(42)``, the reference's stream.
+    return_mode : {'strongest', 'last'}
+        Which echo the sensor reports.
+    lost : {'drop', 'keep'}
+        Drop lost points, or keep them at their position with intensity 0 (label 3).
+    range_convention : {'peak', 'raw'}
+        Fog-return range convention (peak-referenced default; ``'raw'`` as the reference).
+    soft_gain : float
+        Calibration of the soft return (unverified default, see module docstring).
+    clear_snr_min : float
+        SNR every recorded point is assumed to have had in clear air.
+    reference_beta : {'corrected', 'stale'}
+        Reference mode: beta = 0.046/MOR at call time (viewer) or the batch script's stale value.
+    reference_noise_m, reference_noise_variant, reference_gain
+        Reference mode: noise amplitude (0 disables), variant v1-v4, max-based gain.
+
+    Returns
+    -------
+    LidarFogResult
+    """
+    arr = _validate_points(points)
+    fog = _as_fog(fog)
+    sensor = get_sensor(sensor)
+    if mode not in ("physical", "reference"):
+        raise FogsimInputError(f"mode={mode!r}: expected 'physical' or 'reference'")
+    if return_mode not in ("strongest", "last"):
+        raise FogsimInputError(f"return_mode={return_mode!r}: expected 'strongest' or 'last'")
+    if lost not in ("drop", "keep"):
+        raise FogsimInputError(f"lost={lost!r}: expected 'drop' or 'keep'")
+    if range_convention not in ("peak", "raw"):
+        raise FogsimInputError(f"range_convention={range_convention!r}: expected 'peak' or 'raw'")
+    if not (math.isfinite(soft_gain) and soft_gain >= 0):
+        raise FogsimInputError(f"soft_gain={soft_gain!r}: expected a finite value >= 0")
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+        rng = np.random.default_rng(int(rng))
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int seed or None")
+    scale = resolve_scale(intensity_scale)
+    if mode == "reference":
+        return _fog_reference(arr, fog, scale, rng, reference_beta, reference_noise_m,
+                              reference_noise_variant, reference_gain)
+    return _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convention,
+                         soft_gain, clear_snr_min)
+
+
+def _fog_reference(arr, fog, scale, rng, reference_beta, noise_m, variant, gain) -> LidarFogResult:
+    n = arr.shape[0]
+    unit, scale = to_unit(arr[:, 3], scale)
+    fed = arr.astype(np.float32, copy=True) if arr.dtype != np.float64 else arr.copy()
+    if scale != "uint8":
+        # as pointcloud_viewer.py: intensity * 255, rounded half to even, in the input precision
+        fed[:, 3] = np.round((unit * 255.0).astype(fed.dtype))
+    alpha = fog.sigma_t_per_m
+    if reference_beta not in ("corrected", "stale"):
+        raise FogsimInputError(f"reference_beta={reference_beta!r}: expected 'corrected' or 'stale'")
+    beta = HAHNER_STALE_BETA if reference_beta == "stale" else (
+        hahner_beta(alpha) if alpha > 0 else 0.0)
+    if rng is None and noise_m > 0:
+        rng = np.random.default_rng(42)
+    if n == 0:
+        return LidarFogResult(fed.astype(np.float64), np.zeros(0, np.uint8), np.zeros(0, bool),
+                              {"mode": "reference", "alpha_per_m": alpha})
+    if alpha == 0:
+        out = fed.astype(np.float64)
+        return LidarFogResult(out, np.zeros(n, np.uint8), np.ones(n, bool),
+                              {"mode": "reference", "alpha_per_m": 0.0, "num_fog": 0})
+    out, mask, info = simulate_fog_reference(fed, alpha, beta=beta, noise=noise_m, gain=gain,
+                                             noise_variant=variant, rng=rng)
+    labels = np.where(mask, LABEL_FOG, np.where(out[:, 3] == fed[:, 3], LABEL_UNCHANGED,
+                                                LABEL_ATTENUATED)).astype(np.uint8)
+    return LidarFogResult(out, labels, np.ones(n, bool), {
+        "mode": "reference", "alpha_per_m": alpha, "beta_back_per_m_sr": beta,
+        "num_fog": info.num_fog_responses, "min_fog_response": info.min_fog_response,
+        "max_fog_response": info.max_fog_response, "gain_factor": info.gain_factor,
+        "intensity_scale_out": "uint8"})
+
+
+def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convention, soft_gain,
+                  clear_snr_min) -> LidarFogResult:
+    from fogsim.lidar._kernel import physical_kernel
+    from fogsim.lidar.intensity import INTENSITY_SCALES, detect_scale
+
+    n = arr.shape[0]
+    if scale == "auto":
+        to_unit(arr[:, 3], "auto")  # warns with the detected scale
+        scale = detect_scale(np.asarray(arr[:, 3], dtype=np.float64))
+    scale_max = INTENSITY_SCALES[scale][0]
+    alpha = float(fog.sigma_t_at(sensor.wavelength_nm))
+    beta_back = fog.backscatter_k * alpha / math.log(20.0)
+    floor = sensor.noise_floor_per_m2
+    info = {"mode": "physical", "sensor": sensor.name, "alpha_per_m": alpha,
+            "beta_back_per_m_sr": beta_back, "noise_floor_per_m2": floor,
+            "intensity_scale": scale, "return_mode": return_mode}
+    if n == 0 or alpha == 0.0:
+        to_unit(arr[:, 3], scale)  # validates the declared scale
+        info.update(fog_range_m=math.nan, fog_power_per_m2=0.0, num_fog=0, num_lost=0,
+                    num_invalid=0)
+        return LidarFogResult(arr.copy(), np.zeros(n, np.uint8), np.ones(n, bool), info)
+    fog_r, fog_s = soft_return_strength(alpha, beta_back, sensor, soft_gain, range_convention)
+    info.update(fog_range_m=fog_r, fog_power_per_m2=fog_s)
+    fog_possible = bool(fog_s >= floor and fog_r >= sensor.min_range_m)
+    z = (rng.standard_normal(n, dtype=np.float32) if rng is not None
+         else np.zeros(0, np.float32))
+    src = np.ascontiguousarray(arr)
+    out = np.empty_like(src)
+    labels = np.empty(n, np.uint8)
+    n_bad, i_min, i_max, n_fog, n_lost, n_invalid = physical_kernel(
+        src, scale_max, bool(np.issubdtype(arr.dtype, np.integer)), alpha, floor,
+        float(clear_snr_min), fog_r, fog_s, fog_possible,
+        SPEED_OF_LIGHT_M_PER_S * sensor.tau_h_s / 2.0, return_mode == "strongest",
+        MIN_VALID_RANGE_M, z, sensor.range_accuracy_m, sensor.min_range_m, sensor.max_range_m,
+        out, labels)
+    if n_bad:
+        raise FogsimInputError(f"points: {n_bad} points with NaN/inf coordinates; expected "
+                               "finite x, y, z (drop them first)")
+    if not (math.isfinite(i_min) and math.isfinite(i_max)) or i_min < 0 or i_max > scale_max:
+        raise FogsimInputError(f"points: intensities in [{i_min:g}, {i_max:g}] are outside the "
+                               f"declared '{scale}' scale [0, {scale_max:g}]; declare the right "
+                               "intensity_scale")
+    if scale == "uint8" and 0 < i_max <= 1.0:
+        warnings.warn("intensity: declared 'uint8' (0..255) but every value is <= 1; is this "
+                      "KITTI-style [0, 1] data (intensity_scale='unit')?", stacklevel=3)
+    if lost == "drop" and n_lost:
+        keep = labels != LABEL_LOST
+        out = out[keep]
+    else:
+        keep = np.ones(n, bool)
+    info.update(num_fog=int(n_fog), num_lost=int(n_lost), num_invalid=int(n_invalid))
+    if n_invalid:
+        warnings.warn(f"points: {n_invalid} points closer than {MIN_VALID_RANGE_M} m are not "
+                      "valid returns; passed through unchanged (label 0)", stacklevel=3)
+    return LidarFogResult(out, labels, keep, info)
