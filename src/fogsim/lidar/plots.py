@@ -1,0 +1,96 @@
+"""Pictures of LiDAR fog: bird's-eye view before/after by label, fog-range histogram, power curves."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from fogsim.io.atomic import atomic_path
+from fogsim.lidar.pulse import SPEED_OF_LIGHT_M_PER_S, soft_return
+from fogsim.lidar.sensors import SensorPreset
+
+LABEL_COLOURS = {0: "#7f7f7f", 1: "#1f77b4", 2: "#d62728", 3: "#ffbf00"}
+
+
+def _plt():
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
+
+
+def plot_fog_result(path: str | os.PathLike[str], before: np.ndarray, result, *,
+                    title: str = "", extent_m: float = 60.0) -> None:
+    """BEV of the input, BEV of the output coloured by label, histogram of fog-return ranges."""
+    from fogsim.lidar.simulate import LABEL_NAMES  # noqa: PLC0415
+
+    plt = _plt()
+    fig, ax = plt.subplots(1, 3, figsize=(16, 5.4))
+    ax[0].scatter(before[:, 0], before[:, 1], s=0.3, c="#444444", linewidths=0)
+    ax[0].set_title(f"input ({before.shape[0]} points)")
+    pts = result.points
+    lab = result.labels_out
+    for k, col in LABEL_COLOURS.items():
+        m = lab == k
+        if m.any():
+            ax[1].scatter(pts[m, 0], pts[m, 1], s=0.3 if k != 2 else 1.5, c=col, linewidths=0,
+                          label=f"{LABEL_NAMES[k]} ({int(m.sum())})")
+    lost = result.labels == 3
+    if lost.any() and not result.kept[lost].any():
+        ax[1].scatter(before[lost, 0], before[lost, 1], s=0.3, c=LABEL_COLOURS[3], linewidths=0,
+                      label=f"lost, dropped ({int(lost.sum())})")
+    ax[1].legend(loc="upper right", markerscale=8, fontsize=8)
+    ax[1].set_title("fogged, coloured by label")
+    for a in ax[:2]:
+        a.set_xlim(-extent_m, extent_m)
+        a.set_ylim(-extent_m, extent_m)
+        a.set_aspect("equal")
+        a.set_xlabel("x [m]")
+        a.set_ylabel("y [m]")
+    fog = lab == 2
+    r = np.linalg.norm(pts[fog, :3].astype(np.float64), axis=1)
+    if r.size:
+        ax[2].hist(r, bins=60, color=LABEL_COLOURS[2])
+    ax[2].set_xlabel("fog-return range [m]")
+    ax[2].set_ylabel("points")
+    ax[2].set_title(f"fog returns: {int(fog.sum())}")
+    fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
+def plot_power(path: str | os.PathLike[str], fog, sensor: SensorPreset, *,
+               soft_gain: float, targets_m=(10.0, 20.0, 40.0, 80.0),
+               reflectivity: float = 0.1) -> None:
+    """Received power (normalised units, 1/m^2) of hard targets and the fog against range."""
+    import math  # noqa: PLC0415
+
+    plt = _plt()
+    alpha = float(fog.sigma_t_at(sensor.wavelength_nm))
+    beta = fog.backscatter_k * alpha / math.log(20.0)
+    c = SPEED_OF_LIGHT_M_PER_S
+    ctau = c * sensor.tau_h_s
+    rr = np.linspace(0.0, max(targets_m) + ctau + 5.0, 3000)
+    fig, ax = plt.subplots(figsize=(9, 5))
+    soft = soft_gain * math.pi * (c / 2.0) * beta * soft_return(
+        rr, alpha, sensor.tau_h_s, sensor.crossover_r1_m, sensor.crossover_r2_m)
+    ax.semilogy(rr, np.maximum(soft, 1e-12), color="#d62728", label="fog (soft target)")
+    for r0 in targets_m:
+        shape = np.where((rr >= r0) & (rr <= r0 + ctau), np.sin(np.pi * (rr - r0) / ctau) ** 2, 0)
+        hard = reflectivity / r0 ** 2 * math.exp(-2 * alpha * r0) * shape
+        ax.semilogy(rr, np.maximum(hard, 1e-12), label=f"hard target {r0:g} m, rho={reflectivity}")
+    ax.axhline(sensor.noise_floor_per_m2, color="k", ls="--", label="noise floor")
+    ax.set_ylim(1e-7, 1e-1)
+    ax.set_xlabel("range c t / 2 [m] (raw time of flight)")
+    ax.set_ylabel("received power [normalised, 1/m^2]")
+    ax.set_title(f"{sensor.model}: MOR {fog.mor_m:.0f} m (alpha {alpha:.4f}/m)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
