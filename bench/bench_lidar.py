@@ -1,0 +1,67 @@
+"""Benchmark of LiDAR fog (median of several runs). Not a test; run: python bench/bench_lidar.py"""
+
+from __future__ import annotations
+
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fogsim.lidar import fog_points
+from fogsim.physics import Fog
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lidar" / "kitti_000000.bin"
+
+
+def _median_ms(fn, reps=30):
+    fn()  # warm-up (JIT, cached soft-return table)
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(ts))
+
+
+def main() -> None:
+    if DATA.is_file():
+        pc = np.fromfile(DATA, np.float32).reshape(-1, 4)
+        src = "KITTI 000000"
+    else:
+        rng = np.random.default_rng(0)
+        pc = np.hstack([rng.uniform(-60, 60, (115384, 3)), rng.uniform(0, 0.99, (115384, 1))])
+        pc = pc.astype(np.float32)
+        src = "synthetic"
+    n = pc.shape[0]
+    try:
+        cpu = [ln.split(":", 1)[1].strip() for ln in subprocess.run(
+            ["lscpu"], capture_output=True, text=True).stdout.splitlines()
+            if ln.startswith("Model name")][0]
+    except Exception:  # noqa: BLE001
+        cpu = platform.processor()
+    fog = Fog.from_mor(50)
+    rows = []
+    rows.append(("numpy floor: one pass (norm of xyz)",
+                 _median_ms(lambda: np.sqrt(np.einsum("ij,ij->i", pc[:, :3], pc[:, :3])))))
+    rows.append(("physical, no noise", _median_ms(
+        lambda: fog_points(pc, fog, intensity_scale="unit"))))
+    rows.append(("physical, range noise (rng)", _median_ms(
+        lambda: fog_points(pc, fog, intensity_scale="unit", rng=np.random.default_rng(0)))))
+    rows.append(("physical, new alpha each call (table miss)", _median_ms(
+        lambda: fog_points(pc, Fog(sigma_t_per_m=0.06 + 1e-6 * np.random.default_rng().random()),
+                           intensity_scale="unit"), reps=10)))
+    rows.append(("reference mode (vectorised, v4, gain)", _median_ms(
+        lambda: fog_points(pc, fog, mode="reference", intensity_scale="unit"), reps=10)))
+    print(f"# LiDAR fog benchmark: {src}, {n} points, MOR 50 m, HDL-64E preset")
+    print(f"# CPU: {cpu}; numpy {np.__version__}; one thread")
+    print(f"{'case':48s} {'ms/scan':>9s} {'Mpoints/s':>10s}")
+    for name, ms in rows:
+        print(f"{name:48s} {ms:9.2f} {n / ms / 1e3:10.1f}")
+    print(f"{'reference LiDAR_fog_sim simulate_fog (spec sec. 8)':48s} {'781-951':>9s} "
+          f"{n / 866 / 1e3:10.2f}")
+
+
+if __name__ == "__main__":
+    main()
