@@ -189,11 +189,17 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
         except ImportError as exc:
             log(f"      skipped: LiDAR domain not available ({exc})")
         else:
-            info = run_lidar_demo(out / "lidar", seed=seed)
+            from fogsim.scene import generate_street_scene
+
+            info = run_lidar_demo(out / "lidar", seed=seed, scene=generate_street_scene(seed))
             sec = DemoSection("Synthetic LiDAR (HDL-64-like) of the same street",
-                              str(info.get("description", "")),
-                              [(cap, f"lidar/{rel}") for cap, rel in info.get("images", {}).items()],
-                              info.get("numbers", {}))
+                              "A 64-beam scan ray-cast against the same geometry as the camera "
+                              "image (labels and a Lambertian intensity), fogged with the "
+                              "physical-mode LiDAR model (Hahner et al. 2021, corrected): "
+                              "bird's-eye views coloured by label (unchanged, attenuated, fog "
+                              "return, lost), fog-return range histograms, received power.",
+                              [(cap, f"lidar/{rel}") for cap, rel in info.get("pictures", {}).items()],
+                              info.get("summary", {}))
             sections.append(sec)
     rows = []
     for th, ca in sheets:
