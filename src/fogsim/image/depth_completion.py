@@ -63,7 +63,7 @@ from fogsim.image.lab import rgb_to_lab_matlab
 from fogsim.image.slic import slic_achanta
 
 __all__ = [
-    "CompletionResult", "SegmentPlanes", "PRESETS", "photo_consistency_mask", "segment_pixels",
+    "CompletionResult", "SegmentPlanes", "PRESETS", "photo_consistency_mask",
     "fit_segment_planes", "segment_descriptors", "assign_invisible_planes",
     "apply_segment_planes", "depth_invalid_segments", "refill_nonpositive_segments",
     "complete_depth_stereoscopic", "complete_depth_nearest",
@@ -236,24 +236,51 @@ def photo_consistency_mask(left: np.ndarray, right: np.ndarray, disparity_px: np
 # ------------------------------------------------------------------------------------------------
 # segments
 
-def segment_pixels(labels: np.ndarray, n_segments: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels of every segment in MATLAB column-major order.
+@numba.njit(cache=True)
+def _group_segments(labels, unrel, depth, k):  # pragma: no cover - numba
+    """Per-segment counts and the finite reliable pixels, grouped by segment, column-major.
 
-    Returns
-    -------
-    order : ndarray (N,) intp
-        0-based column-major linear indices ``col * H + row``, grouped by segment, each group in
-        increasing order.
-    starts : ndarray (K + 1,) intp
-        Segment k owns ``order[starts[k]:starts[k + 1]]``.
+    Returns size, n_known, n_finite, n_inf (reliable), starts (k + 1) and 1-based X, Y and depth
+    of the finite reliable pixels, segment i owning ``starts[i]:starts[i + 1]``.
     """
-    lab = np.asarray(labels)
-    k = int(lab.max()) + 1 if n_segments is None else int(n_segments)
-    flat = lab.ravel(order="F")
-    order = np.argsort(flat, kind="stable")
-    starts = np.zeros(k + 1, dtype=np.intp)
-    np.cumsum(np.bincount(flat, minlength=k), out=starts[1:])
-    return order, starts
+    h, w = labels.shape
+    size = np.zeros(k, dtype=np.int64)
+    n_known = np.zeros(k, dtype=np.int64)
+    n_fin = np.zeros(k, dtype=np.int64)
+    n_inf = np.zeros(k, dtype=np.int64)
+    for yy in range(h):
+        for xx in range(w):
+            i = labels[yy, xx]
+            size[i] += 1
+            if not unrel[yy, xx]:
+                n_known[i] += 1
+                d = depth[yy, xx]
+                if np.isfinite(d):
+                    n_fin[i] += 1
+                elif d > 0:
+                    n_inf[i] += 1
+    starts = np.zeros(k + 1, dtype=np.int64)
+    for i in range(k):
+        starts[i + 1] = starts[i] + n_fin[i]
+    pos = starts[:k].copy()
+    m = starts[k]
+    X = np.empty(m, dtype=np.float64)
+    Y = np.empty(m, dtype=np.float64)
+    Z = np.empty(m, dtype=np.float64)
+    for xx in range(w):  # column-major: MATLAB's linear order
+        for yy in range(h):
+            if unrel[yy, xx]:
+                continue
+            d = depth[yy, xx]
+            if not np.isfinite(d):
+                continue
+            i = labels[yy, xx]
+            j = pos[i]
+            X[j] = xx + 1.0
+            Y[j] = yy + 1.0
+            Z[j] = d
+            pos[i] = j + 1
+    return size, n_known, n_fin, n_inf, starts, X, Y, Z
 
 
 def _fit_normal_equations(X, Y, Z):
@@ -369,8 +396,7 @@ def _ransac_plane(X, Y, Z, theta, rng, max_iter, p_conf):
 
 def fit_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.ndarray, *,
                        rng: np.random.Generator | int | None = None, planes: str = "depth",
-                       n_segments: int | None = None,
-                       segments: tuple[np.ndarray, np.ndarray] | None = None) -> SegmentPlanes:
+                       n_segments: int | None = None) -> SegmentPlanes:
     r"""Per-segment RANSAC planes of the visible segments (spec section 5.3, steps 1-3).
 
     Segment i is visible iff #reliable >= max(20, 0.6 #segment). Its reliable pixels split into
@@ -407,30 +433,17 @@ def fit_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.n
     depth = np.asarray(depth_m, dtype=np.float64)
     h, w = depth.shape
     unrel = _check_mask(unreliable, (h, w), "unreliable")
-    order, starts = segments if segments is not None else segment_pixels(labels, n_segments)
-    k_seg = starts.shape[0] - 1
-    d_cm = depth.ravel(order="F")[order]
-    known = ~unrel.ravel(order="F")[order]
-    fin = known & np.isfinite(d_cm)
-    infk = known & np.isposinf(d_cm)
-    seg_id = np.repeat(np.arange(k_seg), np.diff(starts))
-    size = np.diff(starts)
-    n_known = np.bincount(seg_id, weights=known, minlength=k_seg)
-    n_fin = np.bincount(seg_id, weights=fin, minlength=k_seg).astype(np.int64)
-    n_inf = np.bincount(seg_id, weights=infk, minlength=k_seg).astype(np.int64)
+    lab = np.ascontiguousarray(labels, dtype=np.int64)
+    if lab.shape != (h, w):
+        raise FogsimInputError(f"labels: shape {lab.shape} does not match the depth {(h, w)}")
+    k_seg = int(lab.max()) + 1 if n_segments is None else int(n_segments)
+    size, n_known, n_fin, n_inf, fin_starts, Xall, Yall, Zall = _group_segments(
+        lab, np.ascontiguousarray(unrel), np.ascontiguousarray(depth), k_seg)
     visible = n_known >= np.maximum(MIN_KNOWN, MIN_FRACTION * size)
     coef = np.full((k_seg, 3), np.nan)
     at_inf = np.zeros(k_seg, dtype=bool)
     by_count = visible & (n_inf > n_fin)
     at_inf[by_count] = True
-    # finite reliable pixels of every segment, still grouped and column-major
-    fin_pos = np.flatnonzero(fin)
-    fin_idx = order[fin_pos]
-    fin_starts = np.zeros(k_seg + 1, dtype=np.intp)
-    np.cumsum(n_fin, out=fin_starts[1:])
-    Xall = (fin_idx // h + 1).astype(np.float64)
-    Yall = (fin_idx % h + 1).astype(np.float64)
-    Zall = d_cm[fin_pos]
     if planes == "inverse_depth":
         Zall = 1.0 / Zall
     total_iter = 0
@@ -565,15 +578,29 @@ def assign_invisible_planes(lab_mean: np.ndarray, centroid_xy: np.ndarray, visib
 # ------------------------------------------------------------------------------------------------
 # applying planes
 
-def _plane_depth(coef_px: np.ndarray, inf_px: np.ndarray, X: np.ndarray, Y: np.ndarray,
-                 mode: str) -> np.ndarray:
-    v = X * coef_px[:, 0] + Y * coef_px[:, 1] + coef_px[:, 2]
-    v = np.maximum(v, 0.0)
-    if mode == "inverse_depth":
-        with np.errstate(divide="ignore"):
-            v = 1.0 / v
-    v[inf_px] = np.inf
-    return v
+@numba.njit(cache=True)
+def _apply_kernel(depth, unrel, labels, coef, at_inf, has, inverse, thresh):  # pragma: no cover
+    h, w = depth.shape
+    out = depth.copy()
+    for yy in range(h):
+        Y = yy + 1.0
+        for xx in range(w):
+            k = labels[yy, xx]
+            if not has[k]:
+                continue
+            if at_inf[k]:
+                v = np.inf
+            else:
+                v = (xx + 1.0) * coef[k, 0] + Y * coef[k, 1] + coef[k, 2]
+                if v < 0.0:
+                    v = 0.0
+                if inverse:
+                    v = 1.0 / v if v > 0.0 else np.inf
+            cur = depth[yy, xx]
+            # |v - cur| > thresh is False for inf - inf (NaN), as in MATLAB
+            if unrel[yy, xx] or abs(v - cur) > thresh:
+                out[yy, xx] = v
+    return out
 
 
 def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.ndarray,
@@ -593,24 +620,14 @@ def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np
     """
     if mode not in PLANE_MODES:
         raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(PLANE_MODES)}")
-    depth = np.array(depth_m, dtype=np.float64)
-    h, w = depth.shape
-    lab = np.asarray(labels)
-    X = np.broadcast_to(np.arange(1, w + 1, dtype=np.float64), (h, w)).ravel()
-    Y = np.broadcast_to(np.arange(1, h + 1, dtype=np.float64)[:, None], (h, w)).ravel()
-    flat = lab.ravel()
-    coef = np.asarray(plane_coef, dtype=np.float64)
-    has = ~np.isnan(coef).any(axis=1) | np.asarray(plane_at_infinity, dtype=bool)
-    px = has[flat]
-    v = _plane_depth(np.nan_to_num(coef)[flat[px]], np.asarray(plane_at_infinity)[flat[px]],
-                     X[px], Y[px], mode)
-    cur = depth.ravel()[px]
-    with np.errstate(invalid="ignore"):
-        repl = unreliable.ravel()[px] | (np.abs(v - cur) > THRESH_LARGE_M)
-    out = depth.ravel()
-    sel = np.flatnonzero(px)[repl]
-    out[sel] = v[repl]
-    return out.reshape(h, w)
+    depth = np.ascontiguousarray(depth_m, dtype=np.float64)
+    lab = np.ascontiguousarray(labels, dtype=np.int64)
+    unrel = _check_mask(unreliable, depth.shape, "unreliable")
+    coef = np.ascontiguousarray(plane_coef, dtype=np.float64)
+    at_inf = np.ascontiguousarray(plane_at_infinity, dtype=bool)
+    has = ~np.isnan(coef).any(axis=1) | at_inf
+    return _apply_kernel(depth, np.ascontiguousarray(unrel), lab, np.nan_to_num(coef), at_inf, has,
+                         mode == "inverse_depth", THRESH_LARGE_M)
 
 
 def depth_invalid_segments(depth_m: np.ndarray, labels: np.ndarray,
@@ -725,11 +742,12 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
     CompletionResult
         ``info`` holds ``K``, ``visible_segments``, ``invisible_segments``,
         ``at_infinity_by_count``, ``n_unreliable``, ``n_changed``, ``n_inf``, ``n_nonpositive``,
-        ``n_is_depth_invalid``, ``n_refilled``, ``ransac_iterations``, the options and
-        ``timings_s`` (slic, mask, ransac, assignment, apply, total). On hamburg_000000_046078:
+        ``n_is_depth_invalid``, ``n_refilled``, ``ransac_iterations``, the options, and the wall-clock
+        ``timings_s`` and process ``cpu_s`` of the stages (slic, mask, ransac, assignment, apply,
+        total). On hamburg_000000_046078:
         K = 2052, 1608 visible and 444 invisible segments, |M_L| = 492,010.
     """
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     if preset not in PRESETS:
         raise FogsimInputError(f"preset={preset!r}: expected one of {', '.join(PRESETS)}")
     planes = PRESETS[preset][0] if planes is None else planes
@@ -746,19 +764,18 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
     gen = _generator(rng)
     z0, inv, disp = _depth_and_disparity(depth, intrinsics, invalid, (h, w))
     timings: dict[str, float] = {}
+    cpu: dict[str, float] = {}
 
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     unrel = photo_consistency_mask(L, R, disp, inv)
-    timings["mask"] = time.perf_counter() - t
-    t = time.perf_counter()
+    timings["mask"], cpu["mask"] = time.perf_counter() - t, time.process_time() - c
+    t, c = time.perf_counter(), time.process_time()
     labels = slic_achanta(L, SLIC_SEGMENTS, SLIC_COMPACTNESS)
     k_seg = int(labels.max()) + 1
-    timings["slic"] = time.perf_counter() - t
-    t = time.perf_counter()
-    segs = segment_pixels(labels, k_seg)
-    pl = fit_segment_planes(z0, unrel, labels, rng=gen, planes=planes, n_segments=k_seg,
-                            segments=segs)
-    timings["ransac"] = time.perf_counter() - t
+    timings["slic"], cpu["slic"] = time.perf_counter() - t, time.process_time() - c
+    t, c = time.perf_counter(), time.process_time()
+    pl = fit_segment_planes(z0, unrel, labels, rng=gen, planes=planes, n_segments=k_seg)
+    timings["ransac"], cpu["ransac"] = time.perf_counter() - t, time.process_time() - c
     n_vis = int(pl.visible.sum())
     info: dict = {"K": k_seg, "visible_segments": n_vis, "invisible_segments": k_seg - n_vis,
                   "at_infinity_by_count": pl.at_infinity_by_count,
@@ -770,17 +787,17 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
                       "fill (the reference behaviour is undefined here)", UserWarning, stacklevel=2)
         out = fill_invalid_nearest(z0, inv)
         info["fallback"] = "nearest"
-        timings["assignment"] = timings["apply"] = 0.0
+        timings["assignment"] = timings["apply"] = cpu["assignment"] = cpu["apply"] = 0.0
     else:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         lab_mean, cen = segment_descriptors(L, labels, k_seg)
         src = assign_invisible_planes(lab_mean, cen, pl.visible, (h, w))
         coef = pl.coef[src]
         at_inf = pl.at_infinity[src]
-        timings["assignment"] = time.perf_counter() - t
-        t = time.perf_counter()
+        timings["assignment"], cpu["assignment"] = time.perf_counter() - t, time.process_time() - c
+        t, c = time.perf_counter(), time.process_time()
         out = apply_segment_planes(z0, unrel, labels, coef, at_inf, mode=planes)
-        timings["apply"] = time.perf_counter() - t
+        timings["apply"], cpu["apply"] = time.perf_counter() - t, time.process_time() - c
     is_invalid = depth_invalid_segments(out, labels, k_seg)
     nonpos = out <= 0
     info["n_nonpositive"] = int(nonpos.sum())
@@ -797,8 +814,9 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
         same = (out == z0) | (np.isinf(out) & np.isinf(z0))
     info["n_changed"] = int((~same).sum())
     info["n_inf"] = int(np.isinf(out).sum())
-    timings["total"] = time.perf_counter() - t_start
+    timings["total"], cpu["total"] = time.perf_counter() - t_start, time.process_time() - c_start
     info["timings_s"] = timings
+    info["cpu_s"] = cpu
     return CompletionResult(depth_m=out, is_depth_invalid=is_invalid, info=info, labels=labels,
                             unreliable=unrel)
 

@@ -39,21 +39,28 @@ __all__ = ["slic_achanta", "slic_lab", "slic_grid_seeds"]
 
 
 @numba.njit(cache=True)
+def _srgb_lut():  # pragma: no cover - numba
+    lut = np.empty(256, dtype=np.float64)
+    for i in range(256):
+        v = i / 255.0
+        if v <= 0.04045:
+            lut[i] = v / 12.92
+        else:
+            lut[i] = ((v + 0.055) / 1.055) ** 2.4
+    return lut
+
+
+@numba.njit(cache=True)
 def _slic_lab_kernel(img):  # pragma: no cover - numba
     h, w = img.shape[0], img.shape[1]
+    lut = _srgb_lut()
     out = np.empty((3, h, w), dtype=np.float64)
+    third = 1.0 / 3.0
     for yy in range(h):
         for xx in range(w):
-            lin = np.empty(3, dtype=np.float64)
-            for c in range(3):
-                v = img[yy, xx, c] / 255.0
-                if v <= 0.04045:
-                    lin[c] = v / 12.92
-                else:
-                    lin[c] = ((v + 0.055) / 1.055) ** 2.4
-            r = lin[0]
-            g = lin[1]
-            b = lin[2]
+            r = lut[img[yy, xx, 0]]
+            g = lut[img[yy, xx, 1]]
+            b = lut[img[yy, xx, 2]]
             X = r * 0.4124564 + g * 0.3575761 + b * 0.1804375
             Y = r * 0.2126729 + g * 0.7151522 + b * 0.0721750
             Z = r * 0.0193339 + g * 0.1191920 + b * 0.9503041
@@ -61,15 +68,15 @@ def _slic_lab_kernel(img):  # pragma: no cover - numba
             yr = Y / 1.0
             zr = Z / 1.088754
             if xr > 0.008856:
-                fx = xr ** (1.0 / 3.0)
+                fx = xr ** third
             else:
                 fx = (903.3 * xr + 16.0) / 116.0
             if yr > 0.008856:
-                fy = yr ** (1.0 / 3.0)
+                fy = yr ** third
             else:
                 fy = (903.3 * yr + 16.0) / 116.0
             if zr > 0.008856:
-                fz = zr ** (1.0 / 3.0)
+                fz = zr ** third
             else:
                 fz = (903.3 * zr + 16.0) / 116.0
             out[0, yy, xx] = 116.0 * fy - 16.0
@@ -137,7 +144,7 @@ def slic_grid_seeds(height: int, width: int, n_segments: int) -> tuple[int, np.n
 def _kmeans_kernel(lab, cl, ca, cb, cx, cy, step, weight, n_iter):  # pragma: no cover - numba
     h, w = lab.shape[1], lab.shape[2]
     k = cl.shape[0]
-    labels = np.full((h, w), -1, dtype=np.int64)
+    labels = np.full((h, w), -1, dtype=np.int32)
     dist = np.empty((h, w), dtype=np.float64)
     L = lab[0]
     A = lab[1]
@@ -160,18 +167,26 @@ def _kmeans_kernel(lab, cl, ca, cb, cx, cy, step, weight, n_iter):  # pragma: no
             kb = cb[n]
             kx = cx[n]
             ky = cy[n]
+            nn = np.int32(n)
             for yy in range(y1, y2):
                 dy = yy - ky
+                dy2 = dy * dy
+                Lr = L[yy]
+                Ar = A[yy]
+                Br = B[yy]
+                dr = dist[yy]
+                lr = labels[yy]
                 for xx in range(x1, x2):
-                    dl = L[yy, xx] - kl
-                    da = A[yy, xx] - ka
-                    db = B[yy, xx] - kb
+                    dl = Lr[xx] - kl
+                    da = Ar[xx] - ka
+                    db = Br[xx] - kb
                     dx = xx - kx
                     d = dl * dl + da * da + db * db
-                    d = d + (dx * dx + dy * dy) * weight
-                    if d < dist[yy, xx]:
-                        dist[yy, xx] = d
-                        labels[yy, xx] = n
+                    d = d + (dx * dx + dy2) * weight
+                    old = dr[xx]
+                    # strict <: ties keep the earlier cluster (branch-free select)
+                    lr[xx] = nn if d < old else lr[xx]
+                    dr[xx] = min(d, old)
         sl[:] = 0.0
         sa[:] = 0.0
         sb[:] = 0.0
