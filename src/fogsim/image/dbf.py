@@ -22,7 +22,8 @@ combined as :math:`t = (n_h + \lambda n_c)/(w_h + \lambda w_c)` (0 where the den
 Implementation: the 5-D colour grid of a Cityscapes frame has ~29 M cells (~230 MB per float64
 array) but only ~3e4 are occupied. Each spatial cell therefore keeps only the bounding box of its
 occupied colour cells, grown by one cell per blur step (colour axes, then x, then y), so the grids
-take a few MB; the result equals the dense computation up to float64 summation order (~1e-16).
+take ~10 MB; the result equals the dense computation up to float64 summation order (~1e-15).
+CIELAB is evaluated once per distinct uint8 colour (with numpy's ``cbrt``/``pow``, as verified).
 """
 
 from __future__ import annotations

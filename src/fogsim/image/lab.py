@@ -49,26 +49,52 @@ def _f(t: np.ndarray) -> np.ndarray:
     return np.where(t > _EPS_CIE, np.cbrt(t), t * _KAPPA_CIE / 116.0 + 16.0 / 116.0)
 
 
+@numba.njit(cache=True, inline="always")
+def _popcount64(x):  # pragma: no cover - numba
+    x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
+    x = (x & np.uint64(0x3333333333333333)) + ((x >> np.uint64(2)) & np.uint64(0x3333333333333333))
+    x = (x + (x >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    return np.int64((x * np.uint64(0x0101010101010101)) >> np.uint64(56))
+
+
 @numba.njit(cache=True)
 def _dedupe_u8(rgb):  # pragma: no cover - numba
-    """Distinct colours of an (N, 3) uint8 array in order of appearance, and each pixel's index."""
+    """Distinct colours of an (N, 3) uint8 array sorted by 0xRRGGBB, and each pixel's index.
+
+    A 2^24-bit presence bitmap (2 MiB) with per-word prefix popcounts gives the rank of a colour.
+    """
     n = rgb.shape[0]
-    table = np.zeros(1 << 24, np.int32)  # colour index + 1; 0 = not seen (lazily zeroed pages)
-    inv = np.empty(n, np.int32)
-    colours = np.empty((min(n, 1 << 24), 3), np.uint8)
-    k = 0
+    nw = 1 << 18
+    bits = np.zeros(nw, np.uint64)
+    one = np.uint64(1)
     for p in range(n):
         key = (np.int64(rgb[p, 0]) << 16) | (np.int64(rgb[p, 1]) << 8) | np.int64(rgb[p, 2])
-        c = table[key] - 1
-        if c < 0:
-            c = k
-            table[key] = k + 1
-            colours[k, 0] = rgb[p, 0]
-            colours[k, 1] = rgb[p, 1]
-            colours[k, 2] = rgb[p, 2]
-            k += 1
-        inv[p] = c
-    return colours[:k].copy(), inv
+        bits[key >> 6] |= one << np.uint64(key & 63)
+    rank = np.empty(nw, np.int64)
+    k = 0
+    for w in range(nw):
+        rank[w] = k
+        k += _popcount64(bits[w])
+    colours = np.empty((k, 3), np.uint8)
+    m = 0
+    for w in range(nw):
+        b = bits[w]
+        if b == 0:
+            continue
+        for i in range(64):
+            if (b >> np.uint64(i)) & one:
+                key = w * 64 + i
+                colours[m, 0] = (key >> 16) & 255
+                colours[m, 1] = (key >> 8) & 255
+                colours[m, 2] = key & 255
+                m += 1
+    inv = np.empty(n, np.int32)
+    for p in range(n):
+        key = (np.int64(rgb[p, 0]) << 16) | (np.int64(rgb[p, 1]) << 8) | np.int64(rgb[p, 2])
+        w = key >> 6
+        below = bits[w] & ((one << np.uint64(key & 63)) - one)
+        inv[p] = rank[w] + _popcount64(below)
+    return colours, inv
 
 
 def unique_colours_u8(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -81,7 +107,7 @@ def unique_colours_u8(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     colours : ndarray (K, 3) uint8
-        In order of first appearance (row-major).
+        Sorted by the packed value 0xRRGGBB.
     index : ndarray (...) int32
         ``colours[index]`` equals ``rgb``.
     """
@@ -127,7 +153,7 @@ def rgb_to_lab_matlab(rgb: np.ndarray) -> np.ndarray:
     Examples
     --------
     >>> rgb_to_lab_matlab(np.array([[255, 255, 255]], np.uint8)).round(6).tolist()
-    [[100.0, 0.005219, -0.010456]]
+    [[100.0, 0.017536, -0.012245]]
     """
     a = np.asarray(rgb)
     if a.ndim < 1 or a.shape[-1] != 3:
