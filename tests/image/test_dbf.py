@@ -97,10 +97,12 @@ def _dense_dbf(t0, rgb, labels, sig_s=20.0, sig_r=0.1, lam=5.0):
     k1 = np.exp(-0.5 * np.array([1.0, 0.0, 1.0]))
     k1 /= k1.sum()
 
+    ok = ~np.isnan(t0.ravel())  # NaN counts with weight 0
+
     def grid(idx, shape, axes):
-        flat = np.ravel_multi_index(idx, shape).ravel()
-        n = np.bincount(flat, t0.ravel(), int(np.prod(shape))).reshape(shape)
-        d = np.bincount(flat, np.ones(t0.size), int(np.prod(shape))).reshape(shape)
+        flat = np.ravel_multi_index(idx, shape).ravel()[ok]
+        n = np.bincount(flat, t0.ravel()[ok], int(np.prod(shape))).reshape(shape)
+        d = np.bincount(flat, None, int(np.prod(shape))).reshape(shape).astype(float)
         for ax in axes:
             n = ndimage.convolve1d(n, k1, axis=ax, mode="constant")
             d = ndimage.convolve1d(d, k1, axis=ax, mode="constant")
@@ -124,6 +126,19 @@ def test_matches_dense_statement_of_the_spec():
     t2 = dual_bilateral_filter(t0, rgb, labels, sigma_s_px=7, sigma_r=0.05, lam=2.0)
     np.testing.assert_allclose(t2, _dense_dbf(t0, rgb, labels, 7.0, 0.05, 2.0), rtol=0, atol=1e-14)
     assert np.abs(t2 - t).max() > 1e-3  # the parameters are used
+
+
+def test_nan_pixels_count_with_weight_zero():
+    """NaN t0 pixels are left out of the grids; a uniquely coloured NaN patch is sliced from
+    cells outside every box (the checked slicing path) and gets its neighbours' values."""
+    t0, rgb, labels = _scene()
+    t0 = t0.copy()
+    rgb = rgb.copy()
+    t0[10:14, 20:25] = np.nan
+    rgb[10:14, 20:25] = (0, 255, 0)
+    t = dual_bilateral_filter(t0, rgb, labels)
+    assert np.isfinite(t).all()
+    np.testing.assert_allclose(t, _dense_dbf(t0, rgb, labels), rtol=0, atol=1e-14)
 
 
 def test_constant_t0_stays_constant():
