@@ -1,0 +1,278 @@
+r"""Fog-density distributions for training-time augmentation (torch-free).
+
+Every sampler is defined by its **quantile function** (inverse CDF) :math:`\beta = Q(u)`, mapping a
+uniform draw :math:`u \in [0, 1)` to an extinction coefficient :math:`\beta` in 1/m. ``Q`` is
+written with plain arithmetic (``+ - * / **`` and comparisons), so the very same code runs on a
+numpy array (:meth:`FogDensitySampler.sample_beta` with a ``numpy.random.Generator``) and on a
+torch tensor of any device (``fogsim.torch`` draws ``u`` with a ``torch.Generator`` and calls
+:meth:`FogDensitySampler.quantile_beta`). This module imports neither torch nor albumentations.
+
+Distributions (MOR is the 5 % contrast meteorological optical range, :math:`\mathrm{MOR} =
+-\ln\varepsilon/\beta` with :math:`\varepsilon = 0.05`, physics spec section 3):
+
+* :class:`FixedBeta`, :class:`FixedMOR` -- one value.
+* :class:`UniformMOR` -- :math:`\mathrm{MOR} \sim U(a, b)`, :math:`\beta = -\ln\varepsilon/\mathrm{MOR}`.
+* :class:`UniformBeta` -- :math:`\beta \sim U(a, b)`.
+* :class:`LogUniformBeta` -- :math:`\ln\beta \sim U(\ln a, \ln b)`, i.e. :math:`Q(u) = a (b/a)^u`.
+* :class:`DiscreteBeta` / :class:`DiscreteMOR` -- a finite list with optional weights, e.g. the
+  Foggy Cityscapes densities :math:`\beta \in \{0.005, 0.01, 0.02\}` m\ :sup:`-1`
+  (:func:`foggy_cityscapes`; Sakaridis et al., IJCV 2018).
+
+References
+----------
+.. [1] C. Sakaridis, D. Dai, L. Van Gool, "Semantic Foggy Scene Understanding with Synthetic
+       Data", IJCV 2018.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+from fogsim.physics.visibility import CONTRAST_MOR, FOGGY_CITYSCAPES_BETAS_PER_M
+
+__all__ = [
+    "DiscreteBeta", "DiscreteMOR", "FixedBeta", "FixedMOR", "FogDensitySampler",
+    "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "foggy_cityscapes",
+]
+
+
+def _positive(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise FogsimInputError(f"{name}={value!r}: expected a number > 0") from None
+    if not (math.isfinite(v) and v > 0):
+        raise FogsimInputError(f"{name}={value!r}: expected a finite value > 0")
+    return v
+
+
+def _contrast(contrast: Any) -> float:
+    c = float(contrast)
+    if not 0.0 < c < 1.0:
+        raise FogsimInputError(f"contrast={contrast!r}: expected a threshold in (0, 1), e.g. 0.05")
+    return c
+
+
+def _check_rng(rng: Any) -> np.random.Generator:
+    if rng is None:
+        return np.random.default_rng()
+    if isinstance(rng, (int, np.integer)):
+        return np.random.default_rng(int(rng))
+    if not isinstance(rng, np.random.Generator):
+        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int seed or None")
+    return rng
+
+
+class FogDensitySampler:
+    """Base class: a distribution of the extinction coefficient beta (1/m).
+
+    Subclasses implement :meth:`quantile_beta`. ``contrast`` is the visibility threshold used to
+    report MOR (0.05 by default).
+    """
+
+    contrast: float = CONTRAST_MOR
+
+    def quantile_beta(self, u: Any) -> Any:  # pragma: no cover - abstract
+        r"""Quantile function :math:`\beta = Q(u)` on an array or tensor of uniforms in [0, 1)."""
+        raise NotImplementedError
+
+    def sample_beta(self, rng: np.random.Generator | int | None = None,
+                    size: int | tuple[int, ...] | None = None) -> np.ndarray | float:
+        """Draw beta (1/m) with a numpy Generator: ``Q(rng.random(size))``.
+
+        Returns a float when ``size`` is None, else a float64 array of that shape.
+        """
+        g = _check_rng(rng)
+        u = g.random(size if size is not None else 1)
+        beta = np.asarray(self.quantile_beta(u), dtype=np.float64)
+        return float(beta.reshape(-1)[0]) if size is None else beta
+
+    def sample_mor(self, rng: np.random.Generator | int | None = None,
+                   size: int | tuple[int, ...] | None = None) -> np.ndarray | float:
+        """Draw the MOR in metres (``-ln(contrast) / beta``) with a numpy Generator."""
+        beta = self.sample_beta(rng, size)
+        return self.beta_to_mor(beta)
+
+    def beta_to_mor(self, beta_per_m: Any) -> Any:
+        """MOR (metres) of beta at this sampler's contrast; works on arrays and tensors."""
+        return -math.log(self.contrast) / beta_per_m
+
+    def config(self) -> dict:
+        """A JSON-friendly description of the distribution (for experiment logs)."""
+        return {"distribution": type(self).__name__}
+
+    def __repr__(self) -> str:
+        items = ", ".join(f"{k}={v!r}" for k, v in self.config().items() if k != "distribution")
+        return f"{type(self).__name__}({items})"
+
+
+class FixedBeta(FogDensitySampler):
+    """Always the same extinction coefficient ``beta_per_m`` (1/m, >= 0; 0 = clear air)."""
+
+    def __init__(self, beta_per_m: float, contrast: float = CONTRAST_MOR) -> None:
+        v = float(beta_per_m)
+        if not (math.isfinite(v) and v >= 0):
+            raise FogsimInputError(f"beta_per_m={beta_per_m!r}: expected a finite value >= 0")
+        self.beta_per_m = v
+        self.contrast = _contrast(contrast)
+
+    def quantile_beta(self, u: Any) -> Any:
+        return u * 0.0 + self.beta_per_m
+
+    def config(self) -> dict:
+        return {"distribution": "FixedBeta", "beta_per_m": self.beta_per_m}
+
+
+class FixedMOR(FixedBeta):
+    """Always the same visibility ``mor_m`` (metres, at ``contrast``)."""
+
+    def __init__(self, mor_m: float, contrast: float = CONTRAST_MOR) -> None:
+        c = _contrast(contrast)
+        self.mor_m = _positive("mor_m", mor_m)
+        super().__init__(-math.log(c) / self.mor_m, c)
+
+    def config(self) -> dict:
+        return {"distribution": "FixedMOR", "mor_m": self.mor_m, "contrast": self.contrast}
+
+
+class UniformMOR(FogDensitySampler):
+    r"""MOR uniform in [``low_m``, ``high_m``]: :math:`Q(u) = -\ln\varepsilon / (a + u (b - a))`."""
+
+    def __init__(self, low_m: float, high_m: float, contrast: float = CONTRAST_MOR) -> None:
+        self.low_m = _positive("low_m", low_m)
+        self.high_m = _positive("high_m", high_m)
+        if self.high_m < self.low_m:
+            raise FogsimInputError(f"high_m={high_m!r}: expected >= low_m={low_m!r}")
+        self.contrast = _contrast(contrast)
+
+    def quantile_beta(self, u: Any) -> Any:
+        return -math.log(self.contrast) / (self.low_m + u * (self.high_m - self.low_m))
+
+    def config(self) -> dict:
+        return {"distribution": "UniformMOR", "low_m": self.low_m, "high_m": self.high_m,
+                "contrast": self.contrast}
+
+
+class UniformBeta(FogDensitySampler):
+    r"""beta uniform in [``low_per_m``, ``high_per_m``]: :math:`Q(u) = a + u (b - a)`."""
+
+    def __init__(self, low_per_m: float, high_per_m: float, contrast: float = CONTRAST_MOR) -> None:
+        lo, hi = float(low_per_m), float(high_per_m)
+        if not (math.isfinite(lo) and lo >= 0):
+            raise FogsimInputError(f"low_per_m={low_per_m!r}: expected a finite value >= 0")
+        if not (math.isfinite(hi) and hi >= lo):
+            raise FogsimInputError(f"high_per_m={high_per_m!r}: expected a finite value >= low_per_m")
+        self.low_per_m, self.high_per_m = lo, hi
+        self.contrast = _contrast(contrast)
+
+    def quantile_beta(self, u: Any) -> Any:
+        return self.low_per_m + u * (self.high_per_m - self.low_per_m)
+
+    def config(self) -> dict:
+        return {"distribution": "UniformBeta", "low_per_m": self.low_per_m,
+                "high_per_m": self.high_per_m}
+
+
+class LogUniformBeta(FogDensitySampler):
+    r"""beta log-uniform in [``low_per_m``, ``high_per_m``]: :math:`Q(u) = a\,(b/a)^u`."""
+
+    def __init__(self, low_per_m: float, high_per_m: float, contrast: float = CONTRAST_MOR) -> None:
+        self.low_per_m = _positive("low_per_m", low_per_m)
+        self.high_per_m = _positive("high_per_m", high_per_m)
+        if self.high_per_m < self.low_per_m:
+            raise FogsimInputError(f"high_per_m={high_per_m!r}: expected >= low_per_m={low_per_m!r}")
+        self.contrast = _contrast(contrast)
+
+    def quantile_beta(self, u: Any) -> Any:
+        return self.low_per_m * (self.high_per_m / self.low_per_m) ** u
+
+    def config(self) -> dict:
+        return {"distribution": "LogUniformBeta", "low_per_m": self.low_per_m,
+                "high_per_m": self.high_per_m}
+
+
+class DiscreteBeta(FogDensitySampler):
+    r"""One of a finite list of betas (1/m), with optional ``weights`` (default: equal).
+
+    With cumulative probabilities :math:`c_1 < \dots < c_{n-1}`, the quantile is
+    :math:`Q(u) = v_0 + \sum_k [u \ge c_k]\,(v_k - v_{k-1})`.
+    """
+
+    def __init__(self, values_per_m: Sequence[float], weights: Sequence[float] | None = None,
+                 contrast: float = CONTRAST_MOR) -> None:
+        vals = [float(v) for v in values_per_m]
+        if not vals:
+            raise FogsimInputError("values_per_m: expected at least one beta value")
+        for v in vals:
+            if not (math.isfinite(v) and v >= 0):
+                raise FogsimInputError(f"values_per_m: {v!r} is not a finite beta >= 0 (1/m)")
+        if weights is None:
+            w = [1.0] * len(vals)
+        else:
+            w = [float(x) for x in weights]
+            if len(w) != len(vals) or any(not (math.isfinite(x) and x >= 0) for x in w) or sum(w) <= 0:
+                raise FogsimInputError(f"weights={weights!r}: expected {len(vals)} non-negative "
+                                       "weights with a positive sum")
+        total = sum(w)
+        self.values_per_m = tuple(vals)
+        self.weights = tuple(x / total for x in w)
+        self._cum = tuple(float(c) for c in np.cumsum(self.weights)[:-1])
+        self.contrast = _contrast(contrast)
+
+    def quantile_beta(self, u: Any) -> Any:
+        out = u * 0.0 + self.values_per_m[0]
+        for c, lo, hi in zip(self._cum, self.values_per_m[:-1], self.values_per_m[1:]):
+            out = out + (u * 0.0 + (u >= c)) * (hi - lo)  # indicator in u's dtype
+        return out
+
+    def config(self) -> dict:
+        return {"distribution": "DiscreteBeta", "values_per_m": list(self.values_per_m),
+                "weights": list(self.weights)}
+
+
+class DiscreteMOR(DiscreteBeta):
+    """One of a finite list of visibilities (metres at ``contrast``), with optional weights."""
+
+    def __init__(self, values_m: Sequence[float], weights: Sequence[float] | None = None,
+                 contrast: float = CONTRAST_MOR) -> None:
+        c = _contrast(contrast)
+        mors = [_positive("values_m", v) for v in values_m]
+        self.values_m = tuple(mors)
+        super().__init__([-math.log(c) / m for m in mors], weights, c)
+
+    def config(self) -> dict:
+        return {"distribution": "DiscreteMOR", "values_m": list(self.values_m),
+                "weights": list(self.weights), "contrast": self.contrast}
+
+
+def foggy_cityscapes(weights: Sequence[float] | None = None) -> DiscreteBeta:
+    """The Foggy Cityscapes densities beta in {0.005, 0.01, 0.02} 1/m (MOR ~ 600/300/150 m)."""
+    return DiscreteBeta(tuple(FOGGY_CITYSCAPES_BETAS_PER_M.values()), weights)
+
+
+def as_density_sampler(spec: Any, name: str = "beta") -> FogDensitySampler:
+    """Normalise a user spec to a sampler.
+
+    Accepts a :class:`FogDensitySampler` (or a :class:`~fogsim.augment.curriculum.Curriculum`),
+    a number (fixed beta in 1/m), ``"foggy_cityscapes"``, or one of the named Foggy Cityscapes
+    densities ``"light"``, ``"medium"``, ``"dense"``.
+    """
+    if hasattr(spec, "quantile_beta") and callable(spec.quantile_beta):
+        return spec
+    if isinstance(spec, bool):
+        raise FogsimInputError(f"{name}={spec!r}: expected a sampler or a beta in 1/m")
+    if isinstance(spec, (int, float, np.integer, np.floating)):
+        return FixedBeta(float(spec))
+    if isinstance(spec, str):
+        if spec == "foggy_cityscapes":
+            return foggy_cityscapes()
+        if spec in FOGGY_CITYSCAPES_BETAS_PER_M:
+            return FixedBeta(FOGGY_CITYSCAPES_BETAS_PER_M[spec])
+    raise FogsimInputError(f"{name}={spec!r}: expected a fogsim.augment sampler (UniformMOR, "
+                           "LogUniformBeta, DiscreteBeta, ...), a beta in 1/m, or "
+                           "'foggy_cityscapes' / 'light' / 'medium' / 'dense'")
