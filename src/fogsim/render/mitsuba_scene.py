@@ -1,0 +1,383 @@
+"""Export a :class:`~fogsim.scene.StreetScene` to a Mitsuba 3 scene dict.
+
+The same procedural description drives the ray caster (:func:`fogsim.scene.render_camera`), the
+LiDAR scan and this exporter, so camera, depth, labels and LiDAR agree.
+
+Geometry (world frame of :mod:`fogsim.scene.street`: x forward, y left, z up, metres):
+
+* :class:`~fogsim.scene.Box` -> ``cube`` with ``to_world = translate(centre) @ scale(half size)``;
+* :class:`~fogsim.scene.Sphere` -> ``sphere``; :class:`~fogsim.scene.Cylinder` -> ``cylinder``
+  plus two ``disk`` caps (Mitsuba's cylinder is open);
+* the ground plane ``z = 0`` -> non-overlapping ``rectangle`` strips (no coplanar faces), raised
+  strips (sidewalks) -> ``cube`` between ``Ground.x_min_m`` and ``x_max_m`` as in the ray caster,
+  lane markings -> thin rectangles 5 mm above the road (procedural textures are not exported).
+
+Every shape gets an explicit id ``"s00042"``; :attr:`ExportedScene.shape_labels` maps it to its
+Cityscapes ``(label_id, instance_id)``, so labels never depend on Mitsuba's shape order.
+
+Materials (linear-RGB ``albedo`` from the scene): ``diffuse`` -> Lambertian ``diffuse``;
+``metal`` -> ``roughplastic`` (painted metal: vehicles, signs) or ``roughconductor`` (poles,
+fences; GGX alpha 0.3); ``glass`` -> smooth ``plastic`` with the dark albedo underneath (windows
+reflect the sky, the cabin stays opaque); ``emissive`` -> an ``area`` emitter (lamp heads,
+head- and taillights, traffic lights).
+
+Lighting (``lighting=``):
+
+* ``"day"``: ``directional`` sun (``Sun.irradiance_w_m2``) and an ``envmap`` sky that is the ray
+  caster's sky, ``L(e) = zenith + (horizon - zenith) (1 - e)^3`` with ``e = max(d_z, 0)``;
+* ``"night"``: street lamps, head- and taillights as ``spot`` emitters (the scene's cone
+  half-angle as ``cutoff_angle``, 3/4 of it as ``beam_width``, on-axis intensity W/sr), point
+  lights as ``point``, and the same sky scaled by ``night_sky_scale``.
+
+Fog: the medium fills a box (``medium.bounds_*``) whose surface is a ``null``-BSDF interface with
+the medium inside; the sensor starts in that medium (the camera must lie inside the box).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimInputError
+from fogsim.physics.color import linear_to_srgb, srgb_to_linear
+from fogsim.scene import labels as L
+from fogsim.scene.street import Box, CameraPose, Cylinder, Sphere, StreetScene
+
+#: Lighting set-ups.
+LIGHTINGS: tuple[str, ...] = ("day", "night")
+#: Default path length limit of the volumetric path tracer (scattering events + bounces).
+DEFAULT_MAX_DEPTH = 16
+#: Path length after which Russian roulette may end a path (unbiased; cheaper in dark streets).
+DEFAULT_RR_DEPTH = 2
+#: Night sky radiance relative to the day sky (an urban night sky, lit by the city).
+NIGHT_SKY_SCALE = 0.004
+#: Half-size (m) of the ground rectangles around the camera when there is no fog volume.
+GROUND_EXTENT_M = 3000.0
+#: Default sRGB levels per channel that albedos are snapped to (see ``export_scene``).
+ALBEDO_LEVELS = 16
+
+_MARK_Z_M = 0.005
+
+
+@dataclass
+class ExportedScene:
+    """A Mitsuba scene dict and the explicit shape-id -> Cityscapes label map.
+
+    Attributes
+    ----------
+    scene_dict : dict
+        For ``mitsuba.load_dict``.
+    shape_labels : dict
+        Shape id -> ``(label_id, instance_id)`` for every real surface (not the fog interface).
+    lighting : str
+    medium : object or None
+        The fog medium (:mod:`fogsim.render.media`) or None for a clear render.
+    """
+
+    scene_dict: dict
+    shape_labels: dict[str, tuple[int, int]] = field(default_factory=dict)
+    lighting: str = "day"
+    medium: Any = None
+
+
+def _rgb(v: Any) -> dict:
+    return {"type": "rgb", "value": [float(c) for c in v]}
+
+
+def camera_fov_deg(intrinsics: Intrinsics, width: int, height: int) -> float:
+    """Horizontal field of view ``2 atan(W / (2 fx))`` in degrees of a centred pinhole camera.
+
+    Raises if the pixels are not square (``fx != fy``) or the principal point is not the image
+    centre, which Mitsuba's ``perspective`` sensor would need offsets for.
+    """
+    k = intrinsics
+    if abs(k.fx - k.fy) > 1e-6 * k.fx:
+        raise FogsimInputError(f"intrinsics fx={k.fx:g}, fy={k.fy:g}: the path tracer needs square "
+                               "pixels (fx == fy)")
+    cx0 = (width - 1) / 2.0 + k.pixel_origin
+    cy0 = (height - 1) / 2.0 + k.pixel_origin
+    if abs(k.cx - cx0) > 1e-3 or abs(k.cy - cy0) > 1e-3:
+        raise FogsimInputError(f"intrinsics cx={k.cx:g}, cy={k.cy:g}: the path tracer needs the "
+                               f"principal point at the image centre ({cx0:g}, {cy0:g})")
+    return math.degrees(2.0 * math.atan(width / (2.0 * k.fx)))
+
+
+def camera_to_world(mi: Any, pose: CameraPose) -> Any:
+    """Mitsuba sensor ``to_world``: camera local +X left, +Y up, +Z forward (Mitsuba's convention)
+    from fogsim's OpenCV axes (x right, y down, z forward): columns ``(-r_x, -r_y, r_z, position)``."""
+    r = pose.rotation()
+    m = np.eye(4)
+    m[:3, 0] = -r[:, 0]
+    m[:3, 1] = -r[:, 1]
+    m[:3, 2] = r[:, 2]
+    m[:3, 3] = pose.position_m
+    return mi.ScalarTransform4f(m.tolist())
+
+
+def sky_bitmap(scene: StreetScene, scale: float = 1.0, rows: int = 128) -> np.ndarray:
+    """Lat-long sky (rows, 2 rows, 3) float32 in Mitsuba's envmap layout (row 0 = zenith),
+    azimuth-independent, ``L(d_z) = zenith + (horizon - zenith) (1 - max(d_z, 0))^3`` as in the
+    ray caster (below the horizon: the horizon colour)."""
+    theta = (np.arange(rows) + 0.5) / rows * math.pi
+    e = np.maximum(np.cos(theta), 0.0)
+    w = (1.0 - e) ** 3
+    hor, zen = np.asarray(scene.sky_horizon_rgb), np.asarray(scene.sky_zenith_rgb)
+    col = zen[None, :] + (hor - zen)[None, :] * w[:, None]
+    return np.ascontiguousarray(np.broadcast_to((col * scale)[:, None, :], (rows, 2 * rows, 3)),
+                                dtype=np.float32)
+
+
+def _bsdf(p: Any) -> dict:
+    alb = _rgb(p.albedo)
+    if p.material == "metal":
+        if p.label_id in (L.POLE, L.FENCE):
+            return {"type": "roughconductor", "material": "none", "alpha": 0.3,
+                    "specular_reflectance": alb}
+        return {"type": "roughplastic", "diffuse_reflectance": alb, "alpha": 0.08, "int_ior": 1.5}
+    if p.material == "glass":
+        return {"type": "plastic", "diffuse_reflectance": alb, "int_ior": 1.5}
+    return {"type": "diffuse", "reflectance": alb}
+
+
+class _Shapes:
+    """Shapes with explicit ids; identical BSDFs are declared once and referenced (``ref``), so
+    the vectorised variants trace one BSDF per distinct material and Mitsuba can merge the
+    meshes that share it."""
+
+    def __init__(self, albedo_levels: int | None) -> None:
+        self.items: dict[str, dict] = {}
+        self.labels: dict[str, tuple[int, int]] = {}
+        self.bsdfs: dict[str, dict] = {}
+        self._bsdf_ids: dict[str, str] = {}
+        self.levels = albedo_levels
+
+    def _quantise(self, v: Any) -> Any:
+        if isinstance(v, dict) and v.get("type") == "rgb" and self.levels:
+            enc = linear_to_srgb(np.clip(np.asarray(v["value"], float), 0.0, 1.0))
+            q = np.round(enc * (self.levels - 1)) / (self.levels - 1)
+            return {"type": "rgb", "value": [round(float(c), 6) for c in srgb_to_linear(q)]}
+        return v
+
+    def add(self, shape: dict, label: int, instance: int) -> None:
+        sid = f"s{len(self.items):05d}"
+        bsdf = shape.get("bsdf")
+        if bsdf is not None and "emitter" not in shape:
+            bsdf = {k: self._quantise(v) for k, v in bsdf.items()}
+            key = json.dumps(bsdf, sort_keys=True)
+            if key not in self._bsdf_ids:
+                bid = f"bsdf{len(self._bsdf_ids):04d}"
+                self._bsdf_ids[key] = bid
+                self.bsdfs[bid] = bsdf
+            shape = {**shape, "bsdf": {"type": "ref", "id": self._bsdf_ids[key]}}
+        self.items[sid] = shape
+        self.labels[sid] = (int(label), int(instance))
+
+
+def _box_dict(mi: Any, lo: Any, hi: Any) -> dict:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return {"type": "cube", "to_world": mi.ScalarTransform4f().translate(((lo + hi) / 2).tolist())
+            .scale(((hi - lo) / 2).tolist())}
+
+
+def _rect_dict(mi: Any, x0: float, x1: float, y0: float, y1: float, z: float) -> dict:
+    return {"type": "rectangle", "to_world": mi.ScalarTransform4f()
+            .translate([(x0 + x1) / 2, (y0 + y1) / 2, z]).scale([(x1 - x0) / 2, (y1 - y0) / 2, 1.0])}
+
+
+def _primitive(mi: Any, out: _Shapes, p: Any) -> None:
+    bsdf = _bsdf(p)
+    emitter = ({"emitter": {"type": "area", "radiance": _rgb(p.emission)}}
+               if p.material == "emissive" and any(c > 0 for c in p.emission) else {})
+    if isinstance(p, Box):
+        out.add({**_box_dict(mi, p.min_m, p.max_m), "bsdf": bsdf, **emitter}, p.label_id, p.instance_id)
+    elif isinstance(p, Sphere):
+        out.add({"type": "sphere", "center": list(p.center_m), "radius": p.radius_m, "bsdf": bsdf,
+                 **emitter}, p.label_id, p.instance_id)
+    elif isinstance(p, Cylinder):
+        cx, cy = p.center_xy_m
+        r = p.radius_m
+        out.add({"type": "cylinder", "p0": [cx, cy, p.z_min_m], "p1": [cx, cy, p.z_max_m],
+                 "radius": r, "bsdf": bsdf, **emitter}, p.label_id, p.instance_id)
+        T = mi.ScalarTransform4f
+        out.add({"type": "disk", "to_world": T().translate([cx, cy, p.z_max_m]).scale([r, r, 1.0]),
+                 "bsdf": bsdf}, p.label_id, p.instance_id)
+        out.add({"type": "disk", "to_world": T().translate([cx, cy, p.z_min_m]).rotate([1, 0, 0], 180)
+                 .scale([r, r, 1.0]), "bsdf": bsdf}, p.label_id, p.instance_id)
+    else:  # pragma: no cover - StreetScene only holds these three
+        raise FogsimInputError(f"scene: unknown primitive {type(p).__name__}")
+
+
+def _ground(mi: Any, out: _Shapes, scene: StreetScene, x0: float, x1: float, y0: float, y1: float) -> None:
+    g = scene.ground
+    strips = sorted(g.strips, key=lambda s: s.y_min_m)
+    default = {"type": "diffuse", "reflectance": _rgb(g.default_albedo)}
+    cursor = y0
+    for s in strips:
+        a, b = max(s.y_min_m, y0), min(s.y_max_m, y1)
+        if b <= a:
+            continue
+        if a > cursor:
+            out.add({**_rect_dict(mi, x0, x1, cursor, a, 0.0), "bsdf": default}, g.default_label_id, 0)
+        bsdf = {"type": "diffuse", "reflectance": _rgb(s.albedo)}
+        if s.height_m > 0:
+            out.add({**_box_dict(mi, (g.x_min_m, a, 0.0), (g.x_max_m, b, s.height_m)), "bsdf": bsdf},
+                    s.label_id, s.instance_id)
+            if x0 < g.x_min_m:
+                out.add({**_rect_dict(mi, x0, g.x_min_m, a, b, 0.0), "bsdf": bsdf}, s.label_id, s.instance_id)
+            if g.x_max_m < x1:
+                out.add({**_rect_dict(mi, g.x_max_m, x1, a, b, 0.0), "bsdf": bsdf}, s.label_id, s.instance_id)
+        else:
+            out.add({**_rect_dict(mi, x0, x1, a, b, 0.0), "bsdf": bsdf}, s.label_id, s.instance_id)
+        cursor = max(cursor, b)
+    if cursor < y1:
+        out.add({**_rect_dict(mi, x0, x1, cursor, y1, 0.0), "bsdf": default}, g.default_label_id, 0)
+    # lane markings, on the (flat) strips whose texture is "lanes"
+    for m in g.markings:
+        host = [s for s in strips if s.texture == "lanes" and s.height_m == 0
+                and s.y_min_m <= m.y_m < s.y_max_m]
+        if not host:
+            continue
+        bsdf = {"type": "diffuse", "reflectance": _rgb(m.albedo)}
+        ya, yb = m.y_m - m.width_m / 2, m.y_m + m.width_m / 2
+        lab = (host[0].label_id, host[0].instance_id)
+        if m.dash_length_m <= 0:
+            out.add({**_rect_dict(mi, g.x_min_m, g.x_max_m, ya, yb, _MARK_Z_M), "bsdf": bsdf}, *lab)
+            continue
+        period = m.dash_length_m + m.gap_length_m
+        k = math.floor(g.x_min_m / period)
+        while k * period < g.x_max_m:
+            xa, xb = max(k * period, g.x_min_m), min(k * period + m.dash_length_m, g.x_max_m)
+            if xb > xa:
+                out.add({**_rect_dict(mi, xa, xb, ya, yb, _MARK_Z_M), "bsdf": bsdf}, *lab)
+            k += 1
+
+
+def _spot(mi: Any, s: Any) -> dict:
+    pos = np.asarray(s.position_m)
+    d = np.asarray(s.direction)
+    up = [1.0, 0.0, 0.0] if abs(d[2]) > 0.9 else [0.0, 0.0, 1.0]
+    cone = math.degrees(s.cone_half_angle_rad)
+    return {"type": "spot", "to_world": mi.ScalarTransform4f().look_at(
+        origin=pos.tolist(), target=(pos + d).tolist(), up=up),
+        "intensity": _rgb(s.intensity_w_sr), "cutoff_angle": cone, "beam_width": 0.75 * cone}
+
+
+def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | None = None, *,
+                 width: int, height: int, spp: int = 64, lighting: str = "day",
+                 medium: Any = None, max_depth: int = DEFAULT_MAX_DEPTH,
+                 night_sky_scale: float = NIGHT_SKY_SCALE, integrator: dict | None = None,
+                 albedo_levels: int | None = ALBEDO_LEVELS, rr_depth: int = DEFAULT_RR_DEPTH,
+                 mi: Any = None) -> ExportedScene:
+    """Build the Mitsuba scene dict of a street view.
+
+    Parameters
+    ----------
+    scene : StreetScene
+    intrinsics : Intrinsics
+        Square-pixel pinhole with the principal point at the image centre.
+    pose : CameraPose or None
+        Default ``scene.camera``.
+    width, height : int
+        Film size in pixels.
+    spp : int
+        Samples per pixel of the sampler (``independent``).
+    lighting : {"day", "night"}
+    medium : HomogeneousFog, GridFog or None
+        Fog (:mod:`fogsim.render.media`); None renders clear air.
+    max_depth : int
+        Longest path of the ``volpath`` integrator (-1: unlimited, Russian roulette only).
+    night_sky_scale : float
+        Night sky radiance relative to the day sky.
+    albedo_levels : int or None
+        Snap albedos to this many sRGB levels per channel (fewer distinct BSDFs render faster in
+        the vectorised variants; 16 levels move a colour by at most 1/30 in sRGB); None: exact.
+    integrator : dict or None
+        Replace the ``volpath`` integrator (e.g. an ``aov`` integrator for depth / shape ids).
+    mi : module or None
+        The ``mitsuba`` module with a variant set (default :func:`mitsuba_variant`).
+
+    Returns
+    -------
+    ExportedScene
+    """
+    if mi is None:
+        from fogsim.render._mitsuba import mitsuba_variant
+
+        mi = mitsuba_variant()
+    if not isinstance(scene, StreetScene):
+        raise FogsimInputError(f"scene: expected a fogsim.scene.StreetScene, got {type(scene).__name__}")
+    if lighting not in LIGHTINGS:
+        raise FogsimInputError(f"lighting={lighting!r}: expected one of {', '.join(LIGHTINGS)}")
+    check_size(width, height)
+    check_spp(spp)
+    if not (isinstance(max_depth, int) and (max_depth == -1 or max_depth >= 1)):
+        raise FogsimInputError(f"max_depth={max_depth!r}: expected an int >= 1, or -1 (unlimited)")
+    pose = scene.camera if pose is None else pose
+    fov = camera_fov_deg(intrinsics, width, height)
+    cam = np.asarray(pose.position_m)
+    if medium is not None:
+        lo, hi = np.asarray(medium.bounds_min_m), np.asarray(medium.bounds_max_m)
+        if not (np.all(cam > lo) and np.all(cam < hi)):
+            raise FogsimInputError(f"medium: the camera at {tuple(cam)} lies outside the fog volume "
+                                   f"{tuple(lo)} .. {tuple(hi)}; the camera must sit inside the fog")
+        gx0, gy0, gx1, gy1 = lo[0] + 1e-3, lo[1] + 1e-3, hi[0] - 1e-3, hi[1] - 1e-3
+    else:
+        e = GROUND_EXTENT_M
+        gx0, gy0, gx1, gy1 = cam[0] - e, cam[1] - e, cam[0] + e, cam[1] + e
+
+    if albedo_levels is not None and not (isinstance(albedo_levels, int) and albedo_levels >= 2):
+        raise FogsimInputError(f"albedo_levels={albedo_levels!r}: expected None or an int >= 2")
+    shapes = _Shapes(albedo_levels)
+    for p in scene.primitives():
+        _primitive(mi, shapes, p)
+    _ground(mi, shapes, scene, gx0, gx1, gy0, gy1)
+
+    sensor: dict[str, Any] = {
+        "type": "perspective", "fov": fov, "fov_axis": "x", "near_clip": 0.01, "far_clip": 1e5,
+        "to_world": camera_to_world(mi, pose),
+        "film": {"type": "hdrfilm", "width": int(width), "height": int(height),
+                 "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+        "sampler": {"type": "independent", "sample_count": int(spp)},
+    }
+    d: dict[str, Any] = {"type": "scene"}
+    d["integrator"] = integrator if integrator is not None else {
+        "type": "volpath", "max_depth": int(max_depth), "rr_depth": int(rr_depth)}
+    if medium is not None:
+        d["fog"] = medium.to_mitsuba(mi)
+        sensor["medium"] = {"type": "ref", "id": "fog"}
+        d["fog_volume"] = {**_box_dict(mi, medium.bounds_min_m, medium.bounds_max_m),
+                           "bsdf": {"type": "null"}, "interior": {"type": "ref", "id": "fog"}}
+    d["sensor"] = sensor
+    sky_scale = 1.0 if lighting == "day" else float(night_sky_scale)
+    d["sky"] = {"type": "envmap", "bitmap": mi.Bitmap(sky_bitmap(scene, sky_scale)),
+                "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
+    if lighting == "day":
+        d["sun"] = {"type": "directional", "direction": [-c for c in scene.sun.direction],
+                    "irradiance": _rgb(scene.sun.irradiance_w_m2)}
+    else:
+        for i, s in enumerate(scene.spot_lights):
+            d[f"spot{i:04d}"] = _spot(mi, s)
+        for i, p in enumerate(scene.point_lights):
+            d[f"point{i:04d}"] = {"type": "point", "position": list(p.position_m),
+                                  "intensity": _rgb(p.intensity_w_sr)}
+    d.update(shapes.bsdfs)
+    d.update(shapes.items)
+    return ExportedScene(scene_dict=d, shape_labels=shapes.labels, lighting=lighting, medium=medium)
+
+
+def check_size(width: Any, height: Any) -> None:
+    """Raise unless ``width`` and ``height`` are ints in 2 .. 16384 px."""
+    for n, v in (("width", width), ("height", height)):
+        if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and 2 <= v <= 16384):
+            raise FogsimInputError(f"{n}={v!r}: expected an image size of 2 to 16384 px")
+
+
+def check_spp(spp: Any) -> None:
+    """Raise unless ``spp`` is an int in 1 .. 65536 samples per pixel."""
+    if not (isinstance(spp, (int, np.integer)) and not isinstance(spp, bool) and 1 <= spp <= 65536):
+        raise FogsimInputError(f"spp={spp!r}: expected samples per pixel, an int from 1 to 65536")

@@ -1,0 +1,353 @@
+"""Path-traced views of procedural street scenes (Mitsuba 3 ``volpath``) and their outputs.
+
+Outputs of a view (:class:`RenderResult`, :func:`write_view`):
+
+* linear HDR radiance (H, W, 3) float32 -> OpenEXR (``R``, ``G``, ``B``, half the size of float32 is
+  not worth the banding, so float32);
+* a display-referred 8-bit PNG, :func:`tonemap`: ``v = round(255 * srgb_oetf(curve(exposure * L)))``
+  with ``curve = clip(x, 0, 1)`` (default, the same encoding as the ray caster's PNGs) or the
+  extended Reinhard curve ``x (1 + x / w^2) / (1 + x)`` (``w`` the white point) for night scenes;
+  ``srgb_oetf`` is IEC 61966-2-1 (physics.md section 8), per channel;
+* ray distance (m) from the camera to the first real surface, ``inf`` for sky -- the fog volume's
+  interface is not a surface. It comes from fogsim's ray caster on the same scene, at the pixel
+  centres (the tests check it against Mitsuba's own ``aov`` integrator, :func:`mitsuba_aovs`);
+* Cityscapes label ids and instance ids, from the scene's own ``label_id`` / ``instance_id``;
+* the camera intrinsics as a Cityscapes-style JSON (:func:`camera_json`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimDependencyError, FogsimInputError
+from fogsim.io.atomic import atomic_path, atomic_write_text
+from fogsim.io.images import write_image
+from fogsim.physics.color import linear_to_srgb
+from fogsim.render.mitsuba_scene import (DEFAULT_MAX_DEPTH, DEFAULT_RR_DEPTH, ExportedScene, check_size, check_spp,
+                                         export_scene)
+from fogsim.scene import labels as L
+from fogsim.scene.street import CameraPose, StreetScene
+
+#: Tone curves of :func:`tonemap`.
+TONE_CURVES: tuple[str, ...] = ("clip", "reinhard")
+#: Cityscapes classes with ``hasInstances`` that the street scene produces.
+CITYSCAPES_INSTANCE_LABELS: frozenset[int] = frozenset({L.PERSON, L.CAR, L.TRUCK, L.BUS})
+#: At most this many samples are traced at once (memory of the vectorised LLVM variant);
+#: larger renders are split into passes with their own seeds and averaged.
+SAMPLES_PER_PASS = 1 << 21
+
+
+@dataclass
+class RenderResult:
+    """One path-traced view.
+
+    Attributes
+    ----------
+    radiance_linear : numpy.ndarray
+        (H, W, 3) float32 linear-RGB radiance (the scene's units), not clipped.
+    distance_m : numpy.ndarray
+        (H, W) float64 ray distance to the first real surface; ``inf`` for sky.
+    label_ids : numpy.ndarray
+        (H, W) uint8 Cityscapes label ids.
+    instance_ids : numpy.ndarray
+        (H, W) int32 scene instance ids (0 for stuff and sky).
+    intrinsics : Intrinsics
+    pose : CameraPose
+    lighting : str
+    spp : int
+    seed : int
+    variant : str
+        The Mitsuba variant that rendered it.
+    seconds : float
+        Wall time of the Mitsuba render (scene loading excluded).
+    medium : object or None
+        The fog medium (None: clear).
+    """
+
+    radiance_linear: np.ndarray
+    distance_m: np.ndarray
+    label_ids: np.ndarray
+    instance_ids: np.ndarray
+    intrinsics: Intrinsics
+    pose: CameraPose
+    lighting: str
+    spp: int
+    seed: int
+    variant: str
+    seconds: float
+    medium: Any = None
+
+    @property
+    def samples_per_second(self) -> float:
+        h, w = self.radiance_linear.shape[:2]
+        return h * w * self.spp / max(self.seconds, 1e-9)
+
+
+def _pass_plan(width: int, height: int, spp: int, samples_per_pass: int) -> list[int]:
+    n = max(1, math.ceil(width * height * spp / samples_per_pass))
+    n = min(n, spp)
+    base, extra = divmod(spp, n)
+    return [base + (1 if i < extra else 0) for i in range(n)]
+
+
+def _pass_seed(seed: int, k: int) -> int:
+    return (int(seed) * 0x9E3779B1 + k * 0x85EBCA77 + k) & 0xFFFFFFFF
+
+
+def surface_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose, width: int,
+                 height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ray distance (m, inf = sky), label ids and instance ids at the pixel centres, from
+    fogsim's ray caster (:func:`fogsim.scene.cast_rays`)."""
+    from fogsim.scene.raycast import cast_rays
+
+    dirs, _ = pose.pixel_rays(intrinsics, width, height)
+    hits = cast_rays(scene, np.asarray(pose.position_m), dirs.reshape(-1, 3))
+    return (hits.distance_m.reshape(height, width), hits.label_id.reshape(height, width),
+            hits.instance_id.reshape(height, width))
+
+
+def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
+                pose: CameraPose | None = None, *, width: int = 1024, height: int = 512,
+                medium: Any = None, lighting: str = "day", spp: int = 64, seed: int = 0,
+                max_depth: int = DEFAULT_MAX_DEPTH, rr_depth: int = DEFAULT_RR_DEPTH,
+                variant: str | None = None, threads: int | None = None, samples_per_pass: int = SAMPLES_PER_PASS) -> RenderResult:
+    """Path-trace one view of ``scene`` (clear, or inside a fog ``medium``) with Mitsuba 3.
+
+    Radiance is the Monte Carlo estimate of the radiative transfer equation (physics.md
+    section 2) with the volumetric path tracer: surfaces, sun/sky or lamps, and in the fog
+    extinction ``sigma_t``, scattering ``albedo * sigma_t`` and the HG phase function, multiple
+    scattering up to ``max_depth`` events.
+
+    Parameters
+    ----------
+    scene : StreetScene
+    intrinsics : Intrinsics or None
+        Default :func:`fogsim.scene.default_intrinsics` for ``width`` x ``height``.
+    pose : CameraPose or None
+        Default ``scene.camera``.
+    width, height : int
+        Image size in pixels (2 .. 16384).
+    medium : HomogeneousFog, GridFog or None
+        From :mod:`fogsim.render.media`; None: clear air.
+    lighting : {"day", "night"}
+    spp : int
+        Samples per pixel.
+    seed : int
+        Sampler seed: the same seed, scene and parameters give the same image.
+    max_depth : int
+        Longest path (scattering events and bounces); -1: unlimited (Russian roulette).
+    rr_depth : int
+        Path length from which Russian roulette may stop paths (unbiased).
+    variant : str or None
+        Mitsuba variant; default the fastest available (:func:`fogsim.render.mitsuba_variant`).
+    threads : int or None
+        Render threads (default: all cores).
+    samples_per_pass : int
+        Split the render into passes of at most this many samples.
+
+    Returns
+    -------
+    RenderResult
+    """
+    from fogsim.render._mitsuba import mitsuba_variant
+    from fogsim.scene.raycast import default_intrinsics
+
+    check_size(width, height)
+    check_spp(spp)
+    if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
+        raise FogsimInputError(f"seed={seed!r}: expected an int >= 0")
+    if threads is not None and not (isinstance(threads, int) and threads >= 1):
+        raise FogsimInputError(f"threads={threads!r}: expected an int >= 1")
+    if intrinsics is None:
+        intrinsics = default_intrinsics(width, height)
+    intrinsics.check_shape((height, width), "render size")
+    pose = scene.camera if pose is None else pose
+    mi = mitsuba_variant(variant)
+    ex = export_scene(scene, intrinsics, pose, width=width, height=height, spp=spp,
+                      lighting=lighting, medium=medium, max_depth=max_depth,
+                      rr_depth=rr_depth, mi=mi)
+    if threads is not None:
+        import drjit as dr
+
+        dr.set_thread_count(threads)
+    loaded = mi.load_dict(ex.scene_dict)
+    t0 = time.perf_counter()
+    acc = np.zeros((height, width, 3), np.float64)
+    plan = _pass_plan(width, height, spp, samples_per_pass)
+    for k, n in enumerate(plan):
+        img = np.asarray(mi.render(loaded, seed=_pass_seed(seed, k), spp=n), dtype=np.float64)
+        acc += img[..., :3] * n
+    seconds = time.perf_counter() - t0
+    rad = (acc / spp).astype(np.float32)
+    dist, lab, inst = surface_aovs(scene, intrinsics, pose, width, height)
+    return RenderResult(radiance_linear=rad, distance_m=dist, label_ids=lab, instance_ids=inst,
+                        intrinsics=intrinsics, pose=pose, lighting=lighting, spp=int(spp),
+                        seed=int(seed), variant=mi.variant(), seconds=seconds, medium=medium)
+
+
+def mitsuba_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | None = None, *,
+                 width: int, height: int, variant: str | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Depth and labels from Mitsuba itself: ``Scene.ray_intersect`` of the clear exported scene
+    with one ray through each pixel centre (the rays of :meth:`CameraPose.pixel_rays`).
+
+    The hit shape's ``id()`` (vectorised variants: its registry index, mapped to the ``id()`` of
+    each shape of the loaded scene) is the exporter's explicit id, mapped to
+    ``(label_id, instance_id)`` by :attr:`ExportedScene.shape_labels` -- Mitsuba's shape order
+    (which parallel loading does not even keep) is never assumed.
+
+    Returns
+    -------
+    distance_m, label_ids, instance_ids : numpy.ndarray
+        (H, W) float64 (inf = sky), uint8 (23 = sky), int32.
+    """
+    from fogsim.render._mitsuba import mitsuba_variant
+
+    mi = mitsuba_variant(variant)
+    pose = scene.camera if pose is None else pose
+    ex: ExportedScene = export_scene(scene, intrinsics, pose, width=width, height=height, spp=1, mi=mi)
+    loaded = mi.load_dict(ex.scene_dict, optimize=False)
+    dirs, _ = pose.pixel_rays(intrinsics, width, height)
+    dirs = dirs.reshape(-1, 3)
+    o = [float(v) for v in pose.position_m]
+    n = dirs.shape[0]
+    dist = np.full(n, np.inf)
+    sid: list[str] = [""] * n
+    if mi.variant().startswith("scalar"):
+        for j in range(n):
+            si = loaded.ray_intersect(mi.Ray3f(o, [float(v) for v in dirs[j]]))
+            if si.is_valid():
+                dist[j] = float(si.t)
+                sid[j] = si.shape.id()
+    else:
+        import drjit as dr
+
+        reg = {int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]): s.id() for s in loaded.shapes()}
+        ray = mi.Ray3f(mi.Point3f(*[np.full(n, v, np.float32) for v in o]),
+                       mi.Vector3f(*[np.ascontiguousarray(dirs[:, c], np.float32) for c in range(3)]))
+        si = loaded.ray_intersect(ray)
+        valid = np.asarray(si.is_valid(), bool)
+        t = np.asarray(si.t, np.float64)
+        ids = np.asarray(dr.reinterpret_array(mi.UInt32, si.shape), np.int64)
+        dist[valid] = t[valid]
+        for j in np.flatnonzero(valid):
+            sid[j] = reg.get(int(ids[j]), "")
+    lab = np.array([ex.shape_labels.get(x, (L.SKY, 0))[0] for x in sid], np.uint8)
+    inst = np.array([ex.shape_labels.get(x, (L.SKY, 0))[1] for x in sid], np.int32)
+    return dist.reshape(height, width), lab.reshape(height, width), inst.reshape(height, width)
+
+
+def tonemap(radiance_linear: np.ndarray, *, exposure: float = 1.0, curve: str = "clip",
+            white: float = 4.0) -> np.ndarray:
+    """Display-referred 8-bit sRGB image from linear radiance.
+
+    ``v = floor(255 * srgb_oetf(c(exposure * L)) + 0.5)`` per channel, with ``c(x) = clip(x, 0, 1)``
+    (``curve="clip"``, the ray caster's encoding) or the extended Reinhard curve
+    ``c(x) = x (1 + x / w^2) / (1 + x)`` (``curve="reinhard"``, ``w = white`` maps to 1) and the
+    IEC 61966-2-1 sRGB OETF (physics.md section 8).
+
+    Parameters
+    ----------
+    radiance_linear : numpy.ndarray
+        (H, W, 3) float linear radiance.
+    exposure : float
+        Scale applied first (> 0).
+    curve : {"clip", "reinhard"}
+    white : float
+        Reinhard white point (> 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        (H, W, 3) uint8.
+    """
+    a = np.asarray(radiance_linear, dtype=np.float64)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise FogsimInputError(f"radiance_linear: expected an (H, W, 3) array, got {a.shape}")
+    if not (math.isfinite(exposure) and exposure > 0):
+        raise FogsimInputError(f"exposure={exposure!r}: expected > 0")
+    if curve not in TONE_CURVES:
+        raise FogsimInputError(f"curve={curve!r}: expected one of {', '.join(TONE_CURVES)}")
+    x = np.maximum(np.nan_to_num(a, nan=0.0, posinf=1e6) * exposure, 0.0)
+    if curve == "reinhard":
+        if not (math.isfinite(white) and white > 0):
+            raise FogsimInputError(f"white={white!r}: expected a white point > 0")
+        x = x * (1.0 + x / white ** 2) / (1.0 + x)
+    x = np.clip(x, 0.0, 1.0)
+    return np.floor(linear_to_srgb(x) * 255.0 + 0.5).astype(np.uint8)
+
+
+def cityscapes_instance_ids(label_ids: np.ndarray, instance_ids: np.ndarray) -> np.ndarray:
+    """Cityscapes ``*_instanceIds.png`` values (uint16): ``label_id * 1000 + instance`` on classes
+    with instances (:data:`CITYSCAPES_INSTANCE_LABELS`), the label id elsewhere."""
+    lab = np.asarray(label_ids).astype(np.int64)
+    inst = np.asarray(instance_ids).astype(np.int64)
+    if inst.max(initial=0) >= 1000:
+        raise FogsimInputError("instance_ids: Cityscapes encoding holds instance ids < 1000 per image")
+    has = np.isin(lab, list(CITYSCAPES_INSTANCE_LABELS)) & (inst > 0)
+    return np.where(has, lab * 1000 + inst, lab).astype(np.uint16)
+
+
+def camera_json(intrinsics: Intrinsics, pose: CameraPose, width: int, height: int) -> dict:
+    """Cityscapes-style camera JSON (``intrinsic.u0/v0`` 1-based, as Cityscapes stores them),
+    plus fogsim's exact intrinsics and pose under ``"fogsim"``. Readable by
+    :func:`fogsim.io.depth.read_camera_json`."""
+    k = intrinsics
+    shift = 1 - k.pixel_origin
+    return {
+        "extrinsic": {"x": pose.position_m[0], "y": pose.position_m[1], "z": pose.position_m[2],
+                      "yaw": pose.yaw_rad, "pitch": pose.pitch_rad, "roll": pose.roll_rad},
+        "intrinsic": {"fx": k.fx, "fy": k.fy, "u0": k.cx + shift, "v0": k.cy + shift},
+        "fogsim": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "pixel_origin": k.pixel_origin,
+                   "width": int(width), "height": int(height),
+                   "frame": "world x forward, y left, z up (m); camera OpenCV x right, y down, z forward"},
+    }
+
+
+def write_exr_rgb(path: str | Path, rgb: np.ndarray) -> Path:
+    """Write (H, W, 3) float32 linear RGB as an OpenEXR file (channels R, G, B; ZIP), atomically."""
+    try:
+        import OpenEXR
+    except ImportError:
+        raise FogsimDependencyError("writing EXR needs the OpenEXR package: pip install 'fogsim[exr]'") from None
+    a = np.ascontiguousarray(rgb, dtype=np.float32)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise FogsimInputError(f"{path}: expected an (H, W, 3) image, got {a.shape}")
+    with atomic_path(path) as tmp:
+        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+        chans = {c: np.ascontiguousarray(a[..., i]) for i, c in enumerate("RGB")}
+        with OpenEXR.File(header, chans) as f:
+            f.write(str(tmp))
+    return Path(path)
+
+
+def write_view(result: RenderResult, out_dir: str | Path, stem: str = "view", *,
+               exposure: float = 1.0, curve: str = "clip") -> dict[str, Path]:
+    """Write every output of a view into ``out_dir`` (atomic writes).
+
+    Files: ``{stem}_radiance.exr`` (linear HDR), ``{stem}.png`` (:func:`tonemap`),
+    ``{stem}_distance.exr`` (ray distance, channel ``Z``, m, inf = sky), ``{stem}_labelIds.png``,
+    ``{stem}_instanceIds.png`` (:func:`cityscapes_instance_ids`), ``{stem}_camera.json``.
+    """
+    from fogsim.io.depth import write_exr_depth
+
+    out = Path(out_dir)
+    h, w = result.radiance_linear.shape[:2]
+    paths = {"radiance": out / f"{stem}_radiance.exr", "png": out / f"{stem}.png",
+             "distance": out / f"{stem}_distance.exr", "labels": out / f"{stem}_labelIds.png",
+             "instances": out / f"{stem}_instanceIds.png", "camera": out / f"{stem}_camera.json"}
+    write_exr_rgb(paths["radiance"], result.radiance_linear)
+    write_image(paths["png"], tonemap(result.radiance_linear, exposure=exposure, curve=curve))
+    write_exr_depth(paths["distance"], result.distance_m.astype(np.float32))
+    write_image(paths["labels"], result.label_ids.astype(np.uint8))
+    write_image(paths["instances"], cityscapes_instance_ids(result.label_ids, result.instance_ids))
+    atomic_write_text(paths["camera"], json.dumps(camera_json(result.intrinsics, result.pose, w, h), indent=1))
+    return paths
