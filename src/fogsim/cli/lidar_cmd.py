@@ -33,7 +33,7 @@ def _run_lidar(args) -> int:
     sensor = get_sensor(args.sensor)
     cloud = read_points(args.input, format=args.format)
     scale = args.intensity_scale or cloud.intensity_scale
-    rng = np.random.default_rng(args.seed) if args.seed is not None else None
+    rng = None if args.no_noise else np.random.default_rng(args.seed)
     res = fog_points(cloud.points, fog, sensor=sensor, mode=args.mode, intensity_scale=scale,
                      rng=rng, lost="keep" if args.keep_lost else "drop",
                      return_mode=args.return_mode)
@@ -78,7 +78,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--alpha", type=float, help="extinction alpha, 1/m (instead of --mor)")
     p.add_argument("--sensor", default="hdl64", help="sensor preset (default hdl64)")
     p.add_argument("--mode", choices=("physical", "reference"), default="physical")
-    p.add_argument("--seed", type=int, help="seed of the range noise (none: no noise)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the range noise (default 0: reproducible runs)")
+    p.add_argument("--no-noise", action="store_true",
+                   help="no range noise (physical mode: fog returns exactly at the soft-return peak)")
     p.add_argument("--intensity-scale", dest="intensity_scale",
                    choices=("unit", "uint8", "uint16", "waymo_tanh", "auto"),
                    help="intensity convention of the input (default: the format's)")
