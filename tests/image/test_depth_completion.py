@@ -171,6 +171,25 @@ def test_clamped_plane_and_refill_nonpositive():
     np.testing.assert_array_equal(fixed[~unrel], out[~unrel])
 
 
+def test_inverse_depth_plane_beyond_horizon_is_clamped_and_refilled():
+    # a ground plane: disparity 0.5 * (Y - 10) px-ish, i.e. inverse depth linear in Y, <= 0 above Y=10
+    h, w = 40, 40
+    yy, xx = np.mgrid[1:h + 1, 1:w + 1].astype(np.float64)
+    inv_depth = 0.01 * (yy - 10.0)
+    labels = np.zeros((h, w), dtype=np.int64)
+    unrel = yy <= 12  # the top rows are unknown; the plane extrapolates to <= 0 there
+    raw = np.where(unrel, np.inf, 1.0 / np.where(unrel, 1.0, inv_depth))
+    pl = fit_segment_planes(raw, unrel, labels, rng=0, planes="inverse_depth")
+    np.testing.assert_allclose(pl.coef[0], [0.0, 0.01, -0.1], atol=1e-12)
+    out, clamped = apply_segment_planes(raw, unrel, labels, pl.coef, pl.at_infinity,
+                                        mode="inverse_depth", return_clamped=True)
+    np.testing.assert_array_equal(clamped, yy <= 10)
+    assert np.isinf(out[yy <= 10]).all()
+    np.testing.assert_allclose(out[(yy > 10) & unrel], 1.0 / inv_depth[(yy > 10) & unrel])
+    fixed, n = refill_nonpositive_segments(out, raw, labels, None, clamped)
+    assert n == int(unrel.sum()) and np.isfinite(fixed).all()
+
+
 @pytest.mark.parametrize("dl, expected", [(5.0, [0, 0, 0, 3]), (3.0, [0, 0, 3, 3])])
 def test_greedy_assignment_propagates_through_invisible_segments(dl, expected):
     # K = 4 on 100x100: S = 50, (lambda/S)^2 = 0.04. Segment 1 (invisible) takes visible 0 (cost 4).

@@ -582,30 +582,34 @@ def assign_invisible_planes(lab_mean: np.ndarray, centroid_xy: np.ndarray, visib
 def _apply_kernel(depth, unrel, labels, coef, at_inf, has, inverse, thresh):  # pragma: no cover
     h, w = depth.shape
     out = depth.copy()
+    clamped = np.zeros((h, w), dtype=np.bool_)
     for yy in range(h):
         Y = yy + 1.0
         for xx in range(w):
             k = labels[yy, xx]
             if not has[k]:
                 continue
+            clamp = False
             if at_inf[k]:
                 v = np.inf
             else:
                 v = (xx + 1.0) * coef[k, 0] + Y * coef[k, 1] + coef[k, 2]
-                if v < 0.0:
+                if v <= 0.0:
                     v = 0.0
+                    clamp = True
                 if inverse:
                     v = 1.0 / v if v > 0.0 else np.inf
             cur = depth[yy, xx]
             # |v - cur| > thresh is False for inf - inf (NaN), as in MATLAB
             if unrel[yy, xx] or abs(v - cur) > thresh:
                 out[yy, xx] = v
-    return out
+                clamped[yy, xx] = clamp
+    return out, clamped
 
 
 def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.ndarray,
                          plane_coef: np.ndarray, plane_at_infinity: np.ndarray, *,
-                         mode: str = "depth") -> np.ndarray:
+                         mode: str = "depth", return_clamped: bool = False):
     """Apply one plane per segment (spec section 5.3 step 4).
 
     ``v = max(a X + b Y + c, 0)`` with 1-based X, Y (``inf`` for a plane at infinity; in
@@ -617,6 +621,9 @@ def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np
     -------
     depth : ndarray (H, W) float64
         A new array.
+    clamped : ndarray (H, W) bool
+        Only with ``return_clamped=True``: pixels set from a plane value <= 0 (depth 0 in
+        ``depth`` mode, ``inf`` in ``inverse_depth`` mode).
     """
     if mode not in PLANE_MODES:
         raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(PLANE_MODES)}")
@@ -626,8 +633,9 @@ def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np
     coef = np.ascontiguousarray(plane_coef, dtype=np.float64)
     at_inf = np.ascontiguousarray(plane_at_infinity, dtype=bool)
     has = ~np.isnan(coef).any(axis=1) | at_inf
-    return _apply_kernel(depth, np.ascontiguousarray(unrel), lab, np.nan_to_num(coef), at_inf, has,
-                         mode == "inverse_depth", THRESH_LARGE_M)
+    out, clamped = _apply_kernel(depth, np.ascontiguousarray(unrel), lab, np.nan_to_num(coef),
+                                 at_inf, has, mode == "inverse_depth", THRESH_LARGE_M)
+    return (out, clamped) if return_clamped else out
 
 
 def depth_invalid_segments(depth_m: np.ndarray, labels: np.ndarray,
@@ -641,13 +649,15 @@ def depth_invalid_segments(depth_m: np.ndarray, labels: np.ndarray,
 
 
 def refill_nonpositive_segments(depth_m: np.ndarray, raw_depth_m: np.ndarray, labels: np.ndarray,
-                                is_depth_invalid: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+                                is_depth_invalid: np.ndarray | None = None,
+                                clamped: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Physical fix of spec section 15 rows 2-3: refill clamped planes from the nearest valid depth.
 
-    In the segments of ``is_depth_invalid`` (default: :func:`depth_invalid_segments`), the pixels
-    whose depth the completion changed, and every pixel with depth <= 0, take the depth of the
-    Euclidean-nearest other pixel (:func:`fogsim.image.depth_fill.fill_invalid_nearest`), so no
-    plane clamped at 0 leaves a fog-free hole.
+    In the segments of ``is_depth_invalid`` (default: :func:`depth_invalid_segments`, extended by
+    the segments of ``clamped``), the pixels whose depth the completion changed, every pixel with
+    depth <= 0 and every ``clamped`` pixel take the depth of the Euclidean-nearest other pixel
+    (:func:`fogsim.image.depth_fill.fill_invalid_nearest`), so no plane clamped at 0 leaves a
+    fog-free hole (or, for inverse-depth planes, a spurious patch of sky).
 
     Returns
     -------
@@ -657,10 +667,12 @@ def refill_nonpositive_segments(depth_m: np.ndarray, raw_depth_m: np.ndarray, la
     """
     out = np.asarray(depth_m, dtype=np.float64)
     z0 = np.asarray(raw_depth_m, dtype=np.float64)
-    inv = depth_invalid_segments(out, labels) if is_depth_invalid is None else is_depth_invalid
+    bad = out <= 0 if clamped is None else (out <= 0) | np.asarray(clamped, dtype=bool)
+    inv = depth_invalid_segments(np.where(bad, 0.0, 1.0), labels) if is_depth_invalid is None \
+        else is_depth_invalid
     with np.errstate(invalid="ignore"):
         changed = ~((out == z0) | (np.isinf(out) & np.isinf(z0)))
-    fill = (inv & changed) | (out <= 0)
+    fill = (inv & changed) | bad
     if not fill.any() or fill.all():
         return out, 0
     return fill_invalid_nearest(out, fill), int(fill.sum())
@@ -786,6 +798,7 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
         warnings.warn("depth completion: no visible segment; falling back to nearest-neighbour "
                       "fill (the reference behaviour is undefined here)", UserWarning, stacklevel=2)
         out = fill_invalid_nearest(z0, inv)
+        clamped = np.zeros((h, w), dtype=bool)
         info["fallback"] = "nearest"
         timings["assignment"] = timings["apply"] = cpu["assignment"] = cpu["apply"] = 0.0
     else:
@@ -796,18 +809,20 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
         at_inf = pl.at_infinity[src]
         timings["assignment"], cpu["assignment"] = time.perf_counter() - t, time.process_time() - c
         t, c = time.perf_counter(), time.process_time()
-        out = apply_segment_planes(z0, unrel, labels, coef, at_inf, mode=planes)
+        out, clamped = apply_segment_planes(z0, unrel, labels, coef, at_inf, mode=planes,
+                                            return_clamped=True)
         timings["apply"], cpu["apply"] = time.perf_counter() - t, time.process_time() - c
     is_invalid = depth_invalid_segments(out, labels, k_seg)
     nonpos = out <= 0
     info["n_nonpositive"] = int(nonpos.sum())
     info["n_is_depth_invalid"] = int(is_invalid.sum())
+    info["n_clamped"] = int(clamped.sum())
     info["n_refilled"] = 0
-    if refill and is_invalid.any():
-        out, n_fill = refill_nonpositive_segments(out, z0, labels, is_invalid)
+    if refill and clamped.any():
+        out, n_fill = refill_nonpositive_segments(out, z0, labels, None, clamped)
         info["n_refilled"] = n_fill
         if n_fill:
-            warnings.warn(f"depth completion: {info['n_nonpositive']} px had plane depth <= 0; "
+            warnings.warn(f"depth completion: {info['n_clamped']} px had a plane value <= 0; "
                           f"refilled {n_fill} px from the nearest valid depth", UserWarning,
                           stacklevel=2)
     with np.errstate(invalid="ignore"):

@@ -177,16 +177,21 @@ def _kmeans_kernel(lab, cl, ca, cb, cx, cy, step, weight, n_iter):  # pragma: no
                 dr = dist[yy]
                 lr = labels[yy]
                 for xx in range(x1, x2):
+                    dx = xx - kx
+                    sp = (dx * dx + dy2) * weight
+                    old = dr[xx]
+                    # exact shortcut: D = colour + sp >= sp in floating point too, so sp >= best
+                    # cannot give the strict improvement D < best
+                    if sp >= old:
+                        continue
                     dl = Lr[xx] - kl
                     da = Ar[xx] - ka
                     db = Br[xx] - kb
-                    dx = xx - kx
                     d = dl * dl + da * da + db * db
-                    d = d + (dx * dx + dy2) * weight
-                    old = dr[xx]
-                    # strict <: ties keep the earlier cluster (branch-free select)
-                    lr[xx] = nn if d < old else lr[xx]
-                    dr[xx] = min(d, old)
+                    d = d + sp
+                    if d < old:  # strict: ties keep the earlier cluster
+                        dr[xx] = d
+                        lr[xx] = nn
         sl[:] = 0.0
         sa[:] = 0.0
         sb[:] = 0.0
