@@ -174,10 +174,6 @@ def _generator(rng: np.random.Generator | int | None) -> np.random.Generator:
     raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, a seed >= 0 or None")
 
 
-def _round_half_away(x: np.ndarray) -> np.ndarray:
-    return np.sign(x) * np.floor(np.abs(x) + 0.5)
-
-
 # ------------------------------------------------------------------------------------------------
 # 5.1 photo-consistency
 
@@ -218,19 +214,33 @@ def photo_consistency_mask(left: np.ndarray, right: np.ndarray, disparity_px: np
     inv = _check_mask(invalid, (h, w), "invalid")
     if not (np.isfinite(eps) and eps >= 0):
         raise FogsimInputError(f"eps={eps!r}: expected a colour threshold >= 0")
-    X = np.arange(1, w + 1, dtype=np.float64)[None, :]
-    with np.errstate(invalid="ignore"):
-        xr = _round_half_away(X - np.where(inv | ~np.isfinite(d), 0.0, d))
-    inside = (xr >= 1) & (xr <= w)
-    col = (np.clip(xr, 1, w) - 1).astype(np.intp)
-    rows = np.arange(h)[:, None]
-    rw = R[rows, col]  # (H, W, 3)
-    ssd = np.zeros((h, w), dtype=np.float64)
-    for c in range(3):
-        diff = L[..., c] / 255.0 - rw[..., c] / 255.0
-        ssd += diff * diff
-    consistent = inside & (ssd <= eps * eps)
-    return ~consistent | inv
+    return _photo_kernel(np.ascontiguousarray(L), np.ascontiguousarray(R),
+                         np.ascontiguousarray(d), np.ascontiguousarray(inv), float(eps) * float(eps))
+
+
+@numba.njit(cache=True)
+def _photo_kernel(L, R, d, inv, eps2):  # pragma: no cover - numba
+    h, w = d.shape
+    out = np.empty((h, w), dtype=np.bool_)
+    for yy in range(h):
+        for xx in range(w):
+            if inv[yy, xx]:
+                out[yy, xx] = True
+                continue
+            dv = d[yy, xx]
+            if not np.isfinite(dv):
+                dv = 0.0
+            x = (xx + 1.0) - dv
+            # MATLAB round: half away from zero
+            xr = math.floor(x + 0.5) if x >= 0 else -math.floor(-x + 0.5)
+            inside = xr >= 1 and xr <= w
+            col = int(min(max(xr, 1.0), float(w))) - 1
+            ssd = 0.0
+            for c in range(3):
+                diff = L[yy, xx, c] / 255.0 - R[yy, col, c] / 255.0
+                ssd += diff * diff
+            out[yy, xx] = not (inside and ssd <= eps2)
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
@@ -489,19 +499,30 @@ def segment_descriptors(image_u8: np.ndarray, labels: np.ndarray,
     """
     img = _check_rgb(image_u8, "image")
     lab_img = rgb_to_lab_matlab(img)
-    lab = np.asarray(labels)
-    h, w = lab.shape
+    lab = np.ascontiguousarray(labels, dtype=np.int64)
+    if lab.shape != img.shape[:2]:
+        raise FogsimInputError(f"labels: shape {lab.shape} does not match the image {img.shape[:2]}")
     k = int(lab.max()) + 1 if n_segments is None else int(n_segments)
-    flat = lab.ravel()
-    cnt = np.bincount(flat, minlength=k).astype(np.float64)
-    cnt_safe = np.where(cnt > 0, cnt, 1.0)
-    lab_mean = np.stack([np.bincount(flat, weights=lab_img[..., c].ravel(), minlength=k)
-                         for c in range(3)], axis=1) / cnt_safe[:, None]
-    X = np.broadcast_to(np.arange(1, w + 1, dtype=np.float64), (h, w)).ravel()
-    Y = np.broadcast_to(np.arange(1, h + 1, dtype=np.float64)[:, None], (h, w)).ravel()
-    cen = np.stack([np.bincount(flat, weights=X, minlength=k),
-                    np.bincount(flat, weights=Y, minlength=k)], axis=1) / cnt_safe[:, None]
-    return lab_mean, cen
+    sums = _segment_sums(lab, np.ascontiguousarray(lab_img), k)
+    cnt = np.where(sums[:, 0] > 0, sums[:, 0], 1.0)[:, None]
+    return sums[:, 1:4] / cnt, sums[:, 4:6] / cnt
+
+
+@numba.njit(cache=True)
+def _segment_sums(labels, lab_img, k):  # pragma: no cover - numba
+    """Per segment: pixel count, sums of L, a, b and of the 1-based X, Y (row-major order)."""
+    h, w = labels.shape
+    out = np.zeros((k, 6), dtype=np.float64)
+    for yy in range(h):
+        for xx in range(w):
+            i = labels[yy, xx]
+            out[i, 0] += 1.0
+            out[i, 1] += lab_img[yy, xx, 0]
+            out[i, 2] += lab_img[yy, xx, 1]
+            out[i, 3] += lab_img[yy, xx, 2]
+            out[i, 4] += xx + 1.0
+            out[i, 5] += yy + 1.0
+    return out
 
 
 def assign_invisible_planes(lab_mean: np.ndarray, centroid_xy: np.ndarray, visible: np.ndarray,
@@ -543,36 +564,58 @@ def assign_invisible_planes(lab_mean: np.ndarray, centroid_xy: np.ndarray, visib
     h, w = int(image_shape[0]), int(image_shape[1])
     S = math.sqrt(h * w / k)
     wxy = (compactness / S) ** 2
+    lm = np.ascontiguousarray(lab_mean, dtype=np.float64)
+    cm = np.ascontiguousarray(centroid_xy, dtype=np.float64)
+    _greedy_kernel(lm, cm, vis_ids, inv_ids, wxy, source)
+    return source
 
-    def cost(src, dst):
-        dl = lab_mean[src][:, None, :] - lab_mean[dst][None, :, :]
-        dc = centroid_xy[src][:, None, :] - centroid_xy[dst][None, :, :]
-        return (dl * dl).sum(axis=2) + wxy * (dc * dc).sum(axis=2)
 
-    E_vis = cost(vis_ids, inv_ids)            # (V, U)
-    E_inv = cost(inv_ids, inv_ids)            # (U, U)
-    np.fill_diagonal(E_inv, np.inf)
-    arg_vis = np.argmin(E_vis, axis=0)
-    best_vis = E_vis[arg_vis, np.arange(inv_ids.size)]
-    best_inv = np.full(inv_ids.size, np.inf)
-    arg_inv = np.full(inv_ids.size, -1, dtype=np.int64)
+@numba.njit(cache=True, inline="always")
+def _cost(lab, cen, s, d, wxy):  # pragma: no cover - numba
+    dl0 = lab[s, 0] - lab[d, 0]
+    dl1 = lab[s, 1] - lab[d, 1]
+    dl2 = lab[s, 2] - lab[d, 2]
+    dx = cen[s, 0] - cen[d, 0]
+    dy = cen[s, 1] - cen[d, 1]
+    return (dl0 * dl0 + dl1 * dl1 + dl2 * dl2) + wxy * (dx * dx + dy * dy)
+
+
+@numba.njit(cache=True)
+def _greedy_kernel(lab, cen, vis_ids, inv_ids, wxy, source):  # pragma: no cover - numba
+    u = inv_ids.shape[0]
+    best_vis = np.full(u, np.inf)
+    arg_vis = np.zeros(u, dtype=np.int64)
+    for jd in range(u):
+        d = inv_ids[jd]
+        for sv in vis_ids:
+            e = _cost(lab, cen, sv, d, wxy)
+            if e < best_vis[jd]:  # first index on ties
+                best_vis[jd] = e
+                arg_vis[jd] = sv
+    best_inv = np.full(u, np.inf)
+    arg_inv = np.full(u, -1, dtype=np.int64)
     best = best_vis.copy()
-    matched = np.zeros(inv_ids.size, dtype=bool)
-    for _ in range(inv_ids.size):
-        j = int(np.argmin(np.where(matched, np.inf, best)))
-        if matched[j]:  # every remaining best is +inf (cannot happen with finite descriptors)
-            j = int(np.flatnonzero(~matched)[0])
+    matched = np.zeros(u, dtype=np.bool_)
+    for _ in range(u):
+        j = -1
+        bj = np.inf
+        for q in range(u):
+            if not matched[q] and (j < 0 or best[q] < bj):
+                j = q
+                bj = best[q]
         if best_vis[j] <= best[j]:
-            source[inv_ids[j]] = vis_ids[arg_vis[j]]
+            source[inv_ids[j]] = arg_vis[j]
         else:
             source[inv_ids[j]] = source[inv_ids[arg_inv[j]]]
-        row = E_inv[j]
-        upd = row < best_inv
-        best_inv[upd] = row[upd]
-        arg_inv[upd] = j
-        np.minimum(best, best_inv, out=best)
+        s = inv_ids[j]
+        for q in range(u):
+            e = np.inf if q == j else _cost(lab, cen, s, inv_ids[q], wxy)
+            if e < best_inv[q]:
+                best_inv[q] = e
+                arg_inv[q] = j
+            if best_inv[q] < best[q]:
+                best[q] = best_inv[q]
         matched[j] = True
-    return source
 
 
 # ------------------------------------------------------------------------------------------------
