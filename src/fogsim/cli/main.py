@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fogsim.cli.demo_cmd",
     "fogsim.cli.lidar_cmd",
     "fogsim.cli.cityscapes_cmd",
+    "fogsim.cli.render_cmd",
 )
 
 

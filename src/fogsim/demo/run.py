@@ -10,6 +10,8 @@ Parts:
    The scene is 2-5 m deep, so it is fogged with indoor-scale MORs.
 3. **LiDAR** -- a synthetic HDL-64-like scan of the same street, fogged (when the LiDAR domain
    is installed).
+4. **Path-traced pair** -- the street path-traced with Mitsuba 3, clear and in fog, at low
+   resolution and spp (skipped with a note when Mitsuba is not installed).
 
 Writes PNGs, a contact sheet, ``index.html`` and ``manifest.json`` into the output folder.
 """
@@ -141,6 +143,32 @@ def motorcycle_part(out: Path, *, mors: Sequence[float]) -> tuple[DemoSection, l
     return sec, thumbs, caps
 
 
+def path_traced_part(out: Path, *, seed: int, width: int = 128, height: int = 64, spp: int = 16,
+                     mor: float = 150.0) -> tuple[DemoSection, list[np.ndarray], list[str]]:
+    """A small path-traced clear/foggy pair (Mitsuba 3, optional extra ``fogsim[mitsuba]``)."""
+    from fogsim.render import HomogeneousFog, render_view, tonemap
+    from fogsim.scene import default_intrinsics, generate_street_scene
+
+    scene = generate_street_scene(seed)
+    k = default_intrinsics(width, height)
+    t0 = time.perf_counter()
+    clear = render_view(scene, k, width=width, height=height, spp=spp, seed=seed)
+    foggy = render_view(scene, k, width=width, height=height, spp=spp, seed=seed,
+                        medium=HomogeneousFog(Fog.from_mor(mor), center_xy_m=scene.camera.position_m[:2]))
+    sec = DemoSection("Path-traced fog (Mitsuba 3)",
+                      f"The same street path-traced at {width}x{height}, {spp} spp: clear air and a "
+                      f"homogeneous fog of MOR {mor:g} m (extinction ln20/MOR, albedo 1, HG g 0.87), "
+                      "multiple scattering included; compare with the 2-D model above.")
+    thumbs, caps = [], []
+    for cap, rel, r in (("path-traced clear", "path_traced/clear.png", clear),
+                        (f"path-traced MOR {mor:g} m", f"path_traced/foggy_mor{mor:g}.png", foggy)):
+        thumbs.append(_save(out, rel, tonemap(r.radiance_linear), sec, cap))
+        caps.append(cap)
+    sec.numbers = {"render_s": round(time.perf_counter() - t0, 2), "variant": clear.variant,
+                   "spp": spp}
+    return sec, thumbs, caps
+
+
 def _html(sections: list[DemoSection], sheet: str, seconds: float) -> str:
     parts = ["<!doctype html><html><head><meta charset='utf-8'><title>fogsim demo</title>",
              "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}"
@@ -166,7 +194,7 @@ def _html(sections: list[DemoSection], sheet: str, seconds: float) -> str:
 def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 1024,
              height: int = 512, street_mors: Sequence[float] = (600.0, 300.0, 150.0, 60.0),
              motorcycle_mors: Sequence[float] = (40.0, 15.0, 6.0), lidar: bool = True,
-             log: Callable[[str], None] = print) -> dict:
+             path_traced: bool = True, log: Callable[[str], None] = print) -> dict:
     """Run the demo into ``out_dir`` and return its manifest (also written as manifest.json)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -201,6 +229,15 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
                               [(cap, f"lidar/{rel}") for cap, rel in info.get("pictures", {}).items()],
                               info.get("summary", {}))
             sections.append(sec)
+    if path_traced:
+        log("[+] small path-traced pair (Mitsuba 3) ...")
+        try:
+            s, th, ca = path_traced_part(out, seed=seed)
+        except ImportError as exc:  # FogsimDependencyError is an ImportError
+            log(f"      skipped: {exc}")
+        else:
+            sections.append(s)
+            sheets.append((th, ca))
     rows = []
     for th, ca in sheets:
         rows.append(contact_sheet(th, ca, ncols=len(th), thumb_width=300))

@@ -1,0 +1,77 @@
+"""``fogsim render``: a paired path-traced dataset (clear + fog levels) of procedural streets."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+
+from fogsim.cli.common import positive_float
+
+
+def _size(text: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m or int(m.group(1)) < 2 or int(m.group(2)) < 2:
+        raise argparse.ArgumentTypeError(f"--size must be WIDTHxHEIGHT with sizes >= 2 px, e.g. 1024x512, got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _count(name: str, lo: int = 1):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}, got {v}")
+        return v
+
+    return parse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("render", help="path-trace a paired clear/foggy dataset with Mitsuba 3",
+                       description="Path-trace procedural street scenes with Mitsuba 3 (volumetric "
+                       "path tracer, fog from the MOR): for each scene and lighting a clear view and "
+                       "one view per MOR, same scene and camera, with linear EXR, display PNG, ray "
+                       "distance, Cityscapes labels/instances and camera JSON in a Cityscapes-like "
+                       "layout. Resumable (OUT/manifest.jsonl). Needs pip install 'fogsim[mitsuba]'.",
+                       epilog="example:\n  fogsim render --scenes 10 --mor 600 300 150 --lighting day "
+                       "night --spp 64 --size 1024x512 --seed 0 --workers 1 -o out/",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenes", type=_count("--scenes"), required=True, help="number of streets")
+    p.add_argument("--mor", type=positive_float("--mor"), nargs="+", default=[600.0, 300.0, 150.0],
+                   metavar="M", help="fog levels: MOR in metres (default 600 300 150)")
+    p.add_argument("--lighting", nargs="+", choices=("day", "night"), default=["day"],
+                   help="day (sun + sky) and/or night (street lamps, headlights)")
+    p.add_argument("--fog", choices=("homogeneous", "height", "banks"), default="homogeneous",
+                   help="fog medium: homogeneous, height-exponential ground fog, 3-D noise banks")
+    p.add_argument("--spp", type=_count("--spp"), default=64, help="samples per pixel (default 64)")
+    p.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH", help="image size (default 1024x512)")
+    p.add_argument("--max-depth", type=_count("--max-depth"), default=16, help="path length limit (default 16)")
+    p.add_argument("--exposure", type=positive_float("--exposure"), default=1.0, help="PNG exposure")
+    p.add_argument("--variant", choices=("llvm_ad_rgb", "scalar_rgb"),
+                   help="Mitsuba variant (default: llvm_ad_rgb if libLLVM is found, else scalar_rgb)")
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--workers", type=_count("--workers"), default=1, help="parallel processes (default 1)")
+    p.add_argument("--engine", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address")
+    p.add_argument("-o", "--out", required=True, help="output root")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run_render_cmd)
+
+
+def run_render_cmd(args: argparse.Namespace) -> int:
+    from fogsim.render.dataset import run_render_dataset
+
+    w, h = args.size
+    s = run_render_dataset(args.out, scenes=args.scenes, mors=args.mor, lightings=args.lighting,
+                           spp=args.spp, width=w, height=h, seed=args.seed, fog=args.fog,
+                           max_depth=args.max_depth, exposure=args.exposure, variant=args.variant,
+                           workers=args.workers, engine=args.engine, ray_address=args.ray_address,
+                           progress=not args.no_progress)
+    for f in s["failures"]:
+        print(f"failed: {f['frame']}: {f['error']}", file=sys.stderr)
+    print(json.dumps({k: v for k, v in s.items() if k != "failures"}))
+    return 1 if s["failed"] else 0

@@ -1,0 +1,194 @@
+"""Paired path-traced datasets: clear + each fog level, same scene and camera, Cityscapes-like.
+
+Layout under ``OUT`` (``<id> = street_<lighting>_<scene:06d>_000000``, city ``street_<lighting>``)::
+
+    leftImg8bit/train/<city>/<id>_leftImg8bit.png                     clear, display-referred
+    leftImg8bitHDR/train/<city>/<id>_leftImg8bit.exr                  clear, linear HDR
+    leftImg8bit_foggy/train/<city>/<id>_leftImg8bit_foggy_mor_<m>.png  path-traced fog
+    leftImg8bitHDR_foggy/train/<city>/<id>_leftImg8bit_foggy_mor_<m>.exr
+    gtFine/train/<city>/<id>_gtFine_labelIds.png | _instanceIds.png | _color.png
+    distance/train/<city>/<id>_distance.exr                           ray distance (m), Z channel
+    camera/train/<city>/<id>_camera.json
+    manifest.jsonl
+
+One task per (scene, lighting); frame seeds come from :func:`fogsim.datasets.seeding.frame_rng`
+(the run seed and the frame id), so results do not depend on worker count or order. A re-run
+skips frames whose manifest record is ``ok`` with the same parameters and whose outputs exist.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fogsim import __version__
+from fogsim.datasets.engine import run_tasks
+from fogsim.datasets.manifest import Manifest, params_hash
+from fogsim.datasets.seeding import frame_rng
+from fogsim.errors import FogsimInputError
+from fogsim.render.media import FOG_KINDS
+from fogsim.render.mitsuba_scene import LIGHTINGS, check_size, check_spp
+
+SPLIT = "train"
+
+
+def mor_str(mor_m: float) -> str:
+    """File-name form of a MOR: ``600``, ``62.5``."""
+    return f"{mor_m:g}"
+
+
+def frame_id(scene_index: int, lighting: str) -> str:
+    return f"street_{lighting}_{scene_index:06d}_000000"
+
+
+def frame_outputs(fid: str, lighting: str, mors: list[float]) -> dict[str, str]:
+    """Relative output paths of a frame, by role."""
+    city = f"street_{lighting}"
+
+    def rel(folder: str, suffix: str) -> str:
+        return f"{folder}/{SPLIT}/{city}/{fid}_{suffix}"
+
+    out = {"clear_png": rel("leftImg8bit", "leftImg8bit.png"),
+           "clear_exr": rel("leftImg8bitHDR", "leftImg8bit.exr"),
+           "labels": rel("gtFine", "gtFine_labelIds.png"),
+           "instances": rel("gtFine", "gtFine_instanceIds.png"),
+           "color": rel("gtFine", "gtFine_color.png"),
+           "distance": rel("distance", "distance.exr"),
+           "camera": rel("camera", "camera.json")}
+    for m in mors:
+        out[f"foggy_png_{mor_str(m)}"] = rel("leftImg8bit_foggy", f"leftImg8bit_foggy_mor_{mor_str(m)}.png")
+        out[f"foggy_exr_{mor_str(m)}"] = rel("leftImg8bitHDR_foggy", f"leftImg8bit_foggy_mor_{mor_str(m)}.exr")
+    return out
+
+
+def process_frame(task: dict) -> dict:
+    """Render one (scene, lighting) frame: clear and every MOR; write its outputs atomically."""
+    from fogsim.io.depth import write_exr_depth
+    from fogsim.io.images import write_image
+    from fogsim.io.atomic import atomic_write_text
+    from fogsim.physics.fog import Fog
+    from fogsim.render.media import make_fog_medium
+    from fogsim.render.render import (camera_json, cityscapes_instance_ids, render_view, tonemap,
+                                      write_exr_rgb)
+    from fogsim.scene import colorize_labels, default_intrinsics, generate_street_scene
+
+    p = task["params"]
+    root = Path(task["out"])
+    outs = frame_outputs(task["frame"], p["lighting"], p["mors"])
+    rng = frame_rng(p["seed"], f"scene{p['scene']:06d}")  # the same street for day and night
+    scene_seed = int(rng.integers(0, 2**31 - 1))
+    render_seed = int(frame_rng(p["seed"], task["frame"]).integers(0, 2**31 - 1))
+    scene = generate_street_scene(scene_seed)
+    w, h = p["width"], p["height"]
+    k = default_intrinsics(w, h)
+    night = p["lighting"] == "night"
+    tone = {"exposure": p["exposure"], "curve": "reinhard" if night else "clip"}
+    kw = dict(width=w, height=h, spp=p["spp"], lighting=p["lighting"], seed=render_seed,
+              max_depth=p["max_depth"], variant=p.get("variant"), threads=p.get("threads"))
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    clear = render_view(scene, k, **kw)
+    timings["clear"] = round(time.perf_counter() - t0, 3)
+    write_exr_rgb(root / outs["clear_exr"], clear.radiance_linear)
+    write_image(root / outs["clear_png"], tonemap(clear.radiance_linear, **tone))
+    write_image(root / outs["labels"], clear.label_ids)
+    write_image(root / outs["instances"], cityscapes_instance_ids(clear.label_ids, clear.instance_ids))
+    write_image(root / outs["color"], colorize_labels(clear.label_ids))
+    write_exr_depth(root / outs["distance"], clear.distance_m.astype(np.float32))
+    atomic_write_text(root / outs["camera"], json.dumps(camera_json(k, scene.camera, w, h), indent=1))
+    cam_xy = scene.camera.position_m[:2]
+    for m in p["mors"]:
+        t1 = time.perf_counter()
+        medium = make_fog_medium(p["fog"], Fog.from_mor(m), center_xy_m=cam_xy,
+                                 rng=frame_rng(p["seed"], f"{task['frame']}_fog_{mor_str(m)}"))
+        foggy = render_view(scene, k, medium=medium, **kw)
+        timings[f"mor_{mor_str(m)}"] = round(time.perf_counter() - t1, 3)
+        write_exr_rgb(root / outs[f"foggy_exr_{mor_str(m)}"], foggy.radiance_linear)
+        write_image(root / outs[f"foggy_png_{mor_str(m)}"], tonemap(foggy.radiance_linear, **tone))
+    timings["total"] = round(time.perf_counter() - t0, 3)
+    return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
+            "outputs": sorted(outs.values()), "timings_s": timings, "scene_seed": scene_seed,
+            "render_seed": render_seed, "variant": clear.variant, "fogsim_version": __version__}
+
+
+def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0, 300.0, 150.0),
+                       lightings=("day", "night"), spp: int = 64, width: int = 1024,
+                       height: int = 512, seed: int = 0, fog: str = "homogeneous",
+                       max_depth: int = 16, exposure: float = 1.0, variant: str | None = None,
+                       workers: int = 1, engine: str = "local", ray_address: str | None = None,
+                       progress: bool = True) -> dict[str, Any]:
+    """Render ``scenes`` streets x ``lightings``, each clear and at every MOR, into ``out``.
+
+    Parameters
+    ----------
+    out : path
+        Output root (Cityscapes-like layout, see the module doc).
+    scenes : int
+        Number of procedural streets (>= 1).
+    mors : sequence of float
+        Fog levels as MOR in metres (> 0); ``sigma_t = ln 20 / MOR``.
+    lightings : sequence of {"day", "night"}
+    spp, width, height :
+        Samples per pixel and image size.
+    seed : int
+        Run seed; scene and sampler seeds derive from it and the frame id.
+    fog : {"homogeneous", "height", "banks"}
+        Fog medium (:mod:`fogsim.render.media`; ground-level MOR for the heterogeneous ones).
+    max_depth : int
+        Path length limit of the volumetric path tracer.
+    exposure : float
+        Exposure of the display-referred PNGs (night PNGs use the Reinhard curve).
+    workers, engine, ray_address, progress :
+        As :func:`fogsim.datasets.engine.run_tasks`; each of ``workers`` processes renders with
+        ``cores / workers`` threads.
+
+    Returns
+    -------
+    dict
+        ``{"frames", "rendered", "skipped", "failed", "failures", "out"}``.
+    """
+    if not (isinstance(scenes, int) and scenes >= 1):
+        raise FogsimInputError(f"scenes={scenes!r}: expected an int >= 1")
+    mors = [float(m) for m in mors]
+    if not mors or any(not (np.isfinite(m) and m > 0) for m in mors):
+        raise FogsimInputError(f"mor={mors!r}: expected one or more MOR values > 0 m")
+    lightings = list(lightings)
+    bad = [x for x in lightings if x not in LIGHTINGS]
+    if bad or not lightings:
+        raise FogsimInputError(f"lighting={bad or lightings!r}: expected one or more of {', '.join(LIGHTINGS)}")
+    if fog not in FOG_KINDS:
+        raise FogsimInputError(f"fog={fog!r}: expected one of {', '.join(FOG_KINDS)}")
+    check_size(width, height)
+    check_spp(spp)
+    if not (isinstance(workers, int) and workers >= 1):
+        raise FogsimInputError(f"workers={workers!r}: expected an int >= 1")
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    manifest = Manifest(root / "manifest.jsonl")
+    done = manifest.load()
+    threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
+    tasks, skipped = [], 0
+    for i in range(scenes):
+        for light in lightings:
+            fid = frame_id(i, light)
+            params = {"scene": i, "lighting": light, "mors": mors, "spp": int(spp), "width": int(width),
+                      "height": int(height), "seed": int(seed), "fog": fog, "max_depth": int(max_depth),
+                      "exposure": float(exposure), "variant": variant}
+            ph = params_hash(params)
+            if Manifest.is_complete(done.get(fid), ph, root):
+                skipped += 1
+                continue
+            tasks.append({"frame": fid, "out": str(root), "params": {**params, "threads": threads},
+                          "params_hash": ph})
+    recs = run_tasks(process_frame, tasks, workers=workers, engine=engine, ray_address=ray_address,
+                     progress=progress, desc="render", on_result=manifest.append)
+    failures = [r for r in recs if r.get("status") != "ok"]
+    return {"frames": scenes * len(lightings), "rendered": len(recs) - len(failures),
+            "skipped": skipped, "failed": len(failures),
+            "failures": [{"frame": r.get("frame"), "error": r.get("error")} for r in failures],
+            "out": str(root)}
