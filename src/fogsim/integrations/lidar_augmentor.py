@@ -1,0 +1,162 @@
+r"""LiDAR fog augmentor for OpenPCDet / mmdetection3d style data pipelines (numpy only).
+
+:class:`LidarFogAugmentor` is a callable on a sample dict: it reads ``data["points"]`` (an
+``(N, F)`` numpy array, or an mmdetection3d ``BasePoints`` object), draws a fog density per call
+from a :mod:`fogsim.augment` distribution (MOR = ln 20 / beta), applies
+:func:`fogsim.lidar.fog_points` in its physical mode with the configured sensor preset and
+intensity convention, and returns the same dict with the fogged points. Per-point labels
+(0 unchanged, 1 attenuated, 2 fog return, 3 lost) can be appended as an extra column and/or stored
+under ``label_key``; the parameters used are stored under ``params_key`` for logging.
+
+OpenPCDet: call it from a dataset's ``prepare_data`` (or wrap it as a ``DataAugmentor`` entry)
+before the point feature encoder; if ``label_column=True`` add the column to
+``POINT_FEATURE_ENCODING.src_feature_list``. mmdetection3d: put it in the pipeline after
+``LoadPointsFromFile`` (``dict(type=...)`` registration is left to the user: ``TRANSFORMS.register_module()(LidarFogAugmentor)``).
+
+Seeding: the augmentor owns a ``numpy.random.Generator``. In DataLoader workers call
+:meth:`LidarFogAugmentor.reseed` from ``worker_init_fn`` (e.g. with the worker's torch seed), or
+every worker repeats the same draws.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from fogsim.augment.samplers import as_density_sampler
+from fogsim.errors import FogsimInputError
+from fogsim.lidar.sensors import get_sensor
+from fogsim.lidar.simulate import fog_points
+from fogsim.physics.fog import Fog
+
+__all__ = ["LidarFogAugmentor"]
+
+
+class LidarFogAugmentor:
+    """Physical LiDAR fog on a sample dict, the density sampled per call.
+
+    Parameters
+    ----------
+    beta : sampler spec
+        Fog-density distribution (:mod:`fogsim.augment`: ``UniformMOR(50, 600)`` samples MOR
+        uniformly, ``LogUniformBeta``, ``DiscreteMOR``, a ``Curriculum``, a fixed beta in 1/m...).
+    sensor : str or SensorPreset
+        LiDAR preset (``hdl64``, ``hdl32``, ``vlp16``, ``vlp32c``, ``os1-64``, ``os1-128``,
+        ``pandar64``).
+    intensity_scale : str
+        Convention of the intensity column: ``unit`` (KITTI), ``uint8`` (nuScenes, STF),
+        ``uint16``, ``waymo_tanh``. Declare it; ``auto`` detects and warns.
+    points_key : str
+        Key of the point cloud in the dict.
+    label_column : bool
+        Append the per-point fog label (0..3) as a last column of the points.
+    label_key : str or None
+        Also store the labels of the output rows under this key (None: do not).
+    params_key : str or None
+        Store ``{"beta_per_m", "mor_m", "applied", "counts"}`` under this key (None: do not).
+    p : float
+        Probability of fog per call (otherwise the points pass unchanged, labels 0).
+    seed : int, numpy.random.Generator or None
+        Source of the density draws and of the range noise.
+    range_noise : bool
+        Pass the generator to :func:`fog_points` for SNR-based range noise (False: none).
+    **fog_kwargs
+        Further :func:`fogsim.lidar.fog_points` options (``return_mode``, ``lost``,
+        ``soft_gain``, ...); ``mode`` is always ``physical``.
+    """
+
+    def __init__(self, beta: Any = "foggy_cityscapes", *, sensor: Any = "hdl64",
+                 intensity_scale: str = "unit", points_key: str = "points",
+                 label_column: bool = False, label_key: str | None = "fog_labels",
+                 params_key: str | None = "fog_params", p: float = 1.0,
+                 seed: int | np.random.Generator | None = None, range_noise: bool = True,
+                 **fog_kwargs: Any) -> None:
+        self.beta = as_density_sampler(beta)
+        self.sensor = get_sensor(sensor)
+        self.intensity_scale = intensity_scale
+        self.points_key = points_key
+        self.label_column = bool(label_column)
+        self.label_key = label_key
+        self.params_key = params_key
+        if not (isinstance(p, (int, float)) and 0.0 <= p <= 1.0):
+            raise FogsimInputError(f"p={p!r}: expected a probability in [0, 1]")
+        self.p = float(p)
+        if "mode" in fog_kwargs and fog_kwargs["mode"] != "physical":
+            raise FogsimInputError("mode: LidarFogAugmentor uses the physical mode; call "
+                                   "fogsim.lidar.fog_points(mode='reference') directly for the reference")
+        fog_kwargs.pop("mode", None)
+        for bad in ("rng", "sensor", "intensity_scale", "fog"):
+            if bad in fog_kwargs:
+                raise FogsimInputError(f"{bad}: set it through the LidarFogAugmentor arguments")
+        self.fog_kwargs = fog_kwargs
+        self.range_noise = bool(range_noise)
+        self.reseed(seed)
+
+    def reseed(self, seed: int | np.random.Generator | None) -> None:
+        """Replace the generator (e.g. per DataLoader worker in ``worker_init_fn``)."""
+        if seed is None or isinstance(seed, (int, np.integer)):
+            self.rng = np.random.default_rng(seed)
+        elif isinstance(seed, np.random.Generator):
+            self.rng = seed
+        else:
+            raise FogsimInputError(f"seed={seed!r}: expected an int, a numpy.random.Generator or None")
+
+    def sample_parameters(self) -> dict[str, Any]:
+        """Draw the parameters of one call: beta (1/m), MOR (m) and whether fog is applied."""
+        beta = float(self.beta.sample_beta(self.rng))
+        applied = self.p >= 1.0 or bool(self.rng.random() < self.p)
+        if not applied or beta <= 0:
+            return {"beta_per_m": 0.0, "mor_m": math.inf, "applied": False}
+        return {"beta_per_m": beta, "mor_m": float(self.beta.beta_to_mor(beta)), "applied": True}
+
+    def __call__(self, data: dict) -> dict:
+        """Fog ``data[points_key]`` in place of the dict entry; returns the same dict."""
+        if not isinstance(data, dict):
+            raise FogsimInputError(f"data: expected a dict with {self.points_key!r}, got "
+                                   f"{type(data).__name__}")
+        if self.points_key not in data:
+            raise FogsimInputError(f"{self.points_key}: missing from the sample dict "
+                                   f"(keys: {', '.join(map(str, data))})")
+        raw = data[self.points_key]
+        wrapper = raw if hasattr(raw, "tensor") and hasattr(raw, "new_point") else None
+        pts = raw.tensor.detach().cpu().numpy() if wrapper is not None else np.asarray(raw)
+        params = self.sample_parameters()
+        return self.apply(data, pts, params, wrapper)
+
+    def apply(self, data: dict, points: np.ndarray, params: dict[str, Any],
+              wrapper: Any = None) -> dict:
+        """Apply given parameters (``sample_parameters()`` output) to ``points``; fills ``data``."""
+        if params["applied"]:
+            fog = Fog.from_beta(params["beta_per_m"])
+            res = fog_points(points, fog, sensor=self.sensor, mode="physical",
+                             intensity_scale=self.intensity_scale,
+                             rng=self.rng if self.range_noise else None, **self.fog_kwargs)
+            out, labels = res.points, res.labels_out
+            counts = res.counts()
+        else:
+            if points.ndim != 2 or points.shape[1] < 4:
+                raise FogsimInputError(f"{self.points_key}: expected an (N, F) array with F >= 4, "
+                                       f"got shape {points.shape}")
+            out, labels = points.copy(), np.zeros(points.shape[0], np.uint8)
+            counts = {"unchanged": int(points.shape[0])}
+        if self.label_column:
+            out = np.concatenate([out, labels[:, None].astype(out.dtype)], axis=1)
+        if wrapper is None:
+            data[self.points_key] = out
+        elif out.shape[1] == wrapper.tensor.shape[1]:
+            data[self.points_key] = wrapper.new_point(out)
+        else:  # mmdet3d BasePoints with one more column: rebuild with the new points_dim
+            data[self.points_key] = type(wrapper)(wrapper.tensor.new_tensor(out),
+                                                  points_dim=out.shape[1],
+                                                  attribute_dims=getattr(wrapper, "attribute_dims", None))
+        if self.label_key is not None:
+            data[self.label_key] = labels
+        if self.params_key is not None:
+            data[self.params_key] = {**params, "sensor": self.sensor.name, "counts": counts}
+        return data
+
+    def __repr__(self) -> str:
+        return (f"LidarFogAugmentor(beta={self.beta!r}, sensor={self.sensor.name!r}, "
+                f"intensity_scale={self.intensity_scale!r}, p={self.p})")

@@ -1,0 +1,25 @@
+"""The examples under examples/ run end to end on their own tiny data."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.mark.parametrize("name, needs", [
+    ("torch_transform.py", ["torch"]),
+    ("albumentations_depth.py", ["albumentations"]),
+    ("lidar_augmentor.py", []),
+])
+def test_example_runs(name, needs):
+    for mod in needs:
+        pytest.importorskip(mod)
+    proc = subprocess.run([sys.executable, str(EXAMPLES / name)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "MOR" in proc.stdout
