@@ -98,8 +98,9 @@ class CompletionResult:
         Every pixel of every segment that contains a depth <= 0 (spec section 5.6).
     info : dict
         Counts (``K``, ``visible_segments``, ``invisible_segments``, ``at_infinity_by_count``,
-        ``n_unreliable``, ``n_changed``, ``n_inf``, ``n_nonpositive``, ``n_is_depth_invalid``, ...),
-        the options used and per-stage ``timings_s``.
+        ``n_unreliable``, ``n_invalid``, ``n_changed``, ``n_inf``, ``n_nonpositive``,
+        ``n_clamped``, ``n_is_depth_invalid``, ``n_refilled``, ``ransac_iterations``), the options
+        used, and per-stage wall-clock ``timings_s`` and process-time ``cpu_s``.
     labels : ndarray (H, W) int64 or None
         Segment labels 0..K-1 (SLIC); None for the ``nearest`` variant.
     unreliable : ndarray (H, W) bool or None
@@ -797,9 +798,9 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
     CompletionResult
         ``info`` holds ``K``, ``visible_segments``, ``invisible_segments``,
         ``at_infinity_by_count``, ``n_unreliable``, ``n_changed``, ``n_inf``, ``n_nonpositive``,
-        ``n_is_depth_invalid``, ``n_refilled``, ``ransac_iterations``, the options, and the wall-clock
-        ``timings_s`` and process ``cpu_s`` of the stages (slic, mask, ransac, assignment, apply,
-        total). On hamburg_000000_046078:
+        ``n_clamped``, ``n_is_depth_invalid``, ``n_refilled``, ``ransac_iterations``, the
+        options, and the wall-clock ``timings_s`` and process ``cpu_s`` of the stages (slic, mask,
+        ransac, assignment, apply, total). On hamburg_000000_046078:
         K = 2052, 1608 visible and 444 invisible segments, |M_L| = 492,010.
     """
     t_start, c_start = time.perf_counter(), time.process_time()
