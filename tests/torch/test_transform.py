@@ -45,7 +45,7 @@ def _np(x):
 def test_uint8_agrees_with_numpy_fog_image(mode, cdt):
     img, depth = _scene()
     betas = [0.005, 0.01, 0.02]
-    fog = PhysicalFog(mode=mode, intrinsics=K, compute_dtype=cdt)
+    fog = PhysicalFog(mode=mode, intrinsics=K, compute_dtype=cdt, airlight_backend="torch")
     out, used = fog(_t(img), torch.from_numpy(depth)[:, None],
                     params={"beta_per_m": torch.tensor(betas, dtype=torch.float64)})
     assert out.dtype == torch.uint8
@@ -87,11 +87,12 @@ def test_batched_airlight_is_the_reference_pixel(dtype, hw):
     img[1, :8, ::3] = [235, 255, 247]
     img[2] = 128  # a constant image: every pixel ties
     arr = img if dtype == "uint8" else (img / 255.0).astype(dtype)
-    L, rc = TF.estimate_airlight_reference(_t(arr))
-    for i in range(4):
-        ref = estimate_airlight_reference(arr[i])
-        assert np.array_equal(L[i].numpy(), ref.value)
-        assert tuple(rc[i].tolist()) == (ref.row, ref.col)
+    for backend in ("torch", "numpy"):
+        L, rc = TF.estimate_airlight_reference(_t(arr), backend=backend)
+        for i in range(4):
+            ref = estimate_airlight_reference(arr[i])
+            assert np.array_equal(L[i].numpy(), ref.value)
+            assert tuple(rc[i].tolist()) == (ref.row, ref.col)
 
 
 def test_dark_channel_matches_numpy():

@@ -268,8 +268,19 @@ def reference_candidate_count(height: int, width: int) -> int:
     return k + 1 if k % 2 == 0 else k
 
 
-def estimate_airlight_reference(images: torch.Tensor, window: int = 15
-                                ) -> tuple[torch.Tensor, torch.Tensor]:
+def _estimate_airlight_host(images: torch.Tensor, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+    # CPU tensors: the numpy estimator (OpenCV erosion, histogram top-k) per image; no copy
+    from fogsim.image.airlight import estimate_airlight_reference as np_estimate
+
+    arr = images.detach().permute(0, 2, 3, 1).numpy()
+    est = [np_estimate(a, window) for a in arr]
+    L = torch.tensor([e.value for e in est], dtype=torch.float64)
+    rc = torch.tensor([[e.row, e.col] for e in est], dtype=torch.int64)
+    return L, rc
+
+
+def estimate_airlight_reference(images: torch.Tensor, window: int = 15, *,
+                                backend: str = "auto") -> tuple[torch.Tensor, torch.Tensor]:
     """The Foggy Cityscapes airlight of every image in a batch, on the images' device.
 
     Parameters
@@ -278,6 +289,10 @@ def estimate_airlight_reference(images: torch.Tensor, window: int = 15
         Clear images, uint8 or float in [0, 1], sRGB-encoded.
     window : int
         Dark-channel window (15).
+    backend : {"auto", "torch", "numpy"}
+        ``torch``: batched tensor ops on the images' device (no host round-trip). ``numpy``: the
+        numpy estimator per image (CPU tensors only; faster there). ``auto``: numpy for CPU
+        tensors, torch otherwise. Both give the same pixel.
 
     Returns
     -------
@@ -286,6 +301,13 @@ def estimate_airlight_reference(images: torch.Tensor, window: int = 15
     pixel_rc : Tensor (B, 2) int64
         0-based (row, col) of the pixel each airlight came from.
     """
+    if backend not in ("auto", "torch", "numpy"):
+        raise FogsimInputError(f"backend={backend!r}: expected 'auto', 'torch' or 'numpy'")
+    on_cpu = images.device.type == "cpu"
+    if backend == "numpy" and not on_cpu:
+        raise FogsimInputError(f"backend='numpy': the images are on {images.device}; use 'torch'")
+    if on_cpu and backend in ("auto", "numpy") and window % 2 == 1:
+        return _estimate_airlight_host(images, window)
     bsz, _, h, w = images.shape
     n = h * w
     k = min(reference_candidate_count(h, w), n)

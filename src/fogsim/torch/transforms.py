@@ -126,6 +126,9 @@ class PhysicalFog(nn.Module):
         Check depth for NaN, negative and normalised (non-metric, max <= 1) values and float
         images for [0, 1] (one device synchronisation per call). False: metadata checks only,
         fully asynchronous.
+    airlight_backend : {"auto", "torch", "numpy"}
+        Estimator implementation: batched torch ops on the device, or numpy per image for CPU
+        tensors (``auto``: numpy on CPU, where it is faster; the same pixel either way).
     return_params : bool
         ``forward`` returns ``(foggy, params)`` (default) or only ``foggy``; the parameters are
         also kept in :attr:`last_params`.
@@ -145,7 +148,8 @@ class PhysicalFog(nn.Module):
                  airlight: Any = "reference", depth_type: str = "z", intrinsics: Any = None,
                  pixel_origin: int = 0, p: float = 1.0, angstrom_exponent: float = 0.0,
                  output: str = "auto", compute_dtype: torch.dtype | None = None,
-                 check_values: bool = True, return_params: bool = True, window: int = 15) -> None:
+                 check_values: bool = True, return_params: bool = True, window: int = 15,
+                 airlight_backend: str = "auto") -> None:
         super().__init__()
         if mode not in F.MODES:
             raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(F.MODES)}")
@@ -171,6 +175,10 @@ class PhysicalFog(nn.Module):
         self.check_values = bool(check_values)
         self.return_params = bool(return_params)
         self.window = int(window)
+        if airlight_backend not in ("auto", "torch", "numpy"):
+            raise FogsimInputError(f"airlight_backend={airlight_backend!r}: expected 'auto', "
+                                   "'torch' or 'numpy'")
+        self.airlight_backend = airlight_backend
         self.last_params: dict[str, torch.Tensor] | None = None
         self._factor_cache: tuple[Any, torch.Tensor] | None = None
 
@@ -241,7 +249,7 @@ class PhysicalFog(nn.Module):
         if given is None and not (isinstance(self.airlight, str)):
             given = self.airlight
         if given is None:
-            return F.estimate_airlight_reference(images, self.window)
+            return F.estimate_airlight_reference(images, self.window, backend=self.airlight_backend)
         if isinstance(given, torch.Tensor):
             if given.device != images.device:
                 raise FogsimInputError(f"airlight: on {given.device}, but the images are on "
