@@ -366,3 +366,13 @@ def test_hamburg_refill_nonpositive(hamburg):
     assert r.info["n_refilled"] >= base.info["n_nonpositive"]
     kept = ~base.is_depth_invalid
     np.testing.assert_array_equal(r.depth_m[kept], base.depth_m[kept])
+
+
+def test_no_visible_segment_falls_back_to_nearest(scene):
+    # an unrelated right image: every pixel fails the colour check, so no segment is visible
+    s = scene
+    right = np.random.default_rng(5).integers(0, 256, s["left"].shape).astype(np.uint8)
+    with pytest.warns(UserWarning, match="no visible segment"):
+        r = complete_depth_stereoscopic(s["left"], right, s["p"], s["cam"], rng=0)
+    assert r.info["fallback"] == "nearest" and r.info["visible_segments"] == 0
+    np.testing.assert_array_equal(r.depth_m, complete_depth_nearest(s["p"], s["cam"]).depth_m)
