@@ -15,8 +15,9 @@ Reference behaviour of Foggy Cityscapes (MATLAB ``imguidedfilter(t, R, 'Neighbor
 (every mean divides by 41^2 = 1681), and clipping to [0, 1] after filtering. He's own code divides
 by the in-image pixel count instead; ``border="shrink"`` gives that behaviour.
 
-Implementation: one fused, cache-friendly numba kernel with separable running box sums (13
-channel sums in the first pass, 4 in the second), float64 throughout.
+Implementation: one fused, cache-friendly numba sweep with separable running box sums (13
+channel sums in the first pass, 4 in the second, which trails the first by r rows through a ring
+buffer), float64 throughout.
 """
 
 from __future__ import annotations
@@ -89,63 +90,134 @@ def _row_window_sums(col, r, out):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
+def _replace_row_products(col, I, p, y_add, y_sub):  # pragma: no cover - numba
+    W = I.shape[1]
+    for x in range(W):
+        a0 = I[y_add, x, 0]
+        a1 = I[y_add, x, 1]
+        a2 = I[y_add, x, 2]
+        ap = p[y_add, x]
+        b0 = I[y_sub, x, 0]
+        b1 = I[y_sub, x, 1]
+        b2 = I[y_sub, x, 2]
+        bp = p[y_sub, x]
+        col[x, 0] += a0 - b0
+        col[x, 1] += a1 - b1
+        col[x, 2] += a2 - b2
+        col[x, 3] += ap - bp
+        col[x, 4] += a0 * ap - b0 * bp
+        col[x, 5] += a1 * ap - b1 * bp
+        col[x, 6] += a2 * ap - b2 * bp
+        col[x, 7] += a0 * a0 - b0 * b0
+        col[x, 8] += a0 * a1 - b0 * b1
+        col[x, 9] += a0 * a2 - b0 * b2
+        col[x, 10] += a1 * a1 - b1 * b1
+        col[x, 11] += a1 * a2 - b1 * b2
+        col[x, 12] += a2 * a2 - b2 * b2
+
+
+@numba.njit(cache=True)
+def _solve_row(S, inv_n, eps, ab):  # pragma: no cover - numba
+    W = S.shape[0]
+    for x in range(W):
+        mu0 = S[x, 0] * inv_n
+        mu1 = S[x, 1] * inv_n
+        mu2 = S[x, 2] * inv_n
+        mp = S[x, 3] * inv_n
+        c0 = S[x, 4] * inv_n - mu0 * mp
+        c1 = S[x, 5] * inv_n - mu1 * mp
+        c2 = S[x, 6] * inv_n - mu2 * mp
+        s00 = S[x, 7] * inv_n - mu0 * mu0 + eps
+        s01 = S[x, 8] * inv_n - mu0 * mu1
+        s02 = S[x, 9] * inv_n - mu0 * mu2
+        s11 = S[x, 10] * inv_n - mu1 * mu1 + eps
+        s12 = S[x, 11] * inv_n - mu1 * mu2
+        s22 = S[x, 12] * inv_n - mu2 * mu2 + eps
+        # inverse of the symmetric 3x3 matrix via its adjugate
+        i00 = s11 * s22 - s12 * s12
+        i01 = s02 * s12 - s01 * s22
+        i02 = s01 * s12 - s02 * s11
+        i11 = s00 * s22 - s02 * s02
+        i12 = s01 * s02 - s00 * s12
+        i22 = s00 * s11 - s01 * s01
+        inv_det = 1.0 / (s00 * i00 + s01 * i01 + s02 * i02)
+        a0 = (i00 * c0 + i01 * c1 + i02 * c2) * inv_det
+        a1 = (i01 * c0 + i11 * c1 + i12 * c2) * inv_det
+        a2 = (i02 * c0 + i12 * c1 + i22 * c2) * inv_det
+        ab[x, 0] = a0
+        ab[x, 1] = a1
+        ab[x, 2] = a2
+        ab[x, 3] = mp - (a0 * mu0 + a1 * mu1 + a2 * mu2)
+
+
+@numba.njit(cache=True)
+def _emit_row(ring, R, H, yo, r, first, col2, S2, I, inv_n, q):  # pragma: no cover - numba
+    W = col2.shape[0]
+    if first:
+        for x in range(W):
+            for k in range(4):
+                col2[x, k] = 0.0
+        for dy in range(-r, r + 1):
+            slot = _clamp(yo + dy, H) % R
+            for x in range(W):
+                for k in range(4):
+                    col2[x, k] += ring[slot, x, k]
+    else:
+        sa = _clamp(yo + r, H) % R
+        ss = _clamp(yo - r - 1, H) % R
+        for x in range(W):
+            for k in range(4):
+                col2[x, k] += ring[sa, x, k] - ring[ss, x, k]
+    _row_window_sums(col2, r, S2)
+    for x in range(W):
+        q[yo, x] = ((S2[x, 0] * inv_n) * I[yo, x, 0] + (S2[x, 1] * inv_n) * I[yo, x, 1]
+                    + (S2[x, 2] * inv_n) * I[yo, x, 2] + S2[x, 3] * inv_n)
+
+
+@numba.njit(cache=True)
 def _guided_filter_replicate(I, p, r, eps):  # pragma: no cover - numba
+    # One sweep: the second box pass (over a, b) trails the first by r rows and reads a ring
+    # buffer of 2r+2 rows of (a, b), so (a, b) never travel through main memory.
     H, W = p.shape
-    n = float((2 * r + 1) * (2 * r + 1))
-    inv_n = 1.0 / n
-    AB = np.empty((H, W, 4))
+    inv_n = 1.0 / float((2 * r + 1) * (2 * r + 1))
+    R = 2 * r + 2
+    ring = np.empty((R, W, 4))
     col = np.zeros((W, 13))
     S = np.empty((W, 13))
-    for dy in range(-r, r + 1):
-        _add_row_products(col, I, p, _clamp(dy, H), 1.0)
-    for y in range(H):
-        if y > 0:
-            _add_row_products(col, I, p, _clamp(y + r, H), 1.0)
-            _add_row_products(col, I, p, _clamp(y - r - 1, H), -1.0)
-        _row_window_sums(col, r, S)
-        for x in range(W):
-            mu0 = S[x, 0] * inv_n
-            mu1 = S[x, 1] * inv_n
-            mu2 = S[x, 2] * inv_n
-            mp = S[x, 3] * inv_n
-            c0 = S[x, 4] * inv_n - mu0 * mp
-            c1 = S[x, 5] * inv_n - mu1 * mp
-            c2 = S[x, 6] * inv_n - mu2 * mp
-            s00 = S[x, 7] * inv_n - mu0 * mu0 + eps
-            s01 = S[x, 8] * inv_n - mu0 * mu1
-            s02 = S[x, 9] * inv_n - mu0 * mu2
-            s11 = S[x, 10] * inv_n - mu1 * mu1 + eps
-            s12 = S[x, 11] * inv_n - mu1 * mu2
-            s22 = S[x, 12] * inv_n - mu2 * mu2 + eps
-            # inverse of the symmetric 3x3 matrix via its adjugate
-            i00 = s11 * s22 - s12 * s12
-            i01 = s02 * s12 - s01 * s22
-            i02 = s01 * s12 - s02 * s11
-            i11 = s00 * s22 - s02 * s02
-            i12 = s01 * s02 - s00 * s12
-            i22 = s00 * s11 - s01 * s01
-            inv_det = 1.0 / (s00 * i00 + s01 * i01 + s02 * i02)
-            a0 = (i00 * c0 + i01 * c1 + i02 * c2) * inv_det
-            a1 = (i01 * c0 + i11 * c1 + i12 * c2) * inv_det
-            a2 = (i02 * c0 + i12 * c1 + i22 * c2) * inv_det
-            AB[y, x, 0] = a0
-            AB[y, x, 1] = a1
-            AB[y, x, 2] = a2
-            AB[y, x, 3] = mp - (a0 * mu0 + a1 * mu1 + a2 * mu2)
-    q = np.empty((H, W))
     col2 = np.zeros((W, 4))
     S2 = np.empty((W, 4))
+    q = np.empty((H, W))
     for dy in range(-r, r + 1):
-        _add_row_ab(col2, AB, _clamp(dy, H), 1.0)
+        _add_row_products(col, I, p, _clamp(dy, H), 1.0)
+    emitted = 0
     for y in range(H):
         if y > 0:
-            _add_row_ab(col2, AB, _clamp(y + r, H), 1.0)
-            _add_row_ab(col2, AB, _clamp(y - r - 1, H), -1.0)
-        _row_window_sums(col2, r, S2)
-        for x in range(W):
-            q[y, x] = ((S2[x, 0] * inv_n) * I[y, x, 0] + (S2[x, 1] * inv_n) * I[y, x, 1]
-                       + (S2[x, 2] * inv_n) * I[y, x, 2] + S2[x, 3] * inv_n)
+            _replace_row_products(col, I, p, _clamp(y + r, H), _clamp(y - r - 1, H))
+        _row_window_sums(col, r, S)
+        _solve_row(S, inv_n, eps, ring[y % R])
+        yo = y - r
+        if yo >= 0:
+            _emit_row(ring, R, H, yo, r, emitted == 0, col2, S2, I, inv_n, q)
+            emitted += 1
+    for yo in range(max(0, H - r), H):
+        _emit_row(ring, R, H, yo, r, emitted == 0, col2, S2, I, inv_n, q)
+        emitted += 1
     return q
+
+
+@numba.njit(cache=True)
+def _u8_to_unit(img):  # pragma: no cover - numba
+    # v / 255.0, the same values as numpy's img.astype(float64) / 255, in one pass
+    H, W, C = img.shape
+    lut = np.empty(256)
+    for v in range(256):
+        lut[v] = v / 255.0
+    out = np.empty((H, W, C))
+    for y in range(H):
+        for x in range(W):
+            for c in range(C):
+                out[y, x, c] = lut[img[y, x, c]]
+    return out
 
 
 def _box_mean_shrink(a: np.ndarray, r: int) -> np.ndarray:
@@ -213,7 +285,7 @@ def guided_filter(p: np.ndarray, guide: np.ndarray, *, radius: int = 20, eps: fl
         raise FogsimInputError(f"radius={radius}: expected >= 1")
     if not eps > 0:
         raise FogsimInputError(f"eps={eps}: expected > 0")
-    I = g.astype(np.float64) / 255.0 if g.dtype == np.uint8 else np.ascontiguousarray(g, np.float64)
+    I = _u8_to_unit(np.ascontiguousarray(g)) if g.dtype == np.uint8 else np.ascontiguousarray(g, np.float64)
     pf = np.ascontiguousarray(p, dtype=np.float64)
     if not np.isfinite(pf).all():
         raise FogsimInputError("guided_filter: input contains NaN or inf")
