@@ -79,9 +79,26 @@ def test_candidate_counts(monkeypatch, shape, k_ref, k_dcp):
     monkeypatch.setattr(airlight_mod, "_top_k_stable_colmajor", spy)
     img = np.zeros(shape + (3,), np.uint8)
     img[::7, ::5] = 200
-    estimate_airlight_reference(img)
+    estimate_airlight_reference(img.astype(np.float64) / 255.0)  # the generic (float) path
     estimate_airlight_dcp(img)
     assert seen == [k_ref, k_dcp]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_uint8_kernel_equals_generic_path(seed):
+    """The fused uint8 kernel (counting sort) picks the same pixel as the generic stable sort,
+    on images full of ties, in HWC and CHW layouts."""
+    from fogsim.image.airlight import estimate_airlight_reference_chw
+
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(20, 90, 2)
+    img = (rng.integers(0, 6, (h, w, 3)) * 40 + rng.integers(0, 2, (h, w, 3))).astype(np.uint8)
+    img[: h // 4] = 240  # a saturated 'sky' band: thousands of equal dark values
+    a = estimate_airlight_reference(img)
+    b = estimate_airlight_reference(img.astype(np.float64) / 255.0)
+    c = estimate_airlight_reference_chw(np.ascontiguousarray(img.transpose(2, 0, 1)))
+    assert (a.row, a.col) == (b.row, b.col) == (c.row, c.col)
+    assert np.array_equal(a.value, b.value) and np.array_equal(a.value, c.value)
 
 
 def _two_bright(h=10, w=10):

@@ -25,10 +25,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from fogsim.errors import FogsimInputError
-from fogsim.physics.color import rgb_to_gray_matlab
+from fogsim.physics.color import MATLAB_RGB2GRAY_WEIGHTS, rgb_to_gray_matlab
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,62 @@ def _top_k_stable_colmajor(dark: np.ndarray, k: int) -> np.ndarray:
     return idx[order]
 
 
+@numba.njit(cache=True, nogil=True)
+def _reference_pixel_u8(dark, r, g, b, k, w0, w1, w2):  # pragma: no cover - numba
+    """Row, column of the reference airlight pixel for a uint8 dark channel and colour planes.
+
+    The k brightest dark-channel pixels in the order of a stable descending sort over the
+    column-major pixel order are placed by a counting sort (buckets by value, filled in
+    column-major order); then the first of them whose grey value equals their median."""
+    H, W = dark.shape
+    counts = np.zeros(256, np.int64)
+    for y in range(H):
+        for x in range(W):
+            counts[dark[y, x]] += 1
+    cum = 0
+    v = 255
+    while v > 0 and cum + counts[v] < k:
+        cum += counts[v]
+        v -= 1
+    need = k - cum  # pixels of value v that make it in, the earliest in column-major order
+    offset = np.zeros(256, np.int64)
+    pos = 0
+    for val in range(255, v, -1):
+        offset[val] = pos
+        pos += counts[val]
+    offset[v] = pos
+    kk = pos + min(need, counts[v])
+    rows = np.empty(kk, np.int64)
+    cols = np.empty(kk, np.int64)
+    taken_v = 0
+    for x in range(W):
+        for y in range(H):
+            val = dark[y, x]
+            if val > v or (val == v and taken_v < need):
+                if val == v:
+                    taken_v += 1
+                j = offset[val]
+                offset[val] += 1
+                rows[j] = y
+                cols[j] = x
+    grey = np.empty(kk)
+    for j in range(kk):
+        yy = rows[j]
+        xx = cols[j]
+        grey[j] = (r[yy, xx] / 255.0) * w0 + (g[yy, xx] / 255.0) * w1 + (b[yy, xx] / 255.0) * w2
+    med = np.median(grey)
+    best = 0
+    bestd = np.inf
+    for j in range(kk):
+        if grey[j] == med:
+            return rows[j], cols[j]
+        dd = abs(grey[j] - med)
+        if dd < bestd:
+            bestd = dd
+            best = j
+    return rows[best], cols[best]
+
+
 def _as_unit_float(image: np.ndarray) -> np.ndarray:
     return image.astype(np.float64) / 255.0 if image.dtype == np.uint8 else image.astype(np.float64)
 
@@ -134,6 +191,11 @@ def estimate_airlight_reference(image: np.ndarray, window: int = 15) -> Airlight
     if k % 2 == 0:
         k += 1
     dark = dark_channel(a, window)
+    if a.dtype == np.uint8:
+        wg = MATLAB_RGB2GRAY_WEIGHTS
+        row, col = _reference_pixel_u8(dark, a[..., 0], a[..., 1], a[..., 2], k, wg[0], wg[1], wg[2])
+        return AirlightEstimate(value=a[row, col].astype(np.float64) / 255.0, row=int(row),
+                                col=int(col), method="reference")
     cand = _top_k_stable_colmajor(dark, k)
     rows, cols = cand % h, cand // h
     rgb = _as_unit_float(a[rows, cols])
@@ -142,6 +204,27 @@ def estimate_airlight_reference(image: np.ndarray, window: int = 15) -> Airlight
     hit = np.flatnonzero(grey == med)
     j = int(hit[0]) if hit.size else int(np.argmin(np.abs(grey - med)))
     return AirlightEstimate(value=rgb[j].copy(), row=int(rows[j]), col=int(cols[j]), method="reference")
+
+
+def estimate_airlight_reference_chw(image_chw: np.ndarray, window: int = 15) -> AirlightEstimate:
+    """:func:`estimate_airlight_reference` for a channel-first uint8 image (3, H, W), e.g. a CPU
+    tensor's buffer; the same pixel, without an interleaving copy."""
+    import cv2
+
+    a = np.asarray(image_chw)
+    if a.ndim != 3 or a.shape[0] != 3 or a.dtype != np.uint8:
+        raise FogsimInputError(f"image: expected a (3, H, W) uint8 image, got {a.dtype} {a.shape}")
+    h, w = a.shape[1:]
+    k = (h * w) // 1000
+    if k % 2 == 0:
+        k += 1
+    cmin = cv2.min(cv2.min(np.ascontiguousarray(a[0]), np.ascontiguousarray(a[1])),
+                   np.ascontiguousarray(a[2]))
+    dark = cv2.erode(cmin, np.ones((window, window), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    wg = MATLAB_RGB2GRAY_WEIGHTS
+    row, col = _reference_pixel_u8(dark, a[0], a[1], a[2], k, wg[0], wg[1], wg[2])
+    return AirlightEstimate(value=a[:, row, col].astype(np.float64) / 255.0, row=int(row),
+                            col=int(col), method="reference")
 
 
 def estimate_airlight_dcp(image: np.ndarray, window: int = 15) -> AirlightEstimate:

@@ -26,7 +26,7 @@ from fogsim.physics.color import linear_to_srgb, srgb_to_linear
 MODES = ("reference", "linear")
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", nogil=True)
 def _round_u8(v: float) -> np.uint8:  # pragma: no cover - numba
     # round half away from zero, saturated (MATLAB im2uint8); int() truncates = floor for x >= 0
     x = v * 255.0
@@ -89,6 +89,152 @@ def _compose_linear_u8(img, t, L_lin, lut, bounds, start):  # pragma: no cover -
                     k += 1
                 out[y, x, c] = np.uint8(k)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def compose_reference_u8_chw(img, t, L, unit):  # pragma: no cover - numba
+    """Planar (3, H, W) uint8 variant of the reference composition (for channel-first tensors);
+    ``t`` is (1|3, H, W) float32/float64. Releases the GIL."""
+    H, W = img.shape[1], img.shape[2]
+    C = t.shape[0]
+    out = np.empty((3, H, W), np.uint8)
+    for c in range(3):
+        tc = c if C == 3 else 0
+        Lc = L[c]
+        for y in range(H):
+            for x in range(W):
+                tv = np.float64(t[tc, y, x])
+                out[c, y, x] = _round_u8(tv * unit[img[c, y, x]] + (1.0 - tv) * Lc)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def compose_linear_u8_chw(img, t, L_lin, lut, bounds, start):  # pragma: no cover - numba
+    """Planar (3, H, W) uint8 variant of the linear-light composition; releases the GIL."""
+    H, W = img.shape[1], img.shape[2]
+    C = t.shape[0]
+    out = np.empty((3, H, W), np.uint8)
+    n = start.shape[0] - 1
+    for c in range(3):
+        tc = c if C == 3 else 0
+        Lc = L_lin[c]
+        for y in range(H):
+            for x in range(W):
+                tv = np.float64(t[tc, y, x])
+                v = tv * lut[img[c, y, x]] + (1.0 - tv) * Lc
+                if v <= 0.0:
+                    out[c, y, x] = 0
+                elif v >= 1.0:
+                    out[c, y, x] = 255
+                else:
+                    k = start[int(v * n)]
+                    while k < 255 and v >= bounds[k]:
+                        k += 1
+                    out[c, y, x] = np.uint8(k)
+    return out
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _t_rows(dist, y, beta3, grey, trow):  # pragma: no cover - numba
+    """t = exp(-beta_c d) of image row y into trow (1 or 3, W): one exp per pixel for grey fog."""
+    W = dist.shape[1]
+    for c in range(1 if grey else 3):
+        b = beta3[c]
+        if b == 0.0:
+            for x in range(W):
+                trow[c, x] = 1.0
+        else:
+            for x in range(W):
+                trow[c, x] = np.exp(-b * np.float64(dist[y, x]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _fog_reference_u8_chw_dist(img, dist, beta3, L, unit):  # pragma: no cover - numba
+    H, W = img.shape[1], img.shape[2]
+    out = np.empty((3, H, W), np.uint8)
+    grey = beta3[0] == beta3[1] and beta3[1] == beta3[2]
+    trow = np.empty((3, W))
+    for y in range(H):
+        _t_rows(dist, y, beta3, grey, trow)
+        for c in range(3):
+            tc = 0 if grey else c
+            Lc = L[c]
+            for x in range(W):
+                t = trow[tc, x]
+                out[c, y, x] = _round_u8(t * unit[img[c, y, x]] + (1.0 - t) * Lc)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _fog_linear_u8_chw_dist(img, dist, beta3, L_lin, lut, bounds, start):  # pragma: no cover
+    H, W = img.shape[1], img.shape[2]
+    out = np.empty((3, H, W), np.uint8)
+    n = start.shape[0] - 1
+    grey = beta3[0] == beta3[1] and beta3[1] == beta3[2]
+    trow = np.empty((3, W))
+    for y in range(H):
+        _t_rows(dist, y, beta3, grey, trow)
+        for c in range(3):
+            tc = 0 if grey else c
+            Lc = L_lin[c]
+            for x in range(W):
+                t = trow[tc, x]
+                v = t * lut[img[c, y, x]] + (1.0 - t) * Lc
+                if v <= 0.0:
+                    out[c, y, x] = 0
+                elif v >= 1.0:
+                    out[c, y, x] = 255
+                else:
+                    k = start[int(v * n)]
+                    while k < 255 and v >= bounds[k]:
+                        k += 1
+                    out[c, y, x] = np.uint8(k)
+    return out
+
+
+def fog_chw_u8_from_distance(clear_chw: np.ndarray, distance_m: np.ndarray, beta_per_m,
+                             airlight: np.ndarray, mode: str = "reference") -> np.ndarray:
+    """Channel-first uint8 fog from a (H, W) ray distance and a grey or (3,) extinction: the
+    transmittance t = exp(-beta d) and the composition in one pass (no t map is materialised;
+    one exp per pixel for grey fog). Releases the GIL, so images can run on parallel threads."""
+    L = np.asarray(airlight, dtype=np.float64).reshape(3)
+    b3 = np.broadcast_to(np.asarray(beta_per_m, dtype=np.float64).reshape(-1), (3,)).copy()
+    img = np.ascontiguousarray(clear_chw)
+    d = np.ascontiguousarray(distance_m)
+    if mode == "linear":
+        return _fog_linear_u8_chw_dist(img, d, b3, srgb_to_linear(L), _LUT, _BOUNDS, _START)
+    return _fog_reference_u8_chw_dist(img, d, b3, L, _UNIT)
+
+
+@numba.njit(cache=True, nogil=True)
+def scan_depth(d):  # pragma: no cover - numba
+    """One pass over a float array: (number of NaN, minimum, largest finite value, any inf)."""
+    nan = 0
+    lo = np.inf
+    hi = -np.inf
+    inf = False
+    for v in d.ravel():
+        if v != v:
+            nan += 1
+        elif v == np.inf:
+            inf = True
+        else:
+            if v < lo:
+                lo = v
+            if v > hi:
+                hi = v
+    return nan, lo, hi, inf
+
+
+def compose_fog_chw_u8(clear_chw: np.ndarray, t_chw: np.ndarray, airlight: np.ndarray,
+                       mode: str = "reference") -> np.ndarray:
+    """Channel-first uint8 composition (3, H, W) with t (1|3, H, W); same rules as compose_fog."""
+    L = np.asarray(airlight, dtype=np.float64).reshape(3)
+    img = np.ascontiguousarray(clear_chw)
+    t = np.ascontiguousarray(t_chw)
+    if mode == "reference":
+        return compose_reference_u8_chw(img, t, L, _UNIT)
+    return compose_linear_u8_chw(img, t, srgb_to_linear(L), _LUT, _BOUNDS, _START)
 
 
 def _srgb_code_bounds() -> np.ndarray:

@@ -219,6 +219,21 @@ class PhysicalFog(nn.Module):
 
     @staticmethod
     def _check_values(images: torch.Tensor, depth: torch.Tensor) -> None:
+        if depth.device.type == "cpu" and not images.is_floating_point():
+            from fogsim.image.compose import scan_depth
+
+            nan, dmin, dmax, _ = scan_depth(depth.detach().contiguous().numpy())
+            if nan:
+                raise FogsimInputError("depth: contains NaN; fill invalid pixels first "
+                                       "(e.g. fogsim.image.fill_invalid_nearest) or mark sky as inf")
+            if dmin < 0:
+                raise FogsimInputError(f"depth: contains negative values (min {dmin:g}); "
+                                       "expected metres >= 0")
+            if 0 < dmax <= 1.0:
+                raise FogsimInputError(f"depth: every finite value is <= 1 (max {dmax:g}); this looks "
+                                       "like normalised or inverse depth, expected metres "
+                                       "(check_values=False to allow)")
+            return
         # NaN propagates through amin/amax: one pass, one synchronisation (two with sky present)
         ext = [*torch.aminmax(depth.detach())]
         if images.is_floating_point():
@@ -343,9 +358,12 @@ class PhysicalFog(nn.Module):
         cdt = self.compute_dtype or (torch.float64 if images.dtype == torch.float64 else torch.float32)
         beta = self._beta(params, images)
         dist = self._distance(depth, intrinsics, cdt)
-        t = F.transmittance(dist, beta)
-        L, rc = self._airlight(images, params)
-        foggy = F.compose(images, t, L, mode=self.mode, output=self.output, compute_dtype=cdt)
+        if self._cpu_fast_path(images, dist, beta, params):
+            foggy, L, rc = self._apply_cpu_u8(images, dist, beta, params)
+        else:
+            t = F.transmittance(dist, beta)
+            L, rc = self._airlight(images, params)
+            foggy = F.compose(images, t, L, mode=self.mode, output=self.output, compute_dtype=cdt)
         b0 = params["beta_per_m"] if isinstance(params["beta_per_m"], torch.Tensor) else beta
         used = {"beta_per_m": b0, "mor_m": -math.log(self.sampler.beta.contrast) / b0,
                 "airlight": L, "airlight_rc": rc,
@@ -353,6 +371,58 @@ class PhysicalFog(nn.Module):
         if beta.ndim == 2 and b0.ndim == 1:
             used["beta_rgb_per_m"] = beta
         return foggy, used
+
+    def _cpu_fast_path(self, images: torch.Tensor, dist: torch.Tensor, beta: torch.Tensor,
+                       params: dict) -> bool:
+        """uint8 in and out on the CPU, nothing to differentiate: use fogsim's fused numba kernels
+        (transmittance and composition in one pass, zero-copy on the tensors' buffers), one image
+        per thread."""
+        if images.device.type != "cpu" or images.dtype != torch.uint8 or self.output == "float":
+            return False
+        if torch.is_grad_enabled() and (dist.requires_grad or beta.requires_grad):
+            return False
+        given = params.get("airlight", None)
+        if isinstance(given, torch.Tensor) and given.requires_grad and torch.is_grad_enabled():
+            return False
+        return True
+
+    def _apply_cpu_u8(self, images: torch.Tensor, dist: torch.Tensor, beta: torch.Tensor,
+                      params: dict):
+        from concurrent.futures import ThreadPoolExecutor
+
+        from fogsim.image.airlight import estimate_airlight_reference_chw
+        from fogsim.image.compose import fog_chw_u8_from_distance
+
+        b = images.shape[0]
+        estimate = params.get("airlight", None) is None and isinstance(self.airlight, str)
+        if estimate:
+            L = torch.empty((b, 3), dtype=torch.float64)
+            rc = torch.empty((b, 2), dtype=torch.int64)
+        else:
+            L, rc = self._airlight(images, params)
+            L = L.detach().to(torch.float64)
+        img_np = images.detach().contiguous().numpy()
+        d_np = dist.detach().contiguous().numpy()[:, 0]
+        b_np = beta.detach().to(torch.float64).contiguous().numpy()
+        L_np = L.numpy()
+        out = torch.empty_like(images)
+        out_np = out.numpy()
+
+        def one(i: int) -> None:
+            if estimate:
+                est = estimate_airlight_reference_chw(img_np[i], self.window)
+                L_np[i] = est.value
+                rc[i, 0], rc[i, 1] = est.row, est.col
+            out_np[i] = fog_chw_u8_from_distance(img_np[i], d_np[i], b_np[i], L_np[i], self.mode)
+
+        n = max(1, min(b, torch.get_num_threads()))
+        if n == 1:
+            for i in range(b):
+                one(i)
+        else:
+            with ThreadPoolExecutor(max_workers=n) as pool:
+                list(pool.map(one, range(b)))
+        return out, L, rc
 
     def forward(self, images: torch.Tensor, depth: torch.Tensor | None = None, *,
                 intrinsics: Any = None, params: dict[str, Any] | None = None,
