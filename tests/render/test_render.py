@@ -137,7 +137,12 @@ def test_radiance_falls_toward_airlight_with_distance():
     inst = fog.instance_ids
     means = [float(lum[inst == i].mean()) for i in (1, 2, 3, 4)]
     assert all(np.count_nonzero(inst == i) >= 4 for i in (1, 2, 3, 4))
-    horizon_sky = float(lum[fog.label_ids == L.SKY].mean())  # sky through >= 100 m of fog
+    # the sky seen just above the far box (same image rows): it looks through the same long
+    # horizontal path of fog, so it is the airlight the far box must converge to
+    rows = np.flatnonzero((inst == 4).any(axis=1))
+    band = np.zeros_like(inst, dtype=bool)
+    band[max(0, rows.min() - 3):rows.max() + 1] = True
+    horizon_sky = float(lum[(fog.label_ids == L.SKY) & band].mean())
     assert means[0] < means[1] < means[2] < means[3]  # dark boxes brighten with distance ...
     gaps = [abs(horizon_sky - m) for m in means]
     assert gaps[0] > gaps[1] > gaps[2] > gaps[3]  # ... towards the airlight
