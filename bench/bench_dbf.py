@@ -19,7 +19,6 @@ for _v in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import resource  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -33,6 +32,8 @@ from scipy import ndimage  # noqa: E402
 
 cv2.setNumThreads(1)
 
+from fogsim.cpuinfo import cpu_name  # noqa: E402
+
 from fogsim.image.compose import to_uint8  # noqa: E402
 from fogsim.image.dbf import dbf_labels_from_instance_ids, dual_bilateral_filter  # noqa: E402
 from fogsim.image.lab import rgb_to_lab_matlab  # noqa: E402
@@ -41,15 +42,6 @@ REPO = Path(__file__).resolve().parents[1]
 FRAME = REPO.parent / "shared" / "data" / "cityscapes" / "hamburg_000000_046078"
 OCTAVE_S = (6.4, 34.5)  # spec section 10 (2-core machine; meta_octave.json: 8.7-16.3 s on hamburg)
 
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def load_inputs():

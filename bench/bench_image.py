@@ -14,7 +14,6 @@ for _v in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_
     os.environ.setdefault(_v, "1")
 
 import argparse  # noqa: E402
-import platform  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -26,6 +25,8 @@ import numpy as np  # noqa: E402
 
 cv2.setNumThreads(1)
 
+from fogsim.cpuinfo import cpu_name  # noqa: E402
+
 from fogsim.camera.geometry import z_depth_to_distance  # noqa: E402
 from fogsim.camera.intrinsics import Intrinsics  # noqa: E402
 from fogsim.image.airlight import estimate_airlight_reference  # noqa: E402
@@ -36,15 +37,6 @@ from fogsim.physics.transmittance import transmittance  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 FRAME = REPO.parent / "shared" / "data" / "cityscapes" / "hamburg_000000_046078"
 
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def median_ms(fn, repeat: int) -> float:

@@ -170,6 +170,20 @@ def _reference_pixel_u8(dark, r, g, b, k, w0, w1, w2):  # pragma: no cover - num
     return rows[best], cols[best]
 
 
+def reference_candidate_count(height: int, width: int) -> int:
+    """k of the reference estimator: floor(N/1000), made odd (2097 for 2048x1024)."""
+    k = (height * width) // 1000
+    return k + 1 if k % 2 == 0 else k
+
+
+def _reference_estimate_u8(dark: np.ndarray, r: np.ndarray, g: np.ndarray, b: np.ndarray) -> AirlightEstimate:
+    wg = MATLAB_RGB2GRAY_WEIGHTS
+    k = reference_candidate_count(*dark.shape)
+    row, col = _reference_pixel_u8(dark, r, g, b, k, wg[0], wg[1], wg[2])
+    value = np.array([r[row, col], g[row, col], b[row, col]], dtype=np.float64) / 255.0
+    return AirlightEstimate(value=value, row=int(row), col=int(col), method="reference")
+
+
 def _as_unit_float(image: np.ndarray) -> np.ndarray:
     return image.astype(np.float64) / 255.0 if image.dtype == np.uint8 else image.astype(np.float64)
 
@@ -186,17 +200,10 @@ def estimate_airlight_reference(image: np.ndarray, window: int = 15) -> Airlight
     """
     a = _check_rgb(image)
     h, w = a.shape[:2]
-    n = h * w
-    k = n // 1000
-    if k % 2 == 0:
-        k += 1
     dark = dark_channel(a, window)
     if a.dtype == np.uint8:
-        wg = MATLAB_RGB2GRAY_WEIGHTS
-        row, col = _reference_pixel_u8(dark, a[..., 0], a[..., 1], a[..., 2], k, wg[0], wg[1], wg[2])
-        return AirlightEstimate(value=a[row, col].astype(np.float64) / 255.0, row=int(row),
-                                col=int(col), method="reference")
-    cand = _top_k_stable_colmajor(dark, k)
+        return _reference_estimate_u8(dark, a[..., 0], a[..., 1], a[..., 2])
+    cand = _top_k_stable_colmajor(dark, reference_candidate_count(h, w))
     rows, cols = cand % h, cand // h
     rgb = _as_unit_float(a[rows, cols])
     grey = rgb_to_gray_matlab(rgb)
@@ -214,17 +221,10 @@ def estimate_airlight_reference_chw(image_chw: np.ndarray, window: int = 15) -> 
     a = np.asarray(image_chw)
     if a.ndim != 3 or a.shape[0] != 3 or a.dtype != np.uint8:
         raise FogsimInputError(f"image: expected a (3, H, W) uint8 image, got {a.dtype} {a.shape}")
-    h, w = a.shape[1:]
-    k = (h * w) // 1000
-    if k % 2 == 0:
-        k += 1
     cmin = cv2.min(cv2.min(np.ascontiguousarray(a[0]), np.ascontiguousarray(a[1])),
                    np.ascontiguousarray(a[2]))
     dark = cv2.erode(cmin, np.ones((window, window), np.uint8), borderType=cv2.BORDER_REPLICATE)
-    wg = MATLAB_RGB2GRAY_WEIGHTS
-    row, col = _reference_pixel_u8(dark, a[0], a[1], a[2], k, wg[0], wg[1], wg[2])
-    return AirlightEstimate(value=a[:, row, col].astype(np.float64) / 255.0, row=int(row),
-                            col=int(col), method="reference")
+    return _reference_estimate_u8(dark, a[0], a[1], a[2])
 
 
 def estimate_airlight_dcp(image: np.ndarray, window: int = 15) -> AirlightEstimate:

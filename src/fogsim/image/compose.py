@@ -91,49 +91,6 @@ def _compose_linear_u8(img, t, L_lin, lut, bounds, start):  # pragma: no cover -
     return out
 
 
-@numba.njit(cache=True, nogil=True)
-def compose_reference_u8_chw(img, t, L, unit):  # pragma: no cover - numba
-    """Planar (3, H, W) uint8 variant of the reference composition (for channel-first tensors);
-    ``t`` is (1|3, H, W) float32/float64. Releases the GIL."""
-    H, W = img.shape[1], img.shape[2]
-    C = t.shape[0]
-    out = np.empty((3, H, W), np.uint8)
-    for c in range(3):
-        tc = c if C == 3 else 0
-        Lc = L[c]
-        for y in range(H):
-            for x in range(W):
-                tv = np.float64(t[tc, y, x])
-                out[c, y, x] = _round_u8(tv * unit[img[c, y, x]] + (1.0 - tv) * Lc)
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def compose_linear_u8_chw(img, t, L_lin, lut, bounds, start):  # pragma: no cover - numba
-    """Planar (3, H, W) uint8 variant of the linear-light composition; releases the GIL."""
-    H, W = img.shape[1], img.shape[2]
-    C = t.shape[0]
-    out = np.empty((3, H, W), np.uint8)
-    n = start.shape[0] - 1
-    for c in range(3):
-        tc = c if C == 3 else 0
-        Lc = L_lin[c]
-        for y in range(H):
-            for x in range(W):
-                tv = np.float64(t[tc, y, x])
-                v = tv * lut[img[c, y, x]] + (1.0 - tv) * Lc
-                if v <= 0.0:
-                    out[c, y, x] = 0
-                elif v >= 1.0:
-                    out[c, y, x] = 255
-                else:
-                    k = start[int(v * n)]
-                    while k < 255 and v >= bounds[k]:
-                        k += 1
-                    out[c, y, x] = np.uint8(k)
-    return out
-
-
 @numba.njit(cache=True, nogil=True, inline="always")
 def _t_rows(dist, y, beta3, grey, trow):  # pragma: no cover - numba
     """t = exp(-beta_c d) of image row y into trow (1 or 3, W): one exp per pixel for grey fog."""
@@ -224,17 +181,6 @@ def scan_depth(d):  # pragma: no cover - numba
             if v > hi:
                 hi = v
     return nan, lo, hi, inf
-
-
-def compose_fog_chw_u8(clear_chw: np.ndarray, t_chw: np.ndarray, airlight: np.ndarray,
-                       mode: str = "reference") -> np.ndarray:
-    """Channel-first uint8 composition (3, H, W) with t (1|3, H, W); same rules as compose_fog."""
-    L = np.asarray(airlight, dtype=np.float64).reshape(3)
-    img = np.ascontiguousarray(clear_chw)
-    t = np.ascontiguousarray(t_chw)
-    if mode == "reference":
-        return compose_reference_u8_chw(img, t, L, _UNIT)
-    return compose_linear_u8_chw(img, t, srgb_to_linear(L), _LUT, _BOUNDS, _START)
 
 
 def _srgb_code_bounds() -> np.ndarray:
