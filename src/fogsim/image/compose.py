@@ -40,24 +40,37 @@ def _round_u8(v: float) -> np.uint8:  # pragma: no cover - numba
 
 @numba.njit(cache=True)
 def _compose_reference_u8(img, t, L, unit):  # pragma: no cover - numba
-    # unit[v] = v / 255.0 (MATLAB im2double), so the float64 operations equal the reference's
+    # Row-wise over the interleaved buffer so that the inner loop is contiguous and vectorises:
+    # t is spread to the 3 channels of a row first. R = v / 255.0 (MATLAB im2double; the same
+    # correctly rounded division as numpy's), rounding half away from zero, saturated.
     H, W = img.shape[0], img.shape[1]
+    C = t.shape[2]
     out = np.empty((H, W, 3), np.uint8)
-    L0, L1, L2 = L[0], L[1], L[2]
-    if t.shape[2] == 1:
-        for y in range(H):
+    fi = img.reshape(H, W * 3)
+    fo = out.reshape(H, W * 3)
+    n = 3 * W
+    Lrow = np.empty(n)
+    for j in range(n):
+        Lrow[j] = L[j % 3]
+    t3 = np.empty(n)
+    for y in range(H):
+        if C == 1:
             for x in range(W):
                 tv = t[y, x, 0]
-                u = 1.0 - tv
-                out[y, x, 0] = _round_u8(tv * unit[img[y, x, 0]] + u * L0)
-                out[y, x, 1] = _round_u8(tv * unit[img[y, x, 1]] + u * L1)
-                out[y, x, 2] = _round_u8(tv * unit[img[y, x, 2]] + u * L2)
-    else:
-        for y in range(H):
+                t3[3 * x] = tv
+                t3[3 * x + 1] = tv
+                t3[3 * x + 2] = tv
+        else:
             for x in range(W):
-                for c in range(3):
-                    tv = t[y, x, c]
-                    out[y, x, c] = _round_u8(tv * unit[img[y, x, c]] + (1.0 - tv) * L[c])
+                t3[3 * x] = t[y, x, 0]
+                t3[3 * x + 1] = t[y, x, 1]
+                t3[3 * x + 2] = t[y, x, 2]
+        for j in range(n):
+            tv = t3[j]
+            v = tv * (np.float64(fi[y, j]) / 255.0) + (1.0 - tv) * Lrow[j]
+            xx = min(max(v * 255.0, 0.0), 255.0)
+            f = np.int32(xx)
+            fo[y, j] = np.uint8(f + np.int32(xx - f >= 0.5))
     return out
 
 
@@ -69,25 +82,39 @@ def _compose_linear_u8(img, t, L_lin, lut, bounds, start):  # pragma: no cover -
     # bounds[k]: linear value where the 8-bit sRGB code switches from k to k+1 (k = 0..254);
     # start[j]: the code of linear value j / 4096. Each 1/4096 cell holds at most one boundary
     # (the smallest code step in linear light is 1/(12.92*255) > 1/4096), so one check is exact.
+    # Row-wise over the interleaved buffer (contiguous inner loops), as the reference kernel.
     H, W = img.shape[0], img.shape[1]
     C = t.shape[2]
     out = np.empty((H, W, 3), np.uint8)
-    n = start.shape[0] - 1
+    fi = img.reshape(H, W * 3)
+    fo = out.reshape(H, W * 3)
+    n3 = 3 * W
+    cells = start.shape[0] - 1
+    Lrow = np.empty(n3)
+    for j in range(n3):
+        Lrow[j] = L_lin[j % 3]
+    t3 = np.empty(n3)
+    v = np.empty(n3)
     for y in range(H):
-        for x in range(W):
-            for c in range(3):
-                tv = t[y, x, c if C == 3 else 0]
-                v = tv * lut[img[y, x, c]] + (1.0 - tv) * L_lin[c]
-                if v <= 0.0:
-                    out[y, x, c] = 0
-                    continue
-                if v >= 1.0:
-                    out[y, x, c] = 255
-                    continue
-                k = start[int(v * n)]
-                while k < 255 and v >= bounds[k]:
-                    k += 1
-                out[y, x, c] = np.uint8(k)
+        if C == 1:
+            for x in range(W):
+                tv = t[y, x, 0]
+                t3[3 * x] = tv
+                t3[3 * x + 1] = tv
+                t3[3 * x + 2] = tv
+        else:
+            for x in range(W):
+                t3[3 * x] = t[y, x, 0]
+                t3[3 * x + 1] = t[y, x, 1]
+                t3[3 * x + 2] = t[y, x, 2]
+        for j in range(n3):
+            tv = t3[j]
+            v[j] = min(max(tv * lut[fi[y, j]] + (1.0 - tv) * Lrow[j], 0.0), 1.0)
+        for j in range(n3):
+            vj = v[j]
+            k = start[int(vj * cells)]
+            kb = k if k < 255 else 254
+            fo[y, j] = np.uint8(k + np.int64((k < 255) & (vj >= bounds[kb])))
     return out
 
 
