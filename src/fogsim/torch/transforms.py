@@ -189,7 +189,7 @@ class PhysicalFog(nn.Module):
         return self.sampler.generate_parameters(batch_shape, generator, device)
 
     # -- validation -----------------------------------------------------------------------------
-    def _check(self, images: Any, depth: Any) -> torch.Tensor:
+    def _check(self, images: Any, depth: Any, values: bool = True) -> torch.Tensor:
         if not isinstance(images, torch.Tensor):
             raise FogsimInputError(f"images: expected a torch.Tensor (B, 3, H, W), got {type(images).__name__}")
         if images.ndim != 4 or images.shape[1] != 3:
@@ -213,7 +213,7 @@ class PhysicalFog(nn.Module):
         if not depth.is_floating_point():
             raise FogsimInputError(f"depth: integer dtype {depth.dtype}; expected float metres "
                                    "(convert raw sensor units first, e.g. KITTI uint16 / 256)")
-        if self.check_values:
+        if self.check_values and values:
             self._check_values(images, depth)
         return depth
 
@@ -354,13 +354,16 @@ class PhysicalFog(nn.Module):
         params : dict of tensors actually applied: ``beta_per_m``, ``mor_m``, ``airlight``
             (B, 3), ``airlight_rc`` (B, 2; -1 when given), ``applied`` (B,)
         """
-        depth = self._check(images, depth)
+        depth = self._check(images, depth, values=False)
         cdt = self.compute_dtype or (torch.float64 if images.dtype == torch.float64 else torch.float32)
         beta = self._beta(params, images)
         dist = self._distance(depth, intrinsics, cdt)
         if self._cpu_fast_path(images, dist, beta, params):
-            foggy, L, rc = self._apply_cpu_u8(images, dist, beta, params)
+            # the value checks run inside the fused per-image kernels (one pass over the distance)
+            foggy, L, rc = self._apply_cpu_u8(images, dist, beta, params, depth)
         else:
+            if self.check_values:
+                self._check_values(images, depth)
             t = F.transmittance(dist, beta)
             L, rc = self._airlight(images, params)
             foggy = F.compose(images, t, L, mode=self.mode, output=self.output, compute_dtype=cdt)
@@ -387,11 +390,11 @@ class PhysicalFog(nn.Module):
         return True
 
     def _apply_cpu_u8(self, images: torch.Tensor, dist: torch.Tensor, beta: torch.Tensor,
-                      params: dict):
+                      params: dict, depth: torch.Tensor | None = None):
         from concurrent.futures import ThreadPoolExecutor
 
         from fogsim.image.airlight import estimate_airlight_reference_chw
-        from fogsim.image.compose import fog_chw_u8_from_distance
+        from fogsim.image.compose import fog_chw_u8_from_distance, scan_depth
 
         b = images.shape[0]
         estimate = params.get("airlight", None) is None and isinstance(self.airlight, str)
@@ -408,12 +411,20 @@ class PhysicalFog(nn.Module):
         out = torch.empty_like(images)
         out_np = out.numpy()
 
+        stats = [None] * b
+        # z-depth is checked as given (the distance is larger); a distance map inside the kernel
+        z_np = (depth.detach().contiguous().numpy()[:, 0]
+                if self.check_values and depth is not None and self.depth_type == "z" else None)
+
         def one(i: int) -> None:
             if estimate:
                 est = estimate_airlight_reference_chw(img_np[i], self.window)
                 L_np[i] = est.value
                 rc[i, 0], rc[i, 1] = est.row, est.col
-            out_np[i] = fog_chw_u8_from_distance(img_np[i], d_np[i], b_np[i], L_np[i], self.mode)
+            out_np[i], stats[i] = fog_chw_u8_from_distance(img_np[i], d_np[i], b_np[i], L_np[i],
+                                                           self.mode, return_stats=True)
+            if z_np is not None:
+                stats[i] = scan_depth(z_np[i])[:3]
 
         n = max(1, min(b, torch.get_num_threads()))
         if n == 1:
@@ -422,6 +433,20 @@ class PhysicalFog(nn.Module):
         else:
             with ThreadPoolExecutor(max_workers=n) as pool:
                 list(pool.map(one, range(b)))
+        if self.check_values:
+            nan = sum(st[0] for st in stats)
+            dmin = min(st[1] for st in stats)
+            dmax = max(st[2] for st in stats)
+            if nan:
+                raise FogsimInputError("depth: contains NaN; fill invalid pixels first "
+                                       "(e.g. fogsim.image.fill_invalid_nearest) or mark sky as inf")
+            if dmin < 0:
+                raise FogsimInputError(f"depth: contains negative values (min {dmin:g}); "
+                                       "expected metres >= 0")
+            if 0 < dmax <= 1.0:
+                raise FogsimInputError(f"depth: every finite value is <= 1 (max {dmax:g}); this looks "
+                                       "like normalised or inverse depth, expected metres "
+                                       "(check_values=False to allow)")
         return out, L, rc
 
     def forward(self, images: torch.Tensor, depth: torch.Tensor | None = None, *,
