@@ -152,3 +152,19 @@ def test_bad_arguments(tmp_path):
         run_cityscapes(root, tmp_path / "o", betas=[-1], depth_method="nearest", progress=False)
     with pytest.raises(FogsimInputError, match="split"):
         run_cityscapes(root, tmp_path / "o", splits=("nope",), progress=False)
+
+
+def test_completion_preset_is_a_parameter(tmp_path):
+    import warnings
+
+    root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # tiny frames: no visible segment, nearest fallback warns
+        s = run_cityscapes(root, out, betas=[0.01], splits=("val",), completion_preset="physical",
+                           progress=False)
+        assert s["done"] == 1
+        rec = next(iter(Manifest(out / "manifest.jsonl").load().values()))
+        assert rec["params"]["completion_preset"] == "physical"
+        # the reference preset is another parameter set: regenerated, not skipped
+        s = run_cityscapes(root, out, betas=[0.01], splits=("val",), progress=False)
+        assert (s["skipped"], s["done"]) == (0, 1)

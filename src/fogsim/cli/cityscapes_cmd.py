@@ -30,6 +30,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "(lines leftImg8bit/<split>/<city>/<id>_leftImg8bit.png, e.g. the refined 550)")
     p.add_argument("--depth", choices=("stereoscopic", "nearest"), default="stereoscopic",
                    help="depth completion: stereoscopic (reference) or the nearest baseline")
+    p.add_argument("--preset", choices=("reference", "physical"), default="reference",
+                   help="depth completion: reference (planes linear in depth, clamped planes left "
+                   "fog-free, as published) or physical (planes linear in inverse depth, clamped "
+                   "segments refilled)")
     p.add_argument("--seed", type=int, default=0, help="run seed; frame seeds derive from it and the frame id")
     p.add_argument("--workers", type=int, default=1, help="parallel workers (default 1)")
     p.add_argument("--engine", choices=("local", "ray"), default="local",
@@ -72,6 +76,7 @@ def run_cityscapes_cmd(args: argparse.Namespace) -> int:
     return _report(run_cityscapes(args.root, args.out, betas=args.beta, refinements=args.refine,
                                   splits=tuple(args.split), list_file=args.list, depth_method=args.depth,
                                   seed=args.seed, workers=args.workers, engine=args.engine,
+                                  completion_preset=args.preset,
                                   ray_address=args.ray_address, progress=not args.no_progress,
                                   limit=args.limit))
 

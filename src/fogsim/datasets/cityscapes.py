@@ -95,7 +95,8 @@ def frame_outputs(frame: CityscapesFrame, betas: list[float], refinements: list[
 
 
 def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: list[float],
-               refinements: list[str], depth_method: str, seed: int) -> list[dict]:
+               refinements: list[str], depth_method: str, seed: int,
+               completion_preset: str = "reference") -> list[dict]:
     for r in refinements:
         if r not in REFINE_FOLDERS:
             raise FogsimInputError(f"--refine {r}: expected guided or dbf")
@@ -104,12 +105,16 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
     for b in betas:
         if not (np.isfinite(b) and b > 0):
             raise FogsimInputError(f"--beta {b}: expected an extinction coefficient > 0 in 1/m")
+    if completion_preset not in ("reference", "physical"):
+        raise FogsimInputError(f"--preset {completion_preset}: expected reference or physical")
     from fogsim.datasets.manifest import params_hash
 
     tasks = []
     for f in frames:
         params = {"betas": [float(b) for b in betas], "refinements": list(refinements),
                   "depth_method": depth_method, "seed": int(seed), "mode": "reference"}
+        if completion_preset != "reference":  # keeps the hashes of reference runs unchanged
+            params["completion_preset"] = completion_preset
         tasks.append({"frame": f"{f.split}/{f.city}/{f.frame_id}", "root": str(root), "out": str(out),
                       "split": f.split, "city": f.city, "frame_id": f.frame_id, "params": params,
                       "params_hash": params_hash(params)})
@@ -125,7 +130,9 @@ def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray,
     cam = read_camera_json(root / frame.rel("camera", "camera.json"))
     cache = out / frame.rel("depth_stereoscopic" if p["depth_method"] == "stereoscopic" else "depth_nearest",
                             "depth_stereoscopic.npz" if p["depth_method"] == "stereoscopic" else "depth_nearest.npz")
-    key = json.dumps({"method": p["depth_method"], "seed": p["seed"], "v": 1}, sort_keys=True)
+    preset = p.get("completion_preset", "reference")
+    key = json.dumps({"method": p["depth_method"], "seed": p["seed"], "v": 1,
+                      **({"preset": preset} if preset != "reference" else {})}, sort_keys=True)
     if cache.is_file():
         try:
             with np.load(cache, allow_pickle=False) as z:
@@ -146,7 +153,8 @@ def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray,
 
         right = read_rgb(root / frame.rel("rightImg8bit", "rightImg8bit.png"), "right image")
         raw = read_image_raw(root / frame.rel("disparity", "disparity.png"), "disparity")
-        res = complete_depth_stereoscopic(rgb, right, raw, cam, rng=frame_rng(p["seed"], task["frame"]))
+        res = complete_depth_stereoscopic(rgb, right, raw, cam, rng=frame_rng(p["seed"], task["frame"]),
+                                          preset=preset)
         depth = res.depth_m
     timings["depth"] = round(time.perf_counter() - t0, 4)
     with atomic_path(cache) as tmp:
@@ -204,6 +212,7 @@ def process_frame(task: dict) -> dict:
 def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.02),
                    refinements=("guided",), splits=("train", "val", "test"), list_file=None,
                    depth_method: str = "stereoscopic", seed: int = 0, workers: int = 1,
+                   completion_preset: str = "reference",
                    engine: str = "local", ray_address: str | None = None, progress: bool = True,
                    limit: int | None = None) -> dict:
     """Generate Foggy Cityscapes(-DBF) for every frame; resumable through ``OUT/manifest.jsonl``.
@@ -218,7 +227,7 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
     if limit is not None:
         frames = frames[:limit]
     tasks = make_tasks(root, out, frames, betas=list(betas), refinements=list(refinements),
-                       depth_method=depth_method, seed=seed)
+                       depth_method=depth_method, seed=seed, completion_preset=completion_preset)
     manifest = Manifest(out / "manifest.jsonl")
     previous = manifest.load()
     todo = [t for t in tasks if not Manifest.is_complete(previous.get(t["frame"]), t["params_hash"], out)]
