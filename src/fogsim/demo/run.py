@@ -143,7 +143,7 @@ def motorcycle_part(out: Path, *, mors: Sequence[float]) -> tuple[DemoSection, l
     return sec, thumbs, caps
 
 
-def path_traced_part(out: Path, *, seed: int, width: int = 128, height: int = 64, spp: int = 16,
+def path_traced_part(out: Path, *, seed: int, width: int = 128, height: int = 64, spp: int = 128,
                      mor: float = 150.0) -> tuple[DemoSection, list[np.ndarray], list[str]]:
     """A small path-traced clear/foggy pair (Mitsuba 3, optional extra ``fogsim[mitsuba]``)."""
     from fogsim.render import HomogeneousFog, render_view, tonemap
@@ -158,12 +158,21 @@ def path_traced_part(out: Path, *, seed: int, width: int = 128, height: int = 64
     sec = DemoSection("Path-traced fog (Mitsuba 3)",
                       f"The same street path-traced at {width}x{height}, {spp} spp: clear air and a "
                       f"homogeneous fog of MOR {mor:g} m (extinction ln20/MOR, albedo 1, HG g 0.87), "
-                      "multiple scattering included; compare with the 2-D model above.")
+                      "multiple scattering included; compare with the 2-D model above. At demo spp "
+                      "the foggy render is Monte Carlo noisy (bright specks are long scattering "
+                      "paths that reach the sky or the sun); the last picture is the same render "
+                      "with a 3x3 median filter, for display only.")
     thumbs, caps = [], []
     for cap, rel, r in (("path-traced clear", "path_traced/clear.png", clear),
                         (f"path-traced MOR {mor:g} m", f"path_traced/foggy_mor{mor:g}.png", foggy)):
         thumbs.append(_save(out, rel, tonemap(r.radiance_linear), sec, cap))
         caps.append(cap)
+    import cv2
+
+    cap = f"path-traced MOR {mor:g} m, 3x3 median (display only)"
+    thumbs.append(_save(out, f"path_traced/foggy_mor{mor:g}_median3.png",
+                        cv2.medianBlur(np.ascontiguousarray(tonemap(foggy.radiance_linear)), 3), sec, cap))
+    caps.append("3x3 median (display only)")
     sec.numbers = {"render_s": round(time.perf_counter() - t0, 2), "variant": clear.variant,
                    "spp": spp}
     return sec, thumbs, caps
