@@ -38,13 +38,29 @@ def _round_u8(v: float) -> np.uint8:  # pragma: no cover - numba
     return np.uint8(f + 1 if x - f >= 0.5 else f)
 
 
+@numba.njit(cache=True, inline="always")
+def _spread_t_row(t, y, t3):  # pragma: no cover - numba
+    """Row y of t (H, W, 1|3) spread to the interleaved channel order of an RGB row (3W,)."""
+    W = t.shape[1]
+    if t.shape[2] == 1:
+        for x in range(W):
+            tv = t[y, x, 0]
+            t3[3 * x] = tv
+            t3[3 * x + 1] = tv
+            t3[3 * x + 2] = tv
+    else:
+        for x in range(W):
+            t3[3 * x] = t[y, x, 0]
+            t3[3 * x + 1] = t[y, x, 1]
+            t3[3 * x + 2] = t[y, x, 2]
+
+
 @numba.njit(cache=True)
 def _compose_reference_u8(img, t, L, unit):  # pragma: no cover - numba
     # Row-wise over the interleaved buffer so that the inner loop is contiguous and vectorises:
     # t is spread to the 3 channels of a row first. R = v / 255.0 (MATLAB im2double; the same
     # correctly rounded division as numpy's), rounding half away from zero, saturated.
     H, W = img.shape[0], img.shape[1]
-    C = t.shape[2]
     out = np.empty((H, W, 3), np.uint8)
     fi = img.reshape(H, W * 3)
     fo = out.reshape(H, W * 3)
@@ -54,17 +70,7 @@ def _compose_reference_u8(img, t, L, unit):  # pragma: no cover - numba
         Lrow[j] = L[j % 3]
     t3 = np.empty(n)
     for y in range(H):
-        if C == 1:
-            for x in range(W):
-                tv = t[y, x, 0]
-                t3[3 * x] = tv
-                t3[3 * x + 1] = tv
-                t3[3 * x + 2] = tv
-        else:
-            for x in range(W):
-                t3[3 * x] = t[y, x, 0]
-                t3[3 * x + 1] = t[y, x, 1]
-                t3[3 * x + 2] = t[y, x, 2]
+        _spread_t_row(t, y, t3)
         for j in range(n):
             tv = t3[j]
             v = tv * (np.float64(fi[y, j]) / 255.0) + (1.0 - tv) * Lrow[j]
@@ -84,7 +90,6 @@ def _compose_linear_u8(img, t, L_lin, lut, bounds, start):  # pragma: no cover -
     # (the smallest code step in linear light is 1/(12.92*255) > 1/4096), so one check is exact.
     # Row-wise over the interleaved buffer (contiguous inner loops), as the reference kernel.
     H, W = img.shape[0], img.shape[1]
-    C = t.shape[2]
     out = np.empty((H, W, 3), np.uint8)
     fi = img.reshape(H, W * 3)
     fo = out.reshape(H, W * 3)
@@ -96,17 +101,7 @@ def _compose_linear_u8(img, t, L_lin, lut, bounds, start):  # pragma: no cover -
     t3 = np.empty(n3)
     v = np.empty(n3)
     for y in range(H):
-        if C == 1:
-            for x in range(W):
-                tv = t[y, x, 0]
-                t3[3 * x] = tv
-                t3[3 * x + 1] = tv
-                t3[3 * x + 2] = tv
-        else:
-            for x in range(W):
-                t3[3 * x] = t[y, x, 0]
-                t3[3 * x + 1] = t[y, x, 1]
-                t3[3 * x + 2] = t[y, x, 2]
+        _spread_t_row(t, y, t3)
         for j in range(n3):
             tv = t3[j]
             v[j] = min(max(tv * lut[fi[y, j]] + (1.0 - tv) * Lrow[j], 0.0), 1.0)

@@ -34,6 +34,19 @@ from fogsim.torch import functional as F
 __all__ = ["FogParameterSampler", "PhysicalFog", "params_to_records"]
 
 
+def _check_depth_stats(nan: int, dmin: float, dmax: float) -> None:
+    """Refuse NaN, negative or non-metric depth from its (NaN count, min, largest finite) stats."""
+    if nan:
+        raise FogsimInputError("depth: contains NaN; fill invalid pixels first "
+                               "(e.g. fogsim.image.fill_invalid_nearest) or mark sky as inf")
+    if dmin < 0:
+        raise FogsimInputError(f"depth: contains negative values (min {dmin:g}); expected metres >= 0")
+    if 0 < dmax <= 1.0:
+        raise FogsimInputError(f"depth: every finite value is <= 1 (max {dmax:g}); this looks "
+                               "like normalised or inverse depth, expected metres "
+                               "(check_values=False to allow)")
+
+
 def _check_generator(generator: Any) -> torch.Generator | None:
     if generator is None or isinstance(generator, torch.Generator):
         return generator
@@ -223,16 +236,7 @@ class PhysicalFog(nn.Module):
             from fogsim.image.compose import scan_depth
 
             nan, dmin, dmax, _ = scan_depth(depth.detach().contiguous().numpy())
-            if nan:
-                raise FogsimInputError("depth: contains NaN; fill invalid pixels first "
-                                       "(e.g. fogsim.image.fill_invalid_nearest) or mark sky as inf")
-            if dmin < 0:
-                raise FogsimInputError(f"depth: contains negative values (min {dmin:g}); "
-                                       "expected metres >= 0")
-            if 0 < dmax <= 1.0:
-                raise FogsimInputError(f"depth: every finite value is <= 1 (max {dmax:g}); this looks "
-                                       "like normalised or inverse depth, expected metres "
-                                       "(check_values=False to allow)")
+            _check_depth_stats(nan, dmin, dmax)
             return
         # NaN propagates through amin/amax: one pass, one synchronisation (two with sky present)
         ext = [*torch.aminmax(depth.detach())]
@@ -240,18 +244,11 @@ class PhysicalFog(nn.Module):
             ext += [*torch.aminmax(images.detach())]
         vals = torch.stack([e.to(torch.float64) for e in ext]).tolist()
         dmin, dmax = vals[0], vals[1]
-        if math.isnan(dmin) or math.isnan(dmax):
-            raise FogsimInputError("depth: contains NaN; fill invalid pixels first "
-                                   "(e.g. fogsim.image.fill_invalid_nearest) or mark sky as inf")
-        if dmin < 0:
-            raise FogsimInputError(f"depth: contains negative values (min {dmin:g}); expected metres >= 0")
-        if math.isinf(dmax):
+        nan = int(math.isnan(dmin) or math.isnan(dmax))
+        if not nan and dmin >= 0 and math.isinf(dmax):
             d = depth.detach()
             dmax = float(torch.where(torch.isinf(d), torch.zeros_like(d), d).amax())
-        if 0 < dmax <= 1.0:
-            raise FogsimInputError(f"depth: every finite value is <= 1 (max {dmax:g}); this looks "
-                                   "like normalised or inverse depth, expected metres "
-                                   "(check_values=False to allow)")
+        _check_depth_stats(nan, dmin, dmax)
         if len(vals) == 4:
             imin, imax = vals[2], vals[3]
             if not (math.isfinite(imin) and math.isfinite(imax)) or imin < 0 or imax > 1:
@@ -434,19 +431,8 @@ class PhysicalFog(nn.Module):
             with ThreadPoolExecutor(max_workers=n) as pool:
                 list(pool.map(one, range(b)))
         if self.check_values:
-            nan = sum(st[0] for st in stats)
-            dmin = min(st[1] for st in stats)
-            dmax = max(st[2] for st in stats)
-            if nan:
-                raise FogsimInputError("depth: contains NaN; fill invalid pixels first "
-                                       "(e.g. fogsim.image.fill_invalid_nearest) or mark sky as inf")
-            if dmin < 0:
-                raise FogsimInputError(f"depth: contains negative values (min {dmin:g}); "
-                                       "expected metres >= 0")
-            if 0 < dmax <= 1.0:
-                raise FogsimInputError(f"depth: every finite value is <= 1 (max {dmax:g}); this looks "
-                                       "like normalised or inverse depth, expected metres "
-                                       "(check_values=False to allow)")
+            _check_depth_stats(sum(st[0] for st in stats), min(st[1] for st in stats),
+                               max(st[2] for st in stats))
         return out, L, rc
 
     def forward(self, images: torch.Tensor, depth: torch.Tensor | None = None, *,
