@@ -218,6 +218,15 @@ class Ground:
         object.__setattr__(self, "default_albedo", _vec3(self.default_albedo, "default_albedo"))
 
 
+def _unit3(v, name: str) -> Vec3:
+    """A 3-vector normalised to unit length; a zero vector is refused."""
+    d = np.asarray(_vec3(v, name))
+    n = float(np.linalg.norm(d))
+    if n == 0:
+        raise FogsimInputError(f"{name}: expected a non-zero vector")
+    return _vec3(d / n, name)
+
+
 @dataclass(frozen=True)
 class PointLight:
     """Isotropic point light; ``intensity_w_sr`` is linear-RGB radiant intensity in W/sr."""
@@ -248,11 +257,7 @@ class SpotLight:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position_m", _vec3(self.position_m, "position_m"))
-        d = np.asarray(_vec3(self.direction, "direction"))
-        n = float(np.linalg.norm(d))
-        if n == 0:
-            raise FogsimInputError("direction: expected a non-zero vector")
-        object.__setattr__(self, "direction", _vec3(d / n, "direction"))
+        object.__setattr__(self, "direction", _unit3(self.direction, "direction"))
         if not (0 < self.cone_half_angle_rad < math.pi):
             raise FogsimInputError(f"cone_half_angle_rad={self.cone_half_angle_rad!r}: "
                                    "expected an angle in (0, pi)")
@@ -267,11 +272,7 @@ class Sun:
     irradiance_w_m2: RGB
 
     def __post_init__(self) -> None:
-        d = np.asarray(_vec3(self.direction, "direction"))
-        n = float(np.linalg.norm(d))
-        if n == 0:
-            raise FogsimInputError("sun direction: expected a non-zero vector")
-        object.__setattr__(self, "direction", _vec3(d / n, "direction"))
+        object.__setattr__(self, "direction", _unit3(self.direction, "sun direction"))
         object.__setattr__(self, "irradiance_w_m2", _vec3(self.irradiance_w_m2, "irradiance_w_m2"))
 
 
