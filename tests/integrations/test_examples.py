@@ -15,11 +15,13 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
     ("torch_transform.py", ["torch"]),
     ("albumentations_depth.py", ["albumentations"]),
     ("lidar_augmentor.py", []),
+    ("image_fog.py", []),
+    ("lidar_fog.py", []),
 ])
-def test_example_runs(name, needs):
+def test_example_runs(name, needs, tmp_path):
     for mod in needs:
         pytest.importorskip(mod)
-    proc = subprocess.run([sys.executable, str(EXAMPLES / name)], capture_output=True, text=True,
-                          timeout=300)
+    proc = subprocess.run([sys.executable, str(EXAMPLES / name), str(tmp_path)], capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "MOR" in proc.stdout
