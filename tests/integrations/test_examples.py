@@ -21,7 +21,8 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 def test_example_runs(name, needs, tmp_path):
     for mod in needs:
         pytest.importorskip(mod)
-    proc = subprocess.run([sys.executable, str(EXAMPLES / name), str(tmp_path)], capture_output=True,
+    args = [str(tmp_path)] if name in ("image_fog.py", "lidar_fog.py") else []  # their output folder
+    proc = subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True,
                           text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "MOR" in proc.stdout
