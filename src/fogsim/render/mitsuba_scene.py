@@ -354,11 +354,17 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
                            "bsdf": {"type": "null"}, "interior": {"type": "ref", "id": "fog"}}
     d["sensor"] = sensor
     sky_scale = 1.0 if lighting == "day" else float(night_sky_scale)
+    n_area = sum(1 for v in shapes.items.values() if "emitter" in v)
     d["sky"] = {"type": "envmap", "bitmap": mi.Bitmap(sky_bitmap(scene, sky_scale)),
                 "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
     if lighting == "day":
+        # emitter sampling picks lights by weight; without weights the sun and the sky would be
+        # picked once in (2 + number of lamp heads and head/tail lights) and fog renders fill with
+        # fireflies: by day they carry almost all the light
+        w = float(max(1, n_area))
+        d["sky"]["sampling_weight"] = w
         d["sun"] = {"type": "directional", "direction": [-c for c in scene.sun.direction],
-                    "irradiance": _rgb(scene.sun.irradiance_w_m2)}
+                    "irradiance": _rgb(scene.sun.irradiance_w_m2), "sampling_weight": w}
     else:
         for i, s in enumerate(scene.spot_lights):
             d[f"spot{i:04d}"] = _spot(mi, s)
