@@ -41,6 +41,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      "(needs --camera with the baseline)")
     src.add_argument("--right", metavar="R", help="right image of a rectified stereo pair; "
                      "disparity by OpenCV SGBM (needs --camera with baseline)")
+    src.add_argument("--completion", choices=("nearest", "stereoscopic"), default="nearest",
+                     help="filling invalid disparity: nearest (the Foggy Cityscapes baseline, "
+                     "default) or stereoscopic (SLIC + RANSAC planes as Foggy Cityscapes; needs "
+                     "--disparity and --right)")
+    src.add_argument("--completion-preset", choices=("reference", "physical"), default="reference",
+                     help="stereoscopic completion: as published, or with planes in inverse depth "
+                     "and clamped segments refilled")
+    src.add_argument("--seed", type=int, default=0, help="seed of the stereoscopic completion's "
+                     "RANSAC (default 0)")
     src.add_argument("--camera", metavar="J", help="camera JSON (Cityscapes, Synscapes or "
                      "{fx, fy, cx, cy, baseline_m})")
     src.add_argument("--intrinsics", metavar="fx,fy,cx,cy", help="intrinsics in pixels "
@@ -96,7 +105,12 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
     from fogsim.io.images import read_rgb
 
     given = [n for n in ("depth", "disparity", "right") if getattr(args, n)]
-    if len(given) != 1:
+    stereo_completion = args.completion == "stereoscopic"
+    if stereo_completion:
+        if not (args.disparity and args.right) or args.depth:
+            raise FogsimInputError("--completion stereoscopic needs --disparity (Cityscapes PNG) and "
+                                   "--right (the right image, for the photo-consistency check)")
+    elif len(given) != 1:
         raise FogsimInputError("give exactly one of --depth, --disparity or --right")
     k = _intrinsics(args)
     if args.depth:
@@ -119,6 +133,15 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
         if dm.depth_m.shape != rgb.shape[:2]:
             raise FogsimInputError(f"{args.disparity}: disparity shape {dm.depth_m.shape} does not "
                                    f"match the image {args.rgb} {rgb.shape[:2]}")
+        if stereo_completion:
+            from fogsim.image.depth_completion import complete_depth_stereoscopic
+            from fogsim.io.images import read_image_raw
+
+            right = read_rgb(args.right, "right image")
+            raw = read_image_raw(args.disparity, "disparity")
+            res = complete_depth_stereoscopic(rgb, right, raw, k, rng=args.seed,
+                                              preset=args.completion_preset)
+            return res.depth_m, None, k, f"{dm.source}, stereoscopic completion (seed {args.seed})"
         return dm.depth_m, None, k, dm.source
     right = read_rgb(args.right, "right image")
     disp = disparity_sgbm(rgb, right)
