@@ -168,3 +168,15 @@ def test_completion_preset_is_a_parameter(tmp_path):
         # the reference preset is another parameter set: regenerated, not skipped
         s = run_cityscapes(root, out, betas=[0.01], splits=("val",), progress=False)
         assert (s["skipped"], s["done"]) == (0, 1)
+
+
+def test_frame_outputs_are_what_the_run_writes(tmp_path):
+    from fogsim.datasets.cityscapes import frame_outputs
+
+    root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
+    run_cityscapes(root, out, betas=[0.005, 0.02], refinements=["guided", "dbf"], splits=("val",),
+                   depth_method="nearest", progress=False)
+    (f,) = discover_frames(root, ("val",))
+    rec = next(iter(Manifest(out / "manifest.jsonl").load().values()))
+    assert rec["outputs"] == frame_outputs(f, [0.005, 0.02], ["guided", "dbf"])
+    assert "leftImg8bit_foggyDBF/val/bonn/bonn_000000_000019_leftImg8bit_foggy_beta_0.005.png" in rec["outputs"]

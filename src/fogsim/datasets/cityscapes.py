@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -84,14 +84,17 @@ def discover_frames(root: str | Path, splits: tuple[str, ...] = ("train", "val",
     return frames
 
 
+def output_names(frame: CityscapesFrame, refinement: str, beta: float) -> tuple[str, str]:
+    """(foggy, transmittance) paths of one frame, refinement and beta, relative to the output root,
+    in the released layout."""
+    foggy_dir, t_dir = REFINE_FOLDERS[refinement]
+    return (frame.rel(foggy_dir, f"leftImg8bit_foggy_beta_{beta_str(beta)}.png"),
+            frame.rel(t_dir, f"leftImg8bit_transmittance_beta_{beta_str(beta)}.png"))
+
+
 def frame_outputs(frame: CityscapesFrame, betas: list[float], refinements: list[str]) -> list[str]:
-    outs = []
-    for r in refinements:
-        foggy_dir, t_dir = REFINE_FOLDERS[r]
-        for b in betas:
-            outs.append(frame.rel(foggy_dir, f"leftImg8bit_foggy_beta_{beta_str(b)}.png"))
-            outs.append(frame.rel(t_dir, f"leftImg8bit_transmittance_beta_{beta_str(b)}.png"))
-    return outs
+    """Every output of a frame, in the order process_frame writes them."""
+    return [n for r in refinements for b in betas for n in output_names(frame, r, b)]
 
 
 def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: list[float],
@@ -192,12 +195,10 @@ def process_frame(task: dict) -> dict:
     written = []
     t0 = time.perf_counter()
     for r in p["refinements"]:
-        foggy_dir, t_dir = REFINE_FOLDERS[r]
         for b in p["betas"]:
             t = refine_transmittance(transmittance(dist, b), rgb, r, **({"labels": labels} if r == "dbf" else {}))
             foggy = compose_fog(rgb, t, L.value, mode="reference")
-            fo = frame.rel(foggy_dir, f"leftImg8bit_foggy_beta_{beta_str(b)}.png")
-            to = frame.rel(t_dir, f"leftImg8bit_transmittance_beta_{beta_str(b)}.png")
+            fo, to = output_names(frame, r, b)
             write_image(out / fo, foggy)
             write_image(out / to, to_uint8(t))
             written += [fo, to]
@@ -244,4 +245,4 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
 
 
 __all__ = ["CityscapesFrame", "beta_str", "discover_frames", "frame_outputs", "make_tasks",
-           "process_frame", "run_cityscapes", "asdict"]
+           "output_names", "process_frame", "run_cityscapes"]

@@ -51,11 +51,6 @@ class AirlightEstimate:
     col: int = -1
     method: str = "given"
 
-    @property
-    def index_colmajor_1based(self) -> int:
-        """MATLAB linear index of the pixel (as the reference reports it); needs the image height."""
-        raise AttributeError("use linear_index(height)")
-
     def linear_index(self, height: int) -> int:
         """1-based column-major (MATLAB) linear index of the source pixel."""
         return self.col * height + self.row + 1
