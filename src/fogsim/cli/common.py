@@ -25,6 +25,21 @@ def positive_float(name: str):
     return parse
 
 
+def nonnegative_int(name: str, lo: int = 0):
+    """argparse type: an integer >= ``lo`` (seeds: >= 0, counts: >= 1)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}, got {v}")
+        return v
+
+    return parse
+
+
 def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True) -> None:
     g = p.add_argument_group("fog density (give one)")
     nargs = "+" if multiple else None

@@ -1,34 +1,257 @@
-"""Atomic file output: write to a temporary file in the target folder, then rename.
+"""Safe file output: atomic, all-or-nothing per call, never over an input, with the umask applied.
 
-An interrupted run never leaves a partial output file behind: either the complete file exists
-under its final name or nothing does.
+Every fogsim writer goes through :func:`atomic_path`. It yields a temporary path next to the
+target; the writer fills it; then
+
+* outside a transaction the temporary file is renamed over the target at once (atomic: either the
+  complete file exists under its final name or nothing does);
+* inside :func:`all_or_nothing` (every CLI call, every dataset frame) the rename is deferred until
+  the whole call has succeeded; if anything fails, every temporary file of the call is removed and
+  no output of the call appears.
+
+Guarantees (docs/reliability.md):
+
+* a special target (``/dev/null``, a FIFO, a character device) is written into directly, never
+  replaced by a regular file;
+* outputs get mode ``0o666 & ~umask`` like any file the user creates (``mkstemp``'s 0600 is not
+  kept);
+* an output that resolves to a protected input of the same call (:func:`protect_inputs`), or that
+  another output of the same call already claims, is refused with a one-line
+  :class:`~fogsim.errors.FogsimInputError` before anything is written;
+* temporary names are ``.<name>.fogsim-<host>-<pid>-<random>.tmp<suffix>``, so that a resumed run
+  can remove the leftovers of a killed one (:func:`remove_stale_temporaries`) without touching
+  those of a run still alive.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
+import errno
 import os
+import re
+import shutil
+import socket
+import stat
 import tempfile
-from collections.abc import Iterator
+import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+
+from fogsim.errors import FogsimInputError
+
+_HOST = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname())[:32] or "host"
+_TMP_RE = re.compile(r"^\.(?P<name>.+)\.fogsim-(?P<host>[A-Za-z0-9_]+)-(?P<pid>\d+)-[^.]*\.tmp(\.[^.]*)?$")
+
+
+def current_umask() -> int:
+    """The process umask, read without changing it where the OS allows (Linux ``/proc``)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def _is_special(p: Path) -> bool:
+    """True for an existing target that is not a regular file or a directory (FIFO, device, socket)."""
+    try:
+        mode = os.stat(p).st_mode
+    except OSError:
+        return False
+    return not (stat.S_ISREG(mode) or stat.S_ISDIR(mode))
+
+
+class Transaction:
+    """The outputs of one call (see :func:`all_or_nothing`)."""
+
+    def __init__(self) -> None:
+        self.pending: list[tuple[Path, Path, bool]] = []  # (tmp, final, special)
+        self.claimed: dict[str, Path] = {}
+        self.inputs: list[tuple[Path, str]] = []
+        self.created_dirs: list[Path] = []
+        self.written: set[str] = set()
+
+    # -- checks ------------------------------------------------------------------------
+    def protect(self, path: str | os.PathLike[str], what: str = "input") -> None:
+        self.inputs.append((Path(path), what))
+
+    def check(self, final: Path, param: str | None = None) -> None:
+        """Refuse ``final`` if it is an input or already an output of this call."""
+        name = f"{param} {final}" if param else str(final)
+        for inp, what in self.inputs:
+            same = os.path.realpath(inp) == os.path.realpath(final) or (
+                inp.exists() and final.exists() and _same_file(inp, final))
+            if same:
+                raise FogsimInputError(f"{name}: this output is also the {what} {inp} of the same "
+                                       "call; refusing to overwrite an input")
+        key = os.path.realpath(final)
+        if key in self.claimed:
+            raise FogsimInputError(f"{name}: two outputs of the same call resolve to this file "
+                                   f"(names collide, e.g. two densities that format alike); "
+                                   "make the names unique")
+        self.claimed[key] = final
+
+    # -- commit / abort ----------------------------------------------------------------
+    def commit(self) -> None:
+        for tmp, final, special in self.pending:
+            _finish(tmp, final, special)
+        self.pending.clear()
+
+    def abort(self) -> None:
+        for tmp, _final, _special in self.pending:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        self.pending.clear()
+        for d in reversed(self.created_dirs):  # folders this call created and left empty
+            with contextlib.suppress(OSError):
+                d.rmdir()
+
+
+_TX: contextvars.ContextVar[Transaction | None] = contextvars.ContextVar("fogsim_tx", default=None)
+
+
+@contextlib.contextmanager
+def all_or_nothing(inputs: Iterable[tuple[str | os.PathLike[str], str]] = ()) -> Iterator[Transaction]:
+    """Run a block whose outputs appear together at its end, or not at all.
+
+    Parameters
+    ----------
+    inputs : iterable of (path, what)
+        Files the block reads; an output that resolves to one of them is refused.
+    """
+    tx = Transaction()
+    for p, what in inputs:
+        if p:
+            tx.protect(p, what)
+    token = _TX.set(tx)
+    try:
+        yield tx
+        _TX.reset(token)
+        token = None
+        tx.commit()
+    except BaseException:
+        tx.abort()
+        raise
+    finally:
+        if token is not None:
+            _TX.reset(token)
+
+
+def protect_inputs(*paths: tuple[str | os.PathLike[str] | None, str]) -> None:
+    """Add ``(path, what)`` inputs to the current transaction (no-op outside one)."""
+    tx = _TX.get()
+    if tx is not None:
+        for p, what in paths:
+            if p:
+                tx.protect(p, what)
+
+
+def check_output_path(path: str | os.PathLike[str], param: str | None = None) -> Path:
+    """Validate an output path before any work: not a directory, not an input, not claimed twice.
+
+    Returns the path. Inside a transaction the path is claimed, so a later output of the same call
+    that resolves to the same file is refused.
+    """
+    final = Path(path)
+    name = f"{param} {final}" if param else str(final)
+    if str(path) in ("", ".", "..") or final.name in ("", ".", ".."):
+        raise FogsimInputError(f"{name}: expected a file name, got a folder")
+    if final.is_dir():
+        raise FogsimInputError(f"{name}: is an existing folder; expected a file name")
+    parent = final.parent
+    anc = parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if anc.exists() and not anc.is_dir():
+        raise FogsimInputError(f"{name}: {anc} is a file, not a folder")
+    if anc.exists() and not _is_special(final) and not os.access(anc, os.W_OK | os.X_OK):
+        raise FogsimInputError(f"{name}: folder {anc} is not writable")
+    tx = _TX.get()
+    if tx is not None:
+        tx.check(final, param)
+    return final
+
+
+def _mkdirs(folder: Path, tx: Transaction | None) -> None:
+    missing = []
+    d = folder
+    while not d.exists() and d != d.parent:
+        missing.append(d)
+        d = d.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise FogsimInputError(f"{folder}: a file is in the way of this output folder") from None
+    except OSError as exc:
+        raise FogsimInputError(f"{folder}: cannot create the output folder ({exc.strerror})") from None
+    if tx is not None:
+        tx.created_dirs.extend(reversed(missing))
+
+
+def _finish(tmp: Path, final: Path, special: bool) -> None:
+    if special:  # copy into the FIFO / device, never replace it
+        with open(tmp, "rb") as src, open(final, "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+    else:
+        os.replace(tmp, final)
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; on success it is renamed to ``path``.
+    """Yield a temporary path for ``path``; it becomes ``path`` when the write (or the call) succeeds.
 
     The temporary name keeps the suffix of ``path`` so that format-sniffing writers (OpenCV,
-    numpy) pick the right format. On any exception the temporary file is removed.
+    numpy, matplotlib) pick the right format. On any exception the temporary file is removed.
+    Inside :func:`all_or_nothing` the rename waits for the end of the transaction.
     """
     final = Path(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}.", suffix=f".tmp{final.suffix}",
-                               dir=final.parent)
-    os.close(fd)
+    tx = _TX.get()
+    if tx is not None:
+        key = os.path.realpath(final)
+        if key in tx.written:
+            raise FogsimInputError(f"{final}: two outputs of the same call resolve to this file "
+                                   "(names collide); make the names unique")
+        if key not in tx.claimed:
+            check_output_path(final)
+        tx.written.add(key)
+    else:
+        if final.is_dir():
+            raise FogsimInputError(f"{final}: is an existing folder; expected a file name")
+    special = _is_special(final)
+    folder = Path(tempfile.gettempdir()) if special else final.parent
+    if not special:
+        _mkdirs(folder, tx)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.fogsim-{_HOST}-{os.getpid()}-",
+                                   suffix=f".tmp{final.suffix}", dir=folder)
+    except OSError as exc:
+        raise FogsimInputError(f"{final}: cannot write in {folder} ({exc.strerror})") from None
+    try:
+        os.fchmod(fd, 0o666 & ~current_umask())
+    finally:
+        os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
-        os.replace(tmp_path, final)
+        if tx is not None:
+            tx.pending.append((tmp_path, final, special))
+        else:
+            _finish(tmp_path, final, special)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
@@ -48,3 +271,53 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write UTF-8 ``text`` to ``path`` atomically."""
     return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(root: str | os.PathLike[str], *, other_host_age_s: float = 86400.0) -> list[Path]:
+    """Remove fogsim temporary files under ``root`` left by killed runs; return what was removed.
+
+    A temporary file is stale when its process (named in the file name) is gone on this host, or,
+    for a file written by another host (a cluster node), when it is older than
+    ``other_host_age_s``. Files of live runs are left alone, so concurrent runs are safe.
+    """
+    removed = []
+    root = Path(root)
+    if not root.is_dir():
+        return removed
+    now = time.time()
+    for dirpath, _dirs, files in os.walk(root):
+        for fn in files:
+            m = _TMP_RE.match(fn)
+            if not m:
+                continue
+            p = Path(dirpath) / fn
+            if m["host"] == _HOST:
+                stale = not _pid_alive(int(m["pid"]))
+            else:
+                try:
+                    stale = now - p.stat().st_mtime > other_host_age_s
+                except OSError:
+                    continue
+            if stale:
+                with contextlib.suppress(OSError):
+                    p.unlink()
+                    removed.append(p)
+    return removed
+
+
+def describe_os_error(exc: OSError) -> str:
+    """One line for an OSError: ``<file>: <reason>`` (read-only, full disk, permission, ...)."""
+    reason = exc.strerror or errno.errorcode.get(exc.errno or 0, "") or str(exc)
+    if exc.filename:
+        return f"{exc.filename}: {reason}"
+    return reason
