@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from fogsim.cli.common import positive_float
+from fogsim.cli.common import nonnegative_int, positive_float
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -19,7 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "--beta 0.005 0.01 0.02 --refine guided dbf --list refined.txt --workers 8",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("root", metavar="ROOT", help="Cityscapes root folder")
-    p.add_argument("--out", required=True, help="output root")
+    p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
     p.add_argument("--beta", type=positive_float("--beta"), nargs="+", default=[0.005, 0.01, 0.02],
                    help="extinction coefficients in 1/m (default 0.005 0.01 0.02)")
     p.add_argument("--refine", nargs="+", choices=("guided", "dbf"), default=["guided"],
@@ -34,21 +34,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="depth completion: reference (planes linear in depth, clamped planes left "
                    "fog-free, as published) or physical (planes linear in inverse depth, clamped "
                    "segments refilled)")
-    p.add_argument("--seed", type=int, default=0, help="run seed; frame seeds derive from it and the frame id")
-    p.add_argument("--workers", type=int, default=1, help="parallel workers (default 1)")
+    p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="run seed; frame seeds derive from it and the frame id")
+    p.add_argument("--workers", type=nonnegative_int("--workers", 1), default=1,
+                   help="parallel workers (default 1)")
     p.add_argument("--engine", choices=("local", "ray"), default="local",
                    help="local process pool (default) or a Ray cluster (pip install 'fogsim[ray]')")
     p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
-    p.add_argument("--limit", type=int, help="only the first N frames (for a try-out)")
+    p.add_argument("--limit", type=nonnegative_int("--limit", 1), help="only the first N frames (for a try-out)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run_cityscapes_cmd)
+    p.set_defaults(func=run_cityscapes_cmd, per_frame_outputs=True)
 
     q = sub.add_parser("folders", help="fog paired image/depth folders of any dataset",
                        description="Fog every image under IMAGES with the depth file of the same "
                        "relative name under DEPTH, at each MOR. Resumable (OUT/manifest.jsonl).")
     q.add_argument("images", metavar="IMAGES")
     q.add_argument("depth", metavar="DEPTH")
-    q.add_argument("--out", required=True)
+    q.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
     q.add_argument("--mor", type=positive_float("--mor"), nargs="+", required=True, metavar="M")
     q.add_argument("--camera", help="camera JSON shared by all frames (needed for z-depth)")
     q.add_argument("--depth-scale", type=float, help="metres per stored unit (PNG depth)")
@@ -57,10 +58,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--mode", choices=("linear", "reference"), default="linear")
     q.add_argument("--refine", choices=("guided", "none"))
     q.add_argument("--transmittance", action="store_true", help="also write transmittance PNGs")
-    q.add_argument("--workers", type=int, default=1)
+    q.add_argument("--workers", type=nonnegative_int("--workers", 1), default=1)
     q.add_argument("--engine", choices=("local", "ray"), default="local")
     q.add_argument("--no-progress", action="store_true")
-    q.set_defaults(func=run_folders_cmd)
+    q.set_defaults(func=run_folders_cmd, per_frame_outputs=True)
 
 
 def _report(summary: dict) -> int:

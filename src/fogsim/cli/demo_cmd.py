@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from fogsim.cli.common import nonnegative_int
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run the embedded demo (procedural street, Middlebury "
@@ -12,8 +14,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "scene, the Middlebury motorcycle stereo pair from scikit-image, and a "
                        "synthetic LiDAR scan. Writes foggy images, transmittance maps, a "
                        "contact sheet, index.html and manifest.json.")
-    p.add_argument("--out", default="demo_out", help="output folder (default: demo_out)")
-    p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    p.add_argument("-o", "--output", "--out", dest="out", default="demo_out",
+                   help="output folder (default: demo_out)")
+    p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="scene seed (default 0)")
     p.add_argument("--size", default="1024x512", metavar="WxH", help="street render size")
     p.add_argument("--quick", action="store_true", help="small sizes, for a fast check")
     p.add_argument("--no-lidar", action="store_true", help="skip the LiDAR part")

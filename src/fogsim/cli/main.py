@@ -1,15 +1,28 @@
 """The ``fogsim`` command: one sub-command per module in :mod:`fogsim.cli`.
 
 Each command module defines ``add_parser(subparsers)`` which registers itself and sets
-``func`` (a callable taking the parsed args and returning an exit code). Library errors about
-input (:class:`fogsim.errors.FogsimInputError`) become one line on stderr and exit code 2.
+``func`` (a callable taking the parsed args and returning an exit code).
+
+Exit codes (docs/reliability.md):
+
+* 0 success; 1 a dataset run with failed frames, or an internal error (one line; the traceback
+  with ``--debug``); 2 bad input or an unusable environment (missing/corrupt file, unwritable
+  output, full disk), always one line on stderr that names the file or parameter;
+* 130 interrupted (SIGINT), 143 terminated (SIGTERM), 141 stdout closed (broken pipe).
+
+A single-call command (image, compose, lidar, ...) runs inside
+:func:`fogsim.io.atomic.all_or_nothing`: all its outputs appear at the end, or none does. Dataset
+commands (cityscapes, folders, render) get the same guarantee per frame.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+import traceback
 from collections.abc import Sequence
 
 from fogsim import __version__
@@ -35,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fogsim", description="Physically based synthetic fog for camera "
                      "images and LiDAR point clouds.")
     parser.add_argument("--version", action="version", version=f"fogsim {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the Python traceback of internal errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for mod_name in COMMAND_MODULES:
         try:
@@ -44,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         mod.add_parser(sub)
+    for sp in sub.choices.values():  # `fogsim CMD ... --debug` works as well as `fogsim --debug CMD`
+        sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the Python traceback of internal errors")
     return parser
 
 
@@ -57,21 +75,80 @@ def _one_line_warnings(command: str) -> None:
     warnings.showwarning = show
 
 
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread on SIGTERM, so runs end as on Ctrl-C (workers stopped,
+    manifest consistent, no partial outputs) and the process exits with 143."""
+
+
+def _on_sigterm(signum, frame):  # noqa: ARG001
+    raise Terminated()
+
+
+def _install_sigterm() -> object | None:
+    try:
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    except (ValueError, OSError):  # not the main thread (embedded use)
+        return None
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _run(args: argparse.Namespace) -> int:
+    if getattr(args, "per_frame_outputs", False):  # dataset runs: all-or-nothing per frame
+        return int(args.func(args) or 0)
+    from fogsim.io.atomic import all_or_nothing
+
+    with all_or_nothing():
+        return int(args.func(args) or 0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    _one_line_warnings(args.command or "")
+    cmd = args.command or ""
+    _one_line_warnings(cmd)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    previous = _install_sigterm()
     try:
-        return int(args.func(args) or 0)
+        return _run(args)
     except (FogsimInputError, FogsimDependencyError) as exc:
-        print(f"fogsim {args.command}: error: {exc}", file=sys.stderr)
+        print(f"fogsim {cmd}: error: {exc}", file=sys.stderr)
         return 2
+    except Terminated:
+        print(f"fogsim {cmd}: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
-        print(f"fogsim {args.command}: interrupted", file=sys.stderr)
+        print(f"fogsim {cmd}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `fogsim ... --json | head -1`
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass
+        return 141
+    except MemoryError:
+        print(f"fogsim {cmd}: error: out of memory (input too large for this machine?)", file=sys.stderr)
+        return 2
+    except OSError as exc:  # unreadable/unwritable file, read-only or full disk
+        from fogsim.io.atomic import describe_os_error
+
+        print(f"fogsim {cmd}: error: {describe_os_error(exc)}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - a real bug: one line, traceback behind --debug
+        if args.debug:
+            traceback.print_exc()
+        print(f"fogsim {cmd}: internal error: {type(exc).__name__}: {_one_line(exc)}"
+              + ("" if args.debug else " (rerun with --debug for the traceback; please report it)"),
+              file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,6 +8,7 @@ import re
 import sys
 
 from fogsim.cli.common import positive_float
+from fogsim.render._mitsuba import VARIANTS
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -51,15 +52,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH", help="image size (default 1024x512)")
     p.add_argument("--max-depth", type=_count("--max-depth"), default=16, help="path length limit (default 16)")
     p.add_argument("--exposure", type=positive_float("--exposure"), default=1.0, help="PNG exposure")
-    p.add_argument("--variant", choices=("llvm_ad_rgb", "scalar_rgb"),
-                   help="Mitsuba variant (default: llvm_ad_rgb if libLLVM is found, else scalar_rgb)")
-    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--variant", choices=VARIANTS,
+                   help="Mitsuba variant (default: the fastest that passes a probe kernel: "
+                   "cuda_ad_rgb with a GPU, llvm_ad_rgb with a working libLLVM, else scalar_rgb)")
+    p.add_argument("--seed", type=_count("--seed", 0), default=0, help="run seed (default 0)")
     p.add_argument("--workers", type=_count("--workers"), default=1, help="parallel processes (default 1)")
     p.add_argument("--engine", choices=("local", "ray"), default="local")
     p.add_argument("--ray-address")
-    p.add_argument("-o", "--out", required=True, help="output root")
+    p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
     p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=run_render_cmd)
+    p.set_defaults(func=run_render_cmd, per_frame_outputs=True)
 
 
 def run_render_cmd(args: argparse.Namespace) -> int:

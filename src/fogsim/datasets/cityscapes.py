@@ -97,30 +97,69 @@ def frame_outputs(frame: CityscapesFrame, betas: list[float], refinements: list[
     return [n for r in refinements for b in betas for n in output_names(frame, r, b)]
 
 
+def check_unique_names(values, fmt, what: str) -> None:
+    """Refuse parameter values whose file-name forms collide (they would overwrite each other)."""
+    seen: dict[str, float] = {}
+    for v in values:
+        name = fmt(v)
+        if name in seen:
+            raise FogsimInputError(f"{what} {seen[name]:.10g} and {v:.10g} both give the file name "
+                                   f"part {name!r}; give distinct values")
+        seen[name] = v
+
+
+def frame_input_files(root: Path, f: CityscapesFrame, depth_method: str,
+                      refinements: list[str]) -> dict[str, str]:
+    """Every input file a frame's outputs depend on, by role."""
+    files = {"left": f.rel("leftImg8bit", "leftImg8bit.png"),
+             "disparity": f.rel("disparity", "disparity.png"),
+             "camera": f.rel("camera", "camera.json")}
+    if depth_method == "stereoscopic":
+        files["right"] = f.rel("rightImg8bit", "rightImg8bit.png")
+    if "dbf" in refinements:
+        files["instance_ids"] = f.rel("gtFine", "gtFine_instanceIds.png")
+    return {k: str(root / v) for k, v in files.items()}
+
+
 def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: list[float],
                refinements: list[str], depth_method: str, seed: int,
                completion_preset: str = "reference") -> list[dict]:
+    """One task per frame. Its ``params_hash`` covers the parameters and the content digest of
+    every input file (:func:`frame_input_files`), so a resumed run redoes a frame whose inputs
+    changed."""
     for r in refinements:
         if r not in REFINE_FOLDERS:
             raise FogsimInputError(f"--refine {r}: expected guided or dbf")
+    if len(set(refinements)) != len(refinements):
+        raise FogsimInputError(f"--refine {' '.join(refinements)}: each refinement once")
     if depth_method not in DEPTH_METHODS:
         raise FogsimInputError(f"--depth {depth_method}: expected one of {', '.join(DEPTH_METHODS)}")
     for b in betas:
         if not (np.isfinite(b) and b > 0):
             raise FogsimInputError(f"--beta {b}: expected an extinction coefficient > 0 in 1/m")
+    check_unique_names(betas, beta_str, "--beta")
     if completion_preset not in ("reference", "physical"):
         raise FogsimInputError(f"--preset {completion_preset}: expected reference or physical")
+    if int(seed) < 0:
+        raise FogsimInputError(f"--seed {seed}: expected an integer >= 0")
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fogsim.datasets.fingerprint import inputs_digest
     from fogsim.datasets.manifest import params_hash
 
+    files = [frame_input_files(root, f, depth_method, list(refinements)) for f in frames]
+    with ThreadPoolExecutor(4) as pool:  # hashing releases the GIL
+        digests = list(pool.map(inputs_digest, files))
     tasks = []
-    for f in frames:
+    for f, fl, dg in zip(frames, files, digests):
         params = {"betas": [float(b) for b in betas], "refinements": list(refinements),
-                  "depth_method": depth_method, "seed": int(seed), "mode": "reference"}
-        if completion_preset != "reference":  # keeps the hashes of reference runs unchanged
+                  "depth_method": depth_method, "seed": int(seed), "mode": "reference",
+                  "inputs": dg}
+        if completion_preset != "reference":
             params["completion_preset"] = completion_preset
         tasks.append({"frame": f"{f.split}/{f.city}/{f.frame_id}", "root": str(root), "out": str(out),
                       "split": f.split, "city": f.city, "frame_id": f.frame_id, "params": params,
-                      "params_hash": params_hash(params)})
+                      "input_files": fl, "params_hash": params_hash(params)})
     return tasks
 
 
@@ -134,8 +173,11 @@ def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray,
     cache = out / frame.rel("depth_stereoscopic" if p["depth_method"] == "stereoscopic" else "depth_nearest",
                             "depth_stereoscopic.npz" if p["depth_method"] == "stereoscopic" else "depth_nearest.npz")
     preset = p.get("completion_preset", "reference")
-    key = json.dumps({"method": p["depth_method"], "seed": p["seed"], "v": 1,
-                      **({"preset": preset} if preset != "reference" else {})}, sort_keys=True)
+    # the cache is valid only for the same method, seed, preset and the same input bytes
+    used = ("left", "right", "disparity", "camera") if p["depth_method"] == "stereoscopic" else \
+        ("disparity", "camera")
+    key = json.dumps({"method": p["depth_method"], "seed": p["seed"], "v": 2, "preset": preset,
+                      "inputs": {r: p.get("inputs", {}).get(r) for r in used}}, sort_keys=True)
     if cache.is_file():
         try:
             with np.load(cache, allow_pickle=False) as z:
@@ -223,7 +265,9 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
     from fogsim.datasets.engine import run_tasks
     from fogsim.datasets.manifest import Manifest
 
-    root, out = Path(root), Path(out)
+    from fogsim.io.atomic import remove_stale_temporaries
+
+    root, out = Path(root).resolve(), Path(out).resolve()
     frames = discover_frames(root, tuple(splits), list_file)
     if limit is not None:
         frames = frames[:limit]
@@ -231,6 +275,7 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
                        depth_method=depth_method, seed=seed, completion_preset=completion_preset)
     manifest = Manifest(out / "manifest.jsonl")
     previous = manifest.load()
+    remove_stale_temporaries(out)  # leftovers of a killed run (never those of a live one)
     todo = [t for t in tasks if not Manifest.is_complete(previous.get(t["frame"]), t["params_hash"], out)]
     t0 = time.perf_counter()
     records = run_tasks(process_frame, todo, workers=workers, engine=engine, ray_address=ray_address,

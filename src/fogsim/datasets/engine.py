@@ -8,6 +8,7 @@ stops a run.
 
 from __future__ import annotations
 
+import contextlib
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
@@ -19,12 +20,25 @@ ENGINES = ("local", "ray")
 
 
 def safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
-    """Run ``fn(task)``; on an exception return a ``failed`` record naming the reason."""
+    """Run ``fn(task)``; on an exception return a ``failed`` record naming the reason.
+
+    The frame runs inside :func:`fogsim.io.atomic.all_or_nothing`: its outputs appear together
+    when it succeeds and none of them when it fails; an output resolving to one of the task's
+    ``input_files`` is refused.
+    """
+    from fogsim.io.atomic import all_or_nothing
+
     t0 = time.perf_counter()
     try:
-        rec = fn(task)
+        inputs = [(p, f"input {role}") for role, p in (task.get("input_files") or {}).items() if p]
+        with all_or_nothing(inputs):
+            rec = fn(task)
         rec.setdefault("status", "ok")
         return rec
+    except MemoryError:
+        return {"frame": task.get("frame"), "status": "failed", "error": "out of memory",
+                "params_hash": task.get("params_hash"), "params": task.get("params"),
+                "timings_s": {"total": round(time.perf_counter() - t0, 4)}}
     except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the run
         reason = str(exc) if isinstance(exc, FogsimInputError) else f"{type(exc).__name__}: {exc}"
         return {"frame": task.get("frame"), "status": "failed", "error": reason,
@@ -42,15 +56,65 @@ def _iter_local(fn, tasks: list[dict], workers: int) -> Iterator[dict]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = mp.get_context("spawn")  # safe with threads and numba in the parent
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futs = [pool.submit(safe_call, fn, t) for t in tasks]
-        try:
-            for f in as_completed(futs):
-                yield f.result()
-        except BaseException:
-            for f in futs:
-                f.cancel()
-            raise
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+    futs = [pool.submit(safe_call, fn, t) for t in tasks]
+    try:
+        for f in as_completed(futs):
+            yield f.result()
+    except BaseException:
+        # Ctrl-C, SIGTERM (raised as an exception by the CLI) or a closed generator: stop the
+        # workers now, so none keeps writing after the run is over. A frame interrupted this way
+        # has no manifest record and leaves no output (only temporary files, removed on resume).
+        _stop_pool(pool, futs)
+        raise
+    else:
+        pool.shutdown(wait=True)
+
+
+def _worker_init() -> None:
+    """Worker processes leave SIGINT to the coordinator (which stops them) and die on SIGTERM."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _stop_pool(pool, futs) -> None:
+    for f in futs:
+        f.cancel()
+    procs = list(getattr(pool, "_processes", {}).values())
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.join(timeout=10)
+            if p.is_alive():
+                p.kill()
+    with contextlib.suppress(Exception):
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def check_ray_address(address: str, timeout_s: float = 10.0) -> None:
+    """Fail fast, with one line, when a Ray address cannot be reached (``ray.init`` would hang).
+
+    ``auto`` and ``local`` are left to Ray; ``host:port`` and ``ray://host:port`` are tried with a
+    TCP connection of at most ``timeout_s`` seconds.
+    """
+    import socket
+
+    if address in ("auto", "local"):
+        return
+    hostport = address.split("://", 1)[-1].split("/", 1)[0]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise FogsimInputError(f"--ray-address {address!r}: expected host:port, ray://host:port or auto")
+    try:
+        with socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise FogsimInputError(f"--ray-address {address}: cannot reach a Ray cluster there "
+                               f"({exc.strerror or exc}; waited up to {timeout_s:g} s)") from None
 
 
 def _iter_ray(fn, tasks: list[dict], workers: int, address: str | None) -> Iterator[dict]:
@@ -60,10 +124,14 @@ def _iter_ray(fn, tasks: list[dict], workers: int, address: str | None) -> Itera
         raise FogsimDependencyError("--engine ray needs Ray: pip install 'fogsim[ray]'") from None
     started = False
     if not ray.is_initialized():
+        import os
+
+        address = address or os.environ.get("RAY_ADDRESS") or None
         kw: dict[str, Any] = {"ignore_reinit_error": True, "include_dashboard": False,
                               "log_to_driver": False}
         if address:
-            kw["address"] = address
+            check_ray_address(address)
+            kw["address"] = address  # an existing cluster: its own CPUs, no num_cpus
         else:
             kw["num_cpus"] = max(1, workers)
         ray.init(**kw)

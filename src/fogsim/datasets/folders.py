@@ -25,8 +25,13 @@ def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tupl
     if not depth.is_dir():
         raise FogsimInputError(f"{depth}: depth folder not found")
     pairs = []
-    for img in sorted(p for p in images.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES):
+    stems: dict[str, Path] = {}
+    for img in sorted(p for p in images.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()):
         rel = img.relative_to(images).with_suffix("")
+        if rel.as_posix() in stems:  # a.png and a.jpg would write the same outputs
+            raise FogsimInputError(f"{stems[rel.as_posix()]} and {img}: same name apart from the "
+                                   "suffix, so both would write the same foggy outputs; rename one")
+        stems[rel.as_posix()] = img
         found = None
         for suf in DEPTH_SUFFIXES:
             cand = depth / rel.parent / f"{rel.name}{depth_suffix}{suf}"
@@ -76,20 +81,43 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors:
     from fogsim.datasets.engine import run_tasks
     from fogsim.datasets.manifest import Manifest, params_hash
 
-    images, depth, out = Path(images), Path(depth), Path(out)
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fogsim.datasets.cityscapes import check_unique_names
+    from fogsim.datasets.fingerprint import file_digest, inputs_digest
+    from fogsim.io.atomic import remove_stale_temporaries
+
+    images, depth, out = Path(images).resolve(), Path(depth).resolve(), Path(out).resolve()
     if depth_kind == "z" and camera is None:
         raise FogsimInputError("--camera is needed to turn z-depth into ray distance "
                                "(or pass --depth-kind distance)")
-    params = {"mors": [float(m) for m in mors], "camera": camera, "depth_scale": depth_scale,
-              "depth_kind": depth_kind, "mode": mode, "refine": refine,
-              "transmittance": bool(transmittance)}
-    ph = params_hash(params)
-    tasks = [{"frame": rel, "rel": rel, "image": str(img), "depth": None if d is None else str(d),
-              "out": str(out), "params": params, "params_hash": ph}
-             for rel, img, d in pair_folders(images, depth, depth_suffix)]
+    mors = [float(m) for m in mors]
+    for m in mors:
+        if not (m > 0 and m < float("inf")):
+            raise FogsimInputError(f"--mor {m}: expected a MOR > 0 m")
+    check_unique_names(mors, lambda m: f"{m:g}", "--mor")
+    if camera is not None:
+        camera = str(Path(camera).resolve())
+        if not Path(camera).is_file():
+            raise FogsimInputError(f"--camera {camera}: camera JSON not found")
+    params = {"mors": mors, "camera": camera, "depth_scale": depth_scale,
+              "depth_kind": depth_kind, "depth_suffix": depth_suffix, "mode": mode, "refine": refine,
+              "transmittance": bool(transmittance),
+              "camera_digest": file_digest(camera) if camera else None}
+    pairs = pair_folders(images, depth, depth_suffix)
+    files = [{"image": str(img), "depth": None if d is None else str(d)} for _rel, img, d in pairs]
+    with ThreadPoolExecutor(4) as pool:  # content digests: a changed input is redone on resume
+        digests = list(pool.map(inputs_digest, files))
+    tasks = []
+    for (rel, img, d), fl, dg in zip(pairs, files, digests):
+        fp = {**params, "inputs": dg}
+        tasks.append({"frame": rel, "rel": rel, "image": str(img), "depth": None if d is None else str(d),
+                      "out": str(out), "params": fp, "params_hash": params_hash(fp),
+                      "input_files": {**fl, "camera": camera}})
     manifest = Manifest(out / "manifest.jsonl")
     prev = manifest.load()
-    todo = [t for t in tasks if not Manifest.is_complete(prev.get(t["frame"]), ph, out)]
+    remove_stale_temporaries(out)
+    todo = [t for t in tasks if not Manifest.is_complete(prev.get(t["frame"]), t["params_hash"], out)]
     t0 = time.perf_counter()
     recs = run_tasks(process_pair, todo, workers=workers, engine=engine, progress=progress,
                      desc="fog", on_result=manifest.append)

@@ -11,8 +11,11 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any
+
+from fogsim.errors import FogsimInputError
 
 
 def params_hash(params: dict[str, Any]) -> str:
@@ -28,21 +31,39 @@ class Manifest:
         self.path = Path(path)
 
     def load(self) -> dict[str, dict]:
-        """Last record per frame; a truncated last line (interrupted write) is ignored."""
+        """Last record per frame.
+
+        Lines that cannot be decoded (a truncated last line from an interrupted write, bytes that
+        are not UTF-8, text that is not a JSON object with a ``frame``) are skipped with one
+        warning naming the file and their line numbers; their frames are simply redone.
+        """
         out: dict[str, dict] = {}
         if not self.path.exists():
             return out
-        with open(self.path, encoding="utf-8") as f:
-            for line in f:
-                line = line.strip()
-                if not line:
-                    continue
-                try:
-                    rec = json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-                if isinstance(rec, dict) and "frame" in rec:
-                    out[str(rec["frame"])] = rec
+        if not self.path.is_file():
+            raise FogsimInputError(f"{self.path}: the run manifest is not a regular file")
+        try:
+            blob = self.path.read_bytes()
+        except OSError as exc:
+            raise FogsimInputError(f"{self.path}: cannot read the run manifest ({exc.strerror})") from None
+        bad: list[int] = []
+        for n, raw in enumerate(blob.split(b"\n"), 1):
+            raw = raw.strip()
+            if not raw:
+                continue
+            try:
+                rec = json.loads(raw.decode("utf-8"))
+            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+                bad.append(n)
+                continue
+            if isinstance(rec, dict) and isinstance(rec.get("frame"), (str, int)):
+                out[str(rec["frame"])] = rec
+            else:
+                bad.append(n)
+        if bad:
+            shown = ", ".join(map(str, bad[:5])) + (" ..." if len(bad) > 5 else "")
+            warnings.warn(f"{self.path}: skipped {len(bad)} unreadable line(s) ({shown}); "
+                          "their frames are redone", stacklevel=2)
         return out
 
     def append(self, record: dict) -> None:
@@ -55,8 +76,19 @@ class Manifest:
 
     @staticmethod
     def is_complete(record: dict | None, phash: str, root: Path) -> bool:
-        """True if ``record`` is an ``ok`` record for ``phash`` whose outputs all exist."""
-        if not record or record.get("status") != "ok" or record.get("params_hash") != phash:
+        """True if ``record`` is an ``ok`` record for ``phash`` whose outputs all exist.
+
+        ``phash`` covers the parameters *and* the content digests of the frame's inputs
+        (:mod:`fogsim.datasets.fingerprint`), so a changed input is regenerated.
+        """
+        if not isinstance(record, dict) or record.get("status") != "ok" or record.get("params_hash") != phash:
             return False
         outs = record.get("outputs") or []
-        return bool(outs) and all((root / o).is_file() for o in outs)
+        if not isinstance(outs, list) or not all(isinstance(o, str) for o in outs):
+            return False
+        root = Path(root).resolve()
+        for o in outs:  # a record can only vouch for files inside the output root
+            p = (root / o).resolve()
+            if root not in p.parents or not p.is_file():
+                return False
+        return bool(outs)

@@ -167,10 +167,22 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
     check_spp(spp)
     if not (isinstance(workers, int) and workers >= 1):
         raise FogsimInputError(f"workers={workers!r}: expected an int >= 1")
-    root = Path(out)
-    root.mkdir(parents=True, exist_ok=True)
+    from fogsim.datasets.cityscapes import check_unique_names
+    from fogsim.io.atomic import remove_stale_temporaries
+
+    check_unique_names(mors, mor_str, "--mor")
+    if int(seed) < 0:
+        raise FogsimInputError(f"seed={seed}: expected an integer >= 0")
+    if len(set(lightings)) != len(lightings):
+        raise FogsimInputError(f"lighting={lightings!r}: each lighting once")
+    root = Path(out).resolve()
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise FogsimInputError(f"{root}: cannot create the output folder ({exc.strerror})") from None
     manifest = Manifest(root / "manifest.jsonl")
     done = manifest.load()
+    remove_stale_temporaries(root)
     threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
     tasks, skipped = [], 0
     for i in range(scenes):
