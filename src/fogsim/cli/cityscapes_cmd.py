@@ -60,6 +60,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--transmittance", action="store_true", help="also write transmittance PNGs")
     q.add_argument("--workers", type=nonnegative_int("--workers", 1), default=1)
     q.add_argument("--engine", choices=("local", "ray"), default="local")
+    q.add_argument("--ray-address", help="address of a running Ray cluster (or auto; default: "
+                   "$RAY_ADDRESS, else start a local one)")
     q.add_argument("--no-progress", action="store_true")
     q.set_defaults(func=run_folders_cmd, per_frame_outputs=True)
 
@@ -89,4 +91,5 @@ def run_folders_cmd(args: argparse.Namespace) -> int:
                                depth_scale=args.depth_scale, depth_kind=args.depth_kind,
                                depth_suffix=args.depth_suffix, mode=args.mode, refine=args.refine,
                                transmittance=args.transmittance, workers=args.workers,
-                               engine=args.engine, progress=not args.no_progress))
+                               engine=args.engine, ray_address=args.ray_address,
+                               progress=not args.no_progress))

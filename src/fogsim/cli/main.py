@@ -97,11 +97,14 @@ def _one_line(exc: BaseException) -> str:
 
 def _run(args: argparse.Namespace) -> int:
     if getattr(args, "per_frame_outputs", False):  # dataset runs: all-or-nothing per frame
-        return int(args.func(args) or 0)
-    from fogsim.io.atomic import all_or_nothing
+        rc = int(args.func(args) or 0)
+    else:
+        from fogsim.io.atomic import all_or_nothing
 
-    with all_or_nothing():
-        return int(args.func(args) or 0)
+        with all_or_nothing():
+            rc = int(args.func(args) or 0)
+    sys.stdout.flush()  # a closed stdout shows here, inside the error handling
+    return rc
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -279,7 +279,8 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
     todo = [t for t in tasks if not Manifest.is_complete(previous.get(t["frame"]), t["params_hash"], out)]
     t0 = time.perf_counter()
     records = run_tasks(process_frame, todo, workers=workers, engine=engine, ray_address=ray_address,
-                        progress=progress, desc="Foggy Cityscapes", on_result=manifest.append)
+                        progress=progress, desc="Foggy Cityscapes", on_result=manifest.append,
+                     output_root=str(out))
     failed = [r for r in records if r.get("status") != "ok"]
     secs = time.perf_counter() - t0
     return {"frames": len(tasks), "skipped": len(tasks) - len(todo), "done": len(records) - len(failed),

@@ -79,10 +79,10 @@ def _worker_init() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _stop_pool(pool, futs) -> None:
-    for f in futs:
-        f.cancel()
-    procs = list(getattr(pool, "_processes", {}).values())
+def _stop_pool(pool, futs) -> None:  # noqa: ARG001
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    with contextlib.suppress(Exception):
+        pool.shutdown(wait=False, cancel_futures=True)  # pending tasks never start
     for p in procs:
         with contextlib.suppress(Exception):
             p.terminate()
@@ -91,8 +91,6 @@ def _stop_pool(pool, futs) -> None:
             p.join(timeout=10)
             if p.is_alive():
                 p.kill()
-    with contextlib.suppress(Exception):
-        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def check_ray_address(address: str, timeout_s: float = 10.0) -> None:
@@ -151,7 +149,8 @@ def _iter_ray(fn, tasks: list[dict], workers: int, address: str | None) -> Itera
 
 def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int = 1,
               engine: str = "local", ray_address: str | None = None, progress: bool = True,
-              desc: str = "frames", on_result: Callable[[dict], None] | None = None) -> list[dict]:
+              desc: str = "frames", on_result: Callable[[dict], None] | None = None,
+              output_root: str | None = None) -> list[dict]:
     """Run ``fn`` over ``tasks`` and return the records (in completion order).
 
     Parameters
@@ -167,6 +166,9 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
         Show a progress bar with frames per second and time left.
     on_result : callable, optional
         Called in this process with each record as it arrives (e.g. to append to a manifest).
+    output_root : path, optional
+        Where the frames write; when the run is interrupted (Ctrl-C, SIGTERM) the temporary files
+        of the workers it stopped are removed from there.
     """
     if engine not in ENGINES:
         raise FogsimInputError(f"engine={engine!r}: expected one of {', '.join(ENGINES)}")
@@ -189,6 +191,13 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
                 bar.update(1)
                 if rec.get("status") != "ok":
                     bar.set_postfix_str(f"failed: {rec.get('frame')}")
+    except BaseException:
+        if output_root is not None:
+            from fogsim.io.atomic import remove_stale_temporaries
+
+            with contextlib.suppress(Exception):
+                remove_stale_temporaries(output_root)
+        raise
     finally:
         if bar is not None:
             bar.close()

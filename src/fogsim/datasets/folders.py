@@ -76,7 +76,7 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors:
                 camera: str | None = None, depth_scale: float | None = None, depth_kind: str = "z",
                 depth_suffix: str = "", mode: str = "linear", refine: str | None = None,
                 transmittance: bool = False, workers: int = 1, engine: str = "local",
-                progress: bool = True) -> dict:
+                ray_address: str | None = None, progress: bool = True) -> dict:
     """Fog every image of a paired folder at each MOR; returns a summary like run_cityscapes."""
     from fogsim.datasets.engine import run_tasks
     from fogsim.datasets.manifest import Manifest, params_hash
@@ -119,8 +119,10 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors:
     remove_stale_temporaries(out)
     todo = [t for t in tasks if not Manifest.is_complete(prev.get(t["frame"]), t["params_hash"], out)]
     t0 = time.perf_counter()
-    recs = run_tasks(process_pair, todo, workers=workers, engine=engine, progress=progress,
-                     desc="fog", on_result=manifest.append)
+    recs = run_tasks(process_pair, todo, workers=workers, engine=engine, ray_address=ray_address,
+                     progress=progress,
+                     desc="fog", on_result=manifest.append,
+                     output_root=str(out))
     failed = [r for r in recs if r.get("status") != "ok"]
     return {"frames": len(tasks), "skipped": len(tasks) - len(todo), "done": len(recs) - len(failed),
             "failed": len(failed), "failures": [{"frame": r["frame"], "error": r.get("error")} for r in failed],

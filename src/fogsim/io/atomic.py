@@ -106,9 +106,14 @@ class Transaction:
 
     # -- commit / abort ----------------------------------------------------------------
     def commit(self) -> None:
-        for tmp, final, special in self.pending:
-            _finish(tmp, final, special)
-        self.pending.clear()
+        try:
+            while self.pending:
+                tmp, final, special = self.pending[0]
+                _finish(tmp, final, special)
+                self.pending.pop(0)
+        except BaseException:
+            self.abort()  # e.g. a full disk while renaming: remove what is left
+            raise
 
     def abort(self) -> None:
         for tmp, _final, _special in self.pending:

@@ -198,7 +198,8 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
             tasks.append({"frame": fid, "out": str(root), "params": {**params, "threads": threads},
                           "params_hash": ph})
     recs = run_tasks(process_frame, tasks, workers=workers, engine=engine, ray_address=ray_address,
-                     progress=progress, desc="render", on_result=manifest.append)
+                     progress=progress, desc="render", on_result=manifest.append,
+                     output_root=str(root))
     failures = [r for r in recs if r.get("status") != "ok"]
     return {"frames": scenes * len(lightings), "rendered": len(recs) - len(failures),
             "skipped": skipped, "failed": len(failures),
