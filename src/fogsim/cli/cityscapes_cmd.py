@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from fogsim.cli.common import nonnegative_int, positive_float
+from fogsim.cli.common import add_engine_arguments, nonnegative_int, positive_float
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -35,11 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "fog-free, as published) or physical (planes linear in inverse depth, clamped "
                    "segments refilled)")
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="run seed; frame seeds derive from it and the frame id")
-    p.add_argument("--workers", type=nonnegative_int("--workers", 1), default=1,
-                   help="parallel workers (default 1)")
-    p.add_argument("--engine", choices=("local", "ray"), default="local",
-                   help="local process pool (default) or a Ray cluster (pip install 'fogsim[ray]')")
-    p.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local one)")
+    add_engine_arguments(p)
     p.add_argument("--limit", type=nonnegative_int("--limit", 1), help="only the first N frames (for a try-out)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_cityscapes_cmd, per_frame_outputs=True)
@@ -58,10 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--mode", choices=("linear", "reference"), default="linear")
     q.add_argument("--refine", choices=("guided", "none"))
     q.add_argument("--transmittance", action="store_true", help="also write transmittance PNGs")
-    q.add_argument("--workers", type=nonnegative_int("--workers", 1), default=1)
-    q.add_argument("--engine", choices=("local", "ray"), default="local")
-    q.add_argument("--ray-address", help="address of a running Ray cluster (or auto; default: "
-                   "$RAY_ADDRESS, else start a local one)")
+    add_engine_arguments(q)
     q.add_argument("--no-progress", action="store_true")
     q.set_defaults(func=run_folders_cmd, per_frame_outputs=True)
 

@@ -40,6 +40,21 @@ def nonnegative_int(name: str, lo: int = 0):
     return parse
 
 
+def add_engine_arguments(p: argparse.ArgumentParser) -> None:
+    """``--workers``, ``--engine``, ``--ray-address``: the same for every dataset command."""
+    g = p.add_argument_group("engine (docs/scaling.md)")
+    g.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine (default); ray: a Ray cluster "
+                   "(pip install 'fogsim[ray]'); input and output roots must then be on a "
+                   "filesystem every node sees at the same path")
+    g.add_argument("--workers", type=nonnegative_int("--workers", 1), default=None, metavar="N",
+                   help="local: N parallel processes (default 1); ray: at most N frames in flight "
+                   "on the cluster (default: as many as its CPUs run, one CPU per frame)")
+    g.add_argument("--ray-address", metavar="ADDR",
+                   help="Ray cluster: host:port, ray://host:port or auto (default: $RAY_ADDRESS; "
+                   "with neither, a private one-node Ray is started, with a warning)")
+
+
 def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True) -> None:
     g = p.add_argument_group("fog density (give one)")
     nargs = "+" if multiple else None

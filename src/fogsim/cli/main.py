@@ -25,7 +25,6 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from fogsim import __version__
 from fogsim.errors import FogsimDependencyError, FogsimInputError
 
 #: Command modules, in the order shown by ``fogsim --help``. Add new commands here.
@@ -36,6 +35,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fogsim.cli.lidar_cmd",
     "fogsim.cli.cityscapes_cmd",
     "fogsim.cli.render_cmd",
+    "fogsim.cli.completion_cmd",
 )
 
 
@@ -44,10 +44,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+class _VersionAction(argparse.Action):
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from fogsim.cli.version_info import version_text
+
+        print(version_text())
+        parser.exit(0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="fogsim", description="Physically based synthetic fog for camera "
                      "images and LiDAR point clouds.")
-    parser.add_argument("--version", action="version", version=f"fogsim {__version__}")
+    parser.add_argument("--version", action=_VersionAction,
+                        help="show fogsim's version, its key dependencies and the extras found")
     parser.add_argument("--debug", action="store_true",
                         help="show the Python traceback of internal errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)

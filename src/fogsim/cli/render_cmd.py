@@ -7,7 +7,7 @@ import json
 import re
 import sys
 
-from fogsim.cli.common import positive_float
+from fogsim.cli.common import add_engine_arguments, positive_float
 from fogsim.render._mitsuba import VARIANTS
 
 
@@ -56,9 +56,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="Mitsuba variant (default: the fastest that passes a probe kernel: "
                    "cuda_ad_rgb with a GPU, llvm_ad_rgb with a working libLLVM, else scalar_rgb)")
     p.add_argument("--seed", type=_count("--seed", 0), default=0, help="run seed (default 0)")
-    p.add_argument("--workers", type=_count("--workers"), default=1, help="parallel processes (default 1)")
-    p.add_argument("--engine", choices=("local", "ray"), default="local")
-    p.add_argument("--ray-address")
+    add_engine_arguments(p)
     p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run_render_cmd, per_frame_outputs=True)

@@ -254,7 +254,7 @@ def process_frame(task: dict) -> dict:
 
 def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.02),
                    refinements=("guided",), splits=("train", "val", "test"), list_file=None,
-                   depth_method: str = "stereoscopic", seed: int = 0, workers: int = 1,
+                   depth_method: str = "stereoscopic", seed: int = 0, workers: int | None = None,
                    completion_preset: str = "reference",
                    engine: str = "local", ray_address: str | None = None, progress: bool = True,
                    limit: int | None = None) -> dict:
@@ -280,6 +280,7 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
     t0 = time.perf_counter()
     records = run_tasks(process_frame, todo, workers=workers, engine=engine, ray_address=ray_address,
                         progress=progress, desc="Foggy Cityscapes", on_result=manifest.append,
+                        input_roots={"input root": str(root)},
                      output_root=str(out))
     failed = [r for r in records if r.get("status") != "ok"]
     secs = time.perf_counter() - t0

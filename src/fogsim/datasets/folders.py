@@ -75,7 +75,7 @@ def process_pair(task: dict) -> dict:
 def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors: list[float],
                 camera: str | None = None, depth_scale: float | None = None, depth_kind: str = "z",
                 depth_suffix: str = "", mode: str = "linear", refine: str | None = None,
-                transmittance: bool = False, workers: int = 1, engine: str = "local",
+                transmittance: bool = False, workers: int | None = None, engine: str = "local",
                 ray_address: str | None = None, progress: bool = True) -> dict:
     """Fog every image of a paired folder at each MOR; returns a summary like run_cityscapes."""
     from fogsim.datasets.engine import run_tasks
@@ -122,6 +122,8 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors:
     recs = run_tasks(process_pair, todo, workers=workers, engine=engine, ray_address=ray_address,
                      progress=progress,
                      desc="fog", on_result=manifest.append,
+                     input_roots={"image folder": str(images), "depth folder": str(depth),
+                                  **({"camera": camera} if camera else {})},
                      output_root=str(out))
     failed = [r for r in recs if r.get("status") != "ok"]
     return {"frames": len(tasks), "skipped": len(tasks) - len(todo), "done": len(recs) - len(failed),

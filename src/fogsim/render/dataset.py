@@ -120,7 +120,7 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
                        lightings=("day", "night"), spp: int = 64, width: int = 1024,
                        height: int = 512, seed: int = 0, fog: str = "homogeneous",
                        max_depth: int = 16, exposure: float = 1.0, variant: str | None = None,
-                       workers: int = 1, engine: str = "local", ray_address: str | None = None,
+                       workers: int | None = None, engine: str = "local", ray_address: str | None = None,
                        progress: bool = True) -> dict[str, Any]:
     """Render ``scenes`` streets x ``lightings``, each clear and at every MOR, into ``out``.
 
@@ -165,7 +165,7 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
         raise FogsimInputError(f"fog={fog!r}: expected one of {', '.join(FOG_KINDS)}")
     check_size(width, height)
     check_spp(spp)
-    if not (isinstance(workers, int) and workers >= 1):
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise FogsimInputError(f"workers={workers!r}: expected an int >= 1")
     from fogsim.datasets.cityscapes import check_unique_names
     from fogsim.io.atomic import remove_stale_temporaries
@@ -175,6 +175,11 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
         raise FogsimInputError(f"seed={seed}: expected an integer >= 0")
     if len(set(lightings)) != len(lightings):
         raise FogsimInputError(f"lighting={lightings!r}: each lighting once")
+    # Decide the Mitsuba variant once, here: it is part of every frame's resume key and reaches
+    # the workers (local processes inherit the environment, Ray workers get it forwarded).
+    from fogsim.render._mitsuba import mitsuba_variant
+
+    variant = mitsuba_variant(variant).variant()
     root = Path(out).resolve()
     try:
         root.mkdir(parents=True, exist_ok=True)
@@ -183,7 +188,7 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
     manifest = Manifest(root / "manifest.jsonl")
     done = manifest.load()
     remove_stale_temporaries(root)
-    threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else None
+    threads = max(1, (os.cpu_count() or 1) // workers) if engine == "local" and (workers or 1) > 1 else None
     tasks, skipped = [], 0
     for i in range(scenes):
         for light in lightings:
@@ -198,6 +203,7 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
             tasks.append({"frame": fid, "out": str(root), "params": {**params, "threads": threads},
                           "params_hash": ph})
     recs = run_tasks(process_frame, tasks, workers=workers, engine=engine, ray_address=ray_address,
+                     env={"FOGSIM_MITSUBA_VARIANT": variant},
                      progress=progress, desc="render", on_result=manifest.append,
                      output_root=str(root))
     failures = [r for r in recs if r.get("status") != "ok"]
