@@ -291,7 +291,7 @@ def test_missing_llvm_says_what_to_install(monkeypatch):
     with pytest.raises(FogsimDependencyError, match="libllvm"):
         mitsuba_variant("llvm_ad_rgb")
     with pytest.raises(FogsimInputError, match="variant"):
-        mitsuba_variant("cuda_ad_rgb")
+        mitsuba_variant("scalar_spectral")  # a Mitsuba variant fogsim does not render with
 
 
 def test_core_does_not_import_mitsuba():
