@@ -60,7 +60,8 @@ def _files(folder: Path):
 
 def test_version(capsys):
     rc, out, _ = run(["--version"], capsys)
-    assert rc == 0 and out.strip() == f"fogsim {fogsim.__version__}"
+    assert rc == 0 and out.splitlines()[0] == f"fogsim {fogsim.__version__}"
+    assert "numpy" in out and "extras found:" in out
 
 
 def test_no_command_prints_help(capsys):

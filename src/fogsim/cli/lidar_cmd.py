@@ -1,13 +1,40 @@
-"""``fogsim lidar`` and ``fogsim lidar-power``: fog on point-cloud files, power curves."""
+"""``fogsim lidar`` and ``fogsim lidar-power``: fog on point-cloud files, power curves.
+
+Every output path is validated before any work (format from the name, picture format, not an
+input, not another output of the same call); ``main`` runs the call inside
+:func:`fogsim.io.atomic.all_or_nothing`, so a failure late in the call leaves no output at all.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
 
+from fogsim.cli.common import nonnegative_int, positive_float
 from fogsim.errors import FogsimInputError
+
+EPILOG = """examples:
+  fogsim lidar 000000.bin --mor 50 --sensor hdl64 -o foggy.bin --labels labels.npy --plot fog.png
+  fogsim lidar survey.las --mor 80 --sensor-origin=500123.4,4182345.6,12.3 -o foggy.las
+  fogsim lidar-power --mor 50 --sensor hdl64 --plot power.png
+"""
+
+
+def _sensor_origin(text: str) -> tuple[float, float, float]:
+    """argparse type of ``--sensor-origin X,Y,Z`` (metres, in the cloud's frame)."""
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"--sensor-origin {text!r}: expected three finite numbers "
+                                         "X,Y,Z in metres (negative first value: "
+                                         "--sensor-origin=-1,2,3)")
+    return vals  # type: ignore[return-value]
 
 
 def _fog_from_args(args):
@@ -18,27 +45,82 @@ def _fog_from_args(args):
     if args.alpha is not None:
         return Fog(sigma_t_per_m=args.alpha)
     if args.mor is None:
-        raise FogsimInputError("--mor: expected the meteorological optical range in metres")
-    if not args.mor > 0:
-        raise FogsimInputError(f"--mor={args.mor}: expected a MOR > 0 m")
+        raise FogsimInputError("--mor: expected the meteorological optical range in metres "
+                               "(or --alpha, the extinction in 1/m)")
     return Fog.from_mor(args.mor)
+
+
+def _sensor_from_args(args):
+    from fogsim.lidar import SENSOR_PRESETS, get_sensor  # noqa: PLC0415
+
+    try:
+        return get_sensor(args.sensor)
+    except FogsimInputError:
+        raise FogsimInputError(f"--sensor {args.sensor}: unknown sensor preset; expected one of "
+                               f"{', '.join(sorted(SENSOR_PRESETS))}") from None
+
+
+def _check_plot_path(path: str, param: str = "--plot") -> None:
+    from matplotlib.figure import Figure  # noqa: PLC0415
+
+    from fogsim.io.atomic import check_output_path  # noqa: PLC0415
+
+    kinds = Figure().canvas.get_supported_filetypes()
+    ext = Path(path).suffix.lower().lstrip(".")
+    if ext not in kinds:
+        what = f"picture format {ext!r} is not supported by matplotlib" if ext else "no extension"
+        raise FogsimInputError(f"{param} {path}: {what}; expected a name ending in "
+                               f"{', '.join('.' + k for k in sorted(kinds))}")
+    check_output_path(path, param)
+
+
+def _check_outputs(args) -> str:
+    """Validate every output of ``fogsim lidar`` before any work; returns the output format."""
+    from fogsim.io.atomic import check_output_path, protect_inputs  # noqa: PLC0415
+    from fogsim.io.pointcloud import _laspy, detect_format  # noqa: PLC0415
+
+    protect_inputs((args.input, "input point cloud"))
+    out_fmt = args.out_format
+    if out_fmt is None:
+        try:
+            out_fmt = detect_format(args.output)
+        except FogsimInputError:
+            raise FogsimInputError(f"-o {args.output}: unknown point-cloud format "
+                                   f"{Path(args.output).suffix or '(no extension)'}; expected a "
+                                   "name ending in .bin, .pcd.bin, .pcd, .ply, .las, .laz or .npy "
+                                   "(or give --out-format)") from None
+    check_output_path(args.output, "-o")
+    if out_fmt == "las":
+        _laspy()  # the missing dependency is reported now, not after the work
+    if args.labels:
+        if not str(args.labels).lower().endswith(".npy"):
+            raise FogsimInputError(f"--labels {args.labels}: expected a .npy file name (the labels "
+                                   "are written as a uint8 .npy array)")
+        check_output_path(args.labels, "--labels")
+    if args.plot:
+        _check_plot_path(args.plot)
+    return out_fmt
 
 
 def _run_lidar(args) -> int:
     from fogsim.io.atomic import atomic_path  # noqa: PLC0415
     from fogsim.io.pointcloud import read_points, write_points  # noqa: PLC0415
-    from fogsim.lidar import fog_points, get_sensor  # noqa: PLC0415
+    from fogsim.lidar import fog_points  # noqa: PLC0415
 
+    out_fmt = _check_outputs(args)
     fog = _fog_from_args(args)
-    sensor = get_sensor(args.sensor)
+    sensor = _sensor_from_args(args)
     cloud = read_points(args.input, format=args.format)
     scale = args.intensity_scale or cloud.intensity_scale
     rng = None if args.no_noise else np.random.default_rng(args.seed)
-    res = fog_points(cloud.points, fog, sensor=sensor, mode=args.mode, intensity_scale=scale,
-                     rng=rng, lost="keep" if args.keep_lost else "drop",
-                     return_mode=args.return_mode)
+    try:
+        res = fog_points(cloud.points, fog, sensor=sensor, mode=args.mode, intensity_scale=scale,
+                         rng=rng, lost="keep" if args.keep_lost else "drop",
+                         return_mode=args.return_mode, sensor_origin_m=args.sensor_origin)
+    except FogsimInputError as exc:  # about the file's points: name the file
+        raise FogsimInputError(f"{args.input}: {exc}") from None
     out_scale = "uint8" if args.mode == "reference" else scale
-    write_points(args.output, res.points, columns=cloud.columns, format=args.out_format,
+    write_points(args.output, res.points, columns=cloud.columns, format=out_fmt,
                  intensity_scale=out_scale if out_scale != "auto" else "unit")
     if args.labels:
         with atomic_path(args.labels) as tmp:
@@ -47,7 +129,15 @@ def _run_lidar(args) -> int:
     if args.plot:
         from fogsim.lidar.plots import plot_fog_result  # noqa: PLC0415
 
-        plot_fog_result(args.plot, cloud.points, res,
+        before, shown = cloud.points, res
+        if args.sensor_origin is not None:  # the picture is drawn in the sensor frame
+            origin = np.asarray(args.sensor_origin, dtype=np.float64)
+            before = cloud.points.astype(np.float64, copy=True)
+            before[:, :3] -= origin
+            after = res.points.astype(np.float64, copy=True)
+            after[:, :3] -= origin
+            shown = dataclasses.replace(res, points=after)
+        plot_fog_result(args.plot, before, shown,
                         title=f"{Path(args.input).name}: MOR {fog.mor_m:.0f} m, {sensor.model}, "
                               f"{args.mode} mode")
     c = res.counts()
@@ -57,28 +147,35 @@ def _run_lidar(args) -> int:
 
 
 def _run_power(args) -> int:
-    from fogsim.lidar import DEFAULT_SOFT_GAIN, get_sensor  # noqa: PLC0415
+    from fogsim.lidar import DEFAULT_SOFT_GAIN  # noqa: PLC0415
     from fogsim.lidar.plots import plot_power  # noqa: PLC0415
 
+    _check_plot_path(args.plot)
     fog = _fog_from_args(args)
-    if not args.plot:
-        raise FogsimInputError("--plot: expected an output .png path")
-    plot_power(args.plot, fog, get_sensor(args.sensor), soft_gain=DEFAULT_SOFT_GAIN)
+    plot_power(args.plot, fog, _sensor_from_args(args), soft_gain=DEFAULT_SOFT_GAIN)
     print(args.plot)
     return 0
 
 
+def _add_fog_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mor", type=positive_float("--mor"), help="meteorological optical range, m")
+    p.add_argument("--alpha", type=positive_float("--alpha"),
+                   help="extinction alpha, 1/m (instead of --mor)")
+    p.add_argument("--sensor", default="hdl64", help="sensor preset (default hdl64)")
+
+
 def add_parser(subparsers) -> None:
+    from fogsim.io.pointcloud import FORMATS  # noqa: PLC0415
+
     p = subparsers.add_parser("lidar", help="add fog to a LiDAR point cloud",
                               description="Fog a point cloud (.bin, .pcd.bin, .pcd, .ply, "
-                                          ".las/.laz, .npy) with the Hahner et al. 2021 model.")
+                                          ".las/.laz, .npy) with the Hahner et al. 2021 model.",
+                              epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("input", help="input point cloud")
     p.add_argument("-o", "--output", required=True, help="output point cloud")
-    p.add_argument("--mor", type=float, help="meteorological optical range, m")
-    p.add_argument("--alpha", type=float, help="extinction alpha, 1/m (instead of --mor)")
-    p.add_argument("--sensor", default="hdl64", help="sensor preset (default hdl64)")
+    _add_fog_args(p)
     p.add_argument("--mode", choices=("physical", "reference"), default="physical")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=nonnegative_int("--seed"), default=0,
                    help="seed of the range noise (default 0: reproducible runs)")
     p.add_argument("--no-noise", action="store_true",
                    help="no range noise (physical mode: fog returns exactly at the soft-return peak)")
@@ -88,15 +185,21 @@ def add_parser(subparsers) -> None:
     p.add_argument("--return-mode", dest="return_mode", choices=("strongest", "last"),
                    default="strongest")
     p.add_argument("--keep-lost", action="store_true", help="keep lost points (intensity 0)")
-    p.add_argument("--format", help="input format (default: from the name)")
-    p.add_argument("--out-format", dest="out_format", help="output format (default: from name)")
+    p.add_argument("--sensor-origin", dest="sensor_origin", type=_sensor_origin,
+                   metavar="X,Y,Z",
+                   help="sensor position in the cloud's frame, metres (georeferenced clouds, e.g. "
+                        "UTM LAS: required when fewer than 1%% of the points lie within 1 km of "
+                        "the origin); output stays in the input frame. Negative X: "
+                        "--sensor-origin=-1,2,3")
+    p.add_argument("--format", choices=FORMATS, help="input format (default: from the name)")
+    p.add_argument("--out-format", dest="out_format", choices=FORMATS,
+                   help="output format (default: from the name)")
     p.add_argument("--labels", help="write per-point labels (uint8 .npy) of the output rows")
-    p.add_argument("--plot", help="write a PNG: BEV before/after by label + fog-range histogram")
+    p.add_argument("--plot", help="write a picture (.png, .pdf, .svg, ...): BEV before/after by "
+                                  "label + fog-range histogram")
     p.set_defaults(func=_run_lidar)
 
     q = subparsers.add_parser("lidar-power", help="plot received power of hard and fog returns")
-    q.add_argument("--mor", type=float)
-    q.add_argument("--alpha", type=float)
-    q.add_argument("--sensor", default="hdl64")
-    q.add_argument("--plot", required=True, help="output PNG")
+    _add_fog_args(q)
+    q.add_argument("--plot", required=True, help="output picture (.png, .pdf, .svg, ...)")
     q.set_defaults(func=_run_power)

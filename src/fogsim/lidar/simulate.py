@@ -108,18 +108,84 @@ class LidarFogResult:
         return {LABEL_NAMES[k]: int(bc[k]) for k in range(4)}
 
 
+#: A cloud is refused as "not in the sensor frame" when fewer than FAR_FRACTION of its points lie
+#: within FAR_RANGE_M of the sensor origin (the 1st percentile of the point ranges is beyond 1 km):
+#: a LiDAR sees nothing that far, so such coordinates are georeferenced (UTM LAS, map frames).
+FAR_RANGE_M = 1000.0
+FAR_FRACTION = 0.01
+_BASE_COLUMNS = ("x", "y", "z", "intensity")
+
+
 def _validate_points(points: object, name: str = "points") -> np.ndarray:
-    arr = np.asarray(points)
+    """Shape, dtype and finiteness of a cloud; returns a native-endian C-contiguous array.
+
+    float16/float32 become float32, wider floats float64; integers keep their kind in native byte
+    order; complex, bool, object, string and structured arrays are refused. NaN/inf in any column
+    is refused, whatever the intensity scale.
+    """
+    try:
+        arr = np.asarray(points)
+    except (TypeError, ValueError) as exc:  # ragged nested lists
+        raise FogsimInputError(f"{name}: expected an (N, F) numeric array ({exc})") from None
     if arr.ndim != 2 or arr.shape[1] < 4:
         raise FogsimInputError(f"{name}: expected an (N, F) array with F >= 4 columns "
                                f"(x, y, z, intensity, ...), got shape {arr.shape}")
-    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
-        raise FogsimInputError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
-    if arr.shape[0] and not np.all(np.isfinite(arr[:, :3])):
-        bad = int((~np.isfinite(arr[:, :3])).any(axis=1).sum())
-        raise FogsimInputError(f"{name}: {bad} points with NaN/inf coordinates; expected finite "
-                               "x, y, z (drop them first)")
+    if arr.dtype.fields is not None or arr.dtype.kind not in "fiu":
+        raise FogsimInputError(f"{name}: expected a real float or integer array, got dtype "
+                               f"{arr.dtype} (complex, bool, object, string and structured arrays "
+                               "are not point clouds)")
+    if arr.dtype.kind == "f":
+        target = np.dtype(np.float32 if arr.dtype.itemsize <= 4 else np.float64)
+    else:
+        target = arr.dtype.newbyteorder("=")
+    arr = np.ascontiguousarray(arr, dtype=target)
+    if arr.dtype.kind == "f" and arr.shape[0]:
+        finite = np.isfinite(arr)
+        if not finite.all():
+            bad = (~finite).sum(axis=0)
+            where = ", ".join(
+                f"column {k} ({_BASE_COLUMNS[k]}): {int(c)}" if k < 4 else f"column {k}: {int(c)}"
+                for k, c in enumerate(bad) if c)
+            raise FogsimInputError(f"{name}: NaN/inf values in {where}; expected finite values in "
+                                   "every column (drop those points first)")
     return arr
+
+
+def _validate_origin(origin: object) -> np.ndarray | None:
+    if origin is None:
+        return None
+    try:
+        o = np.asarray(origin, dtype=np.float64)
+    except (TypeError, ValueError):
+        o = np.zeros(0)
+    if o.shape != (3,) or not np.all(np.isfinite(o)):
+        raise FogsimInputError(f"sensor_origin_m={origin!r}: expected three finite numbers "
+                               "(x, y, z), the sensor position in metres in the cloud's frame")
+    return o
+
+
+def _check_sensor_frame(arr: np.ndarray, origin: np.ndarray | None, name: str = "points") -> None:
+    """Refuse clouds far from the sensor origin (see :data:`FAR_RANGE_M`); ``arr`` is finite."""
+    n = arr.shape[0]
+    if n == 0:
+        return
+    bound = max(-float(arr.min()), float(arr.max()))  # flat reductions: cheap shortcut
+    if bound <= FAR_RANGE_M / math.sqrt(3.0):
+        return
+    xyz = arr[:, :3] if arr.dtype.kind == "f" else arr[:, :3].astype(np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        r2 = np.einsum("ij,ij->i", xyz, xyz)  # float32 overflow gives inf: far, as it should
+    near = int(np.count_nonzero(r2 <= FAR_RANGE_M ** 2))
+    if near >= FAR_FRACTION * n:
+        return
+    p1_km = float(np.sqrt(np.percentile(r2.astype(np.float64), 100 * FAR_FRACTION))) / 1000.0
+    frame = ("the sensor origin" if origin is None else
+             f"sensor_origin_m=({', '.join(f'{v:.6g}' for v in origin)})")
+    raise FogsimInputError(
+        f"{name}: only {near} of {n} points lie within {FAR_RANGE_M:g} m of {frame} (1st "
+        f"percentile of the ranges {p1_km:.4g} km); expected coordinates in the sensor frame. "
+        "Georeferenced cloud (e.g. a UTM LAS)? Pass the sensor position in the cloud's frame: "
+        "sensor_origin_m=(x, y, z) (CLI: --sensor-origin X,Y,Z)")
 
 
 def _as_fog(fog: Fog | float) -> Fog:
@@ -157,13 +223,19 @@ def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPres
                soft_gain: float = DEFAULT_SOFT_GAIN, clear_snr_min: float = 2.0,
                reference_beta: str = "corrected", reference_noise_m: float = 10.0,
                reference_noise_variant: str = "v4", reference_gain: bool = True,
+               sensor_origin_m: tuple[float, float, float] | None = None,
                ) -> LidarFogResult:
     """Add fog to a LiDAR point cloud.
 
     Parameters
     ----------
     points : ndarray (N, F), F >= 4
-        Columns x, y, z (metres, sensor frame), intensity, then any extra columns (kept).
+        Columns x, y, z (metres, sensor frame unless ``sensor_origin_m`` is given), intensity,
+        then any extra columns (kept). Float or integer, any byte order or memory layout
+        (float16 is computed and returned as float32, wider floats as float64). Every value must
+        be finite. A cloud with fewer than 1 % of its points within 1 km of the sensor (1st
+        percentile of the ranges beyond 1 km, :data:`FAR_RANGE_M`) is refused: it is not in the
+        sensor frame (e.g. a georeferenced LAS); give ``sensor_origin_m``.
     fog : Fog or float
         The fog (``Fog.from_mor(50)``) or a MOR in metres.
     sensor : str or SensorPreset
@@ -190,12 +262,17 @@ def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPres
         Reference mode: beta = 0.046/MOR at call time (viewer) or the batch script's stale value.
     reference_noise_m, reference_noise_variant, reference_gain
         Reference mode: noise amplitude (0 disables), variant v1-v4, max-based gain.
+    sensor_origin_m : (x, y, z), optional
+        Sensor position in the cloud's frame (georeferenced clouds). The origin is subtracted in
+        float64, the cloud fogged in the sensor frame, and the origin added back: the output is in
+        the input's frame (and dtype; fogged in float64).
 
     Returns
     -------
     LidarFogResult
     """
     arr = _validate_points(points)
+    origin = _validate_origin(sensor_origin_m)
     fog = _as_fog(fog)
     sensor = get_sensor(sensor)
     if mode not in ("physical", "reference"):
@@ -213,11 +290,25 @@ def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPres
     if rng is not None and not isinstance(rng, np.random.Generator):
         raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int seed or None")
     scale = resolve_scale(intensity_scale)
+    work = arr
+    if origin is not None:
+        work = arr.astype(np.float64, copy=True)
+        work[:, :3] -= origin
+    _check_sensor_frame(work, origin)
     if mode == "reference":
-        return _fog_reference(arr, fog, scale, rng, reference_beta, reference_noise_m,
-                              reference_noise_variant, reference_gain)
-    return _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convention,
-                         soft_gain, clear_snr_min)
+        res = _fog_reference(work, fog, scale, rng, reference_beta, reference_noise_m,
+                             reference_noise_variant, reference_gain)
+    else:
+        res = _fog_physical(work, fog, sensor, scale, rng, return_mode, lost, range_convention,
+                            soft_gain, clear_snr_min)
+    if origin is None:
+        return res
+    out = np.array(res.points, dtype=np.float64, copy=True)
+    out[:, :3] += origin
+    if mode == "physical" and arr.dtype != np.float64:
+        out = (np.rint(out) if arr.dtype.kind in "iu" else out).astype(arr.dtype)
+    return LidarFogResult(out, res.labels, res.kept,
+                          {**res.info, "sensor_origin_m": tuple(float(v) for v in origin)})
 
 
 def _fog_reference(arr, fog, scale, rng, reference_beta, noise_m, variant, gain) -> LidarFogResult:
