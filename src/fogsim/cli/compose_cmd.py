@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -15,7 +16,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("rgb", metavar="RGB", help="clear 8-bit RGB image")
     p.add_argument("transmittance", metavar="T", help="transmittance: 8-bit PNG (t = v/255), "
-                   "16-bit PNG (t = v/65535) or .npy float in [0, 1]")
+                   "16-bit PNG (t = v/65535), or .npy/.npz: float in [0, 1], uint8 or uint16")
     p.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB in [0,1]")
     p.add_argument("--mode", choices=("reference", "linear"), default="reference",
@@ -24,23 +25,59 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def _read_transmittance(path: str, shape: tuple[int, int], image: str):
+    """The transmittance map of ``path`` for an image of ``shape``, validated (one-line errors
+    naming the file): (H, W) or (H, W, 3); uint8 (v/255), uint16 (v/65535) or float in [0, 1]."""
     import numpy as np
 
     from fogsim.errors import FogsimInputError
-    from fogsim.image.pipeline import compose
-    from fogsim.io.images import read_image_raw, read_rgb, write_image
+    from fogsim.io.images import read_image_raw
 
-    rgb = read_rgb(args.rgb)
-    if args.transmittance.lower().endswith(".npy"):
-        try:
-            t = np.load(args.transmittance, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise FogsimInputError(f"{args.transmittance}: cannot read ({exc})") from None
-    else:
-        t = read_image_raw(args.transmittance, "transmittance")
-        if t.ndim == 3:
+    if path.lower().endswith((".npy", ".npz")):
+        from fogsim.io.depth import read_array
+
+        t, _ = read_array(path, "transmittance", keys=("transmittance", "t"),
+                          key_option="the name 'transmittance' (or use a .npy)", channels=(1, 3))
+        if t.ndim == 3 and t.shape[2] == 1:
             t = t[..., 0]
+    else:
+        t = read_image_raw(path, "transmittance")
+        if t.ndim == 3 and (t == t[..., :1]).all():  # grey stored as RGB
+            t = t[..., 0]
+    if t.shape[:2] != shape:
+        raise FogsimInputError(f"{path}: transmittance of {t.shape[1]}x{t.shape[0]} px does not "
+                               f"match the image {image} of {shape[1]}x{shape[0]} px")
+    if t.dtype.kind in "iu" and t.dtype not in (np.uint8, np.uint16):
+        raise FogsimInputError(f"{path}: transmittance of integer type {t.dtype}; expected float "
+                               "in [0, 1], uint8 (t = v/255) or uint16 (t = v/65535)")
+    if t.dtype.kind == "f":
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        bad = ~np.isfinite(t)
+        if bad.any():
+            raise FogsimInputError(f"{path}: transmittance contains {int(bad.sum())} NaN or "
+                                   "infinite values; expected finite values in [0, 1]")
+        lo, hi = float(t.min()), float(t.max())
+        if lo < 0.0 or hi > 1.0:
+            raise FogsimInputError(f"{path}: transmittance values outside [0, 1] (min {lo:g}, "
+                                   f"max {hi:g})")
+    return np.ascontiguousarray(t)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fogsim.errors import FogsimInputError
+    from fogsim.image.pipeline import compose
+    from fogsim.io.atomic import check_output_path, protect_inputs
+    from fogsim.io.images import has_image_writer, read_rgb, write_image
+
+    protect_inputs((args.rgb, "RGB image"), (args.transmittance, "transmittance input"))
+    if args.output == "":
+        raise FogsimInputError("-o '': expected a file name")
+    if not has_image_writer(args.output):
+        raise FogsimInputError(f"-o {args.output}: no image encoder for the suffix "
+                               f"{os.path.splitext(args.output)[1]!r}; use .png (or .jpg, .tif, ...)")
+    check_output_path(args.output, "-o")  # before any work
+    rgb = read_rgb(args.rgb)
+    t = _read_transmittance(args.transmittance, rgb.shape[:2], args.rgb)
     airlight = "reference" if args.airlight == "auto" else args.airlight
     foggy = compose(rgb, t, airlight, mode=args.mode)
     write_image(args.output, foggy)

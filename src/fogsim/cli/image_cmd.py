@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import add_fog_arguments, fogs_from_args, format_output, parse_intrinsics
+from fogsim.cli.common import (add_fog_arguments, fogs_from_args, format_output, nonnegative_int,
+                               parse_intrinsics, positive_float)
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -19,6 +21,19 @@ EPILOG = """examples:
   fogsim image left.png --right right.png --camera cam.json --mor 300 -o foggy.png
   fogsim image img.png --depth kitti_depth.png --depth-scale 0.00390625 --camera cam.json --mor 80 -o f.png
 """
+
+
+def _finite_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not np.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text}")
+        return v
+
+    return parse
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,8 +46,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     src = p.add_argument_group("geometry (give one of --depth, --disparity, --right)")
     src.add_argument("--depth", metavar="D", help="metric depth: .npy/.npz (metres), 16-bit PNG "
                      "with --depth-scale, .exr")
-    src.add_argument("--depth-scale", type=float, metavar="S", help="metres per stored unit "
-                     "(required for PNG depth; KITTI: 0.00390625 = 1/256)")
+    src.add_argument("--depth-scale", type=positive_float("--depth-scale"), metavar="S",
+                     help="metres per stored unit (required for PNG depth; KITTI: 0.00390625 = 1/256)")
     src.add_argument("--depth-key", metavar="K", help="array name inside an .npz")
     src.add_argument("--depth-kind", choices=("z", "distance"), default="z",
                      help="z: planar depth along the optical axis (default; needs intrinsics); "
@@ -48,14 +63,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--completion-preset", choices=("reference", "physical"), default="reference",
                      help="stereoscopic completion: as published, or with planes in inverse depth "
                      "and clamped segments refilled")
-    src.add_argument("--seed", type=int, default=0, help="seed of the stereoscopic completion's "
-                     "RANSAC (default 0)")
+    src.add_argument("--seed", type=nonnegative_int("--seed"), default=0,
+                     help="seed of the stereoscopic completion's RANSAC, >= 0 (default 0)")
     src.add_argument("--camera", metavar="J", help="camera JSON (Cityscapes, Synscapes or "
                      "{fx, fy, cx, cy, baseline_m})")
     src.add_argument("--intrinsics", metavar="fx,fy,cx,cy", help="intrinsics in pixels "
                      "(0-based principal point) instead of --camera")
-    src.add_argument("--baseline", type=float, metavar="B", help="stereo baseline in metres "
-                     "(overrides the camera JSON)")
+    src.add_argument("--baseline", type=positive_float("--baseline"), metavar="B",
+                     help="stereo baseline in metres (overrides the camera JSON)")
     add_fog_arguments(p)
     g = p.add_argument_group("model")
     g.add_argument("--mode", choices=("linear", "reference"), default="linear",
@@ -66,12 +81,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "Cityscapes-DBF, needs --instance-ids)")
     g.add_argument("--instance-ids", metavar="PATH", help="Cityscapes gtFine_instanceIds 16-bit "
                    "PNG: the semantic reference of --refine dbf")
-    g.add_argument("--height-fog", type=float, metavar="H_M",
+    g.add_argument("--height-fog", type=positive_float("--height-fog"), metavar="H_M",
                    help="inhomogeneous ground fog: extinction decays as exp(-z/H_M) with height; "
                    "--mor/--beta then give the ground-level density (needs intrinsics)")
-    g.add_argument("--camera-height", type=float, default=1.5, metavar="M",
+    g.add_argument("--camera-height", type=_finite_float("--camera-height"), default=1.5,
+                   metavar="M",
                    help="camera height above the ground for --height-fog (default 1.5 m)")
-    g.add_argument("--pitch", type=float, default=0.0, metavar="RAD",
+    g.add_argument("--pitch", type=_finite_float("--pitch"), default=0.0, metavar="RAD",
                    help="camera pitch for --height-fog, radians, positive looks up (default 0)")
     g.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB values in [0,1]")
@@ -138,16 +154,83 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
             from fogsim.io.images import read_image_raw
 
             right = read_rgb(args.right, "right image")
+            if right.shape != rgb.shape:
+                raise FogsimInputError(f"stereo pair: left {args.rgb} {rgb.shape} and right "
+                                       f"{args.right} {right.shape} differ in shape; a rectified "
+                                       "pair has equal sizes")
             raw = read_image_raw(args.disparity, "disparity")
             res = complete_depth_stereoscopic(rgb, right, raw, k, rng=args.seed,
                                               preset=args.completion_preset)
             return res.depth_m, None, k, f"{dm.source}, stereoscopic completion (seed {args.seed})"
         return dm.depth_m, None, k, dm.source
     right = read_rgb(args.right, "right image")
-    disp = disparity_sgbm(rgb, right)
+    disp = disparity_sgbm(rgb, right, left_name=str(args.rgb), right_name=str(args.right))
     depth = disparity_to_depth(np.nan_to_num(disp, nan=0.0), k.baseline_m, k.fx)
     depth[np.isnan(disp)] = np.nan
     return depth, None, k, f"{Path(args.right).name} (SGBM)"
+
+
+def protect_and_plan_outputs(args: argparse.Namespace, fogs: list) -> list[tuple[Path, Path | None]]:
+    """Protect the inputs of the call and validate every output name before any work.
+
+    Returns ``(image output, transmittance output or None)`` per fog. Refused (one-line
+    :class:`FogsimInputError`): a folder or unwritable folder as output, an output that is an
+    input, two outputs that resolve to the same file (also once the ``{mor}``/``{beta}``
+    placeholders are filled), a suffix OpenCV has no encoder for.
+    """
+    from fogsim.io.atomic import check_output_path, protect_inputs
+    from fogsim.io.images import has_image_writer
+
+    protect_inputs((args.rgb, "RGB image"), (args.depth, "--depth input"),
+                   (args.disparity, "--disparity input"), (args.right, "--right image"),
+                   (args.camera, "--camera JSON"), (args.instance_ids, "--instance-ids input"))
+    if args.output == "":
+        raise FogsimInputError("-o '': expected a file name")
+    if args.transmittance is not None and not args.transmittance.lower().endswith((".png", ".npy")):
+        raise FogsimInputError(f"--transmittance {args.transmittance}: expected a .png or .npy name")
+    many = len(fogs) > 1
+    plan: list[tuple[Path, Path | None]] = []
+    seen: dict[str, str] = {}
+
+    def claim(path: Path, param: str) -> None:
+        check_output_path(path, param)
+        key = os.path.realpath(path)
+        if key in seen:  # also outside a transaction (library use of run())
+            raise FogsimInputError(f"{param} {path}: two outputs of the same call resolve to this "
+                                   f"file ({seen[key]} too); make the names unique")
+        seen[key] = param
+
+    def fill(template: str, fog, param: str) -> Path:
+        try:
+            return format_output(template, fog, many)
+        except FogsimInputError as exc:  # format_output speaks of -o; name the right option
+            msg = str(exc)
+            raise FogsimInputError(param + msg[2:] if msg.startswith("-o ") else msg) from None
+
+    for fog in fogs:
+        out = fill(args.output, fog, "-o")
+        if not has_image_writer(out):
+            raise FogsimInputError(f"-o {out}: no image encoder for the suffix {out.suffix!r}; "
+                                   "use .png (or .jpg, .tif, .webp, ...)")
+        claim(out, "-o")
+        tpath = None
+        if args.transmittance is not None:
+            tpath = fill(args.transmittance, fog, "--transmittance")
+            claim(tpath, "--transmittance")
+        plan.append((out, tpath))
+    return plan
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """Cheap consistency checks of the options, before any file is read."""
+    refine = args.refine
+    if args.instance_ids and refine != "dbf":
+        raise FogsimInputError(f"--instance-ids {args.instance_ids}: only used by --refine dbf "
+                               f"(refine is {refine or 'the default'})")
+    if refine == "dbf" and not args.instance_ids:
+        raise FogsimInputError("--refine dbf needs --instance-ids PATH (Cityscapes gtFine_instanceIds PNG)")
+    if args.height_fog is not None and not args.height_fog > 0:
+        raise FogsimInputError(f"--height-fog {args.height_fog}: expected a scale height > 0 m")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -156,10 +239,10 @@ def run(args: argparse.Namespace) -> int:
     from fogsim.io.images import read_rgb, write_image, write_npy
 
     fogs = fogs_from_args(args)
+    plan = protect_and_plan_outputs(args, fogs)  # before any compute: bad names cost nothing
+    _check_options(args)
     rgb = read_rgb(args.rgb)
     depth, distance, k, source = _geometry(args, rgb)
-    if args.transmittance and not args.transmittance.lower().endswith((".png", ".npy")):
-        raise FogsimInputError(f"--transmittance {args.transmittance}: expected a .png or .npy name")
     airlight = "reference" if args.airlight == "auto" else args.airlight
     L = estimate_airlight(rgb, airlight)  # once for all densities
     instance_ids = None
@@ -171,9 +254,7 @@ def run(args: argparse.Namespace) -> int:
             raise FogsimInputError(f"--instance-ids {args.instance_ids}: expected a grey "
                                    f"{rgb.shape[1]}x{rgb.shape[0]} PNG, got shape {instance_ids.shape}")
     results = []
-    if args.height_fog is not None and not args.height_fog > 0:
-        raise FogsimInputError(f"--height-fog {args.height_fog}: expected a scale height > 0 m")
-    for fog in fogs:  # compute everything first: bad input never leaves a partial output
+    for fog, (out, tpath) in zip(fogs, plan):  # compute everything first, then write
         t0 = time.perf_counter()
         if args.height_fog is not None:
             from fogsim.physics.heterogeneous import ExponentialHeightFog
@@ -186,8 +267,6 @@ def run(args: argparse.Namespace) -> int:
         else:
             res = fog_image(rgb, depth, distance_m=distance, fog=fog, intrinsics=k, mode=args.mode,
                             refine=args.refine, airlight=L, instance_ids=instance_ids)
-        out = format_output(args.output, fog, len(fogs) > 1)
-        tpath = format_output(args.transmittance, fog, len(fogs) > 1) if args.transmittance else None
         results.append((fog, res, out, tpath, time.perf_counter() - t0))
     for fog, res, out, tpath, secs in results:
         write_image(out, res.foggy)

@@ -12,12 +12,21 @@ Supported inputs (``read_depth``):
 
 A depth that does not look metric is refused unless the caller states its scale: an 8-bit
 image, or float values all within [0, 1] (typical of normalised or inverse "depth").
+
+Arrays of any real numeric type are accepted (float16/32/64, integers, either byte order, C or
+Fortran order) and returned as native, C-contiguous float64; boolean, complex, object, structured
+or date arrays, and shapes other than (H, W) or (H, W, 1), are refused with a one-line
+:class:`~fogsim.errors.FogsimInputError`. Every reader checks the declared size against the image
+pixel limit (:data:`fogsim.io.images.MAX_IMAGE_PIXELS`, ``$FOGSIM_MAX_IMAGE_PIXELS`` or the
+``max_pixels=`` keyword) before decoding, so a small file declaring a huge array is refused
+without allocating it.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +35,7 @@ import numpy as np
 from fogsim.camera.geometry import cityscapes_disparity_to_depth
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimDependencyError, FogsimInputError
-from fogsim.io.images import _existing, read_image_raw
+from fogsim.io.images import _existing, check_image_pixels, max_image_pixels, read_image_raw
 
 _NPZ_KEYS = ("depth", "depth_map", "distance", "z")
 
@@ -50,6 +59,110 @@ class DepthMap:
     source: str
 
 
+def _npy_header(fp, where: str) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype from a ``.npy`` header (nothing else is read)."""
+    from numpy.lib import format as npf
+
+    try:
+        with warnings.catch_warnings():  # numpy warns about odd (e.g. Python 2) headers
+            warnings.simplefilter("ignore")
+            version = npf.read_magic(fp)
+            if version == (1, 0):
+                shape, _fortran, dtype = npf.read_array_header_1_0(fp)
+            else:  # 2.0, and 3.0 (utf-8 field names: structured arrays, refused below anyway)
+                shape, _fortran, dtype = npf.read_array_header_2_0(fp)
+    except Exception as exc:  # noqa: BLE001 - not a .npy, corrupt or hostile header
+        raise FogsimInputError(f"{where}: not a valid .npy array ({' '.join(str(exc).split())})") from None
+    return tuple(int(n) for n in shape), np.dtype(dtype)
+
+
+def _check_array_header(where: str, what: str, shape: tuple[int, ...], dtype: np.dtype,
+                        max_pixels: int | None, channels: tuple[int, ...] = (1,)) -> None:
+    if dtype.kind not in "fiu" or dtype.fields is not None or dtype.subdtype is not None:
+        kind = {"b": "boolean", "c": "complex", "O": "object", "V": "structured", "M": "datetime",
+                "m": "timedelta", "U": "string", "S": "bytes"}.get(dtype.kind, str(dtype))
+        raise FogsimInputError(f"{where}: expected a real numeric {what} array (float or integer), "
+                               f"got a {kind} array ({dtype})")
+    ok_shape = len(shape) == 2 or (len(shape) == 3 and shape[2] in channels)
+    if not ok_shape:
+        extra = " or (H, W, " + "|".join(str(c) for c in channels) + ")"
+        raise FogsimInputError(f"{where}: expected a (H, W){extra} {what} array, got shape {shape}")
+    if shape[0] < 1 or shape[1] < 1:
+        raise FogsimInputError(f"{where}: {what} array is empty (shape {shape})")
+    check_image_pixels(where, f"{what} array", (shape[1], shape[0]), max_pixels)
+
+
+def read_array(path: str | os.PathLike[str], what: str = "depth", *, key: str | None = None,
+               keys: tuple[str, ...] = (), key_option: str = "--depth-key",
+               channels: tuple[int, ...] = (1,), max_pixels: int | None = None) -> tuple[np.ndarray, str]:
+    """Read an (H, W) (or (H, W, C) for C in ``channels``) real numeric array from ``.npy``/``.npz``.
+
+    The header is validated first (dtype, shape, the pixel limit), so a hostile file is refused
+    before its data are read or decompressed. Returns the array in native byte order and C order
+    (dtype kept: callers convert) and the name of the ``.npz`` member read (``""`` for ``.npy``).
+    ``npz``: the member ``key``, else the first of ``keys`` present, else the only array.
+    """
+    p = _existing(path, what)
+    max_image_pixels(max_pixels)
+    suffix = p.suffix.lower()
+    if suffix == ".npz":
+        import zipfile
+
+        try:
+            zf = zipfile.ZipFile(p)
+        except (zipfile.BadZipFile, OSError, ValueError) as exc:
+            raise FogsimInputError(f"{p}: cannot read .npz ({exc})") from None
+        with zf:
+            members = {n[:-4]: n for n in zf.namelist() if n.endswith(".npy")}
+            names = list(members)
+            if key is not None:
+                if key not in members:
+                    raise FogsimInputError(f"{p}: no array {key!r}; it has {names}")
+                name = key
+            else:
+                cands = [k for k in keys if k in members]
+                if cands:
+                    name = cands[0]
+                elif len(names) == 1:
+                    name = names[0]
+                elif not names:
+                    raise FogsimInputError(f"{p}: .npz holds no array")
+                else:
+                    raise FogsimInputError(f"{p}: several arrays {names}; say which with {key_option}")
+            where = f"{p}[{name}]"
+            try:
+                with zf.open(members[name]) as f:
+                    shape, dtype = _npy_header(f, where)
+                _check_array_header(where, what, shape, dtype, max_pixels, channels)
+                with zf.open(members[name]) as f, warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    raw = np.lib.format.read_array(f, allow_pickle=False)
+            except FogsimInputError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - truncated or corrupt member
+                raise FogsimInputError(f"{where}: cannot read array ({' '.join(str(exc).split())})") from None
+    else:
+        name = ""
+        try:
+            with open(p, "rb") as f:
+                shape, dtype = _npy_header(f, str(p))
+        except OSError as exc:
+            raise FogsimInputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+        _check_array_header(str(p), what, shape, dtype, max_pixels, channels)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                raw = np.load(p, allow_pickle=False)
+        except Exception as exc:  # noqa: BLE001 - truncated data
+            raise FogsimInputError(f"{p}: cannot read numpy file ({' '.join(str(exc).split())})") from None
+    raw = np.asarray(raw)
+    if raw.shape != shape or raw.dtype != dtype:  # pragma: no cover - header and data disagree
+        raise FogsimInputError(f"{p}: array header and data disagree")
+    if not raw.dtype.isnative:
+        raw = raw.astype(raw.dtype.newbyteorder("="))
+    return np.ascontiguousarray(raw), name
+
+
 def _check_metric(d: np.ndarray, path: str, scale_given: bool) -> None:
     finite = d[np.isfinite(d) & (d > 0)]
     if finite.size == 0:
@@ -61,27 +174,46 @@ def _check_metric(d: np.ndarray, path: str, scale_given: bool) -> None:
             "per unit) if it really is metric")
 
 
-def _read_exr(p: Path) -> np.ndarray:
+def _read_exr(p: Path, max_pixels: int | None = None) -> np.ndarray:
     try:
         import OpenEXR
     except ImportError:  # pragma: no cover - depends on the environment
         raise FogsimDependencyError(f"{p}: reading EXR needs the OpenEXR package: "
                                     "pip install 'fogsim[exr]'") from None
     try:
+        with OpenEXR.File(str(p), header_only=True) as f:
+            lo, hi = f.header()["dataWindow"]
+            w, h = int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1
+    except Exception as exc:  # noqa: BLE001 - not an EXR, corrupt header
+        raise FogsimInputError(f"{p}: cannot read EXR header ({' '.join(str(exc).split())})") from None
+    if w < 1 or h < 1:
+        raise FogsimInputError(f"{p}: EXR data window is empty ({w}x{h})")
+    check_image_pixels(p, "depth EXR", (w, h), max_pixels)
+    try:
         with OpenEXR.File(str(p)) as f:
             channels = f.channels()
+            chosen = None
             for name in ("Z", "Y", "R", "depth", "distance"):
                 if name in channels:
-                    return np.asarray(channels[name].pixels, dtype=np.float64)
-            if len(channels) == 1:
-                return np.asarray(next(iter(channels.values())).pixels, dtype=np.float64)
-            if "RGB" in channels:
-                return np.asarray(channels["RGB"].pixels, dtype=np.float64)[..., 0]
-            raise FogsimInputError(f"{p}: EXR has channels {sorted(channels)}; expected Z, Y or R")
+                    chosen = channels[name]
+                    break
+            if chosen is None and len(channels) == 1:
+                chosen = next(iter(channels.values()))
+            if chosen is None and ("RGB" in channels or "RGBA" in channels):
+                chosen = channels["RGB" if "RGB" in channels else "RGBA"]
+            if chosen is None:
+                raise FogsimInputError(f"{p}: EXR has channels {sorted(channels)}; expected Z, Y or R")
+            raw = np.asarray(chosen.pixels)
     except FogsimInputError:
         raise
     except Exception as exc:  # corrupt file
-        raise FogsimInputError(f"{p}: cannot read EXR ({exc})") from None
+        raise FogsimInputError(f"{p}: cannot read EXR ({' '.join(str(exc).split())})") from None
+    if raw.ndim == 3:
+        raw = raw[..., 0]
+    if raw.ndim != 2 or raw.dtype.kind not in "fiu":
+        raise FogsimInputError(f"{p}: expected a single-channel numeric EXR depth, got {raw.dtype} "
+                               f"{raw.shape}")
+    return np.ascontiguousarray(raw, dtype=np.float64)
 
 
 def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray) -> Path:
@@ -100,7 +232,8 @@ def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray) -> Path:
 
 
 def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
-               key: str | None = None, invalid_value: float | None = None) -> DepthMap:
+               key: str | None = None, invalid_value: float | None = None,
+               max_pixels: int | None = None) -> DepthMap:
     """Read a metric depth map (see the module docstring for formats).
 
     Parameters
@@ -115,43 +248,28 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
     invalid_value : float, optional
         Stored value meaning "no measurement" (default: 0 for PNG, none for float arrays; NaN is
         always invalid).
+    max_pixels : int, optional
+        Largest accepted H x W (default :data:`fogsim.io.images.MAX_IMAGE_PIXELS` or
+        ``$FOGSIM_MAX_IMAGE_PIXELS``; 0 = no limit), checked on the header before decoding.
+
+    Returns
+    -------
+    DepthMap
+        ``depth_m`` is native, C-contiguous float64 whatever the stored dtype, byte order or
+        memory order.
     """
     p = _existing(path, "depth")
     suffix = p.suffix.lower()
     if scale_m is not None and not (np.isfinite(scale_m) and scale_m > 0):
         raise FogsimInputError(f"depth scale={scale_m!r}: expected metres per unit > 0")
     if suffix in (".npy", ".npz"):
-        try:
-            obj = np.load(p, allow_pickle=False)
-        except Exception as exc:
-            raise FogsimInputError(f"{p}: cannot read numpy file ({exc})") from None
-        if suffix == ".npz":
-            names = list(obj.files)
-            if key is not None:
-                if key not in names:
-                    raise FogsimInputError(f"{p}: no array {key!r}; it has {names}")
-                name = key
-            else:
-                cands = [k for k in _NPZ_KEYS if k in names]
-                if cands:
-                    name = cands[0]
-                elif len(names) == 1:
-                    name = names[0]
-                else:
-                    raise FogsimInputError(f"{p}: several arrays {names}; say which with --depth-key")
-            raw = obj[name]
-        else:
-            raw = obj
-        if raw.ndim == 3 and raw.shape[2] == 1:
+        raw, name = read_array(p, "depth", key=key, keys=_NPZ_KEYS, max_pixels=max_pixels)
+        if raw.ndim == 3:
             raw = raw[..., 0]
-        if raw.ndim != 2:
-            raise FogsimInputError(f"{p}: expected a (H, W) depth array, got shape {raw.shape}")
-        if not (np.issubdtype(raw.dtype, np.floating) or np.issubdtype(raw.dtype, np.integer)):
-            raise FogsimInputError(f"{p}: expected a numeric depth array, got {raw.dtype}")
-        d = raw.astype(np.float64)
-        src = f"{p.name} (array)"
+        d = np.ascontiguousarray(raw, dtype=np.float64)
+        src = f"{p.name}{f'[{name}]' if name else ''} (array)"
     elif suffix in (".png", ".tif", ".tiff"):
-        raw = read_image_raw(p, "depth")
+        raw = read_image_raw(p, "depth", max_pixels=max_pixels)
         if raw.ndim != 2:
             raise FogsimInputError(f"{p}: expected a single-channel depth image, got shape {raw.shape}")
         if raw.dtype == np.uint8:
@@ -161,12 +279,12 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
         if scale_m is None:
             raise FogsimInputError(f"{p}: a {raw.dtype} depth image needs its scale in metres per "
                                    "unit (--depth-scale), e.g. 0.00390625 (1/256) for KITTI")
-        d = raw.astype(np.float64)
+        d = np.ascontiguousarray(raw, dtype=np.float64)
         if invalid_value is None:
             invalid_value = 0.0
         src = f"{p.name} ({raw.dtype} x {scale_m:g} m)"
     elif suffix == ".exr":
-        d = _read_exr(p)
+        d = _read_exr(p, max_pixels)
         src = f"{p.name} (EXR)"
     else:
         raise FogsimInputError(f"{p}: unsupported depth format {suffix!r}; expected .npy, .npz, "
@@ -184,9 +302,9 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
     return DepthMap(depth_m=d, invalid=invalid, source=src)
 
 
-def read_kitti_depth_png(path: str | os.PathLike[str]) -> DepthMap:
+def read_kitti_depth_png(path: str | os.PathLike[str], *, max_pixels: int | None = None) -> DepthMap:
     """KITTI depth benchmark PNG: uint16, depth = value / 256 m, 0 = no measurement."""
-    return read_depth(path, scale_m=1.0 / 256.0, invalid_value=0.0)
+    return read_depth(path, scale_m=1.0 / 256.0, invalid_value=0.0, max_pixels=max_pixels)
 
 
 def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
@@ -229,9 +347,10 @@ def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
                            "(intrinsic.fx/u0/v0), Synscapes (camera.intrinsic) or {fx, fy, cx, cy}")
 
 
-def read_cityscapes_disparity(path: str | os.PathLike[str], intrinsics: Intrinsics) -> DepthMap:
+def read_cityscapes_disparity(path: str | os.PathLike[str], intrinsics: Intrinsics, *,
+                              max_pixels: int | None = None) -> DepthMap:
     """Cityscapes disparity PNG -> z-depth: p = 0 invalid, p = 1 valid infinity, z = B fx 256/(p-1)."""
-    raw = read_image_raw(path, "disparity")
+    raw = read_image_raw(path, "disparity", max_pixels=max_pixels)
     if raw.dtype != np.uint16 or raw.ndim != 2:
         raise FogsimInputError(f"{path}: expected a 16-bit single-channel Cityscapes disparity PNG, "
                                f"got {raw.dtype} {raw.shape}")
