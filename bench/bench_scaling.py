@@ -78,7 +78,7 @@ def main() -> int:
     warnings.simplefilter("ignore")
     from fogsim.cpuinfo import cpu_name
     from fogsim.datasets.cityscapes import discover_frames, frame_input_files, run_cityscapes
-    from fogsim.datasets.fingerprint import inputs_digest
+    from fogsim.datasets.fingerprint import inputs_record
     from fogsim.datasets.folders import run_folders
 
     have_ray = not args.no_ray
@@ -99,7 +99,7 @@ def main() -> int:
         build_tree(root, n)
         frames = discover_frames(root, ("train",))
         files = [frame_input_files(root, f, "stereoscopic", ["guided", "dbf"]) for f in frames]
-        hash_s = med([timed(lambda: [inputs_digest(x) for x in files]) / n for _ in range(args.repeat)])
+        hash_s = med([timed(lambda: [inputs_record(x) for x in files]) / n for _ in range(args.repeat)])
         # warm-up: numba compilation in this process
         run_cityscapes(root, tmp / "warm", betas=[0.01], refinements=["guided", "dbf"], progress=False, limit=1)
         for label, engine, w in engines:

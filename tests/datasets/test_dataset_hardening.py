@@ -199,3 +199,19 @@ def test_frames_listed_in_the_manifest_match_the_tree(tmp_path):
     listed = {o for r in recs.values() for o in r["outputs"]} | {r["depth_cache"] for r in recs.values()}
     written = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} - {"manifest.jsonl"}
     assert listed == written and len(recs) == len(FRAMES)
+
+
+def test_resume_does_not_reread_unchanged_inputs_but_rehashes_touched_ones(tmp_path, monkeypatch):
+    import fogsim.datasets.fingerprint as fp
+
+    root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    calls = []
+    real = fp.file_digest
+    monkeypatch.setattr(fp, "file_digest", lambda p: calls.append(str(p)) or real(p))
+    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    assert s["skipped"] == 3 and calls == []  # the stat signatures vouch for the content
+    cam = root / "camera" / "val" / "bonn" / "bonn_000000_000019_camera.json"
+    os.utime(cam)  # touched, same bytes: hashed again, found equal, still skipped
+    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    assert s["skipped"] == 3 and calls == [str(cam)]

@@ -124,9 +124,9 @@ def frame_input_files(root: Path, f: CityscapesFrame, depth_method: str,
 def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: list[float],
                refinements: list[str], depth_method: str, seed: int,
                completion_preset: str = "reference") -> list[dict]:
-    """One task per frame. Its ``params_hash`` covers the parameters and the content digest of
-    every input file (:func:`frame_input_files`), so a resumed run redoes a frame whose inputs
-    changed."""
+    """One task per frame: its ``params_hash`` covers every parameter that changes the outputs;
+    the worker records the content digest of every input file (:func:`frame_input_files`), and a
+    resumed run redoes a frame whose parameters or input contents changed."""
     for r in refinements:
         if r not in REFINE_FOLDERS:
             raise FogsimInputError(f"--refine {r}: expected guided or dbf")
@@ -142,28 +142,23 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
         raise FogsimInputError(f"--preset {completion_preset}: expected reference or physical")
     if int(seed) < 0:
         raise FogsimInputError(f"--seed {seed}: expected an integer >= 0")
-    from concurrent.futures import ThreadPoolExecutor
-
-    from fogsim.datasets.fingerprint import inputs_digest
     from fogsim.datasets.manifest import params_hash
 
-    files = [frame_input_files(root, f, depth_method, list(refinements)) for f in frames]
-    with ThreadPoolExecutor(4) as pool:  # hashing releases the GIL
-        digests = list(pool.map(inputs_digest, files))
     tasks = []
-    for f, fl, dg in zip(frames, files, digests):
+    for f in frames:
         params = {"betas": [float(b) for b in betas], "refinements": list(refinements),
-                  "depth_method": depth_method, "seed": int(seed), "mode": "reference",
-                  "inputs": dg}
+                  "depth_method": depth_method, "seed": int(seed), "mode": "reference"}
         if completion_preset != "reference":
             params["completion_preset"] = completion_preset
         tasks.append({"frame": f"{f.split}/{f.city}/{f.frame_id}", "root": str(root), "out": str(out),
                       "split": f.split, "city": f.city, "frame_id": f.frame_id, "params": params,
-                      "input_files": fl, "params_hash": params_hash(params)})
+                      "input_files": frame_input_files(root, f, depth_method, list(refinements)),
+                      "params_hash": params_hash(params)})
     return tasks
 
 
-def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray, timings: dict):
+def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray, timings: dict,
+                            digests: dict[str, str]):
     from fogsim.datasets.seeding import frame_rng
     from fogsim.io.depth import read_camera_json, read_cityscapes_disparity
 
@@ -177,7 +172,7 @@ def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray,
     used = ("left", "right", "disparity", "camera") if p["depth_method"] == "stereoscopic" else \
         ("disparity", "camera")
     key = json.dumps({"method": p["depth_method"], "seed": p["seed"], "v": 2, "preset": preset,
-                      "inputs": {r: p.get("inputs", {}).get(r) for r in used}}, sort_keys=True)
+                      "inputs": {r: digests.get(r) for r in used}}, sort_keys=True)
     if cache.is_file():
         try:
             with np.load(cache, allow_pickle=False) as z:
@@ -208,6 +203,16 @@ def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray,
     return depth, cam, str(cache.relative_to(out))
 
 
+def is_frame_done(record: dict | None, task: dict, out: Path) -> bool:
+    """A frame is skipped on resume only if its last record is ``ok`` for the same parameters,
+    its outputs exist and every input still has the recorded content."""
+    from fogsim.datasets.fingerprint import inputs_unchanged
+    from fogsim.datasets.manifest import Manifest
+
+    return Manifest.is_complete(record, task["params_hash"], out) and \
+        inputs_unchanged(record.get("inputs"), task["input_files"])
+
+
 def process_frame(task: dict) -> dict:
     """Fog one Cityscapes frame at every beta and refinement of the task; write atomically."""
     from fogsim.image.airlight import estimate_airlight_reference
@@ -222,8 +227,12 @@ def process_frame(task: dict) -> dict:
     root, out = Path(task["root"]), Path(task["out"])
     p = task["params"]
     timings: dict = {}
+    from fogsim.datasets.fingerprint import inputs_record
+
+    inputs = inputs_record(task["input_files"])  # content digests: the resume and cache keys
     rgb = read_rgb(root / frame.rel("leftImg8bit", "leftImg8bit.png"))
-    depth, cam, depth_rel = _load_or_complete_depth(task, frame, rgb, timings)
+    depth, cam, depth_rel = _load_or_complete_depth(task, frame, rgb, timings,
+                                                    {r: v["digest"] for r, v in inputs.items()})
     if depth.shape != rgb.shape[:2]:
         raise FogsimInputError(f"{task['frame']}: depth {depth.shape} and image {rgb.shape[:2]} differ")
     dist = z_depth_to_distance(depth, cam, "reference")
@@ -248,6 +257,7 @@ def process_frame(task: dict) -> dict:
     timings["total"] = round(time.perf_counter() - t_start, 4)
     return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
             "outputs": written, "depth_cache": depth_rel, "fogsim_version": __version__,
+            "inputs": inputs,
             "airlight": [float(v) for v in L.value], "airlight_pixel_rc": [L.row, L.col],
             "timings_s": timings}
 
@@ -276,7 +286,7 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
     manifest = Manifest(out / "manifest.jsonl")
     previous = manifest.load()
     remove_stale_temporaries(out)  # leftovers of a killed run (never those of a live one)
-    todo = [t for t in tasks if not Manifest.is_complete(previous.get(t["frame"]), t["params_hash"], out)]
+    todo = [t for t in tasks if not is_frame_done(previous.get(t["frame"]), t, out)]
     t0 = time.perf_counter()
     records = run_tasks(process_frame, todo, workers=workers, engine=engine, ray_address=ray_address,
                         progress=progress, desc="Foggy Cityscapes", on_result=manifest.append,

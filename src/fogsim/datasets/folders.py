@@ -48,8 +48,11 @@ def process_pair(task: dict) -> dict:
     from fogsim.io.images import read_rgb, write_image
     from fogsim.physics.fog import Fog
 
+    from fogsim.datasets.fingerprint import inputs_record
+
     t0 = time.perf_counter()
     p = task["params"]
+    inputs = inputs_record(task["input_files"])  # content digests: the resume key
     if task["depth"] is None:
         raise FogsimInputError(f"{task['image']}: no depth file with the same name in the depth folder")
     rgb = read_rgb(task["image"])
@@ -68,7 +71,7 @@ def process_pair(task: dict) -> dict:
             write_image(out / trel, res.transmittance_uint8())
             written.append(trel)
     return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
-            "outputs": written, "fogsim_version": __version__,
+            "outputs": written, "fogsim_version": __version__, "inputs": inputs,
             "timings_s": {"total": round(time.perf_counter() - t0, 4)}}
 
 
@@ -81,10 +84,8 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors:
     from fogsim.datasets.engine import run_tasks
     from fogsim.datasets.manifest import Manifest, params_hash
 
-    from concurrent.futures import ThreadPoolExecutor
-
     from fogsim.datasets.cityscapes import check_unique_names
-    from fogsim.datasets.fingerprint import file_digest, inputs_digest
+    from fogsim.datasets.fingerprint import inputs_unchanged
     from fogsim.io.atomic import remove_stale_temporaries
 
     images, depth, out = Path(images).resolve(), Path(depth).resolve(), Path(out).resolve()
@@ -102,22 +103,17 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors:
             raise FogsimInputError(f"--camera {camera}: camera JSON not found")
     params = {"mors": mors, "camera": camera, "depth_scale": depth_scale,
               "depth_kind": depth_kind, "depth_suffix": depth_suffix, "mode": mode, "refine": refine,
-              "transmittance": bool(transmittance),
-              "camera_digest": file_digest(camera) if camera else None}
-    pairs = pair_folders(images, depth, depth_suffix)
-    files = [{"image": str(img), "depth": None if d is None else str(d)} for _rel, img, d in pairs]
-    with ThreadPoolExecutor(4) as pool:  # content digests: a changed input is redone on resume
-        digests = list(pool.map(inputs_digest, files))
-    tasks = []
-    for (rel, img, d), fl, dg in zip(pairs, files, digests):
-        fp = {**params, "inputs": dg}
-        tasks.append({"frame": rel, "rel": rel, "image": str(img), "depth": None if d is None else str(d),
-                      "out": str(out), "params": fp, "params_hash": params_hash(fp),
-                      "input_files": {**fl, "camera": camera}})
+              "transmittance": bool(transmittance)}
+    ph = params_hash(params)
+    tasks = [{"frame": rel, "rel": rel, "image": str(img), "depth": None if d is None else str(d),
+              "out": str(out), "params": params, "params_hash": ph,
+              "input_files": {"image": str(img), "depth": None if d is None else str(d), "camera": camera}}
+             for rel, img, d in pair_folders(images, depth, depth_suffix)]
     manifest = Manifest(out / "manifest.jsonl")
     prev = manifest.load()
     remove_stale_temporaries(out)
-    todo = [t for t in tasks if not Manifest.is_complete(prev.get(t["frame"]), t["params_hash"], out)]
+    todo = [t for t in tasks if not (Manifest.is_complete(prev.get(t["frame"]), ph, out) and
+                                     inputs_unchanged(prev[t["frame"]].get("inputs"), t["input_files"]))]
     t0 = time.perf_counter()
     recs = run_tasks(process_pair, todo, workers=workers, engine=engine, ray_address=ray_address,
                      progress=progress,
