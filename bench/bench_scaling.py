@@ -65,6 +65,15 @@ def timed(fn) -> float:
     return time.perf_counter() - t
 
 
+def per_frame(run, out: Path, frames: int, repeat: int) -> tuple[float, float]:
+    """(median, min) seconds per frame of ``run(out)`` over ``repeat`` fresh runs."""
+    secs = []
+    for _ in range(repeat):
+        shutil.rmtree(out, ignore_errors=True)
+        secs.append(timed(lambda: run(out)) / frames)
+    return float(np.median(secs)), float(np.min(secs))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
@@ -89,7 +98,6 @@ def main() -> int:
             have_ray = False
     n = args.frames
     rows: list[tuple[str, str, float, float]] = []
-    med = lambda v: float(np.median(v))  # noqa: E731
     engines = [("local, 1 worker", "local", 1), ("local, 2 workers", "local", 2)]
     if have_ray:
         engines.append(("ray (one node, 2 CPUs)", "ray", 2))
@@ -99,28 +107,21 @@ def main() -> int:
         build_tree(root, n)
         frames = discover_frames(root, ("train",))
         files = [frame_input_files(root, f, "stereoscopic", ["guided", "dbf"]) for f in frames]
-        hash_s = med([timed(lambda: [inputs_record(x) for x in files]) / n for _ in range(args.repeat)])
+        hash_s = float(np.median([timed(lambda: [inputs_record(x) for x in files]) / n
+                                  for _ in range(args.repeat)]))
         # warm-up: numba compilation in this process
         run_cityscapes(root, tmp / "warm", betas=[0.01], refinements=["guided", "dbf"], progress=False, limit=1)
         for label, engine, w in engines:
-            secs = []
-            for _ in range(args.repeat):
-                out = tmp / "out_cs"
-                shutil.rmtree(out, ignore_errors=True)
-                secs.append(timed(lambda: run_cityscapes(
-                    root, out, betas=[0.005, 0.01, 0.02], refinements=["guided", "dbf"],
-                    workers=w, engine=engine, progress=False)) / n)
-            rows.append(("cityscapes (3 betas x guided+DBF)", label, med(secs), min(secs)))
+            rows.append(("cityscapes (3 betas x guided+DBF)", label, *per_frame(
+                lambda out: run_cityscapes(root, out, betas=[0.005, 0.01, 0.02],
+                                           refinements=["guided", "dbf"], workers=w, engine=engine,
+                                           progress=False), tmp / "out_cs", n, args.repeat)))
         cam = build_folders(tmp / "fo", n)
         for label, engine, w in engines:
-            secs = []
-            for _ in range(args.repeat):
-                out = tmp / "out_fo"
-                shutil.rmtree(out, ignore_errors=True)
-                secs.append(timed(lambda: run_folders(
-                    tmp / "fo" / "img", tmp / "fo" / "dep", out, mors=[600, 300, 150],
-                    camera=str(cam), workers=w, engine=engine, progress=False)) / n)
-            rows.append(("folders (3 MORs, linear)", label, med(secs), min(secs)))
+            rows.append(("folders (3 MORs, linear)", label, *per_frame(
+                lambda out: run_folders(tmp / "fo" / "img", tmp / "fo" / "dep", out,
+                                        mors=[600, 300, 150], camera=str(cam), workers=w,
+                                        engine=engine, progress=False), tmp / "out_fo", n, args.repeat)))
         variant = None
         if not args.no_render:
             try:
@@ -131,16 +132,13 @@ def main() -> int:
             except Exception:  # noqa: BLE001 - no mitsuba: no render rows
                 variant = None
         if variant:
+            scenes = max(1, n // 2)
             for label, engine, w in engines:
-                secs = []
-                for _ in range(args.repeat):
-                    out = tmp / "out_r"
-                    shutil.rmtree(out, ignore_errors=True)
-                    secs.append(timed(lambda: run_render_dataset(
-                        out, scenes=n // 2 or 1, lightings=["day", "night"], mors=[150], spp=16,
-                        width=256, height=128, workers=w, engine=engine, progress=False))
-                        / (2 * (n // 2 or 1)))
-                rows.append((f"render 256x128 16 spp clear+1 MOR ({variant})", label, med(secs), min(secs)))
+                rows.append((f"render 256x128 16 spp clear+1 MOR ({variant})", label, *per_frame(
+                    lambda out: run_render_dataset(out, scenes=scenes, lightings=["day", "night"],
+                                                   mors=[150], spp=16, width=256, height=128,
+                                                   workers=w, engine=engine, progress=False),
+                    tmp / "out_r", 2 * scenes, args.repeat)))
         ray_fixed = ray_task = None
         if have_ray:
             import ray

@@ -166,17 +166,22 @@ def test_pcd_non_ascii_header_and_comment(tmp_path):
     assert read_points(c).points.shape == (2, 4)
 
 
-def test_pcd_binary_huge_declared_count_allocates_nothing(tmp_path):
-    n = 4_000_000_000
-    p = _pcd(tmp_path, points=str(n), width=str(n), data="binary",
-             body=np.zeros(8, "<f4").tobytes())
+def _refused_without_allocating(p, match: str) -> None:
+    """A header that declares a huge cloud is refused before any large allocation."""
     tracemalloc.start()
     try:
-        _expect_input_error(p, "truncated")
+        _expect_input_error(p, match)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     assert peak < 5_000_000
+
+
+def test_pcd_binary_huge_declared_count_allocates_nothing(tmp_path):
+    n = 4_000_000_000
+    p = _pcd(tmp_path, points=str(n), width=str(n), data="binary",
+             body=np.zeros(8, "<f4").tobytes())
+    _refused_without_allocating(p, "truncated")
 
 
 def test_pcd_padding_fields_are_dropped(tmp_path):
@@ -248,13 +253,7 @@ def test_ply_end_header_at_end_of_file(tmp_path):
 def test_ply_huge_declared_count_allocates_nothing(tmp_path):
     p = _ply(tmp_path, PLY_HEAD.format(fmt="binary_little_endian", n=3_000_000_000),
              np.zeros(8, "<f4").tobytes())
-    tracemalloc.start()
-    try:
-        _expect_input_error(p, "truncated")
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert peak < 5_000_000
+    _refused_without_allocating(p, "truncated")
 
 
 def test_ply_big_endian_with_other_elements_after_vertex(tmp_path):

@@ -12,17 +12,26 @@ from fogsim.physics.fog import Fog
 from fogsim.physics.visibility import FOGGY_CITYSCAPES_BETAS_PER_M
 
 
-def positive_float(name: str):
+def finite_float(name: str, *, positive: bool = False):
+    """argparse type: a finite number (``positive``: > 0); one-line errors naming the option."""
+
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(v) and v > 0):
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text}")
+        if positive and not v > 0:
             raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text}")
         return v
 
     return parse
+
+
+def positive_float(name: str):
+    """argparse type: a finite number > 0."""
+    return finite_float(name, positive=True)
 
 
 def nonnegative_int(name: str, lo: int = 0):

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import (add_fog_arguments, fogs_from_args, format_output, nonnegative_int,
-                               parse_intrinsics, positive_float)
+from fogsim.cli.common import (add_fog_arguments, finite_float, fogs_from_args, format_output,
+                               nonnegative_int, parse_intrinsics, positive_float)
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -21,19 +21,6 @@ EPILOG = """examples:
   fogsim image left.png --right right.png --camera cam.json --mor 300 -o foggy.png
   fogsim image img.png --depth kitti_depth.png --depth-scale 0.00390625 --camera cam.json --mor 80 -o f.png
 """
-
-
-def _finite_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not np.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text}")
-        return v
-
-    return parse
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -84,10 +71,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--height-fog", type=positive_float("--height-fog"), metavar="H_M",
                    help="inhomogeneous ground fog: extinction decays as exp(-z/H_M) with height; "
                    "--mor/--beta then give the ground-level density (needs intrinsics)")
-    g.add_argument("--camera-height", type=_finite_float("--camera-height"), default=1.5,
+    g.add_argument("--camera-height", type=finite_float("--camera-height"), default=1.5,
                    metavar="M",
                    help="camera height above the ground for --height-fog (default 1.5 m)")
-    g.add_argument("--pitch", type=_finite_float("--pitch"), default=0.0, metavar="RAD",
+    g.add_argument("--pitch", type=finite_float("--pitch"), default=0.0, metavar="RAD",
                    help="camera pitch for --height-fog, radians, positive looks up (default 0)")
     g.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB values in [0,1]")

@@ -7,7 +7,7 @@ import json
 import re
 import sys
 
-from fogsim.cli.common import add_engine_arguments, positive_float
+from fogsim.cli.common import add_engine_arguments, nonnegative_int, positive_float
 from fogsim.render._mitsuba import VARIANTS
 
 
@@ -16,19 +16,6 @@ def _size(text: str) -> tuple[int, int]:
     if not m or int(m.group(1)) < 2 or int(m.group(2)) < 2:
         raise argparse.ArgumentTypeError(f"--size must be WIDTHxHEIGHT with sizes >= 2 px, e.g. 1024x512, got {text!r}")
     return int(m.group(1)), int(m.group(2))
-
-
-def _count(name: str, lo: int = 1):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}, got {v}")
-        return v
-
-    return parse
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -41,21 +28,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        epilog="example:\n  fogsim render --scenes 10 --mor 600 300 150 --lighting day "
                        "night --spp 64 --size 1024x512 --seed 0 --workers 1 -o out/",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenes", type=_count("--scenes"), required=True, help="number of streets")
+    p.add_argument("--scenes", type=nonnegative_int("--scenes", 1), required=True, help="number of streets")
     p.add_argument("--mor", type=positive_float("--mor"), nargs="+", default=[600.0, 300.0, 150.0],
                    metavar="M", help="fog levels: MOR in metres (default 600 300 150)")
     p.add_argument("--lighting", nargs="+", choices=("day", "night"), default=["day"],
                    help="day (sun + sky) and/or night (street lamps, headlights)")
     p.add_argument("--fog", choices=("homogeneous", "height", "banks"), default="homogeneous",
                    help="fog medium: homogeneous, height-exponential ground fog, 3-D noise banks")
-    p.add_argument("--spp", type=_count("--spp"), default=64, help="samples per pixel (default 64)")
+    p.add_argument("--spp", type=nonnegative_int("--spp", 1), default=64, help="samples per pixel (default 64)")
     p.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH", help="image size (default 1024x512)")
-    p.add_argument("--max-depth", type=_count("--max-depth"), default=16, help="path length limit (default 16)")
+    p.add_argument("--max-depth", type=nonnegative_int("--max-depth", 1), default=16, help="path length limit (default 16)")
     p.add_argument("--exposure", type=positive_float("--exposure"), default=1.0, help="PNG exposure")
     p.add_argument("--variant", choices=VARIANTS,
                    help="Mitsuba variant (default: the fastest that passes a probe kernel: "
                    "cuda_ad_rgb with a GPU, llvm_ad_rgb with a working libLLVM, else scalar_rgb)")
-    p.add_argument("--seed", type=_count("--seed", 0), default=0, help="run seed (default 0)")
+    p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="run seed (default 0)")
     add_engine_arguments(p)
     p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
     p.add_argument("--no-progress", action="store_true")
