@@ -31,6 +31,13 @@ Lighting (``lighting=``):
 
 Fog: the medium fills a box (``medium.bounds_*``) whose surface is a ``null``-BSDF interface with
 the medium inside; the sensor starts in that medium (the camera must lie inside the box).
+
+Determinism: the dict is a pure function of the scene and the arguments (insertion-ordered, no
+randomness). Load it with ``optimize=False``: Mitsuba's own mesh merging (``optimize=True``) keeps
+its merged meshes in a hash table keyed by object addresses, so the order of shapes and area
+emitters -- and with it which light a given random number picks -- changes from load to load.
+``merge_meshes=True`` merges the meshes here instead, one ``merge`` node per (plugin, BSDF):
+each holds a single key, so Mitsuba's table cannot reorder it.
 """
 
 from __future__ import annotations
@@ -60,6 +67,11 @@ NIGHT_SKY_SCALE = 0.004
 GROUND_EXTENT_M = 3000.0
 #: Default sRGB levels per channel that albedos are snapped to (see ``export_scene``).
 ALBEDO_LEVELS = 16
+#: Image block edge (px) of the ``volpath`` integrator in the scalar variant. Mitsuba seeds each
+#: pixel's sampler from its block's index and, left alone (``block_size`` 0), halves its 32 px
+#: blocks until there is one per thread -- so the sample sequence of a pixel, and the image, would
+#: depend on the thread count. A fixed size makes them depend on the seed and the pixel only.
+SCALAR_BLOCK_SIZE = 16
 
 _MARK_Z_M = 0.005
 
@@ -272,7 +284,7 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
                  medium: Any = None, max_depth: int = DEFAULT_MAX_DEPTH,
                  night_sky_scale: float = NIGHT_SKY_SCALE, integrator: dict | None = None,
                  albedo_levels: int | None = ALBEDO_LEVELS, rr_depth: int = DEFAULT_RR_DEPTH,
-                 mi: Any = None) -> ExportedScene:
+                 merge_meshes: bool = False, mi: Any = None) -> ExportedScene:
     """Build the Mitsuba scene dict of a street view.
 
     Parameters
@@ -298,6 +310,11 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         the vectorised variants; 16 levels move a colour by at most 1/30 in sRGB); None: exact.
     integrator : dict or None
         Replace the ``volpath`` integrator (e.g. an ``aov`` integrator for depth / shape ids).
+    merge_meshes : bool
+        Group the emitter-free mesh shapes (:data:`MESH_SHAPES`) into one ``merge`` node per
+        (plugin, BSDF), in a fixed order: what ``load_dict(optimize=True)`` does, but
+        reproducibly. The merged shapes lose their own ids (not for
+        :attr:`ExportedScene.shape_labels` lookups). Load the dict with ``optimize=False``.
     mi : module or None
         The ``mitsuba`` module with a variant set (default :func:`mitsuba_variant`).
 
@@ -346,7 +363,8 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
     }
     d: dict[str, Any] = {"type": "scene"}
     d["integrator"] = integrator if integrator is not None else {
-        "type": "volpath", "max_depth": int(max_depth), "rr_depth": int(rr_depth)}
+        "type": "volpath", "max_depth": int(max_depth), "rr_depth": int(rr_depth),
+        "block_size": SCALAR_BLOCK_SIZE}
     if medium is not None:
         d["fog"] = medium.to_mitsuba(mi)
         sensor["medium"] = {"type": "ref", "id": "fog"}
@@ -372,8 +390,34 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
             d[f"point{i:04d}"] = {"type": "point", "position": list(p.position_m),
                                   "intensity": _rgb(p.intensity_w_sr)}
     d.update(shapes.bsdfs)
-    d.update(shapes.items)
+    d.update(_merged(shapes.items) if merge_meshes else shapes.items)
     return ExportedScene(scene_dict=d, shape_labels=shapes.labels, lighting=lighting, medium=medium)
+
+
+#: Shape plugins that Mitsuba 3 builds as triangle meshes (what its ``merge`` shape can merge).
+MESH_SHAPES: tuple[str, ...] = ("cube", "rectangle")
+
+
+def _merged(items: dict[str, dict]) -> dict[str, dict]:
+    """``items`` with the emitter-free meshes (:data:`MESH_SHAPES`) grouped per (plugin, BSDF
+    reference) into ``merge`` nodes, at the place of the group's first shape; other shapes as
+    they are. One plugin and one BSDF per group: all its meshes have the same merge key (BSDF,
+    media, emitter, vertex attributes), so Mitsuba's hash table holds one entry per node."""
+    groups: dict[tuple[str, str], dict[str, dict]] = {}
+    out: dict[str, dict] = {}
+    for sid, sh in items.items():
+        b = sh.get("bsdf")
+        if (sh.get("type") in MESH_SHAPES and "emitter" not in sh and "interior" not in sh
+                and "exterior" not in sh and isinstance(b, dict) and b.get("type") == "ref"):
+            key = (sh["type"], b["id"])
+            g = groups.get(key)
+            if g is None:
+                g = groups[key] = {"type": "merge"}
+                out[f"merge_{sh['type']}_{b['id']}"] = g
+            g[sid] = sh
+        else:
+            out[sid] = sh
+    return out
 
 
 def check_size(width: Any, height: Any) -> None:

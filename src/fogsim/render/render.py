@@ -92,6 +92,8 @@ class RenderResult:
 
 
 def _pass_plan(width: int, height: int, spp: int, samples_per_pass: int) -> list[int]:
+    """Samples per pixel of each pass: as few passes as keep ``width * height * spp_k`` under
+    ``samples_per_pass``, the same spp (+- 1) each. A function of the arguments only."""
     n = max(1, math.ceil(width * height * spp / samples_per_pass))
     n = min(n, spp)
     base, extra = divmod(spp, n)
@@ -99,7 +101,79 @@ def _pass_plan(width: int, height: int, spp: int, samples_per_pass: int) -> list
 
 
 def _pass_seed(seed: int, k: int) -> int:
+    """32-bit sampler seed of pass ``k`` of a render with ``seed`` (a function of both only)."""
     return (int(seed) * 0x9E3779B1 + k * 0x85EBCA77 + k) & 0xFFFFFFFF
+
+
+def _render_scalar(mi: Any, loaded: Any, spp: int, seed: int) -> np.ndarray:
+    """Mean radiance (H, W, 3) of the scalar variant: one ``mi.render`` call.
+
+    Deterministic for any thread count: each pixel's sampler is seeded from the seed, its block's
+    index and its place in the block, with the block size fixed by the exporter
+    (:data:`~fogsim.render.mitsuba_scene.SCALAR_BLOCK_SIZE`); a block is rendered by one thread,
+    its pixels' samples are accumulated in order, and the box filter puts each sample in one pixel
+    of one block, so the film only ever adds a block to zeros.
+    """
+    img = mi.render(loaded, seed=_pass_seed(seed, 0), spp=int(spp))
+    return np.asarray(img, dtype=np.float64)[..., :3]
+
+
+def _render_jit_pass(mi: Any, loaded: Any, width: int, height: int, n: int, seed: int,
+                     diff_scale: float) -> np.ndarray:
+    """Radiance of every sample of one pass of a vectorised variant, (H, W, n, 3) float32.
+
+    What ``SamplingIntegrator::render`` does per sample (camera sample, ray, ``volpath``), but the
+    samples come back one by one instead of being scatter-added into the film: Dr.Jit's
+    scatter-add (atomics, or per-thread copies of the film summed at the end) adds the samples of a
+    pixel in an order that depends on how the kernel was split over the threads. Lane ``i`` is
+    sample ``i % n`` of pixel ``i // n`` and its random numbers depend on ``(seed, i)`` only.
+    """
+    import drjit as dr
+
+    sensor = loaded.sensors()[0]
+    integrator = loaded.integrator()
+    sampler = sensor.sampler()
+    size = width * height * n
+    sampler.set_sample_count(n)
+    sampler.set_samples_per_wavefront(n)
+    sampler.seed(seed, size)
+    idx = dr.arange(mi.UInt32, size) // dr.opaque(mi.UInt32, n)  # opaque: one kernel for any n
+    py = idx // width
+    px = idx - py * width
+    pos = mi.Vector2f(mi.Float(px), mi.Float(py)) + sampler.next_2d()
+    adjusted = pos * mi.ScalarVector2f(1.0 / width, 1.0 / height)
+    aperture = sampler.next_2d() if sensor.needs_aperture_sample() else mi.Point2f(0.5)
+    t = mi.Float(sensor.shutter_open())
+    if sensor.shutter_open_time() > 0:
+        t += sampler.next_1d() * sensor.shutter_open_time()
+    # RGB variants: no wavelength sample (Mitsuba passes 0)
+    ray, weight = sensor.sample_ray_differential(time=t, sample1=0.0, sample2=adjusted,
+                                                 sample3=aperture)
+    ray.scale_differential(diff_scale)
+    spec, _valid, _aovs = integrator.sample(loaded, sampler, ray, sensor.get_medium())
+    rgb = weight * spec
+    dr.eval(rgb)
+    out = np.empty((height, width, n, 3), np.float32)
+    for c in range(3):
+        out[..., c] = np.asarray(rgb[c], dtype=np.float32).reshape(height, width, n)
+    return out
+
+
+def _render_jit(mi: Any, loaded: Any, width: int, height: int, spp: int, seed: int,
+                samples_per_pass: int) -> np.ndarray:
+    """Mean radiance (H, W, 3) of a vectorised variant (``llvm_ad_rgb``, ``cuda_ad_rgb``).
+
+    Passes of :func:`_pass_plan`, seeded by :func:`_pass_seed`; every sample is added to a float64
+    sum in a fixed order (pass, then sample of the pass), so the image does not depend on the
+    thread count or the kernel's split.
+    """
+    acc = np.zeros((height, width, 3), np.float64)
+    diff_scale = 1.0 / math.sqrt(spp)
+    for k, n in enumerate(_pass_plan(width, height, spp, samples_per_pass)):
+        samples = _render_jit_pass(mi, loaded, width, height, n, _pass_seed(seed, k), diff_scale)
+        for j in range(n):
+            acc += samples[:, :, j, :]
+    return acc / spp
 
 
 def surface_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose, width: int,
@@ -141,7 +215,9 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     spp : int
         Samples per pixel.
     seed : int
-        Sampler seed: the same seed, scene and parameters give the same image.
+        Sampler seed: the same seed, scene and parameters give the bit-identical image, whatever
+        the thread count, the process or the machine's load (per variant; see "Determinism" in
+        ``docs/rendering.md``).
     max_depth : int
         Longest path (scattering events and bounces); -1: unlimited (Russian roulette).
     rr_depth : int
@@ -149,9 +225,11 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     variant : str or None
         Mitsuba variant; default the fastest available (:func:`fogsim.render.mitsuba_variant`).
     threads : int or None
-        Render threads (default: all cores).
+        Render threads (default: all cores, or what the last call set); the image does not
+        depend on it.
     samples_per_pass : int
-        Split the render into passes of at most this many samples.
+        Vectorised variants: split the render into passes of at most this many samples (memory);
+        part of what fixes the sample sequence, like ``seed``. Not used by ``scalar_rgb``.
 
     Returns
     -------
@@ -170,23 +248,27 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
         intrinsics = default_intrinsics(width, height)
     intrinsics.check_shape((height, width), "render size")
     pose = scene.camera if pose is None else pose
+    if not (isinstance(samples_per_pass, (int, np.integer)) and not isinstance(samples_per_pass, bool)
+            and samples_per_pass >= 1):
+        raise FogsimInputError(f"samples_per_pass={samples_per_pass!r}: expected an int >= 1")
     mi = mitsuba_variant(variant)
     ex = export_scene(scene, intrinsics, pose, width=width, height=height, spp=spp,
                       lighting=lighting, medium=medium, max_depth=max_depth,
-                      rr_depth=rr_depth, mi=mi)
+                      rr_depth=rr_depth, merge_meshes=True, mi=mi)
     if threads is not None:
         import drjit as dr
 
         dr.set_thread_count(threads)
-    loaded = mi.load_dict(ex.scene_dict)
+    # optimize=False: Mitsuba's mesh merging orders shapes and emitters by object address
+    # (the exporter merged the meshes already, reproducibly)
+    loaded = mi.load_dict(ex.scene_dict, optimize=False)
     t0 = time.perf_counter()
-    acc = np.zeros((height, width, 3), np.float64)
-    plan = _pass_plan(width, height, spp, samples_per_pass)
-    for k, n in enumerate(plan):
-        img = np.asarray(mi.render(loaded, seed=_pass_seed(seed, k), spp=n), dtype=np.float64)
-        acc += img[..., :3] * n
+    if mi.variant().startswith("scalar"):
+        mean = _render_scalar(mi, loaded, spp, seed)
+    else:
+        mean = _render_jit(mi, loaded, width, height, spp, seed, int(samples_per_pass))
     seconds = time.perf_counter() - t0
-    rad = (acc / spp).astype(np.float32)
+    rad = mean.astype(np.float32)
     dist, lab, inst = surface_aovs(scene, intrinsics, pose, width, height)
     return RenderResult(radiance_linear=rad, distance_m=dist, label_ids=lab, instance_ids=inst,
                         intrinsics=intrinsics, pose=pose, lighting=lighting, spp=int(spp),
