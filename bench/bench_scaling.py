@@ -65,13 +65,23 @@ def timed(fn) -> float:
     return time.perf_counter() - t
 
 
-def per_frame(run, out: Path, frames: int, repeat: int) -> tuple[float, float]:
-    """(median, min) seconds per frame of ``run(out)`` over ``repeat`` fresh runs."""
-    secs = []
+def per_frame(run, out: Path, frames: int, workers: int, repeat: int) -> tuple[float, float, float]:
+    """Medians over ``repeat`` fresh runs of ``run(out)``: wall seconds per frame, seconds per frame
+    inside a worker (the manifest's ``timings_s.total``) and the run's fixed cost (wall time not
+    explained by the frames: pool or Ray start, preflight, imports and JIT compilation in fresh
+    workers)."""
+    import json
+
+    wall, inner, fixed = [], [], []
     for _ in range(repeat):
         shutil.rmtree(out, ignore_errors=True)
-        secs.append(timed(lambda: run(out)) / frames)
-    return float(np.median(secs)), float(np.min(secs))
+        w = timed(lambda: run(out))
+        recs = [json.loads(x) for x in (out / "manifest.jsonl").read_text().splitlines() if x.strip()]
+        f = float(np.median([r["timings_s"]["total"] for r in recs]))
+        wall.append(w / frames)
+        inner.append(f)
+        fixed.append(w - frames * f / workers)
+    return float(np.median(wall)), float(np.median(inner)), float(np.median(fixed))
 
 
 def main() -> int:
@@ -97,7 +107,7 @@ def main() -> int:
         except ImportError:
             have_ray = False
     n = args.frames
-    rows: list[tuple[str, str, float, float]] = []
+    rows: list[tuple[str, str, float, float, float]] = []
     engines = [("local, 1 worker", "local", 1), ("local, 2 workers", "local", 2)]
     if have_ray:
         engines.append(("ray (one node, 2 CPUs)", "ray", 2))
@@ -115,13 +125,13 @@ def main() -> int:
             rows.append(("cityscapes (3 betas x guided+DBF)", label, *per_frame(
                 lambda out: run_cityscapes(root, out, betas=[0.005, 0.01, 0.02],
                                            refinements=["guided", "dbf"], workers=w, engine=engine,
-                                           progress=False), tmp / "out_cs", n, args.repeat)))
+                                           progress=False), tmp / "out_cs", n, w, args.repeat)))
         cam = build_folders(tmp / "fo", n)
         for label, engine, w in engines:
             rows.append(("folders (3 MORs, linear)", label, *per_frame(
                 lambda out: run_folders(tmp / "fo" / "img", tmp / "fo" / "dep", out,
                                         mors=[600, 300, 150], camera=str(cam), workers=w,
-                                        engine=engine, progress=False), tmp / "out_fo", n, args.repeat)))
+                                        engine=engine, progress=False), tmp / "out_fo", n, w, args.repeat)))
         variant = None
         if not args.no_render:
             try:
@@ -138,7 +148,7 @@ def main() -> int:
                     lambda out: run_render_dataset(out, scenes=scenes, lightings=["day", "night"],
                                                    mors=[150], spp=16, width=256, height=128,
                                                    workers=w, engine=engine, progress=False),
-                    tmp / "out_r", 2 * scenes, args.repeat)))
+                    tmp / "out_r", 2 * scenes, w, args.repeat)))
         ray_fixed = ray_task = None
         if have_ray:
             import ray
@@ -158,11 +168,11 @@ def main() -> int:
             m = 400
             ray_task = timed(lambda: ray.get([noop.remote(i) for i in range(m)])) / m
             ray.shutdown()
-    print(f"\nDataset commands, seconds per frame ({cpu_name()}, {os.cpu_count()} cores), "
-          f"{n} frames per run, median (min) of {args.repeat}")
-    print(f"{'command':46s} {'engine':24s} {'s/frame':>8s} {'min':>7s}")
-    for cmd, label, m_, lo in rows:
-        print(f"{cmd:46s} {label:24s} {m_:8.2f} {lo:7.2f}")
+    print(f"\nDataset commands ({cpu_name()}), {n} frames per run, medians of {args.repeat} runs")
+    print(f"{'command':46s} {'engine':24s} {'wall s/frame':>12s} {'in-worker s/frame':>18s} "
+          f"{'fixed s/run':>11s}")
+    for cmd, label, wall, inner, fixed in rows:
+        print(f"{cmd:46s} {label:24s} {wall:12.2f} {inner:18.2f} {fixed:11.1f}")
     print(f"input hashing (5 Cityscapes files, BLAKE2b): {hash_s * 1000:.1f} ms per frame")
     if ray_fixed is not None:
         print(f"ray start + preflight (private one-node Ray): {ray_fixed:.1f} s; "
