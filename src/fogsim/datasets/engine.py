@@ -269,7 +269,12 @@ def _iter_ray(fn, tasks: list[dict], workers: int | None, address: str | None,
                               f"one-node Ray with {max(1, workers or 1)} CPUs on this machine",
                               stacklevel=2)
                 kw["num_cpus"] = max(1, workers or os.cpu_count() or 1)
-            ray.init(**kw)
+            try:
+                ray.init(**kw)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                where = f"--ray-address {address}" if address else "--engine ray"
+                raise FogsimInputError(f"{where}: cannot connect to a Ray cluster "
+                                       f"({' '.join(str(exc).split())[:200]})") from None
             started = True
     try:
         if paths:
