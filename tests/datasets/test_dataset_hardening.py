@@ -215,3 +215,19 @@ def test_resume_does_not_reread_unchanged_inputs_but_rehashes_touched_ones(tmp_p
     os.utime(cam)  # touched, same bytes: hashed again, found equal, still skipped
     s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
     assert s["skipped"] == 3 and calls == [str(cam)]
+
+
+def test_an_output_root_that_is_a_file_is_one_line_for_every_dataset_command(tmp_path, capsys):
+    root = make_tree(tmp_path / "cs")
+    imgs, deps, cam = make_pairs(tmp_path)
+    blocker = tmp_path / "afile"
+    blocker.write_text("keep me")
+    for argv in (["cityscapes", str(root), "-o", str(blocker), "--depth", "nearest", "--no-progress"],
+                 ["cityscapes", str(root), "-o", str(blocker / "sub"), "--no-progress"],
+                 ["folders", str(imgs), str(deps), "-o", str(blocker), "--mor", "100", "--camera", str(cam),
+                  "--no-progress"],
+                 ["render", "--scenes", "1", "--size", "8x8", "--spp", "1", "-o", str(blocker), "--no-progress"]):
+        assert fogsim_main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "is a file" in err[-1] and "afile" in err[-1], err
+    assert blocker.read_text() == "keep me"

@@ -277,7 +277,9 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
 
     from fogsim.io.atomic import remove_stale_temporaries
 
-    root, out = Path(root).resolve(), Path(out).resolve()
+    from fogsim.datasets.manifest import check_output_root
+
+    root, out = Path(root).resolve(), check_output_root(out)
     frames = discover_frames(root, tuple(splits), list_file)
     if limit is not None:
         frames = frames[:limit]

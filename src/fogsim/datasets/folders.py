@@ -88,7 +88,9 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors:
     from fogsim.datasets.fingerprint import inputs_unchanged
     from fogsim.io.atomic import remove_stale_temporaries
 
-    images, depth, out = Path(images).resolve(), Path(depth).resolve(), Path(out).resolve()
+    from fogsim.datasets.manifest import check_output_root
+
+    images, depth, out = Path(images).resolve(), Path(depth).resolve(), check_output_root(out)
     if depth_kind == "z" and camera is None:
         raise FogsimInputError("--camera is needed to turn z-depth into ray distance "
                                "(or pass --depth-kind distance)")

@@ -180,7 +180,9 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
     from fogsim.render._mitsuba import mitsuba_variant
 
     variant = mitsuba_variant(variant).variant()
-    root = Path(out).resolve()
+    from fogsim.datasets.manifest import check_output_root
+
+    root = check_output_root(out)
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
