@@ -153,7 +153,7 @@ def main() -> int:
         if have_ray:
             import ray
 
-            from fogsim.datasets.engine import ray_preflight
+            from fogsim.datasets.ray_engine import ray_preflight
 
             t0 = time.perf_counter()
             ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
