@@ -51,7 +51,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="stereoscopic completion: as published, or with planes in inverse depth "
                      "and clamped segments refilled")
     src.add_argument("--seed", type=nonnegative_int("--seed"), default=0,
-                     help="seed of the stereoscopic completion's RANSAC, >= 0 (default 0)")
+                     help="run seed of the stereoscopic completion's RANSAC, >= 0 (default 0); with the "
+                     "frame id from the file name it gives the generator `fogsim cityscapes` uses")
     src.add_argument("--camera", metavar="J", help="camera JSON (Cityscapes, Synscapes or "
                      "{fx, fy, cx, cy, baseline_m})")
     src.add_argument("--intrinsics", metavar="fx,fy,cx,cy", help="intrinsics in pixels "
@@ -146,9 +147,13 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
                                        f"{args.right} {right.shape} differ in shape; a rectified "
                                        "pair has equal sizes")
             raw = read_image_raw(args.disparity, "disparity")
-            res = complete_depth_stereoscopic(rgb, right, raw, k, rng=args.seed,
+            from fogsim.datasets.cityscapes import completion_rng, frame_id_of
+
+            fid = frame_id_of(args.rgb)  # the same generator as `fogsim cityscapes`
+            res = complete_depth_stereoscopic(rgb, right, raw, k, rng=completion_rng(args.seed, fid),
                                               preset=args.completion_preset)
-            return res.depth_m, None, k, f"{dm.source}, stereoscopic completion (seed {args.seed})"
+            return res.depth_m, None, k, (f"{dm.source}, stereoscopic completion (seed {args.seed}, "
+                                          f"frame {fid})")
         return dm.depth_m, None, k, dm.source
     right = read_rgb(args.right, "right image")
     disp = disparity_sgbm(rgb, right, left_name=str(args.rgb), right_name=str(args.right))

@@ -47,6 +47,26 @@ class CityscapesFrame:
         return f"{folder}/{self.split}/{self.city}/{self.frame_id}_{suffix}"
 
 
+def completion_rng(seed: int, frame_id: str):
+    """The stereoscopic completion's RANSAC generator of a frame: from the run seed and the
+    Cityscapes frame id alone (e.g. ``hamburg_000000_046078``), so ``fogsim cityscapes`` and
+    ``fogsim image --completion stereoscopic`` give the same pixels for the same frame and seed,
+    whatever folder the files sit in."""
+    from fogsim.datasets.seeding import frame_rng
+
+    return frame_rng(seed, frame_id)
+
+
+def frame_id_of(left_image: str | Path) -> str:
+    """The Cityscapes frame id of a left image: its name without ``_leftImg8bit.png`` (any other
+    name: its stem)."""
+    name = Path(left_image).name
+    for suffix in ("_leftImg8bit.png", "_leftImg8bit.jpg"):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return Path(name).stem
+
+
 def beta_str(beta: float) -> str:
     """Format beta as MATLAB num2str (up to 5 significant digits, no trailing zeros)."""
     return f"{beta:.5g}"
@@ -147,7 +167,8 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
     tasks = []
     for f in frames:
         params = {"betas": [float(b) for b in betas], "refinements": list(refinements),
-                  "depth_method": depth_method, "seed": int(seed), "mode": "reference"}
+                  "depth_method": depth_method, "seed": int(seed), "mode": "reference",
+                  "seed_key": "frame_id"}
         if completion_preset != "reference":
             params["completion_preset"] = completion_preset
         tasks.append({"frame": f"{f.split}/{f.city}/{f.frame_id}", "root": str(root), "out": str(out),
@@ -159,7 +180,6 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
 
 def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray, timings: dict,
                             digests: dict[str, str]):
-    from fogsim.datasets.seeding import frame_rng
     from fogsim.io.depth import read_camera_json, read_cityscapes_disparity
 
     root, out = Path(task["root"]), Path(task["out"])
@@ -171,7 +191,7 @@ def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray,
     # the cache is valid only for the same method, seed, preset and the same input bytes
     used = ("left", "right", "disparity", "camera") if p["depth_method"] == "stereoscopic" else \
         ("disparity", "camera")
-    key = json.dumps({"method": p["depth_method"], "seed": p["seed"], "v": 2, "preset": preset,
+    key = json.dumps({"method": p["depth_method"], "seed": p["seed"], "v": 3, "preset": preset,
                       "inputs": {r: digests.get(r) for r in used}}, sort_keys=True)
     if cache.is_file():
         try:
@@ -193,7 +213,7 @@ def _load_or_complete_depth(task: dict, frame: CityscapesFrame, rgb: np.ndarray,
 
         right = read_rgb(root / frame.rel("rightImg8bit", "rightImg8bit.png"), "right image")
         raw = read_image_raw(root / frame.rel("disparity", "disparity.png"), "disparity")
-        res = complete_depth_stereoscopic(rgb, right, raw, cam, rng=frame_rng(p["seed"], task["frame"]),
+        res = complete_depth_stereoscopic(rgb, right, raw, cam, rng=completion_rng(p["seed"], frame.frame_id),
                                           preset=preset)
         depth = res.depth_m
     timings["depth"] = round(time.perf_counter() - t0, 4)
