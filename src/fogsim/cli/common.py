@@ -113,6 +113,7 @@ def format_output(template: str, fog: Fog, many: bool) -> Path:
         raise FogsimInputError(f"-o {template}: several fog densities need a {{mor}} or {{beta}} "
                                "placeholder in the output name, e.g. foggy_{mor}.png")
     try:
-        return Path(template.format(beta=f"{fog.sigma_t_per_m:.6g}", mor=f"{fog.mor_m:.4g}"))
+        # {mor} is the visibility as the user stated it (at --contrast), so names round-trip
+        return Path(template.format(beta=f"{fog.sigma_t_per_m:.6g}", mor=f"{fog.stated_visibility_m:.4g}"))
     except (KeyError, IndexError, ValueError):
         raise FogsimInputError(f"-o {template}: only {{mor}} and {{beta}} placeholders are known") from None

@@ -251,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
         if args.height_fog is not None:
             from fogsim.physics.heterogeneous import ExponentialHeightFog
 
-            hf = ExponentialHeightFog(fog.sigma_t_per_m, args.height_fog)
+            hf = ExponentialHeightFog.from_fog(fog, args.height_fog)  # keeps --angstrom, --contrast
             res = fog_image(rgb, depth, distance_m=distance, height_fog=hf, intrinsics=k,
                             mode=args.mode, refine=args.refine, airlight=L,
                             camera_height_m=args.camera_height, camera_pitch_rad=args.pitch,
@@ -272,7 +272,11 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(rec))
         else:
-            print(f"wrote {out}  (beta {fog.sigma_t_per_m:.4g}/m, MOR {fog.mor_m:.1f} m, "
+            rf = res.fog  # the same numbers as the --json record
+            vis = "" if rf.contrast == 0.05 else \
+                f", visibility {rf.stated_visibility_m:.4g} m at {100 * rf.contrast:g} % contrast"
+            ground = " at the ground" if args.height_fog is not None else ""
+            print(f"wrote {out}  (beta {rf.sigma_t_per_m:.4g}/m{ground}, MOR {rf.mor_m:.1f} m{vis}, "
                   f"mode {res.mode}, refine {res.refine}, airlight "
                   f"{np.round(res.airlight.value, 3).tolist()})"
                   + (f" and {tpath}" if tpath else ""))

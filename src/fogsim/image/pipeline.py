@@ -71,6 +71,7 @@ class FogImageResult:
         """Machine-readable description of what was applied (for manifests and logs)."""
         return {
             "sigma_t_per_m": self.fog.sigma_t_per_m, "mor_m": self.fog.mor_m,
+            "contrast": self.fog.contrast, "visibility_m": self.fog.stated_visibility_m,
             "angstrom_exponent": self.fog.angstrom_exponent, "mode": self.mode,
             "refine": self.refine, "airlight": [float(v) for v in self.airlight.value],
             "airlight_method": self.airlight.method,
@@ -187,7 +188,7 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
             raise FogsimInputError("give either height_fog= or one of fog=/mor_m=/beta=, not both")
         if intrinsics is None:
             raise FogsimInputError("height_fog needs intrinsics= to know each pixel's ray elevation")
-        f = Fog(sigma_t_per_m=float(height_fog.sigma_t_at(camera_height_m)))
+        f = height_fog.ground_fog()  # how the user stated it; the camera-height density is in info
     else:
         f = resolve_fog(fog, mor_m, beta)
     img = np.asarray(clear)
@@ -224,9 +225,10 @@ def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
         dist = d
     if height_fog is not None:
         up = up_component(ray_directions(dist.shape, intrinsics), camera_pitch_rad)
-        t0 = height_fog.transmittance(camera_height_m, up, dist)
+        t0 = height_fog.transmittance_rgb(camera_height_m, up, dist)  # per channel when q != 0
         info.update({"height_fog_sigma_t_ground_per_m": height_fog.sigma_t_ground_per_m,
                      "height_fog_scale_height_m": height_fog.scale_height_m,
+                     "height_fog_sigma_t_camera_per_m": float(height_fog.sigma_t_at(camera_height_m)),
                      "camera_height_m": camera_height_m, "camera_pitch_rad": camera_pitch_rad})
     else:
         t0 = beer_lambert(dist, _extinction_for_mode(f), name=name)

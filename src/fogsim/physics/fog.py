@@ -49,6 +49,11 @@ class Fog:
         LiDAR backscatter constant k in beta_back = k / MOR (Rasshofer 2011), 0.046 default.
     reference_wavelength_nm : float
         Wavelength at which ``sigma_t_per_m`` and the MOR are defined.
+    contrast : float
+        The contrast threshold the user's visibility was stated at (0.05: MOR, the default; 0.02:
+        Koschmieder visual range). It does not change the physics (``sigma_t_per_m`` does); it
+        lets names and records say the visibility the way the user did
+        (:attr:`stated_visibility_m`).
 
     Examples
     --------
@@ -65,6 +70,7 @@ class Fog:
     angstrom_exponent: float = 0.0
     backscatter_k: float = BACKSCATTER_K_ADVECTION
     reference_wavelength_nm: float = field(default=REFERENCE_WAVELENGTH_NM)
+    contrast: float = CONTRAST_MOR
 
     def __post_init__(self) -> None:
         s = self.sigma_t_per_m
@@ -81,12 +87,20 @@ class Fog:
             raise FogsimInputError(f"backscatter_k={self.backscatter_k!r}: expected > 0")
         if not self.reference_wavelength_nm > 0:
             raise FogsimInputError("reference_wavelength_nm: expected > 0 nm")
+        if not (isinstance(self.contrast, (int, float, np.floating)) and 0.0 < self.contrast < 1.0):
+            raise FogsimInputError(f"contrast={self.contrast!r}: expected a contrast threshold in (0, 1) "
+                                   "(0.05: MOR, 0.02: visual range)")
+        object.__setattr__(self, "contrast", float(self.contrast))
 
     # -- constructors -------------------------------------------------------------------------
     @classmethod
     def from_mor(cls, mor_m: float, contrast: float = CONTRAST_MOR, **kwargs: float) -> "Fog":
-        """Fog whose visibility at ``contrast`` (0.05: MOR, 0.02: visual range) is ``mor_m``."""
-        return cls(sigma_t_per_m=float(mor_to_extinction(mor_m, contrast)), **kwargs)
+        """Fog whose visibility at ``contrast`` (0.05: MOR, 0.02: visual range) is ``mor_m``.
+
+        The contrast is remembered: ``Fog.from_mor(150, contrast=0.02).stated_visibility_m`` is
+        150 m, while :attr:`mor_m` is the 5 % MOR of the same fog (114.9 m).
+        """
+        return cls(sigma_t_per_m=float(mor_to_extinction(mor_m, contrast)), contrast=contrast, **kwargs)
 
     @classmethod
     def from_beta(cls, beta_per_m: float, **kwargs: float) -> "Fog":
@@ -123,6 +137,11 @@ class Fog:
             extinction_to_mor(self.sigma_t_per_m, contrast))
 
     @property
+    def stated_visibility_m(self) -> float:
+        """The visibility at the contrast this fog was stated with (:attr:`contrast`)."""
+        return self.visibility_m(self.contrast)
+
+    @property
     def sigma_s_per_m(self) -> float:
         """Scattering coefficient albedo * sigma_t in 1/m."""
         return self.albedo * self.sigma_t_per_m
@@ -148,5 +167,7 @@ class Fog:
         return self.angstrom_exponent == 0.0
 
     def __str__(self) -> str:
-        return (f"Fog(sigma_t={self.sigma_t_per_m:.6g}/m, MOR={self.mor_m:.4g} m, "
+        vis = "" if self.contrast == CONTRAST_MOR else \
+            f", visibility={self.stated_visibility_m:.4g} m at {100 * self.contrast:g} %"
+        return (f"Fog(sigma_t={self.sigma_t_per_m:.6g}/m, MOR={self.mor_m:.4g} m{vis}, "
                 f"albedo={self.albedo:g}, g={self.hg_g:g}, q={self.angstrom_exponent:g})")

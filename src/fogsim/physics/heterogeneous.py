@@ -49,11 +49,17 @@ class ExponentialHeightFog:
         radiation fog.
     ground_height_m : float
         Height of the ground in the world frame (0).
+    angstrom_exponent : float
+        Wavelength exponent q of the extinction, as :class:`fogsim.physics.fog.Fog` (0: grey).
+    contrast : float
+        Contrast threshold the ground visibility was stated at (0.05: MOR).
     """
 
     sigma_t_ground_per_m: float
     scale_height_m: float
     ground_height_m: float = 0.0
+    angstrom_exponent: float = 0.0
+    contrast: float = CONTRAST_MOR
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.sigma_t_ground_per_m) and self.sigma_t_ground_per_m >= 0):
@@ -65,7 +71,34 @@ class ExponentialHeightFog:
     def from_mor(cls, ground_mor_m: float, scale_height_m: float, contrast: float = CONTRAST_MOR,
                  ground_height_m: float = 0.0) -> "ExponentialHeightFog":
         """Height fog whose horizontal visibility at ground level is ``ground_mor_m``."""
-        return cls(float(mor_to_extinction(ground_mor_m, contrast)), scale_height_m, ground_height_m)
+        return cls(float(mor_to_extinction(ground_mor_m, contrast)), scale_height_m, ground_height_m,
+                   contrast=contrast)
+
+    @classmethod
+    def from_fog(cls, ground_fog, scale_height_m: float,
+                 ground_height_m: float = 0.0) -> "ExponentialHeightFog":
+        """Height fog whose ground level is ``ground_fog`` (a :class:`~fogsim.physics.fog.Fog`):
+        its extinction, wavelength exponent and stated contrast are kept."""
+        return cls(ground_fog.sigma_t_per_m, scale_height_m, ground_height_m,
+                   angstrom_exponent=ground_fog.angstrom_exponent, contrast=ground_fog.contrast)
+
+    def ground_fog(self):
+        """The homogeneous :class:`~fogsim.physics.fog.Fog` of the ground level."""
+        from fogsim.physics.fog import Fog
+
+        return Fog(sigma_t_per_m=self.sigma_t_ground_per_m, angstrom_exponent=self.angstrom_exponent,
+                   contrast=self.contrast)
+
+    def transmittance_rgb(self, origin_height_m: float, up_component: ArrayLike,
+                          distance_m: ArrayLike) -> np.ndarray:
+        r"""Transmittance per channel, :math:`t_c = e^{-	au\,(\lambda_c/\lambda_0)^{-q}}` (the
+        profile's shape does not depend on the wavelength, so the optical depth scales with the
+        extinction at each channel's wavelength); ``(..., 3)``, or ``(...)`` for grey fog."""
+        tau = self.optical_depth(origin_height_m, up_component, distance_m)
+        if self.angstrom_exponent == 0.0:
+            return np.exp(-tau)
+        ratio = self.ground_fog().sigma_t_rgb() / max(self.sigma_t_ground_per_m, 1e-300)
+        return np.exp(-tau[..., None] * ratio)
 
     def sigma_t_at(self, height_m: ArrayLike) -> np.ndarray:
         """Extinction (1/m) at a height (m)."""
