@@ -72,7 +72,7 @@ def plot_power(path: str | os.PathLike[str], fog, sensor: SensorPreset, *,
 
     plt = _plt()
     alpha = float(fog.sigma_t_at(sensor.wavelength_nm))
-    beta = fog.backscatter_k * alpha / math.log(20.0)
+    beta = fog.beta_back_at(sensor.wavelength_nm)
     c = SPEED_OF_LIGHT_M_PER_S
     ctau = c * sensor.tau_h_s
     rr = np.linspace(0.0, max(targets_m) + ctau + 5.0, 3000)

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.fog import BACKSCATTER_K_ADVECTION, lidar_backscatter_per_m_sr
 from fogsim.lidar.pulse import hahner_lookup_table
 
 #: The lookup tables LiDAR_fog_sim ships (alpha in 1/m); the nearest one is used.
@@ -28,7 +29,7 @@ HAHNER_TAU_H_S = 2e-8
 HAHNER_R1_M = 0.9
 HAHNER_R2_M = 1.0
 #: beta of the default alpha = 0.06 that ``ParameterSet(alpha=a)`` keeps (stale-beta bug 6-1).
-HAHNER_STALE_BETA = 0.046 / (math.log(20.0) / 0.06)
+HAHNER_STALE_BETA = lidar_backscatter_per_m_sr(0.06, BACKSCATTER_K_ADVECTION)
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,7 @@ def hahner_beta(alpha_per_m: float, *, stale: bool = False) -> float:
     """Backscatter beta used by the reference: 0.046/MOR(alpha), or the stale 0.046/MOR(0.06)."""
     if stale:
         return HAHNER_STALE_BETA
-    return 0.046 / (math.log(20.0) / alpha_per_m)
+    return lidar_backscatter_per_m_sr(alpha_per_m, BACKSCATTER_K_ADVECTION)
 
 
 def nearest_table_alpha(alpha_per_m: float) -> float:

@@ -354,7 +354,7 @@ def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convent
         scale = detect_scale(np.asarray(arr[:, 3], dtype=np.float64))
     scale_max = INTENSITY_SCALES[scale][0]
     alpha = float(fog.sigma_t_at(sensor.wavelength_nm))
-    beta_back = fog.backscatter_k * alpha / math.log(20.0)
+    beta_back = fog.beta_back_at(sensor.wavelength_nm)
     floor = sensor.noise_floor_per_m2
     info = {"mode": "physical", "sensor": sensor.name, "alpha_per_m": alpha,
             "beta_back_per_m_sr": beta_back, "noise_floor_per_m2": floor,

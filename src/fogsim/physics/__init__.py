@@ -11,7 +11,7 @@ from fogsim.physics.color import (
     rgb_to_gray_matlab,
     srgb_to_linear,
 )
-from fogsim.physics.fog import BACKSCATTER_K_ADVECTION, RGB_WAVELENGTHS_NM, Fog
+from fogsim.physics.fog import BACKSCATTER_K_ADVECTION, RGB_WAVELENGTHS_NM, Fog, lidar_backscatter_per_m_sr
 from fogsim.physics.heterogeneous import ExponentialHeightFog
 from fogsim.physics.transmittance import optical_depth, transmittance
 from fogsim.physics.visibility import (
@@ -27,6 +27,6 @@ __all__ = [
     "BACKSCATTER_K_ADVECTION", "CONTRAST_MOR", "CONTRAST_VISUAL_RANGE",
     "ExponentialHeightFog", "FOGGY_CITYSCAPES_BETAS_PER_M", "Fog", "MATLAB_RGB2GRAY_WEIGHTS", "REC709_LUMINANCE_WEIGHTS",
     "RGB_WAVELENGTHS_NM", "extinction_to_mor", "foggy_cityscapes_beta", "linear_to_srgb",
-    "luminance", "mor_to_extinction", "optical_depth", "rgb_to_gray_matlab", "srgb_to_linear",
+    "lidar_backscatter_per_m_sr", "luminance", "mor_to_extinction", "optical_depth", "rgb_to_gray_matlab", "srgb_to_linear",
     "transmittance",
 ]

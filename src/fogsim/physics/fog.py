@@ -30,6 +30,15 @@ RGB_WAVELENGTHS_NM = (615.0, 550.0, 465.0)
 BACKSCATTER_K_ADVECTION = 0.046
 
 
+def lidar_backscatter_per_m_sr(sigma_t_per_m: float, k: float = BACKSCATTER_K_ADVECTION) -> float:
+    r"""LiDAR backscatter coefficient of fog, :math:`\beta_{back} = k / \mathrm{MOR} = k / (\ln 20 /
+    \sigma_t)` in 1/(m sr) (Rasshofer et al. 2011, as used by Hahner et al. 2021; ``k = 0.046`` for
+    advection fog). The one place this formula lives; 0 for clear air."""
+    if sigma_t_per_m == 0:
+        return 0.0
+    return k / (math.log(20.0) / sigma_t_per_m)
+
+
 @dataclass(frozen=True)
 class Fog:
     """A homogeneous fog (or haze) medium.
@@ -148,8 +157,13 @@ class Fog:
 
     @property
     def beta_back_per_m_sr(self) -> float:
-        r"""LiDAR backscatter coefficient :math:`\beta_{back} = k/\mathrm{MOR} = k\,\sigma_t/\ln 20`."""
-        return self.backscatter_k * self.sigma_t_per_m / math.log(20.0)
+        r"""LiDAR backscatter coefficient :math:`\beta_{back} = k/\mathrm{MOR}` at the reference
+        wavelength (:func:`lidar_backscatter_per_m_sr`)."""
+        return lidar_backscatter_per_m_sr(self.sigma_t_per_m, self.backscatter_k)
+
+    def beta_back_at(self, wavelength_nm: float) -> float:
+        """LiDAR backscatter at a sensor's wavelength: ``k / MOR`` with the extinction there."""
+        return lidar_backscatter_per_m_sr(float(self.sigma_t_at(wavelength_nm)), self.backscatter_k)
 
     def sigma_t_at(self, wavelength_nm: float | np.ndarray) -> float | np.ndarray:
         r"""Extinction at a wavelength: :math:`\sigma_t (\lambda/\lambda_0)^{-q}`."""
