@@ -113,7 +113,7 @@ def test_bad_frame_is_reported_and_run_goes_on(tmp_path, capsys):
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
     bad = root / "disparity/train/aachen/aachen_000001_000019_disparity.png"
     bad.write_bytes(b"not a png at all")
-    rc = fogsim_main(["cityscapes", str(root), "--out", str(out), "--beta", "0.01", "--depth", "nearest",
+    rc = fogsim_main(["cityscapes", str(root), "--out", str(out), "--beta", "0.01", "--completion", "nearest",
                       "--no-progress"])
     assert rc == 1
     err = capsys.readouterr().err

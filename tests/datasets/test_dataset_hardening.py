@@ -97,7 +97,7 @@ def test_stale_temporaries_are_removed_on_resume(tmp_path):
 def test_colliding_beta_names_are_refused_before_anything_is_written(tmp_path, capsys):
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
     rc = fogsim_main(["cityscapes", str(root), "-o", str(out), "--beta", "0.005", "0.0050000001",
-                      "--depth", "nearest", "--no-progress"])
+                      "--completion", "nearest", "--no-progress"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--beta" in err[0] and "0.005" in err[0]
     assert not out.exists()
@@ -222,7 +222,7 @@ def test_an_output_root_that_is_a_file_is_one_line_for_every_dataset_command(tmp
     imgs, deps, cam = make_pairs(tmp_path)
     blocker = tmp_path / "afile"
     blocker.write_text("keep me")
-    for argv in (["cityscapes", str(root), "-o", str(blocker), "--depth", "nearest", "--no-progress"],
+    for argv in (["cityscapes", str(root), "-o", str(blocker), "--completion", "nearest", "--no-progress"],
                  ["cityscapes", str(root), "-o", str(blocker / "sub"), "--no-progress"],
                  ["folders", str(imgs), str(deps), "-o", str(blocker), "--mor", "100", "--camera", str(cam),
                   "--no-progress"],
@@ -231,3 +231,18 @@ def test_an_output_root_that_is_a_file_is_one_line_for_every_dataset_command(tmp
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "is a file" in err[-1] and "afile" in err[-1], err
     assert blocker.read_text() == "keep me"
+
+
+def test_old_flag_spellings_work_for_one_release_with_a_warning_line(tmp_path, capsys):
+    root = make_tree(tmp_path / "cs")
+    new = ["cityscapes", str(root), "-o", str(tmp_path / "new"), "--beta", "0.01", "--completion", "nearest",
+           "--completion-preset", "physical", "--no-progress"]
+    old = ["cityscapes", str(root), "-o", str(tmp_path / "old"), "--beta", "0.01", "--depth", "nearest",
+           "--preset", "physical", "--no-progress"]
+    assert fogsim_main(new) == 0
+    assert "deprecated" not in capsys.readouterr().err
+    assert fogsim_main(old) == 0
+    err = [x for x in capsys.readouterr().err.splitlines() if "deprecated" in x]
+    assert len(err) == 2 and all(x.startswith("fogsim cityscapes: warning: --") for x in err)
+    assert "use --completion" in err[0] and "use --completion-preset" in err[1]
+    assert digest(tmp_path / "new") == digest(tmp_path / "old")

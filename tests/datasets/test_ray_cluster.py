@@ -165,7 +165,7 @@ def _nodes_used(manifest: Path) -> set[str]:
 
 def test_cityscapes_on_two_nodes_with_relative_paths_matches_local(cluster, tmp_path):
     make_tree(tmp_path / "cs")
-    base = ["cityscapes", "cs", "--beta", "0.01", "0.02", "--depth", "nearest", "--no-progress"]
+    base = ["cityscapes", "cs", "--beta", "0.01", "0.02", "--completion", "nearest", "--no-progress"]
     loc = _fogsim(base + ["-o", "local"], tmp_path)
     assert loc.returncode == 0, loc.stderr
     rp = _fogsim(base + ["-o", "rel/out", "--engine", "ray", "--ray-address", cluster.address], tmp_path)
@@ -247,7 +247,7 @@ def test_preflight_refuses_a_node_without_a_usable_fogsim(cluster, tmp_path):
     d = cluster.add_node("broken", PYTHONPATH=str(fake))
     try:
         make_tree(tmp_path / "cs")
-        p = _fogsim(["cityscapes", "cs", "-o", "o", "--beta", "0.01", "--depth", "nearest", "--no-progress",
+        p = _fogsim(["cityscapes", "cs", "-o", "o", "--beta", "0.01", "--completion", "nearest", "--no-progress",
                      "--engine", "ray", "--ray-address", cluster.address], tmp_path)
         ours = [x for x in p.stderr.splitlines() if x.startswith("fogsim ")]  # Ray may log too
         assert p.returncode == 2, p.stderr

@@ -6,7 +6,8 @@ import argparse
 import json
 import sys
 
-from fogsim.cli.common import add_engine_arguments, nonnegative_int, positive_float
+from fogsim.cli.common import (add_engine_arguments, deprecated_alias, nonnegative_int,
+                               positive_float, warn_deprecations)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,12 +29,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="splits to process (train val test train_extra)")
     p.add_argument("--list", metavar="FILE", help="only the frames in this list "
                    "(lines leftImg8bit/<split>/<city>/<id>_leftImg8bit.png, e.g. the refined 550)")
-    p.add_argument("--depth", choices=("stereoscopic", "nearest"), default="stereoscopic",
-                   help="depth completion: stereoscopic (reference) or the nearest baseline")
-    p.add_argument("--preset", choices=("reference", "physical"), default="reference",
-                   help="depth completion: reference (planes linear in depth, clamped planes left "
-                   "fog-free, as published) or physical (planes linear in inverse depth, clamped "
-                   "segments refilled)")
+    p.add_argument("--completion", dest="depth", choices=("stereoscopic", "nearest"),
+                   default="stereoscopic", help="depth completion: stereoscopic (reference, "
+                   "default) or the nearest baseline (as `fogsim image --completion`)")
+    p.add_argument("--completion-preset", dest="preset", choices=("reference", "physical"),
+                   default="reference", help="stereoscopic completion: reference (planes linear in "
+                   "depth, clamped planes left fog-free, as published) or physical (planes linear "
+                   "in inverse depth, clamped segments refilled)")
+    # spellings of 0.1.0, kept for one release (CHANGELOG: deprecation policy)
+    p.add_argument("--depth", dest="depth", choices=("stereoscopic", "nearest"),
+                   action=deprecated_alias("--completion"), help=argparse.SUPPRESS)
+    p.add_argument("--preset", dest="preset", choices=("reference", "physical"),
+                   action=deprecated_alias("--completion-preset"), help=argparse.SUPPRESS)
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="run seed; frame seeds derive from it and the frame id")
     add_engine_arguments(p)
     p.add_argument("--limit", type=nonnegative_int("--limit", 1), help="only the first N frames (for a try-out)")
@@ -69,6 +76,7 @@ def _report(summary: dict) -> int:
 def run_cityscapes_cmd(args: argparse.Namespace) -> int:
     from fogsim.datasets.cityscapes import run_cityscapes
 
+    warn_deprecations(args)
     return _report(run_cityscapes(args.root, args.out, betas=args.beta, refinements=args.refine,
                                   splits=tuple(args.split), list_file=args.list, depth_method=args.depth,
                                   seed=args.seed, workers=args.workers, engine=args.engine,

@@ -49,6 +49,29 @@ def nonnegative_int(name: str, lo: int = 0):
     return parse
 
 
+def deprecated_alias(new_flag: str, remove_in: str = "0.3"):
+    """argparse action for an old option spelling: stores like ``new_flag`` and notes a
+    deprecation that :func:`warn_deprecations` shows as one warning line."""
+
+    class _Alias(argparse.Action):
+        def __call__(self, parser, namespace, values, option_string=None):
+            setattr(namespace, self.dest, values)
+            notes = list(getattr(namespace, "deprecations", []) or [])
+            notes.append(f"{option_string} is deprecated and will be removed in fogsim {remove_in}; "
+                         f"use {new_flag}")
+            namespace.deprecations = notes
+
+    return _Alias
+
+
+def warn_deprecations(args: argparse.Namespace) -> None:
+    """One ``FutureWarning`` per deprecated spelling used on the command line."""
+    import warnings
+
+    for note in getattr(args, "deprecations", []) or []:
+        warnings.warn(note, FutureWarning, stacklevel=2)
+
+
 def add_engine_arguments(p: argparse.ArgumentParser) -> None:
     """``--workers``, ``--engine``, ``--ray-address``: the same for every dataset command."""
     g = p.add_argument_group("engine (docs/scaling.md)")
