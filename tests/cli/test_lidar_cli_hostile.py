@@ -6,6 +6,7 @@ Every refusal: exit code 2, exactly one line on stderr naming the file or parame
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 from pathlib import Path
@@ -140,7 +141,7 @@ def test_output_checked_before_reading_a_bad_input(tmp_path, capsys):
     (["--mor", "0"], "--mor"), (["--mor", "-50"], "--mor"), (["--mor", "nan"], "--mor"),
     (["--mor", "inf"], "--mor"), (["--mor", "fifty"], "--mor"),
     (["--alpha", "0"], "--alpha"), (["--alpha", "inf"], "--alpha"), (["--alpha", "-1"], "--alpha"),
-    (["--mor", "50", "--alpha", "0.01"], "--alpha"), ([], "--mor"),
+    (["--mor", "50", "--beta", "0.01"], "--beta"), ([], "--mor"),
     ([*M, "--sensor-origin", "1,2"], "--sensor-origin"),
     ([*M, "--sensor-origin", "1,2,nan"], "--sensor-origin"),
     ([*M, "--sensor-origin", "a,b,c"], "--sensor-origin"),
@@ -284,3 +285,19 @@ def test_georeferenced_las_with_sensor_origin_matches_shifted_cloud(tmp_path, ca
     assert rc == 0, err
     back = read_points(tmp_path / "o.las").points
     np.testing.assert_allclose(back[:, :3], expect[:, :3], atol=1.5e-3, rtol=0)
+
+
+def test_lidar_takes_the_shared_fog_vocabulary(tmp_path, capsys, cloud):
+    """--mor/--beta/--preset/--contrast/--angstrom as every command; --alpha still works (warned)."""
+    outs = {}
+    for name, fog_args in (("beta", ["--beta", "0.02"]), ("alpha", ["--alpha", "0.02"]),
+                           ("vis", ["--mor", str(math.log(50) / 0.02), "--contrast", "0.02"])):
+        out = tmp_path / f"{name}.bin"
+        rc, _o, err = run(["lidar", cloud, *fog_args, "--no-noise", "-o", out], capsys)
+        assert rc == 0, err
+        assert ("deprecated" in err) == (name == "alpha")
+        outs[name] = out.read_bytes()
+    assert outs["beta"] == outs["alpha"] == outs["vis"]
+    rc, _o, err = run(["lidar", cloud, "--preset", "dense", "--angstrom", "1.0", "--no-noise", "-o",
+                       tmp_path / "p.bin"], capsys)
+    assert rc == 0, err

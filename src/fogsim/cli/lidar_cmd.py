@@ -38,16 +38,12 @@ def _sensor_origin(text: str) -> tuple[float, float, float]:
 
 
 def _fog_from_args(args):
-    from fogsim.physics import Fog  # noqa: PLC0415
+    """The fog, from the fog arguments every command shares (--mor/--beta/--preset, --contrast,
+    --angstrom: the extinction at the sensor's wavelength follows the Angstrom law)."""
+    from fogsim.cli.common import fogs_from_args, warn_deprecations  # noqa: PLC0415
 
-    if args.mor is not None and args.alpha is not None:
-        raise FogsimInputError("--mor and --alpha: give one of them")
-    if args.alpha is not None:
-        return Fog(sigma_t_per_m=args.alpha)
-    if args.mor is None:
-        raise FogsimInputError("--mor: expected the meteorological optical range in metres "
-                               "(or --alpha, the extinction in 1/m)")
-    return Fog.from_mor(args.mor)
+    warn_deprecations(args)
+    return fogs_from_args(args)[0]
 
 
 def _sensor_from_args(args):
@@ -158,9 +154,12 @@ def _run_power(args) -> int:
 
 
 def _add_fog_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mor", type=positive_float("--mor"), help="meteorological optical range, m")
-    p.add_argument("--alpha", type=positive_float("--alpha"),
-                   help="extinction alpha, 1/m (instead of --mor)")
+    from fogsim.cli.common import add_fog_arguments, deprecated_alias  # noqa: PLC0415
+
+    add_fog_arguments(p, multiple=False)
+    # 0.1.0 spelling (the LiDAR papers' alpha), kept for one release
+    p.add_argument("--alpha", dest="beta", type=positive_float("--alpha"),
+                   action=deprecated_alias("--beta"), help=argparse.SUPPRESS)
     p.add_argument("--sensor", default="hdl64", help="sensor preset (default hdl64)")
 
 
