@@ -13,9 +13,10 @@ from fogsim.cli.main import main as fogsim_main
 from fogsim.datasets.cityscapes import frame_id_of
 from fogsim.io.images import read_image_raw
 
+from tests.conftest import shared_path
+
 from .test_cityscapes_dataset import make_tree
 
-REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "cityscapes" / "hamburg_000000_046078"
 
 
 def _compare(root: Path, split: str, city: str, fid: str, tmp: Path, betas=("0.01", "0.02"), seed="3"):
@@ -53,13 +54,12 @@ def test_single_image_and_dataset_agree_on_a_synthetic_frame(tmp_path):
 
 @pytest.mark.golden
 def test_single_image_and_dataset_agree_on_the_real_frame(tmp_path):
-    if not REAL.exists():
-        pytest.skip(f"reference data not available: {REAL} (golden tests need ../shared/data)")
+    real = shared_path("cityscapes", "hamburg_000000_046078")
     root = tmp_path / "cs"
-    fid = REAL.name
+    fid = real.name
     for folder, suffix in (("leftImg8bit", "leftImg8bit.png"), ("rightImg8bit", "rightImg8bit.png"),
                            ("disparity", "disparity.png"), ("camera", "camera.json")):
         d = root / folder / "train" / "hamburg"
         d.mkdir(parents=True, exist_ok=True)
-        (d / f"{fid}_{suffix}").symlink_to(REAL / f"{fid}_{suffix}")
+        (d / f"{fid}_{suffix}").symlink_to(real / f"{fid}_{suffix}")
     _compare(root, "train", "hamburg", fid, tmp_path, betas=("0.005", "0.01", "0.02"), seed="0")

@@ -7,8 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-#: ../shared/data/lidar relative to the repository root (never copied into the repo).
-LIDAR_DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "lidar"
+from tests.conftest import SHARED_DATA
+
+#: ../shared/data/lidar (or $FOGSIM_SHARED_DATA/lidar; never copied into the repo).
+LIDAR_DATA = SHARED_DATA / "lidar"
 
 
 def require_lidar_data() -> Path:
