@@ -28,8 +28,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _read_transmittance(path: str, shape: tuple[int, int], image: str):
     """The transmittance map of ``path`` for an image of ``shape``, validated (one-line errors
     naming the file): (H, W) or (H, W, 3); uint8 (v/255), uint16 (v/65535) or float in [0, 1]."""
-    import numpy as np
-
     from fogsim.errors import FogsimInputError
     from fogsim.io.images import read_image_raw
 
@@ -47,20 +45,9 @@ def _read_transmittance(path: str, shape: tuple[int, int], image: str):
     if t.shape[:2] != shape:
         raise FogsimInputError(f"{path}: transmittance of {t.shape[1]}x{t.shape[0]} px does not "
                                f"match the image {image} of {shape[1]}x{shape[0]} px")
-    if t.dtype.kind in "iu" and t.dtype not in (np.uint8, np.uint16):
-        raise FogsimInputError(f"{path}: transmittance of integer type {t.dtype}; expected float "
-                               "in [0, 1], uint8 (t = v/255) or uint16 (t = v/65535)")
-    if t.dtype.kind == "f":
-        t = np.ascontiguousarray(t, dtype=np.float64)
-        bad = ~np.isfinite(t)
-        if bad.any():
-            raise FogsimInputError(f"{path}: transmittance contains {int(bad.sum())} NaN or "
-                                   "infinite values; expected finite values in [0, 1]")
-        lo, hi = float(t.min()), float(t.max())
-        if lo < 0.0 or hi > 1.0:
-            raise FogsimInputError(f"{path}: transmittance values outside [0, 1] (min {lo:g}, "
-                                   f"max {hi:g})")
-    return np.ascontiguousarray(t)
+    from fogsim.image.compose import check_transmittance
+
+    return check_transmittance(t, shape, name=path)  # dtype, finite, in [0, 1]: one check
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
@@ -182,15 +181,6 @@ def protect_and_plan_outputs(args: argparse.Namespace, fogs: list) -> list[tuple
         raise FogsimInputError(f"--transmittance {args.transmittance}: expected a .png or .npy name")
     many = len(fogs) > 1
     plan: list[tuple[Path, Path | None]] = []
-    seen: dict[str, str] = {}
-
-    def claim(path: Path, param: str) -> None:
-        check_output_path(path, param)
-        key = os.path.realpath(path)
-        if key in seen:  # also outside a transaction (library use of run())
-            raise FogsimInputError(f"{param} {path}: two outputs of the same call resolve to this "
-                                   f"file ({seen[key]} too); make the names unique")
-        seen[key] = param
 
     def fill(template: str, fog, param: str) -> Path:
         try:
@@ -204,11 +194,11 @@ def protect_and_plan_outputs(args: argparse.Namespace, fogs: list) -> list[tuple
         if not has_image_writer(out):
             raise FogsimInputError(f"-o {out}: no image encoder for the suffix {out.suffix!r}; "
                                    "use .png (or .jpg, .tif, .webp, ...)")
-        claim(out, "-o")
+        check_output_path(out, "-o")  # claimed: a second output onto it is refused
         tpath = None
         if args.transmittance is not None:
             tpath = fill(args.transmittance, fog, "--transmittance")
-            claim(tpath, "--transmittance")
+            check_output_path(tpath, "--transmittance")
         plan.append((out, tpath))
     return plan
 

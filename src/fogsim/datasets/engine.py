@@ -18,6 +18,16 @@ from fogsim.errors import FogsimInputError
 ENGINES = ("local", "ray")
 
 
+def failed_record(task: dict, error: str, *, seconds: float | None = None,
+                  tb: str | None = None) -> dict:
+    """The manifest record of a frame that failed (any engine, any cause)."""
+    rec = {"frame": task.get("frame"), "status": "failed", "error": error,
+           "params_hash": task.get("params_hash"), "params": task.get("params"), "traceback": tb}
+    if seconds is not None:
+        rec["timings_s"] = {"total": round(seconds, 4)}
+    return rec
+
+
 def safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
     """Run ``fn(task)``; on an exception return a ``failed`` record naming the reason.
 
@@ -38,15 +48,12 @@ def safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
             rec.setdefault("worker", worker)
         return rec
     except MemoryError:
-        return {"frame": task.get("frame"), "status": "failed", "error": "out of memory",
-                "params_hash": task.get("params_hash"), "params": task.get("params"),
-                "timings_s": {"total": round(time.perf_counter() - t0, 4)}}
+        return failed_record(task, "out of memory", seconds=time.perf_counter() - t0)
+    except FogsimInputError as exc:
+        return failed_record(task, str(exc), seconds=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the run
-        reason = str(exc) if isinstance(exc, FogsimInputError) else f"{type(exc).__name__}: {exc}"
-        return {"frame": task.get("frame"), "status": "failed", "error": reason,
-                "params_hash": task.get("params_hash"), "params": task.get("params"),
-                "traceback": None if isinstance(exc, FogsimInputError) else traceback.format_exc(limit=4),
-                "timings_s": {"total": round(time.perf_counter() - t0, 4)}}
+        return failed_record(task, f"{type(exc).__name__}: {exc}", seconds=time.perf_counter() - t0,
+                             tb=traceback.format_exc(limit=4))
 
 
 def _worker_identity() -> dict | None:
@@ -82,7 +89,7 @@ def _iter_local(fn, tasks: list[dict], workers: int) -> Iterator[dict]:
         # Ctrl-C, SIGTERM (raised as an exception by the CLI) or a closed generator: stop the
         # workers now, so none keeps writing after the run is over. A frame interrupted this way
         # has no manifest record and leaves no output (only temporary files, removed on resume).
-        _stop_pool(pool, futs)
+        _stop_pool(pool)
         raise
     else:
         pool.shutdown(wait=True)
@@ -96,7 +103,7 @@ def _worker_init() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _stop_pool(pool, futs) -> None:  # noqa: ARG001
+def _stop_pool(pool) -> None:
     procs = list((getattr(pool, "_processes", None) or {}).values())
     with contextlib.suppress(Exception):
         pool.shutdown(wait=False, cancel_futures=True)  # pending tasks never start

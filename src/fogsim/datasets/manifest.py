@@ -27,14 +27,10 @@ def params_hash(params: dict[str, Any]) -> str:
 def check_output_root(path: str | os.PathLike[str]) -> Path:
     """Resolve a dataset run's output root and refuse one that cannot be a folder (nothing is
     created here: a refused run leaves no trace)."""
+    from fogsim.io.atomic import check_output_folder
+
     root = Path(path).resolve()
-    anc = root
-    while not anc.exists() and anc != anc.parent:
-        anc = anc.parent
-    if not anc.is_dir():
-        raise FogsimInputError(f"{path}: expected an output folder, but {anc} is a file")
-    if anc.exists() and not os.access(anc, os.W_OK | os.X_OK):
-        raise FogsimInputError(f"{path}: folder {anc} is not writable")
+    check_output_folder(root, f"{path}: expected an output folder")
     return root
 
 

@@ -191,7 +191,7 @@ def iter_ray(fn, tasks: list[dict], workers: int | None, address: str | None,
         wenv = forwarded_env(env)
         if wenv:
             opts["runtime_env"] = {"env_vars": wenv}
-        from fogsim.datasets.engine import safe_call
+        from fogsim.datasets.engine import failed_record, safe_call
 
         remote = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(safe_call).options(**opts)
         fn_ref = ray.put(fn)
@@ -208,9 +208,7 @@ def iter_ray(fn, tasks: list[dict], workers: int | None, address: str | None,
                 try:
                     yield ray.get(d)
                 except ray.exceptions.RayError as exc:  # a worker or node died: that frame failed
-                    yield {"frame": task.get("frame"), "status": "failed",
-                           "error": f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}",
-                           "params_hash": task.get("params_hash"), "params": task.get("params")}
+                    yield failed_record(task, f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
     finally:
         if started:
             with stdout_to_stderr():

@@ -253,12 +253,16 @@ def check_transmittance(t: np.ndarray, shape: tuple[int, int], name: str = "tran
     if a.dtype == np.uint16:
         return a.astype(np.float64) / 65535.0
     if not np.issubdtype(a.dtype, np.floating):
-        raise FogsimInputError(f"{name}: expected float in [0, 1] or uint8, got {a.dtype}")
+        raise FogsimInputError(f"{name}: transmittance of type {a.dtype}; expected float in [0, 1], "
+                               "uint8 (t = v/255) or uint16 (t = v/65535)")
     af = a.astype(np.float64, copy=False)
-    if np.isnan(af).any():
-        raise FogsimInputError(f"{name}: contains NaN")
-    if af.min() < 0 or af.max() > 1:
-        raise FogsimInputError(f"{name}: values outside [0, 1] (min {af.min():g}, max {af.max():g})")
+    bad = ~np.isfinite(af)
+    if bad.any():
+        raise FogsimInputError(f"{name}: transmittance contains {int(bad.sum())} NaN or infinite "
+                               "values; expected finite values in [0, 1]")
+    lo, hi = float(af.min()), float(af.max())
+    if lo < 0 or hi > 1:
+        raise FogsimInputError(f"{name}: values outside [0, 1] (min {lo:g}, max {hi:g})")
     return af
 
 

@@ -164,6 +164,19 @@ def protect_inputs(*paths: tuple[str | os.PathLike[str] | None, str]) -> None:
                 tx.protect(p, what)
 
 
+def check_output_folder(folder: str | os.PathLike[str], name: str) -> Path:
+    """Refuse an output folder that cannot be one: its nearest existing ancestor is a file, or is
+    not writable. Nothing is created. ``name`` starts the one-line error."""
+    anc = Path(folder)
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if anc.exists() and not anc.is_dir():
+        raise FogsimInputError(f"{name}: {anc} is a file, not a folder")
+    if anc.exists() and not os.access(anc, os.W_OK | os.X_OK):
+        raise FogsimInputError(f"{name}: folder {anc} is not writable")
+    return Path(folder)
+
+
 def check_output_path(path: str | os.PathLike[str], param: str | None = None) -> Path:
     """Validate an output path before any work: not a directory, not an input, not claimed twice.
 
@@ -176,14 +189,8 @@ def check_output_path(path: str | os.PathLike[str], param: str | None = None) ->
         raise FogsimInputError(f"{name}: expected a file name, got a folder")
     if final.is_dir():
         raise FogsimInputError(f"{name}: is an existing folder; expected a file name")
-    parent = final.parent
-    anc = parent
-    while not anc.exists() and anc != anc.parent:
-        anc = anc.parent
-    if anc.exists() and not anc.is_dir():
-        raise FogsimInputError(f"{name}: {anc} is a file, not a folder")
-    if anc.exists() and not _is_special(final) and not os.access(anc, os.W_OK | os.X_OK):
-        raise FogsimInputError(f"{name}: folder {anc} is not writable")
+    if not _is_special(final):
+        check_output_folder(final.parent, name)
     tx = _TX.get()
     if tx is not None:
         tx.check(final, param)

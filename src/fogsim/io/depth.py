@@ -36,6 +36,7 @@ from fogsim.camera.geometry import cityscapes_disparity_to_depth
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimDependencyError, FogsimInputError
 from fogsim.io.images import _existing, check_image_pixels, max_image_pixels, read_image_raw
+from fogsim.io.npy import check_real_dtype, read_npy_header
 
 _NPZ_KEYS = ("depth", "depth_map", "distance", "z")
 
@@ -59,30 +60,9 @@ class DepthMap:
     source: str
 
 
-def _npy_header(fp, where: str) -> tuple[tuple[int, ...], np.dtype]:
-    """Shape and dtype from a ``.npy`` header (nothing else is read)."""
-    from numpy.lib import format as npf
-
-    try:
-        with warnings.catch_warnings():  # numpy warns about odd (e.g. Python 2) headers
-            warnings.simplefilter("ignore")
-            version = npf.read_magic(fp)
-            if version == (1, 0):
-                shape, _fortran, dtype = npf.read_array_header_1_0(fp)
-            else:  # 2.0, and 3.0 (utf-8 field names: structured arrays, refused below anyway)
-                shape, _fortran, dtype = npf.read_array_header_2_0(fp)
-    except Exception as exc:  # noqa: BLE001 - not a .npy, corrupt or hostile header
-        raise FogsimInputError(f"{where}: not a valid .npy array ({' '.join(str(exc).split())})") from None
-    return tuple(int(n) for n in shape), np.dtype(dtype)
-
-
 def _check_array_header(where: str, what: str, shape: tuple[int, ...], dtype: np.dtype,
                         max_pixels: int | None, channels: tuple[int, ...] = (1,)) -> None:
-    if dtype.kind not in "fiu" or dtype.fields is not None or dtype.subdtype is not None:
-        kind = {"b": "boolean", "c": "complex", "O": "object", "V": "structured", "M": "datetime",
-                "m": "timedelta", "U": "string", "S": "bytes"}.get(dtype.kind, str(dtype))
-        raise FogsimInputError(f"{where}: expected a real numeric {what} array (float or integer), "
-                               f"got a {kind} array ({dtype})")
+    check_real_dtype(where, what, dtype)
     ok_shape = len(shape) == 2 or (len(shape) == 3 and shape[2] in channels)
     if not ok_shape:
         extra = " or (H, W, " + "|".join(str(c) for c in channels) + ")"
@@ -132,7 +112,7 @@ def read_array(path: str | os.PathLike[str], what: str = "depth", *, key: str | 
             where = f"{p}[{name}]"
             try:
                 with zf.open(members[name]) as f:
-                    shape, dtype = _npy_header(f, where)
+                    shape, dtype, _ = read_npy_header(f, where)
                 _check_array_header(where, what, shape, dtype, max_pixels, channels)
                 with zf.open(members[name]) as f, warnings.catch_warnings():
                     warnings.simplefilter("ignore")
@@ -145,7 +125,7 @@ def read_array(path: str | os.PathLike[str], what: str = "depth", *, key: str | 
         name = ""
         try:
             with open(p, "rb") as f:
-                shape, dtype = _npy_header(f, str(p))
+                shape, dtype, _ = read_npy_header(f, str(p))
         except OSError as exc:
             raise FogsimInputError(f"{p}: cannot read ({exc.strerror or exc})") from None
         _check_array_header(str(p), what, shape, dtype, max_pixels, channels)

@@ -20,6 +20,7 @@ import numpy as np
 
 from fogsim.errors import FogsimDependencyError, FogsimInputError
 from fogsim.io.atomic import atomic_path
+from fogsim.io.npy import check_real_dtype, read_npy_header
 
 #: Default columns of the raw binary formats.
 KITTI_COLUMNS = ("x", "y", "z", "intensity")
@@ -106,28 +107,9 @@ def _native_float(arr: np.ndarray) -> np.ndarray:
 
 def _read_npy(path: Path) -> np.ndarray:
     """A plain (N, F >= 4) numeric ``.npy``; header checked against the file size before loading."""
-    fmt = np.lib.format
-    try:
-        with open(path, "rb") as fh:
-            version = fmt.read_magic(fh)
-            if version == (1, 0):
-                shape, _fortran, dtype = fmt.read_array_header_1_0(fh)
-            elif version == (2, 0):
-                shape, _fortran, dtype = fmt.read_array_header_2_0(fh)
-            else:
-                shape, _fortran, dtype = fmt._read_array_header(fh, version)  # noqa: SLF001
-            data_offset = fh.tell()
-    except OSError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - numpy raises ValueError, EOFError, SyntaxError, ...
-        raise FogsimInputError(f"{path}: not a readable .npy array ({' '.join(str(exc).split())})"
-                               ) from None
-    if dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
-        raise FogsimInputError(f"{path}: .npy dtype {dtype} is not supported; expected a plain "
-                               "(N, F>=4) float or integer array")
-    if dtype.kind not in "fiu":
-        raise FogsimInputError(f"{path}: .npy dtype {dtype} is not supported; expected a float or "
-                               "integer array (x, y, z, intensity, ...)")
+    with open(path, "rb") as fh:
+        shape, dtype, data_offset = read_npy_header(fh, str(path))
+    check_real_dtype(str(path), "point-cloud", dtype)
     if len(shape) != 2 or shape[1] < 4 or shape[0] < 0:
         raise FogsimInputError(f"{path}: expected an (N, F>=4) array, got shape {tuple(shape)}")
     need = math.prod(shape) * dtype.itemsize
