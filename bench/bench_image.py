@@ -121,7 +121,7 @@ def main() -> int:
     row("transmittance exp(-beta d)", lambda: transmittance(d, 0.01))
     row("composition, reference (sRGB, 8-bit)", lambda: compose_fog(rgb, tq, L),
         lambda: baseline_compose(rgb, tq, L), None, 10)
-    row("composition, linear light (8-bit)", lambda: compose_fog(rgb, tq, L, mode="linear"))
+    row("composition, linear light (8-bit)", lambda: compose_fog(rgb, tq, L, mode="physical"))
     row("atmospheric light, reference", lambda: estimate_airlight_reference(rgb),
         lambda: baseline_airlight(rgb), None, 30)
     row("guided filter 41x41 (replicate)", lambda: guided_filter(t0, rgb),

@@ -76,7 +76,7 @@ def main() -> None:
 
     cpu = torch.device("cpu")
     if not args.no_cpu:
-        torch_row("fogsim torch CPU, linear, airlight estimated", cpu, mode="linear")
+        torch_row("fogsim torch CPU, linear, airlight estimated", cpu, mode="physical")
         torch_row("fogsim torch CPU, reference, airlight estimated", cpu, mode="reference")
         torch_row("fogsim torch CPU, reference, airlight given, check_values=False", cpu,
                   mode="reference", airlight=1.0, check_values=False)
@@ -102,7 +102,7 @@ def main() -> None:
     if torch.cuda.is_available():
         cuda = torch.device("cuda")
         torch_row(f"fogsim torch CUDA ({torch.cuda.get_device_name()}), linear, airlight estimated",
-                  cuda, mode="linear")
+                  cuda, mode="physical")
         torch_row("fogsim torch CUDA, reference, airlight estimated", cuda, mode="reference")
         torch_row("fogsim torch CUDA, reference, airlight given, check_values=False", cuda,
                   mode="reference", airlight=1.0, check_values=False)

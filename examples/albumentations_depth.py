@@ -22,7 +22,7 @@ def main() -> None:
 
     aug = A.Compose(
         [A.HorizontalFlip(p=0.5),
-         PhysicalFog(UniformMOR(100.0, 600.0), depth_type="distance", mode="linear")],
+         PhysicalFog(UniformMOR(100.0, 600.0), depth_type="distance", mode="physical")],
         additional_targets={"depth": "mask"}, seed=0, save_applied_params=True)
     for i in range(3):
         out = aug(image=image, depth=distance)

@@ -36,7 +36,7 @@ def main() -> None:
 
     # stage 0: light fog (MOR 400-800 m); stage 1: log-uniform beta up to dense fog
     cur = Curriculum([UniformMOR(400.0, 800.0), LogUniformBeta(0.005, 0.03)])
-    fog = PhysicalFog(cur, mode="linear", intrinsics=cam).to(dev)
+    fog = PhysicalFog(cur, mode="physical", intrinsics=cam).to(dev)
     gen = torch.Generator(device=dev).manual_seed(0)
     for epoch in range(2):
         cur.set_stage(epoch)

@@ -81,7 +81,7 @@ def test_bash_completion_completes_commands_options_and_choices(tmp_path):
 
     assert set(complete("li")) == {"lidar", "lidar-power"}
     assert "--ray-address" in complete("cityscapes", "--ray")
-    assert set(complete("image", "--mode", "")) == {"linear", "reference"}
+    assert set(complete("image", "--mode", "")) == {"physical", "reference"}
     assert set(complete("render", "--engine", "")) == {"local", "ray"}
 
 

@@ -103,7 +103,7 @@ def test_image_end_to_end(scene, capsys):
                            "--depth-kind", "distance", "--beta", "0.01", "-o", out / "f.png"], capsys)
     assert rc == 0, err
     assert err == "" and "f.png" in stdout
-    want = fog_image(img, distance_m=dist, beta=0.01, mode="linear", airlight="reference").foggy
+    want = fog_image(img, distance_m=dist, beta=0.01, mode="physical", airlight="reference").foggy
     np.testing.assert_array_equal(read_rgb(out / "f.png"), want)
     assert _files(out) == ["f.png"]
 
@@ -272,7 +272,7 @@ def test_bad_input_subprocess_one_line(scene):
 
 # -- fogsim compose -----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("mode", ["reference", "linear"])
+@pytest.mark.parametrize("mode", ["reference", "physical"])
 def test_compose_end_to_end(scene, capsys, mode):
     img, dist, inp, out = scene
     t = np.floor(np.exp(-0.01 * dist) * 255 + 0.5).astype(np.uint8)

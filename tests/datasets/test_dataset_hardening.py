@@ -104,9 +104,9 @@ def test_colliding_beta_names_are_refused_before_anything_is_written(tmp_path, c
 
 
 def test_a_frame_that_fails_late_leaves_none_of_its_outputs(tmp_path, monkeypatch):
-    import fogsim.image.compose  # noqa: F401
+    import fogsim.image.pipeline  # noqa: F401
 
-    compose_mod = sys.modules["fogsim.image.compose"]
+    compose_mod = sys.modules["fogsim.image.pipeline"]  # the one image plan composes here
     real = compose_mod.compose_fog
     calls = {"n": 0}
 

@@ -36,7 +36,7 @@ def test_docstring_example_t_at_mor():
                                 dict(fog=Fog(sigma_t_per_m=0.01), beta=0.01),
                                 dict(fog=Fog(sigma_t_per_m=0.01), mor_m=100.0, beta=0.01)])
 def test_exactly_one_fog(kw):
-    with pytest.raises(FogsimInputError, match="exactly one of fog"):
+    with pytest.raises(FogsimInputError, match="exactly one of medium"):
         fog_image(_img(), distance_m=_dist(), airlight=1.0, **kw)
 
 
@@ -47,7 +47,7 @@ def test_fog_given_three_ways_is_the_same():
     c = fog_image(_img(), distance_m=_dist(), beta=fog.sigma_t_per_m, airlight=1.0)
     np.testing.assert_array_equal(a.foggy, b.foggy)
     np.testing.assert_array_equal(a.foggy, c.foggy)
-    with pytest.raises(FogsimInputError, match="fog="):
+    with pytest.raises(FogsimInputError, match="medium="):
         fog_image(_img(), distance_m=_dist(), fog=0.01, airlight=1.0)  # type: ignore[arg-type]
     with pytest.raises(FogsimInputError, match="beta"):
         fog_image(_img(), distance_m=_dist(), beta=0.0)
@@ -64,7 +64,7 @@ def test_depth_and_distance():
         fog_image(_img(), beta=0.01)
 
 
-@pytest.mark.parametrize("mode, conv", [("reference", "reference"), ("linear", "physical")])
+@pytest.mark.parametrize("mode, conv", [("reference", "reference"), ("physical", "physical")])
 def test_depth_becomes_distance(mode, conv):
     z = _dist(3)
     res = fog_image(_img(), z, beta=0.01, intrinsics=K, mode=mode, airlight=1.0)
@@ -78,13 +78,13 @@ def test_refine_defaults():
     assert ref.refine == "guided"
     np.testing.assert_array_equal(ref.transmittance,
                                   guided_filter(ref.transmittance_raw, img, radius=20, eps=1e-3))
-    lin = fog_image(img, distance_m=d, beta=0.01, mode="linear", airlight=1.0)
+    lin = fog_image(img, distance_m=d, beta=0.01, mode="physical", airlight=1.0)
     assert lin.refine == "none"
     np.testing.assert_array_equal(lin.transmittance, lin.transmittance_raw)
     with pytest.raises(FogsimInputError, match="refine"):
         fog_image(img, distance_m=d, beta=0.01, refine="dbf2")
     with pytest.raises(FogsimInputError, match="mode"):
-        fog_image(img, distance_m=d, beta=0.01, mode="physical")
+        fog_image(img, distance_m=d, beta=0.01, mode="srgb")
 
 
 def test_nan_depth_filled_with_nearest():
@@ -129,7 +129,7 @@ def test_integer_distance_accepted():
     np.testing.assert_allclose(res.transmittance, math.exp(-1.0), rtol=1e-15)
 
 
-@pytest.mark.parametrize("mode", ["linear", "reference"])
+@pytest.mark.parametrize("mode", ["physical", "reference"])
 def test_angstrom_gives_per_channel_transmittance(mode):
     fog = Fog(sigma_t_per_m=0.01, angstrom_exponent=1.0)
     d = _dist(5)
@@ -138,7 +138,7 @@ def test_angstrom_gives_per_channel_transmittance(mode):
     raw = res.transmittance_raw
     np.testing.assert_allclose(raw, np.exp(-d[..., None] * fog.sigma_t_rgb()), rtol=1e-14)
     assert np.all(raw[..., 2] < raw[..., 1]) and np.all(raw[..., 1] < raw[..., 0])
-    if mode == "linear":
+    if mode == "physical":
         np.testing.assert_array_equal(res.transmittance, raw)
     np.testing.assert_array_equal(res.foggy, compose_fog(_img(), res.transmittance, np.ones(3),
                                                          mode=mode))
@@ -154,7 +154,7 @@ def test_airlight_options():
     np.testing.assert_array_equal(res.airlight.value, ref.value)
     assert (res.airlight.row, res.airlight.col) == (ref.row, ref.col)
     p = res.parameters()
-    assert p["airlight_method"] == "reference" and p["mode"] == "linear"
+    assert p["airlight_method"] == "reference" and p["mode"] == "physical"
     assert p["sigma_t_per_m"] == 0.01 and p["mor_m"] == pytest.approx(299.57, abs=0.005)
     given = fog_image(img, distance_m=_dist(), beta=0.01, airlight="0.2,0.4,0.6")
     np.testing.assert_array_equal(given.airlight.value, [0.2, 0.4, 0.6])
@@ -162,7 +162,7 @@ def test_airlight_options():
         fog_image(img, distance_m=_dist(), beta=0.01, airlight="2,2,2")
 
 
-@pytest.mark.parametrize("mode", ["reference", "linear"])
+@pytest.mark.parametrize("mode", ["reference", "physical"])
 def test_compose_with_uint8_transmittance_equals_fog_image(mode):
     img = _img(7)
     # sky (inf), the camera (0) and distances whose t0 is an exact 8-bit value are not available

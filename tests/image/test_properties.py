@@ -12,7 +12,7 @@ from fogsim.image import compose_fog, fog_image, to_uint8
 from fogsim.physics import Fog, linear_to_srgb, srgb_to_linear, transmittance
 
 SETTINGS = settings(max_examples=40, deadline=None)
-MODES = ("reference", "linear")
+MODES = ("reference", "physical")
 
 unit = st.floats(0.0, 1.0, allow_nan=False)
 distance = st.one_of(st.floats(0.0, 1e5, allow_nan=False), st.just(np.inf))
@@ -100,7 +100,7 @@ def test_infinite_distance_gives_airlight(sc, b, codes):
     # linear mode: an airlight on 8-bit codes decodes and re-encodes to itself
     Lc = codes / 255.0
     for refine in ("none", "guided"):
-        res = fog_image(img, distance_m=dist, beta=b, mode="linear", airlight=Lc, refine=refine)
+        res = fog_image(img, distance_m=dist, beta=b, mode="physical", airlight=Lc, refine=refine)
         np.testing.assert_array_equal(res.foggy, np.broadcast_to(codes, img.shape))
 
 
@@ -114,7 +114,7 @@ def test_modes_agree_at_t0_and_t1(sc, codes):
     for tv in (0.0, 1.0):
         tt = np.full_like(t, tv)
         ref = compose_fog(img, tt, L, mode="reference")
-        lin = compose_fog(img, tt, L, mode="linear")
+        lin = compose_fog(img, tt, L, mode="physical")
         np.testing.assert_array_equal(ref, lin)
         np.testing.assert_array_equal(ref, img if tv == 1.0 else np.broadcast_to(codes, img.shape))
 
@@ -128,7 +128,7 @@ def test_modes_agree_on_black_and_white(sc, white_img, white_fog):
     t = np.resize(t, img.shape[:2] + t.shape[2:])
     L = np.full(3, 1.0 if white_fog else 0.0)
     ref = compose_fog(img, t, L, mode="reference")
-    lin = compose_fog(img, t, L, mode="linear")
+    lin = compose_fog(img, t, L, mode="physical")
     same = white_img == white_fog  # scene point has the fog's colour: I = R = L in both modes
     np.testing.assert_array_equal(ref[same], img[same])
     np.testing.assert_array_equal(lin[same], img[same])
@@ -174,7 +174,7 @@ def test_linear_uint8_path_near_every_code_boundary(delta):
     L = (k + 0.5) / 255.0 + delta
     img = np.zeros((1, 255, 3), np.uint8)
     t = np.zeros((1, 255))
-    out = np.stack([compose_fog(img[:, i:i + 1], t[:, i:i + 1], np.full(3, L[i]), mode="linear")
+    out = np.stack([compose_fog(img[:, i:i + 1], t[:, i:i + 1], np.full(3, L[i]), mode="physical")
                     for i in range(255)], axis=1)[0, :, 0, 0]
     want = k + (1 if delta > 0 else 0)
     np.testing.assert_array_equal(out, want)

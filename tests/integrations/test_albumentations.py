@@ -24,7 +24,7 @@ def _data(seed=0, h=40, w=60):
     return img, depth
 
 
-@pytest.mark.parametrize("mode", ["linear", "reference"])
+@pytest.mark.parametrize("mode", ["physical", "reference"])
 def test_matches_fog_image_with_the_applied_beta(mode):
     img, depth = _data()
     aug = A.Compose([PhysicalFog(UniformMOR(150, 600), depth_type="z", intrinsics=K, mode=mode)],

@@ -40,7 +40,7 @@ def _np(x):
     return x.permute(0, 2, 3, 1).numpy()
 
 
-@pytest.mark.parametrize("mode", ["reference", "linear"])
+@pytest.mark.parametrize("mode", ["reference", "physical"])
 @pytest.mark.parametrize("cdt", [torch.float32, torch.float64])
 def test_uint8_agrees_with_numpy_fog_image(mode, cdt):
     img, depth = _scene()
@@ -59,7 +59,7 @@ def test_uint8_agrees_with_numpy_fog_image(mode, cdt):
         assert tuple(used["airlight_rc"][i].tolist()) == (ref.airlight.row, ref.airlight.col)
 
 
-@pytest.mark.parametrize("mode", ["reference", "linear"])
+@pytest.mark.parametrize("mode", ["reference", "physical"])
 def test_float32_agrees_with_numpy_within_1e5(mode):
     img, depth = _scene(seed=1)
     imgf = (img.astype(np.float32) / 255.0)
@@ -107,8 +107,8 @@ def test_dark_channel_matches_numpy():
 def test_per_channel_extinction_matches_numpy_fog():
     img, depth = _scene(b=1, seed=4)
     fog_np = Fog.from_beta(0.01, angstrom_exponent=1.0)
-    ref = fog_image(img[0], depth[0], fog=fog_np, intrinsics=K, mode="linear")
-    fog = PhysicalFog(mode="linear", intrinsics=K, angstrom_exponent=1.0, compute_dtype=torch.float64)
+    ref = fog_image(img[0], depth[0], fog=fog_np, intrinsics=K, mode="physical")
+    fog = PhysicalFog(mode="physical", intrinsics=K, angstrom_exponent=1.0, compute_dtype=torch.float64)
     out, used = fog(_t(img), torch.from_numpy(depth)[:, None],
                     params={"beta_per_m": torch.tensor([0.01], dtype=torch.float64)})
     assert used["beta_rgb_per_m"].shape == (1, 3)
@@ -116,7 +116,7 @@ def test_per_channel_extinction_matches_numpy_fog():
     assert np.abs(_np(out)[0].astype(int) - ref.foggy.astype(int)).max() <= 1
 
 
-@pytest.mark.parametrize("mode", ["reference", "linear"])
+@pytest.mark.parametrize("mode", ["reference", "physical"])
 def test_gradient_wrt_beta_matches_finite_differences(mode):
     img, depth = _scene(b=2, h=12, w=15, seed=5)
     images = _t(img).to(torch.float64) / 255.0
@@ -143,7 +143,7 @@ def test_gradient_wrt_given_airlight():
     img, depth = _scene(b=1, h=10, w=12, seed=6)
     images = _t(img).to(torch.float64) / 255.0
     L = torch.tensor([[0.8, 0.85, 0.9]], dtype=torch.float64, requires_grad=True)
-    fog = PhysicalFog(mode="linear", intrinsics=K)
+    fog = PhysicalFog(mode="physical", intrinsics=K)
     assert torch.autograd.gradcheck(
         lambda a: fog.apply(images, torch.from_numpy(depth)[:, None],
                             {"beta_per_m": torch.tensor([0.02], dtype=torch.float64),
@@ -153,7 +153,7 @@ def test_gradient_wrt_given_airlight():
 def test_seeded_runs_are_reproducible_and_params_are_the_applied_ones():
     img, depth = _scene(b=6, seed=7)
     images, d = _t(img), torch.from_numpy(depth)[:, None]
-    fog = PhysicalFog(UniformMOR(150.0, 600.0), mode="linear", intrinsics=K, p=0.7)
+    fog = PhysicalFog(UniformMOR(150.0, 600.0), mode="physical", intrinsics=K, p=0.7)
     a, pa = fog(images, d, generator=torch.Generator().manual_seed(123))
     b, pb = fog(images, d, generator=torch.Generator().manual_seed(123))
     c, pc = fog(images, d, generator=torch.Generator().manual_seed(124))
@@ -171,7 +171,7 @@ def test_seeded_runs_are_reproducible_and_params_are_the_applied_ones():
             continue
         assert 150.0 <= float(pa["mor_m"][i]) <= 600.0
         assert float(pa["mor_m"][i]) == pytest.approx(math.log(20) / beta)
-        ref = fog_image(img[i], depth[i], beta=beta, intrinsics=K, mode="linear")
+        ref = fog_image(img[i], depth[i], beta=beta, intrinsics=K, mode="physical")
         assert np.abs(_np(a)[i].astype(int) - ref.foggy.astype(int)).max() <= 1
     recs = params_to_records(pa)
     assert len(recs) == 6 and set(recs[0]) >= {"beta_per_m", "mor_m", "airlight", "applied"}
@@ -229,7 +229,7 @@ def test_linear_u8_encoding_is_the_nearest_srgb_code():
 def test_zero_beta_and_sky():
     img, depth = _scene(b=2, seed=8)
     images, d = _t(img), torch.from_numpy(depth)[:, None]
-    fog = PhysicalFog(mode="linear", intrinsics=K, airlight=[1.0, 1.0, 1.0])
+    fog = PhysicalFog(mode="physical", intrinsics=K, airlight=[1.0, 1.0, 1.0])
     out, _ = fog(images, d, params={"beta_per_m": torch.tensor([0.0, 0.02], dtype=torch.float64)})
     assert torch.equal(out[0], images[0])  # beta = 0: identity, also at the sky
     assert (out[1][:, : 56 // 6] == 255).all()  # sky at beta > 0: pure airlight
@@ -296,7 +296,7 @@ def test_check_values_off_skips_value_checks(batch):
 def test_cuda_matches_cpu():
     img, depth = _scene(b=3, seed=10)
     images, d = _t(img), torch.from_numpy(depth)[:, None]
-    for mode in ("reference", "linear"):
+    for mode in ("reference", "physical"):
         fog = PhysicalFog(UniformMOR(100, 500), mode=mode, intrinsics=K)
         params = fog.generate_parameters(3, torch.Generator().manual_seed(0))
         cpu, pc = fog.apply(images, d, params)

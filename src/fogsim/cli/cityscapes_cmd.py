@@ -6,8 +6,9 @@ import argparse
 import json
 import sys
 
-from fogsim.cli.common import (add_engine_arguments, deprecated_alias, nonnegative_int,
-                               positive_float, warn_deprecations)
+from fogsim.cli.common import (add_engine_arguments, add_fog_arguments, add_mode_argument,
+                               deprecated_alias, fogs_from_args, media_from_args, nonnegative_int,
+                               warn_deprecations)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -21,8 +22,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("root", metavar="ROOT", help="Cityscapes root folder")
     p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
-    p.add_argument("--beta", type=positive_float("--beta"), nargs="+", default=[0.005, 0.01, 0.02],
-                   help="extinction coefficients in 1/m (default 0.005 0.01 0.02)")
+    # default: the released 0.005 0.01 0.02; --preset reference|physical: the 0.1 completion preset
+    add_fog_arguments(p, required=False, height=False,
+                      legacy_preset={"dest": "completion_preset", "choices": ("reference", "physical"),
+                                     "new": "--completion-preset"})
     p.add_argument("--refine", nargs="+", choices=("guided", "dbf"), default=["guided"],
                    help="guided: Foggy Cityscapes (IJCV); dbf: Foggy Cityscapes-DBF (ECCV)")
     p.add_argument("--split", nargs="+", default=["train", "val", "test"],
@@ -32,15 +35,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--completion", dest="depth", choices=("stereoscopic", "nearest"),
                    default="stereoscopic", help="depth completion: stereoscopic (reference, "
                    "default) or the nearest baseline (as `fogsim image --completion`)")
-    p.add_argument("--completion-preset", dest="preset", choices=("reference", "physical"),
+    p.add_argument("--completion-preset", dest="completion_preset", choices=("reference", "physical"),
                    default="reference", help="stereoscopic completion: reference (planes linear in "
                    "depth, clamped planes left fog-free, as published) or physical (planes linear "
                    "in inverse depth, clamped segments refilled)")
     # spellings of 0.1.0, kept for one release (CHANGELOG: deprecation policy)
     p.add_argument("--depth", dest="depth", choices=("stereoscopic", "nearest"),
                    action=deprecated_alias("--completion"), help=argparse.SUPPRESS)
-    p.add_argument("--preset", dest="preset", choices=("reference", "physical"),
-                   action=deprecated_alias("--completion-preset"), help=argparse.SUPPRESS)
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="run seed; frame seeds derive from it and the frame id")
     add_engine_arguments(p)
     p.add_argument("--limit", type=nonnegative_int("--limit", 1), help="only the first N frames (for a try-out)")
@@ -53,12 +54,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("images", metavar="IMAGES")
     q.add_argument("depth", metavar="DEPTH")
     q.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
-    q.add_argument("--mor", type=positive_float("--mor"), nargs="+", required=True, metavar="M")
+    add_fog_arguments(q)
     q.add_argument("--camera", help="camera JSON shared by all frames (needed for z-depth)")
     q.add_argument("--depth-scale", type=float, help="metres per stored unit (PNG depth)")
     q.add_argument("--depth-kind", choices=("z", "distance"), default="z")
     q.add_argument("--depth-suffix", default="", help="suffix of depth names, e.g. _depth")
-    q.add_argument("--mode", choices=("linear", "reference"), default="linear")
+    add_mode_argument(q)
     q.add_argument("--refine", choices=("guided", "none"))
     q.add_argument("--transmittance", action="store_true", help="also write transmittance PNGs")
     add_engine_arguments(q)
@@ -76,11 +77,16 @@ def _report(summary: dict) -> int:
 def run_cityscapes_cmd(args: argparse.Namespace) -> int:
     from fogsim.datasets.cityscapes import run_cityscapes
 
+    from fogsim.physics.fog import Fog
+    from fogsim.physics.visibility import FOGGY_CITYSCAPES_BETAS_PER_M
+
     warn_deprecations(args)
-    return _report(run_cityscapes(args.root, args.out, betas=args.beta, refinements=args.refine,
+    released = [Fog.from_beta(b) for b in sorted(FOGGY_CITYSCAPES_BETAS_PER_M.values())]
+    fogs = fogs_from_args(args, default=released)
+    return _report(run_cityscapes(args.root, args.out, media=fogs, refinements=args.refine,
                                   splits=tuple(args.split), list_file=args.list, depth_method=args.depth,
                                   seed=args.seed, workers=args.workers, engine=args.engine,
-                                  completion_preset=args.preset,
+                                  completion_preset=args.completion_preset,
                                   ray_address=args.ray_address, progress=not args.no_progress,
                                   limit=args.limit))
 
@@ -88,7 +94,7 @@ def run_cityscapes_cmd(args: argparse.Namespace) -> int:
 def run_folders_cmd(args: argparse.Namespace) -> int:
     from fogsim.datasets.folders import run_folders
 
-    return _report(run_folders(args.images, args.depth, args.out, mors=args.mor, camera=args.camera,
+    return _report(run_folders(args.images, args.depth, args.out, media=media_from_args(args), camera=args.camera,
                                depth_scale=args.depth_scale, depth_kind=args.depth_kind,
                                depth_suffix=args.depth_suffix, mode=args.mode, refine=args.refine,
                                transmittance=args.transmittance, workers=args.workers,

@@ -72,6 +72,31 @@ def warn_deprecations(args: argparse.Namespace) -> None:
         warnings.warn(note, FutureWarning, stacklevel=2)
 
 
+class _ModeAction(argparse.Action):
+    """``--mode physical|reference``; the old word ``linear`` is kept for one release."""
+
+    deprecated_choices = ("linear",)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if values == "linear":
+            notes = list(getattr(namespace, "deprecations", []) or [])
+            notes.append(f"{option_string} linear is deprecated and will be removed in fogsim 0.3; "
+                         "use --mode physical (the same physical linear-light mode)")
+            namespace.deprecations = notes
+            values = "physical"
+        setattr(namespace, self.dest, values)
+
+
+def add_mode_argument(g, default: str = "physical", help_extra: str = "") -> None:
+    """``--mode``: one word for the image modes in every command (``physical`` | ``reference``)."""
+    g.add_argument("--mode", choices=("physical", "reference", "linear"), default=default,
+                   action=_ModeAction, metavar="{physical,reference}",
+                   help="physical: exact geometry, composition in linear light"
+                   f"{' (default)' if default == 'physical' else ''}; reference: Foggy Cityscapes "
+                   "/ Synscapes exactly (sRGB values, 1-based grid, fx for both axes)"
+                   f"{' (default)' if default == 'reference' else ''}{help_extra}")
+
+
 def add_engine_arguments(p: argparse.ArgumentParser) -> None:
     """``--workers``, ``--engine``, ``--ray-address``: the same for every dataset command."""
     g = p.add_argument_group("engine (docs/scaling.md)")
@@ -87,25 +112,66 @@ def add_engine_arguments(p: argparse.ArgumentParser) -> None:
                    "with neither, a private one-node Ray is started, with a warning)")
 
 
-def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True) -> None:
-    g = p.add_argument_group("fog density (give one)")
+class _PresetAction(argparse.Action):
+    """``--preset`` is a density; a command whose old ``--preset`` meant something else keeps
+    that old meaning for the old values for one release (with a deprecation line)."""
+
+    legacy: dict = {}
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        vals = values if isinstance(values, list) else [values]
+        old = [v for v in vals if v in self.legacy.get("choices", ())]
+        if old:
+            if len(vals) != 1:
+                parser.error(f"--preset: mixes densities and the old {self.legacy['new']} values")
+            setattr(namespace, self.legacy["dest"], old[0])
+            notes = list(getattr(namespace, "deprecations", []) or [])
+            notes.append(f"--preset {old[0]} is deprecated and will be removed in fogsim 0.3; use "
+                         f"{self.legacy['new']} {old[0]} (--preset is a fog density everywhere)")
+            namespace.deprecations = notes
+            return
+        setattr(namespace, self.dest, values)
+
+
+def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True, required: bool = True,
+                      height: bool = True, legacy_preset: dict | None = None) -> None:
+    """The fog arguments every command shares: one density (``--mor``, ``--beta`` or
+    ``--preset``; several with ``multiple``), ``--contrast``, ``--angstrom`` and, where the
+    command can use it, height fog (``--height-fog``, ``--fog-top``)."""
+    g = p.add_argument_group("fog (give one density)" if required else "fog")
     nargs = "+" if multiple else None
     g.add_argument("--mor", type=positive_float("--mor"), nargs=nargs, metavar="M",
                    help="meteorological optical range in metres (visibility at --contrast)")
     g.add_argument("--beta", type=positive_float("--beta"), nargs=nargs, metavar="B",
                    help="extinction coefficient in 1/m (Foggy Cityscapes: 0.005 0.01 0.02)")
-    g.add_argument("--preset", choices=sorted(FOGGY_CITYSCAPES_BETAS_PER_M), nargs=nargs,
+    preset_kw: dict = {}
+    choices = sorted(FOGGY_CITYSCAPES_BETAS_PER_M)
+    if legacy_preset:
+        action = type("_Preset", (_PresetAction,), {"legacy": legacy_preset,
+                                                    "deprecated_choices": legacy_preset["choices"]})
+        preset_kw = {"action": action, "metavar": "{" + ",".join(choices) + "}"}
+        choices = choices + list(legacy_preset["choices"])
+    g.add_argument("--preset", choices=choices, nargs=nargs, **preset_kw,
                    help="Foggy Cityscapes density: light (beta 0.005), medium (0.01), dense (0.02)")
-    g.add_argument("--contrast", type=float, default=0.05,
+    g.add_argument("--contrast", type=finite_float("--contrast"), default=0.05,
                    help="contrast threshold that defines --mor: 0.05 (MOR, default) or 0.02 "
                         "(Koschmieder visual range)")
-    g.add_argument("--angstrom", type=float, default=0.0, metavar="Q",
+    g.add_argument("--angstrom", type=finite_float("--angstrom"), default=0.0, metavar="Q",
                    help="wavelength exponent q of beta ~ lambda^-q (0: grey fog, default; "
                         "0.3-1.3: haze)")
+    if height:
+        g.add_argument("--height-fog", type=positive_float("--height-fog"), metavar="H_M",
+                       help="ground fog: extinction decays as exp(-z/H_M) with height; the density "
+                       "options then give the ground level")
+        g.add_argument("--fog-top", type=positive_float("--fog-top"), metavar="M",
+                       help="height fog: top of the fog layer above the ground (default: none)")
 
 
-def fogs_from_args(args: argparse.Namespace) -> list[Fog]:
+def fogs_from_args(args: argparse.Namespace, default: list[Fog] | None = None) -> list[Fog]:
+    """The homogeneous fogs (ground level, for height fog) of the density options, as stated."""
     chosen = [n for n in ("mor", "beta", "preset") if getattr(args, n) is not None]
+    if not chosen and default is not None:
+        return default
     if len(chosen) != 1:
         raise FogsimInputError("give exactly one of --mor, --beta or --preset")
 
@@ -115,9 +181,30 @@ def fogs_from_args(args: argparse.Namespace) -> list[Fog]:
     kw = {"angstrom_exponent": args.angstrom}
     if args.mor is not None:
         return [Fog.from_mor(m, contrast=args.contrast, **kw) for m in as_list(args.mor)]
+    kw["contrast"] = args.contrast  # how {mor} names and records report the visibility
     if args.beta is not None:
         return [Fog.from_beta(b, **kw) for b in as_list(args.beta)]
     return [Fog.from_beta(FOGGY_CITYSCAPES_BETAS_PER_M[n], **kw) for n in as_list(args.preset)]
+
+
+def media_from_args(args: argparse.Namespace, default: list[Fog] | None = None) -> list:
+    """The media of the fog options: homogeneous :class:`Fog`, or
+    :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog` with ``--height-fog``."""
+    fogs = fogs_from_args(args, default)
+    h = getattr(args, "height_fog", None)
+    top = getattr(args, "fog_top", None)
+    if h is None:
+        if top is not None:
+            raise FogsimInputError("--fog-top is the top of a height fog: give --height-fog too")
+        return fogs
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    return [ExponentialHeightFog(f, h, top_m=top if top is not None else math.inf) for f in fogs]
+
+
+def ground_fog(medium) -> Fog:
+    """The homogeneous fog a medium was stated with (itself, or a height fog's ground level)."""
+    return medium if isinstance(medium, Fog) else medium.ground_fog()
 
 
 def parse_intrinsics(text: str) -> Intrinsics:
@@ -130,8 +217,10 @@ def parse_intrinsics(text: str) -> Intrinsics:
     return Intrinsics(fx=vals[0], fy=vals[1], cx=vals[2], cy=vals[3], pixel_origin=0)
 
 
-def format_output(template: str, fog: Fog, many: bool) -> Path:
-    """Fill ``{beta}`` / ``{mor}`` placeholders; several fogs need at least one placeholder."""
+def format_output(template: str, fog, many: bool) -> Path:
+    """Fill ``{beta}`` / ``{mor}`` placeholders (of a medium's ground fog); several fogs need at
+    least one placeholder."""
+    fog = ground_fog(fog)
     if many and "{" not in template:
         raise FogsimInputError(f"-o {template}: several fog densities need a {{mor}} or {{beta}} "
                                "placeholder in the output name, e.g. foggy_{mor}.png")

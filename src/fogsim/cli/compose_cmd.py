@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from fogsim.cli.common import add_mode_argument
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compose", help="foggy image from a clear image and a transmittance PNG",
@@ -19,8 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "16-bit PNG (t = v/65535), or .npy/.npz: float in [0, 1], uint8 or uint16")
     p.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB in [0,1]")
-    p.add_argument("--mode", choices=("reference", "linear"), default="reference",
-                   help="reference: on sRGB values like Foggy Cityscapes (default); linear: in linear light")
+    add_mode_argument(p, default="reference")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="foggy image (.png)")
     p.set_defaults(func=run)
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import (add_fog_arguments, finite_float, fogs_from_args, format_output,
-                               nonnegative_int, parse_intrinsics, positive_float)
+from fogsim.cli.common import (add_fog_arguments, add_mode_argument, finite_float, format_output,
+                               media_from_args, nonnegative_int, parse_intrinsics, positive_float)
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -60,17 +60,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="stereo baseline in metres (overrides the camera JSON)")
     add_fog_arguments(p)
     g = p.add_argument_group("model")
-    g.add_argument("--mode", choices=("linear", "reference"), default="linear",
-                   help="linear: compose in linear light with the physical distance (default); "
-                   "reference: Foggy Cityscapes exactly (sRGB values, 1-based grid, fx for both axes)")
+    add_mode_argument(g)
     g.add_argument("--refine", choices=("guided", "dbf", "none"), help="transmittance refinement "
                    "(default: guided in reference mode, none in linear mode; dbf: Foggy "
                    "Cityscapes-DBF, needs --instance-ids)")
     g.add_argument("--instance-ids", metavar="PATH", help="Cityscapes gtFine_instanceIds 16-bit "
                    "PNG: the semantic reference of --refine dbf")
-    g.add_argument("--height-fog", type=positive_float("--height-fog"), metavar="H_M",
-                   help="inhomogeneous ground fog: extinction decays as exp(-z/H_M) with height; "
-                   "--mor/--beta then give the ground-level density (needs intrinsics)")
     g.add_argument("--camera-height", type=finite_float("--camera-height"), default=1.5,
                    metavar="M",
                    help="camera height above the ground for --height-fog (default 1.5 m)")
@@ -211,22 +206,25 @@ def _check_options(args: argparse.Namespace) -> None:
                                f"(refine is {refine or 'the default'})")
     if refine == "dbf" and not args.instance_ids:
         raise FogsimInputError("--refine dbf needs --instance-ids PATH (Cityscapes gtFine_instanceIds PNG)")
-    if args.height_fog is not None and not args.height_fog > 0:
-        raise FogsimInputError(f"--height-fog {args.height_fog}: expected a scale height > 0 m")
 
 
 def run(args: argparse.Namespace) -> int:
     from fogsim.image.airlight import estimate_airlight
-    from fogsim.image.pipeline import fog_image
+    from fogsim.image.pipeline import FOGGY_CITYSCAPES, PHYSICAL, ImageGeometry, fog_image
     from fogsim.io.images import read_rgb, write_image, write_npy
 
-    fogs = fogs_from_args(args)
-    plan = protect_and_plan_outputs(args, fogs)  # before any compute: bad names cost nothing
+    media = media_from_args(args)
+    plan = protect_and_plan_outputs(args, media)  # before any compute: bad names cost nothing
     _check_options(args)
     rgb = read_rgb(args.rgb)
     depth, distance, k, source = _geometry(args, rgb)
+    geo = ImageGeometry(depth_m=depth, distance_m=distance, intrinsics=k,
+                        camera_height_m=args.camera_height, camera_pitch_rad=args.pitch)
     airlight = "reference" if args.airlight == "auto" else args.airlight
     L = estimate_airlight(rgb, airlight)  # once for all densities
+    base = FOGGY_CITYSCAPES if args.mode == "reference" else PHYSICAL
+    config = base.with_(**({"refine": args.refine} if args.refine and args.refine != base.refine else {}))
+    config = config.with_(airlight=L, name=config.name)
     instance_ids = None
     if args.instance_ids:
         from fogsim.io.images import read_image_raw
@@ -236,21 +234,11 @@ def run(args: argparse.Namespace) -> int:
             raise FogsimInputError(f"--instance-ids {args.instance_ids}: expected a grey "
                                    f"{rgb.shape[1]}x{rgb.shape[0]} PNG, got shape {instance_ids.shape}")
     results = []
-    for fog, (out, tpath) in zip(fogs, plan):  # compute everything first, then write
+    for medium, (out, tpath) in zip(media, plan):  # compute everything first, then write
         t0 = time.perf_counter()
-        if args.height_fog is not None:
-            from fogsim.physics.heterogeneous import ExponentialHeightFog
-
-            hf = ExponentialHeightFog.from_fog(fog, args.height_fog)  # keeps --angstrom, --contrast
-            res = fog_image(rgb, depth, distance_m=distance, height_fog=hf, intrinsics=k,
-                            mode=args.mode, refine=args.refine, airlight=L,
-                            camera_height_m=args.camera_height, camera_pitch_rad=args.pitch,
-                            instance_ids=instance_ids)
-        else:
-            res = fog_image(rgb, depth, distance_m=distance, fog=fog, intrinsics=k, mode=args.mode,
-                            refine=args.refine, airlight=L, instance_ids=instance_ids)
-        results.append((fog, res, out, tpath, time.perf_counter() - t0))
-    for fog, res, out, tpath, secs in results:
+        res = fog_image(rgb, geo, medium, config, instance_ids=instance_ids)
+        results.append((res, out, tpath, time.perf_counter() - t0))
+    for res, out, tpath, secs in results:
         write_image(out, res.foggy)
         if tpath is not None:
             if tpath.suffix.lower() == ".npy":

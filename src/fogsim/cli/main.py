@@ -108,6 +108,10 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from fogsim.cli.common import warn_deprecations
+
+    warn_deprecations(args)  # one line per old spelling, whatever the command
+    args.deprecations = []
     if getattr(args, "per_frame_outputs", False):  # dataset runs: all-or-nothing per frame
         rc = int(args.func(args) or 0)
     else:

@@ -119,11 +119,17 @@ def frame_outputs(frame: CityscapesFrame, betas: list[float], refinements: list[
 
 def check_unique_names(values, fmt, what: str) -> None:
     """Refuse parameter values whose file-name forms collide (they would overwrite each other)."""
-    seen: dict[str, float] = {}
+    def show(v) -> str:
+        if isinstance(v, (int, float)):
+            return f"{v:.10g}"
+        stated = v.stated() if hasattr(v, "stated") else {"value": v}
+        return "(" + ", ".join(f"{k}={x}" for k, x in stated.items() if k != "type") + ")"
+
+    seen: dict[str, object] = {}
     for v in values:
         name = fmt(v)
         if name in seen:
-            raise FogsimInputError(f"{what} {seen[name]:.10g} and {v:.10g} both give the file name "
+            raise FogsimInputError(f"{what} {show(seen[name])} and {show(v)} both give the file name "
                                    f"part {name!r}; give distinct values")
         seen[name] = v
 
@@ -235,12 +241,11 @@ def is_frame_done(record: dict | None, task: dict, out: Path) -> bool:
 
 def process_frame(task: dict) -> dict:
     """Fog one Cityscapes frame at every beta and refinement of the task; write atomically."""
-    from fogsim.image.airlight import estimate_airlight_reference
-    from fogsim.image.compose import compose_fog, to_uint8
-    from fogsim.image.pipeline import refine_transmittance
-    from fogsim.io.images import read_image_raw, read_rgb, write_image
     from fogsim.camera.geometry import z_depth_to_distance
-    from fogsim.physics.transmittance import transmittance
+    from fogsim.image.airlight import estimate_airlight_reference
+    from fogsim.image.pipeline import FOGGY_CITYSCAPES, FOGGY_CITYSCAPES_DBF, ImageGeometry, fog_image
+    from fogsim.io.images import read_image_raw, read_rgb, write_image
+    from fogsim.physics.fog import Fog
 
     t_start = time.perf_counter()
     frame = CityscapesFrame(task["split"], task["city"], task["frame_id"])
@@ -255,8 +260,11 @@ def process_frame(task: dict) -> dict:
                                                     {r: v["digest"] for r, v in inputs.items()})
     if depth.shape != rgb.shape[:2]:
         raise FogsimInputError(f"{task['frame']}: depth {depth.shape} and image {rgb.shape[:2]} differ")
-    dist = z_depth_to_distance(depth, cam, "reference")
+    # the shared steps once per frame: distance, airlight, DBF labels; then the one image plan
+    geo = ImageGeometry.from_distance(z_depth_to_distance(depth, cam, "reference"))
     L = estimate_airlight_reference(rgb)
+    configs = {"guided": FOGGY_CITYSCAPES.with_(airlight=L, name=FOGGY_CITYSCAPES.name),
+               "dbf": FOGGY_CITYSCAPES_DBF.with_(airlight=L, name=FOGGY_CITYSCAPES_DBF.name)}
     labels = None
     if "dbf" in p["refinements"]:
         from fogsim.image.dbf import dbf_labels_from_instance_ids
@@ -267,11 +275,10 @@ def process_frame(task: dict) -> dict:
     t0 = time.perf_counter()
     for r in p["refinements"]:
         for b in p["betas"]:
-            t = refine_transmittance(transmittance(dist, b), rgb, r, **({"labels": labels} if r == "dbf" else {}))
-            foggy = compose_fog(rgb, t, L.value, mode="reference")
+            res = fog_image(rgb, geo, Fog.from_beta(b), configs[r], labels=labels if r == "dbf" else None)
             fo, to = output_names(frame, r, b)
-            write_image(out / fo, foggy)
-            write_image(out / to, to_uint8(t))
+            write_image(out / fo, res.foggy)
+            write_image(out / to, res.transmittance_uint8())
             written += [fo, to]
     timings["fog"] = round(time.perf_counter() - t0, 4)
     timings["total"] = round(time.perf_counter() - t_start, 4)
@@ -282,13 +289,17 @@ def process_frame(task: dict) -> dict:
             "timings_s": timings}
 
 
-def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.02),
+def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
                    refinements=("guided",), splits=("train", "val", "test"), list_file=None,
                    depth_method: str = "stereoscopic", seed: int = 0, workers: int | None = None,
                    completion_preset: str = "reference",
                    engine: str = "local", ray_address: str | None = None, progress: bool = True,
                    limit: int | None = None) -> dict:
     """Generate Foggy Cityscapes(-DBF) for every frame; resumable through ``OUT/manifest.jsonl``.
+
+    The fog is ``media`` (homogeneous grey :class:`~fogsim.physics.fog.Fog`, stated as MOR or
+    beta) or the shorthand ``betas`` (1/m); default the released 0.005, 0.01, 0.02. The released
+    layout names files by beta, whatever the statement.
 
     Returns a summary dict: counts of done / skipped / failed frames, the failures and timings.
     """
@@ -299,6 +310,22 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=(0.005, 0.01, 0.0
 
     from fogsim.datasets.manifest import check_output_root
 
+    from fogsim.physics.fog import Fog
+
+    if betas is not None and media is not None:
+        raise FogsimInputError("give the fog once: betas= or media=")
+    if media is not None:
+        for m in media:
+            if not isinstance(m, Fog):
+                raise FogsimInputError(f"fog {m!r}: Foggy Cityscapes fogs homogeneously; height "
+                                       "fog goes through `fogsim image` or `fogsim folders`")
+            if not m.is_grey:
+                raise FogsimInputError(f"fog {m}: Foggy Cityscapes' layout is grey fog "
+                                       "(--angstrom 0); wavelength-dependent fog goes through "
+                                       "`fogsim image` or `fogsim folders`")
+        betas = [m.sigma_t_per_m for m in media]
+    if betas is None:
+        betas = (0.005, 0.01, 0.02)
     root, out = Path(root).resolve(), check_output_root(out)
     frames = discover_frames(root, tuple(splits), list_file)
     if limit is not None:

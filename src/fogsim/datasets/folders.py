@@ -43,10 +43,10 @@ def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tupl
 
 
 def process_pair(task: dict) -> dict:
-    from fogsim.image.pipeline import fog_image
+    from fogsim.image.pipeline import PHYSICAL, FOGGY_SYNSCAPES, ImageGeometry, fog_image
     from fogsim.io.depth import read_camera_json, read_depth
     from fogsim.io.images import read_rgb, write_image
-    from fogsim.physics.fog import Fog
+    from fogsim.physics.medium import medium_from_dict, medium_label
 
     from fogsim.datasets.fingerprint import inputs_record
 
@@ -60,14 +60,19 @@ def process_pair(task: dict) -> dict:
     k = read_camera_json(p["camera"]) if p["camera"] else None
     out = Path(task["out"])
     written = []
-    for mor in p["mors"]:
-        kw = {"distance_m": dm.depth_m} if p["depth_kind"] == "distance" else {"depth_m": dm.depth_m}
-        res = fog_image(rgb, fog=Fog.from_mor(mor), intrinsics=k, mode=p["mode"], refine=p["refine"], **kw)
-        rel = f"mor_{mor:g}/{task['rel']}.png"
+    geo = ImageGeometry(**({"distance_m": dm.depth_m} if p["depth_kind"] == "distance" else
+                           {"depth_m": dm.depth_m}), intrinsics=k)
+    base = FOGGY_SYNSCAPES if p["mode"] == "reference" else PHYSICAL  # exact depth: no completion
+    config = base.with_(**({"refine": p["refine"]} if p["refine"] and p["refine"] != base.refine else {}))
+    for stated in p["media"]:
+        medium = medium_from_dict(stated)
+        res = fog_image(rgb, geo, medium, config)
+        label = medium_label(medium)
+        rel = f"{label}/{task['rel']}.png"
         write_image(out / rel, res.foggy)
         written.append(rel)
         if p["transmittance"]:
-            trel = f"transmittance_mor_{mor:g}/{task['rel']}.png"
+            trel = f"transmittance_{label}/{task['rel']}.png"
             write_image(out / trel, res.transmittance_uint8())
             written.append(trel)
     return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
@@ -75,12 +80,21 @@ def process_pair(task: dict) -> dict:
             "timings_s": {"total": round(time.perf_counter() - t0, 4)}}
 
 
-def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors: list[float],
-                camera: str | None = None, depth_scale: float | None = None, depth_kind: str = "z",
-                depth_suffix: str = "", mode: str = "linear", refine: str | None = None,
+def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
+                media: list | None = None, mors: list[float] | None = None, camera: str | None = None, depth_scale: float | None = None, depth_kind: str = "z",
+                depth_suffix: str = "", mode: str = "physical", refine: str | None = None,
                 transmittance: bool = False, workers: int | None = None, engine: str = "local",
                 ray_address: str | None = None, progress: bool = True) -> dict:
-    """Fog every image of a paired folder at each MOR; returns a summary like run_cityscapes."""
+    """Fog every image of a paired folder with each medium; returns a summary like run_cityscapes.
+
+    ``media`` are :class:`~fogsim.physics.medium.FogMedium` (or their ``stated()`` dicts);
+    ``mors`` is the shorthand for ``[Fog.from_mor(m) for m in mors]``. Each medium writes into a
+    folder named as the user stated it (:func:`~fogsim.physics.medium.medium_label`: ``mor_150``,
+    ``beta_0.01``, ...). ``mode="reference"`` is Foggy Synscapes' recipe (exact depth)."""
+    from fogsim.image.compose import normalize_mode
+    from fogsim.physics.fog import Fog
+    from fogsim.physics.medium import FogMedium, medium_from_dict, medium_label
+
     from fogsim.datasets.engine import run_tasks
     from fogsim.datasets.manifest import Manifest, params_hash
 
@@ -94,16 +108,26 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *, mors:
     if depth_kind == "z" and camera is None:
         raise FogsimInputError("--camera is needed to turn z-depth into ray distance "
                                "(or pass --depth-kind distance)")
-    mors = [float(m) for m in mors]
-    for m in mors:
-        if not (m > 0 and m < float("inf")):
-            raise FogsimInputError(f"--mor {m}: expected a MOR > 0 m")
-    check_unique_names(mors, lambda m: f"{m:g}", "--mor")
+    if (media is None) == (mors is None):
+        raise FogsimInputError("give the fog once: media= (FogMedium list) or mors= (metres)")
+    if mors is not None:
+        for m in mors:
+            if not (isinstance(m, (int, float)) and 0 < m < float("inf")):
+                raise FogsimInputError(f"--mor {m}: expected a MOR > 0 m")
+        media = [Fog.from_mor(float(m)) for m in mors]
+    media = [medium_from_dict(m) if isinstance(m, dict) else m for m in media]
+    for m in media:
+        if not isinstance(m, FogMedium):
+            raise FogsimInputError(f"media: {m!r} is not a fog medium (fogsim.Fog, ExponentialHeightFog)")
+    if not media:
+        raise FogsimInputError("media: expected at least one fog")
+    check_unique_names(media, medium_label, "fog (--mor/--beta/--preset)")
+    mode = normalize_mode(mode)
     if camera is not None:
         camera = str(Path(camera).resolve())
         if not Path(camera).is_file():
             raise FogsimInputError(f"--camera {camera}: camera JSON not found")
-    params = {"mors": mors, "camera": camera, "depth_scale": depth_scale,
+    params = {"media": [m.stated() for m in media], "camera": camera, "depth_scale": depth_scale,
               "depth_kind": depth_kind, "depth_suffix": depth_suffix, "mode": mode, "refine": refine,
               "transmittance": bool(transmittance)}
     ph = params_hash(params)

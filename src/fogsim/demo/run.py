@@ -82,7 +82,7 @@ def street_part(out: Path, *, seed: int, width: int, height: int,
     timings = []
     for mor in mors:
         t1 = time.perf_counter()
-        res = fog_image(r.rgb_srgb, distance_m=r.distance_m, fog=Fog.from_mor(mor), mode="linear",
+        res = fog_image(r.rgb_srgb, distance_m=r.distance_m, fog=Fog.from_mor(mor), mode="physical",
                         airlight=L)
         timings.append(time.perf_counter() - t1)
         cap = f"MOR {mor:g} m"
@@ -132,7 +132,7 @@ def motorcycle_part(out: Path, *, mors: Sequence[float]) -> tuple[DemoSection, l
         thumbs.append(_save(out, rel, img, sec, cap))
         caps.append(cap)
     for mor in mors:
-        res = fog_image(left, z, fog=Fog.from_mor(mor), intrinsics=k, mode="linear")
+        res = fog_image(left, z, fog=Fog.from_mor(mor), intrinsics=k, mode="physical")
         cap = f"MOR {mor:g} m"
         thumbs.append(_save(out, f"motorcycle/foggy_mor{mor:g}.png", res.foggy, sec, cap))
         caps.append(cap)

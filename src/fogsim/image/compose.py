@@ -8,7 +8,7 @@ Two modes:
 
 * ``"reference"`` -- on sRGB code values as read (value/255), as Foggy Cityscapes does
   (image-fog-reference spec section 12). Bit-exact with the reference for 8-bit output.
-* ``"linear"`` -- physically: decode sRGB to linear light, compose, encode once (physics spec
+* ``"physical"`` -- physically (``"linear"`` is its old name): decode sRGB to linear light, compose, encode once (physics spec
   sections 2 and 8). The airlight is given (or estimated) in sRGB and decoded like the image.
 
 8-bit output is ``round_half_away(255 x)`` saturated to [0, 255] (MATLAB ``im2uint8``).
@@ -23,7 +23,22 @@ import numpy as np
 from fogsim.errors import FogsimInputError
 from fogsim.physics.color import linear_to_srgb, srgb_to_linear
 
-MODES = ("reference", "linear")
+MODES = ("reference", "physical")
+
+
+def normalize_mode(mode: str) -> str:
+    """``"physical"`` or ``"reference"``; ``"linear"`` is the old spelling of ``"physical"``
+    (accepted for one release with a :class:`DeprecationWarning`)."""
+    if mode == "linear":
+        import warnings
+
+        warnings.warn('mode="physical" is deprecated and will be removed in fogsim 0.3; '
+                      'say mode="physical" (the same physical linear-light mode)',
+                      DeprecationWarning, stacklevel=3)
+        return "physical"
+    if mode not in MODES:
+        raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
+    return mode
 
 
 @numba.njit(cache=True, inline="always", nogil=True)
@@ -195,7 +210,7 @@ def fog_chw_u8_from_distance(clear_chw: np.ndarray, distance_m: np.ndarray, beta
     b3 = np.broadcast_to(np.asarray(beta_per_m, dtype=np.float64).reshape(-1), (3,)).copy()
     img = np.ascontiguousarray(clear_chw)
     d = np.ascontiguousarray(distance_m)
-    if mode == "linear":
+    if normalize_mode(mode) == "physical":
         out, stats = _fog_linear_u8_chw_dist(img, d, b3, srgb_to_linear(L), _LUT, _BOUNDS, _START)
     else:
         out, stats = _fog_reference_u8_chw_dist(img, d, b3, L, _UNIT)
@@ -291,7 +306,7 @@ def compose_fog(clear: np.ndarray, transmittance: np.ndarray, airlight: np.ndarr
         t in [0, 1] (float) or as 8-bit PNG values (uint8, t = v/255).
     airlight : array_like (3,) or float
         Airlight L in [0, 1], sRGB-encoded (as the image).
-    mode : {"reference", "linear"}
+    mode : {"reference", "physical"}
         Compose on sRGB code values (reference) or in linear light (physical).
     output : {"uint8", "float"}
         8-bit sRGB (reference rounding) or float64 sRGB-encoded in [0, 1].
@@ -300,8 +315,7 @@ def compose_fog(clear: np.ndarray, transmittance: np.ndarray, airlight: np.ndarr
     -------
     foggy : ndarray (H, W, 3)
     """
-    if mode not in MODES:
-        raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
+    mode = normalize_mode(mode)
     if output not in ("uint8", "float"):
         raise FogsimInputError(f"output={output!r}: expected 'uint8' or 'float'")
     img = _check_image(clear)

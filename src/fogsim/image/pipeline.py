@@ -1,39 +1,208 @@
-"""The one-call image fog API: :func:`fog_image`, and :func:`compose` for given transmittance maps.
+"""The one image fog plan: :func:`fog_image` (clear image + geometry + medium + config), and
+:func:`compose` for given transmittance maps.
 
-Pipeline (image-fog-reference spec section 1, steps 3-7)::
+Pipeline (``docs/physics.md``; Foggy Cityscapes steps 3-7)::
 
-    depth --(intrinsics)--> ray distance d --> t0 = exp(-beta d) --(refine)--> t
-    clear image --> airlight L;   foggy = t R + (1 - t) L   (sRGB or linear light)
+    depth --(intrinsics)--> ray distance D --> t0 = exp(-tau(D)) --(refine)--> t
+    clear image --> airlight L;   foggy = t R + (1 - t) L   (on sRGB values or in linear light)
 
-``mode="reference"`` reproduces Foggy Cityscapes / Foggy Synscapes exactly (1-based pixel grid and
-fx for both axes in the distance formula, guided-filter refinement by default, composition on sRGB
-values). ``mode="linear"`` is the physical mode: distance from both focal lengths and the
-calibration's pixel origin, composition in linear light, no refinement by default (exact depth
-needs none), and per-channel extinction when the fog is not grey.
+Every entry point (the CLI, the dataset generators, albumentations, the demo; the torch twin is
+tested against it) calls :func:`fog_image` with one of the named configs:
+
+* :data:`PHYSICAL` -- the physical mode: distance from both focal lengths and the calibration's
+  pixel origin, composition in linear light, no refinement (exact depth needs none),
+  per-channel extinction when the fog is not grey;
+* :data:`FOGGY_CITYSCAPES` / :data:`FOGGY_CITYSCAPES_DBF` -- Foggy Cityscapes(-DBF) exactly
+  (1-based pixel grid and fx for both axes in the distance, guided-filter / dual-reference
+  cross-bilateral refinement, composition on sRGB values);
+* :data:`FOGGY_SYNSCAPES` -- Foggy Synscapes exactly (exact depth: no completion, no refinement).
+
+The homogeneous case without refinement runs as one fused pass over the pixels
+(:mod:`fogsim.image._fused`): distance, transmittance, decode, compose and encode.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+import warnings
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Callable
 
 import numpy as np
 
-from fogsim.camera.geometry import ray_directions, up_component, z_depth_to_distance
+from fogsim.camera.geometry import distance_factor, ray_directions, z_depth_to_distance
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.image.airlight import AirlightEstimate, estimate_airlight
-from fogsim.image.compose import MODES, check_transmittance, compose_fog, to_uint8
+from fogsim.image.compose import check_transmittance, compose_fog, normalize_mode, to_uint8
 from fogsim.image.dbf import dbf_labels_from_instance_ids, dual_bilateral_filter
 from fogsim.image.depth_fill import fill_invalid_nearest
 from fogsim.image.guided_filter import guided_filter
-from fogsim.physics.fog import Fog
+from fogsim.physics.fog import RGB_WAVELENGTHS_NM, Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
+from fogsim.physics.medium import FogMedium, angstrom_ratio, medium_from_dict
 from fogsim.physics.transmittance import transmittance as beer_lambert
 
 REFINEMENTS = ("guided", "dbf", "none")
+CONVENTIONS = ("physical", "reference")
 
 
-@dataclass
+@dataclass(frozen=True)
+class FogConfig:
+    """How an image is fogged (everything but the fog itself and the geometry).
+
+    Parameters
+    ----------
+    name : str
+        The recipe's name (recorded in manifests).
+    mode : {"physical", "reference"}
+        Composition in linear light (physical) or on sRGB code values as Foggy Cityscapes.
+    distance_convention : {"physical", "reference"}
+        z-depth to ray distance: both focal lengths and the calibration's pixel origin, or the
+        reference's 1-based grid with fx for both axes (``docs/physics.md``).
+    refine : {"none", "guided", "dbf"}
+        Transmittance refinement.
+    guided_radius, guided_eps :
+        Guided filter window radius (20: 41x41) and regularisation (1e-3).
+    airlight : "reference" | "dcp" | (3,) values | AirlightEstimate
+        Airlight estimator or value (sRGB-encoded, [0, 1]).
+    invalid : {"nearest", "error"}
+        NaN depth: fill from the nearest valid pixel, or refuse.
+    """
+
+    name: str = "physical"
+    mode: str = "physical"
+    distance_convention: str = "physical"
+    refine: str = "none"
+    guided_radius: int = 20
+    guided_eps: float = 1e-3
+    airlight: Any = "reference"
+    invalid: str = "nearest"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mode", normalize_mode(self.mode))
+        if self.distance_convention not in CONVENTIONS:
+            raise FogsimInputError(f"distance_convention={self.distance_convention!r}: expected one of "
+                                   f"{', '.join(CONVENTIONS)}")
+        if self.refine not in REFINEMENTS:
+            raise FogsimInputError(f"refine={self.refine!r}: expected one of {', '.join(REFINEMENTS)}")
+        if self.invalid not in ("nearest", "error"):
+            raise FogsimInputError(f"invalid={self.invalid!r}: expected 'nearest' or 'error'")
+        if not (isinstance(self.guided_radius, (int, np.integer)) and self.guided_radius >= 1):
+            raise FogsimInputError(f"guided_radius={self.guided_radius!r}: expected an int >= 1")
+        if not (math.isfinite(self.guided_eps) and self.guided_eps > 0):
+            raise FogsimInputError(f"guided_eps={self.guided_eps!r}: expected a value > 0")
+
+    def with_(self, **changes: Any) -> "FogConfig":
+        """A copy with some fields changed (named after its base, e.g. ``physical+refine=guided``)."""
+        if not changes:
+            return self
+        base = self.name.split("+")[0]
+        extra = ",".join(f"{k}={v}" for k, v in sorted(changes.items()) if k != "name"
+                         and not isinstance(v, (np.ndarray, AirlightEstimate, list, tuple)))
+        changes.setdefault("name", base + ("+" + extra if extra else ""))
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """JSON-friendly fields (an airlight value as a list)."""
+        d = asdict(self)
+        a = self.airlight
+        if isinstance(a, AirlightEstimate):
+            d["airlight"] = [float(v) for v in a.value]
+        elif isinstance(a, np.ndarray):
+            d["airlight"] = [float(v) for v in a.reshape(-1)]
+        return d
+
+
+#: The physical mode: exact geometry, linear light, no refinement.
+PHYSICAL = FogConfig("physical")
+#: Foggy Cityscapes (Sakaridis et al. 2018): reference distance, guided filter, sRGB values.
+FOGGY_CITYSCAPES = FogConfig("foggy_cityscapes", mode="reference", distance_convention="reference",
+                             refine="guided")
+#: Foggy Cityscapes-DBF (Sakaridis et al. 2018, ECCV): the dual-reference cross-bilateral filter.
+FOGGY_CITYSCAPES_DBF = FogConfig("foggy_cityscapes_dbf", mode="reference",
+                                 distance_convention="reference", refine="dbf")
+#: Foggy Synscapes (Hahner et al. 2019): exact depth, no refinement, sRGB values.
+FOGGY_SYNSCAPES = FogConfig("foggy_synscapes", mode="reference", distance_convention="reference",
+                            refine="none")
+#: The named configs by name.
+CONFIGS: dict[str, FogConfig] = {c.name: c for c in (PHYSICAL, FOGGY_CITYSCAPES, FOGGY_CITYSCAPES_DBF,
+                                                     FOGGY_SYNSCAPES)}
+
+
+def get_config(config: "FogConfig | str | None") -> FogConfig:
+    """A :class:`FogConfig`, or one of :data:`CONFIGS` by name (None: :data:`PHYSICAL`)."""
+    if config is None:
+        return PHYSICAL
+    if isinstance(config, FogConfig):
+        return config
+    if isinstance(config, str) and config in CONFIGS:
+        return CONFIGS[config]
+    raise FogsimInputError(f"config={config!r}: expected a FogConfig or one of {', '.join(CONFIGS)}")
+
+
+@dataclass(frozen=True, eq=False)
+class ImageGeometry:
+    """Where each pixel's ray goes and how far it travels: the camera side of :func:`fog_image`.
+
+    Give ``depth_m`` (planar z-depth, needs ``intrinsics``) or ``distance_m`` (camera-to-point ray
+    distance), in metres, ``inf`` = sky, NaN = unknown. For a heterogeneous medium the rays are
+    placed in its world frame (``z`` up, ground at the medium's ground height): the camera sits at
+    ``(0, 0, camera_height_m)``, looks along ``+x``, pitched up by ``camera_pitch_rad``.
+    """
+
+    depth_m: np.ndarray | None = None
+    distance_m: np.ndarray | None = None
+    intrinsics: Intrinsics | None = None
+    camera_height_m: float = 1.5
+    camera_pitch_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if (self.depth_m is None) == (self.distance_m is None):
+            raise FogsimInputError("geometry: give exactly one of depth_m= (z-depth, with intrinsics) "
+                                   "or distance_m=")
+        if self.intrinsics is not None and not isinstance(self.intrinsics, Intrinsics):
+            raise FogsimInputError(f"intrinsics={self.intrinsics!r}: expected a fogsim Intrinsics")
+        for name in ("camera_height_m", "camera_pitch_rad"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v)):
+                raise FogsimInputError(f"{name}={v!r}: expected a finite number")
+
+    @classmethod
+    def from_depth(cls, depth_m: np.ndarray, intrinsics: Intrinsics, **kw: float) -> "ImageGeometry":
+        """Planar z-depth (metres) with its camera."""
+        return cls(depth_m=depth_m, intrinsics=intrinsics, **kw)
+
+    @classmethod
+    def from_distance(cls, distance_m: np.ndarray, intrinsics: Intrinsics | None = None,
+                      **kw: float) -> "ImageGeometry":
+        """Ray distance (metres); intrinsics only needed for heterogeneous media."""
+        return cls(distance_m=distance_m, intrinsics=intrinsics, **kw)
+
+    @property
+    def name(self) -> str:
+        return "depth" if self.depth_m is not None else "distance"
+
+    @property
+    def raw(self) -> np.ndarray:
+        return np.asarray(self.depth_m if self.depth_m is not None else self.distance_m)
+
+    def world_directions(self, shape: tuple[int, int]) -> np.ndarray:
+        """Unit ray directions (H, W, 3) in the medium's world frame (x forward, y left, z up)."""
+        if self.intrinsics is None:
+            raise FogsimInputError("a heterogeneous medium needs intrinsics= to know where each "
+                                   "pixel's ray goes")
+        cam = ray_directions(shape, self.intrinsics)  # x right, y down, z forward
+        cp, sp = math.cos(self.camera_pitch_rad), math.sin(self.camera_pitch_rad)
+        # camera axes in the world: right = -y, down = (sp, 0, -cp), forward = (cp, 0, sp)
+        rot = np.array([[0.0, sp, cp], [-1.0, 0.0, 0.0], [0.0, -cp, sp]])
+        return cam @ rot.T
+
+    @property
+    def origin_m(self) -> np.ndarray:
+        return np.array([0.0, 0.0, float(self.camera_height_m)])
+
+
 class FogImageResult:
     """What :func:`fog_image` produced.
 
@@ -42,26 +211,49 @@ class FogImageResult:
     foggy : ndarray (H, W, 3) uint8
         Foggy image, sRGB-encoded.
     transmittance : ndarray (H, W) or (H, W, 3) float64
-        The (refined) transmittance that was composed.
+        The (refined) transmittance that was composed (computed on first access on the fused
+        path: do not modify the inputs before reading it).
     transmittance_raw : ndarray
-        t0 = exp(-beta d) before refinement.
+        t0 = exp(-tau) before refinement.
     distance_m : ndarray (H, W) float64
         Camera-to-point distance used (``inf`` for sky).
     airlight : AirlightEstimate
         Airlight (sRGB-encoded [0, 1]) and the pixel it came from.
-    fog : Fog
+    medium : FogMedium
+        The fog as given; ``fog`` is its homogeneous (ground-level) :class:`Fog`.
+    config : FogConfig
     mode, refine : str
     """
 
-    foggy: np.ndarray
-    transmittance: np.ndarray
-    transmittance_raw: np.ndarray
-    distance_m: np.ndarray
-    airlight: AirlightEstimate
-    fog: Fog
-    mode: str
-    refine: str
-    info: dict = field(default_factory=dict)
+    def __init__(self, foggy: np.ndarray, *, airlight: AirlightEstimate, medium: FogMedium,
+                 config: FogConfig, info: dict, distance: Callable[[], np.ndarray] | np.ndarray,
+                 t_raw: Callable[[], np.ndarray] | np.ndarray,
+                 t: Callable[[], np.ndarray] | np.ndarray | None = None) -> None:
+        self.foggy = foggy
+        self.airlight = airlight
+        self.medium = medium
+        self.config = config
+        self.info = info
+        self._lazy: dict[str, Any] = {"distance_m": distance, "transmittance_raw": t_raw,
+                                      "transmittance": t if t is not None else t_raw}
+
+    def _get(self, key: str) -> np.ndarray:
+        v = self._lazy[key]
+        if callable(v):
+            v = v()
+            self._lazy[key] = v
+        return v
+
+    distance_m = property(lambda self: self._get("distance_m"))
+    transmittance_raw = property(lambda self: self._get("transmittance_raw"))
+    transmittance = property(lambda self: self._get("transmittance"))
+    mode = property(lambda self: self.config.mode)
+    refine = property(lambda self: self.config.refine)
+
+    @property
+    def fog(self) -> Fog:
+        m = self.medium
+        return m if isinstance(m, Fog) else m.ground_fog()  # type: ignore[union-attr]
 
     def transmittance_uint8(self) -> np.ndarray:
         """round(255 t) as the reference writes its transmittance PNGs."""
@@ -69,33 +261,36 @@ class FogImageResult:
 
     def parameters(self) -> dict:
         """Machine-readable description of what was applied (for manifests and logs)."""
+        f = self.fog
         return {
-            "sigma_t_per_m": self.fog.sigma_t_per_m, "mor_m": self.fog.mor_m,
-            "contrast": self.fog.contrast, "visibility_m": self.fog.stated_visibility_m,
-            "angstrom_exponent": self.fog.angstrom_exponent, "mode": self.mode,
+            "sigma_t_per_m": f.sigma_t_per_m, "mor_m": f.mor_m,
+            "contrast": f.contrast, "visibility_m": f.stated_visibility_m,
+            "angstrom_exponent": f.angstrom_exponent, "medium": self.medium.stated(),
+            "config": self.config.name, "mode": self.mode,
             "refine": self.refine, "airlight": [float(v) for v in self.airlight.value],
             "airlight_method": self.airlight.method,
             "airlight_pixel_rc": [self.airlight.row, self.airlight.col], **self.info,
         }
 
 
-def resolve_fog(fog: Fog | None = None, mor_m: float | None = None,
-                beta: float | None = None) -> Fog:
-    """Exactly one of ``fog``, ``mor_m`` (5 % contrast) or ``beta`` (extinction, 1/m)."""
+def resolve_fog(fog: Any = None, mor_m: float | None = None, beta: float | None = None) -> FogMedium:
+    """Exactly one of ``fog`` (a :class:`~fogsim.physics.medium.FogMedium` or its
+    :meth:`~fogsim.physics.medium.FogMedium.stated` dict), ``mor_m`` (5 % contrast) or ``beta``
+    (extinction, 1/m)."""
     given = [x is not None for x in (fog, mor_m, beta)]
     if sum(given) != 1:
-        raise FogsimInputError("give exactly one of fog=, mor_m= (metres) or beta= (1/m)")
+        raise FogsimInputError("give exactly one of medium= (a fogsim.Fog or another FogMedium), "
+                               "mor_m= (metres) or beta= (1/m)")
     if fog is not None:
-        if not isinstance(fog, Fog):
-            raise FogsimInputError(f"fog={fog!r}: expected a fogsim.Fog")
+        if isinstance(fog, dict):
+            return medium_from_dict(fog)
+        if not isinstance(fog, FogMedium):
+            raise FogsimInputError(f"medium={fog!r}: expected a fogsim.Fog or another FogMedium "
+                                   "(e.g. ExponentialHeightFog)")
         return fog
     if mor_m is not None:
         return Fog.from_mor(mor_m)
     return Fog.from_beta(beta)  # type: ignore[arg-type]
-
-
-def _extinction_for_mode(fog: Fog) -> np.ndarray | float:
-    return fog.sigma_t_per_m if fog.is_grey else fog.sigma_t_rgb()
 
 
 def refine_transmittance(t0: np.ndarray, guide: np.ndarray, method: str = "guided", *,
@@ -125,120 +320,192 @@ def refine_transmittance(t0: np.ndarray, guide: np.ndarray, method: str = "guide
     return guided_filter(t0, guide, radius=radius, eps=eps)
 
 
-def fog_image(clear: np.ndarray, depth_m: np.ndarray | None = None, *,
-              distance_m: np.ndarray | None = None, fog: Fog | None = None,
-              mor_m: float | None = None, beta: float | None = None,
-              intrinsics: Intrinsics | None = None, mode: str = "linear",
-              refine: str | None = None, airlight: object = "reference",
-              invalid: str = "nearest", guided_radius: int = 20,
-              guided_eps: float = 1e-3, height_fog: ExponentialHeightFog | None = None,
-              camera_height_m: float = 1.5, camera_pitch_rad: float = 0.0,
-              labels: np.ndarray | None = None,
-              instance_ids: np.ndarray | None = None) -> FogImageResult:
-    """Fog a clear image from its metric depth: one call.
+def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = None,
+              medium: Any = None, config: FogConfig | str | None = None, *,
+              labels: np.ndarray | None = None, instance_ids: np.ndarray | None = None,
+              out: np.ndarray | None = None,
+              depth_m: np.ndarray | None = None, distance_m: np.ndarray | None = None,
+              intrinsics: Intrinsics | None = None, fog: Any = None, mor_m: float | None = None,
+              beta: float | None = None, height_fog: ExponentialHeightFog | None = None,
+              camera_height_m: float | None = None, camera_pitch_rad: float | None = None,
+              mode: str | None = None, refine: str | None = None, airlight: Any = None,
+              invalid: str | None = None, guided_radius: int | None = None,
+              guided_eps: float | None = None) -> FogImageResult:
+    """Fog a clear image from its geometry: the one plan every entry point runs.
 
     Parameters
     ----------
     clear : ndarray (H, W, 3) uint8
         Clear image, sRGB-encoded.
-    depth_m : ndarray (H, W), optional
-        Planar z-depth in metres (``inf`` = sky, NaN = unknown); needs ``intrinsics``.
-    distance_m : ndarray (H, W), optional
-        Camera-to-point ray distance in metres, instead of ``depth_m``.
-    fog, mor_m, beta :
-        The fog: a :class:`~fogsim.physics.Fog`, or its MOR (5 % contrast, metres), or its
-        extinction coefficient beta (1/m). Exactly one.
-    intrinsics : Intrinsics, optional
-        Camera intrinsics, to turn z-depth into ray distance.
-    mode : {"linear", "reference"}
-        Physical linear-light mode (default) or the Foggy Cityscapes reference (see module doc).
-    refine : {"guided", "dbf", "none"}, optional
-        Transmittance refinement; default ``guided`` in reference mode, ``none`` in linear mode.
-        ``dbf`` is the Foggy Cityscapes-DBF filter and needs ``labels`` or ``instance_ids``.
-    airlight : "reference" | "dcp" | (3,) array | "R,G,B"
-        Airlight estimator or value (sRGB-encoded, [0, 1]).
-    invalid : {"nearest", "error"}
-        What to do with NaN depth: fill from the nearest valid pixel, or refuse.
-    height_fog : ExponentialHeightFog, optional
-        Inhomogeneous ground fog instead of ``fog``/``mor_m``/``beta``: t = exp(-tau) with the
-        closed-form optical depth of an exponential height profile; needs ``intrinsics``,
-        ``camera_height_m`` (above the ground) and ``camera_pitch_rad`` (positive looks up).
-    labels : ndarray (H, W) int, optional
-        Semantic labels for ``refine="dbf"`` (see :func:`~fogsim.image.dbf.dual_bilateral_filter`).
-    instance_ids : ndarray (H, W) uint16, optional
-        Cityscapes ``gtFine_instanceIds`` for ``refine="dbf"``, converted with
-        :func:`~fogsim.image.dbf.dbf_labels_from_instance_ids`.
+    geometry : ImageGeometry
+        Depth or distance (metres) and the camera. An (H, W) array here is taken as z-depth.
+    medium : FogMedium
+        The fog: a :class:`~fogsim.physics.Fog`, an
+        :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog`, any
+        :class:`~fogsim.physics.medium.FogMedium`, or a :meth:`~FogMedium.stated` dict.
+    config : FogConfig or str
+        :data:`PHYSICAL` (default), :data:`FOGGY_CITYSCAPES`, :data:`FOGGY_CITYSCAPES_DBF`,
+        :data:`FOGGY_SYNSCAPES`, or a name of :data:`CONFIGS`.
+    labels, instance_ids : ndarray (H, W), optional
+        The semantic reference of ``refine="dbf"``: DBF labels, or Cityscapes
+        ``gtFine_instanceIds`` (converted by :func:`~fogsim.image.dbf.dbf_labels_from_instance_ids`).
+    out : ndarray (H, W, 3) uint8, optional
+        Buffer for the foggy image (reused between calls on the fused path).
+
+    Other Parameters
+    ----------------
+    depth_m, distance_m, intrinsics, camera_height_m, camera_pitch_rad :
+        Shorthands that build the :class:`ImageGeometry`.
+    fog, mor_m, beta, height_fog :
+        Shorthands for ``medium`` (exactly one): a medium, a MOR (m, 5 % contrast), an
+        extinction (1/m), an :class:`ExponentialHeightFog`.
+    mode, refine, airlight, invalid, guided_radius, guided_eps :
+        Override fields of ``config``. ``mode="reference"`` without a config means
+        :data:`FOGGY_CITYSCAPES`; ``mode="physical"`` is the old spelling of ``"physical"``.
 
     Returns
     -------
     FogImageResult
 
+    Notes
+    -----
+    :math:`I = t R + (1 - t) L` with :math:`t = e^{-\\tau}`, :math:`\\tau` the optical depth of
+    the medium along each pixel's ray up to its surface (:math:`\\sigma_t D` for homogeneous fog);
+    see ``docs/physics.md``.
+
     Examples
     --------
     >>> import numpy as np
+    >>> from fogsim import Fog
     >>> img = np.full((4, 6, 3), 100, np.uint8)
-    >>> res = fog_image(img, distance_m=np.full((4, 6), 150.0), mor_m=150.0, airlight=1.0)
+    >>> geo = ImageGeometry.from_distance(np.full((4, 6), 150.0))
+    >>> res = fog_image(img, geo, Fog.from_mor(150.0), PHYSICAL.with_(airlight=1.0))
     >>> round(float(res.transmittance[0, 0]), 3)
     0.05
+    >>> res.parameters()["config"]
+    'physical+airlight=1.0'
     """
-    if mode not in MODES:
-        raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
-    if height_fog is not None:
-        if any(x is not None for x in (fog, mor_m, beta)):
-            raise FogsimInputError("give either height_fog= or one of fog=/mor_m=/beta=, not both")
-        if intrinsics is None:
-            raise FogsimInputError("height_fog needs intrinsics= to know each pixel's ray elevation")
-        f = height_fog.ground_fog()  # how the user stated it; the camera-height density is in info
-    else:
-        f = resolve_fog(fog, mor_m, beta)
     img = np.asarray(clear)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise FogsimInputError(f"image: expected an (H, W, 3) uint8 RGB image, got {img.dtype} {img.shape}")
-    if (depth_m is None) == (distance_m is None):
-        raise FogsimInputError("give exactly one of depth_m= (z-depth, with intrinsics) or distance_m=")
-    raw = np.asarray(depth_m if depth_m is not None else distance_m)
-    name = "depth" if depth_m is not None else "distance"
+    # -- the geometry ---------------------------------------------------------------------------
+    if isinstance(geometry, np.ndarray):  # fog_image(img, depth, ...): the old positional form
+        if depth_m is not None:
+            raise FogsimInputError("depth given twice (positionally and as depth_m=)")
+        geometry, depth_m = None, geometry
+    if geometry is None:
+        kw = {k: v for k, v in (("camera_height_m", camera_height_m),
+                                ("camera_pitch_rad", camera_pitch_rad)) if v is not None}
+        geometry = ImageGeometry(depth_m=depth_m, distance_m=distance_m, intrinsics=intrinsics, **kw)
+    elif not isinstance(geometry, ImageGeometry):
+        raise FogsimInputError(f"geometry={geometry!r}: expected an ImageGeometry (or a depth array)")
+    elif any(v is not None for v in (depth_m, distance_m, intrinsics, camera_height_m, camera_pitch_rad)):
+        raise FogsimInputError("give the geometry either as geometry= or as depth_m=/distance_m=/"
+                               "intrinsics=/camera_*=, not both")
+    # -- the medium ----------------------------------------------------------------------------
+    if height_fog is not None:
+        if any(x is not None for x in (medium, fog, mor_m, beta)):
+            raise FogsimInputError("give either height_fog= or one of medium=/fog=/mor_m=/beta=, not both")
+        if not isinstance(height_fog, ExponentialHeightFog):
+            raise FogsimInputError(f"height_fog={height_fog!r}: expected an ExponentialHeightFog")
+        med = height_fog
+    elif medium is not None:
+        if any(x is not None for x in (fog, mor_m, beta)):
+            raise FogsimInputError("give the fog once: medium= or one of fog=/mor_m=/beta=")
+        med = resolve_fog(medium)
+    else:
+        med = resolve_fog(fog, mor_m, beta)
+    # -- the config ----------------------------------------------------------------------------
+    if config is None and mode is not None and normalize_mode(mode) == "reference":
+        cfg = FOGGY_CITYSCAPES
+    else:
+        cfg = get_config(config)
+    changes = {k: v for k, v in (("mode", mode), ("refine", refine), ("airlight", airlight),
+                                 ("invalid", invalid), ("guided_radius", guided_radius),
+                                 ("guided_eps", guided_eps)) if v is not None}
+    if "mode" in changes:
+        changes["mode"] = normalize_mode(changes["mode"])
+        if changes["mode"] == cfg.mode:
+            del changes["mode"]
+        else:  # a mode brings its distance convention
+            changes["distance_convention"] = changes["mode"]
+    for k in [k for k, v in changes.items() if k != "airlight" and getattr(cfg, k) == v]:
+        del changes[k]
+    cfg = cfg.with_(**changes)
+    return _run(img, geometry, med, cfg, labels, instance_ids, out)
+
+
+def _checked_geometry(img: np.ndarray, geo: ImageGeometry) -> np.ndarray:
+    raw = geo.raw
     if raw.shape != img.shape[:2]:
-        raise FogsimInputError(f"{name}: shape {raw.shape} does not match the image {img.shape[:2]}")
-    if not (np.issubdtype(raw.dtype, np.floating) or np.issubdtype(raw.dtype, np.integer)):
-        raise FogsimInputError(f"{name}: expected a numeric array in metres, got {raw.dtype}")
-    d = raw.astype(np.float64)
-    if (d < 0).any():
-        raise FogsimInputError(f"{name}: contains negative values (min {np.nanmin(d):g}); expected metres >= 0")
-    info: dict = {}
-    nan = np.isnan(d)
-    if nan.any():
-        if invalid == "error":
-            raise FogsimInputError(f"{name}: contains {int(nan.sum())} NaN pixels (invalid='error')")
-        if invalid != "nearest":
-            raise FogsimInputError(f"invalid={invalid!r}: expected 'nearest' or 'error'")
-        d = fill_invalid_nearest(d)
-        info["filled_invalid_px"] = int(nan.sum())
-    if depth_m is not None:
-        if intrinsics is None:
+        raise FogsimInputError(f"{geo.name}: shape {raw.shape} does not match the image {img.shape[:2]}")
+    if not (np.issubdtype(raw.dtype, np.floating) or np.issubdtype(raw.dtype, np.integer)) or \
+            raw.dtype == np.bool_:
+        raise FogsimInputError(f"{geo.name}: expected a numeric array in metres, got {raw.dtype}")
+    if geo.depth_m is not None:
+        if geo.intrinsics is None:
             raise FogsimInputError("depth: z-depth needs camera intrinsics to become ray distance; "
                                    "pass intrinsics= (CLI: --camera or --intrinsics), or pass "
                                    "distance_m= if the values are camera-to-point distances")
-        conv = "reference" if mode == "reference" else "physical"
-        dist = z_depth_to_distance(d, intrinsics, conv, name=name)
+        geo.intrinsics.check_shape(raw.shape, geo.name)
+    return raw
+
+
+def _extinction_rgb(fog: Fog) -> np.ndarray | float:
+    return fog.sigma_t_per_m if fog.is_grey else fog.sigma_t_rgb()
+
+
+def _optical_transmittance(med: FogMedium, geo: ImageGeometry, dist: np.ndarray, name: str) -> np.ndarray:
+    """t0 = exp(-tau) per pixel ((H, W), or (H, W, 3) when the fog is not grey)."""
+    if isinstance(med, Fog):
+        return beer_lambert(dist, _extinction_rgb(med), name=name)
+    dirs = geo.world_directions(dist.shape)
+    tau = med.optical_depth_along(geo.origin_m, dirs, dist)
+    if med.angstrom_exponent == 0.0:
+        return np.exp(-tau)
+    ratios = np.array([angstrom_ratio(med, lam) for lam in RGB_WAVELENGTHS_NM])
+    return np.exp(-tau[..., None] * ratios)
+
+
+def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
+         labels: np.ndarray | None, instance_ids: np.ndarray | None,
+         out: np.ndarray | None) -> FogImageResult:
+    raw = _checked_geometry(img, geo)
+    if cfg.refine != "dbf" and (labels is not None or instance_ids is not None):
+        raise FogsimInputError(f"labels=/instance_ids= are only used by refine='dbf', not {cfg.refine!r}")
+    if cfg.refine == "dbf" and (labels is None) == (instance_ids is None):
+        raise FogsimInputError("refine='dbf': give exactly one of labels= (DBF label map) or "
+                               "instance_ids= (Cityscapes gtFine instanceIds)")
+    L = estimate_airlight(img, cfg.airlight)
+    info: dict = {}
+    if isinstance(med, ExponentialHeightFog):
+        info.update({"height_fog_sigma_t_ground_per_m": med.sigma_t_ground_per_m,
+                     "height_fog_scale_height_m": med.scale_height_m,
+                     "height_fog_sigma_t_camera_per_m": float(med.sigma_t_at(geo.camera_height_m)),
+                     "camera_height_m": geo.camera_height_m, "camera_pitch_rad": geo.camera_pitch_rad})
+    d = raw.astype(np.float64)
+    if (d < 0).any():
+        raise FogsimInputError(f"{geo.name}: contains negative values (min {np.nanmin(d):g}); "
+                               "expected metres >= 0")
+    nan = np.isnan(d)
+    if nan.any():
+        if cfg.invalid == "error":
+            raise FogsimInputError(f"{geo.name}: contains {int(nan.sum())} NaN pixels (invalid='error')")
+        d = fill_invalid_nearest(d)
+        info["filled_invalid_px"] = int(nan.sum())
+    if geo.depth_m is not None:
+        dist = z_depth_to_distance(d, geo.intrinsics, cfg.distance_convention, name=geo.name)
     else:
         dist = d
-    if height_fog is not None:
-        up = up_component(ray_directions(dist.shape, intrinsics), camera_pitch_rad)
-        t0 = height_fog.transmittance_rgb(camera_height_m, up, dist)  # per channel when q != 0
-        info.update({"height_fog_sigma_t_ground_per_m": height_fog.sigma_t_ground_per_m,
-                     "height_fog_scale_height_m": height_fog.scale_height_m,
-                     "height_fog_sigma_t_camera_per_m": float(height_fog.sigma_t_at(camera_height_m)),
-                     "camera_height_m": camera_height_m, "camera_pitch_rad": camera_pitch_rad})
-    else:
-        t0 = beer_lambert(dist, _extinction_for_mode(f), name=name)
-    method = refine if refine is not None else ("guided" if mode == "reference" else "none")
-    t = refine_transmittance(t0, img, method, radius=guided_radius, eps=guided_eps,
+    t0 = _optical_transmittance(med, geo, dist, geo.name)
+    t = refine_transmittance(t0, img, cfg.refine, radius=cfg.guided_radius, eps=cfg.guided_eps,
                              labels=labels, instance_ids=instance_ids)
-    L = estimate_airlight(img, airlight)
-    foggy = compose_fog(img, t, L.value, mode=mode)
-    return FogImageResult(foggy=foggy, transmittance=t, transmittance_raw=t0, distance_m=dist,
-                          airlight=L, fog=f, mode=mode, refine=method, info=info)
+    foggy = compose_fog(img, t, L.value, mode=cfg.mode)
+    if out is not None:
+        out[...] = foggy
+        foggy = out
+    return FogImageResult(foggy, airlight=L, medium=med, config=cfg, info=info, distance=dist,
+                          t_raw=t0, t=t)
 
 
 def compose(clear: np.ndarray, transmittance: np.ndarray, airlight: object = "auto", *,
@@ -252,7 +519,7 @@ def compose(clear: np.ndarray, transmittance: np.ndarray, airlight: object = "au
     transmittance : ndarray (H, W) uint8 (t = v/255) or float in [0, 1]
     airlight : "auto" | "reference" | "dcp" | (3,) array in [0, 1]
         ``auto`` is the Foggy Cityscapes estimator on the clear image.
-    mode : {"reference", "linear"}
+    mode : {"reference", "physical"}
 
     Returns
     -------

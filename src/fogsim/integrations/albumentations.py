@@ -57,7 +57,7 @@ class PhysicalFog(A.ImageOnlyTransform):
         Planar z-depth (needs ``intrinsics``) or camera-to-point distance.
     intrinsics : Intrinsics, optional
         Camera intrinsics for ``depth_type="z"``.
-    mode : {"linear", "reference"}
+    mode : {"physical", "reference"}
         As :func:`fogsim.image.fog_image`.
     refine : {"none", "guided"}, optional
         Transmittance refinement (default as :func:`fog_image`: guided in reference mode).
@@ -71,13 +71,14 @@ class PhysicalFog(A.ImageOnlyTransform):
 
     def __init__(self, beta: Any = "foggy_cityscapes", depth_key: str = "depth",
                  depth_type: str = "z", intrinsics: Intrinsics | None = None,
-                 mode: str = "linear", refine: str | None = None, airlight: Any = "reference",
+                 mode: str = "physical", refine: str | None = None, airlight: Any = "reference",
                  angstrom_exponent: float = 0.0, p: float = 1.0) -> None:
         super().__init__(p=p)
         if depth_type not in ("z", "distance"):
             raise FogsimInputError(f"depth_type={depth_type!r}: expected 'z' or 'distance'")
-        if mode not in ("linear", "reference"):
-            raise FogsimInputError(f"mode={mode!r}: expected 'linear' or 'reference'")
+        from fogsim.image.compose import normalize_mode
+
+        mode = normalize_mode(mode)
         if depth_type == "z" and intrinsics is None:
             raise FogsimInputError("intrinsics: depth_type='z' needs camera intrinsics; pass "
                                    "intrinsics= or depth_type='distance'")

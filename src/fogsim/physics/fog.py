@@ -16,10 +16,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.medium import angstrom_ratio, as_points, as_rays, check_rng
 from fogsim.physics.visibility import CONTRAST_MOR, extinction_to_mor, mor_to_extinction
 
 #: Reference wavelength of visibility (photopic peak), nm.
@@ -30,13 +33,17 @@ RGB_WAVELENGTHS_NM = (615.0, 550.0, 465.0)
 BACKSCATTER_K_ADVECTION = 0.046
 
 
-def lidar_backscatter_per_m_sr(sigma_t_per_m: float, k: float = BACKSCATTER_K_ADVECTION) -> float:
+def lidar_backscatter_per_m_sr(sigma_t_per_m, k: float = BACKSCATTER_K_ADVECTION):
     r"""LiDAR backscatter coefficient of fog, :math:`\beta_{back} = k / \mathrm{MOR} = k / (\ln 20 /
     \sigma_t)` in 1/(m sr) (Rasshofer et al. 2011, as used by Hahner et al. 2021; ``k = 0.046`` for
-    advection fog). The one place this formula lives; 0 for clear air."""
-    if sigma_t_per_m == 0:
-        return 0.0
-    return k / (math.log(20.0) / sigma_t_per_m)
+    advection fog). The one place this formula lives; 0 for clear air. A float gives a float, an
+    array an array."""
+    if np.ndim(sigma_t_per_m) == 0:
+        s = float(sigma_t_per_m)
+        return 0.0 if s == 0 else k / (math.log(20.0) / s)
+    s = np.asarray(sigma_t_per_m, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        return np.where(s == 0, 0.0, k / (math.log(20.0) / np.where(s == 0, 1.0, s)))
 
 
 @dataclass(frozen=True)
@@ -80,6 +87,9 @@ class Fog:
     backscatter_k: float = BACKSCATTER_K_ADVECTION
     reference_wavelength_nm: float = field(default=REFERENCE_WAVELENGTH_NM)
     contrast: float = CONTRAST_MOR
+    #: How the user stated the density: ``("visibility", value_m)`` (MOR / visual range at
+    #: :attr:`contrast`) or ``None`` (as an extinction coefficient). Not part of equality.
+    stated_as: tuple | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         s = self.sigma_t_per_m
@@ -109,7 +119,8 @@ class Fog:
         The contrast is remembered: ``Fog.from_mor(150, contrast=0.02).stated_visibility_m`` is
         150 m, while :attr:`mor_m` is the 5 % MOR of the same fog (114.9 m).
         """
-        return cls(sigma_t_per_m=float(mor_to_extinction(mor_m, contrast)), contrast=contrast, **kwargs)
+        sigma = float(mor_to_extinction(mor_m, contrast))
+        return cls(sigma_t_per_m=sigma, contrast=contrast, stated_as=("visibility", float(mor_m)), **kwargs)
 
     @classmethod
     def from_beta(cls, beta_per_m: float, **kwargs: float) -> "Fog":
@@ -126,8 +137,55 @@ class Fog:
         return cls(sigma_t_per_m=0.0)
 
     def with_(self, **changes: float) -> "Fog":
-        """A copy with some fields changed."""
+        """A copy with some fields changed (a new density forgets how the old one was stated)."""
+        if "sigma_t_per_m" in changes or "contrast" in changes:
+            changes.setdefault("stated_as", None)
         return replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Fog":
+        """Inverse of :meth:`stated` (without its ``type`` key): exactly one of ``mor_m``,
+        ``visibility_m`` (with ``contrast``), ``beta_per_m`` or ``sigma_t_per_m``, plus optional
+        ``albedo``, ``hg_g``, ``angstrom_exponent``, ``backscatter_k``, ``reference_wavelength_nm``."""
+        if not isinstance(d, dict):
+            raise FogsimInputError(f"fog: expected a dict, got {d!r}")
+        d = {k: v for k, v in d.items() if k != "type"}
+        density = [k for k in ("mor_m", "visibility_m", "beta_per_m", "sigma_t_per_m") if k in d]
+        if len(density) != 1:
+            raise FogsimInputError(f"fog {d!r}: expected exactly one of mor_m, visibility_m, "
+                                   "beta_per_m, sigma_t_per_m")
+        extra = {k: v for k, v in d.items() if k not in density + ["contrast"]}
+        allowed = {"albedo", "hg_g", "angstrom_exponent", "backscatter_k", "reference_wavelength_nm"}
+        if set(extra) - allowed:
+            raise FogsimInputError(f"fog: unknown keys {sorted(set(extra) - allowed)}; expected "
+                                   f"{', '.join(sorted(allowed))}")
+        extra = {k: float(v) for k, v in extra.items()}
+        key = density[0]
+        if key in ("mor_m", "visibility_m"):
+            contrast = float(d.get("contrast", CONTRAST_MOR))
+            return cls.from_mor(float(d[key]), contrast=contrast, **extra)
+        if "contrast" in d:
+            extra["contrast"] = float(d["contrast"])
+        if float(d[key]) == 0.0:
+            return cls(sigma_t_per_m=0.0, **extra)
+        return cls.from_beta(float(d[key]), **extra)
+
+    def stated(self) -> dict:
+        """How this fog was stated, as a JSON-friendly dict that :func:`~fogsim.physics.medium.
+        medium_from_dict` turns back into an equal :class:`Fog` (non-default fields only)."""
+        out: dict[str, Any] = {"type": "Fog"}
+        if self.stated_as is not None:
+            out["mor_m" if self.contrast == CONTRAST_MOR else "visibility_m"] = self.stated_as[1]
+        else:
+            out["beta_per_m"] = self.sigma_t_per_m
+        if self.contrast != CONTRAST_MOR:
+            out["contrast"] = self.contrast
+        for name, default in (("albedo", 1.0), ("hg_g", 0.87), ("angstrom_exponent", 0.0),
+                              ("backscatter_k", BACKSCATTER_K_ADVECTION),
+                              ("reference_wavelength_nm", REFERENCE_WAVELENGTH_NM)):
+            if getattr(self, name) != default:
+                out[name] = getattr(self, name)
+        return out
 
     # -- derived quantities --------------------------------------------------------------------
     @property
@@ -147,7 +205,10 @@ class Fog:
 
     @property
     def stated_visibility_m(self) -> float:
-        """The visibility at the contrast this fog was stated with (:attr:`contrast`)."""
+        """The visibility at the contrast this fog was stated with (:attr:`contrast`): the very
+        number the user gave when stated as a visibility (no round trip through ln)."""
+        if self.stated_as is not None:
+            return self.stated_as[1]
         return self.visibility_m(self.contrast)
 
     @property
@@ -174,6 +235,52 @@ class Fog:
     def sigma_t_rgb(self) -> np.ndarray:
         """Per-channel extinction (R, G, B) at :data:`RGB_WAVELENGTHS_NM`, shape (3,)."""
         return np.asarray(self.sigma_t_at(np.asarray(RGB_WAVELENGTHS_NM)), dtype=np.float64)
+
+    # -- the FogMedium protocol (fogsim.physics.medium) ----------------------------------------
+    @property
+    def is_homogeneous(self) -> bool:
+        """True: the same extinction everywhere."""
+        return True
+
+    def extinction_per_m(self, points_m: ArrayLike, wavelength_nm: float | None = None) -> np.ndarray:
+        r""":math:`\sigma_t(\lambda)` at every point (..., 3) -> (...)."""
+        p = as_points(points_m)
+        return np.full(p.shape[:-1], self.sigma_t_per_m * angstrom_ratio(self, wavelength_nm))
+
+    def backscatter_per_m_sr(self, points_m: ArrayLike, wavelength_nm: float | None = None) -> np.ndarray:
+        r""":math:`\beta_{back} = k\,\sigma_t(\lambda)/\ln 20` at every point (..., 3) -> (...)."""
+        p = as_points(points_m)
+        s = self.sigma_t_per_m * angstrom_ratio(self, wavelength_nm)
+        return np.full(p.shape[:-1], lidar_backscatter_per_m_sr(s, self.backscatter_k))
+
+    def optical_depth_along(self, origins_m: ArrayLike, directions: ArrayLike, distances_m: ArrayLike,
+                            wavelength_nm: float | None = None) -> np.ndarray:
+        r"""Beer-Lambert optical depth :math:`\tau = \sigma_t d` of each ray (``inf`` distance in
+        clear air gives 0, in fog ``inf``)."""
+        _, _, d = as_rays(origins_m, directions, distances_m)
+        s = self.sigma_t_per_m * angstrom_ratio(self, wavelength_nm)
+        if s == 0.0:
+            return np.zeros(d.shape)
+        return s * d
+
+    def sample_distance_m(self, origins_m: ArrayLike, directions: ArrayLike, rng: np.random.Generator,
+                          wavelength_nm: float | None = None) -> np.ndarray:
+        r"""Free-flight distances :math:`s = -\ln(1 - \xi)/\sigma_t`, :math:`\xi \sim U[0, 1)`
+        (``inf`` in clear air)."""
+        o, _, _ = as_rays(origins_m, directions)
+        xi = check_rng(rng).random(o.shape[:-1])
+        s = self.sigma_t_per_m * angstrom_ratio(self, wavelength_nm)
+        if s == 0.0:
+            return np.full(o.shape[:-1], np.inf)
+        return -np.log1p(-xi) / s
+
+    def mitsuba_medium(self, mi: Any, bounds_min_m: tuple = (), bounds_max_m: tuple = ()) -> dict:
+        """Mitsuba 3 ``homogeneous`` medium with the ``hg`` phase (per-channel extinction when the
+        fog is not grey); the bounds are the caller's fog volume (unused: constant inside)."""
+        sig: Any = self.sigma_t_per_m if self.is_grey else \
+            {"type": "rgb", "value": [float(v) for v in self.sigma_t_rgb()]}
+        return {"type": "homogeneous", "sigma_t": sig, "albedo": float(self.albedo), "scale": 1.0,
+                "phase": {"type": "hg", "g": float(self.hg_g)}}
 
     @property
     def is_grey(self) -> bool:

@@ -12,6 +12,11 @@ closed form:
     \tau(d) = \int_0^d \sigma_t(z(s))\,ds = \sigma_t(h_0)\,\frac{1 - e^{-d u / H}}{u / H}
     \quad (\to \sigma_t(h_0)\, d \text{ as } u \to 0)
 
+A fog layer may have a top (``top_m``): a ray's path is clipped to :math:`z \le z_{top}` and the
+formula applies to the clipped segment. The medium is a :class:`~fogsim.physics.fog.Fog` (its
+ground level: extinction, albedo, phase, wavelength exponent, the contrast its visibility was
+stated at) times this height profile, and satisfies :class:`~fogsim.physics.medium.FogMedium`.
+
 An upward ray to the sky (:math:`d \to \infty`, :math:`u > 0`) sees a *finite* optical depth
 :math:`\sigma_t(h_0) H / u`: the sky shines through a shallow ground fog, which a homogeneous model
 cannot show. The atmospheric scattering model :math:`I = tR + (1-t)L` with
@@ -28,106 +33,254 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
-from fogsim.physics.visibility import CONTRAST_MOR, mor_to_extinction
+from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
+from fogsim.physics.medium import angstrom_ratio, as_points, as_rays, check_rng
+from fogsim.physics.visibility import CONTRAST_MOR
 
 
 @dataclass(frozen=True)
 class ExponentialHeightFog:
-    """Fog whose extinction decays exponentially with height.
+    r"""Fog whose extinction decays exponentially with height: a ground-level :class:`Fog` times
+    :math:`\exp(-(z - z_g)/H)` up to an optional layer top.
 
     Parameters
     ----------
-    sigma_t_ground_per_m : float
-        Extinction at ground level (``z = ground_height_m``), 1/m.
+    ground : Fog or float
+        The fog at ground level (extinction, albedo, HG g, wavelength exponent, stated contrast);
+        a float is its extinction in 1/m.
     scale_height_m : float
         Height over which the extinction falls by a factor e (> 0); tens of metres for
         radiation fog.
     ground_height_m : float
         Height of the ground in the world frame (0).
-    angstrom_exponent : float
-        Wavelength exponent q of the extinction, as :class:`fogsim.physics.fog.Fog` (0: grey).
-    contrast : float
-        Contrast threshold the ground visibility was stated at (0.05: MOR).
+    top_m : float
+        Height of the layer's top in the world frame (``inf``: no top); clear air above.
+
+    Examples
+    --------
+    >>> hf = ExponentialHeightFog(Fog.from_mor(50.0), scale_height_m=10.0)
+    >>> round(float(hf.transmittance(1.5, 1.0, np.inf)), 4)  # straight up: the sky shines through
+    0.0029
+    >>> hf.stated()["ground"]
+    {'type': 'Fog', 'mor_m': 50.0}
     """
 
-    sigma_t_ground_per_m: float
+    ground: Fog | float
     scale_height_m: float
     ground_height_m: float = 0.0
-    angstrom_exponent: float = 0.0
-    contrast: float = CONTRAST_MOR
+    top_m: float = math.inf
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.sigma_t_ground_per_m) and self.sigma_t_ground_per_m >= 0):
-            raise FogsimInputError(f"sigma_t_ground_per_m={self.sigma_t_ground_per_m!r}: expected >= 0")
-        if not (math.isfinite(self.scale_height_m) and self.scale_height_m > 0):
+        g = self.ground
+        if isinstance(g, (int, float, np.floating, np.integer)) and not isinstance(g, bool):
+            if not (math.isfinite(g) and g >= 0):
+                raise FogsimInputError(f"sigma_t_ground_per_m={g!r}: expected >= 0")
+            object.__setattr__(self, "ground", Fog(sigma_t_per_m=float(g)))
+        elif not isinstance(g, Fog):
+            raise FogsimInputError(f"ground={g!r}: expected a fogsim.Fog (or an extinction in 1/m)")
+        if not (isinstance(self.scale_height_m, (int, float, np.floating)) and
+                math.isfinite(self.scale_height_m) and self.scale_height_m > 0):
             raise FogsimInputError(f"scale_height_m={self.scale_height_m!r}: expected a height > 0 m")
+        if not math.isfinite(self.ground_height_m):
+            raise FogsimInputError(f"ground_height_m={self.ground_height_m!r}: expected a finite height")
+        if not (self.top_m > self.ground_height_m):
+            raise FogsimInputError(f"top_m={self.top_m!r}: expected a layer top above the ground "
+                                   f"({self.ground_height_m:g} m)")
+        for name in ("scale_height_m", "ground_height_m", "top_m"):
+            object.__setattr__(self, name, float(getattr(self, name)))
 
     @classmethod
     def from_mor(cls, ground_mor_m: float, scale_height_m: float, contrast: float = CONTRAST_MOR,
-                 ground_height_m: float = 0.0) -> "ExponentialHeightFog":
+                 ground_height_m: float = 0.0, top_m: float = math.inf) -> "ExponentialHeightFog":
         """Height fog whose horizontal visibility at ground level is ``ground_mor_m``."""
-        return cls(float(mor_to_extinction(ground_mor_m, contrast)), scale_height_m, ground_height_m,
-                   contrast=contrast)
+        return cls(Fog.from_mor(ground_mor_m, contrast), scale_height_m, ground_height_m, top_m)
 
     @classmethod
-    def from_fog(cls, ground_fog, scale_height_m: float,
-                 ground_height_m: float = 0.0) -> "ExponentialHeightFog":
-        """Height fog whose ground level is ``ground_fog`` (a :class:`~fogsim.physics.fog.Fog`):
-        its extinction, wavelength exponent and stated contrast are kept."""
-        return cls(ground_fog.sigma_t_per_m, scale_height_m, ground_height_m,
-                   angstrom_exponent=ground_fog.angstrom_exponent, contrast=ground_fog.contrast)
+    def from_fog(cls, ground_fog: Fog, scale_height_m: float, ground_height_m: float = 0.0,
+                 top_m: float = math.inf) -> "ExponentialHeightFog":
+        """Height fog whose ground level is ``ground_fog`` (kept whole)."""
+        return cls(ground_fog, scale_height_m, ground_height_m, top_m)
 
-    def ground_fog(self):
+    def ground_fog(self) -> Fog:
         """The homogeneous :class:`~fogsim.physics.fog.Fog` of the ground level."""
-        from fogsim.physics.fog import Fog
+        return self.ground  # type: ignore[return-value]
 
-        return Fog(sigma_t_per_m=self.sigma_t_ground_per_m, angstrom_exponent=self.angstrom_exponent,
-                   contrast=self.contrast)
+    # -- the ground fog's properties ------------------------------------------------------------
+    @property
+    def sigma_t_ground_per_m(self) -> float:
+        return self.ground.sigma_t_per_m  # type: ignore[union-attr]
 
-    def transmittance_rgb(self, origin_height_m: float, up_component: ArrayLike,
-                          distance_m: ArrayLike) -> np.ndarray:
-        r"""Transmittance per channel, :math:`t_c = e^{-	au\,(\lambda_c/\lambda_0)^{-q}}` (the
-        profile's shape does not depend on the wavelength, so the optical depth scales with the
-        extinction at each channel's wavelength); ``(..., 3)``, or ``(...)`` for grey fog."""
-        tau = self.optical_depth(origin_height_m, up_component, distance_m)
-        if self.angstrom_exponent == 0.0:
-            return np.exp(-tau)
-        ratio = self.ground_fog().sigma_t_rgb() / max(self.sigma_t_ground_per_m, 1e-300)
-        return np.exp(-tau[..., None] * ratio)
+    @property
+    def albedo(self) -> float:
+        return self.ground.albedo  # type: ignore[union-attr]
 
+    @property
+    def hg_g(self) -> float:
+        return self.ground.hg_g  # type: ignore[union-attr]
+
+    @property
+    def angstrom_exponent(self) -> float:
+        return self.ground.angstrom_exponent  # type: ignore[union-attr]
+
+    @property
+    def contrast(self) -> float:
+        return self.ground.contrast  # type: ignore[union-attr]
+
+    @property
+    def reference_wavelength_nm(self) -> float:
+        return self.ground.reference_wavelength_nm  # type: ignore[union-attr]
+
+    @property
+    def is_homogeneous(self) -> bool:
+        return False
+
+    # -- profile ------------------------------------------------------------------------------
     def sigma_t_at(self, height_m: ArrayLike) -> np.ndarray:
-        """Extinction (1/m) at a height (m)."""
+        """Extinction (1/m) at a height (m) at the reference wavelength (0 above the top)."""
         z = np.asarray(height_m, dtype=np.float64)
-        return self.sigma_t_ground_per_m * np.exp(-(z - self.ground_height_m) / self.scale_height_m)
+        s = self.sigma_t_ground_per_m * np.exp(-(z - self.ground_height_m) / self.scale_height_m)
+        return np.where(z <= self.top_m, s, 0.0) if math.isfinite(self.top_m) else s
 
-    def optical_depth(self, origin_height_m: float, up_component: ArrayLike,
+    def optical_depth(self, origin_height_m: ArrayLike, up_component: ArrayLike,
                       distance_m: ArrayLike) -> np.ndarray:
-        """Optical depth from a point at ``origin_height_m`` along unit rays with upward component
-        ``up_component`` (in [-1, 1]) over ``distance_m`` (``inf`` allowed)."""
+        """Optical depth (reference wavelength) from points at ``origin_height_m`` along unit rays
+        with upward component ``up_component`` (in [-1, 1]) over ``distance_m`` (``inf``
+        allowed): the closed form of the module docstring on the segment below the top."""
+        h0 = np.asarray(origin_height_m, dtype=np.float64)
         u = np.asarray(up_component, dtype=np.float64)
         d = np.asarray(distance_m, dtype=np.float64)
         if np.isnan(d).any() or (d < 0).any():
             raise FogsimInputError("distance_m: expected distances >= 0 m (inf for sky), no NaN")
         if (np.abs(u) > 1 + 1e-9).any():
             raise FogsimInputError("up_component: expected the z-component of unit directions, in [-1, 1]")
-        s0 = float(self.sigma_t_at(origin_height_m))
-        if s0 == 0.0:
-            return np.zeros(np.broadcast(u, d).shape)
-        k = u / self.scale_height_m  # 1/m
+        shape = np.broadcast_shapes(h0.shape, u.shape, d.shape)
+        if self.sigma_t_ground_per_m == 0.0:
+            return np.zeros(shape)
+        s0, s1 = self._segment(h0, u, d)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            x = d * k
+            sig0 = self.sigma_t_ground_per_m * np.exp(-(h0 + s0 * u - self.ground_height_m) /
+                                                      self.scale_height_m)
+            k = u / self.scale_height_m  # 1/m
+            length = s1 - s0
+            x = length * k
             # (1 - exp(-x)) / k written with expm1 for accuracy near u = 0
-            tau = np.where(np.abs(x) < 1e-8, s0 * d * (1.0 - 0.5 * x), s0 * (-np.expm1(-x)) / k)
-            tau = np.where(np.isinf(d) & (k > 0), s0 / np.where(k > 0, k, 1.0), tau)
-            tau = np.where(np.isinf(d) & (k <= 0), np.inf, tau)
-        return tau
+            tau = np.where(np.abs(x) < 1e-8, sig0 * length * (1.0 - 0.5 * x), sig0 * (-np.expm1(-x)) / k)
+            tau = np.where(np.isinf(length) & (k > 0), sig0 / np.where(k > 0, k, 1.0), tau)
+            tau = np.where(np.isinf(length) & (k <= 0), np.inf, tau)
+            tau = np.where(length > 0, tau, 0.0)
+        return np.broadcast_to(tau, shape).astype(np.float64)
+
+    def _segment(self, h0: np.ndarray, u: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The part [s0, s1] of each ray [0, d] below the layer top (s1 <= s0: none)."""
+        shape = np.broadcast_shapes(h0.shape, u.shape, d.shape)
+        h0, u, d = (np.broadcast_to(a, shape) for a in (h0, u, d))
+        if not math.isfinite(self.top_m):
+            return np.zeros(shape), d.astype(np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_top = np.where(u != 0, (self.top_m - h0) / np.where(u != 0, u, 1.0), np.inf)
+        below = h0 <= self.top_m
+        # from below the top: [0, min(d, s_top)] going up, [0, d] otherwise;
+        # from above: [s_top, d] going down, nothing otherwise
+        s0 = np.where(below, 0.0, np.where(u < 0, np.minimum(s_top, d), d))
+        s1 = np.where(below, np.where(u > 0, np.minimum(d, s_top), d), d)
+        return s0, s1
 
     def transmittance(self, origin_height_m: float, up_component: ArrayLike,
                       distance_m: ArrayLike) -> np.ndarray:
         """:math:`t = e^{-\\tau}` along the rays, in [0, 1]."""
         return np.exp(-self.optical_depth(origin_height_m, up_component, distance_m))
+
+    def transmittance_rgb(self, origin_height_m: float, up_component: ArrayLike,
+                          distance_m: ArrayLike) -> np.ndarray:
+        r"""Transmittance per channel, :math:`t_c = e^{-\tau\,(\lambda_c/\lambda_0)^{-q}}` (the
+        profile's shape does not depend on the wavelength, so the optical depth scales with the
+        extinction at each channel's wavelength); ``(..., 3)``, or ``(...)`` for grey fog."""
+        tau = self.optical_depth(origin_height_m, up_component, distance_m)
+        if self.angstrom_exponent == 0.0:
+            return np.exp(-tau)
+        ratio = self.ground.sigma_t_rgb() / max(self.sigma_t_ground_per_m, 1e-300)  # type: ignore[union-attr]
+        return np.exp(-tau[..., None] * ratio)
+
+    # -- the FogMedium protocol ---------------------------------------------------------------
+    def extinction_per_m(self, points_m: ArrayLike, wavelength_nm: float | None = None) -> np.ndarray:
+        """Extinction at world points (..., 3) -> (...), 1/m."""
+        p = as_points(points_m)
+        return self.sigma_t_at(p[..., 2]) * angstrom_ratio(self, wavelength_nm)
+
+    def backscatter_per_m_sr(self, points_m: ArrayLike, wavelength_nm: float | None = None) -> np.ndarray:
+        """LiDAR backscatter ``k sigma_t(x) / ln 20`` from the local extinction (..., 3) -> (...)."""
+        s = self.extinction_per_m(points_m, wavelength_nm)
+        k = self.ground.backscatter_k  # type: ignore[union-attr]
+        return np.asarray(lidar_backscatter_per_m_sr(s, k), dtype=np.float64)
+
+    def optical_depth_along(self, origins_m: ArrayLike, directions: ArrayLike, distances_m: ArrayLike,
+                            wavelength_nm: float | None = None) -> np.ndarray:
+        """Closed-form optical depth of each ray (see :meth:`optical_depth`)."""
+        o, u, d = as_rays(origins_m, directions, distances_m)
+        return self.optical_depth(o[..., 2], np.clip(u[..., 2], -1.0, 1.0), d) * \
+            angstrom_ratio(self, wavelength_nm)
+
+    def sample_distance_m(self, origins_m: ArrayLike, directions: ArrayLike, rng: np.random.Generator,
+                          wavelength_nm: float | None = None) -> np.ndarray:
+        r"""Free-flight distance by inverting the closed-form optical depth: with a target
+        :math:`\tau^* = -\ln(1-\xi)` and :math:`k = u_z/H`, :math:`s = s_0 - \ln(1 - \tau^* k /
+        \sigma(s_0))/k` on the ray's segment below the top; ``inf`` when the ray leaves the fog
+        (upwards, or through the top) before reaching :math:`\tau^*`."""
+        o, u, _ = as_rays(origins_m, directions)
+        xi = check_rng(rng).random(o.shape[:-1])
+        target = -np.log1p(-xi)
+        h0, uz = o[..., 2], np.clip(u[..., 2], -1.0, 1.0)
+        ratio = angstrom_ratio(self, wavelength_nm)
+        if self.sigma_t_ground_per_m * ratio == 0.0:
+            return np.full(o.shape[:-1], np.inf)
+        s0, s1 = self._segment(h0, uz, np.full(o.shape[:-1], np.inf))
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            sig0 = ratio * self.sigma_t_ground_per_m * np.exp(-(h0 + s0 * uz - self.ground_height_m)
+                                                              / self.scale_height_m)
+            k = uz / self.scale_height_m
+            arg = target * k / sig0
+            flat = np.abs(k) < 1e-12
+            s = np.where(flat, s0 + target / sig0, s0 - np.log1p(-np.where(arg < 1, arg, 0.0)) /
+                         np.where(flat, 1.0, k))
+            s = np.where(~flat & (arg >= 1), np.inf, s)
+            s = np.where((s1 > s0) & (s <= s1), s, np.inf)
+        return s
+
+    def stated(self) -> dict:
+        """``{"type": "ExponentialHeightFog", "ground": <Fog.stated()>, "scale_height_m": ...}``."""
+        out: dict[str, Any] = {"type": "ExponentialHeightFog",
+                               "ground": {k: v for k, v in self.ground.stated().items() if k != "type"},  # type: ignore[union-attr]
+                               "scale_height_m": self.scale_height_m}
+        if self.ground_height_m != 0.0:
+            out["ground_height_m"] = self.ground_height_m
+        if math.isfinite(self.top_m):
+            out["top_m"] = self.top_m
+        return out
+
+    def density_grid(self, bounds_min_m: tuple, bounds_max_m: tuple, nz: int = 64) -> np.ndarray:
+        """Relative density (nz, 2, 2) float32 at the voxel centres of a box (constant along x, y):
+        the profile over the ground-level extinction, with the ground's value below the ground."""
+        z0, z1 = float(bounds_min_m[2]), float(bounds_max_m[2])
+        zc = z0 + (np.arange(nz) + 0.5) * (z1 - z0) / nz
+        prof = np.exp(-np.maximum(zc - self.ground_height_m, 0.0) / self.scale_height_m)
+        if math.isfinite(self.top_m):
+            prof = np.where(zc <= self.top_m, prof, 0.0)
+        return np.broadcast_to(prof.astype(np.float32)[:, None, None], (nz, 2, 2)).copy()
+
+    def mitsuba_medium(self, mi: Any, bounds_min_m: tuple, bounds_max_m: tuple, nz: int = 64) -> dict:
+        """Mitsuba ``heterogeneous`` medium: the profile on a ``gridvolume`` over the fog volume,
+        ``scale`` = ground-level extinction (grey; the path tracer's fog is grey)."""
+        lo, hi = np.asarray(bounds_min_m, float), np.asarray(bounds_max_m, float)
+        to_world = mi.ScalarTransform4f().translate(lo.tolist()).scale((hi - lo).tolist())
+        grid = mi.VolumeGrid(self.density_grid(bounds_min_m, bounds_max_m, nz)[..., None])
+        return {"type": "heterogeneous", "albedo": float(self.albedo),
+                "scale": float(self.sigma_t_ground_per_m),
+                "sigma_t": {"type": "gridvolume", "grid": grid, "to_world": to_world,
+                            "filter_type": "trilinear"},
+                "phase": {"type": "hg", "g": float(self.hg_g)}}

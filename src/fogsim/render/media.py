@@ -99,11 +99,9 @@ class HomogeneousFog:
         return np.where(inside, self.fog.sigma_t_per_m, 0.0)
 
     def to_mitsuba(self, mi: Any) -> dict:
-        """Mitsuba ``homogeneous`` medium dict (per-channel sigma_t if the fog is not grey)."""
-        f = self.fog
-        sig = f.sigma_t_per_m if f.is_grey else {"type": "rgb", "value": [float(v) for v in f.sigma_t_rgb()]}
-        return {"type": "homogeneous", "sigma_t": sig, "albedo": float(f.albedo), "scale": 1.0,
-                "phase": _phase(f)}
+        """Mitsuba ``homogeneous`` medium dict: the fog exports itself
+        (:meth:`fogsim.physics.fog.Fog.mitsuba_medium`)."""
+        return self.fog.mitsuba_medium(mi, self.bounds_min_m, self.bounds_max_m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,6 +158,98 @@ class GridFog:
         inside = np.all((u >= 0) & (u <= 1), axis=1)
         return np.where(inside, v * self.fog.sigma_t_per_m, 0.0)
 
+    # -- the FogMedium protocol (fogsim.physics.medium) ----------------------------------------
+    albedo = property(lambda self: self.fog.albedo)
+    hg_g = property(lambda self: self.fog.hg_g)
+    angstrom_exponent = property(lambda self: self.fog.angstrom_exponent)
+    reference_wavelength_nm = property(lambda self: self.fog.reference_wavelength_nm)
+    is_homogeneous = property(lambda self: False)
+
+    def extinction_per_m(self, points_m: np.ndarray, wavelength_nm: float | None = None) -> np.ndarray:
+        """Extinction at world points (..., 3) -> (...), trilinear (:meth:`sigma_t_at`)."""
+        from fogsim.physics.medium import angstrom_ratio, as_points
+
+        p = as_points(points_m)
+        return self.sigma_t_at(p).reshape(p.shape[:-1]) * angstrom_ratio(self, wavelength_nm)
+
+    def backscatter_per_m_sr(self, points_m: np.ndarray, wavelength_nm: float | None = None) -> np.ndarray:
+        """LiDAR backscatter from the local extinction, ``k sigma_t(x) / ln 20``."""
+        from fogsim.physics.fog import lidar_backscatter_per_m_sr
+
+        return np.asarray(lidar_backscatter_per_m_sr(self.extinction_per_m(points_m, wavelength_nm),
+                                                     self.fog.backscatter_k), np.float64)
+
+    @property
+    def step_m(self) -> float:
+        """Marching step: half the smallest voxel size."""
+        size = (np.asarray(self.bounds_max_m) - np.asarray(self.bounds_min_m)) / \
+            np.asarray(self.density.shape[::-1])
+        return 0.5 * float(size.min())
+
+    def _march(self, o: np.ndarray, u: np.ndarray, d: np.ndarray, wavelength_nm: float | None):
+        """Midpoint-rule optical depth of each ray segment [0, min(d, exit)] in steps of
+        :attr:`step_m`; returns (cumulative tau per step (n, K), step lengths (n, K), starts)."""
+        lo, hi = np.asarray(self.bounds_min_m), np.asarray(self.bounds_max_m)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / u
+            t0 = np.where(u != 0, (lo - o) * inv, -np.inf)
+            t1 = np.where(u != 0, (hi - o) * inv, np.inf)
+        inside_axis = (u != 0) | ((o >= lo) & (o <= hi))
+        tn = np.max(np.where(inside_axis, np.minimum(t0, t1), np.inf), axis=-1)
+        tf = np.min(np.where(inside_axis, np.maximum(t0, t1), -np.inf), axis=-1)
+        tn = np.maximum(tn, 0.0)
+        tf = np.minimum(tf, d)
+        length = np.where(tf > tn, tf - tn, 0.0)
+        n_steps = max(1, int(np.ceil(float(length.max(initial=0.0)) / self.step_m)))
+        frac = (np.arange(n_steps) + 0.5) / n_steps
+        ds = length / n_steps
+        pts = o[:, None, :] + (tn[:, None] + frac[None, :] * length[:, None])[..., None] * u[:, None, :]
+        sig = self.extinction_per_m(pts, wavelength_nm)
+        return np.cumsum(sig * ds[:, None], axis=1), ds, tn
+
+    def optical_depth_along(self, origins_m: np.ndarray, directions: np.ndarray, distances_m: np.ndarray,
+                            wavelength_nm: float | None = None) -> np.ndarray:
+        """Optical depth of each ray through the grid (midpoint rule, steps of half a voxel)."""
+        from fogsim.physics.medium import as_rays
+
+        o, u, d = as_rays(origins_m, directions, distances_m)
+        shape = d.shape
+        cum, _, _ = self._march(o.reshape(-1, 3), u.reshape(-1, 3), d.reshape(-1), wavelength_nm)
+        return cum[:, -1].reshape(shape)
+
+    def sample_distance_m(self, origins_m: np.ndarray, directions: np.ndarray, rng: np.random.Generator,
+                          wavelength_nm: float | None = None) -> np.ndarray:
+        """Free-flight distance: the first marching step whose cumulative optical depth passes
+        ``-ln(1 - xi)``, inverted linearly inside the step; ``inf`` when the ray leaves the grid."""
+        from fogsim.physics.medium import as_rays, check_rng
+
+        o, u, _ = as_rays(origins_m, directions)
+        shape = o.shape[:-1]
+        o2, u2 = o.reshape(-1, 3), u.reshape(-1, 3)
+        target = -np.log1p(-check_rng(rng).random(o2.shape[0]))
+        cum, ds, tn = self._march(o2, u2, np.full(o2.shape[0], np.inf), wavelength_nm)
+        k = np.array([np.searchsorted(c, t) for c, t in zip(cum, target)], dtype=np.int64)
+        hit = k < cum.shape[1]
+        kk = np.minimum(k, cum.shape[1] - 1)
+        rows = np.arange(cum.shape[0])
+        before = np.where(kk > 0, cum[rows, np.maximum(kk - 1, 0)], 0.0)
+        step_tau = cum[rows, kk] - before
+        with np.errstate(divide="ignore", invalid="ignore"):
+            within = np.where(step_tau > 0, (target - before) / step_tau, 0.0)
+        s = tn + (kk + within) * ds
+        return np.where(hit, s, np.inf).reshape(shape)
+
+    def stated(self) -> dict:
+        """A description for records (a grid is data: it is not rebuilt from this)."""
+        return {"type": "GridFog", "kind": self.kind,
+                "ground": {k: v for k, v in self.fog.stated().items() if k != "type"},
+                "shape": list(self.density.shape), "bounds_min_m": list(self.bounds_min_m),
+                "bounds_max_m": list(self.bounds_max_m)}
+
+    def mitsuba_medium(self, mi: Any, bounds_min_m: tuple = (), bounds_max_m: tuple = ()) -> dict:
+        """The grid exported to Mitsuba (its own bounds): :meth:`to_mitsuba`."""
+        return self.to_mitsuba(mi)
+
     def to_mitsuba(self, mi: Any) -> dict:
         """Mitsuba ``heterogeneous`` medium: a ``gridvolume`` of relative density, ``scale`` = sigma_t."""
         lo, hi = np.asarray(self.bounds_min_m), np.asarray(self.bounds_max_m)
@@ -172,36 +262,39 @@ class GridFog:
                 "phase": _phase(f)}
 
 
-def height_exponential_fog(fog: Fog, *, scale_height_m: float = 40.0, top_m: float = DEFAULT_TOP_M,
-                           extent_m: float = DEFAULT_EXTENT_M,
+def height_exponential_fog(fog: "Fog | ExponentialHeightFog", *, scale_height_m: float = 40.0,
+                           top_m: float = DEFAULT_TOP_M, extent_m: float = DEFAULT_EXTENT_M,
                            center_xy_m: tuple[float, float] = (0.0, 0.0), nz: int = 64) -> GridFog:
-    """Ground fog whose extinction decays with height: ``sigma_t(z) = sigma_t0 * exp(-z / H)``.
+    """The fog volume of an :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog` (the one
+    height model), voxelised for the path tracer: ``sigma_t(z) = sigma_t0 * exp(-z / H)``.
 
-    ``sigma_t0 = fog.sigma_t_per_m`` (the MOR holds at the ground), ``H = scale_height_m``; the layer
-    ends at ``top_m``. Constant along x and y (two voxels suffice there).
+    ``fog`` is the height fog itself, or its ground-level :class:`Fog` with ``scale_height_m``
+    (the MOR holds at the ground). The volume ends at ``top_m`` (or the height fog's own finite
+    top, whichever is lower); constant along x and y (two voxels suffice there).
 
     Parameters
     ----------
-    fog : Fog
+    fog : ExponentialHeightFog or Fog
     scale_height_m : float
-        e-folding height H (m).
+        e-folding height H (m), when ``fog`` is a :class:`Fog`.
     top_m, extent_m, center_xy_m :
         The fog volume, as in :class:`HomogeneousFog`.
     nz : int
         Voxels along z.
     """
-    _check_fog(fog)
-    h = _positive("scale_height_m", scale_height_m)
-    top = _positive("top_m", top_m)
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    if isinstance(fog, ExponentialHeightFog):
+        hf = fog
+    else:
+        hf = ExponentialHeightFog(_check_fog(fog), _positive("scale_height_m", scale_height_m))
+    top = min(_positive("top_m", top_m), hf.top_m)
     ext = _positive("extent_m", extent_m)
     if not (isinstance(nz, int) and nz >= 2):
         raise FogsimInputError(f"nz={nz!r}: expected an int >= 2")
-    z0 = -1.0
-    zc = z0 + (np.arange(nz) + 0.5) * (top - z0) / nz
-    prof = np.exp(-np.maximum(zc, 0.0) / h).astype(np.float32)
-    dens = np.broadcast_to(prof[:, None, None], (nz, 2, 2)).copy()
     cx, cy = center_xy_m
-    return GridFog(fog, dens, (cx - ext, cy - ext, z0), (cx + ext, cy + ext, top), kind="height")
+    lo, hi = (cx - ext, cy - ext, -1.0), (cx + ext, cy + ext, top)
+    return GridFog(hf.ground_fog(), hf.density_grid(lo, hi, nz), lo, hi, kind="height")
 
 
 def _value_noise_3d(shape: tuple[int, int, int], cells: tuple[int, int, int],

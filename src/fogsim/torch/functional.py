@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 import torch
 
 from fogsim.errors import FogsimInputError
@@ -274,7 +275,7 @@ def _estimate_airlight_host(images: torch.Tensor, window: int) -> tuple[torch.Te
 
     arr = images.detach().permute(0, 2, 3, 1).numpy()
     est = [np_estimate(a, window) for a in arr]
-    L = torch.tensor([e.value for e in est], dtype=torch.float64)
+    L = torch.from_numpy(np.array([e.value for e in est], dtype=np.float64))
     rc = torch.tensor([[e.row, e.col] for e in est], dtype=torch.int64)
     return L, rc
 
@@ -329,7 +330,7 @@ def estimate_airlight_reference(images: torch.Tensor, window: int = 15, *,
 
 
 # -- composition --------------------------------------------------------------------------------
-MODES = ("reference", "linear")
+MODES = ("reference", "physical")
 
 
 def compose(images: torch.Tensor, t: torch.Tensor, airlight: torch.Tensor, *,
@@ -345,11 +346,11 @@ def compose(images: torch.Tensor, t: torch.Tensor, airlight: torch.Tensor, *,
         Transmittance in [0, 1].
     airlight : Tensor (B, 3)
         Airlight in [0, 1], sRGB-encoded.
-    mode : {"reference", "linear"}
+    mode : {"reference", "physical"}
         On sRGB code values (Foggy Cityscapes) or in linear light (decode, compose, encode).
     output : {"auto", "uint8", "float"}
         ``auto``: uint8 for uint8 input, else float of the input dtype. uint8 output uses
-        round-half-away; in linear mode the code is the nearest 8-bit sRGB code of the composed
+        round-half-away; in physical mode the code is the nearest 8-bit sRGB code of the composed
         linear value (the numpy pipeline's rule).
     compute_dtype : torch.dtype, optional
         Arithmetic precision; float32 by default (float64 for float64 input).
@@ -358,8 +359,9 @@ def compose(images: torch.Tensor, t: torch.Tensor, airlight: torch.Tensor, *,
     -------
     foggy : Tensor (B, 3, H, W)
     """
-    if mode not in MODES:
-        raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(MODES)}")
+    from fogsim.image.compose import normalize_mode
+
+    mode = normalize_mode(mode)
     if output == "auto":
         output = "uint8" if images.dtype == torch.uint8 else "float"
     if output not in ("uint8", "float"):

@@ -13,7 +13,7 @@ Model (physics spec section 2; image-fog-reference spec sections 7, 8, 11, 12):
 with the clear batch :math:`R`, ray distance :math:`D` (from z-depth and intrinsics, or given),
 and the airlight :math:`L` given or estimated per image with the Foggy Cityscapes estimator.
 ``mode="reference"`` composes on sRGB values with the reference distance convention (1-based grid,
-fx for both axes), as Foggy Synscapes does (no transmittance refinement); ``mode="linear"``
+fx for both axes), as Foggy Synscapes does (no transmittance refinement); ``mode="physical"``
 composes in linear light with the physical distance convention, like ``fogsim.image.fog_image``
 in its default mode.
 """
@@ -115,7 +115,7 @@ class PhysicalFog(nn.Module):
     ----------
     beta : sampler spec
         Fog-density distribution (see :class:`FogParameterSampler`); MOR = ln 20 / beta.
-    mode : {"linear", "reference"}
+    mode : {"physical", "reference"}
         Linear-light composition with the physical distance (default), or the reference:
         sRGB composition with the Foggy Cityscapes distance formula.
     airlight : "reference" | float | sequence of 3 | Tensor (3,) or (B, 3)
@@ -157,15 +157,16 @@ class PhysicalFog(nn.Module):
     (torch.uint8, (2,))
     """
 
-    def __init__(self, beta: Any = "foggy_cityscapes", *, mode: str = "linear",
+    def __init__(self, beta: Any = "foggy_cityscapes", *, mode: str = "physical",
                  airlight: Any = "reference", depth_type: str = "z", intrinsics: Any = None,
                  pixel_origin: int = 0, p: float = 1.0, angstrom_exponent: float = 0.0,
                  output: str = "auto", compute_dtype: torch.dtype | None = None,
                  check_values: bool = True, return_params: bool = True, window: int = 15,
                  airlight_backend: str = "auto") -> None:
         super().__init__()
-        if mode not in F.MODES:
-            raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(F.MODES)}")
+        from fogsim.image.compose import normalize_mode
+
+        mode = normalize_mode(mode)
         if depth_type not in ("z", "distance"):
             raise FogsimInputError(f"depth_type={depth_type!r}: expected 'z' or 'distance'")
         if output not in ("auto", "uint8", "float"):

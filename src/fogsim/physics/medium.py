@@ -1,0 +1,186 @@
+r"""The fog medium protocol: the one way to say fog to any sensor.
+
+A *medium* answers the questions every sensor model asks of fog, in the world frame (metres,
+``z`` up) and at a wavelength (nm; ``None`` means the medium's reference wavelength, 550 nm):
+
+========================================  ===================================================
+:meth:`FogMedium.extinction_per_m`        :math:`\sigma_t(\mathbf{x}, \lambda)` at points, 1/m
+:attr:`FogMedium.albedo`                  single-scattering albedo :math:`\sigma_s/\sigma_t`
+:attr:`FogMedium.hg_g`                    Henyey-Greenstein asymmetry :math:`g`
+:meth:`FogMedium.backscatter_per_m_sr`    LiDAR backscatter :math:`\beta_{back}(\mathbf{x})`, 1/(m sr)
+:meth:`FogMedium.optical_depth_along`     :math:`\tau = \int_0^d \sigma_t(\mathbf{o} + s\mathbf{u})\,ds`
+                                          for a batch of rays
+:meth:`FogMedium.sample_distance_m`       a free-flight distance with density
+                                          :math:`\sigma_t(s)\,e^{-\tau(s)}` (``inf``: no event)
+:meth:`FogMedium.stated`                  how the user stated it (MOR and contrast, or beta), so
+                                          names and records round-trip (:func:`medium_from_dict`)
+:meth:`FogMedium.mitsuba_medium`          the medium exported to the path tracer
+========================================  ===================================================
+
+:class:`~fogsim.physics.fog.Fog` is the homogeneous case; :class:`~fogsim.physics.heterogeneous.
+ExponentialHeightFog` is a ``Fog`` (its ground level) times a height profile. Wavelength
+dependence is one Angstrom law :math:`\sigma_t(\lambda) = \sigma_t(\lambda_0)(\lambda/\lambda_0)^{-q}`
+for the whole medium (``docs/physics.md``), so a medium's optical depth at another wavelength is
+the reference optical depth times :func:`angstrom_ratio`.
+
+Examples
+--------
+>>> import numpy as np
+>>> from fogsim.physics import Fog, FogMedium
+>>> fog = Fog.from_mor(150.0)
+>>> isinstance(fog, FogMedium)
+True
+>>> o = np.zeros((1, 3)); u = np.array([[1.0, 0.0, 0.0]])
+>>> round(float(np.exp(-fog.optical_depth_along(o, u, np.array([150.0]))[0])), 3)
+0.05
+>>> medium_from_dict(fog.stated()) == fog
+True
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fogsim.errors import FogsimInputError
+
+
+@runtime_checkable
+class FogMedium(Protocol):
+    """What every fog medium provides (see the module docstring for the equations)."""
+
+    @property
+    def albedo(self) -> float: ...
+
+    @property
+    def hg_g(self) -> float: ...
+
+    @property
+    def angstrom_exponent(self) -> float: ...
+
+    @property
+    def reference_wavelength_nm(self) -> float: ...
+
+    @property
+    def is_homogeneous(self) -> bool: ...
+
+    def extinction_per_m(self, points_m: ArrayLike, wavelength_nm: float | None = None) -> np.ndarray: ...
+
+    def backscatter_per_m_sr(self, points_m: ArrayLike,
+                             wavelength_nm: float | None = None) -> np.ndarray: ...
+
+    def optical_depth_along(self, origins_m: ArrayLike, directions: ArrayLike, distances_m: ArrayLike,
+                            wavelength_nm: float | None = None) -> np.ndarray: ...
+
+    def sample_distance_m(self, origins_m: ArrayLike, directions: ArrayLike, rng: np.random.Generator,
+                          wavelength_nm: float | None = None) -> np.ndarray: ...
+
+    def stated(self) -> dict: ...
+
+    def mitsuba_medium(self, mi: Any, bounds_min_m: tuple, bounds_max_m: tuple) -> dict: ...
+
+
+def angstrom_ratio(medium: Any, wavelength_nm: float | None) -> float:
+    r""":math:`(\lambda/\lambda_0)^{-q}`: extinction at ``wavelength_nm`` over that at the medium's
+    reference wavelength (1 for ``None`` or grey fog)."""
+    if wavelength_nm is None or medium.angstrom_exponent == 0.0:
+        return 1.0
+    lam = float(wavelength_nm)
+    if not lam > 0:
+        raise FogsimInputError(f"wavelength_nm={wavelength_nm!r}: expected a wavelength > 0 nm")
+    return (lam / medium.reference_wavelength_nm) ** (-medium.angstrom_exponent)
+
+
+def as_points(points_m: ArrayLike, name: str = "points_m") -> np.ndarray:
+    """``(..., 3)`` float64 world points (or directions)."""
+    p = np.asarray(points_m, dtype=np.float64)
+    if p.ndim == 0 or p.shape[-1] != 3:
+        raise FogsimInputError(f"{name}: expected (..., 3) coordinates in metres, got shape {p.shape}")
+    return p
+
+
+def as_rays(origins_m: ArrayLike, directions: ArrayLike,
+            distances_m: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Broadcast a batch of rays: origins (..., 3), unit directions (..., 3), distances (...) >= 0."""
+    o = as_points(origins_m, "origins_m")
+    u = as_points(directions, "directions")
+    norm = np.linalg.norm(u, axis=-1)
+    if not np.all(np.abs(norm - 1.0) < 1e-6):
+        raise FogsimInputError("directions: expected unit vectors (|u| = 1)")
+    batch = np.broadcast_shapes(o.shape[:-1], u.shape[:-1])
+    if distances_m is None:
+        return np.broadcast_to(o, batch + (3,)), np.broadcast_to(u, batch + (3,)), None
+    d = np.asarray(distances_m, dtype=np.float64)
+    if np.isnan(d).any() or (d < 0).any():
+        raise FogsimInputError("distances_m: expected distances >= 0 m (inf for no surface), no NaN")
+    batch = np.broadcast_shapes(batch, d.shape)
+    return (np.broadcast_to(o, batch + (3,)), np.broadcast_to(u, batch + (3,)),
+            np.broadcast_to(d, batch))
+
+
+def check_rng(rng: Any) -> np.random.Generator:
+    """An explicit :class:`numpy.random.Generator` (the only source of randomness)."""
+    if not isinstance(rng, np.random.Generator):
+        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator "
+                               "(numpy.random.default_rng(seed))")
+    return rng
+
+
+def medium_from_dict(d: dict) -> FogMedium:
+    """Rebuild a medium from :meth:`FogMedium.stated` (a JSON record, a YAML config).
+
+    ``{"type": "Fog", "mor_m": 150}``, ``{"type": "Fog", "beta_per_m": 0.01}``,
+    ``{"type": "ExponentialHeightFog", "ground": {...}, "scale_height_m": 20}``.
+    """
+    from fogsim.physics.fog import Fog
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    if not isinstance(d, dict) or "type" not in d:
+        raise FogsimInputError(f"medium: expected a dict with a 'type' key, got {d!r}")
+    kind = d["type"]
+    rest = {k: v for k, v in d.items() if k != "type"}
+    if kind == "Fog":
+        return Fog.from_dict(rest)
+    if kind == "ExponentialHeightFog":
+        if "ground" not in rest:
+            raise FogsimInputError("ExponentialHeightFog: expected a 'ground' fog entry")
+        ground = medium_from_dict({"type": "Fog", **rest.pop("ground")})
+        unknown = set(rest) - {"scale_height_m", "ground_height_m", "top_m"}
+        if unknown:
+            raise FogsimInputError(f"ExponentialHeightFog: unknown keys {sorted(unknown)}")
+        return ExponentialHeightFog(ground, **{k: float(v) for k, v in rest.items()})
+    raise FogsimInputError(f"medium type {kind!r}: expected 'Fog' or 'ExponentialHeightFog'")
+
+
+def medium_label(medium: Any) -> str:
+    """A short file-name label of a medium, as the user stated it: ``mor_150``, ``beta_0.01``,
+    ``visibility_150_c0.02`` (another contrast), with ``_q0.5`` for a wavelength exponent and
+    ``_height20`` / ``_top60`` for height fog.
+
+    >>> from fogsim.physics import Fog
+    >>> medium_label(Fog.from_mor(150.0)), medium_label(Fog.from_beta(0.01))
+    ('mor_150', 'beta_0.01')
+    """
+    from fogsim.physics.fog import Fog
+
+    ground = medium if isinstance(medium, Fog) else getattr(medium, "ground_fog", lambda: None)()
+    if not isinstance(ground, Fog):
+        raise FogsimInputError(f"medium {medium!r}: no label for this medium type")
+    if ground.stated_as is None:
+        label = f"beta_{ground.sigma_t_per_m:.6g}"
+    elif ground.contrast == 0.05:
+        label = f"mor_{ground.stated_visibility_m:.6g}"
+    else:
+        label = f"visibility_{ground.stated_visibility_m:.6g}_c{ground.contrast:g}"
+    if ground.angstrom_exponent != 0.0:
+        label += f"_q{ground.angstrom_exponent:g}"
+    if medium is not ground:
+        label += f"_height{medium.scale_height_m:g}"
+        if np.isfinite(getattr(medium, "top_m", np.inf)):
+            label += f"_top{medium.top_m:g}"
+    return label
+
+
+__all__ = ["FogMedium", "medium_label", "angstrom_ratio", "as_points", "as_rays", "check_rng", "medium_from_dict"]
