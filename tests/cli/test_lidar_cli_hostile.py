@@ -18,6 +18,7 @@ from fogsim.cli.main import main
 from fogsim.errors import FogsimInputError
 from fogsim.io.pointcloud import read_points, write_points
 from fogsim.lidar import fog_points
+from fogsim.physics import Fog
 
 
 def _cloud(n=400, seed=0):
@@ -273,7 +274,7 @@ def test_georeferenced_las_with_sensor_origin_matches_shifted_cloud(tmp_path, ca
     shifted[:, :3] -= UTM
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        want = fog_points(shifted, 50.0, intensity_scale="uint16", rng=np.random.default_rng(0))
+        want = fog_points(shifted, Fog.from_mor(50.0), intensity_scale="uint16", rng=np.random.default_rng(0))
     expect = want.points.copy()
     expect[:, :3] += UTM
     np.testing.assert_array_equal(np.load(tmp_path / "o.npy"), expect)

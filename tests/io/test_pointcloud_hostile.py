@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from fogsim.errors import FogsimInputError
 from fogsim.io.pointcloud import read_points, write_points
 from fogsim.lidar import fog_points
+from fogsim.physics import Fog
 
 COLS = ("x", "y", "z", "intensity", "ring")
 
@@ -283,7 +284,7 @@ def test_npy_dtypes_become_native_contiguous_floats(tmp_path, dtype, want, order
     np.testing.assert_array_equal(back.points, arr.astype(want))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = fog_points(back.points, 50.0, intensity_scale="uint8")  # no numba typing error
+        res = fog_points(back.points, Fog.from_mor(50.0), intensity_scale="uint8")  # no numba typing error
     assert res.labels.shape == (arr.shape[0],)
 
 
@@ -418,7 +419,7 @@ def test_fuzz_mutated_files_parse_or_raise_input_error(tmp_path_factory, kind):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:  # whatever was parsed, fogging it is a result or a clear input error
-                fog_points(pc.points, 50.0)
+                fog_points(pc.points, Fog.from_mor(50.0))
             except FogsimInputError as exc:
                 assert "\n" not in str(exc)
 

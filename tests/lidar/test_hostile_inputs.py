@@ -113,7 +113,8 @@ def test_nonfinite_refused_in_every_mode_and_in_clear_air(mode, mor):
     with pytest.raises(FogsimInputError, match=r"column 3 \(intensity\): 1, column 4: 1"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            fog_points(pc, mor, mode=mode, intensity_scale="uint8")
+            fog_points(pc, Fog.from_mor(mor) if mor < float("inf") else Fog.clear(), mode=mode,
+                       intensity_scale="uint8")
 
 
 # -- sensor frame / sensor_origin_m ----------------------------------------------------------

@@ -33,11 +33,13 @@ from typing import Any
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.fog import Fog
 from fogsim.physics.visibility import CONTRAST_MOR, FOGGY_CITYSCAPES_BETAS_PER_M
 
 __all__ = [
     "DiscreteBeta", "DiscreteMOR", "FixedBeta", "FixedMOR", "FogDensitySampler",
-    "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "foggy_cityscapes",
+    "LogUniformBeta", "SAMPLERS", "UniformBeta", "UniformMOR", "as_density_sampler", "foggy_cityscapes",
+    "sampler_from_dict",
 ]
 
 
@@ -76,6 +78,9 @@ class FogDensitySampler:
     """
 
     contrast: float = CONTRAST_MOR
+    #: True when the distribution is stated in visibility (MOR at :attr:`contrast`): the media it
+    #: draws are then stated the same way (``Fog.from_mor``), so names and records round-trip.
+    states_visibility: bool = False
 
     def quantile_beta(self, u: Any) -> Any:  # pragma: no cover - abstract
         r"""Quantile function :math:`\beta = Q(u)` on an array or tensor of uniforms in [0, 1)."""
@@ -97,6 +102,32 @@ class FogDensitySampler:
         """Draw the MOR in metres (``-ln(contrast) / beta``) with a numpy Generator."""
         beta = self.sample_beta(rng, size)
         return self.beta_to_mor(beta)
+
+    def fog_from_beta(self, beta_per_m: float, **fog_fields: Any) -> Fog:
+        """The medium of one drawn extinction, stated as this distribution states densities."""
+        b = float(beta_per_m)
+        if b == 0.0:
+            return Fog(sigma_t_per_m=0.0, contrast=self.contrast, **fog_fields)
+        if self.states_visibility:
+            return Fog.from_mor(float(self.beta_to_mor(b)), contrast=self.contrast, **fog_fields)
+        return Fog.from_beta(b, contrast=self.contrast, **fog_fields)
+
+    def sample_fog(self, rng: np.random.Generator | int | None = None, size: int | None = None,
+                   **fog_fields: Any) -> "Fog | list[Fog]":
+        """Draw fog media (:class:`~fogsim.physics.fog.Fog`), not bare numbers: the same draws
+        as :meth:`sample_beta` (same generator state), each stated as the distribution states
+        densities. ``fog_fields`` (``albedo``, ``hg_g``, ``angstrom_exponent``, ...) are passed to
+        every :class:`Fog`. Pass one drawn medium to the camera and the LiDAR of a sample so both
+        see one fog.
+
+        >>> fog = UniformMOR(100.0, 300.0).sample_fog(0)
+        >>> 100.0 <= fog.mor_m <= 300.0, fog.stated()["type"]
+        (True, 'Fog')
+        """
+        betas = self.sample_beta(rng, size)
+        if size is None:
+            return self.fog_from_beta(float(betas), **fog_fields)
+        return [self.fog_from_beta(float(b), **fog_fields) for b in np.asarray(betas).reshape(-1)]
 
     def beta_to_mor(self, beta_per_m: Any) -> Any:
         """MOR (metres) of beta at this sampler's contrast; works on arrays and tensors."""
@@ -131,6 +162,11 @@ class FixedBeta(FogDensitySampler):
 class FixedMOR(FixedBeta):
     """Always the same visibility ``mor_m`` (metres, at ``contrast``)."""
 
+    states_visibility = True
+
+    def fog_from_beta(self, beta_per_m: float, **fog_fields: Any) -> Fog:
+        return Fog.from_mor(self.mor_m, contrast=self.contrast, **fog_fields)  # exactly as stated
+
     def __init__(self, mor_m: float, contrast: float = CONTRAST_MOR) -> None:
         c = _contrast(contrast)
         self.mor_m = _positive("mor_m", mor_m)
@@ -142,6 +178,8 @@ class FixedMOR(FixedBeta):
 
 class UniformMOR(FogDensitySampler):
     r"""MOR uniform in [``low_m``, ``high_m``]: :math:`Q(u) = -\ln\varepsilon / (a + u (b - a))`."""
+
+    states_visibility = True
 
     def __init__(self, low_m: float, high_m: float, contrast: float = CONTRAST_MOR) -> None:
         self.low_m = _positive("low_m", low_m)
@@ -238,6 +276,13 @@ class DiscreteBeta(FogDensitySampler):
 class DiscreteMOR(DiscreteBeta):
     """One of a finite list of visibilities (metres at ``contrast``), with optional weights."""
 
+    states_visibility = True
+
+    def fog_from_beta(self, beta_per_m: float, **fog_fields: Any) -> Fog:
+        # the listed visibility whose beta was drawn, exactly as stated
+        i = int(np.argmin([abs(b - float(beta_per_m)) for b in self.values_per_m]))
+        return Fog.from_mor(self.values_m[i], contrast=self.contrast, **fog_fields)
+
     def __init__(self, values_m: Sequence[float], weights: Sequence[float] | None = None,
                  contrast: float = CONTRAST_MOR) -> None:
         c = _contrast(contrast)
@@ -255,15 +300,38 @@ def foggy_cityscapes(weights: Sequence[float] | None = None) -> DiscreteBeta:
     return DiscreteBeta(tuple(FOGGY_CITYSCAPES_BETAS_PER_M.values()), weights)
 
 
+SAMPLERS = {c.__name__: c for c in (FixedBeta, FixedMOR, UniformMOR, UniformBeta, LogUniformBeta,
+                                    DiscreteBeta, DiscreteMOR)}
+
+
+def sampler_from_dict(d: dict, name: str = "beta") -> FogDensitySampler:
+    """Inverse of :meth:`FogDensitySampler.config`."""
+    kind = d.get("type", d.get("distribution"))
+    if kind not in SAMPLERS:
+        raise FogsimInputError(f"{name}={d!r}: expected 'type' one of {', '.join(SAMPLERS)}")
+    kwargs = {k: v for k, v in d.items() if k not in ("type", "distribution")}
+    try:
+        return SAMPLERS[kind](**kwargs)
+    except TypeError as exc:
+        raise FogsimInputError(f"{name}={d!r}: {exc}") from None
+
+
 def as_density_sampler(spec: Any, name: str = "beta") -> FogDensitySampler:
     """Normalise a user spec to a sampler.
 
     Accepts a :class:`FogDensitySampler` (or a :class:`~fogsim.augment.curriculum.Curriculum`),
-    a number (fixed beta in 1/m), ``"foggy_cityscapes"``, or one of the named Foggy Cityscapes
-    densities ``"light"``, ``"medium"``, ``"dense"``.
+    a number (fixed beta in 1/m), ``"foggy_cityscapes"``, one of the named Foggy Cityscapes
+    densities ``"light"``, ``"medium"``, ``"dense"``, or a plain dict as written by
+    :meth:`FogDensitySampler.config` / a YAML file: ``{"type": "UniformMOR", "low_m": 150,
+    "high_m": 600}`` (``"distribution"`` is accepted for ``"type"``).
+
+    >>> as_density_sampler({"type": "UniformMOR", "low_m": 150, "high_m": 600})
+    UniformMOR(low_m=150.0, high_m=600.0, contrast=0.05)
     """
     if hasattr(spec, "quantile_beta") and callable(spec.quantile_beta):
         return spec
+    if isinstance(spec, dict):
+        return sampler_from_dict(spec, name)
     if isinstance(spec, bool):
         raise FogsimInputError(f"{name}={spec!r}: expected a sampler or a beta in 1/m")
     if isinstance(spec, (int, float, np.integer, np.floating)):

@@ -32,7 +32,7 @@ def normalize_mode(mode: str) -> str:
     if mode == "linear":
         import warnings
 
-        warnings.warn('mode="physical" is deprecated and will be removed in fogsim 0.3; '
+        warnings.warn('mode="linear" is deprecated and will be removed in fogsim 0.3; '
                       'say mode="physical" (the same physical linear-light mode)',
                       DeprecationWarning, stacklevel=3)
         return "physical"

@@ -361,7 +361,7 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
         extinction (1/m), an :class:`ExponentialHeightFog`.
     mode, refine, airlight, invalid, guided_radius, guided_eps :
         Override fields of ``config``. ``mode="reference"`` without a config means
-        :data:`FOGGY_CITYSCAPES`; ``mode="physical"`` is the old spelling of ``"physical"``.
+        :data:`FOGGY_CITYSCAPES`; ``mode="linear"`` is the old spelling of ``"physical"``.
 
     Returns
     -------

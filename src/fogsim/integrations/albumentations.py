@@ -39,6 +39,7 @@ from fogsim.augment.samplers import as_density_sampler
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.image.pipeline import fog_image
 from fogsim.physics.fog import Fog
+from fogsim.physics.medium import medium_from_dict
 
 __all__ = ["PhysicalFog"]
 
@@ -92,9 +93,9 @@ class PhysicalFog(A.ImageOnlyTransform):
         self.angstrom_exponent = float(angstrom_exponent)
 
     def get_params(self) -> dict[str, Any]:
-        beta = float(self.beta.sample_beta(self.random_generator))
-        return {"beta_per_m": beta, "mor_m": float(self.beta.beta_to_mor(beta)) if beta > 0
-                else float("inf")}
+        # a medium, stated as the distribution states densities (a plain dict: logged, replayed)
+        fog = self.beta.sample_fog(self.random_generator, angstrom_exponent=self.angstrom_exponent)
+        return {"fog": fog.stated(), "beta_per_m": fog.sigma_t_per_m, "mor_m": fog.mor_m}
 
     def get_params_dependent_on_data(self, params: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
         if self.depth_key not in data or data[self.depth_key] is None:
@@ -114,13 +115,15 @@ class PhysicalFog(A.ImageOnlyTransform):
         self._depth_m = depth  # kept off the params so that logged parameters stay small
         return {}
 
-    def apply(self, img: np.ndarray, beta_per_m: float = 0.0, **params: Any) -> np.ndarray:
+    def apply(self, img: np.ndarray, beta_per_m: float = 0.0, fog: dict | None = None,
+              **params: Any) -> np.ndarray:
         depth_m = getattr(self, "_depth_m", None)
         if depth_m is None:
             raise FogsimInputError(f"{self.depth_key}: missing")
         if beta_per_m <= 0:
             return img
-        fog = Fog.from_beta(beta_per_m, angstrom_exponent=self.angstrom_exponent)
+        fog = medium_from_dict(fog) if fog is not None else \
+            Fog.from_beta(beta_per_m, angstrom_exponent=self.angstrom_exponent)
         kw = {"depth_m": depth_m} if self.depth_type == "z" else {"distance_m": depth_m}
         res = fog_image(img, fog=fog, intrinsics=self.intrinsics, mode=self.mode,
                         refine=self.refine, airlight=self.airlight, **kw)

@@ -62,6 +62,10 @@ class LidarFogAugmentor:
         Source of the density draws and of the range noise.
     range_noise : bool
         Pass the generator to :func:`fog_points` for SNR-based range noise (False: none).
+    fog_key : str or None
+        One sample, one fog: when ``data[fog_key]`` holds a fog (a :class:`~fogsim.physics.fog.Fog`
+        or its ``stated()`` dict, e.g. drawn for the camera of the same sample), it is used
+        instead of a new draw; the applied fog is written there (None: always draw, write nothing).
     **fog_kwargs
         Further :func:`fogsim.lidar.fog_points` options (``return_mode``, ``lost``,
         ``soft_gain``, ...); ``mode`` is always ``physical``.
@@ -72,8 +76,9 @@ class LidarFogAugmentor:
                  label_column: bool = False, label_key: str | None = "fog_labels",
                  params_key: str | None = "fog_params", p: float = 1.0,
                  seed: int | np.random.Generator | None = None, range_noise: bool = True,
-                 **fog_kwargs: Any) -> None:
+                 fog_key: str | None = "fog", **fog_kwargs: Any) -> None:
         self.beta = as_density_sampler(beta)
+        self.fog_key = fog_key
         self.sensor = get_sensor(sensor)
         self.intensity_scale = intensity_scale
         self.points_key = points_key
@@ -104,12 +109,28 @@ class LidarFogAugmentor:
             raise FogsimInputError(f"seed={seed!r}: expected an int, a numpy.random.Generator or None")
 
     def sample_parameters(self) -> dict[str, Any]:
-        """Draw the parameters of one call: beta (1/m), MOR (m) and whether fog is applied."""
-        beta = float(self.beta.sample_beta(self.rng))
+        """Draw the parameters of one call: the fog medium (as its ``stated()`` dict), its beta
+        (1/m) and MOR (m), and whether fog is applied."""
+        fog = self.beta.sample_fog(self.rng)
         applied = self.p >= 1.0 or bool(self.rng.random() < self.p)
-        if not applied or beta <= 0:
-            return {"beta_per_m": 0.0, "mor_m": math.inf, "applied": False}
-        return {"beta_per_m": beta, "mor_m": float(self.beta.beta_to_mor(beta)), "applied": True}
+        if not applied or fog.sigma_t_per_m <= 0:
+            return {"beta_per_m": 0.0, "mor_m": math.inf, "applied": False, "fog": None}
+        return {"beta_per_m": fog.sigma_t_per_m, "mor_m": fog.mor_m, "applied": True,
+                "fog": fog.stated()}
+
+    def parameters_for(self, fog: Any) -> dict[str, Any]:
+        """The parameters of a given fog (a :class:`~fogsim.physics.fog.Fog` or its ``stated()``
+        dict), e.g. the one the camera of the same sample was fogged with."""
+        from fogsim.physics.medium import medium_from_dict
+
+        med = medium_from_dict(fog) if isinstance(fog, dict) else fog
+        if not isinstance(med, Fog):
+            raise FogsimInputError(f"fog={fog!r}: the LiDAR model takes a homogeneous fogsim.Fog "
+                                   "(heterogeneous media along beams: planned)")
+        if med.sigma_t_per_m <= 0:
+            return {"beta_per_m": 0.0, "mor_m": math.inf, "applied": False, "fog": None}
+        return {"beta_per_m": med.sigma_t_per_m, "mor_m": med.mor_m, "applied": True,
+                "fog": med.stated()}
 
     def __call__(self, data: dict) -> dict:
         """Fog ``data[points_key]`` in place of the dict entry; returns the same dict."""
@@ -122,14 +143,21 @@ class LidarFogAugmentor:
         raw = data[self.points_key]
         wrapper = raw if hasattr(raw, "tensor") and hasattr(raw, "new_point") else None
         pts = raw.tensor.detach().cpu().numpy() if wrapper is not None else np.asarray(raw)
-        params = self.sample_parameters()
-        return self.apply(data, pts, params, wrapper)
+        shared = data.get(self.fog_key) if self.fog_key else None
+        # one sample, one fog: a fog already drawn for this sample (e.g. by the camera) is reused
+        params = self.parameters_for(shared) if shared is not None else self.sample_parameters()
+        out = self.apply(data, pts, params, wrapper)
+        if self.fog_key and params["fog"] is not None:
+            out[self.fog_key] = params["fog"]
+        return out
 
     def apply(self, data: dict, points: np.ndarray, params: dict[str, Any],
               wrapper: Any = None) -> dict:
         """Apply given parameters (``sample_parameters()`` output) to ``points``; fills ``data``."""
         if params["applied"]:
-            fog = Fog.from_beta(params["beta_per_m"])
+            from fogsim.physics.medium import medium_from_dict
+
+            fog = medium_from_dict(params["fog"]) if params.get("fog") else Fog.from_beta(params["beta_per_m"])
             res = fog_points(points, fog, sensor=self.sensor, mode="physical",
                              intensity_scale=self.intensity_scale,
                              rng=self.rng if self.range_noise else None, **self.fog_kwargs)

@@ -191,9 +191,24 @@ def _check_sensor_frame(arr: np.ndarray, origin: np.ndarray | None, name: str = 
 def _as_fog(fog: Fog | float) -> Fog:
     if isinstance(fog, Fog):
         return fog
-    if isinstance(fog, (int, float, np.floating, np.integer)):
+    if isinstance(fog, dict):
+        from fogsim.physics.medium import medium_from_dict
+
+        return _as_fog(medium_from_dict(fog))
+    if isinstance(fog, (int, float, np.floating, np.integer)) and not isinstance(fog, bool):
+        import warnings
+
+        warnings.warn(f"fog_points(points, {fog!r}): a bare number as the fog is deprecated (it "
+                      "meant a MOR here but a beta elsewhere) and will be refused in fogsim 0.3; "
+                      f"pass fogsim.Fog.from_mor({fog!r}) or Fog.from_beta(...)",
+                      DeprecationWarning, stacklevel=3)
         return Fog.from_mor(float(fog)) if math.isfinite(fog) else Fog.clear()
-    raise FogsimInputError(f"fog={fog!r}: expected a fogsim.physics.Fog or a MOR in metres")
+    from fogsim.physics.medium import FogMedium
+
+    if isinstance(fog, FogMedium):
+        raise FogsimInputError(f"fog={type(fog).__name__}: the LiDAR model takes a homogeneous "
+                               "fogsim.Fog; heterogeneous media along the beams are planned")
+    raise FogsimInputError(f"fog={fog!r}: expected a fogsim.Fog (Fog.from_mor(50))")
 
 
 def soft_return_strength(alpha_per_m: float, beta_back_per_m_sr: float, sensor: SensorPreset,
@@ -236,8 +251,9 @@ def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPres
         be finite. A cloud with fewer than 1 % of its points within 1 km of the sensor (1st
         percentile of the ranges beyond 1 km, :data:`FAR_RANGE_M`) is refused: it is not in the
         sensor frame (e.g. a georeferenced LAS); give ``sensor_origin_m``.
-    fog : Fog or float
-        The fog (``Fog.from_mor(50)``) or a MOR in metres.
+    fog : Fog
+        The fog (``Fog.from_mor(50)``), or its ``stated()`` dict. A bare number (meaning a MOR in
+        metres) is deprecated.
     sensor : str or SensorPreset
         Preset name (``hdl64``, ``hdl32``, ``vlp16``, ``vlp32c``, ``os1-64``, ``os1-128``,
         ``pandar64``) or a preset.
