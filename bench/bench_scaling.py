@@ -136,7 +136,7 @@ def main() -> int:
         if not args.no_render:
             try:
                 from fogsim.render._mitsuba import mitsuba_variant
-                from fogsim.render.dataset import run_render_dataset
+                from fogsim.datasets.render import run_render_dataset
 
                 variant = mitsuba_variant().variant()
             except Exception:  # noqa: BLE001 - no mitsuba: no render rows

@@ -13,7 +13,7 @@ from fogsim.cli.main import main  # noqa: E402
 from fogsim.datasets.manifest import Manifest  # noqa: E402
 from fogsim.errors import FogsimInputError  # noqa: E402
 from fogsim.io.images import read_image_raw  # noqa: E402
-from fogsim.render.dataset import run_render_dataset  # noqa: E402
+from fogsim.datasets.render import run_render_dataset  # noqa: E402
 
 
 def test_render_dataset_layout_pairs_and_resume(tmp_path, capsys):

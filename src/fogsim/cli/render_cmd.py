@@ -7,7 +7,8 @@ import json
 import re
 import sys
 
-from fogsim.cli.common import add_engine_arguments, nonnegative_int, positive_float
+from fogsim.cli.common import (add_engine_arguments, add_fog_arguments, media_from_args,
+                               nonnegative_int, positive_float)
 from fogsim.render._mitsuba import VARIANTS
 
 
@@ -29,12 +30,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "night --spp 64 --size 1024x512 --seed 0 --workers 1 -o out/",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenes", type=nonnegative_int("--scenes", 1), required=True, help="number of streets")
-    p.add_argument("--mor", type=positive_float("--mor"), nargs="+", default=[600.0, 300.0, 150.0],
-                   metavar="M", help="fog levels: MOR in metres (default 600 300 150)")
+    add_fog_arguments(p, required=False)  # fog levels; default MOR 600 300 150 m
     p.add_argument("--lighting", nargs="+", choices=("day", "night"), default=["day"],
                    help="day (sun + sky) and/or night (street lamps, headlights)")
     p.add_argument("--fog", choices=("homogeneous", "height", "banks"), default="homogeneous",
-                   help="fog medium: homogeneous, height-exponential ground fog, 3-D noise banks")
+                   help="fog medium: homogeneous, height-exponential ground fog (scale height "
+                   "--height-fog, default 40 m), 3-D noise banks")
     p.add_argument("--spp", type=nonnegative_int("--spp", 1), default=64, help="samples per pixel (default 64)")
     p.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH", help="image size (default 1024x512)")
     p.add_argument("--max-depth", type=nonnegative_int("--max-depth", 1), default=16, help="path length limit (default 16)")
@@ -50,10 +51,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_render_cmd(args: argparse.Namespace) -> int:
-    from fogsim.render.dataset import run_render_dataset
+    from fogsim.datasets.render import run_render_dataset
+
+    from fogsim.physics.fog import Fog
 
     w, h = args.size
-    s = run_render_dataset(args.out, scenes=args.scenes, mors=args.mor, lightings=args.lighting,
+    media = media_from_args(args, default=[Fog.from_mor(m) for m in (600.0, 300.0, 150.0)])
+    if args.height_fog is not None and args.fog == "banks":
+        from fogsim.errors import FogsimInputError
+
+        raise FogsimInputError("--height-fog with --fog banks: the banks have their own height "
+                               "profile; use --fog height (or homogeneous) with --height-fog")
+    if args.height_fog is None and args.fog == "height":  # the renderer's default ground fog
+        from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+        media = [ExponentialHeightFog(f, 40.0, top_m=args.fog_top or float("inf")) for f in media]
+    s = run_render_dataset(args.out, scenes=args.scenes, media=media, lightings=args.lighting,
                            spp=args.spp, width=w, height=h, seed=args.seed, fog=args.fog,
                            max_depth=args.max_depth, exposure=args.exposure, variant=args.variant,
                            workers=args.workers, engine=args.engine, ray_address=args.ray_address,

@@ -1,5 +1,8 @@
 """Paired path-traced datasets: clear + each fog level, same scene and camera, Cityscapes-like.
 
+The generator behind ``fogsim render``; the renderer itself is :mod:`fogsim.render` (this module
+was ``fogsim.render.dataset`` before 0.2, an alias kept for one release).
+
 Layout under ``OUT`` (``<id> = street_<lighting>_<scene:06d>_000000``, city ``street_<lighting>``)::
 
     leftImg8bit/train/<city>/<id>_leftImg8bit.png                     clear, display-referred
@@ -34,20 +37,45 @@ from fogsim.errors import FogsimInputError
 from fogsim.render.media import FOG_KINDS
 from fogsim.render.mitsuba_scene import LIGHTINGS, check_size, check_spp
 
+__all__ = ["SPLIT", "frame_id", "frame_outputs", "mor_str", "process_frame", "run_render_dataset"]
+
 SPLIT = "train"
 
 
 def mor_str(mor_m: float) -> str:
-    """File-name form of a MOR: ``600``, ``62.5``."""
+    """File-name form of a MOR: ``600``, ``62.5``.
+
+    Examples
+    --------
+    >>> mor_str(600.0), mor_str(62.5)
+    ('600', '62.5')
+    """
     return f"{mor_m:g}"
 
 
 def frame_id(scene_index: int, lighting: str) -> str:
+    """Cityscapes-style frame id of a (scene, lighting) pair.
+
+    Examples
+    --------
+    >>> frame_id(3, "night")
+    'street_night_000003_000000'
+    """
     return f"street_{lighting}_{scene_index:06d}_000000"
 
 
-def frame_outputs(fid: str, lighting: str, mors: list[float]) -> dict[str, str]:
-    """Relative output paths of a frame, by role."""
+def frame_outputs(fid: str, lighting: str, labels: list) -> dict[str, str]:
+    """Relative output paths of a frame, by role; ``labels`` are the fog media's file-name labels
+    (:func:`~fogsim.physics.medium.medium_label`, e.g. ``mor_150``) or MOR values in metres.
+
+    Examples
+    --------
+    >>> outs = frame_outputs(frame_id(0, "day"), "day", ["mor_150"])
+    >>> outs["foggy_png_mor_150"]
+    'leftImg8bit_foggy/train/street_day/street_day_000000_000000_leftImg8bit_foggy_mor_150.png'
+    >>> outs["distance"]
+    'distance/train/street_day/street_day_000000_000000_distance.exr'
+    """
     city = f"street_{lighting}"
 
     def rel(folder: str, suffix: str) -> str:
@@ -60,9 +88,10 @@ def frame_outputs(fid: str, lighting: str, mors: list[float]) -> dict[str, str]:
            "color": rel("gtFine", "gtFine_color.png"),
            "distance": rel("distance", "distance.exr"),
            "camera": rel("camera", "camera.json")}
-    for m in mors:
-        out[f"foggy_png_{mor_str(m)}"] = rel("leftImg8bit_foggy", f"leftImg8bit_foggy_mor_{mor_str(m)}.png")
-        out[f"foggy_exr_{mor_str(m)}"] = rel("leftImg8bitHDR_foggy", f"leftImg8bit_foggy_mor_{mor_str(m)}.exr")
+    for lab in labels:
+        lab = lab if isinstance(lab, str) else f"mor_{mor_str(lab)}"
+        out[f"foggy_png_{lab}"] = rel("leftImg8bit_foggy", f"leftImg8bit_foggy_{lab}.png")
+        out[f"foggy_exr_{lab}"] = rel("leftImg8bitHDR_foggy", f"leftImg8bit_foggy_{lab}.exr")
     return out
 
 
@@ -71,7 +100,7 @@ def process_frame(task: dict) -> dict:
     from fogsim.io.depth import write_exr_depth
     from fogsim.io.images import write_image
     from fogsim.io.atomic import atomic_write_text
-    from fogsim.physics.fog import Fog
+    from fogsim.physics.medium import medium_from_dict, medium_label
     from fogsim.render.media import make_fog_medium
     from fogsim.render.render import (camera_json, cityscapes_instance_ids, render_view, tonemap,
                                       write_exr_rgb)
@@ -79,7 +108,9 @@ def process_frame(task: dict) -> dict:
 
     p = task["params"]
     root = Path(task["out"])
-    outs = frame_outputs(task["frame"], p["lighting"], p["mors"])
+    media = [medium_from_dict(m) for m in p["media"]]
+    labels = [medium_label(m) for m in media]
+    outs = frame_outputs(task["frame"], p["lighting"], labels)
     rng = frame_rng(p["seed"], f"scene{p['scene']:06d}")  # the same street for day and night
     scene_seed = int(rng.integers(0, 2**31 - 1))
     render_seed = int(frame_rng(p["seed"], task["frame"]).integers(0, 2**31 - 1))
@@ -102,21 +133,22 @@ def process_frame(task: dict) -> dict:
     write_exr_depth(root / outs["distance"], clear.distance_m.astype(np.float32))
     atomic_write_text(root / outs["camera"], json.dumps(camera_json(k, scene.camera, w, h), indent=1))
     cam_xy = scene.camera.position_m[:2]
-    for m in p["mors"]:
+    for med, lab in zip(media, labels):
         t1 = time.perf_counter()
-        medium = make_fog_medium(p["fog"], Fog.from_mor(m), center_xy_m=cam_xy,
-                                 rng=frame_rng(p["seed"], f"{task['frame']}_fog_{mor_str(m)}"))
+        # the medium exports itself; the fog-volume box and the banks' noise are the renderer's
+        medium = make_fog_medium(p["fog"], med, center_xy_m=cam_xy,
+                                 rng=frame_rng(p["seed"], f"{task['frame']}_fog_{lab}"))
         foggy = render_view(scene, k, medium=medium, **kw)
-        timings[f"mor_{mor_str(m)}"] = round(time.perf_counter() - t1, 3)
-        write_exr_rgb(root / outs[f"foggy_exr_{mor_str(m)}"], foggy.radiance_linear)
-        write_image(root / outs[f"foggy_png_{mor_str(m)}"], tonemap(foggy.radiance_linear, **tone))
+        timings[lab] = round(time.perf_counter() - t1, 3)
+        write_exr_rgb(root / outs[f"foggy_exr_{lab}"], foggy.radiance_linear)
+        write_image(root / outs[f"foggy_png_{lab}"], tonemap(foggy.radiance_linear, **tone))
     timings["total"] = round(time.perf_counter() - t0, 3)
     return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
             "outputs": sorted(outs.values()), "timings_s": timings, "scene_seed": scene_seed,
             "render_seed": render_seed, "variant": clear.variant, "fogsim_version": __version__}
 
 
-def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0, 300.0, 150.0),
+def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, media=None,
                        lightings=("day", "night"), spp: int = 64, width: int = 1024,
                        height: int = 512, seed: int = 0, fog: str = "homogeneous",
                        max_depth: int = 16, exposure: float = 1.0, variant: str | None = None,
@@ -130,8 +162,12 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
         Output root (Cityscapes-like layout, see the module doc).
     scenes : int
         Number of procedural streets (>= 1).
+    media : sequence of FogMedium
+        Fog levels: :class:`~fogsim.physics.fog.Fog` (or their ``stated()`` dicts), or
+        :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog` (then ``fog`` is
+        ``"height"``). Files are named as each was stated (``mor_150``, ``beta_0.01``).
     mors : sequence of float
-        Fog levels as MOR in metres (> 0); ``sigma_t = ln 20 / MOR``.
+        Shorthand: ``[Fog.from_mor(m) for m in mors]`` (default 600, 300, 150 m).
     lightings : sequence of {"day", "night"}
     spp, width, height :
         Samples per pixel and image size.
@@ -154,9 +190,28 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
     """
     if not (isinstance(scenes, int) and scenes >= 1):
         raise FogsimInputError(f"scenes={scenes!r}: expected an int >= 1")
-    mors = [float(m) for m in mors]
-    if not mors or any(not (np.isfinite(m) and m > 0) for m in mors):
-        raise FogsimInputError(f"mor={mors!r}: expected one or more MOR values > 0 m")
+    from fogsim.physics.fog import Fog
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+    from fogsim.physics.medium import medium_from_dict, medium_label
+
+    if mors is not None and media is not None:
+        raise FogsimInputError("give the fog once: mors= or media=")
+    if media is None:
+        mors = [600.0, 300.0, 150.0] if mors is None else [float(m) for m in mors]
+        if not mors or any(not (np.isfinite(m) and m > 0) for m in mors):
+            raise FogsimInputError(f"mor={mors!r}: expected one or more MOR values > 0 m")
+        media = [Fog.from_mor(m) for m in mors]
+    media = [medium_from_dict(m) if isinstance(m, dict) else m for m in media]
+    if not media:
+        raise FogsimInputError("media: expected one or more fog levels")
+    for m in media:
+        if isinstance(m, ExponentialHeightFog):
+            if fog == "homogeneous":
+                fog = "height"
+            if fog != "height":
+                raise FogsimInputError(f"fog={fog!r} with a height fog medium: expected 'height'")
+        elif not isinstance(m, Fog):
+            raise FogsimInputError(f"media: {m!r}: expected fogsim.Fog or ExponentialHeightFog")
     lightings = list(lightings)
     bad = [x for x in lightings if x not in LIGHTINGS]
     if bad or not lightings:
@@ -170,7 +225,7 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
     from fogsim.datasets.cityscapes import check_unique_names
     from fogsim.io.atomic import remove_stale_temporaries
 
-    check_unique_names(mors, mor_str, "--mor")
+    check_unique_names(media, medium_label, "fog (--mor/--beta/--preset)")
     if int(seed) < 0:
         raise FogsimInputError(f"seed={seed}: expected an integer >= 0")
     if len(set(lightings)) != len(lightings):
@@ -195,7 +250,7 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=(600.0,
     for i in range(scenes):
         for light in lightings:
             fid = frame_id(i, light)
-            params = {"scene": i, "lighting": light, "mors": mors, "spp": int(spp), "width": int(width),
+            params = {"scene": i, "lighting": light, "media": [m.stated() for m in media], "spp": int(spp), "width": int(width),
                       "height": int(height), "seed": int(seed), "fog": fog, "max_depth": int(max_depth),
                       "exposure": float(exposure), "variant": variant}
             ph = params_hash(params)

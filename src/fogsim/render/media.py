@@ -371,9 +371,18 @@ def noise_bank_fog(fog: Fog, rng: np.random.Generator, *, bank_size_m: float = 8
     return GridFog(fog, dens, (cx - ext, cy - ext, z0), (cx + ext, cy + ext, top), kind="banks")
 
 
-def make_fog_medium(kind: str, fog: Fog, *, rng: np.random.Generator | None = None,
+def make_fog_medium(kind: str, fog: Any, *, rng: np.random.Generator | None = None,
                     center_xy_m: tuple[float, float] = (0.0, 0.0), **kwargs: Any):
-    """Build a medium of ``kind`` (one of :data:`FOG_KINDS`) for ``fog``; ``banks`` needs ``rng``."""
+    """The fog volume of ``kind`` (one of :data:`FOG_KINDS`) for a medium: a :class:`Fog`
+    (``height`` then uses the default scale height) or an
+    :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog` (kind ``height``); ``banks``
+    needs ``rng``."""
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    if isinstance(fog, ExponentialHeightFog):
+        if kind != "height":
+            raise FogsimInputError(f"fog kind={kind!r} for a height fog medium: expected 'height'")
+        return height_exponential_fog(fog, center_xy_m=center_xy_m, **kwargs)
     if kind == "homogeneous":
         return HomogeneousFog(fog, center_xy_m=center_xy_m, **kwargs)
     if kind == "height":

@@ -234,7 +234,7 @@ class PhysicalFog(nn.Module):
     @staticmethod
     def _check_values(images: torch.Tensor, depth: torch.Tensor) -> None:
         if depth.device.type == "cpu" and not images.is_floating_point():
-            from fogsim.image.compose import scan_depth
+            from fogsim.torch._cpu_kernels import scan_depth
 
             nan, dmin, dmax, _ = scan_depth(depth.detach().contiguous().numpy())
             _check_depth_stats(nan, dmin, dmax)
@@ -392,7 +392,7 @@ class PhysicalFog(nn.Module):
         from concurrent.futures import ThreadPoolExecutor
 
         from fogsim.image.airlight import estimate_airlight_reference_chw
-        from fogsim.image.compose import fog_chw_u8_from_distance, scan_depth
+        from fogsim.torch._cpu_kernels import fog_chw_u8_from_distance, scan_depth
 
         b = images.shape[0]
         estimate = params.get("airlight", None) is None and isinstance(self.airlight, str)
