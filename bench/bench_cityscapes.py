@@ -2,9 +2,9 @@
 function), one core: stereoscopic depth completion, 3 betas x {guided, DBF}, PNG writes.
 
 Reports seconds per frame (fresh and with the depth cache), frames per hour per core, and the
-speed-up over the reference Octave pipeline, whose per-frame time is assembled from the spec
-(image-fog-reference sections 5.6, 9, 10: depth completion 136-193 s, guided filter 1.4-6.5 s and
-DBF 6.4-34.5 s per beta). Needs the real frame in ../shared/data (else a synthetic frame).
+speed-up over the reference Octave pipeline, whose per-frame time is assembled from its measured
+stages (docs/reference_algorithms.md#reference-timings: depth completion 136-193 s, guided filter
+1.4-6.5 s and DBF 6.4-34.5 s per beta). Needs the real frame in ../shared/data (else a synthetic frame).
 Run: ``.venv/bin/python bench/bench_cityscapes.py [--repeat 3]``.
 """
 

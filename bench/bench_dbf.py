@@ -1,11 +1,12 @@
 """Benchmark of the dual-reference cross-bilateral filter (Foggy Cityscapes-DBF) on one core.
 
 Median-of-N wall time at 2048x1024 for ``fogsim.image.dual_bilateral_filter`` (sparse boxed
-bilateral grids, numba) against a straightforward baseline measured in the same run: the spec's
-description done densely in numpy/scipy (``np.add.at`` accumulation into the full 58x109xL label
+bilateral grids, numba) against a straightforward baseline measured in the same run: the
+filter of docs/reference_algorithms.md#dual-reference-cross-bilateral-filter done densely in numpy/scipy (``np.add.at`` accumulation into the full 58x109xL label
 grid and the full 5-D colour grid, separable ``scipy.ndimage.convolve1d`` blurs,
 ``scipy.ndimage.map_coordinates`` order-1 slicing). Also reports each one's peak resident memory
-(measured in a fresh subprocess) and the Octave reference time from the spec (6.4-34.5 s).
+(measured in a fresh subprocess) and the measured Octave reference time (6.4-34.5 s,
+docs/reference_algorithms.md#reference-timings).
 Uses the real Cityscapes frame from ../shared/data when present, else a synthetic frame.
 Run: ``.venv/bin/python bench/bench_dbf.py [--repeat 5]``.
 """
@@ -40,7 +41,7 @@ from fogsim.image.lab import rgb_to_lab_matlab  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 FRAME = REPO.parent / "shared" / "data" / "cityscapes" / "hamburg_000000_046078"
-OCTAVE_S = (6.4, 34.5)  # spec section 10 (2-core machine; meta_octave.json: 8.7-16.3 s on hamburg)
+OCTAVE_S = (6.4, 34.5)  # docs/reference_algorithms.md#reference-timings (2 cores; meta_octave.json: 8.7-16.3 s on hamburg)
 
 
 
@@ -68,7 +69,7 @@ def load_inputs():
     return t0, rgb, labels.astype(np.int32), "synthetic 2048x1024 (128 labels)"
 
 
-# ---- straightforward dense baseline (what a direct port of spec section 10 looks like) ----------
+# ---- straightforward dense baseline (a direct dense port of the reference filter) -------------
 def baseline_dbf(t0, rgb, labels, sig_s=20.0, sig_r=0.1, lam=5.0):
     h, w = t0.shape
     C = rgb_to_lab_matlab(rgb) / 100.0
@@ -173,7 +174,7 @@ def main() -> None:
     print(f"{'baseline: add.at + convolve1d + map_coords':44s} {base_s:9.3f} {base_min:7.3f} "
           f"{1.0:8.1f}x {mem['baseline']['peak_mib']:13.0f} "
           f"{mem['baseline']['above_inputs_mib']:15.0f}")
-    print(f"{'Octave reference (spec section 10)':44s} {OCTAVE_S[0]:4.1f}-{OCTAVE_S[1]:4.1f} "
+    print(f"{'Octave reference (measured)':44s} {OCTAVE_S[0]:4.1f}-{OCTAVE_S[1]:4.1f} "
           f"{base_s / OCTAVE_S[1]:4.1f}-{base_s / OCTAVE_S[0]:.1f}x (vs baseline)")
     print(f"fogsim vs baseline: max |dt| {dt:.2e}, 8-bit t identical {same8:.4f} % "
           f"(repeats: {args.repeat} / {args.baseline_repeat})")

@@ -2,8 +2,8 @@
 
 Prints a median-of-N table of the stages (SLIC, photo-consistency mask, RANSAC planes, descriptors +
 greedy assignment, plane application, total) next to the ``nearest`` baseline timed in the same
-run, and the GNU Octave time of the reference implementation from image-fog-reference spec
-section 5.6 (105-193 s per frame on 2 contended cores; 136-193 s for the demo frames).
+run, and the measured GNU Octave time of the reference implementation (105-193 s per frame on
+2 contended cores; 136-193 s for the demo frames; docs/reference_algorithms.md#reference-timings).
 
 Uses the hamburg_000000_046078 frame from ../shared/data when present (licensed data, read in
 place), else a synthetic 2048x1024 stereo scene.
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     for k in (*stages, "nearest"):
         print(f"{labels[k]:<28}{statistics.median(wall[k]):>9.3f}{min(wall[k]):>9.3f}"
               f"{statistics.median(cpu[k]):>9.3f}{min(cpu[k]):>9.3f}")
-    print(f"{'Octave reference (spec)':<28}{OCTAVE_S:>9}  (2 contended cores; spec section 5.6)")
+    print(f"{'Octave reference (measured)':<28}{OCTAVE_S:>9}  (2 contended cores)")
     print("CPU s is process time: the honest figure when other jobs share the cores.")
     return 0
 

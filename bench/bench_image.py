@@ -1,7 +1,8 @@
 """Benchmark of the image fog building blocks on one core (2048x1024 Cityscapes frame).
 
 Prints a median-of-N table and compares each fogsim kernel with a straightforward numpy/OpenCV
-baseline measured in the same run, and with the Octave reference times from the spec.
+baseline measured in the same run, and with the measured Octave reference times
+(docs/reference_algorithms.md#reference-timings).
 Uses the real Cityscapes frame from ../shared/data when present, else a synthetic frame of the
 same size. Run: ``.venv/bin/python bench/bench_image.py [--repeat 7]``.
 """

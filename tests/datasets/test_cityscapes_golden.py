@@ -1,6 +1,7 @@
 """End to end on the real Cityscapes frame: `fogsim cityscapes` with stereoscopic depth completion,
 guided and DBF refinement, against the reference Octave run (statistical: the reference's depth
-completion is RANSAC-seed dependent; thresholds from image-fog-reference spec section 16)."""
+completion is RANSAC-seed dependent; thresholds from
+docs/reference_algorithms.md#agreement-and-tolerances)."""
 
 from __future__ import annotations
 

@@ -14,7 +14,7 @@ def test_old_path_warns_and_reexports_the_same_objects():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         import fogsim.render.dataset as old
-    dep = [w for w in caught if issubclass(w.category, DeprecationWarning)]
+    dep = [w for w in caught if issubclass(w.category, FutureWarning)]
     assert len(dep) == 1
     assert "fogsim.datasets.render" in str(dep[0].message)
     assert dep[0].filename == __file__  # points at the importing line, not at importlib

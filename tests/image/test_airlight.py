@@ -1,4 +1,7 @@
-"""Airlight: dark channel, the Foggy Cityscapes estimator (image-fog-reference section 11), DCP."""
+"""Airlight: dark channel, the Foggy Cityscapes estimator, DCP.
+
+The reference estimator: docs/reference_algorithms.md#atmospheric-light.
+"""
 
 from __future__ import annotations
 
@@ -24,7 +27,8 @@ def _naive_dark(img, window):
 
 
 def _naive_reference(img, window=15):
-    """Spec section 11 spelled out: stable argsort of the negated, Fortran-ravelled dark channel."""
+    """docs/reference_algorithms.md#atmospheric-light spelled out: stable argsort of the negated,
+    Fortran-ravelled dark channel."""
     h, w = img.shape[:2]
     k = (h * w) // 1000
     if k % 2 == 0:

@@ -82,7 +82,10 @@ def _scene(h=70, w=90, seed=0):
 
 
 def _dense_dbf(t0, rgb, labels, sig_s=20.0, sig_r=0.1, lam=5.0):
-    """Straight dense statement of spec section 10 (full 5-D grid), for small images only."""
+    """Straight dense statement of the DBF (full 5-D grid), for small images only.
+
+    docs/reference_algorithms.md#dual-reference-cross-bilateral-filter
+    """
     h, w = t0.shape
     C = rgb_to_lab_matlab(rgb) / 100.0
     C[..., 1] -= C[..., 1].min()

@@ -160,7 +160,8 @@ def test_clamped_plane_and_refill_nonpositive():
     assert pl.visible.all() and not pl.at_infinity.any()
     out = apply_segment_planes(raw, unrel, labels, pl.coef, pl.at_infinity)
     np.testing.assert_allclose(out[~unrel], truth[~unrel])
-    # the reference clamps at 0 (fog-free holes, spec section 15 row 2)
+    # the reference clamps at 0: fog-free holes
+    # (docs/reference_algorithms.md#quirks-kept-and-physical-options item 2)
     np.testing.assert_array_equal(out[truth <= 0], 0.0)
     inv = depth_invalid_segments(out, labels)
     assert inv.all()
@@ -318,7 +319,10 @@ def test_hamburg_slic_labels(hamburg):
 
 @pytest.mark.golden
 def test_hamburg_statistical_acceptance(hamburg):
-    """Spec section 16 acceptance at beta = 0.01 with the guided filter (never the maximum)."""
+    """Acceptance thresholds at beta = 0.01 with the guided filter (never the maximum).
+
+    docs/reference_algorithms.md#agreement-and-tolerances
+    """
     from fogsim.image.pipeline import fog_image
 
     h = hamburg

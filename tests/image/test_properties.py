@@ -203,7 +203,8 @@ def test_more_fog_is_closer_to_airlight(sc, mode, codes, b1, b2, d):
 
 @pytest.mark.parametrize("mode", MODES)
 def test_exact_half_codes_round_up(mode):
-    # image-fog-reference section 2: round half away from zero (MATLAB), not numpy's half-to-even
+    # round half away from zero (MATLAB), not numpy's half-to-even
+    # (docs/reference_algorithms.md#reference-conventions)
     k = np.arange(255)
     x = (k + 0.5) / 255.0
     assert np.all(x * 255.0 == k + 0.5)

@@ -21,7 +21,8 @@ def _run(pc, mor, **kw):
 
 
 def test_tables_match_spec_values():
-    # spec section 3 test values: R_tmp exact, i to the shipped 5 digits
+    # test values of docs/reference_algorithms.md#soft-return-lookup-tables: R_tmp exact, i to
+    # the shipped 5 digits
     for a, r_far, i_far, i3 in ((0.005, 4.7024, 4.5680e-9, 2.0172e-9),
                                 (0.06, 4.6023, 3.8157e-9, 1.7491e-9),
                                 (0.2, 4.5023, 2.4759e-9, 1.2228e-9)):

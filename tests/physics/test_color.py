@@ -1,4 +1,8 @@
-"""Colour encodings: physics spec section 8 and the numbers of section 9."""
+"""Colour encodings.
+
+Conventions: docs/physics.md#srgb-and-linear-light, docs/physics.md#luminance-and-matlab-grey,
+docs/physics.md#numbers-used-in-tests.
+"""
 
 from __future__ import annotations
 
@@ -63,7 +67,7 @@ def test_shapes_preserved():
 
 def test_grey_weights():
     assert MATLAB_RGB2GRAY_WEIGHTS == (0.298936021293775, 0.587043074451121, 0.114020904255103)
-    # first row of inv(NTSC YIQ matrix) (image-fog-reference section 11)
+    # first row of inv(NTSC YIQ matrix) (docs/physics.md#luminance-and-matlab-grey)
     yiq = np.array([[1, 0.956, 0.621], [1, -0.272, -0.647], [1, -1.106, 1.703]])
     np.testing.assert_allclose(np.linalg.inv(yiq)[0], MATLAB_RGB2GRAY_WEIGHTS, rtol=1e-12)
     assert REC709_LUMINANCE_WEIGHTS == (0.2126, 0.7152, 0.0722)

@@ -1,4 +1,10 @@
-"""The Fog description: derived quantities and validation (physics spec sections 3, 4, 9)."""
+"""The Fog description: derived quantities and validation.
+
+Conventions: docs/physics.md#visibility-mor-and-contrast,
+docs/physics.md#wavelength-dependence-angstrom-law,
+docs/physics.md#lidar-two-way-attenuation-and-backscatter,
+docs/physics.md#numbers-used-in-tests.
+"""
 
 from __future__ import annotations
 

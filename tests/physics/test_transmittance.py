@@ -1,4 +1,7 @@
-"""Beer-Lambert transmittance (physics spec sections 2 and 9)."""
+"""Beer-Lambert transmittance.
+
+Conventions: docs/physics.md#beer-lambert-transmittance, docs/physics.md#numbers-used-in-tests.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Visibility conventions: physics spec sections 3 and 9."""
+"""Visibility conventions.
+
+docs/physics.md#visibility-mor-and-contrast, docs/physics.md#numbers-used-in-tests.
+"""
 
 from __future__ import annotations
 
@@ -46,7 +49,7 @@ def test_foggy_cityscapes_presets():
 
 
 def test_visual_range_table():
-    # physics.md section 3: V(2 %) for 0.005 / 0.01 / 0.02 is 782.4 / 391.2 / 195.6 m
+    # V(2 %) for 0.005 / 0.01 / 0.02 is 782.4 / 391.2 / 195.6 m (docs/physics.md#visibility-mor-and-contrast)
     got = extinction_to_mor(np.array([0.005, 0.01, 0.02]), contrast=0.02)
     np.testing.assert_allclose(got, [782.4, 391.2, 195.6], atol=0.05)
     # inverse: 600/300/150 m -> 0.00499/0.00999/0.01997 (5 %) and 0.00652/0.01304/0.02608 (2 %)

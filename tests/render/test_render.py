@@ -34,8 +34,9 @@ def hg(cos_theta: float, g: float) -> float:
 
 
 def test_mitsuba_hg_sign_convention_matches_physics_spec():
-    """physics.md section 5: g > 0 is forward scattering; Mitsuba's wi and wo both point away
-    from the scattering point, so forward scattering is wo = -wi."""
+    """g > 0 is forward scattering (docs/physics.md#henyey-greenstein-phase-function);
+    Mitsuba's wi and wo both point away from the scattering point, so forward scattering is
+    wo = -wi."""
     mi = mitsuba_variant("scalar_rgb")
     import drjit as dr
 

@@ -1,4 +1,4 @@
-"""Tests of the ray caster and camera renderer (fogsim.scene.raycast)."""
+"""Tests of the ray caster and camera renderer (fogsim.scene.raycast, fogsim.scene.shading)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of the procedural street scene description (fogsim.scene.street, fogsim.scene.labels)."""
+"""Tests of the street scene model and its generator (fogsim.scene.model, .street, .labels)."""
 
 from __future__ import annotations
 

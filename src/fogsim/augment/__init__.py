@@ -4,18 +4,22 @@ Torch-free: fog-density samplers (:mod:`fogsim.augment.samplers`) and curriculum
 (:mod:`fogsim.augment.curriculum`).
 """
 
-from fogsim.augment.curriculum import Curriculum, cmada_curriculum
-from fogsim.augment.samplers import (
-    DiscreteBeta,
-    DiscreteMOR,
-    FixedBeta,
-    FixedMOR,
-    FogDensitySampler,
-    LogUniformBeta,
-    UniformBeta,
-    UniformMOR,
-    as_density_sampler,
-    foggy_cityscapes,
+import lazy_loader as _lazy
+
+# Lazy (SPEC 1): submodules and names are imported on first attribute access, so importing the
+# package stays cheap (no numba kernels, SciPy, OpenCV or optional extras until needed).
+__getattr__, __dir__, _ = _lazy.attach(
+    __name__,
+    submodules=["curriculum", "samplers"],
+    submod_attrs={
+        "curriculum": [
+            "Curriculum", "cmada_curriculum",
+        ],
+        "samplers": [
+            "DiscreteBeta", "DiscreteMOR", "FixedBeta", "FixedMOR", "FogDensitySampler",
+            "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "foggy_cityscapes",
+        ],
+    },
 )
 
 __all__ = [

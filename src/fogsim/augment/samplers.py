@@ -8,7 +8,7 @@ torch tensor of any device (``fogsim.torch`` draws ``u`` with a ``torch.Generato
 :meth:`FogDensitySampler.quantile_beta`). This module imports neither torch nor albumentations.
 
 Distributions (MOR is the 5 % contrast meteorological optical range, :math:`\mathrm{MOR} =
--\ln\varepsilon/\beta` with :math:`\varepsilon = 0.05`, physics spec section 3):
+-\ln\varepsilon/\beta` with :math:`\varepsilon = 0.05`, ``docs/physics.md#visibility-mor-and-contrast``):
 
 * :class:`FixedBeta`, :class:`FixedMOR` -- one value.
 * :class:`UniformMOR` -- :math:`\mathrm{MOR} \sim U(a, b)`, :math:`\beta = -\ln\varepsilon/\mathrm{MOR}`.

@@ -6,9 +6,9 @@ r"""Depth conventions: planar z-depth, ray distance, disparity.
 .. math:: D = z \sqrt{1 + \left(\frac{u - c_x}{f_x}\right)^2 + \left(\frac{v - c_y}{f_y}\right)^2}
 
 Foggy Cityscapes evaluates :math:`D = z\sqrt{f_x^2 + (X-u_0)^2 + (Y-v_0)^2}/f_x` with 1-based
-X, Y and :math:`f_x` for both axes (image-fog-reference spec section 7); ``convention="reference"``
-reproduces that bit for bit, ``convention="physical"`` uses both focal lengths and the
-calibration's own pixel origin.
+X, Y and :math:`f_x` for both axes (docs/physics.md#reference-distance-convention);
+``convention="reference"`` reproduces that bit for bit, ``convention="physical"`` uses both focal
+lengths and the calibration's own pixel origin (docs/physics.md#z-depth-and-ray-distance).
 
 * **disparity**: :math:`z = B f_x / d`; zero disparity is infinitely far.
 """
@@ -87,9 +87,9 @@ def disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, fx_px: float)
 def cityscapes_disparity_to_depth(raw: ArrayLike, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     """Cityscapes 16-bit disparity PNG values -> (z-depth in m, invalid mask).
 
-    Conventions of the reference (image-fog-reference spec section 4): ``p == 0`` is invalid
-    (depth ``inf``, ``invalid=True``); ``p == 1`` is disparity 0, a *valid* pixel at infinity
-    (sky); otherwise ``d = (p - 1) / 256`` px and ``z = B f_x / d``.
+    Conventions of the reference (docs/reference_algorithms.md#disparity-to-depth): ``p == 0``
+    is invalid (depth ``inf``, ``invalid=True``); ``p == 1`` is disparity 0, a *valid* pixel at
+    infinity (sky); otherwise ``d = (p - 1) / 256`` px and ``z = B f_x / d``.
     """
     p = np.asarray(raw)
     if p.ndim != 2 or p.dtype != np.uint16:

@@ -6,7 +6,7 @@ Input: the official Cityscapes layout under ``ROOT``::
     disparity/<split>/<city>/<id>_disparity.png           camera/.../<id>_camera.json
     gtFine/<split>/<city>/<id>_gtFine_instanceIds.png     (DBF only)
 
-Output: the released layout and names (image-fog-reference spec section 13)::
+Output: the released layout and names (``docs/reference_algorithms.md#output-layout``)::
 
     leftImg8bit_foggy/<split>/<city>/<id>_leftImg8bit_foggy_beta_<b>.png            (guided)
     leftImg8bit_transmittance/<split>/<city>/<id>_leftImg8bit_transmittance_beta_<b>.png

@@ -8,7 +8,7 @@ I_c(y)` (15x15 window, only in-image pixels at the border):
   pixels (``k`` made odd), ordered by a *stable* descending sort over MATLAB's column-major pixel
   order; the airlight is the RGB of the first candidate whose grey value (MATLAB ``rgb2gray``
   weights) equals the candidates' median. Reproduces the reference pixel exactly
-  (image-fog-reference spec section 11).
+  (docs/reference_algorithms.md#atmospheric-light).
 * :func:`estimate_airlight_dcp` -- the classic dark-channel-prior choice (He et al. 2009): among
   the top :math:`\lfloor N/1000 \rfloor` dark-channel pixels, the one of maximum grey value.
 
@@ -86,9 +86,25 @@ def dark_channel(image: np.ndarray, window: int = 15) -> np.ndarray:
     kernel = np.ones((window, window), np.uint8)
     src = a if a.dtype in (np.uint8, np.float32, np.float64) else a.astype(np.float64)
     # the minimum over channels and over the window commute: reduce channels first (3x less work)
-    r, g, b = cv2.split(np.ascontiguousarray(src))
-    channel_min = cv2.min(cv2.min(r, g), b)
+    if src.dtype == np.uint8:
+        channel_min = _channel_min_u8(np.ascontiguousarray(src))  # one pass, no channel split
+    else:
+        r, g, b = cv2.split(np.ascontiguousarray(src))
+        channel_min = cv2.min(cv2.min(r, g), b)
     return cv2.erode(channel_min, kernel, borderType=cv2.BORDER_REPLICATE)
+
+
+@numba.njit(cache=True, nogil=True)
+def _channel_min_u8(img):  # pragma: no cover - numba
+    """min(R, G, B) per pixel of a C-contiguous (H, W, 3) uint8 image, as uint8 (H, W)."""
+    H, W = img.shape[0], img.shape[1]
+    out = np.empty((H, W), np.uint8)
+    f = img.reshape(H, 3 * W)
+    for y in range(H):
+        for x in range(W):
+            m = min(f[y, 3 * x], f[y, 3 * x + 1])
+            out[y, x] = min(m, f[y, 3 * x + 2])
+    return out
 
 
 def _top_k_stable_colmajor(dark: np.ndarray, k: int) -> np.ndarray:
@@ -114,39 +130,69 @@ def _reference_pixel_u8(dark, r, g, b, k, w0, w1, w2):  # pragma: no cover - num
     """Row, column of the reference airlight pixel for a uint8 dark channel and colour planes.
 
     The k brightest dark-channel pixels in the order of a stable descending sort over the
-    column-major pixel order are placed by a counting sort (buckets by value, filled in
-    column-major order); then the first of them whose grey value equals their median."""
+    column-major pixel order: the k-th largest value v from a histogram; all pixels above v and
+    the first pixels of value v in column-major order (found from per-column counts of v) are
+    gathered in row-major passes (cache-friendly), then ordered by (value descending, column,
+    row); then the first of them whose grey value equals their median."""
     H, W = dark.shape
-    counts = np.zeros(256, np.int64)
+    c4 = np.zeros((4, 256), np.int64)  # 4 interleaved histograms: no store-to-load chain
     for y in range(H):
-        for x in range(W):
-            counts[dark[y, x]] += 1
+        row = dark[y]
+        x = 0
+        while x + 4 <= W:
+            c4[0, row[x]] += 1
+            c4[1, row[x + 1]] += 1
+            c4[2, row[x + 2]] += 1
+            c4[3, row[x + 3]] += 1
+            x += 4
+        for xr in range(x, W):
+            c4[0, row[xr]] += 1
+    counts = c4[0] + c4[1] + c4[2] + c4[3]
     cum = 0
     v = 255
     while v > 0 and cum + counts[v] < k:
         cum += counts[v]
         v -= 1
-    need = k - cum  # pixels of value v that make it in, the earliest in column-major order
-    offset = np.zeros(256, np.int64)
-    pos = 0
-    for val in range(255, v, -1):
-        offset[val] = pos
-        pos += counts[val]
-    offset[v] = pos
-    kk = pos + min(need, counts[v])
-    rows = np.empty(kk, np.int64)
-    cols = np.empty(kk, np.int64)
-    taken_v = 0
-    for x in range(W):
-        for y in range(H):
+    take = min(k - cum, counts[v])  # pixels of value v that make it in: the first, column-major
+    colcount = np.zeros(W, np.int32)
+    for y in range(H):
+        for x in range(W):
+            colcount[x] += np.int32(dark[y, x] == v)
+    xlast = -1  # the column of the last value-v pixel taken, and how many of its v-pixels
+    rem = 0
+    c = 0
+    if take > 0:
+        for x in range(W):
+            if c + colcount[x] >= take:
+                xlast = x
+                rem = take - c
+                break
+            c += colcount[x]
+    kk = cum + take
+    ys = np.empty(kk, np.int64)
+    xs = np.empty(kk, np.int64)
+    keys = np.empty(kk, np.int64)
+    n = 0
+    seen = 0
+    N = H * W
+    for y in range(H):
+        for x in range(W):
             val = dark[y, x]
-            if val > v or (val == v and taken_v < need):
+            if val >= v:
                 if val == v:
-                    taken_v += 1
-                j = offset[val]
-                offset[val] += 1
-                rows[j] = y
-                cols[j] = x
+                    if x > xlast:
+                        continue
+                    if x == xlast:
+                        seen += 1
+                        if seen > rem:
+                            continue
+                ys[n] = y
+                xs[n] = x
+                keys[n] = (255 - np.int64(val)) * N + x * H + y
+                n += 1
+    order = np.argsort(keys)  # distinct keys: the stable order
+    rows = ys[order]
+    cols = xs[order]
     grey = np.empty(kk)
     for j in range(kk):
         yy = rows[j]

@@ -7,9 +7,9 @@ with the clear image :math:`R`, transmittance :math:`t` and airlight :math:`L`.
 Two modes:
 
 * ``"reference"`` -- on sRGB code values as read (value/255), as Foggy Cityscapes does
-  (image-fog-reference spec section 12). Bit-exact with the reference for 8-bit output.
-* ``"physical"`` -- physically (``"linear"`` is its old name): decode sRGB to linear light, compose, encode once (physics spec
-  sections 2 and 8). The airlight is given (or estimated) in sRGB and decoded like the image.
+  (``docs/reference_algorithms.md#composition-and-8-bit-output``). Bit-exact with the reference for 8-bit output.
+* ``"physical"`` -- physically (``"linear"`` is its old name): decode sRGB to linear light, compose, encode
+  once (``docs/physics.md#atmospheric-scattering-model-koschmieder``, ``docs/physics.md#srgb-and-linear-light``). The airlight is given (or estimated) in sRGB and decoded like the image.
 
 8-bit output is ``round_half_away(255 x)`` saturated to [0, 255] (MATLAB ``im2uint8``).
 A wavelength-dependent transmittance of shape (H, W, 3) is accepted in both modes.
@@ -28,13 +28,13 @@ MODES = ("reference", "physical")
 
 def normalize_mode(mode: str) -> str:
     """``"physical"`` or ``"reference"``; ``"linear"`` is the old spelling of ``"physical"``
-    (accepted for one release with a :class:`DeprecationWarning`)."""
+    (accepted for one release with a :class:`FutureWarning`)."""
     if mode == "linear":
         import warnings
 
         warnings.warn('mode="linear" is deprecated and will be removed in fogsim 0.3; '
                       'say mode="physical" (the same physical linear-light mode)',
-                      DeprecationWarning, stacklevel=3)
+                      FutureWarning, stacklevel=3)
         return "physical"
     if mode not in MODES:
         raise FogsimInputError(f"mode={mode!r}: expected one of {', '.join(MODES)}")

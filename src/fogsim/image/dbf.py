@@ -10,8 +10,8 @@ clear image:
                 {\sum_q G_{\sigma_s}(\|q - p\|)\,\big[\delta(h(q) - h(p))
                  + \lambda\, G_{\sigma_r}(\|\mathbf{c}(q) - \mathbf{c}(p)\|)\big]}
 
-evaluated, as the reference does (image-fog-reference spec section 10), with bilateral grids
-(Paris & Durand): a 3-D *label grid* (spatial cells x label) and a 5-D *colour grid* (spatial
+evaluated, as the reference does (docs/reference_algorithms.md#dual-reference-cross-bilateral-filter),
+with bilateral grids (Paris & Durand): a 3-D *label grid* (spatial cells x label) and a 5-D *colour grid* (spatial
 cells x three CIELAB/100 cells), each holding :math:`(\sum t_0, \sum 1)`, both sampled at
 :math:`\sigma` (20 px, 0.1) and padded by 3 cells; pixel (i, j) (0-based row, column) falls in the
 1-based cell round(i/20) + 4, round(j/20) + 4, round((c_k - \min c_k)/0.1) + 4. The grids are
@@ -47,8 +47,8 @@ def dbf_labels_from_instance_ids(instance_ids: np.ndarray, *,
     """DBF semantic labels 1..L from a Cityscapes ``gtFine_instanceIds`` map.
 
     Pixels with id 3 ('out of roi') take the id of the Euclidean-nearest pixel outside that region,
-    which lies on its outer boundary (spec sections 6 and 10.1; ties are broken by
-    ``scipy.ndimage.distance_transform_edt``). Each distinct remaining id, sorted ascending, is
+    which lies on its outer boundary (docs/reference_algorithms.md#dual-reference-cross-bilateral-filter
+    item 1; ties are broken by ``scipy.ndimage.distance_transform_edt``). Each distinct remaining id, sorted ascending, is
     mapped to the labels 1..L, so every instance is its own label.
 
     Parameters
@@ -57,7 +57,8 @@ def dbf_labels_from_instance_ids(instance_ids: np.ndarray, *,
         id < 1000: class id; id >= 1000: class id * 1000 + instance number.
     merge_instances : bool
         Map ids >= 1000 to their class id ``id // 1000`` first, so all instances of a class share
-        a label (spec section 15 row 9, physical-mode option). Off in the reference.
+        a label (physical-mode option; docs/reference_algorithms.md#quirks-kept-and-physical-options
+        item 9). Off in the reference.
 
     Returns
     -------
@@ -472,7 +473,8 @@ def dual_bilateral_filter(t0: np.ndarray, rgb: np.ndarray, labels: np.ndarray, *
     where :math:`(n_h, w_h)` are sliced from the blurred label grid (spatial cells x label) and
     :math:`(n_c, w_c)` from the blurred 5-D colour grid (spatial cells x CIELAB/100 cells, with
     :math:`a^*, b^*` shifted by their image minimum); see the module docstring and
-    image-fog-reference spec section 10. There is no clipping: t is a convex combination of t0.
+    docs/reference_algorithms.md#dual-reference-cross-bilateral-filter. There is no clipping: t is a
+    convex combination of t0.
 
     Parameters
     ----------

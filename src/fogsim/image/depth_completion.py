@@ -2,40 +2,47 @@ r"""Stereoscopic depth completion of Cityscapes disparity (Foggy Cityscapes, "st
 
 This follows Wang, Jin, Yang, Yang, "Stereoscopic Inpainting: Joint Color and Depth Completion
 from Stereo Images", CVPR 2008, in the form Foggy Cityscapes uses it (Sakaridis, Dai, Van Gool,
-"Semantic Foggy Scene Understanding with Synthetic Data", IJCV 2018), written from
-image-fog-reference spec section 5:
+"Semantic Foggy Scene Understanding with Synthetic Data", IJCV 2018), as described in
+docs/reference_algorithms.md#stereoscopic-depth-completion:
 
-1. **Unreliable mask** :math:`M_L` (:func:`photo_consistency_mask`, spec 5.1): a pixel is
+1. **Unreliable mask** :math:`M_L` (:func:`photo_consistency_mask`,
+   docs/reference_algorithms.md#photo-consistency-mask): a pixel is
    unreliable when its disparity is missing (p == 0) or the left/right colour check fails,
    :math:`\sum_c (R_{L,c}(X, Y) - R_{R,c}(\mathrm{round}(X - d), Y))^2 > (12/255)^2`, or the match
    falls outside the right image.
 2. **Segments**: SLIC superpixels of the left image, K_req = 2048, m = 10
-   (:func:`fogsim.image.slic.slic_achanta`, spec 5.2).
-3. **Planes** (:func:`fit_segment_planes`, spec 5.3): a segment is *visible* when it has at least
+   (:func:`fogsim.image.slic.slic_achanta`, docs/reference_algorithms.md#slic-superpixels).
+3. **Planes** (:func:`fit_segment_planes`,
+   docs/reference_algorithms.md#segment-planes): a segment is *visible* when it has at least
    max(20, 0.6 |segment|) reliable pixels. A visible segment whose reliable infinite pixels outnumber
    its finite ones is *at infinity*; otherwise RANSAC fits ``depth = a X + b Y + c`` (1-based
    X, Y, column-major data order) with inlier threshold 0.01 median(depth), at most 2000
    iterations and confidence 0.99, refitted by least squares on the best inlier set; it is at
    infinity after all if the infinite pixels outnumber the inliers.
-4. **Descriptors** (:func:`segment_descriptors`, spec 5.4): mean CIELAB (MATLAB ``rgb2lab``
+4. **Descriptors** (:func:`segment_descriptors`,
+   docs/reference_algorithms.md#segment-descriptors): mean CIELAB (MATLAB ``rgb2lab``
    constants) and mean 1-based (X, Y) of every segment.
-5. **Greedy assignment** (:func:`assign_invisible_planes`, spec 5.5): invisible segments take, in
-   increasing order of cost, the plane of the visible or already assigned invisible segment that
-   minimises :math:`E = \lVert lab_s - lab_d\rVert^2 + (\lambda/S)^2 \lVert c_s - c_d\rVert^2`,
+5. **Greedy assignment** (:func:`assign_invisible_planes`,
+   docs/reference_algorithms.md#greedy-assignment-of-invisible-segments): invisible segments
+   take, in increasing order of cost, the plane of the visible or already assigned invisible
+   segment that minimises :math:`E = \lVert lab_s - lab_d\rVert^2 + (\lambda/S)^2 \lVert c_s - c_d\rVert^2`,
    with :math:`S = \sqrt{HW/K}` and :math:`\lambda = 10`.
-6. **Apply** (:func:`apply_segment_planes`, spec 5.3 step 4): ``v = max(a X + b Y + c, 0)`` (inf
+6. **Apply** (:func:`apply_segment_planes`,
+   docs/reference_algorithms.md#segment-planes item 4): ``v = max(a X + b Y + c, 0)`` (inf
    for a plane at infinity) replaces every unreliable pixel and every reliable pixel that differs
    from it by more than 50 m.
 
 RANSAC draws its samples from an explicit :class:`numpy.random.Generator`, so results are
 deterministic for a seed but not MATLAB's ``rng('default')`` stream; the completed depth agrees with
-the reference statistically (spec section 16). The RANSAC loop is vectorised: candidate triples are
-drawn in batches and scored by one matrix product, and the sequential semantics (keep a sample only
+the reference statistically (docs/reference_algorithms.md#agreement-and-tolerances). The RANSAC
+loop is vectorised: candidate triples are drawn in batches and scored by one matrix product, and
+the sequential semantics (keep a sample only
 if it strictly improves the inlier count; stop after the first iteration k where
 :math:`1 - (1 - w^3)^k \ge 0.99`, :math:`w` the best inlier fraction so far) are evaluated on the
 batch with cumulative maxima, so the statistics equal those of the one-sample-at-a-time loop.
 
-Physical options (spec section 15, rows 1-2), off under ``preset="reference"``:
+Physical options (docs/reference_algorithms.md#quirks-kept-and-physical-options items 1-2), off
+under ``preset="reference"``:
 
 * ``planes="inverse_depth"``: a 3-D plane is linear in *inverse* depth in image coordinates, so
   fit ``a X + b Y + c = 1/depth`` (threshold 0.01 median(1/depth)); a plane value <= 0 is beyond the
@@ -69,7 +76,7 @@ __all__ = [
     "complete_depth_stereoscopic", "complete_depth_nearest",
 ]
 
-#: Foggy Cityscapes constants (spec sections 5.1-5.5).
+#: Foggy Cityscapes constants (docs/reference_algorithms.md#stereoscopic-depth-completion).
 PHOTO_EPS = 12.0 / 255.0
 SLIC_SEGMENTS = 2048
 SLIC_COMPACTNESS = 10.0
@@ -95,7 +102,8 @@ class CompletionResult:
     depth_m : ndarray (H, W) float64
         Completed z-depth in metres; ``inf`` for infinitely far (sky); 0 where a plane was clamped.
     is_depth_invalid : ndarray (H, W) bool
-        Every pixel of every segment that contains a depth <= 0 (spec section 5.6).
+        Every pixel of every segment that contains a depth <= 0
+        (docs/reference_algorithms.md#completion-outputs).
     info : dict
         Counts (``K``, ``visible_segments``, ``invisible_segments``, ``at_infinity_by_count``,
         ``n_unreliable``, ``n_invalid``, ``n_changed``, ``n_inf``, ``n_nonpositive``,
@@ -126,7 +134,7 @@ class SegmentPlanes:
     at_infinity : ndarray (K,) bool
         The plane is at infinity (value ``inf``).
     visible : ndarray (K,) bool
-        Segment visible (spec 5.3 step 2).
+        Segment visible (docs/reference_algorithms.md#segment-planes item 1).
     mode : {"depth", "inverse_depth"}
     at_infinity_by_count : int
         Visible segments at infinity from the count test alone (no RANSAC).
@@ -180,7 +188,9 @@ def _generator(rng: np.random.Generator | int | None) -> np.random.Generator:
 
 def photo_consistency_mask(left: np.ndarray, right: np.ndarray, disparity_px: np.ndarray,
                            invalid: np.ndarray, *, eps: float = PHOTO_EPS) -> np.ndarray:
-    r"""Unreliable-pixel mask :math:`M_L` of the left/right colour check (spec section 5.1).
+    r"""Unreliable-pixel mask :math:`M_L` of the left/right colour check.
+
+    As in docs/reference_algorithms.md#photo-consistency-mask.
 
     For every pixel (1-based column X, row Y) the match is :math:`x_R = \mathrm{round}(X - d)`
     (half away from zero). The pixel is photo-consistent iff :math:`1 \le x_R \le W` and
@@ -408,7 +418,9 @@ def _ransac_plane(X, Y, Z, theta, rng, max_iter, p_conf):
 def fit_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.ndarray, *,
                        rng: np.random.Generator | int | None = None, planes: str = "depth",
                        n_segments: int | None = None) -> SegmentPlanes:
-    r"""Per-segment RANSAC planes of the visible segments (spec section 5.3, steps 1-3).
+    r"""Per-segment RANSAC planes of the visible segments.
+
+    As in docs/reference_algorithms.md#segment-planes, items 1-3.
 
     Segment i is visible iff #reliable >= max(20, 0.6 #segment). Its reliable pixels split into
     finite and infinite depth; if the infinite ones outnumber the finite ones the plane is at
@@ -487,7 +499,9 @@ def fit_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.n
 
 def segment_descriptors(image_u8: np.ndarray, labels: np.ndarray,
                         n_segments: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Mean CIELAB and 1-based centroid of every segment (spec section 5.4).
+    """Mean CIELAB and 1-based centroid of every segment.
+
+    As in docs/reference_algorithms.md#segment-descriptors.
 
     The colour is MATLAB ``rgb2lab`` of the [0, 1] image
     (:func:`fogsim.image.lab.rgb_to_lab_matlab`), averaged over the segment; the centroid is the
@@ -528,7 +542,9 @@ def _segment_sums(labels, lab_img, k):  # pragma: no cover - numba
 
 def assign_invisible_planes(lab_mean: np.ndarray, centroid_xy: np.ndarray, visible: np.ndarray,
                             image_shape: tuple[int, int], *, compactness: float = LAMBDA) -> np.ndarray:
-    r"""Greedy plane sources of the invisible segments (spec section 5.5).
+    r"""Greedy plane sources of the invisible segments.
+
+    As in docs/reference_algorithms.md#greedy-assignment-of-invisible-segments.
 
     Cost from source s to destination d:
     :math:`E(s, d) = \lVert lab_s - lab_d \rVert^2 + (\lambda/S)^2 \lVert c_s - c_d \rVert^2`,
@@ -654,7 +670,7 @@ def _apply_kernel(depth, unrel, labels, coef, at_inf, has, inverse, thresh):  # 
 def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np.ndarray,
                          plane_coef: np.ndarray, plane_at_infinity: np.ndarray, *,
                          mode: str = "depth", return_clamped: bool = False):
-    """Apply one plane per segment (spec section 5.3 step 4).
+    """Apply one plane per segment (docs/reference_algorithms.md#segment-planes item 4).
 
     ``v = max(a X + b Y + c, 0)`` with 1-based X, Y (``inf`` for a plane at infinity; in
     ``inverse_depth`` mode the depth is ``1/v``) replaces every unreliable pixel and every reliable
@@ -684,7 +700,10 @@ def apply_segment_planes(depth_m: np.ndarray, unreliable: np.ndarray, labels: np
 
 def depth_invalid_segments(depth_m: np.ndarray, labels: np.ndarray,
                            n_segments: int | None = None) -> np.ndarray:
-    """``is_depth_invalid`` (spec section 5.6): every pixel of every segment with a depth <= 0."""
+    """``is_depth_invalid``: every pixel of every segment with a depth <= 0.
+
+    As in docs/reference_algorithms.md#completion-outputs.
+    """
     lab = np.asarray(labels)
     k = int(lab.max()) + 1 if n_segments is None else int(n_segments)
     bad = np.zeros(k, dtype=bool)
@@ -695,7 +714,9 @@ def depth_invalid_segments(depth_m: np.ndarray, labels: np.ndarray,
 def refill_nonpositive_segments(depth_m: np.ndarray, raw_depth_m: np.ndarray, labels: np.ndarray,
                                 is_depth_invalid: np.ndarray | None = None,
                                 clamped: np.ndarray | None = None) -> tuple[np.ndarray, int]:
-    """Physical fix of spec section 15 rows 2-3: refill clamped planes from the nearest valid depth.
+    """Physical fix of quirks 2-3: refill clamped planes from the nearest valid depth.
+
+    Quirks as numbered in docs/reference_algorithms.md#quirks-kept-and-physical-options.
 
     In the segments of ``is_depth_invalid`` (default: :func:`depth_invalid_segments`, extended by
     the segments of ``clamped``), the pixels whose depth the completion changed, every pixel with
@@ -786,7 +807,8 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
         RANSAC random source or seed; None means seed 0. Same seed, same result.
     preset : {"reference", "physical"}
         Defaults for ``planes`` and ``refill_nonpositive``: reference = ("depth", False), the Foggy
-        Cityscapes behaviour; physical = ("inverse_depth", True), spec section 15 rows 1-2.
+        Cityscapes behaviour; physical = ("inverse_depth", True)
+        (docs/reference_algorithms.md#quirks-kept-and-physical-options items 1-2).
     planes : {"depth", "inverse_depth"}, optional
         Quantity the segment planes are linear in.
     refill_nonpositive : bool, optional
@@ -882,7 +904,7 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
 
 def complete_depth_nearest(depth: object, intrinsics: Intrinsics | None = None, *,
                            invalid: np.ndarray | None = None) -> CompletionResult:
-    """The Foggy Cityscapes ``nearest`` baseline (spec section 6).
+    """The Foggy Cityscapes ``nearest`` baseline (docs/reference_algorithms.md#nearest-baseline).
 
     Only unknown pixels (Cityscapes p == 0) are filled, each with the depth of the
     Euclidean-nearest known pixel (which may be ``inf``) by

@@ -1,8 +1,8 @@
 """Filling invalid depth pixels: the Foggy Cityscapes ``nearest`` baseline.
 
-Each invalid pixel takes the depth of the Euclidean-nearest valid pixel (image-fog-reference spec
-section 6; the nearest valid pixel always lies on the boundary of the invalid region). The valid
-neighbour's depth may be ``inf`` (sky). Ties between equidistant pixels are broken by
+Each invalid pixel takes the depth of the Euclidean-nearest valid pixel
+(docs/reference_algorithms.md#nearest-baseline; the nearest valid pixel always lies on the boundary
+of the invalid region). The valid neighbour's depth may be ``inf`` (sky). Ties between equidistant pixels are broken by
 ``scipy.ndimage.distance_transform_edt``, which may differ from MATLAB's ``knnsearch`` on about
 0.1-0.2 % of pixels.
 """

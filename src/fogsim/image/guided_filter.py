@@ -10,7 +10,7 @@ For a grey input :math:`p` and an RGB guide :math:`I`, per window :math:`\omega_
 where :math:`\mu_k, \Sigma_k` are the mean and covariance of :math:`I` in the window.
 
 Reference behaviour of Foggy Cityscapes (MATLAB ``imguidedfilter(t, R, 'NeighborhoodSize', 41,
-'DegreeOfSmoothing', 1e-3)``, image-fog-reference spec section 9): window 41x41 (radius 20),
+'DegreeOfSmoothing', 1e-3)``, docs/reference_algorithms.md#guided-filter): window 41x41 (radius 20),
 ``eps = 1e-3`` added to the diagonal, box means over the *full* window with replicate padding
 (every mean divides by 41^2 = 1681), and clipping to [0, 1] after filtering. He's own code divides
 by the in-image pixel count instead; ``border="shrink"`` gives that behaviour.

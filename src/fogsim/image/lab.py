@@ -1,6 +1,6 @@
 r"""sRGB -> CIELAB with the constants of MATLAB ``rgb2lab`` (the DBF colour reference).
 
-The conversion (image-fog-reference spec section 5.4) is
+The conversion (docs/reference_algorithms.md#segment-descriptors) is
 
 .. math::
     c_{lin} &= \begin{cases} c / 12.92 & c \le 0.04045 \\
@@ -17,7 +17,8 @@ with the white :math:`(X_n, Y_n, Z_n) = (0.9504, 1, 1.0888)` and the sRGB matrix
 digits, as the Octave image package documents MATLAB's ``rgb2lab``. These constants differ
 slightly from the CIE/IEC values (e.g. ``skimage.color.rgb2lab``): expect differences of ~1e-2.
 The dual-reference cross-bilateral filter of Foggy Cityscapes-DBF (Sakaridis et al., ECCV 2018)
-uses this conversion. SLIC's own Lab variant (spec section 5.2) is a different function.
+uses this conversion. SLIC's own Lab variant (docs/reference_algorithms.md#slic-superpixels) is a
+different function.
 """
 
 from __future__ import annotations

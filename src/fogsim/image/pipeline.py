@@ -1,7 +1,8 @@
 """The one image fog plan: :func:`fog_image` (clear image + geometry + medium + config), and
 :func:`compose` for given transmittance maps.
 
-Pipeline (``docs/physics.md``; Foggy Cityscapes steps 3-7)::
+Pipeline (``docs/physics.md#atmospheric-scattering-model-koschmieder``; the steps of
+``docs/reference_algorithms.md#foggy-cityscapes``)::
 
     depth --(intrinsics)--> ray distance D --> t0 = exp(-tau(D)) --(refine)--> t
     clear image --> airlight L;   foggy = t R + (1 - t) L   (on sRGB values or in linear light)
@@ -59,7 +60,7 @@ class FogConfig:
         Composition in linear light (physical) or on sRGB code values as Foggy Cityscapes.
     distance_convention : {"physical", "reference"}
         z-depth to ray distance: both focal lengths and the calibration's pixel origin, or the
-        reference's 1-based grid with fx for both axes (``docs/physics.md``).
+        reference's 1-based grid with fx for both axes (``docs/physics.md#reference-distance-convention``).
     refine : {"none", "guided", "dbf"}
         Transmittance refinement.
     guided_radius, guided_eps :
@@ -371,7 +372,7 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
     -----
     :math:`I = t R + (1 - t) L` with :math:`t = e^{-\\tau}`, :math:`\\tau` the optical depth of
     the medium along each pixel's ray up to its surface (:math:`\\sigma_t D` for homogeneous fog);
-    see ``docs/physics.md``.
+    see ``docs/physics.md#beer-lambert-transmittance``.
 
     Examples
     --------
@@ -467,6 +468,44 @@ def _optical_transmittance(med: FogMedium, geo: ImageGeometry, dist: np.ndarray,
     return np.exp(-tau[..., None] * ratios)
 
 
+def _run_fused(img: np.ndarray, geo: ImageGeometry, raw: np.ndarray, fog: Fog, cfg: FogConfig,
+               L: AirlightEstimate, info: dict, out: np.ndarray | None) -> FogImageResult:
+    """Homogeneous fog without refinement: distance, transmittance, decode, compose and encode in
+    one pass over the pixels (:func:`fogsim.image._fused.fog_u8_fused`); the depth is validated
+    from the statistics gathered in that pass, and the t and D maps are computed only when read."""
+    from fogsim.image._fused import fog_u8_fused
+
+    if out is not None and (not isinstance(out, np.ndarray) or out.shape != img.shape or
+                            out.dtype != np.uint8):
+        raise FogsimInputError(f"out: expected a {img.shape} uint8 array")
+    beta = _extinction_rgb(fog)
+    is_z = geo.depth_m is not None
+    kw = dict(mode=cfg.mode, intrinsics=geo.intrinsics, convention=cfg.distance_convention,
+              depth_is_distance=not is_z, out=out)
+    foggy, (nan, lo, _) = fog_u8_fused(img, raw, beta, L.value, **kw)
+    d = raw
+    if lo < 0:
+        raise FogsimInputError(f"{geo.name}: contains negative values (min {lo:g}); expected metres >= 0")
+    if nan:
+        if cfg.invalid == "error":
+            raise FogsimInputError(f"{geo.name}: contains {nan} NaN pixels (invalid='error')")
+        d = fill_invalid_nearest(np.asarray(raw, dtype=np.float64))
+        info["filled_invalid_px"] = int(nan)
+        foggy, _ = fog_u8_fused(img, d, beta, L.value, **kw)
+
+    def distance() -> np.ndarray:
+        if not is_z:
+            return np.asarray(d, dtype=np.float64)
+        return z_depth_to_distance(d, geo.intrinsics, cfg.distance_convention, name=geo.name)
+
+    def t_raw() -> np.ndarray:
+        return beer_lambert(result.distance_m, beta, name=geo.name)
+
+    result = FogImageResult(foggy, airlight=L, medium=fog, config=cfg, info=info, distance=distance,
+                            t_raw=t_raw)
+    return result
+
+
 def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
          labels: np.ndarray | None, instance_ids: np.ndarray | None,
          out: np.ndarray | None) -> FogImageResult:
@@ -478,6 +517,8 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
                                "instance_ids= (Cityscapes gtFine instanceIds)")
     L = estimate_airlight(img, cfg.airlight)
     info: dict = {}
+    if isinstance(med, Fog) and cfg.refine == "none":
+        return _run_fused(img, geo, raw, med, cfg, L, info, out)
     if isinstance(med, ExponentialHeightFog):
         info.update({"height_fog_sigma_t_ground_per_m": med.sigma_t_ground_per_m,
                      "height_fog_scale_height_m": med.scale_height_m,

@@ -1,8 +1,8 @@
 r"""SLIC superpixels with the exact rules of Achanta's ``slicmex.c`` (as Foggy Cityscapes uses it).
 
 Algorithm (Achanta et al., "SLIC Superpixels Compared to State-of-the-Art Superpixel Methods",
-IEEE TPAMI 34(11), 2012; behaviour of the MEX as documented in image-fog-reference spec
-section 5.2, implemented from that text):
+IEEE TPAMI 34(11), 2012; the MEX's behaviour as described in
+docs/reference_algorithms.md#slic-superpixels, implemented from that description):
 
 1. **Lab** of the uint8 image with the MEX's own conversion: ``c = v/255``, sRGB linearisation,
    XYZ with the 7-digit matrix, division by the white (0.950456, 1, 1.088754) and the CIE
@@ -22,8 +22,9 @@ section 5.2, implemented from that text):
    filled over equal k-means labels; if its size is ``<= (N // K) >> 2`` it takes ``adj`` and no
    new label is used. Labels are 0..K-1 in order of creation.
 
-Both loops are numba kernels (the spec's Python loop took 17 s per 2048x1024 frame). Unlike the
-MEX there is no fixed-size component buffer (spec section 15 row 12).
+Both loops are numba kernels (a Python loop over the clusters takes about 17 s per 2048x1024
+frame). Unlike the MEX there is no fixed-size component buffer
+(docs/reference_algorithms.md#quirks-kept-and-physical-options item 12).
 """
 
 from __future__ import annotations
@@ -86,7 +87,9 @@ def _slic_lab_kernel(img):  # pragma: no cover - numba
 
 
 def slic_lab(image_u8: np.ndarray) -> np.ndarray:
-    """CIELAB of a uint8 RGB image with the SLIC MEX's own constants (spec section 5.2 step 1).
+    """CIELAB of a uint8 RGB image with the SLIC MEX's own constants.
+
+    As in docs/reference_algorithms.md#slic-superpixels, step 1.
 
     Parameters
     ----------
@@ -112,7 +115,7 @@ def _strips(size: int, step: int) -> tuple[int, int]:
 
 
 def slic_grid_seeds(height: int, width: int, n_segments: int) -> tuple[int, np.ndarray, np.ndarray]:
-    """Regular SLIC seeds of the MEX (spec section 5.2 step 2).
+    """Regular SLIC seeds of the MEX (docs/reference_algorithms.md#slic-superpixels step 2).
 
     Returns
     -------
@@ -277,9 +280,9 @@ def slic_achanta(image_u8: np.ndarray, n_segments: int = 2048, compactness: floa
                  *, n_iter: int = 10) -> np.ndarray:
     """SLIC superpixel labels exactly as Achanta's ``slicmex.c`` computes them.
 
-    See the module docstring for the algorithm (Achanta et al., TPAMI 2012; image-fog-reference
-    spec section 5.2). On the Cityscapes frame hamburg_000000_046078 with the defaults this gives
-    K = 2052 segments, identical to the compiled MEX.
+    See the module docstring for the algorithm (Achanta et al., TPAMI 2012;
+    docs/reference_algorithms.md#slic-superpixels). On the Cityscapes frame hamburg_000000_046078
+    with the defaults this gives K = 2052 segments, identical to the compiled MEX.
 
     Parameters
     ----------

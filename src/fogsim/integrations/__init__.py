@@ -5,3 +5,11 @@
 * :mod:`fogsim.integrations.lidar_augmentor` -- ``LidarFogAugmentor`` for OpenPCDet /
   mmdetection3d style dict pipelines (numpy only).
 """
+
+import lazy_loader as _lazy
+
+# Lazy (SPEC 1): ``fogsim.integrations.lidar_augmentor`` works after ``import fogsim.integrations``
+# and imports its optional extra only then. Nothing is exported with ``import *`` (as before).
+__getattr__, __dir__, _ = _lazy.attach(__name__, submodules=["albumentations", "lidar_augmentor"])
+
+__all__: list[str] = []

@@ -1,0 +1,17 @@
+"""File formats and output guarantees: images, depth maps, point clouds, ``.npy`` headers, atomic writes.
+
+* :mod:`fogsim.io.images` -- reading and writing 8/16-bit images (size limits, colour order);
+* :mod:`fogsim.io.depth` -- metric depth from ``.npy/.npz``, scaled 16-bit PNG, EXR, disparity;
+* :mod:`fogsim.io.pointcloud` -- KITTI ``.bin``, nuScenes, PCD, PLY, LAS/LAZ point clouds;
+* :mod:`fogsim.io.npy` -- one ``.npy`` header reader (shape, dtype) before loading;
+* :mod:`fogsim.io.atomic` -- all-or-nothing writes (docs/reliability.md).
+"""
+
+import lazy_loader as _lazy
+
+# Lazy (SPEC 1): submodules load on first attribute access (OpenCV only with fogsim.io.images).
+# Nothing is exported with ``import *`` (as before).
+__getattr__, __dir__, _ = _lazy.attach(__name__,
+                                       submodules=["atomic", "depth", "images", "npy", "pointcloud"])
+
+__all__: list[str] = []

@@ -8,35 +8,33 @@ Public API::
     res.points, res.labels  # fogged cloud (input dtype/columns), per-point labels 0..3
 """
 
-from fogsim.lidar.intensity import INTENSITY_SCALES, IntensityScaleWarning, from_unit, to_unit
-from fogsim.lidar.pulse import (
-    SPEED_OF_LIGHT_M_PER_S,
-    HahnerTable,
-    SoftPeak,
-    crossover_linear,
-    hahner_lookup_table,
-    hard_target_power,
-    pulse_sin2,
-    soft_return,
-    soft_return_peak,
-)
-from fogsim.lidar.reference import (
-    HAHNER_STALE_BETA,
-    HAHNER_TABLE_ALPHAS,
-    hahner_beta,
-    simulate_fog_reference,
-)
-from fogsim.lidar.sensors import SENSOR_PRESETS, SensorPreset, get_sensor
-from fogsim.lidar.simulate import (
-    DEFAULT_SOFT_GAIN,
-    LABEL_ATTENUATED,
-    LABEL_FOG,
-    LABEL_LOST,
-    LABEL_NAMES,
-    LABEL_UNCHANGED,
-    LidarFogResult,
-    fog_points,
-    soft_return_strength,
+import lazy_loader as _lazy
+
+# Lazy (SPEC 1): submodules and names are imported on first attribute access, so importing the
+# package stays cheap (no numba kernels, SciPy, OpenCV or optional extras until needed).
+__getattr__, __dir__, _ = _lazy.attach(
+    __name__,
+    submodules=["intensity", "plots", "pulse", "reference", "sensors", "simulate"],
+    submod_attrs={
+        "intensity": [
+            "INTENSITY_SCALES", "IntensityScaleWarning", "from_unit", "to_unit",
+        ],
+        "pulse": [
+            "SPEED_OF_LIGHT_M_PER_S", "HahnerTable", "SoftPeak", "crossover_linear",
+            "hahner_lookup_table", "hard_target_power", "pulse_sin2", "soft_return",
+            "soft_return_peak",
+        ],
+        "reference": [
+            "HAHNER_STALE_BETA", "HAHNER_TABLE_ALPHAS", "hahner_beta", "simulate_fog_reference",
+        ],
+        "sensors": [
+            "SENSOR_PRESETS", "SensorPreset", "get_sensor",
+        ],
+        "simulate": [
+            "DEFAULT_SOFT_GAIN", "LABEL_ATTENUATED", "LABEL_FOG", "LABEL_LOST", "LABEL_NAMES",
+            "LABEL_UNCHANGED", "LidarFogResult", "fog_points", "soft_return_strength",
+        ],
+    },
 )
 
 __all__ = [
@@ -45,6 +43,5 @@ __all__ = [
     "SENSOR_PRESETS", "SPEED_OF_LIGHT_M_PER_S", "HahnerTable", "IntensityScaleWarning",
     "LidarFogResult", "SensorPreset", "SoftPeak", "crossover_linear", "fog_points", "from_unit",
     "get_sensor", "hahner_beta", "hahner_lookup_table", "hard_target_power", "pulse_sin2",
-    "simulate_fog_reference", "soft_return", "soft_return_peak", "soft_return_strength",
-    "to_unit",
+    "simulate_fog_reference", "soft_return", "soft_return_peak", "soft_return_strength", "to_unit",
 ]

@@ -1,4 +1,6 @@
-"""Intensity conventions of LiDAR datasets (spec section 10) and conversion to float [0, 1].
+"""Intensity conventions of LiDAR datasets and conversion to float [0, 1].
+
+The conventions of the datasets: docs/reference_algorithms.md#dataset-intensity-conventions.
 
 The fog model works in normalised float intensity in [0, 1]. The convention of the input is
 declared by the caller (``'unit'``, ``'uint8'``, ``'uint16'``, ``'waymo_tanh'``) or, with

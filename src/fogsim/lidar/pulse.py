@@ -1,11 +1,11 @@
 r"""Pulsed-LiDAR equation of Rasshofer et al. (2011) as used by Hahner et al. (2021).
 
 Pure functions on arrays; no I/O, no randomness. Symbols follow the LiDAR literature
-(spec ``lidar-fog-reference.md`` section 1): ``alpha_per_m`` is the extinction coefficient,
+(docs/reference_algorithms.md#lidar-symbols): ``alpha_per_m`` is the extinction coefficient,
 ``beta_back_per_m_sr`` the backscatter coefficient, ``tau_h_s`` the half-power pulse width.
 
-Model (spec section 2)
-----------------------
+Model (docs/reference_algorithms.md#pulse-model)
+------------------------------------------------
 * pulse :math:`H_T(t) = \sin^2(\pi t / (2\tau_H))` for :math:`0 \le t \le 2\tau_H`;
 * channel :math:`H_C(R) = e^{-2\alpha R}\,\xi(R)/R^2` with the linear crossover
   :math:`\xi` (0 below :math:`R_1`, 1 above :math:`R_2`, linear between);
@@ -17,11 +17,12 @@ Model (spec section 2)
 Two evaluations are provided:
 
 * :func:`hahner_lookup_table` regenerates LiDAR_fog_sim's ``original`` lookup table exactly
-  (grid of spec section 3, composite Simpson with SciPy < 1.11's ``even='avg'`` rule, which is what
-  produced the shipped pickles), computed from the equations on the fly and cached in memory;
+  (the grid of docs/reference_algorithms.md#soft-return-lookup-tables, composite Simpson with
+  SciPy < 1.11's ``even='avg'`` rule, which is what produced the shipped pickles), computed from
+  the equations on the fly and cached in memory;
 * :func:`soft_return_peak` evaluates the full-pulse soft return (no truncation at the target,
-  spec section 6-12) for any alpha and pulse width with Gauss-Legendre quadrature split at the
-  crossover kinks, and returns its peak range and value, cached per parameter set.
+  docs/reference_algorithms.md#bugs-of-the-reference item 12) for any alpha and pulse width with
+  Gauss-Legendre quadrature split at the crossover kinks, and returns its peak range and value, cached per parameter set.
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def hard_target_power(range_m: np.ndarray, target_range_m: float, alpha_per_m: f
 
     :math:`P(R)/(C_A P_0) = e^{-2\alpha R_0}\beta_0\,\xi(R_0)/R_0^2\,\sin^2(\pi(R-R_0)/(c\tau_H))`
     for :math:`R_0 \le R \le R_0 + c\tau_H`, else 0. As in the reference, the Jacobian 2/c of
-    the delta substitution is not included (spec section 2, [analysis]).
+    the delta substitution is not included (docs/reference_algorithms.md#pulse-model).
     """
     r = np.asarray(range_m, dtype=np.float64)
     ctau = SPEED_OF_LIGHT_M_PER_S * tau_h_s
@@ -140,7 +141,8 @@ class HahnerTable:
     integral: np.ndarray
 
 
-#: Measured against the reference outputs built from the shipped pickles (data README 3.4): the
+#: Measured against the reference outputs built from the shipped pickles
+#: (tests/lidar/test_reference_golden.py): the
 #: tables agree to the last bit with this evaluation for alpha 0.005-0.1 when the channel is
 #: evaluated as exp * xi / R^2 before the pulse factor; the 0.02 table matches the left-to-right
 #: product pulse * exp * xi / R^2 and the 0.2 table was evidently computed with alpha one ulp
@@ -154,7 +156,9 @@ _AS_SHIPPED: dict[float, tuple[float, int]] = {
 @lru_cache(maxsize=32)
 def hahner_lookup_table(alpha_per_m: float, tau_h_s: float = 2e-8, r1_m: float = 0.9,
                         r2_m: float = 1.0, shift: bool = False) -> HahnerTable:
-    r"""Regenerate LiDAR_fog_sim's soft-return lookup table from the equations (spec section 3).
+    r"""Regenerate LiDAR_fog_sim's soft-return lookup table from the equations.
+
+    As described in docs/reference_algorithms.md#soft-return-lookup-tables.
 
     Keys :math:`R_0 = k \cdot 0.1` m for k = 0..2000; range grid ``linspace(0, 200, 2000)``
     (step 0.10005 m); time grid ``linspace(0, 2 tau_H, 2000)`` integrated with SciPy < 1.11's
@@ -238,7 +242,8 @@ def soft_return(range_m: np.ndarray, alpha_per_m: float, tau_h_s: float, r1_m: f
     :math:`R' = R - ct/2`, fog extending beyond the evaluated range (no truncation at the hard
     target). Computed in the range variable,
     :math:`f(R) = (2/c)\int_{R-c\tau_H}^{R} \sin^2(\pi (R-R')/(c\tau_H)) H_C(R')\,dR'`, with
-    64-point Gauss-Legendre on each piece between the kinks :math:`R_1, R_2` (spec section 13-8).
+    64-point Gauss-Legendre on each piece between the kinks :math:`R_1, R_2`
+    (docs/reference_algorithms.md#physical-mode-design item 8).
 
     Parameters
     ----------

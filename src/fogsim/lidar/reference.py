@@ -1,11 +1,12 @@
 r"""Reference mode: a vectorised, clean-room re-implementation of LiDAR_fog_sim's ``simulate_fog``.
 
-Behaviour follows spec ``lidar-fog-reference.md`` section 4 exactly, bugs included, so that
-published numbers can be reproduced (Hahner et al., ICCV 2021). The RNG is an explicit
-``numpy.random.Generator``; pass ``numpy.random.default_rng(42)`` fresh per call to reproduce the
-reference's module-level stream (one wasted integer draw, then one draw per fog point in order).
+Behaviour follows the reference's per-point algorithm exactly, bugs included
+(docs/reference_algorithms.md#simulate_fog-per-point-algorithm), so that published numbers can be
+reproduced (Hahner et al., ICCV 2021). The RNG is an explicit ``numpy.random.Generator``; pass
+``numpy.random.default_rng(42)`` fresh per call to reproduce the reference's module-level stream
+(one wasted integer draw, then one draw per fog point in order).
 
-Numerics (data README section 3.4): the range r0 and the hard intensity
+Numerics (as the reference computes them under NumPy >= 2): the range r0 and the hard intensity
 round(exp(-2 alpha r0) I0) are float32 when the input is float32; the fog response
 i I0 r0^2 beta / beta0, its clip at 255 and the scale factor R_tmp / r0 are float64.
 """
@@ -89,7 +90,9 @@ def simulate_fog_reference(points: np.ndarray, alpha_per_m: float, *, beta: floa
                            rng: np.random.Generator | None = None, hard: bool = True,
                            soft: bool = True, snap_alpha: bool = True,
                            ) -> tuple[np.ndarray, np.ndarray, ReferenceInfo]:
-    r"""LiDAR_fog_sim ``simulate_fog`` (spec section 4), vectorised.
+    r"""LiDAR_fog_sim ``simulate_fog``, vectorised.
+
+    As in docs/reference_algorithms.md#simulate_fog-per-point-algorithm.
 
     Parameters
     ----------
@@ -107,7 +110,7 @@ def simulate_fog_reference(points: np.ndarray, alpha_per_m: float, *, beta: floa
     gain : bool
         Multiply intensities by 255/ceil(max) at the end.
     noise_variant : {'v1', 'v2', 'v3', 'v4'}
-        See spec section 4.
+        As in docs/reference_algorithms.md#simulate_fog-per-point-algorithm.
     rng : numpy.random.Generator, optional
         Needed when ``noise > 0`` (one integer draw, then one draw per fog point).
     snap_alpha : bool

@@ -106,7 +106,8 @@ SENSOR_PRESETS: dict[str, SensorPreset] = {
             "detection_reflectivity": "HDL-64E S2 datasheet: 50 m for ~0.10 reflectivity (pavement)",
             "vertical_fov_deg": "HDL-64E S2 datasheet: +2 to -24.8 deg, 64 channels",
             "horizontal_resolution_deg": "KITTI (10 Hz): ~0.08 deg",
-            "intensity_scale": "KITTI velodyne/*.bin: reflectance in [0, 1] (measured, spec sec. 10)",
+            "intensity_scale": ("KITTI velodyne/*.bin: reflectance in [0, 1] (measured; "
+                                "docs/reference_algorithms.md#dataset-intensity-conventions)"),
         }), _UNK_PULSE),
     "hdl32": SensorPreset(
         "hdl32", "Velodyne HDL-32E", "nuScenes", 32, 903.0, 20e-9, 0.9, 1.0, 100.0, 1.0, 0.02,
@@ -118,7 +119,8 @@ SENSOR_PRESETS: dict[str, SensorPreset] = {
             "detection_reflectivity": "unknown: the datasheet gives no reflectivity for the range; "
                                       "10 % at 50 m assumed like the HDL-64E",
             "vertical_fov_deg": "HDL-32E datasheet: +10.67 to -30.67 deg",
-            "intensity_scale": "nuScenes LIDAR_TOP: integers 0..255 (measured, spec sec. 10)",
+            "intensity_scale": ("nuScenes LIDAR_TOP: integers 0..255 (measured; "
+                                "docs/reference_algorithms.md#dataset-intensity-conventions)"),
         }), _UNK_PULSE + ("detection_reflectivity", "detection_range_m")),
     "vlp16": SensorPreset(
         "vlp16", "Velodyne VLP-16 (Puck)", "-", 16, 903.0, 20e-9, 0.9, 1.0, 100.0, 1.0, 0.03,
@@ -173,7 +175,8 @@ SENSOR_PRESETS: dict[str, SensorPreset] = {
             "range_accuracy_m": "Hesai Pandar64 datasheet: +/- 2 cm (typical)",
             "min_range_m": "Hesai Pandar64 datasheet: 0.3 m (unverified)",
             "vertical_fov_deg": "Hesai Pandar64 datasheet: +15 to -25 deg",
-            "intensity_scale": "PandaSet: 0..255 (spec sec. 10)",
+            "intensity_scale": ("PandaSet: 0..255 "
+                                "(docs/reference_algorithms.md#dataset-intensity-conventions)"),
         }), ("tau_h_s", "crossover_r1_m", "crossover_r2_m")),
 }
 

@@ -2,16 +2,16 @@ r"""Fog on LiDAR point clouds: the physical mode (default) and the reference mod
 
 :func:`fog_points` is the public entry point. One :class:`fogsim.physics.Fog` drives it, the same
 object that drives the camera fog; the LiDAR sees the fog's extinction at the sensor's wavelength,
-:math:`\alpha = \sigma_t(\lambda_{sensor})` (physics spec section 4: grey for advection fog), and
+:math:`\alpha = \sigma_t(\lambda_{sensor})` (``docs/physics.md#wavelength-dependence-angstrom-law``: grey for advection fog), and
 the backscatter :math:`\beta = k\,\alpha/\ln 20` (Rasshofer 2011, ``Fog.backscatter_k``), derived at
 call time (no stale beta).
 
-Physical mode (spec ``lidar-fog-reference.md`` section 13)
+Physical mode (``docs/reference_algorithms.md#physical-mode-design``)
 ---------------------------------------------------------
 Received power is expressed in *normalised units*: a Lambertian target of normalised
 reflectivity :math:`\rho` (the input intensity on [0, 1]) at range :math:`r` in clear air returns
 :math:`S = \rho / r^2` (1/m^2). With the Jacobian :math:`2/c` of the hard-target delta included,
-hard and soft returns share this scale (spec section 13-5):
+hard and soft returns share this scale (``docs/reference_algorithms.md#physical-mode-design``, item 5):
 
 * hard return in fog :math:`S_h = S_{clear}\,e^{-2\alpha r}`, with
   :math:`S_{clear} = \max(\rho/r^2,\ s_{min} S_{floor})` (a recorded point was detected in clear
@@ -201,7 +201,7 @@ def _as_fog(fog: Fog | float) -> Fog:
         warnings.warn(f"fog_points(points, {fog!r}): a bare number as the fog is deprecated (it "
                       "meant a MOR here but a beta elsewhere) and will be refused in fogsim 0.3; "
                       f"pass fogsim.Fog.from_mor({fog!r}) or Fog.from_beta(...)",
-                      DeprecationWarning, stacklevel=3)
+                      FutureWarning, stacklevel=3)
         return Fog.from_mor(float(fog)) if math.isfinite(fog) else Fog.clear()
     from fogsim.physics.medium import FogMedium
 
@@ -217,7 +217,7 @@ def soft_return_strength(alpha_per_m: float, beta_back_per_m_sr: float, sensor: 
     r"""Fog-return range and received power in normalised units.
 
     :math:`S_{fog} = g\,\pi\,(c/2)\,\beta\,f_{max}` and :math:`R_{fog}` the peak range
-    (Rasshofer 2011 soft target with the hard-target Jacobian, spec sections 2 and 13-5).
+    (Rasshofer 2011 soft target with the hard-target Jacobian, ``docs/reference_algorithms.md#pulse-model`` and ``#physical-mode-design`` item 5).
 
     Returns
     -------

@@ -6,7 +6,7 @@ A :class:`Fog` holds the primary physical quantities of a homogeneous fog; every
 Wavelength dependence follows an Angstrom law, :math:`\sigma_t(\lambda) = \sigma_t(\lambda_0)
 (\lambda/\lambda_0)^{-q}`. Fog droplets (radius ~ 5-10 um) are much larger than visible and
 905 nm wavelengths, so ``q = 0`` (grey fog, the default); haze has ``q ~ 0.3-1.3``
-(physics spec section 4).
+(``docs/physics.md#wavelength-dependence-angstrom-law``).
 
 LiDAR backscatter follows Rasshofer et al. (2011) as used by Hahner et al. (2021) for advection fog:
 :math:`\beta_{back} = k / \mathrm{MOR}` with :math:`k = 0.046` (range 0.023 .. 0.092) in 1/(m sr).

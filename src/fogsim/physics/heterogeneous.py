@@ -21,7 +21,7 @@ An upward ray to the sky (:math:`d \to \infty`, :math:`u > 0`) sees a *finite* o
 :math:`\sigma_t(h_0) H / u`: the sky shines through a shallow ground fog, which a homogeneous model
 cannot show. The atmospheric scattering model :math:`I = tR + (1-t)L` with
 :math:`t = e^{-\tau}` stays exact for any extinction profile as long as the in-scattered radiance
-and albedo are the same everywhere (physics spec section 2).
+and albedo are the same everywhere (``docs/physics.md#atmospheric-scattering-model-koschmieder``).
 
 References
 ----------
@@ -66,9 +66,9 @@ class ExponentialHeightFog:
     --------
     >>> hf = ExponentialHeightFog(Fog.from_mor(50.0), scale_height_m=10.0)
     >>> round(float(hf.transmittance(1.5, 1.0, np.inf)), 4)  # straight up: the sky shines through
-    0.0029
+    0.5971
     >>> hf.stated()["ground"]
-    {'type': 'Fog', 'mor_m': 50.0}
+    {'mor_m': 50.0}
     """
 
     ground: Fog | float

@@ -20,7 +20,7 @@ A *medium* answers the questions every sensor model asks of fog, in the world fr
 :class:`~fogsim.physics.fog.Fog` is the homogeneous case; :class:`~fogsim.physics.heterogeneous.
 ExponentialHeightFog` is a ``Fog`` (its ground level) times a height profile. Wavelength
 dependence is one Angstrom law :math:`\sigma_t(\lambda) = \sigma_t(\lambda_0)(\lambda/\lambda_0)^{-q}`
-for the whole medium (``docs/physics.md``), so a medium's optical depth at another wavelength is
+for the whole medium (``docs/physics.md#wavelength-dependence-angstrom-law``), so a medium's optical depth at another wavelength is
 the reference optical depth times :func:`angstrom_ratio`.
 
 Examples

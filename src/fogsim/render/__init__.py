@@ -10,16 +10,34 @@ render. ``fogsim.render.media`` is pure numpy.
 ...                 medium=HomogeneousFog(Fog.from_mor(150.0)))  # doctest: +SKIP
 """
 
-from fogsim.render._mitsuba import VARIANTS, llvm_available, mitsuba_variant
-from fogsim.render.media import (FOG_KINDS, GridFog, HomogeneousFog, height_exponential_fog,
-                                 make_fog_medium, noise_bank_fog)
-from fogsim.render.mitsuba_scene import LIGHTINGS, ExportedScene, export_scene
-from fogsim.render.render import (TONE_CURVES, RenderResult, camera_json, cityscapes_instance_ids,
-                                  mitsuba_aovs, render_view, surface_aovs, tonemap, write_view)
+import lazy_loader as _lazy
+
+# Lazy (SPEC 1): submodules and names are imported on first attribute access, so importing the
+# package stays cheap (no numba kernels, SciPy, OpenCV or optional extras until needed).
+__getattr__, __dir__, _ = _lazy.attach(
+    __name__,
+    submodules=["_mitsuba", "media", "mitsuba_scene", "render"],
+    submod_attrs={
+        "_mitsuba": [
+            "VARIANTS", "llvm_available", "mitsuba_variant",
+        ],
+        "media": [
+            "FOG_KINDS", "GridFog", "HomogeneousFog", "height_exponential_fog", "make_fog_medium",
+            "noise_bank_fog",
+        ],
+        "mitsuba_scene": [
+            "LIGHTINGS", "ExportedScene", "export_scene",
+        ],
+        "render": [
+            "TONE_CURVES", "RenderResult", "camera_json", "cityscapes_instance_ids", "mitsuba_aovs",
+            "render_view", "surface_aovs", "tonemap", "write_view",
+        ],
+    },
+)
 
 __all__ = [
-    "FOG_KINDS", "LIGHTINGS", "TONE_CURVES", "VARIANTS", "ExportedScene", "GridFog", "HomogeneousFog",
-    "RenderResult", "camera_json", "cityscapes_instance_ids", "export_scene", "height_exponential_fog",
-    "llvm_available", "make_fog_medium", "mitsuba_aovs", "mitsuba_variant", "noise_bank_fog",
-    "render_view", "surface_aovs", "tonemap", "write_view",
+    "FOG_KINDS", "LIGHTINGS", "TONE_CURVES", "VARIANTS", "ExportedScene", "GridFog",
+    "HomogeneousFog", "RenderResult", "camera_json", "cityscapes_instance_ids", "export_scene",
+    "height_exponential_fog", "llvm_available", "make_fog_medium", "mitsuba_aovs",
+    "mitsuba_variant", "noise_bank_fog", "render_view", "surface_aovs", "tonemap", "write_view",
 ]

@@ -3,10 +3,11 @@
 A medium is plain data (numpy arrays and floats). :meth:`to_mitsuba` turns it into the dict of a
 Mitsuba 3 ``homogeneous`` or ``heterogeneous`` medium, with the ``hg`` phase function.
 
-Physics (``/spec/physics.md`` sections 2, 4, 5):
+Physics (``docs/physics.md#beer-lambert-transmittance``, ``#wavelength-dependence-angstrom-law``,
+``#henyey-greenstein-phase-function``):
 
 * extinction ``sigma_t`` in 1/m from the MOR (5 % contrast): ``sigma_t = ln 20 / MOR``
-  (:meth:`fogsim.physics.fog.Fog.from_mor`); fog is grey (section 4), so one value serves R, G, B
+  (:meth:`fogsim.physics.fog.Fog.from_mor`); fog is grey (Angstrom law), so one value serves R, G, B
   unless the :class:`~fogsim.physics.fog.Fog` carries an Angstrom exponent;
 * single-scattering albedo ``albedo = sigma_s / sigma_t`` (1 for water droplets in the visible);
 * Henyey-Greenstein asymmetry ``g`` (0.87 for advection fog; ``g > 0`` forward scattering, the

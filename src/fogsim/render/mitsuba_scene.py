@@ -3,7 +3,7 @@
 The same procedural description drives the ray caster (:func:`fogsim.scene.render_camera`), the
 LiDAR scan and this exporter, so camera, depth, labels and LiDAR agree.
 
-Geometry (world frame of :mod:`fogsim.scene.street`: x forward, y left, z up, metres):
+Geometry (world frame of :mod:`fogsim.scene.model`: x forward, y left, z up, metres):
 
 * :class:`~fogsim.scene.Box` -> ``cube`` with ``to_world = translate(centre) @ scale(half size)``;
 * :class:`~fogsim.scene.Sphere` -> ``sphere``; :class:`~fogsim.scene.Cylinder` -> ``cylinder``
@@ -53,7 +53,7 @@ from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.physics.color import linear_to_srgb, srgb_to_linear
 from fogsim.scene import labels as L
-from fogsim.scene.street import Box, CameraPose, Cylinder, Sphere, StreetScene
+from fogsim.scene.model import Box, CameraPose, Cylinder, Sphere, StreetScene
 
 #: Lighting set-ups.
 LIGHTINGS: tuple[str, ...] = ("day", "night")

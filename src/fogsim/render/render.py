@@ -7,7 +7,7 @@ Outputs of a view (:class:`RenderResult`, :func:`write_view`):
 * a display-referred 8-bit PNG, :func:`tonemap`: ``v = round(255 * srgb_oetf(curve(exposure * L)))``
   with ``curve = clip(x, 0, 1)`` (default, the same encoding as the ray caster's PNGs) or the
   extended Reinhard curve ``x (1 + x / w^2) / (1 + x)`` (``w`` the white point) for night scenes;
-  ``srgb_oetf`` is IEC 61966-2-1 (physics.md section 8), per channel;
+  ``srgb_oetf`` is IEC 61966-2-1 (docs/physics.md#srgb-and-linear-light), per channel;
 * ray distance (m) from the camera to the first real surface, ``inf`` for sky -- the fog volume's
   interface is not a surface. It comes from fogsim's ray caster on the same scene, at the pixel
   centres (the tests check it against Mitsuba's own ``aov`` integrator, :func:`mitsuba_aovs`);
@@ -34,7 +34,7 @@ from fogsim.physics.color import linear_to_srgb
 from fogsim.render.mitsuba_scene import (DEFAULT_MAX_DEPTH, DEFAULT_RR_DEPTH, ExportedScene, check_size, check_spp,
                                          export_scene)
 from fogsim.scene import labels as L
-from fogsim.scene.street import CameraPose, StreetScene
+from fogsim.scene.model import CameraPose, StreetScene
 
 #: Tone curves of :func:`tonemap`.
 TONE_CURVES: tuple[str, ...] = ("clip", "reinhard")
@@ -195,8 +195,8 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
                 variant: str | None = None, threads: int | None = None, samples_per_pass: int = SAMPLES_PER_PASS) -> RenderResult:
     """Path-trace one view of ``scene`` (clear, or inside a fog ``medium``) with Mitsuba 3.
 
-    Radiance is the Monte Carlo estimate of the radiative transfer equation (physics.md
-    section 2) with the volumetric path tracer: surfaces, sun/sky or lamps, and in the fog
+    Radiance is the Monte Carlo estimate of the radiative transfer equation (docs/physics.md
+    #atmospheric-scattering-model-koschmieder) with the volumetric path tracer: surfaces, sun/sky or lamps, and in the fog
     extinction ``sigma_t``, scattering ``albedo * sigma_t`` and the HG phase function, multiple
     scattering up to ``max_depth`` events.
 
@@ -334,7 +334,7 @@ def tonemap(radiance_linear: np.ndarray, *, exposure: float = 1.0, curve: str = 
     ``v = floor(255 * srgb_oetf(c(exposure * L)) + 0.5)`` per channel, with ``c(x) = clip(x, 0, 1)``
     (``curve="clip"``, the ray caster's encoding) or the extended Reinhard curve
     ``c(x) = x (1 + x / w^2) / (1 + x)`` (``curve="reinhard"``, ``w = white`` maps to 1) and the
-    IEC 61966-2-1 sRGB OETF (physics.md section 8).
+    IEC 61966-2-1 sRGB OETF (docs/physics.md#srgb-and-linear-light).
 
     Parameters
     ----------

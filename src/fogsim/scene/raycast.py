@@ -1,14 +1,17 @@
-"""Fast ray casting and a simple camera renderer for :class:`~fogsim.scene.street.StreetScene`.
+"""Fast ray casting against a :class:`~fogsim.scene.model.StreetScene`, and a camera view from it.
 
 The scene's boxes, spheres and vertical cylinders (plus the raised ground strips, as boxes) are
-put in a bounding-volume hierarchy; the ground is the analytic plane ``z = 0``. Traversal,
-procedural textures and shading are ``numba``-compiled loops (``cache=True``), so arbitrary ray
+put in a bounding-volume hierarchy; the ground is the analytic plane ``z = 0``. Traversal and
+ray/primitive intersection are ``numba``-compiled loops (``cache=True``), so arbitrary ray
 bundles (a camera image, a LiDAR scan) are cast at a few million rays per second per core.
 
-:func:`render_camera` shades in linear light: a Lambertian sun with hard shadows (shadow rays),
-a sky ambient term with a ground bounce, sky/Fresnel reflections on glass and car paint,
-emissive lamps, procedural textures (lane markings, windows, paving, foliage, noise) filtered by
-the pixel footprint, and an overcast-like sky that is brightest at the horizon.
+* :func:`cast_rays` -- closest hit of every ray, with the hit surface's label, instance and
+  material (the ray caster behind the LiDAR simulation and :func:`fogsim.render.surface_aovs`);
+* :func:`render_camera` -- a camera view: primary rays cast here, shadow and occlusion rays
+  cast here, colour from :mod:`fogsim.scene.shading` (materials, textures and lighting).
+
+Distances are along unit ray directions (ray distance, not z-depth:
+docs/physics.md#z-depth-and-ray-distance).
 """
 
 from __future__ import annotations
@@ -24,8 +27,14 @@ from numpy.typing import ArrayLike
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
-from fogsim.physics.color import linear_to_srgb
-from fogsim.scene.street import MATERIALS, TEXTURES, Box, CameraPose, Cylinder, Sphere, StreetScene
+from fogsim.scene.model import Box, CameraPose, Cylinder, Sphere, StreetScene
+from fogsim.scene.shading import (
+    _MAT,
+    _TEX,
+    _encode_srgb8,
+    _shade_hits,
+    _surface_at_hits,
+)
 
 #: ``RayHits.primitive_index`` of a ray that hits nothing (sky).
 NO_HIT: int = -1
@@ -33,8 +42,9 @@ NO_HIT: int = -1
 GROUND_HIT: int = -2
 
 _T_BOX, _T_SPHERE, _T_CYL = 0, 1, 2
-_TEX = {name: i for i, name in enumerate(TEXTURES)}
-_MAT = {name: i for i, name in enumerate(MATERIALS)}
+
+__all__ = ["GROUND_HIT", "NO_HIT", "CameraRender", "RayHits", "cast_rays", "default_intrinsics",
+           "render_camera"]
 
 
 @dataclass(frozen=True)
@@ -55,7 +65,7 @@ class RayHits:
     normal : numpy.ndarray
         (N, 3) float32 unit geometric (outward) surface normal; 0 for sky.
     material : numpy.ndarray
-        (N,) uint8 index into :data:`fogsim.scene.street.MATERIALS` (windows report "glass");
+        (N,) uint8 index into :data:`fogsim.scene.model.MATERIALS` (windows report "glass");
         255 for sky.
     primitive_index : numpy.ndarray
         (N,) int32 index into ``scene.primitives()`` (raised ground strips follow as extra
@@ -451,285 +461,6 @@ def _trace(o, d, tmin, tmax, any_hit, ptype, params, nlo, nhi, nchild, ncount, n
 
 
 # --------------------------------------------------------------------------------------------
-# numba kernels: procedural textures
-# --------------------------------------------------------------------------------------------
-
-@numba.njit(cache=True, inline="always")
-def _hash3(ix, iy, iz, seed):
-    h = (ix * 73856093) ^ (iy * 19349663) ^ (iz * 83492791) ^ (seed * 2654435761)
-    h = h & 0xFFFFFFFF
-    h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
-    h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
-    h = h ^ (h >> 16)
-    return (h & 0xFFFFFF) / 16777216.0
-
-
-@numba.njit(cache=True, inline="always")
-def _smooth(t):
-    return t * t * (3.0 - 2.0 * t)
-
-
-@numba.njit(cache=True)
-def _vnoise(x, y, z, seed):
-    """Value noise in [0, 1] with unit cell size."""
-    fx, fy, fz = math.floor(x), math.floor(y), math.floor(z)
-    ix, iy, iz = np.int64(fx), np.int64(fy), np.int64(fz)
-    ux, uy, uz = _smooth(x - fx), _smooth(y - fy), _smooth(z - fz)
-    a = _hash3(ix, iy, iz, seed) + ux * (_hash3(ix + 1, iy, iz, seed) - _hash3(ix, iy, iz, seed))
-    b = _hash3(ix, iy + 1, iz, seed) + ux * (_hash3(ix + 1, iy + 1, iz, seed) - _hash3(ix, iy + 1, iz, seed))
-    c = _hash3(ix, iy, iz + 1, seed) + ux * (_hash3(ix + 1, iy, iz + 1, seed) - _hash3(ix, iy, iz + 1, seed))
-    e = _hash3(ix, iy + 1, iz + 1, seed) + ux * (_hash3(ix + 1, iy + 1, iz + 1, seed)
-                                                 - _hash3(ix, iy + 1, iz + 1, seed))
-    ab = a + uy * (b - a)
-    ce = c + uy * (e - c)
-    return ab + uz * (ce - ab)
-
-
-@numba.njit(cache=True)
-def _fbm(x, y, z, scale_m, octaves, fp, seed):
-    """Zero-mean fractal noise in about [-0.5, 0.5]; octaves finer than the footprint fade out."""
-    s = scale_m
-    amp = 1.0
-    tot = 0.0
-    norm = 0.0
-    for _o in range(octaves):
-        w = min(max(2.0 - 2.0 * fp / s, 0.0), 1.0)
-        if w > 0:
-            tot += amp * w * (_vnoise(x / s, y / s, z / s, seed + _o) - 0.5)
-        norm += amp
-        s *= 0.5
-        amp *= 0.6
-    return tot / norm * 1.6
-
-
-@numba.njit(cache=True, inline="always")
-def _pulse_int(x, period, a, b):
-    k = math.floor(x / period)
-    r = x - k * period
-    return k * (b - a) + min(max(r - a, 0.0), b - a)
-
-
-@numba.njit(cache=True)
-def _pulse(x, fp, period, a, b):
-    """Box-filtered (width fp) periodic indicator of [a, b) within each period."""
-    if fp < 1e-6:
-        r = x - math.floor(x / period) * period
-        return 1.0 if (r >= a and r < b) else 0.0
-    fp = min(fp, 8.0 * period)
-    return (_pulse_int(x + 0.5 * fp, period, a, b) - _pulse_int(x - 0.5 * fp, period, a, b)) / fp
-
-
-@numba.njit(cache=True, inline="always")
-def _stripe(x, fp, a, b):
-    if fp < 1e-6:
-        return 1.0 if (x >= a and x < b) else 0.0
-    return (min(max(x + 0.5 * fp, a), b) - min(max(x - 0.5 * fp, a), b)) / fp
-
-
-@numba.njit(cache=True)
-def _surface(o, d, t, prim, nrm, pix_rad, plabel, pinst, palbedo, pemission, pmat, ptex, params,
-             g_y0, g_y1, g_label, g_albedo, g_tex, g_default, m_params,
-             label_out, inst_out, alb_out, mat_out, spec_out, emis_out):
-    for r in range(t.shape[0]):
-        k = prim[r]
-        if k == -1:
-            label_out[r] = 23
-            inst_out[r] = 0
-            mat_out[r] = 255
-            spec_out[r] = 0.0
-            for c in range(3):
-                alb_out[r, c] = 0.0
-                emis_out[r, c] = 0.0
-            continue
-        tt = t[r]
-        px = o[r, 0] + tt * d[r, 0]
-        py = o[r, 1] + tt * d[r, 1]
-        pz = o[r, 2] + tt * d[r, 2]
-        nx, ny, nz = nrm[r, 0], nrm[r, 1], nrm[r, 2]
-        ar, ag, ab = 0.5, 0.5, 0.5
-        mat = 0
-        tex = 0
-        spec = 0.0
-        er, eg, eb = 0.0, 0.0, 0.0
-        seed = 0
-        if k == -2:
-            gi = -1
-            for s in range(g_y0.shape[0]):
-                if py >= g_y0[s] and py < g_y1[s]:
-                    gi = s
-                    break
-            if gi >= 0:
-                label_out[r] = g_label[gi]
-                ar, ag, ab = g_albedo[gi, 0], g_albedo[gi, 1], g_albedo[gi, 2]
-                tex = g_tex[gi]
-            else:
-                label_out[r] = np.uint8(g_default[0])
-                tex = np.int64(g_default[1])
-                ar, ag, ab = g_default[2], g_default[3], g_default[4]
-            inst_out[r] = 0
-            seed = 7
-        else:
-            label_out[r] = plabel[k]
-            inst_out[r] = pinst[k]
-            ar, ag, ab = palbedo[k, 0], palbedo[k, 1], palbedo[k, 2]
-            er, eg, eb = pemission[k, 0], pemission[k, 1], pemission[k, 2]
-            mat = pmat[k]
-            tex = ptex[k]
-            seed = k + 11
-        # pixel footprint along the world axes (exact for axis-aligned planes)
-        base = tt * pix_rad
-        ndd = abs(nx * d[r, 0] + ny * d[r, 1] + nz * d[r, 2])
-        ndd = max(ndd, 0.02)
-        fpx = base * math.sqrt(1.0 + (d[r, 0] / ndd) ** 2)
-        fpy = base * math.sqrt(1.0 + (d[r, 1] / ndd) ** 2)
-        fpz = base * math.sqrt(1.0 + (d[r, 2] / ndd) ** 2)
-        fpi = base / ndd
-        mult = 1.0
-        if tex == 1 or tex == 6:  # asphalt with lane markings
-            mult = 1.0 + 0.35 * _fbm(px, py, pz, 1.5, 4, fpi, seed) \
-                + 0.25 * _fbm(px * 0.2, py, pz, 6.0, 2, fpi, seed + 5)
-            if tex == 1:
-                cov_tot = 0.0
-                mr, mg, mb = 0.0, 0.0, 0.0
-                for m in range(m_params.shape[0]):
-                    yc, w, dash, gap = m_params[m, 0], m_params[m, 1], m_params[m, 2], m_params[m, 3]
-                    cov = _stripe(py, fpy, yc - 0.5 * w, yc + 0.5 * w)
-                    if cov > 0 and dash > 0:
-                        cov *= _pulse(px, fpx, dash + gap, 0.0, dash)
-                    if cov > 0:
-                        cov_tot += cov
-                        mr += cov * m_params[m, 4]
-                        mg += cov * m_params[m, 5]
-                        mb += cov * m_params[m, 6]
-                if cov_tot > 0:
-                    cov_tot = min(cov_tot, 1.0)
-                    wear = 0.85 + 0.3 * _fbm(px, py, 0.0, 0.7, 2, fpi, seed + 3)
-                    ar = ar * mult * (1.0 - cov_tot) + mr * wear
-                    ag = ag * mult * (1.0 - cov_tot) + mg * wear
-                    ab = ab * mult * (1.0 - cov_tot) + mb * wear
-                    mult = 1.0
-        elif tex == 2:  # facade with windows (vertical faces only)
-            mult = 1.0 + 0.12 * _fbm(px, py, pz, 2.0, 3, fpi, seed)
-            if abs(nz) < 0.5:
-                h = px if abs(ny) > abs(nx) else py
-                fph = fpx if abs(ny) > abs(nx) else fpy
-                r1 = _hash3(k, 1, 0, 3)
-                r2 = _hash3(k, 2, 0, 3)
-                r3 = _hash3(k, 3, 0, 3)
-                r4 = _hash3(k, 4, 0, 3)
-                top = params[k, 5]
-                if plabel[k] == 28:  # bus: one band of windows
-                    z_lo, z_hi = params[k, 2] + 1.0, top - 0.45
-                    period, ww, fl, wh = 1.8 + 0.6 * r1, 1.5 + 0.4 * r1, 10.0, z_hi - z_lo
-                    wz0 = z_lo
-                    cov = _pulse(h, fph, period, 0.0, ww) * _stripe(pz, fpz, z_lo, z_hi)
-                else:
-                    fl = 3.0 + 0.7 * r1
-                    period = 2.2 + 1.6 * r2
-                    ww = period * (0.35 + 0.3 * r3)
-                    wh = fl * (0.4 + 0.22 * r4)
-                    wz0 = fl * 0.3
-                    gfl = fl * 1.25  # ground floor: tall shop windows
-                    off = r3 * period
-                    cov = 0.0
-                    if pz > gfl:
-                        cov = _pulse(h + off, fph, period, 0.0, ww) * \
-                            _pulse(pz - gfl, fpz, fl, wz0, wz0 + wh) * _stripe(pz, fpz, gfl, top - 0.6)
-                    elif r4 > 0.35:
-                        cov = _pulse(h + off, fph, 2.0 * period, 0.4, 2.0 * period - 0.4) * \
-                            _stripe(pz, fpz, 0.5, gfl - 0.6)
-                    # dirtier towards the ground
-                    mult *= 0.8 + 0.2 * min(pz / 2.5, 1.0)
-                if cov > 0:
-                    cell = _hash3(np.int64(math.floor((h + 1000.0) / period)),
-                                  np.int64(math.floor(pz / fl)), k, 5)
-                    wv = 0.03 + 0.14 * cell * cell
-                    ar = ar * mult * (1.0 - cov) + cov * wv * 0.95
-                    ag = ag * mult * (1.0 - cov) + cov * wv
-                    ab = ab * mult * (1.0 - cov) + cov * wv * 1.08
-                    mult = 1.0
-                    spec = 0.12 * cov
-                    if cov > 0.5:
-                        mat = 2
-        elif tex == 3:  # paving stones
-            if abs(nz) < 0.5:
-                mult = 1.25 + 0.1 * _fbm(px, py, pz, 0.5, 2, fpi, seed)  # kerb stone
-            else:
-                tile = _hash3(np.int64(math.floor(px / 0.6)), np.int64(math.floor(py / 0.6)), 0, seed)
-                joint = 1.0 - (1.0 - _pulse(px, fpx, 0.6, 0.0, 0.57)) - (1.0 - _pulse(py, fpy, 0.6, 0.0, 0.57))
-                tw = min(max(1.5 - 1.5 * max(fpx, fpy) / 0.6, 0.0), 1.0)
-                mult = (1.0 + tw * 0.16 * (tile - 0.5)) * (0.65 + 0.35 * joint) \
-                    + 0.2 * _fbm(px, py, pz, 3.0, 3, fpi, seed)
-        elif tex == 4:  # grass / terrain
-            mult = 1.0 + 0.5 * _fbm(px, py, pz, 1.2, 4, fpi, seed) + 0.3 * _fbm(px, py, pz, 8.0, 2, fpi, seed + 9)
-        elif tex == 5:  # foliage
-            mult = 1.0 + 0.8 * _fbm(px, py, pz, 0.6, 3, fpi, seed)
-        elif tex == 7:  # bark
-            mult = 1.0 + 0.5 * _fbm(px * 4.0, py * 4.0, pz * 0.5, 0.5, 2, fpi, seed)
-        else:
-            mult = 1.0 + 0.06 * _fbm(px, py, pz, 1.0, 2, fpi, seed)
-        mult = max(mult, 0.1)
-        alb_out[r, 0] = min(ar * mult, 1.0)
-        alb_out[r, 1] = min(ag * mult, 1.0)
-        alb_out[r, 2] = min(ab * mult, 1.0)
-        mat_out[r] = mat
-        if mat == 1:
-            spec = 0.06
-        elif mat == 2 and spec == 0.0:
-            spec = 0.06
-        spec_out[r] = spec
-        emis_out[r, 0] = er
-        emis_out[r, 1] = eg
-        emis_out[r, 2] = eb
-
-
-@numba.njit(cache=True, inline="always")
-def _sky(dz, hor0, hor1, hor2, zen0, zen1, zen2):
-    e = max(dz, 0.0)
-    w = (1.0 - e) ** 3
-    return zen0 + (hor0 - zen0) * w, zen1 + (hor1 - zen1) * w, zen2 + (hor2 - zen2) * w
-
-
-@numba.njit(cache=True)
-def _shade(d, nrm, prim, alb, spec, emis, vis, ao, sun_d, sun_e, hor, zen, ground_alb, out):
-    sx, sy, sz = sun_d[0], sun_d[1], sun_d[2]
-    avg0 = 0.5 * (hor[0] + zen[0])
-    avg1 = 0.5 * (hor[1] + zen[1])
-    avg2 = 0.5 * (hor[2] + zen[2])
-    bounce = ground_alb * (max(sz, 0.0) / math.pi)
-    for r in range(d.shape[0]):
-        dx, dy, dz = d[r, 0], d[r, 1], d[r, 2]
-        if prim[r] == -1:
-            s0, s1, s2 = _sky(dz, hor[0], hor[1], hor[2], zen[0], zen[1], zen[2])
-            out[r, 0], out[r, 1], out[r, 2] = s0, s1, s2
-            continue
-        nx, ny, nz = nrm[r, 0], nrm[r, 1], nrm[r, 2]
-        cosv = nx * dx + ny * dy + nz * dz
-        if cosv > 0:  # face the viewer
-            nx, ny, nz, cosv = -nx, -ny, -nz, -cosv
-        ns = nx * sx + ny * sy + nz * sz
-        direct = max(ns, 0.0) * vis[r] / math.pi
-        up = 0.5 + 0.5 * nz
-        dn = 1.0 - up
-        for c in range(3):
-            avg = (avg0, avg1, avg2)[c]
-            amb = ao[r] * (avg * (0.25 + 0.75 * up) * up + dn * (bounce * sun_e[c] + ground_alb * avg))
-            out[r, c] = alb[r, c] * (sun_e[c] * direct + amb) + emis[r, c]
-        sp = spec[r]
-        if sp > 0:
-            cosi = -cosv
-            fres = sp + (1.0 - sp) * (1.0 - cosi) ** 5
-            rz = dz + 2.0 * cosi * nz
-            if rz > 0:
-                s0, s1, s2 = _sky(rz, hor[0], hor[1], hor[2], zen[0], zen[1], zen[2])
-            else:
-                s0, s1, s2 = 0.25 * avg0, 0.25 * avg1, 0.25 * avg2
-            out[r, 0] = out[r, 0] * (1.0 - fres) + fres * s0
-            out[r, 1] = out[r, 1] * (1.0 - fres) + fres * s1
-            out[r, 2] = out[r, 2] * (1.0 - fres) + fres * s2
-
-
-# --------------------------------------------------------------------------------------------
 # public API
 # --------------------------------------------------------------------------------------------
 
@@ -763,16 +494,7 @@ def _cast(comp: _Compiled, o: np.ndarray, d: np.ndarray, tmin: np.ndarray, tmax:
     nrm = np.zeros((n, 3))
     _trace(o, d, tmin, tmax, False, comp.ptype, comp.params, comp.nlo, comp.nhi, comp.nleft,
            comp.ncount, comp.naxis, comp.order, comp.extra, t, prim, nrm)
-    label = np.empty(n, np.uint8)
-    inst = np.empty(n, np.int32)
-    alb = np.empty((n, 3), np.float32)
-    mat = np.empty(n, np.uint8)
-    spec = np.empty(n, np.float32)
-    emis = np.empty((n, 3), np.float32)
-    _surface(o, d, t, prim, nrm, float(pix_rad), comp.plabel, comp.pinst, comp.palbedo,
-             comp.pemission, comp.pmat, comp.ptex, comp.params, comp.g_y0, comp.g_y1,
-             comp.g_label, comp.g_albedo, comp.g_tex, comp.g_default, comp.m_params,
-             label, inst, alb, mat, spec, emis)
+    label, inst, alb, mat, spec, emis = _surface_at_hits(comp, o, d, t, prim, nrm, pix_rad)
     return t, prim, nrm, label, inst, alb, mat, spec, emis
 
 
@@ -810,6 +532,22 @@ def cast_rays(scene: StreetScene, origins: ArrayLike, directions: ArrayLike, *,
     Returns
     -------
     RayHits
+
+    Examples
+    --------
+    A box 10 m ahead on a road; rays forward, down and up from 1 m above the road:
+
+    >>> from fogsim.scene import Box, Ground, GroundStrip, StreetScene, cast_rays
+    >>> from fogsim.scene import labels as L
+    >>> scene = StreetScene(boxes=(Box((10, -1, 0), (12, 1, 3), L.BUILDING),),
+    ...                     ground=Ground(strips=(GroundStrip(-3.5, 3.5, L.ROAD),)))
+    >>> hits = cast_rays(scene, (0.0, 0.0, 1.0), [[1, 0, 0], [0, 0, -1], [0, 0, 1]])
+    >>> hits.distance_m.tolist()
+    [10.0, 1.0, inf]
+    >>> hits.label_id.tolist() == [L.BUILDING, L.ROAD, L.SKY]
+    True
+    >>> hits.primitive_index.tolist()  # box 0, the ground plane (GROUND_HIT), sky (NO_HIT)
+    [0, -2, -1]
     """
     if not (t_min_m >= 0 and t_max_m > t_min_m):
         raise FogsimInputError(f"t_min_m={t_min_m!r}, t_max_m={t_max_m!r}: expected 0 <= t_min_m < t_max_m")
@@ -831,6 +569,13 @@ def default_intrinsics(width: int = 2048, height: int = 1024, hfov_deg: float = 
     Cityscapes (2048 x 1024) has fx ~= 2262 px, a horizontal field of view of about 48.7 deg;
     ``fx = fy = (width / 2) / tan(hfov / 2)`` and the principal point is the image centre
     (``pixel_origin=0``: ``cx = (width - 1) / 2``).
+
+    Examples
+    --------
+    >>> from fogsim.scene import default_intrinsics
+    >>> k = default_intrinsics(2048, 1024)
+    >>> round(k.fx, 1), k.cx, k.cy
+    (2262.6, 1023.5, 511.5)
     """
     if not (isinstance(width, (int, np.integer)) and isinstance(height, (int, np.integer))
             and width > 0 and height > 0):
@@ -868,6 +613,16 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
     Returns
     -------
     CameraRender
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fogsim.scene import generate_street_scene, render_camera
+    >>> view = render_camera(generate_street_scene(0), width=64, height=32)
+    >>> view.rgb_srgb.shape, view.rgb_srgb.dtype
+    ((32, 64, 3), dtype('uint8'))
+    >>> bool(np.all(view.distance_m >= view.z_depth_m))  # ray distance >= z-depth; sky: inf
+    True
     """
     if width is None or height is None:
         if intrinsics is not None and intrinsics.width is not None and intrinsics.height is not None:
@@ -888,34 +643,11 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
     pix = 1.0 / math.sqrt(intrinsics.fx * intrinsics.fy)
     t, prim, nrm, label, inst, alb, _mat, spec, emis = _cast(
         comp, o, d, np.zeros(n), np.full(n, np.inf), pix)
-
-    sun = np.asarray(scene.sun.direction, np.float64)
-    vis = np.ones(n)
-    ao = np.ones(n)
-    hitm = prim != -1
-    nf = nrm[hitm]
-    flip = np.einsum("ij,ij->i", nf, d[hitm]) > 0
-    nf[flip] *= -1.0
-    hit_idx = np.flatnonzero(hitm)
-    th = t[hit_idx]
-    p_off = o[hit_idx] + d[hit_idx] * th[:, None] + nf * (1e-3 + 1e-5 * th)[:, None]
-    if shadows:
-        lit = nf @ sun > 0
-        if lit.any():
-            vis[hit_idx[lit][_occluded(comp, p_off[lit], np.broadcast_to(sun, (int(lit.sum()), 3)),
-                                       np.inf)]] = 0.0
-    if ambient_occlusion and hit_idx.size:
-        # one short ray along the normal tilted up: contact darkening under cars, in corners
-        ad = nf + np.array([0.0, 0.0, 0.6])
-        ad /= np.linalg.norm(ad, axis=1, keepdims=True)
-        ao[hit_idx[_occluded(comp, p_off, ad, 2.5)]] = 0.55
-    rgb = np.empty((n, 3))
-    _shade(d, nrm, prim, alb, spec, emis, vis, ao, sun, np.asarray(scene.sun.irradiance_w_m2, np.float64),
-           np.asarray(scene.sky_horizon_rgb, np.float64), np.asarray(scene.sky_zenith_rgb, np.float64),
-           0.12, rgb)
-    rgb *= exposure
+    rgb = _shade_hits(scene, o, d, t, prim, nrm, alb, spec, emis,
+                      lambda p, u, t_max: _occluded(comp, p, u, t_max),
+                      shadows=shadows, ambient_occlusion=ambient_occlusion, exposure=exposure)
     rgb_lin = rgb.reshape(height, width, 3).astype(np.float32)
-    srgb = np.floor(linear_to_srgb(rgb_lin) * 255.0 + 0.5).astype(np.uint8)
+    srgb = _encode_srgb8(rgb_lin)
     dist = t.reshape(height, width)
     with np.errstate(invalid="ignore"):
         z = dist / factor

@@ -1,7 +1,7 @@
 """CPU kernels of the torch fast path (:class:`fogsim.torch.FogTransform` on CPU tensors).
 
 Channel-first uint8 fog from a (H, W) ray distance in one pass: t = exp(-beta d) and the
-composition I = t R + (1 - t) L (``docs/physics.md``) without materialising t, releasing the GIL
+composition I = t R + (1 - t) L (``docs/physics.md#atmospheric-scattering-model-koschmieder``) without materialising t, releasing the GIL
 so the images of a batch run on parallel threads. This is the torch path's twin of the image
 plan's fused kernel (:mod:`fogsim.image._fused`); ``tests/torch`` check it against
 :func:`fogsim.image.fog_image` pixel for pixel. Imports numpy and numba only.

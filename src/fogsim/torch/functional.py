@@ -1,7 +1,7 @@
 r"""Batched, device-agnostic fog operations on torch tensors (NCHW).
 
-These mirror the numpy pipeline of :mod:`fogsim.image` (image-fog-reference spec sections 7, 8, 11
-and 12) for batches ``(B, 3, H, W)`` on any torch device, with no host round-trips:
+These mirror the numpy pipeline of :mod:`fogsim.image` (``docs/physics.md#reference-distance-convention``,
+``docs/physics.md#beer-lambert-transmittance``, ``docs/reference_algorithms.md#atmospheric-light``, ``docs/reference_algorithms.md#composition-and-8-bit-output``) for batches ``(B, 3, H, W)`` on any torch device, with no host round-trips:
 
 * :func:`distance_factor` -- ray distance over z-depth, ``reference`` (1-based grid, fx for both
   axes: :math:`D = z\sqrt{f_x^2 + (X-u_0)^2 + (Y-v_0)^2}/f_x`) or ``physical``
@@ -264,7 +264,7 @@ def _stable_topk_colmajor(dark: torch.Tensor, k: int) -> torch.Tensor:
 
 
 def reference_candidate_count(height: int, width: int) -> int:
-    """k = floor(N/1000), plus one when even (image-fog-reference spec section 11)."""
+    """k = floor(N/1000), plus one when even (``docs/reference_algorithms.md#atmospheric-light``)."""
     k = (height * width) // 1000
     return k + 1 if k % 2 == 0 else k
 

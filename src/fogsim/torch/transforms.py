@@ -6,7 +6,8 @@ Kornia-style split: parameters are *sampled* by :meth:`FogParameterSampler.gener
 does both and returns the foggy batch together with the parameters that were applied, ready to
 be logged.
 
-Model (physics spec section 2; image-fog-reference spec sections 7, 8, 11, 12):
+Model (``docs/physics.md#atmospheric-scattering-model-koschmieder``, ``#reference-distance-convention``,
+``#beer-lambert-transmittance``; ``docs/reference_algorithms.md#atmospheric-light``, ``#composition-and-8-bit-output``):
 
 .. math:: I = t\,R + (1 - t)\,L, \qquad t = e^{-\beta D}, \qquad \mathrm{MOR} = \ln 20/\beta
 
