@@ -40,6 +40,8 @@ from fogsim.cpuinfo import cpu_name
 from fogsim.image._fused import fog_u8_fused
 from fogsim.image.airlight import estimate_airlight_reference
 from fogsim.image.compose import MODES, compose_fog
+from fogsim.image.pipeline import FOGGY_CITYSCAPES, FOGGY_SYNSCAPES, PHYSICAL, ImageGeometry, fog_image
+from fogsim.physics.fog import Fog
 from fogsim.physics.transmittance import transmittance
 
 # compose_fog's name of the physical linear-light mode ("linear" before the rename)
@@ -159,6 +161,25 @@ def main() -> int:
               f" {diff:12d}")
     print(f"airlight estimate (estimate_airlight_reference): interleaved {cell(t_air_i)} ms, "
           f"tight {cell(t_air)} ms")
+    # the whole public call, as users make it: fog_image(clear, geometry, medium, config)
+    whole = []
+    for label, cfg, given in (("PHYSICAL, airlight estimated", PHYSICAL, False),
+                              ("PHYSICAL, airlight given, out=", PHYSICAL, True),
+                              ("FOGGY_SYNSCAPES, airlight estimated", FOGGY_SYNSCAPES, False),
+                              ("FOGGY_CITYSCAPES (guided filter)", FOGGY_CITYSCAPES, False)):
+        fns = []
+        for (rgb, z), beta in zip(fr, BETAS):
+            geo = ImageGeometry.from_depth(z, cam)
+            c = cfg.with_(airlight=estimate_airlight_reference(rgb)) if given else cfg
+            o = np.empty_like(rgb) if given else None
+            fns.append(lambda rgb=rgb, geo=geo, beta=beta, c=c, o=o:
+                       fog_image(rgb, geo, Fog.from_beta(beta), c, out=o))
+        k = n if cfg is not FOGGY_CITYSCAPES else max(3, n // 3)
+        whole.append((label, time_interleaved(fns, k, scratch)))
+    print("\nthe whole fog_image(clear, ImageGeometry.from_depth(z, camera), Fog, config) call, "
+          "interleaved over the 3 frames (median wall / thread-CPU ms):")
+    for label, v in whole:
+        print(f"  {label:38s} {cell(v)}")
     print("fused: fog_u8_fused (distance + exp + compose + encode + depth stats, one pass); unfused: "
           "z_depth_to_distance + transmittance + compose_fog, measured in this run; x: unfused / "
           "fused with out= (CPU time); bytes differ: fused vs unfused output over the 3 frames")

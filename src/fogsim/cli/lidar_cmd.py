@@ -156,7 +156,7 @@ def _run_power(args) -> int:
 def _add_fog_args(p: argparse.ArgumentParser) -> None:
     from fogsim.cli.common import add_fog_arguments, deprecated_alias  # noqa: PLC0415
 
-    add_fog_arguments(p, multiple=False)
+    add_fog_arguments(p, multiple=False, height=False)  # the LiDAR model is homogeneous
     # 0.1.0 spelling (the LiDAR papers' alpha), kept for one release
     p.add_argument("--alpha", dest="beta", type=positive_float("--alpha"),
                    action=deprecated_alias("--beta"), help=argparse.SUPPRESS)

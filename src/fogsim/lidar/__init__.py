@@ -3,8 +3,8 @@
 Public API::
 
     from fogsim.lidar import fog_points, SENSOR_PRESETS
-    res = fog_points(points, Fog.from_mor(50), sensor="hdl64", intensity_scale="unit",
-                     rng=np.random.default_rng(0))
+    res = fog_points(points, Fog.from_mor(50), "hdl64", LIDAR_PHYSICAL, intensity_scale="unit",
+                     rng=np.random.default_rng(0))   # or HAHNER_2021, the reference
     res.points, res.labels  # fogged cloud (input dtype/columns), per-point labels 0..3
 """
 
@@ -14,8 +14,10 @@ import lazy_loader as _lazy
 # package stays cheap (no numba kernels, SciPy, OpenCV or optional extras until needed).
 __getattr__, __dir__, _ = _lazy.attach(
     __name__,
-    submodules=["intensity", "plots", "pulse", "reference", "sensors", "simulate"],
+    submodules=["config", "intensity", "plots", "pulse", "reference", "sensors", "simulate"],
     submod_attrs={
+        "config": ["HAHNER_2021", "LIDAR_CONFIGS", "LIDAR_PHYSICAL", "LidarFogConfig",
+                   "get_lidar_config"],
         "intensity": [
             "INTENSITY_SCALES", "IntensityScaleWarning", "from_unit", "to_unit",
         ],
@@ -38,7 +40,8 @@ __getattr__, __dir__, _ = _lazy.attach(
 )
 
 __all__ = [
-    "DEFAULT_SOFT_GAIN", "HAHNER_STALE_BETA", "HAHNER_TABLE_ALPHAS", "INTENSITY_SCALES",
+    "DEFAULT_SOFT_GAIN", "HAHNER_2021", "LIDAR_CONFIGS", "LIDAR_PHYSICAL", "LidarFogConfig",
+    "get_lidar_config", "HAHNER_STALE_BETA", "HAHNER_TABLE_ALPHAS", "INTENSITY_SCALES",
     "LABEL_ATTENUATED", "LABEL_FOG", "LABEL_LOST", "LABEL_NAMES", "LABEL_UNCHANGED",
     "SENSOR_PRESETS", "SPEED_OF_LIGHT_M_PER_S", "HahnerTable", "IntensityScaleWarning",
     "LidarFogResult", "SensorPreset", "SoftPeak", "crossover_linear", "fog_points", "from_unit",

@@ -65,7 +65,7 @@ LABEL_NAMES = {LABEL_UNCHANGED: "unchanged", LABEL_ATTENUATED: "attenuated",
                LABEL_FOG: "fog return", LABEL_LOST: "lost"}
 
 #: Default calibration of the soft return (see module docstring; unverified).
-DEFAULT_SOFT_GAIN = 0.07
+from fogsim.lidar.config import DEFAULT_SOFT_GAIN, LidarFogConfig, get_lidar_config  # noqa: E402
 #: Points closer than this are invalid returns (e.g. nuScenes' point at 1e-5 m): passed through.
 MIN_VALID_RANGE_M = 1e-3
 
@@ -231,15 +231,15 @@ def soft_return_strength(alpha_per_m: float, beta_back_per_m_sr: float, sensor: 
     return r, s
 
 
-def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPreset = "hdl64",
-               mode: str = "physical", intensity_scale: str = "auto",
-               rng: np.random.Generator | int | None = None, return_mode: str = "strongest",
-               lost: str = "drop", range_convention: str = "peak",
-               soft_gain: float = DEFAULT_SOFT_GAIN, clear_snr_min: float = 2.0,
-               reference_beta: str = "corrected", reference_noise_m: float = 10.0,
-               reference_noise_variant: str = "v4", reference_gain: bool = True,
+def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset = "hdl64",
+               config: LidarFogConfig | str | None = None, *, intensity_scale: str = "auto",
+               rng: np.random.Generator | int | None = None,
                sensor_origin_m: tuple[float, float, float] | None = None,
-               ) -> LidarFogResult:
+               mode: str | None = None, return_mode: str | None = None, lost: str | None = None,
+               range_convention: str | None = None, soft_gain: float | None = None,
+               clear_snr_min: float | None = None, reference_beta: str | None = None,
+               reference_noise_m: float | None = None, reference_noise_variant: str | None = None,
+               reference_gain: bool | None = None) -> LidarFogResult:
     """Add fog to a LiDAR point cloud.
 
     Parameters
@@ -257,6 +257,10 @@ def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPres
     sensor : str or SensorPreset
         Preset name (``hdl64``, ``hdl32``, ``vlp16``, ``vlp32c``, ``os1-64``, ``os1-128``,
         ``pandar64``) or a preset.
+    config : LidarFogConfig or str, optional
+        The recipe (:mod:`fogsim.lidar.config`): :data:`~fogsim.lidar.config.LIDAR_PHYSICAL`
+        (default) or :data:`~fogsim.lidar.config.HAHNER_2021` (or their names). The keyword
+        options below override its fields.
     mode : {'physical', 'reference'}
         ``'reference'`` reproduces LiDAR_fog_sim's ``simulate_fog`` (Hahner et al. 2021).
     intensity_scale : {'unit', 'uint8', 'uint16', 'waymo_tanh', 'auto'}
@@ -291,16 +295,18 @@ def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPres
     origin = _validate_origin(sensor_origin_m)
     fog = _as_fog(fog)
     sensor = get_sensor(sensor)
-    if mode not in ("physical", "reference"):
-        raise FogsimInputError(f"mode={mode!r}: expected 'physical' or 'reference'")
-    if return_mode not in ("strongest", "last"):
-        raise FogsimInputError(f"return_mode={return_mode!r}: expected 'strongest' or 'last'")
-    if lost not in ("drop", "keep"):
-        raise FogsimInputError(f"lost={lost!r}: expected 'drop' or 'keep'")
-    if range_convention not in ("peak", "raw"):
-        raise FogsimInputError(f"range_convention={range_convention!r}: expected 'peak' or 'raw'")
-    if not (math.isfinite(soft_gain) and soft_gain >= 0):
-        raise FogsimInputError(f"soft_gain={soft_gain!r}: expected a finite value >= 0")
+    cfg = get_lidar_config(config)
+    if config is None and mode == "reference":
+        cfg = get_lidar_config("hahner_2021")
+    overrides = {k: v for k, v in (
+        ("mode", mode), ("return_mode", return_mode), ("lost", lost),
+        ("range_convention", range_convention), ("soft_gain", soft_gain),
+        ("clear_snr_min", clear_snr_min), ("reference_beta", reference_beta),
+        ("reference_noise_m", reference_noise_m), ("reference_noise_variant", reference_noise_variant),
+        ("reference_gain", reference_gain)) if v is not None and getattr(cfg, k) != v}
+    cfg = cfg.with_(**overrides)  # validates every option (one-line errors)
+    mode, return_mode, lost, range_convention = cfg.mode, cfg.return_mode, cfg.lost, cfg.range_convention
+    soft_gain, clear_snr_min = cfg.soft_gain, cfg.clear_snr_min
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
         rng = np.random.default_rng(int(rng))
     if rng is not None and not isinstance(rng, np.random.Generator):
@@ -312,11 +318,13 @@ def fog_points(points: np.ndarray, fog: Fog | float, *, sensor: str | SensorPres
         work[:, :3] -= origin
     _check_sensor_frame(work, origin)
     if mode == "reference":
-        res = _fog_reference(work, fog, scale, rng, reference_beta, reference_noise_m,
-                             reference_noise_variant, reference_gain)
+        res = _fog_reference(work, fog, scale, rng, cfg.reference_beta, cfg.reference_noise_m,
+                             cfg.reference_noise_variant, cfg.reference_gain)
     else:
         res = _fog_physical(work, fog, sensor, scale, rng, return_mode, lost, range_convention,
                             soft_gain, clear_snr_min)
+    res.info["config"] = cfg.name
+    res.info["fog"] = fog.stated()
     if origin is None:
         return res
     out = np.array(res.points, dtype=np.float64, copy=True)

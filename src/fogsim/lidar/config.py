@@ -1,0 +1,99 @@
+"""How a point cloud is fogged (everything but the fog and the sensor): the named LiDAR recipes.
+
+:func:`fogsim.lidar.fog_points` ``(points, medium, sensor, config)`` is the LiDAR plan, as
+:func:`fogsim.image.fog_image` ``(clear, geometry, medium, config)`` is the camera's:
+
+* :data:`LIDAR_PHYSICAL` -- the corrected physical mode (attenuation applied once, soft-return
+  integral with the hard-target Jacobian, peak-referenced fog-return range;
+  ``docs/reference_algorithms.md#physical-mode-design``);
+* :data:`HAHNER_2021` -- LiDAR_fog_sim's ``simulate_fog`` as released (Hahner et al., ICCV 2021),
+  with the backscatter computed at call time (the viewer's; ``reference_beta="stale"`` gives the
+  batch script's).
+
+Examples
+--------
+>>> LIDAR_PHYSICAL.mode, HAHNER_2021.mode
+('physical', 'reference')
+>>> LIDAR_PHYSICAL.with_(return_mode="last").return_mode
+'last'
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from fogsim.errors import FogsimInputError
+
+#: Calibration of the soft (fog) return of the physical mode (unverified default).
+DEFAULT_SOFT_GAIN = 0.07
+
+
+@dataclass(frozen=True)
+class LidarFogConfig:
+    """The options of :func:`fogsim.lidar.fog_points` (see its docstring for each)."""
+
+    name: str = "lidar_physical"
+    mode: str = "physical"
+    return_mode: str = "strongest"
+    lost: str = "drop"
+    range_convention: str = "peak"
+    soft_gain: float = DEFAULT_SOFT_GAIN
+    clear_snr_min: float = 2.0
+    reference_beta: str = "corrected"
+    reference_noise_m: float = 10.0
+    reference_noise_variant: str = "v4"
+    reference_gain: bool = True
+
+    def __post_init__(self) -> None:
+        for key, allowed in (("mode", ("physical", "reference")), ("return_mode", ("strongest", "last")),
+                             ("lost", ("drop", "keep")), ("range_convention", ("peak", "raw")),
+                             ("reference_beta", ("corrected", "stale")),
+                             ("reference_noise_variant", ("v1", "v2", "v3", "v4"))):
+            v = getattr(self, key)
+            if v not in allowed:
+                raise FogsimInputError(f"{key}={v!r}: expected " + " or ".join(repr(a) for a in allowed))
+        if not (isinstance(self.soft_gain, (int, float)) and math.isfinite(self.soft_gain)
+                and self.soft_gain >= 0):
+            raise FogsimInputError(f"soft_gain={self.soft_gain!r}: expected a finite value >= 0")
+        if not (isinstance(self.clear_snr_min, (int, float)) and self.clear_snr_min > 0):
+            raise FogsimInputError(f"clear_snr_min={self.clear_snr_min!r}: expected a value > 0")
+        if not (isinstance(self.reference_noise_m, (int, float)) and self.reference_noise_m >= 0):
+            raise FogsimInputError(f"reference_noise_m={self.reference_noise_m!r}: expected >= 0")
+
+    def with_(self, **changes: Any) -> "LidarFogConfig":
+        """A copy with some fields changed, named after its base (``lidar_physical+lost=keep``)."""
+        if not changes:
+            return self
+        base = self.name.split("+")[0]
+        extra = ",".join(f"{k}={v}" for k, v in sorted(changes.items()) if k != "name")
+        changes.setdefault("name", base + ("+" + extra if extra else ""))
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+#: The physical mode (default).
+LIDAR_PHYSICAL = LidarFogConfig()
+#: LiDAR_fog_sim ``simulate_fog`` (Hahner et al. 2021) as released.
+HAHNER_2021 = LidarFogConfig("hahner_2021", mode="reference")
+#: The named configs by name.
+LIDAR_CONFIGS = {c.name: c for c in (LIDAR_PHYSICAL, HAHNER_2021)}
+
+
+def get_lidar_config(config: "LidarFogConfig | str | None") -> LidarFogConfig:
+    """A :class:`LidarFogConfig`, or one of :data:`LIDAR_CONFIGS` by name (None: physical)."""
+    if config is None:
+        return LIDAR_PHYSICAL
+    if isinstance(config, LidarFogConfig):
+        return config
+    if isinstance(config, str) and config in LIDAR_CONFIGS:
+        return LIDAR_CONFIGS[config]
+    raise FogsimInputError(f"config={config!r}: expected a LidarFogConfig or one of "
+                           f"{', '.join(LIDAR_CONFIGS)}")
+
+
+__all__ = ["DEFAULT_SOFT_GAIN", "HAHNER_2021", "LIDAR_CONFIGS", "LIDAR_PHYSICAL", "LidarFogConfig",
+           "get_lidar_config"]
