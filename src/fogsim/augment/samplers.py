@@ -37,8 +37,17 @@ from fogsim.physics.fog import Fog
 from fogsim.physics.visibility import CONTRAST_MOR, FOGGY_CITYSCAPES_BETAS_PER_M
 
 __all__ = [
-    "DiscreteBeta", "DiscreteMOR", "FixedBeta", "FixedMOR", "FogDensitySampler",
-    "LogUniformBeta", "SAMPLERS", "UniformBeta", "UniformMOR", "as_density_sampler", "foggy_cityscapes",
+    "SAMPLERS",
+    "DiscreteBeta",
+    "DiscreteMOR",
+    "FixedBeta",
+    "FixedMOR",
+    "FogDensitySampler",
+    "LogUniformBeta",
+    "UniformBeta",
+    "UniformMOR",
+    "as_density_sampler",
+    "foggy_cityscapes",
     "sampler_from_dict",
 ]
 
@@ -113,7 +122,7 @@ class FogDensitySampler:
         return Fog.from_beta(b, contrast=self.contrast, **fog_fields)
 
     def sample_fog(self, rng: np.random.Generator | int | None = None, size: int | None = None,
-                   **fog_fields: Any) -> "Fog | list[Fog]":
+                   **fog_fields: Any) -> Fog | list[Fog]:
         """Draw fog media (:class:`~fogsim.physics.fog.Fog`), not bare numbers: the same draws
         as :meth:`sample_beta` (same generator state), each stated as the distribution states
         densities. ``fog_fields`` (``albedo``, ``hg_g``, ``angstrom_exponent``, ...) are passed to

@@ -9,8 +9,16 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import (add_fog_arguments, add_mode_argument, finite_float, format_output,
-                               media_from_args, nonnegative_int, parse_intrinsics, positive_float)
+from fogsim.cli.common import (
+    add_fog_arguments,
+    add_mode_argument,
+    finite_float,
+    format_output,
+    media_from_args,
+    nonnegative_int,
+    parse_intrinsics,
+    positive_float,
+)
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -210,7 +218,12 @@ def _check_options(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fogsim.image.airlight import estimate_airlight
-    from fogsim.image.pipeline import FOGGY_CITYSCAPES, PHYSICAL, ImageGeometry, fog_image
+    from fogsim.image.pipeline import (
+        FOGGY_CITYSCAPES,
+        PHYSICAL,
+        ImageGeometry,
+        fog_image,
+    )
     from fogsim.io.images import read_rgb, write_image, write_npy
 
     media = media_from_args(args)

@@ -43,12 +43,16 @@ def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tupl
 
 
 def process_pair(task: dict) -> dict:
-    from fogsim.image.pipeline import PHYSICAL, FOGGY_SYNSCAPES, ImageGeometry, fog_image
+    from fogsim.datasets.fingerprint import inputs_record
+    from fogsim.image.pipeline import (
+        FOGGY_SYNSCAPES,
+        PHYSICAL,
+        ImageGeometry,
+        fog_image,
+    )
     from fogsim.io.depth import read_camera_json, read_depth
     from fogsim.io.images import read_rgb, write_image
     from fogsim.physics.medium import medium_from_dict, medium_label
-
-    from fogsim.datasets.fingerprint import inputs_record
 
     t0 = time.perf_counter()
     p = task["params"]
@@ -91,18 +95,14 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
     ``mors`` is the shorthand for ``[Fog.from_mor(m) for m in mors]``. Each medium writes into a
     folder named as the user stated it (:func:`~fogsim.physics.medium.medium_label`: ``mor_150``,
     ``beta_0.01``, ...). ``mode="reference"`` is Foggy Synscapes' recipe (exact depth)."""
+    from fogsim.datasets.cityscapes import check_unique_names
+    from fogsim.datasets.engine import run_tasks
+    from fogsim.datasets.fingerprint import inputs_unchanged
+    from fogsim.datasets.manifest import Manifest, check_output_root, params_hash
     from fogsim.image.compose import normalize_mode
+    from fogsim.io.atomic import remove_stale_temporaries
     from fogsim.physics.fog import Fog
     from fogsim.physics.medium import FogMedium, medium_from_dict, medium_label
-
-    from fogsim.datasets.engine import run_tasks
-    from fogsim.datasets.manifest import Manifest, params_hash
-
-    from fogsim.datasets.cityscapes import check_unique_names
-    from fogsim.datasets.fingerprint import inputs_unchanged
-    from fogsim.io.atomic import remove_stale_temporaries
-
-    from fogsim.datasets.manifest import check_output_root
 
     images, depth, out = Path(images).resolve(), Path(depth).resolve(), check_output_root(out)
     if depth_kind == "z" and camera is None:

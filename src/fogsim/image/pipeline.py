@@ -25,17 +25,22 @@ The homogeneous case without refinement runs as one fused pass over the pixels
 from __future__ import annotations
 
 import math
-import warnings
-from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Callable
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
-from fogsim.camera.geometry import distance_factor, ray_directions, z_depth_to_distance
+from fogsim.camera.geometry import ray_directions, z_depth_to_distance
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.image.airlight import AirlightEstimate, estimate_airlight
-from fogsim.image.compose import check_transmittance, compose_fog, normalize_mode, to_uint8
+from fogsim.image.compose import (
+    check_transmittance,
+    compose_fog,
+    normalize_mode,
+    to_uint8,
+)
 from fogsim.image.dbf import dbf_labels_from_instance_ids, dual_bilateral_filter
 from fogsim.image.depth_fill import fill_invalid_nearest
 from fogsim.image.guided_filter import guided_filter
@@ -43,13 +48,14 @@ from fogsim.physics.fog import RGB_WAVELENGTHS_NM, Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
 from fogsim.physics.medium import FogMedium, angstrom_ratio, medium_from_dict
 from fogsim.physics.transmittance import transmittance as beer_lambert
+from fogsim.recipes import NamedRecipe, lookup
 
 REFINEMENTS = ("guided", "dbf", "none")
 CONVENTIONS = ("physical", "reference")
 
 
 @dataclass(frozen=True)
-class FogConfig:
+class FogConfig(NamedRecipe):
     """How an image is fogged (everything but the fog itself and the geometry).
 
     Parameters
@@ -94,16 +100,6 @@ class FogConfig:
         if not (math.isfinite(self.guided_eps) and self.guided_eps > 0):
             raise FogsimInputError(f"guided_eps={self.guided_eps!r}: expected a value > 0")
 
-    def with_(self, **changes: Any) -> "FogConfig":
-        """A copy with some fields changed (named after its base, e.g. ``physical+refine=guided``)."""
-        if not changes:
-            return self
-        base = self.name.split("+")[0]
-        extra = ",".join(f"{k}={v}" for k, v in sorted(changes.items()) if k != "name"
-                         and not isinstance(v, (np.ndarray, AirlightEstimate, list, tuple)))
-        changes.setdefault("name", base + ("+" + extra if extra else ""))
-        return replace(self, **changes)
-
     def to_dict(self) -> dict:
         """JSON-friendly fields (an airlight value as a list)."""
         d = asdict(self)
@@ -131,15 +127,9 @@ CONFIGS: dict[str, FogConfig] = {c.name: c for c in (PHYSICAL, FOGGY_CITYSCAPES,
                                                      FOGGY_SYNSCAPES)}
 
 
-def get_config(config: "FogConfig | str | None") -> FogConfig:
+def get_config(config: FogConfig | str | None) -> FogConfig:
     """A :class:`FogConfig`, or one of :data:`CONFIGS` by name (None: :data:`PHYSICAL`)."""
-    if config is None:
-        return PHYSICAL
-    if isinstance(config, FogConfig):
-        return config
-    if isinstance(config, str) and config in CONFIGS:
-        return CONFIGS[config]
-    raise FogsimInputError(f"config={config!r}: expected a FogConfig or one of {', '.join(CONFIGS)}")
+    return lookup(config, FogConfig, CONFIGS, PHYSICAL)
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,13 +160,13 @@ class ImageGeometry:
                 raise FogsimInputError(f"{name}={v!r}: expected a finite number")
 
     @classmethod
-    def from_depth(cls, depth_m: np.ndarray, intrinsics: Intrinsics, **kw: float) -> "ImageGeometry":
+    def from_depth(cls, depth_m: np.ndarray, intrinsics: Intrinsics, **kw: float) -> ImageGeometry:
         """Planar z-depth (metres) with its camera."""
         return cls(depth_m=depth_m, intrinsics=intrinsics, **kw)
 
     @classmethod
     def from_distance(cls, distance_m: np.ndarray, intrinsics: Intrinsics | None = None,
-                      **kw: float) -> "ImageGeometry":
+                      **kw: float) -> ImageGeometry:
         """Ray distance (metres); intrinsics only needed for heterogeneous media."""
         return cls(distance_m=distance_m, intrinsics=intrinsics, **kw)
 

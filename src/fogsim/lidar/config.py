@@ -21,17 +21,17 @@ Examples
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
-from typing import Any
+from dataclasses import asdict, dataclass
 
 from fogsim.errors import FogsimInputError
+from fogsim.recipes import NamedRecipe, lookup
 
 #: Calibration of the soft (fog) return of the physical mode (unverified default).
 DEFAULT_SOFT_GAIN = 0.07
 
 
 @dataclass(frozen=True)
-class LidarFogConfig:
+class LidarFogConfig(NamedRecipe):
     """The options of :func:`fogsim.lidar.fog_points` (see its docstring for each)."""
 
     name: str = "lidar_physical"
@@ -62,15 +62,6 @@ class LidarFogConfig:
         if not (isinstance(self.reference_noise_m, (int, float)) and self.reference_noise_m >= 0):
             raise FogsimInputError(f"reference_noise_m={self.reference_noise_m!r}: expected >= 0")
 
-    def with_(self, **changes: Any) -> "LidarFogConfig":
-        """A copy with some fields changed, named after its base (``lidar_physical+lost=keep``)."""
-        if not changes:
-            return self
-        base = self.name.split("+")[0]
-        extra = ",".join(f"{k}={v}" for k, v in sorted(changes.items()) if k != "name")
-        changes.setdefault("name", base + ("+" + extra if extra else ""))
-        return replace(self, **changes)
-
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -83,16 +74,9 @@ HAHNER_2021 = LidarFogConfig("hahner_2021", mode="reference")
 LIDAR_CONFIGS = {c.name: c for c in (LIDAR_PHYSICAL, HAHNER_2021)}
 
 
-def get_lidar_config(config: "LidarFogConfig | str | None") -> LidarFogConfig:
+def get_lidar_config(config: LidarFogConfig | str | None) -> LidarFogConfig:
     """A :class:`LidarFogConfig`, or one of :data:`LIDAR_CONFIGS` by name (None: physical)."""
-    if config is None:
-        return LIDAR_PHYSICAL
-    if isinstance(config, LidarFogConfig):
-        return config
-    if isinstance(config, str) and config in LIDAR_CONFIGS:
-        return LIDAR_CONFIGS[config]
-    raise FogsimInputError(f"config={config!r}: expected a LidarFogConfig or one of "
-                           f"{', '.join(LIDAR_CONFIGS)}")
+    return lookup(config, LidarFogConfig, LIDAR_CONFIGS, LIDAR_PHYSICAL)
 
 
 __all__ = ["DEFAULT_SOFT_GAIN", "HAHNER_2021", "LIDAR_CONFIGS", "LIDAR_PHYSICAL", "LidarFogConfig",

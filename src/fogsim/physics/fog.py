@@ -113,7 +113,7 @@ class Fog:
 
     # -- constructors -------------------------------------------------------------------------
     @classmethod
-    def from_mor(cls, mor_m: float, contrast: float = CONTRAST_MOR, **kwargs: float) -> "Fog":
+    def from_mor(cls, mor_m: float, contrast: float = CONTRAST_MOR, **kwargs: float) -> Fog:
         """Fog whose visibility at ``contrast`` (0.05: MOR, 0.02: visual range) is ``mor_m``.
 
         The contrast is remembered: ``Fog.from_mor(150, contrast=0.02).stated_visibility_m`` is
@@ -123,7 +123,7 @@ class Fog:
         return cls(sigma_t_per_m=sigma, contrast=contrast, stated_as=("visibility", float(mor_m)), **kwargs)
 
     @classmethod
-    def from_beta(cls, beta_per_m: float, **kwargs: float) -> "Fog":
+    def from_beta(cls, beta_per_m: float, **kwargs: float) -> Fog:
         """Fog with extinction ``beta_per_m`` (the image papers' beta), which must be > 0."""
         if not (isinstance(beta_per_m, (int, float, np.floating)) and math.isfinite(beta_per_m)
                 and beta_per_m > 0):
@@ -132,18 +132,18 @@ class Fog:
         return cls(sigma_t_per_m=float(beta_per_m), **kwargs)
 
     @classmethod
-    def clear(cls) -> "Fog":
+    def clear(cls) -> Fog:
         """No fog (sigma_t = 0): every fog operation is the identity."""
         return cls(sigma_t_per_m=0.0)
 
-    def with_(self, **changes: float) -> "Fog":
+    def with_(self, **changes: float) -> Fog:
         """A copy with some fields changed (a new density forgets how the old one was stated)."""
         if "sigma_t_per_m" in changes or "contrast" in changes:
             changes.setdefault("stated_as", None)
         return replace(self, **changes)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Fog":
+    def from_dict(cls, d: dict) -> Fog:
         """Inverse of :meth:`stated` (without its ``type`` key): exactly one of ``mor_m``,
         ``visibility_m`` (with ``contrast``), ``beta_per_m`` or ``sigma_t_per_m``, plus optional
         ``albedo``, ``hg_g``, ``angstrom_exponent``, ``backscatter_k``, ``reference_wavelength_nm``."""

@@ -97,13 +97,13 @@ class ExponentialHeightFog:
 
     @classmethod
     def from_mor(cls, ground_mor_m: float, scale_height_m: float, contrast: float = CONTRAST_MOR,
-                 ground_height_m: float = 0.0, top_m: float = math.inf) -> "ExponentialHeightFog":
+                 ground_height_m: float = 0.0, top_m: float = math.inf) -> ExponentialHeightFog:
         """Height fog whose horizontal visibility at ground level is ``ground_mor_m``."""
         return cls(Fog.from_mor(ground_mor_m, contrast), scale_height_m, ground_height_m, top_m)
 
     @classmethod
     def from_fog(cls, ground_fog: Fog, scale_height_m: float, ground_height_m: float = 0.0,
-                 top_m: float = math.inf) -> "ExponentialHeightFog":
+                 top_m: float = math.inf) -> ExponentialHeightFog:
         """Height fog whose ground level is ``ground_fog`` (kept whole)."""
         return cls(ground_fog, scale_height_m, ground_height_m, top_m)
 

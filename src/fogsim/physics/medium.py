@@ -183,4 +183,4 @@ def medium_label(medium: Any) -> str:
     return label
 
 
-__all__ = ["FogMedium", "medium_label", "angstrom_ratio", "as_points", "as_rays", "check_rng", "medium_from_dict"]
+__all__ = ["FogMedium", "angstrom_ratio", "as_points", "as_rays", "check_rng", "medium_from_dict", "medium_label"]
