@@ -16,7 +16,10 @@ import numpy as np
 @numba.njit(cache=True, nogil=True)
 def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, fog_s,
                     fog_possible, sep_m, strongest, min_valid_r, z, range_acc_m, min_range_m,
-                    max_range_m, out, labels):  # pragma: no cover - compiled
+                    max_range_m, out, labels, tau_pts, fog_r_pts, fog_s_pts):  # pragma: no cover
+    # Homogeneous fog: alpha, fog_r, fog_s are the same for every beam (tau_pts etc. empty).
+    # Heterogeneous fog: tau_pts[i] is the one-way optical depth to point i along its beam and
+    # fog_r_pts / fog_s_pts its fog-return range and power from the local density.
     n = arr.shape[0]
     n_bad_xyz = 0
     i_min = math.inf
@@ -25,9 +28,19 @@ def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, 
     n_lost = 0
     n_invalid = 0
     has_noise = z.shape[0] == n
+    per_beam = tau_pts.shape[0] == n and n > 0
+    fog_r0, fog_s0, possible0 = fog_r, fog_s, fog_possible
     fog_int = min(fog_s * fog_r * fog_r, 1.0)
     var_fog = range_acc_m * range_acc_m / 2.0 * floor / fog_s if fog_s > 0 else 0.0
     for i in range(n):
+        if per_beam:
+            fog_r = fog_r_pts[i]
+            fog_s = fog_s_pts[i]
+            fog_possible = possible0 and fog_s >= floor and fog_r >= min_range_m
+            fog_int = min(fog_s * fog_r * fog_r, 1.0)
+            var_fog = range_acc_m * range_acc_m / 2.0 * floor / fog_s if fog_s > 0 else 0.0
+        else:
+            fog_r, fog_s, fog_possible = fog_r0, fog_s0, possible0
         x = np.float64(arr[i, 0])
         y = np.float64(arr[i, 1])
         zz = np.float64(arr[i, 2])
@@ -47,7 +60,7 @@ def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, 
             n_invalid += 1
             continue
         u = inten / scale_max
-        att = math.exp(-2.0 * alpha * r)
+        att = math.exp(-2.0 * tau_pts[i]) if per_beam else math.exp(-2.0 * alpha * r)
         s_clear = max(u / (r * r), clear_snr_min * floor)
         s_hard = s_clear * att
         hard_ok = s_hard >= floor

@@ -206,9 +206,40 @@ def _as_fog(fog: Fog | float) -> Fog:
     from fogsim.physics.medium import FogMedium
 
     if isinstance(fog, FogMedium):
-        raise FogsimInputError(f"fog={type(fog).__name__}: the LiDAR model takes a homogeneous "
-                               "fogsim.Fog; heterogeneous media along the beams are planned")
-    raise FogsimInputError(f"fog={fog!r}: expected a fogsim.Fog (Fog.from_mor(50))")
+        return fog
+    raise FogsimInputError(f"fog={fog!r}: expected a fogsim.Fog or another FogMedium "
+                           "(Fog.from_mor(50), ExponentialHeightFog, FogField)")
+
+
+def _reference_fog(medium) -> Fog:
+    """The homogeneous fog a medium is stated with (itself, a height fog's ground level, a
+    field's reference density): albedo, backscatter constant and the record's density."""
+    if isinstance(medium, Fog):
+        return medium
+    for attr in ("ground_fog", None):
+        if attr and hasattr(medium, attr):
+            return getattr(medium, attr)()
+    f = getattr(medium, "fog", None)
+    if isinstance(f, Fog):
+        return f
+    raise FogsimInputError(f"fog={type(medium).__name__}: a medium without a reference Fog")
+
+
+def _sensor_to_world(pose) -> np.ndarray:
+    if pose is None:
+        return np.eye(4)
+    t = np.asarray(pose, dtype=np.float64)
+    if t.shape == (3,):
+        out = np.eye(4)
+        out[:3, 3] = t
+        return out
+    if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+        raise FogsimInputError(f"sensor_to_world: expected a finite 4x4 sensor-to-medium transform "
+                               f"(or the sensor position (x, y, z)), got shape {t.shape}")
+    rot = t[:3, :3]
+    if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
+        raise FogsimInputError("sensor_to_world: the rotation part is not orthonormal")
+    return t
 
 
 def soft_return_strength(alpha_per_m: float, beta_back_per_m_sr: float, sensor: SensorPreset,
@@ -235,6 +266,7 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
                config: LidarFogConfig | str | None = None, *, intensity_scale: str = "auto",
                rng: np.random.Generator | int | None = None,
                sensor_origin_m: tuple[float, float, float] | None = None,
+               sensor_to_world: np.ndarray | None = None,
                mode: str | None = None, return_mode: str | None = None, lost: str | None = None,
                range_convention: str | None = None, soft_gain: float | None = None,
                clear_snr_min: float | None = None, reference_beta: str | None = None,
@@ -251,9 +283,10 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
         be finite. A cloud with fewer than 1 % of its points within 1 km of the sensor (1st
         percentile of the ranges beyond 1 km, :data:`FAR_RANGE_M`) is refused: it is not in the
         sensor frame (e.g. a georeferenced LAS); give ``sensor_origin_m``.
-    fog : Fog
-        The fog (``Fog.from_mor(50)``), or its ``stated()`` dict. A bare number (meaning a MOR in
-        metres) is deprecated.
+    fog : FogMedium
+        The fog: a :class:`~fogsim.physics.Fog` (``Fog.from_mor(50)``), a heterogeneous medium
+        (height fog, a 3-D field; physical mode, see ``sensor_to_world``), or a ``stated()`` dict.
+        A bare number (meaning a MOR in metres) is deprecated.
     sensor : str or SensorPreset
         Preset name (``hdl64``, ``hdl32``, ``vlp16``, ``vlp32c``, ``os1-64``, ``os1-128``,
         ``pandar64``) or a preset.
@@ -282,6 +315,13 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
         Reference mode: beta = 0.046/MOR at call time (viewer) or the batch script's stale value.
     reference_noise_m, reference_noise_variant, reference_gain
         Reference mode: noise amplitude (0 disables), variant v1-v4, max-based gain.
+    sensor_to_world : (4, 4) or (3,) array, optional
+        For a heterogeneous medium (:class:`~fogsim.physics.heterogeneous.ExponentialHeightFog`,
+        a 3-D fog field): the sensor-to-medium transform (the LiDAR's extrinsics in the fog's
+        world frame, z up), or just the sensor position; default identity (the sensor at the
+        medium's origin: give the mounting height for ground fog). Each beam is attenuated by
+        the optical depth along it, and its fog return comes from the local density near the
+        sensor (``docs/heterogeneous.md``).
     sensor_origin_m : (x, y, z), optional
         Sensor position in the cloud's frame (georeferenced clouds). The origin is subtracted in
         float64, the cloud fogged in the sensor frame, and the origin added back: the output is in
@@ -293,7 +333,10 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
     """
     arr = _validate_points(points)
     origin = _validate_origin(sensor_origin_m)
-    fog = _as_fog(fog)
+    medium = _as_fog(fog)
+    fog = _reference_fog(medium)
+    heterogeneous = not isinstance(medium, Fog)
+    pose = _sensor_to_world(sensor_to_world)
     sensor = get_sensor(sensor)
     cfg = get_lidar_config(config)
     if config is None and mode == "reference":
@@ -317,14 +360,17 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
         work = arr.astype(np.float64, copy=True)
         work[:, :3] -= origin
     _check_sensor_frame(work, origin)
+    if mode == "reference" and heterogeneous:
+        raise FogsimInputError(f"fog={type(medium).__name__}: the reference mode (Hahner et al. "
+                               "2021) is homogeneous; heterogeneous media need the physical mode")
     if mode == "reference":
         res = _fog_reference(work, fog, scale, rng, cfg.reference_beta, cfg.reference_noise_m,
                              cfg.reference_noise_variant, cfg.reference_gain)
     else:
         res = _fog_physical(work, fog, sensor, scale, rng, return_mode, lost, range_convention,
-                            soft_gain, clear_snr_min)
+                            soft_gain, clear_snr_min, medium if heterogeneous else None, pose)
     res.info["config"] = cfg.name
-    res.info["fog"] = fog.stated()
+    res.info["fog"] = medium.stated()
     if origin is None:
         return res
     out = np.array(res.points, dtype=np.float64, copy=True)
@@ -367,8 +413,45 @@ def _fog_reference(arr, fog, scale, rng, reference_beta, noise_m, variant, gain)
         "intensity_scale_out": "uint8"})
 
 
+def _beams_through(medium, arr, sensor, sensor_to_world, soft_gain, range_convention):
+    """Per-beam fog of a heterogeneous medium: the one-way optical depth to every point along its
+    beam (the sensor at ``sensor_to_world`` in the medium's frame), and the fog return from the
+    local extinction near the sensor (at the full-overlap range R2, where the soft return forms):
+    the homogeneous soft-return integral at that extinction, tabulated on a log grid of 64
+    extinctions and interpolated (an approximation: the density is taken as constant over the
+    first metres of each beam). Returns (tau, fog_r, fog_s, alpha_near) per point."""
+    xyz = np.asarray(arr[:, :3], dtype=np.float64)
+    r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(r[:, None] > 0, xyz / np.where(r > 0, r, 1.0)[:, None], np.array([1.0, 0, 0]))
+    rot, origin = sensor_to_world[:3, :3], sensor_to_world[:3, 3]
+    dirs = u @ rot.T
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    lam = sensor.wavelength_nm
+    tau = np.asarray(medium.optical_depth_along(origin, dirs, r, wavelength_nm=lam), np.float64)
+    near = origin + dirs * min(sensor.crossover_r2_m, sensor.max_range_m)
+    alpha_near = np.asarray(medium.extinction_per_m(near, wavelength_nm=lam), np.float64)
+    back_near = np.asarray(medium.backscatter_per_m_sr(near, wavelength_nm=lam), np.float64)
+    fog_r = np.zeros(len(r))
+    fog_s = np.zeros(len(r))
+    pos = alpha_near > 0
+    if pos.any():
+        lo, hi = float(alpha_near[pos].min()), float(alpha_near[pos].max())
+        grid = np.geomspace(lo, hi, 64) if hi > lo * (1 + 1e-9) else np.array([lo])
+        tab = np.array([soft_return_strength(a, 1.0, sensor, soft_gain, range_convention) for a in grid])
+        if grid.size == 1:
+            fr, fs = np.full(pos.sum(), tab[0, 0]), np.full(pos.sum(), tab[0, 1])
+        else:
+            la = np.log(alpha_near[pos])
+            fr = np.interp(la, np.log(grid), tab[:, 0])
+            fs = np.exp(np.interp(la, np.log(grid), np.log(np.maximum(tab[:, 1], 1e-300))))
+        fog_r[pos] = fr
+        fog_s[pos] = fs * back_near[pos]  # S_fog is linear in the backscatter
+    return tau, fog_r, fog_s, alpha_near
+
+
 def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convention, soft_gain,
-                  clear_snr_min) -> LidarFogResult:
+                  clear_snr_min, medium=None, sensor_to_world=None) -> LidarFogResult:
     from fogsim.lidar._kernel import physical_kernel
     from fogsim.lidar.intensity import INTENSITY_SCALES, detect_scale
 
@@ -383,14 +466,27 @@ def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convent
     info = {"mode": "physical", "sensor": sensor.name, "alpha_per_m": alpha,
             "beta_back_per_m_sr": beta_back, "noise_floor_per_m2": floor,
             "intensity_scale": scale, "return_mode": return_mode}
+    empty = np.zeros(0)
+    beams = (empty, empty, empty)
+    if medium is not None and n:
+        tau, fr, fs, a_near = _beams_through(medium, arr, sensor, sensor_to_world, soft_gain,
+                                             range_convention)
+        beams = (tau, fr, fs)
+        alpha = float(np.max(a_near, initial=0.0)) if np.any(tau > 0) or np.any(fs > 0) else 0.0
+        info.update(medium=medium.stated(), alpha_per_m=math.nan, beta_back_per_m_sr=math.nan,
+                    alpha_near_sensor_per_m=[float(a_near.min()), float(a_near.max())],
+                    optical_depth_max=float(np.max(tau, initial=0.0)))
     if n == 0 or alpha == 0.0:
         to_unit(arr[:, 3], scale)  # validates the declared scale
         info.update(fog_range_m=math.nan, fog_power_per_m2=0.0, num_fog=0, num_lost=0,
                     num_invalid=0)
         return LidarFogResult(arr.copy(), np.zeros(n, np.uint8), np.ones(n, bool), info)
-    fog_r, fog_s = soft_return_strength(alpha, beta_back, sensor, soft_gain, range_convention)
+    if medium is not None:
+        fog_r, fog_s, fog_possible = math.nan, math.nan, True  # per beam, in the kernel
+    else:
+        fog_r, fog_s = soft_return_strength(alpha, beta_back, sensor, soft_gain, range_convention)
+        fog_possible = bool(fog_s >= floor and fog_r >= sensor.min_range_m)
     info.update(fog_range_m=fog_r, fog_power_per_m2=fog_s)
-    fog_possible = bool(fog_s >= floor and fog_r >= sensor.min_range_m)
     z = (rng.standard_normal(n, dtype=np.float32) if rng is not None
          else np.zeros(0, np.float32))
     src = np.ascontiguousarray(arr)
@@ -401,7 +497,7 @@ def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convent
         float(clear_snr_min), fog_r, fog_s, fog_possible,
         SPEED_OF_LIGHT_M_PER_S * sensor.tau_h_s / 2.0, return_mode == "strongest",
         MIN_VALID_RANGE_M, z, sensor.range_accuracy_m, sensor.min_range_m, sensor.max_range_m,
-        out, labels)
+        out, labels, *beams)
     if n_bad:
         raise FogsimInputError(f"points: {n_bad} points with NaN/inf coordinates; expected "
                                "finite x, y, z (drop them first)")
