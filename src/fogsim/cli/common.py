@@ -134,7 +134,8 @@ class _PresetAction(argparse.Action):
 
 
 def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True, required: bool = True,
-                      height: bool = True, legacy_preset: dict | None = None) -> None:
+                      height: bool = True, field: bool | None = None,
+                      legacy_preset: dict | None = None) -> None:
     """The fog arguments every command shares: one density (``--mor``, ``--beta`` or
     ``--preset``; several with ``multiple``), ``--contrast``, ``--angstrom`` and, where the
     command can use it, height fog (``--height-fog``, ``--fog-top``)."""
@@ -165,6 +166,14 @@ def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True, requ
                        "options then give the ground level")
         g.add_argument("--fog-top", type=positive_float("--fog-top"), metavar="M",
                        help="height fog: top of the fog layer above the ground (default: none)")
+    if height if field is None else field:
+        g.add_argument("--fog-field", metavar="SPEC",
+                       help="heterogeneous 3-D fog: a generator (banks, patches, ground, valley, "
+                       "gradient) with options, e.g. banks:coverage=0.4,bank_size_m=60 or "
+                       "gradient:far_mor_m=600, or a saved field.npz; the density options give "
+                       "the reference density (docs/heterogeneous.md)")
+        g.add_argument("--fog-seed", type=nonnegative_int("--fog-seed"), default=0, metavar="N",
+                       help="seed of the --fog-field generator (default 0)")
 
 
 def fogs_from_args(args: argparse.Namespace, default: list[Fog] | None = None) -> list[Fog]:
@@ -193,6 +202,14 @@ def media_from_args(args: argparse.Namespace, default: list[Fog] | None = None) 
     fogs = fogs_from_args(args, default)
     h = getattr(args, "height_fog", None)
     top = getattr(args, "fog_top", None)
+    spec = getattr(args, "fog_field", None)
+    if spec is not None:
+        if h is not None or top is not None:
+            raise FogsimInputError("give --fog-field or --height-fog/--fog-top, not both (a ground "
+                                   "fog field: --fog-field ground:scale_height_m=H,top_m=T)")
+        from fogsim.physics.field_spec import field_from_spec
+
+        return [field_from_spec(spec, f, seed=args.fog_seed) for f in fogs]
     if h is None:
         if top is not None:
             raise FogsimInputError("--fog-top is the top of a height fog: give --height-fog too")
@@ -203,8 +220,13 @@ def media_from_args(args: argparse.Namespace, default: list[Fog] | None = None) 
 
 
 def ground_fog(medium) -> Fog:
-    """The homogeneous fog a medium was stated with (itself, or a height fog's ground level)."""
-    return medium if isinstance(medium, Fog) else medium.ground_fog()
+    """The homogeneous fog a medium was stated with (itself, a height fog's ground level, a
+    field's reference density)."""
+    if isinstance(medium, Fog):
+        return medium
+    if hasattr(medium, "ground_fog"):
+        return medium.ground_fog()
+    return getattr(medium, "_given_fog", None) or medium.fog
 
 
 def parse_intrinsics(text: str) -> Intrinsics:

@@ -20,6 +20,7 @@ from fogsim.errors import FogsimInputError
 EPILOG = """examples:
   fogsim lidar 000000.bin --mor 50 --sensor hdl64 -o foggy.bin --labels labels.npy --plot fog.png
   fogsim lidar survey.las --mor 80 --sensor-origin=500123.4,4182345.6,12.3 -o foggy.las
+  fogsim lidar 000000.bin --mor 60 --fog-field banks:coverage=0.5 --fog-seed 3 -o banks.bin
   fogsim lidar-power --mor 50 --sensor hdl64 --plot power.png
 """
 
@@ -39,10 +40,13 @@ def _sensor_origin(text: str) -> tuple[float, float, float]:
 
 def _fog_from_args(args):
     """The fog, from the fog arguments every command shares (--mor/--beta/--preset, --contrast,
-    --angstrom: the extinction at the sensor's wavelength follows the Angstrom law)."""
-    from fogsim.cli.common import fogs_from_args, warn_deprecations  # noqa: PLC0415
+    --angstrom: the extinction at the sensor's wavelength follows the Angstrom law; height fog
+    and 3-D fields where the command takes them)."""
+    from fogsim.cli.common import fogs_from_args, media_from_args, warn_deprecations  # noqa: PLC0415
 
     warn_deprecations(args)
+    if hasattr(args, "height_fog"):
+        return media_from_args(args)[0]
     return fogs_from_args(args)[0]
 
 
@@ -101,7 +105,9 @@ def _check_outputs(args) -> str:
 def _run_lidar(args) -> int:
     from fogsim.io.atomic import atomic_path  # noqa: PLC0415
     from fogsim.io.pointcloud import read_points, write_points  # noqa: PLC0415
+    from fogsim.cli.common import ground_fog  # noqa: PLC0415
     from fogsim.lidar import fog_points  # noqa: PLC0415
+    from fogsim.physics.fog import Fog  # noqa: PLC0415
 
     out_fmt = _check_outputs(args)
     fog = _fog_from_args(args)
@@ -112,7 +118,8 @@ def _run_lidar(args) -> int:
     try:
         res = fog_points(cloud.points, fog, sensor=sensor, mode=args.mode, intensity_scale=scale,
                          rng=rng, lost="keep" if args.keep_lost else "drop",
-                         return_mode=args.return_mode, sensor_origin_m=args.sensor_origin)
+                         return_mode=args.return_mode, sensor_origin_m=args.sensor_origin,
+                         sensor_to_world=None if isinstance(fog, Fog) else args.sensor_position)
     except FogsimInputError as exc:  # about the file's points: name the file
         raise FogsimInputError(f"{args.input}: {exc}") from None
     out_scale = "uint8" if args.mode == "reference" else scale
@@ -134,7 +141,8 @@ def _run_lidar(args) -> int:
             after[:, :3] -= origin
             shown = dataclasses.replace(res, points=after)
         plot_fog_result(args.plot, before, shown,
-                        title=f"{Path(args.input).name}: MOR {fog.mor_m:.0f} m, {sensor.model}, "
+                        title=f"{Path(args.input).name}: MOR {ground_fog(fog).mor_m:.0f} m"
+                              f"{'' if isinstance(fog, Fog) else ' ' + type(fog).__name__}, {sensor.model}, "
                               f"{args.mode} mode")
     c = res.counts()
     print(f"{args.output}: {res.points.shape[0]} points; " +
@@ -153,10 +161,15 @@ def _run_power(args) -> int:
     return 0
 
 
-def _add_fog_args(p: argparse.ArgumentParser) -> None:
+def _add_fog_args(p: argparse.ArgumentParser, heterogeneous: bool = True) -> None:
     from fogsim.cli.common import add_fog_arguments, deprecated_alias  # noqa: PLC0415
 
-    add_fog_arguments(p, multiple=False, height=False)  # the LiDAR model is homogeneous
+    add_fog_arguments(p, multiple=False, height=heterogeneous)
+    if heterogeneous:
+        p.add_argument("--sensor-position", dest="sensor_position", type=_sensor_origin,
+                       default=(0.0, 0.0, 1.73), metavar="X,Y,Z",
+                       help="where the sensor sits in the fog's world frame (z up, ground at 0), "
+                       "for --height-fog / --fog-field (default 0,0,1.73: KITTI's mounting height)")
     # 0.1.0 spelling (the LiDAR papers' alpha), kept for one release
     p.add_argument("--alpha", dest="beta", type=positive_float("--alpha"),
                    action=deprecated_alias("--beta"), help=argparse.SUPPRESS)
@@ -199,6 +212,6 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=_run_lidar)
 
     q = subparsers.add_parser("lidar-power", help="plot received power of hard and fog returns")
-    _add_fog_args(q)
+    _add_fog_args(q, heterogeneous=False)
     q.add_argument("--plot", required=True, help="output picture (.png, .pdf, .svg, ...)")
     q.set_defaults(func=_run_power)

@@ -119,6 +119,7 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
     for m in media:
         if not isinstance(m, FogMedium):
             raise FogsimInputError(f"media: {m!r} is not a fog medium (fogsim.Fog, ExponentialHeightFog)")
+        medium_from_dict(m.stated())  # the workers rebuild it from its record: refuse what can't be
     if not media:
         raise FogsimInputError("media: expected at least one fog")
     check_unique_names(media, medium_label, "fog (--mor/--beta/--preset)")

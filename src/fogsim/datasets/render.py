@@ -210,8 +210,10 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
                 fog = "height"
             if fog != "height":
                 raise FogsimInputError(f"fog={fog!r} with a height fog medium: expected 'height'")
-        elif not isinstance(m, Fog):
-            raise FogsimInputError(f"media: {m!r}: expected fogsim.Fog or ExponentialHeightFog")
+        elif not isinstance(m, Fog) and m.stated().get("type") != "FogFieldSpec":
+            raise FogsimInputError(f"media: {type(m).__name__}: expected fogsim.Fog, "
+                                   "ExponentialHeightFog or a field built from a spec "
+                                   "(fogsim.physics.field_spec.field_from_spec; the workers rebuild it)")
     lightings = list(lightings)
     bad = [x for x in lightings if x not in LIGHTINGS]
     if bad or not lightings:

@@ -138,8 +138,11 @@ class ImageGeometry:
 
     Give ``depth_m`` (planar z-depth, needs ``intrinsics``) or ``distance_m`` (camera-to-point ray
     distance), in metres, ``inf`` = sky, NaN = unknown. For a heterogeneous medium the rays are
-    placed in its world frame (``z`` up, ground at the medium's ground height): the camera sits at
-    ``(0, 0, camera_height_m)``, looks along ``+x``, pitched up by ``camera_pitch_rad``.
+    placed in its world frame (``z`` up, ground at the medium's ground height): by default the
+    camera sits at ``(0, 0, camera_height_m)``, looks along ``+x``, pitched up by
+    ``camera_pitch_rad``; ``camera_to_world`` (4, 4) gives any pose instead (rotation from OpenCV
+    camera axes to world axes, and the camera position), e.g. a scene's
+    :meth:`fogsim.scene.CameraPose.to_world` so a 3-D fog field is seen where it is.
     """
 
     depth_m: np.ndarray | None = None
@@ -147,8 +150,16 @@ class ImageGeometry:
     intrinsics: Intrinsics | None = None
     camera_height_m: float = 1.5
     camera_pitch_rad: float = 0.0
+    camera_to_world: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.camera_to_world is not None:
+            t = np.asarray(self.camera_to_world, dtype=np.float64)
+            if t.shape != (4, 4) or not np.all(np.isfinite(t)) or \
+                    not np.allclose(t[:3, :3] @ t[:3, :3].T, np.eye(3), atol=1e-6):
+                raise FogsimInputError("camera_to_world: expected a finite 4x4 rigid transform "
+                                       "(orthonormal rotation, camera position)")
+            object.__setattr__(self, "camera_to_world", t)
         if (self.depth_m is None) == (self.distance_m is None):
             raise FogsimInputError("geometry: give exactly one of depth_m= (z-depth, with intrinsics) "
                                    "or distance_m=")
@@ -184,6 +195,8 @@ class ImageGeometry:
             raise FogsimInputError("a heterogeneous medium needs intrinsics= to know where each "
                                    "pixel's ray goes")
         cam = ray_directions(shape, self.intrinsics)  # x right, y down, z forward
+        if self.camera_to_world is not None:
+            return cam @ self.camera_to_world[:3, :3].T
         cp, sp = math.cos(self.camera_pitch_rad), math.sin(self.camera_pitch_rad)
         # camera axes in the world: right = -y, down = (sp, 0, -cp), forward = (cp, 0, sp)
         rot = np.array([[0.0, sp, cp], [-1.0, 0.0, 0.0], [0.0, -cp, sp]])
@@ -191,6 +204,8 @@ class ImageGeometry:
 
     @property
     def origin_m(self) -> np.ndarray:
+        if self.camera_to_world is not None:
+            return self.camera_to_world[:3, 3].copy()
         return np.array([0.0, 0.0, float(self.camera_height_m)])
 
 
@@ -512,8 +527,8 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
     if isinstance(med, ExponentialHeightFog):
         info.update({"height_fog_sigma_t_ground_per_m": med.sigma_t_ground_per_m,
                      "height_fog_scale_height_m": med.scale_height_m,
-                     "height_fog_sigma_t_camera_per_m": float(med.sigma_t_at(geo.camera_height_m)),
-                     "camera_height_m": geo.camera_height_m, "camera_pitch_rad": geo.camera_pitch_rad})
+                     "height_fog_sigma_t_camera_per_m": float(med.sigma_t_at(geo.origin_m[2])),
+                     "camera_height_m": float(geo.origin_m[2]), "camera_pitch_rad": geo.camera_pitch_rad})
     d = raw.astype(np.float64)
     if (d < 0).any():
         raise FogsimInputError(f"{geo.name}: contains negative values (min {np.nanmin(d):g}); "

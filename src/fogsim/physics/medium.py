@@ -143,6 +143,13 @@ def medium_from_dict(d: dict) -> FogMedium:
     rest = {k: v for k, v in d.items() if k != "type"}
     if kind == "Fog":
         return Fog.from_dict(rest)
+    if kind == "FogFieldSpec":  # a field built from a spec: rebuilt from it (same fog, same seed)
+        from fogsim.physics.field_spec import rebuild
+
+        return rebuild(d)
+    if kind == "FogField":
+        raise FogsimInputError("a FogField record describes a grid (its digest), it cannot rebuild "
+                               "it: save the field (FogField.to_npz) and give the .npz file")
     if kind == "ExponentialHeightFog":
         if "ground" not in rest:
             raise FogsimInputError("ExponentialHeightFog: expected a 'ground' fog entry")
@@ -151,7 +158,8 @@ def medium_from_dict(d: dict) -> FogMedium:
         if unknown:
             raise FogsimInputError(f"ExponentialHeightFog: unknown keys {sorted(unknown)}")
         return ExponentialHeightFog(ground, **{k: float(v) for k, v in rest.items()})
-    raise FogsimInputError(f"medium type {kind!r}: expected 'Fog' or 'ExponentialHeightFog'")
+    raise FogsimInputError(f"medium type {kind!r}: expected 'Fog', 'ExponentialHeightFog' or "
+                           "'FogFieldSpec'")
 
 
 def medium_label(medium: Any) -> str:
@@ -165,6 +173,13 @@ def medium_label(medium: Any) -> str:
     """
     from fogsim.physics.fog import Fog
 
+    spec = getattr(medium, "_spec", None)  # a field built from a spec: its fog, kind and seed
+    if spec is not None:
+        given = getattr(medium, "_given_fog", None) or medium.fog
+        return f"{medium_label(given)}_{medium.kind}_seed{spec.seed}"
+    if hasattr(medium, "density") and isinstance(getattr(medium, "fog", None), Fog):  # a grid
+        digest = medium.digest()[:8] if hasattr(medium, "digest") else "grid"
+        return f"{medium_label(medium.fog)}_{getattr(medium, 'kind', 'field')}_{digest}"
     ground = medium if isinstance(medium, Fog) else getattr(medium, "ground_fog", lambda: None)()
     if not isinstance(ground, Fog):
         raise FogsimInputError(f"medium {medium!r}: no label for this medium type")

@@ -339,6 +339,21 @@ class CameraPose:
         yaw = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
         return yaw @ pitch @ r0 @ roll
 
+    def to_world(self) -> np.ndarray:
+        """Camera-to-world transform (4, 4): :meth:`rotation` and the position, as
+        :class:`fogsim.image.ImageGeometry` ``camera_to_world`` takes it.
+
+        Examples
+        --------
+        >>> from fogsim.scene import CameraPose
+        >>> CameraPose(position_m=(1.0, 2.0, 1.5)).to_world()[:3, 3]
+        array([1. , 2. , 1.5])
+        """
+        t = np.eye(4)
+        t[:3, :3] = self.rotation()
+        t[:3, 3] = self.position_m
+        return t
+
     def pixel_rays(self, intrinsics: Intrinsics, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
         """World-space rays through every pixel centre.
 

@@ -1,0 +1,160 @@
+"""Benchmark of heterogeneous fog fields (median of several runs, one thread). Not a test; run:
+``python bench/bench_field.py`` (``--quick`` for fewer repetitions).
+
+Cases (the targets of issue 11, one core):
+
+* camera: the optical depth of every pixel ray of a 2048 x 1024 image through a 128^3 field
+  (fBm banks over a 600 m x 600 m x 121 m box; a pinhole camera 1.5 m above the ground, ground
+  distances up to 300 m, the sky to the box exit) -- 64-step march <= 150 ms;
+* LiDAR: 115,200 beams (64 x 1800, -24.9 .. +2 deg) through the same field, ground hits up to
+  120 m -- <= 10 ms;
+* advection: one semi-Lagrangian step of the 128^3 field -- <= 20 ms.
+
+Baselines in the same run: the numpy midpoint march the path tracer's GridFog used before
+(half-voxel steps; on a 1/32 row subset of the image, scaled), and ``scipy.ndimage.shift``
+(order 1) for advection.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # one thread (before numba is imported)
+
+import argparse
+import time
+
+import numpy as np
+
+from fogsim.cpuinfo import cpu_name
+from fogsim.physics import Fog
+from fogsim.physics.field import FogField, advect, fbm_banks
+
+
+def _median_ms(fn, reps: int) -> float:
+    fn()  # warm-up (JIT / numba cache load)
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(ts))
+
+
+def numpy_march(field: FogField, o: np.ndarray, u: np.ndarray, d: np.ndarray,
+                steps: int | None = None) -> np.ndarray:
+    """The former ``GridFog._march`` (numpy midpoint rule in steps of half the smallest voxel,
+    trilinear by scipy map_coordinates): the baseline; ``steps``: that many steps per ray instead
+    (the same work as the kernel's march)."""
+    from scipy.ndimage import map_coordinates
+
+    lo, hi = np.asarray(field.bounds_min_m), np.asarray(field.bounds_max_m)
+    step = 0.5 * float(((hi - lo) / np.asarray(field.density.shape[::-1])).min())
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / u
+        t0 = np.where(u != 0, (lo - o) * inv, -np.inf)
+        t1 = np.where(u != 0, (hi - o) * inv, np.inf)
+    inside_axis = (u != 0) | ((o >= lo) & (o <= hi))
+    tn = np.maximum(np.max(np.where(inside_axis, np.minimum(t0, t1), np.inf), axis=-1), 0.0)
+    tf = np.minimum(np.min(np.where(inside_axis, np.maximum(t0, t1), -np.inf), axis=-1), d)
+    length = np.where(tf > tn, tf - tn, 0.0)
+    n_steps = steps or max(1, int(np.ceil(float(length.max(initial=0.0)) / step)))
+    frac = (np.arange(n_steps) + 0.5) / n_steps
+    pts = o[:, None, :] + (tn[:, None] + frac[None, :] * length[:, None])[..., None] * u[:, None, :]
+    uu = (pts.reshape(-1, 3) - lo) / (hi - lo)
+    nz, ny, nx = field.density.shape
+    coords = np.stack([uu[:, 2] * nz - 0.5, uu[:, 1] * ny - 0.5, uu[:, 0] * nx - 0.5])
+    v = map_coordinates(field.density, coords, order=1, mode="nearest").reshape(pts.shape[:-1])
+    return field.fog.sigma_t_per_m * v.sum(axis=1) * length / n_steps
+
+
+def camera_rays(width: int = 2048, height: int = 1024):
+    from fogsim.camera import Intrinsics
+    from fogsim.image import ImageGeometry
+
+    k = Intrinsics(fx=2262.0, fy=2262.0, cx=(width - 1) / 2, cy=(height - 1) / 2)
+    geo = ImageGeometry.from_distance(np.zeros((height, width)), k, camera_height_m=1.5)
+    u = geo.world_directions((height, width))
+    with np.errstate(divide="ignore"):
+        d = np.where(u[..., 2] < 0, np.minimum(1.5 / -u[..., 2], 300.0), np.inf)
+    return geo.origin_m, np.ascontiguousarray(u), d
+
+
+def lidar_beams():
+    el = np.deg2rad(np.linspace(-24.9, 2.0, 64))
+    az = np.linspace(-np.pi, np.pi, 1800, endpoint=False)
+    E, A = np.meshgrid(el, az, indexing="ij")
+    u = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
+    with np.errstate(divide="ignore"):
+        d = np.where(u[:, 2] < 0, np.minimum(1.7 / -u[:, 2], 120.0), 120.0)
+    return np.array([0.0, 0.0, 1.7]), np.ascontiguousarray(u), d
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = ap.parse_args()
+    reps = 3 if args.quick else 7
+    fog = Fog.from_mor(150.0)
+    field = fbm_banks(fog, np.random.default_rng(0), shape=(128, 128, 128), extent_m=300.0, top_m=120.0)
+    m64 = field.with_steps(64)
+    rows: list[tuple[str, float, str, str]] = []
+
+    o, u, d = camera_rays()
+    n_px = d.size
+    rows.append(("camera 2048x1024: 64-step march", _median_ms(lambda: m64.optical_depth_along(o, u, d), reps),
+                 f"{n_px}", "<= 150"))
+    rows.append(("camera 2048x1024: exact (cell DDA)", _median_ms(lambda: field.optical_depth_along(o, u, d), 2),
+                 f"{n_px}", ""))
+    sub = slice(None, None, 32)  # every 32nd row: 1/32 of the rays, in the numpy baseline's memory
+    us, ds = u[sub].reshape(-1, 3), d[sub].reshape(-1)
+    oo = np.broadcast_to(o, us.shape)
+    t_np = _median_ms(lambda: numpy_march(field, oo, us, ds), 1) * (n_px / ds.size)
+    rows.append(("camera: numpy march (old GridFog, 1/32 scaled)", t_np, f"{n_px}", ""))
+    t_np64 = _median_ms(lambda: numpy_march(field, oo, us, ds, 64), 1) * (n_px / ds.size)
+    rows.append(("camera: numpy 64-step march (1/32 scaled)", t_np64, f"{n_px}", ""))
+    ref = field.optical_depth_along(oo, us, ds)
+    err64 = np.abs(m64.optical_depth_along(oo, us, ds) - ref).max()
+    errnp = np.abs(numpy_march(field, oo, us, ds) - ref).max()
+
+    ol, ul, dl = lidar_beams()
+    rows.append(("LiDAR 115k beams: 64-step march", _median_ms(lambda: m64.optical_depth_along(ol, ul, dl), reps),
+                 f"{dl.size}", "<= 10"))
+    rows.append(("LiDAR 115k beams: exact (cell DDA)", _median_ms(lambda: field.optical_depth_along(ol, ul, dl), reps),
+                 f"{dl.size}", "<= 10"))
+    m16 = field.with_steps(16)
+    rows.append(("LiDAR 115k beams: 16-step march", _median_ms(lambda: m16.optical_depth_along(ol, ul, dl), reps),
+                 f"{dl.size}", ""))
+    olb = np.broadcast_to(ol, ul.shape)
+    rows.append(("LiDAR: numpy march (old GridFog)", _median_ms(lambda: numpy_march(field, olb, ul, dl), 1),
+                 f"{dl.size}", ""))
+    rows.append(("LiDAR: numpy 64-step march", _median_ms(lambda: numpy_march(field, olb, ul, dl, 64), 3),
+                 f"{dl.size}", ""))
+
+    wind = np.array([3.0, 1.0, 0.0])
+    rows.append(("advect 128^3, one step (0.1 s)", _median_ms(lambda: advect(field, wind, 0.1), reps),
+                 f"{field.density.size}", "<= 20"))
+    rows.append(("advect 128^3 + diffusion 0.5 m^2/s", _median_ms(lambda: advect(field, wind, 0.1, 0.5), reps),
+                 f"{field.density.size}", ""))
+
+    def scipy_shift():
+        from scipy.ndimage import shift
+
+        vx, vy, _ = field.voxel_size_m
+        return shift(field.density, (0.0, 0.1 * wind[1] / vy, 0.1 * wind[0] / vx), order=1, mode="nearest")
+
+    rows.append(("advect: scipy.ndimage.shift (order 1)", _median_ms(scipy_shift, reps),
+                 f"{field.density.size}", ""))
+
+    print("# Heterogeneous fog field benchmark (fogsim.physics.field)")
+    print(f"# CPU: {cpu_name()}; numpy {np.__version__}; NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}")
+    print(f"# field: fbm_banks 128^3 over {field.bounds_min_m} .. {field.bounds_max_m}, "
+          f"voxel {tuple(round(v, 2) for v in field.voxel_size_m)} m")
+    print(f"{'case':50s} {'ms':>9s} {'items':>9s} {'target ms':>10s}")
+    for name, ms, n, target in rows:
+        print(f"{name:50s} {ms:9.1f} {n:>9s} {target:>10s}")
+    print(f"# camera subset, max |tau - exact|: 64-step {err64:.2e}, numpy march {errnp:.2e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1491 @@
+r"""Heterogeneous 3-D fog fields: a :class:`~fogsim.physics.fog.Fog` times a voxel density grid.
+
+A :class:`FogField` is the extinction field
+
+.. math::  \sigma_t(\mathbf{x}, \lambda) = \sigma_{t,\mathrm{ref}}\,(\lambda/\lambda_0)^{-q}\,\rho(\mathbf{x})
+
+with the reference :class:`~fogsim.physics.fog.Fog` (its extinction is the one where the relative
+density :math:`\rho = 1`; albedo, HG ``g``, Angstrom exponent ``q``, LiDAR backscatter ``k`` and the
+contrast its visibility was stated at are the field's) and :math:`\rho` an ``(nz, ny, nx)`` float32
+grid :math:`\geq 0` spanning a world box (metres, ``z`` up). :math:`\rho` is trilinear with Mitsuba's
+``gridvolume`` convention: voxel values sit at the cell centres, the field is clamped (constant)
+in the half cells at the faces, and it is 0 outside the box. It satisfies
+:class:`~fogsim.physics.medium.FogMedium`, so the image plan (:func:`fogsim.image.fog_image`), the
+LiDAR plan and the path tracer (:meth:`FogField.mitsuba_medium`) all see the same fog; the path
+tracer's :class:`fogsim.render.media.GridFog` *is* this class.
+
+Optical depth (``docs/heterogeneous.md#the-integrator``)
+--------------------------------------------------------
+Each ray is clipped to the box (slab test), then integrated by one of two numba kernels
+(``nogil``, ``cache=True``):
+
+* ``steps=None`` (default) -- **exact**: a 3-D DDA walks the ray through the cells of the dual
+  grid (the boxes between neighbouring cell centres, and the clamped half cells at the faces).
+  Inside one such cell the trilinear field along the ray is a cubic polynomial in the distance
+  ``s``, which 2-point Gauss-Legendre integrates exactly; the result is the exact integral of the
+  trilinear field up to floating-point rounding (a constant field gives ``sigma_t * length`` to
+  ~1e-15), at a cost proportional to the number of cells crossed.
+* ``steps=n`` -- a fixed ``n``-step midpoint march over the clipped segment (the "64-step march"
+  of real-time renderers): exact for a constant field, second-order otherwise, a fixed cost per
+  ray, vectorised (float32 samples, float64 sums).
+
+:meth:`FogField.sample_distance_m` inverts the cumulative optical depth of the same integrator
+(Newton on the exact quartic inside the cell for ``steps=None``; linear inside the step for the
+march). The ambient light model of the image plan is unchanged: uniform in-scattered airlight, for
+which :math:`I = tR + (1 - t)L` with :math:`t = e^{-\tau}` is exact for any extinction field
+(``docs/physics.md#atmospheric-scattering-model-koschmieder``).
+
+Generators and time
+-------------------
+:func:`fbm_banks` (fBm value noise thresholded into banks), :func:`worley_patches` (cellular
+patches), :func:`ground_fog` (exponential with a top: the voxelised
+:class:`~fogsim.physics.heterogeneous.ExponentialHeightFog`), :func:`valley_fog` (fog pooled in a
+valley of a terrain ``z_ground(x, y)``) and :func:`visibility_gradient` (a horizontal ramp between
+two fogs) each return a :class:`FogField`; randomness comes only from an explicit
+:class:`numpy.random.Generator`. :func:`advect` moves a field with the wind (semi-Lagrangian,
+trilinear backtrace) and diffuses it; :class:`FieldSequence` gives the field at frame times so the
+frames of a sequence see the same drifting fog.
+
+Numba is imported, and the kernels compiled (or loaded from numba's cache), on first use:
+importing this module costs numpy only.
+
+Examples
+--------
+>>> import numpy as np
+>>> from fogsim.physics import Fog
+>>> from fogsim.physics.field import FogField
+>>> f = FogField(Fog.from_mor(150.0), np.ones((2, 2, 2), np.float32), (-500, -500, 0), (500, 500, 100))
+>>> o, u = np.array([0.0, 0.0, 1.5]), np.array([1.0, 0.0, 0.0])
+>>> round(float(np.exp(-f.optical_depth_along(o, u, 150.0))), 6)  # a constant field is a Fog
+0.05
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import threading
+import zipfile
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fogsim.errors import FogsimInputError
+from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
+from fogsim.physics.medium import angstrom_ratio, as_points, check_rng
+
+#: Format tag of :meth:`FogField.to_npz` files.
+NPZ_FORMAT = "fogsim.FogField"
+NPZ_VERSION = 1
+#: Largest grid :meth:`FogField.from_npz` loads (voxels), against hostile headers.
+MAX_NPZ_VOXELS = 512 ** 3
+
+_GL = 0.5773502691896257  # 1/sqrt(3): 2-point Gauss-Legendre nodes at mid +- half/sqrt(3)
+
+# ---------------------------------------------------------------------------------------------
+# numba kernels, compiled on first use (importing this module does not import numba)
+# ---------------------------------------------------------------------------------------------
+_KERNELS: list[tuple[str, dict]] = []
+_JIT_LOCK = threading.Lock()
+_JIT_READY = False
+
+
+def _kernel(**opts: Any) -> Callable:
+    """Mark a module-level function as a numba kernel (``njit(nogil=True, cache=True, **opts)``
+    applied by :func:`_jit`; kernels call each other through the module globals)."""
+    def deco(fn: Callable) -> Callable:
+        _KERNELS.append((fn.__name__, opts))
+        return fn
+    return deco
+
+
+def _jit() -> None:
+    """Compile (or load from numba's cache) every kernel, once per process, thread-safe."""
+    global _JIT_READY
+    if _JIT_READY:
+        return
+    with _JIT_LOCK:
+        if _JIT_READY:
+            return
+        import numba
+
+        g = globals()
+        for name, opts in _KERNELS:
+            g[name] = numba.njit(nogil=True, cache=True, **opts)(g[name])
+        _JIT_READY = True
+
+
+_REASSOC = {"reassoc", "contract", "nsz", "arcp"}  # vectorised sums; inf and NaN keep their meaning
+
+
+@_kernel()
+def _check_rays(o, u, d):
+    """0, or an error code: 1 non-unit direction, 2 bad distance (< 0 or NaN), 3 non-finite
+    origin (branch-free reductions over each array's own rows, so they vectorise)."""
+    bad = False
+    for i in range(u.shape[0]):
+        ux, uy, uz = u[i, 0], u[i, 1], u[i, 2]
+        bad |= not (abs(math.sqrt(ux * ux + uy * uy + uz * uz) - 1.0) < 1e-6)
+    if bad:
+        return 1
+    for i in range(d.shape[0]):
+        bad |= not (d[i] >= 0.0)
+    if bad:
+        return 2
+    for i in range(o.shape[0]):
+        bad |= not (math.isfinite(o[i, 0]) and math.isfinite(o[i, 1]) and math.isfinite(o[i, 2]))
+    if bad:
+        return 3
+    return 0
+
+
+@_kernel(inline="always")
+def _clip(ox, oy, oz, ux, uy, uz, d, geo):
+    """[tn, tf] of the ray [0, d] inside the box (slab test; tf <= tn: it misses)."""
+    tn = 0.0
+    tf = d
+    for a in range(3):
+        o_a = ox if a == 0 else (oy if a == 1 else oz)
+        u_a = ux if a == 0 else (uy if a == 1 else uz)
+        lo, hi = geo[a], geo[3 + a]
+        if u_a != 0.0:
+            inv = 1.0 / u_a
+            t0 = (lo - o_a) * inv
+            t1 = (hi - o_a) * inv
+            if t0 > t1:
+                t0, t1 = t1, t0
+            tn = max(tn, t0)
+            tf = min(tf, t1)
+        elif o_a < lo or o_a > hi:
+            return 0.0, -1.0
+    return tn, tf
+
+
+@_kernel(inline="always")
+def _piece(A, B, t, n):
+    """Index of the dual cell (between cell centres c and c + 1; -1 and n - 1 are the clamped
+    half cells) that the line g = A + B s occupies just after s = t."""
+    g = A + B * t
+    c = math.ceil(g) - 1.0 if B < 0.0 else math.floor(g)
+    c = max(c, -1.0)
+    c = min(c, n - 1.0)
+    return int(c)
+
+
+@_kernel(inline="always")
+def _next_crossing(A, invB, B, c, n):
+    """Distance at which g = A + B s leaves dual cell c (inf: it never does); invB = 1 / B."""
+    if B > 0.0:
+        if c + 1 <= n - 1:
+            return (c + 1 - A) * invB
+        return math.inf
+    if B < 0.0:
+        if c >= 0:
+            return (c - A) * invB
+        return math.inf
+    return math.inf
+
+
+@_kernel(inline="always")
+def _frac(A, B, i, s):
+    f = A + B * s - i
+    if f < 0.0:
+        return 0.0
+    if f > 1.0:
+        return 1.0
+    return f
+
+
+@_kernel(inline="always")
+def _cell_value(s, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
+    """Trilinear value at distance s from the 8 corners cc of one cell."""
+    fx = _frac(Ax, Bx, ix, s)
+    fy = _frac(Ay, By, iy, s)
+    fz = _frac(Az, Bz, iz, s)
+    a0 = cc[0] + fx * (cc[1] - cc[0])
+    a1 = cc[2] + fx * (cc[3] - cc[2])
+    a2 = cc[4] + fx * (cc[5] - cc[4])
+    a3 = cc[6] + fx * (cc[7] - cc[6])
+    b0 = a0 + fy * (a1 - a0)
+    b1 = a2 + fy * (a3 - a2)
+    return b0 + fz * (b1 - b0)
+
+
+@_kernel(inline="always")
+def _gl2(t0, t1, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
+    """Exact integral over [t0, t1] of the cubic trilinear restriction (2-point Gauss-Legendre)."""
+    h = 0.5 * (t1 - t0)
+    m = t0 + h
+    off = h * _GL
+    return h * (_cell_value(m - off, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz) +
+                _cell_value(m + off, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz))
+
+
+@_kernel()
+def _solve_in_cell(t, te, r, seg, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
+    """s in [t, te] with the integral over [t, s] equal to r (0 <= r <= seg): safeguarded Newton
+    on the exact quartic (the integral by Gauss-Legendre, the derivative the field value)."""
+    lo, hi = t, te
+    s = t + (te - t) * (r / seg) if seg > 0.0 else t
+    for _ in range(60):
+        F = _gl2(t, s, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
+        diff = F - r
+        if diff < 0.0:
+            lo = s
+        else:
+            hi = s
+        if abs(diff) <= 1e-14 * r or hi - lo <= 1e-13 * (te - t):
+            break
+        f = _cell_value(s, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
+        sn = s - diff / f if f > 0.0 else 0.5 * (lo + hi)
+        if not (lo < sn < hi):
+            sn = 0.5 * (lo + hi)
+        s = sn
+    return s
+
+
+@_kernel()
+def _exact_ray(ox, oy, oz, ux, uy, uz, t, tf, dens, geo, target):
+    """Integral of the density along the ray over [t, tf] (cell-exact DDA); with target >= 0 it
+    stops where the integral reaches target and returns (target, s), else (integral, inf)."""
+    nz, ny, nx = dens.shape
+    Ax = (ox - geo[0]) * geo[6] - 0.5
+    Ay = (oy - geo[1]) * geo[7] - 0.5
+    Az = (oz - geo[2]) * geo[8] - 0.5
+    Bx, By, Bz = ux * geo[6], uy * geo[7], uz * geo[8]
+    iBx = 1.0 / Bx if Bx != 0.0 else 0.0
+    iBy = 1.0 / By if By != 0.0 else 0.0
+    iBz = 1.0 / Bz if Bz != 0.0 else 0.0
+    cx, cy, cz = _piece(Ax, Bx, t, nx), _piece(Ay, By, t, ny), _piece(Az, Bz, t, nz)
+    tx = _next_crossing(Ax, iBx, Bx, cx, nx)
+    ty = _next_crossing(Ay, iBy, By, cy, ny)
+    tz = _next_crossing(Az, iBz, Bz, cz, nz)
+    stx = 1 if Bx > 0.0 else -1
+    sty = 1 if By > 0.0 else -1
+    stz = 1 if Bz > 0.0 else -1
+    acc = 0.0
+    while t < tf:
+        te = min(tx, ty, tz, tf)
+        if te > t:
+            ix = min(max(cx, 0), nx - 2)
+            iy = min(max(cy, 0), ny - 2)
+            iz = min(max(cz, 0), nz - 2)
+            cc = (np.float64(dens[iz, iy, ix]), np.float64(dens[iz, iy, ix + 1]),
+                  np.float64(dens[iz, iy + 1, ix]), np.float64(dens[iz, iy + 1, ix + 1]),
+                  np.float64(dens[iz + 1, iy, ix]), np.float64(dens[iz + 1, iy, ix + 1]),
+                  np.float64(dens[iz + 1, iy + 1, ix]), np.float64(dens[iz + 1, iy + 1, ix + 1]))
+            seg = _gl2(t, te, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
+            if target >= 0.0 and acc + seg >= target:
+                return target, _solve_in_cell(t, te, target - acc, seg, cc,
+                                              Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
+            acc += seg
+            t = te
+        if tx <= te:
+            cx += stx
+            tx = _next_crossing(Ax, iBx, Bx, cx, nx)
+        if ty <= te:
+            cy += sty
+            ty = _next_crossing(Ay, iBy, By, cy, ny)
+        if tz <= te:
+            cz += stz
+            tz = _next_crossing(Az, iBz, Bz, cz, nz)
+        if te >= tf:
+            break
+    return acc, math.inf
+
+
+@_kernel(fastmath=_REASSOC)
+def _march_sum(flat, nz, ny, nx, gx0, gy0, gz0, dx, dy, dz, nsteps):
+    """Sum of the trilinear density (``flat``: the (nz, ny, nx) grid raveled) at g0 + k dg,
+    k < nsteps (float32 samples, float64 sum; vectorised by LLVM with gathers)."""
+    sy = nx
+    sz = nx * ny
+    mx = np.float32(nx - 1)
+    my = np.float32(ny - 1)
+    mz = np.float32(nz - 1)
+    zero = np.float32(0.0)
+    acc = np.float32(0.0)
+    for k in range(nsteps):
+        kk = np.float32(k)
+        gx = min(max(gx0 + kk * dx, zero), mx)
+        gy = min(max(gy0 + kk * dy, zero), my)
+        gz = min(max(gz0 + kk * dz, zero), mz)
+        ix = min(np.int32(gx), np.int32(nx - 2))
+        iy = min(np.int32(gy), np.int32(ny - 2))
+        iz = min(np.int32(gz), np.int32(nz - 2))
+        fx = gx - np.float32(ix)
+        fy = gy - np.float32(iy)
+        fz = gz - np.float32(iz)
+        b = iz * sz + iy * sy + ix
+        a0 = flat[b] + fx * (flat[b + 1] - flat[b])
+        a1 = flat[b + sy] + fx * (flat[b + sy + 1] - flat[b + sy])
+        a2 = flat[b + sz] + fx * (flat[b + sz + 1] - flat[b + sz])
+        a3 = flat[b + sz + sy] + fx * (flat[b + sz + sy + 1] - flat[b + sz + sy])
+        b0 = a0 + fy * (a1 - a0)
+        b1 = a2 + fy * (a3 - a2)
+        acc += b0 + fz * (b1 - b0)
+    return np.float64(acc)
+
+
+@_kernel()
+def _k_tau(o, u, d, dens, geo, nsteps, out):
+    """Density integral of every ray (out[i]); nsteps 0: exact, else an nsteps midpoint march.
+    o, u, d have 1 or len(out) rows. Returns 0 or an error code (_check_rays)."""
+    err = _check_rays(o, u, d)
+    if err != 0:
+        return err
+    nz, ny, nx = dens.shape
+    flat = dens.ravel()
+    n = out.shape[0]
+    mo, mu, md = o.shape[0] > 1, u.shape[0] > 1, d.shape[0] > 1
+    for i in range(n):
+        io = i if mo else 0
+        iu = i if mu else 0
+        ox, oy, oz = o[io, 0], o[io, 1], o[io, 2]
+        ux, uy, uz = u[iu, 0], u[iu, 1], u[iu, 2]
+        tn, tf = _clip(ox, oy, oz, ux, uy, uz, d[i if md else 0], geo)
+        if not tf > tn:
+            out[i] = 0.0
+            continue
+        if nsteps == 0:
+            out[i] = _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, dens, geo, -1.0)[0]
+        else:
+            ds = (tf - tn) / nsteps
+            s0 = tn + 0.5 * ds
+            gx0 = np.float32((ox + s0 * ux - geo[0]) * geo[6] - 0.5)
+            gy0 = np.float32((oy + s0 * uy - geo[1]) * geo[7] - 0.5)
+            gz0 = np.float32((oz + s0 * uz - geo[2]) * geo[8] - 0.5)
+            out[i] = ds * _march_sum(flat, nz, ny, nx, gx0, gy0, gz0, np.float32(ds * ux * geo[6]),
+                                     np.float32(ds * uy * geo[7]), np.float32(ds * uz * geo[8]), nsteps)
+    return 0
+
+
+@_kernel()
+def _trilinear_point(dens, gx, gy, gz):
+    nz, ny, nx = dens.shape
+    gx = min(max(gx, 0.0), nx - 1.0)
+    gy = min(max(gy, 0.0), ny - 1.0)
+    gz = min(max(gz, 0.0), nz - 1.0)
+    ix = min(int(gx), nx - 2)
+    iy = min(int(gy), ny - 2)
+    iz = min(int(gz), nz - 2)
+    fx, fy, fz = gx - ix, gy - iy, gz - iz
+    a0 = dens[iz, iy, ix] + fx * (np.float64(dens[iz, iy, ix + 1]) - dens[iz, iy, ix])
+    a1 = dens[iz, iy + 1, ix] + fx * (np.float64(dens[iz, iy + 1, ix + 1]) - dens[iz, iy + 1, ix])
+    a2 = dens[iz + 1, iy, ix] + fx * (np.float64(dens[iz + 1, iy, ix + 1]) - dens[iz + 1, iy, ix])
+    a3 = dens[iz + 1, iy + 1, ix] + fx * (np.float64(dens[iz + 1, iy + 1, ix + 1]) - dens[iz + 1, iy + 1, ix])
+    b0 = a0 + fy * (a1 - a0)
+    b1 = a2 + fy * (a3 - a2)
+    return b0 + fz * (b1 - b0)
+
+
+@_kernel()
+def _k_sample(o, u, target, dens, geo, nsteps, out):
+    """Distance along each ray where the density integral reaches target[i] (inf: never)."""
+    err = _check_rays(o, u, np.zeros(1))
+    if err != 0:
+        return err
+    n = out.shape[0]
+    mo, mu = o.shape[0] > 1, u.shape[0] > 1
+    for i in range(n):
+        io = i if mo else 0
+        iu = i if mu else 0
+        ox, oy, oz = o[io, 0], o[io, 1], o[io, 2]
+        ux, uy, uz = u[iu, 0], u[iu, 1], u[iu, 2]
+        tn, tf = _clip(ox, oy, oz, ux, uy, uz, math.inf, geo)
+        out[i] = math.inf
+        if not tf > tn:
+            continue
+        if nsteps == 0:
+            out[i] = _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, dens, geo, target[i])[1]
+            continue
+        ds = (tf - tn) / nsteps
+        acc = 0.0
+        for k in range(nsteps):
+            s = tn + (k + 0.5) * ds
+            v = _trilinear_point(dens, (ox + s * ux - geo[0]) * geo[6] - 0.5,
+                                 (oy + s * uy - geo[1]) * geo[7] - 0.5,
+                                 (oz + s * uz - geo[2]) * geo[8] - 0.5)
+            if acc + v * ds >= target[i] and v > 0.0:
+                out[i] = tn + k * ds + (target[i] - acc) / v
+                break
+            acc += v * ds
+    return 0
+
+
+@_kernel()
+def _k_points(p, dens, geo, out):
+    """Trilinear density at points (N, 3), 0 outside the box (faces included)."""
+    for i in range(p.shape[0]):
+        x, y, z = p[i, 0], p[i, 1], p[i, 2]
+        if not (geo[0] <= x <= geo[3] and geo[1] <= y <= geo[4] and geo[2] <= z <= geo[5]):
+            out[i] = 0.0
+            continue
+        out[i] = _trilinear_point(dens, (x - geo[0]) * geo[6] - 0.5, (y - geo[1]) * geo[7] - 0.5,
+                                  (z - geo[2]) * geo[8] - 0.5)
+
+
+@_kernel()
+def _k_shift_x(src, j, w, x0, x1, off, out):
+    """One axis of the semi-Lagrangian backtrace of a uniform displacement, along x (the last
+    axis): out[z, y, x] = w[x, 0] src[z, y, j[x, 0]] + w[x, 1] src[z, y, j[x, 1]]; on the
+    interior x0 <= x < x1 the taps are x + off, x + off + 1 with the weights of x0 (contiguous)."""
+    nz, ny, nx = out.shape
+    a, b = w[x0, 0], w[x0, 1]
+    for z in range(nz):
+        for y in range(ny):
+            row, dst = src[z, y], out[z, y]
+            for x in range(x0):
+                dst[x] = w[x, 0] * row[j[x, 0]] + w[x, 1] * row[j[x, 1]]
+            for x in range(x0, x1):
+                dst[x] = a * row[x + off] + b * row[x + off + 1]
+            for x in range(x1, nx):
+                dst[x] = w[x, 0] * row[j[x, 0]] + w[x, 1] * row[j[x, 1]]
+
+
+@_kernel()
+def _k_shift_rows(src, j, w, axis, out):
+    """The same along y (axis 1) or z (axis 0): whole rows of x at a time (contiguous)."""
+    nz, ny, nx = out.shape
+    for z in range(nz):
+        for y in range(ny):
+            i = z if axis == 0 else y
+            j0, j1, w0, w1 = j[i, 0], j[i, 1], w[i, 0], w[i, 1]
+            z0, y0 = (j0, y) if axis == 0 else (z, j0)
+            z1, y1 = (j1, y) if axis == 0 else (z, j1)
+            if w1 == 0.0:
+                for x in range(nx):
+                    out[z, y, x] = w0 * src[z0, y0, x]
+            else:
+                for x in range(nx):
+                    out[z, y, x] = w0 * src[z0, y0, x] + w1 * src[z1, y1, x]
+
+
+@_kernel()
+def _k_backtrace(src, disp, mode, out):
+    """out at each cell centre = src trilinear at (centre - disp[cell]) in index units; mode 0
+    clamp, 1 zero outside the box, 2 periodic (a spatially varying wind)."""
+    nz, ny, nx = out.shape
+    for z in range(nz):
+        for y in range(ny):
+            for x in range(nx):
+                gz = z - disp[z, y, x, 2]
+                gy = y - disp[z, y, x, 1]
+                gx = x - disp[z, y, x, 0]
+                if mode == 1 and (gx < -0.5 or gx > nx - 0.5 or gy < -0.5 or gy > ny - 0.5 or
+                                  gz < -0.5 or gz > nz - 0.5):
+                    out[z, y, x] = 0.0
+                    continue
+                if mode == 2:
+                    fx, fy, fz = math.floor(gx), math.floor(gy), math.floor(gz)
+                    tx, ty, tz = gx - fx, gy - fy, gz - fz
+                    x0, y0, z0 = int(fx) % nx, int(fy) % ny, int(fz) % nz
+                    x1, y1, z1 = (x0 + 1) % nx, (y0 + 1) % ny, (z0 + 1) % nz
+                    a0 = src[z0, y0, x0] + tx * (src[z0, y0, x1] - src[z0, y0, x0])
+                    a1 = src[z0, y1, x0] + tx * (src[z0, y1, x1] - src[z0, y1, x0])
+                    a2 = src[z1, y0, x0] + tx * (src[z1, y0, x1] - src[z1, y0, x0])
+                    a3 = src[z1, y1, x0] + tx * (src[z1, y1, x1] - src[z1, y1, x0])
+                    b0 = a0 + ty * (a1 - a0)
+                    b1 = a2 + ty * (a3 - a2)
+                    out[z, y, x] = b0 + tz * (b1 - b0)
+                else:
+                    out[z, y, x] = _trilinear_point(src, gx, gy, gz)
+
+
+@_kernel()
+def _k_diffuse(src, cz, cy, cx, periodic, out):
+    """One explicit (FTCS) diffusion step, out = src + sum_a c_a * second difference along a;
+    zero-flux (Neumann) faces, or periodic ones."""
+    nz, ny, nx = src.shape
+    for z in range(nz):
+        zm = z - 1 if z > 0 else (nz - 1 if periodic else 0)
+        zp = z + 1 if z < nz - 1 else (0 if periodic else nz - 1)
+        for y in range(ny):
+            ym = y - 1 if y > 0 else (ny - 1 if periodic else 0)
+            yp = y + 1 if y < ny - 1 else (0 if periodic else ny - 1)
+            for x in range(nx):
+                xm = x - 1 if x > 0 else (nx - 1 if periodic else 0)
+                xp = x + 1 if x < nx - 1 else (0 if periodic else nx - 1)
+                c = src[z, y, x]
+                out[z, y, x] = (c + cx * (src[z, y, xm] + src[z, y, xp] - 2.0 * c)
+                                + cy * (src[z, ym, x] + src[z, yp, x] - 2.0 * c)
+                                + cz * (src[zm, y, x] + src[zp, y, x] - 2.0 * c))
+
+
+# ---------------------------------------------------------------------------------------------
+# the medium
+# ---------------------------------------------------------------------------------------------
+def _check_fog(fog: Any) -> Fog:
+    if not isinstance(fog, Fog):
+        raise FogsimInputError(f"fog: expected a fogsim.physics.Fog, got {type(fog).__name__}")
+    return fog
+
+
+def _rows(a: np.ndarray, tail: tuple[int, ...], batch: tuple[int, ...], n: int) -> np.ndarray:
+    """``a`` (..., *tail) as a writable C-contiguous float64 (1 or n, *tail) array for a kernel
+    (one row when it does not vary over the batch; a view where possible)."""
+    core = a.shape[:a.ndim - len(tail)]
+    if math.prod(core) == 1:
+        return np.array(a.reshape((1,) + tail), dtype=np.float64, order="C")
+    if core != batch:
+        a = np.broadcast_to(a, batch + tail)
+    r = a.reshape((n,) + tail)
+    if r.dtype != np.float64 or not r.flags.c_contiguous or not r.flags.writeable:
+        r = np.array(r, dtype=np.float64, order="C")
+    return r
+
+
+_RAY_ERRORS = {1: "directions: expected unit vectors (|u| = 1)",
+               2: "distances_m: expected distances >= 0 m (inf for no surface), no NaN",
+               3: "origins_m: expected finite coordinates in metres"}
+
+
+@dataclass(frozen=True, eq=False)
+class FogField:
+    """A heterogeneous fog: ``sigma_t(x) = fog.sigma_t_per_m * density(x)`` on a voxel grid.
+
+    Parameters
+    ----------
+    fog : Fog
+        The reference fog: ``sigma_t_per_m`` is the extinction where ``density == 1``; albedo,
+        HG g, Angstrom exponent, LiDAR backscatter k and stated contrast are the field's.
+    density : numpy.ndarray
+        (nz, ny, nx) relative density >= 0 at the voxel centres (stored as float32; every size
+        >= 2), trilinear like Mitsuba's ``gridvolume`` (clamped at the faces), 0 outside the box.
+    bounds_min_m, bounds_max_m : tuple of 3 float
+        World box (x, y, z) the grid spans, metres.
+    kind : str
+        What built it (``"banks"``, ``"height"``, ``"worley"``, ...); for records.
+    steps : int or None
+        ``None``: exact cell-by-cell integration (DDA + Gauss-Legendre, exact for the trilinear
+        field); an int ``n >= 1``: a fixed ``n``-step midpoint march per ray (faster for long
+        rays through fine grids; exact for a constant field).
+    """
+
+    fog: Fog
+    density: np.ndarray
+    bounds_min_m: tuple[float, float, float]
+    bounds_max_m: tuple[float, float, float]
+    kind: str = "field"
+    steps: int | None = None
+
+    def __post_init__(self) -> None:
+        _check_fog(self.fog)
+        d = np.asarray(self.density)
+        if d.dtype.kind not in "fiu":
+            raise FogsimInputError(f"density: expected a real numeric (nz, ny, nx) grid, got dtype {d.dtype}")
+        d = np.asarray(d, np.float32)
+        if d.ndim != 3 or min(d.shape) < 2 or not np.isfinite(d).all() or (d < 0).any():
+            raise FogsimInputError(f"density: expected an (nz, ny, nx) grid of finite values >= 0 "
+                                   f"with every size >= 2, got shape {d.shape}")
+        try:
+            lo = tuple(float(v) for v in self.bounds_min_m)
+            hi = tuple(float(v) for v in self.bounds_max_m)
+        except (TypeError, ValueError):
+            raise FogsimInputError(f"bounds_min_m={self.bounds_min_m!r}, bounds_max_m={self.bounds_max_m!r}: "
+                                   "expected 3 numbers each") from None
+        if len(lo) != 3 or len(hi) != 3 or not all(math.isfinite(a) and math.isfinite(b) and a < b
+                                                   for a, b in zip(lo, hi)):
+            raise FogsimInputError(f"bounds_min_m={lo}, bounds_max_m={hi}: expected finite min < max on every axis")
+        if self.steps is not None and not (isinstance(self.steps, (int, np.integer)) and
+                                           not isinstance(self.steps, bool) and 1 <= self.steps <= 1 << 20):
+            raise FogsimInputError(f"steps={self.steps!r}: expected None (exact) or an int >= 1")
+        if not isinstance(self.kind, str):
+            raise FogsimInputError(f"kind={self.kind!r}: expected a string")
+        dens = np.ascontiguousarray(d).view()
+        dens.flags.writeable = False  # a field is a value: not written through it (a read-only view)
+        object.__setattr__(self, "density", dens)
+        object.__setattr__(self, "bounds_min_m", lo)
+        object.__setattr__(self, "bounds_max_m", hi)
+        if self.steps is not None:
+            object.__setattr__(self, "steps", int(self.steps))
+        n = np.asarray(d.shape[::-1], np.float64)
+        size = np.asarray(hi) - np.asarray(lo)
+        object.__setattr__(self, "_geo", np.concatenate([lo, hi, n / size]).astype(np.float64))
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def constant(cls, fog: Fog, bounds_min_m: tuple, bounds_max_m: tuple, value: float = 1.0,
+                 **kw: Any) -> FogField:
+        """A homogeneous field (2 x 2 x 2 voxels of ``value``): ``fog`` inside the box."""
+        return cls(fog, np.full((2, 2, 2), value, np.float32), bounds_min_m, bounds_max_m, **kw)
+
+    @classmethod
+    def from_function(cls, fog: Fog, density_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], ArrayLike],
+                      bounds_min_m: tuple, bounds_max_m: tuple, shape: tuple[int, int, int],
+                      **kw: Any) -> FogField:
+        """Sample ``density_fn(x, y, z)`` (broadcast world coordinates of the cell centres,
+        shapes (1, 1, nx), (1, ny, 1), (nz, 1, 1)) on an (nz, ny, nx) grid."""
+        shape = _check_shape(shape)
+        x, y, z = _centres(bounds_min_m, bounds_max_m, shape)
+        dens = np.broadcast_to(np.asarray(density_fn(x[None, None, :], y[None, :, None], z[:, None, None]),
+                                          np.float64), shape)
+        return cls(fog, dens.astype(np.float32), bounds_min_m, bounds_max_m, **kw)
+
+    def with_(self, **changes: Any) -> FogField:
+        """A copy with fields changed (``fog``, ``density``, ``steps``, ...)."""
+        return replace(self, **changes)
+
+    def with_steps(self, steps: int | None) -> FogField:
+        """The same field integrated exactly (``None``) or with a fixed ``steps``-step march."""
+        return replace(self, steps=steps)
+
+    # -- geometry -------------------------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.density.shape)  # type: ignore[return-value]
+
+    @property
+    def voxel_size_m(self) -> tuple[float, float, float]:
+        """Cell size (x, y, z) in metres."""
+        return tuple(float(v) for v in 1.0 / self._geo[6:9])  # type: ignore[return-value]
+
+    @property
+    def top_m(self) -> float:
+        """Height of the box top: clear air above."""
+        return self.bounds_max_m[2]
+
+    def cell_centres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World coordinates of the cell centres along x (nx,), y (ny,), z (nz,)."""
+        return _centres(self.bounds_min_m, self.bounds_max_m, self.shape)
+
+    # -- the reference fog ------------------------------------------------------------------------
+    def ground_fog(self) -> Fog:
+        """The reference :class:`Fog` (extinction where ``density == 1``); the name the plans use
+        for a heterogeneous medium's homogeneous part (:class:`~fogsim.image.FogImageResult`)."""
+        return self.fog
+
+    @property
+    def mean_density(self) -> float:
+        """Volume mean of the trilinear density over the box: exactly the mean of the voxels (each
+        axis' clamped piecewise-linear interpolant integrates to the plain sum of its values)."""
+        return float(np.mean(self.density, dtype=np.float64))
+
+    def mean_extinction_per_m(self, wavelength_nm: float | None = None) -> float:
+        """Volume-mean extinction over the box (1/m): the homogeneous model of the same mean."""
+        return self.fog.sigma_t_per_m * self.mean_density * angstrom_ratio(self, wavelength_nm)
+
+    def mean_fog(self) -> Fog:
+        """The homogeneous :class:`Fog` of the same mean extinction (and the same optics)."""
+        return self.fog.with_(sigma_t_per_m=self.fog.sigma_t_per_m * self.mean_density)
+
+    def digest(self) -> str:
+        """Content digest (sha256, 16 hex digits) of the grid's shape and bytes (computed once)."""
+        cached = self.__dict__.get("_digest")
+        if cached is None:
+            h = hashlib.sha256(repr(self.shape).encode())
+            h.update(memoryview(self.density).cast("B"))
+            cached = h.hexdigest()[:16]
+            object.__setattr__(self, "_digest", cached)
+        return cached
+
+    # -- the FogMedium protocol (fogsim.physics.medium) --------------------------------------------
+    albedo = property(lambda self: self.fog.albedo)
+    hg_g = property(lambda self: self.fog.hg_g)
+    angstrom_exponent = property(lambda self: self.fog.angstrom_exponent)
+    reference_wavelength_nm = property(lambda self: self.fog.reference_wavelength_nm)
+    contrast = property(lambda self: self.fog.contrast)
+    is_homogeneous = property(lambda self: False)
+
+    def _sigma(self, wavelength_nm: float | None) -> float:
+        return self.fog.sigma_t_per_m * angstrom_ratio(self, wavelength_nm)
+
+    def density_at(self, points_m: ArrayLike) -> np.ndarray:
+        """Relative density at world points (..., 3) -> (...): trilinear, 0 outside the box."""
+        p = as_points(points_m)
+        flat = _rows(p, (3,), p.shape[:-1], math.prod(p.shape[:-1]))
+        out = np.empty(flat.shape[0])
+        _jit()
+        _k_points(flat, self.density, self._geo, out)
+        return out.reshape(p.shape[:-1])
+
+    def sigma_t_at(self, points_m: ArrayLike) -> np.ndarray:
+        """Extinction (N,) in 1/m at world points (N, 3) at the reference wavelength (the path
+        tracer's name; :meth:`extinction_per_m` keeps the batch shape)."""
+        return self.density_at(np.asarray(points_m, np.float64).reshape(-1, 3)) * self.fog.sigma_t_per_m
+
+    def extinction_per_m(self, points_m: ArrayLike, wavelength_nm: float | None = None) -> np.ndarray:
+        """Extinction at world points (..., 3) -> (...), 1/m."""
+        return self.density_at(points_m) * self._sigma(wavelength_nm)
+
+    def backscatter_per_m_sr(self, points_m: ArrayLike, wavelength_nm: float | None = None) -> np.ndarray:
+        """LiDAR backscatter from the local extinction, ``k sigma_t(x) / ln 20``
+        (:func:`~fogsim.physics.fog.lidar_backscatter_per_m_sr`)."""
+        return np.asarray(lidar_backscatter_per_m_sr(self.extinction_per_m(points_m, wavelength_nm),
+                                                     self.fog.backscatter_k), np.float64)
+
+    def density_integral_along(self, origins_m: ArrayLike, directions: ArrayLike,
+                               distances_m: ArrayLike, steps: int | None = ...) -> np.ndarray:  # type: ignore[assignment]
+        """Integral of the relative density (metres) along each ray [0, d] (``steps``: override
+        :attr:`steps`)."""
+        o = as_points(origins_m, "origins_m")
+        u = as_points(directions, "directions")
+        d = np.asarray(distances_m, dtype=np.float64)
+        batch = np.broadcast_shapes(o.shape[:-1], u.shape[:-1], d.shape)
+        n = math.prod(batch)
+        out = np.empty(n)
+        if n == 0:
+            return out.reshape(batch)
+        nsteps = self.steps if steps is ... else steps
+        _jit()
+        err = _k_tau(_rows(o, (3,), batch, n), _rows(u, (3,), batch, n), _rows(d, (), batch, n),
+                     self.density, self._geo, 0 if nsteps is None else int(nsteps), out)
+        if err:
+            raise FogsimInputError(_RAY_ERRORS[err])
+        return out.reshape(batch)
+
+    def optical_depth_along(self, origins_m: ArrayLike, directions: ArrayLike, distances_m: ArrayLike,
+                            wavelength_nm: float | None = None) -> np.ndarray:
+        """Optical depth of each ray through the field, any batch shape (origins (..., 3), unit
+        directions (..., 3), distances (...) >= 0, ``inf`` allowed): exact per cell
+        (``steps=None``) or an ``steps``-step march (module docstring)."""
+        sigma = self._sigma(wavelength_nm)
+        tau = self.density_integral_along(origins_m, directions, distances_m)
+        return tau * sigma if sigma != 1.0 else tau
+
+    def transmittance_along(self, origins_m: ArrayLike, directions: ArrayLike, distances_m: ArrayLike,
+                            wavelength_nm: float | None = None) -> np.ndarray:
+        """``exp(-optical depth)`` of each ray."""
+        return np.exp(-self.optical_depth_along(origins_m, directions, distances_m, wavelength_nm))
+
+    def sample_distance_m(self, origins_m: ArrayLike, directions: ArrayLike, rng: np.random.Generator,
+                          wavelength_nm: float | None = None) -> np.ndarray:
+        r"""Free-flight distances with density :math:`\sigma_t(s) e^{-\tau(s)}`: the distance where
+        the cumulative optical depth of the integrator reaches :math:`-\ln(1 - \xi)`; ``inf`` when
+        the ray leaves the box first."""
+        o = as_points(origins_m, "origins_m")
+        u = as_points(directions, "directions")
+        batch = np.broadcast_shapes(o.shape[:-1], u.shape[:-1])
+        n = math.prod(batch)
+        xi = check_rng(rng).random(batch)
+        sigma = self._sigma(wavelength_nm)
+        if sigma == 0.0 or n == 0:
+            return np.full(batch, np.inf)
+        target = np.ascontiguousarray((-np.log1p(-xi) / sigma).reshape(n))
+        out = np.empty(n)
+        _jit()
+        err = _k_sample(_rows(o, (3,), batch, n), _rows(u, (3,), batch, n), target, self.density,
+                        self._geo, 0 if self.steps is None else self.steps, out)
+        if err:
+            raise FogsimInputError(_RAY_ERRORS[err])
+        return out.reshape(batch)
+
+    def stated(self) -> dict:
+        """A description for records: the reference fog, the box, the grid's shape, mean and
+        content digest (a grid is data: this does not rebuild it; :meth:`to_npz` does)."""
+        out: dict[str, Any] = {"type": "FogField", "kind": self.kind,
+                               "fog": {k: v for k, v in self.fog.stated().items() if k != "type"},
+                               "shape": list(self.shape), "bounds_min_m": list(self.bounds_min_m),
+                               "bounds_max_m": list(self.bounds_max_m),
+                               "mean_density": self.mean_density, "digest": self.digest()}
+        if self.steps is not None:
+            out["steps"] = self.steps
+        return out
+
+    def mitsuba_medium(self, mi: Any, bounds_min_m: tuple = (), bounds_max_m: tuple = ()) -> dict:
+        """The field exported to Mitsuba in its own box (the caller's bounds are not used):
+        :meth:`to_mitsuba`."""
+        return self.to_mitsuba(mi)
+
+    def to_mitsuba(self, mi: Any) -> dict:
+        """Mitsuba ``heterogeneous`` medium: a ``gridvolume`` of the relative density (the very
+        float32 bytes of :attr:`density`) over the box, ``scale`` = the reference extinction
+        (grey: the path tracer's fog is grey), the ``hg`` phase."""
+        lo, hi = np.asarray(self.bounds_min_m), np.asarray(self.bounds_max_m)
+        to_world = mi.ScalarTransform4f().translate(lo.tolist()).scale((hi - lo).tolist())
+        grid = mi.VolumeGrid(self.density[..., None])
+        f = self.fog
+        return {"type": "heterogeneous", "albedo": float(f.albedo), "scale": float(f.sigma_t_per_m),
+                "sigma_t": {"type": "gridvolume", "grid": grid, "to_world": to_world,
+                            "filter_type": "trilinear"},
+                "phase": {"type": "hg", "g": float(f.hg_g)}}
+
+    # -- files --------------------------------------------------------------------------------
+    def to_npz(self, path: str | os.PathLike[str]) -> None:
+        """Write the field (grid, box, reference fog, kind, steps) to an ``.npz`` file, atomically
+        (:func:`fogsim.io.atomic.atomic_path`); :meth:`from_npz` reads it back equal."""
+        from fogsim.io.atomic import atomic_path
+
+        meta = {"format": NPZ_FORMAT, "version": NPZ_VERSION, "fog": self.fog.stated(),
+                "kind": self.kind, "steps": self.steps}
+        arrays = {"density": self.density, "bounds_min_m": np.asarray(self.bounds_min_m),
+                  "bounds_max_m": np.asarray(self.bounds_max_m),
+                  "meta": np.frombuffer(json.dumps(meta).encode(), np.uint8)}
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+
+    @classmethod
+    def from_npz(cls, path: str | os.PathLike[str], *, max_voxels: int = MAX_NPZ_VOXELS) -> FogField:
+        """Read a field written by :meth:`to_npz`; anything else (missing keys, wrong shape or
+        dtype, NaN, negative density, bad bounds, a huge declared grid) is a one-line
+        :class:`~fogsim.errors.FogsimInputError` naming the file."""
+        return _read_npz(cls, str(path), max_voxels)
+
+    def __repr__(self) -> str:
+        return (f"FogField(kind={self.kind!r}, shape={self.shape}, bounds_min_m={self.bounds_min_m}, "
+                f"bounds_max_m={self.bounds_max_m}, fog={self.fog}, steps={self.steps})")
+
+
+def _read_npz(cls: type, where: str, max_voxels: int) -> FogField:
+    from fogsim.io.npy import read_npy_header
+    from fogsim.physics.medium import medium_from_dict
+
+    want = {"density": 3, "bounds_min_m": 1, "bounds_max_m": 1, "meta": 1}
+    try:
+        zf = zipfile.ZipFile(where)
+    except FileNotFoundError:
+        raise FogsimInputError(f"{where}: no such file") from None
+    except (OSError, zipfile.BadZipFile, ValueError) as exc:
+        raise FogsimInputError(f"{where}: not a FogField .npz file ({' '.join(str(exc).split())})") from None
+    arrays: dict[str, np.ndarray] = {}
+    with zf:
+        names = set(zf.namelist())
+        missing = [k for k in want if f"{k}.npy" not in names]
+        if missing:
+            raise FogsimInputError(f"{where}: not a FogField .npz file (missing {', '.join(missing)})")
+        for key, ndim in want.items():
+            try:
+                with zf.open(f"{key}.npy") as fp:
+                    shape, dtype, _ = read_npy_header(fp, f"{where}[{key}]")
+                    kinds = "u" if key == "meta" else "fiu"
+                    if len(shape) != ndim or dtype.kind not in kinds or dtype.fields is not None \
+                            or dtype.subdtype is not None:
+                        raise FogsimInputError(f"{where}: {key} has shape {shape} dtype {dtype}; expected "
+                                               f"a {ndim}-d {'uint8' if key == 'meta' else 'real'} array")
+                    if key in ("bounds_min_m", "bounds_max_m") and shape != (3,):
+                        raise FogsimInputError(f"{where}: {key} has shape {shape}; expected (3,)")
+                    if key == "density" and math.prod(shape) > max_voxels:
+                        raise FogsimInputError(f"{where}: density grid {shape} has more than "
+                                               f"{max_voxels} voxels (max_voxels=)")
+                    if key == "meta" and shape[0] > 1 << 20:
+                        raise FogsimInputError(f"{where}: meta is {shape[0]} bytes; expected a short record")
+                with zf.open(f"{key}.npy") as fp:
+                    arrays[key] = np.lib.format.read_array(fp, allow_pickle=False)
+            except FogsimInputError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - zlib, zipfile, numpy errors of a damaged file
+                raise FogsimInputError(f"{where}: {key} is unreadable ({' '.join(str(exc).split())})") from None
+    try:
+        meta = json.loads(arrays["meta"].astype(np.uint8).tobytes().decode())
+        if not isinstance(meta, dict) or meta.get("format") != NPZ_FORMAT:
+            raise TypeError("not a FogField record")
+        if meta.get("version") != NPZ_VERSION:
+            raise ValueError(f"version {meta.get('version')!r}, this fogsim reads {NPZ_VERSION}")
+        fog = medium_from_dict(meta["fog"])
+        if not isinstance(fog, Fog):
+            raise TypeError("the reference fog is not a Fog")
+        kind, steps = meta.get("kind", "field"), meta.get("steps")
+    except FogsimInputError as exc:
+        raise FogsimInputError(f"{where}: bad fog record ({exc})") from None
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        raise FogsimInputError(f"{where}: bad meta record ({' '.join(str(exc).split())})") from None
+    dens = arrays["density"]
+    if not np.isfinite(dens).all():
+        raise FogsimInputError(f"{where}: density contains NaN or inf")
+    if (dens < 0).any():
+        raise FogsimInputError(f"{where}: density contains negative values (min {float(dens.min()):g})")
+    try:
+        return cls(fog, dens, tuple(arrays["bounds_min_m"].tolist()), tuple(arrays["bounds_max_m"].tolist()),
+                   kind=kind, steps=steps)
+    except FogsimInputError as exc:
+        raise FogsimInputError(f"{where}: {exc}") from None
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers of the generators
+# ---------------------------------------------------------------------------------------------
+def _positive(name: str, v: Any) -> float:
+    if not (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            and math.isfinite(v) and v > 0):
+        raise FogsimInputError(f"{name}={v!r}: expected a finite value > 0")
+    return float(v)
+
+
+def _finite(name: str, v: Any) -> float:
+    if not (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)):
+        raise FogsimInputError(f"{name}={v!r}: expected a finite number")
+    return float(v)
+
+
+def _unit(name: str, v: Any) -> float:
+    if not (isinstance(v, (int, float, np.integer, np.floating)) and 0.0 <= v <= 1.0):
+        raise FogsimInputError(f"{name}={v!r}: expected a value in [0, 1]")
+    return float(v)
+
+
+def _check_shape(shape: Any) -> tuple[int, int, int]:
+    try:
+        ok = len(shape) == 3 and all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 2
+                                     for s in shape)
+    except TypeError:
+        ok = False
+    if not ok:
+        raise FogsimInputError(f"shape={shape!r}: expected (nz, ny, nx) ints with every size >= 2")
+    return tuple(int(s) for s in shape)  # type: ignore[return-value]
+
+
+def _centres(lo: tuple, hi: tuple, shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    nz, ny, nx = shape
+    return tuple(float(lo[a]) + (np.arange(n) + 0.5) * (float(hi[a]) - float(lo[a])) / n
+                 for a, n in zip(range(3), (nx, ny, nz)))  # type: ignore[return-value]
+
+
+def _xy_box(extent_m: float, center_xy_m: tuple[float, float], bottom_m: float,
+            top_m: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    ext = _positive("extent_m", extent_m)
+    try:
+        cx, cy = (float(v) for v in center_xy_m)
+    except (TypeError, ValueError):
+        raise FogsimInputError(f"center_xy_m={center_xy_m!r}: expected (x, y) in metres") from None
+    if not (math.isfinite(cx) and math.isfinite(cy)):
+        raise FogsimInputError(f"center_xy_m={center_xy_m!r}: expected finite (x, y)")
+    b, t = _finite("bottom_m", bottom_m), _finite("top_m", top_m)
+    if not t > b:
+        raise FogsimInputError(f"top_m={top_m!r}: expected a top above bottom_m={bottom_m!r}")
+    return (cx - ext, cy - ext, b), (cx + ext, cy + ext, t)
+
+
+def _smoothstep(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
+    t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0) if e1 > e0 else (x >= e0).astype(np.float64)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _height_profile(z: np.ndarray, scale_height_m: float | None, ground_m: float = 0.0) -> np.ndarray:
+    if scale_height_m is None:
+        return np.ones_like(z)
+    return np.exp(-np.maximum(z - ground_m, 0.0) / _positive("scale_height_m", scale_height_m))
+
+
+def _value_noise_3d(shape: tuple[int, int, int], cells: tuple[int, int, int],
+                    rng: np.random.Generator) -> np.ndarray:
+    """Smooth value noise in [0, 1] on a grid: random lattice values, cubic-spline blend."""
+    from scipy.ndimage import zoom
+
+    lattice = rng.random(tuple(c + 1 for c in cells))
+    out = zoom(lattice, [s / (c + 1) for s, c in zip(shape, cells)], order=3, mode="nearest",
+               grid_mode=True)
+    return out[: shape[0], : shape[1], : shape[2]]
+
+
+# ---------------------------------------------------------------------------------------------
+# generators
+# ---------------------------------------------------------------------------------------------
+def fbm_banks(fog: Fog, rng: np.random.Generator, *, bank_size_m: float = 80.0, coverage: float = 0.55,
+              scale_height_m: float | None = 40.0, top_m: float = 120.0, extent_m: float = 1200.0,
+              center_xy_m: tuple[float, float] = (0.0, 0.0), shape: tuple[int, int, int] = (24, 96, 96),
+              background: float = 0.15, octaves: int = 3, softness: float = 0.15,
+              bottom_m: float = -1.0, kind: str = "banks") -> FogField:
+    """Patchy fog banks: 3-D fBm value noise thresholded into banks, times a height profile.
+
+    ``density = (background + (1 - background) * smoothstep(c - s, c + s, fbm)) * exp(-z / H)``
+    with ``c = 1 - coverage`` and ``s = softness``; ``fbm`` sums ``octaves`` octaves of value noise
+    (feature sizes ``bank_size_m``, /2, /4, ...; vertical features 4x smaller, amplitudes halving)
+    normalised to [0, 1]. Inside a bank the extinction reaches ``fog.sigma_t_per_m``; between banks
+    it is ``background`` times that. (The path tracer's :func:`fogsim.render.media.noise_bank_fog`
+    is this generator.)
+
+    Parameters
+    ----------
+    fog : Fog
+    rng : numpy.random.Generator
+        The only source of randomness (explicit seed).
+    bank_size_m : float
+        Typical horizontal size of a bank (m).
+    coverage : float
+        Fraction of the volume, roughly, inside banks (0..1).
+    scale_height_m : float or None
+        e-folding height of the profile (None: none); the box spans ``bottom_m .. top_m`` and
+        ``+-extent_m`` around ``center_xy_m``.
+    shape : tuple of 3 int
+        Grid (nz, ny, nx).
+    background : float
+        Relative density between banks (0..1).
+    """
+    _check_fog(fog)
+    check_rng(rng)
+    size = _positive("bank_size_m", bank_size_m)
+    h = None if scale_height_m is None else _positive("scale_height_m", scale_height_m)
+    top = _positive("top_m", top_m)
+    lo, hi = _xy_box(extent_m, center_xy_m, bottom_m, top)
+    coverage, background = _unit("coverage", coverage), _unit("background", background)
+    soft = _positive("softness", softness)
+    if not (isinstance(octaves, (int, np.integer)) and 1 <= octaves <= 12):
+        raise FogsimInputError(f"octaves={octaves!r}: expected an int in 1..12")
+    nz, ny, nx = _check_shape(shape)
+    ext = float(extent_m)
+    dims_m = (top - float(bottom_m), 2 * ext, 2 * ext)
+    fbm = np.zeros((nz, ny, nx))
+    amp_sum = 0.0
+    for octave in range(int(octaves)):
+        feat = size / 2 ** octave
+        cells = tuple(max(1, round(d / (feat if i else feat / 4))) for i, d in enumerate(dims_m))
+        amp = 0.5 ** octave
+        fbm += amp * _value_noise_3d((nz, ny, nx), cells, rng)
+        amp_sum += amp
+    fbm /= amp_sum
+    fbm = (fbm - fbm.min()) / max(float(np.ptp(fbm)), 1e-12)
+    c = 1.0 - coverage
+    x = np.clip((fbm - (c - soft)) / (2 * soft), 0.0, 1.0)
+    bank = x * x * (3 - 2 * x)
+    zc = lo[2] + (np.arange(nz) + 0.5) * (hi[2] - lo[2]) / nz
+    prof = np.exp(-np.maximum(zc, 0.0) / h) if h is not None else np.ones(nz)
+    dens = ((background + (1 - background) * bank) * prof[:, None, None]).astype(np.float32)
+    return FogField(fog, dens, lo, hi, kind=kind)
+
+
+def worley_patches(fog: Fog, rng: np.random.Generator, *, patch_size_m: float = 60.0,
+                   coverage: float = 0.35, aspect: float = 0.25, softness: float = 0.3,
+                   background: float = 0.05, scale_height_m: float | None = None, top_m: float = 60.0,
+                   extent_m: float = 600.0, center_xy_m: tuple[float, float] = (0.0, 0.0),
+                   bottom_m: float = -1.0, shape: tuple[int, int, int] = (16, 96, 96)) -> FogField:
+    """Cellular (Worley) fog patches: blobs around random feature points.
+
+    Feature points are scattered uniformly (one per ``patch_size_m`` cube on average, in a space
+    whose vertical axis is stretched by ``1 / aspect``, over the box and a one-patch margin);
+    ``F1`` is the distance of each voxel to the nearest one. The ``coverage`` fraction of the
+    voxels nearest to a point is inside a patch (the threshold is that quantile of ``F1``), with a
+    smooth edge ``softness`` (relative to the threshold) wide:
+    ``density = background + (1 - background) * (1 - smoothstep(F1 / thr, 1 - s, 1 + s))``,
+    times ``exp(-z / H)`` when ``scale_height_m`` is given.
+
+    Parameters
+    ----------
+    fog : Fog
+    rng : numpy.random.Generator
+        The only source of randomness.
+    patch_size_m : float
+        Mean spacing of the feature points (horizontal, m).
+    coverage : float
+        Fraction of the voxels inside patches (0..1).
+    aspect : float
+        Vertical over horizontal size of a patch (fog patches are flat).
+    """
+    from scipy.spatial import cKDTree
+
+    _check_fog(fog)
+    check_rng(rng)
+    size = _positive("patch_size_m", patch_size_m)
+    asp = _positive("aspect", aspect)
+    soft = _unit("softness", softness)
+    coverage, background = _unit("coverage", coverage), _unit("background", background)
+    lo, hi = _xy_box(extent_m, center_xy_m, bottom_m, _finite("top_m", top_m))
+    shape = _check_shape(shape)
+    # work in a space with z stretched by 1/aspect, where patches are round
+    stretch = np.array([1.0, 1.0, 1.0 / asp])
+    lo_s = np.asarray(lo) * stretch - size
+    hi_s = np.asarray(hi) * stretch + size
+    n_pts = max(1, round(float(np.prod((hi_s - lo_s) / size))))
+    if n_pts > 5_000_000:
+        raise FogsimInputError(f"patch_size_m={patch_size_m!r}: {n_pts} feature points; expected a "
+                               "patch size closer to the box size")
+    pts = lo_s + rng.random((n_pts, 3)) * (hi_s - lo_s)
+    x, y, z = _centres(lo, hi, shape)
+    grid = np.stack(np.meshgrid(z / asp, y, x, indexing="ij"), axis=-1)[..., ::-1].reshape(-1, 3)
+    f1, _ = cKDTree(pts).query(grid, k=1)
+    f1 = f1.reshape(shape)
+    if coverage <= 0.0:
+        patch = np.zeros(shape)
+    else:
+        thr = max(float(np.quantile(f1, coverage)), 1e-12)
+        patch = 1.0 - _smoothstep(1.0 - soft, 1.0 + soft, f1 / thr) if soft > 0 else (f1 <= thr) * 1.0
+    prof = _height_profile(z, scale_height_m)[:, None, None]
+    dens = ((background + (1.0 - background) * patch) * prof).astype(np.float32)
+    return FogField(fog, dens, lo, hi, kind="worley")
+
+
+def ground_fog(fog: Any, scale_height_m: float | None = None, top_m: float | None = None, *,
+               ground_height_m: float | None = None, extent_m: float = 3000.0,
+               center_xy_m: tuple[float, float] = (0.0, 0.0), nz: int = 64,
+               bottom_m: float | None = None) -> FogField:
+    r"""Ground fog: :math:`\rho(z) = e^{-(z - z_g)/H}` up to a top, constant in x and y -- the
+    voxelised :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog` (the one height model;
+    ``fog`` may be one, or its ground-level :class:`Fog` with ``scale_height_m``).
+
+    The box spans ``bottom_m`` (the ground, by default) to the top (``top_m``, or the height
+    fog's own top; ``z_g + 14 H`` where the profile has fallen below 1e-6 if neither is finite)
+    with ``nz`` voxels along z and 2 along x and y; below the ground the density is the ground's.
+    The trilinear profile is piecewise linear between the cell centres (and constant in the half
+    cells at the bottom and the top, so the top is sharp), so the optical depth converges to the
+    closed form as :math:`O(\Delta z^2)`; the relative error is about
+    :math:`(\Delta z / H)^2 / 12` (``docs/heterogeneous.md#accuracy``).
+    """
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    if isinstance(fog, ExponentialHeightFog):
+        hf = fog
+        if scale_height_m is not None or ground_height_m is not None:
+            raise FogsimInputError("ground_fog: an ExponentialHeightFog carries its own scale height and "
+                                   "ground; give scale_height_m=/ground_height_m= only with a Fog")
+    else:
+        if scale_height_m is None:
+            raise FogsimInputError("ground_fog: give scale_height_m= (m) with a Fog")
+        hf = ExponentialHeightFog(_check_fog(fog), _positive("scale_height_m", scale_height_m),
+                                  ground_height_m=0.0 if ground_height_m is None else _finite("ground_height_m", ground_height_m))
+    zg, H = hf.ground_height_m, hf.scale_height_m
+    top = hf.top_m if top_m is None else min(_finite("top_m", top_m), hf.top_m)
+    if not math.isfinite(top):
+        top = zg + 14.0 * H
+    bottom = zg if bottom_m is None else _finite("bottom_m", bottom_m)
+    if not (isinstance(nz, (int, np.integer)) and nz >= 2):
+        raise FogsimInputError(f"nz={nz!r}: expected an int >= 2")
+    lo, hi = _xy_box(extent_m, center_xy_m, bottom, top)
+    return FogField(hf.ground_fog(), hf.density_grid(lo, hi, int(nz)), lo, hi, kind="height")
+
+
+def valley_terrain(depth_m: float = 40.0, half_width_m: float = 150.0, along: str = "x",
+                   floor_m: float = 0.0) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    r"""A valley-shaped ground :math:`z_g = z_0 + D\,(1 - e^{-(c/w)^2})`, ``c`` the coordinate
+    across the valley (``y`` for a valley running along ``x``): ``z_g(x, y)`` for
+    :func:`valley_fog`."""
+    D, w, z0 = _finite("depth_m", depth_m), _positive("half_width_m", half_width_m), _finite("floor_m", floor_m)
+    if along not in ("x", "y"):
+        raise FogsimInputError(f"along={along!r}: expected 'x' or 'y'")
+
+    def z_ground(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        c = np.asarray(y if along == "x" else x, np.float64)
+        return z0 + D * (1.0 - np.exp(-(c / w) ** 2)) + 0.0 * np.asarray(x if along == "x" else y)
+
+    return z_ground
+
+
+def valley_fog(fog: Fog, terrain: Callable[[np.ndarray, np.ndarray], ArrayLike] | None = None, *,
+               pool_height_m: float = 15.0, transition_m: float = 6.0, hill_fog: float = 0.2,
+               hill_scale_height_m: float = 4.0, extent_m: float = 400.0,
+               center_xy_m: tuple[float, float] = (0.0, 0.0), top_m: float | None = None,
+               shape: tuple[int, int, int] = (32, 96, 96)) -> FogField:
+    r"""Valley fog: fog pooled below a level ``pool_height_m`` over a terrain ``z_g(x, y)``, with
+    a thin ground-hugging layer over the hills above it.
+
+    .. math:: \rho = \max\Big(1 - \mathrm{smoothstep}(z_p - \tfrac{w}{2}, z_p + \tfrac{w}{2}, z),\;
+              f_h\, e^{-\max(z - z_g(x, y), 0)/h}\Big)
+
+    (``w = transition_m``, ``f_h = hill_fog``, ``h = hill_scale_height_m``). Inside the ground the
+    density is that of the ground surface above (rays stop at the surface). ``terrain`` is a
+    function of world x, y arrays (metres) returning the ground height; by default
+    :func:`valley_terrain` (a valley 40 m deep along x). The box spans from the lowest ground
+    (less one voxel) to ``top_m`` (default: above the pool and the hill layer).
+    """
+    _check_fog(fog)
+    zp = _finite("pool_height_m", pool_height_m)
+    tr = _positive("transition_m", transition_m)
+    fh = _unit("hill_fog", hill_fog)
+    hh = _positive("hill_scale_height_m", hill_scale_height_m)
+    shape = _check_shape(shape)
+    z_ground = valley_terrain() if terrain is None else terrain
+    if not callable(z_ground):
+        raise FogsimInputError(f"terrain={terrain!r}: expected a function z_ground(x, y) -> heights (m)")
+    lo2, hi2 = _xy_box(extent_m, center_xy_m, 0.0, 1.0)
+    nz, ny, nx = shape
+    x, y, _ = _centres(lo2, hi2, (2, ny, nx))
+    zg = np.asarray(z_ground(x[None, :], y[:, None]), np.float64)
+    zg = np.broadcast_to(zg, (ny, nx))
+    if not np.isfinite(zg).all():
+        raise FogsimInputError("terrain: returned non-finite heights")
+    zmin, zmax = float(zg.min()), float(zg.max())
+    top = max(zp + tr, zmax + (5 * hh if fh > 0 else 0.0)) + 1.0 if top_m is None else _finite("top_m", top_m)
+    bottom = zmin - (top - zmin) / max(nz - 1, 1)
+    if not top > bottom:
+        raise FogsimInputError(f"top_m={top_m!r}: expected a top above the lowest ground ({zmin:g} m)")
+    lo, hi = (lo2[0], lo2[1], bottom), (hi2[0], hi2[1], top)
+    _, _, z = _centres(lo, hi, shape)
+    zz = np.maximum(z[:, None, None], zg[None])  # inside the ground: the surface's density
+    pool = 1.0 - _smoothstep(zp - 0.5 * tr, zp + 0.5 * tr, zz)
+    layer = fh * np.exp(-np.maximum(zz - zg[None], 0.0) / hh)
+    return FogField(fog, np.maximum(pool, layer).astype(np.float32), lo, hi, kind="valley")
+
+
+def visibility_gradient(fog_near: Fog, fog_far: Fog, *, direction: Any = "x", start_m: float = 0.0,
+                        end_m: float = 300.0, ramp: str = "log", extent_m: float = 600.0,
+                        center_xy_m: tuple[float, float] = (0.0, 0.0), top_m: float = 100.0,
+                        bottom_m: float = -1.0, shape: tuple[int, int, int] | None = None) -> FogField:
+    r"""Fog whose extinction ramps along a horizontal direction: ``fog_near`` up to ``start_m``,
+    ``fog_far`` beyond ``end_m`` (positions along the unit ``direction`` from the world origin),
+    geometric in between (``ramp="log"``: the visibility changes by the same factor per metre) or
+    linear in extinction (``"linear"``; used when one of the fogs is clear). Constant in height up
+    to ``top_m``.
+
+    The two fogs must share their optics (albedo, g, Angstrom exponent, backscatter k); the
+    reference fog is ``fog_near`` (``fog_far`` when ``fog_near`` is clear). ``direction`` is
+    ``"x"``, ``"y"``, ``"-x"``, ``"-y"`` or an (x, y) vector; ``shape`` defaults to
+    (2, 2, 128) along x, (2, 128, 2) along y and (2, 128, 128) otherwise.
+    """
+    a, b = _check_fog(fog_near), _check_fog(fog_far)
+    for name in ("albedo", "hg_g", "angstrom_exponent", "backscatter_k", "reference_wavelength_nm"):
+        if getattr(a, name) != getattr(b, name):
+            raise FogsimInputError(f"visibility_gradient: fog_near and fog_far differ in {name} "
+                                   f"({getattr(a, name)!r} vs {getattr(b, name)!r}); one field has one optics")
+    named = {"x": (1.0, 0.0), "-x": (-1.0, 0.0), "y": (0.0, 1.0), "-y": (0.0, -1.0)}
+    if isinstance(direction, str):
+        if direction not in named:
+            raise FogsimInputError(f"direction={direction!r}: expected 'x', 'y', '-x', '-y' or an (x, y) vector")
+        dx, dy = named[direction]
+    else:
+        try:
+            dx, dy = (float(v) for v in direction)
+        except (TypeError, ValueError):
+            raise FogsimInputError(f"direction={direction!r}: expected an (x, y) vector") from None
+        nrm = math.hypot(dx, dy)
+        if not (math.isfinite(nrm) and nrm > 0):
+            raise FogsimInputError(f"direction={direction!r}: expected a non-zero horizontal vector")
+        dx, dy = dx / nrm, dy / nrm
+    s0, s1 = _finite("start_m", start_m), _finite("end_m", end_m)
+    if not s1 > s0:
+        raise FogsimInputError(f"end_m={end_m!r}: expected end_m > start_m={start_m!r}")
+    if ramp not in ("log", "linear"):
+        raise FogsimInputError(f"ramp={ramp!r}: expected 'log' or 'linear'")
+    if shape is None:
+        shape = (2, 2, 128) if dy == 0 else (2, 128, 2) if dx == 0 else (2, 128, 128)
+    shape = _check_shape(shape)
+    lo, hi = _xy_box(extent_m, center_xy_m, bottom_m, top_m)
+    ref = a if a.sigma_t_per_m > 0 else b
+    if ref.sigma_t_per_m == 0:
+        return FogField(ref, np.zeros(shape, np.float32), lo, hi, kind="gradient")
+    x, y, _ = _centres(lo, hi, shape)
+    s = dx * x[None, :] + dy * y[:, None]
+    t = np.clip((s - s0) / (s1 - s0), 0.0, 1.0)
+    sa, sb = a.sigma_t_per_m, b.sigma_t_per_m
+    sig = sa * (sb / sa) ** t if ramp == "log" and sa > 0 and sb > 0 else sa + (sb - sa) * t
+    dens = np.broadcast_to((sig / ref.sigma_t_per_m)[None], shape).astype(np.float32)
+    return FogField(ref, dens, lo, hi, kind="gradient")
+
+
+# ---------------------------------------------------------------------------------------------
+# time: advection and diffusion
+# ---------------------------------------------------------------------------------------------
+_BOUNDARIES = ("clamp", "zero", "periodic")
+
+
+def _taps(n: int, shift: float, boundary: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis trilinear taps of the backtrace ``i - shift`` (index units): (n, 2) indices and
+    weights; ``zero`` keeps the field's own convention (clamped in the half cells at the faces,
+    0 beyond them)."""
+    g = np.arange(n, dtype=np.float64) - shift
+    outside = (g < -0.5) | (g > n - 0.5)
+    if boundary != "periodic":
+        g = np.clip(g, 0.0, n - 1.0)
+    f0 = np.floor(g)
+    w1 = g - f0
+    i0 = f0.astype(np.int64)
+    idx = np.stack([i0, i0 + 1], axis=1)
+    w = np.stack([1.0 - w1, w1], axis=1)
+    if boundary == "periodic":
+        idx %= n
+    else:
+        idx = np.clip(idx, 0, n - 1)
+    if boundary == "zero":
+        w[outside] = 0.0
+    return np.ascontiguousarray(idx), np.ascontiguousarray(w)
+
+
+def _diffuse(dens: np.ndarray, diffusion_m2: float, voxel_m: tuple[float, float, float], periodic: bool) -> np.ndarray:
+    """Diffuse by kappa*t = diffusion_m2 (m^2): explicit steps while few are needed, else the exact
+    spectral solution of the discrete heat equation (DCT for zero-flux faces, FFT periodic)."""
+    hx, hy, hz = voxel_m
+    lam = 2.0 * (1 / hx ** 2 + 1 / hy ** 2 + 1 / hz ** 2)  # explicit stability: kappa dt lam <= 1
+    n_sub = max(1, math.ceil(diffusion_m2 * lam / 0.9))
+    if n_sub <= 8:
+        k = diffusion_m2 / n_sub
+        src = np.array(dens, np.float64)
+        out = np.empty_like(src)
+        _jit()
+        for _ in range(n_sub):
+            _k_diffuse(src, k / hz ** 2, k / hy ** 2, k / hx ** 2, periodic, out)
+            src, out = out, src
+        return src
+    import scipy.fft as sfft
+
+    nz, ny, nx = dens.shape
+    axes_h = ((0, nz, hz), (1, ny, hy), (2, nx, hx))
+    if periodic:
+        spec = sfft.fftn(dens)
+        lam_t = 0.0
+        for ax, n, h in axes_h:
+            k = np.arange(n)
+            lam_a = (2.0 / h ** 2) * (1.0 - np.cos(2.0 * np.pi * k / n))
+            lam_t = lam_t + lam_a.reshape([-1 if i == ax else 1 for i in range(3)])
+        return np.real(sfft.ifftn(spec * np.exp(-diffusion_m2 * lam_t)))
+    spec = sfft.dctn(dens, type=2, norm="ortho")
+    lam_t = 0.0
+    for ax, n, h in axes_h:
+        k = np.arange(n)
+        lam_a = (2.0 / h ** 2) * (1.0 - np.cos(np.pi * k / n))
+        lam_t = lam_t + lam_a.reshape([-1 if i == ax else 1 for i in range(3)])
+    return sfft.idctn(spec * np.exp(-diffusion_m2 * lam_t), type=2, norm="ortho")
+
+
+def _transport(field: FogField, displacement_m: np.ndarray, diffusion_m2: float, boundary: str) -> FogField:
+    if boundary not in _BOUNDARIES:
+        raise FogsimInputError(f"boundary={boundary!r}: expected one of {', '.join(_BOUNDARIES)}")
+    src = field.density
+    vx, vy, vz = field.voxel_size_m
+    _jit()
+    if displacement_m.ndim == 1:
+        # a uniform displacement: the trilinear backtrace is the tensor product of three 1-D
+        # two-tap interpolations, done as three passes (float64 in between)
+        out = src
+        shifts = (displacement_m[2] / vz, displacement_m[1] / vy, displacement_m[0] / vx)
+        for axis, (n, shift) in enumerate(zip(src.shape, shifts)):
+            if shift == 0.0:
+                continue
+            j, w = _taps(n, shift, boundary)
+            nxt = np.empty(src.shape)
+            if axis == 2:
+                x = np.arange(n)
+                m = n // 2
+                off = int(j[m, 0] - m)
+                run = (j[:, 0] == x + off) & (j[:, 1] == x + off + 1) & (w[:, 0] == w[m, 0]) & \
+                    (w[:, 1] == w[m, 1])
+                x0 = m
+                while x0 > 0 and run[x0 - 1]:
+                    x0 -= 1
+                x1 = m + 1 if run[m] else m
+                while run[m] and x1 < n and run[x1]:
+                    x1 += 1
+                if not run[m]:
+                    x0 = x1 = 0
+                _k_shift_x(out, j, w, x0, x1, off, nxt)
+            else:
+                _k_shift_rows(out, j, w, axis, nxt)
+            out = nxt
+    else:
+        disp = np.ascontiguousarray(displacement_m / np.array([vx, vy, vz]), np.float64)
+        out = np.empty(src.shape)
+        _k_backtrace(src, disp, _BOUNDARIES.index(boundary), out)
+    if diffusion_m2 > 0:
+        out = np.maximum(_diffuse(out, diffusion_m2, (vx, vy, vz), boundary == "periodic"), 0.0)
+    # non-negative weights keep the density >= 0 (the spectral diffusion is clipped at 0 above)
+    return replace(field, density=np.asarray(out, np.float32))
+
+
+def _wind(field: FogField, wind_m_per_s: ArrayLike) -> np.ndarray:
+    w = np.asarray(wind_m_per_s, np.float64)
+    if w.shape != (3,) and w.shape != field.shape + (3,):
+        raise FogsimInputError(f"wind_m_per_s: expected (3,) m/s (x, y, z) or a field {field.shape + (3,)}, "
+                               f"got shape {w.shape}")
+    if not np.isfinite(w).all():
+        raise FogsimInputError("wind_m_per_s: expected finite values")
+    return w
+
+
+def advect(field: FogField, wind_m_per_s: ArrayLike, dt_s: float, diffusion_m2_per_s: float = 0.0, *,
+           boundary: str = "clamp") -> FogField:
+    r"""The field ``dt_s`` seconds later, carried by the wind and diffused.
+
+    Semi-Lagrangian advection: each voxel takes the trilinear value of the old field at the point
+    the wind brought it from, :math:`\rho'(\mathbf{x}) = \rho(\mathbf{x} - \mathbf{w}\,\Delta t)`
+    (numba kernel; unconditionally stable, no CFL limit; a uniform wind is a pure shift, so a
+    constant field stays constant and the mass in the interior is conserved exactly; each step
+    smooths by the interpolation, so prefer few long steps -- :class:`FieldSequence` takes one).
+    ``wind_m_per_s`` is (3,) (x, y, z) m/s, or a per-voxel wind (nz, ny, nx, 3) (first-order
+    backtrace). ``boundary``: what flows in at the faces -- ``"clamp"`` (the edge voxels' fog,
+    default), ``"zero"`` (clear air) or ``"periodic"`` (wrap around).
+
+    Then, with ``diffusion_m2_per_s`` :math:`\kappa > 0`, :math:`\partial_t\rho = \kappa\nabla^2\rho`
+    for ``dt_s``: explicit (FTCS) sub-steps within their stability limit when few are needed, else
+    the exact solution of the discretised equation (DCT/FFT); zero-flux faces (periodic with
+    ``"periodic"``), so diffusion conserves the mass.
+    """
+    if not isinstance(field, FogField):
+        raise FogsimInputError(f"field: expected a FogField, got {type(field).__name__}")
+    dt = _finite("dt_s", dt_s)
+    kappa = _finite("diffusion_m2_per_s", diffusion_m2_per_s)
+    if dt < 0 or kappa < 0:
+        raise FogsimInputError(f"dt_s={dt_s!r}, diffusion_m2_per_s={diffusion_m2_per_s!r}: expected >= 0")
+    return _transport(field, _wind(field, wind_m_per_s) * dt, kappa * dt, boundary)
+
+
+class FieldSequence:
+    r"""The fog of a sequence of frames: one field drifting with the wind (optionally gusty) and
+    diffusing, evaluated at any frame time.
+
+    ``at(t)`` is the initial field moved by the wind's displacement up to ``t`` and diffused for
+    ``t``, in *one* semi-Lagrangian step from the initial field (a uniform wind is a shift, so no
+    numerical smoothing accumulates over frames, and the field at a time does not depend on which
+    frames were asked for before). Gusts (``gust_m_per_s > 0``) are an Ornstein-Uhlenbeck
+    perturbation of the wind with correlation time ``gust_time_s``, drawn from ``rng`` on a fixed
+    clock of ``clock_s`` (piecewise linear in between): the same seed gives the same drift.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fogsim.physics import Fog
+    >>> f0 = fbm_banks(Fog.from_mor(100.0), np.random.default_rng(0), shape=(8, 32, 32))
+    >>> seq = FieldSequence(f0, wind_m_per_s=(3.0, 0.0, 0.0))
+    >>> frames = list(seq.frames([0.0, 0.1, 0.2]))  # 10 fps
+    >>> [round(float(seq.displacement_m(t)[0]), 2) for t in (0.0, 0.1, 0.2)]
+    [0.0, 0.3, 0.6]
+    """
+
+    def __init__(self, field: FogField, wind_m_per_s: ArrayLike, *, diffusion_m2_per_s: float = 0.0,
+                 gust_m_per_s: float = 0.0, gust_time_s: float = 5.0, rng: np.random.Generator | None = None,
+                 clock_s: float = 0.1, boundary: str = "clamp") -> None:
+        if not isinstance(field, FogField):
+            raise FogsimInputError(f"field: expected a FogField, got {type(field).__name__}")
+        self.field = field
+        self.wind_m_per_s = np.asarray(wind_m_per_s, np.float64)
+        if self.wind_m_per_s.shape != (3,) or not np.isfinite(self.wind_m_per_s).all():
+            raise FogsimInputError(f"wind_m_per_s={wind_m_per_s!r}: expected a finite (3,) wind in m/s")
+        self.diffusion_m2_per_s = _finite("diffusion_m2_per_s", diffusion_m2_per_s)
+        self.gust_m_per_s = _finite("gust_m_per_s", gust_m_per_s)
+        if self.diffusion_m2_per_s < 0 or self.gust_m_per_s < 0:
+            raise FogsimInputError("diffusion_m2_per_s, gust_m_per_s: expected values >= 0")
+        self.gust_time_s = _positive("gust_time_s", gust_time_s)
+        self.clock_s = _positive("clock_s", clock_s)
+        if boundary not in _BOUNDARIES:
+            raise FogsimInputError(f"boundary={boundary!r}: expected one of {', '.join(_BOUNDARIES)}")
+        self.boundary = boundary
+        if self.gust_m_per_s > 0:
+            self._rng = check_rng(rng)
+        elif rng is not None:
+            check_rng(rng)
+        # gust velocity at the clock nodes, and the displacement it carried up to each node
+        self._gust = [np.zeros(3)]
+        self._gust_disp = [np.zeros(3)]
+
+    def _extend(self, k: int) -> None:
+        a = math.exp(-self.clock_s / self.gust_time_s)
+        sd = self.gust_m_per_s * math.sqrt(1.0 - a * a)
+        while len(self._gust) <= k:
+            g0 = self._gust[-1]
+            g1 = a * g0 + sd * self._rng.standard_normal(3) * np.array([1.0, 1.0, 0.2])
+            self._gust.append(g1)
+            self._gust_disp.append(self._gust_disp[-1] + 0.5 * (g0 + g1) * self.clock_s)
+
+    def displacement_m(self, t_s: float) -> np.ndarray:
+        """How far the fog has moved at time ``t_s`` (s, >= 0): (3,) metres."""
+        t = _finite("t_s", t_s)
+        if t < 0:
+            raise FogsimInputError(f"t_s={t_s!r}: expected a time >= 0 s")
+        disp = self.wind_m_per_s * t
+        if self.gust_m_per_s > 0:
+            k = int(t // self.clock_s)
+            self._extend(k + 1)
+            frac = t - k * self.clock_s
+            g0, g1 = self._gust[k], self._gust[k + 1]
+            gt = g0 + (g1 - g0) * (frac / self.clock_s)
+            disp = disp + self._gust_disp[k] + 0.5 * (g0 + gt) * frac
+        return disp
+
+    def at(self, t_s: float) -> FogField:
+        """The field at time ``t_s`` (s) after the initial one."""
+        disp = self.displacement_m(t_s)
+        return _transport(self.field, disp, self.diffusion_m2_per_s * float(t_s), self.boundary)
+
+    def frames(self, times_s: Iterable[float]) -> Iterator[FogField]:
+        """The field at each of the frame times (s)."""
+        for t in times_s:
+            yield self.at(t)
+
+    def __call__(self, t_s: float) -> FogField:
+        return self.at(t_s)
+
+
+__all__ = ["FieldSequence", "FogField", "advect", "fbm_banks", "ground_fog", "valley_fog", "valley_terrain",
+           "visibility_gradient", "worley_patches"]

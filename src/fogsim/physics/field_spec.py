@@ -1,0 +1,173 @@
+"""Fog fields from a short spec (the command line's ``--fog-field``, a YAML/JSON config).
+
+A spec names a generator of :mod:`fogsim.physics.field` and its keyword arguments, or a saved
+field::
+
+    banks                          fbm_banks(fog, rng)
+    banks:coverage=0.4,bank_size_m=60
+    patches:patch_size_m=40        worley_patches(fog, rng, ...)
+    ground:scale_height_m=8,top_m=30
+    valley:pool_height_m=12
+    gradient:far_mor_m=600,end_m=200   visibility_gradient(fog, Fog.from_mor(600), ...)
+    fog.npz                        FogField.from_npz("fog.npz")
+
+The density options give the reference fog (``--mor 80``: the extinction where the relative
+density is 1); ``seed`` seeds the generator (``numpy.random.default_rng(seed)``), so a spec, a
+fog and a seed give the same field on every machine and in every worker. The field remembers its
+spec: its :meth:`~FieldFromSpec.stated` record rebuilds it (:func:`fogsim.physics.medium_from_dict`).
+
+Examples
+--------
+>>> from fogsim.physics import Fog
+>>> field = field_from_spec("ground:scale_height_m=5,top_m=20", Fog.from_mor(60.0))
+>>> field.kind, field.stated()["spec"]
+('height', 'ground:scale_height_m=5,top_m=20')
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+from fogsim.physics.fog import Fog
+
+#: Spec names and the generator each calls.
+FIELD_KINDS = ("banks", "patches", "ground", "valley", "gradient")
+
+
+def _value(text: str) -> Any:
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    if text.lower() in ("none", "inf"):
+        return None if text.lower() == "none" else float("inf")
+    return text
+
+
+def parse_field_spec(spec: str) -> tuple[str, dict]:
+    """``"kind:key=value,..."`` -> (kind, keyword arguments); a ``.npz`` name -> ("file", {...})."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise FogsimInputError(f"--fog-field {spec!r}: expected a field kind ({', '.join(FIELD_KINDS)}"
+                               "[:key=value,...]) or a .npz file")
+    spec = spec.strip()
+    if spec.lower().endswith(".npz"):
+        return "file", {"path": spec}
+    kind, _, rest = spec.partition(":")
+    if kind not in FIELD_KINDS:
+        raise FogsimInputError(f"--fog-field {spec!r}: unknown kind {kind!r}; expected one of "
+                               f"{', '.join(FIELD_KINDS)} or a .npz file")
+    kw: dict[str, Any] = {}
+    for item in filter(None, (p.strip() for p in rest.split(","))):
+        key, eq, val = item.partition("=")
+        if not eq or not key.strip():
+            raise FogsimInputError(f"--fog-field {spec!r}: {item!r} is not key=value")
+        kw[key.strip()] = _value(val.strip())
+    return kind, kw
+
+
+def _build(kind: str, kw: dict, fog: Fog, seed: int):
+    from fogsim.physics import field as F
+
+    rng = np.random.default_rng(seed)
+    kw = dict(kw)
+    try:
+        if kind == "file":
+            return F.FogField.from_npz(kw["path"])
+        if kind == "banks":
+            return F.fbm_banks(fog, rng, **kw)
+        if kind == "patches":
+            return F.worley_patches(fog, rng, **kw)
+        if kind == "ground":
+            return F.ground_fog(fog, kw.pop("scale_height_m", 40.0), **kw)
+        if kind == "valley":
+            return F.valley_fog(fog, **kw)
+        far = kw.pop("far_mor_m", None)
+        far_beta = kw.pop("far_beta_per_m", None)
+        if (far is None) == (far_beta is None):
+            raise FogsimInputError("--fog-field gradient: give far_mor_m= or far_beta_per_m= (the "
+                                   "fog at the far end; the density options give the near end)")
+        optics = {"albedo": fog.albedo, "hg_g": fog.hg_g, "angstrom_exponent": fog.angstrom_exponent,
+                  "backscatter_k": fog.backscatter_k}
+        far_fog = Fog.from_mor(float(far), contrast=fog.contrast, **optics) if far is not None \
+            else Fog.from_beta(float(far_beta), **optics)
+        return F.visibility_gradient(fog, far_fog, **kw)
+    except TypeError as exc:  # an unknown keyword of the generator
+        raise FogsimInputError(f"--fog-field {kind}: {exc}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class _Spec:
+    text: str
+    seed: int
+
+
+def field_from_spec(spec: str | dict, fog: Fog, seed: int = 0):
+    """The :class:`~fogsim.physics.field.FogField` of a spec (see the module docstring) with the
+    reference fog ``fog``; ``spec`` may also be ``{"spec": "...", "seed": 0}``."""
+    from fogsim.physics.field import FogField
+
+    if isinstance(spec, dict):
+        seed = int(spec.get("seed", seed))
+        spec = spec.get("spec", "")
+    if not isinstance(fog, Fog):
+        raise FogsimInputError(f"fog={fog!r}: a field's reference density is a fogsim.Fog")
+    if not (isinstance(seed, (int, np.integer)) and seed >= 0):
+        raise FogsimInputError(f"seed={seed!r}: expected an integer >= 0")
+    kind, kw = parse_field_spec(spec)
+    if kind == "file" and not Path(kw["path"]).is_file():
+        raise FogsimInputError(f"--fog-field {kw['path']}: no such file")
+    field = _build(kind, kw, fog, int(seed))
+    if not isinstance(field, FogField):
+        raise FogsimInputError(f"--fog-field {spec!r}: the generator did not return a FogField")
+    cls = globals().get("FieldFromSpec") or __getattr__("FieldFromSpec")
+    return cls.of(field, _Spec(spec, int(seed)), fog)
+
+
+def _subclass():
+    from fogsim.physics.field import FogField
+
+    class FieldFromSpec(FogField):
+        """A :class:`~fogsim.physics.field.FogField` that remembers the spec, seed and reference
+        fog it was built from, so its record rebuilds it (in a worker, on another machine)."""
+
+        _spec: _Spec | None = None
+        _given_fog: Fog | None = None
+
+        @classmethod
+        def of(cls, field: FogField, spec: _Spec, fog: Fog) -> FieldFromSpec:
+            out = cls.__new__(cls)
+            out.__dict__.update(field.__dict__)
+            object.__setattr__(out, "_spec", spec)
+            object.__setattr__(out, "_given_fog", fog)
+            return out
+
+        def stated(self) -> dict:
+            base = super().stated()
+            given = self._given_fog if self._given_fog is not None else self.fog
+            return {**base, "type": "FogFieldSpec", "spec": self._spec.text, "seed": self._spec.seed,
+                    "given_fog": {k: v for k, v in given.stated().items() if k != "type"}}
+
+    return FieldFromSpec
+
+
+def __getattr__(name: str):
+    if name == "FieldFromSpec":  # built on first use: fogsim.physics.field loads numba kernels
+        cls = _subclass()
+        globals()["FieldFromSpec"] = cls
+        return cls
+    raise AttributeError(name)
+
+
+def rebuild(stated: dict):
+    """The field of a ``FogFieldSpec`` record (:meth:`FieldFromSpec.stated`)."""
+    fog = Fog.from_dict(stated.get("given_fog", stated.get("fog", {})))
+    return field_from_spec(stated["spec"], fog, int(stated.get("seed", 0)))
+
+
+__all__ = ["FIELD_KINDS", "field_from_spec", "parse_field_spec", "rebuild"]
