@@ -136,7 +136,7 @@ def _f64_bits(typingctx, x):  # pragma: no cover - numba
 @numba.njit(cache=True, nogil=True, inline="always")
 def _encode_linear(v, bounds, start):  # pragma: no cover - numba
     """8-bit sRGB code of linear v in [0, 1 + 2 ulp]: the code at the left edge of v's cell, plus
-    one past the cell's code boundary. The codes of compose._compose_linear_u8 (which clamps v to
+    one past the cell's code boundary. The codes of the former compose._compose_linear_u8 (which clamped v to
     [0, 1] first: the same code) with fewer floating-point operations (no scaling, no float ->
     int conversion); the cell index is clamped, so any v reads inside the table."""
     k = start[min(_f64_bits(v) >> _CELL_SHIFT, _LAST_CELL)]
@@ -162,7 +162,7 @@ def _block_compose(img, out, y0, y1, targ, nt, L, mode, lut, bounds, start, t3, 
         fir = fi[y]
         for_ = fo[y]
         if mode == 0:
-            # linear light: the operations of compose._compose_linear_u8 (the table lookups keep
+            # linear light (the one compose kernel; the table lookups keep
             # the loop scalar). t is clamped to [0, 1] (a no-op for valid depth; NaN gives 0), so
             # that v stays in [0, 1 + 2 ulp] whatever the input.
             if nt == 1:
@@ -185,7 +185,7 @@ def _block_compose(img, out, y0, y1, targ, nt, L, mode, lut, bounds, start, t3, 
                     for_[j + 2] = _encode_linear(t2 * lut[fir[j + 2]] + (1.0 - t2) * L2, bounds,
                                                  start)
         else:
-            # sRGB code values: the operations of compose._compose_reference_u8, over the
+            # sRGB code values (the reference's float64 operations), over the
             # interleaved row with t spread to the channels, so that the loop vectorises
             for x in range(W):
                 t3[3 * x] = ta[x]
@@ -380,3 +380,24 @@ def fog_u8_fused(clear, depth, beta_rgb, airlight_srgb, *, mode, intrinsics=None
         _block_compose(img, out, y0, y1, targ, nt, Lk, mode_i, lut, _BOUNDS256, _CELL_START, t3,
                        L3, want_t, t_arg)
     return out, (int(acc[0]), _key_to_float(acc[1], z.dtype), _key_to_float(acc[2], z.dtype))
+
+
+def compose_u8(clear: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, mode: str) -> np.ndarray:
+    """Foggy uint8 image from a given transmittance map with the same compose kernel as the
+    fused path (:func:`fogsim.image.compose.compose_fog` runs this for uint8 in and out).
+
+    ``clear`` (H, W, 3) uint8 C-contiguous; ``t`` (H, W, 1) or (H, W, 3) float64 in [0, 1];
+    ``airlight_srgb`` (3,) in [0, 1]; ``mode`` "physical" or "reference"."""
+    H, W = clear.shape[:2]
+    nt = t.shape[2]
+    mode_i = 0 if mode == "physical" else 1
+    L = np.asarray(airlight_srgb, dtype=np.float64).reshape(3)
+    Lk, lut = (srgb_to_linear(L), _LUT) if mode_i == 0 else (L, _UNIT)
+    # the kernel reads t row by row and channel by channel: (H * nt, W)
+    targ = np.ascontiguousarray(t.transpose(0, 2, 1)).reshape(H * nt, W)
+    t3, L3 = (np.empty(3 * W), np.tile(Lk, W)) if mode_i == 1 else (_NO_ROW, _NO_ROW)
+    out = np.empty((H, W, 3), np.uint8)
+    _block_compose(np.ascontiguousarray(clear), out, 0, H, targ, nt, Lk, mode_i, lut, _BOUNDS256,
+                   _CELL_START, t3, L3, False, _NO_T)
+    return out
+

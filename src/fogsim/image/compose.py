@@ -53,79 +53,7 @@ def _round_u8(v: float) -> np.uint8:  # pragma: no cover - numba
     return np.uint8(f + 1 if x - f >= 0.5 else f)
 
 
-@numba.njit(cache=True, inline="always")
-def _spread_t_row(t, y, t3):  # pragma: no cover - numba
-    """Row y of t (H, W, 1|3) spread to the interleaved channel order of an RGB row (3W,)."""
-    W = t.shape[1]
-    if t.shape[2] == 1:
-        for x in range(W):
-            tv = t[y, x, 0]
-            t3[3 * x] = tv
-            t3[3 * x + 1] = tv
-            t3[3 * x + 2] = tv
-    else:
-        for x in range(W):
-            t3[3 * x] = t[y, x, 0]
-            t3[3 * x + 1] = t[y, x, 1]
-            t3[3 * x + 2] = t[y, x, 2]
-
-
-@numba.njit(cache=True)
-def _compose_reference_u8(img, t, L, unit):  # pragma: no cover - numba
-    # Row-wise over the interleaved buffer so that the inner loop is contiguous and vectorises:
-    # t is spread to the 3 channels of a row first. R = v / 255.0 (MATLAB im2double; the same
-    # correctly rounded division as numpy's), rounding half away from zero, saturated.
-    H, W = img.shape[0], img.shape[1]
-    out = np.empty((H, W, 3), np.uint8)
-    fi = img.reshape(H, W * 3)
-    fo = out.reshape(H, W * 3)
-    n = 3 * W
-    Lrow = np.empty(n)
-    for j in range(n):
-        Lrow[j] = L[j % 3]
-    t3 = np.empty(n)
-    for y in range(H):
-        _spread_t_row(t, y, t3)
-        for j in range(n):
-            tv = t3[j]
-            v = tv * (np.float64(fi[y, j]) / 255.0) + (1.0 - tv) * Lrow[j]
-            xx = min(max(v * 255.0, 0.0), 255.0)
-            f = np.int32(xx)
-            fo[y, j] = np.uint8(f + np.int32(xx - f >= 0.5))
-    return out
-
-
 _ENC_CELLS = 4096
-
-
-@numba.njit(cache=True)
-def _compose_linear_u8(img, t, L_lin, lut, bounds, start):  # pragma: no cover - numba
-    # bounds[k]: linear value where the 8-bit sRGB code switches from k to k+1 (k = 0..254);
-    # start[j]: the code of linear value j / 4096. Each 1/4096 cell holds at most one boundary
-    # (the smallest code step in linear light is 1/(12.92*255) > 1/4096), so one check is exact.
-    # Row-wise over the interleaved buffer (contiguous inner loops), as the reference kernel.
-    H, W = img.shape[0], img.shape[1]
-    out = np.empty((H, W, 3), np.uint8)
-    fi = img.reshape(H, W * 3)
-    fo = out.reshape(H, W * 3)
-    n3 = 3 * W
-    cells = start.shape[0] - 1
-    Lrow = np.empty(n3)
-    for j in range(n3):
-        Lrow[j] = L_lin[j % 3]
-    t3 = np.empty(n3)
-    v = np.empty(n3)
-    for y in range(H):
-        _spread_t_row(t, y, t3)
-        for j in range(n3):
-            tv = t3[j]
-            v[j] = min(max(tv * lut[fi[y, j]] + (1.0 - tv) * Lrow[j], 0.0), 1.0)
-        for j in range(n3):
-            vj = v[j]
-            k = start[int(vj * cells)]
-            kb = k if k < 255 else 254
-            fo[y, j] = np.uint8(k + np.int64((k < 255) & (vj >= bounds[kb])))
-    return out
 
 
 def _srgb_code_bounds() -> np.ndarray:
@@ -216,10 +144,11 @@ def compose_fog(clear: np.ndarray, transmittance: np.ndarray, airlight: np.ndarr
     if L.shape != (3,) or not np.isfinite(L).all() or L.min() < 0 or L.max() > 1:
         raise FogsimInputError(f"airlight={airlight!r}: expected 3 values in [0, 1]")
     if img.dtype == np.uint8 and output == "uint8":
-        if mode == "reference":
-            return _compose_reference_u8(np.ascontiguousarray(img), t3, L, _UNIT)
-        return _compose_linear_u8(np.ascontiguousarray(img), t3, srgb_to_linear(L), _LUT,
-                                  _BOUNDS, _START)
+        from fogsim.image._fused import (
+            compose_u8,  # the one compose kernel (also the fused path's)
+        )
+
+        return compose_u8(img, t3, L, mode)
     R = img.astype(np.float64) / 255.0 if img.dtype == np.uint8 else img.astype(np.float64)
     if mode == "reference":
         out = t3 * R + (1.0 - t3) * L
