@@ -12,14 +12,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "motorcycle, synthetic LiDAR) and write an index.html",
                        description="Run fogsim on data that ships with it: a procedural street "
                        "scene, the Middlebury motorcycle stereo pair from scikit-image, and a "
-                       "synthetic LiDAR scan. Writes foggy images, transmittance maps, a "
-                       "contact sheet, index.html and manifest.json.")
+                       "synthetic LiDAR scan, fogged homogeneously, as ground fog and as a seeded 3-D "
+                       "fog field seen by the camera, the LiDAR and (with Mitsuba) the path tracer, "
+                       "plus the field drifting in the wind (GIF). Writes foggy images, "
+                       "transmittance maps, a contact sheet, index.html and manifest.json.")
     p.add_argument("-o", "--output", "--out", dest="out", default="demo_out",
                    help="output folder (default: demo_out)")
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="scene seed (default 0)")
     p.add_argument("--size", default="1024x512", metavar="WxH", help="street render size")
     p.add_argument("--quick", action="store_true", help="small sizes, for a fast check")
     p.add_argument("--no-lidar", action="store_true", help="skip the LiDAR part")
+    p.add_argument("--no-fog-field", action="store_true",
+                   help="skip the 3-D fog field part (patchy fog, drift GIF)")
     p.set_defaults(func=run)
 
 
@@ -35,5 +39,6 @@ def run(args: argparse.Namespace) -> int:
         raise FogsimInputError(f"--size {args.size}: width and height must be in 16..8192")
     if args.quick:
         w, h = 320, 160
-    run_demo(args.out, seed=args.seed, width=w, height=h, lidar=not args.no_lidar)
+    run_demo(args.out, seed=args.seed, width=w, height=h, lidar=not args.no_lidar,
+             fog_field=not args.no_fog_field)
     return 0

@@ -12,6 +12,9 @@ Parts:
    is installed).
 4. **Path-traced pair** -- the street path-traced with Mitsuba 3, clear and in fog, at low
    resolution and spp (skipped with a note when Mitsuba is not installed).
+5. **Patchy fog** -- one seeded 3-D fog field (fBm banks) seen by the camera, the LiDAR and the
+   path tracer beside the homogeneous fog of its mean density, then drifting with the wind (an
+   animated GIF and a contact strip); :mod:`fogsim.demo.field_demo`.
 
 Writes PNGs, a contact sheet, ``index.html`` and ``manifest.json`` into the output folder.
 """
@@ -203,7 +206,8 @@ def _html(sections: list[DemoSection], sheet: str, seconds: float) -> str:
 def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 1024,
              height: int = 512, street_mors: Sequence[float] = (600.0, 300.0, 150.0, 60.0),
              motorcycle_mors: Sequence[float] = (40.0, 15.0, 6.0), lidar: bool = True,
-             path_traced: bool = True, log: Callable[[str], None] = print) -> dict:
+             path_traced: bool = True, fog_field: bool = True,
+             log: Callable[[str], None] = print) -> dict:
     """Run the demo into ``out_dir`` and return its manifest (also written as manifest.json)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -247,6 +251,16 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
         else:
             sections.append(s)
             sheets.append((th, ca))
+    if fog_field:
+        log("[+] patchy fog field: camera, LiDAR, path tracer; drifting sequence ...")
+        from fogsim.demo.field_demo import field_part
+
+        secs, field_rows = field_part(out, seed=seed, width=max(64, width // 2),
+                                      height=max(32, height // 2), lidar=lidar,
+                                      path_traced=path_traced, pt_width=max(64, width // 4),
+                                      pt_height=max(32, height // 4), log=log)
+        sections.extend(secs)
+        sheets.extend(field_rows)
     rows = []
     for th, ca in sheets:
         rows.append(contact_sheet(th, ca, ncols=len(th), thumb_width=300))
