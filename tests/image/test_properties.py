@@ -146,9 +146,17 @@ def test_modes_agree_on_black_and_white(sc, white_img, white_fog):
 def test_uint8_path_equals_float_path(sc, mode):
     img, t, L = sc
     fast = compose_fog(img, t, L, mode=mode)
-    slow = to_uint8(compose_fog(img, t, L, mode=mode, output="float"))
+    enc = compose_fog(img, t, L, mode=mode, output="float")
+    slow = to_uint8(enc)
     assert fast.dtype == np.uint8 and fast.shape == img.shape
-    np.testing.assert_array_equal(fast, slow)
+    # The uint8 path picks the code of the composed value exactly (in linear light: against the
+    # code boundaries decoded to linear); the float path encodes first and rounds afterwards, so
+    # the two may differ by one code where the value sits on a boundary to within rounding
+    # (hypothesis found t = 1.6e-16 with L = 0.5: 127 exactly, 128 after encoding).
+    x = enc * 255.0
+    tie = np.abs(x - np.floor(x) - 0.5) < 1e-9
+    diff = fast.astype(int) - slow.astype(int)
+    assert np.all(diff[~tie] == 0) and np.all(np.abs(diff[tie]) <= 1)
     np.testing.assert_array_equal(compose_fog(img / 255.0, t, L, mode=mode), slow)
 
 
