@@ -158,3 +158,118 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+
+
+# ---------------------------------------------------------------------------------------------
+# Fast camera path (fogsim.physics._field_image.optical_depth_image; docs/heterogeneous.md#fast-camera-path)
+# ---------------------------------------------------------------------------------------------
+# The camera case again, through the image-plane path (coarse ray tables every 4th pixel, 64
+# samples each, blended bilinearly) against the 64-step march and the exact integrator, in one
+# run: interleaved (image, march, exact, one distance map after the other, each call after a
+# 64 MiB cache-evicting pass), over 3 distance maps; the median of all the calls of a method.
+# Set FOGSIM_BENCH_FIELD_ACCURACY=1 to also print the accuracy table of the generators' fields.
+
+def street_distances(u: np.ndarray, height_m: float = 1.5) -> np.ndarray:
+    """A street of facades 10 .. 150 m ahead (3 .. 40 m tall, 64 columns wide), the ground below,
+    the sky above: a distance map with depth edges."""
+    w = u.shape[1]
+    rng = np.random.default_rng(5)
+    nb = -(-w // 64)
+    D = np.repeat(rng.uniform(10, 150, nb), 64)[None, :w]
+    h = np.repeat(rng.uniform(3, 40, nb), 64)[None, :w]
+    ux, uz = u[..., 0], u[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ground = np.where(uz < 0, height_m / -uz, np.inf)
+        facade = np.where((height_m + D * uz / ux <= h) & (ux > 0), D / ux, np.inf)
+    return np.minimum(ground, facade)
+
+
+def camera_distance_maps(u: np.ndarray, d: np.ndarray) -> dict[str, np.ndarray]:
+    """The 3 maps: the road (ground up to 300 m, the sky), a near wall (ground up to 80 m), the
+    street of facades."""
+    return {"road": d, "near80": np.where(np.isinf(d), np.inf, np.minimum(d, 80.0)),
+            "street": street_distances(u)}
+
+
+def _t_err(tau: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    e = np.abs(np.exp(-tau) - np.exp(-ref))
+    return float(e.max()), float(np.quantile(e, 0.99))
+
+
+def fast_camera_main() -> None:
+    import sys
+
+    from fogsim.physics._field_image import optical_depth_image
+
+    quick = "--quick" in sys.argv
+    reps = 3 if quick else 7
+    fog = Fog.from_mor(150.0)
+    field = fbm_banks(fog, np.random.default_rng(0), shape=(128, 128, 128), extent_m=300.0, top_m=120.0)
+    m64 = field.with_steps(64)
+    o, u, d = camera_rays()
+    maps = camera_distance_maps(u, d)
+    evict = np.zeros(64 << 17)  # 64 MiB
+
+    def image(dist, uu=u):
+        return optical_depth_image(field, o, uu, dist, stride=4, samples=64)
+
+    methods = {"fast image path (stride 4, 64 samples)": image,
+               "64-step march": lambda dist, uu=u: m64.optical_depth_along(o, uu, dist),
+               "exact (cell DDA)": lambda dist, uu=u: field.optical_depth_along(o, uu, dist)}
+    for fn in methods.values():  # warm-up (JIT / numba cache load)
+        fn(d[:8], u[:8])
+    times = {name: {m: [] for m in maps} for name in methods}
+    results: dict[tuple[str, str], np.ndarray] = {}
+    for rep in range(reps):
+        for mname, dist in maps.items():
+            for name, fn in methods.items():
+                if name.startswith("exact") and rep > 0:
+                    continue  # 2.6 s a call: once per map
+                evict += 1.0
+                t = time.perf_counter()
+                tau = fn(dist)
+                times[name][mname].append(time.perf_counter() - t)
+                results.setdefault((name, mname), tau)
+    print()
+    print("# Fast camera path: 2048x1024 through the same field, interleaved, 64 MiB evicted before each call")
+    print(f"{'case':50s} {'ms':>9s} " + " ".join(f"{m:>9s}" for m in maps) + f" {'target ms':>10s}")
+    for name in methods:
+        allt = [t for m in maps for t in times[name][m]]
+        per = " ".join(f"{1e3 * float(np.median(times[name][m])):9.1f}" for m in maps)
+        target = "<= 150" if name.startswith("fast") else ""
+        print(f"{'camera: ' + name:50s} {1e3 * float(np.median(allt)):9.1f} {per} {target:>10s}")
+    exact = "exact (cell DDA)"
+    for name in list(methods)[:2]:
+        errs = "; ".join(f"{m} {e[0]:.1e} / {e[1]:.1e}" for m in maps
+                         for e in [_t_err(results[(name, m)], results[(exact, m)])])
+        print(f"# {name}: max / p99 |t - t_exact|: {errs}")
+    if os.environ.get("FOGSIM_BENCH_FIELD_ACCURACY"):
+        fast_camera_accuracy(o, u, maps)
+
+
+def fast_camera_accuracy(o: np.ndarray, u: np.ndarray, maps: dict[str, np.ndarray]) -> None:
+    """max / p99 |t - t_exact| of the fast path (a few strides and sample counts) and of the
+    64-step march on each generator's field, each distance map (about a minute)."""
+    from fogsim.physics._field_image import optical_depth_image
+    from fogsim.physics.field import ground_fog, visibility_gradient, worley_patches
+
+    fog = Fog.from_mor(150.0)
+    fields = {"fbm_banks (bench)": fbm_banks(fog, np.random.default_rng(0), shape=(128, 128, 128),
+                                             extent_m=300.0, top_m=120.0),
+              "worley_patches": worley_patches(fog, np.random.default_rng(1)),
+              "ground_fog H=8 m, top 40 m": ground_fog(fog, 8.0, 40.0),
+              "visibility_gradient 100 -> 600 m": visibility_gradient(Fog.from_mor(100.0), Fog.from_mor(600.0))}
+    cfgs = [(4, 64), (8, 64), (4, 128), (2, 64)]
+    print()
+    print("# accuracy: max / p99 |t - t_exact| over 2048x1024")
+    print(f"{'field':34s} {'map':7s} {'64-step march':>17s} " + " ".join(f"{f'{s}/{n}':>17s}" for s, n in cfgs))
+    for fname, f in fields.items():
+        for mname, dist in maps.items():
+            ref = f.optical_depth_along(o, u, dist)
+            cols = [_t_err(f.with_steps(64).optical_depth_along(o, u, dist), ref)]
+            cols += [_t_err(optical_depth_image(f, o, u, dist, stride=s, samples=n), ref) for s, n in cfgs]
+            print(f"{fname:34s} {mname:7s} " + " ".join(f"{a:8.1e}/{b:8.1e}" for a, b in cols))
+
+
+if __name__ == "__main__":
+    fast_camera_main()

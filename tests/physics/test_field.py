@@ -597,8 +597,10 @@ def test_fog_image_with_a_field():
     c = fog_image(img, geo, banks)
     assert c.transmittance.shape == (H, W) and np.all((c.transmittance > 0) & (c.transmittance <= 1))
     assert c.parameters()["medium"]["type"] == "FogField"
-    np.testing.assert_allclose(c.transmittance, np.exp(-banks.optical_depth_along(geo.origin_m,
-                                                                                   geo.world_directions((H, W)), d)))
+    # the image plan takes the fast camera path (tabulated rays, 64 samples): as close to the exact
+    # integral as a 64-step march (docs/heterogeneous.md#fast-camera-path)
+    exact = np.exp(-banks.optical_depth_along(geo.origin_m, geo.world_directions((H, W)), d))
+    np.testing.assert_allclose(c.transmittance, exact, atol=2e-3)
 
 
 def test_the_path_tracer_gets_the_grid_bytes_in_its_own_box():

@@ -466,7 +466,18 @@ def _optical_transmittance(med: FogMedium, geo: ImageGeometry, dist: np.ndarray,
     if isinstance(med, Fog):
         return beer_lambert(dist, _extinction_rgb(med), name=name)
     dirs = geo.world_directions(dist.shape)
-    tau = med.optical_depth_along(geo.origin_m, dirs, dist)
+    from fogsim.physics.field import FogField
+
+    if isinstance(med, FogField) and med.steps is None:
+        # a camera's rays share the origin: tabulate tau on every stride-th ray and interpolate
+        # (docs/heterogeneous.md#fast-camera-path); stride x pixel pitch ~ 2 mrad keeps it as
+        # accurate as a 64-step march (max |dt| ~ 5e-4 on the bench field) at ~0.1 s for 2 MP
+        from fogsim.physics._field_image import optical_depth_image
+
+        stride = max(1, min(8, int(0.002 * float(geo.intrinsics.fx))))
+        tau = optical_depth_image(med, geo.origin_m, dirs, dist, stride=stride, samples=64)
+    else:
+        tau = med.optical_depth_along(geo.origin_m, dirs, dist)
     if med.angstrom_exponent == 0.0:
         return np.exp(-tau)
     ratios = np.array([angstrom_ratio(med, lam) for lam in RGB_WAVELENGTHS_NM])
