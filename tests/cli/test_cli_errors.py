@@ -156,9 +156,13 @@ def test_sigterm_stops_a_parallel_run_like_ctrl_c(tmp_path):
     done = {r["frame"] for r in lines if r["status"] == "ok"}
     assert 0 < len(done) < n
     pngs = {str(p.relative_to(out)) for p in out.rglob("*.png")}
-    assert pngs == {f"mor_{m}/{f}.png" for f in done for m in ("300", "150", "80")}
+    # every recorded frame has all its outputs; a frame a worker finished at the instant of the
+    # signal may have them without its record yet (complete, never partial): resume redoes it
+    assert {f"mor_{m}/{f}.png" for f in done for m in ("300", "150", "80")} <= pngs
+    on_disk = {p.split("/")[1][:-4] for p in pngs}
+    assert pngs == {f"mor_{m}/{f}.png" for f in on_disk for m in ("300", "150", "80")}
     p2 = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert p2.returncode == 0, p2.stderr
     s = json.loads(p2.stdout.strip().splitlines()[-1])
-    assert s["skipped"] == len(done) and s["done"] == n - len(done)
+    assert s["skipped"] == len(done) and s["done"] == n - len(done)  # unrecorded frames redone
     assert not list(out.rglob("*.tmp*"))
