@@ -104,3 +104,17 @@ def test_fog_field_on_the_command_line(tmp_path):
                      field_from_spec("banks", Fog.from_mor(80.0), seed=5))
     np.testing.assert_array_equal(read_rgb(tmp_path / "f.png"), want.foggy)
     assert fogsim_main(base + ["--fog-field", "banks", "--height-fog", "4", "-o", str(tmp_path / "g.png")]) == 2
+
+
+def test_derived_spec_fields_keep_or_drop_their_spec_honestly():
+    from fogsim.physics.field import advect
+
+    f = field_from_spec("banks", Fog.from_mor(80.0), seed=1)
+    g = f.with_steps(16)
+    back = medium_from_dict(g.stated())
+    assert back.steps == 16 and np.array_equal(back.density, f.density)
+    assert medium_label(g) == "mor_80_banks_seed1_steps16"
+    moved = advect(f, (3.0, 0.0, 0.0), 10.0)
+    assert moved.stated()["type"] == "FogField"  # a new grid: described, not rebuildable
+    with pytest.raises(FogsimInputError, match="cannot rebuild"):
+        medium_from_dict(moved.stated())

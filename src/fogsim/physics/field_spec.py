@@ -147,8 +147,13 @@ def _subclass():
             object.__setattr__(out, "_given_fog", fog)
             return out
 
+        def with_steps(self, steps):  # keeps the spec (dataclasses.replace would drop it)
+            return FieldFromSpec.of(FogField.with_steps(self, steps), self._spec, self._given_fog)
+
         def stated(self) -> dict:
             base = super().stated()
+            if self._spec is None:  # derived without its spec (e.g. advected): a plain grid
+                return base
             given = self._given_fog if self._given_fog is not None else self.fog
             return {**base, "type": "FogFieldSpec", "spec": self._spec.text, "seed": self._spec.seed,
                     "given_fog": {k: v for k, v in given.stated().items() if k != "type"}}
@@ -167,7 +172,8 @@ def __getattr__(name: str):
 def rebuild(stated: dict):
     """The field of a ``FogFieldSpec`` record (:meth:`FieldFromSpec.stated`)."""
     fog = Fog.from_dict(stated.get("given_fog", stated.get("fog", {})))
-    return field_from_spec(stated["spec"], fog, int(stated.get("seed", 0)))
+    field = field_from_spec(stated["spec"], fog, int(stated.get("seed", 0)))
+    return field.with_steps(int(stated["steps"])) if stated.get("steps") is not None else field
 
 
 __all__ = ["FIELD_KINDS", "field_from_spec", "parse_field_spec", "rebuild"]

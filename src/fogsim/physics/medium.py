@@ -176,7 +176,8 @@ def medium_label(medium: Any) -> str:
     spec = getattr(medium, "_spec", None)  # a field built from a spec: its fog, kind and seed
     if spec is not None:
         given = getattr(medium, "_given_fog", None) or medium.fog
-        return f"{medium_label(given)}_{medium.kind}_seed{spec.seed}"
+        steps = getattr(medium, "steps", None)
+        return f"{medium_label(given)}_{medium.kind}_seed{spec.seed}" + (f"_steps{steps}" if steps else "")
     if hasattr(medium, "density") and isinstance(getattr(medium, "fog", None), Fog):  # a grid
         digest = medium.digest()[:8] if hasattr(medium, "digest") else "grid"
         return f"{medium_label(medium.fog)}_{getattr(medium, 'kind', 'field')}_{digest}"
