@@ -40,18 +40,17 @@ float32 rounding of its sums); and the error is second order in the coarse rays'
 from __future__ import annotations
 
 import math
-import threading
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from fogsim._lazy_jit import LazyKernels
 from fogsim.errors import FogsimInputError
 
-_KERNELS: list[tuple[str, dict]] = []
-_JIT_LOCK = threading.Lock()
-_JIT_READY = False
+_KERNELS = LazyKernels(globals())
+_kernel = _KERNELS.register  # marks a kernel (compiled on first use by _jit)
+_jit = _KERNELS.compile
 
 _REASSOC = {"reassoc", "contract", "nsz", "arcp"}
 
@@ -64,27 +63,6 @@ _A, _INV, _NP, _H = range(4)
 _NMETA = 4
 
 
-def _kernel(**opts: Any) -> Callable:
-    def deco(fn: Callable) -> Callable:
-        _KERNELS.append((fn.__name__, opts))
-        return fn
-    return deco
-
-
-def _jit() -> None:
-    """Compile (or load from numba's cache) the kernels once per process, thread-safe."""
-    global _JIT_READY
-    if _JIT_READY:
-        return
-    with _JIT_LOCK:
-        if _JIT_READY:
-            return
-        import numba
-
-        g = globals()
-        for name, opts in _KERNELS:
-            g[name] = numba.njit(nogil=True, cache=True, **opts)(g[name])
-        _JIT_READY = True
 
 
 @_kernel(inline="always")

@@ -66,7 +66,6 @@ import hashlib
 import json
 import math
 import os
-import threading
 import zipfile
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, replace
@@ -75,6 +74,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from fogsim._lazy_jit import LazyKernels
 from fogsim.errors import FogsimInputError
 from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
 from fogsim.physics.medium import angstrom_ratio, as_points, check_rng
@@ -90,34 +90,9 @@ _GL = 0.5773502691896257  # 1/sqrt(3): 2-point Gauss-Legendre nodes at mid +- ha
 # ---------------------------------------------------------------------------------------------
 # numba kernels, compiled on first use (importing this module does not import numba)
 # ---------------------------------------------------------------------------------------------
-_KERNELS: list[tuple[str, dict]] = []
-_JIT_LOCK = threading.Lock()
-_JIT_READY = False
-
-
-def _kernel(**opts: Any) -> Callable:
-    """Mark a module-level function as a numba kernel (``njit(nogil=True, cache=True, **opts)``
-    applied by :func:`_jit`; kernels call each other through the module globals)."""
-    def deco(fn: Callable) -> Callable:
-        _KERNELS.append((fn.__name__, opts))
-        return fn
-    return deco
-
-
-def _jit() -> None:
-    """Compile (or load from numba's cache) every kernel, once per process, thread-safe."""
-    global _JIT_READY
-    if _JIT_READY:
-        return
-    with _JIT_LOCK:
-        if _JIT_READY:
-            return
-        import numba
-
-        g = globals()
-        for name, opts in _KERNELS:
-            g[name] = numba.njit(nogil=True, cache=True, **opts)(g[name])
-        _JIT_READY = True
+_KERNELS = LazyKernels(globals())
+_kernel = _KERNELS.register  # marks a kernel (compiled on first use by _jit)
+_jit = _KERNELS.compile
 
 
 _REASSOC = {"reassoc", "contract", "nsz", "arcp"}  # vectorised sums; inf and NaN keep their meaning
