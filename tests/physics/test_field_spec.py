@@ -118,3 +118,20 @@ def test_derived_spec_fields_keep_or_drop_their_spec_honestly():
     assert moved.stated()["type"] == "FogField"  # a new grid: described, not rebuildable
     with pytest.raises(FogsimInputError, match="cannot rebuild"):
         medium_from_dict(moved.stated())
+
+
+def test_field_sampler_draws_seeded_fields_for_training():
+    from fogsim.augment import FogFieldSampler, UniformMOR
+
+    s = FogFieldSampler(UniformMOR(50.0, 200.0), ["banks:coverage=0.5", "patches"])
+    a = [s.sample_fog(np.random.default_rng(9)) for _ in range(2)]
+    assert np.array_equal(a[0].density, a[1].density) and a[0].stated() == a[1].stated()
+    rng = np.random.default_rng(1)
+    draws = [s.sample_fog(rng) for _ in range(12)]
+    assert len({d.kind for d in draws}) == 2  # both specs drawn
+    assert len({d.stated()["digest"] for d in draws}) == 12
+    assert all(50.0 <= d.ground_fog().mor_m <= 200.0 for d in draws)
+    back = medium_from_dict(draws[3].stated())  # a worker rebuilds the sample's field
+    assert np.array_equal(back.density, draws[3].density)
+    with pytest.raises(FogsimInputError, match="unknown kind"):
+        FogFieldSampler(UniformMOR(50.0, 200.0), ["smog"])

@@ -17,13 +17,13 @@ __getattr__, __dir__, _ = _lazy.attach(
         ],
         "samplers": [
             "DiscreteBeta", "DiscreteMOR", "FixedBeta", "FixedMOR", "FogDensitySampler",
-            "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "foggy_cityscapes",
+            "FogFieldSampler", "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "foggy_cityscapes",
         ],
     },
 )
 
 __all__ = [
     "Curriculum", "DiscreteBeta", "DiscreteMOR", "FixedBeta", "FixedMOR", "FogDensitySampler",
-    "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "cmada_curriculum",
+    "FogFieldSampler", "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "cmada_curriculum",
     "foggy_cityscapes",
 ]

@@ -47,6 +47,7 @@ __all__ = [
     "UniformBeta",
     "UniformMOR",
     "as_density_sampler",
+    "FogFieldSampler",
     "foggy_cityscapes",
     "sampler_from_dict",
 ]
@@ -353,3 +354,54 @@ def as_density_sampler(spec: Any, name: str = "beta") -> FogDensitySampler:
     raise FogsimInputError(f"{name}={spec!r}: expected a fogsim.augment sampler (UniformMOR, "
                            "LogUniformBeta, DiscreteBeta, ...), a beta in 1/m, or "
                            "'foggy_cityscapes' / 'light' / 'medium' / 'dense'")
+
+
+class FogFieldSampler:
+    """Draws heterogeneous fog for training: a reference density from ``density`` (any sampler
+    spec, e.g. ``UniformMOR(50, 300)``), a spec from ``specs`` (a field kind with options, see
+    :mod:`fogsim.physics.field_spec`, e.g. ``"banks:coverage=0.5"``) and a generator seed, all
+    from one explicit ``numpy.random.Generator``; :meth:`sample_fog` returns the
+    :class:`~fogsim.physics.field.FogField` (its record rebuilds it), so the camera and the LiDAR
+    of a sample can share it.
+
+    >>> s = FogFieldSampler(UniformMOR(60.0, 120.0), ["ground:scale_height_m=6,top_m=30"])
+    >>> field = s.sample_fog(np.random.default_rng(0))
+    >>> field.kind, 60.0 <= field.ground_fog().mor_m <= 120.0
+    ('height', True)
+    """
+
+    def __init__(self, density: Any = "foggy_cityscapes", specs: Sequence[str] = ("banks",),
+                 weights: Sequence[float] | None = None) -> None:
+        from fogsim.physics.field_spec import parse_field_spec
+
+        self.density = as_density_sampler(density, "density")
+        self.specs = tuple(specs)
+        if not self.specs:
+            raise FogsimInputError("specs: expected at least one field spec, e.g. ['banks']")
+        for spec in self.specs:
+            parse_field_spec(spec)  # refuse bad specs now, not in a worker
+        w = [1.0] * len(self.specs) if weights is None else [float(x) for x in weights]
+        if len(w) != len(self.specs) or any(not (math.isfinite(x) and x >= 0) for x in w) or sum(w) <= 0:
+            raise FogsimInputError(f"weights={weights!r}: expected {len(self.specs)} non-negative "
+                                   "weights with a positive sum")
+        self.weights = tuple(x / sum(w) for x in w)
+
+    def sample_fog(self, rng: np.random.Generator | int | None = None):
+        """One field: the density, the spec and the generator seed drawn from ``rng``."""
+        from fogsim.physics.field_spec import field_from_spec
+
+        g = _check_rng(rng)
+        fog = self.density.sample_fog(g)
+        i = int(g.choice(len(self.specs), p=self.weights))
+        seed = int(g.integers(0, 2**31 - 1))
+        if fog.sigma_t_per_m == 0:
+            return fog  # clear air: no field to build
+        return field_from_spec(self.specs[i], fog, seed=seed)
+
+    def config(self) -> dict:
+        return {"distribution": "FogFieldSampler", "density": self.density.config(),
+                "specs": list(self.specs), "weights": list(self.weights)}
+
+    def __repr__(self) -> str:
+        return f"FogFieldSampler({self.density!r}, specs={list(self.specs)!r})"
+
