@@ -47,12 +47,19 @@ from numpy.typing import ArrayLike
 
 from fogsim._lazy_jit import LazyKernels
 from fogsim.errors import FogsimInputError
+from fogsim.physics import field as _field
 
 _KERNELS = LazyKernels(globals())
 _kernel = _KERNELS.register  # marks a kernel (compiled on first use by _jit)
-_jit = _KERNELS.compile
+_REASSOC = _field._REASSOC
+_clip: Any = None  # the field's slab test (fogsim.physics.field._clip), bound by _jit()
 
-_REASSOC = {"reassoc", "contract", "nsz", "arcp"}
+
+def _jit() -> None:
+    """Compile the kernels; the slab test ``_clip`` is the field's own (one box clip)."""
+    _field._jit()
+    globals()["_clip"] = _field._clip
+    _KERNELS.compile()
 
 # |sqrt(n2) - 1| < 1e-6 (the field's unit-direction test) without a square root
 _N2_LO = (1.0 - 1e-6) ** 2
@@ -61,30 +68,6 @@ _N2_HI = (1.0 + 1e-6) ** 2
 #: a coarse ray's table: its origin, 1 / step, first stored node; the cumulative values follow
 _A, _INV, _NP, _H = range(4)
 _NMETA = 4
-
-
-
-
-@_kernel(inline="always")
-def _clip(ox, oy, oz, ux, uy, uz, d, geo):
-    """[tn, tf] of the ray [0, d] inside the box (slab test; tf <= tn: it misses)."""
-    tn = 0.0
-    tf = d
-    for a in range(3):
-        o_a = ox if a == 0 else (oy if a == 1 else oz)
-        u_a = ux if a == 0 else (uy if a == 1 else uz)
-        lo, hi = geo[a], geo[3 + a]
-        if u_a != 0.0:
-            inv = 1.0 / u_a
-            t0 = (lo - o_a) * inv
-            t1 = (hi - o_a) * inv
-            if t0 > t1:
-                t0, t1 = t1, t0
-            tn = max(tn, t0)
-            tf = min(tf, t1)
-        elif o_a < lo or o_a > hi:
-            return 0.0, -1.0
-    return tn, tf
 
 
 @_kernel(fastmath=_REASSOC)
