@@ -44,7 +44,8 @@ def test_render_dataset_layout_pairs_and_resume(tmp_path, capsys):
 
 @pytest.mark.parametrize("extra", [["--size", "1024"], ["--size", "0x10"], ["--spp", "0"],
                                    ["--lighting", "dusk"], ["--mor", "0"], ["--mor", "-5"],
-                                   ["--scenes", "0"]])
+                                   ["--scenes", "0"], ["--max-depth", "0"], ["--max-depth", "-2"],
+                                   ["--max-depth", "lots"]])
 def test_render_cli_bad_input(tmp_path, capsys, extra):
     argv = ["render", "--scenes", "1", "-o", str(tmp_path), *extra]
     with pytest.raises(SystemExit) as e:
@@ -61,3 +62,21 @@ def test_run_render_dataset_bad_input(tmp_path):
         run_render_dataset(tmp_path, scenes=1, mors=[0.0])
     with pytest.raises(FogsimInputError, match="fog"):
         run_render_dataset(tmp_path, scenes=1, fog="smoke")
+
+
+def test_render_cli_max_depth_defaults_to_unbounded_paths(tmp_path, capsys):
+    """Unbiased by default (Russian roulette only); 'unlimited' and -1 say the same, a number limits."""
+    argv = ["render", "--scenes", "1", "--mor", "150", "--lighting", "day", "--spp", "1",
+            "--size", "8x4", "-o", str(tmp_path / "a"), "--no-progress"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    rec = next(iter(Manifest(tmp_path / "a" / "manifest.jsonl").load().values()))
+    assert rec["params"]["max_depth"] == -1
+    argv[-2] = str(tmp_path / "b")
+    assert main([*argv, "--max-depth", "unlimited"]) == 0
+    rec_b = next(iter(Manifest(tmp_path / "b" / "manifest.jsonl").load().values()))
+    assert rec_b["params"]["max_depth"] == -1
+    argv[-2] = str(tmp_path / "c")
+    assert main([*argv, "--max-depth", "8"]) == 0
+    rec_c = next(iter(Manifest(tmp_path / "c" / "manifest.jsonl").load().values()))
+    assert rec_c["params"]["max_depth"] == 8

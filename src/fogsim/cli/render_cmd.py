@@ -19,6 +19,19 @@ def _size(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+def _max_depth(text: str) -> int:
+    t = text.strip().lower()
+    if t in ("unlimited", "inf", "-1"):
+        return -1
+    try:
+        v = int(t)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"--max-depth must be an integer >= 1, or -1 / 'unlimited', got {text!r}")
+    return v
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="path-trace a paired clear/foggy dataset with Mitsuba 3",
                        description="Path-trace procedural street scenes with Mitsuba 3 (volumetric "
@@ -38,7 +51,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "--height-fog, default 40 m), 3-D noise banks")
     p.add_argument("--spp", type=nonnegative_int("--spp", 1), default=64, help="samples per pixel (default 64)")
     p.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH", help="image size (default 1024x512)")
-    p.add_argument("--max-depth", type=nonnegative_int("--max-depth", 1), default=16, help="path length limit (default 16)")
+    p.add_argument("--max-depth", type=_max_depth, default=-1, metavar="N|unlimited",
+                   help="path length limit (scattering events + bounces); default unlimited (-1): "
+                   "paths end by Russian roulette only, unbiased in dense fog. A finite N "
+                   "truncates multiple scattering (darker dense fog)")
     p.add_argument("--exposure", type=positive_float("--exposure"), default=1.0, help="PNG exposure")
     p.add_argument("--variant", choices=VARIANTS,
                    help="Mitsuba variant (default: the fastest that passes a probe kernel: "

@@ -151,7 +151,7 @@ def process_frame(task: dict) -> dict:
 def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, media=None,
                        lightings=("day", "night"), spp: int = 64, width: int = 1024,
                        height: int = 512, seed: int = 0, fog: str = "homogeneous",
-                       max_depth: int = 16, exposure: float = 1.0, variant: str | None = None,
+                       max_depth: int = -1, exposure: float = 1.0, variant: str | None = None,
                        workers: int | None = None, engine: str = "local", ray_address: str | None = None,
                        progress: bool = True) -> dict[str, Any]:
     """Render ``scenes`` streets x ``lightings``, each clear and at every MOR, into ``out``.
@@ -176,7 +176,8 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     fog : {"homogeneous", "height", "banks"}
         Fog medium (:mod:`fogsim.render.media`; ground-level MOR for the heterogeneous ones).
     max_depth : int
-        Path length limit of the volumetric path tracer.
+        Path length limit of the volumetric path tracer; -1 (default): unlimited, paths end by
+        Russian roulette only (unbiased).
     exposure : float
         Exposure of the display-referred PNGs (night PNGs use the Reinhard curve).
     workers, engine, ray_address, progress :

@@ -57,8 +57,11 @@ from fogsim.scene.model import Box, CameraPose, Cylinder, Sphere, StreetScene
 
 #: Lighting set-ups.
 LIGHTINGS: tuple[str, ...] = ("day", "night")
-#: Default path length limit of the volumetric path tracer (scattering events + bounces).
-DEFAULT_MAX_DEPTH = 16
+#: Default path length limit of the volumetric path tracer (scattering events + bounces): -1,
+#: unbounded. Paths end by Russian roulette only, so the estimate is unbiased at any optical
+#: thickness. A finite limit truncates multiple scattering: in a white furnace (albedo 1) a limit of
+#: 16 gives 0.89 at optical thickness 6 and 0.26 at 12 instead of 1 (tests/render/test_furnace.py).
+DEFAULT_MAX_DEPTH = -1
 #: Path length after which Russian roulette may end a path (unbiased; cheaper in dark streets).
 DEFAULT_RR_DEPTH = 2
 #: Night sky radiance relative to the day sky (an urban night sky, lit by the city).

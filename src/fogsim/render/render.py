@@ -198,7 +198,7 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     Radiance is the Monte Carlo estimate of the radiative transfer equation (docs/physics.md
     #atmospheric-scattering-model-koschmieder) with the volumetric path tracer: surfaces, sun/sky or lamps, and in the fog
     extinction ``sigma_t``, scattering ``albedo * sigma_t`` and the HG phase function, multiple
-    scattering up to ``max_depth`` events.
+    scattering to any order (``max_depth=-1``, the default: Russian roulette ends paths, unbiased).
 
     Parameters
     ----------
