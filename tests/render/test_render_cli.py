@@ -80,3 +80,17 @@ def test_render_cli_max_depth_defaults_to_unbounded_paths(tmp_path, capsys):
     assert main([*argv, "--max-depth", "8"]) == 0
     rec_c = next(iter(Manifest(tmp_path / "c" / "manifest.jsonl").load().values()))
     assert rec_c["params"]["max_depth"] == 8
+
+
+def test_fog_banks_are_one_field_scaled_across_densities_and_lightings():
+    """Every fog level of a street sees the same banks (only the extinction scale differs), and the
+    day and night frames too; another street gets other banks."""
+    from fogsim.datasets.render import frame_fog_medium
+    from fogsim.physics.fog import Fog
+
+    a = frame_fog_medium("banks", Fog.from_mor(300.0), 7, 0, (0.0, -1.75))
+    b = frame_fog_medium("banks", Fog.from_mor(50.0), 7, 0, (0.0, -1.75))
+    other = frame_fog_medium("banks", Fog.from_mor(300.0), 7, 1, (0.0, -1.75))
+    assert np.array_equal(a.density, b.density)
+    assert b.fog.sigma_t_per_m == pytest.approx(6 * a.fog.sigma_t_per_m)
+    assert not np.array_equal(a.density, other.density)

@@ -95,13 +95,27 @@ def frame_outputs(fid: str, lighting: str, labels: list) -> dict[str, str]:
     return out
 
 
+def frame_fog_medium(kind: str, medium: Any, seed: int, scene_index: int, center_xy_m: Any) -> Any:
+    """The fog volume of one fog level of a street: the medium exports itself; the fog-volume box
+    and the banks' noise are the renderer's.
+
+    The banks' noise is drawn from a Generator keyed by the run seed and the street only, not by
+    the fog level or the lighting: every density of a street (and its day and night frames) sees
+    the *same* banks, scaled (``FogField.fog`` carries the level's extinction, the grid is shared),
+    so a paired dataset varies the density alone.
+    """
+    from fogsim.render.media import make_fog_medium
+
+    return make_fog_medium(kind, medium, center_xy_m=center_xy_m,
+                           rng=frame_rng(seed, f"scene{int(scene_index):06d}_fog"))
+
+
 def process_frame(task: dict) -> dict:
     """Render one (scene, lighting) frame: clear and every MOR; write its outputs atomically."""
     from fogsim.io.depth import write_exr_depth
     from fogsim.io.images import write_image
     from fogsim.io.atomic import atomic_write_text
     from fogsim.physics.medium import medium_from_dict, medium_label
-    from fogsim.render.media import make_fog_medium
     from fogsim.render.render import (camera_json, cityscapes_instance_ids, render_view, tonemap,
                                       write_exr_rgb)
     from fogsim.scene import colorize_labels, default_intrinsics, generate_street_scene
@@ -135,9 +149,7 @@ def process_frame(task: dict) -> dict:
     cam_xy = scene.camera.position_m[:2]
     for med, lab in zip(media, labels):
         t1 = time.perf_counter()
-        # the medium exports itself; the fog-volume box and the banks' noise are the renderer's
-        medium = make_fog_medium(p["fog"], med, center_xy_m=cam_xy,
-                                 rng=frame_rng(p["seed"], f"{task['frame']}_fog_{lab}"))
+        medium = frame_fog_medium(p["fog"], med, p["seed"], p["scene"], cam_xy)
         foggy = render_view(scene, k, medium=medium, **kw)
         timings[lab] = round(time.perf_counter() - t1, 3)
         write_exr_rgb(root / outs[f"foggy_exr_{lab}"], foggy.radiance_linear)
