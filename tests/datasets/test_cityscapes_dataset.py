@@ -180,3 +180,44 @@ def test_frame_outputs_are_what_the_run_writes(tmp_path):
     rec = next(iter(Manifest(out / "manifest.jsonl").load().values()))
     assert rec["outputs"] == frame_outputs(f, [0.005, 0.02], ["guided", "dbf"])
     assert "leftImg8bit_foggyDBF/val/bonn/bonn_000000_000019_leftImg8bit_foggy_beta_0.005.png" in rec["outputs"]
+
+
+def test_camera_mount_reads_cityscapes_extrinsics(tmp_path):
+    from fogsim.datasets.cityscapes import camera_mount
+    from fogsim.errors import FogsimInputError
+
+    p = tmp_path / "c.json"
+    p.write_text(json.dumps({"extrinsic": {"pitch": 0.05, "z": 1.18}, "intrinsic": {}}))
+    assert camera_mount(p) == {"camera_height_m": 1.18, "camera_pitch_rad": -0.05}  # down is negative
+    p.write_text(json.dumps({"camera": {"extrinsic": {"pitch": 0.038, "z": 1.22}}}))  # Synscapes
+    assert camera_mount(p) == {"camera_height_m": 1.22, "camera_pitch_rad": -0.038}
+    p.write_text(json.dumps({"extrinsic": {"z": -3}}))
+    with pytest.raises(FogsimInputError, match="c.json"):
+        camera_mount(p)
+
+
+def test_cityscapes_cli_fog_field_traces_each_pixel_and_names_by_medium(tmp_path, capsys):
+    """--fog-field on the Foggy Cityscapes runner: the field goes through the released pipeline
+    (guided refinement, reference airlight), files are named by the medium, the field differs from
+    the homogeneous fog of its reference density, and a resumed run skips the frame."""
+    root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
+    argv = ["cityscapes", str(root), "-o", str(out), "--mor", "60", "--fog-field",
+            "banks:coverage=0.5,bank_size_m=20", "--fog-seed", "2", "--split", "val",
+            "--completion", "nearest", "--no-progress"]
+    assert fogsim_main(argv) == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert s["done"] == 1 and s["failed"] == 0
+    rec = next(iter(Manifest(out / "manifest.jsonl").load().values()))
+    assert rec["params"]["media"][0]["seed"] == 2
+    name = "leftImg8bit_foggy/val/bonn/bonn_000000_000019_leftImg8bit_foggy_mor_60_banks_seed2.png"
+    assert name in rec["outputs"] and (out / name).is_file()
+    from fogsim.io.images import read_image_raw
+
+    field_img = read_image_raw(out / name).astype(int)
+    run_cityscapes(root, tmp_path / "homog", betas=[np.log(20) / 60], splits=("val",),
+                   depth_method="nearest", progress=False)
+    homog = read_image_raw(next((tmp_path / "homog" / "leftImg8bit_foggy").rglob("*.png"))).astype(int)
+    assert field_img.shape == homog.shape and np.abs(field_img - homog).mean() > 1.0
+    assert fogsim_main(argv) == 0
+    s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert s["skipped"] == 1

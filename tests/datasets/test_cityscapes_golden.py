@@ -58,3 +58,26 @@ def test_released_names_and_depth_cache(generated):
     rec = [json.loads(x) for x in (out / "manifest.jsonl").read_text().splitlines()][-1]
     assert rec["status"] == "ok" and len(rec["outputs"]) == 12
     assert rec["airlight_pixel_rc"] == [117, 951]
+
+
+def test_ground_fog_field_on_the_real_frame_clears_the_sky(tmp_path):
+    """--fog-field on the real frame with its camera height and pitch: a 20 m deep ground fog
+    leaves the sky and the tops of buildings far clearer than homogeneous fog of the same ground
+    density, while the road ahead (rays that stay low) is as foggy."""
+    src = shared_path("cityscapes", FRAME)
+    root = tmp_path / "cs"
+    for folder, suffix in (("leftImg8bit", "leftImg8bit.png"), ("rightImg8bit", "rightImg8bit.png"),
+                           ("disparity", "disparity.png"), ("camera", "camera.json")):
+        d = root / folder / "train" / "hamburg"
+        d.mkdir(parents=True)
+        (d / f"{FRAME}_{suffix}").symlink_to(src / f"{FRAME}_{suffix}")
+    common = ["--completion", "nearest", "--mor", "100", "--no-progress"]
+    assert fogsim_main(["cityscapes", str(root), "-o", str(tmp_path / "g"), *common,
+                        "--fog-field", "ground:scale_height_m=8,top_m=20"]) == 0
+    assert fogsim_main(["cityscapes", str(root), "-o", str(tmp_path / "h"), *common]) == 0
+    tg = read_image_raw(next((tmp_path / "g" / "leftImg8bit_transmittance").rglob("*.png"))).astype(float) / 255
+    th = read_image_raw(next((tmp_path / "h" / "leftImg8bit_transmittance").rglob("*.png"))).astype(float) / 255
+    assert tg.shape == th.shape == (1024, 2048)
+    top, road = slice(0, 150), (slice(700, 800), slice(400, 1600))  # sky, building tops; road ahead
+    assert tg[top].mean() > th[top].mean() + 0.2  # 0.32 vs 0.07 (MOR 100 m, ground fog 8 m, top 20 m)
+    assert abs(tg[road].mean() - th[road].mean()) < 0.05

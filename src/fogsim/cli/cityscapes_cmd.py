@@ -18,12 +18,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "writing the released layout and names. Resumable: a re-run skips frames "
                        "whose outputs are complete and whose parameters match (OUT/manifest.jsonl).",
                        epilog="example:\n  fogsim cityscapes /data/cityscapes --out /data/foggy "
-                       "--beta 0.005 0.01 0.02 --refine guided dbf --list refined.txt --workers 8",
+                       "--beta 0.005 0.01 0.02 --refine guided dbf --list refined.txt --workers 8\n"
+                       "  fogsim cityscapes /data/cityscapes --out /data/banks --mor 150 "
+                       "--fog-field banks:coverage=0.5 --fog-seed 3",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("root", metavar="ROOT", help="Cityscapes root folder")
     p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
     # default: the released 0.005 0.01 0.02; --preset reference|physical: the 0.1 completion preset
-    add_fog_arguments(p, required=False, height=False,
+    add_fog_arguments(p, required=False,
                       legacy_preset={"dest": "completion_preset", "choices": ("reference", "physical"),
                                      "new": "--completion-preset"})
     p.add_argument("--refine", nargs="+", choices=("guided", "dbf"), default=["guided"],
@@ -82,7 +84,10 @@ def run_cityscapes_cmd(args: argparse.Namespace) -> int:
 
     warn_deprecations(args)
     released = [Fog.from_beta(b) for b in sorted(FOGGY_CITYSCAPES_BETAS_PER_M.values())]
-    fogs = fogs_from_args(args, default=released)
+    if any(getattr(args, n, None) is not None for n in ("fog_field", "height_fog", "fog_top")):
+        fogs = media_from_args(args, default=released)  # heterogeneous: traced per pixel
+    else:
+        fogs = fogs_from_args(args, default=released)
     return _report(run_cityscapes(args.root, args.out, media=fogs, refinements=args.refine,
                                   splits=tuple(args.split), list_file=args.list, depth_method=args.depth,
                                   seed=args.seed, workers=args.workers, engine=args.engine,

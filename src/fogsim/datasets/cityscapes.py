@@ -104,17 +104,54 @@ def discover_frames(root: str | Path, splits: tuple[str, ...] = ("train", "val",
     return frames
 
 
-def output_names(frame: CityscapesFrame, refinement: str, beta: float) -> tuple[str, str]:
-    """(foggy, transmittance) paths of one frame, refinement and beta, relative to the output root,
-    in the released layout."""
+def fog_name(fog: float | str) -> str:
+    """File-name part of one fog level: ``beta_0.01`` for a homogeneous beta (the released names),
+    the medium's label (:func:`fogsim.physics.medium.medium_label`, e.g. ``mor_80_banks_seed3``)
+    for a heterogeneous one."""
+    return f"beta_{beta_str(fog)}" if isinstance(fog, (int, float)) else str(fog)
+
+
+def output_names(frame: CityscapesFrame, refinement: str, beta: float | str) -> tuple[str, str]:
+    """(foggy, transmittance) paths of one frame, refinement and fog level (a beta, or a
+    heterogeneous medium's label), relative to the output root, in the released layout."""
     foggy_dir, t_dir = REFINE_FOLDERS[refinement]
-    return (frame.rel(foggy_dir, f"leftImg8bit_foggy_beta_{beta_str(beta)}.png"),
-            frame.rel(t_dir, f"leftImg8bit_transmittance_beta_{beta_str(beta)}.png"))
+    n = fog_name(beta)
+    return (frame.rel(foggy_dir, f"leftImg8bit_foggy_{n}.png"),
+            frame.rel(t_dir, f"leftImg8bit_transmittance_{n}.png"))
 
 
-def frame_outputs(frame: CityscapesFrame, betas: list[float], refinements: list[str]) -> list[str]:
-    """Every output of a frame, in the order process_frame writes them."""
+def frame_outputs(frame: CityscapesFrame, betas: list, refinements: list[str]) -> list[str]:
+    """Every output of a frame, in the order process_frame writes them (``betas``: betas or
+    heterogeneous media labels)."""
     return [n for r in refinements for b in betas for n in output_names(frame, r, b)]
+
+
+def camera_mount(path: str | Path) -> dict[str, float]:
+    """Camera height above the road and pitch of a Cityscapes / Synscapes camera JSON, as
+    :class:`fogsim.image.pipeline.ImageGeometry` keywords.
+
+    The ``extrinsic`` block gives the camera in the vehicle frame (x forward, y left, z up, metres;
+    Cityscapes' csCalibration): ``z`` is the height of the camera above the ground plane the
+    vehicle stands on; ``pitch`` is a rotation about the vehicle's y (left) axis, so a positive
+    pitch tilts the optical axis *down* (Cityscapes 0.038-0.05 rad: the horizon lies above the
+    image centre). fogsim's ``camera_pitch_rad`` is positive *up*, hence the sign. Missing
+    extrinsics give the defaults (1.5 m, level) -- only heterogeneous fog uses them.
+    """
+    try:
+        obj = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FogsimInputError(f"{path}: not a readable camera JSON ({exc})") from None
+    ext = (obj.get("camera", {}) if isinstance(obj, dict) and "camera" in obj else obj)
+    ext = ext.get("extrinsic", {}) if isinstance(ext, dict) else {}
+    try:
+        z = float(ext.get("z", 1.5))
+        pitch = float(ext.get("pitch", 0.0))
+    except (TypeError, ValueError):
+        raise FogsimInputError(f"{path}: extrinsic z / pitch must be numbers") from None
+    if not (np.isfinite(z) and 0 < z < 100 and np.isfinite(pitch) and abs(pitch) < 1.5):
+        raise FogsimInputError(f"{path}: extrinsic z={z!r} m / pitch={pitch!r} rad out of range "
+                               "(expected a camera 0..100 m above the road, |pitch| < 1.5 rad)")
+    return {"camera_height_m": z, "camera_pitch_rad": -pitch}
 
 
 def check_unique_names(values, fmt, what: str) -> None:
@@ -149,7 +186,7 @@ def frame_input_files(root: Path, f: CityscapesFrame, depth_method: str,
 
 def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: list[float],
                refinements: list[str], depth_method: str, seed: int,
-               completion_preset: str = "reference") -> list[dict]:
+               completion_preset: str = "reference", media: list | None = None) -> list[dict]:
     """One task per frame: its ``params_hash`` covers every parameter that changes the outputs;
     the worker records the content digest of every input file (:func:`frame_input_files`), and a
     resumed run redoes a frame whose parameters or input contents changed."""
@@ -171,10 +208,19 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
     from fogsim.datasets.manifest import params_hash
 
     tasks = []
+    hetero = None
+    if media is not None:  # heterogeneous media: stated dicts, named by their labels
+        from fogsim.physics.medium import medium_label
+
+        check_unique_names(media, medium_label, "fog")
+        hetero = [m.stated() for m in media]
     for f in frames:
         params = {"betas": [float(b) for b in betas], "refinements": list(refinements),
                   "depth_method": depth_method, "seed": int(seed), "mode": "reference",
                   "seed_key": "frame_id"}
+        if hetero is not None:
+            params["betas"] = []
+            params["media"] = hetero
         if completion_preset != "reference":
             params["completion_preset"] = completion_preset
         tasks.append({"frame": f"{f.split}/{f.city}/{f.frame_id}", "root": str(root), "out": str(out),
@@ -261,7 +307,18 @@ def process_frame(task: dict) -> dict:
     if depth.shape != rgb.shape[:2]:
         raise FogsimInputError(f"{task['frame']}: depth {depth.shape} and image {rgb.shape[:2]} differ")
     # the shared steps once per frame: distance, airlight, DBF labels; then the one image plan
-    geo = ImageGeometry.from_distance(z_depth_to_distance(depth, cam, "reference"))
+    if p.get("media"):  # heterogeneous: each pixel's ray in the world (camera height and pitch)
+        from fogsim.physics.medium import medium_from_dict, medium_label
+
+        levels = [medium_from_dict(m) for m in p["media"]]
+        names = [medium_label(m) for m in levels]
+        mount = camera_mount(root / frame.rel("camera", "camera.json"))
+        geo = ImageGeometry.from_distance(z_depth_to_distance(depth, cam, "reference"),
+                                          intrinsics=cam, **mount)
+    else:
+        levels = [Fog.from_beta(b) for b in p["betas"]]
+        names = list(p["betas"])
+        geo = ImageGeometry.from_distance(z_depth_to_distance(depth, cam, "reference"))
     L = estimate_airlight_reference(rgb)
     configs = {"guided": FOGGY_CITYSCAPES.with_(airlight=L, name=FOGGY_CITYSCAPES.name),
                "dbf": FOGGY_CITYSCAPES_DBF.with_(airlight=L, name=FOGGY_CITYSCAPES_DBF.name)}
@@ -274,9 +331,9 @@ def process_frame(task: dict) -> dict:
     written = []
     t0 = time.perf_counter()
     for r in p["refinements"]:
-        for b in p["betas"]:
-            res = fog_image(rgb, geo, Fog.from_beta(b), configs[r], labels=labels if r == "dbf" else None)
-            fo, to = output_names(frame, r, b)
+        for medium, name in zip(levels, names):
+            res = fog_image(rgb, geo, medium, configs[r], labels=labels if r == "dbf" else None)
+            fo, to = output_names(frame, r, name)
             write_image(out / fo, res.foggy)
             write_image(out / to, res.transmittance_uint8())
             written += [fo, to]
@@ -299,7 +356,11 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
 
     The fog is ``media`` (homogeneous grey :class:`~fogsim.physics.fog.Fog`, stated as MOR or
     beta) or the shorthand ``betas`` (1/m); default the released 0.005, 0.01, 0.02. The released
-    layout names files by beta, whatever the statement.
+    layout names files by beta, whatever the statement. Heterogeneous media (height fog,
+    :class:`~fogsim.physics.field.FogField` from ``--fog-field``) are traced per pixel through the
+    world with the camera height and pitch of each frame's camera JSON (:func:`camera_mount`), the
+    same refinement and airlight as the released pipeline, and named by
+    :func:`~fogsim.physics.medium.medium_label` (``leftImg8bit_foggy_mor_150_banks_seed0.png``).
 
     Returns a summary dict: counts of done / skipped / failed frames, the failures and timings.
     """
@@ -314,16 +375,22 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
 
     if betas is not None and media is not None:
         raise FogsimInputError("give the fog once: betas= or media=")
+    hetero = None
     if media is not None:
-        for m in media:
-            if not isinstance(m, Fog):
-                raise FogsimInputError(f"fog {m!r}: Foggy Cityscapes fogs homogeneously; height "
-                                       "fog goes through `fogsim image` or `fogsim folders`")
-            if not m.is_grey:
-                raise FogsimInputError(f"fog {m}: Foggy Cityscapes' layout is grey fog "
-                                       "(--angstrom 0); wavelength-dependent fog goes through "
-                                       "`fogsim image` or `fogsim folders`")
-        betas = [m.sigma_t_per_m for m in media]
+        if all(isinstance(m, Fog) for m in media):
+            for m in media:
+                if not m.is_grey:
+                    raise FogsimInputError(f"fog {m}: Foggy Cityscapes' layout is grey fog "
+                                           "(--angstrom 0); wavelength-dependent fog goes through "
+                                           "`fogsim image` or `fogsim folders`")
+            betas = [m.sigma_t_per_m for m in media]
+        else:
+            for m in media:
+                if not hasattr(m, "optical_depth_along") or not hasattr(m, "stated"):
+                    raise FogsimInputError(f"fog {m!r}: expected a fogsim fog medium (Fog, "
+                                           "ExponentialHeightFog, FogField)")
+            hetero = list(media)
+            betas = []
     if betas is None:
         betas = (0.005, 0.01, 0.02)
     root, out = Path(root).resolve(), check_output_root(out)
@@ -331,7 +398,8 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
     if limit is not None:
         frames = frames[:limit]
     tasks = make_tasks(root, out, frames, betas=list(betas), refinements=list(refinements),
-                       depth_method=depth_method, seed=seed, completion_preset=completion_preset)
+                       depth_method=depth_method, seed=seed, completion_preset=completion_preset,
+                       media=hetero)
     manifest = Manifest(out / "manifest.jsonl")
     previous = manifest.load()
     remove_stale_temporaries(out)  # leftovers of a killed run (never those of a live one)
@@ -350,5 +418,5 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
             "manifest": str(manifest.path)}
 
 
-__all__ = ["CityscapesFrame", "beta_str", "discover_frames", "frame_outputs", "make_tasks",
+__all__ = ["CityscapesFrame", "beta_str", "camera_mount", "discover_frames", "fog_name", "frame_outputs", "make_tasks",
            "output_names", "process_frame", "run_cityscapes"]
