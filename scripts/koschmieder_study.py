@@ -1,28 +1,34 @@
 #!/usr/bin/env python
-"""Where Koschmieder breaks: the 2-D fog model against path-traced fog (Mitsuba 3).
+"""Where Koschmieder breaks: 2-D fog models against an unbiased path-traced truth (Mitsuba 3).
 
-For several procedural streets, day and night, and MOR 600/300/150/50 m this script
+For several procedural streets, day and night, and homogeneous fog at several MORs this script
 
-1. path-traces the clear view and the same view inside homogeneous fog (volumetric path tracer,
-   sigma_t = ln20/MOR, albedo 1, HG g = 0.87, multiple scattering);
-2. applies the 2-D model to the clear render, with the rendered ray distance D and
-   t = exp(-sigma_t D):
+1. path-traces the clear view and the same view inside the fog (volumetric path tracer with
+   unbounded paths and Russian roulette: unbiased at any optical thickness; sigma_t = ln20/MOR,
+   albedo 1, HG g = 0.87, a 200 m deep layer) at a high sample count, keeping each pixel's Monte
+   Carlo standard error. Renders are cached (``--cache``), so models can be re-scored without
+   re-rendering;
+2. applies each 2-D (or 2.5-D) model to the clear render with its rendered ray distance ``D``:
 
-   * ``linear``  -- linear-light Koschmieder ``I = J t + A (1 - t)`` on the HDR radiance, with the
-     airlight ``A`` (per channel) *fitted* by least squares to the path-traced foggy image (the
-     best case the 2-D model can reach), then tone-mapped like the renders;
-   * ``reference`` -- fogsim's Foggy Cityscapes reference mode on the clear 8-bit PNG (sRGB
-     compositing, guided-filter transmittance, airlight *estimated* from the clear image);
+   * ``asm_fitted``: linear-light ``I = J t + A (1 - t)`` with ``t = exp(-sigma_t D)`` and the
+     airlight ``A`` per channel fitted to the truth by least squares (the best any constant
+     airlight can do: an oracle);
+   * ``physical``: fogsim's physical mode as a user runs it (``fog_image`` with ``PHYSICAL``,
+     airlight estimated from the clear image, no oracle);
+   * ``reference``: the Foggy Cityscapes mode on the clear display image (sRGB compositing, guided
+     transmittance, estimated airlight);
+   * ``night``, ``dense``: fogsim's 2.5-D light-source model and the dense-fog blur/dimming model,
+     when the installed fogsim has them (``fogsim.image.night``);
 
-3. compares each with the path-traced foggy PNG: PSNR, SSIM (scikit-image), mean absolute error
-   by region (sky, surfaces nearer / farther than the MOR), and a per-pixel error map.
-
-A Monte Carlo noise floor (two renders of the same foggy view with different seeds) says how much
-of the difference is sampling noise. Results go to ``--out`` (JSON + figures).
+3. scores every model against the truth in **linear HDR** -- RMSE with the truth's own variance
+   subtracted (the error against the *expected* truth, not against one noisy estimate), given as
+   PSNR over a robust peak (the truth's 99.5th luminance percentile; the same peak for all models
+   of a view, so differences in dB are RMSE ratios) and the median absolute relative error
+   (robust to fireflies) -- and SSIM on the display image (auto exposure from the clear frame).
 
 Usage::
 
-    python scripts/koschmieder_study.py --out docs/figures --scenes 3 --size 160x80 --spp 64
+    python scripts/koschmieder_study.py --out docs/figures --scenes 6 --size 96x48 --spp 1024
 """
 
 from __future__ import annotations
@@ -35,6 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+# -- models ----------------------------------------------------------------------------------
 
 def fitted_airlight(clear: np.ndarray, foggy: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Least-squares A per channel: argmin_A sum (foggy - clear t - A (1 - t))^2."""
@@ -44,101 +54,163 @@ def fitted_airlight(clear: np.ndarray, foggy: np.ndarray, t: np.ndarray) -> np.n
     return num / np.maximum(den, 1e-12)
 
 
-def metrics(ref8: np.ndarray, test8: np.ndarray) -> dict:
-    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+def display_to_linear(img8: np.ndarray, exposure: float) -> np.ndarray:
+    """Invert the clip tone curve of the display image (sRGB decode / exposure)."""
+    from fogsim.physics.color import srgb_to_linear
 
-    return {"psnr_db": float(peak_signal_noise_ratio(ref8, test8, data_range=255)),
-            "ssim": float(structural_similarity(ref8, test8, channel_axis=2, data_range=255))}
+    return srgb_to_linear(img8.astype(np.float64) / 255.0) / exposure
 
 
-def heat(err: np.ndarray, vmax: float) -> np.ndarray:
-    import cv2
+def model_outputs(v: dict, exposure: float) -> dict[str, np.ndarray]:
+    """Linear-HDR prediction of every available model for one cached view ``v``."""
+    from fogsim.image.pipeline import FOGGY_CITYSCAPES, PHYSICAL, ImageGeometry, fog_image
+    from fogsim.physics.fog import Fog
+    from fogsim.render import tonemap
 
-    v = np.clip(err / vmax * 255.0, 0, 255).astype(np.uint8)
-    return cv2.applyColorMap(v, cv2.COLORMAP_INFERNO)[..., ::-1]
+    J, I, D = v["clear"], v["truth"], v["distance_m"]
+    fog = Fog.from_mor(float(v["mor_m"]))
+    t = np.exp(-fog.sigma_t_per_m * D)
+    out = {"asm_fitted": J * t[..., None] + fitted_airlight(J, I, t) * (1 - t[..., None])}
+    clear8 = tonemap(J, exposure=exposure)
+    geo = ImageGeometry.from_distance(D)
+    out["physical"] = display_to_linear(fog_image(clear8, geo, fog, PHYSICAL).foggy, exposure)
+    out["reference"] = display_to_linear(fog_image(clear8, geo, fog, FOGGY_CITYSCAPES).foggy, exposure)
+    try:
+        from fogsim.image import night as night_mod  # the 2.5-D light model, where it exists
+    except ImportError:
+        night_mod = None
+    if night_mod is not None and hasattr(night_mod, "study_prediction"):
+        out.update(night_mod.study_prediction(v, exposure))
+    return out
+
+
+# -- metrics ---------------------------------------------------------------------------------
+
+def scores(model: np.ndarray, truth: np.ndarray, se2: np.ndarray, exposure: float) -> dict:
+    from skimage.metrics import structural_similarity
+
+    from fogsim.render import tonemap
+
+    peak = float(np.percentile(truth @ LUMA, 99.5))
+    mse = float(np.mean((model - truth) ** 2 - se2))
+    rmse = math.sqrt(max(mse, 1e-30))
+    rel = np.abs(model - truth).mean(axis=2) / np.maximum(truth.mean(axis=2), 1e-6)
+    ssim = structural_similarity(tonemap(truth, exposure=exposure), tonemap(model, exposure=exposure),
+                                 channel_axis=2, data_range=255)
+    return {"hdr_psnr_db": round(20 * math.log10(peak / rmse), 2),
+            "median_rel_err": round(float(np.median(rel)), 4), "ssim": round(float(ssim), 3)}
+
+
+def exposure_of(clear: np.ndarray) -> float:
+    try:
+        from fogsim.render.exposure import auto_exposure
+
+        return float(auto_exposure(clear))
+    except ImportError:
+        y = clear @ LUMA
+        return 0.18 / float(np.exp(np.mean(np.log(np.maximum(y, 1e-6)))))
+
+
+# -- renders ---------------------------------------------------------------------------------
+
+def render_views(args) -> list[dict]:
+    """Every (scene, lighting, MOR) view: clear and foggy radiance, distance, standard error;
+    cached in ``args.cache`` (one npz per view, keyed by the render settings)."""
+    from fogsim.physics.fog import Fog
+    from fogsim.render import HomogeneousFog, render_view
+    from fogsim.scene import default_intrinsics, generate_street_scene
+
+    w, h = args.size
+    k = default_intrinsics(w, h)
+    cache = Path(args.cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    views = []
+    for si in range(args.scenes):
+        scene = generate_street_scene(si)
+        cam_xy = scene.camera.position_m[:2]
+        for light in args.lighting:
+            ck = cache / f"clear_s{si}_{light}_{w}x{h}_spp{args.spp}.npz"
+            if ck.is_file():
+                z = np.load(ck)
+                J, D = z["radiance"], z["distance_m"]
+            else:
+                r = render_view(scene, k, width=w, height=h, spp=args.spp, lighting=light, seed=si)
+                J, D = r.radiance_linear.astype(np.float64), r.distance_m
+                np.savez_compressed(ck, radiance=J, distance_m=D)
+            for mor in args.mor:
+                fk = cache / f"fog_s{si}_{light}_mor{mor:g}_{w}x{h}_spp{args.spp}.npz"
+                t0 = time.perf_counter()
+                if fk.is_file():
+                    z = np.load(fk)
+                    I, se = z["radiance"], z["standard_error"]
+                    secs = float(z["seconds"])
+                else:
+                    medium = HomogeneousFog(Fog.from_mor(mor), center_xy_m=cam_xy)
+                    r = render_view(scene, k, width=w, height=h, spp=args.spp, lighting=light,
+                                    seed=si + 7919, medium=medium)
+                    I = r.radiance_linear.astype(np.float64)
+                    se = np.asarray(r.standard_error, np.float64)
+                    secs = time.perf_counter() - t0
+                    np.savez_compressed(fk, radiance=I, standard_error=se, seconds=secs)
+                views.append({"scene": si, "lighting": light, "mor_m": mor, "clear": J, "truth": I,
+                              "se": se, "distance_m": D, "render_s": secs, "scene_obj": scene,
+                              "intrinsics": k})
+                print(f"view scene {si} {light} MOR {mor:g}: {secs:.1f} s", flush=True)
+    return views
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="docs/figures")
-    ap.add_argument("--scenes", type=int, default=3)
-    ap.add_argument("--size", default="160x80")
-    ap.add_argument("--spp", type=int, default=64)
-    ap.add_argument("--mor", type=float, nargs="+", default=[600.0, 300.0, 150.0, 50.0])
+    ap.add_argument("--cache", default="/tmp/fogsim_koschmieder_cache")
+    ap.add_argument("--scenes", type=int, default=6)
+    ap.add_argument("--size", type=lambda s: tuple(int(v) for v in s.lower().split("x")), default=(96, 48))
+    ap.add_argument("--spp", type=int, default=1024)
+    ap.add_argument("--mor", type=float, nargs="+", default=[300.0, 100.0, 50.0])
     ap.add_argument("--lighting", nargs="+", default=["day", "night"])
     args = ap.parse_args()
-    w, h = (int(v) for v in args.size.lower().split("x"))
 
-    from fogsim.image.pipeline import fog_image
     from fogsim.io.images import write_image
-    from fogsim.physics.fog import Fog
-    from fogsim.render import HomogeneousFog, render_view, tonemap
-    from fogsim.scene import default_intrinsics, generate_street_scene
+    from fogsim.render import tonemap
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    k = default_intrinsics(w, h)
-    rows: list[dict] = []
-    figs: dict[str, list[np.ndarray]] = {}
     t_start = time.perf_counter()
-    for si in range(args.scenes):
-        scene = generate_street_scene(si)
-        cam_xy = scene.camera.position_m[:2]
-        for light in args.lighting:
-            tone = {"curve": "clip"} if light == "day" else {"curve": "reinhard", "exposure": 2.0}
-            clear = render_view(scene, k, width=w, height=h, spp=args.spp, lighting=light, seed=si)
-            J = clear.radiance_linear.astype(np.float64)
-            clear8 = tonemap(J, **tone)
-            D = clear.distance_m
-            sky = np.isinf(D)
-            for mor in args.mor:
-                fog = Fog.from_mor(mor)
-                medium = HomogeneousFog(fog, center_xy_m=cam_xy)
-                pt = render_view(scene, k, width=w, height=h, spp=args.spp, lighting=light,
-                                 seed=si, medium=medium)
-                I = pt.radiance_linear.astype(np.float64)
-                pt8 = tonemap(I, **tone)
-                t = np.exp(-fog.sigma_t_per_m * np.where(sky, np.inf, D))
-                A = fitted_airlight(J, I, t)
-                lin = J * t[..., None] + A * (1 - t[..., None])
-                lin8 = tonemap(lin, **tone)
-                ref = fog_image(clear8, distance_m=np.where(sky, np.inf, D), fog=fog,
-                                mode="reference").foggy
-                err = np.abs(lin8.astype(float) - pt8.astype(float)).mean(axis=2)
-                near = ~sky & (D < mor)
-                far = ~sky & (D >= mor)
-                row = {"scene": si, "lighting": light, "mor_m": mor,
-                       "airlight_fitted": [round(float(a), 4) for a in A],
-                       "linear": metrics(pt8, lin8), "reference": metrics(pt8, ref),
-                       "mae8_linear": {"sky": float(err[sky].mean()) if sky.any() else None,
-                                       "near": float(err[near].mean()) if near.any() else None,
-                                       "far": float(err[far].mean()) if far.any() else None},
-                       "mean_radiance": {"clear": float(J.mean()), "path_traced": float(I.mean()),
-                                         "linear_model": float(lin.mean())}}
-                if si == 0 and mor in (150.0, args.mor[-1]) or (si == 0 and mor == args.mor[0]):
-                    figs.setdefault(f"{light}", []).append(np.concatenate(
-                        [clear8, pt8, lin8, ref, heat(err, 40.0)], axis=1))
-                if si == 0 and mor == 150.0:  # Monte Carlo noise floor
-                    pt2 = render_view(scene, k, width=w, height=h, spp=args.spp, lighting=light,
-                                      seed=si + 1000, medium=medium)
-                    row["noise_floor"] = metrics(pt8, tonemap(pt2.radiance_linear, **tone))
-                rows.append(row)
-                print(f"scene {si} {light:5s} MOR {mor:5g}: linear PSNR {row['linear']['psnr_db']:.1f} dB "
-                      f"SSIM {row['linear']['ssim']:.3f} | reference PSNR {row['reference']['psnr_db']:.1f} "
-                      f"SSIM {row['reference']['ssim']:.3f}"
-                      + (f" | noise floor {row['noise_floor']['psnr_db']:.1f} dB" if "noise_floor" in row else ""),
-                      flush=True)
+    views = render_views(args)
+    rows, figs = [], {}
+    for v in views:
+        ex = exposure_of(v["clear"])
+        preds = model_outputs(v, ex)
+        se2 = v["se"] ** 2
+        row = {"scene": v["scene"], "lighting": v["lighting"], "mor_m": v["mor_m"],
+               "render_s": round(v["render_s"], 1),
+               "truth_noise_rel": round(float(np.sqrt(se2.mean()) / v["truth"].mean()), 4),
+               "mean_radiance": {"clear": round(float(v["clear"].mean()), 5),
+                                 "truth": round(float(v["truth"].mean()), 5)},
+               "models": {m: scores(p, v["truth"], se2, ex) for m, p in preds.items()}}
+        rows.append(row)
+        print(json.dumps({k: row[k] for k in ("scene", "lighting", "mor_m", "truth_noise_rel")}
+                         | {m: s["hdr_psnr_db"] for m, s in row["models"].items()}), flush=True)
+        if v["scene"] == 0:
+            tiles = [tonemap(v["clear"], exposure=ex), tonemap(v["truth"], exposure=ex)]
+            tiles += [tonemap(preds[m], exposure=ex) for m in preds]
+            figs.setdefault(v["lighting"], []).append(np.concatenate(tiles, axis=1))
     for light, strips in figs.items():
         write_image(out / f"koschmieder_{light}.png", np.concatenate(strips, axis=0))
     summary: dict = {}
     for light in args.lighting:
         for mor in args.mor:
             sel = [r for r in rows if r["lighting"] == light and r["mor_m"] == mor]
+            models = sel[0]["models"].keys()
             summary[f"{light}_mor{mor:g}"] = {
-                m: {k2: round(float(np.mean([r[m][k2] for r in sel])), 3) for k2 in ("psnr_db", "ssim")}
-                for m in ("linear", "reference")}
-    res = {"size": [w, h], "spp": args.spp, "scenes": args.scenes, "mors": args.mor,
-           "seconds": round(time.perf_counter() - t_start, 1), "summary": summary, "rows": rows}
+                "truth_noise_rel": round(float(np.mean([r["truth_noise_rel"] for r in sel])), 4),
+                "mean_radiance_clear_truth": [round(float(np.mean([r["mean_radiance"][q] for r in sel])), 5)
+                                              for q in ("clear", "truth")],
+                **{m: {q: round(float(np.mean([r["models"][m][q] for r in sel])), 3)
+                       for q in ("hdr_psnr_db", "median_rel_err", "ssim")} for m in models}}
+    res = {"size": list(args.size), "spp": args.spp, "scenes": args.scenes, "mors": args.mor,
+           "seconds": round(time.perf_counter() - t_start, 1), "summary": summary, "rows": rows,
+           "figure_columns": ["clear", "path-traced truth", *figs and list(model_outputs(views[0], exposure_of(views[0]["clear"])))]}
     (out / "koschmieder_study.json").write_text(json.dumps(res, indent=1))
     print(json.dumps(summary, indent=1))
 
