@@ -23,7 +23,7 @@ from fogsim.physics.field import FogField  # noqa: E402
 from fogsim.physics.fog import Fog  # noqa: E402
 from fogsim.render import HomogeneousFog, height_exponential_fog, render_view  # noqa: E402
 from fogsim.render.mitsuba_scene import DEFAULT_MAX_DEPTH  # noqa: E402
-from fogsim.scene import CameraPose, Ground, StreetScene, Sun, default_intrinsics  # noqa: E402
+from fogsim.scene import CameraPose, Ground, Sky, StreetScene, Sun, default_intrinsics  # noqa: E402
 
 W, H = 16, 8
 SPP = 64
@@ -33,7 +33,8 @@ def furnace_scene() -> StreetScene:
     """Uniform white sky (1, 1, 1), white ground, a sun that gives no light."""
     return StreetScene(ground=Ground(strips=(), default_albedo=(1.0, 1.0, 1.0)),
                        sun=Sun((0.3, 0.2, 0.9), (0.0, 0.0, 0.0)),
-                       sky_horizon_rgb=(1.0, 1.0, 1.0), sky_zenith_rgb=(1.0, 1.0, 1.0),
+                       sky=Sky(cie_type=5, zenith_luminance_cd_m2=1.0, tint_zenith_rgb=(1, 1, 1),
+                               tint_horizon_rgb=(1, 1, 1)),
                        camera=CameraPose(position_m=(0.0, 0.0, 5.0), yaw_rad=0.0, pitch_rad=0.0))
 
 

@@ -17,7 +17,7 @@ from fogsim.render import (GridFog, HomogeneousFog, export_scene, height_exponen
                            mitsuba_aovs, mitsuba_variant, noise_bank_fog, render_view,
                            surface_aovs, tonemap, write_view)
 from fogsim.render import _mitsuba  # noqa: E402
-from fogsim.scene import (Box, CameraPose, Ground, SpotLight, StreetScene,  # noqa: E402
+from fogsim.scene import (Box, CameraPose, Ground, SpotLight, StreetScene, Sun,  # noqa: E402
                           default_intrinsics, generate_street_scene)
 from fogsim.scene import labels as L  # noqa: E402
 
@@ -125,8 +125,11 @@ def _distance_scene():
         half = dist * 0.06
         boxes.append(Box((cx, cy - half, 0.0), (cx + 2 * half, cy + half, 1.5 + half), L.BUILDING,
                          instance_id=i + 1, albedo=(0.02, 0.02, 0.02)))
+    # the sun overhead: every box sees the fog's in-scattered sunlight at the same phase angle
+    # (with the physical sun/sky ratio of ~6 a sun off to one side makes the airlight depend on
+    # the azimuth, which this test is not about)
     return StreetScene(boxes=tuple(boxes), ground=Ground(strips=(), default_albedo=(0.1, 0.1, 0.1)),
-                       camera=CameraPose((0.0, 0.0, 1.5)))
+                       sun=Sun.clear_sky((0.0, 0.0, 1.0)), camera=CameraPose((0.0, 0.0, 1.5)))
 
 
 def test_radiance_falls_toward_airlight_with_distance():
@@ -178,7 +181,8 @@ def test_labels_do_not_depend_on_shape_order(street):
 
 def test_night_lamp_lights_the_fog():
     """A street lamp (spot light) lights the ground below it; in fog its beam glows."""
-    lamp = SpotLight((20.0, 0.0, 8.0), (0.0, 0.0, -1.0), math.radians(50.0), (3000.0, 2600.0, 1900.0))
+    # an LED street lantern of 12,000 lm (6,900 cd on axis) under the urban night sky (0.02 cd/m^2)
+    lamp = SpotLight.from_lumens((20.0, 0.0, 8.0), (0.0, 0.0, -1.0), math.radians(50.0), 12_000.0)
     sc = StreetScene(ground=Ground(strips=(), default_albedo=(0.2, 0.2, 0.2)), spot_lights=(lamp,),
                      camera=CameraPose((0.0, 0.0, 1.5)))
     k = default_intrinsics(W, H)

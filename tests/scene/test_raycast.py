@@ -138,8 +138,9 @@ def test_render_depth_labels_and_image(scene, view):
 
 
 def test_shadows_darken_some_pixels(scene):
-    a = render_camera(scene, width=128, height=64)
-    b = render_camera(scene, width=128, height=64, shadows=False)
+    # one fixed exposure: the default auto exposure would differ between the two views
+    a = render_camera(scene, width=128, height=64, exposure=1.0)
+    b = render_camera(scene, width=128, height=64, shadows=False, exposure=1.0)
     assert (a.rgb_linear <= b.rgb_linear + 1e-6).all()
     assert (a.rgb_linear.sum(-1) < b.rgb_linear.sum(-1) - 1e-3).mean() > 0.02
     np.testing.assert_array_equal(a.label_ids, b.label_ids)

@@ -23,11 +23,16 @@ head- and taillights, traffic lights).
 
 Lighting (``lighting=``):
 
-* ``"day"``: ``directional`` sun (``Sun.irradiance_w_m2``) and an ``envmap`` sky that is the ray
-  caster's sky, ``L(e) = zenith + (horizon - zenith) (1 - e)^3`` with ``e = max(d_z, 0)``;
+* ``"day"``: ``directional`` sun (``irradiance`` = ``Sun.illuminance_lux``) and an ``envmap``
+  sky that is the ray caster's sky: fogsim's CIE general sky (``scene.sky``,
+  :mod:`fogsim.scene.sky`) as a lat-long bitmap with its azimuth dependence (:func:`sky_bitmap`;
+  not Mitsuba's ``sunsky`` plugin, which the ray caster could not share);
 * ``"night"``: street lamps, head- and taillights as ``spot`` emitters (the scene's cone
-  half-angle as ``cutoff_angle``, 3/4 of it as ``beam_width``, on-axis intensity W/sr), point
-  lights as ``point``, and the same sky scaled by ``night_sky_scale``.
+  half-angle as ``cutoff_angle``, 3/4 of it as ``beam_width``, on-axis ``intensity_cd``), point
+  lights as ``point``, and ``scene.night_sky`` (urban, 0.02 cd/m^2) as the envmap.
+
+Units are photometric (docs/rendering.md#light-levels-and-exposure): radiance with luminance in
+cd/m^2, intensities in cd, the sun in lux; Mitsuba is linear, so its output is in the same units.
 
 Fog: the medium fills a box (``medium.bounds_*``) whose surface is a ``null``-BSDF interface with
 the medium inside; the sensor starts in that medium (the camera must lie inside the box).
@@ -53,7 +58,8 @@ from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.physics.color import linear_to_srgb, srgb_to_linear
 from fogsim.scene import labels as L
-from fogsim.scene.model import Box, CameraPose, Cylinder, Sphere, StreetScene
+from fogsim.scene.model import SPOT_BEAM_FRACTION, Box, CameraPose, Cylinder, Sphere, StreetScene
+from fogsim.scene.sky import sky_envmap
 
 #: Lighting set-ups.
 LIGHTINGS: tuple[str, ...] = ("day", "night")
@@ -64,8 +70,6 @@ LIGHTINGS: tuple[str, ...] = ("day", "night")
 DEFAULT_MAX_DEPTH = -1
 #: Path length after which Russian roulette may end a path (unbiased; cheaper in dark streets).
 DEFAULT_RR_DEPTH = 2
-#: Night sky radiance relative to the day sky (an urban night sky, lit by the city).
-NIGHT_SKY_SCALE = 0.004
 #: Half-size (m) of the ground rectangles around the camera when there is no fog volume.
 GROUND_EXTENT_M = 3000.0
 #: Default sRGB levels per channel that albedos are snapped to (see ``export_scene``).
@@ -134,17 +138,15 @@ def camera_to_world(mi: Any, pose: CameraPose) -> Any:
     return mi.ScalarTransform4f(m.tolist())
 
 
-def sky_bitmap(scene: StreetScene, scale: float = 1.0, rows: int = 128) -> np.ndarray:
-    """Lat-long sky (rows, 2 rows, 3) float32 in Mitsuba's envmap layout (row 0 = zenith),
-    azimuth-independent, ``L(d_z) = zenith + (horizon - zenith) (1 - max(d_z, 0))^3`` as in the
-    ray caster (below the horizon: the horizon colour)."""
-    theta = (np.arange(rows) + 0.5) / rows * math.pi
-    e = np.maximum(np.cos(theta), 0.0)
-    w = (1.0 - e) ** 3
-    hor, zen = np.asarray(scene.sky_horizon_rgb), np.asarray(scene.sky_zenith_rgb)
-    col = zen[None, :] + (hor - zen)[None, :] * w[:, None]
-    return np.ascontiguousarray(np.broadcast_to((col * scale)[:, None, :], (rows, 2 * rows, 3)),
-                                dtype=np.float32)
+def sky_bitmap(scene: StreetScene, scale: float = 1.0, rows: int = 128,
+               lighting: str = "day") -> np.ndarray:
+    """Lat-long sky (rows, 2 rows, 3) float32 in Mitsuba's envmap layout (row 0 = zenith) for the
+    exporter's ``to_world = rotate(x, 90 deg)``: ``scene.sky`` (``lighting="night"``:
+    ``scene.night_sky``) with the sun in ``scene.sun.direction``, the radiance the ray caster
+    gives its sky pixels (:func:`fogsim.scene.sky.sky_envmap`; below the horizon the horizon
+    value of each azimuth), times ``scale``."""
+    sky = scene.night_sky if lighting == "night" else scene.sky
+    return sky_envmap(sky, scene.sun.direction, rows=rows, scale=scale)
 
 
 def _bsdf(p: Any) -> dict:
@@ -279,13 +281,14 @@ def _spot(mi: Any, s: Any) -> dict:
     cone = math.degrees(s.cone_half_angle_rad)
     return {"type": "spot", "to_world": mi.ScalarTransform4f().look_at(
         origin=pos.tolist(), target=(pos + d).tolist(), up=up),
-        "intensity": _rgb(s.intensity_w_sr), "cutoff_angle": cone, "beam_width": 0.75 * cone}
+        "intensity": _rgb(s.intensity_cd), "cutoff_angle": cone,
+        "beam_width": SPOT_BEAM_FRACTION * cone}
 
 
 def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | None = None, *,
                  width: int, height: int, spp: int = 64, lighting: str = "day",
                  medium: Any = None, max_depth: int = DEFAULT_MAX_DEPTH,
-                 night_sky_scale: float = NIGHT_SKY_SCALE, integrator: dict | None = None,
+                 integrator: dict | None = None,
                  albedo_levels: int | None = ALBEDO_LEVELS, rr_depth: int = DEFAULT_RR_DEPTH,
                  merge_meshes: bool = False, mi: Any = None) -> ExportedScene:
     """Build the Mitsuba scene dict of a street view.
@@ -306,8 +309,6 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         Fog (:mod:`fogsim.render.media`); None renders clear air.
     max_depth : int
         Longest path of the ``volpath`` integrator (-1: unlimited, Russian roulette only).
-    night_sky_scale : float
-        Night sky radiance relative to the day sky.
     albedo_levels : int or None
         Snap albedos to this many sRGB levels per channel (fewer distinct BSDFs render faster in
         the vectorised variants; 16 levels move a colour by at most 1/30 in sRGB); None: exact.
@@ -374,9 +375,8 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         d["fog_volume"] = {**_box_dict(mi, medium.bounds_min_m, medium.bounds_max_m),
                            "bsdf": {"type": "null"}, "interior": {"type": "ref", "id": "fog"}}
     d["sensor"] = sensor
-    sky_scale = 1.0 if lighting == "day" else float(night_sky_scale)
     n_area = sum(1 for v in shapes.items.values() if "emitter" in v)
-    d["sky"] = {"type": "envmap", "bitmap": mi.Bitmap(sky_bitmap(scene, sky_scale)),
+    d["sky"] = {"type": "envmap", "bitmap": mi.Bitmap(sky_bitmap(scene, lighting=lighting)),
                 "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
     if lighting == "day":
         # emitter sampling picks lights by weight; without weights the sun and the sky would be
@@ -385,13 +385,13 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         w = float(max(1, n_area))
         d["sky"]["sampling_weight"] = w
         d["sun"] = {"type": "directional", "direction": [-c for c in scene.sun.direction],
-                    "irradiance": _rgb(scene.sun.irradiance_w_m2), "sampling_weight": w}
+                    "irradiance": _rgb(scene.sun.illuminance_lux), "sampling_weight": w}
     else:
         for i, s in enumerate(scene.spot_lights):
             d[f"spot{i:04d}"] = _spot(mi, s)
         for i, p in enumerate(scene.point_lights):
             d[f"point{i:04d}"] = {"type": "point", "position": list(p.position_m),
-                                  "intensity": _rgb(p.intensity_w_sr)}
+                                  "intensity": _rgb(p.intensity_cd)}
     d.update(shapes.bsdfs)
     d.update(_merged(shapes.items) if merge_meshes else shapes.items)
     return ExportedScene(scene_dict=d, shape_labels=shapes.labels, lighting=lighting, medium=medium)

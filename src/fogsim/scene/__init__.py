@@ -20,7 +20,7 @@ import lazy_loader as _lazy
 # package stays cheap (no numba kernels, SciPy, OpenCV or optional extras until needed).
 __getattr__, __dir__, _ = _lazy.attach(
     __name__,
-    submodules=["labels", "model", "raycast", "shading", "street"],
+    submodules=["labels", "model", "raycast", "shading", "sky", "street"],
     submod_attrs={
         "labels": [
             "LABELS", "Label", "colorize_labels", "label_palette",
@@ -33,6 +33,9 @@ __getattr__, __dir__, _ = _lazy.attach(
             "MATERIALS", "TEXTURES", "Box", "CameraPose", "Cylinder", "Ground", "GroundStrip",
             "LaneMarking", "PointLight", "Sphere", "SpotLight", "StreetScene", "Sun",
         ],
+        "sky": [
+            "Sky",
+        ],
         "street": [
             "generate_street_scene",
         ],
@@ -42,6 +45,6 @@ __getattr__, __dir__, _ = _lazy.attach(
 __all__ = [
     "GROUND_HIT", "LABELS", "MATERIALS", "NO_HIT", "TEXTURES", "Box", "CameraPose", "CameraRender",
     "Cylinder", "Ground", "GroundStrip", "Label", "LaneMarking", "PointLight", "RayHits", "Sphere",
-    "SpotLight", "StreetScene", "Sun", "cast_rays", "colorize_labels", "default_intrinsics",
+    "Sky", "SpotLight", "StreetScene", "Sun", "cast_rays", "colorize_labels", "default_intrinsics",
     "generate_street_scene", "label_palette", "render_camera",
 ]

@@ -12,6 +12,23 @@ street; :mod:`fogsim.scene.raycast` and :mod:`fogsim.render` turn one into pictu
 Colours (``albedo``, ``emission``, light intensities, sky) are **linear** RGB
 (docs/physics.md#srgb-and-linear-light).
 
+Light levels are **photometric** (docs/rendering.md#light-levels-and-exposure): day and night
+share one scale, so a renderer's output is an absolute luminance and a picture needs an exposure
+(:func:`fogsim.render.exposure.auto_exposure`).
+
+* radiance (``emission``, sky, the renderers' output): linear RGB whose Rec.709 luminance
+  ``Y = 0.2126 R + 0.7152 G + 0.0722 B`` is in cd/m^2 (nits);
+* light intensities (:attr:`PointLight.intensity_cd`, :attr:`SpotLight.intensity_cd`): RGB whose
+  luminance is the luminous intensity in candela (cd); a lamp of ``I`` cd at ``d`` m gives
+  ``I / d^2`` lux on a surface facing it;
+* the sun (:attr:`Sun.illuminance_lux`): RGB whose luminance is the illuminance in lux on a
+  surface normal to the sun; the sky: a CIE standard general sky (:class:`fogsim.scene.sky.Sky`).
+
+Typical values (the presets): clear-sky sun 70-100 klx, clear-sky zenith 1.4-10 kcd/m^2 (diffuse
+horizontal 10-16 klx), urban night sky 0.02 cd/m^2, LED street lantern 12,000 lm (4,900 cd on
+axis), low-beam headlight 1,200 lm (16,000 cd peak), taillight 8 cd, lamp diffusers and signals
+10^3-10^4 cd/m^2.
+
 >>> from fogsim.scene.model import Box, Ground, GroundStrip, StreetScene
 >>> from fogsim.scene import labels as L
 >>> scene = StreetScene(boxes=(Box((10, -1, 0), (12, 1, 3), L.BUILDING),),
@@ -32,6 +49,7 @@ import numpy as np
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.scene import labels as L
+from fogsim.scene.sky import NIGHT_SKY, Sky, clear_sky_sun_lux, luminance
 
 RGB = tuple[float, float, float]
 Vec3 = tuple[float, float, float]
@@ -83,7 +101,8 @@ class Box:
     texture : str or None
         Procedural texture kind, one of :data:`TEXTURES`.
     emission : tuple of 3 float
-        Emitted linear-RGB radiance (for ``material="emissive"``), in the renderer's units.
+        Emitted linear-RGB radiance (for ``material="emissive"``); its luminance is in cd/m^2
+        (:data:`EMISSIVE_LUMINANCE_CD_M2`).
     """
 
     min_m: Vec3
@@ -235,31 +254,96 @@ def _unit3(v, name: str) -> Vec3:
     return _vec3(d / n, name)
 
 
+#: Luminances (cd/m^2) of the scene's emissive surfaces. LED street-lantern diffuser ~5e3
+#: (luminaire luminances 1e3-1e5, CIE 150:2017 glare limits), headlamp lens seen off-axis ~2e4
+#: (on-axis a low beam's lens reaches ~1e6), LED signal head (EN 12368 class 2: 200-400 cd over a
+#: 200 mm lens, ~1e4 cd/m^2), tail lamp lens (ECE R7: 4-12 cd over ~0.02 m^2, ~400 cd/m^2).
+EMISSIVE_LUMINANCE_CD_M2: Final[dict[str, float]] = {
+    "street_lamp": 5_000.0, "headlight": 20_000.0, "traffic_light": 10_000.0, "taillight": 400.0}
+
+#: Fraction of the cut-off angle inside which a spot is at full intensity (Mitsuba's
+#: ``beam_width`` = this times ``cutoff_angle``; the exporter's and the ray caster's profile).
+SPOT_BEAM_FRACTION: Final = 0.75
+
+
+def spot_falloff(theta: Any, cone_half_angle_rad: float) -> np.ndarray:
+    """Relative intensity of a spot at ``theta`` off axis: 1 inside the beam
+    (``SPOT_BEAM_FRACTION * cone``), falling linearly in angle to 0 at the cut-off ``cone``: the
+    profile of Mitsuba 3's ``spot`` plugin (``(cutoff - theta) / (cutoff - beam_width)``)."""
+    c = float(cone_half_angle_rad)
+    b = SPOT_BEAM_FRACTION * c
+    t = np.asarray(theta, dtype=np.float64)
+    return np.where(t <= b, 1.0, np.clip((c - t) / (c - b), 0.0, 1.0))
+
+
+def spot_solid_angle(cone_half_angle_rad: float) -> float:
+    """Flux per on-axis intensity (sr) of :func:`spot_falloff`: ``2 pi integral f(t) sin t dt``
+    ``= 2 pi (1 + (sin b - sin c) / (c - b))`` (b the beam, c the cut-off angle); lumens / this
+    = candela. ``2 pi (1 - cos c)`` for a hard-edged cone."""
+    c = float(cone_half_angle_rad)
+    b = SPOT_BEAM_FRACTION * c
+    return 2.0 * math.pi * (1.0 + (math.sin(b) - math.sin(c)) / (c - b))
+
+
+def _colour_times(colour: Any, value: float, name: str) -> RGB:
+    """``colour`` normalised to luminance 1, times ``value``."""
+    a = np.asarray(_vec3(colour, name))
+    y = float(luminance(a))
+    if not (y > 0 and (a >= 0).all()):
+        raise FogsimInputError(f"{name}={colour!r}: expected a colour >= 0 with luminance > 0")
+    return _vec3(a / y * value, name)
+
+
+#: Colours (normalised to luminance 1 where used) of the light presets: neutral-white LED
+#: (4000 K) street lantern, cool-white LED / xenon headlamp, red tail lamp.
+LAMP_COLOURS: Final[dict[str, RGB]] = {"street_lamp": (1.0, 0.90, 0.72),
+                                       "headlight": (1.0, 0.98, 0.94),
+                                       "taillight": (1.0, 0.02, 0.005)}
+
+
 @dataclass(frozen=True)
 class PointLight:
-    """Isotropic point light; ``intensity_w_sr`` is linear-RGB radiant intensity in W/sr."""
+    """Isotropic point light; ``intensity_cd`` is the linear-RGB luminous intensity (luminance in
+    candela): ``I / d^2`` lux at ``d`` m."""
 
     position_m: Vec3
-    intensity_w_sr: RGB
+    intensity_cd: RGB
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position_m", _vec3(self.position_m, "position_m"))
-        object.__setattr__(self, "intensity_w_sr", _vec3(self.intensity_w_sr, "intensity_w_sr"))
+        object.__setattr__(self, "intensity_cd", _vec3(self.intensity_cd, "intensity_cd"))
+
+    @classmethod
+    def from_lumens(cls, position_m: Vec3, lumens: float,
+                    colour: RGB = (1.0, 1.0, 1.0)) -> "PointLight":
+        """Isotropic lamp of luminous flux ``lumens``: ``lumens / (4 pi)`` cd."""
+        if not (math.isfinite(lumens) and lumens >= 0):
+            raise FogsimInputError(f"lumens={lumens!r}: expected a luminous flux >= 0 lm")
+        return cls(position_m, _colour_times(colour, lumens / (4.0 * math.pi), "colour"))
 
 
 @dataclass(frozen=True)
 class SpotLight:
     """Spot light (street-lamp head, headlight) emitting into a cone around ``direction``.
 
-    ``cone_half_angle_rad`` is the half opening angle; ``intensity_w_sr`` is the on-axis
-    linear-RGB radiant intensity; ``kind`` says what it belongs to (``"street_lamp"``,
-    ``"headlight"``, ``"taillight"``).
+    ``cone_half_angle_rad`` is the cut-off half angle; ``intensity_cd`` is the on-axis linear-RGB
+    luminous intensity (luminance in candela), constant inside the beam (3/4 of the cut-off) and
+    falling linearly in angle to 0 at the cut-off (:func:`spot_falloff`, Mitsuba's ``spot``);
+    ``kind`` says what it belongs to (``"street_lamp"``, ``"headlight"``, ``"taillight"``).
+
+    Presets from catalogue values: :meth:`street_lamp` (LED lantern, 12,000 lm), :meth:`low_beam`
+    (1,200 lm, 16,000 cd), :meth:`taillight` (8 cd); :meth:`from_lumens` for any flux.
+
+    >>> import math
+    >>> s = SpotLight.from_lumens((0, 0, 8), (0, 0, -1), math.radians(60), 12_000)
+    >>> round(float(luminance(s.intensity_cd)))  # cd on axis
+    4860
     """
 
     position_m: Vec3
     direction: Vec3
     cone_half_angle_rad: float
-    intensity_w_sr: RGB
+    intensity_cd: RGB
     kind: str = "street_lamp"
     instance_id: int = 0
 
@@ -269,19 +353,85 @@ class SpotLight:
         if not (0 < self.cone_half_angle_rad < math.pi):
             raise FogsimInputError(f"cone_half_angle_rad={self.cone_half_angle_rad!r}: "
                                    "expected an angle in (0, pi)")
-        object.__setattr__(self, "intensity_w_sr", _vec3(self.intensity_w_sr, "intensity_w_sr"))
+        object.__setattr__(self, "intensity_cd", _vec3(self.intensity_cd, "intensity_cd"))
+
+    @property
+    def solid_angle_sr(self) -> float:
+        """Flux / on-axis intensity of this spot's profile (:func:`spot_solid_angle`)."""
+        return spot_solid_angle(self.cone_half_angle_rad)
+
+    @property
+    def lumens(self) -> float:
+        """Luminous flux (lm): the on-axis intensity's luminance times :attr:`solid_angle_sr`."""
+        return float(luminance(self.intensity_cd)) * self.solid_angle_sr
+
+    @classmethod
+    def from_lumens(cls, position_m: Vec3, direction: Vec3, cone_half_angle_rad: float,
+                    lumens: float, colour: RGB = (1.0, 1.0, 1.0), kind: str = "street_lamp",
+                    instance_id: int = 0) -> "SpotLight":
+        """A spot of luminous flux ``lumens`` into the cone: on-axis ``lumens /``
+        :func:`spot_solid_angle` cd (exact for the exported Mitsuba profile), of ``colour``."""
+        if not (math.isfinite(lumens) and lumens >= 0):
+            raise FogsimInputError(f"lumens={lumens!r}: expected a luminous flux >= 0 lm")
+        if not (0 < cone_half_angle_rad < math.pi):
+            raise FogsimInputError(f"cone_half_angle_rad={cone_half_angle_rad!r}: "
+                                   "expected an angle in (0, pi)")
+        cd = lumens / spot_solid_angle(cone_half_angle_rad)
+        return cls(position_m, direction, cone_half_angle_rad, _colour_times(colour, cd, "colour"),
+                   kind, instance_id)
+
+    @classmethod
+    def street_lamp(cls, position_m: Vec3, instance_id: int = 0, lumens: float = 12_000.0,
+                    cone_half_angle_rad: float = math.radians(60.0)) -> "SpotLight":
+        """Downward LED street lantern: 12,000 lm (LED road lanterns for 8-10 m poles: 8,000-
+        20,000 lm, e.g. Philips Luma gen2, Schreder Teceo datasheets), 4000 K, 60 deg cut-off:
+        4,860 cd on axis, 76 lux below it at 8 m."""
+        return cls.from_lumens(position_m, (0.0, 0.0, -1.0), cone_half_angle_rad, lumens,
+                               LAMP_COLOURS["street_lamp"], "street_lamp", instance_id)
+
+    @classmethod
+    def low_beam(cls, position_m: Vec3, direction: Vec3, instance_id: int = 0,
+                 lumens: float = 1_200.0, cone_half_angle_rad: float = math.radians(10.0)
+                 ) -> "SpotLight":
+        """Low-beam headlamp (one lamp): 1,200 lm (halogen H7 ~1,000-1,500 lm, LED modules
+        1,000-2,000 lm), 10 deg cut-off: 16,300 cd on axis (ECE R112 / R48 low beam: peak
+        10,000-30,000 cd below the cut-off line; the real beam is wide and flat, this circular
+        cone keeps its flux and peak)."""
+        return cls.from_lumens(position_m, direction, cone_half_angle_rad, lumens,
+                               LAMP_COLOURS["headlight"], "headlight", instance_id)
+
+    @classmethod
+    def taillight(cls, position_m: Vec3, direction: Vec3, instance_id: int = 0,
+                  intensity_cd: float = 8.0, cone_half_angle_rad: float = math.radians(40.0)
+                  ) -> "SpotLight":
+        """Rear position (tail) lamp: 8 cd on axis, red (ECE R7: 4-12 cd for a single tail lamp;
+        stop lamps 60-185 cd)."""
+        return cls(position_m, direction, cone_half_angle_rad,
+                   _colour_times(LAMP_COLOURS["taillight"], intensity_cd, "colour"), "taillight",
+                   instance_id)
 
 
 @dataclass(frozen=True)
 class Sun:
-    """Directional light: unit ``direction`` *towards* the sun, linear-RGB ``irradiance_w_m2``."""
+    """Directional light: unit ``direction`` *towards* the sun; ``illuminance_lux`` is linear RGB
+    whose luminance is the illuminance (lux) on a surface normal to the sun.
+
+    :meth:`clear_sky` takes the clear-sky value at the sun's elevation (IES: ~100 klx at 60 deg,
+    :func:`fogsim.scene.sky.sun_normal_illuminance_lux`).
+    """
 
     direction: Vec3
-    irradiance_w_m2: RGB
+    illuminance_lux: RGB
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "direction", _unit3(self.direction, "sun direction"))
-        object.__setattr__(self, "irradiance_w_m2", _vec3(self.irradiance_w_m2, "irradiance_w_m2"))
+        object.__setattr__(self, "illuminance_lux", _vec3(self.illuminance_lux, "illuminance_lux"))
+
+    @classmethod
+    def clear_sky(cls, direction: Vec3, scale: float = 1.0) -> "Sun":
+        """The sun in ``direction`` with the clear-sky direct normal illuminance, times ``scale``."""
+        d = _unit3(direction, "sun direction")
+        return cls(d, tuple(float(v) * float(scale) for v in clear_sky_sun_lux(d)))
 
 
 @dataclass(frozen=True)
@@ -395,8 +545,9 @@ class CameraPose:
 class StreetScene:
     """Everything a renderer needs: geometry, materials, lights, sky and a default camera.
 
-    ``sky_horizon_rgb`` / ``sky_zenith_rgb`` are linear-RGB sky radiances at the horizon and the
-    zenith (the sky is brighter at the horizon, overcast-like). ``seed`` records how the scene was
+    ``sky`` is the day sky (a CIE general sky, :class:`fogsim.scene.sky.Sky`; default the
+    standard clear sky at the level of the sun's elevation), ``night_sky`` the sky of
+    ``lighting="night"`` renders (urban, 0.02 cd/m^2). ``seed`` records how the scene was
     generated (``None`` when built by hand or from a Generator).
     """
 
@@ -406,9 +557,9 @@ class StreetScene:
     ground: Ground = field(default_factory=lambda: Ground(strips=()))
     point_lights: tuple[PointLight, ...] = ()
     spot_lights: tuple[SpotLight, ...] = ()
-    sun: Sun = field(default_factory=lambda: Sun((0.4, -0.3, 0.7), (2.2, 2.1, 1.9)))
-    sky_horizon_rgb: RGB = (0.80, 0.83, 0.86)
-    sky_zenith_rgb: RGB = (0.45, 0.52, 0.64)
+    sun: Sun = field(default_factory=lambda: Sun.clear_sky((0.4, -0.3, 0.7)))
+    sky: Sky = field(default_factory=Sky)
+    night_sky: Sky = NIGHT_SKY
     camera: CameraPose = field(default_factory=CameraPose)
     length_m: float = 0.0
     seed: int | None = None
@@ -416,8 +567,9 @@ class StreetScene:
     def __post_init__(self) -> None:
         for n in ("boxes", "spheres", "cylinders", "point_lights", "spot_lights"):
             object.__setattr__(self, n, tuple(getattr(self, n)))
-        object.__setattr__(self, "sky_horizon_rgb", _vec3(self.sky_horizon_rgb, "sky_horizon_rgb"))
-        object.__setattr__(self, "sky_zenith_rgb", _vec3(self.sky_zenith_rgb, "sky_zenith_rgb"))
+        for n in ("sky", "night_sky"):
+            if not isinstance(getattr(self, n), Sky):
+                raise FogsimInputError(f"{n}={getattr(self, n)!r}: expected a fogsim.scene.sky.Sky")
 
     def primitives(self) -> tuple[Box | Sphere | Cylinder, ...]:
         """All solid primitives in ray-caster order: boxes, spheres, cylinders.
@@ -456,8 +608,8 @@ class StreetScene:
                 point_lights=tuple(PointLight(**_tup(p)) for p in data["point_lights"]),
                 spot_lights=tuple(SpotLight(**_tup(s)) for s in data["spot_lights"]),
                 sun=Sun(**_tup(data["sun"])),
-                sky_horizon_rgb=tuple(data["sky_horizon_rgb"]),
-                sky_zenith_rgb=tuple(data["sky_zenith_rgb"]),
+                sky=Sky(**_tup(data["sky"])),
+                night_sky=Sky(**_tup(data["night_sky"])),
                 camera=CameraPose(**_tup(data["camera"])),
                 length_m=float(data["length_m"]),
                 seed=data["seed"],
@@ -479,6 +631,8 @@ def _tup(d: dict[str, Any]) -> dict[str, Any]:
 
 
 __all__ = [
-    "MATERIALS", "RGB", "TEXTURES", "Box", "CameraPose", "Cylinder", "Ground", "GroundStrip",
-    "LaneMarking", "PointLight", "Sphere", "SpotLight", "StreetScene", "Sun", "Vec3",
+    "EMISSIVE_LUMINANCE_CD_M2", "LAMP_COLOURS", "MATERIALS", "RGB", "SPOT_BEAM_FRACTION",
+    "TEXTURES", "Box", "CameraPose", "Cylinder", "Ground", "GroundStrip", "LaneMarking",
+    "PointLight", "Sky", "Sphere", "SpotLight", "StreetScene", "Sun", "Vec3", "spot_falloff",
+    "spot_solid_angle",
 ]

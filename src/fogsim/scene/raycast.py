@@ -102,7 +102,8 @@ class CameraRender:
     rgb_srgb : numpy.ndarray
         (H, W, 3) uint8 sRGB-encoded image.
     rgb_linear : numpy.ndarray
-        (H, W, 3) float32 linear radiance (exposure applied, not clipped).
+        (H, W, 3) float32 linear radiance times :attr:`exposure` (not clipped); with
+        ``exposure == 1`` the luminance is in cd/m^2 (docs/rendering.md#light-levels-and-exposure).
     z_depth_m : numpy.ndarray
         (H, W) float64 planar depth along the optical axis; ``inf`` for sky.
     distance_m : numpy.ndarray
@@ -115,6 +116,8 @@ class CameraRender:
         The camera the image was rendered with.
     pose : CameraPose
         The camera pose.
+    exposure : float
+        The exposure applied (the auto exposure's value when asked for ``"auto"``).
     """
 
     rgb_srgb: np.ndarray
@@ -125,6 +128,7 @@ class CameraRender:
     instance_ids: np.ndarray
     intrinsics: Intrinsics
     pose: CameraPose
+    exposure: float = 1.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -504,7 +508,8 @@ def _occluded(comp: _Compiled, o: np.ndarray, d: np.ndarray, t_max: float) -> np
     st = np.empty(m)
     sprim = np.empty(m, np.int64)
     snrm = np.zeros((m, 3))
-    _trace(np.ascontiguousarray(o), np.ascontiguousarray(d), np.zeros(m), np.full(m, float(t_max)),
+    _trace(np.ascontiguousarray(o), np.ascontiguousarray(d), np.zeros(m),
+           np.ascontiguousarray(np.broadcast_to(np.asarray(t_max, np.float64), (m,))),
            True, comp.ptype, comp.params, comp.nlo, comp.nhi, comp.nleft, comp.ncount, comp.naxis,
            comp.order, comp.extra, st, sprim, snrm)
     return sprim != -1
@@ -590,7 +595,8 @@ def default_intrinsics(width: int = 2048, height: int = 1024, hfov_deg: float = 
 def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
                   pose: CameraPose | None = None, *, width: int | None = None,
                   height: int | None = None, shadows: bool = True,
-                  ambient_occlusion: bool = True, exposure: float = 1.0) -> CameraRender:
+                  ambient_occlusion: bool = True, exposure: float | str = "auto",
+                  lighting: str = "day") -> CameraRender:
     """Render a camera view of ``scene`` with depth, labels and instances.
 
     Parameters
@@ -607,8 +613,13 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
     ambient_occlusion : bool
         Darken the sky/ground ambient term where a short ray (2.5 m) along the up-tilted normal
         is blocked (under cars, at the foot of walls).
-    exposure : float
-        Multiplies the linear radiance before sRGB encoding.
+    exposure : float or "auto"
+        Multiplies the linear radiance (cd/m^2) before sRGB encoding; ``"auto"`` (default):
+        :func:`fogsim.render.exposure.auto_exposure` of the view (log-average to 0.18, at most
+        the 99th-percentile luminance to 1).
+    lighting : {"day", "night"}
+        ``"day"``: sun and ``scene.sky``; ``"night"``: ``scene.night_sky``, the spot and point
+        lights (as :func:`fogsim.render.mitsuba_scene.export_scene` lights the scene).
 
     Returns
     -------
@@ -632,8 +643,12 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
     if intrinsics is None:
         intrinsics = default_intrinsics(width, height)
     intrinsics.check_shape((height, width), "render size")
-    if not (math.isfinite(exposure) and exposure > 0):
-        raise FogsimInputError(f"exposure={exposure!r}: expected > 0")
+    from fogsim.render.exposure import auto_exposure, resolve_exposure
+
+    auto = isinstance(exposure, str)
+    exp_value = 1.0 if auto else resolve_exposure(exposure, None)
+    if auto:
+        resolve_exposure(exposure, np.zeros((1, 3)))  # validates the string
     pose = scene.camera if pose is None else pose
     comp = _compile(scene)
     dirs, factor = pose.pixel_rays(intrinsics, width, height)
@@ -645,12 +660,15 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
         comp, o, d, np.zeros(n), np.full(n, np.inf), pix)
     rgb = _shade_hits(scene, o, d, t, prim, nrm, alb, spec, emis,
                       lambda p, u, t_max: _occluded(comp, p, u, t_max),
-                      shadows=shadows, ambient_occlusion=ambient_occlusion, exposure=exposure)
-    rgb_lin = rgb.reshape(height, width, 3).astype(np.float32)
+                      shadows=shadows, ambient_occlusion=ambient_occlusion, exposure=1.0,
+                      lighting=lighting)
+    if auto:  # the sRGB encoding clips: keep the brightest 1 % (sky) from saturating
+        exp_value = auto_exposure(rgb, white_percentile=99.0)
+    rgb_lin = (rgb * exp_value).reshape(height, width, 3).astype(np.float32)
     srgb = _encode_srgb8(rgb_lin)
     dist = t.reshape(height, width)
     with np.errstate(invalid="ignore"):
         z = dist / factor
     return CameraRender(rgb_srgb=srgb, rgb_linear=rgb_lin, z_depth_m=z, distance_m=dist,
                         label_ids=label.reshape(height, width), instance_ids=inst.reshape(height, width),
-                        intrinsics=intrinsics, pose=pose)
+                        intrinsics=intrinsics, pose=pose, exposure=float(exp_value))

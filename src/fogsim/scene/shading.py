@@ -6,12 +6,16 @@ Two halves, both ``numba``-compiled loops (``cache=True``) over a bundle of hits
 * **materials** -- :func:`_surface_at_hits`: label, instance, linear-RGB albedo, material code,
   specular weight and emission at each hit, with the procedural textures (lane markings,
   windows, paving, grass, foliage, bark, asphalt noise) box-filtered by the ray's pixel footprint;
-* **lighting** -- :func:`_shade_hits`: a Lambertian sun with hard shadows (shadow rays), a sky
-  ambient term with a ground bounce and contact occlusion, sky/Fresnel reflections on glass and
-  car paint, emissive surfaces, and an overcast-like sky that is brightest at the horizon.
+* **lighting** -- :func:`_shade_hits`: a Lambertian sun with hard shadows (shadow rays), the
+  sky's irradiance on each normal (the CIE sky of :mod:`fogsim.scene.sky`, the one the path
+  tracer's envmap holds, integrated over the hemisphere; a uniform ground of the scene's
+  bounce albedo below the horizon) with contact occlusion, sky/Fresnel reflections on glass and
+  car paint, emissive surfaces; at night (``lighting="night"``) the night sky and the spot and
+  point lights (``I f(theta) cos / d^2``, hard shadows) instead of the sun.
 
-Everything is linear light; :func:`_encode_srgb8` encodes the result for display
-(docs/physics.md#srgb-and-linear-light). Shadow and occlusion rays are asked of the caller
+Everything is linear light in photometric units (luminance in cd/m^2,
+docs/rendering.md#light-levels-and-exposure); :func:`_encode_srgb8` encodes the result for
+display (docs/physics.md#srgb-and-linear-light). Shadow and occlusion rays are asked of the caller
 (an ``occluded(points, directions, t_max)`` callable), so this module casts no rays itself.
 
 These are the building blocks of :func:`fogsim.scene.render_camera` and
@@ -20,6 +24,7 @@ These are the building blocks of :func:`fogsim.scene.render_camera` and
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -28,7 +33,9 @@ import numba
 import numpy as np
 
 from fogsim.physics.color import linear_to_srgb
-from fogsim.scene.model import MATERIALS, TEXTURES, StreetScene
+from fogsim.errors import FogsimInputError
+from fogsim.scene.model import MATERIALS, TEXTURES, StreetScene, spot_falloff
+from fogsim.scene.sky import irradiance_table, lookup_irradiance
 
 if TYPE_CHECKING:
     from fogsim.scene.raycast import _Compiled
@@ -278,25 +285,15 @@ def _surface(o, d, t, prim, nrm, pix_rad, plabel, pinst, palbedo, pemission, pma
 # numba kernels: lighting
 # --------------------------------------------------------------------------------------------
 
-@numba.njit(cache=True, inline="always")
-def _sky(dz, hor0, hor1, hor2, zen0, zen1, zen2):
-    e = max(dz, 0.0)
-    w = (1.0 - e) ** 3
-    return zen0 + (hor0 - zen0) * w, zen1 + (hor1 - zen1) * w, zen2 + (hor2 - zen2) * w
-
-
 @numba.njit(cache=True)
-def _shade(d, nrm, prim, alb, spec, emis, vis, ao, sun_d, sun_e, hor, zen, ground_alb, out):
+def _shade(d, nrm, prim, alb, spec, emis, vis, sun_d, sun_e, sky_rgb, amb, out):
+    """``sky_rgb``: the sky along the ray (sky pixels) or along the mirror direction (hits);
+    ``amb``: irradiance / pi from the sky, the ground and the lamps (per hit)."""
     sx, sy, sz = sun_d[0], sun_d[1], sun_d[2]
-    avg0 = 0.5 * (hor[0] + zen[0])
-    avg1 = 0.5 * (hor[1] + zen[1])
-    avg2 = 0.5 * (hor[2] + zen[2])
-    bounce = ground_alb * (max(sz, 0.0) / math.pi)
     for r in range(d.shape[0]):
         dx, dy, dz = d[r, 0], d[r, 1], d[r, 2]
         if prim[r] == -1:
-            s0, s1, s2 = _sky(dz, hor[0], hor[1], hor[2], zen[0], zen[1], zen[2])
-            out[r, 0], out[r, 1], out[r, 2] = s0, s1, s2
+            out[r, 0], out[r, 1], out[r, 2] = sky_rgb[r, 0], sky_rgb[r, 1], sky_rgb[r, 2]
             continue
         nx, ny, nz = nrm[r, 0], nrm[r, 1], nrm[r, 2]
         cosv = nx * dx + ny * dy + nz * dz
@@ -304,25 +301,14 @@ def _shade(d, nrm, prim, alb, spec, emis, vis, ao, sun_d, sun_e, hor, zen, groun
             nx, ny, nz, cosv = -nx, -ny, -nz, -cosv
         ns = nx * sx + ny * sy + nz * sz
         direct = max(ns, 0.0) * vis[r] / math.pi
-        up = 0.5 + 0.5 * nz
-        dn = 1.0 - up
         for c in range(3):
-            avg = (avg0, avg1, avg2)[c]
-            amb = ao[r] * (avg * (0.25 + 0.75 * up) * up + dn * (bounce * sun_e[c] + ground_alb * avg))
-            out[r, c] = alb[r, c] * (sun_e[c] * direct + amb) + emis[r, c]
+            out[r, c] = alb[r, c] * (sun_e[c] * direct + amb[r, c]) + emis[r, c]
         sp = spec[r]
         if sp > 0:
             cosi = -cosv
             fres = sp + (1.0 - sp) * (1.0 - cosi) ** 5
-            rz = dz + 2.0 * cosi * nz
-            if rz > 0:
-                s0, s1, s2 = _sky(rz, hor[0], hor[1], hor[2], zen[0], zen[1], zen[2])
-            else:
-                s0, s1, s2 = 0.25 * avg0, 0.25 * avg1, 0.25 * avg2
-            out[r, 0] = out[r, 0] * (1.0 - fres) + fres * s0
-            out[r, 1] = out[r, 1] * (1.0 - fres) + fres * s1
-            out[r, 2] = out[r, 2] * (1.0 - fres) + fres * s2
-
+            for c in range(3):
+                out[r, c] = out[r, c] * (1.0 - fres) + fres * sky_rgb[r, c]
 
 
 # --------------------------------------------------------------------------------------------
@@ -354,15 +340,21 @@ def _shade_hits(scene: StreetScene, o: np.ndarray, d: np.ndarray, t: np.ndarray,
                 nrm: np.ndarray, alb: np.ndarray, spec: np.ndarray, emis: np.ndarray,
                 occluded: Callable[[np.ndarray, np.ndarray, float], np.ndarray], *,
                 shadows: bool = True, ambient_occlusion: bool = True,
-                exposure: float = 1.0) -> np.ndarray:
-    """Linear radiance (N, 3) float64 towards the ray origins, times ``exposure``.
+                exposure: float = 1.0, lighting: str = "day") -> np.ndarray:
+    """Linear radiance (N, 3) float64 (luminance in cd/m^2) towards the ray origins, times
+    ``exposure``.
 
     ``occluded(points, unit_directions, t_max)`` returns a bool mask of the rays that hit
-    something closer than ``t_max``: shadow rays towards the sun (``shadows``) and short
-    (2.5 m) rays along the up-tilted normal (``ambient_occlusion``).
+    something closer than ``t_max`` (a float or one per ray): shadow rays towards the sun or the
+    lamps (``shadows``) and short (2.5 m) rays along the up-tilted normal (``ambient_occlusion``).
     """
+    if lighting not in ("day", "night"):
+        raise FogsimInputError(f"lighting={lighting!r}: expected one of day, night")
+    night = lighting == "night"
     n = d.shape[0]
     sun = np.asarray(scene.sun.direction, np.float64)
+    sun_e = np.zeros(3) if night else np.asarray(scene.sun.illuminance_lux, np.float64)
+    sky = scene.night_sky if night else scene.sky
     vis = np.ones(n)
     ao = np.ones(n)
     hitm = prim != -1
@@ -372,7 +364,7 @@ def _shade_hits(scene: StreetScene, o: np.ndarray, d: np.ndarray, t: np.ndarray,
     hit_idx = np.flatnonzero(hitm)
     th = t[hit_idx]
     p_off = o[hit_idx] + d[hit_idx] * th[:, None] + nf * (1e-3 + 1e-5 * th)[:, None]
-    if shadows:
+    if shadows and not night:
         lit = nf @ sun > 0
         if lit.any():
             vis[hit_idx[lit][occluded(p_off[lit], np.broadcast_to(sun, (int(lit.sum()), 3)),
@@ -382,12 +374,69 @@ def _shade_hits(scene: StreetScene, o: np.ndarray, d: np.ndarray, t: np.ndarray,
         ad = nf + np.array([0.0, 0.0, 0.6])
         ad /= np.linalg.norm(ad, axis=1, keepdims=True)
         ao[hit_idx[occluded(p_off, ad, 2.5)]] = 0.55
+    # ground below the horizon: Lambertian, lit by the sun and the sky (horizontal illuminance)
+    ground, table = _ambient(sky, tuple(float(v) for v in sun), tuple(float(v) for v in sun_e))
+    sky_rgb = np.zeros((n, 3))
+    amb = np.zeros((n, 3))
+    sky_rgb[~hitm] = sky.radiance(d[~hitm], sun)
+    if hit_idx.size:
+        amb[hit_idx] = ao[hit_idx, None] * lookup_irradiance(table, nf) / math.pi
+        if night:
+            amb[hit_idx] += _lamp_irradiance(scene, p_off, nf, occluded, shadows) / math.pi
+        sp = spec[hit_idx] > 0
+        if sp.any():
+            dd = d[hit_idx[sp]]
+            nn = nf[sp]
+            rd = dd - 2.0 * np.einsum("ij,ij->i", dd, nn)[:, None] * nn
+            refl = np.broadcast_to(ground, rd.shape).copy()
+            up = rd[:, 2] > 0
+            refl[up] = sky.radiance(rd[up], sun)
+            sky_rgb[hit_idx[sp]] = refl
     rgb = np.empty((n, 3))
-    _shade(d, nrm, prim, alb, spec, emis, vis, ao, sun, np.asarray(scene.sun.irradiance_w_m2, np.float64),
-           np.asarray(scene.sky_horizon_rgb, np.float64), np.asarray(scene.sky_zenith_rgb, np.float64),
-           _GROUND_BOUNCE_ALBEDO, rgb)
+    _shade(d, nrm, prim, alb, spec, emis, vis, sun, sun_e, sky_rgb, amb, rgb)
     rgb *= exposure
     return rgb
+
+
+@functools.lru_cache(maxsize=16)
+def _ambient(sky, sun: tuple, sun_e: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Ground radiance (3,) below the horizon and the irradiance table
+    (:func:`fogsim.scene.sky.irradiance_table`) of a sky, sun direction and sun illuminance."""
+    e_h = np.asarray(sun_e) * max(sun[2], 0.0)
+    e_sky = irradiance_table(sky, sun, np.zeros(3), n_theta=2, n_phi=1, rows=64)[0, 0]
+    ground = _GROUND_BOUNCE_ALBEDO * (e_h + e_sky) / math.pi
+    table = irradiance_table(sky, sun, ground, rows=64)
+    ground.setflags(write=False)
+    table.setflags(write=False)
+    return ground, table
+
+
+def _lamp_irradiance(scene: StreetScene, p: np.ndarray, nf: np.ndarray,
+                     occluded: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
+                     shadows: bool) -> np.ndarray:
+    """Irradiance (M, 3) lux at points ``p`` of normal ``nf`` from the scene's spot and point
+    lights: ``I f(theta) max(n . l, 0) / d^2`` (:func:`fogsim.scene.model.spot_falloff`, the
+    profile the path tracer's ``spot`` has), with hard shadows."""
+    out = np.zeros((p.shape[0], 3))
+    lights = [(np.asarray(s.position_m), np.asarray(s.direction), s.cone_half_angle_rad,
+               np.asarray(s.intensity_cd)) for s in scene.spot_lights]
+    lights += [(np.asarray(q.position_m), None, None, np.asarray(q.intensity_cd))
+               for q in scene.point_lights]
+    for pos, axis, cone, inten in lights:
+        v = pos[None, :] - p
+        dist = np.linalg.norm(v, axis=1)
+        ldir = v / np.maximum(dist, 1e-9)[:, None]
+        cos_s = np.einsum("ij,ij->i", nf, ldir)
+        f = np.ones(p.shape[0])
+        if axis is not None:
+            f = spot_falloff(np.arccos(np.clip(-(ldir @ axis), -1.0, 1.0)), cone)
+        w = np.where((cos_s > 0) & (dist > 1e-6), f * cos_s / np.maximum(dist, 1e-9) ** 2, 0.0)
+        idx = np.flatnonzero(w > 0)
+        if shadows and idx.size:
+            blocked = occluded(p[idx], ldir[idx], dist[idx] * (1.0 - 1e-4))
+            w[idx[blocked]] = 0.0
+        out += w[:, None] * inten[None, :]
+    return out
 
 
 def _encode_srgb8(rgb_linear: np.ndarray) -> np.ndarray:

@@ -20,6 +20,8 @@ from fogsim.errors import FogsimInputError
 from fogsim.physics.color import srgb_to_linear
 from fogsim.scene import labels as L
 from fogsim.scene.model import (
+    EMISSIVE_LUMINANCE_CD_M2,
+    LAMP_COLOURS,
     MATERIALS,
     RGB,
     TEXTURES,
@@ -34,6 +36,7 @@ from fogsim.scene.model import (
     SpotLight,
     StreetScene,
     Sun,
+    _colour_times,
 )
 
 __all__ = [
@@ -54,6 +57,12 @@ _CLOTHES_SRGB: Final[tuple[tuple[int, int, int], ...]] = (
     (40, 40, 45), (30, 40, 80), (120, 30, 30), (90, 90, 95), (200, 200, 190), (60, 80, 50),
     (140, 110, 80),
 )
+
+
+def _emit(colour: Any, kind: str) -> RGB:
+    """Emitted radiance of an emissive part: ``colour`` at the luminance (cd/m^2) of ``kind``
+    (:data:`fogsim.scene.model.EMISSIVE_LUMINANCE_CD_M2`)."""
+    return _colour_times(colour, EMISSIVE_LUMINANCE_CD_M2[kind], "emission")
 
 
 def _lin(srgb: Any, jitter: float = 0.0, rng: np.random.Generator | None = None) -> RGB:
@@ -238,9 +247,9 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
               L.POLE, instance_id=iid, albedo=grey, material="metal")
         hy = py - side * arm
         b.box((lamp_x - 0.35, hy - 0.18, ph - 0.35), (lamp_x + 0.35, hy + 0.18, ph - 0.1), L.POLE,
-              instance_id=iid, albedo=(0.8, 0.75, 0.6), material="emissive", emission=(0.9, 0.8, 0.55))
-        b.spots.append(SpotLight((lamp_x, hy, ph - 0.4), (0.0, 0.0, -1.0), math.radians(60.0),
-                                 (3000.0, 2600.0, 1900.0), "street_lamp", iid))
+              instance_id=iid, albedo=(0.8, 0.75, 0.6), material="emissive",
+              emission=_emit(LAMP_COLOURS["street_lamp"], "street_lamp"))
+        b.spots.append(SpotLight.street_lamp((lamp_x, hy, ph - 0.4), iid))
         lamp_x += lamp_sp * float(rng.uniform(0.85, 1.15))
         if rng.random() < 0.5:
             side = -side
@@ -280,7 +289,7 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
               albedo=_lin((35, 35, 30)))
         col = [(1.0, 0.05, 0.02), (0.05, 1.0, 0.3)][int(rng.integers(2))]
         b.box((tx - 0.22, ty - 0.09, 3.55), (tx - 0.19, ty + 0.09, 3.75), L.TRAFFIC_LIGHT, iid,
-              albedo=col, material="emissive", emission=col)
+              albedo=col, material="emissive", emission=_emit(col, "traffic_light"))
 
     # --- vehicles ----------------------------------------------------------------------------
     def vehicle(xc: float, yc: float, heading: int, kind: str, parked: bool) -> None:
@@ -327,17 +336,17 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
             fo = front + heading * 0.02
             b.box((min(front - heading * 0.01, fo), ly - 0.15, hz - 0.06), (max(front - heading * 0.01, fo), ly + 0.15, hz + 0.06),
                   label, iid, (0.8, 0.8, 0.8), "emissive" if on else "glass",
-                  emission=(1.0, 0.97, 0.9) if on else (0.0, 0.0, 0.0))
+                  emission=_emit(LAMP_COLOURS["headlight"], "headlight") if on else (0.0, 0.0, 0.0))
             back = x_lo if heading > 0 else x_hi
             bo = back - heading * 0.02
             b.box((min(back + heading * 0.01, bo), ly - 0.12, hz - 0.05), (max(back + heading * 0.01, bo), ly + 0.12, hz + 0.05),
                   label, iid, (0.5, 0.02, 0.02), "emissive" if on else "glass",
-                  emission=(0.6, 0.02, 0.01) if on else (0.0, 0.0, 0.0))
+                  emission=_emit(LAMP_COLOURS["taillight"], "taillight") if on else (0.0, 0.0, 0.0))
             if on:
-                b.spots.append(SpotLight((front + heading * 0.05, ly, hz), (float(heading), 0.0, -0.03),
-                                         math.radians(20.0), (600.0, 580.0, 540.0), "headlight", iid))
-                b.spots.append(SpotLight((back - heading * 0.05, ly, hz), (-float(heading), 0.0, 0.0),
-                                         math.radians(40.0), (8.0, 0.3, 0.1), "taillight", iid))
+                b.spots.append(SpotLight.low_beam((front + heading * 0.05, ly, hz),
+                                                  (float(heading), 0.0, -0.03), iid))
+                b.spots.append(SpotLight.taillight((back - heading * 0.05, ly, hz),
+                                                   (-float(heading), 0.0, 0.0), iid))
 
     for s in (1, -1):
         yp = s * (half_lanes + park_w / 2)
@@ -390,11 +399,11 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
     # --- sun and sky -----------------------------------------------------------------------
     elev = float(rng.uniform(math.radians(25), math.radians(55)))
     az = float(rng.uniform(-math.pi, math.pi))
-    sun = Sun((math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)),
-              tuple(float(v) * float(rng.uniform(0.8, 1.2)) for v in (1.9, 1.82, 1.65)))
+    # clear-sky sun (IES, ~80-95 klx at these elevations), a little haze variation
+    sun = Sun.clear_sky((math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)),
+                        float(rng.uniform(0.85, 1.05)))
     return StreetScene(
         boxes=tuple(b.boxes), spheres=tuple(b.spheres), cylinders=tuple(b.cylinders),
         ground=ground, point_lights=tuple(b.points), spot_lights=tuple(b.spots), sun=sun,
-        sky_horizon_rgb=(0.80, 0.83, 0.87), sky_zenith_rgb=(0.42, 0.50, 0.64),
         camera=CameraPose((0.0, -half_lanes / 2, 1.5), 0.0, 0.0, 0.0),
         length_m=float(length_m), seed=seed_rec)
