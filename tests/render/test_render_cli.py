@@ -25,7 +25,7 @@ def test_render_dataset_layout_pairs_and_resume(tmp_path, capsys):
     recs = Manifest(tmp_path / "manifest.jsonl").load()
     assert set(recs) == {"street_day_000000_000000", "street_night_000000_000000"}
     day = recs["street_day_000000_000000"]
-    assert len(day["outputs"]) == 7 + 2 * 2
+    assert len(day["outputs"]) == 8 + 3 * 2  # per frame 7 + clear stderr; per fog: png, exr, stderr
     assert all((tmp_path / o).is_file() for o in day["outputs"])
     # day and night frames are the same street, with the same labels
     assert day["scene_seed"] == recs["street_night_000000_000000"]["scene_seed"]

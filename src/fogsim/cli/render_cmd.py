@@ -19,6 +19,12 @@ def _size(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+def _exposure(text: str) -> str | float:
+    if text.strip().lower() == "auto":
+        return "auto"
+    return positive_float("--exposure")(text)
+
+
 def _max_depth(text: str) -> int:
     t = text.strip().lower()
     if t in ("unlimited", "inf", "-1"):
@@ -55,11 +61,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="path length limit (scattering events + bounces); default unlimited (-1): "
                    "paths end by Russian roulette only, unbiased in dense fog. A finite N "
                    "truncates multiple scattering (darker dense fog)")
-    p.add_argument("--exposure", type=positive_float("--exposure"), default=1.0, help="PNG exposure")
+    p.add_argument("--exposure", type=_exposure, default="auto", metavar="auto|VALUE",
+                   help="PNG exposure: 'auto' (default; the clear view's log-average luminance "
+                   "maps to 0.18, one exposure for all fog levels of a frame) or a factor on the "
+                   "radiance in cd/m^2 (e.g. 1e-4 by day)")
     p.add_argument("--variant", choices=VARIANTS,
                    help="Mitsuba variant (default: the fastest that passes a probe kernel: "
                    "cuda_ad_rgb with a GPU, llvm_ad_rgb with a working libLLVM, else scalar_rgb)")
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="run seed (default 0)")
+    p.add_argument("--denoise", action="store_true",
+                   help="also write Intel Open Image Denoise outputs beside the raw ones "
+                   "(leftImg8bit*_denoised/; biased, for viewing and training inputs; needs "
+                   "pip install 'fogsim[denoise]')")
     add_engine_arguments(p)
     p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
     p.add_argument("--no-progress", action="store_true")
@@ -86,7 +99,7 @@ def run_render_cmd(args: argparse.Namespace) -> int:
                            spp=args.spp, width=w, height=h, seed=args.seed, fog=args.fog,
                            max_depth=args.max_depth, exposure=args.exposure, variant=args.variant,
                            workers=args.workers, engine=args.engine, ray_address=args.ray_address,
-                           progress=not args.no_progress)
+                           progress=not args.no_progress, denoise=args.denoise)
     for f in s["failures"]:
         print(f"failed: {f['frame']}: {f['error']}", file=sys.stderr)
     print(json.dumps({k: v for k, v in s.items() if k != "failures"}))

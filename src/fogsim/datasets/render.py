@@ -12,7 +12,20 @@ Layout under ``OUT`` (``<id> = street_<lighting>_<scene:06d>_000000``, city ``st
     gtFine/train/<city>/<id>_gtFine_labelIds.png | _instanceIds.png | _color.png
     distance/train/<city>/<id>_distance.exr                           ray distance (m), Z channel
     camera/train/<city>/<id>_camera.json
+    stderr/train/<city>/<id>_leftImg8bit_stderr.exr                   standard error of each
+    stderr/train/<city>/<id>_leftImg8bit_foggy_mor_<m>_stderr.exr       pixel's mean (linear RGB)
     manifest.jsonl
+
+With ``denoise=True`` (``fogsim render --denoise``) also the OIDN-denoised views, beside the raw
+ones (which are always kept; denoised images are biased, for viewing and training inputs)::
+
+    leftImg8bit_denoised/train/<city>/<id>_leftImg8bit_denoised.png
+    leftImg8bitHDR_denoised/train/<city>/<id>_leftImg8bit_denoised.exr
+    leftImg8bit_foggy_denoised/train/<city>/<id>_leftImg8bit_foggy_mor_<m>_denoised.png
+    leftImg8bitHDR_foggy_denoised/train/<city>/<id>_leftImg8bit_foggy_mor_<m>_denoised.exr
+
+Each manifest record holds ``rel_stderr`` (per view, the mean relative standard error,
+:func:`fogsim.render.render.relative_standard_error`) and ``denoised``.
 
 One task per (scene, lighting); frame seeds come from :func:`fogsim.datasets.seeding.frame_rng`
 (the run seed and the frame id), so results do not depend on worker count or order. A re-run
@@ -64,7 +77,7 @@ def frame_id(scene_index: int, lighting: str) -> str:
     return f"street_{lighting}_{scene_index:06d}_000000"
 
 
-def frame_outputs(fid: str, lighting: str, labels: list) -> dict[str, str]:
+def frame_outputs(fid: str, lighting: str, labels: list, *, denoise: bool = False) -> dict[str, str]:
     """Relative output paths of a frame, by role; ``labels`` are the fog media's file-name labels
     (:func:`~fogsim.physics.medium.medium_label`, e.g. ``mor_150``) or MOR values in metres.
 
@@ -87,11 +100,19 @@ def frame_outputs(fid: str, lighting: str, labels: list) -> dict[str, str]:
            "instances": rel("gtFine", "gtFine_instanceIds.png"),
            "color": rel("gtFine", "gtFine_color.png"),
            "distance": rel("distance", "distance.exr"),
-           "camera": rel("camera", "camera.json")}
+           "camera": rel("camera", "camera.json"),
+           "clear_stderr": rel("stderr", "leftImg8bit_stderr.exr")}
+    if denoise:
+        out["clear_png_denoised"] = rel("leftImg8bit_denoised", "leftImg8bit_denoised.png")
+        out["clear_exr_denoised"] = rel("leftImg8bitHDR_denoised", "leftImg8bit_denoised.exr")
     for lab in labels:
         lab = lab if isinstance(lab, str) else f"mor_{mor_str(lab)}"
         out[f"foggy_png_{lab}"] = rel("leftImg8bit_foggy", f"leftImg8bit_foggy_{lab}.png")
         out[f"foggy_exr_{lab}"] = rel("leftImg8bitHDR_foggy", f"leftImg8bit_foggy_{lab}.exr")
+        out[f"foggy_stderr_{lab}"] = rel("stderr", f"leftImg8bit_foggy_{lab}_stderr.exr")
+        if denoise:
+            out[f"foggy_png_denoised_{lab}"] = rel("leftImg8bit_foggy_denoised", f"leftImg8bit_foggy_{lab}_denoised.png")
+            out[f"foggy_exr_denoised_{lab}"] = rel("leftImg8bitHDR_foggy_denoised", f"leftImg8bit_foggy_{lab}_denoised.exr")
     return out
 
 
@@ -124,23 +145,36 @@ def process_frame(task: dict) -> dict:
     root = Path(task["out"])
     media = [medium_from_dict(m) for m in p["media"]]
     labels = [medium_label(m) for m in media]
-    outs = frame_outputs(task["frame"], p["lighting"], labels)
+    dn = bool(p.get("denoise", False))
+    outs = frame_outputs(task["frame"], p["lighting"], labels, denoise=dn)
     rng = frame_rng(p["seed"], f"scene{p['scene']:06d}")  # the same street for day and night
     scene_seed = int(rng.integers(0, 2**31 - 1))
     render_seed = int(frame_rng(p["seed"], task["frame"]).integers(0, 2**31 - 1))
     scene = generate_street_scene(scene_seed)
     w, h = p["width"], p["height"]
     k = default_intrinsics(w, h)
+    from fogsim.render.exposure import resolve_exposure
+
     night = p["lighting"] == "night"
-    tone = {"exposure": p["exposure"], "curve": "reinhard" if night else "clip"}
     kw = dict(width=w, height=h, spp=p["spp"], lighting=p["lighting"], seed=render_seed,
-              max_depth=p["max_depth"], variant=p.get("variant"), threads=p.get("threads"))
+              max_depth=p["max_depth"], variant=p.get("variant"), threads=p.get("threads"),
+              denoise=dn)
     timings: dict[str, float] = {}
+    rel_se: dict[str, float] = {}
     t0 = time.perf_counter()
     clear = render_view(scene, k, **kw)
     timings["clear"] = round(time.perf_counter() - t0, 3)
+    # one exposure for the frame: the clear view's (auto), so fog's darkening / brightening shows
+    curve = "reinhard" if night else "clip"
+    exposure = resolve_exposure(p["exposure"], clear.radiance_linear, curve)
+    tone = {"exposure": exposure, "curve": curve}
     write_exr_rgb(root / outs["clear_exr"], clear.radiance_linear)
     write_image(root / outs["clear_png"], tonemap(clear.radiance_linear, **tone))
+    write_exr_rgb(root / outs["clear_stderr"], clear.standard_error)
+    rel_se["clear"] = _json_float(clear.mean_relative_standard_error)
+    if dn:
+        write_exr_rgb(root / outs["clear_exr_denoised"], clear.radiance_denoised)
+        write_image(root / outs["clear_png_denoised"], tonemap(clear.radiance_denoised, **tone))
     write_image(root / outs["labels"], clear.label_ids)
     write_image(root / outs["instances"], cityscapes_instance_ids(clear.label_ids, clear.instance_ids))
     write_image(root / outs["color"], colorize_labels(clear.label_ids))
@@ -154,18 +188,29 @@ def process_frame(task: dict) -> dict:
         timings[lab] = round(time.perf_counter() - t1, 3)
         write_exr_rgb(root / outs[f"foggy_exr_{lab}"], foggy.radiance_linear)
         write_image(root / outs[f"foggy_png_{lab}"], tonemap(foggy.radiance_linear, **tone))
+        write_exr_rgb(root / outs[f"foggy_stderr_{lab}"], foggy.standard_error)
+        rel_se[lab] = _json_float(foggy.mean_relative_standard_error)
+        if dn:
+            write_exr_rgb(root / outs[f"foggy_exr_denoised_{lab}"], foggy.radiance_denoised)
+            write_image(root / outs[f"foggy_png_denoised_{lab}"], tonemap(foggy.radiance_denoised, **tone))
     timings["total"] = round(time.perf_counter() - t0, 3)
     return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
             "outputs": sorted(outs.values()), "timings_s": timings, "scene_seed": scene_seed,
-            "render_seed": render_seed, "variant": clear.variant, "fogsim_version": __version__}
+            "render_seed": render_seed, "variant": clear.variant, "fogsim_version": __version__,
+            "rel_stderr": rel_se, "denoised": dn, "exposure": exposure}
+
+
+def _json_float(x: float) -> float | None:
+    """A manifest number: rounded, None for NaN (spp 1 has no variance estimate)."""
+    return round(float(x), 6) if np.isfinite(x) else None
 
 
 def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, media=None,
                        lightings=("day", "night"), spp: int = 64, width: int = 1024,
                        height: int = 512, seed: int = 0, fog: str = "homogeneous",
-                       max_depth: int = -1, exposure: float = 1.0, variant: str | None = None,
+                       max_depth: int = -1, exposure: float | str = "auto", variant: str | None = None,
                        workers: int | None = None, engine: str = "local", ray_address: str | None = None,
-                       progress: bool = True) -> dict[str, Any]:
+                       progress: bool = True, denoise: bool = False) -> dict[str, Any]:
     """Render ``scenes`` streets x ``lightings``, each clear and at every MOR, into ``out``.
 
     Parameters
@@ -190,11 +235,18 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     max_depth : int
         Path length limit of the volumetric path tracer; -1 (default): unlimited, paths end by
         Russian roulette only (unbiased).
-    exposure : float
-        Exposure of the display-referred PNGs (night PNGs use the Reinhard curve).
+    exposure : "auto" or float
+        Exposure of the display-referred PNGs (radiance is in cd/m^2; night PNGs use the
+        Reinhard curve). ``"auto"`` (default): the clear view's
+        :func:`~fogsim.render.exposure.auto_exposure`, used for every fog level of the frame
+        (fog's darkening and brightening stay visible); recorded as ``exposure`` in the
+        manifest record.
     workers, engine, ray_address, progress :
         As :func:`fogsim.datasets.engine.run_tasks`; each of ``workers`` processes renders with
         ``cores / workers`` threads.
+    denoise : bool
+        Also write OIDN-denoised views beside the raw ones (``pip install 'fogsim[denoise]'``;
+        biased, see :mod:`fogsim.render.denoise`). Part of the resume key.
 
     Returns
     -------
@@ -235,6 +287,10 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
         raise FogsimInputError(f"fog={fog!r}: expected one of {', '.join(FOG_KINDS)}")
     check_size(width, height)
     check_spp(spp)
+    from fogsim.render.exposure import resolve_exposure
+
+    exposure = "auto" if isinstance(exposure, str) and resolve_exposure(exposure, [[1.0] * 3]) \
+        else resolve_exposure(exposure, None)
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise FogsimInputError(f"workers={workers!r}: expected an int >= 1")
     from fogsim.datasets.cityscapes import check_unique_names
@@ -250,6 +306,10 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     from fogsim.render._mitsuba import mitsuba_variant
 
     variant = mitsuba_variant(variant).variant()
+    if denoise:
+        from fogsim.render.denoise import _pyoidn
+
+        _pyoidn()  # missing denoiser: one error before any frame, not one per frame
     from fogsim.datasets.manifest import check_output_root
 
     root = check_output_root(out)
@@ -267,7 +327,9 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
             fid = frame_id(i, light)
             params = {"scene": i, "lighting": light, "media": [m.stated() for m in media], "spp": int(spp), "width": int(width),
                       "height": int(height), "seed": int(seed), "fog": fog, "max_depth": int(max_depth),
-                      "exposure": float(exposure), "variant": variant}
+                      "exposure": exposure, "variant": variant}
+            if denoise:  # only when set: earlier runs keep their resume keys
+                params["denoise"] = True
             ph = params_hash(params)
             if Manifest.is_complete(done.get(fid), ph, root):
                 skipped += 1

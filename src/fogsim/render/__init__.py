@@ -16,28 +16,35 @@ import lazy_loader as _lazy
 # package stays cheap (no numba kernels, SciPy, OpenCV or optional extras until needed).
 __getattr__, __dir__, _ = _lazy.attach(
     __name__,
-    submodules=["_mitsuba", "media", "mitsuba_scene", "render"],
+    submodules=["_mitsuba", "denoise", "exposure", "media", "mitsuba_scene", "render"],
     submod_attrs={
         "_mitsuba": [
             "VARIANTS", "llvm_available", "mitsuba_variant",
         ],
+        "exposure": [
+            "auto_exposure", "exposure_from_ev",
+        ],
         "media": [
             "FOG_KINDS", "GridFog", "HomogeneousFog", "height_exponential_fog", "make_fog_medium",
             "noise_bank_fog",
+        ],
+        "denoise": [
+            "DENOISE_QUALITIES", "feature_buffers",
         ],
         "mitsuba_scene": [
             "LIGHTINGS", "ExportedScene", "export_scene",
         ],
         "render": [
             "TONE_CURVES", "RenderResult", "camera_json", "cityscapes_instance_ids", "mitsuba_aovs",
-            "render_view", "surface_aovs", "tonemap", "write_view",
+            "relative_standard_error", "render_view", "surface_aovs", "tonemap", "write_view",
         ],
     },
 )
 
 __all__ = [
-    "FOG_KINDS", "LIGHTINGS", "TONE_CURVES", "VARIANTS", "ExportedScene", "GridFog",
-    "HomogeneousFog", "RenderResult", "camera_json", "cityscapes_instance_ids", "export_scene",
-    "height_exponential_fog", "llvm_available", "make_fog_medium", "mitsuba_aovs",
-    "mitsuba_variant", "noise_bank_fog", "render_view", "surface_aovs", "tonemap", "write_view",
+    "DENOISE_QUALITIES", "FOG_KINDS", "auto_exposure", "exposure_from_ev", "LIGHTINGS", "TONE_CURVES", "VARIANTS", "ExportedScene",
+    "GridFog", "HomogeneousFog", "RenderResult", "camera_json", "cityscapes_instance_ids",
+    "denoise", "export_scene", "feature_buffers", "height_exponential_fog", "llvm_available",
+    "make_fog_medium", "mitsuba_aovs", "mitsuba_variant", "noise_bank_fog",
+    "relative_standard_error", "render_view", "surface_aovs", "tonemap", "write_view",
 ]

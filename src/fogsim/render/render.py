@@ -43,6 +43,9 @@ CITYSCAPES_INSTANCE_LABELS: frozenset[int] = frozenset({L.PERSON, L.CAR, L.TRUCK
 #: At most this many samples are traced at once (memory of the vectorised LLVM variant);
 #: larger renders are split into passes with their own seeds and averaged.
 SAMPLES_PER_PASS = 1 << 21
+#: The scalar variant renders in at most this many independently seeded batches, whose means
+#: give its variance estimate (:func:`_render_scalar`).
+SCALAR_VARIANCE_BATCHES = 8
 
 
 @dataclass
@@ -70,6 +73,20 @@ class RenderResult:
         Wall time of the Mitsuba render (scene loading excluded).
     medium : object or None
         The fog medium (None: clear).
+    variance : numpy.ndarray or None
+        (H, W, 3) float32 unbiased (``n - 1``) variance of the per-sample radiance of each pixel;
+        the variance of the pixel's mean is ``variance / spp`` (:attr:`standard_error`). Vectorised
+        variants: from every sample (``variance_dof = spp - 1``); ``scalar_rgb``: estimated from
+        the means of ``k`` independently seeded batches (``variance_dof = k - 1``, a noisier
+        estimate). NaN where ``variance_dof`` is 0 (spp 1). ``docs/rendering.md#noise-variance-and-denoising``.
+    variance_dof : int
+        Degrees of freedom of the variance estimate (see ``variance``).
+    albedo, normal : numpy.ndarray or None
+        (H, W, 3) float32 denoiser feature images (:func:`fogsim.render.denoise.feature_buffers`),
+        set by ``render_view(..., denoise=True)``.
+    radiance_denoised : numpy.ndarray or None
+        (H, W, 3) float32 OIDN-denoised radiance (``render_view(..., denoise=True)``). Biased: for
+        viewing and training inputs, not for comparisons with truth.
     """
 
     radiance_linear: np.ndarray
@@ -84,6 +101,25 @@ class RenderResult:
     variant: str
     seconds: float
     medium: Any = None
+    variance: np.ndarray | None = None
+    variance_dof: int = 0
+    albedo: np.ndarray | None = None
+    normal: np.ndarray | None = None
+    radiance_denoised: np.ndarray | None = None
+
+    @property
+    def standard_error(self) -> np.ndarray | None:
+        """(H, W, 3) float32 standard error of each pixel's mean radiance, ``sqrt(variance / spp)``
+        (None without a variance)."""
+        if self.variance is None:
+            return None
+        return np.sqrt(np.asarray(self.variance, np.float64) / self.spp).astype(np.float32)
+
+    @property
+    def mean_relative_standard_error(self) -> float:
+        """Mean of ``standard_error / radiance`` over the pixels and channels with radiance > 0
+        (at most 1 per entry for non-negative samples); NaN without a variance."""
+        return relative_standard_error(self.radiance_linear, self.standard_error)
 
     @property
     def samples_per_second(self) -> float:
@@ -105,17 +141,36 @@ def _pass_seed(seed: int, k: int) -> int:
     return (int(seed) * 0x9E3779B1 + k * 0x85EBCA77 + k) & 0xFFFFFFFF
 
 
-def _render_scalar(mi: Any, loaded: Any, spp: int, seed: int) -> np.ndarray:
-    """Mean radiance (H, W, 3) of the scalar variant: one ``mi.render`` call.
+def _render_scalar(mi: Any, loaded: Any, spp: int, seed: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Mean radiance (H, W, 3), per-sample variance (H, W, 3) and its degrees of freedom, of the
+    scalar variant: ``k = min(spp, SCALAR_VARIANCE_BATCHES)`` ``mi.render`` calls (batches of
+    ``spp / k`` samples, +- 1, seeded by :func:`_pass_seed`).
+
+    Mitsuba's film gives each batch's mean only, so the variance comes from the batch means
+    ``m_i`` (``n_i`` samples each, ``m = sum n_i m_i / spp``): ``sum n_i (m_i - m)^2 / (k - 1)`` is
+    an unbiased estimate of the per-sample variance (``k - 1`` degrees of freedom; NaN for spp 1).
 
     Deterministic for any thread count: each pixel's sampler is seeded from the seed, its block's
     index and its place in the block, with the block size fixed by the exporter
     (:data:`~fogsim.render.mitsuba_scene.SCALAR_BLOCK_SIZE`); a block is rendered by one thread,
     its pixels' samples are accumulated in order, and the box filter puts each sample in one pixel
-    of one block, so the film only ever adds a block to zeros.
+    of one block, so the film only ever adds a block to zeros. The batches are added in order.
     """
-    img = mi.render(loaded, seed=_pass_seed(seed, 0), spp=int(spp))
-    return np.asarray(img, dtype=np.float64)[..., :3]
+    k = min(int(spp), SCALAR_VARIANCE_BATCHES)
+    base, extra = divmod(int(spp), k)
+    sizes = [base + (1 if i < extra else 0) for i in range(k)]
+    means = [np.asarray(mi.render(loaded, seed=_pass_seed(seed, i), spp=n), dtype=np.float64)[..., :3]
+             for i, n in enumerate(sizes)]
+    if k == 1:
+        return means[0], np.full(means[0].shape, np.nan), 0
+    mean = np.zeros_like(means[0])
+    for n, m in zip(sizes, means):
+        mean += n * m
+    mean /= spp
+    ss = np.zeros_like(mean)
+    for n, m in zip(sizes, means):
+        ss += n * (m - mean) ** 2
+    return mean, ss / (k - 1), k - 1
 
 
 def _render_jit_pass(mi: Any, loaded: Any, width: int, height: int, n: int, seed: int,
@@ -160,20 +215,36 @@ def _render_jit_pass(mi: Any, loaded: Any, width: int, height: int, n: int, seed
 
 
 def _render_jit(mi: Any, loaded: Any, width: int, height: int, spp: int, seed: int,
-                samples_per_pass: int) -> np.ndarray:
-    """Mean radiance (H, W, 3) of a vectorised variant (``llvm_ad_rgb``, ``cuda_ad_rgb``).
+                samples_per_pass: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Mean radiance (H, W, 3), unbiased per-sample variance (H, W, 3; NaN for spp 1) and its
+    degrees of freedom (``spp - 1``) of a vectorised variant (``llvm_ad_rgb``, ``cuda_ad_rgb``).
 
     Passes of :func:`_pass_plan`, seeded by :func:`_pass_seed`; every sample is added to a float64
     sum in a fixed order (pass, then sample of the pass), so the image does not depend on the
     thread count or the kernel's split.
     """
     acc = np.zeros((height, width, 3), np.float64)
+    # variance: sums of the samples minus a per-pixel shift (the first sample), in the same fixed
+    # order; exact 0 where every sample is equal, no cancellation where the mean is large
+    shift = None
+    dsum = np.zeros_like(acc)
+    dsq = np.zeros_like(acc)
     diff_scale = 1.0 / math.sqrt(spp)
     for k, n in enumerate(_pass_plan(width, height, spp, samples_per_pass)):
         samples = _render_jit_pass(mi, loaded, width, height, n, _pass_seed(seed, k), diff_scale)
+        if shift is None:
+            shift = samples[:, :, 0, :].astype(np.float64)
         for j in range(n):
-            acc += samples[:, :, j, :]
-    return acc / spp
+            x = samples[:, :, j, :]
+            acc += x
+            d = x - shift
+            dsum += d
+            dsq += d * d
+    if spp < 2:
+        var = np.full(acc.shape, np.nan)
+    else:
+        var = np.maximum(dsq - dsum * dsum / spp, 0.0) / (spp - 1)
+    return acc / spp, var, max(int(spp) - 1, 0)
 
 
 def surface_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose, width: int,
@@ -192,7 +263,8 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
                 pose: CameraPose | None = None, *, width: int = 1024, height: int = 512,
                 medium: Any = None, lighting: str = "day", spp: int = 64, seed: int = 0,
                 max_depth: int = DEFAULT_MAX_DEPTH, rr_depth: int = DEFAULT_RR_DEPTH,
-                variant: str | None = None, threads: int | None = None, samples_per_pass: int = SAMPLES_PER_PASS) -> RenderResult:
+                variant: str | None = None, threads: int | None = None, samples_per_pass: int = SAMPLES_PER_PASS,
+                denoise: bool = False, denoise_quality: str = "high") -> RenderResult:
     """Path-trace one view of ``scene`` (clear, or inside a fog ``medium``) with Mitsuba 3.
 
     Radiance is the Monte Carlo estimate of the radiative transfer equation (docs/physics.md
@@ -230,6 +302,12 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     samples_per_pass : int
         Vectorised variants: split the render into passes of at most this many samples (memory);
         part of what fixes the sample sequence, like ``seed``. Not used by ``scalar_rgb``.
+    denoise : bool
+        Also compute the denoiser's feature images (``albedo``, ``normal``) and the OIDN-denoised
+        radiance (``radiance_denoised``, biased; :mod:`fogsim.render.denoise`, needs
+        ``pip install 'fogsim[denoise]'``). The raw radiance is unchanged.
+    denoise_quality : {"high", "balanced", "fast"}
+        OIDN quality mode when ``denoise``.
 
     Returns
     -------
@@ -251,6 +329,12 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     if not (isinstance(samples_per_pass, (int, np.integer)) and not isinstance(samples_per_pass, bool)
             and samples_per_pass >= 1):
         raise FogsimInputError(f"samples_per_pass={samples_per_pass!r}: expected an int >= 1")
+    if denoise:
+        from fogsim.render.denoise import DENOISE_QUALITIES, _pyoidn
+
+        if denoise_quality not in DENOISE_QUALITIES:
+            raise FogsimInputError(f"denoise_quality={denoise_quality!r}: expected one of {', '.join(DENOISE_QUALITIES)}")
+        _pyoidn()  # fail before the render when the denoiser is missing
     mi = mitsuba_variant(variant)
     ex = export_scene(scene, intrinsics, pose, width=width, height=height, spp=spp,
                       lighting=lighting, medium=medium, max_depth=max_depth,
@@ -264,15 +348,22 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     loaded = mi.load_dict(ex.scene_dict, optimize=False)
     t0 = time.perf_counter()
     if mi.variant().startswith("scalar"):
-        mean = _render_scalar(mi, loaded, spp, seed)
+        mean, var, dof = _render_scalar(mi, loaded, spp, seed)
     else:
-        mean = _render_jit(mi, loaded, width, height, spp, seed, int(samples_per_pass))
+        mean, var, dof = _render_jit(mi, loaded, width, height, spp, seed, int(samples_per_pass))
     seconds = time.perf_counter() - t0
     rad = mean.astype(np.float32)
     dist, lab, inst = surface_aovs(scene, intrinsics, pose, width, height)
-    return RenderResult(radiance_linear=rad, distance_m=dist, label_ids=lab, instance_ids=inst,
-                        intrinsics=intrinsics, pose=pose, lighting=lighting, spp=int(spp),
-                        seed=int(seed), variant=mi.variant(), seconds=seconds, medium=medium)
+    res = RenderResult(radiance_linear=rad, distance_m=dist, label_ids=lab, instance_ids=inst,
+                       intrinsics=intrinsics, pose=pose, lighting=lighting, spp=int(spp),
+                       seed=int(seed), variant=mi.variant(), seconds=seconds, medium=medium,
+                       variance=var.astype(np.float32), variance_dof=int(dof))
+    if denoise:
+        from fogsim.render.denoise import denoise as _denoise, feature_buffers
+
+        res.albedo, res.normal = feature_buffers(scene, intrinsics, pose, width, height, medium=medium)
+        res.radiance_denoised = _denoise(rad, res.albedo, res.normal, quality=denoise_quality)
+    return res
 
 
 def mitsuba_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | None = None, *,
@@ -327,7 +418,7 @@ def mitsuba_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
     return dist.reshape(height, width), lab.reshape(height, width), inst.reshape(height, width)
 
 
-def tonemap(radiance_linear: np.ndarray, *, exposure: float = 1.0, curve: str = "clip",
+def tonemap(radiance_linear: np.ndarray, *, exposure: float | str = 1.0, curve: str = "clip",
             white: float = 4.0) -> np.ndarray:
     """Display-referred 8-bit sRGB image from linear radiance.
 
@@ -340,8 +431,10 @@ def tonemap(radiance_linear: np.ndarray, *, exposure: float = 1.0, curve: str = 
     ----------
     radiance_linear : numpy.ndarray
         (H, W, 3) float linear radiance.
-    exposure : float
-        Scale applied first (> 0).
+    exposure : float or "auto"
+        Scale applied first (> 0); ``"auto"``: :func:`fogsim.render.exposure.auto_exposure` of
+        this image (its log-average luminance maps to 0.18). Radiance is photometric (cd/m^2,
+        docs/rendering.md#light-levels-and-exposure), so 1.0 fits only an already exposed image.
     curve : {"clip", "reinhard"}
     white : float
         Reinhard white point (> 0).
@@ -354,8 +447,9 @@ def tonemap(radiance_linear: np.ndarray, *, exposure: float = 1.0, curve: str = 
     a = np.asarray(radiance_linear, dtype=np.float64)
     if a.ndim != 3 or a.shape[2] != 3:
         raise FogsimInputError(f"radiance_linear: expected an (H, W, 3) array, got {a.shape}")
-    if not (math.isfinite(exposure) and exposure > 0):
-        raise FogsimInputError(f"exposure={exposure!r}: expected > 0")
+    from fogsim.render.exposure import resolve_exposure
+
+    exposure = resolve_exposure(exposure, a, curve)
     if curve not in TONE_CURVES:
         raise FogsimInputError(f"curve={curve!r}: expected one of {', '.join(TONE_CURVES)}")
     x = np.maximum(np.nan_to_num(a, nan=0.0, posinf=1e6) * exposure, 0.0)
@@ -394,6 +488,17 @@ def camera_json(intrinsics: Intrinsics, pose: CameraPose, width: int, height: in
     }
 
 
+def relative_standard_error(radiance_linear: np.ndarray, standard_error: np.ndarray | None) -> float:
+    """Mean of ``standard_error / radiance`` over the pixels and channels with radiance > 0 (NaN
+    when there are none, or no standard error). For non-negative samples each term is <= 1."""
+    if standard_error is None:
+        return float("nan")
+    m = np.asarray(radiance_linear, np.float64)
+    se = np.asarray(standard_error, np.float64)
+    ok = (m > 0) & np.isfinite(se)
+    return float(np.mean(se[ok] / m[ok])) if ok.any() else float("nan")
+
+
 def write_exr_rgb(path: str | Path, rgb: np.ndarray) -> Path:
     """Write (H, W, 3) float32 linear RGB as an OpenEXR file (channels R, G, B; ZIP), atomically."""
     try:
@@ -412,12 +517,15 @@ def write_exr_rgb(path: str | Path, rgb: np.ndarray) -> Path:
 
 
 def write_view(result: RenderResult, out_dir: str | Path, stem: str = "view", *,
-               exposure: float = 1.0, curve: str = "clip") -> dict[str, Path]:
+               exposure: float | str = "auto", curve: str = "clip") -> dict[str, Path]:
     """Write every output of a view into ``out_dir`` (atomic writes).
 
     Files: ``{stem}_radiance.exr`` (linear HDR), ``{stem}.png`` (:func:`tonemap`),
     ``{stem}_distance.exr`` (ray distance, channel ``Z``, m, inf = sky), ``{stem}_labelIds.png``,
-    ``{stem}_instanceIds.png`` (:func:`cityscapes_instance_ids`), ``{stem}_camera.json``.
+    ``{stem}_instanceIds.png`` (:func:`cityscapes_instance_ids`), ``{stem}_camera.json``; with
+    a variance, ``{stem}_stderr.exr`` (:attr:`RenderResult.standard_error` of each pixel's mean,
+    linear RGB, the radiance's units); when denoised, ``{stem}_denoised_radiance.exr`` and
+    ``{stem}_denoised.png`` beside the raw ones (biased, see :mod:`fogsim.render.denoise`).
     """
     from fogsim.io.depth import write_exr_depth
 
@@ -432,4 +540,12 @@ def write_view(result: RenderResult, out_dir: str | Path, stem: str = "view", *,
     write_image(paths["labels"], result.label_ids.astype(np.uint8))
     write_image(paths["instances"], cityscapes_instance_ids(result.label_ids, result.instance_ids))
     atomic_write_text(paths["camera"], json.dumps(camera_json(result.intrinsics, result.pose, w, h), indent=1))
+    if result.variance is not None:
+        paths["stderr"] = out / f"{stem}_stderr.exr"
+        write_exr_rgb(paths["stderr"], result.standard_error)
+    if result.radiance_denoised is not None:
+        paths["denoised_radiance"] = out / f"{stem}_denoised_radiance.exr"
+        paths["denoised_png"] = out / f"{stem}_denoised.png"
+        write_exr_rgb(paths["denoised_radiance"], result.radiance_denoised)
+        write_image(paths["denoised_png"], tonemap(result.radiance_denoised, exposure=exposure, curve=curve))
     return paths
