@@ -33,7 +33,8 @@ def _scene(seed: int = 0):
 
 
 def test_named_configs():
-    assert set(CONFIGS) == {"physical", "foggy_cityscapes", "foggy_cityscapes_dbf", "foggy_synscapes"}
+    assert set(CONFIGS) == {"physical", "foggy_cityscapes", "foggy_cityscapes_dbf", "foggy_synscapes",
+                            "night"}
     assert get_config(None) is PHYSICAL and get_config("foggy_synscapes") is FOGGY_SYNSCAPES
     assert (FOGGY_CITYSCAPES.mode, FOGGY_CITYSCAPES.distance_convention, FOGGY_CITYSCAPES.refine) == \
         ("reference", "reference", "guided")

@@ -27,6 +27,8 @@ EPILOG = """examples:
       --beta 0.005 0.01 0.02 --mode reference -o out/foggy_{beta}.png --transmittance out/t_{beta}.png
   fogsim image left.png --right right.png --camera cam.json --mor 300 -o foggy.png
   fogsim image img.png --depth kitti_depth.png --depth-scale 0.00390625 --camera cam.json --mor 80 -o f.png
+  fogsim image night.png --depth depth.npy --intrinsics 2262,2265,1096,513 --mor 60 --night -o f.png
+  fogsim image night.png --depth depth.npy --camera cam.json --mor 60 --lights lights.json -o f.png
 """
 
 
@@ -81,6 +83,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="camera pitch for --height-fog, radians, positive looks up (default 0)")
     g.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB values in [0,1]")
+    n = p.add_argument_group("night and dense fog (docs/night_fog.md)")
+    n.add_argument("--night", action="store_true",
+                   help="the night model: airlight of the light sources (Sun et al. 2005), APSF glow "
+                   "and multiple-scattering blur; without --lights the lights are detected in the "
+                   "image (bright blobs with depth). Example: --night --mor 60")
+    n.add_argument("--lights", metavar="L.json", help="light sources (implies --night): a JSON list "
+                   "of {\"position_m\": [x, y, z] (camera frame: x right, y down, z forward), "
+                   "\"intensity_cd\": 5000, \"kind\": \"point\"|\"spot\", \"direction\", "
+                   "\"cone_half_angle_deg\", \"falloff_deg\"}")
+    n.add_argument("--light-labels", metavar="PATH", help="Cityscapes labelIds PNG: detect lights "
+                   "only on traffic lights (19) and vehicles (26-33)")
+    n.add_argument("--white-nits", type=positive_float("--white-nits"), default=10.0, metavar="Y",
+                   help="exposure: luminance in cd/m^2 that maps to white (default 10)")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", required=True, metavar="OUT",
                    help="foggy image (.png); use {mor} or {beta} with several densities")
@@ -177,7 +192,9 @@ def protect_and_plan_outputs(args: argparse.Namespace, fogs: list) -> list[tuple
 
     protect_inputs((args.rgb, "RGB image"), (args.depth, "--depth input"),
                    (args.disparity, "--disparity input"), (args.right, "--right image"),
-                   (args.camera, "--camera JSON"), (args.instance_ids, "--instance-ids input"))
+                   (args.camera, "--camera JSON"), (args.instance_ids, "--instance-ids input"),
+                   (getattr(args, "lights", None), "--lights JSON"),
+                   (getattr(args, "light_labels", None), "--light-labels input"))
     if args.output == "":
         raise FogsimInputError("-o '': expected a file name")
     if args.transmittance is not None and not args.transmittance.lower().endswith((".png", ".npy")):
@@ -238,6 +255,24 @@ def run(args: argparse.Namespace) -> int:
     base = FOGGY_CITYSCAPES if args.mode == "reference" else PHYSICAL
     config = base.with_(**({"refine": args.refine} if args.refine and args.refine != base.refine else {}))
     config = config.with_(airlight=L, name=config.name)
+    lights = light_labels = None
+    if args.night or args.lights:
+        from fogsim.image.night import NightConfig
+
+        if args.mode == "reference":
+            raise FogsimInputError("--night/--lights: the night model is linear light; use --mode physical")
+        config = config.with_(night=NightConfig(white_nits=args.white_nits), name="night")
+        if args.lights:
+            from fogsim.image.lights import read_lights_json
+
+            lights = read_lights_json(args.lights)
+        if args.light_labels:
+            from fogsim.io.images import read_image_raw
+
+            light_labels = read_image_raw(args.light_labels, "light labels")
+            if light_labels.shape[:2] != rgb.shape[:2]:
+                raise FogsimInputError(f"--light-labels {args.light_labels}: expected a grey "
+                                       f"{rgb.shape[1]}x{rgb.shape[0]} PNG, got shape {light_labels.shape}")
     instance_ids = None
     if args.instance_ids:
         from fogsim.io.images import read_image_raw
@@ -249,7 +284,8 @@ def run(args: argparse.Namespace) -> int:
     results = []
     for medium, (out, tpath) in zip(media, plan):  # compute everything first, then write
         t0 = time.perf_counter()
-        res = fog_image(rgb, geo, medium, config, instance_ids=instance_ids)
+        res = fog_image(rgb, geo, medium, config, instance_ids=instance_ids, lights=lights,
+                        light_labels=light_labels)
         results.append((res, out, tpath, time.perf_counter() - t0))
     for res, out, tpath, secs in results:
         write_image(out, res.foggy)

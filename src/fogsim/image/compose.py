@@ -125,16 +125,20 @@ def compose_fog(clear: np.ndarray, transmittance: np.ndarray, airlight: np.ndarr
         Airlight L in [0, 1], sRGB-encoded (as the image).
     mode : {"reference", "physical"}
         Compose on sRGB code values (reference) or in linear light (physical).
-    output : {"uint8", "float"}
-        8-bit sRGB (reference rounding) or float64 sRGB-encoded in [0, 1].
+    output : {"uint8", "float", "linear"}
+        8-bit sRGB (reference rounding), float64 sRGB-encoded in [0, 1], or (physical mode only)
+        the float64 linear-light sum before clipping and encoding, to which further linear terms
+        can be added (:mod:`fogsim.image.night`).
 
     Returns
     -------
     foggy : ndarray (H, W, 3)
     """
     mode = normalize_mode(mode)
-    if output not in ("uint8", "float"):
-        raise FogsimInputError(f"output={output!r}: expected 'uint8' or 'float'")
+    if output not in ("uint8", "float", "linear"):
+        raise FogsimInputError(f"output={output!r}: expected 'uint8', 'float' or 'linear'")
+    if output == "linear" and mode != "physical":
+        raise FogsimInputError("output='linear' is only defined for mode='physical'")
     img = _check_image(clear)
     t = check_transmittance(transmittance, img.shape[:2])
     t3 = np.ascontiguousarray(t if t.ndim == 3 else t[..., None])
@@ -152,6 +156,8 @@ def compose_fog(clear: np.ndarray, transmittance: np.ndarray, airlight: np.ndarr
     R = img.astype(np.float64) / 255.0 if img.dtype == np.uint8 else img.astype(np.float64)
     if mode == "reference":
         out = t3 * R + (1.0 - t3) * L
+    elif output == "linear":
+        return t3 * srgb_to_linear(R) + (1.0 - t3) * srgb_to_linear(L)
     else:
         out = linear_to_srgb(t3 * srgb_to_linear(R) + (1.0 - t3) * srgb_to_linear(L))
     return to_uint8(out) if output == "uint8" else out

@@ -75,6 +75,9 @@ class FogConfig(NamedRecipe):
         Airlight estimator or value (sRGB-encoded, [0, 1]).
     invalid : {"nearest", "error"}
         NaN depth: fill from the nearest valid pixel, or refuse.
+    night : NightConfig or None
+        The night and dense-fog terms (light airlight, glow, multiple-scattering blur, layer
+        dimming; :mod:`fogsim.image.night`, ``docs/night_fog.md``); physical mode only.
     """
 
     name: str = "physical"
@@ -85,6 +88,7 @@ class FogConfig(NamedRecipe):
     guided_eps: float = 1e-3
     airlight: Any = "reference"
     invalid: str = "nearest"
+    night: Any = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode", normalize_mode(self.mode))
@@ -99,6 +103,13 @@ class FogConfig(NamedRecipe):
             raise FogsimInputError(f"guided_radius={self.guided_radius!r}: expected an int >= 1")
         if not (math.isfinite(self.guided_eps) and self.guided_eps > 0):
             raise FogsimInputError(f"guided_eps={self.guided_eps!r}: expected a value > 0")
+        if self.night is not None:
+            from fogsim.image.night import NightConfig
+
+            if not isinstance(self.night, NightConfig):
+                raise FogsimInputError(f"night={self.night!r}: expected a NightConfig or None")
+            if self.mode != "physical":
+                raise FogsimInputError("night: the night terms are linear light; use mode='physical'")
 
     def to_dict(self) -> dict:
         """JSON-friendly fields (an airlight value as a list)."""
@@ -123,8 +134,19 @@ FOGGY_CITYSCAPES_DBF = FogConfig("foggy_cityscapes_dbf", mode="reference",
 FOGGY_SYNSCAPES = FogConfig("foggy_synscapes", mode="reference", distance_convention="reference",
                             refine="none")
 #: The named configs by name.
+def _night_preset() -> FogConfig:
+    from fogsim.image.night import NightConfig
+
+    return FogConfig("night", night=NightConfig())
+
+
+#: Night and dense fog: the physical mode plus the lights' airlight (Sun et al. 2005), the APSF
+#: glow and the multiple-scattering blur; lights detected in the image unless given
+#: (``docs/night_fog.md``).
+NIGHT = _night_preset()
+#: The named configs by name.
 CONFIGS: dict[str, FogConfig] = {c.name: c for c in (PHYSICAL, FOGGY_CITYSCAPES, FOGGY_CITYSCAPES_DBF,
-                                                     FOGGY_SYNSCAPES)}
+                                                     FOGGY_SYNSCAPES, NIGHT)}
 
 
 def get_config(config: FogConfig | str | None) -> FogConfig:
@@ -336,7 +358,8 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
               camera_height_m: float | None = None, camera_pitch_rad: float | None = None,
               mode: str | None = None, refine: str | None = None, airlight: Any = None,
               invalid: str | None = None, guided_radius: int | None = None,
-              guided_eps: float | None = None) -> FogImageResult:
+              guided_eps: float | None = None, lights: Any = None,
+              light_labels: np.ndarray | None = None) -> FogImageResult:
     """Fog a clear image from its geometry: the one plan every entry point runs.
 
     Parameters
@@ -365,6 +388,12 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
     fog, mor_m, beta, height_fog :
         Shorthands for ``medium`` (exactly one): a medium, a MOR (m, 5 % contrast), an
         extinction (1/m), an :class:`ExponentialHeightFog`.
+    lights : list of LightSource, or "detect", optional
+        Light sources (camera frame, :mod:`fogsim.image.lights`) for the night terms; with a
+        config without ``night`` they switch on :data:`NIGHT`'s terms. ``"detect"`` (or a
+        ``night`` config with ``detect_lights`` and no lights) finds them in the clear image
+        (:func:`~fogsim.image.light_detection.detect_lights`), restricted to Cityscapes traffic
+        lights and vehicles when ``light_labels`` (label ids, (H, W)) is given.
     mode, refine, airlight, invalid, guided_radius, guided_eps :
         Override fields of ``config``. ``mode="reference"`` without a config means
         :data:`FOGGY_CITYSCAPES`; ``mode="linear"`` is the old spelling of ``"physical"``.
@@ -438,7 +467,9 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
     for k in [k for k, v in changes.items() if k != "airlight" and getattr(cfg, k) == v]:
         del changes[k]
     cfg = cfg.with_(**changes)
-    return _run(img, geometry, med, cfg, labels, instance_ids, out)
+    if lights is not None and cfg.night is None:
+        cfg = cfg.with_(night=NIGHT.night, name=cfg.name + "+night")
+    return _run(img, geometry, med, cfg, labels, instance_ids, out, lights, light_labels)
 
 
 def _checked_geometry(img: np.ndarray, geo: ImageGeometry) -> np.ndarray:
@@ -524,7 +555,8 @@ def _run_fused(img: np.ndarray, geo: ImageGeometry, raw: np.ndarray, fog: Fog, c
 
 def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
          labels: np.ndarray | None, instance_ids: np.ndarray | None,
-         out: np.ndarray | None) -> FogImageResult:
+         out: np.ndarray | None, lights: Any = None,
+         light_labels: np.ndarray | None = None) -> FogImageResult:
     raw = _checked_geometry(img, geo)
     if cfg.refine != "dbf" and (labels is not None or instance_ids is not None):
         raise FogsimInputError(f"labels=/instance_ids= are only used by refine='dbf', not {cfg.refine!r}")
@@ -533,7 +565,7 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
                                "instance_ids= (Cityscapes gtFine instanceIds)")
     L = estimate_airlight(img, cfg.airlight)
     info: dict = {}
-    if isinstance(med, Fog) and cfg.refine == "none":
+    if isinstance(med, Fog) and cfg.refine == "none" and cfg.night is None:
         return _run_fused(img, geo, raw, med, cfg, L, info, out)
     if isinstance(med, ExponentialHeightFog):
         info.update({"height_fog_sigma_t_ground_per_m": med.sigma_t_ground_per_m,
@@ -557,12 +589,53 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
     t0 = _optical_transmittance(med, geo, dist, geo.name)
     t = refine_transmittance(t0, img, cfg.refine, radius=cfg.guided_radius, eps=cfg.guided_eps,
                              labels=labels, instance_ids=instance_ids)
-    foggy = compose_fog(img, t, L.value, mode=cfg.mode)
+    if cfg.night is not None:
+        foggy = _night_terms(img, t, L, dist, geo, med, cfg, lights, light_labels, info)
+    else:
+        foggy = compose_fog(img, t, L.value, mode=cfg.mode)
     if out is not None:
         out[...] = foggy
         foggy = out
     return FogImageResult(foggy, airlight=L, medium=med, config=cfg, info=info, distance=dist,
                           t_raw=t0, t=t)
+
+
+def _night_terms(img: np.ndarray, t: np.ndarray, L: AirlightEstimate, dist: np.ndarray,
+                 geo: ImageGeometry, med: FogMedium, cfg: FogConfig, lights: Any,
+                 light_labels: np.ndarray | None, info: dict) -> np.ndarray:
+    """The night terms of :mod:`fogsim.image.night` on top of the physical composition."""
+    from fogsim.image.night import apply_night
+
+    if not isinstance(med, Fog):
+        raise FogsimInputError("night: the lights' airlight needs a homogeneous fogsim Fog")
+    if geo.intrinsics is None:
+        raise FogsimInputError("night: the lights need intrinsics= (each pixel's ray)")
+    night = cfg.night
+    if isinstance(lights, str):
+        if lights != "detect":
+            raise FogsimInputError(f"lights={lights!r}: expected a list of LightSource or 'detect'")
+        lights = None
+        detect = True
+    else:
+        detect = lights is None and night.detect_lights
+    if detect:
+        from fogsim.image.light_detection import detect_lights
+
+        kw = {"depth_m": geo.depth_m} if geo.depth_m is not None else {"distance_m": dist}
+        if geo.depth_m is not None and np.isnan(np.asarray(geo.depth_m, np.float64)).any():
+            kw = {"distance_m": dist}
+        lights = detect_lights(img, geo.intrinsics, labels=light_labels,
+                               white_nits=night.white_nits, saturated_nits=night.saturated_nits, **kw)
+        info["lights_detected"] = len(lights)
+    lights = list(lights or [])
+    from fogsim.image.lights import LightSource
+
+    for i, li in enumerate(lights):
+        if not isinstance(li, LightSource):
+            raise FogsimInputError(f"lights[{i}]={li!r}: expected a fogsim LightSource")
+    foggy, extra = apply_night(img, t, L.value, dist, geo.intrinsics, med, night, lights)
+    info.update({f"night_{k}": v for k, v in extra.items()})
+    return foggy
 
 
 def compose(clear: np.ndarray, transmittance: np.ndarray, airlight: object = "auto", *,

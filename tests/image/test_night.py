@@ -1,0 +1,115 @@
+"""The night and dense-fog image model: the light airlight image (table vs exact), glow, blur,
+surface attenuation, the NIGHT config through fog_image, and the CLI end to end."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from fogsim import Fog
+from fogsim.camera import Intrinsics
+from fogsim.cli.main import main
+from fogsim.errors import FogsimInputError
+from fogsim.image import NIGHT, PHYSICAL, ImageGeometry, LightSource, NightConfig, fog_image
+from fogsim.image.night import (glow_image, light_airlight_image, multiple_scattering_blur,
+                                normals_from_depth, surface_attenuation)
+from fogsim.physics.point_airlight import airlight_quadrature
+
+K = Intrinsics(300.0, 300.0, 159.5, 89.5)
+H, W = 180, 320
+
+
+def _scene():
+    z = np.full((H, W), 50.0)
+    z[:60] = np.inf
+    z[120:] = np.linspace(40.0, 6.0, H - 120)[:, None]
+    from fogsim.camera.geometry import z_depth_to_distance
+
+    return z, z_depth_to_distance(z, K)
+
+
+LIGHTS = [LightSource((3.0, -4.0, 20.0), 4000.0), LightSource((-6.0, -5.0, 35.0), (3000, 2500, 1500)),
+          LightSource((0.5, -1.0, 8.0), 800.0),
+          LightSource((-2.0, -5.0, 15.0), 3000.0, kind="spot", direction=(0, 1, 0),
+                      cone_half_angle_rad=1.0, falloff_rad=0.2),
+          LightSource((8.0, -2.0, -5.0), 2000.0)]  # behind the camera
+
+
+def test_table_matches_exact():
+    _, d = _scene()
+    ex = light_airlight_image((H, W), K, d, LIGHTS, 0.03, method="exact", nodes=96)
+    tb = light_airlight_image((H, W), K, d, LIGHTS, 0.03, stride=4)
+    rel = np.abs(tb - ex)[..., 1] / ex[..., 1]
+    assert np.median(rel) < 3e-3 and np.quantile(rel, 0.99) < 0.06, (np.median(rel), rel.max())
+    # a pixel of the exact image is the quadrature of the physics module
+    r, c = 100, 40
+    o = np.array([(c - K.cx) / K.fx, (r - K.cy) / K.fy, 1.0])
+    want = sum(airlight_quadrature(0.03, li.position_m, o, d[r, c], intensity=li.intensity_cd[1],
+                                   spot_axis=li.direction, cone_half_angle_rad=li.cone_half_angle_rad,
+                                   falloff_rad=li.falloff_rad, nodes=96) for li in LIGHTS)
+    assert ex[r, c, 1] == pytest.approx(float(want), rel=2e-4)  # points use the tabulated F
+
+
+def test_glow_blur_and_surface():
+    _, d = _scene()
+    g = glow_image((H, W), K, d, LIGHTS, 0.06)
+    u, v = 159.5 + 300 * 3 / 20, 89.5 - 300 * 4 / 20
+    assert g[int(v), int(u), 1] == g[..., 1].max() or g[int(v), int(u), 1] > 0.5 * g[..., 1].max()
+    assert glow_image((H, W), K, d, LIGHTS, 0.0).max() == 0
+    img = np.zeros((H, W, 3), np.float32)
+    img[90, 160] = 1.0
+    for tau in (0.5, 3.0):
+        out = multiple_scattering_blur(img, np.full((H, W), tau), 300.0)
+        assert out.sum() == pytest.approx(3.0, rel=0.02)  # energy-conserving
+    assert multiple_scattering_blur(img, np.full((H, W), 3.0), 300.0)[90, 160, 0] < \
+        multiple_scattering_blur(img, np.full((H, W), 0.5), 300.0)[90, 160, 0]
+    n = normals_from_depth(np.full((H, W), 30.0), K)
+    assert n.shape == (H, W, 3) and np.allclose(np.linalg.norm(n, axis=-1), 1)
+    rho = surface_attenuation(d, K, LIGHTS, 0.03)
+    assert np.all((rho > 0) & (rho <= 1)) and rho[:60].min() == 1.0 and rho[150].max() < 1
+
+
+def test_fog_image_night():
+    z, _ = _scene()
+    img = np.full((H, W, 3), 25, np.uint8)
+    geo = ImageGeometry.from_depth(z, K)
+    fog = Fog.from_mor(80.0)
+    base = fog_image(img, geo, fog, PHYSICAL.with_(refine="none", airlight=0.05))
+    cfg = NIGHT.with_(airlight=0.05, night=NightConfig(glow=False, blur=False, detect_lights=False))
+    none = fog_image(img, geo, fog, cfg)
+    np.testing.assert_allclose(none.foggy.astype(int), base.foggy.astype(int), atol=1)  # no lights
+    lit = fog_image(img, geo, fog, cfg, lights=LIGHTS)
+    assert lit.foggy.mean() > base.foggy.mean() + 2
+    assert lit.parameters()["night_lights"] == len(LIGHTS)
+    # detection through the preset: a saturated lamp in the image
+    img2 = img.copy()
+    img2[70:74, 200:204] = 255
+    det = fog_image(img2, geo, fog, NIGHT.with_(airlight=0.05))
+    assert det.parameters()["lights_detected"] == 1
+    with pytest.raises(FogsimInputError, match="physical"):
+        NIGHT.with_(mode="reference")
+
+
+def test_cli_night_end_to_end(tmp_path, capsys):
+    img = np.full((H, W, 3), 20, np.uint8)
+    img[70:74, 200:204] = 255
+    cv2.imwrite(str(tmp_path / "c.png"), img)
+    z, _ = _scene()
+    np.save(tmp_path / "z.npy", z)
+    (tmp_path / "L.json").write_text(json.dumps([li.to_dict() for li in LIGHTS]))
+    common = ["image", tmp_path / "c.png", "--depth", tmp_path / "z.npy", "--intrinsics",
+              "300,300,159.5,89.5", "--mor", "80", "--json"]
+    assert main([str(a) for a in common + ["--night", "-o", tmp_path / "n.png"]]) == 0
+    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rec["config"] == "night" and rec["lights_detected"] == 1
+    assert main([str(a) for a in common + ["--lights", tmp_path / "L.json", "-o", tmp_path / "l.png"]]) == 0
+    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rec["night_lights"] == len(LIGHTS) and (tmp_path / "l.png").exists()
+    (tmp_path / "bad.json").write_text(json.dumps([{"position_m": [0, 0, 1], "intensity_cd": "x"}]))
+    rc = main([str(a) for a in common + ["--lights", tmp_path / "bad.json", "-o", tmp_path / "b.png"]])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "bad.json: light 0" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "b.png").exists()
