@@ -7,7 +7,8 @@ Cases (the targets of issue 11, one core):
   (fBm banks over a 600 m x 600 m x 121 m box; a pinhole camera 1.5 m above the ground, ground
   distances up to 300 m, the sky to the box exit) -- 64-step march <= 150 ms;
 * LiDAR: 115,200 beams (64 x 1800, -24.9 .. +2 deg) through the same field, ground hits up to
-  120 m -- <= 10 ms;
+  120 m -- <= 10 ms; and the whole ``fog_points`` on the KITTI 000000 scan through the field (the
+  fused beam kernel) against the generic per-beam path and the homogeneous fog, interleaved;
 * advection: one semi-Lagrangian step of the 128^3 field -- <= 20 ms.
 
 Baselines in the same run: the numpy midpoint march the path tracer's GridFog used before
@@ -90,6 +91,58 @@ def lidar_beams():
     return np.array([0.0, 0.0, 1.7]), np.ascontiguousarray(u), d
 
 
+KITTI = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "shared", "data", "lidar",
+                     "kitti_000000.bin")
+
+
+class _Generic:
+    """The field seen only through the FogMedium protocol (no ``lidar_beams``): fog_points' generic
+    per-beam path (numpy directions, ``optical_depth_along``, ``extinction_per_m`` and
+    ``backscatter_per_m_sr`` at the near points) -- the path every field took before the fused
+    kernel: the baseline."""
+
+    def __init__(self, field: FogField) -> None:
+        self._f = field
+
+    def __getattr__(self, name: str):
+        if name == "lidar_beams":
+            raise AttributeError(name)
+        return getattr(self._f, name)
+
+
+def lidar_scan_rows(field: FogField, reps: int) -> list[tuple[str, float, str, str]]:
+    """The whole ``fog_points`` on the KITTI 000000 scan (115,384 points; a synthetic cloud of the
+    same size without the file), sensor 1.73 m up, HDL-64E: through the field (the fused beam
+    kernel, ``FogField.lidar_beams``), through the same field by the generic path, and the
+    homogeneous fog -- interleaved (one call of each in turn), median of all the calls; CPU time of
+    this thread (the machine is shared)."""
+    from fogsim.lidar import fog_points
+
+    if os.path.isfile(KITTI):
+        pc = np.fromfile(KITTI, np.float32).reshape(-1, 4)
+    else:
+        rng = np.random.default_rng(0)
+        pc = np.c_[rng.uniform(-60, 60, (115384, 2)), rng.uniform(-1.7, 1.0, 115384),
+                   rng.uniform(0, 0.99, 115384)].astype(np.float32)
+    pose = (0.0, 0.0, 1.73)
+    cases = {"LiDAR scan: fog_points through the field": lambda: fog_points(
+                 pc, field, intensity_scale="unit", sensor_to_world=pose),
+             "LiDAR scan: the same, generic path (before)": lambda: fog_points(
+                 pc, _Generic(field), intensity_scale="unit", sensor_to_world=pose),
+             "LiDAR scan: fog_points, homogeneous fog": lambda: fog_points(
+                 pc, field.fog, intensity_scale="unit")}
+    for fn in cases.values():
+        fn()  # warm-up
+    ts: dict[str, list[float]] = {k: [] for k in cases}
+    for _ in range(3 * reps):
+        for k, fn in cases.items():
+            t = time.thread_time()
+            fn()
+            ts[k].append(time.thread_time() - t)
+    return [(k, 1e3 * float(np.median(v)), f"{pc.shape[0]}", "<= 10" if i == 0 else "")
+            for i, (k, v) in enumerate(ts.items())]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -130,6 +183,8 @@ def main() -> None:
                  f"{dl.size}", ""))
     rows.append(("LiDAR: numpy 64-step march", _median_ms(lambda: numpy_march(field, olb, ul, dl, 64), 3),
                  f"{dl.size}", ""))
+
+    rows += lidar_scan_rows(field, reps)
 
     wind = np.array([3.0, 1.0, 0.0])
     rows.append(("advect 128^3, one step (0.1 s)", _median_ms(lambda: advect(field, wind, 0.1), reps),

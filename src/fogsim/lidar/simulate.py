@@ -54,7 +54,7 @@ from fogsim.lidar.intensity import from_unit, resolve_scale, to_unit
 from fogsim.lidar.pulse import SPEED_OF_LIGHT_M_PER_S, soft_return_peak
 from fogsim.lidar.reference import HAHNER_STALE_BETA, hahner_beta, simulate_fog_reference
 from fogsim.lidar.sensors import SensorPreset, get_sensor
-from fogsim.physics.fog import Fog
+from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
 
 #: Per-point labels.
 LABEL_UNCHANGED = 0
@@ -420,33 +420,51 @@ def _beams_through(medium, arr, sensor, sensor_to_world, soft_gain, range_conven
     the homogeneous soft-return integral at that extinction, tabulated on a log grid of 64
     extinctions and interpolated (an approximation: the density is taken as constant over the
     first metres of each beam). Returns (tau, fog_r, fog_s, alpha_near) per point."""
-    xyz = np.asarray(arr[:, :3], dtype=np.float64)
-    r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = np.where(r[:, None] > 0, xyz / np.where(r > 0, r, 1.0)[:, None], np.array([1.0, 0, 0]))
-    rot, origin = sensor_to_world[:3, :3], sensor_to_world[:3, 3]
-    dirs = u @ rot.T
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     lam = sensor.wavelength_nm
-    tau = np.asarray(medium.optical_depth_along(origin, dirs, r, wavelength_nm=lam), np.float64)
-    near = origin + dirs * min(sensor.crossover_r2_m, sensor.max_range_m)
-    alpha_near = np.asarray(medium.extinction_per_m(near, wavelength_nm=lam), np.float64)
-    back_near = np.asarray(medium.backscatter_per_m_sr(near, wavelength_nm=lam), np.float64)
-    fog_r = np.zeros(len(r))
-    fog_s = np.zeros(len(r))
+    near_m = min(sensor.crossover_r2_m, sensor.max_range_m)
+    from fogsim.physics.field import FogField
+
+    if isinstance(medium, FogField):  # one fused kernel: tau and alpha_near per beam
+        tau, alpha_near = medium.lidar_beams(arr, sensor_to_world, near_m, wavelength_nm=lam)
+        back_near = None  # k alpha / ln 20, as FogField.backscatter_per_m_sr
+    else:
+        xyz = np.asarray(arr[:, :3], dtype=np.float64)
+        r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = np.where(r[:, None] > 0, xyz / np.where(r > 0, r, 1.0)[:, None], np.array([1.0, 0, 0]))
+        rot, origin = sensor_to_world[:3, :3], sensor_to_world[:3, 3]
+        dirs = u @ rot.T
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        tau = np.asarray(medium.optical_depth_along(origin, dirs, r, wavelength_nm=lam), np.float64)
+        near = origin + dirs * near_m
+        alpha_near = np.asarray(medium.extinction_per_m(near, wavelength_nm=lam), np.float64)
+        back_near = np.asarray(medium.backscatter_per_m_sr(near, wavelength_nm=lam), np.float64)
+    n = len(tau)
+    fog_r = np.zeros(n)
+    fog_s = np.zeros(n)
     pos = alpha_near > 0
     if pos.any():
-        lo, hi = float(alpha_near[pos].min()), float(alpha_near[pos].max())
+        every = bool(pos.all())  # the usual case: no masked copies
+        a = alpha_near if every else alpha_near[pos]
+        if back_near is None:  # a FogField: the backscatter is linear in the extinction
+            back = a * lidar_backscatter_per_m_sr(1.0, medium.fog.backscatter_k)
+        else:
+            back = back_near if every else back_near[pos]
+        lo, hi = float(a.min()), float(a.max())
         grid = np.geomspace(lo, hi, 64) if hi > lo * (1 + 1e-9) else np.array([lo])
         tab = np.array([soft_return_strength(a, 1.0, sensor, soft_gain, range_convention) for a in grid])
         if grid.size == 1:
-            fr, fs = np.full(pos.sum(), tab[0, 0]), np.full(pos.sum(), tab[0, 1])
+            fr, fs = np.full(a.size, tab[0, 0]), np.full(a.size, tab[0, 1])
         else:
-            la = np.log(alpha_near[pos])
-            fr = np.interp(la, np.log(grid), tab[:, 0])
-            fs = np.exp(np.interp(la, np.log(grid), np.log(np.maximum(tab[:, 1], 1e-300))))
-        fog_r[pos] = fr
-        fog_s[pos] = fs * back_near[pos]  # S_fog is linear in the backscatter
+            la, lg = np.log(a), np.log(grid)
+            fr = np.interp(la, lg, tab[:, 0])
+            fs = np.exp(np.interp(la, lg, np.log(np.maximum(tab[:, 1], 1e-300))))
+        fs *= back  # S_fog is linear in the backscatter
+        if every:
+            fog_r, fog_s = fr, fs
+        else:
+            fog_r[pos] = fr
+            fog_s[pos] = fs
     return tau, fog_r, fog_s, alpha_near
 
 

@@ -201,7 +201,7 @@ def _gl2(t0, t1, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
                 _cell_value(m + off, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz))
 
 
-@_kernel()
+@_kernel(fastmath={"contract"})
 def _solve_in_cell(t, te, r, seg, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
     """s in [t, te] with the integral over [t, s] equal to r (0 <= r <= seg): safeguarded Newton
     on the exact quartic (the integral by Gauss-Legendre, the derivative the field value)."""
@@ -224,11 +224,16 @@ def _solve_in_cell(t, te, r, seg, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
     return s
 
 
-@_kernel()
-def _exact_ray(ox, oy, oz, ux, uy, uz, t, tf, dens, geo, target):
+@_kernel(fastmath={"contract"})
+def _exact_ray(ox, oy, oz, ux, uy, uz, t, tf, flat, nz, ny, nx, geo, target):
     """Integral of the density along the ray over [t, tf] (cell-exact DDA); with target >= 0 it
-    stops where the integral reaches target and returns (target, s), else (integral, inf)."""
-    nz, ny, nx = dens.shape
+    stops where the integral reaches target and returns (target, s), else (integral, inf). flat:
+    the (nz, ny, nx) grid raveled.
+
+    The one DDA of the module (optical depths, free-flight sampling, LiDAR beams). Branch-free
+    stepping: every axis whose crossing is reached advances (a select, not a branch: which axis
+    comes next is data, a branch on it mispredicts); cell indices as floats (no int round trips),
+    the grid read through an unsigned flat index (no negative-index wraparound); FMA contraction."""
     Ax = (ox - geo[0]) * geo[6] - 0.5
     Ay = (oy - geo[1]) * geo[7] - 0.5
     Az = (oz - geo[2]) * geo[8] - 0.5
@@ -240,37 +245,44 @@ def _exact_ray(ox, oy, oz, ux, uy, uz, t, tf, dens, geo, target):
     tx = _next_crossing(Ax, iBx, Bx, cx, nx)
     ty = _next_crossing(Ay, iBy, By, cy, ny)
     tz = _next_crossing(Az, iBz, Bz, cz, nz)
-    stx = 1 if Bx > 0.0 else -1
-    sty = 1 if By > 0.0 else -1
-    stz = 1 if Bz > 0.0 else -1
+    # the crossing out of dual cell c is at (c + k) / B (k = 1 - A going up, -A going down); past
+    # the last cell that is beyond the box, so beyond tf (the ray is clipped to the box)
+    stx = 1.0 if Bx > 0.0 else -1.0
+    sty = 1.0 if By > 0.0 else -1.0
+    stz = 1.0 if Bz > 0.0 else -1.0
+    kx = (1.0 if Bx > 0.0 else 0.0) - Ax
+    ky = (1.0 if By > 0.0 else 0.0) - Ay
+    kz = (1.0 if Bz > 0.0 else 0.0) - Az
+    fx, fy, fz = np.float64(cx), np.float64(cy), np.float64(cz)
+    mx, my, mz = nx - 2.0, ny - 2.0, nz - 2.0
+    sy = np.float64(nx)
+    sz = np.float64(nx * ny)
+    uy_, uz_, one = np.uint64(nx), np.uint64(nx * ny), np.uint64(1)
     acc = 0.0
-    while t < tf:
-        te = min(tx, ty, tz, tf)
-        if te > t:
-            ix = min(max(cx, 0), nx - 2)
-            iy = min(max(cy, 0), ny - 2)
-            iz = min(max(cz, 0), nz - 2)
-            cc = (np.float64(dens[iz, iy, ix]), np.float64(dens[iz, iy, ix + 1]),
-                  np.float64(dens[iz, iy + 1, ix]), np.float64(dens[iz, iy + 1, ix + 1]),
-                  np.float64(dens[iz + 1, iy, ix]), np.float64(dens[iz + 1, iy, ix + 1]),
-                  np.float64(dens[iz + 1, iy + 1, ix]), np.float64(dens[iz + 1, iy + 1, ix + 1]))
-            seg = _gl2(t, te, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
-            if target >= 0.0 and acc + seg >= target:
-                return target, _solve_in_cell(t, te, target - acc, seg, cc,
-                                              Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
-            acc += seg
-            t = te
-        if tx <= te:
-            cx += stx
-            tx = _next_crossing(Ax, iBx, Bx, cx, nx)
-        if ty <= te:
-            cy += sty
-            ty = _next_crossing(Ay, iBy, By, cy, ny)
-        if tz <= te:
-            cz += stz
-            tz = _next_crossing(Az, iBz, Bz, cz, nz)
+    while True:
+        te = min(min(tx, ty), min(tz, tf))
+        ix = min(max(fx, 0.0), mx)
+        iy = min(max(fy, 0.0), my)
+        iz = min(max(fz, 0.0), mz)
+        b = np.uint64(iz * sz + iy * sy + ix)
+        cc = (np.float64(flat[b]), np.float64(flat[b + one]),
+              np.float64(flat[b + uy_]), np.float64(flat[b + uy_ + one]),
+              np.float64(flat[b + uz_]), np.float64(flat[b + uz_ + one]),
+              np.float64(flat[b + uz_ + uy_]), np.float64(flat[b + uz_ + uy_ + one]))
+        seg = _gl2(t, te, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz) if te > t else 0.0
+        if target >= 0.0 and acc + seg >= target:
+            return target, _solve_in_cell(t, te, target - acc, seg, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
+        acc += seg
         if te >= tf:
             break
+        t = max(t, te)
+        px, py, pz = tx <= te, ty <= te, tz <= te
+        fx = fx + stx if px else fx
+        fy = fy + sty if py else fy
+        fz = fz + stz if pz else fz
+        tx = (fx + kx) * iBx if px else tx
+        ty = (fy + ky) * iBy if py else ty
+        tz = (fz + kz) * iBz if pz else tz
     return acc, math.inf
 
 
@@ -328,7 +340,7 @@ def _k_tau(o, u, d, dens, geo, nsteps, out):
             out[i] = 0.0
             continue
         if nsteps == 0:
-            out[i] = _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, dens, geo, -1.0)[0]
+            out[i] = _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, flat, nz, ny, nx, geo, -1.0)[0]
         else:
             ds = (tf - tn) / nsteps
             s0 = tn + 0.5 * ds
@@ -365,6 +377,8 @@ def _k_sample(o, u, target, dens, geo, nsteps, out):
     err = _check_rays(o, u, np.zeros(1))
     if err != 0:
         return err
+    nz, ny, nx = dens.shape
+    flat = dens.ravel()
     n = out.shape[0]
     mo, mu = o.shape[0] > 1, u.shape[0] > 1
     for i in range(n):
@@ -377,7 +391,7 @@ def _k_sample(o, u, target, dens, geo, nsteps, out):
         if not tf > tn:
             continue
         if nsteps == 0:
-            out[i] = _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, dens, geo, target[i])[1]
+            out[i] = _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, flat, nz, ny, nx, geo, target[i])[1]
             continue
         ds = (tf - tn) / nsteps
         acc = 0.0
@@ -393,16 +407,45 @@ def _k_sample(o, u, target, dens, geo, nsteps, out):
     return 0
 
 
+@_kernel(inline="always")
+def _density_point(x, y, z, dens, geo):
+    """Trilinear density at a world point, 0 outside the box (faces included)."""
+    if not (geo[0] <= x <= geo[3] and geo[1] <= y <= geo[4] and geo[2] <= z <= geo[5]):
+        return 0.0
+    return _trilinear_point(dens, (x - geo[0]) * geo[6] - 0.5, (y - geo[1]) * geo[7] - 0.5,
+                            (z - geo[2]) * geo[8] - 0.5)
+
+
 @_kernel()
 def _k_points(p, dens, geo, out):
     """Trilinear density at points (N, 3), 0 outside the box (faces included)."""
     for i in range(p.shape[0]):
-        x, y, z = p[i, 0], p[i, 1], p[i, 2]
-        if not (geo[0] <= x <= geo[3] and geo[1] <= y <= geo[4] and geo[2] <= z <= geo[5]):
-            out[i] = 0.0
-            continue
-        out[i] = _trilinear_point(dens, (x - geo[0]) * geo[6] - 0.5, (y - geo[1]) * geo[7] - 0.5,
-                                  (z - geo[2]) * geo[8] - 0.5)
+        out[i] = _density_point(p[i, 0], p[i, 1], p[i, 2], dens, geo)
+
+
+@_kernel()
+def _k_beams(p, rot, org, s_near, sigma, dens, geo, tau, alpha):
+    """LiDAR beams in one pass: point i (row i of p, sensor frame, any real dtype) is the beam
+    from the sensor at org (world frame) along rot @ p_i / |rot @ p_i| (rot @ (1, 0, 0) for the
+    origin) to distance |p_i|. tau[i] = sigma * the exact density integral along it
+    (_exact_ray; 0 outside the box), alpha[i] = sigma * the density s_near along it."""
+    ox, oy, oz = org[0], org[1], org[2]
+    nz, ny, nx = dens.shape
+    flat = dens.ravel()
+    for i in range(p.shape[0]):
+        x, y, z = np.float64(p[i, 0]), np.float64(p[i, 1]), np.float64(p[i, 2])
+        r = math.sqrt(x * x + y * y + z * z)
+        if not r > 0.0:
+            x, y, z = 1.0, 0.0, 0.0
+        # rotate, then normalise once (one square root and one division on the beam's latency path)
+        ux = rot[0, 0] * x + rot[0, 1] * y + rot[0, 2] * z
+        uy = rot[1, 0] * x + rot[1, 1] * y + rot[1, 2] * z
+        uz = rot[2, 0] * x + rot[2, 1] * y + rot[2, 2] * z
+        inv = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
+        ux, uy, uz = ux * inv, uy * inv, uz * inv
+        tn, tf = _clip(ox, oy, oz, ux, uy, uz, r, geo)
+        tau[i] = sigma * _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, flat, nz, ny, nx, geo, -1.0)[0] if tf > tn else 0.0
+        alpha[i] = sigma * _density_point(ox + s_near * ux, oy + s_near * uy, oz + s_near * uz, dens, geo)
 
 
 @_kernel()
@@ -638,8 +681,13 @@ class FogField:
     @property
     def mean_density(self) -> float:
         """Volume mean of the trilinear density over the box: exactly the mean of the voxels (each
-        axis' clamped piecewise-linear interpolant integrates to the plain sum of its values)."""
-        return float(np.mean(self.density, dtype=np.float64))
+        axis' clamped piecewise-linear interpolant integrates to the plain sum of its values;
+        computed once: a field is a value, and ``stated()`` records it on every LiDAR scan)."""
+        cached = self.__dict__.get("_mean_density")
+        if cached is None:
+            cached = float(np.mean(self.density, dtype=np.float64))
+            object.__setattr__(self, "_mean_density", cached)
+        return cached
 
     def mean_extinction_per_m(self, wavelength_nm: float | None = None) -> float:
         """Volume-mean extinction over the box (1/m): the homogeneous model of the same mean."""
@@ -727,6 +775,27 @@ class FogField:
                             wavelength_nm: float | None = None) -> np.ndarray:
         """``exp(-optical depth)`` of each ray."""
         return np.exp(-self.optical_depth_along(origins_m, directions, distances_m, wavelength_nm))
+
+    def lidar_beams(self, points_m: ArrayLike, sensor_to_world: ArrayLike, near_m: float,
+                    wavelength_nm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The LiDAR's view of the field in one pass (``fogsim.lidar.fog_points``): for points
+        (N, >= 3) in the sensor frame (x, y, z first; any real dtype; finite) and the 4 x 4
+        sensor-to-world transform (orthonormal rotation), the optical depth from the sensor to
+        each point along its beam -- the exact integrator, ``optical_depth_along(origin, R p/|p|,
+        |p|)`` (``steps`` is not used) -- and the extinction ``near_m`` along the beam
+        (``extinction_per_m``), each (N,); one numba kernel, no temporaries."""
+        p = np.asarray(points_m)
+        t = np.ascontiguousarray(np.asarray(sensor_to_world, np.float64))
+        if p.ndim != 2 or p.shape[1] < 3 or t.shape != (4, 4):
+            raise FogsimInputError(f"lidar_beams: expected points (N, >= 3) and a 4 x 4 transform, got "
+                                   f"{p.shape} and {t.shape}")
+        n = p.shape[0]
+        tau, alpha = np.empty(n), np.empty(n)
+        if n:
+            _jit()
+            _k_beams(p, np.ascontiguousarray(t[:3, :3]), np.ascontiguousarray(t[:3, 3]), float(near_m),
+                     self._sigma(wavelength_nm), self.density, self._geo, tau, alpha)
+        return tau, alpha
 
     def sample_distance_m(self, origins_m: ArrayLike, directions: ArrayLike, rng: np.random.Generator,
                           wavelength_nm: float | None = None) -> np.ndarray:
