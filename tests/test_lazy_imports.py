@@ -15,7 +15,7 @@ import pytest
 
 LAZY = ["scene", "lidar", "datasets", "camera", "viz", "integrations", "augment", "io", "render"]
 HEAVY = ["numba", "scipy.ndimage", "cv2", "skimage", "matplotlib", "mitsuba", "drjit", "ray", "torch",
-         "albumentations", "laspy", "OpenEXR",
+         "albumentations", "laspy", "OpenEXR", "warp",
          # fogsim's own numba-compiled kernel modules
          "fogsim.scene.raycast", "fogsim.scene.shading", "fogsim.lidar._kernel", "fogsim.image"]
 

@@ -170,7 +170,9 @@ def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True, requ
         g.add_argument("--fog-field", metavar="SPEC",
                        help="heterogeneous 3-D fog: a generator (banks, patches, ground, valley, "
                        "gradient) with options, e.g. banks:coverage=0.4,bank_size_m=60 or "
-                       "gradient:far_mor_m=600, or a saved field.npz; the density options give "
+                       "gradient:far_mor_m=600, a saved field.npz, or a NanoVDB file "
+                       "fog.nvdb[:grid=density,up=y,scale_m=0.01] (pip install 'fogsim[vdb]'); "
+                       "the density options give "
                        "the reference density (docs/heterogeneous.md)")
         g.add_argument("--fog-seed", type=nonnegative_int("--fog-seed"), default=0, metavar="N",
                        help="seed of the --fog-field generator (default 0)")

@@ -16,7 +16,8 @@ CORE = (("numpy", "arrays"), ("scipy", "filters"), ("opencv-python-headless", "i
 #: (extra, distributions) of the optional extras.
 EXTRAS = (("torch", ("torch",)), ("albumentations", ("albumentations",)),
           ("mitsuba", ("mitsuba", "drjit")), ("ray", ("ray",)), ("exr", ("OpenEXR",)),
-          ("las", ("laspy", "lazrs")))
+          ("las", ("laspy", "lazrs")), ("denoise", ("pyoidn",)),
+          ("vdb", ("warp-lang",)))
 
 
 def _version(dist: str) -> str | None:

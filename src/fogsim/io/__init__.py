@@ -5,6 +5,7 @@
 * :mod:`fogsim.io.pointcloud` -- KITTI ``.bin``, nuScenes, PCD, PLY, LAS/LAZ point clouds;
 * :mod:`fogsim.io.npy` -- one ``.npy`` header reader (shape, dtype) before loading;
 * :mod:`fogsim.io.atomic` -- all-or-nothing writes (docs/reliability.md).
+* :mod:`fogsim.io.vdb` -- NanoVDB (``.nvdb``) fog fields through NVIDIA Warp (the ``vdb`` extra).
 """
 
 import lazy_loader as _lazy
@@ -12,6 +13,6 @@ import lazy_loader as _lazy
 # Lazy (SPEC 1): submodules load on first attribute access (OpenCV only with fogsim.io.images).
 # Nothing is exported with ``import *`` (as before).
 __getattr__, __dir__, _ = _lazy.attach(__name__,
-                                       submodules=["atomic", "depth", "images", "npy", "pointcloud"])
+                                       submodules=["atomic", "depth", "images", "npy", "pointcloud", "vdb"])
 
 __all__: list[str] = []

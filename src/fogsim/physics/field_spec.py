@@ -10,6 +10,8 @@ field::
     valley:pool_height_m=12
     gradient:far_mor_m=600,end_m=200   visibility_gradient(fog, Fog.from_mor(600), ...)
     fog.npz                        FogField.from_npz("fog.npz")
+    fog.nvdb                       fogsim.io.vdb.read_nanovdb_field("fog.nvdb", fog) (NanoVDB, Warp)
+    fog.nvdb:grid=smoke,up=y,scale_m=0.01   its grid, up axis, metres per file unit
 
 The density options give the reference fog (``--mor 80``: the extinction where the relative
 density is 1); ``seed`` seeds the generator (``numpy.random.default_rng(seed)``), so a spec, a
@@ -37,6 +39,8 @@ from fogsim.physics.fog import Fog
 
 #: Spec names and the generator each calls.
 FIELD_KINDS = ("banks", "patches", "ground", "valley", "gradient")
+#: Options of a ``.nvdb`` spec and the reader's keyword each gives.
+NVDB_OPTIONS = {"grid": "grid", "up": "up_axis", "up_axis": "up_axis", "scale_m": "scale_m"}
 
 
 def _value(text: str) -> Any:
@@ -51,24 +55,42 @@ def _value(text: str) -> Any:
 
 
 def parse_field_spec(spec: str) -> tuple[str, dict]:
-    """``"kind:key=value,..."`` -> (kind, keyword arguments); a ``.npz`` name -> ("file", {...})."""
+    """``"kind:key=value,..."`` -> (kind, keyword arguments); a ``.npz`` name -> ("file", {...});
+    ``file.nvdb[:grid=...,up=...,scale_m=...]`` -> ("nvdb", {"path": ..., options})."""
     if not isinstance(spec, str) or not spec.strip():
         raise FogsimInputError(f"--fog-field {spec!r}: expected a field kind ({', '.join(FIELD_KINDS)}"
-                               "[:key=value,...]) or a .npz file")
+                               "[:key=value,...]), a .npz file or a .nvdb file")
     spec = spec.strip()
     if spec.lower().endswith(".npz"):
         return "file", {"path": spec}
+    at = spec.lower().rfind(".nvdb")
+    if at > 0 and (at + 5 == len(spec) or spec[at + 5] == ":"):
+        return "nvdb", _nvdb_options(spec, spec[:at + 5], spec[at + 6:])
     kind, _, rest = spec.partition(":")
     if kind not in FIELD_KINDS:
         raise FogsimInputError(f"--fog-field {spec!r}: unknown kind {kind!r}; expected one of "
-                               f"{', '.join(FIELD_KINDS)} or a .npz file")
+                               f"{', '.join(FIELD_KINDS)}, a .npz file or a .nvdb file")
+    return kind, _options(spec, rest)
+
+
+def _nvdb_options(spec: str, path: str, rest: str) -> dict:
+    kw: dict[str, Any] = {"path": path}
+    for key, val in _options(spec, rest).items():
+        if key not in NVDB_OPTIONS:
+            raise FogsimInputError(f"--fog-field {spec!r}: unknown option {key!r} of a .nvdb file; "
+                                   f"expected {', '.join(NVDB_OPTIONS)}")
+        kw[NVDB_OPTIONS[key]] = str(val) if key in ("grid", "up", "up_axis") else val
+    return kw
+
+
+def _options(spec: str, rest: str) -> dict:
     kw: dict[str, Any] = {}
     for item in filter(None, (p.strip() for p in rest.split(","))):
         key, eq, val = item.partition("=")
         if not eq or not key.strip():
             raise FogsimInputError(f"--fog-field {spec!r}: {item!r} is not key=value")
         kw[key.strip()] = _value(val.strip())
-    return kind, kw
+    return kw
 
 
 def _build(kind: str, kw: dict, fog: Fog, seed: int):
@@ -79,6 +101,10 @@ def _build(kind: str, kw: dict, fog: Fog, seed: int):
     try:
         if kind == "file":
             return F.FogField.from_npz(kw["path"])
+        if kind == "nvdb":
+            from fogsim.io.vdb import read_nanovdb_field
+
+            return read_nanovdb_field(kw.pop("path"), fog, **kw)
         if kind == "banks":
             return F.fbm_banks(fog, rng, **kw)
         if kind == "patches":
@@ -120,7 +146,7 @@ def field_from_spec(spec: str | dict, fog: Fog, seed: int = 0):
     if not (isinstance(seed, (int, np.integer)) and seed >= 0):
         raise FogsimInputError(f"seed={seed!r}: expected an integer >= 0")
     kind, kw = parse_field_spec(spec)
-    if kind == "file" and not Path(kw["path"]).is_file():
+    if kind in ("file", "nvdb") and not Path(kw["path"]).is_file():
         raise FogsimInputError(f"--fog-field {kw['path']}: no such file")
     field = _build(kind, kw, fog, int(seed))
     if not isinstance(field, FogField):
