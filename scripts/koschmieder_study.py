@@ -42,6 +42,8 @@ from pathlib import Path
 import numpy as np
 
 LUMA = np.array([0.2126, 0.7152, 0.0722])
+#: Top of the homogeneous fog layer of every view (m): the renderer's default.
+LAYER_TOP_M = 200.0
 
 
 # -- models ----------------------------------------------------------------------------------
@@ -75,12 +77,51 @@ def model_outputs(v: dict, exposure: float) -> dict[str, np.ndarray]:
     geo = ImageGeometry.from_distance(D)
     out["physical"] = display_to_linear(fog_image(clear8, geo, fog, PHYSICAL).foggy, exposure)
     out["reference"] = display_to_linear(fog_image(clear8, geo, fog, FOGGY_CITYSCAPES).foggy, exposure)
-    try:
-        from fogsim.image import night as night_mod  # the 2.5-D light model, where it exists
-    except ImportError:
-        night_mod = None
-    if night_mod is not None and hasattr(night_mod, "study_prediction"):
-        out.update(night_mod.study_prediction(v, exposure))
+    out.update(light_and_dense_models(v, fog, t))
+    return out
+
+
+def fit_residual_airlight(residual: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Least-squares constant A of ``residual ~ A (1 - t)`` per channel."""
+    w = (1.0 - t)[..., None]
+    return (w * residual).sum(axis=(0, 1)) / np.maximum((w * w).sum(axis=(0, 1)), 1e-12)
+
+
+def light_and_dense_models(v: dict, fog, t: np.ndarray) -> dict[str, np.ndarray]:
+    """fogsim's 2.5-D models (:mod:`fogsim.image.night`) in linear HDR, each with its constant
+    airlight fitted to the truth like ``asm_fitted`` (so any gain is the model's, not the fit's):
+
+    * ``night_iso`` / ``night_hg`` (night): ``J t + A (1 - t) + sum_k L_a,k + sum_k G_k`` with the
+      scene's own lamps and headlights (:func:`fogsim.image.lights.lights_from_scene`, candela),
+      the single-scattering airlight of each light (isotropic Sun et al. 2005 closed form, or the
+      fog's HG phase by quadrature), the APSF glow, then the multiple-scattering blur;
+    * ``dense`` (day): ``s J t + A (1 - t)`` with ``s`` the delta-Eddington transmittance of the
+      200 m fog layer for the sun's elevation, then the multiple-scattering blur.
+    """
+    from fogsim.image.lights import lights_from_scene
+    from fogsim.image.night import glow_image, light_airlight_image, multiple_scattering_blur
+    from fogsim.physics.slab import slab_transmittance
+
+    J, I, D = v["clear"], v["truth"], v["distance_m"]
+    k, scene = v["intrinsics"], v["scene_obj"]
+    beta = fog.sigma_t_per_m
+    f_px = 0.5 * (k.fx + k.fy)
+    tau = np.where(np.isfinite(D), beta * D, np.inf)
+    out: dict[str, np.ndarray] = {}
+    if v["lighting"] == "night":
+        lights = lights_from_scene(scene, scene.camera)
+        glow = glow_image(J.shape[:2], k, D, lights, beta, albedo=fog.albedo, q=fog.hg_g)
+        for name, g in (("night_iso", 0.0), ("night_hg", fog.hg_g)):
+            base = J * t[..., None] + glow + light_airlight_image(
+                J.shape[:2], k, D, lights, beta, albedo=fog.albedo, g=g, stride=4)
+            m = base + fit_residual_airlight(I - base, t) * (1 - t[..., None])
+            out[name] = multiple_scattering_blur(m, tau, f_px, albedo=fog.albedo, g=fog.hg_g)
+    else:
+        mu0 = max(float(scene.sun.direction[2]), 0.05)
+        s = slab_transmittance(beta * LAYER_TOP_M, fog.albedo, fog.hg_g, mu0=mu0)
+        base = s * J * t[..., None]
+        m = base + fit_residual_airlight(I - base, t) * (1 - t[..., None])
+        out["dense"] = multiple_scattering_blur(m, tau, f_px, albedo=fog.albedo, g=fog.hg_g)
     return out
 
 
@@ -177,7 +218,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     views = render_views(args)
-    rows, figs = [], {}
+    rows, figs, columns = [], {}, {}
     for v in views:
         ex = exposure_of(v["clear"])
         preds = model_outputs(v, ex)
@@ -195,6 +236,7 @@ def main() -> None:
             tiles = [tonemap(v["clear"], exposure=ex), tonemap(v["truth"], exposure=ex)]
             tiles += [tonemap(preds[m], exposure=ex) for m in preds]
             figs.setdefault(v["lighting"], []).append(np.concatenate(tiles, axis=1))
+            columns[v["lighting"]] = ["clear", "path-traced truth", *preds]
     for light, strips in figs.items():
         write_image(out / f"koschmieder_{light}.png", np.concatenate(strips, axis=0))
     summary: dict = {}
@@ -210,7 +252,7 @@ def main() -> None:
                        for q in ("hdr_psnr_db", "median_rel_err", "ssim")} for m in models}}
     res = {"size": list(args.size), "spp": args.spp, "scenes": args.scenes, "mors": args.mor,
            "seconds": round(time.perf_counter() - t_start, 1), "summary": summary, "rows": rows,
-           "figure_columns": ["clear", "path-traced truth", *figs and list(model_outputs(views[0], exposure_of(views[0]["clear"])))]}
+           "figure_columns": columns}
     (out / "koschmieder_study.json").write_text(json.dumps(res, indent=1))
     print(json.dumps(summary, indent=1))
 
