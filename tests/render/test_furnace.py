@@ -107,3 +107,29 @@ def test_absorbing_fog_is_darker_than_the_furnace_by_the_expected_amount():
     # the two central pixels look almost horizontally at the side x = +10 m
     centre = float(r.radiance_linear[H // 2 - 1:H // 2 + 1, W // 2 - 1:W // 2 + 1].mean())
     assert centre == pytest.approx(math.exp(-1.0), rel=0.05)
+
+
+def test_light_is_additive_sun_plus_sky_equals_both():
+    """Light transport is linear in the sources: the fog lit by the sun alone plus the fog lit by
+    the sky alone is the fog lit by both (within the renders' standard errors). A black sky is
+    left out of the scene (an all-black envmap has no sampling distribution)."""
+    import dataclasses
+
+    from fogsim.scene import generate_street_scene
+    from fogsim.scene.sky import Sky
+
+    scene = generate_street_scene(0)
+    med = HomogeneousFog(Fog.from_mor(100.0), center_xy_m=scene.camera.position_m[:2])
+    parts = {"both": scene,
+             "sun": dataclasses.replace(scene, sky=Sky(zenith_luminance_cd_m2=0.0)),
+             "sky": dataclasses.replace(scene, sun=Sun(scene.sun.direction, (0.0, 0.0, 0.0)))}
+    stats = {}
+    for name, sc in parts.items():
+        r = render_view(sc, default_intrinsics(W, H), width=W, height=H, medium=med, spp=32, seed=2)
+        x = r.radiance_linear.astype(np.float64)
+        assert np.isfinite(x).all(), name
+        stats[name] = (x.mean(), x.mean(axis=2).std() / math.sqrt(W * H))
+    diff = stats["sun"][0] + stats["sky"][0] - stats["both"][0]
+    se = math.sqrt(sum(s[1] ** 2 for s in stats.values()))
+    assert stats["sun"][0] > 0 and stats["sky"][0] > 0
+    assert abs(diff) <= 4 * se, (stats, diff, se)

@@ -376,16 +376,26 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
                            "bsdf": {"type": "null"}, "interior": {"type": "ref", "id": "fog"}}
     d["sensor"] = sensor
     n_area = sum(1 for v in shapes.items.values() if "emitter" in v)
-    d["sky"] = {"type": "envmap", "bitmap": mi.Bitmap(sky_bitmap(scene, lighting=lighting)),
-                "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
+    sky = sky_bitmap(scene, lighting=lighting)
+    if float(sky.max()) > 0:  # an all-black envmap has no sampling distribution (NaN in Mitsuba)
+        d["sky"] = {"type": "envmap", "bitmap": mi.Bitmap(sky),
+                    "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
     if lighting == "day":
         # emitter sampling picks lights by weight; without weights the sun and the sky would be
         # picked once in (2 + number of lamp heads and head/tail lights) and fog renders fill with
-        # fireflies: by day they carry almost all the light
-        w = float(max(1, n_area))
-        d["sky"]["sampling_weight"] = w
-        d["sun"] = {"type": "directional", "direction": [-c for c in scene.sun.direction],
-                    "irradiance": _rgb(scene.sun.illuminance_lux), "sampling_weight": w}
+        # fireflies: by day they carry almost all the light. Between them, in proportion to the
+        # illuminance each gives a horizontal surface (the sun carries ~85 % of a clear day's)
+        w = 2.0 * float(max(1, n_area))
+        e_sun = max(float(scene.sun.direction[2]), 0.0) * float(
+            np.dot(scene.sun.illuminance_lux, (0.2126, 0.7152, 0.0722)))
+        e_sky = math.pi * float(np.mean(sky[: sky.shape[0] // 2] @ np.array([0.2126, 0.7152, 0.0722])))
+        tot = e_sun + e_sky
+        if "sky" in d:
+            d["sky"]["sampling_weight"] = w * max(e_sky / tot, 0.05) if tot > 0 else w
+        if e_sun > 0:
+            d["sun"] = {"type": "directional", "direction": [-c for c in scene.sun.direction],
+                        "irradiance": _rgb(scene.sun.illuminance_lux),
+                        "sampling_weight": w * max(e_sun / tot, 0.05)}
     else:
         for i, s in enumerate(scene.spot_lights):
             d[f"spot{i:04d}"] = _spot(mi, s)
