@@ -125,8 +125,12 @@ def lidar_scan_rows(field: FogField, reps: int) -> list[tuple[str, float, str, s
         pc = np.c_[rng.uniform(-60, 60, (115384, 2)), rng.uniform(-1.7, 1.0, 115384),
                    rng.uniform(0, 0.99, 115384)].astype(np.float32)
     pose = (0.0, 0.0, 1.73)
-    cases = {"LiDAR scan: fog_points through the field": lambda: fog_points(
+    cases = {"LiDAR scan: fog_points through the field (auto: table)": lambda: fog_points(
                  pc, field, intensity_scale="unit", sensor_to_world=pose),
+             "LiDAR scan: fog_points, field_beams='table'": lambda: fog_points(
+                 pc, field, intensity_scale="unit", sensor_to_world=pose, field_beams="table"),
+             "LiDAR scan: fog_points, field_beams='exact'": lambda: fog_points(
+                 pc, field, intensity_scale="unit", sensor_to_world=pose, field_beams="exact"),
              "LiDAR scan: the same, generic path (before)": lambda: fog_points(
                  pc, _Generic(field), intensity_scale="unit", sensor_to_world=pose),
              "LiDAR scan: fog_points, homogeneous fog": lambda: fog_points(
@@ -139,8 +143,14 @@ def lidar_scan_rows(field: FogField, reps: int) -> list[tuple[str, float, str, s
             t = time.thread_time()
             fn()
             ts[k].append(time.thread_time() - t)
-    return [(k, 1e3 * float(np.median(v)), f"{pc.shape[0]}", "<= 10" if i == 0 else "")
+    rows = [(k, 1e3 * float(np.median(v)), f"{pc.shape[0]}", "<= 10" if i == 0 else "")
             for i, (k, v) in enumerate(ts.items())]
+    t = np.eye(4)
+    t[:3, 3] = pose
+    ex = field.lidar_beams(pc, t, 1.0, method="exact")[0]
+    e = np.abs(field.lidar_beams(pc, t, 1.0, method="table")[0] - ex)
+    print(f"# LiDAR table vs exact, |tau error| p99 {np.quantile(e, 0.99):.1e} max {e.max():.1e}")
+    return rows
 
 
 def main() -> None:

@@ -83,3 +83,60 @@ def test_fused_field_path_equals_the_generic_per_beam_path():
     same = a.labels == b.labels
     np.testing.assert_allclose(a.points[same], b.points[same], rtol=1e-6)
     assert a.counts()["fog return"] + a.counts()["attenuated"] > 0
+
+
+def _scan(rng, n=60000):
+    """A KITTI-like scan: 64 rings -24.9 .. +2 deg, ground at -1.73 m, walls up to 80 m."""
+    el = np.deg2rad(rng.uniform(-24.9, 2.0, n))
+    az = rng.uniform(-np.pi, np.pi, n)
+    u = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1)
+    with np.errstate(divide="ignore"):
+        r = np.where(u[:, 2] < 0, np.minimum(1.73 / -u[:, 2], rng.uniform(3, 80, n)), rng.uniform(3, 80, n))
+    return np.c_[u * r[:, None], rng.uniform(0, 1, n)].astype(np.float32)
+
+
+@pytest.mark.parametrize("rough", [False, True])
+def test_the_sensor_centred_table_is_within_its_error_bound_of_the_exact_beams(rough):
+    rng = np.random.default_rng(11)
+    field = fbm_banks(Fog.from_mor(150.0), np.random.default_rng(0), shape=(64, 64, 64), extent_m=150.0,
+                      top_m=60.0)
+    if rough:  # white-noise voxels: the worst case
+        field = field.with_(density=rng.uniform(0, 1, field.shape).astype(np.float32))
+    pts = _scan(rng)
+    t = np.eye(4)
+    t[2, 3] = 1.73
+    te, ae = field.lidar_beams(pts, t, 1.0, method="exact")
+    tt, at = field.lidar_beams(pts, t, 1.0, method="table")
+    e = np.abs(tt - te)
+    bound, p99 = (0.1, 2e-2) if rough else (1e-2, 1e-3)  # measured 6.6e-2, 1.2e-2 and 6.1e-3
+    assert e.max() <= bound and np.quantile(e, 0.99) <= p99
+    np.testing.assert_allclose(at, ae, rtol=2e-3)
+    auto = field.lidar_beams(pts, t, 1.0)[0]
+    np.testing.assert_array_equal(auto, tt)  # many points: auto takes the table
+
+
+def test_table_needs_the_sensor_in_the_box_and_auto_falls_back_to_exact():
+    from fogsim.errors import FogsimInputError
+
+    field = fbm_banks(Fog.from_mor(80.0), np.random.default_rng(3), shape=(16, 16, 16), extent_m=50.0, top_m=20.0)
+    pts = _scan(np.random.default_rng(2), 8000)
+    t = np.eye(4)
+    t[:3, 3] = (200.0, 0.0, 1.73)  # outside the box
+    with pytest.raises(FogsimInputError, match="outside"):
+        field.lidar_beams(pts, t, 1.0, method="table")
+    np.testing.assert_array_equal(field.lidar_beams(pts, t, 1.0)[0], field.lidar_beams(pts, t, 1.0, method="exact")[0])
+    t[:3, 3] = (0.0, 0.0, 1.73)
+    few = pts[:100]
+    np.testing.assert_array_equal(field.lidar_beams(few, t, 1.0)[0], field.lidar_beams(few, t, 1.0, method="exact")[0])
+    with pytest.raises(FogsimInputError, match="method"):
+        field.lidar_beams(pts, t, 1.0, method="fast")
+
+
+def test_fog_points_field_beams_option():
+    field = fbm_banks(Fog.from_mor(60.0), np.random.default_rng(4), shape=(32, 64, 64), extent_m=100.0, top_m=30.0)
+    pts = _scan(np.random.default_rng(5), 30000)
+    a = fog_points(pts, field, intensity_scale="unit", lost="keep", sensor_to_world=(0, 0, 1.73), field_beams="exact")
+    b = fog_points(pts, field, intensity_scale="unit", lost="keep", sensor_to_world=(0, 0, 1.73), field_beams="table")
+    assert (a.labels != b.labels).mean() < 2e-3
+    same = a.labels == b.labels
+    np.testing.assert_allclose(a.points[same], b.points[same], rtol=1e-2, atol=1e-3)

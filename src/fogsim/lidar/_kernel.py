@@ -103,3 +103,26 @@ def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, 
                     and out[i, 2] == arr[i, 2]:
                 labels[i] = 0
     return n_bad_xyz, i_min, i_max, n_fog, n_lost, n_invalid
+
+
+@numba.njit(cache=True, nogil=True)
+def soft_return_table_kernel(alpha, lo, inv_d, log_grid, tab_r, tab_s, back_per_alpha, fog_r, fog_s):  # pragma: no cover
+    # fog_r[i], fog_s[i]: the soft-return range and power at extinction alpha[i] > 0 (0 where
+    # alpha[i] <= 0), interpolated in a table of len(tab_r) nodes at lo + k / inv_d (log_grid:
+    # of log(alpha), and tab_s holds log powers; else of alpha itself); times the backscatter
+    # back_per_alpha * alpha (linear in the extinction).
+    m = tab_r.shape[0] - 1
+    for i in range(alpha.shape[0]):
+        a = alpha[i]
+        pos = a > 0.0
+        x = ((math.log(a) if log_grid else a) - lo) * inv_d if pos else 0.0
+        x = min(max(x, 0.0), np.float64(m))
+        k = min(int(x), max(m - 1, 0))
+        f = x - k if m > 0 else 0.0
+        k1 = k + 1 if m > 0 else k
+        r = tab_r[k] + f * (tab_r[k1] - tab_r[k])
+        s = tab_s[k] + f * (tab_s[k1] - tab_s[k])
+        if log_grid:
+            s = math.exp(s)
+        fog_r[i] = r if pos else 0.0
+        fog_s[i] = s * back_per_alpha * a if pos else 0.0

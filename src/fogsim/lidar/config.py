@@ -45,12 +45,14 @@ class LidarFogConfig(NamedRecipe):
     reference_noise_m: float = 10.0
     reference_noise_variant: str = "v4"
     reference_gain: bool = True
+    field_beams: str = "auto"
 
     def __post_init__(self) -> None:
         for key, allowed in (("mode", ("physical", "reference")), ("return_mode", ("strongest", "last")),
                              ("lost", ("drop", "keep")), ("range_convention", ("peak", "raw")),
                              ("reference_beta", ("corrected", "stale")),
-                             ("reference_noise_variant", ("v1", "v2", "v3", "v4"))):
+                             ("reference_noise_variant", ("v1", "v2", "v3", "v4")),
+                             ("field_beams", ("auto", "exact", "table"))):
             v = getattr(self, key)
             if v not in allowed:
                 raise FogsimInputError(f"{key}={v!r}: expected " + " or ".join(repr(a) for a in allowed))

@@ -271,7 +271,7 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
                range_convention: str | None = None, soft_gain: float | None = None,
                clear_snr_min: float | None = None, reference_beta: str | None = None,
                reference_noise_m: float | None = None, reference_noise_variant: str | None = None,
-               reference_gain: bool | None = None) -> LidarFogResult:
+               reference_gain: bool | None = None, field_beams: str | None = None) -> LidarFogResult:
     """Add fog to a LiDAR point cloud.
 
     Parameters
@@ -322,6 +322,11 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
         medium's origin: give the mounting height for ground fog). Each beam is attenuated by
         the optical depth along it, and its fog return comes from the local density near the
         sensor (``docs/heterogeneous.md``).
+    field_beams : {'auto', 'exact', 'table'}
+        A 3-D fog field (:class:`~fogsim.physics.field.FogField`): the optical depth of every beam
+        by the exact integrator, or from the sensor-centred optical-depth table
+        (:meth:`FogField.lidar_beams <fogsim.physics.field.FogField.lidar_beams>`, its error
+        bound); ``'auto'`` (default) takes the table when it is the faster.
     sensor_origin_m : (x, y, z), optional
         Sensor position in the cloud's frame (georeferenced clouds). The origin is subtracted in
         float64, the cloud fogged in the sensor frame, and the origin added back: the output is in
@@ -346,7 +351,7 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
         ("range_convention", range_convention), ("soft_gain", soft_gain),
         ("clear_snr_min", clear_snr_min), ("reference_beta", reference_beta),
         ("reference_noise_m", reference_noise_m), ("reference_noise_variant", reference_noise_variant),
-        ("reference_gain", reference_gain)) if v is not None and getattr(cfg, k) != v}
+        ("reference_gain", reference_gain), ("field_beams", field_beams)) if v is not None and getattr(cfg, k) != v}
     cfg = cfg.with_(**overrides)  # validates every option (one-line errors)
     mode, return_mode, lost, range_convention = cfg.mode, cfg.return_mode, cfg.lost, cfg.range_convention
     soft_gain, clear_snr_min = cfg.soft_gain, cfg.clear_snr_min
@@ -368,7 +373,8 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
                              cfg.reference_noise_variant, cfg.reference_gain)
     else:
         res = _fog_physical(work, fog, sensor, scale, rng, return_mode, lost, range_convention,
-                            soft_gain, clear_snr_min, medium if heterogeneous else None, pose)
+                            soft_gain, clear_snr_min, medium if heterogeneous else None, pose,
+                            cfg.field_beams)
     res.info["config"] = cfg.name
     res.info["fog"] = medium.stated()
     if origin is None:
@@ -413,7 +419,36 @@ def _fog_reference(arr, fog, scale, rng, reference_beta, noise_m, variant, gain)
         "intensity_scale_out": "uint8"})
 
 
-def _beams_through(medium, arr, sensor, sensor_to_world, soft_gain, range_convention):
+def _field_beams(medium, arr, sensor, sensor_to_world, soft_gain, range_convention, method):
+    """_beams_through for a FogField: FogField.lidar_beams (exact or the sensor-centred table),
+    then the soft-return table interpolated in one numba kernel (on a uniform grid of extinctions
+    when they span less than a factor 2 -- no logarithms --, else on a log grid)."""
+    from fogsim.lidar._kernel import soft_return_table_kernel
+
+    lam = sensor.wavelength_nm
+    near_m = min(sensor.crossover_r2_m, sensor.max_range_m)
+    tau, alpha_near = medium.lidar_beams(arr, sensor_to_world, near_m, wavelength_nm=lam, method=method)
+    n = len(tau)
+    fog_r, fog_s = np.zeros(n), np.zeros(n)
+    hi = float(alpha_near.max(initial=0.0))
+    if hi > 0:
+        lo = float(alpha_near.min())
+        if not lo > 0:
+            lo = float(alpha_near[alpha_near > 0].min())
+        log_grid = hi > 2.0 * lo
+        m = 64 if hi > lo * (1 + 1e-9) else 1
+        grid = (np.geomspace if log_grid else np.linspace)(lo, hi, m)
+        tab = np.array([soft_return_strength(a, 1.0, sensor, soft_gain, range_convention) for a in grid])
+        tab_s = np.log(np.maximum(tab[:, 1], 1e-300)) if log_grid else tab[:, 1]
+        x0, x1 = (math.log(lo), math.log(hi)) if log_grid else (lo, hi)
+        inv_d = (m - 1) / (x1 - x0) if m > 1 else 0.0
+        soft_return_table_kernel(alpha_near, x0, inv_d, log_grid, np.ascontiguousarray(tab[:, 0]),
+                                 np.ascontiguousarray(tab_s),
+                                 float(lidar_backscatter_per_m_sr(1.0, medium.fog.backscatter_k)), fog_r, fog_s)
+    return tau, fog_r, fog_s, alpha_near
+
+
+def _beams_through(medium, arr, sensor, sensor_to_world, soft_gain, range_convention, method="auto"):
     """Per-beam fog of a heterogeneous medium: the one-way optical depth to every point along its
     beam (the sensor at ``sensor_to_world`` in the medium's frame), and the fog return from the
     local extinction near the sensor (at the full-overlap range R2, where the soft return forms):
@@ -425,9 +460,8 @@ def _beams_through(medium, arr, sensor, sensor_to_world, soft_gain, range_conven
     from fogsim.physics.field import FogField
 
     if isinstance(medium, FogField):  # one fused kernel: tau and alpha_near per beam
-        tau, alpha_near = medium.lidar_beams(arr, sensor_to_world, near_m, wavelength_nm=lam)
-        back_near = None  # k alpha / ln 20, as FogField.backscatter_per_m_sr
-    else:
+        return _field_beams(medium, arr, sensor, sensor_to_world, soft_gain, range_convention, method)
+    if True:
         xyz = np.asarray(arr[:, :3], dtype=np.float64)
         r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -469,7 +503,7 @@ def _beams_through(medium, arr, sensor, sensor_to_world, soft_gain, range_conven
 
 
 def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convention, soft_gain,
-                  clear_snr_min, medium=None, sensor_to_world=None) -> LidarFogResult:
+                  clear_snr_min, medium=None, sensor_to_world=None, field_beams="auto") -> LidarFogResult:
     from fogsim.lidar._kernel import physical_kernel
     from fogsim.lidar.intensity import INTENSITY_SCALES, detect_scale
 
@@ -488,7 +522,7 @@ def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convent
     beams = (empty, empty, empty)
     if medium is not None and n:
         tau, fr, fs, a_near = _beams_through(medium, arr, sensor, sensor_to_world, soft_gain,
-                                             range_convention)
+                                             range_convention, field_beams)
         beams = (tau, fr, fs)
         alpha = float(np.max(a_near, initial=0.0)) if np.any(tau > 0) or np.any(fs > 0) else 0.0
         info.update(medium=medium.stated(), alpha_per_m=math.nan, beta_back_per_m_sr=math.nan,

@@ -85,6 +85,15 @@ NPZ_VERSION = 1
 #: Largest grid :meth:`FogField.from_npz` loads (voxels), against hostile headers.
 MAX_NPZ_VOXELS = 512 ** 3
 
+#: LiDAR optical-depth table (FogField.lidar_beams(method="table")): the farthest point is at most
+#: this many voxels (of the smaller horizontal size, and of the vertical size) from a table ray.
+TABLE_LATERAL_VOXELS = 1.0
+#: ... and the range nodes of a table ray are this many (smallest) voxels apart.
+TABLE_STEP_VOXELS = 4.0
+#: ... and "auto" uses the table from this many points on (and when the points are at least twice
+#: the table directions).
+TABLE_MIN_POINTS = 4096
+
 _GL = 0.5773502691896257  # 1/sqrt(3): 2-point Gauss-Legendre nodes at mid +- half/sqrt(3)
 
 # ---------------------------------------------------------------------------------------------
@@ -225,10 +234,12 @@ def _solve_in_cell(t, te, r, seg, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
 
 
 @_kernel(fastmath={"contract"})
-def _exact_ray(ox, oy, oz, ux, uy, uz, t, tf, flat, nz, ny, nx, geo, target):
+def _exact_ray(ox, oy, oz, ux, uy, uz, t, tf, flat, nz, ny, nx, geo, target, rec_s=None, rec=None):
     """Integral of the density along the ray over [t, tf] (cell-exact DDA); with target >= 0 it
     stops where the integral reaches target and returns (target, s), else (integral, inf). flat:
-    the (nz, ny, nx) grid raveled.
+    the (nz, ny, nx) grid raveled. With rec_s (sorted distances in [t, tf]) it also records, for
+    each, the integral from t and the density there: rec[j, 0], rec[j, 1] (the LiDAR's
+    sensor-centred table; numba prunes the recording when rec_s is None).
 
     The one DDA of the module (optical depths, free-flight sampling, LiDAR beams). Branch-free
     stepping: every axis whose crossing is reached advances (a select, not a branch: which axis
@@ -259,6 +270,7 @@ def _exact_ray(ox, oy, oz, ux, uy, uz, t, tf, flat, nz, ny, nx, geo, target):
     sz = np.float64(nx * ny)
     uy_, uz_, one = np.uint64(nx), np.uint64(nx * ny), np.uint64(1)
     acc = 0.0
+    j = 0
     while True:
         te = min(min(tx, ty), min(tz, tf))
         ix = min(max(fx, 0.0), mx)
@@ -270,6 +282,12 @@ def _exact_ray(ox, oy, oz, ux, uy, uz, t, tf, flat, nz, ny, nx, geo, target):
               np.float64(flat[b + uz_]), np.float64(flat[b + uz_ + one]),
               np.float64(flat[b + uz_ + uy_]), np.float64(flat[b + uz_ + uy_ + one]))
         seg = _gl2(t, te, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz) if te > t else 0.0
+        if rec_s is not None:
+            while j < rec_s.shape[0] and (rec_s[j] <= te or te >= tf):
+                sj = min(max(rec_s[j], t), te)
+                rec[j, 0] = acc + (_gl2(t, sj, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz) if sj > t else 0.0)
+                rec[j, 1] = _cell_value(sj, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
+                j += 1
         if target >= 0.0 and acc + seg >= target:
             return target, _solve_in_cell(t, te, target - acc, seg, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz)
         acc += seg
@@ -446,6 +464,179 @@ def _k_beams(p, rot, org, s_near, sigma, dens, geo, tau, alpha):
         tn, tf = _clip(ox, oy, oz, ux, uy, uz, r, geo)
         tau[i] = sigma * _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, flat, nz, ny, nx, geo, -1.0)[0] if tf > tn else 0.0
         alpha[i] = sigma * _density_point(ox + s_near * ux, oy + s_near * uy, oz + s_near * uz, dens, geo)
+
+
+@_kernel(inline="always")
+def _beam_dir(p, i, rot):
+    """World direction (unit) and range of point i (sensor frame): rot @ p_i / |p_i|."""
+    x, y, z = np.float64(p[i, 0]), np.float64(p[i, 1]), np.float64(p[i, 2])
+    r = math.sqrt(x * x + y * y + z * z)
+    if not r > 0.0:
+        x, y, z = 1.0, 0.0, 0.0
+    ux = rot[0, 0] * x + rot[0, 1] * y + rot[0, 2] * z
+    uy = rot[1, 0] * x + rot[1, 1] * y + rot[1, 2] * z
+    uz = rot[2, 0] * x + rot[2, 1] * y + rot[2, 2] * z
+    inv = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
+    return ux * inv, uy * inv, uz * inv, r
+
+
+@_kernel()
+def _k_table_dirs(p, rot, org, geo, pa, pz, pr):
+    """Table pass 1: per point the pseudo-azimuth of its world direction (the 'diamond angle'
+    in [0, 4): one division, no atan2), its z component and its range inside the box (the beam
+    clipped at the box exit). Returns (min z, max z, max range)."""
+    zlo, zhi, rmax = math.inf, -math.inf, 0.0
+    for i in range(p.shape[0]):
+        ux, uy, uz, r = _beam_dir(p, i, rot)
+        tn, tf = _clip(org[0], org[1], org[2], ux, uy, uz, r, geo)
+        r = tf if tf > tn else 0.0
+        ax, ay = abs(ux), abs(uy)
+        sxy = ax + ay
+        q = 0.0
+        if sxy > 0.0:  # quadrant 0: ay, 1: 1 + ax, 2: 2 + ay, 3: 3 + ax (over ax + ay)
+            q = (ay / sxy) if uy >= 0.0 and ux >= 0.0 else (
+                1.0 + ax / sxy if uy >= 0.0 else (2.0 + ay / sxy if ux < 0.0 else 3.0 + ax / sxy))
+        pa[i] = q
+        pz[i] = uz
+        pr[i] = r
+        zlo = min(zlo, uz)
+        zhi = max(zhi, uz)
+        rmax = max(rmax, r)
+    return zlo, zhi, rmax
+
+
+@_kernel()
+def _k_table_bins(pa, pz, pr, na, ne, z0, idz, base, rneed):
+    """Table pass 2: per point the table cell (base = row * na + column; pa, pz become the
+    fractional position in it), and the range each table direction must reach (the farthest
+    point in the four cells around it)."""
+    sa = na * 0.25
+    nc = na + 1  # columns: the last one is the first again (pseudo-azimuth 4 = 0), no wrap
+    for i in range(pa.shape[0]):
+        ga = pa[i] * sa
+        ia = min(int(ga), na - 1)
+        gz = (pz[i] - z0) * idz
+        iz = min(max(int(gz), 0), ne - 2)
+        pa[i] = min(max(ga - ia, 0.0), 1.0)
+        pz[i] = min(max(gz - iz, 0.0), 1.0)
+        d0 = iz * nc + ia
+        base[i] = d0
+        r = pr[i]
+        rneed[d0] = max(rneed[d0], r)
+        rneed[d0 + 1] = max(rneed[d0 + 1], r)
+        rneed[d0 + nc] = max(rneed[d0 + nc], r)
+        rneed[d0 + nc + 1] = max(rneed[d0 + nc + 1], r)
+
+
+@_kernel(inline="always")
+def _table_direction(d, na, z0, dz):
+    """The world direction of table node d (row d // (na + 1) at z = z0 + row dz, column
+    d % (na + 1) at pseudo-azimuth 4 column / na; column na is column 0 again)."""
+    row = d // (na + 1)
+    q = 4.0 * (d - row * (na + 1)) / na
+    q = q if q < 4.0 else 0.0
+    uz = min(max(z0 + row * dz, -1.0), 1.0)
+    quad = min(int(q), 3)
+    f = q - quad
+    if quad == 0:
+        x, y = 1.0 - f, f
+    elif quad == 1:
+        x, y = -f, 1.0 - f
+    elif quad == 2:
+        x, y = f - 1.0, -f
+    else:
+        x, y = f, f - 1.0
+    c = math.sqrt(max(1.0 - uz * uz, 0.0)) / math.sqrt(x * x + y * y)
+    return x * c, y * c, uz
+
+
+@_kernel()
+def _k_table_build(rneed, na, z0, dz, org, step, s_near, sigma, dens, geo, offs, tend, alpha_d):
+    """Table pass 3: trace every needed table direction from the sensor once with the exact DDA
+    (_exact_ray, recording), up to its rneed (or the box exit): sigma * the optical depth and
+    sigma * the density at the range nodes 0, step, 2 step, ... and at the end (tend[d]); node k
+    of direction d is row offs[d] + k. alpha_d: sigma * the density s_near along it."""
+    ox, oy, oz = org[0], org[1], org[2]
+    nz, ny, nx = dens.shape
+    flat = dens.ravel()
+    nd = rneed.shape[0]
+    offs[0] = 0
+    kmax = 0
+    for d in range(nd):
+        n = 0
+        tend[d] = 0.0
+        if rneed[d] > 0.0:  # a direction some point uses: at least 2 nodes (0 beyond the box)
+            ux, uy, uz = _table_direction(d, na, z0, dz)
+            tn, tf = _clip(ox, oy, oz, ux, uy, uz, rneed[d], geo)
+            n = 2
+            if tf > tn:
+                tend[d] = tf
+                n = max(int(math.ceil(tf / step)) + 1, 2)
+        offs[d + 1] = offs[d] + n
+        kmax = max(kmax, n)
+    tab = np.empty((offs[nd], 2))
+    rs = np.empty(kmax)
+    for d in range(nd):
+        n = offs[d + 1] - offs[d]
+        ux, uy, uz = _table_direction(d, na, z0, dz)
+        alpha_d[d] = sigma * _density_point(ox + s_near * ux, oy + s_near * uy, oz + s_near * uz, dens, geo)
+        if n == 0:
+            continue
+        tf = tend[d]
+        o = offs[d]
+        rec = tab[o:o + n]
+        if not tf > 0.0:
+            rec[:] = 0.0
+            continue
+        for k in range(n):
+            rs[k] = min(k * step, tf)
+        _exact_ray(ox, oy, oz, ux, uy, uz, 0.0, tf, flat, nz, ny, nx, geo, -1.0, rs[:n], rec)
+        for k in range(n):
+            rec[k, 0] *= sigma
+            rec[k, 1] *= sigma
+    return tab
+
+
+@_kernel(inline="always")
+def _table_tau(d, r, offs, tab, tend, step, istep):
+    """sigma * the optical depth to range r along table direction d: cubic Hermite between the
+    range nodes (values and derivatives: the optical depth and the extinction), the end node at
+    the direction's exit; beyond it (a point's own beam leaves the box later) continued with the
+    extinction at the exit, so that the blend of four directions stays smooth across the face."""
+    o = offs[d]
+    te = tend[d]
+    s = min(r, te)
+    ex = max(r - te, 0.0)
+    k = min(int(s * istep), offs[d + 1] - o - 2)  # branch-free (the loop vectorises): n >= 2
+    s0 = k * step
+    h = min(s0 + step, te) - s0
+    t = min(max((s - s0) / max(h, 1e-300), 0.0), 1.0)
+    t2 = t * t
+    t3 = t2 * t
+    j = o + k
+    return ((2.0 * t3 - 3.0 * t2 + 1.0) * tab[j, 0] + (t3 - 2.0 * t2 + t) * h * tab[j, 1] +
+            (3.0 * t2 - 2.0 * t3) * tab[j + 1, 0] + ((t3 - t2) * h + ex) * tab[j + 1, 1])
+
+
+@_kernel()
+def _k_table_lookup(pr, base, fa, fz, na, offs, tab, tend, step, alpha_d, tau, alpha):
+    """Table pass 4: per point the bilinear blend (in pseudo-azimuth and z) of the four table
+    directions around it, each at the point's range (_table_tau); alpha the same blend of
+    alpha_d."""
+    istep = 1.0 / step
+    nc = na + 1
+    for i in range(pr.shape[0]):
+        d0 = base[i]
+        d1 = d0 + 1
+        a, b = fa[i], fz[i]
+        w00, w01 = (1.0 - a) * (1.0 - b), a * (1.0 - b)
+        w10, w11 = (1.0 - a) * b, a * b
+        r = pr[i]
+        tau[i] = (w00 * _table_tau(d0, r, offs, tab, tend, step, istep) +
+                  w01 * _table_tau(d1, r, offs, tab, tend, step, istep) +
+                  w10 * _table_tau(d0 + nc, r, offs, tab, tend, step, istep) +
+                  w11 * _table_tau(d1 + nc, r, offs, tab, tend, step, istep))
+        alpha[i] = w00 * alpha_d[d0] + w01 * alpha_d[d1] + w10 * alpha_d[d0 + nc] + w11 * alpha_d[d1 + nc]
 
 
 @_kernel()
@@ -777,25 +968,76 @@ class FogField:
         return np.exp(-self.optical_depth_along(origins_m, directions, distances_m, wavelength_nm))
 
     def lidar_beams(self, points_m: ArrayLike, sensor_to_world: ArrayLike, near_m: float,
-                    wavelength_nm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    wavelength_nm: float | None = None, method: str = "auto") -> tuple[np.ndarray, np.ndarray]:
         """The LiDAR's view of the field in one pass (``fogsim.lidar.fog_points``): for points
         (N, >= 3) in the sensor frame (x, y, z first; any real dtype; finite) and the 4 x 4
         sensor-to-world transform (orthonormal rotation), the optical depth from the sensor to
-        each point along its beam -- the exact integrator, ``optical_depth_along(origin, R p/|p|,
-        |p|)`` (``steps`` is not used) -- and the extinction ``near_m`` along the beam
-        (``extinction_per_m``), each (N,); one numba kernel, no temporaries."""
+        each point along its beam and the extinction ``near_m`` along the beam, each (N,)
+        (``steps`` is not used). ``method``:
+
+        * ``"exact"`` -- per beam the exact integrator, ``optical_depth_along(origin, R p/|p|,
+          |p|)``, and ``extinction_per_m`` at the near point (one numba kernel; the reference);
+        * ``"table"`` -- a **sensor-centred optical-depth table**: all beams start at the sensor,
+          so a grid of directions (pseudo-azimuth x z of the direction, spaced so that the
+          farthest point is at most one voxel from a table ray, :data:`TABLE_LATERAL_VOXELS`)
+          is traced once with the same exact DDA, each up to the farthest point around it,
+          recording the optical depth and the extinction every :data:`TABLE_STEP_VOXELS` voxels
+          of range and at the box exit; each point blends the four directions around it
+          (bilinear) at its own range (cubic Hermite in range, exact at the exit). Needs the
+          sensor inside the box. Error (``docs/heterogeneous.md#lidar-beams``): on the benchmark
+          field max |tau - exact| 2e-3 (two-way transmittance 1e-3), on white-noise voxels 1e-2;
+        * ``"auto"`` (default) -- the table when the sensor is inside the box and there are at
+          least twice as many points as table directions (then it is the faster), else exact.
+        """
         p = np.asarray(points_m)
         t = np.ascontiguousarray(np.asarray(sensor_to_world, np.float64))
         if p.ndim != 2 or p.shape[1] < 3 or t.shape != (4, 4):
             raise FogsimInputError(f"lidar_beams: expected points (N, >= 3) and a 4 x 4 transform, got "
                                    f"{p.shape} and {t.shape}")
+        if method not in ("auto", "exact", "table"):
+            raise FogsimInputError(f"method={method!r}: expected 'auto', 'exact' or 'table'")
         n = p.shape[0]
         tau, alpha = np.empty(n), np.empty(n)
-        if n:
-            _jit()
-            _k_beams(p, np.ascontiguousarray(t[:3, :3]), np.ascontiguousarray(t[:3, 3]), float(near_m),
-                     self._sigma(wavelength_nm), self.density, self._geo, tau, alpha)
+        if not n:
+            return tau, alpha
+        _jit()
+        rot, org = np.ascontiguousarray(t[:3, :3]), np.ascontiguousarray(t[:3, 3])
+        sigma = self._sigma(wavelength_nm)
+        inside = bool(np.all(org >= self._geo[:3]) and np.all(org <= self._geo[3:6]))
+        if method == "table" and not inside:
+            raise FogsimInputError("lidar_beams(method='table'): the sensor is outside the field's box; "
+                                   "use method='exact'")
+        if method == "exact" or (method == "auto" and (not inside or n < TABLE_MIN_POINTS)):
+            _k_beams(p, rot, org, float(near_m), sigma, self.density, self._geo, tau, alpha)
+            return tau, alpha
+        pa, pz = np.empty(n), np.empty(n)
+        zlo, zhi, rmax = _k_table_dirs(p, rot, org, self._geo, pa, pz, tau)  # tau: the ranges for now
+        na, ne = self._table_grid(zlo, zhi, rmax)
+        if method == "auto" and na * ne * 2 > n:
+            _k_beams(p, rot, org, float(near_m), sigma, self.density, self._geo, tau, alpha)
+            return tau, alpha
+        dz = max((zhi - zlo) / (ne - 1), 1e-12)
+        base = np.empty(n, np.int64)
+        nd = (na + 1) * ne
+        rneed = np.zeros(nd)
+        _k_table_bins(pa, pz, tau, na, ne, zlo, 1.0 / dz, base, rneed)
+        offs = np.empty(nd + 1, np.int64)
+        tend, alpha_d = np.empty(nd), np.empty(nd)
+        step = TABLE_STEP_VOXELS * min(self.voxel_size_m)
+        tab = _k_table_build(rneed, na, zlo, dz, org, step, float(near_m), sigma, self.density, self._geo,
+                             offs, tend, alpha_d)
+        _k_table_lookup(tau, base, pa, pz, na, offs, tab, tend, step, alpha_d, tau, alpha)
         return tau, alpha
+
+    def _table_grid(self, zlo: float, zhi: float, rmax: float) -> tuple[int, int]:
+        """Columns (pseudo-azimuth, a multiple of 4) and rows (direction z) of the LiDAR table:
+        a table ray at most TABLE_LATERAL_VOXELS voxels from any point at range rmax."""
+        vx, vy, vz = self.voxel_size_m
+        r = max(rmax, 1e-3)
+        # one unit of pseudo-azimuth is at most 2 rad: 4 / na units <= lateral / r rad / 2
+        na = 4 * max(1, math.ceil(2.0 * r / (TABLE_LATERAL_VOXELS * min(vx, vy))))
+        ne = max(2, math.ceil((zhi - zlo) * r / (TABLE_LATERAL_VOXELS * vz)) + 1)
+        return min(na, 1 << 14), min(ne, 1 << 12)
 
     def sample_distance_m(self, origins_m: ArrayLike, directions: ArrayLike, rng: np.random.Generator,
                           wavelength_nm: float | None = None) -> np.ndarray:
