@@ -53,6 +53,58 @@ def test_table_matches_exact():
     assert ex[r, c, 1] == pytest.approx(float(want), rel=2e-4)  # points use the tabulated F
 
 
+def test_fast_path_accuracy_at_the_default_stride():
+    """The documented bound of the fast light airlight (docs/night_fog.md#fast-evaluation) against
+    the exact per-pixel evaluation, at the default stride 16 with 12 points and a spot; the light
+    culling moves the sky by less than its bound (cull / K per light, below cull in all)."""
+    from fogsim.camera.geometry import z_depth_to_distance
+
+    h, w = 360, 640
+    k = Intrinsics(700.0, 700.0, 319.5, 179.5)
+    rng = np.random.default_rng(1)
+    z = np.full((h, w), 40.0)
+    z[:120] = np.inf
+    z[220:] = np.linspace(40.0, 3.0, h - 220)[:, None]
+    d = z_depth_to_distance(z, k)
+    lights = [LightSource((rng.uniform(-15, 15), rng.uniform(-5, 1), rng.uniform(4, 60)),
+                          rng.uniform(500, 5000)) for _ in range(12)]
+    lights.append(LightSource((-2.0, -5.0, 15.0), 3000.0, kind="spot", direction=(0, 1, 0),
+                              cone_half_angle_rad=1.0, falloff_rad=0.2))
+    ex = light_airlight_image((h, w), k, d, lights, 0.05, method="exact")
+    tb = light_airlight_image((h, w), k, d, lights, 0.05)
+    assert tb.dtype == np.float64 and tb.shape == (h, w, 3)
+    rel = np.abs(tb - ex)[..., 1] / ex[..., 1]
+    assert np.median(rel) < 4e-3 and np.quantile(rel, 0.99) < 0.04 and rel.max() < 0.05, \
+        (np.median(rel), np.quantile(rel, 0.99), rel.max())
+    full = light_airlight_image((h, w), k, d, lights, 0.05, cull=0.0)
+    sky = np.isinf(d)
+    assert (np.abs(tb - full)[sky] <= 1e-3 * full[sky] + 1e-12).all()
+    with pytest.raises(FogsimInputError, match="cull"):
+        light_airlight_image((h, w), k, d, lights, 0.05, cull=1.0)
+
+
+def test_apsf_thickness_nodes_and_glow_into_out():
+    """The glow's cached APSF nodes interpolate the APSF to 0.4 % of its peak; glow_image(out=)
+    adds into the given image."""
+    from fogsim.image.night import GLOW_CHORD_NODES, _apsf_profiles
+    from fogsim.physics.apsf import apsf
+
+    th = 2.0 * np.arcsin(np.linspace(0.0, 1.0, GLOW_CHORD_NODES))
+    Ts = np.array([1.1, 1.6, 2.5, 4.0, 7.0, 15.0])
+    got = _apsf_profiles(Ts, 0.87)
+    want = apsf(th, Ts, 0.87)
+    assert want.shape == (6, GLOW_CHORD_NODES)
+    assert (np.abs(got - want).max(axis=1) <= 4e-3 * want.max(axis=1)).all()
+    one = apsf(th, 2.5, 0.87)  # vectorised == scalar (up to the series' truncation, 1e-14)
+    np.testing.assert_allclose(want[2], one, rtol=0, atol=1e-12 * one.max())
+    _, d = _scene()
+    g = glow_image((H, W), K, d, LIGHTS, 0.06)
+    base = np.full((H, W, 3), 0.5)
+    out = glow_image((H, W), K, d, LIGHTS, 0.06, out=base)
+    assert out is base
+    np.testing.assert_allclose(base, 0.5 + g, rtol=1e-6)
+
+
 def test_glow_blur_and_surface():
     _, d = _scene()
     g = glow_image((H, W), K, d, LIGHTS, 0.06)

@@ -1,10 +1,13 @@
-"""Numba kernels of the light airlight image (:func:`fogsim.image.night.light_airlight_image`).
+"""Numba kernels of the night model (:mod:`fogsim.image.night`): the light airlight image
+(:func:`fogsim.image.night.light_airlight_image`), the glow splat, the blur blend and the 8-bit
+encoder.
 
 The airlight of every light is evaluated exactly (closed form or quadrature,
 :mod:`fogsim.physics.point_airlight`) on a coarse grid of pixel rays (every ``stride``-th pixel)
-at log-spaced ray lengths, summed over lights, and interpolated per pixel (bilinear in the image,
-linear in log distance). Close to each light's direction (angle < ``gamma1``) the airlight is
-peaked (~1/gamma) and is evaluated per pixel instead; a smoothstep weight in the angle blends the
+at log-spaced ray lengths (only those the pixels around each ray read), summed over lights
+(lights below a bounded relative threshold culled), and interpolated per pixel (bilinear in the
+image, monotone cubic in log distance). Close to each light's direction (angle < ``g1``) the
+airlight is peaked (~1/gamma) and is evaluated per pixel instead; a smoothstep weight blends the
 two (``docs/night_fog.md#fast-evaluation``). Single-threaded (``parallel=False``).
 """
 
@@ -19,6 +22,7 @@ from fogsim.physics import point_airlight as _pa
 
 kernels = LazyKernels(globals())
 _f_urow = _f_row = _atan = _tan_vhi = _iso_airlight = _quad_segment = _quad_airlight = None  # bound by compile()
+_encode_linear = None
 
 
 def compile_kernels() -> None:
@@ -30,16 +34,19 @@ def compile_kernels() -> None:
     for name in ("_f_urow", "_f_row", "_atan", "_tan_vhi", "_iso_airlight", "_quad_segment",
                  "_quad_airlight"):
         g[name] = getattr(_pa, name)
+    from fogsim.image import _fused
+
+    g["_encode_linear"] = _fused._encode_linear
     kernels.compile()
 
 
 @kernels.register(inline="always")
-def _smooth_w(gam, g0, g1):  # pragma: no cover - numba
-    if gam <= g0:
-        return 0.0
-    if gam >= g1:
-        return 1.0
-    t = (gam - g0) / (g1 - g0)
+def _smooth_w(cg, t0, t1):  # pragma: no cover - numba
+    """Blend weight of the coarse table at a ray with cos(gamma) = cg from a light: a smoothstep
+    in 2 tan(gamma / 2) (~gamma; no inverse cosine) from 0 at t0 = 2 tan(g0 / 2) to 1 at
+    t1 = 2 tan(g1 / 2)."""
+    t = (2.0 * math.sqrt(max(0.0, 1.0 - cg * cg)) / (1.0 + cg) - t0) / (t1 - t0)
+    t = min(1.0, max(0.0, t))
     return t * t * (3.0 - 2.0 * t)
 
 
@@ -59,10 +66,11 @@ def _light_at(tab, beta, pos, axis, co, ci, quad, g, k, ox, oy, oz, dvp, min_sin
     return _iso_airlight(tab, beta, dsv, cg, sg, dvp)
 
 
-@kernels.register()
+@kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
 def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, co, ci, quad, g,
-                 phase_max, dnodes, g0, g1, min_sin, cull, sat_tol, gx_seg, gw_seg, out):  # pragma: no cover
-    """out (ny, nx, N+1, 3): sum over lights of w_k * L_k at the coarse rays and the ray lengths
+                 phase_max, dnodes, g0, g1, min_sin, cull, sat_tol, gx_seg, gw_seg, nrange,
+                 out):  # pragma: no cover
+    """out (ny, nx, 3, N+1): sum over lights of w_k * L_k at the coarse rays and the ray lengths
     dnodes (N,) and inf (last).
 
     Per ray, a first pass over the lights takes each one's sky value (the largest over ray
@@ -70,13 +78,18 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
     whose bound is below ``cull / K`` of the sum of all in every channel is skipped (the skipped
     sum is below ``cull`` of the ray's sky airlight). A kept point light is evaluated at the
     nodes up to the length past which the rest of its airlight is provably below ``sat_tol`` of
-    its sky value; the later nodes get the sky value (added once, prefix-summed).
+    its sky value; the later nodes get the sky value (added once, prefix-summed). Only the nodes
+    nrange[i, j, 0] <= n < nrange[i, j, 1] that the interpolation of the pixels around the ray
+    reads (:func:`node_ranges`) are evaluated (the others hold partial sums, never read), and the
+    sky node always.
     """
     nk = pos.shape[0]
     nd = dnodes.size
     nu = tab.shape[0]
     c0 = math.cos(g0)
     c1 = math.cos(g1)
+    t0 = 2.0 * math.tan(0.5 * g0)
+    t1 = 2.0 * math.tan(0.5 * g1)
     ld0 = math.log(dnodes[0])
     ilr = 1.0 / math.log(dnodes[1] / dnodes[0])
     bd = beta * dnodes
@@ -88,6 +101,7 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
     wk = np.empty(nk)
     lk = np.empty(nk)  # w * sky value (or its bound)
     sat = np.zeros((nd + 1, 3))
+    lvb = np.empty(nd + 1)
     thr = cull / max(nk, 1)
     for i in range(ny):
         yv = (i * stride + po - cy) / fy
@@ -103,7 +117,7 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                 if cg >= c0:
                     wk[k] = 0.0
                     continue
-                w = 1.0 if cg <= c1 else _smooth_w(math.acos(cg), g0, g1)
+                w = 1.0 if cg <= c1 else _smooth_w(cg, t0, t1)
                 sg = max(math.sqrt(max(0.0, 1.0 - cg * cg)), min_sin)
                 la = w * _iso_airlight(tab, beta, dsv[k], cg, sg, math.inf)
                 if quad[k]:
@@ -141,7 +155,7 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                         if dstar <= dnodes[0]:
                             nstop = 0
                         elif dstar < dnodes[nd - 1]:
-                            nstop = min(nd, int(math.ceil((math.log(dstar) - ld0) * ilr)))
+                            nstop = min(nd, math.ceil((math.log(dstar) - ld0) * ilr))
                     else:
                         nstop = 0
                     big = a1 > 64.0
@@ -152,17 +166,24 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                         flo = 0.0
                     else:
                         ia, au = _f_urow(nu, a1)
-                        flo = _f_row(tab, ia, au, 0.5 * math.atan2(sg, cg))
+                        flo = _f_row(tab, ia, au, _atan(sg / (1.0 + cg)) if cg > -1.0 else 0.5 * math.pi)
                         elo = 0.0
-                    for n in range(nstop):
-                        x = (bd[n] - tsv * cg) / a1
-                        if big:
-                            lv = a0 * (elo - math.expm1(-a1 * _tan_vhi(x))) / a1
-                        else:
-                            lv = a0 * (_f_row(tab, ia, au, 0.7853981633974483 + 0.5 * _atan(x)) - flo)
-                        out[i, j, n, 0] += r0 * lv
-                        out[i, j, n, 1] += r1 * lv
-                        out[i, j, n, 2] += r2 * lv
+                    n_a = nrange[i, j, 0]
+                    n_b = min(nrange[i, j, 1], nstop)
+                    if big:
+                        for n in range(n_a, n_b):
+                            lvb[n] = a0 * (elo - math.expm1(-a1 * _tan_vhi((bd[n] - tsv * cg) / a1))) / a1
+                    else:  # a loop without branches or calls: vectorised (gathers)
+                        inv = 1.0 / a1
+                        for n in range(n_a, n_b):
+                            v = 0.7853981633974483 + 0.5 * _atan((bd[n] - tsv * cg) * inv)
+                            lvb[n] = a0 * (_f_row(tab, ia, au, v) - flo)
+                    for n in range(n_a, n_b):
+                        out[i, j, 0, n] += r0 * lvb[n]
+                    for n in range(n_a, n_b):
+                        out[i, j, 1, n] += r1 * lvb[n]
+                    for n in range(n_a, n_b):
+                        out[i, j, 2, n] += r2 * lvb[n]
                     sat[nstop, 0] += r0 * linf
                     sat[nstop, 1] += r1 * linf
                     sat[nstop, 2] += r2 * linf
@@ -183,9 +204,9 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                                                  gx_seg, gw_seg)
                             xa = xb
                         lv = pre * acc
-                        out[i, j, n, 0] += r0 * lv
-                        out[i, j, n, 1] += r1 * lv
-                        out[i, j, n, 2] += r2 * lv
+                        out[i, j, 0, n] += r0 * lv
+                        out[i, j, 1, n] += r1 * lv
+                        out[i, j, 2, n] += r2 * lv
             q0 = 0.0
             q1 = 0.0
             q2 = 0.0
@@ -196,65 +217,146 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                 sat[n, 0] = 0.0
                 sat[n, 1] = 0.0
                 sat[n, 2] = 0.0
-                out[i, j, n, 0] += q0
-                out[i, j, n, 1] += q1
-                out[i, j, n, 2] += q2
+                out[i, j, 0, n] += q0
+                out[i, j, 1, n] += q1
+                out[i, j, 2, n] += q2
 
 
-@kernels.register()
-def interpolate(table, stride, dnodes, dist, out):  # pragma: no cover - numba
-    """out (H, W, 3) = the coarse table interpolated at every pixel and its ray length (bilinear
-    in the image, linear in log D; linear to 0 below the first node, 1/D toward the sky value
-    beyond the last)."""
+@kernels.register(error_model="numpy")
+def node_ranges(dist, stride, ny, nx, dnodes, out):  # pragma: no cover - numba
+    """out (ny, nx, 2): the ray-length nodes [lo, hi) that :func:`interpolate` reads at each
+    coarse ray for the pixels of the four cells around it (the Hermite's neighbours included;
+    the sky node N is always evaluated). Empty (0, 0) where no pixel has a finite length > 0."""
     h, w = dist.shape
     nd = dnodes.size
+    ld0 = math.log(dnodes[0])
+    ilr = 1.0 / math.log(dnodes[1] / dnodes[0])
+    cmin = np.full((ny, nx), math.inf)
+    cmax = np.zeros((ny, nx))
+    for r in range(h):
+        i = r // stride
+        for c in range(w):
+            d = dist[r, c]
+            if d > 0.0 and d < math.inf:
+                j = c // stride
+                cmin[i, j] = min(cmin[i, j], d)
+                cmax[i, j] = max(cmax[i, j], d)
+    for i in range(ny):
+        for j in range(nx):
+            out[i, j, 0] = nd
+            out[i, j, 1] = 0
+    for i in range(ny):
+        for j in range(nx):
+            if not (cmin[i, j] < math.inf):
+                continue
+            lo = max(0, min(int((math.log(cmin[i, j]) - ld0) * ilr), nd - 2) - 1) if cmin[i, j] > dnodes[0] else 0
+            if cmax[i, j] >= dnodes[nd - 1]:
+                hi = nd
+            elif cmax[i, j] <= dnodes[0]:
+                hi = 1
+            else:
+                hi = min(max(int((math.log(cmax[i, j]) - ld0) * ilr), 0), nd - 2) + 3
+                hi = min(hi, nd)
+            for ii in range(i, min(i + 2, ny)):
+                for jj in range(j, min(j + 2, nx)):
+                    out[ii, jj, 0] = min(out[ii, jj, 0], lo)
+                    out[ii, jj, 1] = max(out[ii, jj, 1], hi)
+    for i in range(ny):
+        for j in range(nx):
+            if out[i, j, 1] <= out[i, j, 0]:
+                out[i, j, 0] = 0
+                out[i, j, 1] = 0
+
+
+@kernels.register(inline="always")
+def _hermite_monotone(ym, y0, y1, y2, f, lo, hi):  # pragma: no cover - numba
+    """Cubic Hermite between y0 and y1 (unit spacing, f in [0, 1]) with central-difference
+    tangents limited to keep the interpolant monotone (Fritsch and Carlson 1980); one-sided
+    (the secant) where ``lo`` / ``hi`` marks a missing neighbour."""
+    d = y1 - y0
+    if d == 0.0:
+        return y0
+    m0 = d if lo else 0.5 * (y1 - ym)
+    m1 = d if hi else 0.5 * (y2 - y0)
+    a = m0 / d
+    b = m1 / d
+    a = max(a, 0.0)
+    b = max(b, 0.0)
+    r = a * a + b * b
+    if r > 9.0:
+        t = 3.0 / math.sqrt(r)
+        a *= t
+        b *= t
+    f2 = f * f
+    f3 = f2 * f
+    return y0 + d * ((3.0 * f2 - 2.0 * f3) + a * (f3 - 2.0 * f2 + f) + b * (f3 - f2))
+
+
+@kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
+def interpolate(table, stride, dnodes, dist, out):  # pragma: no cover - numba
+    """out (H, W, 3) = the coarse table interpolated at every pixel and its ray length: bilinear
+    in the image (the two coarse rows blended once per pixel row), monotone cubic in log D
+    between the log-spaced nodes (:func:`_hermite_monotone`), linear to 0 below the first node,
+    1/D toward the sky value beyond the last."""
+    h, w = dist.shape
+    nd = dnodes.size
+    nx = table.shape[1]
     d0 = dnodes[0]
     dl = dnodes[nd - 1]
     ld0 = math.log(d0)
     ilr = 1.0 / math.log(dnodes[1] / dnodes[0])
+    rowt = np.empty((nx, 3, nd + 1))
     for r in range(h):
         i = r // stride
         a = (r - i * stride) / stride
+        for j in range(nx):
+            for ch in range(3):
+                for n in range(nd + 1):
+                    rowt[j, ch, n] = (1.0 - a) * table[i, j, ch, n] + a * table[i + 1, j, ch, n]
         for c in range(w):
             j = c // stride
             b = (c - j * stride) / stride
             d = dist[r, c]
-            if d <= 0.0:
+            if not (d > 0.0):  # also NaN
                 out[r, c, 0] = 0.0
                 out[r, c, 1] = 0.0
                 out[r, c, 2] = 0.0
-                continue
-            if d == math.inf:
-                n0, n1, f, s0 = nd, nd, 0.0, 1.0
-            elif d <= d0:
-                n0, n1, f, s0 = 0, 0, 0.0, d / d0
-            elif d >= dl:
-                n0, n1, f, s0 = nd - 1, nd, 1.0 - dl / d, 1.0
+            elif d == math.inf or d <= d0 or d >= dl:
+                if d == math.inf:
+                    n0, n1, f, s0 = nd, nd, 0.0, 1.0
+                elif d <= d0:
+                    n0, n1, f, s0 = 0, 0, 0.0, d / d0
+                else:
+                    n0, n1, f, s0 = nd - 1, nd, 1.0 - dl / d, 1.0
+                for ch in range(3):
+                    v0 = (1.0 - b) * rowt[j, ch, n0] + b * rowt[j + 1, ch, n0]
+                    v1 = (1.0 - b) * rowt[j, ch, n1] + b * rowt[j + 1, ch, n1]
+                    out[r, c, ch] = s0 * ((1.0 - f) * v0 + f * v1)
             else:
                 x = (math.log(d) - ld0) * ilr
                 n0 = min(int(x), nd - 2)
-                n1 = n0 + 1
                 f = x - n0
-                s0 = 1.0
-            w00 = (1 - a) * (1 - b)
-            w01 = (1 - a) * b
-            w10 = a * (1 - b)
-            w11 = a * b
-            for ch in range(3):
-                v0 = (w00 * table[i, j, n0, ch] + w01 * table[i, j + 1, n0, ch]
-                      + w10 * table[i + 1, j, n0, ch] + w11 * table[i + 1, j + 1, n0, ch])
-                v1 = (w00 * table[i, j, n1, ch] + w01 * table[i, j + 1, n1, ch]
-                      + w10 * table[i + 1, j, n1, ch] + w11 * table[i + 1, j + 1, n1, ch])
-                out[r, c, ch] = s0 * ((1.0 - f) * v0 + f * v1)
+                lo = n0 == 0
+                hi = n0 + 2 > nd - 1
+                nm = n0 if lo else n0 - 1
+                n2 = n0 + 1 if hi else n0 + 2
+                for ch in range(3):
+                    ym = (1.0 - b) * rowt[j, ch, nm] + b * rowt[j + 1, ch, nm]
+                    y0 = (1.0 - b) * rowt[j, ch, n0] + b * rowt[j + 1, ch, n0]
+                    y1 = (1.0 - b) * rowt[j, ch, n0 + 1] + b * rowt[j + 1, ch, n0 + 1]
+                    y2 = (1.0 - b) * rowt[j, ch, n2] + b * rowt[j + 1, ch, n2]
+                    out[r, c, ch] = _hermite_monotone(ym, y0, y1, y2, f, lo, hi)
 
 
-@kernels.register()
+@kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
 def near_field(tab, beta, fx, fy, cx, cy, po, pos, rgb, axis, co, ci, quad, g, boxes, g0, g1, blend,
                min_sin, gx, gw, dist, out):  # pragma: no cover - numba
     """Add (1 - w_k) L_k per pixel inside each light's box (r0, r1, c0, c1); with blend False,
     w_k = 0 everywhere (the exact per-pixel reference over the boxes)."""
     c0 = math.cos(g0)
     c1 = math.cos(g1)
+    t0 = 2.0 * math.tan(0.5 * g0)
+    t1 = 2.0 * math.tan(0.5 * g1)
     for k in range(pos.shape[0]):
         lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
         dsv = math.sqrt(lx * lx + ly * ly + lz * lz)
@@ -270,7 +372,7 @@ def near_field(tab, beta, fx, fy, cx, cy, po, pos, rgb, axis, co, ci, quad, g, b
                     if cg <= c1:
                         continue
                     if cg < c0:
-                        wgt = 1.0 - _smooth_w(math.acos(cg), g0, g1)
+                        wgt = 1.0 - _smooth_w(cg, t0, t1)
                 la = wgt * _light_at(tab, beta, pos, axis, co, ci, quad, g, k, ox, oy, oz, dist[r, c],
                                      min_sin, gx, gw)
                 out[r, c, 0] += rgb[k, 0] * la
@@ -322,3 +424,108 @@ def _pa_cone(cp, co, ci):  # pragma: no cover - numba
         return 0.0
     t = (cp - co) / (ci - co)
     return t * t * (3.0 - 2.0 * t)
+
+
+@kernels.register()
+def glow_splat(fx, fy, cx, cy, po, ldir, amp, prof, cscale, out):  # pragma: no cover - numba
+    """out (h, w, 3) = sum_k amp_k P_k(chord) over the rays of the (reduced) image, with the chord
+    |o - l_k| = 2 sin(theta / 2) between a pixel's unit ray o and the light's direction l_k and
+    P_k tabulated on uniform chord nodes (``cscale`` nodes per unit chord, linear lookup)."""
+    hs, ws = out.shape[0], out.shape[1]
+    nk = ldir.shape[0]
+    nc = prof.shape[1]
+    for r in range(hs):
+        yv = (r + po - cy) / fy
+        for c in range(ws):
+            xv = (c + po - cx) / fx
+            nrm = math.sqrt(xv * xv + yv * yv + 1.0)
+            ox, oy, oz = xv / nrm, yv / nrm, 1.0 / nrm
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            for k in range(nk):
+                dx = ox - ldir[k, 0]
+                dy = oy - ldir[k, 1]
+                dz = oz - ldir[k, 2]
+                x = math.sqrt(dx * dx + dy * dy + dz * dz) * cscale
+                i = min(int(x), nc - 2)
+                f = x - i
+                p = prof[k, i] + f * (prof[k, i + 1] - prof[k, i])
+                a0 += p * amp[k, 0]
+                a1 += p * amp[k, 1]
+                a2 += p * amp[k, 2]
+            out[r, c, 0] = a0
+            out[r, c, 1] = a1
+            out[r, c, 2] = a2
+
+
+@kernels.register(inline="always")
+def _bilinear(small, m, y0, y1, by, x0, x1, bx, ch):  # pragma: no cover - numba
+    return ((1.0 - by) * ((1.0 - bx) * small[m, y0, x0, ch] + bx * small[m, y0, x1, ch])
+            + by * ((1.0 - bx) * small[m, y1, x0, ch] + bx * small[m, y1, x1, ch]))
+
+
+@kernels.register()
+def upsample_add(small, iy0, iy1, wy, ix0, ix1, wx, out):  # pragma: no cover - numba
+    """out (H, W, 3) += small[0] resized bilinearly (taps of :func:`fogsim.image.night._linear_taps`,
+    OpenCV's pixel-centre convention)."""
+    h, w = out.shape[0], out.shape[1]
+    for r in range(h):
+        y0, y1, by = iy0[0, r], iy1[0, r], wy[0, r]
+        for c in range(w):
+            x0, x1, bx = ix0[0, c], ix1[0, c], wx[0, c]
+            for ch in range(3):
+                out[r, c, ch] += _bilinear(small, 0, y0, y1, by, x0, x1, bx, ch)
+
+
+@kernels.register()
+def blur_blend(img, tau, awg2, lv, lmap, small, iy0, iy1, wy, ix0, ix1, wx, out):  # pragma: no cover
+    """out = img (1 - b) + b * blur(T) per pixel, b = 1 - exp(-awg2 T); blur(T) linear in T
+    between the levels lv (T beyond the last: the last; non-finite T: the last), each level
+    ``small[lmap[l]]`` upsampled bilinearly (taps as in :func:`upsample_add`, per small image)."""
+    h, w = img.shape[0], img.shape[1]
+    nl = lv.size
+    for r in range(h):
+        for c in range(w):
+            t = tau[r, c]
+            if not (t < math.inf):
+                t = lv[nl - 1]
+            b = -math.expm1(-awg2 * t)
+            if t <= lv[0]:
+                l0, f = 0, 0.0
+            elif t >= lv[nl - 1]:
+                l0, f = nl - 1, 0.0
+            else:
+                l0 = 0
+                while l0 < nl - 2 and t >= lv[l0 + 1]:
+                    l0 += 1
+                f = (t - lv[l0]) / (lv[l0 + 1] - lv[l0])
+            m0 = lmap[l0]
+            m1 = lmap[min(l0 + 1, nl - 1)]
+            y0, y1, by = iy0[m0, r], iy1[m0, r], wy[m0, r]
+            x0, x1, bx = ix0[m0, c], ix1[m0, c], wx[m0, c]
+            if m0 == m1 or f == 0.0:
+                for ch in range(3):
+                    out[r, c, ch] = img[r, c, ch] * (1.0 - b) + b * _bilinear(small, m0, y0, y1, by, x0, x1, bx, ch)
+            else:
+                z0, z1, cy = iy0[m1, r], iy1[m1, r], wy[m1, r]
+                u0, u1, cx = ix0[m1, c], ix1[m1, c], wx[m1, c]
+                for ch in range(3):
+                    v = ((1.0 - f) * _bilinear(small, m0, y0, y1, by, x0, x1, bx, ch)
+                         + f * _bilinear(small, m1, z0, z1, cy, u0, u1, cx, ch))
+                    out[r, c, ch] = img[r, c, ch] * (1.0 - b) + b * v
+
+
+@kernels.register()
+def encode_u8(lin, bounds, start, out):  # pragma: no cover - numba
+    """out = the 8-bit sRGB codes of the linear values lin clipped to [0, 1] (the fused path's
+    encoder, :func:`fogsim.image._fused._encode_linear`: the codes of to_uint8(linear_to_srgb))."""
+    a = lin.reshape(-1)
+    o = out.reshape(-1)
+    for i in range(a.size):
+        v = a[i]
+        if not (v > 0.0):
+            v = 0.0
+        elif v > 1.0:
+            v = 1.0
+        o[i] = _encode_linear(np.float64(v), bounds, start)

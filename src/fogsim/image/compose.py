@@ -153,11 +153,18 @@ def compose_fog(clear: np.ndarray, transmittance: np.ndarray, airlight: np.ndarr
         )
 
         return compose_u8(img, t3, L, mode)
+    if output == "linear" and img.dtype == np.uint8:
+        # decoded by the 256-entry table: the same values as srgb_to_linear(img / 255)
+        out = t3 * _LUT[img]
+        out += (1.0 - t3) * srgb_to_linear(L)
+        return out
     R = img.astype(np.float64) / 255.0 if img.dtype == np.uint8 else img.astype(np.float64)
     if mode == "reference":
         out = t3 * R + (1.0 - t3) * L
     elif output == "linear":
-        return t3 * srgb_to_linear(R) + (1.0 - t3) * srgb_to_linear(L)
+        out = t3 * srgb_to_linear(R)
+        out += (1.0 - t3) * srgb_to_linear(L)
+        return out
     else:
         out = linear_to_srgb(t3 * srgb_to_linear(R) + (1.0 - t3) * srgb_to_linear(L))
     return to_uint8(out) if output == "uint8" else out

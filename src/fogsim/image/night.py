@@ -24,6 +24,7 @@ added to the physical mode's composition.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -92,8 +93,12 @@ class NightConfig:
             raise FogsimInputError(f"stride={self.stride!r}: expected an int in [2, 64]")
 
 
-#: Ray lengths of the coarse table: log-spaced 0.25 m .. 4 km (ratio 1.37; plus infinity).
-D_NODES = np.geomspace(0.25, 4000.0, 32)
+#: Ray lengths of the coarse table: 64 log-spaced 0.25 m .. 4 km (ratio 1.17; plus infinity).
+D_NODES = np.geomspace(0.25, 4000.0, 64)
+#: The per-pixel near field of each light: angles (in coarse-grid spacings stride / f) from the
+#: light's direction where the smoothstep blend from the exact per-pixel airlight (inside) to the
+#: interpolated coarse table (outside) starts and ends.
+NEAR_BLEND = (1.5, 5.0)
 #: Default light culling of the coarse table: per coarse ray, lights whose sky airlight (an upper
 #: bound of their airlight at every ray length) is below CULL_REL / K of all K lights' sum are
 #: skipped, so the skipped sum is below CULL_REL of the ray's sky airlight in every channel.
@@ -118,9 +123,11 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
     with :math:`L_a` of :mod:`fogsim.physics.point_airlight` (closed form for isotropic points
     with ``g = 0``, Gauss-Legendre quadrature otherwise), :math:`\omega_p` the pixel's ray and
     :math:`D_p` its length (``inf`` for sky). ``method="table"`` evaluates the lights on every
-    ``stride``-th ray at 32 log-spaced ray lengths and interpolates, exactly per pixel near each
-    light's direction (``docs/night_fog.md#fast-evaluation``); ``method="exact"`` evaluates every
-    pixel and light (the reference, slow).
+    ``stride``-th ray at the log-spaced ray lengths :data:`D_NODES` the pixels around it need
+    and interpolates (monotone cubic in log D), exactly per pixel near each light's direction,
+    skipping lights below ``cull`` (``docs/night_fog.md#fast-evaluation``: relative error against
+    ``"exact"`` median < 1e-3, p99 ~1.5 %, worst ~3 % on the benchmark scene); ``method="exact"``
+    evaluates every pixel and light (the reference, slow).
 
     Parameters
     ----------
@@ -137,6 +144,9 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
     method : {"table", "exact"}
     nodes : int
         Gauss-Legendre nodes per ray (quadrature near the lights and in ``exact``).
+    cull : float
+        Relative culling threshold of the table (:data:`CULL_REL`; 0: off): the lights skipped on
+        a coarse ray sum to less than ``cull`` of that ray's sky airlight in every channel.
 
     Returns
     -------
@@ -174,12 +184,14 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
     s = int(stride)
     ny, nx = (h - 1) // s + 2, (w - 1) // s + 2
     delta = s / fmean  # the coarse grid's angular spacing
-    g0, g1 = 1.5 * delta, 5.0 * delta
-    table = np.zeros((ny, nx, D_NODES.size + 1, 3))
+    g0, g1 = NEAR_BLEND[0] * delta, NEAR_BLEND[1] * delta
+    table = np.zeros((ny, nx, 3, D_NODES.size + 1))
     sx, sw = _gl(3)
     phase_max = (1.0 + abs(g)) / (1.0 - abs(g)) ** 2  # max of the HG phase over the isotropic one
+    nrange = np.empty((ny, nx, 2), np.int64)
+    nk.node_ranges(dist, s, ny, nx, D_NODES, nrange)
     nk.coarse_table(tab, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), s, ny, nx, *args,
-                    phase_max, D_NODES, g0, g1, min_sin, float(cull), SAT_TOL, sx, sw, table)
+                    phase_max, D_NODES, g0, g1, min_sin, float(cull), SAT_TOL, sx, sw, nrange, table)
     out = np.empty((h, w, 3))
     nk.interpolate(table, s, D_NODES, dist, out)
     boxes = _near_boxes(pk["pos"], k, h, w, g1)
@@ -271,11 +283,38 @@ def _toward_camera(li: LightSource) -> float:
     return t * t * (3.0 - 2.0 * t)
 
 
+#: APSF profiles of the glow: log-spaced optical thicknesses T_i = APSF_T_MIN * GLOW_T_RATIO^i
+#: (linear interpolation between two nodes: <= 0.4 % of the peak, tested), each tabulated on
+#: GLOW_CHORD_NODES uniform chord lengths 2 sin(theta / 2) in [0, 2]; computed when first needed
+#: and kept for the process (per q).
+GLOW_T_RATIO = 1.02
+GLOW_CHORD_NODES = 4097
+_APSF_NODES: dict[tuple[float, int], np.ndarray] = {}
+
+
+def _apsf_profiles(Ts: np.ndarray, q: float) -> np.ndarray:
+    """(K, GLOW_CHORD_NODES) float32 APSF profiles at the thicknesses Ts, linear in log T between
+    the cached nodes."""
+    from fogsim.physics.apsf import APSF_T_MIN, apsf
+
+    x = np.log(np.maximum(Ts, APSF_T_MIN) / APSF_T_MIN) / math.log(GLOW_T_RATIO)
+    i0 = np.floor(x).astype(np.int64)
+    f = (x - i0).astype(np.float32)
+    need = sorted({int(i) for i in np.concatenate([i0, i0 + 1])} - {i for (qq, i) in _APSF_NODES if qq == q})
+    if need:
+        th = 2.0 * np.arcsin(np.linspace(0.0, 1.0, GLOW_CHORD_NODES))
+        prof = apsf(th, APSF_T_MIN * GLOW_T_RATIO ** np.asarray(need, np.float64), q).astype(np.float32)
+        for i, row in zip(need, prof):
+            _APSF_NODES[(q, i)] = row
+    return np.stack([(1.0 - fk) * _APSF_NODES[(q, int(ik))] + fk * _APSF_NODES[(q, int(ik) + 1)]
+                     for ik, fk in zip(i0, f)])
+
+
 def glow_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.ndarray,
                lights: list[LightSource], beta: float, *, albedo: float = 1.0, q: float = 0.87,
-               downsample: int = 4) -> np.ndarray:
-    r"""Multiply-scattered glow around each visible light (cd/m^2, linear RGB), splatted at its
-    pixel:
+               downsample: int = 4, out: np.ndarray | None = None) -> np.ndarray:
+    r"""Multiply-scattered glow around each visible light (cd/m^2, linear RGB, float32), splatted
+    at its pixel:
 
     .. math:: G_k(\theta) = \frac{\mathbf{I}_k(\psi_k)}{D_k^2}\, m(T_k)\, P_{T_k}(\theta),
               \qquad T_k = \beta D_k
@@ -285,27 +324,23 @@ def glow_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.nd
     fraction :math:`m(T) = \varpi(1 - e^{-T} - T e^{-T})`
     (:func:`fogsim.physics.apsf.multiple_scatter_fraction`; the once-scattered part is in the
     light airlight). A light is visible when it is in front of the camera, inside the image and
-    not behind the surface at its pixel. Evaluated on a grid ``downsample`` times coarser and
-    resized.
+    not behind the surface at its pixel. The profiles are interpolated between cached thickness
+    nodes (:data:`GLOW_T_RATIO`); all lights are splatted in one kernel on a grid ``downsample``
+    times coarser, then resized (bilinear). With ``out`` (H, W, 3), the glow is added to it and
+    ``out`` returned.
     """
-    import cv2
-
-    from fogsim.camera.geometry import ray_directions
-    from fogsim.physics.apsf import apsf, multiple_scatter_fraction
+    from fogsim.image import _night_kernels as nk
+    from fogsim.physics.apsf import multiple_scatter_fraction
 
     h, w = int(shape[0]), int(shape[1])
-    out = np.zeros((h, w, 3))
+    if out is None:
+        out = np.zeros((h, w, 3), np.float32)
+    elif out.shape != (h, w, 3):
+        raise FogsimInputError(f"out: shape {out.shape}; expected {(h, w, 3)}")
     if not lights or beta <= 0:
         return out
     k = intrinsics
-    ds = max(1, int(downsample))
-    hs, ws = (h + ds - 1) // ds, (w + ds - 1) // ds
-    ks = k.scaled(1.0 / ds) if ds > 1 else k
-    ks = Intrinsics(ks.fx, ks.fy, ks.cx, ks.cy, ks.pixel_origin)
-    dirs = ray_directions((hs, ws), ks).astype(np.float32)
-    small = np.zeros((hs, ws, 3), np.float32)
-    th_nodes = np.linspace(0.0, math.pi, 4097)
-    cache: dict[float, np.ndarray] = {}
+    dirs, amps, Ts = [], [], []
     for li in lights:
         p = np.asarray(li.position_m)
         dsv = float(np.linalg.norm(p))
@@ -318,18 +353,26 @@ def glow_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.nd
         if distance_m[int(round(v)), int(round(u))] < 0.95 * dsv:
             continue  # behind a surface
         T = beta * dsv
-        m = float(multiple_scatter_fraction(T, albedo))
-        amp = m * _toward_camera(li) / (dsv * dsv)
+        amp = float(multiple_scatter_fraction(T, albedo)) * _toward_camera(li) / (dsv * dsv)
         if amp <= 0:
             continue
-        key = round(max(T, 1.05), 2)
-        if key not in cache:
-            cache[key] = apsf(th_nodes, key, q).astype(np.float32)
-        cosg = np.clip(dirs @ (p / dsv).astype(np.float32), -1.0, 1.0)
-        prof = np.interp(np.arccos(cosg), th_nodes, cache[key]).astype(np.float32)
-        small += prof[..., None] * (amp * np.asarray(li.intensity_cd, np.float32))
-    big = cv2.resize(small, (ws * ds, hs * ds), interpolation=cv2.INTER_LINEAR)[:h, :w]
-    out[...] = big
+        dirs.append(p / dsv)
+        amps.append(amp * np.asarray(li.intensity_cd, np.float64))
+        Ts.append(T)
+    if not dirs:
+        return out
+    nk.compile_kernels()
+    ds = max(1, int(downsample))
+    hs, ws = (h + ds - 1) // ds, (w + ds - 1) // ds
+    ks = k.scaled(1.0 / ds) if ds > 1 else k
+    small = np.empty((hs, ws, 3), np.float32)
+    prof = _apsf_profiles(np.asarray(Ts), float(q))
+    nk.glow_splat(ks.fx, ks.fy, ks.cx, ks.cy, float(ks.pixel_origin), np.asarray(dirs), np.asarray(amps),
+                  prof, (GLOW_CHORD_NODES - 1) / 2.0, small)
+    # bilinear, as cv2.resize of the (ws ds, hs ds) image cropped to (w, h)
+    ty = [a[None, :h] for a in _linear_taps(hs, hs * ds)]
+    tx = [a[None, :w] for a in _linear_taps(ws, ws * ds)]
+    nk.upsample_add(small[None], *ty, *tx, out)
     return out
 
 
@@ -337,6 +380,7 @@ def glow_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.nd
 BLUR_LEVELS_T = (1.5, 3.0, 6.0, 12.0)
 
 
+@functools.lru_cache(maxsize=256)
 def _blur_sigma_px(T: float, q: float, f_px: float, cap_px: float) -> float:
     from fogsim.physics.apsf import apsf
 
@@ -346,10 +390,21 @@ def _blur_sigma_px(T: float, q: float, f_px: float, cap_px: float) -> float:
     return min(f_px * math.tan(min(hm, 1.4)) / math.sqrt(2.0 * math.log(2.0)), cap_px)
 
 
+def _linear_taps(n_src: int, n_dst: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Source taps (i0, i1, weight) of OpenCV's bilinear resize from n_src to n_dst samples."""
+    x = (np.arange(n_dst) + 0.5) * (n_src / n_dst) - 0.5
+    i0 = np.floor(x).astype(np.int64)
+    f = x - i0
+    f[i0 < 0] = 0.0
+    i0 = np.clip(i0, 0, n_src - 1)
+    i1 = np.minimum(i0 + 1, n_src - 1)
+    return i0, i1, f
+
+
 def multiple_scattering_blur(linear: np.ndarray, optical_depth: np.ndarray, f_px: float, *,
                              albedo: float = 1.0, g: float = 0.87, q: float | None = None,
                              max_sigma_frac: float = 0.05) -> np.ndarray:
-    r"""Depth-dependent multiple-scattering blur of a linear image (H, W, 3).
+    r"""Depth-dependent multiple-scattering blur of a linear image (H, W, 3; float32 result).
 
     .. math:: I' = (1 - b)\, I + b\, (I * \mathcal{G}_{\sigma(T)}), \qquad b = 1 - e^{-\varpi g^2 T}
 
@@ -358,31 +413,41 @@ def multiple_scattering_blur(linear: np.ndarray, optical_depth: np.ndarray, f_px
     instead of :math:`\tau`), moved, energy-conserving, into a Gaussian whose half maximum is the
     APSF's (:func:`fogsim.physics.apsf.apsf`) at the pixel's optical depth, capped at
     ``max_sigma_frac`` of the image width. A stack of blurs at :data:`BLUR_LEVELS_T`, blended
-    linearly in T, computed on reduced images (OpenCV).
+    linearly in T: each distinct sigma is blurred once on an image reduced so that it is ~4 pixels
+    there (OpenCV area reduction and Gaussian), and one kernel samples the two levels of each
+    pixel bilinearly and blends (no full-size intermediate images).
     """
     import cv2
 
-    img = np.asarray(linear, np.float32)
+    from fogsim.image import _night_kernels as nk
+
+    img = np.ascontiguousarray(linear, np.float32)
     h, w = img.shape[:2]
     qq = g if q is None else q
-    T = np.asarray(optical_depth, np.float32)
-    Tc = np.where(np.isfinite(T), T, np.float32(BLUR_LEVELS_T[-1]))
-    b = (-np.expm1(-albedo * g * g * Tc)).astype(np.float32)
+    tau = np.ascontiguousarray(optical_depth, np.float64)
     cap = max_sigma_frac * w
-    blurred = []
-    for Tl in BLUR_LEVELS_T:
-        sig = _blur_sigma_px(Tl, qq, f_px, cap)
-        fac = max(1, int(sig / 4.0))
-        small = cv2.resize(img, (max(1, w // fac), max(1, h // fac)), interpolation=cv2.INTER_AREA)
-        small = cv2.GaussianBlur(small, (0, 0), max(sig / fac, 0.3), borderType=cv2.BORDER_REFLECT)
-        blurred.append(cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR))
-    lv = np.asarray(BLUR_LEVELS_T, np.float32)
-    x = np.clip(np.interp(Tc, lv, np.arange(lv.size, dtype=np.float32)), 0, lv.size - 1)
-    acc = np.zeros_like(img)
-    for i, bl in enumerate(blurred):
-        wt = np.clip(1.0 - np.abs(x - i), 0.0, 1.0)
-        acc += bl * (wt * b)[..., None]
-    return img * (1.0 - b)[..., None] + acc
+    sig = [_blur_sigma_px(float(Tl), float(qq), float(f_px), float(cap)) for Tl in BLUR_LEVELS_T]
+    uniq = sorted(set(sig))
+    lmap = np.array([uniq.index(sv) for sv in sig], np.int64)
+    smalls = []
+    for sv in uniq:
+        fac = max(1, int(sv / 4.0))
+        sm = cv2.resize(img, (max(1, w // fac), max(1, h // fac)), interpolation=cv2.INTER_AREA)
+        smalls.append(cv2.GaussianBlur(sm, (0, 0), max(sv / fac, 0.3), borderType=cv2.BORDER_REFLECT))
+    hm = max(sm.shape[0] for sm in smalls)
+    wm = max(sm.shape[1] for sm in smalls)
+    stack = np.zeros((len(smalls), hm, wm, 3), np.float32)
+    tap_y = [_linear_taps(sm.shape[0], h) for sm in smalls]
+    tap_x = [_linear_taps(sm.shape[1], w) for sm in smalls]
+    for i, sm in enumerate(smalls):
+        stack[i, :sm.shape[0], :sm.shape[1]] = sm
+    iy0, iy1, wy = (np.stack(a) for a in zip(*tap_y))
+    ix0, ix1, wx = (np.stack(a) for a in zip(*tap_x))
+    nk.compile_kernels()
+    out = np.empty_like(img)
+    nk.blur_blend(img, tau, float(albedo * g * g), np.asarray(BLUR_LEVELS_T, np.float64), lmap, stack,
+                  iy0, iy1, wy, ix0, ix1, wx, out)
+    return out
 
 
 def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist: np.ndarray,
@@ -390,8 +455,7 @@ def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist:
                 lights: list[LightSource]) -> tuple[np.ndarray, dict]:
     """Compose a night/dense-fog image: the physical composition in linear light plus the light
     terms (module docstring); returns the uint8 sRGB image and what was applied."""
-    from fogsim.image.compose import compose_fog, to_uint8
-    from fogsim.physics.color import linear_to_srgb
+    from fogsim.image.compose import compose_fog
 
     if intrinsics is None:
         raise FogsimInputError("night fog needs intrinsics= (the lights' rays and the glow)")
@@ -417,20 +481,27 @@ def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist:
         t3 = t if t.ndim == 3 else t[..., None]
         lin = lin + J * (t_eff - t3)
     if s != 1.0:
-        lin = lin * s
+        lin *= s
     g = fog.hg_g if night.phase == "hg" else 0.0
     extra = light_airlight_image(img.shape[:2], intrinsics, dist, lights, beta, albedo=fog.albedo,
                                  g=g, stride=night.stride)
     if night.glow:
-        extra += glow_image(img.shape[:2], intrinsics, dist, lights, beta, albedo=fog.albedo,
-                            q=min(max(fog.hg_g, 0.0), 0.99))
-    lin = lin + extra / night.white_nits
+        glow_image(img.shape[:2], intrinsics, dist, lights, beta, albedo=fog.albedo,
+                   q=min(max(fog.hg_g, 0.0), 0.99), out=extra)
+    extra *= 1.0 / night.white_nits
+    lin += extra
     if night.blur:
         with np.errstate(invalid="ignore"):
             tau = beta * dist
         lin = multiple_scattering_blur(lin, tau, 0.5 * (intrinsics.fx + intrinsics.fy),
                                        albedo=fog.albedo, g=max(fog.hg_g, 0.0))
-    return to_uint8(linear_to_srgb(lin)), info
+    from fogsim.image import _night_kernels as nk
+    from fogsim.image._fused import _BOUNDS256, _CELL_START
+
+    nk.compile_kernels()
+    out = np.empty(lin.shape, np.uint8)
+    nk.encode_u8(np.ascontiguousarray(lin), _BOUNDS256, _CELL_START, out)  # to_uint8(linear_to_srgb(lin))
+    return out, info
 
 
 __all__ = ["BLUR_LEVELS_T", "D_NODES", "NightConfig", "apply_night", "glow_image",

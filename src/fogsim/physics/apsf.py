@@ -53,22 +53,24 @@ def apsf_coefficients(T: float, q: float, terms: int = APSF_TERMS) -> np.ndarray
     return g
 
 
-def apsf(theta_rad: ArrayLike, T: float, q: float, terms: int = APSF_TERMS) -> np.ndarray:
+def apsf(theta_rad: ArrayLike, T: ArrayLike, q: float, terms: int = APSF_TERMS) -> np.ndarray:
     r"""Normalised APSF :math:`P(\theta)` (1/sr) with :math:`\int_{S^2} P\, d\Omega = 1`.
 
     Parameters
     ----------
     theta_rad : array_like
         Angle from the direction to the source (rad).
-    T : float
-        Optical thickness between source and observer (clamped to :data:`APSF_T_MIN`).
+    T : float or array_like
+        Optical thickness between source and observer (clamped to :data:`APSF_T_MIN`); an array
+        evaluates every thickness at once (one Legendre recurrence, a matrix product).
     q : float
         Forward-scattering parameter (HG g; 0.87 for advection fog).
 
     Returns
     -------
     ndarray
-        :math:`I(T, \cos\theta) / (4\pi g_1(T))`; negative truncation ripples are clipped to 0.
+        :math:`I(T, \cos\theta) / (4\pi g_1(T))`, shape ``T.shape + theta.shape``; negative
+        truncation ripples are clipped to 0.
 
     Examples
     --------
@@ -78,21 +80,27 @@ def apsf(theta_rad: ArrayLike, T: float, q: float, terms: int = APSF_TERMS) -> n
     >>> round(float(np.trapezoid(p * 2 * np.pi * np.sin(th), th)), 3)
     1.0
     """
-    Tc = max(float(T), APSF_T_MIN)
-    g = apsf_coefficients(Tc, q, terms)
-    c = g[:-1] + g[1:]  # (g_m + g_{m+1}), m = 0 .. terms
-    keep = np.nonzero(c > 1e-14 * c[0])[0]
+    Ta = np.asarray(T, np.float64)
+    Ts = np.maximum(Ta.reshape(-1), APSF_T_MIN)
+    g = np.stack([apsf_coefficients(float(t), q, terms) for t in Ts])  # (nT, terms + 2)
+    c = g[:, :-1] + g[:, 1:]  # (g_m + g_{m+1}), m = 0 .. terms
+    keep = np.nonzero((c > 1e-14 * c[:, :1]).any(axis=0))[0]
     n = int(keep[-1]) + 1 if keep.size else 1
-    mu = np.cos(np.asarray(theta_rad, np.float64))
-    p_prev = np.ones_like(mu)
-    out = c[0] * p_prev
-    if n > 1:
-        p = mu.copy()
-        out = out + c[1] * p
-        for k in range(2, n):  # Bonnet recurrence
-            p_prev, p = p, ((2 * k - 1) * mu * p - (k - 1) * p_prev) / k
-            out = out + c[k] * p
-    return np.maximum(out, 0.0) / (4.0 * math.pi * g[1])
+    th = np.asarray(theta_rad, np.float64)
+    mu_all = np.cos(th).reshape(-1)
+    out = np.empty((Ts.size, mu_all.size))
+    blk = 4096
+    for s0 in range(0, mu_all.size, blk):  # Legendre rows L_0 .. L_{n-1} (Bonnet), then c @ L
+        mu = mu_all[s0:s0 + blk]
+        leg = np.empty((n, mu.size))
+        leg[0] = 1.0
+        if n > 1:
+            leg[1] = mu
+        for k in range(2, n):
+            leg[k] = ((2 * k - 1) * mu * leg[k - 1] - (k - 1) * leg[k - 2]) / k
+        out[:, s0:s0 + blk] = c[:, :n] @ leg
+    out = np.maximum(out, 0.0) / (4.0 * math.pi * g[:, 1:2])
+    return out.reshape(Ta.shape + th.shape)
 
 
 def apsf_half_energy_angle(T: float, q: float) -> float:

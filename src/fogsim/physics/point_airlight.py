@@ -123,17 +123,13 @@ def f_table() -> np.ndarray:
 @kernels.register(inline="always")
 def _atan(x):  # pragma: no cover - numba
     """arctan by range reduction to |t| <= tan(pi/8) and a degree-9 odd polynomial (Cephes
-    ``atanf`` coefficients; |error| < 1e-8 rad, ~1.5x faster than ``math.atan``)."""
+    ``atanf`` coefficients; |error| < 1e-8 rad). Branch-free (selects), so loops over it
+    vectorise; ~1.5x faster than ``math.atan`` even scalar."""
     ax = abs(x)
-    if ax > 2.414213562373095:
-        t = -1.0 / ax
-        off = 1.5707963267948966
-    elif ax > 0.41421356237309503:
-        t = (ax - 1.0) / (ax + 1.0)
-        off = 0.7853981633974483
-    else:
-        t = ax
-        off = 0.0
+    big = ax > 2.414213562373095
+    mid = ax > 0.41421356237309503
+    t = -1.0 / max(ax, 1e-300) if big else ((ax - 1.0) / (ax + 1.0) if mid else ax)
+    off = 1.5707963267948966 if big else (0.7853981633974483 if mid else 0.0)
     z = t * t
     r = off + ((((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z
                 - 3.33329491539e-1) * z * t + t)
@@ -173,6 +169,12 @@ def _f_lookup(tab, u, v):  # pragma: no cover - numba
     return _f_row(tab, i, a, v)
 
 
+@kernels.register()
+def _f_lookup_many(tab, u, v, out):  # pragma: no cover - numba
+    for k in range(u.size):
+        out[k] = _f_lookup(tab, u[k], v[k])
+
+
 @kernels.register(inline="always")
 def _tan_vhi(x):  # pragma: no cover - numba
     """tan(pi/4 + atan(x)/2) = x + sqrt(1 + x^2), without cancellation for x < 0."""
@@ -200,7 +202,8 @@ def _iso_airlight(tab, beta, dsv, cosg, sing, dvp):  # pragma: no cover - numba
         return a0 * (math.expm1(-a1 * tlo) - math.expm1(-a1 * thi)) / a1
     vhi = 1.5707963267948966 if inf else 0.7853981633974483 + 0.5 * _atan(x)
     i, a = _f_urow(tab.shape[0], a1)
-    return a0 * (_f_row(tab, i, a, vhi) - _f_row(tab, i, a, 0.5 * math.atan2(sing, cosg)))
+    glo = _atan(sing / (1.0 + cosg)) if cosg > -1.0 else 1.5707963267948966  # gamma / 2
+    return a0 * (_f_row(tab, i, a, vhi) - _f_row(tab, i, a, glo))
 
 
 @kernels.register()
