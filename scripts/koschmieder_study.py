@@ -23,8 +23,11 @@ For several procedural streets, day and night, and homogeneous fog at several MO
 3. scores every model against the truth in **linear HDR** -- RMSE with the truth's own variance
    subtracted (the error against the *expected* truth, not against one noisy estimate), given as
    PSNR over a robust peak (the truth's 99.5th luminance percentile; the same peak for all models
-   of a view, so differences in dB are RMSE ratios) and the median absolute relative error
-   (robust to fireflies) -- and SSIM on the display image (auto exposure from the clear frame).
+   of a view, so differences in dB are RMSE ratios), the mu-law PSNR (mu = 5000 over the same
+   peak, noise-corrected to first order: robust to the few lamp and glare pixels that dominate a
+   linear MSE at night), the median relative error of 4x4 block
+   means (robust to fireflies, 4x less noise) -- and SSIM on the display image (auto exposure
+   of the foggy truth for all; the truth's noise lowers it for every model alike).
 
 Usage::
 
@@ -91,15 +94,18 @@ def light_and_dense_models(v: dict, fog, t: np.ndarray) -> dict[str, np.ndarray]
     """fogsim's 2.5-D models (:mod:`fogsim.image.night`) in linear HDR, each with its constant
     airlight fitted to the truth like ``asm_fitted`` (so any gain is the model's, not the fit's):
 
-    * ``night_iso`` / ``night_hg`` (night): ``J t + A (1 - t) + sum_k L_a,k + sum_k G_k`` with the
-      scene's own lamps and headlights (:func:`fogsim.image.lights.lights_from_scene`, candela),
-      the single-scattering airlight of each light (isotropic Sun et al. 2005 closed form, or the
-      fog's HG phase by quadrature), the APSF glow, then the multiple-scattering blur;
-    * ``dense`` (day): ``s J t + A (1 - t)`` with ``s`` the delta-Eddington transmittance of the
-      200 m fog layer for the sun's elevation, then the multiple-scattering blur.
+    * night, with the scene's own lamps and headlights (:func:`fogsim.image.lights.lights_from_scene`,
+      candela): ``night_iso`` / ``night_hg``: ``J t + A (1 - t) + sum_k L_a,k``, the single-
+      scattering airlight of each light (isotropic Sun et al. 2005 closed form, or the fog's HG
+      phase by quadrature); ``night_hg_att``: the lights' illumination of the surfaces attenuated
+      on its way (``J t rho``); ``night_hg_glow_blur``: plus the APSF glow, then the multiple-
+      scattering blur;
+    * day: ``dense_dim``: ``s J t + A (1 - t)`` with ``s`` the delta-Eddington transmittance of the
+      200 m fog layer for the sun's elevation; ``dense_dim_blur``: then the multiple-scattering blur.
     """
     from fogsim.image.lights import lights_from_scene
-    from fogsim.image.night import glow_image, light_airlight_image, multiple_scattering_blur
+    from fogsim.image.night import (glow_image, light_airlight_image, multiple_scattering_blur,
+                                    surface_attenuation)
     from fogsim.physics.slab import slab_transmittance
 
     J, I, D = v["clear"], v["truth"], v["distance_m"]
@@ -108,20 +114,28 @@ def light_and_dense_models(v: dict, fog, t: np.ndarray) -> dict[str, np.ndarray]
     f_px = 0.5 * (k.fx + k.fy)
     tau = np.where(np.isfinite(D), beta * D, np.inf)
     out: dict[str, np.ndarray] = {}
+
+    def fit(base: np.ndarray) -> np.ndarray:
+        return base + fit_residual_airlight(I - base, t) * (1 - t[..., None])
+
+    Jt = J * t[..., None]
     if v["lighting"] == "night":
         lights = lights_from_scene(scene, scene.camera)
+        la = {g: light_airlight_image(J.shape[:2], k, D, lights, beta, albedo=fog.albedo, g=g, stride=4)
+              for g in (0.0, fog.hg_g)}
         glow = glow_image(J.shape[:2], k, D, lights, beta, albedo=fog.albedo, q=fog.hg_g)
-        for name, g in (("night_iso", 0.0), ("night_hg", fog.hg_g)):
-            base = J * t[..., None] + glow + light_airlight_image(
-                J.shape[:2], k, D, lights, beta, albedo=fog.albedo, g=g, stride=4)
-            m = base + fit_residual_airlight(I - base, t) * (1 - t[..., None])
-            out[name] = multiple_scattering_blur(m, tau, f_px, albedo=fog.albedo, g=fog.hg_g)
+        rho = surface_attenuation(D, k, lights, beta)[..., None]
+        out["night_iso"] = fit(Jt + la[0.0])
+        out["night_hg"] = fit(Jt + la[fog.hg_g])
+        out["night_hg_att"] = fit(Jt * rho + la[fog.hg_g])
+        out["night_hg_glow_blur"] = multiple_scattering_blur(fit(Jt + la[fog.hg_g] + glow), tau, f_px,
+                                                             albedo=fog.albedo, g=fog.hg_g)
     else:
         mu0 = max(float(scene.sun.direction[2]), 0.05)
         s = slab_transmittance(beta * LAYER_TOP_M, fog.albedo, fog.hg_g, mu0=mu0)
-        base = s * J * t[..., None]
-        m = base + fit_residual_airlight(I - base, t) * (1 - t[..., None])
-        out["dense"] = multiple_scattering_blur(m, tau, f_px, albedo=fog.albedo, g=fog.hg_g)
+        out["dense_dim"] = fit(s * Jt)
+        out["dense_dim_blur"] = multiple_scattering_blur(out["dense_dim"], tau, f_px,
+                                                         albedo=fog.albedo, g=fog.hg_g)
     return out
 
 
@@ -135,11 +149,22 @@ def scores(model: np.ndarray, truth: np.ndarray, se2: np.ndarray, exposure: floa
     peak = float(np.percentile(truth @ LUMA, 99.5))
     mse = float(np.mean((model - truth) ** 2 - se2))
     rmse = math.sqrt(max(mse, 1e-30))
-    rel = np.abs(model - truth).mean(axis=2) / np.maximum(truth.mean(axis=2), 1e-6)
+    # 4x4 block means: the truth's noise drops 4x, edges and glows survive
+    h4, w4 = truth.shape[0] // 4 * 4, truth.shape[1] // 4 * 4
+    blk = lambda a: a[:h4, :w4].reshape(h4 // 4, 4, w4 // 4, 4, 3).mean(axis=(1, 3))  # noqa: E731
+    rel = np.abs(blk(model) - blk(truth)).mean(axis=2) / np.maximum(blk(truth).mean(axis=2), 1e-6)
     ssim = structural_similarity(tonemap(truth, exposure=exposure), tonemap(model, exposure=exposure),
                                  channel_axis=2, data_range=255)
+    # mu-law PSNR (Kalantari & Ramamoorthi 2017): T(H) = log(1 + mu H) / log(1 + mu) of the
+    # radiance over the same peak, mu = 5000; robust to the few pixels (lamp heads seen directly,
+    # glare) that dominate a linear MSE. Noise-corrected by the delta method: var T(X) ~ T'(X)^2 se^2
+    mu = 5000.0
+    tm = lambda x: np.log1p(mu * np.maximum(x, 0.0) / peak) / math.log1p(mu)  # noqa: E731
+    dt = mu / (peak * math.log1p(mu)) / (1.0 + mu * np.maximum(truth, 0.0) / peak)
+    mse_mu = float(np.mean((tm(model) - tm(truth)) ** 2 - dt ** 2 * se2))
     return {"hdr_psnr_db": round(20 * math.log10(peak / rmse), 2),
-            "median_rel_err": round(float(np.median(rel)), 4), "ssim": round(float(ssim), 3)}
+            "mu_psnr_db": round(-10 * math.log10(max(mse_mu, 1e-12)), 2),
+            "block_rel_err": round(float(np.median(rel)), 4), "ssim": round(float(ssim), 3)}
 
 
 def exposure_of(clear: np.ndarray) -> float:
@@ -220,7 +245,8 @@ def main() -> None:
     views = render_views(args)
     rows, figs, columns = [], {}, {}
     for v in views:
-        ex = exposure_of(v["clear"])
+        ex = exposure_of(v["clear"])  # what a user's pipeline sees: the clear frame's exposure
+        ex_show = exposure_of(v["truth"])  # displays and SSIM: the foggy truth's own exposure
         preds = model_outputs(v, ex)
         se2 = v["se"] ** 2
         row = {"scene": v["scene"], "lighting": v["lighting"], "mor_m": v["mor_m"],
@@ -228,13 +254,13 @@ def main() -> None:
                "truth_noise_rel": round(float(np.sqrt(se2.mean()) / v["truth"].mean()), 4),
                "mean_radiance": {"clear": round(float(v["clear"].mean()), 5),
                                  "truth": round(float(v["truth"].mean()), 5)},
-               "models": {m: scores(p, v["truth"], se2, ex) for m, p in preds.items()}}
+               "models": {m: scores(p, v["truth"], se2, ex_show) for m, p in preds.items()}}
         rows.append(row)
         print(json.dumps({k: row[k] for k in ("scene", "lighting", "mor_m", "truth_noise_rel")}
                          | {m: s["hdr_psnr_db"] for m, s in row["models"].items()}), flush=True)
         if v["scene"] == 0:
-            tiles = [tonemap(v["clear"], exposure=ex), tonemap(v["truth"], exposure=ex)]
-            tiles += [tonemap(preds[m], exposure=ex) for m in preds]
+            tiles = [tonemap(v["clear"], exposure=ex), tonemap(v["truth"], exposure=ex_show)]
+            tiles += [tonemap(preds[m], exposure=ex_show) for m in preds]
             figs.setdefault(v["lighting"], []).append(np.concatenate(tiles, axis=1))
             columns[v["lighting"]] = ["clear", "path-traced truth", *preds]
     for light, strips in figs.items():
@@ -249,7 +275,7 @@ def main() -> None:
                 "mean_radiance_clear_truth": [round(float(np.mean([r["mean_radiance"][q] for r in sel])), 5)
                                               for q in ("clear", "truth")],
                 **{m: {q: round(float(np.mean([r["models"][m][q] for r in sel])), 3)
-                       for q in ("hdr_psnr_db", "median_rel_err", "ssim")} for m in models}}
+                       for q in ("hdr_psnr_db", "mu_psnr_db", "block_rel_err", "ssim")} for m in models}}
     res = {"size": list(args.size), "spp": args.spp, "scenes": args.scenes, "mors": args.mor,
            "seconds": round(time.perf_counter() - t_start, 1), "summary": summary, "rows": rows,
            "figure_columns": columns}
