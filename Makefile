@@ -3,11 +3,17 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 OUT    ?= demo_out
-# PyTorch for the optional torch extra, installed by `make test` before the other extras. On this
-# project's machines torch==2.13.0 is a CPU build on local disk. Elsewhere, pick a CPU build, e.g.
-#   make test TORCH_SPEC="torch --index-url https://download.pytorch.org/whl/cpu"
+# PyTorch and torchvision for the optional torch extras, installed by `make test` before the other
+# extras. On this project's machines torch==2.14.1 + torchvision==0.29.1 lie on local disk (a CUDA
+# build of torch, run on the CPU; the CPU-only torch 2.13.0 on disk has no torchvision that imports
+# beside it). Elsewhere, pick a CPU build, e.g.
+#   make test TORCH_SPEC="torch torchvision --index-url https://download.pytorch.org/whl/cpu"
 # or skip torch with TORCH_SPEC= (its tests are then skipped).
-TORCH_SPEC ?= torch==2.13.0
+TORCH_SPEC ?= torch==2.14.1 torchvision==0.29.1
+# mmengine (the mmdet3d integration's registry) without its opencv-python requirement: that GUI
+# build would overwrite opencv-python-headless's cv2 files and needs libGL.
+MMENGINE_SPEC ?= mmengine>=0.10
+MMENGINE_DEPS ?= addict rich termcolor yapf pyyaml
 CORE_STAMP := $(VENV)/.fogsim-core
 DEV_STAMP  := $(VENV)/.fogsim-dev
 
@@ -27,6 +33,7 @@ $(CORE_STAMP): pyproject.toml
 $(DEV_STAMP): $(CORE_STAMP)
 	$(if $(strip $(TORCH_SPEC)),$(PY) -m pip install --quiet $(TORCH_SPEC))
 	$(PY) -m pip install --quiet -e ".[dev]"
+	$(if $(strip $(MMENGINE_SPEC)),$(PY) -m pip install --quiet --no-deps "$(MMENGINE_SPEC)" && $(PY) -m pip install --quiet $(MMENGINE_DEPS))
 	@touch $(DEV_STAMP)
 
 install: $(CORE_STAMP)

@@ -21,7 +21,10 @@ import fogsim
 SRC = Path(fogsim.__file__).resolve().parent
 
 #: module (or package prefix) -> the import name of the optional extra it needs
-EXTRAS = {"fogsim.torch": "torch", "fogsim.integrations.albumentations": "albumentations"}
+EXTRAS = {"fogsim.torch": "torch", "fogsim.integrations.albumentations": "albumentations",
+          "fogsim.integrations.torchvision": "torchvision", "fogsim.integrations.kornia": "kornia",
+          "fogsim.integrations.mmdet3d": "mmengine", "fogsim.integrations.depth_source": "torch",
+          "fogsim.io.vdb": "warp", "fogsim.render.denoise": "pyoidn"}
 #: modules never imported here
 NOT_RUN = {
     "fogsim.__main__": "runs the command line",

@@ -58,7 +58,7 @@ def test_importing_subpackages_loads_nothing_heavy_until_used():
 def test_every_attached_name_resolves_eagerly():
     # lazy_loader's EAGER_IMPORT imports every attached submodule and name at package import: a
     # misspelt name or module in an __init__ fails here rather than on a user's first access
-    skip = [m for m in ("albumentations",) if importlib.util.find_spec(m) is None]
+    skip = [m for m in ("albumentations", "kornia", "torchvision") if importlib.util.find_spec(m) is None]
     pkgs = [p for p in LAZY if not (p == "integrations" and skip)]
     p = _run("import " + ", ".join(f"fogsim.{p}" for p in pkgs), EAGER_IMPORT="1")
     assert p.returncode == 0, p.stderr

@@ -131,3 +131,33 @@ def test_core_never_imports_torch_or_albumentations():
             "bad = [m for m in ('torch', 'albumentations') if m in sys.modules]\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_every_sampler_round_trips_through_a_plain_dict():
+    import json
+
+    from fogsim.augment import Curriculum, DiscreteMOR, FixedMOR, UniformBeta, sampler_from_dict
+
+    samplers = [FixedBeta(0.01), FixedMOR(250.0), UniformMOR(150, 600), UniformBeta(0.001, 0.02),
+                LogUniformBeta(0.002, 0.05, contrast=0.02), DiscreteBeta([0.005, 0.02], [3, 1]),
+                DiscreteMOR([150, 600]), cmada_curriculum(),
+                Curriculum([UniformMOR(400, 800), LogUniformBeta(0.005, 0.03)], [5], cumulative=True)]
+    samplers[-1].set_stage(1)
+    for s in samplers:
+        back = sampler_from_dict(json.loads(json.dumps(s.config())))  # as a YAML/JSON file holds it
+        assert type(back) is type(s) and back.config() == s.config()
+        assert np.array_equal(back.sample_beta(0, 50), s.sample_beta(0, 50))
+    assert sampler_from_dict({"type": "UniformMOR", "low_m": 150, "high_m": 600}).config()["low_m"] == 150
+
+
+def test_density_sampler_ranges():
+    from fogsim.augment import density_sampler
+
+    assert density_sampler(mor_range=[150, 600]).config()["distribution"] == "UniformMOR"
+    assert density_sampler(beta_range=(0.005, 0.02)).config()["distribution"] == "UniformBeta"
+    assert density_sampler().config()["values_per_m"] == [0.005, 0.01, 0.02]
+    for bad in (lambda: density_sampler(0.01, mor_range=(1, 2)), lambda: density_sampler(mor_range=5),
+                lambda: density_sampler(beta_range=(0.02, 0.01)),
+                lambda: as_density_sampler({"type": "Gaussian"})):
+        with pytest.raises(FogsimInputError):
+            bad()

@@ -14,7 +14,12 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 @pytest.mark.parametrize("name, needs", [
     ("torch_transform.py", ["torch"]),
     ("albumentations_depth.py", ["albumentations"]),
+    ("torch_dataloader.py", ["torch"]),
     ("lidar_augmentor.py", []),
+    ("kornia_fog.py", ["kornia"]),
+    ("torchvision_fog.py", ["torchvision"]),
+    ("openpcdet_fog.py", []),
+    ("mmdet3d_fog.py", ["mmengine"]),
     ("image_fog.py", []),
     ("lidar_fog.py", []),
     ("one_fog_two_sensors.py", []),

@@ -258,7 +258,7 @@ def test_bad_input_errors(batch):
     _raises("images: expected shape", lambda: fog(images[:, :2], d))
     _raises("integer dtype", lambda: fog(images, d.to(torch.int32)))
     _raises("normalised or inverse depth", lambda: fog(images, d / d[torch.isfinite(d)].max() * 0.9))
-    _raises("NaN", lambda: fog(images, torch.where(d > 400, torch.nan, d)))
+    _raises("NaN", lambda: PhysicalFog(intrinsics=K, invalid="error")(images, torch.where(d > 400, torch.nan, d)))
     _raises("negative", lambda: fog(images, -d))
     _raises("intrinsics", lambda: PhysicalFog()(images, d))
     _raises("images: float values", lambda: fog(images.double(), d))

@@ -18,6 +18,7 @@ __getattr__, __dir__, _ = _lazy.attach(
         "samplers": [
             "DiscreteBeta", "DiscreteMOR", "FixedBeta", "FixedMOR", "FogDensitySampler",
             "FogFieldSampler", "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "foggy_cityscapes",
+            "density_sampler", "sampler_from_dict",
         ],
     },
 )
@@ -25,5 +26,5 @@ __getattr__, __dir__, _ = _lazy.attach(
 __all__ = [
     "Curriculum", "DiscreteBeta", "DiscreteMOR", "FixedBeta", "FixedMOR", "FogDensitySampler",
     "FogFieldSampler", "LogUniformBeta", "UniformBeta", "UniformMOR", "as_density_sampler", "cmada_curriculum",
-    "foggy_cityscapes",
+    "density_sampler", "foggy_cityscapes", "sampler_from_dict",
 ]

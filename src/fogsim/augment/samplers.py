@@ -47,6 +47,7 @@ __all__ = [
     "UniformBeta",
     "UniformMOR",
     "as_density_sampler",
+    "density_sampler",
     "FogFieldSampler",
     "foggy_cityscapes",
     "sampler_from_dict",
@@ -78,6 +79,13 @@ def _check_rng(rng: Any) -> np.random.Generator:
     if not isinstance(rng, np.random.Generator):
         raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int seed or None")
     return rng
+
+
+def _with_contrast(s: Any, cfg: dict) -> dict:
+    """A config, with the contrast when it is not the default (so that it round-trips)."""
+    if s.contrast != CONTRAST_MOR:
+        cfg["contrast"] = s.contrast
+    return cfg
 
 
 class FogDensitySampler:
@@ -166,7 +174,7 @@ class FixedBeta(FogDensitySampler):
         return u * 0.0 + self.beta_per_m
 
     def config(self) -> dict:
-        return {"distribution": "FixedBeta", "beta_per_m": self.beta_per_m}
+        return _with_contrast(self, {"distribution": "FixedBeta", "beta_per_m": self.beta_per_m})
 
 
 class FixedMOR(FixedBeta):
@@ -222,8 +230,8 @@ class UniformBeta(FogDensitySampler):
         return self.low_per_m + u * (self.high_per_m - self.low_per_m)
 
     def config(self) -> dict:
-        return {"distribution": "UniformBeta", "low_per_m": self.low_per_m,
-                "high_per_m": self.high_per_m}
+        return _with_contrast(self, {"distribution": "UniformBeta", "low_per_m": self.low_per_m,
+                "high_per_m": self.high_per_m})
 
 
 class LogUniformBeta(FogDensitySampler):
@@ -240,8 +248,8 @@ class LogUniformBeta(FogDensitySampler):
         return self.low_per_m * (self.high_per_m / self.low_per_m) ** u
 
     def config(self) -> dict:
-        return {"distribution": "LogUniformBeta", "low_per_m": self.low_per_m,
-                "high_per_m": self.high_per_m}
+        return _with_contrast(self, {"distribution": "LogUniformBeta", "low_per_m": self.low_per_m,
+                "high_per_m": self.high_per_m})
 
 
 class DiscreteBeta(FogDensitySampler):
@@ -279,8 +287,8 @@ class DiscreteBeta(FogDensitySampler):
         return out
 
     def config(self) -> dict:
-        return {"distribution": "DiscreteBeta", "values_per_m": list(self.values_per_m),
-                "weights": list(self.weights)}
+        return _with_contrast(self, {"distribution": "DiscreteBeta", "values_per_m": list(self.values_per_m),
+                "weights": list(self.weights)})
 
 
 class DiscreteMOR(DiscreteBeta):
@@ -315,15 +323,66 @@ SAMPLERS = {c.__name__: c for c in (FixedBeta, FixedMOR, UniformMOR, UniformBeta
 
 
 def sampler_from_dict(d: dict, name: str = "beta") -> FogDensitySampler:
-    """Inverse of :meth:`FogDensitySampler.config`."""
+    """Inverse of :meth:`FogDensitySampler.config`: a sampler from a plain dict (JSON / YAML).
+
+    ``{"type": "UniformMOR", "low_m": 150, "high_m": 600}`` (``"distribution"`` is accepted for
+    ``"type"``); a ``Curriculum`` dict holds its ``stages`` as such dicts (and its current
+    ``stage``). ``sampler_from_dict(s.config())`` draws what ``s`` draws.
+
+    >>> sampler_from_dict({"type": "LogUniformBeta", "low_per_m": 0.002, "high_per_m": 0.05})
+    LogUniformBeta(low_per_m=0.002, high_per_m=0.05)
+    """
+    if not isinstance(d, dict):
+        raise FogsimInputError(f"{name}={d!r}: expected a dict with a 'type' key")
     kind = d.get("type", d.get("distribution"))
-    if kind not in SAMPLERS:
-        raise FogsimInputError(f"{name}={d!r}: expected 'type' one of {', '.join(SAMPLERS)}")
     kwargs = {k: v for k, v in d.items() if k not in ("type", "distribution")}
+    if kind == "Curriculum":
+        from fogsim.augment.curriculum import Curriculum
+
+        stage = kwargs.pop("stage", 0)
+        stages = kwargs.pop("stages", None)
+        if not isinstance(stages, (list, tuple)):
+            raise FogsimInputError(f"{name}: a Curriculum dict needs 'stages': a list of samplers")
+        try:
+            cur = Curriculum([as_density_sampler(s, f"{name}.stages[{i}]") for i, s in enumerate(stages)],
+                             **kwargs)
+        except TypeError as exc:
+            raise FogsimInputError(f"{name}={d!r}: {exc}") from None
+        cur.set_stage(int(stage))
+        return cur
+    if kind not in SAMPLERS:
+        raise FogsimInputError(f"{name}={d!r}: expected 'type' one of {', '.join(SAMPLERS)}, Curriculum")
+    if kind in ("DiscreteBeta", "DiscreteMOR") and "weights" in kwargs and kwargs["weights"] is None:
+        del kwargs["weights"]
     try:
         return SAMPLERS[kind](**kwargs)
     except TypeError as exc:
         raise FogsimInputError(f"{name}={d!r}: {exc}") from None
+
+
+def density_sampler(beta: Any = None, *, mor_range: Sequence[float] | None = None,
+                    beta_range: Sequence[float] | None = None,
+                    default: Any = "foggy_cityscapes") -> FogDensitySampler:
+    """The density of an integration from one of ``beta`` (any :func:`as_density_sampler` spec:
+    a sampler, a plain dict, a number, a name), ``mor_range=(lo_m, hi_m)`` (:class:`UniformMOR`)
+    or ``beta_range=(lo, hi)`` in 1/m (:class:`UniformBeta`); none of them: ``default``.
+
+    >>> density_sampler(mor_range=(150, 600))
+    UniformMOR(low_m=150.0, high_m=600.0, contrast=0.05)
+    >>> density_sampler(beta_range=[0.005, 0.02])
+    UniformBeta(low_per_m=0.005, high_per_m=0.02)
+    """
+    given = [n for n, v in (("beta", beta), ("mor_range", mor_range), ("beta_range", beta_range))
+             if v is not None]
+    if len(given) > 1:
+        raise FogsimInputError(f"{' and '.join(given)}: give the fog density once")
+    for nm, rng in (("mor_range", mor_range), ("beta_range", beta_range)):
+        if rng is None:
+            continue
+        if isinstance(rng, (str, bytes, dict)) or not hasattr(rng, "__len__") or len(rng) != 2:
+            raise FogsimInputError(f"{nm}={rng!r}: expected (low, high)")
+        return UniformMOR(*rng) if nm == "mor_range" else UniformBeta(*rng)
+    return as_density_sampler(default if beta is None else beta)
 
 
 def as_density_sampler(spec: Any, name: str = "beta") -> FogDensitySampler:

@@ -13,19 +13,29 @@ before the point feature encoder; if ``label_column=True`` add the column to
 ``POINT_FEATURE_ENCODING.src_feature_list``. mmdetection3d: put it in the pipeline after
 ``LoadPointsFromFile`` (``dict(type=...)`` registration is left to the user: ``TRANSFORMS.register_module()(LidarFogAugmentor)``).
 
-Seeding: the augmentor owns a ``numpy.random.Generator``. In DataLoader workers call
-:meth:`LidarFogAugmentor.reseed` from ``worker_init_fn`` (e.g. with the worker's torch seed), or
-every worker repeats the same draws.
+mmdetection3d points: ``attribute_dims`` is respected -- with ``shift_height=True`` the
+intensity is the first column after x, y, z that is not an attribute (column 4), and the height
+column moves with the z of a fog return; per-point ``pts_semantic_mask`` / ``pts_instance_mask``
+(``mask_keys``) are filtered with the points that are dropped.
+
+Seeding, per DataLoader worker by default: the augmentor owns a ``numpy.random.Generator``; in a
+``torch.utils.data`` worker it is re-derived from ``(seed, worker id, torch.initial_seed())`` at
+the first call in that worker (``torch.initial_seed()`` there is torch's per-worker seed, or what
+a ``worker_init_fn`` such as OpenPCDet's set), so workers draw different fog, every epoch of
+non-persistent workers draws anew, and a run is reproducible when the main process seeds torch.
+In the main process ``seed`` is used as given. A ``numpy.random.Generator`` passed as ``seed``
+is used everywhere as it is; ``worker_seeding=False`` restores one stream for all.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numpy as np
 
-from fogsim.augment.samplers import as_density_sampler
+from fogsim.augment.samplers import density_sampler
 from fogsim.errors import FogsimInputError
 from fogsim.lidar.sensors import get_sensor
 from fogsim.lidar.simulate import fog_points
@@ -62,6 +72,19 @@ class LidarFogAugmentor:
         Source of the density draws and of the range noise.
     range_noise : bool
         Pass the generator to :func:`fog_points` for SNR-based range noise (False: none).
+    mor_range, beta_range : (low, high), optional
+        Instead of ``beta``: MOR ~ U(low, high) metres, or beta ~ U(low, high) 1/m.
+    mask_keys : sequence of str
+        Per-point arrays filtered with the points (rows of dropped points removed), e.g.
+        mmdetection3d's ``pts_semantic_mask`` / ``pts_instance_mask``.
+    fog_return_mask_values : dict, optional
+        ``{mask_key: value}`` written at the rows that became fog returns (e.g. an ignore index),
+        None: fog returns keep the label of the point they replace.
+    intensity_column : int, optional
+        Column of the intensity (default: 3, or for mmdetection3d points the first column after
+        x, y, z that ``attribute_dims`` does not name).
+    worker_seeding : bool
+        Re-derive the generator per DataLoader worker (see the module docstring).
     fog_key : str or None
         One sample, one fog: when ``data[fog_key]`` holds a fog (a :class:`~fogsim.physics.fog.Fog`
         or its ``stated()`` dict, e.g. drawn for the camera of the same sample), it is used
@@ -71,13 +94,23 @@ class LidarFogAugmentor:
         ``soft_gain``, ...); ``mode`` is always ``physical``.
     """
 
-    def __init__(self, beta: Any = "foggy_cityscapes", *, sensor: Any = "hdl64",
+    def __init__(self, beta: Any = None, *, mor_range: Any = None, beta_range: Any = None,
+                 sensor: Any = "hdl64",
                  intensity_scale: str = "unit", points_key: str = "points",
                  label_column: bool = False, label_key: str | None = "fog_labels",
                  params_key: str | None = "fog_params", p: float = 1.0,
                  seed: int | np.random.Generator | None = None, range_noise: bool = True,
-                 fog_key: str | None = "fog", **fog_kwargs: Any) -> None:
-        self.beta = as_density_sampler(beta)
+                 fog_key: str | None = "fog",
+                 mask_keys: Any = ("pts_semantic_mask", "pts_instance_mask"),
+                 fog_return_mask_values: dict | None = None, intensity_column: int | None = None,
+                 worker_seeding: bool = True, **fog_kwargs: Any) -> None:
+        self.beta = density_sampler(beta, mor_range=mor_range, beta_range=beta_range)
+        self.mask_keys = tuple(mask_keys or ())
+        self.fog_return_mask_values = dict(fog_return_mask_values or {})
+        if intensity_column is not None and (not isinstance(intensity_column, int) or intensity_column < 3):
+            raise FogsimInputError(f"intensity_column={intensity_column!r}: expected an int >= 3")
+        self.intensity_column = intensity_column
+        self.worker_seeding = bool(worker_seeding)
         self.fog_key = fog_key
         self.sensor = get_sensor(sensor)
         self.intensity_scale = intensity_scale
@@ -100,13 +133,43 @@ class LidarFogAugmentor:
         self.reseed(seed)
 
     def reseed(self, seed: int | np.random.Generator | None) -> None:
-        """Replace the generator (e.g. per DataLoader worker in ``worker_init_fn``)."""
-        if seed is None or isinstance(seed, (int, np.integer)):
-            self.rng = np.random.default_rng(seed)
-        elif isinstance(seed, np.random.Generator):
-            self.rng = seed
-        else:
+        """Replace the seed (an int, None) or the generator itself (a ``numpy.random.Generator``,
+        then used in every process as it is)."""
+        if isinstance(seed, bool) or not (seed is None or isinstance(seed, (int, np.integer, np.random.Generator))):
             raise FogsimInputError(f"seed={seed!r}: expected an int, a numpy.random.Generator or None")
+        self._seed = seed
+        self._rng = seed if isinstance(seed, np.random.Generator) else None
+        self._rng_key: Any = "fixed" if isinstance(seed, np.random.Generator) else None
+
+    @staticmethod
+    def _stream() -> Any:
+        """("worker", id, torch seed) inside a torch DataLoader worker, else "main"."""
+        tud = sys.modules.get("torch.utils.data")
+        info = tud.get_worker_info() if tud is not None else None
+        if info is None:
+            return "main"
+        return ("worker", int(info.id), int(sys.modules["torch"].initial_seed()))
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The generator of this process (re-derived once per DataLoader worker)."""
+        if self._rng_key == "fixed":
+            return self._rng
+        key = self._stream() if self.worker_seeding else "main"
+        if self._rng is None or key != self._rng_key:
+            if key == "main":
+                self._rng = np.random.default_rng(self._seed)
+            else:
+                _, wid, tseed = key
+                base = [] if self._seed is None else [int(self._seed)]
+                self._rng = np.random.default_rng(np.random.SeedSequence(
+                    [*base, wid, tseed & 0xFFFFFFFFFFFFFFFF]))
+            self._rng_key = key
+        return self._rng
+
+    @rng.setter
+    def rng(self, value: np.random.Generator) -> None:
+        self.reseed(value)
 
     def sample_parameters(self) -> dict[str, Any]:
         """Draw the parameters of one call: the fog medium (as its ``stated()`` dict), its beta
@@ -132,8 +195,15 @@ class LidarFogAugmentor:
         return {"beta_per_m": med.sigma_t_per_m, "mor_m": med.mor_m, "applied": True,
                 "fog": med.stated()}
 
-    def __call__(self, data: dict) -> dict:
-        """Fog ``data[points_key]`` in place of the dict entry; returns the same dict."""
+    def __call__(self, data: dict | None = None, *, data_dict: dict | None = None) -> dict:
+        """Fog ``data[points_key]`` in place of the dict entry; returns the same dict.
+
+        ``data_dict=`` is OpenPCDet's keyword (``DataAugmentor.forward`` calls
+        ``aug(data_dict=...)``)."""
+        if data_dict is not None:
+            if data is not None:
+                raise FogsimInputError("data and data_dict: give the sample once")
+            data = data_dict
         if not isinstance(data, dict):
             raise FogsimInputError(f"data: expected a dict with {self.points_key!r}, got "
                                    f"{type(data).__name__}")
@@ -151,24 +221,60 @@ class LidarFogAugmentor:
             out[self.fog_key] = params["fog"]
         return out
 
+    transform = __call__  # mmcv ``BaseTransform`` style: ``transform(results) -> results``
+
+    def _intensity_column(self, points: np.ndarray, wrapper: Any) -> int:
+        if self.intensity_column is not None:
+            col = self.intensity_column
+        else:
+            dims = getattr(wrapper, "attribute_dims", None) or {}
+            named: set[int] = set()
+            for v in dims.values():
+                named.update(int(c) for c in (v if isinstance(v, (list, tuple)) else [v]))
+            free = [c for c in range(3, points.shape[1]) if c not in named]
+            col = free[0] if free else 3
+        if points.ndim != 2 or col >= points.shape[1]:
+            raise FogsimInputError(f"{self.points_key}: expected an (N, F) array with an intensity "
+                                   f"column {col}, got shape {points.shape}")
+        return col
+
     def apply(self, data: dict, points: np.ndarray, params: dict[str, Any],
               wrapper: Any = None) -> dict:
         """Apply given parameters (``sample_parameters()`` output) to ``points``; fills ``data``."""
+        if points.ndim != 2 or points.shape[1] < 4:
+            raise FogsimInputError(f"{self.points_key}: expected an (N, F) array with F >= 4, "
+                                   f"got shape {points.shape}")
+        n = points.shape[0]
         if params["applied"]:
             from fogsim.physics.medium import medium_from_dict
 
             fog = medium_from_dict(params["fog"]) if params.get("fog") else Fog.from_beta(params["beta_per_m"])
-            res = fog_points(points, fog, sensor=self.sensor, mode="physical",
+            icol = self._intensity_column(points, wrapper)
+            perm = [0, 1, 2, icol] + [c for c in range(3, points.shape[1]) if c != icol]
+            work = points if icol == 3 else points[:, perm]
+            res = fog_points(work, fog, sensor=self.sensor, mode="physical",
                              intensity_scale=self.intensity_scale,
                              rng=self.rng if self.range_noise else None, **self.fog_kwargs)
-            out, labels = res.points, res.labels_out
+            out, labels, kept = res.points, res.labels_out, res.kept
+            if icol != 3:
+                out = out[:, np.argsort(perm)]
+            dims = getattr(wrapper, "attribute_dims", None) or {}
+            if isinstance(dims.get("height"), (int, np.integer)):  # height above the floor moves with z
+                hc = int(dims["height"])
+                out[:, hc] += out[:, 2] - points[kept, 2].astype(out.dtype)
             counts = res.counts()
         else:
-            if points.ndim != 2 or points.shape[1] < 4:
-                raise FogsimInputError(f"{self.points_key}: expected an (N, F) array with F >= 4, "
-                                       f"got shape {points.shape}")
-            out, labels = points.copy(), np.zeros(points.shape[0], np.uint8)
-            counts = {"unchanged": int(points.shape[0])}
+            out, labels, kept = points.copy(), np.zeros(n, np.uint8), np.ones(n, bool)
+            counts = {"unchanged": int(n)}
+        for key in self.mask_keys:
+            m = data.get(key)
+            if m is None or not hasattr(m, "__len__") or len(m) != n:
+                continue
+            m = np.asarray(m)[kept]
+            if key in self.fog_return_mask_values:
+                m = m.copy()
+                m[labels == 2] = self.fog_return_mask_values[key]
+            data[key] = m
         if self.label_column:
             out = np.concatenate([out, labels[:, None].astype(out.dtype)], axis=1)
         if wrapper is None:

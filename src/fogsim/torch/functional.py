@@ -390,3 +390,60 @@ def compose(images: torch.Tensor, t: torch.Tensor, airlight: torch.Tensor, *,
         return linear_to_srgb_u8(v)
     out = linear_to_srgb(v)
     return out if u8 else out.to(images.dtype)
+
+
+# -- unknown depth --------------------------------------------------------------------------------
+def _shift(x: torch.Tensor, dy: int, dx: int, fill: float) -> torch.Tensor:
+    """``out[..., y, x] = x[..., y + dy, x + dx]``, ``fill`` outside the image."""
+    if dy == 0 and dx == 0:
+        return x
+    h, w = x.shape[-2:]
+    out = torch.full_like(x, fill)
+    ys, yd = (slice(dy, h), slice(0, h - dy)) if dy >= 0 else (slice(0, h + dy), slice(-dy, h))
+    xs, xd = (slice(dx, w), slice(0, w - dx)) if dx >= 0 else (slice(0, w + dx), slice(-dx, w))
+    if (ys.stop - ys.start) > 0 and (xs.stop - xs.start) > 0:
+        out[..., yd, xd] = x[..., ys, xs]
+    return out
+
+
+def fill_nearest(depth: torch.Tensor, invalid: torch.Tensor) -> torch.Tensor:
+    """Unknown pixels take the depth of the nearest valid pixel of their image, on the device.
+
+    ``depth`` and ``invalid`` are ``(B, 1, H, W)``. A jump-flood fill (Rong & Tan 2006) with a
+    final step-1 pass (1+JFA): ``ceil(log2 max(H, W)) + 1`` rounds of 9 shifted candidates, no host
+    round-trip. The chosen pixel is at the Euclidean nearest distance for all but a tiny fraction
+    of pixels (where it is a near-nearest one); ties may pick another pixel than SciPy's
+    ``distance_transform_edt`` (:func:`fogsim.image.fill_invalid_nearest`, used on CPU).
+    Images without a valid pixel keep their values.
+    """
+    b, _, h, w = depth.shape
+    dev = depth.device
+    big = float(4 * (h + w) + 8)
+    yy = torch.arange(h, device=dev, dtype=torch.float32).view(1, 1, h, 1).expand(b, 1, h, w)
+    xx = torch.arange(w, device=dev, dtype=torch.float32).view(1, 1, 1, w).expand(b, 1, h, w)
+    sy = torch.where(invalid, torch.full_like(yy, -big), yy)
+    sx = torch.where(invalid, torch.full_like(xx, -big), xx)
+    best = torch.where(invalid, torch.full_like(yy, math.inf), torch.zeros_like(yy))
+    step = 1
+    while step * 2 < max(h, w):
+        step *= 2
+    steps = []
+    while step >= 1:
+        steps.append(step)
+        step //= 2
+    steps.append(1)
+    for s in steps:
+        for dy in (-s, 0, s):
+            for dx in (-s, 0, s):
+                if dy == 0 and dx == 0:
+                    continue
+                cy, cx = _shift(sy, dy, dx, -big), _shift(sx, dy, dx, -big)
+                dist2 = (cy - yy) ** 2 + (cx - xx) ** 2
+                take = dist2 < best
+                best = torch.where(take, dist2, best)
+                sy = torch.where(take, cy, sy)
+                sx = torch.where(take, cx, sx)
+    ok = torch.isfinite(best)
+    idx = (sy.clamp(0, h - 1) * w + sx.clamp(0, w - 1)).to(torch.int64)
+    src = torch.gather(depth.reshape(b, 1, h * w), 2, idx.reshape(b, 1, h * w)).view(b, 1, h, w)
+    return torch.where(invalid & ok, src, depth)

@@ -24,15 +24,19 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
-from fogsim.augment.samplers import FogDensitySampler, as_density_sampler
+from fogsim.augment.samplers import FogDensitySampler, density_sampler
 from fogsim.errors import FogsimInputError
 from fogsim.physics.fog import REFERENCE_WAVELENGTH_NM, RGB_WAVELENGTHS_NM
 from fogsim.torch import functional as F
 
 __all__ = ["FogParameterSampler", "PhysicalFog", "params_to_records"]
+
+#: Policies for unknown depth pixels, as :class:`fogsim.image.FogConfig` ``invalid``.
+INVALID_POLICIES = ("nearest", "error")
 
 
 def _check_depth_stats(nan: int, dmin: float, dmax: float) -> None:
@@ -61,14 +65,18 @@ class FogParameterSampler:
     ----------
     beta : sampler spec
         A :mod:`fogsim.augment` sampler or curriculum (``UniformMOR``, ``LogUniformBeta``,
-        ``DiscreteBeta``, ``FixedBeta``, ``Curriculum``...), a fixed beta in 1/m, or
-        ``"foggy_cityscapes"`` (beta in {0.005, 0.01, 0.02} 1/m, equally likely).
+        ``DiscreteBeta``, ``FixedBeta``, ``Curriculum``...), a plain dict such as ``{"type":
+        "UniformMOR", "low_m": 150, "high_m": 600}``, a fixed beta in 1/m, or
+        ``"foggy_cityscapes"`` (beta in {0.005, 0.01, 0.02} 1/m, equally likely; the default).
     p : float
         Probability that a sample gets fog; the others get beta = 0 (the identity).
+    mor_range, beta_range : (low, high), optional
+        Instead of ``beta``: MOR uniform in metres, or beta uniform in 1/m.
     """
 
-    def __init__(self, beta: Any = "foggy_cityscapes", p: float = 1.0) -> None:
-        self.beta: FogDensitySampler = as_density_sampler(beta)
+    def __init__(self, beta: Any = None, p: float = 1.0, *, mor_range: Any = None,
+                 beta_range: Any = None) -> None:
+        self.beta: FogDensitySampler = density_sampler(beta, mor_range=mor_range, beta_range=beta_range)
         if not (isinstance(p, (int, float)) and 0.0 <= p <= 1.0):
             raise FogsimInputError(f"p={p!r}: expected a probability in [0, 1]")
         self.p = float(p)
@@ -137,9 +145,20 @@ class PhysicalFog(nn.Module):
     compute_dtype : torch.dtype, optional
         float32 by default (float64 for float64 images).
     check_values : bool
-        Check depth for NaN, negative and normalised (non-metric, max <= 1) values and float
-        images for [0, 1] (one device synchronisation per call). False: metadata checks only,
-        fully asynchronous.
+        Scan the depth for unknown pixels (handled by ``invalid``), negative and normalised
+        (non-metric, max <= 1) values, float images for [0, 1] and a given airlight for [0, 1]:
+        one device synchronisation per call in all. False: metadata checks only, fully
+        asynchronous (unknown pixels are then filled only where ``valid_mask`` marks them).
+    invalid : {"nearest", "error"}
+        Unknown depth pixels (NaN, ``valid_mask`` False, and 0 when ``zero_is_invalid``), as in
+        :func:`fogsim.image.fog_image`: filled from the nearest valid pixel of the same image
+        (SciPy's exact Euclidean transform on CPU; a jump-flood fill on other devices, no host
+        round-trip), or refused.
+    zero_is_invalid : bool
+        Depth 0 marks "no measurement" (KITTI, LiDAR-projected sparse depth), not 0 m (default).
+    depth_source : callable | DepthSource | local checkpoint directory, optional
+        Estimates metric z-depth ``(B, 1, H, W)`` from the batch when ``forward`` gets no depth
+        (:mod:`fogsim.integrations.depth_source`; never downloads).
     airlight_backend : {"auto", "torch", "numpy"}
         Estimator implementation: batched torch ops on the device, or numpy per image for CPU
         tensors (``auto``: numpy on CPU, where it is faster; the same pixel either way).
@@ -158,12 +177,14 @@ class PhysicalFog(nn.Module):
     (torch.uint8, (2,))
     """
 
-    def __init__(self, beta: Any = "foggy_cityscapes", *, mode: str = "physical",
+    def __init__(self, beta: Any = None, *, mor_range: Any = None, beta_range: Any = None,
+                 mode: str = "physical",
                  airlight: Any = "reference", depth_type: str = "z", intrinsics: Any = None,
                  pixel_origin: int = 0, p: float = 1.0, angstrom_exponent: float = 0.0,
                  output: str = "auto", compute_dtype: torch.dtype | None = None,
                  check_values: bool = True, return_params: bool = True, window: int = 15,
-                 airlight_backend: str = "auto") -> None:
+                 airlight_backend: str = "auto", invalid: str = "nearest",
+                 zero_is_invalid: bool = True, depth_source: Any = None) -> None:
         super().__init__()
         from fogsim.image.compose import normalize_mode
 
@@ -178,7 +199,17 @@ class PhysicalFog(nn.Module):
             raise FogsimInputError(f"airlight={airlight!r}: expected 'reference' or R,G,B in [0, 1]")
         if compute_dtype is not None and compute_dtype not in (torch.float32, torch.float64):
             raise FogsimInputError(f"compute_dtype={compute_dtype!r}: expected torch.float32 or float64")
-        self.sampler = FogParameterSampler(beta, p)
+        if invalid not in INVALID_POLICIES:
+            raise FogsimInputError(f"invalid={invalid!r}: expected 'nearest' or 'error'")
+        self.sampler = FogParameterSampler(beta, p, mor_range=mor_range, beta_range=beta_range)
+        self.invalid = invalid
+        self.zero_is_invalid = bool(zero_is_invalid)
+        from fogsim.integrations.depth_source import as_depth_source
+
+        self.depth_source = as_depth_source(depth_source)
+        if self.depth_source is not None and depth_type != "z":
+            raise FogsimInputError("depth_source: monocular depth is planar z-depth; use "
+                                   "depth_type='z' with the camera's intrinsics")
         self.mode = mode
         self.airlight = airlight
         self.depth_type = depth_type
@@ -204,7 +235,7 @@ class PhysicalFog(nn.Module):
         return self.sampler.generate_parameters(batch_shape, generator, device)
 
     # -- validation -----------------------------------------------------------------------------
-    def _check(self, images: Any, depth: Any, values: bool = True) -> torch.Tensor:
+    def _check(self, images: Any, depth: Any, values: bool = False) -> torch.Tensor:
         if not isinstance(images, torch.Tensor):
             raise FogsimInputError(f"images: expected a torch.Tensor (B, 3, H, W), got {type(images).__name__}")
         if images.ndim != 4 or images.shape[1] != 3:
@@ -228,42 +259,83 @@ class PhysicalFog(nn.Module):
         if not depth.is_floating_point():
             raise FogsimInputError(f"depth: integer dtype {depth.dtype}; expected float metres "
                                    "(convert raw sensor units first, e.g. KITTI uint16 / 256)")
-        if self.check_values and values:
-            self._check_values(images, depth)
         return depth
 
-    @staticmethod
-    def _check_values(images: torch.Tensor, depth: torch.Tensor) -> None:
-        if depth.device.type == "cpu" and not images.is_floating_point():
-            from fogsim.torch._cpu_kernels import scan_depth
+    # -- value scan (one synchronisation) ---------------------------------------------------------
+    def _invalid_map(self, depth: torch.Tensor) -> torch.Tensor:
+        """Unknown pixels of a (B, 1, H, W) depth: NaN, and 0 when ``zero_is_invalid``."""
+        d = depth.detach()
+        inv = torch.isnan(d)
+        return inv | (d == 0) if self.zero_is_invalid else inv
 
-            nan, dmin, dmax, _ = scan_depth(depth.detach().contiguous().numpy())
-            _check_depth_stats(nan, dmin, dmax)
-            return
-        # NaN propagates through amin/amax: one pass, one synchronisation (two with sky present)
-        ext = [*torch.aminmax(depth.detach())]
+    def _scan(self, images: torch.Tensor, depth: torch.Tensor,
+              airlight: torch.Tensor | None) -> tuple[int, int]:
+        """Every value check of a call from one host read (``tolist`` of one stacked tensor):
+        the unknown-pixel count, images with no valid pixel, depth min / largest finite value,
+        float image range and a given airlight's range. Raises on bad values; returns
+        (unknown pixels, images without a valid pixel)."""
+        d = depth.detach()
+        nan = torch.isnan(d)
+        inv = nan | (d == 0) if self.zero_is_invalid else nan
+        inf = torch.full((), math.inf, dtype=d.dtype, device=d.device)
+        ext = [inv.sum(), inv.flatten(1).all(1).sum(), torch.where(nan, inf, d).amin(),
+               torch.where(inv | torch.isinf(d), -inf, d).amax()]
         if images.is_floating_point():
             ext += [*torch.aminmax(images.detach())]
-        vals = torch.stack([e.to(torch.float64) for e in ext]).tolist()
-        dmin, dmax = vals[0], vals[1]
-        nan = int(math.isnan(dmin) or math.isnan(dmax))
-        if not nan and dmin >= 0 and math.isinf(dmax):
-            d = depth.detach()
-            dmax = float(torch.where(torch.isinf(d), torch.zeros_like(d), d).amax())
-        _check_depth_stats(nan, dmin, dmax)
-        if len(vals) == 4:
-            imin, imax = vals[2], vals[3]
+        if airlight is not None:
+            ext += [*torch.aminmax(airlight.detach())]
+        vals = torch.stack([e.to(torch.float64) for e in ext]).tolist()  # the one sync
+        n_inv, n_empty, dmin, dmax = int(vals[0]), int(vals[1]), vals[2], vals[3]
+        _check_depth_stats(0, 0.0 if dmin == math.inf else dmin, dmax)
+        rest = vals[4:]
+        if images.is_floating_point():
+            imin, imax = rest[:2]
+            rest = rest[2:]
             if not (math.isfinite(imin) and math.isfinite(imax)) or imin < 0 or imax > 1:
                 raise FogsimInputError(f"images: float values must be finite and in [0, 1] "
                                        f"(min {imin:g}, max {imax:g})")
+        if airlight is not None and not (rest[0] >= 0 and rest[1] <= 1):
+            raise FogsimInputError("airlight: expected values in [0, 1] (sRGB-encoded; scale "
+                                   "8-bit values by 1/255)")
+        self._check_invalid_count(n_inv, n_empty)
+        return n_inv, n_empty
+
+    def _check_invalid_count(self, n_inv: int, n_empty: int) -> None:
+        if n_inv and self.invalid == "error":
+            what = "NaN or 0" if self.zero_is_invalid else "NaN"
+            raise FogsimInputError(f"depth: contains {n_inv} unknown pixels ({what}, or outside "
+                                   "valid_mask) (invalid='error'); mark sky as inf, or use "
+                                   "invalid='nearest'")
+        if n_empty:
+            raise FogsimInputError(f"depth: {n_empty} image(s) with no valid depth pixel to fill from")
+
+    def _fill(self, depth: torch.Tensor, invalid: torch.Tensor) -> torch.Tensor:
+        """Unknown pixels take the depth of the nearest valid pixel of their image."""
+        if depth.device.type == "cpu":
+            from fogsim.image.depth_fill import fill_invalid_nearest
+
+            d = depth.detach().to(torch.float64).numpy()[:, 0]
+            m = invalid.numpy()[:, 0]
+            out = [torch.from_numpy(fill_invalid_nearest(d[i], m[i])) if m[i].any()
+                   else torch.from_numpy(d[i]) for i in range(d.shape[0])]
+            return torch.stack(out)[:, None].to(depth.dtype)
+        return F.fill_nearest(depth, invalid)
 
     def _airlight(self, images: torch.Tensor, params: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        L = self._given_airlight(images, params)
+        if L is None:
+            return F.estimate_airlight_reference(images, self.window, backend=self.airlight_backend)
+        rc = torch.full((images.shape[0], 2), -1, dtype=torch.int64, device=images.device)
+        return L, rc
+
+    def _given_airlight(self, images: torch.Tensor, params: dict) -> torch.Tensor | None:
+        """The given airlight as a (B, 3) tensor (no host read), or None to estimate it."""
         b = images.shape[0]
         given = params.get("airlight", None)
         if given is None and not (isinstance(self.airlight, str)):
             given = self.airlight
         if given is None:
-            return F.estimate_airlight_reference(images, self.window, backend=self.airlight_backend)
+            return None
         if isinstance(given, torch.Tensor):
             if given.device != images.device:
                 raise FogsimInputError(f"airlight: on {given.device}, but the images are on "
@@ -280,16 +352,12 @@ class PhysicalFog(nn.Module):
             L = L.expand(b, 3)
         if L.shape != (b, 3):
             raise FogsimInputError(f"airlight: shape {tuple(L.shape)}; expected (3,) or ({b}, 3)")
-        if self.check_values:
-            if not bool(((L >= 0) & (L <= 1)).all()):
-                raise FogsimInputError("airlight: expected values in [0, 1] (sRGB-encoded; scale "
-                                       "8-bit values by 1/255)")
-        rc = torch.full((b, 2), -1, dtype=torch.int64, device=images.device)
-        return L, rc
+        return L
 
-    def _distance(self, depth: torch.Tensor, intrinsics: Any, cdt: torch.dtype) -> torch.Tensor:
+    def _distance_factor(self, depth: torch.Tensor, intrinsics: Any, cdt: torch.dtype) -> torch.Tensor | None:
+        """Per-pixel D / z, (B, 1, H, W) (None for ``depth_type="distance"``)."""
         if self.depth_type == "distance":
-            return depth.to(cdt)
+            return None
         cam = intrinsics if intrinsics is not None else self.intrinsics
         if cam is None:
             raise FogsimInputError("depth: z-depth needs camera intrinsics to become ray distance; "
@@ -305,13 +373,16 @@ class PhysicalFog(nn.Module):
             except TypeError:
                 key = None
         if key is not None and self._factor_cache is not None and self._factor_cache[0] == key:
-            factor = self._factor_cache[1]
-        else:
-            k, origin = F.intrinsics_tensor(cam, b, depth.device, self.pixel_origin)
-            factor = F.distance_factor(h, w, k, origin, conv).to(cdt)
-            if key is not None:
-                self._factor_cache = (key, factor)
-        return depth.to(cdt) * factor
+            return self._factor_cache[1]
+        k, origin = F.intrinsics_tensor(cam, b, depth.device, self.pixel_origin)
+        factor = F.distance_factor(h, w, k, origin, conv).to(cdt)
+        if key is not None:
+            self._factor_cache = (key, factor)
+        return factor
+
+    def _distance(self, depth: torch.Tensor, intrinsics: Any, cdt: torch.dtype) -> torch.Tensor:
+        factor = self._distance_factor(depth, intrinsics, cdt)
+        return depth.to(cdt) if factor is None else depth.to(cdt) * factor
 
     def _beta(self, params: dict, images: torch.Tensor) -> torch.Tensor:
         if "beta_per_m" not in params:
@@ -332,20 +403,37 @@ class PhysicalFog(nn.Module):
             beta = beta[:, None] * scale
         return beta
 
+    def _check_mask(self, valid_mask: Any, depth: torch.Tensor) -> torch.Tensor | None:
+        if valid_mask is None:
+            return None
+        if not isinstance(valid_mask, torch.Tensor):
+            raise FogsimInputError(f"valid_mask: expected a bool torch.Tensor (B, 1, H, W), got "
+                                   f"{type(valid_mask).__name__}")
+        if valid_mask.device != depth.device:
+            raise FogsimInputError(f"valid_mask: on {valid_mask.device}, but the depth is on {depth.device}")
+        m = valid_mask.unsqueeze(1) if valid_mask.ndim == 3 else valid_mask
+        if tuple(m.shape) != tuple(depth.shape):
+            raise FogsimInputError(f"valid_mask: shape {tuple(valid_mask.shape)} does not match the "
+                                   f"depth {tuple(depth.shape)}")
+        return m if m.dtype == torch.bool else m != 0
+
     # -- applying -------------------------------------------------------------------------------
     def apply(self, images: torch.Tensor, depth: torch.Tensor, params: dict[str, Any],
-              intrinsics: Any = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+              intrinsics: Any = None, valid_mask: torch.Tensor | None = None
+              ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Fog ``images`` with given parameters (deterministic; differentiable in beta, airlight).
 
         Parameters
         ----------
         images : Tensor (B, 3, H, W), uint8 or float in [0, 1] (sRGB-encoded)
         depth : Tensor (B, 1, H, W) or (B, H, W), float metres (z-depth or distance, see
-            ``depth_type``); ``inf`` = sky
+            ``depth_type``); ``inf`` = sky; NaN (and 0 with ``zero_is_invalid``) = unknown
         params : dict
             ``beta_per_m`` (B,) or (B, 3) in 1/m; optional ``airlight`` (B, 3) or (3,).
         intrinsics : optional
             Overrides the module's camera.
+        valid_mask : Tensor (B, 1, H, W) or (B, H, W) bool, optional
+            False where the depth is unknown (handled by ``invalid``).
 
         Returns
         -------
@@ -354,17 +442,30 @@ class PhysicalFog(nn.Module):
             (B, 3), ``airlight_rc`` (B, 2; -1 when given), ``applied`` (B,)
         """
         depth = self._check(images, depth, values=False)
+        mask = self._check_mask(valid_mask, depth)
+        if mask is not None:
+            depth = depth.masked_fill(~mask, math.nan)  # unknown = NaN from here on
         cdt = self.compute_dtype or (torch.float64 if images.dtype == torch.float64 else torch.float32)
         beta = self._beta(params, images)
-        dist = self._distance(depth, intrinsics, cdt)
-        if self._cpu_fast_path(images, dist, beta, params):
+        given = self._given_airlight(images, params)
+        if self._cpu_fast_path(images, depth, beta, given):
             # the value checks run inside the fused per-image kernels (one pass over the distance)
-            foggy, L, rc = self._apply_cpu_u8(images, dist, beta, params, depth)
+            foggy, L, rc = self._apply_cpu(images, depth, beta, given, intrinsics, cdt)
         else:
             if self.check_values:
-                self._check_values(images, depth)
+                n_inv, _ = self._scan(images, depth, given)
+                fill = n_inv > 0 and self.invalid == "nearest"
+            else:
+                fill = mask is not None
+            if fill:
+                depth = self._fill(depth, self._invalid_map(depth))
+            dist = self._distance(depth, intrinsics, cdt)
             t = F.transmittance(dist, beta)
-            L, rc = self._airlight(images, params)
+            if given is None:
+                L, rc = F.estimate_airlight_reference(images, self.window, backend=self.airlight_backend)
+            else:
+                L, rc = given, torch.full((images.shape[0], 2), -1, dtype=torch.int64,
+                                          device=images.device)
             foggy = F.compose(images, t, L, mode=self.mode, output=self.output, compute_dtype=cdt)
         b0 = params["beta_per_m"] if isinstance(params["beta_per_m"], torch.Tensor) else beta
         used = {"beta_per_m": b0, "mor_m": -math.log(self.sampler.beta.contrast) / b0,
@@ -374,56 +475,94 @@ class PhysicalFog(nn.Module):
             used["beta_rgb_per_m"] = beta
         return foggy, used
 
-    def _cpu_fast_path(self, images: torch.Tensor, dist: torch.Tensor, beta: torch.Tensor,
-                       params: dict) -> bool:
-        """uint8 in and out on the CPU, nothing to differentiate: use fogsim's fused numba kernels
-        (transmittance and composition in one pass, zero-copy on the tensors' buffers), one image
-        per thread."""
-        if images.device.type != "cpu" or images.dtype != torch.uint8 or self.output == "float":
+    def _cpu_fast_path(self, images: torch.Tensor, depth: torch.Tensor, beta: torch.Tensor,
+                       given: torch.Tensor | None) -> bool:
+        """CPU tensors: fogsim's fused numba kernels (transmittance and composition in one pass,
+        zero-copy on the tensors' buffers), one image per thread; uint8 in and out, or
+        float32/float64 in and out, differentiable in beta, a given airlight and float images
+        through a fused backward kernel."""
+        if images.device.type != "cpu":
             return False
-        if torch.is_grad_enabled() and (dist.requires_grad or beta.requires_grad):
+        if images.dtype == torch.uint8:
+            if self.output == "float":
+                return False
+        elif images.dtype in (torch.float32, torch.float64):
+            if self.output == "uint8":
+                return False
+        else:
             return False
-        given = params.get("airlight", None)
-        if isinstance(given, torch.Tensor) and given.requires_grad and torch.is_grad_enabled():
-            return False
-        return True
+        # differentiable in beta, a given airlight and float images (a fused backward kernel);
+        # a depth that requires grad takes the tensor-op path
+        return not (torch.is_grad_enabled() and depth.requires_grad)
 
-    def _apply_cpu_u8(self, images: torch.Tensor, dist: torch.Tensor, beta: torch.Tensor,
-                      params: dict, depth: torch.Tensor | None = None):
+    def _apply_cpu(self, images: torch.Tensor, depth: torch.Tensor, beta: torch.Tensor,
+                   given: torch.Tensor | None, intrinsics: Any, cdt: torch.dtype):
         from concurrent.futures import ThreadPoolExecutor
 
         from fogsim.image.airlight import estimate_airlight_reference_chw
-        from fogsim.torch._cpu_kernels import fog_chw_u8_from_distance, scan_depth
+        from fogsim.image.depth_fill import fill_invalid_nearest
+        from fogsim.torch._cpu_kernels import (
+            advise_huge_pages,
+            estimate_airlight_reference_float_chw,
+            fog_chw_float_from_distance,
+            fog_chw_u8_from_distance,
+            scan_depth,
+        )
 
         b = images.shape[0]
-        estimate = params.get("airlight", None) is None and isinstance(self.airlight, str)
-        if estimate:
+        u8 = images.dtype == torch.uint8
+        factor = self._distance_factor(depth, intrinsics, cdt)
+        dist = depth.to(cdt) if factor is None else depth.to(cdt) * factor
+        if given is None:
             L = torch.empty((b, 3), dtype=torch.float64)
             rc = torch.empty((b, 2), dtype=torch.int64)
         else:
-            L, rc = self._airlight(images, params)
-            L = L.detach().to(torch.float64)
+            L = given.detach().to(torch.float64).contiguous()
+            rc = torch.full((b, 2), -1, dtype=torch.int64)
+            if self.check_values and not bool(((L >= 0) & (L <= 1)).all()):
+                raise FogsimInputError("airlight: expected values in [0, 1] (sRGB-encoded; scale "
+                                       "8-bit values by 1/255)")
         img_np = images.detach().contiguous().numpy()
         d_np = dist.detach().contiguous().numpy()[:, 0]
+        raw_np = depth.detach().contiguous().numpy()[:, 0]
+        f_np = None if factor is None else factor.detach().contiguous().numpy()[:, 0]
         b_np = beta.detach().to(torch.float64).contiguous().numpy()
         L_np = L.numpy()
         out = torch.empty_like(images)
         out_np = out.numpy()
+        advise_huge_pages(out_np)  # before the threads first write it
+        stats: list = [None] * b
+        used_d: list = [None] * b
+        z_type = self.depth_type == "z"
 
-        stats = [None] * b
-        # z-depth is checked as given (the distance is larger); a distance map inside the kernel
-        z_np = (depth.detach().contiguous().numpy()[:, 0]
-                if self.check_values and depth is not None and self.depth_type == "z" else None)
+        def kernel(i: int, d: Any):  # writes straight into the batch's output buffer
+            if u8:
+                return fog_chw_u8_from_distance(img_np[i], d, b_np[i], L_np[i], self.mode,
+                                                return_stats=True, out=out_np[i])
+            return fog_chw_float_from_distance(img_np[i], d, b_np[i], L_np[i], self.mode,
+                                               out=out_np[i])
 
         def one(i: int) -> None:
-            if estimate:
-                est = estimate_airlight_reference_chw(img_np[i], self.window)
+            if given is None:
+                est = (estimate_airlight_reference_chw(img_np[i], self.window) if u8 else
+                       estimate_airlight_reference_float_chw(img_np[i], self.window))
                 L_np[i] = est.value
                 rc[i, 0], rc[i, 1] = est.row, est.col
-            out_np[i], stats[i] = fog_chw_u8_from_distance(img_np[i], d_np[i], b_np[i], L_np[i],
-                                                           self.mode, return_stats=True)
-            if z_np is not None:
-                stats[i] = scan_depth(z_np[i])[:3]
+            used_d[i] = d_np[i]
+            _, st = kernel(i, d_np[i])
+            nan, zeros = int(st[0]), int(st[3])
+            lo, hi = st[1], st[2]
+            if z_type and self.check_values:
+                _, lo, hi, _ = scan_depth(raw_np[i])  # z-depth checked as given
+            n_inv = nan + (zeros if self.zero_is_invalid else 0)
+            stats[i] = (n_inv, lo, hi, st[4:] if not u8 else ())
+            if n_inv and self.invalid == "nearest" and n_inv < raw_np[i].size and \
+                    bool(np.any(b_np[i] > 0)):
+                zero = (raw_np[i] == 0) if self.zero_is_invalid else None
+                filled = fill_invalid_nearest(raw_np[i], zero)
+                d = (filled if f_np is None else filled * f_np[i]).astype(d_np.dtype, copy=False)
+                used_d[i] = d
+                kernel(i, d)
 
         n = max(1, min(b, torch.get_num_threads()))
         if n == 1:
@@ -433,28 +572,93 @@ class PhysicalFog(nn.Module):
             with ThreadPoolExecutor(max_workers=n) as pool:
                 list(pool.map(one, range(b)))
         if self.check_values:
-            _check_depth_stats(sum(st[0] for st in stats), min(st[1] for st in stats),
-                               max(st[2] for st in stats))
+            n_inv = sum(st[0] for st in stats)
+            n_empty = sum(1 for i, st in enumerate(stats) if st[0] and st[0] == raw_np[i].size)
+            lo = min(st[1] for st in stats)
+            _check_depth_stats(0, 0.0 if lo == math.inf else lo, max(st[2] for st in stats))
+            if not u8:
+                imin = min(st[3][0] for st in stats)
+                imax = max(st[3][1] for st in stats)
+                if sum(st[3][2] for st in stats) or imin < 0 or imax > 1:
+                    raise FogsimInputError(f"images: float values must be finite and in [0, 1] "
+                                           f"(min {imin:g}, max {imax:g})")
+            self._check_invalid_count(n_inv, n_empty)
+        if not u8 and torch.is_grad_enabled() and any(
+                x is not None and x.requires_grad for x in (images, beta, given)):
+            beta3 = beta if beta.ndim == 2 else beta[:, None].expand(b, 3)
+            out = _CPUFloatFog.apply(images, beta3, given if given is not None else L, out,
+                                     used_d, self.mode, n)
+            if given is not None:
+                L = given
         return out, L, rc
 
     def forward(self, images: torch.Tensor, depth: torch.Tensor | None = None, *,
                 intrinsics: Any = None, params: dict[str, Any] | None = None,
-                generator: torch.Generator | None = None) -> Any:
+                generator: torch.Generator | None = None,
+                valid_mask: torch.Tensor | None = None) -> Any:
         """Sample parameters (unless ``params`` is given) and apply them.
 
+        ``valid_mask`` (B, 1, H, W) bool marks the known depth pixels (see ``invalid``).
         Returns ``(foggy, params)`` (or ``foggy`` when ``return_params=False``).
         """
+        if depth is None and self.depth_source is not None and isinstance(images, torch.Tensor):
+            depth = self.depth_source(images)
         if isinstance(images, torch.Tensor) and params is None:
             params = self.generate_parameters(images.shape, generator, images.device)
         elif params is None:
             self._check(images, depth)
-        foggy, used = self.apply(images, depth, params, intrinsics)  # type: ignore[arg-type]
+        foggy, used = self.apply(images, depth, params, intrinsics, valid_mask)  # type: ignore[arg-type]
         self.last_params = used
         return (foggy, used) if self.return_params else foggy
 
     def extra_repr(self) -> str:
         return (f"beta={self.sampler.beta!r}, mode={self.mode!r}, airlight={self.airlight!r}, "
-                f"depth_type={self.depth_type!r}, p={self.sampler.p}")
+                f"depth_type={self.depth_type!r}, p={self.sampler.p}, invalid={self.invalid!r}")
+
+
+class _CPUFloatFog(torch.autograd.Function):
+    """Autograd of the CPU float kernels: the forward was computed by them (passed in as
+    ``out``); the backward is one fused pass per image (threads), exact transfer functions."""
+
+    @staticmethod
+    def forward(ctx, images, beta3, L, out, dists, mode, nthreads):  # type: ignore[override]
+        ctx.save_for_backward(images, beta3, L)
+        ctx.dists, ctx.mode, ctx.nthreads = dists, mode, nthreads
+        ctx.mark_non_differentiable()
+        return out
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, gout):  # type: ignore[override]
+        from concurrent.futures import ThreadPoolExecutor
+
+        from fogsim.torch._cpu_kernels import fog_chw_float_backward
+
+        images, beta3, L = ctx.saved_tensors
+        need_img = bool(ctx.needs_input_grad[0])
+        img = images.detach().contiguous().numpy()
+        b3 = beta3.detach().to(torch.float64).contiguous().numpy()
+        Ln = L.detach().to(torch.float64).contiguous().numpy()
+        g = gout.detach().to(images.dtype).contiguous().numpy()
+        bsz = img.shape[0]
+        gb, gL = np.zeros((bsz, 3)), np.zeros((bsz, 3))
+        gi = np.zeros_like(img) if need_img else None
+
+        def one(i: int) -> None:
+            gb[i], gL[i], gim = fog_chw_float_backward(img[i], ctx.dists[i], b3[i], Ln[i], ctx.mode,
+                                                       g[i], need_img)
+            if need_img:
+                gi[i] = gim
+
+        if ctx.nthreads > 1:
+            with ThreadPoolExecutor(max_workers=ctx.nthreads) as pool:
+                list(pool.map(one, range(bsz)))
+        else:
+            for i in range(bsz):
+                one(i)
+        return (torch.from_numpy(gi) if need_img else None,
+                torch.from_numpy(gb).to(beta3.dtype), torch.from_numpy(gL).to(L.dtype),
+                None, None, None, None)
 
 
 def params_to_records(params: dict[str, torch.Tensor]) -> list[dict[str, Any]]:

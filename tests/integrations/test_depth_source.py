@@ -1,0 +1,103 @@
+"""fogsim.integrations.depth_source: a callable or a local metric checkpoint, never a download."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimInputError
+from fogsim.image import fog_image
+from fogsim.integrations.depth_source import DepthSource, as_depth_source
+
+K = Intrinsics(fx=40.0, fy=40.0, cx=24.0, cy=16.0)
+
+
+def _img(h=32, w=48, seed=0):
+    return (np.random.default_rng(seed).random((h, w, 3)) * 255).astype(np.uint8)
+
+
+def _ramp(image):
+    h, w = np.asarray(image).shape[:2]
+    return np.broadcast_to(np.linspace(200.0, 5.0, h)[:, None], (h, w)).copy()
+
+
+def test_callable_source_and_checks():
+    src = as_depth_source(_ramp)
+    d = src(_img())
+    assert d.shape == (32, 48) and d.dtype == np.float32
+    with pytest.raises(FogsimInputError, match="shape"):
+        DepthSource(lambda im: np.ones((3, 3)))(_img())
+    with pytest.raises(FogsimInputError, match="NaN or negative"):
+        DepthSource(lambda im: -np.ones(im.shape[:2]))(_img())
+    assert pickle.loads(pickle.dumps(DepthSource(_ramp)))(_img()).shape == (32, 48)
+
+
+def test_refuses_hub_ids_urls_and_non_checkpoints(tmp_path):
+    for bad in ("depth-anything/Depth-Anything-V2-Metric-Outdoor-Small-hf",
+                "https://huggingface.co/depth-anything/x"):
+        with pytest.raises(FogsimInputError, match="download"):
+            DepthSource.from_pretrained(bad)
+    with pytest.raises(FogsimInputError, match="config.json"):
+        DepthSource.from_pretrained(tmp_path)
+    (tmp_path / "config.json").write_text('{"model_type": "depth_anything", "depth_estimation_type": "relative"}')
+    with pytest.raises(FogsimInputError, match="relative depth"):
+        DepthSource.from_pretrained(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A randomly initialised, tiny Depth Anything (metric head) saved with save_pretrained."""
+    torch = pytest.importorskip("torch")
+    tr = pytest.importorskip("transformers")
+    torch.manual_seed(0)
+    backbone = tr.Dinov2Config(hidden_size=16, num_hidden_layers=2, num_attention_heads=2,
+                               intermediate_size=32, patch_size=14, image_size=28,
+                               out_features=["stage1", "stage2"], reshape_hidden_states=False)
+    cfg = tr.DepthAnythingConfig(backbone_config=backbone, reassemble_hidden_size=16, patch_size=14,
+                                 fusion_hidden_size=8, neck_hidden_sizes=[8, 16],
+                                 reassemble_factors=[2, 1], head_hidden_size=8,
+                                 depth_estimation_type="metric", max_depth=80)
+    path = tmp_path_factory.mktemp("tiny_depth_anything")
+    tr.DepthAnythingForDepthEstimation(cfg).save_pretrained(path)
+    return path
+
+
+def test_local_checkpoint_loads_offline_and_gives_metres(tiny_checkpoint, monkeypatch):
+    import torch
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")  # any network access would fail loudly
+    src = DepthSource.from_pretrained(tiny_checkpoint, input_size=28)
+    assert src.checkpoint == str(tiny_checkpoint)
+    d = src(_img())
+    assert d.shape == (32, 48) and np.isfinite(d).all() and (d > 0).all() and d.max() <= 80
+    batch = torch.from_numpy(np.stack([_img(), _img(seed=1)])).permute(0, 3, 1, 2)
+    db = src(batch)
+    assert db.shape == (2, 1, 32, 48)
+    assert np.allclose(db[0, 0].numpy(), d, atol=1e-4)
+    again = pickle.loads(pickle.dumps(src))  # DataLoader workers reload it from the directory
+    assert np.allclose(again(_img()), d)
+
+
+def test_albumentations_and_torch_take_the_source_when_no_depth_is_given(tiny_checkpoint):
+    A = pytest.importorskip("albumentations")
+    torch = pytest.importorskip("torch")
+    from fogsim.integrations.albumentations import PhysicalFog
+    from fogsim.torch import PhysicalFog as TorchFog
+
+    img = _img()
+    aug = A.Compose([PhysicalFog(0.02, intrinsics=K, depth_source=_ramp, p=1.0)], seed=0)
+    out = aug(image=img)["image"]
+    assert np.array_equal(out, fog_image(img, depth_m=_ramp(img), beta=0.02, intrinsics=K).foggy)
+    t = PhysicalFog(0.02, intrinsics=K, depth_source=str(tiny_checkpoint), p=1.0)
+    back = A.from_dict(A.to_dict(A.Compose([t]))).transforms[0]
+    assert back.depth_source.checkpoint == str(tiny_checkpoint)  # the directory round-trips
+    with pytest.raises(FogsimInputError, match="z-depth"):
+        PhysicalFog(0.02, depth_type="distance", depth_source=_ramp)
+    fog = TorchFog(0.02, intrinsics=K, depth_source=_ramp, airlight=0.9)
+    x = torch.from_numpy(img).permute(2, 0, 1)[None].contiguous()
+    foggy, _ = fog(x)
+    ref = fog_image(img, depth_m=_ramp(img), beta=0.02, intrinsics=K, airlight=0.9).foggy
+    assert np.abs(foggy[0].permute(1, 2, 0).numpy().astype(int) - ref.astype(int)).max() <= 1
