@@ -451,16 +451,7 @@ def _k_beams(p, rot, org, s_near, sigma, dens, geo, tau, alpha):
     nz, ny, nx = dens.shape
     flat = dens.ravel()
     for i in range(p.shape[0]):
-        x, y, z = np.float64(p[i, 0]), np.float64(p[i, 1]), np.float64(p[i, 2])
-        r = math.sqrt(x * x + y * y + z * z)
-        if not r > 0.0:
-            x, y, z = 1.0, 0.0, 0.0
-        # rotate, then normalise once (one square root and one division on the beam's latency path)
-        ux = rot[0, 0] * x + rot[0, 1] * y + rot[0, 2] * z
-        uy = rot[1, 0] * x + rot[1, 1] * y + rot[1, 2] * z
-        uz = rot[2, 0] * x + rot[2, 1] * y + rot[2, 2] * z
-        inv = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
-        ux, uy, uz = ux * inv, uy * inv, uz * inv
+        ux, uy, uz, r = _beam_dir(p, i, rot)
         tn, tf = _clip(ox, oy, oz, ux, uy, uz, r, geo)
         tau[i] = sigma * _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, flat, nz, ny, nx, geo, -1.0)[0] if tf > tn else 0.0
         alpha[i] = sigma * _density_point(ox + s_near * ux, oy + s_near * uy, oz + s_near * uz, dens, geo)
