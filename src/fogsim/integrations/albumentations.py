@@ -171,10 +171,7 @@ class PhysicalFog(A.ImageOnlyTransform):
         self.zero_is_invalid = bool(zero_is_invalid)
         from fogsim.integrations.depth_source import as_depth_source
 
-        self.depth_source = as_depth_source(depth_source)
-        if self.depth_source is not None and depth_type != "z":
-            raise FogsimInputError("depth_source: monocular depth is planar z-depth; use "
-                                   "depth_type='z' with the camera's intrinsics")
+        self.depth_source = as_depth_source(depth_source, depth_type)
 
     # -- serialization (A.to_dict / A.from_dict / A.save / A.load) -----------------------------
     def get_transform_init_args_names(self) -> tuple[str, ...]:

@@ -200,8 +200,12 @@ def _unit(img: np.ndarray) -> np.ndarray:
     return np.clip(img.astype(np.float32), 0.0, 1.0)
 
 
-def as_depth_source(spec: Any) -> DepthSource | None:
-    """None, a :class:`DepthSource`, a callable, or a local checkpoint directory."""
+def as_depth_source(spec: Any, depth_type: str = "z") -> DepthSource | None:
+    """None, a :class:`DepthSource`, a callable, or a local checkpoint directory; a transform's
+    ``depth_type`` must be ``"z"`` when it has one (monocular depth is planar z-depth)."""
+    if spec is not None and depth_type != "z":
+        raise FogsimInputError("depth_source: monocular depth is planar z-depth; use "
+                               "depth_type='z' with the camera's intrinsics")
     if spec is None or isinstance(spec, DepthSource):
         return spec
     if isinstance(spec, (str, os.PathLike)):

@@ -206,10 +206,7 @@ class PhysicalFog(nn.Module):
         self.zero_is_invalid = bool(zero_is_invalid)
         from fogsim.integrations.depth_source import as_depth_source
 
-        self.depth_source = as_depth_source(depth_source)
-        if self.depth_source is not None and depth_type != "z":
-            raise FogsimInputError("depth_source: monocular depth is planar z-depth; use "
-                                   "depth_type='z' with the camera's intrinsics")
+        self.depth_source = as_depth_source(depth_source, depth_type)
         self.mode = mode
         self.airlight = airlight
         self.depth_type = depth_type
