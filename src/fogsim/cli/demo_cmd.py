@@ -14,7 +14,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "scene, the Middlebury motorcycle stereo pair from scikit-image, and a "
                        "synthetic LiDAR scan, fogged homogeneously, as ground fog and as a seeded 3-D "
                        "fog field seen by the camera, the LiDAR and (with Mitsuba) the path tracer, "
-                       "plus the field drifting in the wind (GIF). Writes foggy images, "
+                       "plus the field drifting in the wind (GIF), and the street at night in fog (plain 2-D "
+                       "model, the 2.5-D night model with the street's lamps, path-traced truth). Writes foggy images, "
                        "transmittance maps, a contact sheet, index.html and manifest.json.")
     p.add_argument("-o", "--output", "--out", dest="out", default="demo_out",
                    help="output folder (default: demo_out)")
@@ -24,6 +25,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-lidar", action="store_true", help="skip the LiDAR part")
     p.add_argument("--no-fog-field", action="store_true",
                    help="skip the 3-D fog field part (patchy fog, drift GIF)")
+    p.add_argument("--no-night", action="store_true",
+                   help="skip the night part (plain 2-D model vs night model vs path-traced truth)")
     p.set_defaults(func=run)
 
 
@@ -40,5 +43,5 @@ def run(args: argparse.Namespace) -> int:
     if args.quick:
         w, h = 320, 160
     run_demo(args.out, seed=args.seed, width=w, height=h, lidar=not args.no_lidar,
-             fog_field=not args.no_fog_field)
+             fog_field=not args.no_fog_field, night=not args.no_night)
     return 0

@@ -15,6 +15,9 @@ Parts:
 5. **Patchy fog** -- one seeded 3-D fog field (fBm banks) seen by the camera, the LiDAR and the
    path tracer beside the homogeneous fog of its mean density, then drifting with the wind (an
    animated GIF and a contact strip); :mod:`fogsim.demo.field_demo`.
+6. **Night fog** -- the street at night in fog: the plain 2-D model, the 2.5-D night model with
+   the street's lamps and headlights, and (with Mitsuba) the path-traced truth at the same
+   exposure; :mod:`fogsim.demo.night_demo`.
 
 Writes PNGs, a contact sheet, ``index.html`` and ``manifest.json`` into the output folder.
 """
@@ -206,7 +209,7 @@ def _html(sections: list[DemoSection], sheet: str, seconds: float) -> str:
 def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 1024,
              height: int = 512, street_mors: Sequence[float] = (600.0, 300.0, 150.0, 60.0),
              motorcycle_mors: Sequence[float] = (40.0, 15.0, 6.0), lidar: bool = True,
-             path_traced: bool = True, fog_field: bool = True,
+             path_traced: bool = True, fog_field: bool = True, night: bool = True,
              log: Callable[[str], None] = print) -> dict:
     """Run the demo into ``out_dir`` and return its manifest (also written as manifest.json)."""
     out = Path(out_dir)
@@ -261,6 +264,16 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
                                       pt_height=max(32, height // 4), log=log)
         sections.extend(secs)
         sheets.extend(field_rows)
+    if night:
+        log("[+] night fog: plain 2-D model, night model with the street's lights, path tracer ...")
+        from fogsim.demo.night_demo import night_part
+
+        secs, night_rows = night_part(out, seed=seed, width=max(64, width // 2),
+                                      height=max(32, height // 2), path_traced=path_traced,
+                                      pt_width=max(64, width // 8), pt_height=max(32, height // 8),
+                                      log=log)
+        sections.extend(secs)
+        sheets.extend(night_rows)
     rows = []
     for th, ca in sheets:
         rows.append(contact_sheet(th, ca, ncols=len(th), thumb_width=300))

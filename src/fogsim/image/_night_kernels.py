@@ -21,8 +21,11 @@ from fogsim._lazy_jit import LazyKernels
 from fogsim.physics import point_airlight as _pa
 
 kernels = LazyKernels(globals())
-_f_urow = _f_row = _atan = _tan_vhi = _iso_airlight = _quad_segment = _quad_airlight = None  # bound by compile()
+_f_urow = _t_row = _atan = _tan_vhi = _table_airlight = _point_airlight = _ray_airlight = None  # bound by compile()
+_quad_piece = _cone_pieces = _ray_geometry = _phase_bound = _gl_pick = _piece_table = None
 _encode_linear = None
+_BOUND = ("_f_urow", "_t_row", "_atan", "_tan_vhi", "_table_airlight", "_point_airlight", "_ray_airlight",
+          "_quad_piece", "_cone_pieces", "_ray_geometry", "_phase_bound", "_gl_pick", "_piece_table")
 
 
 def compile_kernels() -> None:
@@ -31,8 +34,7 @@ def compile_kernels() -> None:
         return
     _pa.kernels.compile()
     g = globals()
-    for name in ("_f_urow", "_f_row", "_atan", "_tan_vhi", "_iso_airlight", "_quad_segment",
-                 "_quad_airlight"):
+    for name in _BOUND:
         g[name] = getattr(_pa, name)
     from fogsim.image import _fused
 
@@ -51,34 +53,33 @@ def _smooth_w(cg, t0, t1):  # pragma: no cover - numba
 
 
 @kernels.register(inline="always")
-def _light_at(tab, beta, pos, axis, co, ci, quad, g, k, ox, oy, oz, dvp, min_sin, gx, gw):  # pragma: no cover
-    lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
-    if quad[k]:
-        return _quad_airlight(beta, lx, ly, lz, ox, oy, oz, dvp, axis[k, 0], axis[k, 1], axis[k, 2],
-                              co[k], ci[k], g, min_sin, gx, gw)
-    dsv = math.sqrt(lx * lx + ly * ly + lz * lz)
-    cg = (lx * ox + ly * oy + lz * oz) / dsv
-    cg = min(1.0, max(-1.0, cg))
-    sg = math.sqrt(max(0.0, 1.0 - cg * cg))
-    if sg < min_sin:
-        sg = min_sin
-        cg = math.copysign(math.sqrt(1.0 - sg * sg), cg)
-    return _iso_airlight(tab, beta, dsv, cg, sg, dvp)
+def _light_at(tab, sq, use_table, beta, pos, axis, co, ci, g, k, ox, oy, oz, dvp, min_sin, glx, glw, lad,
+              dens, nmin, pts, pc):  # pragma: no cover
+    """Light k's airlight per unit intensity along the unit ray o to dvp (the per-ray physics of
+    :func:`fogsim.physics.point_airlight._ray_airlight`)."""
+    return _ray_airlight(tab, sq, use_table, beta, pos[k, 0], pos[k, 1], pos[k, 2], ox, oy, oz, dvp,
+                         axis[k, 0], axis[k, 1], axis[k, 2], co[k], ci[k], g, min_sin, glx, glw, lad,
+                         dens, nmin, pts, pc)
 
 
 @kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
-def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, co, ci, quad, g,
-                 phase_max, dnodes, g0, g1, min_sin, cull, sat_tol, gx_seg, gw_seg, nrange,
-                 out):  # pragma: no cover
+def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, co, ci, g, dnodes,
+                 g0, g1, min_sin, cull, sat_tol, glx, glw, lad, dens, nmin, nrange, out):  # pragma: no cover
     """out (ny, nx, 3, N+1): sum over lights of w_k * L_k at the coarse rays and the ray lengths
     dnodes (N,) and inf (last).
 
     Per ray, a first pass over the lights takes each one's sky value (the largest over ray
-    lengths; for quadrature lights the closed form times ``phase_max``, an upper bound); a light
-    whose bound is below ``cull / K`` of the sum of all in every channel is skipped (the skipped
-    sum is below ``cull`` of the ray's sky airlight). A kept point light is evaluated at the
-    nodes up to the length past which the rest of its airlight is provably below ``sat_tol`` of
-    its sky value; the later nodes get the sky value (added once, prefix-summed). Only the nodes
+    lengths): a point light's from the table (``tab``, ``sq`` of
+    :func:`fogsim.physics.point_airlight.phase_table` for this g); a spot's is bounded by the
+    point light's over the ray's pieces inside the cone (:func:`_cone_pieces`; a ray that misses
+    the cone skips the spot); where the table does not hold (g != 0 and A1 > 64) by the
+    leading asymptotic term times the phase's maximum. A light whose value is below ``cull / K``
+    of the sum of all in every channel is skipped (the skipped sum is below ``cull`` of the
+    ray's sky airlight). A kept point light is evaluated from the table at the nodes up to the
+    length past which the rest of its airlight is provably below ``sat_tol`` of its sky value;
+    the later nodes get the sky value (added once, prefix-summed). A spot is evaluated piece by
+    piece: weight-1 pieces from the table, the soft edge by cumulative Gauss-Legendre quadrature
+    between consecutive nodes (``dens`` nodes per rad of xi', at least nmin; :func:`_gl_pick`). Only the nodes
     nrange[i, j, 0] <= n < nrange[i, j, 1] that the interpolation of the pixels around the ray
     reads (:func:`node_ranges`) are evaluated (the others hold partial sums, never read), and the
     sky node always.
@@ -100,6 +101,11 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
     sgk = np.empty(nk)
     wk = np.empty(nk)
     lk = np.empty(nk)  # w * sky value (or its bound)
+    npc = np.zeros(nk, np.int64)  # pieces of the lights evaluated piece by piece (0: table)
+    pc = np.empty((nk, 8, 3))
+    pts = np.empty(8)
+    done = np.empty(8)
+    cum = np.empty(8)
     sat = np.zeros((nd + 1, 3))
     lvb = np.empty(nd + 1)
     thr = cull / max(nk, 1)
@@ -119,9 +125,35 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                     continue
                 w = 1.0 if cg <= c1 else _smooth_w(cg, t0, t1)
                 sg = max(math.sqrt(max(0.0, 1.0 - cg * cg)), min_sin)
-                la = w * _iso_airlight(tab, beta, dsv[k], cg, sg, math.inf)
-                if quad[k]:
-                    la *= phase_max
+                a1 = beta * dsv[k] * sg
+                big = g != 0.0 and a1 > 64.0
+                npc[k] = 0
+                if co[k] > -1.0:
+                    m = _cone_pieces(cg, sg, pos[k, 0], pos[k, 1], pos[k, 2], dsv[k], ox, oy, oz, axis[k, 0],
+                                     axis[k, 1], axis[k, 2], co[k], ci[k], -math.atan2(cg, sg),
+                                     0.5 * math.pi, pts, pc[k])
+                    if m == 0:
+                        wk[k] = 0.0
+                        continue
+                    npc[k] = m
+                    ia, au = _f_urow(nu, min(a1, 64.0))
+                    acc = 0.0
+                    for p in range(m):
+                        acc += _piece_table(tab, sq, ia, au, a1, pc[k, p, 0], pc[k, p, 1])
+                    la = beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1) * acc
+                    if big:
+                        la *= _phase_bound(cg, g)
+                elif big:  # the table does not hold: quadrature over the ray (one piece)
+                    lo = -math.atan2(cg, sg)
+                    pc[k, 0, 0] = lo
+                    pc[k, 0, 1] = 0.5 * math.pi
+                    pc[k, 0, 2] = 3.0
+                    npc[k] = 1
+                    la = (beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1)
+                          * _phase_bound(cg, g) * _piece_table(tab, sq, 0, 0.0, a1, lo, 0.5 * math.pi))
+                else:
+                    la = _table_airlight(tab, sq, beta, dsv[k], cg, sg, math.inf)
+                la *= w
                 wk[k] = w
                 cgk[k] = cg
                 sgk[k] = sg
@@ -139,14 +171,16 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                 cg = cgk[k]
                 sg = sgk[k]
                 r0, r1, r2 = w * rgb[k, 0], w * rgb[k, 1], w * rgb[k, 2]
-                if not quad[k]:
-                    tsv = beta * dsv[k]
-                    a1 = tsv * sg
+                tsv = beta * dsv[k]
+                a1 = tsv * sg
+                a0 = beta * beta * math.exp(-tsv * cg) / (2.0 * math.pi * a1)
+                n_a = nrange[i, j, 0]
+                if npc[k] == 0:  # a point light from the table
                     linf = la / w
-                    a0 = beta * beta * math.exp(-tsv * cg) / (2.0 * math.pi * a1)
-                    # the rest beyond tan v = tau is int_tau^inf e^{-a1 t}/(1 + t^2) dt <= e^{-a1 tau}/a1:
-                    # below sat_tol of the sky value from tau* on, i.e. from D* on
-                    lq = -math.log(max(sat_tol * linf / a0 * a1, 1e-300))
+                    # the rest beyond tan v = tau is int_tau^inf 4 pi p e^{-a1 t}/(1 + t^2) dt
+                    # <= pb e^{-a1 tau}/a1 (pb: the phase's maximum): below sat_tol of the sky
+                    # value from tau* on, i.e. from D* on
+                    lq = -math.log(max(sat_tol * linf / (a0 * _phase_bound(cg, g)) * a1, 1e-300))
                     nstop = nd
                     if lq > 0.0:
                         ts = lq / a1
@@ -158,7 +192,7 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                             nstop = min(nd, math.ceil((math.log(dstar) - ld0) * ilr))
                     else:
                         nstop = 0
-                    big = a1 > 64.0
+                    big = a1 > 64.0  # g = 0 here
                     if big:
                         tlo = sg / (1.0 + cg) if cg > -1.0 else 1e300
                         elo = math.expm1(-a1 * tlo)
@@ -166,9 +200,8 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                         flo = 0.0
                     else:
                         ia, au = _f_urow(nu, a1)
-                        flo = _f_row(tab, ia, au, _atan(sg / (1.0 + cg)) if cg > -1.0 else 0.5 * math.pi)
+                        flo = _t_row(tab, sq, ia, au, _atan(sg / (1.0 + cg)) if cg > -1.0 else 0.5 * math.pi)
                         elo = 0.0
-                    n_a = nrange[i, j, 0]
                     n_b = min(nrange[i, j, 1], nstop)
                     if big:
                         for n in range(n_a, n_b):
@@ -177,7 +210,7 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                         inv = 1.0 / a1
                         for n in range(n_a, n_b):
                             v = 0.7853981633974483 + 0.5 * _atan((bd[n] - tsv * cg) * inv)
-                            lvb[n] = a0 * (_f_row(tab, ia, au, v) - flo)
+                            lvb[n] = a0 * (_t_row(tab, sq, ia, au, v) - flo)
                     for n in range(n_a, n_b):
                         out[i, j, 0, n] += r0 * lvb[n]
                     for n in range(n_a, n_b):
@@ -187,23 +220,39 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
                     sat[nstop, 0] += r0 * linf
                     sat[nstop, 1] += r1 * linf
                     sat[nstop, 2] += r2 * linf
-                else:  # cumulative quadrature over the segments between the ray lengths
+                else:  # piece by piece: the table, and cumulative quadrature between the nodes
                     lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
                     h = dsv[k] * sg
-                    pre = beta * math.exp(-beta * dsv[k] * cg) / h
-                    xa = -math.atan2(cg, sg)
-                    acc = 0.0
-                    for n in range(nd + 1):
-                        if n == nd:
-                            xb = 0.5 * math.pi
-                        else:
-                            xb = math.atan((dnodes[n] - dsv[k] * cg) / h)
-                        if xb > xa:
-                            acc += _quad_segment(beta, dsv[k], cg, sg, lx, ly, lz, ox, oy, oz, axis[k, 0],
-                                                 axis[k, 1], axis[k, 2], co[k], ci[k], g, xa, xb,
-                                                 gx_seg, gw_seg)
-                            xa = xb
-                        lv = pre * acc
+                    pre = 2.0 * math.pi * a0  # beta e^{-T cos gamma} / h
+                    tabok = g == 0.0 or a1 <= 64.0
+                    ia, au = _f_urow(nu, min(a1, 64.0))
+                    m = npc[k]
+                    for p in range(m):
+                        done[p] = pc[k, p, 0]
+                        cum[p] = 0.0
+                    n_b = nrange[i, j, 1]
+                    for st in range(n_b - n_a + 1):
+                        n = n_a + st if st < n_b - n_a else nd
+                        xn = 0.5 * math.pi if n == nd else math.atan((dnodes[n] - dsv[k] * cg) / h)
+                        vt = 0.0
+                        vq = 0.0
+                        for p in range(m):
+                            pa = pc[k, p, 0]
+                            if pa >= xn:
+                                break
+                            pb = min(pc[k, p, 1], xn)
+                            kd = pc[k, p, 2]
+                            if kd == 1.0 and tabok:
+                                vt += _piece_table(tab, sq, ia, au, a1, pa, pb)
+                            else:
+                                if pb > done[p]:
+                                    cum[p] += _quad_piece(beta, dsv[k], cg, sg, lx, ly, lz, ox, oy, oz,
+                                                          axis[k, 0], axis[k, 1], axis[k, 2],
+                                                          co[k] if kd == 2.0 else -2.0, ci[k], g, done[p],
+                                                          pb, glx, glw, lad, dens, nmin)
+                                    done[p] = pb
+                                vq += cum[p]
+                        lv = pre * vq + a0 * vt
                         out[i, j, 0, n] += r0 * lv
                         out[i, j, 1, n] += r1 * lv
                         out[i, j, 2, n] += r2 * lv
@@ -225,7 +274,8 @@ def coarse_table(tab, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, 
 @kernels.register(error_model="numpy")
 def node_ranges(dist, stride, ny, nx, dnodes, out):  # pragma: no cover - numba
     """out (ny, nx, 2): the ray-length nodes [lo, hi) that :func:`interpolate` reads at each
-    coarse ray for the pixels of the four cells around it (the Hermite's neighbours included;
+    coarse ray for the pixels of the 4 x 4 cells around it (the bicubic's taps; the Hermite's
+    neighbours included;
     the sky node N is always evaluated). Empty (0, 0) where no pixel has a finite length > 0."""
     h, w = dist.shape
     nd = dnodes.size
@@ -257,8 +307,8 @@ def node_ranges(dist, stride, ny, nx, dnodes, out):  # pragma: no cover - numba
             else:
                 hi = min(max(int((math.log(cmax[i, j]) - ld0) * ilr), 0), nd - 2) + 3
                 hi = min(hi, nd)
-            for ii in range(i, min(i + 2, ny)):
-                for jj in range(j, min(j + 2, nx)):
+            for ii in range(max(i - 1, 0), min(i + 3, ny)):
+                for jj in range(max(j - 1, 0), min(j + 3, nx)):
                     out[ii, jj, 0] = min(out[ii, jj, 0], lo)
                     out[ii, jj, 1] = max(out[ii, jj, 1], hi)
     for i in range(ny):
@@ -292,30 +342,70 @@ def _hermite_monotone(ym, y0, y1, y2, f, lo, hi):  # pragma: no cover - numba
     return y0 + d * ((3.0 * f2 - 2.0 * f3) + a * (f3 - 2.0 * f2 + f) + b * (f3 - f2))
 
 
+@kernels.register(inline="always")
+def _cubic_taps(t, first, last):  # pragma: no cover - numba
+    """Catmull-Rom weights of the taps -1, 0, 1, 2 at the fraction t in [0, 1); a missing tap
+    (``first``: -1, ``last``: 2) is the linear extrapolation of its two neighbours (its weight
+    moves onto them)."""
+    t2 = t * t
+    t3 = t2 * t
+    wm = 0.5 * (-t3 + 2.0 * t2 - t)
+    w0 = 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0)
+    w1 = 0.5 * (-3.0 * t3 + 4.0 * t2 + t)
+    w2 = 0.5 * (t3 - t2)
+    if first:
+        w0 += 2.0 * wm
+        w1 -= wm
+        wm = 0.0
+    if last:
+        w1 += 2.0 * w2
+        w0 -= w2
+        w2 = 0.0
+    return wm, w0, w1, w2
+
+
 @kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
 def interpolate(table, stride, dnodes, dist, out):  # pragma: no cover - numba
-    """out (H, W, 3) = the coarse table interpolated at every pixel and its ray length: bilinear
-    in the image (the two coarse rows blended once per pixel row), monotone cubic in log D
-    between the log-spaced nodes (:func:`_hermite_monotone`), linear to 0 below the first node,
-    1/D toward the sky value beyond the last."""
+    """out (H, W, 3) = the coarse table interpolated at every pixel and its ray length: bicubic
+    (Catmull-Rom; the four coarse rows blended once per pixel row) in the image, monotone cubic
+    in log D between the log-spaced nodes (:func:`_hermite_monotone`), linear to 0 below the
+    first node, 1/D toward the sky value beyond the last; clipped at 0 (the bicubic's undershoot
+    at a spot cone's edge)."""
     h, w = dist.shape
     nd = dnodes.size
+    ny = table.shape[0]
     nx = table.shape[1]
     d0 = dnodes[0]
     dl = dnodes[nd - 1]
     ld0 = math.log(d0)
     ilr = 1.0 / math.log(dnodes[1] / dnodes[0])
     rowt = np.empty((nx, 3, nd + 1))
+    cj = np.empty((w, 4), np.int64)  # the column taps and weights of every pixel column
+    cw = np.empty((w, 4))
+    for c in range(w):
+        j = c // stride
+        wm, w0, w1, w2 = _cubic_taps((c - j * stride) / stride, j == 0, j + 2 > nx - 1)
+        cj[c, 0] = max(j - 1, 0)
+        cj[c, 1] = j
+        cj[c, 2] = j + 1
+        cj[c, 3] = min(j + 2, nx - 1)
+        cw[c, 0] = wm
+        cw[c, 1] = w0
+        cw[c, 2] = w1
+        cw[c, 3] = w2
     for r in range(h):
         i = r // stride
-        a = (r - i * stride) / stride
+        wm, w0, w1, w2 = _cubic_taps((r - i * stride) / stride, i == 0, i + 2 > ny - 1)
+        im = max(i - 1, 0)
+        i2 = min(i + 2, ny - 1)
         for j in range(nx):
             for ch in range(3):
                 for n in range(nd + 1):
-                    rowt[j, ch, n] = (1.0 - a) * table[i, j, ch, n] + a * table[i + 1, j, ch, n]
+                    rowt[j, ch, n] = (wm * table[im, j, ch, n] + w0 * table[i, j, ch, n]
+                                      + w1 * table[i + 1, j, ch, n] + w2 * table[i2, j, ch, n])
         for c in range(w):
-            j = c // stride
-            b = (c - j * stride) / stride
+            ja, jb, jc, jd = cj[c, 0], cj[c, 1], cj[c, 2], cj[c, 3]
+            ba, bb, bc, bd = cw[c, 0], cw[c, 1], cw[c, 2], cw[c, 3]
             d = dist[r, c]
             if not (d > 0.0):  # also NaN
                 out[r, c, 0] = 0.0
@@ -329,9 +419,9 @@ def interpolate(table, stride, dnodes, dist, out):  # pragma: no cover - numba
                 else:
                     n0, n1, f, s0 = nd - 1, nd, 1.0 - dl / d, 1.0
                 for ch in range(3):
-                    v0 = (1.0 - b) * rowt[j, ch, n0] + b * rowt[j + 1, ch, n0]
-                    v1 = (1.0 - b) * rowt[j, ch, n1] + b * rowt[j + 1, ch, n1]
-                    out[r, c, ch] = s0 * ((1.0 - f) * v0 + f * v1)
+                    v0 = ba * rowt[ja, ch, n0] + bb * rowt[jb, ch, n0] + bc * rowt[jc, ch, n0] + bd * rowt[jd, ch, n0]
+                    v1 = ba * rowt[ja, ch, n1] + bb * rowt[jb, ch, n1] + bc * rowt[jc, ch, n1] + bd * rowt[jd, ch, n1]
+                    out[r, c, ch] = max(s0 * ((1.0 - f) * v0 + f * v1), 0.0)
             else:
                 x = (math.log(d) - ld0) * ilr
                 n0 = min(int(x), nd - 2)
@@ -340,23 +430,27 @@ def interpolate(table, stride, dnodes, dist, out):  # pragma: no cover - numba
                 hi = n0 + 2 > nd - 1
                 nm = n0 if lo else n0 - 1
                 n2 = n0 + 1 if hi else n0 + 2
+                n1 = n0 + 1
                 for ch in range(3):
-                    ym = (1.0 - b) * rowt[j, ch, nm] + b * rowt[j + 1, ch, nm]
-                    y0 = (1.0 - b) * rowt[j, ch, n0] + b * rowt[j + 1, ch, n0]
-                    y1 = (1.0 - b) * rowt[j, ch, n0 + 1] + b * rowt[j + 1, ch, n0 + 1]
-                    y2 = (1.0 - b) * rowt[j, ch, n2] + b * rowt[j + 1, ch, n2]
-                    out[r, c, ch] = _hermite_monotone(ym, y0, y1, y2, f, lo, hi)
+                    ym = ba * rowt[ja, ch, nm] + bb * rowt[jb, ch, nm] + bc * rowt[jc, ch, nm] + bd * rowt[jd, ch, nm]
+                    y0 = ba * rowt[ja, ch, n0] + bb * rowt[jb, ch, n0] + bc * rowt[jc, ch, n0] + bd * rowt[jd, ch, n0]
+                    y1 = ba * rowt[ja, ch, n1] + bb * rowt[jb, ch, n1] + bc * rowt[jc, ch, n1] + bd * rowt[jd, ch, n1]
+                    y2 = ba * rowt[ja, ch, n2] + bb * rowt[jb, ch, n2] + bc * rowt[jc, ch, n2] + bd * rowt[jd, ch, n2]
+                    out[r, c, ch] = max(_hermite_monotone(ym, y0, y1, y2, f, lo, hi), 0.0)
 
 
 @kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
-def near_field(tab, beta, fx, fy, cx, cy, po, pos, rgb, axis, co, ci, quad, g, boxes, g0, g1, blend,
-               min_sin, gx, gw, dist, out):  # pragma: no cover - numba
+def near_field(tab, sq, use_table, beta, fx, fy, cx, cy, po, pos, rgb, axis, co, ci, g, boxes, g0, g1,
+               blend, min_sin, glx, glw, lad, dens, nmin, dist, out):  # pragma: no cover - numba
     """Add (1 - w_k) L_k per pixel inside each light's box (r0, r1, c0, c1); with blend False,
-    w_k = 0 everywhere (the exact per-pixel reference over the boxes)."""
+    w_k = 0 everywhere (the exact per-pixel reference over the boxes, ``use_table`` False but
+    for g = 0: the closed form)."""
     c0 = math.cos(g0)
     c1 = math.cos(g1)
     t0 = 2.0 * math.tan(0.5 * g0)
     t1 = 2.0 * math.tan(0.5 * g1)
+    pts = np.empty(8)
+    pc = np.empty((8, 3))
     for k in range(pos.shape[0]):
         lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
         dsv = math.sqrt(lx * lx + ly * ly + lz * lz)
@@ -373,8 +467,8 @@ def near_field(tab, beta, fx, fy, cx, cy, po, pos, rgb, axis, co, ci, quad, g, b
                         continue
                     if cg < c0:
                         wgt = 1.0 - _smooth_w(cg, t0, t1)
-                la = wgt * _light_at(tab, beta, pos, axis, co, ci, quad, g, k, ox, oy, oz, dist[r, c],
-                                     min_sin, gx, gw)
+                la = wgt * _light_at(tab, sq, use_table, beta, pos, axis, co, ci, g, k, ox, oy, oz, dist[r, c],
+                                     min_sin, glx, glw, lad, dens, nmin, pts, pc)
                 out[r, c, 0] += rgb[k, 0] * la
                 out[r, c, 1] += rgb[k, 1] * la
                 out[r, c, 2] += rgb[k, 2] * la

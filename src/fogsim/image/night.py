@@ -106,10 +106,9 @@ CULL_REL = 1e-3
 #: A point light's airlight at the table's ray lengths past which the rest of it is provably below
 #: SAT_TOL of its sky value is set to the sky value (no evaluation).
 SAT_TOL = 1e-5
-
-
-def _gl(n: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.polynomial.legendre.leggauss(n)
+#: The fewest Gauss-Legendre nodes on a segment of a spot's soft edge between two ray lengths of
+#: the coarse table (``nodes`` per pi of xi' otherwise).
+SEGMENT_NODES_MIN = 3
 
 
 def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.ndarray,
@@ -153,7 +152,7 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
     ndarray (H, W, 3) float64
     """
     from fogsim.image import _night_kernels as nk
-    from fogsim.physics.point_airlight import f_table
+    from fogsim.physics.point_airlight import QUAD_NODES_MIN, gl_rules, phase_table
 
     h, w = int(shape[0]), int(shape[1])
     dist = np.ascontiguousarray(distance_m, dtype=np.float64)
@@ -167,36 +166,37 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
         raise FogsimInputError(f"method={method!r}: expected 'table' or 'exact'")
     nk.compile_kernels()
     pk = pack_lights(lights)
-    quad = np.array([(g != 0.0) or (co > -1.0) for co in pk["cos_outer"]])
     k = intrinsics
     fmean = 0.5 * (k.fx + k.fy)
     min_sin = math.sin(0.5 / max(k.fx, k.fy))  # half a pixel: the light's own ray
-    gx, gw = _gl(int(nodes))
-    tab = f_table()
+    n = int(nodes)
+    rules = gl_rules(max(n, QUAD_NODES_MIN))
+    dens = n / math.pi
+    tab, sq = phase_table(g)
     rgb = pk["rgb"] * float(albedo)
-    args = (pk["pos"], rgb, pk["axis"], pk["cos_outer"], pk["cos_inner"], quad, float(g))
+    args = (pk["pos"], rgb, pk["axis"], pk["cos_outer"], pk["cos_inner"], float(g))
     if method == "exact":
         out = np.zeros((h, w, 3))
         boxes = np.tile(np.array([0, h, 0, w], np.int64), (len(lights), 1))
-        nk.near_field(tab, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), *args, boxes, 0.0, 0.0,
-                      False, min_sin, gx, gw, dist, out)
+        # the closed form for g = 0 (weight-1 pieces), quadrature otherwise
+        nk.near_field(tab, sq, g == 0.0, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), *args, boxes,
+                      0.0, 0.0, False, min_sin, *rules, dens, min(QUAD_NODES_MIN, n), dist, out)
         return out
     s = int(stride)
     ny, nx = (h - 1) // s + 2, (w - 1) // s + 2
     delta = s / fmean  # the coarse grid's angular spacing
     g0, g1 = NEAR_BLEND[0] * delta, NEAR_BLEND[1] * delta
     table = np.zeros((ny, nx, 3, D_NODES.size + 1))
-    sx, sw = _gl(3)
-    phase_max = (1.0 + abs(g)) / (1.0 - abs(g)) ** 2  # max of the HG phase over the isotropic one
     nrange = np.empty((ny, nx, 2), np.int64)
     nk.node_ranges(dist, s, ny, nx, D_NODES, nrange)
-    nk.coarse_table(tab, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), s, ny, nx, *args,
-                    phase_max, D_NODES, g0, g1, min_sin, float(cull), SAT_TOL, sx, sw, nrange, table)
+    nk.coarse_table(tab, sq, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), s, ny, nx, *args,
+                    D_NODES, g0, g1, min_sin, float(cull), SAT_TOL, *rules, dens, SEGMENT_NODES_MIN,
+                    nrange, table)
     out = np.empty((h, w, 3))
     nk.interpolate(table, s, D_NODES, dist, out)
     boxes = _near_boxes(pk["pos"], k, h, w, g1)
-    nk.near_field(tab, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), *args, boxes, g0, g1, True,
-                  min_sin, gx, gw, dist, out)
+    nk.near_field(tab, sq, True, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), *args, boxes, g0, g1,
+                  True, min_sin, *rules, dens, min(QUAD_NODES_MIN, n), dist, out)
     return out
 
 

@@ -137,12 +137,15 @@ FOGGY_SYNSCAPES = FogConfig("foggy_synscapes", mode="reference", distance_conven
 def _night_preset() -> FogConfig:
     from fogsim.image.night import NightConfig
 
-    return FogConfig("night", night=NightConfig())
+    # glow and blur off: against the unbiased path tracer they lowered the scores
+    # (docs/koschmieder_study.md); the lights' airlight with the fog's HG phase is what helps
+    return FogConfig("night", night=NightConfig(phase="hg", glow=False, blur=False))
 
 
-#: Night and dense fog: the physical mode plus the lights' airlight (Sun et al. 2005), the APSF
-#: glow and the multiple-scattering blur; lights detected in the image unless given
-#: (``docs/night_fog.md``).
+#: Night fog: the physical mode plus the lights' in-scattered airlight (Sun et al. 2005 with the
+#: fog's Henyey-Greenstein phase and the spot cones); lights detected in the image unless given.
+#: The APSF glow and the multiple-scattering blur are options (``NightConfig(glow=True,
+#: blur=True)``), off by default (``docs/night_fog.md``, ``docs/koschmieder_study.md``).
 NIGHT = _night_preset()
 #: The named configs by name.
 CONFIGS: dict[str, FogConfig] = {c.name: c for c in (PHYSICAL, FOGGY_CITYSCAPES, FOGGY_CITYSCAPES_DBF,

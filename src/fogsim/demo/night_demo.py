@@ -1,0 +1,114 @@
+"""Night part of ``fogsim demo``: the street at night in fog -- plain 2-D model vs fogsim's 2.5-D
+night model vs the path-traced truth, side by side.
+
+* **Clear night frame**: the procedural street ray-cast at night (street lamps, head- and
+  taillights in candela; :func:`fogsim.scene.render_camera` with ``lighting="night"``), with its
+  auto exposure.
+* **Plain ASM**: ``fog_image(..., PHYSICAL)`` -- ``I = J t + A (1 - t)`` with the airlight estimated
+  from the clear image: at night it only darkens and veils; lamps cast no light into the fog.
+* **Night model**: ``fog_image(..., NIGHT, lights=lights_from_scene(scene))`` -- the same plus the
+  single-scattering airlight of every lamp and headlight (Henyey-Greenstein phase, spot cones:
+  docs/night_fog.md), at the clear frame's exposure (``NightConfig.white_nits``).
+* **Path-traced truth** (when Mitsuba is installed): the same street and lights in the same fog,
+  path-traced with unbounded paths at low resolution (Monte Carlo noisy at demo sample counts;
+  denoised with OIDN when ``pyoidn`` is installed, a 3x3 median otherwise, both for display only),
+  shown at the same exposure: day and night share one radiometric scale.
+
+Everything is seeded. The study behind it: docs/koschmieder_study.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from fogsim.physics.fog import Fog
+
+#: MOR of the demo's night fog (m).
+DEFAULT_MOR_M = 100.0
+
+
+def night_part(out: Path, *, seed: int = 0, width: int = 512, height: int = 256,
+               mor_m: float = DEFAULT_MOR_M, path_traced: bool = True, pt_width: int = 128,
+               pt_height: int = 64, spp: int = 64, log: Callable[[str], None] = print
+               ) -> tuple[list, list[tuple[list[np.ndarray], list[str]]]]:
+    """Write the night comparison into ``out/night``; returns ``([DemoSection], [(thumbs,
+    captions)])`` for the demo page and contact sheet."""
+    from fogsim.demo.run import DemoSection, _save
+    from fogsim.image.lights import lights_from_scene
+    from fogsim.image.pipeline import NIGHT, PHYSICAL, ImageGeometry, fog_image
+    from fogsim.scene import default_intrinsics, generate_street_scene, render_camera
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    scene = generate_street_scene(seed)
+    k = default_intrinsics(width, height)
+    cam = render_camera(scene, k, lighting="night")
+    exposure = float(cam.exposure)
+    fog = Fog.from_mor(float(mor_m))
+    lights = lights_from_scene(scene)
+    geo = ImageGeometry.from_distance(cam.distance_m, k)
+    plain = fog_image(cam.rgb_srgb, geo, fog, PHYSICAL)
+    night_cfg = NIGHT.with_(night=dataclasses.replace(NIGHT.night, white_nits=1.0 / exposure),
+                            name=NIGHT.name)
+    t1 = time.perf_counter()
+    night = fog_image(cam.rgb_srgb, geo, fog, night_cfg, lights=lights)
+    night_s = time.perf_counter() - t1
+    sec = DemoSection(
+        "Night fog: plain 2-D model vs the 2.5-D night model vs path-traced truth",
+        f"The street at night ({len(lights)} street lamps, head- and taillights, in candela), fog "
+        f"of MOR {mor_m:g} m. The plain model I = J t + A (1 - t) with an airlight estimated from "
+        "the clear image only darkens the night; the night model adds each light's in-scattered "
+        "light along every pixel's ray (Sun et al. 2005 with the fog's Henyey-Greenstein phase, "
+        "spot cones), so lamps and headlights glow in the fog. The path-traced truth (Mitsuba 3, "
+        "unbounded paths) is the same street, lights and fog, at the same exposure. In the "
+        "study against it (docs/koschmieder_study.md) the night model beats the best "
+        "constant-airlight model in every cell (+1.5 dB mu-PSNR), short of the +3 dB goal.",
+        numbers={"lights": len(lights), "mor_m": float(mor_m), "exposure": round(exposure, 6),
+                 "night_model_s": round(night_s, 3)})
+    thumbs, caps = [], []
+    for cap, rel, img in (("night, clear (ray caster)", "night/clear.png", cam.rgb_srgb),
+                          (f"plain ASM, MOR {mor_m:g} m", "night/plain_asm.png", plain.foggy),
+                          (f"night model, MOR {mor_m:g} m", "night/night_model.png", night.foggy)):
+        thumbs.append(_save(out, rel, img, sec, cap))
+        caps.append(cap)
+    if path_traced:
+        try:
+            from fogsim.render import HomogeneousFog, render_view, tonemap
+        except ImportError as exc:  # pragma: no cover - the render package ships with the core
+            log(f"      night path-traced truth skipped: {exc}")
+        else:
+            try:
+                kp = default_intrinsics(pt_width, pt_height)
+                medium = HomogeneousFog(fog, center_xy_m=scene.camera.position_m[:2])
+                r = render_view(scene, kp, width=pt_width, height=pt_height, spp=spp, seed=seed,
+                                lighting="night", medium=medium)
+            except ImportError as exc:  # FogsimDependencyError: no Mitsuba
+                log(f"      night path-traced truth skipped: {exc}")
+                sec.description += f" (Path-traced truth skipped: {exc}.)"
+            else:
+                shown, how = _display(r, kp, scene)
+                img = tonemap(shown, exposure=exposure)
+                cap = f"path-traced truth, {spp} spp ({how}, display only)"
+                thumbs.append(_save(out, "night/path_traced.png", img, sec, cap))
+                caps.append(cap)
+                sec.numbers["path_traced_s"] = round(r.seconds, 2)
+    sec.numbers["seconds"] = round(time.perf_counter() - t0, 2)
+    return [sec], [(thumbs, caps)]
+
+
+def _display(r, intrinsics, scene) -> tuple[np.ndarray, str]:
+    """The path-traced radiance for display: OIDN-denoised when pyoidn is installed, else a 3x3
+    median of the radiance (both biased; for looking at, not for comparisons)."""
+    try:
+        from fogsim.render.denoise import denoise
+
+        return denoise(r.radiance_linear), "OIDN-denoised"
+    except ImportError:
+        import cv2
+
+        return cv2.medianBlur(np.ascontiguousarray(r.radiance_linear, dtype=np.float32), 3), "3x3 median"
