@@ -4,8 +4,8 @@ night model vs the path-traced truth, side by side.
 * **Clear night frame**: the procedural street ray-cast at night (street lamps, head- and
   taillights in candela; :func:`fogsim.scene.render_camera` with ``lighting="night"``), with its
   auto exposure.
-* **Plain ASM**: ``fog_image(..., PHYSICAL)`` -- ``I = J t + A (1 - t)`` with the airlight estimated
-  from the clear image: at night it only darkens and veils; lamps cast no light into the fog.
+* **Plain ASM**: ``fog_image(..., PHYSICAL)`` -- ``I = J t + A (1 - t)`` with the night sky's
+  radiance as the airlight: at night it only darkens and veils; lamps cast no light into the fog.
 * **Night model**: ``fog_image(..., NIGHT, lights=lights_from_scene(scene))`` -- the same plus the
   single-scattering airlight of every lamp and headlight (Henyey-Greenstein phase, spot cones:
   docs/night_fog.md), at the clear frame's exposure (``NightConfig.white_nits``).
@@ -52,17 +52,23 @@ def night_part(out: Path, *, seed: int = 0, width: int = 512, height: int = 256,
     fog = Fog.from_mor(float(mor_m))
     lights = lights_from_scene(scene)
     geo = ImageGeometry.from_distance(cam.distance_m, k)
-    plain = fog_image(cam.rgb_srgb, geo, fog, PHYSICAL)
+    # the ambient airlight of both models: the night sky's own radiance (the median sky pixel of
+    # the clear frame, in its encoding). The Foggy Cityscapes estimator would pick a lamp head
+    # and veil the night in white.
+    sky = np.isinf(cam.distance_m)
+    airlight = (np.median(cam.rgb_srgb[sky], axis=0) / 255.0 if sky.any()
+                else np.zeros(3))
+    plain = fog_image(cam.rgb_srgb, geo, fog, PHYSICAL, airlight=airlight)
     night_cfg = NIGHT.with_(night=dataclasses.replace(NIGHT.night, white_nits=1.0 / exposure),
                             name=NIGHT.name)
     t1 = time.perf_counter()
-    night = fog_image(cam.rgb_srgb, geo, fog, night_cfg, lights=lights)
+    night = fog_image(cam.rgb_srgb, geo, fog, night_cfg, lights=lights, airlight=airlight)
     night_s = time.perf_counter() - t1
     sec = DemoSection(
         "Night fog: plain 2-D model vs the 2.5-D night model vs path-traced truth",
         f"The street at night ({len(lights)} street lamps, head- and taillights, in candela), fog "
-        f"of MOR {mor_m:g} m. The plain model I = J t + A (1 - t) with an airlight estimated from "
-        "the clear image only darkens the night; the night model adds each light's in-scattered "
+        f"of MOR {mor_m:g} m. The plain model I = J t + A (1 - t) with the night sky's radiance as "
+        "the airlight only darkens the night; the night model adds each light's in-scattered "
         "light along every pixel's ray (Sun et al. 2005 with the fog's Henyey-Greenstein phase, "
         "spot cones), so lamps and headlights glow in the fog. The path-traced truth (Mitsuba 3, "
         "unbounded paths) is the same street, lights and fog, at the same exposure. In the "
