@@ -181,6 +181,13 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
                 if rec.get("status") != "ok":
                     bar.set_postfix_str(f"failed: {rec.get('frame')}")
     except BaseException:
+        # stop the workers first (an interrupt that lands outside the iterator -- while a record
+        # is written -- leaves it suspended with its workers alive), so that the temporary files of
+        # a frame they were writing belong to dead processes and are removed here
+        close = getattr(it, "close", None)
+        if close is not None:
+            with contextlib.suppress(BaseException):
+                close()
         if output_root is not None:
             from fogsim.io.atomic import remove_stale_temporaries
 
