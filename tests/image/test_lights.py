@@ -15,8 +15,9 @@ from fogsim.errors import FogsimInputError
 from fogsim.image.light_detection import detect_lights
 from fogsim.image.lights import LightSource, lights_from_scene, read_lights_json
 from fogsim.physics.apsf import apsf, apsf_half_energy_angle
-from fogsim.physics.point_airlight import (airlight_quadrature, point_light_airlight, sun_f,
-                                           sun_f_exact)
+from fogsim.physics.point_airlight import (G_TABLE_SHAPE, _build_table, airlight_quadrature,
+                                           cone_pieces, f_table, phase_g, phase_g_exact, phase_table,
+                                           point_light_airlight, sun_f, sun_f_exact)
 from fogsim.physics.slab import slab_reflectance, slab_transmittance
 
 #: docs/night_fog.md#test-values (beta, D_sv, D_vp, gamma, L_a) for I0 = 1
@@ -62,6 +63,85 @@ def test_f_limits_and_table_accuracy():
     np.testing.assert_allclose(sun_f(u, vv), sun_f_exact(u, vv), rtol=1e-3)
 
 
+def test_f_table_near_u_zero():
+    """F(u, pi/2) ~ pi/2 + u log u: the log(1 + u/u0) axis resolves it (the near field of a light
+    and thin fog have A1 << 0.01)."""
+    u = 10 ** np.linspace(-6, -1, 40)
+    v = np.full(40, math.pi / 2 - 1e-3)
+    np.testing.assert_allclose(sun_f(u, v), sun_f_exact(u, v), rtol=2e-4)
+
+
+def test_hg_table_against_quadrature_and_g0_identity():
+    """G_g(u, v) (the HG point light's closed form) against adaptive quadrature; the airlight of
+    an HG point light from the table against the ray quadrature; g = 0 is F (the closed form)."""
+    rng = np.random.default_rng(2)
+    u = np.concatenate([np.expm1(rng.uniform(0, math.log1p(64), 200)), 10 ** rng.uniform(-6, -1, 50)])
+    v = np.concatenate([rng.uniform(1e-4, math.pi / 2, 200), math.pi / 2 - 10 ** rng.uniform(-4, -0.5, 50)])
+    for g, tol in ((0.87, 1e-4), (0.5, 1e-4), (-0.3, 1e-3)):  # measured 2.1e-5, 2.4e-5, 3.6e-4
+        np.testing.assert_allclose(phase_g(u, v, g), phase_g_exact(u, v, g), rtol=tol)  # (g < 0: the
+        # backward peak at v = pi/2, where the square-root axis is coarsest)
+    np.testing.assert_allclose(phase_g_exact(u[:20], v[:20], 0.0), sun_f_exact(u[:20], v[:20]), rtol=1e-12)
+    assert phase_table(0.0) == (f_table(), False)  # g = 0: the closed form's F itself
+    g0 = _build_table(0.0, G_TABLE_SHAPE, True)  # the G builder at g = 0 on its own axis is F
+    np.testing.assert_allclose(g0[:, -1], f_table()[:, -1], rtol=1e-5)  # 4e-6 at u ~ 2e-5: the last cell
+    for beta, dsv, dvp, gam, _ in SUN_TABLE:
+        assert point_light_airlight(beta, dsv, dvp, gam, g=0.0) == point_light_airlight(beta, dsv, dvp, gam)
+    for g in (0.87, 0.3):
+        for dvp in (math.inf, 30.0, 8.0):
+            for gam in (2e-4, 1e-3, 0.01, 0.05, 0.3, 1.0, 2.5):
+                light = [20 * math.cos(gam), 20 * math.sin(gam), 0]
+                ref = airlight_quadrature(0.05, light, [1, 0, 0], dvp, g=g, nodes=400)
+                assert point_light_airlight(0.05, 20, dvp, gam, g=g) == pytest.approx(float(ref), rel=5e-4)
+        assert point_light_airlight(0.05, 20, 50.0, 0.3, g=g, exact=True) == pytest.approx(
+            float(airlight_quadrature(0.05, [20 * math.cos(0.3), 20 * math.sin(0.3), 0], [1, 0, 0], 50.0, g=g)),
+            rel=1e-9)
+    # beyond the table (A1 > 64) an HG light is integrated by quadrature
+    big = point_light_airlight(2.0, 40.0, 60.0, 1.2, g=0.87)
+    assert big == pytest.approx(float(airlight_quadrature(2.0, [40 * math.cos(1.2), 40 * math.sin(1.2), 0],
+                                                          [1, 0, 0], 60.0, g=0.87, nodes=400)), rel=1e-6)
+
+
+def test_cone_pieces_against_full_range_quadrature():
+    """A spot's ray cut at its cone crossings (outside: skipped; inner cone: weight 1; soft edge)
+    against one fine rule over the whole ray with the weight at every node; with the table for
+    the weight-1 pieces (the fast path); a ray that misses the cone is 0 at once."""
+    rng = np.random.default_rng(3)
+    err_q, err_t, missed = [], [], 0
+    for t in range(150):
+        light = rng.uniform([-10, -6, 2], [10, 1, 60])
+        o = rng.normal(size=3)
+        o[2] = abs(o[2]) + 0.5
+        if t % 3 == 0:  # near the light's direction
+            o = light / np.linalg.norm(light) + rng.normal(size=3) * 0.02
+        axis = rng.normal(size=3) if t % 2 else np.array([rng.uniform(-.2, .2), rng.uniform(0, .2),
+                                                           rng.choice([-1.0, 1.0])])
+        cone = float(rng.choice([math.radians(10), math.radians(30), 1.0, 2.0]))
+        kw = dict(g=float(rng.choice([0.0, 0.87])), spot_axis=axis, cone_half_angle_rad=cone,
+                  falloff_rad=rng.uniform(0, 0.3) * cone)
+        dvp = float(rng.choice([math.inf, rng.uniform(3, 80)]))
+        ref = float(airlight_quadrature(0.05, light, o, dvp, nodes=3000, cone_split=False, **kw))
+        pcs = cone_pieces(light, o, dvp, axis, cone, kw["falloff_rad"])
+        if ref == 0:
+            missed += 1
+            assert len(pcs) == 0 and airlight_quadrature(0.05, light, o, dvp, **kw) == 0
+            continue
+        assert len(pcs) >= 1 and set(pcs[:, 2]) <= {1.0, 2.0} and np.all(np.diff(pcs[:, :2].ravel()) >= 0)
+        err_q.append(abs(float(airlight_quadrature(0.05, light, o, dvp, nodes=48, **kw)) / ref - 1))
+        err_t.append(abs(float(airlight_quadrature(0.05, light, o, dvp, nodes=48, table=True, **kw)) / ref - 1))
+    assert missed > 20
+    assert max(err_q) < 5e-4, max(err_q)  # measured 1.5e-4
+    assert np.median(err_t) < 1e-4 and np.quantile(err_t, 0.95) < 2e-3 and max(err_t) < 0.03, \
+        (np.median(err_t), max(err_t))  # a weight-1 piece far out on the ray: a small difference of G
+    # a hard cone (a step in the integrand): the pieces are exact, one rule over the ray is not
+    axis = np.array([0.0, -1.0, 0.0])
+    kw = dict(g=0.8, spot_axis=axis, cone_half_angle_rad=math.radians(50), falloff_rad=0.0)
+    light = [10 * math.cos(0.25), 10 * math.sin(0.25), 0]
+    ref = _reference(0.03, 10, 80, 0.25, 0.8, lambda d: float(d @ axis >= math.cos(math.radians(50))))
+    assert float(airlight_quadrature(0.03, light, [1, 0, 0], 80.0, **kw)) == pytest.approx(ref, rel=1e-5)
+    unsplit = float(airlight_quadrature(0.03, light, [1, 0, 0], 80.0, nodes=400, cone_split=False, **kw))
+    assert abs(unsplit / ref - 1) > 1e-4
+
+
 def test_linear_in_intensity_and_in_beta_for_thin_fog():
     # thin fog: L_a -> beta I / (4 pi) int dx / d^2, linear in beta (A0 = beta^2 I/(2 pi T_sv sin g)
     # with T_sv = beta D_sv); the beta^2 of the paper's prefactor is not the thin-fog scaling
@@ -101,8 +181,8 @@ def test_hg_quadrature_and_spot_against_reference():
         return t * t * (3 - 2 * t)
 
     q = airlight_quadrature(0.03, [10 * math.cos(0.25), 10 * math.sin(0.25), 0], [1, 0, 0], 80.0, g=0.8,
-                            spot_axis=axis, cone_half_angle_rad=cone, falloff_rad=fall, nodes=400)
-    assert q == pytest.approx(_reference(0.03, 10, 80, 0.25, 0.8, prof), rel=2e-3)
+                            spot_axis=axis, cone_half_angle_rad=cone, falloff_rad=fall)
+    assert q == pytest.approx(_reference(0.03, 10, 80, 0.25, 0.8, prof), rel=1e-5)  # pieces: smooth
     # a full cone is the point light
     full = airlight_quadrature(0.03, [10, 1, 0], [1, 0, 0], 50.0, spot_axis=axis)
     assert full == pytest.approx(point_light_airlight(0.03, math.hypot(10, 1), 50.0, math.atan2(1, 10),

@@ -55,8 +55,9 @@ def test_table_matches_exact():
 
 def test_fast_path_accuracy_at_the_default_stride():
     """The documented bound of the fast light airlight (docs/night_fog.md#fast-evaluation) against
-    the exact per-pixel evaluation, at the default stride 16 with 12 points and a spot; the light
-    culling moves the sky by less than its bound (cull / K per light, below cull in all)."""
+    the exact per-pixel evaluation (HG: quadrature), at the default stride 16 with 12 points and a
+    spot, isotropic and HG, and HG with narrow headlight cones; the light culling moves the sky by
+    less than its bound (cull / K per light, below cull in all)."""
     from fogsim.camera.geometry import z_depth_to_distance
 
     h, w = 360, 640
@@ -70,17 +71,30 @@ def test_fast_path_accuracy_at_the_default_stride():
                           rng.uniform(500, 5000)) for _ in range(12)]
     lights.append(LightSource((-2.0, -5.0, 15.0), 3000.0, kind="spot", direction=(0, 1, 0),
                               cone_half_angle_rad=1.0, falloff_rad=0.2))
-    ex = light_airlight_image((h, w), k, d, lights, 0.05, method="exact")
-    tb = light_airlight_image((h, w), k, d, lights, 0.05)
-    assert tb.dtype == np.float64 and tb.shape == (h, w, 3)
-    rel = np.abs(tb - ex)[..., 1] / ex[..., 1]
-    assert np.median(rel) < 4e-3 and np.quantile(rel, 0.99) < 0.04 and rel.max() < 0.05, \
-        (np.median(rel), np.quantile(rel, 0.99), rel.max())
+    heads = [LightSource((x, -0.7, zz), 2e4, kind="spot", direction=(dx, 0.05, dz),
+                         cone_half_angle_rad=np.radians(10), falloff_rad=np.radians(2))
+             for x, zz, dx, dz in [(-1.5, 12, 0.05, -1), (1.5, 25, -0.1, -1), (2, 8, 0.0, 1), (0.5, 50, 0.0, -1)]]
+    # measured (median, p99, max): isotropic 7.4e-4, 1.3 %, 3.4 %; HG 6.9e-4, 1.1 %, 1.9 %;
+    # HG with headlights 5.0e-4, 1.0 %, 1.9 %
+    for g, ls, worst in ((0.0, lights, 0.05), (0.87, lights, 0.05), (0.87, lights[:6] + heads, 0.05)):
+        ex = light_airlight_image((h, w), k, d, ls, 0.05, g=g, method="exact")
+        tb = light_airlight_image((h, w), k, d, ls, 0.05, g=g)
+        assert tb.dtype == np.float64 and tb.shape == (h, w, 3)
+        rel = np.abs(tb - ex)[..., 1] / ex[..., 1]
+        assert np.median(rel) < 1.5e-3 and np.quantile(rel, 0.99) < 0.025 and rel.max() < worst, \
+            (g, np.median(rel), np.quantile(rel, 0.99), rel.max())
     full = light_airlight_image((h, w), k, d, lights, 0.05, cull=0.0)
+    tb = light_airlight_image((h, w), k, d, lights, 0.05)
     sky = np.isinf(d)
     assert (np.abs(tb - full)[sky] <= 1e-3 * full[sky] + 1e-12).all()
     with pytest.raises(FogsimInputError, match="cull"):
         light_airlight_image((h, w), k, d, lights, 0.05, cull=1.0)
+
+
+def test_hg_is_the_default_phase():
+    assert NightConfig().phase == "hg"
+    with pytest.raises(FogsimInputError, match="phase"):
+        NightConfig(phase="mie")
 
 
 def test_apsf_thickness_nodes_and_glow_into_out():

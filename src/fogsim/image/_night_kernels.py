@@ -5,7 +5,7 @@ encoder.
 The airlight of every light is evaluated exactly (closed form or quadrature,
 :mod:`fogsim.physics.point_airlight`) on a coarse grid of pixel rays (every ``stride``-th pixel)
 at log-spaced ray lengths (only those the pixels around each ray read), summed over lights
-(lights below a bounded relative threshold culled), and interpolated per pixel (bilinear in the
+(lights below a bounded relative threshold culled), and interpolated per pixel (bicubic in the
 image, monotone cubic in log distance). Close to each light's direction (angle < ``g1``) the
 airlight is peaked (~1/gamma) and is evaluated per pixel instead; a smoothstep weight blends the
 two (``docs/night_fog.md#fast-evaluation``). Single-threaded (``parallel=False``).
@@ -18,9 +18,11 @@ import math
 import numpy as np
 
 from fogsim._lazy_jit import LazyKernels
+from fogsim.image import _fused
 from fogsim.physics import point_airlight as _pa
 
-kernels = LazyKernels(globals())
+# these kernels inline point_airlight's and _fused's: numba's cache must know (see _lazy_jit)
+kernels = LazyKernels(globals(), depends_on=(_pa, _fused))
 _f_urow = _t_row = _atan = _tan_vhi = _table_airlight = _point_airlight = _ray_airlight = None  # bound by compile()
 _quad_piece = _cone_pieces = _ray_geometry = _phase_bound = _gl_pick = _piece_table = None
 _encode_linear = None
@@ -36,8 +38,6 @@ def compile_kernels() -> None:
     g = globals()
     for name in _BOUND:
         g[name] = getattr(_pa, name)
-    from fogsim.image import _fused
-
     g["_encode_linear"] = _fused._encode_linear
     kernels.compile()
 
@@ -365,12 +365,13 @@ def _cubic_taps(t, first, last):  # pragma: no cover - numba
 
 
 @kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
-def interpolate(table, stride, dnodes, dist, out):  # pragma: no cover - numba
+def interpolate(table, stride, dnodes, dist, nrange, out):  # pragma: no cover - numba
     """out (H, W, 3) = the coarse table interpolated at every pixel and its ray length: bicubic
-    (Catmull-Rom; the four coarse rows blended once per pixel row) in the image, monotone cubic
-    in log D between the log-spaced nodes (:func:`_hermite_monotone`), linear to 0 below the
-    first node, 1/D toward the sky value beyond the last; clipped at 0 (the bicubic's undershoot
-    at a spot cone's edge)."""
+    (Catmull-Rom; the four coarse rows blended once per pixel row, at the nodes that the row of
+    coarse rays evaluated, ``nrange`` of :func:`node_ranges`, and the sky node) in the image,
+    monotone cubic in log D between the log-spaced nodes (:func:`_hermite_monotone`), linear to
+    0 below the first node, 1/D toward the sky value beyond the last; clipped at 0 (the
+    bicubic's undershoot at a spot cone's edge)."""
     h, w = dist.shape
     nd = dnodes.size
     ny = table.shape[0]
@@ -380,6 +381,8 @@ def interpolate(table, stride, dnodes, dist, out):  # pragma: no cover - numba
     ld0 = math.log(d0)
     ilr = 1.0 / math.log(dnodes[1] / dnodes[0])
     rowt = np.empty((nx, 3, nd + 1))
+    na = 0
+    nb = 0
     cj = np.empty((w, 4), np.int64)  # the column taps and weights of every pixel column
     cw = np.empty((w, 4))
     for c in range(w):
@@ -398,11 +401,19 @@ def interpolate(table, stride, dnodes, dist, out):  # pragma: no cover - numba
         wm, w0, w1, w2 = _cubic_taps((r - i * stride) / stride, i == 0, i + 2 > ny - 1)
         im = max(i - 1, 0)
         i2 = min(i + 2, ny - 1)
+        if r == 0 or i * stride == r:  # the nodes the pixels of this band of cells read
+            na = nd
+            nb = 0
+            for j in range(nx):
+                na = min(na, nrange[i, j, 0])
+                nb = max(nb, nrange[i, j, 1])
         for j in range(nx):
             for ch in range(3):
-                for n in range(nd + 1):
+                for n in range(na, nb):
                     rowt[j, ch, n] = (wm * table[im, j, ch, n] + w0 * table[i, j, ch, n]
                                       + w1 * table[i + 1, j, ch, n] + w2 * table[i2, j, ch, n])
+                rowt[j, ch, nd] = (wm * table[im, j, ch, nd] + w0 * table[i, j, ch, nd]
+                                   + w1 * table[i + 1, j, ch, nd] + w2 * table[i2, j, ch, nd])
         for c in range(w):
             ja, jb, jc, jd = cj[c, 0], cj[c, 1], cj[c, 2], cj[c, 3]
             ba, bb, bc, bd = cw[c, 0], cw[c, 1], cw[c, 2], cw[c, 3]

@@ -8,8 +8,9 @@ added to the physical mode's composition.
 
 * :math:`J t + A(1 - t)`: the physical mode's composition in linear light (unchanged code,
   :func:`fogsim.image.compose.compose_fog` with ``output="linear"``);
-* :math:`L_{a,k}`: single-scattered airlight of each light (Sun et al. 2005 closed form, or
-  quadrature for spot lights / an HG phase; :func:`light_airlight_image`), in cd/m^2, divided by
+* :math:`L_{a,k}`: single-scattered airlight of each light (Sun et al. 2005 closed form, with the
+  fog's HG phase by default; quadrature in the soft edge of spot lights;
+  :func:`light_airlight_image`), in cd/m^2, divided by
   the exposure :math:`Y_w` (``white_nits``: the luminance that maps to linear 1.0);
 * :math:`\rho`: the loss of the lights' illumination on its way to each surface,
   :math:`\sum_k I_k\cos\theta_k e^{-\beta d_k}/d_k^2 / \sum_k I_k\cos\theta_k/d_k^2` with normals
@@ -52,9 +53,10 @@ class NightConfig:
         when none are given.
     saturated_nits : float
         Assumed luminance of clipped pixels of a detected light.
-    phase : {"isotropic", "hg"}
-        Phase function of the light airlight: isotropic (Sun et al. closed form, fast) or the
-        fog's Henyey-Greenstein ``hg_g`` (quadrature).
+    phase : {"hg", "isotropic"}
+        Phase function of the light airlight: the fog's Henyey-Greenstein ``hg_g`` (default; the
+        tabulated closed form :math:`G_g`, as fast as the isotropic one) or isotropic (Sun et al.
+        closed form).
     surface : {"none", "attenuate"}
         Attenuation of the lights' illumination on the way to each surface (needs intrinsics
         and depth; normals are estimated from the depth map).
@@ -70,7 +72,7 @@ class NightConfig:
     white_nits: float = 10.0
     detect_lights: bool = True
     saturated_nits: float = 2.0e5
-    phase: str = "isotropic"
+    phase: str = "hg"
     surface: str = "none"
     glow: bool = True
     blur: bool = True
@@ -119,14 +121,17 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
 
     .. math:: L(p) = \sum_k L_{a}(\beta, \mathbf{s}_k, \omega_p, D_p)\, \mathbf{I}_k
 
-    with :math:`L_a` of :mod:`fogsim.physics.point_airlight` (closed form for isotropic points
-    with ``g = 0``, Gauss-Legendre quadrature otherwise), :math:`\omega_p` the pixel's ray and
-    :math:`D_p` its length (``inf`` for sky). ``method="table"`` evaluates the lights on every
-    ``stride``-th ray at the log-spaced ray lengths :data:`D_NODES` the pixels around it need
-    and interpolates (monotone cubic in log D), exactly per pixel near each light's direction,
-    skipping lights below ``cull`` (``docs/night_fog.md#fast-evaluation``: relative error against
-    ``"exact"`` median < 1e-3, p99 ~1.5 %, worst ~3 % on the benchmark scene); ``method="exact"``
-    evaluates every pixel and light (the reference, slow).
+    with :math:`L_a` of :mod:`fogsim.physics.point_airlight` (points: the tabulated closed form,
+    F for ``g = 0``, :math:`G_g` otherwise; spots: the ray's pieces inside the cone, table where
+    the weight is 1, Gauss-Legendre quadrature in the soft edge), :math:`\omega_p` the pixel's
+    ray and :math:`D_p` its length (``inf`` for sky). ``method="table"`` evaluates the lights on
+    every ``stride``-th ray at the log-spaced ray lengths :data:`D_NODES` the pixels around it
+    need and interpolates (bicubic in the image, monotone cubic in log D), exactly per pixel near
+    each light's direction, skipping lights below ``cull``
+    (``docs/night_fog.md#fast-evaluation``: relative error against ``"exact"`` median < 1e-3,
+    p99 ~1.5 %, worst ~3 % on the benchmark scene, isotropic or HG); ``method="exact"``
+    evaluates every pixel and light (the reference, slow: the closed form for ``g = 0``,
+    quadrature over every piece otherwise).
 
     Parameters
     ----------
@@ -142,7 +147,8 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
         Coarse-grid spacing in pixels.
     method : {"table", "exact"}
     nodes : int
-        Gauss-Legendre nodes per ray (quadrature near the lights and in ``exact``).
+        Gauss-Legendre nodes per pi of the ray's angle variable (quadrature; at least
+        ``QUAD_NODES_MIN`` per piece).
     cull : float
         Relative culling threshold of the table (:data:`CULL_REL`; 0: off): the lights skipped on
         a coarse ray sum to less than ``cull`` of that ray's sky airlight in every channel.
@@ -193,7 +199,7 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
                     D_NODES, g0, g1, min_sin, float(cull), SAT_TOL, *rules, dens, SEGMENT_NODES_MIN,
                     nrange, table)
     out = np.empty((h, w, 3))
-    nk.interpolate(table, s, D_NODES, dist, out)
+    nk.interpolate(table, s, D_NODES, dist, nrange, out)
     boxes = _near_boxes(pk["pos"], k, h, w, g1)
     nk.near_field(tab, sq, True, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), *args, boxes, g0, g1,
                   True, min_sin, *rules, dens, min(QUAD_NODES_MIN, n), dist, out)

@@ -49,7 +49,7 @@ from fogsim._lazy_jit import LazyKernels
 from fogsim.errors import FogsimInputError
 from fogsim.physics import field as _field
 
-_KERNELS = LazyKernels(globals())
+_KERNELS = LazyKernels(globals(), depends_on=(_field,))  # inlines the field's slab test
 _kernel = _KERNELS.register  # marks a kernel (compiled on first use by _jit)
 _REASSOC = _field._REASSOC
 _clip: Any = None  # the field's slab test (fogsim.physics.field._clip), bound by _jit()
