@@ -281,12 +281,9 @@ def _toward_camera(li: LightSource) -> float:
         return 1.0
     p = -np.asarray(li.position_m)
     cp = float(np.dot(p / np.linalg.norm(p), li.direction))
-    if cp >= ci:
-        return 1.0
-    if cp <= co:
-        return 0.0
-    t = (cp - co) / (ci - co)
-    return t * t * (3.0 - 2.0 * t)
+    from fogsim.image import _night_kernels as nk
+
+    return float(nk._pa_cone(cp, co, ci))  # the kernels' one cone profile (plain or compiled)
 
 
 #: APSF profiles of the glow: log-spaced optical thicknesses T_i = APSF_T_MIN * GLOW_T_RATIO^i
