@@ -126,7 +126,9 @@ def transmittance_of(medium, clear8: np.ndarray, dist: np.ndarray, k, pose) -> n
 def exposure_of(clear: np.ndarray) -> float:
     """One display exposure for every image of a view, from the clear frame."""
     try:
-        from fogsim.render.exposure import auto_exposure  # the scene's own exposure, if present
+        from fogsim.render.exposure import (
+            auto_exposure,  # the scene's own exposure, if present
+        )
 
         return float(auto_exposure(clear))
     except ImportError:

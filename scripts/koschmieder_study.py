@@ -68,7 +68,12 @@ def display_to_linear(img8: np.ndarray, exposure: float) -> np.ndarray:
 
 def model_outputs(v: dict, exposure: float) -> dict[str, np.ndarray]:
     """Linear-HDR prediction of every available model for one cached view ``v``."""
-    from fogsim.image.pipeline import FOGGY_CITYSCAPES, PHYSICAL, ImageGeometry, fog_image
+    from fogsim.image.pipeline import (
+        FOGGY_CITYSCAPES,
+        PHYSICAL,
+        ImageGeometry,
+        fog_image,
+    )
     from fogsim.physics.fog import Fog
     from fogsim.render import tonemap
 
@@ -104,8 +109,12 @@ def light_and_dense_models(v: dict, fog, t: np.ndarray) -> dict[str, np.ndarray]
       200 m fog layer for the sun's elevation; ``dense_dim_blur``: then the multiple-scattering blur.
     """
     from fogsim.image.lights import lights_from_scene
-    from fogsim.image.night import (glow_image, light_airlight_image, multiple_scattering_blur,
-                                    surface_attenuation)
+    from fogsim.image.night import (
+        glow_image,
+        light_airlight_image,
+        multiple_scattering_blur,
+        surface_attenuation,
+    )
     from fogsim.physics.slab import slab_transmittance
 
     J, I, D = v["clear"], v["truth"], v["distance_m"]
@@ -151,7 +160,7 @@ def scores(model: np.ndarray, truth: np.ndarray, se2: np.ndarray, exposure: floa
     rmse = math.sqrt(max(mse, 1e-30))
     # 4x4 block means: the truth's noise drops 4x, edges and glows survive
     h4, w4 = truth.shape[0] // 4 * 4, truth.shape[1] // 4 * 4
-    blk = lambda a: a[:h4, :w4].reshape(h4 // 4, 4, w4 // 4, 4, 3).mean(axis=(1, 3))  # noqa: E731
+    blk = lambda a: a[:h4, :w4].reshape(h4 // 4, 4, w4 // 4, 4, 3).mean(axis=(1, 3))
     rel = np.abs(blk(model) - blk(truth)).mean(axis=2) / np.maximum(blk(truth).mean(axis=2), 1e-6)
     ssim = structural_similarity(tonemap(truth, exposure=exposure), tonemap(model, exposure=exposure),
                                  channel_axis=2, data_range=255)
@@ -159,7 +168,7 @@ def scores(model: np.ndarray, truth: np.ndarray, se2: np.ndarray, exposure: floa
     # radiance over the same peak, mu = 5000; robust to the few pixels (lamp heads seen directly,
     # glare) that dominate a linear MSE. Noise-corrected by the delta method: var T(X) ~ T'(X)^2 se^2
     mu = 5000.0
-    tm = lambda x: np.log1p(mu * np.maximum(x, 0.0) / peak) / math.log1p(mu)  # noqa: E731
+    tm = lambda x: np.log1p(mu * np.maximum(x, 0.0) / peak) / math.log1p(mu)
     dt = mu / (peak * math.log1p(mu)) / (1.0 + mu * np.maximum(truth, 0.0) / peak)
     mse_mu = float(np.mean((tm(model) - tm(truth)) ** 2 - dt ** 2 * se2))
     return {"hdr_psnr_db": round(20 * math.log10(peak / rmse), 2),

@@ -33,7 +33,7 @@ def test_night_model_lights_the_fog_beyond_the_plain_veil(tmp_path):
 
 @pytest.mark.skipif(importlib.util.find_spec("mitsuba") is None, reason="needs fogsim[mitsuba]")
 def test_night_model_is_nearer_the_path_traced_truth_than_the_plain_model(tmp_path):
-    secs, rows = night_part(tmp_path, seed=0, width=64, height=32, path_traced=True, pt_width=64,
+    _secs, rows = night_part(tmp_path, seed=0, width=64, height=32, path_traced=True, pt_width=64,
                             pt_height=32, spp=16, log=lambda s: None)
     truth = _lum(tmp_path / "night/path_traced.png")
     plain = _lum(tmp_path / "night/plain_asm.png")

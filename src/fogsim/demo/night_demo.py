@@ -97,7 +97,7 @@ def night_part(out: Path, *, seed: int = 0, width: int = 512, height: int = 256,
                 log(f"      night path-traced truth skipped: {exc}")
                 sec.description += f" (Path-traced truth skipped: {exc}.)"
             else:
-                shown, how = _display(r, kp, scene)
+                shown, how = _display(r)
                 img = tonemap(shown, exposure=exposure)
                 cap = f"path-traced truth, {spp} spp ({how}, display only)"
                 thumbs.append(_save(out, "night/path_traced.png", img, sec, cap))
@@ -107,7 +107,7 @@ def night_part(out: Path, *, seed: int = 0, width: int = 512, height: int = 256,
     return [sec], [(thumbs, caps)]
 
 
-def _display(r, intrinsics, scene) -> tuple[np.ndarray, str]:
+def _display(r) -> tuple[np.ndarray, str]:
     """The path-traced radiance for display: OIDN-denoised when pyoidn is installed, else a 3x3
     median of the radiance (both biased; for looking at, not for comparisons)."""
     try:
