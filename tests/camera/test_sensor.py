@@ -139,7 +139,7 @@ def test_poisson_draw_is_exact_below_the_gaussian_threshold(mean_e):
     # both samplers (inversion below 15 e-, PTRS above) against the Poisson pmf: chi-square
     p = _pure_shot()
     r = capture_raw(np.full((256, 256), mean_e / p.electrons_per_lux_s), p, np.random.default_rng(6),
-                    return_electrons=True)
+                    return_electrons=True, gaussian_above_e=1000.0)
     k = r.electrons.astype(np.int64).ravel()
     assert np.array_equal(k, r.electrons.ravel())  # integer counts
     lo, hi = int(stats.poisson.ppf(1e-4, mean_e)), int(stats.poisson.isf(1e-4, mean_e))
@@ -153,6 +153,23 @@ def test_poisson_draw_is_exact_below_the_gaussian_threshold(mean_e):
     exp_k = np.append(exp[keep], exp[~keep].sum())
     chi2 = float(np.sum((obs_k - exp_k) ** 2 / np.maximum(exp_k, 1e-12)))
     assert stats.chi2.sf(chi2, len(obs_k) - 1) > 1e-4
+
+
+@pytest.mark.parametrize("read_e", [0.0, 3.0])
+@pytest.mark.parametrize("mean_e", [120.0, 400.0])
+def test_gaussian_branch_has_the_poisson_skewness(mean_e, read_e):
+    # above gaussian_above_e (default 100 e-) the draw is a Cornish-Fisher corrected Gaussian:
+    # mean, variance and third cumulant of Poisson(mu) + N(0, read^2) (kappa_3 = mu); a plain
+    # Gaussian would have skewness 0, 8 standard errors below the Poisson's at 120 e-
+    p = _pure_shot(read_noise_e=read_e)
+    e = capture_raw(np.full((1024, 1024), mean_e / p.electrons_per_lux_s), p,
+                    np.random.default_rng(11), return_electrons=True).electrons.astype(np.float64)
+    assert not np.array_equal(e, np.round(e))  # the Gaussian branch (continuous)
+    n, var = e.size, mean_e + read_e ** 2
+    assert e.mean() == pytest.approx(mean_e, abs=5 * math.sqrt(var / n))
+    assert e.var() == pytest.approx(var, abs=5 * math.sqrt(2 * var ** 2 / n))
+    skew = stats.skew(e.ravel())
+    assert skew == pytest.approx(mean_e / var ** 1.5, abs=5 * math.sqrt(6 / n))
 
 
 def test_gaussian_approximation_threshold_is_tested_and_switchable():

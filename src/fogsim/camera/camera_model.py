@@ -32,8 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from fogsim._lazy_jit import LazyKernels
 from fogsim.camera.isp import ISPParams, invert_ccm, process
-from fogsim.camera.optics import OpticsParams, apply_optics
+from fogsim.camera.optics import OpticsParams, _optics
 from fogsim.camera.sensor import SensorParams, capture_raw, sensor_exposure_lux_s, sensor_preset
 from fogsim.errors import FogsimInputError
 
@@ -130,7 +131,7 @@ class CaptureResult:
     info: dict
 
 
-def _check_radiance(radiance: Any) -> np.ndarray:
+def _check_radiance(radiance: Any) -> tuple[np.ndarray, float]:
     a = np.asarray(radiance)
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 2 or a.shape[1] < 2:
         raise FogsimInputError(f"radiance: expected an (H, W, 3) linear RGB image with H, W >= 2, "
@@ -140,32 +141,77 @@ def _check_radiance(radiance: Any) -> np.ndarray:
                                "(an sRGB photo? unprocess it first: "
                                "fogsim.camera.unprocess.unprocess_to_linear)")
     a = a.astype(np.float32, copy=False)
-    if not np.all(np.isfinite(a)) or (a.size and float(a.min()) < 0):
+    # min and max propagate NaN and show +-inf: two reductions, no boolean temporaries
+    lo, hi = (float(a.min()), float(a.max())) if a.size else (0.0, 0.0)
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0:
         raise FogsimInputError("radiance: expected finite values >= 0")
-    return a
+    return np.ascontiguousarray(a), hi
 
 
-def _camera_response(radiance_cd_m2: np.ndarray, isp: ISPParams, scale: float = 1.0) -> np.ndarray:
+kernels = LazyKernels(globals())
+
+
+@kernels.register(error_model="numpy")
+def _response_kernel(rad, m, tile, out):  # pragma: no cover - numba
+    """``out[y, x] = max(0, m[c] . rad[y, x])`` with ``c = tile[y % 2, x % 2]`` (float32)."""
+    h, w = out.shape
+    for y in range(h):
+        ca = tile[y % 2, 0]
+        cb = tile[y % 2, 1]
+        a0, a1, a2 = np.float32(m[ca, 0]), np.float32(m[ca, 1]), np.float32(m[ca, 2])
+        b0, b1, b2 = np.float32(m[cb, 0]), np.float32(m[cb, 1]), np.float32(m[cb, 2])
+        row = rad[y]
+        dst = out[y]
+        for x in range(w):
+            if x % 2 == 0:
+                v = row[x, 0] * a0 + row[x, 1] * a1 + row[x, 2] * a2
+            else:
+                v = row[x, 0] * b0 + row[x, 1] * b1 + row[x, 2] * b2
+            dst[x] = v if v > np.float32(0.0) else np.float32(0.0)
+
+
+@kernels.register(error_model="numpy")
+def _response_planar_kernel(r, g, b, m, tile, out):  # pragma: no cover - numba
+    """:func:`_response_kernel` on three (H, W) channel planes."""
+    h, w = out.shape
+    for y in range(h):
+        ca = tile[y % 2, 0]
+        cb = tile[y % 2, 1]
+        a0, a1, a2 = np.float32(m[ca, 0]), np.float32(m[ca, 1]), np.float32(m[ca, 2])
+        b0, b1, b2 = np.float32(m[cb, 0]), np.float32(m[cb, 1]), np.float32(m[cb, 2])
+        rr, gg, bb = r[y], g[y], b[y]
+        dst = out[y]
+        for x in range(w):
+            if x % 2 == 0:
+                v = rr[x] * a0 + gg[x] * a1 + bb[x] * a2
+            else:
+                v = rr[x] * b0 + gg[x] * b1 + bb[x] * b2
+            dst[x] = v if v > np.float32(0.0) else np.float32(0.0)
+
+
+def _camera_response(radiance_cd_m2: np.ndarray | tuple[np.ndarray, ...], isp: ISPParams,
+                     scale: float = 1.0) -> np.ndarray:
     """Linear sRGB radiance -> the raw response of each Bayer site (the inverse of the ISP's
     colour matrix and white balance, no clipping), in the radiance's units times ``scale``
     (the sensor-plane exposure per cd/m^2, folded into the matrix): each site computes
     only its own colour's row of the inverse matrix (the same numbers as ``mosaic(apply_ccm(...)
-    / wb)``, a quarter of the work)."""
+    / wb)``, a quarter of the work), in one compiled pass. ``radiance_cd_m2`` is (H, W, 3) or
+    its three (H, W) planes."""
     from fogsim.camera.isp import bayer_channel_tile
 
     m = invert_ccm(np.asarray(isp.ccm_cam_to_srgb, np.float64)) / \
         np.asarray(isp.wb_gains_rgb, np.float64)[:, None] * float(scale)
-    tile = bayer_channel_tile(isp.bayer_pattern)
-    h, w = radiance_cd_m2.shape[:2]
-    out = np.empty((h, w), np.float32)
-    for dy in (0, 1):
-        for dx in (0, 1):
-            c = int(tile[dy, dx])
-            r = radiance_cd_m2[dy::2, dx::2]
-            v = r[..., 0] * np.float32(m[c, 0])
-            v += r[..., 1] * np.float32(m[c, 1])
-            v += r[..., 2] * np.float32(m[c, 2])
-            out[dy::2, dx::2] = np.maximum(v, 0.0)
+    tile = np.ascontiguousarray(bayer_channel_tile(isp.bayer_pattern), dtype=np.int64)
+    m32 = np.ascontiguousarray(m, np.float32)
+    kernels.compile()
+    if isinstance(radiance_cd_m2, tuple):
+        r, g, b = (np.ascontiguousarray(c, dtype=np.float32) for c in radiance_cd_m2)
+        out = np.empty(r.shape, np.float32)
+        _response_planar_kernel(r, g, b, m32, tile, out)
+        return out
+    rad = np.ascontiguousarray(radiance_cd_m2, dtype=np.float32)
+    out = np.empty(rad.shape[:2], np.float32)
+    _response_kernel(rad, m32, tile, out)
     return out
 
 
@@ -177,12 +223,22 @@ def auto_exposure_s(radiance_cd_m2: np.ndarray, camera: CameraModel) -> tuple[fl
     (ISO 12232): :math:`t = k\,H_{sat} / (\pi \bar L T / (4N^2))`; beyond ``max_exposure_s`` the
     ISO rises (up to ``max_iso``) and past that the image is dark.
     """
+    return _auto_exposure(_meter(radiance_cd_m2, 1.0), camera)
+
+
+def _meter(radiance: np.ndarray, scale: float) -> float:
+    """The log-average luminance of ``radiance * scale`` over every 4th pixel in each direction
+    (the meter's estimate; 1/16 the work) when both sides are >= 64 px, else over all pixels."""
     from fogsim.render.exposure import log_average_luminance
 
+    sub = radiance[::4, ::4] if min(radiance.shape[:2]) >= 64 else radiance
+    return log_average_luminance(sub * np.float32(scale) if scale != 1.0 else sub)
+
+
+def _auto_exposure(lavg: float, camera: CameraModel) -> tuple[float, float]:
+    """:func:`auto_exposure_s` from the metered log-average luminance ``lavg`` (cd/m^2)."""
     sensor = camera.sensor
-    # the log-average of every 4th pixel in each direction (the meter's estimate; 1/16 the work)
-    sub = radiance_cd_m2[::4, ::4] if min(radiance_cd_m2.shape[:2]) >= 64 else radiance_cd_m2
-    lavg = max(log_average_luminance(sub), 1e-9)
+    lavg = max(lavg, 1e-9)
     per_s = float(sensor_exposure_lux_s(lavg, 1.0, camera.f_number, camera.lens_transmittance))
     base = sensor.base_iso if sensor is not None else 100.0
     h_sat = 78.0 / base
@@ -216,8 +272,6 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
     exposure_s, iso : float, optional
         Override the camera's exposure control.
     """
-    from fogsim.render.exposure import log_average_luminance
-
     if isinstance(camera, str):
         camera = camera_preset(camera)
     if not isinstance(camera, CameraModel):
@@ -227,18 +281,19 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
         rng = np.random.default_rng(0 if rng is None else int(rng))
     if not isinstance(rng, np.random.Generator):
         raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int or None")
-    rad = _check_radiance(radiance)
+    rad, rad_max = _check_radiance(radiance)
     if luminance_scale_cd_m2 is None:
-        absolute = log_average_luminance(rad[::4, ::4] if min(rad.shape[:2]) >= 64 else rad) > 1.0
+        absolute = _meter(rad, 1.0) > 1.0
         scale = 1.0 if absolute else DEFAULT_LUMINANCE_SCALE_CD_M2
     else:
         scale = float(luminance_scale_cd_m2)
         if not (math.isfinite(scale) and scale > 0):
             raise FogsimInputError(f"luminance_scale_cd_m2={luminance_scale_cd_m2!r}: expected a "
                                    "luminance > 0 in cd/m^2")
-    lum = rad * np.float32(scale) if scale != 1.0 else rad
+    # everything but the meter and the bloom threshold is linear in the radiance: the scale to
+    # cd/m^2 is folded into the colour filter's matrix and the threshold (no full-frame multiply)
     if camera.exposure == "auto" and exposure_s is None:
-        t, s_iso = auto_exposure_s(lum, camera)
+        t, s_iso = _auto_exposure(_meter(rad, scale), camera)
     else:
         t = float(exposure_s if exposure_s is not None else camera.exposure)
         s_iso = camera.iso or (camera.sensor.base_iso if camera.sensor is not None else 100.0)
@@ -248,10 +303,10 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
     if math.isfinite(optics.bloom_threshold):  # relative to the luminance that saturates
         l_sat = (78.0 / s_iso) / float(sensor_exposure_lux_s(1.0, t, camera.f_number,
                                                              camera.lens_transmittance))
-        optics = dataclasses.replace(optics, bloom_threshold=float(optics.bloom_threshold) * l_sat)
-    lum = apply_optics(lum, optics, intrinsics=intrinsics, depth_m=depth_m)
+        optics = dataclasses.replace(optics, bloom_threshold=float(optics.bloom_threshold) * l_sat / scale)
+    lum = _optics(rad, rad_max, optics, intrinsics=intrinsics, depth_m=depth_m, planar=True)
     # H = pi L t T / (4 N^2) is linear in L: folded into the colour filter's matrix (one pass)
-    h = _camera_response(lum, camera.isp, float(sensor_exposure_lux_s(
+    h = _camera_response(lum, camera.isp, scale * float(sensor_exposure_lux_s(
         1.0, t, camera.f_number, camera.lens_transmittance)))
     info = {"camera": camera.name, "f_number": camera.f_number, "luminance_scale_cd_m2": scale}
     if camera.sensor is None:  # ideal: normalised to the saturation exposure at the ISO

@@ -90,7 +90,8 @@ def _check_float(a: Any, name: str) -> np.ndarray:
     if not np.issubdtype(arr.dtype, np.floating):
         raise FogsimInputError(f"{name}: expected a float array (linear values; divide 8-bit codes "
                                f"by 255), got dtype {arr.dtype}")
-    if not np.isfinite(arr).all():
+    # min and max propagate NaN and show +-inf: two reductions, no boolean temporary
+    if arr.size and not (math.isfinite(float(arr.min())) and math.isfinite(float(arr.max()))):
         raise FogsimInputError(f"{name}: contains {int((~np.isfinite(arr)).sum())} NaN or infinite "
                                "values; expected finite floats")
     return arr
@@ -676,12 +677,12 @@ def jpeg_roundtrip(rgb: np.ndarray, quality: int) -> np.ndarray:
         raise FogsimInputError(f"jpeg_quality={quality!r}: expected an integer in [1, 100]")
     from fogsim.image.compose import to_uint8
 
-    bgr = np.ascontiguousarray(to_uint8(img)[..., ::-1])
+    bgr = cv2.cvtColor(to_uint8(img), cv2.COLOR_RGB2BGR)
     ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:  # pragma: no cover - libjpeg failure
         raise FogsimInputError("jpeg_roundtrip: OpenCV could not encode the image as JPEG")
-    dec = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-    return dec[..., ::-1].astype(np.float32) / np.float32(255.0)
+    dec = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    return np.divide(dec, np.float32(255.0), dtype=np.float32)
 
 
 # ------------------------------------------------------------------------------------------------

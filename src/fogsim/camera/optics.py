@@ -862,8 +862,9 @@ def distortion_source_map(shape: tuple[int, ...], coeffs: tuple[float, float, fl
 
 def _finish(img: np.ndarray | _Pending, cam: tuple[float, float, float, float], natural: bool,
             k: tuple[float, float, float], ca: tuple[float, float], coeffs: tuple[float, ...],
-            distortion_border: str) -> np.ndarray:
-    """Vignetting, lateral CA and distortion; ``img`` itself if none.
+            distortion_border: str, planar: bool = False) -> np.ndarray | tuple[np.ndarray, ...]:
+    """Vignetting, lateral CA and distortion; ``img`` itself if none. With ``planar`` and CA on,
+    the three (H, W) channel planes (no final merge) for a caller that reads planes.
 
     Distortion: one bilinear remap (per channel with CA). CA alone: the R and B planes magnified
     by ``cv2.warpAffine`` (the same bilinear resampling, no maps to read). A pending bloom/glare
@@ -923,7 +924,7 @@ def _finish(img: np.ndarray | _Pending, cam: tuple[float, float, float, float], 
             mat = np.array([[s, 0.0, cx * (1 - s)], [0.0, s, cy * (1 - s)]])
             outs.append(cv2.warpAffine(planes[c], mat, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                        borderMode=cv2.BORDER_REPLICATE))
-    return cv2.merge(outs)
+    return tuple(outs) if planar else cv2.merge(outs)
 
 
 def apply_chromatic_aberration(radiance: np.ndarray, ca_fraction: tuple[float, float],
@@ -1591,6 +1592,15 @@ def apply_optics(radiance: np.ndarray, params: OpticsParams, *, intrinsics: Intr
     True
     """
     a, hi = _check_radiance(radiance)
+    out = _optics(a, hi, params, intrinsics=intrinsics, depth_m=depth_m)
+    return a.copy() if out is a else out
+
+
+def _optics(a: np.ndarray, hi: float, params: OpticsParams, *, intrinsics: Intrinsics | None = None,
+            depth_m: np.ndarray | None = None, planar: bool = False) -> np.ndarray | tuple[np.ndarray, ...]:
+    """:func:`apply_optics` on checked C-contiguous radiance ``a`` of maximum ``hi``; returns ``a``
+    itself (not a copy) when no effect is on. ``planar``: the result may come as three (H, W)
+    channel planes (when the last step, lateral CA, resamples the planes apart)."""
     if not isinstance(params, OpticsParams):
         raise FogsimInputError(f"params: expected an OpticsParams, got {type(params).__name__}")
     p = params
@@ -1630,9 +1640,8 @@ def apply_optics(radiance: np.ndarray, params: OpticsParams, *, intrinsics: Intr
                    n=p.glare_tail_exponent, r0=p.glare_core_px, absorbed=p.glare_absorbed_fraction,
                    threshold=p.bloom_threshold, b=p.bloom_fraction, sigmas=p.bloom_sigmas_px,
                    weights=p.bloom_weights, border=p.border)
-    out = _finish(out, cam, p.natural_vignetting, p.vignetting_k, p.lateral_ca_fraction,
-                  p.distortion_coeffs, p.distortion_border)
-    return a.copy() if out is a else out
+    return _finish(out, cam, p.natural_vignetting, p.vignetting_k, p.lateral_ca_fraction,
+                   p.distortion_coeffs, p.distortion_border, planar)
 
 
 # ---- sampling -----------------------------------------------------------------------------------

@@ -23,8 +23,9 @@ black level. :math:`z_p, z_d, z_r, z_c` (standard normal) and the hot-pixel indi
 are the sensor's fixed pattern, drawn from ``fixed_pattern_seed`` (the same sensor gives the same
 pattern in every frame, :func:`fixed_pattern`); :math:`\epsilon, \epsilon_r, \epsilon_c` and the
 Poisson draw are temporal, drawn from the ``numpy.random.Generator`` passed to the call. Above a
-mean of ``gaussian_above_e`` electrons (default 1000) the Poisson draw is replaced by a Gaussian of
-the same mean and variance (``docs/camera_sensor.md#speed-and-the-gaussian-approximation``).
+mean of ``gaussian_above_e`` electrons (default 100) the Poisson draw is replaced by a
+skewness-corrected Gaussian (Cornish-Fisher) of the same mean, variance and skewness
+(``docs/camera_sensor.md#speed-and-the-gaussian-approximation``).
 
 ISO (ISO 12232 saturation-based speed, :math:`S = 78 / H_{sat}`): at the base ISO
 :math:`S_0 = 78\,k / N_{FW}` the full well fills the ADC range; at :math:`S \ge S_0` the analog
@@ -558,12 +559,32 @@ def _poisson(lam, rng):  # pragma: no cover - compiled
     return _poisson_ptrs(lam, rng)
 
 
+@kernels.register(inline="always")
+def _skewed_normal(z, var, k3_over_6var):  # pragma: no cover - compiled
+    r"""Deviation of a variable of variance ``var`` and third cumulant ``k3`` from its mean, from
+    one standard normal ``z`` (first-order Cornish-Fisher expansion, variance-normalised):
+
+    .. math:: x = \sigma\,\frac{z + a (z^2 - 1)}{\sqrt{1 + 2a^2}},\qquad a = \frac{\gamma}{6}
+              = \frac{\kappa_3}{6\sigma^3}
+
+    so that :math:`E[x] = 0`, :math:`E[x^2] = \sigma^2` exactly and the skewness is
+    :math:`(6a + 8a^3)/(1 + 2a^2)^{3/2} = \gamma + O(\gamma^3)`. ``1/sqrt(1 + 2a^2)`` is taken as
+    ``1 - a^2`` (relative error < a^4 / 2 < 4e-8 at a <= 1/60, i.e. means >= 100 e-).
+    Poisson(mu) (+ Gaussian read noise): :math:`\kappa_3 = \mu`.
+    """
+    sd = math.sqrt(var)
+    a = k3_over_6var / sd
+    return sd * (z + a * (z * z - 1.0)) * (1.0 - a * a)
+
+
 @kernels.register()
 def _capture_kernel(h_lux_s, prnu_z, dsnu_z, hot_u, row_off, col_off, k_e, prnu, dsnu, dark_e,
                     hot_frac, hot_e, fw, read_e, thr, inv_gain, black, white, rng,
                     dn, norm, electrons, want_e):  # pragma: no cover - compiled
     hh, ww = h_lux_s.shape
     read2 = read_e * read_e
+    # mu + 6 sqrt(mu) < fw  <=>  sqrt(mu) < sqrt(9 + fw) - 3
+    mu_far = (math.sqrt(9.0 + fw) - 3.0) ** 2
     inv_span = 1.0 / (white - black)
     for i in range(hh):
         r_off = row_off[i]
@@ -576,12 +597,13 @@ def _capture_kernel(h_lux_s, prnu_z, dsnu_z, hot_u, row_off, col_off, k_e, prnu,
             if hot_u[i, j] < hot_frac:
                 mu += hot_e
             if mu >= thr:
-                sd = math.sqrt(mu)
-                if mu + 6.0 * sd < fw:
-                    # Gaussian shot noise far from the full well: one draw for shot + read noise
-                    e = mu + math.sqrt(mu + read2) * rng.standard_normal()
+                if mu < mu_far:
+                    # far from the full well (mu + 6 sqrt(mu) < fw): one skew-corrected Gaussian
+                    # for shot + read noise, cumulants mu, mu + read^2, mu (_skewed_normal)
+                    s2 = mu + read2
+                    e = mu + _skewed_normal(rng.standard_normal(), s2, mu / (6.0 * s2))
                 else:
-                    q = mu + sd * rng.standard_normal()
+                    q = mu + _skewed_normal(rng.standard_normal(), mu, 1.0 / 6.0)
                     if q > fw:  # noqa: PLR1730
                         q = fw
                     e = q + read_e * rng.standard_normal()
@@ -653,7 +675,7 @@ def _exposure_array(exposure_lux_s: Any) -> np.ndarray:
 
 
 def capture_raw(exposure_lux_s: Any, params: SensorParams, rng: np.random.Generator, *,
-                return_electrons: bool = False, gaussian_above_e: float = 1000.0) -> SensorResult:
+                return_electrons: bool = False, gaussian_above_e: float = 100.0) -> SensorResult:
     r"""Capture one raw mosaic: exposure (lux-s) -> electrons -> DN (``docs/camera_sensor.md``).
 
     Parameters
@@ -669,8 +691,9 @@ def capture_raw(exposure_lux_s: Any, params: SensorParams, rng: np.random.Genera
         Also return the signal in electrons at the ADC input.
     gaussian_above_e : float
         Mean charge (electrons) from which the Poisson draw is replaced by a Gaussian of the same
-        mean and variance (> 0; ``inf``: exact Poisson everywhere). Below it the draw is exact
-        (inversion under 15 e-, Hoermann's PTRS above).
+        mean and variance with the Poisson skewness (first-order Cornish-Fisher; > 0; ``inf``:
+        exact Poisson everywhere). Below it the draw is exact (inversion under 15 e-, Hoermann's
+        PTRS above).
 
     Returns
     -------

@@ -67,8 +67,26 @@ _BOUNDS = _srgb_code_bounds()
 _START = np.searchsorted(_BOUNDS, np.arange(_ENC_CELLS + 1) / _ENC_CELLS, side="right").astype(np.int64)
 
 
+@numba.njit(cache=True, nogil=True)
+def _to_uint8_f32(x, out):  # pragma: no cover - numba
+    # the float64 operations of to_uint8's numpy path, one pass (no float64 temporaries)
+    for i in range(x.size):
+        a = np.float64(x[i]) * 255.0
+        if a > 255.0:
+            a = 255.0
+        elif not a >= 0.0:  # NaN -> 0, as np.clip + astype give on x86 (tests pin it)
+            a = 0.0
+        out[i] = np.uint8(np.floor(a + 0.5))
+
+
 def to_uint8(x: np.ndarray) -> np.ndarray:
     """Float in [0, 1] -> uint8 with MATLAB ``im2uint8`` rounding (half away from zero, saturated)."""
+    xa = np.asarray(x)
+    if xa.dtype == np.float32 and xa.size >= 65536:  # one compiled pass, the same numbers
+        xc = np.ascontiguousarray(xa)
+        out = np.empty(xc.shape, np.uint8)
+        _to_uint8_f32(xc.reshape(-1), out.reshape(-1))
+        return out
     a = np.asarray(x, dtype=np.float64) * 255.0
     np.clip(a, 0.0, 255.0, out=a)
     return np.floor(a + 0.5).astype(np.uint8)
