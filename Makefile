@@ -34,6 +34,10 @@ $(DEV_STAMP): $(CORE_STAMP)
 	$(if $(strip $(TORCH_SPEC)),$(PY) -m pip install --quiet $(TORCH_SPEC))
 	$(PY) -m pip install --quiet -e ".[dev]"
 	$(if $(strip $(MMENGINE_SPEC)),$(PY) -m pip install --quiet --no-deps "$(MMENGINE_SPEC)" && $(PY) -m pip install --quiet $(MMENGINE_DEPS))
+	@# Chromium for the browser tests of fogsim view (tests/view; skipped without it), as root via apt
+	@if [ ! -x /usr/bin/chromium ] && command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >/dev/null \
+	  || echo "note: could not install chromium; the browser tests in tests/view will be skipped"; fi
 	@touch $(DEV_STAMP)
 
 install: $(CORE_STAMP)

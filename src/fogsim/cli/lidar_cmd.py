@@ -110,6 +110,9 @@ def _check_outputs(args) -> str:
         check_output_path(args.labels, "--labels")
     if args.plot:
         _check_plot_path(args.plot)
+    from fogsim.view.rerun_export import check_rerun_output  # noqa: PLC0415
+
+    check_rerun_output(args)  # --rerun: the name and the SDK, before any work
     return out_fmt
 
 
@@ -172,6 +175,10 @@ def _run_lidar(args) -> int:
                         title=f"{Path(args.input).name}: MOR {ground_fog(fog).mor_m:.0f} m"
                               f"{'' if isinstance(fog, Fog) else ' ' + type(fog).__name__}, {sensor.model}, "
                               f"{args.mode} mode")
+    if args.rerun:
+        from fogsim.view.rerun_export import export_lidar_cli  # noqa: PLC0415
+
+        export_lidar_cli(args, cloud, res, sensor, origin_m)
     c = res.counts()
     print(f"{args.output}: {res.points.shape[0]} points; " +
           ", ".join(f"{k} {v}" for k, v in c.items()))
@@ -266,6 +273,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--labels", help="write per-point labels (uint8 .npy) of the output rows")
     p.add_argument("--plot", help="write a picture (.png, .pdf, .svg, ...): BEV before/after by "
                                   "label + fog-range histogram")
+    p.add_argument("--rerun", metavar="OUT.rrd", help="also write a Rerun recording: the scan "
+                   "before and after fog by label, range images (pip install 'fogsim[rerun]'; "
+                   "docs/viewer.md)")
+    p.add_argument("--rerun-camera", dest="rerun_camera", metavar="IMG",
+                   help="with --rerun: a camera frame of the same sample to log beside the scan")
     p.set_defaults(func=_run_lidar)
 
     q = subparsers.add_parser("lidar-power", help="plot received power of hard and fog returns")
