@@ -113,14 +113,9 @@ def test_gradients_flow_through_ideal_camera():
 
 
 @pytest.mark.parametrize("change, name", [
-    ({"optics": OpticsParams(distortion_coeffs=(-0.1, 0.0, 0.0, 0.0, 0.0))}, "distortion"),
-    ({"optics": OpticsParams(lateral_ca_fraction=(0.001, 0.0))}, "lateral_ca"),
-    ({"optics": OpticsParams(bloom_threshold=1.0)}, "bloom"),
-    ({"optics": OpticsParams(motion_px=(1.0, 0.0))}, "motion_px"),
-    ({"optics": OpticsParams(glare_psf_fraction=0.01)}, "glare_psf_fraction"),
-    ({"isp": ISPParams(jpeg_quality=90)}, "jpeg_quality"),
-    ({"isp": ISPParams(denoise_method="bilateral")}, "denoise_method"),
+    ({"isp": ISPParams(denoise_method="nlmeans")}, "nlmeans"),
     ({"isp": ISPParams(demosaic_method="edge_aware")}, "demosaic_method"),
+    ({"isp": ISPParams(demosaic_method="vng")}, "demosaic_method"),
 ])
 def test_unsupported_options_raise(change, name):
     cam = camera_preset("ideal").with_(**change)
@@ -131,7 +126,7 @@ def test_unsupported_options_raise(change, name):
 def test_presets_raise_until_stripped():
     with pytest.raises(FogsimInputError, match="not implemented in torch"):
         capture_torch(_t(_smooth()), camera_preset("automotive"))
-    out = capture_torch(_t(_smooth()), torch_supported_camera(camera_preset("phone")),
+    out = capture_torch(_t(_smooth()), torch_supported_camera(camera_preset("automotive")),
                         torch.Generator().manual_seed(0))
     assert out["srgb"].min() >= 0 and out["srgb"].max() <= 1
 

@@ -597,7 +597,9 @@ def denoise(rgb: np.ndarray, method: str | None = "bilateral", strength: float =
     * ``"bilateral"`` (Tomasi & Manduchi 1998): ``cv2.bilateralFilter`` on float32 with diameter
       :math:`2r + 1`, space sigma :math:`r` px and range sigma ``strength``:
       :math:`o(p) = \sum_q w_{pq} I(q) / \sum_q w_{pq}`,
-      :math:`w_{pq} = e^{-|p-q|^2 / 2r^2}\, e^{-\|I(p)-I(q)\|^2 / 2\,\mathrm{strength}^2}`.
+      :math:`w_{pq} = e^{-|p-q|^2 / 2r^2}\, e^{-\|I(p)-I(q)\|_1^2 / 2\,\mathrm{strength}^2}` over a
+      circular window of radius :math:`r` (OpenCV's colour distance is the sum of the absolute
+      channel differences, not the Euclidean one).
     * ``"nlmeans"`` (Buades et al. 2005): ``cv2.fastNlMeansDenoisingColored`` with
       :math:`h = h_{colour} = 255\,\mathrm{strength}`, 7x7 patches, a 21x21 search window. OpenCV
       runs it on 8-bit colour only: the image is rounded to 8-bit codes first (as the display

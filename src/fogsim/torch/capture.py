@@ -8,26 +8,39 @@ batch of linear radiance ``(B, 3, H, W)`` on any torch device, for training-time
    :math:`H_{sat} = 78 / S`, :math:`t = k H_{sat} / (\pi \bar L T / (4 N^2))`; beyond
    ``max_exposure_s`` the ISO rises up to ``max_iso`` (as
    :func:`~fogsim.camera.camera_model.auto_exposure_s`);
-2. optics subset: Gaussian PSF (separable, the kernel of
-   :func:`~fogsim.camera.optics.gaussian_kernel`), uniform veiling glare
-   :math:`L' = (1 - f_u) L + (1 - a) f_u \bar L`, vignetting
-   :math:`V = \cos^4\theta \max(0, 1 + k_1 r^2 + k_2 r^4 + k_3 r^6)`;
+2. optics (:func:`apply_optics_torch`, the order and kernels of
+   :func:`fogsim.camera.optics.apply_optics`, the kernel builders imported from it): Gaussian PSF
+   (separable), diffraction (Airy kernel per channel), defocus (pillbox
+   :func:`~fogsim.camera.optics.disc_kernel`, or thin-lens layers of a depth map), motion blur
+   (:func:`~fogsim.camera.optics.motion_kernel`, also from ``angular_velocity_rad_s``) as
+   convolutions (``F.conv2d``, FFT for kernels over 21 x 21); bloom of the radiance above the
+   saturation level and veiling glare (uniform veil and the power-law tail by FFT),
+   :math:`L' = (1 - f)[L - bE + b(E * B)] + (1 - a)[f_u \bar L + f_t (L * P)]`, on numpy's
+   pyramid with its flux scaling; vignetting
+   :math:`V = \cos^4\theta \max(0, 1 + k_1 r^2 + k_2 r^4 + k_3 r^6)`; lateral chromatic
+   aberration and Brown-Conrady distortion by ``F.grid_sample`` on numpy's source maps
+   (:func:`~fogsim.camera.optics.distortion_source_map`);
 3. colour filter: inverse colour matrix and white balance, Bayer mosaic;
 4. sensor: :math:`H = \pi L t T / (4N^2)`; electrons :math:`\mu = k H g_{PRNU} + I_d t`
    (+ hot pixels), Poisson shot noise (``torch.poisson``), full well, read / row / column noise,
    DSNU and row / column offsets (the maps of :func:`fogsim.camera.sensor.fixed_pattern`, the same
    as numpy's), ISO gain, ADC rounding and clipping;
 5. ISP: white balance (clipped when ``clip_highlights``), bilinear demosaic (a convolution), colour
-   matrix, tone curve (sRGB / Brooks / none), optional unsharp mask.
+   matrix, tone curve (sRGB / Brooks / none), optional bilateral denoise (OpenCV's filter: a
+   circular window of radius r, space sigma r, range weight on the L1 colour distance), optional
+   unsharp mask, optional JPEG (torchvision's libjpeg on the CPU, bit-exact with OpenCV's here).
 
-Everything but the noise draws is differentiable in the radiance; the exposure (a meter) is not.
-Effects the torch twin does not implement raise :class:`~fogsim.errors.FogsimInputError` naming
-them; :func:`torch_supported_camera` switches them off.
+Everything but the noise draws, the exposure meter and JPEG is differentiable in the radiance
+(the ADC rounding, Poisson noise and JPEG pass the gradient straight through). NL-means denoise
+and the edge-aware / VNG demosaics are not implemented: they raise
+:class:`~fogsim.errors.FogsimInputError` naming them, and :func:`torch_supported_camera` switches
+them off.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -37,7 +50,19 @@ import torch.nn.functional as F
 
 from fogsim.camera.camera_model import DEFAULT_LUMINANCE_SCALE_CD_M2, CameraModel
 from fogsim.camera.isp import BROOKS_GAMMA, GAMMA_FLOOR, bayer_channel_tile, invert_ccm
-from fogsim.camera.optics import _camera, gaussian_kernel
+from fogsim.camera.optics import (
+    _GLARE_MAX_SIDE,
+    _MAX_LEVEL,
+    _camera,
+    _glare_otf,
+    airy_kernel,
+    circle_of_confusion_px,
+    disc_kernel,
+    distortion_source_map,
+    gaussian_kernel,
+    motion_kernel,
+    motion_px_from_angular_velocity,
+)
 from fogsim.camera.sensor import ISO_SATURATION_CONSTANT, fixed_pattern
 from fogsim.errors import FogsimInputError
 
@@ -48,45 +73,22 @@ _LUMA = (0.2126, 0.7152, 0.0722)
 
 def _unsupported(camera: CameraModel) -> list[str]:
     """Names of the effects of ``camera`` switched on that the torch twin does not implement."""
-    o, i = camera.optics, camera.isp
+    i = camera.isp
     bad = []
-    if o.diffraction:
-        bad.append("optics.diffraction")
-    if o.defocus_radius_px > 0:
-        bad.append("optics.defocus_radius_px")
-    if o.focus_distance_m is not None:
-        bad.append("optics.focus_distance_m (thin-lens defocus)")
-    if any(o.motion_px):
-        bad.append("optics.motion_px")
-    if o.exposure_s > 0 and any(o.angular_velocity_rad_s):
-        bad.append("optics.angular_velocity_rad_s")
-    if any(o.lateral_ca_fraction):
-        bad.append("optics.lateral_ca_fraction")
-    if any(o.distortion_coeffs):
-        bad.append("optics.distortion_coeffs")
-    if o.glare_psf_fraction > 0:
-        bad.append("optics.glare_psf_fraction")
-    if math.isfinite(o.bloom_threshold) and o.bloom_fraction > 0:
-        bad.append("optics.bloom_threshold (bloom)")
     if i.demosaic_method != "bilinear":
         bad.append(f"isp.demosaic_method={i.demosaic_method!r} (only 'bilinear')")
-    if i.denoise_method is not None:
-        bad.append("isp.denoise_method")
-    if i.jpeg_quality is not None:
-        bad.append("isp.jpeg_quality")
+    if i.denoise_method == "nlmeans":
+        bad.append("isp.denoise_method='nlmeans' (only 'bilateral')")
     return bad
 
 
 def torch_supported_camera(camera: CameraModel) -> CameraModel:
-    """A copy of ``camera`` with the effects :func:`capture_torch` lacks switched off (bilinear
-    demosaic instead of the others)."""
-    o = dataclasses.replace(
-        camera.optics, diffraction=False, defocus_radius_px=0.0, focus_distance_m=None,
-        motion_px=(0.0, 0.0), angular_velocity_rad_s=(0.0, 0.0), lateral_ca_fraction=(0.0, 0.0),
-        distortion_coeffs=(0.0,) * 5, glare_psf_fraction=0.0, bloom_threshold=math.inf)
-    i = dataclasses.replace(camera.isp, demosaic_method="bilinear", denoise_method=None,
-                            jpeg_quality=None)
-    return dataclasses.replace(camera, optics=o, isp=i)
+    """A copy of ``camera`` with the effects :func:`capture_torch` lacks switched off: the
+    bilinear demosaic instead of edge-aware / VNG, no NL-means denoise."""
+    i = camera.isp
+    i = dataclasses.replace(i, demosaic_method="bilinear",
+                            denoise_method=None if i.denoise_method == "nlmeans" else i.denoise_method)
+    return dataclasses.replace(camera, isp=i)
 
 
 def _check_radiance(radiance: Any) -> torch.Tensor:
@@ -154,14 +156,37 @@ def auto_exposure_torch(lum_cd_m2: torch.Tensor, camera: CameraModel) -> tuple[t
 
 # -- optics ------------------------------------------------------------------------------------
 
-def _pad_symmetric(x: torch.Tensor, r: int, dim: int) -> torch.Tensor:
-    """cv2.BORDER_REFLECT (edge pixel repeated) along ``dim`` by ``r``."""
-    n = x.shape[dim]
-    if r > n:
-        raise FogsimInputError(f"psf_sigma_px: the kernel radius {r} px exceeds the image ({n} px)")
-    lo = x.narrow(dim, 0, r).flip(dim)
-    hi = x.narrow(dim, n - r, r).flip(dim)
-    return torch.cat([lo, x, hi], dim)
+def _border_index(n: int, lo: int, hi: int, mode: str, device) -> torch.Tensor:
+    """Source indices of ``range(-lo, n + hi)`` for a border ``mode``: ``"reflect"``
+    (cv2.BORDER_REFLECT, ``fedcba|abcdefgh|hgfedcb``) or ``"reflect101"`` (cv2.BORDER_REFLECT_101,
+    ``gfedcb|abcdefgh|gfedcba``), both repeated for a reach beyond the image as OpenCV does."""
+    i = torch.arange(-lo, n + hi, device=device)
+    if mode == "reflect":
+        m = torch.remainder(i, 2 * n)
+        return torch.where(m >= n, 2 * n - 1 - m, m)
+    if n == 1:
+        return torch.zeros_like(i)
+    m = torch.remainder(i, 2 * n - 2)
+    return torch.where(m >= n, 2 * n - 2 - m, m)
+
+
+def _pad(x: torch.Tensor, ry: int, rx: int, border: str) -> torch.Tensor:
+    """Pad the last two axes by ``ry`` rows and ``rx`` columns on each side: ``"black"`` (zeros),
+    ``"reflect"`` or ``"reflect101"`` (:func:`_border_index`; any reach)."""
+    if border == "black":
+        return F.pad(x, (rx, rx, ry, ry))
+    for dim, r in ((x.ndim - 2, ry), (x.ndim - 1, rx)):
+        n = x.shape[dim]
+        if r == 0:
+            continue
+        o = 0 if border == "reflect" else 1
+        if r + o <= n:  # mirrored strips (cheaper than a gather)
+            lo = x.narrow(dim, o, r).flip(dim)
+            hi = x.narrow(dim, n - r - o, r).flip(dim)
+            x = torch.cat([lo, x, hi], dim)
+        else:
+            x = x.index_select(dim, _border_index(n, r, r, border, x.device))
+    return x
 
 
 def _taps(xp: torch.Tensor, k, dim: int, n: int) -> torch.Tensor:
@@ -174,27 +199,342 @@ def _taps(xp: torch.Tensor, k, dim: int, n: int) -> torch.Tensor:
     return out
 
 
-def _separable(x: torch.Tensor, k1d: np.ndarray, border: str) -> torch.Tensor:
-    """Same separable (symmetric) kernel along W and H of every channel ((B, C, H, W))."""
-    r = (len(k1d) - 1) // 2
-    h, w = x.shape[2:]
+def _separable(x: torch.Tensor, kx: np.ndarray, ky: np.ndarray, border: str) -> torch.Tensor:
+    """Separable (symmetric) kernels ``kx`` along W and ``ky`` along H of every channel, the
+    border of cv2.sepFilter2D (``reflect``: BORDER_REFLECT, ``black``: zeros)."""
+    h, w = x.shape[-2:]
+    rx, ry = (len(kx) - 1) // 2, (len(ky) - 1) // 2
+    x = _taps(_pad(x, 0, rx, border), kx, x.ndim - 1, w)
+    return _taps(_pad(x, ry, 0, border), ky, x.ndim - 2, h)
+
+
+#: 2-D kernels with more taps than this are applied by FFT (torch.fft) instead of conv2d.
+_FFT_TAPS = 441
+
+
+def _correlate(xp: torch.Tensor, kern: torch.Tensor) -> torch.Tensor:
+    """Valid 2-D convolution of the padded ``xp`` (B, C, Hp, Wp) with one kernel per channel
+    ``kern`` (C, kh, kw): depthwise ``F.conv2d`` of the flipped kernel, or for large kernels the
+    same by FFT (circular convolution of period (Hp, Wp), whose valid part does not wrap)."""
+    c, kh, kw = kern.shape
+    hp, wp = xp.shape[-2:]
+    if kh * kw <= _FFT_TAPS:
+        return F.conv2d(xp, kern.flip(-2, -1).unsqueeze(1), groups=c)
+    kp = F.pad(kern, (0, wp - kw, 0, hp - kh))
+    z = torch.fft.irfft2(torch.fft.rfft2(xp) * torch.fft.rfft2(kp), s=(hp, wp))
+    return z[..., kh - 1:, kw - 1:]
+
+
+def _mirror_symmetric(k: np.ndarray) -> bool:
+    return bool(np.allclose(k, k[::-1, :], rtol=1e-12, atol=0.0)
+                and np.allclose(k, k[:, ::-1], rtol=1e-12, atol=0.0))
+
+
+def _filter2d(x: torch.Tensor, kernels: list[np.ndarray], border: str) -> torch.Tensor:
+    r"""Convolve channel c of ``x`` (B, C, H, W) with ``kernels[c]`` (odd-sized, centred; one
+    kernel is used for every channel), the border of :func:`fogsim.camera.optics._filter`.
+
+    ``black``: zeros outside. ``reflect``: the full convolution with the light that leaves the
+    frame folded back in, mirrored about the edges (flux conserved); for kernels symmetric about
+    both axes that is a BORDER_REFLECT-padded convolution, otherwise (a diagonal motion) the fold
+    itself: full convolution of the zero-padded image, margins added back with ``index_add``.
+    """
+    c = x.shape[1]
+    ks = list(kernels) if len(kernels) == c else [kernels[0]] * c
+    ry = max(k.shape[0] for k in ks) // 2
+    rx = max(k.shape[1] for k in ks) // 2
+    if ry == 0 and rx == 0:
+        return x * torch.as_tensor(np.array([float(k[0, 0]) for k in ks]), dtype=x.dtype,
+                                   device=x.device).view(1, c, 1, 1)
+    kern = np.zeros((c, 2 * ry + 1, 2 * rx + 1))
+    for i, k in enumerate(ks):
+        oy, ox = ry - k.shape[0] // 2, rx - k.shape[1] // 2
+        kern[i, oy:oy + k.shape[0], ox:ox + k.shape[1]] = k
+    kt = torch.as_tensor(kern, dtype=x.dtype, device=x.device)
+    if border == "black" or all(_mirror_symmetric(k) for k in ks):
+        return _correlate(_pad(x, ry, rx, border), kt)
+    h, w = x.shape[-2:]
+    full = _correlate(F.pad(x, (2 * rx, 2 * rx, 2 * ry, 2 * ry)), kt)  # (H + 2 ry, W + 2 rx)
+    b = x.shape[0]
+    out = full.new_zeros(b, c, h, w + 2 * rx).index_add(2, _border_index(h, ry, ry, "reflect", x.device), full)
+    return out.new_zeros(b, c, h, w).index_add(3, _border_index(w, rx, rx, "reflect", x.device), out)
+
+
+def _depth_defocus(x: torch.Tensor, depth_m, p, border: str) -> torch.Tensor:
+    """Thin-lens defocus per image (:func:`fogsim.camera.optics.apply_depth_defocus`): the
+    circle of confusion of each pixel (:func:`~fogsim.camera.optics.circle_of_confusion_px`),
+    capped; ``layers`` radii between its extremes, each pixel's light split linearly between the
+    two nearest, :math:`L' = \\sum_k (w_k L) * \\mathrm{disc}_{\\rho_k}`. The depth is not
+    differentiated (it sets the kernels)."""
+    outs = []
+    for i in range(x.shape[0]):
+        r = np.minimum(circle_of_confusion_px(depth_m[i], focus_distance_m=p.focus_distance_m,
+                                              f_number=p.f_number, focal_length_mm=p.focal_length_mm,
+                                              pixel_pitch_um=p.pixel_pitch_um), p.defocus_max_radius_px)
+        img = x[i:i + 1]
+        lo, hi = float(r.min()), float(r.max())
+        if hi - lo < 1e-3 or p.defocus_layers == 1:
+            outs.append(_filter2d(img, [disc_kernel((lo + hi) / 2)], border))
+            continue
+        levels = np.linspace(lo, hi, p.defocus_layers)
+        step = levels[1] - levels[0]
+        acc = None
+        for rho in levels:
+            wgt = np.clip(1.0 - np.abs(r - rho) / step, 0.0, 1.0)
+            if not wgt.any():
+                continue
+            wt = torch.as_tensor(wgt, device=x.device).to(x.dtype)  # numpy: astype(img.dtype)
+            part = _filter2d(img * wt, [disc_kernel(rho)], border)
+            acc = part if acc is None else acc + part
+        outs.append(acc)
+    return torch.cat(outs, 0)
+
+
+def _check_depth(depth_m: Any, b: int, h: int, w: int) -> np.ndarray:
+    """(B, H, W) float64 depth on the host (it sets kernels: no gradient) from a tensor or array
+    of shape (B, H, W), (B, 1, H, W) or (H, W) (one map for every image)."""
+    if isinstance(depth_m, torch.Tensor):
+        depth_m = depth_m.detach().cpu().double().numpy()
+    z = np.asarray(depth_m)
+    if z.dtype.kind not in "fiu":
+        raise FogsimInputError(f"depth_m: expected a numeric z-depth map in metres, got dtype {z.dtype}")
+    if z.ndim == 4 and z.shape[1] == 1:
+        z = z[:, 0]
+    if z.ndim == 2:
+        z = np.broadcast_to(z, (b,) + z.shape)
+    if z.shape != (b, h, w):
+        raise FogsimInputError(f"depth_m: expected a (B, H, W) = {(b, h, w)} z-depth map in metres, "
+                               f"got shape {z.shape}")
+    z = z.astype(np.float64)
+    if np.isnan(z).any() or (z <= 0).any():
+        raise FogsimInputError("depth_m: expected z-depth > 0 m (inf for sky), got NaN or <= 0")
+    return z
+
+
+def _halve(a: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
+    """Area average to ``size_hw`` (cv2 INTER_AREA; an exact halving is the 2 x 2 mean, as numpy's
+    INTER_LINEAR at a factor of 2): per axis, the pair mean or the overlap weights of a cell of
+    n / m input pixels."""
+    for dim, m in ((a.ndim - 2, size_hw[0]), (a.ndim - 1, size_hw[1])):
+        n = a.shape[dim]
+        if n == m:
+            continue
+        if n == 2 * m:
+            a = 0.5 * (a.narrow(dim, 0, 2 * m).unflatten(dim, (m, 2)).sum(dim + 1))
+            continue
+        idx, wgt = _area_taps(n, m)
+        idx_t = torch.as_tensor(idx, device=a.device)
+        wgt_t = torch.as_tensor(wgt, device=a.device).to(a.dtype)
+        shape = [1] * a.ndim
+        shape[dim] = m
+        out = None
+        for j in range(idx.shape[1]):
+            term = a.index_select(dim, idx_t[:, j]) * wgt_t[:, j].view(shape)
+            out = term if out is None else out + term
+        a = out
+    return a
+
+
+@functools.lru_cache(maxsize=32)
+def _area_taps(n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """INTER_AREA from n to m samples: output i averages the input interval
+    [i n / m, (i + 1) n / m); (m, K) source indices and weights (overlap / cell length)."""
+    s = n / m
+    rows = []
+    for i in range(m):
+        a, b = i * s, (i + 1) * s
+        taps = [(j, (min(b, j + 1) - max(a, j)) / s) for j in range(math.floor(a), min(n, math.ceil(b)))]
+        rows.append([t for t in taps if t[1] > 1e-12])
+    k = max(len(r) for r in rows)
+    idx = np.zeros((m, k), np.int64)
+    wgt = np.zeros((m, k))
+    for i, r in enumerate(rows):
+        for j, (src, wt) in enumerate(r):
+            idx[i, j], wgt[i, j] = src, wt
+    return idx, wgt
+
+
+def _sums(a: torch.Tensor) -> torch.Tensor:
+    return a.double().sum((2, 3))
+
+
+def _upsample(a: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
+    """cv2.resize INTER_LINEAR (half-pixel centres, edge clamped) = bilinear, align_corners=False."""
+    if tuple(a.shape[-2:]) == tuple(size_hw):
+        return a
+    return F.interpolate(a, size=size_hw, mode="bilinear", align_corners=False)
+
+
+def _fft_glare(src: torch.Tensor, sy: float, sx: float, n: float, r0: float, border: str) -> torch.Tensor:
+    """The glare tail P (the OTF of numpy's :func:`~fogsim.camera.optics._glare_otf`, over every
+    pixel offset, sum 1) by FFT on the (2h, 2w) period-2N mirror extension (reflect) or the
+    zero-padded copy (black)."""
+    h, w = src.shape[-2:]
+    otf = torch.as_tensor(_glare_otf(h, w, sy, sx, n, r0), device=src.device)
     if border == "reflect":
-        x = _taps(_pad_symmetric(x, r, 3), k1d, 3, w)
-        return _taps(_pad_symmetric(x, r, 2), k1d, 2, h)
-    x = _taps(F.pad(x, (r, r, 0, 0)), k1d, 3, w)
-    return _taps(F.pad(x, (0, 0, r, r)), k1d, 2, h)
+        top = torch.cat([src, src.flip(-1)], -1)
+        ext = torch.cat([top, top.flip(-2)], -2)
+    else:
+        ext = F.pad(src, (0, w, 0, h))
+    spec = torch.fft.rfft2(ext)
+    return torch.fft.irfft2(spec * otf.to(spec.dtype), s=(2 * h, 2 * w))[..., :h, :w]
 
 
-def _apply_optics(x: torch.Tensor, camera: CameraModel, intrinsics) -> torch.Tensor:
-    p = camera.optics
-    if p.psf_sigma_px > 0:
-        x = _separable(x, gaussian_kernel(p.psf_sigma_px), p.border)
-    fu = p.glare_uniform_fraction
+def _scatter(img: torch.Tensor, hi: torch.Tensor, threshold: torch.Tensor | None, p) -> torch.Tensor:
+    """Bloom and veiling glare (numpy's :func:`~fogsim.camera.optics._scatter`):
+
+    .. math:: L' = (1 - f)\\,[L - bE + b\\,(E * B)] + (1 - a)\\,[f_u \\bar L + f_t\\,(L * P)],
+              \\quad E = \\max(L - T, 0),\\ f = f_u + f_t
+
+    on the same area-averaged pyramid, with the same levels, Gaussians, coarse-to-fine sum and
+    flux scaling. Bloom is on for an image whose maximum ``hi`` exceeds its threshold ``T``;
+    images that differ in that run as two sub-batches (the pyramid's structure depends on it).
+    """
+    fu, ft, b = p.glare_uniform_fraction, p.glare_psf_fraction, p.bloom_fraction
+    on = torch.zeros(img.shape[0], dtype=torch.bool) if threshold is None or b <= 0 else \
+        (hi.double().cpu() > threshold.double().cpu())
+    if fu + ft <= 0 and not bool(on.any()):
+        return img
+    if bool(on.all()) or not bool(on.any()):
+        return _scatter_group(img, threshold if bool(on.all()) else None, p)
+    i_on = torch.nonzero(on).flatten().to(img.device)
+    i_off = torch.nonzero(~on).flatten().to(img.device)
+    a = _scatter_group(img.index_select(0, i_on), threshold.to(img.device).index_select(0, i_on), p)
+    c = _scatter_group(img.index_select(0, i_off), None, p)
+    return torch.zeros_like(img).index_copy(0, i_on, a).index_copy(0, i_off, c)
+
+
+def _scatter_group(img: torch.Tensor, threshold: torch.Tensor | None, p) -> torch.Tensor:
+    """:func:`_scatter` for a batch that all bloom (``threshold`` (B,)) or none (None)."""
+    fu, ft, b = p.glare_uniform_fraction, p.glare_psf_fraction, p.bloom_fraction
+    absorbed, border = p.glare_absorbed_fraction, p.border
+    f = fu + ft
+    if threshold is None and f <= 0:
+        return img
+    bsz, ch, h_full, w_full = img.shape
+    sizes = [(h_full, w_full)]
+    for _ in range(_MAX_LEVEL):
+        hh, ww = sizes[-1]
+        sizes.append(((hh + 1) // 2, (ww + 1) // 2))
+
+    def cells(lev: int) -> float:  # full-resolution pixels per cell of a level
+        return (h_full * w_full) / (sizes[lev][0] * sizes[lev][1])
+
+    pyr_l = [img]
+
+    def l_level(lev: int) -> torch.Tensor:
+        while len(pyr_l) <= lev:
+            pyr_l.append(_halve(pyr_l[-1], sizes[len(pyr_l)]))
+        return pyr_l[lev]
+
+    parts: dict[int, list] = {}
+    flux = torch.zeros(bsz, ch, dtype=torch.float64, device=img.device)
+
+    def add(lev: int, spread: torch.Tensor, coef: float) -> None:
+        nonlocal flux
+        flux = flux + coef * _sums(spread) * cells(lev)
+        parts.setdefault(lev, []).append((spread, coef))
+
+    base = None
+    if threshold is not None:
+        sigmas, weights = p.bloom_sigmas_px, p.bloom_weights
+        levels = []
+        for sig in sigmas:
+            lev = 0
+            while (lev < _MAX_LEVEL and 2 ** (lev + 1) <= min(sig / 2, sig / 4 + 1)
+                   and min(sizes[lev + 1]) >= 8):
+                lev += 1
+            levels.append(lev)
+        t = threshold.to(device=img.device, dtype=torch.float32).to(img.dtype).view(bsz, 1, 1, 1)
+        m = torch.minimum(img, t)
+        base = m if b == 1 else (1 - f) * (1 - b) * img + (1 - f) * b * m
+        if min(levels) == 0:
+            pyr_e = [img - m]
+        else:  # E at 1/2 from the averages of L and min(L, T), as numpy
+            pyr_e = [None, (l_level(1) - _halve(m, sizes[1])).clamp_min(0.0)]
+        for lev in range(len(pyr_e), max(levels) + 1):
+            pyr_e.append(_halve(pyr_e[-1], sizes[lev]))
+        wsum = float(sum(weights))
+        for sig, wgt, lev in zip(sigmas, weights, levels):
+            if wgt == 0:
+                continue
+            s = 2.0 ** lev
+            sig_low = sig if lev == 0 else math.sqrt(sig * sig - s * s / 6) / s
+            g = gaussian_kernel(sig_low)
+            add(lev, _separable(pyr_e[lev], g, g, border), (1 - f) * b * wgt / wsum)
+    veil = None
+    if ft > 0:
+        lev = 0
+        while max(sizes[lev]) > _GLARE_MAX_SIDE and lev < _MAX_LEVEL:
+            lev += 1
+        hh, ww = sizes[lev]
+        add(lev, _fft_glare(l_level(lev), h_full / hh, w_full / ww, p.glare_tail_exponent,
+                            p.glare_core_px, border), (1 - absorbed) * ft)
     if fu > 0:
-        x = (1.0 - fu) * x + (1.0 - p.glare_absorbed_fraction) * fu * x.mean((2, 3), keepdim=True)
+        top = len(pyr_l) - 1
+        veil = (1 - absorbed) * fu * _sums(pyr_l[top]) * cells(top) / (h_full * w_full)
+        flux = flux + veil * (h_full * w_full)
+    if not parts:  # the uniform veil alone
+        return (1 - f) * img + veil.to(img.dtype).view(bsz, ch, 1, 1)
+    order = sorted(parts, reverse=True)
+    acc = None
+    for lev in range(order[0], order[-1] - 1, -1):
+        if acc is not None:
+            acc = _upsample(acc, sizes[lev])
+        for spread, coef in parts.get(lev, ()):
+            acc = spread * coef if acc is None else acc + coef * spread
+        if veil is not None and lev == order[0]:
+            acc = acc + veil.to(acc.dtype).view(bsz, ch, 1, 1)
+    up = _upsample(acc, (h_full, w_full))
+    predicted = _sums(up)
+    scale = torch.where(predicted > 0, flux / torch.where(predicted > 0, predicted, 1.0), 0.0)
+    up = up * scale.to(up.dtype).view(bsz, ch, 1, 1)
+    if base is None:
+        return (1 - f) * img + up
+    return (base * (1 - f) if b == 1 else base) + up
+
+
+@functools.lru_cache(maxsize=4)
+def _remap_grids(h: int, w: int, cam: tuple, coeffs: tuple, ca: tuple, intrinsics_key, device: str,
+                 dtype: torch.dtype) -> tuple[torch.Tensor, ...]:
+    """grid_sample grids (H, W, 2) for R, G, B (or one shared): numpy's source maps (the
+    distortion map of :func:`~fogsim.camera.optics.distortion_source_map`, each channel magnified
+    about the principal point by 1 / (1 + a_c) for lateral CA) in grid_sample's normalised
+    coordinates with ``align_corners=True`` (-1 and 1 are the centres of the first and last
+    pixel, OpenCV's 0-based pixel centres)."""
+    _, _, cx, cy = cam
+    if any(coeffs):
+        ux, uy = distortion_source_map((h, w), coeffs, intrinsics_key[0])
+        if any(ca):  # numpy's float32 arithmetic of the per-channel maps
+            maps = [((np.float32(cx) + (ux - np.float32(cx)) * np.float32(1.0 / (1.0 + c))),
+                     (np.float32(cy) + (uy - np.float32(cy)) * np.float32(1.0 / (1.0 + c))))
+                    if c else (ux, uy) for c in (ca[0], 0.0, ca[1])]
+        else:
+            maps = [(ux, uy)]
+        maps = [(a.astype(np.float64), b.astype(np.float64)) for a, b in maps]
+    else:  # CA alone: cv2.warpAffine's exact affine source position
+        xs, ys = np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64)
+        maps = []
+        for c in (ca[0], 0.0, ca[1]):
+            s = 1.0 / (1.0 + c)
+            mx = np.broadcast_to((cx + (xs - cx) * s)[None, :], (h, w))
+            my = np.broadcast_to((cy + (ys - cy) * s)[:, None], (h, w))
+            maps.append((mx, my))
+    grids = []
+    for mx, my in maps:
+        g = np.stack([2.0 * mx / (w - 1) - 1.0, 2.0 * my / (h - 1) - 1.0], -1)
+        grids.append(torch.as_tensor(g, device=device).to(dtype))
+    return tuple(grids)
+
+
+def _finish(x: torch.Tensor, p, intrinsics) -> torch.Tensor:
+    """Vignetting, then lateral CA and distortion: bilinear ``F.grid_sample`` per channel on
+    numpy's maps (OpenCV 5's remap / warpAffine sample at the exact float position; tested to
+    1e-7), ``padding_mode`` zeros for ``distortion_border="black"``, border (edge replicated) for
+    ``"replicate"`` and for CA alone."""
+    h, w = x.shape[-2:]
+    fx, fy, cx, cy = _camera((h, w, 3), intrinsics)
     if p.natural_vignetting or any(p.vignetting_k):
-        h, w = x.shape[2:]
-        fx, fy, cx, cy = _camera((h, w, 3), intrinsics)
         ax = ((torch.arange(w, dtype=torch.float64, device=x.device) - cx) / fx) ** 2
         ay = ((torch.arange(h, dtype=torch.float64, device=x.device) - cy) / fy) ** 2
         r2 = ay[:, None] + ax[None, :]
@@ -203,7 +543,92 @@ def _apply_optics(x: torch.Tensor, camera: CameraModel, intrinsics) -> torch.Ten
         if any(k):
             v = v * torch.clamp(1.0 + r2 * (k[0] + r2 * (k[1] + r2 * k[2])), min=0.0)
         x = x * v.to(x.dtype)
-    return x
+    coeffs, ca = tuple(p.distortion_coeffs), tuple(p.lateral_ca_fraction)
+    if not any(coeffs) and not any(ca):
+        return x
+    grids = _remap_grids(h, w, (fx, fy, cx, cy), coeffs, ca, (intrinsics,), str(x.device), x.dtype)
+    mode = "border" if (not any(coeffs) or p.distortion_border == "replicate") else "zeros"
+    b = x.shape[0]
+    if len(grids) == 1:
+        return F.grid_sample(x, grids[0].expand(b, h, w, 2), mode="bilinear", padding_mode=mode,
+                             align_corners=True)
+    planes = [x[:, i:i + 1] if (ca[0], 0.0, ca[1])[i] or any(coeffs) else None for i in range(3)]
+    outs = []
+    for i in range(3):
+        if planes[i] is None:  # CA alone leaves green in place
+            outs.append(x[:, i:i + 1])
+        else:
+            outs.append(F.grid_sample(planes[i], grids[i].expand(b, h, w, 2), mode="bilinear",
+                                      padding_mode=mode, align_corners=True))
+    return torch.cat(outs, 1)
+
+
+def apply_optics_torch(x: torch.Tensor, p, *, intrinsics=None, depth_m=None,
+                       bloom_threshold: Any = None) -> torch.Tensor:
+    r"""The lens of :func:`fogsim.camera.optics.apply_optics` on a batch (B, 3, H, W).
+
+    The same effects, order, kernels (imported from :mod:`fogsim.camera.optics`) and maps:
+    Gaussian PSF (an axis-aligned motion joins its separable pass, as in numpy), diffraction
+    (Airy kernel per channel), defocus (pillbox or thin-lens layers of ``depth_m``), motion blur,
+    bloom and veiling glare on numpy's pyramid, vignetting, lateral CA and distortion
+    (``grid_sample`` on numpy's source maps).
+
+    Parameters
+    ----------
+    x : torch.Tensor (B, 3, H, W) float
+        Linear radiance, any non-negative scale.
+    p : OpticsParams
+    intrinsics : Intrinsics, optional
+        None: principal point at the centre, fx = fy = W.
+    depth_m : tensor or array (B, H, W), optional
+        Planar z-depth in metres for thin-lens defocus (``p.focus_distance_m``).
+    bloom_threshold : float or (B,) tensor, optional
+        The bloom level per image in the units of ``x`` (None: ``p.bloom_threshold``).
+    """
+    from fogsim.camera.optics import OpticsParams
+
+    if not isinstance(p, OpticsParams):
+        raise FogsimInputError(f"optics: expected an OpticsParams, got {type(p).__name__}")
+    if not isinstance(x, torch.Tensor) or x.ndim != 4 or x.shape[1] != 3 or not x.is_floating_point():
+        raise FogsimInputError("x: expected a (B, 3, H, W) float tensor of linear radiance, got "
+                               f"{type(x).__name__} {tuple(getattr(x, 'shape', ()))}")
+    b, _, h, w = x.shape
+    fx, fy, _, _ = _camera((h, w, 3), intrinsics)
+    hi = x.detach().amax((1, 2, 3))
+    out = x
+    dx, dy = p.motion_px
+    if p.exposure_s > 0 and any(p.angular_velocity_rad_s):
+        mx, my = motion_px_from_angular_velocity(p.angular_velocity_rad_s, p.exposure_s, fx, fy)
+        dx, dy = dx + mx, dy + my
+    motion = motion_kernel((dx, dy)) if dx or dy else None
+    if p.psf_sigma_px > 0:
+        g = gaussian_kernel(p.psf_sigma_px)
+        if motion is not None and min(motion.shape) == 1:  # axis-aligned motion: one separable pass
+            m = motion.ravel()
+            kx, ky = (np.convolve(g, m), g) if motion.shape[0] == 1 else (g, np.convolve(g, m))
+            motion = None
+        else:
+            kx = ky = g
+        out = _separable(out, kx, ky, p.border)
+    if p.diffraction:
+        out = _filter2d(out, [airy_kernel(p.f_number, lam, p.pixel_pitch_um) for lam in p.wavelengths_nm],
+                        p.border)
+    if p.focus_distance_m is not None:
+        if depth_m is None:
+            raise FogsimInputError("depth_m: thin-lens defocus (optics.focus_distance_m) needs a "
+                                   "(B, H, W) z-depth map in metres")
+        out = _depth_defocus(out, _check_depth(depth_m, b, h, w), p, p.border)
+    elif p.defocus_radius_px > 0:
+        out = _filter2d(out, [disc_kernel(p.defocus_radius_px)], p.border)
+    if motion is not None:
+        out = _filter2d(out, [motion], p.border)
+    if bloom_threshold is None:
+        thr = None if not math.isfinite(p.bloom_threshold) else \
+            torch.full((b,), float(p.bloom_threshold), dtype=torch.float64)
+    else:
+        thr = torch.as_tensor(bloom_threshold, dtype=torch.float64).reshape(-1).expand(b).cpu()
+    out = _scatter(out, hi, thr, p)
+    return _finish(out, p, intrinsics)
 
 
 # -- colour filter, ISP helpers ----------------------------------------------------------------
@@ -218,13 +643,18 @@ def _site_masks(pattern: str, h: int, w: int, device, dtype) -> torch.Tensor:
     return m
 
 
+def _color_matrix(x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """``M @ rgb`` per pixel of (B, 3, H, W) (a batched matmul: faster than a 1 x 1 convolution)."""
+    return torch.matmul(m, x.flatten(2)).view_as(x)
+
+
 def _camera_response(x: torch.Tensor, camera: CameraModel, masks: torch.Tensor) -> torch.Tensor:
     """Linear sRGB -> raw response of each site (inverse CCM, inverse WB, mosaic): (B, 1, H, W)."""
     isp = camera.isp
     m = invert_ccm(np.asarray(isp.ccm_cam_to_srgb, np.float64)) / \
         np.asarray(isp.wb_gains_rgb, np.float64)[:, None]
     mt = torch.as_tensor(m, dtype=x.dtype, device=x.device)
-    cam = F.conv2d(x, mt.view(3, 3, 1, 1)).clamp_min(0.0)  # M @ rgb per pixel
+    cam = _color_matrix(x, mt).clamp_min(0.0)
     return (cam * masks).sum(1, keepdim=True)
 
 
@@ -262,13 +692,78 @@ def _unsharp(x: torch.Tensor, amount: float, sigma: float) -> torch.Tensor:
     g = np.exp(-0.5 * (t / sigma) ** 2)
     g /= g.sum()
     h, w = x.shape[2:]
-    blur = _taps(F.pad(x, (r, r, 0, 0), mode="reflect"), g, 3, w)
-    blur = _taps(F.pad(blur, (0, 0, r, r), mode="reflect"), g, 2, h)
+    blur = _taps(_pad(x, 0, r, "reflect101"), g, 3, w)
+    blur = _taps(_pad(blur, r, 0, "reflect101"), g, 2, h)
     return x + amount * (x - blur)
 
 
+def bilateral_torch(x: torch.Tensor, sigma_color: float, radius_px: int) -> torch.Tensor:
+    r"""OpenCV's ``cv2.bilateralFilter`` on float images (B, C, H, W), per image:
+
+    .. math:: o(p) = \frac{\sum_q w_{pq} I(q)}{\sum_q w_{pq}}, \qquad
+              w_{pq} = e^{-|p - q|^2 / 2 r^2}\, e^{-\|I(p) - I(q)\|_1^2 / 2 \sigma_c^2},
+              \qquad |p - q| \le r
+
+    over the disc of radius ``radius_px`` = r (the window of diameter 2r + 1 with its corners
+    dropped, as OpenCV does), space sigma r, range sigma ``sigma_color`` on the L1 colour distance
+    (the sum of the channels' absolute differences, OpenCV's colour metric), border
+    BORDER_REFLECT_101. OpenCV reads the range weight from a 4096-bin-per-channel table with
+    linear interpolation; the exact exponential here differs from it by about 1e-7. An image
+    that is constant (range below float32 epsilon) is returned as is, as OpenCV does.
+    Accumulated offset by offset (shifted slices, the memory of a few images; equivalent to
+    ``unfold`` over the window), differentiable.
+
+    References
+    ----------
+    .. [1] C. Tomasi, R. Manduchi, "Bilateral filtering for gray and color images", ICCV 1998.
+    .. [2] OpenCV, ``cv::bilateralFilter`` (imgproc/src/bilateral_filter).
+    """
+    r = int(radius_px)
+    h, w = x.shape[2:]
+    xp = _pad(x, r, r, "reflect101")
+    color = -0.5 / (float(sigma_color) ** 2)
+    num = x.clone()  # the centre: weight 1
+    den = torch.ones_like(x[:, :1])
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            if (dy == 0 and dx == 0) or math.sqrt(dy * dy + dx * dx) > r:
+                continue
+            q = xp[:, :, r + dy:r + dy + h, r + dx:r + dx + w]
+            d1 = (q - x).abs().sum(1, keepdim=True)  # L1 colour distance
+            space = -(dy * dy + dx * dx) / (2.0 * r * r)  # log of the space weight
+            wgt = torch.exp(torch.addcmul(torch.full_like(d1, space), d1, d1, value=color))
+            num.addcmul_(wgt, q)
+            den.add_(wgt)
+    out = num / den
+    with torch.no_grad():
+        flat = (x.amax((1, 2, 3)) - x.amin((1, 2, 3))) < float(np.finfo(np.float32).eps)
+    return torch.where(flat.view(-1, 1, 1, 1), x, out)
+
+
+def jpeg_torch(x: torch.Tensor, quality: int) -> torch.Tensor:
+    """JPEG round trip of sRGB (B, 3, H, W) in [0, 1] (numpy's
+    :func:`~fogsim.camera.isp.jpeg_roundtrip`): 8-bit codes ``floor(255 x + 0.5)`` (clipped),
+    ``torchvision.io.encode_jpeg`` at ``quality`` (libjpeg, baseline, 4:2:0) and
+    ``decode_jpeg`` on the CPU, codes / 255 back on ``x``'s device. Not differentiable: the
+    gradient passes straight through (``x + (jpeg(x) - x).detach()``)."""
+    try:
+        from torchvision.io import decode_jpeg, encode_jpeg
+    except ImportError as e:  # pragma: no cover - the torchvision extra missing
+        raise FogsimInputError("isp.jpeg_quality: the torch JPEG needs torchvision "
+                               "(pip install fogsim[torchvision])") from e
+    with torch.no_grad():
+        codes = torch.floor(x.detach().double().mul(255.0).clamp(0.0, 255.0) + 0.5)
+        codes = codes.to(torch.uint8).cpu()
+        dec = [decode_jpeg(encode_jpeg(codes[i].contiguous(), quality=int(quality)))
+               for i in range(codes.shape[0])]
+        y = torch.stack(dec).to(device=x.device, dtype=x.dtype) / 255.0
+    return x + (y - x.detach())
+
+
 def process_torch(raw: torch.Tensor, camera: CameraModel) -> torch.Tensor:
-    """The ISP subset: raw mosaic (B, 1, H, W), 0 = black, 1 = white -> sRGB (B, 3, H, W) in [0, 1]."""
+    """The ISP (:func:`fogsim.camera.isp.process` with the bilinear demosaic): raw mosaic
+    (B, 1, H, W), 0 = black, 1 = white -> sRGB (B, 3, H, W) in [0, 1]: white balance, demosaic,
+    colour matrix, tone curve, then the optional bilateral denoise, unsharp mask and JPEG."""
     isp = camera.isp
     h, w = raw.shape[2:]
     masks = _site_masks(isp.bayer_pattern, h, w, raw.device, raw.dtype)
@@ -278,10 +773,14 @@ def process_torch(raw: torch.Tensor, camera: CameraModel) -> torch.Tensor:
         x = x.clamp(0.0, 1.0)
     x = demosaic_bilinear(x, isp.bayer_pattern)
     ccm = torch.as_tensor(np.asarray(isp.ccm_cam_to_srgb, np.float64), dtype=raw.dtype, device=raw.device)
-    x = F.conv2d(x, ccm.view(3, 3, 1, 1)).clamp(0.0, 1.0)  # M @ rgb per pixel
+    x = _color_matrix(x, ccm).clamp(0.0, 1.0)
     x = _tone(x, isp.tone_curve)
+    if isp.denoise_method == "bilateral":
+        x = bilateral_torch(x, float(isp.denoise_strength), int(isp.denoise_radius_px))
     if isp.sharpen_amount > 0:
         x = _unsharp(x, float(isp.sharpen_amount), float(isp.sharpen_radius_px)).clamp(0.0, 1.0)
+    if isp.jpeg_quality is not None:
+        x = jpeg_torch(x.clamp(0.0, 1.0), int(isp.jpeg_quality))
     return x.clamp(0.0, 1.0)
 
 
@@ -342,7 +841,7 @@ def _sensor(h_lux_s: torch.Tensor, camera: CameraModel, t: torch.Tensor, iso: to
 def capture_torch(radiance: torch.Tensor, camera: CameraModel,
                   generator: torch.Generator | None = None, *,
                   luminance_scale_cd_m2: float | None = None, exposure_s: Any = None,
-                  iso: Any = None, intrinsics=None) -> dict[str, torch.Tensor]:
+                  iso: Any = None, intrinsics=None, depth_m: Any = None) -> dict[str, torch.Tensor]:
     """Capture a batch of linear radiance with ``camera`` (module docstring).
 
     Parameters
@@ -350,8 +849,9 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
     radiance : torch.Tensor (B, 3, H, W) float, H, W >= 4
         Linear RGB radiance (Rec. 709 primaries); cd/m^2 when ``luminance_scale_cd_m2`` is 1.
     camera : CameraModel
-        The camera (its parameter dataclasses are the numpy pipeline's); effects without a torch
-        implementation raise :class:`FogsimInputError` (see :func:`torch_supported_camera`).
+        The camera (its parameter dataclasses are the numpy pipeline's); the effects without a
+        torch implementation (NL-means denoise, edge-aware / VNG demosaic) raise
+        :class:`FogsimInputError` (see :func:`torch_supported_camera`).
     generator : torch.Generator, optional
         Source of the temporal noise (on the radiance's device); the fixed pattern comes from
         the sensor's ``fixed_pattern_seed`` as in numpy.
@@ -361,7 +861,11 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
     exposure_s, iso : float or (B,) tensor, optional
         Override the camera's exposure control.
     intrinsics : fogsim.camera.Intrinsics, optional
-        For the vignetting (None: principal point at the centre, fx = fy = W).
+        For vignetting, CA, distortion and angular-velocity motion (None: principal point at the
+        centre, fx = fy = W).
+    depth_m : tensor or array (B, H, W) or (H, W), optional
+        Planar z-depth in metres (> 0, inf for sky) for thin-lens defocus
+        (``optics.focus_distance_m``); it sets the kernels and is not differentiated.
 
     Returns
     -------
@@ -402,7 +906,12 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
         s_iso = torch.full((b,), float(camera.iso or base), dtype=torch.float64, device=rad.device)
     if iso_over is not None:
         s_iso = iso_over
-    lum = _apply_optics(lum, camera, intrinsics)
+    optics = camera.optics
+    thr = None
+    if math.isfinite(optics.bloom_threshold):  # relative to the luminance that saturates, per image
+        l_sat = (ISO_SATURATION_CONSTANT / s_iso) / (t * _exposure_per_s(1.0, camera))
+        thr = (float(optics.bloom_threshold) * l_sat).cpu()
+    lum = apply_optics_torch(lum, optics, intrinsics=intrinsics, depth_m=depth_m, bloom_threshold=thr)
     masks = _site_masks(camera.isp.bayer_pattern, *lum.shape[2:], lum.device, lum.dtype)
     resp = _camera_response(lum, camera, masks)
     per = _exposure_per_s(1.0, camera)
@@ -419,5 +928,6 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
     return {"srgb": srgb, "raw": raw, "exposure_s": t, "iso": iso_out}
 
 
-__all__ = ["auto_exposure_torch", "capture_torch", "demosaic_bilinear", "log_average_luminance",
-           "process_torch", "torch_supported_camera"]
+__all__ = ["apply_optics_torch", "auto_exposure_torch", "bilateral_torch", "capture_torch",
+           "demosaic_bilinear", "jpeg_torch", "log_average_luminance", "process_torch",
+           "torch_supported_camera"]
