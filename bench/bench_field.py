@@ -9,7 +9,11 @@ Cases (the targets of issue 11, one core):
 * LiDAR: 115,200 beams (64 x 1800, -24.9 .. +2 deg) through the same field, ground hits up to
   120 m -- <= 10 ms; and the whole ``fog_points`` on the KITTI 000000 scan through the field (the
   fused beam kernel) against the generic per-beam path and the homogeneous fog, interleaved;
-* advection: one semi-Lagrangian step of the 128^3 field -- <= 20 ms.
+* advection: one semi-Lagrangian step of the 128^3 field -- <= 20 ms;
+* transport (issue 19, ``--advection`` runs only these): one mass-conserving step (flux-form,
+  non-uniform wind: solid-body rotation plus a vertical wave, with diffusion) of the 128^3 field
+  -- <= 50 ms on the 2 cores -- interleaved with the uniform-wind semi-Lagrangian step and a
+  ``scipy.ndimage.map_coordinates`` (order 1) backtrace of the same non-uniform wind.
 
 Baselines in the same run: the numpy midpoint march the path tracer's GridFog used before
 (half-voxel steps; on a 1/32 row subset of the image, scaled), and ``scipy.ndimage.shift``
@@ -20,7 +24,8 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # one thread (before numba is imported)
+# the kernels are single-threaded; only the transport step (prange) may use a second thread
+os.environ.setdefault("NUMBA_NUM_THREADS", "2")  # (before numba is imported)
 
 import argparse
 import time
@@ -156,7 +161,10 @@ def lidar_scan_rows(field: FogField, reps: int) -> list[tuple[str, float, str, s
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument("--advection", action="store_true", help="only the transport cases (issue 19)")
     args = ap.parse_args()
+    if args.advection:
+        return
     reps = 3 if args.quick else 7
     fog = Fog.from_mor(150.0)
     field = fbm_banks(fog, np.random.default_rng(0), shape=(128, 128, 128), extent_m=300.0, top_m=120.0)
@@ -267,6 +275,8 @@ def fast_camera_main() -> None:
     from fogsim.physics._field_image import optical_depth_image
 
     quick = "--quick" in sys.argv
+    if "--advection" in sys.argv:
+        return
     reps = 3 if quick else 7
     fog = Fog.from_mor(150.0)
     field = fbm_banks(fog, np.random.default_rng(0), shape=(128, 128, 128), extent_m=300.0, top_m=120.0)
@@ -338,3 +348,85 @@ def fast_camera_accuracy(o: np.ndarray, u: np.ndarray, maps: dict[str, np.ndarra
 
 if __name__ == "__main__":
     fast_camera_main()
+
+
+# ---------------------------------------------------------------------------------------------
+# Fog that moves (issue 19): the mass-conserving transport step (docs/heterogeneous.md#fog-that-moves)
+# ---------------------------------------------------------------------------------------------
+def rotating_wind(field: FogField, speed_m_per_s: float = 5.0):
+    """Solid-body rotation about the box centre (``speed_m_per_s`` at the box's half width) plus a
+    vertical wave of 0.3 m/s along x: a non-uniform wind, divergence-free on the faces."""
+    lo, hi = np.asarray(field.bounds_min_m), np.asarray(field.bounds_max_m)
+    c = 0.5 * (lo + hi)
+    om = speed_m_per_s / (0.5 * (hi[0] - lo[0]))
+
+    def wind(x, y, z):
+        return (-om * (y - c[1]) + 0 * x, om * (x - c[0]) + 0 * y, 0.3 * np.sin(2 * np.pi * x / 150.0) + 0 * z)
+    return wind
+
+
+def advection_main() -> None:
+    """Interleaved rounds (each case once per round, the case order rotated), median wall time
+    (and the process CPU time) per case: the conservative step of the prepared transport (one and
+    two numba threads), the one-shot ``advect(..., scheme="conservative")`` (the wind put on the
+    faces each call), the uniform-wind semi-Lagrangian step (+ diffusion), and the scipy
+    ``map_coordinates`` backtrace of the same non-uniform wind (no diffusion, not conservative)."""
+    import sys
+
+    import numba
+    from scipy.ndimage import map_coordinates
+
+    from fogsim.physics.field import FogTransport
+
+    reps = 5 if "--quick" in sys.argv else 11
+    fog = Fog.from_mor(150.0)
+    field = fbm_banks(fog, np.random.default_rng(0), shape=(128, 128, 128), extent_m=300.0, top_m=120.0)
+    dt, kappa = 0.1, 0.5
+    wind = rotating_wind(field)
+    tr1 = FogTransport(field, wind, diffusion_m2_per_s=kappa, boundary="clamp", threads=1)
+    tr2 = FogTransport(field, wind, diffusion_m2_per_s=kappa, boundary="clamp",
+                       threads=min(2, numba.config.NUMBA_NUM_THREADS))
+    # the scipy baseline: the departure points of the same wind at the cell centres, precomputed
+    x, y, z = field.cell_centres()
+    u, v, w = (np.broadcast_to(np.asarray(a, np.float64), field.shape)
+               for a in wind(x[None, None, :], y[None, :, None], z[:, None, None]))
+    vx, vy, vz = field.voxel_size_m
+    nz, ny, nx = field.shape
+    gz, gy, gx = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
+    coords = np.stack([gz - w * dt / vz, gy - v * dt / vy, gx - u * dt / vx])
+    uniform = np.array([3.0, 1.0, 0.0])
+    cases = {
+        "transport step, non-uniform wind + diffusion, 1 thread": lambda: tr1.step(field, dt),
+        f"transport step, the same, {tr2.threads} threads": lambda: tr2.step(field, dt),
+        "advect(scheme='conservative'), wind to faces each call": lambda: advect(
+            field, wind, dt, kappa, scheme="conservative"),
+        "advect, uniform wind + diffusion (semi-Lagrangian)": lambda: advect(field, uniform, dt, kappa),
+        "scipy map_coordinates backtrace (order 1), no diffusion": lambda: map_coordinates(
+            field.density, coords, order=1, mode="nearest"),
+    }
+    for fn in cases.values():
+        fn()  # warm-up (JIT / numba cache load)
+    wall: dict[str, list[float]] = {k: [] for k in cases}
+    cpu: dict[str, list[float]] = {k: [] for k in cases}
+    names = list(cases)
+    for r in range(reps):
+        for k in names[r % len(names):] + names[:r % len(names)]:
+            t, c = time.perf_counter(), time.process_time()
+            cases[k]()
+            wall[k].append(time.perf_counter() - t)
+            cpu[k].append(time.process_time() - c)
+    m0 = tr1.mass(tr1.initial(field))
+    rho, q = tr1.step_density(tr1.initial(field), dt)
+    print()
+    print("# Fog that moves: one 0.1 s step of the 128^3 field (fbm_banks, voxels "
+          f"{tuple(round(v, 2) for v in field.voxel_size_m)} m), kappa {kappa} m^2/s, {reps} interleaved rounds")
+    print(f"# CPU: {cpu_name()}; load average {os.getloadavg()[0]:.1f}; substeps {tr1.substeps(dt)}")
+    print(f"{'case':58s} {'wall ms':>9s} {'cpu ms':>9s} {'target ms':>10s}")
+    for i, k in enumerate(names):
+        target = "<= 50" if i < 2 else ("<= 20" if k.startswith("advect, uniform") else "")
+        print(f"{k:58s} {1e3 * np.median(wall[k]):9.1f} {1e3 * np.median(cpu[k]):9.1f} {target:>10s}")
+    print(f"# mass budget of one step: (M1 - M0 - inflow) / M0 = {(tr1.mass(rho) - m0 - q) / m0:.1e}")
+
+
+if __name__ == "__main__":
+    advection_main()

@@ -42,9 +42,13 @@ patches), :func:`ground_fog` (exponential with a top: the voxelised
 :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog`), :func:`valley_fog` (fog pooled in a
 valley of a terrain ``z_ground(x, y)``) and :func:`visibility_gradient` (a horizontal ramp between
 two fogs) each return a :class:`FogField`; randomness comes only from an explicit
-:class:`numpy.random.Generator`. :func:`advect` moves a field with the wind (semi-Lagrangian,
-trilinear backtrace) and diffuses it; :class:`FieldSequence` gives the field at frame times so the
-frames of a sequence see the same drifting fog.
+:class:`numpy.random.Generator`. :func:`advect` moves a field with the wind and diffuses it:
+a uniform wind by a semi-Lagrangian shift, a wind field (array, callable or
+:class:`StaggeredWind`), obstacles (``solid``), closed boxes and droplet settling by the
+mass-conserving flux-form transport :class:`FogTransport` (``docs/heterogeneous.md#fog-that-moves``;
+:func:`divergence_free_wind` turns a wind around the obstacles); :class:`FieldSequence` gives the
+field at frame times so the frames of a sequence see the same drifting fog
+(:mod:`fogsim.physics.drift` renders them for every sensor).
 
 Numba is imported, and the kernels compiled (or loaded from numba's cache), on first use:
 importing this module costs numpy only.
@@ -102,6 +106,19 @@ _GL = 0.5773502691896257  # 1/sqrt(3): 2-point Gauss-Legendre nodes at mid +- ha
 _KERNELS = LazyKernels(globals())
 _kernel = _KERNELS.register  # marks a kernel (compiled on first use by _jit)
 _jit = _KERNELS.compile
+# the transport kernels (fog that moves) compile separately, on the first conservative step
+_TRANSPORT = LazyKernels(globals())
+_tkernel = _TRANSPORT.register
+_prange = range  # numba.prange once the transport kernels are compiled (parallel=True)
+
+
+def _jit_transport() -> None:
+    """Compile (or load) the transport kernels once; ``_prange`` becomes ``numba.prange`` first."""
+    if not _TRANSPORT.ready:
+        import numba
+
+        globals()["_prange"] = numba.prange
+    _TRANSPORT.compile()
 
 
 _REASSOC = {"reassoc", "contract", "nsz", "arcp"}  # vectorised sums; inf and NaN keep their meaning
@@ -717,6 +734,128 @@ def _k_diffuse(src, cz, cy, cx, periodic, out):
                                 + cz * (src[zm, y, x] + src[zp, y, x] - 2.0 * c))
 
 
+@_tkernel(inline="always")
+def _mc(dl, dr):
+    """Monotonized-central limited slope (van Leer 1977): 0 at an extremum, else the smallest of
+    2|dl|, 2|dr|, |dl + dr| / 2 with their sign (branch-free)."""
+    a = min(2.0 * abs(dl), 2.0 * abs(dr), 0.5 * abs(dl + dr))
+    return 0.5 * (math.copysign(1.0, dl) + math.copysign(1.0, dr)) * a
+
+
+@_tkernel(inline="always")
+def _ffsl(u, c, a2, a1, b1, b2):
+    """Flux (density x m/s) through the face between cells a1 | b1 (a2 left of a1, b2 right of b1)
+    of normal wind ``u``, ``c = dt / h``: ``u`` times the mean of the upwind cell's limited linear
+    profile over the part of it that crosses the face in ``dt`` (Courant number ``|u| c <= 1``)."""
+    if u >= 0.0:
+        return u * (a1 + 0.5 * (1.0 - u * c) * _mc(a1 - a2, b1 - a1))
+    return u * (b1 - 0.5 * (1.0 + u * c) * _mc(b1 - a1, b2 - b1))
+
+
+@_tkernel(inline="always")
+def _nb(i, n, periodic):
+    """Index of neighbour ``i`` (possibly outside 0 .. n-1): wrapped when periodic, else the edge
+    cell (the caller zeroes the ghosts of clear-air inflow)."""
+    if periodic:
+        return i % n
+    return min(max(i, 0), n - 1)
+
+
+@_tkernel(parallel=True)
+def _k_ffsl_step(src, U, V, W, solid, use_solid, ghost_zero, periodic, dt, hx, hy, hz, kx, ky, kz, out):
+    """One explicit step of the unsplit flux-form transport (docs/heterogeneous.md#fog-that-moves):
+    out = src - dt div(F) + diffusion, F the face fluxes of :func:`_ffsl`. An x or y face's flux
+    is computed once per row and used by both cells it separates, a z face's by both slabs from
+    the same values (bitwise equal), so the update conserves the mass to rounding. Ghosts beyond
+    the box: wrapped (``periodic``), the edge cell, or 0 (``ghost_zero``: clear air flows in);
+    diffusion has zero-flux faces at the box (unless periodic) and at solid cells (``use_solid``:
+    ``solid`` (nz, ny, nx) uint8, where nothing changes)."""
+    nz, ny, nx = src.shape
+    cx, cy, cz = dt / hx, dt / hy, dt / hz
+    gz = 0.0 if ghost_zero else 1.0
+    for z in _prange(nz):
+        pad = np.empty(nx + 4)
+        dpad = np.empty(nx + 2)
+        fx = np.empty(nx + 1)
+        fylo = np.empty(nx)
+        fyhi = np.empty(nx)
+        spad = np.zeros(nx + 2, np.uint8)
+        iz = np.empty(5, np.int64)
+        wz = np.empty(5)
+        for k in range(5):
+            j = z + k - 2
+            iz[k] = _nb(j, nz, periodic)
+            wz[k] = 1.0 if (periodic or (0 <= j < nz)) else gz
+        w0, w1, w3, w4 = wz[0], wz[1], wz[3], wz[4]
+        dzm = _nb(z - 1, nz, periodic)
+        dzp = _nb(z + 1, nz, periodic)
+        srow = szm = szp = sym = syp = solid[0, 0]  # typed; used only with use_solid
+        for y in range(ny):
+            ym2, ym1, yp1, yp2 = (_nb(y - 2, ny, periodic), _nb(y - 1, ny, periodic),
+                                  _nb(y + 1, ny, periodic), _nb(y + 2, ny, periodic))
+            v0 = 1.0 if (periodic or y >= 2) else gz
+            v1 = 1.0 if (periodic or y >= 1) else gz
+            v3 = 1.0 if (periodic or y + 1 < ny) else gz
+            v4 = 1.0 if (periodic or y + 2 < ny) else gz
+            row = src[z, y]
+            for x in range(nx):
+                pad[x + 2] = row[x]
+                dpad[x + 1] = row[x]
+            for k in range(2):
+                if periodic:
+                    pad[k] = row[nx - 2 + k]
+                    pad[nx + 2 + k] = row[k]
+                else:
+                    pad[k] = row[0] * gz
+                    pad[nx + 2 + k] = row[nx - 1] * gz
+            dpad[0] = row[nx - 1] if periodic else row[0]
+            dpad[nx + 1] = row[0] if periodic else row[nx - 1]
+            Ur = U[z, y]
+            for f in range(nx + 1):  # face f between cells f - 1 and f
+                fx[f] = _ffsl(Ur[f], cx, pad[f], pad[f + 1], pad[f + 2], pad[f + 3])
+            ra, rb, rd, re = src[z, ym2], src[z, ym1], src[z, yp1], src[z, yp2]
+            if y == 0:  # the row's lower y faces; later rows take the previous row's upper ones
+                Vlo = V[z, y]
+                for x in range(nx):
+                    fylo[x] = _ffsl(Vlo[x], cy, ra[x] * v0, rb[x] * v1, row[x], rd[x] * v3)
+            else:
+                fylo, fyhi = fyhi, fylo
+            Vhi = V[z, y + 1]
+            for x in range(nx):
+                fyhi[x] = _ffsl(Vhi[x], cy, rb[x] * v1, row[x], rd[x] * v3, re[x] * v4)
+            z0, z1, z3, z4 = src[iz[0], y], src[iz[1], y], src[iz[3], y], src[iz[4], y]
+            Wlo, Whi = W[z, y], W[z + 1, y]
+            dzmr, dzpr, dymr, dypr = src[dzm, y], src[dzp, y], src[z, ym1], src[z, yp1]
+            o = out[z, y]
+            if use_solid:
+                srow = solid[z, y]
+                for x in range(nx):
+                    spad[x + 1] = srow[x]
+                spad[0] = srow[nx - 1] if periodic else srow[0]
+                spad[nx + 1] = srow[0] if periodic else srow[nx - 1]
+                szm, szp, sym, syp = solid[dzm, y], solid[dzp, y], solid[z, ym1], solid[z, yp1]
+                for x in range(nx):
+                    c = row[x]
+                    if spad[x + 1]:
+                        o[x] = c  # inside an obstacle nothing moves (its faces are closed)
+                        continue
+                    fz = (_ffsl(Whi[x], cz, z1[x] * w1, c, z3[x] * w3, z4[x] * w4)
+                          - _ffsl(Wlo[x], cz, z0[x] * w0, z1[x] * w1, c, z3[x] * w3))
+                    lx = (1 - spad[x]) * (dpad[x] - c) + (1 - spad[x + 2]) * (dpad[x + 2] - c)
+                    ly = (1 - sym[x]) * (dymr[x] - c) + (1 - syp[x]) * (dypr[x] - c)
+                    lz = (1 - szm[x]) * (dzmr[x] - c) + (1 - szp[x]) * (dzpr[x] - c)
+                    o[x] = (c - cx * (fx[x + 1] - fx[x]) - cy * (fyhi[x] - fylo[x]) - cz * fz
+                            + kx * lx + ky * ly + kz * lz)
+            else:
+                for x in range(nx):
+                    c = row[x]
+                    fz = (_ffsl(Whi[x], cz, z1[x] * w1, c, z3[x] * w3, z4[x] * w4)
+                          - _ffsl(Wlo[x], cz, z0[x] * w0, z1[x] * w1, c, z3[x] * w3))
+                    o[x] = (c - cx * (fx[x + 1] - fx[x]) - cy * (fyhi[x] - fylo[x]) - cz * fz
+                            + kx * (dpad[x] + dpad[x + 2] - 2.0 * c) + ky * (dymr[x] + dypr[x] - 2.0 * c)
+                            + kz * (dzmr[x] + dzpr[x] - 2.0 * c))
+
+
 # ---------------------------------------------------------------------------------------------
 # the medium
 # ---------------------------------------------------------------------------------------------
@@ -870,6 +1009,12 @@ class FogField:
             cached = float(np.mean(self.density, dtype=np.float64))
             object.__setattr__(self, "_mean_density", cached)
         return cached
+
+    @property
+    def density_integral_m3(self) -> float:
+        """Integral of the relative density over the box (m^3 of density-1 fog): the mass the
+        conservative transport keeps, ``sum(density) * voxel volume`` (= mean x box volume)."""
+        return self.mean_density * float(np.prod(np.asarray(self.bounds_max_m) - np.asarray(self.bounds_min_m)))
 
     def mean_extinction_per_m(self, wavelength_nm: float | None = None) -> float:
         """Volume-mean extinction over the box (1/m): the homogeneous model of the same mean."""
@@ -1641,33 +1786,542 @@ def _transport(field: FogField, displacement_m: np.ndarray, diffusion_m2: float,
     return replace(field, density=np.asarray(out, np.float32))
 
 
-def _wind(field: FogField, wind_m_per_s: ArrayLike) -> np.ndarray:
-    w = np.asarray(wind_m_per_s, np.float64)
+# -- fog that moves: mass-conserving transport (docs/heterogeneous.md#fog-that-moves) ---------------
+#: Boundaries of the conservative scheme: the three above (open faces: what flows in is the edge
+#: cell's fog, clear air, or the other side's) and ``"closed"`` (no flux through the box faces).
+_CONSERVATIVE_BOUNDARIES = ("clamp", "zero", "periodic", "closed")
+#: Substeps keep sum_a (3 C_a + 2 D dt / h_a^2) <= this (C_a the largest Courant number along
+#: axis a): the bound under which the update is positive (each cell loses at most what it has).
+_POSITIVE_BUDGET = 1.0
+
+#: FogTransport uses numba's threads from this many voxels on (one thread below).
+PARALLEL_MIN_VOXELS = 1 << 20
+
+#: Physical constants of the settling velocity (SI): liquid water, air at 10 degC, 1013 hPa.
+WATER_DENSITY_KG_M3 = 999.7
+AIR_DENSITY_KG_M3 = 1.247
+AIR_VISCOSITY_PA_S = 1.76e-5
+GRAVITY_M_S2 = 9.80665
+
+
+def stokes_settling_velocity_m_per_s(radius_m: ArrayLike, *, water_density_kg_m3: float = WATER_DENSITY_KG_M3,
+                                     air_density_kg_m3: float = AIR_DENSITY_KG_M3,
+                                     viscosity_pa_s: float = AIR_VISCOSITY_PA_S,
+                                     gravity_m_s2: float = GRAVITY_M_S2) -> np.ndarray:
+    r"""Terminal (Stokes) fall speed of a fog droplet of radius ``radius_m`` in still air.
+
+    .. math::  v_s = \frac{2 r^2 (\rho_w - \rho_a) g}{9 \mu}
+
+    (Stokes drag balancing gravity less buoyancy; valid for a droplet Reynolds number
+    :math:`2 r v_s \rho_a / \mu \ll 1`, i.e. r below ~30 um; Pruppacher & Klett, *Microphysics of
+    Clouds and Precipitation*, 2nd ed. 1997, sec. 10.2). Fog droplets, r = 5 / 10 / 20 um: 0.31 /
+    1.2 / 4.9 cm/s.
+    """
+    r = np.asarray(radius_m, np.float64)
+    if not (np.isfinite(r).all() and (r > 0).all()):
+        raise FogsimInputError("radius_m: expected droplet radii > 0 m")
+    return 2.0 * r ** 2 * (water_density_kg_m3 - air_density_kg_m3) * gravity_m_s2 / (9.0 * viscosity_pa_s)
+
+
+def stokes_number(radius_m: ArrayLike, speed_m_per_s: ArrayLike, length_m: ArrayLike, *,
+                  water_density_kg_m3: float = WATER_DENSITY_KG_M3,
+                  viscosity_pa_s: float = AIR_VISCOSITY_PA_S) -> np.ndarray:
+    r"""Stokes number of a droplet in a flow of speed ``speed_m_per_s`` around an obstacle of size
+    ``length_m``: its response time over the flow's time scale,
+
+    .. math::  \mathrm{St} = \frac{\tau_p U}{L}, \qquad \tau_p = \frac{2 \rho_w r^2}{9 \mu}
+
+    (``St << 1``: the droplet follows the streamlines, a passive scalar; Crowe et al., *Multiphase
+    Flows with Droplets and Particles*, 2nd ed. 2011, sec. 3.4). A 10 um droplet: tau_p = 1.3 ms,
+    St = 0.006 in a 5 m/s wind around a 1 m obstacle.
+    """
+    r = np.asarray(radius_m, np.float64)
+    u = np.asarray(speed_m_per_s, np.float64)
+    L = np.asarray(length_m, np.float64)
+    if not (np.isfinite(r).all() and (r > 0).all() and np.isfinite(u).all() and (L > 0).all()):
+        raise FogsimInputError("stokes_number: expected radius_m > 0, finite speed_m_per_s, length_m > 0")
+    return 2.0 * water_density_kg_m3 * r ** 2 / (9.0 * viscosity_pa_s) * np.abs(u) / L
+
+
+@dataclass(frozen=True, eq=False)
+class StaggeredWind:
+    """A wind on the faces of a field's grid (the MAC grid): the normal component on every face.
+
+    ``u_m_per_s`` (nz, ny, nx + 1) on the x faces (face ``i`` between cells ``i - 1`` and ``i``;
+    0 and nx are the box faces), ``v_m_per_s`` (nz, ny + 1, nx), ``w_m_per_s`` (nz + 1, ny, nx).
+    What :func:`divergence_free_wind` returns; every transport function takes it as a wind.
+    """
+
+    u_m_per_s: np.ndarray
+    v_m_per_s: np.ndarray
+    w_m_per_s: np.ndarray
+
+    def __post_init__(self) -> None:
+        arrs = [np.asarray(a, np.float64) for a in (self.u_m_per_s, self.v_m_per_s, self.w_m_per_s)]
+        if any(a.ndim != 3 for a in arrs):
+            raise FogsimInputError("StaggeredWind: expected three 3-D face arrays (u, v, w)")
+        nz, ny, nx1 = arrs[0].shape
+        want = [(nz, ny, nx1), (nz, ny + 1, nx1 - 1), (nz + 1, ny, nx1 - 1)]
+        if [a.shape for a in arrs] != want or not all(np.isfinite(a).all() for a in arrs):
+            raise FogsimInputError(f"StaggeredWind: expected finite faces {want}, got {[a.shape for a in arrs]}")
+        for name, a in zip(("u_m_per_s", "v_m_per_s", "w_m_per_s"), arrs):
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """The grid (nz, ny, nx) of cells it belongs to."""
+        nz, ny, nx1 = self.u_m_per_s.shape
+        return nz, ny, nx1 - 1
+
+    def divergence_per_s(self, voxel_size_m: tuple[float, float, float]) -> np.ndarray:
+        """Discrete divergence (nz, ny, nx), 1/s: the net outflow of each cell over its volume."""
+        hx, hy, hz = voxel_size_m
+        return (np.diff(self.u_m_per_s, axis=2) / hx + np.diff(self.v_m_per_s, axis=1) / hy
+                + np.diff(self.w_m_per_s, axis=0) / hz)
+
+
+def _face_axes(field: FogField) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+    """World (x, y, z) coordinate vectors of the x, y and z face centres (each a 3-tuple)."""
+    x, y, z = field.cell_centres()
+    lo, hi = field.bounds_min_m, field.bounds_max_m
+    nz, ny, nx = field.shape
+    xf, yf, zf = (np.linspace(lo[i], hi[i], n + 1) for i, n in enumerate((nx, ny, nz)))
+    return (xf, y, z), (x, yf, z), (x, y, zf)
+
+
+def _is_uniform(w: np.ndarray) -> bool:
+    return w.ndim == 1 or bool(np.all(w == w.reshape(-1, 3)[0]))
+
+
+def _as_cell_wind(field: FogField, wind: Any) -> np.ndarray | None:
+    """A (3,) or (nz, ny, nx, 3) cell-centred wind from the accepted forms; None for a callable
+    or a StaggeredWind (handled on the faces)."""
+    if callable(wind) or isinstance(wind, StaggeredWind):
+        return None
+    w = np.asarray(wind, np.float64)
+    if w.shape == (3,) + field.shape and w.shape != field.shape + (3,):
+        w = np.moveaxis(w, 0, -1)
     if w.shape != (3,) and w.shape != field.shape + (3,):
-        raise FogsimInputError(f"wind_m_per_s: expected (3,) m/s (x, y, z) or a field {field.shape + (3,)}, "
-                               f"got shape {w.shape}")
+        raise FogsimInputError(f"wind_m_per_s: expected (3,) m/s (x, y, z), a cell field {field.shape + (3,)} "
+                               f"or {(3,) + field.shape}, a StaggeredWind or a callable wind(x, y, z), got "
+                               f"shape {w.shape}")
     if not np.isfinite(w).all():
         raise FogsimInputError("wind_m_per_s: expected finite values")
     return w
 
 
-def advect(field: FogField, wind_m_per_s: ArrayLike, dt_s: float, diffusion_m2_per_s: float = 0.0, *,
-           boundary: str = "clamp") -> FogField:
+def _check_solid(field: FogField, solid: Any) -> np.ndarray | None:
+    if solid is None:
+        return None
+    m = np.asarray(solid)
+    if m.shape != field.shape or m.dtype.kind not in "biu":
+        raise FogsimInputError(f"solid: expected a boolean (nz, ny, nx) = {field.shape} obstacle mask, got "
+                               f"{m.dtype} {m.shape}")
+    m = np.ascontiguousarray(m != 0)
+    return m if m.any() else None
+
+
+def _faces_from(field: FogField, wind: Any, boundary: str, dtype: type = np.float64) -> list[np.ndarray]:
+    """The face-normal wind [U, V, W] (new arrays of ``dtype``) of any accepted wind form."""
+    nz, ny, nx = field.shape
+    shapes = [(nz, ny, nx + 1), (nz, ny + 1, nx), (nz + 1, ny, nx)]
+    if isinstance(wind, StaggeredWind):
+        if wind.shape != field.shape:
+            raise FogsimInputError(f"wind_m_per_s: a StaggeredWind of grid {wind.shape}, the field is {field.shape}")
+        return [np.array(a, dtype) for a in (wind.u_m_per_s, wind.v_m_per_s, wind.w_m_per_s)]
+    if callable(wind):
+        faces = []
+        for comp, (xs, ys, zs) in enumerate(_face_axes(field)):
+            try:
+                val = wind(xs[None, None, :], ys[None, :, None], zs[:, None, None])
+                a = np.broadcast_to(np.asarray(val[comp], np.float64), shapes[comp]).copy()
+            except FogsimInputError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - a user callable: say what was expected
+                raise FogsimInputError(f"wind_m_per_s: a callable wind(x, y, z) must return (u, v, w) "
+                                       f"broadcastable to the grid ({type(exc).__name__}: {exc})") from None
+            if not np.isfinite(a).all():
+                raise FogsimInputError("wind_m_per_s: the callable returned non-finite values")
+            faces.append(a.astype(dtype))
+        return faces
+    w = _as_cell_wind(field, wind)
+    if w.ndim == 1:
+        return [np.full(sh, w[i], dtype) for i, sh in enumerate(shapes)]
+    faces = []
+    for axis, comp in ((2, 0), (1, 1), (0, 2)):
+        c = w[..., comp]
+        n = c.shape[axis]
+        first = np.take(c, [0], axis=axis)
+        last = np.take(c, [n - 1], axis=axis)
+        mid = 0.5 * (np.take(c, range(n - 1), axis=axis) + np.take(c, range(1, n), axis=axis))
+        if boundary == "periodic":
+            first = last = 0.5 * (first + last)
+        faces.append(np.concatenate([first, mid, last], axis=axis).astype(dtype))
+    return faces
+
+
+def _open_faces(shape: tuple[int, int, int], solid: np.ndarray | None, boundary: str) -> list[np.ndarray]:
+    """Boolean masks of the faces wind may cross: not touching an obstacle, and not a box face
+    when the boundary is closed."""
+    nz, ny, nx = shape
+    out = []
+    for axis, fshape in ((2, (nz, ny, nx + 1)), (1, (nz, ny + 1, nx)), (0, (nz + 1, ny, nx))):
+        m = np.ones(fshape, bool)
+        if solid is not None:
+            s = solid
+            pad = [(0, 0)] * 3
+            pad[axis] = (1, 0)
+            lo_side = np.pad(s, pad, mode="wrap" if boundary == "periodic" else "constant")
+            pad[axis] = (0, 1)
+            hi_side = np.pad(s, pad, mode="wrap" if boundary == "periodic" else "constant")
+            m &= ~(lo_side | hi_side)
+        if boundary == "closed":
+            idx = [slice(None)] * 3
+            idx[axis] = 0
+            m[tuple(idx)] = False
+            idx[axis] = -1
+            m[tuple(idx)] = False
+        out.append(m)
+    return out
+
+
+def face_winds(field: FogField, wind_m_per_s: Any, *, solid: ArrayLike | None = None, boundary: str = "clamp",
+               settling_m_per_s: float = 0.0) -> StaggeredWind:
+    """The wind the transport uses, on the faces of ``field``'s grid.
+
+    ``wind_m_per_s``: (3,) uniform; a cell-centred field (nz, ny, nx, 3) or (3, nz, ny, nx) (each
+    face the mean of its two cells, a box face its cell's); a callable ``wind(x, y, z) -> (u, v, w)``
+    of world coordinates (broadcast; evaluated at the face centres, so a solenoidal function gives
+    a discretely divergence-free wind); or a :class:`StaggeredWind`. Then the wind is 0 on every
+    face touching a ``solid`` cell (and on the box faces with ``boundary="closed"``), and the
+    droplets' settling ``settling_m_per_s`` (>= 0, e.g.
+    :func:`stokes_settling_velocity_m_per_s`) is subtracted from the vertical wind on the open
+    faces (at an open ground face it is deposition).
+    """
+    if not isinstance(field, FogField):
+        raise FogsimInputError(f"field: expected a FogField, got {type(field).__name__}")
+    return StaggeredWind(*_face_winds(field, wind_m_per_s, _check_solid(field, solid), boundary,
+                                      settling_m_per_s, np.float64))
+
+
+def _face_winds(field: FogField, wind: Any, solid: np.ndarray | None, boundary: str, settling_m_per_s: float,
+                dtype: type) -> list[np.ndarray]:
+    if boundary not in _CONSERVATIVE_BOUNDARIES:
+        raise FogsimInputError(f"boundary={boundary!r}: expected one of {', '.join(_CONSERVATIVE_BOUNDARIES)}")
+    vs = _finite("settling_m_per_s", settling_m_per_s)
+    if vs < 0:
+        raise FogsimInputError(f"settling_m_per_s={settling_m_per_s!r}: expected a fall speed >= 0 m/s")
+    faces = _faces_from(field, wind, boundary, dtype)
+    if vs:
+        faces[2] -= vs
+    if solid is not None or boundary == "closed":
+        for f, ok in zip(faces, _open_faces(field.shape, solid, boundary)):
+            f[~ok] = 0.0
+    if boundary == "periodic":  # the two box faces of an axis are one face
+        faces[0][..., -1] = faces[0][..., 0]
+        faces[1][:, -1] = faces[1][:, 0]
+        faces[2][-1] = faces[2][0]
+    return faces
+
+
+def divergence_free_wind(field: FogField, wind_m_per_s: Any, *, solid: ArrayLike | None = None,
+                         boundary: str = "clamp", rtol: float = 1e-8) -> StaggeredWind:
+    r"""The nearest divergence-free wind that does not blow into the obstacles (a potential-flow
+    correction): ``w' = w - grad(phi)`` with :math:`\nabla^2\phi = \nabla\cdot\mathbf{w}` on the
+    open cells (the Helmholtz-Hodge projection of the MAC grid: Harlow & Welch 1965, Chorin 1968).
+
+    The faces of :func:`face_winds` (solid faces 0) are kept on the box sides and the ground;
+    with open boundaries (``"clamp"``, ``"zero"``) the box top is open (``phi = 0``: air may go
+    over the buildings), with ``"closed"`` no face is, with ``"periodic"`` the box wraps. Solved by
+    conjugate gradients (scipy, Jacobi preconditioner) to ``rtol``. A uniform wind along a
+    street of buildings stays almost uniform; in front of a car it turns over and around it, so
+    the transport does not pile fog up against the car's upwind face.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import LinearOperator, cg
+
+    m = _check_solid(field, solid)
+    sw = face_winds(field, wind_m_per_s, solid=m, boundary=boundary)
+    faces = [np.array(a) for a in (sw.u_m_per_s, sw.v_m_per_s, sw.w_m_per_s)]
+    hx, hy, hz = field.voxel_size_m
+    fluid = np.ones(field.shape, bool) if m is None else ~m
+    idx = -np.ones(field.shape, np.int64)
+    idx[fluid] = np.arange(int(fluid.sum()))
+    n = int(fluid.sum())
+    opened = _open_faces(field.shape, m, boundary)
+    rows, cols, vals = [], [], []
+    diag = np.zeros(n)
+    for axis, h, ok in ((2, hx, opened[0]), (1, hy, opened[1]), (0, hz, opened[2])):
+        sl_lo = [slice(None)] * 3
+        sl_hi = [slice(None)] * 3
+        sl_lo[axis] = slice(None, -1)
+        sl_hi[axis] = slice(1, None)
+        # interior faces between cells k-1 and k along the axis
+        face_inner = [slice(None)] * 3
+        face_inner[axis] = slice(1, -1)
+        okf = ok[tuple(face_inner)]
+        a = idx[tuple(sl_lo)][okf]
+        b = idx[tuple(sl_hi)][okf]
+        pairs = [(a, b)]
+        if boundary == "periodic":
+            first = [slice(None)] * 3
+            last = [slice(None)] * 3
+            first[axis] = 0
+            last[axis] = -1
+            okw = ok[tuple(first)]
+            pairs.append((idx[tuple(last)][okw], idx[tuple(first)][okw]))
+        c = 1.0 / h ** 2
+        for a, b in pairs:
+            rows += [a, b]
+            cols += [b, a]
+            vals += [np.full(a.size, -c), np.full(a.size, -c)]
+            np.add.at(diag, a, c)
+            np.add.at(diag, b, c)
+    top_open = boundary in ("clamp", "zero")
+    if top_open:  # phi = 0 one cell above the box top
+        top = idx[-1][fluid[-1] & opened[2][-1]]
+        np.add.at(diag, top, 1.0 / hz ** 2)
+    A = sp.csr_matrix((np.concatenate(vals + [diag]), (np.concatenate(rows + [np.arange(n)]),
+                                                       np.concatenate(cols + [np.arange(n)]))), shape=(n, n))
+    div = sw.divergence_per_s(field.voxel_size_m)[fluid]
+    rhs = -div
+    if not top_open:
+        rhs = rhs - rhs.mean()  # singular (phi up to a constant): keep the right side in its range
+    inv = 1.0 / np.where(diag > 0, diag, 1.0)
+    pre = LinearOperator((n, n), matvec=lambda v: inv * v)
+    phi_v, info = cg(A, rhs, rtol=rtol, atol=0.0, maxiter=20000, M=pre)
+    if info != 0:
+        raise FogsimInputError(f"divergence_free_wind: the pressure solve did not converge (info {info})")
+    phi = np.zeros(field.shape)
+    phi[fluid] = phi_v
+    for axis, h, f, ok in ((2, hx, faces[0], opened[0]), (1, hy, faces[1], opened[1]), (0, hz, faces[2], opened[2])):
+        grad = np.diff(phi, axis=axis) / h
+        face_inner = [slice(None)] * 3
+        face_inner[axis] = slice(1, -1)
+        f[tuple(face_inner)] -= np.where(ok[tuple(face_inner)], grad, 0.0)
+        if boundary == "periodic":
+            first = [slice(None)] * 3
+            last = [slice(None)] * 3
+            first[axis] = 0
+            last[axis] = -1
+            g = (np.take(phi, 0, axis=axis) - np.take(phi, -1, axis=axis)) / h
+            f[tuple(first)] -= np.where(ok[tuple(first)], g, 0.0)
+            f[tuple(last)] = f[tuple(first)]
+    if top_open:
+        f = faces[2]
+        f[-1] -= np.where(opened[2][-1], (0.0 - phi[-1]) / hz, 0.0)
+    return StaggeredWind(*faces)
+
+
+def _ffsl_np(u: np.ndarray, c: float, a2, a1, b1, b2) -> np.ndarray:
+    """numpy twin of the kernel's face flux (for the boundary budget)."""
+    def mc(dl, dr):
+        return 0.5 * (np.copysign(1.0, dl) + np.copysign(1.0, dr)) * np.minimum(
+            np.minimum(2.0 * np.abs(dl), 2.0 * np.abs(dr)), 0.5 * np.abs(dl + dr))
+    pos = u * (a1 + 0.5 * (1.0 - u * c) * mc(a1 - a2, b1 - a1))
+    neg = u * (b1 - 0.5 * (1.0 + u * c) * mc(b1 - a1, b2 - b1))
+    return np.where(u >= 0.0, pos, neg)
+
+
+class FogTransport:
+    r"""Mass-conserving transport of a fog density by a (spatially varying) wind, with diffusion,
+    settling and obstacles: the operator :func:`advect` (``scheme="conservative"``) and
+    :class:`FieldSequence` step with.
+
+    .. math::  \partial_t\rho + \nabla\cdot(\mathbf{w}\rho) = \kappa\nabla^2\rho
+
+    in flux form on the field's grid (finite volumes; ``docs/heterogeneous.md#fog-that-moves``):
+    the wind on the cell faces (:func:`face_winds`; 0 on faces touching an obstacle), the flux
+    through each face the 1-D flux-form semi-Lagrangian flux -- the mass of the upwind cell's
+    piecewise-linear profile (monotonized-central limited slope, van Leer 1977) that the wind
+    carries across the face in ``dt`` (Lin & Rood 1996, *Mon. Wea. Rev.* 124, 2046; Leonard,
+    Lock & MacVean 1996) -- summed over the three axes (unsplit), plus the explicit diffusive
+    fluxes over the open faces. What leaves a cell enters its neighbour, so the mass changes only
+    by what crosses the open box faces (:meth:`boundary_inflow`), to rounding; obstacles keep
+    density 0 (nothing crosses their faces). Each call substeps so that
+    :math:`\sum_a (3 C_a + 2\kappa\,\Delta t/h_a^2) \le 1`, under which the update is positive.
+    Deterministic: every cell is computed from the old state only (numba, ``prange`` over z).
+
+    Parameters
+    ----------
+    field : FogField
+        The grid (shape and box) the transport works on.
+    wind_m_per_s, solid, boundary, settling_m_per_s :
+        As :func:`face_winds` (``boundary`` also ``"closed"``).
+    diffusion_m2_per_s : float
+        Turbulent diffusivity :math:`\kappa` (m^2/s, >= 0).
+    threads : int or None
+        numba threads of the step (the same result for any count); None: numba's default from
+        :data:`PARALLEL_MIN_VOXELS` voxels on, one thread below (where starting threads costs
+        more than it saves).
+    """
+
+    def __init__(self, field: FogField, wind_m_per_s: Any, *, diffusion_m2_per_s: float = 0.0,
+                 solid: ArrayLike | None = None, boundary: str = "clamp", settling_m_per_s: float = 0.0,
+                 threads: int | None = None) -> None:
+        if not isinstance(field, FogField):
+            raise FogsimInputError(f"field: expected a FogField, got {type(field).__name__}")
+        if threads is not None and not (isinstance(threads, int) and threads >= 1):
+            raise FogsimInputError(f"threads={threads!r}: expected None or an int >= 1")
+        self.threads = threads
+        self.shape = field.shape
+        self.voxel_size_m = field.voxel_size_m
+        self.boundary = boundary
+        self.diffusion_m2_per_s = _finite("diffusion_m2_per_s", diffusion_m2_per_s)
+        if self.diffusion_m2_per_s < 0:
+            raise FogsimInputError(f"diffusion_m2_per_s={diffusion_m2_per_s!r}: expected >= 0")
+        self.solid = _check_solid(field, solid)
+        self._faces32 = [np.ascontiguousarray(a) for a in
+                         _face_winds(field, wind_m_per_s, self.solid, boundary, settling_m_per_s, np.float32)]
+        self._open = None  # face masks, for gusts
+        self._solid_u8 = (np.zeros((1, 1, 1), np.uint8) if self.solid is None
+                          else np.ascontiguousarray(self.solid, np.uint8))
+        self._cmax = [float(np.abs(a).max(initial=0.0)) / h for a, h in zip(self._faces32, self.voxel_size_m)]
+        self.cell_volume_m3 = float(np.prod(self.voxel_size_m))
+
+    @property
+    def wind(self) -> StaggeredWind:
+        """The face wind the transport uses (:func:`face_winds`, stored as float32)."""
+        return StaggeredWind(*self._faces32)
+
+    def substeps(self, dt_s: float, gust_m_per_s: ArrayLike | None = None) -> int:
+        """How many explicit substeps one step of ``dt_s`` takes (positivity bound)."""
+        g = np.zeros(3) if gust_m_per_s is None else np.abs(np.asarray(gust_m_per_s, np.float64))
+        load = sum(3.0 * (c + gi / h) * dt_s + 2.0 * self.diffusion_m2_per_s * dt_s / h ** 2
+                   for c, gi, h in zip(self._cmax, g, self.voxel_size_m))
+        return max(1, math.ceil(load / _POSITIVE_BUDGET - 1e-12))
+
+    def _faces(self, gust: np.ndarray | None) -> list[np.ndarray]:
+        if gust is None or not np.any(gust):
+            return self._faces32
+        if self._open is None:
+            self._open = _open_faces(self.shape, self.solid, self.boundary)
+        return [np.ascontiguousarray(f + np.float32(g) * ok, np.float32)
+                for f, g, ok in zip(self._faces32, gust, self._open)]
+
+    def initial(self, field: FogField) -> np.ndarray:
+        """The field's density as the transport's float64 state (0 inside the obstacles)."""
+        if not isinstance(field, FogField) or field.shape != self.shape:
+            raise FogsimInputError(f"field: expected a FogField of grid {self.shape}")
+        rho = np.array(field.density, np.float64)
+        if self.solid is not None:
+            rho[self.solid] = 0.0
+        return rho
+
+    def mass(self, rho: np.ndarray) -> float:
+        """Total fog: sum of the relative density times the cell volume (m^3 of density-1 fog)."""
+        return float(np.sum(rho, dtype=np.float64)) * self.cell_volume_m3
+
+    def boundary_inflow(self, rho: np.ndarray, dt_s: float, gust_m_per_s: ArrayLike | None = None) -> float:
+        """Net fog (m^3 of density 1) one *explicit substep* of ``dt_s`` from ``rho`` brings in
+        through the open box faces (inflow minus outflow); 0 for closed or periodic boxes."""
+        if self.boundary in ("closed", "periodic"):
+            return 0.0
+        U, V, W = self._faces(None if gust_m_per_s is None else np.asarray(gust_m_per_s, np.float64))
+        gz = 0.0 if self.boundary == "zero" else 1.0
+        hx, hy, hz = self.voxel_size_m
+        total = 0.0
+        for axis, F, h, area in ((2, U, hx, hy * hz), (1, V, hy, hx * hz), (0, W, hz, hx * hy)):
+            t = np.moveaxis(rho, axis, 0)
+            f = np.moveaxis(np.asarray(F, np.float64), axis, 0)
+            c = dt_s / h
+            e0, e1 = t[0], t[1] if t.shape[0] > 1 else t[0]
+            flo = _ffsl_np(f[0], c, gz * e0, gz * e0, e0, e1)
+            l0, l1 = t[-1], t[-2] if t.shape[0] > 1 else t[-1]
+            fhi = _ffsl_np(f[-1], c, l1, l0, gz * l0, gz * l0)
+            total += float(np.sum(flo - fhi)) * dt_s * area
+        return total
+
+    def step_density(self, rho: np.ndarray, dt_s: float, gust_m_per_s: ArrayLike | None = None
+                     ) -> tuple[np.ndarray, float]:
+        """``rho`` (float64 state) ``dt_s`` seconds later, and the net fog that came in through
+        the box faces meanwhile (m^3 of density 1; the mass changes by exactly that, to rounding)."""
+        dt = _finite("dt_s", dt_s)
+        if dt < 0:
+            raise FogsimInputError(f"dt_s={dt_s!r}: expected >= 0")
+        if dt == 0:
+            return rho.copy(), 0.0
+        gust = None if gust_m_per_s is None else np.asarray(gust_m_per_s, np.float64)
+        n = self.substeps(dt, gust)
+        h = dt / n
+        U, V, W = self._faces(gust)
+        hx, hy, hz = self.voxel_size_m
+        k = self.diffusion_m2_per_s * h
+        src = np.ascontiguousarray(rho, np.float64)
+        out = np.empty_like(src)
+        inflow = 0.0
+        budget = self.boundary in ("clamp", "zero")
+        _jit_transport()
+        import numba
+
+        before = numba.get_num_threads()
+        threads = self.threads or (before if src.size >= PARALLEL_MIN_VOXELS else 1)
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        try:
+            for i in range(n):
+                if budget:
+                    inflow += self.boundary_inflow(src, h, gust)
+                _k_ffsl_step(src, U, V, W, self._solid_u8, self.solid is not None, self.boundary == "zero",
+                             self.boundary == "periodic", h, hx, hy, hz, k / hx ** 2, k / hy ** 2, k / hz ** 2,
+                             out)
+                if i == 0:
+                    src = out
+                    out = np.empty_like(src)
+                else:
+                    src, out = out, src
+        finally:
+            numba.set_num_threads(before)
+        return src, inflow
+
+    def step(self, field: FogField, dt_s: float) -> FogField:
+        """The field ``dt_s`` seconds later (float32 density, clipped at 0 against rounding)."""
+        rho, _ = self.step_density(self.initial(field), dt_s)
+        return replace(field, density=np.maximum(rho, 0.0, out=rho).astype(np.float32))
+
+
+def _scheme(field: FogField, wind: Any, scheme: str, solid: Any, boundary: str, settling: float) -> str:
+    if scheme not in ("auto", "semi-lagrangian", "conservative"):
+        raise FogsimInputError(f"scheme={scheme!r}: expected 'auto', 'semi-lagrangian' or 'conservative'")
+    if scheme != "auto":
+        return scheme
+    if solid is not None or boundary == "closed" or settling or callable(wind) or isinstance(wind, StaggeredWind):
+        return "conservative"
+    w = _as_cell_wind(field, wind)
+    return "semi-lagrangian" if _is_uniform(w) else "conservative"
+
+
+def advect(field: FogField, wind_m_per_s: Any, dt_s: float, diffusion_m2_per_s: float = 0.0, *,
+           boundary: str = "clamp", scheme: str = "auto", solid: ArrayLike | None = None,
+           settling_m_per_s: float = 0.0) -> FogField:
     r"""The field ``dt_s`` seconds later, carried by the wind and diffused.
 
-    Semi-Lagrangian advection: each voxel takes the trilinear value of the old field at the point
-    the wind brought it from, :math:`\rho'(\mathbf{x}) = \rho(\mathbf{x} - \mathbf{w}\,\Delta t)`
-    (numba kernel; unconditionally stable, no CFL limit; a uniform wind is a pure shift, so a
-    constant field stays constant and the mass in the interior is conserved exactly; each step
-    smooths by the interpolation, so prefer few long steps -- :class:`FieldSequence` takes one).
-    ``wind_m_per_s`` is (3,) (x, y, z) m/s, or a per-voxel wind (nz, ny, nx, 3) (first-order
-    backtrace). ``boundary``: what flows in at the faces -- ``"clamp"`` (the edge voxels' fog,
-    default), ``"zero"`` (clear air) or ``"periodic"`` (wrap around).
+    Two schemes (``scheme``; ``"auto"``, the default, takes the first for a uniform wind without
+    obstacles, closed faces or settling, else the second):
 
-    Then, with ``diffusion_m2_per_s`` :math:`\kappa > 0`, :math:`\partial_t\rho = \kappa\nabla^2\rho`
-    for ``dt_s``: explicit (FTCS) sub-steps within their stability limit when few are needed, else
-    the exact solution of the discretised equation (DCT/FFT); zero-flux faces (periodic with
-    ``"periodic"``), so diffusion conserves the mass.
+    * ``"semi-lagrangian"`` -- each voxel takes the trilinear value of the old field at the point
+      the wind brought it from, :math:`\rho'(\mathbf{x}) = \rho(\mathbf{x} - \mathbf{w}\,\Delta t)`
+      (numba; unconditionally stable, no CFL limit). A uniform wind is a pure shift (three 1-D
+      passes): a constant field stays constant, the mass in the interior is conserved exactly,
+      and :class:`FieldSequence` takes one step per frame from the initial field, so nothing
+      accumulates. A per-voxel wind (first-order backtrace) is **not** mass-conserving.
+    * ``"conservative"`` -- :class:`FogTransport`: the flux-form (finite-volume) semi-Lagrangian
+      transport, mass-conserving for any wind (the mass changes by what crosses the open box
+      faces only), with obstacles (``solid``: a boolean (nz, ny, nx) mask; no fog enters them, no
+      wind crosses their faces), closed boxes (``boundary="closed"``) and droplet settling
+      (``settling_m_per_s``). Explicit: substeps within its positivity bound.
+
+    ``wind_m_per_s``: (3,) (x, y, z) m/s; a cell-centred field (nz, ny, nx, 3) or (3, nz, ny,
+    nx); a callable ``wind(x, y, z) -> (u, v, w)``; or a :class:`StaggeredWind` (e.g. from
+    :func:`divergence_free_wind`). ``boundary``: what flows in at the faces -- ``"clamp"`` (the
+    edge voxels' fog, default), ``"zero"`` (clear air), ``"periodic"`` (wrap around) or
+    ``"closed"`` (conservative scheme only).
+
+    Diffusion ``diffusion_m2_per_s`` :math:`\kappa > 0`, :math:`\partial_t\rho = \kappa\nabla^2\rho`:
+    with the semi-Lagrangian scheme explicit (FTCS) sub-steps within their stability limit when
+    few are needed, else the exact solution of the discretised equation (DCT/FFT); in the
+    conservative scheme in the same explicit update as the advection (zero-flux at the box faces
+    unless periodic, and at the obstacles). Either way diffusion conserves the mass.
     """
     if not isinstance(field, FogField):
         raise FogsimInputError(f"field: expected a FogField, got {type(field).__name__}")
@@ -1675,19 +2329,41 @@ def advect(field: FogField, wind_m_per_s: ArrayLike, dt_s: float, diffusion_m2_p
     kappa = _finite("diffusion_m2_per_s", diffusion_m2_per_s)
     if dt < 0 or kappa < 0:
         raise FogsimInputError(f"dt_s={dt_s!r}, diffusion_m2_per_s={diffusion_m2_per_s!r}: expected >= 0")
-    return _transport(field, _wind(field, wind_m_per_s) * dt, kappa * dt, boundary)
+    settling = _finite("settling_m_per_s", settling_m_per_s)
+    if _scheme(field, wind_m_per_s, scheme, solid, boundary, settling) == "conservative":
+        return FogTransport(field, wind_m_per_s, diffusion_m2_per_s=kappa, solid=solid, boundary=boundary,
+                            settling_m_per_s=settling).step(field, dt)
+    if callable(wind_m_per_s) or isinstance(wind_m_per_s, StaggeredWind):
+        raise FogsimInputError("wind_m_per_s: a callable or staggered wind needs scheme='conservative'")
+    if boundary not in _BOUNDARIES:
+        raise FogsimInputError(f"boundary={boundary!r}: expected one of {', '.join(_BOUNDARIES)} "
+                               "('closed' needs scheme='conservative')")
+    w = _as_cell_wind(field, wind_m_per_s)
+    if w.ndim > 1 and _is_uniform(w) and scheme == "auto":
+        w = w.reshape(-1, 3)[0].copy()
+    return _transport(field, w * dt, kappa * dt, boundary)
 
 
 class FieldSequence:
     r"""The fog of a sequence of frames: one field drifting with the wind (optionally gusty) and
     diffusing, evaluated at any frame time.
 
-    ``at(t)`` is the initial field moved by the wind's displacement up to ``t`` and diffused for
-    ``t``, in *one* semi-Lagrangian step from the initial field (a uniform wind is a shift, so no
-    numerical smoothing accumulates over frames, and the field at a time does not depend on which
-    frames were asked for before). Gusts (``gust_m_per_s > 0``) are an Ornstein-Uhlenbeck
-    perturbation of the wind with correlation time ``gust_time_s``, drawn from ``rng`` on a fixed
-    clock of ``clock_s`` (piecewise linear in between): the same seed gives the same drift.
+    Two ways, chosen as :func:`advect` chooses its scheme (``scheme="auto"``):
+
+    * a **uniform** wind without obstacles, closed faces or settling: ``at(t)`` is the initial
+      field moved by the wind's displacement up to ``t`` and diffused for ``t``, in *one*
+      semi-Lagrangian step from the initial field (a uniform wind is a shift, so no numerical
+      smoothing accumulates over frames);
+    * otherwise (a wind field or callable, ``solid`` obstacles, ``boundary="closed"``,
+      ``settling_m_per_s``): the mass-conserving :class:`FogTransport` stepped on a fixed clock of
+      ``clock_s`` seconds from the initial field (the state at the latest clock node reached is
+      kept, so frames in order cost one clock interval each); :meth:`inflow_m3` is the fog that
+      came in through the open box faces, so ``mass_m3(t) = mass_m3(0) + inflow_m3(t)``.
+
+    Either way the field at a time does not depend on which frames were asked for before. Gusts
+    (``gust_m_per_s > 0``) are an Ornstein-Uhlenbeck perturbation of the wind (uniform in space)
+    with correlation time ``gust_time_s``, drawn from ``rng`` on the clock (piecewise linear in
+    between): the same seed gives the same drift.
 
     Examples
     --------
@@ -1700,24 +2376,37 @@ class FieldSequence:
     [0.0, 0.3, 0.6]
     """
 
-    def __init__(self, field: FogField, wind_m_per_s: ArrayLike, *, diffusion_m2_per_s: float = 0.0,
+    def __init__(self, field: FogField, wind_m_per_s: Any, *, diffusion_m2_per_s: float = 0.0,
                  gust_m_per_s: float = 0.0, gust_time_s: float = 5.0, rng: np.random.Generator | None = None,
-                 clock_s: float = 0.1, boundary: str = "clamp") -> None:
+                 clock_s: float = 0.1, boundary: str = "clamp", solid: ArrayLike | None = None,
+                 settling_m_per_s: float = 0.0, scheme: str = "auto") -> None:
         if not isinstance(field, FogField):
             raise FogsimInputError(f"field: expected a FogField, got {type(field).__name__}")
         self.field = field
-        self.wind_m_per_s = np.asarray(wind_m_per_s, np.float64)
-        if self.wind_m_per_s.shape != (3,) or not np.isfinite(self.wind_m_per_s).all():
-            raise FogsimInputError(f"wind_m_per_s={wind_m_per_s!r}: expected a finite (3,) wind in m/s")
         self.diffusion_m2_per_s = _finite("diffusion_m2_per_s", diffusion_m2_per_s)
         self.gust_m_per_s = _finite("gust_m_per_s", gust_m_per_s)
         if self.diffusion_m2_per_s < 0 or self.gust_m_per_s < 0:
             raise FogsimInputError("diffusion_m2_per_s, gust_m_per_s: expected values >= 0")
         self.gust_time_s = _positive("gust_time_s", gust_time_s)
         self.clock_s = _positive("clock_s", clock_s)
-        if boundary not in _BOUNDARIES:
-            raise FogsimInputError(f"boundary={boundary!r}: expected one of {', '.join(_BOUNDARIES)}")
+        settling = _finite("settling_m_per_s", settling_m_per_s)
+        self.scheme = _scheme(field, wind_m_per_s, scheme, solid, boundary, settling)
         self.boundary = boundary
+        self._transport: FogTransport | None = None
+        if self.scheme == "conservative":
+            self._transport = FogTransport(field, wind_m_per_s, diffusion_m2_per_s=self.diffusion_m2_per_s,
+                                           solid=solid, boundary=boundary, settling_m_per_s=settling)
+            w = None if callable(wind_m_per_s) or isinstance(wind_m_per_s, StaggeredWind) \
+                else _as_cell_wind(field, wind_m_per_s)
+            self.wind_m_per_s = w if w is not None and w.ndim == 1 else None
+            self._node = (0, self._transport.initial(field), 0.0)  # clock node, state, inflow so far
+        else:
+            if boundary not in _BOUNDARIES:
+                raise FogsimInputError(f"boundary={boundary!r}: expected one of {', '.join(_BOUNDARIES)}")
+            w = _as_cell_wind(field, wind_m_per_s)
+            if not _is_uniform(w):
+                raise FogsimInputError("wind_m_per_s: a wind field needs scheme='conservative'")
+            self.wind_m_per_s = w.reshape(-1, 3)[0].copy()
         if self.gust_m_per_s > 0:
             self._rng = check_rng(rng)
         elif rng is not None:
@@ -1735,25 +2424,78 @@ class FieldSequence:
             self._gust.append(g1)
             self._gust_disp.append(self._gust_disp[-1] + 0.5 * (g0 + g1) * self.clock_s)
 
-    def displacement_m(self, t_s: float) -> np.ndarray:
-        """How far the fog has moved at time ``t_s`` (s, >= 0): (3,) metres."""
+    def _check_t(self, t_s: float) -> float:
         t = _finite("t_s", t_s)
         if t < 0:
             raise FogsimInputError(f"t_s={t_s!r}: expected a time >= 0 s")
-        disp = self.wind_m_per_s * t
-        if self.gust_m_per_s > 0:
-            k = int(t // self.clock_s)
-            self._extend(k + 1)
-            frac = t - k * self.clock_s
-            g0, g1 = self._gust[k], self._gust[k + 1]
-            gt = g0 + (g1 - g0) * (frac / self.clock_s)
-            disp = disp + self._gust_disp[k] + 0.5 * (g0 + gt) * frac
-        return disp
+        return t
+
+    def gust_displacement_m(self, t_s: float) -> np.ndarray:
+        """How far the gusts alone have moved the fog at ``t_s`` (s): (3,) metres (0 without)."""
+        t = self._check_t(t_s)
+        if self.gust_m_per_s <= 0:
+            return np.zeros(3)
+        k = int(t // self.clock_s)
+        self._extend(k + 1)
+        frac = t - k * self.clock_s
+        g0, g1 = self._gust[k], self._gust[k + 1]
+        gt = g0 + (g1 - g0) * (frac / self.clock_s)
+        return self._gust_disp[k] + 0.5 * (g0 + gt) * frac
+
+    def displacement_m(self, t_s: float) -> np.ndarray:
+        """How far the fog has moved at time ``t_s`` (s, >= 0): (3,) metres (a uniform wind)."""
+        t = self._check_t(t_s)
+        if self.wind_m_per_s is None:
+            raise FogsimInputError("displacement_m: the wind is not uniform (no single displacement)")
+        return self.wind_m_per_s * t + self.gust_displacement_m(t)
+
+    def _state(self, t: float) -> tuple[np.ndarray, float]:
+        """Conservative path: the float64 state at ``t`` and the inflow up to it."""
+        tr = self._transport
+        k = math.floor(t / self.clock_s + 1e-9)
+        rest = t - k * self.clock_s
+        if rest < 1e-9 * self.clock_s:
+            rest = 0.0
+        node, rho, inflow = self._node
+        if node > k:
+            node, rho, inflow = 0, tr.initial(self.field), 0.0
+        while node < k:
+            rho, q = tr.step_density(rho, self.clock_s, self._mean_gust(node * self.clock_s, self.clock_s))
+            node, inflow = node + 1, inflow + q
+        self._node = (node, rho, inflow)
+        if rest > 0.0:
+            rho, q = tr.step_density(rho, rest, self._mean_gust(k * self.clock_s, rest))
+            inflow += q
+        return rho, inflow
+
+    def _mean_gust(self, t0: float, dt: float) -> np.ndarray | None:
+        if self.gust_m_per_s <= 0:
+            return None
+        return (self.gust_displacement_m(t0 + dt) - self.gust_displacement_m(t0)) / dt
 
     def at(self, t_s: float) -> FogField:
         """The field at time ``t_s`` (s) after the initial one."""
-        disp = self.displacement_m(t_s)
-        return _transport(self.field, disp, self.diffusion_m2_per_s * float(t_s), self.boundary)
+        t = self._check_t(t_s)
+        if self._transport is None:
+            return _transport(self.field, self.displacement_m(t), self.diffusion_m2_per_s * t, self.boundary)
+        rho, _ = self._state(t)
+        return replace(self.field, density=np.maximum(rho, 0.0).astype(np.float32))
+
+    def mass_m3(self, t_s: float) -> float:
+        """Total fog at ``t_s``: the sum of the relative density times the cell volume (m^3 of
+        density-1 fog; the conservative path's float64 state)."""
+        t = self._check_t(t_s)
+        if self._transport is None:
+            return self.at(t).density_integral_m3
+        return self._transport.mass(self._state(t)[0])
+
+    def inflow_m3(self, t_s: float) -> float:
+        """Net fog that came in through the open box faces from 0 to ``t_s`` (m^3 of density-1
+        fog; conservative path only)."""
+        t = self._check_t(t_s)
+        if self._transport is None:
+            raise FogsimInputError("inflow_m3: only the conservative scheme keeps a mass budget")
+        return self._state(t)[1]
 
     def frames(self, times_s: Iterable[float]) -> Iterator[FogField]:
         """The field at each of the frame times (s)."""
@@ -1764,5 +2506,6 @@ class FieldSequence:
         return self.at(t_s)
 
 
-__all__ = ["FieldSequence", "FogField", "advect", "fbm_banks", "ground_fog", "valley_fog", "valley_terrain",
-           "visibility_gradient", "worley_patches"]
+__all__ = ["FieldSequence", "FogField", "FogTransport", "StaggeredWind", "advect", "divergence_free_wind",
+           "face_winds", "fbm_banks", "ground_fog", "stokes_number", "stokes_settling_velocity_m_per_s",
+           "valley_fog", "valley_terrain", "visibility_gradient", "worley_patches"]
