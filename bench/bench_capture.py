@@ -71,36 +71,44 @@ def main() -> None:
     times["unprocess (automotive ISP)"] = []
     if peer:
         times["euler-preprocess capture ('camera' preset)"] = []
+    cpu: dict[str, list[float]] = {k: [] for k in times}  # process CPU time: robust to other jobs
+
+    def timed(key, fn):
+        t, c = time.perf_counter(), time.process_time()
+        fn()
+        times[key].append(time.perf_counter() - t)
+        cpu[key].append(time.process_time() - c)
+
     for c in cams:  # warm-up
         capture(radiance[c], c, 0)
     if peer:
         peer[0].apply_np(srgb, peer[1](rng=np.random.default_rng(0)))
     for rep in range(args.reps):
         for c in cams:
-            t = time.perf_counter()
-            capture(radiance[c], c, rep, luminance_scale_cd_m2=3000.0)
-            times[c].append(time.perf_counter() - t)
-        t = time.perf_counter()
-        unprocess_to_linear(srgb, camera_preset("automotive").isp)
-        times["unprocess (automotive ISP)"].append(time.perf_counter() - t)
+            timed(c, lambda: capture(radiance[c], c, rep, luminance_scale_cd_m2=3000.0))
+        timed("unprocess (automotive ISP)", lambda: unprocess_to_linear(srgb, camera_preset("automotive").isp))
         if peer:
-            t = time.perf_counter()
-            peer[0].apply_np(srgb, peer[1](rng=np.random.default_rng(rep)))
-            times["euler-preprocess capture ('camera' preset)"].append(time.perf_counter() - t)
+            timed("euler-preprocess capture ('camera' preset)",
+                  lambda: peer[0].apply_np(srgb, peer[1](rng=np.random.default_rng(rep))))
     try:
-        cpu = [ln.split(":", 1)[1].strip() for ln in subprocess.run(
+        cpu_name = [ln.split(":", 1)[1].strip() for ln in subprocess.run(
             ["lscpu"], capture_output=True, text=True).stdout.splitlines() if ln.startswith("Model name")][0]
     except Exception:  # noqa: BLE001
-        cpu = platform.processor()
-    print(f"# capture of a {srgb.shape[1]}x{srgb.shape[0]} frame, median of {args.reps}, one thread; CPU: {cpu}")
-    print(f"{'case':48s} {'ms':>9s}")
+        cpu_name = platform.processor()
+    load = os.getloadavg()[0]
+    print(f"# capture of a {srgb.shape[1]}x{srgb.shape[0]} frame, median of {args.reps} interleaved "
+          f"rounds, one thread; CPU: {cpu_name}; load average {load:.1f}")
+    print(f"{'case':48s} {'wall ms':>9s} {'CPU ms':>9s}")
     med = {k: 1e3 * float(np.median(v)) for k, v in times.items()}
+    med_cpu = {k: 1e3 * float(np.median(v)) for k, v in cpu.items()}
     for k, v in med.items():
         label = f"fogsim capture, camera {k!r}" if k in cams else k
-        print(f"{label:48s} {v:9.1f}")
+        print(f"{label:48s} {v:9.1f} {med_cpu[k]:9.1f}")
     if peer:
         e = med["euler-preprocess capture ('camera' preset)"]
-        print(f"speed-up of fogsim 'automotive' over euler-preprocess: {e / med['automotive']:.1f}x")
+        ec = med_cpu["euler-preprocess capture ('camera' preset)"]
+        print(f"speed-up of fogsim 'automotive' over euler-preprocess: {e / med['automotive']:.1f}x wall, "
+              f"{ec / med_cpu['automotive']:.1f}x CPU")
 
 
 if __name__ == "__main__":

@@ -38,7 +38,11 @@ COMMAND_MODULES: tuple[str, ...] = (
     "fogsim.cli.capture_cmd",
     "fogsim.cli.estimate_cmd",
     "fogsim.cli.evaluate_cmd",
+    "fogsim.cli.defog_cmd",
+    "fogsim.cli.translate_cmd",
     "fogsim.cli.completion_cmd",
+    "fogsim.cli.view_cmd",
+    "fogsim.cli.splat_cmd",
 )
 
 

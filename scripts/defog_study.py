@@ -1,0 +1,181 @@
+"""Evidence for ``fogsim defog`` (docs/defog.md): fitted density and airlight, dehazed PSNR.
+
+Sequences of a procedural street (3 views 6 m apart along the street, 256 x 128) in
+(a) fogsim's own fog (ray-cast clear views, I = J t + A (1 - t), Gaussian noise of 0.3 % of the
+airlight), homogeneous MOR 40 / 100 / 300 m and exponential height fog (ground MOR 60 m, scale
+height 8 m), 4 streets; the single-image route (one view, no clear image) beside it;
+(b) path-traced fog (Mitsuba volpath, 96 x 48, --spp, homogeneous MOR 100 m, HG g = 0.87, day),
+2 streets, where the constant-airlight model is only an approximation.
+
+Run: python scripts/defog_study.py [--quick] [--spp 256] [--out docs/figures/defog]
+Prints markdown tables; --out writes a picture (foggy / dehazed / truth).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+A_TRUE = np.array([0.80, 0.83, 0.88])
+
+
+def _psnr_srgb(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
+    from fogsim.physics.color import linear_to_srgb
+
+    x = linear_to_srgb(np.clip(np.nan_to_num(a), 0, 1))[mask]
+    y = linear_to_srgb(np.clip(b, 0, 1))[mask]
+    mse = float(np.mean((x - y) ** 2))
+    return 10 * math.log10(1.0 / max(mse, 1e-12))
+
+
+def _poses(scene, n=3, step=6.0):
+    base = scene.camera
+    return [dataclasses.replace(base, position_m=(base.position_m[0] + step * k, *base.position_m[1:]))
+            for k in range(n)]
+
+
+def raycast_rows(streets, size, noise, seed=0):
+    from fogsim.estimate.defog import View, defog, fit_medium, view_transmittance
+    from fogsim.physics.fog import Fog
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+    from fogsim.scene import generate_street_scene, render_camera
+
+    rows = []
+    g = np.random.default_rng(seed)
+    cases = [("homogeneous", Fog.from_mor(m)) for m in (40.0, 100.0, 300.0)]
+    cases.append(("height", ExponentialHeightFog(Fog.from_mor(60.0), scale_height_m=8.0)))
+    for si in streets:
+        scene = generate_street_scene(si)
+        clear = [render_camera(scene, pose=p, width=size[0], height=size[1], exposure=1.0) for p in _poses(scene)]
+        s = 0.18 / float(np.exp(np.mean(np.log(clear[0].rgb_linear.mean(-1) + 1e-4))))
+        for kind, med in cases:
+            views = []
+            for r in clear:
+                lin = r.rgb_linear * s
+                t = view_transmittance(View(lin, r.distance_m, r.intrinsics, r.pose), med)[..., None]
+                img = lin * t + A_TRUE * (1 - t) + g.normal(0, noise * A_TRUE.mean(), lin.shape)
+                views.append(View(np.maximum(img, 0), r.distance_m, r.intrinsics, r.pose))
+            beta_true = med.sigma_t_per_m if kind == "homogeneous" else med.sigma_t_ground_per_m
+            t0 = time.perf_counter()
+            fit = fit_medium(views, medium=kind)
+            secs = time.perf_counter() - t0
+            res = defog(views[1], fit)
+            truth = clear[1].rgb_linear * s
+            m = res.valid
+            row = {"street": si, "case": kind if kind == "height" else f"MOR {med.mor_m:.0f}",
+                   "route": "multi-view", "beta_err_pct": 100 * (fit.beta_per_m / beta_true - 1),
+                   "airlight_err": float(np.max(np.abs(np.asarray(fit.airlight_rgb) - A_TRUE))),
+                   "H_err_pct": (100 * (fit.scale_height_m / 8.0 - 1)) if kind == "height" else None,
+                   "psnr_dehazed": _psnr_srgb(res.clear_linear, truth, m),
+                   "psnr_foggy": _psnr_srgb(np.asarray(views[1].image), truth, m),
+                   "valid": float(m.mean()), "seconds": secs}
+            rows.append(row)
+            if kind == "homogeneous":  # one image, no clear image: fogsim estimate's prior
+                f1 = fit_medium(views[1:2])
+                r1 = defog(views[1], f1)
+                rows.append({**row, "route": "single image", "beta_err_pct": 100 * (f1.beta_per_m / beta_true - 1),
+                             "airlight_err": float(np.max(np.abs(np.asarray(f1.airlight_rgb) - A_TRUE))),
+                             "psnr_dehazed": _psnr_srgb(r1.clear_linear, truth, r1.valid & m),
+                             "valid": float(r1.valid.mean()), "seconds": float("nan")})
+    return rows
+
+
+def path_traced_rows(streets, spp, size=(96, 48)):
+    from fogsim.estimate.defog import View, defog, fit_medium
+    from fogsim.physics.fog import Fog
+    from fogsim.render import render_view
+    from fogsim.render.media import HomogeneousFog
+    from fogsim.scene import default_intrinsics, generate_street_scene
+
+    rows, pics = [], []
+    fog = Fog.from_mor(100.0)
+    for si in streets:
+        scene = generate_street_scene(si)
+        k = default_intrinsics(*size)
+        poses = _poses(scene)
+        med = HomogeneousFog(fog, center_xy_m=tuple(poses[1].position_m[:2]))
+        clear, foggy = [], []
+        for j, p in enumerate(poses):
+            c = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=si * 10 + j)
+            f = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=si * 10 + j + 5,
+                            medium=med)
+            clear.append(c)
+            foggy.append(f)
+        s = 0.18 / float(np.exp(np.mean(np.log(clear[0].radiance_linear.mean(-1) + 1e-4))))
+        views = [View(f.radiance_linear * s, c.distance_m, k, p) for f, c, p in zip(foggy, clear, poses)]
+        fit = fit_medium(views, n_points=3000, colour_tolerance=None)  # Monte Carlo noise
+        res = defog(views[1], fit)
+        truth = clear[1].radiance_linear * s
+        m = res.valid
+        rows.append({"street": si, "case": "MOR 100 path-traced", "route": "multi-view",
+                     "beta_err_pct": 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1),
+                     "airlight_err": float("nan"), "H_err_pct": None,
+                     "psnr_dehazed": _psnr_srgb(res.clear_linear, truth, m),
+                     "psnr_foggy": _psnr_srgb(np.asarray(views[1].image), truth, m),
+                     "valid": float(m.mean()), "seconds": float("nan"),
+                     "airlight_fit": list(fit.airlight_rgb)})
+        pics.append((np.asarray(views[1].image), res.clear_linear, truth))
+    return rows, pics
+
+
+def _table(rows):
+    head = "| street | case | route | beta error | airlight error | H error | PSNR foggy | PSNR dehazed | valid |"
+    out = [head, "|" + "---|" * 9]
+    for r in rows:
+        h = "" if r.get("H_err_pct") is None else f"{r['H_err_pct']:+.1f} %"
+        a = "" if not math.isfinite(r["airlight_err"]) else f"{r['airlight_err']:.4f}"
+        out.append(f"| {r['street']} | {r['case']} | {r['route']} | {r['beta_err_pct']:+.1f} % | {a} | {h} | "
+                   f"{r['psnr_foggy']:.1f} dB | {r['psnr_dehazed']:.1f} dB | {100 * r['valid']:.0f} % |")
+    return "\n".join(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="one street, small images, no path tracing")
+    ap.add_argument("--spp", type=int, default=256, help="samples per pixel of the path-traced views")
+    ap.add_argument("--no-path-traced", action="store_true")
+    ap.add_argument("--out", type=Path, help="folder for a picture of the path-traced case")
+    args = ap.parse_args()
+    streets = [0] if args.quick else [0, 1, 2, 3]
+    size = (128, 64) if args.quick else (256, 128)
+    t0 = time.perf_counter()
+    rows = raycast_rows(streets, size, noise=0.003)
+    print("## fogsim fog (ray-cast views, noise 0.3 % of the airlight)\n")
+    print(_table(rows))
+    mv = [r for r in rows if r["route"] == "multi-view"]
+    print(f"\nmulti-view: |beta error| median {np.median([abs(r['beta_err_pct']) for r in mv]):.2f} %, "
+          f"max {max(abs(r['beta_err_pct']) for r in mv):.2f} %; airlight error max "
+          f"{max(r['airlight_err'] for r in mv):.4f}; fit {np.median([r['seconds'] for r in mv]):.1f} s median")
+    if not (args.quick or args.no_path_traced):
+        prow, pics = path_traced_rows([0, 1], args.spp)
+        print(f"\n## path-traced fog (Mitsuba volpath, 96 x 48, {args.spp} spp)\n")
+        print(_table(prow))
+        for r in prow:
+            print(f"street {r['street']}: fitted airlight {np.round(r['airlight_fit'], 3).tolist()}")
+        if args.out:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            from fogsim.physics.color import linear_to_srgb
+
+            args.out.mkdir(parents=True, exist_ok=True)
+            fig, axes = plt.subplots(len(pics), 3, figsize=(9, 1.6 * len(pics)))
+            for i, trip in enumerate(pics):
+                for j, (im, name) in enumerate(zip(trip, ("path-traced fog", "defogged", "clear truth"))):
+                    axes[i, j].imshow(linear_to_srgb(np.clip(np.nan_to_num(im), 0, 1)))
+                    axes[i, j].set_axis_off()
+                    axes[i, j].set_title(name, fontsize=8)
+            fig.tight_layout()
+            fig.savefig(args.out / "defog_path_traced.png", dpi=110)
+    print(f"\ntotal {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,245 @@
+"""``fogsim defog``: separate fog and scene -- fit the medium across views with depth and poses
+(or one image with depth), write the clear scene and render it back at other densities."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from fogsim.cli.common import add_depth_arguments, positive_float
+from fogsim.errors import FogsimInputError
+
+EPILOG = """examples:
+  fogsim defog --sequence seq.json --out defogged/                 # homogeneous fog, every frame
+  fogsim defog --sequence seq.json --medium height --mor-out 300 --mor-out 1000 --out defogged/
+  fogsim defog foggy.png --depth dist.npy --depth-kind distance --intrinsics 1000,1000,512,256 \\
+      --out defogged/ --json
+
+seq.json (paths relative to the file):
+  {"intrinsics": {"fx": 256, "fy": 256, "cx": 128, "cy": 64},
+   "frames": [{"image": "f0.png", "depth": "d0.npy", "depth_kind": "distance",
+               "pose": {"position_m": [0, -1.75, 1.5], "yaw_rad": 0, "pitch_rad": 0, "roll_rad": 0}},
+              ...]}
+  image: 8/16-bit sRGB PNG or linear .exr/.npy; depth: .npy/.npz metres, "depth_kind" "z" (default)
+  or "distance"; pose: fogsim.scene.CameraPose (world x forward, y left, z up; OpenCV camera axes).
+
+The model (docs/defog.md): I = J t + A (1 - t), t = exp(-tau) of the medium along each ray. Across
+views, points seen at two or more distances give the density and airlight without an image prior
+(variable projection + soft-L1 least squares); one image uses fogsim estimate's fit. The clear scene
+is J = (I - A (1 - t)) / t where t >= --t-min (elsewhere unknown: the mask). This is the 2.5-D
+counterpart of ScatterNeRF, not the NeRF method (which needs a GPU and fills no depth holes).
+"""
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("defog", help="separate fog and scene: fit the fog across views with depth, "
+                       "write the clear scene, re-render it at other densities",
+                       description="Fit the fog medium and airlight to foggy frames with depth and "
+                       "poses (a sequence) or to one image with depth, recover the clear scene in "
+                       "closed form and render it back at any density.",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("image", metavar="IMAGE", nargs="?", help="one foggy image (with --depth)")
+    p.add_argument("--sequence", metavar="SEQ.json", help="frames with depth and poses (see below)")
+    g = p.add_argument_group("one image")
+    add_depth_arguments(g)
+    g.add_argument("--camera", metavar="J", help="camera JSON (Cityscapes or {fx, fy, cx, cy})")
+    g.add_argument("--intrinsics", metavar="fx,fy,cx,cy", help="intrinsics in pixels")
+    g.add_argument("--clear", metavar="C", help="the clear image, if known (more accurate density)")
+    m = p.add_argument_group("model")
+    m.add_argument("--medium", choices=("homogeneous", "height"), default="homogeneous",
+                   help="homogeneous fog (default) or exponential height fog (sequences only)")
+    m.add_argument("--ground-height", type=float, default=0.0, metavar="Z",
+                   help="world height of the ground for --medium height (default 0 m)")
+    m.add_argument("--airlight", metavar="R,G,B", help="known linear airlight (default: fitted)")
+    m.add_argument("--points", type=int, default=6000, metavar="N",
+                   help="reference pixels tried as correspondences (default 6000)")
+    m.add_argument("--t-min", type=positive_float("--t-min"), default=0.05, metavar="T",
+                   help="smallest transmittance inverted (default 0.05)")
+    m.add_argument("--seed", type=int, default=0, help="seed of the correspondence sample")
+    o = p.add_argument_group("output")
+    o.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    o.add_argument("--mor-out", type=positive_float("--mor-out"), action="append", default=[],
+                   metavar="M", help="also render the clear scene back at MOR M metres (repeatable)")
+    o.add_argument("--json", action="store_true", help="print the fit as JSON")
+    p.set_defaults(func=run)
+
+
+def _intrinsics_from(d: dict, where: str):
+    from fogsim.camera.intrinsics import Intrinsics
+
+    try:
+        return Intrinsics(fx=float(d["fx"]), fy=float(d["fy"]), cx=float(d["cx"]), cy=float(d["cy"]),
+                          pixel_origin=float(d.get("pixel_origin", 0.0)))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FogsimInputError(f"{where}: expected intrinsics {{fx, fy, cx, cy}} in pixels ({exc})") from None
+
+
+def _pose_from(d: dict, where: str):
+    from fogsim.scene.model import CameraPose
+
+    if not isinstance(d, dict) or "position_m" not in d:
+        raise FogsimInputError(f"{where}: expected a pose {{position_m: [x, y, z], yaw_rad, pitch_rad, roll_rad}}")
+    try:
+        return CameraPose(position_m=tuple(float(x) for x in d["position_m"]),
+                          yaw_rad=float(d.get("yaw_rad", 0.0)), pitch_rad=float(d.get("pitch_rad", 0.0)),
+                          roll_rad=float(d.get("roll_rad", 0.0)))
+    except (TypeError, ValueError) as exc:
+        raise FogsimInputError(f"{where}: bad pose ({exc})") from None
+
+
+def _read_image(path: Path):
+    import numpy as np
+
+    from fogsim.io.images import read_image_raw, read_linear_rgb
+
+    if path.suffix.lower() in (".exr", ".npy", ".npz"):
+        return read_linear_rgb(path)
+    img = read_image_raw(path)
+    if img.ndim != 3 or img.shape[2] < 3 or img.dtype not in (np.uint8, np.uint16):
+        raise FogsimInputError(f"{path}: expected an 8/16-bit RGB image")
+    return img[..., :3]
+
+
+def _load_sequence(path: str) -> list:
+    import numpy as np
+
+    from fogsim.camera.geometry import z_depth_to_distance
+    from fogsim.estimate.defog import View
+    from fogsim.io.depth import read_depth
+
+    p = Path(path)
+    try:
+        spec = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise FogsimInputError(f"--sequence {path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FogsimInputError(f"--sequence {path}: not a readable JSON file ({exc})") from None
+    if not isinstance(spec, dict) or not isinstance(spec.get("frames"), list) or not spec["frames"]:
+        raise FogsimInputError(f"--sequence {path}: expected {{\"intrinsics\": ..., \"frames\": [...]}} "
+                               "with at least one frame")
+    base = spec.get("intrinsics")
+    views = []
+    for i, fr in enumerate(spec["frames"]):
+        where = f"{path} frames[{i}]"
+        if not isinstance(fr, dict) or "image" not in fr or "depth" not in fr:
+            raise FogsimInputError(f"{where}: expected {{image, depth, pose}}")
+        k = _intrinsics_from(fr.get("intrinsics", base) or {}, where)
+        img = _read_image(p.parent / fr["image"])
+        dm = read_depth(p.parent / fr["depth"], scale_m=fr.get("depth_scale"), key=fr.get("depth_key"))
+        if dm.depth_m.shape != img.shape[:2]:
+            raise FogsimInputError(f"{where}: depth shape {dm.depth_m.shape} does not match the image "
+                                   f"{img.shape[:2]}")
+        kind = fr.get("depth_kind", "z")
+        if kind not in ("z", "distance"):
+            raise FogsimInputError(f"{where}: depth_kind {kind!r}: expected 'z' or 'distance'")
+        d = np.asarray(dm.depth_m, np.float64)
+        d = np.where(np.isfinite(d) & (d > 0), d, np.inf)
+        dist = d if kind == "distance" else z_depth_to_distance(d, k)
+        views.append((str(fr["image"]), View(img, dist, k, _pose_from(fr.get("pose"), where))))
+    return views
+
+
+def _single(args: argparse.Namespace) -> list:
+    from fogsim.cli.estimate_cmd import _distance
+    from fogsim.estimate.defog import View
+    from fogsim.scene.model import CameraPose
+
+    img = _read_image(Path(args.image))
+    dist = _distance(args, img.shape[:2])
+    if dist is None:
+        raise FogsimInputError("IMAGE needs --depth (or --disparity) in metres")
+    from fogsim.cli.estimate_cmd import _intrinsics
+
+    k = _intrinsics(args)
+    if k is None:
+        from fogsim.scene.raycast import default_intrinsics
+
+        k = default_intrinsics(img.shape[1], img.shape[0])
+    return [(Path(args.image).name, View(img, dist, k, CameraPose()))]
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from fogsim.estimate.defog import defog, fit_medium, refog, view_transmittance
+    from fogsim.io.atomic import atomic_write_text, check_output_folder, protect_inputs
+    from fogsim.io.images import write_image
+    from fogsim.physics.color import linear_to_srgb
+    from fogsim.physics.fog import Fog
+
+    if bool(args.sequence) == bool(args.image):
+        raise FogsimInputError("give one IMAGE (with --depth) or --sequence SEQ.json")
+    if args.sequence and (args.depth or args.disparity or args.clear):
+        raise FogsimInputError("--depth/--disparity/--clear belong to one IMAGE; a sequence names "
+                               "its depth maps in SEQ.json")
+    protect_inputs((args.image, "IMAGE"), (args.sequence, "--sequence"), (args.depth, "--depth input"),
+                   (args.clear, "--clear image"))
+    out = check_output_folder(args.out, "--out")
+    airlight = None
+    if args.airlight:
+        try:
+            airlight = [float(v) for v in args.airlight.split(",")]
+        except ValueError:
+            raise FogsimInputError(f"--airlight {args.airlight!r}: expected R,G,B linear values") from None
+    named = _load_sequence(args.sequence) if args.sequence else _single(args)
+    views = [v for _, v in named]
+    clear = None
+    if args.clear:
+        from fogsim.estimate.defog import _linear_image
+
+        clear = _linear_image(_read_image(Path(args.clear)), args.clear)
+    fit = fit_medium(views, medium=args.medium, airlight=airlight, n_points=args.points,
+                     ground_height_m=args.ground_height, clear=clear, rng=args.seed)
+    # the exposure of the written images: the airlight (the brightest the fog gets) at 0.9
+    a = np.asarray(fit.airlight_rgb)
+    encode_scale = 1.0
+    if not all(np.asarray(v.image).dtype.kind == "u" for v in views):
+        encode_scale = 0.9 / max(float(a.max()), 1e-12)
+
+    def srgb8(lin):
+        x = np.nan_to_num(np.asarray(lin, np.float64) * encode_scale, nan=0.0)
+        return np.clip(np.rint(linear_to_srgb(np.clip(x, 0, 1)) * 255), 0, 255).astype(np.uint8)
+
+    rec = fit.as_dict()
+    rec["frames"] = []
+    for name, v in named:
+        stem = Path(name).stem
+        res = defog(v, fit, t_min=args.t_min)
+        write_image(out / f"{stem}_clear.png", srgb8(res.clear_linear))
+        write_image(out / f"{stem}_valid.png", (res.valid * 255).astype(np.uint8))
+        fr = {"image": name, "clear": f"{stem}_clear.png", "valid": f"{stem}_valid.png",
+              "valid_fraction": float(res.valid.mean()), "refogged": {}}
+        for mor in args.mor_out:
+            new = Fog.from_mor(mor) if args.medium == "homogeneous" else \
+                type(fit.medium)(Fog.from_mor(mor), fit.medium.scale_height_m, fit.medium.ground_height_m)
+            t = view_transmittance(v, new)
+            img = refog(np.where(res.valid[..., None], res.clear_linear, np.nan), t, a)
+            fname = f"{stem}_mor{mor:g}.png"
+            write_image(out / fname, srgb8(img))
+            fr["refogged"][f"{mor:g}"] = fname
+        rec["frames"].append(fr)
+    rec = _clean(rec)
+    atomic_write_text(out / "fit.json", json.dumps(rec, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(rec))
+    else:
+        h = f", scale height {fit.scale_height_m:.3g} m" if fit.scale_height_m else ""
+        print(f"fog: MOR {fit.mor_m:.4g} m (beta {fit.beta_per_m:.4g} 1/m{h}), airlight "
+              f"({', '.join(f'{x:.3g}' for x in fit.airlight_rgb)}), {fit.method}, "
+              f"{fit.n_points} points; wrote {len(named)} clear frame(s) to {out}/")
+    return 0
+
+
+def _clean(v):
+    """JSON-ready: NaN/inf -> None, numpy scalars -> Python, tuples -> lists."""
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if hasattr(v, "item") and not isinstance(v, (str, bytes)):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v

@@ -1,0 +1,602 @@
+r"""Fog/scene disentangling with depth: fit the medium and airlight across views, recover the
+clear scene in closed form and render it back at any density (``docs/defog.md``).
+
+The 2.5-D counterpart of ScatterNeRF (Ramazzina et al., ICCV 2023), which separates fog and scene
+with two MLPs and needs a GPU and days of training: here the scene is given by depth and poses,
+the fog by a few parameters, and the fit is a robust least squares on a CPU in seconds. It is
+*not* the NeRF method: it cannot fill pixels without depth or see behind occluders.
+
+The model (single scattering with a constant source, which holds for any medium profile along
+the ray: the in-scattered radiance :math:`\int S\,\sigma_t e^{-\tau}\,ds = S (1 - e^{-\tau})`
+when the source :math:`S = A` is constant) is, for a scene point :math:`x` seen from view
+:math:`v` at ray distance :math:`d_v`:
+
+.. math:: I_v = J\,t_v + A\,(1 - t_v), \qquad t_v = e^{-\tau_v(\theta)}
+
+with :math:`\tau_v` the medium's optical depth from the camera to :math:`x`
+(:meth:`~fogsim.physics.fog.Fog.optical_depth_along`): homogeneous :math:`\tau = \beta d`, or the
+exponential height profile :math:`\beta(z) = \beta_0 e^{-(z - z_g)/H}`
+(:class:`~fogsim.physics.heterogeneous.ExponentialHeightFog`).
+
+**Across views** a point seen at two or more distances identifies the fog without any image prior:
+for fixed :math:`\theta` the model is linear in the airlight and the clear colours, and the
+clear colour of each point is eliminated in closed form (variable projection, Golub & Pereyra
+1973): :math:`J_k = \sum_v t_v (I_v - A(1 - t_v)) / \sum_v t_v^2` leaves the residual
+:math:`r_v = y_v - A x_v` with :math:`y_v = I_v - t_v \sum_u t_u I_u / \sum_u t_u^2` and
+:math:`x_v = (1 - t_v) - t_v \sum_u t_u (1 - t_u) / \sum_u t_u^2`, so :math:`A_c = \sum x y_c /
+\sum x^2`. :math:`\theta` (:math:`\ln\beta`, and :math:`\ln H` for height fog) is found on a grid
+of this profiled cost and refined, together with :math:`A`, by ``scipy.optimize.least_squares``
+with the ``soft_l1`` loss (outliers: occlusions, specular surfaces, wrong depth).
+
+Correspondences come from the depth and poses: pixels of a reference view are lifted to the world
+(:meth:`fogsim.scene.model.CameraPose.rotation`, OpenCV camera axes), projected into every other
+view and kept where that view's own distance agrees (visible, not occluded).
+
+**One image** with depth: no second distance of the same point; the density comes from
+:func:`fogsim.estimate.density.estimate_fog` (its dark-channel prior, or the clear image when
+given), homogeneous fog only.
+
+The clear scene is :math:`J = (I - A(1 - t)) / t` where :math:`t \ge` ``t_min`` (elsewhere, and
+at the sky, it is unknown: NaN in :attr:`DefogResult.clear_linear`, False in the mask).
+
+References
+----------
+.. [1] A. Ramazzina, M. Bijelic, S. Walz, A. Sanvito, D. Scheuble, F. Heide, "ScatterNeRF: Seeing
+   Through Fog with Physically-Based Inverse Neural Rendering", ICCV 2023.
+.. [2] G. H. Golub, V. Pereyra, "The differentiation of pseudo-inverses and nonlinear least squares
+   problems whose variables separate", SIAM J. Numer. Anal. 10(2), 1973.
+.. [3] S. G. Narasimhan, S. K. Nayar, "Vision and the atmosphere", IJCV 48(3), 2002.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+
+MEDIA = ("homogeneous", "height")
+#: log-spaced start grid of beta (1/m): MOR 30 km .. 6 m
+_BETA_GRID = np.geomspace(1e-4, 0.5, 61)
+_H_GRID = np.geomspace(2.0, 200.0, 15)
+
+
+@dataclass(frozen=True)
+class View:
+    """One foggy frame with metric depth and its camera.
+
+    Parameters
+    ----------
+    image : ndarray (H, W, 3)
+        Foggy image: linear float radiance (any scale), or uint8 / uint16 sRGB (decoded to linear).
+    distance_m : ndarray (H, W)
+        Ray distance (not z-depth) in metres; inf or 0 / NaN where there is no surface (sky,
+        invalid): those pixels are left out of the fit.
+    intrinsics : fogsim.camera.intrinsics.Intrinsics
+    pose : fogsim.scene.model.CameraPose
+        Camera in the world frame (x forward, y left, z up; OpenCV camera axes).
+    """
+
+    image: Any
+    distance_m: Any
+    intrinsics: Any
+    pose: Any
+
+
+@dataclass(frozen=True)
+class MediumFit:
+    """What :func:`fit_medium` found.
+
+    Attributes
+    ----------
+    medium : Fog or ExponentialHeightFog
+        The fitted medium (ground level for height fog).
+    beta_per_m : float
+        Extinction (homogeneous) or ground-level extinction (height), 1/m.
+    mor_m : float
+        ``ln(20) / beta_per_m``.
+    scale_height_m : float or None
+        Height fog's scale height.
+    airlight_rgb : tuple of 3 floats
+        In the images' linear scale.
+    n_points, n_observations : int
+        Scene points with >= 2 views used, and their observations.
+    residual_rms : float
+        RMS residual of the fit (the images' linear scale).
+    distance_ratio_median : float
+        Median over points of the largest over the smallest distance at which it is seen: the
+        information the fit had (close to 1: the views barely differ, the fit is weak).
+    method : str
+        ``"multi_view"`` or ``"single_view"`` (:func:`fogsim.estimate.density.estimate_fog`).
+    """
+
+    medium: Any
+    beta_per_m: float
+    mor_m: float
+    scale_height_m: float | None
+    airlight_rgb: tuple[float, float, float]
+    n_points: int
+    n_observations: int
+    residual_rms: float
+    distance_ratio_median: float
+    method: str
+    info: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary (the medium by :meth:`stated`)."""
+        return {"method": self.method, "beta_per_m": self.beta_per_m, "mor_m": self.mor_m,
+                "scale_height_m": self.scale_height_m, "airlight_rgb": list(self.airlight_rgb),
+                "medium": self.medium.stated(), "n_points": self.n_points,
+                "n_observations": self.n_observations, "residual_rms": self.residual_rms,
+                "distance_ratio_median": self.distance_ratio_median, **self.info}
+
+
+@dataclass(frozen=True)
+class DefogResult:
+    """A frame without its fog.
+
+    Attributes
+    ----------
+    clear_linear : ndarray (H, W, 3) float32
+        :math:`(I - A(1 - t)) / t` in the image's linear scale; NaN where not recoverable.
+    valid : ndarray (H, W) bool
+        Finite depth and :math:`t \\ge` ``t_min``.
+    transmittance : ndarray (H, W) float32
+        :math:`t` of the fitted medium.
+    """
+
+    clear_linear: np.ndarray
+    valid: np.ndarray
+    transmittance: np.ndarray
+
+
+# -- inputs ---------------------------------------------------------------------------------------
+
+def _linear_image(img: Any, name: str) -> np.ndarray:
+    from fogsim.physics.color import srgb_to_linear
+
+    a = np.asarray(img)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise FogsimInputError(f"{name}: expected an (H, W, 3) RGB image, got shape {a.shape}")
+    if a.dtype == np.uint8:
+        return srgb_to_linear(a.astype(np.float64) / 255.0)
+    if a.dtype == np.uint16:
+        return srgb_to_linear(a.astype(np.float64) / 65535.0)
+    if a.dtype.kind != "f":
+        raise FogsimInputError(f"{name}: expected float linear radiance or uint8/uint16 sRGB, got {a.dtype}")
+    a = a.astype(np.float64)
+    if not np.isfinite(a).all() or a.min() < 0:
+        raise FogsimInputError(f"{name}: expected finite linear radiance >= 0")
+    return a
+
+
+def _distance(d: Any, shape: tuple, name: str) -> np.ndarray:
+    z = np.asarray(d, dtype=np.float64)
+    if z.shape != tuple(shape[:2]):
+        raise FogsimInputError(f"{name}: expected an (H, W) = {tuple(shape[:2])} distance map in metres, "
+                               f"got shape {z.shape}")
+    if np.any(z < 0):
+        raise FogsimInputError(f"{name}: negative distances; expected metres >= 0 (inf: sky)")
+    fin = np.isfinite(z) & (z > 0)
+    if fin.sum() < 16:
+        raise FogsimInputError(f"{name}: fewer than 16 pixels with a finite distance > 0")
+    if float(np.median(z[fin])) < 0.5:
+        raise FogsimInputError(f"{name}: median finite distance {float(np.median(z[fin])):.3g} m: "
+                               "expected metric ray distance (not normalised or inverse depth)")
+    return z
+
+
+def _check_views(views: Any) -> list[tuple[np.ndarray, np.ndarray, Any, Any]]:
+    from fogsim.camera.intrinsics import Intrinsics
+    from fogsim.scene.model import CameraPose
+
+    vs = list(views)
+    if not vs:
+        raise FogsimInputError("views: expected at least one View")
+    out = []
+    for i, v in enumerate(vs):
+        if not isinstance(v, View):
+            raise FogsimInputError(f"views[{i}]: expected a fogsim.estimate.defog.View, got {type(v).__name__}")
+        img = _linear_image(v.image, f"views[{i}].image")
+        d = _distance(v.distance_m, img.shape, f"views[{i}].distance_m")
+        if not isinstance(v.intrinsics, Intrinsics):
+            raise FogsimInputError(f"views[{i}].intrinsics: expected a fogsim Intrinsics")
+        if not isinstance(v.pose, CameraPose):
+            raise FogsimInputError(f"views[{i}].pose: expected a fogsim CameraPose")
+        out.append((img, d, v.intrinsics, v.pose))
+    return out
+
+
+# -- geometry -------------------------------------------------------------------------------------
+
+def _rays_world(shape: tuple, intr: Any, pose: Any) -> np.ndarray:
+    from fogsim.camera.geometry import ray_directions
+
+    return ray_directions(shape[:2], intr) @ pose.rotation().T
+
+
+def _project(points_w: np.ndarray, intr: Any, pose: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World points -> (column, row) pixel coordinates (float) and distance from the camera."""
+    rel = points_w - np.asarray(pose.position_m)
+    pc = rel @ pose.rotation()  # world -> camera: R^T p
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = intr.fx * pc[:, 0] / z + intr.cx - intr.pixel_origin
+        v = intr.fy * pc[:, 1] / z + intr.cy - intr.pixel_origin
+    return u, v, np.where(z > 0, np.linalg.norm(rel, axis=1), np.inf)
+
+
+def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    h, w = img.shape[:2]
+    x0 = np.clip(np.floor(u).astype(np.int64), 0, w - 2)
+    y0 = np.clip(np.floor(v).astype(np.int64), 0, h - 2)
+    fx = np.clip(u - x0, 0, 1)[:, None]
+    fy = np.clip(v - y0, 0, 1)[:, None]
+    a = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
+    b = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+    return a * (1 - fy) + b * fy
+
+
+def _smooth_pixels(img: np.ndarray, d: np.ndarray, colour_tolerance: float | None,
+                   depth_tolerance: float) -> np.ndarray:
+    """Pixels whose 3 x 3 neighbourhood has no depth edge and a colour within ``colour_tolerance``
+    (relative to the pixel's brightness, per channel) of the pixel: where another view's bilinear
+    sample of the same point shows the same colour, whatever its footprint."""
+    h, w = d.shape
+    ok = np.isfinite(d) & (d > 0)
+    pad_i = np.pad(img, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    pad_d = np.pad(np.where(ok, d, np.inf), 1, mode="edge")
+    ref = np.maximum(img.mean(-1), 1e-12)[..., None]
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            if dy == 1 and dx == 1:
+                continue
+            ni = pad_i[dy:dy + h, dx:dx + w]
+            nd = pad_d[dy:dy + h, dx:dx + w]
+            with np.errstate(invalid="ignore"):
+                if colour_tolerance is not None:
+                    ok &= np.all(np.abs(ni - img) <= colour_tolerance * ref, axis=-1)
+                ok &= np.abs(nd - d) <= 3 * depth_tolerance * d
+    return ok
+
+
+def correspondences(views: Any, *, n_points: int = 6000, reference: int | None = None,
+                    depth_tolerance: float = 0.02, colour_tolerance: float | None = 0.08,
+                    rng: Any = 0) -> dict:
+    """Scene points seen by two or more views, from depth and poses.
+
+    Pixels of the reference view (default: the middle one) with a finite distance, in a smooth
+    neighbourhood (no depth edge, colours within ``colour_tolerance`` of the pixel's: a texture
+    edge seen at another footprint would show another colour) are lifted to the world, projected
+    into every view and kept where that view's nearest-pixel distance agrees within
+    ``depth_tolerance`` (relative; the point is visible there) and the 2 x 2 neighbourhood has no
+    depth edge (bilinear colours do not mix surfaces).
+
+    Returns
+    -------
+    dict
+        ``I`` (P, V, 3) linear colours, ``origin`` (V, 3), ``dir`` (P, V, 3) unit rays from each
+        camera to the point, ``dist`` (P, V) distances, ``seen`` (P, V) bool, ``points_m`` (P, 3).
+    """
+    vs = _check_views(views) if not (views and isinstance(views[0], tuple)) else views
+    g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(int(rng))
+    ref = len(vs) // 2 if reference is None else int(reference)
+    if not 0 <= ref < len(vs):
+        raise FogsimInputError(f"reference={reference!r}: expected a view index in [0, {len(vs) - 1}]")
+    img0, d0, k0, p0 = vs[ref]
+    ok = _smooth_pixels(img0, d0, colour_tolerance, depth_tolerance)
+    idx = np.flatnonzero(ok.ravel())
+    if idx.size > n_points:
+        idx = np.sort(g.choice(idx, n_points, replace=False))
+    rays = _rays_world(img0.shape, k0, p0).reshape(-1, 3)[idx]
+    pts = np.asarray(p0.position_m) + rays * d0.ravel()[idx, None]
+    P, V = len(pts), len(vs)
+    I = np.zeros((P, V, 3))
+    dist = np.full((P, V), np.inf)
+    dirs = np.zeros((P, V, 3))
+    seen = np.zeros((P, V), bool)
+    origins = np.array([np.asarray(p.position_m, float) for _, _, _, p in vs])
+    for j, (img, d, k, p) in enumerate(vs):
+        h, w = d.shape
+        u, v, r = _project(pts, k, p)
+        inside = np.isfinite(r) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+        ui = np.clip(np.rint(u).astype(np.int64), 0, w - 1)
+        vi = np.clip(np.rint(v).astype(np.int64), 0, h - 1)
+        x0 = np.clip(np.floor(u).astype(np.int64), 0, w - 2)
+        y0 = np.clip(np.floor(v).astype(np.int64), 0, h - 2)
+        quad = np.stack([d[y0, x0], d[y0, x0 + 1], d[y0 + 1, x0], d[y0 + 1, x0 + 1]], 1)
+        with np.errstate(invalid="ignore"):
+            smooth = np.all(np.abs(quad - r[:, None]) <= 3 * depth_tolerance * r[:, None], axis=1)
+            vis = inside & smooth & (np.abs(d[vi, ui] - r) <= depth_tolerance * r)
+        seen[:, j] = vis
+        dist[vis, j] = r[vis]
+        I[vis, j] = _bilinear(img, u[vis], v[vis])
+        rel = pts - origins[j]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            dirs[:, j] = rel / np.linalg.norm(rel, axis=1, keepdims=True)
+    keep = seen.sum(1) >= 2
+    return {"I": I[keep], "origin": origins, "dir": dirs[keep], "dist": dist[keep], "seen": seen[keep],
+            "points_m": pts[keep]}
+
+
+# -- the fit --------------------------------------------------------------------------------------
+
+def _medium(kind: str, theta: np.ndarray, ground_height_m: float) -> Any:
+    from fogsim.physics.fog import Fog
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    beta = float(math.exp(theta[0]))
+    if kind == "homogeneous":
+        return Fog(sigma_t_per_m=beta)
+    return ExponentialHeightFog(Fog(sigma_t_per_m=beta), scale_height_m=float(math.exp(theta[1])),
+                                ground_height_m=ground_height_m)
+
+
+def _transmittance(kind: str, theta: np.ndarray, c: dict, ground_height_m: float) -> np.ndarray:
+    t = np.zeros(c["dist"].shape)
+    s = c["seen"]
+    if kind == "homogeneous":
+        t[s] = np.exp(-math.exp(theta[0]) * c["dist"][s])
+        return t
+    med = _medium(kind, theta, ground_height_m)
+    o = np.broadcast_to(c["origin"][None], c["dir"].shape)[s]
+    t[s] = np.exp(-med.optical_depth_along(o, c["dir"][s], c["dist"][s]))
+    return t
+
+
+def _profile(t: np.ndarray, c: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Given t, eliminate J: (y (P, V, 3), x (P, V)) and the least-squares airlight."""
+    s = c["seen"]
+    tt = np.where(s, t, 0.0)
+    st2 = np.maximum((tt * tt).sum(1), 1e-300)
+    jbar = (tt[..., None] * c["I"]).sum(1) / st2[:, None]          # sum t I / sum t^2
+    ubar = (tt * (1 - tt)).sum(1) / st2                            # sum t (1 - t) / sum t^2
+    y = np.where(s[..., None], c["I"] - tt[..., None] * jbar[:, None], 0.0)
+    x = np.where(s, (1 - tt) - tt * ubar[:, None], 0.0)
+    num = (x[..., None] * y).sum((0, 1))
+    den = float((x * x).sum())
+    sky = c.get("sky")
+    if sky is not None and len(sky):  # sky pixels: t = 0, I = A
+        num = num + sky.sum(0)
+        den += len(sky)
+    return y, x, num / max(den, 1e-300)
+
+
+def _residuals(kind: str, theta: np.ndarray, a: np.ndarray | None, c: dict, gh: float) -> np.ndarray:
+    t = _transmittance(kind, theta, c, gh)
+    y, x, a_ls = _profile(t, c)
+    aa = a_ls if a is None else a
+    r = (y - x[..., None] * aa)[c["seen"]].ravel()
+    sky = c.get("sky")
+    if sky is not None and len(sky):
+        r = np.concatenate([r, (sky - aa).ravel()])
+    return r
+
+
+def _subset(c: dict, keep: np.ndarray) -> dict:
+    return {k: (v[keep] if k not in ("origin", "sky") else v) for k, v in c.items()}
+
+
+def _sky_samples(vs: list, n: int, g: np.random.Generator) -> np.ndarray:
+    """Up to ``n`` pixels without a surface (infinite distance) of all views: each shows the
+    airlight in homogeneous fog that reaches to infinity (Koschmieder's sky)."""
+    cols = [img[np.isinf(d)] for img, d, _, _ in vs]
+    allc = np.concatenate(cols) if cols else np.zeros((0, 3))
+    if len(allc) > n:
+        allc = allc[g.choice(len(allc), n, replace=False)]
+    return allc
+
+
+def _point_rms(kind: str, theta: np.ndarray, a: np.ndarray, c: dict, gh: float) -> np.ndarray:
+    """RMS residual of each point (its clear colour eliminated) at ``theta``, ``a``."""
+    t = _transmittance(kind, theta, c, gh)
+    y, x, _ = _profile(t, c)
+    r = np.where(c["seen"][..., None], y - x[..., None] * a, 0.0)
+    return np.sqrt((r * r).sum((1, 2)) / np.maximum(3 * c["seen"].sum(1), 1))
+
+
+def _fit_once(kind: str, c: dict, a_given: np.ndarray | None, gh: float):
+    """Grid start on the profiled soft-L1 cost, then least squares over theta (and A)."""
+    from scipy import optimize
+
+    scale0 = max(float(np.median(np.abs(c["I"][c["seen"]]))) * 0.02, 1e-12)
+
+    def cost(theta: np.ndarray) -> float:
+        r = _residuals(kind, theta, a_given, c, gh)
+        return float(np.sum(np.sqrt(1 + (r / scale0) ** 2) - 1))  # soft_l1
+
+    if kind == "homogeneous":
+        grid = [np.array([math.log(b)]) for b in _BETA_GRID]
+    else:
+        grid = [np.array([math.log(b), math.log(hh)]) for b in _BETA_GRID[::2] for hh in _H_GRID]
+    th0 = grid[int(np.argmin([cost(th) for th in grid]))]
+    a0 = _profile(_transmittance(kind, th0, c, gh), c)[2] if a_given is None else a_given
+    n_th = len(th0)
+    if a_given is None:
+        x0 = np.concatenate([th0, a0])
+
+        def fun(x):
+            return _residuals(kind, x[:n_th], x[n_th:], c, gh)
+    else:
+        x0 = th0.copy()
+
+        def fun(x):
+            return _residuals(kind, x, a_given, c, gh)
+    # the scale of the robust loss: the residual spread at the start (MAD), >= 0.2 % of the signal
+    r0 = fun(x0)
+    f_scale = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), scale0 / 10)
+    sol = optimize.least_squares(fun, x0, loss="soft_l1", f_scale=f_scale, x_scale="jac", max_nfev=200)
+    a = sol.x[n_th:] if a_given is None else a_given
+    return sol.x[:n_th], np.asarray(a, float), sol
+
+
+def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None, n_points: int = 6000,
+               reference: int | None = None, ground_height_m: float = 0.0, clear: Any = None,
+               use_sky: bool | None = None, colour_tolerance: float | None = 0.08, rng: Any = 0,
+               **single_view_options: Any) -> MediumFit:
+    """Fit the fog medium and the airlight to foggy views with depth (module docstring).
+
+    Parameters
+    ----------
+    views : sequence of View
+        Two or more views of a static scene in the same fog (a sequence), or one view.
+    medium : {"homogeneous", "height"}
+        Homogeneous fog (beta) or exponential height fog (ground beta and scale height).
+    airlight : 3 floats, optional
+        A known airlight (linear); fitted otherwise.
+    n_points : int
+        Reference-view pixels tried as correspondences.
+    reference : int, optional
+        Index of the view whose pixels seed the correspondences (default the middle one).
+    ground_height_m : float
+        Height of the ground for height fog (world z).
+    use_sky : bool, optional
+        Take pixels without a surface (infinite distance) as direct views of the airlight
+        (:math:`t = 0`); default True for homogeneous fog (Koschmieder's sky at infinity), False
+        for height fog. Switch it off where the sky is not fogged out (thin fog under a clear sky).
+    colour_tolerance : float or None
+        Correspondences only where the reference view's 3 x 3 neighbourhood is this smooth
+        (relative colour change, :func:`correspondences`); None: no colour check (noisy images,
+        e.g. a path-traced view at a few hundred spp, where the robust trimming alone has to
+        reject texture edges).
+    clear : ndarray, optional
+        Single view only: its clear image (passed to :func:`~fogsim.estimate.density.estimate_fog`).
+    rng : int or numpy.random.Generator
+        Seeds the choice of correspondence pixels.
+    **single_view_options
+        Passed to :func:`~fogsim.estimate.density.estimate_fog` for a single view.
+
+    Returns
+    -------
+    MediumFit
+
+    Raises
+    ------
+    FogsimInputError
+        Bad views, an unknown medium, too few correspondences (views that do not overlap or
+        depth and poses that disagree), or a single view with ``medium="height"``.
+    """
+    if medium not in MEDIA:
+        raise FogsimInputError(f"medium={medium!r}: expected one of {', '.join(MEDIA)}")
+    vs = _check_views(views)
+    a_given = None
+    if airlight is not None:
+        a_given = np.asarray(airlight, dtype=np.float64).reshape(-1)
+        if a_given.size == 1:
+            a_given = np.repeat(a_given, 3)
+        if a_given.size != 3 or not np.all(np.isfinite(a_given)) or np.any(a_given <= 0):
+            raise FogsimInputError(f"airlight={airlight!r}: expected 1 or 3 finite values > 0 (linear)")
+    if len(vs) == 1:
+        return _single_view(vs[0], medium, a_given, clear, single_view_options)
+    g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(int(rng))
+    c = correspondences(vs, n_points=n_points, reference=reference, colour_tolerance=colour_tolerance,
+                        rng=g)
+    if use_sky is None:
+        use_sky = medium == "homogeneous"
+    if use_sky and medium != "homogeneous":
+        raise FogsimInputError("use_sky=True: the sky shows the airlight only in homogeneous fog "
+                               "(through a height profile it shows the sky behind the fog as well)")
+    c["sky"] = _sky_samples(vs, max(n_points // 10, 100), g) if use_sky else np.zeros((0, 3))
+    P = len(c["dist"])
+    if P < 50:
+        raise FogsimInputError(f"views: only {P} scene points are seen by two or more views; expected "
+                               ">= 50 (do the views overlap? are the depth maps ray distances in metres "
+                               "and the poses in the same world frame?)")
+    gh = float(ground_height_m)
+    c_all = c
+    keep = np.ones(P, bool)
+    trims = []
+    for _ in range(4):  # fit, drop the points the model cannot explain (view-dependent surfaces), refit
+        c = _subset(c_all, keep)
+        th, a, sol = _fit_once(medium, c, a_given, gh)
+        per_point = _point_rms(medium, th, a, c_all, gh)
+        med_r = float(np.median(per_point[keep]))
+        mad = 1.4826 * float(np.median(np.abs(per_point[keep] - med_r)))
+        new_keep = per_point <= med_r + 4.0 * max(mad, 1e-12)
+        if new_keep.sum() < 50 or np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+        trims.append(int((~keep).sum()))
+    c = _subset(c_all, keep)
+    th, a, sol = _fit_once(medium, c, a_given, gh)
+    P = int(keep.sum())
+    med = _medium(medium, th, gh)
+    beta = float(math.exp(th[0]))
+    seen_d = np.where(c["seen"], c["dist"], np.nan)
+    ratio = np.nanmax(seen_d, 1) / np.nanmin(seen_d, 1)
+    return MediumFit(med, beta, math.log(20.0) / beta,
+                     float(math.exp(th[1])) if medium == "height" else None,
+                     (float(a[0]), float(a[1]), float(a[2])), P, int(c["seen"].sum()),
+                     float(np.sqrt(np.mean(sol.fun ** 2))), float(np.median(ratio)), "multi_view",
+                     {"views": len(vs), "optimizer_status": int(sol.status),
+                      "points_rejected": int((~keep).sum()), "points_tried": int(len(keep))})
+
+
+def _single_view(v: tuple, medium: str, a_given: np.ndarray | None, clear: Any, opts: dict) -> MediumFit:
+    from fogsim.estimate.density import estimate_fog
+    from fogsim.physics.fog import Fog
+
+    if medium != "homogeneous":
+        raise FogsimInputError("medium='height' needs two or more views (one image cannot separate "
+                               "the density from its height profile); use medium='homogeneous'")
+    img, d, _, _ = v
+    dd = np.where(np.isfinite(d) & (d > 0), d, np.inf)
+    est = estimate_fog(img, dd, clear=clear, space="linear",
+                       airlight=None if a_given is None else a_given, **opts)
+    beta = float(est.beta_per_m)
+    return MediumFit(Fog(sigma_t_per_m=beta), beta, float(est.mor_m), None,
+                     tuple(float(x) for x in est.airlight_rgb), int(np.isfinite(dd).sum()),
+                     int(np.isfinite(dd).sum()), float("nan"), 1.0, "single_view",
+                     {"views": 1, "estimator": est.method, "beta_ci95": list(est.beta_ci95)})
+
+
+# -- the clear scene and re-rendering -----------------------------------------------------------
+
+def view_transmittance(view: View, medium: Any) -> np.ndarray:
+    """:math:`t = e^{-\\tau}` of ``medium`` from the camera to every pixel's surface (0 at the sky)."""
+    img, d, k, p = _check_views([view])[0]
+    dd = np.where(np.isfinite(d) & (d > 0), d, np.inf)
+    rays = _rays_world(img.shape, k, p)
+    o = np.broadcast_to(np.asarray(p.position_m, float), rays.shape)
+    tau = medium.optical_depth_along(o, rays, dd)
+    return np.exp(-np.asarray(tau, dtype=np.float64))
+
+
+def defog(view: View, fit: MediumFit | Any, airlight: Any = None, *, t_min: float = 0.05) -> DefogResult:
+    r"""The clear scene of ``view``: :math:`J = (I - A(1 - t)) / t` where :math:`t \ge` ``t_min``.
+
+    ``fit`` is a :class:`MediumFit` or a medium (then ``airlight`` is required).
+    """
+    if not 0 < t_min < 1:
+        raise FogsimInputError(f"t_min={t_min!r}: expected a transmittance in (0, 1)")
+    if isinstance(fit, MediumFit):
+        med, a = fit.medium, np.asarray(fit.airlight_rgb if airlight is None else airlight, float)
+    else:
+        if airlight is None:
+            raise FogsimInputError("airlight: required when a medium (not a MediumFit) is given")
+        med, a = fit, np.asarray(airlight, float)
+    a = np.broadcast_to(a.reshape(-1), (3,))
+    img = _linear_image(view.image, "view.image")
+    t = view_transmittance(view, med)
+    valid = t >= t_min
+    with np.errstate(divide="ignore", invalid="ignore"):
+        j = (img - a * (1 - t[..., None])) / t[..., None]
+    j = np.where(valid[..., None], np.maximum(j, 0.0), np.nan).astype(np.float32)
+    return DefogResult(j, valid, t.astype(np.float32))
+
+
+def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any) -> np.ndarray:
+    r"""Render the clear scene back in fog: :math:`I = J t + A (1 - t)` (linear; NaN in ``J``
+    where :math:`t > 0` stays NaN; pixels with :math:`t = 0` become the airlight)."""
+    j = np.asarray(clear_linear, np.float64)
+    t = np.asarray(transmittance, np.float64)[..., None]
+    a = np.broadcast_to(np.asarray(airlight, float).reshape(-1), (3,))
+    out = np.where(t > 0, j * t, 0.0) + a * (1 - t)
+    return out.astype(np.float32)
+
+
+__all__ = ["MEDIA", "DefogResult", "MediumFit", "View", "correspondences", "defog", "fit_medium",
+           "refog", "view_transmittance"]

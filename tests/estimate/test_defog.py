@@ -1,0 +1,178 @@
+"""fogsim.estimate.defog: the medium and airlight fitted across views, the clear scene recovered."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fogsim.errors import FogsimInputError
+from fogsim.estimate.defog import View, correspondences, defog, fit_medium, refog, view_transmittance
+from fogsim.physics.fog import Fog
+from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+A_TRUE = np.array([0.80, 0.83, 0.88])
+
+
+@pytest.fixture(scope="module")
+def clear_views():
+    from fogsim.scene import generate_street_scene, render_camera
+
+    scene = generate_street_scene(3)
+    base = scene.camera
+    out = []
+    for k in range(3):
+        pose = dataclasses.replace(base, position_m=(base.position_m[0] + 6.0 * k, *base.position_m[1:]))
+        out.append(render_camera(scene, pose=pose, width=160, height=80, exposure=1.0))
+    # one exposure for the sequence: the first view's log-average at 0.18
+    s = 0.18 / float(np.exp(np.mean(np.log(out[0].rgb_linear.mean(-1) + 1e-4))))
+    return [(r.rgb_linear * s, r) for r in out]
+
+
+def _foggy(clear_views, medium, noise=0.0, seed=1):
+    g = np.random.default_rng(seed)
+    views = []
+    for lin, r in clear_views:
+        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
+        t = view_transmittance(v0, medium)[..., None]
+        img = lin * t + A_TRUE * (1 - t)
+        if noise:
+            img = img + g.normal(0, noise, img.shape)
+        views.append(View(np.maximum(img, 0), r.distance_m, r.intrinsics, r.pose))
+    return views
+
+
+@pytest.mark.parametrize("mor", [40.0, 120.0, 400.0])
+def test_homogeneous_density_and_airlight_across_views(clear_views, mor):
+    fog = Fog.from_mor(mor)
+    fit = fit_medium(_foggy(clear_views, fog, noise=0.004))
+    assert fit.method == "multi_view" and fit.n_points > 500
+    assert fit.beta_per_m == pytest.approx(fog.sigma_t_per_m, rel=0.03)
+    assert np.max(np.abs(np.asarray(fit.airlight_rgb) - A_TRUE)) < 0.01
+
+
+def test_height_fog_ground_density_and_scale_height(clear_views):
+    med = ExponentialHeightFog(Fog.from_mor(60.0), scale_height_m=8.0)
+    fit = fit_medium(_foggy(clear_views, med, noise=0.003), medium="height")
+    assert fit.beta_per_m == pytest.approx(med.sigma_t_ground_per_m, rel=0.05)
+    assert fit.scale_height_m == pytest.approx(8.0, rel=0.1)
+    assert np.max(np.abs(np.asarray(fit.airlight_rgb) - A_TRUE)) < 0.01
+    assert isinstance(fit.medium, ExponentialHeightFog)
+
+
+def test_noise_free_defog_is_exact_and_refog_closes_the_loop(clear_views):
+    fog = Fog.from_mor(100.0)
+    views = _foggy(clear_views, fog)
+    fit = fit_medium(views)
+    assert fit.beta_per_m == pytest.approx(fog.sigma_t_per_m, rel=1e-3)
+    res = defog(views[1], fit)
+    truth = clear_views[1][0]
+    m = res.valid
+    assert m.mean() > 0.5 and not m[~np.isfinite(clear_views[1][1].distance_m)].any()  # sky: unknown
+    err = np.abs(res.clear_linear - truth)
+    near = m & (res.transmittance >= 0.2)  # the airlight's error grows as (1 - t) / t
+    assert np.median(err[m]) < 1e-3 and err[near].max() < 5e-3
+    assert np.isnan(res.clear_linear[~m]).all()
+    back = refog(res.clear_linear, res.transmittance, fit.airlight_rgb)
+    assert np.allclose(back[m], np.asarray(views[1].image)[m], atol=1e-4)
+
+
+def test_outliers_do_not_move_the_fit(clear_views):
+    fog = Fog.from_mor(80.0)
+    views = _foggy(clear_views, fog, noise=0.003)
+    g = np.random.default_rng(5)
+    bad = np.asarray(views[0].image).copy()
+    mask = g.random(bad.shape[:2]) < 0.05  # 5 % of one view: moving objects, glints
+    bad[mask] = g.random((int(mask.sum()), 3)) * 1.5
+    views[0] = dataclasses.replace(views[0], image=bad)
+    fit = fit_medium(views)
+    assert fit.beta_per_m == pytest.approx(fog.sigma_t_per_m, rel=0.04)
+
+
+def test_denser_fog_fits_a_larger_density(clear_views):
+    betas = [fit_medium(_foggy(clear_views, Fog.from_mor(m), noise=0.003)).beta_per_m
+             for m in (300.0, 100.0, 40.0)]
+    assert betas[0] < betas[1] < betas[2]
+
+
+def test_known_airlight_is_kept(clear_views):
+    fit = fit_medium(_foggy(clear_views, Fog.from_mor(90.0), noise=0.003), airlight=A_TRUE)
+    assert fit.airlight_rgb == pytest.approx(tuple(A_TRUE))
+    assert fit.mor_m == pytest.approx(Fog.from_mor(90.0).mor_m, rel=0.03)
+
+
+def test_correspondences_are_visible_points(clear_views):
+    views = _foggy(clear_views, Fog.from_mor(100.0))
+    c = correspondences(views, n_points=2000)
+    assert c["seen"].sum(1).min() >= 2
+    # each observation's distance is the distance from that camera to the world point
+    o = c["origin"][None]
+    d = np.linalg.norm(c["points_m"][:, None] - o, axis=-1)
+    assert np.allclose(c["dist"][c["seen"]], d[c["seen"]])
+
+
+def test_single_view_uses_the_estimator_and_refuses_height(clear_views):
+    fog = Fog.from_mor(80.0)
+    views = _foggy(clear_views, fog)
+    fit = fit_medium(views[:1], clear=clear_views[0][0])
+    assert fit.method == "single_view"
+    assert fit.beta_per_m == pytest.approx(fog.sigma_t_per_m, rel=0.05)
+    with pytest.raises(FogsimInputError, match="two or more views"):
+        fit_medium(views[:1], medium="height")
+
+
+def test_bad_inputs_have_one_line_errors(clear_views):
+    views = _foggy(clear_views, Fog.from_mor(100.0))
+    far = dataclasses.replace(views[1], pose=dataclasses.replace(views[1].pose, yaw_rad=math.pi))
+    with pytest.raises(FogsimInputError, match="overlap"):
+        fit_medium([views[0], far])
+    with pytest.raises(FogsimInputError, match="metric"):
+        fit_medium([dataclasses.replace(views[0], distance_m=np.asarray(views[0].distance_m) / 1000.0),
+                    views[1]])
+    with pytest.raises(FogsimInputError, match="shape"):
+        fit_medium([dataclasses.replace(views[0], distance_m=np.ones((3, 3))), views[1]])
+    with pytest.raises(FogsimInputError, match="medium"):
+        fit_medium(views, medium="grid")
+    with pytest.raises(FogsimInputError, match="View"):
+        fit_medium([object()])
+    nan = np.asarray(views[0].image).copy()
+    nan[0, 0, 0] = np.nan
+    with pytest.raises(FogsimInputError, match="finite"):
+        fit_medium([dataclasses.replace(views[0], image=nan), views[1]])
+
+
+def test_cli_sequence_end_to_end(clear_views, tmp_path):
+    from fogsim.cli.main import main
+    from fogsim.io.images import write_image
+    from fogsim.physics.color import linear_to_srgb
+
+    fog = Fog.from_mor(100.0)
+    views = _foggy(clear_views, fog)
+    frames = []
+    for i, v in enumerate(views):
+        srgb = np.clip(np.rint(linear_to_srgb(np.clip(np.asarray(v.image), 0, 1)) * 65535), 0, 65535)
+        write_image(tmp_path / f"f{i}.png", srgb.astype(np.uint16))
+        np.save(tmp_path / f"d{i}.npy", np.where(np.isfinite(v.distance_m), v.distance_m, 0.0))
+        p = v.pose
+        frames.append({"image": f"f{i}.png", "depth": f"d{i}.npy", "depth_kind": "distance",
+                       "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
+                                "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
+    k = views[0].intrinsics
+    seq = tmp_path / "seq.json"
+    seq.write_text(json.dumps({"intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+                                              "pixel_origin": k.pixel_origin}, "frames": frames}))
+    out = tmp_path / "out"
+    assert main(["defog", "--sequence", str(seq), "--out", str(out), "--mor-out", "300"]) == 0
+    rec = json.loads((out / "fit.json").read_text())
+    assert rec["mor_m"] == pytest.approx(fog.mor_m, rel=0.03)
+    assert rec["method"] == "multi_view" and len(rec["frames"]) == 3
+    for fr in rec["frames"]:
+        assert (out / fr["clear"]).is_file() and (out / fr["refogged"]["300"]).is_file()
+    # a missing file is a one-line input error, exit 2
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"frames": [{"image": "nope.png", "depth": "d0.npy"}], "intrinsics": {
+        "fx": 1, "fy": 1, "cx": 0, "cy": 0}}))
+    assert main(["defog", "--sequence", str(bad), "--out", str(tmp_path / "o2")]) == 2
