@@ -108,17 +108,19 @@ def path_traced_rows(streets, spp, size=(96, 48)):
             foggy.append(f)
         s = 0.18 / float(np.exp(np.mean(np.log(clear[0].radiance_linear.mean(-1) + 1e-4))))
         views = [View(f.radiance_linear * s, c.distance_m, k, p) for f, c, p in zip(foggy, clear, poses)]
-        fit = fit_medium(views, n_points=3000, colour_tolerance=None)  # Monte Carlo noise
-        res = defog(views[1], fit)
         truth = clear[1].radiance_linear * s
-        m = res.valid
-        rows.append({"street": si, "case": "MOR 100 path-traced", "route": "multi-view",
-                     "beta_err_pct": 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1),
-                     "airlight_err": float("nan"), "H_err_pct": None,
-                     "psnr_dehazed": _psnr_srgb(res.clear_linear, truth, m),
-                     "psnr_foggy": _psnr_srgb(np.asarray(views[1].image), truth, m),
-                     "valid": float(m.mean()), "seconds": float("nan"),
-                     "airlight_fit": list(fit.airlight_rgb)})
+        for model in ("constant", "directional"):
+            fit = fit_medium(views, n_points=3000, colour_tolerance=None,  # Monte Carlo noise
+                             airlight_model=model)
+            res = defog(views[1], fit)
+            m = res.valid
+            rows.append({"street": si, "case": "MOR 100 path-traced", "route": f"multi-view, {model} airlight",
+                         "beta_err_pct": 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1),
+                         "airlight_err": float("nan"), "H_err_pct": None,
+                         "psnr_dehazed": _psnr_srgb(res.clear_linear, truth, m),
+                         "psnr_foggy": _psnr_srgb(np.asarray(views[1].image), truth, m),
+                         "valid": float(m.mean()), "seconds": float("nan"),
+                         "airlight_fit": list(fit.airlight_rgb)})
         pics.append((np.asarray(views[1].image), res.clear_linear, truth))
     return rows, pics
 

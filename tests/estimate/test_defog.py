@@ -176,3 +176,36 @@ def test_cli_sequence_end_to_end(clear_views, tmp_path):
     bad.write_text(json.dumps({"frames": [{"image": "nope.png", "depth": "d0.npy"}], "intrinsics": {
         "fx": 1, "fy": 1, "cx": 0, "cy": 0}}))
     assert main(["defog", "--sequence", str(bad), "--out", str(tmp_path / "o2")]) == 2
+
+
+def test_directional_airlight_recovers_what_a_constant_one_cannot(clear_views):
+    # sun-lit fog: the airlight is brighter towards the sun (a smooth function of the direction)
+    from fogsim.estimate.defog import airlight_basis, view_airlight
+
+    fog = Fog.from_mor(100.0)
+    sun = np.array([0.8, 0.5, 0.33])
+    sun /= np.linalg.norm(sun)
+    g = np.random.default_rng(3)
+    views = []
+    for lin, r in clear_views:
+        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
+        t = view_transmittance(v0, fog)[..., None]
+        from fogsim.camera.geometry import ray_directions
+
+        w = ray_directions(lin.shape[:2], r.intrinsics) @ r.pose.rotation().T
+        a = A_TRUE * (0.6 + 0.5 * (w @ sun)[..., None] ** 2)
+        img = lin * t + a * (1 - t) + g.normal(0, 0.002, lin.shape)
+        views.append(View(np.maximum(img, 0), r.distance_m, r.intrinsics, r.pose))
+    const = fit_medium(views)
+    direc = fit_medium(views, airlight_model="directional")
+    assert abs(direc.beta_per_m / fog.sigma_t_per_m - 1) < 0.03
+    assert abs(direc.beta_per_m / fog.sigma_t_per_m - 1) < abs(const.beta_per_m / fog.sigma_t_per_m - 1)
+    # the fitted airlight of each pixel of a view follows the true one
+    av = view_airlight(views[1], direc)
+    w = __import__("fogsim.camera.geometry", fromlist=["x"]).ray_directions(
+        av.shape[:2], views[1].intrinsics) @ views[1].pose.rotation().T
+    truth = A_TRUE * (0.6 + 0.5 * (w @ sun)[..., None] ** 2)
+    assert np.max(np.abs(av - truth)) < 0.02
+    assert airlight_basis(w, "directional").shape == w.shape[:2] + (9,)
+    with pytest.raises(FogsimInputError, match="airlight_model"):
+        fit_medium(views, airlight_model="sh4")

@@ -53,6 +53,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--ground-height", type=float, default=0.0, metavar="Z",
                    help="world height of the ground for --medium height (default 0 m)")
     m.add_argument("--airlight", metavar="R,G,B", help="known linear airlight (default: fitted)")
+    m.add_argument("--airlight-model", choices=("constant", "directional"), default="constant",
+                   help="one airlight colour (default, Koschmieder) or a smooth function of the ray "
+                   "direction (sun-lit forward-scattering fog; sequences only)")
     m.add_argument("--points", type=int, default=6000, metavar="N",
                    help="reference pixels tried as correspondences (default 6000)")
     m.add_argument("--t-min", type=positive_float("--t-min"), default=0.05, metavar="T",
@@ -163,7 +166,7 @@ def _single(args: argparse.Namespace) -> list:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from fogsim.estimate.defog import defog, fit_medium, refog, view_transmittance
+    from fogsim.estimate.defog import defog, fit_medium, refog, view_airlight, view_transmittance
     from fogsim.io.atomic import atomic_write_text, check_output_folder, protect_inputs
     from fogsim.io.images import write_image
     from fogsim.physics.color import linear_to_srgb
@@ -190,8 +193,11 @@ def run(args: argparse.Namespace) -> int:
         from fogsim.estimate.defog import _linear_image
 
         clear = _linear_image(_read_image(Path(args.clear)), args.clear)
+    if args.airlight_model != "constant" and len(views) < 2:
+        raise FogsimInputError("--airlight-model directional needs a --sequence of two or more frames")
     fit = fit_medium(views, medium=args.medium, airlight=airlight, n_points=args.points,
-                     ground_height_m=args.ground_height, clear=clear, rng=args.seed)
+                     ground_height_m=args.ground_height, clear=clear, rng=args.seed,
+                     airlight_model=args.airlight_model)
     # the exposure of the written images: the airlight (the brightest the fog gets) at 0.9
     a = np.asarray(fit.airlight_rgb)
     encode_scale = 1.0
@@ -215,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
             new = Fog.from_mor(mor) if args.medium == "homogeneous" else \
                 type(fit.medium)(Fog.from_mor(mor), fit.medium.scale_height_m, fit.medium.ground_height_m)
             t = view_transmittance(v, new)
-            img = refog(np.where(res.valid[..., None], res.clear_linear, np.nan), t, a)
+            img = refog(np.where(res.valid[..., None], res.clear_linear, np.nan), t, view_airlight(v, fit))
             fname = f"{stem}_mor{mor:g}.png"
             write_image(out / fname, srgb8(img))
             fr["refogged"][f"{mor:g}"] = fname

@@ -17,6 +17,7 @@ EPILOG = """examples:
   fogsim estimate city_foggy_beta_0.02.png --disparity city_disparity.png --camera city_camera.json \\
       --space srgb --json out.json
   fogsim estimate foggy.png                      # no depth: the FADE density only
+  fogsim estimate foggy.png --method cnn         # no depth: MOR from the CNN (needs torch)
   fogsim estimate --folder foggy/ --depth-dir depth/ --camera cam.json --truth foggy/manifest.jsonl \\
       --report report.csv --plot mor.png
 
@@ -68,6 +69,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="bootstrap resamples (default 200)")
     m.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="bootstrap seed (default 0)")
     m.add_argument("--no-fade", action="store_true", help="skip the FADE density")
+    m.add_argument("--method", choices=("fit", "cnn"), default="fit",
+                   help="fit: the physical fit with depth (default); cnn: MOR and a 95 %% interval "
+                   "from the image alone by the shipped CNN (docs/estimate_cnn.md; needs torch)")
+    m.add_argument("--weights", metavar="NPZ", help="other CNN weights (scripts/train_fog_regressor.py)")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", "--report", dest="output", metavar="OUT",
                    help="report file: .csv or .json (required with --folder)")
@@ -126,7 +131,11 @@ def _rename(exc: FogsimInputError, args: argparse.Namespace) -> FogsimInputError
 
 def _summary(rec: dict) -> str:
     parts = []
-    if rec.get("mor_m") is not None:
+    if rec.get("method") == "cnn":
+        lo, hi = rec["mor_ci95"]
+        parts.append(f"MOR {rec['mor_m']:.4g} m (95 % {lo:.4g}-{hi:.4g} m), beta "
+                     f"{rec['beta_per_m']:.4g} 1/m, cnn")
+    elif rec.get("mor_m") is not None:
         lo, hi = rec["mor_ci95"]
         ci = f" (95 % {lo:.4g}-{hi:.4g} m)" if lo is not None and math.isfinite(lo) else ""
         a = ", ".join(f"{v:.3g}" for v in rec["airlight_rgb"])
@@ -165,6 +174,8 @@ def _clean(v):
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.weights is not None and args.method != "cnn":
+        raise FogsimInputError("--weights belongs to --method cnn")
     if args.folder:
         return _run_folder(args)
     if not args.image:
@@ -179,9 +190,18 @@ def run(args: argparse.Namespace) -> int:
     from fogsim.estimate.fade import fade_density
     from fogsim.io.images import read_image_raw, read_rgb
 
+    if args.method == "cnn":
+        for opt in ("depth", "disparity", "clear", "sky_mask", "airlight"):
+            if getattr(args, opt) is not None:
+                raise FogsimInputError(f"--{opt.replace('_', '-')}: --method cnn estimates from the "
+                                       "image alone; drop it (or use --method fit)")
     rgb = read_rgb(args.image)
     dist = _distance(args, rgb.shape[:2])
     rec: dict = {"file": str(args.image)}
+    if args.method == "cnn":
+        from fogsim.estimate.cnn import estimate_mor_cnn
+
+        rec.update(estimate_mor_cnn(rgb, weights=args.weights).to_dict())
     if dist is None and args.clear:
         raise FogsimInputError("--clear needs the geometry too (--depth or --disparity)")
     if dist is not None:
@@ -203,7 +223,7 @@ def run(args: argparse.Namespace) -> int:
         except FogsimInputError as exc:
             raise _rename(exc, args) from None
         rec.update(est.to_dict())
-    elif args.no_fade:
+    elif args.no_fade and args.method != "cnn":
         raise FogsimInputError("nothing to estimate: give --depth/--disparity, or keep the FADE "
                                "density (drop --no-fade)")
     if not args.no_fade:
@@ -228,7 +248,12 @@ def _write_single(rec: dict, path: str) -> None:
     from fogsim.estimate.batch import write_report
 
     row = {"file": rec["file"], "fade_density": rec.get("fade_density", "")}
-    if rec.get("mor_m") is not None:
+    if rec.get("method") == "cnn":
+        lo, hi = rec["mor_ci95"]
+        row.update(mor_m=rec["mor_m"], beta_per_m=rec["beta_per_m"], mor_ci_low=lo, mor_ci_high=hi,
+                   beta_ci_low=math.log(20.0) / hi, beta_ci_high=math.log(20.0) / lo, space="srgb",
+                   method="cnn")
+    elif rec.get("mor_m") is not None:
         a = rec["airlight_rgb"]
         row.update(mor_m=rec["mor_m"], beta_per_m=rec["beta_per_m"], beta_ci_low=rec["beta_ci95"][0],
                    beta_ci_high=rec["beta_ci95"][1], mor_ci_low=rec["mor_ci95"][0],
@@ -257,7 +282,8 @@ def _run_folder(args: argparse.Namespace) -> int:
                            depth_suffix=args.depth_suffix, space=args.space, truth=args.truth,
                            report=args.output, plot=args.plot, fade=not args.no_fade, ci=args.ci,
                            n_boot=args.n_boot, seed=args.seed,
-                           progress=not args.no_progress)
+                           progress=not args.no_progress, method=args.method,
+                           cnn_weights=args.weights)
     failed = [r for r in rows if r["error"]]
     if args.json == "-":
         print(json.dumps([{k: _clean(v) for k, v in r.items()} for r in rows], indent=1))

@@ -4,6 +4,10 @@
   fit of :math:`I = J t + A (1 - t)`, :math:`t = e^{-\\beta d}` (with or without the clear image);
 * :func:`fade_density` -- without depth: a no-reference fog density in the spirit of FADE
   (Choi, You & Bovik 2015) with Gaussians fitted on fogsim's own streets;
+* :func:`estimate_mor_cnn` -- without depth: MOR and an interval from a small CNN trained on
+  fogsim's own fog (needs torch; ``docs/estimate_cnn.md``);
+* :func:`fit_medium` / :func:`defog` -- fog and scene apart: the medium and airlight fitted
+  across views with depth and poses, the clear scene in closed form (``docs/defog.md``);
 * :func:`estimate_folder` -- a folder of images: a CSV/JSON report and a plot against the truth.
 """
 
@@ -13,9 +17,11 @@ import lazy_loader as _lazy
 # package stays cheap (no SciPy, OpenCV or Matplotlib until needed).
 __getattr__, __dir__, _ = _lazy.attach(
     __name__,
-    submodules=["batch", "density", "fade", "ranking", "validation"],
+    submodules=["batch", "cnn", "defog", "density", "fade", "ranking", "validation"],
     submod_attrs={
         "batch": ["REPORT_COLUMNS", "estimate_folder", "read_truth", "write_report", "plot_mor"],
+        "cnn": ["CnnEstimate", "estimate_mor_cnn", "load_regressor"],
+        "defog": ["DefogResult", "MediumFit", "View", "defog", "fit_medium", "refog"],
         "density": ["FogEstimate", "distance_bins", "estimate_fog", "global_fit",
                     "pixel_transmittance"],
         "fade": ["FEATURE_NAMES", "FadeModel", "FadeResult", "default_models",
@@ -28,6 +34,8 @@ __all__ = [
     "agreement", "agreement_report", "read_judgements", "write_ranking_page",
     "FEATURE_NAMES",
     "REPORT_COLUMNS",
+    "CnnEstimate", "estimate_mor_cnn", "load_regressor",
+    "DefogResult", "MediumFit", "View", "defog", "fit_medium", "refog",
     "FadeModel",
     "FadeResult",
     "FogEstimate",

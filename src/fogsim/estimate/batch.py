@@ -193,6 +193,7 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                     report: str | Path | None = None, plot: str | Path | None = None,
                     fade: bool = True, ci: str = "bootstrap", n_boot: int = 200, seed: int = 0,
                     progress: bool = True, on_row: Callable[[dict], None] | None = None,
+                    method: str = "fit", cnn_weights: str | Path | None = None,
                     **fit_kw: Any) -> list[dict]:
     """Estimate the fog of every image in a folder; optionally write a report and a plot.
 
@@ -221,6 +222,12 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     ci, n_boot, seed, **fit_kw :
         Passed to :func:`~fogsim.estimate.estimate_fog`; image ``i`` (sorted order) draws from
         ``default_rng([seed, i])``.
+    method : {"fit", "cnn"}
+        ``"fit"``: the physical fit with depth (as above); ``"cnn"``: MOR and its 95 % interval from
+        the image alone by :func:`~fogsim.estimate.cnn.estimate_mor_cnn` (no depth folder; the
+        ``method`` column reads ``cnn``).
+    cnn_weights : path, optional
+        Other weights for ``method="cnn"`` (default: the shipped ones).
 
     Returns
     -------
@@ -249,7 +256,12 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     if depth is not None and depth_kind == "z" and k is None:
         raise FogsimInputError("--camera is needed to turn z-depth into ray distance (or pass "
                                "--depth-kind distance)")
-    if depth is None and not fade:
+    if method not in ("fit", "cnn"):
+        raise FogsimInputError(f"method={method!r}: expected 'fit' or 'cnn'")
+    if method == "cnn" and (depth is not None or clear is not None):
+        raise FogsimInputError("method='cnn' estimates from the image alone: drop the depth / "
+                               "clear-image folders")
+    if depth is None and not fade and method != "cnn":
         raise FogsimInputError("nothing to estimate: give a depth folder or keep the FADE density")
     if plot is not None and truth is None:
         raise FogsimInputError("--plot needs the true MOR (--truth)")
@@ -314,6 +326,13 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                            airlight_r=est.airlight_rgb[0], airlight_g=est.airlight_rgb[1],
                            airlight_b=est.airlight_rgb[2], space=est.space, method=est.method,
                            n_pixels=est.n_pixels, residual=est.residual, flags=";".join(est.flags))
+            if method == "cnn":
+                from fogsim.estimate.cnn import estimate_mor_cnn
+
+                ce = estimate_mor_cnn(rgb, weights=cnn_weights)
+                row.update(mor_m=ce.mor_m, beta_per_m=ce.beta_per_m, mor_ci_low=ce.mor_ci95[0],
+                           mor_ci_high=ce.mor_ci95[1], beta_ci_low=math.log(20.0) / ce.mor_ci95[1],
+                           beta_ci_high=math.log(20.0) / ce.mor_ci95[0], space="srgb", method="cnn")
             if fade:
                 row["fade_density"] = fade_density(rgb)
         except FogsimInputError as exc:

@@ -347,59 +347,88 @@ def _transmittance(kind: str, theta: np.ndarray, c: dict, ground_height_m: float
     return t
 
 
+AIRLIGHT_MODELS = ("constant", "directional")
+
+
+def airlight_basis(directions: np.ndarray, model: str) -> np.ndarray:
+    r"""Basis functions of the airlight over world ray directions ``(..., 3)`` -> ``(..., K)``.
+
+    ``"constant"``: :math:`A(\omega) = a_0` (K = 1, Koschmieder). ``"directional"``: real
+    spherical harmonics up to degree 2 (K = 9, unnormalised: 1, x, y, z, xy, yz, xz, x^2 - y^2,
+    3z^2 - 1): the single-scattered airlight of a distant sun in homogeneous fog is
+    :math:`\sigma_s E_{sun} p(\omega \cdot \omega_{sun}) / \sigma_t` (1 - t) plus the sky's diffuse
+    part, smooth in :math:`\omega`; degree 2 holds its broad shape (a forward peak narrower than
+    ~60 degrees is only smoothed).
+    """
+    d = np.asarray(directions, np.float64)
+    if model == "constant":
+        return np.ones(d.shape[:-1] + (1,))
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    return np.stack([np.ones_like(x), x, y, z, x * y, y * z, x * z, x * x - y * y, 3 * z * z - 1], -1)
+
+
 def _profile(t: np.ndarray, c: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Given t, eliminate J: (y (P, V, 3), x (P, V)) and the least-squares airlight."""
+    """Given t, eliminate J: (y (P, V, 3), X (P, V, K)) and the least-squares airlight
+    coefficients (K, 3) (``c["Y"]``: the airlight basis of each observation)."""
     s = c["seen"]
+    Y = c["Y"]
     tt = np.where(s, t, 0.0)
     st2 = np.maximum((tt * tt).sum(1), 1e-300)
-    jbar = (tt[..., None] * c["I"]).sum(1) / st2[:, None]          # sum t I / sum t^2
-    ubar = (tt * (1 - tt)).sum(1) / st2                            # sum t (1 - t) / sum t^2
+    jbar = (tt[..., None] * c["I"]).sum(1) / st2[:, None]                 # sum t I / sum t^2
+    ubar = ((tt * (1 - tt))[..., None] * Y).sum(1) / st2[:, None]         # sum t (1 - t) Y / sum t^2
     y = np.where(s[..., None], c["I"] - tt[..., None] * jbar[:, None], 0.0)
-    x = np.where(s, (1 - tt) - tt * ubar[:, None], 0.0)
-    num = (x[..., None] * y).sum((0, 1))
-    den = float((x * x).sum())
+    X = np.where(s[..., None], (1 - tt)[..., None] * Y - tt[..., None] * ubar[:, None], 0.0)
+    Xs, ys = X[s], y[s]
     sky = c.get("sky")
-    if sky is not None and len(sky):  # sky pixels: t = 0, I = A
-        num = num + sky.sum(0)
-        den += len(sky)
-    return y, x, num / max(den, 1e-300)
+    if sky is not None and len(sky):  # sky pixels: t = 0, I = A(omega)
+        Xs = np.concatenate([Xs, c["sky_Y"]])
+        ys = np.concatenate([ys, sky])
+    a = np.linalg.lstsq(Xs, ys, rcond=None)[0]
+    return y, X, a
 
 
 def _residuals(kind: str, theta: np.ndarray, a: np.ndarray | None, c: dict, gh: float) -> np.ndarray:
     t = _transmittance(kind, theta, c, gh)
-    y, x, a_ls = _profile(t, c)
-    aa = a_ls if a is None else a
-    r = (y - x[..., None] * aa)[c["seen"]].ravel()
+    y, X, a_ls = _profile(t, c)
+    aa = a_ls if a is None else np.asarray(a).reshape(-1, 3)
+    r = (y - X @ aa)[c["seen"]].ravel()
     sky = c.get("sky")
     if sky is not None and len(sky):
-        r = np.concatenate([r, (sky - aa).ravel()])
+        r = np.concatenate([r, (sky - c["sky_Y"] @ aa).ravel()])
     return r
 
 
 def _subset(c: dict, keep: np.ndarray) -> dict:
-    return {k: (v[keep] if k not in ("origin", "sky") else v) for k, v in c.items()}
+    return {k: (v[keep] if k not in ("origin", "sky", "sky_Y") else v) for k, v in c.items()}
 
 
-def _sky_samples(vs: list, n: int, g: np.random.Generator) -> np.ndarray:
-    """Up to ``n`` pixels without a surface (infinite distance) of all views: each shows the
-    airlight in homogeneous fog that reaches to infinity (Koschmieder's sky)."""
-    cols = [img[np.isinf(d)] for img, d, _, _ in vs]
-    allc = np.concatenate(cols) if cols else np.zeros((0, 3))
+def _sky_samples(vs: list, n: int, g: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``n`` pixels without a surface (infinite distance) of all views and their world ray
+    directions: each shows the airlight in homogeneous fog that reaches to infinity
+    (Koschmieder's sky)."""
+    cols, dirs = [], []
+    for img, d, k, p in vs:
+        sky = np.isinf(d)
+        cols.append(img[sky])
+        dirs.append(_rays_world(img.shape, k, p)[sky])
+    allc, alld = np.concatenate(cols), np.concatenate(dirs)
     if len(allc) > n:
-        allc = allc[g.choice(len(allc), n, replace=False)]
-    return allc
+        pick = g.choice(len(allc), n, replace=False)
+        allc, alld = allc[pick], alld[pick]
+    return allc, alld
 
 
 def _point_rms(kind: str, theta: np.ndarray, a: np.ndarray, c: dict, gh: float) -> np.ndarray:
     """RMS residual of each point (its clear colour eliminated) at ``theta``, ``a``."""
     t = _transmittance(kind, theta, c, gh)
-    y, x, _ = _profile(t, c)
-    r = np.where(c["seen"][..., None], y - x[..., None] * a, 0.0)
+    y, X, _ = _profile(t, c)
+    r = np.where(c["seen"][..., None], y - X @ np.asarray(a).reshape(-1, 3), 0.0)
     return np.sqrt((r * r).sum((1, 2)) / np.maximum(3 * c["seen"].sum(1), 1))
 
 
 def _fit_once(kind: str, c: dict, a_given: np.ndarray | None, gh: float):
-    """Grid start on the profiled soft-L1 cost, then least squares over theta (and A)."""
+    """Grid start on the profiled soft-L1 cost, then soft-L1 least squares over theta with the
+    airlight profiled out (least squares for each theta)."""
     from scipy import optimize
 
     scale0 = max(float(np.median(np.abs(c["I"][c["seen"]]))) * 0.02, 1e-12)
@@ -413,29 +442,26 @@ def _fit_once(kind: str, c: dict, a_given: np.ndarray | None, gh: float):
     else:
         grid = [np.array([math.log(b), math.log(hh)]) for b in _BETA_GRID[::2] for hh in _H_GRID]
     th0 = grid[int(np.argmin([cost(th) for th in grid]))]
-    a0 = _profile(_transmittance(kind, th0, c, gh), c)[2] if a_given is None else a_given
-    n_th = len(th0)
-    if a_given is None:
-        x0 = np.concatenate([th0, a0])
+    # variable projection: the airlight (linear) stays profiled out, only theta is iterated
+    def fun(theta):
+        return _residuals(kind, theta, a_given, c, gh)
 
-        def fun(x):
-            return _residuals(kind, x[:n_th], x[n_th:], c, gh)
-    else:
-        x0 = th0.copy()
-
-        def fun(x):
-            return _residuals(kind, x, a_given, c, gh)
     # the scale of the robust loss: the residual spread at the start (MAD), >= 0.2 % of the signal
-    r0 = fun(x0)
+    r0 = fun(th0)
     f_scale = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), scale0 / 10)
-    sol = optimize.least_squares(fun, x0, loss="soft_l1", f_scale=f_scale, x_scale="jac", max_nfev=200)
-    a = sol.x[n_th:] if a_given is None else a_given
+    sol = optimize.least_squares(fun, th0, loss="soft_l1", f_scale=f_scale, x_scale=1.0, max_nfev=100)
+    if a_given is None:
+        a = _profile(_transmittance(kind, sol.x, c, gh), c)[2]
+    else:
+        a = np.asarray(a_given, float).reshape(-1, 3)
+    n_th = len(th0)
     return sol.x[:n_th], np.asarray(a, float), sol
 
 
 def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None, n_points: int = 6000,
                reference: int | None = None, ground_height_m: float = 0.0, clear: Any = None,
-               use_sky: bool | None = None, colour_tolerance: float | None = 0.08, rng: Any = 0,
+               use_sky: bool | None = None, colour_tolerance: float | None = 0.08,
+               airlight_model: str = "constant", rng: Any = 0,
                **single_view_options: Any) -> MediumFit:
     """Fit the fog medium and the airlight to foggy views with depth (module docstring).
 
@@ -457,6 +483,11 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         Take pixels without a surface (infinite distance) as direct views of the airlight
         (:math:`t = 0`); default True for homogeneous fog (Koschmieder's sky at infinity), False
         for height fog. Switch it off where the sky is not fogged out (thin fog under a clear sky).
+    airlight_model : {"constant", "directional"}
+        The airlight as one colour (Koschmieder) or a smooth function of the world ray direction
+        (:func:`airlight_basis`: degree-2 spherical harmonics; sun-lit, forward-scattering fog).
+        ``MediumFit.airlight_rgb`` is then the median over the observed directions and
+        ``info["airlight_coefficients"]`` the (9, 3) coefficients; :func:`defog` uses them.
     colour_tolerance : float or None
         Correspondences only where the reference view's 3 x 3 neighbourhood is this smooth
         (relative colour change, :func:`correspondences`); None: no colour check (noisy images,
@@ -499,7 +530,17 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     if use_sky and medium != "homogeneous":
         raise FogsimInputError("use_sky=True: the sky shows the airlight only in homogeneous fog "
                                "(through a height profile it shows the sky behind the fog as well)")
-    c["sky"] = _sky_samples(vs, max(n_points // 10, 100), g) if use_sky else np.zeros((0, 3))
+    if airlight_model not in AIRLIGHT_MODELS:
+        raise FogsimInputError(f"airlight_model={airlight_model!r}: expected one of "
+                               f"{', '.join(AIRLIGHT_MODELS)}")
+    if a_given is not None and airlight_model != "constant":
+        raise FogsimInputError("airlight: a known airlight is a constant one (airlight_model='constant')")
+    c["Y"] = airlight_basis(c["dir"], airlight_model)
+    if use_sky:
+        c["sky"], sky_dirs = _sky_samples(vs, max(n_points // 10, 100), g)
+        c["sky_Y"] = airlight_basis(sky_dirs, airlight_model)
+    else:
+        c["sky"], c["sky_Y"] = np.zeros((0, 3)), np.zeros((0, c["Y"].shape[-1]))
     P = len(c["dist"])
     if P < 50:
         raise FogsimInputError(f"views: only {P} scene points are seen by two or more views; expected "
@@ -527,12 +568,15 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     beta = float(math.exp(th[0]))
     seen_d = np.where(c["seen"], c["dist"], np.nan)
     ratio = np.nanmax(seen_d, 1) / np.nanmin(seen_d, 1)
+    # the airlight of the observed directions (its median; the constant model: a itself)
+    a_obs = np.median(c["Y"][c["seen"]] @ a, axis=0)
     return MediumFit(med, beta, math.log(20.0) / beta,
                      float(math.exp(th[1])) if medium == "height" else None,
-                     (float(a[0]), float(a[1]), float(a[2])), P, int(c["seen"].sum()),
+                     (float(a_obs[0]), float(a_obs[1]), float(a_obs[2])), P, int(c["seen"].sum()),
                      float(np.sqrt(np.mean(sol.fun ** 2))), float(np.median(ratio)), "multi_view",
                      {"views": len(vs), "optimizer_status": int(sol.status),
-                      "points_rejected": int((~keep).sum()), "points_tried": int(len(keep))})
+                      "points_rejected": int((~keep).sum()), "points_tried": int(len(keep)),
+                      "airlight_model": airlight_model, "airlight_coefficients": a.tolist()})
 
 
 def _single_view(v: tuple, medium: str, a_given: np.ndarray | None, clear: Any, opts: dict) -> MediumFit:
@@ -565,6 +609,17 @@ def view_transmittance(view: View, medium: Any) -> np.ndarray:
     return np.exp(-np.asarray(tau, dtype=np.float64))
 
 
+def view_airlight(view: View, fit: MediumFit) -> np.ndarray:
+    """The fitted airlight of every pixel of ``view``: (3,) for the constant model, (H, W, 3) for
+    the directional one (evaluated along each pixel's world ray)."""
+    model = fit.info.get("airlight_model", "constant")
+    if model == "constant" or "airlight_coefficients" not in fit.info:
+        return np.asarray(fit.airlight_rgb, float)
+    img, _, k, p = _check_views([view])[0]
+    coef = np.asarray(fit.info["airlight_coefficients"], float)
+    return airlight_basis(_rays_world(img.shape, k, p), model) @ coef
+
+
 def defog(view: View, fit: MediumFit | Any, airlight: Any = None, *, t_min: float = 0.05) -> DefogResult:
     r"""The clear scene of ``view``: :math:`J = (I - A(1 - t)) / t` where :math:`t \ge` ``t_min``.
 
@@ -573,12 +628,13 @@ def defog(view: View, fit: MediumFit | Any, airlight: Any = None, *, t_min: floa
     if not 0 < t_min < 1:
         raise FogsimInputError(f"t_min={t_min!r}: expected a transmittance in (0, 1)")
     if isinstance(fit, MediumFit):
-        med, a = fit.medium, np.asarray(fit.airlight_rgb if airlight is None else airlight, float)
+        med = fit.medium
+        a = view_airlight(view, fit) if airlight is None else np.asarray(airlight, float)
     else:
         if airlight is None:
             raise FogsimInputError("airlight: required when a medium (not a MediumFit) is given")
         med, a = fit, np.asarray(airlight, float)
-    a = np.broadcast_to(a.reshape(-1), (3,))
+    a = a if a.ndim == 3 else np.broadcast_to(a.reshape(-1), (3,))
     img = _linear_image(view.image, "view.image")
     t = view_transmittance(view, med)
     valid = t >= t_min
@@ -593,10 +649,11 @@ def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any) ->
     where :math:`t > 0` stays NaN; pixels with :math:`t = 0` become the airlight)."""
     j = np.asarray(clear_linear, np.float64)
     t = np.asarray(transmittance, np.float64)[..., None]
-    a = np.broadcast_to(np.asarray(airlight, float).reshape(-1), (3,))
+    a = np.asarray(airlight, float)
+    a = a if a.ndim == 3 else np.broadcast_to(a.reshape(-1), (3,))  # per pixel (H, W, 3) or one colour
     out = np.where(t > 0, j * t, 0.0) + a * (1 - t)
     return out.astype(np.float32)
 
 
-__all__ = ["MEDIA", "DefogResult", "MediumFit", "View", "correspondences", "defog", "fit_medium",
-           "refog", "view_transmittance"]
+__all__ = ["AIRLIGHT_MODELS", "MEDIA", "DefogResult", "MediumFit", "View", "airlight_basis",
+           "correspondences", "defog", "fit_medium", "refog", "view_airlight", "view_transmittance"]
