@@ -25,8 +25,10 @@ clear colour of each point is eliminated in closed form (variable projection, Go
 :math:`r_v = y_v - A x_v` with :math:`y_v = I_v - t_v \sum_u t_u I_u / \sum_u t_u^2` and
 :math:`x_v = (1 - t_v) - t_v \sum_u t_u (1 - t_u) / \sum_u t_u^2`, so :math:`A_c = \sum x y_c /
 \sum x^2`. :math:`\theta` (:math:`\ln\beta`, and :math:`\ln H` for height fog) is found on a grid
-of this profiled cost and refined, together with :math:`A`, by ``scipy.optimize.least_squares``
-with the ``soft_l1`` loss (outliers: occlusions, specular surfaces, wrong depth).
+of this profiled cost and refined by ``scipy.optimize.least_squares`` with the ``soft_l1`` loss,
+:math:`A` profiled out at every step (outliers: occlusions, specular surfaces, wrong depth, are
+also trimmed: points beyond the median + 4 MAD of the per-point residuals are dropped and the
+fit repeated).
 
 Correspondences come from the depth and poses: pixels of a reference view are lifted to the world
 (:meth:`fogsim.scene.model.CameraPose.rotation`, OpenCV camera axes), projected into every other
