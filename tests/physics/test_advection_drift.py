@@ -93,3 +93,21 @@ def test_the_path_tracer_renders_the_frame_field():
     ((_fr, r),) = list(render_sequence(seq, [1.0], {"pt": path_tracer_renderer(scene, 16, 8, spp=2)}))
     img = np.asarray(r["pt"].radiance_linear)
     assert img.shape[:2] == (8, 16) and np.isfinite(img).all() and img.max() > 0
+
+
+def test_the_splat_renderer_fogs_the_splats_with_each_frame_field():
+    from fogsim.physics.drift import splat_renderer
+
+    scene, f = _scene(), _field()
+    solid = solid_from_scene(scene, f)
+    wind = divergence_free_wind(f, (3.0, 1.0, 0.0), solid=solid)
+    seq = FieldSequence(f, wind, solid=solid, clock_s=0.5)
+    out = list(render_sequence(seq, [0.0, 2.0], {"splat": splat_renderer(scene, 48, 24),
+                                                 "camera": camera_renderer(scene, 48, 24)}))
+    (_, r0), (_, r1) = out
+    s0, s1 = r0["splat"], r1["splat"]
+    assert s0.foggy_rgb_linear.shape == (24, 48, 3)
+    assert not np.allclose(s0.foggy_rgb_linear, s1.foggy_rgb_linear)  # the fog moved
+    assert np.array_equal(s0.rgb_linear, s1.rgb_linear)  # the scene did not
+    # fog dims the scene towards the airlight: the foggy splat view differs from the clear one
+    assert np.abs(s0.foggy_rgb_linear - s0.rgb_linear).mean() > 0

@@ -104,7 +104,7 @@ def render_sequence(sequence: FieldSequence, times_s: Iterable[float],
         Frame times (s, >= 0; in order is cheapest: the transport keeps its latest state).
     renderers : mapping of str to callable
         ``name -> renderer(frame)``; the built-in ones are :func:`camera_renderer`,
-        :func:`lidar_renderer` and :func:`path_tracer_renderer`; any callable of a
+        :func:`lidar_renderer`, :func:`path_tracer_renderer` and :func:`splat_renderer`; any callable of a
         :class:`DriftFrame` (a Gaussian-splat renderer, a depth writer, ...) joins them.
 
     Yields
@@ -140,6 +140,29 @@ def camera_renderer(scene: Any, width: int = 320, height: int = 160, *, airlight
         return fog_image(clear.rgb_srgb, geo, frame.field, airlight=light)
 
     render.clear = clear  # type: ignore[attr-defined]
+    return render
+
+
+def splat_renderer(scene: Any, width: int = 320, height: int = 160, *, stride: int = 1,
+                   airlight: Any = None) -> Renderer:
+    """Renderer of the scene camera's view of the scene's Gaussian splats in each frame's fog
+    (:func:`fogsim.splat.render_fog`, the exact form through the splats with the field's optical
+    depth tabulated per pixel): the splats are built once from the ray caster's view
+    (:func:`fogsim.splat.splats_from_scene`), each frame fogs them with its field. Airlight: the
+    linear sky radiance of the build view's horizon (the brightest percentile of the background)
+    unless given. Returns :class:`fogsim.splat.SplatRender`."""
+    from fogsim.splat import render_fog, splats_from_scene
+
+    built = splats_from_scene(scene, scene.camera, width=width, height=height, stride=stride)
+    pose = built.poses[0]
+    bg = built.background(pose, width=width, height=height)
+    light = airlight if airlight is not None else np.percentile(bg.reshape(-1, 3), 99, axis=0)
+
+    def render(frame: DriftFrame):
+        return render_fog(built.splats, frame.field, built.intrinsics, pose, airlight=light,
+                          width=width, height=height, background=bg)
+
+    render.built = built  # type: ignore[attr-defined]
     return render
 
 
@@ -216,6 +239,7 @@ __all__ = [
     "Renderer",
     "bev_picture",
     "camera_renderer",
+    "splat_renderer",
     "lidar_renderer",
     "lidar_sensor_to_world",
     "path_tracer_renderer",

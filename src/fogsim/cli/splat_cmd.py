@@ -1,0 +1,245 @@
+"""``fogsim splat``: render 3D Gaussian splats (a 3DGS .ply or a procedural street) in fog."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+import time
+from pathlib import Path
+
+from fogsim.cli.common import (
+    add_fog_arguments,
+    finite_float,
+    media_from_args,
+    nonnegative_int,
+    positive_float,
+)
+
+
+def _size(text: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m or int(m.group(1)) < 2 or int(m.group(2)) < 2:
+        raise argparse.ArgumentTypeError(f"--size must be WIDTHxHEIGHT with sizes >= 2 px, e.g. "
+                                         f"1024x512, got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _rgb(name: str):
+    def parse(text: str):
+        if text == "auto":
+            return "auto"
+        try:
+            v = [float(x) for x in text.split(",")]
+        except ValueError:
+            v = []
+        if len(v) not in (1, 3) or not all(math.isfinite(x) and x >= 0 for x in v):
+            raise argparse.ArgumentTypeError(f"{name} must be 'auto', one value or R,G,B (linear, "
+                                             f">= 0), got {text!r}")
+        return v * 3 if len(v) == 1 else v
+    return parse
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("splat", help="render Gaussian splats (3DGS .ply or a procedural street) in fog",
+                       description="Render 3D Gaussian splats with fog along a camera trajectory "
+                       "(CPU EWA tile rasteriser; exact fog through the splats for homogeneous, "
+                       "height and 3-D field fog, or the screen-space blend; docs/splatting.md). "
+                       "Writes frames (PNG), clear frames, depth, labels, manifest.jsonl and an "
+                       "animated GIF.",
+                       epilog="examples:\n  fogsim splat --procedural 0 --frames 8 --mor 150 -o out/\n"
+                       "  fogsim splat scene.ply --poses poses.json --mor 80 --height-fog 20 -o out/\n"
+                       "  fogsim splat --procedural 3 --write-ply street3.ply --frames 1 -o out/",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("ply", nargs="?", metavar="PLY", help="3DGS .ply (INRIA layout)")
+    src = p.add_argument_group("source and camera")
+    src.add_argument("--procedural", type=nonnegative_int("--procedural"), metavar="SEED",
+                     help="build splats from the procedural street of this seed instead of a .ply")
+    src.add_argument("--stride", type=nonnegative_int("--stride", 1), default=2, metavar="K",
+                     help="procedural: every K-th pixel of the build view becomes a splat (default 2)")
+    src.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH",
+                     help="image size (default 1024x512; Cityscapes-like camera, 48.7 deg)")
+    src.add_argument("--frames", type=nonnegative_int("--frames", 1), default=1, metavar="N",
+                     help="frames along a straight line from the start pose (default 1)")
+    src.add_argument("--step", type=finite_float("--step"), default=1.0, metavar="M",
+                     help="metres between frames along the heading (default 1)")
+    src.add_argument("--yaw-step", type=finite_float("--yaw-step"), default=0.0, metavar="RAD",
+                     help="turn between frames (default 0)")
+    src.add_argument("--start", metavar="x,y,z[,yaw]", help="start pose (default: the procedural "
+                     "scene's camera, else 0,0,0 looking along +x)")
+    src.add_argument("--poses", metavar="JSON", help="camera poses (a list of CameraPose records, "
+                     "docs/splatting.md); replaces --frames/--start")
+    add_fog_arguments(p, multiple=False, required=False)
+    g = p.add_argument_group("fog rendering")
+    g.add_argument("--method", choices=("exact", "screen_space"), default="exact",
+                   help="exact: fog composited through the splats (default); screen_space: the "
+                   "blend on the expected depth (an approximation)")
+    g.add_argument("--max-distance", type=positive_float("--max-distance"), default=1000.0,
+                   metavar="M", help="screen_space: depth clamp (default 1000 m)")
+    g.add_argument("--airlight", type=_rgb("--airlight"), default="auto", metavar="auto|R,G,B",
+                   help="linear airlight; auto (default): estimated from the first clear frame "
+                   "(fogsim.image.estimate_airlight) and kept for the sequence")
+    g.add_argument("--background", type=_rgb("--background"), default=None, metavar="R,G,B",
+                   help=".ply: linear background behind the splats (default black; procedural: "
+                   "the scene's sky)")
+    o = p.add_argument_group("output")
+    o.add_argument("-o", "--output", "--out", dest="out", required=True, metavar="OUT",
+                   help="output folder")
+    o.add_argument("--depth-format", choices=("npy", "png"), default="npy",
+                   help="npy: float32 metres, inf for sky (default); png: 16-bit KITTI-style, "
+                   "value = 256 x metres, 0 = none")
+    o.add_argument("--write-ply", metavar="PATH", help="also write the splats (procedural: the "
+                   "built ones) as a 3DGS .ply")
+    o.add_argument("--no-gif", action="store_true", help="do not write animation.gif")
+    o.add_argument("--mp4", action="store_true", help="also write animation.mp4 (OpenCV's writer)")
+    o.add_argument("--fps", type=positive_float("--fps"), default=10.0, help="GIF/mp4 frame rate")
+    o.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run)
+
+
+def _start_pose(args, scene):
+    from fogsim.errors import FogsimInputError
+    from fogsim.scene.model import CameraPose
+
+    if args.start is None:
+        return scene.camera if scene is not None else CameraPose((0.0, 0.0, 1.5))
+    try:
+        v = [float(x) for x in args.start.split(",")]
+    except ValueError:
+        v = []
+    if len(v) not in (3, 4):
+        raise FogsimInputError(f"--start {args.start!r}: expected x,y,z or x,y,z,yaw")
+    return CameraPose(tuple(v[:3]), v[3] if len(v) == 4 else 0.0)
+
+
+def _write_depth(path: Path, d, fmt: str) -> Path:
+    import numpy as np
+
+    from fogsim.io.images import write_image, write_npy
+
+    if fmt == "npy":
+        return write_npy(path.with_suffix(".npy"), d.astype(np.float32))
+    v = np.where(np.isfinite(d), np.round(d * 256.0), 0.0)
+    return write_image(path.with_suffix(".png"), np.clip(v, 0, 65535).astype(np.uint16))
+
+
+def _write_gif(path: Path, frames: list, fps: float) -> None:
+    from PIL import Image
+
+    from fogsim.io.atomic import atomic_path
+
+    ims = [Image.fromarray(f) for f in frames]
+    with atomic_path(path) as tmp:
+        ims[0].save(tmp, format="GIF", save_all=True, append_images=ims[1:],
+                    duration=round(1000.0 / fps), loop=0)
+
+
+def _write_mp4(path: Path, frames: list, fps: float) -> bool:
+    import cv2
+
+    from fogsim.io.atomic import atomic_path
+
+    h, w = frames[0].shape[:2]
+    with atomic_path(path) as tmp:
+        wr = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+        if not wr.isOpened():
+            return False
+        for f in frames:
+            wr.write(f[..., ::-1])
+        wr.release()
+    return True
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from fogsim.errors import FogsimInputError
+    from fogsim.io.atomic import atomic_write_text, check_output_folder
+    from fogsim.io.images import write_image
+    from fogsim.scene.raycast import default_intrinsics
+    from fogsim.splat.fog import render_fog
+    from fogsim.splat.ply import read_ply, write_ply
+    from fogsim.splat.render import encode_srgb8, render_splats
+    from fogsim.splat.trajectory import (
+        pose_to_dict,
+        poses_from_json,
+        straight_trajectory,
+    )
+
+    if (args.ply is None) == (args.procedural is None):
+        raise FogsimInputError("give a .ply file or --procedural SEED (one of them)")
+    media = media_from_args(args, default=[]) if any(
+        getattr(args, n) is not None for n in ("mor", "beta", "preset")) else []
+    if not media and (args.height_fog or args.fog_field or args.fog_top):
+        raise FogsimInputError("--height-fog/--fog-field need a density: --mor, --beta or --preset")
+    medium = media[0] if media else None
+    out = check_output_folder(args.out, "-o")
+    w, h = args.size
+    k = default_intrinsics(w, h)
+    built = scene = None
+    if args.procedural is not None:
+        from fogsim.scene.street import generate_street_scene
+        from fogsim.splat.build import splats_from_scene
+
+        scene = generate_street_scene(args.procedural)
+        built = splats_from_scene(scene, intrinsics=k, stride=args.stride)
+        splats = built.splats
+    else:
+        splats = read_ply(args.ply)
+    if args.poses is not None:
+        poses = poses_from_json(args.poses)
+    else:
+        poses = straight_trajectory(_start_pose(args, scene), args.frames, step_m=args.step,
+                                    yaw_step_rad=args.yaw_step)
+    if args.write_ply:
+        write_ply(args.write_ply, splats)
+    from tqdm import tqdm
+
+    airlight = None if args.airlight == "auto" else np.asarray(args.airlight, np.float64)
+    gif: list = []
+    lines: list[str] = []
+    disable = True if args.no_progress else None
+    for i, pose in enumerate(tqdm(poses, desc="splat", unit="frame", disable=disable)):
+        t0 = time.perf_counter()
+        if built is not None:
+            bg = built.background(pose, k, w, h)
+        else:
+            bg = None if args.background is None else np.asarray(args.background, np.float32)
+        if medium is None:
+            r = render_splats(splats, k, pose, width=w, height=h, background=bg)
+        else:
+            if airlight is None:  # one airlight for the sequence, from the first clear frame
+                from fogsim.image.airlight import estimate_airlight
+                from fogsim.physics.color import srgb_to_linear
+
+                first = render_splats(splats, k, pose, width=w, height=h, background=bg)
+                airlight = srgb_to_linear(estimate_airlight(first.rgb_srgb).value)
+            r = render_fog(splats, medium, k, pose, airlight=airlight, width=w, height=h,
+                           background=bg, method=args.method, max_distance_m=args.max_distance)
+        name = f"frame_{i:04d}"
+        files = {}
+        img = r.rgb_srgb if medium is None else encode_srgb8(r.foggy_rgb_linear)
+        files["image"] = str(write_image(out / "frames" / f"{name}.png", img).relative_to(out))
+        if medium is not None:
+            files["clear"] = str(write_image(out / "clear" / f"{name}.png", r.rgb_srgb).relative_to(out))
+        files["depth"] = str(_write_depth(out / "depth" / name, r.distance_m, args.depth_format).relative_to(out))
+        if r.label_ids is not None:
+            files["labels"] = str(write_image(out / "labels" / f"{name}.png", r.label_ids).relative_to(out))
+        gif.append(img)
+        rec = {"frame": i, "pose": pose_to_dict(pose), "files": files, "width": w, "height": h,
+               "fx": k.fx, "splats": len(splats), "visible": r.n_visible,
+               "medium": None if medium is None else medium.stated(),
+               "method": None if medium is None else args.method,
+               "airlight_linear": None if airlight is None else [float(v) for v in np.broadcast_to(airlight, 3)],
+               "depth": "expected ray distance, metres", "time_s": round(time.perf_counter() - t0, 4)}
+        lines.append(json.dumps(rec))
+    atomic_write_text(out / "manifest.jsonl", "\n".join(lines) + "\n")
+    if not args.no_gif:
+        _write_gif(out / "animation.gif", gif, args.fps)
+    if args.mp4 and not _write_mp4(out / "animation.mp4", gif, args.fps):
+        print("fogsim splat: warning: OpenCV cannot write mp4 here; animation.mp4 skipped",
+              file=sys.stderr)
+    print(json.dumps({"frames": len(poses), "splats": len(splats), "output": str(out)}))
+    return 0

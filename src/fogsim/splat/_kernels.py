@@ -1,0 +1,340 @@
+"""numba kernels of the splat renderer (compiled on first use, :mod:`fogsim._lazy_jit`).
+
+* :func:`_k_project` -- EWA projection of every splat (prange over splats);
+* :func:`_k_bin` -- tile lists, each in depth order (a counting sort of the depth-sorted splats);
+* :func:`_k_tiles` -- front-to-back compositing per pixel with the fog terms (prange over tiles).
+
+The equations are in :mod:`fogsim.splat.render` and :mod:`fogsim.splat.fog`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import prange
+
+from fogsim._lazy_jit import LazyKernels
+
+kernels = LazyKernels(globals())
+
+TILE = 16
+#: fog kinds of :func:`_k_tiles`
+FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE = 0, 1, 2
+
+
+@kernels.register(parallel=True)
+def _k_project(pos, scales, rot, opacity, wc, org, fx, fy, cx, cy, width, height, limx, limy, near,
+               mean2d, conic, depth, prec, avec, smax, ext, radius, rect):  # pragma: no cover - numba
+    n = pos.shape[0]
+    tx_n = (width + TILE - 1) // TILE
+    ty_n = (height + TILE - 1) // TILE
+    for i in prange(n):
+        radius[i] = 0
+        px = pos[i, 0] - org[0]
+        py = pos[i, 1] - org[1]
+        pz = pos[i, 2] - org[2]
+        x = wc[0, 0] * px + wc[0, 1] * py + wc[0, 2] * pz
+        y = wc[1, 0] * px + wc[1, 1] * py + wc[1, 2] * pz
+        z = wc[2, 0] * px + wc[2, 1] * py + wc[2, 2] * pz
+        if z <= near or opacity[i] * 255.0 < 1.0:
+            continue
+        # rotation of the splat (quaternion w x y z), then M = Wc R (camera-frame axes)
+        w_, qx, qy, qz = rot[i, 0], rot[i, 1], rot[i, 2], rot[i, 3]
+        r = np.empty((3, 3))
+        r[0, 0] = 1 - 2 * (qy * qy + qz * qz)
+        r[0, 1] = 2 * (qx * qy - w_ * qz)
+        r[0, 2] = 2 * (qx * qz + w_ * qy)
+        r[1, 0] = 2 * (qx * qy + w_ * qz)
+        r[1, 1] = 1 - 2 * (qx * qx + qz * qz)
+        r[1, 2] = 2 * (qy * qz - w_ * qx)
+        r[2, 0] = 2 * (qx * qz - w_ * qy)
+        r[2, 1] = 2 * (qy * qz + w_ * qx)
+        r[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+        m = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                m[a, b] = wc[a, 0] * r[0, b] + wc[a, 1] * r[1, b] + wc[a, 2] * r[2, b]
+        # camera-frame covariance and precision
+        cov = np.zeros((3, 3))
+        pre = np.zeros((3, 3))
+        for a in range(3):
+            for b in range(a, 3):
+                sc = 0.0
+                sp = 0.0
+                for k in range(3):
+                    s2 = scales[i, k] * scales[i, k]
+                    sc += m[a, k] * m[b, k] * s2
+                    sp += m[a, k] * m[b, k] / s2
+                cov[a, b] = sc
+                cov[b, a] = sc
+                pre[a, b] = sp
+                pre[b, a] = sp
+        # EWA: J (clamped, as 3DGS) W Sigma W^T J^T + 0.3 px low-pass
+        txtz = min(limx, max(-limx, x / z))
+        tytz = min(limy, max(-limy, y / z))
+        j00 = fx / z
+        j02 = -fx * txtz / z
+        j11 = fy / z
+        j12 = -fy * tytz / z
+        ca = j00 * j00 * cov[0, 0] + 2 * j00 * j02 * cov[0, 2] + j02 * j02 * cov[2, 2] + 0.3
+        cb = (j00 * j11 * cov[0, 1] + j00 * j12 * cov[0, 2] + j02 * j11 * cov[2, 1]
+              + j02 * j12 * cov[2, 2])
+        cc = j11 * j11 * cov[1, 1] + 2 * j11 * j12 * cov[1, 2] + j12 * j12 * cov[2, 2] + 0.3
+        det = ca * cc - cb * cb
+        if not det > 0.0:
+            continue
+        mid = 0.5 * (ca + cc)
+        lam1 = mid + math.sqrt(max(0.1, mid * mid - det))
+        rad = math.ceil(3.0 * math.sqrt(lam1))
+        u = fx * x / z + cx
+        v = fy * y / z + cy
+        x0 = min(tx_n, max(0, int((u - rad) / TILE)))
+        x1 = min(tx_n, max(0, int((u + rad + TILE - 1) / TILE)))
+        y0 = min(ty_n, max(0, int((v - rad) / TILE)))
+        y1 = min(ty_n, max(0, int((v + rad + TILE - 1) / TILE)))
+        if (x1 - x0) * (y1 - y0) == 0:
+            continue
+        radius[i] = rad
+        rect[i, 0], rect[i, 1], rect[i, 2], rect[i, 3] = x0, x1, y0, y1
+        mean2d[i, 0] = u
+        mean2d[i, 1] = v
+        conic[i, 0] = cc / det
+        conic[i, 1] = -cb / det
+        conic[i, 2] = ca / det
+        depth[i] = z
+        prec[i, 0], prec[i, 1], prec[i, 2] = pre[0, 0], pre[0, 1], pre[0, 2]
+        prec[i, 3], prec[i, 4], prec[i, 5] = pre[1, 1], pre[1, 2], pre[2, 2]
+        avec[i, 0] = pre[0, 0] * x + pre[0, 1] * y + pre[0, 2] * z
+        avec[i, 1] = pre[1, 0] * x + pre[1, 1] * y + pre[1, 2] * z
+        avec[i, 2] = pre[2, 0] * x + pre[2, 1] * y + pre[2, 2] * z
+        smax[i] = 3.0 * max(scales[i, 0], max(scales[i, 1], scales[i, 2]))
+        # pixels where alpha can reach 1/255: d^T conic d <= 2 ln(255 o) (bounding box)
+        lim = 2.0 * math.log(max(1.0, 255.0 * opacity[i]))
+        ext[i, 0] = math.sqrt(lim * ca)
+        ext[i, 1] = math.sqrt(lim * cc)
+
+
+@kernels.register()
+def _k_bin(order, rect, n_tiles, tiles_x, starts, lists):  # pragma: no cover - numba
+    """``order``: visible splats by increasing depth; fills ``starts`` (n_tiles + 1) and ``lists``."""
+    counts = np.zeros(n_tiles + 1, np.int64)
+    for k in range(order.shape[0]):
+        i = order[k]
+        for ty in range(rect[i, 2], rect[i, 3]):
+            for tx in range(rect[i, 0], rect[i, 1]):
+                counts[ty * tiles_x + tx + 1] += 1
+    for t in range(n_tiles):
+        counts[t + 1] += counts[t]
+    starts[:] = counts
+    cur = counts[:n_tiles].copy()
+    for k in range(order.shape[0]):
+        i = order[k]
+        for ty in range(rect[i, 2], rect[i, 3]):
+            for tx in range(rect[i, 0], rect[i, 1]):
+                t = ty * tiles_x + tx
+                lists[cur[t]] = i
+                cur[t] += 1
+
+
+@kernels.register()
+def _pair_count(rect, order):  # pragma: no cover - numba
+    s = 0
+    for k in range(order.shape[0]):
+        i = order[k]
+        s += (rect[i, 1] - rect[i, 0]) * (rect[i, 3] - rect[i, 2])
+    return s
+
+
+@kernels.register(parallel=True)
+def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
+             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep,
+             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+    """Splat-major inside a tile: each splat visits only the tile pixels where its alpha can reach
+    1/255 (the ellipse's bounding box), in depth order, so every pixel sees the same sequence as
+    3DGS's per-pixel loop over the tile list."""
+    n_tiles = starts.shape[0] - 1
+    tnx = tab.shape[1]
+    tny = tab.shape[0]
+    for t in prange(n_tiles):
+        ty = t // tiles_x
+        tx = t - ty * tiles_x
+        r0 = ty * TILE
+        c0 = tx * TILE
+        r1 = min(height, r0 + TILE)
+        c1 = min(width, c0 + TILE)
+        th = r1 - r0
+        tw = c1 - c0
+        npx = th * tw
+        T = np.ones((th, tw))
+        done = np.zeros((th, tw), np.bool_)
+        acc = np.zeros((th, tw, 3))
+        em = np.zeros((th, tw))
+        em2 = np.zeros((th, tw))
+        med = np.full((th, tw), np.inf)
+        lab = np.full((th, tw), bg_label, np.uint8)
+        ux = np.empty(tw)
+        uy = np.empty(th)
+        for j in range(tw):
+            ux[j] = (c0 + j - cx) / fx
+        for j in range(th):
+            uy[j] = (r0 + j - cy) / fy
+        with_fog = fog_kind != 0
+        fprev = np.ones((th, tw, 3) if with_fog else (1, 1, 3))
+        cf = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))
+        sin = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))
+        swf = np.zeros((th, tw) if with_fog else (1, 1))
+        # bilinear corners of the optical-depth table (fog_kind == 2)
+        kxs = np.zeros(tw, np.int64)
+        wxs = np.zeros(tw)
+        kys = np.zeros(th, np.int64)
+        wys = np.zeros(th)
+        if fog_kind == 2:
+            for j in range(tw):
+                col = c0 + j
+                k = min(col // stride, tnx - 1)
+                kxs[j] = k
+                if k < tnx - 1:
+                    a = k * stride
+                    b = min((k + 1) * stride, width - 1)
+                    wxs[j] = (col - a) / (b - a)
+            for j in range(th):
+                row = r0 + j
+                k = min(row // stride, tny - 1)
+                kys[j] = k
+                if k < tny - 1:
+                    a = k * stride
+                    b = min((k + 1) * stride, height - 1)
+                    wys[j] = (row - a) / (b - a)
+        n_done = 0
+        for q in range(starts[t], starts[t + 1]):
+            if n_done == npx:
+                break
+            i = lists[q]
+            mx = mean2d[i, 0]
+            my = mean2d[i, 1]
+            ca = conic[i, 0]
+            cb = conic[i, 1]
+            cc = conic[i, 2]
+            op = opacity[i]
+            xa = max(c0, math.ceil(mx - ext[i, 0]))
+            xb = min(c1 - 1, math.floor(mx + ext[i, 0]))
+            ya = max(r0, math.ceil(my - ext[i, 1]))
+            yb = min(r1 - 1, math.floor(my + ext[i, 1]))
+            for row in range(ya, yb + 1):
+                lr = row - r0
+                dy = my - row
+                for col in range(xa, xb + 1):
+                    lc = col - c0
+                    if done[lr, lc]:
+                        continue
+                    dx = mx - col
+                    power = -0.5 * (ca * dx * dx + cc * dy * dy) - cb * dx * dy
+                    if power > 0.0:
+                        continue
+                    al = min(0.99, op * math.exp(power))
+                    if al < 1.0 / 255.0:
+                        continue
+                    tp = T[lr, lc]
+                    test_t = tp * (1.0 - al)
+                    if test_t < 0.0001:
+                        done[lr, lc] = True
+                        n_done += 1
+                        continue
+                    w = al * tp
+                    acc[lr, lc, 0] += color[i, 0] * w
+                    acc[lr, lc, 1] += color[i, 1] * w
+                    acc[lr, lc, 2] += color[i, 2] * w
+                    # ray distance to the splat: where its density peaks on the pixel ray
+                    u0 = ux[lc]
+                    u1 = uy[lr]
+                    den = (prec[i, 0] * u0 * u0 + prec[i, 3] * u1 * u1 + prec[i, 5]
+                           + 2.0 * (prec[i, 1] * u0 * u1 + prec[i, 2] * u0 + prec[i, 4] * u1))
+                    zc = depth[i]
+                    lam = zc
+                    if den > 0.0:
+                        lam = (avec[i, 0] * u0 + avec[i, 1] * u1 + avec[i, 2]) / den
+                        lam = min(zc + smax[i], max(zc - smax[i], lam))
+                        lam = max(lam, 1e-6)
+                    d = lam * math.sqrt(u0 * u0 + u1 * u1 + 1.0)
+                    em[lr, lc] += w * d
+                    em2[lr, lc] += w * d * d
+                    if tp > 0.5 and test_t <= 0.5:
+                        med[lr, lc] = d
+                        lab[lr, lc] = label[i]
+                    if with_fog:
+                        tau = 0.0
+                        if fog_kind == 1:
+                            tau = sigma * d
+                        else:
+                            kx = kxs[lc]
+                            ky = kys[lr]
+                            kx1 = min(kx + 1, tnx - 1)
+                            ky1 = min(ky + 1, tny - 1)
+                            wx = wxs[lc]
+                            wy = wys[lr]
+                            # table nodes uniform in u = d / (d + d0) (u = 1: infinity)
+                            kf = d / (d + s1) * (n_dep - 1)
+                            k = int(kf)
+                            if k >= n_dep - 1:
+                                k = n_dep - 2
+                            fd = kf - k
+                            v00 = tab[ky, kx, k] + fd * (tab[ky, kx, k + 1] - tab[ky, kx, k])
+                            v01 = tab[ky, kx1, k] + fd * (tab[ky, kx1, k + 1] - tab[ky, kx1, k])
+                            v10 = tab[ky1, kx, k] + fd * (tab[ky1, kx, k + 1] - tab[ky1, kx, k])
+                            v11 = tab[ky1, kx1, k] + fd * (tab[ky1, kx1, k + 1] - tab[ky1, kx1, k])
+                            tau = ((1.0 - wy) * ((1.0 - wx) * v00 + wx * v01)
+                                   + wy * ((1.0 - wx) * v10 + wx * v11))
+                        if grey:
+                            f = math.exp(-tau)
+                            for c in range(3):
+                                cf[lr, lc, c] += color[i, c] * w * f
+                                sin[lr, lc, c] += tp * (fprev[lr, lc, c] - f)
+                                fprev[lr, lc, c] = f
+                        else:
+                            for c in range(3):
+                                f = math.exp(-tau * ratios[c])
+                                cf[lr, lc, c] += color[i, c] * w * f
+                                sin[lr, lc, c] += tp * (fprev[lr, lc, c] - f)
+                                fprev[lr, lc, c] = f
+                        swf[lr, lc] += w * fprev[lr, lc, 1]
+                    T[lr, lc] = test_t
+        for lr in range(th):
+            row = r0 + lr
+            for lc in range(tw):
+                col = c0 + lc
+                tp = T[lr, lc]
+                for c in range(3):
+                    rgb[row, col, c] = acc[lr, lc, c] + tp * bg[row, col, c]
+                a = 1.0 - tp
+                alpha[row, col] = a
+                if a > 0.0:
+                    mean = em[lr, lc] / a
+                    dist_mean[row, col] = mean
+                    dist_m2[row, col] = max(0.0, em2[lr, lc] / a - mean * mean)
+                else:
+                    dist_mean[row, col] = np.inf
+                    dist_m2[row, col] = 0.0
+                dist_med[row, col] = med[lr, lc]
+                lab_out[row, col] = lab[lr, lc]
+                if with_fog:
+                    ti = 0.0
+                    if fog_kind == 1:
+                        ti = 0.0 if sigma == 0.0 else np.inf
+                    else:
+                        kx = kxs[lc]
+                        ky = kys[lr]
+                        kx1 = min(kx + 1, tnx - 1)
+                        ky1 = min(ky + 1, tny - 1)
+                        wx = wxs[lc]
+                        wy = wys[lr]
+                        ti = ((1.0 - wy) * ((1.0 - wx) * tab_inf[ky, kx] + wx * tab_inf[ky, kx1])
+                              + wy * ((1.0 - wx) * tab_inf[ky1, kx] + wx * tab_inf[ky1, kx1]))
+                    for c in range(3):
+                        f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
+                        sin[lr, lc, c] += tp * (fprev[lr, lc, c] - f)
+                        rgb_fog[row, col, c] = (cf[lr, lc, c] + tp * f * bg[row, col, c]
+                                                + airlight[c] * sin[lr, lc, c])
+                        if c == 1:
+                            t_eff[row, col] = swf[lr, lc] + tp * f

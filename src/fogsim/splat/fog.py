@@ -1,0 +1,273 @@
+r"""Fog through Gaussian splats: the exact compositing form for any fog medium, and the
+screen-space approximation.
+
+**Exact form.** Along a pixel ray the splats composite front to back with weights
+:math:`w_i = \alpha_i T_i`, :math:`T_i = \prod_{j<i}(1-\alpha_j)` (:mod:`fogsim.splat.render`),
+each at its distance :math:`d_i` (where its density peaks on the ray). With the fog's
+transmittance :math:`F(s) = e^{-\tau(s)}`, :math:`\tau(s) = \int_0^s \sigma_t(\mathbf{o} +
+r\mathbf{u})\,dr` (the medium's :meth:`~fogsim.physics.medium.FogMedium.optical_depth_along`),
+the light of splat :math:`i` reaches the camera attenuated by :math:`F(d_i)`, and the fog between
+consecutive splat distances adds its in-scattered airlight, seen through the splats in front:
+
+.. math::
+   I = \sum_i w_i c_i F(d_i) + T_N F(\infty) B
+     + A \sum_{i=1}^{N+1} T_i \int_{d_{i-1}}^{d_i} \sigma_t(s) F(s)\,ds
+
+with :math:`d_0 = 0`, :math:`d_{N+1} = \infty`, the background :math:`B` (sky) and the airlight
+:math:`A` = the radiance of an infinitely deep fog (the horizon; :math:`A = \varpi L_{in}` for a
+uniform in-scattered radiance :math:`L_{in}` and albedo :math:`\varpi`, the convention of
+:func:`fogsim.image.fog_image`). Because :math:`dF/ds = -\sigma_t F`, each segment integral is
+exact in closed form for *any* extinction profile,
+
+.. math:: \int_{a}^{b} \sigma_t(s) F(s)\,ds = F(a) - F(b),
+
+so the compositing pass accumulates :math:`A\,T_i\,(F(d_{i-1}) - F(d_i))` per splat and
+:math:`A\,T_N (F(d_N) - F(\infty))` at the end. For homogeneous fog with the sky at infinity
+(:math:`F(\infty) = 0`) the sum telescopes to :math:`A(1 - \sum_i w_i e^{-\sigma_t d_i})`.
+What is left to compute is :math:`\tau` at each splat's distance: :math:`\sigma_t d` for
+:class:`~fogsim.physics.fog.Fog`; for every other medium (height fog, 3-D fields) a per-pixel
+table of :math:`\tau` at ``table_depths`` distances from 0 to infinity on every
+``table_stride``-th pixel (about 5 mrad apart), interpolated bilinearly across pixels and linearly in distance inside
+the kernel (accuracy in docs/splatting.md). Wavelength dependence: :math:`\tau_c = \tau\,
+(\lambda_c/\lambda_0)^{-q}` per channel (:func:`fogsim.physics.medium.angstrom_ratio`).
+
+**Screen space** (``method="screen_space"``, an approximation; the blend of Weather-Magician,
+2025): the clear render :math:`C` and its expected distance :math:`D` (clamped at
+``max_distance_m``; sky pixels get the clamp) give
+
+.. math:: I = C\,e^{-\tau(D)} + A\,(1 - e^{-\tau(D)}),
+
+which is exact only for one opaque splat per pixel; it errs at splat edges (two depths in one
+pixel), in semi-transparent splats, in the sky (a finite clamp lets the sky through) and where
+the clamp cuts real depths (docs/splatting.md#screen-space-error).
+
+References
+----------
+.. [1] H. Koschmieder, "Theorie der horizontalen Sichtweite", Beitr. Phys. freien Atm. 12, 1924.
+.. [2] N. Max, "Optical models for direct volume rendering", IEEE TVCG 1(2), 1995 (emission-
+       absorption compositing).
+.. [3] Weather-Magician (weather effects on 3D Gaussian-splatting scenes, 2025): the
+       screen-space fog blend on the rendered depth.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimInputError
+from fogsim.scene.model import CameraPose
+from fogsim.splat import _kernels as K
+from fogsim.splat.model import Splats
+from fogsim.splat.render import FogTerms, SplatRender, _camera, render_splats
+
+__all__ = ["METHODS", "fog_screen_space", "fog_terms", "render_fog"]
+
+METHODS = ("exact", "screen_space")
+_TAU_CAP = 1e4
+
+
+def _airlight(airlight: Any) -> tuple[float, float, float]:
+    a = np.asarray(airlight, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.repeat(a, 3)
+    if a.shape != (3,) or not np.isfinite(a).all() or (a < 0).any():
+        raise FogsimInputError(f"airlight={airlight!r}: expected a linear RGB triple (or one "
+                               "value) >= 0")
+    return float(a[0]), float(a[1]), float(a[2])
+
+
+def _medium(medium: Any) -> Any:
+    from fogsim.physics.medium import FogMedium, medium_from_dict
+
+    if isinstance(medium, dict):
+        medium = medium_from_dict(medium)
+    if not isinstance(medium, FogMedium):
+        raise FogsimInputError(f"medium={medium!r}: expected a fog medium (fogsim.physics.Fog, "
+                               "ExponentialHeightFog, FogField, ...)")
+    return medium
+
+
+def _rgb_ratios(medium: Any) -> tuple[float, float, float]:
+    from fogsim.physics.fog import RGB_WAVELENGTHS_NM
+    from fogsim.physics.medium import angstrom_ratio
+
+    if medium.angstrom_exponent == 0.0:
+        return (1.0, 1.0, 1.0)
+    r = [angstrom_ratio(medium, lam) for lam in RGB_WAVELENGTHS_NM]
+    return (float(r[0]), float(r[1]), float(r[2]))
+
+
+def _table_nodes(n: int, stride: int) -> np.ndarray:
+    nodes = list(range(0, n, stride))
+    if nodes[-1] != n - 1:
+        nodes.append(n - 1)
+    return np.asarray(nodes, dtype=np.int64)
+
+
+def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int, height: int, *,
+              airlight: Any, table_stride: int | None = None, table_depths: int = 64,
+              table_scale_m: float = 25.0) -> FogTerms:
+    """The fog terms of the compositing pass (module docstring).
+
+    Parameters
+    ----------
+    medium : FogMedium
+        :class:`~fogsim.physics.fog.Fog` (analytic) or any medium with ``optical_depth_along``
+        (tabulated).
+    intrinsics, pose, width, height :
+        The camera.
+    airlight : float or RGB triple
+        Linear airlight :math:`A` (the radiance of infinitely deep fog, in the splats' units).
+    table_stride : int or None
+        Pixel spacing of the table rays (the last row and column are included); ``None``: about
+        5 mrad (``round(0.005 sqrt(fx fy))``, 1 to 8 px).
+    table_depths : int
+        Distances per table ray, :math:`d = d_0 u / (1 - u)` for ``table_depths`` values of
+        :math:`u` uniform in [0, 1] (0 m to infinity; :math:`d_0` = ``table_scale_m``): dense near
+        the camera, the last node at infinity.
+
+    Returns
+    -------
+    FogTerms
+    """
+    med = _medium(medium)
+    air = _airlight(airlight)
+    ratios = _rgb_ratios(med)
+    from fogsim.physics.fog import Fog
+
+    if isinstance(med, Fog):
+        return FogTerms(kind=K.FOG_HOMOGENEOUS, sigma_per_m=float(med.sigma_t_per_m),
+                        ratios=ratios, airlight=air)
+    if table_stride is None:
+        table_stride = int(min(8, max(1, round(0.005 * math.sqrt(intrinsics.fx * intrinsics.fy)))))
+    if not (isinstance(table_stride, (int, np.integer)) and table_stride >= 1):
+        raise FogsimInputError(f"table_stride={table_stride!r}: expected an integer >= 1")
+    if not (isinstance(table_depths, (int, np.integer)) and table_depths >= 3):
+        raise FogsimInputError(f"table_depths={table_depths!r}: expected an integer >= 3")
+    if not (math.isfinite(table_scale_m) and table_scale_m > 0):
+        raise FogsimInputError(f"table_scale_m={table_scale_m!r}: expected a distance > 0 m")
+    rows = _table_nodes(height, int(table_stride))
+    cols = _table_nodes(width, int(table_stride))
+    dirs, _ = pose.pixel_rays(intrinsics, width, height)
+    d = np.ascontiguousarray(dirs[rows][:, cols])  # (ny, nx, 3)
+    kd = int(table_depths)
+    u = np.linspace(0.0, 1.0, kd)
+    with np.errstate(divide="ignore"):
+        dist = np.where(u < 1.0, table_scale_m * u / np.maximum(1.0 - u, 1e-300), np.inf)
+    o = np.asarray(pose.position_m, np.float64)
+    tab = np.asarray(med.optical_depth_along(o, d[:, :, None, :], dist), np.float64)
+    # tau is non-decreasing along a ray; an infinite tau (a ray into endless fog) is stored as a
+    # large finite one, so the interpolation weights never meet 0 * inf
+    tab = np.minimum(np.maximum.accumulate(tab, axis=2), _TAU_CAP)
+    return FogTerms(kind=K.FOG_TABLE, ratios=ratios, airlight=air, table=np.ascontiguousarray(tab),
+                    table_inf=np.ascontiguousarray(tab[:, :, -1]), stride=int(table_stride),
+                    scale_m=float(table_scale_m))
+
+
+def fog_screen_space(render: SplatRender, medium: Any, airlight: Any, *,
+                     max_distance_m: float = 1000.0) -> tuple[np.ndarray, np.ndarray]:
+    r"""The screen-space blend :math:`I = C e^{-\tau(D)} + A(1 - e^{-\tau(D)})` of a clear render
+    (an approximation; module docstring).
+
+    Parameters
+    ----------
+    render : SplatRender
+        The clear render: its colour :math:`C` and expected distance :math:`D`.
+    medium : FogMedium
+    airlight : float or RGB triple
+        Linear airlight.
+    max_distance_m : float
+        Clamp of :math:`D` (sky pixels, whose :math:`D` is infinite, get it).
+
+    Returns
+    -------
+    foggy : numpy.ndarray
+        (H, W, 3) float32 linear foggy colour.
+    transmittance : numpy.ndarray
+        (H, W) float32 :math:`e^{-\tau(D)}` (green channel).
+    """
+    med = _medium(medium)
+    a = np.asarray(_airlight(airlight), np.float64)
+    if not (math.isfinite(max_distance_m) and max_distance_m > 0):
+        raise FogsimInputError(f"max_distance_m={max_distance_m!r}: expected a finite distance > 0 m")
+    dist = np.minimum(np.where(np.isfinite(render.distance_m), render.distance_m, max_distance_m),
+                      max_distance_m)
+    from fogsim.physics.fog import Fog
+
+    if isinstance(med, Fog):
+        tau = med.sigma_t_per_m * dist
+    else:
+        h, w = dist.shape
+        dirs, _ = render.pose.pixel_rays(render.intrinsics, w, h)
+        tau = np.asarray(med.optical_depth_along(np.asarray(render.pose.position_m), dirs, dist))
+    t = np.exp(-tau[..., None] * np.asarray(_rgb_ratios(med)))
+    foggy = render.rgb_linear * t + a * (1.0 - t)
+    return foggy.astype(np.float32), t[..., 1].astype(np.float32)
+
+
+def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None,
+               pose: CameraPose | None = None, *, airlight: Any, width: int | None = None,
+               height: int | None = None, background: ArrayLike | None = None,
+               background_label: int = 23, method: str = "exact", max_distance_m: float = 1000.0,
+               table_stride: int | None = None, table_depths: int = 64) -> SplatRender:
+    """Render splats in fog: the clear view and the foggy one from one compositing pass.
+
+    Parameters
+    ----------
+    splats : Splats
+    medium : FogMedium or dict
+        Any fog medium (:class:`~fogsim.physics.fog.Fog`,
+        :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog`,
+        :class:`~fogsim.physics.field.FogField`, ...) or its :meth:`stated` record.
+    intrinsics, pose, width, height, background, background_label :
+        As :func:`fogsim.splat.render.render_splats` (the background is the linear sky radiance).
+    airlight : float or RGB triple
+        Linear airlight :math:`A` (radiance of infinitely deep fog, in the splats' units).
+    method : {"exact", "screen_space"}
+        The exact compositing form, or the screen-space blend on the expected distance.
+    max_distance_m : float
+        ``screen_space``: the depth clamp (default 1000 m).
+    table_stride, table_depths :
+        Optical-depth table of non-homogeneous media (:func:`fog_terms`).
+
+    Returns
+    -------
+    SplatRender
+        With :attr:`~SplatRender.foggy_rgb_linear` and :attr:`~SplatRender.transmittance`.
+
+    Examples
+    --------
+    One opaque disc 50 m ahead in fog of MOR 50 m, background = airlight: Koschmieder,
+    :math:`I = C t + A (1 - t)` with :math:`t = 0.05` on the clear pixel :math:`C`.
+
+    >>> import numpy as np
+    >>> from fogsim.physics import Fog
+    >>> from fogsim.splat import Splats, render_fog, rgb_to_sh_dc
+    >>> s = Splats([[50.0, -1.75, 1.5]], [[5.0, 5.0, 0.01]], [[0.7071, 0, 0.7071, 0]], [1.0],
+    ...            rgb_to_sh_dc([[0.9, 0.1, 0.1]])[:, None, :], color_space="linear")
+    >>> k = Intrinsics(fx=30.0, fy=30.0, cx=16.0, cy=8.0, width=33, height=17)
+    >>> r = render_fog(s, Fog.from_mor(50.0), k, width=33, height=17, airlight=0.5, background=0.5)
+    >>> c, i = r.rgb_linear[8, 16], r.foggy_rgb_linear[8, 16]
+    >>> bool(np.allclose(i, 0.05 * c + 0.5 * 0.95, atol=1e-6))
+    True
+    """
+    if method not in METHODS:
+        raise FogsimInputError(f"method={method!r}: expected one of {', '.join(METHODS)}")
+    intrinsics, pose, w, h = _camera(splats, intrinsics, pose, width, height)
+    med = _medium(medium)
+    if method == "screen_space":
+        clear = render_splats(splats, intrinsics, pose, width=w, height=h, background=background,
+                              background_label=background_label)
+        foggy, t = fog_screen_space(clear, med, airlight, max_distance_m=max_distance_m)
+        from dataclasses import replace
+
+        return replace(clear, foggy_rgb_linear=foggy, transmittance=t)
+    terms = fog_terms(med, intrinsics, pose, w, h, airlight=airlight, table_stride=table_stride,
+                      table_depths=table_depths)
+    return render_splats(splats, intrinsics, pose, width=w, height=h, background=background,
+                         background_label=background_label, fog=terms)

@@ -1,0 +1,289 @@
+r"""The splat model: 3-D Gaussians with opacity and spherical-harmonic colour (3DGS conventions).
+
+A splat :math:`i` is a Gaussian :math:`G_i(\mathbf{x}) = \exp(-\tfrac12 (\mathbf{x}-\mu_i)^T
+\Sigma_i^{-1} (\mathbf{x}-\mu_i))` with :math:`\Sigma_i = R_i S_i S_i^T R_i^T` (rotation from a
+unit quaternion :math:`(w, x, y, z)`, :math:`S_i = \mathrm{diag}(s_i)` in metres), an opacity
+:math:`o_i \in [0, 1]` and a view-dependent colour from real spherical harmonics of degree
+:math:`\le 3` (Kerbl et al. 2023, ``computeColorFromSH`` of the INRIA rasteriser):
+
+.. math:: c(\mathbf{d}) = \max(0,\; 0.5 + \sum_{l,m} Y_{lm}(\mathbf{d})\, k_{lm}),
+   \qquad Y_{00} = C_0 = 0.28209479177387814,
+
+with :math:`\mathbf{d}` the unit direction from the camera centre to the splat and the signs and
+constants of the INRIA code (:data:`SH_C1`, :data:`SH_C2`, :data:`SH_C3`).
+
+References
+----------
+.. [1] B. Kerbl, G. Kopanas, T. Leimkuehler, G. Drettakis, "3D Gaussian Splatting for Real-Time
+       Radiance Field Rendering", ACM TOG 42(4), 2023 (and its reference code, forward.cu).
+.. [2] P.-P. Sloan, "Stupid Spherical Harmonics (SH) Tricks", GDC 2008 (the real SH basis).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fogsim.errors import FogsimInputError
+
+#: :math:`Y_{00}`, degree 0 of the real SH basis.
+SH_C0 = 0.28209479177387814
+#: Degree 1 constant.
+SH_C1 = 0.4886025119029199
+#: Degree 2 constants (order of the INRIA code).
+SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792,
+         0.5462742152960396)
+#: Degree 3 constants (order of the INRIA code).
+SH_C3 = (-0.5900435899266435, 2.890611442640554, -0.4570457994644658, 0.3731763325901154,
+         -0.4570457994644658, 1.445305721320277, -0.5900435899266435)
+
+#: Number of SH coefficients per channel of degrees 0..3.
+SH_COEFFS = {0: 1, 1: 4, 2: 9, 3: 16}
+COLOR_SPACES = ("linear", "srgb")
+
+__all__ = ["COLOR_SPACES", "SH_C0", "SH_C1", "SH_C2", "SH_C3", "Splats", "eval_sh", "quaternion_to_matrix",
+           "rgb_to_sh_dc", "sh_degree"]
+
+
+def sh_degree(n_coeffs: int) -> int:
+    """SH degree of ``n_coeffs`` coefficients per channel (1, 4, 9 or 16)."""
+    for d, k in SH_COEFFS.items():
+        if k == n_coeffs:
+            return d
+    raise FogsimInputError(f"sh: {n_coeffs} coefficients per channel; expected 1, 4, 9 or 16 "
+                           "(SH degree 0..3)")
+
+
+def rgb_to_sh_dc(rgb: ArrayLike) -> np.ndarray:
+    r"""The degree-0 coefficient that gives colour ``rgb``: :math:`k_{00} = (c - 0.5)/C_0`."""
+    return (np.asarray(rgb, dtype=np.float64) - 0.5) / SH_C0
+
+
+def eval_sh(sh: ArrayLike, directions: ArrayLike) -> np.ndarray:
+    r"""Colour of splats seen along unit ``directions`` (camera to splat), 3DGS's SH evaluation.
+
+    Parameters
+    ----------
+    sh : array_like, (N, K, 3)
+        Coefficients, K = 1, 4, 9 or 16 (degree 0..3), coefficient-major per channel.
+    directions : array_like, (N, 3)
+        Unit directions from the camera centre to each splat (world frame).
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) float32 colour :math:`\max(0, 0.5 + \sum Y_{lm} k_{lm})`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> sh = rgb_to_sh_dc([[0.2, 0.4, 0.9]])[:, None, :]
+    >>> eval_sh(sh, [[1.0, 0.0, 0.0]]).astype(float).round(6).tolist()
+    [[0.2, 0.4, 0.9]]
+    """
+    k = np.asarray(sh, dtype=np.float32)
+    d = np.asarray(directions, dtype=np.float32)
+    deg = sh_degree(k.shape[1])
+    res = SH_C0 * k[:, 0]
+    if deg > 0:
+        x, y, z = d[:, 0:1], d[:, 1:2], d[:, 2:3]
+        res = res - SH_C1 * y * k[:, 1] + SH_C1 * z * k[:, 2] - SH_C1 * x * k[:, 3]
+        if deg > 1:
+            xx, yy, zz = x * x, y * y, z * z
+            xy, yz, xz = x * y, y * z, x * z
+            res = (res + SH_C2[0] * xy * k[:, 4] + SH_C2[1] * yz * k[:, 5]
+                   + SH_C2[2] * (2.0 * zz - xx - yy) * k[:, 6] + SH_C2[3] * xz * k[:, 7]
+                   + SH_C2[4] * (xx - yy) * k[:, 8])
+            if deg > 2:
+                res = (res + SH_C3[0] * y * (3.0 * xx - yy) * k[:, 9]
+                       + SH_C3[1] * xy * z * k[:, 10]
+                       + SH_C3[2] * y * (4.0 * zz - xx - yy) * k[:, 11]
+                       + SH_C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy) * k[:, 12]
+                       + SH_C3[4] * x * (4.0 * zz - xx - yy) * k[:, 13]
+                       + SH_C3[5] * z * (xx - yy) * k[:, 14]
+                       + SH_C3[6] * x * (xx - 3.0 * yy) * k[:, 15])
+    return np.maximum(res + 0.5, 0.0).astype(np.float32)
+
+
+def quaternion_to_matrix(q: ArrayLike) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) ``(w, x, y, z)`` (3DGS order)."""
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    r = np.empty((q.shape[0], 3, 3))
+    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    r[:, 0, 1] = 2 * (x * y - w * z)
+    r[:, 0, 2] = 2 * (x * z + w * y)
+    r[:, 1, 0] = 2 * (x * y + w * z)
+    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    r[:, 1, 2] = 2 * (y * z - w * x)
+    r[:, 2, 0] = 2 * (x * z - w * y)
+    r[:, 2, 1] = 2 * (y * z + w * x)
+    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+def matrix_to_quaternion(m: ArrayLike) -> np.ndarray:
+    """Unit quaternions (N, 4) ``(w, x, y, z)`` of proper rotation matrices (N, 3, 3)
+    (Shepperd's method, the numerically stable branch per matrix)."""
+    m = np.asarray(m, dtype=np.float64)
+    n = m.shape[0]
+    q = np.empty((n, 4))
+    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    k = np.argmax(cand, axis=1)
+    for c in range(4):
+        s = k == c
+        if not s.any():
+            continue
+        a = m[s]
+        if c == 0:
+            t = np.sqrt(1.0 + tr[s]) * 2
+            q[s] = np.stack([0.25 * t, (a[:, 2, 1] - a[:, 1, 2]) / t, (a[:, 0, 2] - a[:, 2, 0]) / t,
+                             (a[:, 1, 0] - a[:, 0, 1]) / t], axis=1)
+        elif c == 1:
+            t = np.sqrt(1.0 + a[:, 0, 0] - a[:, 1, 1] - a[:, 2, 2]) * 2
+            q[s] = np.stack([(a[:, 2, 1] - a[:, 1, 2]) / t, 0.25 * t, (a[:, 0, 1] + a[:, 1, 0]) / t,
+                             (a[:, 0, 2] + a[:, 2, 0]) / t], axis=1)
+        elif c == 2:
+            t = np.sqrt(1.0 + a[:, 1, 1] - a[:, 0, 0] - a[:, 2, 2]) * 2
+            q[s] = np.stack([(a[:, 0, 2] - a[:, 2, 0]) / t, (a[:, 0, 1] + a[:, 1, 0]) / t, 0.25 * t,
+                             (a[:, 1, 2] + a[:, 2, 1]) / t], axis=1)
+        else:
+            t = np.sqrt(1.0 + a[:, 2, 2] - a[:, 0, 0] - a[:, 1, 1]) * 2
+            q[s] = np.stack([(a[:, 1, 0] - a[:, 0, 1]) / t, (a[:, 0, 2] + a[:, 2, 0]) / t,
+                             (a[:, 1, 2] + a[:, 2, 1]) / t, 0.25 * t], axis=1)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return q
+
+
+@dataclass(frozen=True)
+class Splats:
+    """A set of N 3-D Gaussian splats (world frame, metres; fogsim's x forward, y left, z up for
+    the procedural scenes, any right-handed frame for a ``.ply``).
+
+    Parameters
+    ----------
+    positions_m : (N, 3) float
+        Centres :math:`\\mu_i`.
+    scales : (N, 3) float
+        Standard deviations along the splat's own axes, metres (> 0; the ``.ply`` stores logs).
+    rotations : (N, 4) float
+        Quaternions ``(w, x, y, z)``; normalised here (a zero quaternion is an error).
+    opacity : (N,) float
+        In [0, 1] (the ``.ply`` stores logits).
+    sh : (N, K, 3) float
+        SH coefficients, K = 1, 4, 9 or 16 (:func:`eval_sh`).
+    labels : (N,) uint8 or None
+        Cityscapes label ids (optional).
+    color_space : {"srgb", "linear"}
+        What the SH colours mean: ``"srgb"`` display-encoded values in [0, 1] (what 3DGS learns
+        from photographs; decoded to linear light per splat before compositing), ``"linear"``
+        linear radiance (the procedural builds: exposed radiance, may exceed 1).
+    """
+
+    positions_m: np.ndarray
+    scales: np.ndarray
+    rotations: np.ndarray
+    opacity: np.ndarray
+    sh: np.ndarray
+    labels: np.ndarray | None = None
+    color_space: str = "srgb"
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        p = np.ascontiguousarray(self.positions_m, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise FogsimInputError(f"positions_m: expected an (N, 3) array, got shape {p.shape}")
+        n = p.shape[0]
+
+        def arr(name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
+            a = np.ascontiguousarray(getattr(self, name), dtype=dtype)
+            if a.shape != shape:
+                raise FogsimInputError(f"{name}: expected shape {shape}, got {a.shape}")
+            if dtype != np.uint8 and not np.isfinite(a).all():
+                raise FogsimInputError(f"{name}: contains NaN or infinite values")
+            return a
+
+        if not np.isfinite(p).all():
+            raise FogsimInputError("positions_m: contains NaN or infinite values")
+        s = arr("scales", (n, 3))
+        if (s <= 0).any():
+            raise FogsimInputError("scales: expected standard deviations > 0 m")
+        q = arr("rotations", (n, 4))
+        qn = np.linalg.norm(q, axis=1)
+        if (qn < 1e-12).any():
+            raise FogsimInputError(f"rotations: {int((qn < 1e-12).sum())} zero quaternions; "
+                                   "expected (w, x, y, z) rotations")
+        o = arr("opacity", (n,))
+        if (o < 0).any() or (o > 1).any():
+            raise FogsimInputError("opacity: expected values in [0, 1]")
+        sh = np.ascontiguousarray(self.sh, dtype=np.float32)
+        if sh.ndim != 3 or sh.shape[0] != n or sh.shape[2] != 3:
+            raise FogsimInputError(f"sh: expected an (N, K, 3) array with N={n}, got {sh.shape}")
+        sh_degree(sh.shape[1])
+        if not np.isfinite(sh).all():
+            raise FogsimInputError("sh: contains NaN or infinite values")
+        lab = None
+        if self.labels is not None:
+            lab = np.asarray(self.labels)
+            if lab.shape != (n,):
+                raise FogsimInputError(f"labels: expected shape ({n},), got {lab.shape}")
+            if lab.size and (lab.min() < 0 or lab.max() > 255):
+                raise FogsimInputError("labels: expected label ids in 0..255")
+            lab = np.ascontiguousarray(lab, dtype=np.uint8)
+        if self.color_space not in COLOR_SPACES:
+            raise FogsimInputError(f"color_space={self.color_space!r}: expected one of {COLOR_SPACES}")
+        object.__setattr__(self, "positions_m", p)
+        object.__setattr__(self, "scales", s)
+        object.__setattr__(self, "rotations", q / qn[:, None])
+        object.__setattr__(self, "opacity", o)
+        object.__setattr__(self, "sh", sh)
+        object.__setattr__(self, "labels", lab)
+
+    def __len__(self) -> int:
+        return int(self.positions_m.shape[0])
+
+    @property
+    def sh_degree(self) -> int:
+        """SH degree (0..3)."""
+        return sh_degree(self.sh.shape[1])
+
+    def colors(self, camera_center_m: ArrayLike) -> np.ndarray:
+        """(N, 3) float32 colours seen from ``camera_center_m`` (:func:`eval_sh`)."""
+        d = self.positions_m - np.asarray(camera_center_m, dtype=np.float64)
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        return eval_sh(self.sh, d)
+
+    def covariances(self) -> np.ndarray:
+        r"""(N, 3, 3) world covariances :math:`\Sigma = R S S^T R^T`."""
+        r = quaternion_to_matrix(self.rotations)
+        rs = r * self.scales[:, None, :]
+        return rs @ np.transpose(rs, (0, 2, 1))
+
+    def subset(self, index: ArrayLike) -> Splats:
+        """The splats selected by ``index`` (a boolean mask or indices)."""
+        i = np.asarray(index)
+        return replace(self, positions_m=self.positions_m[i], scales=self.scales[i],
+                       rotations=self.rotations[i], opacity=self.opacity[i], sh=self.sh[i],
+                       labels=None if self.labels is None else self.labels[i])
+
+    @staticmethod
+    def concatenate(parts: list[Splats]) -> Splats:
+        """One set of splats from several (same colour space and SH degree)."""
+        if not parts:
+            raise FogsimInputError("concatenate: expected at least one set of splats")
+        cs = {p.color_space for p in parts}
+        if len(cs) != 1:
+            raise FogsimInputError(f"concatenate: mixed colour spaces {sorted(cs)}")
+        k = max(p.sh.shape[1] for p in parts)
+        sh = [np.pad(p.sh, ((0, 0), (0, k - p.sh.shape[1]), (0, 0))) for p in parts]
+        labels = None
+        if all(p.labels is not None for p in parts):
+            labels = np.concatenate([p.labels for p in parts])
+        return Splats(np.concatenate([p.positions_m for p in parts]),
+                      np.concatenate([p.scales for p in parts]),
+                      np.concatenate([p.rotations for p in parts]),
+                      np.concatenate([p.opacity for p in parts]), np.concatenate(sh), labels,
+                      parts[0].color_space, dict(parts[0].meta))

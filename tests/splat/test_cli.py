@@ -1,0 +1,105 @@
+"""``fogsim splat`` end to end on a tiny scene, trajectories and the procedural build."""
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from fogsim.cli.main import main
+from fogsim.errors import FogsimInputError
+from fogsim.scene import CameraPose, generate_street_scene
+from fogsim.splat.build import splats_from_scene
+from fogsim.splat.ply import read_ply
+from fogsim.splat.trajectory import poses_from_json, straight_trajectory
+
+
+def test_cli_procedural_fog_end_to_end(tmp_path, capsys):
+    out = tmp_path / "out"
+    ply = tmp_path / "street.ply"
+    rc = main(["splat", "--procedural", "1", "--size", "96x48", "--frames", "3", "--step", "2",
+               "--mor", "80", "--height-fog", "10", "--write-ply", str(ply), "--depth-format", "png",
+               "--no-progress", "-o", str(out)])
+    assert rc == 0
+    recs = [json.loads(x) for x in (out / "manifest.jsonl").read_text().splitlines()]
+    assert [r["frame"] for r in recs] == [0, 1, 2]
+    assert recs[1]["pose"]["position_m"][0] - recs[0]["pose"]["position_m"][0] == pytest.approx(2.0)
+    assert recs[0]["medium"]["type"] == "ExponentialHeightFog"
+    for sub in ("frames", "clear", "labels"):
+        assert len(list((out / sub).glob("*.png"))) == 3
+    depth = np.asarray(Image.open(out / "depth" / "frame_0000.png"))
+    assert depth.dtype == np.uint16 and depth.max() > 0
+    gif = Image.open(out / "animation.gif")
+    assert gif.n_frames == 3
+    foggy = np.asarray(Image.open(out / "frames" / "frame_0000.png")).astype(float)
+    clear = np.asarray(Image.open(out / "clear" / "frame_0000.png")).astype(float)
+    assert foggy.std() < clear.std()  # fog lowers the contrast
+    s = read_ply(ply)
+    assert s.color_space == "linear" and s.labels is not None and len(s) == recs[0]["splats"]
+    # the exported splats, rendered from given poses
+    poses = tmp_path / "poses.json"
+    poses.write_text(json.dumps({"poses": [recs[0]["pose"], recs[2]["pose"]]}))
+    out2 = tmp_path / "out2"
+    assert main(["splat", str(ply), "--poses", str(poses), "--size", "96x48", "--no-gif",
+                 "--no-progress", "-o", str(out2)]) == 0
+    assert len((out2 / "manifest.jsonl").read_text().splitlines()) == 2
+    d = np.load(out2 / "depth" / "frame_0000.npy")
+    assert d.dtype == np.float32 and np.isfinite(d).mean() > 0.3
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--procedural", "0", "x.ply"], "one of them"),
+    ([], "one of them"),
+    (["missing.ply"], "no such PLY"),
+    (["--procedural", "0", "--height-fog", "5"], "density"),
+    (["--procedural", "0", "--poses", "nope.json"], "poses"),
+])
+def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, argv, match):
+    rc = main(["splat", *argv, "--size", "32x16", "--no-progress", "-o", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and match in err and err.count("\n") == 1
+
+
+def test_cli_corrupt_ply(tmp_path, capsys):
+    p = tmp_path / "bad.ply"
+    p.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty float x\n"
+                  b"end_header\n\x00\x00")
+    assert main(["splat", str(p), "--no-progress", "-o", str(tmp_path / "o")]) == 2
+    assert "bad.ply" in capsys.readouterr().err
+
+
+def test_cli_help():
+    with pytest.raises(SystemExit) as e:
+        main(["splat", "--help"])
+    assert e.value.code == 0
+
+
+def test_trajectory_and_poses_json(tmp_path):
+    ps = straight_trajectory(CameraPose((0, 0, 1.5), yaw_rad=np.pi / 2), 3, step_m=1.5)
+    np.testing.assert_allclose([p.position_m[1] for p in ps], [0.0, 1.5, 3.0], atol=1e-12)
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps([{"position_m": [1, 2, 3], "yaw_rad": 0.5}]))
+    assert poses_from_json(f)[0].yaw_rad == 0.5
+    f.write_text(json.dumps([{"position": [1, 2, 3]}]))
+    with pytest.raises(FogsimInputError, match="pose 0"):
+        poses_from_json(f)
+    f.write_text("{nope")
+    with pytest.raises(FogsimInputError, match="JSON"):
+        poses_from_json(f)
+
+
+def test_build_counts_labels_and_second_view():
+    scene = generate_street_scene(2)
+    one = splats_from_scene(scene, width=128, height=64, stride=2)
+    ref = one.reference(one.poses[0], width=64, height=32,
+                        intrinsics=one.intrinsics.scaled(0.5))
+    n_hits = int(np.isfinite(ref.distance_m).sum())
+    assert abs(len(one.splats) - n_hits) <= 0.05 * n_hits  # one splat per hit sample
+    assert set(np.unique(one.splats.labels)) <= set(np.unique(ref.label_ids)) | {0}
+    p0 = one.poses[0]
+    two = splats_from_scene(scene, [p0, CameraPose((p0.position_m[0] + 3, *p0.position_m[1:]))],
+                            width=128, height=64, stride=2)
+    added = len(two.splats) - len(one.splats)
+    assert 0 < added < 0.5 * len(one.splats)  # the second view adds what the first did not see
+    with pytest.raises(FogsimInputError, match="stride"):
+        splats_from_scene(scene, stride=0)

@@ -1,0 +1,171 @@
+"""fogsim.splat.fog: exact fog through splats (properties, Koschmieder, the ray caster) and the
+screen-space approximation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fogsim.camera.intrinsics import Intrinsics
+from fogsim.errors import FogsimInputError
+from fogsim.metrics.image import psnr
+from fogsim.physics import Fog
+from fogsim.physics.field import FogField
+from fogsim.physics.heterogeneous import ExponentialHeightFog
+from fogsim.physics.transmittance import transmittance
+from fogsim.scene import CameraPose
+from fogsim.splat.fog import render_fog
+from fogsim.splat.model import Splats, rgb_to_sh_dc
+from fogsim.splat.render import encode_srgb8, render_splats
+
+K = Intrinsics(fx=60.0, fy=60.0, cx=32.0, cy=16.0, width=65, height=33)
+POSE = CameraPose((0.0, 0.0, 1.5))
+A = np.array([0.7, 0.75, 0.8])
+
+
+def _disc(d, color=(0.9, 0.2, 0.1), opacity=1.0, size=40.0):
+    q = (math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)  # a disc in the plane x = d
+    return Splats([[d, 0.0, 1.5]], [[size, size, 0.01]], [q], [opacity],
+                  rgb_to_sh_dc([color])[:, None, :], None, "linear")
+
+
+def _media(scale=1.0):
+    box = ((-50.0, -60.0, 0.0), (150.0, 60.0, 40.0))
+    return [Fog.from_beta(0.02 * scale), ExponentialHeightFog(Fog.from_beta(0.05 * scale), 4.0),
+            FogField.from_function(Fog.from_beta(0.03 * scale), lambda x, y, z: 1.0 + 0.8 * np.sin(x / 7.0)
+                                   * np.exp(-z / 15.0), *box, shape=(20, 24, 40))]
+
+
+@pytest.mark.parametrize("medium", [Fog.clear(), ExponentialHeightFog(Fog.clear(), 5.0)]
+                         + [_media(1.0)[2].with_(density=np.zeros((20, 24, 40), np.float32))],
+                         ids=["fog", "height", "field"])
+def test_zero_density_is_the_clear_render_exactly(built, medium):
+    p = built.poses[0]
+    bg = built.background(p)
+    r = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg)
+    clear = render_splats(built.splats, built.intrinsics, p, background=bg)
+    np.testing.assert_array_equal(r.foggy_rgb_linear, clear.rgb_linear)
+    np.testing.assert_array_equal(r.rgb_linear, clear.rgb_linear)
+    np.testing.assert_array_equal(r.transmittance, 1.0)
+
+
+@pytest.mark.parametrize("d, mor", [(20.0, 50.0), (50.0, 50.0), (80.0, 300.0)])
+def test_opaque_splat_gives_koschmieder(d, mor):
+    """One disc at distance d (background = airlight): every pixel is c t + A (1 - t) of its
+    clear colour, t = exp(-beta D) on the pixel's own ray distance D = d / cos."""
+    fog = Fog.from_mor(mor)
+    s = _disc(d)
+    r = render_fog(s, fog, K, POSE, airlight=A, background=A)
+    dirs, _ = POSE.pixel_rays(K, 65, 33)
+    dist = d / dirs[..., 0]
+    t = transmittance(dist, fog.sigma_t_per_m)[..., None]
+    want = r.rgb_linear * t + A * (1 - t)
+    np.testing.assert_allclose(r.foggy_rgb_linear, want, rtol=2e-6, atol=2e-7)
+    c = r.alpha[16, 32]
+    assert c == pytest.approx(0.99)
+    assert r.transmittance[16, 32] == pytest.approx(0.99 * math.exp(-fog.sigma_t_per_m * d), rel=1e-6)
+    if d == mor:  # Koschmieder: at the MOR the contrast falls to 5 %
+        assert r.transmittance[16, 32] / c == pytest.approx(0.05, rel=1e-6)
+
+
+@pytest.mark.parametrize("kind", [0, 1, 2], ids=["fog", "height", "field"])
+def test_monotone_in_density(built, kind):
+    p = built.poses[0]
+    bg = built.background(p)
+    prev_t = prev_dev = None
+    for scale in (0.25, 0.5, 1.0, 2.0):
+        r = render_fog(built.splats, _media(scale)[kind], built.intrinsics, p, airlight=A, background=bg)
+        dev = np.abs(r.foggy_rgb_linear - A).sum(axis=-1)
+        if prev_t is not None:
+            assert (r.transmittance <= prev_t + 1e-6).all()
+            assert (r.transmittance < prev_t - 1e-4).mean() > 0.5
+            # closer to the airlight (everywhere but in pixels that mix colours on both sides of
+            # A, where the terms of sum_i w_i (c_i - A) exp(-tau_i) can cancel)
+            assert (dev <= prev_dev + 1e-5).mean() > 0.99
+            assert dev.mean() < prev_dev.mean()
+        prev_t, prev_dev = r.transmittance, dev
+
+
+def _ray_caster_fog(built, pose, medium):
+    ref = built.reference(pose)
+    bg = built.background(pose)
+    dirs, _ = pose.pixel_rays(built.intrinsics, built.intrinsics.width, built.intrinsics.height)
+    o = np.asarray(pose.position_m)
+    sky = ~np.isfinite(ref.distance_m)
+    t = np.exp(-medium.optical_depth_along(o, dirs, ref.distance_m))[..., None]
+    t_inf = np.exp(-medium.optical_depth_along(o, dirs, np.full(sky.shape, np.inf)))[..., None]
+    return np.where(sky[..., None], bg * t_inf + A * (1 - t_inf), ref.rgb_linear * t + A * (1 - t))
+
+
+# measured (256 x 128, stride 2): homogeneous MOR 300/100/30 m 26.5/32.4/43.3 dB, height fog
+# 33.7 dB; the clear view (no fog) is 18.9 dB: fog hides the splats' edge blur, so the bars rise
+@pytest.mark.parametrize("medium, bar", [(Fog.from_mor(300.0), 25.0), (Fog.from_mor(100.0), 30.5),
+                                         (Fog.from_mor(30.0), 41.0),
+                                         (ExponentialHeightFog(Fog.from_mor(50.0), 5.0), 31.5)],
+                         ids=["mor300", "mor100", "mor30", "height"])
+def test_exact_form_matches_ray_caster_fog(built, medium, bar):
+    p = built.poses[0]
+    r = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=built.background(p))
+    ref = _ray_caster_fog(built, p, medium)
+    assert psnr(encode_srgb8(r.foggy_rgb_linear), encode_srgb8(ref)) > bar
+
+
+def test_table_matches_direct_optical_depth(built):
+    """The tabulated tau of non-homogeneous media at the splats' distances vs the medium's own
+    optical_depth_along (one disc: the pixel transmittance is alpha F(d) + (1 - alpha) F(inf))."""
+    for medium in _media(1.0)[1:]:
+        s = _disc(60.0, size=40.0)
+        r = render_fog(s, medium, K, POSE, airlight=A, background=A)
+        dirs, _ = POSE.pixel_rays(K, 65, 33)
+        o = np.asarray(POSE.position_m)
+        f = np.exp(-medium.optical_depth_along(o, dirs, 60.0 / dirs[..., 0]))
+        f_inf = np.exp(-medium.optical_depth_along(o, dirs, np.full((33, 65), np.inf)))
+        want = r.alpha * f + (1 - r.alpha) * f_inf  # the disc, and the fog seen past its edge
+        np.testing.assert_allclose(r.transmittance, want, atol=1.5e-3)  # measured max 7e-4
+
+
+def test_angstrom_fog_is_bluer_and_greys_match():
+    s = _disc(60.0)
+    grey = render_fog(s, Fog.from_mor(80.0), K, POSE, airlight=1.0)
+    haze = render_fog(s, Fog.from_mor(80.0, angstrom_exponent=1.0), K, POSE, airlight=1.0)
+    g, h = grey.foggy_rgb_linear[16, 32], haze.foggy_rgb_linear[16, 32]
+    assert h[1] == pytest.approx(g[1], rel=1e-6)       # 550 nm is the reference wavelength
+    assert h[2] > g[2] and h[0] < g[0]                  # blue is extinguished more
+
+
+def test_screen_space_vs_exact():
+    """One opaque splat per pixel: the blend is nearly exact; semi-transparent splats and a
+    finite depth clamp against the sky are where it fails."""
+    fog = Fog.from_mor(200.0)
+    near, far = _disc(20.0, (0.9, 0.1, 0.1), 1.0, size=1.0), _disc(90.0, (0.1, 0.9, 0.1), 1.0)
+    for opacity, bar in ((1.0, 0.02), (0.5, 0.05)):
+        front = _disc(20.0, (0.9, 0.1, 0.1), opacity, size=1.0)
+        s = Splats.concatenate([front, far])
+        ex = render_fog(s, fog, K, POSE, airlight=A, background=A)
+        ss = render_fog(s, fog, K, POSE, airlight=A, background=A, method="screen_space")
+        err = np.abs(ex.foggy_rgb_linear - ss.foggy_rgb_linear).max()
+        if opacity == 1.0:
+            assert err > 0.0  # the disc's edge mixes two depths in one pixel
+            centre = np.abs(ex.foggy_rgb_linear[16, 32] - ss.foggy_rgb_linear[16, 32]).max()
+            assert centre < 0.02
+        else:
+            assert err > bar  # semi-transparent: one expected depth cannot attenuate both
+    # the sky: exact airlight; a 500 m clamp lets the sky through at MOR 2 km
+    thin = Fog.from_mor(2000.0)
+    bg = np.array([0.2, 0.3, 0.9])
+    ex = render_fog(near, thin, K, POSE, airlight=A, background=bg)
+    ss = render_fog(near, thin, K, POSE, airlight=A, background=bg, method="screen_space",
+                    max_distance_m=500.0)
+    np.testing.assert_allclose(ex.foggy_rgb_linear[0, 0], A, atol=1e-6)
+    assert np.abs(ss.foggy_rgb_linear[0, 0] - A).max() > 0.1
+    assert near is not None and far is not None
+
+
+def test_bad_fog_inputs(built):
+    p = built.poses[0]
+    with pytest.raises(FogsimInputError, match="method"):
+        render_fog(built.splats, Fog.from_mor(100.0), built.intrinsics, p, airlight=A, method="x")
+    with pytest.raises(FogsimInputError, match="airlight"):
+        render_fog(built.splats, Fog.from_mor(100.0), built.intrinsics, p, airlight=[1, 2])
+    with pytest.raises(FogsimInputError, match="medium"):
+        render_fog(built.splats, 0.01, built.intrinsics, p, airlight=A)
