@@ -67,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     from fogsim.physics.drift import (
         bev_picture,
         camera_renderer,
+        splat_renderer,
         lidar_renderer,
         path_tracer_renderer,
         render_sequence,
@@ -91,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     w = divergence_free_wind(field, wind, solid=solid, boundary="clamp")
     seq = FieldSequence(field, w, solid=solid, boundary="clamp", diffusion_m2_per_s=args.diffusion,
                         settling_m_per_s=settling, clock_s=0.5)
-    renderers = {"camera": camera_renderer(scene, W, H), "lidar": lidar_renderer(scene, seed=args.seed)}
+    renderers = {"camera": camera_renderer(scene, W, H), "lidar": lidar_renderer(scene, seed=args.seed),
+                 "splat": splat_renderer(scene, W, H)}
     if not args.no_path_tracer:
         try:
             import mitsuba  # noqa: F401
@@ -105,7 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     for frame, out in render_sequence(seq, times, renderers):
         cam = out["camera"].foggy
         bev = bev_picture(out["lidar"].points, out["lidar"].labels_out, extent_m=40.0, width=W, height=H)
-        row = [cam, bev]
+        from fogsim.splat.render import encode_srgb8
+
+        row = [cam, encode_srgb8(out["splat"].foggy_rgb_linear), bev]
         if "path traced" in out:
             import cv2
 
@@ -122,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         strip = np.concatenate([np.pad(im, ((0, 0), (0, 4), (0, 0))) for im in row], axis=1)
         rows.append(strip)
         tiles += row
-        caps += [f"t={t:g}s camera", f"t={t:g}s LiDAR BEV", f"t={t:g}s path traced"][:len(row)]
+        caps += [f"t={t:g}s camera", f"t={t:g}s splats", f"t={t:g}s LiDAR BEV", f"t={t:g}s path traced"][:len(row)]
         counts = out["lidar"].counts()
         records.append({"t_s": t, "mass_m3": round(seq.mass_m3(t), 3), "inflow_m3": round(seq.inflow_m3(t), 3),
                         "mean_transmittance": round(float(np.mean(out["camera"].transmittance)), 4),
@@ -130,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"frame {frame.index}: t = {t:g} s, mass {records[-1]['mass_m3']:.1f} m^3, "
               f"mean t {records[-1]['mean_transmittance']:.3f}, {time.perf_counter() - t0:.1f} s", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    ncol = 3 if "path traced" in renderers else 2
+    ncol = 4 if "path traced" in renderers else 3
     sheet = contact_sheet(tiles, caps, ncols=ncol, thumb_width=W)
     write_image(args.out / "drift_sequence.png", sheet)
     write_gif(args.out / "drift.gif", rows, duration_ms=400)
