@@ -19,7 +19,7 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 EULER_DIR = Path.home() / ".cache" / "fogsim-bench" / "euler-preprocess"
 EULER_VERSION = "3.17.0"
@@ -56,8 +56,8 @@ def main() -> None:
 
     cv2.setNumThreads(1)
     from fogsim.camera.camera_model import camera_preset, capture
-    from fogsim.camera.unprocess import unprocess_to_linear
     from fogsim.camera.isp import apply_ccm
+    from fogsim.camera.unprocess import unprocess_to_linear
 
     srgb = _frame()
     cams = ["ideal", "automotive", "cityscapes", "phone"]
@@ -85,11 +85,11 @@ def main() -> None:
         peer[0].apply_np(srgb, peer[1](rng=np.random.default_rng(0)))
     for rep in range(args.reps):
         for c in cams:
-            timed(c, lambda: capture(radiance[c], c, rep, luminance_scale_cd_m2=3000.0))
+            timed(c, lambda c=c, rep=rep: capture(radiance[c], c, rep, luminance_scale_cd_m2=3000.0))
         timed("unprocess (automotive ISP)", lambda: unprocess_to_linear(srgb, camera_preset("automotive").isp))
         if peer:
             timed("euler-preprocess capture ('camera' preset)",
-                  lambda: peer[0].apply_np(srgb, peer[1](rng=np.random.default_rng(rep))))
+                  lambda rep=rep: peer[0].apply_np(srgb, peer[1](rng=np.random.default_rng(rep))))
     try:
         cpu_name = [ln.split(":", 1)[1].strip() for ln in subprocess.run(
             ["lscpu"], capture_output=True, text=True).stdout.splitlines() if ln.startswith("Model name")][0]

@@ -35,7 +35,12 @@ import numpy as np
 from fogsim._lazy_jit import LazyKernels
 from fogsim.camera.isp import ISPParams, invert_ccm, process
 from fogsim.camera.optics import OpticsParams, _optics
-from fogsim.camera.sensor import SensorParams, capture_raw, sensor_exposure_lux_s, sensor_preset
+from fogsim.camera.sensor import (
+    SensorParams,
+    capture_raw,
+    sensor_exposure_lux_s,
+    sensor_preset,
+)
 from fogsim.errors import FogsimInputError
 
 #: Luminance of relative radiance 1.0 when nothing says otherwise: a white surface in overcast
@@ -167,7 +172,7 @@ def _response_kernel(rad, m, tile, out):  # pragma: no cover - numba
                 v = row[x, 0] * a0 + row[x, 1] * a1 + row[x, 2] * a2
             else:
                 v = row[x, 0] * b0 + row[x, 1] * b1 + row[x, 2] * b2
-            dst[x] = v if v > np.float32(0.0) else np.float32(0.0)
+            dst[x] = max(np.float32(0.0), v)
 
 
 @kernels.register(error_model="numpy")
@@ -186,7 +191,7 @@ def _response_planar_kernel(r, g, b, m, tile, out):  # pragma: no cover - numba
                 v = rr[x] * a0 + gg[x] * a1 + bb[x] * a2
             else:
                 v = rr[x] * b0 + gg[x] * b1 + bb[x] * b2
-            dst[x] = v if v > np.float32(0.0) else np.float32(0.0)
+            dst[x] = max(np.float32(0.0), v)
 
 
 def _camera_response(radiance_cd_m2: np.ndarray | tuple[np.ndarray, ...], isp: ISPParams,

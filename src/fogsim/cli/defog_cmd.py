@@ -166,7 +166,13 @@ def _single(args: argparse.Namespace) -> list:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from fogsim.estimate.defog import defog, fit_medium, refog, view_airlight, view_transmittance
+    from fogsim.estimate.defog import (
+        defog,
+        fit_medium,
+        refog,
+        view_airlight,
+        view_transmittance,
+    )
     from fogsim.io.atomic import atomic_write_text, check_output_folder, protect_inputs
     from fogsim.io.images import write_image
     from fogsim.physics.color import linear_to_srgb

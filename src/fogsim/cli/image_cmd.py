@@ -271,14 +271,31 @@ def _check_options(args: argparse.Namespace) -> None:
         raise FogsimInputError("--refine dbf needs --instance-ids PATH (Cityscapes gtFine_instanceIds PNG)")
 
 
+def fog_config_from_args(args: argparse.Namespace, airlight_rgb):
+    """The image plan's config (mode, refinement, airlight, night) and the given lights of a
+    parsed ``fogsim image`` command line: one definition for the command and for ``fogsim view``."""
+    from fogsim.image.pipeline import FOGGY_CITYSCAPES, PHYSICAL
+
+    base = FOGGY_CITYSCAPES if args.mode == "reference" else PHYSICAL
+    config = base.with_(**({"refine": args.refine} if args.refine and args.refine != base.refine else {}))
+    config = config.with_(airlight=airlight_rgb, name=config.name)
+    lights = None
+    if args.night or args.lights:
+        from fogsim.image.night import NightConfig
+
+        if args.mode == "reference":
+            raise FogsimInputError("--night/--lights: the night model is linear light; use --mode physical")
+        config = config.with_(night=NightConfig(white_nits=args.white_nits), name="night")
+        if args.lights:
+            from fogsim.image.lights import read_lights_json
+
+            lights = read_lights_json(args.lights)
+    return config, lights
+
+
 def run(args: argparse.Namespace) -> int:
     from fogsim.image.airlight import estimate_airlight
-    from fogsim.image.pipeline import (
-        FOGGY_CITYSCAPES,
-        PHYSICAL,
-        ImageGeometry,
-        fog_image,
-    )
+    from fogsim.image.pipeline import ImageGeometry, fog_image
     from fogsim.io.images import read_rgb, write_image, write_npy
 
     media = media_from_args(args)
@@ -290,27 +307,15 @@ def run(args: argparse.Namespace) -> int:
                         camera_height_m=args.camera_height, camera_pitch_rad=args.pitch)
     airlight = "reference" if args.airlight == "auto" else args.airlight
     L = estimate_airlight(rgb, airlight)  # once for all densities
-    base = FOGGY_CITYSCAPES if args.mode == "reference" else PHYSICAL
-    config = base.with_(**({"refine": args.refine} if args.refine and args.refine != base.refine else {}))
-    config = config.with_(airlight=L, name=config.name)
-    lights = light_labels = None
-    if args.night or args.lights:
-        from fogsim.image.night import NightConfig
+    config, lights = fog_config_from_args(args, L)
+    light_labels = None
+    if (args.night or args.lights) and args.light_labels:
+        from fogsim.io.images import read_image_raw
 
-        if args.mode == "reference":
-            raise FogsimInputError("--night/--lights: the night model is linear light; use --mode physical")
-        config = config.with_(night=NightConfig(white_nits=args.white_nits), name="night")
-        if args.lights:
-            from fogsim.image.lights import read_lights_json
-
-            lights = read_lights_json(args.lights)
-        if args.light_labels:
-            from fogsim.io.images import read_image_raw
-
-            light_labels = read_image_raw(args.light_labels, "light labels")
-            if light_labels.shape[:2] != rgb.shape[:2]:
-                raise FogsimInputError(f"--light-labels {args.light_labels}: expected a grey "
-                                       f"{rgb.shape[1]}x{rgb.shape[0]} PNG, got shape {light_labels.shape}")
+        light_labels = read_image_raw(args.light_labels, "light labels")
+        if light_labels.shape[:2] != rgb.shape[:2]:
+            raise FogsimInputError(f"--light-labels {args.light_labels}: expected a grey "
+                                   f"{rgb.shape[1]}x{rgb.shape[0]} PNG, got shape {light_labels.shape}")
     instance_ids = None
     if args.instance_ids:
         from fogsim.io.images import read_image_raw

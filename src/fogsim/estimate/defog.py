@@ -577,7 +577,7 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                      (float(a_obs[0]), float(a_obs[1]), float(a_obs[2])), P, int(c["seen"].sum()),
                      float(np.sqrt(np.mean(sol.fun ** 2))), float(np.median(ratio)), "multi_view",
                      {"views": len(vs), "optimizer_status": int(sol.status),
-                      "points_rejected": int((~keep).sum()), "points_tried": int(len(keep)),
+                      "points_rejected": int((~keep).sum()), "points_tried": len(keep),
                       "airlight_model": airlight_model, "airlight_coefficients": a.tolist()})
 
 

@@ -239,10 +239,10 @@ __all__ = [
     "Renderer",
     "bev_picture",
     "camera_renderer",
-    "splat_renderer",
     "lidar_renderer",
     "lidar_sensor_to_world",
     "path_tracer_renderer",
     "render_sequence",
     "solid_from_scene",
+    "splat_renderer",
 ]

@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from fogsim.errors import FogsimInputError
 from fogsim.view.params import BadParameter, choice, flag, integer, number, number_text
 from fogsim.view.paths import FileIndex, resolve_under
 
@@ -351,9 +350,9 @@ class FrameViewer:
         """``fogsim image``'s run (fogsim.cli.image_cmd.run) for one medium, with the frame and
         its airlight from the cache."""
         from fogsim.cli.common import media_from_args
-        from fogsim.cli.image_cmd import _check_options
+        from fogsim.cli.image_cmd import _check_options, fog_config_from_args
         from fogsim.image.airlight import estimate_airlight
-        from fogsim.image.pipeline import FOGGY_CITYSCAPES, PHYSICAL, ImageGeometry, fog_image
+        from fogsim.image.pipeline import ImageGeometry, fog_image
 
         media = media_from_args(args)
         _check_options(args)
@@ -363,21 +362,7 @@ class FrameViewer:
         airlight = "reference" if args.airlight == "auto" else args.airlight
         if airlight not in fr.airlight:
             fr.airlight[airlight] = estimate_airlight(fr.rgb, airlight)
-        L = fr.airlight[airlight]
-        base = FOGGY_CITYSCAPES if args.mode == "reference" else PHYSICAL
-        config = base.with_(**({"refine": args.refine} if args.refine and args.refine != base.refine else {}))
-        config = config.with_(airlight=L, name=config.name)
-        lights = None
-        if args.night or args.lights:
-            from fogsim.image.night import NightConfig
-
-            if args.mode == "reference":
-                raise FogsimInputError("--night/--lights: the night model is linear light; use --mode physical")
-            config = config.with_(night=NightConfig(white_nits=args.white_nits), name="night")
-            if args.lights:
-                from fogsim.image.lights import read_lights_json
-
-                lights = read_lights_json(args.lights)
+        config, lights = fog_config_from_args(args, fr.airlight[airlight])
         return fog_image(fr.rgb, geo, media[0], config, lights=lights)
 
     def picture(self, q, what: str) -> np.ndarray:
