@@ -1,0 +1,459 @@
+r"""Learned fog translation with a physically structured output (images without depth).
+
+A small U-Net (:data:`WIDTHS`, about 0.39 M parameters) looks at a clear sRGB image alone and,
+for a requested density (MOR :math:`V` in metres, :math:`\beta = -\ln(0.05)/V`,
+:func:`fogsim.physics.visibility.mor_to_extinction`, given to the network as the normalised
+log-extinction :func:`beta_feature` through FiLM), predicts
+
+* a per-pixel ray distance :math:`d` (metres; a sigmoid in log-distance between
+  :data:`DISTANCE_BOUNDS_M`), from image features that do **not** see the density;
+* a global airlight :math:`L` (linear RGB in [0, 1]; a pooled head that sees the density);
+* a residual :math:`r = r_{max} \tanh(h)\,(1 - t)` in linear light, :math:`r_{max}` =
+  :data:`RESIDUAL_MAX` = 0.05,
+
+composed in **linear light** (IEC 61966-2-1 decoding of the clear image :math:`R`,
+:func:`fogsim.torch.functional.srgb_to_linear`) by the scattering model
+(``docs/physics.md#atmospheric-scattering-model-koschmieder``)
+
+.. math:: I = t R + (1 - t) L + r, \qquad t = e^{-\beta d}.
+
+So the output obeys Koschmieder's model up to :math:`|r| \le 0.05`; zero density gives
+:math:`t = 1`, :math:`r = 0` and :math:`I = R` exactly; a denser request lowers :math:`t` at every
+pixel (:math:`d` does not depend on :math:`\beta`); and the inverse is analytic
+(:func:`defog_with`): :math:`R = (I - (1 - t) L - r) / t`.
+
+:func:`build_translator` ``("baseline")`` is the unstructured comparison: the same backbone and
+conditioned head predicting the foggy sRGB image directly (a sigmoid). Training
+(``scripts/train_fog_translator.py``) and held-out evidence: ``docs/learned_fog.md``.
+
+torch is imported only when a network is built or run (``pip install 'fogsim[learn]'``); without
+it :class:`~fogsim.errors.FogsimDependencyError`.
+
+>>> from fogsim.learn import translate                       # doctest: +SKIP
+>>> res = translate(clear_uint8, mor_m=100.0)                # doctest: +SKIP
+>>> res.foggy.shape, res.distance_m.shape                    # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fogsim.errors import FogsimDependencyError, FogsimInputError
+
+#: Channels of the U-Net levels (3 max-pools: image sides are padded to multiples of 8).
+WIDTHS = (16, 32, 64, 96)
+#: Width of the density embedding (FiLM and airlight heads).
+COND_DIM = 32
+#: Bound of the residual in linear light (times 1 - t, so 0 at zero density).
+RESIDUAL_MAX = 0.05
+#: Range of the predicted ray distance (m); the upper bound stands for the sky.
+DISTANCE_BOUNDS_M = (0.5, 3000.0)
+#: Initial distance of the untrained distance head (m).
+DISTANCE_INIT_M = 40.0
+#: MOR range of the training data (m); the density feature is -1 .. 1 over it.
+MOR_RANGE_M = (30.0, 1000.0)
+#: Working width of the shipped weights (px): inputs are resized to it, the fog parameters
+#: upsampled back (:func:`translate`).
+WORK_WIDTH = 96
+#: Multiple that the working size is rounded to (2 ** number of max-pools).
+SIZE_MULTIPLE = 2 ** (len(WIDTHS) - 1)
+#: The shipped weights (package data).
+WEIGHTS_DIR = Path(__file__).with_name("weights")
+DEFAULT_WEIGHTS = WEIGHTS_DIR / "translator_structured.npz"
+BASELINE_WEIGHTS = WEIGHTS_DIR / "translator_baseline.npz"
+KINDS = ("structured", "baseline")
+
+
+def _torch():
+    """torch, or a one-line :class:`FogsimDependencyError` saying what to install."""
+    try:
+        import torch
+    except ImportError:
+        raise FogsimDependencyError("fogsim.learn needs PyTorch: pip install 'fogsim[learn]' "
+                                    "(or pip install torch)") from None
+    return torch
+
+
+def _beta_bounds() -> tuple[float, float]:
+    from fogsim.physics.visibility import mor_to_extinction
+
+    return float(mor_to_extinction(MOR_RANGE_M[1])), float(mor_to_extinction(MOR_RANGE_M[0]))
+
+
+def beta_feature(beta_per_m):
+    r"""Normalised log-extinction, the network's density input.
+
+    .. math:: z = \frac{2 \ln \beta - \ln\beta_{lo} - \ln\beta_{hi}}{\ln\beta_{hi} - \ln\beta_{lo}}
+
+    with :math:`\beta_{lo}, \beta_{hi}` the extinctions of :data:`MOR_RANGE_M` (so :math:`z`
+    runs from -1 to 1 over the training range). :math:`\beta` is floored at
+    :math:`10^{-3}\beta_{lo}` (zero density is finite here; its output is :math:`I = R` whatever
+    :math:`z`).
+
+    Parameters
+    ----------
+    beta_per_m : Tensor (B,)
+        Extinction (1/m), >= 0.
+
+    Returns
+    -------
+    Tensor (B,), the dtype of ``beta_per_m``
+    """
+    torch = _torch()
+    lo, hi = math.log(_beta_bounds()[0]), math.log(_beta_bounds()[1])
+    b = torch.clamp(beta_per_m, min=1e-3 * math.exp(lo))
+    return (2.0 * torch.log(b) - lo - hi) / (hi - lo)
+
+
+def distance_from_raw(raw):
+    r"""Ray distance (m) of the distance head's raw output ``raw`` (B, 1, H, W):
+    :math:`d = \exp(\ln d_{lo} + (\ln d_{hi} - \ln d_{lo})\,\sigma(\mathrm{raw}))`,
+    :data:`DISTANCE_BOUNDS_M`."""
+    torch = _torch()
+    lo, hi = (math.log(v) for v in DISTANCE_BOUNDS_M)
+    return torch.exp(lo + (hi - lo) * torch.sigmoid(raw))
+
+
+@dataclass(frozen=True)
+class TranslationOutputs:
+    """What the structured translator predicts for a batch, all in linear light (torch tensors).
+
+    Attributes
+    ----------
+    clear_linear : Tensor (B, 3, H, W)
+        The clear image :math:`R`, sRGB-decoded.
+    distance_m : Tensor (B, 1, H, W)
+        Predicted ray distance :math:`d` (m).
+    beta_per_m : Tensor (B,)
+        Requested extinction (1/m).
+    transmittance : Tensor (B, 1, H, W)
+        :math:`t = e^{-\\beta d}`.
+    airlight_linear : Tensor (B, 3)
+        Airlight :math:`L`, linear RGB in [0, 1].
+    residual : Tensor (B, 3, H, W)
+        :math:`r`, :math:`|r| \\le` :data:`RESIDUAL_MAX` :math:`(1 - t)`.
+    foggy_linear : Tensor (B, 3, H, W)
+        :math:`I = tR + (1-t)L + r` (not clipped).
+    """
+
+    clear_linear: Any
+    distance_m: Any
+    beta_per_m: Any
+    transmittance: Any
+    airlight_linear: Any
+    residual: Any
+    foggy_linear: Any
+
+    @property
+    def foggy_srgb(self):
+        """The foggy image sRGB-encoded, clipped to [0, 1] (B, 3, H, W)."""
+        from fogsim.torch.functional import linear_to_srgb
+
+        return linear_to_srgb(self.foggy_linear)
+
+
+def compose_translation(clear_linear, distance_m, airlight_linear, residual_raw,
+                        beta_per_m) -> TranslationOutputs:
+    r"""The structured output: :math:`I = tR + (1-t)L + r` in linear light.
+
+    .. math:: t = e^{-\beta d}, \qquad r = r_{max} \tanh(h) (1 - t)
+
+    (Beer-Lambert and the single-scattering airlight of homogeneous fog,
+    ``docs/physics.md#atmospheric-scattering-model-koschmieder``; :math:`r_{max}` =
+    :data:`RESIDUAL_MAX`). The residual vanishes with the fog: zero density gives
+    :math:`I = R` exactly.
+
+    Parameters
+    ----------
+    clear_linear : Tensor (B, 3, H, W)
+        :math:`R`, linear light.
+    distance_m : Tensor (B, 1, H, W)
+        :math:`d` (m).
+    airlight_linear : Tensor (B, 3)
+        :math:`L`, linear light.
+    residual_raw : Tensor (B, 3, H, W)
+        :math:`h`, unbounded.
+    beta_per_m : Tensor (B,)
+        :math:`\beta` (1/m).
+
+    Returns
+    -------
+    TranslationOutputs
+    """
+    torch = _torch()
+    from fogsim.torch.functional import transmittance
+
+    t = transmittance(distance_m, beta_per_m)
+    L = airlight_linear[..., None, None]
+    r = RESIDUAL_MAX * torch.tanh(residual_raw) * (1.0 - t)
+    foggy = t * clear_linear + (1.0 - t) * L + r
+    return TranslationOutputs(clear_linear, distance_m, beta_per_m, t, airlight_linear, r, foggy)
+
+
+def defog_with(outputs: TranslationOutputs, foggy_linear=None, *, min_transmittance: float = 1e-6):
+    r"""The analytic inverse of :func:`compose_translation`: :math:`R = (I - (1-t)L - r)/t`.
+
+    Parameters
+    ----------
+    outputs : TranslationOutputs
+        The translation (its transmittance, airlight and residual).
+    foggy_linear : Tensor (B, 3, H, W), optional
+        The foggy image to invert, linear light (default ``outputs.foggy_linear``: gives back
+        ``outputs.clear_linear`` to rounding); e.g. the 8-bit output decoded again.
+    min_transmittance : float
+        :math:`t` is floored here in the division (pixels at :math:`t \approx 0`, the sky in dense
+        fog, keep nothing of :math:`R`).
+
+    Returns
+    -------
+    Tensor (B, 3, H, W)
+        The clear image in linear light.
+    """
+    torch = _torch()
+    I = outputs.foggy_linear if foggy_linear is None else foggy_linear
+    t = outputs.transmittance
+    L = outputs.airlight_linear[..., None, None]
+    return (I - (1.0 - t) * L - outputs.residual) / torch.clamp(t, min=min_transmittance)
+
+
+# -- networks ---------------------------------------------------------------------------------
+
+def build_translator(kind: str = "structured", widths: tuple[int, ...] = WIDTHS,
+                     cond_dim: int = COND_DIM):
+    """A fresh (randomly initialised, from torch's global generator) translator module.
+
+    ``kind="structured"``: ``forward(clear_srgb, z)`` returns the raw log-distance, the airlight
+    and the raw residual (use :func:`run_structured` for :class:`TranslationOutputs`);
+    ``kind="baseline"``: the foggy sRGB image. ``z`` is :func:`beta_feature`.
+    """
+    _torch()
+    from fogsim.learn import _nets
+
+    if kind not in KINDS:
+        raise FogsimInputError(f"kind={kind!r}: expected one of {', '.join(KINDS)}")
+    widths = tuple(int(w) for w in widths)
+    if len(widths) < 2 or any(w < 1 for w in widths):
+        raise FogsimInputError(f"widths={widths!r}: expected >= 2 positive channel counts")
+    if kind == "baseline":
+        return _nets.BaselineTranslator(widths, int(cond_dim))
+    return _nets.StructuredTranslator(widths, int(cond_dim),
+                                      tuple(math.log(v) for v in DISTANCE_BOUNDS_M),
+                                      math.log(DISTANCE_INIT_M))
+
+
+def size_multiple(model) -> int:
+    """Image sides the model needs to be a multiple of (2 ** number of max-pools)."""
+    return 2 ** (len(model.backbone.widths) - 1)
+
+
+def run_structured(model, clear_srgb, beta_per_m) -> TranslationOutputs:
+    """Run the structured translator on a batch: sRGB (B, 3, H, W) in [0, 1], extinction (B,)
+    (1/m); H, W multiples of :func:`size_multiple`."""
+    from fogsim.torch.functional import srgb_to_linear
+
+    raw_d, airlight, raw_r = model(clear_srgb, beta_feature(beta_per_m))
+    return compose_translation(srgb_to_linear(clear_srgb), distance_from_raw(raw_d), airlight,
+                               raw_r, beta_per_m)
+
+
+def run_model(model, clear_srgb, beta_per_m):
+    """The foggy sRGB batch (B, 3, H, W) of either kind of translator."""
+    if model.kind == "structured":
+        return run_structured(model, clear_srgb, beta_per_m).foggy_srgb
+    return model(clear_srgb, beta_feature(beta_per_m))
+
+
+def parameter_count(model) -> int:
+    return int(sum(p.numel() for p in model.parameters()))
+
+
+def save_translator(model, path: str | Path, metadata: dict | None = None,
+                    dtype: str = "float16") -> Path:
+    """Write ``model``'s weights to a compressed ``.npz`` (atomically): the ``state_dict`` in
+    ``dtype`` (float16 keeps the shipped files small) and a ``__meta__`` JSON record of the
+    architecture (kind, widths, cond_dim) plus ``metadata``."""
+    from fogsim.io.atomic import atomic_path
+
+    arrays = {k: v.detach().cpu().numpy().astype(dtype) for k, v in model.state_dict().items()}
+    meta = {"kind": model.kind, "widths": list(model.backbone.widths),
+            "cond_dim": int(model.cond.net[0].out_features), **(metadata or {})}
+    arrays["__meta__"] = np.array(json.dumps(meta))
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+    return path
+
+
+def weights_metadata(path: str | Path | None = None) -> dict:
+    """The ``__meta__`` record of a weights file (default the shipped structured weights)."""
+    p = Path(path) if path is not None else DEFAULT_WEIGHTS
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return json.loads(str(z["__meta__"]))
+    except FileNotFoundError:
+        raise FogsimInputError(f"{p}: weights file not found") from None
+    except (OSError, ValueError, KeyError) as exc:
+        raise FogsimInputError(f"{p}: not a fogsim translator weights file ({type(exc).__name__})") from None
+
+
+@functools.lru_cache(maxsize=4)
+def _load_cached(path: str, mtime_ns: int):
+    torch = _torch()
+    meta = weights_metadata(path)
+    try:
+        kind, widths, cond_dim = meta["kind"], tuple(meta["widths"]), int(meta["cond_dim"])
+    except (KeyError, TypeError, ValueError):
+        raise FogsimInputError(f"{path}: weights file without its architecture record") from None
+    model = build_translator(kind, widths, cond_dim)
+    with np.load(path, allow_pickle=False) as z:
+        state = {k: torch.from_numpy(z[k].astype(np.float32)) for k in z.files if k != "__meta__"}
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise FogsimInputError(f"{path}: weights do not fit the {kind} translator "
+                               f"({' '.join(str(exc).split())[:160]})") from None
+    model.eval()
+    return model
+
+
+def load_translator(weights: str | Path | None = None):
+    """The translator of a weights file (default :data:`DEFAULT_WEIGHTS`), in eval mode; cached
+    per file and modification time."""
+    _torch()
+    p = Path(weights) if weights is not None else DEFAULT_WEIGHTS
+    if not p.is_file():
+        raise FogsimInputError(f"{p}: weights file not found"
+                               + (" (rebuild: see docs/learned_fog.md)" if weights is None else ""))
+    return _load_cached(str(p.resolve()), p.stat().st_mtime_ns)
+
+
+# -- images -------------------------------------------------------------------------------------
+
+def working_size(height: int, width: int, work_width: int = WORK_WIDTH,
+                 multiple: int = SIZE_MULTIPLE) -> tuple[int, int]:
+    """(h, w) the network runs at: width ``work_width`` (rounded to ``multiple``), the height
+    keeping the aspect ratio, rounded to ``multiple`` (at least ``multiple``)."""
+    w = max(multiple, int(round(work_width / multiple)) * multiple)
+    h = max(multiple, int(round(height * w / width / multiple)) * multiple)
+    return h, w
+
+
+@dataclass(frozen=True)
+class Translation:
+    """A translated image (numpy, the input's resolution).
+
+    Attributes
+    ----------
+    foggy : ndarray (H, W, 3) uint8
+        The foggy image, sRGB.
+    distance_m, transmittance : ndarray (H, W) float32 or None
+        Predicted ray distance (m) and :math:`t = e^{-\\beta d}` (None for the baseline).
+    airlight_linear : ndarray (3,) or None
+        Predicted airlight, linear RGB.
+    mor_m, beta_per_m : float
+    kind : str
+        ``"structured"`` or ``"baseline"``.
+    working_size : tuple of int
+        (h, w) the network ran at.
+    """
+
+    foggy: np.ndarray
+    distance_m: np.ndarray | None
+    transmittance: np.ndarray | None
+    airlight_linear: np.ndarray | None
+    mor_m: float
+    beta_per_m: float
+    kind: str
+    working_size: tuple[int, int]
+
+
+def _check_image(image: Any) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise FogsimInputError(f"image: expected an (H, W, 3) uint8 sRGB image, got "
+                               f"{img.dtype} {img.shape}")
+    if img.shape[0] < 2 or img.shape[1] < 2:
+        raise FogsimInputError(f"image: {img.shape[1]}x{img.shape[0]} px is too small (>= 2x2)")
+    return img
+
+
+def translate(image: Any, mor_m: float, *, weights: str | Path | None = None, model: Any = None,
+              work_width: int | None = None) -> Translation:
+    r"""Fog a clear image without depth with a learned translator.
+
+    The image is resized (area) to the working size (:func:`working_size`, width
+    :data:`WORK_WIDTH` unless the weights record another), the network predicts the fog
+    parameters there; for the structured translator the log-distance and the raw residual are
+    upsampled bilinearly to the input's resolution and composed there with the original pixels
+    (:func:`compose_translation`, 8-bit output: the nearest sRGB code of the linear value), so
+    the output keeps the input's detail. The baseline's foggy image is upsampled as it is.
+
+    Parameters
+    ----------
+    image : ndarray (H, W, 3) uint8
+        Clear image, sRGB.
+    mor_m : float
+        Requested meteorological optical range (m, > 0); :math:`\beta = -\ln 0.05 / V`.
+    weights : path, optional
+        A ``.npz`` of ``scripts/train_fog_translator.py`` (default :data:`DEFAULT_WEIGHTS`).
+    model : torch.nn.Module, optional
+        A translator instead of ``weights`` (e.g. :func:`build_translator`).
+    work_width : int, optional
+        Override the working width (px).
+
+    Returns
+    -------
+    Translation
+    """
+    torch = _torch()
+    import cv2
+
+    from fogsim.physics.visibility import mor_to_extinction
+    from fogsim.torch.functional import decode_srgb_u8, linear_to_srgb_u8
+
+    img = _check_image(image)
+    if not (isinstance(mor_m, (int, float, np.floating, np.integer)) and math.isfinite(mor_m)
+            and mor_m > 0):
+        raise FogsimInputError(f"mor_m={mor_m!r}: expected a visibility > 0 m")
+    beta = float(mor_to_extinction(float(mor_m)))
+    meta = {}
+    if model is None:
+        model = load_translator(weights)
+        meta = weights_metadata(weights) if weights is not None or DEFAULT_WEIGHTS.is_file() else {}
+    ww = int(work_width or meta.get("work_width", WORK_WIDTH))
+    if ww < 2:
+        raise FogsimInputError(f"work_width={ww!r}: expected >= 2 px")
+    H, W = img.shape[:2]
+    h, w = working_size(H, W, ww, size_multiple(model))
+    small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    x = torch.from_numpy(np.ascontiguousarray(small.transpose(2, 0, 1))[None]).float() / 255.0
+    b = torch.tensor([beta], dtype=torch.float32)
+    with torch.no_grad():
+        if model.kind == "baseline":
+            out = model(x, beta_feature(b))[0].numpy().transpose(1, 2, 0)
+            up = cv2.resize(out.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
+            foggy = np.clip(np.floor(up * 255.0 + 0.5), 0, 255).astype(np.uint8)
+            return Translation(foggy, None, None, None, float(mor_m), beta, "baseline", (h, w))
+        raw_d, airlight, raw_r = model(x, beta_feature(b))
+        lo, hi = (math.log(v) for v in DISTANCE_BOUNDS_M)
+        log_d = (lo + (hi - lo) * torch.sigmoid(raw_d))[0, 0].numpy()
+        log_d_up = cv2.resize(log_d.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
+        r_up = cv2.resize(raw_r[0].numpy().transpose(1, 2, 0).astype(np.float32), (W, H),
+                          interpolation=cv2.INTER_LINEAR)
+        clear_lin = decode_srgb_u8(torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))[None],
+                                   torch.float32)
+        d = torch.from_numpy(np.exp(log_d_up))[None, None]
+        res = compose_translation(clear_lin, d, airlight,
+                                  torch.from_numpy(np.ascontiguousarray(r_up.transpose(2, 0, 1)))[None], b)
+        foggy = linear_to_srgb_u8(res.foggy_linear)[0].numpy().transpose(1, 2, 0)
+    return Translation(np.ascontiguousarray(foggy), d[0, 0].numpy().astype(np.float32),
+                       res.transmittance[0, 0].numpy().astype(np.float32),
+                       airlight[0].numpy().astype(np.float64), float(mor_m), beta, "structured", (h, w))
