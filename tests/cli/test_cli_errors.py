@@ -95,8 +95,8 @@ def test_every_command_takes_dash_o():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     for name, sp in sub.choices.items():
-        if name in ("lidar-power", "completion"):
-            continue  # writes only --plot / prints a script
+        if name in ("lidar-power", "completion", "view"):
+            continue  # writes only --plot / prints a script / serves pages, writes nothing
         opts = {o for a in sp._actions for o in a.option_strings}
         assert {"-o", "--output"} <= opts, name
 

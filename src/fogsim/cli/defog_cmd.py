@@ -12,10 +12,10 @@ from fogsim.cli.common import add_depth_arguments, positive_float
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
-  fogsim defog --sequence seq.json --out defogged/                 # homogeneous fog, every frame
-  fogsim defog --sequence seq.json --medium height --mor-out 300 --mor-out 1000 --out defogged/
+  fogsim defog --sequence seq.json -o defogged/                 # homogeneous fog, every frame
+  fogsim defog --sequence seq.json --medium height --mor-out 300 --mor-out 1000 -o defogged/
   fogsim defog foggy.png --depth dist.npy --depth-kind distance --intrinsics 1000,1000,512,256 \\
-      --out defogged/ --json
+      -o defogged/ --json
 
 seq.json (paths relative to the file):
   {"intrinsics": {"fx": 256, "fy": 256, "cx": 128, "cy": 64},
@@ -62,7 +62,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="smallest transmittance inverted (default 0.05)")
     m.add_argument("--seed", type=int, default=0, help="seed of the correspondence sample")
     o = p.add_argument_group("output")
-    o.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    o.add_argument("-o", "--output", "--out", dest="out", required=True, metavar="DIR", help="output folder")
     o.add_argument("--mor-out", type=positive_float("--mor-out"), action="append", default=[],
                    metavar="M", help="also render the clear scene back at MOR M metres (repeatable)")
     o.add_argument("--json", action="store_true", help="print the fit as JSON")
