@@ -55,7 +55,7 @@ def main() -> None:
     import cv2
 
     cv2.setNumThreads(1)
-    from fogsim.camera.camera_model import camera_preset, capture
+    from fogsim.camera.camera_model import camera_preset, capture, sample_camera
     from fogsim.camera.isp import apply_ccm
     from fogsim.camera.unprocess import unprocess_to_linear
 
@@ -68,6 +68,7 @@ def main() -> None:
         radiance[c] = np.maximum(apply_ccm(lin, np.asarray(cam.isp.ccm_cam_to_srgb)), 0).astype(np.float32)
     peer = None if args.no_euler else _euler()
     times: dict[str, list[float]] = {c: [] for c in cams}
+    times["automotive, a sampled camera per call (augmentation)"] = []
     times["unprocess (automotive ISP)"] = []
     if peer:
         times["euler-preprocess capture ('camera' preset)"] = []
@@ -86,6 +87,9 @@ def main() -> None:
     for rep in range(args.reps):
         for c in cams:
             timed(c, lambda c=c, rep=rep: capture(radiance[c], c, rep, luminance_scale_cd_m2=3000.0))
+        sampled = sample_camera(np.random.default_rng(100 + rep), "automotive")
+        timed("automotive, a sampled camera per call (augmentation)",
+              lambda cam=sampled, rep=rep: capture(radiance["automotive"], cam, rep, luminance_scale_cd_m2=3000.0))
         timed("unprocess (automotive ISP)", lambda: unprocess_to_linear(srgb, camera_preset("automotive").isp))
         if peer:
             timed("euler-preprocess capture ('camera' preset)",

@@ -686,7 +686,7 @@ def apply_motion_blur(radiance: np.ndarray, motion_px: tuple[float, float], *,
 
 
 # ---- vignetting ---------------------------------------------------------------------------------
-@functools.lru_cache(maxsize=3)
+@functools.lru_cache(maxsize=4)
 def _vignetting_cached(h: int, w: int, cam: tuple[float, float, float, float], natural: bool,
                        k: tuple[float, float, float], dtype: str, channels: int) -> np.ndarray:
     fx, fy, cx, cy = cam

@@ -476,7 +476,7 @@ class FixedPattern:
                 + np.float32(params.column_fpn_e) * self.column_z[None, :])
 
 
-@functools.lru_cache(maxsize=2)
+@functools.lru_cache(maxsize=4)  # 4 x 24 MB at 2048 x 1024: the presets of a run stay cached
 def _unit_pattern(seed: int, shape: tuple[int, int]) -> FixedPattern:
     g = np.random.default_rng(seed)
     h, w = shape
@@ -496,7 +496,8 @@ def fixed_pattern(params: SensorParams, shape: tuple[int, int]) -> FixedPattern:
     Drawn from ``numpy.random.default_rng(fixed_pattern_seed)`` alone (never from the capture's
     rng), so every frame of one sensor shows the same PRNU, DSNU, hot pixels and row/column offsets;
     the maps have unit scale and do not depend on the other parameters (the same unit keeps its
-    pattern when, say, ``prnu_fraction`` changes). Cached for the last two (seed, shape) pairs.
+    pattern when, say, ``prnu_fraction`` changes). Cached for the last four (seed, shape) pairs
+    (24 MB each at 2048 x 1024: a run that alternates a few cameras draws each pattern once).
     """
     if not isinstance(params, SensorParams):
         raise _fail("params", f"expected SensorParams, got {type(params).__name__}")
