@@ -222,6 +222,10 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
             xb = min(c1 - 1, math.floor(mx + ext[i, 0]))
             ya = max(r0, math.ceil(my - ext[i, 1]))
             yb = min(r1 - 1, math.floor(my + ext[i, 1]))
+            # homogeneous grey fog: exp(-sigma d) of this splat's previous pixel, continued by a
+            # Taylor step (d varies little across one splat's footprint)
+            d_ref = -1.0
+            f_ref = 1.0
             for row in range(ya, yb + 1):
                 lr = row - r0
                 dy = my - row
@@ -263,7 +267,24 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                     if tp > 0.5 and test_t <= 0.5:
                         med[lr, lc] = d
                         lab[lr, lc] = label[i]
-                    if with_fog:
+                    if with_fog and grey and fog_kind == 1:
+                        # f = exp(-sigma d) as f_ref exp(-x), x = sigma (d - d_ref), by its Taylor
+                        # polynomial of degree 4 while |x| < 0.05 (relative error < 3e-9)
+                        x = sigma * (d - d_ref)
+                        if d_ref >= 0.0 and -0.05 < x < 0.05:
+                            f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
+                        else:
+                            f = math.exp(-sigma * d)
+                            d_ref = d
+                            f_ref = f
+                        wf = w * f
+                        cf[lr, lc, 0] += color[i, 0] * wf
+                        cf[lr, lc, 1] += color[i, 1] * wf
+                        cf[lr, lc, 2] += color[i, 2] * wf
+                        sin[lr, lc, 0] += tp * (fprev[lr, lc, 0] - f)  # grey: channel 0 holds all
+                        fprev[lr, lc, 0] = f
+                        swf[lr, lc] += wf
+                    elif with_fog:
                         tau = 0.0
                         if fog_kind == 1:
                             tau = sigma * d
@@ -288,17 +309,20 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                                    + wy * ((1.0 - wx) * v10 + wx * v11))
                         if grey:
                             f = math.exp(-tau)
-                            for c in range(3):
-                                cf[lr, lc, c] += color[i, c] * w * f
-                                sin[lr, lc, c] += tp * (fprev[lr, lc, c] - f)
-                                fprev[lr, lc, c] = f
+                            wf = w * f
+                            cf[lr, lc, 0] += color[i, 0] * wf
+                            cf[lr, lc, 1] += color[i, 1] * wf
+                            cf[lr, lc, 2] += color[i, 2] * wf
+                            sin[lr, lc, 0] += tp * (fprev[lr, lc, 0] - f)  # grey: channel 0 holds all
+                            fprev[lr, lc, 0] = f
+                            swf[lr, lc] += wf
                         else:
                             for c in range(3):
                                 f = math.exp(-tau * ratios[c])
                                 cf[lr, lc, c] += color[i, c] * w * f
                                 sin[lr, lc, c] += tp * (fprev[lr, lc, c] - f)
                                 fprev[lr, lc, c] = f
-                        swf[lr, lc] += w * fprev[lr, lc, 1]
+                            swf[lr, lc] += w * fprev[lr, lc, 1]
                     T[lr, lc] = test_t
         for lr in range(th):
             row = r0 + lr
@@ -333,8 +357,9 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                               + wy * ((1.0 - wx) * tab_inf[ky1, kx] + wx * tab_inf[ky1, kx1]))
                     for c in range(3):
                         f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
-                        sin[lr, lc, c] += tp * (fprev[lr, lc, c] - f)
+                        cs = 0 if grey else c  # grey: channel 0 holds the in-scatter of all
+                        s_in = sin[lr, lc, cs] + tp * (fprev[lr, lc, cs] - f)
                         rgb_fog[row, col, c] = (cf[lr, lc, c] + tp * f * bg[row, col, c]
-                                                + airlight[c] * sin[lr, lc, c])
+                                                + airlight[c] * s_in)
                         if c == 1:
                             t_eff[row, col] = swf[lr, lc] + tp * f
