@@ -169,3 +169,17 @@ def test_bad_fog_inputs(built):
         render_fog(built.splats, Fog.from_mor(100.0), built.intrinsics, p, airlight=[1, 2])
     with pytest.raises(FogsimInputError, match="medium"):
         render_fog(built.splats, 0.01, built.intrinsics, p, airlight=A)
+
+
+@pytest.mark.parametrize("mor", [20.0, 150.0, 1000.0])
+def test_grey_fast_path_equals_the_per_channel_exp(built, mor):
+    # grey homogeneous fog continues exp(-sigma d) across a splat's pixels by a Taylor step; a
+    # (numerically) grey Angstrom fog takes the exact per-channel exp path: the two must agree
+    p = built.poses[0]
+    bg = built.background(p)
+    fast = render_fog(built.splats, Fog.from_mor(mor), built.intrinsics, p, airlight=0.8, background=bg)
+    slow = render_fog(built.splats, Fog.from_mor(mor, angstrom_exponent=1e-12), built.intrinsics, p,
+                      airlight=0.8, background=bg)
+    assert np.abs(fast.foggy_rgb_linear - slow.foggy_rgb_linear).max() <= 2e-7 * max(
+        1.0, float(np.abs(slow.foggy_rgb_linear).max()))
+    assert np.abs(fast.transmittance - slow.transmittance).max() <= 2e-7
