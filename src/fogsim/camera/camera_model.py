@@ -157,27 +157,9 @@ kernels = LazyKernels(globals())
 
 
 @kernels.register(error_model="numpy")
-def _response_kernel(rad, m, tile, out):  # pragma: no cover - numba
-    """``out[y, x] = max(0, m[c] . rad[y, x])`` with ``c = tile[y % 2, x % 2]`` (float32)."""
-    h, w = out.shape
-    for y in range(h):
-        ca = tile[y % 2, 0]
-        cb = tile[y % 2, 1]
-        a0, a1, a2 = np.float32(m[ca, 0]), np.float32(m[ca, 1]), np.float32(m[ca, 2])
-        b0, b1, b2 = np.float32(m[cb, 0]), np.float32(m[cb, 1]), np.float32(m[cb, 2])
-        row = rad[y]
-        dst = out[y]
-        for x in range(w):
-            if x % 2 == 0:
-                v = row[x, 0] * a0 + row[x, 1] * a1 + row[x, 2] * a2
-            else:
-                v = row[x, 0] * b0 + row[x, 1] * b1 + row[x, 2] * b2
-            dst[x] = max(np.float32(0.0), v)
-
-
-@kernels.register(error_model="numpy")
-def _response_planar_kernel(r, g, b, m, tile, out):  # pragma: no cover - numba
-    """:func:`_response_kernel` on three (H, W) channel planes."""
+def _response_kernel(r, g, b, m, tile, out):  # pragma: no cover - numba
+    """``out[y, x] = max(0, m[c] . (r, g, b)[y, x])`` with ``c = tile[y % 2, x % 2]`` (float32) on
+    three (H, W) channel planes (or the strided channel views of one (H, W, 3) image)."""
     h, w = out.shape
     for y in range(h):
         ca = tile[y % 2, 0]
@@ -211,12 +193,11 @@ def _camera_response(radiance_cd_m2: np.ndarray | tuple[np.ndarray, ...], isp: I
     kernels.compile()
     if isinstance(radiance_cd_m2, tuple):
         r, g, b = (np.ascontiguousarray(c, dtype=np.float32) for c in radiance_cd_m2)
-        out = np.empty(r.shape, np.float32)
-        _response_planar_kernel(r, g, b, m32, tile, out)
-        return out
-    rad = np.ascontiguousarray(radiance_cd_m2, dtype=np.float32)
-    out = np.empty(rad.shape[:2], np.float32)
-    _response_kernel(rad, m32, tile, out)
+    else:
+        rad = np.ascontiguousarray(radiance_cd_m2, dtype=np.float32)
+        r, g, b = rad[..., 0], rad[..., 1], rad[..., 2]
+    out = np.empty(r.shape, np.float32)
+    _response_kernel(r, g, b, m32, tile, out)
     return out
 
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
-from fogsim.cli.common import add_depth_arguments, positive_float
+from fogsim.cli.common import add_depth_arguments, json_ready, parse_rgb, positive_float
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -186,12 +185,7 @@ def run(args: argparse.Namespace) -> int:
     protect_inputs((args.image, "IMAGE"), (args.sequence, "--sequence"), (args.depth, "--depth input"),
                    (args.clear, "--clear image"))
     out = check_output_folder(args.out, "--out")
-    airlight = None
-    if args.airlight:
-        try:
-            airlight = [float(v) for v in args.airlight.split(",")]
-        except ValueError:
-            raise FogsimInputError(f"--airlight {args.airlight!r}: expected R,G,B linear values") from None
+    airlight = parse_rgb(args.airlight, "--airlight") if args.airlight else None
     named = _load_sequence(args.sequence) if args.sequence else _single(args)
     views = [v for _, v in named]
     clear = None
@@ -232,7 +226,7 @@ def run(args: argparse.Namespace) -> int:
             write_image(out / fname, srgb8(img))
             fr["refogged"][f"{mor:g}"] = fname
         rec["frames"].append(fr)
-    rec = _clean(rec)
+    rec = json_ready(rec)
     atomic_write_text(out / "fit.json", json.dumps(rec, indent=2) + "\n")
     if args.json:
         print(json.dumps(rec))
@@ -242,16 +236,3 @@ def run(args: argparse.Namespace) -> int:
               f"({', '.join(f'{x:.3g}' for x in fit.airlight_rgb)}), {fit.method}, "
               f"{fit.n_points} points; wrote {len(named)} clear frame(s) to {out}/")
     return 0
-
-
-def _clean(v):
-    """JSON-ready: NaN/inf -> None, numpy scalars -> Python, tuples -> lists."""
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if hasattr(v, "item") and not isinstance(v, (str, bytes)):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v

@@ -8,7 +8,13 @@ import math
 import sys
 from pathlib import Path
 
-from fogsim.cli.common import add_depth_arguments, nonnegative_int, parse_intrinsics
+from fogsim.cli.common import (
+    add_depth_arguments,
+    json_ready,
+    nonnegative_int,
+    parse_intrinsics,
+    parse_rgb,
+)
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -165,12 +171,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
         check_output_path(args.plot, "--plot")
 
 
-def _clean(v):
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    return v
+_clean = json_ready  # NaN/inf -> None in the JSON and CSV records
 
 
 def run(args: argparse.Namespace) -> int:
@@ -210,12 +211,7 @@ def run(args: argparse.Namespace) -> int:
         if args.sky_mask:
             sky = read_image_raw(args.sky_mask, "sky mask")
             sky = (sky.max(axis=2) if sky.ndim == 3 else sky) > 0
-        airlight = None
-        if args.airlight:
-            try:
-                airlight = [float(v) for v in args.airlight.split(",")]
-            except ValueError:
-                raise FogsimInputError(f"--airlight {args.airlight!r}: expected R,G,B numbers") from None
+        airlight = parse_rgb(args.airlight, "--airlight") if args.airlight else None
         try:
             est = estimate_fog(rgb, dist, clear=clear, sky_mask=sky, space=args.space,
                                airlight=airlight, ci=args.ci, n_boot=args.n_boot,
