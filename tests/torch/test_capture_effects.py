@@ -222,9 +222,9 @@ def test_thin_lens_needs_a_matching_depth_map():
     assert torch.equal(a["srgb"], b["srgb"])
 
 
-def test_nlmeans_and_edge_aware_still_raise():
+def test_nlmeans_and_vng_still_raise():
     for isp, name in ((ISPParams(denoise_method="nlmeans"), "nlmeans"),
-                      (ISPParams(demosaic_method="edge_aware"), "demosaic_method")):
+                      (ISPParams(demosaic_method="vng"), "demosaic_method")):
         cam = camera_preset("ideal").with_(isp=isp)
         with pytest.raises(FogsimInputError, match=name):
             capture_torch(_t(_scene()), cam)
@@ -283,3 +283,27 @@ def test_full_capture_gradients_and_jpeg_straight_through():
         grads.append(r.grad)
     assert float(grads[0].abs().sum()) > 0
     torch.testing.assert_close(grads[1], grads[0])
+
+
+@pytest.mark.parametrize("pattern", ["RGGB", "GRBG", "GBRG", "BGGR"])
+def test_edge_aware_demosaic_matches_opencv(pattern):
+    # torch's edge-aware rule against the numpy ISP (OpenCV's Bayer*2RGB_EA on 16-bit codes):
+    # within the codes' rounding; and it is not the bilinear one (the comparison can fail)
+    import dataclasses
+
+    from fogsim.camera.camera_model import camera_preset
+    from fogsim.camera.isp import process
+    from fogsim.torch.capture import process_torch
+
+    cam = camera_preset("automotive")
+    isp = dataclasses.replace(cam.isp, sharpen_amount=0.0, bayer_pattern=pattern)
+    cam = dataclasses.replace(cam, isp=isp)
+    g = np.random.default_rng(1)
+    y, x = np.mgrid[0:48, 0:80]
+    raw = np.clip(0.3 + 0.2 * np.sin(x / 3.0) + 0.2 * (x > 40) + 0.2 * (y > 20) + 0.1 * g.random((48, 80)),
+                  0, 1).astype(np.float32)
+    ref = process(raw, isp)
+    out = process_torch(torch.from_numpy(raw)[None, None].double(), cam)[0].permute(1, 2, 0).numpy()
+    assert np.abs(out - ref).max() <= 1e-4
+    bil = process(raw, dataclasses.replace(isp, demosaic_method="bilinear"))
+    assert np.abs(bil - ref).max() > 0.02

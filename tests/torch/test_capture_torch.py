@@ -114,7 +114,6 @@ def test_gradients_flow_through_ideal_camera():
 
 @pytest.mark.parametrize("change, name", [
     ({"isp": ISPParams(denoise_method="nlmeans")}, "nlmeans"),
-    ({"isp": ISPParams(demosaic_method="edge_aware")}, "demosaic_method"),
     ({"isp": ISPParams(demosaic_method="vng")}, "demosaic_method"),
 ])
 def test_unsupported_options_raise(change, name):
@@ -123,12 +122,17 @@ def test_unsupported_options_raise(change, name):
         capture_torch(_t(_smooth()), cam)
 
 
-def test_presets_raise_until_stripped():
+def test_sourced_presets_run_and_phone_needs_no_stripping():
+    # every sourced preset uses the edge-aware demosaic, which torch now has
+    for name in ("automotive", "cityscapes", "phone"):
+        cam = camera_preset(name)
+        assert torch_supported_camera(cam) == cam
+        out = capture_torch(_t(_smooth()), cam, torch.Generator().manual_seed(0))
+        assert out["srgb"].min() >= 0 and out["srgb"].max() <= 1
+    vng = camera_preset("automotive").with_(isp=ISPParams(demosaic_method="vng"))
     with pytest.raises(FogsimInputError, match="not implemented in torch"):
-        capture_torch(_t(_smooth()), camera_preset("automotive"))
-    out = capture_torch(_t(_smooth()), torch_supported_camera(camera_preset("automotive")),
-                        torch.Generator().manual_seed(0))
-    assert out["srgb"].min() >= 0 and out["srgb"].max() <= 1
+        capture_torch(_t(_smooth()), vng)
+    assert torch_supported_camera(vng).isp.demosaic_method == "edge_aware"
 
 
 @pytest.mark.parametrize("bad", [np.zeros((8, 8, 3), np.float32), torch.zeros(1, 3, 8),

@@ -25,16 +25,16 @@ batch of linear radiance ``(B, 3, H, W)`` on any torch device, for training-time
    (+ hot pixels), Poisson shot noise (``torch.poisson``), full well, read / row / column noise,
    DSNU and row / column offsets (the maps of :func:`fogsim.camera.sensor.fixed_pattern`, the same
    as numpy's), ISO gain, ADC rounding and clipping;
-5. ISP: white balance (clipped when ``clip_highlights``), bilinear demosaic (a convolution), colour
+5. ISP: white balance (clipped when ``clip_highlights``), bilinear or edge-aware demosaic (OpenCV's
+   rule, :func:`demosaic_edge_aware`), colour
    matrix, tone curve (sRGB / Brooks / none), optional bilateral denoise (OpenCV's filter: a
    circular window of radius r, space sigma r, range weight on the L1 colour distance), optional
    unsharp mask, optional JPEG (torchvision's libjpeg on the CPU, bit-exact with OpenCV's here).
 
 Everything but the noise draws, the exposure meter and JPEG is differentiable in the radiance
 (the ADC rounding, Poisson noise and JPEG pass the gradient straight through). NL-means denoise
-and the edge-aware / VNG demosaics are not implemented: they raise
-:class:`~fogsim.errors.FogsimInputError` naming them, and :func:`torch_supported_camera` switches
-them off.
+and the VNG demosaic are not implemented: they raise :class:`~fogsim.errors.FogsimInputError`
+naming them, and :func:`torch_supported_camera` switches them off (VNG -> edge-aware).
 """
 
 from __future__ import annotations
@@ -75,8 +75,8 @@ def _unsupported(camera: CameraModel) -> list[str]:
     """Names of the effects of ``camera`` switched on that the torch twin does not implement."""
     i = camera.isp
     bad = []
-    if i.demosaic_method != "bilinear":
-        bad.append(f"isp.demosaic_method={i.demosaic_method!r} (only 'bilinear')")
+    if i.demosaic_method not in ("bilinear", "edge_aware"):
+        bad.append(f"isp.demosaic_method={i.demosaic_method!r} (only 'bilinear' and 'edge_aware')")
     if i.denoise_method == "nlmeans":
         bad.append("isp.denoise_method='nlmeans' (only 'bilateral')")
     return bad
@@ -84,9 +84,9 @@ def _unsupported(camera: CameraModel) -> list[str]:
 
 def torch_supported_camera(camera: CameraModel) -> CameraModel:
     """A copy of ``camera`` with the effects :func:`capture_torch` lacks switched off: the
-    bilinear demosaic instead of edge-aware / VNG, no NL-means denoise."""
+    edge-aware demosaic instead of VNG, no NL-means denoise."""
     i = camera.isp
-    i = dataclasses.replace(i, demosaic_method="bilinear",
+    i = dataclasses.replace(i, demosaic_method="edge_aware" if i.demosaic_method == "vng" else i.demosaic_method,
                             denoise_method=None if i.denoise_method == "nlmeans" else i.denoise_method)
     return dataclasses.replace(camera, isp=i)
 
@@ -675,6 +675,33 @@ def demosaic_bilinear(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Tens
     return torch.cat([rb[:, :1], g, rb[:, 1:]], 1)
 
 
+def demosaic_edge_aware(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Tensor:
+    """Edge-aware demosaic (B, 1, H, W) -> (B, 3, H, W), the rule of OpenCV's ``Bayer*2RGB_EA``
+    (what :func:`fogsim.camera.isp.demosaic` runs for ``"edge_aware"``) in float: measured sites
+    kept; green at a red or blue site the mean of the vertical pair where the horizontal
+    difference is larger, else of the horizontal pair; at a green site the colour of its row's
+    other sites the mean of the horizontal pair and the third colour the mean of the vertical
+    pair; red at blue sites and blue at red ones the mean of the 4 diagonals. Reflected border
+    (BORDER_REFLECT_101, as the numpy ISP pads before OpenCV). OpenCV rounds each mean to its
+    integer codes (16-bit in the ISP): within 1/65535 of this."""
+    _, _, h, w = mosaic.shape
+    masks = _site_masks(pattern, h, w, mosaic.device, mosaic.dtype)
+    r_site, g_site, b_site = masks[0], masks[1], masks[2]
+    p = F.pad(mosaic, (1, 1, 1, 1), mode="reflect")
+    left, right = p[:, :, 1:-1, :-2], p[:, :, 1:-1, 2:]
+    up, down = p[:, :, :-2, 1:-1], p[:, :, 2:, 1:-1]
+    horiz, vert = 0.5 * (left + right), 0.5 * (up + down)
+    diag = 0.25 * (p[:, :, :-2, :-2] + p[:, :, :-2, 2:] + p[:, :, 2:, :-2] + p[:, :, 2:, 2:])
+    g_est = torch.where((left - right).abs() > (down - up).abs(), vert, horiz)
+    row_r = (r_site.amax(1, keepdim=True) > 0).to(mosaic.dtype)  # rows that hold red sites
+    at_g_r = row_r * horiz + (1 - row_r) * vert  # red at a green site: its row's or its column's pair
+    at_g_b = (1 - row_r) * horiz + row_r * vert
+    red = r_site * mosaic + b_site * diag + g_site * at_g_r
+    green = g_site * mosaic + (1 - g_site) * g_est
+    blue = b_site * mosaic + r_site * diag + g_site * at_g_b
+    return torch.cat([red, green, blue], 1)
+
+
 def _tone(x: torch.Tensor, curve: str) -> torch.Tensor:
     x = x.clamp(0.0, 1.0)
     if curve == "srgb":
@@ -761,7 +788,7 @@ def jpeg_torch(x: torch.Tensor, quality: int) -> torch.Tensor:
 
 
 def process_torch(raw: torch.Tensor, camera: CameraModel) -> torch.Tensor:
-    """The ISP (:func:`fogsim.camera.isp.process` with the bilinear demosaic): raw mosaic
+    """The ISP (:func:`fogsim.camera.isp.process`, bilinear or edge-aware demosaic): raw mosaic
     (B, 1, H, W), 0 = black, 1 = white -> sRGB (B, 3, H, W) in [0, 1]: white balance, demosaic,
     colour matrix, tone curve, then the optional bilateral denoise, unsharp mask and JPEG."""
     isp = camera.isp
@@ -771,7 +798,7 @@ def process_torch(raw: torch.Tensor, camera: CameraModel) -> torch.Tensor:
     x = raw * (masks * gains.view(3, 1, 1)).sum(0)
     if isp.clip_highlights:
         x = x.clamp(0.0, 1.0)
-    x = demosaic_bilinear(x, isp.bayer_pattern)
+    x = (demosaic_edge_aware if isp.demosaic_method == "edge_aware" else demosaic_bilinear)(x, isp.bayer_pattern)
     ccm = torch.as_tensor(np.asarray(isp.ccm_cam_to_srgb, np.float64), dtype=raw.dtype, device=raw.device)
     x = _color_matrix(x, ccm).clamp(0.0, 1.0)
     x = _tone(x, isp.tone_curve)
@@ -850,7 +877,7 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
         Linear RGB radiance (Rec. 709 primaries); cd/m^2 when ``luminance_scale_cd_m2`` is 1.
     camera : CameraModel
         The camera (its parameter dataclasses are the numpy pipeline's); the effects without a
-        torch implementation (NL-means denoise, edge-aware / VNG demosaic) raise
+        torch implementation (NL-means denoise, VNG demosaic) raise
         :class:`FogsimInputError` (see :func:`torch_supported_camera`).
     generator : torch.Generator, optional
         Source of the temporal noise (on the radiance's device); the fixed pattern comes from
@@ -929,5 +956,5 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
 
 
 __all__ = ["apply_optics_torch", "auto_exposure_torch", "bilateral_torch", "capture_torch",
-           "demosaic_bilinear", "jpeg_torch", "log_average_luminance", "process_torch",
+           "demosaic_bilinear", "demosaic_edge_aware", "jpeg_torch", "log_average_luminance", "process_torch",
            "torch_supported_camera"]
