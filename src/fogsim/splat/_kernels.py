@@ -190,6 +190,11 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
         wxs = np.zeros(tw)
         kys = np.zeros(th, np.int64)
         wys = np.zeros(th)
+        # per pixel: the depth node k of its last table lookup and the bilinear (x, y) values of
+        # nodes k and k + 1 there (successive splats on a pixel mostly fall in one depth bin)
+        pk = np.full((th, tw) if fog_kind == 2 else (1, 1), -1, np.int64)
+        pv0 = np.zeros((th, tw) if fog_kind == 2 else (1, 1))
+        pv1 = np.zeros((th, tw) if fog_kind == 2 else (1, 1))
         if fog_kind == 2:
             for j in range(tw):
                 col = c0 + j
@@ -301,14 +306,24 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                             if k >= n_dep - 1:
                                 k = n_dep - 2
                             fd = kf - k
-                            v00 = tab[ky, kx, k] + fd * (tab[ky, kx, k + 1] - tab[ky, kx, k])
-                            v01 = tab[ky, kx1, k] + fd * (tab[ky, kx1, k + 1] - tab[ky, kx1, k])
-                            v10 = tab[ky1, kx, k] + fd * (tab[ky1, kx, k + 1] - tab[ky1, kx, k])
-                            v11 = tab[ky1, kx1, k] + fd * (tab[ky1, kx1, k + 1] - tab[ky1, kx1, k])
-                            tau = ((1.0 - wy) * ((1.0 - wx) * v00 + wx * v01)
-                                   + wy * ((1.0 - wx) * v10 + wx * v11))
+                            if pk[lr, lc] != k:  # bilinear in (x, y) at nodes k, k + 1, then linear in depth
+                                pk[lr, lc] = k
+                                pv0[lr, lc] = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k] + wx * tab[ky, kx1, k])
+                                               + wy * ((1.0 - wx) * tab[ky1, kx, k] + wx * tab[ky1, kx1, k]))
+                                pv1[lr, lc] = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k + 1]
+                                                             + wx * tab[ky, kx1, k + 1])
+                                               + wy * ((1.0 - wx) * tab[ky1, kx, k + 1]
+                                                       + wx * tab[ky1, kx1, k + 1]))
+                            tau = pv0[lr, lc] + fd * (pv1[lr, lc] - pv0[lr, lc])
                         if grey:
-                            f = math.exp(-tau)
+                            # exp(-tau) continued from this splat's previous pixel by a Taylor step
+                            x = tau - d_ref
+                            if d_ref >= 0.0 and -0.05 < x < 0.05:
+                                f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
+                            else:
+                                f = math.exp(-tau)
+                                d_ref = tau
+                                f_ref = f
                             wf = w * f
                             cf[lr, lc, 0] += color[i, 0] * wf
                             cf[lr, lc, 1] += color[i, 1] * wf
