@@ -183,3 +183,16 @@ def test_grey_fast_path_equals_the_per_channel_exp(built, mor):
     assert np.abs(fast.foggy_rgb_linear - slow.foggy_rgb_linear).max() <= 2e-7 * max(
         1.0, float(np.abs(slow.foggy_rgb_linear).max()))
     assert np.abs(fast.transmittance - slow.transmittance).max() <= 2e-7
+
+
+def test_grey_table_fast_path_equals_the_per_channel_exp(built):
+    # tabulated media: the grey path continues exp(-tau) by a Taylor step, the numerically grey
+    # Angstrom medium takes exp per channel; both read the same table
+    p = built.poses[0]
+    bg = built.background(p)
+    fast = render_fog(built.splats, ExponentialHeightFog(Fog.from_mor(40.0), 8.0), built.intrinsics, p,
+                      airlight=0.8, background=bg)
+    slow = render_fog(built.splats, ExponentialHeightFog(Fog.from_mor(40.0, angstrom_exponent=1e-12), 8.0),
+                      built.intrinsics, p, airlight=0.8, background=bg)
+    assert np.abs(fast.foggy_rgb_linear - slow.foggy_rgb_linear).max() <= 2e-7 * max(
+        1.0, float(np.abs(slow.foggy_rgb_linear).max()))
