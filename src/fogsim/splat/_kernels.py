@@ -227,9 +227,9 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
             xb = min(c1 - 1, math.floor(mx + ext[i, 0]))
             ya = max(r0, math.ceil(my - ext[i, 1]))
             yb = min(r1 - 1, math.floor(my + ext[i, 1]))
-            # homogeneous grey fog: exp(-sigma d) of this splat's previous pixel, continued by a
-            # Taylor step (d varies little across one splat's footprint)
-            d_ref = -1.0
+            # grey fog: exp(-tau) of this splat's previous exact pixel, continued by a Taylor step
+            # (tau varies little across one splat's footprint)
+            tau_ref = -1.0
             f_ref = 1.0
             for row in range(ya, yb + 1):
                 lr = row - r0
@@ -272,24 +272,7 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                     if tp > 0.5 and test_t <= 0.5:
                         med[lr, lc] = d
                         lab[lr, lc] = label[i]
-                    if with_fog and grey and fog_kind == 1:
-                        # f = exp(-sigma d) as f_ref exp(-x), x = sigma (d - d_ref), by its Taylor
-                        # polynomial of degree 4 while |x| < 0.05 (relative error < 3e-9)
-                        x = sigma * (d - d_ref)
-                        if d_ref >= 0.0 and -0.05 < x < 0.05:
-                            f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
-                        else:
-                            f = math.exp(-sigma * d)
-                            d_ref = d
-                            f_ref = f
-                        wf = w * f
-                        cf[lr, lc, 0] += color[i, 0] * wf
-                        cf[lr, lc, 1] += color[i, 1] * wf
-                        cf[lr, lc, 2] += color[i, 2] * wf
-                        sin[lr, lc, 0] += tp * (fprev[lr, lc, 0] - f)  # grey: channel 0 holds all
-                        fprev[lr, lc, 0] = f
-                        swf[lr, lc] += wf
-                    elif with_fog:
+                    if with_fog:
                         tau = 0.0
                         if fog_kind == 1:
                             tau = sigma * d
@@ -316,13 +299,15 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                                                        + wx * tab[ky1, kx1, k + 1]))
                             tau = pv0[lr, lc] + fd * (pv1[lr, lc] - pv0[lr, lc])
                         if grey:
-                            # exp(-tau) continued from this splat's previous pixel by a Taylor step
-                            x = tau - d_ref
-                            if d_ref >= 0.0 and -0.05 < x < 0.05:
+                            # f = exp(-tau) as f_ref exp(-x), x = tau - tau_ref (this splat's previous
+                            # exact pixel), by its degree-4 Taylor polynomial while |x| < 0.05
+                            # (relative error < 3e-9)
+                            x = tau - tau_ref
+                            if tau_ref >= 0.0 and -0.05 < x < 0.05:
                                 f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
                             else:
                                 f = math.exp(-tau)
-                                d_ref = tau
+                                tau_ref = tau
                                 f_ref = f
                             wf = w * f
                             cf[lr, lc, 0] += color[i, 0] * wf
