@@ -632,3 +632,27 @@ def test_the_path_tracer_gets_the_grid_bytes_in_its_own_box():
     assert seen["grid"].dtype == np.float32 and seen["grid"][..., 0].tobytes() == f.density.tobytes()
     assert seen["translate"] == list(f.bounds_min_m)
     np.testing.assert_allclose(seen["scale"], np.subtract(f.bounds_max_m, f.bounds_min_m))
+
+
+def test_optical_depth_profile_equals_optical_depth_along():
+    """One DDA per ray recording at sorted distances = the per-distance integrals (to rounding),
+    rays that miss the box, start inside and outside it, and inf."""
+    from fogsim.physics import Fog
+    from fogsim.physics.field import FogField
+
+    rng = np.random.default_rng(5)
+    f = FogField(Fog.from_beta(0.03), rng.random((6, 9, 11)).astype(np.float32), (-20.0, -30.0, 0.0),
+                 (40.0, 30.0, 12.0))
+    u = rng.normal(size=(7, 5, 3))
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    dist = np.array([0.0, 0.5, 3.0, 3.0, 10.0, 30.0, 80.0, np.inf])
+    for origin in ((0.0, 0.0, 1.5), (-40.0, 0.0, 5.0), (10.0, 5.0, 30.0)):
+        got = f.optical_depth_profile(origin, u, dist)
+        want = f.optical_depth_along(origin, u[..., None, :], dist)
+        assert got.shape == (7, 5, 8)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    assert f.optical_depth_profile((0.0, 0.0, 1.5), u, dist).max() > 0
+    with pytest.raises(FogsimInputError, match="distances_m"):
+        f.optical_depth_profile((0.0, 0.0, 1.5), u, [5.0, 1.0])
+    with pytest.raises(FogsimInputError, match="origin_m"):
+        f.optical_depth_profile(np.zeros((2, 3)), u, dist)

@@ -114,3 +114,19 @@ def test_colorize_labels_palette():
     assert set(LABELS) == ALLOWED
     with pytest.raises(FogsimInputError, match="label_ids"):
         colorize_labels(ids.astype(np.int32))
+
+
+def test_pixel_rays_on_a_subgrid_equal_the_full_grid():
+    from fogsim.scene import CameraPose, default_intrinsics
+
+    pose = CameraPose((1.0, -2.0, 1.6), yaw_rad=0.35, pitch_rad=-0.09)
+    k = default_intrinsics(64, 32)
+    full, f_full = pose.pixel_rays(k, 64, 32)
+    rows, cols = np.array([0, 5, 31]), np.array([0, 3, 17, 63])
+    sub, f_sub = pose.pixel_rays(k, 64, 32, rows=rows, cols=cols)
+    np.testing.assert_array_equal(sub, full[rows][:, cols])
+    np.testing.assert_array_equal(f_sub, f_full[rows][:, cols])
+    with pytest.raises(FogsimInputError, match="rows, cols"):
+        pose.pixel_rays(k, 64, 32, rows=np.array([32]))
+    with pytest.raises(FogsimInputError, match="rows, cols"):
+        pose.pixel_rays(k, 64, 32, cols=np.array([1.5]))

@@ -196,3 +196,46 @@ def test_grey_table_fast_path_equals_the_per_channel_exp(built):
                       built.intrinsics, p, airlight=0.8, background=bg)
     assert np.abs(fast.foggy_rgb_linear - slow.foggy_rgb_linear).max() <= 2e-7 * max(
         1.0, float(np.abs(slow.foggy_rgb_linear).max()))
+
+
+class _Tabulated:
+    """A medium seen only through the FogMedium protocol (so render_fog tabulates it)."""
+
+    def __init__(self, medium):
+        self._m = medium
+
+    def __getattr__(self, name):
+        return getattr(self._m, name)
+
+
+@pytest.mark.parametrize("medium, z_cam", [
+    (ExponentialHeightFog(Fog.from_beta(0.05), 4.0), 1.5),
+    (ExponentialHeightFog(Fog.from_beta(0.05), 4.0, top_m=2.5), 1.5),       # rays up leave the top
+    (ExponentialHeightFog(Fog.from_beta(0.08), 6.0, ground_height_m=-1.0, top_m=3.0), 6.0),  # from above
+    (ExponentialHeightFog(Fog.from_beta(0.05, angstrom_exponent=1.3), 3.0), 1.5)],
+    ids=["plain", "top", "above-top", "angstrom"])
+def test_height_fog_closed_form_equals_the_medium(medium, z_cam):
+    """Height fog is evaluated in closed form per splat (no table): one disc, the transmittance is
+    alpha F(d) + (1 - alpha) F(inf) with the medium's own optical depth, to rounding."""
+    pose = CameraPose((0.0, 0.0, z_cam))
+    s = Splats([[60.0, 0.0, 1.5]], [[40.0, 40.0, 0.01]], [(math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)],
+               [1.0], rgb_to_sh_dc([(0.9, 0.2, 0.1)])[:, None, :], None, "linear")
+    r = render_fog(s, medium, K, pose, airlight=A, background=A)
+    dirs, _ = pose.pixel_rays(K, 65, 33)
+    o = np.asarray(pose.position_m)
+    f = np.exp(-medium.optical_depth_along(o, dirs, 60.0 / dirs[..., 0]))
+    f_inf = np.exp(-medium.optical_depth_along(o, dirs, np.full((33, 65), np.inf)))
+    want = r.alpha * f + (1 - r.alpha) * f_inf
+    assert np.ptp(want) > 0.05  # the case is not trivial
+    np.testing.assert_allclose(r.transmittance, want, atol=2e-6)  # float32 output
+
+
+def test_height_fog_closed_form_agrees_with_the_table(built):
+    p = built.poses[0]
+    bg = built.background(p)
+    hf = ExponentialHeightFog(Fog.from_mor(40.0), 8.0)
+    exact = render_fog(built.splats, hf, built.intrinsics, p, airlight=A, background=bg)
+    tab = render_fog(built.splats, _Tabulated(hf), built.intrinsics, p, airlight=A, background=bg)
+    assert np.abs(exact.transmittance - tab.transmittance).max() < 2e-3
+    assert np.abs(exact.foggy_rgb_linear - tab.foggy_rgb_linear).max() < 2e-3
+    assert np.abs(exact.transmittance - tab.transmittance).max() > 0  # two different code paths

@@ -388,6 +388,32 @@ def _k_tau(o, u, d, dens, geo, nsteps, out):
 
 
 @_kernel()
+def _k_tau_profile(o, u, s, dens, geo, out, rs, rec):
+    """Density integral from the origin o (1 row) along every ray u[i] to each of the sorted
+    distances s (one exact DDA per ray, recording at the distances): out[i, k]. rs (K,) and
+    rec (K, 2) are scratch. Returns 0 or an error code (_check_rays)."""
+    err = _check_rays(o, u, s)
+    if err != 0:
+        return err
+    nz, ny, nx = dens.shape
+    flat = dens.ravel()
+    ns = s.shape[0]
+    ox, oy, oz = o[0, 0], o[0, 1], o[0, 2]
+    for i in range(u.shape[0]):
+        ux, uy, uz = u[i, 0], u[i, 1], u[i, 2]
+        tn, tf = _clip(ox, oy, oz, ux, uy, uz, s[ns - 1], geo)
+        if not tf > tn:
+            out[i, :] = 0.0
+            continue
+        for k in range(ns):
+            rs[k] = min(max(s[k], tn), tf)
+        _exact_ray(ox, oy, oz, ux, uy, uz, tn, tf, flat, nz, ny, nx, geo, -1.0, rs, rec)
+        for k in range(ns):
+            out[i, k] = rec[k, 0] if s[k] > tn else 0.0
+    return 0
+
+
+@_kernel()
 def _trilinear_point(dens, gx, gy, gz):
     nz, ny, nx = dens.shape
     gx = min(max(gx, 0.0), nx - 1.0)
@@ -1097,6 +1123,55 @@ class FogField:
         sigma = self._sigma(wavelength_nm)
         tau = self.density_integral_along(origins_m, directions, distances_m)
         return tau * sigma if sigma != 1.0 else tau
+
+    def optical_depth_profile(self, origin_m: ArrayLike, directions: ArrayLike, distances_m: ArrayLike,
+                              wavelength_nm: float | None = None) -> np.ndarray:
+        """Optical depth from one origin along each ray to each of a sorted set of distances:
+        (..., K) for directions (..., 3) and distances (K,) non-decreasing, >= 0, ``inf``
+        allowed -- the same numbers as ``optical_depth_along(origin, u[..., None, :], d)``, from
+        one exact DDA per ray that records the running integral at the distances (the splat
+        renderer's per-pixel tables). With :attr:`steps` set, the march of ``optical_depth_along``."""
+        o = as_points(origin_m, "origin_m")
+        if o.shape != (3,):
+            raise FogsimInputError(f"origin_m: expected one point (3,), got shape {o.shape}")
+        u = as_points(directions, "directions")
+        s = np.ascontiguousarray(np.asarray(distances_m, dtype=np.float64))
+        if s.ndim != 1 or s.size == 0 or np.isnan(s).any() or (s < 0).any() or (np.diff(s) < 0).any():
+            raise FogsimInputError("distances_m: expected a non-empty 1-D array of non-decreasing "
+                                   "distances >= 0 m (inf allowed)")
+        if self.steps is not None:
+            return self.optical_depth_along(o, u[..., None, :], s, wavelength_nm)
+        batch = u.shape[:-1]
+        rows = np.ascontiguousarray(u.reshape(-1, 3), dtype=np.float64)
+        out = np.empty((rows.shape[0], s.size))
+        n = rows.shape[0]
+        if n:
+            _jit()
+            o1 = o.reshape(1, 3).astype(np.float64)
+
+            def run(lo: int, hi: int) -> int:
+                return int(_k_tau_profile(o1, rows[lo:hi], s, self.density, self._geo, out[lo:hi],
+                                          np.empty(s.size), np.empty((s.size, 2))))
+
+            # the kernel releases the GIL: split the rays over the cores numba uses
+            import numba
+
+            parts = max(1, min(int(numba.get_num_threads()), n // 2048))
+            if parts == 1:
+                errs = [run(0, n)]
+            else:
+                from concurrent.futures import ThreadPoolExecutor
+
+                cuts = np.linspace(0, n, parts + 1).astype(int)
+                with ThreadPoolExecutor(parts) as ex:
+                    errs = list(ex.map(run, cuts[:-1], cuts[1:]))
+            err = max(errs)
+            if err:
+                raise FogsimInputError(_RAY_ERRORS[err])
+        sigma = self._sigma(wavelength_nm)
+        if sigma != 1.0:
+            out *= sigma
+        return out.reshape(*batch, s.size)
 
     def transmittance_along(self, origins_m: ArrayLike, directions: ArrayLike, distances_m: ArrayLike,
                             wavelength_nm: float | None = None) -> np.ndarray:

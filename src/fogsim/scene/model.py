@@ -504,11 +504,14 @@ class CameraPose:
         t[:3, 3] = self.position_m
         return t
 
-    def pixel_rays(self, intrinsics: Intrinsics, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-        """World-space rays through every pixel centre.
+    def pixel_rays(self, intrinsics: Intrinsics, width: int, height: int, *,
+                   rows: np.ndarray | None = None, cols: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """World-space rays through every pixel centre (or the grid ``rows`` x ``cols`` of them).
 
         Pixel centre (c, r) (0-based column, row) has image coordinates
-        ``(c + pixel_origin, r + pixel_origin)``.
+        ``(c + pixel_origin, r + pixel_origin)``. ``rows``, ``cols``: integer pixel indices
+        (default all); the result is then (len(rows), len(cols), 3).
 
         Returns
         -------
@@ -530,8 +533,15 @@ class CameraPose:
                 and width > 0 and height > 0):
             raise FogsimInputError(f"width={width!r}, height={height!r}: expected ints > 0")
         k = intrinsics
-        u = (np.arange(width, dtype=np.float64) + k.pixel_origin - k.cx) / k.fx
-        v = (np.arange(height, dtype=np.float64) + k.pixel_origin - k.cy) / k.fy
+        c = np.arange(width) if cols is None else np.asarray(cols)
+        r = np.arange(height) if rows is None else np.asarray(rows)
+        if (c.ndim != 1 or r.ndim != 1 or not np.issubdtype(c.dtype, np.integer)
+                or not np.issubdtype(r.dtype, np.integer) or (c.size and not 0 <= c.min() <= c.max() < width)
+                or (r.size and not 0 <= r.min() <= r.max() < height)):
+            raise FogsimInputError(f"rows, cols: expected 1-D integer pixel indices inside {width} x {height}")
+        u = (c.astype(np.float64) + k.pixel_origin - k.cx) / k.fx
+        v = (r.astype(np.float64) + k.pixel_origin - k.cy) / k.fy
+        height, width = v.size, u.size
         dc = np.empty((height, width, 3))
         dc[..., 0] = u[None, :]
         dc[..., 1] = v[:, None]

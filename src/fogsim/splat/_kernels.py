@@ -20,7 +20,23 @@ kernels = LazyKernels(globals())
 
 TILE = 16
 #: fog kinds of :func:`_k_tiles`
-FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE = 0, 1, 2
+FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT = 0, 1, 2, 3
+
+
+@kernels.register(inline="always")
+def _height_tau(d, s0, s1, k, sig0):
+    """Optical depth of exponential height fog to distance d (inf allowed) along a ray whose
+    part below the layer top is [s0, s1], with k = u_z / H and sig0 the extinction at s0:
+    sig0 (1 - exp(-k l)) / k on l = min(d, s1) - s0 (fogsim.physics.heterogeneous)."""
+    length = min(d, s1) - s0
+    if not length > 0.0 or sig0 == 0.0:
+        return 0.0
+    if math.isinf(length):
+        return sig0 / k if k > 0.0 else math.inf
+    x = length * k
+    if abs(x) < 1e-8:
+        return sig0 * length * (1.0 - 0.5 * x)
+    return sig0 * (-math.expm1(-x)) / k
 
 
 @kernels.register(parallel=True)
@@ -149,11 +165,18 @@ def _pair_count(rect, order):  # pragma: no cover - numba
 @kernels.register(parallel=True)
 def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
              width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
-             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep,
+             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
              rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """Splat-major inside a tile: each splat visits only the tile pixels where its alpha can reach
     1/255 (the ellipse's bounding box), in depth order, so every pixel sees the same sequence as
-    3DGS's per-pixel loop over the tile list."""
+    3DGS's per-pixel loop over the tile list.
+
+    Fog: each splat's light is attenuated by F(d_i) = exp(-tau(d_i)) (sum_i w_i c_i F_i) and the
+    in-scatter telescopes for any medium, sum_i T_i (F_{i-1} - F_i) + T_N (F_N - F_inf) =
+    1 - sum_i w_i F_i - T_N F_inf (T_{i+1} = T_i - w_i, F_0 = 1), so only sum_i w_i F_i is kept
+    per pixel (per channel for coloured fog). tau: sigma d (kind 1), the per-pixel table (2), the
+    height fog's closed form with the per-pixel segment in hp (3: h0, H, z_ground, top,
+    sigma_ground, and the world z-row of the camera rotation)."""
     n_tiles = starts.shape[0] - 1
     tnx = tab.shape[1]
     tny = tab.shape[0]
@@ -181,10 +204,42 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
         for j in range(th):
             uy[j] = (r0 + j - cy) / fy
         with_fog = fog_kind != 0
-        fprev = np.ones((th, tw, 3) if with_fog else (1, 1, 3))
         cf = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))
-        sin = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))
-        swf = np.zeros((th, tw) if with_fog else (1, 1))
+        swf = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))  # sum_i w_i F_i (grey: channel 0)
+        # height fog (kind 3): per pixel the ray's segment [hs0, hs1] below the top, u_z / H, and
+        # the extinction at hs0
+        hs0 = np.zeros((th, tw) if fog_kind == 3 else (1, 1))
+        hs1 = np.zeros((th, tw) if fog_kind == 3 else (1, 1))
+        hk = np.zeros((th, tw) if fog_kind == 3 else (1, 1))
+        hsig = np.zeros((th, tw) if fog_kind == 3 else (1, 1))
+        hsk = np.zeros((th, tw) if fog_kind == 3 else (1, 1))  # hsig / hk
+        hx = np.full((th, tw) if fog_kind == 3 else (1, 1), 1e300)  # last exact x = k l, exp(-x)
+        he = np.ones((th, tw) if fog_kind == 3 else (1, 1))
+        if fog_kind == 3:
+            h0 = hp[0]
+            hh = hp[1]
+            top = hp[3]
+            for lr in range(th):
+                for lc in range(tw):
+                    u0 = ux[lc]
+                    u1 = uy[lr]
+                    uz = (hp[5] * u0 + hp[6] * u1 + hp[7]) / math.sqrt(u0 * u0 + u1 * u1 + 1.0)
+                    uz = min(1.0, max(-1.0, uz))
+                    s_top = (top - h0) / uz if uz != 0.0 else math.inf
+                    a = 0.0
+                    b = math.inf
+                    if h0 <= top:
+                        if uz > 0.0:
+                            b = s_top
+                    elif uz < 0.0:
+                        a = s_top
+                    else:
+                        a = math.inf
+                    hs0[lr, lc] = a
+                    hs1[lr, lc] = b
+                    hk[lr, lc] = uz / hh
+                    hsig[lr, lc] = 0.0 if math.isinf(a) else hp[4] * math.exp(-(h0 + a * uz - hp[2]) / hh)
+                    hsk[lr, lc] = hsig[lr, lc] / hk[lr, lc] if hk[lr, lc] != 0.0 else 0.0
         # bilinear corners of the optical-depth table (fog_kind == 2)
         kxs = np.zeros(tw, np.int64)
         wxs = np.zeros(tw)
@@ -276,6 +331,31 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                         tau = 0.0
                         if fog_kind == 1:
                             tau = sigma * d
+                        elif fog_kind == 3:
+                            # _height_tau, with exp(-x) continued across the splat's pixels
+                            length = min(d, hs1[lr, lc]) - hs0[lr, lc]
+                            sg = hsig[lr, lc]
+                            if not length > 0.0 or sg == 0.0:
+                                tau = 0.0
+                            elif math.isinf(length):
+                                tau = _height_tau(d, hs0[lr, lc], hs1[lr, lc], hk[lr, lc], sg)
+                            else:
+                                kk = hk[lr, lc]
+                                x = length * kk
+                                if -0.05 < x < 0.05:  # (1 - e^-x) / x by its series (rel. error < 3e-12)
+                                    tau = sg * length * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (
+                                        1.0 / 24.0 - x * (1.0 / 120.0 - x * (1.0 / 720.0))))))
+                                else:
+                                    # exp(-x) of this pixel's last exact evaluation, continued
+                                    # (along one pixel k is fixed: x moves with the distance only)
+                                    y = x - hx[lr, lc]
+                                    if -0.05 < y < 0.05:
+                                        e = he[lr, lc] * (1.0 - y * (1.0 - y * (0.5 - y * (1.0 / 6.0 - y * (1.0 / 24.0)))))
+                                    else:
+                                        e = math.exp(-x)
+                                        hx[lr, lc] = x
+                                        he[lr, lc] = e
+                                    tau = hsk[lr, lc] * (1.0 - e)
                         else:
                             kx = kxs[lc]
                             ky = kys[lr]
@@ -313,16 +393,12 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                             cf[lr, lc, 0] += color[i, 0] * wf
                             cf[lr, lc, 1] += color[i, 1] * wf
                             cf[lr, lc, 2] += color[i, 2] * wf
-                            sin[lr, lc, 0] += tp * (fprev[lr, lc, 0] - f)  # grey: channel 0 holds all
-                            fprev[lr, lc, 0] = f
-                            swf[lr, lc] += wf
+                            swf[lr, lc, 0] += wf
                         else:
                             for c in range(3):
-                                f = math.exp(-tau * ratios[c])
-                                cf[lr, lc, c] += color[i, c] * w * f
-                                sin[lr, lc, c] += tp * (fprev[lr, lc, c] - f)
-                                fprev[lr, lc, c] = f
-                            swf[lr, lc] += w * fprev[lr, lc, 1]
+                                wf = w * math.exp(-tau * ratios[c])
+                                cf[lr, lc, c] += color[i, c] * wf
+                                swf[lr, lc, c] += wf
                     T[lr, lc] = test_t
         for lr in range(th):
             row = r0 + lr
@@ -346,6 +422,8 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                     ti = 0.0
                     if fog_kind == 1:
                         ti = 0.0 if sigma == 0.0 else np.inf
+                    elif fog_kind == 3:
+                        ti = _height_tau(math.inf, hs0[lr, lc], hs1[lr, lc], hk[lr, lc], hsig[lr, lc])
                     else:
                         kx = kxs[lc]
                         ky = kys[lr]
@@ -357,9 +435,9 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                               + wy * ((1.0 - wx) * tab_inf[ky1, kx] + wx * tab_inf[ky1, kx1]))
                     for c in range(3):
                         f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
-                        cs = 0 if grey else c  # grey: channel 0 holds the in-scatter of all
-                        s_in = sin[lr, lc, cs] + tp * (fprev[lr, lc, cs] - f)
+                        cs = 0 if grey else c  # grey: channel 0 holds the sum of all
+                        t_c = swf[lr, lc, cs] + tp * f  # what the fog lets through
                         rgb_fog[row, col, c] = (cf[lr, lc, c] + tp * f * bg[row, col, c]
-                                                + airlight[c] * s_in)
+                                                + airlight[c] * max(0.0, 1.0 - t_c))
                         if c == 1:
-                            t_eff[row, col] = swf[lr, lc] + tp * f
+                            t_eff[row, col] = t_c

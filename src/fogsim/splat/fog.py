@@ -143,6 +143,14 @@ def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
     if isinstance(med, Fog):
         return FogTerms(kind=K.FOG_HOMOGENEOUS, sigma_per_m=float(med.sigma_t_per_m),
                         ratios=ratios, airlight=air)
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    if isinstance(med, ExponentialHeightFog):
+        rz = pose.rotation()[2]  # world z of the camera axes (camera -> world)
+        return FogTerms(kind=K.FOG_HEIGHT, ratios=ratios, airlight=air,
+                        height=(float(pose.position_m[2]), med.scale_height_m, med.ground_height_m,
+                                med.top_m, float(med.sigma_t_ground_per_m),
+                                float(rz[0]), float(rz[1]), float(rz[2])))
     if table_stride is None:
         table_stride = int(min(8, max(1, round(0.005 * math.sqrt(intrinsics.fx * intrinsics.fy)))))
     if not (isinstance(table_stride, (int, np.integer)) and table_stride >= 1):
@@ -153,14 +161,16 @@ def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
         raise FogsimInputError(f"table_scale_m={table_scale_m!r}: expected a distance > 0 m")
     rows = _table_nodes(height, int(table_stride))
     cols = _table_nodes(width, int(table_stride))
-    dirs, _ = pose.pixel_rays(intrinsics, width, height)
-    d = np.ascontiguousarray(dirs[rows][:, cols])  # (ny, nx, 3)
+    d, _ = pose.pixel_rays(intrinsics, width, height, rows=rows, cols=cols)  # (ny, nx, 3)
     kd = int(table_depths)
     u = np.linspace(0.0, 1.0, kd)
     with np.errstate(divide="ignore"):
         dist = np.where(u < 1.0, table_scale_m * u / np.maximum(1.0 - u, 1e-300), np.inf)
     o = np.asarray(pose.position_m, np.float64)
-    tab = np.asarray(med.optical_depth_along(o, d[:, :, None, :], dist), np.float64)
+    if hasattr(med, "optical_depth_profile"):  # one pass per ray (FogField)
+        tab = np.asarray(med.optical_depth_profile(o, d, dist), np.float64)
+    else:
+        tab = np.asarray(med.optical_depth_along(o, d[:, :, None, :], dist), np.float64)
     # tau is non-decreasing along a ray; an infinite tau (a ray into endless fog) is stored as a
     # large finite one, so the interpolation weights never meet 0 * inf
     tab = np.minimum(np.maximum.accumulate(tab, axis=2), _TAU_CAP)

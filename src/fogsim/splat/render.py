@@ -137,6 +137,7 @@ class FogTerms:
     table_inf: np.ndarray | None = None   # (ny, nx) optical depth to infinity (u = 1)
     stride: int = 1
     scale_m: float = 25.0                 # d0
+    height: tuple | None = None           # kind 3: (h0, H, z_ground, top, sigma_ground, R[2, 0..2])
 
 
 def _camera(splats: Any, intrinsics: Intrinsics | None, pose: CameraPose | None,
@@ -287,7 +288,8 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
                np.uint8(background_label), fog.kind, float(fog.sigma_per_m), ratios, grey,
                np.asarray(fog.airlight, np.float64), np.ascontiguousarray(tab, np.float64),
                np.ascontiguousarray(tab_inf, np.float64), int(fog.stride), float(fog.scale_m),
-               int(tab.shape[2]),
+               int(tab.shape[2]), np.asarray(fog.height if fog.height is not None else (0.0,) * 8,
+                                             np.float64),
                rgb, alpha, dmean, dvar, dmed, lab, rgbf, teff)
     return SplatRender(rgb_linear=rgb, alpha=alpha, distance_m=dmean, distance_var_m2=dvar,
                        median_distance_m=dmed,
