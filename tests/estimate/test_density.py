@@ -69,6 +69,32 @@ def test_without_clear_physical_mode_within_15_percent():
     assert max(abs(r["error"]) for r in rows) < 0.15, [r["error"] for r in rows]
 
 
+def test_without_clear_foggy_cityscapes_pipeline_within_10_percent():
+    # the bar without the clear image: guided filter and DBF, streets 1 (bright far end,
+    # formerly +12..+15 % at beta 0.005) and 3 (darker than the prior, formerly -12..-16 %);
+    # measured now -7.1 .. -0.1 % (the far side of depth edges left out, docs/estimate.md)
+    views = {s: street(s) for s in (1, 3)}
+    rows = recovery(street_cases((1, 3), betas=(0.005, 0.01, 0.02),
+                                 configs=("foggy_cityscapes", "foggy_cityscapes_dbf"), views=views),
+                    with_clear=False, ci="none")
+    errs = {(r["name"], r["beta"]): round(r["error"], 3) for r in rows}
+    assert max(abs(e) for e in errs.values()) < 0.10, errs
+
+
+def test_far_side_of_depth_edges_is_left_out():
+    from fogsim.estimate.density import far_side_of_depth_edges
+
+    d = np.full((6, 12), 10.0)
+    d[:, 6:] = 40.0  # a far wall right of a near one
+    d[0] = np.inf  # sky above both: beyond every surface, it makes no far side
+    d[5, 0] = np.nan  # unknown depth is never the nearer surface
+    far = far_side_of_depth_edges(d, 2)
+    assert not far[:, :6].any()  # the near side is kept
+    assert far[1:, 6:8].all() and not far[1:, 8:].any()  # the far side, within 2 px
+    assert not far[0].any()  # the sky row: no far side (and left out as sky anyway)
+    assert not far_side_of_depth_edges(d, 0).any()
+
+
 @pytest.mark.golden
 def test_real_cityscapes_frame_reference_outputs():
     # the reference MATLAB code's foggy outputs (guided filter beta 0.01 / 0.02, DBF 0.01) of the
@@ -77,8 +103,8 @@ def test_real_cityscapes_frame_reference_outputs():
     assert len(cases) == 3
     rows = recovery(cases, ci="none")
     assert max(abs(r["error"]) for r in rows) < 0.10, [r["error"] for r in rows]
-    no_clear = recovery(cases, with_clear=False, ci="none")  # measured +13..+22 %: the DCP's bias
-    assert max(abs(r["error"]) for r in no_clear) < 0.35, [r["error"] for r in no_clear]
+    no_clear = recovery(cases, with_clear=False, ci="none")  # measured +5.1..+6.7 %: the DCP's bias
+    assert max(abs(r["error"]) for r in no_clear) < 0.10, [r["error"] for r in no_clear]
 
 
 def _render_rows():
@@ -213,6 +239,7 @@ def test_disparity_map_instead_of_distance_is_refused():
     ({"airlight": [1, 2]}, "airlight"), ({"sky_mask": np.zeros((3, 3), bool)}, "sky_mask"),
     ({"method": "clear_regression"}, "method"), ({"edge_margin_px": -1}, "edge_margin_px"),
     ({"prior_error": 2.0}, "prior_error"), ({"dark_end": 2.0}, "dark_end"),
+    ({"far_margin_px": 1.5}, "far_margin_px"),
     ({"above_weight": 0}, "above_weight"),
 ])
 def test_bad_parameters_name_themselves(kw, param):

@@ -27,8 +27,10 @@ mean :math:`\bar T_k(\beta)` of :math:`e^{-\beta d}` over its distance quantiles
     dark end :math:`m \approx 0` (He et al. 2009; ``dark_end``: 0.05 of the airlight on sRGB
     values, 0.004 in linear light). Bins of a scene without dark pixels lie
     above this lower envelope, so residuals above the model weigh less (``above_weight``);
-    pixels next to depth edges (``edge_margin_px``) are left out, where a refinement mixes the
-    transmittances of both sides. (:math:`\ln\beta`, :math:`a` [, :math:`m`]) are fitted from a grid
+    pixels next to depth edges (``edge_margin_px``, 2 px) and on the far side of one within the
+    refinement's reach (``far_margin_px``, 20 px; :func:`far_side_of_depth_edges`) are left out:
+    a refinement gives them the near side's larger transmittance, they look clearer than their
+    distance and would drag the lower envelope down. (:math:`\ln\beta`, :math:`a` [, :math:`m`]) are fitted from a grid
     start with ``scipy.optimize.least_squares`` (``soft_l1``) and a prior :math:`a \approx 1`.
 
 The 95 % interval of :math:`\beta` is a seeded bootstrap over the distance bins (``ci="bootstrap"``)
@@ -287,6 +289,40 @@ def depth_edges(d: np.ndarray, margin_px: int, jump: float = DEPTH_JUMP) -> np.n
     return e.astype(bool)
 
 
+#: How far a transmittance refinement reaches across a depth edge (px): the guided filter's
+#: radius (20, a 41 x 41 window) and the DBF's spatial sigma (20 px) of the Foggy Cityscapes
+#: configs, the same at any image width.
+REFINE_REACH_PX = 20
+
+
+def far_side_of_depth_edges(d: np.ndarray, margin_px: int, jump: float = DEPTH_JUMP) -> np.ndarray:
+    r"""Surface pixels with a nearer surface within ``margin_px`` (a square window): their
+    ln(distance) exceeds the window's minimum by more than ``jump``. The sky (+inf) is beyond
+    every surface and itself never flagged; unknown depth (NaN, <= 0) is never the nearer surface.
+
+    A refinement that smooths :math:`t` across an edge (guided filter, DBF) gives the far side
+    the larger transmittance of the near side: the far side looks *clearer* than its distance,
+    its dark channel drops below the model and drags the lower envelope (beta too small). The
+    near side looks foggier and lies above the envelope, which the profile fit down-weights.
+
+    >>> import numpy as np
+    >>> d = np.full((5, 8), 10.0); d[:, 4:] = 40.0
+    >>> far_side_of_depth_edges(d, 2).astype(int)[0].tolist()
+    [0, 0, 0, 0, 1, 1, 0, 0]
+    """
+    import cv2
+
+    ld = np.full(d.shape, 60.0, np.float32)  # unknown depth: never nearer
+    fin = np.isfinite(d) & (d > 0)
+    ld[fin] = np.log(d[fin])
+    ld[np.isposinf(d)] = 30.0  # the sky: beyond any surface
+    if margin_px <= 0:
+        return np.zeros(d.shape, bool)
+    nearest = cv2.erode(ld, np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8),
+                        borderType=cv2.BORDER_REPLICATE)
+    return fin & ((ld - nearest) > jump)
+
+
 def _sky_mask(sky_mask: Any, shape: tuple) -> np.ndarray | None:
     if sky_mask is None:
         return None
@@ -540,6 +576,8 @@ def _airlight_prior(x: np.ndarray, sat: np.ndarray, sky: np.ndarray, raw: np.nda
 DARK_END_SRGB = 0.05
 #: The same dark end in linear light (sRGB 0.05 decoded: 0.004).
 DARK_END_LINEAR = 0.004
+#: Margin (px) left out on both sides of a depth edge by the dark-channel profile.
+EDGE_MARGIN_PX = 2
 #: Weight of the residuals above the dark-channel profile (bins whose scene has no dark pixel:
 #: bright road, facades): the fit follows the lower envelope.
 ABOVE_WEIGHT = 0.1
@@ -619,7 +657,7 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
                  saturation: float | None = None, fit_dimming: bool = False,
                  percentile: float = 2.0, dark_end: float | str | None = "auto",
                  above_weight: float = ABOVE_WEIGHT, edge_margin_px: int | str = "auto",
-                 prior_error: float = 0.10, check_metric: bool = True) -> FogEstimate:
+                 far_margin_px: int | str = "auto", prior_error: float = 0.10, check_metric: bool = True) -> FogEstimate:
     r"""Estimate the fog of an image with known distances: :math:`\beta`, MOR, airlight.
 
     Parameters
@@ -661,8 +699,13 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
         ``dark_channel_profile``: the dark channel's lower percentile per bin (2), the prior's
         dark end :math:`m` in units of the airlight (``"auto"``: :data:`DARK_END_SRGB` 0.05 for
         ``"srgb"``, :data:`DARK_END_LINEAR` 0.004 for ``"linear"``; None fits it), the weight of
-        residuals above the model (0.1), the margin around depth edges left out (``"auto"``:
-        10 px, fewer below 500 px width).
+        residuals above the model (0.1), the margin around depth edges left out on both sides
+        (``"auto"``: :data:`EDGE_MARGIN_PX`, 2 px: resampling mixes both surfaces there).
+    far_margin_px : int or "auto"
+        ``dark_channel_profile``: pixels with a nearer surface within this many pixels (the far
+        side of a depth edge, :func:`far_side_of_depth_edges`) are left out (``"auto"``:
+        :data:`REFINE_REACH_PX`, 20 px, the reach of the Foggy Cityscapes refinements). Both
+        margins are halved until a quarter of the usable pixels remains.
     prior_error : float
         ``dark_channel_profile``: systematic relative error of the dark-channel prior added to
         the interval (0.10, the spread measured on fogsim's streets, ``docs/estimate.md``).
@@ -723,6 +766,9 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
     if not (edge_margin_px == "auto" or (isinstance(edge_margin_px, (int, np.integer))
                                          and not isinstance(edge_margin_px, bool) and edge_margin_px >= 0)):
         raise FogsimInputError(f"edge_margin_px={edge_margin_px!r}: expected 'auto' or an int >= 0")
+    if not (far_margin_px == "auto" or (isinstance(far_margin_px, (int, np.integer))
+                                        and not isinstance(far_margin_px, bool) and far_margin_px >= 0)):
+        raise FogsimInputError(f"far_margin_px={far_margin_px!r}: expected 'auto' or an int >= 0")
     rng = _check_rng(rng)
     if method == "auto":
         method = "clear_regression" if clear is not None else "dark_channel_profile"
@@ -745,13 +791,14 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
         use = valid & ~sat & ~sat_j & ~bad_j
         return _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixels,
                                     max_bins, fit_dimming, ci, n_boot, rng)
-    margin = min(10, shape[1] // 50) if edge_margin_px == "auto" else int(edge_margin_px)
-    while margin > 0:  # keep at least a quarter of the pixels (a scene of thin structures)
-        away = valid & ~depth_edges(d, margin)
+    margin = EDGE_MARGIN_PX if edge_margin_px == "auto" else int(edge_margin_px)
+    far = REFINE_REACH_PX if far_margin_px == "auto" else int(far_margin_px)
+    while margin > 0 or far > 0:  # keep at least a quarter of the pixels (thin structures)
+        away = valid & ~depth_edges(d, margin) & ~far_side_of_depth_edges(d, far)
         if away.sum() >= 0.25 * valid.sum():
             valid = away
             break
-        margin //= 2
+        margin, far = margin // 2, far // 2
     return _estimate_profile(I, d, valid, sat, sky & ~bad, fog_raw, space, airlight, percentile,
                              bin_ratio, min_bin_pixels, max_bins, saturation, ci, n_boot, rng,
                              dark_end, above_weight, prior_error)
