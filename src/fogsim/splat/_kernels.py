@@ -2,7 +2,7 @@
 
 * :func:`_k_project` -- EWA projection of every splat (prange over splats);
 * :func:`_k_bin` -- tile lists, each in depth order (a counting sort of the depth-sorted splats);
-* :func:`_k_tiles` -- front-to-back compositing per pixel with the fog terms (prange over tiles).
+* :func:`_tiles` (through :func:`tiles_kernel`) -- front-to-back compositing per pixel with the fog terms (prange over tiles).
 
 The equations are in :mod:`fogsim.splat.render` and :mod:`fogsim.splat.fog`.
 """
@@ -12,14 +12,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import prange
+from numba import literally, prange
 
 from fogsim._lazy_jit import LazyKernels
 
 kernels = LazyKernels(globals())
 
 TILE = 16
-#: fog kinds of :func:`_k_tiles`
+#: fog kinds of :func:`_tiles`
 FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT = 0, 1, 2, 3
 
 
@@ -162,14 +162,68 @@ def _pair_count(rect, order):  # pragma: no cover - numba
     return s
 
 
+@kernels.register()
+def _k_tiles_none(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
+             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
+             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+    """:func:`_tiles` with fog kind 0 (a constant: this variant carries only its own fog code)."""
+    _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+                 width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 0, sigma, ratios, grey,
+                 airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2,
+                 dist_med, lab_out, rgb_fog, t_eff)
+
+
+@kernels.register()
+def _k_tiles_homogeneous(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
+             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
+             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+    """:func:`_tiles` with fog kind 1 (a constant: this variant carries only its own fog code)."""
+    _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+                 width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 1, sigma, ratios, grey,
+                 airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2,
+                 dist_med, lab_out, rgb_fog, t_eff)
+
+
+@kernels.register()
+def _k_tiles_table(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
+             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
+             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+    """:func:`_tiles` with fog kind 2 (a constant: this variant carries only its own fog code)."""
+    _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+                 width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 2, sigma, ratios, grey,
+                 airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2,
+                 dist_med, lab_out, rgb_fog, t_eff)
+
+
+@kernels.register()
+def _k_tiles_height(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
+             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
+             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+    """:func:`_tiles` with fog kind 3 (a constant: this variant carries only its own fog code)."""
+    _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+                 width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 3, sigma, ratios, grey,
+                 airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2,
+                 dist_med, lab_out, rgb_fog, t_eff)
+
+
+def tiles_kernel(fog_kind: int):
+    """The compositing kernel of a fog kind (FOG_NONE ... FOG_HEIGHT)."""
+    return (_k_tiles_none, _k_tiles_homogeneous, _k_tiles_table, _k_tiles_height)[fog_kind]
+
+
 @kernels.register(parallel=True)
-def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
              width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
              fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
              rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """Splat-major inside a tile: each splat visits only the tile pixels where its alpha can reach
     1/255 (the ellipse's bounding box), in depth order, so every pixel sees the same sequence as
-    3DGS's per-pixel loop over the tile list.
+    3DGS's per-pixel loop over the tile list. Compiled once per fog kind (``literally``; called
+    through the ``_k_tiles_*`` variants, :func:`tiles_kernel`).
 
     Fog: each splat's light is attenuated by F(d_i) = exp(-tau(d_i)) (sum_i w_i c_i F_i) and the
     in-scatter telescopes for any medium, sum_i T_i (F_{i-1} - F_i) + T_N (F_N - F_inf) =
@@ -177,6 +231,7 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
     per pixel (per channel for coloured fog). tau: sigma d (kind 1), the per-pixel table (2), the
     height fog's closed form with the per-pixel segment in hp (3: h0, H, z_ground, top,
     sigma_ground, and the world z-row of the camera rotation)."""
+    literally(fog_kind)
     n_tiles = starts.shape[0] - 1
     tnx = tab.shape[1]
     tny = tab.shape[0]
@@ -215,6 +270,9 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
         hsk = np.zeros((th, tw) if fog_kind == 3 else (1, 1))  # hsig / hk
         hx = np.full((th, tw) if fog_kind == 3 else (1, 1), 1e300)  # last exact x = k l, exp(-x)
         he = np.ones((th, tw) if fog_kind == 3 else (1, 1))
+        # media other than homogeneous fog: the pixel's last exact tau and exp(-tau)
+        ptau = np.full((th, tw) if fog_kind >= 2 else (1, 1), 1e300)
+        pf = np.ones((th, tw) if fog_kind >= 2 else (1, 1))
         if fog_kind == 3:
             h0 = hp[0]
             hh = hp[1]
@@ -382,13 +440,25 @@ def _k_tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, dept
                             # f = exp(-tau) as f_ref exp(-x), x = tau - tau_ref (this splat's previous
                             # exact pixel), by its degree-4 Taylor polynomial while |x| < 0.05
                             # (relative error < 3e-9)
-                            x = tau - tau_ref
-                            if tau_ref >= 0.0 and -0.05 < x < 0.05:
-                                f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
+                            # (homogeneous fog); media whose tau varies across a splat's pixels
+                            # (height fog, tables) continue from the pixel's own last exact value
+                            # instead: along one pixel successive splats differ in distance only
+                            if fog_kind == 1:
+                                x = tau - tau_ref
+                                if tau_ref >= 0.0 and -0.05 < x < 0.05:
+                                    f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
+                                else:
+                                    f = math.exp(-tau)
+                                    tau_ref = tau
+                                    f_ref = f
                             else:
-                                f = math.exp(-tau)
-                                tau_ref = tau
-                                f_ref = f
+                                x = tau - ptau[lr, lc]
+                                if -0.05 < x < 0.05:
+                                    f = pf[lr, lc] * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
+                                else:
+                                    f = math.exp(-tau)
+                                    ptau[lr, lc] = tau
+                                    pf[lr, lc] = f
                             wf = w * f
                             cf[lr, lc, 0] += color[i, 0] * wf
                             cf[lr, lc, 1] += color[i, 1] * wf

@@ -283,7 +283,7 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     tab_inf = fog.table_inf if fog.table_inf is not None else np.zeros((1, 1))
     ratios = np.asarray(fog.ratios, np.float64)
     grey = bool(np.all(ratios == 1.0))
-    K._k_tiles(starts, lists, mean2d, conic, ext, opacity, colors, prec, avec, depth, smax, labels,
+    K.tiles_kernel(fog.kind)(starts, lists, mean2d, conic, ext, opacity, colors, prec, avec, depth, smax, labels,
                w, h, tiles_x, float(k.fx), float(k.fy), float(cx), float(cy), bg,
                np.uint8(background_label), fog.kind, float(fog.sigma_per_m), ratios, grey,
                np.asarray(fog.airlight, np.float64), np.ascontiguousarray(tab, np.float64),
