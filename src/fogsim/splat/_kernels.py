@@ -263,13 +263,9 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         swf = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))  # sum_i w_i F_i (grey: channel 0)
         # height fog (kind 3): per pixel the ray's segment [hs0, hs1] below the top, u_z / H, and
         # the extinction at hs0
-        hs0 = np.zeros((th, tw) if fog_kind == 3 else (1, 1))
-        hs1 = np.zeros((th, tw) if fog_kind == 3 else (1, 1))
-        hk = np.zeros((th, tw) if fog_kind == 3 else (1, 1))
-        hsig = np.zeros((th, tw) if fog_kind == 3 else (1, 1))
-        hsk = np.zeros((th, tw) if fog_kind == 3 else (1, 1))  # hsig / hk
-        hx = np.full((th, tw) if fog_kind == 3 else (1, 1), 1e300)  # last exact x = k l, exp(-x)
-        he = np.ones((th, tw) if fog_kind == 3 else (1, 1))
+        # (one array, so one pixel's values share a cache line): 0 hs0, 1 hs1, 2 k = u_z / H,
+        # 3 sigma(hs0), 4 sigma(hs0) / k, 5 the last exact x = k l, 6 exp(-x)
+        hq = np.zeros((th, tw, 8) if fog_kind == 3 else (1, 1, 8))
         # media other than homogeneous fog: the pixel's last exact tau and exp(-tau)
         ptau = np.full((th, tw) if fog_kind >= 2 else (1, 1), 1e300)
         pf = np.ones((th, tw) if fog_kind >= 2 else (1, 1))
@@ -293,11 +289,13 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         a = s_top
                     else:
                         a = math.inf
-                    hs0[lr, lc] = a
-                    hs1[lr, lc] = b
-                    hk[lr, lc] = uz / hh
-                    hsig[lr, lc] = 0.0 if math.isinf(a) else hp[4] * math.exp(-(h0 + a * uz - hp[2]) / hh)
-                    hsk[lr, lc] = hsig[lr, lc] / hk[lr, lc] if hk[lr, lc] != 0.0 else 0.0
+                    hq[lr, lc, 0] = a
+                    hq[lr, lc, 1] = b
+                    hq[lr, lc, 2] = uz / hh
+                    hq[lr, lc, 3] = 0.0 if math.isinf(a) else hp[4] * math.exp(-(h0 + a * uz - hp[2]) / hh)
+                    hq[lr, lc, 4] = hq[lr, lc, 3] / hq[lr, lc, 2] if hq[lr, lc, 2] != 0.0 else 0.0
+                    hq[lr, lc, 5] = 1e300
+                    hq[lr, lc, 6] = 1.0
         # bilinear corners of the optical-depth table (fog_kind == 2)
         kxs = np.zeros(tw, np.int64)
         wxs = np.zeros(tw)
@@ -391,14 +389,14 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                             tau = sigma * d
                         elif fog_kind == 3:
                             # _height_tau, with exp(-x) continued across the splat's pixels
-                            length = min(d, hs1[lr, lc]) - hs0[lr, lc]
-                            sg = hsig[lr, lc]
+                            length = min(d, hq[lr, lc, 1]) - hq[lr, lc, 0]
+                            sg = hq[lr, lc, 3]
                             if not length > 0.0 or sg == 0.0:
                                 tau = 0.0
                             elif math.isinf(length):
-                                tau = _height_tau(d, hs0[lr, lc], hs1[lr, lc], hk[lr, lc], sg)
+                                tau = _height_tau(d, hq[lr, lc, 0], hq[lr, lc, 1], hq[lr, lc, 2], sg)
                             else:
-                                kk = hk[lr, lc]
+                                kk = hq[lr, lc, 2]
                                 x = length * kk
                                 if -0.05 < x < 0.05:  # (1 - e^-x) / x by its series (rel. error < 3e-12)
                                     tau = sg * length * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (
@@ -406,14 +404,14 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                 else:
                                     # exp(-x) of this pixel's last exact evaluation, continued
                                     # (along one pixel k is fixed: x moves with the distance only)
-                                    y = x - hx[lr, lc]
+                                    y = x - hq[lr, lc, 5]
                                     if -0.05 < y < 0.05:
-                                        e = he[lr, lc] * (1.0 - y * (1.0 - y * (0.5 - y * (1.0 / 6.0 - y * (1.0 / 24.0)))))
+                                        e = hq[lr, lc, 6] * (1.0 - y * (1.0 - y * (0.5 - y * (1.0 / 6.0 - y * (1.0 / 24.0)))))
                                     else:
                                         e = math.exp(-x)
-                                        hx[lr, lc] = x
-                                        he[lr, lc] = e
-                                    tau = hsk[lr, lc] * (1.0 - e)
+                                        hq[lr, lc, 5] = x
+                                        hq[lr, lc, 6] = e
+                                    tau = hq[lr, lc, 4] * (1.0 - e)
                         else:
                             kx = kxs[lc]
                             ky = kys[lr]
@@ -493,7 +491,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     if fog_kind == 1:
                         ti = 0.0 if sigma == 0.0 else np.inf
                     elif fog_kind == 3:
-                        ti = _height_tau(math.inf, hs0[lr, lc], hs1[lr, lc], hk[lr, lc], hsig[lr, lc])
+                        ti = _height_tau(math.inf, hq[lr, lc, 0], hq[lr, lc, 1], hq[lr, lc, 2], hq[lr, lc, 3])
                     else:
                         kx = kxs[lc]
                         ky = kys[lr]
