@@ -163,51 +163,51 @@ def _pair_count(rect, order):  # pragma: no cover - numba
 
 
 @kernels.register()
-def _k_tiles_none(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
-             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
-             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
-             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+def _k_tiles_none(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax,
+                  label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, fog_kind, sigma,
+                  ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha,
+                  dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """:func:`_tiles` with fog kind 0 (a constant: this variant carries only its own fog code)."""
     _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
-                 width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 0, sigma, ratios, grey,
-                 airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2,
-                 dist_med, lab_out, rgb_fog, t_eff)
+           width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 0, sigma, ratios, grey, airlight,
+           tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           rgb_fog, t_eff)
 
 
 @kernels.register()
-def _k_tiles_homogeneous(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
-             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
-             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
-             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+def _k_tiles_homogeneous(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
+                         smax, label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
+                         fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep,
+                         hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """:func:`_tiles` with fog kind 1 (a constant: this variant carries only its own fog code)."""
     _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
-                 width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 1, sigma, ratios, grey,
-                 airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2,
-                 dist_med, lab_out, rgb_fog, t_eff)
+           width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 1, sigma, ratios, grey, airlight,
+           tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           rgb_fog, t_eff)
 
 
 @kernels.register()
-def _k_tiles_table(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
-             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
-             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
-             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+def _k_tiles_table(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax,
+                   label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, fog_kind, sigma,
+                   ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha,
+                   dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """:func:`_tiles` with fog kind 2 (a constant: this variant carries only its own fog code)."""
     _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
-                 width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 2, sigma, ratios, grey,
-                 airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2,
-                 dist_med, lab_out, rgb_fog, t_eff)
+           width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 2, sigma, ratios, grey, airlight,
+           tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           rgb_fog, t_eff)
 
 
 @kernels.register()
-def _k_tiles_height(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
-             width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
-             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
-             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
+def _k_tiles_height(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax,
+                    label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, fog_kind, sigma,
+                    ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha,
+                    dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """:func:`_tiles` with fog kind 3 (a constant: this variant carries only its own fog code)."""
     _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
-                 width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 3, sigma, ratios, grey,
-                 airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2,
-                 dist_med, lab_out, rgb_fog, t_eff)
+           width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 3, sigma, ratios, grey, airlight,
+           tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           rgb_fog, t_eff)
 
 
 def tiles_kernel(fog_kind: int):
@@ -261,10 +261,9 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         with_fog = fog_kind != 0
         cf = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))
         swf = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))  # sum_i w_i F_i (grey: channel 0)
-        # height fog (kind 3): per pixel the ray's segment [hs0, hs1] below the top, u_z / H, and
-        # the extinction at hs0
-        # (one array, so one pixel's values share a cache line): 0 hs0, 1 hs1, 2 k = u_z / H,
-        # 3 sigma(hs0), 4 sigma(hs0) / k, 5 the last exact x = k l, 6 exp(-x)
+        # height fog (kind 3), per pixel in one array (one cache line): 0, 1 the ray's segment
+        # [hs0, hs1] below the top, 2 k = u_z / H, 3 the extinction at hs0, 4 that over k,
+        # 5 the last exact x = k l, 6 exp(-x)
         hq = np.zeros((th, tw, 8) if fog_kind == 3 else (1, 1, 8))
         # media other than homogeneous fog: the pixel's last exact tau and exp(-tau)
         ptau = np.full((th, tw) if fog_kind >= 2 else (1, 1), 1e300)
