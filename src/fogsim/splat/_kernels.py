@@ -259,8 +259,8 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         for j in range(th):
             uy[j] = (r0 + j - cy) / fy
         with_fog = fog_kind != 0
-        cf = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))
-        swf = np.zeros((th, tw, 3) if with_fog else (1, 1, 3))  # sum_i w_i F_i (grey: channel 0)
+        # per pixel: 0-2 sum_i w_i c_i F_i, 3-5 sum_i w_i F_i (grey: 3 only)
+        fs = np.zeros((th, tw, 6) if with_fog else (1, 1, 6))
         # height fog (kind 3), per pixel in one array (one cache line): 0, 1 the ray's segment
         # [hs0, hs1] below the top, 2 k = u_z / H, 3 the extinction at hs0, 4 that over k,
         # 5 the last exact x = k l, 6 exp(-x)
@@ -457,15 +457,15 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                     ptau[lr, lc] = tau
                                     pf[lr, lc] = f
                             wf = w * f
-                            cf[lr, lc, 0] += color[i, 0] * wf
-                            cf[lr, lc, 1] += color[i, 1] * wf
-                            cf[lr, lc, 2] += color[i, 2] * wf
-                            swf[lr, lc, 0] += wf
+                            fs[lr, lc, 0] += color[i, 0] * wf
+                            fs[lr, lc, 1] += color[i, 1] * wf
+                            fs[lr, lc, 2] += color[i, 2] * wf
+                            fs[lr, lc, 3] += wf
                         else:
                             for c in range(3):
                                 wf = w * math.exp(-tau * ratios[c])
-                                cf[lr, lc, c] += color[i, c] * wf
-                                swf[lr, lc, c] += wf
+                                fs[lr, lc, c] += color[i, c] * wf
+                                fs[lr, lc, 3 + c] += wf
                     T[lr, lc] = test_t
         for lr in range(th):
             row = r0 + lr
@@ -503,8 +503,8 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     for c in range(3):
                         f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
                         cs = 0 if grey else c  # grey: channel 0 holds the sum of all
-                        t_c = swf[lr, lc, cs] + tp * f  # what the fog lets through
-                        rgb_fog[row, col, c] = (cf[lr, lc, c] + tp * f * bg[row, col, c]
+                        t_c = fs[lr, lc, 3 + cs] + tp * f  # what the fog lets through
+                        rgb_fog[row, col, c] = (fs[lr, lc, c] + tp * f * bg[row, col, c]
                                                 + airlight[c] * max(0.0, 1.0 - t_c))
                         if c == 1:
                             t_eff[row, col] = t_c
