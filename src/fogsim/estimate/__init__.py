@@ -6,6 +6,9 @@
   (Choi, You & Bovik 2015) with Gaussians fitted on fogsim's own streets;
 * :func:`estimate_mor_cnn` -- without depth: MOR and an interval from a small CNN trained on
   fogsim's own fog (needs torch; ``docs/estimate_cnn.md``);
+* :func:`estimate_fog_directional` -- with the clear image, depth and the camera: forward-
+  scattering sunlit fog (directional airlight and dimming, the wide-angle extinction of extended
+  surfaces; ``docs/estimate.md#path-traced-fog``);
 * :func:`fit_medium` / :func:`defog` -- fog and scene apart: the medium and airlight fitted
   across views with depth and poses, the clear scene in closed form (``docs/defog.md``);
 * :func:`estimate_folder` -- a folder of images: a CSV/JSON report and a plot against the truth.
@@ -17,11 +20,12 @@ import lazy_loader as _lazy
 # package stays cheap (no SciPy, OpenCV or Matplotlib until needed).
 __getattr__, __dir__, _ = _lazy.attach(
     __name__,
-    submodules=["batch", "cnn", "defog", "density", "fade", "ranking", "validation"],
+    submodules=["batch", "cnn", "defog", "density", "directional", "fade", "ranking", "validation"],
     submod_attrs={
         "batch": ["REPORT_COLUMNS", "estimate_folder", "read_truth", "write_report", "plot_mor"],
         "cnn": ["CnnEstimate", "estimate_mor_cnn", "load_regressor"],
         "defog": ["DefogResult", "MediumFit", "View", "defog", "fit_medium", "refog"],
+        "directional": ["DirectionalFogEstimate", "estimate_fog_directional", "surface_extent_rad"],
         "density": ["FogEstimate", "distance_bins", "estimate_fog", "global_fit",
                     "pixel_transmittance"],
         "fade": ["FEATURE_NAMES", "FadeModel", "FadeResult", "default_models",
@@ -36,6 +40,7 @@ __all__ = [
     "REPORT_COLUMNS",
     "CnnEstimate", "estimate_mor_cnn", "load_regressor",
     "DefogResult", "MediumFit", "View", "defog", "fit_medium", "refog",
+    "DirectionalFogEstimate", "estimate_fog_directional", "surface_extent_rad",
     "FadeModel",
     "FadeResult",
     "FogEstimate",

@@ -104,7 +104,19 @@ def render_cache_cases(folder: str | Path = RENDER_CACHE, lighting: str = "day")
         c, fz = np.load(clears[0]), np.load(p)
         yield {"name": f"render{s}/{lighting}/{size}", "config": f"path-traced {lighting}",
                "scene": int(s), "beta": math.log(20.0) / float(mor), "foggy": fz["radiance"],
-               "clear": c["radiance"], "distance_m": c["distance_m"], "space": "linear"}
+               "clear": c["radiance"], "distance_m": c["distance_m"], "space": "linear",
+               "camera": lambda s=int(s), size=size: _render_camera(s, size)}
+
+
+def _render_camera(scene: int, size: str) -> tuple[np.ndarray, float]:
+    """World ray directions (H, W, 3) and the pixel angle of a render-cache view (the street's
+    default camera with ``default_intrinsics``, as scripts/koschmieder_study.py renders it)."""
+    from fogsim.scene import default_intrinsics, generate_street_scene
+
+    w, h = (int(v) for v in size.split("x"))
+    k = default_intrinsics(w, h)
+    dirs, _ = generate_street_scene(scene).camera.pixel_rays(k, w, h)
+    return dirs, 1.0 / k.fx
 
 
 def recovery(cases: Iterable[dict], *, with_clear: bool = True, **kw: Any) -> list[dict]:
@@ -128,6 +140,22 @@ def recovery(cases: Iterable[dict], *, with_clear: bool = True, **kw: Any) -> li
             row.update(estimate=math.nan, error=math.nan, covered=False, refused=str(exc))
         row["s"] = time.perf_counter() - t0
         rows.append(row)
+    return rows
+
+
+def directional_recovery(cases: Iterable[dict], **kw: Any) -> list[dict]:
+    """:func:`~fogsim.estimate.directional.estimate_fog_directional` of each render-cache case
+    (linear, with the clear image and the camera): rows as :func:`recovery` (no interval)."""
+    from fogsim.estimate.directional import estimate_fog_directional
+
+    rows = []
+    for c in cases:
+        t0 = time.perf_counter()
+        dirs, pix = c["camera"]()
+        e = estimate_fog_directional(c["foggy"], c["distance_m"], c["clear"], dirs, pixel_angle_rad=pix, **kw)
+        rows.append({k: c[k] for k in ("name", "config", "scene", "beta", "space")} |
+                    {"estimate": e.beta_per_m, "error": e.beta_per_m / c["beta"] - 1.0, "covered": False,
+                     "at_bound": e.at_bound, "s": time.perf_counter() - t0})
     return rows
 
 
@@ -197,6 +225,12 @@ def main(argv: list[str] | None = None) -> int:
                 print(_table(f"Path-traced ({light}, render cache), {tag}", pt))
                 for k, v in summarize(pt).items():
                     print(f"  {k}: {v}")
+                if with_clear:
+                    for g in (0.87, None):
+                        dr = directional_recovery(render_cache_cases(a.cache, light), phase_g=g)
+                        print(_table(f"Path-traced ({light}), estimate_fog_directional, phase_g={g}", dr))
+                        for k, v in summarize(dr).items():
+                            print(f"  {k}: {v}")
         print()
     return 0
 

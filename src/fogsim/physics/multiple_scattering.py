@@ -120,6 +120,41 @@ def hg_cone_fraction(g: float, cut_rad: float) -> float:
     return (1.0 - g * g) / (2.0 * g) * (1.0 / (1.0 - g) - 1.0 / math.sqrt(1.0 + g * g - 2.0 * g * math.cos(cut_rad)))
 
 
+def wide_angle_factor(extent_rad: ArrayLike, g: float, albedo: float = 1.0, n: int = 64) -> np.ndarray:
+    r"""Ratio :math:`\eta = \beta_w / \beta` of the extinction that the image of an extended
+    uniform surface shows to the true one, for surfaces of angular half-extent ``extent_rad``.
+
+    Light scattered by a small angle :math:`\theta` at the fraction :math:`u` of the way from
+    the camera to a surface at distance :math:`d` left the surface :math:`\theta (1 - u) d` from
+    the point the pixel sees, i.e. at the apparent angle :math:`\theta (1 - u)`: it stays in the
+    surface's image while :math:`\theta < \alpha / (1 - u)`. Such scattering does not dim the
+    surface's image, so its radiance falls as :math:`e^{-\beta_w d}` with
+
+    .. math:: \beta_w = \beta\left(1 - \varpi \int_0^1 F_c\!\left(\frac{\alpha}{1 - u}\right) du\right),
+
+    :math:`F_c` the phase function's fraction within a cone (:func:`hg_cone_fraction`, capped at
+    :math:`\pi`), and the in-scattered airlight fills the same :math:`1 - e^{-\beta_w d}`
+    (small-angle, single-deflection picture; Zege, Ivanov & Katsev 1991, ch. 2). ``n``-point
+    midpoint rule in :math:`u`. :math:`\eta \to 1` for small surfaces (fine texture, a pixel)
+    and :math:`1 - \varpi` for very large ones; HG g = 0.87: 0.68 / 0.48 / 0.27 at 0.05 / 0.1 / 0.2 rad.
+
+    >>> round(float(wide_angle_factor(0.2, 0.87)), 2), round(float(wide_angle_factor(1e-4, 0.87)), 3)
+    (0.27, 1.0)
+    """
+    a = np.asarray(extent_rad, np.float64)
+    if not (0.0 <= albedo <= 1.0) or not (-1.0 < g < 1.0):
+        raise FogsimInputError(f"g={g!r}, albedo={albedo!r}: expected -1 < g < 1 and 0 <= albedo <= 1")
+    if np.isnan(a).any() or (a < 0).any():
+        raise FogsimInputError("extent_rad: expected angles >= 0 rad, no NaN")
+    u = (np.arange(n) + 0.5) / n
+    th = np.minimum(a[..., None] / (1.0 - u), math.pi)
+    if g == 0.0:
+        fc = 0.5 * (1.0 - np.cos(th))
+    else:
+        fc = (1.0 - g * g) / (2.0 * g) * (1.0 / (1.0 - g) - 1.0 / np.sqrt(1.0 + g * g - 2.0 * g * np.cos(th)))
+    return 1.0 - albedo * fc.mean(axis=-1)
+
+
 def _params(g: float, cut_rad: float) -> tuple[float, float]:
     """(a, r) of the small-angle phase p_c = p_a - r p_{a/r}."""
     return hg_small_angle_width(g), 1.0 - hg_cone_fraction(g, cut_rad)
@@ -348,4 +383,5 @@ def halo_profiles(T: ArrayLike, g: float, cut_rad: float = HALO_CUT_RAD, albedo:
 
 __all__ = ["HALO_CHORD_NODES", "HALO_CUT_RAD", "HALO_THETA_MAX_RAD", "forward_halo_fraction",
            "forward_halo_profile", "forward_halo_table", "halo_profiles", "halo_t_nodes",
-           "halo_transfer", "hg_cone_fraction", "hg_small_angle_width", "second_order_shape"]
+           "halo_transfer", "hg_cone_fraction", "hg_small_angle_width", "second_order_shape",
+           "wide_angle_factor"]

@@ -1,0 +1,226 @@
+r"""Fog density of real-looking (forward-scattering, sunlit) fog with the clear image, depth and
+the camera's ray directions: a directional airlight, a directional surface dimming and the
+wide-angle extinction of extended surfaces (``docs/estimate.md#path-traced-fog``).
+
+:func:`fogsim.estimate.estimate_fog` fits Koschmieder's :math:`I = J t + A (1 - t)`,
+:math:`t = e^{-\beta d}`, with one airlight: exact for fogsim's 2-D fog and Foggy Cityscapes, but
+a path-traced (or real) sunlit fog with a forward-peaked phase breaks it three ways: the
+airlight depends on the viewing direction (the sun's forward peak, the bright zenith), the fog
+changes how the surfaces are lit (the direct sun is extinguished, shadows fade), and a surface
+larger than the phase function's forward lobe keeps the light scattered by small angles, so
+its image fades with a smaller, *wide-angle* extinction. This fit models all three,
+
+.. math::
+
+   I_c(p) = s(\omega_p)\, J_c(p)\, e^{-\beta \eta_p d_p}
+          + A_c(\omega_p)\,\bigl(1 - e^{-\beta \eta_p d_p}\bigr),
+
+with :math:`A_c` and :math:`s` real spherical harmonics of degree 2 in the world ray direction
+:math:`\omega_p` (:func:`fogsim.estimate.defog.airlight_basis`: 9 coefficients per channel and 9
+for the dimming, shared by the channels), :math:`\eta_p` the wide-angle factor
+(:func:`fogsim.physics.multiple_scattering.wide_angle_factor`) of the surface's angular extent
+around the pixel -- its distance to the nearest depth edge (:func:`surface_extent_rad`) -- for a
+phase function HG ``phase_g``. For each :math:`\beta` the coefficients are linear (variable
+projection: solved by least squares); :math:`\beta` minimises the residual on a log grid,
+refined by a bounded scalar search. Sky pixels (infinite distance) give :math:`I = A(\omega)`.
+
+Measured on the path-traced render cache (6 streets x MOR 300 / 100 / 50 m, 48 x 24, HG 0.87,
+sunlit 200 m layer): median :math:`|\beta/\beta_{true} - 1|` 13.5 %, 12 of 18 within 25 %
+(constant-airlight ``estimate_fog``: 50 %, 5 of 18); without the wide-angle factor 23.8 %.
+
+References
+----------
+.. [1] H. Koschmieder, "Theorie der horizontalen Sichtweite", 1924.
+.. [2] E. P. Zege, A. P. Ivanov, I. L. Katsev, *Image Transfer Through a Scattering Medium*,
+       Springer 1991, ch. 2 (small-angle scattering and the image of extended objects).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fogsim.errors import FogsimInputError
+from fogsim.physics.fog import CONTRAST_MOR
+
+__all__ = ["DirectionalFogEstimate", "estimate_fog_directional", "surface_extent_rad"]
+
+
+@dataclass(frozen=True)
+class DirectionalFogEstimate:
+    """What :func:`estimate_fog_directional` found.
+
+    Attributes
+    ----------
+    beta_per_m, mor_m : float
+        The fog's (transmissometer) extinction and MOR ``ln(20) / beta``.
+    wide_angle_beta_per_m : float
+        ``beta`` times the median wide-angle factor of the pixels used: the apparent extinction.
+    airlight_coeffs : numpy.ndarray
+        (9, 3) spherical-harmonic coefficients of the airlight per channel (``airlight_basis``).
+    dimming_coeffs : numpy.ndarray
+        (9,) coefficients of the surface dimming ``s(omega)``.
+    residual : float
+        RMS residual of the fit (the images' units).
+    n_pixels : int
+        Pixels used (after the ``max_pixels`` subsample).
+    at_bound : bool
+        The fit's beta sits at an end of ``beta_range_per_m``.
+    """
+
+    beta_per_m: float
+    mor_m: float
+    wide_angle_beta_per_m: float
+    airlight_coeffs: np.ndarray
+    dimming_coeffs: np.ndarray
+    residual: float
+    n_pixels: int
+    at_bound: bool
+
+
+def surface_extent_rad(distance_m: Any, pixel_angle_rad: float, jump: float | None = None) -> np.ndarray:
+    r"""Angular half-extent of the surface around each pixel: its distance (pixels, Euclidean) to
+    the nearest depth edge -- a step of more than ``jump`` in :math:`\ln d` between neighbours,
+    the sky's edge included -- plus half a pixel, times ``pixel_angle_rad``.
+
+    >>> d = np.full((9, 9), 20.0); d[:, :3] = 5.0
+    >>> ext = surface_extent_rad(d, 0.01)
+    >>> bool(ext[4, 8] > ext[4, 4] > ext[4, 3])
+    True
+    """
+    import cv2
+
+    from fogsim.estimate.density import DEPTH_JUMP
+
+    d = np.asarray(distance_m, np.float64)
+    if d.ndim != 2:
+        raise FogsimInputError(f"distance_m: expected an (H, W) distance map, got shape {d.shape}")
+    if not (math.isfinite(pixel_angle_rad) and pixel_angle_rad > 0):
+        raise FogsimInputError(f"pixel_angle_rad={pixel_angle_rad!r}: expected an angle > 0 rad")
+    jump = DEPTH_JUMP if jump is None else float(jump)
+    ok = np.isfinite(d) & (d > 0)
+    ld = np.where(ok, np.log(np.where(ok, d, 1.0)), 30.0)  # the sky: beyond every surface
+    edge = np.zeros(d.shape, bool)
+    dx = np.abs(np.diff(ld, axis=1)) > jump
+    dy = np.abs(np.diff(ld, axis=0)) > jump
+    edge[:, 1:] |= dx
+    edge[:, :-1] |= dx
+    edge[1:, :] |= dy
+    edge[:-1, :] |= dy
+    if not edge.any():
+        px = np.full(d.shape, float(max(d.shape)))
+    else:
+        px = cv2.distanceTransform((~edge).astype(np.uint8), cv2.DIST_L2, 3).astype(np.float64)
+    return (px + 0.5) * float(pixel_angle_rad)
+
+
+def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions: Any, *,
+                             pixel_angle_rad: float, phase_g: float | None = 0.87,
+                             albedo: float = 1.0, beta_range_per_m: tuple[float, float] = (1e-4, 0.5),
+                             max_pixels: int = 20000, rng: np.random.Generator | None = None,
+                             contrast: float = CONTRAST_MOR) -> DirectionalFogEstimate:
+    r"""Fit :math:`\beta` (and the directional airlight and dimming) of a foggy image with its
+    clear image, ray distance and world ray directions (module docstring).
+
+    Parameters
+    ----------
+    foggy, clear : array_like
+        (H, W, 3) **linear** radiance (any positive scale, the same for both), finite, >= 0.
+    distance_m : array_like
+        (H, W) metric ray distance; ``inf`` for the sky; NaN or <= 0 pixels are left out.
+    directions : array_like
+        (H, W, 3) unit world ray directions (e.g. ``CameraPose.pixel_rays``).
+    pixel_angle_rad : float
+        Angular size of one pixel (``1 / fx`` for a pinhole).
+    phase_g : float or None
+        HG asymmetry of the fog's phase function for the wide-angle factor (0.87: fog droplets in
+        the visible); None: no wide-angle factor (:math:`\eta = 1`, plain Koschmieder).
+    albedo : float
+        Single-scattering albedo (1 for water fog).
+    beta_range_per_m : (low, high)
+        Search range of beta.
+    max_pixels : int
+        At most this many pixels (a seeded random subsample) enter the fit.
+    rng : numpy.random.Generator or None
+        The subsample's generator (default ``default_rng(0)``).
+    contrast : float
+        The MOR's contrast threshold (0.05).
+
+    Returns
+    -------
+    DirectionalFogEstimate
+    """
+    from scipy.optimize import minimize_scalar
+
+    from fogsim.estimate.defog import airlight_basis
+    from fogsim.physics.multiple_scattering import wide_angle_factor
+
+    I = np.asarray(foggy, np.float64)
+    J = np.asarray(clear, np.float64)
+    d = np.asarray(distance_m, np.float64)
+    w = np.asarray(directions, np.float64)
+    if I.ndim != 3 or I.shape[2] != 3 or J.shape != I.shape:
+        raise FogsimInputError(f"foggy, clear: expected two (H, W, 3) linear images of one shape, got "
+                               f"{I.shape} and {J.shape}")
+    if d.shape != I.shape[:2] or w.shape != I.shape:
+        raise FogsimInputError(f"distance_m {d.shape}, directions {w.shape}: expected {I.shape[:2]} and "
+                               f"{I.shape}")
+    if not (np.isfinite(I).all() and np.isfinite(J).all()) or (I < 0).any() or (J < 0).any():
+        raise FogsimInputError("foggy, clear: expected finite linear radiance >= 0")
+    if not np.isfinite(w).all() or np.abs(np.linalg.norm(w, axis=-1) - 1).max() > 1e-6:
+        raise FogsimInputError("directions: expected unit world ray directions")
+    lo, hi = float(beta_range_per_m[0]), float(beta_range_per_m[1])
+    if not (0 < lo < hi and math.isfinite(hi)):
+        raise FogsimInputError(f"beta_range_per_m={beta_range_per_m!r}: expected 0 < low < high")
+    if not (isinstance(max_pixels, (int, np.integer)) and max_pixels >= 64):
+        raise FogsimInputError(f"max_pixels={max_pixels!r}: expected an int >= 64")
+    if phase_g is None:
+        eta = np.ones(d.shape)
+    else:
+        eta = wide_angle_factor(surface_extent_rad(d, pixel_angle_rad), float(phase_g), albedo)
+    sky = np.isposinf(d)
+    use = (np.isfinite(d) & (d > 0)) | sky
+    idx = np.flatnonzero(use.ravel())
+    if idx.size < 64:
+        raise FogsimInputError(f"distance_m: {idx.size} usable pixels; expected at least 64")
+    rng = np.random.default_rng(0) if rng is None else rng
+    if idx.size > max_pixels:
+        idx = np.sort(rng.choice(idx, max_pixels, replace=False))
+    Y = airlight_basis(w.reshape(-1, 3)[idx], "directional")          # (n, 9)
+    Jn = J.reshape(-1, 3)[idx]
+    In = I.reshape(-1, 3)[idx]
+    od = np.where(sky.ravel()[idx], np.inf, (eta * np.where(np.isfinite(d), d, 0.0)).ravel()[idx])
+    n, k = Y.shape
+    y = In.T.ravel()                                                    # channel-major (3n,)
+
+    def solve(beta: float) -> tuple[float, np.ndarray]:
+        t = np.exp(-beta * od)                                          # sky: 0
+        M = np.zeros((3 * n, k + 3 * k))
+        for c in range(3):
+            M[c * n:(c + 1) * n, :k] = Y * (Jn[:, c] * t)[:, None]
+            M[c * n:(c + 1) * n, k + c * k:k + (c + 1) * k] = Y * (1.0 - t)[:, None]
+        sol, *_ = np.linalg.lstsq(M, y, rcond=None)
+        r = y - M @ sol
+        return float(r @ r), sol
+
+    grid = np.geomspace(lo, hi, 48)
+    costs = [solve(b)[0] for b in grid]
+    j = int(np.argmin(costs))
+    a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
+    if a < b:
+        res = minimize_scalar(lambda x: solve(math.exp(x))[0], bounds=(math.log(a), math.log(b)),
+                              method="bounded", options={"xatol": 1e-4})
+        beta = float(math.exp(res.x)) if res.fun <= costs[j] else float(grid[j])
+    else:
+        beta = float(grid[j])
+    cost, sol = solve(beta)
+    surf = np.isfinite(od)
+    eta_med = float(np.median(eta.ravel()[idx][surf])) if surf.any() else 1.0
+    return DirectionalFogEstimate(
+        beta_per_m=beta, mor_m=-math.log(contrast) / beta, wide_angle_beta_per_m=beta * eta_med,
+        airlight_coeffs=sol[k:].reshape(3, k).T.copy(), dimming_coeffs=sol[:k].copy(),
+        residual=math.sqrt(cost / (3 * n)), n_pixels=int(n),
+        at_bound=bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3))

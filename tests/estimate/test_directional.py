@@ -1,0 +1,112 @@
+"""fogsim.estimate.directional: the directional fit with the wide-angle extinction."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fogsim.errors import FogsimInputError
+from fogsim.estimate.defog import airlight_basis
+from fogsim.estimate.directional import estimate_fog_directional, surface_extent_rad
+from fogsim.physics.multiple_scattering import hg_cone_fraction, wide_angle_factor
+from fogsim.scene import default_intrinsics, generate_street_scene
+from fogsim.scene.raycast import render_camera
+from tests.estimate.conftest import render_cache
+
+
+@pytest.fixture(scope="module")
+def view():
+    scene = generate_street_scene(1)
+    k = default_intrinsics(128, 64)
+    r = render_camera(scene, k, width=128, height=64)
+    dirs, _ = scene.camera.pixel_rays(k, 128, 64)
+    clear = np.asarray(r.rgb_linear, np.float64)
+    return clear, np.asarray(r.distance_m, np.float64), dirs, 1.0 / k.fx
+
+
+def _model(clear, d, dirs, pix, beta, g):
+    """The fit's own image model: SH airlight (bright above, brighter toward +x), SH dimming."""
+    Y = airlight_basis(dirs, "directional")
+    a = np.zeros((9, 3))
+    a[0] = (0.8, 0.85, 0.9)
+    a[1], a[3] = 0.1, 0.15
+    s = np.zeros(9)
+    s[0], s[3] = 0.6, 0.1
+    eta = np.ones(d.shape) if g is None else wide_angle_factor(surface_extent_rad(d, pix), g)
+    t = np.where(np.isfinite(d), np.exp(-beta * eta * np.where(np.isfinite(d), d, 0.0)), 0.0)[..., None]
+    return (Y @ s)[..., None] * clear * t + (Y @ a) * (1 - t)
+
+
+@pytest.mark.parametrize("beta, g", [(0.01, 0.87), (0.03, 0.87), (0.02, None)])
+def test_recovers_its_own_model(view, beta, g):
+    clear, d, dirs, pix = view
+    foggy = _model(clear, d, dirs, pix, beta, g)
+    e = estimate_fog_directional(foggy, d, clear, dirs, pixel_angle_rad=pix, phase_g=g)
+    assert e.beta_per_m == pytest.approx(beta, rel=0.01)
+    assert e.mor_m == pytest.approx(math.log(20) / e.beta_per_m)
+    assert e.airlight_coeffs[0] == pytest.approx([0.8, 0.85, 0.9], abs=0.01)
+    assert not e.at_bound
+    if g is not None:  # extended surfaces fade with a smaller, wide-angle extinction
+        assert e.wide_angle_beta_per_m < 0.9 * e.beta_per_m
+
+
+def test_wide_angle_factor_limits_and_monotone():
+    a = np.array([0.0, 1e-4, 0.02, 0.1, 0.3, 1.0, 3.0])
+    eta = wide_angle_factor(a, 0.87)
+    assert eta[0] == pytest.approx(1.0) and eta[1] > 0.999
+    assert (np.diff(eta) < 0).all() and eta[-1] < 0.01  # a surface filling the view: 1 - albedo
+    assert wide_angle_factor(3.0, 0.87, albedo=0.6) == pytest.approx(0.4, abs=0.01)
+    # one deflection stays inside when theta < alpha / (1 - u): at least the plain cone fraction
+    assert 1 - wide_angle_factor(0.2, 0.87) > hg_cone_fraction(0.87, 0.2)
+    assert wide_angle_factor(0.2, 0.0) > wide_angle_factor(0.2, 0.87)  # isotropic: less stays
+    with pytest.raises(FogsimInputError, match="g="):
+        wide_angle_factor(0.1, 1.0)
+    with pytest.raises(FogsimInputError, match="extent_rad"):
+        wide_angle_factor(-0.1, 0.5)
+
+
+def test_surface_extent_grows_away_from_edges():
+    d = np.full((60, 30), 30.0)
+    d[:, :10] = 8.0
+    d[:3] = np.inf  # the sky: an edge too
+    ext = surface_extent_rad(d, 0.01)
+    assert ext[40, 29] > ext[40, 20] > ext[40, 11]
+    assert ext[40, 10] == pytest.approx(0.005)  # at the edge: half a pixel
+    assert ext[4, 20] < ext[20, 20]
+    with pytest.raises(FogsimInputError, match="pixel_angle_rad"):
+        surface_extent_rad(d, 0.0)
+
+
+def test_bad_inputs(view):
+    clear, d, dirs, pix = view
+    with pytest.raises(FogsimInputError, match="foggy, clear"):
+        estimate_fog_directional(clear[..., :2], d, clear, dirs, pixel_angle_rad=pix)
+    with pytest.raises(FogsimInputError, match="directions"):
+        estimate_fog_directional(clear, d, clear, dirs * 2, pixel_angle_rad=pix)
+    with pytest.raises(FogsimInputError, match="beta_range"):
+        estimate_fog_directional(clear, d, clear, dirs, pixel_angle_rad=pix, beta_range_per_m=(0.1, 0.01))
+    bad = clear.copy()
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(FogsimInputError, match="finite"):
+        estimate_fog_directional(bad, d, clear, dirs, pixel_angle_rad=pix)
+
+
+def test_path_traced_fog_within_25_percent_in_most_views():
+    # unbiased path-traced sunlit fog (HG 0.87, albedo 1, a 200 m layer): measured median |error|
+    # 13.6 %, 12 of 18 within 25 % (the constant-airlight estimate_fog: 50 %, 5 of 18)
+    from fogsim.estimate.validation import (
+        directional_recovery,
+        recovery,
+        render_cache_cases,
+    )
+
+    cache = render_cache()
+    rows = directional_recovery(render_cache_cases(cache, "day"))
+    e = np.array([r["error"] for r in rows])
+    assert len(e) == 18
+    assert np.median(np.abs(e)) < 0.18, e
+    assert np.sum(np.abs(e) < 0.25) >= 11, e
+    plain = directional_recovery(render_cache_cases(cache, "day"), phase_g=None)
+    assert np.median(np.abs(e)) < np.median(np.abs([r["error"] for r in plain])) - 0.05
+    const = recovery(render_cache_cases(cache, "day"), ci="none", min_bin_pixels=20)
+    assert np.median(np.abs(e)) < 0.5 * np.median(np.abs([r["error"] for r in const]))
