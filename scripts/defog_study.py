@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 
 A_TRUE = np.array([0.80, 0.83, 0.88])
+#: the path-traced views (render once, reuse)
+CACHE = Path("/tmp/fogsim_defog_cache")
 
 
 def _psnr_srgb(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
@@ -99,22 +101,33 @@ def path_traced_rows(streets, spp, size=(96, 48)):
         k = default_intrinsics(*size)
         poses = _poses(scene)
         med = HomogeneousFog(fog, center_xy_m=tuple(poses[1].position_m[:2]))
-        clear, foggy = [], []
+        clear, foggy, dist = [], [], []
         for j, p in enumerate(poses):
-            c = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=si * 10 + j)
-            f = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=si * 10 + j + 5,
-                            medium=med)
-            clear.append(c)
-            foggy.append(f)
-        s = 0.18 / float(np.exp(np.mean(np.log(clear[0].radiance_linear.mean(-1) + 1e-4))))
-        views = [View(f.radiance_linear * s, c.distance_m, k, p) for f, c, p in zip(foggy, clear, poses)]
-        truth = clear[1].radiance_linear * s
-        for model in ("constant", "directional"):
+            key = CACHE / f"s{si}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz"
+            if key.is_file():  # renders are deterministic for their seeds: cached
+                z = np.load(key)
+                c_rad, f_rad, d = z["clear"], z["foggy"], z["distance_m"]
+            else:
+                c = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=si * 10 + j)
+                f = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=si * 10 + j + 5,
+                                medium=med)
+                c_rad, f_rad, d = c.radiance_linear, f.radiance_linear, c.distance_m
+                CACHE.mkdir(parents=True, exist_ok=True)
+                np.savez_compressed(key, clear=c_rad, foggy=f_rad, distance_m=d)
+            clear.append(c_rad)
+            foggy.append(f_rad)
+            dist.append(d)
+        s = 0.18 / float(np.exp(np.mean(np.log(clear[0].mean(-1) + 1e-4))))
+        views = [View(f * s, d, k, p) for f, d, p in zip(foggy, dist, poses)]
+        truth = clear[1] * s
+        for model, g in (("constant", None), ("directional", None), ("constant", 0.87),
+                         ("directional", 0.87)):
             fit = fit_medium(views, n_points=3000, colour_tolerance=None,  # Monte Carlo noise
-                             airlight_model=model)
+                             airlight_model=model, phase_g=g)
             res = defog(views[1], fit)
             m = res.valid
-            rows.append({"street": si, "case": "MOR 100 path-traced", "route": f"multi-view, {model} airlight",
+            route = f"multi-view, {model} airlight" + ("" if g is None else f", wide-angle g {g}")
+            rows.append({"street": si, "case": "MOR 100 path-traced", "route": route,
                          "beta_err_pct": 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1),
                          "airlight_err": float("nan"), "H_err_pct": None,
                          "psnr_dehazed": _psnr_srgb(res.clear_linear, truth, m),

@@ -209,3 +209,34 @@ def test_directional_airlight_recovers_what_a_constant_one_cannot(clear_views):
     assert airlight_basis(w, "directional").shape == w.shape[:2] + (9,)
     with pytest.raises(FogsimInputError, match="airlight_model"):
         fit_medium(views, airlight_model="sh4")
+
+
+def test_wide_angle_extinction_is_fitted_and_used_by_defog(clear_views):
+    # fog whose extended surfaces fade with the wide-angle extinction eta beta (forward-scattering
+    # fog, docs/estimate.md#path-traced-fog): phase_g recovers beta and defog inverts it exactly.
+    # Plain Koschmieder is nearly unbiased here: across views a point's eta d changes with d at
+    # the rate eta - alpha eta'(alpha) ~ 1 (eta falls about linearly in alpha ~ L / d), i.e.
+    # moving the camera adds path near the camera, where little scattered light stays in the image
+    fog = Fog.from_mor(100.0)
+    views = []
+    for lin, r in clear_views:
+        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
+        t = view_transmittance(v0, fog, phase_g=0.87)[..., None]
+        views.append(View(lin * t + A_TRUE * (1 - t), r.distance_m, r.intrinsics, r.pose))
+    assert (view_transmittance(views[1], fog, phase_g=0.87) > view_transmittance(views[1], fog) + 1e-3).mean() > 0.5
+    fit = fit_medium(views, phase_g=0.87)
+    assert fit.beta_per_m == pytest.approx(fog.sigma_t_per_m, rel=0.003)
+    assert fit.info["phase_g"] == 0.87
+    plain = fit_medium(views)
+    assert plain.beta_per_m == pytest.approx(fog.sigma_t_per_m, rel=0.03)
+    assert abs(plain.beta_per_m / fog.sigma_t_per_m - 1) > abs(fit.beta_per_m / fog.sigma_t_per_m - 1)
+    # whereas one image reads the apparent extinction: the single-view estimate is well below beta
+    one = fit_medium([views[1]], clear=clear_views[1][0])
+    assert one.beta_per_m < 0.85 * fog.sigma_t_per_m
+    res = defog(views[1], fit)
+    lin = clear_views[1][0]
+    m = res.valid
+    assert m.mean() > 0.5
+    np.testing.assert_allclose(res.clear_linear[m], lin[m], atol=0.02)
+    with pytest.raises(FogsimInputError, match="phase_g"):
+        fit_medium(views, phase_g=1.5)

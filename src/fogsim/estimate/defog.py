@@ -338,15 +338,41 @@ def _medium(kind: str, theta: np.ndarray, ground_height_m: float) -> Any:
 
 
 def _transmittance(kind: str, theta: np.ndarray, c: dict, ground_height_m: float) -> np.ndarray:
+    """t of every observation; with ``c["eta"]`` (the wide-angle factor) exp(-eta tau)."""
     t = np.zeros(c["dist"].shape)
     s = c["seen"]
+    eta = c["eta"][s] if "eta" in c else 1.0
     if kind == "homogeneous":
-        t[s] = np.exp(-math.exp(theta[0]) * c["dist"][s])
+        t[s] = np.exp(-math.exp(theta[0]) * eta * c["dist"][s])
         return t
     med = _medium(kind, theta, ground_height_m)
     o = np.broadcast_to(c["origin"][None], c["dir"].shape)[s]
-    t[s] = np.exp(-med.optical_depth_along(o, c["dir"][s], c["dist"][s]))
+    t[s] = np.exp(-eta * med.optical_depth_along(o, c["dir"][s], c["dist"][s]))
     return t
+
+
+def wide_angle_map(view: Any, phase_g: float, albedo: float = 1.0) -> np.ndarray:
+    """The wide-angle factor ``eta`` (H, W) of a view's surfaces
+    (:func:`fogsim.physics.multiple_scattering.wide_angle_factor` of
+    :func:`fogsim.estimate.directional.surface_extent_rad`, pixel angle ``1 / fx``)."""
+    from fogsim.estimate.directional import surface_extent_rad
+    from fogsim.physics.multiple_scattering import wide_angle_factor
+
+    _, d, k, _ = view if isinstance(view, tuple) else _check_views([view])[0]
+    return wide_angle_factor(surface_extent_rad(d, 1.0 / k.fx), float(phase_g), albedo)
+
+
+def _observation_eta(c: dict, vs: list, phase_g: float, albedo: float) -> np.ndarray:
+    """eta of every (point, view) observation: the view's wide-angle map at its nearest pixel."""
+    eta = np.ones(c["dist"].shape)
+    for j, v in enumerate(vs):
+        _, d, k, p = v
+        h, w = d.shape
+        u, vv, _ = _project(c["points_m"], k, p)
+        ui = np.clip(np.rint(np.nan_to_num(u)).astype(np.int64), 0, w - 1)
+        vi = np.clip(np.rint(np.nan_to_num(vv)).astype(np.int64), 0, h - 1)
+        eta[:, j] = wide_angle_map(v, phase_g, albedo)[vi, ui]
+    return eta
 
 
 AIRLIGHT_MODELS = ("constant", "directional")
@@ -463,8 +489,8 @@ def _fit_once(kind: str, c: dict, a_given: np.ndarray | None, gh: float):
 def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None, n_points: int = 6000,
                reference: int | None = None, ground_height_m: float = 0.0, clear: Any = None,
                use_sky: bool | None = None, colour_tolerance: float | None = 0.08,
-               airlight_model: str = "constant", rng: Any = 0,
-               **single_view_options: Any) -> MediumFit:
+               airlight_model: str = "constant", phase_g: float | None = None, albedo: float = 1.0,
+               rng: Any = 0, **single_view_options: Any) -> MediumFit:
     """Fit the fog medium and the airlight to foggy views with depth (module docstring).
 
     Parameters
@@ -490,6 +516,11 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         (:func:`airlight_basis`: degree-2 spherical harmonics; sun-lit, forward-scattering fog).
         ``MediumFit.airlight_rgb`` is then the median over the observed directions and
         ``info["airlight_coefficients"]`` the (9, 3) coefficients; :func:`defog` uses them.
+    phase_g, albedo : float or None, float
+        Multi-view: the fog's HG asymmetry for the wide-angle extinction of extended surfaces
+        (:func:`wide_angle_map`: each observation's transmittance is ``exp(-eta tau)``;
+        0.87 for fog droplets; :func:`defog` then uses the same factor); None: plain
+        Koschmieder (fogsim's own 2-D fog). See ``docs/estimate.md#path-traced-fog``.
     colour_tolerance : float or None
         Correspondences only where the reference view's 3 x 3 neighbourhood is this smooth
         (relative colour change, :func:`correspondences`); None: no colour check (noisy images,
@@ -538,6 +569,10 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     if a_given is not None and airlight_model != "constant":
         raise FogsimInputError("airlight: a known airlight is a constant one (airlight_model='constant')")
     c["Y"] = airlight_basis(c["dir"], airlight_model)
+    if phase_g is not None:
+        if not (-1.0 < float(phase_g) < 1.0):
+            raise FogsimInputError(f"phase_g={phase_g!r}: expected an HG asymmetry in (-1, 1) or None")
+        c["eta"] = _observation_eta(c, vs, float(phase_g), float(albedo))
     if use_sky:
         c["sky"], sky_dirs = _sky_samples(vs, max(n_points // 10, 100), g)
         c["sky_Y"] = airlight_basis(sky_dirs, airlight_model)
@@ -578,7 +613,8 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                      float(np.sqrt(np.mean(sol.fun ** 2))), float(np.median(ratio)), "multi_view",
                      {"views": len(vs), "optimizer_status": int(sol.status),
                       "points_rejected": int((~keep).sum()), "points_tried": len(keep),
-                      "airlight_model": airlight_model, "airlight_coefficients": a.tolist()})
+                      "airlight_model": airlight_model, "airlight_coefficients": a.tolist(),
+                      "phase_g": phase_g, "albedo": albedo})
 
 
 def _single_view(v: tuple, medium: str, a_given: np.ndarray | None, clear: Any, opts: dict) -> MediumFit:
@@ -601,14 +637,18 @@ def _single_view(v: tuple, medium: str, a_given: np.ndarray | None, clear: Any, 
 
 # -- the clear scene and re-rendering -----------------------------------------------------------
 
-def view_transmittance(view: View, medium: Any) -> np.ndarray:
-    """:math:`t = e^{-\\tau}` of ``medium`` from the camera to every pixel's surface (0 at the sky)."""
+def view_transmittance(view: View, medium: Any, phase_g: float | None = None,
+                       albedo: float = 1.0) -> np.ndarray:
+    """:math:`t = e^{-\\tau}` of ``medium`` from the camera to every pixel's surface (0 at the
+    sky); with ``phase_g`` the wide-angle :math:`e^{-\\eta\\tau}` (:func:`wide_angle_map`)."""
     img, d, k, p = _check_views([view])[0]
     dd = np.where(np.isfinite(d) & (d > 0), d, np.inf)
     rays = _rays_world(img.shape, k, p)
     o = np.broadcast_to(np.asarray(p.position_m, float), rays.shape)
-    tau = medium.optical_depth_along(o, rays, dd)
-    return np.exp(-np.asarray(tau, dtype=np.float64))
+    tau = np.asarray(medium.optical_depth_along(o, rays, dd), dtype=np.float64)
+    if phase_g is not None:
+        tau = tau * wide_angle_map((img, d, k, p), phase_g, albedo)
+    return np.exp(-tau)
 
 
 def view_airlight(view: View, fit: MediumFit) -> np.ndarray:
@@ -629,8 +669,10 @@ def defog(view: View, fit: MediumFit | Any, airlight: Any = None, *, t_min: floa
     """
     if not 0 < t_min < 1:
         raise FogsimInputError(f"t_min={t_min!r}: expected a transmittance in (0, 1)")
+    g, alb = None, 1.0
     if isinstance(fit, MediumFit):
         med = fit.medium
+        g, alb = fit.info.get("phase_g"), fit.info.get("albedo", 1.0)
         a = view_airlight(view, fit) if airlight is None else np.asarray(airlight, float)
     else:
         if airlight is None:
@@ -638,7 +680,7 @@ def defog(view: View, fit: MediumFit | Any, airlight: Any = None, *, t_min: floa
         med, a = fit, np.asarray(airlight, float)
     a = a if a.ndim == 3 else np.broadcast_to(a.reshape(-1), (3,))
     img = _linear_image(view.image, "view.image")
-    t = view_transmittance(view, med)
+    t = view_transmittance(view, med, g, alb)
     valid = t >= t_min
     with np.errstate(divide="ignore", invalid="ignore"):
         j = (img - a * (1 - t[..., None])) / t[..., None]
@@ -658,4 +700,5 @@ def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any) ->
 
 
 __all__ = ["AIRLIGHT_MODELS", "MEDIA", "DefogResult", "MediumFit", "View", "airlight_basis",
-           "correspondences", "defog", "fit_medium", "refog", "view_airlight", "view_transmittance"]
+           "correspondences", "defog", "fit_medium", "refog", "view_airlight", "view_transmittance",
+           "wide_angle_map"]
