@@ -152,3 +152,41 @@ def test_help_and_subprocess(files):
                         "--depth", str(files / "short.npy"), "--depth-kind", "distance"],
                        capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_directional_method_end_to_end(capsys, tmp_path):
+    # 16-bit sRGB PNGs of a model image (directional airlight, dimming, wide-angle extinction):
+    # the CLI decodes them to linear light and recovers beta; camera-frame ray directions suffice
+    from fogsim.camera.geometry import ray_directions
+    from fogsim.physics.color import linear_to_srgb
+    from tests.estimate.test_directional import _model
+
+    v = street(1, 160, 80)
+    k = v.intrinsics
+    clear = np.asarray(v.rgb_linear, np.float64) * 0.8
+    beta = 0.02
+    dirs = ray_directions(clear.shape[:2], k)
+    foggy = _model(clear, v.distance_m, dirs, 1.0 / k.fx, beta, 0.87)
+    for name, img in (("f.png", foggy), ("c.png", clear)):
+        write_image(tmp_path / name, np.rint(linear_to_srgb(np.clip(img, 0, 1)) * 65535).astype(np.uint16))
+    np.save(tmp_path / "d.npy", v.distance_m)
+    cam = {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}
+    (tmp_path / "cam.json").write_text(json.dumps(cam))
+    base = ["estimate", tmp_path / "f.png", "--depth", tmp_path / "d.npy", "--depth-kind", "distance",
+            "--clear", tmp_path / "c.png", "--camera", tmp_path / "cam.json", "--method", "directional"]
+    rc, out, err = run(base + ["--json"], capsys)
+    assert rc == 0 and err == "", err
+    rec = json.loads(out)
+    assert rec["method"] == "directional" and rec["phase_g"] == 0.87
+    assert rec["beta_per_m"] == pytest.approx(beta, rel=0.02)
+    assert rec["wide_angle_beta_per_m"] < rec["beta_per_m"]
+    rc, out, err = run(base + ["--phase-g", "none", "-o", tmp_path / "r.csv"], capsys)
+    assert rc == 0 and "directional" in out, (out, err)
+    with open(tmp_path / "r.csv", newline="") as f:
+        row = next(csv.DictReader(f))
+    assert float(row["beta_per_m"]) < 0.9 * beta  # without the factor: the apparent extinction
+    for extra, needle in ((["--phase-g", "2"], "--phase-g"), (["--airlight", "1,1,1"], "--airlight")):
+        rc, out, err = run(base + extra, capsys)
+        assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+    rc, out, err = run(base[:8] + base[10:], capsys)  # no camera
+    assert rc == 2 and "--camera" in err, err

@@ -75,9 +75,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="bootstrap resamples (default 200)")
     m.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="bootstrap seed (default 0)")
     m.add_argument("--no-fade", action="store_true", help="skip the FADE density")
-    m.add_argument("--method", choices=("fit", "cnn"), default="fit",
+    m.add_argument("--method", choices=("fit", "cnn", "directional"), default="fit",
                    help="fit: the physical fit with depth (default); cnn: MOR and a 95 %% interval "
-                   "from the image alone by the shipped CNN (docs/estimate_cnn.md; needs torch)")
+                   "from the image alone by the shipped CNN (docs/estimate_cnn.md; needs torch); "
+                   "directional: real-looking sunlit fog (directional airlight and dimming, the "
+                   "wide-angle extinction of extended surfaces) with --clear, depth and the camera, "
+                   "in linear light (docs/estimate.md#path-traced-fog)")
+    m.add_argument("--phase-g", default="0.87", metavar="G",
+                   help="--method directional: HG asymmetry of the fog's phase function for the "
+                   "wide-angle extinction (default 0.87, fog droplets), or 'none'")
     m.add_argument("--weights", metavar="NPZ", help="other CNN weights (scripts/train_fog_regressor.py)")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", "--report", dest="output", metavar="OUT",
@@ -196,6 +202,10 @@ def run(args: argparse.Namespace) -> int:
             if getattr(args, opt) is not None:
                 raise FogsimInputError(f"--{opt.replace('_', '-')}: --method cnn estimates from the "
                                        "image alone; drop it (or use --method fit)")
+    if args.method == "directional":
+        return _run_directional(args)
+    if args.phase_g != "0.87":
+        raise FogsimInputError("--phase-g belongs to --method directional")
     rgb = read_rgb(args.image)
     dist = _distance(args, rgb.shape[:2])
     rec: dict = {"file": str(args.image)}
@@ -240,6 +250,76 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _emit(rec: dict, args: argparse.Namespace) -> int:
+    """Write the record (report, JSON) and print its summary."""
+    rec = {k: _clean(v) for k, v in rec.items()}
+    if args.output is not None:
+        _write_single(rec, args.output)
+    if args.json is not None:
+        text = json.dumps(rec, indent=1, sort_keys=True)
+        if args.json == "-":
+            print(text)
+        else:
+            from fogsim.io.atomic import atomic_write_text
+
+            atomic_write_text(args.json, text + "\n")
+    if args.json != "-":
+        print(_summary(rec))
+    return 0
+
+
+def _run_directional(args: argparse.Namespace) -> int:
+    """--method directional: estimate_fog_directional with the camera's ray directions."""
+    import numpy as np
+
+    from fogsim.camera.geometry import ray_directions
+    from fogsim.estimate.directional import estimate_fog_directional
+    from fogsim.io.images import read_image_raw
+
+    for opt in ("sky_mask", "airlight"):
+        if getattr(args, opt) is not None:
+            raise FogsimInputError(f"--{opt.replace('_', '-')}: not used by --method directional")
+    g = None if str(args.phase_g).lower() == "none" else _float_arg(args.phase_g, "--phase-g")
+    if g is not None and not -1.0 < g < 1.0:
+        raise FogsimInputError(f"--phase-g {args.phase_g}: expected an HG asymmetry in (-1, 1) or 'none'")
+    k = _intrinsics(args)
+    if k is None or not args.clear:
+        raise FogsimInputError("--method directional needs --clear C, the depth (--depth/--disparity) "
+                               "and the camera (--camera J or --intrinsics fx,fy,cx,cy)")
+
+    def rgb3(path: str, what: str) -> np.ndarray:
+        a = read_image_raw(path, what)
+        return np.repeat(a[..., None], 3, axis=2) if a.ndim == 2 else a
+
+    foggy = rgb3(args.image, "image")
+    clear = rgb3(args.clear, "clear image")
+    dist = _distance(args, foggy.shape[:2])
+    if dist is None:
+        raise FogsimInputError("--method directional needs the depth (--depth D or --disparity P)")
+    dirs = ray_directions(foggy.shape[:2], k)  # camera frame: the fit does not depend on it
+    try:
+        est = estimate_fog_directional(foggy, dist, clear, dirs, pixel_angle_rad=1.0 / k.fx, phase_g=g,
+                                       rng=np.random.default_rng(args.seed))
+    except FogsimInputError as exc:
+        raise _rename(exc, args) from None
+    rec: dict = {"file": str(args.image)} | est.to_dict()
+    if not args.no_fade and foggy.dtype == np.uint8:
+        from fogsim.estimate.fade import fade_density
+
+        rec["fade_density"] = fade_density(foggy)
+    return _emit(rec, args)
+
+
+def _float_arg(text: str, name: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise FogsimInputError(f"{name} {text}: expected a number") from None
+    if not math.isfinite(v):
+        raise FogsimInputError(f"{name} {text}: expected a finite number")
+    return v
+
+
 def _write_single(rec: dict, path: str) -> None:
     from fogsim.estimate.batch import write_report
 
@@ -262,6 +342,9 @@ def _write_single(rec: dict, path: str) -> None:
 def _run_folder(args: argparse.Namespace) -> int:
     if args.image:
         raise FogsimInputError("give an IMAGE or --folder DIR, not both")
+    if args.method == "directional":
+        raise FogsimInputError("--method directional is for one image with its clear image and camera; "
+                               "use --method fit with --folder")
     for opt in ("depth", "disparity", "clear", "sky_mask", "intrinsics"):
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')} is for one image; with --folder use "

@@ -69,6 +69,8 @@ class DirectionalFogEstimate:
         Pixels used (after the ``max_pixels`` subsample).
     at_bound : bool
         The fit's beta sits at an end of ``beta_range_per_m``.
+    phase_g : float or None
+        The wide-angle factor's HG asymmetry (None: none).
     """
 
     beta_per_m: float
@@ -79,6 +81,25 @@ class DirectionalFogEstimate:
     residual: float
     n_pixels: int
     at_bound: bool
+    phase_g: float | None = None
+
+    @property
+    def airlight_rgb(self) -> tuple[float, float, float]:
+        """The airlight averaged over all directions (the basis' constant term), linear."""
+        a = self.airlight_coeffs[0]
+        return (float(a[0]), float(a[1]), float(a[2]))
+
+    def to_dict(self) -> dict:
+        """JSON-friendly fields, with the keys of :meth:`FogEstimate.to_dict` that apply
+        (``method`` "directional", ``space`` "linear", no interval)."""
+        nan = float("nan")
+        return {"beta_per_m": self.beta_per_m, "mor_m": self.mor_m,
+                "wide_angle_beta_per_m": self.wide_angle_beta_per_m,
+                "airlight_rgb": list(self.airlight_rgb), "airlight_coeffs": self.airlight_coeffs.tolist(),
+                "dimming_coeffs": self.dimming_coeffs.tolist(), "residual": self.residual,
+                "n_pixels": self.n_pixels, "beta_ci95": [nan, nan], "mor_ci95": [nan, nan],
+                "flags": ["beta_at_bound"] if self.at_bound else [], "method": "directional",
+                "space": "linear", "phase_g": self.phase_g}
 
 
 def surface_extent_rad(distance_m: Any, pixel_angle_rad: float, jump: float | None = None) -> np.ndarray:
@@ -128,11 +149,14 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     Parameters
     ----------
     foggy, clear : array_like
-        (H, W, 3) **linear** radiance (any positive scale, the same for both), finite, >= 0.
+        (H, W, 3): float **linear** radiance (any positive scale, the same for both), or 8/16-bit
+        sRGB-encoded images (decoded to linear light); saturated pixels are left out.
     distance_m : array_like
         (H, W) metric ray distance; ``inf`` for the sky; NaN or <= 0 pixels are left out.
     directions : array_like
-        (H, W, 3) unit world ray directions (e.g. ``CameraPose.pixel_rays``).
+        (H, W, 3) unit ray directions, in the world (``CameraPose.pixel_rays``) or the camera's
+        frame (``fogsim.camera.geometry.ray_directions``): the degree-2 harmonics span the same
+        functions in any rotated frame, so the fit is the same.
     pixel_angle_rad : float
         Angular size of one pixel (``1 / fx`` for a pinhole).
     phase_g : float or None
@@ -156,20 +180,22 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     from scipy.optimize import minimize_scalar
 
     from fogsim.estimate.defog import airlight_basis
+    from fogsim.estimate.density import _working_image
     from fogsim.physics.multiple_scattering import wide_angle_factor
 
-    I = np.asarray(foggy, np.float64)
-    J = np.asarray(clear, np.float64)
+    fa, ca = np.asarray(foggy), np.asarray(clear)
+    if fa.ndim != 3 or fa.shape[-1] != 3 or ca.shape != fa.shape:
+        raise FogsimInputError(f"foggy, clear: expected two (H, W, 3) images of one shape, got "
+                               f"{fa.shape} and {ca.shape}")
+    if np.issubdtype(fa.dtype, np.floating) and not (np.isfinite(fa).all() and np.isfinite(ca).all()):
+        raise FogsimInputError("foggy, clear: expected finite linear radiance >= 0 (NaN or inf found)")
+    I, sat_i, _ = _working_image(fa, "foggy", "linear", None)
+    J, sat_j, _ = _working_image(ca, "clear", "linear", None)
     d = np.asarray(distance_m, np.float64)
     w = np.asarray(directions, np.float64)
-    if I.ndim != 3 or I.shape[2] != 3 or J.shape != I.shape:
-        raise FogsimInputError(f"foggy, clear: expected two (H, W, 3) linear images of one shape, got "
-                               f"{I.shape} and {J.shape}")
     if d.shape != I.shape[:2] or w.shape != I.shape:
         raise FogsimInputError(f"distance_m {d.shape}, directions {w.shape}: expected {I.shape[:2]} and "
                                f"{I.shape}")
-    if not (np.isfinite(I).all() and np.isfinite(J).all()) or (I < 0).any() or (J < 0).any():
-        raise FogsimInputError("foggy, clear: expected finite linear radiance >= 0")
     if not np.isfinite(w).all() or np.abs(np.linalg.norm(w, axis=-1) - 1).max() > 1e-6:
         raise FogsimInputError("directions: expected unit world ray directions")
     lo, hi = float(beta_range_per_m[0]), float(beta_range_per_m[1])
@@ -182,7 +208,7 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     else:
         eta = wide_angle_factor(surface_extent_rad(d, pixel_angle_rad), float(phase_g), albedo)
     sky = np.isposinf(d)
-    use = (np.isfinite(d) & (d > 0)) | sky
+    use = ((np.isfinite(d) & (d > 0)) | sky) & ~sat_i & ~sat_j
     idx = np.flatnonzero(use.ravel())
     if idx.size < 64:
         raise FogsimInputError(f"distance_m: {idx.size} usable pixels; expected at least 64")
@@ -223,4 +249,5 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         beta_per_m=beta, mor_m=-math.log(contrast) / beta, wide_angle_beta_per_m=beta * eta_med,
         airlight_coeffs=sol[k:].reshape(3, k).T.copy(), dimming_coeffs=sol[:k].copy(),
         residual=math.sqrt(cost / (3 * n)), n_pixels=int(n),
-        at_bound=bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3))
+        at_bound=bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3),
+        phase_g=None if phase_g is None else float(phase_g))
