@@ -110,3 +110,21 @@ def test_path_traced_fog_within_25_percent_in_most_views():
     assert np.median(np.abs(e)) < np.median(np.abs([r["error"] for r in plain])) - 0.05
     const = recovery(render_cache_cases(cache, "day"), ci="none", min_bin_pixels=20)
     assert np.median(np.abs(e)) < 0.5 * np.median(np.abs([r["error"] for r in const]))
+
+
+def test_camera_and_world_frame_directions_give_the_same_fit(view):
+    # the degree-2 harmonics span a rotation-closed space: the frame of the directions does not
+    # change the fitted beta (the coefficients rotate)
+    from fogsim.camera.geometry import ray_directions
+    from fogsim.scene import CameraPose
+
+    clear, d, _, pix = view
+    k = default_intrinsics(128, 64)
+    pose = CameraPose((0.0, 0.0, 1.5), yaw_rad=0.4, pitch_rad=-0.1, roll_rad=0.05)
+    world, _ = pose.pixel_rays(k, 128, 64)
+    foggy = _model(clear, d, world, pix, 0.015, 0.87)
+    a = estimate_fog_directional(foggy, d, clear, world, pixel_angle_rad=pix)
+    b = estimate_fog_directional(foggy, d, clear, ray_directions((64, 128), k), pixel_angle_rad=pix)
+    assert a.beta_per_m == pytest.approx(0.015, rel=0.01)
+    assert b.beta_per_m == pytest.approx(a.beta_per_m, rel=1e-4)
+    assert b.residual == pytest.approx(a.residual, rel=1e-3, abs=1e-9)
