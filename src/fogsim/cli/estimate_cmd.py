@@ -10,6 +10,7 @@ from pathlib import Path
 
 from fogsim.cli.common import (
     add_depth_arguments,
+    finite_float,
     json_ready,
     nonnegative_int,
     parse_intrinsics,
@@ -81,7 +82,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "directional: real-looking sunlit fog (directional airlight and dimming, the "
                    "wide-angle extinction of extended surfaces) with --clear, depth and the camera, "
                    "in linear light (docs/estimate.md#path-traced-fog)")
-    m.add_argument("--phase-g", default="0.87", metavar="G",
+    m.add_argument("--phase-g", type=_phase_g, metavar="G",
                    help="--method directional: HG asymmetry of the fog's phase function for the "
                    "wide-angle extinction (default 0.87, fog droplets), or 'none'")
     m.add_argument("--weights", metavar="NPZ", help="other CNN weights (scripts/train_fog_regressor.py)")
@@ -91,6 +92,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--json", nargs="?", const="-", metavar="OUT.json",
                    help="the estimate as JSON: on stdout, or into OUT.json")
     p.set_defaults(func=run)
+
+
+def _phase_g(text: str) -> float | str:
+    """argparse type of --phase-g: 'none', or an HG asymmetry in (-1, 1)."""
+    if text.strip().lower() == "none":
+        return "none"
+    v = finite_float("--phase-g")(text)
+    if not -1.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f"--phase-g must be an HG asymmetry in (-1, 1) or 'none', got {text}")
+    return v
 
 
 def _intrinsics(args: argparse.Namespace):
@@ -204,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
                                        "image alone; drop it (or use --method fit)")
     if args.method == "directional":
         return _run_directional(args)
-    if args.phase_g != "0.87":
+    if args.phase_g is not None:
         raise FogsimInputError("--phase-g belongs to --method directional")
     rgb = read_rgb(args.image)
     dist = _distance(args, rgb.shape[:2])
@@ -234,20 +245,7 @@ def run(args: argparse.Namespace) -> int:
                                "density (drop --no-fade)")
     if not args.no_fade:
         rec["fade_density"] = fade_density(rgb)
-    rec = {k: _clean(v) for k, v in rec.items()}
-    if args.output is not None:
-        _write_single(rec, args.output)
-    if args.json is not None:
-        text = json.dumps(rec, indent=1, sort_keys=True)
-        if args.json == "-":
-            print(text)
-        else:
-            from fogsim.io.atomic import atomic_write_text
-
-            atomic_write_text(args.json, text + "\n")
-    if args.json != "-":
-        print(_summary(rec))
-    return 0
+    return _emit(rec, args)
 
 
 def _emit(rec: dict, args: argparse.Namespace) -> int:
@@ -279,9 +277,7 @@ def _run_directional(args: argparse.Namespace) -> int:
     for opt in ("sky_mask", "airlight"):
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')}: not used by --method directional")
-    g = None if str(args.phase_g).lower() == "none" else _float_arg(args.phase_g, "--phase-g")
-    if g is not None and not -1.0 < g < 1.0:
-        raise FogsimInputError(f"--phase-g {args.phase_g}: expected an HG asymmetry in (-1, 1) or 'none'")
+    g = 0.87 if args.phase_g is None else (None if args.phase_g == "none" else args.phase_g)
     k = _intrinsics(args)
     if k is None or not args.clear:
         raise FogsimInputError("--method directional needs --clear C, the depth (--depth/--disparity) "
@@ -308,16 +304,6 @@ def _run_directional(args: argparse.Namespace) -> int:
 
         rec["fade_density"] = fade_density(foggy)
     return _emit(rec, args)
-
-
-def _float_arg(text: str, name: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise FogsimInputError(f"{name} {text}: expected a number") from None
-    if not math.isfinite(v):
-        raise FogsimInputError(f"{name} {text}: expected a finite number")
-    return v
 
 
 def _write_single(rec: dict, path: str) -> None:
