@@ -128,3 +128,17 @@ def test_camera_and_world_frame_directions_give_the_same_fit(view):
     assert a.beta_per_m == pytest.approx(0.015, rel=0.01)
     assert b.beta_per_m == pytest.approx(a.beta_per_m, rel=1e-4)
     assert b.residual == pytest.approx(a.residual, rel=1e-3, abs=1e-9)
+
+
+def test_wide_angle_factor_of_a_map_equals_the_exact_one():
+    # a full image's angles go through a table of exact values (memory and time of one map):
+    # it must agree with the per-angle quadrature
+    from fogsim.physics.multiple_scattering import _WIDE_TABLE_NODES
+
+    rng = np.random.default_rng(3)
+    a = np.concatenate([[0.0], rng.uniform(0, 0.6, 3 * _WIDE_TABLE_NODES), np.geomspace(1e-6, 3.1, 500)])
+    big = wide_angle_factor(a, 0.87, albedo=0.9)
+    exact = np.concatenate([wide_angle_factor(c, 0.87, albedo=0.9) for c in np.array_split(a, 8)])
+    assert a.size > _WIDE_TABLE_NODES > a.size / 8
+    assert big[0] == 1.0
+    np.testing.assert_allclose(big, exact, atol=2e-7)

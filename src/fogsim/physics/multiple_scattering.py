@@ -146,6 +146,25 @@ def wide_angle_factor(extent_rad: ArrayLike, g: float, albedo: float = 1.0, n: i
         raise FogsimInputError(f"g={g!r}, albedo={albedo!r}: expected -1 < g < 1 and 0 <= albedo <= 1")
     if np.isnan(a).any() or (a < 0).any():
         raise FogsimInputError("extent_rad: expected angles >= 0 rad, no NaN")
+    if a.size > _WIDE_TABLE_NODES:  # a map: the exact factor on a log grid of angles, interpolated
+        pos = a[a > 0]
+        if pos.size == 0:
+            return np.ones(a.shape)
+        lo, hi = float(pos.min()), float(pos.max())
+        nodes = np.geomspace(lo, max(hi, lo * (1 + 1e-9)), _WIDE_TABLE_NODES)
+        vals = _wide_angle_exact(nodes, g, albedo, n)
+        with np.errstate(divide="ignore"):
+            out = np.interp(np.log(np.where(a > 0, a, lo)), np.log(nodes), vals)
+        return np.where(a > 0, out, 1.0)
+    return _wide_angle_exact(a, g, albedo, n)
+
+
+#: Above this many angles, :func:`wide_angle_factor` interpolates a table of this many exact
+#: values (log-spaced between the smallest and largest angle; error < 1e-7 on 0..pi).
+_WIDE_TABLE_NODES = 8192
+
+
+def _wide_angle_exact(a: np.ndarray, g: float, albedo: float, n: int) -> np.ndarray:
     u = (np.arange(n) + 0.5) / n
     th = np.minimum(a[..., None] / (1.0 - u), math.pi)
     if g == 0.0:
