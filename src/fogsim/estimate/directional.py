@@ -104,8 +104,9 @@ class DirectionalFogEstimate:
 
 def surface_extent_rad(distance_m: Any, pixel_angle_rad: float, jump: float | None = None) -> np.ndarray:
     r"""Angular half-extent of the surface around each pixel: its distance (pixels, Euclidean) to
-    the nearest depth edge -- a step of more than ``jump`` in :math:`\ln d` between neighbours,
-    the sky's edge included -- plus half a pixel, times ``pixel_angle_rad``.
+    the nearest depth edge (:func:`fogsim.estimate.density.depth_edges`: a step of more than
+    ``jump`` in :math:`\ln d` between neighbours, the sky's edge included) plus half a pixel,
+    times ``pixel_angle_rad``.
 
     >>> d = np.full((9, 9), 20.0); d[:, :3] = 5.0
     >>> ext = surface_extent_rad(d, 0.01)
@@ -114,23 +115,14 @@ def surface_extent_rad(distance_m: Any, pixel_angle_rad: float, jump: float | No
     """
     import cv2
 
-    from fogsim.estimate.density import DEPTH_JUMP
+    from fogsim.estimate.density import DEPTH_JUMP, depth_edges
 
     d = np.asarray(distance_m, np.float64)
     if d.ndim != 2:
         raise FogsimInputError(f"distance_m: expected an (H, W) distance map, got shape {d.shape}")
     if not (math.isfinite(pixel_angle_rad) and pixel_angle_rad > 0):
         raise FogsimInputError(f"pixel_angle_rad={pixel_angle_rad!r}: expected an angle > 0 rad")
-    jump = DEPTH_JUMP if jump is None else float(jump)
-    ok = np.isfinite(d) & (d > 0)
-    ld = np.where(ok, np.log(np.where(ok, d, 1.0)), 30.0)  # the sky: beyond every surface
-    edge = np.zeros(d.shape, bool)
-    dx = np.abs(np.diff(ld, axis=1)) > jump
-    dy = np.abs(np.diff(ld, axis=0)) > jump
-    edge[:, 1:] |= dx
-    edge[:, :-1] |= dx
-    edge[1:, :] |= dy
-    edge[:-1, :] |= dy
+    edge = depth_edges(d, 0, DEPTH_JUMP if jump is None else float(jump))
     if not edge.any():
         px = np.full(d.shape, float(max(d.shape)))
     else:
