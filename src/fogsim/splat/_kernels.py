@@ -230,11 +230,17 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
     1 - sum_i w_i F_i - T_N F_inf (T_{i+1} = T_i - w_i, F_0 = 1), so only sum_i w_i F_i is kept
     per pixel (per channel for coloured fog). tau: sigma d (kind 1), the per-pixel table (2), the
     height fog's closed form with the per-pixel segment in hp (3: h0, H, z_ground, top,
-    sigma_ground, and the world z-row of the camera rotation)."""
+    sigma_ground, and the world z-row of the camera rotation).
+
+    Every pixel's running state is one contiguous record of ``P`` (the clear terms in its first
+    cache line, the fog terms in the next ones), so a splat's visit to a pixel touches one to three
+    cache lines instead of one per quantity."""
     literally(fog_kind)
     n_tiles = starts.shape[0] - 1
     tnx = tab.shape[1]
     tny = tab.shape[0]
+    # record of a pixel: the clear terms, then the fog terms of its kind
+    n_rec = 8 if fog_kind == 0 else (16 if fog_kind == 1 else 24)
     for t in prange(n_tiles):
         ty = t // tiles_x
         tx = t - ty * tiles_x
@@ -245,12 +251,13 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         th = r1 - r0
         tw = c1 - c0
         npx = th * tw
-        T = np.ones((th, tw))
-        done = np.zeros((th, tw), np.bool_)
-        acc = np.zeros((th, tw, 3))
-        em = np.zeros((th, tw))
-        em2 = np.zeros((th, tw))
-        med = np.full((th, tw), np.inf)
+        # P[lr, lc]: 0 T, 1-3 sum_i w_i c_i, 4 sum w d, 5 sum w d^2, 6 the median distance, 7 done;
+        # fog: 8-10 sum_i w_i c_i F_i, 11-13 sum_i w_i F_i (grey: 11 only); height fog (kind 3):
+        # 16, 17 the ray's segment [s0, s1] below the top, 18 k = u_z / H, 19 the extinction at s0,
+        # 20 that over k, 21 the last exact x = k l, 22 exp(-x); table (kind 2): 16 the depth node k
+        # of the last lookup, 17, 18 the bilinear (x, y) values of nodes k and k + 1 there
+        # (successive splats on a pixel mostly fall in one depth bin)
+        P = np.zeros((th, tw, n_rec))
         lab = np.full((th, tw), bg_label, np.uint8)
         ux = np.empty(tw)
         uy = np.empty(th)
@@ -259,19 +266,17 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         for j in range(th):
             uy[j] = (r0 + j - cy) / fy
         with_fog = fog_kind != 0
-        # per pixel: 0-2 sum_i w_i c_i F_i, 3-5 sum_i w_i F_i (grey: 3 only)
-        fs = np.zeros((th, tw, 6) if with_fog else (1, 1, 6))
-        # height fog (kind 3), per pixel in one array (one cache line): 0, 1 the ray's segment
-        # [hs0, hs1] below the top, 2 k = u_z / H, 3 the extinction at hs0, 4 that over k,
-        # 5 the last exact x = k l, 6 exp(-x)
-        hq = np.zeros((th, tw, 8) if fog_kind == 3 else (1, 1, 8))
-        # media other than homogeneous fog: the pixel's last exact tau and exp(-tau)
-        ptau = np.full((th, tw) if fog_kind >= 2 else (1, 1), 1e300)
-        pf = np.ones((th, tw) if fog_kind >= 2 else (1, 1))
+        for lr in range(th):
+            for lc in range(tw):
+                P[lr, lc, 0] = 1.0
+                P[lr, lc, 6] = np.inf
         if fog_kind == 3:
             h0 = hp[0]
             hh = hp[1]
             top = hp[3]
+            # extinction where the ray enters the fog: at the camera, or at the top seen from above
+            sg_in = hp[4] * math.exp(-(h0 - hp[2]) / hh)
+            sg_top = hp[4] * math.exp(-(top - hp[2]) / hh)
             for lr in range(th):
                 for lc in range(tw):
                     u0 = ux[lc]
@@ -288,24 +293,22 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         a = s_top
                     else:
                         a = math.inf
-                    hq[lr, lc, 0] = a
-                    hq[lr, lc, 1] = b
-                    hq[lr, lc, 2] = uz / hh
-                    hq[lr, lc, 3] = 0.0 if math.isinf(a) else hp[4] * math.exp(-(h0 + a * uz - hp[2]) / hh)
-                    hq[lr, lc, 4] = hq[lr, lc, 3] / hq[lr, lc, 2] if hq[lr, lc, 2] != 0.0 else 0.0
-                    hq[lr, lc, 5] = 1e300
-                    hq[lr, lc, 6] = 1.0
+                    P[lr, lc, 16] = a
+                    P[lr, lc, 17] = b
+                    P[lr, lc, 18] = uz / hh
+                    P[lr, lc, 19] = 0.0 if math.isinf(a) else (sg_in if a == 0.0 else sg_top)
+                    P[lr, lc, 20] = P[lr, lc, 19] / P[lr, lc, 18] if P[lr, lc, 18] != 0.0 else 0.0
+                    P[lr, lc, 21] = 1e300
+                    P[lr, lc, 22] = 1.0
         # bilinear corners of the optical-depth table (fog_kind == 2)
         kxs = np.zeros(tw, np.int64)
         wxs = np.zeros(tw)
         kys = np.zeros(th, np.int64)
         wys = np.zeros(th)
-        # per pixel: the depth node k of its last table lookup and the bilinear (x, y) values of
-        # nodes k and k + 1 there (successive splats on a pixel mostly fall in one depth bin)
-        pk = np.full((th, tw) if fog_kind == 2 else (1, 1), -1, np.int64)
-        pv0 = np.zeros((th, tw) if fog_kind == 2 else (1, 1))
-        pv1 = np.zeros((th, tw) if fog_kind == 2 else (1, 1))
         if fog_kind == 2:
+            for lr in range(th):
+                for lc in range(tw):
+                    P[lr, lc, 16] = -1.0
             for j in range(tw):
                 col = c0 + j
                 k = min(col // stride, tnx - 1)
@@ -338,7 +341,6 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             ya = max(r0, math.ceil(my - ext[i, 1]))
             yb = min(r1 - 1, math.floor(my + ext[i, 1]))
             # grey fog: exp(-tau) of this splat's previous exact pixel, continued by a Taylor step
-            # (tau varies little across one splat's footprint)
             tau_ref = -1.0
             f_ref = 1.0
             for row in range(ya, yb + 1):
@@ -346,7 +348,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                 dy = my - row
                 for col in range(xa, xb + 1):
                     lc = col - c0
-                    if done[lr, lc]:
+                    if P[lr, lc, 7] != 0.0:
                         continue
                     dx = mx - col
                     power = -0.5 * (ca * dx * dx + cc * dy * dy) - cb * dx * dy
@@ -355,16 +357,16 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     al = min(0.99, op * math.exp(power))
                     if al < 1.0 / 255.0:
                         continue
-                    tp = T[lr, lc]
+                    tp = P[lr, lc, 0]
                     test_t = tp * (1.0 - al)
                     if test_t < 0.0001:
-                        done[lr, lc] = True
+                        P[lr, lc, 7] = 1.0
                         n_done += 1
                         continue
                     w = al * tp
-                    acc[lr, lc, 0] += color[i, 0] * w
-                    acc[lr, lc, 1] += color[i, 1] * w
-                    acc[lr, lc, 2] += color[i, 2] * w
+                    P[lr, lc, 1] += color[i, 0] * w
+                    P[lr, lc, 2] += color[i, 1] * w
+                    P[lr, lc, 3] += color[i, 2] * w
                     # ray distance to the splat: where its density peaks on the pixel ray
                     u0 = ux[lc]
                     u1 = uy[lr]
@@ -377,10 +379,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         lam = min(zc + smax[i], max(zc - smax[i], lam))
                         lam = max(lam, 1e-6)
                     d = lam * math.sqrt(u0 * u0 + u1 * u1 + 1.0)
-                    em[lr, lc] += w * d
-                    em2[lr, lc] += w * d * d
+                    P[lr, lc, 4] += w * d
+                    P[lr, lc, 5] += w * d * d
                     if tp > 0.5 and test_t <= 0.5:
-                        med[lr, lc] = d
+                        P[lr, lc, 6] = d
                         lab[lr, lc] = label[i]
                     if with_fog:
                         tau = 0.0
@@ -388,14 +390,14 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                             tau = sigma * d
                         elif fog_kind == 3:
                             # _height_tau, with exp(-x) continued across the splat's pixels
-                            length = min(d, hq[lr, lc, 1]) - hq[lr, lc, 0]
-                            sg = hq[lr, lc, 3]
+                            length = min(d, P[lr, lc, 17]) - P[lr, lc, 16]
+                            sg = P[lr, lc, 19]
                             if not length > 0.0 or sg == 0.0:
                                 tau = 0.0
                             elif math.isinf(length):
-                                tau = _height_tau(d, hq[lr, lc, 0], hq[lr, lc, 1], hq[lr, lc, 2], sg)
+                                tau = _height_tau(d, P[lr, lc, 16], P[lr, lc, 17], P[lr, lc, 18], sg)
                             else:
-                                kk = hq[lr, lc, 2]
+                                kk = P[lr, lc, 18]
                                 x = length * kk
                                 if -0.05 < x < 0.05:  # (1 - e^-x) / x by its series (rel. error < 3e-12)
                                     tau = sg * length * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (
@@ -403,94 +405,83 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                 else:
                                     # exp(-x) of this pixel's last exact evaluation, continued
                                     # (along one pixel k is fixed: x moves with the distance only)
-                                    y = x - hq[lr, lc, 5]
+                                    y = x - P[lr, lc, 21]
                                     if -0.05 < y < 0.05:
-                                        e = hq[lr, lc, 6] * (1.0 - y * (1.0 - y * (0.5 - y * (1.0 / 6.0 - y * (1.0 / 24.0)))))
+                                        e = P[lr, lc, 22] * (1.0 - y * (1.0 - y * (0.5 - y * (1.0 / 6.0 - y * (1.0 / 24.0)))))
                                     else:
                                         e = math.exp(-x)
-                                        hq[lr, lc, 5] = x
-                                        hq[lr, lc, 6] = e
-                                    tau = hq[lr, lc, 4] * (1.0 - e)
+                                        P[lr, lc, 21] = x
+                                        P[lr, lc, 22] = e
+                                    tau = P[lr, lc, 20] * (1.0 - e)
                         else:
                             kx = kxs[lc]
                             ky = kys[lr]
-                            kx1 = min(kx + 1, tnx - 1)
-                            ky1 = min(ky + 1, tny - 1)
-                            wx = wxs[lc]
-                            wy = wys[lr]
                             # table nodes uniform in u = d / (d + d0) (u = 1: infinity)
                             kf = d / (d + s1) * (n_dep - 1)
                             k = int(kf)
                             if k >= n_dep - 1:
                                 k = n_dep - 2
                             fd = kf - k
-                            if pk[lr, lc] != k:  # bilinear in (x, y) at nodes k, k + 1, then linear in depth
-                                pk[lr, lc] = k
-                                pv0[lr, lc] = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k] + wx * tab[ky, kx1, k])
-                                               + wy * ((1.0 - wx) * tab[ky1, kx, k] + wx * tab[ky1, kx1, k]))
-                                pv1[lr, lc] = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k + 1]
-                                                             + wx * tab[ky, kx1, k + 1])
-                                               + wy * ((1.0 - wx) * tab[ky1, kx, k + 1]
-                                                       + wx * tab[ky1, kx1, k + 1]))
-                            tau = pv0[lr, lc] + fd * (pv1[lr, lc] - pv0[lr, lc])
+                            if P[lr, lc, 16] != k:  # bilinear in (x, y) at nodes k, k + 1, then linear in depth
+                                kx1 = min(kx + 1, tnx - 1)
+                                ky1 = min(ky + 1, tny - 1)
+                                wx = wxs[lc]
+                                wy = wys[lr]
+                                P[lr, lc, 16] = k
+                                P[lr, lc, 17] = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k] + wx * tab[ky, kx1, k])
+                                                 + wy * ((1.0 - wx) * tab[ky1, kx, k] + wx * tab[ky1, kx1, k]))
+                                P[lr, lc, 18] = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k + 1]
+                                                               + wx * tab[ky, kx1, k + 1])
+                                                 + wy * ((1.0 - wx) * tab[ky1, kx, k + 1]
+                                                         + wx * tab[ky1, kx1, k + 1]))
+                            tau = P[lr, lc, 17] + fd * (P[lr, lc, 18] - P[lr, lc, 17])
                         if grey:
                             # f = exp(-tau) as f_ref exp(-x), x = tau - tau_ref (this splat's previous
                             # exact pixel), by its degree-4 Taylor polynomial while |x| < 0.05
-                            # (relative error < 3e-9)
-                            # (homogeneous fog); media whose tau varies across a splat's pixels
-                            # (height fog, tables) continue from the pixel's own last exact value
-                            # instead: along one pixel successive splats differ in distance only
-                            if fog_kind == 1:
-                                x = tau - tau_ref
-                                if tau_ref >= 0.0 and -0.05 < x < 0.05:
-                                    f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
-                                else:
-                                    f = math.exp(-tau)
-                                    tau_ref = tau
-                                    f_ref = f
+                            # (relative error < 3e-9); tau varies little between neighbouring pixels
+                            # of one splat in any medium (a jump past 0.05 takes the exact exp)
+                            x = tau - tau_ref
+                            if tau_ref >= 0.0 and -0.05 < x < 0.05:
+                                f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
                             else:
-                                x = tau - ptau[lr, lc]
-                                if -0.05 < x < 0.05:
-                                    f = pf[lr, lc] * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
-                                else:
-                                    f = math.exp(-tau)
-                                    ptau[lr, lc] = tau
-                                    pf[lr, lc] = f
+                                f = math.exp(-tau)
+                                tau_ref = tau
+                                f_ref = f
                             wf = w * f
-                            fs[lr, lc, 0] += color[i, 0] * wf
-                            fs[lr, lc, 1] += color[i, 1] * wf
-                            fs[lr, lc, 2] += color[i, 2] * wf
-                            fs[lr, lc, 3] += wf
+                            P[lr, lc, 8] += color[i, 0] * wf
+                            P[lr, lc, 9] += color[i, 1] * wf
+                            P[lr, lc, 10] += color[i, 2] * wf
+                            P[lr, lc, 11] += wf
                         else:
                             for c in range(3):
                                 wf = w * math.exp(-tau * ratios[c])
-                                fs[lr, lc, c] += color[i, c] * wf
-                                fs[lr, lc, 3 + c] += wf
-                    T[lr, lc] = test_t
+                                P[lr, lc, 8 + c] += color[i, c] * wf
+                                P[lr, lc, 11 + c] += wf
+                    P[lr, lc, 0] = test_t
         for lr in range(th):
             row = r0 + lr
             for lc in range(tw):
                 col = c0 + lc
-                tp = T[lr, lc]
+                tp = P[lr, lc, 0]
                 for c in range(3):
-                    rgb[row, col, c] = acc[lr, lc, c] + tp * bg[row, col, c]
+                    rgb[row, col, c] = P[lr, lc, 1 + c] + tp * bg[row, col, c]
                 a = 1.0 - tp
                 alpha[row, col] = a
                 if a > 0.0:
-                    mean = em[lr, lc] / a
+                    mean = P[lr, lc, 4] / a
                     dist_mean[row, col] = mean
-                    dist_m2[row, col] = max(0.0, em2[lr, lc] / a - mean * mean)
+                    dist_m2[row, col] = max(0.0, P[lr, lc, 5] / a - mean * mean)
                 else:
                     dist_mean[row, col] = np.inf
                     dist_m2[row, col] = 0.0
-                dist_med[row, col] = med[lr, lc]
+                dist_med[row, col] = P[lr, lc, 6]
                 lab_out[row, col] = lab[lr, lc]
                 if with_fog:
                     ti = 0.0
                     if fog_kind == 1:
                         ti = 0.0 if sigma == 0.0 else np.inf
                     elif fog_kind == 3:
-                        ti = _height_tau(math.inf, hq[lr, lc, 0], hq[lr, lc, 1], hq[lr, lc, 2], hq[lr, lc, 3])
+                        ti = _height_tau(math.inf, P[lr, lc, 16], P[lr, lc, 17], P[lr, lc, 18], P[lr, lc, 19])
                     else:
                         kx = kxs[lc]
                         ky = kys[lr]
@@ -502,9 +493,9 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                               + wy * ((1.0 - wx) * tab_inf[ky1, kx] + wx * tab_inf[ky1, kx1]))
                     for c in range(3):
                         f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
-                        cs = 0 if grey else c  # grey: channel 0 holds the sum of all
-                        t_c = fs[lr, lc, 3 + cs] + tp * f  # what the fog lets through
-                        rgb_fog[row, col, c] = (fs[lr, lc, c] + tp * f * bg[row, col, c]
+                        cs = 0 if grey else c  # grey: slot 11 holds the sum of all
+                        t_c = P[lr, lc, 11 + cs] + tp * f  # what the fog lets through
+                        rgb_fog[row, col, c] = (P[lr, lc, 8 + c] + tp * f * bg[row, col, c]
                                                 + airlight[c] * max(0.0, 1.0 - t_c))
                         if c == 1:
                             t_eff[row, col] = t_c
