@@ -3,7 +3,8 @@
 Not a test. ``python bench/bench_splat.py [--reps 7]``: 121k splats (the procedural street 0 built
 at 1024x512, every 2nd pixel) rendered at 1024x512 on all cores numba uses (2 here), clear (the
 baseline), with homogeneous fog, with height fog and with a 3-D field, interleaved per round;
-median of the rounds. ``--accuracy``: the renderer vs the ray caster (PSNR at the build view and
+median of the rounds. ``--threads 1``: on one numba thread (on a shared VM the two-thread ratios
+drift by 10-20 % between runs; one thread is steadier). ``--accuracy``: the renderer vs the ray caster (PSNR at the build view and
 off it) and the screen-space blend vs the exact form at several MORs, per pixel class, as markdown
 tables (and docs/figures/splat/*.png with ``--figures``).
 """
@@ -164,9 +165,14 @@ def accuracy(figures: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--reps", type=int, default=7)
+    ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
     ap.add_argument("--accuracy", action="store_true", help="print the accuracy tables instead")
     ap.add_argument("--figures", action="store_true", help="with --accuracy: write docs/figures/splat")
     args = ap.parse_args()
+    if args.threads is not None:
+        import numba
+
+        numba.set_num_threads(args.threads)
     if args.accuracy:
         accuracy(args.figures)
     else:
