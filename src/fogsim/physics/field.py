@@ -1153,17 +1153,18 @@ class FogField:
                 return int(_k_tau_profile(o1, rows[lo:hi], s, self.density, self._geo, out[lo:hi],
                                           np.empty(s.size), np.empty((s.size, 2))))
 
-            # the kernel releases the GIL: split the rays over the cores numba uses
+            # the kernel releases the GIL: rays in chunks of 1024 over the cores numba uses (many
+            # chunks, not one per core: rays into the sky end early, rays to the ground late)
             import numba
 
-            parts = max(1, min(int(numba.get_num_threads()), n // 2048))
-            if parts == 1:
+            threads = max(1, min(int(numba.get_num_threads()), n // 2048))
+            if threads == 1:
                 errs = [run(0, n)]
             else:
                 from concurrent.futures import ThreadPoolExecutor
 
-                cuts = np.linspace(0, n, parts + 1).astype(int)
-                with ThreadPoolExecutor(parts) as ex:
+                cuts = list(range(0, n, 1024)) + [n]
+                with ThreadPoolExecutor(threads) as ex:
                     errs = list(ex.map(run, cuts[:-1], cuts[1:]))
             err = max(errs)
             if err:

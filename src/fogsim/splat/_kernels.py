@@ -153,6 +153,21 @@ def _k_bin(order, rect, n_tiles, tiles_x, starts, lists):  # pragma: no cover - 
                 cur[t] += 1
 
 
+@kernels.register(parallel=True)
+def _k_monotone_cap(tab, cap):  # pragma: no cover - numba
+    """In place, along the last axis of (ny, nx, K): the running maximum, capped at ``cap``
+    (tau never decreases along a ray; an infinite tau becomes a large finite one)."""
+    ny, nx, nk = tab.shape
+    for r in prange(ny):
+        for c in range(nx):
+            m = -math.inf
+            for k in range(nk):
+                v = tab[r, c, k]
+                if v > m:
+                    m = v
+                tab[r, c, k] = min(m, cap)
+
+
 @kernels.register()
 def _pair_count(rect, order):  # pragma: no cover - numba
     s = 0

@@ -168,12 +168,13 @@ def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
         dist = np.where(u < 1.0, table_scale_m * u / np.maximum(1.0 - u, 1e-300), np.inf)
     o = np.asarray(pose.position_m, np.float64)
     if hasattr(med, "optical_depth_profile"):  # one pass per ray (FogField)
-        tab = np.asarray(med.optical_depth_profile(o, d, dist), np.float64)
-    else:
-        tab = np.asarray(med.optical_depth_along(o, d[:, :, None, :], dist), np.float64)
+        tab = np.require(med.optical_depth_profile(o, d, dist), np.float64, ["C", "W"])  # a new array
+    else:  # a copy: the kernel below works in place
+        tab = np.array(med.optical_depth_along(o, d[:, :, None, :], dist), np.float64, order="C")
     # tau is non-decreasing along a ray; an infinite tau (a ray into endless fog) is stored as a
     # large finite one, so the interpolation weights never meet 0 * inf
-    tab = np.minimum(np.maximum.accumulate(tab, axis=2), _TAU_CAP)
+    K.kernels.compile()
+    K._k_monotone_cap(tab, _TAU_CAP)
     return FogTerms(kind=K.FOG_TABLE, ratios=ratios, airlight=air, table=np.ascontiguousarray(tab),
                     table_inf=np.ascontiguousarray(tab[:, :, -1]), stride=int(table_stride),
                     scale_m=float(table_scale_m))
