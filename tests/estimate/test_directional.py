@@ -142,3 +142,31 @@ def test_wide_angle_factor_of_a_map_equals_the_exact_one():
     assert a.size > _WIDE_TABLE_NODES > a.size / 8
     assert big[0] == 1.0
     np.testing.assert_allclose(big, exact, atol=2e-7)
+
+
+def test_reported_airlight_is_the_veil_weighted_view_average(view):
+    # a narrow camera sees a few directions: the harmonics' constant term (the all-sphere average)
+    # extrapolates; the reported airlight is the fitted A(omega) averaged over the view's pixels,
+    # each weighted by its veil 1 - t
+    clear, d, dirs, pix = view
+    beta = 0.02
+    foggy = _model(clear, d, dirs, pix, beta, None)
+    e = estimate_fog_directional(foggy, d, clear, dirs, pixel_angle_rad=pix, phase_g=None)
+    a = np.zeros((9, 3))
+    a[0] = (0.8, 0.85, 0.9)
+    a[1], a[3] = 0.1, 0.15
+    A = airlight_basis(dirs, "directional") @ a
+    w = np.where(np.isfinite(d), 1 - np.exp(-beta * np.where(np.isfinite(d), d, 0.0)), 1.0)
+    want = (w[..., None] * A).reshape(-1, 3).sum(0) / w.sum()
+    assert e.airlight_rgb == pytest.approx(want, rel=0.02)
+    assert abs(e.airlight_rgb[0] - e.airlight_coeffs[0, 0]) > 0.02  # not the constant term
+    assert e.flags == ()
+
+
+def test_sky_only_or_fogless_inputs_are_refused_or_flagged(view):
+    clear, d, dirs, pix = view
+    with pytest.raises(FogsimInputError, match="surface pixels"):
+        estimate_fog_directional(clear, np.full(d.shape, np.inf), clear, dirs, pixel_angle_rad=pix)
+    e = estimate_fog_directional(clear, d, clear, dirs, pixel_angle_rad=pix)  # "foggy" = clear
+    assert e.at_bound and set(e.flags) == {"beta_at_bound", "weak_signal"}
+    assert e.to_dict()["flags"] == list(e.flags)

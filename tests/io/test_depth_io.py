@@ -227,3 +227,14 @@ def test_camera_json_broken(tmp_path, text, match):
 def test_camera_json_missing(tmp_path):
     with pytest.raises(FogsimInputError, match="missing.json.*not found"):
         read_camera_json(tmp_path / "missing.json")
+
+
+def test_an_all_zero_depth_map_is_refused(tmp_path):
+    # a blank map (every value 0, no sky) would give an image without fog, silently
+    np.save(tmp_path / "z.npy", np.zeros((4, 6), np.float32))
+    with pytest.raises(FogsimInputError, match="every depth value is 0"):
+        read_depth(tmp_path / "z.npy")
+    d = np.zeros((4, 6))
+    d[0] = np.inf  # all sky and camera-near: allowed (a valid, if odd, map)
+    np.save(tmp_path / "s.npy", d)
+    assert np.isinf(read_depth(tmp_path / "s.npy").depth_m).sum() == 6

@@ -87,6 +87,14 @@ def test_empty_and_random_garbage(tmp_path, suffix):
     _expect_input_error(g)
 
 
+def test_an_empty_kitti_bin(tmp_path):
+    # a 0-byte scan is a failed copy or download, not a scan without points (raw float32 has no
+    # header to tell garbage from data, so only the empty file is refused)
+    p = tmp_path / "000000.bin"
+    p.write_bytes(b"")
+    assert "empty file" in _expect_input_error(p)
+
+
 # -- PCD headers -----------------------------------------------------------------------------
 
 PCD_HEAD = ("VERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {type}\nCOUNT {count}\n"

@@ -55,7 +55,7 @@ class Intrinsics:
         h, w = int(shape[0]), int(shape[1])
         if self.width is not None and self.height is not None and (w, h) != (self.width, self.height):
             raise FogsimInputError(f"{name}: size {w}x{h} does not match the camera calibration "
-                                   f"{self.width}x{self.height}")
+                                   f"{self.width}x{self.height} (the camera's width and height)")
 
     def scaled(self, factor: float) -> "Intrinsics":
         """Intrinsics of the image resized by ``factor`` (pixel-centre preserving)."""

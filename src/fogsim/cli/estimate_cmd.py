@@ -72,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "estimated)")
     m.add_argument("--ci", choices=("bootstrap", "jacobian", "none"), default="bootstrap",
                    help="95 %% interval of beta: bootstrap over distance bins (default), Jacobian, none")
-    m.add_argument("--n-boot", type=nonnegative_int("--n-boot", 10), default=200, metavar="N",
+    m.add_argument("--n-boot", type=nonnegative_int("--n-boot", 10), default=None, metavar="N",
                    help="bootstrap resamples (default 200)")
     m.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="bootstrap seed (default 0)")
     m.add_argument("--no-fade", action="store_true", help="skip the FADE density")
@@ -164,6 +164,8 @@ def _summary(rec: dict) -> str:
         a = ", ".join(f"{v:.3g}" for v in rec["airlight_rgb"])
         parts.append(f"MOR {rec['mor_m']:.4g} m{ci}, beta {rec['beta_per_m']:.4g} 1/m, airlight "
                      f"({a}) {rec['space']}, {rec['method']}, {rec['n_pixels']} px")
+    if rec.get("flags"):
+        parts.append("flags: " + ", ".join(rec["flags"]))
     if rec.get("fade_density") is not None:
         parts.append(f"FADE density {rec['fade_density']:.3f}")
     return f"{rec['file']}: " + "; ".join(parts)
@@ -235,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
         airlight = parse_rgb(args.airlight, "--airlight") if args.airlight else None
         try:
             est = estimate_fog(rgb, dist, clear=clear, sky_mask=sky, space=args.space,
-                               airlight=airlight, ci=args.ci, n_boot=args.n_boot,
+                               airlight=airlight, ci=args.ci, n_boot=200 if args.n_boot is None else args.n_boot,
                                rng=np.random.default_rng(args.seed))
         except FogsimInputError as exc:
             raise _rename(exc, args) from None
@@ -274,9 +276,15 @@ def _run_directional(args: argparse.Namespace) -> int:
     from fogsim.estimate.directional import estimate_fog_directional
     from fogsim.io.images import read_image_raw
 
-    for opt in ("sky_mask", "airlight"):
+    for opt in ("sky_mask", "airlight", "n_boot"):
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')}: not used by --method directional")
+    if args.space != "linear":
+        raise FogsimInputError(f"--space {args.space}: --method directional fits linear light (8-bit "
+                               "sRGB images are decoded); leave --space out")
+    if args.ci == "jacobian":
+        raise FogsimInputError("--ci jacobian: --method directional gives no interval (its errors are "
+                               "systematic: docs/estimate.md)")
     g = 0.87 if args.phase_g is None else (None if args.phase_g == "none" else args.phase_g)
     k = _intrinsics(args)
     if k is None or not args.clear:
@@ -346,7 +354,7 @@ def _run_folder(args: argparse.Namespace) -> int:
                            depth_kind=args.depth_kind, depth_scale=args.depth_scale,
                            depth_suffix=args.depth_suffix, space=args.space, truth=args.truth,
                            report=args.output, plot=args.plot, fade=not args.no_fade, ci=args.ci,
-                           n_boot=args.n_boot, seed=args.seed,
+                           n_boot=200 if args.n_boot is None else args.n_boot, seed=args.seed,
                            progress=not args.no_progress, method=args.method,
                            cnn_weights=args.weights)
     failed = [r for r in rows if r["error"]]

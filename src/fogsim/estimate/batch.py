@@ -147,6 +147,9 @@ def read_truth(source: str | Path) -> dict[str, float]:
         if mor is None:
             raise FogsimInputError(f"--truth {p}: record {i + 1} has none of {', '.join(_TRUTH_KEYS)}")
         out[str(key)] = mor
+    if not out:
+        raise FogsimInputError(f"--truth {p}: no records; expected a CSV with a header row (file, "
+                               f"mor_m or beta_per_m) and a row per image, or JSON")
     return out
 
 

@@ -783,6 +783,10 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
     if sm is not None:
         sky |= sm
     valid = np.isfinite(d) & (d > 0) & ~bad & ~sky
+    if not valid.any():
+        why = " (the sky mask covers every pixel)" if sm is not None and sm.all() else ""
+        raise FogsimInputError(f"distance_m: no pixel with a finite distance > 0 outside the sky{why}; "
+                               "the fit needs surfaces at known distances")
     if clear is not None:
         J, sat_j, bad_j = _working_image(clear, "clear", space, saturation, shape)
         if J.dtype != I.dtype:  # pragma: no cover - both float64
@@ -849,6 +853,8 @@ def _widen(beta: float, lo_hi: tuple, rel: float) -> tuple:
 def _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixels, max_bins,
                          fit_dimming, ci, n_boot, rng) -> FogEstimate:
     dv = d[use]
+    if dv.size == 0:  # every surface pixel saturated in the foggy or the clear image
+        raise _too_few_bins(0, 0, dv)
     Iv, Jv = I[use], J[use]
     if airlight is not None:
         A, src = _given_airlight(airlight, space), "given"

@@ -71,6 +71,12 @@ class DirectionalFogEstimate:
         The fit's beta sits at an end of ``beta_range_per_m``.
     phase_g : float or None
         The wide-angle factor's HG asymmetry (None: none).
+    view_airlight_rgb : tuple or None
+        The fitted airlight averaged over the pixels used (the view's ray directions), each
+        weighted by its fog veil ``1 - t`` (where the image shows the airlight), linear.
+    weak_signal : bool
+        No surface pixel used has a transmittance between 0.05 and 0.95 at the fitted beta: the
+        image barely constrains the density.
     """
 
     beta_per_m: float
@@ -82,12 +88,21 @@ class DirectionalFogEstimate:
     n_pixels: int
     at_bound: bool
     phase_g: float | None = None
+    view_airlight_rgb: tuple[float, float, float] | None = None
+    weak_signal: bool = False
 
     @property
     def airlight_rgb(self) -> tuple[float, float, float]:
-        """The airlight averaged over all directions (the basis' constant term), linear."""
-        a = self.airlight_coeffs[0]
+        """The airlight averaged over the view's ray directions (the pixels used), linear; the
+        harmonics' constant term (the average over all directions, an extrapolation for a narrow
+        camera) where that is not known."""
+        a = self.view_airlight_rgb if self.view_airlight_rgb is not None else self.airlight_coeffs[0]
         return (float(a[0]), float(a[1]), float(a[2]))
+
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """``beta_at_bound`` and ``weak_signal`` where they apply (as :class:`FogEstimate`)."""
+        return tuple(f for f, on in (("beta_at_bound", self.at_bound), ("weak_signal", self.weak_signal)) if on)
 
     def to_dict(self) -> dict:
         """JSON-friendly fields, with the keys of :meth:`FogEstimate.to_dict` that apply
@@ -98,7 +113,7 @@ class DirectionalFogEstimate:
                 "airlight_rgb": list(self.airlight_rgb), "airlight_coeffs": self.airlight_coeffs.tolist(),
                 "dimming_coeffs": self.dimming_coeffs.tolist(), "residual": self.residual,
                 "n_pixels": self.n_pixels, "beta_ci95": [nan, nan], "mor_ci95": [nan, nan],
-                "flags": ["beta_at_bound"] if self.at_bound else [], "method": "directional",
+                "flags": list(self.flags), "method": "directional",
                 "space": "linear", "phase_g": self.phase_g}
 
 
@@ -202,8 +217,10 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     sky = np.isposinf(d)
     use = ((np.isfinite(d) & (d > 0)) | sky) & ~sat_i & ~sat_j
     idx = np.flatnonzero(use.ravel())
-    if idx.size < 64:
-        raise FogsimInputError(f"distance_m: {idx.size} usable pixels; expected at least 64")
+    n_surf = int((use & ~sky).sum())
+    if n_surf < 64:
+        raise FogsimInputError(f"distance_m: {n_surf} usable surface pixels (finite distance > 0, not "
+                               "saturated); expected at least 64")
     rng = np.random.default_rng(0) if rng is None else rng
     if idx.size > max_pixels:
         idx = np.sort(rng.choice(idx, max_pixels, replace=False))
@@ -237,9 +254,14 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     cost, sol = solve(beta)
     surf = np.isfinite(od)
     eta_med = float(np.median(eta.ravel()[idx][surf])) if surf.any() else 1.0
+    air = Y @ sol[k:].reshape(3, k).T                                   # (n, 3) A(omega) per pixel
+    w_air = 1.0 - np.exp(-beta * od)                                    # where the fog shows it
+    t_surf = np.exp(-beta * od[surf])
     return DirectionalFogEstimate(
         beta_per_m=beta, mor_m=-math.log(contrast) / beta, wide_angle_beta_per_m=beta * eta_med,
         airlight_coeffs=sol[k:].reshape(3, k).T.copy(), dimming_coeffs=sol[:k].copy(),
         residual=math.sqrt(cost / (3 * n)), n_pixels=int(n),
         at_bound=bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3),
-        phase_g=None if phase_g is None else float(phase_g))
+        phase_g=None if phase_g is None else float(phase_g),
+        view_airlight_rgb=tuple(float(v) for v in (w_air @ air) / max(float(w_air.sum()), 1e-300)),
+        weak_signal=not bool(((t_surf > 0.05) & (t_surf < 0.95)).any()))

@@ -29,13 +29,19 @@ import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from fogsim.camera.geometry import cityscapes_disparity_to_depth
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimDependencyError, FogsimInputError
-from fogsim.io.images import _existing, check_image_pixels, max_image_pixels, read_image_raw
+from fogsim.io.images import (
+    _existing,
+    check_image_pixels,
+    max_image_pixels,
+    read_image_raw,
+)
 from fogsim.io.npy import check_real_dtype, read_npy_header
 
 _NPZ_KEYS = ("depth", "depth_map", "distance", "z")
@@ -146,6 +152,9 @@ def read_array(path: str | os.PathLike[str], what: str = "depth", *, key: str | 
 def _check_metric(d: np.ndarray, path: str, scale_given: bool) -> None:
     finite = d[np.isfinite(d) & (d > 0)]
     if finite.size == 0:
+        if (d == 0).any() and not np.isposinf(d).any():
+            raise FogsimInputError(f"{path}: every depth value is 0 (or invalid); expected metres > 0 "
+                                   "(a blank or wrongly scaled depth map?)")
         return
     if not scale_given and float(finite.max()) <= 1.0:
         raise FogsimInputError(
@@ -302,26 +311,58 @@ def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
         obj = json.loads(p.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise FogsimInputError(f"{p}: not valid JSON ({exc})") from None
+    def num(d: Any, key: str, where: str, default: Any = None) -> Any:
+        """A real number field (not a bool, a string or a list); ``default`` when absent."""
+        if not isinstance(d, dict):
+            raise FogsimInputError(f"{p}: {where.rstrip('.') or 'the top level'}={d!r}: expected a JSON object")
+        if key not in d or d[key] is None:
+            if default is not None:
+                return default
+            raise FogsimInputError(f"{p}: camera JSON lacks a field: {where}{key}")
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise FogsimInputError(f"{p}: camera JSON has a bad value: {where}{key}={v!r}, expected a number")
+        return float(v)
+
+    def whole(d: dict, key: str, where: str, allowed: tuple | None = None) -> int | None:
+        """An optional whole-number field (a size or the pixel origin)."""
+        v = d.get(key)
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer() \
+                or (allowed is not None and int(v) not in allowed) or (allowed is None and v < 1):
+            want = f"one of {', '.join(map(str, allowed))}" if allowed else "a whole number of pixels >= 1"
+            raise FogsimInputError(f"{p}: camera JSON has a bad value: {where}{key}={v!r}, expected {want}")
+        return int(v)
+
     try:
-        if isinstance(obj, dict) and "camera" in obj and "intrinsic" in obj["camera"]:
+        if isinstance(obj, dict) and isinstance(obj.get("camera"), dict) and "intrinsic" in obj["camera"]:
             k = obj["camera"]["intrinsic"]
-            return Intrinsics(fx=float(k["fx"]), fy=float(k["fy"]), cx=float(k["u0"]),
-                              cy=float(k["v0"]), pixel_origin=1,
-                              width=int(k["resx"]) if "resx" in k else None,
-                              height=int(k["resy"]) if "resy" in k else None)
+            w = "camera.intrinsic."
+            return Intrinsics(fx=num(k, "fx", w), fy=num(k, "fy", w), cx=num(k, "u0", w),
+                              cy=num(k, "v0", w), pixel_origin=1,
+                              width=whole(k, "resx", w), height=whole(k, "resy", w))
         if isinstance(obj, dict) and "intrinsic" in obj:
             k = obj["intrinsic"]
-            base = obj.get("extrinsic", {}).get("baseline")
-            return Intrinsics(fx=float(k["fx"]), fy=float(k.get("fy", k["fx"])), cx=float(k["u0"]),
-                              cy=float(k["v0"]), pixel_origin=1,
-                              baseline_m=None if base is None else float(base))
+            ext = obj.get("extrinsic")
+            if ext is not None and not isinstance(ext, dict):
+                raise FogsimInputError(f"{p}: extrinsic={ext!r}: expected a JSON object "
+                                       "(with the stereo baseline)")
+            base = None if ext is None or ext.get("baseline") is None else num(ext, "baseline", "extrinsic.")
+            fx = num(k, "fx", "intrinsic.")
+            return Intrinsics(fx=fx, fy=num(k, "fy", "intrinsic.", fx), cx=num(k, "u0", "intrinsic."),
+                              cy=num(k, "v0", "intrinsic."), pixel_origin=1, baseline_m=base)
         if isinstance(obj, dict) and "fx" in obj:
-            return Intrinsics(fx=float(obj["fx"]), fy=float(obj.get("fy", obj["fx"])),
-                              cx=float(obj["cx"]), cy=float(obj["cy"]),
-                              pixel_origin=int(obj.get("pixel_origin", 0)),
-                              baseline_m=obj.get("baseline_m"), width=obj.get("width"),
-                              height=obj.get("height"))
-    except (KeyError, TypeError, ValueError) as exc:
+            fx = num(obj, "fx", "")
+            base = None if obj.get("baseline_m") is None else num(obj, "baseline_m", "")
+            return Intrinsics(fx=fx, fy=num(obj, "fy", "", fx), cx=num(obj, "cx", ""), cy=num(obj, "cy", ""),
+                              pixel_origin=whole(obj, "pixel_origin", "", (0, 1)) or 0,
+                              baseline_m=base, width=whole(obj, "width", ""),
+                              height=whole(obj, "height", ""))
+    except FogsimInputError as exc:
+        msg = str(exc)
+        raise FogsimInputError(msg if msg.startswith(str(p)) else f"{p}: {msg}") from None
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise FogsimInputError(f"{p}: camera JSON lacks a field or has a bad value ({exc})") from None
     raise FogsimInputError(f"{p}: unknown camera JSON layout; expected Cityscapes "
                            "(intrinsic.fx/u0/v0), Synscapes (camera.intrinsic) or {fx, fy, cx, cy}")

@@ -120,6 +120,9 @@ def _order(path: Path, names: list[str], data: np.ndarray
 
 def _read_raw(path: Path, ncol: int, columns: tuple[str, ...]) -> np.ndarray:
     raw = np.fromfile(path, dtype="<f4")
+    if raw.size == 0:
+        raise FogsimInputError(f"{path}: empty file (0 points); expected float32 records of "
+                               f"{ncol} columns ({', '.join(columns)})")
     if raw.size % ncol:
         raise FogsimInputError(f"{path}: {raw.size} float32 values are not a multiple of "
                                f"{ncol} columns ({', '.join(columns)})")
