@@ -113,6 +113,14 @@ def test_bad_level_and_missing_weights_are_refused(tmp_path):
     np.savez(junk, w=np.zeros(3))
     with pytest.raises(FogsimInputError, match="do not match the network"):
         estimate_mor_cnn(img, weights=junk)
+    for name, write in (("text.npz", lambda p: p.write_text("not weights")),
+                        ("one.npy", lambda p: np.save(p, np.zeros(3)))):
+        write(tmp_path / name)
+        with pytest.raises(FogsimInputError, match="not a .npz archive; expected the fog regressor"):
+            estimate_mor_cnn(img, weights=tmp_path / name)
+    (tmp_path / "junk.json").write_text("{broken")
+    with pytest.raises(FogsimInputError, match="not valid JSON"):
+        estimate_mor_cnn(img, weights=junk)
 
 
 def test_missing_torch_is_a_dependency_error(monkeypatch):

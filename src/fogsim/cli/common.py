@@ -12,8 +12,10 @@ from fogsim.physics.fog import Fog
 from fogsim.physics.visibility import FOGGY_CITYSCAPES_BETAS_PER_M
 
 
-def finite_float(name: str, *, positive: bool = False):
-    """argparse type: a finite number (``positive``: > 0); one-line errors naming the option."""
+def finite_float(name: str, *, positive: bool = False, bounds: tuple[float, float] | None = None,
+                 why: str = ""):
+    """argparse type: a finite number (``positive``: > 0; ``bounds``: within ``[lo, hi]``, with
+    ``why`` appended to the error); one-line errors naming the option."""
 
     def parse(text: str) -> float:
         try:
@@ -24,9 +26,18 @@ def finite_float(name: str, *, positive: bool = False):
             raise argparse.ArgumentTypeError(f"{name} must be finite, got {text}")
         if positive and not v > 0:
             raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text}")
+        if bounds is not None and not bounds[0] <= v <= bounds[1]:
+            raise argparse.ArgumentTypeError(f"{name} must lie in [{bounds[0]:g}, {bounds[1]:g}]"
+                                             f"{why}, got {text}")
         return v
 
     return parse
+
+
+#: Accepted ``--angstrom`` exponents q. Real extinction lies in about [-1, 4] (fog ~0, haze
+#: 0.3-1.3, Rayleigh 4, large-particle dust slightly negative; docs/physics.md); the range is
+#: wider for experiments, yet keeps (lambda/550 nm)^-q finite and meaningful for 400-1600 nm.
+ANGSTROM_RANGE = (-4.0, 8.0)
 
 
 def positive_float(name: str):
@@ -34,8 +45,9 @@ def positive_float(name: str):
     return finite_float(name, positive=True)
 
 
-def nonnegative_int(name: str, lo: int = 0):
-    """argparse type: an integer >= ``lo`` (seeds: >= 0, counts: >= 1)."""
+def nonnegative_int(name: str, lo: int = 0, hi: int | None = None):
+    """argparse type: an integer >= ``lo`` (seeds: >= 0, counts: >= 1) and, with ``hi``,
+    <= ``hi``."""
 
     def parse(text: str) -> int:
         try:
@@ -44,6 +56,8 @@ def nonnegative_int(name: str, lo: int = 0):
             raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
         if v < lo:
             raise argparse.ArgumentTypeError(f"{name} must be >= {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"{name} must be <= {hi}, got {v}")
         return v
 
     return parse
@@ -157,9 +171,13 @@ def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True, requ
     g.add_argument("--contrast", type=finite_float("--contrast"), default=0.05,
                    help="contrast threshold that defines --mor: 0.05 (MOR, default) or 0.02 "
                         "(Koschmieder visual range)")
-    g.add_argument("--angstrom", type=finite_float("--angstrom"), default=0.0, metavar="Q",
+    g.add_argument("--angstrom", metavar="Q", default=0.0,
+                   type=finite_float("--angstrom", bounds=ANGSTROM_RANGE,
+                                     why=" (real fog and aerosols: about -1 to 4)"),
                    help="wavelength exponent q of beta ~ lambda^-q (0: grey fog, default; "
-                        "0.3-1.3: haze)")
+                        "0.3-1.3: haze; 4: Rayleigh; accepted "
+                        f"{ANGSTROM_RANGE[0]:g} to {ANGSTROM_RANGE[1]:g}). Negative values in "
+                        "exponent form need '=': --angstrom=-1e-1")
     if height:
         g.add_argument("--height-fog", type=positive_float("--height-fog"), metavar="H_M",
                        help="ground fog: extinction decays as exp(-z/H_M) with height; the density "

@@ -5,10 +5,23 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 from pathlib import Path
 
-from fogsim.cli.common import add_depth_arguments, json_ready, parse_rgb, positive_float
+from fogsim.cli.common import (
+    add_depth_arguments,
+    finite_float,
+    json_ready,
+    nonnegative_int,
+    positive_float,
+)
 from fogsim.errors import FogsimInputError
+
+#: Defaults of the options that matter only for a sequence (None on the namespace: not given).
+_POINTS, _SEED, _GROUND_HEIGHT_M = 6000, 0, 0.0
+#: The multi-view fit needs this many correspondences (fogsim.estimate.defog.fit_medium).
+_MIN_POINTS = 50
 
 EPILOG = """examples:
   fogsim defog --sequence seq.json -o defogged/                 # homogeneous fog, every frame
@@ -32,6 +45,43 @@ counterpart of ScatterNeRF, not the NeRF method (which needs a GPU and fills no 
 """
 
 
+def _points_arg(text: str) -> int:
+    """argparse type of ``--points``: an integer >= the fit's minimum of correspondences."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--points must be an integer, got {text!r}") from None
+    if v < _MIN_POINTS:
+        raise argparse.ArgumentTypeError(f"--points must be >= {_MIN_POINTS} (the fit needs "
+                                         f"{_MIN_POINTS} points seen in two views), got {v}")
+    return v
+
+
+def _transmittance_arg(text: str) -> float:
+    """argparse type of ``--t-min``: a transmittance in (0, 1)."""
+    v = positive_float("--t-min")(text)
+    if not v < 1:
+        raise argparse.ArgumentTypeError(f"--t-min must be a transmittance in (0, 1), got {text}")
+    return v
+
+
+def _airlight_arg(text: str) -> str:
+    """argparse type of ``--airlight``: R,G,B or one grey value, finite and > 0 (linear); the text
+    is kept for messages (:func:`_airlight_values` reads it)."""
+    try:
+        vals = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) not in (1, 3) or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"--airlight must be R,G,B (or one grey value) of finite "
+                                         f"linear values > 0, got {text!r}")
+    return text
+
+
+def _airlight_values(text: str | None) -> list[float] | None:
+    return None if text is None else [float(v) for v in text.split(",")]
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("defog", help="separate fog and scene: fit the fog across views with depth, "
                        "write the clear scene, re-render it at other densities",
@@ -49,17 +99,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m = p.add_argument_group("model")
     m.add_argument("--medium", choices=("homogeneous", "height"), default="homogeneous",
                    help="homogeneous fog (default) or exponential height fog (sequences only)")
-    m.add_argument("--ground-height", type=float, default=0.0, metavar="Z",
-                   help="world height of the ground for --medium height (default 0 m)")
-    m.add_argument("--airlight", metavar="R,G,B", help="known linear airlight (default: fitted)")
+    m.add_argument("--ground-height", type=finite_float("--ground-height"), default=None, metavar="Z",
+                   help=f"world height of the ground for --medium height (default {_GROUND_HEIGHT_M:g} m)")
+    m.add_argument("--airlight", type=_airlight_arg, metavar="R,G,B",
+                   help="known linear airlight (default: fitted)")
     m.add_argument("--airlight-model", choices=("constant", "directional"), default="constant",
                    help="one airlight colour (default, Koschmieder) or a smooth function of the ray "
                    "direction (sun-lit forward-scattering fog; sequences only)")
-    m.add_argument("--points", type=int, default=6000, metavar="N",
-                   help="reference pixels tried as correspondences (default 6000)")
-    m.add_argument("--t-min", type=positive_float("--t-min"), default=0.05, metavar="T",
-                   help="smallest transmittance inverted (default 0.05)")
-    m.add_argument("--seed", type=int, default=0, help="seed of the correspondence sample")
+    m.add_argument("--points", type=_points_arg, default=None, metavar="N",
+                   help=f"reference pixels tried as correspondences (sequences only; default {_POINTS}, "
+                   f"at least {_MIN_POINTS})")
+    m.add_argument("--t-min", type=_transmittance_arg, default=0.05, metavar="T",
+                   help="smallest transmittance inverted, in (0, 1) (default 0.05)")
+    m.add_argument("--seed", type=nonnegative_int("--seed"), default=None,
+                   help=f"seed (>= 0) of the correspondence sample (sequences only; default {_SEED})")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", "--out", dest="out", required=True, metavar="DIR", help="output folder")
     o.add_argument("--mor-out", type=positive_float("--mor-out"), action="append", default=[],
@@ -104,7 +157,31 @@ def _read_image(path: Path):
     return img[..., :3]
 
 
+def _frame_file(fr: dict, key: str, where: str, required: bool = True) -> str | None:
+    """A file-name field of a sequence frame: a non-empty string (None when optional and absent)."""
+    v = fr.get(key)
+    if v is None and not required:
+        return None
+    if not isinstance(v, str) or not v.strip():
+        raise FogsimInputError(f"{where}: \"{key}\" {v!r}: expected a file name (a string, relative "
+                               "to the sequence file)")
+    return v
+
+
+def _frame_scale(fr: dict, where: str) -> float | None:
+    """A frame's optional ``depth_scale``: metres per stored unit, a finite number > 0."""
+    v = fr.get("depth_scale")
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+        raise FogsimInputError(f"{where}: \"depth_scale\" {v!r}: expected metres per stored unit, "
+                               "a finite number > 0")
+    return float(v)
+
+
 def _load_sequence(path: str) -> list:
+    """The frames of SEQ.json as ``(name, View, labels)``; ``labels`` names the frame's image and
+    depth files for messages (``{"image": "frame 0 (seq/f0.png)", "distance_m": ...}``)."""
     import numpy as np
 
     from fogsim.camera.geometry import z_depth_to_distance
@@ -127,9 +204,14 @@ def _load_sequence(path: str) -> list:
         where = f"{path} frames[{i}]"
         if not isinstance(fr, dict) or "image" not in fr or "depth" not in fr:
             raise FogsimInputError(f"{where}: expected {{image, depth, pose}}")
+        image_name = _frame_file(fr, "image", where)
+        depth_name = _frame_file(fr, "depth", where)
+        depth_key = _frame_file(fr, "depth_key", where, required=False)
+        depth_scale = _frame_scale(fr, where)
         k = _intrinsics_from(fr.get("intrinsics", base) or {}, where)
-        img = _read_image(p.parent / fr["image"])
-        dm = read_depth(p.parent / fr["depth"], scale_m=fr.get("depth_scale"), key=fr.get("depth_key"))
+        image_path, depth_path = p.parent / image_name, p.parent / depth_name
+        img = _read_image(image_path)
+        dm = read_depth(depth_path, scale_m=depth_scale, key=depth_key)
         if dm.depth_m.shape != img.shape[:2]:
             raise FogsimInputError(f"{where}: depth shape {dm.depth_m.shape} does not match the image "
                                    f"{img.shape[:2]}")
@@ -139,7 +221,8 @@ def _load_sequence(path: str) -> list:
         d = np.asarray(dm.depth_m, np.float64)
         d = np.where(np.isfinite(d) & (d > 0), d, np.inf)
         dist = d if kind == "distance" else z_depth_to_distance(d, k)
-        views.append((str(fr["image"]), View(img, dist, k, _pose_from(fr.get("pose"), where))))
+        labels = {"image": f"frame {i} ({image_path})", "distance_m": f"frame {i} ({depth_path})"}
+        views.append((image_name, View(img, dist, k, _pose_from(fr.get("pose"), where)), labels))
     return views
 
 
@@ -159,7 +242,37 @@ def _single(args: argparse.Namespace) -> list:
         from fogsim.scene.raycast import default_intrinsics
 
         k = default_intrinsics(img.shape[1], img.shape[0])
-    return [(Path(args.image).name, View(img, dist, k, CameraPose()))]
+    depth = f"--depth {args.depth}" if args.depth else f"--disparity {args.disparity}"
+    return [(Path(args.image).name, View(img, dist, k, CameraPose()),
+             {"image": str(args.image), "distance_m": depth})]
+
+
+#: ``param:``, ``param=value:``, ``views[i].attr:`` at the start of a library message
+_PARAM = re.compile(r"^(?P<name>[A-Za-z_]\w*)(?:\[(?P<i>\d+)\])?(?:\.(?P<attr>\w+))?(?:=[^:]*)?:")
+
+
+def _rename(exc: FogsimInputError, args: argparse.Namespace, labels: list[dict]) -> FogsimInputError:
+    """The library names its parameters (``views[0].distance_m``, ``clear``, ``airlight=...``); on
+    the command line name the option or the file the user gave."""
+    msg = str(exc)
+    m = _PARAM.match(msg)
+    if m is None:
+        return exc
+    name, i, attr = m["name"], m["i"], m["attr"]
+    label = None
+    if name == "views" and i is not None and attr and int(i) < len(labels):
+        label = labels[int(i)].get(attr)
+    elif i is None and attr is None:
+        single = labels[0] if len(labels) == 1 and not args.sequence else {}
+        label = {"views": f"--sequence {args.sequence}" if args.sequence else single.get("image"),
+                 "distance_m": single.get("distance_m"), "foggy": single.get("image"),
+                 "clear": f"--clear {args.clear}" if args.clear else None,
+                 "airlight": f"--airlight {args.airlight}" if args.airlight else None,
+                 "t_min": "--t-min", "medium": "--medium"}.get(name)
+    if label is None:
+        return exc
+    rest = msg[m.end():].replace(" (or a smaller min_bin_pixels)", "")  # not a defog option
+    return FogsimInputError(f"{label}:{rest}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -182,22 +295,42 @@ def run(args: argparse.Namespace) -> int:
     if args.sequence and (args.depth or args.disparity or args.clear):
         raise FogsimInputError("--depth/--disparity/--clear belong to one IMAGE; a sequence names "
                                "its depth maps in SEQ.json")
+    if args.airlight is not None and args.airlight_model != "constant":
+        raise FogsimInputError("--airlight: a known airlight is one colour; it goes with "
+                               "--airlight-model constant, not directional")
     protect_inputs((args.image, "IMAGE"), (args.sequence, "--sequence"), (args.depth, "--depth input"),
                    (args.clear, "--clear image"))
     out = check_output_folder(args.out, "--out")
-    airlight = parse_rgb(args.airlight, "--airlight") if args.airlight else None
     named = _load_sequence(args.sequence) if args.sequence else _single(args)
-    views = [v for _, v in named]
+    views = [v for _, v, _ in named]
+    labels = [lab for _, _, lab in named]
     clear = None
     if args.clear:
         from fogsim.estimate.defog import _linear_image
 
-        clear = _linear_image(_read_image(Path(args.clear)), args.clear)
-    if args.airlight_model != "constant" and len(views) < 2:
-        raise FogsimInputError("--airlight-model directional needs a --sequence of two or more frames")
-    fit = fit_medium(views, medium=args.medium, airlight=airlight, n_points=args.points,
-                     ground_height_m=args.ground_height, clear=clear, rng=args.seed,
-                     airlight_model=args.airlight_model)
+        clear = _linear_image(_read_image(Path(args.clear)), f"--clear {args.clear}")
+    if len(views) < 2:
+        if args.airlight_model != "constant":
+            raise FogsimInputError("--airlight-model directional needs a --sequence of two or more frames")
+        if args.medium != "homogeneous":
+            raise FogsimInputError(f"--medium {args.medium} needs a --sequence of two or more frames (one "
+                                   "image cannot separate the density from its height profile)")
+        unused = [o for o, v in (("--points", args.points), ("--seed", args.seed),
+                                 ("--ground-height", args.ground_height)) if v is not None]
+        if unused:
+            import warnings
+
+            warnings.warn(f"{', '.join(unused)} {'is' if len(unused) == 1 else 'are'} not used for one "
+                          "IMAGE (only by the fit across the frames of a --sequence)", UserWarning,
+                          stacklevel=2)
+    try:
+        fit = fit_medium(views, medium=args.medium, airlight=_airlight_values(args.airlight),
+                         n_points=_POINTS if args.points is None else args.points,
+                         ground_height_m=_GROUND_HEIGHT_M if args.ground_height is None else args.ground_height,
+                         clear=clear, rng=_SEED if args.seed is None else args.seed,
+                         airlight_model=args.airlight_model)
+    except FogsimInputError as exc:
+        raise _rename(exc, args, labels) from None
     # the exposure of the written images: the airlight (the brightest the fog gets) at 0.9
     a = np.asarray(fit.airlight_rgb)
     encode_scale = 1.0
@@ -210,7 +343,7 @@ def run(args: argparse.Namespace) -> int:
 
     rec = fit.as_dict()
     rec["frames"] = []
-    for name, v in named:
+    for name, v, _ in named:
         stem = Path(name).stem
         res = defog(v, fit, t_min=args.t_min)
         write_image(out / f"{stem}_clear.png", srgb8(res.clear_linear))

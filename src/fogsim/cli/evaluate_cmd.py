@@ -86,9 +86,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     o.add_argument("-o", "--output", metavar="OUT", help="write the results to OUT.json (as "
                    "--json) or OUT.csv (as --csv), by its suffix")
     o.add_argument("--json", metavar="OUT", help="write the summary, every row and the unpaired "
-                   "files as JSON (- for stdout)")
+                   "files as JSON to OUT.json (- for stdout)")
     o.add_argument("--csv", metavar="OUT", help="write one CSV row per file (detection: per "
-                   "category)")
+                   "category) to OUT.csv")
     o.add_argument("--no-progress", action="store_true", help="no progress bar (it shows only "
                    "on a terminal anyway)")
     p.set_defaults(func=run)
@@ -128,10 +128,21 @@ def _check_outputs(args) -> None:
         protect_inputs((args.pred, "PRED result json"), (args.gt, "GT annotation json"))
     if args.json is not None and args.json != "-":
         check_output_path(args.json, "--json")
+        _check_report_path(args.json, "--json", ".json")
     if args.csv is not None:
         if args.csv == "-":
             raise FogsimInputError("--csv -: expected a file name")
         check_output_path(args.csv, "--csv")
+        _check_report_path(args.csv, "--csv", ".csv")
+
+
+def _check_report_path(path: str, option: str, suffix: str) -> None:
+    """A report file needs ``suffix`` (as ``-o``). This also keeps it off the inputs: pairing
+    reads only image, label and array files (``fogsim.metrics.folders``), and the detection
+    json files PRED/GT are protected inputs of the call."""
+    if Path(path).suffix.lower() != suffix:
+        raise FogsimInputError(f"{option} {path}: expected a {suffix} file name"
+                               + (" (or - for stdout)" if option == "--json" else ""))
 
 
 def _write(args, record: dict, rows: list[dict]) -> None:

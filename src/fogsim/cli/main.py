@@ -48,6 +48,11 @@ COMMAND_MODULES: tuple[str, ...] = (
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line on stderr, exit 2 (argparse's exit code)
+        import re
+
+        m = re.match(r"argument (--[\w-]+)(?:/-\w)?: expected one argument$", message)
+        if m:  # argparse takes a value such as -60,60,32,16 for an option
+            message += f" (a value starting with '-' needs '=': {m.group(1)}=-1,2,3)"
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 

@@ -18,12 +18,18 @@ from fogsim.cli.common import (
     positive_float,
 )
 
+#: Largest ``--size`` side (px): bounds the frame buffers (a 16384x16384 float32 RGB frame: 3 GiB).
+MAX_SIZE_PX = 16384
+
 
 def _size(text: str) -> tuple[int, int]:
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not m or int(m.group(1)) < 2 or int(m.group(2)) < 2:
         raise argparse.ArgumentTypeError(f"--size must be WIDTHxHEIGHT with sizes >= 2 px, e.g. "
                                          f"1024x512, got {text!r}")
+    if int(m.group(1)) > MAX_SIZE_PX or int(m.group(2)) > MAX_SIZE_PX:
+        raise argparse.ArgumentTypeError(f"--size must be at most {MAX_SIZE_PX}x{MAX_SIZE_PX} px, "
+                                         f"got {text!r}")
     return int(m.group(1)), int(m.group(2))
 
 
@@ -60,7 +66,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--stride", type=nonnegative_int("--stride", 1), default=2, metavar="K",
                      help="procedural: every K-th pixel of the build view becomes a splat (default 2)")
     src.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH",
-                     help="image size (default 1024x512; Cityscapes-like camera, 48.7 deg)")
+                     help="image size (default 1024x512, at most 16384 per side; Cityscapes-like "
+                     "camera, 48.7 deg)")
     src.add_argument("--frames", type=nonnegative_int("--frames", 1), default=1, metavar="N",
                      help="frames along a straight line from the start pose (default 1)")
     src.add_argument("--step", type=finite_float("--step"), default=1.0, metavar="M",

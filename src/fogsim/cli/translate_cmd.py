@@ -8,6 +8,11 @@ from pathlib import Path
 
 from fogsim.cli.common import nonnegative_int, positive_float
 
+#: Largest ``--work-width`` (px). The U-Net's activations grow with the working area (the
+#: height follows the aspect ratio), and its low-resolution fog is upsampled to the image anyway
+#: (docs/learned_fog.md), so a working width above the image's own buys nothing.
+MAX_WORK_WIDTH_PX = 8192
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("translate", help="learned fog for an image without depth (needs torch)",
@@ -30,8 +35,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "(metres, float32 .npy)")
     p.add_argument("--transmittance", metavar="FILE", help="also write the transmittance "
                    "t = exp(-beta d): .png (8-bit, t*255) or .npy (float32)")
-    p.add_argument("--work-width", type=nonnegative_int("--work-width", 8), metavar="PX",
-                   help="width the network runs at (default: the weights' training width)")
+    p.add_argument("--work-width", type=nonnegative_int("--work-width", 8, MAX_WORK_WIDTH_PX),
+                   metavar="PX", help="width the network runs at (default: the weights' training "
+                   "width; at most the image width, or the training width if larger, and at most "
+                   f"{MAX_WORK_WIDTH_PX}); the predicted fog is upsampled to the image's size")
     p.set_defaults(func=run)
 
 
@@ -40,6 +47,23 @@ def _check_suffix(path: str, option: str, suffixes: tuple[str, ...]) -> None:
 
     if os.path.splitext(path)[1].lower() not in suffixes:
         raise FogsimInputError(f"{option} {path}: expected a {' or '.join(suffixes)} file")
+
+
+def _check_work_width(work_width: int, image_width: int, weights: str | None) -> None:
+    """Refuse a ``--work-width`` above both the image width and the weights' training width
+    (which is the default, so stating it explicitly stays valid)."""
+    from fogsim.errors import FogsimInputError
+    from fogsim.learn.translator import DEFAULT_WEIGHTS, WORK_WIDTH, weights_metadata
+
+    trained = WORK_WIDTH
+    if weights is not None or DEFAULT_WEIGHTS.is_file():
+        recorded = weights_metadata(weights).get("work_width", WORK_WIDTH)
+        trained = recorded if isinstance(recorded, int) and recorded > 0 else WORK_WIDTH
+    if work_width > max(image_width, trained):
+        raise FogsimInputError(f"--work-width {work_width}: expected at most "
+                               f"{max(image_width, trained)} px, the larger of the image width "
+                               f"({image_width} px) and the weights' training width ({trained} "
+                               "px); the fog is upsampled to the image's resolution anyway")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -72,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
     from fogsim.learn.translator import MOR_RANGE_M, translate  # torch: on use only
 
     rgb = read_rgb(args.image)
+    if args.work_width is not None and args.work_width > rgb.shape[1]:
+        _check_work_width(args.work_width, rgb.shape[1], args.weights)
     if not MOR_RANGE_M[0] <= args.mor <= MOR_RANGE_M[1]:
         warnings.warn(f"--mor {args.mor:g} lies outside the training range "
                       f"{MOR_RANGE_M[0]:g}-{MOR_RANGE_M[1]:g} m (extrapolation)", stacklevel=1)

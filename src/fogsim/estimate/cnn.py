@@ -163,7 +163,15 @@ def weights_metadata(path: str | Path | None = None) -> dict:
     """The JSON record beside a weights file (training command, seed, recipe, metrics), or {}."""
     p = Path(path) if path is not None else DEFAULT_WEIGHTS
     meta = p.with_suffix(".json")
-    return json.loads(meta.read_text(encoding="utf-8")) if meta.is_file() else {}
+    if not meta.is_file():
+        return {}
+    try:
+        rec = json.loads(meta.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FogsimInputError(f"{meta}: the weights' record is not valid JSON ({exc})") from None
+    if not isinstance(rec, dict):
+        raise FogsimInputError(f"{meta}: the weights' record must be a JSON object")
+    return rec
 
 
 @functools.lru_cache(maxsize=4)
@@ -177,11 +185,17 @@ def _load_cached(path: str, mtime_ns: int):
         raise FogsimInputError(f"{path}: trained for input {arch['input_size']}, this fogsim "
                                f"uses {INPUT_SIZE}")
     model = build_network(widths, hidden)
+    import zipfile
+
+    want = "the fog regressor's .npz weights (scripts/train_fog_regressor.py)"
+    if not zipfile.is_zipfile(path):
+        raise FogsimInputError(f"{path}: not a .npz archive; expected {want}")
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise FogsimInputError(f"{path}: not a readable .npz weights file ({exc})") from None
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise FogsimInputError(f"{path}: not a readable .npz archive ({' '.join(str(exc).split())}); "
+                               f"expected {want}") from None
     own = model.state_dict()
     if set(arrays) != set(own) or any(arrays[k].shape != tuple(own[k].shape) for k in own):
         raise FogsimInputError(f"{path}: the arrays do not match the network (widths {widths}, "

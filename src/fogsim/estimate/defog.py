@@ -64,6 +64,9 @@ MEDIA = ("homogeneous", "height")
 #: log-spaced start grid of beta (1/m): MOR 30 km .. 6 m
 _BETA_GRID = np.geomspace(1e-4, 0.5, 61)
 _H_GRID = np.geomspace(2.0, 200.0, 15)
+#: a known airlight may be at most this many times the brightest pixel (I >= A (1 - t): beyond
+#: it the fog would be invisible, t >= 0.99, at every pixel; fit_medium refuses it)
+_AIRLIGHT_MAX_RATIO = 100.0
 
 
 @dataclass(frozen=True)
@@ -212,6 +215,15 @@ def _check_views(views: Any) -> list[tuple[np.ndarray, np.ndarray, Any, Any]]:
     return out
 
 
+def _generator(rng: Any) -> np.random.Generator:
+    """``rng`` as a Generator: itself, or seeded by an int >= 0."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, bool) or not isinstance(rng, (int, np.integer)) or rng < 0:
+        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator or an int seed >= 0")
+    return np.random.default_rng(int(rng))
+
+
 # -- geometry -------------------------------------------------------------------------------------
 
 def _rays_world(shape: tuple, intr: Any, pose: Any) -> np.ndarray:
@@ -284,7 +296,9 @@ def correspondences(views: Any, *, n_points: int = 6000, reference: int | None =
         camera to the point, ``dist`` (P, V) distances, ``seen`` (P, V) bool, ``points_m`` (P, 3).
     """
     vs = _check_views(views) if not (views and isinstance(views[0], tuple)) else views
-    g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(int(rng))
+    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 1:
+        raise FogsimInputError(f"n_points={n_points!r}: expected an int >= 1")
+    g = _generator(rng)
     ref = len(vs) // 2 if reference is None else int(reference)
     if not 0 <= ref < len(vs):
         raise FogsimInputError(f"reference={reference!r}: expected a view index in [0, {len(vs) - 1}]")
@@ -500,9 +514,11 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     medium : {"homogeneous", "height"}
         Homogeneous fog (beta) or exponential height fog (ground beta and scale height).
     airlight : 3 floats, optional
-        A known airlight (linear); fitted otherwise.
+        A known airlight (linear, > 0 and at most 100 x the brightest pixel of the views: every
+        pixel is :math:`I \\ge A (1 - t)`); fitted otherwise.
     n_points : int
-        Reference-view pixels tried as correspondences.
+        Reference-view pixels tried as correspondences (>= 1; the fit needs >= 50 of them seen
+        in two views).
     reference : int, optional
         Index of the view whose pixels seed the correspondences (default the middle one).
     ground_height_m : float
@@ -553,9 +569,17 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
             a_given = np.repeat(a_given, 3)
         if a_given.size != 3 or not np.all(np.isfinite(a_given)) or np.any(a_given <= 0):
             raise FogsimInputError(f"airlight={airlight!r}: expected 1 or 3 finite values > 0 (linear)")
+        # every pixel is I = J t + A (1 - t) >= A (1 - t): an airlight over 100 x the brightest
+        # pixel would mean t >= 0.99 everywhere (no visible fog), i.e. another scale than the images'
+        brightest = max(float(img.max()) for img, _, _, _ in vs)
+        if float(a_given.max()) > _AIRLIGHT_MAX_RATIO * brightest:
+            raise FogsimInputError(f"airlight={airlight!r}: {float(a_given.max()):.3g} is over "
+                                   f"{_AIRLIGHT_MAX_RATIO:g} x the brightest pixel ({brightest:.3g}) of "
+                                   "the views; expected the airlight in the images' linear scale "
+                                   "(8/16-bit sRGB images decode to 0..1)")
     if len(vs) == 1:
         return _single_view(vs[0], medium, a_given, clear, single_view_options)
-    g = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(int(rng))
+    g = _generator(rng)
     c = correspondences(vs, n_points=n_points, reference=reference, colour_tolerance=colour_tolerance,
                         rng=g)
     if use_sky is None:

@@ -249,7 +249,8 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
     """
     p = _existing(path, "depth")
     suffix = p.suffix.lower()
-    if scale_m is not None and not (np.isfinite(scale_m) and scale_m > 0):
+    number = isinstance(scale_m, (int, float, np.number)) and not isinstance(scale_m, (bool, np.bool_))
+    if scale_m is not None and not (number and np.isfinite(scale_m) and scale_m > 0):
         raise FogsimInputError(f"depth scale={scale_m!r}: expected metres per unit > 0")
     if suffix in (".npy", ".npz"):
         raw, name = read_array(p, "depth", key=key, keys=_NPZ_KEYS, max_pixels=max_pixels)

@@ -295,13 +295,31 @@ def save_translator(model, path: str | Path, metadata: dict | None = None,
 def weights_metadata(path: str | Path | None = None) -> dict:
     """The ``__meta__`` record of a weights file (default the shipped structured weights)."""
     p = Path(path) if path is not None else DEFAULT_WEIGHTS
+    expected = ("expected a fogsim translator weights .npz (scripts/train_fog_translator.py, "
+                "save_translator) with a __meta__ JSON record (kind, widths, cond_dim) and the "
+                "network's arrays")
     try:
-        with np.load(p, allow_pickle=False) as z:
-            return json.loads(str(z["__meta__"]))
+        z = np.load(p, allow_pickle=False)
     except FileNotFoundError:
         raise FogsimInputError(f"{p}: weights file not found") from None
-    except (OSError, ValueError, KeyError) as exc:
-        raise FogsimInputError(f"{p}: not a fogsim translator weights file ({type(exc).__name__})") from None
+    except (OSError, ValueError):
+        raise FogsimInputError(f"{p}: not a .npz archive; {expected}") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise FogsimInputError(f"{p}: a single .npy array, not a .npz archive; {expected}")
+    with z:
+        files = list(z.files)
+        meta = None
+        if "__meta__" in files:
+            try:
+                meta = json.loads(str(z["__meta__"]))
+            except (OSError, ValueError, KeyError):
+                raise FogsimInputError(f"{p}: unreadable __meta__ record; {expected}") from None
+    if "__meta__" not in files:
+        names = ", ".join(files[:5]) + (", ..." if len(files) > 5 else "")
+        raise FogsimInputError(f"{p}: no __meta__ record (arrays: {names or 'none'}); {expected}")
+    if not isinstance(meta, dict):
+        raise FogsimInputError(f"{p}: __meta__ is not a JSON object; {expected}")
+    return meta
 
 
 @functools.lru_cache(maxsize=4)
@@ -311,7 +329,8 @@ def _load_cached(path: str, mtime_ns: int):
     try:
         kind, widths, cond_dim = meta["kind"], tuple(meta["widths"]), int(meta["cond_dim"])
     except (KeyError, TypeError, ValueError):
-        raise FogsimInputError(f"{path}: weights file without its architecture record") from None
+        raise FogsimInputError(f"{path}: weights file without its architecture record (expected "
+                               "__meta__ keys kind, widths, cond_dim)") from None
     model = build_translator(kind, widths, cond_dim)
     with np.load(path, allow_pickle=False) as z:
         state = {k: torch.from_numpy(z[k].astype(np.float32)) for k in z.files if k != "__meta__"}

@@ -183,6 +183,8 @@ def read_ply(path: str | os.PathLike[str], *, color_space: str | None = None) ->
     (1, 0.5, [0.1, 0.1, 0.1])
     """
     p = Path(path)
+    if p.is_dir():
+        raise FogsimInputError(f"{p}: expected a .ply file, found a directory")
     if not p.is_file():
         raise FogsimInputError(f"{p}: no such PLY file")
     data = p.read_bytes()
