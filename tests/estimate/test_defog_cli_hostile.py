@@ -232,3 +232,11 @@ def test_valid_sequence_still_runs(tmp_path, capsys):
     rec = json.loads((tmp_path / "out" / "fit.json").read_text())
     assert rec["method"] == "multi_view" and len(rec["frames"]) == 2
     assert rec["mor_m"] == pytest.approx(fog.mor_m, rel=0.1)
+
+
+@pytest.mark.parametrize(("extra", "needle"), [(["--intrinsics", "60,60,32,16"], "--camera/--intrinsics"),
+                                               (None, "intrinsics fx=True")])
+def test_sequence_intrinsics_come_from_the_sequence_and_are_numbers(single, capsys, extra, needle):
+    seq = _sequence(single, {} if extra else {"intrinsics": {"fx": True, "fy": 60, "cx": 32, "cy": 16}})
+    rc, err = _run(["--sequence", seq, "-o", single / "sq"] + (extra or []), capsys)
+    _one_line_error(rc, err, needle)

@@ -124,6 +124,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _intrinsics_from(d: dict, where: str):
     from fogsim.camera.intrinsics import Intrinsics
 
+    if not isinstance(d, dict):
+        raise FogsimInputError(f"{where}: intrinsics {d!r}: expected {{fx, fy, cx, cy}} in pixels")
+    for key in ("fx", "fy", "cx", "cy", "pixel_origin"):
+        v = d.get(key, 0)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise FogsimInputError(f"{where}: intrinsics {key}={v!r}: expected a number")
     try:
         return Intrinsics(fx=float(d["fx"]), fy=float(d["fy"]), cx=float(d["cx"]), cy=float(d["cy"]),
                           pixel_origin=float(d.get("pixel_origin", 0.0)))
@@ -295,6 +301,9 @@ def run(args: argparse.Namespace) -> int:
     if args.sequence and (args.depth or args.disparity or args.clear):
         raise FogsimInputError("--depth/--disparity/--clear belong to one IMAGE; a sequence names "
                                "its depth maps in SEQ.json")
+    if args.sequence and (args.camera or args.intrinsics):
+        raise FogsimInputError("--camera/--intrinsics belong to one IMAGE; a sequence gives its "
+                               "intrinsics in SEQ.json (\"intrinsics\" at the top or per frame)")
     if args.airlight is not None and args.airlight_model != "constant":
         raise FogsimInputError("--airlight: a known airlight is one colour; it goes with "
                                "--airlight-model constant, not directional")
