@@ -14,18 +14,10 @@ import pytest
 
 from fogsim.cli.main import main
 from fogsim.io.images import write_image
+from tests.cli.test_image_cli_hostile import run
+from tests.learn.test_translate_cli import tiny_translator
 
 H, W = 16, 24
-
-
-def run(argv, capsys):
-    """Run the CLI in-process; return (exit code, stdout, stderr)."""
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse usage errors
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
 
 
 def refused(rc, err, *needles):
@@ -87,12 +79,7 @@ def clear_png(tmp_path):
 
 @pytest.fixture()
 def tiny_weights(tmp_path):
-    torch = pytest.importorskip("torch")
-    from fogsim.learn.translator import build_translator, save_translator
-
-    torch.manual_seed(0)
-    return save_translator(build_translator("structured", widths=(4, 8), cond_dim=4),
-                           tmp_path / "tiny.npz", {"work_width": 16})
+    return tiny_translator(tmp_path / "tiny.npz", work_width=16)
 
 
 @pytest.mark.parametrize("ww, needle", [("100000", "<= 8192"), ("8193", "<= 8192"),

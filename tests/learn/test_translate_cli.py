@@ -28,14 +28,19 @@ def clear_png(tmp_path):
     return p
 
 
-@pytest.fixture()
-def tiny_weights(tmp_path):
+def tiny_translator(path, work_width: int):
+    """A small untrained translator's weights file (torch needed)."""
     torch = pytest.importorskip("torch")
     from fogsim.learn.translator import build_translator, save_translator
 
     torch.manual_seed(0)
-    return save_translator(build_translator("structured", widths=(4, 8), cond_dim=4),
-                           tmp_path / "tiny.npz", {"work_width": 32})
+    return save_translator(build_translator("structured", widths=(4, 8), cond_dim=4), path,
+                           {"work_width": work_width})
+
+
+@pytest.fixture()
+def tiny_weights(tmp_path):
+    return tiny_translator(tmp_path / "tiny.npz", work_width=32)
 
 
 def test_translate_tiny_model_writes_all_outputs(clear_png, tiny_weights, tmp_path, capsys):

@@ -45,9 +45,9 @@ def positive_float(name: str):
     return finite_float(name, positive=True)
 
 
-def nonnegative_int(name: str, lo: int = 0, hi: int | None = None):
+def nonnegative_int(name: str, lo: int = 0, hi: int | None = None, why: str = ""):
     """argparse type: an integer >= ``lo`` (seeds: >= 0, counts: >= 1) and, with ``hi``,
-    <= ``hi``."""
+    <= ``hi`` (``why`` appended to the lower-bound error)."""
 
     def parse(text: str) -> int:
         try:
@@ -55,7 +55,7 @@ def nonnegative_int(name: str, lo: int = 0, hi: int | None = None):
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
         if v < lo:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}, got {v}")
+            raise argparse.ArgumentTypeError(f"{name} must be >= {lo}{why}, got {v}")
         if hi is not None and v > hi:
             raise argparse.ArgumentTypeError(f"{name} must be <= {hi}, got {v}")
         return v

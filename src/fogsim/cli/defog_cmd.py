@@ -45,18 +45,6 @@ counterpart of ScatterNeRF, not the NeRF method (which needs a GPU and fills no 
 """
 
 
-def _points_arg(text: str) -> int:
-    """argparse type of ``--points``: an integer >= the fit's minimum of correspondences."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--points must be an integer, got {text!r}") from None
-    if v < _MIN_POINTS:
-        raise argparse.ArgumentTypeError(f"--points must be >= {_MIN_POINTS} (the fit needs "
-                                         f"{_MIN_POINTS} points seen in two views), got {v}")
-    return v
-
-
 def _transmittance_arg(text: str) -> float:
     """argparse type of ``--t-min``: a transmittance in (0, 1)."""
     v = positive_float("--t-min")(text)
@@ -106,7 +94,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--airlight-model", choices=("constant", "directional"), default="constant",
                    help="one airlight colour (default, Koschmieder) or a smooth function of the ray "
                    "direction (sun-lit forward-scattering fog; sequences only)")
-    m.add_argument("--points", type=_points_arg, default=None, metavar="N",
+    m.add_argument("--points", type=nonnegative_int("--points", _MIN_POINTS, why=f" (the fit needs "
+                                                    f"{_MIN_POINTS} points seen in two views)"),
+                   default=None, metavar="N",
                    help=f"reference pixels tried as correspondences (sequences only; default {_POINTS}, "
                    f"at least {_MIN_POINTS})")
     m.add_argument("--t-min", type=_transmittance_arg, default=0.05, metavar="T",
