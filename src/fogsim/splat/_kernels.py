@@ -154,18 +154,22 @@ def _k_bin(order, rect, n_tiles, tiles_x, starts, lists):  # pragma: no cover - 
 
 
 @kernels.register(parallel=True)
-def _k_monotone_cap(tab, cap):  # pragma: no cover - numba
-    """In place, along the last axis of (ny, nx, K): the running maximum, capped at ``cap``
-    (tau never decreases along a ray; an infinite tau becomes a large finite one)."""
-    ny, nx, nk = tab.shape
+def _k_transmittance_table(tau, cap, ratios, out):  # pragma: no cover - numba
+    """``out[r, c, k, ch] = exp(-ratios[ch] min(cap, max_{j <= k} tau[r, c, j]))``: tau never
+    decreases along a ray (the running maximum mends rounding), a ray into endless fog has
+    transmittance 0 (``cap``), per channel (``ratios``: Angstrom factors, one for grey fog)."""
+    ny, nx, nk = tau.shape
+    nch = out.shape[3]
     for r in prange(ny):
         for c in range(nx):
-            m = -math.inf
+            m = 0.0
             for k in range(nk):
-                v = tab[r, c, k]
+                v = tau[r, c, k]
                 if v > m:
                     m = v
-                tab[r, c, k] = min(m, cap)
+                t = min(m, cap)
+                for ch in range(nch):
+                    out[r, c, k, ch] = math.exp(-t * ratios[ch])
 
 
 @kernels.register()
@@ -254,6 +258,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
     n_tiles = starts.shape[0] - 1
     tnx = tab.shape[1]
     tny = tab.shape[0]
+    n_ch = tab.shape[3]
     # record of a pixel: the clear terms, then the fog terms of its kind
     n_rec = 8 if fog_kind == 0 else (16 if fog_kind == 1 else 24)
     for t in prange(n_tiles):
@@ -321,9 +326,6 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         kys = np.zeros(th, np.int64)
         wys = np.zeros(th)
         if fog_kind == 2:
-            for lr in range(th):
-                for lc in range(tw):
-                    P[lr, lc, 16] = -1.0
             for j in range(tw):
                 col = c0 + j
                 k = min(col // stride, tnx - 1)
@@ -399,7 +401,67 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     if tp > 0.5 and test_t <= 0.5:
                         P[lr, lc, 6] = d
                         lab[lr, lc] = label[i]
-                    if with_fog:
+                    if fog_kind == 2:
+                        # the transmittance table: F linear in d between the pixel's two depth nodes
+                        # (bilinear across the table's pixels, found once per depth bin: successive
+                        # splats on a pixel mostly fall in one bin); the last bin reaches infinity
+                        # and is linear in u = d / (d + d0) instead
+                        if not (P[lr, lc, 16] <= d < P[lr, lc, 17]):
+                            kf = d / (d + s1) * (n_dep - 1)
+                            k = int(kf)
+                            if k >= n_dep - 1:
+                                k = n_dep - 2
+                            kx = kxs[lc]
+                            ky = kys[lr]
+                            kx1 = min(kx + 1, tnx - 1)
+                            ky1 = min(ky + 1, tny - 1)
+                            wx = wxs[lc]
+                            wy = wys[lr]
+                            lo = s1 * k / (n_dep - 1 - k)
+                            last = k + 1 >= n_dep - 1
+                            hi = math.inf if last else s1 * (k + 1) / (n_dep - 2 - k)
+                            P[lr, lc, 16] = lo
+                            P[lr, lc, 17] = hi
+                            for ch in range(n_ch):
+                                v0 = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k, ch] + wx * tab[ky, kx1, k, ch])
+                                      + wy * ((1.0 - wx) * tab[ky1, kx, k, ch] + wx * tab[ky1, kx1, k, ch]))
+                                v1 = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k + 1, ch]
+                                                    + wx * tab[ky, kx1, k + 1, ch])
+                                      + wy * ((1.0 - wx) * tab[ky1, kx, k + 1, ch]
+                                              + wx * tab[ky1, kx1, k + 1, ch]))
+                                if last:
+                                    P[lr, lc, 18 + ch] = v0
+                                    P[lr, lc, 21 + ch] = v1
+                                else:
+                                    sl = (v1 - v0) / (hi - lo)
+                                    P[lr, lc, 21 + ch] = sl
+                                    P[lr, lc, 18 + ch] = v0 - sl * lo
+                        if P[lr, lc, 17] < math.inf:
+                            if grey:
+                                wf = w * (P[lr, lc, 18] + P[lr, lc, 21] * d)
+                                P[lr, lc, 8] += color[i, 0] * wf
+                                P[lr, lc, 9] += color[i, 1] * wf
+                                P[lr, lc, 10] += color[i, 2] * wf
+                                P[lr, lc, 11] += wf
+                            else:
+                                for c in range(3):
+                                    wf = w * (P[lr, lc, 18 + c] + P[lr, lc, 21 + c] * d)
+                                    P[lr, lc, 8 + c] += color[i, c] * wf
+                                    P[lr, lc, 11 + c] += wf
+                        else:
+                            uk = (n_dep - 2) / (n_dep - 1)
+                            fu = (d / (d + s1) - uk) / (1.0 - uk)
+                            for c in range(n_ch):
+                                wf = w * (P[lr, lc, 18 + c] + fu * (P[lr, lc, 21 + c] - P[lr, lc, 18 + c]))
+                                if grey:
+                                    P[lr, lc, 8] += color[i, 0] * wf
+                                    P[lr, lc, 9] += color[i, 1] * wf
+                                    P[lr, lc, 10] += color[i, 2] * wf
+                                    P[lr, lc, 11] += wf
+                                else:
+                                    P[lr, lc, 8 + c] += color[i, c] * wf
+                                    P[lr, lc, 11 + c] += wf
+                    elif with_fog:
                         tau = 0.0
                         if fog_kind == 1:
                             tau = sigma * d
@@ -428,28 +490,6 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                         P[lr, lc, 21] = x
                                         P[lr, lc, 22] = e
                                     tau = P[lr, lc, 20] * (1.0 - e)
-                        else:
-                            kx = kxs[lc]
-                            ky = kys[lr]
-                            # table nodes uniform in u = d / (d + d0) (u = 1: infinity)
-                            kf = d / (d + s1) * (n_dep - 1)
-                            k = int(kf)
-                            if k >= n_dep - 1:
-                                k = n_dep - 2
-                            fd = kf - k
-                            if P[lr, lc, 16] != k:  # bilinear in (x, y) at nodes k, k + 1, then linear in depth
-                                kx1 = min(kx + 1, tnx - 1)
-                                ky1 = min(ky + 1, tny - 1)
-                                wx = wxs[lc]
-                                wy = wys[lr]
-                                P[lr, lc, 16] = k
-                                P[lr, lc, 17] = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k] + wx * tab[ky, kx1, k])
-                                                 + wy * ((1.0 - wx) * tab[ky1, kx, k] + wx * tab[ky1, kx1, k]))
-                                P[lr, lc, 18] = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k + 1]
-                                                               + wx * tab[ky, kx1, k + 1])
-                                                 + wy * ((1.0 - wx) * tab[ky1, kx, k + 1]
-                                                         + wx * tab[ky1, kx1, k + 1]))
-                            tau = P[lr, lc, 17] + fd * (P[lr, lc, 18] - P[lr, lc, 17])
                         if grey:
                             # f = exp(-tau) as f_ref exp(-x), x = tau - tau_ref (this splat's previous
                             # exact pixel), by its degree-4 Taylor polynomial while |x| < 0.05
@@ -497,18 +537,19 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         ti = 0.0 if sigma == 0.0 else np.inf
                     elif fog_kind == 3:
                         ti = _height_tau(math.inf, P[lr, lc, 16], P[lr, lc, 17], P[lr, lc, 18], P[lr, lc, 19])
-                    else:
-                        kx = kxs[lc]
-                        ky = kys[lr]
-                        kx1 = min(kx + 1, tnx - 1)
-                        ky1 = min(ky + 1, tny - 1)
-                        wx = wxs[lc]
-                        wy = wys[lr]
-                        ti = ((1.0 - wy) * ((1.0 - wx) * tab_inf[ky, kx] + wx * tab_inf[ky, kx1])
-                              + wy * ((1.0 - wx) * tab_inf[ky1, kx] + wx * tab_inf[ky1, kx1]))
                     for c in range(3):
-                        f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
                         cs = 0 if grey else c  # grey: slot 11 holds the sum of all
+                        if fog_kind == 2:  # the table's transmittance to infinity, bilinear
+                            kx = kxs[lc]
+                            ky = kys[lr]
+                            kx1 = min(kx + 1, tnx - 1)
+                            ky1 = min(ky + 1, tny - 1)
+                            wx = wxs[lc]
+                            wy = wys[lr]
+                            f = ((1.0 - wy) * ((1.0 - wx) * tab_inf[ky, kx, cs] + wx * tab_inf[ky, kx1, cs])
+                                 + wy * ((1.0 - wx) * tab_inf[ky1, kx, cs] + wx * tab_inf[ky1, kx1, cs]))
+                        else:
+                            f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
                         t_c = P[lr, lc, 11 + cs] + tp * f  # what the fog lets through
                         rgb_fog[row, col, c] = (P[lr, lc, 8 + c] + tp * f * bg[row, col, c]
                                                 + airlight[c] * max(0.0, 1.0 - t_c))

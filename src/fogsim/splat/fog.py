@@ -25,10 +25,12 @@ so the compositing pass accumulates :math:`A\,T_i\,(F(d_{i-1}) - F(d_i))` per sp
 :math:`A\,T_N (F(d_N) - F(\infty))` at the end. For homogeneous fog with the sky at infinity
 (:math:`F(\infty) = 0`) the sum telescopes to :math:`A(1 - \sum_i w_i e^{-\sigma_t d_i})`.
 What is left to compute is :math:`\tau` at each splat's distance: :math:`\sigma_t d` for
-:class:`~fogsim.physics.fog.Fog`; for every other medium (height fog, 3-D fields) a per-pixel
-table of :math:`\tau` at ``table_depths`` distances from 0 to infinity on every
-``table_stride``-th pixel (about 5 mrad apart), interpolated bilinearly across pixels and linearly in distance inside
-the kernel (accuracy in docs/splatting.md). Wavelength dependence: :math:`\tau_c = \tau\,
+:class:`~fogsim.physics.fog.Fog`; for exponential height fog its closed form at each splat; for
+every other medium (3-D fields) a per-pixel table of the transmittance :math:`F = e^{-\tau}` at
+``table_depths`` distances from 0 to infinity on every ``table_stride``-th pixel (about 5 mrad
+apart), interpolated bilinearly across pixels and linearly in distance between the depth nodes
+inside the kernel (the extinction taken as constant between two nodes to first order; the last
+bin, out to infinity, linear in :math:`u = d/(d + d_0)`; accuracy in docs/splatting.md). Wavelength dependence: :math:`\tau_c = \tau\,
 (\lambda_c/\lambda_0)^{-q}` per channel (:func:`fogsim.physics.medium.angstrom_ratio`).
 
 **Screen space** (``method="screen_space"``, an approximation; the blend of Weather-Magician,
@@ -168,15 +170,19 @@ def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
         dist = np.where(u < 1.0, table_scale_m * u / np.maximum(1.0 - u, 1e-300), np.inf)
     o = np.asarray(pose.position_m, np.float64)
     if hasattr(med, "optical_depth_profile"):  # one pass per ray (FogField)
-        tab = np.require(med.optical_depth_profile(o, d, dist), np.float64, ["C", "W"])  # a new array
-    else:  # a copy: the kernel below works in place
-        tab = np.array(med.optical_depth_along(o, d[:, :, None, :], dist), np.float64, order="C")
-    # tau is non-decreasing along a ray; an infinite tau (a ray into endless fog) is stored as a
-    # large finite one, so the interpolation weights never meet 0 * inf
+        tab = np.ascontiguousarray(med.optical_depth_profile(o, d, dist), np.float64)
+    else:
+        tab = np.ascontiguousarray(med.optical_depth_along(o, d[:, :, None, :], dist), np.float64)
+    # the kernel reads transmittance F = exp(-tau) per channel (one for grey fog): F is linear in
+    # distance between the depth nodes there, so a lookup costs no exp
+    ratio = np.asarray(ratios, np.float64)
+    if np.all(ratio == 1.0):
+        ratio = ratio[:1]
+    ftab = np.empty(tab.shape + (ratio.size,))
     K.kernels.compile()
-    K._k_monotone_cap(tab, _TAU_CAP)
-    return FogTerms(kind=K.FOG_TABLE, ratios=ratios, airlight=air, table=np.ascontiguousarray(tab),
-                    table_inf=np.ascontiguousarray(tab[:, :, -1]), stride=int(table_stride),
+    K._k_transmittance_table(tab, _TAU_CAP, ratio, ftab)
+    return FogTerms(kind=K.FOG_TABLE, ratios=ratios, airlight=air, table=ftab,
+                    table_inf=np.ascontiguousarray(ftab[:, :, -1, :]), stride=int(table_stride),
                     scale_m=float(table_scale_m))
 
 
