@@ -190,3 +190,40 @@ def test_directional_method_end_to_end(capsys, tmp_path):
         assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1, err
     rc, out, err = run(base[:8] + base[10:], capsys)  # no camera
     assert rc == 2 and "--camera" in err, err
+
+
+def test_directional_method_over_a_folder(capsys, tmp_path):
+    # the batch path of --method directional: the same fit per image, a row per image in the report
+    from fogsim.camera.geometry import ray_directions
+    from fogsim.physics.color import linear_to_srgb
+    from tests.estimate.test_directional import _model
+
+    v = street(1, 96, 48)
+    k = v.intrinsics
+    clear = np.asarray(v.rgb_linear, np.float64) * 0.8
+    dirs = ray_directions(clear.shape[:2], k)
+    for sub in ("f", "c", "d"):
+        (tmp_path / sub).mkdir()
+    betas = {"a": 0.01, "b": 0.03}
+    for name, beta in betas.items():
+        foggy = _model(clear, v.distance_m, dirs, 1.0 / k.fx, beta, 0.87)
+        for sub, img in (("f", foggy), ("c", clear)):
+            write_image(tmp_path / sub / f"{name}.png",
+                        np.rint(linear_to_srgb(np.clip(img, 0, 1)) * 65535).astype(np.uint16))
+        np.save(tmp_path / "d" / f"{name}.npy", v.distance_m)
+    (tmp_path / "cam.json").write_text(json.dumps({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}))
+    base = ["estimate", "--folder", tmp_path / "f", "--depth-dir", tmp_path / "d", "--depth-kind", "distance",
+            "--clear-dir", tmp_path / "c", "--camera", tmp_path / "cam.json", "--method", "directional",
+            "-o", tmp_path / "r.csv", "--no-progress"]
+    rc, out, err = run(base, capsys)
+    assert rc == 0, err
+    with open(tmp_path / "r.csv", newline="") as f:
+        rows = {r["file"]: r for r in csv.DictReader(f)}
+    for name, beta in betas.items():
+        r = rows[f"{name}.png"]
+        assert r["method"] == "directional" and r["error"] == ""
+        assert float(r["beta_per_m"]) == pytest.approx(beta, rel=0.03)
+    rc, out, err = run(base[:9] + base[11:], capsys)  # no camera
+    assert rc == 2 and "--camera" in err and len(err.strip().splitlines()) == 1, err
+    rc, out, err = run(base + ["--space", "srgb"], capsys)
+    assert rc == 2 and "--space" in err, err

@@ -268,14 +268,8 @@ def _emit(rec: dict, args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_directional(args: argparse.Namespace) -> int:
-    """--method directional: estimate_fog_directional with the camera's ray directions."""
-    import numpy as np
-
-    from fogsim.camera.geometry import ray_directions
-    from fogsim.estimate.directional import estimate_fog_directional
-    from fogsim.io.images import read_image_raw
-
+def _directional_options(args: argparse.Namespace) -> None:
+    """Refuse the options --method directional does not use."""
     for opt in ("sky_mask", "airlight", "n_boot"):
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')}: not used by --method directional")
@@ -285,7 +279,23 @@ def _run_directional(args: argparse.Namespace) -> int:
     if args.ci == "jacobian":
         raise FogsimInputError("--ci jacobian: --method directional gives no interval (its errors are "
                                "systematic: docs/estimate.md)")
-    g = 0.87 if args.phase_g is None else (None if args.phase_g == "none" else args.phase_g)
+
+
+def _phase_g_value(args: argparse.Namespace) -> float | None:
+    """--phase-g: 0.87 by default, None for 'none'."""
+    return 0.87 if args.phase_g is None else (None if args.phase_g == "none" else args.phase_g)
+
+
+def _run_directional(args: argparse.Namespace) -> int:
+    """--method directional: estimate_fog_directional with the camera's ray directions."""
+    import numpy as np
+
+    from fogsim.camera.geometry import ray_directions
+    from fogsim.estimate.directional import estimate_fog_directional
+    from fogsim.io.images import read_image_raw
+
+    _directional_options(args)
+    g = _phase_g_value(args)
     k = _intrinsics(args)
     if k is None or not args.clear:
         raise FogsimInputError("--method directional needs --clear C, the depth (--depth/--disparity) "
@@ -337,8 +347,12 @@ def _run_folder(args: argparse.Namespace) -> int:
     if args.image:
         raise FogsimInputError("give an IMAGE or --folder DIR, not both")
     if args.method == "directional":
-        raise FogsimInputError("--method directional is for one image with its clear image and camera; "
-                               "use --method fit with --folder")
+        _directional_options(args)
+        if not (args.depth_dir and args.clear_dir and args.camera):
+            raise FogsimInputError("--method directional with --folder needs --depth-dir, --clear-dir "
+                                   "and --camera")
+    elif args.phase_g is not None:
+        raise FogsimInputError("--phase-g belongs to --method directional")
     for opt in ("depth", "disparity", "clear", "sky_mask", "intrinsics"):
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')} is for one image; with --folder use "
@@ -356,7 +370,7 @@ def _run_folder(args: argparse.Namespace) -> int:
                            report=args.output, plot=args.plot, fade=not args.no_fade, ci=args.ci,
                            n_boot=200 if args.n_boot is None else args.n_boot, seed=args.seed,
                            progress=not args.no_progress, method=args.method,
-                           cnn_weights=args.weights)
+                           cnn_weights=args.weights, phase_g=_phase_g_value(args))
     failed = [r for r in rows if r["error"]]
     if args.json == "-":
         print(json.dumps([{k: _clean(v) for k, v in r.items()} for r in rows], indent=1))

@@ -176,6 +176,25 @@ def _lookup(truth: dict[str, float], img: Path, rel: str) -> float | None:
 # the folder run
 # ---------------------------------------------------------------------------------------------
 
+def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: Any,
+                     phase_g: float | None, rng: np.random.Generator) -> dict:
+    """One report row of :func:`~fogsim.estimate.directional.estimate_fog_directional` (images at
+    their own bit depth, decoded to linear light by the fit)."""
+    from fogsim.camera.geometry import ray_directions
+    from fogsim.estimate.directional import estimate_fog_directional
+
+    def rgb3(a: np.ndarray) -> np.ndarray:
+        return np.repeat(a[..., None], 3, axis=2) if a.ndim == 2 else a[..., :3]
+
+    foggy = rgb3(image)
+    e = estimate_fog_directional(foggy, dist, rgb3(clear), ray_directions(foggy.shape[:2], k),
+                                 pixel_angle_rad=1.0 / k.fx, phase_g=phase_g, rng=rng)
+    a = e.airlight_rgb
+    return dict(mor_m=e.mor_m, beta_per_m=e.beta_per_m, airlight_r=a[0], airlight_g=a[1], airlight_b=a[2],
+                space="linear", method="directional", n_pixels=e.n_pixels, residual=e.residual,
+                flags=";".join(e.flags))
+
+
 def _find(folder: Path, rel: Path, suffixes: tuple[str, ...], suffix: str = "") -> Path | None:
     """``folder/<rel><suffix>.<ext>``; else with the leading folders of ``rel`` dropped one by one
     (``OUT/mor_150/a/b.png`` of a fogsim run finds the depth ``a/b.npy`` of its clear frame)."""
@@ -197,7 +216,7 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                     fade: bool = True, ci: str = "bootstrap", n_boot: int = 200, seed: int = 0,
                     progress: bool = True, on_row: Callable[[dict], None] | None = None,
                     method: str = "fit", cnn_weights: str | Path | None = None,
-                    **fit_kw: Any) -> list[dict]:
+                    phase_g: float | None = 0.87, **fit_kw: Any) -> list[dict]:
     """Estimate the fog of every image in a folder; optionally write a report and a plot.
 
     Parameters
@@ -225,12 +244,16 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     ci, n_boot, seed, **fit_kw :
         Passed to :func:`~fogsim.estimate.estimate_fog`; image ``i`` (sorted order) draws from
         ``default_rng([seed, i])``.
-    method : {"fit", "cnn"}
+    method : {"fit", "cnn", "directional"}
         ``"fit"``: the physical fit with depth (as above); ``"cnn"``: MOR and its 95 % interval from
         the image alone by :func:`~fogsim.estimate.cnn.estimate_mor_cnn` (no depth folder; the
-        ``method`` column reads ``cnn``).
+        ``method`` column reads ``cnn``); ``"directional"``:
+        :func:`~fogsim.estimate.directional.estimate_fog_directional` (sunlit forward-scattering
+        fog; needs the depth and clear-image folders and ``camera``; no interval).
     cnn_weights : path, optional
         Other weights for ``method="cnn"`` (default: the shipped ones).
+    phase_g : float or None
+        ``method="directional"``: the HG asymmetry of its wide-angle factor (None: none).
 
     Returns
     -------
@@ -259,8 +282,11 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     if depth is not None and depth_kind == "z" and k is None:
         raise FogsimInputError("--camera is needed to turn z-depth into ray distance (or pass "
                                "--depth-kind distance)")
-    if method not in ("fit", "cnn"):
-        raise FogsimInputError(f"method={method!r}: expected 'fit' or 'cnn'")
+    if method not in ("fit", "cnn", "directional"):
+        raise FogsimInputError(f"method={method!r}: expected 'fit', 'cnn' or 'directional'")
+    if method == "directional" and (depth is None or clear is None or k is None):
+        raise FogsimInputError("method='directional' needs the depth and clear-image folders and the "
+                               "camera (--depth-dir, --clear-dir, --camera)")
     if method == "cnn" and (depth is not None or clear is not None):
         raise FogsimInputError("method='cnn' estimates from the image alone: drop the depth / "
                                "clear-image folders")
@@ -302,7 +328,13 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
         row: dict[str, Any] = {c: "" for c in REPORT_COLUMNS}
         row["file"] = rel
         try:
-            rgb = read_rgb(img)
+            if method == "directional":  # any bit depth (16-bit PNGs keep the linear range)
+                raw = read_image_raw(img, "image")
+                shape = raw.shape[:2]
+                rgb = raw if raw.dtype == np.uint8 and raw.ndim == 3 else None  # for FADE
+            else:
+                rgb = read_rgb(img)
+                shape = rgb.shape[:2]
             stem = Path(rel).with_suffix("")
             if depth is not None:
                 dpath = _find(depth, stem, DEPTH_SUFFIXES, depth_suffix)
@@ -311,9 +343,9 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                 from fogsim.io.depth import read_depth
 
                 dm = read_depth(dpath, scale_m=depth_scale)
-                if dm.depth_m.shape != rgb.shape[:2]:
+                if dm.depth_m.shape != shape:
                     raise FogsimInputError(f"{dpath}: depth shape {dm.depth_m.shape} does not match "
-                                           f"the image {img} {rgb.shape[:2]}")
+                                           f"the image {img} {shape}")
                 dist = distance_from_depth(dm.depth_m, k, depth_kind)
                 cl = None
                 if clear is not None:
@@ -321,8 +353,13 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                     if cpath is None:
                         raise FogsimInputError(f"{img}: no clear image {stem}.* in {clear}")
                     cl = read_image_raw(cpath, "clear image")
-                est = estimate_fog(rgb, dist, clear=cl, space=space, ci=ci, n_boot=n_boot,
-                                   rng=np.random.default_rng([seed, i]), **fit_kw)
+                if method == "directional":
+                    row.update(_directional_row(raw, cl, dist, k, phase_g, np.random.default_rng([seed, i])))
+                    est = None
+                else:
+                    est = estimate_fog(rgb, dist, clear=cl, space=space, ci=ci, n_boot=n_boot,
+                                       rng=np.random.default_rng([seed, i]), **fit_kw)
+            if depth is not None and est is not None:
                 row.update(mor_m=est.mor_m, beta_per_m=est.beta_per_m,
                            beta_ci_low=est.beta_ci95[0], beta_ci_high=est.beta_ci95[1],
                            mor_ci_low=est.mor_ci95[0], mor_ci_high=est.mor_ci95[1],
@@ -336,7 +373,7 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                 row.update(mor_m=ce.mor_m, beta_per_m=ce.beta_per_m, mor_ci_low=ce.mor_ci95[0],
                            mor_ci_high=ce.mor_ci95[1], beta_ci_low=math.log(20.0) / ce.mor_ci95[1],
                            beta_ci_high=math.log(20.0) / ce.mor_ci95[0], space="srgb", method="cnn")
-            if fade:
+            if fade and rgb is not None:
                 row["fade_density"] = fade_density(rgb)
         except FogsimInputError as exc:
             row["error"] = str(exc)
