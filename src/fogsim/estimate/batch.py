@@ -190,9 +190,9 @@ def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: 
     e = estimate_fog_directional(foggy, dist, rgb3(clear), ray_directions(foggy.shape[:2], k),
                                  pixel_angle_rad=1.0 / k.fx, phase_g=phase_g, rng=rng)
     a = e.airlight_rgb
-    return dict(mor_m=e.mor_m, beta_per_m=e.beta_per_m, airlight_r=a[0], airlight_g=a[1], airlight_b=a[2],
-                space="linear", method="directional", n_pixels=e.n_pixels, residual=e.residual,
-                flags=";".join(e.flags))
+    return {"mor_m": e.mor_m, "beta_per_m": e.beta_per_m, "airlight_r": a[0], "airlight_g": a[1],
+            "airlight_b": a[2], "space": "linear", "method": "directional", "n_pixels": e.n_pixels,
+            "residual": e.residual, "flags": ";".join(e.flags)}
 
 
 def _find(folder: Path, rel: Path, suffixes: tuple[str, ...], suffix: str = "") -> Path | None:

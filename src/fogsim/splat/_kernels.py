@@ -165,7 +165,7 @@ def _k_transmittance_table(tau, cap, ratios, out):  # pragma: no cover - numba
             m = 0.0
             for k in range(nk):
                 v = tau[r, c, k]
-                if v > m:
+                if v > m:  # (not max(): a NaN never becomes the running maximum)
                     m = v
                 t = min(m, cap)
                 for ch in range(nch):
