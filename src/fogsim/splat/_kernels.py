@@ -247,8 +247,8 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
     Fog: each splat's light is attenuated by F(d_i) = exp(-tau(d_i)) (sum_i w_i c_i F_i) and the
     in-scatter telescopes for any medium, sum_i T_i (F_{i-1} - F_i) + T_N (F_N - F_inf) =
     1 - sum_i w_i F_i - T_N F_inf (T_{i+1} = T_i - w_i, F_0 = 1), so only sum_i w_i F_i is kept
-    per pixel (per channel for coloured fog). tau: sigma d (kind 1), the per-pixel table (2), the
-    height fog's closed form with the per-pixel segment in hp (3: h0, H, z_ground, top,
+    per pixel (per channel for coloured fog). F: exp(-sigma d) (kind 1), the per-pixel
+    transmittance table, linear in d between depth nodes (2), exp of the height fog's closed form with the per-pixel segment in hp (3: h0, H, z_ground, top,
     sigma_ground, and the world z-row of the camera rotation).
 
     Every pixel's running state is one contiguous record of ``P`` (the clear terms in its first
@@ -274,9 +274,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         # P[lr, lc]: 0 T, 1-3 sum_i w_i c_i, 4 sum w d, 5 sum w d^2, 6 the median distance, 7 done;
         # fog: 8-10 sum_i w_i c_i F_i, 11-13 sum_i w_i F_i (grey: 11 only); height fog (kind 3):
         # 16, 17 the ray's segment [s0, s1] below the top, 18 k = u_z / H, 19 the extinction at s0,
-        # 20 that over k, 21 the last exact x = k l, 22 exp(-x); table (kind 2): 16 the depth node k
-        # of the last lookup, 17, 18 the bilinear (x, y) values of nodes k and k + 1 there
-        # (successive splats on a pixel mostly fall in one depth bin)
+        # 20 that over k, 21 the last exact x = k l, 22 exp(-x); table (kind 2): 16, 17 the
+        # distances [lo, hi) of the pixel's current depth bin, 18-20 and 21-23 F = a + b d there per
+        # channel (the last bin, to infinity: F at its two nodes, linear in u); successive splats on
+        # a pixel mostly fall in one depth bin
         P = np.zeros((th, tw, n_rec))
         lab = np.full((th, tw), bg_label, np.uint8)
         ux = np.empty(tw)
@@ -320,7 +321,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     P[lr, lc, 20] = P[lr, lc, 19] / P[lr, lc, 18] if P[lr, lc, 18] != 0.0 else 0.0
                     P[lr, lc, 21] = 1e300
                     P[lr, lc, 22] = 1.0
-        # bilinear corners of the optical-depth table (fog_kind == 2)
+        # bilinear corners of the transmittance table (fog_kind == 2)
         kxs = np.zeros(tw, np.int64)
         wxs = np.zeros(tw)
         kys = np.zeros(th, np.int64)
