@@ -105,10 +105,14 @@ class Cluster:
 
     def alive_nodes(self) -> int:
         code = ("import ray, json; ray.init(address=%r, logging_level='ERROR'); "
-                "print(sum(n['Alive'] for n in ray.nodes()))" % self.address)
+                "print('ALIVE_NODES=%%d' %% sum(n['Alive'] for n in ray.nodes()))" % self.address)
         p = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True, text=True,
                            timeout=120)
-        return int(p.stdout.strip().splitlines()[-1])
+        # Ray may print its own warnings (lagging heartbeats on a busy machine) around the count
+        counts = [ln.split("=", 1)[1] for ln in p.stdout.splitlines() if ln.startswith("ALIVE_NODES=")]
+        if not counts:
+            raise AssertionError(f"no node count from ray.nodes(): {p.stdout[-500:]!r} {p.stderr[-500:]!r}")
+        return int(counts[-1])
 
     def _wait_nodes(self) -> None:
         want = len([m for m in self.markers if not m.endswith("/dead")])
