@@ -39,6 +39,25 @@ def _height_tau(d, s0, s1, k, sig0):
     return sig0 * (-math.expm1(-x)) / k
 
 
+@kernels.register(inline="always")
+def _bilinear(tab, ky, kx, k, ch, wy, wx):
+    """Bilinear value of the (ny, nx, K, C) table at depth node k, channel ch, between table
+    pixels (ky, kx) and (ky + 1, kx + 1) (clamped at the last row and column)."""
+    ky1 = min(ky + 1, tab.shape[0] - 1)
+    kx1 = min(kx + 1, tab.shape[1] - 1)
+    return ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k, ch] + wx * tab[ky, kx1, k, ch])
+            + wy * ((1.0 - wx) * tab[ky1, kx, k, ch] + wx * tab[ky1, kx1, k, ch]))
+
+
+@kernels.register(inline="always")
+def _add_grey_fog(P, lr, lc, color, i, wf):
+    """Grey fog's sums of a pixel record: sum_i w_i c_i F_i (slots 8-10) and sum_i w_i F_i (11)."""
+    P[lr, lc, 8] += color[i, 0] * wf
+    P[lr, lc, 9] += color[i, 1] * wf
+    P[lr, lc, 10] += color[i, 2] * wf
+    P[lr, lc, 11] += wf
+
+
 @kernels.register(parallel=True)
 def _k_project(pos, scales, rot, opacity, wc, org, fx, fy, cx, cy, width, height, limx, limy, near,
                mean2d, conic, depth, prec, avec, smax, ext, radius, rect):  # pragma: no cover - numba
@@ -412,24 +431,14 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                             k = int(kf)
                             if k >= n_dep - 1:
                                 k = n_dep - 2
-                            kx = kxs[lc]
-                            ky = kys[lr]
-                            kx1 = min(kx + 1, tnx - 1)
-                            ky1 = min(ky + 1, tny - 1)
-                            wx = wxs[lc]
-                            wy = wys[lr]
                             lo = s1 * k / (n_dep - 1 - k)
                             last = k + 1 >= n_dep - 1
                             hi = math.inf if last else s1 * (k + 1) / (n_dep - 2 - k)
                             P[lr, lc, 16] = lo
                             P[lr, lc, 17] = hi
                             for ch in range(n_ch):
-                                v0 = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k, ch] + wx * tab[ky, kx1, k, ch])
-                                      + wy * ((1.0 - wx) * tab[ky1, kx, k, ch] + wx * tab[ky1, kx1, k, ch]))
-                                v1 = ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k + 1, ch]
-                                                    + wx * tab[ky, kx1, k + 1, ch])
-                                      + wy * ((1.0 - wx) * tab[ky1, kx, k + 1, ch]
-                                              + wx * tab[ky1, kx1, k + 1, ch]))
+                                v0 = _bilinear(tab, kys[lr], kxs[lc], k, ch, wys[lr], wxs[lc])
+                                v1 = _bilinear(tab, kys[lr], kxs[lc], k + 1, ch, wys[lr], wxs[lc])
                                 if last:
                                     P[lr, lc, 18 + ch] = v0
                                     P[lr, lc, 21 + ch] = v1
@@ -440,10 +449,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         if P[lr, lc, 17] < math.inf:
                             if grey:
                                 wf = w * (P[lr, lc, 18] + P[lr, lc, 21] * d)
-                                P[lr, lc, 8] += color[i, 0] * wf
-                                P[lr, lc, 9] += color[i, 1] * wf
-                                P[lr, lc, 10] += color[i, 2] * wf
-                                P[lr, lc, 11] += wf
+                                _add_grey_fog(P, lr, lc, color, i, wf)
                             else:
                                 for c in range(3):
                                     wf = w * (P[lr, lc, 18 + c] + P[lr, lc, 21 + c] * d)
@@ -455,10 +461,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                             for c in range(n_ch):
                                 wf = w * (P[lr, lc, 18 + c] + fu * (P[lr, lc, 21 + c] - P[lr, lc, 18 + c]))
                                 if grey:
-                                    P[lr, lc, 8] += color[i, 0] * wf
-                                    P[lr, lc, 9] += color[i, 1] * wf
-                                    P[lr, lc, 10] += color[i, 2] * wf
-                                    P[lr, lc, 11] += wf
+                                    _add_grey_fog(P, lr, lc, color, i, wf)
                                 else:
                                     P[lr, lc, 8 + c] += color[i, c] * wf
                                     P[lr, lc, 11 + c] += wf
@@ -503,11 +506,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                 f = math.exp(-tau)
                                 tau_ref = tau
                                 f_ref = f
-                            wf = w * f
-                            P[lr, lc, 8] += color[i, 0] * wf
-                            P[lr, lc, 9] += color[i, 1] * wf
-                            P[lr, lc, 10] += color[i, 2] * wf
-                            P[lr, lc, 11] += wf
+                            _add_grey_fog(P, lr, lc, color, i, w * f)
                         else:
                             for c in range(3):
                                 wf = w * math.exp(-tau * ratios[c])
@@ -541,14 +540,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     for c in range(3):
                         cs = 0 if grey else c  # grey: slot 11 holds the sum of all
                         if fog_kind == 2:  # the table's transmittance to infinity, bilinear
-                            kx = kxs[lc]
-                            ky = kys[lr]
-                            kx1 = min(kx + 1, tnx - 1)
-                            ky1 = min(ky + 1, tny - 1)
-                            wx = wxs[lc]
-                            wy = wys[lr]
-                            f = ((1.0 - wy) * ((1.0 - wx) * tab_inf[ky, kx, cs] + wx * tab_inf[ky, kx1, cs])
-                                 + wy * ((1.0 - wx) * tab_inf[ky1, kx, cs] + wx * tab_inf[ky1, kx1, cs]))
+                            f = _bilinear(tab, kys[lr], kxs[lc], n_dep - 1, cs, wys[lr], wxs[lc])
                         else:
                             f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
                         t_c = P[lr, lc, 11 + cs] + tp * f  # what the fog lets through
