@@ -301,12 +301,10 @@ def _run_directional(args: argparse.Namespace) -> int:
         raise FogsimInputError("--method directional needs --clear C, the depth (--depth/--disparity) "
                                "and the camera (--camera J or --intrinsics fx,fy,cx,cy)")
 
-    def rgb3(path: str, what: str) -> np.ndarray:
-        a = read_image_raw(path, what)
-        return np.repeat(a[..., None], 3, axis=2) if a.ndim == 2 else a
+    from fogsim.estimate.batch import rgb3
 
-    foggy = rgb3(args.image, "image")
-    clear = rgb3(args.clear, "clear image")
+    foggy = rgb3(read_image_raw(args.image, "image"))
+    clear = rgb3(read_image_raw(args.clear, "clear image"))
     dist = _distance(args, foggy.shape[:2])
     if dist is None:
         raise FogsimInputError("--method directional needs the depth (--depth D or --disparity P)")

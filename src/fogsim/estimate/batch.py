@@ -176,15 +176,17 @@ def _lookup(truth: dict[str, float], img: Path, rel: str) -> float | None:
 # the folder run
 # ---------------------------------------------------------------------------------------------
 
+def rgb3(a: np.ndarray) -> np.ndarray:
+    """An image as (H, W, 3): grey repeated, alpha dropped (any dtype)."""
+    return np.repeat(a[..., None], 3, axis=2) if a.ndim == 2 else a[..., :3]
+
+
 def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: Any,
                      phase_g: float | None, rng: np.random.Generator) -> dict:
     """One report row of :func:`~fogsim.estimate.directional.estimate_fog_directional` (images at
     their own bit depth, decoded to linear light by the fit)."""
     from fogsim.camera.geometry import ray_directions
     from fogsim.estimate.directional import estimate_fog_directional
-
-    def rgb3(a: np.ndarray) -> np.ndarray:
-        return np.repeat(a[..., None], 3, axis=2) if a.ndim == 2 else a[..., :3]
 
     foggy = rgb3(image)
     e = estimate_fog_directional(foggy, dist, rgb3(clear), ray_directions(foggy.shape[:2], k),

@@ -203,48 +203,48 @@ def _pair_count(rect, order):  # pragma: no cover - numba
 @kernels.register()
 def _k_tiles_none(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax,
                   label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, fog_kind, sigma,
-                  ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha,
+                  ratios, grey, airlight, tab, stride, s1, n_dep, hp, rgb, alpha,
                   dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """:func:`_tiles` with fog kind 0 (a constant: this variant carries only its own fog code)."""
     _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
            width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 0, sigma, ratios, grey, airlight,
-           tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           tab, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
            rgb_fog, t_eff)
 
 
 @kernels.register()
 def _k_tiles_homogeneous(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                          smax, label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
-                         fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep,
+                         fog_kind, sigma, ratios, grey, airlight, tab, stride, s1, n_dep,
                          hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """:func:`_tiles` with fog kind 1 (a constant: this variant carries only its own fog code)."""
     _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
            width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 1, sigma, ratios, grey, airlight,
-           tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           tab, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
            rgb_fog, t_eff)
 
 
 @kernels.register()
 def _k_tiles_table(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax,
                    label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, fog_kind, sigma,
-                   ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha,
+                   ratios, grey, airlight, tab, stride, s1, n_dep, hp, rgb, alpha,
                    dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """:func:`_tiles` with fog kind 2 (a constant: this variant carries only its own fog code)."""
     _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
            width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 2, sigma, ratios, grey, airlight,
-           tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           tab, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
            rgb_fog, t_eff)
 
 
 @kernels.register()
 def _k_tiles_height(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax,
                     label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, fog_kind, sigma,
-                    ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha,
+                    ratios, grey, airlight, tab, stride, s1, n_dep, hp, rgb, alpha,
                     dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """:func:`_tiles` with fog kind 3 (a constant: this variant carries only its own fog code)."""
     _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
            width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 3, sigma, ratios, grey, airlight,
-           tab, tab_inf, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           tab, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
            rgb_fog, t_eff)
 
 
@@ -256,7 +256,7 @@ def tiles_kernel(fog_kind: int):
 @kernels.register(parallel=True)
 def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
              width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
-             fog_kind, sigma, ratios, grey, airlight, tab, tab_inf, stride, s1, n_dep, hp,
+             fog_kind, sigma, ratios, grey, airlight, tab, stride, s1, n_dep, hp,
              rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog, t_eff):  # pragma: no cover
     """Splat-major inside a tile: each splat visits only the tile pixels where its alpha can reach
     1/255 (the ellipse's bounding box), in depth order, so every pixel sees the same sequence as

@@ -181,8 +181,7 @@ def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
     ftab = np.empty(tab.shape + (ratio.size,))
     K.kernels.compile()
     K._k_transmittance_table(tab, _TAU_CAP, ratio, ftab)
-    return FogTerms(kind=K.FOG_TABLE, ratios=ratios, airlight=air, table=ftab,
-                    table_inf=np.ascontiguousarray(ftab[:, :, -1, :]), stride=int(table_stride),
+    return FogTerms(kind=K.FOG_TABLE, ratios=ratios, airlight=air, table=ftab, stride=int(table_stride),
                     scale_m=float(table_scale_m))
 
 

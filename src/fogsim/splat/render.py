@@ -134,7 +134,7 @@ class FogTerms:
     ratios: tuple = (1.0, 1.0, 1.0)
     airlight: tuple = (0.0, 0.0, 0.0)
     table: np.ndarray | None = None       # (ny, nx, K, C) transmittance at d0 u / (1 - u), u uniform
-    table_inf: np.ndarray | None = None   # (ny, nx, C) transmittance to infinity (u = 1); C: 1 grey, 3
+                                          # (the last node: infinity); C: 1 grey, 3 coloured
     stride: int = 1
     scale_m: float = 25.0                 # d0
     height: tuple | None = None           # kind 3: (h0, H, z_ground, top, sigma_ground, R[2, 0..2])
@@ -280,14 +280,13 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     rgbf = np.empty((h, w, 3) if with_fog else (1, 1, 3), np.float32)
     teff = np.empty((h, w) if with_fog else (1, 1), np.float32)
     tab = fog.table if fog.table is not None else np.zeros((1, 1, 2, 1))
-    tab_inf = fog.table_inf if fog.table_inf is not None else np.zeros((1, 1, 1))
     ratios = np.asarray(fog.ratios, np.float64)
     grey = bool(np.all(ratios == 1.0))
     K.tiles_kernel(fog.kind)(starts, lists, mean2d, conic, ext, opacity, colors, prec, avec, depth, smax, labels,
                w, h, tiles_x, float(k.fx), float(k.fy), float(cx), float(cy), bg,
                np.uint8(background_label), fog.kind, float(fog.sigma_per_m), ratios, grey,
                np.asarray(fog.airlight, np.float64), np.ascontiguousarray(tab, np.float64),
-               np.ascontiguousarray(tab_inf, np.float64), int(fog.stride), float(fog.scale_m),
+               int(fog.stride), float(fog.scale_m),
                int(tab.shape[2]), np.asarray(fog.height if fog.height is not None else (0.0,) * 8,
                                              np.float64),
                rgb, alpha, dmean, dvar, dmed, lab, rgbf, teff)
