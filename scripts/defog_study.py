@@ -4,10 +4,12 @@ Sequences of a procedural street (3 views 6 m apart along the street, 256 x 128)
 (a) fogsim's own fog (ray-cast clear views, I = J t + A (1 - t), Gaussian noise of 0.3 % of the
 airlight), homogeneous MOR 40 / 100 / 300 m and exponential height fog (ground MOR 60 m, scale
 height 8 m), 4 streets; the single-image route (one view, no clear image) beside it;
-(b) path-traced fog (Mitsuba volpath, 96 x 48, --spp, homogeneous MOR 100 m, HG g = 0.87, day),
-2 streets, where the constant-airlight model is only an approximation.
+(b) path-traced fog (Mitsuba volpath, --pt-size 192x96, --spp, homogeneous MOR 100 m, HG g = 0.87,
+day), 2 streets, where the constant-airlight model is only an approximation: the fits with and
+without the sky, the constant and the directional airlight, on the views as rendered and on their
+same-surface 3 x 3 means (``denoise_px=1``).
 
-Run: python scripts/defog_study.py [--quick] [--spp 256] [--out docs/figures/defog]
+Run: python scripts/defog_study.py [--quick] [--spp 1024] [--pt-size 192x96] [--out docs/figures/defog]
 Prints markdown tables; --out writes a picture (foggy / dehazed / truth).
 """
 
@@ -87,7 +89,7 @@ def raycast_rows(streets, size, noise, seed=0):
     return rows
 
 
-def path_traced_rows(streets, spp, size=(96, 48)):
+def path_traced_rows(streets, spp, size=(192, 96)):
     from fogsim.estimate.defog import View, defog, fit_medium
     from fogsim.physics.fog import Fog
     from fogsim.render import render_view
@@ -120,13 +122,19 @@ def path_traced_rows(streets, spp, size=(96, 48)):
         s = 0.18 / float(np.exp(np.mean(np.log(clear[0].mean(-1) + 1e-4))))
         views = [View(f * s, d, k, p) for f, d, p in zip(foggy, dist, poses)]
         truth = clear[1] * s
-        for model, g in (("constant", None), ("directional", None), ("constant", 0.87),
-                         ("directional", 0.87)):
-            fit = fit_medium(views, n_points=3000, colour_tolerance=None,  # Monte Carlo noise
-                             airlight_model=model, phase_g=g)
+        variants = [("constant", None, None, 0), ("constant", None, False, 0), ("constant", 0.87, None, 0),
+                    ("directional", None, True, 0), ("directional", None, None, 0),
+                    ("directional", None, None, 1), ("directional", None, None, 2),
+                    ("directional", 0.87, None, 1), ("constant", None, False, 1)]
+        for model, g, sky, dn in variants:
+            fit = fit_medium(views, n_points=6000, colour_tolerance=None,  # Monte Carlo noise
+                             airlight_model=model, phase_g=g, use_sky=sky, denoise_px=dn)
             res = defog(views[1], fit)
+            if (model, g, sky, dn) == ("directional", None, None, 1):
+                shown = res  # the picture: the directional fit without the sky, denoised
             m = res.valid
-            route = f"multi-view, {model} airlight" + ("" if g is None else f", wide-angle g {g}")
+            route = (f"multi-view, {model} airlight, sky {'on' if fit.info['use_sky'] else 'off'}"
+                     + ("" if g is None else f", wide-angle g {g}") + (f", denoise {dn} px" if dn else ""))
             rows.append({"street": si, "case": "MOR 100 path-traced", "route": route,
                          "beta_err_pct": 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1),
                          "airlight_err": float("nan"), "H_err_pct": None,
@@ -134,7 +142,7 @@ def path_traced_rows(streets, spp, size=(96, 48)):
                          "psnr_foggy": _psnr_srgb(np.asarray(views[1].image), truth, m),
                          "valid": float(m.mean()), "seconds": float("nan"),
                          "airlight_fit": list(fit.airlight_rgb)})
-        pics.append((np.asarray(views[1].image), res.clear_linear, truth))
+        pics.append((np.asarray(views[1].image), shown.clear_linear, truth))
     return rows, pics
 
 
@@ -152,7 +160,8 @@ def _table(rows):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="one street, small images, no path tracing")
-    ap.add_argument("--spp", type=int, default=256, help="samples per pixel of the path-traced views")
+    ap.add_argument("--spp", type=int, default=1024, help="samples per pixel of the path-traced views")
+    ap.add_argument("--pt-size", default="192x96", help="size of the path-traced views (WxH)")
     ap.add_argument("--no-path-traced", action="store_true")
     ap.add_argument("--out", type=Path, help="folder for a picture of the path-traced case")
     args = ap.parse_args()
@@ -167,8 +176,9 @@ def main() -> None:
           f"max {max(abs(r['beta_err_pct']) for r in mv):.2f} %; airlight error max "
           f"{max(r['airlight_err'] for r in mv):.4f}; fit {np.median([r['seconds'] for r in mv]):.1f} s median")
     if not (args.quick or args.no_path_traced):
-        prow, pics = path_traced_rows([0, 1], args.spp)
-        print(f"\n## path-traced fog (Mitsuba volpath, 96 x 48, {args.spp} spp)\n")
+        pt_size = tuple(int(v) for v in args.pt_size.lower().split("x"))
+        prow, pics = path_traced_rows([0, 1], args.spp, pt_size)
+        print(f"\n## path-traced fog (Mitsuba volpath, {pt_size[0]} x {pt_size[1]}, {args.spp} spp)\n")
         print(_table(prow))
         for r in prow:
             print(f"street {r['street']}: fitted airlight {np.round(r['airlight_fit'], 3).tolist()}")

@@ -171,6 +171,13 @@ def test_cli_sequence_end_to_end(clear_views, tmp_path):
     assert rec["method"] == "multi_view" and len(rec["frames"]) == 3
     for fr in rec["frames"]:
         assert (out / fr["clear"]).is_file() and (out / fr["refogged"]["300"]).is_file()
+    assert rec["use_sky"] is True and rec["denoise_px"] == 0
+    # the sky and the same-surface mean reach the fit from the command line
+    assert main(["defog", "--sequence", str(seq), "--out", str(tmp_path / "o3"), "--sky", "off",
+                 "--denoise-px", "1"]) == 0
+    rec3 = json.loads((tmp_path / "o3" / "fit.json").read_text())
+    assert rec3["use_sky"] is False and rec3["denoise_px"] == 1
+    assert rec3["mor_m"] == pytest.approx(fog.mor_m, rel=0.05)
     # a missing file is a one-line input error, exit 2
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"frames": [{"image": "nope.png", "depth": "d0.npy"}], "intrinsics": {
@@ -205,7 +212,15 @@ def test_directional_airlight_recovers_what_a_constant_one_cannot(clear_views):
     w = __import__("fogsim.camera.geometry", fromlist=["x"]).ray_directions(
         av.shape[:2], views[1].intrinsics) @ views[1].pose.rotation().T
     truth = A_TRUE * (0.6 + 0.5 * (w @ sun)[..., None] ** 2)
-    assert np.max(np.abs(av - truth)) < 0.02
+    # without the sky (the directional default) the surfaces' directions hold it, best where
+    # the fog veils them (near surfaces show little airlight)
+    surf = np.isfinite(views[1].distance_m)
+    veil = 1 - view_transmittance(views[1], fog)
+    err = np.abs(av - truth).max(-1)
+    assert np.max(err[surf]) < 0.04 and np.sum((veil * err)[surf]) / np.sum(veil[surf]) < 0.015
+    # this fog's sky shows the same airlight: with it the sky's directions are held too
+    av_sky = view_airlight(views[1], fit_medium(views, airlight_model="directional", use_sky=True))
+    assert np.max(np.abs(av_sky - truth)) < 0.02
     assert airlight_basis(w, "directional").shape == w.shape[:2] + (9,)
     with pytest.raises(FogsimInputError, match="airlight_model"):
         fit_medium(views, airlight_model="sh4")
@@ -240,3 +255,77 @@ def test_wide_angle_extinction_is_fitted_and_used_by_defog(clear_views):
     np.testing.assert_allclose(res.clear_linear[m], lin[m], atol=0.02)
     with pytest.raises(FogsimInputError, match="phase_g"):
         fit_medium(views, phase_g=1.5)
+
+
+def test_same_surface_mean_keeps_depth_edges_and_cuts_noise():
+    from fogsim.estimate.defog import same_surface_mean
+
+    g = np.random.default_rng(0)
+    d = np.full((40, 60), 10.0)
+    d[:, 30:] = 25.0                      # a depth edge
+    d[:5] = np.inf                        # sky
+    img = np.where((np.arange(60) < 30)[None, :, None], 0.2, 0.7) * np.ones((40, 60, 3))
+    img[:5] = 0.9
+    noisy = img + g.normal(0, 0.05, img.shape)
+    out = same_surface_mean(noisy, d, 1)
+    # no surface mixes with another at the edge or at the sky's border
+    assert np.abs(same_surface_mean(img, d, 2) - img).max() < 1e-12
+    # on each surface the noise variance falls by about the 9 neighbours
+    inner = (slice(8, 38), slice(2, 28))
+    assert np.var(out[inner] - img[inner]) < 0.15 * np.var(noisy[inner] - img[inner])
+    assert np.array_equal(same_surface_mean(noisy, d, 0), noisy)
+    with pytest.raises(FogsimInputError, match="radius_px"):
+        same_surface_mean(noisy, d, 9)
+    with pytest.raises(FogsimInputError, match="expected"):
+        same_surface_mean(noisy[..., 0], d, 1)
+
+
+def test_denoised_fit_of_noisy_views(clear_views):
+    # 30 % relative noise per pixel (a path-traced view at ~1000 spp): the clear colour of each
+    # point is fitted from the same noisy samples, which biases beta up; the same-surface mean
+    # over 3 x 3 pixels removes most of it
+    fog = Fog.from_mor(100.0)
+    g = np.random.default_rng(2)
+    views = []
+    for lin, r in clear_views:
+        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
+        t = view_transmittance(v0, fog)[..., None]
+        img = (lin * t + A_TRUE * (1 - t)) * (1 + 0.3 * g.standard_normal(lin.shape))
+        views.append(View(np.maximum(img, 0), r.distance_m, r.intrinsics, r.pose))
+    raw = fit_medium(views, colour_tolerance=None)
+    den = fit_medium(views, colour_tolerance=None, denoise_px=1)
+    e_raw = raw.beta_per_m / fog.sigma_t_per_m - 1
+    e_den = den.beta_per_m / fog.sigma_t_per_m - 1
+    assert e_raw > 0.08 and abs(e_den) < 0.07 and abs(e_den) < 0.5 * e_raw
+    assert den.info["denoise_px"] == 1 and raw.info["denoise_px"] == 0
+    with pytest.raises(FogsimInputError, match="denoise_px"):
+        fit_medium(views, denoise_px=-1)
+    with pytest.raises(FogsimInputError, match="denoise_px"):
+        fit_medium(views[:1], denoise_px=1)
+
+
+def test_directional_fit_leaves_out_a_sky_lit_otherwise(clear_views):
+    # the fog next to the cameras (what the views' differences measure) lit less than the fog the
+    # sky shows (a street canyon under a sun-lit layer, docs/defog.md): the sky pins the airlight
+    # too bright and the density comes out far too low; the directional model leaves it out
+    from fogsim.camera.geometry import ray_directions
+
+    fog = Fog.from_mor(100.0)
+    sun = np.array([0.8, 0.5, 0.33])
+    sun /= np.linalg.norm(sun)
+    g = np.random.default_rng(3)
+    views = []
+    for lin, r in clear_views:
+        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
+        t = view_transmittance(v0, fog)[..., None]
+        w = ray_directions(lin.shape[:2], r.intrinsics) @ r.pose.rotation().T
+        a = A_TRUE * (0.6 + 0.5 * (w @ sun)[..., None] ** 2)
+        img = np.where(np.isinf(r.distance_m)[..., None], 1.8 * a, lin * t + a * (1 - t))
+        views.append(View(np.maximum(img + g.normal(0, 0.002, lin.shape), 0), r.distance_m,
+                          r.intrinsics, r.pose))
+    auto = fit_medium(views, airlight_model="directional")
+    with_sky = fit_medium(views, airlight_model="directional", use_sky=True)
+    assert auto.info["use_sky"] is False and with_sky.info["use_sky"] is True
+    assert abs(auto.beta_per_m / fog.sigma_t_per_m - 1) < 0.03
+    assert with_sky.beta_per_m / fog.sigma_t_per_m - 1 < -0.3
+    assert fit_medium(views).info["use_sky"] is True   # constant airlight: Koschmieder's sky

@@ -69,6 +69,7 @@ def _image_args(d, depth="dist.npy", image="foggy.png"):
     ("--t-min", "5"), ("--t-min", "1"), ("--t-min", "0"),
     ("--ground-height", "nan"), ("--ground-height", "inf"),
     ("--airlight", "nan"), ("--airlight", "0"), ("--airlight", "1,2"), ("--airlight", "=-1,1,1"),
+    ("--denoise-px", "-1"), ("--denoise-px", "9"), ("--denoise-px", "1.5"), ("--sky", "maybe"),
 ])
 def test_bad_option_values_are_refused_naming_the_option(single, capsys, option, value):
     arg = [option + value] if value.startswith("=") else [option, value]
@@ -240,3 +241,11 @@ def test_sequence_intrinsics_come_from_the_sequence_and_are_numbers(single, caps
     seq = _sequence(single, {} if extra else {"intrinsics": {"fx": True, "fy": 60, "cx": 32, "cy": 16}})
     rc, err = _run(["--sequence", seq, "-o", single / "sq"] + (extra or []), capsys)
     _one_line_error(rc, err, needle)
+
+
+def test_sequence_options_on_one_image_warn_and_run(single, capsys):
+    # --denoise-px and --sky belong to the fit across frames; one image says so and still runs
+    rc, err = _run([*_image_args(single), "--denoise-px", "1", "--sky", "off"], capsys)
+    assert rc == 0, err
+    assert "warning: --denoise-px, --sky are not used for one IMAGE" in err
+    assert (single / "out" / "fit.json").is_file()

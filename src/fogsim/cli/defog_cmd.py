@@ -99,6 +99,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    default=None, metavar="N",
                    help=f"reference pixels tried as correspondences (sequences only; default {_POINTS}, "
                    f"at least {_MIN_POINTS})")
+    m.add_argument("--sky", choices=("auto", "on", "off"), default="auto",
+                   help="take pixels without depth as views of the airlight (sequences only; auto: on "
+                   "for --medium homogeneous with --airlight-model constant, off otherwise)")
+    m.add_argument("--denoise-px", type=nonnegative_int("--denoise-px", 0, 8),
+                   default=None, metavar="R",
+                   help="fit on each frame's mean over its own surface within R pixels (sequences "
+                   "only; for Monte Carlo renders or noisy sensors; default 0)")
     m.add_argument("--t-min", type=_transmittance_arg, default=0.05, metavar="T",
                    help="smallest transmittance inverted, in (0, 1) (default 0.05)")
     m.add_argument("--seed", type=nonnegative_int("--seed"), default=None,
@@ -315,7 +322,10 @@ def run(args: argparse.Namespace) -> int:
             raise FogsimInputError(f"--medium {args.medium} needs a --sequence of two or more frames (one "
                                    "image cannot separate the density from its height profile)")
         unused = [o for o, v in (("--points", args.points), ("--seed", args.seed),
-                                 ("--ground-height", args.ground_height)) if v is not None]
+                                 ("--ground-height", args.ground_height),
+                                 ("--denoise-px", args.denoise_px)) if v is not None]
+        if args.sky != "auto":
+            unused.append("--sky")
         if unused:
             import warnings
 
@@ -327,7 +337,10 @@ def run(args: argparse.Namespace) -> int:
                          n_points=_POINTS if args.points is None else args.points,
                          ground_height_m=_GROUND_HEIGHT_M if args.ground_height is None else args.ground_height,
                          clear=clear, rng=_SEED if args.seed is None else args.seed,
-                         airlight_model=args.airlight_model)
+                         airlight_model=args.airlight_model,
+                         use_sky={"auto": None, "on": True, "off": False}[args.sky]
+                         if len(views) > 1 else None,
+                         denoise_px=0 if args.denoise_px is None or len(views) < 2 else args.denoise_px)
     except FogsimInputError as exc:
         raise _rename(exc, args, labels) from None
     # the exposure of the written images: the airlight (the brightest the fog gets) at 0.9

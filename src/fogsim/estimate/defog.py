@@ -277,6 +277,58 @@ def _smooth_pixels(img: np.ndarray, d: np.ndarray, colour_tolerance: float | Non
     return ok
 
 
+def same_surface_mean(image: Any, distance_m: Any, radius_px: int = 1,
+                      depth_tolerance: float = 0.02) -> np.ndarray:
+    r"""Mean of each pixel's :math:`(2r + 1)^2` neighbourhood over the neighbours on its own
+    surface: those whose distance is within ``depth_tolerance`` (relative) of the pixel's (sky
+    with sky). A denoiser for Monte Carlo renders and noisy sensors that does not mix surfaces at
+    depth edges; on a surface of constant transmittance the mean keeps :math:`I = J t + A (1 - t)`
+    with :math:`J` the neighbourhood's mean colour, so the fog's parameters are unchanged while
+    the noise variance falls by up to :math:`(2r + 1)^2`.
+
+    Parameters
+    ----------
+    image : array_like (H, W, C)
+    distance_m : array_like (H, W)
+        Ray distance; ``inf`` for the sky; NaN or <= 0 pixels are averaged with nothing else.
+    radius_px : int
+        Neighbourhood radius (0: the image unchanged).
+    depth_tolerance : float
+        Relative distance difference of neighbours on one surface.
+
+    >>> img = np.zeros((3, 4, 1)); img[:, 2:] = 1.0
+    >>> d = np.full((3, 4), 10.0); d[:, 2:] = 20.0
+    >>> same_surface_mean(img, d)[1, :, 0].tolist()   # the depth edge stays sharp
+    [0.0, 0.0, 1.0, 1.0]
+    """
+    img = np.asarray(image, np.float64)
+    d = np.asarray(distance_m, np.float64)
+    if img.ndim != 3 or d.shape != img.shape[:2]:
+        raise FogsimInputError(f"image {img.shape}, distance_m {d.shape}: expected (H, W, C) and (H, W)")
+    if isinstance(radius_px, bool) or not isinstance(radius_px, (int, np.integer)) or not 0 <= radius_px <= 8:
+        raise FogsimInputError(f"radius_px={radius_px!r}: expected an int in [0, 8]")
+    if radius_px == 0:
+        return img.copy()
+    r = int(radius_px)
+    h, w = d.shape
+    valid = np.isfinite(d) & (d > 0)
+    sky = np.isposinf(d)
+    pd = np.pad(np.where(valid | sky, d, np.nan), r, mode="constant", constant_values=np.nan)
+    pi = np.pad(img, ((r, r), (r, r), (0, 0)), mode="edge")
+    acc = np.zeros_like(img)
+    n = np.zeros(d.shape)
+    with np.errstate(invalid="ignore"):
+        for dy in range(2 * r + 1):
+            for dx in range(2 * r + 1):
+                nd = pd[dy:dy + h, dx:dx + w]
+                same = np.where(sky, np.isposinf(nd), np.abs(nd - d) <= depth_tolerance * d)
+                if dy == r and dx == r:
+                    same = np.ones(d.shape, bool)
+                acc += np.where(same[..., None], pi[dy:dy + h, dx:dx + w], 0.0)
+                n += same
+    return acc / n[..., None]
+
+
 def correspondences(views: Any, *, n_points: int = 6000, reference: int | None = None,
                     depth_tolerance: float = 0.02, colour_tolerance: float | None = 0.08,
                     rng: Any = 0) -> dict:
@@ -504,7 +556,7 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                reference: int | None = None, ground_height_m: float = 0.0, clear: Any = None,
                use_sky: bool | None = None, colour_tolerance: float | None = 0.08,
                airlight_model: str = "constant", phase_g: float | None = None, albedo: float = 1.0,
-               rng: Any = 0, **single_view_options: Any) -> MediumFit:
+               denoise_px: int = 0, rng: Any = 0, **single_view_options: Any) -> MediumFit:
     """Fit the fog medium and the airlight to foggy views with depth (module docstring).
 
     Parameters
@@ -525,8 +577,14 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         Height of the ground for height fog (world z).
     use_sky : bool, optional
         Take pixels without a surface (infinite distance) as direct views of the airlight
-        (:math:`t = 0`); default True for homogeneous fog (Koschmieder's sky at infinity), False
-        for height fog. Switch it off where the sky is not fogged out (thin fog under a clear sky).
+        (:math:`t = 0`); default True for homogeneous fog with the constant airlight (Koschmieder's
+        sky at infinity), False for height fog and for the directional airlight. Switch it off
+        where the sky is not fogged out (thin fog under a clear sky) or where the fog near the
+        cameras is lit differently from the fog the sky shows: across views the fit measures the
+        source of the path *next to the cameras* (moving a camera adds or removes path there), while
+        a sky pixel shows the radiance of the whole path, e.g. the sun-lit fog above a street
+        canyon, 1.5-2.6x brighter than the canyon's own in the path-traced streets of
+        ``docs/defog.md`` (with the sky the fit reads beta 27-73 % low there).
     airlight_model : {"constant", "directional"}
         The airlight as one colour (Koschmieder) or a smooth function of the world ray direction
         (:func:`airlight_basis`: degree-2 spherical harmonics; sun-lit, forward-scattering fog).
@@ -544,6 +602,12 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         reject texture edges).
     clear : ndarray, optional
         Single view only: its clear image (passed to :func:`~fogsim.estimate.density.estimate_fog`).
+    denoise_px : int
+        Multi-view: fit on each view's :func:`same_surface_mean` of this radius (0: the images as
+        they are; the dehazed output of :func:`defog` never is). For noisy views (a path-traced
+        view at ~1000 spp keeps 30-50 % noise per pixel, which biases the fit: the clear colour of
+        each point is fitted from the same noisy samples), at the cost of texture mixed within a
+        surface. Recorded in ``info``.
     rng : int or numpy.random.Generator
         Seeds the choice of correspondence pixels.
     **single_view_options
@@ -577,13 +641,20 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                                    f"{_AIRLIGHT_MAX_RATIO:g} x the brightest pixel ({brightest:.3g}) of "
                                    "the views; expected the airlight in the images' linear scale "
                                    "(8/16-bit sRGB images decode to 0..1)")
+    if isinstance(denoise_px, bool) or not isinstance(denoise_px, (int, np.integer)) or not 0 <= denoise_px <= 8:
+        raise FogsimInputError(f"denoise_px={denoise_px!r}: expected an int in [0, 8]")
     if len(vs) == 1:
+        if denoise_px:
+            raise FogsimInputError("denoise_px: the multi-view fit's option; one view goes through "
+                                   "fogsim.estimate.estimate_fog")
         return _single_view(vs[0], medium, a_given, clear, single_view_options)
+    if denoise_px:
+        vs = [(same_surface_mean(img, d, int(denoise_px)), d, k, p) for img, d, k, p in vs]
     g = _generator(rng)
     c = correspondences(vs, n_points=n_points, reference=reference, colour_tolerance=colour_tolerance,
                         rng=g)
     if use_sky is None:
-        use_sky = medium == "homogeneous"
+        use_sky = medium == "homogeneous" and airlight_model == "constant"
     if use_sky and medium != "homogeneous":
         raise FogsimInputError("use_sky=True: the sky shows the airlight only in homogeneous fog "
                                "(through a height profile it shows the sky behind the fog as well)")
@@ -638,7 +709,8 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                      {"views": len(vs), "optimizer_status": int(sol.status),
                       "points_rejected": int((~keep).sum()), "points_tried": len(keep),
                       "airlight_model": airlight_model, "airlight_coefficients": a.tolist(),
-                      "phase_g": phase_g, "albedo": albedo})
+                      "phase_g": phase_g, "albedo": albedo, "use_sky": bool(use_sky),
+                      "denoise_px": int(denoise_px)})
 
 
 def _single_view(v: tuple, medium: str, a_given: np.ndarray | None, clear: Any, opts: dict) -> MediumFit:
@@ -724,5 +796,5 @@ def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any) ->
 
 
 __all__ = ["AIRLIGHT_MODELS", "MEDIA", "DefogResult", "MediumFit", "View", "airlight_basis",
-           "correspondences", "defog", "fit_medium", "refog", "view_airlight", "view_transmittance",
-           "wide_angle_map"]
+           "correspondences", "defog", "fit_medium", "refog", "same_surface_mean", "view_airlight",
+           "view_transmittance", "wide_angle_map"]
