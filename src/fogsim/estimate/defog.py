@@ -583,8 +583,8 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         cameras is lit differently from the fog the sky shows: across views the fit measures the
         source of the path *next to the cameras* (moving a camera adds or removes path there), while
         a sky pixel shows the radiance of the whole path, e.g. the sun-lit fog above a street
-        canyon, 1.5-2.6x brighter than the canyon's own in the path-traced streets of
-        ``docs/defog.md`` (with the sky the fit reads beta 27-73 % low there).
+        canyon, 1.3-2.6x brighter than the canyon's own in the path-traced streets of
+        ``docs/defog.md`` (with the sky the fit reads beta 10-75 % low there).
     airlight_model : {"constant", "directional"}
         The airlight as one colour (Koschmieder) or a smooth function of the world ray direction
         (:func:`airlight_basis`: degree-2 spherical harmonics; sun-lit, forward-scattering fog).
