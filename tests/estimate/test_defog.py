@@ -185,24 +185,32 @@ def test_cli_sequence_end_to_end(clear_views, tmp_path):
     assert main(["defog", "--sequence", str(bad), "--out", str(tmp_path / "o2")]) == 2
 
 
+SUN = np.array([0.8, 0.5, 0.33]) / np.linalg.norm([0.8, 0.5, 0.33])
+
+
+def _sunlit_views(clear_views, fog, sky_gain=1.0, seed=3):
+    """Sun-lit fog: the airlight brighter towards the sun (a smooth function of the direction),
+    the sky pixels ``sky_gain`` times it, Gaussian noise of 0.002."""
+    from fogsim.camera.geometry import ray_directions
+
+    g = np.random.default_rng(seed)
+    views = []
+    for lin, r in clear_views:
+        t = view_transmittance(View(lin, r.distance_m, r.intrinsics, r.pose), fog)[..., None]
+        w = ray_directions(lin.shape[:2], r.intrinsics) @ r.pose.rotation().T
+        a = A_TRUE * (0.6 + 0.5 * (w @ SUN)[..., None] ** 2)
+        img = np.where(np.isinf(r.distance_m)[..., None], sky_gain * a, lin * t + a * (1 - t))
+        views.append(View(np.maximum(img + g.normal(0, 0.002, lin.shape), 0), r.distance_m,
+                          r.intrinsics, r.pose))
+    return views
+
+
 def test_directional_airlight_recovers_what_a_constant_one_cannot(clear_views):
-    # sun-lit fog: the airlight is brighter towards the sun (a smooth function of the direction)
     from fogsim.estimate.defog import airlight_basis, view_airlight
 
     fog = Fog.from_mor(100.0)
-    sun = np.array([0.8, 0.5, 0.33])
-    sun /= np.linalg.norm(sun)
-    g = np.random.default_rng(3)
-    views = []
-    for lin, r in clear_views:
-        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
-        t = view_transmittance(v0, fog)[..., None]
-        from fogsim.camera.geometry import ray_directions
-
-        w = ray_directions(lin.shape[:2], r.intrinsics) @ r.pose.rotation().T
-        a = A_TRUE * (0.6 + 0.5 * (w @ sun)[..., None] ** 2)
-        img = lin * t + a * (1 - t) + g.normal(0, 0.002, lin.shape)
-        views.append(View(np.maximum(img, 0), r.distance_m, r.intrinsics, r.pose))
+    sun = SUN
+    views = _sunlit_views(clear_views, fog)
     const = fit_medium(views)
     direc = fit_medium(views, airlight_model="directional")
     assert abs(direc.beta_per_m / fog.sigma_t_per_m - 1) < 0.03
@@ -308,21 +316,8 @@ def test_directional_fit_leaves_out_a_sky_lit_otherwise(clear_views):
     # the fog next to the cameras (what the views' differences measure) lit less than the fog the
     # sky shows (a street canyon under a sun-lit layer, docs/defog.md): the sky pins the airlight
     # too bright and the density comes out far too low; the directional model leaves it out
-    from fogsim.camera.geometry import ray_directions
-
     fog = Fog.from_mor(100.0)
-    sun = np.array([0.8, 0.5, 0.33])
-    sun /= np.linalg.norm(sun)
-    g = np.random.default_rng(3)
-    views = []
-    for lin, r in clear_views:
-        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
-        t = view_transmittance(v0, fog)[..., None]
-        w = ray_directions(lin.shape[:2], r.intrinsics) @ r.pose.rotation().T
-        a = A_TRUE * (0.6 + 0.5 * (w @ sun)[..., None] ** 2)
-        img = np.where(np.isinf(r.distance_m)[..., None], 1.8 * a, lin * t + a * (1 - t))
-        views.append(View(np.maximum(img + g.normal(0, 0.002, lin.shape), 0), r.distance_m,
-                          r.intrinsics, r.pose))
+    views = _sunlit_views(clear_views, fog, sky_gain=1.8)
     auto = fit_medium(views, airlight_model="directional")
     with_sky = fit_medium(views, airlight_model="directional", use_sky=True)
     assert auto.info["use_sky"] is False and with_sky.info["use_sky"] is True
