@@ -4,12 +4,13 @@ Sequences of a procedural street (3 views 6 m apart along the street, 256 x 128)
 (a) fogsim's own fog (ray-cast clear views, I = J t + A (1 - t), Gaussian noise of 0.3 % of the
 airlight), homogeneous MOR 40 / 100 / 300 m and exponential height fog (ground MOR 60 m, scale
 height 8 m), 4 streets; the single-image route (one view, no clear image) beside it;
-(b) path-traced fog (Mitsuba volpath, --pt-size 192x96, --spp, homogeneous MOR 100 m, HG g = 0.87,
-day), 2 streets, where the constant-airlight model is only an approximation: the fits with and
-without the sky, the constant and the directional airlight, on the views as rendered and on their
-same-surface 3 x 3 means (``denoise_px=1``).
+(b) path-traced fog (Mitsuba volpath, --pt-size 192x96, --spp, homogeneous fog of --pt-mor,
+default MOR 100 m, HG g = 0.87, day), 2 streets, where the constant-airlight model is only an
+approximation: the fits with and without the sky, the constant and the directional airlight, on
+the views as rendered and on their same-surface 3 x 3 means (``denoise_px=1``).
 
-Run: python scripts/defog_study.py [--quick] [--spp 1024] [--pt-size 192x96] [--out docs/figures/defog]
+Run: python scripts/defog_study.py [--quick] [--spp 4096] [--pt-size 192x96] [--pt-mor 100 ...]
+[--out docs/figures/defog]
 Prints markdown tables; --out writes a picture (foggy / dehazed / truth).
 """
 
@@ -89,7 +90,7 @@ def raycast_rows(streets, size, noise, seed=0):
     return rows
 
 
-def path_traced_rows(streets, spp, size=(192, 96)):
+def path_traced_rows(streets, spp, size=(192, 96), mor=100.0):
     from fogsim.estimate.defog import View, defog, fit_medium
     from fogsim.physics.fog import Fog
     from fogsim.render import render_view
@@ -97,7 +98,8 @@ def path_traced_rows(streets, spp, size=(192, 96)):
     from fogsim.scene import default_intrinsics, generate_street_scene
 
     rows, pics = [], []
-    fog = Fog.from_mor(100.0)
+    fog = Fog.from_mor(mor)
+    tag = "" if mor == 100.0 else f"_mor{mor:g}"  # MOR 100 m: the original cache names
     for si in streets:
         scene = generate_street_scene(si)
         k = default_intrinsics(*size)
@@ -105,7 +107,7 @@ def path_traced_rows(streets, spp, size=(192, 96)):
         med = HomogeneousFog(fog, center_xy_m=tuple(poses[1].position_m[:2]))
         clear, foggy, dist = [], [], []
         for j, p in enumerate(poses):
-            key = CACHE / f"s{si}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz"
+            key = CACHE / f"s{si}{tag}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz"
             if key.is_file():  # renders are deterministic for their seeds: cached
                 z = np.load(key)
                 c_rad, f_rad, d = z["clear"], z["foggy"], z["distance_m"]
@@ -135,7 +137,7 @@ def path_traced_rows(streets, spp, size=(192, 96)):
             m = res.valid
             route = (f"multi-view, {model} airlight, sky {'on' if fit.info['use_sky'] else 'off'}"
                      + ("" if g is None else f", wide-angle g {g}") + (f", denoise {dn} px" if dn else ""))
-            rows.append({"street": si, "case": "MOR 100 path-traced", "route": route,
+            rows.append({"street": si, "case": f"MOR {mor:g} path-traced", "route": route,
                          "beta_err_pct": 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1),
                          "airlight_err": float("nan"), "H_err_pct": None,
                          "psnr_dehazed": _psnr_srgb(res.clear_linear, truth, m),
@@ -162,6 +164,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="one street, small images, no path tracing")
     ap.add_argument("--spp", type=int, default=1024, help="samples per pixel of the path-traced views")
     ap.add_argument("--pt-size", default="192x96", help="size of the path-traced views (WxH)")
+    ap.add_argument("--pt-mor", type=float, action="append", default=None,
+                    help="MOR (m) of the path-traced fog (repeatable; default 100)")
     ap.add_argument("--no-path-traced", action="store_true")
     ap.add_argument("--out", type=Path, help="folder for a picture of the path-traced case")
     args = ap.parse_args()
@@ -177,7 +181,11 @@ def main() -> None:
           f"{max(r['airlight_err'] for r in mv):.4f}; fit {np.median([r['seconds'] for r in mv]):.1f} s median")
     if not (args.quick or args.no_path_traced):
         pt_size = tuple(int(v) for v in args.pt_size.lower().split("x"))
-        prow, pics = path_traced_rows([0, 1], args.spp, pt_size)
+        prow, pics = [], []
+        for mor in args.pt_mor or [100.0]:
+            r, p = path_traced_rows([0, 1], args.spp, pt_size, mor)
+            prow += r
+            pics += p
         print(f"\n## path-traced fog (Mitsuba volpath, {pt_size[0]} x {pt_size[1]}, {args.spp} spp)\n")
         print(_table(prow))
         for r in prow:
