@@ -324,3 +324,14 @@ def test_directional_fit_leaves_out_a_sky_lit_otherwise(clear_views):
     assert abs(auto.beta_per_m / fog.sigma_t_per_m - 1) < 0.03
     assert with_sky.beta_per_m / fog.sigma_t_per_m - 1 < -0.3
     assert fit_medium(views).info["use_sky"] is True   # constant airlight: Koschmieder's sky
+
+
+def test_fits_the_views_cannot_constrain_are_flagged(clear_views):
+    # MOR 3 m: every surface is seen through t ~ 0, so the views' differences carry no density
+    # (the path-traced dense-fog case of docs/defog.md); MOR 100 m is not flagged
+    fine = fit_medium(_foggy(clear_views, Fog.from_mor(100.0), noise=0.003))
+    dense_views = _foggy(clear_views, Fog.from_mor(3.0), noise=0.003)
+    dense = fit_medium(dense_views)
+    assert fine.info["flags"] == []
+    assert "weak_signal" in dense.info["flags"]
+    assert "weak_signal" in fit_medium(dense_views[1:2]).info["flags"]   # one view: estimate_fog's

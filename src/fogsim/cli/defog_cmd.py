@@ -380,4 +380,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"fog: MOR {fit.mor_m:.4g} m (beta {fit.beta_per_m:.4g} 1/m{h}), airlight "
               f"({', '.join(f'{x:.3g}' for x in fit.airlight_rgb)}), {fit.method}, "
               f"{fit.n_points} points; wrote {len(named)} clear frame(s) to {out}/")
+        if fit.info.get("flags"):
+            print(f"flags: {', '.join(fit.info['flags'])} (weak_signal: the frames barely constrain "
+                  "the density; see docs/defog.md)")
     return 0

@@ -116,6 +116,11 @@ class MediumFit:
         information the fit had (close to 1: the views barely differ, the fit is weak).
     method : str
         ``"multi_view"`` or ``"single_view"`` (:func:`fogsim.estimate.density.estimate_fog`).
+    info : dict
+        The fit's options and diagnostics; ``info["flags"]``: ``weak_signal`` (fewer than 10 % of
+        the observations have a transmittance between 0.05 and 0.95 at the fit: the views do not
+        constrain the density, e.g. dense fog in noisy frames) and ``beta_at_bound`` (beta at an
+        end of the search range); the single-view route's are ``estimate_fog``'s flags.
     """
 
     medium: Any
@@ -702,6 +707,15 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     ratio = np.nanmax(seen_d, 1) / np.nanmin(seen_d, 1)
     # the airlight of the observed directions (its median; the constant model: a itself)
     a_obs = np.median(c["Y"][c["seen"]] @ a, axis=0)
+    # flags, as estimate_fog's: the points' transmittance barely between 0 and 1 (the views'
+    # differences carry no density: e.g. a smooth airlight with t ~ 0 everywhere explaining
+    # noisy dense-fog views, docs/defog.md), or beta at an end of the start grid
+    t_obs = _transmittance(medium, th, c, gh)[c["seen"]]
+    flags = []
+    if float(np.mean((t_obs > 0.05) & (t_obs < 0.95))) < 0.1:
+        flags.append("weak_signal")
+    if not _BETA_GRID[0] * 1.001 < beta < _BETA_GRID[-1] * 0.999:
+        flags.append("beta_at_bound")
     return MediumFit(med, beta, math.log(20.0) / beta,
                      float(math.exp(th[1])) if medium == "height" else None,
                      (float(a_obs[0]), float(a_obs[1]), float(a_obs[2])), P, int(c["seen"].sum()),
@@ -710,7 +724,7 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                       "points_rejected": int((~keep).sum()), "points_tried": len(keep),
                       "airlight_model": airlight_model, "airlight_coefficients": a.tolist(),
                       "phase_g": phase_g, "albedo": albedo, "use_sky": bool(use_sky),
-                      "denoise_px": int(denoise_px)})
+                      "denoise_px": int(denoise_px), "flags": flags})
 
 
 def _single_view(v: tuple, medium: str, a_given: np.ndarray | None, clear: Any, opts: dict) -> MediumFit:
@@ -728,7 +742,8 @@ def _single_view(v: tuple, medium: str, a_given: np.ndarray | None, clear: Any, 
     return MediumFit(Fog(sigma_t_per_m=beta), beta, float(est.mor_m), None,
                      tuple(float(x) for x in est.airlight_rgb), int(np.isfinite(dd).sum()),
                      int(np.isfinite(dd).sum()), float("nan"), 1.0, "single_view",
-                     {"views": 1, "estimator": est.method, "beta_ci95": list(est.beta_ci95)})
+                     {"views": 1, "estimator": est.method, "beta_ci95": list(est.beta_ci95),
+                      "flags": list(est.flags)})
 
 
 # -- the clear scene and re-rendering -----------------------------------------------------------
