@@ -282,6 +282,12 @@ def _smooth_pixels(img: np.ndarray, d: np.ndarray, colour_tolerance: float | Non
     return ok
 
 
+def _check_radius(value: Any, name: str) -> None:
+    """A neighbourhood radius of :func:`same_surface_mean`: an int in [0, 8]."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value <= 8:
+        raise FogsimInputError(f"{name}={value!r}: expected an int in [0, 8]")
+
+
 def same_surface_mean(image: Any, distance_m: Any, radius_px: int = 1,
                       depth_tolerance: float = 0.02) -> np.ndarray:
     r"""Mean of each pixel's :math:`(2r + 1)^2` neighbourhood over the neighbours on its own
@@ -310,8 +316,7 @@ def same_surface_mean(image: Any, distance_m: Any, radius_px: int = 1,
     d = np.asarray(distance_m, np.float64)
     if img.ndim != 3 or d.shape != img.shape[:2]:
         raise FogsimInputError(f"image {img.shape}, distance_m {d.shape}: expected (H, W, C) and (H, W)")
-    if isinstance(radius_px, bool) or not isinstance(radius_px, (int, np.integer)) or not 0 <= radius_px <= 8:
-        raise FogsimInputError(f"radius_px={radius_px!r}: expected an int in [0, 8]")
+    _check_radius(radius_px, "radius_px")
     if radius_px == 0:
         return img.copy()
     r = int(radius_px)
@@ -646,8 +651,7 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                                    f"{_AIRLIGHT_MAX_RATIO:g} x the brightest pixel ({brightest:.3g}) of "
                                    "the views; expected the airlight in the images' linear scale "
                                    "(8/16-bit sRGB images decode to 0..1)")
-    if isinstance(denoise_px, bool) or not isinstance(denoise_px, (int, np.integer)) or not 0 <= denoise_px <= 8:
-        raise FogsimInputError(f"denoise_px={denoise_px!r}: expected an int in [0, 8]")
+    _check_radius(denoise_px, "denoise_px")
     if len(vs) == 1:
         if denoise_px:
             raise FogsimInputError("denoise_px: the multi-view fit's option; one view goes through "
