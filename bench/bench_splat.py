@@ -38,7 +38,8 @@ def _media():
 
     fog = Fog.from_mor(150.0)
     return {"fog MOR 150": fog, "height fog H 10 m": ExponentialHeightFog(fog, 10.0),
-            "fBm banks field": fbm_banks(fog, np.random.default_rng(0))}
+            "fBm banks field": fbm_banks(fog, np.random.default_rng(0)),
+            "Angstrom fog MOR 150 (q 1.3)": Fog.from_mor(150.0, angstrom_exponent=1.3)}
 
 
 def bench(reps: int) -> None:

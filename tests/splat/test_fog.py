@@ -14,7 +14,7 @@ from fogsim.physics.field import FogField
 from fogsim.physics.heterogeneous import ExponentialHeightFog
 from fogsim.physics.transmittance import transmittance
 from fogsim.scene import CameraPose
-from fogsim.splat.fog import render_fog
+from fogsim.splat.fog import _rgb_ratios, render_fog
 from fogsim.splat.model import Splats, rgb_to_sh_dc
 from fogsim.splat.render import encode_srgb8, render_splats
 
@@ -239,3 +239,49 @@ def test_height_fog_closed_form_agrees_with_the_table(built):
     assert np.abs(exact.transmittance - tab.transmittance).max() < 2e-3
     assert np.abs(exact.foggy_rgb_linear - tab.foggy_rgb_linear).max() < 2e-3
     assert np.abs(exact.transmittance - tab.transmittance).max() > 0  # two different code paths
+
+
+def _stack(dists, opacity=0.3, size=40.0, seed=0):
+    rng = np.random.default_rng(seed)
+    cols = rng.uniform(0.05, 0.95, (len(dists), 3))
+    return [_disc(float(d), tuple(c), opacity, size) for d, c in zip(dists, cols)], cols
+
+
+@pytest.mark.parametrize("medium", [
+    Fog.from_mor(150.0), Fog.from_mor(12.0), Fog.from_mor(60.0, angstrom_exponent=1.3),
+    ExponentialHeightFog(Fog.from_beta(0.05), 4.0),
+    ExponentialHeightFog(Fog.from_beta(0.05), 4.0, top_m=2.5),
+    ExponentialHeightFog(Fog.from_beta(0.08, angstrom_exponent=1.0), 1.0)],
+    ids=["mor150", "mor12", "angstrom", "height", "height-top", "height-thin-angstrom"])
+def test_stacked_splats_match_the_per_splat_sum(medium):
+    """Many semi-transparent discs per pixel, some within centimetres of each other (one distance
+    cluster of the kernel's second-order expansion), some metres apart (several): the foggy colour
+    equals sum_j w_j c_j F(d_j) + T_N F_inf bg + A (1 - sum_j w_j F_j - T_N F_inf), each F from the
+    medium's own optical depth, to 1e-6 -- the clusters' neglected term is below that."""
+    dists = np.sort(np.concatenate([20.0 + 0.013 * np.arange(8), 31.0 + 0.2 * np.arange(6),
+                                    45.0 + 1.7 * np.arange(5)]))
+    discs, cols = _stack(dists)
+    bg = np.array([0.3, 0.4, 0.5])
+    r = render_fog(Splats.concatenate(discs), medium, K, POSE, airlight=A, background=bg)
+    dirs, _ = POSE.pixel_rays(K, 65, 33)
+    o = np.asarray(POSE.position_m)
+    rho = np.asarray(_rgb_ratios(medium))  # Angstrom factors per channel (1 for grey fog)
+    T = np.ones((33, 65))
+    acc = np.zeros((33, 65, 3))
+    wf = np.zeros((33, 65, 3))
+    for s, c in zip(discs, cols):
+        one = render_splats(s, K, POSE)
+        a = one.alpha.astype(np.float64)
+        dist = np.where(a > 0, one.distance_m, 0.0)
+        tau = medium.optical_depth_along(o, dirs, dist)
+        f = np.exp(-tau[..., None] * rho)
+        w = (a * T)[..., None]
+        acc += w * c * f
+        wf += w * f
+        T = T * (1 - a)
+    assert T.min() > 1e-4  # no pixel stops early: every disc counts
+    tau_inf = medium.optical_depth_along(o, dirs, np.full((33, 65), np.inf))
+    f_inf = np.exp(-tau_inf[..., None] * rho)
+    want = acc + T[..., None] * f_inf * bg + A * (1 - wf - T[..., None] * f_inf)
+    np.testing.assert_allclose(r.foggy_rgb_linear, want, rtol=2e-7, atol=2e-7)
+    assert np.abs(want - r.rgb_linear).max() > 0.05  # the fog matters

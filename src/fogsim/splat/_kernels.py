@@ -19,8 +19,9 @@ from fogsim._lazy_jit import LazyKernels
 kernels = LazyKernels(globals())
 
 TILE = 16
-#: fog kinds of :func:`_tiles`
-FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT = 0, 1, 2, 3
+#: fog kinds of :func:`_tiles` (FOG_HOMOGENEOUS_RGB: the kernel's own variant for wavelength-
+#: dependent homogeneous fog, chosen by :func:`tiles_kernel`)
+FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT, FOG_HOMOGENEOUS_RGB = 0, 1, 2, 3, 4
 
 
 @kernels.register(inline="always")
@@ -47,15 +48,6 @@ def _bilinear(tab, ky, kx, k, ch, wy, wx):
     kx1 = min(kx + 1, tab.shape[1] - 1)
     return ((1.0 - wy) * ((1.0 - wx) * tab[ky, kx, k, ch] + wx * tab[ky, kx1, k, ch])
             + wy * ((1.0 - wx) * tab[ky1, kx, k, ch] + wx * tab[ky1, kx1, k, ch]))
-
-
-@kernels.register(inline="always")
-def _add_grey_fog(P, lr, lc, color, i, wf):
-    """Grey fog's sums of a pixel record: sum_i w_i c_i F_i (slots 8-10) and sum_i w_i F_i (11)."""
-    P[lr, lc, 8] += color[i, 0] * wf
-    P[lr, lc, 9] += color[i, 1] * wf
-    P[lr, lc, 10] += color[i, 2] * wf
-    P[lr, lc, 11] += wf
 
 
 @kernels.register(parallel=True)
@@ -248,9 +240,93 @@ def _k_tiles_height(starts, lists, mean2d, conic, ext, opacity, color, prec, ave
            rgb_fog, t_eff)
 
 
-def tiles_kernel(fog_kind: int):
-    """The compositing kernel of a fog kind (FOG_NONE ... FOG_HEIGHT)."""
-    return (_k_tiles_none, _k_tiles_homogeneous, _k_tiles_table, _k_tiles_height)[fog_kind]
+@kernels.register()
+def _k_tiles_homogeneous_rgb(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
+                             smax, label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
+                             fog_kind, sigma, ratios, grey, airlight, tab, stride, s1, n_dep, hp,
+                             rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog,
+                             t_eff):  # pragma: no cover
+    """:func:`_tiles` with fog kind 4 (a constant: this variant carries only its own fog code)."""
+    _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+           width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 4, sigma, ratios, grey, airlight,
+           tab, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           rgb_fog, t_eff)
+
+
+def tiles_kernel(fog_kind: int, grey: bool = True):
+    """The compositing kernel of a fog kind (FOG_NONE ... FOG_HEIGHT) and its kernel kind
+    (homogeneous fog that is not grey: FOG_HOMOGENEOUS_RGB)."""
+    if fog_kind == FOG_HOMOGENEOUS and not grey:
+        fog_kind = FOG_HOMOGENEOUS_RGB
+    return (_k_tiles_none, _k_tiles_homogeneous, _k_tiles_table, _k_tiles_height,
+            _k_tiles_homogeneous_rgb)[fog_kind], fog_kind
+
+
+#: relative size of the neglected third-order term of the distance clusters' expansion
+#: (eps^3 / 6 < 3e-8 with eps = 0.005: below float32 rounding); the table's last bin, linear in
+#: u = d / (d + d0) with a 1 / (1 - u_{K-2}) = K - 1 larger coefficient, takes a smaller one
+CLUSTER_EPS = 0.005
+CLUSTER_EPS_LAST_BIN = 0.0005
+#: lower end of a cluster over which F is constant (finite, so its sums stay finite)
+_CONST_SPAN_M = 1e6
+
+
+@kernels.register(inline="always")
+def _cluster_close(P, lr, lc, grey):
+    """Adds the pixel's open distance cluster to its fog deficits (slots 33-38).
+
+    Over a cluster [lo, hi) the transmittance is F(d) = F0 + F1 (d - lo) + F2 (d - lo)^2 (per
+    channel, coefficients in slots 24-32 as G0 = 1 - F0, F1, F2), so its splats' deficit
+    sum_i w_i c_i (1 - F(d_i)) = G0 S0 - F1 S1 - F2 S2 with S_k = sum_i w_i c_i (d_i - lo)^k:
+    S1, S2 are summed per contribution (slots 10-15), S0 and the weight sums
+    sum_i w_i (d_i - lo)^k follow from the clear sums (T, sum w c, sum w d, sum w d^2) at the
+    cluster's opening (slots 16-21) and now."""
+    w0 = P[lr, lc, 16] - P[lr, lc, 0]
+    lo = P[lr, lc, 8]
+    d4 = P[lr, lc, 4] - P[lr, lc, 20]
+    w1 = d4 - lo * w0
+    w2 = (P[lr, lc, 5] - P[lr, lc, 21]) - lo * (2.0 * d4 - lo * w0)
+    if grey:
+        g0 = P[lr, lc, 24]
+        f1 = P[lr, lc, 27]
+        f2 = P[lr, lc, 30]
+        for c in range(3):
+            P[lr, lc, 33 + c] += (g0 * (P[lr, lc, 1 + c] - P[lr, lc, 17 + c])
+                                  - f1 * P[lr, lc, 10 + c] - f2 * P[lr, lc, 13 + c])
+        P[lr, lc, 36] += g0 * w0 - f1 * w1 - f2 * w2
+    else:
+        for c in range(3):
+            g0 = P[lr, lc, 24 + c]
+            f1 = P[lr, lc, 27 + c]
+            f2 = P[lr, lc, 30 + c]
+            P[lr, lc, 33 + c] += (g0 * (P[lr, lc, 1 + c] - P[lr, lc, 17 + c])
+                                  - f1 * P[lr, lc, 10 + c] - f2 * P[lr, lc, 13 + c])
+            P[lr, lc, 36 + c] += g0 * w0 - f1 * w1 - f2 * w2
+
+
+@kernels.register(inline="always")
+def _cluster_open(P, lr, lc, lo, hi):
+    """Opens a cluster [lo, hi) at the pixel's current sums (before the splat that opens it)."""
+    P[lr, lc, 8] = lo
+    P[lr, lc, 9] = hi
+    for j in range(10, 16):
+        P[lr, lc, j] = 0.0
+    for j in range(6):
+        P[lr, lc, 16 + j] = P[lr, lc, j]
+
+
+@kernels.register(inline="always")
+def _cluster_exp_terms(P, lr, lc, tau, sig, kk, ratios, grey):
+    """Coefficients of F = exp(-rho tau) at a cluster's lower end, where d tau / dd = sig and
+    d sig / dd = -kk sig: F0, F1 = -rho sig F0, F2 = (rho^2 sig^2 + rho kk sig) F0 / 2 (slots
+    24-32, G0 = 1 - F0 kept: zero density leaves the clear sums exactly)."""
+    for c in range(1 if grey else 3):
+        rho = ratios[c]
+        f0 = math.exp(-rho * tau)
+        a = rho * sig
+        P[lr, lc, 24 + c] = 1.0 - f0
+        P[lr, lc, 27 + c] = -a * f0
+        P[lr, lc, 30 + c] = 0.5 * (a * a + rho * kk * sig) * f0
 
 
 @kernels.register(parallel=True)
@@ -265,21 +341,43 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
 
     Fog: each splat's light is attenuated by F(d_i) = exp(-tau(d_i)) (sum_i w_i c_i F_i) and the
     in-scatter telescopes for any medium, sum_i T_i (F_{i-1} - F_i) + T_N (F_N - F_inf) =
-    1 - sum_i w_i F_i - T_N F_inf (T_{i+1} = T_i - w_i, F_0 = 1), so only sum_i w_i F_i is kept
-    per pixel (per channel for coloured fog). F: exp(-sigma d) (kind 1), the per-pixel
-    transmittance table, linear in d between depth nodes (2), exp of the height fog's closed form with the per-pixel segment in hp (3: h0, H, z_ground, top,
-    sigma_ground, and the world z-row of the camera rotation).
+    1 - sum_i w_i F_i - T_N F_inf (T_{i+1} = T_i - w_i, F_0 = 1). The kernel keeps the deficits
+    sum_i w_i c_i (1 - F_i) and sum_i w_i (1 - F_i) (per channel for coloured fog).
 
-    Every pixel's running state is one contiguous record of ``P`` (the clear terms in its first
-    cache line, the fog terms in the next ones), so a splat's visit to a pixel touches one to three
-    cache lines instead of one per quantity."""
+    **Distance clusters.** Successive splats on a pixel mostly lie on one surface (about 15 per
+    cluster in the procedural street at 1024 x 512), so F is expanded to second order about the
+    lower end of a distance interval [lo, hi) of the pixel's ray, F = F0 + F1 x + F2 x^2 (x = d - lo),
+    and a contribution only adds w c x and w c x^2 (six sums); the medium is evaluated once per
+    cluster (:func:`_cluster_close`). The interval is hi - lo = eps / (rho sigma + |d ln sigma / dd|)
+    long (``CLUSTER_EPS``: the neglected term < eps^3 / 6, 2e-8 relative) and never crosses a point
+    where F is not smooth (the fog layer's top, a table node). F per medium: exp(-sigma d)
+    (kind 1); the per-pixel transmittance table, linear in d between depth nodes (2: exact with
+    F2 = 0), linear in u = d / (d + d0) in the last bin to infinity; the height fog's closed form
+    with the per-pixel segment in hp (3: h0, H, z_ground, top, sigma_ground, and the world z-row
+    of the camera rotation).
+
+    Every pixel's running state is one contiguous record of ``P``: the clear terms in its first
+    cache line, the cluster's interval and sums in the second (what a contribution touches), the
+    cluster's opening state, coefficients, the deficits and the medium's per-pixel terms after."""
     literally(fog_kind)
     n_tiles = starts.shape[0] - 1
     tnx = tab.shape[1]
     tny = tab.shape[0]
     n_ch = tab.shape[3]
+    rmax = max(ratios[0], max(ratios[1], ratios[2]))
     # record of a pixel: the clear terms, then the fog terms of its kind
-    n_rec = 8 if fog_kind == 0 else (16 if fog_kind == 1 else 24)
+    # distance clusters where F is dear per contribution (kinds 3, height fog, and 4, coloured
+    # homogeneous fog: three exp); grey homogeneous fog (1) and the table (2) evaluate F per
+    # contribution (cheaper there)
+    n_rec = 8
+    if fog_kind == 1:
+        n_rec = 16
+    elif fog_kind == 2:
+        n_rec = 24
+    elif fog_kind == 3:
+        n_rec = 48
+    elif fog_kind == 4:
+        n_rec = 40
     for t in prange(n_tiles):
         ty = t // tiles_x
         tx = t - ty * tiles_x
@@ -291,12 +389,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         tw = c1 - c0
         npx = th * tw
         # P[lr, lc]: 0 T, 1-3 sum_i w_i c_i, 4 sum w d, 5 sum w d^2, 6 the median distance, 7 done;
-        # fog: 8-10 sum_i w_i c_i F_i, 11-13 sum_i w_i F_i (grey: 11 only); height fog (kind 3):
-        # 16, 17 the ray's segment [s0, s1] below the top, 18 k = u_z / H, 19 the extinction at s0,
-        # 20 that over k, 21 the last exact x = k l, 22 exp(-x); table (kind 2): 16, 17 the
-        # distances [lo, hi) of the pixel's current depth bin, 18-20 and 21-23 F = a + b d there per
-        # channel (the last bin, to infinity: F at its two nodes, linear in u); successive splats on
-        # a pixel mostly fall in one depth bin
+        # fog: 8, 9 the open cluster [lo, hi), 10-12 sum w c x, 13-15 sum w c x^2 (x = d - lo);
+        # 16-21 slots 0-5 when it opened; 24-26 G0 = 1 - F0, 27-29 F1, 30-32 F2 (grey: 24, 27, 30);
+        # 33-35 sum_i w_i c_i (1 - F_i), 36-38 sum_i w_i (1 - F_i) (grey: 36); height fog (kind 3):
+        # 40, 41 the ray's segment [s0, s1] below the top, 42 k = u_z / H, 43 the extinction at s0
         P = np.zeros((th, tw, n_rec))
         lab = np.full((th, tw), bg_label, np.uint8)
         ux = np.empty(tw)
@@ -310,6 +406,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             for lc in range(tw):
                 P[lr, lc, 0] = 1.0
                 P[lr, lc, 6] = np.inf
+                if fog_kind == 3 or fog_kind == 4:  # no cluster open: the first splat opens one
+                    P[lr, lc, 8] = 1e300
+                    P[lr, lc, 9] = -1e300
+                    P[lr, lc, 16] = 1.0
         if fog_kind == 3:
             h0 = hp[0]
             hh = hp[1]
@@ -333,13 +433,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         a = s_top
                     else:
                         a = math.inf
-                    P[lr, lc, 16] = a
-                    P[lr, lc, 17] = b
-                    P[lr, lc, 18] = uz / hh
-                    P[lr, lc, 19] = 0.0 if math.isinf(a) else (sg_in if a == 0.0 else sg_top)
-                    P[lr, lc, 20] = P[lr, lc, 19] / P[lr, lc, 18] if P[lr, lc, 18] != 0.0 else 0.0
-                    P[lr, lc, 21] = 1e300
-                    P[lr, lc, 22] = 1.0
+                    P[lr, lc, 40] = a
+                    P[lr, lc, 41] = b
+                    P[lr, lc, 42] = uz / hh
+                    P[lr, lc, 43] = 0.0 if math.isinf(a) else (sg_in if a == 0.0 else sg_top)
         # bilinear corners of the transmittance table (fog_kind == 2)
         kxs = np.zeros(tw, np.int64)
         wxs = np.zeros(tw)
@@ -377,7 +474,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             xb = min(c1 - 1, math.floor(mx + ext[i, 0]))
             ya = max(r0, math.ceil(my - ext[i, 1]))
             yb = min(r1 - 1, math.floor(my + ext[i, 1]))
-            # grey fog: exp(-tau) of this splat's previous exact pixel, continued by a Taylor step
+            # grey homogeneous fog: exp(-sigma d) of this splat's previous exact pixel, continued
             tau_ref = -1.0
             f_ref = 1.0
             for row in range(ya, yb + 1):
@@ -401,9 +498,6 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         n_done += 1
                         continue
                     w = al * tp
-                    P[lr, lc, 1] += color[i, 0] * w
-                    P[lr, lc, 2] += color[i, 1] * w
-                    P[lr, lc, 3] += color[i, 2] * w
                     # ray distance to the splat: where its density peaks on the pixel ray
                     u0 = ux[lc]
                     u1 = uy[lr]
@@ -416,12 +510,69 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         lam = min(zc + smax[i], max(zc - smax[i], lam))
                         lam = max(lam, 1e-6)
                     d = lam * math.sqrt(u0 * u0 + u1 * u1 + 1.0)
-                    P[lr, lc, 4] += w * d
-                    P[lr, lc, 5] += w * d * d
-                    if tp > 0.5 and test_t <= 0.5:
-                        P[lr, lc, 6] = d
-                        lab[lr, lc] = label[i]
-                    if fog_kind == 2:
+                    wc0 = color[i, 0] * w
+                    wc1 = color[i, 1] * w
+                    wc2 = color[i, 2] * w
+                    if fog_kind == 3 or fog_kind == 4:
+                        if not (P[lr, lc, 8] <= d < P[lr, lc, 9]):
+                            # a new distance cluster: close the open one, evaluate the medium
+                            _cluster_close(P, lr, lc, grey)
+                            if fog_kind == 4:
+                                if sigma > 0.0:
+                                    span = CLUSTER_EPS / (rmax * sigma)
+                                    lo = d - 0.5 * span
+                                    _cluster_open(P, lr, lc, lo, lo + span)
+                                    _cluster_exp_terms(P, lr, lc, sigma * lo, sigma, 0.0, ratios, grey)
+                                else:
+                                    _cluster_open(P, lr, lc, d - _CONST_SPAN_M, math.inf)
+                                    _cluster_exp_terms(P, lr, lc, 0.0, 0.0, 0.0, ratios, grey)
+                            else:
+                                sa = P[lr, lc, 40]
+                                sb = P[lr, lc, 41]
+                                kk = P[lr, lc, 42]
+                                sg = P[lr, lc, 43]
+                                if not sg > 0.0 or d < sa:  # before the fog (or none on this ray)
+                                    _cluster_open(P, lr, lc, d - _CONST_SPAN_M, sa if sg > 0.0 else math.inf)
+                                    _cluster_exp_terms(P, lr, lc, 0.0, 0.0, 0.0, ratios, grey)
+                                elif d >= sb:  # past the top: F constant
+                                    _cluster_open(P, lr, lc, sb, math.inf)
+                                    _cluster_exp_terms(P, lr, lc, _height_tau(sb, sa, sb, kk, sg),
+                                                       0.0, 0.0, ratios, grey)
+                                else:
+                                    sig_d = sg * math.exp(-kk * (d - sa))
+                                    span = CLUSTER_EPS / (rmax * sig_d + abs(kk))
+                                    lo = max(sa, d - 0.5 * span)
+                                    hi = min(sb, lo + span)
+                                    _cluster_open(P, lr, lc, lo, hi)
+                                    _cluster_exp_terms(P, lr, lc, _height_tau(lo, sa, sb, kk, sg),
+                                                       sg * math.exp(-kk * (lo - sa)), kk, ratios, grey)
+                        x = d - P[lr, lc, 8]
+                        x2 = x * x
+                        P[lr, lc, 10] += wc0 * x
+                        P[lr, lc, 11] += wc1 * x
+                        P[lr, lc, 12] += wc2 * x
+                        P[lr, lc, 13] += wc0 * x2
+                        P[lr, lc, 14] += wc1 * x2
+                        P[lr, lc, 15] += wc2 * x2
+                    elif fog_kind == 1:
+                        # grey fog (kind 4 otherwise): f = exp(-sigma d) as f_ref exp(-x), x = tau - tau_ref (this
+                        # splat's previous exact pixel), by its degree-4 Taylor polynomial while
+                        # |x| < 0.05 (relative error < 3e-9): tau varies little between
+                        # neighbouring pixels of one splat
+                        tau = sigma * d
+                        x = tau - tau_ref
+                        if tau_ref >= 0.0 and -0.05 < x < 0.05:
+                            f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
+                        else:
+                            f = math.exp(-tau)
+                            tau_ref = tau
+                            f_ref = f
+                        wf = w * f
+                        P[lr, lc, 8] += color[i, 0] * wf
+                        P[lr, lc, 9] += color[i, 1] * wf
+                        P[lr, lc, 10] += color[i, 2] * wf
+                        P[lr, lc, 11] += wf
+                    elif fog_kind == 2:
                         # the transmittance table: F linear in d between the pixel's two depth nodes
                         # (bilinear across the table's pixels, found once per depth bin: successive
                         # splats on a pixel mostly fall in one bin); the last bin reaches infinity
@@ -446,72 +597,31 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                     sl = (v1 - v0) / (hi - lo)
                                     P[lr, lc, 21 + ch] = sl
                                     P[lr, lc, 18 + ch] = v0 - sl * lo
-                        if P[lr, lc, 17] < math.inf:
-                            if grey:
-                                wf = w * (P[lr, lc, 18] + P[lr, lc, 21] * d)
-                                _add_grey_fog(P, lr, lc, color, i, wf)
-                            else:
-                                for c in range(3):
-                                    wf = w * (P[lr, lc, 18 + c] + P[lr, lc, 21 + c] * d)
-                                    P[lr, lc, 8 + c] += color[i, c] * wf
-                                    P[lr, lc, 11 + c] += wf
-                        else:
+                        fu = 0.0
+                        if P[lr, lc, 17] == math.inf:
                             uk = (n_dep - 2) / (n_dep - 1)
                             fu = (d / (d + s1) - uk) / (1.0 - uk)
-                            for c in range(n_ch):
+                        for c in range(n_ch):
+                            if P[lr, lc, 17] < math.inf:
+                                wf = w * (P[lr, lc, 18 + c] + P[lr, lc, 21 + c] * d)
+                            else:
                                 wf = w * (P[lr, lc, 18 + c] + fu * (P[lr, lc, 21 + c] - P[lr, lc, 18 + c]))
-                                if grey:
-                                    _add_grey_fog(P, lr, lc, color, i, wf)
-                                else:
-                                    P[lr, lc, 8 + c] += color[i, c] * wf
-                                    P[lr, lc, 11 + c] += wf
-                    elif with_fog:
-                        tau = 0.0
-                        if fog_kind == 1:
-                            tau = sigma * d
-                        elif fog_kind == 3:
-                            # _height_tau, with exp(-x) continued across the splat's pixels
-                            length = min(d, P[lr, lc, 17]) - P[lr, lc, 16]
-                            sg = P[lr, lc, 19]
-                            if not length > 0.0 or sg == 0.0:
-                                tau = 0.0
-                            elif math.isinf(length):
-                                tau = _height_tau(d, P[lr, lc, 16], P[lr, lc, 17], P[lr, lc, 18], sg)
+                            if grey:
+                                P[lr, lc, 8] += color[i, 0] * wf
+                                P[lr, lc, 9] += color[i, 1] * wf
+                                P[lr, lc, 10] += color[i, 2] * wf
+                                P[lr, lc, 11] += wf
                             else:
-                                kk = P[lr, lc, 18]
-                                x = length * kk
-                                if -0.05 < x < 0.05:  # (1 - e^-x) / x by its series (rel. error < 3e-12)
-                                    tau = sg * length * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (
-                                        1.0 / 24.0 - x * (1.0 / 120.0 - x * (1.0 / 720.0))))))
-                                else:
-                                    # exp(-x) of this pixel's last exact evaluation, continued
-                                    # (along one pixel k is fixed: x moves with the distance only)
-                                    y = x - P[lr, lc, 21]
-                                    if -0.05 < y < 0.05:
-                                        e = P[lr, lc, 22] * (1.0 - y * (1.0 - y * (0.5 - y * (1.0 / 6.0 - y * (1.0 / 24.0)))))
-                                    else:
-                                        e = math.exp(-x)
-                                        P[lr, lc, 21] = x
-                                        P[lr, lc, 22] = e
-                                    tau = P[lr, lc, 20] * (1.0 - e)
-                        if grey:
-                            # f = exp(-tau) as f_ref exp(-x), x = tau - tau_ref (this splat's previous
-                            # exact pixel), by its degree-4 Taylor polynomial while |x| < 0.05
-                            # (relative error < 3e-9); tau varies little between neighbouring pixels
-                            # of one splat in any medium (a jump past 0.05 takes the exact exp)
-                            x = tau - tau_ref
-                            if tau_ref >= 0.0 and -0.05 < x < 0.05:
-                                f = f_ref * (1.0 - x * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0)))))
-                            else:
-                                f = math.exp(-tau)
-                                tau_ref = tau
-                                f_ref = f
-                            _add_grey_fog(P, lr, lc, color, i, w * f)
-                        else:
-                            for c in range(3):
-                                wf = w * math.exp(-tau * ratios[c])
                                 P[lr, lc, 8 + c] += color[i, c] * wf
                                 P[lr, lc, 11 + c] += wf
+                    P[lr, lc, 1] += wc0
+                    P[lr, lc, 2] += wc1
+                    P[lr, lc, 3] += wc2
+                    P[lr, lc, 4] += w * d
+                    P[lr, lc, 5] += w * d * d
+                    if tp > 0.5 and test_t <= 0.5:
+                        P[lr, lc, 6] = d
+                        lab[lr, lc] = label[i]
                     P[lr, lc, 0] = test_t
         for lr in range(th):
             row = r0 + lr
@@ -532,19 +642,26 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                 dist_med[row, col] = P[lr, lc, 6]
                 lab_out[row, col] = lab[lr, lc]
                 if with_fog:
+                    if fog_kind == 3 or fog_kind == 4:
+                        _cluster_close(P, lr, lc, grey)
                     ti = 0.0
-                    if fog_kind == 1:
+                    if fog_kind == 1 or fog_kind == 4:
                         ti = 0.0 if sigma == 0.0 else np.inf
                     elif fog_kind == 3:
-                        ti = _height_tau(math.inf, P[lr, lc, 16], P[lr, lc, 17], P[lr, lc, 18], P[lr, lc, 19])
+                        ti = _height_tau(math.inf, P[lr, lc, 40], P[lr, lc, 41], P[lr, lc, 42], P[lr, lc, 43])
                     for c in range(3):
-                        cs = 0 if grey else c  # grey: slot 11 holds the sum of all
+                        cs = 0 if grey else c  # grey: one deficit of the weights (slot 36)
                         if fog_kind == 2:  # the table's transmittance to infinity, bilinear
                             f = _bilinear(tab, kys[lr], kxs[lc], n_dep - 1, cs, wys[lr], wxs[lc])
                         else:
                             f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
-                        t_c = P[lr, lc, 11 + cs] + tp * f  # what the fog lets through
-                        rgb_fog[row, col, c] = (P[lr, lc, 8 + c] + tp * f * bg[row, col, c]
-                                                + airlight[c] * max(0.0, 1.0 - t_c))
+                        # 1 - t_c: what the fog takes from the pixel (t_c = sum_i w_i F_i + T F_inf)
+                        if fog_kind == 3 or fog_kind == 4:
+                            lost = tp * (1.0 - f) + P[lr, lc, 36 + cs]
+                            att = P[lr, lc, 1 + c] - P[lr, lc, 33 + c]
+                        else:
+                            lost = 1.0 - (P[lr, lc, 11 + cs] + tp * f)
+                            att = P[lr, lc, 8 + c]
+                        rgb_fog[row, col, c] = att + tp * f * bg[row, col, c] + airlight[c] * max(0.0, lost)
                         if c == 1:
-                            t_eff[row, col] = t_c
+                            t_eff[row, col] = 1.0 - lost

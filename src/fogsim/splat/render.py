@@ -282,9 +282,10 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     tab = fog.table if fog.table is not None else np.zeros((1, 1, 2, 1))
     ratios = np.asarray(fog.ratios, np.float64)
     grey = bool(np.all(ratios == 1.0))
-    K.tiles_kernel(fog.kind)(starts, lists, mean2d, conic, ext, opacity, colors, prec, avec, depth, smax, labels,
+    tiles, kind = K.tiles_kernel(fog.kind, grey)
+    tiles(starts, lists, mean2d, conic, ext, opacity, colors, prec, avec, depth, smax, labels,
                w, h, tiles_x, float(k.fx), float(k.fy), float(cx), float(cy), bg,
-               np.uint8(background_label), fog.kind, float(fog.sigma_per_m), ratios, grey,
+               np.uint8(background_label), kind, float(fog.sigma_per_m), ratios, grey,
                np.asarray(fog.airlight, np.float64), np.ascontiguousarray(tab, np.float64),
                int(fog.stride), float(fog.scale_m),
                int(tab.shape[2]), np.asarray(fog.height if fog.height is not None else (0.0,) * 8,
