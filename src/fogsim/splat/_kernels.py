@@ -539,13 +539,23 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                     _cluster_exp_terms(P, lr, lc, _height_tau(sb, sa, sb, kk, sg),
                                                        0.0, 0.0, ratios, grey)
                                 else:
-                                    sig_d = sg * math.exp(-kk * (d - sa))
-                                    span = CLUSTER_EPS / (rmax * sig_d + abs(kk))
+                                    # sigma(s) = sg exp(-kk (s - sa)) on the segment: one exp at d,
+                                    # carried to lo (|kk (d - lo)| <= eps / 2) by its series
+                                    e_d = math.exp(-kk * (d - sa))
+                                    span = CLUSTER_EPS / (rmax * sg * e_d + abs(kk))
                                     lo = max(sa, d - 0.5 * span)
                                     hi = min(sb, lo + span)
                                     _cluster_open(P, lr, lc, lo, hi)
-                                    _cluster_exp_terms(P, lr, lc, _height_tau(lo, sa, sb, kk, sg),
-                                                       sg * math.exp(-kk * (lo - sa)), kk, ratios, grey)
+                                    y = kk * (d - lo)
+                                    e_lo = e_d * (1.0 + y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y * (1.0 / 24.0)))))
+                                    ln = lo - sa
+                                    x = kk * ln
+                                    if -0.05 < x < 0.05:  # (1 - e^-x) / x by its series
+                                        tau = sg * ln * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (
+                                            1.0 / 24.0 - x * (1.0 / 120.0 - x * (1.0 / 720.0))))))
+                                    else:
+                                        tau = sg * (1.0 - e_lo) / kk
+                                    _cluster_exp_terms(P, lr, lc, tau, sg * e_lo, kk, ratios, grey)
                         x = d - P[lr, lc, 8]
                         x2 = x * x
                         P[lr, lc, 10] += wc0 * x
