@@ -36,9 +36,11 @@ def _media(scale=1.0):
                                    * np.exp(-z / 15.0), *box, shape=(20, 24, 40))]
 
 
-@pytest.mark.parametrize("medium", [Fog.clear(), ExponentialHeightFog(Fog.clear(), 5.0)]
+@pytest.mark.parametrize("medium", [Fog.clear(), Fog.clear().with_(angstrom_exponent=1.3),
+                                    ExponentialHeightFog(Fog.clear(), 5.0),
+                                    ExponentialHeightFog(Fog.clear().with_(angstrom_exponent=1.3), 5.0)]
                          + [_media(1.0)[2].with_(density=np.zeros((20, 24, 40), np.float32))],
-                         ids=["fog", "height", "field"])
+                         ids=["fog", "angstrom", "height", "height-angstrom", "field"])
 def test_zero_density_is_the_clear_render_exactly(built, medium):
     p = built.poses[0]
     bg = built.background(p)
