@@ -262,11 +262,9 @@ def tiles_kernel(fog_kind: int, grey: bool = True):
             _k_tiles_homogeneous_rgb)[fog_kind], fog_kind
 
 
-#: relative size of the neglected third-order term of the distance clusters' expansion
-#: (eps^3 / 6 < 3e-8 with eps = 0.005: below float32 rounding); the table's last bin, linear in
-#: u = d / (d + d0) with a 1 / (1 - u_{K-2}) = K - 1 larger coefficient, takes a smaller one
+#: length of a distance cluster in units of 1 / (rho sigma + |k|): the neglected third-order
+#: term of its expansion is below eps^3 / 6 = 2e-8 of F (below float32 rounding)
 CLUSTER_EPS = 0.005
-CLUSTER_EPS_LAST_BIN = 0.0005
 #: lower end of a cluster over which F is constant (finite, so its sums stay finite)
 _CONST_SPAN_M = 1e6
 
@@ -341,20 +339,23 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
 
     Fog: each splat's light is attenuated by F(d_i) = exp(-tau(d_i)) (sum_i w_i c_i F_i) and the
     in-scatter telescopes for any medium, sum_i T_i (F_{i-1} - F_i) + T_N (F_N - F_inf) =
-    1 - sum_i w_i F_i - T_N F_inf (T_{i+1} = T_i - w_i, F_0 = 1). The kernel keeps the deficits
-    sum_i w_i c_i (1 - F_i) and sum_i w_i (1 - F_i) (per channel for coloured fog).
+    1 - sum_i w_i F_i - T_N F_inf (T_{i+1} = T_i - w_i, F_0 = 1), so one more sum per pixel (per
+    channel for coloured fog) carries the in-scatter.
 
-    **Distance clusters.** Successive splats on a pixel mostly lie on one surface (about 15 per
+    Per splat (kinds 1 and 2): grey homogeneous fog, exp(-sigma d) continued across a splat's
+    pixels by a Taylor step; the per-pixel transmittance table, F linear in d between depth nodes
+    (linear in u = d / (d + d0) in the last bin, to infinity).
+
+    **Distance clusters** (kinds 3, height fog, and 4, wavelength-dependent homogeneous fog, where F
+    is dear per splat). Successive splats on a pixel mostly lie on one surface (about 15 per
     cluster in the procedural street at 1024 x 512), so F is expanded to second order about the
     lower end of a distance interval [lo, hi) of the pixel's ray, F = F0 + F1 x + F2 x^2 (x = d - lo),
     and a contribution only adds w c x and w c x^2 (six sums); the medium is evaluated once per
-    cluster (:func:`_cluster_close`). The interval is hi - lo = eps / (rho sigma + |d ln sigma / dd|)
-    long (``CLUSTER_EPS``: the neglected term < eps^3 / 6, 2e-8 relative) and never crosses a point
-    where F is not smooth (the fog layer's top, a table node). F per medium: exp(-sigma d)
-    (kind 1); the per-pixel transmittance table, linear in d between depth nodes (2: exact with
-    F2 = 0), linear in u = d / (d + d0) in the last bin to infinity; the height fog's closed form
-    with the per-pixel segment in hp (3: h0, H, z_ground, top, sigma_ground, and the world z-row
-    of the camera rotation).
+    cluster, and the kernel keeps the deficits sum_i w_i c_i (1 - F_i), sum_i w_i (1 - F_i)
+    (:func:`_cluster_close`). The interval is eps / (rho sigma + |k|) long (``CLUSTER_EPS``; k =
+    -d ln sigma / dd: the neglected term < eps^3 / 6, 2e-8 relative) and never crosses the fog
+    layer's top. Height fog: the closed form with the per-pixel segment in hp (h0, H, z_ground,
+    top, sigma_ground, and the world z-row of the camera rotation).
 
     Every pixel's running state is one contiguous record of ``P``: the clear terms in its first
     cache line, the cluster's interval and sums in the second (what a contribution touches), the
