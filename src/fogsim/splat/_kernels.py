@@ -25,6 +25,18 @@ FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT, FOG_HOMOGENEOUS_RGB = 0, 1, 2,
 
 
 @kernels.register(inline="always")
+def _segment_tau(length, k, sig0, e):
+    """sig0 (1 - e) / k, e = exp(-k length) given: the optical depth of a finite stretch of
+    height fog (below); (1 - e^-x) / x by its series where |x| = |k length| < 0.05 (relative
+    error < 3e-12)."""
+    x = length * k
+    if -0.05 < x < 0.05:
+        return sig0 * length * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (
+            1.0 / 24.0 - x * (1.0 / 120.0 - x * (1.0 / 720.0))))))
+    return sig0 * (1.0 - e) / k
+
+
+@kernels.register(inline="always")
 def _height_tau(d, s0, s1, k, sig0):
     """Optical depth of exponential height fog to distance d (inf allowed) along a ray whose
     part below the layer top is [s0, s1], with k = u_z / H and sig0 the extinction at s0:
@@ -34,10 +46,7 @@ def _height_tau(d, s0, s1, k, sig0):
         return 0.0
     if math.isinf(length):
         return sig0 / k if k > 0.0 else math.inf
-    x = length * k
-    if abs(x) < 1e-8:
-        return sig0 * length * (1.0 - 0.5 * x)
-    return sig0 * (-math.expm1(-x)) / k
+    return _segment_tau(length, k, sig0, math.exp(-length * k))
 
 
 @kernels.register(inline="always")
@@ -284,21 +293,14 @@ def _cluster_close(P, lr, lc, grey):
     d4 = P[lr, lc, 4] - P[lr, lc, 20]
     w1 = d4 - lo * w0
     w2 = (P[lr, lc, 5] - P[lr, lc, 21]) - lo * (2.0 * d4 - lo * w0)
-    if grey:
-        g0 = P[lr, lc, 24]
-        f1 = P[lr, lc, 27]
-        f2 = P[lr, lc, 30]
-        for c in range(3):
-            P[lr, lc, 33 + c] += (g0 * (P[lr, lc, 1 + c] - P[lr, lc, 17 + c])
-                                  - f1 * P[lr, lc, 10 + c] - f2 * P[lr, lc, 13 + c])
-        P[lr, lc, 36] += g0 * w0 - f1 * w1 - f2 * w2
-    else:
-        for c in range(3):
-            g0 = P[lr, lc, 24 + c]
-            f1 = P[lr, lc, 27 + c]
-            f2 = P[lr, lc, 30 + c]
-            P[lr, lc, 33 + c] += (g0 * (P[lr, lc, 1 + c] - P[lr, lc, 17 + c])
-                                  - f1 * P[lr, lc, 10 + c] - f2 * P[lr, lc, 13 + c])
+    for c in range(3):
+        cs = 0 if grey else c  # grey: one set of coefficients, one weight deficit (slot 36)
+        g0 = P[lr, lc, 24 + cs]
+        f1 = P[lr, lc, 27 + cs]
+        f2 = P[lr, lc, 30 + cs]
+        P[lr, lc, 33 + c] += (g0 * (P[lr, lc, 1 + c] - P[lr, lc, 17 + c])
+                              - f1 * P[lr, lc, 10 + c] - f2 * P[lr, lc, 13 + c])
+        if c == cs:
             P[lr, lc, 36 + c] += g0 * w0 - f1 * w1 - f2 * w2
 
 
@@ -549,14 +551,8 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                     _cluster_open(P, lr, lc, lo, hi)
                                     y = kk * (d - lo)
                                     e_lo = e_d * (1.0 + y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y * (1.0 / 24.0)))))
-                                    ln = lo - sa
-                                    x = kk * ln
-                                    if -0.05 < x < 0.05:  # (1 - e^-x) / x by its series
-                                        tau = sg * ln * (1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (
-                                            1.0 / 24.0 - x * (1.0 / 120.0 - x * (1.0 / 720.0))))))
-                                    else:
-                                        tau = sg * (1.0 - e_lo) / kk
-                                    _cluster_exp_terms(P, lr, lc, tau, sg * e_lo, kk, ratios, grey)
+                                    _cluster_exp_terms(P, lr, lc, _segment_tau(lo - sa, kk, sg, e_lo),
+                                                       sg * e_lo, kk, ratios, grey)
                         x = d - P[lr, lc, 8]
                         x2 = x * x
                         P[lr, lc, 10] += wc0 * x
@@ -578,11 +574,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                             f = math.exp(-tau)
                             tau_ref = tau
                             f_ref = f
-                        wf = w * f
-                        P[lr, lc, 8] += color[i, 0] * wf
-                        P[lr, lc, 9] += color[i, 1] * wf
-                        P[lr, lc, 10] += color[i, 2] * wf
-                        P[lr, lc, 11] += wf
+                        P[lr, lc, 8] += wc0 * f
+                        P[lr, lc, 9] += wc1 * f
+                        P[lr, lc, 10] += wc2 * f
+                        P[lr, lc, 11] += w * f
                     elif fog_kind == 2:
                         # the transmittance table: F linear in d between the pixel's two depth nodes
                         # (bilinear across the table's pixels, found once per depth bin: successive
