@@ -404,6 +404,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             ux[j] = (c0 + j - cx) / fx
         for j in range(th):
             uy[j] = (r0 + j - cy) / fy
+        rnorm = np.empty((th, tw))
+        for lr in range(th):
+            for lc in range(tw):
+                rnorm[lr, lc] = math.sqrt(ux[lc] * ux[lc] + uy[lr] * uy[lr] + 1.0)
         with_fog = fog_kind != 0
         for lr in range(th):
             for lc in range(tw):
@@ -473,6 +477,13 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             cb = conic[i, 1]
             cc = conic[i, 2]
             op = opacity[i]
+            q0, q1, q2, q3, q4, q5 = prec[i, 0], prec[i, 1], prec[i, 2], prec[i, 3], prec[i, 4], prec[i, 5]
+            av0, av1, av2 = avec[i, 0], avec[i, 1], avec[i, 2]
+            zc = depth[i]
+            sm = smax[i]
+            col0 = np.float64(color[i, 0])
+            col1 = np.float64(color[i, 1])
+            col2 = np.float64(color[i, 2])
             xa = max(c0, math.ceil(mx - ext[i, 0]))
             xb = min(c1 - 1, math.floor(mx + ext[i, 0]))
             ya = max(r0, math.ceil(my - ext[i, 1]))
@@ -504,18 +515,17 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     # ray distance to the splat: where its density peaks on the pixel ray
                     u0 = ux[lc]
                     u1 = uy[lr]
-                    den = (prec[i, 0] * u0 * u0 + prec[i, 3] * u1 * u1 + prec[i, 5]
-                           + 2.0 * (prec[i, 1] * u0 * u1 + prec[i, 2] * u0 + prec[i, 4] * u1))
-                    zc = depth[i]
+                    den = (q0 * u0 * u0 + q3 * u1 * u1 + q5
+                           + 2.0 * (q1 * u0 * u1 + q2 * u0 + q4 * u1))
                     lam = zc
                     if den > 0.0:
-                        lam = (avec[i, 0] * u0 + avec[i, 1] * u1 + avec[i, 2]) / den
-                        lam = min(zc + smax[i], max(zc - smax[i], lam))
+                        lam = (av0 * u0 + av1 * u1 + av2) / den
+                        lam = min(zc + sm, max(zc - sm, lam))
                         lam = max(lam, 1e-6)
-                    d = lam * math.sqrt(u0 * u0 + u1 * u1 + 1.0)
-                    wc0 = color[i, 0] * w
-                    wc1 = color[i, 1] * w
-                    wc2 = color[i, 2] * w
+                    d = lam * rnorm[lr, lc]
+                    wc0 = col0 * w
+                    wc1 = col1 * w
+                    wc2 = col2 * w
                     if fog_kind == 3 or fog_kind == 4:
                         if not (P[lr, lc, 8] <= d < P[lr, lc, 9]):
                             # a new distance cluster: close the open one, evaluate the medium
