@@ -660,17 +660,23 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                 if with_fog:
                     if fog_kind == 3 or fog_kind == 4:
                         _cluster_close(P, lr, lc, grey)
-                    ti = 0.0
-                    if fog_kind == 1 or fog_kind == 4:
-                        ti = 0.0 if sigma == 0.0 else np.inf
+                    # the transmittance to infinity (behind the splats), per channel, once per pixel
+                    if fog_kind == 2:  # the table's last node, bilinear
+                        f0 = _bilinear(tab, kys[lr], kxs[lc], n_dep - 1, 0, wys[lr], wxs[lc])
+                        f1 = f0 if grey else _bilinear(tab, kys[lr], kxs[lc], n_dep - 1, 1, wys[lr], wxs[lc])
+                        f2 = f0 if grey else _bilinear(tab, kys[lr], kxs[lc], n_dep - 1, 2, wys[lr], wxs[lc])
                     elif fog_kind == 3:
                         ti = _height_tau(math.inf, P[lr, lc, 40], P[lr, lc, 41], P[lr, lc, 42], P[lr, lc, 43])
+                        f0 = math.exp(-ti * ratios[0])
+                        f1 = f0 if grey else math.exp(-ti * ratios[1])
+                        f2 = f0 if grey else math.exp(-ti * ratios[2])
+                    else:  # endless homogeneous fog: nothing behind it unless there is none
+                        f0 = 1.0 if sigma == 0.0 else 0.0
+                        f1 = f0
+                        f2 = f0
                     for c in range(3):
                         cs = 0 if grey else c  # grey: one deficit of the weights (slot 36)
-                        if fog_kind == 2:  # the table's transmittance to infinity, bilinear
-                            f = _bilinear(tab, kys[lr], kxs[lc], n_dep - 1, cs, wys[lr], wxs[lc])
-                        else:
-                            f = math.exp(-ti) if grey else math.exp(-ti * ratios[c])
+                        f = f0 if c == 0 else (f1 if c == 1 else f2)
                         # 1 - t_c: what the fog takes from the pixel (t_c = sum_i w_i F_i + T F_inf)
                         if fog_kind == 3 or fog_kind == 4:
                             lost = tp * (1.0 - f) + P[lr, lc, 36 + cs]
