@@ -92,8 +92,10 @@ def test_bad_inputs(view):
 
 
 def test_path_traced_fog_within_25_percent_in_most_views():
-    # unbiased path-traced sunlit fog (HG 0.87, albedo 1, a 200 m layer): measured median |error|
-    # 13.6 %, 12 of 18 within 25 % (the constant-airlight estimate_fog: 50 %, 5 of 18)
+    # unbiased path-traced sunlit fog (HG 0.87, albedo 1, a 200 m layer), 6 streets x MOR 300 / 100
+    # / 50 m at 4096 spp, per render size in the cache: measured at 48 x 24 median |error| 13.6 %,
+    # 12 of 18 within 25 % on one render and 17.9 %, 11 of 18 on a re-render (another noise
+    # realisation); at 96 x 48 12.8 %, 14 of 18 (the constant-airlight estimate_fog: 50 %, 5 of 18)
     from fogsim.estimate.validation import (
         directional_recovery,
         recovery,
@@ -101,15 +103,22 @@ def test_path_traced_fog_within_25_percent_in_most_views():
     )
 
     cache = render_cache()
-    rows = directional_recovery(render_cache_cases(cache, "day"))
-    e = np.array([r["error"] for r in rows])
-    assert len(e) == 18
-    assert np.median(np.abs(e)) < 0.18, e
-    assert np.sum(np.abs(e) < 0.25) >= 11, e
-    plain = directional_recovery(render_cache_cases(cache, "day"), phase_g=None)
-    assert np.median(np.abs(e)) < np.median(np.abs([r["error"] for r in plain])) - 0.05
-    const = recovery(render_cache_cases(cache, "day"), ci="none", min_bin_pixels=20)
-    assert np.median(np.abs(e)) < 0.5 * np.median(np.abs([r["error"] for r in const]))
+    by_size = {}
+    for c in render_cache_cases(cache, "day"):
+        by_size.setdefault(c["name"].rsplit("/", 1)[-1], []).append(c)
+    sizes = [s for s, cs in by_size.items() if len(cs) == 18]
+    if not sizes:
+        pytest.skip(f"no render size with all 18 day views in {cache}: {sorted(by_size)}")
+    for size in sizes:
+        cases = by_size[size]
+        e = np.array([r["error"] for r in directional_recovery(cases)])
+        w = int(size.split("x")[0])
+        assert np.median(np.abs(e)) < (0.20 if w < 96 else 0.16), (size, e)
+        assert np.sum(np.abs(e) < 0.25) >= (10 if w < 96 else 12), (size, e)
+        plain = directional_recovery(cases, phase_g=None)
+        assert np.median(np.abs(e)) < np.median(np.abs([r["error"] for r in plain])) - 0.05, size
+        const = recovery(cases, ci="none", min_bin_pixels=20)
+        assert np.median(np.abs(e)) < 0.5 * np.median(np.abs([r["error"] for r in const])), size
 
 
 def test_camera_and_world_frame_directions_give_the_same_fit(view):
