@@ -404,7 +404,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             ux[j] = (c0 + j - cx) / fx
         for j in range(th):
             uy[j] = (r0 + j - cy) / fy
-        rnorm = np.empty((th, tw))
+        rnorm = np.empty((th, tw))  # |(u, v, 1)|: ray distance = lam * rnorm
         for lr in range(th):
             for lc in range(tw):
                 rnorm[lr, lc] = math.sqrt(ux[lc] * ux[lc] + uy[lr] * uy[lr] + 1.0)
@@ -477,6 +477,8 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             cb = conic[i, 1]
             cc = conic[i, 2]
             op = opacity[i]
+            # the splat's terms in locals: LLVM cannot keep them in registers across the stores to P
+            # (no alias information), it would reload them for every pixel
             q0, q1, q2, q3, q4, q5 = prec[i, 0], prec[i, 1], prec[i, 2], prec[i, 3], prec[i, 4], prec[i, 5]
             av0, av1, av2 = avec[i, 0], avec[i, 1], avec[i, 2]
             zc = depth[i]
