@@ -94,8 +94,8 @@ def test_bad_inputs(view):
 def test_path_traced_fog_within_25_percent_in_most_views():
     # unbiased path-traced sunlit fog (HG 0.87, albedo 1, a 200 m layer), 6 streets x MOR 300 / 100
     # / 50 m at 4096 spp, per render size in the cache: measured at 48 x 24 median |error| 13.6 %,
-    # 12 of 18 within 25 % on one render and 17.9 %, 11 of 18 on a re-render (another noise
-    # realisation); at 96 x 48 12.8 %, 14 of 18 (the constant-airlight estimate_fog: 50 %, 5 of 18)
+    # 12 of 18 within 25 % on a cache from an earlier renderer version and 17.9 %, 11 of 18 on a
+    # re-render (the same expected image, other noise); at 96 x 48 12.8 %, 14 of 18 (the constant-airlight estimate_fog: 50 %, 5 of 18)
     from fogsim.estimate.validation import (
         directional_recovery,
         recovery,

@@ -428,7 +428,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                 for lc in range(tw):
                     u0 = ux[lc]
                     u1 = uy[lr]
-                    uz = (hp[5] * u0 + hp[6] * u1 + hp[7]) / math.sqrt(u0 * u0 + u1 * u1 + 1.0)
+                    uz = (hp[5] * u0 + hp[6] * u1 + hp[7]) / rnorm[lr, lc]
                     uz = min(1.0, max(-1.0, uz))
                     s_top = (top - h0) / uz if uz != 0.0 else math.inf
                     a = 0.0
