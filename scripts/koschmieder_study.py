@@ -104,34 +104,6 @@ def fit_residual_airlight(residual: np.ndarray, t: np.ndarray) -> np.ndarray:
     return (w * residual).sum(axis=(0, 1)) / np.maximum((w * w).sum(axis=(0, 1)), 1e-12)
 
 
-def emitter_lights(scene, pose=None, min_gap_m: float = 0.6) -> list:
-    """Zero-intensity point lights at the emissive primitives (lamp heads, head-, tail- and
-    traffic lights) that no scene light sits within ``min_gap_m`` of, camera frame: their heads
-    are found in the clear render and measured there (:func:`fogsim.image.night.light_heads`),
-    as ``detect_lights`` would, at the emitter's true position (the scene's lights are oracle
-    positions too)."""
-    from fogsim.image.lights import LightSource
-    from fogsim.scene import Box, Cylinder
-
-    cam = pose if pose is not None else scene.camera
-    rot, org = cam.rotation(), np.asarray(cam.position_m, np.float64)
-    known = [np.asarray(li.position_m) for li in (*scene.point_lights, *scene.spot_lights)]
-    out = []
-    for p in scene.primitives():
-        if p.material != "emissive" or max(p.emission) <= 0:
-            continue
-        if isinstance(p, Box):
-            c = 0.5 * (np.asarray(p.min_m) + np.asarray(p.max_m))
-        elif isinstance(p, Cylinder):
-            c = np.array([*p.center_xy_m, 0.5 * (p.z_min_m + p.z_max_m)])
-        else:
-            c = np.asarray(p.center_m)
-        if any(np.linalg.norm(c - q) < min_gap_m for q in known):
-            continue
-        out.append(LightSource(tuple(rot.T @ (c - org)), 0.0, name="emitter"))
-    return out
-
-
 def light_and_dense_models(v: dict, fog, t: np.ndarray, exposure: float) -> dict[str, np.ndarray]:
     """fogsim's 2.5-D models (:mod:`fogsim.image.night`) in linear HDR, each with its constant
     airlight fitted to the truth like ``asm_fitted`` (so any gain is the model's, not the fit's):
@@ -153,7 +125,7 @@ def light_and_dense_models(v: dict, fog, t: np.ndarray, exposure: float) -> dict
       emitters' heads; by day the lamps' spots are off), to check that they do not lose by day.
     The heads' threshold is :data:`HEAD_THRESHOLD_WHITE` of the clear frame's display white.
     """
-    from fogsim.image.lights import lights_from_scene
+    from fogsim.image.lights import emitter_lights, lights_from_scene
     from fogsim.image.night import (
         forward_halo_image,
         glow_image,

@@ -93,9 +93,10 @@ def test_bad_inputs(view):
 
 def test_path_traced_fog_within_25_percent_in_most_views():
     # unbiased path-traced sunlit fog (HG 0.87, albedo 1, a 200 m layer), 6 streets x MOR 300 / 100
-    # / 50 m at 4096 spp, per render size in the cache: measured at 48 x 24 median |error| 13.6 %,
-    # 12 of 18 within 25 % on a cache from an earlier renderer version and 17.9 %, 11 of 18 on a
-    # re-render (the same expected image, other noise); at 96 x 48 12.8 %, 14 of 18 (the constant-airlight estimate_fog: 50 %, 5 of 18)
+    # / 50 m at 4096 spp, per render size in the cache, with the default trim of 0.5 % of the
+    # pixels: measured at 48 x 24 median |error| 9.5 %, 14 of 18 within 25 % (one fit: 17.9 %,
+    # 11 of 18); at 96 x 48 13.0 %, 16 of 18 (one fit: 12.8 %, 14 of 18; the constant-airlight
+    # estimate_fog: 50 %, 5 of 18)
     from fogsim.estimate.validation import (
         directional_recovery,
         recovery,
@@ -114,7 +115,7 @@ def test_path_traced_fog_within_25_percent_in_most_views():
         e = np.array([r["error"] for r in directional_recovery(cases)])
         w = int(size.split("x")[0])
         assert np.median(np.abs(e)) < (0.20 if w < 96 else 0.16), (size, e)
-        assert np.sum(np.abs(e) < 0.25) >= (10 if w < 96 else 12), (size, e)
+        assert np.sum(np.abs(e) < 0.25) >= (12 if w < 96 else 15), (size, e)
         plain = directional_recovery(cases, phase_g=None)
         assert np.median(np.abs(e)) < np.median(np.abs([r["error"] for r in plain])) - 0.05, size
         const = recovery(cases, ci="none", min_bin_pixels=20)

@@ -14,6 +14,7 @@ from fogsim.cli.common import (
     json_ready,
     nonnegative_int,
     parse_intrinsics,
+    positive_float,
     parse_rgb,
 )
 from fogsim.errors import FogsimInputError
@@ -85,6 +86,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--phase-g", type=_phase_g, metavar="G",
                    help="--method directional: HG asymmetry of the fog's phase function for the "
                    "wide-angle extinction (default 0.87, fog droplets), or 'none'")
+    m.add_argument("--no-wide-angle", action="store_true",
+                   help="--method directional: no wide-angle extinction (surfaces fade with the full "
+                   "beta: fogsim's own 2-D and NIGHT fog); --phase-g still sets the lights' phase")
+    m.add_argument("--lights", metavar="L.json",
+                   help="--method directional at night: the scene's lights (fogsim lights JSON, "
+                   "candela; `fogsim image --night --lights`): their light scattered by the fog "
+                   "enters the fit (docs/estimate.md#night)")
+    m.add_argument("--white-nits", type=positive_float("--white-nits"), default=None, metavar="Y",
+                   help="with --lights: luminance (cd/m^2) of the images' linear 1.0 (default 10, "
+                   "as `fogsim image --night`)")
+    m.add_argument("--light-gain", choices=("known", "fit"), default=None,
+                   help="with --lights: intensities known (default) or right up to one fitted factor "
+                   "(detected lights)")
     m.add_argument("--weights", metavar="NPZ", help="other CNN weights (scripts/train_fog_regressor.py)")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", "--report", dest="output", metavar="OUT",
@@ -217,8 +231,7 @@ def run(args: argparse.Namespace) -> int:
                                        "image alone; drop it (or use --method fit)")
     if args.method == "directional":
         return _run_directional(args)
-    if args.phase_g is not None:
-        raise FogsimInputError("--phase-g belongs to --method directional")
+    _refuse_directional_only(args)
     rgb = read_rgb(args.image)
     dist = _distance(args, rgb.shape[:2])
     rec: dict = {"file": str(args.image)}
@@ -279,6 +292,19 @@ def _directional_options(args: argparse.Namespace) -> None:
     if args.ci == "jacobian":
         raise FogsimInputError("--ci jacobian: --method directional gives no interval (its errors are "
                                "systematic: docs/estimate.md)")
+    if args.lights is None:
+        for opt in ("white_nits", "light_gain"):
+            if getattr(args, opt) is not None:
+                raise FogsimInputError(f"--{opt.replace('_', '-')}: belongs to --lights")
+
+
+def _refuse_directional_only(args: argparse.Namespace) -> None:
+    """Refuse the options of --method directional with another method."""
+    for opt in ("phase_g", "lights", "white_nits", "light_gain"):
+        if getattr(args, opt) is not None:
+            raise FogsimInputError(f"--{opt.replace('_', '-')} belongs to --method directional")
+    if args.no_wide_angle:
+        raise FogsimInputError("--no-wide-angle belongs to --method directional")
 
 
 def _phase_g_value(args: argparse.Namespace) -> float | None:
@@ -309,9 +335,19 @@ def _run_directional(args: argparse.Namespace) -> int:
     if dist is None:
         raise FogsimInputError("--method directional needs the depth (--depth D or --disparity P)")
     dirs = ray_directions(foggy.shape[:2], k)  # camera frame: the fit does not depend on it
+    night: dict = {}
+    if args.lights:
+        from fogsim.image.lights import read_lights_json
+
+        night = {"lights": read_lights_json(args.lights), "intrinsics": k,
+                 "white_nits": 10.0 if args.white_nits is None else args.white_nits,
+                 "light_gain": args.light_gain or "known"}
+        if not night["lights"]:
+            raise FogsimInputError(f"{args.lights}: no lights in the file")
     try:
         est = estimate_fog_directional(foggy, dist, clear, dirs, pixel_angle_rad=1.0 / k.fx, phase_g=g,
-                                       rng=np.random.default_rng(args.seed))
+                                       rng=np.random.default_rng(args.seed),
+                                       wide_angle=not args.no_wide_angle, **night)
     except FogsimInputError as exc:
         raise _rename(exc, args) from None
     rec: dict = {"file": str(args.image)} | est.to_dict()
@@ -349,8 +385,11 @@ def _run_folder(args: argparse.Namespace) -> int:
         if not (args.depth_dir and args.clear_dir and args.camera):
             raise FogsimInputError("--method directional with --folder needs --depth-dir, --clear-dir "
                                    "and --camera")
-    elif args.phase_g is not None:
-        raise FogsimInputError("--phase-g belongs to --method directional")
+        if args.lights or args.no_wide_angle:
+            raise FogsimInputError("--lights / --no-wide-angle are for one image (each frame has its "
+                                   "own lights); leave them out with --folder")
+    else:
+        _refuse_directional_only(args)
     for opt in ("depth", "disparity", "clear", "sky_mask", "intrinsics"):
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')} is for one image; with --folder use "

@@ -46,6 +46,10 @@ import numpy as np
 from fogsim.errors import FogsimInputError
 from fogsim.physics.fog import CONTRAST_MOR
 
+#: Log-spaced beta grid of the fit (then a bounded search between the best node's neighbours);
+#: with lights, whose scattered light is evaluated at each beta, a coarser one.
+GRID, GRID_LIGHTS = 48, 20
+
 __all__ = ["DirectionalFogEstimate", "estimate_fog_directional", "surface_extent_rad"]
 
 
@@ -77,6 +81,13 @@ class DirectionalFogEstimate:
     weak_signal : bool
         No surface pixel used has a transmittance between 0.05 and 0.95 at the fitted beta: the
         image barely constrains the density.
+    n_lights : int
+        Lights whose scattered light the fit modelled (``lights=``; 0: none).
+    light_gain : float or None
+        The fitted factor on the lights' scattered light (``light_gain="fit"``; 1 for known
+        intensities, None without lights).
+    n_heads : int
+        Lights whose heads were found in the clear image (their pixels are left out of the fit).
     """
 
     beta_per_m: float
@@ -90,6 +101,9 @@ class DirectionalFogEstimate:
     phase_g: float | None = None
     view_airlight_rgb: tuple[float, float, float] | None = None
     weak_signal: bool = False
+    n_lights: int = 0
+    light_gain: float | None = None
+    n_heads: int = 0
 
     @property
     def airlight_rgb(self) -> tuple[float, float, float]:
@@ -114,7 +128,14 @@ class DirectionalFogEstimate:
                 "dimming_coeffs": self.dimming_coeffs.tolist(), "residual": self.residual,
                 "n_pixels": self.n_pixels, "beta_ci95": [nan, nan], "mor_ci95": [nan, nan],
                 "flags": list(self.flags), "method": "directional",
-                "space": "linear", "phase_g": self.phase_g}
+                "space": "linear", "phase_g": self.phase_g, "n_lights": self.n_lights,
+                "light_gain": self.light_gain, "n_heads": self.n_heads}
+
+
+def _light_stride(shape: tuple[int, ...]) -> int:
+    """Coarse-grid spacing of the lights' airlight for an image of ``shape``: about 24 table rays
+    across its long side, between 2 and ``NightConfig``'s 16 pixels."""
+    return int(min(16, max(2, max(shape[:2]) // 24)))
 
 
 def surface_extent_rad(distance_m: Any, pixel_angle_rad: float, jump: float | None = None) -> np.ndarray:
@@ -145,11 +166,73 @@ def surface_extent_rad(distance_m: Any, pixel_angle_rad: float, jump: float | No
     return (px + 0.5) * float(pixel_angle_rad)
 
 
+def _profile_linear(Y: np.ndarray, Jt: np.ndarray, veil: np.ndarray, y: np.ndarray,
+                    extra: np.ndarray | None) -> np.ndarray:
+    r"""Least-squares coefficients of :math:`y_c = (Y a) J_c t + (Y b_c)(1 - t) + g\,x_c` for
+    the channels c: ``a`` (k,) the dimming, ``b_c`` (k,) the airlight per channel and, with
+    ``extra`` (3, n), the factor ``g`` on it; returned as ``[a, b_0, b_1, b_2(, g)]``.
+
+    The block structure of the design (the dimming shared by the channels, the airlight one block
+    per channel) gives its normal equations from (n, k) products; they are solved with unit
+    column norms and a pseudo-inverse that drops directions below 1e-13 of the largest
+    eigenvalue (as ``lstsq`` drops a rank-deficient design's null space), in a fraction of a
+    dense ``lstsq``'s time.
+    """
+    n, k = Y.shape
+    m = 4 * k + (extra is not None)
+
+    def gram(wv: np.ndarray) -> np.ndarray:
+        return (Y * wv[:, None]).T @ Y
+
+    G = np.zeros((m, m))
+    rhs = np.zeros(m)
+    aa = gram(veil * veil)
+    for c in range(3):
+        jt = Jt[:, c]
+        G[:k, :k] += gram(jt * jt)
+        da = gram(jt * veil)
+        G[:k, k + c * k:k + (c + 1) * k] = da
+        G[k + c * k:k + (c + 1) * k, :k] = da.T
+        G[k + c * k:k + (c + 1) * k, k + c * k:k + (c + 1) * k] = aa
+        rhs[:k] += Y.T @ (jt * y[c])
+        rhs[k + c * k:k + (c + 1) * k] = Y.T @ (veil * y[c])
+        if extra is not None:
+            x = extra[c]
+            dl = Y.T @ (jt * x)
+            G[:k, -1] += dl
+            G[-1, :k] += dl
+            al = Y.T @ (veil * x)
+            G[k + c * k:k + (c + 1) * k, -1] = al
+            G[-1, k + c * k:k + (c + 1) * k] = al
+            G[-1, -1] += x @ x
+            rhs[-1] += x @ y[c]
+    d = np.sqrt(np.diag(G))
+    d[~(d > 0)] = 1.0
+    w, V = np.linalg.eigh(G / d[:, None] / d[None, :])
+    inv = np.where(w > 1e-13 * max(float(w[-1]), 1e-300), 1.0 / np.where(w > 0, w, 1.0), 0.0)
+    return (V @ (inv * (V.T @ (rhs / d)))) / d
+
+
+def _predict(Y: np.ndarray, Jt: np.ndarray, veil: np.ndarray, sol: np.ndarray,
+             extra: np.ndarray | None) -> np.ndarray:
+    """The model of :func:`_profile_linear` at its coefficients ``sol``, (3, n)."""
+    k = Y.shape[1]
+    s = Y @ sol[:k]
+    out = (Jt * s[:, None]).T + (Y @ sol[k:4 * k].reshape(3, k).T).T * veil[None, :]
+    if extra is not None:
+        out = out + sol[-1] * extra
+    return out
+
+
 def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions: Any, *,
                              pixel_angle_rad: float, phase_g: float | None = 0.87,
                              albedo: float = 1.0, beta_range_per_m: tuple[float, float] = (1e-4, 0.5),
                              max_pixels: int = 20000, rng: np.random.Generator | None = None,
-                             contrast: float = CONTRAST_MOR) -> DirectionalFogEstimate:
+                             contrast: float = CONTRAST_MOR, wide_angle: bool = True,
+                             lights: list | None = None, intrinsics: Any = None,
+                             white_nits: float = 1.0, light_gain: str = "known",
+                             head_threshold: float | None = None, head_margin_px: int = 1,
+                             trim: float = 0.005) -> DirectionalFogEstimate:
     r"""Fit :math:`\beta` (and the directional airlight and dimming) of a foggy image with its
     clear image, ray distance and world ray directions (module docstring).
 
@@ -179,6 +262,35 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         The subsample's generator (default ``default_rng(0)``).
     contrast : float
         The MOR's contrast threshold (0.05).
+    wide_angle : bool
+        Apply the wide-angle factor of ``phase_g`` (default); False: :math:`\eta = 1` with the
+        lights' phase still ``phase_g`` (fogsim's own ``NIGHT`` images, whose surfaces fade with
+        the full beta).
+    lights : list of LightSource or None
+        **At night**: the scene's lights (camera frame, candela: ``read_lights_json``,
+        ``lights_from_scene``, ``detect_lights``). Their light scattered by the fog is added to
+        the model for each beta (:func:`fogsim.image.night.lights_scattered_image`: the
+        single-scattered airlight of the lights and of their heads, HG ``phase_g`` or isotropic
+        when it is None, and the heads' small-angle halo; ``docs/estimate.md#night``), and the
+        heads' pixels (:func:`fogsim.image.night.light_heads`, in the clear image) are left out.
+    intrinsics : Intrinsics or None
+        The camera (needed with ``lights``).
+    white_nits : float
+        Luminance (cd/m^2) of the images' linear 1.0 (1: radiance in cd/m^2, a path tracer's;
+        10: ``fogsim image --night``'s 8-bit output).
+    light_gain : {"known", "fit"}
+        The lights' intensities are known (default) or right up to one common factor, fitted
+        with the airlight (detected lights, whose intensities rest on an assumed luminance).
+    head_threshold : float or None
+        Linear luminance of a head's pixels in the clear image (its linear units); None: 0.9 of
+        the display white, 1.0 for 8/16-bit images (``NightConfig.head_threshold``), for float
+        radiance that of the clear image's auto exposure
+        (:func:`fogsim.render.exposure.auto_exposure`).
+
+    trim : float
+        Fraction of the pixels (the worst-fitting ones after a first fit) left out of a second
+        fit: a trimmed least squares against outliers such as a path tracer's fireflies (0: one
+        fit).
 
     Returns
     -------
@@ -208,14 +320,45 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     lo, hi = float(beta_range_per_m[0]), float(beta_range_per_m[1])
     if not (0 < lo < hi and math.isfinite(hi)):
         raise FogsimInputError(f"beta_range_per_m={beta_range_per_m!r}: expected 0 < low < high")
+    if not (isinstance(trim, (int, float)) and 0.0 <= trim < 0.5):
+        raise FogsimInputError(f"trim={trim!r}: expected a fraction of the pixels in [0, 0.5)")
     if not (isinstance(max_pixels, (int, np.integer)) and max_pixels >= 64):
         raise FogsimInputError(f"max_pixels={max_pixels!r}: expected an int >= 64")
-    if phase_g is None:
+    if light_gain not in ("known", "fit"):
+        raise FogsimInputError(f"light_gain={light_gain!r}: expected 'known' or 'fit'")
+    if not (isinstance(white_nits, (int, float)) and math.isfinite(white_nits) and white_nits > 0):
+        raise FogsimInputError(f"white_nits={white_nits!r}: expected a luminance > 0 cd/m^2")
+    lights = list(lights) if lights else []
+    heads = None
+    if lights:
+        from fogsim.camera.intrinsics import Intrinsics
+        from fogsim.image.night import light_heads
+
+        if not isinstance(intrinsics, Intrinsics):
+            raise FogsimInputError("intrinsics: lights= needs the camera's Intrinsics (the lights' rays)")
+        if head_threshold is None:  # 0.9 of the display white: 1.0 for 8/16-bit images
+            from fogsim.render.exposure import auto_exposure
+
+            head_threshold = 0.9 if np.issubdtype(ca.dtype, np.integer) else 0.9 / auto_exposure(J)
+        if not (isinstance(head_threshold, (int, float)) and math.isfinite(head_threshold) and head_threshold > 0):
+            raise FogsimInputError(f"head_threshold={head_threshold!r}: expected a linear luminance > 0")
+        heads = light_heads(J, np.where(np.isfinite(d) & (d > 0), d, np.inf), intrinsics, lights,
+                            threshold=float(head_threshold))
+    if phase_g is None or not wide_angle:
         eta = np.ones(d.shape)
     else:
         eta = wide_angle_factor(surface_extent_rad(d, pixel_angle_rad), float(phase_g), albedo)
     sky = np.isposinf(d)
     use = ((np.isfinite(d) & (d > 0)) | sky) & ~sat_i & ~sat_j
+    if heads is not None and heads.rows.size:
+        import cv2
+
+        hm = np.zeros(d.shape, np.uint8)
+        hm[heads.rows, heads.cols] = 1
+        if head_margin_px > 0:  # a head's border pixels show part of it: not at their depth either
+            r = int(head_margin_px)
+            hm = cv2.dilate(hm, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
+        use &= hm == 0
     idx = np.flatnonzero(use.ravel())
     n_surf = int((use & ~sky).sum())
     if n_surf < 64:
@@ -230,38 +373,69 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     od = np.where(sky.ravel()[idx], np.inf, (eta * np.where(np.isfinite(d), d, 0.0)).ravel()[idx])
     n, k = Y.shape
     y = In.T.ravel()                                                    # channel-major (3n,)
+    fit_gain = bool(lights) and light_gain == "fit"
+    light_cache: dict[float, np.ndarray] = {}
 
-    def solve(beta: float) -> tuple[float, np.ndarray]:
-        t = np.exp(-beta * od)                                          # sky: 0
-        M = np.zeros((3 * n, k + 3 * k))
-        for c in range(3):
-            M[c * n:(c + 1) * n, :k] = Y * (Jn[:, c] * t)[:, None]
-            M[c * n:(c + 1) * n, k + c * k:k + (c + 1) * k] = Y * (1.0 - t)[:, None]
-        sol, *_ = np.linalg.lstsq(M, y, rcond=None)
-        r = y - M @ sol
-        return float(r @ r), sol
+    def light_term(beta: float) -> np.ndarray:
+        """The lights' scattered light at the pixels used, channel-major (3n,)."""
+        if beta not in light_cache:
+            from fogsim.image.night import lights_scattered_image
 
-    grid = np.geomspace(lo, hi, 48)
-    costs = [solve(b)[0] for b in grid]
-    j = int(np.argmin(costs))
-    a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
-    if a < b:
-        res = minimize_scalar(lambda x: solve(math.exp(x))[0], bounds=(math.log(a), math.log(b)),
-                              method="bounded", options={"xatol": 1e-4})
-        beta = float(math.exp(res.x)) if res.fun <= costs[j] else float(grid[j])
-    else:
+            dd = np.where(np.isfinite(d) & (d > 0), d, np.inf)
+            g = 0.0 if phase_g is None else float(phase_g)
+            img = lights_scattered_image(d.shape, intrinsics, dd, lights, beta, heads=heads, albedo=albedo,
+                                         g=g, white_nits=float(white_nits), stride=_light_stride(d.shape))
+            light_cache[beta] = img.reshape(-1, 3)[idx].T.ravel()
+        return light_cache[beta]
+
+    def solve(beta: float, sel: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Cost, coefficients and per-pixel squared residual of the pixels ``sel`` at beta."""
+        t = np.exp(-beta * od[sel])                                     # sky: 0
+        yy = y.reshape(3, n)[:, sel]
+        lt = light_term(beta).reshape(3, n)[:, sel] if lights else None
+        if lights and not fit_gain:
+            yy, lt = yy - lt, None
+        Ys, Jt = Y[sel], Jn[sel] * t[:, None]
+        sol = _profile_linear(Ys, Jt, 1.0 - t, yy, lt)
+        r = yy - _predict(Ys, Jt, 1.0 - t, sol, lt)
+        r2 = (r * r).sum(axis=0)
+        return float(r2.sum()), sol, r2
+
+    def fit(sel: np.ndarray) -> tuple[float, int, np.ndarray, float, np.ndarray]:
+        costs = [solve(b, sel)[0] for b in grid]
+        j = int(np.argmin(costs))
+        a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
         beta = float(grid[j])
-    cost, sol = solve(beta)
+        if a < b:
+            res = minimize_scalar(lambda x: solve(math.exp(x), sel)[0], bounds=(math.log(a), math.log(b)),
+                                  method="bounded", options={"xatol": 1e-4})
+            if res.fun <= costs[j]:
+                beta = float(math.exp(res.x))
+        cost, sol, r2 = solve(beta, sel)
+        return beta, j, sol, cost, r2
+
+    grid = np.geomspace(lo, hi, GRID_LIGHTS if lights else GRID)  # the lights' terms cost most
+    keep = np.ones(n, bool)
+    beta, j, sol, cost, r2 = fit(keep)
+    if trim > 0:  # leave out the worst-fitting pixels (outliers: fireflies, moving things) and refit
+        keep = r2 <= np.quantile(r2, 1.0 - trim)
+        beta, j, sol, cost, _ = fit(keep)
+    n_fit = int(keep.sum())
+    od_all = od
+    od = od[keep]
+    Y = Y[keep]
     surf = np.isfinite(od)
-    eta_med = float(np.median(eta.ravel()[idx][surf])) if surf.any() else 1.0
-    air = Y @ sol[k:].reshape(3, k).T                                   # (n, 3) A(omega) per pixel
+    eta_med = float(np.median(eta.ravel()[idx][np.isfinite(od_all)])) if surf.any() else 1.0
+    air = Y @ sol[k:4 * k].reshape(3, k).T                              # (n, 3) A(omega) per pixel
     w_air = 1.0 - np.exp(-beta * od)                                    # where the fog shows it
     t_surf = np.exp(-beta * od[surf])
     return DirectionalFogEstimate(
         beta_per_m=beta, mor_m=-math.log(contrast) / beta, wide_angle_beta_per_m=beta * eta_med,
-        airlight_coeffs=sol[k:].reshape(3, k).T.copy(), dimming_coeffs=sol[:k].copy(),
-        residual=math.sqrt(cost / (3 * n)), n_pixels=int(n),
+        airlight_coeffs=sol[k:4 * k].reshape(3, k).T.copy(), dimming_coeffs=sol[:k].copy(),
+        residual=math.sqrt(cost / (3 * n_fit)), n_pixels=n_fit,
         at_bound=bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3),
         phase_g=None if phase_g is None else float(phase_g),
         view_airlight_rgb=tuple(float(v) for v in (w_air @ air) / max(float(w_air.sum()), 1e-300)),
-        weak_signal=not bool(((t_surf > 0.05) & (t_surf < 0.95)).any()))
+        weak_signal=not bool(((t_surf > 0.05) & (t_surf < 0.95)).any()), n_lights=len(lights),
+        light_gain=(float(sol[-1]) if fit_gain else 1.0) if lights else None,
+        n_heads=0 if heads is None else int((heads.irradiance > 0).any(axis=1).sum()))

@@ -105,7 +105,8 @@ def render_cache_cases(folder: str | Path = RENDER_CACHE, lighting: str = "day")
         yield {"name": f"render{s}/{lighting}/{size}", "config": f"path-traced {lighting}",
                "scene": int(s), "beta": math.log(20.0) / float(mor), "foggy": fz["radiance"],
                "clear": c["radiance"], "distance_m": c["distance_m"], "space": "linear",
-               "camera": lambda s=int(s), size=size: _render_camera(s, size)}
+               "camera": lambda s=int(s), size=size: _render_camera(s, size),
+               "lights": (lambda s=int(s), size=size: _render_lights(s, size)) if lighting == "night" else None}
 
 
 def _render_camera(scene: int, size: str) -> tuple[np.ndarray, float]:
@@ -117,6 +118,17 @@ def _render_camera(scene: int, size: str) -> tuple[np.ndarray, float]:
     k = default_intrinsics(w, h)
     dirs, _ = generate_street_scene(scene).camera.pixel_rays(k, w, h)
     return dirs, 1.0 / k.fx
+
+
+def _render_lights(scene: int, size: str) -> tuple[list, Any]:
+    """The lights of a night render-cache view (the street's lamps and headlights, and its
+    emitters for the heads: :func:`fogsim.image.lights.emitter_lights`) and its intrinsics."""
+    from fogsim.image.lights import emitter_lights, lights_from_scene
+    from fogsim.scene import default_intrinsics, generate_street_scene
+
+    w, h = (int(v) for v in size.split("x"))
+    st = generate_street_scene(scene)
+    return lights_from_scene(st, st.camera) + emitter_lights(st, st.camera), default_intrinsics(w, h)
 
 
 def recovery(cases: Iterable[dict], *, with_clear: bool = True, **kw: Any) -> list[dict]:
@@ -143,16 +155,22 @@ def recovery(cases: Iterable[dict], *, with_clear: bool = True, **kw: Any) -> li
     return rows
 
 
-def directional_recovery(cases: Iterable[dict], **kw: Any) -> list[dict]:
+def directional_recovery(cases: Iterable[dict], *, use_lights: bool = True, **kw: Any) -> list[dict]:
     """:func:`~fogsim.estimate.directional.estimate_fog_directional` of each render-cache case
-    (linear, with the clear image and the camera): rows as :func:`recovery` (no interval)."""
+    (linear, with the clear image and the camera; at night with the scene's lights unless
+    ``use_lights`` is False): rows as :func:`recovery` (no interval)."""
     from fogsim.estimate.directional import estimate_fog_directional
 
     rows = []
     for c in cases:
         t0 = time.perf_counter()
         dirs, pix = c["camera"]()
-        e = estimate_fog_directional(c["foggy"], c["distance_m"], c["clear"], dirs, pixel_angle_rad=pix, **kw)
+        lk = {}
+        if use_lights and c.get("lights") is not None:
+            lights, k = c["lights"]()
+            lk = {"lights": lights, "intrinsics": k}
+        e = estimate_fog_directional(c["foggy"], c["distance_m"], c["clear"], dirs, pixel_angle_rad=pix,
+                                     **lk, **kw)
         rows.append({k: c[k] for k in ("name", "config", "scene", "beta", "space")} |
                     {"estimate": e.beta_per_m, "error": e.beta_per_m / c["beta"] - 1.0, "covered": False,
                      "at_bound": e.at_bound, "s": time.perf_counter() - t0})
@@ -226,9 +244,11 @@ def main(argv: list[str] | None = None) -> int:
                 for k, v in summarize(pt).items():
                     print(f"  {k}: {v}")
                 if with_clear:
-                    for g in (0.87, None):
-                        dr = directional_recovery(render_cache_cases(a.cache, light), phase_g=g)
-                        print(_table(f"Path-traced ({light}), estimate_fog_directional, phase_g={g}", dr))
+                    runs = [(g, True) for g in (0.87, None)] + ([(0.87, False)] if light == "night" else [])
+                    for g, lit in runs:
+                        dr = directional_recovery(render_cache_cases(a.cache, light), phase_g=g, use_lights=lit)
+                        tag_l = "" if light == "day" else (", with the lights" if lit else ", without the lights")
+                        print(_table(f"Path-traced ({light}), estimate_fog_directional, phase_g={g}{tag_l}", dr))
                         for k, v in summarize(dr).items():
                             print(f"  {k}: {v}")
         print()

@@ -252,6 +252,36 @@ def lights_from_scene(scene: Any, pose: Any = None) -> list[LightSource]:
     return out
 
 
+def emitter_lights(scene: Any, pose: Any = None, min_gap_m: float = 0.6) -> list[LightSource]:
+    """Zero-intensity point lights at a :class:`fogsim.scene.StreetScene`'s emissive primitives
+    (lamp heads, head-, tail- and traffic lights) that no scene light sits within ``min_gap_m``
+    of, camera frame of ``pose`` (default the scene's camera).
+
+    They carry no light of their own: with them, :func:`fogsim.image.night.light_heads` finds
+    those emitters' heads in the clear image and measures what they emit there, as
+    :func:`fogsim.image.light_detection.detect_lights` would, at the emitter's true position.
+    """
+    from fogsim.scene import Box, Cylinder
+
+    cam = pose if pose is not None else scene.camera
+    rot, org = cam.rotation(), np.asarray(cam.position_m, np.float64)
+    known = [np.asarray(li.position_m) for li in (*scene.point_lights, *scene.spot_lights)]
+    out = []
+    for p in scene.primitives():
+        if p.material != "emissive" or max(p.emission) <= 0:
+            continue
+        if isinstance(p, Box):
+            c = 0.5 * (np.asarray(p.min_m) + np.asarray(p.max_m))
+        elif isinstance(p, Cylinder):
+            c = np.array([*p.center_xy_m, 0.5 * (p.z_min_m + p.z_max_m)])
+        else:
+            c = np.asarray(p.center_m)
+        if any(np.linalg.norm(c - q) < min_gap_m for q in known):
+            continue
+        out.append(LightSource(tuple(rot.T @ (c - org)), 0.0, name="emitter"))
+    return out
+
+
 def pack_lights(lights: list[LightSource]) -> dict[str, np.ndarray]:
     """Arrays of the lights for the kernels: position (K, 3), rgb (K, 3), axis (K, 3),
     cos_outer, cos_inner (K,)."""
@@ -271,5 +301,5 @@ def pack_lights(lights: list[LightSource]) -> dict[str, np.ndarray]:
     return {"pos": pos, "rgb": rgb, "axis": axis, "cos_outer": co, "cos_inner": ci}
 
 
-__all__ = ["KINDS", "LightSource", "lights_from_dicts", "lights_from_scene", "pack_lights",
+__all__ = ["KINDS", "LightSource", "emitter_lights", "lights_from_dicts", "lights_from_scene", "pack_lights",
            "read_lights_json", "write_lights_json"]

@@ -886,6 +886,76 @@ def multiple_scattering_blur(linear: np.ndarray, optical_depth: np.ndarray, f_px
     return out
 
 
+def lights_scattered_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.ndarray,
+                           lights: list[LightSource], beta: float, *, heads: LightHeads | None = None,
+                           albedo: float = 1.0, g: float = 0.0, halo_g: float | None = None,
+                           white_nits: float = 1.0, stride: int = 16, head_sources: bool = True,
+                           halo: bool = True, halo_cut_rad: float | None = 0.5, glow: bool = False,
+                           out: np.ndarray | None = None) -> np.ndarray:
+    r"""The lights' light scattered by the fog toward the camera, in the image's linear units:
+
+    .. math:: \frac{1}{Y_w}\Big(\sum_k L_{a,k} + \sum_k G_k\Big) + \sum_k E_k\,K(\theta_k; \beta d_k)
+
+    the single-scattered airlight of the lights and, with ``heads``, of their heads as isotropic
+    point lights (:func:`light_airlight_image` of :func:`lights_with_heads`), the optional APSF
+    glow (:func:`glow_image`), both divided by :math:`Y_w` = ``white_nits``, and the heads'
+    small-angle multiple-scattering halo (:func:`forward_halo_image`). The light terms of
+    :func:`apply_night` (the ``NIGHT`` model) and of the night fit of
+    :func:`fogsim.estimate.estimate_fog_directional` (``lights=``): one implementation.
+
+    Parameters
+    ----------
+    shape : (H, W)
+    intrinsics : Intrinsics
+    distance_m : ndarray (H, W)
+        Ray length per pixel (m; ``inf`` sky).
+    lights : list of LightSource
+        Camera frame, candela.
+    beta : float
+        Extinction (1/m).
+    heads : LightHeads or None
+        The lights' heads in the clear image (:func:`light_heads`); None: no head terms.
+    albedo, g : float
+        Single-scattering albedo; HG asymmetry of the airlight's phase (0: isotropic).
+    halo_g : float or None
+        HG asymmetry of the halo (default ``g``); no halo when it is <= 0.
+    white_nits : float
+        Luminance (cd/m^2) of the image's linear 1.0.
+    stride : int
+        Coarse-grid spacing of :func:`light_airlight_image`.
+    head_sources, halo, glow : bool
+        Which terms: the heads' emission, their halo, the lights' APSF glow.
+    halo_cut_rad : float or None
+        The halo's small-angle cut.
+    out : ndarray (H, W, 3), optional
+        Added to in place and returned.
+
+    Returns
+    -------
+    ndarray (H, W, 3) float64
+    """
+    h, w = int(shape[0]), int(shape[1])
+    if out is None:
+        out = np.zeros((h, w, 3))
+    if not lights or not beta > 0:
+        return out
+    hg = float(g if halo_g is None else halo_g)
+    air = lights_with_heads(heads, lights, nits_per_unit=white_nits) if (
+        heads is not None and head_sources and heads.rows.size) else lights
+    extra = light_airlight_image((h, w), intrinsics, distance_m, air, beta, albedo=albedo, g=g, stride=stride)
+    if glow:
+        glow_image((h, w), intrinsics, distance_m, lights, beta, albedo=albedo, q=min(max(hg, 0.0), 0.99),
+                   out=extra)
+    extra *= 1.0 / float(white_nits)
+    out += extra
+    if halo and heads is not None and heads.rows.size and hg > 0:
+        forward_halo_image((h, w), intrinsics, np.array([li.position_m for li in lights], np.float64),
+                           heads.irradiance, beta, g=min(hg, 0.99), albedo=albedo, cut_rad=halo_cut_rad,
+                           downsample=max(1, min(8, min(h, w) // 128)), out=out)
+    return out
+
+
+
 def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist: np.ndarray,
                 intrinsics: Intrinsics | None, fog: Any, night: NightConfig,
                 lights: list[LightSource]) -> tuple[np.ndarray, dict]:
@@ -919,8 +989,7 @@ def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist:
     if s != 1.0:
         lin *= s
     g = fog.hg_g if night.phase == "hg" else 0.0
-    air_lights = lights
-    halo = False
+    heads = None
     if lights and (night.light_heads or night.multiple_scattering):
         from fogsim.physics.color import srgb_uint8_to_linear_lut
 
@@ -931,20 +1000,10 @@ def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist:
         if night.light_heads and heads.rows.size:
             shown = srgb_uint8_to_linear_lut()[img[heads.rows, heads.cols]]
             light_heads_direct(heads, t, beta, displayed=shown, ambient_scale=s, out=lin)
-            air_lights = lights_with_heads(heads, lights, nits_per_unit=night.white_nits)
-        halo = night.multiple_scattering and fog.hg_g > 0 and heads.rows.size > 0
-    extra = light_airlight_image(img.shape[:2], intrinsics, dist, air_lights, beta, albedo=fog.albedo,
-                                 g=g, stride=night.stride)
-    if night.glow:
-        glow_image(img.shape[:2], intrinsics, dist, lights, beta, albedo=fog.albedo,
-                   q=min(max(fog.hg_g, 0.0), 0.99), out=extra)
-    extra *= 1.0 / night.white_nits
-    lin += extra
-    if halo:  # the heads' small-angle halo, added in place
-        forward_halo_image(img.shape[:2], intrinsics, np.array([li.position_m for li in lights], np.float64),
-                           heads.irradiance, beta, g=min(fog.hg_g, 0.99), albedo=fog.albedo,
-                           cut_rad=night.halo_cut_rad, downsample=max(1, min(8, min(img.shape[:2]) // 128)),
-                           out=lin)
+    lights_scattered_image(img.shape[:2], intrinsics, dist, lights, beta, heads=heads, albedo=fog.albedo,
+                           g=g, halo_g=fog.hg_g, white_nits=night.white_nits, stride=night.stride,
+                           head_sources=night.light_heads, halo=night.multiple_scattering,
+                           halo_cut_rad=night.halo_cut_rad, glow=night.glow, out=lin)
     if night.blur:
         with np.errstate(invalid="ignore"):
             tau = beta * dist
@@ -961,5 +1020,5 @@ def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist:
 
 __all__ = ["BLUR_LEVELS_T", "D_NODES", "LightHeads", "NightConfig", "apply_night",
            "forward_halo_image", "glow_image", "head_light_sources", "light_airlight_image",
-           "light_heads", "light_heads_direct", "lights_with_heads", "multiple_scattering_blur",
-           "normals_from_depth", "pixel_solid_angles", "surface_attenuation"]
+           "light_heads", "light_heads_direct", "lights_scattered_image", "lights_with_heads",
+           "multiple_scattering_blur", "normals_from_depth", "pixel_solid_angles", "surface_attenuation"]
