@@ -22,11 +22,20 @@ for the dimming, shared by the channels), :math:`\eta_p` the wide-angle factor
 around the pixel -- its distance to the nearest depth edge (:func:`surface_extent_rad`) -- for a
 phase function HG ``phase_g``. For each :math:`\beta` the coefficients are linear (variable
 projection: solved by least squares); :math:`\beta` minimises the residual on a log grid,
-refined by a bounded scalar search. Sky pixels (infinite distance) give :math:`I = A(\omega)`.
+refined by a bounded scalar search, then once more without the worst-fitting ``trim`` of the
+pixels (outliers). Sky pixels (infinite distance) give :math:`I = A(\omega)`.
 
-Measured on the path-traced render cache (6 streets x MOR 300 / 100 / 50 m, 48 x 24, HG 0.87,
-sunlit 200 m layer): median :math:`|\beta/\beta_{true} - 1|` 13.5 %, 12 of 18 within 25 %
-(constant-airlight ``estimate_fog``: 50 %, 5 of 18); without the wide-angle factor 23.8 %.
+**At night** (``lights=``) the lights' light scattered by the fog,
+:math:`g\,L_c(p; \beta)` (:func:`fogsim.image.night.lights_scattered_image`: the ``NIGHT``
+model's single-scattered airlight of the lights and their heads, and the heads' small-angle
+halo), joins the model for each :math:`\beta`, with :math:`g = 1` (known intensities) or
+fitted; the heads' pixels are left out.
+
+Measured on the path-traced render cache (6 streets x MOR 300 / 100 / 50 m, HG 0.87, 4096 spp,
+``docs/estimate.md#path-traced-fog``): by day (sunlit 200 m layer) median
+:math:`|\beta/\beta_{true} - 1|` 13.0 %, 16 of 18 within 25 % at 96 x 48 (constant-airlight
+``estimate_fog``: 50 %, 5 of 18); at night with the scene's lamps and headlights 11.7 %, 17 of 18
+(without the lights 31.6 %, 8 of 18).
 
 References
 ----------
