@@ -45,8 +45,8 @@ def test_recovers_fogsims_own_night_fog_and_needs_the_lights(night_street):
     # recovers beta; without them the lamps' glow is read as fog (or its absence)
     cam, k, lights = night_street
     with_l, without = [], []
-    for mor in (40.0, 100.0, 300.0):
-        foggy = _night_foggy(cam, k, lights, mor)
+    for mor in (40.0, 50.0, 100.0, 300.0):  # at 45-50 m a grid's node next to the truth costs more
+        foggy = _night_foggy(cam, k, lights, mor)  # than a wrong minimum: each bracket is searched
         beta = math.log(20.0) / mor
         e = _fit(cam, k, foggy, lights=lights, intrinsics=k, white_nits=10.0)
         assert e.n_lights == len(lights) and e.n_heads > 0 and e.light_gain == 1.0
@@ -138,3 +138,41 @@ def test_path_traced_night_views_with_the_lights():
         assert np.median(np.abs(lit)) < (0.16 if wide else 0.25), (size, lit)
         assert (np.abs(lit) < 0.25).mean() >= (0.85 if wide else 0.6), (size, lit)
         assert np.median(np.abs(dark)) > 2 * np.median(np.abs(lit)), (size, lit, dark)
+
+
+def test_night_folder_with_a_lights_folder(night_street, tmp_path, capsys):
+    # a folder of night frames, each with its lights JSON; a frame whose lights file is missing
+    # is a failed row, not a fatal error; [] is a frame without lights
+    from fogsim.estimate.batch import estimate_folder
+    from fogsim.io.images import write_image
+
+    cam, k, lights = night_street
+    for sub in ("foggy", "clear", "depth", "lights"):
+        (tmp_path / sub).mkdir()
+    for name, mor in (("a_mor_50", 50.0), ("b_mor_150", 150.0), ("c_mor_80", 80.0)):
+        write_image(tmp_path / "foggy" / f"{name}.png", _night_foggy(cam, k, lights, mor))
+        write_image(tmp_path / "clear" / f"{name}.png", cam.rgb_srgb)
+        np.save(tmp_path / "depth" / f"{name}.npy", cam.distance_m)
+    write_lights_json(tmp_path / "lights" / "a_mor_50.json", lights)
+    write_lights_json(tmp_path / "lights" / "b_mor_150.json", lights)
+    (tmp_path / "cam.json").write_text(json.dumps({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}))
+    kw = dict(clear_dir=tmp_path / "clear", camera=tmp_path / "cam.json", depth_kind="distance",
+              truth="filenames", method="directional", progress=False, fade=False, wide_angle=False)
+    rows = estimate_folder(tmp_path / "foggy", tmp_path / "depth", lights_dir=tmp_path / "lights", **kw)
+    by = {r["file"]: r for r in rows}
+    assert abs(by["a_mor_50.png"]["mor_error"]) < 0.05 and abs(by["b_mor_150.png"]["mor_error"]) < 0.05
+    assert "no lights file" in by["c_mor_80.png"]["error"] and by["c_mor_80.png"]["mor_m"] == ""
+    (tmp_path / "lights" / "c_mor_80.json").write_text("[]")  # no lights: the day fit
+    rows = estimate_folder(tmp_path / "foggy", tmp_path / "depth", lights_dir=tmp_path / "lights", **kw)
+    assert {r["file"]: r["error"] for r in rows}["c_mor_80.png"] == ""
+    # the CLI
+    rep = tmp_path / "r.csv"
+    assert main(["estimate", "--folder", str(tmp_path / "foggy"), "--depth-dir", str(tmp_path / "depth"),
+                 "--clear-dir", str(tmp_path / "clear"), "--camera", str(tmp_path / "cam.json"),
+                 "--depth-kind", "distance", "--method", "directional", "--no-wide-angle",
+                 "--lights-dir", str(tmp_path / "lights"), "--truth", "filenames", "--no-progress",
+                 "--no-fade", "-o", str(rep)]) == 0
+    assert "3 images, 3 estimated" in capsys.readouterr().out
+    with pytest.raises(FogsimInputError, match="lights-dir"):
+        estimate_folder(tmp_path / "foggy", tmp_path / "depth", lights_dir=tmp_path / "lights",
+                        clear_dir=tmp_path / "clear", depth_kind="distance", progress=False)

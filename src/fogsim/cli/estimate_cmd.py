@@ -61,6 +61,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--depth-suffix", default="", metavar="S", help="depth file name suffix, "
                    "e.g. _depth")
     f.add_argument("--clear-dir", metavar="DIR", help="clear images with the same relative names")
+    f.add_argument("--lights-dir", metavar="DIR", help="--method directional at night: each image's "
+                   "lights JSON with the same relative name (<name>.json; [] for none)")
     f.add_argument("--truth", metavar="T", help="true MOR: a fogsim manifest.jsonl, a CSV/JSON "
                    "table (file + mor_m or beta), or 'filenames' (mor_150, beta_0.01 in the names)")
     f.add_argument("--plot", metavar="PNG", help="plot of estimated vs true MOR (needs --truth)")
@@ -292,15 +294,15 @@ def _directional_options(args: argparse.Namespace) -> None:
     if args.ci == "jacobian":
         raise FogsimInputError("--ci jacobian: --method directional gives no interval (its errors are "
                                "systematic: docs/estimate.md)")
-    if args.lights is None:
+    if args.lights is None and getattr(args, "lights_dir", None) is None:
         for opt in ("white_nits", "light_gain"):
             if getattr(args, opt) is not None:
-                raise FogsimInputError(f"--{opt.replace('_', '-')}: belongs to --lights")
+                raise FogsimInputError(f"--{opt.replace('_', '-')}: belongs to --lights (or --lights-dir)")
 
 
 def _refuse_directional_only(args: argparse.Namespace) -> None:
     """Refuse the options of --method directional with another method."""
-    for opt in ("phase_g", "lights", "white_nits", "light_gain"):
+    for opt in ("phase_g", "lights", "lights_dir", "white_nits", "light_gain"):
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')} belongs to --method directional")
     if args.no_wide_angle:
@@ -335,6 +337,8 @@ def _run_directional(args: argparse.Namespace) -> int:
     if dist is None:
         raise FogsimInputError("--method directional needs the depth (--depth D or --disparity P)")
     dirs = ray_directions(foggy.shape[:2], k)  # camera frame: the fit does not depend on it
+    if args.lights_dir:
+        raise FogsimInputError("--lights-dir is for --folder; one image takes --lights L.json")
     night: dict = {}
     if args.lights:
         from fogsim.image.lights import read_lights_json
@@ -342,8 +346,6 @@ def _run_directional(args: argparse.Namespace) -> int:
         night = {"lights": read_lights_json(args.lights), "intrinsics": k,
                  "white_nits": 10.0 if args.white_nits is None else args.white_nits,
                  "light_gain": args.light_gain or "known"}
-        if not night["lights"]:
-            raise FogsimInputError(f"{args.lights}: no lights in the file")
     try:
         est = estimate_fog_directional(foggy, dist, clear, dirs, pixel_angle_rad=1.0 / k.fx, phase_g=g,
                                        rng=np.random.default_rng(args.seed),
@@ -385,9 +387,9 @@ def _run_folder(args: argparse.Namespace) -> int:
         if not (args.depth_dir and args.clear_dir and args.camera):
             raise FogsimInputError("--method directional with --folder needs --depth-dir, --clear-dir "
                                    "and --camera")
-        if args.lights or args.no_wide_angle:
-            raise FogsimInputError("--lights / --no-wide-angle are for one image (each frame has its "
-                                   "own lights); leave them out with --folder")
+        if args.lights:
+            raise FogsimInputError("--lights L.json is for one image (each frame has its own lights): "
+                                   "with --folder use --lights-dir DIR")
     else:
         _refuse_directional_only(args)
     for opt in ("depth", "disparity", "clear", "sky_mask", "intrinsics"):
@@ -407,7 +409,11 @@ def _run_folder(args: argparse.Namespace) -> int:
                            report=args.output, plot=args.plot, fade=not args.no_fade, ci=args.ci,
                            n_boot=200 if args.n_boot is None else args.n_boot, seed=args.seed,
                            progress=not args.no_progress, method=args.method,
-                           cnn_weights=args.weights, phase_g=_phase_g_value(args))
+                           cnn_weights=args.weights, phase_g=_phase_g_value(args),
+                           lights_dir=args.lights_dir,
+                           white_nits=10.0 if args.white_nits is None else args.white_nits,
+                           light_gain=args.light_gain or "known",
+                           **({"wide_angle": False} if args.no_wide_angle else {}))
     failed = [r for r in rows if r["error"]]
     if args.json == "-":
         print(json.dumps([{k: _clean(v) for k, v in r.items()} for r in rows], indent=1))

@@ -182,15 +182,19 @@ def rgb3(a: np.ndarray) -> np.ndarray:
 
 
 def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: Any,
-                     phase_g: float | None, rng: np.random.Generator) -> dict:
+                     phase_g: float | None, rng: np.random.Generator, **night: Any) -> dict:
     """One report row of :func:`~fogsim.estimate.directional.estimate_fog_directional` (images at
-    their own bit depth, decoded to linear light by the fit)."""
+    their own bit depth, decoded to linear light by the fit; ``night``: its ``lights=`` options)."""
     from fogsim.camera.geometry import ray_directions
     from fogsim.estimate.directional import estimate_fog_directional
 
     foggy = rgb3(image)
+    kw = {"wide_angle": night.get("wide_angle", True)}
+    if night.get("lights"):
+        kw.update(lights=night["lights"], intrinsics=k, white_nits=night["white_nits"],
+                  light_gain=night["light_gain"])
     e = estimate_fog_directional(foggy, dist, rgb3(clear), ray_directions(foggy.shape[:2], k),
-                                 pixel_angle_rad=1.0 / k.fx, phase_g=phase_g, rng=rng)
+                                 pixel_angle_rad=1.0 / k.fx, phase_g=phase_g, rng=rng, **kw)
     a = e.airlight_rgb
     return {"mor_m": e.mor_m, "beta_per_m": e.beta_per_m, "airlight_r": a[0], "airlight_g": a[1],
             "airlight_b": a[2], "space": "linear", "method": "directional", "n_pixels": e.n_pixels,
@@ -218,7 +222,9 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                     fade: bool = True, ci: str = "bootstrap", n_boot: int = 200, seed: int = 0,
                     progress: bool = True, on_row: Callable[[dict], None] | None = None,
                     method: str = "fit", cnn_weights: str | Path | None = None,
-                    phase_g: float | None = 0.87, **fit_kw: Any) -> list[dict]:
+                    phase_g: float | None = 0.87, lights_dir: str | Path | None = None,
+                    white_nits: float = 10.0, light_gain: str = "known", wide_angle: bool = True,
+                    **fit_kw: Any) -> list[dict]:
     """Estimate the fog of every image in a folder; optionally write a report and a plot.
 
     Parameters
@@ -256,6 +262,15 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
         Other weights for ``method="cnn"`` (default: the shipped ones).
     phase_g : float or None
         ``method="directional"``: the HG asymmetry of its wide-angle factor (None: none).
+    lights_dir : path, optional
+        ``method="directional"`` at night: each image's lights JSON with the same relative stem
+        (``<stem>.json``, :func:`fogsim.image.lights.read_lights_json`; ``[]`` for a frame
+        without lights); a frame without its file is a failed row. ``docs/estimate.md#night``.
+    white_nits, light_gain :
+        With ``lights_dir``: the luminance of the images' linear 1.0 (10: ``fogsim image
+        --night``'s 8-bit output) and ``"known"`` / ``"fit"`` intensities.
+    wide_angle : bool
+        ``method="directional"``: its wide-angle factor (False for fogsim's own 2-D and NIGHT fog).
 
     Returns
     -------
@@ -289,6 +304,12 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     if method == "directional" and (depth is None or clear is None or k is None):
         raise FogsimInputError("method='directional' needs the depth and clear-image folders and the "
                                "camera (--depth-dir, --clear-dir, --camera)")
+    lights = Path(lights_dir) if lights_dir is not None else None
+    if lights is not None:
+        if method != "directional":
+            raise FogsimInputError("--lights-dir belongs to --method directional")
+        if not lights.is_dir():
+            raise FogsimInputError(f"{lights}: lights folder not found")
     if method == "cnn" and (depth is not None or clear is not None):
         raise FogsimInputError("method='cnn' estimates from the image alone: drop the depth / "
                                "clear-image folders")
@@ -356,7 +377,18 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                         raise FogsimInputError(f"{img}: no clear image {stem}.* in {clear}")
                     cl = read_image_raw(cpath, "clear image")
                 if method == "directional":
-                    row.update(_directional_row(raw, cl, dist, k, phase_g, np.random.default_rng([seed, i])))
+                    night: dict[str, Any] = {}
+                    if lights is not None:
+                        from fogsim.image.lights import read_lights_json
+
+                        lpath = _find(lights, stem, (".json",))
+                        if lpath is None:
+                            raise FogsimInputError(f"{img}: no lights file {stem}.json in {lights}")
+                        night = {"lights": read_lights_json(lpath), "white_nits": white_nits,
+                                 "light_gain": light_gain}
+                    night["wide_angle"] = wide_angle
+                    row.update(_directional_row(raw, cl, dist, k, phase_g, np.random.default_rng([seed, i]),
+                                                **night))
                     est = None
                 else:
                     est = estimate_fog(rgb, dist, clear=cl, space=space, ci=ci, n_boot=n_boot,

@@ -58,6 +58,8 @@ from fogsim.physics.fog import CONTRAST_MOR
 #: Log-spaced beta grid of the fit (then a bounded search between the best node's neighbours);
 #: with lights, whose scattered light is evaluated at each beta, a coarser one.
 GRID, GRID_LIGHTS = 48, 20
+#: Local minima of the grid's cost searched between their neighbours (the lowest ones).
+BRACKETS = 3
 
 __all__ = ["DirectionalFogEstimate", "estimate_fog_directional", "surface_extent_rad"]
 
@@ -411,17 +413,22 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         return float(r2.sum()), sol, r2
 
     def fit(sel: np.ndarray) -> tuple[float, int, np.ndarray, float, np.ndarray]:
-        costs = [solve(b, sel)[0] for b in grid]
-        j = int(np.argmin(costs))
-        a, b = grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)]
-        beta = float(grid[j])
-        if a < b:
+        """The grid, then a bounded search around each of its BRACKETS lowest local minima (a
+        known light term makes the cost narrow around the truth: between two nodes it can be
+        lower than at either)."""
+        costs = np.array([solve(b, sel)[0] for b in grid])
+        m = grid.size
+        local = [i for i in range(m) if (i == 0 or costs[i] <= costs[i - 1]) and
+                 (i == m - 1 or costs[i] <= costs[i + 1])]
+        best_beta, best_cost, j = float(grid[int(np.argmin(costs))]), float(costs.min()), int(np.argmin(costs))
+        for i in sorted(local, key=lambda i: costs[i])[:BRACKETS]:
+            a, b = grid[max(i - 1, 0)], grid[min(i + 1, m - 1)]
             res = minimize_scalar(lambda x: solve(math.exp(x), sel)[0], bounds=(math.log(a), math.log(b)),
                                   method="bounded", options={"xatol": 1e-4})
-            if res.fun <= costs[j]:
-                beta = float(math.exp(res.x))
-        cost, sol, r2 = solve(beta, sel)
-        return beta, j, sol, cost, r2
+            if res.fun < best_cost:
+                best_beta, best_cost, j = float(math.exp(res.x)), float(res.fun), i
+        cost, sol, r2 = solve(best_beta, sel)
+        return best_beta, j, sol, cost, r2
 
     grid = np.geomspace(lo, hi, GRID_LIGHTS if lights else GRID)  # the lights' terms cost most
     keep = np.ones(n, bool)
