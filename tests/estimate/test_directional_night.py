@@ -80,6 +80,8 @@ def test_night_options_are_checked(night_street):
         _fit(cam, k, foggy, lights=lights, intrinsics=k, light_gain="free")
     with pytest.raises(FogsimInputError, match="white_nits"):
         _fit(cam, k, foggy, lights=lights, intrinsics=k, white_nits=0.0)
+    with pytest.raises(FogsimInputError, match="head_margin_px"):
+        _fit(cam, k, foggy, lights=lights, intrinsics=k, head_margin_px=-1)
     with pytest.raises(FogsimInputError, match="head_threshold"):
         _fit(cam, k, foggy, lights=lights, intrinsics=k, head_threshold=-1.0)
 

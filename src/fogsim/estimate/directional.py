@@ -297,7 +297,9 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         the display white, 1.0 for 8/16-bit images (``NightConfig.head_threshold``), for float
         radiance that of the clear image's auto exposure
         (:func:`fogsim.render.exposure.auto_exposure`).
-
+    head_margin_px : int
+        With ``lights``: the pixels within this many pixels of a head are left out as well (a
+        head's border pixels show part of it; 0: only the heads' own pixels).
     trim : float
         Fraction of the pixels (the worst-fitting ones after a first fit) left out of a second
         fit: a trimmed least squares against outliers such as a path tracer's fireflies (0: one
@@ -335,6 +337,8 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         raise FogsimInputError(f"trim={trim!r}: expected a fraction of the pixels in [0, 0.5)")
     if not (isinstance(max_pixels, (int, np.integer)) and max_pixels >= 64):
         raise FogsimInputError(f"max_pixels={max_pixels!r}: expected an int >= 64")
+    if not (isinstance(head_margin_px, (int, np.integer)) and 0 <= head_margin_px <= 16):
+        raise FogsimInputError(f"head_margin_px={head_margin_px!r}: expected an int in [0, 16]")
     if light_gain not in ("known", "fit"):
         raise FogsimInputError(f"light_gain={light_gain!r}: expected 'known' or 'fit'")
     if not (isinstance(white_nits, (int, float)) and math.isfinite(white_nits) and white_nits > 0):
