@@ -21,6 +21,11 @@ def test_night_model_lights_the_fog_beyond_the_plain_veil(tmp_path):
     secs, rows = night_part(tmp_path, seed=0, width=128, height=64, path_traced=False, log=lambda s: None)
     sec, cam_sec = secs
     assert sec.numbers["lights"] > 0
+    # the density read back from the night image: the fit with the lights finds the demo's MOR
+    mor = sec.numbers["mor_m"]
+    assert abs(sec.numbers["mor_estimated_with_lights_m"] / mor - 1) < 0.1
+    assert abs(sec.numbers["mor_estimated_with_lights_m"] / mor - 1) < abs(
+        sec.numbers["mor_estimated_without_lights_m"] / mor - 1)
     # the camera part: the same frame through the ideal, automotive and phone cameras
     assert len(cam_sec.images) == 3 and len(rows[1][0]) == 3
     ideal, auto = (read_rgb(tmp_path / f"night/camera_{n}.png").astype(np.float64)

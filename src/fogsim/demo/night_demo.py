@@ -76,6 +76,20 @@ def night_part(out: Path, *, seed: int = 0, width: int = 512, height: int = 256,
         "constant-airlight model in every cell: +5.9 dB mu-PSNR, +10.9 dB HDR PSNR.",
         numbers={"lights": len(lights), "mor_m": float(mor_m), "exposure": round(exposure, 6),
                  "night_model_s": round(night_s, 3)})
+    # the density read back from the night image: with the lights in the fit, and without
+    from fogsim.camera.geometry import ray_directions
+    from fogsim.estimate.directional import estimate_fog_directional
+
+    dirs = ray_directions(cam.distance_m.shape, k)
+    est = {name: estimate_fog_directional(night.foggy, cam.distance_m, cam.rgb_srgb, dirs,
+                                          pixel_angle_rad=1.0 / k.fx, wide_angle=False, **kw).mor_m
+           for name, kw in (("with", {"lights": lights, "intrinsics": k, "white_nits": 1.0 / exposure}),
+                            ("without", {}))}
+    sec.description += (f" Its density read back (fogsim.estimate.estimate_fog_directional, "
+                        f"docs/estimate.md#night): MOR {est['with']:.0f} m with the lights in the fit, "
+                        f"{est['without']:.0f} m without them.")
+    sec.numbers.update(mor_estimated_with_lights_m=round(est["with"], 1),
+                       mor_estimated_without_lights_m=round(est["without"], 1))
     thumbs, caps = [], []
     for cap, rel, img in (("night, clear (ray caster)", "night/clear.png", cam.rgb_srgb),
                           (f"plain ASM, MOR {mor_m:g} m", "night/plain_asm.png", plain.foggy),
