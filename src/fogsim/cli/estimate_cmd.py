@@ -14,8 +14,8 @@ from fogsim.cli.common import (
     json_ready,
     nonnegative_int,
     parse_intrinsics,
-    positive_float,
     parse_rgb,
+    positive_float,
 )
 from fogsim.errors import FogsimInputError
 
@@ -294,7 +294,7 @@ def _directional_options(args: argparse.Namespace) -> None:
     if args.ci == "jacobian":
         raise FogsimInputError("--ci jacobian: --method directional gives no interval (its errors are "
                                "systematic: docs/estimate.md)")
-    if args.lights is None and getattr(args, "lights_dir", None) is None:
+    if args.lights is None and args.lights_dir is None:
         for opt in ("white_nits", "light_gain"):
             if getattr(args, opt) is not None:
                 raise FogsimInputError(f"--{opt.replace('_', '-')}: belongs to --lights (or --lights-dir)")
@@ -413,7 +413,7 @@ def _run_folder(args: argparse.Namespace) -> int:
                            lights_dir=args.lights_dir,
                            white_nits=10.0 if args.white_nits is None else args.white_nits,
                            light_gain=args.light_gain or "known",
-                           **({"wide_angle": False} if args.no_wide_angle else {}))
+                           wide_angle=not args.no_wide_angle)
     failed = [r for r in rows if r["error"]]
     if args.json == "-":
         print(json.dumps([{k: _clean(v) for k, v in r.items()} for r in rows], indent=1))
