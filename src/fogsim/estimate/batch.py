@@ -182,19 +182,19 @@ def rgb3(a: np.ndarray) -> np.ndarray:
 
 
 def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: Any,
-                     phase_g: float | None, rng: np.random.Generator, **night: Any) -> dict:
+                     phase_g: float | None, rng: np.random.Generator, *, wide_angle: bool = True,
+                     lights: list | None = None, white_nits: float = 10.0,
+                     light_gain: str = "known") -> dict:
     """One report row of :func:`~fogsim.estimate.directional.estimate_fog_directional` (images at
-    their own bit depth, decoded to linear light by the fit; ``night``: its ``lights=`` options)."""
+    their own bit depth, decoded to linear light by the fit; ``lights``: at night)."""
     from fogsim.camera.geometry import ray_directions
     from fogsim.estimate.directional import estimate_fog_directional
 
     foggy = rgb3(image)
-    kw = {"wide_angle": night.get("wide_angle", True)}
-    if night.get("lights"):
-        kw.update(lights=night["lights"], intrinsics=k, white_nits=night["white_nits"],
-                  light_gain=night["light_gain"])
     e = estimate_fog_directional(foggy, dist, rgb3(clear), ray_directions(foggy.shape[:2], k),
-                                 pixel_angle_rad=1.0 / k.fx, phase_g=phase_g, rng=rng, **kw)
+                                 pixel_angle_rad=1.0 / k.fx, phase_g=phase_g, rng=rng,
+                                 wide_angle=wide_angle, lights=lights, intrinsics=k,
+                                 white_nits=white_nits, light_gain=light_gain)
     a = e.airlight_rgb
     return {"mor_m": e.mor_m, "beta_per_m": e.beta_per_m, "airlight_r": a[0], "airlight_g": a[1],
             "airlight_b": a[2], "space": "linear", "method": "directional", "n_pixels": e.n_pixels,
@@ -377,18 +377,17 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                         raise FogsimInputError(f"{img}: no clear image {stem}.* in {clear}")
                     cl = read_image_raw(cpath, "clear image")
                 if method == "directional":
-                    night: dict[str, Any] = {}
+                    frame_lights = None
                     if lights is not None:
                         from fogsim.image.lights import read_lights_json
 
                         lpath = _find(lights, stem, (".json",))
                         if lpath is None:
                             raise FogsimInputError(f"{img}: no lights file {stem}.json in {lights}")
-                        night = {"lights": read_lights_json(lpath), "white_nits": white_nits,
-                                 "light_gain": light_gain}
-                    night["wide_angle"] = wide_angle
+                        frame_lights = read_lights_json(lpath)
                     row.update(_directional_row(raw, cl, dist, k, phase_g, np.random.default_rng([seed, i]),
-                                                **night))
+                                                wide_angle=wide_angle, lights=frame_lights,
+                                                white_nits=white_nits, light_gain=light_gain))
                     est = None
                 else:
                     est = estimate_fog(rgb, dist, clear=cl, space=space, ci=ci, n_boot=n_boot,

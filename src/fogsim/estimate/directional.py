@@ -357,8 +357,8 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
             head_threshold = 0.9 if np.issubdtype(ca.dtype, np.integer) else 0.9 / auto_exposure(J)
         if not (isinstance(head_threshold, (int, float)) and math.isfinite(head_threshold) and head_threshold > 0):
             raise FogsimInputError(f"head_threshold={head_threshold!r}: expected a linear luminance > 0")
-        heads = light_heads(J, np.where(np.isfinite(d) & (d > 0), d, np.inf), intrinsics, lights,
-                            threshold=float(head_threshold))
+        d_lights = np.where(np.isfinite(d) & (d > 0), d, np.inf)  # the lights' ray lengths
+        heads = light_heads(J, d_lights, intrinsics, lights, threshold=float(head_threshold))
     if phase_g is None or not wide_angle:
         eta = np.ones(d.shape)
     else:
@@ -396,10 +396,9 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         if beta not in light_cache:
             from fogsim.image.night import lights_scattered_image
 
-            dd = np.where(np.isfinite(d) & (d > 0), d, np.inf)
-            g = 0.0 if phase_g is None else float(phase_g)
-            img = lights_scattered_image(d.shape, intrinsics, dd, lights, beta, heads=heads, albedo=albedo,
-                                         g=g, white_nits=float(white_nits), stride=_light_stride(d.shape))
+            img = lights_scattered_image(d.shape, intrinsics, d_lights, lights, beta, heads=heads,
+                                         albedo=albedo, g=0.0 if phase_g is None else float(phase_g),
+                                         white_nits=float(white_nits), stride=_light_stride(d.shape))
             light_cache[beta] = img.reshape(-1, 3)[idx].T.ravel()
         return light_cache[beta]
 
@@ -441,14 +440,12 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         keep = r2 <= np.quantile(r2, 1.0 - trim)
         beta, j, sol, cost, _ = fit(keep)
     n_fit = int(keep.sum())
-    od_all = od
-    od = od[keep]
-    Y = Y[keep]
-    surf = np.isfinite(od)
-    eta_med = float(np.median(eta.ravel()[idx][np.isfinite(od_all)])) if surf.any() else 1.0
-    air = Y @ sol[k:4 * k].reshape(3, k).T                              # (n, 3) A(omega) per pixel
-    w_air = 1.0 - np.exp(-beta * od)                                    # where the fog shows it
-    t_surf = np.exp(-beta * od[surf])
+    od_fit = od[keep]
+    surf = np.isfinite(od_fit)
+    eta_med = float(np.median(eta.ravel()[idx][np.isfinite(od)])) if surf.any() else 1.0
+    air = Y[keep] @ sol[k:4 * k].reshape(3, k).T                        # (n, 3) A(omega) per pixel
+    w_air = 1.0 - np.exp(-beta * od_fit)                                # where the fog shows it
+    t_surf = np.exp(-beta * od_fit[surf])
     return DirectionalFogEstimate(
         beta_per_m=beta, mor_m=-math.log(contrast) / beta, wide_angle_beta_per_m=beta * eta_med,
         airlight_coeffs=sol[k:4 * k].reshape(3, k).T.copy(), dimming_coeffs=sol[:k].copy(),
