@@ -5,7 +5,9 @@ A procedural street by day (ray caster) fogged by the fit's own model at 512 x 2
 2048 x 1024, and the same street at night fogged by fogsim's ``NIGHT`` model with its lights
 (512 x 256). Cases, interleaved round by round:
 
-* ``default``: the fit as shipped (a grid and bounded searches, then the trimmed refit);
+* ``default``: the fit as shipped (a grid and bounded searches, the trimmed refit, then the
+  block-bootstrap interval, ``ci="bootstrap"``);
+* ``ci=none``: the same without the interval;
 * ``trim=0``: one fit;
 * ``dense lstsq``: the baseline, the same one fit with each beta's linear coefficients solved
   by a dense ``numpy.linalg.lstsq`` of the (3n, 36) design (the solver before the block
@@ -94,11 +96,15 @@ def main() -> None:
     cases = []
     for w, h in ((512, 256), (2048, 1024)):
         day = _day_case(w, h)
-        cases += [(f"day {w}x{h}, default", run(day)), (f"day {w}x{h}, trim=0", run(day, trim=0.0)),
-                  (f"day {w}x{h}, dense lstsq (baseline), trim=0", run(day, _dense_profile, trim=0.0))]
+        cases += [(f"day {w}x{h}, default (with the interval)", run(day)),
+                  (f"day {w}x{h}, ci=none", run(day, ci="none")),
+                  (f"day {w}x{h}, trim=0, ci=none", run(day, trim=0.0, ci="none")),
+                  (f"day {w}x{h}, dense lstsq (baseline), trim=0, ci=none",
+                   run(day, _dense_profile, trim=0.0, ci="none"))]
     night = _night_case(512, 256)
-    cases.append(("night 512x256, lights", run(night, lights=night[5], intrinsics=night[6], white_nits=10.0,
-                                               wide_angle=False)))
+    lit = {"lights": night[5], "intrinsics": night[6], "white_nits": 10.0, "wide_angle": False}
+    cases += [("night 512x256, lights (with the interval)", run(night, **lit)),
+              ("night 512x256, lights, ci=none", run(night, ci="none", **lit))]
     for _, fn in cases:  # warm-up (numba kernels of the lights)
         fn()
     times: dict[str, list[float]] = {name: [] for name, _ in cases}
@@ -117,9 +123,10 @@ def main() -> None:
     for name, v in times.items():
         print(f"| {name} | {np.median(v):.2f} | {min(v):.2f} | {max(v):.2f} | {100 * errs[name]:+.2f} % |")
     for w in (512, 2048):
-        base = np.median(times[f"day {w}x{w // 2}, dense lstsq (baseline), trim=0"])
-        one = np.median(times[f"day {w}x{w // 2}, trim=0"])
-        print(f"{w}x{w // 2}: one fit {base / one:.1f}x faster than the dense-lstsq baseline")
+        base = np.median(times[f"day {w}x{w // 2}, dense lstsq (baseline), trim=0, ci=none"])
+        one = np.median(times[f"day {w}x{w // 2}, trim=0, ci=none"])
+        print(f"{w}x{w // 2}: one fit {base / one:.1f}x faster than the dense-lstsq baseline; the interval "
+              f"adds {np.median(times[f'day {w}x{w // 2}, default (with the interval)']) - np.median(times[f'day {w}x{w // 2}, ci=none']):.2f} s")
 
 
 if __name__ == "__main__":

@@ -70,6 +70,48 @@ def test_trimmed_refit_removes_fireflies(view):
         estimate_fog_directional(f, d, clear, dirs, pixel_angle_rad=pix, trim=0.6)
 
 
+def test_block_bootstrap_interval_holds_the_truth_under_noise(view):
+    # independent pixel noise on the fit's own model, the model's error term off: the statistical
+    # interval holds the truth in (nearly) every seed, holds the estimate, and widens with the noise
+    # (measured: 10 of 10 seeds at sd 0.02 and 0.05, widths x1.009 and x1.022)
+    clear, d, dirs, pix = view
+    foggy = _model(clear, d, dirs, pix, 0.02, 0.87)
+    widths = {}
+    for sd in (0.02, 0.05):
+        held, w = 0, []
+        for seed in range(4):
+            f = np.clip(foggy + np.random.default_rng(seed).normal(0.0, sd, foggy.shape), 0.0, None)
+            e = estimate_fog_directional(f, d, clear, dirs, pixel_angle_rad=pix, model_error=0.0,
+                                         n_boot=100, rng=np.random.default_rng(seed))
+            lo, hi = e.beta_ci95
+            assert lo <= e.beta_per_m <= hi
+            assert e.mor_ci95 == pytest.approx((math.log(20) / hi, math.log(20) / lo))
+            held += lo <= 0.02 <= hi
+            w.append(hi / lo)
+        assert held >= 3, sd
+        widths[sd] = float(np.median(w))
+    assert 1.0 < widths[0.02] < widths[0.05] < 1.2
+
+
+def test_interval_options(view):
+    clear, d, dirs, pix = view
+    foggy = _model(clear, d, dirs, pix, 0.02, 0.87)
+    exact = estimate_fog_directional(foggy, d, clear, dirs, pixel_angle_rad=pix, model_error=0.0)
+    lo, hi = exact.beta_ci95
+    assert lo == pytest.approx(0.02, rel=0.01) and hi == pytest.approx(0.02, rel=0.01)  # noise-free
+    # the default adds the model's error (0.15 in ln beta) in quadrature: beta x exp(-+1.96 x 0.15)
+    dflt = estimate_fog_directional(foggy, d, clear, dirs, pixel_angle_rad=pix)
+    assert dflt.beta_ci95[0] == pytest.approx(dflt.beta_per_m * math.exp(-1.96 * 0.15), rel=0.01)
+    assert dflt.beta_ci95[1] == pytest.approx(dflt.beta_per_m * math.exp(1.96 * 0.15), rel=0.01)
+    assert dflt.to_dict()["mor_ci95"] == list(dflt.mor_ci95)
+    none = estimate_fog_directional(foggy, d, clear, dirs, pixel_angle_rad=pix, ci="none")
+    assert np.isnan(none.beta_ci95).all() and none.beta_per_m == dflt.beta_per_m
+    for kw, match in (({"ci": "jacobian"}, "ci="), ({"n_boot": 5}, "n_boot"), ({"model_error": -1.0}, "model_error"),
+                      ({"model_error": float("nan")}, "model_error")):
+        with pytest.raises(FogsimInputError, match=match):
+            estimate_fog_directional(foggy, d, clear, dirs, pixel_angle_rad=pix, **kw)
+
+
 def test_wide_angle_factor_limits_and_monotone():
     a = np.array([0.0, 1e-4, 0.02, 0.1, 0.3, 1.0, 3.0])
     eta = wide_angle_factor(a, 0.87)
@@ -116,7 +158,8 @@ def test_path_traced_fog_within_25_percent_in_most_views():
     # / 50 m at 4096 spp, per render size in the cache, with the default trim of 0.5 % of the
     # pixels: measured at 48 x 24 median |error| 9.5 %, 14 of 18 within 25 % (one fit: 17.9 %,
     # 11 of 18); at 96 x 48 13.0 %, 16 of 18 (one fit: 12.8 %, 14 of 18; the constant-airlight
-    # estimate_fog: 50 %, 5 of 18)
+    # estimate_fog: 50 %, 5 of 18). The block-bootstrap 95 % interval with the model's error
+    # (fitted to the 48 x 24 views) holds the truth in 17 of 18 (48 x 24) and 16 of 18 (96 x 48)
     from fogsim.estimate.validation import (
         directional_recovery,
         recovery,
@@ -132,11 +175,13 @@ def test_path_traced_fog_within_25_percent_in_most_views():
         pytest.skip(f"no render size with all 18 day views in {cache}: {sorted(by_size)}")
     for size in sizes:
         cases = by_size[size]
-        e = np.array([r["error"] for r in directional_recovery(cases)])
+        rows = directional_recovery(cases)
+        e = np.array([r["error"] for r in rows])
         w = int(size.split("x")[0])
+        assert sum(r["covered"] for r in rows) >= 16, (size, [r["covered"] for r in rows])
         assert np.median(np.abs(e)) < (0.20 if w < 96 else 0.16), (size, e)
         assert np.sum(np.abs(e) < 0.25) >= (12 if w < 96 else 15), (size, e)
-        plain = directional_recovery(cases, phase_g=None)
+        plain = directional_recovery(cases, phase_g=None, ci="none")
         assert np.median(np.abs(e)) < np.median(np.abs([r["error"] for r in plain])) - 0.05, size
         const = recovery(cases, ci="none", min_bin_pixels=20)
         assert np.median(np.abs(e)) < 0.5 * np.median(np.abs([r["error"] for r in const])), size

@@ -123,7 +123,8 @@ def test_path_traced_night_views_with_the_lights():
     """The night views of the Koschmieder study's render cache (street lamps and headlights,
     HG 0.87, 4096 spp): with the scene's lights most views are within 25 % (measured: 48 x 24
     median |error| 18.8 %, 12 of 18; 96 x 48 11.7 %, 17 of 18); without them the fit reads the
-    lamps' glow as fog (65 % and 32 %; docs/estimate.md#night)."""
+    lamps' glow as fog (65 % and 32 %; docs/estimate.md#night). The block-bootstrap interval with
+    the model's error (fitted by day) holds the truth in 16 of 18 and 18 of 18."""
     from fogsim.estimate.validation import RENDER_CACHE, directional_recovery, render_cache_cases
 
     cases = list(render_cache_cases(RENDER_CACHE, "night"))
@@ -134,8 +135,10 @@ def test_path_traced_night_views_with_the_lights():
     for c in cases:
         by_size.setdefault(c["name"].rsplit("/", 1)[1], []).append(c)
     for size, cs in by_size.items():
-        lit = np.array([r["error"] for r in directional_recovery(cs)])
-        dark = np.array([r["error"] for r in directional_recovery(cs, use_lights=False)])
+        rows = directional_recovery(cs)
+        lit = np.array([r["error"] for r in rows])
+        dark = np.array([r["error"] for r in directional_recovery(cs, use_lights=False, ci="none")])
+        assert sum(r["covered"] for r in rows) >= 15, (size, [r["covered"] for r in rows])
         wide = int(size.split("x")[0]) >= 96
         assert np.median(np.abs(lit)) < (0.16 if wide else 0.25), (size, lit)
         assert (np.abs(lit) < 0.25).mean() >= (0.85 if wide else 0.6), (size, lit)

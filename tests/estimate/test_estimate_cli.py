@@ -180,11 +180,17 @@ def test_directional_method_end_to_end(capsys, tmp_path):
     assert rec["method"] == "directional" and rec["phase_g"] == 0.87
     assert rec["beta_per_m"] == pytest.approx(beta, rel=0.02)
     assert rec["wide_angle_beta_per_m"] < rec["beta_per_m"]
-    rc, out, err = run(base + ["--phase-g", "none", "-o", tmp_path / "r.csv"], capsys)
-    assert rc == 0 and "directional" in out, (out, err)
+    lo, hi = rec["beta_ci95"]  # the block bootstrap with the model's error (0.15 in ln beta)
+    assert lo < beta < hi and 1.5 < hi / lo < 2.5
+    assert rec["mor_ci95"] == pytest.approx([math.log(20) / hi, math.log(20) / lo])
+    rc, out, err = run(base + ["--phase-g", "none", "-o", tmp_path / "r.csv", "--n-boot", "20"], capsys)
+    assert rc == 0 and "directional" in out and "(95 % " in out, (out, err)
     with open(tmp_path / "r.csv", newline="") as f:
         row = next(csv.DictReader(f))
     assert float(row["beta_per_m"]) < 0.9 * beta  # without the factor: the apparent extinction
+    assert float(row["beta_ci_low"]) < float(row["beta_per_m"]) < float(row["beta_ci_high"])
+    rc, out, err = run(base + ["--json", "--ci", "none"], capsys)
+    assert rc == 0 and all(v is None or math.isnan(v) for v in json.loads(out)["beta_ci95"]), out
     for extra, needle in ((["--phase-g", "2"], "--phase-g"), (["--airlight", "1,1,1"], "--airlight")):
         rc, out, err = run(base + extra, capsys)
         assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1, err
@@ -223,6 +229,9 @@ def test_directional_method_over_a_folder(capsys, tmp_path):
         r = rows[f"{name}.png"]
         assert r["method"] == "directional" and r["error"] == ""
         assert float(r["beta_per_m"]) == pytest.approx(beta, rel=0.03)
+        assert float(r["mor_ci_low"]) < float(r["mor_m"]) < float(r["mor_ci_high"])
+    rc, out, err = run(base + ["--ci", "jacobian"], capsys)
+    assert rc == 2 and "--ci" in err and len(err.strip().splitlines()) == 1, err
     rc, out, err = run(base[:9] + base[11:], capsys)  # no camera
     assert rc == 2 and "--camera" in err and len(err.strip().splitlines()) == 1, err
     rc, out, err = run(base + ["--space", "srgb"], capsys)

@@ -44,7 +44,7 @@ def test_a_sky_mask_over_every_pixel(small, capsys):
 
 
 @pytest.mark.parametrize("extra, needle", [(["--space", "srgb"], "--space"), (["--ci", "jacobian"], "--ci"),
-                                           (["--n-boot", "50"], "--n-boot")])
+                                           (["--sky-mask", "m.png"], "--sky-mask")])
 def test_directional_refuses_options_it_does_not_use(small, capsys, extra, needle):
     base = ["estimate", small / "foggy.png", "--depth", small / "dist.npy", "--depth-kind", "distance",
             "--clear", small / "clear.png", "--camera", small / "cam.json", "--method", "directional"]

@@ -74,7 +74,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--airlight", metavar="R,G,B", help="known airlight in --space (default: "
                    "estimated)")
     m.add_argument("--ci", choices=("bootstrap", "jacobian", "none"), default="bootstrap",
-                   help="95 %% interval of beta: bootstrap over distance bins (default), Jacobian, none")
+                   help="95 %% interval of beta: bootstrap (default; over distance bins, image tiles with "
+                   "--method directional), Jacobian (not directional), none")
     m.add_argument("--n-boot", type=nonnegative_int("--n-boot", 10), default=None, metavar="N",
                    help="bootstrap resamples (default 200)")
     m.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="bootstrap seed (default 0)")
@@ -285,15 +286,15 @@ def _emit(rec: dict, args: argparse.Namespace) -> int:
 
 def _directional_options(args: argparse.Namespace) -> None:
     """Refuse the options --method directional does not use."""
-    for opt in ("sky_mask", "airlight", "n_boot"):
+    for opt in ("sky_mask", "airlight"):
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')}: not used by --method directional")
     if args.space != "linear":
         raise FogsimInputError(f"--space {args.space}: --method directional fits linear light (8-bit "
                                "sRGB images are decoded); leave --space out")
     if args.ci == "jacobian":
-        raise FogsimInputError("--ci jacobian: --method directional gives no interval (its errors are "
-                               "systematic: docs/estimate.md)")
+        raise FogsimInputError("--ci jacobian: --method directional gives a block-bootstrap interval "
+                               "(--ci bootstrap, the default) or none (--ci none)")
     if args.lights is None and args.lights_dir is None:
         for opt in ("white_nits", "light_gain"):
             if getattr(args, opt) is not None:
@@ -348,7 +349,8 @@ def _run_directional(args: argparse.Namespace) -> int:
                  "light_gain": args.light_gain or "known"}
     try:
         est = estimate_fog_directional(foggy, dist, clear, dirs, pixel_angle_rad=1.0 / k.fx, phase_g=g,
-                                       rng=np.random.default_rng(args.seed),
+                                       rng=np.random.default_rng(args.seed), ci=args.ci,
+                                       n_boot=200 if args.n_boot is None else args.n_boot,
                                        wide_angle=not args.no_wide_angle, **night)
     except FogsimInputError as exc:
         raise _rename(exc, args) from None

@@ -82,7 +82,8 @@ def night_part(out: Path, *, seed: int = 0, width: int = 512, height: int = 256,
 
     dirs = ray_directions(cam.distance_m.shape, k)
     est = {name: estimate_fog_directional(night.foggy, cam.distance_m, cam.rgb_srgb, dirs,
-                                          pixel_angle_rad=1.0 / k.fx, wide_angle=False, **kw).mor_m
+                                          pixel_angle_rad=1.0 / k.fx, wide_angle=False, ci="none",
+                                          **kw).mor_m
            for name, kw in (("with", {"lights": lights, "intrinsics": k, "white_nits": 1.0 / exposure}),
                             ("without", {}))}
     sec.description += (f" Its density read back (fogsim.estimate.estimate_fog_directional, "

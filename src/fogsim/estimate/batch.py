@@ -184,7 +184,7 @@ def rgb3(a: np.ndarray) -> np.ndarray:
 def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: Any,
                      phase_g: float | None, rng: np.random.Generator, *, wide_angle: bool = True,
                      lights: list | None = None, white_nits: float = 10.0,
-                     light_gain: str = "known") -> dict:
+                     light_gain: str = "known", ci: str = "bootstrap", n_boot: int = 200) -> dict:
     """One report row of :func:`~fogsim.estimate.directional.estimate_fog_directional` (images at
     their own bit depth, decoded to linear light by the fit; ``lights``: at night)."""
     from fogsim.camera.geometry import ray_directions
@@ -194,9 +194,11 @@ def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: 
     e = estimate_fog_directional(foggy, dist, rgb3(clear), ray_directions(foggy.shape[:2], k),
                                  pixel_angle_rad=1.0 / k.fx, phase_g=phase_g, rng=rng,
                                  wide_angle=wide_angle, lights=lights, intrinsics=k,
-                                 white_nits=white_nits, light_gain=light_gain)
+                                 white_nits=white_nits, light_gain=light_gain, ci=ci, n_boot=n_boot)
     a = e.airlight_rgb
-    return {"mor_m": e.mor_m, "beta_per_m": e.beta_per_m, "airlight_r": a[0], "airlight_g": a[1],
+    return {"mor_m": e.mor_m, "beta_per_m": e.beta_per_m, "beta_ci_low": e.beta_ci95[0],
+            "beta_ci_high": e.beta_ci95[1], "mor_ci_low": e.mor_ci95[0], "mor_ci_high": e.mor_ci95[1],
+            "airlight_r": a[0], "airlight_g": a[1],
             "airlight_b": a[2], "space": "linear", "method": "directional", "n_pixels": e.n_pixels,
             "residual": e.residual, "flags": ";".join(e.flags)}
 
@@ -257,7 +259,8 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
         the image alone by :func:`~fogsim.estimate.cnn.estimate_mor_cnn` (no depth folder; the
         ``method`` column reads ``cnn``); ``"directional"``:
         :func:`~fogsim.estimate.directional.estimate_fog_directional` (sunlit forward-scattering
-        fog; needs the depth and clear-image folders and ``camera``; no interval).
+        fog; needs the depth and clear-image folders and ``camera``; its block-bootstrap interval
+        with ``ci="bootstrap"``, none with ``"none"``; ``"jacobian"`` is refused).
     cnn_weights : path, optional
         Other weights for ``method="cnn"`` (default: the shipped ones).
     phase_g : float or None
@@ -301,6 +304,9 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                                "--depth-kind distance)")
     if method not in ("fit", "cnn", "directional"):
         raise FogsimInputError(f"method={method!r}: expected 'fit', 'cnn' or 'directional'")
+    if method == "directional" and ci == "jacobian":
+        raise FogsimInputError("ci='jacobian': method='directional' gives a block-bootstrap interval "
+                               "(ci='bootstrap') or none (ci='none')")
     if method == "directional" and (depth is None or clear is None or k is None):
         raise FogsimInputError("method='directional' needs the depth and clear-image folders and the "
                                "camera (--depth-dir, --clear-dir, --camera)")
@@ -387,7 +393,8 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                         frame_lights = read_lights_json(lpath)
                     row.update(_directional_row(raw, cl, dist, k, phase_g, np.random.default_rng([seed, i]),
                                                 wide_angle=wide_angle, lights=frame_lights,
-                                                white_nits=white_nits, light_gain=light_gain))
+                                                white_nits=white_nits, light_gain=light_gain, ci=ci,
+                                                n_boot=n_boot))
                     est = None
                 else:
                     est = estimate_fog(rgb, dist, clear=cl, space=space, ci=ci, n_boot=n_boot,

@@ -60,6 +60,13 @@ from fogsim.physics.fog import CONTRAST_MOR
 GRID, GRID_LIGHTS = 48, 20
 #: Local minima of the grid's cost searched between their neighbours (the lowest ones).
 BRACKETS = 3
+#: Block bootstrap of ``ci="bootstrap"``: tiles per side, nodes of its beta grid (fewer with
+#: lights, whose scattered light is evaluated at each node) and the grid's span around the
+#: estimate (a factor each way).
+CI_BLOCKS, CI_NODES, CI_NODES_LIGHTS, CI_SPAN = 8, 33, 17, 8.0
+#: The model's systematic error in ln beta (standard deviation) in the interval: fitted to the day
+#: views of the path-traced render cache at 48 x 24 (docs/estimate.md).
+MODEL_ERROR = 0.15
 
 __all__ = ["DirectionalFogEstimate", "estimate_fog_directional", "surface_extent_rad"]
 
@@ -99,6 +106,9 @@ class DirectionalFogEstimate:
         intensities, None without lights).
     n_heads : int
         Lights whose heads were found in the clear image (their pixels are left out of the fit).
+    beta_ci95, mor_ci95 : (float, float)
+        95 % block-bootstrap interval of beta and of the MOR (``ci="bootstrap"``; NaN with
+        ``ci="none"``).
     """
 
     beta_per_m: float
@@ -115,6 +125,8 @@ class DirectionalFogEstimate:
     n_lights: int = 0
     light_gain: float | None = None
     n_heads: int = 0
+    beta_ci95: tuple[float, float] = (math.nan, math.nan)
+    mor_ci95: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def airlight_rgb(self) -> tuple[float, float, float]:
@@ -132,12 +144,11 @@ class DirectionalFogEstimate:
     def to_dict(self) -> dict:
         """JSON-friendly fields, with the keys of :meth:`FogEstimate.to_dict` that apply
         (``method`` "directional", ``space`` "linear", no interval)."""
-        nan = float("nan")
         return {"beta_per_m": self.beta_per_m, "mor_m": self.mor_m,
                 "wide_angle_beta_per_m": self.wide_angle_beta_per_m,
                 "airlight_rgb": list(self.airlight_rgb), "airlight_coeffs": self.airlight_coeffs.tolist(),
                 "dimming_coeffs": self.dimming_coeffs.tolist(), "residual": self.residual,
-                "n_pixels": self.n_pixels, "beta_ci95": [nan, nan], "mor_ci95": [nan, nan],
+                "n_pixels": self.n_pixels, "beta_ci95": list(self.beta_ci95), "mor_ci95": list(self.mor_ci95),
                 "flags": list(self.flags), "method": "directional",
                 "space": "linear", "phase_g": self.phase_g, "n_lights": self.n_lights,
                 "light_gain": self.light_gain, "n_heads": self.n_heads}
@@ -217,11 +228,78 @@ def _profile_linear(Y: np.ndarray, Jt: np.ndarray, veil: np.ndarray, y: np.ndarr
             G[-1, k + c * k:k + (c + 1) * k] = al
             G[-1, -1] += x @ x
             rhs[-1] += x @ y[c]
-    d = np.sqrt(np.diag(G))
+    return _solve_normal(G, rhs)
+
+
+def _solve_normal(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solution of the normal equations ``G x = rhs`` (``G`` (..., m, m) symmetric): unit column
+    norms, then a pseudo-inverse that drops the directions below 1e-13 of the largest
+    eigenvalue (a rank-deficient design's null space, as ``lstsq`` drops it)."""
+    d = np.sqrt(np.diagonal(G, axis1=-2, axis2=-1)).copy()
     d[~(d > 0)] = 1.0
-    w, V = np.linalg.eigh(G / d[:, None] / d[None, :])
-    inv = np.where(w > 1e-13 * max(float(w[-1]), 1e-300), 1.0 / np.where(w > 0, w, 1.0), 0.0)
-    return (V @ (inv * (V.T @ (rhs / d)))) / d
+    w, V = np.linalg.eigh(G / d[..., :, None] / d[..., None, :])
+    top = np.maximum(w[..., -1:], 1e-300)
+    inv = np.where(w > 1e-13 * top, 1.0 / np.where(w > 0, w, 1.0), 0.0)
+    z = np.einsum("...ji,...j->...i", V, rhs / d)
+    return np.einsum("...ij,...j->...i", V, inv * z) / d
+
+
+def _block_bootstrap(design: Any, block: np.ndarray, nodes: np.ndarray, n_boot: int, rng: np.random.Generator) -> tuple[float, float]:
+    """2.5th and 97.5th percentiles of beta / beta_hat over resampled image tiles (``ci="bootstrap"``
+    of :func:`estimate_fog_directional`).
+
+    ``design(b)`` gives the linear model's rows at beta ``b`` (X (3, n, m), targets (3, n));
+    ``block`` (n,) each pixel's tile. Each tile's normal equations are formed once per node, so a
+    resample (tile counts from a multinomial draw) costs a weighted sum of them and one solve
+    per node, not a refit of the pixels."""
+    ids, inv = np.unique(block, return_inverse=True)
+    nb, nn = ids.size, nodes.size
+    order = np.argsort(inv, kind="stable")
+    bounds = np.searchsorted(inv[order], np.arange(nb + 1))
+    G = R = Q = None
+    for j, b in enumerate(nodes):
+        X, yy = design(float(b))
+        m = X.shape[-1]
+        if G is None:
+            G, R, Q = np.zeros((nn, nb, m, m)), np.zeros((nn, nb, m)), np.zeros((nn, nb))
+        X, yy = X[:, order], yy[:, order]
+        for i in range(nb):
+            xb = X[:, bounds[i]:bounds[i + 1]].reshape(-1, m)
+            tb = yy[:, bounds[i]:bounds[i + 1]].ravel()
+            G[j, i] = xb.T @ xb
+            R[j, i] = xb.T @ tb
+            Q[j, i] = tb @ tb
+    ln = np.log(nodes)
+    m = G.shape[-1]
+    G2, R2, Q2 = G.transpose(1, 0, 2, 3).reshape(nb, -1), R.transpose(1, 0, 2).reshape(nb, -1), Q.T
+    ridge = 1e-12 * m * np.eye(m)
+
+    def best(weights: np.ndarray) -> float:
+        """Beta of the least cost for tile weights: the lowest node, refined by a parabola in
+        ln beta through it and its neighbours. (Each node's normal equations with unit column
+        norms and a ridge of 1e-12 of their trace: a Cholesky-speed stand-in for the fit's
+        pseudo-inverse, which differs from it only along directions the data do not fix.)"""
+        g = (weights @ G2).reshape(nn, m, m)
+        r = (weights @ R2).reshape(nn, m)
+        sc = np.sqrt(np.diagonal(g, axis1=1, axis2=2)).copy()
+        sc[~(sc > 0)] = 1.0
+        sol = np.linalg.solve(g / sc[:, :, None] / sc[:, None, :] + ridge, (r / sc)[..., None])[..., 0] / sc
+        gs = np.matmul(g, sol[..., None])[..., 0]
+        cost = weights @ Q2 - 2.0 * np.einsum("jp,jp->j", sol, r) + np.einsum("jp,jp->j", sol, gs)
+        i = int(np.argmin(cost))
+        if 0 < i < nn - 1:
+            c0, c1, c2 = cost[i - 1], cost[i], cost[i + 1]
+            den = c0 - 2.0 * c1 + c2
+            if den > 0:
+                h = ln[i + 1] - ln[i]
+                return float(math.exp(ln[i] + 0.5 * h * (c0 - c2) / den))
+        return float(nodes[i])
+
+    ref = best(np.ones(nb))
+    ratios = np.array([best(rng.multinomial(nb, np.full(nb, 1.0 / nb)).astype(np.float64)) / ref
+                       for _ in range(int(n_boot))])
+    q_lo, q_hi = np.quantile(ratios, [0.025, 0.975])
+    return float(q_lo), float(q_hi)
 
 
 def _predict(Y: np.ndarray, Jt: np.ndarray, veil: np.ndarray, sol: np.ndarray,
@@ -243,7 +321,8 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
                              lights: list | None = None, intrinsics: Any = None,
                              white_nits: float = 1.0, light_gain: str = "known",
                              head_threshold: float | None = None, head_margin_px: int = 1,
-                             trim: float = 0.005) -> DirectionalFogEstimate:
+                             trim: float = 0.005, ci: str = "bootstrap", n_boot: int = 200,
+                             model_error: float = MODEL_ERROR) -> DirectionalFogEstimate:
     r"""Fit :math:`\beta` (and the directional airlight and dimming) of a foggy image with its
     clear image, ray distance and world ray directions (module docstring).
 
@@ -304,6 +383,26 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         Fraction of the pixels (the worst-fitting ones after a first fit) left out of a second
         fit: a trimmed least squares against outliers such as a path tracer's fireflies (0: one
         fit).
+    ci : {"bootstrap", "none"}
+        95 % interval of beta: a **block bootstrap** (default) -- the image cut into
+        ``CI_BLOCKS`` x ``CI_BLOCKS`` tiles, ``n_boot`` resamples of the tiles with replacement
+        (``rng``), each refitted on a log grid of beta around the estimate (``CI_SPAN``; the
+        coefficients by least squares from the tiles' normal equations, the minimum by a
+        parabola through the lowest node and its neighbours), the 2.5th and 97.5th percentiles
+        of the refitted beta relative to the all-tiles grid fit, times the estimate. Tiles, not
+        pixels: the residuals of a path-traced or real image are correlated in space (the
+        model's error is a region's, not a pixel's), which a pixel bootstrap would ignore.
+        The model's own error, ``model_error`` (a standard deviation in :math:`\ln\beta`), is added
+        in quadrature to each half of the interval (in :math:`\ln\beta`). ``"none"``: NaN.
+    n_boot : int
+        Bootstrap resamples (at least 10).
+    model_error : float
+        Systematic error of the model in :math:`\ln\beta` (standard deviation): ``MODEL_ERROR`` =
+        0.15, fitted to the 18 day views of the path-traced render cache at 48 x 24 (95 %
+        coverage there; on the day views at 96 x 48 and the night views at 48 x 24 and 96 x 48:
+        89, 89 and 100 %; ``docs/estimate.md#uncertainty-of-the-directional-fit``). 0 for fog the
+        model holds exactly (fogsim's own ``NIGHT`` images): the bootstrap's statistical
+        interval alone.
 
     Returns
     -------
@@ -339,6 +438,12 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         raise FogsimInputError(f"max_pixels={max_pixels!r}: expected an int >= 64")
     if not (isinstance(head_margin_px, (int, np.integer)) and 0 <= head_margin_px <= 16):
         raise FogsimInputError(f"head_margin_px={head_margin_px!r}: expected an int in [0, 16]")
+    if ci not in ("bootstrap", "none"):
+        raise FogsimInputError(f"ci={ci!r}: expected 'bootstrap' or 'none'")
+    if ci == "bootstrap" and not (isinstance(n_boot, (int, np.integer)) and n_boot >= 10):
+        raise FogsimInputError(f"n_boot={n_boot!r}: expected an int >= 10")
+    if not (isinstance(model_error, (int, float)) and math.isfinite(model_error) and 0 <= model_error <= 2):
+        raise FogsimInputError(f"model_error={model_error!r}: expected a standard deviation in ln beta in [0, 2]")
     if light_gain not in ("known", "fit"):
         raise FogsimInputError(f"light_gain={light_gain!r}: expected 'known' or 'fit'")
     if not (isinstance(white_nits, (int, float)) and math.isfinite(white_nits) and white_nits > 0):
@@ -440,6 +545,35 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         keep = r2 <= np.quantile(r2, 1.0 - trim)
         beta, j, sol, cost, _ = fit(keep)
     n_fit = int(keep.sum())
+    ci95 = (math.nan, math.nan)
+    if ci == "bootstrap":
+        kept = np.flatnonzero(keep)
+
+        def design(b: float) -> tuple[np.ndarray, np.ndarray]:
+            """The kept pixels' rows of the linear model at beta b: X (3, n, m), targets (3, n)."""
+            t = np.exp(-b * od[kept])
+            yy = y.reshape(3, n)[:, kept]
+            lt = light_term(b).reshape(3, n)[:, kept] if lights else None
+            if lights and not fit_gain:
+                yy, lt = yy - lt, None
+            Yk = Y[kept]
+            X = np.zeros((3, kept.size, 4 * k + (lt is not None)))
+            for c in range(3):
+                X[c, :, :k] = Yk * (Jn[kept, c] * t)[:, None]
+                X[c, :, k + c * k:k + (c + 1) * k] = Yk * (1.0 - t)[:, None]
+                if lt is not None:
+                    X[c, :, -1] = lt[c]
+            return X, yy
+
+        rows, cols = np.divmod(idx[kept], d.shape[1])
+        block = (rows * CI_BLOCKS // d.shape[0]) * CI_BLOCKS + cols * CI_BLOCKS // d.shape[1]
+        nodes = np.geomspace(max(lo, beta / CI_SPAN), min(hi, beta * CI_SPAN),
+                             CI_NODES_LIGHTS if lights else CI_NODES)
+        q_lo, q_hi = _block_bootstrap(design, block, nodes, n_boot, rng)
+        z = 1.959964 * float(model_error)        # the model's error, in quadrature in ln beta
+        a = math.sqrt(math.log(min(q_lo, 1.0)) ** 2 + z * z)
+        b = math.sqrt(math.log(max(q_hi, 1.0)) ** 2 + z * z)
+        ci95 = (beta * math.exp(-a), beta * math.exp(b))
     od_fit = od[keep]
     surf = np.isfinite(od_fit)
     eta_med = float(np.median(eta.ravel()[idx][np.isfinite(od)])) if surf.any() else 1.0
@@ -450,6 +584,7 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         beta_per_m=beta, mor_m=-math.log(contrast) / beta, wide_angle_beta_per_m=beta * eta_med,
         airlight_coeffs=sol[k:4 * k].reshape(3, k).T.copy(), dimming_coeffs=sol[:k].copy(),
         residual=math.sqrt(cost / (3 * n_fit)), n_pixels=n_fit,
+        beta_ci95=ci95, mor_ci95=(-math.log(contrast) / ci95[1], -math.log(contrast) / ci95[0]),
         at_bound=bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3),
         phase_g=None if phase_g is None else float(phase_g),
         view_airlight_rgb=tuple(float(v) for v in (w_air @ air) / max(float(w_air.sum()), 1e-300)),

@@ -158,7 +158,8 @@ def recovery(cases: Iterable[dict], *, with_clear: bool = True, **kw: Any) -> li
 def directional_recovery(cases: Iterable[dict], *, use_lights: bool = True, **kw: Any) -> list[dict]:
     """:func:`~fogsim.estimate.directional.estimate_fog_directional` of each render-cache case
     (linear, with the clear image and the camera; at night with the scene's lights unless
-    ``use_lights`` is False): rows as :func:`recovery` (no interval)."""
+    ``use_lights`` is False): rows as :func:`recovery` (``covered``: the block-bootstrap 95 %
+    interval holds the truth; False with ``ci="none"``)."""
     from fogsim.estimate.directional import estimate_fog_directional
 
     rows = []
@@ -172,7 +173,8 @@ def directional_recovery(cases: Iterable[dict], *, use_lights: bool = True, **kw
         e = estimate_fog_directional(c["foggy"], c["distance_m"], c["clear"], dirs, pixel_angle_rad=pix,
                                      **lk, **kw)
         rows.append({k: c[k] for k in ("name", "config", "scene", "beta", "space")} |
-                    {"estimate": e.beta_per_m, "error": e.beta_per_m / c["beta"] - 1.0, "covered": False,
+                    {"estimate": e.beta_per_m, "error": e.beta_per_m / c["beta"] - 1.0,
+                     "covered": bool(e.beta_ci95[0] <= c["beta"] <= e.beta_ci95[1]),
                      "at_bound": e.at_bound, "s": time.perf_counter() - t0})
     return rows
 
