@@ -63,7 +63,7 @@ BRACKETS = 3
 #: Block bootstrap of ``ci="bootstrap"``: tiles per side, nodes of its beta grid (fewer with
 #: lights, whose scattered light is evaluated at each node) and the grid's span around the
 #: estimate (a factor each way).
-CI_BLOCKS, CI_NODES, CI_NODES_LIGHTS, CI_SPAN = 8, 33, 17, 8.0
+CI_BLOCKS, CI_NODES, CI_NODES_LIGHTS, CI_SPAN = 8, 25, 17, 8.0
 #: The model's systematic error in ln beta (standard deviation) in the interval: fitted to the day
 #: views of the path-traced render cache at 48 x 24 (docs/estimate.md).
 MODEL_ERROR = 0.15
@@ -244,25 +244,23 @@ def _solve_normal(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.einsum("...ij,...j->...i", V, inv * z) / d
 
 
-def _block_bootstrap(design: Any, block: np.ndarray, nodes: np.ndarray, n_boot: int, rng: np.random.Generator) -> tuple[float, float]:
+def _block_bootstrap(design: Any, block: np.ndarray, nodes: np.ndarray, n_boot: int,
+                     rng: np.random.Generator) -> tuple[float, float]:
     """2.5th and 97.5th percentiles of beta / beta_hat over resampled image tiles (``ci="bootstrap"``
     of :func:`estimate_fog_directional`).
 
-    ``design(b)`` gives the linear model's rows at beta ``b`` (X (3, n, m), targets (3, n));
-    ``block`` (n,) each pixel's tile. Each tile's normal equations are formed once per node, so a
-    resample (tile counts from a multinomial draw) costs a weighted sum of them and one solve
-    per node, not a refit of the pixels."""
-    ids, inv = np.unique(block, return_inverse=True)
-    nb, nn = ids.size, nodes.size
-    order = np.argsort(inv, kind="stable")
-    bounds = np.searchsorted(inv[order], np.arange(nb + 1))
+    ``design(b)`` gives the linear model's rows at beta ``b`` (X (3, n, m), targets (3, n)), the
+    pixels in the order of ``block`` (n,), their tiles, sorted. Each tile's normal equations are
+    formed once per node, so a resample (tile counts from a multinomial draw) costs a weighted
+    sum of them and one solve per node, not a refit of the pixels."""
+    bounds = np.flatnonzero(np.r_[True, block[1:] != block[:-1], True])
+    nb, nn = bounds.size - 1, nodes.size
     G = R = Q = None
     for j, b in enumerate(nodes):
         X, yy = design(float(b))
         m = X.shape[-1]
         if G is None:
             G, R, Q = np.zeros((nn, nb, m, m)), np.zeros((nn, nb, m)), np.zeros((nn, nb))
-        X, yy = X[:, order], yy[:, order]
         for i in range(nb):
             xb = X[:, bounds[i]:bounds[i + 1]].reshape(-1, m)
             tb = yy[:, bounds[i]:bounds[i + 1]].ravel()
@@ -547,10 +545,14 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     n_fit = int(keep.sum())
     ci95 = (math.nan, math.nan)
     if ci == "bootstrap":
+        rows, cols = np.divmod(idx, d.shape[1])
+        tile = (rows * CI_BLOCKS // d.shape[0]) * CI_BLOCKS + cols * CI_BLOCKS // d.shape[1]
         kept = np.flatnonzero(keep)
+        kept = kept[np.argsort(tile[kept], kind="stable")]              # tile by tile
 
         def design(b: float) -> tuple[np.ndarray, np.ndarray]:
-            """The kept pixels' rows of the linear model at beta b: X (3, n, m), targets (3, n)."""
+            """The kept pixels' rows of the linear model at beta b (tile by tile): X (3, n, m),
+            targets (3, n)."""
             t = np.exp(-b * od[kept])
             yy = y.reshape(3, n)[:, kept]
             lt = light_term(b).reshape(3, n)[:, kept] if lights else None
@@ -565,11 +567,9 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
                     X[c, :, -1] = lt[c]
             return X, yy
 
-        rows, cols = np.divmod(idx[kept], d.shape[1])
-        block = (rows * CI_BLOCKS // d.shape[0]) * CI_BLOCKS + cols * CI_BLOCKS // d.shape[1]
         nodes = np.geomspace(max(lo, beta / CI_SPAN), min(hi, beta * CI_SPAN),
                              CI_NODES_LIGHTS if lights else CI_NODES)
-        q_lo, q_hi = _block_bootstrap(design, block, nodes, n_boot, rng)
+        q_lo, q_hi = _block_bootstrap(design, tile[kept], nodes, n_boot, rng)
         z = 1.959964 * float(model_error)        # the model's error, in quadrature in ln beta
         a = math.sqrt(math.log(min(q_lo, 1.0)) ** 2 + z * z)
         b = math.sqrt(math.log(max(q_hi, 1.0)) ** 2 + z * z)
