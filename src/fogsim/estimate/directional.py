@@ -31,6 +31,11 @@ model's single-scattered airlight of the lights and their heads, and the heads' 
 halo), joins the model for each :math:`\beta`, with :math:`g = 1` (known intensities) or
 fitted; the heads' pixels are left out.
 
+**The 95 % interval** (``ci="bootstrap"``) is a block bootstrap over image tiles (the residuals
+are correlated in space) with the model's own error, ``MODEL_ERROR`` = 0.15 in
+:math:`\ln\beta`, in quadrature: it holds the true beta in 67 of the render cache's 72 path-traced
+views (the bootstrap alone: 38).
+
 Measured on the path-traced render cache (6 streets x MOR 300 / 100 / 50 m, HG 0.87, 4096 spp,
 ``docs/estimate.md#path-traced-fog``): by day (sunlit 200 m layer) median
 :math:`|\beta/\beta_{true} - 1|` 13.0 %, 16 of 18 within 25 % at 96 x 48 (constant-airlight
