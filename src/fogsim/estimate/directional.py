@@ -148,7 +148,7 @@ class DirectionalFogEstimate:
 
     def to_dict(self) -> dict:
         """JSON-friendly fields, with the keys of :meth:`FogEstimate.to_dict` that apply
-        (``method`` "directional", ``space`` "linear", no interval)."""
+        (``method`` "directional", ``space`` "linear"; the intervals NaN with ``ci="none"``)."""
         return {"beta_per_m": self.beta_per_m, "mor_m": self.mor_m,
                 "wide_angle_beta_per_m": self.wide_angle_beta_per_m,
                 "airlight_rgb": list(self.airlight_rgb), "airlight_coeffs": self.airlight_coeffs.tolist(),
@@ -445,7 +445,8 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         raise FogsimInputError(f"ci={ci!r}: expected 'bootstrap' or 'none'")
     if ci == "bootstrap" and not (isinstance(n_boot, (int, np.integer)) and n_boot >= 10):
         raise FogsimInputError(f"n_boot={n_boot!r}: expected an int >= 10")
-    if not (isinstance(model_error, (int, float)) and math.isfinite(model_error) and 0 <= model_error <= 2):
+    if not (isinstance(model_error, (int, float)) and not isinstance(model_error, bool)
+            and math.isfinite(model_error) and 0 <= model_error <= 2):
         raise FogsimInputError(f"model_error={model_error!r}: expected a standard deviation in ln beta in [0, 2]")
     if light_gain not in ("known", "fit"):
         raise FogsimInputError(f"light_gain={light_gain!r}: expected 'known' or 'fit'")
@@ -576,9 +577,9 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
                              CI_NODES_LIGHTS if lights else CI_NODES)
         q_lo, q_hi = _block_bootstrap(design, tile[kept], nodes, n_boot, rng)
         z = 1.959964 * float(model_error)        # the model's error, in quadrature in ln beta
-        a = math.sqrt(math.log(min(q_lo, 1.0)) ** 2 + z * z)
-        b = math.sqrt(math.log(max(q_hi, 1.0)) ** 2 + z * z)
-        ci95 = (beta * math.exp(-a), beta * math.exp(b))
+        half_lo = math.sqrt(math.log(min(q_lo, 1.0)) ** 2 + z * z)
+        half_hi = math.sqrt(math.log(max(q_hi, 1.0)) ** 2 + z * z)
+        ci95 = (beta * math.exp(-half_lo), beta * math.exp(half_hi))
     od_fit = od[keep]
     surf = np.isfinite(od_fit)
     eta_med = float(np.median(eta.ravel()[idx][np.isfinite(od)])) if surf.any() else 1.0
