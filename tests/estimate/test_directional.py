@@ -73,7 +73,7 @@ def test_trimmed_refit_removes_fireflies(view):
 def test_block_bootstrap_interval_holds_the_truth_under_noise(view):
     # independent pixel noise on the fit's own model, the model's error term off: the statistical
     # interval holds the truth in (nearly) every seed, holds the estimate, and widens with the noise
-    # (measured: 10 of 10 seeds at sd 0.02 and 0.05, widths x1.009 and x1.022)
+    # (measured: 10 of 10 seeds at sd 0.02 and 0.05, widths x1.010 and x1.022)
     clear, d, dirs, pix = view
     foggy = _model(clear, d, dirs, pix, 0.02, 0.87)
     widths = {}
