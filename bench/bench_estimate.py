@@ -26,14 +26,10 @@ import numpy as np
 
 def _dense_profile(Y, Jt, veil, y, extra):
     """The baseline solver: the dense design and ``lstsq`` (coefficients as ``_profile_linear``)."""
-    n, k = Y.shape
-    M = np.zeros((3 * n, 4 * k + (extra is not None)))
-    for c in range(3):
-        M[c * n:(c + 1) * n, :k] = Y * Jt[:, c][:, None]
-        M[c * n:(c + 1) * n, k + c * k:k + (c + 1) * k] = Y * veil[:, None]
-        if extra is not None:
-            M[c * n:(c + 1) * n, -1] = extra[c]
-    return np.linalg.lstsq(M, y.ravel(), rcond=None)[0]
+    from fogsim.estimate.directional import _design_rows
+
+    X = _design_rows(Y, Jt, veil, extra)
+    return np.linalg.lstsq(X.reshape(-1, X.shape[-1]), y.ravel(), rcond=None)[0]
 
 
 def _day_case(w: int, h: int):

@@ -153,7 +153,8 @@ class DirectionalFogEstimate:
                 "wide_angle_beta_per_m": self.wide_angle_beta_per_m,
                 "airlight_rgb": list(self.airlight_rgb), "airlight_coeffs": self.airlight_coeffs.tolist(),
                 "dimming_coeffs": self.dimming_coeffs.tolist(), "residual": self.residual,
-                "n_pixels": self.n_pixels, "beta_ci95": list(self.beta_ci95), "mor_ci95": list(self.mor_ci95),
+                "n_pixels": self.n_pixels, "beta_ci95": list(self.beta_ci95),
+                "mor_ci95": list(self.mor_ci95),
                 "flags": list(self.flags), "method": "directional",
                 "space": "linear", "phase_g": self.phase_g, "n_lights": self.n_lights,
                 "light_gain": self.light_gain, "n_heads": self.n_heads}
@@ -236,6 +237,20 @@ def _profile_linear(Y: np.ndarray, Jt: np.ndarray, veil: np.ndarray, y: np.ndarr
     return _solve_normal(G, rhs)
 
 
+def _design_rows(Y: np.ndarray, Jt: np.ndarray, veil: np.ndarray, extra: np.ndarray | None) -> np.ndarray:
+    """The dense design of :func:`_profile_linear`'s model, one block of rows per channel:
+    (3, n, 4k (+1)) -- columns the dimming (k), the airlight of each channel (3k) and ``extra``'s
+    factor."""
+    n, k = Y.shape
+    X = np.zeros((3, n, 4 * k + (extra is not None)))
+    for c in range(3):
+        X[c, :, :k] = Y * Jt[:, c][:, None]
+        X[c, :, k + c * k:k + (c + 1) * k] = Y * veil[:, None]
+        if extra is not None:
+            X[c, :, -1] = extra[c]
+    return X
+
+
 def _solve_normal(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solution of the normal equations ``G x = rhs`` (``G`` (..., m, m) symmetric): unit column
     norms, then a pseudo-inverse that drops the directions below 1e-13 of the largest
@@ -263,8 +278,8 @@ def _block_bootstrap(design: Any, block: np.ndarray, nodes: np.ndarray, n_boot: 
     G = R = Q = None
     for j, b in enumerate(nodes):
         X, yy = design(float(b))
-        m = X.shape[-1]
         if G is None:
+            m = X.shape[-1]
             G, R, Q = np.zeros((nn, nb, m, m)), np.zeros((nn, nb, m)), np.zeros((nn, nb))
         for i in range(nb):
             xb = X[:, bounds[i]:bounds[i + 1]].reshape(-1, m)
@@ -273,7 +288,6 @@ def _block_bootstrap(design: Any, block: np.ndarray, nodes: np.ndarray, n_boot: 
             R[j, i] = xb.T @ tb
             Q[j, i] = tb @ tb
     ln = np.log(nodes)
-    m = G.shape[-1]
     G2, R2, Q2 = G.transpose(1, 0, 2, 3).reshape(nb, -1), R.transpose(1, 0, 2).reshape(nb, -1), Q.T
     ridge = 1e-12 * m * np.eye(m)
 
@@ -511,13 +525,19 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
             light_cache[beta] = img.reshape(-1, 3)[idx].T.ravel()
         return light_cache[beta]
 
-    def solve(beta: float, sel: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """Cost, coefficients and per-pixel squared residual of the pixels ``sel`` at beta."""
+    def at_beta(beta: float, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The pixels ``sel`` at beta: transmittance, targets (3, n) (known lights' light taken
+        off) and the fitted-gain light column (3, n) or None."""
         t = np.exp(-beta * od[sel])                                     # sky: 0
         yy = y.reshape(3, n)[:, sel]
         lt = light_term(beta).reshape(3, n)[:, sel] if lights else None
         if lights and not fit_gain:
             yy, lt = yy - lt, None
+        return t, yy, lt
+
+    def solve(beta: float, sel: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Cost, coefficients and per-pixel squared residual of the pixels ``sel`` at beta."""
+        t, yy, lt = at_beta(beta, sel)
         Ys, Jt = Y[sel], Jn[sel] * t[:, None]
         sol = _profile_linear(Ys, Jt, 1.0 - t, yy, lt)
         r = yy - _predict(Ys, Jt, 1.0 - t, sol, lt)
@@ -559,19 +579,8 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         def design(b: float) -> tuple[np.ndarray, np.ndarray]:
             """The kept pixels' rows of the linear model at beta b (tile by tile): X (3, n, m),
             targets (3, n)."""
-            t = np.exp(-b * od[kept])
-            yy = y.reshape(3, n)[:, kept]
-            lt = light_term(b).reshape(3, n)[:, kept] if lights else None
-            if lights and not fit_gain:
-                yy, lt = yy - lt, None
-            Yk = Y[kept]
-            X = np.zeros((3, kept.size, 4 * k + (lt is not None)))
-            for c in range(3):
-                X[c, :, :k] = Yk * (Jn[kept, c] * t)[:, None]
-                X[c, :, k + c * k:k + (c + 1) * k] = Yk * (1.0 - t)[:, None]
-                if lt is not None:
-                    X[c, :, -1] = lt[c]
-            return X, yy
+            t, yy, lt = at_beta(b, kept)
+            return _design_rows(Y[kept], Jn[kept] * t[:, None], 1.0 - t, lt), yy
 
         nodes = np.geomspace(max(lo, beta / CI_SPAN), min(hi, beta * CI_SPAN),
                              CI_NODES_LIGHTS if lights else CI_NODES)
