@@ -103,3 +103,23 @@ def test_build_counts_labels_and_second_view():
     assert 0 < added < 0.5 * len(one.splats)  # the second view adds what the first did not see
     with pytest.raises(FogsimInputError, match="stride"):
         splats_from_scene(scene, stride=0)
+
+
+def test_cli_per_splat_method_matches_exact_closely(tmp_path):
+    """--method per_splat writes the same clear frame and a foggy one close to the exact form;
+    the manifest records the method. (At 96 x 48 the splats are large: the distant road, seen at
+    a grazing angle, spans metres of depth within one splat, and MOR 60 m is dense: measured mean
+    1.9, max 9 codes; at 1024 x 512 max 2, docs/splatting.md.)"""
+    frames = {}
+    for method in ("exact", "per_splat"):
+        out = tmp_path / method
+        assert main(["splat", "--procedural", "2", "--size", "96x48", "--mor", "60", "--airlight",
+                     "0.8,0.85,0.9", "--method", method, "--no-gif", "--no-progress", "-o", str(out)]) == 0
+        rec = json.loads((out / "manifest.jsonl").read_text().splitlines()[0])
+        assert rec["method"] == method
+        frames[method] = [np.asarray(Image.open(out / sub / "frame_0000.png")).astype(int)
+                          for sub in ("frames", "clear")]
+    (fe, ce), (fp, cp) = frames["exact"], frames["per_splat"]
+    np.testing.assert_array_equal(cp, ce)
+    diff = np.abs(fp - fe)
+    assert 0 < diff.max() <= 14 and diff.mean() < 3.0

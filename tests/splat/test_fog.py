@@ -287,3 +287,104 @@ def test_stacked_splats_match_the_per_splat_sum(medium):
     want = acc + T[..., None] * f_inf * bg + A * (1 - wf - T[..., None] * f_inf)
     np.testing.assert_allclose(r.foggy_rgb_linear, want, rtol=2e-7, atol=2e-7)
     assert np.abs(want - r.rgb_linear).max() > 0.05  # the fog matters
+
+
+# --- method="per_splat": one transmittance per splat, to its centre, folded into its colour ---
+
+@pytest.mark.parametrize("medium", [Fog.clear(), ExponentialHeightFog(Fog.clear(), 5.0),
+                                    _media(1.0)[2].with_(density=np.zeros((20, 24, 40), np.float32))],
+                         ids=["fog", "height", "field"])
+def test_per_splat_zero_density_is_the_clear_render_exactly(built, medium):
+    p = built.poses[0]
+    bg = built.background(p)
+    r = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg, method="per_splat")
+    np.testing.assert_array_equal(r.foggy_rgb_linear, r.rgb_linear)
+    np.testing.assert_allclose(r.transmittance, 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("medium", [
+    Fog.from_mor(150.0), Fog.from_mor(12.0), Fog.from_mor(60.0, angstrom_exponent=1.3),
+    ExponentialHeightFog(Fog.from_beta(0.05), 4.0),
+    ExponentialHeightFog(Fog.from_beta(0.08, angstrom_exponent=1.0), 1.0), _media(1.0)[2]],
+    ids=["mor150", "mor12", "angstrom", "height", "height-thin-angstrom", "field"])
+def test_per_splat_stacked_splats_match_the_centre_sum(medium):
+    """Semi-transparent discs stacked on every pixel: the foggy colour is sum_j w_j c'_j + T_N
+    (bg F_inf + A (1 - F_inf)) with c'_j = c_j F_j + A (1 - F_j), F_j the medium's transmittance
+    to the disc's centre -- the exact form with one F per splat -- and the transmittance output
+    sum_j w_j F_j + T_N F_inf (F_inf on every pixel at this focal length: its grid is about 5 mrad)."""
+    from fogsim.splat.fog import background_transmittance, splat_fog_colors
+
+    dists = np.sort(np.concatenate([20.0 + 0.013 * np.arange(4), 31.0 + 0.2 * np.arange(4),
+                                    45.0 + 1.7 * np.arange(4)]))
+    discs, cols = _stack(dists)
+    bg = np.array([0.3, 0.4, 0.5])
+    r = render_fog(Splats.concatenate(discs), medium, K, POSE, airlight=A, background=bg,
+                   method="per_splat")
+    o = np.asarray(POSE.position_m)
+    rho = np.asarray(_rgb_ratios(medium))
+    centres = np.array([[d, 0.0, 1.5] for d in dists])
+    f = np.exp(-medium.optical_depth_along(o, (centres - o) / dists[:, None], dists)[:, None] * rho)
+    fogged, f_fn = splat_fog_colors(cols, centres, o, medium, A)
+    np.testing.assert_allclose(f_fn, f, rtol=1e-12)
+    np.testing.assert_allclose(fogged, cols * f + A * (1 - f), rtol=1e-12)
+    T = np.ones((33, 65))
+    acc = np.zeros((33, 65, 3))
+    wf = np.zeros((33, 65))
+    for j, (s, c) in enumerate(zip(discs, cols)):
+        a = render_splats(s, K, POSE).alpha.astype(np.float64)
+        w = a * T
+        acc += w[..., None] * (c * f[j] + A * (1 - f[j]))
+        wf += w * f[j, 1]
+        T = T * (1 - a)
+    assert T.min() > 1e-4
+    dirs, _ = POSE.pixel_rays(K, 65, 33)
+    f_inf = np.exp(-medium.optical_depth_along(o, dirs, np.full((33, 65), np.inf))[..., None] * rho)
+    grid = background_transmittance(medium, K, POSE, 65, 33)
+    assert grid.shape == ((1, 1, 1, 3) if isinstance(medium, Fog) else (33, 65, 1, 3))
+    want = acc + T[..., None] * (bg * f_inf + A * (1 - f_inf))
+    np.testing.assert_allclose(r.foggy_rgb_linear, want, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(r.transmittance, wf + T * f_inf[..., 1], atol=1e-6)
+    assert np.abs(want - r.rgb_linear).max() > 0.05  # the fog matters
+
+
+def test_per_splat_is_exact_at_a_splats_centre_and_errs_off_it():
+    """One opaque disc facing the camera: at its centre pixel the ray distance is the centre's, so
+    per-splat fog equals the exact form; off the centre the exact form attenuates with the pixel's
+    longer ray (d / cos), per-splat fog with d: the difference grows with the angle."""
+    fog = Fog.from_mor(40.0)
+    s = _disc(50.0, size=40.0)
+    ex = render_fog(s, fog, K, POSE, airlight=A, background=A)
+    ps = render_fog(s, fog, K, POSE, airlight=A, background=A, method="per_splat")
+    np.testing.assert_allclose(ps.foggy_rgb_linear[16, 32], ex.foggy_rgb_linear[16, 32], atol=1e-6)
+    np.testing.assert_array_equal(ps.rgb_linear, ex.rgb_linear)
+    err = np.abs(ps.foggy_rgb_linear - ex.foggy_rgb_linear).max(axis=-1)
+    assert err[16, 60] > err[16, 45] > err[16, 33] and err[16, 60] > 1e-3
+
+
+# measured (256 x 128 fixture, 8-bit sRGB PSNR against the exact form): MOR 300 / 100 / 30 m
+# 49.8 / 47.2 / 48.7 dB, height fog 46.8 dB, field 48.9 dB (max 2-4 codes)
+@pytest.mark.parametrize("medium, bar", [(Fog.from_mor(300.0), 48.0), (Fog.from_mor(100.0), 45.5),
+                                         (Fog.from_mor(30.0), 47.0),
+                                         (ExponentialHeightFog(Fog.from_mor(50.0), 5.0), 45.0),
+                                         (_media(1.0)[2], 47.0)],
+                         ids=["mor300", "mor100", "mor30", "height", "field"])
+def test_per_splat_is_close_to_the_exact_form(built, medium, bar):
+    p = built.poses[0]
+    bg = built.background(p)
+    ex = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg)
+    ps = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg, method="per_splat")
+    np.testing.assert_array_equal(ps.rgb_linear, ex.rgb_linear)
+    np.testing.assert_array_equal(ps.distance_m, ex.distance_m)
+    e8, p8 = encode_srgb8(ex.foggy_rgb_linear), encode_srgb8(ps.foggy_rgb_linear)
+    assert psnr(p8, e8) > bar
+    assert not np.array_equal(p8, e8)  # an approximation: it is not the exact form
+    assert np.abs(ps.transmittance - ex.transmittance).max() < 0.05
+
+
+def test_splat_fog_colors_refuses_bad_shapes():
+    from fogsim.splat.fog import splat_fog_colors
+
+    with pytest.raises(FogsimInputError, match=r"\(n, 3\)"):
+        splat_fog_colors(np.ones((4, 3)), np.ones((5, 3)), np.zeros(3), Fog.from_mor(100.0), A)
+    with pytest.raises(FogsimInputError, match="medium"):
+        splat_fog_colors(np.ones((4, 3)), np.ones((4, 3)), np.zeros(3), 0.01, A)

@@ -80,9 +80,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      "docs/splatting.md); replaces --frames/--start")
     add_fog_arguments(p, multiple=False, required=False)
     g = p.add_argument_group("fog rendering")
-    g.add_argument("--method", choices=("exact", "screen_space"), default="exact",
-                   help="exact: fog composited through the splats (default); screen_space: the "
-                   "blend on the expected depth (an approximation)")
+    g.add_argument("--method", choices=("exact", "per_splat", "screen_space"), default="exact",
+                   help="exact: fog composited through the splats (default); per_splat: one fog "
+                   "transmittance per splat, to its centre, folded into its colour (faster, an "
+                   "approximation); screen_space: the blend on the expected depth (an approximation)")
     g.add_argument("--max-distance", type=positive_float("--max-distance"), default=1000.0,
                    metavar="M", help="screen_space: depth clamp (default 1000 m)")
     g.add_argument("--airlight", type=_rgb("--airlight"), default="auto", metavar="auto|R,G,B",

@@ -21,7 +21,10 @@ kernels = LazyKernels(globals())
 TILE = 16
 #: fog kinds of :func:`_tiles` (FOG_HOMOGENEOUS_RGB: the kernel's own variant for wavelength-
 #: dependent homogeneous fog, chosen by :func:`tiles_kernel`)
-FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT, FOG_HOMOGENEOUS_RGB = 0, 1, 2, 3, 4
+#: FOG_PER_SPLAT: the fog to each splat's centre folded into its colour (``hp`` holds the fogged
+#: colour and the green transmittance of splat i at 4 i .. 4 i + 3, ``tab`` the transmittance to
+#: infinity on a (ny, nx, 1, 3) grid of every ``stride``-th pixel, as the table of kind 2)
+FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT, FOG_HOMOGENEOUS_RGB, FOG_PER_SPLAT = 0, 1, 2, 3, 4, 5
 
 
 @kernels.register(inline="always")
@@ -262,13 +265,26 @@ def _k_tiles_homogeneous_rgb(starts, lists, mean2d, conic, ext, opacity, color, 
            rgb_fog, t_eff)
 
 
+@kernels.register()
+def _k_tiles_per_splat(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
+                       smax, label, width, height, tiles_x, fx, fy, cx, cy, bg, bg_label,
+                       fog_kind, sigma, ratios, grey, airlight, tab, stride, s1, n_dep, hp,
+                       rgb, alpha, dist_mean, dist_m2, dist_med, lab_out, rgb_fog,
+                       t_eff):  # pragma: no cover
+    """:func:`_tiles` with fog kind 5 (a constant: this variant carries only its own fog code)."""
+    _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth, smax, label,
+           width, height, tiles_x, fx, fy, cx, cy, bg, bg_label, 5, sigma, ratios, grey, airlight,
+           tab, stride, s1, n_dep, hp, rgb, alpha, dist_mean, dist_m2, dist_med, lab_out,
+           rgb_fog, t_eff)
+
+
 def tiles_kernel(fog_kind: int, grey: bool = True):
-    """The compositing kernel of a fog kind (FOG_NONE ... FOG_HEIGHT) and its kernel kind
+    """The compositing kernel of a fog kind (FOG_NONE ... FOG_PER_SPLAT) and its kernel kind
     (homogeneous fog that is not grey: FOG_HOMOGENEOUS_RGB)."""
     if fog_kind == FOG_HOMOGENEOUS and not grey:
         fog_kind = FOG_HOMOGENEOUS_RGB
     return (_k_tiles_none, _k_tiles_homogeneous, _k_tiles_table, _k_tiles_height,
-            _k_tiles_homogeneous_rgb)[fog_kind], fog_kind
+            _k_tiles_homogeneous_rgb, _k_tiles_per_splat)[fog_kind], fog_kind
 
 
 #: length of a distance cluster in units of 1 / (rho sigma + |k|): the neglected third-order
@@ -359,6 +375,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
     layer's top. Height fog: the closed form with the per-pixel segment in hp (h0, H, z_ground,
     top, sigma_ground, and the world z-row of the camera rotation).
 
+    Per splat (kind 5, ``method="per_splat"``): the splat's fogged colour c_i F_i + A (1 - F_i) and
+    F_i come precomputed (``hp``), a contribution adds w c' and w F; the background is seen through
+    F(inf) interpolated bilinearly on its grid (``tab``).
+
     Every pixel's running state is one contiguous record of ``P``: the clear terms in its first
     cache line, the cluster's interval and sums in the second (what a contribution touches), the
     cluster's opening state, coefficients, the deficits and the medium's per-pixel terms after."""
@@ -381,6 +401,8 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         n_rec = 48
     elif fog_kind == 4:
         n_rec = 40
+    elif fog_kind == 5:
+        n_rec = 16
     for t in prange(n_tiles):
         ty = t // tiles_x
         tx = t - ty * tiles_x
@@ -449,7 +471,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         wxs = np.zeros(tw)
         kys = np.zeros(th, np.int64)
         wys = np.zeros(th)
-        if fog_kind == 2:
+        if fog_kind == 2 or fog_kind == 5:
             for j in range(tw):
                 col = c0 + j
                 k = min(col // stride, tnx - 1)
@@ -486,6 +508,16 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             col0 = np.float64(color[i, 0])
             col1 = np.float64(color[i, 1])
             col2 = np.float64(color[i, 2])
+            # per-splat fog (kind 5): the splat's fogged colour and its transmittance
+            fc0 = 0.0
+            fc1 = 0.0
+            fc2 = 0.0
+            ff = 0.0
+            if fog_kind == 5:
+                fc0 = hp[4 * i]
+                fc1 = hp[4 * i + 1]
+                fc2 = hp[4 * i + 2]
+                ff = hp[4 * i + 3]
             xa = max(c0, math.ceil(mx - ext[i, 0]))
             xb = min(c1 - 1, math.floor(mx + ext[i, 0]))
             ya = max(r0, math.ceil(my - ext[i, 1]))
@@ -590,6 +622,11 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         P[lr, lc, 9] += wc1 * f
                         P[lr, lc, 10] += wc2 * f
                         P[lr, lc, 11] += w * f
+                    elif fog_kind == 5:
+                        P[lr, lc, 8] += fc0 * w
+                        P[lr, lc, 9] += fc1 * w
+                        P[lr, lc, 10] += fc2 * w
+                        P[lr, lc, 11] += ff * w
                     elif fog_kind == 2:
                         # the transmittance table: F linear in d between the pixel's two depth nodes
                         # (bilinear across the table's pixels, found once per depth bin: successive
@@ -659,7 +696,18 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     dist_m2[row, col] = 0.0
                 dist_med[row, col] = P[lr, lc, 6]
                 lab_out[row, col] = lab[lr, lc]
-                if with_fog:
+                if fog_kind == 5:  # the background through the fog: F(inf) bilinear on its grid
+                    for c in range(3):
+                        v = P[lr, lc, 8 + c]
+                        if tp > 0.0:
+                            f = _bilinear(tab, kys[lr], kxs[lc], 0, c, wys[lr], wxs[lc])
+                            v += tp * (f * bg[row, col, c] + airlight[c] * (1.0 - f))
+                            if c == 1:
+                                t_eff[row, col] = P[lr, lc, 11] + tp * f
+                        elif c == 1:
+                            t_eff[row, col] = P[lr, lc, 11]
+                        rgb_fog[row, col, c] = v
+                elif with_fog:
                     if fog_kind == 3 or fog_kind == 4:
                         _cluster_close(P, lr, lc, grey)
                     # the transmittance to infinity (behind the splats), per channel, once per pixel

@@ -33,6 +33,17 @@ inside the kernel (the extinction taken as constant between two nodes to first o
 bin, out to infinity, linear in :math:`u = d/(d + d_0)`; accuracy in docs/splatting.md). Wavelength dependence: :math:`\tau_c = \tau\,
 (\lambda_c/\lambda_0)^{-q}` per channel (:func:`fogsim.physics.medium.angstrom_ratio`).
 
+**Per splat** (``method="per_splat"``, an approximation of the exact form; :func:`splat_fog_colors`):
+one transmittance per splat, :math:`F_i = F(\lVert \mu_i - \mathbf{o} \rVert)` along the ray to
+its centre (3DGS gives each splat one depth), folded into its colour, :math:`c'_i = c_i F_i + A(1 -
+F_i)`, and the background seen through the fog to infinity, :math:`B F(\infty) + A(1 - F(\infty))`
+(:func:`background_transmittance`, bilinear between rays about 5 mrad apart). Because :math:`\sum_i w_i + T_N
+= 1` this is the exact form above with :math:`F(d_i)` constant over each splat's footprint, for any
+medium; the compositing pass is the clear one with three more colour sums, and any rasteriser that
+composites per-splat colours (a CUDA one included) draws the same fog. It errs where a splat's
+distance varies across its footprint (large splats seen at a grazing angle in dense fog; accuracy
+in docs/splatting.md).
+
 **Screen space** (``method="screen_space"``, an approximation; the blend of Weather-Magician,
 2025): the clear render :math:`C` and its expected distance :math:`D` (clamped at
 ``max_distance_m``; sky pixels get the clamp) give
@@ -67,9 +78,10 @@ from fogsim.splat import _kernels as K
 from fogsim.splat.model import Splats
 from fogsim.splat.render import FogTerms, SplatRender, _camera, render_splats
 
-__all__ = ["METHODS", "fog_screen_space", "fog_terms", "render_fog"]
+__all__ = ["METHODS", "background_transmittance", "fog_screen_space", "fog_terms", "render_fog",
+           "splat_fog_colors"]
 
-METHODS = ("exact", "screen_space")
+METHODS = ("exact", "per_splat", "screen_space")
 _TAU_CAP = 1e4
 
 
@@ -109,6 +121,12 @@ def _table_nodes(n: int, stride: int) -> np.ndarray:
     if nodes[-1] != n - 1:
         nodes.append(n - 1)
     return np.asarray(nodes, dtype=np.int64)
+
+
+def _angular_stride(intrinsics: Intrinsics) -> int:
+    """Pixel spacing of about 5 mrad (``round(0.005 sqrt(fx fy))``, 1 to 8 px): the grid of the
+    optical-depth tables."""
+    return int(min(8, max(1, round(0.005 * math.sqrt(intrinsics.fx * intrinsics.fy)))))
 
 
 def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int, height: int, *,
@@ -154,7 +172,7 @@ def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
                                 med.top_m, float(med.sigma_t_ground_per_m),
                                 float(rz[0]), float(rz[1]), float(rz[2])))
     if table_stride is None:
-        table_stride = int(min(8, max(1, round(0.005 * math.sqrt(intrinsics.fx * intrinsics.fy)))))
+        table_stride = _angular_stride(intrinsics)
     if not (isinstance(table_stride, (int, np.integer)) and table_stride >= 1):
         raise FogsimInputError(f"table_stride={table_stride!r}: expected an integer >= 1")
     if not (isinstance(table_depths, (int, np.integer)) and table_depths >= 3):
@@ -183,6 +201,84 @@ def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
     K._k_transmittance_table(tab, _TAU_CAP, ratio, ftab)
     return FogTerms(kind=K.FOG_TABLE, ratios=ratios, airlight=air, table=ftab, stride=int(table_stride),
                     scale_m=float(table_scale_m))
+
+
+def splat_fog_colors(colors: ArrayLike, centres_m: ArrayLike, origin_m: ArrayLike, medium: Any,
+                     airlight: Any, *, ratios: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+    r"""Per-splat fog (``method="per_splat"``): each splat's colour seen through the fog to its
+    centre plus the fog's light in front of it,
+
+    .. math:: c'_i = c_i F_i + A (1 - F_i), \qquad F_i = e^{-\tau(\lVert \mu_i - \mathbf{o}
+       \rVert)} \text{ along the ray to the centre } \mu_i,
+
+    so that compositing the :math:`c'_i` with the clear weights, and the background
+    :math:`B F(\infty) + A (1 - F(\infty))` behind them, gives the exact form of the module
+    docstring with one transmittance per splat (3DGS gives each splat one depth) instead of one per
+    pixel: :math:`\sum_i w_i c'_i + T_N (B F_\infty + A (1 - F_\infty)) = \sum_i w_i c_i F_i +
+    T_N F_\infty B + A (1 - \sum_i w_i F_i - T_N F_\infty)` because :math:`\sum_i w_i + T_N = 1`.
+    Any rasteriser that alpha-composites per-splat colours can draw fog this way.
+
+    Parameters
+    ----------
+    colors : (n, 3) array_like
+        Linear colours of the splats as seen from the camera (SH evaluated).
+    centres_m : (n, 3) array_like
+        Splat centres (world, metres).
+    origin_m : (3,) array_like
+        Camera centre.
+    medium : FogMedium
+        Its ``optical_depth_along`` to each centre (:math:`\tau_c = \tau\,(\lambda_c /
+        \lambda_0)^{-q}` per channel for wavelength-dependent fog).
+    airlight : float or RGB triple
+        Linear airlight :math:`A`.
+    ratios : (3,) array_like or None
+        The per-channel extinction ratios (default: the medium's Angstrom ratios).
+
+    Returns
+    -------
+    fogged : numpy.ndarray
+        (n, 3) float64 :math:`c'_i`.
+    transmittance : numpy.ndarray
+        (n, 3) float64 :math:`F_i` per channel.
+    """
+    med = _medium(medium)
+    air = np.asarray(_airlight(airlight), np.float64)
+    c = np.asarray(colors, np.float64)
+    p = np.asarray(centres_m, np.float64)
+    o = np.asarray(origin_m, np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or c.shape != p.shape or o.shape != (3,):
+        raise FogsimInputError(f"splat_fog_colors: expected colours and centres of shape (n, 3) and "
+                               f"an origin (3,), got {c.shape}, {p.shape}, {o.shape}")
+    rho = np.asarray(_rgb_ratios(med) if ratios is None else ratios, np.float64)
+    v = p - o
+    dist = np.sqrt(np.einsum("ij,ij->i", v, v))
+    np.maximum(dist, 1e-9, out=dist)            # a centre at the camera: any direction, tau 0
+    tau = np.asarray(med.optical_depth_along(o, v / dist[:, None], dist), np.float64)
+    f = np.exp(-np.minimum(tau, _TAU_CAP)[:, None] * rho)                # (n, 3)
+    return c * f + air * (1.0 - f), f
+
+
+def background_transmittance(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
+                             height: int, *, stride: int | None = None) -> np.ndarray:
+    r"""Transmittance to infinity :math:`F_c(\infty)` of the pixel rays for the sky behind the
+    splats (``method="per_splat"``): (ny, nx, 1, 3) on every ``stride``-th pixel (default about 5
+    mrad apart, as the tables of :func:`fog_terms`; the last row and column included; the kernel
+    interpolates bilinearly between, as it varies smoothly with the ray's direction); one node for
+    homogeneous fog (0 on every ray, 1 without fog)."""
+    med = _medium(medium)
+    from fogsim.physics.fog import Fog
+
+    if isinstance(med, Fog):
+        return np.full((1, 1, 1, 3), 0.0 if med.sigma_t_per_m > 0.0 else 1.0)
+    if stride is None:
+        stride = _angular_stride(intrinsics)
+    rows = _table_nodes(height, int(stride))
+    cols = _table_nodes(width, int(stride))
+    d, _ = pose.pixel_rays(intrinsics, width, height, rows=rows, cols=cols)  # (ny, nx, 3)
+    o = np.asarray(pose.position_m, np.float64)
+    tau = np.asarray(med.optical_depth_along(o, d, np.full(d.shape[:2], np.inf)), np.float64)
+    ratios = np.asarray(_rgb_ratios(med), np.float64)
+    return np.ascontiguousarray(np.exp(-np.minimum(tau, _TAU_CAP)[..., None, None] * ratios))
 
 
 def fog_screen_space(render: SplatRender, medium: Any, airlight: Any, *,
@@ -244,8 +340,10 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
         As :func:`fogsim.splat.render.render_splats` (the background is the linear sky radiance).
     airlight : float or RGB triple
         Linear airlight :math:`A` (radiance of infinitely deep fog, in the splats' units).
-    method : {"exact", "screen_space"}
-        The exact compositing form, or the screen-space blend on the expected distance.
+    method : {"exact", "per_splat", "screen_space"}
+        The exact compositing form; one transmittance per splat (to its centre) folded into its
+        colour (:func:`splat_fog_colors`, faster, within 1-2 codes of 8-bit sRGB on the procedural
+        street); or the screen-space blend on the expected distance.
     max_distance_m : float
         ``screen_space``: the depth clamp (default 1000 m).
     table_stride, table_depths :
@@ -283,7 +381,12 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
         from dataclasses import replace
 
         return replace(clear, foggy_rgb_linear=foggy, transmittance=t)
-    terms = fog_terms(med, intrinsics, pose, w, h, airlight=airlight, table_stride=table_stride,
-                      table_depths=table_depths)
+    if method == "per_splat":
+        terms = FogTerms(kind=K.FOG_PER_SPLAT, ratios=_rgb_ratios(med), airlight=_airlight(airlight),
+                         medium=med, table=background_transmittance(med, intrinsics, pose, w, h),
+                         stride=_angular_stride(intrinsics))
+    else:
+        terms = fog_terms(med, intrinsics, pose, w, h, airlight=airlight, table_stride=table_stride,
+                          table_depths=table_depths)
     return render_splats(splats, intrinsics, pose, width=w, height=h, background=background,
                          background_label=background_label, fog=terms)

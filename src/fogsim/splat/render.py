@@ -134,10 +134,12 @@ class FogTerms:
     ratios: tuple = (1.0, 1.0, 1.0)
     airlight: tuple = (0.0, 0.0, 0.0)
     table: np.ndarray | None = None       # (ny, nx, K, C) transmittance at d0 u / (1 - u), u uniform
-                                          # (the last node: infinity); C: 1 grey, 3 coloured
+                                          # (the last node: infinity); C: 1 grey, 3 coloured;
+                                          # kind 5: (ny, nx, 1, 3) the transmittance to infinity
     stride: int = 1
     scale_m: float = 25.0                 # d0
     height: tuple | None = None           # kind 3: (h0, H, z_ground, top, sigma_ground, R[2, 0..2])
+    medium: Any = None                    # kind 5: the medium (its optical depth to each splat centre)
 
 
 def _camera(splats: Any, intrinsics: Intrinsics | None, pose: CameraPose | None,
@@ -281,6 +283,9 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     teff = np.empty((h, w) if with_fog else (1, 1), np.float32)
     tab = fog.table if fog.table is not None else np.zeros((1, 1, 2, 1))
     ratios = np.asarray(fog.ratios, np.float64)
+    hp = np.asarray(fog.height if fog.height is not None else (0.0,) * 8, np.float64)
+    if fog.kind == K.FOG_PER_SPLAT:
+        hp = _per_splat_fog(fog, splats.positions_m, org, colors, ratios)
     grey = bool(np.all(ratios == 1.0))
     tiles, kind = K.tiles_kernel(fog.kind, grey)
     tiles(starts, lists, mean2d, conic, ext, opacity, colors, prec, avec, depth, smax, labels,
@@ -288,8 +293,7 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
                np.uint8(background_label), kind, float(fog.sigma_per_m), ratios, grey,
                np.asarray(fog.airlight, np.float64), np.ascontiguousarray(tab, np.float64),
                int(fog.stride), float(fog.scale_m),
-               int(tab.shape[2]), np.asarray(fog.height if fog.height is not None else (0.0,) * 8,
-                                             np.float64),
+               int(tab.shape[2]), hp,
                rgb, alpha, dmean, dvar, dmed, lab, rgbf, teff)
     return SplatRender(rgb_linear=rgb, alpha=alpha, distance_m=dmean, distance_var_m2=dvar,
                        median_distance_m=dmed,
@@ -297,6 +301,19 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
                        foggy_rgb_linear=rgbf if with_fog else None,
                        transmittance=teff if with_fog else None,
                        intrinsics=intrinsics, pose=pose, n_visible=int(vis.size))
+
+
+def _per_splat_fog(fog: FogTerms, centres_m: np.ndarray, org: np.ndarray, colors: np.ndarray,
+                   ratios: np.ndarray) -> np.ndarray:
+    """The kernel's per-splat fog (kind 5): (4 n,), splat i's fogged colour and green
+    transmittance at 4 i .. 4 i + 3 (:func:`fogsim.splat.fog.splat_fog_colors`)."""
+    from fogsim.splat.fog import splat_fog_colors
+
+    fogged, f = splat_fog_colors(colors, centres_m, org, fog.medium, fog.airlight, ratios=ratios)
+    out = np.empty((len(f), 4))
+    out[:, :3] = fogged
+    out[:, 3] = f[:, 1]
+    return out.ravel()
 
 
 def pixel_footprint_m(distance_m: float, intrinsics: Intrinsics) -> float:
