@@ -2,11 +2,13 @@
 
 Not a test. ``python bench/bench_splat.py [--reps 7]``: 121k splats (the procedural street 0 built
 at 1024x512, every 2nd pixel) rendered at 1024x512 on all cores numba uses (2 here), clear (the
-baseline), with homogeneous fog, with height fog and with a 3-D field, interleaved per round;
+baseline), with homogeneous fog, with height fog, with a 3-D field and with wavelength-dependent
+fog, each exact and per splat (``method="per_splat"``), interleaved per round;
 median of the rounds. ``--threads 1``: on one numba thread (on a shared VM the two-thread ratios
 drift by 10-20 % between runs; one thread is steadier). ``--accuracy``: the renderer vs the ray caster (PSNR at the build view and
 off it) and the screen-space blend vs the exact form at several MORs, per pixel class, as markdown
-tables (and docs/figures/splat/*.png with ``--figures``).
+tables, and ``method="per_splat"`` vs the exact form (and docs/figures/splat/*.png with
+``--figures``).
 """
 
 from __future__ import annotations
@@ -55,6 +57,9 @@ def bench(reps: int) -> None:
     cases = {"clear (baseline)": lambda: render_splats(b.splats, b.intrinsics, pose, background=bg)}
     for name, m in media.items():
         cases[name] = (lambda m=m: render_fog(b.splats, m, b.intrinsics, pose, airlight=A_LIN, background=bg))
+    for name, m in media.items():
+        cases[name + ", per splat"] = (lambda m=m: render_fog(b.splats, m, b.intrinsics, pose, airlight=A_LIN,
+                                                              background=bg, method="per_splat"))
     cases["screen space, MOR 150"] = lambda: render_fog(b.splats, media["fog MOR 150"], b.intrinsics, pose,
                                                         airlight=A_LIN, background=bg, method="screen_space")
     for f in cases.values():  # compile and warm up
@@ -163,6 +168,46 @@ def accuracy(figures: bool) -> None:
                                                 np.repeat(err[::2, ::2, None], 3, -1)], axis=0))
 
 
+def accuracy_per_splat() -> None:
+    """``method="per_splat"`` (one transmittance per splat, to its centre) vs the exact form."""
+    from fogsim.physics import Fog
+    from fogsim.splat.fog import render_fog
+    from fogsim.splat.model import Splats
+
+    b = _built()
+    p0 = b.poses[0]
+    bg = b.background(p0)
+    media = _media()
+    variants = {"opaque": b.splats,
+                "opacity x 0.5": Splats(b.splats.positions_m, b.splats.scales, b.splats.rotations,
+                                        0.5 * b.splats.opacity, b.splats.sh, b.splats.labels, "linear")}
+    cases = [(f"MOR {m}", Fog.from_mor(float(m))) for m in (3000, 1000, 300, 100, 30)]
+    cases += [(k, v) for k, v in media.items() if k != "fog MOR 150"]
+    print("\n## per-splat fog vs the exact form (build view; 8-bit sRGB)\n")
+    print("| splats | medium | PSNR all | PSNR edges | PSNR sky | PSNR rest | max err | pixels > 1 code |")
+    print("|---|---|---|---|---|---|---|---|")
+    for vname, s in variants.items():
+        for mname, fog in cases:
+            ex = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg)
+            ps = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg, method="per_splat")
+            e8, s8 = ex.foggy_rgb_srgb, ps.foggy_rgb_srgb
+            sky = ex.alpha < 0.5
+            edge = ~sky & (np.sqrt(ex.distance_var_m2) > 0.05 * ex.distance_m)
+            rest = ~sky & ~edge
+            err = np.abs(e8.astype(int) - s8).max(axis=-1)
+            print(f"| {vname} | {mname} | {_psnr_u8(e8, s8):.1f} | {_psnr_u8(e8, s8, edge):.1f} | "
+                  f"{_psnr_u8(e8, s8, sky):.1f} | {_psnr_u8(e8, s8, rest):.1f} | {err.max()} | "
+                  f"{100 * (err > 1).mean():.2f} % |")
+    big = _built(stride=8)  # 16x fewer, larger splats: more depth within one splat
+    for mname, fog in cases[1:4] + cases[5:6]:
+        ex = render_fog(big.splats, fog, big.intrinsics, p0, airlight=A_LIN, background=bg)
+        ps = render_fog(big.splats, fog, big.intrinsics, p0, airlight=A_LIN, background=bg, method="per_splat")
+        e8, s8 = ex.foggy_rgb_srgb, ps.foggy_rgb_srgb
+        err = np.abs(e8.astype(int) - s8).max(axis=-1)
+        print(f"| {len(big.splats)} larger (every 8th pixel) | {mname} | {_psnr_u8(e8, s8):.1f} | | | | "
+              f"{err.max()} | {100 * (err > 1).mean():.2f} % |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--reps", type=int, default=7)
@@ -176,6 +221,7 @@ def main() -> None:
         numba.set_num_threads(args.threads)
     if args.accuracy:
         accuracy(args.figures)
+        accuracy_per_splat()
     else:
         bench(args.reps)
 

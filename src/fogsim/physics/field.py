@@ -124,6 +124,22 @@ def _jit_transport() -> None:
 _REASSOC = {"reassoc", "contract", "nsz", "arcp"}  # vectorised sums; inf and NaN keep their meaning
 
 
+def _over_threads(n: int, run: Any) -> int:
+    """``run(lo, hi)`` (a ray kernel on rays lo..hi, returning an error code) over all n rays: in
+    chunks of 1024 on the threads numba uses, since the kernels release the GIL (many chunks, not
+    one per thread: rays into the sky end early, rays to the ground late); the largest error code."""
+    import numba
+
+    threads = max(1, min(int(numba.get_num_threads()), n // 2048))
+    if threads == 1:
+        return run(0, n)
+    from concurrent.futures import ThreadPoolExecutor
+
+    cuts = list(range(0, n, 1024)) + [n]
+    with ThreadPoolExecutor(threads) as ex:
+        return max(ex.map(run, cuts[:-1], cuts[1:]))
+
+
 @_kernel()
 def _check_rays(o, u, d):
     """0, or an error code: 1 non-unit direction, 2 bad distance (< 0 or NaN), 3 non-finite
@@ -1109,8 +1125,16 @@ class FogField:
             return out.reshape(batch)
         nsteps = self.steps if steps is ... else steps
         _jit()
-        err = _k_tau(_rows(o, (3,), batch, n), _rows(u, (3,), batch, n), _rows(d, (), batch, n),
-                     self.density, self._geo, 0 if nsteps is None else int(nsteps), out)
+        ro, ru, rd = _rows(o, (3,), batch, n), _rows(u, (3,), batch, n), _rows(d, (), batch, n)
+        ns = 0 if nsteps is None else int(nsteps)
+
+        def run(lo: int, hi: int) -> int:
+            def part(a: np.ndarray) -> np.ndarray:
+                return a[lo:hi] if a.shape[0] > 1 else a
+
+            return int(_k_tau(part(ro), part(ru), part(rd), self.density, self._geo, ns, out[lo:hi]))
+
+        err = _over_threads(n, run)
         if err:
             raise FogsimInputError(_RAY_ERRORS[err])
         return out.reshape(batch)
@@ -1153,20 +1177,7 @@ class FogField:
                 return int(_k_tau_profile(o1, rows[lo:hi], s, self.density, self._geo, out[lo:hi],
                                           np.empty(s.size), np.empty((s.size, 2))))
 
-            # the kernel releases the GIL: rays in chunks of 1024 over the cores numba uses (many
-            # chunks, not one per core: rays into the sky end early, rays to the ground late)
-            import numba
-
-            threads = max(1, min(int(numba.get_num_threads()), n // 2048))
-            if threads == 1:
-                errs = [run(0, n)]
-            else:
-                from concurrent.futures import ThreadPoolExecutor
-
-                cuts = list(range(0, n, 1024)) + [n]
-                with ThreadPoolExecutor(threads) as ex:
-                    errs = list(ex.map(run, cuts[:-1], cuts[1:]))
-            err = max(errs)
+            err = _over_threads(n, run)
             if err:
                 raise FogsimInputError(_RAY_ERRORS[err])
         sigma = self._sigma(wavelength_nm)

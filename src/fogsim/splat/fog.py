@@ -276,7 +276,10 @@ def background_transmittance(medium: Any, intrinsics: Intrinsics, pose: CameraPo
     cols = _table_nodes(width, int(stride))
     d, _ = pose.pixel_rays(intrinsics, width, height, rows=rows, cols=cols)  # (ny, nx, 3)
     o = np.asarray(pose.position_m, np.float64)
-    tau = np.asarray(med.optical_depth_along(o, d, np.full(d.shape[:2], np.inf)), np.float64)
+    if hasattr(med, "optical_depth_profile"):  # one parallel pass (FogField): the same numbers
+        tau = np.asarray(med.optical_depth_profile(o, d, np.array([np.inf]))[..., 0], np.float64)
+    else:
+        tau = np.asarray(med.optical_depth_along(o, d, np.full(d.shape[:2], np.inf)), np.float64)
     ratios = np.asarray(_rgb_ratios(med), np.float64)
     return np.ascontiguousarray(np.exp(-np.minimum(tau, _TAU_CAP)[..., None, None] * ratios))
 
