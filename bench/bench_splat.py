@@ -71,13 +71,14 @@ def bench(reps: int) -> None:
             f()
             times[k].append(time.perf_counter() - t)
     base = float(np.median(times["clear (baseline)"]))
+    clear = np.asarray(times["clear (baseline)"])
     print(f"# {len(b.splats)} splats, 1024x512, {numba.get_num_threads()} numba threads, "
           f"{reps} interleaved rounds; {platform.processor() or platform.machine()}, "
           f"load {os.getloadavg()[0]:.1f}, python {sys.version.split()[0]}, numba {numba.__version__}")
-    print("| case | median s | vs clear |\n|---|---|---|")
+    print("| case | median s | vs clear | vs clear, median of the rounds' ratios |\n|---|---|---|---|")
     for k, v in times.items():
         med = float(np.median(v))
-        print(f"| {k} | {med:.3f} | {med / base:.2f}x |")
+        print(f"| {k} | {med:.3f} | {med / base:.2f}x | {float(np.median(np.asarray(v) / clear)):.2f}x |")
 
 
 def _psnr_u8(a, b, mask=None):

@@ -8,6 +8,7 @@ coloured with the path-traced *clear* radiance of the pixel it projects to (so t
 the path tracer's own lighting, not the ray caster's), and rendered in the same fog:
 
 * ``splat exact``: fogsim.splat's exact form through the splats;
+* ``splat per-splat``: one transmittance per splat (to its centre) folded into its colour;
 * ``splat screen-space``: the screen-space exponential blend on the expected depth (clamp 1000 m);
 * ``2-D model``: I = J t + A (1 - t) on the path-traced clear image and distance (Koschmieder).
 
@@ -90,7 +91,7 @@ def main() -> None:
         # the 2-D model with the oracle airlight
         A = ks.fitted_airlight(J, I, t)
         models["2-D model (path-traced J, true distance)"] = J * t[..., None] + A * (1 - t[..., None])
-        for method in ("exact", "screen_space"):
+        for method in ("exact", "per_splat", "screen_space"):
             # unit airlight renders give the airlight's weight (1 - sum w e^-tau); fit A on it
             r1 = render_fog(spl, fog, kh, pose, airlight=1.0, width=w * S, height=h * S, background=bg,
                             method=method)

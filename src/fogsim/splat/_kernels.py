@@ -22,7 +22,7 @@ TILE = 16
 #: fog kinds of :func:`_tiles` (FOG_HOMOGENEOUS_RGB: the kernel's own variant for wavelength-
 #: dependent homogeneous fog, chosen by :func:`tiles_kernel`)
 #: FOG_PER_SPLAT: the fog to each splat's centre folded into its colour (``hp`` holds the fogged
-#: colour and the green transmittance of splat i at 4 i .. 4 i + 3, ``tab`` the transmittance to
+#: colour and the transmittance of splat i at 6 i .. 6 i + 5, ``tab`` the transmittance to
 #: infinity on a (ny, nx, 1, 3) grid of every ``stride``-th pixel, as the table of kind 2)
 FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT, FOG_HOMOGENEOUS_RGB, FOG_PER_SPLAT = 0, 1, 2, 3, 4, 5
 
@@ -193,6 +193,42 @@ def _k_transmittance_table(tau, cap, ratios, out):  # pragma: no cover - numba
                 t = min(m, cap)
                 for ch in range(nch):
                     out[r, c, k, ch] = math.exp(-t * ratios[ch])
+
+
+@kernels.register(parallel=True)
+def _k_centre_rays(pos, org, dist, unit):  # pragma: no cover - numba
+    """Distance and unit direction from the camera centre ``org`` to every splat centre (a
+    centre at the camera: distance 1e-9, direction +x)."""
+    for i in prange(pos.shape[0]):
+        x = pos[i, 0] - org[0]
+        y = pos[i, 1] - org[1]
+        z = pos[i, 2] - org[2]
+        d = math.sqrt(x * x + y * y + z * z)
+        if not d > 1e-9:
+            dist[i] = 1e-9
+            unit[i, 0] = 1.0
+            unit[i, 1] = 0.0
+            unit[i, 2] = 0.0
+        else:
+            dist[i] = d
+            unit[i, 0] = x / d
+            unit[i, 1] = y / d
+            unit[i, 2] = z / d
+
+
+@kernels.register(parallel=True)
+def _k_fold_fog(colors, tau, cap, ratios, air, out):  # pragma: no cover - numba
+    """Per splat, ``out[i] = (c F + A (1 - F), F)`` per channel with ``F = exp(-ratio min(tau,
+    cap))`` (one ``exp`` for grey fog): the per-splat fog of ``method="per_splat"``."""
+    grey = ratios[0] == 1.0 and ratios[1] == 1.0 and ratios[2] == 1.0
+    for i in prange(colors.shape[0]):
+        t = min(tau[i], cap)
+        f = math.exp(-t)
+        for c in range(3):
+            if not grey:
+                f = math.exp(-t * ratios[c])
+            out[i, c] = colors[i, c] * f + air[c] * (1.0 - f)
+            out[i, 3 + c] = f
 
 
 @kernels.register()
@@ -514,10 +550,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             fc2 = 0.0
             ff = 0.0
             if fog_kind == 5:
-                fc0 = hp[4 * i]
-                fc1 = hp[4 * i + 1]
-                fc2 = hp[4 * i + 2]
-                ff = hp[4 * i + 3]
+                fc0 = hp[6 * i]
+                fc1 = hp[6 * i + 1]
+                fc2 = hp[6 * i + 2]
+                ff = hp[6 * i + 4]
             xa = max(c0, math.ceil(mx - ext[i, 0]))
             xb = min(c1 - 1, math.floor(mx + ext[i, 0]))
             ya = max(r0, math.ceil(my - ext[i, 1]))

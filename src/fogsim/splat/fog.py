@@ -242,7 +242,6 @@ def splat_fog_colors(colors: ArrayLike, centres_m: ArrayLike, origin_m: ArrayLik
         (n, 3) float64 :math:`F_i` per channel.
     """
     med = _medium(medium)
-    air = np.asarray(_airlight(airlight), np.float64)
     c = np.asarray(colors, np.float64)
     p = np.asarray(centres_m, np.float64)
     o = np.asarray(origin_m, np.float64)
@@ -250,12 +249,25 @@ def splat_fog_colors(colors: ArrayLike, centres_m: ArrayLike, origin_m: ArrayLik
         raise FogsimInputError(f"splat_fog_colors: expected colours and centres of shape (n, 3) and "
                                f"an origin (3,), got {c.shape}, {p.shape}, {o.shape}")
     rho = np.asarray(_rgb_ratios(med) if ratios is None else ratios, np.float64)
-    v = p - o
-    dist = np.sqrt(np.einsum("ij,ij->i", v, v))
-    np.maximum(dist, 1e-9, out=dist)            # a centre at the camera: any direction, tau 0
-    tau = np.asarray(med.optical_depth_along(o, v / dist[:, None], dist), np.float64)
-    f = np.exp(-np.minimum(tau, _TAU_CAP)[:, None] * rho)                # (n, 3)
-    return c * f + air * (1.0 - f), f
+    out = _splat_fog(c, p, o, med, _airlight(airlight), rho)
+    return out[:, :3], out[:, 3:]
+
+
+def _splat_fog(colors: np.ndarray, centres_m: np.ndarray, origin_m: np.ndarray, medium: Any,
+               airlight: Any, ratios: np.ndarray) -> np.ndarray:
+    """(n, 6): the fogged colours and the transmittances of :func:`splat_fog_colors` (checked
+    inputs), in two parallel passes around the medium's ``optical_depth_along``."""
+    K.kernels.compile()
+    n = centres_m.shape[0]
+    dist = np.empty(n)
+    unit = np.empty((n, 3))
+    o = np.ascontiguousarray(origin_m, np.float64)
+    K._k_centre_rays(np.ascontiguousarray(centres_m, np.float64), o, dist, unit)
+    tau = np.ascontiguousarray(medium.optical_depth_along(o, unit, dist), np.float64).reshape(n)
+    out = np.empty((n, 6))
+    K._k_fold_fog(np.ascontiguousarray(colors), tau, _TAU_CAP, np.asarray(ratios, np.float64),
+                  np.asarray(airlight, np.float64), out)
+    return out
 
 
 def background_transmittance(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,

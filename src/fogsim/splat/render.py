@@ -305,15 +305,11 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
 
 def _per_splat_fog(fog: FogTerms, centres_m: np.ndarray, org: np.ndarray, colors: np.ndarray,
                    ratios: np.ndarray) -> np.ndarray:
-    """The kernel's per-splat fog (kind 5): (4 n,), splat i's fogged colour and green
-    transmittance at 4 i .. 4 i + 3 (:func:`fogsim.splat.fog.splat_fog_colors`)."""
-    from fogsim.splat.fog import splat_fog_colors
+    """The kernel's per-splat fog (kind 5): (6 n,), splat i's fogged colour and transmittance at
+    6 i .. 6 i + 5 (:func:`fogsim.splat.fog.splat_fog_colors`)."""
+    from fogsim.splat.fog import _splat_fog
 
-    fogged, f = splat_fog_colors(colors, centres_m, org, fog.medium, fog.airlight, ratios=ratios)
-    out = np.empty((len(f), 4))
-    out[:, :3] = fogged
-    out[:, 3] = f[:, 1]
-    return out.ravel()
+    return _splat_fog(colors, centres_m, org, fog.medium, fog.airlight, ratios).ravel()
 
 
 def pixel_footprint_m(distance_m: float, intrinsics: Intrinsics) -> float:
