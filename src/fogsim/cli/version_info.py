@@ -18,7 +18,7 @@ EXTRAS = (("torch", ("torch",)), ("albumentations", ("albumentations",)),
           ("mitsuba", ("mitsuba", "drjit")), ("ray", ("ray",)), ("exr", ("OpenEXR",)),
           ("las", ("laspy", "lazrs")), ("denoise", ("pyoidn",)),
           ("vdb", ("warp-lang",)), ("datasets", ("pyarrow", "pandas")),
-          ("metrics", ("pycocotools",)))
+          ("metrics", ("pycocotools",)), ("gsplat", ("gsplat",)))
 
 
 def _version(dist: str) -> str | None:
