@@ -388,3 +388,7 @@ def test_splat_fog_colors_refuses_bad_shapes():
         splat_fog_colors(np.ones((4, 3)), np.ones((5, 3)), np.zeros(3), Fog.from_mor(100.0), A)
     with pytest.raises(FogsimInputError, match="medium"):
         splat_fog_colors(np.ones((4, 3)), np.ones((4, 3)), np.zeros(3), 0.01, A)
+    with pytest.raises(FogsimInputError, match="ratios"):
+        splat_fog_colors(np.ones((4, 3)), np.ones((4, 3)), np.zeros(3), Fog.from_mor(100.0), A, ratios=[1.0])
+    with pytest.raises(FogsimInputError, match="finite"):
+        splat_fog_colors(np.full((4, 3), np.nan), np.ones((4, 3)), np.zeros(3), Fog.from_mor(100.0), A)

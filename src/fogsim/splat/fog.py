@@ -249,6 +249,10 @@ def splat_fog_colors(colors: ArrayLike, centres_m: ArrayLike, origin_m: ArrayLik
         raise FogsimInputError(f"splat_fog_colors: expected colours and centres of shape (n, 3) and "
                                f"an origin (3,), got {c.shape}, {p.shape}, {o.shape}")
     rho = np.asarray(_rgb_ratios(med) if ratios is None else ratios, np.float64)
+    if rho.shape != (3,) or not (np.isfinite(rho).all() and (rho > 0).all()):
+        raise FogsimInputError(f"ratios={ratios!r}: expected three extinction ratios > 0 (R, G, B)")
+    if not (np.isfinite(c).all() and np.isfinite(p).all() and np.isfinite(o).all()):
+        raise FogsimInputError("splat_fog_colors: colours, centres and origin must be finite")
     out = _splat_fog(c, p, o, med, _airlight(airlight), rho)
     return out[:, :3], out[:, 3:]
 
