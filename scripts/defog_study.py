@@ -9,7 +9,7 @@ default MOR 100 m, HG g = 0.87, day), 2 streets, where the constant-airlight mod
 approximation: the fits with and without the sky, the constant and the directional airlight, on
 the views as rendered and on their same-surface 3 x 3 means (``denoise_px=1``).
 
-Run: python scripts/defog_study.py [--quick] [--spp 4096] [--pt-size 192x96] [--pt-mor 100 ...]
+Run: python scripts/defog_study.py [--quick] [--spp 4096] [--pt-size 192x96] [--pt-mor 100 ...] [--pt-views 5]
 [--out docs/figures/defog]
 Prints markdown tables; --out writes a picture (foggy / dehazed / truth).
 """
@@ -90,7 +90,19 @@ def raycast_rows(streets, size, noise, seed=0):
     return rows
 
 
-def path_traced_rows(streets, spp, size=(192, 96), mor=100.0):
+def _view_indices(n_views):
+    """Pose indices k (offset 6 k m from the street's camera) of an n-view path-traced sequence:
+    0, 1, 2 (the cached three views, the middle one defogged), then -1, 3, -2, 4, ... around them."""
+    ks = [0, 1, 2]
+    j = 1
+    while len(ks) < n_views:
+        ks.append(-j) if len(ks) % 2 else ks.append(2 + j)
+        if len(ks) % 2:
+            j += 1
+    return sorted(ks[:n_views])
+
+
+def path_traced_rows(streets, spp, size=(192, 96), mor=100.0, n_views=3):
     from fogsim.estimate.defog import View, defog, fit_medium
     from fogsim.physics.fog import Fog
     from fogsim.render import render_view
@@ -103,17 +115,23 @@ def path_traced_rows(streets, spp, size=(192, 96), mor=100.0):
     for si in streets:
         scene = generate_street_scene(si)
         k = default_intrinsics(*size)
-        poses = _poses(scene)
-        med = HomogeneousFog(fog, center_xy_m=tuple(poses[1].position_m[:2]))
+        base = scene.camera
+        ks = _view_indices(n_views)
+        poses = [dataclasses.replace(base, position_m=(base.position_m[0] + 6.0 * j, *base.position_m[1:]))
+                 for j in ks]
+        mid = ks.index(1)                  # the view that is defogged (the fog is centred on it)
+        med = HomogeneousFog(fog, center_xy_m=tuple(poses[mid].position_m[:2]))
         clear, foggy, dist = [], [], []
-        for j, p in enumerate(poses):
+        for j, p in zip(ks, poses):
             key = CACHE / f"s{si}{tag}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz"
+            # seeds: si * 10 + j (+5 foggy) for the first three views, 1000 + ... for the others
+            seed = si * 10 + j if 0 <= j <= 2 else 1000 + si * 10 + (j + 2)
             if key.is_file():  # renders are deterministic for their seeds: cached
                 z = np.load(key)
                 c_rad, f_rad, d = z["clear"], z["foggy"], z["distance_m"]
             else:
-                c = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=si * 10 + j)
-                f = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=si * 10 + j + 5,
+                c = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=seed)
+                f = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=seed + 5,
                                 medium=med)
                 c_rad, f_rad, d = c.radiance_linear, f.radiance_linear, c.distance_m
                 CACHE.mkdir(parents=True, exist_ok=True)
@@ -121,9 +139,9 @@ def path_traced_rows(streets, spp, size=(192, 96), mor=100.0):
             clear.append(c_rad)
             foggy.append(f_rad)
             dist.append(d)
-        s = 0.18 / float(np.exp(np.mean(np.log(clear[0].mean(-1) + 1e-4))))
+        s = 0.18 / float(np.exp(np.mean(np.log(clear[ks.index(0)].mean(-1) + 1e-4))))
         views = [View(f * s, d, k, p) for f, d, p in zip(foggy, dist, poses)]
-        truth = clear[1] * s
+        truth = clear[mid] * s
         variants = [("constant", None, None, 0), ("constant", None, False, 0), ("constant", 0.87, None, 0),
                     ("directional", None, True, 0), ("directional", None, None, 0),
                     ("directional", None, None, 1), ("directional", None, None, 2),
@@ -131,20 +149,20 @@ def path_traced_rows(streets, spp, size=(192, 96), mor=100.0):
         for model, g, sky, dn in variants:
             fit = fit_medium(views, n_points=6000, colour_tolerance=None,  # Monte Carlo noise
                              airlight_model=model, phase_g=g, use_sky=sky, denoise_px=dn)
-            res = defog(views[1], fit)
+            res = defog(views[mid], fit)
             if (model, g, sky, dn) == ("directional", None, None, 1):
                 shown = res  # the picture: the directional fit without the sky, denoised
             m = res.valid
             route = (f"multi-view, {model} airlight, sky {'on' if fit.info['use_sky'] else 'off'}"
                      + ("" if g is None else f", wide-angle g {g}") + (f", denoise {dn} px" if dn else ""))
-            rows.append({"street": si, "case": f"MOR {mor:g} path-traced", "route": route,
+            rows.append({"street": si, "case": f"MOR {mor:g} path-traced, {n_views} views", "route": route,
                          "beta_err_pct": 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1),
                          "airlight_err": float("nan"), "H_err_pct": None,
                          "psnr_dehazed": _psnr_srgb(res.clear_linear, truth, m),
-                         "psnr_foggy": _psnr_srgb(np.asarray(views[1].image), truth, m),
+                         "psnr_foggy": _psnr_srgb(np.asarray(views[mid].image), truth, m),
                          "valid": float(m.mean()), "seconds": float("nan"),
                          "airlight_fit": list(fit.airlight_rgb)})
-        pics.append((np.asarray(views[1].image), shown.clear_linear, truth))
+        pics.append((np.asarray(views[mid].image), shown.clear_linear, truth))
     return rows, pics
 
 
@@ -166,6 +184,8 @@ def main() -> None:
     ap.add_argument("--pt-size", default="192x96", help="size of the path-traced views (WxH)")
     ap.add_argument("--pt-mor", type=float, action="append", default=None,
                     help="MOR (m) of the path-traced fog (repeatable; default 100)")
+    ap.add_argument("--pt-views", type=int, default=3, help="views of each path-traced sequence, 6 m "
+                    "apart (3: the cached ones; more add views before and after them)")
     ap.add_argument("--no-path-traced", action="store_true")
     ap.add_argument("--out", type=Path, help="folder for a picture of the path-traced case")
     args = ap.parse_args()
@@ -183,7 +203,7 @@ def main() -> None:
         pt_size = tuple(int(v) for v in args.pt_size.lower().split("x"))
         prow, pics = [], []
         for mor in args.pt_mor or [100.0]:
-            r, p = path_traced_rows([0, 1], args.spp, pt_size, mor)
+            r, p = path_traced_rows([0, 1], args.spp, pt_size, mor, args.pt_views)
             prow += r
             pics += p
         print(f"\n## path-traced fog (Mitsuba volpath, {pt_size[0]} x {pt_size[1]}, {args.spp} spp)\n")
