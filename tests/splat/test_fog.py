@@ -375,6 +375,8 @@ def test_per_splat_is_close_to_the_exact_form(built, medium, bar):
     ps = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg, method="per_splat")
     np.testing.assert_array_equal(ps.rgb_linear, ex.rgb_linear)
     np.testing.assert_array_equal(ps.distance_m, ex.distance_m)
+    np.testing.assert_array_equal(ps.label_ids, ex.label_ids)
+    assert ps.label_ids is not None
     e8, p8 = encode_srgb8(ex.foggy_rgb_linear), encode_srgb8(ps.foggy_rgb_linear)
     assert psnr(p8, e8) > bar
     assert not np.array_equal(p8, e8)  # an approximation: it is not the exact form
