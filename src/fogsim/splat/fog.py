@@ -37,7 +37,7 @@ bin, out to infinity, linear in :math:`u = d/(d + d_0)`; accuracy in docs/splatt
 one transmittance per splat, :math:`F_i = F(\lVert \mu_i - \mathbf{o} \rVert)` along the ray to
 its centre (3DGS gives each splat one depth), folded into its colour, :math:`c'_i = c_i F_i + A(1 -
 F_i)`, and the background seen through the fog to infinity, :math:`B F(\infty) + A(1 - F(\infty))`
-(:func:`background_transmittance`, bilinear between rays about 5 mrad apart). Because :math:`\sum_i w_i + T_N
+(:func:`background_transmittance`, bilinear between rays about 10 mrad apart). Because :math:`\sum_i w_i + T_N
 = 1` this is the exact form above with :math:`F(d_i)` constant over each splat's footprint, for any
 medium; the compositing pass is the clear one with three more colour sums, and any rasteriser that
 composites per-splat colours (a CUDA one included) draws the same fog. It errs where a splat's
@@ -123,10 +123,16 @@ def _table_nodes(n: int, stride: int) -> np.ndarray:
     return np.asarray(nodes, dtype=np.int64)
 
 
-def _angular_stride(intrinsics: Intrinsics) -> int:
-    """Pixel spacing of about 5 mrad (``round(0.005 sqrt(fx fy))``, 1 to 8 px): the grid of the
-    optical-depth tables."""
-    return int(min(8, max(1, round(0.005 * math.sqrt(intrinsics.fx * intrinsics.fy)))))
+def _angular_stride(intrinsics: Intrinsics, rad: float = 0.005) -> int:
+    """Pixel spacing of about ``rad`` (``round(rad sqrt(fx fy))``, 1 to ``1600 rad`` px): the grid
+    of the optical-depth tables (5 mrad: 1 to 8 px)."""
+    return int(min(round(1600 * rad), max(1, round(rad * math.sqrt(intrinsics.fx * intrinsics.fy)))))
+
+
+#: ray spacing of the per-splat method's background transmittance grid (rad): F(inf) varies with
+#: the ray's direction only, smoothly (docs/splatting.md: 10 mrad costs the sky 2 dB of its 76 dB
+#: against 5 mrad, and the field's rays to infinity a quarter)
+BACKGROUND_RAD = 0.01
 
 
 def fog_terms(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int, height: int, *,
@@ -277,17 +283,17 @@ def _splat_fog(colors: np.ndarray, centres_m: np.ndarray, origin_m: np.ndarray, 
 def background_transmittance(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
                              height: int, *, stride: int | None = None) -> np.ndarray:
     r"""Transmittance to infinity :math:`F_c(\infty)` of the pixel rays for the sky behind the
-    splats (``method="per_splat"``): (ny, nx, 1, 3) on every ``stride``-th pixel (default about 5
-    mrad apart, as the tables of :func:`fog_terms`; the last row and column included; the kernel
-    interpolates bilinearly between, as it varies smoothly with the ray's direction); one node for
-    homogeneous fog (0 on every ray, 1 without fog)."""
+    splats (``method="per_splat"``): (ny, nx, 1, 3) on every ``stride``-th pixel (default about 10
+    mrad apart, ``BACKGROUND_RAD``; the last row and column included; the kernel interpolates
+    bilinearly between, as it varies smoothly with the ray's direction); one node for homogeneous
+    fog (0 on every ray, 1 without fog)."""
     med = _medium(medium)
     from fogsim.physics.fog import Fog
 
     if isinstance(med, Fog):
         return np.full((1, 1, 1, 3), 0.0 if med.sigma_t_per_m > 0.0 else 1.0)
     if stride is None:
-        stride = _angular_stride(intrinsics)
+        stride = _angular_stride(intrinsics, BACKGROUND_RAD)
     rows = _table_nodes(height, int(stride))
     cols = _table_nodes(width, int(stride))
     d, _ = pose.pixel_rays(intrinsics, width, height, rows=rows, cols=cols)  # (ny, nx, 3)
@@ -403,7 +409,7 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
     if method == "per_splat":
         terms = FogTerms(kind=K.FOG_PER_SPLAT, ratios=_rgb_ratios(med), airlight=_airlight(airlight),
                          medium=med, table=background_transmittance(med, intrinsics, pose, w, h),
-                         stride=_angular_stride(intrinsics))
+                         stride=_angular_stride(intrinsics, BACKGROUND_RAD))
     else:
         terms = fog_terms(med, intrinsics, pose, w, h, airlight=airlight, table_stride=table_stride,
                           table_depths=table_depths)
