@@ -90,6 +90,14 @@ def _psnr_u8(a, b, mask=None):
     return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
 
 
+def _pixel_classes(r):
+    """Masks of a render's sky (alpha < 0.5), splat edges (splat distances spread by > 5 %) and the
+    rest."""
+    sky = r.alpha < 0.5
+    edge = ~sky & (np.sqrt(r.distance_var_m2) > 0.05 * r.distance_m)
+    return sky, edge, ~sky & ~edge
+
+
 def accuracy(figures: bool) -> None:
     from fogsim.metrics.image import psnr
     from fogsim.physics import Fog
@@ -153,9 +161,7 @@ def accuracy(figures: bool) -> None:
                 ss = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg,
                                 method="screen_space", max_distance_m=clamp)
                 e8, s8 = ex.foggy_rgb_srgb, ss.foggy_rgb_srgb
-                sky = ex.alpha < 0.5
-                edge = ~sky & (np.sqrt(ex.distance_var_m2) > 0.05 * ex.distance_m)
-                rest = ~sky & ~edge
+                sky, edge, rest = _pixel_classes(ex)
                 print(f"| {vname} | {mor} | {clamp:g} | {_psnr_u8(e8, s8):.1f} | {_psnr_u8(e8, s8, edge):.1f} | "
                       f"{_psnr_u8(e8, s8, sky):.1f} | {_psnr_u8(e8, s8, rest):.1f} | "
                       f"{np.abs(e8.astype(int) - s8).max()} |")
@@ -192,9 +198,7 @@ def accuracy_per_splat() -> None:
             ex = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg)
             ps = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg, method="per_splat")
             e8, s8 = ex.foggy_rgb_srgb, ps.foggy_rgb_srgb
-            sky = ex.alpha < 0.5
-            edge = ~sky & (np.sqrt(ex.distance_var_m2) > 0.05 * ex.distance_m)
-            rest = ~sky & ~edge
+            sky, edge, rest = _pixel_classes(ex)
             err = np.abs(e8.astype(int) - s8).max(axis=-1)
             print(f"| {vname} | {mname} | {_psnr_u8(e8, s8):.1f} | {_psnr_u8(e8, s8, edge):.1f} | "
                   f"{_psnr_u8(e8, s8, sky):.1f} | {_psnr_u8(e8, s8, rest):.1f} | {err.max()} | "

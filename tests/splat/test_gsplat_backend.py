@@ -16,6 +16,15 @@ from fogsim.splat.model import Splats, rgb_to_sh_dc
 from fogsim.splat.render import render_splats
 
 
+def _cuda():
+    try:
+        import gsplat  # noqa: F401
+        import torch
+        return torch.cuda.is_available()
+    except ImportError:
+        return False
+
+
 @pytest.mark.parametrize("origin", [0, 1])
 def test_gsplat_camera_projects_where_fogsims_renderer_draws(origin):
     """A small round splat anywhere in view: its image's alpha-weighted centroid (fogsim's
@@ -42,26 +51,14 @@ def test_gsplat_camera_projects_where_fogsims_renderer_draws(origin):
 def test_gsplat_missing_or_no_cuda_is_one_line():
     s = Splats([[10.0, 0.0, 1.5]], [[0.5, 0.5, 0.5]], [[1.0, 0, 0, 0]], [1.0],
                rgb_to_sh_dc([[0.5, 0.5, 0.5]])[:, None, :], None, "linear")
-    try:
-        import gsplat  # noqa: F401
-        import torch
-        if torch.cuda.is_available():
-            pytest.skip("CUDA present: the render itself is tested below")
-        match = "CUDA"
-    except ImportError:
-        match = "gsplat"
+    if _cuda():
+        pytest.skip("CUDA present: the render itself is tested below")
+    import importlib.util
+
+    match = "CUDA" if importlib.util.find_spec("gsplat") and importlib.util.find_spec("torch") else "gsplat"
     with pytest.raises(FogsimInputError, match=match) as e:
         render_fog_gsplat(s, Fog.from_mor(100.0), airlight=0.8, width=32, height=16)
     assert "\n" not in str(e.value)
-
-
-def _cuda():
-    try:
-        import gsplat  # noqa: F401
-        import torch
-        return torch.cuda.is_available()
-    except ImportError:
-        return False
 
 
 @pytest.mark.skipif(not _cuda(), reason="gsplat with CUDA not available (this project's machines "

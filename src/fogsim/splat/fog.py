@@ -407,9 +407,10 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
 
         return replace(clear, foggy_rgb_linear=foggy, transmittance=t)
     if method == "per_splat":
+        stride = _angular_stride(intrinsics, BACKGROUND_RAD)  # the grid's, read by the kernel
         terms = FogTerms(kind=K.FOG_PER_SPLAT, ratios=_rgb_ratios(med), airlight=_airlight(airlight),
-                         medium=med, table=background_transmittance(med, intrinsics, pose, w, h),
-                         stride=_angular_stride(intrinsics, BACKGROUND_RAD))
+                         medium=med, table=background_transmittance(med, intrinsics, pose, w, h,
+                                                                    stride=stride), stride=stride)
     else:
         terms = fog_terms(med, intrinsics, pose, w, h, airlight=airlight, table_stride=table_stride,
                           table_depths=table_depths)

@@ -284,8 +284,10 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     tab = fog.table if fog.table is not None else np.zeros((1, 1, 2, 1))
     ratios = np.asarray(fog.ratios, np.float64)
     hp = np.asarray(fog.height if fog.height is not None else (0.0,) * 8, np.float64)
-    if fog.kind == K.FOG_PER_SPLAT:
-        hp = _per_splat_fog(fog, splats.positions_m, org, colors, ratios)
+    if fog.kind == K.FOG_PER_SPLAT:  # per splat i at 6 i .. 6 i + 5: its fogged colour and F
+        from fogsim.splat.fog import _splat_fog
+
+        hp = _splat_fog(colors, splats.positions_m, org, fog.medium, fog.airlight, ratios).ravel()
     grey = bool(np.all(ratios == 1.0))
     tiles, kind = K.tiles_kernel(fog.kind, grey)
     tiles(starts, lists, mean2d, conic, ext, opacity, colors, prec, avec, depth, smax, labels,
@@ -301,15 +303,6 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
                        foggy_rgb_linear=rgbf if with_fog else None,
                        transmittance=teff if with_fog else None,
                        intrinsics=intrinsics, pose=pose, n_visible=int(vis.size))
-
-
-def _per_splat_fog(fog: FogTerms, centres_m: np.ndarray, org: np.ndarray, colors: np.ndarray,
-                   ratios: np.ndarray) -> np.ndarray:
-    """The kernel's per-splat fog (kind 5): (6 n,), splat i's fogged colour and transmittance at
-    6 i .. 6 i + 5 (:func:`fogsim.splat.fog.splat_fog_colors`)."""
-    from fogsim.splat.fog import _splat_fog
-
-    return _splat_fog(colors, centres_m, org, fog.medium, fog.airlight, ratios).ravel()
 
 
 def pixel_footprint_m(distance_m: float, intrinsics: Intrinsics) -> float:
