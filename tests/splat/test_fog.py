@@ -394,3 +394,57 @@ def test_splat_fog_colors_refuses_bad_shapes():
         splat_fog_colors(np.ones((4, 3)), np.ones((4, 3)), np.zeros(3), Fog.from_mor(100.0), A, ratios=[1.0])
     with pytest.raises(FogsimInputError, match="finite"):
         splat_fog_colors(np.full((4, 3), np.nan), np.ones((4, 3)), np.zeros(3), Fog.from_mor(100.0), A)
+
+
+def test_per_splat_worker_thread_gives_the_inline_result(built, monkeypatch):
+    """A FogField computes its per-splat optical depths on a worker thread while the splats are
+    projected (numba allowed two threads); a medium seen only through the protocol runs inline:
+    the same frame."""
+    import threading
+
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one CPU: numba allows one thread, so nothing runs on a worker")
+    threads = []
+    along = FogField.optical_depth_along
+
+    def spy(self, *args, **kwargs):
+        threads.append(threading.current_thread().name)
+        return along(self, *args, **kwargs)
+
+    monkeypatch.setattr(FogField, "optical_depth_along", spy)
+    p = built.poses[0]
+    bg = built.background(p)
+    field = _media(1.0)[2]
+    before = numba.get_num_threads()
+    numba.set_num_threads(2)
+    try:
+        a = render_fog(built.splats, field, built.intrinsics, p, airlight=A, background=bg,
+                       method="per_splat")
+        b = render_fog(built.splats, _Tabulated(field), built.intrinsics, p, airlight=A, background=bg,
+                       method="per_splat")
+    finally:
+        numba.set_num_threads(before)
+    assert threads[0].startswith("fogsim-splat-fog") and threads[-1] == threading.current_thread().name
+    np.testing.assert_array_equal(a.foggy_rgb_linear, b.foggy_rgb_linear)
+    np.testing.assert_array_equal(a.transmittance, b.transmittance)
+
+
+def test_per_splat_worker_errors_reach_the_caller(built, monkeypatch):
+    def broken(self, *args, **kwargs):
+        raise FogsimInputError("optical depth refused")
+
+    monkeypatch.setattr(FogField, "optical_depth_along", broken)
+    with pytest.raises(FogsimInputError, match="optical depth refused"):
+        render_fog(built.splats, _media(1.0)[2], built.intrinsics, built.poses[0], airlight=A,
+                   method="per_splat")
+
+
+def test_colours_of_selected_splats_equal_those_of_the_subset(built):
+    from fogsim.splat.render import splat_colors
+
+    idx = np.arange(0, len(built.splats), 7)
+    o = np.asarray(built.poses[0].position_m)
+    np.testing.assert_array_equal(splat_colors(built.splats, o, idx),
+                                  splat_colors(built.splats.subset(idx), o))

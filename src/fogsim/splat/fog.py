@@ -266,18 +266,71 @@ def splat_fog_colors(colors: ArrayLike, centres_m: ArrayLike, origin_m: ArrayLik
 def _splat_fog(colors: np.ndarray, centres_m: np.ndarray, origin_m: np.ndarray, medium: Any,
                airlight: Any, ratios: np.ndarray) -> np.ndarray:
     """(n, 6): the fogged colours and the transmittances of :func:`splat_fog_colors` (checked
-    inputs), in two parallel passes around the medium's ``optical_depth_along``."""
+    inputs)."""
+    finish = _per_splat_job(centres_m, origin_m, medium, airlight, ratios, table=np.ones((1, 1, 1, 3)),
+                            concurrent=False)
+    return finish(colors)[0].reshape(-1, 6)
+
+
+def _overlaps(medium: Any) -> bool:
+    """Whether the medium's optical depths run on a worker thread: a :class:`FogField`, whose ray
+    kernels are the dear part of its per-splat fog, are serial numba kernels that release the GIL
+    (no parallel kernel, which numba's workqueue threading layer cannot run from two threads at
+    once) and run while the splats are projected. For homogeneous and height fog (numpy, a few
+    ms) the thread's contention cost more than it hid (in-process A/B, docs/splatting.md)."""
+    from fogsim.physics.field import FogField
+
+    return type(medium) is FogField
+
+
+def _per_splat_job(centres_m: np.ndarray, origin_m: np.ndarray, medium: Any, airlight: Any,
+                   ratios: Any, *, table: np.ndarray | None = None, camera: tuple | None = None,
+                   concurrent: bool = True) -> Any:
+    r"""The medium's part of the per-splat fog, started now: the optical depth to every splat
+    centre and, unless ``table`` is given, the background's :math:`F(\infty)` grid
+    (:func:`background_transmittance` for ``camera = (intrinsics, pose, width, height, stride)``).
+    For a 3-D field it runs on a worker thread (``concurrent``, and numba allowed more than one
+    thread; :func:`_overlaps`), so that on a multi-core machine it overlaps the projection,
+    sorting and binning of the splats, which are mostly serial. Returns ``finish(colors) -> (hp,
+    table)``: the (6 n,) fogged colours and transmittances (:func:`splat_fog_colors`, one
+    parallel numba pass) and the grid."""
     K.kernels.compile()
     n = centres_m.shape[0]
     dist = np.empty(n)
     unit = np.empty((n, 3))
     o = np.ascontiguousarray(origin_m, np.float64)
     K._k_centre_rays(np.ascontiguousarray(centres_m, np.float64), o, dist, unit)
-    tau = np.ascontiguousarray(medium.optical_depth_along(o, unit, dist), np.float64).reshape(n)
-    out = np.empty((n, 6))
-    K._k_fold_fog(np.ascontiguousarray(colors), tau, _TAU_CAP, np.asarray(ratios, np.float64),
-                  np.asarray(airlight, np.float64), out)
-    return out
+
+    def work() -> tuple[np.ndarray, np.ndarray]:
+        tau = np.ascontiguousarray(medium.optical_depth_along(o, unit, dist), np.float64).reshape(n)
+        tab = table
+        if tab is None:
+            intrinsics, pose, w, h, stride = camera  # type: ignore[misc]
+            tab = background_transmittance(medium, intrinsics, pose, w, h, stride=stride)
+        return tau, tab
+
+    import numba
+
+    if concurrent and numba.get_num_threads() > 1 and _overlaps(medium):
+        from concurrent.futures import ThreadPoolExecutor
+
+        ex = ThreadPoolExecutor(1, thread_name_prefix="fogsim-splat-fog")
+        result = ex.submit(work).result
+        ex.shutdown(wait=False)
+    else:
+        done = work()
+
+        def result() -> tuple[np.ndarray, np.ndarray]:
+            return done
+
+    def finish(colors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tau, tab = result()
+        out = np.empty((n, 6))
+        K._k_fold_fog(np.ascontiguousarray(colors), tau, _TAU_CAP, np.asarray(ratios, np.float64),
+                      np.asarray(airlight, np.float64), out)
+        return out.ravel(), tab
+
+    return finish
 
 
 def background_transmittance(medium: Any, intrinsics: Intrinsics, pose: CameraPose, width: int,
@@ -407,10 +460,10 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
 
         return replace(clear, foggy_rgb_linear=foggy, transmittance=t)
     if method == "per_splat":
-        stride = _angular_stride(intrinsics, BACKGROUND_RAD)  # the grid's, read by the kernel
+        # the background grid (its stride read by the kernel) is computed by render_splats,
+        # with the optical depths to the splats, while it projects them (_per_splat_job)
         terms = FogTerms(kind=K.FOG_PER_SPLAT, ratios=_rgb_ratios(med), airlight=_airlight(airlight),
-                         medium=med, table=background_transmittance(med, intrinsics, pose, w, h,
-                                                                    stride=stride), stride=stride)
+                         medium=med, stride=_angular_stride(intrinsics, BACKGROUND_RAD))
     else:
         terms = fog_terms(med, intrinsics, pose, w, h, airlight=airlight, table_stride=table_stride,
                           table_depths=table_depths)

@@ -136,6 +136,7 @@ class FogTerms:
     table: np.ndarray | None = None       # (ny, nx, K, C) transmittance at d0 u / (1 - u), u uniform
                                           # (the last node: infinity); C: 1 grey, 3 coloured;
                                           # kind 5: (ny, nx, 1, 3) the transmittance to infinity
+                                          # (None: render_splats computes it)
     stride: int = 1
     scale_m: float = 25.0                 # d0
     height: tuple | None = None           # kind 3: (h0, H, z_ground, top, sigma_ground, R[2, 0..2])
@@ -180,10 +181,18 @@ def _background(background: ArrayLike | None, h: int, w: int) -> np.ndarray:
     return np.ascontiguousarray(b)
 
 
-def splat_colors(splats: Splats, camera_center_m: ArrayLike) -> np.ndarray:
+def splat_colors(splats: Splats, camera_center_m: ArrayLike, index: ArrayLike | None = None) -> np.ndarray:
     """(N, 3) float32 linear colours of the splats seen from ``camera_center_m`` (SH
-    evaluation; sRGB splats decoded with :func:`fogsim.physics.color.srgb_to_linear`)."""
-    c = splats.colors(camera_center_m)
+    evaluation; sRGB splats decoded with :func:`fogsim.physics.color.srgb_to_linear`); with
+    ``index``, of those splats only (no validated copy of the set, as ``splats.subset`` makes)."""
+    if index is None:
+        c = splats.colors(camera_center_m)
+    else:
+        from fogsim.splat.model import eval_sh
+
+        d = splats.positions_m[index] - np.asarray(camera_center_m, dtype=np.float64)
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        c = eval_sh(splats.sh[index], d)
     if splats.color_space == "srgb":
         from fogsim.physics.color import srgb_to_linear
 
@@ -244,6 +253,12 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     cy = k.cy - k.pixel_origin
     limx = 1.3 * max(cx + 0.5, w - 0.5 - cx) / k.fx
     limy = 1.3 * max(cy + 0.5, h - 0.5 - cy) / k.fy
+    fog_job = None
+    if fog is not None and fog.kind == K.FOG_PER_SPLAT:  # runs while the splats are projected
+        from fogsim.splat.fog import _per_splat_job
+
+        fog_job = _per_splat_job(splats.positions_m, org, fog.medium, fog.airlight, fog.ratios,
+                                 table=fog.table, camera=(intrinsics, pose, w, h, fog.stride))
     mean2d = np.zeros((n, 2))
     conic = np.zeros((n, 3))
     depth = np.zeros(n)
@@ -265,9 +280,12 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     starts = np.zeros(n_tiles + 1, np.int64)
     lists = np.empty(n_pairs, np.int64)
     K._k_bin(order, rect, n_tiles, tiles_x, starts, lists)
-    colors = np.zeros((n, 3), np.float32)
-    if vis.size:
-        colors[vis] = splat_colors(splats.subset(vis), org)
+    if vis.size == n:
+        colors = splat_colors(splats, org)
+    else:
+        colors = np.zeros((n, 3), np.float32)
+        if vis.size:
+            colors[vis] = splat_colors(splats, org, vis)
     labels = splats.labels if splats.labels is not None else np.zeros(n, np.uint8)
     opacity = splats.opacity
     rgb = np.empty((h, w, 3), np.float32)
@@ -281,13 +299,13 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     with_fog = fog.kind != K.FOG_NONE
     rgbf = np.empty((h, w, 3) if with_fog else (1, 1, 3), np.float32)
     teff = np.empty((h, w) if with_fog else (1, 1), np.float32)
-    tab = fog.table if fog.table is not None else np.zeros((1, 1, 2, 1))
     ratios = np.asarray(fog.ratios, np.float64)
     hp = np.asarray(fog.height if fog.height is not None else (0.0,) * 8, np.float64)
-    if fog.kind == K.FOG_PER_SPLAT:  # per splat i at 6 i .. 6 i + 5: its fogged colour and F
-        from fogsim.splat.fog import _splat_fog
-
-        hp = _splat_fog(colors, splats.positions_m, org, fog.medium, fog.airlight, ratios).ravel()
+    tab = fog.table
+    if fog_job is not None:  # per splat i at 6 i .. 6 i + 5: its fogged colour and F
+        hp, tab = fog_job(colors)
+    if tab is None:
+        tab = np.zeros((1, 1, 2, 1))
     grey = bool(np.all(ratios == 1.0))
     tiles, kind = K.tiles_kernel(fog.kind, grey)
     tiles(starts, lists, mean2d, conic, ext, opacity, colors, prec, avec, depth, smax, labels,
