@@ -3,7 +3,7 @@
 Not a test. ``python bench/bench_splat.py [--reps 7]``: 121k splats (the procedural street 0 built
 at 1024x512, every 2nd pixel) rendered at 1024x512 on all cores numba uses (2 here), clear (the
 baseline), with homogeneous fog, with height fog, with a 3-D field and with wavelength-dependent
-fog, each exact and per splat (``method="per_splat"``), interleaved per round;
+fog, each per splat (``method="per_splat"``, the default) and exact, interleaved per round;
 median of the rounds. ``--threads 1``: on one numba thread (on a shared VM the two-thread ratios
 drift by 10-20 % between runs; one thread is steadier). ``--accuracy``: the renderer vs the ray caster (PSNR at the build view and
 off it) and the screen-space blend vs the exact form at several MORs, per pixel class, as markdown
@@ -56,10 +56,11 @@ def bench(reps: int) -> None:
     media = _media()
     cases = {"clear (baseline)": lambda: render_splats(b.splats, b.intrinsics, pose, background=bg)}
     for name, m in media.items():
-        cases[name] = (lambda m=m: render_fog(b.splats, m, b.intrinsics, pose, airlight=A_LIN, background=bg))
+        cases[name + ", per splat (default)"] = (lambda m=m: render_fog(
+            b.splats, m, b.intrinsics, pose, airlight=A_LIN, background=bg, method="per_splat"))
     for name, m in media.items():
-        cases[name + ", per splat"] = (lambda m=m: render_fog(b.splats, m, b.intrinsics, pose, airlight=A_LIN,
-                                                              background=bg, method="per_splat"))
+        cases[name + ", exact"] = (lambda m=m: render_fog(b.splats, m, b.intrinsics, pose, airlight=A_LIN,
+                                                          background=bg, method="exact"))
     cases["screen space, MOR 150"] = lambda: render_fog(b.splats, media["fog MOR 150"], b.intrinsics, pose,
                                                         airlight=A_LIN, background=bg, method="screen_space")
     for f in cases.values():  # compile and warm up
@@ -142,7 +143,7 @@ def accuracy(figures: bool) -> None:
     bg = b.background(p0)
     for mor in (1000, 300, 150, 50, 20):
         fog = Fog.from_mor(float(mor))
-        r = render_fog(b.splats, fog, b.intrinsics, p0, airlight=A_LIN, background=bg)
+        r = render_fog(b.splats, fog, b.intrinsics, p0, airlight=A_LIN, background=bg, method="exact")
         t = np.exp(-fog.sigma_t_per_m * ref.distance_m)[..., None]
         rc = encode_srgb8(ref.rgb_linear * t + A_LIN * (1 - t))
         ex = r.foggy_rgb_srgb
@@ -156,7 +157,7 @@ def accuracy(figures: bool) -> None:
     for vname, s in variants.items():
         for mor in (3000, 1000, 300, 100, 30):
             fog = Fog.from_mor(float(mor))
-            ex = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg)
+            ex = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg, method="exact")
             for clamp in (1000.0, 200.0):
                 ss = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg,
                                 method="screen_space", max_distance_m=clamp)
@@ -195,7 +196,7 @@ def accuracy_per_splat() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for vname, s in variants.items():
         for mname, fog in cases:
-            ex = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg)
+            ex = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg, method="exact")
             ps = render_fog(s, fog, b.intrinsics, p0, airlight=A_LIN, background=bg, method="per_splat")
             e8, s8 = ex.foggy_rgb_srgb, ps.foggy_rgb_srgb
             sky, edge, rest = _pixel_classes(ex)
@@ -205,7 +206,7 @@ def accuracy_per_splat() -> None:
                   f"{100 * (err > 1).mean():.2f} % |")
     big = _built(stride=8)  # 16x fewer, larger splats: more depth within one splat
     for mname, fog in cases[1:4] + cases[5:6]:
-        ex = render_fog(big.splats, fog, big.intrinsics, p0, airlight=A_LIN, background=bg)
+        ex = render_fog(big.splats, fog, big.intrinsics, p0, airlight=A_LIN, background=bg, method="exact")
         ps = render_fog(big.splats, fog, big.intrinsics, p0, airlight=A_LIN, background=bg, method="per_splat")
         e8, s8 = ex.foggy_rgb_srgb, ps.foggy_rgb_srgb
         err = np.abs(e8.astype(int) - s8).max(axis=-1)

@@ -82,7 +82,8 @@ def main() -> None:
             spl = dataclasses.replace(b.splats, sh=sh)
             bg = np.repeat(np.repeat(np.where(np.isinf(D)[..., None], J, 0.0), S, 0), S, 1)
             clear_splat = _area(render_fog(spl, Fog(sigma_t_per_m=0.0), kh, pose, airlight=0.0,
-                                           width=w * S, height=h * S, background=bg).rgb_linear, S)
+                                           width=w * S, height=h * S, background=bg,
+                                           method="exact").rgb_linear, S)
             built_cache[v["scene"]] = (spl, pose, bg, clear_splat)
         spl, pose, bg, clear_splat = built_cache[v["scene"]]
         fog = Fog.from_mor(float(v["mor_m"]))

@@ -44,7 +44,7 @@ def _media(scale=1.0):
 def test_zero_density_is_the_clear_render_exactly(built, medium):
     p = built.poses[0]
     bg = built.background(p)
-    r = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg)
+    r = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg, method="exact")
     clear = render_splats(built.splats, built.intrinsics, p, background=bg)
     np.testing.assert_array_equal(r.foggy_rgb_linear, clear.rgb_linear)
     np.testing.assert_array_equal(r.rgb_linear, clear.rgb_linear)
@@ -57,7 +57,7 @@ def test_opaque_splat_gives_koschmieder(d, mor):
     clear colour, t = exp(-beta D) on the pixel's own ray distance D = d / cos."""
     fog = Fog.from_mor(mor)
     s = _disc(d)
-    r = render_fog(s, fog, K, POSE, airlight=A, background=A)
+    r = render_fog(s, fog, K, POSE, airlight=A, background=A, method="exact")
     dirs, _ = POSE.pixel_rays(K, 65, 33)
     dist = d / dirs[..., 0]
     t = transmittance(dist, fog.sigma_t_per_m)[..., None]
@@ -76,7 +76,8 @@ def test_monotone_in_density(built, kind):
     bg = built.background(p)
     prev_t = prev_dev = None
     for scale in (0.25, 0.5, 1.0, 2.0):
-        r = render_fog(built.splats, _media(scale)[kind], built.intrinsics, p, airlight=A, background=bg)
+        r = render_fog(built.splats, _media(scale)[kind], built.intrinsics, p, airlight=A, background=bg,
+                       method="exact")
         dev = np.abs(r.foggy_rgb_linear - A).sum(axis=-1)
         if prev_t is not None:
             assert (r.transmittance <= prev_t + 1e-6).all()
@@ -107,7 +108,8 @@ def _ray_caster_fog(built, pose, medium):
                          ids=["mor300", "mor100", "mor30", "height"])
 def test_exact_form_matches_ray_caster_fog(built, medium, bar):
     p = built.poses[0]
-    r = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=built.background(p))
+    r = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=built.background(p),
+                   method="exact")
     ref = _ray_caster_fog(built, p, medium)
     assert psnr(encode_srgb8(r.foggy_rgb_linear), encode_srgb8(ref)) > bar
 
@@ -117,7 +119,7 @@ def test_table_matches_direct_optical_depth(built):
     optical_depth_along (one disc: the pixel transmittance is alpha F(d) + (1 - alpha) F(inf))."""
     for medium in _media(1.0)[1:]:
         s = _disc(60.0, size=40.0)
-        r = render_fog(s, medium, K, POSE, airlight=A, background=A)
+        r = render_fog(s, medium, K, POSE, airlight=A, background=A, method="exact")
         dirs, _ = POSE.pixel_rays(K, 65, 33)
         o = np.asarray(POSE.position_m)
         f = np.exp(-medium.optical_depth_along(o, dirs, 60.0 / dirs[..., 0]))
@@ -128,8 +130,8 @@ def test_table_matches_direct_optical_depth(built):
 
 def test_angstrom_fog_is_bluer_and_greys_match():
     s = _disc(60.0)
-    grey = render_fog(s, Fog.from_mor(80.0), K, POSE, airlight=1.0)
-    haze = render_fog(s, Fog.from_mor(80.0, angstrom_exponent=1.0), K, POSE, airlight=1.0)
+    grey = render_fog(s, Fog.from_mor(80.0), K, POSE, airlight=1.0, method="exact")
+    haze = render_fog(s, Fog.from_mor(80.0, angstrom_exponent=1.0), K, POSE, airlight=1.0, method="exact")
     g, h = grey.foggy_rgb_linear[16, 32], haze.foggy_rgb_linear[16, 32]
     assert h[1] == pytest.approx(g[1], rel=1e-6)       # 550 nm is the reference wavelength
     assert h[2] > g[2] and h[0] < g[0]                  # blue is extinguished more
@@ -143,7 +145,7 @@ def test_screen_space_vs_exact():
     for opacity, bar in ((1.0, 0.02), (0.5, 0.05)):
         front = _disc(20.0, (0.9, 0.1, 0.1), opacity, size=1.0)
         s = Splats.concatenate([front, far])
-        ex = render_fog(s, fog, K, POSE, airlight=A, background=A)
+        ex = render_fog(s, fog, K, POSE, airlight=A, background=A, method="exact")
         ss = render_fog(s, fog, K, POSE, airlight=A, background=A, method="screen_space")
         err = np.abs(ex.foggy_rgb_linear - ss.foggy_rgb_linear).max()
         if opacity == 1.0:
@@ -155,7 +157,7 @@ def test_screen_space_vs_exact():
     # the sky: exact airlight; a 500 m clamp lets the sky through at MOR 2 km
     thin = Fog.from_mor(2000.0)
     bg = np.array([0.2, 0.3, 0.9])
-    ex = render_fog(near, thin, K, POSE, airlight=A, background=bg)
+    ex = render_fog(near, thin, K, POSE, airlight=A, background=bg, method="exact")
     ss = render_fog(near, thin, K, POSE, airlight=A, background=bg, method="screen_space",
                     max_distance_m=500.0)
     np.testing.assert_allclose(ex.foggy_rgb_linear[0, 0], A, atol=1e-6)
@@ -168,9 +170,9 @@ def test_bad_fog_inputs(built):
     with pytest.raises(FogsimInputError, match="method"):
         render_fog(built.splats, Fog.from_mor(100.0), built.intrinsics, p, airlight=A, method="x")
     with pytest.raises(FogsimInputError, match="airlight"):
-        render_fog(built.splats, Fog.from_mor(100.0), built.intrinsics, p, airlight=[1, 2])
+        render_fog(built.splats, Fog.from_mor(100.0), built.intrinsics, p, airlight=[1, 2], method="exact")
     with pytest.raises(FogsimInputError, match="medium"):
-        render_fog(built.splats, 0.01, built.intrinsics, p, airlight=A)
+        render_fog(built.splats, 0.01, built.intrinsics, p, airlight=A, method="exact")
 
 
 @pytest.mark.parametrize("mor", [20.0, 150.0, 1000.0])
@@ -179,9 +181,10 @@ def test_grey_fast_path_equals_the_per_channel_exp(built, mor):
     # (numerically) grey Angstrom fog takes the exact per-channel exp path: the two must agree
     p = built.poses[0]
     bg = built.background(p)
-    fast = render_fog(built.splats, Fog.from_mor(mor), built.intrinsics, p, airlight=0.8, background=bg)
+    fast = render_fog(built.splats, Fog.from_mor(mor), built.intrinsics, p, airlight=0.8, background=bg,
+                      method="exact")
     slow = render_fog(built.splats, Fog.from_mor(mor, angstrom_exponent=1e-12), built.intrinsics, p,
-                      airlight=0.8, background=bg)
+                      airlight=0.8, background=bg, method="exact")
     assert np.abs(fast.foggy_rgb_linear - slow.foggy_rgb_linear).max() <= 2e-7 * max(
         1.0, float(np.abs(slow.foggy_rgb_linear).max()))
     assert np.abs(fast.transmittance - slow.transmittance).max() <= 2e-7
@@ -193,9 +196,9 @@ def test_grey_table_fast_path_equals_the_per_channel_exp(built):
     p = built.poses[0]
     bg = built.background(p)
     fast = render_fog(built.splats, ExponentialHeightFog(Fog.from_mor(40.0), 8.0), built.intrinsics, p,
-                      airlight=0.8, background=bg)
+                      airlight=0.8, background=bg, method="exact")
     slow = render_fog(built.splats, ExponentialHeightFog(Fog.from_mor(40.0, angstrom_exponent=1e-12), 8.0),
-                      built.intrinsics, p, airlight=0.8, background=bg)
+                      built.intrinsics, p, airlight=0.8, background=bg, method="exact")
     assert np.abs(fast.foggy_rgb_linear - slow.foggy_rgb_linear).max() <= 2e-7 * max(
         1.0, float(np.abs(slow.foggy_rgb_linear).max()))
 
@@ -222,7 +225,7 @@ def test_height_fog_closed_form_equals_the_medium(medium, z_cam):
     pose = CameraPose((0.0, 0.0, z_cam))
     s = Splats([[60.0, 0.0, 1.5]], [[40.0, 40.0, 0.01]], [(math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0)],
                [1.0], rgb_to_sh_dc([(0.9, 0.2, 0.1)])[:, None, :], None, "linear")
-    r = render_fog(s, medium, K, pose, airlight=A, background=A)
+    r = render_fog(s, medium, K, pose, airlight=A, background=A, method="exact")
     dirs, _ = pose.pixel_rays(K, 65, 33)
     o = np.asarray(pose.position_m)
     f = np.exp(-medium.optical_depth_along(o, dirs, 60.0 / dirs[..., 0]))
@@ -236,8 +239,9 @@ def test_height_fog_closed_form_agrees_with_the_table(built):
     p = built.poses[0]
     bg = built.background(p)
     hf = ExponentialHeightFog(Fog.from_mor(40.0), 8.0)
-    exact = render_fog(built.splats, hf, built.intrinsics, p, airlight=A, background=bg)
-    tab = render_fog(built.splats, _Tabulated(hf), built.intrinsics, p, airlight=A, background=bg)
+    exact = render_fog(built.splats, hf, built.intrinsics, p, airlight=A, background=bg, method="exact")
+    tab = render_fog(built.splats, _Tabulated(hf), built.intrinsics, p, airlight=A, background=bg,
+                     method="exact")
     assert np.abs(exact.transmittance - tab.transmittance).max() < 2e-3
     assert np.abs(exact.foggy_rgb_linear - tab.foggy_rgb_linear).max() < 2e-3
     assert np.abs(exact.transmittance - tab.transmittance).max() > 0  # two different code paths
@@ -264,7 +268,7 @@ def test_stacked_splats_match_the_per_splat_sum(medium):
                                     45.0 + 1.7 * np.arange(5)]))
     discs, cols = _stack(dists)
     bg = np.array([0.3, 0.4, 0.5])
-    r = render_fog(Splats.concatenate(discs), medium, K, POSE, airlight=A, background=bg)
+    r = render_fog(Splats.concatenate(discs), medium, K, POSE, airlight=A, background=bg, method="exact")
     dirs, _ = POSE.pixel_rays(K, 65, 33)
     o = np.asarray(POSE.position_m)
     rho = np.asarray(_rgb_ratios(medium))  # Angstrom factors per channel (1 for grey fog)
@@ -353,7 +357,7 @@ def test_per_splat_is_exact_at_a_splats_centre_and_errs_off_it():
     longer ray (d / cos), per-splat fog with d: the difference grows with the angle."""
     fog = Fog.from_mor(40.0)
     s = _disc(50.0, size=40.0)
-    ex = render_fog(s, fog, K, POSE, airlight=A, background=A)
+    ex = render_fog(s, fog, K, POSE, airlight=A, background=A, method="exact")
     ps = render_fog(s, fog, K, POSE, airlight=A, background=A, method="per_splat")
     np.testing.assert_allclose(ps.foggy_rgb_linear[16, 32], ex.foggy_rgb_linear[16, 32], atol=1e-6)
     np.testing.assert_array_equal(ps.rgb_linear, ex.rgb_linear)
@@ -371,7 +375,7 @@ def test_per_splat_is_exact_at_a_splats_centre_and_errs_off_it():
 def test_per_splat_is_close_to_the_exact_form(built, medium, bar):
     p = built.poses[0]
     bg = built.background(p)
-    ex = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg)
+    ex = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg, method="exact")
     ps = render_fog(built.splats, medium, built.intrinsics, p, airlight=A, background=bg, method="per_splat")
     np.testing.assert_array_equal(ps.rgb_linear, ex.rgb_linear)
     np.testing.assert_array_equal(ps.distance_m, ex.distance_m)
@@ -448,3 +452,14 @@ def test_colours_of_selected_splats_equal_those_of_the_subset(built):
     o = np.asarray(built.poses[0].position_m)
     np.testing.assert_array_equal(splat_colors(built.splats, o, idx),
                                   splat_colors(built.splats.subset(idx), o))
+
+
+def test_the_default_method_is_per_splat(built):
+    p = built.poses[0]
+    bg = built.background(p)
+    fog = ExponentialHeightFog(Fog.from_mor(60.0), 5.0)
+    d = render_fog(built.splats, fog, built.intrinsics, p, airlight=A, background=bg)
+    ps = render_fog(built.splats, fog, built.intrinsics, p, airlight=A, background=bg, method="per_splat")
+    ex = render_fog(built.splats, fog, built.intrinsics, p, airlight=A, background=bg, method="exact")
+    np.testing.assert_array_equal(d.foggy_rgb_linear, ps.foggy_rgb_linear)
+    assert not np.array_equal(d.foggy_rgb_linear, ex.foggy_rgb_linear)

@@ -51,8 +51,9 @@ def _rgb(name: str):
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("splat", help="render Gaussian splats (3DGS .ply or a procedural street) in fog",
                        description="Render 3D Gaussian splats with fog along a camera trajectory "
-                       "(CPU EWA tile rasteriser; exact fog through the splats for homogeneous, "
-                       "height and 3-D field fog, or the screen-space blend; docs/splatting.md). "
+                       "(CPU EWA tile rasteriser; fog composited through the splats for homogeneous, "
+                       "height and 3-D field fog, one transmittance per splat or per pixel and "
+                       "splat, or the screen-space blend; docs/splatting.md). "
                        "Writes frames (PNG), clear frames, depth, labels, manifest.jsonl and an "
                        "animated GIF.",
                        epilog="examples:\n  fogsim splat --procedural 0 --frames 8 --mor 150 -o out/\n"
@@ -80,10 +81,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      "docs/splatting.md); replaces --frames/--start")
     add_fog_arguments(p, multiple=False, required=False)
     g = p.add_argument_group("fog rendering")
-    g.add_argument("--method", choices=("exact", "per_splat", "screen_space"), default="exact",
-                   help="exact: fog composited through the splats (default); per_splat: one fog "
-                   "transmittance per splat, to its centre, folded into its colour (faster, an "
-                   "approximation); screen_space: the blend on the expected depth (an approximation)")
+    g.add_argument("--method", choices=("per_splat", "exact", "screen_space"), default="per_splat",
+                   help="per_splat (default): one fog transmittance per splat, to its centre, folded "
+                   "into its colour and composited through the splats; exact: the transmittance per "
+                   "pixel and splat (the reference, slower; within 1-2 codes of per_splat); "
+                   "screen_space: the blend on the expected depth (an approximation)")
     g.add_argument("--max-distance", type=positive_float("--max-distance"), default=1000.0,
                    metavar="M", help="screen_space: depth clamp (default 1000 m)")
     g.add_argument("--airlight", type=_rgb("--airlight"), default="auto", metavar="auto|R,G,B",

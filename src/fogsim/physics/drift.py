@@ -160,7 +160,7 @@ def splat_renderer(scene: Any, width: int = 320, height: int = 160, *, stride: i
 
     def render(frame: DriftFrame):
         return render_fog(built.splats, frame.field, built.intrinsics, pose, airlight=light,
-                          width=width, height=height, background=bg)
+                          width=width, height=height, background=bg, method="exact")
 
     render.built = built  # type: ignore[attr-defined]
     return render

@@ -5,7 +5,8 @@
 * :mod:`fogsim.splat.build` -- splats of a procedural street (:func:`splats_from_scene`);
 * :mod:`fogsim.splat.trajectory` -- camera poses along a path;
 * :mod:`fogsim.splat.render` -- the EWA tile rasteriser (:func:`render_splats`);
-* :mod:`fogsim.splat.fog` -- exact fog through the splats for any fog medium, and the
+* :mod:`fogsim.splat.fog` -- fog composited through the splats for any fog medium (one
+  transmittance per splat by default, per pixel and splat with ``method="exact"``), and the
   screen-space approximation (:func:`render_fog`).
 
 >>> from fogsim.splat import render_fog, splats_from_scene

@@ -403,7 +403,7 @@ def fog_screen_space(render: SplatRender, medium: Any, airlight: Any, *,
 def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None,
                pose: CameraPose | None = None, *, airlight: Any, width: int | None = None,
                height: int | None = None, background: ArrayLike | None = None,
-               background_label: int = 23, method: str = "exact", max_distance_m: float = 1000.0,
+               background_label: int = 23, method: str = "per_splat", max_distance_m: float = 1000.0,
                table_stride: int | None = None, table_depths: int = 64) -> SplatRender:
     """Render splats in fog: the clear view and the foggy one from one compositing pass.
 
@@ -418,10 +418,15 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
         As :func:`fogsim.splat.render.render_splats` (the background is the linear sky radiance).
     airlight : float or RGB triple
         Linear airlight :math:`A` (radiance of infinitely deep fog, in the splats' units).
-    method : {"exact", "per_splat", "screen_space"}
-        The exact compositing form; one transmittance per splat (to its centre) folded into its
-        colour (:func:`splat_fog_colors`, faster, within 1-2 codes of 8-bit sRGB on the procedural
-        street); or the screen-space blend on the expected distance.
+    method : {"per_splat", "exact", "screen_space"}
+        ``"per_splat"`` (default): one transmittance per splat, to its centre, folded into its
+        colour (:func:`splat_fog_colors`; 3DGS gives each splat one depth), composited exactly;
+        within 1-2 codes of 8-bit sRGB of ``"exact"`` on the procedural street at 1024 x 512 and
+        what a CUDA rasteriser draws (:mod:`fogsim.splat.gsplat_backend`). ``"exact"``: the
+        reference, the optical depth per pixel and splat, where the splat's density peaks on the
+        pixel's ray (20-45 % dearer than the clear frame in height fog and 3-D fields against
+        10-20 % per splat; docs/splatting.md#speed). ``"screen_space"``: the blend on the
+        expected distance (an approximation, for comparison).
     max_distance_m : float
         ``screen_space``: the depth clamp (default 1000 m).
     table_stride, table_depths :
