@@ -250,11 +250,13 @@ class Splats:
         """SH degree (0..3)."""
         return sh_degree(self.sh.shape[1])
 
-    def colors(self, camera_center_m: ArrayLike) -> np.ndarray:
-        """(N, 3) float32 colours seen from ``camera_center_m`` (:func:`eval_sh`)."""
-        d = self.positions_m - np.asarray(camera_center_m, dtype=np.float64)
+    def colors(self, camera_center_m: ArrayLike, index: ArrayLike | None = None) -> np.ndarray:
+        """(N, 3) float32 colours seen from ``camera_center_m`` (:func:`eval_sh`); with ``index``
+        (indices or a boolean mask), of those splats only."""
+        p, sh = (self.positions_m, self.sh) if index is None else (self.positions_m[index], self.sh[index])
+        d = p - np.asarray(camera_center_m, dtype=np.float64)
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-        return eval_sh(self.sh, d)
+        return eval_sh(sh, d)
 
     def covariances(self) -> np.ndarray:
         r"""(N, 3, 3) world covariances :math:`\Sigma = R S S^T R^T`."""

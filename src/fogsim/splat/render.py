@@ -185,14 +185,7 @@ def splat_colors(splats: Splats, camera_center_m: ArrayLike, index: ArrayLike | 
     """(N, 3) float32 linear colours of the splats seen from ``camera_center_m`` (SH
     evaluation; sRGB splats decoded with :func:`fogsim.physics.color.srgb_to_linear`); with
     ``index``, of those splats only (no validated copy of the set, as ``splats.subset`` makes)."""
-    if index is None:
-        c = splats.colors(camera_center_m)
-    else:
-        from fogsim.splat.model import eval_sh
-
-        d = splats.positions_m[index] - np.asarray(camera_center_m, dtype=np.float64)
-        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-        c = eval_sh(splats.sh[index], d)
+    c = splats.colors(camera_center_m, index)
     if splats.color_space == "srgb":
         from fogsim.physics.color import srgb_to_linear
 
