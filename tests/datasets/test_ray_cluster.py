@@ -152,8 +152,21 @@ def _fogsim(args, cwd, **kw):
 
 
 def _digest(root: Path, pattern: str = "*") -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.md5(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob(pattern)) if p.is_file() and p.name != "manifest.jsonl"}
+    """md5 of every output file. A temporary file may remain only while its writer still runs (a
+    straggler of a killed node that outlives the run, e.g. one its raylet had just started);
+    a dead writer's temporaries must be gone (the run's sweeps)."""
+    from fogsim.io.atomic import _HOST, _TMP_RE, _pid_alive
+
+    out = {}
+    for p in sorted(root.rglob(pattern)):
+        if not p.is_file() or p.name == "manifest.jsonl":
+            continue
+        m = _TMP_RE.match(p.name)
+        if m:
+            assert m["host"] == _HOST and _pid_alive(int(m["pid"])), f"a dead writer's temporary file: {p}"
+            continue
+        out[str(p.relative_to(root))] = hashlib.md5(p.read_bytes()).hexdigest()
+    return out
 
 
 def _summary(p) -> dict:

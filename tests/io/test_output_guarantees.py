@@ -177,6 +177,33 @@ def test_stale_temporaries_of_dead_processes_are_removed_live_ones_kept(tmp_path
     assert remove_stale_temporaries(tmp_path) == [other]
 
 
+def test_a_zombie_writers_temporaries_are_stale(tmp_path):
+    """A writer killed but not yet reaped (a zombie: SIGKILLed cluster workers whose parent died in
+    a container whose init does not reap) still answers kill(pid, 0); its files are stale."""
+    import signal
+    import time
+
+    from fogsim.io.atomic import _HOST, _pid_alive
+
+    if not Path("/proc/self/stat").exists():
+        pytest.skip("needs Linux /proc to see a zombie's state")
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        tmp = tmp_path / f".f.png.fogsim-{_HOST}-{child.pid}-q1.tmp.png"
+        tmp.write_bytes(b"x")
+        assert _pid_alive(child.pid) and remove_stale_temporaries(tmp_path) == []  # running: kept
+        os.kill(child.pid, signal.SIGKILL)
+        deadline = time.time() + 10  # not waited for: a zombie until reaped below
+        while time.time() < deadline and "Z" not in Path(f"/proc/{child.pid}/stat").read_text().rsplit(")", 1)[1][:3]:
+            time.sleep(0.01)
+        os.kill(child.pid, 0)  # the zombie still answers
+        assert not _pid_alive(child.pid)
+        assert remove_stale_temporaries(tmp_path) == [tmp]
+    finally:
+        child.kill()
+        child.wait()
+
+
 def test_temporary_names_are_recognised(tmp_path):
     """The writer's temporary names match what the cleaner looks for."""
     seen = {}

@@ -145,8 +145,8 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
     on_result : callable, optional
         Called in this process with each record as it arrives (e.g. to append to a manifest).
     output_root : path, optional
-        Where the frames write; when the run is interrupted (Ctrl-C, SIGTERM) the temporary files
-        of the workers it stopped are removed from there.
+        Where the frames write; when the run ends, or is interrupted (Ctrl-C, SIGTERM), the
+        temporary files of dead workers (those it stopped, a lost node's) are removed from there.
     """
     if engine not in ENGINES:
         raise FogsimInputError(f"engine={engine!r}: expected one of {', '.join(ENGINES)}")
@@ -180,6 +180,12 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
                 bar.update(1)
                 if rec.get("status") != "ok":
                     bar.set_postfix_str(f"failed: {rec.get('frame')}")
+        if output_root is not None:  # a worker killed during the run (a lost node) died after the
+            # run's first sweep: its half-written frame's temporary files go now
+            from fogsim.io.atomic import remove_stale_temporaries
+
+            with contextlib.suppress(Exception):
+                remove_stale_temporaries(output_root)
     except BaseException:
         # stop the workers first (an interrupt that lands outside the iterator -- while a record
         # is written -- leaves it suspended with its workers alive), so that the temporary files of

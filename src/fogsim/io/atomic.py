@@ -286,13 +286,21 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host still runs. A zombie (killed, not yet reaped: a SIGKILLed
+    cluster worker whose parent died too, in a container whose init does not reap) answers
+    ``kill(pid, 0)`` but writes nothing more: dead (Linux ``/proc/<pid>/stat`` state Z or X)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
+        pass
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
         return True
-    return True
+    return state not in ("Z", "X", "x")
 
 
 def remove_stale_temporaries(root: str | os.PathLike[str], *, other_host_age_s: float = 86400.0) -> list[Path]:
