@@ -34,6 +34,11 @@ def test_cli_procedural_fog_end_to_end(tmp_path, capsys):
     foggy = np.asarray(Image.open(out / "frames" / "frame_0000.png")).astype(float)
     clear = np.asarray(Image.open(out / "clear" / "frame_0000.png")).astype(float)
     assert foggy.std() < clear.std()  # fog lowers the contrast
+    # --airlight auto on a procedural street: its horizon sky (not a lamp picked from the frame)
+    from fogsim.scene.raycast import default_intrinsics
+
+    b = splats_from_scene(generate_street_scene(1), intrinsics=default_intrinsics(96, 48))
+    np.testing.assert_allclose(recs[0]["airlight_linear"], b.horizon_radiance(), rtol=1e-9)
     s = read_ply(ply)
     assert s.color_space == "linear" and s.labels is not None and len(s) == recs[0]["splats"]
     # the exported splats, rendered from given poses

@@ -160,3 +160,25 @@ def test_agrees_with_ray_caster(built):
     # the build view is reproduced better than a view the splats were not built from
     r0 = render_splats(built.splats, built.intrinsics, p0, background=built.background(p0))
     assert r0.alpha[np.isfinite(built.reference(p0).distance_m)].mean() > 0.99
+
+
+def test_horizon_radiance_is_the_sky_at_the_horizon(built):
+    """The airlight of a procedural scene: the sky's radiance just above the horizon, which a level
+    camera sees on the row of the principal point (its horizon); it scales with the exposure."""
+    import dataclasses
+
+    import numpy as np
+
+    from fogsim.scene import CameraPose
+
+    pose = CameraPose(built.poses[0].position_m)  # level, looking along +x
+    k = built.intrinsics
+    bg = built.background(pose)
+    row = bg[int(round(k.cy - k.pixel_origin))].astype(np.float64)  # elevation about 0
+    h = built.horizon_radiance()
+    assert h.shape == (3,) and (h > 0).all()
+    assert np.all(row.min(0) * 0.8 <= h) and np.all(h <= row.max(0) * 1.25)
+    twice = dataclasses.replace(built, exposure=2 * built.exposure)
+    np.testing.assert_allclose(twice.horizon_radiance(), 2 * h, rtol=1e-12)
+    zenith = built.background(CameraPose(pose.position_m, pitch_rad=1.4))
+    assert not np.allclose(zenith.mean((0, 1)), h, rtol=0.05)  # the horizon, not any sky

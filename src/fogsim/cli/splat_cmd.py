@@ -89,8 +89,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--max-distance", type=positive_float("--max-distance"), default=1000.0,
                    metavar="M", help="screen_space: depth clamp (default 1000 m)")
     g.add_argument("--airlight", type=_rgb("--airlight"), default="auto", metavar="auto|R,G,B",
-                   help="linear airlight; auto (default): estimated from the first clear frame "
-                   "(fogsim.image.estimate_airlight) and kept for the sequence")
+                   help="linear airlight; auto (default): a procedural street's horizon sky "
+                   "radiance (Koschmieder's airlight; the scene's sky model), for a .ply scene "
+                   "estimated from the first clear frame (fogsim.image.estimate_airlight); kept "
+                   "for the sequence")
     g.add_argument("--background", type=_rgb("--background"), default=None, metavar="R,G,B",
                    help=".ply: linear background behind the splats (default black; procedural: "
                    "the scene's sky)")
@@ -220,6 +222,8 @@ def run(args: argparse.Namespace) -> int:
         if medium is None:
             r = render_splats(splats, k, pose, width=w, height=h, background=bg)
         else:
+            if airlight is None and built is not None:  # the known sky's horizon
+                airlight = built.horizon_radiance()
             if airlight is None:  # one airlight for the sequence, from the first clear frame
                 from fogsim.image.airlight import estimate_airlight
                 from fogsim.physics.color import srgb_to_linear

@@ -149,14 +149,14 @@ def splat_renderer(scene: Any, width: int = 320, height: int = 160, *, stride: i
     (:func:`fogsim.splat.render_fog`, the exact form through the splats with the field's optical
     depth tabulated per pixel): the splats are built once from the ray caster's view
     (:func:`fogsim.splat.splats_from_scene`), each frame fogs them with its field. Airlight: the
-    linear sky radiance of the build view's horizon (the brightest percentile of the background)
+    linear radiance of the scene's horizon sky (:meth:`fogsim.splat.BuiltSplats.horizon_radiance`)
     unless given. Returns :class:`fogsim.splat.SplatRender`."""
     from fogsim.splat import render_fog, splats_from_scene
 
     built = splats_from_scene(scene, scene.camera, width=width, height=height, stride=stride)
     pose = built.poses[0]
     bg = built.background(pose, width=width, height=height)
-    light = airlight if airlight is not None else np.percentile(bg.reshape(-1, 3), 99, axis=0)
+    light = airlight if airlight is not None else built.horizon_radiance()
 
     def render(frame: DriftFrame):
         return render_fog(built.splats, frame.field, built.intrinsics, pose, airlight=light,

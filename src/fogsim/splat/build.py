@@ -79,6 +79,19 @@ class BuiltSplats:
         rad = sky.radiance(dirs.reshape(-1, 3), np.asarray(self.scene.sun.direction, np.float64))
         return (np.asarray(rad).reshape(h, w, 3) * self.exposure).astype(np.float32)
 
+    def horizon_radiance(self, elevation_deg: float = 1.0, n_azimuths: int = 72) -> np.ndarray:
+        """(3,) linear radiance of the scene's sky at the horizon, times the exposure: the mean over
+        ``n_azimuths`` directions ``elevation_deg`` above it (sun included in the sky model's
+        brightening towards it, not its disc). Koschmieder's airlight is the horizon sky's radiance
+        (objects in deep fog fade into it), so this is the airlight of a fog over this scene when
+        none is given (``fogsim splat --airlight auto`` on a procedural street)."""
+        az = np.linspace(0.0, 2.0 * np.pi, int(n_azimuths), endpoint=False)
+        el = np.radians(float(elevation_deg))
+        dirs = np.stack([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.full_like(az, np.sin(el))], 1)
+        sky = self.scene.night_sky if self.lighting == "night" else self.scene.sky
+        rad = np.asarray(sky.radiance(dirs, np.asarray(self.scene.sun.direction, np.float64)), np.float64)
+        return rad.mean(axis=0) * self.exposure
+
     def reference(self, pose: CameraPose, intrinsics: Intrinsics | None = None,
                   width: int | None = None, height: int | None = None):
         """The ray caster's view (:func:`fogsim.scene.render_camera`) with the build's exposure."""
