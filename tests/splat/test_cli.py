@@ -58,9 +58,13 @@ def test_cli_procedural_fog_end_to_end(tmp_path, capsys):
     (["missing.ply"], "no such PLY"),
     (["--procedural", "0", "--height-fog", "5"], "density"),
     (["--procedural", "0", "--poses", "nope.json"], "poses"),
+    (["--procedural", "0", "--background", "auto"], "background"),
 ])
 def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, argv, match):
-    rc = main(["splat", *argv, "--size", "32x16", "--no-progress", "-o", str(tmp_path / "o")])
+    try:
+        rc = main(["splat", *argv, "--size", "32x16", "--no-progress", "-o", str(tmp_path / "o")])
+    except SystemExit as exc:  # argparse's usage errors (one line too)
+        rc = exc.code
     err = capsys.readouterr().err
     assert rc == 2 and match in err and err.count("\n") == 1
 
@@ -128,3 +132,18 @@ def test_cli_per_splat_method_matches_exact_closely(tmp_path):
     np.testing.assert_array_equal(cp, ce)
     diff = np.abs(fp - fe)
     assert 0 < diff.max() <= 14 and diff.mean() < 3.0
+
+
+def test_cli_ply_airlight_auto_is_the_given_sky(tmp_path):
+    """A .ply scene has no sky model: --airlight auto takes its --background (the sky it is
+    given), so distant splats fade into it."""
+    from fogsim.splat.ply import write_ply
+
+    b = splats_from_scene(generate_street_scene(0), width=96, height=48)
+    ply = tmp_path / "s.ply"
+    write_ply(ply, b.splats)
+    out = tmp_path / "o"
+    assert main(["splat", str(ply), "--size", "96x48", "--frames", "1", "--mor", "60",
+                 "--background", "0.6,0.65,0.7", "--no-gif", "--no-progress", "-o", str(out)]) == 0
+    rec = json.loads((out / "manifest.jsonl").read_text().splitlines()[0])
+    assert rec["airlight_linear"] == pytest.approx([0.6, 0.65, 0.7])

@@ -33,17 +33,18 @@ def _size(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
-def _rgb(name: str):
+def _rgb(name: str, allow_auto: bool = True):
     def parse(text: str):
-        if text == "auto":
+        if text == "auto" and allow_auto:
             return "auto"
         try:
             v = [float(x) for x in text.split(",")]
         except ValueError:
             v = []
         if len(v) not in (1, 3) or not all(math.isfinite(x) and x >= 0 for x in v):
-            raise argparse.ArgumentTypeError(f"{name} must be 'auto', one value or R,G,B (linear, "
-                                             f">= 0), got {text!r}")
+            what = "'auto', one value" if allow_auto else "one value"
+            raise argparse.ArgumentTypeError(f"{name} must be {what} or R,G,B (linear, >= 0), "
+                                             f"got {text!r}")
         return v * 3 if len(v) == 1 else v
     return parse
 
@@ -90,10 +91,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    metavar="M", help="screen_space: depth clamp (default 1000 m)")
     g.add_argument("--airlight", type=_rgb("--airlight"), default="auto", metavar="auto|R,G,B",
                    help="linear airlight; auto (default): a procedural street's horizon sky "
-                   "radiance (Koschmieder's airlight; the scene's sky model), for a .ply scene "
-                   "estimated from the first clear frame (fogsim.image.estimate_airlight); kept "
-                   "for the sequence")
-    g.add_argument("--background", type=_rgb("--background"), default=None, metavar="R,G,B",
+                   "radiance (Koschmieder's airlight; the scene's sky model); for a .ply scene "
+                   "its --background (the sky it gives), else estimated from the first clear "
+                   "frame (fogsim.image.estimate_airlight); kept for the sequence")
+    g.add_argument("--background", type=_rgb("--background", allow_auto=False), default=None, metavar="R,G,B",
                    help=".ply: linear background behind the splats (default black; procedural: "
                    "the scene's sky)")
     o = p.add_argument_group("output")
@@ -224,6 +225,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             if airlight is None and built is not None:  # the known sky's horizon
                 airlight = built.horizon_radiance()
+            if airlight is None and args.background is not None:  # a .ply's given sky
+                airlight = np.broadcast_to(np.asarray(args.background, np.float64), 3).copy()
             if airlight is None:  # one airlight for the sequence, from the first clear frame
                 from fogsim.image.airlight import estimate_airlight
                 from fogsim.physics.color import srgb_to_linear
