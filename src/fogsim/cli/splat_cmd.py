@@ -226,7 +226,7 @@ def run(args: argparse.Namespace) -> int:
             if airlight is None and built is not None:  # the known sky's horizon
                 airlight = built.horizon_radiance()
             if airlight is None and args.background is not None:  # a .ply's given sky
-                airlight = np.broadcast_to(np.asarray(args.background, np.float64), 3).copy()
+                airlight = np.asarray(args.background, np.float64)
             if airlight is None:  # one airlight for the sequence, from the first clear frame
                 from fogsim.image.airlight import estimate_airlight
                 from fogsim.physics.color import srgb_to_linear

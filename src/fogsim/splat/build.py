@@ -75,9 +75,14 @@ class BuiltSplats:
         w = width or k.width
         h = height or k.height
         dirs, _ = pose.pixel_rays(k, w, h)
+        return self._sky_radiance(dirs.reshape(-1, 3)).reshape(h, w, 3).astype(np.float32)
+
+    def _sky_radiance(self, directions: np.ndarray) -> np.ndarray:
+        """(N, 3) float64 radiance of the build's sky (day or night) along unit world directions
+        (N, 3), times the exposure."""
         sky = self.scene.night_sky if self.lighting == "night" else self.scene.sky
-        rad = sky.radiance(dirs.reshape(-1, 3), np.asarray(self.scene.sun.direction, np.float64))
-        return (np.asarray(rad).reshape(h, w, 3) * self.exposure).astype(np.float32)
+        rad = sky.radiance(directions, np.asarray(self.scene.sun.direction, np.float64))
+        return np.asarray(rad, np.float64) * self.exposure
 
     def horizon_radiance(self, elevation_deg: float = 1.0, n_azimuths: int = 72) -> np.ndarray:
         """(3,) linear radiance of the scene's sky at the horizon, times the exposure: the mean over
@@ -88,9 +93,7 @@ class BuiltSplats:
         az = np.linspace(0.0, 2.0 * np.pi, int(n_azimuths), endpoint=False)
         el = np.radians(float(elevation_deg))
         dirs = np.stack([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.full_like(az, np.sin(el))], 1)
-        sky = self.scene.night_sky if self.lighting == "night" else self.scene.sky
-        rad = np.asarray(sky.radiance(dirs, np.asarray(self.scene.sun.direction, np.float64)), np.float64)
-        return rad.mean(axis=0) * self.exposure
+        return self._sky_radiance(dirs).mean(axis=0)
 
     def reference(self, pose: CameraPose, intrinsics: Intrinsics | None = None,
                   width: int | None = None, height: int | None = None):

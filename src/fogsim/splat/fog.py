@@ -267,9 +267,7 @@ def _splat_fog(colors: np.ndarray, centres_m: np.ndarray, origin_m: np.ndarray, 
                airlight: Any, ratios: np.ndarray) -> np.ndarray:
     """(n, 6): the fogged colours and the transmittances of :func:`splat_fog_colors` (checked
     inputs)."""
-    finish = _per_splat_job(centres_m, origin_m, medium, airlight, ratios, table=np.ones((1, 1, 1, 3)),
-                            concurrent=False)
-    return finish(colors)[0].reshape(-1, 6)
+    return _per_splat_job(centres_m, origin_m, medium, airlight, ratios, concurrent=False)(colors)[0].reshape(-1, 6)
 
 
 def _overlaps(medium: Any) -> bool:
@@ -287,8 +285,8 @@ def _per_splat_job(centres_m: np.ndarray, origin_m: np.ndarray, medium: Any, air
                    ratios: Any, *, table: np.ndarray | None = None, camera: tuple | None = None,
                    concurrent: bool = True) -> Any:
     r"""The medium's part of the per-splat fog, started now: the optical depth to every splat
-    centre and, unless ``table`` is given, the background's :math:`F(\infty)` grid
-    (:func:`background_transmittance` for ``camera = (intrinsics, pose, width, height, stride)``).
+    centre and, with ``camera = (intrinsics, pose, width, height, stride)`` and no ``table``
+    given, the background's :math:`F(\infty)` grid (:func:`background_transmittance`).
     For a 3-D field it runs on a worker thread (``concurrent``, and numba allowed more than one
     thread; :func:`_overlaps`), so that on a multi-core machine it overlaps the projection,
     sorting and binning of the splats, which are mostly serial. Returns ``finish(colors) -> (hp,
@@ -301,13 +299,12 @@ def _per_splat_job(centres_m: np.ndarray, origin_m: np.ndarray, medium: Any, air
     o = np.ascontiguousarray(origin_m, np.float64)
     K._k_centre_rays(np.ascontiguousarray(centres_m, np.float64), o, dist, unit)
 
-    def work() -> tuple[np.ndarray, np.ndarray]:
+    def work() -> tuple[np.ndarray, np.ndarray | None]:
         tau = np.ascontiguousarray(medium.optical_depth_along(o, unit, dist), np.float64).reshape(n)
-        tab = table
-        if tab is None:
-            intrinsics, pose, w, h, stride = camera  # type: ignore[misc]
-            tab = background_transmittance(medium, intrinsics, pose, w, h, stride=stride)
-        return tau, tab
+        if table is not None or camera is None:
+            return tau, table
+        intrinsics, pose, w, h, stride = camera
+        return tau, background_transmittance(medium, intrinsics, pose, w, h, stride=stride)
 
     import numba
 
@@ -320,10 +317,10 @@ def _per_splat_job(centres_m: np.ndarray, origin_m: np.ndarray, medium: Any, air
     else:
         done = work()
 
-        def result() -> tuple[np.ndarray, np.ndarray]:
+        def result() -> tuple[np.ndarray, np.ndarray | None]:
             return done
 
-    def finish(colors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def finish(colors: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         tau, tab = result()
         out = np.empty((n, 6))
         K._k_fold_fog(np.ascontiguousarray(colors), tau, _TAU_CAP, np.asarray(ratios, np.float64),
