@@ -77,3 +77,27 @@ def test_fog_image_with_height_fog_sky_shows_through_above():
                   intrinsics=k)
     with pytest.raises(FogsimInputError, match="intrinsics"):
         fog_image(img, distance_m=dist, height_fog=ExponentialHeightFog(0.05, 5.0))
+
+
+@pytest.mark.parametrize("h0, H", [(800.0, 1.0), (1.5, 0.001), (5000.0, 2.0)])
+def test_rays_from_many_scale_heights_up_keep_a_finite_optical_depth(h0, H):
+    # a camera hundreds of scale heights above the ground (an aerial view of ground fog, or a
+    # millimetre-thin layer): e^{(h0 - h_g)/H} overflows, the closed form must not
+    f = ExponentialHeightFog(0.03, H)
+    for u, d in ((-1.0, h0), (-0.8, h0 / 0.8), (-0.05, 30.0), (0.5, np.inf)):
+        tau = float(f.optical_depth(h0, u, d))
+        end = h0 + u * d if np.isfinite(d) else np.inf
+        exact = 0.03 * H / abs(u) * abs(np.exp(-max(end, 0.0) / H) - np.exp(-h0 / H)) if u < 0 else 0.0
+        assert np.isfinite(tau) and tau == pytest.approx(exact, rel=1e-9, abs=1e-300)
+
+
+def test_free_flights_from_high_up_reach_the_layer():
+    # sampled distances invert the optical depth from any height: tau(s) equals the target
+    f = ExponentialHeightFog(0.03, 1.0)
+    n = 500
+    o = np.tile([[0.0, 0.0, 800.0]], (n, 1))
+    u = np.tile([[0.0, 0.6, -0.8]], (n, 1))
+    s = f.sample_distance_m(o, u, np.random.default_rng(3))
+    target = -np.log1p(-np.random.default_rng(3).random(n))
+    assert np.all(np.isfinite(s)) and np.all(s > 900.0)  # all reach the layer near the ground
+    np.testing.assert_allclose(f.optical_depth_along(o, u, s), target, rtol=1e-9)

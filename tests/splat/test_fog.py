@@ -235,6 +235,25 @@ def test_height_fog_closed_form_equals_the_medium(medium, z_cam):
     np.testing.assert_allclose(r.transmittance, want, atol=2e-6)  # float32 output
 
 
+@pytest.mark.parametrize("method", ["exact", "per_splat"])
+def test_height_fog_seen_from_hundreds_of_scale_heights_up(method):
+    """An aerial camera 800 scale heights above ground fog (H = 1 m): e^{h / H} overflows a
+    float64, the optical depth to the ground (sigma H / |u_z|) must not be lost (it was: 0 or NaN)."""
+    hf = ExponentialHeightFog(Fog.from_beta(0.05), 1.0)
+    pose = CameraPose((0.0, 0.0, 800.0), pitch_rad=-math.pi / 2 + 0.05)
+    s = Splats([[40.0, 0.0, 0.0]], [[8000.0, 8000.0, 0.01]], [(1.0, 0.0, 0.0, 0.0)], [1.0],
+               rgb_to_sh_dc([(0.9, 0.2, 0.1)])[:, None, :], None, "linear")  # a disc on the ground
+    r = render_fog(s, hf, K, pose, airlight=A, background=A, method=method)
+    dirs, _ = pose.pixel_rays(K, 65, 33)
+    o = np.asarray(pose.position_m)
+    f = np.exp(-hf.optical_depth_along(o, dirs, 800.0 / -dirs[..., 2]))
+    want = r.alpha * f + (1 - r.alpha) * np.exp(-hf.optical_depth_along(o, dirs, np.full((33, 65), np.inf)))
+    hit = r.alpha > 0.98  # 3DGS caps a splat's alpha at 0.99
+    assert hit.mean() > 0.5 and np.all(np.isfinite(r.foggy_rgb_linear)) and np.all(np.isfinite(r.transmittance))
+    assert 0.9 < f[hit].min() < f[hit].max() < 0.96  # ~ exp(-0.05 / |u_z|): not trivial
+    np.testing.assert_allclose(r.transmittance[hit], want[hit], atol=1.5e-2 if method == "per_splat" else 2e-6)  # per splat: one F_i
+
+
 def test_height_fog_closed_form_agrees_with_the_table(built):
     p = built.poses[0]
     bg = built.background(p)

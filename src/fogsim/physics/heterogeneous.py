@@ -164,14 +164,19 @@ class ExponentialHeightFog:
             return np.zeros(shape)
         s0, s1 = self._segment(h0, u, d)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            sig0 = self.sigma_t_ground_per_m * np.exp(-(h0 + s0 * u - self.ground_height_m) /
-                                                      self.scale_height_m)
             k = u / self.scale_height_m  # 1/m
             length = s1 - s0
-            x = length * k
-            # (1 - exp(-x)) / k written with expm1 for accuracy near u = 0
-            tau = np.where(np.abs(x) < 1e-8, sig0 * length * (1.0 - 0.5 * x), sig0 * (-np.expm1(-x)) / k)
-            tau = np.where(np.isinf(length) & (k > 0), sig0 / np.where(k > 0, k, 1.0), tau)
+            x = length * k               # the drop of (h - h_g) / H over the segment
+            # in scale heights above the ground at the segment's start, and its lowest point:
+            # tau = sigma_g e^{-a_low} (1 - e^{-|x|}) / |k|, which neither overflows (a ray
+            # coming down from many scale heights) nor loses the segment to 0 * inf
+            a0 = (h0 + s0 * u - self.ground_height_m) / self.scale_height_m
+            a_low = np.where(k < 0, a0 + np.where(np.isfinite(x), x, 0.0), a0)
+            sig_low = self.sigma_t_ground_per_m * np.exp(-a_low)
+            ax = np.abs(x)
+            tau = np.where(ax < 1e-8, sig_low * length * (1.0 - 0.5 * ax),
+                           sig_low * (-np.expm1(-ax)) / np.where(k != 0, np.abs(k), 1.0))
+            tau = np.where(np.isinf(length) & (k > 0), sig_low / np.where(k > 0, k, 1.0), tau)
             tau = np.where(np.isinf(length) & (k <= 0), np.inf, tau)
             tau = np.where(length > 0, tau, 0.0)
         return np.broadcast_to(tau, shape).astype(np.float64)
@@ -241,14 +246,21 @@ class ExponentialHeightFog:
             return np.full(o.shape[:-1], np.inf)
         s0, s1 = self._segment(h0, uz, np.full(o.shape[:-1], np.inf))
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            sig0 = ratio * self.sigma_t_ground_per_m * np.exp(-(h0 + s0 * uz - self.ground_height_m)
-                                                              / self.scale_height_m)
+            # a = (h - h_g) / H along the ray, a(s) = a0 + k s; tau(s) = sigma_g (e^{-a0} - e^{-a(s)}) / k.
+            # Solved for tau = target in log space: upwards e^{-a} = e^{-a0} (1 - arg) with
+            # arg = target k e^{a0} / sigma_g (>= 1: the ray escapes); downwards
+            # -a = logaddexp(-a0, ln(target |k| / sigma_g)), which stays finite from any height
+            a0 = (h0 + s0 * uz - self.ground_height_m) / self.scale_height_m
+            sig_g = ratio * self.sigma_t_ground_per_m
+            sig0 = sig_g * np.exp(-a0)
             k = uz / self.scale_height_m
-            arg = target * k / sig0
             flat = np.abs(k) < 1e-12
-            s = np.where(flat, s0 + target / sig0, s0 - np.log1p(-np.where(arg < 1, arg, 0.0)) /
-                         np.where(flat, 1.0, k))
-            s = np.where(~flat & (arg >= 1), np.inf, s)
+            arg = target * k / sig0
+            up = s0 - np.log1p(-np.where(arg < 1, arg, 0.0)) / np.where(flat, 1.0, k)
+            a_hit = -np.logaddexp(-a0, np.log(target * np.abs(k) / sig_g))
+            down = s0 + (a_hit - a0) / np.where(flat, -1.0, k)
+            s = np.where(flat, s0 + target / sig0, np.where(k > 0, up, down))
+            s = np.where(~flat & (k > 0) & (arg >= 1), np.inf, s)
             s = np.where((s1 > s0) & (s <= s1), s, np.inf)
         return s
 

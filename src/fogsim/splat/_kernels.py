@@ -25,6 +25,8 @@ TILE = 16
 #: colour and the transmittance of splat i at 6 i .. 6 i + 5, ``tab`` the transmittance to
 #: infinity on a (ny, nx, 1, 3) grid of every ``stride``-th pixel, as the table of kind 2)
 FOG_NONE, FOG_HOMOGENEOUS, FOG_TABLE, FOG_HEIGHT, FOG_HOMOGENEOUS_RGB, FOG_PER_SPLAT = 0, 1, 2, 3, 4, 5
+#: height fog: rays enter the kernel's fog at most this many scale heights above the ground
+_A_MAX = 600.0
 
 
 @kernels.register(inline="always")
@@ -479,9 +481,10 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
             h0 = hp[0]
             hh = hp[1]
             top = hp[3]
-            # extinction where the ray enters the fog: at the camera, or at the top seen from above
-            sg_in = hp[4] * math.exp(-(h0 - hp[2]) / hh)
-            sg_top = hp[4] * math.exp(-(top - hp[2]) / hh)
+            # height above the ground, in scale heights, where the ray enters the fog: at the
+            # camera, or at the top seen from above
+            a_cam = (h0 - hp[2]) / hh
+            a_top = (top - hp[2]) / hh
             for lr in range(th):
                 for lc in range(tw):
                     u0 = ux[lc]
@@ -498,10 +501,23 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         a = s_top
                     else:
                         a = math.inf
+                    sg = 0.0
+                    if not math.isinf(a):
+                        a_in = a_cam if a == 0.0 else a_top
+                        if a_in > _A_MAX:
+                            # entering more than _A_MAX scale heights up (e^-_A_MAX ~ 1e-261):
+                            # start where the fog is that thin, so that the extinction there and
+                            # exp(-k s) along the way stay finite; the part skipped adds < 1e-250
+                            if uz < 0.0:
+                                a += (_A_MAX - a_in) * hh / uz
+                                a_in = _A_MAX
+                            else:
+                                a_in = math.inf  # never denser than that: no fog on this ray
+                        sg = hp[4] * math.exp(-a_in)
                     P[lr, lc, 40] = a
                     P[lr, lc, 41] = b
                     P[lr, lc, 42] = uz / hh
-                    P[lr, lc, 43] = 0.0 if math.isinf(a) else (sg_in if a == 0.0 else sg_top)
+                    P[lr, lc, 43] = sg
         # bilinear corners of the transmittance table (fog_kind == 2)
         kxs = np.zeros(tw, np.int64)
         wxs = np.zeros(tw)
