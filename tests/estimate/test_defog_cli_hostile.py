@@ -249,3 +249,135 @@ def test_sequence_options_on_one_image_warn_and_run(single, capsys):
     assert rc == 0, err
     assert "warning: --denoise-px, --sky are not used for one IMAGE" in err
     assert (single / "out" / "fit.json").is_file()
+
+
+# -- fifteenth-session audit: holes, typos, inputs overwritten, rigs ------------------------------
+
+def _street_sequence(d, hole_value=None, hole_fraction=0.0, sub=("", "")):
+    """Two 16-bit frames of street 3 in MOR 100 m fog with their distances (sky: inf, as fogsim
+    writes it); ``hole_fraction`` of the surface pixels set to ``hole_value`` (NaN / 0: depth holes)."""
+    from fogsim.physics.color import linear_to_srgb
+    from fogsim.physics.fog import Fog
+    from fogsim.scene import generate_street_scene, render_camera
+
+    scene = generate_street_scene(3)
+    base = scene.camera
+    fog = Fog.from_mor(100.0)
+    renders = [render_camera(scene, width=96, height=48, exposure=1.0, pose=dataclasses.replace(
+        base, position_m=(base.position_m[0] + 6.0 * i, *base.position_m[1:]))) for i in range(2)]
+    s = 0.18 / float(np.exp(np.mean(np.log(renders[0].rgb_linear.mean(-1) + 1e-4))))
+    g = np.random.default_rng(7)
+    frames = []
+    for i, r in enumerate(renders):
+        t = np.exp(-fog.sigma_t_per_m * r.distance_m)[..., None]
+        img = r.rgb_linear * s * t + AIRLIGHT * (1 - t)
+        (d / sub[i]).mkdir(exist_ok=True)
+        name = f"{sub[i]}/f.png" if sub[i] else f"f{i}.png"
+        write_image(d / name, np.rint(linear_to_srgb(np.clip(img, 0, 1)) * 65535).astype(np.uint16))
+        dist = np.array(r.distance_m, np.float64)
+        holes = np.isfinite(dist) & (g.random(dist.shape) < hole_fraction)
+        dist[holes] = hole_value if hole_value is not None else dist[holes]
+        np.save(d / f"d{i}.npy", dist)
+        p = r.pose
+        frames.append({"image": name, "depth": f"d{i}.npy", "depth_kind": "distance",
+                       "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
+                                "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
+    k = renders[0].intrinsics
+    seq = d / "seq.json"
+    seq.write_text(json.dumps({"intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+                                              "pixel_origin": k.pixel_origin}, "frames": frames}))
+    return seq, fog
+
+
+@pytest.mark.parametrize("hole", [np.nan, 0.0])
+def test_depth_holes_are_not_sky(tmp_path, capsys, hole):
+    # 20 % of the surface pixels without a measurement: were read as sky, whose pixels the
+    # constant airlight takes as its samples (MOR 57 m instead of 100 m at 10 % holes)
+    seq, fog = _street_sequence(tmp_path, hole, 0.2)
+    rc, err = _run(["--sequence", seq, "-o", tmp_path / "out", "--points", "2000"], capsys)
+    assert rc == 0, err
+    rec = json.loads((tmp_path / "out" / "fit.json").read_text())
+    assert rec["mor_m"] == pytest.approx(fog.mor_m, rel=0.05)
+    assert rec["airlight_rgb"] == pytest.approx([AIRLIGHT] * 3, abs=0.02)
+
+
+@pytest.mark.parametrize(("where", "key"), [("top", "fx_px"), ("frame", "depthkind"),
+                                            ("pose", "yaw_deg"), ("intrinsics", "focal")])
+def test_unknown_sequence_keys_are_refused(single, capsys, where, key):
+    seq = _sequence(single, {})
+    spec = json.loads(seq.read_text())
+    target = {"top": spec, "frame": spec["frames"][1], "pose": spec["frames"][1]["pose"],
+              "intrinsics": spec["intrinsics"]}[where]
+    target[key] = 1
+    seq.write_text(json.dumps(spec))
+    rc, err = _run(["--sequence", seq, "-o", single / "sq"], capsys)
+    _one_line_error(rc, err, str(seq), "unknown keys", key)
+
+
+@pytest.mark.parametrize(("pose", "needle"), [({"position_m": [2, 0, 1.5], "yaw_rad": True}, "yaw_rad=True"),
+                                              ({"position_m": [2, True, 1.5]}, "position_m"),
+                                              ({"position_m": [2, 0]}, "position_m")])
+def test_pose_values_must_be_numbers(single, capsys, pose, needle):
+    seq = _sequence(single, {"pose": pose})
+    rc, err = _run(["--sequence", seq, "-o", single / "sq"], capsys)
+    _one_line_error(rc, err, "frames[1]", needle)
+
+
+def test_intrinsics_size_must_match_the_frames(single, capsys):
+    seq = _sequence(single, {"intrinsics": {"fx": 60, "fy": 60, "cx": 32, "cy": 16, "width": 640}})
+    rc, err = _run(["--sequence", seq, "-o", single / "sq"], capsys)
+    _one_line_error(rc, err, "frames[1]", "width=640")
+
+
+def test_depth_key_needs_an_npz(single, capsys):
+    seq = _sequence(single, {"depth_key": "depth"})
+    rc, err = _run(["--sequence", seq, "-o", single / "sq"], capsys)
+    _one_line_error(rc, err, "frames[1]", "depth_key", ".npz")
+    rc, err = _run([*_image_args(single), "--depth-key", "depth"], capsys)
+    _one_line_error(rc, err, "--depth-key", ".npz")
+
+
+def test_outputs_never_replace_the_frames_of_the_sequence(single, capsys):
+    # frame 1's image is named like frame 0's output in the sequence's own folder
+    (single / "foggy_clear.png").write_bytes((single / "foggy.png").read_bytes())
+    seq = _sequence(single, {"image": "foggy_clear.png"})
+    before = (single / "foggy_clear.png").read_bytes()
+    rc, err = _run(["--sequence", seq, "-o", single], capsys)
+    _one_line_error(rc, err, "foggy_clear.png", "input")
+    assert (single / "foggy_clear.png").read_bytes() == before
+
+
+def test_frames_with_the_same_stem_get_indexed_outputs(tmp_path, capsys):
+    # a rig: cam0/f.png and cam1/f.png
+    seq, _ = _street_sequence(tmp_path, sub=("cam0", "cam1"))
+    rc, err = _run(["--sequence", seq, "-o", tmp_path / "out", "--points", "2000"], capsys)
+    assert rc == 0, err
+    rec = json.loads((tmp_path / "out" / "fit.json").read_text())
+    assert [f["clear"] for f in rec["frames"]] == ["000_f_clear.png", "001_f_clear.png"]
+    assert all((tmp_path / "out" / f["clear"]).is_file() for f in rec["frames"])
+
+
+def test_library_refuses_bad_arguments_with_one_line(single):
+    from fogsim.estimate.defog import View, defog, fit_medium, refog, view_transmittance
+    from fogsim.physics.fog import Fog
+    from fogsim.scene import default_intrinsics
+    from fogsim.scene.model import CameraPose
+
+    k = default_intrinsics(W, H)
+    img, d = np.full((H, W, 3), 0.5), np.full((H, W), 20.0)
+    v = View(img, d, k, CameraPose())
+    fog = Fog.from_mor(100.0)
+    for call, needle in [(lambda: refog(np.zeros((H, W, 3)), np.ones((10, 10)), [1, 1, 1]), "transmittance"),
+                         (lambda: defog(v, fog, airlight=[1, 1]), "airlight"),
+                         (lambda: defog(v, fog, airlight=[np.nan] * 3), "airlight"),
+                         (lambda: defog(v, fog, airlight=-1), "airlight"),
+                         (lambda: defog(v, "abc", airlight=1), "fit"),
+                         (lambda: defog(v, fog, airlight=1, t_min="0.1"), "t_min"),
+                         (lambda: view_transmittance(v, None), "medium"),
+                         (lambda: fit_medium(None), "views"),
+                         (lambda: fit_medium([View(img, "abc", k, CameraPose())]), "distance_m"),
+                         (lambda: fit_medium([View(img, d.astype(complex), k, CameraPose())]), "distance_m"),
+                         (lambda: fit_medium([v, v], airlight=1e-200), "airlight")]:
+        with pytest.raises(FogsimInputError, match=needle) as info:
+            call()
+        assert "\n" not in str(info.value)

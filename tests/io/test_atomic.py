@@ -73,3 +73,16 @@ def test_write_image_refuses_without_leaving_files(tmp_path):
     with pytest.raises(FogsimInputError, match="suffix"):
         write_image(tmp_path / "f.notaformat", np.zeros((2, 2), np.uint8))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_empty_output_folder_name_is_refused():
+    from pathlib import Path
+
+    from fogsim.errors import FogsimInputError
+    # '' would silently mean the current folder (fogsim defog / splat -o '')
+    from fogsim.io.atomic import check_output_folder
+
+    for bad in ("", "  "):
+        with pytest.raises(FogsimInputError, match="-o: expected a folder name, got an empty string"):
+            check_output_folder(bad, "-o")
+    assert check_output_folder(".", "-o") == Path(".")

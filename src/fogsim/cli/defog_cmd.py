@@ -35,7 +35,10 @@ seq.json (paths relative to the file):
                "pose": {"position_m": [0, -1.75, 1.5], "yaw_rad": 0, "pitch_rad": 0, "roll_rad": 0}},
               ...]}
   image: 8/16-bit sRGB PNG or linear .exr/.npy; depth: .npy/.npz metres, "depth_kind" "z" (default)
-  or "distance"; pose: fogsim.scene.CameraPose (world x forward, y left, z up; OpenCV camera axes).
+  or "distance" (inf: sky; NaN or 0: no measurement, left out); optional "depth_key" (an .npz's
+  array), "depth_scale" (metres per unit); pose: fogsim.scene.CameraPose (world x forward, y left,
+  z up; OpenCV camera axes). Unknown keys are refused. Outputs: <stem>_clear.png, <stem>_valid.png,
+  <stem>_mor<M>.png and fit.json (<index>_<stem> when two frames share a stem).
 
 The model (docs/defog.md): I = J t + A (1 - t), t = exp(-tau) of the medium along each ray. Across
 views, points seen at two or more distances give the density and airlight without an image prior
@@ -118,11 +121,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+#: the keys SEQ.json may hold (a misspelt key is refused: it would silently mean a default)
+_SEQUENCE_KEYS = ("intrinsics", "frames")
+_FRAME_KEYS = ("image", "depth", "depth_kind", "depth_key", "depth_scale", "pose", "intrinsics")
+_POSE_KEYS = ("position_m", "yaw_rad", "pitch_rad", "roll_rad")
+_INTRINSICS_KEYS = ("fx", "fy", "cx", "cy", "pixel_origin", "width", "height", "baseline_m")
+
+
+def _known_keys(d: dict, known: tuple, where: str) -> None:
+    """Refuse keys of a SEQ.json object that fogsim does not read (typos such as ``yaw_deg``)."""
+    unknown = sorted(str(k) for k in d if k not in known)
+    if unknown:
+        raise FogsimInputError(f"{where}: unknown keys {unknown}; expected some of {list(known)}")
+
+
 def _intrinsics_from(d: dict, where: str):
     from fogsim.camera.intrinsics import Intrinsics
 
     if not isinstance(d, dict):
         raise FogsimInputError(f"{where}: intrinsics {d!r}: expected {{fx, fy, cx, cy}} in pixels")
+    _known_keys(d, _INTRINSICS_KEYS, f"{where}: intrinsics")
     for key in ("fx", "fy", "cx", "cy", "pixel_origin"):
         v = d.get(key, 0)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -139,6 +157,15 @@ def _pose_from(d: dict, where: str):
 
     if not isinstance(d, dict) or "position_m" not in d:
         raise FogsimInputError(f"{where}: expected a pose {{position_m: [x, y, z], yaw_rad, pitch_rad, roll_rad}}")
+    _known_keys(d, _POSE_KEYS, f"{where}: pose")
+    pos = d["position_m"]
+    if not isinstance(pos, list) or len(pos) != 3 or any(isinstance(x, bool) or not isinstance(x, (int, float))
+                                                         for x in pos):
+        raise FogsimInputError(f"{where}: pose position_m={pos!r}: expected [x, y, z] in metres")
+    for key in ("yaw_rad", "pitch_rad", "roll_rad"):
+        v = d.get(key, 0.0)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise FogsimInputError(f"{where}: pose {key}={v!r}: expected an angle in radians (a number)")
     try:
         return CameraPose(position_m=tuple(float(x) for x in d["position_m"]),
                           yaw_rad=float(d.get("yaw_rad", 0.0)), pitch_rad=float(d.get("pitch_rad", 0.0)),
@@ -189,6 +216,7 @@ def _load_sequence(path: str) -> list:
 
     from fogsim.camera.geometry import z_depth_to_distance
     from fogsim.estimate.defog import View
+    from fogsim.io.atomic import protect_inputs
     from fogsim.io.depth import read_depth
 
     p = Path(path)
@@ -201,19 +229,31 @@ def _load_sequence(path: str) -> list:
     if not isinstance(spec, dict) or not isinstance(spec.get("frames"), list) or not spec["frames"]:
         raise FogsimInputError(f"--sequence {path}: expected {{\"intrinsics\": ..., \"frames\": [...]}} "
                                "with at least one frame")
+    _known_keys(spec, _SEQUENCE_KEYS, f"--sequence {path}")
     base = spec.get("intrinsics")
     views = []
     for i, fr in enumerate(spec["frames"]):
         where = f"{path} frames[{i}]"
         if not isinstance(fr, dict) or "image" not in fr or "depth" not in fr:
             raise FogsimInputError(f"{where}: expected {{image, depth, pose}}")
+        _known_keys(fr, _FRAME_KEYS, where)
         image_name = _frame_file(fr, "image", where)
         depth_name = _frame_file(fr, "depth", where)
         depth_key = _frame_file(fr, "depth_key", where, required=False)
         depth_scale = _frame_scale(fr, where)
         k = _intrinsics_from(fr.get("intrinsics", base) or {}, where)
         image_path, depth_path = p.parent / image_name, p.parent / depth_name
+        if depth_key is not None and depth_path.suffix.lower() != ".npz":
+            raise FogsimInputError(f"{where}: \"depth_key\" {depth_key!r}: only an .npz holds named arrays "
+                                   f"({depth_name})")
+        # the outputs never replace a frame's own files (an -o of the sequence's folder)
+        protect_inputs((image_path, f"frame {i} image"), (depth_path, f"frame {i} depth"))
         img = _read_image(image_path)
+        intr = fr.get("intrinsics", base) or {}
+        for key, n in (("width", img.shape[1]), ("height", img.shape[0])):
+            if key in intr and intr[key] != n:
+                raise FogsimInputError(f"{where}: intrinsics {key}={intr[key]!r} but the image "
+                                       f"{image_name} is {img.shape[1]} x {img.shape[0]} px")
         dm = read_depth(depth_path, scale_m=depth_scale, key=depth_key)
         if dm.depth_m.shape != img.shape[:2]:
             raise FogsimInputError(f"{where}: depth shape {dm.depth_m.shape} does not match the image "
@@ -222,7 +262,9 @@ def _load_sequence(path: str) -> list:
         if kind not in ("z", "distance"):
             raise FogsimInputError(f"{where}: depth_kind {kind!r}: expected 'z' or 'distance'")
         d = np.asarray(dm.depth_m, np.float64)
-        d = np.where(np.isfinite(d) & (d > 0), d, np.inf)
+        # inf is the sky (no surface: the airlight at every distance); NaN and <= 0 are holes
+        # (no measurement, as stereo and LiDAR depth have), never sky
+        d = np.where((np.isfinite(d) & (d > 0)) | np.isposinf(d), d, np.nan)
         dist = d if kind == "distance" else z_depth_to_distance(d, k)
         labels = {"image": f"frame {i} ({image_path})", "distance_m": f"frame {i} ({depth_path})"}
         views.append((image_name, View(img, dist, k, _pose_from(fr.get("pose"), where)), labels))
@@ -234,6 +276,8 @@ def _single(args: argparse.Namespace) -> list:
     from fogsim.estimate.defog import View
     from fogsim.scene.model import CameraPose
 
+    if args.depth_key and not (args.depth and Path(args.depth).suffix.lower() == ".npz"):
+        raise FogsimInputError(f"--depth-key {args.depth_key}: only an .npz --depth holds named arrays")
     img = _read_image(Path(args.image))
     dist = _distance(args, img.shape[:2])
     if dist is None:
@@ -248,6 +292,15 @@ def _single(args: argparse.Namespace) -> list:
     depth = f"--depth {args.depth}" if args.depth else f"--disparity {args.disparity}"
     return [(Path(args.image).name, View(img, dist, k, CameraPose()),
              {"image": str(args.image), "distance_m": depth})]
+
+
+def _output_stems(names: list[str]) -> list[str]:
+    """The output name of each frame: its image's stem, or ``<index>_<stem>`` for every frame when
+    two frames share a stem (``cam0/000.png`` and ``cam1/000.png`` of a rig)."""
+    stems = [Path(n).stem for n in names]
+    if len(set(stems)) == len(stems):
+        return stems
+    return [f"{i:03d}_{s}" for i, s in enumerate(stems)]
 
 
 #: ``param:``, ``param=value:``, ``views[i].attr:`` at the start of a library message
@@ -288,7 +341,7 @@ def run(args: argparse.Namespace) -> int:
         view_airlight,
         view_transmittance,
     )
-    from fogsim.io.atomic import atomic_write_text, check_output_folder, protect_inputs
+    from fogsim.io.atomic import atomic_write_text, check_output_folder, check_output_path, protect_inputs
     from fogsim.io.images import write_image
     from fogsim.physics.color import linear_to_srgb
     from fogsim.physics.fog import Fog
@@ -310,6 +363,13 @@ def run(args: argparse.Namespace) -> int:
     named = _load_sequence(args.sequence) if args.sequence else _single(args)
     views = [v for _, v, _ in named]
     labels = [lab for _, _, lab in named]
+    stems = _output_stems([n for n, _, _ in named])
+    # every output named before the fit: a clash with an input (a frame's own image when -o is
+    # the sequence's folder) or between outputs fails now, not after the work
+    for stem in stems:
+        for name in (f"{stem}_clear.png", f"{stem}_valid.png", *(f"{stem}_mor{m:g}.png" for m in args.mor_out)):
+            check_output_path(out / name, "--out")
+    check_output_path(out / "fit.json", "--out")
     clear = None
     if args.clear:
         from fogsim.estimate.defog import _linear_image
@@ -355,8 +415,7 @@ def run(args: argparse.Namespace) -> int:
 
     rec = fit.as_dict()
     rec["frames"] = []
-    for name, v, _ in named:
-        stem = Path(name).stem
+    for (name, v, _), stem in zip(named, stems):
         res = defog(v, fit, t_min=args.t_min)
         write_image(out / f"{stem}_clear.png", srgb8(res.clear_linear))
         write_image(out / f"{stem}_valid.png", (res.valid * 255).astype(np.uint8))

@@ -67,6 +67,9 @@ _H_GRID = np.geomspace(2.0, 200.0, 15)
 #: a known airlight may be at most this many times the brightest pixel (I >= A (1 - t): beyond
 #: it the fog would be invisible, t >= 0.99, at every pixel; fit_medium refuses it)
 _AIRLIGHT_MAX_RATIO = 100.0
+#: ... and at least this fraction of it: below, the fog would add nothing the images can hold
+#: (the airlight of a night scene is still ~1e-3 of its lamps), i.e. another scale than the images'
+_AIRLIGHT_MIN_RATIO = 1e-6
 
 
 @dataclass(frozen=True)
@@ -78,8 +81,9 @@ class View:
     image : ndarray (H, W, 3)
         Foggy image: linear float radiance (any scale), or uint8 / uint16 sRGB (decoded to linear).
     distance_m : ndarray (H, W)
-        Ray distance (not z-depth) in metres; inf or 0 / NaN where there is no surface (sky,
-        invalid): those pixels are left out of the fit.
+        Ray distance (not z-depth) in metres: inf for the sky (no surface; with ``use_sky`` its
+        pixels show the airlight), NaN or 0 where there is no measurement (depth holes). Neither
+        is a correspondence.
     intrinsics : fogsim.camera.intrinsics.Intrinsics
     pose : fogsim.scene.model.CameraPose
         Camera in the world frame (x forward, y left, z up; OpenCV camera axes).
@@ -184,7 +188,10 @@ def _linear_image(img: Any, name: str) -> np.ndarray:
 
 
 def _distance(d: Any, shape: tuple, name: str) -> np.ndarray:
-    z = np.asarray(d, dtype=np.float64)
+    a = np.asarray(d)
+    if a.dtype.kind not in "fiu":
+        raise FogsimInputError(f"{name}: expected a real (H, W) distance map in metres, got dtype {a.dtype}")
+    z = a.astype(np.float64)
     if z.shape != tuple(shape[:2]):
         raise FogsimInputError(f"{name}: expected an (H, W) = {tuple(shape[:2])} distance map in metres, "
                                f"got shape {z.shape}")
@@ -203,6 +210,8 @@ def _check_views(views: Any) -> list[tuple[np.ndarray, np.ndarray, Any, Any]]:
     from fogsim.camera.intrinsics import Intrinsics
     from fogsim.scene.model import CameraPose
 
+    if isinstance(views, View) or not isinstance(views, (list, tuple)):
+        raise FogsimInputError(f"views: expected a list of fogsim.estimate.defog.View, got {type(views).__name__}")
     vs = list(views)
     if not vs:
         raise FogsimInputError("views: expected at least one View")
@@ -651,6 +660,11 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                                    f"{_AIRLIGHT_MAX_RATIO:g} x the brightest pixel ({brightest:.3g}) of "
                                    "the views; expected the airlight in the images' linear scale "
                                    "(8/16-bit sRGB images decode to 0..1)")
+        if float(a_given.min()) < _AIRLIGHT_MIN_RATIO * brightest:
+            raise FogsimInputError(f"airlight={airlight!r}: {float(a_given.min()):.3g} is below "
+                                   f"{_AIRLIGHT_MIN_RATIO:g} x the brightest pixel ({brightest:.3g}) of "
+                                   "the views; expected the airlight in the images' linear scale "
+                                   "(8/16-bit sRGB images decode to 0..1)")
     _check_radius(denoise_px, "denoise_px")
     if len(vs) == 1:
         if denoise_px:
@@ -757,6 +771,9 @@ def view_transmittance(view: View, medium: Any, phase_g: float | None = None,
     """:math:`t = e^{-\\tau}` of ``medium`` from the camera to every pixel's surface (0 at the
     sky); with ``phase_g`` the wide-angle :math:`e^{-\\eta\\tau}` (:func:`wide_angle_map`)."""
     img, d, k, p = _check_views([view])[0]
+    if not callable(getattr(medium, "optical_depth_along", None)):
+        raise FogsimInputError(f"medium: expected a fogsim medium (Fog, ExponentialHeightFog, ...), "
+                               f"got {type(medium).__name__}")
     dd = np.where(np.isfinite(d) & (d > 0), d, np.inf)
     rays = _rays_world(img.shape, k, p)
     o = np.broadcast_to(np.asarray(p.position_m, float), rays.shape)
@@ -782,19 +799,23 @@ def defog(view: View, fit: MediumFit | Any, airlight: Any = None, *, t_min: floa
 
     ``fit`` is a :class:`MediumFit` or a medium (then ``airlight`` is required).
     """
-    if not 0 < t_min < 1:
+    if isinstance(t_min, bool) or not isinstance(t_min, (int, float, np.floating)) or not 0 < t_min < 1:
         raise FogsimInputError(f"t_min={t_min!r}: expected a transmittance in (0, 1)")
+    if not isinstance(view, View):
+        raise FogsimInputError(f"view: expected a fogsim.estimate.defog.View, got {type(view).__name__}")
+    img = _linear_image(view.image, "view.image")
     g, alb = None, 1.0
     if isinstance(fit, MediumFit):
         med = fit.medium
         g, alb = fit.info.get("phase_g"), fit.info.get("albedo", 1.0)
-        a = view_airlight(view, fit) if airlight is None else np.asarray(airlight, float)
+        a = view_airlight(view, fit) if airlight is None else _airlight_map(airlight, img.shape)
     else:
+        if not callable(getattr(fit, "optical_depth_along", None)):
+            raise FogsimInputError(f"fit: expected a MediumFit or a fogsim medium, got {type(fit).__name__}")
         if airlight is None:
             raise FogsimInputError("airlight: required when a medium (not a MediumFit) is given")
-        med, a = fit, np.asarray(airlight, float)
+        med, a = fit, _airlight_map(airlight, img.shape)
     a = a if a.ndim == 3 else np.broadcast_to(a.reshape(-1), (3,))
-    img = _linear_image(view.image, "view.image")
     t = view_transmittance(view, med, g, alb)
     valid = t >= t_min
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -803,13 +824,32 @@ def defog(view: View, fit: MediumFit | Any, airlight: Any = None, *, t_min: floa
     return DefogResult(j, valid, t.astype(np.float32))
 
 
+def _airlight_map(airlight: Any, shape: tuple) -> np.ndarray:
+    """A given airlight: one linear colour (1 or 3 values) or one per pixel (H, W, 3), finite >= 0."""
+    try:
+        a = np.asarray(airlight, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = np.array([np.nan])
+    if a.ndim == 3 and a.shape != (shape[0], shape[1], 3) or a.ndim != 3 and a.size not in (1, 3):
+        raise FogsimInputError(f"airlight: shape {a.shape}: expected 1 or 3 linear values or an "
+                               f"(H, W, 3) = {(shape[0], shape[1], 3)} map")
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise FogsimInputError("airlight: expected finite linear values >= 0")
+    return a if a.ndim == 3 else np.broadcast_to(a.reshape(-1), (3,)).copy()
+
+
 def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any) -> np.ndarray:
     r"""Render the clear scene back in fog: :math:`I = J t + A (1 - t)` (linear; NaN in ``J``
     where :math:`t > 0` stays NaN; pixels with :math:`t = 0` become the airlight)."""
     j = np.asarray(clear_linear, np.float64)
-    t = np.asarray(transmittance, np.float64)[..., None]
-    a = np.asarray(airlight, float)
-    a = a if a.ndim == 3 else np.broadcast_to(a.reshape(-1), (3,))  # per pixel (H, W, 3) or one colour
+    t = np.asarray(transmittance, np.float64)
+    if j.ndim != 3 or j.shape[2] != 3 or t.shape != j.shape[:2]:
+        raise FogsimInputError(f"clear_linear {j.shape}, transmittance {t.shape}: expected (H, W, 3) "
+                               "and (H, W)")
+    if np.any((t < 0) | (t > 1)):
+        raise FogsimInputError("transmittance: expected values in [0, 1]")
+    t = t[..., None]
+    a = _airlight_map(airlight, j.shape)  # per pixel (H, W, 3) or one colour
     out = np.where(t > 0, j * t, 0.0) + a * (1 - t)
     return out.astype(np.float32)
 

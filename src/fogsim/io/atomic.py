@@ -166,7 +166,11 @@ def protect_inputs(*paths: tuple[str | os.PathLike[str] | None, str]) -> None:
 
 def check_output_folder(folder: str | os.PathLike[str], name: str) -> Path:
     """Refuse an output folder that cannot be one: its nearest existing ancestor is a file, or is
-    not writable. Nothing is created. ``name`` starts the one-line error."""
+    not writable, or is named by an empty string (which would mean the current folder). Nothing
+    is created. ``name`` starts the one-line error."""
+    if isinstance(folder, str) and not folder.strip():
+        raise FogsimInputError(f"{name}: expected a folder name, got an empty string (write '.' for "
+                               "the current folder)")
     anc = Path(folder)
     while not anc.exists() and anc != anc.parent:
         anc = anc.parent
