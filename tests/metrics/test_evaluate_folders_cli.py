@@ -152,9 +152,10 @@ def test_float_npy_predictions(tmp_path, capsys):
     np.save(tmp_path / "p" / "y.npy", g / 255.0)
     rc, _, err = run(["evaluate", tmp_path / "p", tmp_path / "g"], capsys)
     assert rc == 2 and "explicit data_range" in err and "y.npy" in err
-    # one explicit data range cannot serve an 8-bit and a float image at once
-    rc, _, err = run(["evaluate", tmp_path / "p", tmp_path / "g", "--data-range", "1"], capsys)
-    assert rc == 2 and "x.npy vs" in err and "same bit depth" in err
+    # one explicit data range serves a float-vs-8-bit and a float-vs-float pair at once: the
+    # 8-bit image keeps its own scale and is rescaled to [0, data_range]
+    rc, out, err = run(["evaluate", tmp_path / "p", tmp_path / "g", "--data-range", "1"], capsys)
+    assert rc == 0 and "2 pairs" in out, err
     (tmp_path / "p" / "x.npy").unlink()
     rc, out, err = run(["evaluate", tmp_path / "p", tmp_path / "g", "--data-range", "1"], capsys)
     assert rc == 0 and "1 pair (0 predictions and 1 ground truths unpaired)" in out, err

@@ -23,15 +23,49 @@ EPILOG = """examples:
       --gt-suffix _gtFine_labelIds --pred-suffix _leftImg8bit
   fogsim evaluate detections.json instances_val.json --task detection   # COCO json files
 
+scales (image task): 8-bit files are in [0, 255] and 16-bit ones in [0, 65535]; float (or
+int32 ...) .npy images are in [0, R], R = --data-range (default 1 for a float against an
+8/16-bit file, which is rescaled to [0, R]; otherwise required). A float prediction in
+[0, 255] against 8-bit ground truth: --data-range 255; in [0, 1]: no option (or --data-range
+1). Two 8-bit (or two 16-bit) files: R replaces their peak. 8-bit against 16-bit is refused.
+
+options of another task (--metrics with --task detection, --num-classes with --task image,
+...) are refused, not ignored.
+
 pairing: files are paired by name stem (the file name without its suffix and without
 --pred-suffix/--gt-suffix at its end; sub-folders are ignored unless --match path); files
 without a partner are reported, never silently dropped.
 """
 
 
-def _ignore_index(text: str) -> int | None:
+#: Most classes ``--num-classes`` takes (``fogsim.metrics.segmentation.MAX_CLASSES``: the
+#: confusion matrix is dense).
+MAX_CLASSES = 4096
+
+#: The options of one task (dest, flag, tasks): any other task refuses them when given.
+_TASK_OPTIONS = (
+    ("metrics", "--metrics", ("image",)),
+    ("data_range", "--data-range", ("image",)),
+    ("num_classes", "--num-classes", ("segmentation",)),
+    ("ignore_index", "--ignore-index", ("segmentation",)),
+    ("label_ids", "--label-ids", ("segmentation",)),
+    ("per_class", "--per-class", ("detection",)),
+    ("pred_suffix", "--pred-suffix", ("image", "segmentation")),
+    ("gt_suffix", "--gt-suffix", ("image", "segmentation")),
+    ("match", "--match", ("image", "segmentation")),
+)
+
+_WHY_NOT = {
+    "image": "",
+    "segmentation": " (segmentation reports IoU and pixel accuracy)",
+    "detection": " (detection scores two COCO json files with COCOeval)",
+}
+
+
+def _ignore_index(text: str) -> int | str:
+    """argparse type of --ignore-index: an integer, or ``"none"`` (no ignored value)."""
     if text.strip().lower() == "none":
-        return None
+        return "none"
     try:
         return int(text)
     except ValueError:
@@ -55,17 +89,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="image (default): full-reference image quality; segmentation: label "
                    "maps; detection: COCO json files")
     g = p.add_argument_group("image task")
-    g.add_argument("--metrics", default="psnr,ssim,ciede2000", metavar="LIST",
+    g.add_argument("--metrics", metavar="LIST",
                    help="comma-separated, from psnr, ssim, ciede2000, fog_density (default "
                    "psnr,ssim,ciede2000; fog_density needs fogsim.estimate)")
     g.add_argument("--data-range", type=positive_float("--data-range"), metavar="R",
-                   help="peak value of the images (default: 255 for 8-bit, 65535 for 16-bit "
-                   "files; required for float .npy against float .npy)")
+                   help="peak value R of the float (or int32 ...) .npy images, which are taken in "
+                   "[0, R]; 8-bit and 16-bit files keep their own scale (255, 65535) and are "
+                   "rescaled to [0, R] against a float one. Default: 1 for a float against an "
+                   "8/16-bit image; otherwise required. For two 8-bit (or two "
+                   "16-bit) files it replaces their peak (e.g. 4095 for 12-bit data)"),
     s = p.add_argument_group("segmentation task")
-    s.add_argument("--num-classes", type=nonnegative_int("--num-classes", 1), default=19,
-                   metavar="K", help="number of classes, ids 0..K-1 (default 19: the Cityscapes "
-                   "training classes)")
-    s.add_argument("--ignore-index", type=_ignore_index, default=255, metavar="I",
+    s.add_argument("--num-classes", type=nonnegative_int("--num-classes", 1, MAX_CLASSES),
+                   metavar="K", help="number of classes, ids 0..K-1, at most "
+                   f"{MAX_CLASSES} (default 19: the Cityscapes training classes)")
+    s.add_argument("--ignore-index", type=_ignore_index, metavar="I",
                    help="ground-truth value to ignore (default 255; none: every value is a "
                    "class); a prediction of it counts as a false negative")
     s.add_argument("--label-ids", nargs="?", const="both", choices=("both", "gt", "pred"),
@@ -74,13 +111,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     d = p.add_argument_group("detection task")
     d.add_argument("--per-class", action="store_true", help="print the AP of each category")
     m = p.add_argument_group("pairing")
-    m.add_argument("--pred-suffix", default="", metavar="S",
+    m.add_argument("--pred-suffix", metavar="S",
                    help="end of the prediction stems to drop for pairing (e.g. _leftImg8bit); "
                    "files without it are skipped")
-    m.add_argument("--gt-suffix", default="", metavar="S",
+    m.add_argument("--gt-suffix", metavar="S",
                    help="end of the ground-truth stems to drop for pairing (e.g. "
                    "_gtFine_labelIds); files without it are skipped")
-    m.add_argument("--match", choices=("name", "path"), default="name",
+    m.add_argument("--match", choices=("name", "path"),
                    help="pair by file name (default) or by relative path")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", metavar="OUT", help="write the results to OUT.json (as "
@@ -163,39 +200,50 @@ def _run_detection(args) -> int:
     from fogsim.metrics.detection import COCO_STATS, coco_ap
 
     res = coco_ap(args.pred, args.gt)
-    rows = [{"category": k, "AP": v} for k, v in res["per_class"].items()]
-    _write(args, {"task": "detection", "summary": {k: v for k, v in res.items() if k != "per_class"},
-                  "per_class": res["per_class"]}, rows)
+    table = res["per_class_table"]  # one row per category id (names may repeat)
+    rows = [{"category": r["category"], "category_id": r["category_id"], "AP": r["AP"]}
+            for r in table]
+    summary = {k: v for k, v in res.items() if k not in ("per_class", "per_class_table")}
+    _write(args, {"task": "detection", "summary": summary, "per_class": res["per_class"],
+                  "categories": rows}, rows)
     if args.json != "-":
         print(f"{res['num_images']} images, {res['num_ground_truth']} ground-truth boxes, "
               f"{res['num_detections']} detections (COCOeval, bbox)")
         print("  ".join(f"{k} {_fmt(res[k])}" for k in COCO_STATS[:6]))
         print("  ".join(f"{k} {_fmt(res[k])}" for k in COCO_STATS[6:]))
         if args.per_class:
-            for k, v in res["per_class"].items():
-                print(f"  {k:<24} AP {_fmt(v)}")
+            for r in rows:
+                print(f"  {r['category']:<24} AP {_fmt(r['AP'])}")
     return 0
+
+
+def _refuse_foreign_options(args) -> None:
+    """Refuse an option given for a task it does not apply to (never ignore it silently)."""
+    for dest, flag, tasks in _TASK_OPTIONS:
+        value = getattr(args, dest, None)
+        if args.task not in tasks and value is not None and value is not False:  # 0 is given
+            only = " or ".join(f"--task {t}" for t in tasks)
+            raise FogsimInputError(f"{flag}: only for {only}{_WHY_NOT[args.task]}")
 
 
 def run(args: argparse.Namespace) -> int:
     from fogsim.metrics.folders import evaluate_folders
 
+    _refuse_foreign_options(args)
     _check_outputs(args)
     if args.task == "detection":
         return _run_detection(args)
     if args.task == "image":
-        metrics = [m.strip() for m in args.metrics.split(",") if m.strip()]
+        text = "psnr,ssim,ciede2000" if args.metrics is None else args.metrics
+        metrics = [m.strip() for m in text.split(",") if m.strip()]
     else:
         metrics = None
-        if args.metrics != "psnr,ssim,ciede2000":
-            raise FogsimInputError("--metrics: only for --task image (segmentation reports IoU "
-                                   "and pixel accuracy)")
-    if args.task != "segmentation" and args.label_ids:
-        raise FogsimInputError("--label-ids: only for --task segmentation")
+    ignore_index = {None: 255, "none": None}.get(args.ignore_index, args.ignore_index)
     res = evaluate_folders(args.pred, args.gt, metrics, args.task, data_range=args.data_range,
-                           num_classes=args.num_classes, ignore_index=args.ignore_index,
-                           label_ids=args.label_ids or False, pred_suffix=args.pred_suffix,
-                           gt_suffix=args.gt_suffix, match=args.match,
+                           num_classes=19 if args.num_classes is None else args.num_classes,
+                           ignore_index=ignore_index, label_ids=args.label_ids or False,
+                           pred_suffix=args.pred_suffix or "", gt_suffix=args.gt_suffix or "",
+                           match=args.match or "name",
                            progress=False if args.no_progress else None)
     for f in res.unpaired_pred:
         print(f"fogsim evaluate: warning: {f}: prediction without ground truth (skipped)",
@@ -203,6 +251,9 @@ def run(args: argparse.Namespace) -> int:
     for f in res.unpaired_gt:
         print(f"fogsim evaluate: warning: {f}: ground truth without prediction (skipped)",
               file=sys.stderr)
+    for f in res.gt_without_labels:
+        print(f"fogsim evaluate: warning: {f}: no labelled pixels in the ground truth (every "
+              f"pixel is --ignore-index {ignore_index}; adds nothing to the scores)", file=sys.stderr)
     _write(args, res.to_dict(), res.rows)
     if args.json == "-":
         return 0

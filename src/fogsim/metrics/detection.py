@@ -143,7 +143,68 @@ def _from_arrays(preds: Sequence, targets: Sequence, box_format: str, class_name
     return {"images": images, "annotations": anns, "categories": categories}, dets
 
 
+def _is_number(v) -> bool:
+    """A JSON number: int or float, not a bool (``True`` is no coordinate)."""
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _finite(v) -> float | None:
+    """``v`` as a finite float, or None when it is not a finite number (huge ints included)."""
+    if not _is_number(v):
+        return None
+    try:
+        f = float(v)
+    except OverflowError:
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _short(v) -> str:
+    text = json.dumps(v, default=repr) if not isinstance(v, np.generic) else repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _json_bbox(v, where: str) -> list[float]:
+    """A COCO ``[x, y, w, h]`` box: 4 finite numbers, ``w, h >= 0``."""
+    vals = [_finite(x) for x in v] if isinstance(v, (list, tuple)) and len(v) == 4 else None
+    if vals is None or any(x is None for x in vals):
+        raise FogsimInputError(f"{where}: bbox={_short(v)}: expected 4 finite numbers [x, y, w, h]")
+    if vals[2] < 0 or vals[3] < 0:
+        raise FogsimInputError(f"{where}: bbox={_short(v)}: width and height must be >= 0 "
+                               "(COCO boxes are [x, y, w, h], not [x1, y1, x2, y2])")
+    return vals
+
+
+def _json_id(v, where: str, key: str):
+    """An image or category id: an integer (COCO's type) or a string, never a list, dict,
+    float or bool (pycocotools indexes them in dicts and sorts them)."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, str, np.integer)):
+        raise FogsimInputError(f"{where}: {key}={_short(v)}: expected an integer (or string) id")
+    return int(v) if isinstance(v, np.integer) else v
+
+
+def _id_set(items: list, where: str, key: str) -> set:
+    ids: set = set()
+    for n, item in enumerate(items):
+        w = f"{where}: {key}[{n}]"
+        if not isinstance(item, Mapping):
+            raise FogsimInputError(f"{w}: expected an object with an 'id', got {type(item).__name__}")
+        if "id" not in item:
+            raise FogsimInputError(f"{w}: every {key[:-1] if key != 'categories' else 'category'} "
+                                   "needs an 'id'")
+        i = _json_id(item["id"], w, "id")
+        if i in ids:
+            raise FogsimInputError(f"{w}: id {i!r} appears twice in {key!r}")
+        ids.add(i)
+    if len({type(i) for i in ids}) > 1:
+        raise FogsimInputError(f"{where}: {key!r} mixes integer and string ids; use one kind")
+    return ids
+
+
 def _check_gt(gt: dict, where: str) -> dict:
+    """Validate a COCO annotation dict (every field COCOeval reads, with its type) and return a
+    copy ready for pycocotools: boxes as floats, ``area`` and ``iscrowd`` filled in, annotation
+    ids renumbered from 1."""
     if not isinstance(gt, Mapping):
         raise FogsimInputError(f"{where}: expected a COCO annotation object with 'images', "
                                "'annotations' and 'categories'")
@@ -151,33 +212,32 @@ def _check_gt(gt: dict, where: str) -> dict:
         if not isinstance(gt.get(key), list):
             raise FogsimInputError(f"{where}: expected a list {key!r}")
     gt = copy.deepcopy(dict(gt))
-    img_ids = set()
-    for im in gt["images"]:
-        if not isinstance(im, Mapping) or "id" not in im:
-            raise FogsimInputError(f"{where}: every image needs an 'id'")
-        img_ids.add(im["id"])
-    cat_ids = set()
-    for c in gt["categories"]:
-        if not isinstance(c, Mapping) or "id" not in c:
-            raise FogsimInputError(f"{where}: every category needs an 'id'")
-        cat_ids.add(c["id"])
+    img_ids = _id_set(gt["images"], where, "images")
+    cat_ids = _id_set(gt["categories"], where, "categories")
     for n, a in enumerate(gt["annotations"]):
+        w = f"{where}: annotation {n}"
         if not isinstance(a, Mapping):
-            raise FogsimInputError(f"{where}: annotation {n} is not an object")
+            raise FogsimInputError(f"{w} is not an object")
         for key in ("image_id", "category_id", "bbox"):
             if key not in a:
                 raise FogsimInputError(f"{where}: annotation {n} has no {key!r}")
-        if a["image_id"] not in img_ids:
-            raise FogsimInputError(f"{where}: annotation {n}: image_id {a['image_id']!r} is not "
-                                   "in 'images'")
-        if a["category_id"] not in cat_ids:
-            raise FogsimInputError(f"{where}: annotation {n}: category_id {a['category_id']!r} "
-                                   "is not in 'categories'")
-        b = _to_xywh([a["bbox"]], "xywh", f"{where}: annotation {n}")[0]
-        a["bbox"] = [float(v) for v in b]
-        if "area" not in a:
+        if _json_id(a["image_id"], w, "image_id") not in img_ids:
+            raise FogsimInputError(f"{w}: image_id {a['image_id']!r} is not in 'images'")
+        if _json_id(a["category_id"], w, "category_id") not in cat_ids:
+            raise FogsimInputError(f"{w}: category_id {a['category_id']!r} is not in 'categories'")
+        b = _json_bbox(a["bbox"], w)
+        a["bbox"] = b
+        if "area" in a:
+            area = _finite(a["area"])
+            if area is None or area < 0:
+                raise FogsimInputError(f"{w}: area={_short(a['area'])}: expected a finite number >= 0")
+            a["area"] = area
+        else:
             a["area"] = float(b[2] * b[3])
-        a.setdefault("iscrowd", 0)
+        crowd = a.get("iscrowd", 0)
+        if isinstance(crowd, (bool, np.bool_)) or crowd not in (0, 1):
+            raise FogsimInputError(f"{w}: iscrowd={_short(crowd)}: expected 0 or 1")
+        a["iscrowd"] = int(crowd)
         # COCOeval marks unmatched detections with gt id 0, so an annotation with id 0 would
         # turn its true positive into a false positive: renumber from 1 (ids are not reported)
         a["id"] = n + 1
@@ -185,6 +245,7 @@ def _check_gt(gt: dict, where: str) -> dict:
 
 
 def _check_dets(dets, gt: dict, where: str) -> list:
+    """Validate a COCO result list against the (validated) ground truth."""
     if isinstance(dets, Mapping) and "annotations" in dets:
         dets = dets["annotations"]
     if not isinstance(dets, list):
@@ -194,24 +255,46 @@ def _check_dets(dets, gt: dict, where: str) -> list:
     cat_ids = {c["id"] for c in gt["categories"]}
     out = []
     for n, d in enumerate(dets):
+        w = f"{where}: result {n}"
         if not isinstance(d, Mapping):
-            raise FogsimInputError(f"{where}: result {n} is not an object")
+            raise FogsimInputError(f"{w} is not an object")
         for key in ("image_id", "category_id", "bbox", "score"):
             if key not in d:
                 raise FogsimInputError(f"{where}: result {n} has no {key!r}")
-        if d["image_id"] not in img_ids:
-            raise FogsimInputError(f"{where}: result {n}: image_id {d['image_id']!r} is not in the "
+        if _json_id(d["image_id"], w, "image_id") not in img_ids:
+            raise FogsimInputError(f"{w}: image_id {d['image_id']!r} is not in the "
                                    "ground truth's images")
-        if d["category_id"] not in cat_ids:
-            raise FogsimInputError(f"{where}: result {n}: category_id {d['category_id']!r} is not "
+        if _json_id(d["category_id"], w, "category_id") not in cat_ids:
+            raise FogsimInputError(f"{w}: category_id {d['category_id']!r} is not "
                                    "in the ground truth's categories")
-        s = d["score"]
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s):
-            raise FogsimInputError(f"{where}: result {n}: score {s!r} is not a finite number")
-        b = _to_xywh([d["bbox"]], "xywh", f"{where}: result {n}")[0]
-        out.append({"image_id": d["image_id"], "category_id": d["category_id"],
-                    "bbox": [float(v) for v in b], "score": float(s)})
+        s = _finite(d["score"])
+        if s is None:
+            raise FogsimInputError(f"{w}: score {_short(d['score'])} is not a finite number")
+        b = _json_bbox(d["bbox"], w)
+        out.append({"image_id": d["image_id"], "category_id": d["category_id"], "bbox": b,
+                    "score": s})
     return out
+
+
+def category_labels(categories: Sequence[Mapping]) -> dict:
+    """Display names of COCO categories, ``{id: label}``, unique even where names repeat.
+
+    A category's label is its ``name`` (its id where it has none); a name shared by several
+    categories is shown with the id, ``"car (id 3)"``, so that no category hides another.
+
+    Examples
+    --------
+    >>> category_labels([{"id": 1, "name": "car"}, {"id": 3, "name": "car"}, {"id": 4, "name": "bus"}])
+    {1: 'car (id 1)', 3: 'car (id 3)', 4: 'bus'}
+    """
+    names = {c["id"]: str(c.get("name", c["id"])) for c in categories}
+    counts: dict[str, int] = {}
+    for v in names.values():
+        counts[v] = counts.get(v, 0) + 1
+    labels = {i: (v if counts[v] == 1 else f"{v} (id {i})") for i, v in names.items()}
+    if len(set(labels.values())) != len(labels):  # a name that looks like "car (id 3)" itself
+        labels = {i: f"{v} (id {i})" for i, v in names.items()}
+    return labels
 
 
 def coco_ap(predictions, targets, *, box_format: str = "xyxy", class_names=None,
@@ -238,7 +321,10 @@ def coco_ap(predictions, targets, *, box_format: str = "xyxy", class_names=None,
     class_names : sequence or mapping, optional
         Names of the array form's labels (index or ``{label: name}``), for ``per_class``.
     per_class : bool
-        Also report the AP@[.5:.95] of each category, ``{"per_class": {name: AP}}``.
+        Also report the AP@[.5:.95] of each category: ``per_class``, ``{label: AP}``, and
+        ``per_class_table``, a list of ``{"category_id", "category", "AP"}`` in id order. The
+        label is the category's name, with its id where names repeat (``"car (id 3)"``,
+        :func:`category_labels`), so that every category keeps its own entry.
 
     Returns
     -------
@@ -246,7 +332,16 @@ def coco_ap(predictions, targets, *, box_format: str = "xyxy", class_names=None,
         ``AP`` (AP@[.5:.95]), ``AP50``, ``AP75``, ``APs``, ``APm``, ``APl``, ``AR1``, ``AR10``,
         ``AR100``, ``ARs``, ``ARm``, ``ARl`` as floats in [0, 1] (NaN where COCOeval gives -1:
         no ground truth of that kind), ``num_images``, ``num_detections``, ``num_ground_truth``
-        and, with ``per_class``, ``per_class``.
+        and, with ``per_class``, ``per_class`` and ``per_class_table``.
+
+    Raises
+    ------
+    FogsimInputError
+        A malformed input, before pycocotools sees it: ids that are not integers (or strings),
+        a ``bbox`` that is not 4 finite numbers ``[x, y, w, h]`` with ``w, h >= 0`` (booleans
+        are not numbers), an ``area`` that is not a finite number >= 0, an ``iscrowd`` other
+        than 0 or 1, a ``score`` that is not a finite number, unknown image or category ids,
+        repeated image or category ids.
 
     Examples
     --------
@@ -293,11 +388,13 @@ def coco_ap(predictions, targets, *, box_format: str = "xyxy", class_names=None,
                num_ground_truth=len(gt["annotations"]))
     if per_class:
         prec = ev.eval["precision"]  # (T, R, K, A, M): all areas (0), maxDets 100 (last)
-        names = {c["id"]: str(c.get("name", c["id"])) for c in gt["categories"]}
-        table = {}
-        for k, cat in enumerate(ev.params.catIds):
+        labels = category_labels(gt["categories"])
+        table = []
+        for k, cat in enumerate(ev.params.catIds):  # keyed by id: names may repeat
             p = prec[:, :, k, 0, -1]
             p = p[p > -1]
-            table[names[cat]] = float(p.mean()) if p.size else float("nan")
-        out["per_class"] = table
+            table.append({"category_id": cat, "category": labels[cat],
+                          "AP": float(p.mean()) if p.size else float("nan")})
+        out["per_class"] = {r["category"]: r["AP"] for r in table}
+        out["per_class_table"] = table
     return out

@@ -4,8 +4,9 @@ Pairing rule (:func:`pair_by_stem`):
 
 1. Both folders are searched recursively for files with a known suffix (case-insensitive):
    images ``.png .jpg .jpeg .tif .tiff .bmp .webp .ppm .pgm`` and arrays ``.npy .npz`` for the
-   image task; the same without JPEG/WebP (lossy, so never label maps) for segmentation. Names
-   starting with ``.`` (hidden files, fogsim's temporary files) are skipped.
+   image task (an ``.npz`` must hold exactly one array); the same without JPEG/WebP (lossy, so
+   never label maps) for segmentation. Names starting with ``.`` (hidden files, fogsim's
+   temporary files) are skipped.
 2. A file's **key** is its name without the file suffix and without ``pred_suffix`` /
    ``gt_suffix`` at its end; a file whose stem does not end with that suffix is not a candidate
    (so ``gt_suffix="_gtFine_labelIds"`` picks the label-id maps of a Cityscapes ``gtFine``
@@ -57,6 +58,9 @@ class FolderEvaluation:
         Candidate files without a partner.
     confusion : ndarray or None
         Segmentation: the summed (K, K + 1) confusion matrix.
+    gt_without_labels : list of str
+        Segmentation: ground-truth files in which every pixel is ``ignore_index`` (they add
+        nothing to the scores; their rows have ``pixels`` 0 and NaN mIoU).
     """
 
     task: str
@@ -65,11 +69,14 @@ class FolderEvaluation:
     unpaired_pred: list[str] = field(default_factory=list)
     unpaired_gt: list[str] = field(default_factory=list)
     confusion: np.ndarray | None = None
+    gt_without_labels: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """A JSON-ready dict (NaN and infinite values become ``None``)."""
         d = {"task": self.task, "summary": self.summary, "rows": self.rows,
              "unpaired_pred": self.unpaired_pred, "unpaired_gt": self.unpaired_gt}
+        if self.task == "segmentation":
+            d["gt_without_labels"] = self.gt_without_labels
         if self.confusion is not None:
             d["confusion"] = self.confusion.tolist()
         return json_safe(d)
@@ -148,21 +155,59 @@ def pair_by_stem(pred_dir, gt_dir, *, task: str = "image", pred_suffix: str = ""
             [gts[k] for k in sorted(gts.keys() - preds.keys())])
 
 
+def _npz_members(path: Path) -> list[str] | None:
+    """The array names of an ``.npz`` (None when it cannot be opened: the reader reports that)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return [n[:-4] for n in zf.namelist() if n.endswith(".npy")]
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return None
+
+
+def _palette_indices(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
+    """The class indices of a palette image (PNG colour type 3, VOC-style label maps), or None
+    for any other kind of image. OpenCV expands a palette to RGB; Pillow keeps the indices."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            if img.mode != "P":
+                return None
+            a = np.asarray(img)
+    except (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError) as exc:
+        raise FogsimInputError(f"{path}: cannot read the palette indices ({exc})") from None
+    if a.shape != tuple(shape[:2]):  # pragma: no cover - the two decoders disagree
+        raise FogsimInputError(f"{path}: palette image of shape {a.shape}, decoded as {shape}")
+    return np.ascontiguousarray(a, dtype=np.uint8)
+
+
 def _read(path: Path, what: str, task: str, max_pixels: int | None) -> np.ndarray:
     from fogsim.io.depth import read_array
     from fogsim.io.images import read_image_raw
 
     if path.suffix.lower() in ARRAY_SUFFIXES:
+        if path.suffix.lower() == ".npz":
+            names = _npz_members(path)
+            if names is not None and len(names) > 1:
+                raise FogsimInputError(f"{path}: expected an .npz with one array, found {names} "
+                                       "(save the one to score alone, or as .npy)")
         a, _ = read_array(path, what, channels=(1, 3) if task == "image" else (1,),
                           max_pixels=max_pixels)
         if a.ndim == 3 and a.shape[2] == 1:
             a = a[..., 0]
     else:
-        a = read_image_raw(path, what, max_pixels=max_pixels)
+        a = read_image_raw(path, what, max_pixels=max_pixels)  # validates size and structure
+        if task == "segmentation":  # a palette's colours are not labels: take its indices
+            idx = _palette_indices(path, a.shape)
+            if idx is not None:
+                a = idx
     if task == "segmentation":
         if a.ndim != 2:
             raise FogsimInputError(f"{path}: expected a single-channel label map (train ids or label "
-                                   f"ids), got shape {a.shape} (a colour-coded *_color.png?)")
+                                   f"ids, grey or palette), got shape {a.shape} (a colour-coded "
+                                   "*_color.png?)")
         if a.dtype.kind not in "ui":
             raise FogsimInputError(f"{path}: expected integer labels, got dtype {a.dtype}")
     return a
@@ -172,22 +217,52 @@ def _shape_text(a: np.ndarray) -> str:
     return "x".join(str(s) for s in (a.shape[1], a.shape[0], *a.shape[2:]))
 
 
-def _match_kinds(p: np.ndarray, g: np.ndarray, data_range: float | None):
-    """Mixed integer/float pairs: the integer image is scaled to [0, 1] by its dtype's range."""
+def _match_kinds(p: np.ndarray, g: np.ndarray, data_range: float | None, pp: Path, gp: Path):
+    """Bring a pair to one scale (the convention of :func:`evaluate_folders`).
+
+    Returns the two arrays and the data range to score them with. 8- and 16-bit images have
+    the scale of their dtype (255, 65535); other images (floats, other integer types) are as
+    given in ``[0, data_range]``. A mixed pair is returned on [0, 1] (data range 1): PSNR, SSIM
+    (whose constants scale with the data range) and CIEDE2000 do not depend on the scale.
+    """
     from fogsim.metrics.image import default_data_range
 
-    if data_range is not None or (p.dtype.kind == "f") == (g.dtype.kind == "f"):
-        return p, g, data_range
-
-    def unit(a):
-        if a.dtype.kind == "f":
-            return a
-        dr = default_data_range(a.dtype)
-        if dr is None:
-            raise FogsimInputError(f"a {a.dtype} image needs an explicit data_range")
-        return a.astype(np.float64) / dr
-
-    return unit(p), unit(g), 1.0
+    peak_p, peak_g = default_data_range(p.dtype), default_data_range(g.dtype)
+    if peak_p is not None and peak_g is not None:
+        if p.dtype != g.dtype:
+            raise FogsimInputError(f"{pp} is {p.dtype} but {gp} is {g.dtype}: give both images at "
+                                   "the same bit depth (a 16-bit file may hold 10- or 12-bit data, "
+                                   "so one is not rescaled to the other)")
+        return p, g, data_range  # same bit depth: data_range (if given) overrides the dtype's
+    if peak_p is None and peak_g is None:  # floats (or int32 ...) on both sides
+        if data_range is None:
+            raise FogsimInputError(f"{pp} ({p.dtype}) and {gp} ({g.dtype}): images that are not "
+                                   "8- or 16-bit need an explicit data_range (--data-range: 1 for "
+                                   "images in [0, 1], 255 for [0, 255])")
+        return p.astype(np.float64), g.astype(np.float64), data_range
+    # one 8/16-bit image against a float (or other integer) one
+    free_is_pred = peak_g is not None
+    free, free_path, fixed, peak = (p, pp, g, peak_g) if free_is_pred else (g, gp, p, peak_p)
+    if data_range is None:
+        if free.dtype.kind != "f":
+            raise FogsimInputError(f"{free_path} ({free.dtype}) against {fixed.dtype} "
+                                   f"({gp if free_is_pred else pp}): give the peak of the "
+                                   f"{free.dtype} image with data_range (--data-range, e.g. 255)")
+        dr = 1.0
+    else:
+        dr = float(data_range)
+    if free.dtype.kind == "f" and not np.isfinite(free).all():
+        raise FogsimInputError(f"{free_path}: holds NaN or infinite values")
+    lo, hi = float(free.min()), float(free.max())
+    if lo < -1e-6 * dr or hi > dr * (1 + 1e-6):
+        hint = ("a float image against an 8/16-bit one is taken in [0, 1] unless data_range "
+                "says otherwise" if data_range is None else "give the float image's own peak")
+        raise FogsimInputError(f"{free_path}: values span [{lo:.6g}, {hi:.6g}], outside [0, {dr:g}]: "
+                               f"{hint} (--data-range, e.g. {255 if hi > 1 else 1})")
+    # both on [0, 1] (the metrics do not depend on the scale; equal values stay equal)
+    scaled = fixed.astype(np.float64) / peak
+    free = free.astype(np.float64) / dr
+    return (free, scaled, 1.0) if free_is_pred else (scaled, free, 1.0)
 
 
 def _as_number(v) -> float:
@@ -227,11 +302,20 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
     run with a one-line :class:`~fogsim.errors.FogsimInputError` naming both files.
 
     ``task="image"``: ``metrics`` from ``psnr``, ``ssim``, ``ciede2000`` (default: all three) and
-    ``fog_density`` (no-reference, of the prediction, through ``fogsim.estimate``); the data range
-    is ``data_range``, else 255 for 8-bit and 65535 for 16-bit files; float ``.npy`` files need
-    ``data_range``, except against an integer image, which is then scaled to [0, 1] by its
-    dtype's range (and the float one must lie in [0, 1]). The summary holds the mean of each
-    metric over the pairs (a PSNR of ``inf``, identical images, makes the mean ``inf``).
+    ``fog_density`` (no-reference, of the prediction, through ``fogsim.estimate``). The summary
+    holds the mean of each metric over the pairs (a PSNR of ``inf``, identical images, makes the
+    mean ``inf``). Scales: each image is read at the scale of its own dtype, 8-bit images in
+    [0, 255], 16-bit ones in [0, 65535], and any other (float, or an integer ``.npy`` such as
+    int32) in ``[0, data_range]``; the pair is then scored on one common scale:
+
+    * both 8-bit or both 16-bit: data range 255 or 65535, or ``data_range`` when given (e.g.
+      4095 for 12-bit data in 16-bit files);
+    * a float (or int32 ...) image against an 8- or 16-bit one: the latter is rescaled to
+      ``[0, data_range]`` by its bit depth; ``data_range`` defaults to 1 for a float image,
+      so a float prediction in [0, 1] scores against an 8-bit ground truth as it is, and one in
+      [0, 255] needs ``data_range=255``; values outside ``[0, data_range]`` are refused;
+    * float (or int32 ...) on both sides: ``data_range`` is required;
+    * an 8-bit against a 16-bit image is refused (a 16-bit file may hold 10- or 12-bit data).
 
     ``task="segmentation"``: single-channel label maps (PNG or integer ``.npy``), train ids
     0..``num_classes``-1 with ``ignore_index``; ``label_ids`` (True/``"both"``, ``"gt"``,
@@ -239,7 +323,10 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
     :func:`~fogsim.metrics.segmentation.label_id_to_train_id` first. Rows hold each image's mIoU
     and pixel accuracy; the summary's mIoU, pixel accuracy and per-class IoU come from the
     confusion matrix summed over all images (the Cityscapes convention), with NaN for classes
-    absent from both ground truth and predictions, left out of the mean.
+    absent from both ground truth and predictions, left out of the mean. Label files may be
+    grey or palette images (VOC-style PNGs: the palette indices are the labels). A ground truth
+    in which every pixel is ``ignore_index`` is listed in ``gt_without_labels`` (it adds
+    nothing); when no ground truth has a labelled pixel the run is refused.
 
     Parameters
     ----------
@@ -292,6 +379,7 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
                                "without a partner; see the pairing rule in docs/metrics.md)")
     rows: list[dict] = []
     conf = None
+    empty_gt: list[str] = []
     bar = tqdm(pairs, desc=f"evaluate {task}", unit="file", disable=None if progress is None
                else not progress, dynamic_ncols=True, leave=False)
     try:
@@ -304,7 +392,7 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
             row: dict = {"name": key, "pred": str(pp), "gt": str(gp)}
             try:
                 if task == "image":
-                    pf, gf, dr = _match_kinds(p, g, data_range)
+                    pf, gf, dr = _match_kinds(p, g, data_range, pp, gp)
                     for m in names:
                         if m == "psnr":
                             row["psnr"] = im.psnr(pf, gf, data_range=dr)
@@ -323,10 +411,14 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
                         g = seg.label_id_to_train_id(g, name="ground truth")
                     c = seg.confusion_matrix(p, g, num_classes, ignore_index)
                     conf = c if conf is None else conf + c
+                    if not c.any():
+                        empty_gt.append(os.fspath(gp))
                     row.update(miou=seg.miou(c), pixel_accuracy=seg.pixel_accuracy(c),
                                pixels=int(c.sum()))
             except FogsimInputError as exc:
-                raise FogsimInputError(f"{pp} vs {gp}: {exc}") from None
+                msg = str(exc)
+                raise FogsimInputError(msg if msg.startswith((str(pp), str(gp))) else
+                                       f"{pp} vs {gp}: {msg}") from None
             rows.append(row)
     finally:
         bar.close()
@@ -336,8 +428,14 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
         for m in names:
             summary[m] = float(np.mean([r[m] for r in rows]))
     else:
+        if not conf.any():
+            more = f" and {len(empty_gt) - 3} more" if len(empty_gt) > 3 else ""
+            shown = ", ".join(empty_gt[:3]) + more
+            raise FogsimInputError(f"{shown}: no labelled pixels in the ground truth (every pixel is "
+                                   f"ignore_index {ignore_index}); nothing to score")
+        summary.update(gt_without_labels=len(empty_gt))
         summary.update(miou=seg.miou(conf), pixel_accuracy=seg.pixel_accuracy(conf),
                        num_classes=int(num_classes), ignore_index=ignore_index,
                        per_class_iou=seg.class_iou(conf))
     return FolderEvaluation(task, rows, summary, [os.fspath(p) for p in lone_pred],
-                            [os.fspath(p) for p in lone_gt], conf)
+                            [os.fspath(p) for p in lone_gt], conf, empty_gt)

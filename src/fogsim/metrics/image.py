@@ -12,7 +12,9 @@ same kind of dtype:
   nothing is guessed from the dtype.
 
 Values must lie in ``[0, data_range]``: an image in [0, 255] scored with ``data_range=1`` (or the
-reverse) is refused rather than scored wrongly. NaN and infinite values are refused.
+reverse) is refused rather than scored wrongly. NaN and infinite values are refused. (For a float
+image against an 8-bit one, :func:`fogsim.metrics.evaluate_folders` brings the pair to one scale
+first: see its docstring.)
 """
 
 from __future__ import annotations

@@ -60,6 +60,10 @@ CITYSCAPES_TRAIN_CLASSES: tuple[str, ...] = tuple(
     lab.name for lab in sorted((lab for lab in CITYSCAPES_LABELS if 0 <= lab.train_id < 255),
                                key=lambda lab: lab.train_id))
 
+#: Largest ``num_classes`` accepted: the (K, K + 1) int64 confusion matrix is dense (4096
+#: classes: 134 MB), and no label-map benchmark has more classes (ADE20K-full: 3688).
+MAX_CLASSES = 4096
+
 _IGNORE = 255
 # lookup table indexed by label id + 1 (so that -1 is index 0); -2 marks "not a label id"
 _LUT = np.full(257, -2, dtype=np.int16)
@@ -130,7 +134,8 @@ def confusion_matrix(pred, gt, num_classes: int, ignore_index: int | None = 255)
     pred, gt : array of int
         Predicted and ground-truth class ids (train ids), the same shape.
     num_classes : int
-        Number of classes K (19 for Cityscapes); valid ids are 0 .. K-1.
+        Number of classes K (19 for Cityscapes); valid ids are 0 .. K-1; at most
+        :data:`MAX_CLASSES` (4096: the matrix is dense).
     ignore_index : int or None
         Ground-truth (and prediction) value to ignore (255 by default); None: every value must be
         a class. It must not be one of the classes 0 .. K-1.
@@ -153,6 +158,9 @@ def confusion_matrix(pred, gt, num_classes: int, ignore_index: int | None = 255)
     """
     if isinstance(num_classes, bool) or not isinstance(num_classes, (int, np.integer)) or num_classes < 1:
         raise FogsimInputError(f"num_classes={num_classes!r}: expected an integer >= 1")
+    if num_classes > MAX_CLASSES:
+        raise FogsimInputError(f"num_classes={num_classes}: expected at most {MAX_CLASSES} (the "
+                               "(K, K + 1) confusion matrix is dense)")
     k = int(num_classes)
     if ignore_index is not None:
         if isinstance(ignore_index, bool) or not isinstance(ignore_index, (int, np.integer)):
