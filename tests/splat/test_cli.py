@@ -59,6 +59,12 @@ def test_cli_procedural_fog_end_to_end(tmp_path, capsys):
     (["--procedural", "0", "--height-fog", "5"], "density"),
     (["--procedural", "0", "--poses", "nope.json"], "poses"),
     (["--procedural", "0", "--background", "auto"], "background"),
+    (["--procedural", "0", "--fps", "0.0001"], "--fps"),
+    (["--procedural", "0", "--fps", "1e9"], "--fps"),
+    (["--procedural", "0", "--stride", "100000"], "--stride 100000"),
+    (["--procedural", "0", "--frames", "3", "--step", "1e308"], "--step"),
+    (["--procedural", "0", "--background", "1e300"], "--background"),
+    (["--procedural", "0", "--write-ply", ""], "--write-ply"),
 ])
 def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, argv, match):
     try:
@@ -147,3 +153,31 @@ def test_cli_ply_airlight_auto_is_the_given_sky(tmp_path):
                  "--background", "0.6,0.65,0.7", "--no-gif", "--no-progress", "-o", str(out)]) == 0
     rec = json.loads((out / "manifest.jsonl").read_text().splitlines()[0])
     assert rec["airlight_linear"] == pytest.approx([0.6, 0.65, 0.7])
+
+
+def test_cli_never_overwrites_its_inputs(tmp_path, capsys):
+    # --write-ply onto the PLY read, or onto the -o folder: refused before any frame
+    from fogsim.splat.ply import write_ply
+
+    ply = tmp_path / "in.ply"
+    write_ply(ply, splats_from_scene(generate_street_scene(0), width=32, height=16, stride=4).splats)
+    before = ply.read_bytes()
+    assert main(["splat", str(ply), "--write-ply", str(ply), "--size", "32x16", "--no-progress",
+                 "-o", str(tmp_path / "o")]) == 2
+    assert "refusing to overwrite an input" in capsys.readouterr().err
+    assert ply.read_bytes() == before and not (tmp_path / "o").exists()
+    out = tmp_path / "o2"
+    assert main(["splat", str(ply), "--write-ply", str(out), "--size", "32x16", "--no-progress",
+                 "-o", str(out)]) == 2
+    assert "is the -o folder" in capsys.readouterr().err
+
+
+def test_cli_empty_ply_warns(tmp_path, capsys):
+    from fogsim.splat.ply import write_ply
+
+    full = splats_from_scene(generate_street_scene(0), width=32, height=16, stride=4).splats
+    ply = tmp_path / "empty.ply"
+    write_ply(ply, full.subset(np.zeros(len(full), bool)))
+    assert main(["splat", str(ply), "--mor", "100", "--size", "32x16", "--no-gif", "--no-progress",
+                 "-o", str(tmp_path / "o")]) == 0
+    assert "holds no splats" in capsys.readouterr().err

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -20,6 +21,22 @@ from fogsim.cli.common import (
 
 #: Largest ``--size`` side (px): bounds the frame buffers (a 16384x16384 float32 RGB frame: 3 GiB).
 MAX_SIZE_PX = 16384
+
+
+#: largest linear radiance accepted for --airlight / --background (float32 frames hold it)
+_MAX_RADIANCE = 1e9
+#: GIF/mp4 frame rates: a GIF stores a frame's duration in centiseconds (1 / 100 s .. 655 s)
+_FPS_MIN, _FPS_MAX = 0.01, 100.0
+#: farthest a straight trajectory may travel (metres): beyond it positions lose their meaning
+_MAX_TRAVEL_M = 1e6
+
+
+def _fps(text: str) -> float:
+    v = positive_float("--fps")(text)
+    if not _FPS_MIN <= v <= _FPS_MAX:
+        raise argparse.ArgumentTypeError(f"--fps must be in [{_FPS_MIN:g}, {_FPS_MAX:g}] frames per "
+                                         f"second (a GIF frame lasts 1/100 s .. 655 s), got {text!r}")
+    return v
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -41,10 +58,10 @@ def _rgb(name: str, allow_auto: bool = True):
             v = [float(x) for x in text.split(",")]
         except ValueError:
             v = []
-        if len(v) not in (1, 3) or not all(math.isfinite(x) and x >= 0 for x in v):
+        if len(v) not in (1, 3) or not all(math.isfinite(x) and 0 <= x <= _MAX_RADIANCE for x in v):
             what = "'auto', one value" if allow_auto else "one value"
-            raise argparse.ArgumentTypeError(f"{name} must be {what} or R,G,B (linear, >= 0), "
-                                             f"got {text!r}")
+            raise argparse.ArgumentTypeError(f"{name} must be {what} or R,G,B (linear, 0 .. "
+                                             f"{_MAX_RADIANCE:g}), got {text!r}")
         return v * 3 if len(v) == 1 else v
     return parse
 
@@ -107,7 +124,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "built ones) as a 3DGS .ply")
     o.add_argument("--no-gif", action="store_true", help="do not write animation.gif")
     o.add_argument("--mp4", action="store_true", help="also write animation.mp4 (OpenCV's writer)")
-    o.add_argument("--fps", type=positive_float("--fps"), default=10.0, help="GIF/mp4 frame rate")
+    o.add_argument("--fps", type=_fps, default=10.0,
+                   help=f"GIF/mp4 frame rate, {_FPS_MIN:g} .. {_FPS_MAX:g} (default 10)")
     o.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
 
@@ -169,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from fogsim.errors import FogsimInputError
-    from fogsim.io.atomic import atomic_write_text, check_output_folder
+    from fogsim.io.atomic import atomic_write_text, check_output_folder, check_output_path, protect_inputs
     from fogsim.io.images import write_image
     from fogsim.scene.raycast import default_intrinsics
     from fogsim.splat.fog import render_fog
@@ -190,6 +208,19 @@ def run(args: argparse.Namespace) -> int:
     medium = media[0] if media else None
     out = check_output_folder(args.out, "-o")
     w, h = args.size
+    protect_inputs((args.ply, "PLY input"), (args.poses, "--poses input"))
+    if args.write_ply is not None:
+        if not args.write_ply.strip():
+            raise FogsimInputError("--write-ply: expected a file name, got an empty string")
+        if os.path.realpath(args.write_ply) == os.path.realpath(out):
+            raise FogsimInputError(f"--write-ply {args.write_ply}: is the -o folder; expected a .ply file name")
+        check_output_path(args.write_ply, "--write-ply")
+    if args.procedural is not None and args.stride > min(w, h) // 2:
+        raise FogsimInputError(f"--stride {args.stride}: at most {min(w, h) // 2} for --size {w}x{h} "
+                               "(the build view keeps every K-th pixel)")
+    if args.poses is None and not abs(args.step) * max(args.frames - 1, 0) <= _MAX_TRAVEL_M:
+        raise FogsimInputError(f"--step {args.step:g}: {args.frames} frames would travel more than "
+                               f"{_MAX_TRAVEL_M:g} m")
     k = default_intrinsics(w, h)
     built = scene = None
     if args.procedural is not None:
@@ -201,6 +232,10 @@ def run(args: argparse.Namespace) -> int:
         splats = built.splats
     else:
         splats = read_ply(args.ply)
+        if len(splats) == 0:
+            print(f"fogsim splat: warning: {args.ply} holds no splats; the frames show only the "
+                  "background" + ("" if args.background is not None else " (black: no --background)"),
+                  file=sys.stderr)
     if args.poses is not None:
         poses = poses_from_json(args.poses)
     else:

@@ -269,7 +269,9 @@ def write_ply(path: str | os.PathLike[str], splats: Splats, *, ascii: bool = Fal
     if k > 1:
         cols.append(np.transpose(splats.sh[:, 1:], (0, 2, 1)).reshape(n, 3 * (k - 1)))
     cols += [_logit(splats.opacity)[:, None], np.log(splats.scales), splats.rotations]
-    table = np.concatenate([np.asarray(c, np.float64).reshape(n, -1) for c in cols], axis=1)
+    # (n, columns) each; explicit widths, so that zero splats make an empty table, not an error
+    table = np.concatenate([np.asarray(c, np.float64).reshape(n, int(np.prod(np.shape(c)[1:])))
+                            for c in cols], axis=1)
     dt = [(nm, "<f4") for nm in names]
     if splats.labels is not None:
         dt.append(("label", "u1"))
