@@ -131,6 +131,8 @@ def _image_output_cases(inp: Path, out: Path):
         "-o .": (["image", rgb, *d, "--mor", "150", "-o", "."], ["-o", "folder"]),
         "-o existing dir": (["image", rgb, *d, "--mor", "150", "-o", out / "adir"], ["-o", "adir"]),
         "-o dir/": (["image", rgb, *d, "--mor", "150", "-o", str(out) + "/"], ["-o"]),
+        "-o new dir/": (["image", rgb, *d, "--mor", "150", "-o", str(out / "new") + "/"],
+                        ["-o", "names a folder"]),  # was written as a file named "new"
         "-o = rgb": (["image", rgb, *d, "--mor", "150", "-o", rgb], ["-o", "clear.png", "input"]),
         "-o = disparity": (["image", rgb, "--disparity", inp / "disp.png", "--camera",
                             inp / "cam.json", "--mor", "150", "-o", inp / "disp.png"],
@@ -164,7 +166,7 @@ def _image_output_cases(inp: Path, out: Path):
     }
 
 
-IMAGE_OUTPUT_CASES = ["-o .", "-o existing dir", "-o dir/", "-o = rgb", "-o = disparity",
+IMAGE_OUTPUT_CASES = ["-o .", "-o existing dir", "-o dir/", "-o new dir/", "-o = rgb", "-o = disparity",
                       "-o = right", "-o = instance ids", "--transmittance = depth",
                       "-o via symlink to input", "-o hard link to input", "densities collide",
                       "beta densities collide", "-o = --transmittance", "t names collide",

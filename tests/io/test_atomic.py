@@ -86,3 +86,13 @@ def test_an_empty_output_folder_name_is_refused():
         with pytest.raises(FogsimInputError, match="-o: expected a folder name, got an empty string"):
             check_output_folder(bad, "-o")
     assert check_output_folder(".", "-o") == Path(".")
+
+
+def test_an_output_file_name_ending_in_a_separator_is_refused(tmp_path):
+    # Path("d1/") is "d1": fogsim image -o d1/ wrote a file named d1
+    from fogsim.errors import FogsimInputError
+    from fogsim.io.atomic import check_output_path
+
+    with pytest.raises(FogsimInputError, match=r"-o .*d1/: names a folder \(ends in '/'\); expected a file name"):
+        check_output_path(f"{tmp_path}/d1/", "-o")
+    assert check_output_path(f"{tmp_path}/d1.png", "-o").name == "d1.png"

@@ -190,7 +190,7 @@ def protect_and_plan_outputs(args: argparse.Namespace, fogs: list) -> list[tuple
     input, two outputs that resolve to the same file (also once the ``{mor}``/``{beta}``
     placeholders are filled), a suffix OpenCV has no encoder for.
     """
-    from fogsim.io.atomic import check_output_path, protect_inputs
+    from fogsim.io.atomic import check_not_a_folder_name, check_output_path, protect_inputs
     from fogsim.io.images import has_image_writer
 
     protect_inputs((args.rgb, "RGB image"), (args.depth, "--depth input"),
@@ -200,6 +200,9 @@ def protect_and_plan_outputs(args: argparse.Namespace, fogs: list) -> list[tuple
                    (getattr(args, "light_labels", None), "--light-labels input"))
     if args.output == "":
         raise FogsimInputError("-o '': expected a file name")
+    check_not_a_folder_name(args.output, "-o")
+    if args.transmittance is not None:
+        check_not_a_folder_name(args.transmittance, "--transmittance")
     if args.transmittance is not None and not args.transmittance.lower().endswith((".png", ".npy")):
         raise FogsimInputError(f"--transmittance {args.transmittance}: expected a .png or .npy name")
     many = len(fogs) > 1

@@ -6,12 +6,25 @@ import argparse
 import os
 from pathlib import Path
 
-from fogsim.cli.common import nonnegative_int, positive_float
+from fogsim.cli.common import finite_float, nonnegative_int
+from fogsim.learn.translator import MAX_WORK_SIDE, MIN_MOR_M, MOR_RANGE_M  # no torch
 
 #: Largest ``--work-width`` (px). The U-Net's activations grow with the working area (the
-#: height follows the aspect ratio), and its low-resolution fog is upsampled to the image anyway
-#: (docs/learned_fog.md), so a working width above the image's own buys nothing.
-MAX_WORK_WIDTH_PX = 8192
+#: height follows the aspect ratio, bounded alike by the translator), and its low-resolution fog
+#: is upsampled to the image anyway (docs/learned_fog.md), so a working width above the image's
+#: own buys nothing.
+MAX_WORK_WIDTH_PX = MAX_WORK_SIDE
+
+
+def _mor_type(text: str) -> float:
+    """argparse type of ``--mor``: a finite number >= :data:`~fogsim.learn.translator.MIN_MOR_M`
+    (below, no fog is that dense and the extinction overflows the network's float32)."""
+    v = finite_float("--mor", positive=True)(text)
+    if v < MIN_MOR_M:
+        raise argparse.ArgumentTypeError(f"--mor must be >= {MIN_MOR_M:g} m (no fog is that "
+                                         f"dense; trained on {MOR_RANGE_M[0]:g}-"
+                                         f"{MOR_RANGE_M[1]:g} m), got {text}")
+    return v
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -25,8 +38,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "--distance distance.npy --transmittance t.png",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("image", metavar="IMAGE", help="clear 8-bit RGB image")
-    p.add_argument("--mor", type=positive_float("--mor"), required=True, metavar="M",
-                   help="meteorological optical range in metres (trained on 30-1000 m)")
+    p.add_argument("--mor", type=_mor_type, required=True, metavar="M",
+                   help="meteorological optical range in metres, at least "
+                   f"{MIN_MOR_M:g} (trained on {MOR_RANGE_M[0]:g}-{MOR_RANGE_M[1]:g} m, a "
+                   "warning outside)")
     p.add_argument("-o", "--output", metavar="OUT", help="foggy image (default: "
                    "IMAGE's folder, <stem>_translated_mor<M>.png)")
     p.add_argument("--weights", metavar="W", help="translator weights .npz from "
@@ -53,12 +68,13 @@ def _check_work_width(work_width: int, image_width: int, weights: str | None) ->
     """Refuse a ``--work-width`` above both the image width and the weights' training width
     (which is the default, so stating it explicitly stays valid)."""
     from fogsim.errors import FogsimInputError
-    from fogsim.learn.translator import DEFAULT_WEIGHTS, WORK_WIDTH, weights_metadata
+    from fogsim.learn.translator import (DEFAULT_WEIGHTS, WORK_WIDTH, trained_work_width,
+                                         weights_metadata)
 
     trained = WORK_WIDTH
     if weights is not None or DEFAULT_WEIGHTS.is_file():
-        recorded = weights_metadata(weights).get("work_width", WORK_WIDTH)
-        trained = recorded if isinstance(recorded, int) and recorded > 0 else WORK_WIDTH
+        path = weights if weights is not None else DEFAULT_WEIGHTS
+        trained = trained_work_width(weights_metadata(weights), path)
     if work_width > max(image_width, trained):
         raise FogsimInputError(f"--work-width {work_width}: expected at most "
                                f"{max(image_width, trained)} px, the larger of the image width "
@@ -83,17 +99,17 @@ def run(args: argparse.Namespace) -> int:
         out = str(src.with_name(f"{src.stem}_translated_mor{args.mor:g}.png"))
     if out == "":
         raise FogsimInputError("-o '': expected a file name")
+    check_output_path(out, "-o")  # first: a folder ("dir/") is named as such, not as a suffix
     if not has_image_writer(out):
         raise FogsimInputError(f"-o {out}: no image encoder for the suffix "
                                f"{os.path.splitext(out)[1]!r}; use .png (or .jpg, .tif, ...)")
-    check_output_path(out, "-o")
     if args.distance:
-        _check_suffix(args.distance, "--distance", (".npy",))
         check_output_path(args.distance, "--distance")
+        _check_suffix(args.distance, "--distance", (".npy",))
     if args.transmittance:
-        _check_suffix(args.transmittance, "--transmittance", (".png", ".npy"))
         check_output_path(args.transmittance, "--transmittance")
-    from fogsim.learn.translator import MOR_RANGE_M, translate  # torch: on use only
+        _check_suffix(args.transmittance, "--transmittance", (".png", ".npy"))
+    from fogsim.learn.translator import ExtrapolationWarning, translate  # torch: on use only
 
     rgb = read_rgb(args.image)
     if args.work_width is not None and args.work_width > rgb.shape[1]:
@@ -101,7 +117,15 @@ def run(args: argparse.Namespace) -> int:
     if not MOR_RANGE_M[0] <= args.mor <= MOR_RANGE_M[1]:
         warnings.warn(f"--mor {args.mor:g} lies outside the training range "
                       f"{MOR_RANGE_M[0]:g}-{MOR_RANGE_M[1]:g} m (extrapolation)", stacklevel=1)
-    res = translate(rgb, args.mor, weights=args.weights, work_width=args.work_width)
+    try:
+        with warnings.catch_warnings():  # said above, in the words of the command line
+            warnings.simplefilter("ignore", ExtrapolationWarning)
+            res = translate(rgb, args.mor, weights=args.weights, work_width=args.work_width)
+    except FogsimInputError as exc:  # the translator names the array "image": name the file
+        msg = str(exc)
+        if msg.startswith("image: "):
+            raise FogsimInputError(f"{args.image}: {msg[len('image: '):]}") from None
+        raise
     if res.kind != "structured" and (args.distance or args.transmittance):
         raise FogsimInputError(f"--weights {args.weights}: a {res.kind} translator predicts no "
                                "distance or transmittance")

@@ -181,6 +181,15 @@ def check_output_folder(folder: str | os.PathLike[str], name: str) -> Path:
     return Path(folder)
 
 
+def check_not_a_folder_name(path: str | os.PathLike[str], param: str | None = None) -> None:
+    """Refuse a file name given as a folder, ending in a path separator: ``Path`` drops it, so
+    ``-o out/`` would silently become a file named ``out``."""
+    seps = tuple(c for c in (os.sep, os.altsep) if c)
+    if isinstance(path, str) and path.endswith(seps):
+        raise FogsimInputError(f"{param + ' ' if param else ''}{path}: names a folder (ends in "
+                               f"{path[-1]!r}); expected a file name")
+
+
 def check_output_path(path: str | os.PathLike[str], param: str | None = None) -> Path:
     """Validate an output path before any work: not a directory, not an input, not claimed twice.
 
@@ -191,6 +200,7 @@ def check_output_path(path: str | os.PathLike[str], param: str | None = None) ->
     name = f"{param} {final}" if param else str(final)
     if str(path) in ("", ".", "..") or final.name in ("", ".", ".."):
         raise FogsimInputError(f"{name}: expected a file name, got a folder")
+    check_not_a_folder_name(path, param)
     if final.is_dir():
         raise FogsimInputError(f"{name}: is an existing folder; expected a file name")
     if not _is_special(final):

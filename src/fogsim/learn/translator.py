@@ -39,6 +39,9 @@ from __future__ import annotations
 import functools
 import json
 import math
+import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -59,16 +62,36 @@ DISTANCE_BOUNDS_M = (0.5, 3000.0)
 DISTANCE_INIT_M = 40.0
 #: MOR range of the training data (m); the density feature is -1 .. 1 over it.
 MOR_RANGE_M = (30.0, 1000.0)
+#: Smallest MOR :func:`translate` accepts (m). Below 1 m (:math:`\beta \approx 3` /m) no
+#: natural fog exists (the densest fogs see a few metres) and the density feature (about 2.9 at
+#: 1 m) lies far beyond what the network was trained on (-1 .. 1); smaller values end in
+#: overflow (:math:`\beta` above float32's range below about 1e-38 m) and NaN. There is no upper
+#: bound but finiteness: a large MOR is thin fog, its limit clear air (:func:`beta_feature` is
+#: floored, at 1e6 m). Requests outside :data:`MOR_RANGE_M` warn (:class:`ExtrapolationWarning`).
+MIN_MOR_M = 1.0
 #: Working width of the shipped weights (px): inputs are resized to it, the fog parameters
 #: upsampled back (:func:`translate`).
 WORK_WIDTH = 96
 #: Multiple that the working size is rounded to (2 ** number of max-pools).
 SIZE_MULTIPLE = 2 ** (len(WIDTHS) - 1)
+#: Largest working side (px), width and height alike: the U-Net's activations grow with the
+#: working area, and the height follows the image's aspect ratio, so a very tall image would
+#: otherwise run the network at millions of rows (:func:`translate` refuses it).
+MAX_WORK_SIDE = 8192
+#: Bounds of the architecture record of a weights file (:func:`load_translator`): at most this
+#: many U-Net levels, channels per level and density-embedding width (the shipped networks:
+#: 4 levels of 16-96 channels, an embedding of 32).
+MAX_LEVELS = 8
+MAX_CHANNELS = 4096
 #: The shipped weights (package data).
 WEIGHTS_DIR = Path(__file__).with_name("weights")
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "translator_structured.npz"
 BASELINE_WEIGHTS = WEIGHTS_DIR / "translator_baseline.npz"
 KINDS = ("structured", "baseline")
+
+
+class ExtrapolationWarning(UserWarning):
+    """A requested density outside the translator's training range :data:`MOR_RANGE_M`."""
 
 
 def _torch():
@@ -292,17 +315,42 @@ def save_translator(model, path: str | Path, metadata: dict | None = None,
     return path
 
 
+_WEIGHTS_EXPECTED = ("expected a fogsim translator weights .npz (scripts/train_fog_translator.py, "
+                     "save_translator) with a __meta__ JSON record (kind, widths, cond_dim) and "
+                     "the network's arrays")
+#: What reading a damaged archive (or one of its members) raises: a truncated or overwritten
+#: zip, a bad CRC or deflate stream, a member that is no .npy, an object array (pickles refused).
+_ARCHIVE_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
+
+
 def weights_metadata(path: str | Path | None = None) -> dict:
-    """The ``__meta__`` record of a weights file (default the shipped structured weights)."""
+    """The ``__meta__`` record of a weights file (default the shipped structured weights).
+
+    Parameters
+    ----------
+    path : path, optional
+        A ``.npz`` of :func:`save_translator` (default :data:`DEFAULT_WEIGHTS`).
+
+    Returns
+    -------
+    dict
+        The record as stored (:func:`load_translator` checks its architecture keys).
+
+    Raises
+    ------
+    FogsimInputError
+        One line naming the file: missing, not (or a damaged) ``.npz``, no readable record.
+    """
     p = Path(path) if path is not None else DEFAULT_WEIGHTS
-    expected = ("expected a fogsim translator weights .npz (scripts/train_fog_translator.py, "
-                "save_translator) with a __meta__ JSON record (kind, widths, cond_dim) and the "
-                "network's arrays")
+    expected = _WEIGHTS_EXPECTED
     try:
         z = np.load(p, allow_pickle=False)
     except FileNotFoundError:
         raise FogsimInputError(f"{p}: weights file not found") from None
-    except (OSError, ValueError):
+    except zipfile.BadZipFile:
+        raise FogsimInputError(f"{p}: not a readable .npz archive (truncated or damaged zip); "
+                               f"{expected}") from None
+    except _ARCHIVE_ERRORS:
         raise FogsimInputError(f"{p}: not a .npz archive; {expected}") from None
     if not isinstance(z, np.lib.npyio.NpzFile):
         raise FogsimInputError(f"{p}: a single .npy array, not a .npz archive; {expected}")
@@ -312,7 +360,7 @@ def weights_metadata(path: str | Path | None = None) -> dict:
         if "__meta__" in files:
             try:
                 meta = json.loads(str(z["__meta__"]))
-            except (OSError, ValueError, KeyError):
+            except _ARCHIVE_ERRORS:
                 raise FogsimInputError(f"{p}: unreadable __meta__ record; {expected}") from None
     if "__meta__" not in files:
         names = ", ".join(files[:5]) + (", ..." if len(files) > 5 else "")
@@ -322,18 +370,124 @@ def weights_metadata(path: str | Path | None = None) -> dict:
     return meta
 
 
+def _meta_int(meta: dict, key: str, path: Any, lo: int, hi: int, what: str) -> int:
+    """``meta[key]`` as an int in ``[lo, hi]`` (a JSON integer, or a float without a fraction),
+    else a one-line :class:`FogsimInputError` naming the file."""
+    v = meta[key]
+    if isinstance(v, float) and math.isfinite(v) and v == int(v):
+        v = int(v)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise FogsimInputError(f"{path}: __meta__ {key}={v!r}: expected {what}, an integer "
+                               f"from {lo} to {hi}")
+    return v
+
+
+def architecture(meta: dict, path: Any = "weights") -> tuple[str, tuple[int, ...], int]:
+    """``(kind, widths, cond_dim)`` of a weights record, checked.
+
+    Parameters
+    ----------
+    meta : dict
+        A ``__meta__`` record (:func:`weights_metadata`).
+    path : path or str
+        The file the record came from (named in the errors).
+
+    Returns
+    -------
+    tuple
+        ``kind`` (one of :data:`KINDS`), ``widths`` (2 to :data:`MAX_LEVELS` channel counts, each
+        1 to :data:`MAX_CHANNELS`), ``cond_dim`` (1 to :data:`MAX_CHANNELS`).
+
+    Raises
+    ------
+    FogsimInputError
+        A key missing or a value of the wrong type or range, naming the file.
+    """
+    missing = [k for k in ("kind", "widths", "cond_dim") if k not in meta]
+    if missing:
+        raise FogsimInputError(f"{path}: weights file without its architecture record (__meta__ "
+                               f"lacks {', '.join(missing)}; expected __meta__ keys kind, widths, "
+                               "cond_dim)")
+    kind = meta["kind"]
+    if kind not in KINDS:
+        raise FogsimInputError(f"{path}: __meta__ kind={kind!r}: expected one of "
+                               f"{', '.join(KINDS)}")
+    raw = meta["widths"]
+    if not isinstance(raw, list) or not 2 <= len(raw) <= MAX_LEVELS:
+        raise FogsimInputError(f"{path}: __meta__ widths={raw!r}: expected a list of 2 to "
+                               f"{MAX_LEVELS} channel counts, e.g. {list(WIDTHS)}")
+    if not all(isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= MAX_CHANNELS
+               for w in raw):
+        raise FogsimInputError(f"{path}: __meta__ widths={raw!r}: expected channel counts, "
+                               f"integers from 1 to {MAX_CHANNELS}, e.g. {list(WIDTHS)}")
+    widths = tuple(raw)
+    cond_dim = _meta_int(meta, "cond_dim", path, 1, MAX_CHANNELS, "the density-embedding width")
+    return kind, widths, cond_dim
+
+
+def trained_work_width(meta: dict, path: Any = "weights") -> int:
+    """The working width a weights record asks for (``work_width``, default :data:`WORK_WIDTH`),
+    checked: an integer from 2 to :data:`MAX_WORK_SIDE` px, else a one-line
+    :class:`FogsimInputError` naming ``path``."""
+    if "work_width" not in meta:
+        return WORK_WIDTH
+    return _meta_int(meta, "work_width", path, 2, MAX_WORK_SIDE, "the training width in px")
+
+
+def _state_arrays(path: str, kind: str, expected: dict) -> dict:
+    """The network's arrays of a weights file as float32 tensors, checked against the
+    ``expected`` shapes ``{name: shape}``: none missing or extra, numbers only, finite."""
+    torch = _torch()
+    arch = f"the {kind} translator of its __meta__ record"
+    try:
+        z = np.load(path, allow_pickle=False)
+    except _ARCHIVE_ERRORS:
+        raise FogsimInputError(f"{path}: not a readable .npz archive; "
+                               f"{_WEIGHTS_EXPECTED}") from None
+    state = {}
+    with z:
+        names = [k for k in z.files if k != "__meta__"]
+        lost = [k for k in expected if k not in names]
+        extra = [k for k in names if k not in expected]
+        if lost or extra:
+            what = "; ".join(part for part in (
+                lost and f"{len(lost)} array(s) missing ({', '.join(lost[:3])}"
+                         f"{', ...' if len(lost) > 3 else ''})",
+                extra and f"{len(extra)} unknown array(s) ({', '.join(extra[:3])}"
+                          f"{', ...' if len(extra) > 3 else ''})") if part)
+            raise FogsimInputError(f"{path}: {what}; expected the {len(expected)} arrays of {arch}")
+        for k in names:
+            try:
+                a = z[k]
+            except _ARCHIVE_ERRORS:
+                raise FogsimInputError(f"{path}: array {k!r} is unreadable (damaged archive or a "
+                                       f"pickled object); {_WEIGHTS_EXPECTED}") from None
+            if a.dtype.kind not in "fiu":
+                raise FogsimInputError(f"{path}: array {k!r} holds {a.dtype} values; expected "
+                                       "floating-point weights")
+            if tuple(a.shape) != tuple(expected[k]):
+                raise FogsimInputError(f"{path}: array {k!r} has shape {tuple(a.shape)}; expected "
+                                       f"{tuple(expected[k])} for {arch}")
+            with np.errstate(over="ignore", invalid="ignore"):
+                a32 = a.astype(np.float32)
+            if not np.isfinite(a32).all():
+                raise FogsimInputError(f"{path}: array {k!r} holds NaN or infinite values (or "
+                                       "beyond float32's range); expected finite weights")
+            state[k] = torch.from_numpy(a32)
+    return state
+
+
 @functools.lru_cache(maxsize=4)
 def _load_cached(path: str, mtime_ns: int):
     torch = _torch()
     meta = weights_metadata(path)
-    try:
-        kind, widths, cond_dim = meta["kind"], tuple(meta["widths"]), int(meta["cond_dim"])
-    except (KeyError, TypeError, ValueError):
-        raise FogsimInputError(f"{path}: weights file without its architecture record (expected "
-                               "__meta__ keys kind, widths, cond_dim)") from None
+    kind, widths, cond_dim = architecture(meta, path)
+    trained_work_width(meta, path)
+    with torch.device("meta"):  # the expected shapes, without allocating a network yet
+        shapes = {k: tuple(v.shape) for k, v in build_translator(kind, widths, cond_dim)
+                  .state_dict().items()}
+    state = _state_arrays(path, kind, shapes)  # the file's arrays bound the network's size
     model = build_translator(kind, widths, cond_dim)
-    with np.load(path, allow_pickle=False) as z:
-        state = {k: torch.from_numpy(z[k].astype(np.float32)) for k in z.files if k != "__meta__"}
     try:
         model.load_state_dict(state)
     except RuntimeError as exc:
@@ -363,6 +517,53 @@ def working_size(height: int, width: int, work_width: int = WORK_WIDTH,
     w = max(multiple, int(round(work_width / multiple)) * multiple)
     h = max(multiple, int(round(height * w / width / multiple)) * multiple)
     return h, w
+
+
+def check_working_size(height: int, width: int, work_width: int = WORK_WIDTH,
+                       multiple: int = SIZE_MULTIPLE) -> tuple[int, int]:
+    """:func:`working_size`, refused (one-line :class:`FogsimInputError` naming ``image``, its
+    size and the bound) where a side exceeds :data:`MAX_WORK_SIDE`: an image far taller than
+    wide would otherwise run the network at a height of millions of pixels."""
+    h, w = working_size(height, width, work_width, multiple)
+    if h > MAX_WORK_SIDE or w > MAX_WORK_SIDE:
+        ratio = MAX_WORK_SIDE / max(w, 1)
+        raise FogsimInputError(
+            f"image: {width}x{height} px would run the network at {w}x{h} px (working width "
+            f"{w} px, the height following the aspect ratio); expected a working size of at most "
+            f"{MAX_WORK_SIDE} px a side, i.e. an image at most {ratio:.4g} times as tall as wide "
+            "at this working width: crop or split it")
+    return h, w
+
+
+def check_mor(mor_m: Any, name: str = "mor_m") -> float:
+    """``mor_m`` as a float: finite and at least :data:`MIN_MOR_M`.
+
+    Parameters
+    ----------
+    mor_m : float
+        Requested meteorological optical range (m).
+    name : str
+        How the errors name the parameter.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    FogsimInputError
+        Not a finite number, or below :data:`MIN_MOR_M` (one line).
+    """
+    ok = (isinstance(mor_m, (int, float, np.floating, np.integer))
+          and not isinstance(mor_m, (bool, np.bool_)))
+    trained = f"trained on {MOR_RANGE_M[0]:g}-{MOR_RANGE_M[1]:g} m"
+    if not ok or not math.isfinite(mor_m) or not mor_m > 0:
+        raise FogsimInputError(f"{name}={mor_m!r}: expected a finite visibility >= "
+                               f"{MIN_MOR_M:g} m ({trained})")
+    if mor_m < MIN_MOR_M:
+        raise FogsimInputError(f"{name}={float(mor_m):g}: expected a visibility >= {MIN_MOR_M:g} m "
+                               f"(no fog is that dense; {trained})")
+    return float(mor_m)
 
 
 @dataclass(frozen=True)
@@ -404,6 +605,15 @@ def _check_image(image: Any) -> np.ndarray:
     return img
 
 
+def _check_finite(source: str, mor_m: float, *tensors) -> None:
+    """Refuse a network output with NaN or infinite values (one line naming the weights):
+    never encode them into an image."""
+    torch = _torch()
+    if not all(bool(torch.isfinite(t).all()) for t in tensors):
+        raise FogsimInputError(f"{source}: the translator produced NaN or infinite values for "
+                               f"mor_m={mor_m:g}; expected finite weights of a trained network")
+
+
 def translate(image: Any, mor_m: float, *, weights: str | Path | None = None, model: Any = None,
               work_width: int | None = None) -> Translation:
     r"""Fog a clear image without depth with a learned translator.
@@ -420,17 +630,26 @@ def translate(image: Any, mor_m: float, *, weights: str | Path | None = None, mo
     image : ndarray (H, W, 3) uint8
         Clear image, sRGB.
     mor_m : float
-        Requested meteorological optical range (m, > 0); :math:`\beta = -\ln 0.05 / V`.
+        Requested meteorological optical range (m), :math:`\beta = -\ln 0.05 / V`: finite and
+        at least :data:`MIN_MOR_M` (1 m), with an :class:`ExtrapolationWarning` outside the
+        training range :data:`MOR_RANGE_M`.
     weights : path, optional
         A ``.npz`` of ``scripts/train_fog_translator.py`` (default :data:`DEFAULT_WEIGHTS`).
     model : torch.nn.Module, optional
         A translator instead of ``weights`` (e.g. :func:`build_translator`).
     work_width : int, optional
-        Override the working width (px).
+        Override the working width (px), 2 to :data:`MAX_WORK_SIDE`.
 
     Returns
     -------
     Translation
+
+    Raises
+    ------
+    FogsimInputError
+        A bad image, density or working width; a working size above :data:`MAX_WORK_SIDE` a
+        side (:func:`check_working_size`); a missing or damaged weights file; a network that
+        produces NaN or infinite values (all one line).
     """
     torch = _torch()
     import cv2
@@ -439,29 +658,39 @@ def translate(image: Any, mor_m: float, *, weights: str | Path | None = None, mo
     from fogsim.torch.functional import decode_srgb_u8, linear_to_srgb_u8
 
     img = _check_image(image)
-    if not (isinstance(mor_m, (int, float, np.floating, np.integer)) and math.isfinite(mor_m)
-            and mor_m > 0):
-        raise FogsimInputError(f"mor_m={mor_m!r}: expected a visibility > 0 m")
-    beta = float(mor_to_extinction(float(mor_m)))
-    meta = {}
+    mor_m = check_mor(mor_m)
+    if not MOR_RANGE_M[0] <= mor_m <= MOR_RANGE_M[1]:
+        warnings.warn(f"mor_m={mor_m:g} lies outside the training range "
+                      f"{MOR_RANGE_M[0]:g}-{MOR_RANGE_M[1]:g} m (extrapolation)",
+                      ExtrapolationWarning, stacklevel=2)
+    beta = float(mor_to_extinction(mor_m))
+    source = "model"
+    ww = WORK_WIDTH
     if model is None:
         model = load_translator(weights)
-        meta = weights_metadata(weights) if weights is not None or DEFAULT_WEIGHTS.is_file() else {}
-    ww = int(work_width or meta.get("work_width", WORK_WIDTH))
-    if ww < 2:
-        raise FogsimInputError(f"work_width={ww!r}: expected >= 2 px")
+        source = str(Path(weights) if weights is not None else DEFAULT_WEIGHTS)
+        ww = trained_work_width(weights_metadata(weights), source)
+    if work_width is not None:
+        ok = isinstance(work_width, (int, np.integer)) and not isinstance(work_width, bool)
+        if not ok or not 2 <= work_width <= MAX_WORK_SIDE:
+            raise FogsimInputError(f"work_width={work_width!r}: expected an integer from 2 to "
+                                   f"{MAX_WORK_SIDE} px")
+        ww = int(work_width)
     H, W = img.shape[:2]
-    h, w = working_size(H, W, ww, size_multiple(model))
+    h, w = check_working_size(H, W, ww, size_multiple(model))
     small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     x = torch.from_numpy(np.ascontiguousarray(small.transpose(2, 0, 1))[None]).float() / 255.0
     b = torch.tensor([beta], dtype=torch.float32)
     with torch.no_grad():
         if model.kind == "baseline":
-            out = model(x, beta_feature(b))[0].numpy().transpose(1, 2, 0)
+            out = model(x, beta_feature(b))
+            _check_finite(source, mor_m, out)
+            out = out[0].numpy().transpose(1, 2, 0)
             up = cv2.resize(out.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
             foggy = np.clip(np.floor(up * 255.0 + 0.5), 0, 255).astype(np.uint8)
             return Translation(foggy, None, None, None, float(mor_m), beta, "baseline", (h, w))
         raw_d, airlight, raw_r = model(x, beta_feature(b))
+        _check_finite(source, mor_m, raw_d, airlight, raw_r)
         lo, hi = (math.log(v) for v in DISTANCE_BOUNDS_M)
         log_d = (lo + (hi - lo) * torch.sigmoid(raw_d))[0, 0].numpy()
         log_d_up = cv2.resize(log_d.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)

@@ -82,9 +82,23 @@ def linear_to_srgb_u8(lin: torch.Tensor) -> torch.Tensor:
     Code k is chosen where ``decode((k - 0.5)/255) <= v < decode((k + 0.5)/255)``. A 4096-cell
     table gives the code at each cell's lower edge; a cell holds at most one code boundary (the
     smallest code step in linear light, 1/(12.92*255), exceeds 1/4096), so one comparison is exact.
+
+    Values outside [0, 1] saturate: ``-inf`` gives code 0 and ``+inf`` code 255. NaN has no
+    nearest code; it gives code 0 (black), so the table lookup never leaves its range (on CUDA
+    an out-of-range index would be a device-side assert). Callers that must not pass NaN on
+    silently check ``torch.isfinite`` first (:func:`fogsim.learn.translator.translate` does).
+
+    Parameters
+    ----------
+    lin : Tensor
+        Linear-light values, any shape, floating point.
+
+    Returns
+    -------
+    Tensor, uint8, the shape of ``lin``
     """
     start, nxt = _encode_tables(lin.dtype, lin.device)
-    v = torch.clamp(lin, 0.0, 1.0)
+    v = torch.clamp(torch.nan_to_num(lin, nan=0.0), 0.0, 1.0)  # NaN -> 0, +-inf -> 1 / 0
     idx = v.mul(_ENC_CELLS).to(torch.int32).reshape(-1)
     code = torch.index_select(start, 0, idx).view(v.shape)
     return code.add_((v >= torch.index_select(nxt, 0, idx).view(v.shape)).to(torch.uint8))
@@ -97,8 +111,12 @@ def decode_srgb_u8(images: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
 
 
 def round_half_away_u8(x255: torch.Tensor) -> torch.Tensor:
-    """Values on the 0..255 scale -> uint8, round half away from zero, saturated (MATLAB im2uint8)."""
-    return torch.clamp(x255, 0.0, 255.0).add_(0.5).to(torch.uint8)  # trunc == floor for x >= 0
+    """Values on the 0..255 scale -> uint8, round half away from zero, saturated (MATLAB im2uint8).
+
+    ``-inf`` gives 0, ``+inf`` 255 and NaN 0 (as :func:`linear_to_srgb_u8`; a float NaN cast to
+    an integer is otherwise undefined)."""
+    v = torch.clamp(torch.nan_to_num(x255, nan=0.0), 0.0, 255.0)
+    return v.add_(0.5).to(torch.uint8)  # trunc == floor for x >= 0
 
 
 def to_uint8(x: torch.Tensor) -> torch.Tensor:
