@@ -63,9 +63,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--clear-dir", metavar="DIR", help="clear images with the same relative names")
     f.add_argument("--lights-dir", metavar="DIR", help="--method directional at night: each image's "
                    "lights JSON with the same relative name (<name>.json; [] for none)")
-    f.add_argument("--truth", metavar="T", help="true MOR: a fogsim manifest.jsonl, a CSV/JSON "
-                   "table (file + mor_m or beta), or 'filenames' (mor_150, beta_0.01 in the names)")
-    f.add_argument("--plot", metavar="PNG", help="plot of estimated vs true MOR (needs --truth)")
+    f.add_argument("--truth", metavar="T", help="true MOR: a fogsim manifest.jsonl, a UTF-8 "
+                   "CSV/JSON table (file + mor_m, beta or visibility_m [+ contrast, default 0.05]; "
+                   "an empty cell or null is an absent value), or 'filenames' (mor_150, beta_0.01 "
+                   "in the names); a table must name at least one of the images")
+    f.add_argument("--plot", metavar="PNG", help="plot of estimated vs true MOR (needs --truth; "
+                   "not inside --folder, nor over an input)")
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
     m = p.add_argument_group("model")
     m.add_argument("--space", choices=("linear", "srgb"), default="linear",
@@ -161,12 +164,21 @@ def _distance(args: argparse.Namespace, shape: tuple[int, int]):
 
 def _rename(exc: FogsimInputError, args: argparse.Namespace) -> FogsimInputError:
     """The library names its parameters; on the command line name the files."""
-    msg = str(exc)
-    for param, path in (("distance_m", args.depth or args.disparity), ("foggy", args.image),
-                        ("clear", args.clear), ("sky_mask", args.sky_mask)):
-        if path and msg.startswith(param + ":"):
-            return FogsimInputError(f"{path}:{msg[len(param) + 1:]}")
-    return exc
+    from fogsim.estimate.batch import IMAGE_PARAMS, rename_inputs
+
+    return rename_inputs(exc, {"distance_m": args.depth or args.disparity, "clear": args.clear,
+                               "sky_mask": args.sky_mask, **{k: args.image for k in IMAGE_PARAMS}})
+
+
+def _airlight(args: argparse.Namespace) -> list[float] | None:
+    """--airlight R,G,B (or one grey value), each > 0; None when not given."""
+    if args.airlight is None:
+        return None
+    vals = parse_rgb(args.airlight, "--airlight")
+    if not all(math.isfinite(v) and v > 0 for v in vals):
+        raise FogsimInputError(f"--airlight {args.airlight}: expected finite values > 0 in --space "
+                               f"{args.space} (an airlight of 0 is no fog light at all)")
+    return vals
 
 
 def _summary(rec: dict) -> str:
@@ -223,9 +235,10 @@ def run(args: argparse.Namespace) -> int:
     _check_outputs(args)
     import numpy as np
 
+    from fogsim.estimate.batch import read_srgb_image
     from fogsim.estimate.density import estimate_fog
     from fogsim.estimate.fade import fade_density
-    from fogsim.io.images import read_image_raw, read_rgb
+    from fogsim.io.images import read_image_raw
 
     if args.method == "cnn":
         for opt in ("depth", "disparity", "clear", "sky_mask", "airlight"):
@@ -235,13 +248,16 @@ def run(args: argparse.Namespace) -> int:
     if args.method == "directional":
         return _run_directional(args)
     _refuse_directional_only(args)
-    rgb = read_rgb(args.image)
+    rgb = read_srgb_image(args.image)  # 8 or 16 bits: the estimators scale both to sRGB [0, 1]
     dist = _distance(args, rgb.shape[:2])
     rec: dict = {"file": str(args.image)}
     if args.method == "cnn":
         from fogsim.estimate.cnn import estimate_mor_cnn
 
-        rec.update(estimate_mor_cnn(rgb, weights=args.weights).to_dict())
+        try:
+            rec.update(estimate_mor_cnn(rgb, weights=args.weights).to_dict())
+        except FogsimInputError as exc:
+            raise _rename(exc, args) from None
     if dist is None and args.clear:
         raise FogsimInputError("--clear needs the geometry too (--depth or --disparity)")
     if dist is not None:
@@ -250,7 +266,7 @@ def run(args: argparse.Namespace) -> int:
         if args.sky_mask:
             sky = read_image_raw(args.sky_mask, "sky mask")
             sky = (sky.max(axis=2) if sky.ndim == 3 else sky) > 0
-        airlight = parse_rgb(args.airlight, "--airlight") if args.airlight else None
+        airlight = _airlight(args)
         try:
             est = estimate_fog(rgb, dist, clear=clear, sky_mask=sky, space=args.space,
                                airlight=airlight, ci=args.ci, n_boot=200 if args.n_boot is None else args.n_boot,
@@ -262,7 +278,10 @@ def run(args: argparse.Namespace) -> int:
         raise FogsimInputError("nothing to estimate: give --depth/--disparity, or keep the FADE "
                                "density (drop --no-fade)")
     if not args.no_fade:
-        rec["fade_density"] = fade_density(rgb)
+        try:
+            rec["fade_density"] = fade_density(rgb)
+        except FogsimInputError as exc:
+            raise _rename(exc, args) from None
     return _emit(rec, args)
 
 
@@ -365,7 +384,8 @@ def _run_directional(args: argparse.Namespace) -> int:
 def _write_single(rec: dict, path: str) -> None:
     from fogsim.estimate.batch import write_report
 
-    row = {"file": rec["file"], "fade_density": rec.get("fade_density", "")}
+    row = {"file": rec["file"], "fade_density": rec.get("fade_density", ""),
+           "flags": ";".join(rec.get("flags") or ())}
     if rec.get("method") == "cnn":
         lo, hi = rec["mor_ci95"]
         row.update(mor_m=rec["mor_m"], beta_per_m=rec["beta_per_m"], mor_ci_low=lo, mor_ci_high=hi,
@@ -398,16 +418,25 @@ def _run_folder(args: argparse.Namespace) -> int:
         if getattr(args, opt) is not None:
             raise FogsimInputError(f"--{opt.replace('_', '-')} is for one image; with --folder use "
                                    "--depth-dir / --clear-dir / --camera")
+    if args.method == "cnn" and args.airlight is not None:
+        raise FogsimInputError("--airlight: --method cnn estimates from the image alone; drop it (or "
+                               "use --method fit)")
     if args.output is None:
         raise FogsimInputError("--folder needs --report OUT.csv (or .json)")
     if args.json not in (None, "-"):
         raise FogsimInputError("--json OUT.json is for one image; a folder writes --report OUT.json")
     _check_outputs(args)
-    from fogsim.estimate.batch import estimate_folder
+    from fogsim.estimate.batch import estimate_folder, report_record
 
+    airlight = _airlight(args)
+    if args.depth_key is not None and args.depth_dir is None:
+        raise FogsimInputError("--depth-key names the array inside .npz depth files: give --depth-dir")
+    if airlight is not None and args.depth_dir is None:
+        raise FogsimInputError("--airlight: a known airlight is for the fit with depth: give --depth-dir")
     rows = estimate_folder(args.folder, args.depth_dir, clear_dir=args.clear_dir, camera=args.camera,
                            depth_kind=args.depth_kind, depth_scale=args.depth_scale,
-                           depth_suffix=args.depth_suffix, space=args.space, truth=args.truth,
+                           depth_key=args.depth_key, depth_suffix=args.depth_suffix,
+                           space=args.space, airlight=airlight, truth=args.truth,
                            report=args.output, plot=args.plot, fade=not args.no_fade, ci=args.ci,
                            n_boot=200 if args.n_boot is None else args.n_boot, seed=args.seed,
                            progress=not args.no_progress, method=args.method,
@@ -418,7 +447,7 @@ def _run_folder(args: argparse.Namespace) -> int:
                            wide_angle=not args.no_wide_angle)
     failed = [r for r in rows if r["error"]]
     if args.json == "-":
-        print(json.dumps([{k: _clean(v) for k, v in r.items()} for r in rows], indent=1))
+        print(json.dumps([report_record(r) for r in rows], indent=1))  # null as in --report r.json
     errs = [abs(r["mor_error"]) for r in rows if r["mor_error"] != ""]
     tail = f", median |MOR error| {100 * sorted(errs)[len(errs) // 2]:.1f} %" if errs else ""
     print(f"{len(rows)} images, {len(rows) - len(failed)} estimated{tail}; report {args.output}"

@@ -54,23 +54,38 @@ def distance_from_depth(depth_m: np.ndarray, intrinsics: Any | None, kind: str =
 # ground truth
 # ---------------------------------------------------------------------------------------------
 
+def _number(rec: dict, key: str, where: str) -> float | None:
+    """``rec[key]`` as a float; None when absent (missing, JSON null, an empty CSV cell)."""
+    v = rec.get(key)
+    if v is None or (isinstance(v, str) and not v.strip()):
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+        raise FogsimInputError(f"{where}: {key}={v!r} is not a number")
+    try:
+        return float(v)
+    except ValueError:
+        raise FogsimInputError(f"{where}: {key}={v!r} is not a number") from None
+
+
 def _mor_of(rec: dict, where: str) -> float | None:
     from fogsim.physics.visibility import extinction_to_mor, mor_to_extinction
 
     for k in _TRUTH_KEYS:
-        if k in rec and rec[k] not in (None, ""):
-            try:
-                v = float(rec[k])
-            except (TypeError, ValueError):
-                raise FogsimInputError(f"{where}: {k}={rec[k]!r} is not a number") from None
-            if not (math.isfinite(v) and v > 0):
-                raise FogsimInputError(f"{where}: {k}={v!r}: expected a value > 0")
-            if k in ("mor_m", "mor"):
-                return v
-            if k == "visibility_m":
-                c = float(rec.get("contrast", 0.05))
-                return float(extinction_to_mor(mor_to_extinction(v, c)))
-            return float(extinction_to_mor(v))
+        v = _number(rec, k, where)
+        if v is None:
+            continue
+        if not (math.isfinite(v) and v > 0):
+            raise FogsimInputError(f"{where}: {k}={v!r}: expected a value > 0")
+        if k in ("mor_m", "mor"):
+            return v
+        if k == "visibility_m":
+            c = _number(rec, "contrast", where)
+            c = 0.05 if c is None else c
+            if not (math.isfinite(c) and 0 < c < 1):
+                raise FogsimInputError(f"{where}: contrast={c!r}: expected a contrast threshold in "
+                                       "(0, 1), e.g. 0.05")
+            return float(extinction_to_mor(mor_to_extinction(v, c)))
+        return float(extinction_to_mor(v))
     return None
 
 
@@ -112,8 +127,10 @@ def _manifest_truth(path: Path) -> dict[str, float]:
 def read_truth(source: str | Path) -> dict[str, float]:
     """Ground-truth MOR by file: a fogsim ``manifest.jsonl`` (keys: resolved output paths), a CSV
     with a file column (``file``/``image``/``path``/``frame``/``name``) and one of ``mor_m``,
-    ``mor``, ``visibility_m`` (+ ``contrast``), ``beta_per_m``, ``beta``, or a JSON object
-    ``{file: mor_m}`` or list of such records."""
+    ``mor``, ``visibility_m`` (+ ``contrast``, default 0.05), ``beta_per_m``, ``beta``, or a JSON
+    object ``{file: mor_m}`` or list of such records. An empty CSV cell or a JSON ``null`` is an
+    absent value; anything else that is not a number (text, booleans) is refused with a one-line
+    :class:`~fogsim.errors.FogsimInputError` naming the record."""
     p = Path(source)
     if not p.is_file():
         raise FogsimInputError(f"--truth {p}: file not found")
@@ -122,14 +139,18 @@ def read_truth(source: str | Path) -> dict[str, float]:
         if not truth:
             raise FogsimInputError(f"--truth {p}: no homogeneous-fog output in this run manifest")
         return truth
-    text = p.read_text(encoding="utf-8-sig")
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise FogsimInputError(f"--truth {p}: not UTF-8 text (byte {exc.start}); expected a UTF-8 "
+                               "CSV or JSON table") from None
     recs: list[dict]
     if p.suffix.lower() == ".json":
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise FogsimInputError(f"--truth {p}: not JSON ({exc.msg}, line {exc.lineno})") from None
-        if isinstance(data, dict) and all(isinstance(v, (int, float)) for v in data.values()):
+        if isinstance(data, dict) and all(not isinstance(r, (dict, list)) for r in data.values()):
             recs = [{"file": k, "mor_m": v} for k, v in data.items()]
         elif isinstance(data, list) and all(isinstance(r, dict) for r in data):
             recs = data
@@ -143,7 +164,7 @@ def read_truth(source: str | Path) -> dict[str, float]:
         if key is None:
             raise FogsimInputError(f"--truth {p}: record {i + 1} has no file column "
                                    f"({'/'.join(_FILE_KEYS)})")
-        mor = _mor_of(r, f"--truth {p} record {i + 1}")
+        mor = _mor_of(r, f"--truth {p}: record {i + 1}")
         if mor is None:
             raise FogsimInputError(f"--truth {p}: record {i + 1} has none of {', '.join(_TRUTH_KEYS)}")
         out[str(key)] = mor
@@ -181,6 +202,52 @@ def rgb3(a: np.ndarray) -> np.ndarray:
     return np.repeat(a[..., None], 3, axis=2) if a.ndim == 2 else a[..., :3]
 
 
+def read_srgb_image(path: str | Path, what: str = "image") -> np.ndarray:
+    """An sRGB-encoded 8- or 16-bit image file as (H, W, 3) uint8 / uint16, unscaled.
+
+    :func:`~fogsim.estimate.estimate_fog`, :func:`~fogsim.estimate.cnn.estimate_mor_cnn` and
+    :func:`~fogsim.estimate.fade.fade_density` put both on the same sRGB [0, 1] scale
+    (value / 255, value / 65535).
+
+    Raises
+    ------
+    FogsimInputError
+        Unreadable file, or values that are not 8/16-bit integers (one line naming the file).
+    """
+    from fogsim.io.images import read_image_raw
+
+    img = read_image_raw(path, what)
+    if img.dtype not in (np.uint8, np.uint16):
+        raise FogsimInputError(f"{path}: expected an 8- or 16-bit sRGB {what}, got {img.dtype} values")
+    return rgb3(img)
+
+
+def rename_inputs(exc: FogsimInputError, names: dict[str, Any]) -> FogsimInputError:
+    """The library's errors start with its parameter names (``distance_m: ...``); name the files.
+
+    Parameters
+    ----------
+    exc : FogsimInputError
+        The error of :func:`~fogsim.estimate.estimate_fog`, the CNN or FADE.
+    names : dict
+        Parameter name -> the file it came from (None: left as it is).
+
+    Returns
+    -------
+    FogsimInputError
+        The same message with the parameter replaced by the file, or ``exc`` itself.
+    """
+    msg = str(exc)
+    for param, path in names.items():
+        if path and msg.startswith(param + ":"):
+            return FogsimInputError(f"{path}:{msg[len(param) + 1:]}")
+    return exc
+
+
+#: Parameter names of the image in the errors of the estimators (fit, CNN, FADE).
+IMAGE_PARAMS = ("foggy", "image_srgb", "image")
+
+
 def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: Any,
                      phase_g: float | None, rng: np.random.Generator, *, wide_angle: bool = True,
                      lights: list | None = None, white_nits: float = 10.0,
@@ -203,6 +270,40 @@ def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: 
             "residual": e.residual, "flags": ";".join(e.flags)}
 
 
+def _refuse_outputs_over_inputs(outputs: list[tuple[Any, str]], inputs: list[tuple[Path, str]],
+                                images: Path, plot: Any) -> None:
+    """Refuse an output that is one of the run's input files, or a plot image inside the image
+    folder (the next run would read it as a frame); one line naming the output and the input."""
+    import os
+
+    def key(p: Any) -> str:
+        return os.path.realpath(p)
+
+    def _same(a: Any, b: Any) -> bool:
+        try:
+            return os.path.samefile(a, b)
+        except OSError:
+            return False
+
+    by_path: dict[str, tuple[Path, str]] = {}
+    for p, what in inputs:
+        by_path.setdefault(key(p), (p, what))
+    for out, name in outputs:
+        if out is None:
+            continue
+        hit = by_path.get(key(out))
+        if hit is None and Path(out).is_file():  # a hard link to an input
+            hit = next(((p, w) for p, w in inputs if _same(p, out)), None)
+        if hit is not None:
+            raise FogsimInputError(f"{name} {out}: this output is the {hit[1]} {hit[0]} of the "
+                                   "same run; refusing to overwrite an input (write it elsewhere)")
+    if plot is not None and Path(plot).suffix.lower() in IMAGE_SUFFIXES:
+        root = Path(key(images))
+        if root in Path(key(plot)).parents:
+            raise FogsimInputError(f"--plot {plot}: inside the image folder {images}; the next run "
+                                   "would read the plot as a foggy frame (write it elsewhere)")
+
+
 def _find(folder: Path, rel: Path, suffixes: tuple[str, ...], suffix: str = "") -> Path | None:
     """``folder/<rel><suffix>.<ext>``; else with the leading folders of ``rel`` dropped one by one
     (``OUT/mor_150/a/b.png`` of a fogsim run finds the depth ``a/b.npy`` of its clear frame)."""
@@ -219,7 +320,8 @@ def _find(folder: Path, rel: Path, suffixes: tuple[str, ...], suffix: str = "") 
 def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None, *,
                     clear_dir: str | Path | None = None, camera: str | Path | None = None,
                     depth_kind: str = "z", depth_scale: float | None = None, depth_suffix: str = "",
-                    space: str = "linear", truth: str | Path | dict | None = None,
+                    depth_key: str | None = None, space: str = "linear", airlight: Any = None,
+                    truth: str | Path | dict | None = None,
                     report: str | Path | None = None, plot: str | Path | None = None,
                     fade: bool = True, ci: str = "bootstrap", n_boot: int = 200, seed: int = 0,
                     progress: bool = True, on_row: Callable[[dict], None] | None = None,
@@ -236,19 +338,25 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     depth_dir : path, optional
         Depth maps with the same relative stem (``+ depth_suffix``; npy, npz, png with
         ``depth_scale``, exr). Without depth only the FADE density is computed.
+    depth_key : str, optional
+        The array inside ``.npz`` depth files that hold several.
     clear_dir : path, optional
         Clear images with the same relative stem: the ``clear_regression`` estimator.
     camera : path, optional
         Camera JSON (needed for z-depth, ``depth_kind="z"``).
     space : {"linear", "srgb"}
         The estimator's colour space (:func:`~fogsim.estimate.estimate_fog`).
+    airlight : float or (3,), optional
+        ``method="fit"``: a known airlight in ``space`` for every image (default: estimated).
     truth : path, dict or "filenames", optional
         Ground-truth MOR: a fogsim ``manifest.jsonl``, a CSV / JSON table (:func:`read_truth`),
         a ``{file: mor_m}`` dict, or ``"filenames"`` (``mor_150``, ``beta_0.01`` in the names).
+        A table or dict none of whose names matches an image is refused.
     report : path, optional
-        ``.csv`` or ``.json`` report (written atomically).
+        ``.csv`` or ``.json`` report (written atomically); never one of the run's inputs.
     plot : path, optional
-        PNG of estimated vs true MOR (needs ``truth``).
+        PNG of estimated vs true MOR (needs ``truth``); never one of the run's inputs, and not an
+        image inside ``images_dir`` (the next run would read it as a frame).
     fade : bool
         Also compute the FADE density of each image.
     ci, n_boot, seed, **fit_kw :
@@ -279,11 +387,17 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     -------
     list of dict
         One row per image, keys :data:`REPORT_COLUMNS`; a failed image has its one-line error in
-        ``error`` and empty estimates.
+        ``error`` (naming the file) and empty estimates. 8- and 16-bit images are read
+        (:func:`read_srgb_image`).
+
+    Raises
+    ------
+    FogsimInputError
+        Missing folders, bad options, an output over an input, a truth table that matches no image.
     """
-    from fogsim.estimate.density import estimate_fog
+    from fogsim.estimate.density import _given_airlight, estimate_fog
     from fogsim.estimate.fade import fade_density
-    from fogsim.io.images import read_image_raw, read_rgb
+    from fogsim.io.images import read_image_raw
 
     images = Path(images_dir)
     if not images.is_dir():
@@ -319,6 +433,13 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     if method == "cnn" and (depth is not None or clear is not None):
         raise FogsimInputError("method='cnn' estimates from the image alone: drop the depth / "
                                "clear-image folders")
+    if airlight is not None:
+        if method != "fit" or depth is None:
+            raise FogsimInputError("airlight: a known airlight is for the fit with depth (method='fit' "
+                                   "and a depth folder)")
+        airlight = _given_airlight(airlight, space)
+    if depth_key is not None and depth is None:
+        raise FogsimInputError(f"depth_key={depth_key!r}: needs a depth folder (--depth-dir)")
     if depth is None and not fade and method != "cnn":
         raise FogsimInputError("nothing to estimate: give a depth folder or keep the FADE density")
     if plot is not None and truth is None:
@@ -344,16 +465,36 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
             check_output_folder(Path(out).parent, f"{name} {out}")
     if not files:
         raise FogsimInputError(f"{images}: no image (png, jpg, tif) in this folder")
+    from fogsim.datasets.folders import DEPTH_SUFFIXES
+
+    frames = []  # (image, relative name, stem, depth, clear, lights) of each image
+    for img in files:
+        rel = img.relative_to(images).as_posix()
+        stem = Path(rel).with_suffix("")
+        frames.append((img, rel, stem,
+                       _find(depth, stem, DEPTH_SUFFIXES, depth_suffix) if depth is not None else None,
+                       _find(clear, stem, IMAGE_SUFFIXES) if clear is not None else None,
+                       _find(lights, stem, (".json",)) if lights is not None else None))
+    named = [(f[0], "input image") for f in frames] + [(f[3], "depth map") for f in frames] + \
+        [(f[4], "clear image") for f in frames] + [(f[5], "lights file") for f in frames] + \
+        [(camera, "camera JSON"), (None if isinstance(truth, dict) or str(truth) == "filenames"
+                                   else truth, "truth file")]
+    _refuse_outputs_over_inputs([(report, "--report"), (plot, "--plot")],
+                                [(Path(p), what) for p, what in named if p is not None], images, plot)
+    if truth_map is not None and not any(_lookup(truth_map, f[0], f[1]) is not None for f in frames):
+        where = "truth" if isinstance(truth, dict) else f"--truth {truth}"
+        raise FogsimInputError(f"{where}: none of its {len(truth_map)} names matches an image in "
+                               f"{images} (e.g. {next(iter(truth_map))!r} vs the image "
+                               f"{frames[0][1]!r}); expected names relative to the folder, file "
+                               "names or stems")
     rows: list[dict] = []
-    it = files
+    it = frames
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(files, desc="estimate", unit="image", dynamic_ncols=True)
-    from fogsim.datasets.folders import DEPTH_SUFFIXES
+        it = tqdm(frames, desc="estimate", unit="image", dynamic_ncols=True)
 
-    for i, img in enumerate(it):
-        rel = img.relative_to(images).as_posix()
+    for i, (img, rel, stem, dpath, cpath, lpath) in enumerate(it):
         row: dict[str, Any] = {c: "" for c in REPORT_COLUMNS}
         row["file"] = rel
         try:
@@ -362,23 +503,20 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                 shape = raw.shape[:2]
                 rgb = raw if raw.dtype == np.uint8 and raw.ndim == 3 else None  # for FADE
             else:
-                rgb = read_rgb(img)
+                rgb = read_srgb_image(img)
                 shape = rgb.shape[:2]
-            stem = Path(rel).with_suffix("")
             if depth is not None:
-                dpath = _find(depth, stem, DEPTH_SUFFIXES, depth_suffix)
                 if dpath is None:
                     raise FogsimInputError(f"{img}: no depth file {stem}{depth_suffix}.* in {depth}")
                 from fogsim.io.depth import read_depth
 
-                dm = read_depth(dpath, scale_m=depth_scale)
+                dm = read_depth(dpath, scale_m=depth_scale, key=depth_key)
                 if dm.depth_m.shape != shape:
                     raise FogsimInputError(f"{dpath}: depth shape {dm.depth_m.shape} does not match "
                                            f"the image {img} {shape}")
                 dist = distance_from_depth(dm.depth_m, k, depth_kind)
                 cl = None
                 if clear is not None:
-                    cpath = _find(clear, stem, IMAGE_SUFFIXES)
                     if cpath is None:
                         raise FogsimInputError(f"{img}: no clear image {stem}.* in {clear}")
                     cl = read_image_raw(cpath, "clear image")
@@ -387,7 +525,6 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                     if lights is not None:
                         from fogsim.image.lights import read_lights_json
 
-                        lpath = _find(lights, stem, (".json",))
                         if lpath is None:
                             raise FogsimInputError(f"{img}: no lights file {stem}.json in {lights}")
                         frame_lights = read_lights_json(lpath)
@@ -397,8 +534,8 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                                                 n_boot=n_boot))
                     est = None
                 else:
-                    est = estimate_fog(rgb, dist, clear=cl, space=space, ci=ci, n_boot=n_boot,
-                                       rng=np.random.default_rng([seed, i]), **fit_kw)
+                    est = estimate_fog(rgb, dist, clear=cl, space=space, airlight=airlight, ci=ci,
+                                       n_boot=n_boot, rng=np.random.default_rng([seed, i]), **fit_kw)
             if depth is not None and est is not None:
                 row.update(mor_m=est.mor_m, beta_per_m=est.beta_per_m,
                            beta_ci_low=est.beta_ci95[0], beta_ci_high=est.beta_ci95[1],
@@ -412,11 +549,13 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                 ce = estimate_mor_cnn(rgb, weights=cnn_weights)
                 row.update(mor_m=ce.mor_m, beta_per_m=ce.beta_per_m, mor_ci_low=ce.mor_ci95[0],
                            mor_ci_high=ce.mor_ci95[1], beta_ci_low=math.log(20.0) / ce.mor_ci95[1],
-                           beta_ci_high=math.log(20.0) / ce.mor_ci95[0], space="srgb", method="cnn")
+                           beta_ci_high=math.log(20.0) / ce.mor_ci95[0], space="srgb", method="cnn",
+                           flags=";".join(ce.flags))
             if fade and rgb is not None:
                 row["fade_density"] = fade_density(rgb)
         except FogsimInputError as exc:
-            row["error"] = str(exc)
+            names = {"distance_m": dpath, "clear": cpath, **{k: img for k in IMAGE_PARAMS}}
+            row["error"] = str(rename_inputs(exc, names))
         if truth is not None:
             tm = truth_from_names(rel) if str(truth) == "filenames" else _lookup(truth_map, img, rel)
             if tm is not None:
@@ -439,21 +578,26 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def report_record(row: dict) -> dict:
+    """A report row as a JSON record (columns :data:`REPORT_COLUMNS`): missing values (``""``,
+    NaN, inf) become None, numpy scalars Python numbers."""
+    def clean(v):
+        if isinstance(v, (float, np.floating)):
+            return float(v) if math.isfinite(v) else None
+        if isinstance(v, (np.integer,)):
+            return int(v)
+        return None if v == "" else v
+    return {k: clean(row.get(k, "")) for k in REPORT_COLUMNS}
+
+
 def write_report(rows: list[dict], path: str | Path) -> Path:
-    """Write report rows as CSV (columns :data:`REPORT_COLUMNS`) or JSON (a list of records),
-    atomically."""
+    """Write report rows as CSV (columns :data:`REPORT_COLUMNS`) or JSON (a list of records,
+    :func:`report_record`), atomically."""
     from fogsim.io.atomic import atomic_write_text
 
     p = Path(path)
     if p.suffix.lower() == ".json":
-        def clean(v):
-            if isinstance(v, (float, np.floating)):
-                return float(v) if math.isfinite(v) else None
-            if isinstance(v, (np.integer,)):
-                return int(v)
-            return None if v == "" else v
-        return atomic_write_text(p, json.dumps([{k: clean(r.get(k, "")) for k in REPORT_COLUMNS}
-                                                for r in rows], indent=1) + "\n")
+        return atomic_write_text(p, json.dumps([report_record(r) for r in rows], indent=1) + "\n")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(REPORT_COLUMNS)

@@ -54,6 +54,10 @@ LOG_SIGMA_BOUNDS = (-4.0, 1.5)
 #: The shipped weights (package data).
 WEIGHTS_DIR = Path(__file__).with_name("weights")
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "fog_regressor.npz"
+#: Below this standard deviation of the network input's luminance (sRGB [0, 1]; about 1.3 8-bit
+#: codes) an image is nearly constant (black, white, a flat grey): it shows no scene whose fading
+#: the network could read, and its estimate is flagged ``weak_signal``.
+MIN_LUMINANCE_STD = 0.005
 
 
 def _torch():
@@ -128,9 +132,13 @@ def preprocess(image_srgb: Any, name: str = "image_srgb") -> np.ndarray:
     a = np.asarray(image_srgb)
     if a.ndim == 3:
         a = a[None]
-    if a.ndim != 4 or a.shape[-1] != 3 or a.shape[0] == 0 or min(a.shape[1:3]) < 2:
+    if a.ndim != 4 or a.shape[-1] != 3 or a.shape[0] == 0:
         raise FogsimInputError(f"{name}: expected an (H, W, 3) sRGB image or an (N, H, W, 3) "
                                f"batch, got shape {np.asarray(image_srgb).shape}")
+    if min(a.shape[1:3]) < 2:
+        raise FogsimInputError(f"{name}: {a.shape[2]}x{a.shape[1]} px is too small; expected at "
+                               "least 2x2 px (the network resizes to "
+                               f"{INPUT_SIZE[0]}x{INPUT_SIZE[1]})")
     if a.dtype == np.uint8:
         f = a.astype(np.float32) / 255.0
     elif a.dtype == np.uint16:
@@ -239,6 +247,10 @@ class CnnEstimate:
         Confidence level of the interval.
     method : str
         ``"cnn"``.
+    flags : tuple of str (a tuple of such tuples for a batch)
+        ``"weak_signal"``: the image is nearly constant (the luminance of the network's input
+        varies by less than :data:`MIN_LUMINANCE_STD`: black, white, a flat grey); the network
+        still answers, but nothing in the image supports the estimate.
     """
 
     mor_m: Any
@@ -247,20 +259,35 @@ class CnnEstimate:
     log_mor_sigma: Any
     level: float = 0.95
     method: str = "cnn"
+    flags: tuple = ()
 
     def to_dict(self) -> dict:
         """JSON-friendly fields (lists for a batch)."""
-        conv = (lambda v: np.asarray(v).tolist()) if np.ndim(self.mor_m) else float
+        batch = bool(np.ndim(self.mor_m))
+        conv = (lambda v: np.asarray(v).tolist()) if batch else float
+        flags = [list(f) for f in self.flags] if batch else list(self.flags)
         return {"mor_m": conv(self.mor_m), "mor_ci95": [conv(self.mor_ci95[0]), conv(self.mor_ci95[1])],
                 "beta_per_m": conv(self.beta_per_m), "log_mor_sigma": conv(self.log_mor_sigma),
-                "level": self.level, "method": self.method}
+                "level": self.level, "method": self.method, "flags": flags}
+
+
+def input_flags(x: np.ndarray) -> list[tuple[str, ...]]:
+    """The warnings of each image of a network input (N, 3, H, W) (:attr:`CnnEstimate.flags`)."""
+    y = 0.2126 * x[:, 0] + 0.7152 * x[:, 1] + 0.0722 * x[:, 2]
+    spread = y.reshape(len(y), -1).std(axis=1)
+    return [("weak_signal",) if float(v) < MIN_LUMINANCE_STD else () for v in spread]
 
 
 def predict_log_mor(image_srgb: Any, *, weights: str | Path | None = None, model: Any = None,
                     batch_size: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """Raw network outputs (mu, sigma) of ln(MOR) for an image or a batch, as (N,) arrays."""
+    return _predict(preprocess(image_srgb), weights, model, batch_size)
+
+
+def _predict(x: np.ndarray, weights: str | Path | None, model: Any,
+             batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(mu, sigma) of ln(MOR) of a preprocessed (N, 3, H, W) input."""
     torch = _torch()
-    x = preprocess(image_srgb)
     net = model if model is not None else load_regressor(weights)
     if not (isinstance(batch_size, int) and batch_size >= 1):
         raise FogsimInputError(f"batch_size={batch_size!r}: expected an int >= 1")
@@ -298,7 +325,8 @@ def estimate_mor_cnn(image_srgb: Any, *, weights: str | Path | None = None, leve
     :math:`\\widehat{\\mathrm{MOR}} = e^{\\mu}`, interval :math:`e^{\\mu \\pm z_{(1+level)/2}\\,\\sigma}`
     with the network's Gaussian over :math:`\\ln \\mathrm{MOR}`; :math:`\\beta = -\\ln 0.05 /
     \\mathrm{MOR}` (``docs/physics.md#visibility-mor-and-contrast``). Trained on MOR 20-1000 m: a
-    clear image reads as roughly the top of that range, not as infinite visibility.
+    clear image reads as roughly the top of that range, not as infinite visibility. A nearly
+    constant image (black, white) is flagged ``weak_signal`` (:attr:`CnnEstimate.flags`).
     """
     from scipy.stats import norm
 
@@ -307,11 +335,13 @@ def estimate_mor_cnn(image_srgb: Any, *, weights: str | Path | None = None, leve
     if not (isinstance(level, (int, float)) and 0.0 < float(level) < 1.0):
         raise FogsimInputError(f"level={level!r}: expected a confidence level in (0, 1)")
     single = np.ndim(image_srgb) == 3
-    mu, sigma = predict_log_mor(image_srgb, weights=weights, batch_size=batch_size)
+    x = preprocess(image_srgb)
+    mu, sigma = _predict(x, weights, None, batch_size)
+    flags = input_flags(x)
     z = float(norm.ppf(0.5 + 0.5 * float(level)))
     mor, lo, hi = np.exp(mu), np.exp(mu - z * sigma), np.exp(mu + z * sigma)
     beta = np.asarray(mor_to_extinction(mor), np.float64)
     if single:
         return CnnEstimate(float(mor[0]), (float(lo[0]), float(hi[0])), float(beta.reshape(-1)[0]),
-                           float(sigma[0]), float(level))
-    return CnnEstimate(mor, (lo, hi), beta, sigma, float(level))
+                           float(sigma[0]), float(level), flags=flags[0])
+    return CnnEstimate(mor, (lo, hi), beta, sigma, float(level), flags=tuple(flags))

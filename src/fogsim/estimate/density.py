@@ -63,6 +63,8 @@ LN20 = math.log(20.0)
 MIN_BINS = 4
 #: Lower and upper ends of the beta grid (1/m): MOR 30 km .. 3 m.
 BETA_GRID = (1e-4, 1.0)
+#: The ends of the beta search (the fits' bounds, two e-folds beyond :data:`BETA_GRID`).
+BETA_BOUNDS = (math.exp(math.log(BETA_GRID[0]) - 2), math.exp(math.log(BETA_GRID[1]) + 2))
 
 
 @dataclass(frozen=True)
@@ -101,9 +103,13 @@ class FogEstimate:
         ``"estimator"`` (:func:`~fogsim.image.airlight.estimate_airlight_dcp`), scaled by the
         profile's fitted ``a``.
     flags : tuple of str
-        Warnings about the fit: ``"beta_at_bound"`` (the fit ran to its upper limit: no fog
-        model explains the image), ``"weak_signal"`` (no distance bin has a transmittance
-        between 0.05 and 0.95: the fog is too light or too dense for the distances seen).
+        Warnings about the fit: ``"beta_at_bound"`` (the fit ran to a limit of its search,
+        :data:`BETA_BOUNDS`: at the upper one no fog model explains the image, at the lower one
+        the image shows no fog at the distances seen), ``"weak_signal"`` (no distance bin has a
+        transmittance between 0.05 and 0.95: the fog is too light or too dense for the distances
+        seen), ``"airlight_negative"`` (``clear_regression``: the fitted airlight is below 0 in
+        some channel, which is unphysical: e.g. a black foggy image; the estimate is not to be
+        trusted).
     bins : dict
         Per-bin arrays (``distance_m``, ``n``, and ``t``, ``t_se`` or ``q``): for plots.
     """
@@ -337,12 +343,20 @@ def _sky_mask(sky_mask: Any, shape: tuple) -> np.ndarray | None:
 
 
 def _given_airlight(airlight: Any, space: str) -> np.ndarray:
-    a = np.asarray(airlight, dtype=np.float64).reshape(-1)
+    """A known airlight as (3,) float64: one grey value or three, finite and > 0 (an airlight of
+    0 is no fog light at all: neither estimator can use it)."""
+    want = (f"airlight={airlight!r}: expected one or three finite values > 0 in the fit's colour "
+            f"space ({space})")
+    if isinstance(airlight, (str, bytes, bool, np.bool_)):
+        raise FogsimInputError(want)
+    try:
+        a = np.asarray(airlight, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise FogsimInputError(want) from None
     if a.size == 1:
         a = np.repeat(a, 3)
-    if a.shape != (3,) or not np.isfinite(a).all() or (a < 0).any():
-        raise FogsimInputError(f"airlight={airlight!r}: expected one or three finite values >= 0 "
-                               f"in the fit's colour space ({space})")
+    if a.shape != (3,) or not np.isfinite(a).all() or not (a > 0).all():
+        raise FogsimInputError(want)
     return a
 
 
@@ -752,6 +766,15 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
         raise FogsimInputError(f"bin_ratio={bin_ratio!r}: expected a ratio in (1, 4]")
     if not (isinstance(min_bin_pixels, (int, np.integer)) and min_bin_pixels >= 5):
         raise FogsimInputError(f"min_bin_pixels={min_bin_pixels!r}: expected an int >= 5")
+    if not (isinstance(max_bins, (int, np.integer)) and not isinstance(max_bins, bool)
+            and max_bins >= MIN_BINS):
+        raise FogsimInputError(f"max_bins={max_bins!r}: expected an int >= {MIN_BINS} (the fits "
+                               f"need {MIN_BINS} distance bins)")
+    if saturation is not None and not (isinstance(saturation, (int, float, np.integer, np.floating))
+                                       and not isinstance(saturation, bool)
+                                       and math.isfinite(saturation) and saturation > 0):
+        raise FogsimInputError(f"saturation={saturation!r}: expected None or a finite level > 0 "
+                               "(1.0: the top of the encoded range)")
     if not (isinstance(n_boot, (int, np.integer)) and n_boot >= 10) and ci == "bootstrap":
         raise FogsimInputError(f"n_boot={n_boot!r}: expected an int >= 10")
     if not (isinstance(prior_error, (int, float)) and 0 <= prior_error < 1):
@@ -769,6 +792,8 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
     if not (far_margin_px == "auto" or (isinstance(far_margin_px, (int, np.integer))
                                         and not isinstance(far_margin_px, bool) and far_margin_px >= 0)):
         raise FogsimInputError(f"far_margin_px={far_margin_px!r}: expected 'auto' or an int >= 0")
+    if airlight is not None:
+        _given_airlight(airlight, space)
     rng = _check_rng(rng)
     if method == "auto":
         method = "clear_regression" if clear is not None else "dark_channel_profile"
@@ -791,8 +816,14 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
         J, sat_j, bad_j = _working_image(clear, "clear", space, saturation, shape)
         if J.dtype != I.dtype:  # pragma: no cover - both float64
             J = J.astype(np.float64)
+    if not (valid & ~sat).any():
+        raise FogsimInputError("foggy: no usable pixel: every pixel at a known distance is saturated "
+                               "(white); the fit needs unsaturated surfaces")
     if method == "clear_regression":
         use = valid & ~sat & ~sat_j & ~bad_j
+        if not use.any():
+            raise FogsimInputError("clear: no usable pixel: every pixel the foggy image shows "
+                                   "unsaturated is saturated (or not finite) in the clear image")
         return _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixels,
                                     max_bins, fit_dimming, ci, n_boot, rng)
     margin = EDGE_MARGIN_PX if edge_margin_px == "auto" else int(edge_margin_px)
@@ -829,13 +860,16 @@ def _bootstrap(fit, x: np.ndarray, K: int, n_boot: int, rng: np.random.Generator
     return (float(lo), float(hi))
 
 
-def _flags(beta: float, dq: np.ndarray) -> tuple:
+def _flags(beta: float, dq: np.ndarray, airlight: np.ndarray | None = None) -> tuple:
+    """The fit's warnings (:attr:`FogEstimate.flags`)."""
     out = []
-    if beta >= 0.99 * math.exp(math.log(BETA_GRID[1]) + 2):
+    if beta >= 0.99 * BETA_BOUNDS[1] or beta <= 1.01 * BETA_BOUNDS[0]:
         out.append("beta_at_bound")
     T = _mean_t(beta, dq)
     if not ((T > 0.05) & (T < 0.95)).any():
         out.append("weak_signal")
+    if airlight is not None and (np.asarray(airlight) < 0).any():
+        out.append("airlight_negative")
     return tuple(out)
 
 
@@ -892,7 +926,7 @@ def _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixel
                        beta_ci95=lo_hi, residual=float(np.sqrt(np.mean(resid ** 2))),
                        n_pixels=int(good.sum()), method="clear_regression", space=space,
                        ci_method=ci, n_bins=len(bins), distance_range_m=(float(dv.min()), float(dv.max())),
-                       dimming=s, airlight_source=src, flags=_flags(beta, dq),
+                       dimming=s, airlight_source=src, flags=_flags(beta, dq, A),
                        bins={"distance_m": np.median(dq, axis=1), "n": nk, "t": t, "t_se": se})
 
 
@@ -922,6 +956,10 @@ def _estimate_profile(I, d, valid, sat, sky, fog_raw, space, airlight, percentil
         if darksat[b].mean() > 1 - p / 100:  # the percentile itself is saturated
             q[k] = np.nan
     ok = np.isfinite(q)
+    if ok.sum() < MIN_BINS <= len(bins):
+        raise FogsimInputError(f"foggy: only {int(ok.sum())} of {len(bins)} distance bins have "
+                               "unsaturated dark pixels (the image is nearly white); the fit needs "
+                               f">= {MIN_BINS}")
     if ok.sum() < MIN_BINS:
         raise _too_few_bins(int(ok.sum()), int(valid.sum()), dv)
     bins = [b for b, o in zip(bins, ok) if o]

@@ -112,9 +112,13 @@ def _as_rgb255(image: Any, name: str = "image") -> np.ndarray:
         return a.astype(np.float64) / 257.0
     if np.issubdtype(a.dtype, np.floating):
         x = a.astype(np.float64)
-        if not np.isfinite(x).all() or x.min() < 0 or x.max() > 1 + 1e-6:
-            raise FogsimInputError(f"{name}: float images must be sRGB-encoded values in [0, 1] "
-                                   "(tone-map HDR radiance first, e.g. fogsim.render.tonemap)")
+        if not np.isfinite(x).all():
+            raise FogsimInputError(f"{name}: NaN or infinite values; float images must be "
+                                   "sRGB-encoded values in [0, 1]")
+        if x.size and (x.min() < 0 or x.max() > 1 + 1e-6):
+            raise FogsimInputError(f"{name}: float values in [{x.min():.3g}, {x.max():.3g}]; float "
+                                   "images must be sRGB-encoded values in [0, 1] (tone-map HDR "
+                                   "radiance first, e.g. fogsim.render.tonemap)")
         return x * 255.0
     raise FogsimInputError(f"{name}: expected uint8, uint16 or float sRGB values, got {a.dtype}")
 
