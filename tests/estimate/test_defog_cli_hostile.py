@@ -203,31 +203,7 @@ def test_sequence_options_on_one_image_warn_but_run(single, capsys):
 
 
 def test_valid_sequence_still_runs(tmp_path, capsys):
-    from fogsim.physics.color import linear_to_srgb
-    from fogsim.physics.fog import Fog
-    from fogsim.scene import generate_street_scene, render_camera
-
-    scene = generate_street_scene(3)
-    base = scene.camera
-    fog = Fog.from_mor(100.0)
-    renders = [render_camera(scene, width=96, height=48, exposure=1.0, pose=dataclasses.replace(
-        base, position_m=(base.position_m[0] + 6.0 * i, *base.position_m[1:]))) for i in range(2)]
-    # one exposure for the sequence: the first view's log-average at 0.18
-    s = 0.18 / float(np.exp(np.mean(np.log(renders[0].rgb_linear.mean(-1) + 1e-4))))
-    frames = []
-    for i, r in enumerate(renders):
-        t = np.exp(-fog.sigma_t_per_m * r.distance_m)[..., None]  # inf (sky): t = 0
-        img = r.rgb_linear * s * t + AIRLIGHT * (1 - t)
-        write_image(tmp_path / f"f{i}.png", np.rint(linear_to_srgb(np.clip(img, 0, 1)) * 65535).astype(np.uint16))
-        np.save(tmp_path / f"d{i}.npy", np.where(np.isfinite(r.distance_m), r.distance_m, 0.0))
-        p = r.pose
-        frames.append({"image": f"f{i}.png", "depth": f"d{i}.npy", "depth_kind": "distance",
-                       "depth_scale": 1, "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
-                                                  "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
-    k = renders[0].intrinsics
-    seq = tmp_path / "seq.json"
-    seq.write_text(json.dumps({"intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-                                              "pixel_origin": k.pixel_origin}, "frames": frames}))
+    seq, fog = _street_sequence(tmp_path)  # 16-bit frames, .npy distances, depth_scale 1
     rc, err = _run(["--sequence", seq, "-o", tmp_path / "out", "--points", "2000", "--seed", "1"], capsys)
     assert rc == 0, err
     rec = json.loads((tmp_path / "out" / "fit.json").read_text())
@@ -279,7 +255,7 @@ def _street_sequence(d, hole_value=None, hole_fraction=0.0, sub=("", "")):
         dist[holes] = hole_value if hole_value is not None else dist[holes]
         np.save(d / f"d{i}.npy", dist)
         p = r.pose
-        frames.append({"image": name, "depth": f"d{i}.npy", "depth_kind": "distance",
+        frames.append({"image": name, "depth": f"d{i}.npy", "depth_kind": "distance", "depth_scale": 1,
                        "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
                                 "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
     k = renders[0].intrinsics

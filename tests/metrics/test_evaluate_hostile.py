@@ -19,14 +19,7 @@ from fogsim.io.images import write_image
 from fogsim.metrics import confusion_matrix, evaluate_folders, miou, psnr
 from fogsim.metrics import segmentation as seg
 
-
-def run(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
+from .test_evaluate_folders_cli import run  # the CLI with its exit code
 
 
 def one_line_error(rc, err, *needles):
