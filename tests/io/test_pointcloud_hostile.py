@@ -151,8 +151,8 @@ def test_pcd_repeated_header_line_and_no_data(tmp_path):
 
 @pytest.mark.parametrize("body,match", [
     ("1 2 3 0.5\n4 5 six 0.25\n", "'six' is not a number"),
-    ("1 2 3 0.5\n4 5 6\n", "7 values"),
-    ("1 2 3 0.5\n4 5 6 0.25 7\n", "9 values"),
+    ("1 2 3 0.5\n4 5 6\n", "point 1 has 3 values, expected 4"),
+    ("1 2 3 0.5\n4 5 6 0.25 7\n", "point 1 has 5 values, expected 4"),
     ("1 2 3 0.5\n4 5 6 0.2\xe9\n".encode("latin-1"), "not ASCII"),
     ("1 2 3 0.5\n4 5 6 \u00bd\n".encode("utf-8"), "not ASCII"),
     ("", "truncated"),

@@ -29,17 +29,25 @@ EPILOG = """examples:
 """
 
 
-def _sensor_origin(text: str) -> tuple[float, float, float]:
-    """argparse type of ``--sensor-origin X,Y,Z`` (metres, in the cloud's frame)."""
-    try:
-        vals = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        vals = ()
-    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-        raise argparse.ArgumentTypeError(f"--sensor-origin {text!r}: expected three finite numbers "
-                                         "X,Y,Z in metres (negative first value: "
-                                         "--sensor-origin=-1,2,3)")
-    return vals  # type: ignore[return-value]
+def _xyz_option(option: str):
+    """argparse type of ``OPTION X,Y,Z`` (three finite metres); errors name ``option``."""
+
+    def parse(text: str) -> tuple[float, float, float]:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            vals = ()
+        if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+            raise argparse.ArgumentTypeError(f"{option} {text!r}: expected three finite numbers "
+                                             f"X,Y,Z in metres (negative first value: "
+                                             f"{option}=-1,2,3)")
+        return vals  # type: ignore[return-value]
+
+    return parse
+
+
+#: ``--sensor-origin X,Y,Z`` (metres, in the cloud's frame).
+_sensor_origin = _xyz_option("--sensor-origin")
 
 
 def _fog_from_args(args):
@@ -118,11 +126,16 @@ def _check_outputs(args) -> str:
 
 def _run_lidar(args) -> int:
     from fogsim.io.atomic import atomic_path  # noqa: PLC0415
-    from fogsim.io.pointcloud import read_points, write_points  # noqa: PLC0415
+    from fogsim.io.pointcloud import (_FORMAT_NAMES, conform_to_format, read_points,  # noqa: PLC0415
+                                      write_points)
     from fogsim.cli.common import ground_fog  # noqa: PLC0415
     from fogsim.lidar import fog_points  # noqa: PLC0415
     from fogsim.physics.fog import Fog  # noqa: PLC0415
 
+    if args.no_noise and args.mode == "waveform":
+        raise FogsimInputError("--no-noise: the received-signal mode (--mode waveform) is "
+                               "stochastic by design (receiver noise decides detection); drop "
+                               "--no-noise and give --seed for a reproducible run")
     out_fmt = _check_outputs(args)
     fog = _fog_from_args(args)
     sensor = _sensor_from_args(args)
@@ -133,6 +146,9 @@ def _run_lidar(args) -> int:
     # the file's own sensor position (Waymo vehicle frame, Argoverse 2 ego frame) unless given
     origin_m = args.sensor_origin if args.sensor_origin is not None else cloud.sensor_origin_m
     rng = None if args.no_noise else np.random.default_rng(args.seed)
+    # reference mode: its range noise is the reference's v4 noise; --no-noise switches it off
+    # (the reference would otherwise draw from its own default_rng(42) stream)
+    ref_noise = 0.0 if args.no_noise and args.mode == "reference" else None
     config = None
     if args.mode == "waveform":
         from fogsim.lidar import LIDAR_WAVEFORM  # noqa: PLC0415
@@ -149,13 +165,29 @@ def _run_lidar(args) -> int:
                          intensity_scale=scale,
                          rng=rng, lost="keep" if args.keep_lost else "drop",
                          return_mode=args.return_mode, sensor_origin_m=origin_m,
+                         reference_noise_m=ref_noise,
                          sensor_to_world=None if isinstance(fog, Fog) else args.sensor_position)
     except FogsimInputError as exc:  # about the file's points: name the file
         raise FogsimInputError(f"{args.input}: {exc}") from None
-    out_scale = "uint8" if args.mode == "reference" else scale
-    write_points(args.output, res.points, columns=cloud.columns, format=out_fmt,
-                 intensity_scale=out_scale if out_scale != "auto" else "unit",
-                 dtypes=cloud.dtypes)
+    # the convention of the fogged intensities: the reference writes 0..255, the other modes
+    # the input's (resolved when it was detected); the output is written in its format's
+    out_scale = "uint8" if args.mode == "reference" else res.info.get("intensity_scale", scale)
+    if out_scale == "auto":
+        from fogsim.lidar.intensity import detect_scale  # noqa: PLC0415
+
+        out_scale = detect_scale(np.asarray(cloud.points[:, 3], dtype=np.float64))
+    rows = conform_to_format(out_fmt, res.points, cloud.columns, cloud.dtypes, out_scale)
+    if rows.dropped or rows.filled:
+        import warnings  # noqa: PLC0415
+
+        fmt_name = _FORMAT_NAMES.get(out_fmt, out_fmt)
+        what = "; ".join(x for x in (
+            f"column(s) {', '.join(rows.dropped)} not written" if rows.dropped else "",
+            f"column(s) {', '.join(rows.filled)} filled with 0" if rows.filled else "") if x)
+        warnings.warn(f"-o {args.output}: {fmt_name} holds {', '.join(rows.columns)}: {what}",
+                      UserWarning, stacklevel=2)
+    write_points(args.output, rows.points, columns=rows.columns, format=out_fmt,
+                 intensity_scale=rows.intensity_scale, dtypes=rows.dtypes)
     if args.labels:
         with atomic_path(args.labels) as tmp:
             with open(tmp, "wb") as fh:
@@ -172,7 +204,7 @@ def _run_lidar(args) -> int:
             after[:, :3] -= origin
             shown = dataclasses.replace(res, points=after)
         plot_fog_result(args.plot, before, shown,
-                        title=f"{Path(args.input).name}: MOR {ground_fog(fog).mor_m:.0f} m"
+                        title=f"{Path(args.input).name}: MOR {ground_fog(fog).mor_m:.4g} m"
                               f"{'' if isinstance(fog, Fog) else ' ' + type(fog).__name__}, {sensor.model}, "
                               f"{args.mode} mode")
     if args.rerun:
@@ -201,7 +233,7 @@ def _add_fog_args(p: argparse.ArgumentParser, heterogeneous: bool = True) -> Non
 
     add_fog_arguments(p, multiple=False, height=heterogeneous)
     if heterogeneous:
-        p.add_argument("--sensor-position", dest="sensor_position", type=_sensor_origin,
+        p.add_argument("--sensor-position", dest="sensor_position", type=_xyz_option("--sensor-position"),
                        default=(0.0, 0.0, 1.73), metavar="X,Y,Z",
                        help="where the sensor sits in the fog's world frame (z up, ground at 0), "
                        "for --height-fog / --fog-field (default 0,0,1.73: KITTI's mounting height)")
@@ -239,7 +271,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=0,
                    help="seed of the range noise (default 0: reproducible runs)")
     p.add_argument("--no-noise", action="store_true",
-                   help="no range noise (physical mode: fog returns exactly at the soft-return peak)")
+                   help="no range noise (physical mode: fog returns exactly at the soft-return "
+                        "peak; reference mode: its noise amplitude set to 0; refused with --mode "
+                        "waveform, whose receiver noise is part of the model: use --seed)")
     p.add_argument("--intensity-scale", dest="intensity_scale",
                    choices=("unit", "uint8", "uint16", "waymo_tanh", "auto"),
                    help="intensity convention of the input (default: the format's)")

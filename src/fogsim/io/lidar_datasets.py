@@ -555,9 +555,10 @@ def read_once(path: str | os.PathLike[str]) -> PointCloud:
     PointCloud
         float32 x, y, z, intensity; intensity convention ``'uint8'``; sensor frame.
     """
+    from fogsim.io.pointcloud import check_input_file  # noqa: PLC0415
+
+    check_input_file(path)
     path = Path(path)
-    if not path.is_file():
-        raise FogsimInputError(f"{path}: no such point-cloud file")
     pts = _read_raw(path, len(ONCE_COLUMNS), ONCE_COLUMNS)
     return PointCloud(pts, ONCE_COLUMNS, "uint8", (np.dtype(np.float32),) * 4)
 

@@ -35,6 +35,16 @@ FORMATS = ("kitti", "nuscenes", "pcd", "ply", "las", "npy", "waymo", "argoverse2
 #: Formats :func:`write_points` writes (Waymo range images and PandaSet pickles are read-only).
 WRITE_FORMATS = ("kitti", "nuscenes", "pcd", "ply", "las", "npy", "argoverse2", "once")
 _DATASET_FORMATS = ("waymo", "argoverse2", "once", "pandaset")
+#: The intensity convention of each output format that has one (PCD, PLY and ``.npy`` have
+#: none: their values are written as they are). :func:`write_points` converts column 3 to it.
+FORMAT_INTENSITY_SCALES = {"kitti": "unit", "nuscenes": "uint8", "once": "uint8",
+                           "argoverse2": "uint8", "las": "uint16"}
+_FORMAT_NAMES = {"kitti": "KITTI .bin", "nuscenes": "nuScenes .pcd.bin", "once": "ONCE .bin",
+                 "argoverse2": "Argoverse 2 .feather", "las": "LAS/LAZ", "pcd": "PCD",
+                 "ply": "PLY", "npy": ".npy"}
+#: Input column names carried into a ring / laser-number column (nuScenes ring, Argoverse 2
+#: laser_number).
+_RING_NAMES = ("ring", "laser_number", "laser_id", "laser", "ring_index", "channel", "beam")
 
 
 @dataclass(frozen=True)
@@ -67,6 +77,22 @@ class PointCloud:
     intensity_scale: str = "auto"
     dtypes: tuple[np.dtype, ...] | None = None
     sensor_origin_m: tuple[float, float, float] | None = None
+
+
+def check_input_file(path: str | os.PathLike[str]) -> None:
+    """Refuse an input that is not a regular file, saying what it is (missing, a folder, a
+    FIFO or device, an empty name)."""
+    if str(path) == "":
+        raise FogsimInputError("'': empty point-cloud file name; expected the path of a file")
+    p = Path(path)
+    if p.is_file():
+        return
+    if not p.exists():
+        raise FogsimInputError(f"{p}: no such point-cloud file")
+    what = "a directory" if p.is_dir() else "a FIFO" if p.is_fifo() else (
+        "a device" if p.is_char_device() or p.is_block_device() else
+        "a socket" if p.is_socket() else "not a file")
+    raise FogsimInputError(f"{p}: not a regular file ({what}); expected a point-cloud file")
 
 
 def detect_format(path: str | os.PathLike[str]) -> str:
@@ -283,13 +309,27 @@ def _to_float(path: Path, tokens: list[str], what: str) -> np.ndarray:
     raise FogsimInputError(f"{path}: {what} has values that are not numbers")  # pragma: no cover
 
 
-def _float_fields(vals: np.ndarray, types: list[str]) -> np.ndarray:
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _float_fields(vals: np.ndarray, types: list[str], path: Path | None = None,
+                  names: list[str] | None = None, what: str = "ascii data") -> np.ndarray:
     """ASCII values (float64) rounded to their declared float32 fields, so that an ascii file
-    reads as the same numbers as its binary twin (integer fields are kept as parsed)."""
+    reads as the same numbers as its binary twin (integer fields are kept as parsed). A finite
+    value beyond float32's range in a float32 field is refused (it would become inf)."""
     out = np.ascontiguousarray(vals)
     for k, t in enumerate(types):
         if t.endswith("f4"):
-            out[:, k] = out[:, k].astype(np.float32)
+            col = out[:, k]
+            big = np.isfinite(col) & (np.abs(col) > _F32_MAX)
+            if np.any(big):
+                name = names[k] if names else f"column {k}"
+                v = float(col[np.flatnonzero(big)[0]])
+                raise FogsimInputError(f"{path}: {what} field {name!r} (float32) has "
+                                       f"{int(big.sum())} values beyond the float32 range "
+                                       f"(e.g. {v:g} > {_F32_MAX:.4g}); expected values a "
+                                       "float32 field can hold")
+            out[:, k] = col.astype(np.float32)
     return out
 
 
@@ -381,13 +421,24 @@ def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype]]:
         if nval and 2 * nval - 1 > avail:  # every value needs a digit and a separator
             raise FogsimInputError(f"{path}: PCD ascii data truncated: POINTS {npts} x {len(dts)} "
                                    f"values cannot fit in the {avail} bytes after the header")
-        tokens = _ascii_text(path, blob[pos:], "PCD ascii data").split()
-        if len(tokens) != nval:
-            raise FogsimInputError(f"{path}: PCD ascii data has {len(tokens)} values, expected "
-                                   f"POINTS {npts} x {len(dts)} = {nval}")
+        # one point per line, as PCL writes and reads them (blank lines are skipped): a row
+        # with a value too many or too few is refused even when the total would match
+        lines = [ln for ln in _ascii_text(path, blob[pos:], "PCD ascii data").splitlines()
+                 if ln.strip()]
+        if len(lines) != npts:
+            raise FogsimInputError(f"{path}: PCD ascii data has {len(lines)} lines of values, "
+                                   f"expected POINTS {npts} (one point per line)")
+        tokens: list[str] = []
+        for k, ln in enumerate(lines):
+            row = ln.split()
+            if len(row) != len(dts):
+                raise FogsimInputError(f"{path}: PCD ascii point {k} has {len(row)} values, "
+                                       f"expected {len(dts)} ({' '.join(nm for nm, _t in dts)})")
+            tokens.extend(row)
         vals = _to_float(path, tokens, "PCD ascii data").reshape(npts, len(dts))
         cols = [k for k, (nm, _t) in enumerate(dts) if not nm.startswith("_pad")]
-        data = _float_fields(vals[:, cols], [dts[k][1] for k in cols])
+        data = _float_fields(vals[:, cols], [dts[k][1] for k in cols], path,
+                             [dts[k][0] for k in cols], "PCD ascii data")
     elif kind == "binary":
         dt = np.dtype(dts)
         need = npts * dt.itemsize
@@ -525,7 +576,7 @@ def _read_ply(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype]]:
                                        f"expected {p} ({' '.join(names)})")
             tokens.extend(row)
         data = _float_fields(_to_float(path, tokens, "PLY ascii data").reshape(n, p),
-                             [t for _nm, t in props])
+                             [t for _nm, t in props], path, names, "PLY ascii data")
     else:
         e = "<" if fmt == "binary_little_endian" else ">"
         dt = np.dtype([(nm, e + t) for nm, t in props])
@@ -590,6 +641,102 @@ def _laspy():
     return laspy
 
 
+# -- format conversion -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FormatRows:
+    """A cloud laid out for one output format (:func:`conform_to_format`)."""
+
+    points: np.ndarray
+    columns: tuple[str, ...]
+    dtypes: tuple[np.dtype, ...]
+    intensity_scale: str
+    dropped: tuple[str, ...] = ()
+    filled: tuple[str, ...] = ()
+
+
+def conform_to_format(fmt: str, points: np.ndarray, columns: tuple[str, ...],
+                      dtypes=None, intensity_scale: str = "auto") -> FormatRows:
+    """Lay a cloud out as output format ``fmt`` requires, so that :func:`read_points` reads the
+    written file back as the same points.
+
+    * Intensities (column 3, convention ``intensity_scale``) are converted to the format's
+      convention (:data:`FORMAT_INTENSITY_SCALES`; :func:`fogsim.lidar.intensity.convert_scale`,
+      the conversion :func:`write_points` applies). PCD, PLY and ``.npy`` have no convention:
+      the values stay as they are.
+    * KITTI/ONCE ``.bin`` and LAS hold x, y, z, intensity: other columns are dropped (named in
+      ``dropped``). nuScenes ``.pcd.bin`` holds x, y, z, intensity, ring: the ring is carried
+      from a ring-like column (ring, laser_number, laser_id, ...) or filled with 0. Argoverse 2
+      ``.feather`` needs x, y, z, intensity (uint8), laser_number (uint8, carried like the ring
+      or 0) and offset_ns (int32, carried or 0), then keeps every other column. Filled columns
+      are named in ``filled``.
+    """
+    arr = np.asarray(points)
+    cols = tuple(columns)
+    n, f = arr.shape
+    dts = [np.dtype(d) for d in dtypes] if dtypes is not None else [arr.dtype] * f
+    scale = intensity_scale
+    target = FORMAT_INTENSITY_SCALES.get(fmt)
+    if target is not None and scale != "auto":
+        from fogsim.lidar.intensity import convert_scale, resolve_scale  # noqa: PLC0415
+
+        if resolve_scale(scale) != target:
+            arr = arr.astype(np.float64 if arr.dtype.kind != "f" or arr.dtype.itemsize < 8
+                             else arr.dtype, copy=True)
+            arr[:, 3] = convert_scale(arr[:, 3], scale, target)
+            if dts[3].kind in "iub":  # an integer field of the old scale cannot hold the new one
+                dts[3] = np.dtype(np.float32)
+        scale = target
+    lower = [c.lower() for c in cols]
+
+    def find(names) -> int | None:
+        for nm in names:
+            if nm in lower[4:]:
+                return lower.index(nm, 4)
+        return None
+
+    if fmt in ("kitti", "once", "las"):
+        take, made = list(range(4)), {}
+    elif fmt == "nuscenes":
+        ring = find(_RING_NAMES)
+        take, made = list(range(4)) + [ring if ring is not None else -1], {}
+        made = {} if ring is not None else {4: ("ring", np.dtype(np.float32))}
+    elif fmt == "argoverse2":
+        laser, off = find(_RING_NAMES), find(("offset_ns",))
+        take = list(range(4)) + [laser if laser is not None else -1,
+                                 off if off is not None else -2]
+        take += [k for k in range(4, f) if k not in (laser, off)]
+        made = {}
+        if laser is None:
+            made[4] = ("laser_number", np.dtype(np.uint8))
+        if off is None:
+            made[5] = ("offset_ns", np.dtype(np.int32))
+    else:
+        return FormatRows(arr, cols, tuple(dts), scale)
+    out = np.zeros((n, len(take)), dtype=arr.dtype)
+    out_cols, out_dts = [], []
+    for j, k in enumerate(take):
+        if k < 0:
+            name, dt = made[j]
+        else:
+            out[:, j] = arr[:, k]
+            name, dt = cols[k], dts[k]
+        out_cols.append(name)
+        out_dts.append(dt)
+    if fmt == "nuscenes":
+        out_cols[4] = "ring"
+    if fmt == "argoverse2":  # the format's names and integer types for its own columns
+        out_cols[4], out_cols[5] = "laser_number", "offset_ns"
+        if out_dts[3].kind not in "iu":
+            out_dts[3] = np.dtype(np.uint8)
+        if take[4] >= 0 and cols[take[4]].lower() != "laser_number":
+            out_dts[4] = np.dtype(np.uint8)
+    used = set(take)
+    dropped = tuple(cols[k] for k in range(f) if k not in used)
+    filled = tuple(made[j][0] for j in sorted(made))
+    return FormatRows(out, tuple(out_cols), tuple(out_dts), scale, dropped, filled)
+
+
 # -- public ----------------------------------------------------------------------------------
 
 def read_points(path: str | os.PathLike[str], *, format: str | None = None,
@@ -637,8 +784,7 @@ def read_points(path: str | os.PathLike[str], *, format: str | None = None,
         LAS/LAZ without ``laspy``; a dataset format without ``pyarrow``/``pandas``.
     """
     p = Path(path)
-    if not p.is_file():
-        raise FogsimInputError(f"{p}: no such point-cloud file")
+    check_input_file(path)
     fmt = format or detect_format(p)
     if fmt not in FORMATS:
         raise FogsimInputError(f"format={fmt!r}: expected one of {', '.join(FORMATS)}")
@@ -689,6 +835,15 @@ def read_points(path: str | os.PathLike[str], *, format: str | None = None,
         raise FogsimInputError(f"{p}: cannot read LAS/LAZ ({exc})") from None
     cols = ["x", "y", "z", "intensity"]
     intensity = np.asarray(las.intensity)
+    if intensity.size and int(intensity.max()) <= 255 and bool(np.any(intensity > 0)):
+        import warnings  # noqa: PLC0415
+
+        from fogsim.lidar.intensity import IntensityScaleWarning  # noqa: PLC0415
+
+        warnings.warn(f"{p}: LAS intensities are uint16 (0..65535) but every value is <= 255 "
+                      "(max {}); 8-bit values stored as is? They are taken as uint16 (257x "
+                      "darker); declare intensity_scale='uint8' (CLI --intensity-scale uint8) if "
+                      "so".format(int(intensity.max())), IntensityScaleWarning, stacklevel=2)
     arrs = [np.asarray(las.x), np.asarray(las.y), np.asarray(las.z),
             np.asarray(intensity, dtype=np.float64)]
     dts = [np.dtype(np.float64)] * 3 + [intensity.dtype]
@@ -720,8 +875,11 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
     binary : bool
         PCD/PLY: binary (default) or ascii.
     intensity_scale : str
-        LAS only: the convention of column 3, converted to LAS's uint16 ('unit' x 65535, 'uint8'
-        x 257, 'uint16' as is).
+        The convention of column 3 of ``points``. It is converted to the output format's
+        convention (:data:`FORMAT_INTENSITY_SCALES`: KITTI 'unit', nuScenes/ONCE/Argoverse 2
+        'uint8', LAS 'uint16'; :func:`fogsim.lidar.intensity.convert_scale`, e.g. 'unit' x 255
+        into a nuScenes file, 'uint8' x 257 into LAS). PCD, PLY and ``.npy`` have no convention:
+        written as they are. ``'auto'`` (default): written as they are (LAS refuses it).
     dtypes : sequence of dtypes, optional
         The dtype of each column in the file (e.g. :attr:`PointCloud.dtypes` of the cloud read);
         default: every column in ``points.dtype``. Integer columns are rounded to the nearest
@@ -763,12 +921,30 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
         raise FogsimInputError(f"{p}: ONCE .bin rows are x, y, z, intensity; got {arr.shape[1]} "
                                f"columns ({', '.join(cols)})")
     dts = _column_dtypes(p, arr, dtypes, arr.shape[1])
+    target = FORMAT_INTENSITY_SCALES.get(fmt)
+    if fmt == "las" and intensity_scale == "auto":
+        raise FogsimInputError(f"intensity_scale={intensity_scale!r}: LAS output needs the "
+                               "declared convention of the intensities ('unit', 'uint8', "
+                               "'uint16' or 'waymo_tanh'), to write them as LAS uint16")
+    if target is not None and intensity_scale != "auto":
+        from fogsim.lidar.intensity import convert_scale, resolve_scale  # noqa: PLC0415
+
+        if resolve_scale(intensity_scale) != target:  # one conversion for every format
+            arr = arr.astype(np.float64, copy=True)
+            arr[:, 3] = convert_scale(arr[:, 3], intensity_scale, target)
+    if fmt == "argoverse2":
+        from fogsim.io import lidar_datasets  # noqa: PLC0415
+        from fogsim.io.lidar_datasets import ARGOVERSE2_COLUMNS  # noqa: PLC0415
+
+        lidar_datasets.pyarrow_modules()  # the missing dependency is reported first
+        missing = [c for c in ARGOVERSE2_COLUMNS[4:] if c not in cols]
+        if missing or tuple(cols[:4]) != ARGOVERSE2_COLUMNS[:4]:
+            raise FogsimInputError(f"{p}: an Argoverse 2 .feather needs the columns "
+                                   f"{', '.join(ARGOVERSE2_COLUMNS)}; missing "
+                                   f"{', '.join(missing) or 'x, y, z, intensity first'} "
+                                   "(fogsim.io.pointcloud.conform_to_format fills them)")
     if fmt == "las":
         laspy = _laspy()
-        mult = {"unit": 65535.0, "uint8": 257.0, "uint16": 1.0}.get(intensity_scale)
-        if mult is None:
-            raise FogsimInputError(f"intensity_scale={intensity_scale!r}: LAS output needs "
-                                   "'unit', 'uint8' or 'uint16'")
     if fmt == "argoverse2":
         from fogsim.io import lidar_datasets  # noqa: PLC0415
 
@@ -798,6 +974,6 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
             header.offsets = np.floor(arr[:, :3].min(axis=0)) if arr.shape[0] else np.zeros(3)
             las = laspy.LasData(header)
             las.x, las.y, las.z = arr[:, 0], arr[:, 1], arr[:, 2]
-            las.intensity = np.clip(np.rint(arr[:, 3] * mult), 0, 65535).astype(np.uint16)
+            las.intensity = np.clip(np.rint(arr[:, 3]), 0, 65535).astype(np.uint16)
             las.write(str(tmp))
     return p

@@ -75,9 +75,9 @@ def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, 
             if has_noise:
                 new_r = min(max(fog_r + math.sqrt(var_fog) * min(max(np.float64(z[i]), -3.0), 3.0), min_range_m), max_range_m)
             f = new_r / r
-            out[i, 0] = x * f
-            out[i, 1] = y * f
-            out[i, 2] = zz * f
+            out[i, 0] = np.rint(x * f) if is_int else x * f
+            out[i, 1] = np.rint(y * f) if is_int else y * f
+            out[i, 2] = np.rint(zz * f) if is_int else zz * f
             v = fog_int * scale_max
             out[i, 3] = np.rint(v) if is_int else v
             labels[i] = 2
@@ -94,11 +94,13 @@ def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, 
                 var_h = range_acc_m * range_acc_m / 2.0 * (floor / s_hard - floor / s_clear)
                 if var_h > 0:
                     d = math.sqrt(var_h) * min(max(np.float64(z[i]), -3.0), 3.0)
-                    new_r = min(max(r + d, min_range_m), max_range_m)
+                    # bounded noise: never across the sensor's range limits, and a point
+                    # recorded outside them is not pulled to them (as the waveform mode)
+                    new_r = min(max(r + d, min(min_range_m, r)), max(max_range_m, r))
                     f = new_r / r
-                    out[i, 0] = x * f
-                    out[i, 1] = y * f
-                    out[i, 2] = zz * f
+                    out[i, 0] = np.rint(x * f) if is_int else x * f
+                    out[i, 1] = np.rint(y * f) if is_int else y * f
+                    out[i, 2] = np.rint(zz * f) if is_int else zz * f
             if out[i, 3] == arr[i, 3] and out[i, 0] == arr[i, 0] and out[i, 1] == arr[i, 1] \
                     and out[i, 2] == arr[i, 2]:
                 labels[i] = 0

@@ -424,9 +424,9 @@ def waveform_kernel(arr, scale_max, is_int, reflectance, raw_k, seed, tau_pts, a
                 lab = 2
             v = min(max(v, 0.0), 1.0) * scale_max
             f = new_r / r
-            out[nrow, 0] = x * f
-            out[nrow, 1] = y * f
-            out[nrow, 2] = zz * f
+            out[nrow, 0] = np.rint(x * f) if is_int else x * f
+            out[nrow, 1] = np.rint(y * f) if is_int else y * f
+            out[nrow, 2] = np.rint(zz * f) if is_int else zz * f
             out[nrow, 3] = np.rint(v) if is_int else v
             if lab == 1 and out[nrow, 0] == arr[i, 0] and out[nrow, 1] == arr[i, 1] and \
                     out[nrow, 2] == arr[i, 2] and out[nrow, 3] == arr[i, 3]:

@@ -105,3 +105,19 @@ def from_unit(unit: np.ndarray, scale: str) -> np.ndarray:
     if scale == "auto":
         raise FogsimInputError("scale='auto': from_unit needs the resolved convention")
     return np.clip(unit, 0.0, 1.0) * INTENSITY_SCALES[scale][0]
+
+
+def convert_scale(values: np.ndarray, from_scale: str, to_scale: str) -> np.ndarray:
+    """Stored intensities of one convention expressed in another (float64): the value over the
+    first scale's maximum times the second's (``'unit'`` -> ``'uint8'`` x 255, ``'uint8'`` ->
+    ``'uint16'`` x 257, ``'uint16'`` -> ``'unit'`` / 65535, ...). The point-cloud writers use it
+    to write every output format in its own convention. Not clipped: a value outside
+    ``from_scale`` stays outside ``to_scale``."""
+    src, dst = resolve_scale(from_scale), resolve_scale(to_scale)
+    if "auto" in (src, dst):
+        raise FogsimInputError(f"intensity_scale={from_scale!r} -> {to_scale!r}: converting "
+                               "intensities needs declared conventions, not 'auto'")
+    vals = np.asarray(values, dtype=np.float64)
+    if src == dst:
+        return vals
+    return vals * (INTENSITY_SCALES[dst][0] / INTENSITY_SCALES[src][0])

@@ -88,7 +88,7 @@ def plot_power(path: str | os.PathLike[str], fog, sensor: SensorPreset, *,
     ax.set_ylim(1e-7, 1e-1)
     ax.set_xlabel("range c t / 2 [m] (raw time of flight)")
     ax.set_ylabel("received power [normalised, 1/m^2]")
-    ax.set_title(f"{sensor.model}: MOR {fog.mor_m:.0f} m (alpha {alpha:.4f}/m)")
+    ax.set_title(f"{sensor.model}: MOR {fog.mor_m:.4g} m (alpha {alpha:.4g}/m)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     with atomic_path(path) as tmp:

@@ -34,8 +34,10 @@ Range noise (only with an explicit ``rng``): Gaussian with
 :math:`\sigma = \Delta R/\sqrt{2\,\mathrm{SNR}}` (LISA's SNR model, :math:`\Delta R` the datasheet
 accuracy, SNR = S/S_floor); for hard points only the *extra* variance the fog adds
 (:math:`\sigma^2_{fog} - \sigma^2_{clear}`), so zero fog is the identity. Draws are truncated to
-:math:`\pm 3\sigma` and ranges clamped to ``[min_range_m, max_range_m]``: bounded, never behind
-the sensor.
+:math:`\pm 3\sigma`; a hard point's range is clamped to ``[min(min_range_m, r), max(max_range_m,
+r)]`` (a point recorded outside the nominal range stays there, as in the waveform mode) and a fog
+return's to ``[min_range_m, max_range_m]``: bounded, never behind the sensor. Integer clouds are
+computed in float and rounded to the nearest integer.
 
 The ``soft_gain`` default (0.07) is a calibration, **unverified** against real fog: it puts the
 onset of detectable fog returns of an HDL-64E near MOR 150 m, and is documented in docs/lidar.md.
@@ -208,7 +210,9 @@ def _as_fog(fog: Fog | float) -> Fog:
 
         return _as_fog(medium_from_dict(fog))
     if isinstance(fog, (int, float, np.floating, np.integer)) and not isinstance(fog, bool):
-        import warnings
+        if math.isnan(fog):
+            raise FogsimInputError(f"fog={fog!r}: NaN is not a MOR; pass a fogsim.Fog "
+                                   "(Fog.from_mor(50), Fog.clear())")
 
         warnings.warn(f"fog_points(points, {fog!r}): a bare number as the fog is deprecated (it "
                       "meant a MOR here but a beta elsewhere) and will be refused in fogsim 0.3; "
@@ -319,8 +323,10 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
     intensity_scale : {'unit', 'uint8', 'uint16', 'waymo_tanh', 'auto'}
         Convention of column 3. ``'auto'`` detects it and warns.
     rng : numpy.random.Generator or int, optional
-        Source of range noise. None: no range noise in physical mode; in reference mode None means
-        ``default_rng(42)``, the reference's stream.
+        Source of range noise (an int is a seed >= 0). None: no range noise in physical mode; in
+        reference mode None means ``default_rng(42)``, the reference's stream
+        (``reference_noise_m=0`` disables its noise); in waveform mode seed 0 (its receiver noise
+        is part of the model).
     return_mode : {'strongest', 'last', 'dual'}
         Which echo the sensor reports. ``'dual'`` (waveform mode): the strongest and the last
         echo when they differ, two rows for such a beam (``result.source_rows`` gives each row's
@@ -378,6 +384,9 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
     mode, return_mode, lost, range_convention = cfg.mode, cfg.return_mode, cfg.lost, cfg.range_convention
     soft_gain, clear_snr_min = cfg.soft_gain, cfg.clear_snr_min
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+        if int(rng) < 0:
+            raise FogsimInputError(f"rng={rng!r}: an int seed must be >= 0 (or pass a "
+                                   "numpy.random.Generator, or None)")
         rng = np.random.default_rng(int(rng))
     if rng is not None and not isinstance(rng, np.random.Generator):
         raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int seed or None")
