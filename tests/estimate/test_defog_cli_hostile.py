@@ -308,9 +308,9 @@ def test_intrinsics_size_must_match_the_frames(single, capsys):
 def test_depth_key_needs_an_npz(single, capsys):
     seq = _sequence(single, {"depth_key": "depth"})
     rc, err = _run(["--sequence", seq, "-o", single / "sq"], capsys)
-    _one_line_error(rc, err, "frames[1]", "depth_key", ".npz")
+    _one_line_error(rc, err, "dist.npy", "key='depth'", ".npz")  # fogsim.io.depth.read_depth's check
     rc, err = _run([*_image_args(single), "--depth-key", "depth"], capsys)
-    _one_line_error(rc, err, "--depth-key", ".npz")
+    _one_line_error(rc, err, "dist.npy", "key='depth'", ".npz")
 
 
 def test_outputs_never_replace_the_frames_of_the_sequence(single, capsys):

@@ -138,19 +138,32 @@ class CaptureResult:
 
 def _check_radiance(radiance: Any) -> tuple[np.ndarray, float]:
     a = np.asarray(radiance)
-    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 2 or a.shape[1] < 2:
-        raise FogsimInputError(f"radiance: expected an (H, W, 3) linear RGB image with H, W >= 2, "
-                               f"got shape {a.shape}")
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < MIN_CAPTURE_SIZE or a.shape[1] < MIN_CAPTURE_SIZE:
+        raise FogsimInputError(f"radiance: expected an (H, W, 3) linear RGB image with H, W >= "
+                               f"{MIN_CAPTURE_SIZE} (the camera's Bayer mosaic), got shape {a.shape}")
     if a.dtype.kind != "f":
         raise FogsimInputError(f"radiance: expected linear float radiance, got dtype {a.dtype} "
                                "(an sRGB photo? unprocess it first: "
                                "fogsim.camera.unprocess.unprocess_to_linear)")
-    a = a.astype(np.float32, copy=False)
     # min and max propagate NaN and show +-inf: two reductions, no boolean temporaries
     lo, hi = (float(a.min()), float(a.max())) if a.size else (0.0, 0.0)
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0:
         raise FogsimInputError("radiance: expected finite values >= 0")
+    check_float32_range(hi, "radiance")
+    a = a.astype(np.float32, copy=False)
     return np.ascontiguousarray(a), hi
+
+
+#: Smallest image a camera captures: the Bayer mosaic and its demosaic need 4x4 pixels.
+MIN_CAPTURE_SIZE = 4
+
+
+def check_float32_range(largest: float, name: str) -> None:
+    """Refuse finite values that float32 (the camera's working type) cannot hold."""
+    top = float(np.finfo(np.float32).max)
+    if largest > top:
+        raise FogsimInputError(f"{name}: values up to {largest:.3g} exceed float32 (at most "
+                               f"{top:.3g}); rescale the radiance (e.g. --luminance-scale)")
 
 
 kernels = LazyKernels(globals())

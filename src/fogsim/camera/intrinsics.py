@@ -8,6 +8,12 @@ from dataclasses import dataclass
 from fogsim.errors import FogsimInputError
 
 
+#: Accepted focal lengths fx, fy in pixels. Real cameras lie far inside (a 640-px fisheye has
+#: about 200 px, a 4K telephoto about 1e5 px); beyond this range ray directions (x / fx)^2 under-
+#: or overflow in float arithmetic, so such a value is a unit mistake, not a camera.
+FOCAL_RANGE_PX = (1e-3, 1e9)
+
+
 @dataclass(frozen=True)
 class Intrinsics:
     """Pinhole intrinsics in pixels, with an optional stereo baseline.
@@ -39,8 +45,12 @@ class Intrinsics:
     def __post_init__(self) -> None:
         for name in ("fx", "fy"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise FogsimInputError(f"intrinsics {name}={v!r}: expected a focal length > 0 px")
+            lo, hi = FOCAL_RANGE_PX
+            if not lo <= v <= hi:
+                raise FogsimInputError(f"intrinsics {name}={v!r}: expected a focal length between "
+                                       f"{lo:g} and {hi:g} px (a unit mistake?)")
         for name in ("cx", "cy"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):

@@ -55,7 +55,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the input is an 8-bit sRGB photo: unprocess it with the camera's ISP "
                    "first (Brooks et al. 2019)")
     p.add_argument("--raw", help="also write the normalised raw mosaic (.npy float32)")
-    p.add_argument("--dn", help="also write the raw digital numbers (16-bit .png or .npy)")
+    p.add_argument("--dn", help="also write the raw digital numbers (16-bit .png/.tif or .npy)")
     p.add_argument("--json", action="store_true", help="print the capture record as JSON")
     p.set_defaults(func=run_capture_cmd)
 
@@ -78,6 +78,9 @@ def run_capture_cmd(args: argparse.Namespace) -> int:
         raise FogsimInputError(f"-o {args.output}: expected an image name (.png, .tif, .jpg)")
     if args.raw and not str(args.raw).lower().endswith(".npy"):
         raise FogsimInputError(f"--raw {args.raw}: expected a .npy file name")
+    if args.dn and Path(args.dn).suffix.lower() not in (".png", ".tif", ".tiff", ".npy"):
+        raise FogsimInputError(f"--dn {args.dn}: expected a 16-bit .png, .tif or .npy file name "
+                               "(other formats keep only 8 bits of the raw numbers)")
     camera = camera_preset(args.camera)
     if args.unprocess:
         from fogsim.camera.unprocess import unprocess_to_linear
@@ -90,9 +93,15 @@ def run_capture_cmd(args: argparse.Namespace) -> int:
         radiance = np.maximum(radiance, 0.0)
     else:
         radiance = read_linear_rgb(args.input)
-    res = capture(radiance, camera, np.random.default_rng(args.seed),
-                  luminance_scale_cd_m2=args.luminance_scale, exposure_s=args.exposure_s,
-                  iso=args.iso)
+    try:
+        res = capture(radiance, camera, np.random.default_rng(args.seed),
+                      luminance_scale_cd_m2=args.luminance_scale, exposure_s=args.exposure_s,
+                      iso=args.iso)
+    except FogsimInputError as exc:  # the API speaks of "radiance": name the file
+        msg = str(exc)
+        if msg.startswith("radiance: "):
+            raise FogsimInputError(f"{args.input}: {msg[len('radiance: '):]}") from None
+        raise
     write_image(args.output, np.clip(np.rint(res.srgb * 255.0), 0, 255).astype(np.uint8))
     if args.raw:
         write_npy(args.raw, res.raw_normalised.astype(np.float32))

@@ -262,15 +262,24 @@ def parse_intrinsics(text: str) -> Intrinsics:
 def format_output(template: str, fog, many: bool) -> Path:
     """Fill ``{beta}`` / ``{mor}`` placeholders (of a medium's ground fog); several fogs need at
     least one placeholder."""
+    import string
+
     fog = ground_fog(fog)
-    if many and "{" not in template:
+    unknown = FogsimInputError(f"-o {template}: only {{mor}} and {{beta}} placeholders are known")
+    try:
+        fields = list(string.Formatter().parse(template))
+    except ValueError:  # a lone { or }
+        raise unknown from None
+    # only plain {mor} / {beta} ({{ and }} are literal braces): no attribute, index, conversion
+    # or format spec, which would reach Python's formatting of the value
+    used = [(name, spec, conv) for _, name, spec, conv in fields if name is not None]
+    if any(name not in ("mor", "beta") or spec or conv is not None for name, spec, conv in used):
+        raise unknown
+    if many and not used:
         raise FogsimInputError(f"-o {template}: several fog densities need a {{mor}} or {{beta}} "
                                "placeholder in the output name, e.g. foggy_{mor}.png")
-    try:
-        # {mor} is the visibility as the user stated it (at --contrast), so names round-trip
-        return Path(template.format(beta=f"{fog.sigma_t_per_m:.6g}", mor=f"{fog.stated_visibility_m:.4g}"))
-    except (KeyError, IndexError, ValueError):
-        raise FogsimInputError(f"-o {template}: only {{mor}} and {{beta}} placeholders are known") from None
+    # {mor} is the visibility as the user stated it (at --contrast), so names round-trip
+    return Path(template.format(beta=f"{fog.sigma_t_per_m:.6g}", mor=f"{fog.stated_visibility_m:.4g}"))
 
 
 def add_depth_arguments(group) -> None:

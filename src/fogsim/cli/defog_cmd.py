@@ -243,9 +243,6 @@ def _load_sequence(path: str) -> list:
         depth_scale = _frame_scale(fr, where)
         k = _intrinsics_from(fr.get("intrinsics", base) or {}, where)
         image_path, depth_path = p.parent / image_name, p.parent / depth_name
-        if depth_key is not None and depth_path.suffix.lower() != ".npz":
-            raise FogsimInputError(f"{where}: \"depth_key\" {depth_key!r}: only an .npz holds named arrays "
-                                   f"({depth_name})")
         # the outputs never replace a frame's own files (an -o of the sequence's folder)
         protect_inputs((image_path, f"frame {i} image"), (depth_path, f"frame {i} depth"))
         img = _read_image(image_path)
@@ -276,8 +273,6 @@ def _single(args: argparse.Namespace) -> list:
     from fogsim.estimate.defog import View
     from fogsim.scene.model import CameraPose
 
-    if args.depth_key and not (args.depth and Path(args.depth).suffix.lower() == ".npz"):
-        raise FogsimInputError(f"--depth-key {args.depth_key}: only an .npz --depth holds named arrays")
     img = _read_image(Path(args.image))
     dist = _distance(args, img.shape[:2])
     if dist is None:

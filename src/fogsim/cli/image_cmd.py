@@ -170,13 +170,31 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
             from fogsim.datasets.cityscapes import completion_rng, frame_id_of
 
             fid = frame_id_of(args.rgb)  # the same generator as `fogsim cityscapes`
-            res = complete_depth_stereoscopic(rgb, right, raw, k, rng=completion_rng(args.seed, fid),
-                                              preset=args.completion_preset)
+            if dm.invalid.all():
+                raise FogsimInputError(f"{args.disparity}: every disparity pixel is 0 (no "
+                                       "measurement); no depth to complete from")
+            try:
+                res = complete_depth_stereoscopic(rgb, right, raw, k,
+                                                  rng=completion_rng(args.seed, fid),
+                                                  preset=args.completion_preset)
+            except FogsimInputError as exc:
+                msg = str(exc)
+                if msg.startswith("left: a "):  # the image is too small: name it
+                    raise FogsimInputError(f"{args.rgb}: {msg[len('left: '):]} "
+                                           "(--completion nearest)") from None
+                raise
             return res.depth_m, None, k, (f"{dm.source}, stereoscopic completion (seed {args.seed}, "
                                           f"frame {fid})")
+        if dm.invalid.all():
+            raise FogsimInputError(f"{args.disparity}: every disparity pixel is 0 (no measurement); "
+                                   "no depth to fill from")
         return dm.depth_m, None, k, dm.source
     right = read_rgb(args.right, "right image")
     disp = disparity_sgbm(rgb, right, left_name=str(args.rgb), right_name=str(args.right))
+    if np.isnan(disp).all():
+        raise FogsimInputError(f"stereo pair: left {args.rgb} and right {args.right}: SGBM matched "
+                               "no pixel with a disparity > 0 (identical images, or not a "
+                               "rectified left/right pair?)")
     depth = disparity_to_depth(np.nan_to_num(disp, nan=0.0), k.baseline_m, k.fx)
     depth[np.isnan(disp)] = np.nan
     return depth, None, k, f"{Path(args.right).name} (SGBM)"

@@ -47,13 +47,35 @@ def safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
         if worker:
             rec.setdefault("worker", worker)
         return rec
-    except MemoryError:
-        return failed_record(task, "out of memory", seconds=time.perf_counter() - t0)
-    except FogsimInputError as exc:
-        return failed_record(task, str(exc), seconds=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the run
+        interrupt = pending_interrupt(exc)
+        if interrupt is not None:  # Ctrl-C that surfaced wrapped (e.g. inside a numba kernel)
+            raise interrupt from None
+        if isinstance(exc, MemoryError):
+            return failed_record(task, "out of memory", seconds=time.perf_counter() - t0)
+        if isinstance(exc, FogsimInputError):
+            return failed_record(task, str(exc), seconds=time.perf_counter() - t0)
         return failed_record(task, f"{type(exc).__name__}: {exc}", seconds=time.perf_counter() - t0,
                              tb=traceback.format_exc(limit=4))
+
+
+def pending_interrupt(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C (or SIGTERM, raised as a :class:`KeyboardInterrupt` subclass) hidden behind
+    ``exc``, if any: an interrupt that lands inside compiled code (a numba kernel) can come back
+    as ``SystemError: ... returned a result with an exception set`` whose cause is the
+    :class:`KeyboardInterrupt`, and an exception raised while one was being handled carries it as
+    its context. Such an exception is the interrupt, not a failed frame."""
+    seen: set[int] = set()
+    todo: list[BaseException | None] = [exc]
+    while todo:
+        e = todo.pop()
+        if e is None or id(e) in seen:
+            continue
+        seen.add(id(e))
+        if isinstance(e, KeyboardInterrupt):
+            return e
+        todo.extend((e.__cause__, e.__context__))
+    return None
 
 
 def _worker_identity() -> dict | None:

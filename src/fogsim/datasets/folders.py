@@ -9,6 +9,7 @@ plus ``OUT/manifest.jsonl``; resumable like the Cityscapes generator.
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 
 from fogsim import __version__
@@ -16,6 +17,8 @@ from fogsim.errors import FogsimInputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_SUFFIXES = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
+#: The note a frame's record carries when its image has an alpha channel (dropped).
+ALPHA_NOTE = "its alpha channel is ignored (fog is applied to the colour; composite it yourself)"
 
 
 def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tuple[str, Path, Path | None]]:
@@ -28,18 +31,32 @@ def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tupl
     stems: dict[str, Path] = {}
     for img in sorted(p for p in images.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()):
         rel = img.relative_to(images).with_suffix("")
-        if rel.as_posix() in stems:  # a.png and a.jpg would write the same outputs
-            raise FogsimInputError(f"{stems[rel.as_posix()]} and {img}: same name apart from the "
-                                   "suffix, so both would write the same foggy outputs; rename one")
-        stems[rel.as_posix()] = img
         found = None
         for suf in DEPTH_SUFFIXES:
             cand = depth / rel.parent / f"{rel.name}{depth_suffix}{suf}"
-            if cand.is_file():
+            if cand.is_file() and cand != img:  # an image is never its own depth
                 found = cand
                 break
         pairs.append((rel.as_posix(), img, found))
+    # images and depth in one folder: a frame's depth PNG (f0_depth.png next to f0.png) is not
+    # a frame of its own
+    depths = {d for _, _, d in pairs if d is not None}
+    pairs = [t for t in pairs if t[1] not in depths]
+    for rel, img, _ in pairs:
+        if rel in stems:  # a.png and a.jpg would write the same outputs
+            raise FogsimInputError(f"{stems[rel]} and {img}: same name apart from the "
+                                   "suffix, so both would write the same foggy outputs; rename one")
+        stems[rel] = img
     return pairs
+
+
+def _check_output_outside(out: Path, folder: Path, option: str) -> None:
+    """Refuse an output root equal to or inside an input folder: the next run would read its
+    own outputs back as frames."""
+    if out == folder or folder in out.parents:
+        raise FogsimInputError(f"-o {out}: the output root is {'the' if out == folder else 'inside the'} "
+                               f"{option} folder {folder}; later runs would read the foggy outputs "
+                               "as input frames. Choose an output folder outside it")
 
 
 def process_pair(task: dict) -> dict:
@@ -51,7 +68,7 @@ def process_pair(task: dict) -> dict:
         fog_image,
     )
     from fogsim.io.depth import read_camera_json, read_depth
-    from fogsim.io.images import read_rgb, write_image
+    from fogsim.io.images import AlphaChannelWarning, read_rgb, write_image
     from fogsim.physics.medium import medium_from_dict, medium_label
 
     t0 = time.perf_counter()
@@ -59,7 +76,13 @@ def process_pair(task: dict) -> dict:
     inputs = inputs_record(task["input_files"])  # content digests: the resume key
     if task["depth"] is None:
         raise FogsimInputError(f"{task['image']}: no depth file with the same name in the depth folder")
-    rgb = read_rgb(task["image"])
+    with warnings.catch_warnings(record=True) as caught:  # reported once per run, not per frame
+        warnings.simplefilter("always", AlphaChannelWarning)
+        rgb = read_rgb(task["image"])
+    for w in caught:
+        if not issubclass(w.category, AlphaChannelWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    alpha = any(issubclass(w.category, AlphaChannelWarning) for w in caught)
     dm = read_depth(task["depth"], scale_m=p["depth_scale"])
     k = read_camera_json(p["camera"]) if p["camera"] else None
     out = Path(task["out"])
@@ -79,9 +102,12 @@ def process_pair(task: dict) -> dict:
             trel = f"transmittance_{label}/{task['rel']}.png"
             write_image(out / trel, res.transmittance_uint8())
             written.append(trel)
-    return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
-            "outputs": written, "fogsim_version": __version__, "inputs": inputs,
-            "timings_s": {"total": round(time.perf_counter() - t0, 4)}}
+    rec = {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
+           "outputs": written, "fogsim_version": __version__, "inputs": inputs,
+           "timings_s": {"total": round(time.perf_counter() - t0, 4)}}
+    if alpha:
+        rec["warnings"] = [ALPHA_NOTE]
+    return rec
 
 
 def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
@@ -101,10 +127,17 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
     from fogsim.datasets.manifest import Manifest, check_output_root, params_hash
     from fogsim.image.compose import normalize_mode
     from fogsim.io.atomic import remove_stale_temporaries
+    from fogsim.io.images import AlphaChannelWarning
     from fogsim.physics.fog import Fog
     from fogsim.physics.medium import FogMedium, medium_from_dict, medium_label
 
+    from fogsim.io.depth import check_depth_scale, read_camera_json
+
     images, depth, out = Path(images).resolve(), Path(depth).resolve(), check_output_root(out)
+    _check_output_outside(out, images, "IMAGES")
+    _check_output_outside(out, depth, "DEPTH")
+    if depth_scale is not None:
+        check_depth_scale(depth_scale, "--depth-scale")
     if depth_kind == "z" and camera is None:
         raise FogsimInputError("--camera is needed to turn z-depth into ray distance "
                                "(or pass --depth-kind distance)")
@@ -128,6 +161,7 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
         camera = str(Path(camera).resolve())
         if not Path(camera).is_file():
             raise FogsimInputError(f"--camera {camera}: camera JSON not found")
+        read_camera_json(camera)  # a bad camera file is refused before any frame, not per frame
     params = {"media": [m.stated() for m in media], "camera": camera, "depth_scale": depth_scale,
               "depth_kind": depth_kind, "depth_suffix": depth_suffix, "mode": mode, "refine": refine,
               "transmittance": bool(transmittance)}
@@ -149,6 +183,11 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
                                   **({"camera": camera} if camera else {})},
                      output_root=str(out))
     failed = [r for r in recs if r.get("status") != "ok"]
+    alpha = sorted(r["frame"] for r in recs if ALPHA_NOTE in (r.get("warnings") or ()))
+    if alpha:  # one line per run, whatever the number of frames and workers
+        warnings.warn(f"{images}: {len(alpha)} image(s) have an alpha channel, ignored (fog is "
+                      f"applied to the colour; composite it yourself), e.g. {alpha[0]}",
+                      AlphaChannelWarning, stacklevel=2)
     return {"frames": len(tasks), "skipped": len(tasks) - len(todo), "done": len(recs) - len(failed),
             "failed": len(failed), "failures": [{"frame": r["frame"], "error": r.get("error")} for r in failed],
             "seconds": round(time.perf_counter() - t0, 2), "manifest": str(manifest.path)}

@@ -67,6 +67,8 @@ def _check_rgb(image: np.ndarray, name: str = "image") -> np.ndarray:
     a = np.asarray(image)
     if a.ndim != 3 or a.shape[2] != 3:
         raise FogsimInputError(f"{name}: expected an (H, W, 3) RGB image, got shape {a.shape}")
+    if a.shape[0] < 1 or a.shape[1] < 1:
+        raise FogsimInputError(f"{name}: empty (shape {a.shape}); expected at least 1x1 pixels")
     if a.dtype == np.uint8:
         return a
     if not np.issubdtype(a.dtype, np.floating):

@@ -848,7 +848,16 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
     unrel = photo_consistency_mask(L, R, disp, inv)
     timings["mask"], cpu["mask"] = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
-    labels = slic_achanta(L, SLIC_SEGMENTS, SLIC_COMPACTNESS)
+    try:
+        labels = slic_achanta(L, SLIC_SEGMENTS, SLIC_COMPACTNESS)
+    except FogsimInputError as exc:
+        if not str(exc).startswith("n_segments="):
+            raise
+        # the segment count is fixed by the method, not the caller's: say what is wrong
+        raise FogsimInputError(f"left: a {w}x{h} image is too small for stereoscopic completion "
+                               f"(its {SLIC_SEGMENTS} superpixels need at least "
+                               f"{(SLIC_SEGMENTS + 3) // 4} pixels and a grid of them); use the "
+                               "nearest completion") from None
     k_seg = int(labels.max()) + 1
     timings["slic"], cpu["slic"] = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()

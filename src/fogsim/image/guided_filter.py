@@ -657,6 +657,24 @@ _NO_U8_GUIDE = np.zeros((0, 0, 3), np.uint8)
 _NO_FLOAT_GUIDE = np.zeros((0, 0, 3), np.float64)
 
 
+#: Radii up to this are always accepted, even on smaller images (the reference window of 41x41
+#: px, r = 20, on a thumbnail); beyond it, a radius must not exceed the image's larger side.
+MIN_RADIUS_BOUND = 64
+
+
+def check_guided_radius(radius, shape: tuple[int, ...], name: str = "radius") -> int:
+    """A guided-filter radius: an integer >= 1 and at most the image's larger side (or
+    :data:`MIN_RADIUS_BOUND`): a larger window only costs memory (the filter keeps 2r + 2 rows)."""
+    if isinstance(radius, bool) or not isinstance(radius, (int, np.integer)) or radius < 1:
+        raise FogsimInputError(f"{name}={radius!r}: expected an integer >= 1")
+    limit = max(int(shape[0]), int(shape[1]), MIN_RADIUS_BOUND)
+    if radius > limit:
+        raise FogsimInputError(f"{name}={radius}: too large for the {shape[1]}x{shape[0]} image; "
+                               f"expected at most {limit} px (its larger side, or "
+                               f"{MIN_RADIUS_BOUND})")
+    return int(radius)
+
+
 def guided_filter(p: np.ndarray, guide: np.ndarray, *, radius: int = 20, eps: float = 1e-3,
                   border: str = "replicate", clip: bool = True) -> np.ndarray:
     """Colour guided filter of a grey map ``p`` guided by an RGB image.
@@ -692,8 +710,7 @@ def guided_filter(p: np.ndarray, guide: np.ndarray, *, radius: int = 20, eps: fl
     if g.shape != p.shape + (3,):
         raise FogsimInputError(f"guided_filter: guide must be (H, W, 3) = {p.shape + (3,)}, "
                                f"got {g.shape}")
-    if radius < 1:
-        raise FogsimInputError(f"radius={radius}: expected >= 1")
+    check_guided_radius(radius, p.shape)
     if not eps > 0:
         raise FogsimInputError(f"eps={eps}: expected > 0")
     is_u8 = g.dtype == np.uint8

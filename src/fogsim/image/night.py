@@ -964,7 +964,9 @@ def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist:
     from fogsim.image.compose import compose_fog
 
     if intrinsics is None:
-        raise FogsimInputError("night fog needs intrinsics= (the lights' rays and the glow)")
+        raise FogsimInputError("night fog needs the camera intrinsics (the lights' rays and the "
+                               "glow): give --camera J or --intrinsics fx,fy,cx,cy "
+                               "(API: intrinsics=)")
     beta = float(fog.sigma_t_per_m)
     info: dict = {"lights": len(lights)}
     if night.layer_optical_thickness > 0:

@@ -43,7 +43,7 @@ from fogsim.image.compose import (
 )
 from fogsim.image.dbf import dbf_labels_from_instance_ids, dual_bilateral_filter
 from fogsim.image.depth_fill import fill_invalid_nearest
-from fogsim.image.guided_filter import guided_filter
+from fogsim.image.guided_filter import check_guided_radius, guided_filter
 from fogsim.physics.fog import RGB_WAVELENGTHS_NM, Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
 from fogsim.physics.medium import FogMedium, angstrom_ratio, medium_from_dict
@@ -217,8 +217,9 @@ class ImageGeometry:
     def world_directions(self, shape: tuple[int, int]) -> np.ndarray:
         """Unit ray directions (H, W, 3) in the medium's world frame (x forward, y left, z up)."""
         if self.intrinsics is None:
-            raise FogsimInputError("a heterogeneous medium needs intrinsics= to know where each "
-                                   "pixel's ray goes")
+            raise FogsimInputError("a heterogeneous medium (--fog-field, --height-fog) needs the "
+                                   "camera intrinsics to know where each pixel's ray goes: give "
+                                   "--camera J or --intrinsics fx,fy,cx,cy (API: intrinsics=)")
         cam = ray_directions(shape, self.intrinsics)  # x right, y down, z forward
         if self.camera_to_world is not None:
             return cam @ self.camera_to_world[:3, :3].T
@@ -334,6 +335,16 @@ def refine_transmittance(t0: np.ndarray, guide: np.ndarray, method: str = "guide
         raise FogsimInputError(f"refine={method!r}: expected one of {', '.join(REFINEMENTS)}")
     if method != "dbf" and (labels is not None or instance_ids is not None):
         raise FogsimInputError(f"labels=/instance_ids= are only used by refine='dbf', not {method!r}")
+    t0 = np.asarray(t0)
+    if t0.ndim not in (2, 3):
+        raise FogsimInputError(f"transmittance: expected an (H, W) or (H, W, C) map, got shape {t0.shape}")
+    if t0.dtype.kind not in "fiu" or t0.dtype == np.bool_:
+        raise FogsimInputError(f"transmittance: expected float values in [0, 1], got {t0.dtype}")
+    if t0.size:
+        lo, hi = float(np.min(t0)), float(np.max(t0))
+        if not (0.0 <= lo and hi <= 1.0):  # NaN fails both
+            raise FogsimInputError(f"transmittance: values must lie in [0, 1] (min {lo:g}, "
+                                   f"max {hi:g}): a transmittance is a fraction of light")
     if method == "none":
         return t0
     if method == "dbf":
@@ -426,6 +437,8 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
     img = np.asarray(clear)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise FogsimInputError(f"image: expected an (H, W, 3) uint8 RGB image, got {img.dtype} {img.shape}")
+    if img.shape[0] < 1 or img.shape[1] < 1:
+        raise FogsimInputError(f"image: empty (shape {img.shape}); expected at least 1x1 pixels")
     # -- the geometry ---------------------------------------------------------------------------
     if isinstance(geometry, np.ndarray):  # fog_image(img, depth, ...): the old positional form
         if depth_m is not None:
@@ -589,6 +602,8 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
         dist = z_depth_to_distance(d, geo.intrinsics, cfg.distance_convention, name=geo.name)
     else:
         dist = d
+    if cfg.refine == "guided":  # before any work: a huge window only exhausts memory
+        check_guided_radius(cfg.guided_radius, img.shape, "guided_radius")
     t0 = _optical_transmittance(med, geo, dist, geo.name)
     t = refine_transmittance(t0, img, cfg.refine, radius=cfg.guided_radius, eps=cfg.guided_eps,
                              labels=labels, instance_ids=instance_ids)

@@ -220,6 +220,16 @@ def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray) -> Path:
     return Path(path)
 
 
+def check_depth_scale(scale_m: Any, name: str = "depth scale") -> float:
+    """A depth scale (metres per stored unit): a finite real number > 0, not a bool; one-line
+    error naming ``name`` otherwise."""
+    number = isinstance(scale_m, (int, float, np.number)) and not isinstance(scale_m, (bool, np.bool_))
+    if not (number and np.isfinite(scale_m) and scale_m > 0):
+        sep = " " if name.startswith("-") else "="
+        raise FogsimInputError(f"{name}{sep}{scale_m!r}: expected metres per unit, a finite number > 0")
+    return float(scale_m)
+
+
 def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
                key: str | None = None, invalid_value: float | None = None,
                max_pixels: int | None = None) -> DepthMap:
@@ -233,7 +243,7 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
         Metres per stored unit. Required for PNG; for arrays it multiplies the values (and states
         that values in [0, 1] are meant).
     key : str, optional
-        Array name in an ``.npz``.
+        Array name in an ``.npz`` (refused for any other format).
     invalid_value : float, optional
         Stored value meaning "no measurement" (default: 0 for PNG, none for float arrays; NaN is
         always invalid).
@@ -249,9 +259,11 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
     """
     p = _existing(path, "depth")
     suffix = p.suffix.lower()
-    number = isinstance(scale_m, (int, float, np.number)) and not isinstance(scale_m, (bool, np.bool_))
-    if scale_m is not None and not (number and np.isfinite(scale_m) and scale_m > 0):
-        raise FogsimInputError(f"depth scale={scale_m!r}: expected metres per unit > 0")
+    if scale_m is not None:
+        check_depth_scale(scale_m)
+    if key is not None and suffix != ".npz":  # a key that is silently ignored hides a mistake
+        raise FogsimInputError(f"{p}: key={key!r}: only an .npz holds named arrays "
+                               "(drop --depth-key for this file)")
     if suffix in (".npy", ".npz"):
         raw, name = read_array(p, "depth", key=key, keys=_NPZ_KEYS, max_pixels=max_pixels)
         if raw.ndim == 3:
@@ -297,12 +309,24 @@ def read_kitti_depth_png(path: str | os.PathLike[str], *, max_pixels: int | None
     return read_depth(path, scale_m=1.0 / 256.0, invalid_value=0.0, max_pixels=max_pixels)
 
 
+#: The fields of each camera JSON layout :func:`read_camera_json` checks for unknown keys.
+_FOGSIM_CAMERA_KEYS = ("fx", "fy", "cx", "cy", "pixel_origin", "baseline_m", "width", "height")
+_CITYSCAPES_INTRINSIC_KEYS = ("fx", "fy", "u0", "v0")
+_CITYSCAPES_EXTRINSIC_KEYS = ("baseline", "x", "y", "z", "yaw", "pitch", "roll")
+
+
 def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
     """Intrinsics from a camera JSON: Cityscapes, Synscapes or fogsim's own format.
 
     * Cityscapes: ``{"extrinsic": {"baseline": B}, "intrinsic": {"fx", "fy", "u0", "v0"}}``;
     * Synscapes: ``{"camera": {"intrinsic": {"fx", "fy", "u0", "v0", "resx", "resy"}}}``;
     * fogsim: ``{"fx", "fy", "cx", "cy", "pixel_origin"?, "baseline_m"?, "width"?, "height"?}``.
+
+    A field the layout does not define is refused (a typo such as ``baseline`` for
+    ``baseline_m`` would otherwise be dropped without a word), in fogsim's layout and in the
+    Cityscapes ``intrinsic`` (fx, fy, u0, v0) and ``extrinsic`` (baseline, x, y, z, yaw, pitch,
+    roll) objects; Synscapes metadata files are not checked (they hold much else). Focal lengths
+    must lie in :data:`fogsim.camera.intrinsics.FOCAL_RANGE_PX`.
 
     Cityscapes and Synscapes principal points are taken as 1-based (``pixel_origin=1``), the
     convention under which their reference code uses them.
@@ -312,6 +336,20 @@ def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
         obj = json.loads(p.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise FogsimInputError(f"{p}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise FogsimInputError(f"{p}: not a camera JSON (nested too deeply to read)") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise FogsimInputError(f"{p}: not valid camera JSON ({' '.join(str(exc).split())[:200]})") from None
+
+    def known(d: Any, allowed: tuple[str, ...], where: str) -> None:
+        """Refuse keys the layout does not define (a typo would be dropped without a word)."""
+        if isinstance(d, dict):
+            extra = sorted(str(k) for k in d if k not in allowed)
+            if extra:
+                raise FogsimInputError(f"{p}: camera JSON has unknown field(s) "
+                                       f"{', '.join(where + k for k in extra)}; known here: "
+                                       f"{', '.join(where + k for k in allowed)}")
+
     def num(d: Any, key: str, where: str, default: Any = None) -> Any:
         """A real number field (not a bool, a string or a list); ``default`` when absent."""
         if not isinstance(d, dict):
@@ -323,13 +361,21 @@ def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
         v = d[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise FogsimInputError(f"{p}: camera JSON has a bad value: {where}{key}={v!r}, expected a number")
-        return float(v)
+        try:
+            return float(v)
+        except OverflowError:  # an integer beyond float range
+            raise FogsimInputError(f"{p}: camera JSON has a bad value: {where}{key} is a "
+                                   f"{len(str(abs(v)))}-digit integer, too large for a number "
+                                   "of pixels or metres") from None
 
     def whole(d: dict, key: str, where: str, allowed: tuple | None = None) -> int | None:
         """An optional whole-number field (a size or the pixel origin)."""
         v = d.get(key)
         if v is None:
             return None
+        if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 2 ** 31:
+            raise FogsimInputError(f"{p}: camera JSON has a bad value: {where}{key} is too large "
+                                   "(expected a whole number of pixels)")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer() \
                 or (allowed is not None and int(v) not in allowed) or (allowed is None and v < 1):
             want = f"one of {', '.join(map(str, allowed))}" if allowed else "a whole number of pixels >= 1"
@@ -340,6 +386,7 @@ def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
         if isinstance(obj, dict) and isinstance(obj.get("camera"), dict) and "intrinsic" in obj["camera"]:
             k = obj["camera"]["intrinsic"]
             w = "camera.intrinsic."
+            # Synscapes metadata carry many other fields (scene, instance, ...): none is refused
             return Intrinsics(fx=num(k, "fx", w), fy=num(k, "fy", w), cx=num(k, "u0", w),
                               cy=num(k, "v0", w), pixel_origin=1,
                               width=whole(k, "resx", w), height=whole(k, "resy", w))
@@ -349,11 +396,16 @@ def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
             if ext is not None and not isinstance(ext, dict):
                 raise FogsimInputError(f"{p}: extrinsic={ext!r}: expected a JSON object "
                                        "(with the stereo baseline)")
+            # Cityscapes camera files hold exactly these (other top-level keys, such as the
+            # "fogsim" block of rendered frames, are left alone)
+            known(k, _CITYSCAPES_INTRINSIC_KEYS, "intrinsic.")
+            known(ext, _CITYSCAPES_EXTRINSIC_KEYS, "extrinsic.")
             base = None if ext is None or ext.get("baseline") is None else num(ext, "baseline", "extrinsic.")
             fx = num(k, "fx", "intrinsic.")
             return Intrinsics(fx=fx, fy=num(k, "fy", "intrinsic.", fx), cx=num(k, "u0", "intrinsic."),
                               cy=num(k, "v0", "intrinsic."), pixel_origin=1, baseline_m=base)
         if isinstance(obj, dict) and "fx" in obj:
+            known(obj, _FOGSIM_CAMERA_KEYS, "")
             fx = num(obj, "fx", "")
             base = None if obj.get("baseline_m") is None else num(obj, "baseline_m", "")
             return Intrinsics(fx=fx, fy=num(obj, "fy", "", fx), cx=num(obj, "cx", ""), cy=num(obj, "cy", ""),
@@ -363,8 +415,9 @@ def read_camera_json(path: str | os.PathLike[str]) -> Intrinsics:
     except FogsimInputError as exc:
         msg = str(exc)
         raise FogsimInputError(msg if msg.startswith(str(p)) else f"{p}: {msg}") from None
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise FogsimInputError(f"{p}: camera JSON lacks a field or has a bad value ({exc})") from None
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        raise FogsimInputError(f"{p}: camera JSON lacks a field or has a bad value "
+                               f"({' '.join(str(exc).split())[:200]})") from None
     raise FogsimInputError(f"{p}: unknown camera JSON layout; expected Cityscapes "
                            "(intrinsic.fx/u0/v0), Synscapes (camera.intrinsic) or {fx, fy, cx, cy}")
 

@@ -131,15 +131,15 @@ def check_image_pixels(path: str | os.PathLike[str], what: str, size: tuple[int,
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def _check_png_structure(p: Path, data: np.ndarray, what: str) -> None:
+def _check_png_structure(p: Path, data: np.ndarray, what: str) -> bool:
     """Walk the chunks of a PNG held in memory (no decompression): IHDR first, every chunk
-    complete with a matching CRC, up to IEND. Catches truncated and corrupt files with a precise
+    complete with a matching CRC, up to IEND; True when it has an ``eXIf`` chunk. Catches truncated and corrupt files with a precise
     message before libpng sees them (and prints its own lines on stderr)."""
     import zlib
 
     buf = memoryview(data)
     n = len(buf)
-    pos, first = 8, True
+    pos, first, saw_exif = 8, True, False
     while True:
         if pos + 12 > n:
             raise FogsimInputError(f"{p}: cannot decode {what}: truncated PNG (ends after {n} bytes, "
@@ -159,7 +159,8 @@ def _check_png_structure(p: Path, data: np.ndarray, what: str) -> None:
             raise FogsimInputError(f"{p}: cannot decode {what}: corrupt PNG (CRC error in chunk "
                                    f"{label} at byte {pos})")
         if kind == b"IEND":
-            return
+            return saw_exif
+        saw_exif = saw_exif or kind == b"eXIf"
         pos = end
 
 
@@ -189,8 +190,10 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
 
     The header is checked against the pixel limit (see the module docstring; ``max_pixels=``
     overrides it, 0 = no limit) before the image is decoded; a PNG's chunk structure and CRCs are
-    checked too (a truncated or corrupt PNG is refused with a precise message). An alpha channel
-    is dropped.
+    checked too (a truncated or corrupt PNG is refused with a precise message). The EXIF
+    orientation tag is applied, so the array is the image as viewers display it (OpenCV's
+    ``IMREAD_UNCHANGED`` ignores it). An alpha channel is dropped, with one
+    :class:`AlphaChannelWarning` naming the file.
     """
     p = _existing(path, what)
     max_image_pixels(max_pixels)  # a bad limit is refused before any read
@@ -203,19 +206,72 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
     size = image_header_size(p)
     if size is not None:
         check_image_pixels(p, what, size, max_pixels)
-    if data[:8].tobytes() == _PNG_SIGNATURE:
-        _check_png_structure(p, data, what)
+    png = data[:8].tobytes() == _PNG_SIGNATURE
+    exif_chunk = _check_png_structure(p, data, what) if png else False
     img = _imdecode_quiet(data)
     if img is None:
         raise FogsimInputError(f"{p}: cannot decode {what} (corrupt or unsupported format)")
     if size is None:  # the header could not be read: check what was decoded
         check_image_pixels(p, what, (img.shape[1], img.shape[0]), max_pixels)
+    if size is not None and (not png or exif_chunk):  # a PNG without an eXIf chunk has no tag
+        img = apply_exif_orientation(img, exif_orientation(p))
     if img.ndim == 3:
+        if img.shape[2] in (2, 4):
+            warnings.warn(f"{p}: its alpha channel is ignored (fog is applied to the colour; "
+                          "composite it yourself)", AlphaChannelWarning, stacklevel=2)
         if img.shape[2] in (1, 2):  # grey (+ alpha)
             img = img[..., 0]
         else:
             img = img[..., :3][..., ::-1]
     return np.ascontiguousarray(img)
+
+
+class AlphaChannelWarning(UserWarning):
+    """An image's alpha channel was dropped on reading (once per file)."""
+
+
+#: EXIF orientation tag (0x0112) -> how to turn the stored pixels into the displayed ones.
+_EXIF_ORIENTATION_TAG = 0x0112
+
+
+def exif_orientation(path: str | os.PathLike[str]) -> int:
+    """The EXIF orientation (1-8) of an image file, read from its header through Pillow; 1
+    (as stored) when the file has none, Pillow cannot read it, or the value is not 1-8 (viewers
+    ignore such values too)."""
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with scikit-image
+        return 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            with Image.open(path) as im:
+                v = im.getexif().get(_EXIF_ORIENTATION_TAG, 1)
+        except Exception:  # noqa: BLE001 - an unreadable or corrupt EXIF block: no orientation
+            return 1
+    if isinstance(v, (tuple, list)) and len(v) == 1:
+        v = v[0]
+    return int(v) if isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 8 else 1
+
+
+def apply_exif_orientation(img: np.ndarray, orientation: int) -> np.ndarray:
+    """Turn an (H, W[, C]) array stored with EXIF ``orientation`` into the orientation viewers
+    display (as Pillow's ``ImageOps.exif_transpose``); 1 returns it unchanged."""
+    if orientation == 2:
+        return img[:, ::-1]
+    if orientation == 3:
+        return img[::-1, ::-1]
+    if orientation == 4:
+        return img[::-1]
+    if orientation == 5:
+        return np.swapaxes(img, 0, 1)
+    if orientation == 6:
+        return np.rot90(img, k=-1)
+    if orientation == 7:
+        return np.swapaxes(img, 0, 1)[::-1, ::-1]
+    if orientation == 8:
+        return np.rot90(img, k=1)
+    return img
 
 
 def read_rgb(path: str | os.PathLike[str], what: str = "image", *,
@@ -241,8 +297,14 @@ def has_image_writer(path: str | os.PathLike[str]) -> bool:
         return False
 
 
+#: Suffixes whose OpenCV encoder stores 16 bits per channel; every other encoder (JPEG, WebP,
+#: BMP, ...) would silently cut a uint16 image to 8 bits, so :func:`write_image` refuses it.
+UINT16_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".ppm", ".pnm")
+
+
 def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
-    """Write an (H, W) or (H, W, 3) uint8/uint16 image atomically (format from the suffix)."""
+    """Write an (H, W) or (H, W, 3) uint8/uint16 image atomically (format from the suffix; a
+    uint16 image only to a format that keeps 16 bits: :data:`UINT16_SUFFIXES`)."""
     cv2 = _cv2()
     a = np.asarray(image)
     if a.dtype not in (np.uint8, np.uint16):
@@ -250,6 +312,9 @@ def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
     if a.ndim == 3:
         a = a[..., ::-1]
     ext = Path(path).suffix or ".png"
+    if a.dtype == np.uint16 and ext.lower() not in UINT16_SUFFIXES:
+        raise FogsimInputError(f"{path}: a 16-bit image cannot be stored as {ext!r} (its encoder "
+                               "keeps only 8 bits); use .png or .tif")
     try:
         ok, buf = cv2.imencode(ext, np.ascontiguousarray(a))
     except cv2.error:  # no encoder for this suffix, or one that refuses this dtype
@@ -308,4 +373,8 @@ def read_linear_rgb(path: str | os.PathLike[str], what: str = "linear image") ->
         raise FogsimInputError(f"{p}: expected an (H, W, 3) float image, got {a.dtype} {a.shape}")
     if not np.all(np.isfinite(a)) or float(a.min()) < 0:
         raise FogsimInputError(f"{p}: expected finite radiance >= 0 (NaN, inf or negative values)")
+    top = float(np.finfo(np.float32).max)
+    if a.dtype.itemsize > 4 and float(a.max()) > top:
+        raise FogsimInputError(f"{p}: radiance values up to {float(a.max()):.3g} exceed float32 (at "
+                               f"most {top:.3g}); rescale them")
     return np.ascontiguousarray(a, dtype=np.float32)

@@ -93,7 +93,8 @@ class Fog:
 
     def __post_init__(self) -> None:
         s = self.sigma_t_per_m
-        if not isinstance(s, (int, float, np.floating, np.integer)) or not math.isfinite(s) or s < 0:
+        if isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, float, np.floating, np.integer)) \
+                or not math.isfinite(s) or s < 0:
             raise FogsimInputError(f"sigma_t_per_m={s!r}: expected a finite extinction >= 0 in 1/m")
         object.__setattr__(self, "sigma_t_per_m", float(s))
         if not 0.0 <= self.albedo <= 1.0:
@@ -119,14 +120,17 @@ class Fog:
         The contrast is remembered: ``Fog.from_mor(150, contrast=0.02).stated_visibility_m`` is
         150 m, while :attr:`mor_m` is the 5 % MOR of the same fog (114.9 m).
         """
+        if isinstance(mor_m, (bool, np.bool_)):  # True would read as 1 m
+            raise FogsimInputError(f"mor_m={mor_m!r}: expected a visibility > 0 in metres")
         sigma = float(mor_to_extinction(mor_m, contrast))
         return cls(sigma_t_per_m=sigma, contrast=contrast, stated_as=("visibility", float(mor_m)), **kwargs)
 
     @classmethod
     def from_beta(cls, beta_per_m: float, **kwargs: float) -> Fog:
         """Fog with extinction ``beta_per_m`` (the image papers' beta), which must be > 0."""
-        if not (isinstance(beta_per_m, (int, float, np.floating)) and math.isfinite(beta_per_m)
-                and beta_per_m > 0):
+        if isinstance(beta_per_m, (bool, np.bool_)) or not (
+                isinstance(beta_per_m, (int, float, np.floating, np.integer))
+                and math.isfinite(beta_per_m) and beta_per_m > 0):
             raise FogsimInputError(f"beta={beta_per_m!r}: expected an extinction coefficient > 0 "
                                    "in 1/m (Foggy Cityscapes uses 0.005, 0.01, 0.02)")
         return cls(sigma_t_per_m=float(beta_per_m), **kwargs)
