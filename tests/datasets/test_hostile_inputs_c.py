@@ -121,8 +121,11 @@ def test_one_folder_for_images_and_depth_skips_the_depth_images(tmp_path, capsys
 def test_bad_depth_scale_refused_before_any_frame(tmp_path, capsys, scale):
     imgs, deps = _pairs(tmp_path)
     out = tmp_path / "o"
-    rc = fogsim_main(["folders", str(imgs), str(deps), "-o", str(out), "--mor", "50",
-                      f"--depth-scale={scale}", "--depth-kind", "distance", "--no-progress"])
+    try:  # refused at parse time (argparse's usage error, exit 2)
+        rc = fogsim_main(["folders", str(imgs), str(deps), "-o", str(out), "--mor", "50",
+                          f"--depth-scale={scale}", "--depth-kind", "distance", "--no-progress"])
+    except SystemExit as exc:
+        rc = exc.code
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--depth-scale" in err[0], err
     assert not out.exists()

@@ -7,7 +7,7 @@ import json
 import sys
 
 from fogsim.cli.common import (add_engine_arguments, add_fog_arguments, add_mode_argument,
-                               deprecated_alias, fogs_from_args, media_from_args, nonnegative_int,
+                               deprecated_alias, fogs_from_args, media_from_args, nonnegative_int, positive_float,
                                warn_deprecations)
 
 
@@ -58,7 +58,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
     add_fog_arguments(q)
     q.add_argument("--camera", help="camera JSON shared by all frames (needed for z-depth)")
-    q.add_argument("--depth-scale", type=float, help="metres per stored unit (PNG depth)")
+    q.add_argument("--depth-scale", type=positive_float("--depth-scale"), metavar="S",
+                   help="metres per stored unit (PNG depth), a finite number > 0")
     q.add_argument("--depth-kind", choices=("z", "distance"), default="z")
     q.add_argument("--depth-suffix", default="", help="suffix of depth names, e.g. _depth")
     add_mode_argument(q)
