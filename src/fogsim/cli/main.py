@@ -12,7 +12,9 @@ Exit codes (docs/reliability.md):
 
 A single-call command (image, compose, lidar, ...) runs inside
 :func:`fogsim.io.atomic.all_or_nothing`: all its outputs appear at the end, or none does. Dataset
-commands (cityscapes, folders, render) get the same guarantee per frame.
+commands (cityscapes, folders, render) get the same guarantee per frame (``per_frame_outputs``).
+A long-running server (view, ``long_running``) runs outside any transaction: what it writes while
+serving must appear at once, not when it stops.
 """
 
 from __future__ import annotations
@@ -124,8 +126,8 @@ def _run(args: argparse.Namespace) -> int:
 
     warn_deprecations(args)  # one line per old spelling, whatever the command
     args.deprecations = []
-    if getattr(args, "per_frame_outputs", False):  # dataset runs: all-or-nothing per frame
-        rc = int(args.func(args) or 0)
+    if getattr(args, "per_frame_outputs", False) or getattr(args, "long_running", False):
+        rc = int(args.func(args) or 0)  # dataset runs: all-or-nothing per frame; a server: none
     else:
         from fogsim.io.atomic import all_or_nothing
 

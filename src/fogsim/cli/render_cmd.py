@@ -38,6 +38,22 @@ def _max_depth(text: str) -> int:
     return v
 
 
+def _camera_names() -> list[str]:
+    """The camera presets (:data:`fogsim.camera.camera_model.CAMERA_PRESETS`): ``--camera``'s
+    choices, offered by ``fogsim completion``."""
+    try:
+        from fogsim.camera.camera_model import CAMERA_PRESETS, camera_preset
+
+        camera_preset("ideal")  # fills the presets
+        return sorted(CAMERA_PRESETS)
+    except Exception:  # noqa: BLE001 - the presets must never break --help (as fogsim capture)
+        return ["ideal"]
+
+
+def _camera_name(text: str) -> str:
+    return text.strip().lower()  # as camera_preset: any case
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="path-trace a paired clear/foggy dataset with Mitsuba 3",
                        description="Path-trace procedural street scenes with Mitsuba 3 (volumetric "
@@ -73,7 +89,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="also write Intel Open Image Denoise outputs beside the raw ones "
                    "(leftImg8bit*_denoised/; biased, for viewing and training inputs; needs "
                    "pip install 'fogsim[denoise]')")
-    p.add_argument("--camera", metavar="P",
+    p.add_argument("--camera", metavar="P", type=_camera_name, choices=_camera_names(),
                    help="also capture every view with a camera model (ideal, automotive, "
                    "cityscapes, phone; docs/camera.md): optics, sensor noise and ISP, one auto "
                    "exposure per frame; writes leftImg8bit[_foggy]_camera_<P>/ PNGs and raw "
@@ -99,7 +115,8 @@ def run_render_cmd(args: argparse.Namespace) -> int:
     if args.height_fog is None and args.fog == "height":  # the renderer's default ground fog
         from fogsim.physics.heterogeneous import ExponentialHeightFog
 
-        media = [ExponentialHeightFog(f, 40.0, top_m=args.fog_top or float("inf")) for f in media]
+        media = [ExponentialHeightFog(f, 40.0, top_m=args.fog_top or float("inf"))
+                 if isinstance(f, Fog) else f for f in media]  # a --fog-field: refused below
     s = run_render_dataset(args.out, scenes=args.scenes, media=media, lightings=args.lighting,
                            spp=args.spp, width=w, height=h, seed=args.seed, fog=args.fog,
                            max_depth=args.max_depth, exposure=args.exposure, variant=args.variant,

@@ -30,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=nonnegative_int("--port"), default=8765,
                    help="TCP port (default 8765; 0: a free port)")
     p.add_argument("--open", action="store_true", help="open the page in a web browser")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, long_running=True)  # no all-or-nothing transaction (cli/main.py)
 
 
 def run(args: argparse.Namespace) -> int:

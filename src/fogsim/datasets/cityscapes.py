@@ -87,7 +87,14 @@ def discover_frames(root: str | Path, splits: tuple[str, ...] = ("train", "val",
         lp = Path(list_file)
         if not lp.is_file():
             raise FogsimInputError(f"{lp}: list file not found")
-        for n, line in enumerate(lp.read_text().splitlines(), 1):
+        data = lp.read_bytes()
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            n = data[:exc.start].count(b"\n") + 1
+            raise FogsimInputError(f"--list {lp}:{n}: not UTF-8 text (byte {data[exc.start]:#04x}); "
+                                   "expected lines leftImg8bit/<split>/<city>/<id>_leftImg8bit.png") from None
+        for n, line in enumerate(text.splitlines(), 1):
             line = line.strip()
             if not line:
                 continue

@@ -33,8 +33,39 @@ def safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
 
     The frame runs inside :func:`fogsim.io.atomic.all_or_nothing`: its outputs appear together
     when it succeeds and none of them when it fails; an output resolving to one of the task's
-    ``input_files`` is refused.
+    ``input_files`` is refused. The warnings it raises are not shown where it runs (a worker
+    process, a Ray node) but recorded, ``raised_warnings``, and shown by :func:`run_tasks` in the
+    coordinator, naming the frame, whatever the engine and the number of workers.
     """
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:  # the filters in force still apply
+        rec = _safe_call(fn, task)
+    raised: list[dict] = []
+    for w in caught:
+        item = {"category": f"{w.category.__module__}.{w.category.__qualname__}",
+                "message": " ".join(str(w.message).split())}
+        if item not in raised:
+            raised.append(item)
+    if raised:
+        rec["raised_warnings"] = raised
+    return rec
+
+
+def show_raised_warnings(rec: dict) -> None:
+    """Re-raise, here, the warnings a frame raised where it ran (:func:`safe_call`), each as
+    ``<frame>: <message>`` with its category (UserWarning where that is not imported here)."""
+    import sys
+    import warnings
+
+    for item in rec.get("raised_warnings") or ():
+        module, _, name = str(item.get("category", "")).rpartition(".")
+        found = getattr(sys.modules.get(module), name, None)  # only classes already imported here
+        category = found if isinstance(found, type) and issubclass(found, Warning) else UserWarning
+        warnings.warn(f"{rec.get('frame')}: {item.get('message')}", category, stacklevel=2)
+
+
+def _safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
     from fogsim.io.atomic import all_or_nothing
 
     t0 = time.perf_counter()
@@ -195,6 +226,7 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
     out = []
     try:
         for rec in it:
+            show_raised_warnings(rec)
             out.append(rec)
             if on_result is not None:
                 on_result(rec)

@@ -316,6 +316,10 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
             raise FogsimInputError(f"media: {type(m).__name__}: expected fogsim.Fog, "
                                    "ExponentialHeightFog or a field built from a spec "
                                    "(fogsim.physics.field_spec.field_from_spec; the workers rebuild it)")
+        elif not isinstance(m, Fog) and fog != "homogeneous":  # the manifest would say `fog`
+            raise FogsimInputError(f"--fog {fog} with --fog-field (fog={fog!r} with a fog field): "
+                                   "the field is rendered with its own 3-D shape, not as "
+                                   f"{fog} fog; give one of them")
     lightings = list(lightings)
     bad = [x for x in lightings if x not in LIGHTINGS]
     if bad or not lightings:

@@ -55,17 +55,27 @@ def resolve_under(root: Path, rel: str, what: str = "path", *, must_exist: bool 
     """
     if not isinstance(rel, str) or rel == "":
         raise PathMissing(f"{what}: expected a path relative to the served folder")
+    shown = _shown(rel)
     if "\x00" in rel or "\\" in rel or rel.startswith("/") or os.path.isabs(rel) or ":" in rel[:3]:
-        raise PathRefused(f"{what} {rel!r}: only paths relative to the served folder are served")
-    p = Path(os.path.realpath(root / rel))
-    if p != root and root not in p.parents:
-        raise PathRefused(f"{what} {rel!r}: outside the served folder")
-    if must_exist:
-        ok = {"file": p.is_file, "dir": p.is_dir, "any": p.exists}[kind]()
-        if not ok:
-            raise PathMissing(f"{what} {rel!r}: no such {'folder' if kind == 'dir' else 'file'} "
-                              "in the served folder")
+        raise PathRefused(f"{what} {shown}: only paths relative to the served folder are served")
+    try:
+        p = Path(os.path.realpath(root / rel))
+        inside = p == root or root in p.parents
+        ok = inside and (not must_exist or {"file": p.is_file, "dir": p.is_dir, "any": p.exists}[kind]())
+    except (OSError, ValueError) as exc:  # a name too long, a symbolic link loop, ...: no file
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else type(exc).__name__
+        raise PathMissing(f"{what} {shown}: no such file in the served folder ({reason})") from None
+    if not inside:
+        raise PathRefused(f"{what} {shown}: outside the served folder")
+    if not ok:
+        raise PathMissing(f"{what} {shown}: no such {'folder' if kind == 'dir' else 'file'} "
+                          "in the served folder")
     return p
+
+
+def _shown(rel: str, limit: int = 200) -> str:
+    """``rel`` quoted for an error message, cut to ``limit`` characters (a request may be huge)."""
+    return repr(rel) if len(rel) <= limit else f"{rel[:limit]!r}... ({len(rel)} characters)"
 
 
 def relative_to_root(root: Path, path: Path) -> str:

@@ -3,6 +3,7 @@ foreground (``fogsim view``) or in a thread (tests, benchmarks, screenshots)."""
 
 from __future__ import annotations
 
+import contextvars
 import socket
 import threading
 import time
@@ -80,7 +81,9 @@ def serve(root: str | Path | None, *, host: str = "127.0.0.1", port: int = 8765,
         webbrowser.open(url)
     server = _server(app)
     try:
-        server.run(sockets=[sock])
+        # a fresh context: the server's writes (the embedded frame's files) never join a caller's
+        # all-or-nothing transaction, which would hold them until the server stops
+        contextvars.Context().run(server.run, sockets=[sock])
     finally:
         sock.close()
 
@@ -98,7 +101,8 @@ class ServerThread:
         self.url = url_of(self.sock)
         self.server = _server(self.app)
         self.server.config.install_signal_handlers = False  # not the main thread
-        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]},
+        self.thread = threading.Thread(target=contextvars.Context().run,  # as serve()
+                                       args=(self.server.run,), kwargs={"sockets": [self.sock]},
                                        daemon=True, name="fogsim-view")
 
     def start(self, timeout_s: float = 30.0) -> str:
