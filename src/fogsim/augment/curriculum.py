@@ -24,6 +24,8 @@ import multiprocessing
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from fogsim.augment.samplers import FixedBeta, FogDensitySampler, as_density_sampler
 from fogsim.errors import FogsimInputError
 
@@ -90,6 +92,8 @@ class Curriculum(FogDensitySampler):
 
     def set_stage(self, stage: int) -> None:
         """Switch to stage ``stage`` (0-based)."""
+        if isinstance(stage, (bool, np.bool_)) or not isinstance(stage, (int, np.integer)):
+            raise FogsimInputError(f"stage={stage!r}: expected an int stage index 0..{len(self.stages) - 1}")
         s = int(stage)
         if not 0 <= s < len(self.stages):
             raise FogsimInputError(f"stage={stage!r}: expected 0..{len(self.stages) - 1}")

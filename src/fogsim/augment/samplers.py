@@ -74,11 +74,24 @@ def _contrast(contrast: Any) -> float:
 def _check_rng(rng: Any) -> np.random.Generator:
     if rng is None:
         return np.random.default_rng()
-    if isinstance(rng, (int, np.integer)):
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, (bool, np.bool_)):
+        if rng < 0:
+            raise FogsimInputError(f"rng={rng!r}: expected a seed >= 0, a numpy.random.Generator or None")
         return np.random.default_rng(int(rng))
     if not isinstance(rng, np.random.Generator):
         raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int seed or None")
     return rng
+
+
+def _check_size(size: Any) -> Any:
+    """``size`` of :meth:`FogDensitySampler.sample_beta`: None, an int >= 0 or a tuple of them."""
+    if size is None:
+        return None
+    dims = size if isinstance(size, tuple) else (size,)
+    if not all(isinstance(n, (int, np.integer)) and not isinstance(n, (bool, np.bool_)) and n >= 0
+               for n in dims):
+        raise FogsimInputError(f"size={size!r}: expected None, an int >= 0 or a tuple of them")
+    return tuple(int(n) for n in dims) if isinstance(size, tuple) else int(size)
 
 
 def _with_contrast(s: Any, cfg: dict) -> dict:
@@ -111,6 +124,7 @@ class FogDensitySampler:
         Returns a float when ``size`` is None, else a float64 array of that shape.
         """
         g = _check_rng(rng)
+        size = _check_size(size)
         u = g.random(size if size is not None else 1)
         beta = np.asarray(self.quantile_beta(u), dtype=np.float64)
         return float(beta.reshape(-1)[0]) if size is None else beta

@@ -17,8 +17,9 @@ depth as a mask target so that spatial transforms before it move the depth with 
 
 Only the drawn fog (a small dict) is in the parameters; the depth travels with the data, so
 ``A.ReplayCompose.replay(out["replay"], image=..., depth=...)`` applies the same fog to another
-sample with *its* depth, and ``images=`` batches take one depth per image (``(N, H, W)``) or one
-shared ``(H, W)`` map. ``A.to_dict`` / ``A.from_dict`` / ``A.save`` / ``A.load`` keep every
+sample with *its* depth, and ``images=`` batches take one depth per image (``(N, H, W)``,
+registered as ``"masks"``: albumentations checks a ``"mask"`` as one ``(H, W)`` map) or one shared
+map (``(H, W)`` as a ``"mask"``, ``(1, H, W)`` as ``"masks"``). ``A.to_dict`` / ``A.from_dict`` / ``A.save`` / ``A.load`` keep every
 setting (the sampler as its plain dict, the intrinsics, ``depth_type``, ...).
 
 Images: uint8 sRGB, or float32/float64 in [0, 1] **sRGB-encoded** (albumentations' float
@@ -45,6 +46,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
                                 "pip install albumentations (or pip install 'fogsim[albumentations]')"
                                 ) from exc
 
+from fogsim.augment._checks import check_finite, check_float_image_stats, check_probability
 from fogsim.augment.samplers import density_sampler
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.image.pipeline import fog_image
@@ -124,18 +126,21 @@ class PhysicalFog(A.ImageOnlyTransform):
     """
 
     class InitSchema(BaseTransformInitSchema):
+        # every field is passed through as given: __init__ validates fogsim's parameters itself
+        # (one-line FogsimInputError naming the parameter, not a multi-line pydantic report)
+        p: Any = 0.5
         beta: Any = None
-        mor_range: tuple[float, float] | None = None
-        beta_range: tuple[float, float] | None = None
-        depth_key: str = "depth"
-        depth_type: str = "z"
+        mor_range: Any = None
+        beta_range: Any = None
+        depth_key: Any = "depth"
+        depth_type: Any = "z"
         intrinsics: Any = None
-        mode: str = "physical"
-        refine: str | None = None
+        mode: Any = "physical"
+        refine: Any = None
         airlight: Any = "reference"
-        angstrom_exponent: float = 0.0
-        invalid: str = "nearest"
-        zero_is_invalid: bool = True
+        angstrom_exponent: Any = 0.0
+        invalid: Any = "nearest"
+        zero_is_invalid: Any = True
         depth_source: Any = None
 
     def __init__(self, beta: Any = None, mor_range: tuple[float, float] | None = None,
@@ -144,7 +149,13 @@ class PhysicalFog(A.ImageOnlyTransform):
                  refine: str | None = None, airlight: Any = "reference",
                  angstrom_exponent: float = 0.0, invalid: str = "nearest",
                  zero_is_invalid: bool = True, depth_source: Any = None, p: float = 0.5) -> None:
-        super().__init__(p=p)
+        super().__init__(p=check_probability(p))
+        self.sampler = density_sampler(beta, mor_range=mor_range, beta_range=beta_range)
+        if not isinstance(depth_key, str) or not depth_key:
+            raise FogsimInputError(f"depth_key={depth_key!r}: expected the data key (a str) of the depth")
+        if not isinstance(zero_is_invalid, (bool, np.bool_)):
+            raise FogsimInputError(f"zero_is_invalid={zero_is_invalid!r}: expected True or False")
+        angstrom_exponent = check_finite(angstrom_exponent, "angstrom_exponent")
         if depth_type not in ("z", "distance"):
             raise FogsimInputError(f"depth_type={depth_type!r}: expected 'z' or 'distance'")
         if invalid not in ("nearest", "error"):
@@ -156,7 +167,6 @@ class PhysicalFog(A.ImageOnlyTransform):
         if depth_type == "z" and intrinsics is None:
             raise FogsimInputError("intrinsics: depth_type='z' needs camera intrinsics; pass "
                                    "intrinsics= or depth_type='distance'")
-        self.sampler = density_sampler(beta, mor_range=mor_range, beta_range=beta_range)
         self.beta = beta
         self.mor_range = None if mor_range is None else tuple(float(v) for v in mor_range)
         self.beta_range = None if beta_range is None else tuple(float(v) for v in beta_range)
@@ -166,7 +176,7 @@ class PhysicalFog(A.ImageOnlyTransform):
         self.mode = mode
         self.refine = refine
         self.airlight = airlight
-        self.angstrom_exponent = float(angstrom_exponent)
+        self.angstrom_exponent = angstrom_exponent
         self.invalid = invalid
         self.zero_is_invalid = bool(zero_is_invalid)
         from fogsim.integrations.depth_source import as_depth_source
@@ -202,6 +212,14 @@ class PhysicalFog(A.ImageOnlyTransform):
         fog = self.sampler.sample_fog(self.random_generator, angstrom_exponent=self.angstrom_exponent)
         return {"fog": fog.stated(), "beta_per_m": fog.sigma_t_per_m, "mor_m": fog.mor_m}
 
+    def add_targets(self, additional_targets: dict[str, str]) -> None:
+        # A.Compose hands every transform its additional targets: remember how the depth is
+        # registered ("mask" for one image, "masks" for an images= batch), to refuse a batch of
+        # depth maps registered as one mask (spatial transforms would move it along the wrong axes)
+        self._depth_target = dict(additional_targets or {}).get(self.depth_key, getattr(
+            self, "_depth_target", None))
+        super().add_targets(additional_targets)
+
     def apply_with_params(self, params: dict[str, Any], *args: Any, **kwargs: Any) -> dict[str, Any]:
         # the depth comes with the data of this call (also in ReplayCompose.replay), never from
         # the instance; it is handed to apply() without entering the saved parameters
@@ -215,15 +233,34 @@ class PhysicalFog(A.ImageOnlyTransform):
             raise FogsimInputError(f"{self.depth_key}: missing; call the pipeline with "
                                    f"{self.depth_key}=<(H, W) depth in metres> and register it with "
                                    f"additional_targets={{'{self.depth_key}': 'mask'}}")
+        if kwargs.get("images") is not None and getattr(self, "_depth_target", None) == "mask" and \
+                np.ndim(depth) == 3 and np.shape(depth)[2] != 1:
+            raise FogsimInputError(f"{self.depth_key}: {np.shape(depth)} depth maps for an images= "
+                                   f"batch are registered as one 'mask'; register them with "
+                                   f"additional_targets={{'{self.depth_key}': 'masks'}} so that "
+                                   "spatial transforms move each with its image")
         return super().apply_with_params({**params, "_depth": depth}, *args, **kwargs)
 
-    def _depth_of(self, depth: Any, shape: tuple[int, ...], index: int | None = None) -> np.ndarray:
+    def _depth_of(self, depth: Any, shape: tuple[int, ...], index: int | None = None,
+                  count: int | None = None) -> np.ndarray:
         d = np.asarray(depth)
-        if index is not None and d.ndim >= 3 and d.shape[1:3] == tuple(shape[:2]) and \
-                not (d.ndim == 3 and d.shape[:2] == tuple(shape[:2])):
-            d = d[index]  # (N, H, W[, 1]): one depth per image
-        if d.ndim == 3 and d.shape[2] == 1:
-            d = d[..., 0]
+        hw = tuple(shape[:2])
+        if d.ndim == 3 and d.shape[:2] == hw and d.shape[2] == 1:
+            d = d[..., 0]  # (H, W, 1)
+        elif d.ndim in (3, 4) and d.shape[1:3] == hw and (d.ndim == 3 or d.shape[3] == 1):
+            # (N, H, W[, 1]): a stack of depth maps ("masks"), one per image or one (1, H, W)
+            n = d.shape[0]
+            if n == 1:
+                d = d[0]
+            elif index is None:
+                raise FogsimInputError(f"{self.depth_key}: {n} depth maps {d.shape} for one image; "
+                                       f"expected (H, W) or (1, H, W)")
+            elif count is not None and n != count:
+                raise FogsimInputError(f"{self.depth_key}: {n} depth maps {d.shape} for {count} "
+                                       "images; expected one per image or one shared map")
+            else:
+                d = d[index]
+            d = d[..., 0] if d.ndim == 3 else d
         if d.shape != tuple(shape[:2]):
             raise FogsimInputError(f"{self.depth_key}: shape {d.shape} does not match the image "
                                    f"{tuple(shape[:2])}")
@@ -235,10 +272,11 @@ class PhysicalFog(A.ImageOnlyTransform):
         return d
 
     def apply(self, img: np.ndarray, beta_per_m: float = 0.0, fog: dict | None = None,
-              _depth: Any = None, _index: int | None = None, **params: Any) -> np.ndarray:
+              _depth: Any = None, _index: int | None = None, _count: int | None = None,
+              **params: Any) -> np.ndarray:
         if _depth is None:
             raise FogsimInputError(f"{self.depth_key}: missing")
-        depth_m = self._depth_of(_depth, img.shape, _index)
+        depth_m = self._depth_of(_depth, img.shape, _index, _count)
         if beta_per_m <= 0:
             return img
         fog = medium_from_dict(fog) if fog is not None else \
@@ -261,7 +299,8 @@ class PhysicalFog(A.ImageOnlyTransform):
 
     def apply_to_images(self, images: np.ndarray, *args: Any, **params: Any) -> np.ndarray:
         self.params.pop("airlight", None)
-        out = np.stack([self.apply(im, *args, _index=i, **params) for i, im in enumerate(images)])
+        out = np.stack([self.apply(im, *args, _index=i, _count=len(images), **params)
+                        for i, im in enumerate(images)])
         return np.require(out, requirements=["C_CONTIGUOUS"])
 
     def _apply_float(self, img: np.ndarray, depth_m: np.ndarray, fog: Fog) -> tuple[np.ndarray, Any]:
@@ -275,9 +314,10 @@ class PhysicalFog(A.ImageOnlyTransform):
         if img.ndim != 3 or img.shape[2] != 3:
             raise FogsimInputError(f"image: expected (H, W, 3) RGB, got shape {img.shape}")
         x = np.asarray(img)
-        if not np.isfinite(x).all():
-            raise FogsimInputError("image: float values must be finite (sRGB-encoded, in [0, 1])")
-        x = np.clip(x, 0.0, 1.0)
+        fin = np.isfinite(x)
+        n_bad = int(x.size - np.count_nonzero(fin))
+        check_float_image_stats(n_bad, x.size, float(x[fin].min()) if n_bad < x.size else 0.0,
+                                float(x[fin].max()) if n_bad < x.size else 0.0, name="image")
         d = np.asarray(depth_m, dtype=np.float64)
         if (d < 0).any():
             raise FogsimInputError(f"{self.depth_key}: contains negative values; expected metres >= 0")

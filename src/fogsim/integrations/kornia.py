@@ -50,6 +50,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
 
 from fogsim.augment.samplers import density_sampler
 from fogsim.torch.transforms import PhysicalFog as _TorchFog
+from fogsim.torch.transforms import check_depth_dtype
 
 __all__ = ["FogParameterGenerator", "PhysicalFog"]
 
@@ -116,6 +117,7 @@ def _container_depth(index: int) -> tuple[Any, str | None]:
             depth = masks[index]
             if isinstance(depth, (list, tuple)):
                 return None, "the depth mask is a list of masks; pass one (B, 1, H, W) tensor"
+            _check_caller_mask_dtype(frame, index)
             return depth, None
         if isinstance(slf, ImageSequential) and name == "transform_inputs":
             nested = True
@@ -123,6 +125,28 @@ def _container_depth(index: int) -> tuple[Any, str | None]:
     if nested:
         return None, "ImageSequential hands the fog the image only"
     return None, None
+
+
+def _check_caller_mask_dtype(frame: Any, index: int) -> None:
+    """kornia casts integer masks to the image's float dtype before any child sees them, so a
+    raw integer depth (KITTI uint16 = metres * 256) would pass as metres: find the mask as the
+    caller gave it (``AugmentationSequential.forward``) and refuse an integer dtype the way the
+    torch fog does."""
+    from kornia.augmentation.container.augment import AugmentationSequential
+
+    for _ in range(16):
+        frame = frame.f_back
+        if frame is None:
+            return
+        if isinstance(frame.f_locals.get("self"), AugmentationSequential) and \
+                frame.f_code.co_name == "forward":
+            args, keys = frame.f_locals.get("args"), frame.f_locals.get("original_data_keys")
+            if args is None or keys is None:
+                return
+            masks = [a for a, k in zip(args, keys) if getattr(k, "name", str(k)).upper() == "MASK"]
+            if len(masks) > index and isinstance(masks[index], torch.Tensor):
+                check_depth_dtype(masks[index].dtype)
+            return
 
 
 class PhysicalFog(IntensityAugmentationBase2D):
@@ -264,15 +288,14 @@ class PhysicalFog(IntensityAugmentationBase2D):
                    or (self.p == 1.0 and self.p_batch == 1.0)
                    else torch.atleast_1d(gate > 0.5).to(rgb.device).expand(rgb.shape[0]))
         beta = torch.where(applied, beta, torch.zeros_like(beta))
-        work = rgb if rgb.dtype in (torch.float32, torch.float64) else rgb.float()
         fog_params: dict[str, Any] = {"beta_per_m": beta, "applied": applied & (beta > 0)}
         if "airlight" in params:
             air = torch.as_tensor(params["airlight"]).to(rgb.device)
             fog_params["airlight"] = air[rows.to(rgb.device)] if rows is not None and air.ndim == 2 else air
-        dwork = depth if depth.is_floating_point() else depth.float()
-        foggy, used = self._fog.apply(work, dwork, fog_params)
+        # the torch fog checks the batch (empty, dtypes: integer depth is raw sensor units, not
+        # metres) and computes half-precision images in float32
+        foggy, used = self._fog.apply(rgb, depth, fog_params)
         self.last_params = used
-        foggy = foggy.to(rgb.dtype)
         if input.shape[1] == 4:
             foggy = torch.cat([foggy, input[:, 3:]], 1)
         return foggy

@@ -46,6 +46,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
                                 ">= 0.16): pip install torchvision (or pip install "
                                 "'fogsim[torchvision]')") from exc
 
+from fogsim.augment._checks import check_probability
 from fogsim.augment.samplers import density_sampler
 from fogsim.torch.transforms import PhysicalFog as _TorchFog
 
@@ -109,8 +110,7 @@ class PhysicalFog(v2.Transform):
                  airlight: Any = "reference", depth_type: str = "z", intrinsics: Any = None,
                  angstrom_exponent: float = 0.0, check_values: bool = True, **fog_kwargs: Any) -> None:
         super().__init__()
-        if not (isinstance(p, (int, float)) and 0.0 <= p <= 1.0):
-            raise FogsimInputError(f"p={p!r}: expected a probability in [0, 1]")
+        p = check_probability(p)
         for bad in ("return_params",):
             if bad in fog_kwargs:
                 raise FogsimInputError(f"{bad}: not an option of the torchvision PhysicalFog")
@@ -183,9 +183,7 @@ class PhysicalFog(v2.Transform):
         if d.ndim != 4 or d.shape[1] != 1 or tuple(d.shape[2:]) != (h, w) or d.shape[0] not in (1, b):
             raise FogsimInputError(f"depth: shape {tuple(torch.as_tensor(depth).shape)} does not "
                                    f"match the image {tuple(img.shape)}")
-        d = d.expand(b, 1, h, w).to(x.device)
-        if not d.is_floating_point():
-            raise FogsimInputError(f"depth: integer dtype {d.dtype}; expected float metres")
+        d = d.expand(b, 1, h, w).to(x.device)  # dtypes and values: checked by the torch fog
         beta = params["beta_per_m"].to(x.device)
         applied = params["applied"].to(x.device)
         out, used = self._fog.apply(x, d, {"beta_per_m": beta, "applied": applied})

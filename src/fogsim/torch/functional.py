@@ -125,12 +125,42 @@ def to_uint8(x: torch.Tensor) -> torch.Tensor:
 
 
 # -- geometry -----------------------------------------------------------------------------------
+def intrinsics_stats(k: torch.Tensor) -> list[torch.Tensor]:
+    """Value statistics of a ``(B, 4)`` ``[fx, fy, cx, cy]`` tensor, on its device (no host read):
+    the count of NaN / inf entries and the smallest focal length."""
+    kd = k.detach()
+    return [(~torch.isfinite(kd)).sum(), kd[:, :2].amin()]
+
+
+def check_intrinsics_stats(n_nonfinite: float, fmin: float) -> None:
+    """Refuse tensor intrinsics from :func:`intrinsics_stats` (as ``Intrinsics`` refuses its fields)."""
+    if n_nonfinite:
+        raise FogsimInputError(f"intrinsics: {int(n_nonfinite)} NaN or inf values in the tensor; "
+                               "expected finite [fx, fy, cx, cy] in pixels")
+    if not fmin > 0:
+        raise FogsimInputError(f"intrinsics: fx and fy must be > 0 pixels (min {fmin:g}) in the "
+                               "tensor [fx, fy, cx, cy]")
+
+
+def check_intrinsics_tensor(k: torch.Tensor) -> None:
+    """Shape ``(4,)`` or ``(N, 4)`` and values of a ``[fx, fy, cx, cy]`` tensor (one host read)."""
+    if k.ndim not in (1, 2) or k.shape[-1] != 4 or k.numel() == 0 or (k.ndim == 1 and k.shape != (4,)):
+        raise FogsimInputError(f"intrinsics: tensor of shape {tuple(k.shape)}; expected (4,) or "
+                               "(B, 4) as [fx, fy, cx, cy] in pixels")
+    if not k.is_floating_point() and k.dtype not in (torch.int32, torch.int64, torch.int16, torch.uint8):
+        raise FogsimInputError(f"intrinsics: tensor of dtype {k.dtype}; expected float [fx, fy, cx, cy]")
+    check_intrinsics_stats(*torch.stack([v.to(torch.float64) for v in
+                                         intrinsics_stats(k.to(torch.float64).reshape(-1, 4))]).tolist())
+
+
 def intrinsics_tensor(intrinsics: Any, batch: int, device: torch.device,
-                      pixel_origin: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+                      pixel_origin: int = 0, *, check: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
     """Normalise intrinsics to a float64 ``(B, 4)`` tensor ``[fx, fy, cx, cy]`` and ``(B,)`` origins.
 
     Accepts a :class:`fogsim.camera.Intrinsics`, a sequence of ``B`` of them, or a tensor of shape
-    ``(4,)`` or ``(B, 4)`` (``[fx, fy, cx, cy]`` in pixels, ``pixel_origin`` as given).
+    ``(4,)`` or ``(B, 4)`` (``[fx, fy, cx, cy]`` in pixels, ``pixel_origin`` as given). A tensor's
+    values must be finite with fx, fy > 0; ``check=False`` skips that value check (one host
+    read), for callers that fold :func:`intrinsics_stats` into their own.
     """
     from fogsim.camera.intrinsics import Intrinsics
 
@@ -156,6 +186,8 @@ def intrinsics_tensor(intrinsics: Any, batch: int, device: torch.device,
                                    f"(4,) or ({batch}, 4) as [fx, fy, cx, cy] in pixels")
         if pixel_origin not in (0, 1):
             raise FogsimInputError(f"pixel_origin={pixel_origin!r}: expected 0 or 1")
+        if check:
+            check_intrinsics_tensor(k)
         return k, torch.full((batch,), float(pixel_origin), dtype=torch.float64, device=device)
     raise FogsimInputError(f"intrinsics={type(intrinsics).__name__}: expected fogsim.camera."
                            "Intrinsics, a list of them, or a (B, 4) tensor [fx, fy, cx, cy]")

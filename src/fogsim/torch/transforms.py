@@ -28,6 +28,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from fogsim.augment._checks import (
+    check_dark_channel_window,
+    check_finite,
+    check_float_image_stats,
+    check_probability,
+)
 from fogsim.augment.samplers import FogDensitySampler, density_sampler
 from fogsim.errors import FogsimInputError
 from fogsim.physics.fog import REFERENCE_WAVELENGTH_NM, RGB_WAVELENGTHS_NM
@@ -37,6 +43,25 @@ __all__ = ["FogParameterSampler", "PhysicalFog", "params_to_records"]
 
 #: Policies for unknown depth pixels, as :class:`fogsim.image.FogConfig` ``invalid``.
 INVALID_POLICIES = ("nearest", "error")
+
+#: Half-precision image dtypes: computed in float32, cast back on output.
+HALF_DTYPES = (torch.float16, torch.bfloat16)
+
+
+def _check_beta_stats(n_nonfinite: int, bmin: float) -> None:
+    """Refuse NaN / inf or negative extinction coefficients (t > 1 would amplify the image)."""
+    if n_nonfinite:
+        raise FogsimInputError(f"params['beta_per_m']: {int(n_nonfinite)} NaN or inf values; "
+                               "expected finite extinction coefficients >= 0 (1/m)")
+    if bmin < 0:
+        raise FogsimInputError(f"params['beta_per_m']: negative values (min {bmin:g}); expected "
+                               "extinction coefficients >= 0 (1/m)")
+
+
+def _check_airlight_stats(lo: float, hi: float, name: str) -> None:
+    if not (lo >= 0 and hi <= 1):  # NaN fails both
+        raise FogsimInputError(f"{name}: expected values in [0, 1], got min {lo:g}, max {hi:g} "
+                               "(sRGB-encoded; scale 8-bit values by 1/255)")
 
 
 def _check_depth_stats(nan: int, dmin: float, dmax: float) -> None:
@@ -50,6 +75,29 @@ def _check_depth_stats(nan: int, dmin: float, dmax: float) -> None:
         raise FogsimInputError(f"depth: every finite value is <= 1 (max {dmax:g}); this looks "
                                "like normalised or inverse depth, expected metres "
                                "(check_values=False to allow)")
+
+
+def _check_given_airlight(airlight: Any, name: str = "airlight") -> Any:
+    """A given airlight's values (sRGB-encoded, in [0, 1]), read on the host: plain values on
+    every call, a tensor once, at construction (per call a tensor is part of the value scan)."""
+    if isinstance(airlight, torch.Tensor):
+        vals = airlight.detach().to("cpu", torch.float64).numpy()
+    else:
+        try:
+            vals = np.asarray(airlight, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise FogsimInputError(f"{name}={airlight!r}: expected 'reference' or R,G,B in [0, 1]") from None
+    if vals.size == 0:
+        raise FogsimInputError(f"{name}={airlight!r}: expected 'reference' or R,G,B in [0, 1]")
+    _check_airlight_stats(float(vals.min()), float(vals.max()), name)  # NaN: min is NaN
+    return airlight if isinstance(airlight, torch.Tensor) else vals
+
+
+def check_depth_dtype(dtype: torch.dtype) -> None:
+    """Refuse an integer (or bool) depth: raw sensor units are not metres."""
+    if not dtype.is_floating_point:
+        raise FogsimInputError(f"depth: integer dtype {dtype}; expected float metres "
+                               "(convert raw sensor units first, e.g. KITTI uint16 / 256)")
 
 
 def _check_generator(generator: Any) -> torch.Generator | None:
@@ -77,9 +125,7 @@ class FogParameterSampler:
     def __init__(self, beta: Any = None, p: float = 1.0, *, mor_range: Any = None,
                  beta_range: Any = None) -> None:
         self.beta: FogDensitySampler = density_sampler(beta, mor_range=mor_range, beta_range=beta_range)
-        if not (isinstance(p, (int, float)) and 0.0 <= p <= 1.0):
-            raise FogsimInputError(f"p={p!r}: expected a probability in [0, 1]")
-        self.p = float(p)
+        self.p = check_probability(p)
 
     def generate_parameters(self, batch_shape: torch.Size | tuple[int, ...] | int,
                             generator: torch.Generator | None = None,
@@ -193,10 +239,14 @@ class PhysicalFog(nn.Module):
             raise FogsimInputError(f"depth_type={depth_type!r}: expected 'z' or 'distance'")
         if output not in ("auto", "uint8", "float"):
             raise FogsimInputError(f"output={output!r}: expected 'auto', 'uint8' or 'float'")
-        if not math.isfinite(angstrom_exponent):
-            raise FogsimInputError(f"angstrom_exponent={angstrom_exponent!r}: expected finite")
+        angstrom_exponent = check_finite(angstrom_exponent, "angstrom_exponent")
         if isinstance(airlight, str) and airlight not in ("reference", "auto"):
             raise FogsimInputError(f"airlight={airlight!r}: expected 'reference' or R,G,B in [0, 1]")
+        if airlight is not None and not isinstance(airlight, str):
+            _check_given_airlight(airlight)
+        if isinstance(intrinsics, torch.Tensor):
+            F.check_intrinsics_tensor(intrinsics)
+        window = check_dark_channel_window(window)
         if compute_dtype is not None and compute_dtype not in (torch.float32, torch.float64):
             raise FogsimInputError(f"compute_dtype={compute_dtype!r}: expected torch.float32 or float64")
         if invalid not in INVALID_POLICIES:
@@ -217,7 +267,7 @@ class PhysicalFog(nn.Module):
         self.compute_dtype = compute_dtype
         self.check_values = bool(check_values)
         self.return_params = bool(return_params)
-        self.window = int(window)
+        self.window = window
         if airlight_backend not in ("auto", "torch", "numpy"):
             raise FogsimInputError(f"airlight_backend={airlight_backend!r}: expected 'auto', "
                                    "'torch' or 'numpy'")
@@ -239,6 +289,8 @@ class PhysicalFog(nn.Module):
             raise FogsimInputError(f"images: expected shape (B, 3, H, W), got {tuple(images.shape)}")
         if images.dtype != torch.uint8 and not images.is_floating_point():
             raise FogsimInputError(f"images: expected uint8 or float in [0, 1], got {images.dtype}")
+        if images.shape[0] == 0:
+            raise FogsimInputError(f"images: empty batch {tuple(images.shape)}; expected a batch of >= 1")
         if depth is None:
             raise FogsimInputError("depth: missing; fog needs metric depth or distance in metres, "
                                    "shape (B, 1, H, W)")
@@ -253,10 +305,18 @@ class PhysicalFog(nn.Module):
         if tuple(depth.shape) != (b, 1, h, w):
             raise FogsimInputError(f"depth: shape {tuple(depth.shape)} does not match the images "
                                    f"{tuple(images.shape)}; expected ({b}, 1, {h}, {w})")
-        if not depth.is_floating_point():
-            raise FogsimInputError(f"depth: integer dtype {depth.dtype}; expected float metres "
-                                   "(convert raw sensor units first, e.g. KITTI uint16 / 256)")
-        return depth
+        check_depth_dtype(depth.dtype)
+        return depth.float() if depth.dtype in HALF_DTYPES else depth
+
+    def _window(self, images: torch.Tensor) -> int:
+        """The dark-channel window for these images: a window of 2 max(H, W) - 1 already covers the
+        whole image from every pixel (the minimum counts in-image pixels only), so a larger one
+        gives the same dark channel and is clamped to it (no work for pixels that are not there)."""
+        h, w = images.shape[-2:]
+        return min(self.window, 2 * max(h, w, 1) - 1)
+
+    def _airlight_name(self, params: dict) -> str:
+        return "params['airlight']" if params.get("airlight", None) is not None else "airlight"
 
     # -- value scan (one synchronisation) ---------------------------------------------------------
     def _invalid_map(self, depth: torch.Tensor) -> torch.Tensor:
@@ -265,11 +325,13 @@ class PhysicalFog(nn.Module):
         inv = torch.isnan(d)
         return inv | (d == 0) if self.zero_is_invalid else inv
 
-    def _scan(self, images: torch.Tensor, depth: torch.Tensor,
-              airlight: torch.Tensor | None) -> tuple[int, int]:
+    def _scan(self, images: torch.Tensor, depth: torch.Tensor, airlight: torch.Tensor | None,
+              beta: torch.Tensor | None = None, k: torch.Tensor | None = None,
+              airlight_name: str = "airlight") -> tuple[int, int]:
         """Every value check of a call from one host read (``tolist`` of one stacked tensor):
         the unknown-pixel count, images with no valid pixel, depth min / largest finite value,
-        float image range and a given airlight's range. Raises on bad values; returns
+        float image range, the extinction coefficients, tensor intrinsics ``k`` and a given
+        airlight's range. Raises on bad values; returns
         (unknown pixels, images without a valid pixel)."""
         d = depth.detach()
         nan = torch.isnan(d)
@@ -278,7 +340,13 @@ class PhysicalFog(nn.Module):
         ext = [inv.sum(), inv.flatten(1).all(1).sum(), torch.where(nan, inf, d).amin(),
                torch.where(inv | torch.isinf(d), -inf, d).amax()]
         if images.is_floating_point():
-            ext += [*torch.aminmax(images.detach())]
+            x = images.detach()
+            ext += [(~torch.isfinite(x)).sum(), *torch.aminmax(x)]
+        if beta is not None:
+            bd = beta.detach()
+            ext += [(~torch.isfinite(bd)).sum(), bd.amin()]
+        if k is not None:
+            ext += list(F.intrinsics_stats(k))
         if airlight is not None:
             ext += [*torch.aminmax(airlight.detach())]
         vals = torch.stack([e.to(torch.float64) for e in ext]).tolist()  # the one sync
@@ -286,14 +354,16 @@ class PhysicalFog(nn.Module):
         _check_depth_stats(0, 0.0 if dmin == math.inf else dmin, dmax)
         rest = vals[4:]
         if images.is_floating_point():
-            imin, imax = rest[:2]
+            check_float_image_stats(int(rest[0]), images.numel(), rest[1], rest[2])
+            rest = rest[3:]
+        if beta is not None:
+            _check_beta_stats(int(rest[0]), rest[1])
             rest = rest[2:]
-            if not (math.isfinite(imin) and math.isfinite(imax)) or imin < 0 or imax > 1:
-                raise FogsimInputError(f"images: float values must be finite and in [0, 1] "
-                                       f"(min {imin:g}, max {imax:g})")
-        if airlight is not None and not (rest[0] >= 0 and rest[1] <= 1):
-            raise FogsimInputError("airlight: expected values in [0, 1] (sRGB-encoded; scale "
-                                   "8-bit values by 1/255)")
+        if k is not None:
+            F.check_intrinsics_stats(*rest[:2])
+            rest = rest[2:]
+        if airlight is not None:
+            _check_airlight_stats(rest[0], rest[1], airlight_name)
         self._check_invalid_count(n_inv, n_empty)
         return n_inv, n_empty
 
@@ -321,7 +391,8 @@ class PhysicalFog(nn.Module):
     def _airlight(self, images: torch.Tensor, params: dict) -> tuple[torch.Tensor, torch.Tensor]:
         L = self._given_airlight(images, params)
         if L is None:
-            return F.estimate_airlight_reference(images, self.window, backend=self.airlight_backend)
+            return F.estimate_airlight_reference(images, self._window(images),
+                                                 backend=self.airlight_backend)
         rc = torch.full((images.shape[0], 2), -1, dtype=torch.int64, device=images.device)
         return L, rc
 
@@ -339,10 +410,12 @@ class PhysicalFog(nn.Module):
                                        f"{images.device}")
             L = given if given.is_floating_point() else given.to(torch.float64)
         else:
+            name = self._airlight_name(params)
             try:
-                L = torch.as_tensor(given, dtype=torch.float64, device=images.device)
+                L = torch.as_tensor(_check_given_airlight(given, name), dtype=torch.float64,
+                                    device=images.device)
             except (TypeError, ValueError):
-                raise FogsimInputError(f"airlight={given!r}: expected 'reference' or R,G,B in [0, 1]") from None
+                raise FogsimInputError(f"{name}={given!r}: expected 'reference' or R,G,B in [0, 1]") from None
         if L.ndim == 0 or L.numel() == 1:
             L = L.reshape(1).expand(3)
         if L.shape == (3,):
@@ -351,7 +424,8 @@ class PhysicalFog(nn.Module):
             raise FogsimInputError(f"airlight: shape {tuple(L.shape)}; expected (3,) or ({b}, 3)")
         return L
 
-    def _distance_factor(self, depth: torch.Tensor, intrinsics: Any, cdt: torch.dtype) -> torch.Tensor | None:
+    def _distance_factor(self, depth: torch.Tensor, intrinsics: Any, cdt: torch.dtype,
+                         check: bool = True) -> torch.Tensor | None:
         """Per-pixel D / z, (B, 1, H, W) (None for ``depth_type="distance"``)."""
         if self.depth_type == "distance":
             return None
@@ -371,14 +445,16 @@ class PhysicalFog(nn.Module):
                 key = None
         if key is not None and self._factor_cache is not None and self._factor_cache[0] == key:
             return self._factor_cache[1]
-        k, origin = F.intrinsics_tensor(cam, b, depth.device, self.pixel_origin)
+        k, origin = F.intrinsics_tensor(cam, b, depth.device, self.pixel_origin,
+                                        check=check and self.check_values)
         factor = F.distance_factor(h, w, k, origin, conv).to(cdt)
         if key is not None:
             self._factor_cache = (key, factor)
         return factor
 
-    def _distance(self, depth: torch.Tensor, intrinsics: Any, cdt: torch.dtype) -> torch.Tensor:
-        factor = self._distance_factor(depth, intrinsics, cdt)
+    def _distance(self, depth: torch.Tensor, intrinsics: Any, cdt: torch.dtype,
+                  check: bool = True) -> torch.Tensor:
+        factor = self._distance_factor(depth, intrinsics, cdt, check)
         return depth.to(cdt) if factor is None else depth.to(cdt) * factor
 
     def _beta(self, params: dict, images: torch.Tensor) -> torch.Tensor:
@@ -386,7 +462,15 @@ class PhysicalFog(nn.Module):
             raise FogsimInputError("params: missing 'beta_per_m' (use generate_parameters())")
         beta = params["beta_per_m"]
         if not isinstance(beta, torch.Tensor):
-            beta = torch.as_tensor(beta, dtype=torch.float64, device=images.device)
+            try:
+                host = np.asarray(beta, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise FogsimInputError(f"params['beta_per_m']={beta!r}: expected a (B,) tensor of "
+                                       "extinction coefficients (1/m)") from None
+            if host.size:  # values from the host: checked here, at no device cost
+                _check_beta_stats(int((~np.isfinite(host)).sum()),
+                                  float(np.nanmin(host)) if np.isfinite(host).any() else 0.0)
+            beta = torch.as_tensor(host, dtype=torch.float64, device=images.device)
         if beta.device != images.device:
             raise FogsimInputError(f"params['beta_per_m']: on {beta.device}, but the images are on "
                                    f"{images.device}")
@@ -438,6 +522,11 @@ class PhysicalFog(nn.Module):
         params : dict of tensors actually applied: ``beta_per_m``, ``mor_m``, ``airlight``
             (B, 3), ``airlight_rc`` (B, 2; -1 when given), ``applied`` (B,)
         """
+        if isinstance(images, torch.Tensor) and images.dtype in HALF_DTYPES:
+            # float16 / bfloat16: computed in float32 (the kernels and numpy have no bfloat16),
+            # cast back; differentiable through the casts
+            foggy, used = self.apply(images.float(), depth, params, intrinsics, valid_mask)
+            return (foggy.to(images.dtype) if foggy.is_floating_point() else foggy), used
         depth = self._check(images, depth, values=False)
         mask = self._check_mask(valid_mask, depth)
         if mask is not None:
@@ -447,19 +536,22 @@ class PhysicalFog(nn.Module):
         given = self._given_airlight(images, params)
         if self._cpu_fast_path(images, depth, beta, given):
             # the value checks run inside the fused per-image kernels (one pass over the distance)
-            foggy, L, rc = self._apply_cpu(images, depth, beta, given, intrinsics, cdt)
+            foggy, L, rc = self._apply_cpu(images, depth, beta, given, intrinsics, cdt,
+                                           self._airlight_name(params))
         else:
             if self.check_values:
-                n_inv, _ = self._scan(images, depth, given)
+                n_inv, _ = self._scan(images, depth, given, beta, self._tensor_intrinsics(depth, intrinsics),
+                                      self._airlight_name(params))
                 fill = n_inv > 0 and self.invalid == "nearest"
             else:
                 fill = mask is not None
             if fill:
                 depth = self._fill(depth, self._invalid_map(depth))
-            dist = self._distance(depth, intrinsics, cdt)
+            dist = self._distance(depth, intrinsics, cdt, check=False)  # checked in the scan
             t = F.transmittance(dist, beta)
             if given is None:
-                L, rc = F.estimate_airlight_reference(images, self.window, backend=self.airlight_backend)
+                L, rc = F.estimate_airlight_reference(images, self._window(images),
+                                                      backend=self.airlight_backend)
             else:
                 L, rc = given, torch.full((images.shape[0], 2), -1, dtype=torch.int64,
                                           device=images.device)
@@ -471,6 +563,14 @@ class PhysicalFog(nn.Module):
         if beta.ndim == 2 and b0.ndim == 1:
             used["beta_rgb_per_m"] = beta
         return foggy, used
+
+    def _tensor_intrinsics(self, depth: torch.Tensor, intrinsics: Any) -> torch.Tensor | None:
+        """The (B, 4) intrinsics tensor of a z-depth call given as a tensor (its values are then
+        part of the value scan), else None (``Intrinsics`` objects check themselves)."""
+        cam = intrinsics if intrinsics is not None else self.intrinsics
+        if self.depth_type != "z" or not isinstance(cam, torch.Tensor):
+            return None
+        return F.intrinsics_tensor(cam, depth.shape[0], depth.device, self.pixel_origin, check=False)[0]
 
     def _cpu_fast_path(self, images: torch.Tensor, depth: torch.Tensor, beta: torch.Tensor,
                        given: torch.Tensor | None) -> bool:
@@ -493,7 +593,8 @@ class PhysicalFog(nn.Module):
         return not (torch.is_grad_enabled() and depth.requires_grad)
 
     def _apply_cpu(self, images: torch.Tensor, depth: torch.Tensor, beta: torch.Tensor,
-                   given: torch.Tensor | None, intrinsics: Any, cdt: torch.dtype):
+                   given: torch.Tensor | None, intrinsics: Any, cdt: torch.dtype,
+                   air_name: str = "airlight"):
         from concurrent.futures import ThreadPoolExecutor
 
         from fogsim.image.airlight import estimate_airlight_reference_chw
@@ -516,15 +617,18 @@ class PhysicalFog(nn.Module):
         else:
             L = given.detach().to(torch.float64).contiguous()
             rc = torch.full((b, 2), -1, dtype=torch.int64)
-            if self.check_values and not bool(((L >= 0) & (L <= 1)).all()):
-                raise FogsimInputError("airlight: expected values in [0, 1] (sRGB-encoded; scale "
-                                       "8-bit values by 1/255)")
         img_np = images.detach().contiguous().numpy()
         d_np = dist.detach().contiguous().numpy()[:, 0]
         raw_np = depth.detach().contiguous().numpy()[:, 0]
         f_np = None if factor is None else factor.detach().contiguous().numpy()[:, 0]
         b_np = beta.detach().to(torch.float64).contiguous().numpy()
         L_np = L.numpy()
+        if self.check_values:
+            fin = np.isfinite(b_np)
+            _check_beta_stats(int((~fin).sum()), float(b_np[fin].min()) if fin.any() else 0.0)
+            if given is not None:
+                _check_airlight_stats(float(L_np.min()), float(L_np.max()), air_name)
+        window = self._window(images)
         out = torch.empty_like(images)
         out_np = out.numpy()
         advise_huge_pages(out_np)  # before the threads first write it
@@ -541,8 +645,8 @@ class PhysicalFog(nn.Module):
 
         def one(i: int) -> None:
             if given is None:
-                est = (estimate_airlight_reference_chw(img_np[i], self.window) if u8 else
-                       estimate_airlight_reference_float_chw(img_np[i], self.window))
+                est = (estimate_airlight_reference_chw(img_np[i], window) if u8 else
+                       estimate_airlight_reference_float_chw(img_np[i], window))
                 L_np[i] = est.value
                 rc[i, 0], rc[i, 1] = est.row, est.col
             used_d[i] = d_np[i]
@@ -574,11 +678,8 @@ class PhysicalFog(nn.Module):
             lo = min(st[1] for st in stats)
             _check_depth_stats(0, 0.0 if lo == math.inf else lo, max(st[2] for st in stats))
             if not u8:
-                imin = min(st[3][0] for st in stats)
-                imax = max(st[3][1] for st in stats)
-                if sum(st[3][2] for st in stats) or imin < 0 or imax > 1:
-                    raise FogsimInputError(f"images: float values must be finite and in [0, 1] "
-                                           f"(min {imin:g}, max {imax:g})")
+                check_float_image_stats(int(sum(st[3][2] for st in stats)), images.numel(),
+                                        min(st[3][0] for st in stats), max(st[3][1] for st in stats))
             self._check_invalid_count(n_inv, n_empty)
         if not u8 and torch.is_grad_enabled() and any(
                 x is not None and x.requires_grad for x in (images, beta, given)):
