@@ -32,3 +32,14 @@ def test_demo_quick(tmp_path, capsys):
     assert f60.std() < f600.std() < clear.std() + 1e-9
     d = np.load(out / "street/distance_m.npy")
     assert np.isinf(d).any() and np.isfinite(d).any()
+
+
+def test_demo_refuses_an_output_that_is_no_folder(tmp_path, capsys, monkeypatch):
+    # '' wrote the demo into the current folder; a file gave "File exists" late
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    for out, needle in (("", "--out: expected a folder name"), ("afile", "is a file, not a folder")):
+        assert main(["demo", "--quick", "--out", out]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and err.count("\n") == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]

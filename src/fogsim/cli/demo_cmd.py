@@ -33,7 +33,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from fogsim.demo.run import run_demo
     from fogsim.errors import FogsimInputError
+    from fogsim.io.atomic import check_output_folder
 
+    # refused before any work: '' (the current folder), an existing file, an unwritable folder
+    check_output_folder(args.out, "--out")
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
