@@ -82,3 +82,15 @@ def test_run_tasks_shows_each_frames_warnings_once_with_their_category():
         (_OwnWarning, "a: odd input a"), (_OwnWarning, "b: odd input b")]
     assert recs[0]["raised_warnings"] == [{"category": f"{__name__}._OwnWarning",
                                            "message": "odd input a"}]
+
+
+@pytest.mark.parametrize("argv", [["cityscapes", "ROOT"], ["folders", "IMAGES", "DEPTH"],
+                                  ["render", "--scenes", "1"]])
+def test_an_empty_output_root_is_refused(tmp_path, capsys, monkeypatch, argv):
+    # -o '' ran the whole dataset into the current folder
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as info:
+        fogsim_main([*argv, "-o", "", "--beta", "0.01"])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and "-o must name the output folder" in err and err.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []

@@ -7,8 +7,8 @@ import json
 import sys
 
 from fogsim.cli.common import (add_engine_arguments, add_fog_arguments, add_mode_argument,
-                               deprecated_alias, fogs_from_args, media_from_args, nonnegative_int, positive_float,
-                               warn_deprecations)
+                               deprecated_alias, fogs_from_args, media_from_args, nonnegative_int,
+                               output_root, positive_float, warn_deprecations)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,7 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "--fog-field banks:coverage=0.5 --fog-seed 3",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("root", metavar="ROOT", help="Cityscapes root folder")
-    p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
+    p.add_argument("-o", "--output", "--out", dest="out", required=True, type=output_root,
+                   help="output root")
     # default: the released 0.005 0.01 0.02; --preset reference|physical: the 0.1 completion preset
     add_fog_arguments(p, required=False,
                       legacy_preset={"dest": "completion_preset", "choices": ("reference", "physical"),
@@ -55,7 +56,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "relative name under DEPTH, at each MOR. Resumable (OUT/manifest.jsonl).")
     q.add_argument("images", metavar="IMAGES")
     q.add_argument("depth", metavar="DEPTH")
-    q.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
+    q.add_argument("-o", "--output", "--out", dest="out", required=True, type=output_root,
+                   help="output root")
     add_fog_arguments(q)
     q.add_argument("--camera", help="camera JSON shared by all frames (needed for z-depth)")
     q.add_argument("--depth-scale", type=positive_float("--depth-scale"), metavar="S",

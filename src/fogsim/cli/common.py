@@ -111,6 +111,15 @@ def add_mode_argument(g, default: str = "physical", help_extra: str = "") -> Non
                    f"{' (default)' if default == 'reference' else ''}{help_extra}")
 
 
+def output_root(text: str) -> str:
+    """argparse type of a dataset command's ``-o`` output root: a non-empty folder name (an empty
+    string would silently mean the current folder; ``.`` says so)."""
+    if not str(text).strip():
+        raise argparse.ArgumentTypeError("-o must name the output folder ('.' for the current "
+                                         "one), got an empty string")
+    return text
+
+
 def add_engine_arguments(p: argparse.ArgumentParser) -> None:
     """``--workers``, ``--engine``, ``--ray-address``: the same for every dataset command."""
     g = p.add_argument_group("engine (docs/scaling.md)")

@@ -8,7 +8,7 @@ import re
 import sys
 
 from fogsim.cli.common import (add_engine_arguments, add_fog_arguments, media_from_args,
-                               nonnegative_int, positive_float)
+                               nonnegative_int, output_root, positive_float)
 from fogsim.render._mitsuba import VARIANTS
 
 
@@ -95,7 +95,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "exposure per frame; writes leftImg8bit[_foggy]_camera_<P>/ PNGs and raw "
                    "mosaics (raw_camera_<P>/, .npy)")
     add_engine_arguments(p)
-    p.add_argument("-o", "--output", "--out", dest="out", required=True, help="output root")
+    p.add_argument("-o", "--output", "--out", dest="out", required=True, type=output_root,
+                   help="output root")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run_render_cmd, per_frame_outputs=True)
 
