@@ -124,7 +124,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 #: the keys SEQ.json may hold (a misspelt key is refused: it would silently mean a default)
 _SEQUENCE_KEYS = ("intrinsics", "frames")
 _FRAME_KEYS = ("image", "depth", "depth_kind", "depth_key", "depth_scale", "pose", "intrinsics")
-_POSE_KEYS = ("position_m", "yaw_rad", "pitch_rad", "roll_rad")
 _INTRINSICS_KEYS = ("fx", "fy", "cx", "cy", "pixel_origin", "width", "height", "baseline_m")
 
 
@@ -150,28 +149,6 @@ def _intrinsics_from(d: dict, where: str):
                           pixel_origin=float(d.get("pixel_origin", 0.0)))
     except (KeyError, TypeError, ValueError) as exc:
         raise FogsimInputError(f"{where}: expected intrinsics {{fx, fy, cx, cy}} in pixels ({exc})") from None
-
-
-def _pose_from(d: dict, where: str):
-    from fogsim.scene.model import CameraPose
-
-    if not isinstance(d, dict) or "position_m" not in d:
-        raise FogsimInputError(f"{where}: expected a pose {{position_m: [x, y, z], yaw_rad, pitch_rad, roll_rad}}")
-    _known_keys(d, _POSE_KEYS, f"{where}: pose")
-    pos = d["position_m"]
-    if not isinstance(pos, list) or len(pos) != 3 or any(isinstance(x, bool) or not isinstance(x, (int, float))
-                                                         for x in pos):
-        raise FogsimInputError(f"{where}: pose position_m={pos!r}: expected [x, y, z] in metres")
-    for key in ("yaw_rad", "pitch_rad", "roll_rad"):
-        v = d.get(key, 0.0)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise FogsimInputError(f"{where}: pose {key}={v!r}: expected an angle in radians (a number)")
-    try:
-        return CameraPose(position_m=tuple(float(x) for x in d["position_m"]),
-                          yaw_rad=float(d.get("yaw_rad", 0.0)), pitch_rad=float(d.get("pitch_rad", 0.0)),
-                          roll_rad=float(d.get("roll_rad", 0.0)))
-    except (TypeError, ValueError) as exc:
-        raise FogsimInputError(f"{where}: bad pose ({exc})") from None
 
 
 def _read_image(path: Path):
@@ -217,6 +194,7 @@ def _load_sequence(path: str) -> list:
     from fogsim.camera.geometry import z_depth_to_distance
     from fogsim.estimate.defog import View
     from fogsim.io.atomic import protect_inputs
+    from fogsim.splat.trajectory import pose_from_dict
     from fogsim.io.depth import read_depth
 
     p = Path(path)
@@ -264,7 +242,8 @@ def _load_sequence(path: str) -> list:
         d = np.where((np.isfinite(d) & (d > 0)) | np.isposinf(d), d, np.nan)
         dist = d if kind == "distance" else z_depth_to_distance(d, k)
         labels = {"image": f"frame {i} ({image_path})", "distance_m": f"frame {i} ({depth_path})"}
-        views.append((image_name, View(img, dist, k, _pose_from(fr.get("pose"), where)), labels))
+        pose = pose_from_dict(fr.get("pose"), f"{where}: pose")
+        views.append((image_name, View(img, dist, k, pose), labels))
     return views
 
 

@@ -10,6 +10,7 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,6 +56,32 @@ def pose_to_dict(pose: CameraPose) -> dict:
             "pitch_rad": pose.pitch_rad, "roll_rad": pose.roll_rad}
 
 
+def pose_from_dict(rec: Any, where: str) -> CameraPose:
+    """A pose from its JSON record (:func:`pose_to_dict`): ``position_m`` three numbers, the
+    angles numbers (default 0). An unknown key (a typo such as ``yaw_deg`` would silently mean
+    0), a boolean or a string is a one-line :class:`FogsimInputError` starting with ``where``."""
+    if not isinstance(rec, dict) or "position_m" not in rec:
+        raise FogsimInputError(f"{where}: expected a pose {{position_m: [x, y, z], yaw_rad, pitch_rad, "
+                               "roll_rad}")
+    unknown = sorted(str(k) for k in rec if k not in _FIELDS)
+    if unknown:
+        raise FogsimInputError(f"{where}: unknown keys {unknown}; expected some of {list(_FIELDS)}")
+
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    pos = rec["position_m"]
+    if not isinstance(pos, (list, tuple)) or len(pos) != 3 or not all(number(v) for v in pos):
+        raise FogsimInputError(f"{where}: position_m={pos!r}: expected [x, y, z] in metres")
+    for k in _FIELDS[1:]:
+        if k in rec and not number(rec[k]):
+            raise FogsimInputError(f"{where}: {k}={rec[k]!r}: expected an angle in radians (a number)")
+    try:
+        return CameraPose(tuple(float(v) for v in pos), **{k: float(rec[k]) for k in _FIELDS[1:] if k in rec})
+    except FogsimInputError as exc:  # a non-finite value
+        raise FogsimInputError(f"{where}: {exc}") from None
+
+
 def poses_from_json(path: str | os.PathLike[str]) -> list[CameraPose]:
     """Poses from a JSON file: a list of CameraPose records, or ``{"poses": [...]}``; a record is
     ``{"position_m": [x, y, z], "yaw_rad": 0, "pitch_rad": 0, "roll_rad": 0}`` (angles default 0).
@@ -70,17 +97,4 @@ def poses_from_json(path: str | os.PathLike[str]) -> list[CameraPose]:
         data = data.get("poses")
     if not isinstance(data, list) or not data:
         raise FogsimInputError(f"{p}: expected a non-empty list of poses (or {{\"poses\": [...]}})")
-    out = []
-    for i, rec in enumerate(data):
-        if not isinstance(rec, dict) or "position_m" not in rec:
-            raise FogsimInputError(f"{p}: pose {i}: expected an object with position_m")
-        unknown = set(rec) - set(_FIELDS)
-        if unknown:
-            raise FogsimInputError(f"{p}: pose {i}: unknown keys {sorted(unknown)}")
-        try:
-            pos = tuple(float(v) for v in rec["position_m"])
-            kw = {k: float(rec[k]) for k in _FIELDS[1:] if k in rec}
-            out.append(CameraPose(pos, **kw))
-        except (TypeError, ValueError) as exc:
-            raise FogsimInputError(f"{p}: pose {i}: {exc}") from None
-    return out
+    return [pose_from_dict(rec, f"{p}: pose {i}") for i, rec in enumerate(data)]
