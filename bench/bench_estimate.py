@@ -33,7 +33,7 @@ def _dense_profile(Y, Jt, veil, y, extra):
 
 
 def _day_case(w: int, h: int):
-    from fogsim.estimate.defog import airlight_basis
+    from fogsim.estimate.disentangle import airlight_basis
     from fogsim.estimate.directional import surface_extent_rad
     from fogsim.physics.multiple_scattering import wide_angle_factor
     from fogsim.scene import default_intrinsics, generate_street_scene, render_camera

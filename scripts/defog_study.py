@@ -45,7 +45,7 @@ def _poses(scene, n=3, step=6.0):
 
 
 def raycast_rows(streets, size, noise, seed=0):
-    from fogsim.estimate.defog import View, defog, fit_medium, view_transmittance
+    from fogsim.estimate.disentangle import View, defog, fit_medium, view_transmittance
     from fogsim.physics.fog import Fog
     from fogsim.physics.heterogeneous import ExponentialHeightFog
     from fogsim.scene import generate_street_scene, render_camera
@@ -103,7 +103,7 @@ def _view_indices(n_views):
 
 
 def path_traced_rows(streets, spp, size=(192, 96), mor=100.0, n_views=3):
-    from fogsim.estimate.defog import View, defog, fit_medium
+    from fogsim.estimate.disentangle import View, defog, fit_medium
     from fogsim.physics.fog import Fog
     from fogsim.render import render_view
     from fogsim.render.media import HomogeneousFog

@@ -2,14 +2,30 @@
 named after their base (``physical+refine=guided``), and lookup by name.
 
 :class:`fogsim.image.FogConfig` and :class:`fogsim.lidar.LidarFogConfig` are recipes.
+
+It also holds :func:`plain_numbers` (numbers are checked by :mod:`fogsim.physics.checks`, ``rng``
+arguments by :func:`fogsim.physics.checks.as_generator`).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, is_dataclass, replace
 from typing import Any, TypeVar
 
+import numpy as np
+
 from fogsim.errors import FogsimInputError
+
+
+def plain_numbers(obj: Any, names: Any) -> None:
+    """Replace the NumPy scalars and one-element arrays among the (already checked) fields
+    ``names`` of the frozen dataclass ``obj`` by the Python int or float they hold, so that a
+    number read from an array (``K[0, 0]``) behaves as a number everywhere downstream."""
+    for name in names:
+        v = getattr(obj, name)
+        if isinstance(v, (np.generic, np.ndarray)):
+            object.__setattr__(obj, name, np.asarray(v).reshape(()).item())
+
 
 R = TypeVar("R", bound="NamedRecipe")
 
@@ -24,6 +40,12 @@ class NamedRecipe:
         that are arrays or estimates are left out of the name)."""
         if not changes:
             return self
+        if is_dataclass(self):
+            known = [f.name for f in fields(self)]
+            unknown = sorted(k for k in changes if k not in known)
+            if unknown:
+                raise FogsimInputError(f"{type(self).__name__}.with_: unknown field(s) "
+                                       f"{', '.join(unknown)}; expected one of {', '.join(known)}")
         base = self.name.split("+")[0]
         extra = ",".join(f"{k}={v}" for k, v in sorted(changes.items())
                          if k != "name" and isinstance(v, (str, int, float, bool)))

@@ -215,7 +215,7 @@ def _bad_cases(inp: Path, out: Path):
         "negative depth": (["image", rgb, "--depth", inp / "negative.npy", *dk, "--beta", "0.01",
                             *o], "negative.npy"),
         "all nan": (["image", rgb, "--depth", inp / "allnan.npy", *dk, "--beta", "0.01", *o],
-                    "depth"),
+                    "allnan.npy: depth has no valid pixel"),
         "non-metric": (["image", rgb, "--depth", inp / "relative.npy", *dk, "--beta", "0.01", *o],
                        "relative.npy"),
         "z without intrinsics": (["image", rgb, "--depth", dep, "--beta", "0.01", *o], "intrinsics"),

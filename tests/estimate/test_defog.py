@@ -1,4 +1,4 @@
-"""fogsim.estimate.defog: the medium and airlight fitted across views, the clear scene recovered."""
+"""fogsim.estimate.disentangle: the medium and airlight fitted across views, the clear scene recovered."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fogsim.errors import FogsimInputError
-from fogsim.estimate.defog import View, correspondences, defog, fit_medium, refog, view_transmittance
+from fogsim.estimate.disentangle import View, correspondences, defog, fit_medium, refog, view_transmittance
 from fogsim.physics.fog import Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
 
@@ -206,7 +206,7 @@ def _sunlit_views(clear_views, fog, sky_gain=1.0, seed=3):
 
 
 def test_directional_airlight_recovers_what_a_constant_one_cannot(clear_views):
-    from fogsim.estimate.defog import airlight_basis, view_airlight
+    from fogsim.estimate.disentangle import airlight_basis, view_airlight
 
     fog = Fog.from_mor(100.0)
     sun = SUN
@@ -266,7 +266,7 @@ def test_wide_angle_extinction_is_fitted_and_used_by_defog(clear_views):
 
 
 def test_same_surface_mean_keeps_depth_edges_and_cuts_noise():
-    from fogsim.estimate.defog import same_surface_mean
+    from fogsim.estimate.disentangle import same_surface_mean
 
     g = np.random.default_rng(0)
     d = np.full((40, 60), 10.0)

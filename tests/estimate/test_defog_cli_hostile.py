@@ -163,7 +163,7 @@ def test_no_overlap_names_the_sequence_file(single, capsys):
 # -- the library's own checks (what the CLI relies on) ---------------------------------------------
 
 def test_fit_medium_refuses_bad_seed_points_and_airlight(single):
-    from fogsim.estimate.defog import View, fit_medium
+    from fogsim.estimate.disentangle import View, fit_medium
     from fogsim.io.images import read_image_raw
     from fogsim.scene.model import CameraPose
     from fogsim.scene.raycast import default_intrinsics
@@ -334,7 +334,7 @@ def test_frames_with_the_same_stem_get_indexed_outputs(tmp_path, capsys):
 
 
 def test_library_refuses_bad_arguments_with_one_line(single):
-    from fogsim.estimate.defog import View, defog, fit_medium, refog, view_transmittance
+    from fogsim.estimate.disentangle import View, defog, fit_medium, refog, view_transmittance
     from fogsim.physics.fog import Fog
     from fogsim.scene import default_intrinsics
     from fogsim.scene.model import CameraPose

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fogsim.errors import FogsimInputError
-from fogsim.estimate.defog import airlight_basis
+from fogsim.estimate.disentangle import airlight_basis
 from fogsim.estimate.directional import estimate_fog_directional, surface_extent_rad
 from fogsim.physics.multiple_scattering import hg_cone_fraction, wide_angle_factor
 from fogsim.scene import default_intrinsics, generate_street_scene

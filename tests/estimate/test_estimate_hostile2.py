@@ -233,7 +233,8 @@ def test_airlight_zero_is_refused_with_and_without_the_clear_image(folder, capsy
 def test_a_black_foggy_image_with_the_clear_one_is_flagged(folder):
     clear, _, d = _scene()
     est = estimate_fog(np.zeros_like(clear), d, clear=clear, ci="none")
-    assert min(est.airlight_rgb) < 0 and "airlight_negative" in est.flags, est
+    # the fit's airlight is 0 to its precision or below (the sign of ~1e-13 is rounding)
+    assert min(est.airlight_rgb) < 1e-6 and "airlight_negative" in est.flags, est
     _, foggy, _ = _scene()
     assert "airlight_negative" not in estimate_fog(foggy, d, clear=clear, ci="none").flags
 

@@ -86,12 +86,17 @@ def test_height_fog_is_the_closed_form_along_each_pixel_ray():
     res = fog_image(img, geo, hf, PHYSICAL.with_(airlight=0.9))
     d = z_depth_to_distance(z, K, "physical")
     up = up_component(ray_directions((H, W), K), 0.1)
-    # independent: sigma(h0) (1 - exp(-d u/H)) / (u/H), scaled per channel by the Angstrom law
+    # independent: sigma(h0) (1 - exp(-d u/H)) / (u/H) above the ground, plus sigma_g times the
+    # length below it (the profile is the ground's there), scaled per channel by the Angstrom law
     s0 = ground.sigma_t_per_m * math.exp(-2.0 / 6.0)
     k = up / 6.0
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        tau = np.where(np.abs(k) < 1e-12, s0 * d, s0 * -np.expm1(-d * k) / k)
-        tau = np.where(np.isinf(d), np.where(k > 0, s0 / np.where(k > 0, k, 1), np.inf), tau)
+        s_ground = np.where(up < 0, -2.0 / up, np.inf)  # where the ray crosses z = 0
+        above = np.minimum(d, s_ground)
+        tau = np.where(np.abs(k) < 1e-12, s0 * above, s0 * -np.expm1(-above * k) / k)
+        tau = np.where(np.isinf(above), np.where(k > 0, s0 / np.where(k > 0, k, 1), np.inf), tau)
+        tau = tau + np.where(d > s_ground, ground.sigma_t_per_m * (d - s_ground), 0.0)
+    assert (d > s_ground).any()  # some rays reach below the ground
     ratio = ground.sigma_t_rgb() / ground.sigma_t_per_m
     np.testing.assert_allclose(res.transmittance, np.exp(-tau[..., None] * ratio), rtol=1e-9, atol=1e-300)
     assert res.transmittance[0].min() > 0  # the sky shines through a shallow ground fog

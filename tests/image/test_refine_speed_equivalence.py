@@ -183,9 +183,12 @@ def test_errors_unchanged():
     for fn in (guided_filter, old.guided_filter):
         with pytest.raises(FogsimInputError, match="border"):
             fn(p, g, border="bogus")
-        # a constant guide and a vanishing eps: the 3x3 determinant underflows to 0
-        with pytest.raises(ZeroDivisionError):
-            fn(p, g, eps=1e-200)
+    # a constant guide and a vanishing eps: the 3x3 determinant underflows to 0 in the frozen
+    # version; eps is now bounded (fogsim.image.guided_filter.EPS_RANGE)
+    with pytest.raises(ZeroDivisionError):
+        old.guided_filter(p, g, eps=1e-200)
+    with pytest.raises(FogsimInputError, match="^eps="):
+        guided_filter(p, g, eps=1e-200)
     # empty maps: an empty result (the frozen version wrote out of bounds here: not compared)
     for shape in [(0, 5), (5, 0), (0, 0)]:
         a = guided_filter(np.zeros(shape), np.zeros(shape + (3,), np.uint8))

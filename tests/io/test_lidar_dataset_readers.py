@@ -600,12 +600,12 @@ def test_npy_keeps_dtype(tmp_path):
 
 
 def test_kitti_and_nuscenes_stay_float32(tmp_path):
-    pts = _typed_cloud()[:, :5]
-    for name in ("k.bin", "n.pcd.bin"):
-        path = write_points(tmp_path / name, pts, dtypes=("f8",) * 5)
-        assert path.stat().st_size == pts.shape[0] * 5 * 4
-        back = read_points(path, columns=("x", "y", "z", "intensity", "ring"))
-        assert back.points.dtype == np.float32 and back.dtypes == (np.dtype("f4"),) * 5
+    for name, ncol in (("k.bin", 4), ("n.pcd.bin", 5)):
+        pts = _typed_cloud()[:, :ncol]
+        path = write_points(tmp_path / name, pts, dtypes=("f8",) * ncol)
+        assert path.stat().st_size == pts.shape[0] * ncol * 4
+        back = read_points(path)
+        assert back.points.dtype == np.float32 and back.dtypes == (np.dtype("f4"),) * ncol
 
 
 def test_writer_refuses_values_its_dtypes_cannot_hold(tmp_path):

@@ -1,8 +1,17 @@
-"""Argument and value checks shared by the training transforms (torch-free).
+"""Argument and value checks shared by the training transforms and the analysis packages
+(torch-free, numpy only).
 
-One implementation each, used by :mod:`fogsim.torch` and every integration (albumentations,
-kornia, torchvision), so that the same mistake gets the same one-line
-:class:`~fogsim.errors.FogsimInputError` whichever library the transform runs in.
+One implementation each, used by :mod:`fogsim.torch`, every integration (albumentations,
+kornia, torchvision), :mod:`fogsim.augment`, :mod:`fogsim.estimate`, :mod:`fogsim.metrics`,
+:mod:`fogsim.learn` and :mod:`fogsim.splat`, so that the same mistake gets the same one-line
+:class:`~fogsim.errors.FogsimInputError` wherever it is made:
+
+* :func:`as_generator` -- the one source of randomness: a ``numpy.random.Generator`` or an int seed
+  >= 0 (None only where the caller documents a fixed default seed);
+* :func:`check_finite`, :func:`check_probability`, :func:`check_dark_channel_window`.
+
+Numbers are checked by :mod:`fogsim.physics.checks` (Python and numpy scalars alike, never a
+bool), contrast thresholds by :func:`fogsim.physics.visibility.check_contrast`.
 """
 
 from __future__ import annotations
@@ -10,36 +19,30 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import as_generator, int_scalar, real_scalar
 
-__all__ = ["check_dark_channel_window", "check_finite", "check_float_image_stats", "check_probability"]
+__all__ = ["as_generator", "check_dark_channel_window", "check_finite", "check_float_image_stats",
+           "check_probability"]
 
 
 def check_finite(value: Any, name: str) -> float:
     """``value`` as a finite float (a bool or a string is refused)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(float(value)):
-        raise FogsimInputError(f"{name}={value!r}: expected a finite number")
-    return float(value)
+    return real_scalar(value, name, expected="a finite number")
 
 
 def check_probability(p: Any, name: str = "p") -> float:
     """``p`` as a float in [0, 1]; a bool, a string, NaN or a value outside [0, 1] is refused."""
-    if isinstance(p, (bool, np.bool_)) or not isinstance(p, (int, float, np.integer, np.floating)) \
-            or not 0.0 <= float(p) <= 1.0:
-        raise FogsimInputError(f"{name}={p!r}: expected a probability in [0, 1]")
-    return float(p)
+    return real_scalar(p, name, lo=0.0, hi=1.0, expected="a probability in [0, 1]")
 
 
 def check_dark_channel_window(window: Any, name: str = "window") -> int:
     """The dark-channel window of the airlight estimator: an odd int >= 1 (pixels)."""
-    if isinstance(window, (bool, np.bool_)) or not isinstance(window, (int, np.integer)) \
-            or window < 1 or window % 2 == 0:
-        raise FogsimInputError(f"{name}={window!r}: expected an odd int >= 1 (the dark-channel "
-                               "window in pixels, 15 by default)")
-    return int(window)
+    expected = "an odd int >= 1 (the dark-channel window in pixels, 15 by default)"
+    w = int_scalar(window, name, lo=1, expected=expected)
+    if w % 2 == 0:
+        raise FogsimInputError(f"{name}={window!r}: expected {expected}")
+    return w
 
 
 def check_float_image_stats(n_nonfinite: int, numel: int, vmin: float, vmax: float,

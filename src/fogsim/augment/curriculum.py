@@ -28,6 +28,7 @@ import numpy as np
 
 from fogsim.augment.samplers import FixedBeta, FogDensitySampler, as_density_sampler
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar
 
 __all__ = ["Curriculum", "cmada_curriculum"]
 
@@ -39,10 +40,13 @@ class Curriculum(FogDensitySampler):
     ----------
     stages : sequence
         One sampler spec per stage (a :class:`~fogsim.augment.samplers.FogDensitySampler`, or a
-        beta in 1/m for a fixed density), usually of increasing density.
+        beta in 1/m for a fixed density), usually of increasing density. Every stage must state
+        visibility at one ``contrast`` (the curriculum's :attr:`contrast`, with which
+        :meth:`sample_mor` reports MOR): stages of different contrasts are refused.
     milestones : sequence of int, optional
-        ``len(stages) - 1`` increasing epochs at which the next stage begins (for
-        :meth:`set_epoch`); e.g. ``[10, 20]``: epochs 0-9 stage 0, 10-19 stage 1, 20+ stage 2.
+        ``len(stages) - 1`` strictly increasing integer epochs (Python or numpy ints; floats such
+        as ``1.5`` are refused) at which the next stage begins (for :meth:`set_epoch`); e.g.
+        ``[10, 20]``: epochs 0-9 stage 0, 10-19 stage 1, 20+ stage 2.
     shared : bool
         Keep the stage index in shared memory so forked/spawned worker processes follow it.
     cumulative : bool
@@ -63,8 +67,18 @@ class Curriculum(FogDensitySampler):
         if isinstance(stages, (str, bytes)) or len(stages) == 0:
             raise FogsimInputError("stages: expected a non-empty sequence of samplers or betas")
         self.stages = tuple(as_density_sampler(s, name=f"stages[{i}]") for i, s in enumerate(stages))
+        contrasts = [float(s.contrast) for s in self.stages]
+        for i, c in enumerate(contrasts):
+            if c != contrasts[0]:  # one MOR convention: sample_mor cannot tell which stage drew
+                raise FogsimInputError(f"stages[{i}]: contrast {c:g} differs from stages[0]'s "
+                                       f"{contrasts[0]:g}; a curriculum reports MOR at one contrast: "
+                                       "give every stage the same contrast")
         if milestones is not None:
-            ms = [int(m) for m in milestones]
+            if isinstance(milestones, (str, bytes, dict)) or not hasattr(milestones, "__iter__"):
+                raise FogsimInputError(f"milestones={milestones!r}: expected {len(self.stages) - 1} "
+                                       "strictly increasing integer epochs")
+            ms = [int_scalar(m, f"milestones[{i}]", expected="an integer epoch")
+                  for i, m in enumerate(milestones)]
             if len(ms) != len(self.stages) - 1 or any(b <= a for a, b in zip(ms, ms[1:])):
                 raise FogsimInputError(f"milestones={list(milestones)!r}: expected "
                                        f"{len(self.stages) - 1} strictly increasing epochs")
@@ -108,11 +122,13 @@ class Curriculum(FogDensitySampler):
         return self.stage
 
     def stage_for_epoch(self, epoch: int) -> int:
-        """The stage the ``milestones`` assign to ``epoch``."""
+        """The stage the ``milestones`` assign to ``epoch`` (an integer: a float, NaN or a bool
+        is refused)."""
         if self.milestones is None:
             raise FogsimInputError("milestones: this curriculum has none; pass milestones= or "
                                    "use set_stage()")
-        return sum(int(epoch) >= m for m in self.milestones)
+        e = int_scalar(epoch, "epoch", expected="an integer epoch")
+        return sum(e >= m for m in self.milestones)
 
     def set_epoch(self, epoch: int) -> int:
         """Set the stage from the epoch through ``milestones``; returns the stage index."""

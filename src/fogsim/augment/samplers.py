@@ -32,9 +32,11 @@ from typing import Any
 
 import numpy as np
 
+from fogsim.augment._checks import as_generator
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.physics.fog import Fog
-from fogsim.physics.visibility import CONTRAST_MOR, FOGGY_CITYSCAPES_BETAS_PER_M
+from fogsim.physics.visibility import CONTRAST_MOR, FOGGY_CITYSCAPES_BETAS_PER_M, check_contrast
 
 __all__ = [
     "SAMPLERS",
@@ -55,32 +57,20 @@ __all__ = [
 
 
 def _positive(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise FogsimInputError(f"{name}={value!r}: expected a number > 0") from None
-    if not (math.isfinite(v) and v > 0):
-        raise FogsimInputError(f"{name}={value!r}: expected a finite value > 0")
-    return v
+    """A finite number > 0 (a Python or numpy scalar; a bool, a string or None is refused)."""
+    return real_scalar(value, name, lo=0.0, lo_open=True, expected="a finite value > 0")
 
 
-def _contrast(contrast: Any) -> float:
-    c = float(contrast)
-    if not 0.0 < c < 1.0:
-        raise FogsimInputError(f"contrast={contrast!r}: expected a threshold in (0, 1), e.g. 0.05")
-    return c
+def _non_negative(name: str, value: Any, what: str = "value") -> float:
+    """A finite number >= 0 (a Python or numpy scalar; a bool, a string or None is refused)."""
+    return real_scalar(value, name, lo=0.0, expected=f"a finite {what} >= 0")
 
 
-def _check_rng(rng: Any) -> np.random.Generator:
-    if rng is None:
-        return np.random.default_rng()
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, (bool, np.bool_)):
-        if rng < 0:
-            raise FogsimInputError(f"rng={rng!r}: expected a seed >= 0, a numpy.random.Generator or None")
-        return np.random.default_rng(int(rng))
-    if not isinstance(rng, np.random.Generator):
-        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int seed or None")
-    return rng
+def _numbers(name: str, values: Any, check: Any) -> list[float]:
+    """A non-string sequence of numbers, each through ``check(f"{name}[i]", v)``."""
+    if isinstance(values, (str, bytes, dict)) or not hasattr(values, "__iter__"):
+        raise FogsimInputError(f"{name}={values!r}: expected a list of numbers")
+    return [check(f"{name}[{i}]", v) for i, v in enumerate(values)]
 
 
 def _check_size(size: Any) -> Any:
@@ -121,9 +111,12 @@ class FogDensitySampler:
                     size: int | tuple[int, ...] | None = None) -> np.ndarray | float:
         """Draw beta (1/m) with a numpy Generator: ``Q(rng.random(size))``.
 
-        Returns a float when ``size`` is None, else a float64 array of that shape.
+        ``rng`` is required: a ``numpy.random.Generator`` or an int seed >= 0 (randomness only
+        from an explicit generator or seed: leaving it out, or None, raises
+        :class:`~fogsim.errors.FogsimInputError`; there is no draw from OS entropy). Returns a
+        float when ``size`` is None, else a float64 array of that shape.
         """
-        g = _check_rng(rng)
+        g = as_generator(rng)
         size = _check_size(size)
         u = g.random(size if size is not None else 1)
         beta = np.asarray(self.quantile_beta(u), dtype=np.float64)
@@ -131,7 +124,8 @@ class FogDensitySampler:
 
     def sample_mor(self, rng: np.random.Generator | int | None = None,
                    size: int | tuple[int, ...] | None = None) -> np.ndarray | float:
-        """Draw the MOR in metres (``-ln(contrast) / beta``) with a numpy Generator."""
+        """Draw the MOR in metres (``-ln(contrast) / beta``; ``inf`` for a drawn beta of 0, clear
+        air) with a numpy Generator or an int seed (:meth:`sample_beta`)."""
         beta = self.sample_beta(rng, size)
         return self.beta_to_mor(beta)
 
@@ -147,10 +141,10 @@ class FogDensitySampler:
     def sample_fog(self, rng: np.random.Generator | int | None = None, size: int | None = None,
                    **fog_fields: Any) -> Fog | list[Fog]:
         """Draw fog media (:class:`~fogsim.physics.fog.Fog`), not bare numbers: the same draws
-        as :meth:`sample_beta` (same generator state), each stated as the distribution states
-        densities. ``fog_fields`` (``albedo``, ``hg_g``, ``angstrom_exponent``, ...) are passed to
-        every :class:`Fog`. Pass one drawn medium to the camera and the LiDAR of a sample so both
-        see one fog.
+        as :meth:`sample_beta` (same generator state, ``rng`` required), each stated as the
+        distribution states densities. ``fog_fields`` (``albedo``, ``hg_g``,
+        ``angstrom_exponent``, ...) are passed to every :class:`Fog`. Pass one drawn medium to
+        the camera and the LiDAR of a sample so both see one fog.
 
         >>> fog = UniformMOR(100.0, 300.0).sample_fog(0)
         >>> 100.0 <= fog.mor_m <= 300.0, fog.stated()["type"]
@@ -162,8 +156,16 @@ class FogDensitySampler:
         return [self.fog_from_beta(float(b), **fog_fields) for b in np.asarray(betas).reshape(-1)]
 
     def beta_to_mor(self, beta_per_m: Any) -> Any:
-        """MOR (metres) of beta at this sampler's contrast; works on arrays and tensors."""
-        return -math.log(self.contrast) / beta_per_m
+        """MOR (metres) of beta at this sampler's contrast; works on numbers, arrays and tensors.
+        A beta of 0 (clear air) gives ``inf``, without a warning."""
+        k = -math.log(self.contrast)
+        if isinstance(beta_per_m, (int, float, np.integer, np.floating)):
+            b = float(beta_per_m)
+            return math.inf if b == 0.0 else k / b
+        if isinstance(beta_per_m, (np.ndarray, list, tuple)):
+            with np.errstate(divide="ignore"):
+                return k / np.asarray(beta_per_m, dtype=np.float64)
+        return k / beta_per_m  # a tensor: 0 -> inf without a warning
 
     def config(self) -> dict:
         """A JSON-friendly description of the distribution (for experiment logs)."""
@@ -178,11 +180,8 @@ class FixedBeta(FogDensitySampler):
     """Always the same extinction coefficient ``beta_per_m`` (1/m, >= 0; 0 = clear air)."""
 
     def __init__(self, beta_per_m: float, contrast: float = CONTRAST_MOR) -> None:
-        v = float(beta_per_m)
-        if not (math.isfinite(v) and v >= 0):
-            raise FogsimInputError(f"beta_per_m={beta_per_m!r}: expected a finite value >= 0")
-        self.beta_per_m = v
-        self.contrast = _contrast(contrast)
+        self.beta_per_m = _non_negative("beta_per_m", beta_per_m)
+        self.contrast = check_contrast(contrast)
 
     def quantile_beta(self, u: Any) -> Any:
         return u * 0.0 + self.beta_per_m
@@ -200,7 +199,7 @@ class FixedMOR(FixedBeta):
         return Fog.from_mor(self.mor_m, contrast=self.contrast, **fog_fields)  # exactly as stated
 
     def __init__(self, mor_m: float, contrast: float = CONTRAST_MOR) -> None:
-        c = _contrast(contrast)
+        c = check_contrast(contrast)
         self.mor_m = _positive("mor_m", mor_m)
         super().__init__(-math.log(c) / self.mor_m, c)
 
@@ -218,7 +217,7 @@ class UniformMOR(FogDensitySampler):
         self.high_m = _positive("high_m", high_m)
         if self.high_m < self.low_m:
             raise FogsimInputError(f"high_m={high_m!r}: expected >= low_m={low_m!r}")
-        self.contrast = _contrast(contrast)
+        self.contrast = check_contrast(contrast)
 
     def quantile_beta(self, u: Any) -> Any:
         return -math.log(self.contrast) / (self.low_m + u * (self.high_m - self.low_m))
@@ -232,13 +231,12 @@ class UniformBeta(FogDensitySampler):
     r"""beta uniform in [``low_per_m``, ``high_per_m``]: :math:`Q(u) = a + u (b - a)`."""
 
     def __init__(self, low_per_m: float, high_per_m: float, contrast: float = CONTRAST_MOR) -> None:
-        lo, hi = float(low_per_m), float(high_per_m)
-        if not (math.isfinite(lo) and lo >= 0):
-            raise FogsimInputError(f"low_per_m={low_per_m!r}: expected a finite value >= 0")
-        if not (math.isfinite(hi) and hi >= lo):
+        lo = _non_negative("low_per_m", low_per_m)
+        hi = _non_negative("high_per_m", high_per_m)
+        if hi < lo:
             raise FogsimInputError(f"high_per_m={high_per_m!r}: expected a finite value >= low_per_m")
         self.low_per_m, self.high_per_m = lo, hi
-        self.contrast = _contrast(contrast)
+        self.contrast = check_contrast(contrast)
 
     def quantile_beta(self, u: Any) -> Any:
         return self.low_per_m + u * (self.high_per_m - self.low_per_m)
@@ -256,7 +254,7 @@ class LogUniformBeta(FogDensitySampler):
         self.high_per_m = _positive("high_per_m", high_per_m)
         if self.high_per_m < self.low_per_m:
             raise FogsimInputError(f"high_per_m={high_per_m!r}: expected >= low_per_m={low_per_m!r}")
-        self.contrast = _contrast(contrast)
+        self.contrast = check_contrast(contrast)
 
     def quantile_beta(self, u: Any) -> Any:
         return self.low_per_m * (self.high_per_m / self.low_per_m) ** u
@@ -275,24 +273,21 @@ class DiscreteBeta(FogDensitySampler):
 
     def __init__(self, values_per_m: Sequence[float], weights: Sequence[float] | None = None,
                  contrast: float = CONTRAST_MOR) -> None:
-        vals = [float(v) for v in values_per_m]
+        vals = _numbers("values_per_m", values_per_m, lambda n, v: _non_negative(n, v, "beta (1/m)"))
         if not vals:
             raise FogsimInputError("values_per_m: expected at least one beta value")
-        for v in vals:
-            if not (math.isfinite(v) and v >= 0):
-                raise FogsimInputError(f"values_per_m: {v!r} is not a finite beta >= 0 (1/m)")
         if weights is None:
             w = [1.0] * len(vals)
         else:
-            w = [float(x) for x in weights]
-            if len(w) != len(vals) or any(not (math.isfinite(x) and x >= 0) for x in w) or sum(w) <= 0:
+            w = _numbers("weights", weights, lambda n, v: _non_negative(n, v, "weight"))
+            if len(w) != len(vals) or sum(w) <= 0:
                 raise FogsimInputError(f"weights={weights!r}: expected {len(vals)} non-negative "
                                        "weights with a positive sum")
         total = sum(w)
         self.values_per_m = tuple(vals)
         self.weights = tuple(x / total for x in w)
         self._cum = tuple(float(c) for c in np.cumsum(self.weights)[:-1])
-        self.contrast = _contrast(contrast)
+        self.contrast = check_contrast(contrast)
 
     def quantile_beta(self, u: Any) -> Any:
         out = u * 0.0 + self.values_per_m[0]
@@ -317,8 +312,8 @@ class DiscreteMOR(DiscreteBeta):
 
     def __init__(self, values_m: Sequence[float], weights: Sequence[float] | None = None,
                  contrast: float = CONTRAST_MOR) -> None:
-        c = _contrast(contrast)
-        mors = [_positive("values_m", v) for v in values_m]
+        c = check_contrast(contrast)
+        mors = _numbers("values_m", values_m, _positive)
         self.values_m = tuple(mors)
         super().__init__([-math.log(c) / m for m in mors], weights, c)
 
@@ -362,7 +357,8 @@ def sampler_from_dict(d: dict, name: str = "beta") -> FogDensitySampler:
                              **kwargs)
         except TypeError as exc:
             raise FogsimInputError(f"{name}={d!r}: {exc}") from None
-        cur.set_stage(int(stage))
+        cur.set_stage(int_scalar(stage, f"{name}.stage",
+                                 expected=f"an int stage index 0..{cur.num_stages - 1}"))
         return cur
     if kind not in SAMPLERS:
         raise FogsimInputError(f"{name}={d!r}: expected 'type' one of {', '.join(SAMPLERS)}, Curriculum")
@@ -370,8 +366,10 @@ def sampler_from_dict(d: dict, name: str = "beta") -> FogDensitySampler:
         del kwargs["weights"]
     try:
         return SAMPLERS[kind](**kwargs)
-    except TypeError as exc:
+    except TypeError as exc:  # a missing or unknown field
         raise FogsimInputError(f"{name}={d!r}: {exc}") from None
+    except FogsimInputError as exc:  # a bad field: its message names it
+        raise FogsimInputError(f"{name}: {exc}") from None
 
 
 def density_sampler(beta: Any = None, *, mor_range: Sequence[float] | None = None,
@@ -443,27 +441,42 @@ class FogFieldSampler:
     ('height', True)
     """
 
-    def __init__(self, density: Any = "foggy_cityscapes", specs: Sequence[str] = ("banks",),
+    def __init__(self, density: Any = "foggy_cityscapes", specs: Sequence[str] | str = ("banks",),
                  weights: Sequence[float] | None = None) -> None:
         from fogsim.physics.field_spec import parse_field_spec
 
         self.density = as_density_sampler(density, "density")
+        if isinstance(specs, str):  # one spec, not a sequence of its characters
+            specs = (specs,)
+        if isinstance(specs, (bytes, dict)) or not hasattr(specs, "__iter__"):
+            raise FogsimInputError(f"specs={specs!r}: expected a field spec or a list of them, "
+                                   "e.g. ['banks', 'ground:scale_height_m=6']")
         self.specs = tuple(specs)
         if not self.specs:
             raise FogsimInputError("specs: expected at least one field spec, e.g. ['banks']")
-        for spec in self.specs:
-            parse_field_spec(spec)  # refuse bad specs now, not in a worker
-        w = [1.0] * len(self.specs) if weights is None else [float(x) for x in weights]
-        if len(w) != len(self.specs) or any(not (math.isfinite(x) and x >= 0) for x in w) or sum(w) <= 0:
+        for i, spec in enumerate(self.specs):
+            if not isinstance(spec, str):
+                raise FogsimInputError(f"specs[{i}]={spec!r}: expected a field spec string, e.g. 'banks'")
+            try:  # refuse bad specs now, not in a worker
+                parse_field_spec(spec)
+            except FogsimInputError as exc:  # its message names the CLI flag: name the parameter
+                msg = str(exc)
+                if msg.startswith("--fog-field ") and ": " in msg:
+                    msg = msg.split(": ", 1)[1]
+                raise FogsimInputError(f"specs[{i}]={spec!r}: {msg}") from None
+        w = [1.0] * len(self.specs) if weights is None else \
+            _numbers("weights", weights, lambda n, v: _non_negative(n, v, "weight"))
+        if len(w) != len(self.specs) or sum(w) <= 0:
             raise FogsimInputError(f"weights={weights!r}: expected {len(self.specs)} non-negative "
                                    "weights with a positive sum")
         self.weights = tuple(x / sum(w) for x in w)
 
     def sample_fog(self, rng: np.random.Generator | int | None = None):
-        """One field: the density, the spec and the generator seed drawn from ``rng``."""
+        """One field: the density, the spec and the generator seed drawn from ``rng`` (a
+        ``numpy.random.Generator`` or an int seed >= 0; required)."""
         from fogsim.physics.field_spec import field_from_spec
 
-        g = _check_rng(rng)
+        g = as_generator(rng)
         fog = self.density.sample_fog(g)
         i = int(g.choice(len(self.specs), p=self.weights))
         seed = int(g.integers(0, 2**31 - 1))

@@ -32,7 +32,9 @@ __getattr__, __dir__, _ = _lazy.attach(
         "stereo": [
             "disparity_sgbm",
         ],
-        "unprocess": ["linear_to_raw", "sample_isp_params", "unprocess", "unprocess_to_linear"],
+        # not the function unprocess: fogsim.camera.unprocess is the submodule (a name cannot be
+        # both; importing the submodule would rebind it), its function fogsim.camera.unprocess.unprocess
+        "unprocess": ["linear_to_raw", "sample_isp_params", "unprocess_to_linear"],
     },
 )
 

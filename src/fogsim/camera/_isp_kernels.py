@@ -87,7 +87,8 @@ def wb_quantise(raw, gains, clip, full, out, pad):  # pragma: no cover - numba
     The codes are ``int(min(max(v k, 0), full) + 0.5)`` with ``k = full / max(1, max v)``, in
     float32 as :func:`fogsim.camera.isp.demosaic` computes them, then the reflected border.
     With ``clip`` the maximum is <= 1 (``k = full``): one pass; else a first pass finds it.
-    Returns (number of non-finite values, max v); with non-finite values ``out`` is garbage.
+    Returns (number of values that are not finite in float32, max v); with such values ``out``
+    is garbage.
     """
     h, w = raw.shape
     g00 = np.float32(gains[0, 0])
@@ -103,7 +104,7 @@ def wb_quantise(raw, gains, clip, full, out, pad):  # pragma: no cover - numba
             gb = g01 if y % 2 == 0 else g11
             for x in range(w):
                 r = raw[y, x]
-                if not np.isfinite(r):
+                if not np.isfinite(np.float32(r)):  # beyond float32: inf in the float32 pipeline
                     bad += 1
                     continue
                 v = np.float32(r) * (ga if x % 2 == 0 else gb)
@@ -121,7 +122,7 @@ def wb_quantise(raw, gains, clip, full, out, pad):  # pragma: no cover - numba
         row = out[y + pad]
         if clip:
             for x in range(w):
-                bad += not np.isfinite(src[x])
+                bad += not np.isfinite(np.float32(src[x]))
         for x2 in range(w2):
             x = 2 * x2
             row[x + pad] = int(_code(src[x], ga, clip, k, fullf))

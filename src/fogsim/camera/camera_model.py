@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from fogsim._lazy_jit import LazyKernels
-from fogsim.camera.isp import ISPParams, invert_ccm, process
+from fogsim.camera.isp import ISPParams, check_float32_range, invert_ccm, process
 from fogsim.camera.optics import OpticsParams, _optics
 from fogsim.camera.sensor import (
     SensorParams,
@@ -42,6 +42,8 @@ from fogsim.camera.sensor import (
     sensor_preset,
 )
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import as_generator, real_scalar
+from fogsim.recipes import plain_numbers
 
 #: Luminance of relative radiance 1.0 when nothing says otherwise: a white surface in overcast
 #: daylight (about 10 klx, white Lambertian: 10,000 / pi cd/m^2), an assumption.
@@ -69,7 +71,7 @@ class CameraModel:
     exposure : 'auto' or float
         ``'auto'``: exposure time (then ISO) from the scene, else the exposure time in s.
     iso : float, optional
-        The ISO with a given exposure time (None: the sensor's base ISO).
+        The ISO with a given exposure time (None: the sensor's base ISO); finite, > 0.
     key : float
         Auto exposure: the log-average luminance lands at ``key`` of the saturation exposure.
     max_exposure_s : float
@@ -95,16 +97,22 @@ class CameraModel:
 
     def __post_init__(self) -> None:
         for key in ("f_number", "key", "max_exposure_s", "max_iso"):
-            v = getattr(self, key)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
-                raise FogsimInputError(f"{key}={v!r}: expected a finite value > 0")
-        if not (0 < self.lens_transmittance <= 1):
-            raise FogsimInputError(f"lens_transmittance={self.lens_transmittance!r}: expected a "
-                                   "value in (0, 1]")
+            real_scalar(getattr(self, key), key, lo=0.0, lo_open=True)
+        real_scalar(self.lens_transmittance, "lens_transmittance", lo=0.0, hi=1.0, lo_open=True,
+                    expected="a share of the light in (0, 1]")
         e = self.exposure
-        if not (e == "auto" or (isinstance(e, (int, float)) and not isinstance(e, bool)
-                                and math.isfinite(e) and e > 0)):
-            raise FogsimInputError(f"exposure={e!r}: expected 'auto' or an exposure time > 0 in s")
+        if not (isinstance(e, str) and e == "auto"):
+            real_scalar(e, "exposure", lo=0.0, lo_open=True,
+                        expected="'auto' or a finite exposure time (s) > 0")
+        if self.iso is not None:
+            real_scalar(self.iso, "iso", lo=0.0, lo_open=True, expected="None or a finite ISO > 0")
+        for key, kind in (("optics", OpticsParams), ("isp", ISPParams)):
+            if not isinstance(getattr(self, key), kind):
+                raise FogsimInputError(f"{key}={getattr(self, key)!r}: expected a {kind.__name__}")
+        if self.sensor is not None and not isinstance(self.sensor, SensorParams):
+            raise FogsimInputError(f"sensor={self.sensor!r}: expected a SensorParams or None (ideal)")
+        plain_numbers(self, ("f_number", "lens_transmittance", "exposure", "iso", "key",
+                             "max_exposure_s", "max_iso"))
 
     def with_(self, **changes: Any) -> CameraModel:
         return dataclasses.replace(self, **changes)
@@ -156,14 +164,6 @@ def _check_radiance(radiance: Any) -> tuple[np.ndarray, float]:
 
 #: Smallest image a camera captures: the Bayer mosaic and its demosaic need 4x4 pixels.
 MIN_CAPTURE_SIZE = 4
-
-
-def check_float32_range(largest: float, name: str) -> None:
-    """Refuse finite values that float32 (the camera's working type) cannot hold."""
-    top = float(np.finfo(np.float32).max)
-    if largest > top:
-        raise FogsimInputError(f"{name}: values up to {largest:.3g} exceed float32 (at most "
-                               f"{top:.3g}); rescale the radiance (e.g. --luminance-scale)")
 
 
 kernels = LazyKernels(globals())
@@ -269,26 +269,28 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
     intrinsics, depth_m : optional
         For vignetting/distortion and depth-dependent defocus (:func:`apply_optics`).
     exposure_s, iso : float, optional
-        Override the camera's exposure control.
+        Override the camera's exposure control (finite, > 0; a bad value is refused in one line).
     """
     if isinstance(camera, str):
         camera = camera_preset(camera)
     if not isinstance(camera, CameraModel):
         raise FogsimInputError(f"camera={camera!r}: expected a CameraModel or one of "
                                f"{', '.join(sorted(CAMERA_PRESETS))}")
-    if rng is None or (isinstance(rng, (int, np.integer)) and not isinstance(rng, bool)):
-        rng = np.random.default_rng(0 if rng is None else int(rng))
-    if not isinstance(rng, np.random.Generator):
-        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int or None")
+    rng = as_generator(rng, default_seed=0)  # None: seed 0
+    if luminance_scale_cd_m2 is not None:
+        real_scalar(luminance_scale_cd_m2, "luminance_scale_cd_m2", lo=0.0, lo_open=True,
+                    expected="a finite luminance (cd/m^2) > 0")
+    if exposure_s is not None:
+        real_scalar(exposure_s, "exposure_s", lo=0.0, lo_open=True,
+                    expected="a finite exposure time > 0 s")
+    if iso is not None:
+        real_scalar(iso, "iso", lo=0.0, lo_open=True, expected="a finite ISO > 0")
     rad, rad_max = _check_radiance(radiance)
     if luminance_scale_cd_m2 is None:
         absolute = _meter(rad, 1.0) > 1.0
         scale = 1.0 if absolute else DEFAULT_LUMINANCE_SCALE_CD_M2
     else:
         scale = float(luminance_scale_cd_m2)
-        if not (math.isfinite(scale) and scale > 0):
-            raise FogsimInputError(f"luminance_scale_cd_m2={luminance_scale_cd_m2!r}: expected a "
-                                   "luminance > 0 in cd/m^2")
     # everything but the meter and the bloom threshold is linear in the radiance: the scale to
     # cd/m^2 is folded into the colour filter's matrix and the threshold (no full-frame multiply)
     if camera.exposure == "auto" and exposure_s is None:

@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 
 
 def _check_depth(z: np.ndarray, name: str) -> None:
@@ -75,13 +76,21 @@ def disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, fx_px: float)
 
     Zero disparity gives ``inf``; NaN (invalid) stays NaN; negative disparity is an error.
     """
-    d = np.asarray(disparity_px, dtype=np.float64)
+    b = real_scalar(baseline_m, "baseline_m", lo=0.0, lo_open=True, expected="a finite baseline > 0 m")
+    f = real_scalar(fx_px, "fx_px", lo=0.0, lo_open=True, expected="a finite focal length > 0 px")
+    d = _as_disparity(disparity_px)
     if (d < 0).any():
         raise FogsimInputError("disparity: contains negative values; expected disparities >= 0 px")
-    if not (baseline_m > 0 and fx_px > 0):
-        raise FogsimInputError(f"baseline_m={baseline_m!r}, fx={fx_px!r}: expected both > 0")
     with np.errstate(divide="ignore"):
-        return (baseline_m * fx_px) / d
+        return (b * f) / d
+
+
+def _as_disparity(disparity_px: ArrayLike) -> np.ndarray:
+    """Disparities (a number or an array of real numbers) as float64."""
+    a = np.asarray(disparity_px)
+    if a.dtype.kind not in "fiu":
+        raise FogsimInputError(f"disparity: expected real numbers in px, got dtype {a.dtype}")
+    return a.astype(np.float64)
 
 
 def cityscapes_disparity_to_depth(raw: ArrayLike, intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
@@ -108,11 +117,26 @@ def cityscapes_disparity_to_depth(raw: ArrayLike, intrinsics: Intrinsics) -> tup
 
 def middlebury_disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, f_px: float,
                                   doffs_px: float) -> np.ndarray:
-    r"""Middlebury 2014 convention :math:`z = B f / (d + d_{offs})`; NaN/inf disparity -> NaN."""
-    d = np.asarray(disparity_px, dtype=np.float64)
-    out = baseline_m * f_px / (d + doffs_px)
-    out[~np.isfinite(d)] = np.nan
-    return out
+    r"""Middlebury 2014 convention :math:`z = B f / (d + d_{offs})`.
+
+    ``disparity_px`` is a number or an array (a number gives a NumPy float). NaN/inf disparity
+    (the dataset's mark of an unknown pixel) gives NaN; ``d + doffs = 0`` gives ``inf`` (a point
+    at infinity, as zero disparity in :func:`disparity_to_depth`); ``d + doffs < 0`` would put the
+    point behind the cameras and is refused, as are ``B, f <= 0`` and a non-finite ``doffs``.
+    """
+    b = real_scalar(baseline_m, "baseline_m", lo=0.0, lo_open=True, expected="a finite baseline > 0 m")
+    f = real_scalar(f_px, "f_px", lo=0.0, lo_open=True, expected="a finite focal length > 0 px")
+    off = real_scalar(doffs_px, "doffs_px", expected="a finite disparity offset in px")
+    d = _as_disparity(disparity_px)
+    finite = np.isfinite(d)
+    shifted = np.where(finite, d + off, 1.0)
+    if (shifted < 0).any():
+        raise FogsimInputError(f"disparity: values below -doffs_px = {-off:g} px (min "
+                               f"{float(np.min(d[finite])):g}); expected d + doffs >= 0 (d + doffs "
+                               "< 0 puts the point behind the cameras)")
+    with np.errstate(divide="ignore"):
+        out = np.where(finite, (b * f) / shifted, np.nan)
+    return out if out.ndim else out[()]
 
 
 def ray_directions(shape: tuple[int, int], intrinsics: Intrinsics) -> np.ndarray:

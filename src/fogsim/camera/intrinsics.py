@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
+from fogsim.recipes import plain_numbers
 
 
 #: Accepted focal lengths fx, fy in pixels. Real cameras lie far inside (a 640-px fisheye has
@@ -43,26 +46,30 @@ class Intrinsics:
     height: int | None = None
 
     def __post_init__(self) -> None:
+        # NumPy scalars (e.g. read from a K matrix) are stored as Python numbers (plain_numbers)
+        lo, hi = FOCAL_RANGE_PX
         for name in ("fx", "fy"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise FogsimInputError(f"intrinsics {name}={v!r}: expected a focal length > 0 px")
-            lo, hi = FOCAL_RANGE_PX
-            if not lo <= v <= hi:
+            f = real_scalar(v, f"intrinsics {name}", lo=0.0, lo_open=True,
+                            expected="a focal length > 0 px")
+            if not lo <= f <= hi:
                 raise FogsimInputError(f"intrinsics {name}={v!r}: expected a focal length between "
                                        f"{lo:g} and {hi:g} px (a unit mistake?)")
         for name in ("cx", "cy"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise FogsimInputError(f"intrinsics {name}={v!r}: expected a finite pixel coordinate")
-        if self.pixel_origin not in (0, 1):
+            real_scalar(getattr(self, name), f"intrinsics {name}", expected="a finite pixel coordinate")
+        if isinstance(self.pixel_origin, (bool, np.bool_)) or self.pixel_origin not in (0, 1):
             raise FogsimInputError(f"pixel_origin={self.pixel_origin!r}: expected 0 or 1")
-        if self.baseline_m is not None and not (math.isfinite(self.baseline_m) and self.baseline_m > 0):
-            raise FogsimInputError(f"baseline_m={self.baseline_m!r}: expected a baseline > 0 m")
+        if self.baseline_m is not None:
+            real_scalar(self.baseline_m, "baseline_m", lo=0.0, lo_open=True,
+                        expected="None or a finite baseline > 0 m")
+        plain_numbers(self, ("fx", "fy", "cx", "cy", "pixel_origin", "baseline_m"))
 
     def check_shape(self, shape: tuple[int, ...], name: str = "image") -> None:
         """Raise if ``shape`` (H, W, ...) disagrees with the calibrated size, when known."""
-        h, w = int(shape[0]), int(shape[1])
+        try:
+            h, w = int(shape[0]), int(shape[1])
+        except (TypeError, ValueError, IndexError):
+            raise FogsimInputError(f"{name}: shape {shape!r}: expected an image shape (H, W, ...)") from None
         if self.width is not None and self.height is not None and (w, h) != (self.width, self.height):
             raise FogsimInputError(f"{name}: size {w}x{h} does not match the camera calibration "
                                    f"{self.width}x{self.height} (the camera's width and height)")

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 from fogsim.physics.color import linear_to_srgb, srgb_to_linear
 
 #: Bayer patterns: colours of the top-left 2x2 cell in reading order.
@@ -85,15 +86,29 @@ def _check_pattern(pattern: Any) -> str:
     return pattern.upper()
 
 
+def check_float32_range(largest: float, name: str, fix: str = "rescale the radiance (e.g. "
+                        "--luminance-scale)") -> None:
+    """Refuse finite values that float32 (the camera's working type) cannot hold: ``largest`` is
+    the largest magnitude of ``name``; ``fix`` says what to do."""
+    top = float(np.finfo(np.float32).max)
+    if largest > top:
+        raise FogsimInputError(f"{name}: values up to {largest:.3g} exceed float32 (at most "
+                               f"{top:.3g}); {fix}")
+
+
 def _check_float(a: Any, name: str) -> np.ndarray:
     arr = np.asarray(a)
     if not np.issubdtype(arr.dtype, np.floating):
         raise FogsimInputError(f"{name}: expected a float array (linear values; divide 8-bit codes "
                                f"by 255), got dtype {arr.dtype}")
     # min and max propagate NaN and show +-inf: two reductions, no boolean temporary
-    if arr.size and not (math.isfinite(float(arr.min())) and math.isfinite(float(arr.max()))):
-        raise FogsimInputError(f"{name}: contains {int((~np.isfinite(arr)).sum())} NaN or infinite "
-                               "values; expected finite floats")
+    if arr.size:
+        lo, hi = float(arr.min()), float(arr.max())
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise FogsimInputError(f"{name}: contains {int((~np.isfinite(arr)).sum())} NaN or "
+                                   "infinite values; expected finite floats")
+        if arr.dtype.itemsize > 4:  # computed in float32: a finite float64 beyond it is inf there
+            check_float32_range(max(-lo, hi), name, "rescale the values")
     return arr
 
 
@@ -142,11 +157,7 @@ def _ccm3(ccm: ArrayLike, name: str = "ccm_cam_to_srgb") -> np.ndarray:
 
 
 def _positive(name: str, v: Any, *, allow_zero: bool = False) -> float:
-    ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) \
-        and math.isfinite(float(v)) and (float(v) >= 0 if allow_zero else float(v) > 0)
-    if not ok:
-        raise FogsimInputError(f"{name}={v!r}: expected a finite number {'>= 0' if allow_zero else '> 0'}")
-    return float(v)
+    return real_scalar(v, name, lo=0.0, lo_open=not allow_zero)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -697,13 +708,24 @@ def _check_params(params: Any) -> ISPParams:
     return params
 
 
+def _check_balanced(top: float, p: ISPParams) -> None:
+    """Without highlight clipping the white-balanced mosaic is scaled by its maximum: refuse one
+    that overflowed float32 (a raw value near the float32 limit times a gain > 1)."""
+    if not math.isfinite(top):
+        raise FogsimInputError(f"raw_mosaic: times the white-balance gains {tuple(p.wb_gains)} the "
+                               "values overflow float32 (clip_highlights=False); rescale the values")
+
+
 def _pipeline(raw_mosaic: np.ndarray, params: ISPParams, keep: bool) -> dict[str, np.ndarray]:
     p = _check_params(params)
     m = _check_mosaic(raw_mosaic)
     steps: dict[str, np.ndarray] = {"raw": m} if keep else {}
-    x = white_balance_mosaic(m, p.wb_gains, p.bayer_pattern)
+    with np.errstate(over="ignore"):  # an overflow is refused just below (or clipped)
+        x = white_balance_mosaic(m, p.wb_gains, p.bayer_pattern)
     if p.clip_highlights:
         np.clip(x, 0.0, 1.0, out=x)
+    elif x.size:
+        _check_balanced(float(x.max()), p)
     if keep:
         steps["white_balanced"] = x
     x = demosaic(x, p.bayer_pattern, p.demosaic_method)
@@ -798,7 +820,8 @@ def _process_fused(raw_mosaic: Any, params: Any) -> np.ndarray:
     codes = np.empty((h + 2 * pad, w + 2 * pad), dtype=dtype)
     bad, top = K.wb_quantise(m, gains, bool(p.clip_highlights), full, codes, pad)
     if bad:
-        _check_mosaic(m)  # raises with the count of NaN/inf values
+        _check_mosaic(m)  # raises: the count of NaN/inf values, or values beyond float32
+    _check_balanced(float(top), p)
     scale = max(1.0, float(top))
     code = getattr(cv2, f"COLOR_Bayer{_OPENCV_BAYER[p.bayer_pattern]}2RGB{_OPENCV_SUFFIX[p.demosaic_method]}")
     rgb_codes = cv2.cvtColor(codes, code)  # padded; ccm_tone reads the interior

@@ -53,6 +53,7 @@ import numpy as np
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import as_generator, real_scalar
 
 __all__ = [
     "OpticsParams", "airy_kernel", "apply_bloom", "apply_chromatic_aberration", "apply_defocus",
@@ -77,17 +78,14 @@ _MAX_LEVEL = 5  # coarsest pyramid level of the bloom (1/32 resolution)
 # ---- validation ---------------------------------------------------------------------------------
 def _num(name: str, v: Any, *, lo: float | None = None, hi: float | None = None,
          lo_open: bool = False, allow_inf: bool = False, what: str = "a number") -> float:
-    """``v`` as a float, or a one-line FogsimInputError naming ``name``."""
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise FogsimInputError(f"{name}={v!r}: expected {what}")
-    x = float(v)
-    if math.isnan(x) or (math.isinf(x) and not allow_inf):
-        raise FogsimInputError(f"{name}={v!r}: expected {what} (finite)")
-    if lo is not None and (x < lo or (lo_open and x == lo)):
-        raise FogsimInputError(f"{name}={v!r}: expected {what} {'>' if lo_open else '>='} {lo:g}")
-    if hi is not None and x > hi:
-        raise FogsimInputError(f"{name}={v!r}: expected {what} <= {hi:g}")
-    return x
+    """``v`` as a float, or a one-line FogsimInputError naming ``name`` and ``what`` was expected
+    with its bounds (:func:`fogsim.physics.checks.real_scalar`: NumPy scalars accepted, bools and
+    strings refused)."""
+    bounds = [f"{'>' if lo_open else '>='} {lo:g}"] if lo is not None else []
+    bounds += [f"<= {hi:g}"] if hi is not None else []
+    desc = what if allow_inf or what != "a number" else "a finite number"
+    return real_scalar(v, name, lo=lo, hi=hi, lo_open=lo_open, allow_inf=allow_inf,
+                       expected=desc + (" " + " and ".join(bounds) if bounds else ""))
 
 
 def _vec(name: str, v: Any, n: int | None, *, what: str = "numbers", **kw: Any) -> tuple[float, ...]:
@@ -162,61 +160,65 @@ def _camera(shape: tuple[int, ...], intrinsics: Intrinsics | None) -> tuple[floa
 
 
 # ---- convolution machinery ----------------------------------------------------------------------
-def _reflect_index(i: np.ndarray, n: int) -> np.ndarray:
-    """OpenCV BORDER_REFLECT (``fedcba|abcdefgh|hgfedcb``) of indices, repeated as needed."""
-    m = np.mod(i, 2 * n)
-    return np.where(m >= n, 2 * n - 1 - m, m)
-
-
-def _fold_axis(a: np.ndarray, r: int, n: int, axis: int) -> np.ndarray:
-    """Fold the ``r``-wide margins of a padded axis back onto its ``n`` inner samples (mirror)."""
-    if r == 0:
-        return a
-    b = np.moveaxis(a, axis, 0)
-    if r <= n:
-        out = b[r:r + n].copy()
-        out[:r] += b[:r][::-1]
-        out[n - r:] += b[r + n:][::-1]
-    else:
-        out = np.zeros((n,) + b.shape[1:], dtype=b.dtype)
-        np.add.at(out, _reflect_index(np.arange(-r, n + r), n), b)
-    return np.moveaxis(out, 0, axis)
-
-
 def _mirror_symmetric(k: np.ndarray) -> bool:
     return bool(np.array_equal(k, k[::-1, :]) and np.array_equal(k, k[:, ::-1]))
 
 
-def _fold_conv(img: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """Full convolution on a zero-padded canvas, margins folded back (mirror about the edges).
+def _kept_border_conv(img: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Convolution in which the light a pixel would send out of the frame stays in that pixel.
 
-    ``k`` is already flipped for ``cv2.filter2D``. Exactly flux-conserving for any kernel.
+    ``out(q) = sum_{o: q - o inside} k(o) I(q - o) + I(q) sum_{o: q - o outside} k(o)``: the
+    zero-border convolution plus each pixel's own value times the share of the kernel that fell
+    outside. For a point-symmetric kernel (``k(o) = k(-o)``, as every kernel here) the light a
+    pixel loses through the frame is exactly that share, so the operator conserves the sum *and*
+    keeps a uniform image uniform (its rows and columns both sum to 1); the interior (farther
+    from every edge than the kernel's reach) is the plain convolution. ``k`` is already flipped
+    for ``cv2.filter2D``.
     """
-    ry, rx = k.shape[0] // 2, k.shape[1] // 2
+    out = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_CONSTANT)
+    if out.ndim < img.ndim:
+        out = out[..., None]
     h, w = img.shape[:2]
-    canvas = cv2.copyMakeBorder(img, ry, ry, rx, rx, cv2.BORDER_CONSTANT, value=0)
-    full = cv2.filter2D(canvas, -1, k, borderType=cv2.BORDER_CONSTANT)
-    if full.ndim < img.ndim:
-        full = full[..., None]
-    if ry > h or rx > w:  # kernel wider than the image: fold repeatedly
-        return np.ascontiguousarray(_fold_axis(_fold_axis(full, ry, h, 0), rx, w, 1)).reshape(img.shape)
+    ry, rx = k.shape[0] // 2, k.shape[1] // 2
+    total = np.asarray(k.sum(dtype=np.float64), img.dtype)
+
+    def missing(shape: tuple[int, int]) -> np.ndarray:  # kernel share outside a frame of `shape`
+        cover = cv2.filter2D(np.ones(shape, dtype=img.dtype), -1, k, borderType=cv2.BORDER_CONSTANT)
+        return np.maximum(total - cover, 0).astype(img.dtype)
+
+    def add(rows: slice, cols: slice, miss: np.ndarray) -> None:
+        out[rows, cols] += img[rows, cols] * (miss[..., None] if img.ndim == 3 else miss)
+
+    if 2 * ry >= h or 2 * rx >= w:  # the kernel spans the frame: every pixel may lose light
+        miss = missing((h, w))
+        miss[ry:h - ry, rx:w - rx] = 0
+        add(slice(None), slice(None), miss)
+        return out.reshape(img.shape)
+    # only the edge strips lose light, and what they lose depends on the distance to the edges
+    # alone: the share of a (2 ry + 1) x (2 rx + 1) frame (its first / middle / last rows and
+    # columns stand for the image's first ry, interior and last ry ones), spread over the strips
+    small = missing((2 * ry + 1, 2 * rx + 1))
+    cols = np.concatenate([np.arange(rx), np.full(w - 2 * rx, rx), np.arange(rx + 1, 2 * rx + 1)])
     if ry:
-        full[ry:2 * ry] += full[:ry][::-1]
-        full[h:h + ry] += full[h + ry:][::-1]
+        add(slice(0, ry), slice(None), small[:ry][:, cols])
+        add(slice(h - ry, h), slice(None), small[ry + 1:][:, cols])
     if rx:
-        full[:, rx:2 * rx] += full[:, :rx][:, ::-1]
-        full[:, w:w + rx] += full[:, w + rx:][:, ::-1]
-    return np.ascontiguousarray(full[ry:ry + h, rx:rx + w]).reshape(img.shape)
+        mid = slice(ry, h - ry)
+        add(mid, slice(0, rx), np.broadcast_to(small[ry, :rx], (h - 2 * ry, rx)))
+        add(mid, slice(w - rx, w), np.broadcast_to(small[ry, rx + 1:], (h - 2 * ry, rx)))
+    return out.reshape(img.shape)
 
 
 def _filter(img: np.ndarray, kernel: np.ndarray, border: str) -> np.ndarray:
-    """Convolve ``img`` (H, W[, C]) with an odd-sized, centred, normalised 2-D kernel.
+    """Convolve ``img`` (H, W[, C]) with an odd-sized, centred, normalised, point-symmetric 2-D
+    kernel.
 
-    ``reflect``: the full convolution with the light that leaves the frame folded back in (mirror
-    about the edges), which conserves the sum exactly. For a kernel symmetric about both axes that
-    is OpenCV's BORDER_REFLECT; for any other kernel (diagonal motion) the interior comes from
-    BORDER_REFLECT and the edge strips, where the two differ, from an explicit fold.
-    ``black``: zero outside.
+    ``reflect``: the light that would leave the frame stays inside, so the sum is conserved
+    exactly and a uniform image stays uniform. For a kernel symmetric about both axes that is
+    OpenCV's BORDER_REFLECT (the light folded back, mirrored about the edge); for any other
+    kernel (a diagonal motion) mirroring would brighten one corner and darken the other, so the
+    light that would leave stays in the pixel it comes from (:func:`_kept_border_conv`; the two
+    agree away from the edges). ``black``: zero outside.
     """
     if kernel.shape == (1, 1):
         return img.copy()
@@ -225,18 +227,7 @@ def _filter(img: np.ndarray, kernel: np.ndarray, border: str) -> np.ndarray:
         return cv2.filter2D(img, -1, k, borderType=cv2.BORDER_CONSTANT)
     if _mirror_symmetric(k):
         return cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REFLECT)
-    ry, rx = k.shape[0] // 2, k.shape[1] // 2
-    h, w = img.shape[:2]
-    if 3 * ry > h or 3 * rx > w:
-        return _fold_conv(img, k)
-    out = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REFLECT)
-    if ry:  # output rows < ry depend on input rows < 3 ry only
-        out[:ry] = _fold_conv(img[:3 * ry], k)[:ry]
-        out[h - ry:] = _fold_conv(img[h - 3 * ry:], k)[3 * ry - ry:]
-    if rx:
-        out[:, :rx] = _fold_conv(np.ascontiguousarray(img[:, :3 * rx]), k)[:, :rx]
-        out[:, w - rx:] = _fold_conv(np.ascontiguousarray(img[:, w - 3 * rx:]), k)[:, 3 * rx - rx:]
-    return out
+    return _kept_border_conv(img, k)
 
 
 def _filter_channels(img: np.ndarray, kernels: list[np.ndarray], border: str) -> np.ndarray:
@@ -274,14 +265,15 @@ def gaussian_kernel(sigma_px: float, truncate: float = 4.0) -> np.ndarray:
     sigma_px : float
         Standard deviation in pixels (> 0).
     truncate : float
-        Half-width in standard deviations.
+        Half-width in standard deviations (finite, > 0 and at most 100).
 
     Returns
     -------
     kernel : ndarray (2 r + 1,) float64
     """
     s = _num("sigma_px", sigma_px, lo=0.0, lo_open=True, hi=_MAX_PX, what="a standard deviation in px")
-    r = int(truncate * s + 0.5)
+    t = _num("truncate", truncate, lo=0.0, lo_open=True, hi=100.0, what="a half-width in standard deviations")
+    r = int(t * s + 0.5)
     x = np.arange(-r, r + 1, dtype=np.float64)
     g = np.exp(-0.5 * (x / s) ** 2)
     return g / g.sum()
@@ -1696,7 +1688,8 @@ def sample_optics_params(rng: np.random.Generator | int | None = None, **ranges:
     Parameters
     ----------
     rng : numpy.random.Generator, int or None
-        Random generator or seed.
+        Random generator or seed (an int >= 0). None: seed 0, so that the call is reproducible
+        (as :func:`fogsim.camera.capture`); pass a Generator for fresh draws.
     **ranges
         ``name=(lo, hi)``, ``name=value`` or ``name=None``.
 
@@ -1711,7 +1704,7 @@ def sample_optics_params(rng: np.random.Generator | int | None = None, **ranges:
     >>> 0.5 <= p.psf_sigma_px <= 0.6 and p.bloom_threshold == 50.0 and p.natural_vignetting
     True
     """
-    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    gen = as_generator(rng, default_seed=0)  # None: seed 0
     names = {f.name for f in fields(OpticsParams)}
     spec: dict[str, Any] = dict(SAMPLE_RANGES)
     fixed: dict[str, Any] = {"natural_vignetting": True}

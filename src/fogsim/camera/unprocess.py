@@ -60,6 +60,7 @@ from fogsim.camera.isp import (
     mosaic,
 )
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 
 #: XYZ -> camera matrices (DNG ``ColorMatrix``) of the four cameras of the Darmstadt Noise Dataset,
 #: as published with Brooks et al. 2019 (google-research/unprocessing, ``random_ccm``).
@@ -142,9 +143,21 @@ def random_ccm(rng: np.random.Generator,
     w = rng.uniform(1e-8, 1e8, size=xs.shape[0])
     xyz2cam = np.tensordot(w, xs, axes=1) / w.sum()
     rgb2cam = xyz2cam @ np.asarray(SRGB_TO_XYZ_D65)
-    rgb2cam = rgb2cam / rgb2cam.sum(axis=1, keepdims=True)
+    rows = rgb2cam.sum(axis=1, keepdims=True)
+    bad = "xyz_to_cam: the drawn mix of the camera matrices"
+    if not (np.all(np.isfinite(rows)) and np.all(np.abs(rows) > 1e-12 * max(np.abs(rgb2cam).max(), 1e-300))):
+        raise FogsimInputError(f"{bad} maps white to a row sum of 0 (all-zero or degenerate "
+                               "matrices?); expected XYZ -> camera matrices (DNG ColorMatrix)")
+    rgb2cam = rgb2cam / rows
+    if np.linalg.cond(rgb2cam) > 1e12:
+        raise FogsimInputError(f"{bad} is singular (not invertible); expected invertible XYZ -> "
+                               "camera matrices (DNG ColorMatrix)")
     cam2rgb = np.linalg.inv(rgb2cam)
-    return cam2rgb / cam2rgb.sum(axis=1, keepdims=True)
+    out = cam2rgb / cam2rgb.sum(axis=1, keepdims=True)
+    if not np.all(np.isfinite(out)):
+        raise FogsimInputError(f"{bad} gives a colour matrix whose rows sum to 0; expected XYZ -> "
+                               "camera matrices (DNG ColorMatrix)")
+    return out
 
 
 def sample_isp_params(rng: np.random.Generator, *,
@@ -271,9 +284,8 @@ def safe_invert_gains(rgb: ArrayLike, wb_gains_rgb: ArrayLike,
     """
     a = _check_pixels(rgb, "rgb")
     inv = (1.0 / _gains3(wb_gains_rgb)).astype(np.float32)
-    th = float(inflection)
-    if not (0.0 <= th < 1.0):
-        raise FogsimInputError(f"inflection={inflection!r}: expected a grey level in [0, 1)")
+    th = real_scalar(inflection, "inflection", lo=0.0, hi=1.0, hi_open=True,
+                     expected="a grey level in [0, 1)")
     x = np.asarray(a, dtype=np.float32)
     gray = x.mean(axis=-1, keepdims=True, dtype=np.float32)
     alpha = np.square(np.maximum(gray - np.float32(th), np.float32(0.0)) / np.float32(1.0 - th))

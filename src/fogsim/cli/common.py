@@ -8,7 +8,7 @@ from pathlib import Path
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
-from fogsim.physics.fog import Fog
+from fogsim.physics.fog import ANGSTROM_EXPONENT_RANGE, Fog
 from fogsim.physics.visibility import FOGGY_CITYSCAPES_BETAS_PER_M
 
 
@@ -37,7 +37,7 @@ def finite_float(name: str, *, positive: bool = False, bounds: tuple[float, floa
 #: Accepted ``--angstrom`` exponents q. Real extinction lies in about [-1, 4] (fog ~0, haze
 #: 0.3-1.3, Rayleigh 4, large-particle dust slightly negative; docs/physics.md); the range is
 #: wider for experiments, yet keeps (lambda/550 nm)^-q finite and meaningful for 400-1600 nm.
-ANGSTROM_RANGE = (-4.0, 8.0)
+ANGSTROM_RANGE = ANGSTROM_EXPONENT_RANGE
 
 
 def positive_float(name: str):

@@ -20,7 +20,7 @@ from fogsim.errors import FogsimInputError
 
 #: Defaults of the options that matter only for a sequence (None on the namespace: not given).
 _POINTS, _SEED, _GROUND_HEIGHT_M = 6000, 0, 0.0
-#: The multi-view fit needs this many correspondences (fogsim.estimate.defog.fit_medium).
+#: The multi-view fit needs this many correspondences (fogsim.estimate.disentangle.fit_medium).
 _MIN_POINTS = 50
 
 EPILOG = """examples:
@@ -192,7 +192,7 @@ def _load_sequence(path: str) -> list:
     import numpy as np
 
     from fogsim.camera.geometry import z_depth_to_distance
-    from fogsim.estimate.defog import View
+    from fogsim.estimate.disentangle import View
     from fogsim.io.atomic import protect_inputs
     from fogsim.splat.trajectory import pose_from_dict
     from fogsim.io.depth import read_depth
@@ -249,7 +249,7 @@ def _load_sequence(path: str) -> list:
 
 def _single(args: argparse.Namespace) -> list:
     from fogsim.cli.estimate_cmd import _distance
-    from fogsim.estimate.defog import View
+    from fogsim.estimate.disentangle import View
     from fogsim.scene.model import CameraPose
 
     img = _read_image(Path(args.image))
@@ -308,7 +308,7 @@ def _rename(exc: FogsimInputError, args: argparse.Namespace, labels: list[dict])
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from fogsim.estimate.defog import (
+    from fogsim.estimate.disentangle import (
         defog,
         fit_medium,
         refog,
@@ -346,7 +346,7 @@ def run(args: argparse.Namespace) -> int:
     check_output_path(out / "fit.json", "--out")
     clear = None
     if args.clear:
-        from fogsim.estimate.defog import _linear_image
+        from fogsim.estimate.disentangle import _linear_image
 
         clear = _linear_image(_read_image(Path(args.clear)), f"--clear {args.clear}")
     if len(views) < 2:

@@ -142,6 +142,9 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
         if dm.depth_m.shape != rgb.shape[:2]:
             raise FogsimInputError(f"{args.depth}: depth shape {dm.depth_m.shape} does not match the "
                                    f"image {args.rgb} {rgb.shape[:2]}")
+        if not (dm.depth_m > 0).any():  # NaN and 0 are holes (no measurement); inf is sky
+            raise FogsimInputError(f"{args.depth}: depth has no valid pixel (every value is NaN or "
+                                   "0: no measurement) to fill the holes from")
         if args.depth_kind == "distance":
             return None, dm.depth_m, k, dm.source
         if k is None:

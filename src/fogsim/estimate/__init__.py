@@ -10,7 +10,8 @@
   scattering sunlit fog (directional airlight and dimming, the wide-angle extinction of extended
   surfaces; ``docs/estimate.md#path-traced-fog``);
 * :func:`fit_medium` / :func:`defog` -- fog and scene apart: the medium and airlight fitted
-  across views with depth and poses, the clear scene in closed form (``docs/defog.md``);
+  across views with depth and poses, the clear scene in closed form (``docs/defog.md``; module
+  :mod:`fogsim.estimate.disentangle`: ``fogsim.estimate.defog`` is the function);
 * :func:`estimate_folder` -- a folder of images: a CSV/JSON report and a plot against the truth.
 """
 
@@ -20,11 +21,12 @@ import lazy_loader as _lazy
 # package stays cheap (no SciPy, OpenCV or Matplotlib until needed).
 __getattr__, __dir__, _ = _lazy.attach(
     __name__,
-    submodules=["batch", "cnn", "defog", "density", "directional", "fade", "ranking", "validation"],
+    submodules=["batch", "cnn", "density", "directional", "disentangle", "fade", "ranking",
+                "validation"],
     submod_attrs={
         "batch": ["REPORT_COLUMNS", "estimate_folder", "read_truth", "write_report", "plot_mor"],
         "cnn": ["CnnEstimate", "estimate_mor_cnn", "load_regressor"],
-        "defog": ["DefogResult", "MediumFit", "View", "defog", "fit_medium", "refog"],
+        "disentangle": ["DefogResult", "MediumFit", "View", "defog", "fit_medium", "refog"],
         "directional": ["DirectionalFogEstimate", "estimate_fog_directional", "surface_extent_rad"],
         "density": ["FogEstimate", "distance_bins", "estimate_fog", "global_fit",
                     "pixel_transmittance"],

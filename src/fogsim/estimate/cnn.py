@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from fogsim.errors import FogsimDependencyError, FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 
 #: Network input (width, height) in pixels: every image is resized to it (``cv2.INTER_AREA``).
 INPUT_SIZE = (128, 64)
@@ -289,8 +290,7 @@ def _predict(x: np.ndarray, weights: str | Path | None, model: Any,
     """(mu, sigma) of ln(MOR) of a preprocessed (N, 3, H, W) input."""
     torch = _torch()
     net = model if model is not None else load_regressor(weights)
-    if not (isinstance(batch_size, int) and batch_size >= 1):
-        raise FogsimInputError(f"batch_size={batch_size!r}: expected an int >= 1")
+    batch_size = int_scalar(batch_size, "batch_size", lo=1, expected="an int >= 1")
     outs = []
     with torch.no_grad():
         for i in range(0, len(x), batch_size):
@@ -332,8 +332,8 @@ def estimate_mor_cnn(image_srgb: Any, *, weights: str | Path | None = None, leve
 
     from fogsim.physics.visibility import mor_to_extinction
 
-    if not (isinstance(level, (int, float)) and 0.0 < float(level) < 1.0):
-        raise FogsimInputError(f"level={level!r}: expected a confidence level in (0, 1)")
+    level = real_scalar(level, "level", lo=0.0, hi=1.0, lo_open=True, hi_open=True,
+                        expected="a confidence level in (0, 1)")
     single = np.ndim(image_srgb) == 3
     x = preprocess(image_srgb)
     mu, sigma = _predict(x, weights, None, batch_size)

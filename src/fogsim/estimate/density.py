@@ -52,7 +52,9 @@ from typing import Any
 
 import numpy as np
 
+from fogsim.augment._checks import as_generator
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_array, real_scalar
 
 SPACES = ("linear", "srgb")
 METHODS = ("auto", "clear_regression", "dark_channel_profile")
@@ -107,9 +109,9 @@ class FogEstimate:
         :data:`BETA_BOUNDS`: at the upper one no fog model explains the image, at the lower one
         the image shows no fog at the distances seen), ``"weak_signal"`` (no distance bin has a
         transmittance between 0.05 and 0.95: the fog is too light or too dense for the distances
-        seen), ``"airlight_negative"`` (``clear_regression``: the fitted airlight is below 0 in
-        some channel, which is unphysical: e.g. a black foggy image; the estimate is not to be
-        trusted).
+        seen), ``"airlight_negative"`` (``clear_regression``: the fitted airlight is not above 0
+        in some channel -- below :data:`AIRLIGHT_ZERO` of the image's scale --, which is
+        unphysical: e.g. a black foggy image; the estimate is not to be trusted).
     bins : dict
         Per-bin arrays (``distance_m``, ``n``, and ``t``, ``t_se`` or ``q``): for plots.
     """
@@ -369,12 +371,20 @@ def distance_bins(d: np.ndarray, *, ratio: float = 1.2, min_pixels: int = 30,
     """Split pixel distances (1-D, > 0) into geometric bins (far edge / near edge = ``ratio``),
     merging neighbours until each holds ``min_pixels``; returns the index arrays, near to far.
 
+    ``d`` must be finite and > 0 (a 1-D array; empty gives no bin), ``ratio`` a finite number
+    > 1, ``min_pixels`` and ``max_bins`` ints >= 1 (else :class:`FogsimInputError`).
+
     >>> import numpy as np
     >>> bins = distance_bins(np.linspace(10.0, 100.0, 1000), ratio=1.5, min_pixels=50)
     >>> len(bins), sum(len(b) for b in bins)
     (6, 1000)
     """
-    d = np.asarray(d, dtype=np.float64)
+    ratio = real_scalar(ratio, "ratio", lo=1.0, lo_open=True, expected="a finite bin ratio > 1")
+    min_pixels = int_scalar(min_pixels, "min_pixels", lo=1)
+    max_bins = int_scalar(max_bins, "max_bins", lo=1)
+    d = real_array(d, "d", lo=0.0, lo_open=True, expected="finite distances > 0 m")
+    if d.ndim != 1:
+        raise FogsimInputError(f"d: expected a 1-D array of pixel distances, got shape {d.shape}")
     if d.size == 0:
         return []
     lo, hi = float(d.min()), float(d.max())
@@ -424,6 +434,13 @@ def _mean_t_dbeta(beta: float, dq: np.ndarray) -> np.ndarray:
 # the estimators
 # ---------------------------------------------------------------------------------------------
 
+def _scale_of(x: np.ndarray) -> float:
+    """The radiance scale of colours: the 99th percentile of their magnitude (their largest
+    magnitude where that is 0; 0 for black), what the fits divide by to be unit-free."""
+    a = np.abs(x)
+    return float(np.percentile(a, 99)) or float(a.max(initial=0.0))
+
+
 def global_fit(I: np.ndarray, J: np.ndarray, d: np.ndarray, *, fit_dimming: bool = False,
                max_pixels: int = 30000) -> tuple[float, np.ndarray, float]:
     r"""Fit :math:`I = s\,e^{-\beta d} J + (1 - e^{-\beta d}) A` to the pixels at once.
@@ -432,12 +449,15 @@ def global_fit(I: np.ndarray, J: np.ndarray, d: np.ndarray, *, fit_dimming: bool
     ``scipy.optimize.least_squares`` with the ``soft_l1`` loss over (:math:`\ln\beta`, :math:`A`
     [, :math:`s`]). Its airlight starts the per-pixel transmittances of ``clear_regression``.
 
+    The colours may have any scale (linear radiance in any unit): they are divided by their
+    99th percentile for the fit, so that the result does not depend on it.
+
     Parameters
     ----------
     I, J : ndarray (N, 3)
-        Foggy and clear colours of the same pixels (one colour space).
+        Foggy and clear colours of the same pixels (one colour space), finite, N >= 1.
     d : ndarray (N,)
-        Their distances in metres.
+        Their distances in metres, finite and > 0.
     fit_dimming : bool
         Fit the surface dimming :math:`s` (else 1).
     max_pixels : int
@@ -457,10 +477,22 @@ def global_fit(I: np.ndarray, J: np.ndarray, d: np.ndarray, *, fit_dimming: bool
     """
     from scipy.optimize import least_squares
 
+    I = real_array(I, "I", expected="finite colours")
+    J = real_array(J, "J", expected="finite colours")
+    d = real_array(d, "d", lo=0.0, lo_open=True, expected="finite distances > 0 m")
+    if I.ndim != 2 or I.shape[1] != 3 or I.shape[0] == 0:
+        raise FogsimInputError(f"I: expected an (N, 3) array of colours with N >= 1, got shape {I.shape}")
+    if J.shape != I.shape or d.shape != I.shape[:1]:
+        raise FogsimInputError(f"I {I.shape}, J {J.shape}, d {d.shape}: expected (N, 3), (N, 3) and "
+                               "(N,) for the same N pixels")
+    max_pixels = int_scalar(max_pixels, "max_pixels", lo=1)
     step = max(1, I.shape[0] // max_pixels)
     I, J, d = I[::step], J[::step], d[::step]
-    scale = max(float(np.percentile(np.abs(I), 99)), 1e-12)
-    fs = 0.02 * scale
+    # the fit in units of the image's scale: its tolerances and the robust loss's f_scale are
+    # then the same at any radiance unit (1e-12 W or 1e6 cd/m^2)
+    k = _scale_of(I) or _scale_of(J) or 1.0  # a black foggy image: the clear one's scale
+    I, J = I / k, J / k
+    fs = 0.02
     best = None
     for b in np.exp(np.linspace(math.log(BETA_GRID[0]), math.log(BETA_GRID[1]), 61)):
         t = np.exp(-b * d)[:, None]
@@ -495,7 +527,7 @@ def global_fit(I: np.ndarray, J: np.ndarray, d: np.ndarray, *, fit_dimming: bool
 
     x0 = np.concatenate([[math.log(best[1])], best[2], [1.0] if fit_dimming else []])
     sol = least_squares(resid, x0, jac=jac, loss="soft_l1", f_scale=fs, x_scale="jac")
-    return math.exp(sol.x[0]), sol.x[1:4].copy(), float(sol.x[4]) if fit_dimming else 1.0
+    return math.exp(sol.x[0]), sol.x[1:4] * k, float(sol.x[4]) if fit_dimming else 1.0
 
 
 def pixel_transmittance(I: np.ndarray, J: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -654,16 +686,6 @@ def _jacobian_ci(sol: Any, n_data: int) -> tuple[float, float]:
     return (math.exp(lb - 1.96 * sd), math.exp(lb + 1.96 * sd))
 
 
-def _check_rng(rng: Any) -> np.random.Generator:
-    if rng is None:
-        return np.random.default_rng(0)
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
-        return np.random.default_rng(int(rng))
-    if not isinstance(rng, np.random.Generator):
-        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator (or an int seed)")
-    return rng
-
-
 def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: Any = None,
                  space: str = "linear", airlight: Any = None, method: str = "auto",
                  ci: str = "bootstrap", n_boot: int = 200, rng: Any = None,
@@ -699,7 +721,8 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
         The 95 % interval of beta: ``n_boot`` resamples of the distance bins (seeded by
         ``rng``), or the normal approximation of the fit's Jacobian in :math:`\ln\beta`.
     rng : numpy.random.Generator or int, optional
-        Randomness of the bootstrap (default ``default_rng(0)``: reproducible).
+        Randomness of the bootstrap: a Generator or an int seed >= 0 (default None:
+        ``default_rng(0)``, reproducible).
     bin_ratio, min_bin_pixels, max_bins :
         Distance bins (:func:`distance_bins`).
     saturation : float, optional
@@ -760,41 +783,36 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
         raise FogsimInputError(f"method={method!r}: expected one of {', '.join(METHODS)}")
     if ci not in CI_METHODS:
         raise FogsimInputError(f"ci={ci!r}: expected one of {', '.join(CI_METHODS)}")
-    if not (isinstance(percentile, (int, float)) and 0 < percentile < 50):
-        raise FogsimInputError(f"percentile={percentile!r}: expected a lower percentile in (0, 50)")
-    if not (isinstance(bin_ratio, (int, float)) and 1.0 < bin_ratio <= 4.0):
-        raise FogsimInputError(f"bin_ratio={bin_ratio!r}: expected a ratio in (1, 4]")
-    if not (isinstance(min_bin_pixels, (int, np.integer)) and min_bin_pixels >= 5):
-        raise FogsimInputError(f"min_bin_pixels={min_bin_pixels!r}: expected an int >= 5")
-    if not (isinstance(max_bins, (int, np.integer)) and not isinstance(max_bins, bool)
-            and max_bins >= MIN_BINS):
-        raise FogsimInputError(f"max_bins={max_bins!r}: expected an int >= {MIN_BINS} (the fits "
-                               f"need {MIN_BINS} distance bins)")
-    if saturation is not None and not (isinstance(saturation, (int, float, np.integer, np.floating))
-                                       and not isinstance(saturation, bool)
-                                       and math.isfinite(saturation) and saturation > 0):
-        raise FogsimInputError(f"saturation={saturation!r}: expected None or a finite level > 0 "
-                               "(1.0: the top of the encoded range)")
-    if not (isinstance(n_boot, (int, np.integer)) and n_boot >= 10) and ci == "bootstrap":
-        raise FogsimInputError(f"n_boot={n_boot!r}: expected an int >= 10")
-    if not (isinstance(prior_error, (int, float)) and 0 <= prior_error < 1):
-        raise FogsimInputError(f"prior_error={prior_error!r}: expected a relative error in [0, 1)")
-    if not (isinstance(above_weight, (int, float)) and 0 < above_weight <= 1):
-        raise FogsimInputError(f"above_weight={above_weight!r}: expected a weight in (0, 1]")
-    if dark_end == "auto":
+    percentile = real_scalar(percentile, "percentile", lo=0, hi=50, lo_open=True, hi_open=True,
+                             expected="a lower percentile in (0, 50)")
+    bin_ratio = real_scalar(bin_ratio, "bin_ratio", lo=1.0, hi=4.0, lo_open=True,
+                            expected="a ratio in (1, 4]")
+    min_bin_pixels = int_scalar(min_bin_pixels, "min_bin_pixels", lo=5, expected="an int >= 5")
+    max_bins = int_scalar(max_bins, "max_bins", lo=MIN_BINS, expected=f"an int >= {MIN_BINS} (the "
+                          f"fits need {MIN_BINS} distance bins)")
+    if saturation is not None:
+        saturation = real_scalar(saturation, "saturation", lo=0, lo_open=True, expected="None or a "
+                                 "finite level > 0 (1.0: the top of the encoded range)")
+    if ci == "bootstrap":
+        n_boot = int_scalar(n_boot, "n_boot", lo=10, expected="an int >= 10")
+    prior_error = real_scalar(prior_error, "prior_error", lo=0, hi=1, hi_open=True,
+                              expected="a relative error in [0, 1)")
+    above_weight = real_scalar(above_weight, "above_weight", lo=0, hi=1, lo_open=True,
+                               expected="a weight in (0, 1]")
+    if isinstance(dark_end, str) and dark_end == "auto":
         dark_end = DARK_END_SRGB if space == "srgb" else DARK_END_LINEAR
-    elif dark_end is not None and not (isinstance(dark_end, (int, float)) and 0 <= dark_end < 1):
-        raise FogsimInputError(f"dark_end={dark_end!r}: expected 'auto', None (fitted) or a value "
-                               "in [0, 1) (units of the airlight)")
-    if not (edge_margin_px == "auto" or (isinstance(edge_margin_px, (int, np.integer))
-                                         and not isinstance(edge_margin_px, bool) and edge_margin_px >= 0)):
-        raise FogsimInputError(f"edge_margin_px={edge_margin_px!r}: expected 'auto' or an int >= 0")
-    if not (far_margin_px == "auto" or (isinstance(far_margin_px, (int, np.integer))
-                                        and not isinstance(far_margin_px, bool) and far_margin_px >= 0)):
-        raise FogsimInputError(f"far_margin_px={far_margin_px!r}: expected 'auto' or an int >= 0")
+    elif dark_end is not None:
+        dark_end = real_scalar(dark_end, "dark_end", lo=0, hi=1, hi_open=True, expected="'auto', "
+                               "None (fitted) or a value in [0, 1) (units of the airlight)")
+    if not (isinstance(edge_margin_px, str) and edge_margin_px == "auto"):
+        edge_margin_px = int_scalar(edge_margin_px, "edge_margin_px", lo=0,
+                                    expected="'auto' or an int >= 0")
+    if not (isinstance(far_margin_px, str) and far_margin_px == "auto"):
+        far_margin_px = int_scalar(far_margin_px, "far_margin_px", lo=0,
+                                   expected="'auto' or an int >= 0")
     if airlight is not None:
         _given_airlight(airlight, space)
-    rng = _check_rng(rng)
+    rng = as_generator(rng, default_seed=0)
     if method == "auto":
         method = "clear_regression" if clear is not None else "dark_channel_profile"
     if method == "clear_regression" and clear is None:
@@ -860,15 +878,21 @@ def _bootstrap(fit, x: np.ndarray, K: int, n_boot: int, rng: np.random.Generator
     return (float(lo), float(hi))
 
 
+#: A fitted airlight below this fraction of the image's scale (:func:`_scale_of`) counts as not
+#: positive (``airlight_negative``): 0 to the fit's precision, e.g. a black foggy image's.
+AIRLIGHT_ZERO = 1e-6
+
+
 def _flags(beta: float, dq: np.ndarray, airlight: np.ndarray | None = None) -> tuple:
-    """The fit's warnings (:attr:`FogEstimate.flags`)."""
+    """The fit's warnings (:attr:`FogEstimate.flags`); ``airlight``: a fitted one, in units of
+    the image's scale."""
     out = []
     if beta >= 0.99 * BETA_BOUNDS[1] or beta <= 1.01 * BETA_BOUNDS[0]:
         out.append("beta_at_bound")
     T = _mean_t(beta, dq)
     if not ((T > 0.05) & (T < 0.95)).any():
         out.append("weak_signal")
-    if airlight is not None and (np.asarray(airlight) < 0).any():
+    if airlight is not None and (np.asarray(airlight) < AIRLIGHT_ZERO).any():
         out.append("airlight_negative")
     return tuple(out)
 
@@ -889,15 +913,19 @@ def _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixel
     dv = d[use]
     if dv.size == 0:  # every surface pixel saturated in the foggy or the clear image
         raise _too_few_bins(0, 0, dv)
+    # in units of the image's scale (the result does not depend on the radiance unit): the
+    # 99th percentile of the foggy colours used
     Iv, Jv = I[use], J[use]
+    k = _scale_of(Iv) or _scale_of(Jv) or 1.0
+    Iv, Jv = Iv / k, Jv / k
     if airlight is not None:
-        A, src = _given_airlight(airlight, space), "given"
+        A, src = _given_airlight(airlight, space) / k, "given"
     else:
         _, A, _ = global_fit(Iv, Jv, dv, fit_dimming=fit_dimming)
         src = "fit"
     tp, lev = pixel_transmittance(Iv, Jv, A)
     # leverage: the clear colour must differ from the airlight (else t is 0/0)
-    scale = max(float(np.linalg.norm(A)), 1e-12)
+    scale = float(np.linalg.norm(A)) or 1.0
     good = np.isfinite(tp) & (lev >= (0.1 * scale) ** 2)
     if good.sum() < MIN_BINS * min_bin_pixels:  # a dull scene: accept lower leverage
         good = np.isfinite(tp) & (lev >= (0.03 * scale) ** 2)
@@ -913,7 +941,9 @@ def _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixel
     beta = math.exp(x[0])
     s = float(x[1]) if fit_dimming else 1.0
     tpx = np.exp(-beta * d[use])[:, None]
-    resid = Iv - (s * tpx * Jv + A * (1 - tpx))
+    resid = (Iv - (s * tpx * Jv + A * (1 - tpx))) * k
+    flags = _flags(beta, dq, A if src == "fit" else None)
+    A = A * k
     if ci == "bootstrap":
         lo_hi = _bootstrap(lambda ix, x0: _fit_beta_t(t[ix], se[ix], dq[ix], fit_dimming, x0=x0)[0],
                            x, len(bins), n_boot, rng)
@@ -926,7 +956,7 @@ def _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixel
                        beta_ci95=lo_hi, residual=float(np.sqrt(np.mean(resid ** 2))),
                        n_pixels=int(good.sum()), method="clear_regression", space=space,
                        ci_method=ci, n_bins=len(bins), distance_range_m=(float(dv.min()), float(dv.max())),
-                       dimming=s, airlight_source=src, flags=_flags(beta, dq, A),
+                       dimming=s, airlight_source=src, flags=flags,
                        bins={"distance_m": np.median(dq, axis=1), "n": nk, "t": t, "t_se": se})
 
 

@@ -16,7 +16,7 @@ its image fades with a smaller, *wide-angle* extinction. This fit models all thr
           + A_c(\omega_p)\,\bigl(1 - e^{-\beta \eta_p d_p}\bigr),
 
 with :math:`A_c` and :math:`s` real spherical harmonics of degree 2 in the world ray direction
-:math:`\omega_p` (:func:`fogsim.estimate.defog.airlight_basis`: 9 coefficients per channel and 9
+:math:`\omega_p` (:func:`fogsim.estimate.disentangle.airlight_basis`: 9 coefficients per channel and 9
 for the dimming, shared by the channels), :math:`\eta_p` the wide-angle factor
 (:func:`fogsim.physics.multiple_scattering.wide_angle_factor`) of the surface's angular extent
 around the pixel -- its distance to the nearest depth edge (:func:`surface_extent_rad`) -- for a
@@ -57,8 +57,11 @@ from typing import Any
 
 import numpy as np
 
+from fogsim.augment._checks import as_generator
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.physics.fog import CONTRAST_MOR
+from fogsim.physics.visibility import check_contrast
 
 #: Log-spaced beta grid of the fit (then a bounded search between the best node's neighbours);
 #: with lights, whose scattered light is evaluated at each beta, a coarser one.
@@ -333,7 +336,7 @@ def _predict(Y: np.ndarray, Jt: np.ndarray, veil: np.ndarray, sol: np.ndarray,
 def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions: Any, *,
                              pixel_angle_rad: float, phase_g: float | None = 0.87,
                              albedo: float = 1.0, beta_range_per_m: tuple[float, float] = (1e-4, 0.5),
-                             max_pixels: int = 20000, rng: np.random.Generator | None = None,
+                             max_pixels: int = 20000, rng: np.random.Generator | int | None = None,
                              contrast: float = CONTRAST_MOR, wide_angle: bool = True,
                              lights: list | None = None, intrinsics: Any = None,
                              white_nits: float = 1.0, light_gain: str = "known",
@@ -365,10 +368,11 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         Search range of beta.
     max_pixels : int
         At most this many pixels (a seeded random subsample) enter the fit.
-    rng : numpy.random.Generator or None
-        The subsample's generator (default ``default_rng(0)``).
+    rng : numpy.random.Generator, int or None
+        The subsample's and the bootstrap's generator, or an int seed >= 0 (default None:
+        ``default_rng(0)``, reproducible).
     contrast : float
-        The MOR's contrast threshold (0.05).
+        The MOR's contrast threshold, in (0, 1) (0.05).
     wide_angle : bool
         Apply the wide-angle factor of ``phase_g`` (default); False: :math:`\eta = 1` with the
         lights' phase still ``phase_g`` (fogsim's own ``NIGHT`` images, whose surfaces fade with
@@ -427,7 +431,7 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     """
     from scipy.optimize import minimize_scalar
 
-    from fogsim.estimate.defog import airlight_basis
+    from fogsim.estimate.disentangle import airlight_basis
     from fogsim.estimate.density import _working_image
     from fogsim.physics.multiple_scattering import wide_angle_factor
 
@@ -449,23 +453,23 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     lo, hi = float(beta_range_per_m[0]), float(beta_range_per_m[1])
     if not (0 < lo < hi and math.isfinite(hi)):
         raise FogsimInputError(f"beta_range_per_m={beta_range_per_m!r}: expected 0 < low < high")
-    if not (isinstance(trim, (int, float)) and 0.0 <= trim < 0.5):
-        raise FogsimInputError(f"trim={trim!r}: expected a fraction of the pixels in [0, 0.5)")
-    if not (isinstance(max_pixels, (int, np.integer)) and max_pixels >= 64):
-        raise FogsimInputError(f"max_pixels={max_pixels!r}: expected an int >= 64")
-    if not (isinstance(head_margin_px, (int, np.integer)) and 0 <= head_margin_px <= 16):
-        raise FogsimInputError(f"head_margin_px={head_margin_px!r}: expected an int in [0, 16]")
+    trim = real_scalar(trim, "trim", lo=0.0, hi=0.5, hi_open=True,
+                       expected="a fraction of the pixels in [0, 0.5)")
+    max_pixels = int_scalar(max_pixels, "max_pixels", lo=64, expected="an int >= 64")
+    head_margin_px = int_scalar(head_margin_px, "head_margin_px", lo=0, hi=16,
+                                expected="an int in [0, 16]")
     if ci not in ("bootstrap", "none"):
         raise FogsimInputError(f"ci={ci!r}: expected 'bootstrap' or 'none'")
-    if ci == "bootstrap" and not (isinstance(n_boot, (int, np.integer)) and n_boot >= 10):
-        raise FogsimInputError(f"n_boot={n_boot!r}: expected an int >= 10")
-    if not (isinstance(model_error, (int, float)) and not isinstance(model_error, bool)
-            and math.isfinite(model_error) and 0 <= model_error <= 2):
-        raise FogsimInputError(f"model_error={model_error!r}: expected a standard deviation in ln beta in [0, 2]")
+    if ci == "bootstrap":
+        n_boot = int_scalar(n_boot, "n_boot", lo=10, expected="an int >= 10")
+    model_error = real_scalar(model_error, "model_error", lo=0.0, hi=2.0,
+                              expected="a standard deviation in ln beta in [0, 2]")
     if light_gain not in ("known", "fit"):
         raise FogsimInputError(f"light_gain={light_gain!r}: expected 'known' or 'fit'")
-    if not (isinstance(white_nits, (int, float)) and math.isfinite(white_nits) and white_nits > 0):
-        raise FogsimInputError(f"white_nits={white_nits!r}: expected a luminance > 0 cd/m^2")
+    white_nits = real_scalar(white_nits, "white_nits", lo=0.0, lo_open=True,
+                             expected="a luminance > 0 cd/m^2")
+    contrast = check_contrast(contrast)
+    rng = as_generator(rng, default_seed=0)
     lights = list(lights) if lights else []
     heads = None
     if lights:
@@ -478,8 +482,8 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
             from fogsim.render.exposure import auto_exposure
 
             head_threshold = 0.9 if np.issubdtype(ca.dtype, np.integer) else 0.9 / auto_exposure(J)
-        if not (isinstance(head_threshold, (int, float)) and math.isfinite(head_threshold) and head_threshold > 0):
-            raise FogsimInputError(f"head_threshold={head_threshold!r}: expected a linear luminance > 0")
+        head_threshold = real_scalar(head_threshold, "head_threshold", lo=0.0, lo_open=True,
+                                     expected="a linear luminance > 0")
         d_lights = np.where(np.isfinite(d) & (d > 0), d, np.inf)  # the lights' ray lengths
         heads = light_heads(J, d_lights, intrinsics, lights, threshold=float(head_threshold))
     if phase_g is None or not wide_angle:
@@ -502,7 +506,6 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
     if n_surf < 64:
         raise FogsimInputError(f"distance_m: {n_surf} usable surface pixels (finite distance > 0, not "
                                "saturated); expected at least 64")
-    rng = np.random.default_rng(0) if rng is None else rng
     if idx.size > max_pixels:
         idx = np.sort(rng.choice(idx, max_pixels, replace=False))
     Y = airlight_basis(w.reshape(-1, 3)[idx], "directional")          # (n, 9)

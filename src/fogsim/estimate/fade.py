@@ -34,6 +34,7 @@ paper's 500 + 500 photographs, so the scale of :math:`D` is fogsim's own.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -235,6 +236,13 @@ def default_models() -> tuple[FadeModel, FadeModel]:
             FadeModel(np.array(m.FOGGY_MEAN), np.array(m.FOGGY_COV), m.FOGGY_N_PATCHES, m.FOGGY_N_IMAGES))
 
 
+def _describe_models(models: Any) -> str:
+    if isinstance(models, Sequence) and not isinstance(models, (str, bytes)):
+        return f"{len(models)} item(s): " + ", ".join(type(m).__name__ for m in models[:4]) + \
+            (", ..." if len(models) > 4 else "")
+    return type(models).__name__
+
+
 def fade_score(image: Any, *, models: tuple[FadeModel, FadeModel] | None = None, patch: int = PATCH) -> FadeResult:
     """FADE-style fog density of one image (no depth, no reference): see the module docstring.
 
@@ -247,9 +255,13 @@ def fade_score(image: Any, *, models: tuple[FadeModel, FadeModel] | None = None,
     patch : int
         Patch size (8); must match the models'.
     """
-    ff, fg = default_models() if models is None else models
-    if not (isinstance(ff, FadeModel) and isinstance(fg, FadeModel)):
-        raise FogsimInputError("models: expected (fog-free, foggy) FadeModel Gaussians")
+    if models is None:
+        models = default_models()
+    if isinstance(models, (str, bytes, dict)) or not isinstance(models, Sequence) or len(models) != 2 \
+            or not all(isinstance(m, FadeModel) for m in models):
+        raise FogsimInputError(f"models: expected a (fog-free, foggy) pair of FadeModel Gaussians, got "
+                               f"{_describe_models(models)}")
+    ff, fg = models
     f = fade_features(image, patch=patch)
     f = f[np.isfinite(f).all(axis=1)]
     if f.shape[0] < 2:

@@ -25,7 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from fogsim.augment._checks import as_generator
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 
 __all__ = ["CHOICES", "FORMAT", "agreement", "agreement_report", "beta_from_mor",
            "draw_pairs", "format_agreement", "read_judgements", "read_trials",
@@ -45,16 +47,6 @@ def beta_from_mor(mor_m: Any) -> Any:
     return math.log(20.0) / float(mor_m)
 
 
-def _rng(rng: Any) -> np.random.Generator:
-    if isinstance(rng, np.random.Generator):
-        return rng
-    try:
-        return np.random.default_rng(rng)
-    except (TypeError, ValueError) as exc:
-        raise FogsimInputError(f"rng: expected an int seed or a numpy Generator, got {rng!r}") \
-            from exc
-
-
 def draw_pairs(n_images: int, n_pairs: int, rng: Any = 0) -> list[tuple[int, int]]:
     """Seeded balanced pairs ``(left, right)`` of image indices.
 
@@ -66,7 +58,7 @@ def draw_pairs(n_images: int, n_pairs: int, rng: Any = 0) -> list[tuple[int, int
         raise FogsimInputError(f"images: need at least 2 images for pairs, got {n_images}")
     if int(n_pairs) < 1:
         raise FogsimInputError(f"n_pairs: expected a positive integer, got {n_pairs!r}")
-    g = _rng(rng)
+    g = as_generator(rng)
     n = int(n_images)
     shown = np.zeros(n, dtype=int)
     together = np.zeros((n, n), dtype=int)
@@ -304,6 +296,17 @@ def _binomial_ci(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
     return (lo, hi)
 
 
+def _score(scores: Mapping, image: Any) -> float | None:
+    """The score of ``image`` as a float (NaN and inf kept: unscored), None when absent."""
+    v = scores.get(image)
+    if v is None:
+        return None
+    if isinstance(v, (float, np.floating)) and math.isnan(v):
+        return math.nan
+    return real_scalar(v, f"scores[{image!r}]", allow_inf=True,
+                       expected="a number (the image's score; NaN or inf: unscored)")
+
+
 def agreement(judgements: Sequence[Mapping], scores: Mapping[str, float], *,
               higher_is_foggier: bool = True, level: float = 0.95) -> dict:
     """Share of decided human judgements that agree with a score per image.
@@ -313,10 +316,19 @@ def agreement(judgements: Sequence[Mapping], scores: Mapping[str, float], *,
     otherwise. Can't-tell judgements (``human_ties``), pairs with equal scores (``score_ties``)
     and pairs with an image missing from ``scores`` or a non-finite score (``unscored``) are
     excluded from ``agreement = concordant / (concordant + discordant)``; ``ci`` is the exact
-    binomial interval. ``gamma = (C - D) / (C + D)`` (Goodman-Kruskal) and ``kendall_tau_b``
+    binomial interval at ``level`` (a confidence level in (0, 1), 0.95 by default).
+    ``gamma = (C - D) / (C + D)`` (Goodman-Kruskal) and ``kendall_tau_b``
     (``(C - D) / sqrt((n0 - n_human_ties)(n0 - n_score_ties))`` over the scored judgements,
     can't-tell as a human tie) summarise the same counts on a -1..1 scale.
+
+    ``scores`` maps image ids to numbers (Python or numpy scalars; NaN and inf count as
+    unscored); a value that is not a number (a string, a bool) is refused.
     """
+    level = real_scalar(level, "level", lo=0.0, hi=1.0, lo_open=True, hi_open=True,
+                        expected="a confidence level in (0, 1), e.g. 0.95")
+    if not isinstance(scores, Mapping):
+        raise FogsimInputError(f"scores: expected a mapping of image id to score, got "
+                               f"{type(scores).__name__}")
     sign = 1.0 if higher_is_foggier else -1.0
     C = D = ht = st = both = unscored = 0
     for k, j in enumerate(judgements):
@@ -326,11 +338,11 @@ def agreement(judgements: Sequence[Mapping], scores: Mapping[str, float], *,
             raise FogsimInputError(f"judgements[{k}]: expected left, right and choice") from exc
         if choice not in CHOICES:
             raise FogsimInputError(f"judgements[{k}]: choice {choice!r} not one of {list(CHOICES)}")
-        sl, sr = scores.get(left), scores.get(right)
-        if sl is None or sr is None or not (math.isfinite(float(sl)) and math.isfinite(float(sr))):
+        sl, sr = _score(scores, left), _score(scores, right)
+        if sl is None or sr is None or not (math.isfinite(sl) and math.isfinite(sr)):
             unscored += 1
             continue
-        diff = sign * (float(sl) - float(sr))   # > 0: the score says left is foggier
+        diff = sign * (sl - sr)   # > 0: the score says left is foggier
         if choice == "cant_tell":
             ht += 1
             if diff == 0:

@@ -230,7 +230,7 @@ _NO_D = np.empty((0, 0))
 _NO_T = np.empty((0, 0, 0))
 
 
-def _check_buffer(buf, shapes, name, dtypes):
+def check_buffer(buf, shapes, name, dtypes):
     if (not isinstance(buf, np.ndarray) or buf.shape not in shapes or buf.dtype not in dtypes
             or not buf.flags.c_contiguous or not buf.flags.writeable):
         got = f"{buf.dtype} {buf.shape}" if isinstance(buf, np.ndarray) else type(buf).__name__
@@ -356,13 +356,13 @@ def fog_u8_fused(clear, depth, beta_rgb, airlight_srgb, *, mode, intrinsics=None
     if out is None:
         out = np.empty((H, W, 3), np.uint8)
     else:
-        _check_buffer(out, ((H, W, 3),), "out", (np.uint8,))
+        check_buffer(out, ((H, W, 3),), "out", (np.uint8,))
     t_arg, d_arg = _NO_T, _NO_D
     if transmittance_out is not None:
         shapes = ((H, W), (H, W, 1), (H, W, 3)) if grey else ((H, W, 3),)
-        t_arg = _check_buffer(transmittance_out, shapes, "transmittance_out", fl).reshape(H, W, -1)
+        t_arg = check_buffer(transmittance_out, shapes, "transmittance_out", fl).reshape(H, W, -1)
     if distance_out is not None:
-        d_arg = _check_buffer(distance_out, ((H, W),), "distance_out", fl)
+        d_arg = check_buffer(distance_out, ((H, W),), "distance_out", fl)
 
     m = _MASKS[z.dtype]
     bits = z.view(m.dtype)

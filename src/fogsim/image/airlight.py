@@ -36,6 +36,7 @@ import numba
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar
 from fogsim.physics.color import MATLAB_RGB2GRAY_WEIGHTS, rgb_to_gray_matlab
 
 
@@ -81,17 +82,26 @@ def _check_rgb(image: np.ndarray, name: str = "image") -> np.ndarray:
     return a
 
 
+def check_window(window: object, shape: tuple[int, ...]) -> int:
+    """The dark-channel window as an int >= 1 (not ``bool``), clamped to ``2 max(H, W) + 1``: a
+    window that wide already covers the whole image from every pixel (the border replicates
+    in-image pixels only), so any wider one gives the same dark channel, at a cost growing with
+    the window."""
+    w = int_scalar(window, "window", lo=1, expected="an integer window size >= 1 (15 in the reference)")
+    return min(w, 2 * max(int(shape[0]), int(shape[1])) + 1)
+
+
 def dark_channel(image: np.ndarray, window: int = 15) -> np.ndarray:
     """Dark channel: per-channel ``window`` x ``window`` minimum, then the minimum over channels.
 
     Only in-image pixels count at the border (scipy ``minimum_filter`` with mode 'nearest').
+    ``window`` is an int >= 1; one wider than ``2 max(H, W) + 1`` acts as that (the whole image).
     Returns an array of the input's dtype, shape (H, W).
     """
     import cv2
 
     a = _check_rgb(image)
-    if window < 1:
-        raise FogsimInputError(f"window={window}: expected >= 1")
+    window = check_window(window, a.shape)
     kernel = np.ones((window, window), np.uint8)
     src = a if a.dtype in (np.uint8, np.float32, np.float64) else a.astype(np.float64)
     # the minimum over channels and over the window commute: reduce channels first (3x less work)
@@ -584,13 +594,15 @@ def estimate_airlight_reference(image: np.ndarray, window: int = 15) -> Airlight
     image : ndarray (H, W, 3)
         Clear image, uint8 or float in [0, 1] (sRGB-encoded as the reference uses it).
     window : int
-        Dark-channel window (15).
+        Dark-channel window (15), >= 1; one wider than ``2 max(H, W) + 1`` acts as that (the
+        whole image).
     """
     a = _check_rgb(image)
     h, w = a.shape[:2]
-    if a.dtype == np.uint8 and isinstance(window, (int, np.integer)) and window >= 1 and h * w > 0:
+    window = check_window(window, a.shape)
+    if a.dtype == np.uint8:
         # one fused pass: dark channel, histogram and candidates (same pixel as the path below)
-        return _reference_estimate_fused(np.ascontiguousarray(a), None, int(window))
+        return _reference_estimate_fused(np.ascontiguousarray(a), None, window)
     dark = dark_channel(a, window)
     if a.dtype == np.uint8:
         return _reference_estimate_u8(dark, a[..., 0], a[..., 1], a[..., 2])
@@ -606,18 +618,13 @@ def estimate_airlight_reference(image: np.ndarray, window: int = 15) -> Airlight
 
 def estimate_airlight_reference_chw(image_chw: np.ndarray, window: int = 15) -> AirlightEstimate:
     """:func:`estimate_airlight_reference` for a channel-first uint8 image (3, H, W), e.g. a CPU
-    tensor's buffer; the same pixel, without an interleaving copy."""
-    import cv2
-
+    tensor's buffer; the same pixel, without an interleaving copy (one fused pass)."""
     a = np.asarray(image_chw)
     if a.ndim != 3 or a.shape[0] != 3 or a.dtype != np.uint8:
         raise FogsimInputError(f"image: expected a (3, H, W) uint8 image, got {a.dtype} {a.shape}")
-    if isinstance(window, (int, np.integer)) and window >= 1 and a.shape[1] * a.shape[2] > 0:
-        return _reference_estimate_fused(None, np.ascontiguousarray(a), int(window))
-    cmin = cv2.min(cv2.min(np.ascontiguousarray(a[0]), np.ascontiguousarray(a[1])),
-                   np.ascontiguousarray(a[2]))
-    dark = cv2.erode(cmin, np.ones((window, window), np.uint8), borderType=cv2.BORDER_REPLICATE)
-    return _reference_estimate_u8(dark, a[0], a[1], a[2])
+    if a.shape[1] < 1 or a.shape[2] < 1:
+        raise FogsimInputError(f"image: empty (shape {a.shape}); expected at least 1x1 pixels")
+    return _reference_estimate_fused(None, np.ascontiguousarray(a), check_window(window, a.shape[1:]))
 
 
 def estimate_airlight_dcp(image: np.ndarray, window: int = 15) -> AirlightEstimate:

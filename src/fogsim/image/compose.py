@@ -80,14 +80,20 @@ def _to_uint8_f32(x, out):  # pragma: no cover - numba
 
 
 def to_uint8(x: np.ndarray) -> np.ndarray:
-    """Float in [0, 1] -> uint8 with MATLAB ``im2uint8`` rounding (half away from zero, saturated)."""
+    """Float in [0, 1] -> uint8 with MATLAB ``im2uint8`` rounding (half away from zero, saturated:
+    values outside [0, 1], ``inf`` included, give 0 or 255). A scalar gives a uint8 scalar; NaN is
+    refused (it has no code)."""
     xa = np.asarray(x)
+    if xa.dtype.kind not in "biuf":
+        raise FogsimInputError(f"x: expected real values in [0, 1], got {xa.dtype}")
+    if xa.dtype.kind == "f" and xa.size and np.isnan(xa.min()):  # min propagates NaN
+        raise FogsimInputError(f"x: contains {int(np.isnan(xa).sum())} NaN; expected values in [0, 1]")
     if xa.dtype == np.float32 and xa.size >= 65536:  # one compiled pass, the same numbers
         xc = np.ascontiguousarray(xa)
         out = np.empty(xc.shape, np.uint8)
         _to_uint8_f32(xc.reshape(-1), out.reshape(-1))
         return out
-    a = np.asarray(x, dtype=np.float64) * 255.0
+    a = np.asarray(np.asarray(xa, dtype=np.float64) * 255.0)  # 0-d stays an array (np.clip out=)
     np.clip(a, 0.0, 255.0, out=a)
     return np.floor(a + 0.5).astype(np.uint8)
 
@@ -116,10 +122,12 @@ def check_transmittance(t: np.ndarray, shape: tuple[int, int], name: str = "tran
     return af
 
 
-def _check_image(clear: np.ndarray) -> np.ndarray:
+def check_image(clear: np.ndarray) -> np.ndarray:
     a = np.asarray(clear)
     if a.ndim != 3 or a.shape[2] != 3:
         raise FogsimInputError(f"image: expected an (H, W, 3) RGB image, got shape {a.shape}")
+    if a.shape[0] < 1 or a.shape[1] < 1:
+        raise FogsimInputError(f"image: empty (shape {a.shape}); expected at least 1x1 pixels")
     if a.dtype == np.uint8:
         return a
     if not np.issubdtype(a.dtype, np.floating):
@@ -157,7 +165,7 @@ def compose_fog(clear: np.ndarray, transmittance: np.ndarray, airlight: np.ndarr
         raise FogsimInputError(f"output={output!r}: expected 'uint8', 'float' or 'linear'")
     if output == "linear" and mode != "physical":
         raise FogsimInputError("output='linear' is only defined for mode='physical'")
-    img = _check_image(clear)
+    img = check_image(clear)
     t = check_transmittance(transmittance, img.shape[:2])
     t3 = np.ascontiguousarray(t if t.ndim == 3 else t[..., None])
     L = np.asarray(airlight, dtype=np.float64).reshape(-1)

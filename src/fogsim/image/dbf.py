@@ -33,6 +33,7 @@ import numpy as np
 from scipy import ndimage
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 from fogsim.image.lab import rgb_to_lab_matlab, unique_colours_u8
 
 #: Cityscapes instance id of the "out of roi" region, replaced by its nearest neighbour's id.
@@ -40,6 +41,10 @@ OUT_OF_ROI_ID = 3
 
 _PAD = 3  # cells of padding on each side of every grid axis: floor(2 * 1) + 1
 _MAX_DENSE_LABEL = 4096
+#: The smallest accepted colour sigma (CIELAB/100 units; 0.1 in the reference).
+MIN_SIGMA_R = 1e-3
+#: At most this many float64 values in the label grid, and in the boxed colour grid (1 GiB each).
+MAX_GRID_VALUES = 1 << 27
 
 
 def dbf_labels_from_instance_ids(instance_ids: np.ndarray, *,
@@ -451,14 +456,19 @@ def _as_guide(rgb: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     return g
 
 
-def _positive(name: str, v: float) -> float:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise FogsimInputError(f"{name}={v!r}: expected a positive number") from None
-    if not (np.isfinite(f) and f > 0):
-        raise FogsimInputError(f"{name}={v!r}: expected a finite number > 0")
-    return f
+def _blurred_box_values(lo: np.ndarray, dm: np.ndarray, gy: int, gx: int) -> float:
+    """Values (2 per cell) of the boxed colour grid after the spatial passes: each spatial cell's
+    box becomes the union of its occupied 3x3 neighbours' boxes."""
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    occupied = (dm[:, 0] > 0).reshape(gy, gx)[..., None]
+    a = np.where(occupied, lo.reshape(gy, gx, 3), np.inf)
+    b = np.where(occupied, (lo + dm).reshape(gy, gx, 3), -np.inf)
+    a = minimum_filter(a, size=(3, 3, 1), mode="constant", cval=np.inf)
+    b = maximum_filter(b, size=(3, 3, 1), mode="constant", cval=-np.inf)
+    with np.errstate(invalid="ignore"):
+        sizes = np.where((b > a).all(axis=2, keepdims=True), b - a, 0.0)
+    return 2.0 * float(np.prod(sizes, axis=2).sum())
 
 
 def dual_bilateral_filter(t0: np.ndarray, rgb: np.ndarray, labels: np.ndarray, *,
@@ -479,16 +489,19 @@ def dual_bilateral_filter(t0: np.ndarray, rgb: np.ndarray, labels: np.ndarray, *
     Parameters
     ----------
     t0 : ndarray (H, W) float64
-        Transmittance to refine, e.g. exp(-beta d). NaN pixels count with weight 0.
+        Transmittance to refine, e.g. exp(-beta d), in [0, 1]. NaN pixels are unknown (they
+        count with weight 0).
     rgb : ndarray (H, W, 3)
         Clear sRGB image, uint8 or float in [0, 1] (the colour reference, via
         :func:`~fogsim.image.lab.rgb_to_lab_matlab`).
     labels : ndarray (H, W) of non-negative integers
         Semantic reference, e.g. :func:`dbf_labels_from_instance_ids`. Only equality matters.
     sigma_s_px : float
-        Spatial sigma and grid sampling in pixels (20 in the reference).
+        Spatial sigma and grid sampling in pixels (20 in the reference), > 0.
     sigma_r : float
-        Colour sigma and grid sampling in CIELAB/100 units (0.1 in the reference).
+        Colour sigma and grid sampling in CIELAB/100 units (0.1 in the reference), at least
+        :data:`MIN_SIGMA_R` (1e-3). Either grid (label, colour) may hold at most
+        :data:`MAX_GRID_VALUES` values: a finer sampling is refused with the grid's size.
     lam : float
         Weight of the colour term against the label term (5 in the reference).
 
@@ -511,6 +524,11 @@ def dual_bilateral_filter(t0: np.ndarray, rgb: np.ndarray, labels: np.ndarray, *
     t = np.ascontiguousarray(t, dtype=np.float64)
     if np.isinf(t).any():
         raise FogsimInputError("t0: contains inf; expected finite transmittance (NaN = unknown)")
+    outside = (t < 0.0) | (t > 1.0)  # NaN is neither: it stays unknown
+    if outside.any():
+        raise FogsimInputError(f"t0: {int(outside.sum())} values outside [0, 1] (min "
+                               f"{float(np.nanmin(t)):g}, max {float(np.nanmax(t)):g}); expected a "
+                               "transmittance in [0, 1] (NaN = unknown; scale 8-bit values by 1/255)")
     g = _as_guide(rgb, t.shape)
     lab = np.asarray(labels)
     if lab.shape != t.shape:
@@ -519,14 +537,11 @@ def dual_bilateral_filter(t0: np.ndarray, rgb: np.ndarray, labels: np.ndarray, *
         raise FogsimInputError(f"labels: expected integer labels, got {lab.dtype}")
     if lab.min() < 0:
         raise FogsimInputError(f"labels: contains negative values (min {int(lab.min())})")
-    sig_s = _positive("sigma_s_px", sigma_s_px)
-    sig_r = _positive("sigma_r", sigma_r)
-    try:
-        lam_f = float(lam)
-    except (TypeError, ValueError):
-        raise FogsimInputError(f"lam={lam!r}: expected a number >= 0") from None
-    if not (np.isfinite(lam_f) and lam_f >= 0):
-        raise FogsimInputError(f"lam={lam!r}: expected a finite number >= 0")
+    sig_s = real_scalar(sigma_s_px, "sigma_s_px", lo=0.0, lo_open=True,
+                        expected="a finite spatial sigma > 0 px (20 in the reference)")
+    sig_r = real_scalar(sigma_r, "sigma_r", lo=MIN_SIGMA_R,
+                        expected=f"a finite colour sigma >= {MIN_SIGMA_R:g} (0.1 in the reference)")
+    lam_f = real_scalar(lam, "lam", lo=0.0)
 
     if int(lab.max()) >= _MAX_DENSE_LABEL:  # only equality matters: compact the label values
         _, inv = np.unique(lab, return_inverse=True)
@@ -535,12 +550,23 @@ def dual_bilateral_filter(t0: np.ndarray, rgb: np.ndarray, labels: np.ndarray, *
     n_lab = int(lab.max()) + 1
 
     H, W = t.shape
-    gy = int(np.floor((H - 1) / sig_s)) + 1 + 2 * _PAD
-    gx = int(np.floor((W - 1) / sig_s)) + 1 + 2 * _PAD
+    # Python floats: a huge grid overflows to inf without a warning, and is refused
+    gyf = float(np.floor((H - 1) / sig_s)) + 1 + 2 * _PAD
+    gxf = float(np.floor((W - 1) / sig_s)) + 1 + 2 * _PAD
+    if not 2.0 * gyf * gxf * n_lab <= MAX_GRID_VALUES:
+        raise FogsimInputError(f"sigma_s_px={sigma_s_px!r}: the label grid would hold "
+                               f"{2.0 * gyf * gxf * n_lab:.3g} values ({n_lab} labels); expected at "
+                               f"most {MAX_GRID_VALUES} (a larger sigma_s_px, 20 in the reference)")
+    gy, gx = int(gyf), int(gxf)
     idx, cell, a0c, r0c, gc = _colour_tables(g, sig_r)
 
-    lab_grid = _label_grid(t, lab, sig_s, gy, gx, n_lab)
     lo, dm = _colour_boxes(t, idx, cell, sig_s, gy, gx, gc[0], gc[1], gc[2])
+    n_values = _blurred_box_values(lo, dm, gy, gx)
+    if not n_values <= MAX_GRID_VALUES:
+        raise FogsimInputError(f"sigma_r={sigma_r!r}: the colour grid would hold {n_values:.3g} values "
+                               f"with sigma_s_px={sigma_s_px!r}; expected at most {MAX_GRID_VALUES} (a "
+                               "larger sigma_r or sigma_s_px; 0.1 and 20 in the reference)")
+    lab_grid = _label_grid(t, lab, sig_s, gy, gx, n_lab)
     off = _alloc(lo, dm)
     grid = _colour_accumulate(t, idx, cell, sig_s, gx, lo, dm, off)
     k0 = np.exp(-0.5) / (1.0 + 2.0 * np.exp(-0.5))

@@ -923,8 +923,8 @@ def complete_depth_nearest(depth: object, intrinsics: Intrinsics | None = None, 
     Parameters
     ----------
     depth : ndarray (H, W) uint16, or float ndarray, or DepthMap
-        Raw Cityscapes disparity (needs ``intrinsics`` with a baseline), or z-depth in metres with
-        NaN / ``invalid`` marking unknown pixels.
+        Raw Cityscapes disparity (needs ``intrinsics`` with a baseline), or z-depth in metres
+        (>= 0, ``inf`` for sky) with NaN / ``invalid`` marking unknown pixels.
     intrinsics : Intrinsics, optional
         Needed for raw disparity.
     invalid : ndarray (H, W) bool, optional
@@ -953,6 +953,11 @@ def complete_depth_nearest(depth: object, intrinsics: Intrinsics | None = None, 
         inv = np.isnan(z)
         if invalid is not None:
             inv = inv | _check_mask(invalid, arr.shape, "invalid")
+        negative = (z < 0) & ~inv  # -inf too; the pixels to fill may hold anything
+        if negative.any():
+            raise FogsimInputError(f"depth: {int(negative.sum())} known pixels are negative (min "
+                                   f"{float(z[negative].min()):g}); expected z-depth in metres >= 0 "
+                                   "(inf for sky, NaN or invalid= for unknown)")
     else:
         raise FogsimInputError(f"depth: expected raw uint16 Cityscapes disparity or float metres, "
                                f"got {arr.dtype}")

@@ -15,7 +15,8 @@ from scipy import ndimage
 from fogsim.errors import FogsimInputError
 
 
-def fill_invalid_nearest(depth_m: np.ndarray, invalid: np.ndarray | None = None) -> np.ndarray:
+def fill_invalid_nearest(depth_m: np.ndarray, invalid: np.ndarray | None = None, *,
+                         name: str = "depth") -> np.ndarray:
     """Replace invalid pixels by the depth of the nearest valid pixel.
 
     Parameters
@@ -24,6 +25,8 @@ def fill_invalid_nearest(depth_m: np.ndarray, invalid: np.ndarray | None = None)
         Depth in metres; NaN marks invalid pixels when ``invalid`` is None.
     invalid : ndarray (H, W) of bool, optional
         Pixels to fill (in addition to NaN ones).
+    name : str
+        The depth's name in error messages (the caller's parameter).
 
     Returns
     -------
@@ -31,16 +34,16 @@ def fill_invalid_nearest(depth_m: np.ndarray, invalid: np.ndarray | None = None)
     """
     d = np.asarray(depth_m, dtype=np.float64)
     if d.ndim != 2:
-        raise FogsimInputError(f"depth: expected (H, W), got shape {d.shape}")
+        raise FogsimInputError(f"{name}: expected (H, W), got shape {d.shape}")
     bad = np.isnan(d)
     if invalid is not None:
         inv = np.asarray(invalid, dtype=bool)
         if inv.shape != d.shape:
-            raise FogsimInputError(f"invalid mask: shape {inv.shape} does not match depth {d.shape}")
+            raise FogsimInputError(f"invalid mask: shape {inv.shape} does not match {name} {d.shape}")
         bad |= inv
     if not bad.any():
         return d.copy()
     if bad.all():
-        raise FogsimInputError("depth: no valid pixel to fill from (every pixel is invalid)")
+        raise FogsimInputError(f"{name}: no valid pixel to fill from (every pixel is invalid)")
     idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
     return d[idx[0], idx[1]]

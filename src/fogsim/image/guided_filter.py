@@ -35,6 +35,7 @@ import numba
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 
 # error_model="numpy": no zero-divisor branch in 1 / det (it kept the solve from vectorising);
 # a zero determinant is counted instead and raised as before (ZeroDivisionError)
@@ -665,14 +666,26 @@ MIN_RADIUS_BOUND = 64
 def check_guided_radius(radius, shape: tuple[int, ...], name: str = "radius") -> int:
     """A guided-filter radius: an integer >= 1 and at most the image's larger side (or
     :data:`MIN_RADIUS_BOUND`): a larger window only costs memory (the filter keeps 2r + 2 rows)."""
-    if isinstance(radius, bool) or not isinstance(radius, (int, np.integer)) or radius < 1:
-        raise FogsimInputError(f"{name}={radius!r}: expected an integer >= 1")
+    radius = int_scalar(radius, name, lo=1)
     limit = max(int(shape[0]), int(shape[1]), MIN_RADIUS_BOUND)
     if radius > limit:
         raise FogsimInputError(f"{name}={radius}: too large for the {shape[1]}x{shape[0]} image; "
                                f"expected at most {limit} px (its larger side, or "
                                f"{MIN_RADIUS_BOUND})")
     return int(radius)
+
+
+#: The accepted range of the guided filter's regulariser ``eps`` (the reference uses 1e-3). Below
+#: it the 3x3 solve of a flat guide window loses its precision (its determinant is eps^3); above
+#: it the filter is a box mean of the input.
+EPS_RANGE = (1e-10, 1e10)
+
+
+def check_guided_eps(eps, name: str = "eps") -> float:
+    """The guided filter's regulariser as a float in :data:`EPS_RANGE`."""
+    lo, hi = EPS_RANGE
+    return real_scalar(eps, name, lo=lo, hi=hi,
+                       expected=f"a regulariser in [{lo:g}, {hi:g}] (1e-3 in the reference)")
 
 
 def guided_filter(p: np.ndarray, guide: np.ndarray, *, radius: int = 20, eps: float = 1e-3,
@@ -684,11 +697,13 @@ def guided_filter(p: np.ndarray, guide: np.ndarray, *, radius: int = 20, eps: fl
     p : ndarray (H, W)
         Map to filter, e.g. the transmittance t0 = exp(-beta d).
     guide : ndarray (H, W, 3)
-        Guide image; uint8 is scaled by 1/255 (as MATLAB ``im2double``), floats are used as given.
+        Guide image; uint8 is scaled by 1/255 (as MATLAB ``im2double``), floats (finite) are used
+        as given.
     radius : int
         Window radius r; the window is (2r+1)^2 (the reference uses 41x41, r = 20).
     eps : float
-        Regulariser added to the guide covariance diagonal (1e-3 in the reference).
+        Regulariser added to the guide covariance diagonal, in [1e-10, 1e10]
+        (:data:`EPS_RANGE`; 1e-3 in the reference).
     border : {"replicate", "shrink"}
         ``replicate``: replicate-padded full-window means (MATLAB ``imguidedfilter``, the
         reference). ``shrink``: means over in-image pixels only (He et al.'s code).
@@ -711,10 +726,13 @@ def guided_filter(p: np.ndarray, guide: np.ndarray, *, radius: int = 20, eps: fl
         raise FogsimInputError(f"guided_filter: guide must be (H, W, 3) = {p.shape + (3,)}, "
                                f"got {g.shape}")
     check_guided_radius(radius, p.shape)
-    if not eps > 0:
-        raise FogsimInputError(f"eps={eps}: expected > 0")
+    eps = check_guided_eps(eps)
     is_u8 = g.dtype == np.uint8
+    if not is_u8 and g.dtype.kind not in "biuf":
+        raise FogsimInputError(f"guided_filter: guide of type {g.dtype}; expected uint8 or float values")
     G = np.ascontiguousarray(g) if is_u8 else np.ascontiguousarray(g, np.float64)
+    if not is_u8 and G.size and not (np.isfinite(G.min()) and np.isfinite(G.max())):  # NaN propagates
+        raise FogsimInputError("guided_filter: guide contains NaN or inf; expected finite values")
     pf = np.ascontiguousarray(p, dtype=np.float64)
     if border == "replicate" and pf.size == 0:
         return np.empty(pf.shape)

@@ -22,6 +22,7 @@ import numpy as np
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.image.lights import LightSource
+from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.physics.color import REC709_LUMINANCE_WEIGHTS, srgb_uint8_to_linear_lut
 
 #: Cityscapes label ids of light-carrying objects: traffic light, and the vehicle classes
@@ -46,13 +47,13 @@ def detect_lights(clear: np.ndarray, intrinsics: Intrinsics, *, depth_m: np.ndar
     labels : ndarray (H, W) int, optional
         Cityscapes label ids: keep only blobs whose majority label is in ``label_ids``.
     threshold : float
-        Linear luminance (0..1) a pixel needs to belong to a blob (0.9 ~ sRGB 243).
+        Linear luminance in (0, 1] a pixel needs to belong to a blob (0.9 ~ sRGB 243).
     min_area_px, max_area_frac : int, float
-        Blob size limits (pixels; fraction of the image).
+        Blob size limits (pixels, an int >= 1; fraction of the image, in (0, 1]).
     white_nits, saturated_nits : float
-        Luminance (cd/m^2) of linear 1.0, and the assumed luminance of clipped pixels.
+        Luminance (cd/m^2, > 0) of linear 1.0, and the assumed luminance of clipped pixels.
     max_lights : int
-        Keep the brightest this many.
+        Keep the brightest this many (an int >= 0).
 
     Returns
     -------
@@ -64,6 +65,13 @@ def detect_lights(clear: np.ndarray, intrinsics: Intrinsics, *, depth_m: np.ndar
         raise FogsimInputError(f"image: expected an (H, W, 3) uint8 RGB image, got {img.dtype} {img.shape}")
     if (depth_m is None) == (distance_m is None):
         raise FogsimInputError("detect_lights: give exactly one of depth_m= or distance_m=")
+    threshold = real_scalar(threshold, "threshold", lo=0.0, hi=1.0, lo_open=True,
+                            expected="a linear luminance in (0, 1] (0.9 ~ sRGB 243)")
+    min_area_px = int_scalar(min_area_px, "min_area_px", lo=1)
+    max_area_frac = real_scalar(max_area_frac, "max_area_frac", lo=0.0, hi=1.0, lo_open=True)
+    white_nits = real_scalar(white_nits, "white_nits", lo=0.0, lo_open=True)
+    saturated_nits = real_scalar(saturated_nits, "saturated_nits", lo=0.0, lo_open=True)
+    max_lights = int_scalar(max_lights, "max_lights", lo=0)
     z_given = depth_m is not None
     depth = np.asarray(depth_m if z_given else distance_m, dtype=np.float64)
     if depth.shape != img.shape[:2]:

@@ -36,6 +36,7 @@ from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.image.airlight import AirlightEstimate, estimate_airlight
 from fogsim.image.compose import (
+    check_image,
     check_transmittance,
     compose_fog,
     normalize_mode,
@@ -43,7 +44,9 @@ from fogsim.image.compose import (
 )
 from fogsim.image.dbf import dbf_labels_from_instance_ids, dual_bilateral_filter
 from fogsim.image.depth_fill import fill_invalid_nearest
-from fogsim.image.guided_filter import check_guided_radius, guided_filter
+from fogsim.image._fused import check_buffer
+from fogsim.image.guided_filter import check_guided_eps, check_guided_radius, guided_filter
+from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.physics.fog import RGB_WAVELENGTHS_NM, Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
 from fogsim.physics.medium import FogMedium, angstrom_ratio, medium_from_dict
@@ -99,10 +102,8 @@ class FogConfig(NamedRecipe):
             raise FogsimInputError(f"refine={self.refine!r}: expected one of {', '.join(REFINEMENTS)}")
         if self.invalid not in ("nearest", "error"):
             raise FogsimInputError(f"invalid={self.invalid!r}: expected 'nearest' or 'error'")
-        if not (isinstance(self.guided_radius, (int, np.integer)) and self.guided_radius >= 1):
-            raise FogsimInputError(f"guided_radius={self.guided_radius!r}: expected an int >= 1")
-        if not (math.isfinite(self.guided_eps) and self.guided_eps > 0):
-            raise FogsimInputError(f"guided_eps={self.guided_eps!r}: expected a value > 0")
+        object.__setattr__(self, "guided_radius", int_scalar(self.guided_radius, "guided_radius", lo=1))
+        object.__setattr__(self, "guided_eps", check_guided_eps(self.guided_eps, "guided_eps"))
         if self.night is not None:
             from fogsim.image.night import NightConfig
 
@@ -190,10 +191,10 @@ class ImageGeometry:
                                    "or distance_m=")
         if self.intrinsics is not None and not isinstance(self.intrinsics, Intrinsics):
             raise FogsimInputError(f"intrinsics={self.intrinsics!r}: expected a fogsim Intrinsics")
-        for name in ("camera_height_m", "camera_pitch_rad"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v)):
-                raise FogsimInputError(f"{name}={v!r}: expected a finite number")
+        object.__setattr__(self, "camera_height_m", real_scalar(self.camera_height_m, "camera_height_m",
+                                                                expected="a finite height in metres"))
+        object.__setattr__(self, "camera_pitch_rad", real_scalar(self.camera_pitch_rad, "camera_pitch_rad",
+                                                                 expected="a finite angle in radians"))
 
     @classmethod
     def from_depth(cls, depth_m: np.ndarray, intrinsics: Intrinsics, **kw: float) -> ImageGeometry:
@@ -248,7 +249,8 @@ class FogImageResult:
     transmittance_raw : ndarray
         t0 = exp(-tau) before refinement.
     distance_m : ndarray (H, W) float64
-        Camera-to-point distance used (``inf`` for sky).
+        Camera-to-point distance used (``inf`` for sky); the result's own array on every path
+        (writing to it leaves the caller's depth alone).
     airlight : AirlightEstimate
         Airlight (sRGB-encoded [0, 1]) and the pixel it came from.
     medium : FogMedium
@@ -393,7 +395,9 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
         The semantic reference of ``refine="dbf"``: DBF labels, or Cityscapes
         ``gtFine_instanceIds`` (converted by :func:`~fogsim.image.dbf.dbf_labels_from_instance_ids`).
     out : ndarray (H, W, 3) uint8, optional
-        Buffer for the foggy image (reused between calls on the fused path).
+        Buffer for the foggy image (reused between calls on the fused path): writeable,
+        C-contiguous, of the image's shape. It may be the clear image itself (fogged in place:
+        the same result as without ``out``).
 
     Other Parameters
     ----------------
@@ -402,8 +406,9 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
     fog, mor_m, beta, height_fog :
         Shorthands for ``medium`` (exactly one): a medium, a MOR (m, 5 % contrast), an
         extinction (1/m), an :class:`ExponentialHeightFog`.
-    lights : list of LightSource, or "detect", optional
-        Light sources (camera frame, :mod:`fogsim.image.lights`) for the night terms; with a
+    lights : LightSource, list of LightSource, or "detect", optional
+        Light sources (camera frame, :mod:`fogsim.image.lights`; a single one may be given as
+        itself) for the night terms; with a
         config without ``night`` they switch on :data:`NIGHT`'s terms. ``"detect"`` (or a
         ``night`` config with ``detect_lights`` and no lights) finds them in the clear image
         (:func:`~fogsim.image.light_detection.detect_lights`), restricted to Cityscapes traffic
@@ -538,13 +543,14 @@ def _run_fused(img: np.ndarray, geo: ImageGeometry, raw: np.ndarray, fog: Fog, c
     from the statistics gathered in that pass, and the t and D maps are computed only when read."""
     from fogsim.image._fused import fog_u8_fused
 
-    if out is not None and (not isinstance(out, np.ndarray) or out.shape != img.shape or
-                            out.dtype != np.uint8):
-        raise FogsimInputError(f"out: expected a {img.shape} uint8 array")
     beta = _extinction_rgb(fog)
     is_z = geo.depth_m is not None
+    # an out that overlaps the clear image (out=clear, in place) is written only once the result
+    # is final: a second pass (NaN depth filled) must read the clear image, and an invalid depth
+    # must leave it untouched
+    staged = out is not None and np.may_share_memory(out, img)
     kw = dict(mode=cfg.mode, intrinsics=geo.intrinsics, convention=cfg.distance_convention,
-              depth_is_distance=not is_z, out=out)
+              depth_is_distance=not is_z, out=None if staged else out)
     foggy, (nan, lo, _) = fog_u8_fused(img, raw, beta, L.value, **kw)
     d = raw
     if lo < 0:
@@ -552,13 +558,16 @@ def _run_fused(img: np.ndarray, geo: ImageGeometry, raw: np.ndarray, fog: Fog, c
     if nan:
         if cfg.invalid == "error":
             raise FogsimInputError(f"{geo.name}: contains {nan} NaN pixels (invalid='error')")
-        d = fill_invalid_nearest(np.asarray(raw, dtype=np.float64))
+        d = fill_invalid_nearest(np.asarray(raw, dtype=np.float64), name=geo.name)
         info["filled_invalid_px"] = int(nan)
-        foggy, _ = fog_u8_fused(img, d, beta, L.value, **kw)
+        foggy, _ = fog_u8_fused(img, d, beta, L.value, **{**kw, "out": foggy if staged else out})
+    if staged:
+        out[...] = foggy
+        foggy = out
 
     def distance() -> np.ndarray:
-        if not is_z:
-            return np.asarray(d, dtype=np.float64)
+        if not is_z:  # a copy, as on the other paths: the result never aliases the caller's depth
+            return np.array(d, dtype=np.float64) if d is raw else np.asarray(d, dtype=np.float64)
         return z_depth_to_distance(d, geo.intrinsics, cfg.distance_convention, name=geo.name)
 
     def t_raw() -> np.ndarray:
@@ -574,6 +583,8 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
          out: np.ndarray | None, lights: Any = None,
          light_labels: np.ndarray | None = None) -> FogImageResult:
     raw = _checked_geometry(img, geo)
+    if out is not None:  # one check for every path, before any work
+        check_buffer(out, (img.shape,), "out", (np.uint8,))
     if cfg.refine != "dbf" and (labels is not None or instance_ids is not None):
         raise FogsimInputError(f"labels=/instance_ids= are only used by refine='dbf', not {cfg.refine!r}")
     if cfg.refine == "dbf" and (labels is None) == (instance_ids is None):
@@ -596,7 +607,7 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
     if nan.any():
         if cfg.invalid == "error":
             raise FogsimInputError(f"{geo.name}: contains {int(nan.sum())} NaN pixels (invalid='error')")
-        d = fill_invalid_nearest(d)
+        d = fill_invalid_nearest(d, name=geo.name)
         info["filled_invalid_px"] = int(nan.sum())
     if geo.depth_m is not None:
         dist = z_depth_to_distance(d, geo.intrinsics, cfg.distance_convention, name=geo.name)
@@ -631,7 +642,7 @@ def _night_terms(img: np.ndarray, t: np.ndarray, L: AirlightEstimate, dist: np.n
     night = cfg.night
     if isinstance(lights, str):
         if lights != "detect":
-            raise FogsimInputError(f"lights={lights!r}: expected a list of LightSource or 'detect'")
+            raise FogsimInputError(f"lights={lights!r}: expected a LightSource, a list of them or 'detect'")
         lights = None
         detect = True
     else:
@@ -645,9 +656,9 @@ def _night_terms(img: np.ndarray, t: np.ndarray, L: AirlightEstimate, dist: np.n
         lights = detect_lights(img, geo.intrinsics, labels=light_labels,
                                white_nits=night.white_nits, saturated_nits=night.saturated_nits, **kw)
         info["lights_detected"] = len(lights)
-    lights = list(lights or [])
     from fogsim.image.lights import LightSource
 
+    lights = [lights] if isinstance(lights, LightSource) else list(lights or [])
     for i, li in enumerate(lights):
         if not isinstance(li, LightSource):
             raise FogsimInputError(f"lights[{i}]={li!r}: expected a fogsim LightSource")
@@ -673,9 +684,7 @@ def compose(clear: np.ndarray, transmittance: np.ndarray, airlight: object = "au
     -------
     foggy : ndarray (H, W, 3) uint8
     """
-    img = np.asarray(clear)
-    if img.ndim != 3 or img.shape[2] != 3:
-        raise FogsimInputError(f"image: expected an (H, W, 3) RGB image, got shape {img.shape}")
+    img = check_image(clear)
     t = check_transmittance(transmittance, img.shape[:2])
     L = estimate_airlight(img, airlight)
     return compose_fog(img, t, L.value, mode=mode)

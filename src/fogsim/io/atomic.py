@@ -243,8 +243,10 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
 
     The temporary name keeps the suffix of ``path`` so that format-sniffing writers (OpenCV,
     numpy, matplotlib) pick the right format. On any exception the temporary file is removed.
-    Inside :func:`all_or_nothing` the rename waits for the end of the transaction.
+    Inside :func:`all_or_nothing` the rename waits for the end of the transaction. A name ending
+    in a path separator (``out.png/``) is refused (:func:`check_not_a_folder_name`).
     """
+    check_not_a_folder_name(path)
     final = Path(path)
     tx = _TX.get()
     if tx is not None:

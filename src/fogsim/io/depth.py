@@ -67,12 +67,14 @@ class DepthMap:
 
 
 def _check_array_header(where: str, what: str, shape: tuple[int, ...], dtype: np.dtype,
-                        max_pixels: int | None, channels: tuple[int, ...] = (1,)) -> None:
+                        max_pixels: int | None, channels: tuple[int, ...] = (1,),
+                        plane: bool = True) -> None:
     check_real_dtype(where, what, dtype)
-    ok_shape = len(shape) == 2 or (len(shape) == 3 and shape[2] in channels)
+    ok_shape = (plane and len(shape) == 2) or (len(shape) == 3 and shape[2] in channels)
     if not ok_shape:
-        extra = " or (H, W, " + "|".join(str(c) for c in channels) + ")"
-        raise FogsimInputError(f"{where}: expected a (H, W){extra} {what} array, got shape {shape}")
+        shapes = (["(H, W)"] if plane else []) + ["(H, W, " + "|".join(str(c) for c in channels) + ")"]
+        raise FogsimInputError(f"{where}: expected a {' or '.join(shapes)} {what} array, got shape "
+                               f"{shape}")
     if shape[0] < 1 or shape[1] < 1:
         raise FogsimInputError(f"{where}: {what} array is empty (shape {shape})")
     check_image_pixels(where, f"{what} array", (shape[1], shape[0]), max_pixels)
@@ -80,8 +82,10 @@ def _check_array_header(where: str, what: str, shape: tuple[int, ...], dtype: np
 
 def read_array(path: str | os.PathLike[str], what: str = "depth", *, key: str | None = None,
                keys: tuple[str, ...] = (), key_option: str = "--depth-key",
-               channels: tuple[int, ...] = (1,), max_pixels: int | None = None) -> tuple[np.ndarray, str]:
-    """Read an (H, W) (or (H, W, C) for C in ``channels``) real numeric array from ``.npy``/``.npz``.
+               channels: tuple[int, ...] = (1,), max_pixels: int | None = None,
+               plane: bool = True) -> tuple[np.ndarray, str]:
+    """Read an (H, W) (or (H, W, C) for C in ``channels``; only those when ``plane`` is False)
+    real numeric array from ``.npy``/``.npz``.
 
     The header is validated first (dtype, shape, the pixel limit), so a hostile file is refused
     before its data are read or decompressed. Returns the array in native byte order and C order
@@ -119,7 +123,7 @@ def read_array(path: str | os.PathLike[str], what: str = "depth", *, key: str | 
             try:
                 with zf.open(members[name]) as f:
                     shape, dtype, _ = read_npy_header(f, where)
-                _check_array_header(where, what, shape, dtype, max_pixels, channels)
+                _check_array_header(where, what, shape, dtype, max_pixels, channels, plane)
                 with zf.open(members[name]) as f, warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     raw = np.lib.format.read_array(f, allow_pickle=False)
@@ -134,7 +138,7 @@ def read_array(path: str | os.PathLike[str], what: str = "depth", *, key: str | 
                 shape, dtype, _ = read_npy_header(f, str(p))
         except OSError as exc:
             raise FogsimInputError(f"{p}: cannot read ({exc.strerror or exc})") from None
-        _check_array_header(str(p), what, shape, dtype, max_pixels, channels)
+        _check_array_header(str(p), what, shape, dtype, max_pixels, channels, plane)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -206,16 +210,41 @@ def _read_exr(p: Path, max_pixels: int | None = None) -> np.ndarray:
 
 
 def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray) -> Path:
-    """Write a float32 single-channel ``Z`` EXR (needs ``fogsim[exr]``), atomically."""
+    """Write a float32 single-channel ``Z`` EXR (needs ``fogsim[exr]``), atomically.
+
+    ``depth_m`` is an (H, W) (or (H, W, 1)) real array of at least 1 x 1 pixels: metres >= 0,
+    ``+inf`` for sky and NaN for "no measurement" (as :func:`read_depth` reads them back);
+    negative values, ``-inf`` and finite values beyond float32 (they would be stored as inf) are
+    refused with a one-line :class:`~fogsim.errors.FogsimInputError`, and nothing is written.
+    """
     from fogsim.io.atomic import atomic_path
 
     try:
         import OpenEXR
     except ImportError:  # pragma: no cover
         raise FogsimDependencyError("writing EXR needs the OpenEXR package: pip install 'fogsim[exr]'") from None
+    d = np.asarray(depth_m)
+    where = f"{path}: depth_m"
+    check_real_dtype(where, "depth", d.dtype)
+    if d.ndim == 3 and d.shape[2] == 1:
+        d = d[..., 0]
+    if d.ndim != 2 or d.shape[0] < 1 or d.shape[1] < 1:
+        raise FogsimInputError(f"{where}: expected an (H, W) depth map of at least 1x1 pixels, got "
+                               f"shape {d.shape}")
+    d = d.astype(np.float64, copy=False)
+    with np.errstate(invalid="ignore"):
+        neg = d < 0
+    if neg.any():
+        raise FogsimInputError(f"{where}: {int(neg.sum())} negative values (min {float(np.nanmin(d)):g}); "
+                               "expected metres >= 0 (inf for sky, NaN for no measurement)")
+    top = float(np.finfo(np.float32).max)
+    big = np.isfinite(d) & (d > top)
+    if big.any():
+        raise FogsimInputError(f"{where}: values up to {float(d[big].max()):.3g} m exceed float32 "
+                               f"(at most {top:.3g}); EXR stores float32 depth")
     with atomic_path(path) as tmp:
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-        with OpenEXR.File(header, {"Z": np.ascontiguousarray(depth_m, dtype=np.float32)}) as f:
+        with OpenEXR.File(header, {"Z": np.ascontiguousarray(d, dtype=np.float32)}) as f:
             f.write(str(tmp))
     return Path(path)
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fogsim.errors import FogsimInputError
-from fogsim.io.atomic import atomic_path
+from fogsim.io.atomic import atomic_path, check_not_a_folder_name
 
 #: Default largest image fogsim decodes, in pixels (width x height): 100 megapixels.
 MAX_IMAGE_PIXELS = 100_000_000
@@ -303,14 +303,22 @@ UINT16_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".ppm", ".pnm")
 
 
 def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
-    """Write an (H, W) or (H, W, 3) uint8/uint16 image atomically (format from the suffix; a
-    uint16 image only to a format that keeps 16 bits: :data:`UINT16_SUFFIXES`)."""
+    """Write a uint8/uint16 image atomically: (H, W) grey, (H, W, 3) RGB or (H, W, 4) RGBA
+    (alpha last; for a format with an alpha channel, e.g. PNG), in RGB(A) order as the readers
+    return it. The format comes from the suffix; a uint16 image only to a format that keeps 16
+    bits (:data:`UINT16_SUFFIXES`). A name ending in a path separator (``out.png/``) is refused."""
     cv2 = _cv2()
+    check_not_a_folder_name(path, None)
     a = np.asarray(image)
     if a.dtype not in (np.uint8, np.uint16):
         raise FogsimInputError(f"{path}: can only write uint8 or uint16 images, got {a.dtype}")
-    if a.ndim == 3:
-        a = a[..., ::-1]
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] in (3, 4))):
+        raise FogsimInputError(f"{path}: expected an (H, W) grey, (H, W, 3) RGB or (H, W, 4) RGBA "
+                               f"image, got shape {a.shape}")
+    if a.ndim == 3:  # OpenCV writes BGR(A): the colour channels reversed, alpha stays last
+        a = a[..., [2, 1, 0, 3]] if a.shape[2] == 4 else a[..., ::-1]
     ext = Path(path).suffix or ".png"
     if a.dtype == np.uint16 and ext.lower() not in UINT16_SUFFIXES:
         raise FogsimInputError(f"{path}: a 16-bit image cannot be stored as {ext!r} (its encoder "
@@ -364,7 +372,7 @@ def read_linear_rgb(path: str | os.PathLike[str], what: str = "linear image") ->
         from fogsim.io.depth import read_array
 
         a, _ = read_array(p, what, keys=("radiance", "rgb"), key_option="the .npz member",
-                          channels=(3,))
+                          channels=(3,), plane=False)
     else:
         raise FogsimInputError(f"{p}: expected a linear image (.exr, .npy or .npz), got {ext!r} "
                                "(an 8-bit photo? use --unprocess)")

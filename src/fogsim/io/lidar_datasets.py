@@ -26,6 +26,7 @@ import numpy as np
 
 from fogsim.errors import FogsimDependencyError, FogsimInputError
 from fogsim.io.pointcloud import PointCloud, _cast_column, _read_raw
+from fogsim.physics.checks import int_scalar
 
 #: Columns of :func:`read_waymo_v2`.
 WAYMO_COLUMNS = ("x", "y", "z", "intensity", "elongation", "is_in_nlz", "laser_name",
@@ -122,7 +123,7 @@ def _laser_ids(lasers) -> set[int] | None:
     for item in lasers:
         if isinstance(item, str) and item.upper() in WAYMO_LASERS:
             ids.add(WAYMO_LASERS[item.upper()])
-        elif isinstance(item, (int, np.integer)) and not isinstance(item, bool) and \
+        elif isinstance(item, (int, np.integer)) and not isinstance(item, (bool, np.bool_)) and \
                 int(item) in _W_LASER_NAMES:
             ids.add(int(item))
         else:
@@ -131,6 +132,18 @@ def _laser_ids(lasers) -> set[int] | None:
     if not ids:
         raise FogsimInputError("lasers=(): expected at least one laser")
     return ids
+
+
+def _path_arg(value, name: str, *, none_ok: bool = False, words: tuple[str, ...] = ()) -> None:
+    """Refuse a file argument that is not a path (str or os.PathLike), one of ``words``, or None."""
+    if value is None and none_ok:
+        return
+    if isinstance(value, str) and value in words:
+        return
+    if not isinstance(value, (str, os.PathLike)) or str(value) == "":
+        opts = [repr(w) for w in words] + ["a path"] + (["None"] if none_ok else [])
+        allowed = ", ".join(opts[:-1]) + " or " + opts[-1] if len(opts) > 1 else opts[0]
+        raise FogsimInputError(f"{name}={value!r}: expected {allowed}")
 
 
 def _read_parquet(pq, path: Path, what: str, columns: list[str], filters=None):
@@ -288,10 +301,11 @@ def read_waymo_v2(path: str | os.PathLike[str], *, calibration: str | os.PathLik
         Which frame: 0-based index into the file's timestamps in increasing order.
     timestamp : int, optional
         Which frame: its ``key.frame_timestamp_micros``. One of ``frame``/``timestamp`` is needed
-        when the file holds more than one frame.
+        when the file holds more than one frame. Both are true integers (Python or NumPy): a
+        float (even 1.0), a bool or a string is refused, not rounded.
     lasers : str, int or iterable, optional
         Lasers to read (names like ``'TOP'`` or numbers); default every laser of the frame.
-    returns : iterable of {1, 2}
+    returns : 1, 2 or an iterable of them
         Which returns (default both).
 
     Returns
@@ -316,9 +330,18 @@ def read_waymo_v2(path: str | os.PathLike[str], *, calibration: str | os.PathLik
     import pyarrow.compute as pc  # noqa: PLC0415
 
     path = Path(path)
-    rets = tuple(returns)
-    if not rets or any(r not in (1, 2) for r in rets) or len(set(rets)) != len(rets):
-        raise FogsimInputError(f"returns={returns!r}: expected 1, 2 or both")
+    one_of = "1, 2 or both (1, 2)"
+    if isinstance(returns, (str, bytes, Mapping)) or not isinstance(returns, Iterable):
+        rets = (int_scalar(returns, "returns", lo=1, hi=2, expected=one_of),)
+    else:
+        rets = tuple(int_scalar(r, "returns", lo=1, hi=2, expected=one_of) for r in returns)
+    if not rets or len(set(rets)) != len(rets):
+        raise FogsimInputError(f"returns={returns!r}: expected {one_of}")
+    if frame is not None:
+        int_scalar(frame, "frame", lo=0, expected="a frame index, an integer >= 0")
+    if timestamp is not None:
+        int_scalar(timestamp, "timestamp", expected="a key.frame_timestamp_micros, an integer")
+    _path_arg(calibration, "calibration", none_ok=True)
     wanted = _laser_ids(lasers)
     what = "Waymo v2 lidar"
     names = _parquet_names(pq, path, what)
@@ -333,7 +356,7 @@ def read_waymo_v2(path: str | os.PathLike[str], *, calibration: str | os.PathLik
     if timestamp is not None and frame is not None:
         raise FogsimInputError(f"{path}: give frame= or timestamp=, not both")
     if timestamp is not None:
-        if int(timestamp) not in set(stamps.tolist()):
+        if int(timestamp) not in set(int(v) for v in stamps.tolist()):
             raise FogsimInputError(f"{path}: no frame with key.frame_timestamp_micros {timestamp}; "
                                    f"the file holds {stamps.size} frames ({stamps[0]} .. "
                                    f"{stamps[-1]})")
@@ -431,6 +454,7 @@ def _feather_table(path: Path, what: str):
 
 def _argoverse2_origin(path: Path, calibration) -> tuple[float, float, float] | None:
     """Midpoint of the up and down lidars in the ego frame (calibration/egovehicle_SE3_sensor)."""
+    _path_arg(calibration, "calibration", none_ok=True, words=("auto",))
     if calibration is None:
         return None
     if isinstance(calibration, str) and calibration == "auto":
@@ -609,7 +633,7 @@ def _pandaset_pose(poses, frame: int | None, data_path: Path) -> tuple[np.ndarra
         head = [float(entry["heading"][k]) for k in ("w", "x", "y", "z")]
     except (KeyError, TypeError, ValueError):
         raise FogsimInputError(f"{where}: expected {{position: {{x, y, z}}, heading: {{w, x, y, "
-                               "z}}}} with numbers") from None
+                               "z}} with numbers") from None
     if not all(math.isfinite(v) for v in pos):
         raise FogsimInputError(f"{where}: position {pos}; expected finite metres")
     return _quaternion_matrix(where, *head), np.asarray(pos, dtype=np.float64)
@@ -644,8 +668,8 @@ def read_pandaset(path: str | os.PathLike[str], *, trust_pickle: bool = False, p
         keeps the world coordinates (then ``fog_points`` needs ``sensor_origin_m``, the pose's
         position).
     frame : int, optional
-        Index of the frame in ``poses.json``; default the number of the file name (``05.pkl.gz``
-        -> 5).
+        Index of the frame in ``poses.json`` (an integer, not a bool or a float); default the
+        number of the file name (``05.pkl.gz`` -> 5).
     sensor_id : {0, 1}, optional
         Keep only the Pandar64 (0) or PandarGT (1) points (as the devkit's ``set_sensor``);
         default both, in file order.
@@ -673,9 +697,13 @@ def read_pandaset(path: str | os.PathLike[str], *, trust_pickle: bool = False, p
         raise FogsimInputError(f"{path}: PandaSet .pkl.gz files are Python pickles, which can run "
                                "arbitrary code when loaded; pass trust_pickle=True (CLI: "
                                "--trust-pickle) only for files from a trusted source")
-    if sensor_id is not None and sensor_id not in (0, 1):
-        raise FogsimInputError(f"sensor_id={sensor_id!r}: expected 0 (Pandar64), 1 (PandarGT) or "
-                               "None (both)")
+    if sensor_id is not None:
+        int_scalar(sensor_id, "sensor_id", lo=0, hi=1,
+                   expected="0 (Pandar64), 1 (PandarGT) or None (both)")
+    if frame is not None:
+        int_scalar(frame, "frame", lo=0, expected="a frame index in poses.json, an integer >= 0")
+    if not isinstance(poses, Mapping):
+        _path_arg(poses, "poses", none_ok=True, words=("auto",))
     pd = _pandas()
     if not path.is_file():
         raise FogsimInputError(f"{path}: no such point-cloud file")

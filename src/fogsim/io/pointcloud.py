@@ -68,8 +68,10 @@ class PointCloud:
     sensor_origin_m : tuple of 3 floats, optional
         Position of the sensor in the frame of ``points`` when the format says where it is and
         it is not the origin (Waymo vehicle frame with one laser, Argoverse 2 ego frame with its
-        calibration): give it to :func:`fogsim.lidar.fog_points` (``sensor_origin_m=``). None: the
-        points are in the sensor frame, or the sensor position is unknown.
+        calibration, a PCD whose ``VIEWPOINT`` is not at the origin: its translation; the
+        orientation is not needed, ranges do not depend on it): give it to
+        :func:`fogsim.lidar.fog_points` (``sensor_origin_m=``). None: the points are in the
+        sensor frame, or the sensor position is unknown.
     """
 
     points: np.ndarray
@@ -145,12 +147,15 @@ def _order(path: Path, names: list[str], data: np.ndarray
 # -- raw binary -----------------------------------------------------------------------------
 
 def _read_raw(path: Path, ncol: int, columns: tuple[str, ...]) -> np.ndarray:
+    size = path.stat().st_size
+    record = 4 * ncol
+    if size % record:  # checked on the byte count: trailing bytes are a truncated record
+        raise FogsimInputError(f"{path}: {size} bytes are not a multiple of {ncol} columns of "
+                               f"float32 ({record} bytes per point: {', '.join(columns)}); the file "
+                               "is truncated or has another layout (columns=)")
     raw = np.fromfile(path, dtype="<f4")
     if raw.size == 0:
         raise FogsimInputError(f"{path}: empty file (0 points); expected float32 records of "
-                               f"{ncol} columns ({', '.join(columns)})")
-    if raw.size % ncol:
-        raise FogsimInputError(f"{path}: {raw.size} float32 values are not a multiple of "
                                f"{ncol} columns ({', '.join(columns)})")
     return raw.reshape(-1, ncol).astype(np.float32, copy=False)
 
@@ -315,10 +320,24 @@ _F32_MAX = float(np.finfo(np.float32).max)
 def _float_fields(vals: np.ndarray, types: list[str], path: Path | None = None,
                   names: list[str] | None = None, what: str = "ascii data") -> np.ndarray:
     """ASCII values (float64) rounded to their declared float32 fields, so that an ascii file
-    reads as the same numbers as its binary twin (integer fields are kept as parsed). A finite
-    value beyond float32's range in a float32 field is refused (it would become inf)."""
+    reads as the same numbers as its binary twin. A finite value beyond float32's range in a
+    float32 field is refused (it would become inf), and so is a value an integer field cannot
+    hold: not a whole number (-7.5, nan) or outside the field's type (300 in a U 1 field)."""
     out = np.ascontiguousarray(vals)
     for k, t in enumerate(types):
+        code = np.dtype(t.lstrip("<>=|"))
+        if code.kind in "iu" and out.shape[0]:
+            col = out[:, k]
+            info = np.iinfo(code)
+            with np.errstate(invalid="ignore"):
+                bad = ~np.isfinite(col) | (col != np.rint(col)) | (col < info.min) | (col > info.max)
+            if np.any(bad):
+                name = names[k] if names else f"column {k}"
+                v = float(col[np.flatnonzero(bad)[0]])
+                raise FogsimInputError(f"{path}: {what} field {name!r} ({code}) has {int(bad.sum())} "
+                                       f"values that are not whole numbers in [{info.min}, "
+                                       f"{info.max}] (e.g. {v:g}); expected values its integer "
+                                       "type can hold")
         if t.endswith("f4"):
             col = out[:, k]
             big = np.isfinite(col) & (np.abs(col) > _F32_MAX)
@@ -333,8 +352,33 @@ def _float_fields(vals: np.ndarray, types: list[str], path: Path | None = None,
     return out
 
 
-def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype]]:
-    """Data (float64), field names and the dtype of each field (padding ``_`` fields dropped)."""
+def _pcd_viewpoint(path: Path, vals: list[str] | None) -> tuple[float, float, float] | None:
+    """The sensor position of a PCD's ``VIEWPOINT tx ty tz qw qx qy qz`` (the acquisition pose in
+    the cloud's frame, PCL's ``sensor_origin_``/``sensor_orientation_``): its translation, None
+    when it is the origin or the line is absent. The orientation is checked (a finite, non-zero
+    quaternion) but not needed: the fog depends on each point's range from the sensor, which no
+    rotation changes."""
+    if vals is None:
+        return None
+    nums = None
+    if len(vals) == 7:
+        try:
+            nums = [float(v) for v in vals]
+        except ValueError:
+            nums = None
+    if nums is None or not all(math.isfinite(v) for v in nums):
+        raise FogsimInputError(f"{path}: PCD VIEWPOINT {' '.join(vals)[:80]!r}: expected 7 finite "
+                               "numbers tx ty tz qw qx qy qz")
+    if math.hypot(*nums[3:]) < 1e-9:
+        raise FogsimInputError(f"{path}: PCD VIEWPOINT quaternion {' '.join(vals[3:])!r} is zero; "
+                               "expected a rotation qw qx qy qz (1 0 0 0: none)")
+    origin = tuple(nums[:3])
+    return None if origin == (0.0, 0.0, 0.0) else origin
+
+
+def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype], tuple | None]:
+    """Data (float64), field names, the dtype of each field (padding ``_`` fields dropped) and
+    the sensor position of the VIEWPOINT line (:func:`_pcd_viewpoint`)."""
     blob = path.read_bytes()
     header: dict[str, list[str]] = {}
     pos, lineno = 0, 0
@@ -450,22 +494,25 @@ def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype]]:
             np.zeros((0, len(names)))
     else:
         raise FogsimInputError(f"{path}: PCD DATA {kind!r} not supported; expected ascii or binary")
-    return data, names, [np.dtype(t[1:]) for nm, t in dts if not nm.startswith("_pad")]
+    return (data, names, [np.dtype(t[1:]) for nm, t in dts if not nm.startswith("_pad")],
+            _pcd_viewpoint(path, header.get("VIEWPOINT")))
 
 
 _PCD_CODES = {np.dtype(v).str[1:]: k for k, v in _PCD_TYPES.items()}
 
 
 def _write_pcd(tmp: Path, points: np.ndarray, columns: tuple[str, ...], binary: bool,
-               dts: list[np.dtype], path: Path) -> None:
-    """PCD v0.7 with one field per column in its own dtype (TYPE/SIZE from ``dts``)."""
+               dts: list[np.dtype], path: Path, origin: tuple | None = None) -> None:
+    """PCD v0.7 with one field per column in its own dtype (TYPE/SIZE from ``dts``); ``origin``
+    is written as the VIEWPOINT translation (identity rotation)."""
+    vp = " ".join(repr(float(v)) for v in (origin or (0, 0, 0)))
     n, f = points.shape
     stored = [_for_format(dt) for dt in dts]
     codes = [_PCD_CODES[dt.str[1:]] for dt in stored]
     header = ("# .PCD v0.7 - written by fogsim\nVERSION 0.7\n"
               f"FIELDS {' '.join(columns)}\nSIZE {' '.join(str(c[1]) for c in codes)}\n"
               f"TYPE {' '.join(c[0] for c in codes)}\nCOUNT {' '.join(['1'] * f)}\nWIDTH {n}\n"
-              f"HEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\n"
+              f"HEIGHT 1\nVIEWPOINT {vp if origin else '0 0 0'} 1 0 0 0\nPOINTS {n}\n"
               f"DATA {'binary' if binary else 'ascii'}\n")
     rec = _records(path, points, columns, dts, stored)
     with open(tmp, "wb") as fh:
@@ -639,6 +686,38 @@ def _laspy():
         raise FogsimDependencyError("LAS/LAZ support needs laspy (and lazrs for .laz): "
                                     "pip install fogsim[las]") from None
     return laspy
+
+
+#: LAS coordinates are stored as 32-bit integers of this step (millimetres) from an offset.
+LAS_SCALE_M = 0.001
+#: Largest coordinate span (max - min of one axis) a LAS file of :data:`LAS_SCALE_M` holds, m.
+LAS_MAX_SPAN_M = (2 ** 31 - 1) * LAS_SCALE_M
+
+
+def _las_columns(path: Path, arr: np.ndarray, cols: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y, z (float64), the header offsets and the uint16 intensity of a LAS file, or a
+    one-line refusal: non-finite coordinates, an axis spanning more than :data:`LAS_MAX_SPAN_M`
+    (the millimetre integers would overflow), intensities a uint16 cannot hold (as every writer:
+    nothing is clipped)."""
+    xyz = np.asarray(arr[:, :3], dtype=np.float64)
+    if xyz.size:
+        finite = np.isfinite(xyz)
+        if not finite.all():
+            k = int(np.flatnonzero(~finite.all(axis=0))[0])
+            raise FogsimInputError(f"{path}: column {cols[k]!r} has {int((~finite[:, k]).sum())} "
+                                   "NaN/inf values; LAS stores finite coordinates (drop those points)")
+        lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+        offsets = np.floor(lo)
+        span = np.rint((hi - offsets) / LAS_SCALE_M)
+        for k in range(3):
+            if span[k] > 2 ** 31 - 1:
+                raise FogsimInputError(f"{path}: column {cols[k]!r} spans {hi[k] - lo[k]:.6g} m; a "
+                                       f"LAS file holds at most {LAS_MAX_SPAN_M / 1000:.4g} km per axis "
+                                       "(32-bit millimetres); split the cloud or write .pcd/.ply")
+    else:
+        offsets = np.zeros(3)
+    intensity = _cast_column(path, cols[3], np.asarray(arr[:, 3]), np.dtype(np.uint16))
+    return xyz, offsets, intensity
 
 
 # -- format conversion -----------------------------------------------------------------------
@@ -821,9 +900,9 @@ def read_points(path: str | os.PathLike[str], *, format: str | None = None,
         cols = columns or (KITTI_COLUMNS + tuple(f"c{k}" for k in range(4, arr.shape[1])))
         return PointCloud(arr, tuple(cols), "auto", (stored,) * arr.shape[1])
     if fmt == "pcd":
-        data, names, dts = _read_pcd(p)
+        data, names, dts, origin = _read_pcd(p)
         pts, cols, order = _order(p, names, data)
-        return PointCloud(pts, cols, "auto", tuple(dts[k] for k in order))
+        return PointCloud(pts, cols, "auto", tuple(dts[k] for k in order), origin)
     if fmt == "ply":
         data, names, dts = _read_ply(p)
         pts, cols, order = _order(p, names, data)
@@ -856,10 +935,33 @@ def read_points(path: str | os.PathLike[str], *, format: str | None = None,
     return PointCloud(np.stack(arrs, axis=1), tuple(cols), "uint16", tuple(dts))
 
 
+def _check_column_names(path: Path, cols: tuple, fmt: str) -> None:
+    """Names the format's reader reads back: strings, not empty, unique ignoring case (the
+    readers match x, y, z, intensity so); PCD and PLY headers also need one ASCII token each (no
+    space or control character), and a PCD field named ``_`` is padding."""
+    lower = []
+    for k, c in enumerate(cols):
+        if not isinstance(c, str) or not c:
+            raise FogsimInputError(f"columns[{k}]={c!r}: expected a non-empty column name")
+        if fmt in ("pcd", "ply") and (not c.isascii() or not c.isprintable() or any(
+                ch.isspace() for ch in c)):
+            raise FogsimInputError(f"columns[{k}]={c!r}: a {_FORMAT_NAMES[fmt]} field name must be "
+                                   f"one word of printable ASCII (no spaces) ({path})")
+        if fmt == "pcd" and c == "_":
+            raise FogsimInputError(f"columns[{k}]='_': PCD reads a field named '_' as padding; "
+                                   f"expected another name ({path})")
+        lower.append(c.lower())
+    dup = sorted({c for c in lower if lower.count(c) > 1})
+    if dup:
+        raise FogsimInputError(f"columns: {', '.join(dup)} named twice (ignoring case); expected "
+                               f"unique column names ({path})")
+
+
 def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
                  columns: tuple[str, ...] | None = None, format: str | None = None,
                  binary: bool = True, intensity_scale: str = "auto",
-                 dtypes: tuple | list | None = None) -> Path:
+                 dtypes: tuple | list | None = None,
+                 sensor_origin_m: tuple[float, float, float] | None = None) -> Path:
     """Write a point cloud atomically.
 
     Parameters
@@ -885,6 +987,10 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
         default: every column in ``points.dtype``. Integer columns are rounded to the nearest
         integer; a value the dtype cannot hold (out of range, NaN in an integer column, overflow)
         raises :class:`FogsimInputError`.
+    sensor_origin_m : (x, y, z), optional
+        PCD only: the sensor's position in the points' frame (:attr:`PointCloud.sensor_origin_m`),
+        written as the ``VIEWPOINT`` translation so that :func:`read_points` gives it back; the
+        other formats have no place for it (refused).
 
     Notes
     -----
@@ -895,9 +1001,16 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
     * ``.npy`` holds one dtype: ``points`` as it is without ``dtypes``, else the smallest dtype
       that holds every column exactly (``numpy.result_type`` of ``dtypes``).
     * KITTI ``.bin``, nuScenes ``.pcd.bin`` and ONCE ``.bin`` are float32 rows by definition of
-      the formats (``dtypes`` is not used); ONCE rows are exactly x, y, z, intensity.
+      the formats (``dtypes`` is not used), of exactly the format's columns: x, y, z, intensity
+      (KITTI, ONCE), then ring (nuScenes). The files do not say how many columns they hold, so
+      any other column count is refused (:func:`conform_to_format` drops or fills columns; PCD,
+      PLY and ``.npy`` keep them all).
     * Argoverse 2 ``.feather`` writes each column with its dtype (``pyarrow``).
-    * LAS stores millimetre-scaled coordinates and a uint16 intensity (``intensity_scale``).
+    * LAS stores millimetre-scaled coordinates (32-bit integers from an offset: finite values,
+      each axis spanning at most :data:`LAS_MAX_SPAN_M`, about 2147 km) and a uint16 intensity
+      (``intensity_scale``; rounded, a value outside 0..65535 is refused like any other).
+    * Column names are checked: non-empty strings, unique ignoring case; PCD and PLY field names
+      one word of printable ASCII (and not ``_``, PCD's padding).
     """
     arr = np.asarray(points)
     if arr.ndim != 2 or arr.shape[1] < 4:
@@ -917,10 +1030,28 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
         f"c{k}" for k in range(4, arr.shape[1])))
     if len(cols) != arr.shape[1]:
         raise FogsimInputError(f"columns: {len(cols)} names for {arr.shape[1]} columns")
-    if fmt == "once" and arr.shape[1] != 4:
-        raise FogsimInputError(f"{p}: ONCE .bin rows are x, y, z, intensity; got {arr.shape[1]} "
-                               f"columns ({', '.join(cols)})")
+    _check_column_names(p, cols, fmt)
+    raw_cols = {"kitti": KITTI_COLUMNS, "once": KITTI_COLUMNS, "nuscenes": NUSCENES_COLUMNS}.get(fmt)
+    if raw_cols is not None and arr.shape[1] != len(raw_cols):
+        # a raw .bin does not say how many columns it has: its readers assume the format's own
+        raise FogsimInputError(f"{p}: {_FORMAT_NAMES[fmt]} rows are {', '.join(raw_cols)} "
+                               f"({len(raw_cols)} float32 columns); got {arr.shape[1]} columns "
+                               f"({', '.join(cols)}). fogsim.io.pointcloud.conform_to_format lays a "
+                               "cloud out so; .pcd, .ply or .npy keep every column")
     dts = _column_dtypes(p, arr, dtypes, arr.shape[1])
+    origin = None
+    if sensor_origin_m is not None:
+        if fmt != "pcd":
+            raise FogsimInputError(f"sensor_origin_m: {_FORMAT_NAMES[fmt]} has no place for the "
+                                   f"sensor position ({p}); only PCD (its VIEWPOINT) keeps it")
+        try:
+            origin = tuple(float(v) for v in sensor_origin_m)
+        except (TypeError, ValueError):
+            origin = ()
+        if len(origin) != 3 or not all(math.isfinite(v) for v in origin):
+            raise FogsimInputError(f"sensor_origin_m={sensor_origin_m!r}: expected three finite "
+                                   "numbers (x, y, z) in metres")
+        origin = None if origin == (0.0, 0.0, 0.0) else origin
     target = FORMAT_INTENSITY_SCALES.get(fmt)
     if fmt == "las" and intensity_scale == "auto":
         raise FogsimInputError(f"intensity_scale={intensity_scale!r}: LAS output needs the "
@@ -945,11 +1076,12 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
                                    "(fogsim.io.pointcloud.conform_to_format fills them)")
     if fmt == "las":
         laspy = _laspy()
+        xyz, offsets, intensity = _las_columns(p, arr, cols)
     if fmt == "argoverse2":
         from fogsim.io import lidar_datasets  # noqa: PLC0415
 
         lidar_datasets.pyarrow_modules()  # the missing dependency is reported before writing
-    with atomic_path(p) as tmp:
+    with atomic_path(path) as tmp:  # the name as given: 'out.pcd/' is refused, not 'out.pcd'
         if fmt in ("kitti", "nuscenes", "once"):
             arr.astype("<f4").tofile(tmp)
         elif fmt == "npy":
@@ -963,17 +1095,17 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
             with open(tmp, "wb") as fh:
                 np.save(fh, out)
         elif fmt == "pcd":
-            _write_pcd(tmp, arr, cols, binary, dts, p)
+            _write_pcd(tmp, arr, cols, binary, dts, p, origin)
         elif fmt == "ply":
             _write_ply(tmp, arr, cols, binary, dts, p)
         elif fmt == "argoverse2":
             lidar_datasets.write_argoverse2(tmp, arr, cols, dts, where=p)
         else:  # las
             header = laspy.LasHeader(point_format=3, version="1.2")
-            header.scales = np.array([0.001, 0.001, 0.001])
-            header.offsets = np.floor(arr[:, :3].min(axis=0)) if arr.shape[0] else np.zeros(3)
+            header.scales = np.array([LAS_SCALE_M] * 3)
+            header.offsets = offsets
             las = laspy.LasData(header)
-            las.x, las.y, las.z = arr[:, 0], arr[:, 1], arr[:, 2]
-            las.intensity = np.clip(np.rint(arr[:, 3]), 0, 65535).astype(np.uint16)
+            las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+            las.intensity = intensity
             las.write(str(tmp))
     return p

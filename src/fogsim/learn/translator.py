@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from fogsim.errors import FogsimDependencyError, FogsimInputError
+from fogsim.physics.checks import real_scalar
 
 #: Channels of the U-Net levels (3 max-pools: image sides are padded to multiples of 8).
 WIDTHS = (16, 32, 64, 96)
@@ -198,13 +199,14 @@ def compose_translation(clear_linear, distance_m, airlight_linear, residual_raw,
     clear_linear : Tensor (B, 3, H, W)
         :math:`R`, linear light.
     distance_m : Tensor (B, 1, H, W)
-        :math:`d` (m).
+        :math:`d` (m), >= 0 (``inf``: the sky); NaN or a negative distance is refused.
     airlight_linear : Tensor (B, 3)
         :math:`L`, linear light.
     residual_raw : Tensor (B, 3, H, W)
         :math:`h`, unbounded.
     beta_per_m : Tensor (B,)
-        :math:`\beta` (1/m).
+        :math:`\beta` (1/m), finite and >= 0; a negative, NaN or infinite value is refused
+        (:class:`~fogsim.errors.FogsimInputError`).
 
     Returns
     -------
@@ -213,6 +215,19 @@ def compose_translation(clear_linear, distance_m, airlight_linear, residual_raw,
     torch = _torch()
     from fogsim.torch.functional import transmittance
 
+    for name, v in (("distance_m", distance_m), ("beta_per_m", beta_per_m)):
+        if not torch.is_tensor(v) or not (v.is_floating_point() or v.dtype in (torch.int32, torch.int64)):
+            raise FogsimInputError(f"{name}: expected a real tensor, got "
+                                   f"{v.dtype if torch.is_tensor(v) else type(v).__name__}")
+    # one device sync for both checks (t > 1 from a negative beta or distance is no fog)
+    bad_b = ~torch.isfinite(beta_per_m) | (beta_per_m < 0)
+    bad_d = torch.isnan(distance_m) | (distance_m < 0)
+    if bool(bad_b.any() | bad_d.any()):
+        if bool(bad_b.any()):
+            raise FogsimInputError(f"beta_per_m: {int(bad_b.sum())} negative, NaN or infinite "
+                                   "values; expected finite extinctions >= 0 (1/m)")
+        raise FogsimInputError(f"distance_m: {int(bad_d.sum())} negative or NaN values; expected "
+                               "distances >= 0 m (inf for the sky)")
     t = transmittance(distance_m, beta_per_m)
     L = airlight_linear[..., None, None]
     r = RESIDUAL_MAX * torch.tanh(residual_raw) * (1.0 - t)
@@ -232,7 +247,7 @@ def defog_with(outputs: TranslationOutputs, foggy_linear=None, *, min_transmitta
         ``outputs.clear_linear`` to rounding); e.g. the 8-bit output decoded again.
     min_transmittance : float
         :math:`t` is floored here in the division (pixels at :math:`t \approx 0`, the sky in dense
-        fog, keep nothing of :math:`R`).
+        fog, keep nothing of :math:`R`): a finite number in (0, 1].
 
     Returns
     -------
@@ -240,6 +255,11 @@ def defog_with(outputs: TranslationOutputs, foggy_linear=None, *, min_transmitta
         The clear image in linear light.
     """
     torch = _torch()
+    min_transmittance = real_scalar(min_transmittance, "min_transmittance", lo=0.0, hi=1.0,
+                                    lo_open=True, expected="a floor of t in (0, 1], e.g. 1e-6")
+    if not isinstance(outputs, TranslationOutputs):
+        raise FogsimInputError(f"outputs: expected TranslationOutputs (compose_translation, "
+                               f"run_structured), got {type(outputs).__name__}")
     I = outputs.foggy_linear if foggy_linear is None else foggy_linear
     t = outputs.transmittance
     L = outputs.airlight_linear[..., None, None]
@@ -670,6 +690,9 @@ def translate(image: Any, mor_m: float, *, weights: str | Path | None = None, mo
         model = load_translator(weights)
         source = str(Path(weights) if weights is not None else DEFAULT_WEIGHTS)
         ww = trained_work_width(weights_metadata(weights), source)
+    elif not (isinstance(model, torch.nn.Module) and getattr(model, "kind", None) in KINDS):
+        raise FogsimInputError(f"model={type(model).__name__}: expected a translator (a "
+                               "torch.nn.Module from build_translator or load_translator) or None")
     if work_width is not None:
         ok = isinstance(work_width, (int, np.integer)) and not isinstance(work_width, bool)
         if not ok or not 2 <= work_width <= MAX_WORK_SIDE:

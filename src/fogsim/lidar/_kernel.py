@@ -2,7 +2,8 @@
 
 One loop over the points validates them (finite xyz, intensity inside the declared scale), applies
 the hard attenuation, the detection threshold, the fog-return decision, bounded range noise and
-writes the output row; numpy is used for nothing else. Equations: ``simulate`` module docstring.
+writes the output row (an integer cloud's values rounded and clipped to its dtype: nothing wraps);
+numpy is used for nothing else. Equations: ``simulate`` module docstring.
 """
 
 from __future__ import annotations
@@ -13,8 +14,14 @@ import numba
 import numpy as np
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _as_int(v, lo, hi):  # pragma: no cover - numba
+    """``v`` rounded to the nearest integer and clipped to the output dtype's [lo, hi]."""
+    return min(max(np.rint(v), lo), hi)
+
+
 @numba.njit(cache=True, nogil=True)
-def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, fog_s,
+def physical_kernel(arr, scale_max, is_int, int_lo, int_hi, alpha, floor, clear_snr_min, fog_r, fog_s,
                     fog_possible, sep_m, strongest, min_valid_r, z, range_acc_m, min_range_m,
                     max_range_m, out, labels, tau_pts, fog_r_pts, fog_s_pts):  # pragma: no cover
     # Homogeneous fog: alpha, fog_r, fog_s are the same for every beam (tau_pts etc. empty).
@@ -75,11 +82,11 @@ def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, 
             if has_noise:
                 new_r = min(max(fog_r + math.sqrt(var_fog) * min(max(np.float64(z[i]), -3.0), 3.0), min_range_m), max_range_m)
             f = new_r / r
-            out[i, 0] = np.rint(x * f) if is_int else x * f
-            out[i, 1] = np.rint(y * f) if is_int else y * f
-            out[i, 2] = np.rint(zz * f) if is_int else zz * f
+            out[i, 0] = _as_int(x * f, int_lo, int_hi) if is_int else x * f
+            out[i, 1] = _as_int(y * f, int_lo, int_hi) if is_int else y * f
+            out[i, 2] = _as_int(zz * f, int_lo, int_hi) if is_int else zz * f
             v = fog_int * scale_max
-            out[i, 3] = np.rint(v) if is_int else v
+            out[i, 3] = _as_int(v, int_lo, int_hi) if is_int else v
             labels[i] = 2
             n_fog += 1
         elif not hard_ok:
@@ -88,7 +95,7 @@ def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, 
             n_lost += 1
         else:
             v = u * att * scale_max
-            out[i, 3] = np.rint(v) if is_int else v
+            out[i, 3] = _as_int(v, int_lo, int_hi) if is_int else v
             labels[i] = 1
             if has_noise:
                 var_h = range_acc_m * range_acc_m / 2.0 * (floor / s_hard - floor / s_clear)
@@ -98,9 +105,9 @@ def physical_kernel(arr, scale_max, is_int, alpha, floor, clear_snr_min, fog_r, 
                     # recorded outside them is not pulled to them (as the waveform mode)
                     new_r = min(max(r + d, min(min_range_m, r)), max(max_range_m, r))
                     f = new_r / r
-                    out[i, 0] = np.rint(x * f) if is_int else x * f
-                    out[i, 1] = np.rint(y * f) if is_int else y * f
-                    out[i, 2] = np.rint(zz * f) if is_int else zz * f
+                    out[i, 0] = _as_int(x * f, int_lo, int_hi) if is_int else x * f
+                    out[i, 1] = _as_int(y * f, int_lo, int_hi) if is_int else y * f
+                    out[i, 2] = _as_int(zz * f, int_lo, int_hi) if is_int else zz * f
             if out[i, 3] == arr[i, 3] and out[i, 0] == arr[i, 0] and out[i, 1] == arr[i, 1] \
                     and out[i, 2] == arr[i, 2]:
                 labels[i] = 0

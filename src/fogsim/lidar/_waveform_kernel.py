@@ -168,7 +168,7 @@ def _precision_m(snr, tab_snr, tab_sig, m):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def waveform_kernel(arr, scale_max, is_int, reflectance, raw_k, seed, tau_pts, alpha, bin_m,
+def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, seed, tau_pts, alpha, bin_m,
                     ctau_m, fog_mu, fog_cls, fog_cum, fog_top, fog_k0, fog_state, xi_tab,
                     xi_step, sigma0, shot_q, thr, clear_snr_min, ret_mode, min_range_m,
                     max_range_m, min_valid_r, apc_gain_max, apc_level, keep_lost, prec_snr,
@@ -424,10 +424,11 @@ def waveform_kernel(arr, scale_max, is_int, reflectance, raw_k, seed, tau_pts, a
                 lab = 2
             v = min(max(v, 0.0), 1.0) * scale_max
             f = new_r / r
-            out[nrow, 0] = np.rint(x * f) if is_int else x * f
-            out[nrow, 1] = np.rint(y * f) if is_int else y * f
-            out[nrow, 2] = np.rint(zz * f) if is_int else zz * f
-            out[nrow, 3] = np.rint(v) if is_int else v
+            # an integer cloud: rounded and clipped to its dtype [int_lo, int_hi] (nothing wraps)
+            out[nrow, 0] = min(max(np.rint(x * f), int_lo), int_hi) if is_int else x * f
+            out[nrow, 1] = min(max(np.rint(y * f), int_lo), int_hi) if is_int else y * f
+            out[nrow, 2] = min(max(np.rint(zz * f), int_lo), int_hi) if is_int else zz * f
+            out[nrow, 3] = min(max(np.rint(v), int_lo), int_hi) if is_int else v
             if lab == 1 and out[nrow, 0] == arr[i, 0] and out[nrow, 1] == arr[i, 1] and \
                     out[nrow, 2] == arr[i, 2] and out[nrow, 3] == arr[i, 3]:
                 lab = 0

@@ -20,19 +20,31 @@ Examples
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from fogsim.errors import FogsimInputError
-from fogsim.recipes import NamedRecipe, lookup
+from fogsim.physics.checks import real_scalar
+from fogsim.recipes import NamedRecipe, lookup, plain_numbers
 
 #: Calibration of the soft (fog) return of the physical mode (unverified default).
 DEFAULT_SOFT_GAIN = 0.07
+#: Largest reference-mode noise amplitude ``reference_noise_m`` accepted, m: beyond any LiDAR's
+#: range (the reference's tables end at 200 m; its default is 10 m), so a larger value is a unit
+#: mistake, and the v2/v3 noise factors ``max(1, n/5)**u`` would overflow for absurd ones.
+REFERENCE_NOISE_MAX_M = 1000.0
 
 
 @dataclass(frozen=True)
 class LidarFogConfig(NamedRecipe):
-    """The options of :func:`fogsim.lidar.fog_points` (see its docstring for each)."""
+    """The options of :func:`fogsim.lidar.fog_points` (see its docstring for each).
+
+    Every field is checked when the config is made (one-line FogsimInputError naming it):
+    numbers are real scalars (Python or NumPy, not bools) and finite; ``soft_gain >= 0``,
+    ``clear_snr_min > 0``, ``0 <= reference_noise_m <= REFERENCE_NOISE_MAX_M`` (1000 m);
+    ``reference_gain`` is a bool.
+    """
 
     name: str = "lidar_physical"
     mode: str = "physical"
@@ -66,30 +78,29 @@ class LidarFogConfig(NamedRecipe):
             v = getattr(self, key)
             if v not in allowed:
                 raise FogsimInputError(f"{key}={v!r}: expected " + " or ".join(repr(a) for a in allowed))
-        if not (isinstance(self.soft_gain, (int, float)) and math.isfinite(self.soft_gain)
-                and self.soft_gain >= 0):
-            raise FogsimInputError(f"soft_gain={self.soft_gain!r}: expected a finite value >= 0")
-        if not (isinstance(self.clear_snr_min, (int, float)) and self.clear_snr_min > 0):
-            raise FogsimInputError(f"clear_snr_min={self.clear_snr_min!r}: expected a value > 0")
-        if not (isinstance(self.reference_noise_m, (int, float)) and self.reference_noise_m >= 0):
-            raise FogsimInputError(f"reference_noise_m={self.reference_noise_m!r}: expected >= 0")
+        real_scalar(self.soft_gain, "soft_gain", lo=0.0)
+        real_scalar(self.clear_snr_min, "clear_snr_min", lo=0.0, lo_open=True)
+        real_scalar(self.reference_noise_m, "reference_noise_m", lo=0.0, hi=REFERENCE_NOISE_MAX_M,
+                    expected=f"a finite noise amplitude in [0, {REFERENCE_NOISE_MAX_M:g}] m")
+        if not isinstance(self.reference_gain, (bool, np.bool_)):
+            raise FogsimInputError(f"reference_gain={self.reference_gain!r}: expected True or False")
         if self.return_mode == "dual" and self.mode != "waveform":
             raise FogsimInputError("return_mode='dual': only the received-signal mode "
                                    "(mode='waveform') reports two returns per beam")
-        for key in ("threshold_sigma", "electrons_at_floor", "auto_power_max_gain", "auto_power_level"):
-            v = getattr(self, key)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
-                raise FogsimInputError(f"{key}={v!r}: expected a finite value > 0")
-        if self.auto_power_max_gain < 1:
-            raise FogsimInputError(f"auto_power_max_gain={self.auto_power_max_gain!r}: expected >= 1")
-        for key in ("ambient_lux", "range_bin_m"):
-            v = getattr(self, key)
-            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
-                                      and math.isfinite(v) and v >= 0 and (key != "range_bin_m" or v > 0)):
-                raise FogsimInputError(f"{key}={v!r}: expected None or a finite value "
-                                       + (">= 0 lux" if key == "ambient_lux" else "> 0 m"))
-        if self.auto_power is not None and not isinstance(self.auto_power, bool):
+        for key in ("threshold_sigma", "electrons_at_floor", "auto_power_level"):
+            real_scalar(getattr(self, key), key, lo=0.0, lo_open=True)
+        real_scalar(self.auto_power_max_gain, "auto_power_max_gain", lo=1.0)
+        if self.ambient_lux is not None:
+            real_scalar(self.ambient_lux, "ambient_lux", lo=0.0,
+                        expected="None or a finite illuminance >= 0 lux")
+        if self.range_bin_m is not None:
+            real_scalar(self.range_bin_m, "range_bin_m", lo=0.0, lo_open=True,
+                        expected="None or a finite bin width > 0 m")
+        if self.auto_power is not None and not isinstance(self.auto_power, (bool, np.bool_)):
             raise FogsimInputError(f"auto_power={self.auto_power!r}: expected True, False or None")
+        plain_numbers(self, ("soft_gain", "clear_snr_min", "reference_noise_m", "reference_gain",
+                             "threshold_sigma", "ambient_lux", "electrons_at_floor", "range_bin_m",
+                             "auto_power", "auto_power_max_gain", "auto_power_level"))
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -110,5 +121,6 @@ def get_lidar_config(config: LidarFogConfig | str | None) -> LidarFogConfig:
     return lookup(config, LidarFogConfig, LIDAR_CONFIGS, LIDAR_PHYSICAL)
 
 
-__all__ = ["DEFAULT_SOFT_GAIN", "HAHNER_2021", "LIDAR_CONFIGS", "LIDAR_PHYSICAL", "LIDAR_WAVEFORM", "LidarFogConfig",
+__all__ = ["DEFAULT_SOFT_GAIN", "HAHNER_2021", "LIDAR_CONFIGS", "LIDAR_PHYSICAL", "LIDAR_WAVEFORM",
+           "LidarFogConfig", "REFERENCE_NOISE_MAX_M",
            "get_lidar_config"]

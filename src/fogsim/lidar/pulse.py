@@ -34,24 +34,54 @@ from functools import lru_cache
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 
 #: Speed of light in vacuum, m/s (``scipy.constants.speed_of_light``).
 SPEED_OF_LIGHT_M_PER_S = 299_792_458.0
+
+
+def _check_alpha(alpha_per_m) -> float:
+    return real_scalar(alpha_per_m, "alpha_per_m", lo=0.0, expected="a finite value >= 0 in 1/m")
+
+
+def _check_tau(tau_h_s) -> float:
+    return real_scalar(tau_h_s, "tau_h_s", lo=0.0, lo_open=True, expected="a finite pulse width > 0 in s")
+
+
+def _check_crossover(r1_m, r2_m) -> tuple[float, float]:
+    """The crossover ends: finite, ``0 <= R1 < R2`` (equal ends would divide by zero)."""
+    r1 = real_scalar(r1_m, "r1_m", lo=0.0, expected="a finite crossover start >= 0 m")
+    r2 = real_scalar(r2_m, "r2_m", lo=r1, lo_open=True,
+                     expected=f"a finite crossover end beyond r1_m = {r1:g} m")
+    return r1, r2
+
+
+def _check_ranges(range_m, name: str = "range_m") -> np.ndarray:
+    try:
+        r = np.asarray(range_m, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise FogsimInputError(f"{name}: expected ranges in m (numbers)") from None
+    if np.isnan(r).any():
+        raise FogsimInputError(f"{name}: {int(np.isnan(r).sum())} NaN values; expected ranges in m")
+    return r
 
 
 def crossover_linear(range_m: np.ndarray, r1_m: float, r2_m: float) -> np.ndarray:
     r"""Linear crossover function :math:`\xi(R)` of a bistatic LiDAR.
 
     :math:`\xi = 0` for :math:`R \le R_1`, 1 for :math:`R \ge R_2` and
-    :math:`(R-R_1)/(R_2-R_1)` in between (Hahner et al. 2021, ``linear_xsi=True``).
+    :math:`(R-R_1)/(R_2-R_1)` in between (Hahner et al. 2021, ``linear_xsi=True``); the ends must
+    satisfy ``0 <= R1 < R2`` (finite).
     """
-    r = np.asarray(range_m, dtype=np.float64)
+    r1_m, r2_m = _check_crossover(r1_m, r2_m)
+    r = _check_ranges(range_m)
     return np.clip((r - r1_m) / (r2_m - r1_m), 0.0, 1.0)
 
 
 def pulse_sin2(t_s: np.ndarray, tau_h_s: float) -> np.ndarray:
     r"""Transmitted pulse :math:`H_T(t) = \sin^2(\pi t/(2\tau_H))` on :math:`[0, 2\tau_H]`, else 0."""
-    t = np.asarray(t_s, dtype=np.float64)
+    tau_h_s = _check_tau(tau_h_s)
+    t = _check_ranges(t_s, "t_s")
     out = np.sin(np.pi * t / (2.0 * tau_h_s)) ** 2
     return np.where((t >= 0) & (t <= 2.0 * tau_h_s), out, 0.0)
 
@@ -64,8 +94,17 @@ def hard_target_power(range_m: np.ndarray, target_range_m: float, alpha_per_m: f
     :math:`P(R)/(C_A P_0) = e^{-2\alpha R_0}\beta_0\,\xi(R_0)/R_0^2\,\sin^2(\pi(R-R_0)/(c\tau_H))`
     for :math:`R_0 \le R \le R_0 + c\tau_H`, else 0. As in the reference, the Jacobian 2/c of
     the delta substitution is not included (docs/reference_algorithms.md#pulse-model).
+    ``target_range_m`` must be finite and > 0, ``alpha_per_m`` and ``beta0_per_sr`` finite and
+    >= 0, ``tau_h_s`` finite and > 0, ``0 <= r1_m < r2_m``.
     """
-    r = np.asarray(range_m, dtype=np.float64)
+    target_range_m = real_scalar(target_range_m, "target_range_m", lo=0.0, lo_open=True,
+                                 expected="a finite range > 0 m")
+    alpha_per_m = _check_alpha(alpha_per_m)
+    beta0_per_sr = real_scalar(beta0_per_sr, "beta0_per_sr", lo=0.0,
+                               expected="a finite reflectivity >= 0 in 1/sr")
+    tau_h_s = _check_tau(tau_h_s)
+    r1_m, r2_m = _check_crossover(r1_m, r2_m)
+    r = _check_ranges(range_m)
     ctau = SPEED_OF_LIGHT_M_PER_S * tau_h_s
     xi0 = float(crossover_linear(np.float64(target_range_m), r1_m, r2_m))
     shape = np.sin(np.pi * (r - target_range_m) / ctau) ** 2
@@ -181,10 +220,8 @@ def hahner_lookup_table(alpha_per_m: float, tau_h_s: float = 2e-8, r1_m: float =
     HahnerTable
         Read-only arrays, cached in memory per parameter set (never pickled).
     """
-    if not (math.isfinite(alpha_per_m) and alpha_per_m >= 0):
-        raise FogsimInputError(f"alpha_per_m={alpha_per_m!r}: expected a finite value >= 0 in 1/m")
-    if not (math.isfinite(tau_h_s) and tau_h_s > 0):
-        raise FogsimInputError(f"tau_h_s={tau_h_s!r}: expected a pulse width > 0 in s")
+    alpha_per_m, tau_h_s = _check_alpha(alpha_per_m), _check_tau(tau_h_s)
+    r1_m, r2_m = _check_crossover(r1_m, r2_m)
     c = SPEED_OF_LIGHT_M_PER_S
     grid = np.linspace(0.0, 200.0, 2000)
     t = np.linspace(0.0, 2.0 * tau_h_s, 2000)
@@ -256,8 +293,16 @@ def soft_return(range_m: np.ndarray, alpha_per_m: float, tau_h_s: float, r1_m: f
     -------
     ndarray
         f(R), same shape as ``range_m``.
+
+    Raises
+    ------
+    FogsimInputError
+        As :func:`soft_return_peak`: ``alpha_per_m`` not finite and >= 0, ``tau_h_s`` not finite
+        and > 0, crossover ends not ``0 <= r1_m < r2_m``, NaN ranges.
     """
-    r = np.atleast_1d(np.asarray(range_m, dtype=np.float64))
+    alpha_per_m, tau_h_s = _check_alpha(alpha_per_m), _check_tau(tau_h_s)
+    r1_m, r2_m = _check_crossover(r1_m, r2_m)
+    r = np.atleast_1d(_check_ranges(range_m))
     c = SPEED_OF_LIGHT_M_PER_S
     ctau = c * tau_h_s
     lo_all = r - ctau
@@ -305,12 +350,11 @@ def soft_return_peak(alpha_per_m: float, tau_h_s: float, r1_m: float = 0.9,
     """Peak range and value of :func:`soft_return` for one parameter set (cached, a few bytes).
 
     A coarse vectorised scan over (R1, R2 + c tau_H + 50/max(alpha, 1e-3)) is refined by
-    golden-section search; any alpha >= 0 and any pulse width > 0 are accepted (no snapping).
+    golden-section search; any alpha >= 0 and any pulse width > 0 are accepted (no snapping);
+    the crossover ends must be finite with ``0 <= r1_m < r2_m``.
     """
-    if not (math.isfinite(alpha_per_m) and alpha_per_m >= 0):
-        raise FogsimInputError(f"alpha_per_m={alpha_per_m!r}: expected a finite value >= 0 in 1/m")
-    if not (math.isfinite(tau_h_s) and tau_h_s > 0):
-        raise FogsimInputError(f"tau_h_s={tau_h_s!r}: expected a pulse width > 0 in s")
+    alpha_per_m, tau_h_s = _check_alpha(alpha_per_m), _check_tau(tau_h_s)
+    r1_m, r2_m = _check_crossover(r1_m, r2_m)
     ctau = SPEED_OF_LIGHT_M_PER_S * tau_h_s
     hi = r2_m + 3.0 * ctau + 5.0
     grid = np.linspace(r1_m, hi, 801)

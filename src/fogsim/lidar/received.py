@@ -113,10 +113,11 @@ def _xi_table(geom: ReceiverGeometry, r_end: float) -> np.ndarray:
 
 
 def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None,
-                      sensor_to_world=None):
+                      sensor_to_world=None, int_range=(-math.inf, math.inf)):
     """Run the received-signal model on a validated cloud (see :func:`fogsim.lidar.fog_points`).
 
-    Returns (out, labels, kept, info, source_rows, return_index, row_labels).
+    ``int_range``: the (min, max) an integer cloud's dtype holds; written values are clipped to
+    it. Returns (out, labels, kept, info, source_rows, return_index, row_labels).
     """
     from fogsim.lidar._waveform_kernel import waveform_kernel
     from fogsim.lidar.simulate import MIN_VALID_RANGE_M, _beams_through
@@ -195,7 +196,8 @@ def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None
     prec_snr = np.log(np.array([t[0] for t in table], np.float64))
     prec_sig = np.log(np.array([t[1] for t in table], np.float64))
     nrow, n_fog, n_lost, n_invalid = waveform_kernel(
-        np.ascontiguousarray(arr), float(scale_max), bool(is_int), reflectance, raw_k, seed,
+        np.ascontiguousarray(arr), float(scale_max), bool(is_int), float(int_range[0]),
+        float(int_range[1]), reflectance, raw_k, seed,
         np.ascontiguousarray(tau_pts, np.float64), alpha, float(bin_m), float(ctau), fog_tab,
         fog_cls, fog_cum, fog_top, int(k0), np.ascontiguousarray(a_idx),
         xi_tab, _XI_STEP_M, noise.sigma0, noise.shot_q, noise.threshold, float(cfg.clear_snr_min),

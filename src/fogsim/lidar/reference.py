@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 from fogsim.physics.fog import BACKSCATTER_K_ADVECTION, lidar_backscatter_per_m_sr
 from fogsim.lidar.pulse import hahner_lookup_table
 
@@ -44,10 +45,14 @@ class ReferenceInfo:
 
 
 def hahner_beta(alpha_per_m: float, *, stale: bool = False) -> float:
-    """Backscatter beta used by the reference: 0.046/MOR(alpha), or the stale 0.046/MOR(0.06)."""
+    """Backscatter beta used by the reference: 0.046/MOR(alpha), or the stale 0.046/MOR(0.06).
+
+    ``alpha_per_m`` must be a finite extinction >= 0 (1/m), also with ``stale``.
+    """
+    alpha = real_scalar(alpha_per_m, "alpha_per_m", lo=0.0, expected="a finite extinction >= 0 in 1/m")
     if stale:
         return HAHNER_STALE_BETA
-    return lidar_backscatter_per_m_sr(alpha_per_m, BACKSCATTER_K_ADVECTION)
+    return lidar_backscatter_per_m_sr(alpha, BACKSCATTER_K_ADVECTION)
 
 
 def nearest_table_alpha(alpha_per_m: float) -> float:
@@ -184,8 +189,9 @@ def simulate_fog_reference(points: np.ndarray, alpha_per_m: float, *, beta: floa
     if gain:
         mx = float(np.max(out[:, 3])) if n_pts else 0.0
         if mx <= 0:
-            raise FogsimInputError("gain=True: maximum intensity is 0, the reference would divide "
-                                   "by zero")
+            raise FogsimInputError("reference_gain=True: every fogged intensity is 0, so the "
+                                   "reference's max-based gain (255 / ceil(max)) would divide by "
+                                   "zero; pass reference_gain=False")
         gain_factor = 255.0 / math.ceil(mx)
         out[:, 3] = out[:, 3] * gain_factor
     return out, fog_mask, ReferenceInfo(info_min, info_max if n_fog else -math.inf, n_fog,

@@ -21,7 +21,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
+from fogsim.recipes import plain_numbers
 
 #: Hahner et al. (2021) / LiDAR_fog_sim ParameterSet defaults, used where a datasheet is silent.
 HAHNER_DEFAULTS_SOURCE = "LiDAR_fog_sim ParameterSet default (Hahner et al. 2021); not a datasheet value"
@@ -111,6 +115,12 @@ class SensorPreset:
         (received signal, falls with range).
     auto_power : bool
         The sensor raises its laser power when echoes are weak (HDL-64E S3D).
+
+    Every field is checked when a preset is made (or copied with ``dataclasses.replace``): finite
+    numbers (Python or NumPy, not bools), ranges, widths and the detection range > 0 (accuracies,
+    apertures and the baseline >= 0), ``0 <= crossover_r1_m < crossover_r2_m``,
+    ``0 <= min_range_m < max_range_m``, ``0 < detection_probability < 1``; a bad field raises a
+    one-line :class:`~fogsim.errors.FogsimInputError` naming it.
     """
 
     name: str
@@ -143,6 +153,72 @@ class SensorPreset:
     return_modes: tuple[str, ...] = ("strongest", "last", "dual")
     intensity_kind: str = "reflectance"
     auto_power: bool = False
+
+    def __post_init__(self) -> None:
+        """Every field checked (one-line FogsimInputError naming it): a preset with a NaN, zero or
+        negative value would give NaN coordinates or divide by zero deep in a mode."""
+        for key in ("name", "model", "dataset", "revision", "detection_ambient"):
+            if not isinstance(getattr(self, key), str):
+                raise FogsimInputError(f"{key}={getattr(self, key)!r}: expected a string")
+        int_scalar(self.channels, "channels", lo=1, expected="a number of beams >= 1")
+        real_scalar(self.wavelength_nm, "wavelength_nm", lo=100.0, hi=20000.0,
+                    expected="a finite wavelength in [100, 20000] nm")
+        real_scalar(self.tau_h_s, "tau_h_s", lo=0.0, lo_open=True, hi=1e-6,
+                    expected="a finite half-power pulse width in (0, 1e-06] s")
+        r1 = real_scalar(self.crossover_r1_m, "crossover_r1_m", lo=0.0, expected="a finite range >= 0 m")
+        real_scalar(self.crossover_r2_m, "crossover_r2_m", lo=r1, lo_open=True,
+                    expected=f"a finite range beyond crossover_r1_m = {r1:g} m")
+        r_max = real_scalar(self.max_range_m, "max_range_m", lo=0.0, lo_open=True,
+                            expected="a finite range > 0 m")
+        real_scalar(self.min_range_m, "min_range_m", lo=0.0, hi=r_max, hi_open=True,
+                    expected=f"a finite range >= 0 m below max_range_m = {r_max:g} m")
+        real_scalar(self.range_accuracy_m, "range_accuracy_m", lo=0.0, expected="a finite accuracy >= 0 m")
+        real_scalar(self.detection_reflectivity, "detection_reflectivity", lo=0.0, lo_open=True,
+                    expected="a finite reflectivity > 0")
+        real_scalar(self.detection_range_m, "detection_range_m", lo=0.0, lo_open=True,
+                    expected="a finite range > 0 m")
+        fov = self.vertical_fov_deg
+        if not (isinstance(fov, (tuple, list)) and len(fov) == 2):
+            raise FogsimInputError(f"vertical_fov_deg={fov!r}: expected (lowest, highest) in degrees")
+        lo = real_scalar(fov[0], "vertical_fov_deg[0]", lo=-90.0, hi=90.0,
+                         expected="an elevation in [-90, 90] deg")
+        real_scalar(fov[1], "vertical_fov_deg[1]", lo=lo, hi=90.0,
+                    expected=f"an elevation in [{lo:g}, 90] deg (not below vertical_fov_deg[0])")
+        real_scalar(self.horizontal_resolution_deg, "horizontal_resolution_deg", lo=0.0,
+                    lo_open=True, hi=360.0, expected="a finite azimuth step in (0, 360] deg")
+        from fogsim.lidar.intensity import INTENSITY_SCALES  # noqa: PLC0415
+
+        if self.intensity_scale not in INTENSITY_SCALES:
+            raise FogsimInputError(f"intensity_scale={self.intensity_scale!r}: expected one of "
+                                   f"{', '.join(INTENSITY_SCALES)}")
+        for key in ("beam_divergence_rad", "receiver_fov_rad", "tx_rx_baseline_m", "exit_aperture_m",
+                    "receiver_aperture_m"):
+            real_scalar(getattr(self, key), key, lo=0.0)
+        real_scalar(self.detection_probability, "detection_probability", lo=0.0, hi=1.0,
+                    lo_open=True, hi_open=True, expected="a probability in (0, 1)")
+        pairs = self.accuracy_snr
+        if not isinstance(pairs, (tuple, list)) or not all(
+                isinstance(q, (tuple, list)) and len(q) == 2 for q in pairs):
+            raise FogsimInputError(f"accuracy_snr={pairs!r}: expected (snr, sigma_m) pairs")
+        for k, (snr, sig) in enumerate(pairs):
+            real_scalar(snr, f"accuracy_snr[{k}][0]", lo=0.0, lo_open=True, expected="a finite SNR > 0")
+            real_scalar(sig, f"accuracy_snr[{k}][1]", lo=0.0, lo_open=True,
+                        expected="a finite precision > 0 m")
+        modes = self.return_modes
+        if not isinstance(modes, (tuple, list)) or not modes or \
+                any(m not in ("strongest", "last", "dual") for m in modes):
+            raise FogsimInputError(f"return_modes={modes!r}: expected one or more of 'strongest', "
+                                   "'last', 'dual'")
+        if self.intensity_kind not in ("reflectance", "raw"):
+            raise FogsimInputError(f"intensity_kind={self.intensity_kind!r}: expected 'reflectance' "
+                                   "or 'raw'")
+        if not isinstance(self.auto_power, (bool, np.bool_)):
+            raise FogsimInputError(f"auto_power={self.auto_power!r}: expected True or False")
+        plain_numbers(self, ("channels", "wavelength_nm", "tau_h_s", "crossover_r1_m", "crossover_r2_m",
+                             "max_range_m", "min_range_m", "range_accuracy_m", "detection_reflectivity",
+                             "detection_range_m", "horizontal_resolution_deg", "beam_divergence_rad",
+                             "receiver_fov_rad", "tx_rx_baseline_m", "exit_aperture_m",
+                             "receiver_aperture_m", "detection_probability", "auto_power"))
 
     @property
     def noise_floor_per_m2(self) -> float:

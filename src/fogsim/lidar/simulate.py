@@ -52,7 +52,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fogsim.errors import FogsimInputError
-from fogsim.lidar.intensity import from_unit, resolve_scale, to_unit
+from fogsim.physics.checks import as_generator, real_scalar
+from fogsim.lidar.intensity import resolve_scale, to_unit
 from fogsim.lidar.pulse import SPEED_OF_LIGHT_M_PER_S, soft_return_peak
 from fogsim.lidar.reference import HAHNER_STALE_BETA, hahner_beta, simulate_fog_reference
 from fogsim.lidar.sensors import SensorPreset, get_sensor
@@ -192,7 +193,9 @@ def _check_sensor_frame(arr: np.ndarray, origin: np.ndarray | None, name: str = 
     near = int(np.count_nonzero(r2 <= FAR_RANGE_M ** 2))
     if near >= FAR_FRACTION * n:
         return
-    p1_km = float(np.sqrt(np.percentile(r2.astype(np.float64), 100 * FAR_FRACTION))) / 1000.0
+    xyz64 = arr[:, :3].astype(np.float64)  # float64: a float32 square overflows to inf -> nan
+    p1_km = float(np.sqrt(np.percentile(np.einsum("ij,ij->i", xyz64, xyz64),
+                                        100 * FAR_FRACTION))) / 1000.0
     frame = ("the sensor origin" if origin is None else
              f"sensor_origin_m=({', '.join(f'{v:.6g}' for v in origin)})")
     raise FogsimInputError(
@@ -210,9 +213,10 @@ def _as_fog(fog: Fog | float) -> Fog:
 
         return _as_fog(medium_from_dict(fog))
     if isinstance(fog, (int, float, np.floating, np.integer)) and not isinstance(fog, bool):
-        if math.isnan(fog):
-            raise FogsimInputError(f"fog={fog!r}: NaN is not a MOR; pass a fogsim.Fog "
-                                   "(Fog.from_mor(50), Fog.clear())")
+        if math.isnan(fog) or fog == -math.inf:
+            what = "NaN" if math.isnan(fog) else "-inf"
+            raise FogsimInputError(f"fog={fog!r}: {what} is not a MOR (only +inf means clear air); "
+                                   "pass a fogsim.Fog (Fog.from_mor(50), Fog.clear())")
 
         warnings.warn(f"fog_points(points, {fog!r}): a bare number as the fog is deprecated (it "
                       "meant a MOR here but a beta elsewhere) and will be refused in fogsim 0.3; "
@@ -244,14 +248,24 @@ def _reference_fog(medium) -> Fog:
 def _sensor_to_world(pose) -> np.ndarray:
     if pose is None:
         return np.eye(4)
-    t = np.asarray(pose, dtype=np.float64)
+    expected = ("expected a finite 4x4 sensor-to-medium transform or the sensor position (x, y, z) "
+                "in metres")
+    try:
+        raw = np.asarray(pose)
+    except (TypeError, ValueError):  # ragged nested lists
+        raw = np.asarray(None)
+    if raw.dtype.kind not in "fiu":
+        raise FogsimInputError(f"sensor_to_world={pose!r}: {expected}")
+    t = raw.astype(np.float64)
+    if t.shape not in ((3,), (4, 4)):
+        raise FogsimInputError(f"sensor_to_world: {expected}, got shape {t.shape}")
+    if not np.all(np.isfinite(t)):
+        raise FogsimInputError(f"sensor_to_world: {int((~np.isfinite(t)).sum())} NaN/inf values; "
+                               f"{expected}")
     if t.shape == (3,):
         out = np.eye(4)
         out[:3, 3] = t
         return out
-    if t.shape != (4, 4) or not np.all(np.isfinite(t)):
-        raise FogsimInputError(f"sensor_to_world: expected a finite 4x4 sensor-to-medium transform "
-                               f"(or the sensor position (x, y, z)), got shape {t.shape}")
     rot = t[:3, :3]
     if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
         raise FogsimInputError("sensor_to_world: the rotation part is not orthonormal")
@@ -269,11 +283,22 @@ def soft_return_strength(alpha_per_m: float, beta_back_per_m_sr: float, sensor: 
     Returns
     -------
     fog_range_m, fog_power_per_m2 : float
+
+    Raises
+    ------
+    FogsimInputError
+        ``alpha_per_m`` or ``beta_back_per_m_sr`` not a finite number >= 0, ``soft_gain`` not a
+        finite number >= 0, ``range_convention`` not 'peak' or 'raw', ``sensor`` not a preset.
     """
-    peak = soft_return_peak(float(alpha_per_m), sensor.tau_h_s, sensor.crossover_r1_m,
-                            sensor.crossover_r2_m)
-    s = soft_gain * math.pi * (SPEED_OF_LIGHT_M_PER_S / 2.0) * beta_back_per_m_sr * \
-        peak.integral_s_per_m2
+    alpha = real_scalar(alpha_per_m, "alpha_per_m", lo=0.0, expected="a finite extinction >= 0 in 1/m")
+    beta = real_scalar(beta_back_per_m_sr, "beta_back_per_m_sr", lo=0.0,
+                       expected="a finite backscatter >= 0 in 1/(m sr)")
+    soft_gain = real_scalar(soft_gain, "soft_gain", lo=0.0)
+    if range_convention not in ("peak", "raw"):
+        raise FogsimInputError(f"range_convention={range_convention!r}: expected 'peak' or 'raw'")
+    sensor = get_sensor(sensor)
+    peak = soft_return_peak(alpha, sensor.tau_h_s, sensor.crossover_r1_m, sensor.crossover_r2_m)
+    s = soft_gain * math.pi * (SPEED_OF_LIGHT_M_PER_S / 2.0) * beta * peak.integral_s_per_m2
     r = peak.shifted_range_m if range_convention == "peak" else peak.range_m
     return r, s
 
@@ -296,13 +321,17 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
         Columns x, y, z (metres, sensor frame unless ``sensor_origin_m`` is given), intensity,
         then any extra columns (kept). Float or integer, any byte order or memory layout
         (float16 is computed and returned as float32, wider floats as float64). Every value must
-        be finite. A cloud with fewer than 1 % of its points within 1 km of the sensor (1st
-        percentile of the ranges beyond 1 km, :data:`FAR_RANGE_M`) is refused: it is not in the
-        sensor frame (e.g. a georeferenced LAS); give ``sensor_origin_m``.
+        be finite. An integer cloud keeps its dtype (physical and waveform modes): its intensity
+        scale must fit it (a uint8 cloud declared ``'uint16'`` is refused: fog returns as bright
+        as the scale would not fit) and every written value is rounded and clipped to the dtype.
+        A cloud with fewer than 1 % of its points within 1 km of the sensor (1st percentile of
+        the ranges beyond 1 km, :data:`FAR_RANGE_M`) is refused: it is not in the sensor frame
+        (e.g. a georeferenced LAS); give ``sensor_origin_m``.
     fog : FogMedium
         The fog: a :class:`~fogsim.physics.Fog` (``Fog.from_mor(50)``), a heterogeneous medium
         (height fog, a 3-D field; physical mode, see ``sensor_to_world``), or a ``stated()`` dict.
-        A bare number (meaning a MOR in metres) is deprecated.
+        A bare number (meaning a MOR in metres; ``inf`` clear air, NaN and ``-inf`` refused) is
+        deprecated.
     sensor : str or SensorPreset
         Preset name (``hdl64``, ``hdl32``, ``vlp16``, ``vlp32c``, ``os1-64``, ``os1-128``,
         ``pandar64``) or a preset.
@@ -342,11 +371,14 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
     reference_beta : {'corrected', 'stale'}
         Reference mode: beta = 0.046/MOR at call time (viewer) or the batch script's stale value.
     reference_noise_m, reference_noise_variant, reference_gain
-        Reference mode: noise amplitude (0 disables), variant v1-v4, max-based gain.
+        Reference mode: noise amplitude in m (finite, 0 disables, at most
+        :data:`~fogsim.lidar.config.REFERENCE_NOISE_MAX_M` = 1000 m), variant v1-v4, max-based
+        gain (a bool; a cloud whose fogged intensities are all 0 needs ``reference_gain=False``).
     sensor_to_world : (4, 4) or (3,) array, optional
         For a heterogeneous medium (:class:`~fogsim.physics.heterogeneous.ExponentialHeightFog`,
         a 3-D fog field): the sensor-to-medium transform (the LiDAR's extrinsics in the fog's
-        world frame, z up), or just the sensor position; default identity (the sensor at the
+        world frame, z up), or just the sensor position (finite numbers, metres; anything else
+        is refused); default identity (the sensor at the
         medium's origin: give the mounting height for ground fog). Each beam is attenuated by
         the optical depth along it, and its fog return comes from the local density near the
         sensor (``docs/heterogeneous.md``).
@@ -383,13 +415,7 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
     cfg = cfg.with_(**overrides)  # validates every option (one-line errors)
     mode, return_mode, lost, range_convention = cfg.mode, cfg.return_mode, cfg.lost, cfg.range_convention
     soft_gain, clear_snr_min = cfg.soft_gain, cfg.clear_snr_min
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
-        if int(rng) < 0:
-            raise FogsimInputError(f"rng={rng!r}: an int seed must be >= 0 (or pass a "
-                                   "numpy.random.Generator, or None)")
-        rng = np.random.default_rng(int(rng))
-    if rng is not None and not isinstance(rng, np.random.Generator):
-        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator, an int seed or None")
+    rng = as_generator(rng, allow_none=True)  # None stays None: each mode says what it means
     scale = resolve_scale(intensity_scale)
     work = arr
     if origin is not None:
@@ -416,7 +442,10 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
     out = np.array(res.points, dtype=np.float64, copy=True)
     out[:, :3] += origin
     if mode != "reference" and arr.dtype != np.float64:
-        out = (np.rint(out) if arr.dtype.kind in "iu" else out).astype(arr.dtype)
+        if arr.dtype.kind in "iu":  # rounded and kept inside the dtype (nothing wraps)
+            info = np.iinfo(arr.dtype)
+            out = np.clip(np.rint(out), info.min, info.max)
+        out = out.astype(arr.dtype)
     return LidarFogResult(out, res.labels, res.kept,
                           {**res.info, "sensor_origin_m": tuple(float(v) for v in origin)},
                           res.source_rows, res.return_index, res.row_labels)
@@ -548,6 +577,20 @@ def _check_intensity_range(i_min: float, i_max: float, scale: str, scale_max: fl
                       "KITTI-style [0, 1] data (intensity_scale='unit')?", stacklevel=4)
 
 
+def _check_integer_scale(arr: np.ndarray, scale: str, scale_max: float) -> tuple[float, float]:
+    """An integer cloud keeps its dtype: refuse an intensity scale its integers cannot hold (a
+    fog return can be as bright as the scale's maximum, which would wrap around); returns the
+    dtype's (min, max) the kernels clip every written value to ((-inf, inf) for floats)."""
+    if arr.dtype.kind not in "iu":
+        return -math.inf, math.inf
+    info = np.iinfo(arr.dtype)
+    if scale_max > info.max:
+        raise FogsimInputError(f"points: intensity_scale '{scale}' reaches {scale_max:g}, beyond "
+                               f"the cloud's {arr.dtype} (at most {info.max}); convert the cloud to "
+                               "float or a wider integer type, or declare the scale it is stored in")
+    return float(info.min), float(info.max)
+
+
 def _fog_waveform(arr, fog, sensor, scale, rng, cfg, medium=None, sensor_to_world=None) -> LidarFogResult:
     """mode='waveform': validate the intensities, then :mod:`fogsim.lidar.received`."""
     from fogsim.lidar.intensity import INTENSITY_SCALES, detect_scale
@@ -558,6 +601,7 @@ def _fog_waveform(arr, fog, sensor, scale, rng, cfg, medium=None, sensor_to_worl
         to_unit(arr[:, 3], "auto")  # warns with the detected scale
         scale = detect_scale(np.asarray(arr[:, 3], dtype=np.float64))
     scale_max = INTENSITY_SCALES[scale][0]
+    int_lo, int_hi = _check_integer_scale(arr, scale, scale_max)
     if n:
         _check_intensity_range(float(arr[:, 3].min()), float(arr[:, 3].max()), scale, scale_max)
     alpha = float(fog.sigma_t_at(sensor.wavelength_nm))
@@ -568,7 +612,7 @@ def _fog_waveform(arr, fog, sensor, scale, rng, cfg, medium=None, sensor_to_worl
         return LidarFogResult(arr.copy(), np.zeros(n, np.uint8), np.ones(n, bool), base)
     out, labels, kept, info, src, ret, row_labels = fog_waveform_mode(
         arr, fog, sensor, scale_max, np.issubdtype(arr.dtype, np.integer), rng, cfg, medium,
-        sensor_to_world)
+        sensor_to_world, (int_lo, int_hi))
     info.update(base)
     if medium is not None:
         info["medium"] = medium.stated()
@@ -589,6 +633,7 @@ def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convent
         to_unit(arr[:, 3], "auto")  # warns with the detected scale
         scale = detect_scale(np.asarray(arr[:, 3], dtype=np.float64))
     scale_max = INTENSITY_SCALES[scale][0]
+    int_lo, int_hi = _check_integer_scale(arr, scale, scale_max)
     alpha = float(fog.sigma_t_at(sensor.wavelength_nm))
     beta_back = fog.beta_back_at(sensor.wavelength_nm)
     floor = sensor.noise_floor_per_m2
@@ -622,7 +667,7 @@ def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convent
     out = np.empty_like(src)
     labels = np.empty(n, np.uint8)
     n_bad, i_min, i_max, n_fog, n_lost, n_invalid = physical_kernel(
-        src, scale_max, bool(np.issubdtype(arr.dtype, np.integer)), alpha, floor,
+        src, scale_max, bool(np.issubdtype(arr.dtype, np.integer)), int_lo, int_hi, alpha, floor,
         float(clear_snr_min), fog_r, fog_s, fog_possible,
         SPEED_OF_LIGHT_M_PER_S * sensor.tau_h_s / 2.0, return_mode == "strongest",
         MIN_VALID_RANGE_M, z, sensor.range_accuracy_m, sensor.min_range_m, sensor.max_range_m,

@@ -19,7 +19,10 @@ import math
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 
+#: Most ranges :func:`detection_range_m` puts on its ladder (``max_range_m / step_m``).
+MAX_LADDER_RANGES = 100_000
 #: (n, g_s) of the SeeingThroughFog chamber fit per sensor revision.
 STF_CHAMBER_FIT = {"hdl64-s3d": (0.04, 0.45), "hdl64-s2": (0.05, 0.35)}
 
@@ -48,11 +51,14 @@ def detection_fraction(ranges_m, reflectivity: float, fog, sensor="hdl64", confi
     """
     from fogsim.lidar.simulate import LABEL_ATTENUATED, LABEL_UNCHANGED, fog_points
 
-    r = np.asarray(ranges_m, np.float64)
+    try:
+        r = np.asarray(ranges_m, np.float64)
+    except (TypeError, ValueError):
+        r = np.zeros(0)
     if r.ndim != 1 or r.size == 0 or not np.all(np.isfinite(r)) or np.any(r <= 0):
         raise FogsimInputError("ranges_m: expected a 1-D array of ranges > 0 in m")
-    if not 0 <= reflectivity <= 1:
-        raise FogsimInputError(f"reflectivity={reflectivity!r}: expected a value in [0, 1]")
+    real_scalar(reflectivity, "reflectivity", lo=0.0, hi=1.0, expected="a reflectivity in [0, 1]")
+    int_scalar(beams, "beams", lo=1, expected="a number of beams >= 1")
     # beams fanned over a small solid angle so that each is its own beam (own noise)
     m = r.size * beams
     az = np.linspace(-0.3, 0.3, beams)
@@ -76,8 +82,17 @@ def detection_range_m(reflectivity: float, fog, sensor="hdl64", config="lidar_wa
     Measured through :func:`fogsim.lidar.fog_points` by :func:`detection_fraction` on a ladder of
     ranges from ``step_m`` to ``max_range_m``; the first 50 % crossing beyond the nearest range
     where the target is seen by most beams is linearly interpolated (nan if never seen).
+    ``step_m`` and ``max_range_m`` are finite with ``0 < step_m <= max_range_m`` and at most
+    :data:`MAX_LADDER_RANGES` rungs; ``beams`` is an int >= 1.
     """
-    r = np.arange(step_m, max_range_m + step_m / 2, step_m)
+    step = real_scalar(step_m, "step_m", lo=0.0, lo_open=True, expected="a finite range step > 0 m")
+    top = real_scalar(max_range_m, "max_range_m", lo=step,
+                      expected=f"a finite range >= step_m = {step:g} m")
+    int_scalar(beams, "beams", lo=1, expected="a number of beams >= 1")
+    if top / step > MAX_LADDER_RANGES:
+        raise FogsimInputError(f"step_m={step_m!r}: {top / step:.3g} ranges up to max_range_m="
+                               f"{max_range_m!r}; expected at most {MAX_LADDER_RANGES} (a larger step)")
+    r = np.arange(step, top + step / 2, step)
     f = detection_fraction(r, reflectivity, fog, sensor, config, beams=beams, rng=rng, **options)
     seen = np.flatnonzero(f >= 0.5)
     if seen.size == 0:
@@ -91,4 +106,5 @@ def detection_range_m(reflectivity: float, fog, sensor="hdl64", config="lidar_wa
     return float(r[j - 1] + (f1 - 0.5) / (f1 - f2) * (r[j] - r[j - 1]))
 
 
-__all__ = ["STF_CHAMBER_FIT", "detection_fraction", "detection_range_m", "stf_chamber_range_m"]
+__all__ = ["MAX_LADDER_RANGES", "STF_CHAMBER_FIT", "detection_fraction", "detection_range_m",
+           "stf_chamber_range_m"]

@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 
 #: Data range (peak value) assumed for an integer dtype when ``data_range`` is not given.
 _DEFAULT_RANGES = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
@@ -79,12 +80,8 @@ def _data_range(p: np.ndarray, g: np.ndarray, data_range: float | None) -> float
             raise FogsimInputError(f"data_range: {p.dtype} images need an explicit data_range "
                                    "(1.0 for images in [0, 1], 255.0 for images in [0, 255])")
     else:
-        if isinstance(data_range, bool) or not isinstance(data_range, (int, float, np.integer,
-                                                                        np.floating)):
-            raise FogsimInputError(f"data_range={data_range!r}: expected a number > 0")
-        dr = float(data_range)
-        if not (np.isfinite(dr) and dr > 0):
-            raise FogsimInputError(f"data_range={data_range!r}: expected a finite number > 0")
+        dr = real_scalar(data_range, "data_range", lo=0.0, lo_open=True,
+                         expected="a finite number > 0")
     tol = 1e-6 * dr
     for name, a in (("pred", p), ("gt", g)):
         lo, hi = float(a.min()), float(a.max())
@@ -137,12 +134,15 @@ def psnr(pred, gt, *, data_range: float | None = None) -> float:
 
 
 def _channel_axis(a: np.ndarray, channel_axis) -> int | None:
-    if channel_axis == "auto":
+    if isinstance(channel_axis, str) and channel_axis == "auto":
         return -1 if a.ndim == 3 else None
-    if channel_axis is not None and a.ndim != 3:
+    if channel_axis is None:
+        return None
+    if a.ndim != 3:
         raise FogsimInputError(f"channel_axis={channel_axis!r}: a 2-D (grey) image has no "
                                "channel axis; use channel_axis=None")
-    return channel_axis
+    return int_scalar(channel_axis, "channel_axis", lo=-3, hi=2, expected="'auto', None or an axis "
+                      "of the (H, W, C) image, -1 (or 2) for its channels")
 
 
 def ssim(pred, gt, *, data_range: float | None = None, channel_axis: int | None | str = "auto",
@@ -179,7 +179,10 @@ def ssim(pred, gt, *, data_range: float | None = None, channel_axis: int | None 
     channel_axis : int or None or "auto"
         ``"auto"`` (default): -1 for (H, W, C) images, None for (H, W).
     gaussian_weights, sigma, use_sample_covariance, win_size, K1, K2
-        Passed to scikit-image (defaults: Wang et al. 2004).
+        Passed to scikit-image (defaults: Wang et al. 2004). ``sigma``, ``K1`` and ``K2`` must
+        be finite numbers > 0 (Python or numpy scalars), ``win_size`` None or an odd int >= 3
+        (with ``gaussian_weights`` the window is the Gaussian's, ``win_size`` only sets the
+        border left out).
 
     Returns
     -------
@@ -198,14 +201,20 @@ def ssim(pred, gt, *, data_range: float | None = None, channel_axis: int | None 
     p, g = _check_pair(pred, gt)
     dr = _data_range(p, g, data_range)
     axis = _channel_axis(p, channel_axis)
-    if not (isinstance(sigma, (int, float)) and np.isfinite(sigma) and sigma > 0):
-        raise FogsimInputError(f"sigma={sigma!r}: expected a number > 0")
+    sigma = real_scalar(sigma, "sigma", lo=0.0, lo_open=True, expected="a finite number > 0")
+    K1 = real_scalar(K1, "K1", lo=0.0, lo_open=True, expected="a finite number > 0 (0.01)")
+    K2 = real_scalar(K2, "K2", lo=0.0, lo_open=True, expected="a finite number > 0 (0.03)")
+    if win_size is not None:
+        want = "None or an odd int >= 3 (the SSIM window's side in pixels)"
+        win_size = int_scalar(win_size, "win_size", lo=3, expected=want)
+        if win_size % 2 == 0:
+            raise FogsimInputError(f"win_size={win_size!r}: expected {want}")
     kw = {"win_size": win_size} if win_size is not None else {}
     if gaussian_weights:
-        kw["sigma"] = float(sigma)
+        kw["sigma"] = sigma
     need = win_size if win_size is not None else (2 * int(3.5 * sigma + 0.5) + 1 if gaussian_weights
                                                    else 7)
-    spatial = p.shape[:2] if axis is not None else p.shape
+    spatial = p.shape if axis is None else tuple(n for i, n in enumerate(p.shape) if i != axis % p.ndim)
     if min(spatial) < need:
         raise FogsimInputError(f"pred/gt: images of {spatial[1]}x{spatial[0]} pixels are smaller "
                                f"than the {need}x{need} SSIM window")
@@ -251,7 +260,7 @@ def ciede2000(pred, gt, *, data_range: float | None = None,
     reduction : {"mean", "none"}
         ``"mean"`` (default): the mean Delta E00, a float; ``"none"``: the per-pixel map.
     kL, kC, kH : float
-        Parametric weighting factors (1 under the reference conditions).
+        Parametric weighting factors, finite numbers > 0 (1 under the reference conditions).
 
     Examples
     --------
@@ -265,6 +274,9 @@ def ciede2000(pred, gt, *, data_range: float | None = None,
         raise FogsimInputError(f"space={space!r}: expected 'srgb' or 'lab'")
     if reduction not in ("mean", "none"):
         raise FogsimInputError(f"reduction={reduction!r}: expected 'mean' or 'none'")
+    kL, kC, kH = (real_scalar(v, n, lo=0.0, lo_open=True, expected="a finite weighting factor > 0 "
+                              "(1 under the reference conditions)")
+                  for n, v in (("kL", kL), ("kC", kC), ("kH", kH)))
     p, g = np.asarray(pred), np.asarray(gt)
     for name, a in (("pred", p), ("gt", g)):
         if a.dtype.kind not in "uif" or a.dtype == np.bool_:

@@ -172,6 +172,18 @@ def confusion_matrix(pred, gt, num_classes: int, ignore_index: int | None = 255)
     g = _check_labels(gt, "gt")
     if p.shape != g.shape:
         raise FogsimInputError(f"pred shape {p.shape} does not match gt shape {g.shape}")
+
+    def not_a_class(name: str, v: int) -> FogsimInputError:
+        return FogsimInputError(f"{name}: value {v} is not a class 0..{k - 1}"
+                                + (f" nor ignore_index {ignore_index}" if ignore_index is not None else "")
+                                + " (Cityscapes label ids? convert them with label_id_to_train_id)")
+
+    # uint64 values beyond int64 would wrap (to negative ids, or onto a negative ignore_index) in
+    # the int64 arithmetic below: none is a class, report the true value
+    big = np.iinfo(np.int64).max
+    for name, a in (("gt", g), ("pred", p)):
+        if a.dtype == np.uint64 and a.size and int(a.max()) > big:
+            raise not_a_class(name, int(a.ravel()[np.argmax(a.ravel() > big)]))
     g = g.astype(np.int64, copy=False).ravel()
     p = p.astype(np.int64, copy=False).ravel()
     if ignore_index is not None:
@@ -179,17 +191,11 @@ def confusion_matrix(pred, gt, num_classes: int, ignore_index: int | None = 255)
         g, p = g[keep], p[keep]
     bad_g = (g < 0) | (g >= k)
     if bad_g.any():
-        v = int(g[bad_g][0])
-        raise FogsimInputError(f"gt: value {v} is not a class 0..{k - 1}"
-                               + (f" nor ignore_index {ignore_index}" if ignore_index is not None else "")
-                               + " (Cityscapes label ids? convert them with label_id_to_train_id)")
+        raise not_a_class("gt", int(g[bad_g][0]))
     ign = p == ignore_index if ignore_index is not None else np.zeros(p.shape, bool)
     bad_p = ~ign & ((p < 0) | (p >= k))
     if bad_p.any():
-        v = int(p[bad_p][0])
-        raise FogsimInputError(f"pred: value {v} is not a class 0..{k - 1}"
-                               + (f" nor ignore_index {ignore_index}" if ignore_index is not None else "")
-                               + " (Cityscapes label ids? convert them with label_id_to_train_id)")
+        raise not_a_class("pred", int(p[bad_p][0]))
     p = np.where(ign, k, p)  # the last column: predicted as ignored
     return np.bincount(g * (k + 1) + p, minlength=k * (k + 1)).reshape(k, k + 1).astype(np.int64)
 

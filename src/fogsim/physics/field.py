@@ -80,6 +80,7 @@ from numpy.typing import ArrayLike
 
 from fogsim._lazy_jit import LazyKernels
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
 from fogsim.physics.medium import angstrom_ratio, as_points, check_rng
 
@@ -88,6 +89,10 @@ NPZ_FORMAT = "fogsim.FogField"
 NPZ_VERSION = 1
 #: Largest grid :meth:`FogField.from_npz` loads (voxels), against hostile headers.
 MAX_NPZ_VOXELS = 512 ** 3
+#: At most this many lattice points in one octave of :func:`fbm_banks`' value noise (800 MB).
+MAX_NOISE_LATTICE_POINTS = 100_000_000
+#: At most this many feature points in :func:`worley_patches`.
+MAX_WORLEY_POINTS = 5_000_000
 
 #: LiDAR optical-depth table (FogField.lidar_beams(method="table")): the farthest point is at most
 #: this many voxels (of the smaller horizontal size, and of the vertical size) from a table ray.
@@ -1410,25 +1415,6 @@ def _read_npz(cls: type, where: str, max_voxels: int) -> FogField:
 # ---------------------------------------------------------------------------------------------
 # helpers of the generators
 # ---------------------------------------------------------------------------------------------
-def _positive(name: str, v: Any) -> float:
-    if not (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-            and math.isfinite(v) and v > 0):
-        raise FogsimInputError(f"{name}={v!r}: expected a finite value > 0")
-    return float(v)
-
-
-def _finite(name: str, v: Any) -> float:
-    if not (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)):
-        raise FogsimInputError(f"{name}={v!r}: expected a finite number")
-    return float(v)
-
-
-def _unit(name: str, v: Any) -> float:
-    if not (isinstance(v, (int, float, np.integer, np.floating)) and 0.0 <= v <= 1.0):
-        raise FogsimInputError(f"{name}={v!r}: expected a value in [0, 1]")
-    return float(v)
-
-
 def _check_shape(shape: Any) -> tuple[int, int, int]:
     try:
         ok = len(shape) == 3 and all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 2
@@ -1448,14 +1434,14 @@ def _centres(lo: tuple, hi: tuple, shape: tuple[int, int, int]) -> tuple[np.ndar
 
 def _xy_box(extent_m: float, center_xy_m: tuple[float, float], bottom_m: float,
             top_m: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    ext = _positive("extent_m", extent_m)
+    ext = real_scalar(extent_m, "extent_m", lo=0.0, lo_open=True)
     try:
         cx, cy = (float(v) for v in center_xy_m)
     except (TypeError, ValueError):
         raise FogsimInputError(f"center_xy_m={center_xy_m!r}: expected (x, y) in metres") from None
     if not (math.isfinite(cx) and math.isfinite(cy)):
         raise FogsimInputError(f"center_xy_m={center_xy_m!r}: expected finite (x, y)")
-    b, t = _finite("bottom_m", bottom_m), _finite("top_m", top_m)
+    b, t = real_scalar(bottom_m, "bottom_m"), real_scalar(top_m, "top_m")
     if not t > b:
         raise FogsimInputError(f"top_m={top_m!r}: expected a top above bottom_m={bottom_m!r}")
     return (cx - ext, cy - ext, b), (cx + ext, cy + ext, t)
@@ -1469,7 +1455,8 @@ def _smoothstep(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
 def _height_profile(z: np.ndarray, scale_height_m: float | None, ground_m: float = 0.0) -> np.ndarray:
     if scale_height_m is None:
         return np.ones_like(z)
-    return np.exp(-np.maximum(z - ground_m, 0.0) / _positive("scale_height_m", scale_height_m))
+    h = real_scalar(scale_height_m, "scale_height_m", lo=0.0, lo_open=True)
+    return np.exp(-np.maximum(z - ground_m, 0.0) / h)
 
 
 def _value_noise_3d(shape: tuple[int, int, int], cells: tuple[int, int, int],
@@ -1519,22 +1506,32 @@ def fbm_banks(fog: Fog, rng: np.random.Generator, *, bank_size_m: float = 80.0, 
     """
     _check_fog(fog)
     check_rng(rng)
-    size = _positive("bank_size_m", bank_size_m)
-    h = None if scale_height_m is None else _positive("scale_height_m", scale_height_m)
-    top = _positive("top_m", top_m)
+    size = real_scalar(bank_size_m, "bank_size_m", lo=0.0, lo_open=True)
+    h = None if scale_height_m is None else real_scalar(scale_height_m, "scale_height_m", lo=0.0, lo_open=True)
+    top = real_scalar(top_m, "top_m", lo=0.0, lo_open=True)
     lo, hi = _xy_box(extent_m, center_xy_m, bottom_m, top)
-    coverage, background = _unit("coverage", coverage), _unit("background", background)
-    soft = _positive("softness", softness)
-    if not (isinstance(octaves, (int, np.integer)) and 1 <= octaves <= 12):
-        raise FogsimInputError(f"octaves={octaves!r}: expected an int in 1..12")
+    coverage = real_scalar(coverage, "coverage", lo=0.0, hi=1.0)
+    background = real_scalar(background, "background", lo=0.0, hi=1.0)
+    soft = real_scalar(softness, "softness", lo=0.0, lo_open=True)
+    octaves = int_scalar(octaves, "octaves", lo=1, hi=12)
     nz, ny, nx = _check_shape(shape)
     ext = float(extent_m)
     dims_m = (top - float(bottom_m), 2 * ext, 2 * ext)
-    fbm = np.zeros((nz, ny, nx))
-    amp_sum = 0.0
+    lattices = []  # the noise lattice of every octave, checked before any is drawn
     for octave in range(int(octaves)):
         feat = size / 2 ** octave
-        cells = tuple(max(1, round(d / (feat if i else feat / 4))) for i, d in enumerate(dims_m))
+        n = [d / (feat if i else feat / 4) for i, d in enumerate(dims_m)]
+        points = math.prod(max(1.0, v) + 1.0 for v in n)
+        if not points <= MAX_NOISE_LATTICE_POINTS:  # inf and NaN too
+            raise FogsimInputError(
+                f"bank_size_m={bank_size_m!r}: with extent_m={extent_m!r}, top_m={top_m!r} and "
+                f"octaves={octaves!r} the finest noise lattice has ~{points:.3g} points; expected at "
+                f"most {MAX_NOISE_LATTICE_POINTS:.3g} (a larger bank_size_m, a smaller box or fewer "
+                "octaves)")
+        lattices.append(tuple(max(1, round(v)) for v in n))
+    fbm = np.zeros((nz, ny, nx))
+    amp_sum = 0.0
+    for octave, cells in enumerate(lattices):
         amp = 0.5 ** octave
         fbm += amp * _value_noise_3d((nz, ny, nx), cells, rng)
         amp_sum += amp
@@ -1580,20 +1577,24 @@ def worley_patches(fog: Fog, rng: np.random.Generator, *, patch_size_m: float = 
 
     _check_fog(fog)
     check_rng(rng)
-    size = _positive("patch_size_m", patch_size_m)
-    asp = _positive("aspect", aspect)
-    soft = _unit("softness", softness)
-    coverage, background = _unit("coverage", coverage), _unit("background", background)
-    lo, hi = _xy_box(extent_m, center_xy_m, bottom_m, _finite("top_m", top_m))
+    size = real_scalar(patch_size_m, "patch_size_m", lo=0.0, lo_open=True)
+    asp = real_scalar(aspect, "aspect", lo=0.0, lo_open=True)
+    soft = real_scalar(softness, "softness", lo=0.0, hi=1.0)
+    coverage = real_scalar(coverage, "coverage", lo=0.0, hi=1.0)
+    background = real_scalar(background, "background", lo=0.0, hi=1.0)
+    lo, hi = _xy_box(extent_m, center_xy_m, bottom_m, real_scalar(top_m, "top_m"))
     shape = _check_shape(shape)
     # work in a space with z stretched by 1/aspect, where patches are round
     stretch = np.array([1.0, 1.0, 1.0 / asp])
     lo_s = np.asarray(lo) * stretch - size
     hi_s = np.asarray(hi) * stretch + size
-    n_pts = max(1, round(float(np.prod((hi_s - lo_s) / size))))
-    if n_pts > 5_000_000:
-        raise FogsimInputError(f"patch_size_m={patch_size_m!r}: {n_pts} feature points; expected a "
-                               "patch size closer to the box size")
+    n_float = float(np.prod((hi_s - lo_s) / size))
+    if not n_float <= MAX_WORLEY_POINTS:  # inf and NaN too
+        raise FogsimInputError(f"patch_size_m={patch_size_m!r}, aspect={aspect!r}: ~{n_float:.3g} "
+                               f"feature points (the box, stretched vertically by 1/aspect, over "
+                               f"patch_size_m cubes); expected at most {MAX_WORLEY_POINTS:.3g}: a "
+                               "larger patch_size_m or aspect, or a smaller box")
+    n_pts = max(1, round(n_float))
     pts = lo_s + rng.random((n_pts, 3)) * (hi_s - lo_s)
     x, y, z = _centres(lo, hi, shape)
     grid = np.stack(np.meshgrid(z / asp, y, x, indexing="ij"), axis=-1)[..., ::-1].reshape(-1, 3)
@@ -1635,15 +1636,15 @@ def ground_fog(fog: Any, scale_height_m: float | None = None, top_m: float | Non
     else:
         if scale_height_m is None:
             raise FogsimInputError("ground_fog: give scale_height_m= (m) with a Fog")
-        hf = ExponentialHeightFog(_check_fog(fog), _positive("scale_height_m", scale_height_m),
-                                  ground_height_m=0.0 if ground_height_m is None else _finite("ground_height_m", ground_height_m))
+        zg = 0.0 if ground_height_m is None else real_scalar(ground_height_m, "ground_height_m")
+        hf = ExponentialHeightFog(_check_fog(fog), real_scalar(scale_height_m, "scale_height_m", lo=0.0,
+                                                               lo_open=True), ground_height_m=zg)
     zg, H = hf.ground_height_m, hf.scale_height_m
-    top = hf.top_m if top_m is None else min(_finite("top_m", top_m), hf.top_m)
+    top = hf.top_m if top_m is None else min(real_scalar(top_m, "top_m"), hf.top_m)
     if not math.isfinite(top):
         top = zg + 14.0 * H
-    bottom = zg if bottom_m is None else _finite("bottom_m", bottom_m)
-    if not (isinstance(nz, (int, np.integer)) and nz >= 2):
-        raise FogsimInputError(f"nz={nz!r}: expected an int >= 2")
+    bottom = zg if bottom_m is None else real_scalar(bottom_m, "bottom_m")
+    nz = int_scalar(nz, "nz", lo=2)
     lo, hi = _xy_box(extent_m, center_xy_m, bottom, top)
     return FogField(hf.ground_fog(), hf.density_grid(lo, hi, int(nz)), lo, hi, kind="height")
 
@@ -1653,7 +1654,8 @@ def valley_terrain(depth_m: float = 40.0, half_width_m: float = 150.0, along: st
     r"""A valley-shaped ground :math:`z_g = z_0 + D\,(1 - e^{-(c/w)^2})`, ``c`` the coordinate
     across the valley (``y`` for a valley running along ``x``): ``z_g(x, y)`` for
     :func:`valley_fog`."""
-    D, w, z0 = _finite("depth_m", depth_m), _positive("half_width_m", half_width_m), _finite("floor_m", floor_m)
+    D, z0 = real_scalar(depth_m, "depth_m"), real_scalar(floor_m, "floor_m")
+    w = real_scalar(half_width_m, "half_width_m", lo=0.0, lo_open=True)
     if along not in ("x", "y"):
         raise FogsimInputError(f"along={along!r}: expected 'x' or 'y'")
 
@@ -1682,10 +1684,10 @@ def valley_fog(fog: Fog, terrain: Callable[[np.ndarray, np.ndarray], ArrayLike] 
     (less one voxel) to ``top_m`` (default: above the pool and the hill layer).
     """
     _check_fog(fog)
-    zp = _finite("pool_height_m", pool_height_m)
-    tr = _positive("transition_m", transition_m)
-    fh = _unit("hill_fog", hill_fog)
-    hh = _positive("hill_scale_height_m", hill_scale_height_m)
+    zp = real_scalar(pool_height_m, "pool_height_m")
+    tr = real_scalar(transition_m, "transition_m", lo=0.0, lo_open=True)
+    fh = real_scalar(hill_fog, "hill_fog", lo=0.0, hi=1.0)
+    hh = real_scalar(hill_scale_height_m, "hill_scale_height_m", lo=0.0, lo_open=True)
     shape = _check_shape(shape)
     z_ground = valley_terrain() if terrain is None else terrain
     if not callable(z_ground):
@@ -1693,12 +1695,20 @@ def valley_fog(fog: Fog, terrain: Callable[[np.ndarray, np.ndarray], ArrayLike] 
     lo2, hi2 = _xy_box(extent_m, center_xy_m, 0.0, 1.0)
     nz, ny, nx = shape
     x, y, _ = _centres(lo2, hi2, (2, ny, nx))
-    zg = np.asarray(z_ground(x[None, :], y[:, None]), np.float64)
-    zg = np.broadcast_to(zg, (ny, nx))
+    zg = np.asarray(z_ground(x[None, :], y[:, None]))
+    if zg.dtype.kind not in "iuf":
+        raise FogsimInputError(f"terrain: returned {zg.dtype} values; expected heights in metres")
+    try:
+        zg = np.broadcast_to(zg.astype(np.float64, copy=False), (ny, nx))
+    except ValueError:
+        raise FogsimInputError(f"terrain: returned heights of shape {zg.shape}; expected ({ny}, {nx}) "
+                               f"for x of shape (1, {nx}) and y of shape ({ny}, 1) (or a shape that "
+                               "broadcasts to it)") from None
     if not np.isfinite(zg).all():
         raise FogsimInputError("terrain: returned non-finite heights")
     zmin, zmax = float(zg.min()), float(zg.max())
-    top = max(zp + tr, zmax + (5 * hh if fh > 0 else 0.0)) + 1.0 if top_m is None else _finite("top_m", top_m)
+    top = max(zp + tr, zmax + (5 * hh if fh > 0 else 0.0)) + 1.0 if top_m is None else \
+        real_scalar(top_m, "top_m")
     bottom = zmin - (top - zmin) / max(nz - 1, 1)
     if not top > bottom:
         raise FogsimInputError(f"top_m={top_m!r}: expected a top above the lowest ground ({zmin:g} m)")
@@ -1744,7 +1754,7 @@ def visibility_gradient(fog_near: Fog, fog_far: Fog, *, direction: Any = "x", st
         if not (math.isfinite(nrm) and nrm > 0):
             raise FogsimInputError(f"direction={direction!r}: expected a non-zero horizontal vector")
         dx, dy = dx / nrm, dy / nrm
-    s0, s1 = _finite("start_m", start_m), _finite("end_m", end_m)
+    s0, s1 = real_scalar(start_m, "start_m"), real_scalar(end_m, "end_m")
     if not s1 > s0:
         raise FogsimInputError(f"end_m={end_m!r}: expected end_m > start_m={start_m!r}")
     if ramp not in ("log", "linear"):
@@ -2096,7 +2106,7 @@ def _face_winds(field: FogField, wind: Any, solid: np.ndarray | None, boundary: 
                 dtype: type) -> list[np.ndarray]:
     if boundary not in _CONSERVATIVE_BOUNDARIES:
         raise FogsimInputError(f"boundary={boundary!r}: expected one of {', '.join(_CONSERVATIVE_BOUNDARIES)}")
-    vs = _finite("settling_m_per_s", settling_m_per_s)
+    vs = real_scalar(settling_m_per_s, "settling_m_per_s")
     if vs < 0:
         raise FogsimInputError(f"settling_m_per_s={settling_m_per_s!r}: expected a fall speed >= 0 m/s")
     faces = _faces_from(field, wind, boundary, dtype)
@@ -2255,7 +2265,7 @@ class FogTransport:
         self.shape = field.shape
         self.voxel_size_m = field.voxel_size_m
         self.boundary = boundary
-        self.diffusion_m2_per_s = _finite("diffusion_m2_per_s", diffusion_m2_per_s)
+        self.diffusion_m2_per_s = real_scalar(diffusion_m2_per_s, "diffusion_m2_per_s")
         if self.diffusion_m2_per_s < 0:
             raise FogsimInputError(f"diffusion_m2_per_s={diffusion_m2_per_s!r}: expected >= 0")
         self.solid = _check_solid(field, solid)
@@ -2324,7 +2334,7 @@ class FogTransport:
                      ) -> tuple[np.ndarray, float]:
         """``rho`` (float64 state) ``dt_s`` seconds later, and the net fog that came in through
         the box faces meanwhile (m^3 of density 1; the mass changes by exactly that, to rounding)."""
-        dt = _finite("dt_s", dt_s)
+        dt = real_scalar(dt_s, "dt_s")
         if dt < 0:
             raise FogsimInputError(f"dt_s={dt_s!r}: expected >= 0")
         if dt == 0:
@@ -2412,11 +2422,11 @@ def advect(field: FogField, wind_m_per_s: Any, dt_s: float, diffusion_m2_per_s: 
     """
     if not isinstance(field, FogField):
         raise FogsimInputError(f"field: expected a FogField, got {type(field).__name__}")
-    dt = _finite("dt_s", dt_s)
-    kappa = _finite("diffusion_m2_per_s", diffusion_m2_per_s)
+    dt = real_scalar(dt_s, "dt_s")
+    kappa = real_scalar(diffusion_m2_per_s, "diffusion_m2_per_s")
     if dt < 0 or kappa < 0:
         raise FogsimInputError(f"dt_s={dt_s!r}, diffusion_m2_per_s={diffusion_m2_per_s!r}: expected >= 0")
-    settling = _finite("settling_m_per_s", settling_m_per_s)
+    settling = real_scalar(settling_m_per_s, "settling_m_per_s")
     if _scheme(field, wind_m_per_s, scheme, solid, boundary, settling) == "conservative":
         return FogTransport(field, wind_m_per_s, diffusion_m2_per_s=kappa, solid=solid, boundary=boundary,
                             settling_m_per_s=settling).step(field, dt)
@@ -2470,13 +2480,13 @@ class FieldSequence:
         if not isinstance(field, FogField):
             raise FogsimInputError(f"field: expected a FogField, got {type(field).__name__}")
         self.field = field
-        self.diffusion_m2_per_s = _finite("diffusion_m2_per_s", diffusion_m2_per_s)
-        self.gust_m_per_s = _finite("gust_m_per_s", gust_m_per_s)
+        self.diffusion_m2_per_s = real_scalar(diffusion_m2_per_s, "diffusion_m2_per_s")
+        self.gust_m_per_s = real_scalar(gust_m_per_s, "gust_m_per_s")
         if self.diffusion_m2_per_s < 0 or self.gust_m_per_s < 0:
             raise FogsimInputError("diffusion_m2_per_s, gust_m_per_s: expected values >= 0")
-        self.gust_time_s = _positive("gust_time_s", gust_time_s)
-        self.clock_s = _positive("clock_s", clock_s)
-        settling = _finite("settling_m_per_s", settling_m_per_s)
+        self.gust_time_s = real_scalar(gust_time_s, "gust_time_s", lo=0.0, lo_open=True)
+        self.clock_s = real_scalar(clock_s, "clock_s", lo=0.0, lo_open=True)
+        settling = real_scalar(settling_m_per_s, "settling_m_per_s")
         self.scheme = _scheme(field, wind_m_per_s, scheme, solid, boundary, settling)
         self.boundary = boundary
         self._transport: FogTransport | None = None
@@ -2512,7 +2522,7 @@ class FieldSequence:
             self._gust_disp.append(self._gust_disp[-1] + 0.5 * (g0 + g1) * self.clock_s)
 
     def _check_t(self, t_s: float) -> float:
-        t = _finite("t_s", t_s)
+        t = real_scalar(t_s, "t_s")
         if t < 0:
             raise FogsimInputError(f"t_s={t_s!r}: expected a time >= 0 s")
         return t

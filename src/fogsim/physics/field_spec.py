@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar
 from fogsim.physics.fog import Fog
 
 #: Spec names and the generator each calls.
@@ -197,9 +198,15 @@ def __getattr__(name: str):
 
 def rebuild(stated: dict):
     """The field of a ``FogFieldSpec`` record (:meth:`FieldFromSpec.stated`)."""
+    if not isinstance(stated.get("spec"), str):
+        raise FogsimInputError(f"FogFieldSpec: expected a 'spec' entry (a field spec string such as "
+                               f"'banks:coverage=0.4'), got {stated.get('spec')!r}")
     fog = Fog.from_dict(stated.get("given_fog", stated.get("fog", {})))
-    field = field_from_spec(stated["spec"], fog, int(stated.get("seed", 0)))
-    return field.with_steps(int(stated["steps"])) if stated.get("steps") is not None else field
+    seed = int_scalar(stated.get("seed", 0), "seed", lo=0, expected="an integer seed >= 0")
+    field = field_from_spec(stated["spec"], fog, seed)
+    if stated.get("steps") is None:
+        return field
+    return field.with_steps(int_scalar(stated["steps"], "steps", lo=1))
 
 
 __all__ = ["FIELD_KINDS", "field_from_spec", "parse_field_spec", "rebuild"]

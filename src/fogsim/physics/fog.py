@@ -22,8 +22,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
-from fogsim.physics.medium import angstrom_ratio, as_points, as_rays, check_rng
-from fogsim.physics.visibility import CONTRAST_MOR, extinction_to_mor, mor_to_extinction
+from fogsim.physics.checks import real_array, real_scalar
+from fogsim.physics.medium import angstrom_ratio, as_points, as_rays, check_rng, check_wavelengths
+from fogsim.physics.visibility import CONTRAST_MOR, check_contrast, extinction_to_mor, mor_to_extinction
 
 #: Reference wavelength of visibility (photopic peak), nm.
 REFERENCE_WAVELENGTH_NM = 550.0
@@ -31,17 +32,26 @@ REFERENCE_WAVELENGTH_NM = 550.0
 RGB_WAVELENGTHS_NM = (615.0, 550.0, 465.0)
 #: Rasshofer et al. (2011) backscatter constant for advection fog: beta_back = k / MOR.
 BACKSCATTER_K_ADVECTION = 0.046
+#: Accepted range of :attr:`Fog.backscatter_k` (Rasshofer's plausible range is 0.023 .. 0.092).
+BACKSCATTER_K_MAX = 1.0
+#: Accepted range of :attr:`Fog.angstrom_exponent` (the CLI's ``--angstrom`` range). Real
+#: extinction lies in about [-1, 4] (fog ~0, haze 0.3-1.3, Rayleigh 4); the range is wider for
+#: experiments, yet keeps (lambda/550 nm)^-q finite and meaningful for 400-1600 nm.
+ANGSTROM_EXPONENT_RANGE = (-4.0, 8.0)
 
 
 def lidar_backscatter_per_m_sr(sigma_t_per_m, k: float = BACKSCATTER_K_ADVECTION):
     r"""LiDAR backscatter coefficient of fog, :math:`\beta_{back} = k / \mathrm{MOR} = k / (\ln 20 /
     \sigma_t)` in 1/(m sr) (Rasshofer et al. 2011, as used by Hahner et al. 2021; ``k = 0.046`` for
     advection fog). The one place this formula lives; 0 for clear air. A float gives a float, an
-    array an array."""
+    array an array. ``sigma_t_per_m`` must be finite and >= 0, ``k`` in (0, 1]."""
+    k = real_scalar(k, "k", lo=0.0, hi=BACKSCATTER_K_MAX, lo_open=True,
+                    expected=f"a backscatter constant in (0, {BACKSCATTER_K_MAX:g}] (0.046 for advection fog)")
     if np.ndim(sigma_t_per_m) == 0:
-        s = float(sigma_t_per_m)
+        s = real_scalar(sigma_t_per_m, "sigma_t_per_m", lo=0.0,
+                        expected="a finite extinction >= 0 in 1/m")
         return 0.0 if s == 0 else k / (math.log(20.0) / s)
-    s = np.asarray(sigma_t_per_m, dtype=np.float64)
+    s = real_array(sigma_t_per_m, "sigma_t_per_m", lo=0.0, expected="finite extinctions >= 0 in 1/m")
     with np.errstate(divide="ignore"):
         return np.where(s == 0, 0.0, k / (math.log(20.0) / np.where(s == 0, 1.0, s)))
 
@@ -56,20 +66,26 @@ class Fog:
         Extinction coefficient at ``reference_wavelength_nm`` in 1/m (``beta`` in image papers,
         ``alpha`` in LiDAR papers). ``0`` means clear air.
     albedo : float
-        Single-scattering albedo sigma_s / sigma_t (1 for water droplets in the visible).
+        Single-scattering albedo sigma_s / sigma_t in [0, 1] (1 for water droplets in the visible).
     hg_g : float
-        Henyey-Greenstein asymmetry parameter (0.87 advection fog, 0.85 small droplets).
+        Henyey-Greenstein asymmetry parameter in (-1, 1) (0.87 advection fog, 0.85 small droplets).
     angstrom_exponent : float
-        q of sigma_t(lambda) ~ lambda^-q; 0 for fog (grey), ~0.3-1.3 for haze.
+        q of sigma_t(lambda) ~ lambda^-q, in [-4, 8] (:data:`ANGSTROM_EXPONENT_RANGE`); 0 for fog
+        (grey), ~0.3-1.3 for haze, 4 for Rayleigh scattering.
     backscatter_k : float
-        LiDAR backscatter constant k in beta_back = k / MOR (Rasshofer 2011), 0.046 default.
+        LiDAR backscatter constant k in beta_back = k / MOR (Rasshofer 2011), in (0, 1]; 0.046
+        default (plausible range 0.023 .. 0.092).
     reference_wavelength_nm : float
-        Wavelength at which ``sigma_t_per_m`` and the MOR are defined.
+        Wavelength at which ``sigma_t_per_m`` and the MOR are defined (finite, > 0 nm).
     contrast : float
-        The contrast threshold the user's visibility was stated at (0.05: MOR, the default; 0.02:
-        Koschmieder visual range). It does not change the physics (``sigma_t_per_m`` does); it
-        lets names and records say the visibility the way the user did
-        (:attr:`stated_visibility_m`).
+        The contrast threshold the user's visibility was stated at, in (0, 1) (0.05: MOR, the
+        default; 0.02: Koschmieder visual range; values within 1e-7 of these, such as
+        ``np.float32(0.05)``, are stored as them exactly). It does not change the physics
+        (``sigma_t_per_m`` does); it lets names and records say the visibility the way the user
+        did (:attr:`stated_visibility_m`).
+
+    Every numeric field is stored as a Python float; ``bool``, ``None``, strings and NaN are
+    refused with a :class:`~fogsim.errors.FogsimInputError` naming the field.
 
     Examples
     --------
@@ -92,25 +108,25 @@ class Fog:
     stated_as: tuple | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
-        s = self.sigma_t_per_m
-        if isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, float, np.floating, np.integer)) \
-                or not math.isfinite(s) or s < 0:
-            raise FogsimInputError(f"sigma_t_per_m={s!r}: expected a finite extinction >= 0 in 1/m")
-        object.__setattr__(self, "sigma_t_per_m", float(s))
-        if not 0.0 <= self.albedo <= 1.0:
-            raise FogsimInputError(f"albedo={self.albedo!r}: expected a value in [0, 1]")
-        if not -1.0 < self.hg_g < 1.0:
-            raise FogsimInputError(f"hg_g={self.hg_g!r}: expected a value in (-1, 1)")
-        if not math.isfinite(self.angstrom_exponent):
-            raise FogsimInputError(f"angstrom_exponent={self.angstrom_exponent!r}: expected finite")
-        if not self.backscatter_k > 0:
-            raise FogsimInputError(f"backscatter_k={self.backscatter_k!r}: expected > 0")
-        if not self.reference_wavelength_nm > 0:
-            raise FogsimInputError("reference_wavelength_nm: expected > 0 nm")
-        if not (isinstance(self.contrast, (int, float, np.floating)) and 0.0 < self.contrast < 1.0):
-            raise FogsimInputError(f"contrast={self.contrast!r}: expected a contrast threshold in (0, 1) "
-                                   "(0.05: MOR, 0.02: visual range)")
-        object.__setattr__(self, "contrast", float(self.contrast))
+        q_lo, q_hi = ANGSTROM_EXPONENT_RANGE
+        checked = {
+            "sigma_t_per_m": real_scalar(self.sigma_t_per_m, "sigma_t_per_m", lo=0.0,
+                                         expected="a finite extinction >= 0 in 1/m"),
+            "albedo": real_scalar(self.albedo, "albedo", lo=0.0, hi=1.0),
+            "hg_g": real_scalar(self.hg_g, "hg_g", lo=-1.0, hi=1.0, lo_open=True, hi_open=True),
+            "angstrom_exponent": real_scalar(
+                self.angstrom_exponent, "angstrom_exponent", lo=q_lo, hi=q_hi,
+                expected=f"a finite exponent in [{q_lo:g}, {q_hi:g}] (0 for fog, ~0.3-1.3 for haze)"),
+            "backscatter_k": real_scalar(
+                self.backscatter_k, "backscatter_k", lo=0.0, hi=BACKSCATTER_K_MAX, lo_open=True,
+                expected=f"a backscatter constant in (0, {BACKSCATTER_K_MAX:g}] (0.046 for advection fog)"),
+            "reference_wavelength_nm": real_scalar(self.reference_wavelength_nm,
+                                                   "reference_wavelength_nm", lo=0.0, lo_open=True,
+                                                   expected="a finite wavelength > 0 nm"),
+            "contrast": check_contrast(self.contrast),
+        }
+        for name, value in checked.items():
+            object.__setattr__(self, name, value)
 
     # -- constructors -------------------------------------------------------------------------
     @classmethod
@@ -120,20 +136,19 @@ class Fog:
         The contrast is remembered: ``Fog.from_mor(150, contrast=0.02).stated_visibility_m`` is
         150 m, while :attr:`mor_m` is the 5 % MOR of the same fog (114.9 m).
         """
-        if isinstance(mor_m, (bool, np.bool_)):  # True would read as 1 m
-            raise FogsimInputError(f"mor_m={mor_m!r}: expected a visibility > 0 in metres")
-        sigma = float(mor_to_extinction(mor_m, contrast))
-        return cls(sigma_t_per_m=sigma, contrast=contrast, stated_as=("visibility", float(mor_m)), **kwargs)
+        mor = real_scalar(mor_m, "mor_m", lo=0.0, lo_open=True,
+                          expected="a visibility > 0 in metres")  # never True (read as 1 m)
+        c = check_contrast(contrast)
+        sigma = float(mor_to_extinction(mor, c))
+        return cls(sigma_t_per_m=sigma, contrast=c, stated_as=("visibility", mor), **kwargs)
 
     @classmethod
     def from_beta(cls, beta_per_m: float, **kwargs: float) -> Fog:
         """Fog with extinction ``beta_per_m`` (the image papers' beta), which must be > 0."""
-        if isinstance(beta_per_m, (bool, np.bool_)) or not (
-                isinstance(beta_per_m, (int, float, np.floating, np.integer))
-                and math.isfinite(beta_per_m) and beta_per_m > 0):
-            raise FogsimInputError(f"beta={beta_per_m!r}: expected an extinction coefficient > 0 "
-                                   "in 1/m (Foggy Cityscapes uses 0.005, 0.01, 0.02)")
-        return cls(sigma_t_per_m=float(beta_per_m), **kwargs)
+        beta = real_scalar(beta_per_m, "beta", lo=0.0, lo_open=True,
+                           expected="an extinction coefficient > 0 in 1/m (Foggy Cityscapes uses "
+                                    "0.005, 0.01, 0.02)")
+        return cls(sigma_t_per_m=beta, **kwargs)
 
     @classmethod
     def clear(cls) -> Fog:
@@ -163,16 +178,17 @@ class Fog:
         if set(extra) - allowed:
             raise FogsimInputError(f"fog: unknown keys {sorted(set(extra) - allowed)}; expected "
                                    f"{', '.join(sorted(allowed))}")
-        extra = {k: float(v) for k, v in extra.items()}
+        # every value is checked under its key's name (the fields by __post_init__)
         key = density[0]
         if key in ("mor_m", "visibility_m"):
-            contrast = float(d.get("contrast", CONTRAST_MOR))
-            return cls.from_mor(float(d[key]), contrast=contrast, **extra)
+            vis = real_scalar(d[key], key, lo=0.0, lo_open=True, expected="a visibility > 0 in metres")
+            return cls.from_mor(vis, contrast=d.get("contrast", CONTRAST_MOR), **extra)
         if "contrast" in d:
-            extra["contrast"] = float(d["contrast"])
-        if float(d[key]) == 0.0:
+            extra["contrast"] = d["contrast"]
+        value = real_scalar(d[key], key, lo=0.0, expected="a finite extinction >= 0 in 1/m")
+        if value == 0.0:
             return cls(sigma_t_per_m=0.0, **extra)
-        return cls.from_beta(float(d[key]), **extra)
+        return cls.from_beta(value, **extra)
 
     def stated(self) -> dict:
         """How this fog was stated, as a JSON-friendly dict that :func:`~fogsim.physics.medium.
@@ -228,12 +244,19 @@ class Fog:
 
     def beta_back_at(self, wavelength_nm: float) -> float:
         """LiDAR backscatter at a sensor's wavelength: ``k / MOR`` with the extinction there."""
-        return lidar_backscatter_per_m_sr(float(self.sigma_t_at(wavelength_nm)), self.backscatter_k)
+        return lidar_backscatter_per_m_sr(
+            real_scalar(self.sigma_t_at(wavelength_nm), "wavelength_nm"), self.backscatter_k)
 
     def sigma_t_at(self, wavelength_nm: float | np.ndarray) -> float | np.ndarray:
-        r"""Extinction at a wavelength: :math:`\sigma_t (\lambda/\lambda_0)^{-q}`."""
-        lam = np.asarray(wavelength_nm, dtype=np.float64)
-        out = self.sigma_t_per_m * (lam / self.reference_wavelength_nm) ** (-self.angstrom_exponent)
+        r"""Extinction at a wavelength (finite, > 0 nm; a scalar or an array):
+        :math:`\sigma_t (\lambda/\lambda_0)^{-q}`."""
+        lam = check_wavelengths(wavelength_nm)
+        with np.errstate(over="ignore"):
+            out = self.sigma_t_per_m * (lam / self.reference_wavelength_nm) ** (-self.angstrom_exponent)
+        if not np.all(np.isfinite(out)):
+            raise FogsimInputError(f"wavelength_nm: the extinction overflows at "
+                                   f"{float(np.min(lam)):g} nm; expected a wavelength nearer "
+                                   f"{self.reference_wavelength_nm:g} nm")
         return float(out) if out.ndim == 0 else out
 
     def sigma_t_rgb(self) -> np.ndarray:

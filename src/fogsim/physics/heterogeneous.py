@@ -2,20 +2,24 @@ r"""Inhomogeneous fog: an exponential height profile (ground / radiation fog).
 
 Extinction decays with height above the ground,
 
-.. math:: \sigma_t(z) = \sigma_0 \exp(-(z - z_g)/H),
+.. math:: \sigma_t(z) = \sigma_0 \exp(-\max(z - z_g, 0)/H),
 
-with ground-level extinction :math:`\sigma_0` and scale height :math:`H`. Along a ray
-:math:`z(s) = h_0 + s\,u` (``u`` = the unit direction's upward component) the optical depth has a
-closed form:
+with ground-level extinction :math:`\sigma_0` and scale height :math:`H`: below the ground
+height :math:`z_g` the extinction stays :math:`\sigma_0` (as :meth:`ExponentialHeightFog.density_grid`
+and the voxelised :func:`~fogsim.physics.field.ground_fog` have it). Along a ray
+:math:`z(s) = h_0 + s\,u` (``u`` = the unit direction's upward component) above the ground the
+optical depth has a closed form:
 
 .. math::
     \tau(d) = \int_0^d \sigma_t(z(s))\,ds = \sigma_t(h_0)\,\frac{1 - e^{-d u / H}}{u / H}
     \quad (\to \sigma_t(h_0)\, d \text{ as } u \to 0)
 
-A fog layer may have a top (``top_m``): a ray's path is clipped to :math:`z \le z_{top}` and the
-formula applies to the clipped segment. The medium is a :class:`~fogsim.physics.fog.Fog` (its
-ground level: extinction, albedo, phase, wavelength exponent, the contrast its visibility was
-stated at) times this height profile, and satisfies :class:`~fogsim.physics.medium.FogMedium`.
+A ray crossing the ground height is split there: its part below adds :math:`\sigma_0` times that
+part's length. A fog layer may have a top (``top_m``): a ray's path is clipped to
+:math:`z \le z_{top}` and the formulas apply to the clipped segment. The medium is a
+:class:`~fogsim.physics.fog.Fog` (its ground level: extinction, albedo, phase, wavelength
+exponent, the contrast its visibility was stated at) times this height profile, and satisfies
+:class:`~fogsim.physics.medium.FogMedium`.
 
 An upward ray to the sky (:math:`d \to \infty`, :math:`u > 0`) sees a *finite* optical depth
 :math:`\sigma_t(h_0) H / u`: the sky shines through a shallow ground fog, which a homogeneous model
@@ -39,6 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
 from fogsim.physics.medium import angstrom_ratio, as_points, as_rays, check_rng
 from fogsim.physics.visibility import CONTRAST_MOR
@@ -78,22 +83,18 @@ class ExponentialHeightFog:
 
     def __post_init__(self) -> None:
         g = self.ground
-        if isinstance(g, (int, float, np.floating, np.integer)) and not isinstance(g, bool):
-            if not (math.isfinite(g) and g >= 0):
-                raise FogsimInputError(f"sigma_t_ground_per_m={g!r}: expected >= 0")
-            object.__setattr__(self, "ground", Fog(sigma_t_per_m=float(g)))
-        elif not isinstance(g, Fog):
-            raise FogsimInputError(f"ground={g!r}: expected a fogsim.Fog (or an extinction in 1/m)")
-        if not (isinstance(self.scale_height_m, (int, float, np.floating)) and
-                math.isfinite(self.scale_height_m) and self.scale_height_m > 0):
-            raise FogsimInputError(f"scale_height_m={self.scale_height_m!r}: expected a height > 0 m")
-        if not math.isfinite(self.ground_height_m):
-            raise FogsimInputError(f"ground_height_m={self.ground_height_m!r}: expected a finite height")
-        if not (self.top_m > self.ground_height_m):
-            raise FogsimInputError(f"top_m={self.top_m!r}: expected a layer top above the ground "
-                                   f"({self.ground_height_m:g} m)")
-        for name in ("scale_height_m", "ground_height_m", "top_m"):
-            object.__setattr__(self, name, float(getattr(self, name)))
+        if not isinstance(g, Fog):
+            if isinstance(g, (bool, np.bool_)) or not isinstance(g, (int, float, np.floating, np.integer)):
+                raise FogsimInputError(f"ground={g!r}: expected a fogsim.Fog (or an extinction in 1/m)")
+            sigma = real_scalar(g, "sigma_t_ground_per_m", lo=0.0, expected="a finite extinction >= 0 in 1/m")
+            object.__setattr__(self, "ground", Fog(sigma_t_per_m=sigma))
+        hs = real_scalar(self.scale_height_m, "scale_height_m", lo=0.0, lo_open=True,
+                         expected="a finite height > 0 m")
+        zg = real_scalar(self.ground_height_m, "ground_height_m", expected="a finite height in metres")
+        top = real_scalar(self.top_m, "top_m", lo=zg, lo_open=True, allow_inf=True,
+                          expected=f"a layer top above the ground ({zg:g} m), or inf for none")
+        for name, value in (("scale_height_m", hs), ("ground_height_m", zg), ("top_m", top)):
+            object.__setattr__(self, name, value)
 
     @classmethod
     def from_mor(cls, ground_mor_m: float, scale_height_m: float, contrast: float = CONTRAST_MOR,
@@ -142,43 +143,61 @@ class ExponentialHeightFog:
 
     # -- profile ------------------------------------------------------------------------------
     def sigma_t_at(self, height_m: ArrayLike) -> np.ndarray:
-        """Extinction (1/m) at a height (m) at the reference wavelength (0 above the top)."""
+        """Extinction (1/m) at a height (m) at the reference wavelength: the ground's value below
+        the ground (:attr:`ground_height_m`), 0 above the top. NaN heights are refused."""
         z = np.asarray(height_m, dtype=np.float64)
-        s = self.sigma_t_ground_per_m * np.exp(-(z - self.ground_height_m) / self.scale_height_m)
+        if np.isnan(z).any():
+            raise FogsimInputError("height_m: contains NaN; expected heights in metres")
+        above = np.maximum(z - self.ground_height_m, 0.0)
+        s = self.sigma_t_ground_per_m * np.exp(-above / self.scale_height_m)
         return np.where(z <= self.top_m, s, 0.0) if math.isfinite(self.top_m) else s
 
     def optical_depth(self, origin_height_m: ArrayLike, up_component: ArrayLike,
                       distance_m: ArrayLike) -> np.ndarray:
-        """Optical depth (reference wavelength) from points at ``origin_height_m`` along unit rays
-        with upward component ``up_component`` (in [-1, 1]) over ``distance_m`` (``inf``
-        allowed): the closed form of the module docstring on the segment below the top."""
+        """Optical depth (reference wavelength) from points at ``origin_height_m`` (finite) along
+        unit rays with upward component ``up_component`` (in [-1, 1]) over ``distance_m`` (``inf``
+        allowed): the closed form of the module docstring on the segment below the top, split at
+        the ground height (below it the extinction is the ground's, so that part adds
+        :math:`\\sigma_0` times its length)."""
         h0 = np.asarray(origin_height_m, dtype=np.float64)
         u = np.asarray(up_component, dtype=np.float64)
         d = np.asarray(distance_m, dtype=np.float64)
         if np.isnan(d).any() or (d < 0).any():
             raise FogsimInputError("distance_m: expected distances >= 0 m (inf for sky), no NaN")
-        if (np.abs(u) > 1 + 1e-9).any():
+        if not np.isfinite(h0).all():
+            raise FogsimInputError("origin_height_m: expected finite heights in metres (no NaN or inf)")
+        if not (np.abs(u) <= 1 + 1e-9).all():  # NaN fails too
             raise FogsimInputError("up_component: expected the z-component of unit directions, in [-1, 1]")
         shape = np.broadcast_shapes(h0.shape, u.shape, d.shape)
         if self.sigma_t_ground_per_m == 0.0:
             return np.zeros(shape)
         s0, s1 = self._segment(h0, u, d)
+        zg, sig_g = self.ground_height_m, self.sigma_t_ground_per_m
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            # the ground crossing s_g splits [s0, s1] into the part above the ground, [p0, p1],
+            # and the part below it, [b0, b1] (u = 0: all below when h0 < z_g, else all above)
+            s_g = np.where(u != 0, (zg - h0) / np.where(u != 0, u, 1.0), np.where(h0 < zg, np.inf, -np.inf))
+            up = u >= 0
+            p0 = np.where(up, np.maximum(s0, s_g), s0)
+            p1 = np.where(up, s1, np.minimum(s1, s_g))
+            below = np.where(up, np.minimum(s1, s_g), s1) - np.where(up, s0, np.maximum(s0, s_g))
+            tau_below = np.where(below > 0, sig_g * below, 0.0)
             k = u / self.scale_height_m  # 1/m
-            length = s1 - s0
+            length = p1 - p0
             x = length * k               # the drop of (h - h_g) / H over the segment
-            # in scale heights above the ground at the segment's start, and its lowest point:
-            # tau = sigma_g e^{-a_low} (1 - e^{-|x|}) / |k|, which neither overflows (a ray
-            # coming down from many scale heights) nor loses the segment to 0 * inf
-            a0 = (h0 + s0 * u - self.ground_height_m) / self.scale_height_m
+            # in scale heights above the ground at the segment's start (0 where it starts at the
+            # ground crossing), and its lowest point: tau = sigma_g e^{-a_low} (1 - e^{-|x|}) / |k|,
+            # which neither overflows (a ray coming down from many scale heights) nor loses the
+            # segment to 0 * inf
+            a0 = np.maximum((h0 + p0 * u - zg) / self.scale_height_m, 0.0)
             a_low = np.where(k < 0, a0 + np.where(np.isfinite(x), x, 0.0), a0)
-            sig_low = self.sigma_t_ground_per_m * np.exp(-a_low)
+            sig_low = sig_g * np.exp(-a_low)
             ax = np.abs(x)
             tau = np.where(ax < 1e-8, sig_low * length * (1.0 - 0.5 * ax),
                            sig_low * (-np.expm1(-ax)) / np.where(k != 0, np.abs(k), 1.0))
             tau = np.where(np.isinf(length) & (k > 0), sig_low / np.where(k > 0, k, 1.0), tau)
             tau = np.where(np.isinf(length) & (k <= 0), np.inf, tau)
-            tau = np.where(length > 0, tau, 0.0)
+            tau = np.where(length > 0, tau, 0.0) + tau_below
         return np.broadcast_to(tau, shape).astype(np.float64)
 
     def _segment(self, h0: np.ndarray, u: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -235,7 +254,8 @@ class ExponentialHeightFog:
                           wavelength_nm: float | None = None) -> np.ndarray:
         r"""Free-flight distance by inverting the closed-form optical depth: with a target
         :math:`\tau^* = -\ln(1-\xi)` and :math:`k = u_z/H`, :math:`s = s_0 - \ln(1 - \tau^* k /
-        \sigma(s_0))/k` on the ray's segment below the top; ``inf`` when the ray leaves the fog
+        \sigma(s_0))/k` on the ray's segment below the top, and :math:`\tau^*/\sigma_0` further on
+        the part below the ground (constant extinction); ``inf`` when the ray leaves the fog
         (upwards, or through the top) before reaching :math:`\tau^*`."""
         o, u, _ = as_rays(origins_m, directions)
         xi = check_rng(rng).random(o.shape[:-1])
@@ -249,18 +269,32 @@ class ExponentialHeightFog:
             # a = (h - h_g) / H along the ray, a(s) = a0 + k s; tau(s) = sigma_g (e^{-a0} - e^{-a(s)}) / k.
             # Solved for tau = target in log space: upwards e^{-a} = e^{-a0} (1 - arg) with
             # arg = target k e^{a0} / sigma_g (>= 1: the ray escapes); downwards
-            # -a = logaddexp(-a0, ln(target |k| / sigma_g)), which stays finite from any height
+            # -a = logaddexp(-a0, ln(target |k| / sigma_g)), which stays finite from any height.
+            # Below the ground (a < 0) the extinction is sigma_g: a ray starting there first
+            # crosses s_g - s0 = -a0 / k at that extinction (upwards), a ray coming down reaches
+            # the ground with tau_g = sigma_g (1 - e^{-a0}) / |k| and goes on at sigma_g
             a0 = (h0 + s0 * uz - self.ground_height_m) / self.scale_height_m
+            under = a0 < 0
+            a0 = np.maximum(a0, 0.0)
             sig_g = ratio * self.sigma_t_ground_per_m
             sig0 = sig_g * np.exp(-a0)
             k = uz / self.scale_height_m
             flat = np.abs(k) < 1e-12
-            arg = target * k / sig0
-            up = s0 - np.log1p(-np.where(arg < 1, arg, 0.0)) / np.where(flat, 1.0, k)
+            # a ray starting below the ground, going up: the part below, then from the ground up
+            a_start = (h0 + s0 * uz - self.ground_height_m) / self.scale_height_m
+            cross = np.where(under & (k > 0) & ~flat, -a_start / np.where(k > 0, k, 1.0), 0.0)
+            rest = target - sig_g * cross
+            s_start = s0 + cross
+            arg = rest * k / sig0
+            up = s_start - np.log1p(-np.where(arg < 1, arg, 0.0)) / np.where(flat, 1.0, k)
+            up = np.where(arg >= 1, np.inf, up)
+            up = np.where(under & (rest <= 0), s0 + target / sig_g, up)
             a_hit = -np.logaddexp(-a0, np.log(target * np.abs(k) / sig_g))
             down = s0 + (a_hit - a0) / np.where(flat, -1.0, k)
+            # past the ground: the rest at the ground's extinction
+            tau_g = sig_g * (-np.expm1(-a0)) / np.where(flat, 1.0, np.abs(k))
+            down = np.where(a_hit < 0, s0 - a0 / np.where(flat, -1.0, k) + (target - tau_g) / sig_g, down)
             s = np.where(flat, s0 + target / sig0, np.where(k > 0, up, down))
-            s = np.where(~flat & (k > 0) & (arg >= 1), np.inf, s)
             s = np.where((s1 > s0) & (s <= s1), s, np.inf)
         return s
 

@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_array, real_scalar
 
 
 @runtime_checkable
@@ -82,15 +83,26 @@ class FogMedium(Protocol):
     def mitsuba_medium(self, mi: Any, bounds_min_m: tuple, bounds_max_m: tuple) -> dict: ...
 
 
+def check_wavelengths(wavelength_nm: ArrayLike, name: str = "wavelength_nm") -> np.ndarray:
+    """Wavelengths in nm as a float64 array (a scalar gives a 0-d array): finite and > 0."""
+    return real_array(wavelength_nm, name, lo=0.0, lo_open=True, expected="finite wavelengths > 0 nm")
+
+
 def angstrom_ratio(medium: Any, wavelength_nm: float | None) -> float:
     r""":math:`(\lambda/\lambda_0)^{-q}`: extinction at ``wavelength_nm`` over that at the medium's
-    reference wavelength (1 for ``None`` or grey fog)."""
-    if wavelength_nm is None or medium.angstrom_exponent == 0.0:
+    reference wavelength (1 for ``None`` or grey fog). The wavelength must be finite and > 0 nm
+    (also for grey fog)."""
+    if wavelength_nm is None:
         return 1.0
-    lam = float(wavelength_nm)
-    if not lam > 0:
-        raise FogsimInputError(f"wavelength_nm={wavelength_nm!r}: expected a wavelength > 0 nm")
-    return (lam / medium.reference_wavelength_nm) ** (-medium.angstrom_exponent)
+    lam = real_scalar(wavelength_nm, "wavelength_nm", lo=0.0, lo_open=True,
+                      expected="a finite wavelength > 0 nm")
+    if medium.angstrom_exponent == 0.0:
+        return 1.0
+    ratio = (lam / medium.reference_wavelength_nm) ** (-medium.angstrom_exponent)
+    if not np.isfinite(ratio):
+        raise FogsimInputError(f"wavelength_nm={wavelength_nm!r}: the extinction there overflows; "
+                               f"expected a wavelength nearer {medium.reference_wavelength_nm:g} nm")
+    return ratio
 
 
 def as_points(points_m: ArrayLike, name: str = "points_m") -> np.ndarray:
@@ -103,12 +115,15 @@ def as_points(points_m: ArrayLike, name: str = "points_m") -> np.ndarray:
 
 def as_rays(origins_m: ArrayLike, directions: ArrayLike,
             distances_m: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Broadcast a batch of rays: origins (..., 3), unit directions (..., 3), distances (...) >= 0."""
+    """Broadcast a batch of rays: finite origins (..., 3), unit directions (..., 3), distances
+    (...) >= 0 (``inf`` allowed)."""
     o = as_points(origins_m, "origins_m")
+    if o.size and not (np.isfinite(o.min()) and np.isfinite(o.max())):  # min/max propagate NaN
+        raise FogsimInputError("origins_m: expected finite coordinates in metres (no NaN or inf)")
     u = as_points(directions, "directions")
     norm = np.linalg.norm(u, axis=-1)
-    if not np.all(np.abs(norm - 1.0) < 1e-6):
-        raise FogsimInputError("directions: expected unit vectors (|u| = 1)")
+    if not np.all(np.abs(norm - 1.0) < 1e-6):  # NaN fails too
+        raise FogsimInputError("directions: expected finite unit vectors (|u| = 1)")
     batch = np.broadcast_shapes(o.shape[:-1], u.shape[:-1])
     if distances_m is None:
         return np.broadcast_to(o, batch + (3,)), np.broadcast_to(u, batch + (3,)), None
@@ -153,11 +168,17 @@ def medium_from_dict(d: dict) -> FogMedium:
     if kind == "ExponentialHeightFog":
         if "ground" not in rest:
             raise FogsimInputError("ExponentialHeightFog: expected a 'ground' fog entry")
-        ground = medium_from_dict({"type": "Fog", **rest.pop("ground")})
+        g = rest.pop("ground")
+        if not isinstance(g, dict):
+            raise FogsimInputError(f"ExponentialHeightFog: 'ground'={g!r}: expected the ground fog's "
+                                   "record, a dict such as {'mor_m': 150}")
+        ground = medium_from_dict({"type": "Fog", **g})
         unknown = set(rest) - {"scale_height_m", "ground_height_m", "top_m"}
         if unknown:
             raise FogsimInputError(f"ExponentialHeightFog: unknown keys {sorted(unknown)}")
-        return ExponentialHeightFog(ground, **{k: float(v) for k, v in rest.items()})
+        if "scale_height_m" not in rest:
+            raise FogsimInputError("ExponentialHeightFog: expected a 'scale_height_m' entry (m)")
+        return ExponentialHeightFog(ground, **rest)  # each value checked under its key's name
     raise FogsimInputError(f"medium type {kind!r}: expected 'Fog', 'ExponentialHeightFog' or "
                            "'FogFieldSpec'")
 

@@ -16,6 +16,20 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_array
+
+
+def _check(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The checks of :func:`transmittance` and :func:`optical_depth`: distances >= 0 (``inf``
+    allowed, no NaN), extinction finite >= 0 as a scalar or one value per channel (C,)."""
+    d = np.asarray(distance_m, dtype=np.float64)
+    if np.isnan(d).any():
+        raise FogsimInputError(f"{name}: contains NaN; expected distances in metres (inf for sky)")
+    if (d < 0).any():
+        raise FogsimInputError(f"{name}: contains negative values (min {d.min():g}); expected >= 0 m")
+    s = real_array(sigma_t_per_m, "sigma_t_per_m", lo=0.0, max_ndim=1,
+                   expected="finite extinctions >= 0 in 1/m (a scalar, or one per channel)")
+    return d, s
 
 
 def transmittance(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, *,
@@ -36,14 +50,7 @@ def transmittance(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, *,
     -------
     t : ndarray of float64 in [0, 1]
     """
-    d = np.asarray(distance_m, dtype=np.float64)
-    if np.isnan(d).any():
-        raise FogsimInputError(f"{name}: contains NaN; expected distances in metres (inf for sky)")
-    if (d < 0).any():
-        raise FogsimInputError(f"{name}: contains negative values (min {d.min():g}); expected >= 0 m")
-    s = np.asarray(sigma_t_per_m, dtype=np.float64)
-    if not np.all(np.isfinite(s)) or np.any(s < 0):
-        raise FogsimInputError(f"sigma_t_per_m={sigma_t_per_m!r}: expected finite values >= 0")
+    d, s = _check(distance_m, sigma_t_per_m, name)
     if s.ndim == 0:
         if s == 0:
             return np.ones_like(d)
@@ -54,6 +61,15 @@ def transmittance(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, *,
     return t
 
 
-def optical_depth(distance_m: ArrayLike, sigma_t_per_m: ArrayLike) -> np.ndarray:
-    r"""Optical depth :math:`\tau = \sigma_t d` of a homogeneous path."""
-    return np.asarray(sigma_t_per_m, dtype=np.float64) * np.asarray(distance_m, dtype=np.float64)
+def optical_depth(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, *,
+                  name: str = "distance_m") -> np.ndarray:
+    r"""Optical depth :math:`\tau = \sigma_t d` of a homogeneous path (float64), with the inputs
+    and shapes of :func:`transmittance` (whose :math:`t = e^{-\tau}`): an (C,) extinction gives
+    ``distance.shape + (C,)``; clear air (:math:`\sigma_t = 0`) gives 0 also at ``inf``."""
+    d, s = _check(distance_m, sigma_t_per_m, name)
+    with np.errstate(invalid="ignore"):
+        tau = d * s if s.ndim == 0 else d[..., None] * s
+    if s.ndim == 0:
+        return np.zeros_like(d) if s == 0 else tau
+    tau[..., s == 0] = 0.0
+    return tau

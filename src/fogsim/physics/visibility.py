@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_array, real_scalar, show
 
 #: Contrast threshold of the meteorological optical range (WMO, 5 %).
 CONTRAST_MOR: Final[float] = 0.05
@@ -43,19 +44,16 @@ FOGGY_CITYSCAPES_BETAS_PER_M: Final[dict[str, float]] = {
 }
 
 
-def _check_contrast(contrast: float) -> float:
-    c = float(contrast)
-    if not (0.0 < c < 1.0):
-        raise FogsimInputError(f"contrast={contrast!r}: expected a contrast threshold in (0, 1), "
-                               "e.g. 0.05 (MOR) or 0.02 (visual range)")
+def check_contrast(contrast: float, name: str = "contrast") -> float:
+    """A contrast threshold in (0, 1) as a float; values within 1e-7 (relative) of the named
+    conventions 0.05 (MOR) and 0.02 (visual range), such as ``np.float32(0.05)``, are snapped to
+    them exactly, so that a fog stated at 5 % is always an MOR."""
+    c = real_scalar(contrast, name, lo=0.0, hi=1.0, lo_open=True, hi_open=True,
+                    expected="a contrast threshold in (0, 1), e.g. 0.05 (MOR) or 0.02 (visual range)")
+    for named in (CONTRAST_MOR, CONTRAST_VISUAL_RANGE):
+        if abs(c - named) <= 1e-7 * named:
+            return named
     return c
-
-
-def _positive(name: str, value: ArrayLike) -> np.ndarray:
-    a = np.asarray(value, dtype=np.float64)
-    if not np.all(np.isfinite(a)) or np.any(a <= 0):
-        raise FogsimInputError(f"{name}={value!r}: expected a finite value > 0")
-    return a
 
 
 def mor_to_extinction(mor_m: ArrayLike, contrast: float = CONTRAST_MOR) -> float | np.ndarray:
@@ -80,9 +78,13 @@ def mor_to_extinction(mor_m: ArrayLike, contrast: float = CONTRAST_MOR) -> float
     >>> round(mor_to_extinction(299.5732273553991), 12)
     0.01
     """
-    c = _check_contrast(contrast)
-    v = _positive("mor_m", mor_m)
-    out = -math.log(c) / v
+    c = check_contrast(contrast)
+    v = real_array(mor_m, "mor_m", lo=0.0, lo_open=True, expected="visibilities > 0 in metres")
+    with np.errstate(over="ignore"):
+        out = -math.log(c) / v
+    if not np.all(np.isfinite(out)):  # a subnormal visibility
+        raise FogsimInputError(f"mor_m={show(mor_m)}: too small, the extinction -ln(contrast)/mor_m "
+                               "overflows; expected a visibility > 0 in metres")
     return float(out) if out.ndim == 0 else out
 
 
@@ -101,9 +103,14 @@ def extinction_to_mor(sigma_t_per_m: ArrayLike, contrast: float = CONTRAST_MOR) 
     mor_m : float or ndarray
         Visibility in metres.
     """
-    c = _check_contrast(contrast)
-    s = _positive("sigma_t_per_m", sigma_t_per_m)
-    out = -math.log(c) / s
+    c = check_contrast(contrast)
+    s = real_array(sigma_t_per_m, "sigma_t_per_m", lo=0.0, lo_open=True,
+                   expected="finite extinctions > 0 in 1/m")
+    with np.errstate(over="ignore"):
+        out = -math.log(c) / s
+    if not np.all(np.isfinite(out)):
+        raise FogsimInputError(f"sigma_t_per_m={show(sigma_t_per_m)}: too small, the visibility "
+                               "-ln(contrast)/sigma_t_per_m overflows; expected an extinction > 0 in 1/m")
     return float(out) if out.ndim == 0 else out
 
 

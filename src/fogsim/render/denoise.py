@@ -154,16 +154,20 @@ def feature_buffers(scene: Any, intrinsics: Any, pose: Any, width: int, height: 
 
     From fogsim's ray caster (:func:`fogsim.scene.cast_rays`) on ``scene``, averaged over
     ``subpixels x subpixels`` stratified positions in each pixel (the path tracer's box pixel
-    filter); sky albedo and normal 0; in a fog ``medium`` blended by the fog's transmittance (see
-    the module doc). Deterministic: a function of the arguments only.
+    filter); sky albedo and normal 0; in a fog ``medium`` (a :class:`~fogsim.render.HomogeneousFog`
+    or ``GridFog``, as for :func:`~fogsim.render.render_view`) blended by the fog's transmittance
+    (see the module doc). Deterministic: a function of the arguments only.
     """
     from dataclasses import replace
 
+    from fogsim.render.media import check_medium
+    from fogsim.scene.model import _check_intrinsics, _check_view, _image_size, _int
     from fogsim.scene.raycast import cast_rays
 
-    n = int(subpixels)
-    if n < 1:
-        raise FogsimInputError(f"subpixels={subpixels!r}: expected an int >= 1")
+    pose = _check_view(scene, _check_intrinsics(intrinsics), pose)
+    width, height = _image_size(width, height)
+    medium = check_medium(medium)
+    n = _int(subpixels, "subpixels", 1)
     origin = np.asarray(pose.position_m, np.float64)
     alb = np.zeros((height * width, 3), np.float64)
     nrm = np.zeros((height * width, 3), np.float64)

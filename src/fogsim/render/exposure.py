@@ -32,12 +32,17 @@ from typing import Any
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.scene.model import _real
 
-__all__ = ["DEFAULT_KEY", "auto_exposure", "ev100_from_luminance", "exposure_from_ev",
+__all__ = ["DEFAULT_KEY", "EV100_RANGE", "auto_exposure", "ev100_from_luminance", "exposure_from_ev",
            "log_average_luminance", "resolve_exposure"]
 
 #: Reinhard's middle-grey key.
 DEFAULT_KEY = 0.18
+#: Exposure values (EV100) :func:`exposure_from_ev` takes: beyond +-1000 the exposure or the
+#: saturating luminance ``1.2 * 2^EV100`` leaves float64 (2^1000 ~ 1e301). Scenes span about
+#: -6 (starlight) to 20 (sunlit snow).
+EV100_RANGE = (-1000.0, 1000.0)
 _WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 
 
@@ -92,18 +97,19 @@ def auto_exposure(radiance_linear: Any, key: float = DEFAULT_KEY, *, low: float 
 
 def exposure_from_ev(ev100: float) -> float:
     """Exposure ``1 / (1.2 * 2^ev100)`` of a camera at ``ev100`` (exposure value at ISO 100,
-    saturation-based): luminance ``1.2 * 2^ev100`` cd/m^2 maps to 1."""
-    if not math.isfinite(ev100):
-        raise FogsimInputError(f"ev100={ev100!r}: expected a finite exposure value")
-    return 1.0 / (1.2 * 2.0 ** float(ev100))
+    saturation-based): luminance ``1.2 * 2^ev100`` cd/m^2 maps to 1. ``ev100`` is a number in
+    :data:`EV100_RANGE` (-1000 to 1000)."""
+    lo, hi = EV100_RANGE
+    ev = _real(ev100, "ev100", f"a finite exposure value from {lo:g} to {hi:g}",
+               lambda v: lo <= v <= hi)
+    return 1.0 / (1.2 * 2.0 ** ev)
 
 
 def ev100_from_luminance(luminance_cd_m2: float) -> float:
     """Exposure value at ISO 100 of a reflected-light meter reading ``luminance_cd_m2``:
     ``log2(L * 100 / 12.5)`` (calibration constant K = 12.5)."""
-    if not (math.isfinite(luminance_cd_m2) and luminance_cd_m2 > 0):
-        raise FogsimInputError(f"luminance_cd_m2={luminance_cd_m2!r}: expected a luminance > 0")
-    return math.log2(luminance_cd_m2 * 100.0 / 12.5)
+    y = _real(luminance_cd_m2, "luminance_cd_m2", "a luminance > 0", lambda v: v > 0)
+    return math.log2(y * 100.0 / 12.5)
 
 
 #: ``white_percentile`` of the auto exposure per tone curve (the Reinhard curve compresses

@@ -23,7 +23,6 @@ clear: a fog layer has a top (``top_m``) and, far away, sides.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -32,6 +31,7 @@ import numpy as np
 from fogsim.errors import FogsimInputError
 from fogsim.physics.field import FogField, fbm_banks
 from fogsim.physics.fog import Fog
+from fogsim.scene.model import _int, _real, _vec2
 
 if TYPE_CHECKING:
     from fogsim.physics.heterogeneous import ExponentialHeightFog
@@ -53,9 +53,32 @@ def _check_fog(fog: Any) -> Fog:
 
 
 def _positive(name: str, v: float) -> float:
-    if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-        raise FogsimInputError(f"{name}={v!r}: expected a finite value > 0")
-    return float(v)
+    """A finite real number > 0 (Python or numpy scalar; bool refused) as a float."""
+    return _real(v, name, "a finite value > 0", lambda x: x > 0)
+
+
+def check_medium(medium: Any) -> Any:
+    """``medium`` if it is a fog volume the path tracer takes (:class:`HomogeneousFog`,
+    :data:`GridFog`) or None (clear air); anything else is refused with a hint (a bare
+    :class:`Fog` has no volume: wrap it, ``HomogeneousFog(fog, center_xy_m=camera xy)``)."""
+    if medium is None or isinstance(medium, (HomogeneousFog, FogField)):
+        return medium
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    got = type(medium).__name__
+    if isinstance(medium, Fog):
+        hint = ("a Fog has no fog volume: pass HomogeneousFog(fog, center_xy_m=(camera x, y)) or "
+                "make_fog_medium('homogeneous', fog)")
+    elif isinstance(medium, ExponentialHeightFog):
+        hint = "pass height_exponential_fog(fog) (fogsim.render.media)"
+    elif isinstance(medium, str):
+        kind = repr(medium) if medium in FOG_KINDS else f"kind (one of {', '.join(FOG_KINDS)})"
+        hint = (f"a name is not a medium: pass make_fog_medium({kind}, Fog.from_mor(...)) or "
+                "HomogeneousFog(Fog.from_mor(...))")
+    else:
+        hint = "see fogsim.render.media"
+    raise FogsimInputError(f"medium: expected None, a fogsim.render.HomogeneousFog or a GridFog "
+                           f"(fogsim.physics.FogField), got {got}; {hint}")
 
 
 def _phase(fog: Fog) -> dict:
@@ -87,8 +110,9 @@ class HomogeneousFog:
 
     def __post_init__(self) -> None:
         _check_fog(self.fog)
-        _positive("top_m", self.top_m)
-        _positive("extent_m", self.extent_m)
+        object.__setattr__(self, "top_m", _positive("top_m", self.top_m))
+        object.__setattr__(self, "extent_m", _positive("extent_m", self.extent_m))
+        object.__setattr__(self, "center_xy_m", _vec2(self.center_xy_m, "center_xy_m", " (m)"))
 
     @property
     def bounds_min_m(self) -> tuple[float, float, float]:
@@ -146,9 +170,8 @@ def height_exponential_fog(fog: Fog | ExponentialHeightFog, *, scale_height_m: f
         hf = ExponentialHeightFog(_check_fog(fog), _positive("scale_height_m", scale_height_m))
     top = min(_positive("top_m", top_m), hf.top_m)
     ext = _positive("extent_m", extent_m)
-    if not (isinstance(nz, int) and nz >= 2):
-        raise FogsimInputError(f"nz={nz!r}: expected an int >= 2")
-    cx, cy = center_xy_m
+    nz = _int(nz, "nz", 2)
+    cx, cy = _vec2(center_xy_m, "center_xy_m", " (m)")
     lo, hi = (cx - ext, cy - ext, -1.0), (cx + ext, cy + ext, top)
     return GridFog(hf.ground_fog(), hf.density_grid(lo, hi, nz), lo, hi, kind="height")
 

@@ -58,7 +58,18 @@ from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.physics.color import linear_to_srgb, srgb_to_linear
 from fogsim.scene import labels as L
-from fogsim.scene.model import SPOT_BEAM_FRACTION, Box, CameraPose, Cylinder, Sphere, StreetScene
+from fogsim.scene.model import (
+    SPOT_BEAM_FRACTION,
+    Box,
+    CameraPose,
+    Cylinder,
+    Sphere,
+    StreetScene,
+    _check_intrinsics,
+    _check_view,
+    _image_size,
+    _int,
+)
 from fogsim.scene.sky import sky_envmap
 
 #: Lighting set-ups.
@@ -306,9 +317,13 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         Samples per pixel of the sampler (``independent``).
     lighting : {"day", "night"}
     medium : HomogeneousFog, GridFog or None
-        Fog (:mod:`fogsim.render.media`); None renders clear air.
+        Fog volume (:mod:`fogsim.render.media`); None renders clear air. A bare
+        :class:`~fogsim.physics.Fog` is refused (it has no volume): wrap it in
+        ``HomogeneousFog(fog)``.
     max_depth : int
         Longest path of the ``volpath`` integrator (-1: unlimited, Russian roulette only).
+    rr_depth : int
+        Path length (>= 1) from which Russian roulette may end paths.
     albedo_levels : int or None
         Snap albedos to this many sRGB levels per channel (fewer distinct BSDFs render faster in
         the vectorised variants; 16 levels move a colour by at most 1/30 in sRGB); None: exact.
@@ -330,15 +345,15 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         from fogsim.render._mitsuba import mitsuba_variant
 
         mi = mitsuba_variant()
-    if not isinstance(scene, StreetScene):
-        raise FogsimInputError(f"scene: expected a fogsim.scene.StreetScene, got {type(scene).__name__}")
+    from fogsim.render.media import check_medium
+
+    pose = _check_view(scene, _check_intrinsics(intrinsics), pose)
     if lighting not in LIGHTINGS:
         raise FogsimInputError(f"lighting={lighting!r}: expected one of {', '.join(LIGHTINGS)}")
     check_size(width, height)
     check_spp(spp)
-    if not (isinstance(max_depth, int) and (max_depth == -1 or max_depth >= 1)):
-        raise FogsimInputError(f"max_depth={max_depth!r}: expected an int >= 1, or -1 (unlimited)")
-    pose = scene.camera if pose is None else pose
+    max_depth, rr_depth = check_depths(max_depth, rr_depth)
+    medium = check_medium(medium)
     fov = camera_fov_deg(intrinsics, width, height)
     cam = np.asarray(pose.position_m)
     if medium is not None:
@@ -351,8 +366,8 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         e = GROUND_EXTENT_M
         gx0, gy0, gx1, gy1 = cam[0] - e, cam[1] - e, cam[0] + e, cam[1] + e
 
-    if albedo_levels is not None and not (isinstance(albedo_levels, int) and albedo_levels >= 2):
-        raise FogsimInputError(f"albedo_levels={albedo_levels!r}: expected None or an int >= 2")
+    if albedo_levels is not None:
+        albedo_levels = _int(albedo_levels, "albedo_levels", 2, expected="None or an int >= 2")
     shapes = _Shapes(albedo_levels)
     for p in scene.primitives():
         _primitive(mi, shapes, p)
@@ -435,12 +450,19 @@ def _merged(items: dict[str, dict]) -> dict[str, dict]:
 
 def check_size(width: Any, height: Any) -> None:
     """Raise unless ``width`` and ``height`` are ints in 2 .. 16384 px."""
-    for n, v in (("width", width), ("height", height)):
-        if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and 2 <= v <= 16384):
-            raise FogsimInputError(f"{n}={v!r}: expected an image size of 2 to 16384 px")
+    _image_size(width, height, 2, 16384)
 
 
 def check_spp(spp: Any) -> None:
     """Raise unless ``spp`` is an int in 1 .. 65536 samples per pixel."""
-    if not (isinstance(spp, (int, np.integer)) and not isinstance(spp, bool) and 1 <= spp <= 65536):
-        raise FogsimInputError(f"spp={spp!r}: expected samples per pixel, an int from 1 to 65536")
+    _int(spp, "spp", 1, 65536, "samples per pixel, an int from 1 to 65536")
+
+
+def check_depths(max_depth: Any, rr_depth: Any) -> tuple[int, int]:
+    """``max_depth`` (an int >= 1, or -1: unlimited) and ``rr_depth`` (an int >= 1) of the
+    ``volpath`` integrator, as ints."""
+    md = _int(max_depth, "max_depth", -1, expected="an int >= 1, or -1 (unlimited)")
+    if md == 0:
+        raise FogsimInputError("max_depth=0: expected an int >= 1, or -1 (unlimited)")
+    return md, _int(rr_depth, "rr_depth", 1, expected="an int >= 1 (the path length from which "
+                                                         "Russian roulette may end paths)")

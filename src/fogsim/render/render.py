@@ -31,10 +31,10 @@ from fogsim.errors import FogsimDependencyError, FogsimInputError
 from fogsim.io.atomic import atomic_path, atomic_write_text
 from fogsim.io.images import write_image
 from fogsim.physics.color import linear_to_srgb
-from fogsim.render.mitsuba_scene import (DEFAULT_MAX_DEPTH, DEFAULT_RR_DEPTH, ExportedScene, check_size, check_spp,
-                                         export_scene)
+from fogsim.render.mitsuba_scene import (DEFAULT_MAX_DEPTH, DEFAULT_RR_DEPTH, ExportedScene, check_depths,
+                                         check_size, check_spp, export_scene)
 from fogsim.scene import labels as L
-from fogsim.scene.model import CameraPose, StreetScene
+from fogsim.scene.model import CameraPose, StreetScene, _check_intrinsics, _check_view, _image_size, _int
 
 #: Tone curves of :func:`tonemap`.
 TONE_CURVES: tuple[str, ...] = ("clip", "reinhard")
@@ -253,6 +253,8 @@ def surface_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose, w
     fogsim's ray caster (:func:`fogsim.scene.cast_rays`)."""
     from fogsim.scene.raycast import cast_rays
 
+    pose = _check_view(scene, _check_intrinsics(intrinsics), pose)
+    width, height = _image_size(width, height)
     dirs, _ = pose.pixel_rays(intrinsics, width, height)
     hits = cast_rays(scene, np.asarray(pose.position_m), dirs.reshape(-1, 3))
     return (hits.distance_m.reshape(height, width), hits.label_id.reshape(height, width),
@@ -282,7 +284,9 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     width, height : int
         Image size in pixels (2 .. 16384).
     medium : HomogeneousFog, GridFog or None
-        From :mod:`fogsim.render.media`; None: clear air.
+        A fog volume from :mod:`fogsim.render.media`; None: clear air. A bare
+        :class:`~fogsim.physics.Fog` is refused (it has no volume): wrap it in
+        ``HomogeneousFog(fog)`` (the volume centred on ``center_xy_m``).
     lighting : {"day", "night"}
     spp : int
         Samples per pixel.
@@ -293,7 +297,7 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     max_depth : int
         Longest path (scattering events and bounces); -1: unlimited (Russian roulette).
     rr_depth : int
-        Path length from which Russian roulette may stop paths (unbiased).
+        Path length (an int >= 1) from which Russian roulette may stop paths (unbiased).
     variant : str or None
         Mitsuba variant; default the fastest available (:func:`fogsim.render.mitsuba_variant`).
     threads : int or None
@@ -314,21 +318,21 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     RenderResult
     """
     from fogsim.render._mitsuba import mitsuba_variant
+    from fogsim.render.media import check_medium
     from fogsim.scene.raycast import default_intrinsics
 
+    pose = _check_view(scene, intrinsics, pose)
     check_size(width, height)
     check_spp(spp)
-    if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
-        raise FogsimInputError(f"seed={seed!r}: expected an int >= 0")
-    if threads is not None and not (isinstance(threads, int) and threads >= 1):
-        raise FogsimInputError(f"threads={threads!r}: expected an int >= 1")
+    seed = _int(seed, "seed", 0)
+    if threads is not None:
+        threads = _int(threads, "threads", 1)
+    check_depths(max_depth, rr_depth)
+    medium = check_medium(medium)
     if intrinsics is None:
         intrinsics = default_intrinsics(width, height)
     intrinsics.check_shape((height, width), "render size")
-    pose = scene.camera if pose is None else pose
-    if not (isinstance(samples_per_pass, (int, np.integer)) and not isinstance(samples_per_pass, bool)
-            and samples_per_pass >= 1):
-        raise FogsimInputError(f"samples_per_pass={samples_per_pass!r}: expected an int >= 1")
+    samples_per_pass = _int(samples_per_pass, "samples_per_pass", 1)
     if denoise:
         from fogsim.render.denoise import DENOISE_QUALITIES, _pyoidn
 
@@ -384,8 +388,9 @@ def mitsuba_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
     """
     from fogsim.render._mitsuba import mitsuba_variant
 
+    pose = _check_view(scene, _check_intrinsics(intrinsics), pose)
+    check_size(width, height)
     mi = mitsuba_variant(variant)
-    pose = scene.camera if pose is None else pose
     ex: ExportedScene = export_scene(scene, intrinsics, pose, width=width, height=height, spp=1, mi=mi)
     loaded = mi.load_dict(ex.scene_dict, optimize=False)
     dirs, _ = pose.pixel_rays(intrinsics, width, height)
@@ -463,9 +468,21 @@ def tonemap(radiance_linear: np.ndarray, *, exposure: float | str = 1.0, curve: 
 
 def cityscapes_instance_ids(label_ids: np.ndarray, instance_ids: np.ndarray) -> np.ndarray:
     """Cityscapes ``*_instanceIds.png`` values (uint16): ``label_id * 1000 + instance`` on classes
-    with instances (:data:`CITYSCAPES_INSTANCE_LABELS`), the label id elsewhere."""
-    lab = np.asarray(label_ids).astype(np.int64)
-    inst = np.asarray(instance_ids).astype(np.int64)
+    with instances (:data:`CITYSCAPES_INSTANCE_LABELS`), the label id elsewhere. ``label_ids`` and
+    ``instance_ids`` are integer maps of the same shape (no broadcasting).
+
+    >>> cityscapes_instance_ids(np.array([[26, 7]]), np.array([[3, 0]])).tolist()
+    [[26003, 7]]
+    """
+    lab0, inst0 = np.asarray(label_ids), np.asarray(instance_ids)
+    if lab0.shape != inst0.shape:
+        raise FogsimInputError(f"instance_ids: shape {inst0.shape} differs from label_ids' {lab0.shape}; "
+                               "expected two maps of the same shape")
+    for n, a in (("label_ids", lab0), ("instance_ids", inst0)):
+        if a.dtype.kind not in "ui":
+            raise FogsimInputError(f"{n}: expected an integer array, got dtype {a.dtype}")
+    lab = lab0.astype(np.int64)
+    inst = inst0.astype(np.int64)
     if inst.max(initial=0) >= 1000:
         raise FogsimInputError("instance_ids: Cityscapes encoding holds instance ids < 1000 per image")
     has = np.isin(lab, list(CITYSCAPES_INSTANCE_LABELS)) & (inst > 0)

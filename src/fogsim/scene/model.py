@@ -48,6 +48,7 @@ import numpy as np
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar, show
 from fogsim.scene import labels as L
 from fogsim.scene.sky import NIGHT_SKY, Sky, clear_sky_sun_lux, luminance
 
@@ -61,25 +62,107 @@ TEXTURES: Final[tuple[str, ...]] = ("plain", "lanes", "windows", "paving", "gras
                                     "asphalt", "bark")
 
 
+#: Largest absolute coordinate (m, each axis) of a :class:`CameraPose` position: 10,000 km, far
+#: beyond any street (the scene is a flat world around the origin). Farther, the ray caster's and
+#: Mitsuba's arithmetic overflows or loses all precision.
+MAX_POSITION_M: Final = 1.0e7
+#: Instance ids are stored as int32 (:class:`fogsim.scene.raycast.RayHits`).
+_MAX_INSTANCE_ID: Final = 2**31 - 1
+
+# --- argument checks shared by the scene model, the generator, the ray caster and the renderers:
+# one implementation each; every failure is a one-line FogsimInputError naming the parameter.
+
+
+def _real(v: Any, name: str, expected: str = "a finite number", ok: Any = None) -> float:
+    """``v`` as a float: a finite real number (:func:`fogsim.physics.checks.real_scalar`: Python
+    or numpy scalar; bool and str refused) for which ``ok(float(v))`` holds; else
+    ``{name}={v!r}: expected {expected}``."""
+    f = real_scalar(v, name, expected=expected)
+    if ok is not None and not ok(f):
+        raise FogsimInputError(f"{name}={show(v)}: expected {expected}")
+    return f
+
+
+def _int(v: Any, name: str, lo: int = 0, hi: int | None = None, expected: str | None = None) -> int:
+    """``v`` as an int in ``lo .. hi``: a Python or numpy integer (bool, float and str refused;
+    :func:`fogsim.physics.checks.int_scalar`)."""
+    what = expected or (f"an int >= {lo}" if hi is None else f"an int from {lo} to {hi}")
+    return int_scalar(v, name, lo=lo, hi=hi, expected=what)
+
+
+def _vec(v: Any, name: str, n: int, unit: str = "") -> tuple[float, ...]:
+    """``v`` as a tuple of ``n`` finite floats (any array-like of that size)."""
+    try:
+        a = np.asarray(v, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        a = np.full(1, np.nan)
+    if a.shape != (n,) or not np.isfinite(a).all():
+        raise FogsimInputError(f"{name}={v!r}: expected {n} finite numbers{unit}")
+    return tuple(float(x) for x in a)
+
+
 def _vec3(v: Any, name: str) -> Vec3:
-    a = np.asarray(v, dtype=np.float64).reshape(-1)
-    if a.shape != (3,) or not np.isfinite(a).all():
-        raise FogsimInputError(f"{name}={v!r}: expected 3 finite numbers")
-    return (float(a[0]), float(a[1]), float(a[2]))
+    return _vec(v, name, 3)  # type: ignore[return-value]
+
+
+def _vec2(v: Any, name: str, unit: str = "") -> tuple[float, float]:
+    return _vec(v, name, 2, unit)  # type: ignore[return-value]
+
+
+def _rgb3(v: Any, name: str, hi: float | None = None) -> RGB:
+    """3 finite numbers >= 0 (and <= ``hi``): a reflectance (``hi=1``), a radiance, an intensity."""
+    a = _vec3(v, name)
+    if min(a) < 0 or (hi is not None and max(a) > hi):
+        what = f"in [0, {hi:g}]" if hi is not None else ">= 0"
+        raise FogsimInputError(f"{name}={v!r}: expected 3 finite numbers {what}")
+    return a
+
+
+def _label_id(v: Any, name: str = "label_id") -> int:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or int(v) not in L.LABELS:
+        raise FogsimInputError(f"{name}={v!r}: expected a Cityscapes id in {sorted(L.LABELS)}")
+    return int(v)
+
+
+def _texture(v: Any, name: str = "texture") -> str | None:
+    if v is not None and (not isinstance(v, str) or v not in TEXTURES):
+        raise FogsimInputError(f"{name}={v!r}: expected None or one of {TEXTURES}")
+    return v
+
+
+def _cone(v: Any, name: str = "cone_half_angle_rad") -> float:
+    """A spot's cut-off half angle, in (0, pi) rad."""
+    return _real(v, name, "an angle in (0, pi)", lambda c: 0 < c < math.pi)
+
+
+def _items(v: Any, name: str, kind: type | tuple[type, ...]) -> tuple:
+    """``v`` as a tuple whose items are all ``kind``."""
+    try:
+        t = tuple(v)
+    except TypeError:
+        raise FogsimInputError(f"{name}: expected a sequence, got {type(v).__name__}") from None
+    for x in t:
+        if not isinstance(x, kind):
+            want = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+            raise FogsimInputError(f"{name}: expected {want} items, got a {type(x).__name__}")
+    return t
+
+
+def _image_size(width: Any, height: Any, lo: int = 1, hi: int | None = None) -> tuple[int, int]:
+    """``width``, ``height`` as ints of ``lo`` (.. ``hi``) px (the image-size check of the ray
+    caster, ``lo=1``, and of the path tracer, 2 .. 16384)."""
+    what = f"an image size >= {lo} px" if hi is None else f"an image size of {lo} to {hi} px"
+    return (_int(width, "width", lo, hi, what), _int(height, "height", lo, hi, what))
 
 
 def _check_common(obj: Any) -> None:
-    object.__setattr__(obj, "albedo", _vec3(obj.albedo, "albedo"))
-    object.__setattr__(obj, "emission", _vec3(obj.emission, "emission"))
-    if obj.label_id not in L.LABELS:
-        raise FogsimInputError(f"label_id={obj.label_id!r}: expected a Cityscapes id in "
-                               f"{sorted(L.LABELS)}")
-    if obj.material not in MATERIALS:
+    object.__setattr__(obj, "albedo", _rgb3(obj.albedo, "albedo", 1.0))
+    object.__setattr__(obj, "emission", _rgb3(obj.emission, "emission"))
+    object.__setattr__(obj, "label_id", _label_id(obj.label_id))
+    if not isinstance(obj.material, str) or obj.material not in MATERIALS:
         raise FogsimInputError(f"material={obj.material!r}: expected one of {MATERIALS}")
-    if obj.texture is not None and obj.texture not in TEXTURES:
-        raise FogsimInputError(f"texture={obj.texture!r}: expected None or one of {TEXTURES}")
-    if not (isinstance(obj.instance_id, int) and obj.instance_id >= 0):
-        raise FogsimInputError(f"instance_id={obj.instance_id!r}: expected an int >= 0")
+    _texture(obj.texture)
+    object.__setattr__(obj, "instance_id", _int(obj.instance_id, "instance_id", 0, _MAX_INSTANCE_ID))
 
 
 @dataclass(frozen=True)
@@ -101,8 +184,8 @@ class Box:
     texture : str or None
         Procedural texture kind, one of :data:`TEXTURES`.
     emission : tuple of 3 float
-        Emitted linear-RGB radiance (for ``material="emissive"``); its luminance is in cd/m^2
-        (:data:`EMISSIVE_LUMINANCE_CD_M2`).
+        Emitted linear-RGB radiance >= 0 (for ``material="emissive"``); its luminance is in
+        cd/m^2 (:data:`EMISSIVE_LUMINANCE_CD_M2`).
     """
 
     min_m: Vec3
@@ -138,9 +221,8 @@ class Sphere:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center_m", _vec3(self.center_m, "center_m"))
-        if not (math.isfinite(self.radius_m) and self.radius_m > 0):
-            raise FogsimInputError(f"radius_m={self.radius_m!r}: expected a radius > 0 m")
-        object.__setattr__(self, "radius_m", float(self.radius_m))
+        object.__setattr__(self, "radius_m", _real(self.radius_m, "radius_m", "a radius > 0 m",
+                                                   lambda r: r > 0))
         _check_common(self)
 
 
@@ -160,26 +242,24 @@ class Cylinder:
     emission: RGB = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        c = np.asarray(self.center_xy_m, dtype=np.float64).reshape(-1)
-        if c.shape != (2,) or not np.isfinite(c).all():
-            raise FogsimInputError(f"center_xy_m={self.center_xy_m!r}: expected 2 finite numbers")
-        object.__setattr__(self, "center_xy_m", (float(c[0]), float(c[1])))
-        if not (self.z_min_m < self.z_max_m):
+        object.__setattr__(self, "center_xy_m", _vec2(self.center_xy_m, "center_xy_m"))
+        z0, z1 = _real(self.z_min_m, "z_min_m"), _real(self.z_max_m, "z_max_m")
+        if not z0 < z1:
             raise FogsimInputError(f"cylinder z_min_m={self.z_min_m!r}, z_max_m={self.z_max_m!r}: "
                                    "expected z_min_m < z_max_m")
-        if not (math.isfinite(self.radius_m) and self.radius_m > 0):
-            raise FogsimInputError(f"radius_m={self.radius_m!r}: expected a radius > 0 m")
-        for n in ("z_min_m", "z_max_m", "radius_m"):
-            object.__setattr__(self, n, float(getattr(self, n)))
+        r = _real(self.radius_m, "radius_m", "a radius > 0 m", lambda v: v > 0)
+        for n, v in (("z_min_m", z0), ("z_max_m", z1), ("radius_m", r)):
+            object.__setattr__(self, n, v)
         _check_common(self)
 
 
 @dataclass(frozen=True)
 class GroundStrip:
-    """A strip of ground ``y_min_m <= y < y_max_m``, infinite along x.
+    """A strip of ground ``y_min_m <= y < y_max_m`` (finite), infinite along x.
 
-    ``height_m > 0`` raises the strip (a sidewalk with a kerb) between ``Ground.x_min_m`` and
-    ``Ground.x_max_m``; outside that range, and for ``height_m == 0``, it lies on ``z = 0``.
+    ``height_m > 0`` (finite) raises the strip (a sidewalk with a kerb) between
+    ``Ground.x_min_m`` and ``Ground.x_max_m``; outside that range, and for ``height_m == 0``, it
+    lies on ``z = 0``.
     """
 
     y_min_m: float
@@ -193,13 +273,13 @@ class GroundStrip:
     emission: RGB = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if not (self.y_min_m < self.y_max_m):
+        y0, y1 = _real(self.y_min_m, "y_min_m"), _real(self.y_max_m, "y_max_m")
+        if not y0 < y1:
             raise FogsimInputError(f"ground strip y_min_m={self.y_min_m!r}, y_max_m={self.y_max_m!r}: "
                                    "expected y_min_m < y_max_m")
-        if not (self.height_m >= 0):
-            raise FogsimInputError(f"height_m={self.height_m!r}: expected >= 0 m")
-        for n in ("y_min_m", "y_max_m", "height_m"):
-            object.__setattr__(self, n, float(getattr(self, n)))
+        h = _real(self.height_m, "height_m", "a finite height >= 0 m", lambda v: v >= 0)
+        for n, v in (("y_min_m", y0), ("y_max_m", y1), ("height_m", h)):
+            object.__setattr__(self, n, v)
         _check_common(self)
 
 
@@ -218,18 +298,25 @@ class LaneMarking:
     albedo: RGB = (0.62, 0.62, 0.60)
 
     def __post_init__(self) -> None:
-        if not (self.width_m > 0 and self.dash_length_m >= 0 and self.gap_length_m >= 0):
-            raise FogsimInputError(f"lane marking width_m={self.width_m!r}, dash_length_m="
-                                   f"{self.dash_length_m!r}, gap_length_m={self.gap_length_m!r}: "
-                                   "expected width > 0 and lengths >= 0")
-        for n in ("y_m", "width_m", "dash_length_m", "gap_length_m"):
-            object.__setattr__(self, n, float(getattr(self, n)))
-        object.__setattr__(self, "albedo", _vec3(self.albedo, "albedo"))
+        vals = (("y_m", _real(self.y_m, "y_m")),
+                ("width_m", _real(self.width_m, "width_m", "a finite width > 0 m", lambda v: v > 0)),
+                ("dash_length_m", _real(self.dash_length_m, "dash_length_m",
+                                        "a finite length >= 0 m", lambda v: v >= 0)),
+                ("gap_length_m", _real(self.gap_length_m, "gap_length_m",
+                                       "a finite length >= 0 m", lambda v: v >= 0)))
+        for n, v in vals:
+            object.__setattr__(self, n, v)
+        object.__setattr__(self, "albedo", _rgb3(self.albedo, "albedo", 1.0))
 
 
 @dataclass(frozen=True)
 class Ground:
-    """The ground plane ``z = 0``: strips along the street, ``default_*`` elsewhere."""
+    """The ground plane ``z = 0``: strips along the street, ``default_*`` elsewhere.
+
+    ``x_min_m < x_max_m`` (finite) bound the raised strips; ``default_label_id`` is a Cityscapes
+    id, ``default_albedo`` a reflectance in [0, 1], ``default_texture`` None or one of
+    :data:`TEXTURES`.
+    """
 
     strips: tuple[GroundStrip, ...]
     markings: tuple[LaneMarking, ...] = ()
@@ -240,9 +327,18 @@ class Ground:
     default_texture: str | None = "grass"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "strips", tuple(self.strips))
-        object.__setattr__(self, "markings", tuple(self.markings))
-        object.__setattr__(self, "default_albedo", _vec3(self.default_albedo, "default_albedo"))
+        object.__setattr__(self, "strips", _items(self.strips, "strips", GroundStrip))
+        object.__setattr__(self, "markings", _items(self.markings, "markings", LaneMarking))
+        x0, x1 = _real(self.x_min_m, "x_min_m"), _real(self.x_max_m, "x_max_m")
+        if not x0 < x1:
+            raise FogsimInputError(f"ground x_min_m={self.x_min_m!r}, x_max_m={self.x_max_m!r}: "
+                                   "expected x_min_m < x_max_m")
+        object.__setattr__(self, "x_min_m", x0)
+        object.__setattr__(self, "x_max_m", x1)
+        object.__setattr__(self, "default_label_id", _label_id(self.default_label_id, "default_label_id"))
+        object.__setattr__(self, "default_albedo", _rgb3(self.default_albedo, "default_albedo", 1.0))
+        _texture(self.default_texture, "default_texture")
+
 
 
 def _unit3(v, name: str) -> Vec3:
@@ -269,8 +365,9 @@ SPOT_BEAM_FRACTION: Final = 0.75
 def spot_falloff(theta: Any, cone_half_angle_rad: float) -> np.ndarray:
     """Relative intensity of a spot at ``theta`` off axis: 1 inside the beam
     (``SPOT_BEAM_FRACTION * cone``), falling linearly in angle to 0 at the cut-off ``cone``: the
-    profile of Mitsuba 3's ``spot`` plugin (``(cutoff - theta) / (cutoff - beam_width)``)."""
-    c = float(cone_half_angle_rad)
+    profile of Mitsuba 3's ``spot`` plugin (``(cutoff - theta) / (cutoff - beam_width)``);
+    ``cone_half_angle_rad`` in (0, pi)."""
+    c = _cone(cone_half_angle_rad)
     b = SPOT_BEAM_FRACTION * c
     t = np.asarray(theta, dtype=np.float64)
     return np.where(t <= b, 1.0, np.clip((c - t) / (c - b), 0.0, 1.0))
@@ -279,8 +376,12 @@ def spot_falloff(theta: Any, cone_half_angle_rad: float) -> np.ndarray:
 def spot_solid_angle(cone_half_angle_rad: float) -> float:
     """Flux per on-axis intensity (sr) of :func:`spot_falloff`: ``2 pi integral f(t) sin t dt``
     ``= 2 pi (1 + (sin b - sin c) / (c - b))`` (b the beam, c the cut-off angle); lumens / this
-    = candela. ``2 pi (1 - cos c)`` for a hard-edged cone."""
-    c = float(cone_half_angle_rad)
+    = candela. ``2 pi (1 - cos c)`` for a hard-edged cone. ``cone_half_angle_rad`` in (0, pi).
+
+    >>> round(spot_solid_angle(math.radians(60.0)), 4)
+    2.4691
+    """
+    c = _cone(cone_half_angle_rad)
     b = SPOT_BEAM_FRACTION * c
     return 2.0 * math.pi * (1.0 + (math.sin(b) - math.sin(c)) / (c - b))
 
@@ -303,32 +404,32 @@ LAMP_COLOURS: Final[dict[str, RGB]] = {"street_lamp": (1.0, 0.90, 0.72),
 
 @dataclass(frozen=True)
 class PointLight:
-    """Isotropic point light; ``intensity_cd`` is the linear-RGB luminous intensity (luminance in
-    candela): ``I / d^2`` lux at ``d`` m."""
+    """Isotropic point light; ``intensity_cd`` is the linear-RGB luminous intensity (>= 0,
+    luminance in candela): ``I / d^2`` lux at ``d`` m."""
 
     position_m: Vec3
     intensity_cd: RGB
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position_m", _vec3(self.position_m, "position_m"))
-        object.__setattr__(self, "intensity_cd", _vec3(self.intensity_cd, "intensity_cd"))
+        object.__setattr__(self, "intensity_cd", _rgb3(self.intensity_cd, "intensity_cd"))
 
     @classmethod
     def from_lumens(cls, position_m: Vec3, lumens: float,
                     colour: RGB = (1.0, 1.0, 1.0)) -> "PointLight":
         """Isotropic lamp of luminous flux ``lumens``: ``lumens / (4 pi)`` cd."""
-        if not (math.isfinite(lumens) and lumens >= 0):
-            raise FogsimInputError(f"lumens={lumens!r}: expected a luminous flux >= 0 lm")
-        return cls(position_m, _colour_times(colour, lumens / (4.0 * math.pi), "colour"))
+        lm = _real(lumens, "lumens", "a luminous flux >= 0 lm", lambda v: v >= 0)
+        return cls(position_m, _colour_times(colour, lm / (4.0 * math.pi), "colour"))
 
 
 @dataclass(frozen=True)
 class SpotLight:
     """Spot light (street-lamp head, headlight) emitting into a cone around ``direction``.
 
-    ``cone_half_angle_rad`` is the cut-off half angle; ``intensity_cd`` is the on-axis linear-RGB
-    luminous intensity (luminance in candela), constant inside the beam (3/4 of the cut-off) and
-    falling linearly in angle to 0 at the cut-off (:func:`spot_falloff`, Mitsuba's ``spot``);
+    ``cone_half_angle_rad`` is the cut-off half angle, in (0, pi); ``intensity_cd`` is the
+    on-axis linear-RGB luminous intensity (>= 0, luminance in candela), constant inside the beam
+    (3/4 of the cut-off) and falling linearly in angle to 0 at the cut-off (:func:`spot_falloff`,
+    Mitsuba's ``spot``);
     ``kind`` says what it belongs to (``"street_lamp"``, ``"headlight"``, ``"taillight"``).
 
     Presets from catalogue values: :meth:`street_lamp` (LED lantern, 12,000 lm), :meth:`low_beam`
@@ -350,10 +451,8 @@ class SpotLight:
     def __post_init__(self) -> None:
         object.__setattr__(self, "position_m", _vec3(self.position_m, "position_m"))
         object.__setattr__(self, "direction", _unit3(self.direction, "direction"))
-        if not (0 < self.cone_half_angle_rad < math.pi):
-            raise FogsimInputError(f"cone_half_angle_rad={self.cone_half_angle_rad!r}: "
-                                   "expected an angle in (0, pi)")
-        object.__setattr__(self, "intensity_cd", _vec3(self.intensity_cd, "intensity_cd"))
+        object.__setattr__(self, "cone_half_angle_rad", _cone(self.cone_half_angle_rad))
+        object.__setattr__(self, "intensity_cd", _rgb3(self.intensity_cd, "intensity_cd"))
 
     @property
     def solid_angle_sr(self) -> float:
@@ -371,12 +470,8 @@ class SpotLight:
                     instance_id: int = 0) -> "SpotLight":
         """A spot of luminous flux ``lumens`` into the cone: on-axis ``lumens /``
         :func:`spot_solid_angle` cd (exact for the exported Mitsuba profile), of ``colour``."""
-        if not (math.isfinite(lumens) and lumens >= 0):
-            raise FogsimInputError(f"lumens={lumens!r}: expected a luminous flux >= 0 lm")
-        if not (0 < cone_half_angle_rad < math.pi):
-            raise FogsimInputError(f"cone_half_angle_rad={cone_half_angle_rad!r}: "
-                                   "expected an angle in (0, pi)")
-        cd = lumens / spot_solid_angle(cone_half_angle_rad)
+        lm = _real(lumens, "lumens", "a luminous flux >= 0 lm", lambda v: v >= 0)
+        cd = lm / spot_solid_angle(cone_half_angle_rad)
         return cls(position_m, direction, cone_half_angle_rad, _colour_times(colour, cd, "colour"),
                    kind, instance_id)
 
@@ -414,7 +509,7 @@ class SpotLight:
 @dataclass(frozen=True)
 class Sun:
     """Directional light: unit ``direction`` *towards* the sun; ``illuminance_lux`` is linear RGB
-    whose luminance is the illuminance (lux) on a surface normal to the sun.
+    (>= 0) whose luminance is the illuminance (lux) on a surface normal to the sun.
 
     :meth:`clear_sky` takes the clear-sky value at the sun's elevation (IES: ~100 klx at 60 deg,
     :func:`fogsim.scene.sky.sun_normal_illuminance_lux`).
@@ -425,13 +520,15 @@ class Sun:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "direction", _unit3(self.direction, "sun direction"))
-        object.__setattr__(self, "illuminance_lux", _vec3(self.illuminance_lux, "illuminance_lux"))
+        object.__setattr__(self, "illuminance_lux", _rgb3(self.illuminance_lux, "illuminance_lux"))
 
     @classmethod
     def clear_sky(cls, direction: Vec3, scale: float = 1.0) -> "Sun":
-        """The sun in ``direction`` with the clear-sky direct normal illuminance, times ``scale``."""
+        """The sun in ``direction`` with the clear-sky direct normal illuminance, times ``scale``
+        (>= 0)."""
         d = _unit3(direction, "sun direction")
-        return cls(d, tuple(float(v) * float(scale) for v in clear_sky_sun_lux(d)))
+        k = _real(scale, "scale", "a finite scale >= 0", lambda v: v >= 0)
+        return cls(d, tuple(float(v) * k for v in clear_sky_sun_lux(d)))
 
 
 @dataclass(frozen=True)
@@ -441,7 +538,8 @@ class CameraPose:
     Parameters
     ----------
     position_m : tuple of 3 float
-        Optical centre (x forward, y left, z up).
+        Optical centre (x forward, y left, z up); each coordinate at most
+        :data:`MAX_POSITION_M` (10,000 km) in magnitude.
     yaw_rad : float
         Heading about +z; 0 looks along +x, positive turns left (towards +y).
     pitch_rad : float
@@ -460,12 +558,13 @@ class CameraPose:
     roll_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position_m", _vec3(self.position_m, "position_m"))
+        pos = _vec3(self.position_m, "position_m")
+        if max(abs(c) for c in pos) > MAX_POSITION_M:
+            raise FogsimInputError(f"position_m={self.position_m!r}: expected coordinates of at most "
+                                   f"{MAX_POSITION_M:g} m in magnitude")
+        object.__setattr__(self, "position_m", pos)
         for n in ("yaw_rad", "pitch_rad", "roll_rad"):
-            v = getattr(self, n)
-            if not math.isfinite(v):
-                raise FogsimInputError(f"{n}={v!r}: expected a finite angle")
-            object.__setattr__(self, n, float(v))
+            object.__setattr__(self, n, _real(getattr(self, n), n, "a finite angle"))
 
     def rotation(self) -> np.ndarray:
         """Rotation (3, 3) float64 from camera (OpenCV) axes to world axes: ``d_w = R @ d_c``.
@@ -529,10 +628,8 @@ class CameraPose:
         >>> d.shape, bool((inv_cos >= 1).all())
         ((2, 4, 3), True)
         """
-        if not (isinstance(width, (int, np.integer)) and isinstance(height, (int, np.integer))
-                and width > 0 and height > 0):
-            raise FogsimInputError(f"width={width!r}, height={height!r}: expected ints > 0")
-        k = intrinsics
+        width, height = _image_size(width, height)
+        k = _check_intrinsics(intrinsics)
         c = np.arange(width) if cols is None else np.asarray(cols)
         r = np.arange(height) if rows is None else np.asarray(rows)
         if (c.ndim != 1 or r.ndim != 1 or not np.issubdtype(c.dtype, np.integer)
@@ -575,11 +672,19 @@ class StreetScene:
     seed: int | None = None
 
     def __post_init__(self) -> None:
-        for n in ("boxes", "spheres", "cylinders", "point_lights", "spot_lights"):
-            object.__setattr__(self, n, tuple(getattr(self, n)))
-        for n in ("sky", "night_sky"):
-            if not isinstance(getattr(self, n), Sky):
-                raise FogsimInputError(f"{n}={getattr(self, n)!r}: expected a fogsim.scene.sky.Sky")
+        for n, kind in (("boxes", Box), ("spheres", Sphere), ("cylinders", Cylinder),
+                        ("point_lights", PointLight), ("spot_lights", SpotLight)):
+            object.__setattr__(self, n, _items(getattr(self, n), n, kind))
+        for n, kind in (("ground", Ground), ("sun", Sun), ("sky", Sky), ("night_sky", Sky),
+                        ("camera", CameraPose)):
+            v = getattr(self, n)
+            if not isinstance(v, kind):
+                raise FogsimInputError(f"{n}: expected a fogsim.scene.{kind.__name__}, "
+                                       f"got {type(v).__name__}")
+        object.__setattr__(self, "length_m", _real(self.length_m, "length_m", "a finite length >= 0 m",
+                                                   lambda v: v >= 0))
+        if self.seed is not None:
+            object.__setattr__(self, "seed", _int(self.seed, "seed", 0, expected="None or an int >= 0"))
 
     def primitives(self) -> tuple[Box | Sphere | Cylinder, ...]:
         """All solid primitives in ray-caster order: boxes, spheres, cylinders.
@@ -628,6 +733,28 @@ class StreetScene:
             raise FogsimInputError(f"scene: not a fogsim StreetScene dict ({exc})") from None
 
 
+def _check_intrinsics(intrinsics: Any) -> Intrinsics:
+    if not isinstance(intrinsics, Intrinsics):
+        raise FogsimInputError(f"intrinsics: expected a fogsim.camera.Intrinsics, got "
+                               f"{type(intrinsics).__name__}")
+    return intrinsics
+
+
+def _check_view(scene: Any, intrinsics: Any, pose: Any) -> CameraPose:
+    """The pose of a view of ``scene`` (``scene.camera`` for None) after checking the types of
+    the three (``intrinsics`` may be None: the caller's default)."""
+    if not isinstance(scene, StreetScene):
+        raise FogsimInputError(f"scene: expected a fogsim.scene.StreetScene, got {type(scene).__name__}")
+    if intrinsics is not None:
+        _check_intrinsics(intrinsics)
+    if pose is None:
+        return scene.camera
+    if not isinstance(pose, CameraPose):
+        raise FogsimInputError(f"pose: expected a fogsim.scene.CameraPose (e.g. CameraPose(position_m="
+                               f"(x, y, z))), got {type(pose).__name__}")
+    return pose
+
+
 def _to_jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: _to_jsonable(v) for k, v in obj.items()}
@@ -641,7 +768,7 @@ def _tup(d: dict[str, Any]) -> dict[str, Any]:
 
 
 __all__ = [
-    "EMISSIVE_LUMINANCE_CD_M2", "LAMP_COLOURS", "MATERIALS", "RGB", "SPOT_BEAM_FRACTION",
+    "EMISSIVE_LUMINANCE_CD_M2", "LAMP_COLOURS", "MATERIALS", "MAX_POSITION_M", "RGB", "SPOT_BEAM_FRACTION",
     "TEXTURES", "Box", "CameraPose", "Cylinder", "Ground", "GroundStrip", "LaneMarking",
     "PointLight", "Sky", "Sphere", "SpotLight", "StreetScene", "Sun", "Vec3", "spot_falloff",
     "spot_solid_angle",

@@ -27,7 +27,16 @@ from numpy.typing import ArrayLike
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
-from fogsim.scene.model import Box, CameraPose, Cylinder, Sphere, StreetScene
+from fogsim.scene.model import (
+    Box,
+    CameraPose,
+    Cylinder,
+    Sphere,
+    StreetScene,
+    _check_view,
+    _image_size,
+    _real,
+)
 from fogsim.scene.shading import (
     _MAT,
     _TEX,
@@ -151,6 +160,7 @@ class _Compiled:
     ncount: np.ndarray     # (M,) int64 0 for internal nodes, prim count for leaves
     naxis: np.ndarray      # (M,) int64 split axis
     order: np.ndarray      # (P,) int64 prim indices in leaf order
+    depth: int             # depth of the BVH (root 0): the traversal stack holds depth + 2
     extra: np.ndarray      # prim indices tested for every ray (outside the BVH)
     g_y0: np.ndarray       # ground strips
     g_y1: np.ndarray
@@ -207,7 +217,7 @@ def _compile_uncached(scene: StreetScene) -> _Compiled:
     # the raised ground strips span the whole street: tested directly, not in the BVH (their
     # huge bounds would make every BVH node overlap every ray)
     n_bvh = len(scene.primitives())
-    nlo, nhi, nleft, ncount, naxis, order = _build_bvh(lo[:n_bvh], hi[:n_bvh])
+    nlo, nhi, nleft, ncount, naxis, order, depth = _build_bvh(lo[:n_bvh], hi[:n_bvh])
     tex = lambda t: _TEX[t] if t is not None else 0  # noqa: E731
     strips = [s for s in g.strips]
     return _Compiled(
@@ -218,7 +228,7 @@ def _compile_uncached(scene: StreetScene) -> _Compiled:
         pemission=np.array([p.emission for p in prims], np.float64).reshape(n, 3),
         pmat=np.array([_MAT[p.material] for p in prims], np.int64).reshape(n),
         ptex=np.array([tex(p.texture) for p in prims], np.int64).reshape(n),
-        nlo=nlo, nhi=nhi, nleft=nleft, ncount=ncount, naxis=naxis, order=order,
+        nlo=nlo, nhi=nhi, nleft=nleft, ncount=ncount, naxis=naxis, order=order, depth=int(depth),
         extra=np.arange(n_bvh, n, dtype=np.int64),
         g_y0=np.array([s.y_min_m for s in strips], np.float64).reshape(-1),
         g_y1=np.array([s.y_max_m for s in strips], np.float64).reshape(-1),
@@ -231,13 +241,64 @@ def _compile_uncached(scene: StreetScene) -> _Compiled:
     )
 
 
+#: Deepest level at which a BVH node is split by the surface-area heuristic; deeper nodes are
+#: split at the median (object count), so no scene makes the tree deeper than this plus
+#: ``log2(n)``, however its primitives are placed (the traversal stack is sized from the depth).
+_SAH_MAX_DEPTH = 48
+#: SAH costs within this relative margin of the minimum count as a tie; among tied splits a more
+#: balanced one is taken (coincident primitives would otherwise peel off one at a time).
+_SAH_TIE_RTOL = 1e-9
+
+
+def _sah_split(lo: np.ndarray, hi: np.ndarray, cent: np.ndarray, ids: np.ndarray
+               ) -> tuple[int, np.ndarray, int]:
+    """Split axis, ``ids`` sorted along it and the size of the left part, by the surface-area
+    heuristic over the sorted centroids of each axis; of tied splits, the most balanced
+    (the first one found when equally balanced)."""
+    best_cost, ax, srt, mid = np.inf, 0, ids, ids.size // 2
+    cnt = np.arange(1, ids.size)
+    for a in range(3):
+        o_a = ids[np.argsort(cent[ids, a], kind="stable")]
+        l_lo = np.minimum.accumulate(lo[o_a], axis=0)
+        l_hi = np.maximum.accumulate(hi[o_a], axis=0)
+        r_lo = np.minimum.accumulate(lo[o_a][::-1], axis=0)[::-1]
+        r_hi = np.maximum.accumulate(hi[o_a][::-1], axis=0)[::-1]
+        ext_l = l_hi[:-1] - l_lo[:-1]
+        ext_r = r_hi[1:] - r_lo[1:]
+        area_l = ext_l[:, 0] * ext_l[:, 1] + ext_l[:, 1] * ext_l[:, 2] + ext_l[:, 0] * ext_l[:, 2]
+        area_r = ext_r[:, 0] * ext_r[:, 1] + ext_r[:, 1] * ext_r[:, 2] + ext_r[:, 0] * ext_r[:, 2]
+        cost = area_l * cnt + area_r * (ids.size - cnt)
+        i = int(np.argmin(cost))
+        tied = np.flatnonzero(cost <= cost[i] * (1.0 + _SAH_TIE_RTOL))
+        if tied.size > 1:  # equal costs (coincident primitives): the more balanced split
+            j = int(tied[np.argmin(np.abs(2 * (tied + 1) - ids.size))])
+            if abs(2 * (j + 1) - ids.size) < abs(2 * (i + 1) - ids.size):
+                i = j
+        if cost[i] < best_cost:
+            best_cost, ax, srt, mid = float(cost[i]), a, o_a, i + 1
+    return ax, srt, mid
+
+
+def _median_split(cent: np.ndarray, ids: np.ndarray) -> tuple[int, np.ndarray, int]:
+    """Object-count median split along the axis of the largest centroid spread."""
+    c = cent[ids]
+    ax = int(np.argmax(c.max(axis=0) - c.min(axis=0)))
+    return ax, ids[np.argsort(c[:, ax], kind="stable")], ids.size // 2
+
+
 def _build_bvh(lo: np.ndarray, hi: np.ndarray, leaf_size: int = 3):
-    """SAH-split BVH over primitive bounds; flat arrays, node 0 is the root."""
+    """SAH-split BVH over primitive bounds; flat arrays, node 0 is the root, nodes in depth-first
+    (pre-)order; the last item is the tree's depth (root 0), which sizes the traversal stack.
+
+    Built with an explicit work list (no Python recursion); nodes deeper than
+    :data:`_SAH_MAX_DEPTH` and tied SAH costs fall back to median splits, so the depth is at most
+    ``_SAH_MAX_DEPTH + log2(n)``.
+    """
     n = lo.shape[0]
     if n == 0:
         e = np.zeros((1, 3))
         return (e + np.inf, e - np.inf, np.zeros((1, 2), np.int64), np.zeros(1, np.int64),
-                np.zeros(1, np.int64), np.zeros(0, np.int64))
+                np.zeros(1, np.int64), np.zeros(0, np.int64), 0)
     cent = 0.5 * (lo + hi)
     nlo: list[Any] = []
     nhi: list[Any] = []
@@ -245,9 +306,14 @@ def _build_bvh(lo: np.ndarray, hi: np.ndarray, leaf_size: int = 3):
     count: list[int] = []
     axis: list[int] = []
     order: list[int] = []
-
-    def build(ids: np.ndarray) -> int:
+    max_depth = 0
+    todo: list[tuple[np.ndarray, int, int, int]] = [(np.arange(n), -1, 0, 0)]  # ids, parent, side, depth
+    while todo:
+        ids, parent, side, depth = todo.pop()
         node = len(nlo)
+        if parent >= 0:
+            child[parent][side] = node
+        max_depth = max(max_depth, depth)
         nlo.append(lo[ids].min(axis=0))
         nhi.append(hi[ids].max(axis=0))
         child.append([0, 0])
@@ -257,33 +323,17 @@ def _build_bvh(lo: np.ndarray, hi: np.ndarray, leaf_size: int = 3):
             child[node] = [len(order), int(ids.size)]
             count[node] = int(ids.size)
             order.extend(int(i) for i in ids)
-            return node
-        # surface-area heuristic over the sorted centroids of each axis
-        best_cost, ax, srt, mid = np.inf, 0, ids, ids.size // 2
-        for a in range(3):
-            o_a = ids[np.argsort(cent[ids, a], kind="stable")]
-            l_lo = np.minimum.accumulate(lo[o_a], axis=0)
-            l_hi = np.maximum.accumulate(hi[o_a], axis=0)
-            r_lo = np.minimum.accumulate(lo[o_a][::-1], axis=0)[::-1]
-            r_hi = np.maximum.accumulate(hi[o_a][::-1], axis=0)[::-1]
-            ext_l = l_hi[:-1] - l_lo[:-1]
-            ext_r = r_hi[1:] - r_lo[1:]
-            area_l = ext_l[:, 0] * ext_l[:, 1] + ext_l[:, 1] * ext_l[:, 2] + ext_l[:, 0] * ext_l[:, 2]
-            area_r = ext_r[:, 0] * ext_r[:, 1] + ext_r[:, 1] * ext_r[:, 2] + ext_r[:, 0] * ext_r[:, 2]
-            cnt = np.arange(1, ids.size)
-            cost = area_l * cnt + area_r * (ids.size - cnt)
-            i = int(np.argmin(cost))
-            if cost[i] < best_cost:
-                best_cost, ax, srt, mid = float(cost[i]), a, o_a, i + 1
+            continue
+        if depth < _SAH_MAX_DEPTH:
+            ax, srt, mid = _sah_split(lo, hi, cent, ids)
+        else:
+            ax, srt, mid = _median_split(cent, ids)
         axis[node] = ax
-        left = build(srt[:mid])
-        right = build(srt[mid:])
-        child[node] = [left, right]
-        return node
-
-    build(np.arange(n))
+        todo.append((srt[mid:], node, 1, depth + 1))  # the left part is built first (pre-order)
+        todo.append((srt[:mid], node, 0, depth + 1))
     return (np.array(nlo, np.float64), np.array(nhi, np.float64), np.array(child, np.int64),
-            np.array(count, np.int64), np.array(axis, np.int64), np.array(order, np.int64))
+            np.array(count, np.int64), np.array(axis, np.int64), np.array(order, np.int64),
+            max_depth)
 
 
 # --------------------------------------------------------------------------------------------
@@ -399,9 +449,12 @@ def _node_hit(nlo, nhi, j, ox, oy, oz, ix, iy, iz, tmin, tmax):
 
 @numba.njit(cache=True)
 def _trace(o, d, tmin, tmax, any_hit, ptype, params, nlo, nhi, nchild, ncount, naxis, order,
-           extra, t_out, prim_out, n_out):
-    """Closest (or any) hit for every ray. Ground plane z = 0 is prim -2."""
-    stack = np.empty(128, np.int64)
+           extra, depth, t_out, prim_out, n_out):
+    """Closest (or any) hit for every ray. Ground plane z = 0 is prim -2.
+
+    ``depth`` is the BVH's depth: depth-first traversal keeps at most one pending sibling per
+    level, so ``depth + 2`` stack entries always suffice."""
+    stack = np.empty(depth + 2, np.int64)
     nn = ncount.shape[0]
     have_prims = order.shape[0] > 0
     for r in range(o.shape[0]):
@@ -497,7 +550,7 @@ def _cast(comp: _Compiled, o: np.ndarray, d: np.ndarray, tmin: np.ndarray, tmax:
     prim = np.empty(n, np.int64)
     nrm = np.zeros((n, 3))
     _trace(o, d, tmin, tmax, False, comp.ptype, comp.params, comp.nlo, comp.nhi, comp.nleft,
-           comp.ncount, comp.naxis, comp.order, comp.extra, t, prim, nrm)
+           comp.ncount, comp.naxis, comp.order, comp.extra, comp.depth, t, prim, nrm)
     label, inst, alb, mat, spec, emis = _surface_at_hits(comp, o, d, t, prim, nrm, pix_rad)
     return t, prim, nrm, label, inst, alb, mat, spec, emis
 
@@ -511,7 +564,7 @@ def _occluded(comp: _Compiled, o: np.ndarray, d: np.ndarray, t_max: float) -> np
     _trace(np.ascontiguousarray(o), np.ascontiguousarray(d), np.zeros(m),
            np.ascontiguousarray(np.broadcast_to(np.asarray(t_max, np.float64), (m,))),
            True, comp.ptype, comp.params, comp.nlo, comp.nhi, comp.nleft, comp.ncount, comp.naxis,
-           comp.order, comp.extra, st, sprim, snrm)
+           comp.order, comp.extra, comp.depth, st, sprim, snrm)
     return sprim != -1
 
 
@@ -582,11 +635,8 @@ def default_intrinsics(width: int = 2048, height: int = 1024, hfov_deg: float = 
     >>> round(k.fx, 1), k.cx, k.cy
     (2262.6, 1023.5, 511.5)
     """
-    if not (isinstance(width, (int, np.integer)) and isinstance(height, (int, np.integer))
-            and width > 0 and height > 0):
-        raise FogsimInputError(f"width={width!r}, height={height!r}: expected image sizes > 0 px")
-    if not (0 < hfov_deg < 179):
-        raise FogsimInputError(f"hfov_deg={hfov_deg!r}: expected a field of view in (0, 179) deg")
+    width, height = _image_size(width, height)
+    hfov_deg = _real(hfov_deg, "hfov_deg", "a field of view in (0, 179) deg", lambda v: 0 < v < 179)
     f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
     return Intrinsics(fx=f, fy=f, cx=(width - 1) / 2.0, cy=(height - 1) / 2.0, pixel_origin=0,
                       width=int(width), height=int(height))
@@ -607,7 +657,8 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
     pose : CameraPose or None
         Default ``scene.camera``.
     width, height : int or None
-        Image size in pixels; default the intrinsics' calibrated size (1024 x 512 without one).
+        Image size in pixels (ints >= 1); None: the intrinsics' calibrated size (1024 x 512
+        without one).
     shadows : bool
         Cast shadow rays towards the sun (hard shadows).
     ambient_occlusion : bool
@@ -635,11 +686,13 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
     >>> bool(np.all(view.distance_m >= view.z_depth_m))  # ray distance >= z-depth; sky: inf
     True
     """
-    if width is None or height is None:
-        if intrinsics is not None and intrinsics.width is not None and intrinsics.height is not None:
-            width, height = width or intrinsics.width, height or intrinsics.height
-        else:
-            width, height = width or 1024, height or 512
+    pose = _check_view(scene, intrinsics, pose)
+    calibrated = intrinsics is not None and intrinsics.width is not None and intrinsics.height is not None
+    if width is None:
+        width = intrinsics.width if calibrated else 1024
+    if height is None:
+        height = intrinsics.height if calibrated else 512
+    width, height = _image_size(width, height)
     if intrinsics is None:
         intrinsics = default_intrinsics(width, height)
     intrinsics.check_shape((height, width), "render size")
@@ -649,7 +702,6 @@ def render_camera(scene: StreetScene, intrinsics: Intrinsics | None = None,
     exp_value = 1.0 if auto else resolve_exposure(exposure, None)
     if auto:
         resolve_exposure(exposure, np.zeros((1, 3)))  # validates the string
-    pose = scene.camera if pose is None else pose
     comp = _compile(scene)
     dirs, factor = pose.pixel_rays(intrinsics, width, height)
     d = np.ascontiguousarray(dirs.reshape(-1, 3))

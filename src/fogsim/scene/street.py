@@ -16,7 +16,6 @@ from typing import Any, Final
 
 import numpy as np
 
-from fogsim.errors import FogsimInputError
 from fogsim.physics.color import srgb_to_linear
 from fogsim.scene import labels as L
 from fogsim.scene.model import (
@@ -37,12 +36,23 @@ from fogsim.scene.model import (
     StreetScene,
     Sun,
     _colour_times,
+    _int,
+    _real,
 )
 
 __all__ = [
-    "MATERIALS", "TEXTURES", "Box", "CameraPose", "Cylinder", "Ground", "GroundStrip", "LaneMarking",
-    "PointLight", "Sphere", "SpotLight", "StreetScene", "Sun", "generate_street_scene",
+    "MATERIALS", "MAX_COUNT", "MAX_FAR_M", "MAX_LENGTH_M", "TEXTURES", "Box", "CameraPose",
+    "Cylinder", "Ground", "GroundStrip", "LaneMarking", "PointLight", "Sphere", "SpotLight",
+    "StreetScene", "Sun", "generate_street_scene",
 ]
+
+#: Longest street section (m) of :func:`generate_street_scene`: 10 km, ~26,000 primitives,
+#: built in a few seconds (the generator's work grows with the length).
+MAX_LENGTH_M: Final = 10_000.0
+#: Farthest extent (m) of the buildings and trees of :func:`generate_street_scene`.
+MAX_FAR_M: Final = 20_000.0
+#: Largest ``n_pedestrians`` / ``n_driving_cars`` of :func:`generate_street_scene`.
+MAX_COUNT: Final = 10_000
 
 _FACADE_COLORS_SRGB: Final[tuple[tuple[int, int, int], ...]] = (
     (200, 190, 170), (180, 170, 155), (160, 155, 150), (215, 205, 185), (175, 110, 85),
@@ -105,17 +115,21 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
     ----------
     seed : int or numpy.random.Generator
         All randomness comes from ``numpy.random.default_rng(seed)`` (or the Generator itself);
-        the same int seed always gives the same scene.
+        the same int seed (>= 0) always gives the same scene.
     length_m : float
         Length of the street section with cars, pedestrians, lamps and signs (from the camera at
-        x = 0). Buildings and trees continue to ``far_m``.
+        x = 0), 20 to :data:`MAX_LENGTH_M` (10 km). Buildings and trees continue to ``far_m``.
     road_width_m : float
-        Width of the two driving lanes together; a parking strip of 2.2 m lies on each side.
+        Width of the two driving lanes together (5 to 20 m); a parking strip of 2.2 m lies on
+        each side.
     far_m : float or None
-        How far buildings and trees extend along +x; default ``max(160, length_m + 80)`` so that
-        depth spans hundreds of metres (fog at MOR 50-600 m is visible).
+        How far buildings and trees extend along +x, ``length_m`` to :data:`MAX_FAR_M` (20 km);
+        default ``max(160, length_m + 80)`` so that depth spans hundreds of metres (fog at MOR
+        50-600 m is visible).
     n_pedestrians, n_driving_cars : int or None
-        Counts; default random (4-10 pedestrians, 2-5 driving vehicles).
+        Counts (ints from 0 to :data:`MAX_COUNT`; a crowded street may hold fewer: a person or a
+        vehicle that finds no free place is left out); default random (4-10 pedestrians, 2-5
+        driving vehicles).
     parked_car_density : float
         Probability in [0, 1] that a parking slot holds a car.
 
@@ -133,21 +147,27 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
     >>> scene.camera.position_m
     (0.0, -1.75, 1.5)
     """
-    if not (math.isfinite(length_m) and length_m >= 20):
-        raise FogsimInputError(f"length_m={length_m!r}: expected a street length >= 20 m")
-    if not (math.isfinite(road_width_m) and 5 <= road_width_m <= 20):
-        raise FogsimInputError(f"road_width_m={road_width_m!r}: expected 5 to 20 m")
-    if not (0 <= parked_car_density <= 1):
-        raise FogsimInputError(f"parked_car_density={parked_car_density!r}: expected 0 to 1")
-    far = float(far_m) if far_m is not None else max(160.0, length_m + 80.0)
-    if not (far >= length_m):
-        raise FogsimInputError(f"far_m={far_m!r}: expected >= length_m")
+    length_m = _real(length_m, "length_m", f"a street length of 20 to {MAX_LENGTH_M:g} m",
+                     lambda v: 20 <= v <= MAX_LENGTH_M)
+    road_width_m = _real(road_width_m, "road_width_m", "5 to 20 m", lambda v: 5 <= v <= 20)
+    parked_car_density = _real(parked_car_density, "parked_car_density", "0 to 1",
+                               lambda v: 0 <= v <= 1)
+    if far_m is None:
+        far = max(160.0, length_m + 80.0)
+    else:
+        far = _real(far_m, "far_m", f"length_m ({length_m:g}) to {MAX_FAR_M:g} m",
+                    lambda v: length_m <= v <= MAX_FAR_M)
+    if n_pedestrians is not None:
+        n_pedestrians = _int(n_pedestrians, "n_pedestrians", 0, MAX_COUNT,
+                             f"None or an int from 0 to {MAX_COUNT}")
+    if n_driving_cars is not None:
+        n_driving_cars = _int(n_driving_cars, "n_driving_cars", 0, MAX_COUNT,
+                              f"None or an int from 0 to {MAX_COUNT}")
     if isinstance(seed, np.random.Generator):
         rng, seed_rec = seed, None
-    elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-        rng, seed_rec = np.random.default_rng(int(seed)), int(seed)
     else:
-        raise FogsimInputError(f"seed={seed!r}: expected an int or a numpy.random.Generator")
+        seed_rec = _int(seed, "seed", expected="an int >= 0 or a numpy.random.Generator")
+        rng = np.random.default_rng(seed_rec)
 
     b = _Builder()
     x0 = -40.0  # objects behind the camera too (a LiDAR sees 360 degrees)
@@ -277,7 +297,8 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
     n_tl = int(rng.integers(1, 3))
     for k in range(n_tl):
         s = 1 if k % 2 == 0 else -1
-        tx = float(rng.uniform(30, length_m))
+        # from 30 m on; a street shorter than that gets them in its second half
+        tx = float(rng.uniform(30.0 if length_m >= 30.0 else 0.5 * length_m, length_m))
         if _overlaps(taken_walk[s], tx - 1, tx + 1):
             continue
         taken_walk[s].append((tx - 1, tx + 1))
@@ -361,7 +382,7 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
                 x += span
             else:
                 x += ln
-    nd = int(rng.integers(2, 6)) if n_driving_cars is None else int(n_driving_cars)
+    nd = int(rng.integers(2, 6)) if n_driving_cars is None else n_driving_cars
     lanes = {-1: [(-12.0, 8.0)], 1: []}  # keep the camera's own spot free
     for _ in range(nd):
         s = -1 if rng.random() < 0.5 else 1
@@ -376,7 +397,7 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
                 break
 
     # --- pedestrians ---------------------------------------------------------------------
-    npd = int(rng.integers(4, 11)) if n_pedestrians is None else int(n_pedestrians)
+    npd = int(rng.integers(4, 11)) if n_pedestrians is None else n_pedestrians
     for _ in range(npd):
         s = 1 if rng.random() < 0.5 else -1
         px = float(rng.uniform(6.0, length_m))

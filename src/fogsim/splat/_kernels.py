@@ -42,16 +42,32 @@ def _segment_tau(length, k, sig0, e):
 
 
 @kernels.register(inline="always")
-def _height_tau(d, s0, s1, k, sig0):
-    """Optical depth of exponential height fog to distance d (inf allowed) along a ray whose
-    part below the layer top is [s0, s1], with k = u_z / H and sig0 the extinction at s0:
-    sig0 (1 - exp(-k l)) / k on l = min(d, s1) - s0 (fogsim.physics.heterogeneous)."""
+def _exp_tau(d, s0, s1, k, sig0):
+    """Optical depth of the exponential profile to distance d (inf allowed) on [s0, s1], with
+    k = u_z / H and sig0 the extinction at s0: sig0 (1 - exp(-k l)) / k on l = min(d, s1) - s0."""
     length = min(d, s1) - s0
     if not length > 0.0 or sig0 == 0.0:
         return 0.0
     if math.isinf(length):
         return sig0 / k if k > 0.0 else math.inf
     return _segment_tau(length, k, sig0, math.exp(-length * k))
+
+
+@kernels.register(inline="always")
+def _height_tau(d, s0, s1, k, sig0, c0, c1, sig_g):
+    """Optical depth of exponential height fog to distance d (inf allowed) along a ray whose
+    part below the layer top is [s0, s1] (fogsim.physics.heterogeneous): the ground's extinction
+    sig_g on [s0, c0] and [c1, s1] (below the ground height), the exponential profile on [c0, c1]
+    with k = u_z / H and sig0 the extinction at c0."""
+    e = min(d, s1)
+    if not e > s0 or sig_g == 0.0:
+        return 0.0
+    tau = sig_g * (min(e, c0) - s0) if c0 > s0 else 0.0
+    if e > c0:
+        tau += _exp_tau(e, c0, c1, k, sig0)
+    if e > c1:
+        tau += sig_g * (e - c1)
+    return tau
 
 
 @kernels.register(inline="always")
@@ -455,7 +471,8 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
         # fog: 8, 9 the open cluster [lo, hi), 10-12 sum w c x, 13-15 sum w c x^2 (x = d - lo);
         # 16-21 slots 0-5 when it opened; 24-26 G0 = 1 - F0, 27-29 F1, 30-32 F2 (grey: 24, 27, 30);
         # 33-35 sum_i w_i c_i (1 - F_i), 36-38 sum_i w_i (1 - F_i) (grey: 36); height fog (kind 3):
-        # 40, 41 the ray's segment [s0, s1] below the top, 42 k = u_z / H, 43 the extinction at s0
+        # 40, 41 the ray's segment [s0, s1] below the top, 42 k = u_z / H, 43 the extinction at
+        # g0, 44, 45 [g0, g1] the part of [s0, s1] above the ground height (hp[4] outside it)
         P = np.zeros((th, tw, n_rec))
         lab = np.full((th, tw), bg_label, np.uint8)
         ux = np.empty(tw)
@@ -504,6 +521,7 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                     sg = 0.0
                     if not math.isinf(a):
                         a_in = a_cam if a == 0.0 else a_top
+                        a_in = max(a_in, 0.0)  # from below the ground: the ground's value at g0
                         if a_in > _A_MAX:
                             # entering more than _A_MAX scale heights up (e^-_A_MAX ~ 1e-261):
                             # start where the fog is that thin, so that the extinction there and
@@ -516,8 +534,22 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         sg = hp[4] * math.exp(-a_in)
                     P[lr, lc, 40] = a
                     P[lr, lc, 41] = b
+                    # the ground height splits [a, b]: below it (before g0 going up from below,
+                    # after g1 going down) the extinction is the ground's, hp[4]
+                    g0 = a
+                    g1 = b
+                    if uz != 0.0:
+                        s_gr = (hp[2] - h0) / uz
+                        if uz > 0.0:
+                            g0 = min(max(a, s_gr), b)
+                        else:
+                            g1 = max(min(b, s_gr), a)
+                    elif h0 < hp[2]:
+                        g1 = a  # level, below the ground: all of it
                     P[lr, lc, 42] = uz / hh
                     P[lr, lc, 43] = sg
+                    P[lr, lc, 44] = g0
+                    P[lr, lc, 45] = g1
         # bilinear corners of the transmittance table (fog_kind == 2)
         kxs = np.zeros(tw, np.int64)
         wxs = np.zeros(tw)
@@ -630,25 +662,38 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                                 sb = P[lr, lc, 41]
                                 kk = P[lr, lc, 42]
                                 sg = P[lr, lc, 43]
+                                ga = P[lr, lc, 44]
+                                gb = P[lr, lc, 45]
+                                sgg = hp[4]
                                 if not sg > 0.0 or d < sa:  # before the fog (or none on this ray)
                                     _cluster_open(P, lr, lc, d - _CONST_SPAN_M, sa if sg > 0.0 else math.inf)
                                     _cluster_exp_terms(P, lr, lc, 0.0, 0.0, 0.0, ratios, grey)
                                 elif d >= sb:  # past the top: F constant
                                     _cluster_open(P, lr, lc, sb, math.inf)
-                                    _cluster_exp_terms(P, lr, lc, _height_tau(sb, sa, sb, kk, sg),
+                                    _cluster_exp_terms(P, lr, lc, _height_tau(sb, sa, sb, kk, sg, ga, gb, sgg),
                                                        0.0, 0.0, ratios, grey)
+                                elif d < ga or d >= gb:  # below the ground height: sigma = sgg
+                                    r_lo, r_hi = (sa, ga) if d < ga else (gb, sb)
+                                    span = CLUSTER_EPS / (rmax * sgg)
+                                    lo = max(r_lo, d - 0.5 * span)
+                                    hi = min(r_hi, lo + span)
+                                    _cluster_open(P, lr, lc, lo, hi)
+                                    _cluster_exp_terms(P, lr, lc, _height_tau(lo, sa, sb, kk, sg, ga, gb, sgg),
+                                                       sgg, 0.0, ratios, grey)
                                 else:
-                                    # sigma(s) = sg exp(-kk (s - sa)) on the segment: one exp at d,
+                                    # sigma(s) = sg exp(-kk (s - ga)) on [ga, gb]: one exp at d,
                                     # carried to lo (|kk (d - lo)| <= eps / 2) by its series
-                                    e_d = math.exp(-kk * (d - sa))
+                                    e_d = math.exp(-kk * (d - ga))
                                     span = CLUSTER_EPS / (rmax * sg * e_d + abs(kk))
-                                    lo = max(sa, d - 0.5 * span)
-                                    hi = min(sb, lo + span)
+                                    lo = max(ga, d - 0.5 * span)
+                                    hi = min(gb, lo + span)
                                     _cluster_open(P, lr, lc, lo, hi)
                                     y = kk * (d - lo)
                                     e_lo = e_d * (1.0 + y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y * (1.0 / 24.0)))))
-                                    _cluster_exp_terms(P, lr, lc, _segment_tau(lo - sa, kk, sg, e_lo),
-                                                       sg * e_lo, kk, ratios, grey)
+                                    t_lo = _segment_tau(lo - ga, kk, sg, e_lo)
+                                    if ga > sa:
+                                        t_lo += sgg * (ga - sa)
+                                    _cluster_exp_terms(P, lr, lc, t_lo, sg * e_lo, kk, ratios, grey)
                         x = d - P[lr, lc, 8]
                         x2 = x * x
                         P[lr, lc, 10] += wc0 * x
@@ -768,7 +813,8 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                         f1 = f0 if grey else _bilinear(tab, kys[lr], kxs[lc], n_dep - 1, 1, wys[lr], wxs[lc])
                         f2 = f0 if grey else _bilinear(tab, kys[lr], kxs[lc], n_dep - 1, 2, wys[lr], wxs[lc])
                     elif fog_kind == 3:
-                        ti = _height_tau(math.inf, P[lr, lc, 40], P[lr, lc, 41], P[lr, lc, 42], P[lr, lc, 43])
+                        ti = _height_tau(math.inf, P[lr, lc, 40], P[lr, lc, 41], P[lr, lc, 42], P[lr, lc, 43],
+                                         P[lr, lc, 44], P[lr, lc, 45], hp[4])
                         f0 = math.exp(-ti * ratios[0])
                         f1 = f0 if grey else math.exp(-ti * ratios[1])
                         f2 = f0 if grey else math.exp(-ti * ratios[2])

@@ -36,6 +36,7 @@ import numpy as np
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.scene.model import CameraPose, StreetScene
 from fogsim.splat.model import Splats, matrix_to_quaternion, rgb_to_sh_dc
 
@@ -72,8 +73,8 @@ class BuiltSplats:
         """(H, W, 3) float32 linear sky radiance along the pixel rays of a view, times the exposure
         (the ray caster's sky, :meth:`fogsim.scene.sky.Sky.radiance`)."""
         k = intrinsics or self.intrinsics
-        w = width or k.width
-        h = height or k.height
+        w = k.width if width is None else int_scalar(width, "width", lo=1)
+        h = k.height if height is None else int_scalar(height, "height", lo=1)
         dirs, _ = pose.pixel_rays(k, w, h)
         return self._sky_radiance(dirs.reshape(-1, 3)).reshape(h, w, 3).astype(np.float32)
 
@@ -89,9 +90,13 @@ class BuiltSplats:
         ``n_azimuths`` directions ``elevation_deg`` above it (sun included in the sky model's
         brightening towards it, not its disc). Koschmieder's airlight is the horizon sky's radiance
         (objects in deep fog fade into it), so this is the airlight of a fog over this scene when
-        none is given (``fogsim splat --airlight auto`` on a procedural street)."""
-        az = np.linspace(0.0, 2.0 * np.pi, int(n_azimuths), endpoint=False)
-        el = np.radians(float(elevation_deg))
+        none is given (``fogsim splat --airlight auto`` on a procedural street).
+
+        ``n_azimuths`` is an int >= 1, ``elevation_deg`` a finite angle in [-90, 90] degrees."""
+        n = int_scalar(n_azimuths, "n_azimuths", lo=1)
+        el = np.radians(real_scalar(elevation_deg, "elevation_deg", lo=-90.0, hi=90.0,
+                                    expected="a finite elevation in [-90, 90] degrees"))
+        az = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
         dirs = np.stack([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.full_like(az, np.sin(el))], 1)
         return self._sky_radiance(dirs).mean(axis=0)
 
@@ -101,7 +106,8 @@ class BuiltSplats:
         from fogsim.scene.raycast import render_camera
 
         k = intrinsics or self.intrinsics
-        return render_camera(self.scene, k, pose, width=width or k.width, height=height or k.height,
+        return render_camera(self.scene, k, pose, width=k.width if width is None else width,
+                             height=k.height if height is None else height,
                              exposure=self.exposure, lighting=self.lighting)
 
 
@@ -217,18 +223,22 @@ def splats_from_scene(scene: StreetScene, poses: list[CameraPose] | CameraPose |
     poses = list(poses)
     if not poses or not all(isinstance(p, CameraPose) for p in poses):
         raise FogsimInputError("poses: expected one or more fogsim.scene.CameraPose")
-    if not (isinstance(stride, (int, np.integer)) and stride >= 1):
-        raise FogsimInputError(f"stride={stride!r}: expected an integer >= 1")
+    stride = int_scalar(stride, "stride", lo=1, expected="an integer >= 1")
     for name, val, lo, hi in (("footprint_sigma", footprint_sigma, 0.05, 5.0),
                               ("thickness", thickness, 1e-6, 1.0), ("opacity", opacity, 1e-3, 1.0),
                               ("max_elongation", max_elongation, 1.0, 1e4)):
-        if not (isinstance(val, (int, float)) and lo <= val <= hi):
-            raise FogsimInputError(f"{name}={val!r}: expected a number in [{lo:g}, {hi:g}]")
+        real_scalar(val, name, lo=lo, hi=hi, expected=f"a number in [{lo:g}, {hi:g}]")
     if intrinsics is None:
         intrinsics = default_intrinsics(width, height)
     if intrinsics.width is None or intrinsics.height is None:
         intrinsics = Intrinsics(intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy,
                                 intrinsics.pixel_origin, intrinsics.baseline_m, width, height)
+    ws = len(range(stride // 2, intrinsics.width, stride))
+    hs = len(range(stride // 2, intrinsics.height, stride))
+    if ws == 0 or hs == 0:  # every stride-th pixel from stride // 2 on: none in a side
+        raise FogsimInputError(f"stride={stride}: samples no pixel of the {intrinsics.width}x"
+                               f"{intrinsics.height} build camera; expected a stride of at most "
+                               f"{2 * min(intrinsics.width, intrinsics.height) - 1}")
     if isinstance(exposure, str):
         ks, ws, hs, _ = _sub_intrinsics(intrinsics, stride, intrinsics.width, intrinsics.height)
         exposure = render_camera(scene, ks, poses[0], width=ws, height=hs, exposure=exposure,

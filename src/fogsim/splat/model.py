@@ -21,7 +21,7 @@ References
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -158,6 +158,16 @@ def matrix_to_quaternion(m: ArrayLike) -> np.ndarray:
     return q
 
 
+def _own(value: ArrayLike, dtype, name: str) -> np.ndarray:
+    """``value`` as a new C-contiguous array of ``dtype``: always a copy (one: a conversion
+    copies already), never a view of the caller's array."""
+    try:
+        return np.array(value, dtype=dtype, order="C", copy=True)
+    except (TypeError, ValueError) as exc:
+        raise FogsimInputError(f"{name}: expected an array of numbers "
+                               f"({' '.join(str(exc).split())})") from None
+
+
 @dataclass(frozen=True)
 class Splats:
     """A set of N 3-D Gaussian splats (world frame, metres; fogsim's x forward, y left, z up for
@@ -176,11 +186,14 @@ class Splats:
     sh : (N, K, 3) float
         SH coefficients, K = 1, 4, 9 or 16 (:func:`eval_sh`).
     labels : (N,) uint8 or None
-        Cityscapes label ids (optional).
+        Cityscapes label ids 0..255 (optional; integer values: 1.7 or NaN is refused).
     color_space : {"srgb", "linear"}
         What the SH colours mean: ``"srgb"`` display-encoded values in [0, 1] (what 3DGS learns
         from photographs; decoded to linear light per splat before compositing), ``"linear"``
         linear radiance (the procedural builds: exposed radiance, may exceed 1).
+
+    The arrays are copied on construction (once, converted to their dtype on the way), so the
+    set does not change when the caller's arrays do.
     """
 
     positions_m: np.ndarray
@@ -193,13 +206,13 @@ class Splats:
     meta: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
-        p = np.ascontiguousarray(self.positions_m, dtype=np.float64)
+        p = _own(self.positions_m, np.float64, "positions_m")
         if p.ndim != 2 or p.shape[1] != 3:
             raise FogsimInputError(f"positions_m: expected an (N, 3) array, got shape {p.shape}")
         n = p.shape[0]
 
         def arr(name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
-            a = np.ascontiguousarray(getattr(self, name), dtype=dtype)
+            a = _own(getattr(self, name), dtype, name)
             if a.shape != shape:
                 raise FogsimInputError(f"{name}: expected shape {shape}, got {a.shape}")
             if dtype != np.uint8 and not np.isfinite(a).all():
@@ -219,7 +232,7 @@ class Splats:
         o = arr("opacity", (n,))
         if (o < 0).any() or (o > 1).any():
             raise FogsimInputError("opacity: expected values in [0, 1]")
-        sh = np.ascontiguousarray(self.sh, dtype=np.float32)
+        sh = _own(self.sh, np.float32, "sh")
         if sh.ndim != 3 or sh.shape[0] != n or sh.shape[2] != 3:
             raise FogsimInputError(f"sh: expected an (N, K, 3) array with N={n}, got {sh.shape}")
         sh_degree(sh.shape[1])
@@ -230,14 +243,22 @@ class Splats:
             lab = np.asarray(self.labels)
             if lab.shape != (n,):
                 raise FogsimInputError(f"labels: expected shape ({n},), got {lab.shape}")
-            if lab.size and (lab.min() < 0 or lab.max() > 255):
-                raise FogsimInputError("labels: expected label ids in 0..255")
-            lab = np.ascontiguousarray(lab, dtype=np.uint8)
+            if lab.dtype.kind not in "uif" or lab.dtype == np.bool_:
+                raise FogsimInputError(f"labels: expected integer label ids 0..255, got dtype {lab.dtype}")
+            if lab.size:
+                lo, hi = lab.min(), lab.max()
+                if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or hi > 255:  # NaN fails too
+                    raise FogsimInputError("labels: expected label ids in 0..255 (no NaN or inf)")
+                if lab.dtype.kind == "f" and (lab != np.round(lab)).any():
+                    raise FogsimInputError("labels: expected integer label ids 0..255, got "
+                                           f"fractional values such as {lab[lab != np.round(lab)][0]:g}")
+            lab = _own(lab, np.uint8, "labels")
         if self.color_space not in COLOR_SPACES:
             raise FogsimInputError(f"color_space={self.color_space!r}: expected one of {COLOR_SPACES}")
         object.__setattr__(self, "positions_m", p)
         object.__setattr__(self, "scales", s)
-        object.__setattr__(self, "rotations", q / qn[:, None])
+        q /= qn[:, None]  # in place: q is this set's own copy
+        object.__setattr__(self, "rotations", q)
         object.__setattr__(self, "opacity", o)
         object.__setattr__(self, "sh", sh)
         object.__setattr__(self, "labels", lab)
@@ -267,9 +288,30 @@ class Splats:
     def subset(self, index: ArrayLike) -> Splats:
         """The splats selected by ``index`` (a boolean mask or indices)."""
         i = np.asarray(index)
-        return replace(self, positions_m=self.positions_m[i], scales=self.scales[i],
-                       rotations=self.rotations[i], opacity=self.opacity[i], sh=self.sh[i],
-                       labels=None if self.labels is None else self.labels[i])
+        if i.size == 0 and i.dtype != np.bool_:
+            i = i.astype(np.intp)  # [] selects nothing
+        if i.dtype == np.bool_ and i.shape != (len(self),):
+            raise FogsimInputError(f"index: a boolean mask of shape {i.shape} for {len(self)} splats")
+        if not (i.dtype == np.bool_ or i.dtype.kind in "iu") or i.ndim != 1:
+            raise FogsimInputError(f"index: expected a boolean mask or a 1-D array of indices, got "
+                                   f"{i.dtype} of shape {i.shape}")
+        if i.dtype != np.bool_ and i.size and not -len(self) <= int(i.min()) <= int(i.max()) < len(self):
+            raise FogsimInputError(f"index: indices from {int(i.min())} to {int(i.max())} for "
+                                   f"{len(self)} splats")
+        # fancy indexing copies: the validated values, owned by the new set alone
+        return Splats._from_valid(positions_m=self.positions_m[i], scales=self.scales[i],
+                                  rotations=self.rotations[i], opacity=self.opacity[i], sh=self.sh[i],
+                                  labels=None if self.labels is None else self.labels[i],
+                                  color_space=self.color_space, meta=self.meta)
+
+    @classmethod
+    def _from_valid(cls, **fields) -> Splats:
+        """A set from arrays of validated sets, freshly made (indexed or concatenated) and owned
+        by no caller: neither checked nor copied again (large scenes: one copy, not two)."""
+        s = object.__new__(cls)
+        for name, value in fields.items():
+            object.__setattr__(s, name, value)
+        return s
 
     @staticmethod
     def concatenate(parts: list[Splats]) -> Splats:
@@ -281,11 +323,15 @@ class Splats:
             raise FogsimInputError(f"concatenate: mixed colour spaces {sorted(cs)}")
         k = max(p.sh.shape[1] for p in parts)
         sh = [np.pad(p.sh, ((0, 0), (0, k - p.sh.shape[1]), (0, 0))) for p in parts]
+        if not all(isinstance(p, Splats) for p in parts):
+            raise FogsimInputError("concatenate: expected a list of fogsim.splat.Splats")
         labels = None
         if all(p.labels is not None for p in parts):
             labels = np.concatenate([p.labels for p in parts])
-        return Splats(np.concatenate([p.positions_m for p in parts]),
-                      np.concatenate([p.scales for p in parts]),
-                      np.concatenate([p.rotations for p in parts]),
-                      np.concatenate([p.opacity for p in parts]), np.concatenate(sh), labels,
-                      parts[0].color_space, dict(parts[0].meta))
+        # np.concatenate makes new arrays of valid values: no second copy
+        return Splats._from_valid(positions_m=np.concatenate([p.positions_m for p in parts]),
+                                  scales=np.concatenate([p.scales for p in parts]),
+                                  rotations=np.concatenate([p.rotations for p in parts]),
+                                  opacity=np.concatenate([p.opacity for p in parts]),
+                                  sh=np.concatenate(sh), labels=labels,
+                                  color_space=parts[0].color_space, meta=dict(parts[0].meta))

@@ -256,7 +256,9 @@ def _logit(o: np.ndarray) -> np.ndarray:
 def write_ply(path: str | os.PathLike[str], splats: Splats, *, ascii: bool = False) -> Path:
     """Write splats as a 3DGS ``.ply`` (INRIA layout, ``binary_little_endian`` unless ``ascii``),
     atomically; with a ``label`` property when the splats have labels. Opacities 0 and 1 are
-    stored as the logits of 1e-7 and 1 - 1e-7."""
+    stored as the logits of 1e-7 and 1 - 1e-7. The properties are float32: a position (or a
+    log-scale) beyond the float32 range (about 3.4e38) is refused (:class:`FogsimInputError`),
+    not written as an infinity that :func:`read_ply` would refuse."""
     if not isinstance(splats, Splats):
         raise FogsimInputError(f"splats: expected fogsim.splat.Splats, got {type(splats).__name__}")
     n = len(splats)
@@ -272,6 +274,14 @@ def write_ply(path: str | os.PathLike[str], splats: Splats, *, ascii: bool = Fal
     # (n, columns) each; explicit widths, so that zero splats make an empty table, not an error
     table = np.concatenate([np.asarray(c, np.float64).reshape(n, int(np.prod(np.shape(c)[1:])))
                             for c in cols], axis=1)
+    f32 = float(np.finfo(np.float32).max)
+    if table.size and np.abs(table).max() > f32:  # would be written as +-inf: refuse it
+        col = int(np.argmax((np.abs(table) > f32).any(axis=0)))
+        what = {"x": "positions_m", "y": "positions_m", "z": "positions_m",
+                "scale_0": "scales", "scale_1": "scales", "scale_2": "scales"}.get(names[col], names[col])
+        v = float(table[:, col][np.abs(table[:, col]) > f32][0])
+        raise FogsimInputError(f"splats: {what} holds {v:.6g} (property {names[col]!r}), beyond the "
+                               f"float32 range +-{f32:.4g} of a .ply; expected values a .ply can store")
     dt = [(nm, "<f4") for nm in names]
     if splats.labels is not None:
         dt.append(("label", "u1"))

@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar
 from fogsim.scene.model import CameraPose
 from fogsim.splat import _kernels as K
 from fogsim.splat.model import Splats
@@ -151,14 +152,20 @@ def _camera(splats: Any, intrinsics: Intrinsics | None, pose: CameraPose | None,
         pose = CameraPose()
     if not isinstance(pose, CameraPose):
         raise FogsimInputError(f"pose: expected a fogsim.scene.CameraPose, got {type(pose).__name__}")
+    # a size given is checked as given (0 is an error, not "the default")
+    if width is not None:
+        width = int_scalar(width, "width", lo=1, expected="None or an image width >= 1 px")
+    if height is not None:
+        height = int_scalar(height, "height", lo=1, expected="None or an image height >= 1 px")
     if intrinsics is None:
         from fogsim.scene.raycast import default_intrinsics
 
-        intrinsics = default_intrinsics(width or 1024, height or 512)
+        intrinsics = default_intrinsics(1024 if width is None else width,
+                                        512 if height is None else height)
     if not isinstance(intrinsics, Intrinsics):
         raise FogsimInputError(f"intrinsics: expected fogsim.camera.Intrinsics, got {type(intrinsics).__name__}")
-    w = width or intrinsics.width or 1024
-    h = height or intrinsics.height or 512
+    w = width if width is not None else (1024 if intrinsics.width is None else intrinsics.width)
+    h = height if height is not None else (512 if intrinsics.height is None else intrinsics.height)
     if not (isinstance(w, (int, np.integer)) and isinstance(h, (int, np.integer)) and w > 0 and h > 0):
         raise FogsimInputError(f"width={w!r}, height={h!r}: expected image sizes > 0 px")
     intrinsics.check_shape((h, w), "render size")
@@ -211,7 +218,7 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     background : RGB triple, (H, W, 3) array or None
         Linear background radiance behind the splats (the sky; one value: grey); default black.
     background_label : int
-        Label of pixels whose alpha never reaches 0.5 (23: Cityscapes sky).
+        Label id 0..255 (an int) of pixels whose alpha never reaches 0.5 (23: Cityscapes sky).
     fog : FogTerms or None
         Fog terms (use :func:`fogsim.splat.fog.render_fog`, which builds them).
 
@@ -234,8 +241,8 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     """
     intrinsics, pose, w, h = _camera(splats, intrinsics, pose, width, height)
     bg = _background(background, h, w)
-    if not (0 <= int(background_label) <= 255):
-        raise FogsimInputError(f"background_label={background_label!r}: expected a label id 0..255")
+    background_label = int_scalar(background_label, "background_label", lo=0, hi=255,
+                                  expected="a label id 0..255 (an int)")
     K.kernels.compile()
     n = len(splats)
     rw = pose.rotation()  # camera -> world

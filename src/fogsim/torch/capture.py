@@ -234,10 +234,12 @@ def _filter2d(x: torch.Tensor, kernels: list[np.ndarray], border: str) -> torch.
     r"""Convolve channel c of ``x`` (B, C, H, W) with ``kernels[c]`` (odd-sized, centred; one
     kernel is used for every channel), the border of :func:`fogsim.camera.optics._filter`.
 
-    ``black``: zeros outside. ``reflect``: the full convolution with the light that leaves the
-    frame folded back in, mirrored about the edges (flux conserved); for kernels symmetric about
-    both axes that is a BORDER_REFLECT-padded convolution, otherwise (a diagonal motion) the fold
-    itself: full convolution of the zero-padded image, margins added back with ``index_add``.
+    ``black``: zeros outside. ``reflect``: the light that would leave the frame stays inside
+    (sum conserved); for kernels symmetric about both axes that is a BORDER_REFLECT-padded
+    convolution, otherwise (a diagonal motion) the light a pixel would send out of the frame stays
+    in that pixel (:func:`fogsim.camera.optics._kept_border_conv`): the zero-border convolution
+    plus each pixel times the share of its kernel that fell outside, so a uniform image stays
+    uniform.
     """
     c = x.shape[1]
     ks = list(kernels) if len(kernels) == c else [kernels[0]] * c
@@ -254,10 +256,12 @@ def _filter2d(x: torch.Tensor, kernels: list[np.ndarray], border: str) -> torch.
     if border == "black" or all(_mirror_symmetric(k) for k in ks):
         return _correlate(_pad(x, ry, rx, border), kt)
     h, w = x.shape[-2:]
-    full = _correlate(F.pad(x, (2 * rx, 2 * rx, 2 * ry, 2 * ry)), kt)  # (H + 2 ry, W + 2 rx)
-    b = x.shape[0]
-    out = full.new_zeros(b, c, h, w + 2 * rx).index_add(2, _border_index(h, ry, ry, "reflect", x.device), full)
-    return out.new_zeros(b, c, h, w).index_add(3, _border_index(w, rx, rx, "reflect", x.device), out)
+    out = _correlate(_pad(x, ry, rx, "black"), kt)
+    cover = _correlate(_pad(x.new_ones(1, c, h, w), ry, rx, "black"), kt)  # kernel share inside
+    lost = (kt.sum((-2, -1)).view(1, c, 1, 1) - cover).clamp_min(0)
+    if h > 2 * ry and w > 2 * rx:  # exactly 0 in the interior (no rounding left there)
+        lost[..., ry:h - ry, rx:w - rx] = 0
+    return out + x * lost
 
 
 def _depth_defocus(x: torch.Tensor, depth_m, p, border: str) -> torch.Tensor:

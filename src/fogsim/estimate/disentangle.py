@@ -1,6 +1,9 @@
 r"""Fog/scene disentangling with depth: fit the medium and airlight across views, recover the
 clear scene in closed form and render it back at any density (``docs/defog.md``).
 
+(The module is ``fogsim.estimate.disentangle``, not ``fogsim.estimate.defog``: that name is the
+function :func:`defog` of :mod:`fogsim.estimate`, which a submodule of the same name would hide.)
+
 The 2.5-D counterpart of ScatterNeRF (Ramazzina et al., ICCV 2023), which separates fog and scene
 with two MLPs and needs a GPU and days of training: here the scene is given by depth and poses,
 the fog by a few parameters, and the fit is a robust least squares on a CPU in seconds. It is
@@ -58,6 +61,7 @@ from typing import Any
 
 import numpy as np
 
+from fogsim.augment._checks import as_generator
 from fogsim.errors import FogsimInputError
 
 MEDIA = ("homogeneous", "height")
@@ -211,14 +215,14 @@ def _check_views(views: Any) -> list[tuple[np.ndarray, np.ndarray, Any, Any]]:
     from fogsim.scene.model import CameraPose
 
     if isinstance(views, View) or not isinstance(views, (list, tuple)):
-        raise FogsimInputError(f"views: expected a list of fogsim.estimate.defog.View, got {type(views).__name__}")
+        raise FogsimInputError(f"views: expected a list of fogsim.estimate.View, got {type(views).__name__}")
     vs = list(views)
     if not vs:
         raise FogsimInputError("views: expected at least one View")
     out = []
     for i, v in enumerate(vs):
         if not isinstance(v, View):
-            raise FogsimInputError(f"views[{i}]: expected a fogsim.estimate.defog.View, got {type(v).__name__}")
+            raise FogsimInputError(f"views[{i}]: expected a fogsim.estimate.View, got {type(v).__name__}")
         img = _linear_image(v.image, f"views[{i}].image")
         d = _distance(v.distance_m, img.shape, f"views[{i}].distance_m")
         if not isinstance(v.intrinsics, Intrinsics):
@@ -227,15 +231,6 @@ def _check_views(views: Any) -> list[tuple[np.ndarray, np.ndarray, Any, Any]]:
             raise FogsimInputError(f"views[{i}].pose: expected a fogsim CameraPose")
         out.append((img, d, v.intrinsics, v.pose))
     return out
-
-
-def _generator(rng: Any) -> np.random.Generator:
-    """``rng`` as a Generator: itself, or seeded by an int >= 0."""
-    if isinstance(rng, np.random.Generator):
-        return rng
-    if isinstance(rng, bool) or not isinstance(rng, (int, np.integer)) or rng < 0:
-        raise FogsimInputError(f"rng={rng!r}: expected a numpy.random.Generator or an int seed >= 0")
-    return np.random.default_rng(int(rng))
 
 
 # -- geometry -------------------------------------------------------------------------------------
@@ -369,7 +364,7 @@ def correspondences(views: Any, *, n_points: int = 6000, reference: int | None =
     vs = _check_views(views) if not (views and isinstance(views[0], tuple)) else views
     if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 1:
         raise FogsimInputError(f"n_points={n_points!r}: expected an int >= 1")
-    g = _generator(rng)
+    g = as_generator(rng)
     ref = len(vs) // 2 if reference is None else int(reference)
     if not 0 <= ref < len(vs):
         raise FogsimInputError(f"reference={reference!r}: expected a view index in [0, {len(vs) - 1}]")
@@ -673,7 +668,7 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         return _single_view(vs[0], medium, a_given, clear, single_view_options)
     if denoise_px:
         vs = [(same_surface_mean(img, d, int(denoise_px)), d, k, p) for img, d, k, p in vs]
-    g = _generator(rng)
+    g = as_generator(rng)
     c = correspondences(vs, n_points=n_points, reference=reference, colour_tolerance=colour_tolerance,
                         rng=g)
     if use_sky is None:
@@ -802,7 +797,7 @@ def defog(view: View, fit: MediumFit | Any, airlight: Any = None, *, t_min: floa
     if isinstance(t_min, bool) or not isinstance(t_min, (int, float, np.floating)) or not 0 < t_min < 1:
         raise FogsimInputError(f"t_min={t_min!r}: expected a transmittance in (0, 1)")
     if not isinstance(view, View):
-        raise FogsimInputError(f"view: expected a fogsim.estimate.defog.View, got {type(view).__name__}")
+        raise FogsimInputError(f"view: expected a fogsim.estimate.View, got {type(view).__name__}")
     img = _linear_image(view.image, "view.image")
     g, alb = None, 1.0
     if isinstance(fit, MediumFit):
