@@ -20,15 +20,11 @@ from fogsim.augment import (
     sampler_from_dict,
 )
 from fogsim.augment._checks import as_generator
-from fogsim.errors import FogsimInputError
+from tests.checks import refused
 
 
 def _refused(fn, name):
-    with pytest.raises(FogsimInputError) as e:
-        fn()
-    msg = str(e.value)
-    assert name in msg and "\n" not in msg, msg
-    return msg
+    return refused(fn, match=name)
 
 
 # -- bug 11 / 17: randomness only from an explicit generator or seed ------------------------------

@@ -22,15 +22,7 @@ from fogsim.camera.geometry import disparity_to_depth
 from fogsim.camera.isp import process_steps
 from fogsim.camera.optics import apply_motion_blur, gaussian_kernel, motion_kernel
 from fogsim.camera.unprocess import random_ccm, safe_invert_gains
-from fogsim.errors import FogsimInputError
-
-
-def _refused(fn, *args, match: str, **kw) -> str:
-    with pytest.raises(FogsimInputError) as ei:
-        fn(*args, **kw)
-    msg = str(ei.value)
-    assert "\n" not in msg and match in msg, msg
-    return msg
+from tests.checks import refused
 
 
 # -- ISP float32 range (bug 4) -------------------------------------------------------------------
@@ -38,15 +30,15 @@ def _refused(fn, *args, match: str, **kw) -> str:
 @pytest.mark.parametrize("clip", [False, True])
 @pytest.mark.parametrize("fn", [process, process_steps])
 def test_isp_refuses_values_beyond_float32(fn, clip):
-    msg = _refused(fn, np.full((8, 8), 1e40), ISPParams(clip_highlights=clip), match="raw_mosaic")
+    msg = refused(fn, np.full((8, 8), 1e40), ISPParams(clip_highlights=clip), match="raw_mosaic")
     assert "float32" in msg and "NaN" not in msg
-    _refused(fn, np.full((8, 8), -1e40), ISPParams(clip_highlights=clip), match="exceed float32")
+    refused(fn, np.full((8, 8), -1e40), ISPParams(clip_highlights=clip), match="exceed float32")
 
 
 @pytest.mark.parametrize("fn", [process, process_steps])
 def test_isp_refuses_a_white_balance_that_overflows(fn):
     raw = np.full((8, 8), 3e38, np.float32)
-    _refused(fn, raw, ISPParams(clip_highlights=False, wb_gains_rgb=(2.0, 1.0, 2.0)),
+    refused(fn, raw, ISPParams(clip_highlights=False, wb_gains_rgb=(2.0, 1.0, 2.0)),
              match="overflow float32")
 
 
@@ -70,7 +62,7 @@ def test_sample_optics_params_none_is_a_fixed_seed():
 
 @pytest.mark.parametrize("rng", [-1, "a", 1.5, True, np.random.RandomState(0)])
 def test_sample_optics_params_refuses_bad_seeds(rng):
-    _refused(sample_optics_params, rng, match="rng=")
+    refused(sample_optics_params, rng, match="rng=")
 
 
 # -- capture / CameraModel (bugs 13, 23, 25) --------------------------------------------------------
@@ -81,7 +73,7 @@ RAD = np.ones((8, 8, 3), np.float32)
 @pytest.mark.parametrize("camera", ["ideal", "automotive"])
 @pytest.mark.parametrize("iso", [-100, 0, math.nan, math.inf, "200", True])
 def test_capture_iso_must_be_finite_and_positive(camera, iso):
-    _refused(capture, RAD, camera, iso=iso, match="iso=")
+    refused(capture, RAD, camera, iso=iso, match="iso=")
 
 
 @pytest.mark.parametrize("kw,match", [
@@ -91,7 +83,7 @@ def test_capture_iso_must_be_finite_and_positive(camera, iso):
     (dict(exposure_s=0.0), "exposure_s=0.0"), (dict(exposure_s=math.nan), "exposure_s=nan"),
 ])
 def test_capture_checks_its_arguments(kw, match):
-    _refused(capture, RAD, "automotive", match=match, **kw)
+    refused(capture, RAD, "automotive", match=match, **kw)
 
 
 def test_capture_accepts_numpy_scalars():
@@ -107,7 +99,7 @@ def test_capture_accepts_numpy_scalars():
     (dict(exposure="fast"), "exposure='fast'"), (dict(optics=None), "optics=None"),
 ])
 def test_camera_model_checks_its_fields(kw, match):
-    _refused(CameraModel, match=match, **kw)
+    refused(CameraModel, match=match, **kw)
 
 
 def test_camera_model_accepts_numpy_scalars():
@@ -131,12 +123,12 @@ def test_intrinsics_from_a_float32_matrix():
     (dict(fy=np.float32(-1)), "fy="),
 ])
 def test_intrinsics_checks_its_fields(kw, match):
-    _refused(Intrinsics, **{**dict(fx=500.0, fy=500.0, cx=1.0, cy=1.0), **kw}, match=match)
+    refused(Intrinsics, **{**dict(fx=500.0, fy=500.0, cx=1.0, cy=1.0), **kw}, match=match)
 
 
 @pytest.mark.parametrize("shape", [(4,), (), None, "ab"])
 def test_intrinsics_check_shape_refuses_a_non_shape(shape):
-    _refused(Intrinsics(500.0, 500.0, 1.0, 1.0).check_shape, shape, "depth", match="depth")
+    refused(Intrinsics(500.0, 500.0, 1.0, 1.0).check_shape, shape, "depth", match="depth")
 
 
 # -- motion blur border (bug 17) ------------------------------------------------------------------
@@ -201,12 +193,12 @@ def test_middlebury_disparity_at_minus_doffs_is_infinitely_far():
     ((np.array(["a"]), 0.2, 1000.0, 10.0), "disparity"),
 ])
 def test_middlebury_refuses_bad_arguments(args, match):
-    _refused(middlebury_disparity_to_depth, *args, match=match)
+    refused(middlebury_disparity_to_depth, *args, match=match)
 
 
 def test_disparity_to_depth_names_the_argument():
-    _refused(disparity_to_depth, np.ones(2), "a", 100.0, match="baseline_m='a'")
-    _refused(disparity_to_depth, np.ones(2), 0.5, math.nan, match="fx_px=nan")
+    refused(disparity_to_depth, np.ones(2), "a", 100.0, match="baseline_m='a'")
+    refused(disparity_to_depth, np.ones(2), 0.5, math.nan, match="fx_px=nan")
     assert disparity_to_depth(np.ones(2), np.float32(0.5), np.int64(100))[0] == pytest.approx(50.0)
 
 
@@ -219,7 +211,7 @@ def test_random_ccm_refuses_degenerate_matrices(xyz):
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        _refused(random_ccm, np.random.default_rng(0), xyz, match="xyz_to_cam")
+        refused(random_ccm, np.random.default_rng(0), xyz, match="xyz_to_cam")
 
 
 def test_random_ccm_default_is_unchanged():
@@ -231,7 +223,7 @@ def test_random_ccm_default_is_unchanged():
 
 @pytest.mark.parametrize("inflection", ["a", math.nan, 1.0, -0.1, True])
 def test_safe_invert_gains_checks_the_inflection(inflection):
-    _refused(safe_invert_gains, np.ones((2, 3)), (1.0, 1.0, 1.0), inflection=inflection,
+    refused(safe_invert_gains, np.ones((2, 3)), (1.0, 1.0, 1.0), inflection=inflection,
              match="inflection=")
 
 
@@ -239,7 +231,7 @@ def test_safe_invert_gains_checks_the_inflection(inflection):
 
 @pytest.mark.parametrize("truncate", [math.nan, "a", 0.0, -1.0, math.inf, 1e9])
 def test_gaussian_kernel_checks_truncate(truncate):
-    _refused(gaussian_kernel, 1.0, truncate=truncate, match="truncate=")
+    refused(gaussian_kernel, 1.0, truncate=truncate, match="truncate=")
 
 
 def test_gaussian_kernel_accepts_numpy_scalars():

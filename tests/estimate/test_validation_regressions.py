@@ -10,7 +10,6 @@ import sys
 import numpy as np
 import pytest
 
-from fogsim.errors import FogsimInputError
 from fogsim.estimate import (
     agreement,
     default_models,
@@ -21,14 +20,11 @@ from fogsim.estimate import (
     global_fit,
 )
 from tests.estimate.test_directional import _model, view  # noqa: F401  (the fixture)
+from tests.checks import refused
 
 
 def _refused(fn, name):
-    with pytest.raises(FogsimInputError) as e:
-        fn()
-    msg = str(e.value)
-    assert name in msg and "\n" not in msg, msg
-    return msg
+    return refused(fn, match=name)
 
 
 def _scene(seed=1):

@@ -13,14 +13,7 @@ from fogsim.errors import FogsimInputError
 from fogsim.io.pointcloud import conform_to_format, read_points, write_points
 
 from .test_lidar_dataset_readers import _write_pandaset, _write_waymo
-
-
-def _refused(fn, *args, match: str, **kw) -> str:
-    with pytest.raises(FogsimInputError) as ei:
-        fn(*args, **kw)
-    msg = str(ei.value)
-    assert "\n" not in msg and match in msg, msg
-    return msg
+from tests.checks import refused
 
 
 # -- LAS (bug 1) ------------------------------------------------------------------------------
@@ -29,21 +22,21 @@ def test_las_refuses_non_finite_coordinates_and_names_the_column(tmp_path):
     pytest.importorskip("laspy")
     out = tmp_path / "r.las"
     pts = np.array([[np.nan, 1, 2, 100], [1, 2, 3, 200.0]])
-    msg = _refused(write_points, out, pts, intensity_scale="uint16", match="'x'")
+    msg = refused(write_points, out, pts, intensity_scale="uint16", match="'x'")
     assert str(out) in msg and not out.exists()
     pts = np.array([[1, np.inf, 2, 100], [1, 2, 3, 200.0]])
-    _refused(write_points, out, pts, intensity_scale="uint16", match="'y'")
+    refused(write_points, out, pts, intensity_scale="uint16", match="'y'")
 
 
 def test_las_refuses_intensities_a_uint16_cannot_hold(tmp_path):
     pytest.importorskip("laspy")
     out = tmp_path / "r.las"
     pts = np.array([[0, 1, 2, 100], [1, 2, 3, 70000.0]])
-    msg = _refused(write_points, out, pts, intensity_scale="uint16", match="'intensity'")
+    msg = refused(write_points, out, pts, intensity_scale="uint16", match="'intensity'")
     assert "70000" in msg and str(out) in msg and not out.exists()
-    _refused(write_points, out, np.array([[0, 1, 2, -3.0]]), intensity_scale="uint16",
+    refused(write_points, out, np.array([[0, 1, 2, -3.0]]), intensity_scale="uint16",
              match="'intensity'")
-    _refused(write_points, out, np.array([[0, 1, 2, 1.5]]), intensity_scale="unit",
+    refused(write_points, out, np.array([[0, 1, 2, 1.5]]), intensity_scale="unit",
              match="'intensity'")  # 1.5 x 65535 > 65535
 
 
@@ -51,7 +44,7 @@ def test_las_refuses_a_span_its_millimetre_integers_cannot_hold(tmp_path):
     pytest.importorskip("laspy")
     out = tmp_path / "far.las"
     pts = np.array([[0, 0, 0, 1.0], [5e6, 0, 0, 1.0]])  # 5000 km
-    msg = _refused(write_points, out, pts, intensity_scale="uint16", match="'x'")
+    msg = refused(write_points, out, pts, intensity_scale="uint16", match="'x'")
     assert "km" in msg and not out.exists()
     ok = np.array([[0, 0, 0, 1.0], [2e6, -3.5, 7.25, 65535.0]])  # 2000 km still fits
     back = read_points(write_points(tmp_path / "ok.las", ok, intensity_scale="uint16"))
@@ -64,7 +57,7 @@ def test_las_refuses_a_span_its_millimetre_integers_cannot_hold(tmp_path):
 def test_raw_bin_writers_refuse_another_column_count(tmp_path, name, ncol, bad):
     pts = np.arange(bad * 4, dtype=np.float32).reshape(4, bad)
     out = tmp_path / name
-    msg = _refused(write_points, out, pts, intensity_scale="uint8" if ncol == 5 else "unit",
+    msg = refused(write_points, out, pts, intensity_scale="uint8" if ncol == 5 else "unit",
                    match=f"{ncol} float32 columns")
     assert str(out) in msg and "conform_to_format" in msg and not out.exists()
     # the documented remedy: conform_to_format, then the file reads back as the same points
@@ -77,10 +70,10 @@ def test_raw_bin_writers_refuse_another_column_count(tmp_path, name, ncol, bad):
 
 
 @pytest.mark.parametrize("nbytes", [2, 30, 17])
-def test_truncated_kitti_bin_is_refused(tmp_path, nbytes):
+def test_truncated_kitti_bin_isrefused(tmp_path, nbytes):
     path = tmp_path / "t.bin"
     path.write_bytes(np.arange(8, dtype="<f4").tobytes()[:nbytes])
-    msg = _refused(read_points, path, match=f"{nbytes} bytes")
+    msg = refused(read_points, path, match=f"{nbytes} bytes")
     assert str(path) in msg and "multiple of 4" in msg
     with pytest.raises(FogsimInputError, match="multiple of 5"):
         read_points(tmp_path / "t.bin", format="nuscenes")
@@ -95,12 +88,12 @@ def test_truncated_kitti_bin_is_refused(tmp_path, nbytes):
 def test_pcd_ply_writers_refuse_names_their_readers_refuse(tmp_path, name, bad, match):
     out = tmp_path / name
     cols = ("x", "y", "z", "intensity", bad)
-    _refused(write_points, out, np.ones((2, 5)), columns=cols, match=match)
+    refused(write_points, out, np.ones((2, 5)), columns=cols, match=match)
     assert not out.exists()
 
 
 def test_pcd_writer_refuses_the_padding_name(tmp_path):
-    _refused(write_points, tmp_path / "a.pcd", np.ones((2, 5)),
+    refused(write_points, tmp_path / "a.pcd", np.ones((2, 5)),
              columns=("x", "y", "z", "intensity", "_"), match="padding")
     # PLY has no padding fields: '_' is an ordinary name there
     back = read_points(write_points(tmp_path / "a.ply", np.ones((2, 5)),
@@ -138,9 +131,9 @@ def test_pcd_viewpoint_feeds_fog_points(tmp_path):
 
 @pytest.mark.parametrize("vp,match", [("500 0 0", "7 finite numbers"), ("500 0 nan 1 0 0 0", "7 finite"),
                                       ("a 0 0 1 0 0 0", "7 finite"), ("1 2 3 0 0 0 0", "zero")])
-def test_bad_pcd_viewpoint_is_refused(tmp_path, vp, match):
+def test_bad_pcd_viewpoint_isrefused(tmp_path, vp, match):
     path = _pcd(tmp_path / "b.pcd", vp)
-    msg = _refused(read_points, path, match=match)
+    msg = refused(read_points, path, match=match)
     assert str(path) in msg and "VIEWPOINT" in msg
 
 
@@ -151,7 +144,7 @@ def test_ascii_pcd_integer_field_needs_a_whole_value_in_range(tmp_path, value):
     path = tmp_path / "i.pcd"
     path.write_text("VERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 1\nTYPE F F F U\nCOUNT 1 1 1 1\n"
                     f"WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3 {value}\n")
-    msg = _refused(read_points, path, match="'intensity' (uint8)")
+    msg = refused(read_points, path, match="'intensity' (uint8)")
     assert str(path) in msg
 
 
@@ -161,7 +154,7 @@ def test_ascii_ply_integer_property_needs_a_whole_value_in_range(tmp_path, ptype
     path = tmp_path / "i.ply"
     path.write_text("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
                     f"property float z\nproperty {ptype} intensity\nend_header\n1 2 3 {value}\n")
-    _refused(read_points, path, match="'intensity'")
+    refused(read_points, path, match="'intensity'")
 
 
 def test_ascii_integer_fields_in_range_still_read(tmp_path):
@@ -202,17 +195,17 @@ def test_write_image_refuses_other_shapes(tmp_path, shape):
     from fogsim.io.images import write_image
 
     out = tmp_path / "x.png"
-    _refused(write_image, out, np.zeros(shape, np.uint8), match=str(shape))
+    refused(write_image, out, np.zeros(shape, np.uint8), match=str(shape))
     assert not out.exists()
 
 
-def test_output_name_ending_in_a_separator_is_refused(tmp_path):
+def test_output_name_ending_in_a_separator_isrefused(tmp_path):
     from fogsim.io.images import write_image
 
     name = str(tmp_path / "x.png") + "/"
-    msg = _refused(write_image, name, np.zeros((2, 2, 3), np.uint8), match="names a folder")
+    msg = refused(write_image, name, np.zeros((2, 2, 3), np.uint8), match="names a folder")
     assert name in msg and not (tmp_path / "x.png").exists()
-    _refused(write_points, str(tmp_path / "c.pcd") + "/", np.ones((2, 4)), match="names a folder")
+    refused(write_points, str(tmp_path / "c.pcd") + "/", np.ones((2, 4)), match="names a folder")
     assert not (tmp_path / "c.pcd").exists()
 
 
@@ -220,10 +213,10 @@ def test_read_linear_rgb_message_says_what_it_accepts(tmp_path):
     from fogsim.io.images import read_linear_rgb
 
     np.save(tmp_path / "g4.npy", np.ones((4, 4, 4), np.float32))
-    msg = _refused(read_linear_rgb, tmp_path / "g4.npy", match="(H, W, 3)")
+    msg = refused(read_linear_rgb, tmp_path / "g4.npy", match="(H, W, 3)")
     assert "(H, W) or" not in msg
     np.save(tmp_path / "g.npy", np.ones((4, 4), np.float32))
-    msg = _refused(read_linear_rgb, tmp_path / "g.npy", match="(H, W, 3)")
+    msg = refused(read_linear_rgb, tmp_path / "g.npy", match="(H, W, 3)")
     assert "(H, W) or" not in msg
 
 
@@ -244,7 +237,7 @@ def test_write_exr_depth_refuses_what_read_depth_cannot_read_back(tmp_path, dept
     from fogsim.io.depth import write_exr_depth
 
     out = tmp_path / "d.exr"
-    msg = _refused(write_exr_depth, out, depth, match=match)
+    msg = refused(write_exr_depth, out, depth, match=match)
     assert str(out) in msg and "depth_m" in msg and not out.exists()
     assert not list(tmp_path.iterdir())  # no temporary file left either
 
@@ -266,7 +259,7 @@ def test_write_exr_depth_keeps_sky_and_holes(tmp_path):
 @pytest.mark.parametrize("frame", [0.5, "0", True, 1.0, -1])
 def test_pandaset_frame_must_be_an_integer(tmp_path, frame):
     path, _sensor, _df = _write_pandaset(tmp_path)
-    _refused(read_points, path, trust_pickle=True, frame=frame, match=f"frame={frame!r}")
+    refused(read_points, path, trust_pickle=True, frame=frame, match=f"frame={frame!r}")
 
 
 @pytest.mark.parametrize("kw,match", [(dict(poses=5), "poses=5"), (dict(sensor_id=True), "sensor_id=True"),
@@ -275,14 +268,14 @@ def test_pandaset_poses_and_sensor_id_are_checked(tmp_path, kw, match):
     from fogsim.io.lidar_datasets import read_pandaset
 
     path, _sensor, _df = _write_pandaset(tmp_path)
-    _refused(read_pandaset, path, trust_pickle=True, match=match, **kw)
+    refused(read_pandaset, path, trust_pickle=True, match=match, **kw)
 
 
 def test_pandaset_pose_message_has_no_stray_braces(tmp_path):
     from fogsim.io.lidar_datasets import read_pandaset
 
     path, _sensor, _df = _write_pandaset(tmp_path)
-    msg = _refused(read_pandaset, path, trust_pickle=True, poses={"position": {}}, match="heading")
+    msg = refused(read_pandaset, path, trust_pickle=True, poses={"position": {}}, match="heading")
     assert msg.endswith("expected {position: {x, y, z}, heading: {w, x, y, z}} with numbers"), msg
 
 
@@ -292,7 +285,7 @@ def test_pandaset_pose_message_has_no_stray_braces(tmp_path):
 ])
 def test_waymo_frame_and_timestamp_must_be_integers(tmp_path, kw, match):
     lidar, _truth = _write_waymo(tmp_path, stamps=(100, 200))
-    _refused(read_points, lidar, match=match, **kw)
+    refused(read_points, lidar, match=match, **kw)
 
 
 @pytest.mark.parametrize("kw,match", [(dict(returns=True), "returns=True"), (dict(returns=1.0), "returns=1.0"),
@@ -301,7 +294,7 @@ def test_waymo_returns_and_calibration_are_checked(tmp_path, kw, match):
     from fogsim.io.lidar_datasets import read_waymo_v2
 
     lidar, _truth = _write_waymo(tmp_path)
-    _refused(read_waymo_v2, lidar, match=match, **kw)
+    refused(read_waymo_v2, lidar, match=match, **kw)
 
 
 def test_waymo_selectors_accept_numpy_integers_and_one_return(tmp_path):
@@ -321,7 +314,7 @@ def test_argoverse2_calibration_argument_is_checked(tmp_path):
     out = write_points(tmp_path / "s.feather", np.zeros((2, 6)),
                        columns=("x", "y", "z", "intensity", "laser_number", "offset_ns"),
                        dtypes=("f2", "f2", "f2", "u1", "u1", "i4"))
-    _refused(read_argoverse2, out, calibration=5, match="calibration=5")
+    refused(read_argoverse2, out, calibration=5, match="calibration=5")
     assert read_argoverse2(out, calibration=None).sensor_origin_m is None
 
 
@@ -341,6 +334,6 @@ def test_pcd_writer_keeps_the_sensor_origin(tmp_path):
         assert back.sensor_origin_m == (500.0, -1.25, 2.5)
         np.testing.assert_array_equal(back.points, pts)
     assert read_points(write_points(tmp_path / "z.pcd", pts, sensor_origin_m=(0, 0, 0))).sensor_origin_m is None
-    _refused(write_points, tmp_path / "o.bin", pts, sensor_origin_m=(1, 2, 3), match="sensor_origin_m")
-    _refused(write_points, tmp_path / "o.pcd", pts, sensor_origin_m=(1, 2), match="sensor_origin_m=(1, 2)")
-    _refused(write_points, tmp_path / "o.pcd", pts, sensor_origin_m=(1, 2, np.nan), match="three finite")
+    refused(write_points, tmp_path / "o.bin", pts, sensor_origin_m=(1, 2, 3), match="sensor_origin_m")
+    refused(write_points, tmp_path / "o.pcd", pts, sensor_origin_m=(1, 2), match="sensor_origin_m=(1, 2)")
+    refused(write_points, tmp_path / "o.pcd", pts, sensor_origin_m=(1, 2, np.nan), match="three finite")

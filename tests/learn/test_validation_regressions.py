@@ -9,15 +9,12 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from fogsim.errors import FogsimInputError  # noqa: E402
 from fogsim.learn import translator as T  # noqa: E402
+from tests.checks import refused  # noqa: E402
 
 
 def _refused(fn, name):
-    with pytest.raises(FogsimInputError) as e:
-        fn()
-    msg = str(e.value)
-    assert name in msg and "\n" not in msg, msg
+    return refused(fn, match=name)
 
 
 def _parts(beta=0.01, d=10.0):

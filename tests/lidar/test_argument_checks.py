@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from fogsim import Fog
-from fogsim.errors import FogsimInputError
 from fogsim.lidar import (
     HAHNER_2021,
     LIDAR_PHYSICAL,
@@ -28,16 +27,9 @@ from fogsim.lidar import (
     soft_return_peak,
 )
 from fogsim.lidar.simulate import soft_return_strength
+from tests.checks import refused
 
 PTS = np.array([[20.0, 0.0, 0.0, 0.5], [40.0, 3.0, 0.0, 0.5]])
-
-
-def _refused(fn, *args, match: str, **kw) -> str:
-    with pytest.raises(FogsimInputError) as ei:
-        fn(*args, **kw)
-    msg = str(ei.value)
-    assert "\n" not in msg and match in msg, msg
-    return msg
 
 
 # -- integer clouds (bug 3) ----------------------------------------------------------------------
@@ -46,7 +38,7 @@ def _refused(fn, *args, match: str, **kw) -> str:
 @pytest.mark.parametrize("dtype,scale", [(np.uint8, "uint16"), (np.int8, "uint8"), (np.int16, "uint16")])
 def test_integer_cloud_refuses_a_scale_its_dtype_cannot_hold(mode, dtype, scale):
     p = np.array([[30, 0, 0, 100]], dtype)
-    msg = _refused(fog_points, p, Fog.from_mor(30), intensity_scale=scale, soft_gain=2.0, mode=mode,
+    msg = refused(fog_points, p, Fog.from_mor(30), intensity_scale=scale, soft_gain=2.0, mode=mode,
                    match=f"'{scale}'")
     assert np.dtype(dtype).name in msg
 
@@ -86,7 +78,7 @@ def _height_fog():
                                         ("abc", "sensor_to_world='abc'"), ([[1, 2], [3]], "sensor_to_world="),
                                         ((1, 2), "shape (2,)"), (np.eye(3), "shape (3, 3)")])
 def test_sensor_position_is_checked_like_the_matrix(mode, pose, match):
-    _refused(fog_points, PTS, _height_fog(), intensity_scale="unit", sensor_to_world=pose, mode=mode,
+    refused(fog_points, PTS, _height_fog(), intensity_scale="unit", sensor_to_world=pose, mode=mode,
              match=match)
 
 
@@ -110,7 +102,7 @@ def test_sensor_position_and_matrix_agree():
     (dict(threshold_sigma=math.nan), "threshold_sigma=nan"), (dict(auto_power=1), "auto_power=1"),
 ])
 def test_config_numbers_are_checked(kw, match):
-    _refused(LidarFogConfig, match=match, **kw)
+    refused(LidarFogConfig, match=match, **kw)
 
 
 @pytest.mark.parametrize("mode,kw", [("waveform", dict(clear_snr_min=math.inf)),
@@ -119,7 +111,7 @@ def test_config_numbers_are_checked(kw, match):
                                      ("reference", dict(reference_gain="no"))])
 def test_fog_points_refuses_bad_options(mode, kw):
     (name,) = kw
-    _refused(fog_points, PTS, Fog.from_mor(20), intensity_scale="unit", mode=mode, rng=0,
+    refused(fog_points, PTS, Fog.from_mor(20), intensity_scale="unit", mode=mode, rng=0,
              match=f"{name}=", **kw)
 
 
@@ -136,7 +128,7 @@ def test_config_accepts_numpy_scalars():
 
 
 def test_with_names_an_unknown_field_and_lists_the_valid_ones():
-    msg = _refused(LIDAR_PHYSICAL.with_, sof_gain=1, match="sof_gain")
+    msg = refused(LIDAR_PHYSICAL.with_, sof_gain=1, match="sof_gain")
     assert "soft_gain" in msg and "clear_snr_min" in msg
     assert LIDAR_PHYSICAL.with_(soft_gain=0.2).soft_gain == 0.2
 
@@ -159,7 +151,7 @@ def test_every_preset_validates(name):
     ("auto_power", "yes"), ("beam_divergence_rad", -1.0), ("horizontal_resolution_deg", 0.0),
 ])
 def test_preset_fields_are_checked(field, value):
-    _refused(dataclasses.replace, get_sensor("hdl64"), match=field, **{field: value})
+    refused(dataclasses.replace, get_sensor("hdl64"), match=field, **{field: value})
 
 
 def test_preset_accepts_numpy_scalars():
@@ -193,7 +185,7 @@ def test_preset_accepts_numpy_scalars():
 def test_pulse_functions_check_their_arguments(call, match):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # refused before any NaN arithmetic warns
-        _refused(call, match=match)
+        refused(call, match=match)
 
 
 def test_pulse_functions_still_compute():
@@ -212,27 +204,27 @@ def test_pulse_functions_still_compute():
                                       (dict(max_range_m=0.1), "max_range_m=0.1"),
                                       (dict(step_m=1e-9), "step_m=1e-09")])
 def test_detection_range_checks_its_ladder(kw, match):
-    _refused(detection_range_m, 0.5, Fog.from_mor(50), match=match, **kw)
+    refused(detection_range_m, 0.5, Fog.from_mor(50), match=match, **kw)
 
 
 def test_detection_range_checks_the_reflectivity():
-    _refused(detection_range_m, "a", Fog.from_mor(50), match="reflectivity='a'")
-    _refused(detection_range_m, 1.5, Fog.from_mor(50), match="reflectivity=1.5")
+    refused(detection_range_m, "a", Fog.from_mor(50), match="reflectivity='a'")
+    refused(detection_range_m, 1.5, Fog.from_mor(50), match="reflectivity=1.5")
 
 
 # -- fog as a bare number (bug 24) ---------------------------------------------------------------
 
-def test_minus_inf_fog_is_refused():
+def test_minus_inf_fog_isrefused():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
-        _refused(fog_points, PTS, -math.inf, intensity_scale="unit", match="fog=-inf")
+        refused(fog_points, PTS, -math.inf, intensity_scale="unit", match="fog=-inf")
         assert fog_points(PTS, math.inf, intensity_scale="unit").info["fog"] == Fog.clear().stated()
 
 
 # -- reference gain message (bug 26) --------------------------------------------------------------
 
 def test_reference_gain_on_a_dark_cloud_names_the_option():
-    msg = _refused(fog_points, np.array([[10.0, 0, 0, 0]]), Fog.from_mor(50), config=HAHNER_2021,
+    msg = refused(fog_points, np.array([[10.0, 0, 0, 0]]), Fog.from_mor(50), config=HAHNER_2021,
                    intensity_scale="unit", rng=0, match="reference_gain=True")
     assert "reference_gain=False" in msg and not msg.startswith("gain=True")
     res = fog_points(np.array([[10.0, 0, 0, 0]]), Fog.from_mor(50), config=HAHNER_2021,
@@ -243,6 +235,6 @@ def test_reference_gain_on_a_dark_cloud_names_the_option():
 # -- far clouds in float32 (bug 27) ----------------------------------------------------------------
 
 def test_far_float32_cloud_reports_its_range():
-    msg = _refused(fog_points, np.full((3, 4), 1e30, np.float32), Fog.from_mor(50),
+    msg = refused(fog_points, np.full((3, 4), 1e30, np.float32), Fog.from_mor(50),
                    intensity_scale="uint16", match="1st percentile of the ranges")
     assert "nan" not in msg and "1.732e+27 km" in msg

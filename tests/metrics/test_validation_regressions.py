@@ -6,8 +6,8 @@ import warnings
 import numpy as np
 import pytest
 
-from fogsim.errors import FogsimInputError
 from fogsim.metrics import ciede2000, confusion_matrix, ssim
+from tests.checks import refused
 
 RNG = np.random.default_rng(0)
 A = RNG.random((32, 32, 3))
@@ -15,11 +15,7 @@ B = RNG.random((32, 32, 3))
 
 
 def _refused(fn, name):
-    with pytest.raises(FogsimInputError) as e:
-        fn()
-    msg = str(e.value)
-    assert name in msg and "\n" not in msg, msg
-    return msg
+    return refused(fn, match=name)
 
 
 @pytest.mark.parametrize("kw, name", [

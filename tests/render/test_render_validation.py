@@ -9,12 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from fogsim.errors import FogsimInputError
 from fogsim.physics.fog import Fog
 from fogsim.render import (HomogeneousFog, cityscapes_instance_ids, export_scene, exposure_from_ev,
                            feature_buffers, height_exponential_fog, render_view)
 from fogsim.render.exposure import EV100_RANGE, ev100_from_luminance
 from fogsim.scene import CameraPose, default_intrinsics, generate_street_scene
+from tests.checks import refused
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
 W, H = 8, 4
@@ -26,11 +26,7 @@ def street():
 
 
 def _refused(name: str, fn, *args, **kw) -> str:
-    with pytest.raises(FogsimInputError, match=name) as e:
-        fn(*args, **kw)
-    msg = str(e.value)
-    assert "\n" not in msg
-    return msg
+    return refused(fn, *args, match=name, **kw)
 
 
 # --- cityscapes_instance_ids (bug 9) -------------------------------------------------------

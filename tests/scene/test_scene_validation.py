@@ -16,14 +16,11 @@ from fogsim.scene import (
 from fogsim.scene import labels as L
 from fogsim.scene import model as M
 from fogsim.scene import street as S
+from tests.checks import refused
 
 
 def _refused(name: str, fn, *args, **kw) -> str:
-    with pytest.raises(FogsimInputError, match=name) as e:
-        fn(*args, **kw)
-    msg = str(e.value)
-    assert "\n" not in msg
-    return msg
+    return refused(fn, *args, match=name, **kw)
 
 
 # --- materials and lights: physical ranges (bug 6) --------------------------------------------

@@ -10,20 +10,16 @@ import numpy as np
 import pytest
 
 from fogsim.camera import Intrinsics
-from fogsim.errors import FogsimInputError
 from fogsim.scene import generate_street_scene
 from fogsim.splat import Splats, read_ply, render_splats, write_ply
 from fogsim.splat.build import BuiltSplats, splats_from_scene
+from tests.checks import refused
 
 K = Intrinsics(fx=20.0, fy=20.0, cx=4.0, cy=2.0, width=8, height=4)
 
 
 def _refused(fn, name):
-    with pytest.raises(FogsimInputError) as e:
-        fn()
-    msg = str(e.value)
-    assert name in msg and "\n" not in msg, msg
-    return msg
+    return refused(fn, match=name)
 
 
 def _arrays(n=2):
