@@ -302,3 +302,16 @@ def test_lidar_takes_the_shared_fog_vocabulary(tmp_path, capsys, cloud):
     rc, _o, err = run(["lidar", cloud, "--preset", "dense", "--angstrom", "1.0", "--no-noise", "-o",
                        tmp_path / "p.bin"], capsys)
     assert rc == 0, err
+
+
+def test_pcd_viewpoint_survives_a_fog_run(tmp_path, capsys):
+    """A PCD cloud recorded away from the origin (its VIEWPOINT) is fogged from that sensor
+    position, and the output PCD keeps the VIEWPOINT, so a second run fogs from it again."""
+    pts = _cloud() + np.array([500.0, 0.0, 0.0, 0.0], np.float32)
+    src, out = tmp_path / "in.pcd", tmp_path / "out.pcd"
+    write_points(src, pts, sensor_origin_m=(500.0, 0.0, 0.0))
+    assert read_points(src).sensor_origin_m == (500.0, 0.0, 0.0)
+    rc, _out, err = run(["lidar", src, "-o", out, *M, "--intensity-scale", "unit", "--seed", "0"],
+                        capsys)
+    assert rc == 0, err
+    assert read_points(out).sensor_origin_m == (500.0, 0.0, 0.0)

@@ -187,7 +187,9 @@ def _run_lidar(args) -> int:
         warnings.warn(f"-o {args.output}: {fmt_name} holds {', '.join(rows.columns)}: {what}",
                       UserWarning, stacklevel=2)
     write_points(args.output, rows.points, columns=rows.columns, format=out_fmt,
-                 intensity_scale=rows.intensity_scale, dtypes=rows.dtypes)
+                 intensity_scale=rows.intensity_scale, dtypes=rows.dtypes,
+                 # PCD keeps the sensor's position (VIEWPOINT); the other formats have no field
+                 sensor_origin_m=origin_m if out_fmt == "pcd" else None)
     if args.labels:
         with atomic_path(args.labels) as tmp:
             with open(tmp, "wb") as fh:
