@@ -187,9 +187,12 @@ class LidarFogAugmentor:
     def parameters_for(self, fog: Any) -> dict[str, Any]:
         """The parameters of a given fog (a :class:`~fogsim.physics.fog.Fog` or its ``stated()``
         dict), e.g. the one the camera of the same sample was fogged with."""
-        from fogsim.physics.medium import medium_from_dict
+        from fogsim.physics.medium import FogMedium, medium_from_dict
 
         med = medium_from_dict(fog) if isinstance(fog, dict) else fog
+        if not isinstance(med, FogMedium):
+            raise FogsimInputError(f"{self.fog_key or 'fog'}={fog!r}: expected a fogsim.Fog or its "
+                                   "stated() dict (e.g. the camera's fog of the same sample)")
         if not isinstance(med, Fog):
             raise FogsimInputError(f"fog={fog!r}: the LiDAR model takes a homogeneous fogsim.Fog "
                                    "(heterogeneous media along beams: planned)")
@@ -214,12 +217,25 @@ class LidarFogAugmentor:
             raise FogsimInputError(f"{self.points_key}: missing from the sample dict "
                                    f"(keys: {', '.join(map(str, data))})")
         raw = data[self.points_key]
+        if raw is None:
+            raise FogsimInputError(f"{self.points_key}: None; expected an (N, F) array with F >= 4 "
+                                   "(x, y, z, intensity, ...)")
         wrapper = raw if hasattr(raw, "tensor") and hasattr(raw, "new_point") else None
-        pts = raw.tensor.detach().cpu().numpy() if wrapper is not None else np.asarray(raw)
+        torch_mod = sys.modules.get("torch")
+        as_tensor = wrapper is None and torch_mod is not None and isinstance(raw, torch_mod.Tensor)
+        if wrapper is not None:
+            pts = raw.tensor.detach().cpu().numpy()
+        elif as_tensor:  # a plain torch tensor: fogged on the host, returned as a tensor like it
+            pts = raw.detach().cpu().numpy()
+        else:
+            pts = np.asarray(raw)
         shared = data.get(self.fog_key) if self.fog_key else None
         # one sample, one fog: a fog already drawn for this sample (e.g. by the camera) is reused
         params = self.parameters_for(shared) if shared is not None else self.sample_parameters()
         out = self.apply(data, pts, params, wrapper)
+        if as_tensor:
+            fogged = np.ascontiguousarray(out[self.points_key])
+            out[self.points_key] = torch_mod.from_numpy(fogged).to(device=raw.device, dtype=raw.dtype)
         if self.fog_key and params["fog"] is not None:
             out[self.fog_key] = params["fog"]
         return out

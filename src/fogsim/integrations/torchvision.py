@@ -33,6 +33,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from fogsim.errors import FogsimDependencyError, FogsimInputError
 
 try:
@@ -134,6 +136,9 @@ class PhysicalFog(v2.Transform):
         depth = _find_depth(sample, self.depth_key)
         if depth is None and len(inputs) == 2 and isinstance(inputs[1], torch.Tensor):
             depth = inputs[1]
+        if depth is None and len(inputs) == 2 and isinstance(inputs[1], np.ndarray):
+            raise FogsimInputError(f"depth: a numpy array {inputs[1].shape}; expected a torch "
+                                   "tensor or a fogsim Depth tv_tensor (torch.from_numpy(depth))")
         self._sample_depth = depth
         try:
             return super().forward(*inputs)

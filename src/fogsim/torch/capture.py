@@ -915,15 +915,28 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
     if generator is not None and not isinstance(generator, torch.Generator):
         raise FogsimInputError(f"generator={generator!r}: expected a torch.Generator or None")
     rad = _check_radiance(radiance)
+    if rad.dtype in (torch.float16, torch.bfloat16):
+        # half precision: computed in float32 (torch's FFT and several kernels have no half on
+        # CPU), the float32 outputs cast back; differentiable through the casts
+        out = capture_torch(rad.float(), camera, generator, luminance_scale_cd_m2=luminance_scale_cd_m2,
+                            exposure_s=exposure_s, iso=iso, intrinsics=intrinsics, depth_m=depth_m)
+        return {k: v.to(rad.dtype) if isinstance(v, torch.Tensor) and v.dtype == torch.float32 else v
+                for k, v in out.items()}
     b = rad.shape[0]
     if luminance_scale_cd_m2 is None:
         absolute = log_average_luminance(rad) > 1.0
         scale = torch.where(absolute, 1.0, DEFAULT_LUMINANCE_SCALE_CD_M2).to(torch.float64)
     else:
-        s = float(luminance_scale_cd_m2)
-        if not (math.isfinite(s) and s > 0):
-            raise FogsimInputError(f"luminance_scale_cd_m2={luminance_scale_cd_m2!r}: expected a "
-                                   "luminance > 0 in cd/m^2")
+        from fogsim.physics.checks import real_scalar
+
+        v = luminance_scale_cd_m2
+        if isinstance(v, torch.Tensor):
+            if v.numel() != 1:  # one float (docs); float() of a (B,) tensor was a ValueError
+                raise FogsimInputError(f"luminance_scale_cd_m2: tensor of shape {tuple(v.shape)}; "
+                                       "expected one luminance > 0 in cd/m^2")
+            v = v.detach().cpu().numpy()
+        s = real_scalar(v, "luminance_scale_cd_m2", lo=0.0, lo_open=True,
+                        expected="a luminance > 0 in cd/m^2")
         scale = torch.full((b,), s, dtype=torch.float64, device=rad.device)
     lum = rad * scale.to(rad.dtype).view(b, 1, 1, 1)
     t_over = _per_image("exposure_s", exposure_s, b, rad)

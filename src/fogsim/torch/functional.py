@@ -142,13 +142,18 @@ def check_intrinsics_stats(n_nonfinite: float, fmin: float) -> None:
                                "tensor [fx, fy, cx, cy]")
 
 
+def _check_intrinsics_dtype(k: torch.Tensor) -> None:
+    if k.is_complex() or (not k.is_floating_point() and
+                          k.dtype not in (torch.int32, torch.int64, torch.int16, torch.uint8)):
+        raise FogsimInputError(f"intrinsics: tensor of dtype {k.dtype}; expected float [fx, fy, cx, cy]")
+
+
 def check_intrinsics_tensor(k: torch.Tensor) -> None:
     """Shape ``(4,)`` or ``(N, 4)`` and values of a ``[fx, fy, cx, cy]`` tensor (one host read)."""
     if k.ndim not in (1, 2) or k.shape[-1] != 4 or k.numel() == 0 or (k.ndim == 1 and k.shape != (4,)):
         raise FogsimInputError(f"intrinsics: tensor of shape {tuple(k.shape)}; expected (4,) or "
                                "(B, 4) as [fx, fy, cx, cy] in pixels")
-    if not k.is_floating_point() and k.dtype not in (torch.int32, torch.int64, torch.int16, torch.uint8):
-        raise FogsimInputError(f"intrinsics: tensor of dtype {k.dtype}; expected float [fx, fy, cx, cy]")
+    _check_intrinsics_dtype(k)
     check_intrinsics_stats(*torch.stack([v.to(torch.float64) for v in
                                          intrinsics_stats(k.to(torch.float64).reshape(-1, 4))]).tolist())
 
@@ -178,6 +183,7 @@ def intrinsics_tensor(intrinsics: Any, batch: int, device: torch.device,
         if intrinsics.device != device:
             raise FogsimInputError(f"intrinsics: on {intrinsics.device}, but the images are on "
                                    f"{device}; move it with .to(images.device)")
+        _check_intrinsics_dtype(intrinsics)  # before the float64 cast hides a bool tensor
         k = intrinsics.to(torch.float64)
         if k.shape == (4,):
             k = k.expand(batch, 4)

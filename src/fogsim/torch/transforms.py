@@ -22,6 +22,7 @@ in its default mode.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ from fogsim.augment._checks import (
 )
 from fogsim.augment.samplers import FogDensitySampler, density_sampler
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar
 from fogsim.physics.fog import REFERENCE_WAVELENGTH_NM, RGB_WAVELENGTHS_NM
 from fogsim.torch import functional as F
 
@@ -100,6 +102,18 @@ def check_depth_dtype(dtype: torch.dtype) -> None:
                                "(convert raw sensor units first, e.g. KITTI uint16 / 256)")
 
 
+def _batch_size(batch_shape: Any) -> int:
+    """B of ``batch_shape``: an int, or a shape ``(B, ...)`` (``images.shape``)."""
+    first = batch_shape
+    if isinstance(batch_shape, (tuple, list, torch.Size)):
+        if len(batch_shape) == 0:
+            raise FogsimInputError(f"batch_shape={batch_shape!r}: expected an int B >= 1 or a "
+                                   "shape (B, ...)")
+        first = batch_shape[0]
+    return int_scalar(first, "batch_shape", lo=1,
+                      expected="an int B >= 1 or a shape (B, ...) (a batch of >= 1)")
+
+
 def _check_generator(generator: Any) -> torch.Generator | None:
     if generator is None or isinstance(generator, torch.Generator):
         return generator
@@ -143,9 +157,7 @@ class FogParameterSampler:
         (inf where not applied) and ``applied`` (B,) bool.
         """
         g = _check_generator(generator)
-        bsz = int(batch_shape if isinstance(batch_shape, int) else batch_shape[0])
-        if bsz < 1:
-            raise FogsimInputError(f"batch_shape={batch_shape!r}: expected a batch of >= 1")
+        bsz = _batch_size(batch_shape)
         dev = torch.device(device) if device is not None else torch.device("cpu")
         gdev = g.device if g is not None else dev
         u = torch.rand(bsz, generator=g, dtype=torch.float64, device=gdev)
@@ -385,7 +397,9 @@ class PhysicalFog(nn.Module):
             m = invalid.numpy()[:, 0]
             out = [torch.from_numpy(fill_invalid_nearest(d[i], m[i])) if m[i].any()
                    else torch.from_numpy(d[i]) for i in range(d.shape[0])]
-            return torch.stack(out)[:, None].to(depth.dtype)
+            filled = torch.stack(out)[:, None].to(depth.dtype)
+            # the known pixels keep their autograd history (the host fill detaches)
+            return torch.where(invalid, filled, depth) if depth.requires_grad else filled
         return F.fill_nearest(depth, invalid)
 
     def _airlight(self, images: torch.Tensor, params: dict) -> tuple[torch.Tensor, torch.Tensor]:
@@ -458,9 +472,18 @@ class PhysicalFog(nn.Module):
         return depth.to(cdt) if factor is None else depth.to(cdt) * factor
 
     def _beta(self, params: dict, images: torch.Tensor) -> torch.Tensor:
+        if not isinstance(params, Mapping):
+            raise FogsimInputError(f"params: expected a dict with 'beta_per_m' (from "
+                                   f"generate_parameters()), got {type(params).__name__}")
         if "beta_per_m" not in params:
             raise FogsimInputError("params: missing 'beta_per_m' (use generate_parameters())")
         beta = params["beta_per_m"]
+        if beta is None:
+            raise FogsimInputError("params['beta_per_m']: None; expected a (B,) tensor of "
+                                   "extinction coefficients (1/m) (use generate_parameters())")
+        if isinstance(beta, torch.Tensor) and (beta.dtype == torch.bool or beta.is_complex()):
+            raise FogsimInputError(f"params['beta_per_m']: {beta.dtype} tensor; expected a (B,) "
+                                   "real tensor of extinction coefficients (1/m)")
         if not isinstance(beta, torch.Tensor):
             try:
                 host = np.asarray(beta, dtype=np.float64)
@@ -701,10 +724,9 @@ class PhysicalFog(nn.Module):
         """
         if depth is None and self.depth_source is not None and isinstance(images, torch.Tensor):
             depth = self.depth_source(images)
-        if isinstance(images, torch.Tensor) and params is None:
+        if params is None:
+            self._check(images, depth)  # shapes first: images.shape is the batch shape
             params = self.generate_parameters(images.shape, generator, images.device)
-        elif params is None:
-            self._check(images, depth)
         foggy, used = self.apply(images, depth, params, intrinsics, valid_mask)  # type: ignore[arg-type]
         self.last_params = used
         return (foggy, used) if self.return_params else foggy
