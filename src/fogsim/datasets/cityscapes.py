@@ -161,6 +161,20 @@ def camera_mount(path: str | Path) -> dict[str, float]:
     return {"camera_height_m": z, "camera_pitch_rad": -pitch}
 
 
+def value_list(values, name: str, what: str, *, allow_empty: bool = False) -> list:
+    """``values`` (a list, tuple, numpy array or other iterable of values) as a list, or a one-line
+    :class:`FogsimInputError` naming ``name``: a lone string or number (``refinements="guided"``
+    would otherwise be read letter by letter), and an empty list unless ``allow_empty``."""
+    from fogsim.physics.checks import show
+
+    if isinstance(values, (str, bytes, dict)) or not hasattr(values, "__iter__"):
+        raise FogsimInputError(f"{name}={show(values)}: expected a list of {what}, e.g. [{show(values)}]")
+    out = list(values)
+    if not out and not allow_empty:
+        raise FogsimInputError(f"{name}=[]: expected one or more {what}")
+    return out
+
+
 def check_unique_names(values, fmt, what: str) -> None:
     """Refuse parameter values whose file-name forms collide (they would overwrite each other)."""
     def show(v) -> str:
@@ -197,6 +211,12 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
     """One task per frame: its ``params_hash`` covers every parameter that changes the outputs;
     the worker records the content digest of every input file (:func:`frame_input_files`), and a
     resumed run redoes a frame whose parameters or input contents changed."""
+    from fogsim.physics.checks import int_scalar, real_scalar
+
+    refinements = value_list(refinements, "refinements", "refinements (guided, dbf)")
+    betas = value_list(betas, "betas", "extinction coefficients (1/m)", allow_empty=media is not None)
+    if media is not None:
+        media = value_list(media, "media", "fog media")
     for r in refinements:
         if r not in REFINE_FOLDERS:
             raise FogsimInputError(f"--refine {r}: expected guided or dbf")
@@ -204,14 +224,12 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
         raise FogsimInputError(f"--refine {' '.join(refinements)}: each refinement once")
     if depth_method not in DEPTH_METHODS:
         raise FogsimInputError(f"--depth {depth_method}: expected one of {', '.join(DEPTH_METHODS)}")
-    for b in betas:
-        if not (np.isfinite(b) and b > 0):
-            raise FogsimInputError(f"--beta {b}: expected an extinction coefficient > 0 in 1/m")
+    betas = [real_scalar(b, "--beta", lo=0, lo_open=True,
+                         expected="an extinction coefficient > 0 in 1/m") for b in betas]
     check_unique_names(betas, beta_str, "--beta")
     if completion_preset not in ("reference", "physical"):
         raise FogsimInputError(f"--preset {completion_preset}: expected reference or physical")
-    if int(seed) < 0:
-        raise FogsimInputError(f"--seed {seed}: expected an integer >= 0")
+    seed = int_scalar(seed, "seed", lo=0)  # 1.5 or True would silently be seed 1
     from fogsim.datasets.manifest import params_hash
 
     tasks = []
@@ -369,6 +387,11 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
     same refinement and airlight as the released pipeline, and named by
     :func:`~fogsim.physics.medium.medium_label` (``leftImg8bit_foggy_mor_150_banks_seed0.png``).
 
+    ``betas``, ``media``, ``refinements`` and ``splits`` are lists (a lone string or number is
+    refused, not read letter by letter) and may not be empty; ``seed`` is an int >= 0, ``workers``
+    and ``limit`` ints >= 1 (or None): anything else is a one-line
+    :class:`~fogsim.FogsimInputError` naming the parameter, before any frame.
+
     Returns a summary dict: counts of done / skipped / failed frames, the failures and timings.
     """
     from fogsim.datasets.engine import run_tasks
@@ -384,6 +407,7 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
         raise FogsimInputError("give the fog once: betas= or media=")
     hetero = None
     if media is not None:
+        media = value_list(media, "media", "fog media (fogsim.Fog, ExponentialHeightFog, FogField)")
         if all(isinstance(m, Fog) for m in media):
             for m in media:
                 if not m.is_grey:
@@ -400,11 +424,20 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
             betas = []
     if betas is None:
         betas = (0.005, 0.01, 0.02)
+    splits = value_list(splits, "splits", "splits (train, val, test, train_extra)")
+    if workers is not None:
+        from fogsim.physics.checks import int_scalar
+
+        workers = int_scalar(workers, "workers", lo=1)
+    if limit is not None:
+        from fogsim.physics.checks import int_scalar
+
+        limit = int_scalar(limit, "limit", lo=1)  # -1 would silently drop the last frame
     root, out = Path(root).resolve(), check_output_root(out)
     frames = discover_frames(root, tuple(splits), list_file)
     if limit is not None:
         frames = frames[:limit]
-    tasks = make_tasks(root, out, frames, betas=list(betas), refinements=list(refinements),
+    tasks = make_tasks(root, out, frames, betas=betas, refinements=refinements,
                        depth_method=depth_method, seed=seed, completion_preset=completion_preset,
                        media=hetero)
     manifest = Manifest(out / "manifest.jsonl")

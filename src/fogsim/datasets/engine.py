@@ -182,8 +182,9 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
     fn : callable
         A top-level (picklable) function ``task -> record``.
     workers : int or None
-        ``local``: parallel processes (None: 1). ``ray``: at most this many frames in flight on
-        the cluster (None: as many as the cluster schedules, one CPU each).
+        An int >= 1 (never a bool, a float or a string) or None. ``local``: parallel processes
+        (None: 1; never more than there are tasks). ``ray``: at most this many frames in flight
+        on the cluster (None: as many as the cluster schedules, one CPU each).
     engine : {"local", "ray"}
     ray_address : str, optional
         Address of an existing Ray cluster (``host:port``, ``ray://host:port`` or ``auto``);
@@ -203,11 +204,14 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
     """
     if engine not in ENGINES:
         raise FogsimInputError(f"engine={engine!r}: expected one of {', '.join(ENGINES)}")
-    if workers is not None and workers < 1:
-        raise FogsimInputError(f"workers={workers}: expected >= 1")
+    if workers is not None:
+        from fogsim.physics.checks import int_scalar
+
+        workers = int_scalar(workers, "workers", lo=1)  # never a bool, a float or a string
     tasks = list(tasks)
     if engine == "local":
-        it = _iter_local(fn, tasks, workers or 1)
+        # more processes than frames would only idle (and a huge count cannot be a pool's size)
+        it = _iter_local(fn, tasks, min(workers or 1, max(1, len(tasks))))
     else:
         paths = {f"{role}": (str(p), False) for role, p in (input_roots or {}).items()}
         if output_root is not None:

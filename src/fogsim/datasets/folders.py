@@ -47,6 +47,9 @@ def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tupl
             raise FogsimInputError(f"{stems[rel]} and {img}: same name apart from the "
                                    "suffix, so both would write the same foggy outputs; rename one")
         stems[rel] = img
+    if not pairs:  # a run over nothing "succeeds" silently: most likely the wrong folder
+        raise FogsimInputError(f"{images}: no image found (expected files ending in "
+                               f"{', '.join(sorted(IMAGE_SUFFIXES))}, in this folder or below)")
     return pairs
 
 
@@ -120,7 +123,12 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
     ``media`` are :class:`~fogsim.physics.medium.FogMedium` (or their ``stated()`` dicts);
     ``mors`` is the shorthand for ``[Fog.from_mor(m) for m in mors]``. Each medium writes into a
     folder named as the user stated it (:func:`~fogsim.physics.medium.medium_label`: ``mor_150``,
-    ``beta_0.01``, ...). ``mode="reference"`` is Foggy Synscapes' recipe (exact depth)."""
+    ``beta_0.01``, ...). ``mode="reference"`` is Foggy Synscapes' recipe (exact depth).
+
+    Checked before any frame, each a one-line :class:`~fogsim.FogsimInputError` naming the
+    parameter: ``mors`` a list of numbers > 0 (not a bool, a string or a lone number),
+    ``depth_kind`` ``"z"`` or ``"distance"``, ``refine`` None, ``"guided"``, ``"dbf"`` or
+    ``"none"``, ``workers`` an int >= 1 (or None)."""
     from fogsim.datasets.cityscapes import check_unique_names
     from fogsim.datasets.engine import run_tasks
     from fogsim.datasets.fingerprint import inputs_unchanged
@@ -136,19 +144,33 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
     images, depth, out = Path(images).resolve(), Path(depth).resolve(), check_output_root(out)
     _check_output_outside(out, images, "IMAGES")
     _check_output_outside(out, depth, "DEPTH")
+    from fogsim.datasets.cityscapes import value_list
+    from fogsim.physics.checks import int_scalar, real_scalar
+
     if depth_scale is not None:
         check_depth_scale(depth_scale, "--depth-scale")
+    if depth_kind not in ("z", "distance"):  # anything else would silently be read as z-depth
+        raise FogsimInputError(f"depth_kind={depth_kind!r}: expected 'z' or 'distance'")
+    if not isinstance(depth_suffix, str):
+        raise FogsimInputError(f"depth_suffix={depth_suffix!r}: expected a string")
+    if refine is not None:
+        from fogsim.image.pipeline import REFINEMENTS
+
+        if refine not in REFINEMENTS:  # else every frame would fail with the same message
+            raise FogsimInputError(f"refine={refine!r}: expected one of {', '.join(REFINEMENTS)}")
+    if workers is not None:
+        workers = int_scalar(workers, "workers", lo=1)
     if depth_kind == "z" and camera is None:
         raise FogsimInputError("--camera is needed to turn z-depth into ray distance "
                                "(or pass --depth-kind distance)")
     if (media is None) == (mors is None):
         raise FogsimInputError("give the fog once: media= (FogMedium list) or mors= (metres)")
     if mors is not None:
-        for m in mors:
-            if not (isinstance(m, (int, float)) and 0 < m < float("inf")):
-                raise FogsimInputError(f"--mor {m}: expected a MOR > 0 m")
-        media = [Fog.from_mor(float(m)) for m in mors]
-    media = [medium_from_dict(m) if isinstance(m, dict) else m for m in media]
+        mors = [real_scalar(m, "mors", lo=0, lo_open=True, expected="a MOR > 0 m")
+                for m in value_list(mors, "mors", "MORs (m)", allow_empty=True)]
+        media = [Fog.from_mor(m) for m in mors]
+    media = [medium_from_dict(m) if isinstance(m, dict) else m
+             for m in value_list(media, "media", "fog media", allow_empty=True)]
     for m in media:
         if not isinstance(m, FogMedium):
             raise FogsimInputError(f"media: {m!r} is not a fog medium (fogsim.Fog, ExponentialHeightFog)")

@@ -4,12 +4,17 @@ A record holds ``frame``, ``params_hash``, ``params``, ``outputs`` (paths relati
 root), ``status`` (``ok`` | ``failed``), ``error``, ``timings_s`` and ``fogsim_version``.
 A re-run skips a frame only if its last record is ``ok``, its parameters hash matches and every
 output it lists exists; everything else is regenerated.
+
+Every line is strict JSON (RFC 8259): a non-finite number (NaN, inf) is written as ``null`` and
+numpy scalars and arrays as plain numbers and lists, so ``json.loads`` with any strict parser (jq,
+JavaScript) reads every record.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import warnings
 from pathlib import Path
@@ -32,6 +37,25 @@ def check_output_root(path: str | os.PathLike[str]) -> Path:
     root = Path(path).resolve()
     check_output_folder(root, f"{path}: expected an output folder")
     return root
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float as None and numpy scalars / arrays as Python numbers
+    and lists (dict keys as strings), so that ``json.dumps(..., allow_nan=False)`` succeeds and a
+    number stays a number (not the string ``default=str`` would make of it)."""
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 class Manifest:
@@ -77,10 +101,17 @@ class Manifest:
         return out
 
     def append(self, record: dict) -> None:
+        """Append one record as one line of strict JSON (:func:`json_safe`: NaN and inf become
+        null). A last line left unterminated by an interrupted write is closed first, so the new
+        record never glues onto it (it would be lost with it)."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        line = json.dumps(record, sort_keys=True, default=str) + "\n"
-        with open(self.path, "a", encoding="utf-8") as f:
-            f.write(line)
+        line = json.dumps(json_safe(record), sort_keys=True, default=str, allow_nan=False) + "\n"
+        with open(self.path, "a+b") as f:
+            if f.seek(0, os.SEEK_END) > 0:
+                f.seek(-1, os.SEEK_END)
+                if f.read(1) != b"\n":
+                    line = "\n" + line
+            f.write(line.encode("utf-8"))
             f.flush()
             os.fsync(f.fileno())
 

@@ -172,15 +172,16 @@ def iter_ray(fn, tasks: list[dict], workers: int | None, address: str | None,
                 check_ray_address(address)
                 kw["address"] = address  # an existing cluster: its own CPUs, no num_cpus
             else:
-                warnings.warn("--engine ray without --ray-address or RAY_ADDRESS: starting a private "
-                              f"one-node Ray with {max(1, workers or 1)} CPUs on this machine",
-                              stacklevel=2)
                 kw["num_cpus"] = max(1, workers or os.cpu_count() or 1)
+                warnings.warn("--engine ray without --ray-address or RAY_ADDRESS: starting a private "
+                              f"one-node Ray with {kw['num_cpus']} CPUs on this machine",
+                              stacklevel=2)
             try:
                 ray.init(**kw)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 where = f"--ray-address {address}" if address else "--engine ray"
-                raise FogsimInputError(f"{where}: cannot connect to a Ray cluster "
+                what = "cannot connect to a Ray cluster" if address else "cannot start a local Ray"
+                raise FogsimInputError(f"{where}: {what} "
                                        f"({' '.join(str(exc).split())[:200]})") from None
             started = True
     try:

@@ -48,7 +48,7 @@ from fogsim.datasets.manifest import Manifest, params_hash
 from fogsim.datasets.seeding import frame_rng
 from fogsim.errors import FogsimInputError
 from fogsim.render.media import FOG_KINDS
-from fogsim.render.mitsuba_scene import LIGHTINGS, check_size, check_spp
+from fogsim.render.mitsuba_scene import LIGHTINGS, check_depths, check_size, check_spp
 
 __all__ = ["SPLIT", "frame_id", "frame_outputs", "mor_str", "process_frame", "run_render_dataset"]
 
@@ -290,8 +290,14 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     dict
         ``{"frames", "rendered", "skipped", "failed", "failures", "out"}``.
     """
-    if not (isinstance(scenes, int) and scenes >= 1):
-        raise FogsimInputError(f"scenes={scenes!r}: expected an int >= 1")
+    from fogsim.datasets.cityscapes import value_list
+    from fogsim.physics.checks import int_scalar, real_scalar
+
+    scenes = int_scalar(scenes, "scenes", lo=1)  # never a bool or a float
+    seed = int_scalar(seed, "seed", lo=0)  # 1.5 or True would silently be seed 1
+    max_depth = check_depths(max_depth, 1)[0]  # 2.5 would silently be 2
+    if workers is not None:
+        workers = int_scalar(workers, "workers", lo=1)
     from fogsim.physics.fog import Fog
     from fogsim.physics.heterogeneous import ExponentialHeightFog
     from fogsim.physics.medium import medium_from_dict, medium_label
@@ -299,11 +305,12 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     if mors is not None and media is not None:
         raise FogsimInputError("give the fog once: mors= or media=")
     if media is None:
-        mors = [600.0, 300.0, 150.0] if mors is None else [float(m) for m in mors]
-        if not mors or any(not (np.isfinite(m) and m > 0) for m in mors):
-            raise FogsimInputError(f"mor={mors!r}: expected one or more MOR values > 0 m")
+        mors = [600.0, 300.0, 150.0] if mors is None else \
+            [real_scalar(m, "mors", lo=0, lo_open=True, expected="a MOR > 0 m")
+             for m in value_list(mors, "mors", "MORs (m)")]
         media = [Fog.from_mor(m) for m in mors]
-    media = [medium_from_dict(m) if isinstance(m, dict) else m for m in media]
+    media = [medium_from_dict(m) if isinstance(m, dict) else m
+             for m in value_list(media, "media", "fog levels", allow_empty=True)]
     if not media:
         raise FogsimInputError("media: expected one or more fog levels")
     for m in media:
@@ -320,7 +327,7 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
             raise FogsimInputError(f"--fog {fog} with --fog-field (fog={fog!r} with a fog field): "
                                    "the field is rendered with its own 3-D shape, not as "
                                    f"{fog} fog; give one of them")
-    lightings = list(lightings)
+    lightings = value_list(lightings, "lightings", f"lightings ({', '.join(LIGHTINGS)})", allow_empty=True)
     bad = [x for x in lightings if x not in LIGHTINGS]
     if bad or not lightings:
         raise FogsimInputError(f"lighting={bad or lightings!r}: expected one or more of {', '.join(LIGHTINGS)}")
@@ -332,14 +339,10 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
 
     exposure = "auto" if isinstance(exposure, str) and resolve_exposure(exposure, [[1.0] * 3]) \
         else resolve_exposure(exposure, None)
-    if workers is not None and not (isinstance(workers, int) and workers >= 1):
-        raise FogsimInputError(f"workers={workers!r}: expected an int >= 1")
     from fogsim.datasets.cityscapes import check_unique_names
     from fogsim.io.atomic import remove_stale_temporaries
 
     check_unique_names(media, medium_label, "fog (--mor/--beta/--preset)")
-    if int(seed) < 0:
-        raise FogsimInputError(f"seed={seed}: expected an integer >= 0")
     if len(set(lightings)) != len(lightings):
         raise FogsimInputError(f"lighting={lightings!r}: each lighting once")
     # Decide the Mitsuba variant once, here: it is part of every frame's resume key and reaches
