@@ -6,8 +6,8 @@ kornia, torchvision), :mod:`fogsim.augment`, :mod:`fogsim.estimate`, :mod:`fogsi
 :mod:`fogsim.learn` and :mod:`fogsim.splat`, so that the same mistake gets the same one-line
 :class:`~fogsim.errors.FogsimInputError` wherever it is made:
 
-* :func:`as_generator` -- the one source of randomness: a ``numpy.random.Generator`` or an int seed
-  >= 0 (None only where the caller documents a fixed default seed);
+* :func:`as_generator` -- re-exported from :mod:`fogsim.physics.checks`, where it lives (the one
+  check of an ``rng`` argument: a ``numpy.random.Generator`` or an int seed >= 0);
 * :func:`check_finite`, :func:`check_probability`, :func:`check_dark_channel_window`.
 
 Numbers are checked by :mod:`fogsim.physics.checks` (Python and numpy scalars alike, never a

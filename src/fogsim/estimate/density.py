@@ -52,9 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from fogsim.augment._checks import as_generator
+from fogsim.physics.checks import as_generator, int_scalar, real_array, real_scalar
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import int_scalar, real_array, real_scalar
 
 SPACES = ("linear", "srgb")
 METHODS = ("auto", "clear_regression", "dark_channel_profile")

@@ -57,9 +57,8 @@ from typing import Any
 
 import numpy as np
 
-from fogsim.augment._checks import as_generator
+from fogsim.physics.checks import as_generator, int_scalar, real_scalar
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.physics.fog import CONTRAST_MOR
 from fogsim.physics.visibility import check_contrast
 

@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from fogsim.augment._checks import as_generator
+from fogsim.physics.checks import as_generator
 from fogsim.errors import FogsimInputError
 
 MEDIA = ("homogeneous", "height")

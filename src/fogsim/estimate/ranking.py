@@ -25,9 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from fogsim.augment._checks import as_generator
+from fogsim.physics.checks import as_generator, real_scalar
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import real_scalar
 
 __all__ = ["CHOICES", "FORMAT", "agreement", "agreement_report", "beta_from_mor",
            "draw_pairs", "format_agreement", "read_judgements", "read_trials",
