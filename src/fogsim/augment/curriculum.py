@@ -24,7 +24,6 @@ import multiprocessing
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
 
 from fogsim.augment.samplers import FixedBeta, FogDensitySampler, as_density_sampler
 from fogsim.errors import FogsimInputError
@@ -106,11 +105,8 @@ class Curriculum(FogDensitySampler):
 
     def set_stage(self, stage: int) -> None:
         """Switch to stage ``stage`` (0-based)."""
-        if isinstance(stage, (bool, np.bool_)) or not isinstance(stage, (int, np.integer)):
-            raise FogsimInputError(f"stage={stage!r}: expected an int stage index 0..{len(self.stages) - 1}")
-        s = int(stage)
-        if not 0 <= s < len(self.stages):
-            raise FogsimInputError(f"stage={stage!r}: expected 0..{len(self.stages) - 1}")
+        n = len(self.stages)
+        s = int_scalar(stage, "stage", lo=0, hi=n - 1, expected=f"an int stage index 0..{n - 1}")
         if self._shared is not None:
             self._shared.value = s
         else:

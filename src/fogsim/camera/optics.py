@@ -53,7 +53,7 @@ import numpy as np
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import as_generator, real_scalar
+from fogsim.physics.checks import as_generator, int_scalar, real_scalar
 
 __all__ = [
     "OpticsParams", "airy_kernel", "apply_bloom", "apply_chromatic_aberration", "apply_defocus",
@@ -610,9 +610,7 @@ def apply_depth_defocus(radiance: np.ndarray, depth_m: Any, *, focus_distance_m:
 
 
 def _int(name: str, v: Any, lo: int, hi: int) -> int:
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
-        raise FogsimInputError(f"{name}={v!r}: expected an integer from {lo} to {hi}")
-    return int(v)
+    return int_scalar(v, name, lo=lo, hi=hi, expected=f"an integer from {lo} to {hi}")
 
 
 def motion_px_from_angular_velocity(angular_velocity_rad_s: tuple[float, float], exposure_s: float,
