@@ -24,7 +24,6 @@ import multiprocessing
 from collections.abc import Sequence
 from typing import Any
 
-
 from fogsim.augment.samplers import FixedBeta, FogDensitySampler, as_density_sampler
 from fogsim.errors import FogsimInputError
 from fogsim.physics.checks import int_scalar
