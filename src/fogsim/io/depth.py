@@ -40,9 +40,10 @@ from fogsim.io.images import (
     _existing,
     check_image_pixels,
     max_image_pixels,
+    read_exr_channels,
     read_image_raw,
 )
-from fogsim.io.npy import check_real_dtype, read_npy_header
+from fogsim.io.npy import check_real_dtype, quiet_nans, read_npy_header
 
 _NPZ_KEYS = ("depth", "depth_map", "distance", "z")
 
@@ -150,7 +151,7 @@ def read_array(path: str | os.PathLike[str], what: str = "depth", *, key: str | 
         raise FogsimInputError(f"{p}: array header and data disagree")
     if not raw.dtype.isnative:
         raw = raw.astype(raw.dtype.newbyteorder("="))
-    return np.ascontiguousarray(raw), name
+    return quiet_nans(np.ascontiguousarray(raw)), name
 
 
 def _check_metric(d: np.ndarray, path: str, scale_given: bool) -> None:
@@ -168,45 +169,25 @@ def _check_metric(d: np.ndarray, path: str, scale_given: bool) -> None:
 
 
 def _read_exr(p: Path, max_pixels: int | None = None) -> np.ndarray:
-    try:
-        import OpenEXR
-    except ImportError:  # pragma: no cover - depends on the environment
-        raise FogsimDependencyError(f"{p}: reading EXR needs the OpenEXR package: "
-                                    "pip install 'fogsim[exr]'") from None
-    try:
-        with OpenEXR.File(str(p), header_only=True) as f:
-            lo, hi = f.header()["dataWindow"]
-            w, h = int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1
-    except Exception as exc:  # noqa: BLE001 - not an EXR, corrupt header
-        raise FogsimInputError(f"{p}: cannot read EXR header ({' '.join(str(exc).split())})") from None
-    if w < 1 or h < 1:
-        raise FogsimInputError(f"{p}: EXR data window is empty ({w}x{h})")
-    check_image_pixels(p, "depth EXR", (w, h), max_pixels)
-    try:
-        with OpenEXR.File(str(p)) as f:
-            channels = f.channels()
-            chosen = None
-            for name in ("Z", "Y", "R", "depth", "distance"):
-                if name in channels:
-                    chosen = channels[name]
-                    break
-            if chosen is None and len(channels) == 1:
-                chosen = next(iter(channels.values()))
-            if chosen is None and ("RGB" in channels or "RGBA" in channels):
-                chosen = channels["RGB" if "RGB" in channels else "RGBA"]
-            if chosen is None:
-                raise FogsimInputError(f"{p}: EXR has channels {sorted(channels)}; expected Z, Y or R")
-            raw = np.asarray(chosen.pixels)
-    except FogsimInputError:
-        raise
-    except Exception as exc:  # corrupt file
-        raise FogsimInputError(f"{p}: cannot read EXR ({' '.join(str(exc).split())})") from None
+    channels = read_exr_channels(p, "depth EXR", max_pixels=max_pixels)
+    chosen = None
+    for name in ("Z", "Y", "R", "depth", "distance"):
+        if name in channels:
+            chosen = channels[name]
+            break
+    if chosen is None and len(channels) == 1:
+        chosen = next(iter(channels.values()))
+    if chosen is None and ("RGB" in channels or "RGBA" in channels):
+        chosen = channels["RGB" if "RGB" in channels else "RGBA"]
+    if chosen is None:
+        raise FogsimInputError(f"{p}: EXR has channels {sorted(channels)}; expected Z, Y or R")
+    raw = chosen
     if raw.ndim == 3:
         raw = raw[..., 0]
     if raw.ndim != 2 or raw.dtype.kind not in "fiu":
         raise FogsimInputError(f"{p}: expected a single-channel numeric EXR depth, got {raw.dtype} "
                                f"{raw.shape}")
-    return np.ascontiguousarray(raw, dtype=np.float64)
+    return np.ascontiguousarray(quiet_nans(raw), dtype=np.float64)
 
 
 def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray) -> Path:

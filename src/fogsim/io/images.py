@@ -14,6 +14,7 @@ own limit of 2^30 pixels still applies to them).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import stat
@@ -24,6 +25,7 @@ import numpy as np
 
 from fogsim.errors import FogsimInputError
 from fogsim.io.atomic import atomic_path, check_not_a_folder_name
+from fogsim.io.native_output import DecoderWarning, NativeOutput, native_output
 
 #: Default largest image fogsim decodes, in pixels (width x height): 100 megapixels.
 MAX_IMAGE_PIXELS = 100_000_000
@@ -208,9 +210,16 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
         check_image_pixels(p, what, size, max_pixels)
     png = data[:8].tobytes() == _PNG_SIGNATURE
     exif_chunk = _check_png_structure(p, data, what) if png else False
-    img = _imdecode_quiet(data)
+    # libjpeg ("Corrupt JPEG data: ...") and libtiff print on stderr themselves; a PNG's chunks
+    # were checked above, and its decode is not serialised by the capture
+    with contextlib.nullcontext(NativeOutput()) if png else native_output() as said:
+        img = _imdecode_quiet(data)
     if img is None:
-        raise FogsimInputError(f"{p}: cannot decode {what} (corrupt or unsupported format)")
+        why = f": {said.line()}" if said.text.strip() else ""
+        raise FogsimInputError(f"{p}: cannot decode {what} (corrupt or unsupported format{why})")
+    if said.text.strip():
+        warnings.warn(f"{p}: the decoder reported damage, the {what} may be corrupt: {said.line()}",
+                      DecoderWarning, stacklevel=2)
     if size is None:  # the header could not be read: check what was decoded
         check_image_pixels(p, what, (img.shape[1], img.shape[0]), max_pixels)
     if size is not None and (not png or exif_chunk):  # a PNG without an eXIf chunk has no tag
@@ -342,32 +351,72 @@ def write_npy(path: str | os.PathLike[str], array: np.ndarray) -> Path:
     return Path(path)
 
 
+
+def _exr_why(p: Path, exc: BaseException, said) -> str:
+    """The exception and what OpenEXR printed, as one line (its own copy of the path dropped)."""
+    parts = [" ".join(str(exc).split()), said.line().replace(f"{p}: ", "")]
+    return "; ".join(x for x in parts if x)
+
+
+def read_exr_channels(path: str | os.PathLike[str], what: str = "EXR image", *,
+                      max_pixels: int | None = None) -> dict[str, np.ndarray]:
+    """Every channel of an OpenEXR file (``fogsim[exr]``) as ``{name: array}``.
+
+    The one EXR reader of fogsim (depth maps and linear images): the data window is checked
+    against the pixel limit (see the module docstring) before the pixels are read, and what
+    OpenEXR prints on stdout/stderr about a corrupt file goes into the one-line
+    :class:`FogsimInputError` (:mod:`fogsim.io.native_output`). OpenEXR groups R, G, B (A) into
+    one ``"RGB"``/``"RGBA"`` (H, W, C) array; other channels are (H, W).
+    """
+    p = _existing(path, what)
+    max_image_pixels(max_pixels)
+    try:
+        import OpenEXR
+    except ImportError:  # pragma: no cover - depends on the environment
+        from fogsim.errors import FogsimDependencyError
+
+        raise FogsimDependencyError(f"{p}: reading EXR needs the OpenEXR package: "
+                                    "pip install 'fogsim[exr]'") from None
+    err = None
+    with native_output() as said:
+        try:
+            with OpenEXR.File(str(p), header_only=True) as f:
+                lo, hi = f.header()["dataWindow"]
+                w, h = int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1
+        except Exception as exc:  # noqa: BLE001 - not an EXR, corrupt header
+            err = exc
+    if err is not None:
+        raise FogsimInputError(f"{p}: cannot read EXR header ({_exr_why(p, err, said)})") from None
+    if w < 1 or h < 1:
+        raise FogsimInputError(f"{p}: EXR data window is empty ({w}x{h})")
+    check_image_pixels(p, what, (w, h), max_pixels)
+    with native_output() as said:
+        try:
+            with OpenEXR.File(str(p)) as f:
+                channels = {name: np.asarray(c.pixels) for name, c in f.channels().items()}
+        except Exception as exc:  # noqa: BLE001 - corrupt pixel data
+            err = exc
+    if err is not None:
+        raise FogsimInputError(f"{p}: cannot read EXR ({_exr_why(p, err, said)})") from None
+    if said.text.strip():
+        warnings.warn(f"{p}: OpenEXR reported damage, the {what} may be corrupt: {said.line()}",
+                      DecoderWarning, stacklevel=2)
+    return channels
+
+
 def read_linear_rgb(path: str | os.PathLike[str], what: str = "linear image") -> np.ndarray:
     """Read a linear RGB image: OpenEXR (channels R, G, B; ``fogsim[exr]``) or ``.npy``/``.npz``
     (an (H, W, 3) float array; ``.npz``: its only array, or ``radiance``/``rgb``). float32 out."""
     p = _existing(path, what)
     ext = p.suffix.lower()
     if ext == ".exr":
-        try:
-            import OpenEXR
-        except ImportError:  # pragma: no cover - depends on the environment
-            from fogsim.errors import FogsimDependencyError
-
-            raise FogsimDependencyError(f"{p}: reading EXR needs the OpenEXR package: "
-                                        "pip install 'fogsim[exr]'") from None
-        try:
-            with OpenEXR.File(str(p)) as f:
-                ch = f.channels()
-                if "RGB" in ch or "RGBA" in ch:
-                    a = np.asarray(ch["RGB" if "RGB" in ch else "RGBA"].pixels)[..., :3]
-                elif all(c in ch for c in "RGB"):
-                    a = np.stack([np.asarray(ch[c].pixels) for c in "RGB"], axis=-1)
-                else:
-                    raise FogsimInputError(f"{p}: EXR has channels {sorted(ch)}; expected R, G, B")
-        except FogsimInputError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - corrupt file
-            raise FogsimInputError(f"{p}: cannot read EXR ({' '.join(str(exc).split())})") from None
+        ch = read_exr_channels(p, what)
+        if "RGB" in ch or "RGBA" in ch:
+            a = ch["RGB" if "RGB" in ch else "RGBA"][..., :3]
+        elif all(c in ch for c in "RGB"):
+            a = np.stack([ch[c] for c in "RGB"], axis=-1)
+        else:
+            raise FogsimInputError(f"{p}: EXR has channels {sorted(ch)}; expected R, G, B")
     elif ext in (".npy", ".npz"):
         from fogsim.io.depth import read_array
 

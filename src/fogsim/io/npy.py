@@ -2,7 +2,9 @@
 
 A hostile ``.npy`` can declare a huge shape in a few bytes, or hold objects, strings or
 structured records; readers check the header (:func:`read_npy_header`, :func:`check_real_dtype`)
-before anything is allocated or unpickled.
+before anything is allocated or unpickled. Float data read from any file then goes through
+:func:`quiet_nans`, so a signalling NaN in the file cannot raise numpy's "invalid value" warning in
+later arithmetic.
 """
 
 from __future__ import annotations
@@ -41,3 +43,23 @@ def check_real_dtype(where: str, what: str, dtype: np.dtype) -> None:
         kind = _KINDS.get(dtype.kind, str(dtype))
         raise FogsimInputError(f"{where}: expected a real numeric {what} array (float or integer), "
                                f"got a {kind} array (dtype {dtype})")
+
+
+def quiet_nans(a: np.ndarray) -> np.ndarray:
+    """``a`` with every NaN made a quiet NaN (a copy only where a read-only array holds one).
+
+    A file can store signalling NaNs (an IEEE 754 NaN whose top mantissa bit is clear, e.g. float32
+    ``0x7f800001``). They compare and read as NaN, but a cast or any arithmetic on them raises the
+    floating-point "invalid" flag: numpy's ``RuntimeWarning: invalid value encountered``, far from
+    the file that caused it. Readers call this on the float data they return; ``np.isnan`` itself
+    raises no flag. Arrays without NaN (and non-float arrays) are returned as they are.
+    """
+    if a.dtype.kind != "f":
+        return a
+    nan = np.isnan(a)
+    if not nan.any():
+        return a
+    if not a.flags.writeable:
+        a = a.copy()
+    a[nan] = np.nan
+    return a

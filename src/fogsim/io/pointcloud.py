@@ -18,14 +18,14 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from fogsim.errors import FogsimDependencyError, FogsimInputError
 from fogsim.io.atomic import atomic_path
-from fogsim.io.npy import check_real_dtype, read_npy_header
+from fogsim.io.npy import check_real_dtype, quiet_nans, read_npy_header
 
 #: Default columns of the raw binary formats.
 KITTI_COLUMNS = ("x", "y", "z", "intensity")
@@ -862,6 +862,14 @@ def read_points(path: str | os.PathLike[str], *, format: str | None = None,
     FogsimDependencyError
         LAS/LAZ without ``laspy``; a dataset format without ``pyarrow``/``pandas``.
     """
+    with np.errstate(invalid="ignore"):  # casts of the file's signalling NaNs (made quiet below)
+        pc = _read_points(path, format, columns, frame, timestamp, trust_pickle, lasers)
+    points = quiet_nans(pc.points)
+    return pc if points is pc.points else replace(pc, points=points)
+
+
+def _read_points(path, format, columns, frame, timestamp, trust_pickle, lasers) -> PointCloud:
+    """:func:`read_points`, before its signalling NaNs are made quiet."""
     p = Path(path)
     check_input_file(path)
     fmt = format or detect_format(p)
@@ -922,7 +930,7 @@ def read_points(path: str | os.PathLike[str], *, format: str | None = None,
         warnings.warn(f"{p}: LAS intensities are uint16 (0..65535) but every value is <= 255 "
                       "(max {}); 8-bit values stored as is? They are taken as uint16 (257x "
                       "darker); declare intensity_scale='uint8' (CLI --intensity-scale uint8) if "
-                      "so".format(int(intensity.max())), IntensityScaleWarning, stacklevel=2)
+                      "so".format(int(intensity.max())), IntensityScaleWarning, stacklevel=3)
     arrs = [np.asarray(las.x), np.asarray(las.y), np.asarray(las.z),
             np.asarray(intensity, dtype=np.float64)]
     dts = [np.dtype(np.float64)] * 3 + [intensity.dtype]
