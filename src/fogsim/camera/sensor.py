@@ -55,6 +55,7 @@ import numpy as np
 
 from fogsim._lazy_jit import LazyKernels
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import int_scalar, real_scalar
 
 __all__ = [
     "ISO_SATURATION_CONSTANT", "LOG_UNIFORM_FIELDS", "LUMINOUS_EFFICACY_LM_PER_W", "PHOTONS_PER_LUX_S_PER_UM2",
@@ -77,30 +78,6 @@ ISO_SATURATION_CONSTANT = 78.0
 
 def _fail(name: str, what: str) -> FogsimInputError:
     return FogsimInputError(f"{name}: {what}")
-
-
-def _real(name: str, value: Any, *, lo: float | None = None, hi: float | None = None,
-          lo_open: bool = False, allow_inf: bool = False) -> float:
-    """A finite real scalar in [lo, hi] (``(lo, hi]`` when ``lo_open``), or FogsimInputError."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise _fail(name, f"expected a real number, got {type(value).__name__} {value!r}")
-    v = float(value)
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise _fail(name, f"expected a finite number, got {v}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise _fail(name, f"expected {'>' if lo_open else '>='} {lo:g}, got {v:g}")
-    if hi is not None and v > hi:
-        raise _fail(name, f"expected <= {hi:g}, got {v:g}")
-    return v
-
-
-def _integer(name: str, value: Any, *, lo: int, hi: int | None = None) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        raise _fail(name, f"expected an integer, got {type(value).__name__} {value!r}")
-    v = int(value)
-    if v < lo or (hi is not None and v > hi):
-        raise _fail(name, f"expected an integer in [{lo}, {hi if hi is not None else 'inf'}], got {v}")
-    return v
 
 
 def electrons_per_lux_s_from_pixel(pixel_pitch_um: float, quantum_efficiency: float,
@@ -129,9 +106,9 @@ def electrons_per_lux_s_from_pixel(pixel_pitch_um: float, quantum_efficiency: fl
     float
         ``electrons_per_lux_s`` for :class:`SensorParams`.
     """
-    p = _real("pixel_pitch_um", pixel_pitch_um, lo=0.0, lo_open=True)
-    qe = _real("quantum_efficiency", quantum_efficiency, lo=0.0, hi=1.0, lo_open=True)
-    ff = _real("fill_factor", fill_factor, lo=0.0, hi=1.0, lo_open=True)
+    p = real_scalar(pixel_pitch_um, "pixel_pitch_um", lo=0.0, lo_open=True)
+    qe = real_scalar(quantum_efficiency, "quantum_efficiency", lo=0.0, hi=1.0, lo_open=True)
+    ff = real_scalar(fill_factor, "fill_factor", lo=0.0, hi=1.0, lo_open=True)
     return qe * ff * p * p * PHOTONS_PER_LUX_S_PER_UM2
 
 
@@ -168,9 +145,9 @@ def sensor_exposure_lux_s(luminance_cd_m2: Any, exposure_s: float, f_number: flo
     >>> round(sensor_exposure_lux_s(4096.0, 1 / 128, 16.0, transmittance=0.9), 5)
     0.08836
     """
-    t = _real("exposure_s", exposure_s, lo=0.0, lo_open=True)
-    n = _real("f_number", f_number, lo=0.0, lo_open=True)
-    tr = _real("transmittance", transmittance, lo=0.0, hi=1.0, lo_open=True)
+    t = real_scalar(exposure_s, "exposure_s", lo=0.0, lo_open=True)
+    n = real_scalar(f_number, "f_number", lo=0.0, lo_open=True)
+    tr = real_scalar(transmittance, "transmittance", lo=0.0, hi=1.0, lo_open=True)
     scalar = isinstance(luminance_cd_m2, numbers.Real) and not isinstance(luminance_cd_m2, (bool, np.bool_))
     try:
         lum = np.asarray(luminance_cd_m2, dtype=np.float64)
@@ -274,18 +251,18 @@ class SensorParams:
             "hot_pixel_dark_current_e_per_s": nonneg, "exposure_s": pos,
         }
         for name, kw in checks.items():
-            object.__setattr__(self, name, _real(name, getattr(self, name), **kw))
+            object.__setattr__(self, name, real_scalar(getattr(self, name), name, **kw))
         if self.dark_current_doubling_k is not None:
             object.__setattr__(self, "dark_current_doubling_k",
-                               _real("dark_current_doubling_k", self.dark_current_doubling_k, **pos))
-        bits = _integer("adc_bits", self.adc_bits, lo=8, hi=16)
+                               real_scalar(self.dark_current_doubling_k, "dark_current_doubling_k", **pos))
+        bits = int_scalar(self.adc_bits, "adc_bits", lo=8, hi=16)
         object.__setattr__(self, "adc_bits", bits)
         object.__setattr__(self, "black_level_dn",
-                           _integer("black_level_dn", self.black_level_dn, lo=0, hi=2 ** bits - 2))
+                           int_scalar(self.black_level_dn, "black_level_dn", lo=0, hi=2 ** bits - 2))
         object.__setattr__(self, "fixed_pattern_seed",
-                           _integer("fixed_pattern_seed", self.fixed_pattern_seed, lo=0))
+                           int_scalar(self.fixed_pattern_seed, "fixed_pattern_seed", lo=0))
         if self.iso is not None:
-            iso = _real("iso", self.iso, lo=0.0, lo_open=True)
+            iso = real_scalar(self.iso, "iso", lo=0.0, lo_open=True)
             if iso < self.base_iso * (1.0 - 1e-9):
                 raise _fail("iso", f"expected >= the base ISO {self.base_iso:.4g} (78 * "
                                    f"electrons_per_lux_s / full_well_e), got {iso:g}")
@@ -361,12 +338,12 @@ def _parse_range(name: str, spec: Any, rng: np.random.Generator, *, integer: boo
             raise _fail(name, f"a range is a (low, high) tuple, got {spec!r}")
         lo, hi = spec
         if integer:
-            lo_i, hi_i = _integer(f"{name} (low)", lo, lo=0), _integer(f"{name} (high)", hi, lo=0)
+            lo_i, hi_i = int_scalar(lo, f"{name} (low)", lo=0), int_scalar(hi, f"{name} (high)", lo=0)
             if lo_i > hi_i:
                 raise _fail(name, f"range low {lo_i} > high {hi_i}")
             return int(rng.integers(lo_i, hi_i + 1))
-        lo_f = _real(f"{name} (low)", lo)
-        hi_f = _real(f"{name} (high)", hi)
+        lo_f = real_scalar(lo, f"{name} (low)")
+        hi_f = real_scalar(hi, f"{name} (high)")
         if lo_f > hi_f:
             raise _fail(name, f"range low {lo_f:g} > high {hi_f:g}")
         if log and lo_f > 0:
@@ -432,7 +409,7 @@ def sample_sensor_params(rng: np.random.Generator, base: SensorParams | None = N
     iso = values.pop("iso", base.iso)
     params = replace(base, iso=None, **values)
     if iso is not None:
-        iso_f = _real("iso", iso, lo=0.0, lo_open=True)
+        iso_f = real_scalar(iso, "iso", lo=0.0, lo_open=True)
         params = replace(params, iso=max(iso_f, params.base_iso))
     return params
 
@@ -711,7 +688,7 @@ def capture_raw(exposure_lux_s: Any, params: SensorParams, rng: np.random.Genera
         raise _fail("params", f"expected SensorParams, got {type(params).__name__}")
     if not isinstance(rng, np.random.Generator):
         raise _fail("rng", f"expected a numpy.random.Generator, got {type(rng).__name__}")
-    thr = _real("gaussian_above_e", gaussian_above_e, lo=0.0, lo_open=True, allow_inf=True)
+    thr = real_scalar(gaussian_above_e, "gaussian_above_e", lo=0.0, lo_open=True, allow_inf=True)
     pat = fixed_pattern(params, h.shape)
     # temporal row / column noise of this frame, then the fixed row / column offsets
     row_t = rng.standard_normal(h.shape[0]) * params.row_noise_e
@@ -860,8 +837,8 @@ def photon_transfer(flat_fields_dn: Any, dark_dn: Any, *, exposures_lux_s: Any =
     for name, arr in (("flat_fields_dn", flats), ("dark_dn", darks)):
         if arr.dtype.kind == "f" and not np.isfinite(arr).all():
             raise _fail(name, "expected finite values (NaN or inf found)")
-    frac = _real("fit_max_fraction", fit_max_fraction, lo=0.0, hi=1.0, lo_open=True)
-    s2q = _real("quantisation_var_dn2", quantisation_var_dn2, lo=0.0)
+    frac = real_scalar(fit_max_fraction, "fit_max_fraction", lo=0.0, hi=1.0, lo_open=True)
+    s2q = real_scalar(quantisation_var_dn2, "quantisation_var_dn2", lo=0.0)
     expo = None
     if exposures_lux_s is not None:
         expo = np.asarray(exposures_lux_s, dtype=np.float64) if np.asarray(exposures_lux_s).dtype.kind in "fiu" else None
