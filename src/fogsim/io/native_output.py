@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import io
 import os
 import sys
@@ -47,11 +48,19 @@ class NativeOutput:
         return s if len(s) <= _MAX_CHARS else s[:_MAX_CHARS - 3] + "..."
 
 
-def _flush_c_stdio() -> None:
+@functools.lru_cache(maxsize=1)
+def _c_fflush():
     try:
-        ctypes.CDLL(None).fflush(None)  # C stdio (and C++ iostreams synced with it)
+        return ctypes.CDLL(None).fflush
     except (OSError, AttributeError):  # pragma: no cover - no libc symbol table (Windows)
-        pass
+        return None
+
+
+def _flush_c_stdio() -> None:
+    """Flush C stdio's buffers (and C++ iostreams synced with it) into the descriptors."""
+    fflush = _c_fflush()
+    if fflush is not None:
+        fflush(None)
 
 
 @contextlib.contextmanager
