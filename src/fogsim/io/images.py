@@ -351,7 +351,6 @@ def write_npy(path: str | os.PathLike[str], array: np.ndarray) -> Path:
     return Path(path)
 
 
-
 def _exr_why(p: Path, exc: BaseException, said) -> str:
     """The exception and what OpenEXR printed, as one line (its own copy of the path dropped)."""
     parts = [" ".join(str(exc).split()), said.line().replace(f"{p}: ", "")]
