@@ -235,6 +235,10 @@ def test_reference_gain_on_a_dark_cloud_names_the_option():
 # -- far clouds in float32 (bug 27) ----------------------------------------------------------------
 
 def test_far_float32_cloud_reports_its_range():
-    msg = refused(fog_points, np.full((3, 4), 1e30, np.float32), Fog.from_mor(50),
+    msg = refused(fog_points, np.full((3, 4), 5e8, np.float32), Fog.from_mor(50),
                    intensity_scale="uint16", match="1st percentile of the ranges")
-    assert "nan" not in msg and "1.732e+27 km" in msg
+    assert "nan" not in msg and "8.66e+05 km" in msg
+    # beyond 1e9 m (float32 squares overflow from 1.8e19 m): not a frame problem, a bad value
+    msg = refused(fog_points, np.full((3, 4), 1e30, np.float32), Fog.from_mor(50),
+                  intensity_scale="uint16", match="3 point(s) with a coordinate beyond 1e+09 m")
+    assert "1e+30 m" in msg

@@ -42,7 +42,7 @@ from fogsim.camera.sensor import (
     sensor_preset,
 )
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import as_generator, real_scalar
+from fogsim.physics.checks import as_generator, native, real_scalar
 from fogsim.recipes import plain_numbers
 
 #: Luminance of relative radiance 1.0 when nothing says otherwise: a white surface in overcast
@@ -145,7 +145,7 @@ class CaptureResult:
 
 
 def _check_radiance(radiance: Any) -> tuple[np.ndarray, float]:
-    a = np.asarray(radiance)
+    a = native(np.asarray(radiance))
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < MIN_CAPTURE_SIZE or a.shape[1] < MIN_CAPTURE_SIZE:
         raise FogsimInputError(f"radiance: expected an (H, W, 3) linear RGB image with H, W >= "
                                f"{MIN_CAPTURE_SIZE} (the camera's Bayer mosaic), got shape {a.shape}")
@@ -376,13 +376,12 @@ def _has_sensor(name: str) -> bool:
     return name in SENSOR_PRESETS
 
 
-CAMERA_PRESETS: dict[str, CameraModel] = {}
+#: The camera presets by name (built at import, about 1 ms: listing them needs no first call).
+CAMERA_PRESETS: dict[str, CameraModel] = _preset_cameras()
 
 
 def camera_preset(name: str) -> CameraModel:
     """The camera preset ``name`` (a key of :data:`CAMERA_PRESETS`)."""
-    if not CAMERA_PRESETS:
-        CAMERA_PRESETS.update(_preset_cameras())
     key = str(name).strip().lower()
     if key not in CAMERA_PRESETS:
         raise FogsimInputError(f"camera={name!r}: expected one of {', '.join(sorted(CAMERA_PRESETS))}")

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import real_scalar
+from fogsim.physics.checks import native, real_scalar
 
 
 def _check_depth(z: np.ndarray, name: str) -> None:
@@ -59,7 +59,7 @@ def z_depth_to_distance(z_depth_m: ArrayLike, intrinsics: Intrinsics,
     z = np.asarray(z_depth_m, dtype=np.float64)
     _check_depth(z, name)
     intrinsics.check_shape(z.shape, name)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):  # 1.7e308 m: inf (the sky), no warning
         return z * distance_factor(z.shape, intrinsics, convention)
 
 
@@ -81,7 +81,7 @@ def disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, fx_px: float)
     d = _as_disparity(disparity_px)
     if (d < 0).any():
         raise FogsimInputError("disparity: contains negative values; expected disparities >= 0 px")
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):  # d = 0 or 5e-324 px: inf (the sky)
         return (b * f) / d
 
 
@@ -100,7 +100,7 @@ def cityscapes_disparity_to_depth(raw: ArrayLike, intrinsics: Intrinsics) -> tup
     is invalid (depth ``inf``, ``invalid=True``); ``p == 1`` is disparity 0, a *valid* pixel at
     infinity (sky); otherwise ``d = (p - 1) / 256`` px and ``z = B f_x / d``.
     """
-    p = np.asarray(raw)
+    p = native(np.asarray(raw))
     if p.ndim != 2 or p.dtype != np.uint16:
         raise FogsimInputError(f"disparity: expected a (H, W) uint16 Cityscapes disparity image, "
                                f"got {p.dtype} {p.shape}")
@@ -134,7 +134,7 @@ def middlebury_disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, f_
         raise FogsimInputError(f"disparity: values below -doffs_px = {-off:g} px (min "
                                f"{float(np.min(d[finite])):g}); expected d + doffs >= 0 (d + doffs "
                                "< 0 puts the point behind the cameras)")
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):
         out = np.where(finite, (b * f) / shifted, np.nan)
     return out if out.ndim else out[()]
 

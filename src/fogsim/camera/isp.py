@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import real_scalar
+from fogsim.physics.checks import native, real_scalar
 from fogsim.physics.color import linear_to_srgb, srgb_to_linear
 
 #: Bayer patterns: colours of the top-left 2x2 cell in reading order.
@@ -97,7 +97,7 @@ def check_float32_range(largest: float, name: str, fix: str = "rescale the radia
 
 
 def _check_float(a: Any, name: str) -> np.ndarray:
-    arr = np.asarray(a)
+    arr = native(np.asarray(a))
     if not np.issubdtype(arr.dtype, np.floating):
         raise FogsimInputError(f"{name}: expected a float array (linear values; divide 8-bit codes "
                                f"by 255), got dtype {arr.dtype}")
@@ -804,7 +804,7 @@ def _process_fused(raw_mosaic: Any, params: Any) -> np.ndarray:
     from fogsim.camera import _isp_kernels as K
 
     p = _check_params(params)
-    m = np.asarray(raw_mosaic)
+    m = native(np.asarray(raw_mosaic))
     if m.ndim != 2 or m.shape[0] < 4 or m.shape[1] < 4:
         _check_mosaic(m)  # raises
     if m.dtype not in (np.float32, np.float64):

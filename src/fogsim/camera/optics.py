@@ -53,7 +53,7 @@ import numpy as np
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import as_generator, int_scalar, real_scalar
+from fogsim.physics.checks import as_generator, int_scalar, native, real_scalar
 
 __all__ = [
     "OpticsParams", "airy_kernel", "apply_bloom", "apply_chromatic_aberration", "apply_defocus",
@@ -107,7 +107,7 @@ def _choice(name: str, v: Any, options: tuple[str, ...]) -> str:
 
 def _check_radiance(radiance: Any, name: str = "radiance") -> tuple[np.ndarray, float]:
     """Validated C-contiguous radiance and its maximum."""
-    a = np.asarray(radiance)
+    a = native(np.asarray(radiance))
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 1 or a.shape[1] < 1:
         raise FogsimInputError(f"{name}: expected linear RGB radiance of shape (H, W, 3), "
                                f"got shape {a.shape}")

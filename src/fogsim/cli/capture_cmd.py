@@ -19,10 +19,7 @@ EPILOG = """examples:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from fogsim.camera.camera_model import camera_preset
-
     try:
-        camera_preset("ideal")
         from fogsim.camera.camera_model import CAMERA_PRESETS
 
         names = sorted(CAMERA_PRESETS)

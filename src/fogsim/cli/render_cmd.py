@@ -42,9 +42,8 @@ def _camera_names() -> list[str]:
     """The camera presets (:data:`fogsim.camera.camera_model.CAMERA_PRESETS`): ``--camera``'s
     choices, offered by ``fogsim completion``."""
     try:
-        from fogsim.camera.camera_model import CAMERA_PRESETS, camera_preset
+        from fogsim.camera.camera_model import CAMERA_PRESETS
 
-        camera_preset("ideal")  # fills the presets
         return sorted(CAMERA_PRESETS)
     except Exception:  # noqa: BLE001 - the presets must never break --help (as fogsim capture)
         return ["ideal"]

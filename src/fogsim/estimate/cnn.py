@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from fogsim.errors import FogsimDependencyError, FogsimInputError
-from fogsim.physics.checks import int_scalar, real_scalar
+from fogsim.physics.checks import int_scalar, native, real_scalar
 
 #: Network input (width, height) in pixels: every image is resized to it (``cv2.INTER_AREA``).
 INPUT_SIZE = (128, 64)
@@ -130,7 +130,7 @@ def preprocess(image_srgb: Any, name: str = "image_srgb") -> np.ndarray:
     """
     import cv2
 
-    a = np.asarray(image_srgb)
+    a = native(np.asarray(image_srgb))
     if a.ndim == 3:
         a = a[None]
     if a.ndim != 4 or a.shape[-1] != 3 or a.shape[0] == 0:

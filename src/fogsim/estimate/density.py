@@ -52,8 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from fogsim.physics.checks import as_generator, int_scalar, real_array, real_scalar
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import as_generator, int_scalar, native, real_array, real_scalar
 
 SPACES = ("linear", "srgb")
 METHODS = ("auto", "clear_regression", "dark_channel_profile")
@@ -170,7 +170,7 @@ def _working_image(img: Any, name: str, space: str, saturation: float | None,
     """(values (H, W, 3) float64 in the working space, saturated (H, W), unusable (H, W))."""
     from fogsim.physics.color import srgb_to_linear
 
-    a = np.asarray(img)
+    a = native(np.asarray(img))
     if a.ndim != 3 or a.shape[2] != 3:
         raise FogsimInputError(f"{name}: expected an (H, W, 3) RGB image, got shape {a.shape}")
     if shape is not None and a.shape[:2] != tuple(shape):

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import native
 
 #: Names of the twelve features, in order.
 FEATURE_NAMES = (
@@ -104,7 +105,7 @@ def _gauss_kernel(size: int, sigma: float) -> np.ndarray:
 
 
 def _as_rgb255(image: Any, name: str = "image") -> np.ndarray:
-    a = np.asarray(image)
+    a = native(np.asarray(image))
     if a.ndim != 3 or a.shape[2] != 3:
         raise FogsimInputError(f"{name}: expected an (H, W, 3) RGB image, got shape {a.shape}")
     if a.dtype == np.uint8:

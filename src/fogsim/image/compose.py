@@ -21,6 +21,7 @@ import numba
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import native
 from fogsim.physics.color import linear_to_srgb, srgb_to_linear
 
 MODES = ("reference", "physical")
@@ -100,7 +101,7 @@ def to_uint8(x: np.ndarray) -> np.ndarray:
 
 def check_transmittance(t: np.ndarray, shape: tuple[int, int], name: str = "transmittance") -> np.ndarray:
     """Validate a transmittance map for an (H, W) image: (H, W) or (H, W, 3), uint8 or float in [0, 1]."""
-    a = np.asarray(t)
+    a = native(np.asarray(t))
     if a.shape not in (shape, shape + (1,), shape + (3,)):
         raise FogsimInputError(f"{name}: shape {a.shape} does not match the image {shape} "
                                "(expected (H, W) or (H, W, 3))")
@@ -123,7 +124,7 @@ def check_transmittance(t: np.ndarray, shape: tuple[int, int], name: str = "tran
 
 
 def check_image(clear: np.ndarray) -> np.ndarray:
-    a = np.asarray(clear)
+    a = native(np.asarray(clear))
     if a.ndim != 3 or a.shape[2] != 3:
         raise FogsimInputError(f"image: expected an (H, W, 3) RGB image, got shape {a.shape}")
     if a.shape[0] < 1 or a.shape[1] < 1:

@@ -68,6 +68,7 @@ from fogsim.errors import FogsimInputError
 from fogsim.image.depth_fill import fill_invalid_nearest
 from fogsim.image.lab import rgb_to_lab_matlab
 from fogsim.image.slic import slic_achanta
+from fogsim.physics.checks import native
 
 __all__ = [
     "CompletionResult", "SegmentPlanes", "PRESETS", "photo_consistency_mask",
@@ -755,7 +756,7 @@ def _depth_and_disparity(depth: object, intrinsics: Intrinsics, invalid: np.ndar
         if invalid is None:
             invalid = depth.invalid
         depth = depth.depth_m
-    arr = np.asarray(depth)
+    arr = native(np.asarray(depth))
     if arr.shape != shape:
         raise FogsimInputError(f"depth: shape {arr.shape} does not match the image {shape}")
     if intrinsics.baseline_m is None:
@@ -939,7 +940,7 @@ def complete_depth_nearest(depth: object, intrinsics: Intrinsics | None = None, 
         if invalid is None:
             invalid = depth.invalid
         depth = depth.depth_m
-    arr = np.asarray(depth)
+    arr = native(np.asarray(depth))
     if arr.ndim != 2:
         raise FogsimInputError(f"depth: expected an (H, W) array, got shape {arr.shape}")
     if arr.dtype == np.uint16:

@@ -31,6 +31,8 @@ check of p are fused into the sweep.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -733,8 +735,20 @@ def guided_filter(p: np.ndarray, guide: np.ndarray, *, radius: int = 20, eps: fl
     G = np.ascontiguousarray(g) if is_u8 else np.ascontiguousarray(g, np.float64)
     if not is_u8 and G.size and not (np.isfinite(G.min()) and np.isfinite(G.max())):  # NaN propagates
         raise FogsimInputError("guided_filter: guide contains NaN or inf; expected finite values")
+    if not is_u8 and G.size:
+        top = max(-float(G.min()), float(G.max()))
+        if top > 2.0 ** 64:
+            # The 3 x 3 covariance's cofactors grow as the guide's scale to the sixth power and
+            # overflowed from about 1e52 (an all-NaN result). Scaling the guide by 2^-k and eps by
+            # 4^-k gives the same filter (a scales by 2^k, b and q are unchanged), exactly in
+            # floating point (powers of two); ordinary guides are left bit for bit as they are.
+            k = math.ceil(math.log2(top))
+            G = np.ldexp(G, -k)
+            eps = math.ldexp(eps, -2 * k)
     pf = np.ascontiguousarray(p, dtype=np.float64)
-    if border == "replicate" and pf.size == 0:
+    if pf.size == 0:  # (OpenCV's box filter refuses empty input)
+        if border not in ("replicate", "shrink"):
+            raise FogsimInputError(f"border={border!r}: expected 'replicate' or 'shrink'")
         return np.empty(pf.shape)
     if border == "replicate":
         # the finiteness check of p and the clip are fused into the sweep

@@ -128,6 +128,10 @@ class LidarFogResult:
 #: a LiDAR sees nothing that far, so such coordinates are georeferenced (UTM LAS, map frames).
 FAR_RANGE_M = 1000.0
 FAR_FRACTION = 0.01
+#: Points with a coordinate beyond this (1e9 m, a million km) are refused: no LiDAR measures them
+#: (a sentinel or corrupt value), and their ranges overflowed the kernels (r^2 beyond 1e154 m put
+#: the fog return at the sensor; the waveform's bin index beyond 5e18 m overflowed int64).
+MAX_COORDINATE_M = 1e9
 _BASE_COLUMNS = ("x", "y", "z", "intensity")
 
 
@@ -188,6 +192,12 @@ def _check_sensor_frame(arr: np.ndarray, origin: np.ndarray | None, name: str = 
     if bound <= FAR_RANGE_M / math.sqrt(3.0):
         return
     xyz = arr[:, :3] if arr.dtype.kind == "f" else arr[:, :3].astype(np.float64)
+    top = max(-float(xyz.min()), float(xyz.max()))  # x, y, z only: other columns may be times
+    if top > MAX_COORDINATE_M:
+        bad = int(np.count_nonzero((np.abs(xyz) > MAX_COORDINATE_M).any(axis=1)))
+        raise FogsimInputError(f"{name}: {bad} point(s) with a coordinate beyond {MAX_COORDINATE_M:g} m "
+                               f"(largest |x|, |y|, |z|: {top:.4g} m); expected metric coordinates (a "
+                               "no-return sentinel or corrupt values? drop those points first)")
     with np.errstate(over="ignore", invalid="ignore"):
         r2 = np.einsum("ij,ij->i", xyz, xyz)  # float32 overflow gives inf: far, as it should
     near = int(np.count_nonzero(r2 <= FAR_RANGE_M ** 2))

@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import int_scalar, real_scalar
+from fogsim.physics.checks import int_scalar, native, real_scalar
 
 #: Data range (peak value) assumed for an integer dtype when ``data_range`` is not given.
 _DEFAULT_RANGES = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
@@ -42,11 +42,11 @@ def default_data_range(dtype) -> float | None:
     >>> default_data_range(np.uint8), default_data_range(np.uint16), default_data_range(np.float32)
     (255.0, 65535.0, None)
     """
-    return _DEFAULT_RANGES.get(np.dtype(dtype))
+    return _DEFAULT_RANGES.get(np.dtype(dtype).newbyteorder("="))  # '>u2' is uint16 too
 
 
 def _as_image(a, name: str) -> np.ndarray:
-    a = np.asarray(a)
+    a = native(np.asarray(a))
     if a.dtype.kind not in "uif" or a.dtype == np.bool_:
         raise FogsimInputError(f"{name}: expected a numeric image array, got dtype {a.dtype}")
     if a.ndim not in (2, 3):

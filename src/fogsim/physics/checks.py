@@ -35,6 +35,13 @@ __all__ = ["as_generator", "describe", "int_scalar", "real_array", "real_scalar"
 _REAL_KINDS = "iuf"
 
 
+def native(a: np.ndarray) -> np.ndarray:
+    """``a`` in the machine's byte order (a copy only when it is not): a big-endian ``'>u2'`` is
+    then ``uint16`` for every dtype check (``np.dtype('>u2') == np.uint16`` is False), as 16-bit
+    PNG data and files from other machines often are."""
+    return a if a.dtype.isnative else a.astype(a.dtype.newbyteorder("="))
+
+
 def show(value: Any) -> str:
     """A short one-line rendering of a value for an error message (arrays by shape)."""
     if isinstance(value, np.ndarray) and value.size > 1:

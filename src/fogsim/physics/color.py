@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import native
 
 #: MATLAB ``rgb2gray`` weights: first row of inv(NTSC YIQ matrix), on *encoded* values.
 MATLAB_RGB2GRAY_WEIGHTS: Final[tuple[float, float, float]] = (
@@ -43,10 +44,11 @@ def srgb_to_linear(encoded: ArrayLike) -> np.ndarray:
     The input must be floats (integer or bool arrays are refused: divide 8-bit codes by 255) and
     contain no NaN; values outside [0, 1] follow the same two formulas.
     """
-    c = _float_values(encoded, "encoded")
+    c = native(np.asarray(_float_values(encoded, "encoded")))
     if c.dtype == np.float32:  # float32 in, float32 out (3x faster; within 2e-7 of float64)
-        out = np.power((np.maximum(c, np.float32(0.04045)) + np.float32(0.055)) / np.float32(1.055),
-                       np.float32(2.4))
+        # np.asarray: a ufunc gives a scalar for 0-d input, which np.copyto cannot write into
+        out = np.asarray(np.power((np.maximum(c, np.float32(0.04045)) + np.float32(0.055))
+                                  / np.float32(1.055), np.float32(2.4)))
         np.copyto(out, c / np.float32(12.92), where=c <= np.float32(0.04045))
         return out
     c = np.asarray(c, dtype=np.float64)
@@ -60,7 +62,7 @@ def linear_to_srgb(linear: ArrayLike) -> np.ndarray:
 
     .. math:: c = 12.92\,l \;(l \le 0.0031308), \quad 1.055\,l^{1/2.4} - 0.055 \text{ otherwise}
     """
-    a = np.asarray(linear)
+    a = native(np.asarray(linear))
     if a.dtype.kind not in "biuf":
         raise FogsimInputError(f"linear: expected real values, got {a.dtype}")
     if a.dtype.kind == "f" and a.size and np.isnan(a.min()):
@@ -68,7 +70,7 @@ def linear_to_srgb(linear: ArrayLike) -> np.ndarray:
                                "values (clipped to [0, 1])")
     if a.dtype == np.float32:  # float32 in, float32 out (3x faster; within 2e-7 of float64)
         lin = np.clip(a, np.float32(0.0), np.float32(1.0))
-        out = np.power(np.maximum(lin, np.float32(0.0031308)), np.float32(1.0 / 2.4))
+        out = np.asarray(np.power(np.maximum(lin, np.float32(0.0031308)), np.float32(1.0 / 2.4)))
         out *= np.float32(1.055)
         out -= np.float32(0.055)
         np.copyto(out, lin * np.float32(12.92), where=lin <= np.float32(0.0031308))

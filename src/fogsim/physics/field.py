@@ -70,6 +70,7 @@ import hashlib
 import json
 import math
 import os
+import weakref
 import zipfile
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, replace
@@ -931,6 +932,16 @@ _RAY_ERRORS = {1: "directions: expected unit vectors (|u| = 1)",
                3: "origins_m: expected finite coordinates in metres"}
 
 
+#: The density grids FogFields made (read-only copies), by id: shared by fields derived from one
+#: another (``with_steps``), never by the caller's own arrays.
+_OWNED_GRIDS: dict[int, weakref.ref] = {}
+
+
+def _owned_grid(a: np.ndarray) -> bool:
+    ref = _OWNED_GRIDS.get(id(a))
+    return ref is not None and ref() is a
+
+
 @dataclass(frozen=True, eq=False)
 class FogField:
     """A heterogeneous fog: ``sigma_t(x) = fog.sigma_t_per_m * density(x)`` on a voxel grid.
@@ -983,8 +994,16 @@ class FogField:
             raise FogsimInputError(f"steps={self.steps!r}: expected None (exact) or an int >= 1")
         if not isinstance(self.kind, str):
             raise FogsimInputError(f"kind={self.kind!r}: expected a string")
-        dens = np.ascontiguousarray(d).view()
-        dens.flags.writeable = False  # a field is a value: not written through it (a read-only view)
+        # A field is a value: it holds its own read-only copy of the grid, so that writing to the
+        # caller's array later cannot change its optical depths behind its cached mean and digest
+        # (a float32 grid was kept as a view of the caller's array). The grid of another field
+        # (``with_steps``, ``replace``) is shared, not copied: nobody can write to it.
+        if _owned_grid(d):
+            dens = d
+        else:
+            dens = np.array(d, dtype=np.float32, order="C", copy=True)
+            dens.flags.writeable = False
+            _OWNED_GRIDS[id(dens)] = weakref.ref(dens, lambda _r, k=id(dens): _OWNED_GRIDS.pop(k, None))
         object.__setattr__(self, "density", dens)
         object.__setattr__(self, "bounds_min_m", lo)
         object.__setattr__(self, "bounds_max_m", hi)
@@ -1224,10 +1243,24 @@ class FogField:
                                    f"{p.shape} and {t.shape}")
         if method not in ("auto", "exact", "table"):
             raise FogsimInputError(f"method={method!r}: expected 'auto', 'exact' or 'table'")
+        if p.dtype.kind not in "biuf":
+            raise FogsimInputError(f"lidar_beams: points of dtype {p.dtype}; expected real numbers")
+        if p.dtype not in (np.float32, np.float64) or not p.dtype.isnative:
+            # the kernels read native float32/float64 clouds in place (any column count); others
+            # (float16, integers, bool, big-endian) as a float64 copy of x, y, z
+            p = np.ascontiguousarray(p[:, :3], np.float64)
+        near_m = real_scalar(near_m, "near_m", lo=0.0)
+        if not np.isfinite(t).all():
+            raise FogsimInputError("sensor_to_world: expected a finite 4 x 4 transform")
         n = p.shape[0]
         tau, alpha = np.empty(n), np.empty(n)
         if not n:
             return tau, alpha
+        xyz = p[:, :3]
+        if not (np.isfinite(xyz.min()) and np.isfinite(xyz.max())):  # min/max propagate NaN
+            bad = int(np.count_nonzero(~np.isfinite(xyz).all(axis=1)))
+            raise FogsimInputError(f"lidar_beams: {bad} point(s) with NaN or inf coordinates; expected "
+                                   "finite x, y, z")
         _jit()
         rot, org = np.ascontiguousarray(t[:3, :3]), np.ascontiguousarray(t[:3, 3])
         sigma = self._sigma(wavelength_nm)

@@ -54,8 +54,9 @@ def transmittance(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, *,
     if s.ndim == 0:
         if s == 0:
             return np.ones_like(d)
-        return np.exp(-s * d)
-    with np.errstate(invalid="ignore"):
+        with np.errstate(over="ignore"):  # s d beyond 1.8e308 is inf: t = 0, as at the sky
+            return np.exp(-s * d)
+    with np.errstate(invalid="ignore", over="ignore"):
         t = np.exp(-d[..., None] * s)
     t[..., s == 0] = 1.0
     return t
@@ -67,7 +68,7 @@ def optical_depth(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, *,
     and shapes of :func:`transmittance` (whose :math:`t = e^{-\tau}`): an (C,) extinction gives
     ``distance.shape + (C,)``; clear air (:math:`\sigma_t = 0`) gives 0 also at ``inf``."""
     d, s = _check(distance_m, sigma_t_per_m, name)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):  # 0 * inf is fixed below; huge d s is inf
         tau = d * s if s.ndim == 0 else d[..., None] * s
     if s.ndim == 0:
         return np.zeros_like(d) if s == 0 else tau

@@ -522,9 +522,23 @@ def _trace(o, d, tmin, tmax, any_hit, ptype, params, nlo, nhi, nchild, ncount, n
 # --------------------------------------------------------------------------------------------
 
 def _normalize(d: np.ndarray) -> np.ndarray:
+    """Unit rows of (N, 3) directions. C order first: einsum's summation order (hence the last
+    bit of a distance) followed the caller's memory layout. Rows whose squared norm would overflow
+    or underflow (|d| beyond 1e100 or below 1e-100) are scaled by their largest component first;
+    other rows are normalised as they are, bit for bit."""
+    d = np.ascontiguousarray(d, dtype=np.float64)
+    if not np.isfinite(d).all():
+        raise FogsimInputError("directions: expected finite, non-zero ray directions (NaN or inf found)")
     n = np.sqrt(np.einsum("ij,ij->i", d, d))
-    if (n == 0).any() or not np.isfinite(n).all():
-        raise FogsimInputError("directions: expected finite, non-zero ray directions")
+    odd = ~((n > 1e-100) & (n < 1e100))
+    if odd.any():
+        m = np.abs(d[odd]).max(axis=1)
+        if (m == 0).any():
+            raise FogsimInputError(f"directions: {int(np.count_nonzero(m == 0))} zero ray direction(s); "
+                                   "expected finite, non-zero ray directions")
+        d = d.copy()
+        d[odd] /= m[:, None]
+        n[odd] = np.sqrt(np.einsum("ij,ij->i", d[odd], d[odd]))
     return d / n[:, None]
 
 
