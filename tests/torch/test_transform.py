@@ -306,3 +306,23 @@ def test_cuda_matches_cpu():
         g = torch.Generator(device="cuda").manual_seed(0)
         out, p = fog(images.cuda(), d.cuda(), generator=g)
         assert out.device.type == "cuda" and p["beta_per_m"].device.type == "cuda"
+
+
+def test_params_record_the_mor_whatever_the_samplers_contrast():
+    # a sampler at 2 % contrast logged its 2 % visual range as "mor_m" (30 % above the MOR)
+    from fogsim.augment import FixedMOR
+    from fogsim.physics import Fog
+    from fogsim.torch import PhysicalFog, params_to_records
+
+    img, dist = torch.full((1, 3, 4, 5), 100, dtype=torch.uint8), torch.full((1, 1, 4, 5), 50.0)
+    for contrast in (0.02, 0.05):
+        pf = PhysicalFog(FixedMOR(150.0, contrast=contrast), depth_type="distance", airlight=1.0)
+        _, p = pf(img, dist, generator=torch.Generator().manual_seed(0))
+        rec = params_to_records(p)[0]
+        fog = Fog.from_mor(150.0, contrast=contrast)
+        assert rec["beta_per_m"] == pytest.approx(fog.sigma_t_per_m, rel=1e-12)
+        assert rec["mor_m"] == pytest.approx(fog.mor_m, rel=1e-12)
+        if contrast == 0.05:
+            assert "visibility_m" not in rec
+        else:
+            assert rec["visibility_m"] == pytest.approx(150.0, rel=1e-12) and rec["mor_m"] < 120

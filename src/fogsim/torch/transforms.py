@@ -39,6 +39,7 @@ from fogsim.augment.samplers import FogDensitySampler, density_sampler
 from fogsim.errors import FogsimInputError
 from fogsim.physics.checks import int_scalar
 from fogsim.physics.fog import REFERENCE_WAVELENGTH_NM, RGB_WAVELENGTHS_NM
+from fogsim.physics.visibility import CONTRAST_MOR
 from fogsim.torch import functional as F
 
 __all__ = ["FogParameterSampler", "PhysicalFog", "params_to_records"]
@@ -154,7 +155,9 @@ class FogParameterSampler:
         Returns
         -------
         dict with ``beta_per_m`` (B,) float64 (0 where not applied), ``mor_m`` (B,) float64
-        (inf where not applied) and ``applied`` (B,) bool.
+        (the MOR, ln 20 / beta, whatever contrast the sampler states its densities at; inf where
+        not applied), ``visibility_m`` (B,) (-ln(contrast) / beta) only for a sampler stated at
+        another contrast than 0.05, and ``applied`` (B,) bool.
         """
         g = _check_generator(generator)
         bsz = _batch_size(batch_shape)
@@ -168,11 +171,20 @@ class FogParameterSampler:
             applied = torch.ones(bsz, dtype=torch.bool, device=gdev)
         beta = torch.where(applied, beta, torch.zeros_like(beta)).to(dev)
         applied = applied.to(dev)
-        return {"beta_per_m": beta, "mor_m": -math.log(self.beta.contrast) / beta,
-                "applied": applied}
+        return {"beta_per_m": beta, **_visibility_params(beta, self.beta.contrast), "applied": applied}
 
     def config(self) -> dict:
         return {"beta": self.beta.config(), "p": self.p}
+
+
+def _visibility_params(beta: torch.Tensor, contrast: float) -> dict[str, torch.Tensor]:
+    """``mor_m`` (ln 20 / beta: the MOR, as :attr:`fogsim.physics.Fog.mor_m`) and, for densities
+    stated at another contrast, ``visibility_m`` at it (as ``Fog.stated()`` records them): a
+    sampler at 2 % contrast logged its 2 % visual range as ``mor_m`` (30 % above the MOR)."""
+    out = {"mor_m": -math.log(CONTRAST_MOR) / beta}
+    if contrast != CONTRAST_MOR:
+        out["visibility_m"] = -math.log(contrast) / beta
+    return out
 
 
 class PhysicalFog(nn.Module):
@@ -580,7 +592,7 @@ class PhysicalFog(nn.Module):
                                           device=images.device)
             foggy = F.compose(images, t, L, mode=self.mode, output=self.output, compute_dtype=cdt)
         b0 = params["beta_per_m"] if isinstance(params["beta_per_m"], torch.Tensor) else beta
-        used = {"beta_per_m": b0, "mor_m": -math.log(self.sampler.beta.contrast) / b0,
+        used = {"beta_per_m": b0, **_visibility_params(b0, self.sampler.beta.contrast),
                 "airlight": L, "airlight_rc": rc,
                 "applied": params.get("applied", (b0 > 0) if b0.ndim == 1 else (b0 > 0).any(1))}
         if beta.ndim == 2 and b0.ndim == 1:
