@@ -65,3 +65,18 @@ def test_depth_completion_accepts_big_endian_disparity():
     ref = I.complete_depth_nearest(raw, K)
     got = I.complete_depth_nearest(raw.astype(">u2"), K)  # "expected raw uint16" before
     assert np.array_equal(got.depth_m, ref.depth_m) and np.isfinite(ref.depth_m).all()
+
+
+@pytest.mark.parametrize("config", ["physical", "foggy_synscapes", "foggy_cityscapes"])
+def test_fog_image_results_pickle(config):
+    # the fused path's lazy maps were closures: returning a result from a process pool failed
+    import copy
+    import pickle
+
+    img = np.random.default_rng(4).integers(0, 256, (24, 32, 3)).astype(np.uint8)
+    d = np.full((24, 32), 30.0, np.float32)
+    for get in (lambda r: pickle.loads(pickle.dumps(r)), copy.deepcopy):
+        r = I.fog_image(img, distance_m=d, mor_m=100.0, config=config)
+        g = get(r)
+        assert np.array_equal(g.foggy, r.foggy) and np.array_equal(g.transmittance, r.transmittance)
+        assert np.array_equal(g.distance_m, r.distance_m) and g.parameters() == r.parameters()

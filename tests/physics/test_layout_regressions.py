@@ -76,3 +76,36 @@ def test_transmittance_and_optical_depth_at_the_float64_limit():
         tau = P.optical_depth(d, [2.0, 0.0])
     assert np.array_equal(t, [[0.0, 1.0], [np.exp(-2.0), 1.0]])
     assert np.array_equal(tau, [[np.inf, 0.0], [2.0, 0.0]])
+
+
+@pytest.mark.parametrize("how", ["pickle", "deepcopy", "copy"])
+def test_a_copied_field_keeps_a_read_only_grid(how):
+    import copy
+    import pickle
+
+    f = P.fbm_banks(P.Fog.from_mor(100.0), np.random.default_rng(2), shape=(4, 8, 8), extent_m=400)
+    g = {"pickle": lambda x: pickle.loads(pickle.dumps(x)), "deepcopy": copy.deepcopy,
+         "copy": copy.copy}[how](f)
+    # the grid came back writable beside the original's cached digest and mean
+    assert not g.density.flags.writeable and np.array_equal(g.density, f.density)
+    assert g.digest() == f.digest() and g.mean_density == f.mean_density
+    o, u = np.zeros((1, 3)), np.array([[1.0, 0, 0]])
+    assert np.array_equal(g.optical_depth_along(o, u, np.array([100.0])),
+                          f.optical_depth_along(o, u, np.array([100.0])))
+
+
+def test_a_field_built_from_a_spec_pickles_into_a_fresh_process(tmp_path):
+    import pickle
+    import subprocess
+    import sys
+
+    from fogsim.physics.field_spec import field_from_spec
+
+    f = field_from_spec("banks", P.Fog.from_mor(100.0), seed=1)  # a class built on first use
+    (tmp_path / "f.pkl").write_bytes(pickle.dumps(f))  # "Can't pickle local object" before
+    code = ("import pickle, sys; g = pickle.load(open(sys.argv[1], 'rb')); "
+            "print(type(g).__name__, g.stated()['spec'], g.density.flags.writeable)")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "f.pkl")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["FieldFromSpec", "banks", "False"]

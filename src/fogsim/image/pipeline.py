@@ -278,6 +278,13 @@ class FogImageResult:
             self._lazy[key] = v
         return v
 
+    def __getstate__(self) -> dict:
+        # the lazy maps are closures of the fused path (not picklable: a result returned from a
+        # process pool failed): a pickled or copied result carries them computed
+        state = dict(self.__dict__)
+        state["_lazy"] = {k: self._get(k) for k in self._lazy}
+        return state
+
     distance_m = property(lambda self: self._get("distance_m"))
     transmittance_raw = property(lambda self: self._get("transmittance_raw"))
     transmittance = property(lambda self: self._get("transmittance"))

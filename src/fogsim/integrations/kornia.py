@@ -49,6 +49,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
                                 "kornia (or pip install 'fogsim[kornia]')") from exc
 
 from fogsim.augment.samplers import density_sampler
+from fogsim.integrations._call_state import call_state, current
 from fogsim.torch.transforms import PhysicalFog as _TorchFog
 from fogsim.torch.transforms import check_depth_dtype
 
@@ -207,8 +208,6 @@ class PhysicalFog(IntensityAugmentationBase2D):
         self.depth_source = depth_source
         self._param_generator = FogParameterGenerator(sampler)
         self.flags = {"mode": mode, "depth_type": depth_type}
-        self._call_depth: Any = None
-        self._call_why: str | None = None
         self.last_params: dict[str, torch.Tensor] | None = None
 
     @property
@@ -221,11 +220,8 @@ class PhysicalFog(IntensityAugmentationBase2D):
         why = None
         if depth is None:
             depth, why = _container_depth(self.depth_mask_index)
-        self._call_depth, self._call_why = depth, why
-        try:
+        with call_state(self, (depth, why)):  # per thread: a shared instance is safe
             return super().forward(input, params=params, **kwargs)
-        finally:
-            self._call_depth = self._call_why = None
 
     # -- applying -------------------------------------------------------------------------------
     def _depth_for(self, images: torch.Tensor, rows: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -237,7 +233,7 @@ class PhysicalFog(IntensityAugmentationBase2D):
             return images[:, :3], images[:, 3:]
         if c != 3:
             raise FogsimInputError(f"images: expected 3 channels (RGB) or 4 (RGB-D), got {c}")
-        depth = self._call_depth
+        depth, why = current(self, (None, None))
         if depth is not None and rows is not None:
             if depth.ndim == 4 and depth.shape[0] == rows.shape[0]:
                 depth = depth[rows.to(depth.device)]
@@ -248,7 +244,7 @@ class PhysicalFog(IntensityAugmentationBase2D):
                 depth = self.depth_source(images)
         if depth is None:
             raise FogsimInputError(
-                "depth: missing" + (f" ({self._call_why})" if self._call_why else "") + "; the fog "
+                "depth: missing" + (f" ({why})" if why else "") + "; the fog "
                 "needs metric depth: in kornia.augmentation.AugmentationSequential pass it as a mask "
                 "(data_keys=['input', 'mask']), call fog(images, depth=depth), give an RGB-D input "
                 "(B, 4, H, W) or depth_source=")

@@ -50,6 +50,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
 
 from fogsim.augment._checks import check_probability
 from fogsim.augment.samplers import density_sampler
+from fogsim.integrations._call_state import call_state, current
 from fogsim.torch.transforms import PhysicalFog as _TorchFog
 
 __all__ = ["Depth", "PhysicalFog"]
@@ -126,7 +127,6 @@ class PhysicalFog(v2.Transform):
         self._fog = _TorchFog(self.beta, mode=mode, airlight=airlight, depth_type=depth_type,
                               intrinsics=intrinsics, angstrom_exponent=angstrom_exponent,
                               check_values=check_values, **fog_kwargs)
-        self._sample_depth: Any = None
         self.last_params: dict[str, torch.Tensor] | None = None
 
     def forward(self, *inputs: Any) -> Any:
@@ -139,14 +139,11 @@ class PhysicalFog(v2.Transform):
         if depth is None and len(inputs) == 2 and isinstance(inputs[1], np.ndarray):
             raise FogsimInputError(f"depth: a numpy array {inputs[1].shape}; expected a torch "
                                    "tensor or a fogsim Depth tv_tensor (torch.from_numpy(depth))")
-        self._sample_depth = depth
-        try:
+        with call_state(self, depth):  # per thread: a shared instance is safe
             return super().forward(*inputs)
-        finally:
-            self._sample_depth = None
 
     def make_params(self, flat_inputs: list[Any]) -> dict[str, Any]:
-        depth = self._sample_depth
+        depth = current(self)
         images = [x for x in flat_inputs if x is not depth and _is_image(x)]
         if any(isinstance(x, tv_tensors.Video) for x in flat_inputs):
             raise FogsimInputError("images: tv_tensors.Video is not supported; fog the frames as a "

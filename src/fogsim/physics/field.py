@@ -942,6 +942,22 @@ def _owned_grid(a: np.ndarray) -> bool:
     return ref is not None and ref() is a
 
 
+def _own_grid(a: np.ndarray) -> np.ndarray:
+    """A read-only float32 C-order copy of ``a``, registered as a field's own grid."""
+    dens = np.array(a, dtype=np.float32, order="C", copy=True)
+    dens.flags.writeable = False
+    _OWNED_GRIDS[id(dens)] = weakref.ref(dens, lambda _r, k=id(dens): _OWNED_GRIDS.pop(k, None))
+    return dens
+
+
+def _restore_field(cls: type, state: dict) -> FogField:
+    """A pickled or deep-copied :class:`FogField` (:meth:`FogField.__reduce__`)."""
+    out = cls.__new__(cls)
+    out.__dict__.update(state)
+    object.__setattr__(out, "density", _own_grid(state["density"]))
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class FogField:
     """A heterogeneous fog: ``sigma_t(x) = fog.sigma_t_per_m * density(x)`` on a voxel grid.
@@ -998,13 +1014,7 @@ class FogField:
         # caller's array later cannot change its optical depths behind its cached mean and digest
         # (a float32 grid was kept as a view of the caller's array). The grid of another field
         # (``with_steps``, ``replace``) is shared, not copied: nobody can write to it.
-        if _owned_grid(d):
-            dens = d
-        else:
-            dens = np.array(d, dtype=np.float32, order="C", copy=True)
-            dens.flags.writeable = False
-            _OWNED_GRIDS[id(dens)] = weakref.ref(dens, lambda _r, k=id(dens): _OWNED_GRIDS.pop(k, None))
-        object.__setattr__(self, "density", dens)
+        object.__setattr__(self, "density", d if _owned_grid(d) else _own_grid(d))
         object.__setattr__(self, "bounds_min_m", lo)
         object.__setattr__(self, "bounds_max_m", hi)
         if self.steps is not None:
@@ -1012,6 +1022,11 @@ class FogField:
         n = np.asarray(d.shape[::-1], np.float64)
         size = np.asarray(hi) - np.asarray(lo)
         object.__setattr__(self, "_geo", np.concatenate([lo, hi, n / size]).astype(np.float64))
+
+    def __reduce__(self):
+        # pickle and deepcopy bring the grid back writable, next to the cached digest and mean
+        # of the original: restore it read-only (and owned), as __post_init__ makes it
+        return (_restore_field, (type(self), dict(self.__dict__)))
 
     # -- construction -------------------------------------------------------------------------
     @classmethod

@@ -185,6 +185,9 @@ def _subclass():
             return {**base, "type": "FogFieldSpec", "spec": self._spec.text, "seed": self._spec.seed,
                     "given_fog": {k: v for k, v in given.stated().items() if k != "type"}}
 
+    # pickled by reference as fogsim.physics.field_spec.FieldFromSpec (the module's __getattr__
+    # builds it in a worker that unpickles one); a local qualname could not be pickled
+    FieldFromSpec.__qualname__ = "FieldFromSpec"
     return FieldFromSpec
 
 
