@@ -101,3 +101,15 @@ def test_bad_input():
         LidarFogAugmentor(0.02, mode="reference")
     with pytest.raises(FogsimInputError, match="seed"):
         LidarFogAugmentor(0.02, seed="x")
+
+
+def test_unknown_fog_keywords_are_refused_at_construction():
+    # alpha= (the LiDAR papers' extinction) was accepted here and failed at the first call, inside
+    # a DataLoader worker, with fog_points' TypeError
+    from fogsim.errors import FogsimInputError
+    from fogsim.integrations.lidar_augmentor import LidarFogAugmentor
+
+    with pytest.raises(FogsimInputError, match=r"^alpha=0\.06: not an argument of LidarFogAugmentor"):
+        LidarFogAugmentor(alpha=0.06, seed=0)
+    aug = LidarFogAugmentor(mor_range=(30, 100), seed=0, return_mode="strongest", lost="keep")
+    assert aug.fog_kwargs == {"return_mode": "strongest", "lost": "keep"}

@@ -10,15 +10,45 @@ import platform
 import sys
 from importlib import metadata
 
-#: (distribution, what it is for) of the core dependencies.
-CORE = (("numpy", "arrays"), ("scipy", "filters"), ("opencv-python-headless", "image I/O"),
-        ("scikit-image", "SLIC"), ("numba", "kernels"), ("matplotlib", "plots"), ("tqdm", "progress"))
-#: (extra, distributions) of the optional extras.
-EXTRAS = (("torch", ("torch",)), ("albumentations", ("albumentations",)),
-          ("mitsuba", ("mitsuba", "drjit")), ("ray", ("ray",)), ("exr", ("OpenEXR",)),
-          ("las", ("laspy", "lazrs")), ("denoise", ("pyoidn",)),
-          ("vdb", ("warp-lang",)), ("datasets", ("pyarrow", "pandas")),
-          ("metrics", ("pycocotools",)), ("gsplat", ("gsplat",)))
+#: The core dependencies and the optional extras as fogsim declares them (pyproject.toml), for a
+#: source tree that is not installed; an installed fogsim reports its own metadata (:func:`_declared`)
+#: so that the list cannot drift from the extras ``pip install 'fogsim[NAME]'`` knows.
+CORE = ("numpy", "scipy", "opencv-python-headless", "scikit-image", "numba", "matplotlib", "tqdm",
+        "pillow", "lazy_loader")
+EXTRAS = (("exr", ("OpenEXR",)), ("ray", ("ray",)), ("las", ("laspy", "lazrs")), ("torch", ("torch",)),
+          ("learn", ("torch",)), ("albumentations", ("albumentations",)), ("kornia", ("kornia",)),
+          ("torchvision", ("torchvision",)), ("mmdet3d", ("mmengine",)),
+          ("depth", ("transformers", "torch")), ("mitsuba", ("mitsuba", "OpenEXR")),
+          ("denoise", ("pyoidn",)), ("vdb", ("warp-lang",)), ("datasets", ("pyarrow", "pandas")),
+          ("metrics", ("pycocotools",)), ("view", ("starlette", "uvicorn")), ("rerun", ("rerun-sdk",)),
+          ("gsplat", ("gsplat", "torch")))
+#: Extras that are not features: the test tools and the developer's everything-extra.
+_NOT_FEATURES = ("test", "dev")
+
+
+def _declared() -> tuple[tuple[str, ...], tuple[tuple[str, tuple[str, ...]], ...]]:
+    """(core distributions, ((extra, distributions), ...)) from the installed fogsim's metadata
+    (``Requires-Dist``), else the lists above."""
+    import re
+
+    try:
+        reqs = metadata.requires("fogsim") or []
+    except metadata.PackageNotFoundError:
+        return CORE, EXTRAS
+    core: list[str] = []
+    extras: dict[str, list[str]] = {}
+    for req in reqs:
+        name = re.match(r"[A-Za-z0-9._-]+", req)
+        if name is None or name.group(0).lower() == "fogsim":
+            continue
+        extra = re.search(r"""extra\s*==\s*["']([^"']+)["']""", req)
+        if extra is None:
+            core.append(name.group(0))
+        elif extra.group(1) not in _NOT_FEATURES:
+            extras.setdefault(extra.group(1), []).append(name.group(0))
+    if not core:  # pragma: no cover - metadata without requirements: an odd install
+        return CORE, EXTRAS
+    return tuple(core), tuple((k, tuple(v)) for k, v in extras.items())
 
 
 def _version(dist: str) -> str | None:
@@ -40,9 +70,10 @@ def version_text() -> str:
 
     lines = [f"fogsim {__version__}",
              f"Python {platform.python_version()} ({sys.executable}) on {platform.system()} {platform.machine()}"]
-    lines.append("core: " + ", ".join(f"{d} {_version(d) or 'MISSING'}" for d, _ in CORE))
+    core, extras = _declared()
+    lines.append("core: " + ", ".join(f"{d} {_version(d) or 'MISSING'}" for d in core))
     found, missing = [], []
-    for extra, dists in EXTRAS:
+    for extra, dists in extras:
         vers = [(d, _version(d)) for d in dists]
         if all(v is None for _, v in vers):
             missing.append(extra)

@@ -131,6 +131,15 @@ class LidarFogAugmentor:
         for bad in ("rng", "sensor", "intensity_scale", "fog"):
             if bad in fog_kwargs:
                 raise FogsimInputError(f"{bad}: set it through the LidarFogAugmentor arguments")
+        import inspect
+
+        known = set(inspect.signature(fog_points).parameters) - {"points", "mode", "rng", "sensor",
+                                                                  "intensity_scale", "fog"}
+        unknown = sorted(set(fog_kwargs) - known)
+        if unknown:  # refused here, not at the first call inside a DataLoader worker
+            raise FogsimInputError(f"{unknown[0]}={fog_kwargs[unknown[0]]!r}: not an argument of "
+                                   "LidarFogAugmentor or fogsim.lidar.fog_points (its keywords: "
+                                   f"{', '.join(sorted(known))})")
         self.fog_kwargs = fog_kwargs
         self.range_noise = bool(range_noise)
         self.reseed(seed)
