@@ -404,7 +404,9 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
     out : ndarray (H, W, 3) uint8, optional
         Buffer for the foggy image (reused between calls on the fused path): writeable,
         C-contiguous, of the image's shape. It may be the clear image itself (fogged in place:
-        the same result as without ``out``).
+        the same result as without ``out``; a call that fails leaves that image as it was). A
+        separate buffer's content is unspecified after a call that raises (the fused pass finds
+        a negative depth while it writes).
 
     Other Parameters
     ----------------
