@@ -8,14 +8,16 @@ import sys
 
 from fogsim.cli.common import (add_engine_arguments, add_fog_arguments, add_mode_argument,
                                deprecated_alias, fogs_from_args, media_from_args, nonnegative_int,
-                               output_root, positive_float, warn_deprecations)
+                               output_root, positive_float, warn_deprecations, warn_no_effect)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("cityscapes", help="generate Foggy Cityscapes(-DBF) from the official layout",
                        description="Regenerate Foggy Cityscapes / Foggy Cityscapes-DBF (or new betas) "
                        "from a Cityscapes root (leftImg8bit, rightImg8bit, disparity, camera, gtFine), "
-                       "writing the released layout and names. Resumable: a re-run skips frames "
+                       "writing the released layout and names. Without --beta/--mor: the released betas "
+                       "0.005, 0.01 and 0.02 /m. Grey fog only (--angstrom 0: the released layout). "
+                       "Resumable: a re-run skips frames "
                        "whose outputs are complete and whose parameters match (OUT/manifest.jsonl).",
                        epilog="example:\n  fogsim cityscapes /data/cityscapes --out /data/foggy "
                        "--beta 0.005 0.01 0.02 --refine guided dbf --list refined.txt --workers 8\n"
@@ -62,13 +64,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--camera", help="camera JSON shared by all frames (needed for z-depth)")
     q.add_argument("--depth-scale", type=positive_float("--depth-scale"), metavar="S",
                    help="metres per stored unit (PNG depth), a finite number > 0")
-    q.add_argument("--depth-kind", choices=("z", "distance"), default="z")
+    q.add_argument("--depth-kind", choices=("z", "distance"), default="z",
+                   help="z: z-depth along the optical axis (default; needs --camera), distance: "
+                   "camera-to-point ray distance")
     q.add_argument("--depth-suffix", default="", help="suffix of depth names, e.g. _depth")
     add_mode_argument(q)
-    q.add_argument("--refine", choices=("guided", "none"))
+    q.add_argument("--refine", choices=("guided", "none"),
+                   help="transmittance refinement; default none: with --mode reference that is "
+                   "Foggy Synscapes (synthetic depth, no refinement), guided gives Foggy Cityscapes' "
+                   "guided filter (fogsim image --mode reference refines by default)")
     q.add_argument("--transmittance", action="store_true", help="also write transmittance PNGs")
     add_engine_arguments(q)
-    q.add_argument("--no-progress", action="store_true")
+    q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.set_defaults(func=run_folders_cmd, per_frame_outputs=True)
 
 
@@ -86,6 +93,9 @@ def run_cityscapes_cmd(args: argparse.Namespace) -> int:
     from fogsim.physics.visibility import FOGGY_CITYSCAPES_BETAS_PER_M
 
     warn_deprecations(args)
+    if args.depth == "nearest":
+        warn_no_effect(args, ["completion_preset"], "with --completion nearest (it is the "
+                       "stereoscopic completion's preset)")
     released = [Fog.from_beta(b) for b in sorted(FOGGY_CITYSCAPES_BETAS_PER_M.values())]
     if any(getattr(args, n, None) is not None for n in ("fog_field", "height_fog", "fog_top")):
         fogs = media_from_args(args, default=released)  # heterogeneous: traced per pixel

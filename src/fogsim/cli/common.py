@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 from fogsim.camera.intrinsics import Intrinsics
@@ -84,6 +85,25 @@ def warn_deprecations(args: argparse.Namespace) -> None:
 
     for note in getattr(args, "deprecations", []) or []:
         warnings.warn(note, FutureWarning, stacklevel=2)
+
+
+def given(args: argparse.Namespace, dest: str) -> bool:
+    """Whether the command line gave option ``dest`` (``fogsim.cli.main`` records them; a
+    namespace built another way counts nothing as given)."""
+    return dest in (getattr(args, "given", None) or ())
+
+
+def warn_no_effect(args: argparse.Namespace, dests: Sequence[str | tuple[str, str]], why: str) -> None:
+    """One warning naming the options among ``dests`` (a dest, or ``(dest, "--flag")`` where the
+    flag is spelt otherwise) that the command line gave although they have no effect ``why``
+    (e.g. "without --night"): a flag that silently changes nothing is worse than a line saying so."""
+    import warnings
+
+    pairs = [(d, f"--{d.replace('_', '-')}") if isinstance(d, str) else d for d in dests]
+    flags = [flag for d, flag in pairs if given(args, d)]
+    if flags:
+        warnings.warn(f"{', '.join(flags)} {'has' if len(flags) == 1 else 'have'} no effect {why} "
+                      "(ignored)", UserWarning, stacklevel=2)
 
 
 class _ModeAction(argparse.Action):

@@ -20,8 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", "--out", dest="out", default="demo_out",
                    help="output folder (default: demo_out)")
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="scene seed (default 0)")
-    p.add_argument("--size", default="1024x512", metavar="WxH", help="street render size")
-    p.add_argument("--quick", action="store_true", help="small sizes, for a fast check")
+    p.add_argument("--size", default="1024x512", metavar="WxH", help="street render size (default 1024x512)")
+    p.add_argument("--quick", action="store_true", help="small sizes (320x160), for a fast check")
     p.add_argument("--no-lidar", action="store_true", help="skip the LiDAR part")
     p.add_argument("--no-fog-field", action="store_true",
                    help="skip the 3-D fog field part (patchy fog, drift GIF)")
@@ -44,6 +44,11 @@ def run(args: argparse.Namespace) -> int:
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
         raise FogsimInputError(f"--size {args.size}: width and height must be in 16..8192")
     if args.quick:
+        from fogsim.cli.common import given
+
+        if given(args, "size"):  # --quick set the size silently over an explicit --size
+            raise FogsimInputError(f"--quick sets the size to 320x160: give --quick or --size {args.size}, "
+                                   "not both")
         w, h = 320, 160
     run_demo(args.out, seed=args.seed, width=w, height=h, lidar=not args.no_lidar,
              fog_field=not args.no_fog_field, night=not args.no_night)

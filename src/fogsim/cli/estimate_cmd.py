@@ -16,6 +16,7 @@ from fogsim.cli.common import (
     parse_intrinsics,
     parse_rgb,
     positive_float,
+    warn_no_effect,
 )
 from fogsim.errors import FogsimInputError
 
@@ -260,6 +261,15 @@ def run(args: argparse.Namespace) -> int:
             raise _rename(exc, args) from None
     if dist is None and args.clear:
         raise FogsimInputError("--clear needs the geometry too (--depth or --disparity)")
+    if dist is None:
+        warn_no_effect(args, ["airlight", "space", "sky_mask", "ci", "seed", "n_boot", "depth_kind",
+                              "depth_scale", "depth_key", "intrinsics", "camera"],
+                       "without --depth or --disparity (the physical fit needs the geometry)")
+    elif args.ci != "bootstrap":
+        warn_no_effect(args, ["seed", "n_boot"], f"with --ci {args.ci} (they drive the bootstrap)")
+    if args.disparity:
+        warn_no_effect(args, ["depth_kind", "depth_scale", "depth_key"],
+                       "with --disparity (Cityscapes disparity gives z-depth)")
     if dist is not None:
         clear = read_image_raw(args.clear, "clear image") if args.clear else None
         sky = None

@@ -19,6 +19,7 @@ from fogsim.cli.common import (
     nonnegative_int,
     parse_intrinsics,
     positive_float,
+    warn_no_effect,
 )
 from fogsim.errors import FogsimInputError
 
@@ -293,6 +294,31 @@ def _check_options(args: argparse.Namespace) -> None:
                                f"(refine is {refine or 'the default'})")
     if refine == "dbf" and not args.instance_ids:
         raise FogsimInputError("--refine dbf needs --instance-ids PATH (Cityscapes gtFine_instanceIds PNG)")
+    _warn_unused_options(args)
+
+
+def _warn_unused_options(args: argparse.Namespace) -> None:
+    """One warning per group of options given where they change nothing (a flag must have an
+    effect or say that it has none)."""
+    if not (args.night or args.lights):
+        warn_no_effect(args, ["white_nits", "light_labels"], "without --night or --lights")
+    elif args.lights:
+        warn_no_effect(args, ["light_labels"], "with --lights (the labels steer the light detection)")
+    if not getattr(args, "camera_model", None):
+        warn_no_effect(args, ["camera_seed"], "without --camera-model")
+    if args.depth:
+        warn_no_effect(args, ["completion", "completion_preset", "seed", "baseline"],
+                       "with --depth (they turn --disparity / --right into depth)")
+    else:
+        warn_no_effect(args, ["depth_kind", "depth_scale", "depth_key"],
+                       "with --disparity / --right (Cityscapes disparity gives z-depth)")
+        if args.completion != "stereoscopic":
+            warn_no_effect(args, ["completion_preset", "seed"], "without --completion stereoscopic")
+    if args.height_fog is None and not args.fog_field:
+        warn_no_effect(args, [("camera_height", "--camera-height"), ("pitch", "--pitch")],
+                       "in homogeneous fog (they place the camera in --height-fog or --fog-field)")
+    if not args.fog_field:
+        warn_no_effect(args, ["fog_seed"], "without --fog-field")
 
 
 def fog_config_from_args(args: argparse.Namespace, airlight_rgb):

@@ -139,6 +139,25 @@ def _run_lidar(args) -> int:
     out_fmt = _check_outputs(args)
     fog = _fog_from_args(args)
     sensor = _sensor_from_args(args)
+    from fogsim.cli.common import warn_no_effect  # noqa: PLC0415
+
+    if isinstance(fog, Fog):
+        warn_no_effect(args, ["sensor_position"], "in homogeneous fog (it places the sensor in "
+                       "--height-fog or --fog-field)")
+    if not getattr(args, "fog_field", None):
+        warn_no_effect(args, ["fog_seed"], "without --fog-field")
+    if args.no_noise:
+        warn_no_effect(args, ["seed"], "with --no-noise")
+    if args.trust_pickle:
+        from fogsim.io.pointcloud import detect_format  # noqa: PLC0415
+
+        try:
+            fmt = args.format or detect_format(args.input)
+        except FogsimInputError:
+            fmt = None  # read_points says why below
+        if fmt is not None and fmt != "pandaset":
+            warn_no_effect(args, ["trust_pickle"], f"for a {fmt} file (only PandaSet .pkl.gz files "
+                           "are pickles)")
     cloud = read_points(args.input, format=args.format, frame=args.frame,
                         timestamp=args.frame_timestamp, trust_pickle=args.trust_pickle,
                         lasers=args.laser)

@@ -137,9 +137,40 @@ def _run(args: argparse.Namespace) -> int:
     return rc
 
 
+_UNSET = object()
+
+
+def _given_options(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> set[str]:
+    """The ``dest`` of every option the command line gave (even at its default value): the same
+    arguments parsed again with every option's default replaced by a sentinel. Commands warn
+    about options that have no effect in the combination given (:func:`common.warn_no_effect`)."""
+    actions = []
+    for a in parser._actions:
+        actions.append(a)
+        if isinstance(a, argparse._SubParsersAction):
+            for sp in a.choices.values():
+                actions.extend(sp._actions)
+    saved = [(a, a.default) for a in actions if a.option_strings and a.default is not argparse.SUPPRESS]
+    # actions that build on the current value (append, extend, count) start from None instead
+    accumulate = (argparse._AppendAction, argparse._AppendConstAction, argparse._CountAction)
+    try:
+        for a, _ in saved:
+            a.default = None if isinstance(a, accumulate) else _UNSET
+        again = parser.parse_args(argv)
+    finally:
+        for a, default in saved:
+            a.default = default
+    unset = {a.dest for a, _ in saved if isinstance(a, accumulate) and getattr(again, a.dest, None) is None}
+    return {k for k, v in vars(again).items() if v is not _UNSET and k not in unset}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        args.given = _given_options(parser, argv)
+    except (Exception, SystemExit):  # noqa: BLE001 - only the no-effect warnings depend on it
+        args.given = set()
     cmd = args.command or ""
     _one_line_warnings(cmd)
     if not getattr(args, "func", None):

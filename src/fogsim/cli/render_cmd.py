@@ -96,7 +96,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_engine_arguments(p)
     p.add_argument("-o", "--output", "--out", dest="out", required=True, type=output_root,
                    help="output root")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_render_cmd, per_frame_outputs=True)
 
 

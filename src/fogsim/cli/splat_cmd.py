@@ -126,7 +126,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--mp4", action="store_true", help="also write animation.mp4 (OpenCV's writer)")
     o.add_argument("--fps", type=_fps, default=10.0,
                    help=f"GIF/mp4 frame rate, {_FPS_MIN:g} .. {_FPS_MAX:g} (default 10)")
-    o.add_argument("--no-progress", action="store_true")
+    o.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
@@ -206,6 +206,15 @@ def run(args: argparse.Namespace) -> int:
     if not media and (args.height_fog or args.fog_field or args.fog_top):
         raise FogsimInputError("--height-fog/--fog-field need a density: --mor, --beta or --preset")
     medium = media[0] if media else None
+    from fogsim.cli.common import warn_no_effect
+
+    if args.procedural is not None:
+        warn_no_effect(args, ["background"], "with --procedural (the scene's own sky is the background)")
+    if args.method != "screen_space":
+        warn_no_effect(args, ["max_distance"], f"with --method {args.method} (it is screen_space's "
+                       "depth clamp)")
+    if args.no_gif and not args.mp4:
+        warn_no_effect(args, ["fps"], "with --no-gif and without --mp4")
     out = check_output_folder(args.out, "-o")
     w, h = args.size
     protect_inputs((args.ply, "PLY input"), (args.poses, "--poses input"))

@@ -608,6 +608,8 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
                      "height_fog_scale_height_m": med.scale_height_m,
                      "height_fog_sigma_t_camera_per_m": float(med.sigma_t_at(geo.origin_m[2])),
                      "camera_height_m": float(geo.origin_m[2]), "camera_pitch_rad": geo.camera_pitch_rad})
+    elif not isinstance(med, Fog):  # a fog field: the camera's pose in it changes the image too
+        info.update({"camera_height_m": float(geo.origin_m[2]), "camera_pitch_rad": geo.camera_pitch_rad})
     d = raw.astype(np.float64)
     if (d < 0).any():
         raise FogsimInputError(f"{geo.name}: contains negative values (min {np.nanmin(d):g}); "
