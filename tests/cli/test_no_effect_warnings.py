@@ -91,3 +91,12 @@ def test_an_option_given_at_its_default_value_counts_as_given(inputs, capsys):
     assert main(["image", str(inputs / "c.png"), "--depth", str(inputs / "d.npy"), "--depth-kind",
                  "distance", "--mor", "60", "--white-nits", "10", "-o", str(inputs / "e.png")]) == 0
     assert "--white-nits has no effect" in capsys.readouterr().err
+
+
+def test_the_negative_value_hint_only_when_a_negative_value_follows(capsys):
+    for argv, hint in ((["lidar", "x.bin", "--mor", "30", "-o", "y.bin", "--sensor-position", "-1,2,3"], True),
+                       (["evaluate", "a", "b", "--json"], False)):
+        with pytest.raises(SystemExit):
+            main(argv)
+        err = capsys.readouterr().err
+        assert "expected one argument" in err and (("needs '='" in err) == hint), err

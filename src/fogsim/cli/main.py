@@ -48,12 +48,27 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+#: The arguments being parsed (for the hint of :meth:`_Parser.error`).
+_ARGV: list[str] = []
+
+
+def _negative_value_after(flag: str) -> bool:
+    """Whether ``flag`` is followed on the command line by a token such as ``-60,60`` (a value
+    argparse read as an option), rather than by nothing or another option."""
+    import re
+
+    for i, tok in enumerate(_ARGV[:-1]):
+        if tok == flag or (tok.startswith("--") and len(tok) > 3 and flag.startswith(tok)):  # abbreviated
+            return bool(re.match(r"-[\d.]", _ARGV[i + 1]))
+    return False
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line on stderr, exit 2 (argparse's exit code)
         import re
 
         m = re.match(r"argument (--[\w-]+)(?:/-\w)?: expected one argument$", message)
-        if m:  # argparse takes a value such as -60,60,32,16 for an option
+        if m and _negative_value_after(m.group(1)):  # argparse took -60,60,32,16 for an option
             message += f" (a value starting with '-' needs '=': {m.group(1)}=-1,2,3)"
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
@@ -166,6 +181,7 @@ def _given_options(parser: argparse.ArgumentParser, argv: Sequence[str] | None) 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    _ARGV[:] = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     try:
         args.given = _given_options(parser, argv)
