@@ -16,6 +16,8 @@ def test_demo_quick(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "index.html" in printed
     man = json.loads((out / "manifest.json").read_text())
+    assert (man["width"], man["height"]) == (320, 160) == read_rgb(out / "street/clear.png").shape[1::-1]
+    assert man["parts"]["lidar"] is True and man["seed"] == 0
     titles = [s["title"] for s in man["sections"]]
     assert any("street" in t.lower() for t in titles) and any("motorcycle" in t.lower() for t in titles)
     for s in man["sections"]:

@@ -282,7 +282,10 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
     write_image(out / "contact_sheet.png", np.concatenate(padded, axis=0))
     seconds = time.perf_counter() - t0
     atomic_write_text(out / "index.html", _html(sections, "contact_sheet.png", seconds))
-    manifest = {"fogsim_version": __version__, "seed": seed, "seconds": round(seconds, 2),
+    manifest = {"fogsim_version": __version__, "seed": seed, "width": int(width), "height": int(height),
+                "parts": {"lidar": bool(lidar), "path_traced": bool(path_traced),
+                          "fog_field": bool(fog_field), "night": bool(night)},
+                "seconds": round(seconds, 2),
                 "sections": [{"title": s.title, "images": [rel for _, rel in s.images],
                               "numbers": s.numbers} for s in sections]}
     atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1))
