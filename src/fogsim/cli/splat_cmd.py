@@ -293,6 +293,12 @@ def run(args: argparse.Namespace) -> int:
                "fx": k.fx, "splats": len(splats), "visible": r.n_visible,
                "medium": None if medium is None else medium.stated(),
                "method": None if medium is None else args.method,
+               "source": ({"procedural_seed": args.procedural, "stride": args.stride}
+                          if args.procedural is not None else {"ply": str(args.ply)}),
+               "background_linear": None if args.background is None or args.procedural is not None
+               else [float(v) for v in args.background],
+               "max_distance_m": args.max_distance if args.method == "screen_space" and medium is not None
+               else None,
                "airlight_linear": None if airlight is None else [float(v) for v in np.broadcast_to(airlight, 3)],
                "depth": "expected ray distance, metres", "time_s": round(time.perf_counter() - t0, 4)}
         lines.append(json.dumps(rec))
