@@ -335,3 +335,34 @@ def test_fits_the_views_cannot_constrain_are_flagged(clear_views):
     assert fine.info["flags"] == []
     assert "weak_signal" in dense.info["flags"]
     assert "weak_signal" in fit_medium(dense_views[1:2]).info["flags"]   # one view: estimate_fog's
+
+
+def test_cli_sequence_of_z_depth_frames_with_holes(clear_views, tmp_path):
+    # z-depth frames with holes (0 = no measurement) failed: the holes became NaN before
+    # z_depth_to_distance, which refuses NaN
+    from fogsim.camera import distance_to_z_depth
+    from fogsim.cli.main import main
+    from fogsim.io.images import write_image
+    from fogsim.physics.color import linear_to_srgb
+
+    fog = Fog.from_mor(100.0)
+    views = _foggy(clear_views, fog)
+    k = views[0].intrinsics
+    frames = []
+    for i, v in enumerate(views):
+        srgb = np.clip(np.rint(linear_to_srgb(np.clip(np.asarray(v.image), 0, 1)) * 65535), 0, 65535)
+        write_image(tmp_path / f"f{i}.png", srgb.astype(np.uint16))
+        z = distance_to_z_depth(np.where(np.isfinite(v.distance_m), v.distance_m, 1e6), k)
+        z = np.where(np.isfinite(v.distance_m), z, np.inf)
+        z[5:9, 10:20] = 0.0  # a hole
+        np.save(tmp_path / f"d{i}.npy", z)
+        p = v.pose
+        frames.append({"image": f"f{i}.png", "depth": f"d{i}.npy", "depth_kind": "z",
+                       "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
+                                "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
+    seq = tmp_path / "seq.json"
+    seq.write_text(json.dumps({"intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+                                              "pixel_origin": k.pixel_origin}, "frames": frames}))
+    assert main(["defog", "--sequence", str(seq), "--out", str(tmp_path / "out")]) == 0
+    rec = json.loads((tmp_path / "out" / "fit.json").read_text())
+    assert rec["mor_m"] == pytest.approx(fog.mor_m, rel=0.05)

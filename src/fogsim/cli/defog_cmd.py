@@ -239,8 +239,11 @@ def _load_sequence(path: str) -> list:
         d = np.asarray(dm.depth_m, np.float64)
         # inf is the sky (no surface: the airlight at every distance); NaN and <= 0 are holes
         # (no measurement, as stereo and LiDAR depth have), never sky
-        d = np.where((np.isfinite(d) & (d > 0)) | np.isposinf(d), d, np.nan)
-        dist = d if kind == "distance" else z_depth_to_distance(d, k)
+        hole = ~((np.isfinite(d) & (d > 0)) | np.isposinf(d))
+        if kind == "distance":
+            dist = np.where(hole, np.nan, d)
+        else:  # z_depth_to_distance refuses NaN: convert the measured pixels, keep the holes NaN
+            dist = np.where(hole, np.nan, z_depth_to_distance(np.where(hole, 1.0, d), k))
         labels = {"image": f"frame {i} ({image_path})", "distance_m": f"frame {i} ({depth_path})"}
         pose = pose_from_dict(fr.get("pose"), f"{where}: pose")
         views.append((image_name, View(img, dist, k, pose), labels))

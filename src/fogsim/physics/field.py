@@ -167,7 +167,7 @@ def _check_rays(o, u, d):
     return 0
 
 
-@_kernel(inline="always")
+@_kernel()
 def _clip(ox, oy, oz, ux, uy, uz, d, geo):
     """[tn, tf] of the ray [0, d] inside the box (slab test; tf <= tn: it misses)."""
     tn = 0.0
@@ -189,7 +189,7 @@ def _clip(ox, oy, oz, ux, uy, uz, d, geo):
     return tn, tf
 
 
-@_kernel(inline="always")
+@_kernel()
 def _piece(A, B, t, n):
     """Index of the dual cell (between cell centres c and c + 1; -1 and n - 1 are the clamped
     half cells) that the line g = A + B s occupies just after s = t."""
@@ -200,7 +200,7 @@ def _piece(A, B, t, n):
     return int(c)
 
 
-@_kernel(inline="always")
+@_kernel()
 def _next_crossing(A, invB, B, c, n):
     """Distance at which g = A + B s leaves dual cell c (inf: it never does); invB = 1 / B."""
     if B > 0.0:
@@ -214,7 +214,7 @@ def _next_crossing(A, invB, B, c, n):
     return math.inf
 
 
-@_kernel(inline="always")
+@_kernel()
 def _frac(A, B, i, s):
     f = A + B * s - i
     if f < 0.0:
@@ -224,7 +224,7 @@ def _frac(A, B, i, s):
     return f
 
 
-@_kernel(inline="always")
+@_kernel()
 def _cell_value(s, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
     """Trilinear value at distance s from the 8 corners cc of one cell."""
     fx = _frac(Ax, Bx, ix, s)
@@ -239,7 +239,7 @@ def _cell_value(s, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
     return b0 + fz * (b1 - b0)
 
 
-@_kernel(inline="always")
+@_kernel()
 def _gl2(t0, t1, cc, Ax, Bx, ix, Ay, By, iy, Az, Bz, iz):
     """Exact integral over [t0, t1] of the cubic trilinear restriction (2-point Gauss-Legendre)."""
     h = 0.5 * (t1 - t0)
@@ -455,6 +455,33 @@ def _trilinear_point(dens, gx, gy, gz):
 
 
 @_kernel()
+def _trilinear_point_zero(dens, gx, gy, gz):
+    """Trilinear at index point (gx, gy, gz) with 0 in the ghost cells beyond the faces."""
+    nz, ny, nx = dens.shape
+    fx, fy, fz = math.floor(gx), math.floor(gy), math.floor(gz)
+    tx, ty, tz = gx - fx, gy - fy, gz - fz
+    x0, y0, z0 = int(fx), int(fy), int(fz)
+    acc = 0.0
+    for dz in range(2):
+        zi = z0 + dz
+        if zi < 0 or zi > nz - 1:
+            continue
+        wz = tz if dz else 1.0 - tz
+        for dy in range(2):
+            yi = y0 + dy
+            if yi < 0 or yi > ny - 1:
+                continue
+            wy = ty if dy else 1.0 - ty
+            for dx in range(2):
+                xi = x0 + dx
+                if xi < 0 or xi > nx - 1:
+                    continue
+                wx = tx if dx else 1.0 - tx
+                acc += wz * wy * wx * dens[zi, yi, xi]
+    return acc
+
+
+@_kernel()
 def _k_sample(o, u, target, dens, geo, nsteps, out):
     """Distance along each ray where the density integral reaches target[i] (inf: never)."""
     err = _check_rays(o, u, np.zeros(1))
@@ -490,7 +517,7 @@ def _k_sample(o, u, target, dens, geo, nsteps, out):
     return 0
 
 
-@_kernel(inline="always")
+@_kernel()
 def _density_point(x, y, z, dens, geo):
     """Trilinear density at a world point, 0 outside the box (faces included)."""
     if not (geo[0] <= x <= geo[3] and geo[1] <= y <= geo[4] and geo[2] <= z <= geo[5]):
@@ -522,7 +549,7 @@ def _k_beams(p, rot, org, s_near, sigma, dens, geo, tau, alpha):
         alpha[i] = sigma * _density_point(ox + s_near * ux, oy + s_near * uy, oz + s_near * uz, dens, geo)
 
 
-@_kernel(inline="always")
+@_kernel()
 def _beam_dir(p, i, rot):
     """World direction (unit) and range of point i (sensor frame): rot @ p_i / |p_i|."""
     x, y, z = np.float64(p[i, 0]), np.float64(p[i, 1]), np.float64(p[i, 2])
@@ -584,7 +611,7 @@ def _k_table_bins(pa, pz, pr, na, ne, z0, idz, base, rneed):
         rneed[d0 + nc + 1] = max(rneed[d0 + nc + 1], r)
 
 
-@_kernel(inline="always")
+@_kernel()
 def _table_direction(d, na, z0, dz):
     """The world direction of table node d (row d // (na + 1) at z = z0 + row dz, column
     d % (na + 1) at pseudo-azimuth 4 column / na; column na is column 0 again)."""
@@ -653,7 +680,7 @@ def _k_table_build(rneed, na, z0, dz, org, step, s_near, sigma, dens, geo, offs,
     return tab
 
 
-@_kernel(inline="always")
+@_kernel()
 def _table_tau(d, r, offs, tab, tend, step, istep):
     """sigma * the optical depth to range r along table direction d: cubic Hermite between the
     range nodes (values and derivatives: the optical depth and the extinction), the end node at
@@ -742,11 +769,9 @@ def _k_backtrace(src, disp, mode, out):
                 gz = z - disp[z, y, x, 2]
                 gy = y - disp[z, y, x, 1]
                 gx = x - disp[z, y, x, 0]
-                if mode == 1 and (gx < -0.5 or gx > nx - 0.5 or gy < -0.5 or gy > ny - 0.5 or
-                                  gz < -0.5 or gz > nz - 0.5):
-                    out[z, y, x] = 0.0
-                    continue
-                if mode == 2:
+                if mode == 1:  # clear air in ghost cells beyond the faces (as _taps)
+                    out[z, y, x] = _trilinear_point_zero(src, gx, gy, gz)
+                elif mode == 2:
                     fx, fy, fz = math.floor(gx), math.floor(gy), math.floor(gz)
                     tx, ty, tz = gx - fx, gy - fy, gz - fz
                     x0, y0, z0 = int(fx) % nx, int(fy) % ny, int(fz) % nz
@@ -1543,7 +1568,11 @@ def fbm_banks(fog: Fog, rng: np.random.Generator, *, bank_size_m: float = 80.0, 
     bank_size_m : float
         Typical horizontal size of a bank (m).
     coverage : float
-        Fraction of the volume, roughly, inside banks (0..1).
+        How much of the volume the banks fill (0..1): the smoothstep's centre sits at
+        ``1 - coverage`` of the min-max normalised fBm, whose values bunch around 0.5, so the
+        fraction of voxels with bank density above one half is *not* ``coverage``: on the default
+        grid, 0.2 -> under 1 %, 0.35 -> 9-13 %, 0.55 -> 56-63 %, 0.75 -> 95-97 % (seeds 0-3).
+        :func:`worley_patches` reaches its coverage exactly (a quantile threshold).
     scale_height_m : float or None
         e-folding height of the profile (None: none); the box spans ``bottom_m .. top_m`` and
         ``+-extent_m`` around ``center_xy_m``.
@@ -1831,11 +1860,12 @@ _BOUNDARIES = ("clamp", "zero", "periodic")
 
 def _taps(n: int, shift: float, boundary: str) -> tuple[np.ndarray, np.ndarray]:
     """Per-axis trilinear taps of the backtrace ``i - shift`` (index units): (n, 2) indices and
-    weights; ``zero`` keeps the field's own convention (clamped in the half cells at the faces,
-    0 beyond them)."""
+    weights. ``zero``: clear air in ghost cells beyond the faces, the taps outside weigh 0 (a
+    linear ramp from the edge voxel to 0 over one cell). Keeping the field's clamped half cells
+    instead made every step below half a voxel bring in no clear air at all, so a loop of small
+    per-frame steps behaved as ``clamp`` for ever."""
     g = np.arange(n, dtype=np.float64) - shift
-    outside = (g < -0.5) | (g > n - 0.5)
-    if boundary != "periodic":
+    if boundary == "clamp":
         g = np.clip(g, 0.0, n - 1.0)
     f0 = np.floor(g)
     w1 = g - f0
@@ -1845,9 +1875,9 @@ def _taps(n: int, shift: float, boundary: str) -> tuple[np.ndarray, np.ndarray]:
     if boundary == "periodic":
         idx %= n
     else:
+        if boundary == "zero":
+            w[(idx < 0) | (idx > n - 1)] = 0.0
         idx = np.clip(idx, 0, n - 1)
-    if boundary == "zero":
-        w[outside] = 0.0
     return np.ascontiguousarray(idx), np.ascontiguousarray(w)
 
 

@@ -90,6 +90,8 @@ def _options(spec: str, rest: str) -> dict:
         key, eq, val = item.partition("=")
         if not eq or not key.strip():
             raise FogsimInputError(f"--fog-field {spec!r}: {item!r} is not key=value")
+        if key.strip() in kw:  # the last one silently won
+            raise FogsimInputError(f"--fog-field {spec!r}: {key.strip()!r} is given twice")
         kw[key.strip()] = _value(val.strip())
     return kw
 
@@ -100,8 +102,10 @@ def _build(kind: str, kw: dict, fog: Fog, seed: int):
     rng = np.random.default_rng(seed)
     kw = dict(kw)
     try:
-        if kind == "file":
-            return F.FogField.from_npz(kw["path"])
+        if kind == "file":  # the stored grid in the given fog (the file's own fog ignored --mor)
+            from dataclasses import replace
+
+            return replace(F.FogField.from_npz(kw["path"]), fog=fog)
         if kind == "nvdb":
             from fogsim.io.vdb import read_nanovdb_field
 
@@ -120,9 +124,13 @@ def _build(kind: str, kw: dict, fog: Fog, seed: int):
             raise FogsimInputError("--fog-field gradient: give far_mor_m= or far_beta_per_m= (the "
                                    "fog at the far end; the density options give the near end)")
         optics = {"albedo": fog.albedo, "hg_g": fog.hg_g, "angstrom_exponent": fog.angstrom_exponent,
-                  "backscatter_k": fog.backscatter_k}
-        far_fog = Fog.from_mor(float(far), contrast=fog.contrast, **optics) if far is not None \
-            else Fog.from_beta(float(far_beta), **optics)
+                  "backscatter_k": fog.backscatter_k, "reference_wavelength_nm": fog.reference_wavelength_nm}
+        from fogsim.physics.checks import real_scalar
+
+        far_fog = Fog.from_mor(real_scalar(far, "--fog-field gradient: far_mor_m", lo=0.0, lo_open=True,
+                                           allow_inf=True), contrast=fog.contrast, **optics) \
+            if far is not None else \
+            Fog.from_beta(real_scalar(far_beta, "--fog-field gradient: far_beta_per_m", lo=0.0), **optics)
         return F.visibility_gradient(fog, far_fog, **kw)
     except TypeError as exc:  # an unknown keyword of the generator
         raise FogsimInputError(f"--fog-field {kind}: {exc}") from None
@@ -207,6 +215,11 @@ def rebuild(stated: dict):
     fog = Fog.from_dict(stated.get("given_fog", stated.get("fog", {})))
     seed = int_scalar(stated.get("seed", 0), "seed", lo=0, expected="an integer seed >= 0")
     field = field_from_spec(stated["spec"], fog, seed)
+    want = stated.get("digest")
+    if want is not None and want != field.digest():  # a changed .npz, generator or library
+        raise FogsimInputError(f"FogFieldSpec {stated['spec']!r} (seed {seed}): the rebuilt grid has "
+                               f"digest {field.digest()}, the record says {want}; the field is not the "
+                               "one recorded (a changed file, or another fogsim / numpy / scipy)")
     if stated.get("steps") is None:
         return field
     return field.with_steps(int_scalar(stated["steps"], "steps", lo=1))

@@ -490,17 +490,21 @@ def cityscapes_instance_ids(label_ids: np.ndarray, instance_ids: np.ndarray) -> 
 
 
 def camera_json(intrinsics: Intrinsics, pose: CameraPose, width: int, height: int) -> dict:
-    """Cityscapes-style camera JSON (``intrinsic.u0/v0`` 1-based, as Cityscapes stores them),
-    plus fogsim's exact intrinsics and pose under ``"fogsim"``. Readable by
+    """Cityscapes-style camera JSON (``intrinsic.u0/v0`` 1-based, as Cityscapes stores them;
+    ``extrinsic.pitch`` with Cityscapes' sign, positive tilting the view *down*, so that
+    :func:`fogsim.datasets.cityscapes.camera_mount` reads back fogsim's pitch), plus fogsim's
+    exact intrinsics and pose (its own signs) under ``"fogsim"``. Readable by
     :func:`fogsim.io.depth.read_camera_json`."""
     k = intrinsics
     shift = 1 - k.pixel_origin
     return {
         "extrinsic": {"x": pose.position_m[0], "y": pose.position_m[1], "z": pose.position_m[2],
-                      "yaw": pose.yaw_rad, "pitch": pose.pitch_rad, "roll": pose.roll_rad},
+                      "yaw": pose.yaw_rad, "pitch": -pose.pitch_rad, "roll": pose.roll_rad},
         "intrinsic": {"fx": k.fx, "fy": k.fy, "u0": k.cx + shift, "v0": k.cy + shift},
         "fogsim": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "pixel_origin": k.pixel_origin,
                    "width": int(width), "height": int(height),
+                   "position_m": [float(v) for v in pose.position_m], "yaw_rad": pose.yaw_rad,
+                   "pitch_rad": pose.pitch_rad, "roll_rad": pose.roll_rad,
                    "frame": "world x forward, y left, z up (m); camera OpenCV x right, y down, z forward"},
     }
 
