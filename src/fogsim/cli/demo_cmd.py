@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from fogsim.cli.common import nonnegative_int
+from fogsim.cli.common import given, nonnegative_int
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,8 +44,6 @@ def run(args: argparse.Namespace) -> int:
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
         raise FogsimInputError(f"--size {args.size}: width and height must be in 16..8192")
     if args.quick:
-        from fogsim.cli.common import given
-
         if given(args, "size"):  # --quick set the size silently over an explicit --size
             raise FogsimInputError(f"--quick sets the size to 320x160: give --quick or --size {args.size}, "
                                    "not both")

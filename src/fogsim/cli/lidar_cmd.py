@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import finite_float, nonnegative_int, positive_float
+from fogsim.cli.common import finite_float, nonnegative_int, positive_float, warn_no_effect
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -139,8 +139,6 @@ def _run_lidar(args) -> int:
     out_fmt = _check_outputs(args)
     fog = _fog_from_args(args)
     sensor = _sensor_from_args(args)
-    from fogsim.cli.common import warn_no_effect  # noqa: PLC0415
-
     if isinstance(fog, Fog):
         warn_no_effect(args, ["sensor_position"], "in homogeneous fog (it places the sensor in "
                        "--height-fog or --fog-field)")

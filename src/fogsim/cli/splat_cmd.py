@@ -17,6 +17,7 @@ from fogsim.cli.common import (
     media_from_args,
     nonnegative_int,
     positive_float,
+    warn_no_effect,
 )
 
 #: Largest ``--size`` side (px): bounds the frame buffers (a 16384x16384 float32 RGB frame: 3 GiB).
@@ -206,8 +207,6 @@ def run(args: argparse.Namespace) -> int:
     if not media and (args.height_fog or args.fog_field or args.fog_top):
         raise FogsimInputError("--height-fog/--fog-field need a density: --mor, --beta or --preset")
     medium = media[0] if media else None
-    from fogsim.cli.common import warn_no_effect
-
     if args.procedural is not None:
         warn_no_effect(args, ["background"], "with --procedural (the scene's own sky is the background)")
     if args.method != "screen_space":

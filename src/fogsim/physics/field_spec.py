@@ -28,14 +28,14 @@ Examples
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import int_scalar
+from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.physics.fog import Fog
 
 #: Spec names and the generator each calls.
@@ -103,8 +103,6 @@ def _build(kind: str, kw: dict, fog: Fog, seed: int):
     kw = dict(kw)
     try:
         if kind == "file":  # the stored grid in the given fog (the file's own fog ignored --mor)
-            from dataclasses import replace
-
             return replace(F.FogField.from_npz(kw["path"]), fog=fog)
         if kind == "nvdb":
             from fogsim.io.vdb import read_nanovdb_field
@@ -125,8 +123,6 @@ def _build(kind: str, kw: dict, fog: Fog, seed: int):
                                    "fog at the far end; the density options give the near end)")
         optics = {"albedo": fog.albedo, "hg_g": fog.hg_g, "angstrom_exponent": fog.angstrom_exponent,
                   "backscatter_k": fog.backscatter_k, "reference_wavelength_nm": fog.reference_wavelength_nm}
-        from fogsim.physics.checks import real_scalar
-
         far_fog = Fog.from_mor(real_scalar(far, "--fog-field gradient: far_mor_m", lo=0.0, lo_open=True,
                                            allow_inf=True), contrast=fog.contrast, **optics) \
             if far is not None else \
