@@ -209,7 +209,7 @@ def test_cityscapes_cli_fog_field_traces_each_pixel_and_names_by_medium(tmp_path
     assert s["done"] == 1 and s["failed"] == 0
     rec = next(iter(Manifest(out / "manifest.jsonl").load().values()))
     assert rec["params"]["media"][0]["seed"] == 2
-    name = "leftImg8bit_foggy/val/bonn/bonn_000000_000019_leftImg8bit_foggy_mor_60_banks_seed2.png"
+    name = "leftImg8bit_foggy/val/bonn/bonn_000000_000019_leftImg8bit_foggy_mor_60_banks_bank_size_m20_coverage0.5_seed2.png"
     assert name in rec["outputs"] and (out / name).is_file()
     from fogsim.io.images import read_image_raw
 

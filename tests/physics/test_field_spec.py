@@ -43,7 +43,7 @@ def test_a_spec_field_is_seeded_and_rebuilt_from_its_record():
     assert np.array_equal(a.density, b.density) and not np.array_equal(a.density, c.density)
     back = medium_from_dict(json.loads(json.dumps(a.stated())))
     assert np.array_equal(back.density, a.density) and back.stated() == a.stated()
-    assert medium_label(a) == "mor_80_banks_seed3"
+    assert medium_label(a) == "mor_80_banks_coverage0.5_seed3"
 
 
 def test_npz_spec_loads_a_saved_field(tmp_path):

@@ -29,7 +29,7 @@ def test_render_takes_beta_and_a_fog_field(tmp_path, capsys):
     rec = Manifest(tmp_path / "f" / "manifest.jsonl").load()["street_day_000000_000000"]
     (stated,) = rec["params"]["media"]
     assert stated["type"] == "FogFieldSpec" and stated["seed"] == 2
-    banks = read_image_raw(tmp_path / "f" / FOGGY.format("mor_60_banks_seed2"))
+    banks = read_image_raw(tmp_path / "f" / FOGGY.format("mor_60_banks_coverage0.6_extent_m300_seed2"))
     clear = read_image_raw(tmp_path / "f" / "leftImg8bit/train/street_day/"
                            "street_day_000000_000000_leftImg8bit.png")
     assert banks.shape == clear.shape and not np.array_equal(banks, clear)

@@ -61,7 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("-o", "--output", "--out", dest="out", required=True, type=output_root,
                    help="output root")
     add_fog_arguments(q)
-    q.add_argument("--camera", help="camera JSON shared by all frames (needed for z-depth)")
+    q.add_argument("--camera", help="camera JSON shared by all frames (needed for z-depth and for "
+                   "--height-fog / --fog-field: its extrinsic z and pitch, Cityscapes convention, "
+                   "place the camera in the fog; 1.5 m and level where it has none)")
     q.add_argument("--depth-scale", type=positive_float("--depth-scale"), metavar="S",
                    help="metres per stored unit (PNG depth), a finite number > 0")
     q.add_argument("--depth-kind", choices=("z", "distance"), default="z",

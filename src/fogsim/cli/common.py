@@ -335,17 +335,3 @@ def parse_rgb(text: str, option: str) -> list[float]:
     if len(vals) not in (1, 3):
         raise FogsimInputError(f"{option} {text!r}: expected R,G,B (three numbers) or one grey value")
     return vals
-
-
-def json_ready(v):
-    """A record for JSON: NaN/inf -> None, numpy scalars -> Python, tuples -> lists, recursively."""
-    if isinstance(v, dict):
-        return {str(k): json_ready(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [json_ready(x) for x in v]
-    if hasattr(v, "item") and not isinstance(v, (str, bytes)):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-

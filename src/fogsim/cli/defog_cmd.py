@@ -12,10 +12,10 @@ from pathlib import Path
 from fogsim.cli.common import (
     add_depth_arguments,
     finite_float,
-    json_ready,
     nonnegative_int,
     positive_float,
 )
+from fogsim.datasets.manifest import json_safe
 from fogsim.errors import FogsimInputError
 
 #: Defaults of the options that matter only for a sequence (None on the namespace: not given).
@@ -407,7 +407,7 @@ def run(args: argparse.Namespace) -> int:
             write_image(out / fname, srgb8(img))
             fr["refogged"][f"{mor:g}"] = fname
         rec["frames"].append(fr)
-    rec = json_ready(rec)
+    rec = json_safe(rec)
     atomic_write_text(out / "fit.json", json.dumps(rec, indent=2) + "\n")
     if args.json:
         print(json.dumps(rec))

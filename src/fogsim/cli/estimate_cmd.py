@@ -11,13 +11,13 @@ from pathlib import Path
 from fogsim.cli.common import (
     add_depth_arguments,
     finite_float,
-    json_ready,
     nonnegative_int,
     parse_intrinsics,
     parse_rgb,
     positive_float,
     warn_no_effect,
 )
+from fogsim.datasets.manifest import json_safe
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -220,7 +220,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
         check_output_path(args.plot, "--plot")
 
 
-_clean = json_ready  # NaN/inf -> None in the JSON and CSV records
+_clean = json_safe  # NaN/inf -> None in the JSON and CSV records
 
 
 def run(args: argparse.Namespace) -> int:

@@ -184,7 +184,7 @@ def _check_report_path(path: str, option: str, suffix: str) -> None:
 
 def _write(args, record: dict, rows: list[dict]) -> None:
     from fogsim.io.atomic import atomic_write_text
-    from fogsim.metrics.folders import json_safe
+    from fogsim.datasets.manifest import json_safe
 
     if args.json is not None:
         text = json.dumps(json_safe(record), indent=2, allow_nan=False) + "\n"

@@ -15,6 +15,7 @@ from fogsim.cli.common import (
     add_mode_argument,
     finite_float,
     format_output,
+    given,
     media_from_args,
     nonnegative_int,
     parse_intrinsics,
@@ -71,9 +72,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "PNG: the semantic reference of --refine dbf")
     g.add_argument("--camera-height", type=finite_float("--camera-height"), default=1.5,
                    metavar="M",
-                   help="camera height above the ground for --height-fog (default 1.5 m)")
+                   help="camera height above the ground for --height-fog / --fog-field (default: "
+                   "the --camera JSON's extrinsic z, else 1.5 m)")
     g.add_argument("--pitch", type=finite_float("--pitch"), default=0.0, metavar="RAD",
-                   help="camera pitch for --height-fog, radians, positive looks up (default 0)")
+                   help="camera pitch for --height-fog / --fog-field, radians, positive looks up "
+                   "(default: the --camera JSON's extrinsic pitch, Cityscapes sign, else 0)")
     g.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB values in [0,1]")
     n = p.add_argument_group("night and dense fog (docs/night_fog.md)")
@@ -321,6 +324,25 @@ def _warn_unused_options(args: argparse.Namespace) -> None:
         warn_no_effect(args, ["fog_seed"], "without --fog-field")
 
 
+def camera_mount_from_args(args: argparse.Namespace) -> dict[str, float]:
+    """The camera's height and pitch (:class:`~fogsim.image.pipeline.ImageGeometry` keywords) of a
+    parsed ``fogsim image`` command line: ``--camera-height`` / ``--pitch`` where given, else, for
+    a heterogeneous medium, the ``--camera`` JSON's extrinsic
+    (:func:`~fogsim.datasets.cityscapes.camera_mount`, the reading of ``fogsim cityscapes`` and
+    ``fogsim folders``), else 1.5 m and level."""
+    mount = {"camera_height_m": args.camera_height, "camera_pitch_rad": args.pitch}
+    heterogeneous = args.height_fog is not None or bool(getattr(args, "fog_field", None))
+    if heterogeneous and getattr(args, "camera", None):
+        from fogsim.datasets.cityscapes import camera_mount
+
+        from_file = camera_mount(args.camera)
+        if not given(args, "camera_height"):
+            mount["camera_height_m"] = from_file["camera_height_m"]
+        if not given(args, "pitch"):
+            mount["camera_pitch_rad"] = from_file["camera_pitch_rad"]
+    return mount
+
+
 def fog_config_from_args(args: argparse.Namespace, airlight_rgb):
     """The image plan's config (mode, refinement, airlight, night) and the given lights of a
     parsed ``fogsim image`` command line: one definition for the command and for ``fogsim view``."""
@@ -353,8 +375,7 @@ def run(args: argparse.Namespace) -> int:
     _check_options(args)
     rgb = read_rgb(args.rgb)
     depth, distance, k, source = _geometry(args, rgb)
-    geo = ImageGeometry(depth_m=depth, distance_m=distance, intrinsics=k,
-                        camera_height_m=args.camera_height, camera_pitch_rad=args.pitch)
+    geo = ImageGeometry(depth_m=depth, distance_m=distance, intrinsics=k, **camera_mount_from_args(args))
     airlight = "reference" if args.airlight == "auto" else args.airlight
     L = estimate_airlight(rgb, airlight)  # once for all densities
     config, lights = fog_config_from_args(args, L)

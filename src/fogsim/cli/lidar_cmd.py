@@ -20,7 +20,7 @@ from fogsim.errors import FogsimInputError
 EPILOG = """examples:
   fogsim lidar 000000.bin --mor 50 --sensor hdl64 -o foggy.bin --labels labels.npy --plot fog.png
   fogsim lidar survey.las --mor 80 --sensor-origin=500123.4,4182345.6,12.3 -o foggy.las
-  fogsim lidar 000000.bin --mor 60 --fog-field banks:coverage=0.5 --fog-seed 3 -o banks.bin
+  fogsim lidar 000000.bin --mor 60 --fog-field banks:coverage=0.5 --fog-seed 3 -o banks.bin --json
   fogsim lidar lidar/SEGMENT.parquet --frame 0 --mor 50 --sensor hdl64 -o waymo.pcd
   fogsim lidar sensors/lidar/315966265259836000.feather --mor 50 --sensor vlp32c -o foggy.feather
   fogsim lidar 1616343528200.bin --format once --mor 50 -o foggy.bin
@@ -231,8 +231,25 @@ def _run_lidar(args) -> int:
 
         export_lidar_cli(args, cloud, res, sensor, origin_m)
     c = res.counts()
-    print(f"{args.output}: {res.points.shape[0]} points; " +
-          ", ".join(f"{k} {v}" for k, v in c.items()))
+    if getattr(args, "json", False):
+        import json  # noqa: PLC0415
+
+        from fogsim import __version__  # noqa: PLC0415
+        from fogsim.datasets.manifest import json_safe  # noqa: PLC0415
+
+        info = {k: v for k, v in res.info.items() if k not in ("fog", "medium")}
+        rec = {"input": str(args.input), "output": str(args.output), "format": out_fmt,
+               "mode": args.mode, "sensor": sensor.name, "fog": fog.stated(),
+               "seed": None if args.no_noise else args.seed, "return_mode": args.return_mode,
+               "sensor_origin_m": None if origin_m is None else [float(v) for v in origin_m],
+               "sensor_position_m": None if isinstance(fog, Fog) else list(args.sensor_position),
+               "points_in": int(cloud.points.shape[0]), "points_out": int(res.points.shape[0]),
+               "counts": c, "labels": args.labels, "plot": args.plot, "model": info,
+               "fogsim_version": __version__}
+        print(json.dumps(json_safe(rec), allow_nan=False))
+    else:
+        print(f"{args.output}: {res.points.shape[0]} points; " +
+              ", ".join(f"{k} {v}" for k, v in c.items()))
     return 0
 
 
@@ -324,6 +341,9 @@ def add_parser(subparsers) -> None:
                    help="PandaSet .pkl.gz: allow unpickling the file (a pickle can run code when "
                         "loaded: only for files from a trusted source)")
     p.add_argument("--labels", help="write per-point labels (uint8 .npy) of the output rows")
+    p.add_argument("--json", action="store_true", help="print the run's record as one JSON line "
+                   "instead of the summary: input, output, the fog as stated (a field's spec, seed "
+                   "and digest), sensor, mode, seed, sensor position, counts and the model's numbers")
     p.add_argument("--plot", help="write a picture (.png, .pdf, .svg, ...): BEV before/after by "
                                   "label + fog-range histogram")
     p.add_argument("--rerun", metavar="OUT.rrd", help="also write a Rerun recording: the scan "

@@ -91,7 +91,7 @@ def process_pair(task: dict) -> dict:
     out = Path(task["out"])
     written = []
     geo = ImageGeometry(**({"distance_m": dm.depth_m} if p["depth_kind"] == "distance" else
-                           {"depth_m": dm.depth_m}), intrinsics=k)
+                           {"depth_m": dm.depth_m}), intrinsics=k, **(p.get("mount") or {}))
     base = FOGGY_SYNSCAPES if p["mode"] == "reference" else PHYSICAL  # exact depth: no completion
     config = base.with_(**({"refine": p["refine"]} if p["refine"] and p["refine"] != base.refine else {}))
     for stated in p["media"]:
@@ -128,7 +128,12 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
     Checked before any frame, each a one-line :class:`~fogsim.FogsimInputError` naming the
     parameter: ``mors`` a list of numbers > 0 (not a bool, a string or a lone number),
     ``depth_kind`` ``"z"`` or ``"distance"``, ``refine`` None, ``"guided"``, ``"dbf"`` or
-    ``"none"``, ``workers`` an int >= 1 (or None)."""
+    ``"none"``, ``workers`` an int >= 1 (or None), a heterogeneous medium needs ``camera``.
+
+    Heterogeneous media (height fog, fog fields) see the camera where the camera JSON's
+    ``extrinsic`` puts it (:func:`~fogsim.datasets.cityscapes.camera_mount`: height ``z`` above the
+    ground, Cityscapes pitch; 1.5 m and level where the file has none), as ``fogsim cityscapes``
+    and ``fogsim image --camera`` do."""
     from fogsim.datasets.cityscapes import check_unique_names
     from fogsim.datasets.engine import run_tasks
     from fogsim.datasets.fingerprint import inputs_unchanged
@@ -184,9 +189,18 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
         if not Path(camera).is_file():
             raise FogsimInputError(f"--camera {camera}: camera JSON not found")
         read_camera_json(camera)  # a bad camera file is refused before any frame, not per frame
+    mount = None
+    if any(not isinstance(m, Fog) for m in media):  # heterogeneous: each pixel's ray in the world
+        if camera is None:  # else every frame would fail with the same message
+            raise FogsimInputError("a heterogeneous medium (--fog-field, --height-fog) needs --camera J: "
+                                   "its intrinsics say where each pixel's ray goes, its extrinsic "
+                                   "the camera's height and pitch")
+        from fogsim.datasets.cityscapes import camera_mount
+
+        mount = camera_mount(camera)  # the same reading as the cityscapes run's
     params = {"media": [m.stated() for m in media], "camera": camera, "depth_scale": depth_scale,
               "depth_kind": depth_kind, "depth_suffix": depth_suffix, "mode": mode, "refine": refine,
-              "transmittance": bool(transmittance)}
+              "transmittance": bool(transmittance), **({"mount": mount} if mount else {})}
     ph = params_hash(params)
     tasks = [{"frame": rel, "rel": rel, "image": str(img), "depth": None if d is None else str(d),
               "out": str(out), "params": params, "params_hash": ph,

@@ -53,6 +53,8 @@ def json_safe(value: Any) -> Any:
         return json_safe(value.tolist())
     if isinstance(value, np.generic):
         value = value.item()
+    elif not isinstance(value, (str, bytes, int, float, bool)) and callable(getattr(value, "tolist", None)):
+        return json_safe(value.tolist())  # a torch tensor or another array type
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value

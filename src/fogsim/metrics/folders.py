@@ -24,13 +24,13 @@ Example: ``pred/frankfurt_000000_000294_leftImg8bit.png`` and
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from fogsim.datasets.manifest import json_safe
 from fogsim.errors import FogsimInputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".ppm", ".pgm")
@@ -80,22 +80,6 @@ class FolderEvaluation:
         if self.confusion is not None:
             d["confusion"] = self.confusion.tolist()
         return json_safe(d)
-
-
-def json_safe(obj):
-    """``obj`` with NaN/inf floats replaced by None and numpy scalars by Python numbers."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    return obj
 
 
 def _candidates(root: Path, suffixes: tuple[str, ...], tag: str, match: str,

@@ -39,6 +39,7 @@ True
 
 from __future__ import annotations
 
+import re
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -183,10 +184,30 @@ def medium_from_dict(d: dict) -> FogMedium:
                            "'FogFieldSpec'")
 
 
+def _spec_label(text: str, field: Any) -> str:
+    """The part of a field spec's label that tells fields of one kind apart: its options, sorted
+    and in a file-name-safe form (``_coverage0.3``), or a saved grid's digest (``_file1a2b3c4d``);
+    empty for a generator's defaults, so those labels keep their earlier form."""
+    from fogsim.physics.field_spec import parse_field_spec
+
+    kind, kw = parse_field_spec(text)
+    if kind in ("file", "nvdb"):  # two files of one kind are told apart by their grids
+        return f"_{kind}{field.digest()[:8]}"
+
+    def show(v: Any) -> str:
+        text = f"{v:.6g}" if isinstance(v, float) else str(v)
+        return re.sub(r"[^A-Za-z0-9.+-]", "-", text)
+
+    return "".join(f"_{re.sub(r'[^A-Za-z0-9_]', '-', k)}{show(v)}" for k, v in sorted(kw.items()))
+
+
 def medium_label(medium: Any) -> str:
     """A short file-name label of a medium, as the user stated it: ``mor_150``, ``beta_0.01``,
     ``visibility_150_c0.02`` (another contrast), with ``_q0.5`` for a wavelength exponent and
-    ``_height20`` / ``_top60`` for height fog.
+    ``_height20`` / ``_top60`` for height fog. A field from a spec (``--fog-field``) adds its kind,
+    its options (sorted), and its seed: ``mor_80_banks_seed0``, ``mor_80_banks_coverage0.3_seed0``;
+    a saved grid (``.npz``, ``.nvdb``) its digest instead of options: ``mor_80_banks_file1a2b3c4d_seed0``.
+    Distinct fields get distinct labels, so runs into one output root do not overwrite each other.
 
     >>> from fogsim.physics import Fog
     >>> medium_label(Fog.from_mor(150.0)), medium_label(Fog.from_beta(0.01))
@@ -194,11 +215,12 @@ def medium_label(medium: Any) -> str:
     """
     from fogsim.physics.fog import Fog
 
-    spec = getattr(medium, "_spec", None)  # a field built from a spec: its fog, kind and seed
+    spec = getattr(medium, "_spec", None)  # a field built from a spec: its fog, kind, options, seed
     if spec is not None:
         given = getattr(medium, "_given_fog", None) or medium.fog
         steps = getattr(medium, "steps", None)
-        return f"{medium_label(given)}_{medium.kind}_seed{spec.seed}" + (f"_steps{steps}" if steps else "")
+        return f"{medium_label(given)}_{medium.kind}{_spec_label(spec.text, medium)}_seed{spec.seed}" \
+            + (f"_steps{steps}" if steps else "")
     if hasattr(medium, "density") and isinstance(getattr(medium, "fog", None), Fog):  # a grid
         digest = medium.digest()[:8] if hasattr(medium, "digest") else "grid"
         return f"{medium_label(medium.fog)}_{getattr(medium, 'kind', 'field')}_{digest}"

@@ -299,7 +299,11 @@ class FrameViewer:
         return {"argv": argv + outs, "command": text}
 
     def parse(self, argv: list[str]) -> argparse.Namespace:
-        args = self._parser.parse_args([*argv, "-o", "view.png"])
+        from fogsim.cli.main import _given_options
+
+        with self._lock:  # _given_options swaps the shared parser's defaults for a moment
+            args = self._parser.parse_args([*argv, "-o", "view.png"])
+            args.given = _given_options(self._parser, [*argv, "-o", "view.png"])  # as fogsim image
         args.deprecations = []
         return args
 
@@ -350,7 +354,7 @@ class FrameViewer:
         """``fogsim image``'s run (fogsim.cli.image_cmd.run) for one medium, with the frame and
         its airlight from the cache."""
         from fogsim.cli.common import media_from_args
-        from fogsim.cli.image_cmd import _check_options, fog_config_from_args
+        from fogsim.cli.image_cmd import _check_options, camera_mount_from_args, fog_config_from_args
         from fogsim.image.airlight import estimate_airlight
         from fogsim.image.pipeline import ImageGeometry, fog_image
 
@@ -358,7 +362,7 @@ class FrameViewer:
         _check_options(args)
         fr = self.load(args)
         geo = ImageGeometry(depth_m=fr.depth_m, distance_m=fr.distance_m, intrinsics=fr.intrinsics,
-                            camera_height_m=args.camera_height, camera_pitch_rad=args.pitch)
+                            **camera_mount_from_args(args))
         airlight = "reference" if args.airlight == "auto" else args.airlight
         if airlight not in fr.airlight:
             fr.airlight[airlight] = estimate_airlight(fr.rgb, airlight)
