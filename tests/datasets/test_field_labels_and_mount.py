@@ -160,3 +160,18 @@ def test_the_viewer_records_given_options_like_the_command(frames):
     assert "camera_height" not in args.given and "camera" in args.given
     args = viewer.parse(viewer.argv({**q, "camera_height": "2"})[0])
     assert "camera_height" in args.given
+
+
+def test_a_camera_json_outside_the_mount_range_can_be_overridden(frames, capsys):
+    cam = json.loads((frames / "cam.json").read_text())
+    cam["extrinsic"]["z"] = 150.0  # a drone: beyond camera_mount's road-vehicle range
+    (frames / "drone.json").write_text(json.dumps(cam))
+    argv = ["image", frames / "img" / "a.png", "--depth", frames / "dep" / "a.npy", "--depth-kind",
+            "distance", "--mor", "80", "--height-fog", "4", "--camera", frames / "drone.json",
+            "-o", frames / "d.png"]
+    assert main([str(a) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert "drone.json" in err and "--camera-height and --pitch" in err
+    rec = _image_record(frames, capsys, "--camera", frames / "drone.json", "--camera-height", "150",
+                        "--pitch", "-0.2")
+    assert rec["camera_height_m"] == 150.0 and rec["camera_pitch_rad"] == -0.2

@@ -332,10 +332,14 @@ def camera_mount_from_args(args: argparse.Namespace) -> dict[str, float]:
     ``fogsim folders``), else 1.5 m and level."""
     mount = {"camera_height_m": args.camera_height, "camera_pitch_rad": args.pitch}
     heterogeneous = args.height_fog is not None or bool(getattr(args, "fog_field", None))
-    if heterogeneous and getattr(args, "camera", None):
+    if heterogeneous and getattr(args, "camera", None) and not (given(args, "camera_height")
+                                                                and given(args, "pitch")):
         from fogsim.datasets.cityscapes import camera_mount
 
-        from_file = camera_mount(args.camera)
+        try:
+            from_file = camera_mount(args.camera)
+        except FogsimInputError as exc:
+            raise FogsimInputError(f"{exc}; or give --camera-height and --pitch") from None
         if not given(args, "camera_height"):
             mount["camera_height_m"] = from_file["camera_height_m"]
         if not given(args, "pitch"):
