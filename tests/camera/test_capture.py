@@ -91,11 +91,48 @@ def test_capture_cli(tmp_path, capsys):
     rad = _smooth() * 50.0
     write_exr_rgb(tmp_path / "in.exr", rad)
     out = tmp_path / "out.png"
-    assert main(["capture", str(tmp_path / "in.exr"), "--camera", "automotive", "-o", str(out),
+    assert main(["capture", str(tmp_path / "in.exr"), "--camera-model", "automotive", "-o", str(out),
                  "--raw", str(tmp_path / "raw.npy"), "--dn", str(tmp_path / "dn.png"), "--json"]) == 0
     assert read_rgb(out).shape == (96, 160, 3)
     assert np.load(tmp_path / "raw.npy").shape == (96, 160)
     assert '"camera": "automotive"' in capsys.readouterr().out
     assert main(["capture", str(out), "-o", str(tmp_path / "x.png")]) == 2
     assert "--unprocess" in capsys.readouterr().err
-    assert main(["capture", str(out), "--unprocess", "--camera", "phone", "-o", str(tmp_path / "p.png")]) == 0
+    assert main(["capture", str(out), "--unprocess", "--camera-model", "phone", "-o", str(tmp_path / "p.png")]) == 0
+
+
+def test_capture_camera_is_a_deprecated_spelling_of_camera_model(tmp_path, capsys):
+    """``--camera`` is a camera JSON in every other command; capture's preset is --camera-model,
+    the old spelling still works for one release, with one FutureWarning."""
+    import warnings
+
+    from fogsim.cli.main import main
+    from fogsim.io.images import read_rgb, write_image
+
+    write_image(tmp_path / "in.png", (_smooth() * 255).clip(0, 255).astype(np.uint8))
+    argv = ["capture", str(tmp_path / "in.png"), "--unprocess", "--luminance-scale", "3000"]
+    capsys.readouterr()
+    assert main(argv + ["--camera", "phone", "-o", str(tmp_path / "old.png")]) == 0
+    notes = capsys.readouterr().err.strip().splitlines()
+    assert notes == ["fogsim capture: warning: --camera is deprecated and will be removed in fogsim "
+                     "0.3; use --camera-model"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert main(argv + ["--camera-model", "phone", "-o", str(tmp_path / "new.png")]) == 0
+    assert capsys.readouterr().err == ""
+    np.testing.assert_array_equal(read_rgb(tmp_path / "old.png"), read_rgb(tmp_path / "new.png"))
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_:  # argparse's own refusal of an unknown choice
+        main(argv + ["--camera-model", "nope", "-o", str(tmp_path / "x.png")])
+    assert exit_.value.code == 2 and "argument --camera-model: invalid choice" in capsys.readouterr().err
+
+
+def test_render_camera_is_a_deprecated_spelling_of_camera_model(tmp_path):
+    from fogsim.cli.main import build_parser
+
+    parser = build_parser()
+    old = parser.parse_args(["render", "--scenes", "1", "--camera", "Phone", "-o", str(tmp_path / "r")])
+    new = parser.parse_args(["render", "--scenes", "1", "--camera-model", "phone", "-o", str(tmp_path / "r")])
+    assert old.camera == new.camera == "phone"
+    assert old.deprecations == ["--camera is deprecated and will be removed in fogsim 0.3; use --camera-model"]
+    assert not getattr(new, "deprecations", None)

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import nonnegative_int, positive_float
+from fogsim.cli.common import deprecated_alias, nonnegative_int, positive_float
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
-  fogsim capture foggy_mor_50.exr --camera automotive --seed 0 -o captured.png
-  fogsim capture render.exr --camera cityscapes --raw raw.npy --dn dn.png -o out.png
-  fogsim capture photo.png --unprocess --camera phone --luminance-scale 3000 -o phone.png
+  fogsim capture foggy_mor_50.exr --camera-model automotive --seed 0 -o captured.png
+  fogsim capture render.exr --camera-model cityscapes --raw raw.npy --dn dn.png -o out.png
+  fogsim capture photo.png --unprocess --camera-model phone --luminance-scale 3000 -o phone.png
 """
 
 
@@ -37,8 +37,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", help="linear RGB radiance: .exr, .npy or .npz (or an sRGB photo with "
                    "--unprocess)")
     p.add_argument("-o", "--output", required=True, help="processed image (.png, 8-bit sRGB)")
-    p.add_argument("--camera", default="automotive", choices=names,
+    p.add_argument("--camera-model", dest="camera", default="automotive", choices=names,
                    help="camera preset (default automotive; ideal: a perfect camera)")
+    # the 0.1.0 spelling, kept for one release: every other command reads --camera as a camera JSON
+    p.add_argument("--camera", dest="camera", choices=names, action=deprecated_alias("--camera-model"),
+                   help=argparse.SUPPRESS)
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=0,
                    help="seed of the temporal sensor noise (default 0)")
     p.add_argument("--luminance-scale", dest="luminance_scale", type=positive_float("--luminance-scale"),

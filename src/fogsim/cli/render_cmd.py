@@ -7,7 +7,7 @@ import json
 import re
 import sys
 
-from fogsim.cli.common import (add_engine_arguments, add_fog_arguments, media_from_args,
+from fogsim.cli.common import (add_engine_arguments, add_fog_arguments, deprecated_alias, media_from_args,
                                nonnegative_int, output_root, positive_float)
 from fogsim.render._mitsuba import VARIANTS
 
@@ -39,7 +39,7 @@ def _max_depth(text: str) -> int:
 
 
 def _camera_names() -> list[str]:
-    """The camera presets (:data:`fogsim.camera.camera_model.CAMERA_PRESETS`): ``--camera``'s
+    """The camera presets (:data:`fogsim.camera.camera_model.CAMERA_PRESETS`): ``--camera-model``'s
     choices, offered by ``fogsim completion``."""
     try:
         from fogsim.camera.camera_model import CAMERA_PRESETS
@@ -88,11 +88,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="also write Intel Open Image Denoise outputs beside the raw ones "
                    "(leftImg8bit*_denoised/; biased, for viewing and training inputs; needs "
                    "pip install 'fogsim[denoise]')")
-    p.add_argument("--camera", metavar="P", type=_camera_name, choices=_camera_names(),
+    p.add_argument("--camera-model", dest="camera", metavar="P", type=_camera_name, choices=_camera_names(),
                    help="also capture every view with a camera model (ideal, automotive, "
                    "cityscapes, phone; docs/camera.md): optics, sensor noise and ISP, one auto "
                    "exposure per frame; writes leftImg8bit[_foggy]_camera_<P>/ PNGs and raw "
                    "mosaics (raw_camera_<P>/, .npy)")
+    # the 0.1.0 spelling, kept for one release: every other command reads --camera as a camera JSON
+    p.add_argument("--camera", dest="camera", metavar="P", type=_camera_name, choices=_camera_names(),
+                   action=deprecated_alias("--camera-model"), help=argparse.SUPPRESS)
     add_engine_arguments(p)
     p.add_argument("-o", "--output", "--out", dest="out", required=True, type=output_root,
                    help="output root")
