@@ -39,8 +39,9 @@ r)]`` (a point recorded outside the nominal range stays there, as in the wavefor
 return's to ``[min_range_m, max_range_m]``: bounded, never behind the sensor. Integer clouds are
 computed in float and rounded to the nearest integer.
 
-The ``soft_gain`` default (0.07) is a calibration, **unverified** against real fog: it puts the
-onset of detectable fog returns of an HDL-64E near MOR 150 m, and is documented in docs/lidar.md.
+The ``soft_gain`` default (0.07) is a calibration, **unverified** against real fog: set for an
+onset of detectable fog returns of an HDL-64E near MOR 150 m with a 20 ns pulse; with the
+presets' 4 ns pulse the onset is near MOR 81 m (``hdl64``, ``hdl32``, ``vlp16``; docs/lidar.md).
 """
 
 from __future__ import annotations
