@@ -10,7 +10,7 @@ approximation: the fits with and without the sky, the constant and the direction
 the views as rendered and on their same-surface 3 x 3 means (``denoise_px=1``).
 
 Run: python scripts/defog_study.py [--quick] [--spp 4096] [--pt-size 192x96] [--pt-mor 100 ...] [--pt-views 5]
-[--out docs/figures/defog]
+[--pt-seeds 4] [--out docs/figures/defog]
 Prints markdown tables; --out writes a picture (foggy / dehazed / truth).
 """
 
@@ -166,6 +166,71 @@ def path_traced_rows(streets, spp, size=(192, 96), mor=100.0, n_views=3):
     return rows, pics
 
 
+#: seed offsets of the independent foggy renders of ``--pt-seeds`` (the first: the cached views)
+SEED_OFFSETS = (0, 7919, 15401, 27103, 39113, 51421)
+#: the fits compared across seeds: (airlight model, denoise_px); the sky is off (the default)
+SEED_VARIANTS = (("directional", 1), ("directional", 2), ("directional", 0), ("constant", 1))
+
+
+def seed_rows(streets, spp, size=(192, 96), n_seeds=2):
+    """The multi-view fit on ``n_seeds`` independent renders of the same foggy views (MOR 100 m, 3
+    views) and on their mean (``n_seeds`` x ``spp`` samples): the spread between seeds is the
+    estimate's Monte Carlo error, the pooled mean its convergence in spp."""
+    from fogsim.estimate.disentangle import View, fit_medium
+    from fogsim.physics.fog import Fog
+    from fogsim.render import render_view
+    from fogsim.render.media import HomogeneousFog
+    from fogsim.scene import default_intrinsics, generate_street_scene
+
+    if not 2 <= n_seeds <= len(SEED_OFFSETS):
+        raise SystemExit(f"--pt-seeds {n_seeds}: expected 2 .. {len(SEED_OFFSETS)}")
+    path_traced_rows(streets, spp, size, 100.0, 3)  # renders (or reads) the clear views and seed 0
+    fog = Fog.from_mor(100.0)
+    rows = []
+    for si in streets:
+        scene = generate_street_scene(si)
+        k = default_intrinsics(*size)
+        base = scene.camera
+        poses = [dataclasses.replace(base, position_m=(base.position_m[0] + 6.0 * j, *base.position_m[1:]))
+                 for j in (0, 1, 2)]
+        med = HomogeneousFog(fog, center_xy_m=tuple(poses[1].position_m[:2]))
+        first = [np.load(CACHE / f"s{si}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz") for j in (0, 1, 2)]
+        renders = [[z["foggy"] for z in first]]
+        for n in range(1, n_seeds):
+            views = []
+            for j, p in zip((0, 1, 2), poses):
+                key = CACHE / f"s{si}_v{j}_{size[0]}x{size[1]}_spp{spp}_seed{n}.npz"
+                if not key.is_file():
+                    f = render_view(scene, k, p, width=size[0], height=size[1], spp=spp,
+                                    seed=si * 10 + j + 5 + SEED_OFFSETS[n], medium=med)
+                    np.savez_compressed(key, foggy=f.radiance_linear)
+                views.append(np.load(key)["foggy"])
+            renders.append(views)
+        s = 0.18 / float(np.exp(np.mean(np.log(first[0]["clear"].mean(-1) + 1e-4))))
+        sets = [(f"seed {n}", r) for n, r in enumerate(renders)]
+        sets.append((f"mean of {n_seeds} ({n_seeds * spp} spp)",
+                     [np.mean([r[j] for r in renders], axis=0) for j in range(3)]))
+        for name, imgs in sets:
+            views = [View(f * s, z["distance_m"], k, p) for f, z, p in zip(imgs, first, poses)]
+            row = {"street": si, "render": name}
+            for model, dn in SEED_VARIANTS:
+                fit = fit_medium(views, n_points=6000, colour_tolerance=None, airlight_model=model,
+                                 denoise_px=dn, use_sky=False)
+                row[(model, dn)] = 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1)
+            rows.append(row)
+    return rows
+
+
+def _seed_table(rows):
+    head = "| street | render | " + " | ".join(f"{m}, {'no mean' if dn == 0 else f'{2 * dn + 1} x {2 * dn + 1} mean'}"
+                                             for m, dn in SEED_VARIANTS) + " |"
+    out = [head, "|" + "---|" * (2 + len(SEED_VARIANTS))]
+    for r in rows:
+        out.append(f"| {r['street']} | {r['render']} | " +
+                   " | ".join(f"{r[v]:+.1f} %" for v in SEED_VARIANTS) + " |")
+    return "\n".join(out)
+
+
 def _table(rows):
     head = "| street | case | route | beta error | airlight error | H error | PSNR foggy | PSNR dehazed | valid |"
     out = [head, "|" + "---|" * 9]
@@ -186,6 +251,9 @@ def main() -> None:
                     help="MOR (m) of the path-traced fog (repeatable; default 100)")
     ap.add_argument("--pt-views", type=int, default=3, help="views of each path-traced sequence, 6 m "
                     "apart (3: the cached ones; more add views before and after them)")
+    ap.add_argument("--pt-seeds", type=int, default=1, help="independent renders of each foggy view "
+                    "(MOR 100 m, 3 views; >= 2: the fit per render and on their mean, the estimate's "
+                    "Monte Carlo spread and its convergence in spp)")
     ap.add_argument("--no-path-traced", action="store_true")
     ap.add_argument("--out", type=Path, help="folder for a picture of the path-traced case")
     args = ap.parse_args()
@@ -208,6 +276,9 @@ def main() -> None:
             pics += p
         print(f"\n## path-traced fog (Mitsuba volpath, {pt_size[0]} x {pt_size[1]}, {args.spp} spp)\n")
         print(_table(prow))
+        if args.pt_seeds > 1:
+            print(f"\n## beta error per independent render (MOR 100 m, sky off, {args.spp} spp each)\n")
+            print(_seed_table(seed_rows([0, 1], args.spp, pt_size, args.pt_seeds)))
         for r in prow:
             print(f"street {r['street']}: fitted airlight {np.round(r['airlight_fit'], 3).tolist()}")
         if args.out:
