@@ -14,6 +14,7 @@ from fogsim.cli.common import (
     finite_float,
     nonnegative_int,
     positive_float,
+    warn_no_effect,
 )
 from fogsim.datasets.manifest import json_safe
 from fogsim.errors import FogsimInputError
@@ -109,6 +110,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    default=None, metavar="R",
                    help="fit on each frame's mean over its own surface within R pixels (sequences "
                    "only; for Monte Carlo renders or noisy sensors; default 0)")
+    m.add_argument("--ci", choices=("auto", "bootstrap", "none"), default="auto",
+                   help="95 %% interval of the density: bootstrap (resamples of the points by "
+                   "8 x 8 px tiles; about doubles a sequence's fit time), none, or auto (default: "
+                   "none for a sequence, the one-image estimator's bootstrap for one IMAGE)")
+    m.add_argument("--n-boot", type=nonnegative_int("--n-boot", 10), default=None, metavar="N",
+                   help="resamples of the bootstrap interval (at least 10; default 50 for a "
+                   "sequence, 200 for one IMAGE)")
     m.add_argument("--t-min", type=_transmittance_arg, default=0.05, metavar="T",
                    help="smallest transmittance inverted, in (0, 1) (default 0.05)")
     m.add_argument("--seed", type=nonnegative_int("--seed"), default=None,
@@ -369,6 +377,9 @@ def run(args: argparse.Namespace) -> int:
             warnings.warn(f"{', '.join(unused)} {'is' if len(unused) == 1 else 'are'} not used for one "
                           "IMAGE (only by the fit across the frames of a --sequence)", UserWarning,
                           stacklevel=2)
+    if args.ci == "none" or (args.ci == "auto" and len(views) > 1):
+        warn_no_effect(args, ["n_boot"], "without an interval (--ci bootstrap; a --sequence's "
+                       "--ci auto computes none)")
     try:
         fit = fit_medium(views, medium=args.medium, airlight=_airlight_values(args.airlight),
                          n_points=_POINTS if args.points is None else args.points,
@@ -377,7 +388,8 @@ def run(args: argparse.Namespace) -> int:
                          airlight_model=args.airlight_model,
                          use_sky={"auto": None, "on": True, "off": False}[args.sky]
                          if len(views) > 1 else None,
-                         denoise_px=0 if args.denoise_px is None or len(views) < 2 else args.denoise_px)
+                         denoise_px=0 if args.denoise_px is None or len(views) < 2 else args.denoise_px,
+                         ci=args.ci, n_boot=args.n_boot)
     except FogsimInputError as exc:
         raise _rename(exc, args, labels) from None
     # the exposure of the written images: the airlight (the brightest the fog gets) at 0.9
@@ -413,7 +425,10 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(rec))
     else:
         h = f", scale height {fit.scale_height_m:.3g} m" if fit.scale_height_m else ""
-        print(f"fog: MOR {fit.mor_m:.4g} m (beta {fit.beta_per_m:.4g} 1/m{h}), airlight "
+        ci = fit.info.get("beta_ci95")
+        ci_txt = (f", 95 % [{ci[0]:.4g}, {ci[1]:.4g}]" if ci is not None and all(map(math.isfinite, ci))
+                  else "")
+        print(f"fog: MOR {fit.mor_m:.4g} m (beta {fit.beta_per_m:.4g} 1/m{ci_txt}{h}), airlight "
               f"({', '.join(f'{x:.3g}' for x in fit.airlight_rgb)}), {fit.method}, "
               f"{fit.n_points} points; wrote {len(named)} clear frame(s) to {out}/")
         if fit.info.get("flags"):

@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from fogsim.physics.checks import as_generator
+from fogsim.physics.checks import as_generator, int_scalar
 from fogsim.errors import FogsimInputError
 
 MEDIA = ("homogeneous", "height")
@@ -359,7 +359,8 @@ def correspondences(views: Any, *, n_points: int = 6000, reference: int | None =
     -------
     dict
         ``I`` (P, V, 3) linear colours, ``origin`` (V, 3), ``dir`` (P, V, 3) unit rays from each
-        camera to the point, ``dist`` (P, V) distances, ``seen`` (P, V) bool, ``points_m`` (P, 3).
+        camera to the point, ``dist`` (P, V) distances, ``seen`` (P, V) bool, ``points_m`` (P, 3),
+        ``ref_pixel`` (P,) the flat index of each point's pixel in the reference view.
     """
     vs = _check_views(views) if not (views and isinstance(views[0], tuple)) else views
     if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 1:
@@ -401,7 +402,7 @@ def correspondences(views: Any, *, n_points: int = 6000, reference: int | None =
             dirs[:, j] = rel / np.linalg.norm(rel, axis=1, keepdims=True)
     keep = seen.sum(1) >= 2
     return {"I": I[keep], "origin": origins, "dir": dirs[keep], "dist": dist[keep], "seen": seen[keep],
-            "points_m": pts[keep]}
+            "points_m": pts[keep], "ref_pixel": idx[keep]}
 
 
 # -- the fit --------------------------------------------------------------------------------------
@@ -566,11 +567,42 @@ def _fit_once(kind: str, c: dict, a_given: np.ndarray | None, gh: float):
     return sol.x[:n_th], np.asarray(a, float), sol
 
 
+#: Side of the reference-view tiles the multi-view bootstrap resamples, px: a block holds the
+#: points whose noise a ``denoise_px`` mean (up to 8 px) and the bilinear samples share.
+BOOT_TILE_PX = 8
+
+
+def _bootstrap_multi_view(kind: str, c: dict, th: np.ndarray, sol: Any, a_given: np.ndarray | None,
+                          gh: float, width: int, n_boot: int, g: np.random.Generator) -> np.ndarray:
+    """The fit's parameters (ln beta[, ln H]) refitted on ``n_boot`` resamples of the points by
+    tiles of the reference view (a block bootstrap: neighbouring points share noise and texture),
+    each from the fit's solution with the same robust loss and scale."""
+    from scipy import optimize
+
+    px = np.asarray(c["ref_pixel"])
+    tile = (px // width) // BOOT_TILE_PX * (width // BOOT_TILE_PX + 1) + (px % width) // BOOT_TILE_PX
+    _, inv = np.unique(tile, return_inverse=True)
+    order = np.argsort(inv, kind="stable")
+    starts = np.searchsorted(inv[order], np.arange(inv.max() + 1))
+    members = np.split(order, starts[1:])
+    r0 = sol.fun
+    f_scale = max(1.4826 * float(np.median(np.abs(r0 - np.median(r0)))), 1e-12)
+    out = []
+    for _ in range(int(n_boot)):
+        pick = g.integers(0, len(members), len(members))
+        cc = _subset(c, np.concatenate([members[i] for i in pick]))
+        res = optimize.least_squares(lambda t: _residuals(kind, t, a_given, cc, gh), th, loss="soft_l1",
+                                     f_scale=f_scale, x_scale=1.0, max_nfev=30)
+        out.append(res.x)
+    return np.asarray(out)
+
+
 def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None, n_points: int = 6000,
                reference: int | None = None, ground_height_m: float = 0.0, clear: Any = None,
                use_sky: bool | None = None, colour_tolerance: float | None = 0.08,
                airlight_model: str = "constant", phase_g: float | None = None, albedo: float = 1.0,
-               denoise_px: int = 0, rng: Any = 0, **single_view_options: Any) -> MediumFit:
+               denoise_px: int = 0, ci: str = "auto", n_boot: int | None = None, rng: Any = 0,
+               **single_view_options: Any) -> MediumFit:
     """Fit the fog medium and the airlight to foggy views with depth (module docstring).
 
     Parameters
@@ -622,8 +654,20 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         view at ~1000 spp keeps 30-50 % noise per pixel, which biases the fit: the clear colour of
         each point is fitted from the same noisy samples), at the cost of texture mixed within a
         surface. Recorded in ``info``.
+    ci : {"auto", "bootstrap", "none"}
+        Multi-view: ``"bootstrap"`` adds a 95 % interval of beta (and of the scale height) to
+        ``info`` (``beta_ci95``, ``scale_height_ci95``): the fit repeated on ``n_boot`` resamples of
+        the points by 8 x 8 px tiles of the reference view (neighbouring points share noise), about
+        as long again as the fit for 50 resamples. It is the precision of the fit given its
+        points' noise, not the model's error (docs/defog.md: on path-traced views the interval
+        held the truth in 4 of 6 renders). ``"auto"``: none for several views (the fit's cost), the
+        single-view estimator's default for one. One view: passed to
+        :func:`~fogsim.estimate.density.estimate_fog`.
+    n_boot : int, optional
+        Resamples of ``ci="bootstrap"`` (>= 10; default 50 for several views, the single-view
+        estimator's 200 for one).
     rng : int or numpy.random.Generator
-        Seeds the choice of correspondence pixels.
+        Seeds the choice of correspondence pixels and the bootstrap's resamples.
     **single_view_options
         Passed to :func:`~fogsim.estimate.density.estimate_fog` for a single view.
 
@@ -661,11 +705,20 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                                    "the views; expected the airlight in the images' linear scale "
                                    "(8/16-bit sRGB images decode to 0..1)")
     _check_radius(denoise_px, "denoise_px")
+    if ci not in ("auto", "bootstrap", "none", "jacobian"):
+        raise FogsimInputError(f"ci={ci!r}: expected 'auto', 'bootstrap' or 'none' ('jacobian': one view only)")
+    if n_boot is not None:
+        n_boot = int_scalar(n_boot, "n_boot", lo=10, expected="an int >= 10 (resamples of ci='bootstrap')")
     if len(vs) == 1:
         if denoise_px:
             raise FogsimInputError("denoise_px: the multi-view fit's option; one view goes through "
                                    "fogsim.estimate.estimate_fog")
-        return _single_view(vs[0], medium, a_given, clear, single_view_options)
+        opts = dict(single_view_options)
+        opts.update({**({"ci": ci} if ci != "auto" else {}), **({"n_boot": n_boot} if n_boot else {})})
+        return _single_view(vs[0], medium, a_given, clear, opts)
+    if ci == "jacobian":
+        raise FogsimInputError("ci='jacobian': the single-view estimator's interval; a sequence has "
+                               "ci='bootstrap' or 'none'")
     if denoise_px:
         vs = [(same_surface_mean(img, d, int(denoise_px)), d, k, p) for img, d, k, p in vs]
     g = as_generator(rng)
@@ -713,6 +766,14 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         trims.append(int((~keep).sum()))
     c = _subset(c_all, keep)
     th, a, sol = _fit_once(medium, c, a_given, gh)
+    intervals = {}
+    if ci == "bootstrap":
+        boots = np.exp(_bootstrap_multi_view(medium, c, th, sol, a_given, gh, vs[len(vs) // 2 if reference is None else int(reference)][1].shape[1],
+                                             n_boot or 50, g))
+        intervals["beta_ci95"] = [float(v) for v in np.percentile(boots[:, 0], [2.5, 97.5])]
+        if medium == "height":
+            intervals["scale_height_ci95"] = [float(v) for v in np.percentile(boots[:, 1], [2.5, 97.5])]
+        intervals["n_boot"] = int(n_boot or 50)
     P = int(keep.sum())
     med = _medium(medium, th, gh)
     beta = float(math.exp(th[0]))
@@ -737,7 +798,7 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
                       "points_rejected": int((~keep).sum()), "points_tried": len(keep),
                       "airlight_model": airlight_model, "airlight_coefficients": a.tolist(),
                       "phase_g": phase_g, "albedo": albedo, "use_sky": bool(use_sky),
-                      "denoise_px": int(denoise_px), "flags": flags})
+                      "denoise_px": int(denoise_px), **intervals, "flags": flags})
 
 
 def _single_view(v: tuple, medium: str, a_given: np.ndarray | None, clear: Any, opts: dict) -> MediumFit:
