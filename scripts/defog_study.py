@@ -208,26 +208,33 @@ def seed_rows(streets, spp, size=(192, 96), n_seeds=2):
             renders.append(views)
         s = 0.18 / float(np.exp(np.mean(np.log(first[0]["clear"].mean(-1) + 1e-4))))
         sets = [(f"seed {n}", r) for n, r in enumerate(renders)]
+        for a in range(0, n_seeds - 1 if n_seeds > 2 else 0, 2):  # pairs: 2 x spp
+            sets.append((f"mean of seeds {a}, {a + 1} ({2 * spp} spp)",
+                         [(renders[a][j] + renders[a + 1][j]) / 2 for j in range(3)]))
         sets.append((f"mean of {n_seeds} ({n_seeds * spp} spp)",
                      [np.mean([r[j] for r in renders], axis=0) for j in range(3)]))
         for name, imgs in sets:
             views = [View(f * s, z["distance_m"], k, p) for f, z, p in zip(imgs, first, poses)]
             row = {"street": si, "render": name}
             for model, dn in SEED_VARIANTS:
+                first_variant = (model, dn) == SEED_VARIANTS[0]  # with its bootstrap interval
                 fit = fit_medium(views, n_points=6000, colour_tolerance=None, airlight_model=model,
-                                 denoise_px=dn, use_sky=False)
+                                 denoise_px=dn, use_sky=False, ci="bootstrap" if first_variant else "none")
                 row[(model, dn)] = 100 * (fit.beta_per_m / fog.sigma_t_per_m - 1)
+                if first_variant:
+                    row["ci"] = [100 * (b / fog.sigma_t_per_m - 1) for b in fit.info["beta_ci95"]]
             rows.append(row)
     return rows
 
 
 def _seed_table(rows):
-    head = "| street | render | " + " | ".join(f"{m}, {'no mean' if dn == 0 else f'{2 * dn + 1} x {2 * dn + 1} mean'}"
-                                             for m, dn in SEED_VARIANTS) + " |"
-    out = [head, "|" + "---|" * (2 + len(SEED_VARIANTS))]
+    names = [f"{m}, {'no mean' if dn == 0 else f'{2 * dn + 1} x {2 * dn + 1} mean'}" for m, dn in SEED_VARIANTS]
+    head = f"| street | render | {names[0]} | its 95 % interval | " + " | ".join(names[1:]) + " |"
+    out = [head, "|" + "---|" * (3 + len(SEED_VARIANTS))]
     for r in rows:
-        out.append(f"| {r['street']} | {r['render']} | " +
-                   " | ".join(f"{r[v]:+.1f} %" for v in SEED_VARIANTS) + " |")
+        out.append(f"| {r['street']} | {r['render']} | {r[SEED_VARIANTS[0]]:+.1f} % | "
+                   f"{r['ci'][0]:+.1f} .. {r['ci'][1]:+.1f} % | " +
+                   " | ".join(f"{r[v]:+.1f} %" for v in SEED_VARIANTS[1:]) + " |")
     return "\n".join(out)
 
 
