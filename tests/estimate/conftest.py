@@ -24,6 +24,44 @@ def street(seed: int, width: int = 512, height: int = 256):
     return street_view(seed, (width, height))
 
 
+#: The airlight of the defog tests' sequences (linear).
+A_TRUE = np.array([0.80, 0.83, 0.88])
+
+
+@functools.cache
+def street_sequence(width: int = 160, height: int = 80, scene: int = 3) -> tuple:
+    """Three clear views 6 m apart along a procedural street, in one exposure (the first view's
+    log-average at 0.18): ``((rgb_linear, render), ...)``, cached."""
+    import dataclasses
+
+    from fogsim.scene import generate_street_scene, render_camera
+
+    sc = generate_street_scene(scene)
+    base = sc.camera
+    out = []
+    for k in range(3):
+        pose = dataclasses.replace(base, position_m=(base.position_m[0] + 6.0 * k, *base.position_m[1:]))
+        out.append(render_camera(sc, pose=pose, width=width, height=height, exposure=1.0))
+    s = 0.18 / float(np.exp(np.mean(np.log(out[0].rgb_linear.mean(-1) + 1e-4))))
+    return tuple((r.rgb_linear * s, r) for r in out)
+
+
+def fog_sequence(clear_views, medium, noise: float = 0.0, seed: int = 1) -> list:
+    """The views of ``street_sequence`` in ``medium`` with airlight :data:`A_TRUE` (Koschmieder),
+    plus Gaussian noise of standard deviation ``noise`` (seeded)."""
+    from fogsim.estimate.disentangle import View, view_transmittance
+
+    g = np.random.default_rng(seed)
+    views = []
+    for lin, r in clear_views:
+        t = view_transmittance(View(lin, r.distance_m, r.intrinsics, r.pose), medium)[..., None]
+        img = lin * t + A_TRUE * (1 - t)
+        if noise:
+            img = img + g.normal(0, noise, img.shape)
+        views.append(View(np.maximum(img, 0), r.distance_m, r.intrinsics, r.pose))
+    return views
+
+
 def cityscapes_root() -> Path:
     root = SHARED_DATA / "cityscapes"
     if not (root / "hamburg_000000_046078").is_dir():

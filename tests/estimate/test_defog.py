@@ -13,36 +13,14 @@ from fogsim.errors import FogsimInputError
 from fogsim.estimate.disentangle import View, correspondences, defog, fit_medium, refog, view_transmittance
 from fogsim.physics.fog import Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
-
-A_TRUE = np.array([0.80, 0.83, 0.88])
-
+from tests.estimate.conftest import A_TRUE, fog_sequence, street_sequence
 
 @pytest.fixture(scope="module")
 def clear_views():
-    from fogsim.scene import generate_street_scene, render_camera
-
-    scene = generate_street_scene(3)
-    base = scene.camera
-    out = []
-    for k in range(3):
-        pose = dataclasses.replace(base, position_m=(base.position_m[0] + 6.0 * k, *base.position_m[1:]))
-        out.append(render_camera(scene, pose=pose, width=160, height=80, exposure=1.0))
-    # one exposure for the sequence: the first view's log-average at 0.18
-    s = 0.18 / float(np.exp(np.mean(np.log(out[0].rgb_linear.mean(-1) + 1e-4))))
-    return [(r.rgb_linear * s, r) for r in out]
+    return list(street_sequence(160, 80))
 
 
-def _foggy(clear_views, medium, noise=0.0, seed=1):
-    g = np.random.default_rng(seed)
-    views = []
-    for lin, r in clear_views:
-        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
-        t = view_transmittance(v0, medium)[..., None]
-        img = lin * t + A_TRUE * (1 - t)
-        if noise:
-            img = img + g.normal(0, noise, img.shape)
-        views.append(View(np.maximum(img, 0), r.distance_m, r.intrinsics, r.pose))
-    return views
+_foggy = fog_sequence
 
 
 @pytest.mark.parametrize("mor", [40.0, 120.0, 400.0])

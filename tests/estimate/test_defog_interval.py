@@ -5,42 +5,22 @@ alone did not show."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from fogsim.errors import FogsimInputError
-from fogsim.estimate.disentangle import View, fit_medium, view_transmittance
+from fogsim.estimate.disentangle import fit_medium
 from fogsim.physics.fog import Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
-
-A_TRUE = np.array([0.80, 0.83, 0.88])
-
+from tests.estimate.conftest import fog_sequence, street_sequence
 
 @pytest.fixture(scope="module")
 def clear_views():
-    from fogsim.scene import generate_street_scene, render_camera
-
-    scene = generate_street_scene(3)
-    base = scene.camera
-    out = []
-    for k in range(3):
-        pose = dataclasses.replace(base, position_m=(base.position_m[0] + 6.0 * k, *base.position_m[1:]))
-        out.append(render_camera(scene, pose=pose, width=96, height=48, exposure=1.0))
-    s = 0.18 / float(np.exp(np.mean(np.log(out[0].rgb_linear.mean(-1) + 1e-4))))
-    return [(r.rgb_linear * s, r) for r in out]
+    return list(street_sequence(96, 48))
 
 
 def _foggy(clear_views, medium, noise, seed):
-    g = np.random.default_rng(seed)
-    views = []
-    for lin, r in clear_views:
-        v0 = View(lin, r.distance_m, r.intrinsics, r.pose)
-        t = view_transmittance(v0, medium)[..., None]
-        img = lin * t + A_TRUE * (1 - t) + g.normal(0, noise, lin.shape)
-        views.append(View(np.maximum(img, 0), r.distance_m, r.intrinsics, r.pose))
-    return views
+    return fog_sequence(clear_views, medium, noise, seed)
 
 
 def test_the_interval_is_the_spread_of_independent_noise_and_grows_with_it(clear_views):
