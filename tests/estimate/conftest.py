@@ -62,6 +62,30 @@ def fog_sequence(clear_views, medium, noise: float = 0.0, seed: int = 1) -> list
     return views
 
 
+def write_sequence(views, folder: Path) -> Path:
+    """``views`` as ``fogsim defog --sequence`` input in ``folder``: 16-bit sRGB PNGs, ray
+    distances (.npy, 0 for the sky) and ``seq.json`` (returned)."""
+    import json
+
+    from fogsim.io.images import write_image
+    from fogsim.physics.color import linear_to_srgb
+
+    frames = []
+    for i, v in enumerate(views):
+        srgb = np.clip(np.rint(linear_to_srgb(np.clip(np.asarray(v.image), 0, 1)) * 65535), 0, 65535)
+        write_image(folder / f"f{i}.png", srgb.astype(np.uint16))
+        np.save(folder / f"d{i}.npy", np.where(np.isfinite(v.distance_m), v.distance_m, 0.0))
+        p = v.pose
+        frames.append({"image": f"f{i}.png", "depth": f"d{i}.npy", "depth_kind": "distance",
+                       "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
+                                "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
+    k = views[0].intrinsics
+    seq = folder / "seq.json"
+    seq.write_text(json.dumps({"intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+                                              "pixel_origin": k.pixel_origin}, "frames": frames}))
+    return seq
+
+
 def cityscapes_root() -> Path:
     root = SHARED_DATA / "cityscapes"
     if not (root / "hamburg_000000_046078").is_dir():

@@ -5,7 +5,6 @@ training script runs end to end (``--quick``) and is deterministic for a seed.""
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import math
@@ -16,6 +15,8 @@ import numpy as np
 import pytest
 
 from fogsim.errors import FogsimDependencyError, FogsimInputError
+
+from tests.conftest import load_script
 
 REPO = Path(__file__).resolve().parents[2]
 MORS = (30.0, 100.0, 300.0, 1000.0)
@@ -157,10 +158,7 @@ def test_cli_and_folder_mode(series, tmp_path, capsys):
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("train_fog_regressor", REPO / "scripts" / "train_fog_regressor.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("train_fog_regressor")
 
 
 def test_training_script_quick_is_deterministic(tmp_path):

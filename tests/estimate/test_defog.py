@@ -13,7 +13,7 @@ from fogsim.errors import FogsimInputError
 from fogsim.estimate.disentangle import View, correspondences, defog, fit_medium, refog, view_transmittance
 from fogsim.physics.fog import Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
-from tests.estimate.conftest import A_TRUE, fog_sequence, street_sequence
+from tests.estimate.conftest import A_TRUE, fog_sequence, street_sequence, write_sequence
 
 @pytest.fixture(scope="module")
 def clear_views():
@@ -124,24 +124,9 @@ def test_bad_inputs_have_one_line_errors(clear_views):
 
 def test_cli_sequence_end_to_end(clear_views, tmp_path):
     from fogsim.cli.main import main
-    from fogsim.io.images import write_image
-    from fogsim.physics.color import linear_to_srgb
 
     fog = Fog.from_mor(100.0)
-    views = _foggy(clear_views, fog)
-    frames = []
-    for i, v in enumerate(views):
-        srgb = np.clip(np.rint(linear_to_srgb(np.clip(np.asarray(v.image), 0, 1)) * 65535), 0, 65535)
-        write_image(tmp_path / f"f{i}.png", srgb.astype(np.uint16))
-        np.save(tmp_path / f"d{i}.npy", np.where(np.isfinite(v.distance_m), v.distance_m, 0.0))
-        p = v.pose
-        frames.append({"image": f"f{i}.png", "depth": f"d{i}.npy", "depth_kind": "distance",
-                       "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
-                                "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
-    k = views[0].intrinsics
-    seq = tmp_path / "seq.json"
-    seq.write_text(json.dumps({"intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-                                              "pixel_origin": k.pixel_origin}, "frames": frames}))
+    seq = write_sequence(_foggy(clear_views, fog), tmp_path)
     out = tmp_path / "out"
     assert main(["defog", "--sequence", str(seq), "--out", str(out), "--mor-out", "300"]) == 0
     rec = json.loads((out / "fit.json").read_text())

@@ -12,7 +12,7 @@ from fogsim.errors import FogsimInputError
 from fogsim.estimate.disentangle import fit_medium
 from fogsim.physics.fog import Fog
 from fogsim.physics.heterogeneous import ExponentialHeightFog
-from tests.estimate.conftest import fog_sequence, street_sequence
+from tests.estimate.conftest import fog_sequence, street_sequence, write_sequence
 
 @pytest.fixture(scope="module")
 def clear_views():
@@ -78,22 +78,9 @@ def test_cli_prints_and_records_the_interval(clear_views, tmp_path, capsys):
     import warnings
 
     from fogsim.cli.main import main
-    from fogsim.io.images import write_image
-    from fogsim.physics.color import linear_to_srgb
 
     fog = Fog.from_mor(100.0)
-    frames = []
-    for i, v in enumerate(_foggy(clear_views, fog, 0.005, 0)):
-        srgb = np.clip(np.rint(linear_to_srgb(np.clip(np.asarray(v.image), 0, 1)) * 65535), 0, 65535)
-        write_image(tmp_path / f"f{i}.png", srgb.astype(np.uint16))
-        np.save(tmp_path / f"d{i}.npy", np.where(np.isfinite(v.distance_m), v.distance_m, 0.0))
-        p = v.pose
-        frames.append({"image": f"f{i}.png", "depth": f"d{i}.npy", "depth_kind": "distance",
-                       "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
-                                "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
-    k = clear_views[0][1].intrinsics
-    (tmp_path / "seq.json").write_text(json.dumps({"intrinsics": {
-        "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "pixel_origin": k.pixel_origin}, "frames": frames}))
+    write_sequence(_foggy(clear_views, fog, 0.005, 0), tmp_path)
     argv = ["defog", "--sequence", str(tmp_path / "seq.json"), "--out", str(tmp_path / "o")]
     assert main(argv + ["--ci", "bootstrap", "--n-boot", "20"]) == 0
     out = capsys.readouterr().out

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,14 +11,11 @@ from fogsim.errors import FogsimInputError
 from fogsim.lidar.validation import detection_range_m, stf_chamber_range_m
 from fogsim.physics import Fog
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.conftest import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("lidar_validation", ROOT / "scripts" / "lidar_validation.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("lidar_validation")
 
 
 def test_chamber_fit_formula():

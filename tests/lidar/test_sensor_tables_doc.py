@@ -5,17 +5,11 @@ the code). Regenerate with ``python scripts/lidar_sensor_tables.py --write``."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.conftest import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("lidar_sensor_tables", ROOT / "scripts" / "lidar_sensor_tables.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("lidar_sensor_tables")
 
 
 def test_the_page_shows_the_presets():
