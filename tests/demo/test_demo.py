@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from fogsim.cli.main import main
 from fogsim.io.images import read_rgb
@@ -45,3 +46,33 @@ def test_demo_refuses_an_output_that_is_no_folder(tmp_path, capsys, monkeypatch)
         err = capsys.readouterr().err
         assert needle in err and err.count("\n") == 1, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_demo_path_traced_pictures_are_exposed(tmp_path, monkeypatch):
+    # the renders are in cd/m^2: tonemapped at exposure 1 every day pixel was white (mean 255)
+    mi = pytest.importorskip("mitsuba")
+    from fogsim.demo import run as demo_run
+
+    if "scalar_rgb" in mi.variants():  # no JIT: fastest at this size
+        monkeypatch.setenv("FOGSIM_MITSUBA_VARIANT", "scalar_rgb")
+    sec, thumbs, _caps = demo_run.path_traced_part(tmp_path, seed=0, width=48, height=24, spp=4)
+    clear = read_rgb(tmp_path / "path_traced/clear.png").astype(float)
+    foggy = read_rgb(tmp_path / "path_traced/foggy_mor150_median3.png").astype(float)
+    assert 20.0 < clear.mean() < 200.0 and (clear >= 254).mean() < 0.2
+    assert 20.0 < foggy.mean() < 235.0
+    assert foggy.std() < clear.std()  # fog lowers the contrast
+    assert sec.numbers["exposure"] > 0 and len(thumbs) == 3
+
+
+def test_an_interrupted_demo_leaves_nothing(tmp_path, monkeypatch):
+    # reliability.md: all its outputs or none, not even the folders it created (distance_m.npy
+    # and street/ were left behind by a plain np.save)
+    from fogsim.demo import run as demo_run
+
+    def stop(*_a, **_k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(demo_run, "motorcycle_part", stop)
+    out = tmp_path / "new" / "demo"
+    assert main(["demo", "--quick", "--no-lidar", "--out", str(out)]) == 130
+    assert list(tmp_path.iterdir()) == []

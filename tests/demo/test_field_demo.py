@@ -119,5 +119,10 @@ def test_field_part_path_traced_pair(tmp_path):
     assert {"field/path_traced_field.png", "field/path_traced_mean.png"} <= rels
     for rel in rels:
         assert (tmp_path / rel).is_file()
-    assert read_rgb(tmp_path / "field/path_traced_field.png").shape == (16, 32, 3)
+    img = read_rgb(tmp_path / "field/path_traced_field.png")
+    assert img.shape == (16, 32, 3)
     assert sec.numbers["path_traced"]["spp"] == 2
+    # exposed like the ray-cast frames (cd/m^2 radiance at exposure 1 is all white)
+    for rel in ("field/path_traced_field_median3.png", "field/path_traced_mean_median3.png"):
+        m = read_rgb(tmp_path / rel).astype(float).mean()
+        assert 20.0 < m < 220.0, (rel, m)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.io.atomic import atomic_path
+from fogsim.io.atomic import atomic_path, make_output_folder
 from fogsim.io.images import write_image
 from fogsim.physics.fog import Fog
 
@@ -153,7 +153,7 @@ def field_part(out: Path, *, seed: int = 0, spec: str = DEFAULT_SPEC, mor_m: flo
 
     out = Path(out)
     fdir = out / "field"
-    fdir.mkdir(parents=True, exist_ok=True)
+    make_output_folder(fdir)
     t0 = time.perf_counter()
     scene = generate_street_scene(seed)
     cam_xy = tuple(float(v) for v in scene.camera.position_m[:2])
@@ -266,7 +266,7 @@ def field_part(out: Path, *, seed: int = 0, spec: str = DEFAULT_SPEC, mor_m: flo
                     ("field", pt_f, "the same patchy field", "path-traced field"),
                     ("mean", pt_h, f"homogeneous MOR {_mor(mean_fog)} in the field's box",
                      f"path-traced MOR {_mor(mean_fog)}")):
-                img = np.ascontiguousarray(tonemap(pt.radiance_linear))
+                img = np.ascontiguousarray(tonemap(pt.radiance_linear, exposure=float(r.exposure)))
                 add(f"field/path_traced_{tag}.png", img, f"path-traced, {words} ({pt_width}x{pt_height}, "
                     f"{spp} spp, {pt.variant}; Monte Carlo noisy)", short, thumb=False)
                 add(f"field/path_traced_{tag}_median3.png", cv2.medianBlur(img, 3),

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fogsim.io.atomic import make_output_folder
 from fogsim.lidar import LIDAR_WAVEFORM, fog_points, get_sensor
 from fogsim.lidar.plots import plot_fog_result, plot_power
 from fogsim.physics import Fog
@@ -64,7 +65,7 @@ def run_lidar_demo(out_dir: Path, *, seed: int = 0, mors=(300.0, 100.0, 50.0, 25
     from fogsim.scene import generate_street_scene  # noqa: PLC0415
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_output_folder(out_dir)
     scene = scene if scene is not None else generate_street_scene(seed)
     pts, label_ids = synthetic_scan(scene)
     sensor = get_sensor("hdl64")

@@ -38,8 +38,8 @@ from fogsim.camera.geometry import middlebury_disparity_to_depth
 from fogsim.image.airlight import estimate_airlight_reference
 from fogsim.image.depth_fill import fill_invalid_nearest
 from fogsim.image.pipeline import fog_image
-from fogsim.io.atomic import atomic_write_text
-from fogsim.io.images import write_image
+from fogsim.io.atomic import atomic_write_text, make_output_folder
+from fogsim.io.images import write_image, write_npy
 from fogsim.physics.fog import Fog
 from fogsim.viz.pictures import colorize_depth, colorize_scalar, contact_sheet
 
@@ -83,7 +83,7 @@ def street_part(out: Path, *, seed: int, width: int, height: int,
                           ("labels", "street/labels.png", colorize_labels(r.label_ids))):
         thumbs.append(_save(out, rel, img, sec, cap))
         caps.append(cap)
-    np.save(out / "street" / "distance_m.npy", r.distance_m.astype(np.float32))
+    write_npy(out / "street" / "distance_m.npy", r.distance_m.astype(np.float32))
     L = estimate_airlight_reference(r.rgb_srgb)
     timings = []
     for mor in mors:
@@ -155,8 +155,14 @@ def path_traced_part(out: Path, *, seed: int, width: int = 128, height: int = 64
     from fogsim.render import HomogeneousFog, render_view, tonemap
     from fogsim.scene import default_intrinsics, generate_street_scene
 
+    from fogsim.scene import render_camera
+
     scene = generate_street_scene(seed)
     k = default_intrinsics(width, height)
+    # one exposure for both renders: the ray-cast clear frame's auto exposure (radiance is in
+    # cd/m^2, docs/rendering.md#light-levels-and-exposure), so the pictures share the 2-D
+    # section's scale and the fog's brightness reads against the clear scene
+    exposure = float(render_camera(scene, k, width=width, height=height).exposure)
     t0 = time.perf_counter()
     clear = render_view(scene, k, width=width, height=height, spp=spp, seed=seed)
     foggy = render_view(scene, k, width=width, height=height, spp=spp, seed=seed,
@@ -171,16 +177,17 @@ def path_traced_part(out: Path, *, seed: int, width: int = 128, height: int = 64
     thumbs, caps = [], []
     for cap, rel, r in (("path-traced clear", "path_traced/clear.png", clear),
                         (f"path-traced MOR {mor:g} m", f"path_traced/foggy_mor{mor:g}.png", foggy)):
-        thumbs.append(_save(out, rel, tonemap(r.radiance_linear), sec, cap))
+        thumbs.append(_save(out, rel, tonemap(r.radiance_linear, exposure=exposure), sec, cap))
         caps.append(cap)
     import cv2
 
     cap = f"path-traced MOR {mor:g} m, 3x3 median (display only)"
     thumbs.append(_save(out, f"path_traced/foggy_mor{mor:g}_median3.png",
-                        cv2.medianBlur(np.ascontiguousarray(tonemap(foggy.radiance_linear)), 3), sec, cap))
+                        cv2.medianBlur(np.ascontiguousarray(tonemap(foggy.radiance_linear, exposure=exposure)), 3),
+                        sec, cap))
     caps.append("3x3 median (display only)")
     sec.numbers = {"render_s": round(time.perf_counter() - t0, 2), "variant": clear.variant,
-                   "spp": spp}
+                   "spp": spp, "exposure": round(exposure, 8)}
     return sec, thumbs, caps
 
 
@@ -213,9 +220,10 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
              log: Callable[[str], None] = print) -> dict:
     """Run the demo into ``out_dir`` and return its manifest (also written as manifest.json)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    make_output_folder(out)
     t0 = time.perf_counter()
     sections: list[DemoSection] = []
+    skipped: dict[str, str] = {}  # parts asked for but not run: why
     sheets: list[tuple[list[np.ndarray], list[str]]] = []
 
     log("[1/3] procedural street scene ...")
@@ -232,6 +240,7 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
             from fogsim.demo.lidar_demo import run_lidar_demo
         except ImportError as exc:
             log(f"      skipped: LiDAR domain not available ({exc})")
+            skipped["lidar"] = str(exc)
         else:
             from fogsim.scene import generate_street_scene
 
@@ -251,6 +260,7 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
             s, th, ca = path_traced_part(out, seed=seed)
         except ImportError as exc:  # FogsimDependencyError is an ImportError
             log(f"      skipped: {exc}")
+            skipped["path_traced"] = str(exc)
         else:
             sections.append(s)
             sheets.append((th, ca))
@@ -283,8 +293,10 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
     seconds = time.perf_counter() - t0
     atomic_write_text(out / "index.html", _html(sections, "contact_sheet.png", seconds))
     manifest = {"fogsim_version": __version__, "seed": seed, "width": int(width), "height": int(height),
-                "parts": {"lidar": bool(lidar), "path_traced": bool(path_traced),
+                "parts": {"lidar": bool(lidar) and "lidar" not in skipped,
+                          "path_traced": bool(path_traced) and "path_traced" not in skipped,
                           "fog_field": bool(fog_field), "night": bool(night)},
+                "skipped": skipped,
                 "seconds": round(seconds, 2),
                 "sections": [{"title": s.title, "images": [rel for _, rel in s.images],
                               "numbers": s.numbers} for s in sections]}

@@ -227,6 +227,14 @@ def _mkdirs(folder: Path, tx: Transaction | None) -> None:
         tx.created_dirs.extend(reversed(missing))
 
 
+def make_output_folder(folder: str | os.PathLike[str]) -> Path:
+    """Create ``folder`` (and its missing parents) for outputs; inside :func:`all_or_nothing` the
+    folders it created are removed again if the call fails (when left empty)."""
+    d = Path(folder)
+    _mkdirs(d, _TX.get())
+    return d
+
+
 def _finish(tmp: Path, final: Path, special: bool) -> None:
     if special:  # copy into the FIFO / device, never replace it
         with open(tmp, "rb") as src, open(final, "wb") as dst:

@@ -135,7 +135,7 @@ class EmbeddedScene:
         scene = self.scene()
         with self._lock:
             if self._tmp is None:
-                from fogsim.io.images import write_image
+                from fogsim.io.images import write_image, write_npy
 
                 tmp = tempfile.TemporaryDirectory(prefix="fogsim-view-")
                 k = default_intrinsics(EMBEDDED_WIDTH, EMBEDDED_HEIGHT)
@@ -143,7 +143,7 @@ class EmbeddedScene:
                 street = Path(tmp.name) / "street"
                 street.mkdir()
                 write_image(street / "clear.png", r.rgb_srgb)  # as fogsim.demo.run.street_part
-                np.save(street / "distance_m.npy", r.distance_m.astype(np.float32))
+                write_npy(street / "distance_m.npy", r.distance_m.astype(np.float32))
                 self._tmp, self.intrinsics = tmp, k
             street = Path(self._tmp.name) / "street"
             k = self.intrinsics
