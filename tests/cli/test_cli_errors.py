@@ -123,9 +123,11 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
-def test_sigterm_stops_a_parallel_run_like_ctrl_c(tmp_path):
-    """SIGTERM: workers end, no output appears afterwards, the manifest is valid JSON lines,
-    rc 143; a resumed run then completes with nothing lost."""
+@pytest.mark.parametrize("sig, rc, word", [(signal.SIGTERM, 143, "terminated"),
+                                           (signal.SIGHUP, 129, "hung up")])  # SIGHUP: left workers
+def test_sigterm_stops_a_parallel_run_like_ctrl_c(tmp_path, sig, rc, word):
+    """SIGTERM (and SIGHUP, a closed terminal): workers end, no output appears afterwards, the
+    manifest is valid JSON lines, rc 143 (129); a resumed run then completes with nothing lost."""
     imgs, deps = tmp_path / "img", tmp_path / "dep"
     rng = np.random.default_rng(0)
     n = 24
@@ -143,10 +145,10 @@ def test_sigterm_stops_a_parallel_run_like_ctrl_c(tmp_path):
     while time.time() < deadline and not (manifest.exists() and manifest.read_text().count("\n") >= 1):
         time.sleep(0.05)
     workers = _children(proc.pid)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 143, err
-    assert "terminated" in err and "Traceback" not in err
+    assert proc.returncode == rc, err
+    assert word in err and "Traceback" not in err
     time.sleep(0.5)
     assert not [w for w in workers if _alive(w)], "workers outlived the run"
     snapshot = sorted(str(p) for p in out.rglob("*"))

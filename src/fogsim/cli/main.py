@@ -8,7 +8,8 @@ Exit codes (docs/reliability.md):
 * 0 success; 1 a dataset run with failed frames, or an internal error (one line; the traceback
   with ``--debug``); 2 bad input or an unusable environment (missing/corrupt file, unwritable
   output, full disk), always one line on stderr that names the file or parameter;
-* 130 interrupted (SIGINT), 143 terminated (SIGTERM), 141 stdout closed (broken pipe).
+* 130 interrupted (SIGINT), 143 terminated (SIGTERM), 129 hung up (SIGHUP: the terminal closed),
+  141 stdout closed (broken pipe).
 
 A single-call command (image, compose, lidar, ...) runs inside
 :func:`fogsim.io.atomic.all_or_nothing`: all its outputs appear at the end, or none does. Dataset
@@ -121,15 +122,29 @@ class Terminated(KeyboardInterrupt):
     manifest consistent, no partial outputs) and the process exits with 143."""
 
 
+class HungUp(Terminated):
+    """Raised in the main thread on SIGHUP (the terminal closed): as SIGTERM, exit 129."""
+
+
 def _on_sigterm(signum, frame):  # noqa: ARG001
+    if signum == getattr(signal, "SIGHUP", None):
+        raise HungUp()
     raise Terminated()
 
 
-def _install_sigterm() -> object | None:
-    try:
-        return signal.signal(signal.SIGTERM, _on_sigterm)
-    except (ValueError, OSError):  # not the main thread (embedded use)
-        return None
+def _install_sigterm() -> dict | None:
+    """SIGTERM and SIGHUP end a run as Ctrl-C does; returns the previous handlers (None: not
+    the main thread, embedded use)."""
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is None:
+            continue
+        try:
+            previous[sig] = signal.signal(sig, _on_sigterm)
+        except (ValueError, OSError):  # not the main thread (embedded use)
+            return None
+    return previous
 
 
 def _one_line(exc: BaseException) -> str:
@@ -198,6 +213,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FogsimInputError, FogsimDependencyError) as exc:
         print(f"fogsim {cmd}: error: {exc}", file=sys.stderr)
         return 2
+    except HungUp:
+        print(f"fogsim {cmd}: hung up", file=sys.stderr)
+        return 129
     except Terminated:
         print(f"fogsim {cmd}: terminated", file=sys.stderr)
         return 143
@@ -227,8 +245,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               file=sys.stderr)
         return 1
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in (previous or {}).items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover

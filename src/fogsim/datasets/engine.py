@@ -129,31 +129,117 @@ def _iter_local(fn, tasks: list[dict], workers: int) -> Iterator[dict]:
         for t in tasks:
             yield safe_call(fn, t)
         return
+    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    # At most `workers` frames are in the pool at a time, so when a worker process dies (killed
+    # by the system for memory, a crash in native code) the frames it may have held are known:
+    # each is run again alone in a one-process pool, where a second death names the frame
+    # (recorded failed); the others go on in a fresh pool.
+    todo = list(range(len(tasks)))[::-1]  # a stack: pop() gives the next task in order
+    while todo:
+        pool = _new_pool(workers)
+        suspects: list[int] = []
+        try:
+            running: dict = {}
+            while todo or running:
+                while todo and len(running) < workers:
+                    i = todo.pop()
+                    running[pool.submit(safe_call, fn, tasks[i])] = i
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                broken = False
+                for f in done:
+                    i = running.pop(f)
+                    try:
+                        rec = f.result()
+                    except BrokenProcessPool:
+                        suspects.append(i)
+                        broken = True
+                    else:
+                        yield rec
+                if broken:
+                    suspects.extend(running.values())  # their futures fail the same way
+                    running.clear()
+                    break
+        except BaseException:
+            # Ctrl-C, SIGTERM (raised as an exception by the CLI) or a closed generator: stop the
+            # workers now, so none keeps writing after the run is over. A frame interrupted this
+            # way has no manifest record and leaves no output (temporary files, removed on resume).
+            _stop_pool(pool)
+            raise
+        if suspects:
+            _stop_pool(pool)
+        else:
+            pool.shutdown(wait=True)
+        for i in sorted(suspects):
+            yield _run_alone(fn, tasks[i])
+
+
+def _new_pool(workers: int):
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import ProcessPoolExecutor
 
     ctx = mp.get_context("spawn")  # safe with threads and numba in the parent
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
-    futs = [pool.submit(safe_call, fn, t) for t in tasks]
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+
+
+def _run_alone(fn, task: dict) -> dict:
+    """``task`` in a pool of one process of its own: its record, or a failed one if the process
+    dies (the frame that took a worker down with it)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    t0 = time.perf_counter()
+    pool = _new_pool(1)
     try:
-        for f in as_completed(futs):
-            yield f.result()
+        rec = pool.submit(safe_call, fn, task).result()
+    except BrokenProcessPool:
+        _stop_pool(pool)
+        return failed_record(task, "the worker process died while running this frame (killed by "
+                             "the system, e.g. out of memory, or a crash in native code)",
+                             seconds=time.perf_counter() - t0)
     except BaseException:
-        # Ctrl-C, SIGTERM (raised as an exception by the CLI) or a closed generator: stop the
-        # workers now, so none keeps writing after the run is over. A frame interrupted this way
-        # has no manifest record and leaves no output (only temporary files, removed on resume).
         _stop_pool(pool)
         raise
-    else:
-        pool.shutdown(wait=True)
+    pool.shutdown(wait=True)
+    return rec
 
 
 def _worker_init() -> None:
-    """Worker processes leave SIGINT to the coordinator (which stops them) and die on SIGTERM."""
+    """Worker processes leave SIGINT to the coordinator (which stops them), die on SIGTERM, and
+    die with the coordinator (a ``kill -9`` of it must not leave them writing outputs)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    import multiprocessing as mp
+    import os
+    import sys
+    import threading
+
+    proc = mp.parent_process()
+    parent = proc.pid if proc is not None and proc.pid else os.getppid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        with contextlib.suppress(Exception):  # PR_SET_PDEATHSIG: the kernel kills us at once
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:  # elsewhere (and as a fallback): poll
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="fogsim-parent-watch", daemon=True).start()
 
 
 def _stop_pool(pool) -> None:

@@ -345,6 +345,9 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     check_unique_names(media, medium_label, "fog (--mor/--beta/--preset)")
     if len(set(lightings)) != len(lightings):
         raise FogsimInputError(f"lighting={lightings!r}: each lighting once")
+    from fogsim.datasets.manifest import check_output_root
+
+    root = check_output_root(out)  # before the Mitsuba probe: a bad root is one line, at once
     # Decide the Mitsuba variant once, here: it is part of every frame's resume key and reaches
     # the workers (local processes inherit the environment, Ray workers get it forwarded).
     from fogsim.render._mitsuba import mitsuba_variant
@@ -358,9 +361,6 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
         from fogsim.camera.camera_model import camera_preset
 
         camera = camera_preset(camera).name  # an unknown camera: one error before any frame
-    from fogsim.datasets.manifest import check_output_root
-
-    root = check_output_root(out)
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

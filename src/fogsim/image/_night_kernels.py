@@ -24,10 +24,13 @@ from fogsim.physics import point_airlight as _pa
 # these kernels inline point_airlight's and _fused's: numba's cache must know (see _lazy_jit)
 kernels = LazyKernels(globals(), depends_on=(_pa, _fused))
 _f_urow = _t_row = _atan = _tan_vhi = _table_airlight = _point_airlight = _ray_airlight = None  # bound by compile()
-_quad_piece = _cone_pieces = _ray_geometry = _phase_bound = _gl_pick = _piece_table = None
+_quad_piece = _cone_pieces = _ray_geometry = _phase_bound = _gl_pick = _piece_table = _table_holds = None
 _encode_linear = None
 _BOUND = ("_f_urow", "_t_row", "_atan", "_tan_vhi", "_table_airlight", "_point_airlight", "_ray_airlight",
-          "_quad_piece", "_cone_pieces", "_ray_geometry", "_phase_bound", "_gl_pick", "_piece_table")
+          "_quad_piece", "_cone_pieces", "_ray_geometry", "_phase_bound", "_gl_pick", "_piece_table",
+          "_table_holds")
+_BEHIND_TABLE_MAX = _pa.BEHIND_TABLE_MAX  # a light behind the ray: quadrature, not the table
+_BEHIND_ZERO = _pa.BEHIND_ZERO  # ... and beyond this, no airlight
 
 
 def compile_kernels() -> None:
@@ -126,6 +129,10 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
                 w = 1.0 if cg <= c1 else _smooth_w(cg, t0, t1)
                 sg = max(math.sqrt(max(0.0, 1.0 - cg * cg)), min_sin)
                 a1 = beta * dsv[k] * sg
+                if -beta * dsv[k] * cg > _BEHIND_ZERO:  # far behind the ray: nothing reaches it
+                    wk[k] = 0.0
+                    continue
+                behind = -beta * dsv[k] * cg > _BEHIND_TABLE_MAX  # the table cancels: quadrature
                 big = g != 0.0 and a1 > 64.0
                 npc[k] = 0
                 if co[k] > -1.0:
@@ -136,21 +143,29 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
                         wk[k] = 0.0
                         continue
                     npc[k] = m
-                    ia, au = _f_urow(nu, min(a1, 64.0))
-                    acc = 0.0
-                    for p in range(m):
-                        acc += _piece_table(tab, sq, ia, au, a1, pc[k, p, 0], pc[k, p, 1])
-                    la = beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1) * acc
-                    if big:
-                        la *= _phase_bound(cg, g)
-                elif big:  # the table does not hold: quadrature over the ray (one piece)
+                    if behind:  # bounded by the point light's (the cone's weight <= 1)
+                        la = _point_airlight(tab, sq, False, g, beta, dsv[k], cg, sg, math.inf, glx, glw,
+                                             lad, dens, nmin)
+                    else:
+                        ia, au = _f_urow(nu, min(a1, 64.0))
+                        acc = 0.0
+                        for p in range(m):
+                            acc += _piece_table(tab, sq, ia, au, a1, pc[k, p, 0], pc[k, p, 1])
+                        la = beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1) * acc
+                        if big:
+                            la *= _phase_bound(cg, g)
+                elif big or behind:  # the table does not hold: quadrature over the ray (one piece)
                     lo = -math.atan2(cg, sg)
                     pc[k, 0, 0] = lo
                     pc[k, 0, 1] = 0.5 * math.pi
                     pc[k, 0, 2] = 3.0
                     npc[k] = 1
-                    la = (beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1)
-                          * _phase_bound(cg, g) * _piece_table(tab, sq, 0, 0.0, a1, lo, 0.5 * math.pi))
+                    if behind:
+                        la = _point_airlight(tab, sq, False, g, beta, dsv[k], cg, sg, math.inf, glx, glw,
+                                             lad, dens, nmin)
+                    else:
+                        la = (beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1)
+                              * _phase_bound(cg, g) * _piece_table(tab, sq, 0, 0.0, a1, lo, 0.5 * math.pi))
                 else:
                     la = _table_airlight(tab, sq, beta, dsv[k], cg, sg, math.inf)
                 la *= w
@@ -224,7 +239,7 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
                     lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
                     h = dsv[k] * sg
                     pre = 2.0 * math.pi * a0  # beta e^{-T cos gamma} / h
-                    tabok = g == 0.0 or a1 <= 64.0
+                    tabok = _table_holds(g, beta, dsv[k], cg, sg)
                     ia, au = _f_urow(nu, min(a1, 64.0))
                     m = npc[k]
                     for p in range(m):

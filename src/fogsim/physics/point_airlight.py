@@ -81,6 +81,15 @@ F_TABLE_U0 = 1e-3
 #: ``F_TABLE_U_MAX`` a light with g != 0 is integrated by quadrature (the forward peak makes the
 #: leading asymptotic term too coarse there).
 G_TABLE_SHAPE = (1024, 1024)
+#: A light behind the start of a view ray (cos gamma < 0): the closed form's A0 carries
+#: e^{T_sv |cos gamma|} and multiplies the difference of two nearly equal values of F / G_g, so
+#: the table's error is amplified by that factor (a lamp 500 m behind in MOR 30 m fog gave
+#: 1e22 instead of 1e-51). Beyond this exponent, -T_sv cos gamma, a ray is integrated by
+#: quadrature (:func:`airlight_quadrature`'s) instead of the table.
+BEHIND_TABLE_MAX = 0.5
+#: ... and beyond this one its airlight is below e^{-700 / sqrt 2} of the light's (d >= (D_sv +
+#: x) / sqrt 2 along such a ray): 0, where the prefactor e^{-T_sv cos gamma} would overflow.
+BEHIND_ZERO = 700.0
 _HALF_PI = 0.5 * math.pi
 
 _TABLE: np.ndarray | None = None
@@ -106,6 +115,14 @@ def phase_g_exact(u: ArrayLike, v: ArrayLike, g: float) -> np.ndarray:
     r""":math:`G_g(u, v) = \int_0^v 4\pi p_g(2\xi)\, e^{-u\tan\xi}\,d\xi` (HG phase :math:`p_g`;
     :math:`G_0 = F`) by adaptive quadrature (SciPy ``quad``, the forward peak split off); the
     reference for :func:`phase_table`."""
+    return _g_piece_exact(u, 0.0, v, g, 0.0)
+
+
+def _g_piece_exact(u: ArrayLike, v0: ArrayLike, v1: ArrayLike, g: float, shift: ArrayLike) -> np.ndarray:
+    r""":math:`e^{s} [G_g(u, v_1) - G_g(u, v_0)] = \int_{v_0}^{v_1} 4\pi p_g(2\xi)\,
+    e^{s - u\tan\xi}\,d\xi` by adaptive quadrature, the factor :math:`e^s` inside the
+    exponent (``shift`` s: a light behind the ray has :math:`s = -T_{sv}\cos\gamma` up to
+    hundreds while the integrand is below :math:`e^{-T_{sv}}`)."""
     from scipy.integrate import quad
 
     g = float(g)
@@ -115,17 +132,18 @@ def phase_g_exact(u: ArrayLike, v: ArrayLike, g: float) -> np.ndarray:
             return 1.0
         return (1.0 - g * g) / (1.0 + g * g - 2.0 * g * math.cos(2.0 * x)) ** 1.5
 
-    def one(uu: float, vv: float) -> float:
-        if vv <= 0:
+    def one(uu: float, va: float, vv: float, sh: float) -> float:
+        va = max(va, 0.0)
+        top = min(vv, _HALF_PI)
+        if top <= va:
             return 0.0
         if uu == 0 and g == 0.0:
-            return float(vv)
-        top = min(vv, _HALF_PI)
-        f = (lambda x: ph(x) * math.exp(-uu * math.tan(x)) if x < _HALF_PI else 0.0)
-        pts = [p for p in (0.5 * (1.0 - abs(g)), 2.0 * (1.0 - abs(g))) if 0 < p < top] if g else []
-        return quad(f, 0.0, top, points=pts or None, epsabs=0.0, epsrel=1e-13, limit=400)[0]
+            return float(top - va) * math.exp(sh)
+        f = (lambda x: ph(x) * math.exp(sh - uu * math.tan(x)) if x < _HALF_PI else 0.0)
+        pts = [p for p in (0.5 * (1.0 - abs(g)), 2.0 * (1.0 - abs(g))) if va < p < top] if g else []
+        return quad(f, va, top, points=pts or None, epsabs=0.0, epsrel=1e-13, limit=400)[0]
 
-    return np.vectorize(one, otypes=[np.float64])(np.asarray(u, np.float64), np.asarray(v, np.float64))
+    return np.vectorize(one, otypes=[np.float64])(*(np.asarray(a, np.float64) for a in (u, v0, v1, shift)))
 
 
 @functools.lru_cache(maxsize=32)
@@ -286,13 +304,17 @@ def _table_airlight(tab, sq, beta, dsv, cosg, sing, dvp):  # pragma: no cover - 
         return 0.0
     tsv = beta * dsv
     a1 = tsv * sing
-    a0 = beta * beta * math.exp(-tsv * cosg) / (2.0 * math.pi * a1)
     inf = dvp == math.inf
     x = 0.0 if inf else (beta * dvp - tsv * cosg) / a1
     if a1 > 64.0:
+        # A0 (e^{-A1 tan v0} - e^{-A1 tan v1}) / A1 with A1 tan(gamma / 2) = T_sv (1 - cos gamma):
+        # beta^2 e^{-T_sv} (1 - e^{-A1 (tan v1 - tan v0)}) / (2 pi A1^2), which neither overflows
+        # nor cancels (for any gamma)
         thi = 1e300 if inf else _tan_vhi(x)
         tlo = sing / (1.0 + cosg) if cosg > -1.0 else 1e300  # tan(gamma / 2)
-        return a0 * (math.expm1(-a1 * tlo) - math.expm1(-a1 * thi)) / a1
+        return (beta * beta * math.exp(-tsv) * -math.expm1(-a1 * max(thi - tlo, 0.0))
+                / (2.0 * math.pi * a1 * a1))
+    a0 = beta * beta * math.exp(-tsv * cosg) / (2.0 * math.pi * a1)
     vhi = 1.5707963267948966 if inf else 0.7853981633974483 + 0.5 * _atan(x)
     i, a = _f_urow(tab.shape[0], a1)
     glo = _atan(sing / (1.0 + cosg)) if cosg > -1.0 else 1.5707963267948966  # gamma / 2
@@ -510,13 +532,20 @@ def _ray_geometry(lx, ly, lz, ox, oy, oz, min_sin):  # pragma: no cover - numba
 
 
 @kernels.register(inline="always")
+def _table_holds(g, beta, dsv, cosg, sing):  # pragma: no cover - numba
+    """Whether a point light's ray may be read from the table: g = 0 or A1 <= 64, and the light not
+    behind the ray's start by more than :data:`BEHIND_TABLE_MAX` (-T_sv cos gamma)."""
+    return (g == 0.0 or beta * dsv * sing <= 64.0) and -beta * dsv * cosg <= BEHIND_TABLE_MAX
+
+
+@kernels.register(inline="always")
 def _point_airlight(tab, sq, use_table, g, beta, dsv, cosg, sing, dvp, glx, glw, lad, dens,
                     nmin):  # pragma: no cover - numba
     """A point light's airlight per unit intensity and albedo: the table (:func:`_table_airlight`)
     with ``use_table`` where it holds (g = 0 or A1 <= 64), else quadrature over the whole ray."""
-    if dvp <= 0.0 or beta <= 0.0:
+    if dvp <= 0.0 or beta <= 0.0 or -beta * dsv * cosg > BEHIND_ZERO:
         return 0.0
-    if use_table and (g == 0.0 or beta * dsv * sing <= 64.0):
+    if use_table and _table_holds(g, beta, dsv, cosg, sing):
         return _table_airlight(tab, sq, beta, dsv, cosg, sing, dvp)
     h = dsv * sing
     lo = -math.atan2(cosg, sing)  # gamma - pi/2
@@ -549,8 +578,10 @@ def _ray_airlight(tab, sq, use_table, beta, lx, ly, lz, ox, oy, oz, dvp, ax, ay,
     if cos_outer <= -1.0:
         return _point_airlight(tab, sq, use_table, g, beta, dsv, cosg, sing, dvp, glx, glw, lad, dens,
                                nmin)
+    if -beta * dsv * cosg > BEHIND_ZERO:
+        return 0.0
     a1 = beta * dsv * sing
-    tabok = use_table and (g == 0.0 or a1 <= 64.0)
+    tabok = use_table and _table_holds(g, beta, dsv, cosg, sing)
     h = dsv * sing
     lo = -math.atan2(cosg, sing)  # gamma - pi/2
     hi = 1.5707963267948966 if dvp == math.inf else math.atan((dvp - dsv * cosg) / h)
@@ -688,10 +719,11 @@ def point_light_airlight(beta: float, d_sv: ArrayLike, d_vp: ArrayLike, gamma: A
     tsv = b * dsv
     a1 = tsv * np.sin(gam)
     with np.errstate(divide="ignore", invalid="ignore"):
-        a0 = b * b * np.exp(-tsv * np.cos(gam)) / (2.0 * math.pi * a1)
         vhi = np.where(np.isinf(dvp), _HALF_PI,
                        0.25 * math.pi + 0.5 * np.arctan((b * dvp - tsv * np.cos(gam)) / a1))
-    la = a0 * (phase_g_exact(a1, vhi, g) - phase_g_exact(a1, gam / 2.0, g))
+    # A0 [G(A1, v_vp) - G(A1, gamma/2)] as one integral over [gamma/2, v_vp] with A0's
+    # e^{-T_sv cos gamma} inside the exponent: no cancellation, no overflow (a light behind)
+    la = b * b / (2.0 * math.pi * a1) * _g_piece_exact(a1, gam / 2.0, vhi, g, -tsv * np.cos(gam))
     return albedo * i0 * np.where((dvp == 0) | (b == 0), 0.0, la)
 
 
@@ -823,6 +855,9 @@ def _quad_unsplit_many(beta, lights, dirs, dvp, axes, cos_outer, cos_inner, g, m
             out[k] = 0.0
             continue
         dsv, cosg, sing = _ray_geometry(lx, ly, lz, ox, oy, oz, min_sin)
+        if -beta * dsv * cosg > BEHIND_ZERO:
+            out[k] = 0.0
+            continue
         h = dsv * sing
         lo = -math.atan2(cosg, sing)
         hi = 1.5707963267948966 if dvp[k] == math.inf else math.atan((dvp[k] - dsv * cosg) / h)
