@@ -65,6 +65,15 @@ def _light_at(tab, sq, use_table, beta, pos, axis, co, ci, g, k, ox, oy, oz, dvp
                          dens, nmin, pts, pc)
 
 
+@kernels.register(inline="always")
+def _behind_bound(beta, dsv, cg, g):  # pragma: no cover - numba
+    """Upper bound of the sky airlight per unit intensity of a light behind the ray (cos gamma
+    <= 0): d^2 >= D_sv^2 + x^2 and d >= D_sv along the ray, so L <= beta p_max e^{-T_sv}
+    int_0^inf dx / (D_sv^2 + x^2) = beta p_max e^{-T_sv} pi / (2 D_sv) (p_max = the phase's
+    largest value over the ray's scattering angles); for the pass-1 cull only."""
+    return beta * _phase_bound(cg, g) * math.exp(-beta * dsv) / (8.0 * dsv)
+
+
 @kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
 def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, co, ci, g, dnodes,
                  g0, g1, min_sin, cull, sat_tol, glx, glw, lad, dens, nmin, nrange, out):  # pragma: no cover
@@ -143,9 +152,8 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
                         wk[k] = 0.0
                         continue
                     npc[k] = m
-                    if behind:  # bounded by the point light's (the cone's weight <= 1)
-                        la = _point_airlight(tab, sq, False, g, beta, dsv[k], cg, sg, math.inf, glx, glw,
-                                             lad, dens, nmin)
+                    if behind:  # a bound (the cone's weight <= 1): see _behind_bound
+                        la = _behind_bound(beta, dsv[k], cg, g)
                     else:
                         ia, au = _f_urow(nu, min(a1, 64.0))
                         acc = 0.0
@@ -161,8 +169,7 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
                     pc[k, 0, 2] = 3.0
                     npc[k] = 1
                     if behind:
-                        la = _point_airlight(tab, sq, False, g, beta, dsv[k], cg, sg, math.inf, glx, glw,
-                                             lad, dens, nmin)
+                        la = _behind_bound(beta, dsv[k], cg, g)
                     else:
                         la = (beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1)
                               * _phase_bound(cg, g) * _piece_table(tab, sq, 0, 0.0, a1, lo, 0.5 * math.pi))
