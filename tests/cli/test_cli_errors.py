@@ -168,3 +168,16 @@ def test_sigterm_stops_a_parallel_run_like_ctrl_c(tmp_path, sig, rc, word):
     s = json.loads(p2.stdout.strip().splitlines()[-1])
     assert s["skipped"] == len(done) and s["done"] == n - len(done)  # unrecorded frames redone
     assert not list(out.rglob("*.tmp*"))
+
+
+@pytest.mark.parametrize("argv, want", [
+    (["--iso", "1e308"], "--iso 1e+308: expected a finite number in (0, 1e+08]"),        # was ZeroDivisionError
+    (["--exposure-s", "1e308"], "--exposure-s 1e+308: expected a finite number in (0, 1e+06]"),  # was garbage
+])
+def test_library_errors_name_the_option_given(tmp_path, capsys, argv, want):
+    # the library says iso=..., exposure_s=...: on the command line the option is named
+    np.save(tmp_path / "lin.npy", np.full((8, 12, 3), 50.0))
+    rc = fogsim_main(["capture", str(tmp_path / "lin.npy"), "-o", str(tmp_path / "c.png"), *argv])
+    assert rc == 2
+    assert _one_line(capsys) == f"fogsim capture: error: {want}"
+    assert not (tmp_path / "c.png").exists()

@@ -329,3 +329,26 @@ def test_cli_sequence_of_z_depth_frames_with_holes(clear_views, tmp_path):
     assert main(["defog", "--sequence", str(seq), "--out", str(tmp_path / "out")]) == 0
     rec = json.loads((tmp_path / "out" / "fit.json").read_text())
     assert rec["mor_m"] == pytest.approx(fog.mor_m, rel=0.05)
+
+
+def test_refog_fills_the_unrecovered_pixels_from_the_foggy_view():
+    # the re-rendered frames had pure-black holes where the clear scene was not recovered
+    rng = np.random.default_rng(3)
+    j = rng.uniform(0.05, 0.6, (6, 8, 3))
+    a = np.array([0.8, 0.82, 0.85])
+    t_in = rng.uniform(0.0, 0.9, (6, 8))
+    t_in[0, 0] = 0.0                                          # sky
+    i_in = j * t_in[..., None] + a * (1 - t_in[..., None])
+    known = np.where((t_in >= 0.3)[..., None], j, np.nan)
+    for t_out in (t_in * 0.5, np.minimum(t_in * 2.0, 1.0)):
+        out = refog(known, t_out, a, foggy_linear=i_in, transmittance_in=t_in)
+        assert np.isfinite(out).all()
+        exact = j * t_out[..., None] + a * (1 - t_out[..., None])
+        denser = (t_out <= t_in) | (t_in >= 0.3)
+        np.testing.assert_allclose(out[denser], exact[denser], rtol=1e-5, atol=1e-6)
+        thinner = ~denser                                     # unknown scene: the input's own fog
+        np.testing.assert_allclose(out[thinner], i_in[thinner], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(out[0, 0], a, rtol=1e-6)
+    assert np.isnan(refog(known, t_in, a)).any()              # without the view: NaN, as before
+    with pytest.raises(FogsimInputError, match="both or neither"):
+        refog(known, t_in, a, foggy_linear=i_in)

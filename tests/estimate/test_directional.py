@@ -245,3 +245,16 @@ def test_sky_only_or_fogless_inputs_are_refused_or_flagged(view):
     e = estimate_fog_directional(clear, d, clear, dirs, pixel_angle_rad=pix)  # "foggy" = clear
     assert e.at_bound and set(e.flags) == {"beta_at_bound", "weak_signal"}
     assert e.to_dict()["flags"] == list(e.flags)
+
+
+def test_a_negative_airlight_is_flagged(view):
+    # a fit whose airlight goes below 0 (e.g. lights given far too bright) reported MOR and a
+    # negative airlight with only beta_at_bound, or nothing
+    clear, d, dirs, pix = view
+    t = np.where(np.isfinite(d), np.exp(-0.02 * np.where(np.isfinite(d), d, 0.0)), 0.0)[..., None]
+    foggy = np.clip(clear * t - 0.05 * (1 - t) * clear.mean(), 0.0, None)  # darker than J t
+    e = estimate_fog_directional(foggy, d, clear, dirs, pixel_angle_rad=pix, ci="none")
+    assert min(e.airlight_rgb) < 0 and "airlight_negative" in e.flags
+    ok = estimate_fog_directional(_model(clear, d, dirs, pix, 0.02, 0.87), d, clear, dirs,
+                                  pixel_angle_rad=pix, ci="none")
+    assert "airlight_negative" not in ok.flags

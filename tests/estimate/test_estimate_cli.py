@@ -196,6 +196,10 @@ def test_directional_method_end_to_end(capsys, tmp_path):
         assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1, err
     rc, out, err = run(base[:8] + base[10:], capsys)  # no camera
     assert rc == 2 and "--camera" in err, err
+    # a camera calibrated for another image size: its ray directions would be wrong (was fitted)
+    (tmp_path / "cam2.json").write_text(json.dumps({**cam, "width": 100, "height": 50}))
+    rc, out, err = run(base[:9] + [tmp_path / "cam2.json"] + base[10:], capsys)
+    assert rc == 2 and "size 160x80 does not match the camera calibration 100x50" in err, err
 
 
 def test_directional_method_over_a_folder(capsys, tmp_path):

@@ -322,3 +322,15 @@ def test_folder_json_uses_null(folder, capsys):
     assert recs == json.loads((folder / "r.json").read_text())
     assert all("" not in r.values() for r in recs), recs
     assert recs[0]["fade_density"] is None and recs[0]["error"] is None
+
+
+def test_a_folder_run_with_a_failed_image_exits_1_and_names_it(folder, capsys):
+    # rc was 0 unless every image failed (folders / cityscapes: 1 when any frame fails), and the
+    # warning line gave the library's message without the image
+    (folder / "img" / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
+    np.save(folder / "depth" / "bad.npy", np.full((4, 4), 10.0))
+    rc, out, err = run(_folder_args(folder, "-o", folder / "r.csv"), capsys)
+    assert rc == 1, err
+    assert "3 images, 2 estimated" in out
+    warn = [ln for ln in err.splitlines() if "warning" in ln]
+    assert len(warn) == 1 and "bad.png" in warn[0], err

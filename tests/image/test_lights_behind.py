@@ -96,3 +96,19 @@ def test_a_lamp_far_behind_does_not_light_the_foggy_image():
         lamp = LightSource(position_m=(0.0, -5.0, z_m), intensity_cd=1e4)
         with_lamp = fog_image(img, geom, Fog.from_mor(30.0), cfg, lights=[lamp]).foggy.astype(int)
         assert np.abs(with_lamp - without).max() <= 1, z_m
+
+
+@pytest.mark.parametrize("value", ["5000", True, [1000, 2000, "3000"], 1e13, [1.0, 2.0, 1e300]])
+def test_light_intensities_must_be_plain_numbers_in_range(value):
+    # strings and booleans were taken as numbers (true -> 1 cd); 1e100 cd turned a NIGHT image
+    # black and 1e308 crashed the estimator with ZeroDivisionError
+    from fogsim.errors import FogsimInputError
+    from fogsim.image.lights import lights_from_dicts
+
+    with pytest.raises(FogsimInputError, match=r"light 0: intensity_cd"):
+        lights_from_dicts([{"position_m": [0, -3, 20], "intensity_cd": value}])
+    with pytest.raises(FogsimInputError, match=r"cone_half_angle_deg"):
+        lights_from_dicts([{"position_m": [0, -3, 20], "intensity_cd": 10, "kind": "spot",
+                            "cone_half_angle_deg": "30", "direction": [0, 0, 1]}])
+    ok = lights_from_dicts([{"position_m": [0, -3, 20], "intensity_cd": [1e9, 1e9, 1e9]}])
+    assert ok[0].luminous_intensity_cd == pytest.approx(1e9)

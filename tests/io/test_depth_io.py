@@ -238,3 +238,18 @@ def test_an_all_zero_depth_map_is_refused(tmp_path):
     d[0] = np.inf  # all sky and camera-near: allowed (a valid, if odd, map)
     np.save(tmp_path / "s.npy", d)
     assert np.isinf(read_depth(tmp_path / "s.npy").depth_m).sum() == 6
+
+
+def test_a_colour_exr_is_not_read_as_depth(tmp_path):
+    # an RGB EXR passed as depth was read as metres from its R channel, silently
+    pytest.importorskip("OpenEXR")
+    from fogsim.render.render import write_exr_rgb
+
+    rng = np.random.default_rng(0)
+    colour = rng.uniform(0, 1, (8, 12, 3)).astype(np.float32)
+    write_exr_rgb(tmp_path / "rgb.exr", colour)
+    with pytest.raises(FogsimInputError, match=r"rgb\.exr: an RGB colour EXR"):
+        read_depth(tmp_path / "rgb.exr")
+    grey = np.repeat(rng.uniform(1, 50, (8, 12, 1)), 3, axis=2).astype(np.float32)  # depth as R = G = B
+    write_exr_rgb(tmp_path / "grey.exr", grey)
+    np.testing.assert_array_equal(read_depth(tmp_path / "grey.exr").depth_m, grey[..., 0])

@@ -145,7 +145,7 @@ def sensor_exposure_lux_s(luminance_cd_m2: Any, exposure_s: float, f_number: flo
     >>> round(sensor_exposure_lux_s(4096.0, 1 / 128, 16.0, transmittance=0.9), 5)
     0.08836
     """
-    t = real_scalar(exposure_s, "exposure_s", lo=0.0, lo_open=True)
+    t = real_scalar(exposure_s, "exposure_s", lo=0.0, lo_open=True, hi=MAX_EXPOSURE_S)
     n = real_scalar(f_number, "f_number", lo=0.0, lo_open=True)
     tr = real_scalar(transmittance, "transmittance", lo=0.0, hi=1.0, lo_open=True)
     scalar = isinstance(luminance_cd_m2, numbers.Real) and not isinstance(luminance_cd_m2, (bool, np.bool_))
@@ -164,6 +164,12 @@ def sensor_exposure_lux_s(luminance_cd_m2: Any, exposure_s: float, f_number: flo
 
 
 # -- parameters --------------------------------------------------------------------------------
+
+#: Limits of the exposure parameters, far beyond any camera (the longest astronomical exposures
+#: are hours, the highest ISO settings a few million) and below float overflow in the kernels.
+MAX_EXPOSURE_S = 1e6
+MAX_ISO = 1e8
+
 
 @dataclass(frozen=True)
 class SensorParams:
@@ -248,7 +254,8 @@ class SensorParams:
             "temperature_c": {"lo": -273.15}, "prnu_fraction": {"lo": 0.0, "hi": 0.5},
             "dsnu_e": nonneg, "row_noise_e": nonneg, "column_noise_e": nonneg, "row_fpn_e": nonneg,
             "column_fpn_e": nonneg, "hot_pixel_fraction": {"lo": 0.0, "hi": 1.0},
-            "hot_pixel_dark_current_e_per_s": nonneg, "exposure_s": pos,
+            "hot_pixel_dark_current_e_per_s": nonneg,
+            "exposure_s": {"lo": 0.0, "lo_open": True, "hi": MAX_EXPOSURE_S},
         }
         for name, kw in checks.items():
             object.__setattr__(self, name, real_scalar(getattr(self, name), name, **kw))
@@ -262,7 +269,7 @@ class SensorParams:
         object.__setattr__(self, "fixed_pattern_seed",
                            int_scalar(self.fixed_pattern_seed, "fixed_pattern_seed", lo=0))
         if self.iso is not None:
-            iso = real_scalar(self.iso, "iso", lo=0.0, lo_open=True)
+            iso = real_scalar(self.iso, "iso", lo=0.0, lo_open=True, hi=MAX_ISO)
             if iso < self.base_iso * (1.0 - 1e-9):
                 raise _fail("iso", f"expected >= the base ISO {self.base_iso:.4g} (78 * "
                                    f"electrons_per_lux_s / full_well_e), got {iso:g}")

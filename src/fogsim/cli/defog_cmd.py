@@ -309,7 +309,8 @@ def _rename(exc: FogsimInputError, args: argparse.Namespace, labels: list[dict])
                  "distance_m": single.get("distance_m"), "foggy": single.get("image"),
                  "clear": f"--clear {args.clear}" if args.clear else None,
                  "airlight": f"--airlight {args.airlight}" if args.airlight else None,
-                 "t_min": "--t-min", "medium": "--medium"}.get(name)
+                 "t_min": "--t-min", "medium": "--medium",
+                 "use_sky": f"--sky {args.sky}" if getattr(args, "sky", None) else "--sky"}.get(name)
     if label is None:
         return exc
     rest = msg[m.end():].replace(" (or a smaller min_bin_pixels)", "")  # not a defog option
@@ -414,7 +415,9 @@ def run(args: argparse.Namespace) -> int:
             new = Fog.from_mor(mor) if args.medium == "homogeneous" else \
                 type(fit.medium)(Fog.from_mor(mor), fit.medium.scale_height_m, fit.medium.ground_height_m)
             t = view_transmittance(v, new)
-            img = refog(np.where(res.valid[..., None], res.clear_linear, np.nan), t, view_airlight(v, fit))
+            # where the clear scene is not recovered, from the foggy view itself (no black holes)
+            img = refog(np.where(res.valid[..., None], res.clear_linear, np.nan), t, view_airlight(v, fit),
+                        foggy_linear=v.image, transmittance_in=res.transmittance)
             fname = f"{stem}_mor{mor:g}.png"
             write_image(out / fname, srgb8(img))
             fr["refogged"][f"{mor:g}"] = fname

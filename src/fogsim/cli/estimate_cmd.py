@@ -363,6 +363,7 @@ def _run_directional(args: argparse.Namespace) -> int:
 
     foggy = rgb3(read_image_raw(args.image, "image"))
     clear = rgb3(read_image_raw(args.clear, "clear image"))
+    k.check_shape(foggy.shape, str(args.image))  # ray directions of another image size are wrong
     dist = _distance(args, foggy.shape[:2])
     if dist is None:
         raise FogsimInputError("--method directional needs the depth (--depth D or --disparity P)")
@@ -462,9 +463,10 @@ def _run_folder(args: argparse.Namespace) -> int:
     tail = f", median |MOR error| {100 * sorted(errs)[len(errs) // 2]:.1f} %" if errs else ""
     print(f"{len(rows)} images, {len(rows) - len(failed)} estimated{tail}; report {args.output}"
           + (f", plot {args.plot}" if args.plot else ""), file=sys.stderr if args.json == "-" else sys.stdout)
-    for r in failed[:5]:
-        print(f"fogsim estimate: warning: {r['error']}", file=sys.stderr)
+    for r in failed[:5]:  # naming the image (the library's message may name only a parameter)
+        name, e = str(r["file"]), str(r["error"])
+        print(f"fogsim estimate: warning: {e if name in e else f'{name}: {e}'}", file=sys.stderr)
     if len(failed) > 5:
         print(f"fogsim estimate: warning: ... and {len(failed) - 5} more failed images "
               "(see the report's error column)", file=sys.stderr)
-    return 1 if failed and len(failed) == len(rows) else 0
+    return 1 if failed else 0  # as the dataset commands: 1 when any image failed (reliability.md)

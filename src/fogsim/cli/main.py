@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import signal
 import sys
 import traceback
@@ -194,6 +195,33 @@ def _given_options(parser: argparse.ArgumentParser, argv: Sequence[str] | None) 
     return {k for k, v in vars(again).items() if v is not _UNSET and k not in unset}
 
 
+#: ``param:`` or ``param=value:`` at the start of a library message
+_LIB_PARAM = re.compile(r"^(?P<name>[A-Za-z_]\w*)(?:=(?P<value>[^:]*))?:")
+
+
+def _option_names(msg: str, parser: argparse.ArgumentParser, cmd: str) -> str:
+    """A library message that starts with a parameter the command has as an option
+    (``iso=1e+308: ...``) names the option instead (``--iso 1e+308: ...``)."""
+    m = _LIB_PARAM.match(msg)
+    if m is None:
+        return msg
+    sub = None
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            sub = a.choices.get(cmd)
+    if sub is None:
+        return msg
+    flags = {a.dest: max(a.option_strings, key=len) for a in sub._actions
+             if a.option_strings and a.dest not in ("help", "version")}
+    flag = flags.get(m["name"])
+    if flag is None:
+        return msg
+    value = m["value"]
+    if value is not None and len(value) > 1 and value[0] == value[-1] and value[0] in "'\"":
+        value = value[1:-1]  # the library's repr of a string
+    return (flag if value is None else f"{flag} {value}") + msg[m.end() - 1:]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     _ARGV[:] = list(sys.argv[1:] if argv is None else argv)
@@ -211,7 +239,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _run(args)
     except (FogsimInputError, FogsimDependencyError) as exc:
-        print(f"fogsim {cmd}: error: {exc}", file=sys.stderr)
+        print(f"fogsim {cmd}: error: {_option_names(str(exc), parser, cmd)}", file=sys.stderr)
         return 2
     except HungUp:
         print(f"fogsim {cmd}: hung up", file=sys.stderr)

@@ -258,6 +258,7 @@ def _directional_row(image: np.ndarray, clear: np.ndarray, dist: np.ndarray, k: 
     from fogsim.estimate.directional import estimate_fog_directional
 
     foggy = rgb3(image)
+    k.check_shape(foggy.shape)  # ray directions of another image size are wrong
     e = estimate_fog_directional(foggy, dist, rgb3(clear), ray_directions(foggy.shape[:2], k),
                                  pixel_angle_rad=1.0 / k.fx, phase_g=phase_g, rng=rng,
                                  wide_angle=wide_angle, lights=lights, intrinsics=k,

@@ -145,8 +145,12 @@ class DirectionalFogEstimate:
 
     @property
     def flags(self) -> tuple[str, ...]:
-        """``beta_at_bound`` and ``weak_signal`` where they apply (as :class:`FogEstimate`)."""
-        return tuple(f for f, on in (("beta_at_bound", self.at_bound), ("weak_signal", self.weak_signal)) if on)
+        """``beta_at_bound``, ``weak_signal`` and ``airlight_negative`` (the fitted airlight
+        below 0 in some channel: the model does not explain the image, e.g. lights given too
+        bright) where they apply (as :class:`FogEstimate`)."""
+        neg = any(a < 0 for a in self.airlight_rgb)
+        return tuple(f for f, on in (("beta_at_bound", self.at_bound), ("weak_signal", self.weak_signal),
+                                     ("airlight_negative", neg)) if on)
 
     def to_dict(self) -> dict:
         """JSON-friendly fields, with the keys of :meth:`FogEstimate.to_dict` that apply
@@ -571,6 +575,9 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         keep = r2 <= np.quantile(r2, 1.0 - trim)
         beta, j, sol, cost, _ = fit(keep)
     n_fit = int(keep.sum())
+    if n_fit == 0 or not math.isfinite(cost):
+        raise FogsimInputError("estimate_fog_directional: the model is not finite at any pixel "
+                               "(lights=: intensities far too large?)")
     ci95 = (math.nan, math.nan)
     if ci == "bootstrap":
         rows, cols = np.divmod(idx, d.shape[1])

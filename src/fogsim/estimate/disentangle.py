@@ -894,9 +894,17 @@ def _airlight_map(airlight: Any, shape: tuple) -> np.ndarray:
     return a if a.ndim == 3 else np.broadcast_to(a.reshape(-1), (3,)).copy()
 
 
-def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any) -> np.ndarray:
-    r"""Render the clear scene back in fog: :math:`I = J t + A (1 - t)` (linear; NaN in ``J``
-    where :math:`t > 0` stays NaN; pixels with :math:`t = 0` become the airlight)."""
+def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any, *,
+          foggy_linear: np.ndarray | None = None, transmittance_in: np.ndarray | None = None) -> np.ndarray:
+    r"""Render the clear scene back in fog: :math:`I = J t + A (1 - t)` (linear; pixels with
+    :math:`t = 0` become the airlight).
+
+    Where ``J`` is NaN (not recovered: :math:`t_{in}` below ``t_min``) the result is NaN, unless
+    the foggy view it came from is given (``foggy_linear`` :math:`I_{in}`, ``transmittance_in``
+    :math:`t_{in}`): then :math:`I = A + (I_{in} - A)\,\min(t / t_{in}, 1)`, exact for a denser
+    fog (:math:`t \le t_{in}`: the same scene, no division by a small :math:`t_{in}`) and the
+    input's own fog level where a thinner one is asked for (the scene there is unknown).
+    """
     j = np.asarray(clear_linear, np.float64)
     t = np.asarray(transmittance, np.float64)
     if j.ndim != 3 or j.shape[2] != 3 or t.shape != j.shape[:2]:
@@ -907,6 +915,20 @@ def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any) ->
     t = t[..., None]
     a = _airlight_map(airlight, j.shape)  # per pixel (H, W, 3) or one colour
     out = np.where(t > 0, j * t, 0.0) + a * (1 - t)
+    if (foggy_linear is None) != (transmittance_in is None):
+        raise FogsimInputError("foggy_linear, transmittance_in: give both or neither")
+    if foggy_linear is not None:
+        i_in = _linear_image(foggy_linear, "foggy_linear")
+        t_in = np.asarray(transmittance_in, np.float64)
+        if i_in.shape != j.shape or t_in.shape != j.shape[:2]:
+            raise FogsimInputError(f"foggy_linear {i_in.shape}, transmittance_in {t_in.shape}: expected "
+                                   f"{j.shape} and {j.shape[:2]}")
+        if np.any((t_in < 0) | (t_in > 1)):
+            raise FogsimInputError("transmittance_in: expected values in [0, 1]")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(t_in > 0, np.minimum(t[..., 0] / t_in, 1.0), 0.0)[..., None]
+        unknown = np.isnan(out).any(axis=-1, keepdims=True)
+        out = np.where(unknown, a + (i_in - a) * ratio, out)
     return out.astype(np.float32)
 
 

@@ -30,7 +30,23 @@ from fogsim.physics.color import REC709_LUMINANCE_WEIGHTS
 KINDS = ("point", "spot")
 
 
+#: The brightest light accepted (cd): a searchlight is ~1e9 cd; beyond this the night model's
+#: terms overflow float64 in dense fog.
+MAX_INTENSITY_CD = 1e12
+
+
+def _numbers(v: Any) -> bool:
+    """Whether ``v`` is a number or a (nested) sequence of numbers: no strings, no booleans."""
+    if isinstance(v, (str, bytes, bool, np.bool_)):
+        return False
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return all(_numbers(x) for x in (v.ravel() if isinstance(v, np.ndarray) else v))
+    return isinstance(v, (int, float, np.integer, np.floating))
+
+
 def _vec(v: Any, name: str) -> tuple[float, float, float]:
+    if not _numbers(v):
+        raise FogsimInputError(f"{name}={v!r}: expected 3 finite numbers")
     try:
         a = np.asarray(v, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError):
@@ -77,13 +93,13 @@ class LightSource:
         object.__setattr__(self, "position_m", _vec(self.position_m, "position_m"))
         i = self.intensity_cd
         if np.ndim(i) == 0:
-            try:
-                i = (float(i),) * 3
-            except (TypeError, ValueError):
-                raise FogsimInputError(f"intensity_cd={i!r}: expected a number or 3 numbers") from None
+            if not _numbers(i):
+                raise FogsimInputError(f"intensity_cd={i!r}: expected a number or 3 numbers")
+            i = (float(i),) * 3
         i = _vec(i, "intensity_cd")
-        if min(i) < 0:
-            raise FogsimInputError(f"intensity_cd={i!r}: expected values >= 0 cd")
+        if min(i) < 0 or max(i) > MAX_INTENSITY_CD:
+            raise FogsimInputError(f"intensity_cd={i!r}: expected values in [0, {MAX_INTENSITY_CD:g}] cd "
+                                   "(a searchlight is ~1e9 cd)")
         object.__setattr__(self, "intensity_cd", i)
         if self.kind not in KINDS:
             raise FogsimInputError(f"kind={self.kind!r}: expected one of {', '.join(KINDS)}")
@@ -147,6 +163,9 @@ def lights_from_dicts(items: Any, source: str = "lights", rotation: np.ndarray |
             if req not in it:
                 raise FogsimInputError(f"{where}: missing field {req!r}")
         try:
+            for f in ("cone_half_angle_deg", "cone_half_angle_rad", "falloff_deg", "falloff_rad"):
+                if f in it and not (_numbers(it[f]) and np.ndim(it[f]) == 0):
+                    raise FogsimInputError(f"field {f!r}: expected a number, got {it[f]!r}")
             kind = it.get("kind", "point")
             cone = it.get("cone_half_angle_rad")
             if "cone_half_angle_deg" in it:

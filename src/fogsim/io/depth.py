@@ -168,6 +168,17 @@ def _check_metric(d: np.ndarray, path: str, scale_given: bool) -> None:
             "per unit) if it really is metric")
 
 
+def _grey_or_refuse(p: Path, rgb: list) -> None:
+    """A depth EXR with R, G and B channels is a depth only if they are equal (a grey image):
+    a colour EXR read as metres from its R channel would be silently wrong."""
+    r = np.asarray(rgb[0])
+    if r.shape == np.shape(rgb[1]) == np.shape(rgb[2]) and all(
+            np.array_equal(r, np.asarray(c), equal_nan=True) for c in rgb[1:]):
+        return
+    raise FogsimInputError(f"{p}: an RGB colour EXR (R, G and B differ), not a depth map; expected "
+                           "a depth channel (Z, Y, depth, or R alone)")
+
+
 def _read_exr(p: Path, max_pixels: int | None = None) -> np.ndarray:
     channels = read_exr_channels(p, "depth EXR", max_pixels=max_pixels)
     chosen = None
@@ -175,6 +186,8 @@ def _read_exr(p: Path, max_pixels: int | None = None) -> np.ndarray:
         if name in channels:
             chosen = channels[name]
             break
+    if chosen is not None and name == "R" and "G" in channels and "B" in channels:
+        _grey_or_refuse(p, [channels["R"], channels["G"], channels["B"]])
     if chosen is None and len(channels) == 1:
         chosen = next(iter(channels.values()))
     if chosen is None and ("RGB" in channels or "RGBA" in channels):
@@ -183,6 +196,8 @@ def _read_exr(p: Path, max_pixels: int | None = None) -> np.ndarray:
         raise FogsimInputError(f"{p}: EXR has channels {sorted(channels)}; expected Z, Y or R")
     raw = chosen
     if raw.ndim == 3:
+        if raw.shape[-1] >= 3:
+            _grey_or_refuse(p, [raw[..., 0], raw[..., 1], raw[..., 2]])
         raw = raw[..., 0]
     if raw.ndim != 2 or raw.dtype.kind not in "fiu":
         raise FogsimInputError(f"{p}: expected a single-channel numeric EXR depth, got {raw.dtype} "
