@@ -349,3 +349,15 @@ def test_fog_image_night_heads_keep_a_sub_pixel_lamp_bright():
     ring[8:12, 8:12] = False
     near_b, near_h = b.foggy[50:70, 90:110][ring].astype(int), heads_only[50:70, 90:110][ring].astype(int)
     assert near_b.max() < 255 and near_b.sum() > near_h.sum() and (near_b >= near_h).all()
+
+
+def test_blur_with_zero_fog_is_the_identity_on_the_sky():
+    # tau = 0 * inf was NaN on sky pixels, and the blur's blend mixed them (up to 157 codes)
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (32, 48, 3), dtype=np.uint8)
+    k = Intrinsics(50.0, 50.0, 23.5, 15.5)
+    d = np.full((32, 48), 15.0)
+    d[:8] = np.inf
+    r = fog_image(img, ImageGeometry.from_distance(d, k), Fog.clear(),
+                  NIGHT.with_(night=NightConfig(blur=True)), lights=[])
+    np.testing.assert_array_equal(r.foggy, img)

@@ -202,3 +202,17 @@ def test_unknown_sensor_mode_scale_raise():
                {"lost": "hide"}, {"return_mode": "first"}, {"rng": "seed"}):
         with pytest.raises(FogsimInputError):
             _run(pc, 50, **kw)
+
+
+@pytest.mark.parametrize("mode", ["physical", "waveform"])
+def test_unchanged_points_keep_their_coordinates_with_a_sensor_origin(mode):
+    # (x - o) + o changed float64 coordinates in the last bit (304 of 2000 points of a UTM-like
+    # cloud): zero fog was not the identity and "unchanged" points had moved
+    rng = np.random.default_rng(0)
+    origin = (0.0, 0.0, 48.2)  # a sensor on a mast, points below it: (z - 48.2) + 48.2 != z
+    pts = np.column_stack([rng.uniform(-60, 60, 2000), rng.uniform(-60, 60, 2000),
+                           rng.uniform(-10.0, 5.0, 2000), rng.uniform(0, 1, 2000)])
+    clear = fog_points(pts, Fog.clear(), "hdl64", intensity_scale="unit", sensor_origin_m=origin, mode=mode,
+                       rng=0)
+    np.testing.assert_array_equal(clear.points, pts)
+    assert (clear.labels_out == LABEL_UNCHANGED).all()

@@ -1008,7 +1008,7 @@ def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist:
                            halo_cut_rad=night.halo_cut_rad, glow=night.glow, out=lin)
     if night.blur:
         with np.errstate(invalid="ignore"):
-            tau = beta * dist
+            tau = beta * dist if beta > 0 else np.zeros_like(dist)  # 0 * inf (sky) is no fog, not NaN
         lin = multiple_scattering_blur(lin, tau, 0.5 * (intrinsics.fx + intrinsics.fy),
                                        albedo=fog.albedo, g=max(fog.hg_g, 0.0))
     from fogsim.image import _night_kernels as nk

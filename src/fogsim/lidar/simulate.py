@@ -452,6 +452,8 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
         return res
     out = np.array(res.points, dtype=np.float64, copy=True)
     out[:, :3] += origin
+    same = res.labels_out == 0  # unchanged rows keep their coordinates exactly ((x - o) + o is not x)
+    out[same, :3] = arr[res.rows_source[same], :3]
     if mode != "reference" and arr.dtype != np.float64:
         if arr.dtype.kind in "iu":  # rounded and kept inside the dtype (nothing wraps)
             info = np.iinfo(arr.dtype)
