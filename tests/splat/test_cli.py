@@ -181,3 +181,45 @@ def test_cli_empty_ply_warns(tmp_path, capsys):
     assert main(["splat", str(ply), "--mor", "100", "--size", "32x16", "--no-gif", "--no-progress",
                  "-o", str(tmp_path / "o")]) == 0
     assert "holds no splats" in capsys.readouterr().err
+
+
+def test_a_second_run_into_the_same_folder_leaves_one_run(tmp_path, capsys):
+    # frames, clear/ and the animation of an earlier, longer foggy run stayed beside a shorter
+    # clear one, which its manifest did not list
+    out = tmp_path / "S"
+    base = ["splat", "--procedural", "0", "--size", "64x32", "--no-progress", "-o", str(out)]
+    assert main(base + ["--frames", "3", "--mor", "150"]) == 0
+    assert (out / "clear" / "frame_0002.png").is_file() and (out / "animation.gif").is_file()
+    from fogsim.io.atomic import _HOST
+
+    (out / "frames" / f".frame_0009.png.fogsim-{_HOST}-999999-x.tmp.png").write_bytes(b"x")  # a killed run's
+    assert main(base + ["--frames", "2", "--no-gif"]) == 0
+    capsys.readouterr()
+    listed = set()
+    for line in (out / "manifest.jsonl").read_text().splitlines():
+        listed.update(json.loads(line)["files"].values())
+    on_disk = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} - {"manifest.jsonl"}
+    assert on_disk == listed and len(listed) == 6  # 2 x (frame, depth, labels)
+    assert not (out / "clear").exists()
+
+
+def test_a_failed_run_keeps_the_earlier_one(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "S"
+    base = ["splat", "--procedural", "0", "--size", "64x32", "--no-progress", "--no-gif", "-o", str(out)]
+    assert main(base + ["--frames", "2"]) == 0
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    import fogsim.splat.render as sr
+
+    def boom(*_a, **_k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sr, "render_splats", boom)
+    assert main(base + ["--frames", "1"]) == 130
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+
+
+def test_options_without_effect_say_so(tmp_path, capsys):
+    rc = main(["splat", "--procedural", "0", "--size", "32x16", "--no-progress", "--no-gif", "--method", "exact",
+               "-o", str(tmp_path / "o")])
+    assert rc == 0
+    assert "--method has no effect without a fog density" in capsys.readouterr().err

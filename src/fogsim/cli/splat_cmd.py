@@ -157,6 +157,33 @@ def _write_depth(path: Path, d, fmt: str) -> Path:
     return write_image(path.with_suffix(".png"), np.clip(v, 0, 65535).astype(np.uint16))
 
 
+def _forget_previous_run(out: Path) -> None:
+    """A run into a folder that holds an earlier run: that run's files which this one does not
+    write again (more frames, the clear/ folder of a foggy run, an animation) are removed when
+    this run succeeds, so the folder holds one run (its manifest.jsonl lists every file); the
+    temporary files of killed runs are swept now."""
+    from fogsim.io.atomic import remove_on_commit, remove_stale_temporaries
+
+    if not out.is_dir():
+        return
+    remove_stale_temporaries(out)
+    old = out / "manifest.jsonl"
+    if not old.is_file():
+        return
+    root = os.path.realpath(out)
+    for line in old.read_text(encoding="utf-8", errors="replace").splitlines():
+        try:
+            files = json.loads(line).get("files") or {}
+        except (ValueError, AttributeError):
+            continue
+        for rel in files.values() if isinstance(files, dict) else ():
+            p = os.path.realpath(out / str(rel))
+            if p.startswith(root + os.sep):  # only files inside the output folder
+                remove_on_commit(p)
+    for name in ("animation.gif", "animation.mp4"):
+        remove_on_commit(out / name)
+
+
 def _write_gif(path: Path, frames: list, fps: float) -> None:
     from PIL import Image
 
@@ -214,7 +241,14 @@ def run(args: argparse.Namespace) -> int:
                        "depth clamp)")
     if args.no_gif and not args.mp4:
         warn_no_effect(args, ["fps"], "with --no-gif and without --mp4")
+    if medium is None:
+        warn_no_effect(args, ["method", "airlight", "max_distance"], "without a fog density (--mor, "
+                       "--beta or --preset): the frames are clear")
+    if args.poses is not None:
+        warn_no_effect(args, ["start", "frames", "step", "yaw_step"], "with --poses (the poses give "
+                       "the frames)")
     out = check_output_folder(args.out, "-o")
+    _forget_previous_run(out)
     w, h = args.size
     protect_inputs((args.ply, "PLY input"), (args.poses, "--poses input"))
     if args.write_ply is not None:

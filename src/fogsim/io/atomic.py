@@ -83,6 +83,7 @@ class Transaction:
         self.inputs: list[tuple[Path, str]] = []
         self.created_dirs: list[Path] = []
         self.written: set[str] = set()
+        self.removals: list[Path] = []  # files to delete once the outputs are in place
 
     # -- checks ------------------------------------------------------------------------
     def protect(self, path: str | os.PathLike[str], what: str = "input") -> None:
@@ -114,6 +115,13 @@ class Transaction:
         except BaseException:
             self.abort()  # e.g. a full disk while renaming: remove what is left
             raise
+        for p in self.removals:  # only now: a failed call removes nothing
+            if os.path.realpath(p) not in self.written:
+                with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+                    p.unlink()
+                    with contextlib.suppress(OSError):  # and its folder, if that is now empty
+                        p.parent.rmdir()
+        self.removals.clear()
 
     def abort(self) -> None:
         for tmp, _final, _special in self.pending:
@@ -225,6 +233,18 @@ def _mkdirs(folder: Path, tx: Transaction | None) -> None:
         raise FogsimInputError(f"{folder}: cannot create the output folder ({exc.strerror})") from None
     if tx is not None:
         tx.created_dirs.extend(reversed(missing))
+
+
+def remove_on_commit(path: str | os.PathLike[str]) -> None:
+    """Delete ``path`` (an earlier run's output this call does not write again) when the current
+    :func:`all_or_nothing` call succeeds; outside one, at once. A file this call writes is kept."""
+    p = Path(path)
+    tx = _TX.get()
+    if tx is not None:
+        tx.removals.append(p)
+    else:
+        with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+            p.unlink()
 
 
 def make_output_folder(folder: str | os.PathLike[str]) -> Path:
