@@ -237,7 +237,12 @@ def _load_sequence(path: str) -> list:
             if key in intr and intr[key] != n:
                 raise FogsimInputError(f"{where}: intrinsics {key}={intr[key]!r} but the image "
                                        f"{image_name} is {img.shape[1]} x {img.shape[0]} px")
-        dm = read_depth(depth_path, scale_m=depth_scale, key=depth_key)
+        try:
+            dm = read_depth(depth_path, scale_m=depth_scale, key=depth_key)
+        except FogsimInputError as exc:  # the frame's JSON keys, not the one-image options
+            msg = str(exc).replace("--depth-scale M", '"depth_scale": M').replace(
+                "--depth-scale", '"depth_scale"').replace("--depth-key", '"depth_key"')
+            raise FogsimInputError(f"{where}: {msg}") from None
         if dm.depth_m.shape != img.shape[:2]:
             raise FogsimInputError(f"{where}: depth shape {dm.depth_m.shape} does not match the image "
                                    f"{img.shape[:2]}")
@@ -314,6 +319,7 @@ def _rename(exc: FogsimInputError, args: argparse.Namespace, labels: list[dict])
     if label is None:
         return exc
     rest = msg[m.end():].replace(" (or a smaller min_bin_pixels)", "")  # not a defog option
+    rest = re.sub(r"n_points=(\d+) tried: more \(e\.g\. (\d+)\)", r"--points \1 tried: more (e.g. --points \2)", rest)
     return FogsimInputError(f"{label}:{rest}")
 
 

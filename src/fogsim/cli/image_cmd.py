@@ -254,10 +254,16 @@ def protect_and_plan_outputs(args: argparse.Namespace, fogs: list) -> list[tuple
     return plan
 
 
-def _captured(args: argparse.Namespace, rgb: np.ndarray, res) -> np.ndarray:
+def _mor_text(mor_m: float) -> str:
+    """A MOR for a line of text: one decimal in the usual range, else 4 significant digits
+    (1e308 printed 300 digits, 1e-30 printed 0.0)."""
+    return f"{mor_m:.1f}" if 0.1 <= mor_m < 1e6 else f"{mor_m:.4g}"
+
+
+def _captured(args: argparse.Namespace, rgb: np.ndarray, res) -> tuple[np.ndarray, dict]:
     """``--camera-model``: the clear photo unprocessed to camera radiance with the camera's ISP,
     fogged there with the result's transmittance and airlight (the night model's output is
-    unprocessed as a whole), captured by the camera; uint8 sRGB."""
+    unprocessed as a whole), captured by the camera: uint8 sRGB, and the capture's record."""
     from fogsim.camera.camera_model import camera_preset, capture
     from fogsim.camera.isp import apply_ccm
     from fogsim.camera.unprocess import unprocess_to_linear
@@ -277,7 +283,10 @@ def _captured(args: argparse.Namespace, rgb: np.ndarray, res) -> np.ndarray:
     radiance = np.maximum(apply_ccm(radiance, np.asarray(cam.isp.ccm_cam_to_srgb)), 0.0)
     out = capture(radiance.astype(np.float32), cam, np.random.default_rng(args.camera_seed),
                   luminance_scale_cd_m2=scale)
-    return np.clip(np.rint(out.srgb * 255.0), 0, 255).astype(np.uint8)
+    record = {"model": cam.name, "seed": args.camera_seed, "luminance_scale_cd_m2": float(scale),
+              "exposure_s": float(out.exposure_s),
+              "iso": float(out.iso) if np.isfinite(out.iso) else None}  # None: the ideal sensor
+    return np.clip(np.rint(out.srgb * 255.0), 0, 255).astype(np.uint8), record
 
 
 def _check_options(args: argparse.Namespace) -> None:
@@ -410,6 +419,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         results = [(res, out, tpath, secs, None) for res, out, tpath, secs in results]
     for res, out, tpath, secs, captured in results:
+        captured, camera_rec = captured if captured is not None else (None, None)
         write_image(out, res.foggy if captured is None else captured)
         if tpath is not None:
             if tpath.suffix.lower() == ".npy":
@@ -418,6 +428,8 @@ def run(args: argparse.Namespace) -> int:
                 write_image(tpath, res.transmittance_uint8())
         rec = {"output": str(out), "transmittance": str(tpath) if tpath else None,
                "depth_source": source, "seconds": round(secs, 4), **res.parameters()}
+        if camera_rec is not None:  # the output went through this camera
+            rec["camera_model"] = camera_rec
         if args.json:
             print(json.dumps(rec))
         else:
@@ -425,8 +437,12 @@ def run(args: argparse.Namespace) -> int:
             vis = "" if rf.contrast == 0.05 else \
                 f", visibility {rf.stated_visibility_m:.4g} m at {100 * rf.contrast:g} % contrast"
             ground = " at the ground" if args.height_fog is not None else ""
-            print(f"wrote {out}  (beta {rf.sigma_t_per_m:.4g}/m{ground}, MOR {rf.mor_m:.1f} m{vis}, "
+            cam = "" if camera_rec is None else (
+                f", camera {camera_rec['model']} (seed {camera_rec['seed']}, "
+                f"{camera_rec['exposure_s']:.3g} s"
+                + ("" if camera_rec["iso"] is None else f", ISO {camera_rec['iso']:.4g}") + ")")
+            print(f"wrote {out}  (beta {rf.sigma_t_per_m:.4g}/m{ground}, MOR {_mor_text(rf.mor_m)} m{vis}, "
                   f"mode {res.mode}, refine {res.refine}, airlight "
-                  f"{np.round(res.airlight.value, 3).tolist()})"
+                  f"{np.round(res.airlight.value, 3).tolist()}{cam})"
                   + (f" and {tpath}" if tpath else ""))
     return 0

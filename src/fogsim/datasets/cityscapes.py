@@ -77,6 +77,10 @@ def discover_frames(root: str | Path, splits: tuple[str, ...] = ("train", "val",
     """Frames of the official layout under ``root`` (sorted), optionally only those in a list file
     (lines ``leftImg8bit/<split>/<city>/<id>_leftImg8bit.png``, as the refined-550 list)."""
     root = Path(root)
+    if not root.exists():
+        raise FogsimInputError(f"{root}: Cityscapes root not found")
+    if not root.is_dir():
+        raise FogsimInputError(f"{root}: is a file; expected the Cityscapes root folder")
     if not (root / "leftImg8bit").is_dir():
         raise FogsimInputError(f"{root}: no leftImg8bit/ folder; expected the official Cityscapes layout")
     for s in splits:

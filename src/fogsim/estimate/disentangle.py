@@ -746,9 +746,11 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
         c["sky"], c["sky_Y"] = np.zeros((0, 3)), np.zeros((0, c["Y"].shape[-1]))
     P = len(c["dist"])
     if P < 50:
+        more = (f"; n_points={n_points} tried: more (e.g. {max(4 * n_points, 2000)}) find more"
+                if n_points < 2000 else "")
         raise FogsimInputError(f"views: only {P} scene points are seen by two or more views; expected "
-                               ">= 50 (do the views overlap? are the depth maps ray distances in metres "
-                               "and the poses in the same world frame?)")
+                               f">= 50{more} (do the views overlap? are the depth maps ray distances in "
+                               "metres and the poses in the same world frame?)")
     gh = float(ground_height_m)
     c_all = c
     keep = np.ones(P, bool)

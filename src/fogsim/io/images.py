@@ -419,7 +419,7 @@ def read_linear_rgb(path: str | os.PathLike[str], what: str = "linear image") ->
     elif ext in (".npy", ".npz"):
         from fogsim.io.depth import read_array
 
-        a, _ = read_array(p, what, keys=("radiance", "rgb"), key_option="the .npz member",
+        a, _ = read_array(p, what, keys=("radiance", "rgb"), key_option="the array name radiance or rgb (the one read)",
                           channels=(3,), plane=False)
     else:
         raise FogsimInputError(f"{p}: expected a linear image (.exr, .npy or .npz), got {ext!r} "

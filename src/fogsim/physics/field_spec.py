@@ -28,6 +28,7 @@ Examples
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -128,8 +129,23 @@ def _build(kind: str, kw: dict, fog: Fog, seed: int):
             if far is not None else \
             Fog.from_beta(real_scalar(far_beta, "--fog-field gradient: far_beta_per_m", lo=0.0), **optics)
         return F.visibility_gradient(fog, far_fog, **kw)
-    except TypeError as exc:  # an unknown keyword of the generator
-        raise FogsimInputError(f"--fog-field {kind}: {exc}") from None
+    except TypeError as exc:  # an unknown keyword of the generator: name the ones it takes
+        import inspect
+
+        gen = {"banks": F.fbm_banks, "patches": F.worley_patches, "ground": F.ground_fog,
+               "valley": F.valley_fog, "gradient": F.visibility_gradient}.get(kind)
+        m = re.search(r"unexpected keyword argument '(\w+)'", str(exc))
+        if gen is None or m is None:
+            raise FogsimInputError(f"--fog-field {kind}: {exc}") from None
+        skip = {"fog", "rng", "fog_far", "fog_near"}
+        names = [n for n, p in inspect.signature(gen).parameters.items()
+                 if n not in skip and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
+        if kind == "ground":
+            names = sorted(set(names) | {"scale_height_m"})
+        if kind == "gradient":
+            names = sorted(set(names) | {"far_mor_m", "far_beta_per_m"})
+        raise FogsimInputError(f"--fog-field {kind}: unknown option {m[1]!r} (expected "
+                               f"{', '.join(names)})") from None
 
 
 @dataclass(frozen=True, eq=False)
