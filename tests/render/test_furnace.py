@@ -102,11 +102,16 @@ def test_absorbing_fog_is_darker_than_the_furnace_by_the_expected_amount():
     10 m, 2 m away from the ground/top: the central pixel row looks at the side)."""
     fog = Fog.from_beta(0.1, albedo=0.0, hg_g=0.0)
     scene = furnace_scene()
+    spp = 1024
     r = render_view(scene, default_intrinsics(W, H), width=W, height=H,
-                    medium=HomogeneousFog(fog, top_m=10.0, extent_m=10.0), spp=SPP, seed=1)
+                    medium=HomogeneousFog(fog, top_m=10.0, extent_m=10.0), spp=spp, seed=1)
     # the two central pixels look almost horizontally at the side x = +10 m
     centre = float(r.radiance_linear[H // 2 - 1:H // 2 + 1, W // 2 - 1:W // 2 + 1].mean())
-    assert centre == pytest.approx(math.exp(-1.0), rel=0.05)
+    # each path is absorbed or escapes (radiance 0 or 1): a binomial mean of 4 * spp paths, whose
+    # standard deviation at 64 spp (0.03, 8 %) was larger than the old 5 % tolerance (the test
+    # passed or failed with the variant's sample sequence)
+    p = math.exp(-1.0)
+    assert abs(centre - p) <= 4.0 * math.sqrt(p * (1 - p) / (4 * spp)) + 0.01, centre
 
 
 def test_light_is_additive_sun_plus_sky_equals_both():

@@ -21,7 +21,7 @@ def test_render_dataset_layout_pairs_and_resume(tmp_path, capsys):
             "--spp", "2", "--size", "32x16", "--seed", "5", "-o", str(tmp_path), "--no-progress"]
     assert main(argv) == 0
     s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert s["rendered"] == 2 and s["failed"] == 0
+    assert s["rendered"] == s["done"] == 2 and s["failed"] == 0
     recs = Manifest(tmp_path / "manifest.jsonl").load()
     assert set(recs) == {"street_day_000000_000000", "street_night_000000_000000"}
     day = recs["street_day_000000_000000"]

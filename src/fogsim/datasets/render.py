@@ -288,7 +288,8 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     Returns
     -------
     dict
-        ``{"frames", "rendered", "skipped", "failed", "failures", "out"}``.
+        ``{"frames", "done", "rendered", "skipped", "failed", "failures", "out"}`` (``done`` as in
+        the other dataset commands' summaries; ``rendered`` the same number, kept for old callers).
     """
     from fogsim.datasets.cityscapes import value_list
     from fogsim.physics.checks import int_scalar, real_scalar
@@ -391,7 +392,8 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
                      progress=progress, desc="render", on_result=manifest.append,
                      output_root=str(root))
     failures = [r for r in recs if r.get("status") != "ok"]
-    return {"frames": scenes * len(lightings), "rendered": len(recs) - len(failures),
+    return {"frames": scenes * len(lightings), "done": len(recs) - len(failures),
+            "rendered": len(recs) - len(failures),
             "skipped": skipped, "failed": len(failures),
             "failures": [{"frame": r.get("frame"), "error": r.get("error")} for r in failures],
             "out": str(root)}
