@@ -5,7 +5,8 @@ Each command module defines ``add_parser(subparsers)`` which registers itself an
 
 Exit codes (docs/reliability.md):
 
-* 0 success; 1 a dataset run with failed frames, or an internal error (one line; the traceback
+* 0 success; 1 a dataset run with failed frames (``estimate --folder``: any failed image), or an
+  internal error (one line; the traceback
   with ``--debug``); 2 bad input or an unusable environment (missing/corrupt file, unwritable
   output, full disk), always one line on stderr that names the file or parameter;
 * 130 interrupted (SIGINT), 143 terminated (SIGTERM), 129 hung up (SIGHUP: the terminal closed),

@@ -95,7 +95,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--yaw-step", type=finite_float("--yaw-step"), default=0.0, metavar="RAD",
                      help="turn between frames (default 0)")
     src.add_argument("--start", metavar="x,y,z[,yaw]", help="start pose (default: the procedural "
-                     "scene's camera, else 0,0,0 looking along +x)")
+                     "scene's camera, else 0,0,1.5 looking along +x)")
     src.add_argument("--poses", metavar="JSON", help="camera poses (a list of CameraPose records, "
                      "docs/splatting.md); replaces --frames/--start")
     add_fog_arguments(p, multiple=False, required=False)
