@@ -361,3 +361,10 @@ def test_blur_with_zero_fog_is_the_identity_on_the_sky():
     r = fog_image(img, ImageGeometry.from_distance(d, k), Fog.clear(),
                   NIGHT.with_(night=NightConfig(blur=True)), lights=[])
     np.testing.assert_array_equal(r.foggy, img)
+
+
+@pytest.mark.parametrize("nits", [1e-200, 1e300])
+def test_white_nits_outside_any_scene_is_refused(nits):
+    # 1e-200 cd/m^2 overflowed the image's scale into black pixels
+    with pytest.raises(FogsimInputError, match="white_nits"):
+        NightConfig(white_nits=nits)

@@ -268,3 +268,82 @@ def test_view_cli_help_and_bad_port(capsys):
 def test_info_is_json(client):
     info = client.get("/api/info").json()
     assert json.loads(json.dumps(info))["sensors"] and "banks" in info["field_kinds"]
+
+
+# -- outside-in audit (nineteenth session) -------------------------------------------------------
+
+@pytest.fixture()
+def small_root(tmp_path):
+    """A served folder with hidden files, a link to one, an HTML file and a run whose manifest
+    holds NaN (Python's json module writes and reads it)."""
+    from fogsim.datasets.folders import run_folders
+    from fogsim.io.images import write_image
+
+    root = tmp_path / "root"
+    (root / "images").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    write_image(root / "images" / "a.png", rng.integers(0, 256, (16, 24, 3), dtype=np.uint8))
+    np.save(root / "images" / "a_distance.npy", np.full((16, 24), 30.0, np.float32))
+    run_folders(root / "images", root / "images", root / "run", mors=[50.0], depth_kind="distance",
+                depth_suffix="_distance", workers=1, progress=False)
+    man = root / "run" / "manifest.jsonl"
+    rec = json.loads(man.read_text().splitlines()[0])
+    rec["params"]["nan_value"] = float("nan")
+    man.write_text(json.dumps(rec) + "\n")
+    (root / ".secret").write_text("token")
+    (root / ".git").mkdir()
+    (root / ".git" / "config").write_text("[core] token=abc")
+    (root / "images" / ".env").write_text("KEY=1")
+    (root / "visible_link").symlink_to(root / ".secret")
+    (root / "page.html").write_text("<script>fetch('/files/images/a.png')</script>")
+    return root
+
+
+@pytest.fixture()
+def small_client(small_root):
+    pytest.importorskip("httpx")
+    from starlette.testclient import TestClient
+
+    from fogsim.view.app import create_app
+
+    with TestClient(create_app(small_root, allowed_hosts=None)) as c:
+        yield c
+
+
+@pytest.mark.parametrize("url", ["/files/.secret", "/files/.git/config", "/files/images/.env",
+                                 "/files/visible_link", "/api/thumb?path=.secret"])
+def test_hidden_files_are_not_served(small_client, url):
+    # the index skipped them, but /files/ served .git/config and dot-files (.env, tokens)
+    r = small_client.get(url)
+    assert r.status_code == 403, (url, r.status_code, r.text)
+    assert "token" not in r.text and "KEY" not in r.text
+
+
+def test_served_files_cannot_run_script_on_the_apps_origin(small_client):
+    r = small_client.get("/files/page.html")
+    assert r.status_code == 200
+    assert r.headers["content-security-policy"].startswith("sandbox")
+
+
+def test_a_manifest_with_nan_is_shown_not_a_500(small_client):
+    r = small_client.get("/api/run", params={"run": "run"})
+    assert r.status_code == 200, r.text
+    assert r.json()["frames"][0]["params"]["nan_value"] is None
+
+
+def test_a_changed_input_is_fogged_again(small_client, small_root):
+    from fogsim.io.images import write_image
+
+    q = {"rgb": "images/a.png", "depth": "images/a_distance.npy", "depth_kind": "distance", "mor": "40",
+         "fmt": "png"}
+    first = small_client.get("/api/frame/image", params=q).content
+    write_image(small_root / "images" / "a.png", np.zeros((16, 24, 3), np.uint8))
+    second = small_client.get("/api/frame/image", params=q).content
+    assert second != first  # was the cached picture of the old file
+
+
+def test_other_loopback_addresses_keep_the_host_check():
+    from fogsim.view.server import allowed_hosts_for
+
+    assert "127.0.0.2" in allowed_hosts_for("127.0.0.2") and "evil.example" not in allowed_hosts_for("127.0.0.2")
+    assert allowed_hosts_for("0.0.0.0") is None and allowed_hosts_for("192.168.1.5") is None

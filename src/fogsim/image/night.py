@@ -48,6 +48,11 @@ SURFACE_MODES = ("none", "attenuate")
 PHASES = ("isotropic", "hg")
 
 
+#: Luminances accepted for ``white_nits`` / ``saturated_nits`` (cd/m^2): from below starlight to
+#: above the sun's disc; outside, the image's scale overflows float32 (1e-200 gave black pixels).
+NITS_RANGE = (1e-9, 1e12)
+
+
 @dataclass(frozen=True)
 class NightConfig:
     """The night and dense-fog terms of :func:`fogsim.image.fog_image` (``FogConfig.night``).
@@ -116,8 +121,9 @@ class NightConfig:
     def __post_init__(self) -> None:
         for n in ("white_nits", "saturated_nits"):
             v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise FogsimInputError(f"{n}={v!r}: expected a luminance > 0 cd/m^2")
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and NITS_RANGE[0] <= v <= NITS_RANGE[1]):
+                raise FogsimInputError(f"{n}={v!r}: expected a luminance in [{NITS_RANGE[0]:g}, "
+                                       f"{NITS_RANGE[1]:g}] cd/m^2")
         if self.phase not in PHASES:
             raise FogsimInputError(f"phase={self.phase!r}: expected one of {', '.join(PHASES)}")
         if self.surface not in SURFACE_MODES:

@@ -132,7 +132,9 @@ def create_app(root: str | os.PathLike[str] | None = None, *,
         return endpoint
 
     def jsonr(data) -> Response:
-        return Response(json.dumps(data, allow_nan=False), media_type="application/json",
+        from fogsim.datasets.manifest import json_safe  # a manifest's NaN is null, not a 500
+
+        return Response(json.dumps(json_safe(data), allow_nan=False), media_type="application/json",
                         headers={"Cache-Control": "no-store"})
 
     def image_response(data: bytes, fmt: str, extra: dict | None = None) -> Response:
@@ -224,7 +226,11 @@ def create_app(root: str | os.PathLike[str] | None = None, *,
         if state.root is None:
             raise PathMissing("no folder is served (start fogsim view with a PATH)")
         p = resolve_under(state.root, request.path_params["path"], "path")
-        return FileResponse(p, headers={"Cache-Control": "no-store"})
+        # a served file is data: an HTML or SVG file of the dataset must not run script on the
+        # app's origin (it could read every file under PATH): sandboxed, no scripts
+        return FileResponse(p, headers={"Cache-Control": "no-store",
+                                        "Content-Security-Policy": "sandbox; default-src 'none'; "
+                                        "img-src 'self' data:; style-src 'unsafe-inline'"})
 
     routes = [
         Route("/", index),

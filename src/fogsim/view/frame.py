@@ -334,7 +334,8 @@ class FrameViewer:
     def render(self, q) -> Rendered:
         """Fog the frame of a request as ``fogsim image`` does (cached by the command line)."""
         argv, _ = self.argv(q)
-        key = tuple(argv)
+        # the inputs' stamps too: a file changed since the last render is fogged again
+        key = tuple(argv) + tuple(_stamp(a) for a in argv if not a.startswith("-") and os.path.isfile(a))
         with self._lock:
             hit = self._renders.get(key)
             if hit is not None:

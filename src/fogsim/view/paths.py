@@ -67,6 +67,10 @@ def resolve_under(root: Path, rel: str, what: str = "path", *, must_exist: bool 
         raise PathMissing(f"{what} {shown}: no such file in the served folder ({reason})") from None
     if not inside:
         raise PathRefused(f"{what} {shown}: outside the served folder")
+    parts = Path(os.path.relpath(p, root)).parts if p != root else ()
+    if any(s.startswith(".") or s in SKIP_DIRS for s in parts):  # as the index: .git, .env, ...
+        raise PathRefused(f"{what} {shown}: hidden files and folders ({', '.join(sorted(SKIP_DIRS)[:3])}, "
+                          "dot-files, ...) are not served")
     if not ok:
         raise PathMissing(f"{what} {shown}: no such {'folder' if kind == 'dir' else 'file'} "
                           "in the served folder")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextvars
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -51,10 +52,18 @@ def url_of(sock: socket.socket) -> str:
 def allowed_hosts_for(host: str) -> list[str] | None:
     """Host names the app accepts: the loopback names when bound there, else any (the user chose
     to expose it)."""
+    import ipaddress
+
     from fogsim.view.app import LOOPBACK_HOSTS
 
     if host in ("127.0.0.1", "localhost", "::1"):
         return list(LOOPBACK_HOSTS)
+    try:
+        loopback = ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        loopback = False
+    if loopback:  # another loopback address (127.0.0.2, ...): still guard against DNS rebinding
+        return [*LOOPBACK_HOSTS, host, f"[{host}]" if ":" in host else host]
     return None
 
 
@@ -75,6 +84,10 @@ def serve(root: str | Path | None, *, host: str = "127.0.0.1", port: int = 8765,
     url = url_of(sock)
     announce(f"fogsim view: serving {app.state.root or 'the embedded demo data'} at {url} "
              "(Ctrl-C to stop)")
+    if allowed_hosts_for(host) is None:  # bound beyond this machine: say what that means
+        print(f"fogsim view: warning: --host {host} is reachable from other machines: anyone who can "
+              "reach the port can read the files under the served folder (no authentication)",
+              file=sys.stderr)
     if open_browser:
         import webbrowser
 
