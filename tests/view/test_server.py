@@ -347,3 +347,14 @@ def test_other_loopback_addresses_keep_the_host_check():
 
     assert "127.0.0.2" in allowed_hosts_for("127.0.0.2") and "evil.example" not in allowed_hosts_for("127.0.0.2")
     assert allowed_hosts_for("0.0.0.0") is None and allowed_hosts_for("192.168.1.5") is None
+
+
+def test_the_gradient_fog_field_is_usable(small_client):
+    # the page offered it, but every request failed: its far end could not be given
+    q = {"rgb": "images/a.png", "depth": "images/a_distance.npy", "depth_kind": "distance", "mor": "40",
+         "fmt": "png", "fog_field": "gradient", "intrinsics": "30,30,11.5,7.5"}
+    default = decode(small_client.get("/api/frame/image", params=q))
+    explicit = decode(small_client.get("/api/frame/image", params={**q, "far_mor": "1000"}))
+    dense = decode(small_client.get("/api/frame/image", params={**q, "far_mor": "40"}))
+    assert default.shape == (16, 24, 3) and np.array_equal(default, explicit)  # GRADIENT_FAR_MOR_M
+    assert np.abs(dense.astype(int) - default).mean() > 1.0  # the far end's density shows

@@ -46,6 +46,8 @@ DEPTH_SUFFIXES = (".npy", ".npz", ".exr", ".png", ".tif", ".tiff")
 FILE_OPTIONS = ("rgb", "depth", "disparity", "right", "camera", "lights")
 FIELD_KINDS = ("banks", "patches", "ground", "valley", "gradient")
 MAX_MOR_M = 1e6
+#: The far end of the ``gradient`` fog field when a request gives no ``far_mor`` (m).
+GRADIENT_FAR_MOR_M = 1000.0
 
 
 class _RaisingParser(argparse.ArgumentParser):
@@ -262,8 +264,12 @@ class FrameViewer:
             argv += ["--height-fog", number_text(h)]
         if top is not None:
             argv += ["--fog-top", number_text(top)]
-        if kind != "none":
+        far = number(q, "far_mor", lo=0.0, hi=MAX_MOR_M, lo_open=True)
+        if kind == "gradient":  # its far end: far_mor (default GRADIENT_FAR_MOR_M)
+            argv += ["--fog-field", f"gradient:far_mor_m={number_text(GRADIENT_FAR_MOR_M if far is None else far)}"]
+        elif kind != "none":
             argv += ["--fog-field", kind]
+        if kind != "none":
             seed = integer(q, "fog_seed", lo=0, hi=2**31 - 1, default=0)
             if seed:
                 argv += ["--fog-seed", str(seed)]
