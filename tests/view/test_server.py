@@ -358,3 +358,20 @@ def test_the_gradient_fog_field_is_usable(small_client):
     dense = decode(small_client.get("/api/frame/image", params={**q, "far_mor": "40"}))
     assert default.shape == (16, 24, 3) and np.array_equal(default, explicit)  # GRADIENT_FAR_MOR_M
     assert np.abs(dense.astype(int) - default).mean() > 1.0  # the far end's density shows
+
+
+@pytest.mark.parametrize("host, warned", [("0.0.0.0", True), ("127.0.0.1", False)])
+def test_serving_beyond_loopback_warns(small_root, monkeypatch, capsys, host, warned):
+    import fogsim.view.server as srv
+
+    class Stop:
+        def run(self, sockets):
+            raise KeyboardInterrupt
+
+    real_bind = srv.bind
+    monkeypatch.setattr(srv, "bind", lambda _h, p: real_bind("127.0.0.1", 0))  # never really exposed
+    monkeypatch.setattr(srv, "_server", lambda app: Stop())
+    with pytest.raises(KeyboardInterrupt):
+        srv.serve(small_root, host=host, port=0, announce=lambda _m: None)
+    err = capsys.readouterr().err
+    assert ("anyone who can reach the port can read the files" in err) is warned, err
