@@ -65,8 +65,6 @@ def fog_sequence(clear_views, medium, noise: float = 0.0, seed: int = 1) -> list
 def write_sequence(views, folder: Path) -> Path:
     """``views`` as ``fogsim defog --sequence`` input in ``folder``: 16-bit sRGB PNGs, ray
     distances (.npy, 0 for the sky) and ``seq.json`` (returned)."""
-    import json
-
     from fogsim.io.images import write_image
     from fogsim.physics.color import linear_to_srgb
 
@@ -75,11 +73,22 @@ def write_sequence(views, folder: Path) -> Path:
         srgb = np.clip(np.rint(linear_to_srgb(np.clip(np.asarray(v.image), 0, 1)) * 65535), 0, 65535)
         write_image(folder / f"f{i}.png", srgb.astype(np.uint16))
         np.save(folder / f"d{i}.npy", np.where(np.isfinite(v.distance_m), v.distance_m, 0.0))
-        p = v.pose
-        frames.append({"image": f"f{i}.png", "depth": f"d{i}.npy", "depth_kind": "distance",
-                       "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
-                                "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
-    k = views[0].intrinsics
+        frames.append(frame_record(f"f{i}.png", f"d{i}.npy", v.pose))
+    return write_sequence_json(folder, views[0].intrinsics, frames)
+
+
+def frame_record(image: str, depth: str, pose, **extra) -> dict:
+    """One frame of a ``fogsim defog --sequence`` file: ray-distance depth, ``extra`` keys (e.g.
+    ``depth_scale``) before the pose."""
+    return {"image": image, "depth": depth, "depth_kind": "distance", **extra,
+            "pose": {"position_m": list(pose.position_m), "yaw_rad": pose.yaw_rad,
+                     "pitch_rad": pose.pitch_rad, "roll_rad": pose.roll_rad}}
+
+
+def write_sequence_json(folder: Path, k, frames: list) -> Path:
+    """``folder/seq.json`` with the intrinsics ``k`` and the ``frames`` (returned)."""
+    import json
+
     seq = folder / "seq.json"
     seq.write_text(json.dumps({"intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
                                               "pixel_origin": k.pixel_origin}, "frames": frames}))

@@ -12,6 +12,7 @@ import pytest
 from fogsim.cli.main import main
 from fogsim.errors import FogsimInputError
 from fogsim.io.images import write_image
+from tests.estimate.conftest import frame_record, write_sequence_json
 
 H, W = 32, 64
 BETA, AIRLIGHT = 0.02, 0.8
@@ -254,15 +255,8 @@ def _street_sequence(d, hole_value=None, hole_fraction=0.0, sub=("", "")):
         holes = np.isfinite(dist) & (g.random(dist.shape) < hole_fraction)
         dist[holes] = hole_value if hole_value is not None else dist[holes]
         np.save(d / f"d{i}.npy", dist)
-        p = r.pose
-        frames.append({"image": name, "depth": f"d{i}.npy", "depth_kind": "distance", "depth_scale": 1,
-                       "pose": {"position_m": list(p.position_m), "yaw_rad": p.yaw_rad,
-                                "pitch_rad": p.pitch_rad, "roll_rad": p.roll_rad}})
-    k = renders[0].intrinsics
-    seq = d / "seq.json"
-    seq.write_text(json.dumps({"intrinsics": {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-                                              "pixel_origin": k.pixel_origin}, "frames": frames}))
-    return seq, fog
+        frames.append(frame_record(name, f"d{i}.npy", r.pose, depth_scale=1))
+    return write_sequence_json(d, renders[0].intrinsics, frames), fog
 
 
 @pytest.mark.parametrize("hole", [np.nan, 0.0])
