@@ -88,6 +88,48 @@ def test_exif_orientation_applied_as_viewers_show_it(tmp_path, orientation):
     assert np.array_equal(read_rgb(p), shown)
 
 
+@pytest.mark.parametrize("orientation", [2, 3, 6, 8])
+@pytest.mark.parametrize("kind", ["rgb", "rgba", "grey16", "float32"])
+def test_tiff_orientation_applied_once(tmp_path, orientation, kind):
+    """OpenCV's TIFF decoder turns the image itself: fogsim must not turn it a second time (a
+    180-degree tag applied twice gave the stored pixels; a depth TIFF came out upside down)."""
+    from PIL import Image
+
+    rng = np.random.default_rng(orientation)
+    stored = {"rgb": lambda: rng.integers(0, 256, (5, 7, 3), dtype=np.uint8),
+              "rgba": lambda: np.dstack([rng.integers(0, 256, (5, 7, 3), dtype=np.uint8),
+                                         np.full((5, 7), 255, np.uint8)]),
+              "grey16": lambda: rng.integers(1, 65535, (5, 7), dtype=np.uint16),
+              "float32": lambda: rng.uniform(1, 80, (5, 7)).astype(np.float32)}[kind]()
+    p = tmp_path / "o.tif"
+    exif = Image.Exif()
+    exif[0x0112] = orientation
+    Image.fromarray(stored).save(p, exif=exif)
+    # the TIFF/EXIF definitions: 2 mirrored, 3 turned 180, 6 and 8 turned 90 degrees
+    shown = {2: stored[:, ::-1], 3: stored[::-1, ::-1], 6: np.rot90(stored, k=-1),
+             8: np.rot90(stored, k=1)}[orientation]
+    if kind == "rgba":
+        shown = shown[..., :3]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the alpha channel warning
+        got = read_image_raw(p)
+    assert got.shape == shown.shape and np.array_equal(got, shown)
+
+
+def test_tiff_depth_turned_with_its_image(tmp_path):
+    from PIL import Image
+
+    from fogsim.io.depth import read_depth
+
+    d = np.round(np.linspace(2, 80, 6 * 8).reshape(6, 8) * 256).astype(np.uint16)
+    exif = Image.Exif()
+    exif[0x0112] = 3
+    Image.fromarray(d).save(tmp_path / "d.tif", exif=exif)
+    got = read_depth(tmp_path / "d.tif", scale_m=1 / 256).depth_m
+    assert np.allclose(got, (d / 256)[::-1, ::-1])  # top-left is the far corner: 80 m
+    assert got[0, 0] == pytest.approx(80.0, abs=0.01)
+
+
 def test_rotated_jpeg_pairs_with_the_depth_of_the_displayed_image(tmp_path, capsys):
     rgb = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
     # stored rotated by 90 degrees, tagged 6: viewers show H x W

@@ -376,11 +376,17 @@ def test_awkward_depth_dtypes_work(dtype, order, scene, capsys):
     d = np.asarray(np.random.default_rng(4).integers(5, 250, (H, W)).astype(dtype), order=order)
     np.save(inp / "d.npy", d)
     np.save(inp / "d64.npy", d.astype(np.float64))
-    for name, o in (("d.npy", "a.png"), ("d64.npy", "b.png")):
+    # integers are a count of some unit: metres only when said (--depth-scale 1)
+    scale = ["--depth-scale", "1"] if np.dtype(dtype).kind in "iu" else []
+    for name, o, extra in (("d.npy", "a.png", scale), ("d64.npy", "b.png", [])):
         rc, _, err = run(["image", inp / "clear.png", "--depth", inp / name, "--depth-kind", "distance",
-                          "--mor", "150", "-o", out / o], capsys)
+                          "--mor", "150", "-o", out / o, *extra], capsys)
         assert rc == 0, err
     np.testing.assert_array_equal(read_rgb(out / "a.png"), read_rgb(out / "b.png"))
+    if scale:
+        rc, _, err = run(["image", inp / "clear.png", "--depth", inp / "d.npy", "--depth-kind",
+                          "distance", "--mor", "150", "-o", out / "c.png"], capsys)
+        assert rc == 2 and "--depth-scale" in err and "d.npy" in err, err
 
 
 @pytest.mark.parametrize("make, names", [

@@ -315,3 +315,19 @@ def test_pcd_viewpoint_survives_a_fog_run(tmp_path, capsys):
                         capsys)
     assert rc == 0, err
     assert read_points(out).sensor_origin_m == (500.0, 0.0, 0.0)
+
+
+def test_a_format_without_a_sensor_position_warns_that_it_is_dropped(tmp_path, capsys):
+    """PCD VIEWPOINT 500,0,0 written as KITTI .bin lost the position without a word: fogging
+    the output again then fogged from the origin."""
+    pts = _cloud() + np.array([500.0, 0.0, 0.0, 0.0], np.float32)
+    src = tmp_path / "in.pcd"
+    write_points(src, pts, sensor_origin_m=(500.0, 0.0, 0.0))
+    rc, _out, err = run(["lidar", src, "-o", tmp_path / "o.bin", *M, "--intensity-scale", "unit"],
+                        capsys)
+    assert rc == 0, err
+    lines = [x for x in err.splitlines() if "sensor position" in x]
+    assert len(lines) == 1 and "o.bin" in lines[0] and "500.0" in lines[0] and "--sensor-origin" in lines[0]
+    rc, _out, err = run(["lidar", src, "-o", tmp_path / "o.pcd", *M, "--intensity-scale", "unit"],
+                        capsys)
+    assert rc == 0 and "sensor position" not in err, err

@@ -19,7 +19,7 @@ from fogsim.image import NIGHT, ImageGeometry, fog_image
 from fogsim.image.lights import emitter_lights, lights_from_scene, write_lights_json
 from fogsim.scene import default_intrinsics, generate_street_scene, render_camera
 
-W, H = 192, 96
+W, H = 128, 64
 
 
 @pytest.fixture(scope="module")

@@ -96,3 +96,46 @@ def test_an_output_file_name_ending_in_a_separator_is_refused(tmp_path):
     with pytest.raises(FogsimInputError, match=r"-o .*d1/: names a folder \(ends in '/'\); expected a file name"):
         check_output_path(f"{tmp_path}/d1/", "-o")
     assert check_output_path(f"{tmp_path}/d1.png", "-o").name == "d1.png"
+
+
+# -- a full disk is said, with the output's name ------------------------------------------------
+
+@pytest.mark.parametrize("message", ["20000 requested and 5120 written",
+                                     "Error writing bytes to file. Detail: [errno 28] No space left on device"])
+def test_a_short_write_is_named_as_a_full_disk(tmp_path, message):
+    """numpy's short write (tofile/save on a full disk) and pyarrow's wrapped errno 28 carry no
+    errno and no file name: the CLI printed "20000 requested and 5120 written"."""
+    import errno
+
+    from fogsim.io.atomic import describe_os_error
+
+    target = tmp_path / "o.bin"
+    with pytest.raises(OSError) as ei:
+        with atomic_path(target) as tmp:
+            tmp.write_bytes(b"partial")
+            raise OSError(message)
+    assert ei.value.errno == errno.ENOSPC and ei.value.filename == str(target)
+    assert describe_os_error(ei.value) == f"{target}: No space left on device"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_error_naming_the_temporary_names_the_output(tmp_path):
+    target = tmp_path / "o.npy"
+    with pytest.raises(OSError) as ei:
+        with atomic_path(target) as tmp:
+            raise PermissionError(13, "Permission denied", str(tmp))
+    assert ei.value.filename == str(target) and ei.value.errno == 13
+    other = tmp_path / "input.bin"  # an error about another file keeps its name
+    with pytest.raises(FileNotFoundError) as ei:
+        with atomic_path(target):
+            raise FileNotFoundError(2, "No such file or directory", str(other))
+    assert ei.value.filename == str(other)
+
+
+@pytest.mark.skipif(not __import__("os").path.exists("/dev/full"), reason="no /dev/full on this system")
+def test_writing_into_dev_full_names_it(capsys):
+    from fogsim.io.pointcloud import write_points
+
+    with pytest.raises(OSError) as ei:
+        write_points("/dev/full", np.zeros((2000, 4), np.float32), format="kitti")
+    assert ei.value.filename == "/dev/full" and "No space left" in ei.value.strerror

@@ -42,7 +42,12 @@ def test_npy(tmp_path):
     np.testing.assert_array_equal(read_depth(tmp_path / "f.npy").depth_m,
                                   d.astype(np.float32).astype(np.float64))
     np.save(tmp_path / "i.npy", np.full((3, 3), 7, np.int16))
-    np.testing.assert_array_equal(read_depth(tmp_path / "i.npy").depth_m, 7.0)
+    np.testing.assert_array_equal(read_depth(tmp_path / "i.npy", scale_m=1.0).depth_m, 7.0)
+    # ... but integers only with their scale: millimetres from a depth camera are not metres
+    np.save(tmp_path / "mm.npy", np.full((3, 3), 20000, np.uint16))
+    with pytest.raises(FogsimInputError, match=r"mm\.npy: a uint16 depth array needs its scale"):
+        read_depth(tmp_path / "mm.npy")
+    np.testing.assert_array_equal(read_depth(tmp_path / "mm.npy", scale_m=0.001).depth_m, 20.0)
     # a scale multiplies
     np.testing.assert_array_equal(read_depth(tmp_path / "d.npy", scale_m=0.5).depth_m, d * 0.5)
 
@@ -119,6 +124,17 @@ def test_unit_interval_refused_as_non_metric(tmp_path):
     d[1, 1] = 1.5
     np.save(tmp_path / "ok.npy", d)
     read_depth(tmp_path / "ok.npy")
+
+
+def test_integer_exr_depth_needs_its_scale(tmp_path):
+    OpenEXR = pytest.importorskip("OpenEXR")
+    mm = np.full((4, 6), 20000, np.uint32)  # millimetres, as a UINT channel
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                      {"Z": mm}) as f:
+        f.write(str(tmp_path / "mm.exr"))
+    with pytest.raises(FogsimInputError, match=r"mm\.exr: a uint32 depth EXR channel needs its scale"):
+        read_depth(tmp_path / "mm.exr")
+    np.testing.assert_array_equal(read_depth(tmp_path / "mm.exr", scale_m=0.001).depth_m, 20.0)
 
 
 def test_exr_round_trip(tmp_path):

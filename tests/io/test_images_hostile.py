@@ -256,7 +256,11 @@ def test_any_real_dtype_becomes_native_c_float64(tmp_path, dtype, order, h, w, t
         np.save(p, a)
     else:
         np.savez_compressed(p, depth=a)
-    dm = read_depth(p)
+    integer = np.dtype(dtype).kind in "iu"
+    if integer:  # a count of some unit: refused without the scale, exact with it
+        with pytest.raises(FogsimInputError, match=r"d\.np[yz].*needs its scale.*--depth-scale"):
+            read_depth(p)
+    dm = read_depth(p, scale_m=1.0 if integer else None)
     d = dm.depth_m
     assert d.dtype == np.float64 and d.dtype.isnative and d.flags.c_contiguous and d.shape == (h, w)
     np.testing.assert_array_equal(d, values)

@@ -273,6 +273,41 @@ def test_ply_big_endian_with_other_elements_after_vertex(tmp_path):
     np.testing.assert_array_equal(read_points(p).points, pts.astype(np.float64))
 
 
+# -- data beyond the header's records ---------------------------------------------------------
+
+PCD_BIN_HEAD = ("VERSION .7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n"
+                "WIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA binary\n")
+
+
+@pytest.mark.parametrize("kind", ["pcd", "ply"])
+def test_surplus_binary_data_is_refused_not_read_as_shifted_garbage(tmp_path, kind):
+    """Records of 5 floats under a 4-float header read as shifted garbage, and records past the
+    declared count were dropped, both without a word."""
+    wide = np.arange(20, dtype="<f4").reshape(4, 5)
+    head = (PCD_BIN_HEAD.format(n=4) if kind == "pcd" else
+            PLY_HEAD.format(fmt="binary_little_endian", n=4))
+    p = tmp_path / f"wide.{kind}"
+    p.write_bytes(head.encode() + wide.tobytes())
+    _expect_input_error(p, "16 bytes more than the header declares")
+    four = np.arange(16, dtype="<f4").reshape(4, 4)
+    head2 = (PCD_BIN_HEAD.format(n=2) if kind == "pcd" else
+             PLY_HEAD.format(fmt="binary_little_endian", n=2))
+    q = tmp_path / f"short_count.{kind}"
+    q.write_bytes(head2.encode() + four.tobytes())
+    _expect_input_error(q, "32 bytes more")
+    r = tmp_path / f"newline.{kind}"  # a line end after the data is not data
+    r.write_bytes(head2.encode() + four[:2].tobytes() + b"\n")
+    np.testing.assert_array_equal(read_points(r).points, four[:2].astype(np.float64))
+
+
+def test_ply_ascii_lines_after_the_last_vertex_are_refused(tmp_path):
+    body = b"1 2 3 0.5\n4 5 6 0.25\n7 8 9 0.1\n\n"
+    _expect_input_error(_ply(tmp_path, PLY_HEAD.format(fmt="ascii", n=2), body),
+                        "1 lines after element vertex 2")
+    ok = _ply(tmp_path, PLY_HEAD.format(fmt="ascii", n=3), body, name="ok.ply")
+    assert read_points(ok).points.shape == (3, 4)
+
+
 # -- .npy ------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("dtype,want", [("<f2", np.float32), (">f2", np.float32),
@@ -432,3 +467,34 @@ def test_fuzz_mutated_files_parse_or_raise_input_error(tmp_path_factory, kind):
                 assert "\n" not in str(exc)
 
     check()
+
+
+def test_64bit_integer_columns_warn_and_write_back(tmp_path):
+    """A uint64 nanosecond timestamp beyond 2^53 is rounded by the float64 points: said once;
+    2^64 - 1 (read as the float 2^64) was refused on writing as "outside uint64"."""
+    from fogsim.io.pointcloud import PrecisionWarning
+
+    n = 3
+    rec = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4"),
+                             ("timestamp", "<u8")])
+    rec["x"] = [1, 2, 3]
+    rec["timestamp"] = [1616343528200123457, 2 ** 53 - 1, 2 ** 64 - 1]
+    head = PCD_BIN_HEAD.format(n=n).replace("FIELDS x y z intensity", "FIELDS x y z intensity timestamp")
+    head = head.replace("SIZE 4 4 4 4", "SIZE 4 4 4 4 8").replace("TYPE F F F F", "TYPE F F F F U")
+    head = head.replace("COUNT 1 1 1 1", "COUNT 1 1 1 1 1")
+    p = tmp_path / "u64.pcd"
+    p.write_bytes(head.encode() + rec.tobytes())
+    with pytest.warns(PrecisionWarning, match=r"u64\.pcd.*timestamp.*2\^53") as rec_w:
+        pc = read_points(p)
+    assert len([w for w in rec_w if issubclass(w.category, PrecisionWarning)]) == 1
+    out = write_points(tmp_path / "o.pcd", pc.points, columns=pc.columns, dtypes=pc.dtypes)
+    back = np.frombuffer(out.read_bytes()[-n * rec.dtype.itemsize:], dtype=rec.dtype)["timestamp"]
+    assert int(back[2]) == 2 ** 64 - 1 and int(back[1]) == 2 ** 53 - 1
+    assert abs(int(back[0]) - 1616343528200123457) <= 256
+    small = rec.copy()
+    small["timestamp"] = [1, 2, 3]
+    q = tmp_path / "small.pcd"
+    q.write_bytes(head.encode() + small.tobytes())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_points(q)

@@ -65,7 +65,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "--height-fog / --fog-field: its extrinsic z and pitch, Cityscapes convention, "
                    "place the camera in the fog; 1.5 m and level where it has none)")
     q.add_argument("--depth-scale", type=positive_float("--depth-scale"), metavar="S",
-                   help="metres per stored unit (PNG depth), a finite number > 0")
+                   help="metres per stored unit, a finite number > 0: required for 16-bit "
+                   "PNG/TIFF and integer .npy/.exr depth, and it multiplies float depth too "
+                   "(a DEPTH folder mixing the two is refused)")
     q.add_argument("--depth-kind", choices=("z", "distance"), default="z",
                    help="z: z-depth along the optical axis (default; needs --camera), distance: "
                    "camera-to-point ray distance")

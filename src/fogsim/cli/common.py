@@ -317,7 +317,8 @@ def add_depth_arguments(group) -> None:
     group.add_argument("--depth", metavar="D", help="metric depth: .npy/.npz (metres), 16-bit PNG "
                        "with --depth-scale, .exr")
     group.add_argument("--depth-scale", type=positive_float("--depth-scale"), metavar="S",
-                       help="metres per stored unit (required for PNG depth; KITTI: 0.00390625 = 1/256)")
+                       help="metres per stored unit (required for 16-bit PNG/TIFF and integer "
+                       "arrays: KITTI 0.00390625 = 1/256, millimetres 0.001; multiplies float depth)")
     group.add_argument("--depth-key", metavar="K", help="array name inside an .npz")
     group.add_argument("--depth-kind", choices=("z", "distance"), default="z",
                        help="z: planar depth along the optical axis (default; needs intrinsics); "

@@ -203,6 +203,13 @@ def _run_lidar(args) -> int:
             f"column(s) {', '.join(rows.filled)} filled with 0" if rows.filled else "") if x)
         warnings.warn(f"-o {args.output}: {fmt_name} holds {', '.join(rows.columns)}: {what}",
                       UserWarning, stacklevel=2)
+    if origin_m is not None and out_fmt != "pcd" and tuple(float(v) for v in origin_m) != (0.0, 0.0, 0.0):
+        import warnings  # noqa: PLC0415
+
+        warnings.warn(f"-o {args.output}: {_FORMAT_NAMES.get(out_fmt, out_fmt)} has no place for "
+                      f"the sensor position {tuple(float(v) for v in origin_m)} m: it is not written "
+                      "(fogging the output again needs --sensor-origin; a .pcd keeps it as its "
+                      "VIEWPOINT)", UserWarning, stacklevel=2)
     write_points(args.output, rows.points, columns=rows.columns, format=out_fmt,
                  intensity_scale=rows.intensity_scale, dtypes=rows.dtypes,
                  # PCD keeps the sensor's position (VIEWPOINT); the other formats have no field

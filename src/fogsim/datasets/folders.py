@@ -8,6 +8,7 @@ plus ``OUT/manifest.jsonl``; resumable like the Cityscapes generator.
 
 from __future__ import annotations
 
+import os
 import time
 import warnings
 from pathlib import Path
@@ -21,6 +22,23 @@ DEPTH_SUFFIXES = (".npy", ".npz", ".png", ".exr", ".tif", ".tiff")
 ALPHA_NOTE = "its alpha channel is ignored (fog is applied to the colour; composite it yourself)"
 
 
+def _files_below(root: Path) -> list[Path]:
+    """Every regular file under ``root``, following symlinked folders (a dataset assembled from
+    links: ``Path.rglob`` skipped them without a word) but each real folder once, so a link to
+    a folder above it does not loop."""
+    seen: set[str] = set()
+    files: list[Path] = []
+    for top, dirs, names in os.walk(root, followlinks=True):
+        real = os.path.realpath(top)
+        if real in seen:
+            dirs[:] = []
+            continue
+        seen.add(real)
+        dirs.sort()
+        files.extend(Path(top) / n for n in names if os.path.isfile(os.path.join(top, n)))
+    return files
+
+
 def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tuple[str, Path, Path | None]]:
     """(relative stem, image path, depth path or None) for every image under ``images``."""
     if not images.is_dir():
@@ -29,7 +47,7 @@ def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tupl
         raise FogsimInputError(f"{depth}: depth folder not found")
     pairs = []
     stems: dict[str, Path] = {}
-    for img in sorted(p for p in images.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()):
+    for img in sorted(p for p in _files_below(images) if p.suffix.lower() in IMAGE_SUFFIXES):
         rel = img.relative_to(images).with_suffix("")
         found = None
         for suf in DEPTH_SUFFIXES:
@@ -60,6 +78,20 @@ def _check_output_outside(out: Path, folder: Path, option: str) -> None:
         raise FogsimInputError(f"-o {out}: the output root is {'the' if out == folder else 'inside the'} "
                                f"{option} folder {folder}; later runs would read the foggy outputs "
                                "as input frames. Choose an output folder outside it")
+
+
+def _check_one_depth_storage(depths: list[str], depth_scale: float) -> None:
+    """One ``--depth-scale`` cannot suit a DEPTH folder that mixes depth images (integer units,
+    e.g. 1/256 m) and arrays or EXR (usually metres already): refused before any frame, naming
+    one file of each kind."""
+    images = [d for d in depths if Path(d).suffix.lower() in (".png", ".tif", ".tiff")]
+    others = [d for d in depths if Path(d).suffix.lower() not in (".png", ".tif", ".tiff")]
+    if images and others:
+        raise FogsimInputError(
+            f"--depth-scale {depth_scale:g}: DEPTH mixes depth images ({len(images)}, e.g. "
+            f"{Path(images[0]).name}) and arrays or EXR ({len(others)}, e.g. {Path(others[0]).name}); "
+            "the scale multiplies both, so one of them would be wrong: store the depth in one "
+            "format, or run the two kinds as separate folders")
 
 
 def process_pair(task: dict) -> dict:
@@ -206,6 +238,8 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
               "out": str(out), "params": params, "params_hash": ph,
               "input_files": {"image": str(img), "depth": None if d is None else str(d), "camera": camera}}
              for rel, img, d in pair_folders(images, depth, depth_suffix)]
+    if depth_scale is not None:
+        _check_one_depth_storage([t["depth"] for t in tasks if t["depth"]], depth_scale)
     manifest = Manifest(out / "manifest.jsonl")
     prev = manifest.load()
     remove_stale_temporaries(out)

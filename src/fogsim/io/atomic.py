@@ -256,13 +256,19 @@ def make_output_folder(folder: str | os.PathLike[str]) -> Path:
 
 
 def _finish(tmp: Path, final: Path, special: bool) -> None:
-    if special:  # copy into the FIFO / device, never replace it
-        with open(tmp, "rb") as src, open(final, "wb") as dst:
-            shutil.copyfileobj(src, dst)
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-    else:
-        os.replace(tmp, final)
+    try:
+        if special:  # copy into the FIFO / device, never replace it
+            with open(tmp, "rb") as src, open(final, "wb") as dst:
+                shutil.copyfileobj(src, dst)
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        else:
+            os.replace(tmp, final)
+    except OSError as exc:
+        named = _write_error_naming(exc, final, tmp)
+        if named is exc:
+            raise
+        raise named from exc
 
 
 @contextlib.contextmanager
@@ -308,6 +314,13 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
             tx.pending.append((tmp_path, final, special))
         else:
             _finish(tmp_path, final, special)
+    except OSError as exc:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        named = _write_error_naming(exc, final, tmp_path)
+        if named is exc:
+            raise
+        raise named from exc
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
@@ -377,6 +390,26 @@ def remove_stale_temporaries(root: str | os.PathLike[str], *, other_host_age_s: 
                     p.unlink()
                     removed.append(p)
     return removed
+
+
+#: numpy's message for a short write (``tofile``/``save`` on a full disk): no errno, no name.
+_SHORT_WRITE = re.compile(r"^\d+ requested and \d+ written$")
+
+
+def _write_error_naming(exc: OSError, final: Path, tmp: Path) -> OSError:
+    """The OSError of a failed write, naming the output file (not its temporary) and saying
+    "No space left on device" for the short writes and wrapped errno-28 messages that writers
+    (numpy, pyarrow) raise without an errno or a file name. Other errors that already name a
+    file other than the temporary pass unchanged."""
+    text = str(exc)
+    full = (exc.errno in (errno.ENOSPC, errno.EDQUOT) or bool(_SHORT_WRITE.match(text.strip()))
+            or "No space left on device" in text or "[errno 28]" in text.lower())
+    if full:
+        return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(final))
+    if exc.filename in (None, str(tmp), tmp):
+        return OSError(exc.errno, exc.strerror or text, str(final)) if exc.errno else \
+            OSError(errno.EIO, f"cannot write ({text})", str(final))
+    return exc
 
 
 def describe_os_error(exc: OSError) -> str:

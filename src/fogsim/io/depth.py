@@ -2,7 +2,7 @@
 
 Supported inputs (``read_depth``):
 
-* ``.npy`` / ``.npz`` metric arrays (float, metres). ``npz``: the ``key`` given, else the first of
+* ``.npy`` / ``.npz`` metric arrays (float, metres; integers with ``scale_m``). ``npz``: the ``key`` given, else the first of
   ``depth``, ``depth_map``, ``distance``, else the only array.
 * 16-bit PNG with a stated scale, ``scale_m`` metres per unit (KITTI depth PNGs: 1/256, with 0 =
   no measurement).
@@ -14,7 +14,9 @@ A depth that does not look metric is refused unless the caller states its scale:
 image, or float values all within [0, 1] (typical of normalised or inverse "depth").
 
 Arrays of any real numeric type are accepted (float16/32/64, integers, either byte order, C or
-Fortran order) and returned as native, C-contiguous float64; boolean, complex, object, structured
+Fortran order) and returned as native, C-contiguous float64; integer arrays and integer EXR
+channels, like 16-bit PNGs, only with their stated scale (metres per unit: depth cameras store
+millimetres); boolean, complex, object, structured
 or date arrays, and shapes other than (H, W) or (H, W, 1), are refused with a one-line
 :class:`~fogsim.errors.FogsimInputError`. Every reader checks the declared size against the image
 pixel limit (:data:`fogsim.io.images.MAX_IMAGE_PIXELS`, ``$FOGSIM_MAX_IMAGE_PIXELS`` or the
@@ -179,7 +181,16 @@ def _grey_or_refuse(p: Path, rgb: list) -> None:
                            "a depth channel (Z, Y, depth, or R alone)")
 
 
-def _read_exr(p: Path, max_pixels: int | None = None) -> np.ndarray:
+def _integer_needs_scale(p: Path, dtype: np.dtype, scale_m: float | None, what: str) -> None:
+    """Integer depth is a count of some unit (millimetres from RGB-D cameras, 1/256 m in KITTI),
+    not metres: refused without its stated scale, as 16-bit PNG depth is."""
+    if scale_m is None and dtype.kind in "iu":
+        raise FogsimInputError(f"{p}: a {dtype} depth {what} needs its scale in metres per unit "
+                               "(--depth-scale): 0.001 for millimetres, 1 for whole metres")
+
+
+def _read_exr(p: Path, max_pixels: int | None = None,
+              scale_m: float | None = None) -> np.ndarray:
     channels = read_exr_channels(p, "depth EXR", max_pixels=max_pixels)
     chosen = None
     for name in ("Z", "Y", "R", "depth", "distance"):
@@ -202,6 +213,7 @@ def _read_exr(p: Path, max_pixels: int | None = None) -> np.ndarray:
     if raw.ndim != 2 or raw.dtype.kind not in "fiu":
         raise FogsimInputError(f"{p}: expected a single-channel numeric EXR depth, got {raw.dtype} "
                                f"{raw.shape}")
+    _integer_needs_scale(p, raw.dtype, scale_m, "EXR channel")
     return np.ascontiguousarray(quiet_nans(raw), dtype=np.float64)
 
 
@@ -265,8 +277,8 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
     path : path
         ``.npy``, ``.npz``, ``.png`` (16-bit), ``.exr``.
     scale_m : float, optional
-        Metres per stored unit. Required for PNG; for arrays it multiplies the values (and states
-        that values in [0, 1] are meant).
+        Metres per stored unit. Required for PNG/TIFF and for integer arrays or EXR channels; for
+        float arrays it multiplies the values (and states that values in [0, 1] are meant).
     key : str, optional
         Array name in an ``.npz`` (refused for any other format).
     invalid_value : float, optional
@@ -293,6 +305,7 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
         raw, name = read_array(p, "depth", key=key, keys=_NPZ_KEYS, max_pixels=max_pixels)
         if raw.ndim == 3:
             raw = raw[..., 0]
+        _integer_needs_scale(p, raw.dtype, scale_m, "array")
         d = np.ascontiguousarray(raw, dtype=np.float64)
         src = f"{p.name}{f'[{name}]' if name else ''} (array)"
     elif suffix in (".png", ".tif", ".tiff"):
@@ -311,7 +324,7 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
             invalid_value = 0.0
         src = f"{p.name} ({raw.dtype} x {scale_m:g} m)"
     elif suffix == ".exr":
-        d = _read_exr(p, max_pixels)
+        d = _read_exr(p, max_pixels, scale_m)
         src = f"{p.name} (EXR)"
     else:
         raise FogsimInputError(f"{p}: unsupported depth format {suffix!r}; expected .npy, .npz, "

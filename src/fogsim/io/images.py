@@ -223,7 +223,10 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
     if size is None:  # the header could not be read: check what was decoded
         check_image_pixels(p, what, (img.shape[1], img.shape[0]), max_pixels)
     if size is not None and (not png or exif_chunk):  # a PNG without an eXIf chunk has no tag
-        img = apply_exif_orientation(img, exif_orientation(p))
+        orientation = exif_orientation(p)
+        tiff = data[:4].tobytes() in _TIFF_SIGNATURES
+        if orientation != 1 and not (tiff and _decoder_orients_tiff(img.dtype, _channels(img))):
+            img = apply_exif_orientation(img, orientation)
     if img.ndim == 3:
         if img.shape[2] in (2, 4):
             warnings.warn(f"{p}: its alpha channel is ignored (fog is applied to the colour; "
@@ -241,6 +244,58 @@ class AlphaChannelWarning(UserWarning):
 
 #: EXIF orientation tag (0x0112) -> how to turn the stored pixels into the displayed ones.
 _EXIF_ORIENTATION_TAG = 0x0112
+
+
+_TIFF_SIGNATURES = (b"II*\x00", b"MM\x00*")
+_TIFF_PROBES: dict[tuple[str, int], bool] = {}
+
+
+def _channels(img: np.ndarray) -> int:
+    return 1 if img.ndim == 2 else int(img.shape[2])
+
+
+def _decoder_orients_tiff(dtype: np.dtype, channels: int) -> bool:
+    """Whether OpenCV's TIFF decoder applies the TIFF Orientation tag itself, for images of this
+    dtype and channel count (found once by decoding a small TIFF of orientation 6 that Pillow
+    writes; libtiff-based decoders differ between OpenCV builds and sample formats, and
+    ``IMREAD_IGNORE_ORIENTATION`` does not reach the TIFF decoder). Applied twice, the tag turns
+    an image and its depth map by 180 degrees."""
+    key = (np.dtype(dtype).str, channels)
+    if key not in _TIFF_PROBES:
+        _TIFF_PROBES[key] = _probe_tiff_orientation(np.dtype(dtype), channels)
+    return _TIFF_PROBES[key]
+
+
+def _probe_tiff_orientation(dtype: np.dtype, channels: int) -> bool:
+    import io
+
+    from PIL import Image
+
+    writable = {(np.dtype(np.uint8), 1), (np.dtype(np.uint8), 3), (np.dtype(np.uint8), 4),
+                (np.dtype(np.uint16), 1), (np.dtype(np.int32), 1), (np.dtype(np.float32), 1)}
+    if (dtype, channels) not in writable:  # one Pillow cannot write: probe the 8-bit grey one
+        dtype, channels = np.dtype(np.uint8), 1
+    stored = (np.arange(6).reshape(2, 3) * 7 + 1).astype(dtype)
+    if channels > 1:
+        stored = np.repeat(stored[..., None], channels, axis=2)
+        stored[..., 0] += 1  # channels differ, so a channel swap cannot hide the orientation
+        if channels == 4:
+            stored[..., 3] = 255  # opaque: a decoder may premultiply by alpha
+    exif = Image.Exif()
+    exif[_EXIF_ORIENTATION_TAG] = 6
+    buf = io.BytesIO()
+    try:
+        Image.fromarray(stored).save(buf, format="TIFF", exif=exif)
+    except (ValueError, TypeError, OSError):  # pragma: no cover - a Pillow without this mode
+        return True
+    got = _imdecode_quiet(np.frombuffer(buf.getvalue(), dtype=np.uint8))
+    if got is None:
+        return True  # OpenCV cannot decode it: the images it can decode are not turned twice
+    if got.ndim == 3:
+        got = got[..., ::-1] if channels >= 3 else got[..., 0]
+        if channels == 4:
+            got = got[..., [1, 2, 3, 0]]
+    return got.shape[:2] == (3, 2) and np.array_equal(got, np.rot90(stored, k=-1))
 
 
 def exif_orientation(path: str | os.PathLike[str]) -> int:

@@ -243,12 +243,18 @@ def _cast_column(path: Path, name: str, values: np.ndarray, dt: np.dtype) -> np.
                                    f"finite values for its integer dtype {dt}")
         vals = np.rint(vals)
         info = np.iinfo(dt)
+        # float64 holds 2^63 - 1 and 2^64 - 1 only as 2^63 and 2^64: those are the type's ends
+        # (the float a 64-bit column's largest value was read as), not beyond them
+        top = float(info.max)
         if vals.size:
             lo, hi = float(vals.min()), float(vals.max())
-            if lo < info.min or hi > info.max:
+            if lo < info.min or hi > top:
                 raise FogsimInputError(f"{path}: column {name!r} has values in [{lo:g}, {hi:g}], "
                                        f"outside {dt} [{info.min}, {info.max}]")
-        return vals.astype(dt)
+        at_top = vals >= top
+        out = np.where(at_top, 0.0, vals).astype(dt)
+        out[at_top] = info.max
+        return out
     out = values.astype(dt)
     if dt.kind == "f" and out.size:
         over = np.isinf(out) & ~np.isinf(np.asarray(values, dtype=np.float64))
@@ -376,6 +382,15 @@ def _pcd_viewpoint(path: Path, vals: list[str] | None) -> tuple[float, float, fl
     return None if origin == (0.0, 0.0, 0.0) else origin
 
 
+def _no_surplus(path: Path, rest: bytes, sizes: str, layout: str) -> None:
+    """Refuse data after the last declared record (a line end is tolerated): a record layout
+    wider than the header says, or a wrong count, otherwise reads as shifted garbage or drops
+    points without a word."""
+    if rest.strip(b" \t\r\n"):
+        raise FogsimInputError(f"{path}: {sizes}: {len(rest)} bytes more than the header declares; "
+                               f"expected exactly that size (is the header's {layout} wrong?)")
+
+
 def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype], tuple | None]:
     """Data (float64), field names, the dtype of each field (padding ``_`` fields dropped) and
     the sensor position of the VIEWPOINT line (:func:`_pcd_viewpoint`)."""
@@ -489,6 +504,8 @@ def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype], tuple 
         if avail < need:
             raise FogsimInputError(f"{path}: PCD binary data truncated: POINTS {npts} x "
                                    f"{dt.itemsize} bytes = {need} bytes expected, {avail} found")
+        _no_surplus(path, blob[pos + need:], f"PCD binary: POINTS {npts} x {dt.itemsize} bytes "
+                    f"= {need} bytes expected, {avail} found", "FIELDS/SIZE/COUNT or POINTS")
         rec = np.frombuffer(blob, dtype=dt, count=npts, offset=pos)
         data = np.stack([rec[n].astype(np.float64) for n in names], axis=1) if npts else \
             np.zeros((0, len(names)))
@@ -553,6 +570,7 @@ def _read_ply(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype]]:
                                "'end_header' alone")
     fmt, n, props = None, None, []
     element = None
+    last_is_vertex = False  # data after the vertices belongs to a later element, if any
     for lineno, line in enumerate(head[1:], start=2):
         parts = line.split()
         if not parts or parts[0] in ("comment", "obj_info"):
@@ -569,6 +587,7 @@ def _read_ply(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype]]:
             if len(parts) != 3:
                 raise FogsimInputError(f"{where}: expected 'element NAME COUNT'")
             element = parts[1]
+            last_is_vertex = element == "vertex"
             count = _header_int(path, f"PLY element {element} count", parts[2])
             if element == "vertex":
                 if n is not None:
@@ -615,6 +634,11 @@ def _read_ply(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype]]:
         if len(lines) < n:
             raise FogsimInputError(f"{path}: PLY ascii data truncated: {len(lines)} lines, "
                                    f"expected element vertex {n}")
+        if last_is_vertex and any(ln.strip() for ln in lines[n:]):
+            extra = sum(1 for ln in lines[n:] if ln.strip())
+            raise FogsimInputError(f"{path}: PLY ascii data has {extra} lines after element vertex "
+                                   f"{n}, and no other element is declared; expected exactly {n} "
+                                   "vertex lines (a wrong vertex count?)")
         tokens: list[str] = []
         for k in range(n):
             row = lines[k].split()
@@ -631,6 +655,10 @@ def _read_ply(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype]]:
         if avail < need:
             raise FogsimInputError(f"{path}: PLY binary data truncated: element vertex {n} x "
                                    f"{dt.itemsize} bytes = {need} bytes expected, {avail} found")
+        if last_is_vertex:
+            _no_surplus(path, blob[body + need:], f"PLY binary: element vertex {n} x "
+                        f"{dt.itemsize} bytes = {need} bytes expected, {avail} found",
+                        "its vertex properties or count")
         rec = np.frombuffer(blob, dtype=dt, count=n, offset=body)
         data = np.stack([rec[nm].astype(np.float64) for nm in names], axis=1) if n else \
             np.zeros((0, p))
@@ -865,7 +893,30 @@ def read_points(path: str | os.PathLike[str], *, format: str | None = None,
     with np.errstate(invalid="ignore"):  # casts of the file's signalling NaNs (made quiet below)
         pc = _read_points(path, format, columns, frame, timestamp, trust_pickle, lasers)
     points = quiet_nans(pc.points)
+    _warn_inexact_64bit(path, pc)
     return pc if points is pc.points else replace(pc, points=points)
+
+
+class PrecisionWarning(UserWarning):
+    """A 64-bit integer column holds values beyond 2^53, which float64 points round."""
+
+
+def _warn_inexact_64bit(path, pc: PointCloud) -> None:
+    """Points are float64: a 64-bit integer column (nanosecond timestamps, ids) above 2^53
+    keeps its value only to the nearest float64 (a step of 256 near 1.6e18 ns). Said once per
+    file, naming the columns; the writers put back the same rounded integers."""
+    if pc.dtypes is None or not pc.points.size:
+        return
+    cols = [name for k, (name, dt) in enumerate(zip(pc.columns, pc.dtypes))
+            if dt.kind in "iu" and dt.itemsize == 8
+            and float(np.nanmax(np.abs(pc.points[:, k]))) > 2.0 ** 53]
+    if cols:
+        import warnings  # noqa: PLC0415
+
+        warnings.warn(f"{path}: 64-bit integer column(s) {', '.join(cols)} hold values beyond "
+                      "2^53: fogsim's float64 points keep them only to the nearest float64 "
+                      "(nanosecond timestamps to about 256 ns); store them relative to a start "
+                      "time if the last digits matter", PrecisionWarning, stacklevel=3)
 
 
 def _read_points(path, format, columns, frame, timestamp, trust_pickle, lasers) -> PointCloud:
