@@ -193,3 +193,32 @@ def test_zero_depth_is_no_measurement_by_default():
     assert np.array_equal(out, filled)
     as_metres = aug(zero_is_invalid=False)(image=img, depth=sparse)["image"]
     assert np.array_equal(as_metres[::2, ::2], img[::2, ::2])  # 0 m: no fog at those pixels
+
+
+def test_an_unregistered_depth_in_a_compose_is_warned_once():
+    """albumentations passes an unregistered key through: a flip before the fog moved the image
+    but not its depth, and the fog followed the unflipped depth without a word."""
+    import warnings
+
+    img, depth = _data(11)
+    aug = A.Compose([A.HorizontalFlip(p=1.0), PhysicalFog(0.02, depth_type="distance", p=1.0)], seed=0)
+    with pytest.warns(UserWarning, match=r"depth: not a registered target.*additional_targets"):
+        aug(image=img, depth=depth)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        aug(image=img, depth=depth)  # once per instance
+        ok = A.Compose([A.HorizontalFlip(p=1.0), PhysicalFog(0.02, depth_type="distance", p=1.0)],
+                       additional_targets={"depth": "mask"}, seed=0)
+        out = ok(image=img, depth=depth)
+        want = fog_image(np.ascontiguousarray(img[:, ::-1]), distance_m=depth[:, ::-1].copy(),
+                         beta=0.02).foggy
+        assert np.array_equal(out["image"], want)
+        PhysicalFog(0.02, depth_type="distance", p=1.0)(image=img, depth=depth)  # alone: no flip
+
+
+def test_normalised_depth_is_refused_as_on_the_torch_path():
+    img, _ = _data(12)
+    aug = A.Compose([PhysicalFog(0.02, depth_type="distance", p=1.0)],
+                    additional_targets={"depth": "mask"}, seed=0)
+    with pytest.raises(FogsimInputError, match=r"depth: every finite value is <= 1.*metres"):
+        aug(image=img, depth=np.full(img.shape[:2], 0.5))

@@ -101,3 +101,70 @@ def test_albumentations_and_torch_take_the_source_when_no_depth_is_given(tiny_ch
     foggy, _ = fog(x)
     ref = fog_image(img, depth_m=_ramp(img), beta=0.02, intrinsics=K, airlight=0.9).foggy
     assert np.abs(foggy[0].permute(1, 2, 0).numpy().astype(int) - ref.astype(int)).max() <= 1
+
+
+def test_a_pickled_checkpoint_source_keeps_its_load_settings(tiny_checkpoint, tmp_path):
+    """DataLoader workers get a pickled copy: it was rebuilt with the default input size (518,
+    not 28), so workers estimated depth up to 50 m away from the main process's."""
+    torch = pytest.importorskip("torch")
+    tr = pytest.importorskip("transformers")
+    model = tr.AutoModelForDepthEstimation.from_pretrained(str(tiny_checkpoint), local_files_only=True)
+    with torch.no_grad():
+        for prm in model.parameters():  # a model whose depth varies with the input size
+            prm.mul_(8.0)
+    model.save_pretrained(tmp_path / "sharp")
+    src = DepthSource.from_pretrained(tmp_path / "sharp", input_size=28)
+    d = src(_img(64, 96))
+    default = DepthSource.from_pretrained(tmp_path / "sharp")(_img(64, 96))
+    assert np.abs(default - d).max() > 1.0  # the size matters for this model
+    again = pickle.loads(pickle.dumps(src))
+    np.testing.assert_array_equal(again(_img(64, 96)), d)
+
+
+def test_a_callable_sees_the_same_image_on_the_numpy_and_the_torch_path():
+    torch = pytest.importorskip("torch")
+    seen = []
+
+    def fn(image):
+        seen.append((image.dtype, image.shape, float(np.max(image))))
+        return _ramp(image)
+
+    src = DepthSource(fn)
+    img = _img()
+    src(img)
+    src(torch.from_numpy(img).permute(2, 0, 1)[None].contiguous())
+    assert seen[0] == seen[1] and seen[0][0] == np.uint8 and seen[0][1] == (32, 48, 3)
+
+
+def test_one_depth_source_contract_on_every_transform():
+    """kornia took a batch callable, fogsim.torch a per-image one (a batch callable failed with
+    a raw RuntimeError), and torchvision accepted depth_source= and ignored it."""
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("torchvision")
+    pytest.importorskip("kornia")
+    from fogsim.integrations.kornia import PhysicalFog as KorniaFog
+    from fogsim.integrations.torchvision import PhysicalFog as TVFog
+    from fogsim.torch import PhysicalFog as TorchFog
+
+    img = torch.from_numpy(_img()).permute(2, 0, 1)[None].contiguous()  # (1, 3, 32, 48) uint8
+    depth = torch.from_numpy(_ramp(_img()).astype(np.float32))[None, None]
+    want, _ = TorchFog(0.02, intrinsics=K, airlight=0.9)(img, depth)
+    per_image = DepthSource(_ramp)
+    on_batch = DepthSource(lambda b: torch.from_numpy(_ramp(np.zeros((32, 48, 3))).astype(np.float32))
+                           .expand(b.shape[0], 1, 32, 48).clone(), batched=True)
+    for src in (per_image, on_batch, _ramp):
+        got, _ = TorchFog(0.02, intrinsics=K, airlight=0.9, depth_source=src)(img)
+        torch.testing.assert_close(got, want)
+    out = TVFog(0.02, intrinsics=K, airlight=0.9, depth_source=per_image, p=1.0)({"image": img[0]})
+    assert torch.equal(out["image"], want[0])  # used, no longer ignored
+    fimg = img.float() / 255.0
+    fwant, _ = TorchFog(0.02, intrinsics=K, airlight=0.9)(fimg, depth)
+    for src in (per_image, on_batch):
+        torch.testing.assert_close(KorniaFog(0.02, intrinsics=K, airlight=0.9, depth_source=src,
+                                             p=1.0)(fimg), fwant)
+    batch_fn = lambda b: torch.full((b.shape[0], 1, *b.shape[2:]), 30.0)  # noqa: E731
+    with pytest.raises(FogsimInputError, match=r"plain callable takes one \(H, W, 3\) image.*batched=True"):
+        TorchFog(0.02, intrinsics=K, depth_source=batch_fn)(img)
+    with pytest.raises(FogsimInputError, match=r"batched depth source returned ndarray.*DepthSource\(fn\)"):
+        KorniaFog(0.02, intrinsics=K, depth_source=_ramp, p=1.0)(fimg)
+    assert pickle.loads(pickle.dumps(DepthSource(_ramp, batched=True)))._batched

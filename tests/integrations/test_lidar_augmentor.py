@@ -113,3 +113,11 @@ def test_unknown_fog_keywords_are_refused_at_construction():
         LidarFogAugmentor(alpha=0.06, seed=0)
     aug = LidarFogAugmentor(mor_range=(30, 100), seed=0, return_mode="strongest", lost="keep")
     assert aug.fog_kwargs == {"return_mode": "strongest", "lost": "keep"}
+
+
+def test_p_is_checked_as_every_other_transform_checks_it():
+    """np.float32(0.5) was refused as "not a probability" and True accepted."""
+    assert LidarFogAugmentor(UniformMOR(50, 100), intensity_scale="uint8", p=np.float32(0.5)).p == 0.5
+    for bad in (True, "0.5", 1.5, float("nan")):
+        with pytest.raises(FogsimInputError, match=r"^p="):
+            LidarFogAugmentor(UniformMOR(50, 100), intensity_scale="uint8", p=bad)

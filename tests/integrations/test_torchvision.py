@@ -109,3 +109,17 @@ def test_missing_or_mismatched_depth():
         _fog()({"image": img, "depth": depth[:, :5]})
     with pytest.raises(FogsimInputError, match="two|2 images"):
         _fog()({"left": tv_tensors.Image(img), "right": tv_tensors.Image(img), "depth": depth})
+
+
+@pytest.mark.parametrize("order", ["image_first", "depth_first"])
+def test_plain_tensor_depth_before_the_image_still_fogs_it(order):
+    """v2 takes the first plain tensor as the image: with the depth first, the sample came back
+    unfogged, without an error. Key order must not matter."""
+    g = torch.Generator().manual_seed(0)
+    img = torch.randint(0, 256, (3, 16, 24), dtype=torch.uint8, generator=g)
+    depth = torch.full((1, 16, 24), 100.0)
+    sample = {"image": img, "depth": depth} if order == "image_first" else {"depth": depth, "image": img}
+    out = PhysicalFog(beta=0.02, depth_type="distance", p=1.0)(sample)
+    want = PhysicalFog(beta=0.02, depth_type="distance", p=1.0)(img, depth)[0]
+    assert torch.equal(out["image"], want) and not torch.equal(out["image"], img)
+    assert out["depth"] is depth

@@ -292,6 +292,30 @@ def test_check_values_off_skips_value_checks(batch):
     assert out.shape == images.shape
 
 
+def test_check_values_off_is_the_same_on_the_fused_cpu_and_the_tensor_path():
+    """A depth that requires grad takes the tensor path: with check_values=False the fused CPU
+    path still filled NaN and 0 pixels (against the docs), the tensor path did not."""
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(1, 3, 8, 8, generator=g)
+    d = torch.rand(1, 1, 8, 8, generator=g) * 100 + 5
+    d[0, 0, 2, 2] = math.nan
+    d[0, 0, 3, 3] = 0.0
+    p = {"beta_per_m": torch.tensor([0.02], dtype=torch.float64)}
+    fog = PhysicalFog(beta=0.02, depth_type="distance", check_values=False, airlight=0.8)
+    fused, _ = fog(x, d, params=p)
+    tensor, _ = fog(x, d.clone().requires_grad_(True), params=p)
+    assert torch.isnan(fused[0, :, 2, 2]).all() and torch.isnan(tensor[0, :, 2, 2]).all()
+    assert torch.equal(fused[0, :, 3, 3], x[0, :, 3, 3])  # 0 is 0 m: no fog
+    keep = ~torch.isnan(tensor)
+    torch.testing.assert_close(fused[keep], tensor.detach()[keep])
+    mask = torch.ones(1, 1, 8, 8, dtype=torch.bool)
+    mask[0, 0, 2, 2] = mask[0, 0, 3, 3] = False  # marked: filled on both paths
+    a, _ = fog.apply(x, d, p, valid_mask=mask)
+    b, _ = fog.apply(x, d.clone().requires_grad_(True), p, valid_mask=mask)
+    assert not torch.isnan(a).any()
+    torch.testing.assert_close(a, b.detach())
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_cuda_matches_cpu():
     img, depth = _scene(b=3, seed=10)

@@ -8,7 +8,8 @@ kornia, torchvision), :mod:`fogsim.augment`, :mod:`fogsim.estimate`, :mod:`fogsi
 
 * :func:`as_generator` -- re-exported from :mod:`fogsim.physics.checks`, where it lives (the one
   check of an ``rng`` argument: a ``numpy.random.Generator`` or an int seed >= 0);
-* :func:`check_finite`, :func:`check_probability`, :func:`check_dark_channel_window`.
+* :func:`check_finite`, :func:`check_probability`, :func:`check_dark_channel_window`,
+  :func:`check_depth_stats`.
 
 Numbers are checked by :mod:`fogsim.physics.checks` (Python and numpy scalars alike, never a
 bool), contrast thresholds by :func:`fogsim.physics.visibility.check_contrast`.
@@ -22,8 +23,8 @@ from typing import Any
 from fogsim.errors import FogsimInputError
 from fogsim.physics.checks import as_generator, int_scalar, real_scalar
 
-__all__ = ["as_generator", "check_dark_channel_window", "check_finite", "check_float_image_stats",
-           "check_probability"]
+__all__ = ["as_generator", "check_dark_channel_window", "check_depth_stats", "check_finite",
+           "check_float_image_stats", "check_probability"]
 
 
 def check_finite(value: Any, name: str) -> float:
@@ -34,6 +35,21 @@ def check_finite(value: Any, name: str) -> float:
 def check_probability(p: Any, name: str = "p") -> float:
     """``p`` as a float in [0, 1]; a bool, a string, NaN or a value outside [0, 1] is refused."""
     return real_scalar(p, name, lo=0.0, hi=1.0, expected="a probability in [0, 1]")
+
+
+def check_depth_stats(nan: int, dmin: float, dmax: float, name: str = "depth",
+                      allow: str = "check_values=False to allow") -> None:
+    """Refuse NaN, negative or non-metric depth from its (NaN count, min, largest finite) stats:
+    a depth whose every finite value is <= 1 is normalised or inverse depth, not metres (it
+    would give almost no fog). ``allow`` names the switch that turns the check off."""
+    if nan:
+        raise FogsimInputError(f"{name}: contains NaN; fill invalid pixels first "
+                               "(e.g. fogsim.image.fill_invalid_nearest) or mark sky as inf")
+    if dmin < 0:
+        raise FogsimInputError(f"{name}: contains negative values (min {dmin:g}); expected metres >= 0")
+    if 0 < dmax <= 1.0:
+        raise FogsimInputError(f"{name}: every finite value is <= 1 (max {dmax:g}); this looks "
+                               f"like normalised or inverse depth, expected metres ({allow})")
 
 
 def check_dark_channel_window(window: Any, name: str = "window") -> int:

@@ -46,7 +46,12 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
                                 "pip install albumentations (or pip install 'fogsim[albumentations]')"
                                 ) from exc
 
-from fogsim.augment._checks import check_finite, check_float_image_stats, check_probability
+from fogsim.augment._checks import (
+    check_depth_stats,
+    check_finite,
+    check_float_image_stats,
+    check_probability,
+)
 from fogsim.augment.samplers import density_sampler
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.image.pipeline import fog_image
@@ -150,6 +155,7 @@ class PhysicalFog(A.ImageOnlyTransform):
                  angstrom_exponent: float = 0.0, invalid: str = "nearest",
                  zero_is_invalid: bool = True, depth_source: Any = None, p: float = 0.5) -> None:
         super().__init__(p=check_probability(p))
+        self._in_compose = False  # the base class seeds the instance too: only a Compose after it
         self.sampler = density_sampler(beta, mor_range=mor_range, beta_range=beta_range)
         if not isinstance(depth_key, str) or not depth_key:
             raise FogsimInputError(f"depth_key={depth_key!r}: expected the data key (a str) of the depth")
@@ -212,12 +218,20 @@ class PhysicalFog(A.ImageOnlyTransform):
         fog = self.sampler.sample_fog(self.random_generator, angstrom_exponent=self.angstrom_exponent)
         return {"fog": fog.stated(), "beta_per_m": fog.sigma_t_per_m, "mor_m": fog.mor_m}
 
+    def set_random_seed(self, seed: int | None) -> None:
+        # A.Compose seeds each of its transforms when it is built (also with seed=None): the
+        # one sign that this instance runs inside a pipeline, where an unregistered depth
+        # would not follow the pipeline's flips and crops
+        self._in_compose = True
+        super().set_random_seed(seed)
+
     def add_targets(self, additional_targets: dict[str, str]) -> None:
         # A.Compose hands every transform its additional targets: remember how the depth is
         # registered ("mask" for one image, "masks" for an images= batch), to refuse a batch of
         # depth maps registered as one mask (spatial transforms would move it along the wrong axes)
         self._depth_target = dict(additional_targets or {}).get(self.depth_key, getattr(
             self, "_depth_target", None))
+        self._in_compose = True
         super().add_targets(additional_targets)
 
     def apply_with_params(self, params: dict[str, Any], *args: Any, **kwargs: Any) -> dict[str, Any]:
@@ -229,6 +243,17 @@ class PhysicalFog(A.ImageOnlyTransform):
                 depth = self.depth_source(kwargs["image"])
             elif kwargs.get("images") is not None:
                 depth = np.stack([self.depth_source(im) for im in kwargs["images"]])
+        elif depth is not None and getattr(self, "_in_compose", False) and \
+                getattr(self, "_depth_target", None) is None and not getattr(self, "_warned", False):
+            # albumentations passes an unregistered key through untouched: a flip or crop before
+            # the fog moves the image but not its depth, and the fog follows the wrong depth
+            import warnings
+
+            self._warned = True
+            warnings.warn(f"{self.depth_key}: not a registered target of the A.Compose, so "
+                          "spatial transforms do not move it with the image; register it with "
+                          f"additional_targets={{'{self.depth_key}': 'mask'}} ('masks' for an "
+                          "images= batch)", UserWarning, stacklevel=3)
         if depth is None:
             raise FogsimInputError(f"{self.depth_key}: missing; call the pipeline with "
                                    f"{self.depth_key}=<(H, W) depth in metres> and register it with "
@@ -269,6 +294,10 @@ class PhysicalFog(A.ImageOnlyTransform):
                                    "(convert raw sensor units first)")
         if self.zero_is_invalid and (d == 0).any():
             d = np.where(d == 0, np.nan, d)
+        finite = d[np.isfinite(d)]
+        if finite.size:  # as every other path: normalised depth would give almost no fog
+            check_depth_stats(0, float(finite.min()), float(finite.max()), self.depth_key,
+                              "give the depth in metres")
         return d
 
     def apply(self, img: np.ndarray, beta_per_m: float = 0.0, fog: dict | None = None,

@@ -66,19 +66,30 @@ class DepthSource:
     Parameters
     ----------
     fn : callable
-        ``fn(image) -> depth``; its output is checked: finite or ``inf``, >= 0, the image's size.
+        ``fn(image) -> depth``: ``image`` is one ``(H, W, 3)`` numpy array in the image's own
+        dtype (uint8 0-255, or float sRGB in [0, 1]), whether the source is called on one image
+        or on a torch batch (then once per image); its output is checked: finite or ``inf``,
+        >= 0, the image's size.
     name : str
         Shown in errors and records.
+    batched : bool
+        ``fn`` takes a torch batch instead: ``(B, 3, H, W)`` float sRGB in [0, 1] on the
+        images' device -> ``(B, 1, H, W)`` metres (a monocular depth network); one image is
+        then handed over as a batch of one. The kornia transform takes a plain callable this
+        way (its documented contract).
     """
 
     def __init__(self, fn: Callable[[Any], Any], *, name: str = "callable",
-                 checkpoint: str | None = None) -> None:
+                 checkpoint: str | None = None, batched: bool = False) -> None:
         if not callable(fn):
             raise FogsimInputError(f"depth_source={fn!r}: expected a callable image -> depth in metres")
+        if not isinstance(batched, (bool, np.bool_)):
+            raise FogsimInputError(f"batched={batched!r}: expected True or False")
         self.fn = fn
         self.name = name
         #: the local checkpoint directory, when loaded with :meth:`from_pretrained`
         self.checkpoint = checkpoint
+        self._batched = bool(batched)
 
     # -- loading --------------------------------------------------------------------------------
     @classmethod
@@ -134,12 +145,11 @@ class DepthSource:
             d = d.unsqueeze(1) if d.ndim == 3 else d
             return tnf.interpolate(d.float(), size=(h, w), mode="bilinear", align_corners=False)
 
-        src = cls(run, name=f"checkpoint {p}", checkpoint=str(p))
-        src._batched = True
+        src = cls(run, name=f"checkpoint {p}", checkpoint=str(p), batched=True)
         src.model = model
+        # what a pickled copy (a DataLoader worker) loads again: the same model, size and dtype
+        src._load = {"device": str(device), "input_size": int(side), "dtype": dtype}
         return src
-
-    _batched = False
 
     # -- calling --------------------------------------------------------------------------------
     def __call__(self, image: Any) -> Any:
@@ -153,9 +163,17 @@ class DepthSource:
         if img.ndim != 3 or img.shape[2] != 3:
             raise FogsimInputError(f"image: expected (H, W, 3) RGB, got shape {img.shape}")
         if self._batched:
+            import torch
+
             x = torch.from_numpy(_unit(img)).permute(2, 0, 1)[None]
-            dev = next(self.model.parameters()).device
-            d = self.fn(x.to(dev))[0, 0].detach().cpu().numpy()
+            model = getattr(self, "model", None)
+            dev = next(model.parameters()).device if model is not None else "cpu"
+            out = self.fn(x.to(dev))
+            if not isinstance(out, torch.Tensor) or out.ndim != 4 or out.shape[:2] != (1, 1):
+                raise FogsimInputError(f"{self.name}: a batched depth source returned "
+                                       f"{_described(out)} for a batch (1, 3, H, W); expected "
+                                       "(1, 1, H, W) metres")
+            d = out[0, 0].detach().cpu().numpy()
         else:
             d = np.asarray(self.fn(image))
         return self._checked(np.asarray(d, dtype=np.float32).squeeze(), img.shape[:2])
@@ -167,12 +185,28 @@ class DepthSource:
             raise FogsimInputError(f"images: expected (B, 3, H, W), got {tuple(images.shape)}")
         x = images.float() / 255.0 if images.dtype == torch.uint8 else images.float()
         if self._batched:
-            dev = next(self.model.parameters()).device
-            d = self.fn(x.to(dev)).to(images.device)
+            model = getattr(self, "model", None)
+            dev = next(model.parameters()).device if model is not None else images.device
+            d = self.fn(x.to(dev))
+            if not isinstance(d, torch.Tensor):
+                raise FogsimInputError(f"{self.name}: a batched depth source returned "
+                                       f"{_described(d)}; expected a tensor (B, 1, H, W) of metres "
+                                       "(a callable on one (H, W, 3) image: DepthSource(fn))")
+            d = d.to(images.device)
         else:
-            outs = [self.fn(x[i].permute(1, 2, 0).cpu().numpy()) for i in range(x.shape[0])]
-            d = torch.stack([torch.as_tensor(np.asarray(o, dtype=np.float32)).reshape(images.shape[2:])
-                             for o in outs])[:, None].to(images.device)
+            # the callable sees each image as the numpy path hands it over: (H, W, 3) in the
+            # image's own dtype (uint8 0-255, or float sRGB in [0, 1])
+            outs = [np.asarray(self.fn(images[i].permute(1, 2, 0).detach().cpu().numpy()),
+                               dtype=np.float32) for i in range(images.shape[0])]
+            hw = tuple(images.shape[2:])
+            for o in outs:
+                if o.squeeze().shape != hw:
+                    raise FogsimInputError(
+                        f"{self.name}: returned depth of shape {o.shape} for one image "
+                        f"{(*hw, 3)}; a plain callable takes one (H, W, 3) image and returns "
+                        "(H, W) metres (for a callable on torch batches use "
+                        "DepthSource(fn, batched=True))")
+            d = torch.stack([torch.from_numpy(o.reshape(hw)) for o in outs])[:, None].to(images.device)
         if tuple(d.shape) != (images.shape[0], 1, *images.shape[2:]):
             raise FogsimInputError(f"{self.name}: depth of shape {tuple(d.shape)} for images "
                                    f"{tuple(images.shape)}")
@@ -188,10 +222,23 @@ class DepthSource:
     def __repr__(self) -> str:
         return f"DepthSource({self.name})"
 
-    def __reduce__(self):  # a checkpoint source pickles as its directory (DataLoader workers)
+    def __reduce__(self):  # a checkpoint source pickles as its directory and load settings
         if self.checkpoint is not None:
-            return (DepthSource.from_pretrained, (self.checkpoint,))
-        return (DepthSource, (self.fn,), {"name": self.name})
+            load = getattr(self, "_load", {})
+            return (_load_checkpoint, (self.checkpoint, load.get("device", "cpu"),
+                                       load.get("input_size"), load.get("dtype")))
+        return (DepthSource, (self.fn,), {"name": self.name, "_batched": self._batched})
+
+
+def _load_checkpoint(checkpoint: str, device: str, input_size: int | None, dtype: Any) -> DepthSource:
+    """:meth:`DepthSource.from_pretrained` with keyword settings (what unpickling calls): a
+    worker's copy estimates the same depth as the original."""
+    return DepthSource.from_pretrained(checkpoint, device=device, input_size=input_size, dtype=dtype)
+
+
+def _described(x: Any) -> str:
+    shape = getattr(x, "shape", None)
+    return f"{type(x).__name__} of shape {tuple(shape)}" if shape is not None else type(x).__name__
 
 
 def _unit(img: np.ndarray) -> np.ndarray:
@@ -200,9 +247,11 @@ def _unit(img: np.ndarray) -> np.ndarray:
     return np.clip(img.astype(np.float32), 0.0, 1.0)
 
 
-def as_depth_source(spec: Any, depth_type: str = "z") -> DepthSource | None:
-    """None, a :class:`DepthSource`, a callable, or a local checkpoint directory; a transform's
-    ``depth_type`` must be ``"z"`` when it has one (monocular depth is planar z-depth)."""
+def as_depth_source(spec: Any, depth_type: str = "z", *, batched: bool = False) -> DepthSource | None:
+    """None, a :class:`DepthSource`, a callable (one image -> depth; ``batched=True``: a torch
+    batch -> depth, :class:`DepthSource`'s ``batched``), or a local checkpoint directory; a
+    transform's ``depth_type`` must be ``"z"`` when it has one (monocular depth is planar
+    z-depth)."""
     if spec is not None and depth_type != "z":
         raise FogsimInputError("depth_source: monocular depth is planar z-depth; use "
                                "depth_type='z' with the camera's intrinsics")
@@ -211,6 +260,6 @@ def as_depth_source(spec: Any, depth_type: str = "z") -> DepthSource | None:
     if isinstance(spec, (str, os.PathLike)):
         return DepthSource.from_pretrained(spec)
     if callable(spec):
-        return DepthSource(spec)
+        return DepthSource(spec, batched=batched)
     raise FogsimInputError(f"depth_source={spec!r}: expected a callable image -> metres or a local "
                            "checkpoint directory")

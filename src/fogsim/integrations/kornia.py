@@ -35,6 +35,7 @@ ray distances (``depth_type="distance"``), which nearest-neighbour warps keep va
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any, Callable
 
@@ -165,8 +166,10 @@ class PhysicalFog(IntensityAugmentationBase2D):
         As :class:`fogsim.torch.PhysicalFog`.
     depth_mask_index : int
         Which mask of an ``AugmentationSequential`` call is the depth (0: the first).
-    depth_source : callable, optional
-        ``images (B, 3, H, W) -> depth (B, 1, H, W)`` metres, used when no depth is given.
+    depth_source : callable | DepthSource | local checkpoint directory, optional
+        Used when no depth is given: a plain callable ``images (B, 3, H, W) float in [0, 1] ->
+        depth (B, 1, H, W)`` metres (``DepthSource(fn, batched=True)``), or any
+        :class:`fogsim.integrations.depth_source.DepthSource` (a per-image one too).
     p, p_batch, same_on_batch, keepdim
         kornia's: probability per sample (default 0.5, as kornia's own augmentations), per batch,
         one draw for the whole batch, and keep the input rank ((3, H, W) in, (3, H, W) out).
@@ -202,8 +205,17 @@ class PhysicalFog(IntensityAugmentationBase2D):
                               check_values=check_values, output="float", **fog_kwargs)
         if not isinstance(depth_mask_index, int) or depth_mask_index < 0:
             raise FogsimInputError(f"depth_mask_index={depth_mask_index!r}: expected an int >= 0")
-        if depth_source is not None and not callable(depth_source):
-            raise FogsimInputError(f"depth_source={depth_source!r}: expected a callable images -> depth")
+        from fogsim.integrations.depth_source import DepthSource, as_depth_source
+
+        if isinstance(depth_source, (str, os.PathLike)):  # a checkpoint: monocular z-depth
+            depth_source = as_depth_source(depth_source, depth_type)
+        elif depth_source is not None and not isinstance(depth_source, DepthSource):
+            if not callable(depth_source):
+                raise FogsimInputError(f"depth_source={depth_source!r}: expected a callable images "
+                                       "-> depth, a DepthSource or a local checkpoint directory")
+            # kornia's contract: a callable on the batch (the same DepthSource as everywhere,
+            # batched), its output checked there
+            depth_source = DepthSource(depth_source, batched=True)
         self.depth_mask_index = depth_mask_index
         self.depth_source = depth_source
         self._param_generator = FogParameterGenerator(sampler)

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from fogsim.augment._checks import check_probability
 from fogsim.augment.samplers import density_sampler
 from fogsim.errors import FogsimInputError
 from fogsim.lidar.sensors import get_sensor
@@ -120,9 +121,7 @@ class LidarFogAugmentor:
         self.label_column = bool(label_column)
         self.label_key = label_key
         self.params_key = params_key
-        if not (isinstance(p, (int, float)) and 0.0 <= p <= 1.0):
-            raise FogsimInputError(f"p={p!r}: expected a probability in [0, 1]")
-        self.p = float(p)
+        self.p = check_probability(p)  # the one check every transform shares
         self.mode = fog_kwargs.pop("mode", "physical")
         if self.mode not in ("physical", "waveform"):
             raise FogsimInputError(f"mode={self.mode!r}: LidarFogAugmentor uses the physical "

@@ -98,7 +98,8 @@ class PhysicalFog(v2.Transform):
     p : float
         Probability of fog per image.
     mode, airlight, depth_type, intrinsics, angstrom_exponent, check_values, **fog_kwargs
-        As :class:`fogsim.torch.PhysicalFog`.
+        As :class:`fogsim.torch.PhysicalFog` (``depth_source=`` too: it estimates the depth of
+        a sample that brings none).
 
     Examples
     --------
@@ -142,6 +143,17 @@ class PhysicalFog(v2.Transform):
         with call_state(self, depth):  # per thread: a shared instance is safe
             return super().forward(*inputs)
 
+    def _needs_transform_list(self, flat_inputs: list[Any]) -> list[bool]:
+        # v2 takes the first plain tensor of a sample without a tv_tensors.Image as the image
+        # and passes the others through: a plain-tensor depth placed before the image
+        # ({"depth": d, "image": img}) was taken as the image and the sample came back unfogged.
+        # The depth is not a candidate: v2's rule is applied to the other leaves.
+        depth = current(self)
+        if depth is None:
+            return super()._needs_transform_list(flat_inputs)
+        rest = iter(super()._needs_transform_list([x for x in flat_inputs if x is not depth]))
+        return [False if x is depth else next(rest) for x in flat_inputs]
+
     def make_params(self, flat_inputs: list[Any]) -> dict[str, Any]:
         depth = current(self)
         images = [x for x in flat_inputs if x is not depth and _is_image(x)]
@@ -165,6 +177,14 @@ class PhysicalFog(v2.Transform):
         depth = params["depth"]
         if inpt is depth or not _is_image(inpt) or params["beta_per_m"] is None:
             return inpt
+        source = self._fog.depth_source
+        if depth is None and source is not None:  # estimated from the image (fogsim.torch's)
+            pil_in = isinstance(inpt, PIL.Image.Image)
+            x0 = TF.pil_to_tensor(inpt) if pil_in else inpt.as_subclass(torch.Tensor)
+            with torch.no_grad():
+                depth = source(x0 if x0.ndim == 4 else x0[None])
+            if x0.ndim == 3:
+                depth = depth[0]
         if depth is None:
             raise FogsimInputError(
                 f"depth: missing; put the metric depth in the sample: a fogsim Depth tv_tensor, a "

@@ -31,6 +31,7 @@ from torch import nn
 
 from fogsim.augment._checks import (
     check_dark_channel_window,
+    check_depth_stats,
     check_finite,
     check_float_image_stats,
     check_probability,
@@ -65,19 +66,6 @@ def _check_airlight_stats(lo: float, hi: float, name: str) -> None:
     if not (lo >= 0 and hi <= 1):  # NaN fails both
         raise FogsimInputError(f"{name}: expected values in [0, 1], got min {lo:g}, max {hi:g} "
                                "(sRGB-encoded; scale 8-bit values by 1/255)")
-
-
-def _check_depth_stats(nan: int, dmin: float, dmax: float) -> None:
-    """Refuse NaN, negative or non-metric depth from its (NaN count, min, largest finite) stats."""
-    if nan:
-        raise FogsimInputError("depth: contains NaN; fill invalid pixels first "
-                               "(e.g. fogsim.image.fill_invalid_nearest) or mark sky as inf")
-    if dmin < 0:
-        raise FogsimInputError(f"depth: contains negative values (min {dmin:g}); expected metres >= 0")
-    if 0 < dmax <= 1.0:
-        raise FogsimInputError(f"depth: every finite value is <= 1 (max {dmax:g}); this looks "
-                               "like normalised or inverse depth, expected metres "
-                               "(check_values=False to allow)")
 
 
 def _check_given_airlight(airlight: Any, name: str = "airlight") -> Any:
@@ -218,7 +206,9 @@ class PhysicalFog(nn.Module):
         Scan the depth for unknown pixels (handled by ``invalid``), negative and normalised
         (non-metric, max <= 1) values, float images for [0, 1] and a given airlight for [0, 1]:
         one device synchronisation per call in all. False: metadata checks only, fully
-        asynchronous (unknown pixels are then filled only where ``valid_mask`` marks them).
+        asynchronous (unknown pixels are then filled only where ``valid_mask`` marks them, on
+        every path; a NaN depth left unmarked gives NaN in float output and an undefined uint8
+        code, and a 0 is 0 m).
     invalid : {"nearest", "error"}
         Unknown depth pixels (NaN, ``valid_mask`` False, and 0 when ``zero_is_invalid``), as in
         :func:`fogsim.image.fog_image`: filled from the nearest valid pixel of the same image
@@ -375,7 +365,7 @@ class PhysicalFog(nn.Module):
             ext += [*torch.aminmax(airlight.detach())]
         vals = torch.stack([e.to(torch.float64) for e in ext]).tolist()  # the one sync
         n_inv, n_empty, dmin, dmax = int(vals[0]), int(vals[1]), vals[2], vals[3]
-        _check_depth_stats(0, 0.0 if dmin == math.inf else dmin, dmax)
+        check_depth_stats(0, 0.0 if dmin == math.inf else dmin, dmax)
         rest = vals[4:]
         if images.is_floating_point():
             check_float_image_stats(int(rest[0]), images.numel(), rest[1], rest[2])
@@ -572,7 +562,8 @@ class PhysicalFog(nn.Module):
         if self._cpu_fast_path(images, depth, beta, given):
             # the value checks run inside the fused per-image kernels (one pass over the distance)
             foggy, L, rc = self._apply_cpu(images, depth, beta, given, intrinsics, cdt,
-                                           self._airlight_name(params))
+                                           self._airlight_name(params),
+                                           fill_unknown=self.check_values or mask is not None)
         else:
             if self.check_values:
                 n_inv, _ = self._scan(images, depth, given, beta, self._tensor_intrinsics(depth, intrinsics),
@@ -629,7 +620,7 @@ class PhysicalFog(nn.Module):
 
     def _apply_cpu(self, images: torch.Tensor, depth: torch.Tensor, beta: torch.Tensor,
                    given: torch.Tensor | None, intrinsics: Any, cdt: torch.dtype,
-                   air_name: str = "airlight"):
+                   air_name: str = "airlight", fill_unknown: bool = True):
         from concurrent.futures import ThreadPoolExecutor
 
         from fogsim.image.airlight import estimate_airlight_reference_chw
@@ -692,7 +683,8 @@ class PhysicalFog(nn.Module):
                 _, lo, hi, _ = scan_depth(raw_np[i])  # z-depth checked as given
             n_inv = nan + (zeros if self.zero_is_invalid else 0)
             stats[i] = (n_inv, lo, hi, st[4:] if not u8 else ())
-            if n_inv and self.invalid == "nearest" and n_inv < raw_np[i].size and \
+            # as the tensor path: with check_values=False only a valid_mask's pixels are filled
+            if fill_unknown and n_inv and self.invalid == "nearest" and n_inv < raw_np[i].size and \
                     bool(np.any(b_np[i] > 0)):
                 zero = (raw_np[i] == 0) if self.zero_is_invalid else None
                 filled = fill_invalid_nearest(raw_np[i], zero)
@@ -711,7 +703,7 @@ class PhysicalFog(nn.Module):
             n_inv = sum(st[0] for st in stats)
             n_empty = sum(1 for i, st in enumerate(stats) if st[0] and st[0] == raw_np[i].size)
             lo = min(st[1] for st in stats)
-            _check_depth_stats(0, 0.0 if lo == math.inf else lo, max(st[2] for st in stats))
+            check_depth_stats(0, 0.0 if lo == math.inf else lo, max(st[2] for st in stats))
             if not u8:
                 check_float_image_stats(int(sum(st[3][2] for st in stats)), images.numel(),
                                         min(st[3][0] for st in stats), max(st[3][1] for st in stats))
