@@ -160,3 +160,24 @@ def test_dark_scene_raises_iso_like_numpy():
     assert ref.exposure_s == pytest.approx(cam.max_exposure_s) and ref.iso > cam.sensor.base_iso
     assert float(out["exposure_s"][0]) == pytest.approx(ref.exposure_s)
     assert float(out["iso"][0]) == pytest.approx(ref.iso, rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_edge_aware_demosaic_picks_the_direction_on_the_16bit_codes(seed):
+    """Gradients within one 16-bit code of each other: compared in float, the torch demosaic
+    picked the other green pair (0.3 of full scale at that pixel; 16 sRGB codes in the
+    automotive capture). On the codes it agrees with OpenCV's everywhere."""
+    from fogsim.camera.isp import demosaic
+    from fogsim.torch.capture import demosaic_edge_aware
+
+    m = np.full((8, 8), 0.3, np.float32)
+    m[2, 3], m[2, 5] = 0.50, 0.60 + 4e-6  # |left - right| = 0.1 + 4e-6: 6553 codes
+    m[1, 4], m[3, 4] = 0.20, 0.30         # |down - up| = 0.1: 6554 codes
+    t = demosaic_edge_aware(torch.from_numpy(m)[None, None].double())[0].permute(1, 2, 0).numpy()
+    assert abs(t[2, 4, 1] - demosaic(m, "RGGB", "edge_aware")[2, 4, 1]) <= 1.5 / 65535
+    rng = np.random.default_rng(seed)  # random mosaics: many near-ties
+    r = (rng.integers(0, 4, (64, 96)) / 3.0 * 0.5 + 0.25).astype(np.float32)
+    for pattern in ("RGGB", "GBRG"):
+        want = demosaic(r, pattern, "edge_aware")
+        got = demosaic_edge_aware(torch.from_numpy(r)[None, None], pattern)[0].permute(1, 2, 0).numpy()
+        assert np.abs(got - want)[4:-4, 4:-4].max() <= 1.5 / 65535

@@ -687,7 +687,8 @@ def demosaic_edge_aware(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Te
     other sites the mean of the horizontal pair and the third colour the mean of the vertical
     pair; red at blue sites and blue at red ones the mean of the 4 diagonals. Reflected border
     (BORDER_REFLECT_101, as the numpy ISP pads before OpenCV). OpenCV rounds each mean to its
-    integer codes (16-bit in the ISP): within 1/65535 of this."""
+    integer codes (16-bit in the ISP): within 1/65535 of this; the direction of the green pair
+    is chosen on those codes, as OpenCV chooses it."""
     _, _, h, w = mosaic.shape
     masks = _site_masks(pattern, h, w, mosaic.device, mosaic.dtype)
     r_site, g_site, b_site = masks[0], masks[1], masks[2]
@@ -696,7 +697,15 @@ def demosaic_edge_aware(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Te
     up, down = p[:, :, :-2, 1:-1], p[:, :, 2:, 1:-1]
     horiz, vert = 0.5 * (left + right), 0.5 * (up + down)
     diag = 0.25 * (p[:, :, :-2, :-2] + p[:, :, :-2, 2:] + p[:, :, 2:, :-2] + p[:, :, 2:, 2:])
-    g_est = torch.where((left - right).abs() > (down - up).abs(), vert, horiz)
+    # the direction is chosen on the 16-bit codes OpenCV compares (the numpy ISP's scaling,
+    # 65535 / max(1, max), round half up, in float32): compared in float, gradients within one
+    # code of each other picked the other pair, 0.3 of full scale apart at that pixel
+    top = p.detach().amax(dim=(2, 3), keepdim=True).clamp(min=1.0)
+    k = (65535.0 / top).to(torch.float32)
+    q = torch.floor((p.detach().to(torch.float32) * k).clamp(0.0, 65535.0) + 0.5)
+    ql, qr = q[:, :, 1:-1, :-2], q[:, :, 1:-1, 2:]
+    qu, qd = q[:, :, :-2, 1:-1], q[:, :, 2:, 1:-1]
+    g_est = torch.where((ql - qr).abs() > (qd - qu).abs(), vert, horiz)
     row_r = (r_site.amax(1, keepdim=True) > 0).to(mosaic.dtype)  # rows that hold red sites
     at_g_r = row_r * horiz + (1 - row_r) * vert  # red at a green site: its row's or its column's pair
     at_g_b = (1 - row_r) * horiz + row_r * vert
