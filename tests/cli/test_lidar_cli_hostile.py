@@ -331,3 +331,46 @@ def test_a_format_without_a_sensor_position_warns_that_it_is_dropped(tmp_path, c
     rc, _out, err = run(["lidar", src, "-o", tmp_path / "o.pcd", *M, "--intensity-scale", "unit"],
                         capsys)
     assert rc == 0 and "sensor position" not in err, err
+
+
+def _las_with_dimensions(path):
+    laspy = pytest.importorskip("laspy")
+    rng = np.random.default_rng(0)
+    n = 300
+    header = laspy.LasHeader(point_format=3, version="1.4")
+    header.scales, header.offsets = [0.001] * 3, [0.0, 0.0, 0.0]
+    header.add_extra_dim(laspy.ExtraBytesParams(name="ring", type=np.uint16))
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = rng.uniform(-40, 40, n), rng.uniform(-40, 40, n), rng.uniform(-2, 1, n)
+    las.intensity = rng.integers(300, 65535, n).astype(np.uint16)
+    las.ring = rng.integers(0, 64, n).astype(np.uint16)
+    las.classification = rng.integers(0, 20, n).astype(np.uint8)
+    las.red = np.full(n, 1000, np.uint16)
+    las.point_source_id = np.full(n, 7, np.uint16)
+    las.gps_time = np.linspace(1e5, 1e5 + 0.1, n)
+    las.write(str(path))
+    return path
+
+
+def test_las_dimensions_are_read_and_written_not_dropped(tmp_path, capsys):
+    """Only return_number, classification and gps_time were read (ring, red, point_source_id
+    vanished without a word), and a 4-column LAS read back with 3 extra zero columns."""
+    src = _las_with_dimensions(tmp_path / "dims.las")
+    pc = read_points(src)
+    assert pc.columns == ("x", "y", "z", "intensity", "classification", "point_source_id",
+                          "gps_time", "red", "ring")
+    rc, _out, err = run(["lidar", src, *M, "--no-noise", "-o", tmp_path / "o.las"], capsys)
+    assert rc == 0 and "not written" not in err, err
+    back = read_points(tmp_path / "o.las")
+    assert back.columns == pc.columns
+    col = lambda c, name: c.points[:, c.columns.index(name)]  # noqa: E731
+    assert (col(back, "red") == 1000).all() and (col(back, "point_source_id") == 7).all()
+    for name in ("classification", "ring"):  # each point keeps its own values
+        assert set(col(back, name).tolist()) <= set(col(pc, name).tolist()), name
+    assert dict(zip(back.columns, back.dtypes))["ring"] == np.uint16
+    four = write_points(tmp_path / "four.las", pc.points[:, :4], intensity_scale="uint16")
+    assert read_points(four).columns == ("x", "y", "z", "intensity")
+    bad = np.column_stack([pc.points[:, :4], np.full(len(pc.points), 9.0)])
+    with pytest.raises(FogsimInputError, match=r"'return_number'.*0\.\.7"):
+        write_points(tmp_path / "bad.las", bad, columns=("x", "y", "z", "intensity", "return_number"),
+                     intensity_scale="uint16")

@@ -748,6 +748,58 @@ def _las_columns(path: Path, arr: np.ndarray, cols: tuple) -> tuple[np.ndarray, 
     return xyz, offsets, intensity
 
 
+#: LAS point format 3's dimensions besides x, y, z and intensity, with their value ranges (bit
+#: fields: 3, 1 or 5 bits), in the format's order.
+LAS_DIMENSIONS = {"return_number": (0, 7), "number_of_returns": (0, 7), "scan_direction_flag": (0, 1),
+                  "edge_of_flight_line": (0, 1), "classification": (0, 31), "synthetic": (0, 1),
+                  "key_point": (0, 1), "withheld": (0, 1), "scan_angle_rank": (-128, 127),
+                  "user_data": (0, 255), "point_source_id": (0, 65535), "gps_time": None,
+                  "red": (0, 65535), "green": (0, 65535), "blue": (0, 65535)}
+
+
+def _las_dimensions(path: Path, arr: np.ndarray, cols: tuple, dts) -> tuple[dict, list]:
+    """The columns after the fourth as LAS data: a column named as a dimension of point format
+    3 (``classification``, ``gps_time``, ``red``, ...) into that dimension, range-checked (a bit
+    field's width too); any other column as an extra-bytes dimension of its own dtype (float64
+    without ``dtypes``). Returns ({dimension: values}, [(extra name, dtype)])."""
+    values: dict[str, np.ndarray] = {}
+    extra: list[tuple[str, np.dtype]] = []
+    seen: set[str] = set()
+    for k in range(4, arr.shape[1]):
+        name = cols[k]
+        key = name.lower()
+        if key in seen or key in ("x", "y", "z", "intensity"):
+            raise FogsimInputError(f"{path}: column {name!r} twice (LAS names are not case-"
+                                   "sensitive); expected unique column names")
+        seen.add(key)
+        col = np.asarray(arr[:, k])
+        if key in LAS_DIMENSIONS:
+            rng = LAS_DIMENSIONS[key]
+            if rng is None:  # gps_time: float64
+                values[key] = _cast_column(path, name, col, np.dtype(np.float64))
+                continue
+            lo, hi = rng
+            dt = np.dtype(np.int8) if lo < 0 else np.dtype(np.uint8) if hi <= 255 else np.dtype(np.uint16)
+            v = _cast_column(path, name, col, dt)
+            if v.size and (int(v.min()) < lo or int(v.max()) > hi):
+                raise FogsimInputError(f"{path}: column {name!r} has values in [{int(v.min())}, "
+                                       f"{int(v.max())}]; the LAS {key} field holds {lo}..{hi}")
+            values[key] = v
+            continue
+        if not name.isascii() or not name or len(name.encode()) > 32:
+            raise FogsimInputError(f"{path}: column {name!r}: a LAS extra-bytes dimension needs an "
+                                   "ASCII name of at most 32 bytes; rename the column")
+        dt = np.dtype(dts[k]) if dts is not None else np.dtype(np.float64)
+        dt = {"b": np.dtype(np.uint8)}.get(dt.kind, dt)
+        if dt == np.float16:
+            dt = np.dtype(np.float32)
+        if dt.kind not in "iuf":
+            dt = np.dtype(np.float64)
+        values[name] = _cast_column(path, name, col, dt)
+        extra.append((name, dt))
+    return values, extra
+
+
 # -- format conversion -----------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -802,7 +854,7 @@ def conform_to_format(fmt: str, points: np.ndarray, columns: tuple[str, ...],
                 return lower.index(nm, 4)
         return None
 
-    if fmt in ("kitti", "once", "las"):
+    if fmt in ("kitti", "once"):
         take, made = list(range(4)), {}
     elif fmt == "nuscenes":
         ring = find(_RING_NAMES)
@@ -818,7 +870,7 @@ def conform_to_format(fmt: str, points: np.ndarray, columns: tuple[str, ...],
             made[4] = ("laser_number", np.dtype(np.uint8))
         if off is None:
             made[5] = ("offset_ns", np.dtype(np.int32))
-    else:
+    else:  # PCD, PLY, .npy, LAS (standard dimensions by name, the rest as extra bytes)
         return FormatRows(arr, cols, tuple(dts), scale)
     out = np.zeros((n, len(take)), dtype=arr.dtype)
     out_cols, out_dts = [], []
@@ -985,12 +1037,21 @@ def _read_points(path, format, columns, frame, timestamp, trust_pickle, lasers) 
     arrs = [np.asarray(las.x), np.asarray(las.y), np.asarray(las.z),
             np.asarray(intensity, dtype=np.float64)]
     dts = [np.dtype(np.float64)] * 3 + [intensity.dtype]
-    for extra in ("return_number", "classification", "gps_time"):
-        if extra in las.point_format.dimension_names:
-            vals = np.asarray(las[extra])
-            cols.append(extra)
-            arrs.append(np.asarray(vals, dtype=np.float64))
-            dts.append(vals.dtype if vals.dtype.kind in "biuf" else np.dtype(np.float64))
+    extra_names = set(las.point_format.extra_dimension_names)
+    for name in las.point_format.dimension_names:
+        if name in ("X", "Y", "Z", "intensity"):
+            continue
+        vals = np.asarray(las[name])
+        if vals.ndim != 1:  # an array-valued extra dimension: one column per element
+            raise FogsimInputError(f"{p}: LAS extra dimension {name!r} holds {vals.shape[1]} values "
+                                   "per point; expected scalar dimensions")
+        # a standard dimension that is 0 at every point is not set in this file (LAS has no
+        # "absent"): left out, so a cloud written with fogsim's columns reads back as them
+        if name not in extra_names and not (vals.size and np.any(vals != 0)):
+            continue
+        cols.append(name)
+        arrs.append(np.asarray(vals, dtype=np.float64))
+        dts.append(vals.dtype if vals.dtype.kind in "biuf" else np.dtype(np.float64))
     return PointCloud(np.stack(arrs, axis=1), tuple(cols), "uint16", tuple(dts))
 
 
@@ -1136,6 +1197,7 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
     if fmt == "las":
         laspy = _laspy()
         xyz, offsets, intensity = _las_columns(p, arr, cols)
+        las_values, las_extra = _las_dimensions(p, arr, cols, dts if dtypes is not None else None)
     if fmt == "argoverse2":
         from fogsim.io import lidar_datasets  # noqa: PLC0415
 
@@ -1163,8 +1225,12 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
             header = laspy.LasHeader(point_format=3, version="1.2")
             header.scales = np.array([LAS_SCALE_M] * 3)
             header.offsets = offsets
+            for name, dt in las_extra:
+                header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=dt))
             las = laspy.LasData(header)
             las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
             las.intensity = intensity
+            for name, values in las_values.items():
+                las[name] = values
             las.write(str(tmp))
     return p
