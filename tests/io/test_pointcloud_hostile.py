@@ -283,21 +283,18 @@ PCD_BIN_HEAD = ("VERSION .7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\
 def test_surplus_binary_data_is_refused_not_read_as_shifted_garbage(tmp_path, kind):
     """Records of 5 floats under a 4-float header read as shifted garbage, and records past the
     declared count were dropped, both without a word."""
-    wide = np.arange(20, dtype="<f4").reshape(4, 5)
-    head = (PCD_BIN_HEAD.format(n=4) if kind == "pcd" else
-            PLY_HEAD.format(fmt="binary_little_endian", n=4))
-    p = tmp_path / f"wide.{kind}"
-    p.write_bytes(head.encode() + wide.tobytes())
-    _expect_input_error(p, "16 bytes more than the header declares")
+    def file(name: str, n: int, data: bytes):
+        head = PCD_BIN_HEAD.format(n=n) if kind == "pcd" else PLY_HEAD.format(fmt="binary_little_endian", n=n)
+        p = tmp_path / f"{name}.{kind}"
+        p.write_bytes(head.encode() + data)
+        return p
+
     four = np.arange(16, dtype="<f4").reshape(4, 4)
-    head2 = (PCD_BIN_HEAD.format(n=2) if kind == "pcd" else
-             PLY_HEAD.format(fmt="binary_little_endian", n=2))
-    q = tmp_path / f"short_count.{kind}"
-    q.write_bytes(head2.encode() + four.tobytes())
-    _expect_input_error(q, "32 bytes more")
-    r = tmp_path / f"newline.{kind}"  # a line end after the data is not data
-    r.write_bytes(head2.encode() + four[:2].tobytes() + b"\n")
-    np.testing.assert_array_equal(read_points(r).points, four[:2].astype(np.float64))
+    _expect_input_error(file("wide", 4, np.arange(20, dtype="<f4").tobytes()),  # 4 x 5 floats
+                        "16 bytes more than the header declares")
+    _expect_input_error(file("short_count", 2, four.tobytes()), "32 bytes more")
+    ok = file("newline", 2, four[:2].tobytes() + b"\n")  # a line end after the data is not data
+    np.testing.assert_array_equal(read_points(ok).points, four[:2].astype(np.float64))
 
 
 def test_ply_ascii_lines_after_the_last_vertex_are_refused(tmp_path):
