@@ -282,3 +282,74 @@ def test_cli_detection(tmp_path, capsys):
     rc, _, err = run(["evaluate", tmp_path / "gt.json", tmp_path / "gt.json", "--task",
                       "detection"], capsys)
     assert rc == 2 and "gt.json" in err and len(err.strip().splitlines()) == 1
+
+
+def test_images_in_0_1_under_a_range_of_255_are_refused():
+    """The reverse of the range check: PSNR 74 dB instead of 26 dB, silently."""
+    rng = np.random.default_rng(0)
+    g = rng.random((16, 16, 3))
+    p = np.clip(g + rng.normal(0, 0.05, g.shape), 0, 1)
+    for metric in (psnr, ssim, ciede2000):
+        with pytest.raises(FogsimInputError, match=r"data_range=255: every value of both images lies in \[0, 1\]"):
+            metric(p, g, data_range=255)
+        metric(p, g, data_range=1.0)
+    assert psnr(p * 255, g * 255, data_range=255) == pytest.approx(psnr(p, g, data_range=1.0))
+
+
+def test_fog_density_of_a_folder_uses_the_stated_data_range(tmp_path, capsys):
+    """12-bit data in 16-bit PNGs: fog density was computed on the values read as full 16-bit
+    (16 times too dark) while PSNR used --data-range 4095."""
+    from fogsim.metrics.density import fog_density
+
+    rng = np.random.default_rng(1)
+    img8 = rng.integers(40, 220, (48, 64, 3), dtype=np.uint8)
+    twelve = (img8.astype(np.uint16) * 16)  # 12-bit codes, 0..4080
+    for d in ("p", "g"):
+        (tmp_path / d).mkdir()
+        write_image(tmp_path / d / "a.png", twelve)
+    rows = evaluate_folders(tmp_path / "p", tmp_path / "g", data_range=4095,
+                            metrics=["psnr", "fog_density"], progress=False).rows
+    assert rows[0]["fog_density"] == pytest.approx(fog_density(twelve / 4095.0), rel=1e-9)
+    assert rows[0]["fog_density"] != pytest.approx(fog_density(twelve), rel=1e-3)
+
+
+@pytest.mark.parametrize("bits", [1, 2, 4])
+def test_low_bit_grey_label_maps_keep_their_values(tmp_path, bits):
+    """OpenCV reads a 1-bit PNG's class 1 as 255, the ignore label: class 1 vanished from the
+    score (IoU nan, "absent") without a word."""
+    from PIL import Image
+
+    gt = np.zeros((16, 16), np.uint8)
+    gt[:, 8:] = 1
+    pred = gt.copy()
+    pred[:4, :] = 1 - pred[:4, :]
+    for d, a in (("p", pred), ("g", gt)):
+        (tmp_path / d).mkdir()
+        im = Image.fromarray(a.astype(bool)) if bits == 1 else Image.fromarray(a)
+        if bits == 1:
+            im.save(tmp_path / d / "m.png", bits=1)
+        else:
+            im.save(tmp_path / d / "m.png", bits=bits)
+    ev = evaluate_folders(tmp_path / "p", tmp_path / "g", task="segmentation", num_classes=2,
+                          progress=False)
+    want = confusion_matrix(pred, gt, 2, 255)
+    assert ev.rows[0]["pixels"] == 256 and ev.summary["miou"] == pytest.approx(miou(want))
+
+
+def test_label_ids_need_the_ignore_index_they_map_void_to(seg_dirs, capsys):
+    pred, gt = seg_dirs[:2]
+    rc, _, err = run(["evaluate", pred, gt, "--task", "segmentation", "--label-ids",
+                      "--pred-suffix", "_leftImg8bit", "--gt-suffix", "_gtFine_labelIds",
+                      "--ignore-index", "250", "--no-progress"], capsys)
+    assert rc == 2 and "--ignore-index 250" in err and "255" in err and len(err.strip().splitlines()) == 1
+
+
+def test_grey_images_under_the_default_metrics_say_how_to_score_them(tmp_path, capsys):
+    for d in ("p", "g"):
+        (tmp_path / d).mkdir()
+        write_image(tmp_path / d / "a.png", np.full((16, 16), 100, np.uint8))
+    rc, _, err = run(["evaluate", tmp_path / "p", tmp_path / "g", "--no-progress"], capsys)
+    assert rc == 2 and "--metrics psnr,ssim" in err, err
+    rc, out, err = run(["evaluate", tmp_path / "p", tmp_path / "g", "--metrics", "psnr,ssim",
+                        "--no-progress"], capsys)
+    assert rc == 0, err

@@ -150,13 +150,37 @@ def _npz_members(path: Path) -> list[str] | None:
         return None
 
 
+def _png_grey_bits(path: Path) -> int | None:
+    """The bit depth of a grey PNG (IHDR colour type 0), None for any other file."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(26)
+    except OSError:
+        return None
+    if len(head) < 26 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR" or head[25] != 0:
+        return None
+    return int(head[24])
+
+
 def _palette_indices(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
-    """The class indices of a palette image (PNG colour type 3, VOC-style label maps), or None
-    for any other kind of image. OpenCV expands a palette to RGB; Pillow keeps the indices."""
+    """The class indices of a palette image (PNG colour type 3, VOC-style label maps) or the
+    values of a 1-, 2- or 4-bit grey PNG, or None for any other kind of image. OpenCV expands a
+    palette to RGB and low-bit grey to 0..255; Pillow keeps the indices."""
     from PIL import Image, UnidentifiedImageError
 
+    bits = _png_grey_bits(path)
     try:
         with Image.open(path) as img:
+            if bits is not None and bits < 8:
+                # a 1-, 2- or 4-bit grey PNG: OpenCV (and Pillow, for 2 and 4 bits) scale the
+                # values to 0..255, so class 1 of a 1-bit mask read as 255, the ignore label
+                a = np.asarray(img)
+                a = (a.astype(np.uint8) if a.dtype == bool else
+                     (a // (255 // (2 ** bits - 1))).astype(np.uint8))
+                if a.shape != tuple(shape[:2]):  # pragma: no cover - the decoders disagree
+                    raise FogsimInputError(f"{path}: {bits}-bit label map of shape {a.shape}, "
+                                           f"decoded as {shape}")
+                return a
             if img.mode != "P":
                 return None
             a = np.asarray(img)
@@ -195,6 +219,17 @@ def _read(path: Path, what: str, task: str, max_pixels: int | None) -> np.ndarra
         if a.dtype.kind not in "ui":
             raise FogsimInputError(f"{path}: expected integer labels, got dtype {a.dtype}")
     return a
+
+
+def _unit_image(pf: np.ndarray, dr: float | None, raw: np.ndarray) -> np.ndarray:
+    """The scored prediction as float in [0, 1] (its data range ``dr``); the image as read when
+    it is already 8- or 16-bit at its dtype's full range."""
+    from fogsim.metrics.image import default_data_range
+
+    peak = default_data_range(pf.dtype)
+    if dr is None or (peak is not None and float(dr) == peak):
+        return raw if peak is not None else pf
+    return np.clip(np.asarray(pf, dtype=np.float64) / float(dr), 0.0, 1.0)
 
 
 def _shape_text(a: np.ndarray) -> str:
@@ -355,6 +390,10 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
         map_pred, map_gt = _label_flags(label_ids)
         seg.confusion_matrix(np.zeros(1, np.uint8), np.zeros(1, np.uint8), num_classes,
                              ignore_index)  # validates num_classes and ignore_index up front
+        if (map_pred or map_gt) and ignore_index != 255:
+            raise FogsimInputError(f"ignore_index={ignore_index!r}: label ids (--label-ids) map "
+                                   "the Cityscapes void labels to 255, so they need ignore_index "
+                                   "255 (the default)")
     pairs, lone_pred, lone_gt = pair_by_stem(pred_dir, gt_dir, task=task, pred_suffix=pred_suffix,
                                              gt_suffix=gt_suffix, match=match)
     if not pairs:
@@ -383,11 +422,18 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
                         elif m == "ssim":
                             row["ssim"] = im.ssim(pf, gf, data_range=dr)
                         elif m == "ciede2000":
+                            if pf.ndim == 2:  # the default metrics include it: say what to do
+                                raise FogsimInputError(
+                                    f"{pp} vs {gp}: grey images have no CIEDE2000 (a colour "
+                                    "difference); score them with PSNR and SSIM only (--metrics "
+                                    "psnr,ssim; in Python metrics=['psnr', 'ssim'])")
                             row["ciede2000"] = im.ciede2000(pf, gf, data_range=dr)
                         else:
                             from fogsim.metrics.density import fog_density
 
-                            row["fog_density"] = _as_number(fog_density(p))
+                            # the prediction on the common scale, [0, 1] (12-bit data in
+                            # 16-bit PNGs, float in [0, 255]: --data-range says how)
+                            row["fog_density"] = _as_number(fog_density(_unit_image(pf, dr, p)))
                 else:
                     if map_pred:
                         p = seg.label_id_to_train_id(p, name="prediction")
