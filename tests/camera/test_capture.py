@@ -136,3 +136,60 @@ def test_render_camera_is_a_deprecated_spelling_of_camera_model(tmp_path):
     assert old.camera == new.camera == "phone"
     assert old.deprecations == ["--camera is deprecated and will be removed in fogsim 0.3; use --camera-model"]
     assert not getattr(new, "deprecations", None)
+
+
+def _night(h=96, w=128):
+    """A night frame in cd/m^2: a dim street (log-average ~0.3) and two 5000 cd/m^2 lamps."""
+    rad = np.clip(_smooth(h, w, 0.05, 1.0) * 0.5, 0.0, None)
+    rad[20:24, 30:34] = rad[20:24, 90:94] = 5000.0
+    return rad
+
+
+def test_a_night_render_in_cd_m2_is_taken_as_absolute():
+    """The rule was "log-average above 1": a night street at 0.3 cd/m^2 with its lamps was
+    taken as a relative image and brightened 3000 times (base ISO, 1 ms: a day picture)."""
+    import warnings
+
+    from fogsim.camera.camera_model import RelativeRadianceWarning
+
+    cam = camera_preset("automotive")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        auto = capture(_night(), cam, 0)
+    stated = capture(_night(), cam, 0, luminance_scale_cd_m2=1.0)
+    assert auto.info["luminance_scale_cd_m2"] == 1.0 and np.array_equal(auto.raw_dn, stated.raw_dn)
+    assert auto.exposure_s == pytest.approx(cam.max_exposure_s) and auto.iso > 10 * cam.sensor.base_iso
+    dim = np.clip(_smooth(64, 64) * 0.5, 0, 1)  # no lamps, all <= 1: relative, and said
+    with pytest.warns(RelativeRadianceWarning, match=r"taken as relative.*luminance_scale_cd_m2=1"):
+        rel = capture(dim, cam, 0)
+    assert rel.info["luminance_scale_cd_m2"] == 3000.0
+
+
+def test_an_iso_without_an_exposure_time_gets_the_auto_exposure_for_that_iso():
+    """The time was the base ISO's, so ISO 800 clipped every pixel."""
+    cam = camera_preset("automotive")
+    grey = np.full((64, 64, 3), 200.0, np.float32)  # cd/m^2
+    base = capture(grey, cam, 0)
+    high = capture(grey, cam, 0, iso=800.0)
+    assert high.iso == 800.0 and high.info["clipped_fraction"] == 0.0
+    assert high.exposure_s == pytest.approx(base.exposure_s * base.iso / 800.0, rel=1e-9)
+    assert abs(float(high.srgb.mean()) - float(base.srgb.mean())) < 0.05  # the same brightness
+
+
+def test_an_iso_below_base_is_the_base_iso_bloom_included():
+    cam = camera_preset("automotive")
+    a = capture(_night(), cam, 0, exposure_s=0.004)
+    b = capture(_night(), cam, 0, exposure_s=0.004, iso=10.0)
+    assert a.iso == b.iso == cam.sensor.base_iso and np.array_equal(a.srgb, b.srgb)
+
+
+def test_sample_camera_draws_another_sensor_unit():
+    """The sensor was the preset's in every draw (same fixed pattern), against the docs."""
+    base = camera_preset("automotive")
+    draws = [sample_camera(np.random.default_rng(s), base) for s in range(4)]
+    seeds = {d.sensor.fixed_pattern_seed for d in draws}
+    assert len(seeds) == 4 and base.sensor.fixed_pattern_seed not in seeds
+    for d in draws:
+        assert 0.7 * base.sensor.read_noise_e <= d.sensor.read_noise_e <= 1.4 * base.sensor.read_noise_e
+        assert d.sensor.full_well_e == base.sensor.full_well_e  # the model's, not sampled
+    assert sample_camera(np.random.default_rng(1), base) == draws[1]

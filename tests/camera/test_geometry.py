@@ -154,3 +154,18 @@ def test_intrinsics_scaled_keeps_principal_point_centre():
     k.check_shape((10, 20))
     with pytest.raises(FogsimInputError, match="does not match"):
         k.check_shape((20, 10))
+
+
+def test_distance_to_z_depth_checks_the_calibrated_size():
+    """z_depth_to_distance refused a map of the wrong size; its inverse returned wrong depths."""
+    import numpy as np
+    import pytest
+
+    from fogsim.camera.geometry import distance_to_z_depth
+    from fogsim.camera.intrinsics import Intrinsics
+    from fogsim.errors import FogsimInputError
+
+    k = Intrinsics(fx=2262.5, fy=2265.3, cx=1023.5, cy=511.5, width=2048, height=1024)
+    with pytest.raises(FogsimInputError, match=r"distance: size 512x256 does not match the camera calibration"):
+        distance_to_z_depth(np.full((256, 512), 40.0), k)
+    assert distance_to_z_depth(np.full((1024, 2048), 40.0), k).shape == (1024, 2048)

@@ -181,3 +181,17 @@ def test_edge_aware_demosaic_picks_the_direction_on_the_16bit_codes(seed):
         want = demosaic(r, pattern, "edge_aware")
         got = demosaic_edge_aware(torch.from_numpy(r)[None, None], pattern)[0].permute(1, 2, 0).numpy()
         assert np.abs(got - want)[4:-4, 4:-4].max() <= 1.5 / 65535
+
+
+def test_the_torch_twin_takes_the_same_exposure_decisions():
+    """Absolute night renders (lamps above 10 cd/m^2), ISO given alone, ISO below base: the
+    torch capture follows the numpy capture's rules."""
+    cam = camera_preset("automotive")
+    night = np.full((64, 96, 3), 0.15, np.float32)
+    night[10:14, 20:24] = 5000.0
+    grey = np.full((64, 96, 3), 200.0, np.float32)
+    for rad, kw in ((night, {}), (grey, {"iso": 800.0}), (night, {"exposure_s": 0.004, "iso": 10.0})):
+        want = capture(rad, cam, 0, **kw)
+        got = capture_torch(_t(rad), cam, **kw)
+        assert float(got["exposure_s"][0]) == pytest.approx(want.exposure_s, rel=1e-6), kw
+        assert float(got["iso"][0]) == pytest.approx(want.iso, rel=1e-6), kw

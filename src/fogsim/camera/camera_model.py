@@ -48,6 +48,13 @@ from fogsim.recipes import plain_numbers
 #: Luminance of relative radiance 1.0 when nothing says otherwise: a white surface in overcast
 #: daylight (about 10 klx, white Lambertian: 10,000 / pi cd/m^2), an assumption.
 DEFAULT_LUMINANCE_SCALE_CD_M2 = 3000.0
+#: Without a stated scale, radiance whose largest value exceeds this (or whose log-average
+#: exceeds 1) is taken as absolute cd/m^2: relative radiance lies in [0, 1].
+ABSOLUTE_MAX_CD_M2 = 10.0
+
+
+class RelativeRadianceWarning(UserWarning):
+    """:func:`capture` took radiance without a stated scale as relative (x 3000 cd/m^2)."""
 
 
 @dataclass(frozen=True)
@@ -131,7 +138,8 @@ class CaptureResult:
     raw_dn : ndarray (H, W) uint16 or None
         Digital numbers (None for the ideal sensor).
     exposure_s, iso : float
-        The exposure the camera chose (ISO nan for the ideal sensor).
+        The exposure the camera chose (the ideal camera: the ISO its normalisation to the
+        saturation exposure uses, 100 unless given).
     info : dict
         Camera name, f-number, luminance scale, mean signal electrons, clipped share.
     """
@@ -234,12 +242,16 @@ def _meter(radiance: np.ndarray, scale: float) -> float:
     return log_average_luminance(sub * np.float32(scale) if scale != 1.0 else sub)
 
 
-def _auto_exposure(lavg: float, camera: CameraModel) -> tuple[float, float]:
-    """:func:`auto_exposure_s` from the metered log-average luminance ``lavg`` (cd/m^2)."""
+def _auto_exposure(lavg: float, camera: CameraModel, iso: float | None = None) -> tuple[float, float]:
+    """:func:`auto_exposure_s` from the metered log-average luminance ``lavg`` (cd/m^2); with
+    ``iso`` given, the time for that ISO (its H_sat = 78 / S), at most ``max_exposure_s``."""
     sensor = camera.sensor
     lavg = max(lavg, 1e-9)
     per_s = float(sensor_exposure_lux_s(lavg, 1.0, camera.f_number, camera.lens_transmittance))
     base = sensor.base_iso if sensor is not None else 100.0
+    if iso is not None:
+        s = max(float(iso), base) if sensor is not None else float(iso)
+        return min(camera.key * (78.0 / s) / per_s, camera.max_exposure_s), s
     h_sat = 78.0 / base
     t = camera.key * h_sat / per_s
     if t <= camera.max_exposure_s:
@@ -264,8 +276,10 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
         Temporal sensor noise (the fixed pattern comes from the sensor's ``fixed_pattern_seed``).
         None: seed 0.
     luminance_scale_cd_m2 : float, optional
-        Luminance of radiance 1.0. None: 1 when the image looks absolute (a log-average above 1),
-        else :data:`DEFAULT_LUMINANCE_SCALE_CD_M2` (relative radiance of an unprocessed photo).
+        Luminance of radiance 1.0. None: 1 when the image looks absolute (a log-average above 1
+        or a value above :data:`ABSOLUTE_MAX_CD_M2`: lamps, sky), else
+        :data:`DEFAULT_LUMINANCE_SCALE_CD_M2` (relative radiance of an unprocessed photo), with a
+        :class:`RelativeRadianceWarning` (a dark render in cd/m^2 needs the scale 1 stated).
     intrinsics, depth_m : optional
         For vignetting/distortion and depth-dependent defocus (:func:`apply_optics`).
     exposure_s, iso : float, optional
@@ -287,19 +301,32 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
         real_scalar(iso, "iso", lo=0.0, lo_open=True, expected="a finite ISO > 0")
     rad, rad_max = _check_radiance(radiance)
     if luminance_scale_cd_m2 is None:
-        absolute = _meter(rad, 1.0) > 1.0
+        lavg = _meter(rad, 1.0)
+        # relative radiance (an unprocessed photo) lies in [0, 1]; a render in cd/m^2 has a
+        # log-average above 1 by day and lamps or sky far above 1 at night
+        absolute = lavg > 1.0 or rad_max > ABSOLUTE_MAX_CD_M2
         scale = 1.0 if absolute else DEFAULT_LUMINANCE_SCALE_CD_M2
+        if not absolute:
+            import warnings
+
+            warnings.warn(f"radiance: log-average {lavg:.3g} and max {rad_max:.3g}: taken as relative "
+                          f"radiance, 1.0 = {DEFAULT_LUMINANCE_SCALE_CD_M2:g} cd/m^2; give "
+                          "luminance_scale_cd_m2=1 if it is in cd/m^2 (a dark render)",
+                          RelativeRadianceWarning, stacklevel=2)
     else:
         scale = float(luminance_scale_cd_m2)
     # everything but the meter and the bloom threshold is linear in the radiance: the scale to
     # cd/m^2 is folded into the colour filter's matrix and the threshold (no full-frame multiply)
     if camera.exposure == "auto" and exposure_s is None:
-        t, s_iso = _auto_exposure(_meter(rad, scale), camera)
+        # a given ISO fixes the gain: the meter then chooses the time for it
+        t, s_iso = _auto_exposure(_meter(rad, scale), camera, iso=iso)
     else:
         t = float(exposure_s if exposure_s is not None else camera.exposure)
         s_iso = camera.iso or (camera.sensor.base_iso if camera.sensor is not None else 100.0)
     if iso is not None:
         s_iso = float(iso)
+    if camera.sensor is not None:  # the sensor runs at base ISO at least (below: raised)
+        s_iso = max(s_iso, camera.sensor.base_iso)
     optics = camera.optics
     if math.isfinite(optics.bloom_threshold):  # relative to the luminance that saturates
         l_sat = (78.0 / s_iso) / float(sensor_exposure_lux_s(1.0, t, camera.f_number,
@@ -393,7 +420,10 @@ def sample_camera(rng: np.random.Generator, base: CameraModel | str = "automotiv
     """A camera drawn around ``base`` for augmentation: its optics, sensor and ISP parameters
     sampled (:func:`~fogsim.camera.optics.sample_optics_params`,
     :func:`~fogsim.camera.sensor.sample_sensor_params`,
-    :func:`~fogsim.camera.unprocess.sample_isp_params`) from ``rng`` (seeded: reproducible)."""
+    :func:`~fogsim.camera.unprocess.sample_isp_params`) from ``rng`` (seeded: reproducible).
+    The sensor is another unit of the base's model: a new fixed pattern, read noise x [0.7,
+    1.4], dark current x [0.5, 2] (log-uniform), PRNU x [0.5, 1.5] and a temperature 10 C below
+    to 20 C above the base's; its sensitivity, full well, ADC and black level are the model's."""
     from fogsim.camera.optics import sample_optics_params
     from fogsim.camera.sensor import sample_sensor_params
     from fogsim.camera.unprocess import sample_isp_params
@@ -406,8 +436,15 @@ def sample_camera(rng: np.random.Generator, base: CameraModel | str = "automotiv
         changes["optics"] = dataclasses.replace(
             sample_optics_params(rng), bloom_threshold=cam.optics.bloom_threshold,
             bloom_fraction=cam.optics.bloom_fraction)
-    if sensor and cam.sensor is not None:
-        changes["sensor"] = sample_sensor_params(rng, cam.sensor)
+    if sensor and cam.sensor is not None:  # another unit of the same sensor model
+        b = cam.sensor
+        changes["sensor"] = sample_sensor_params(
+            rng, b, new_fixed_pattern=True,
+            read_noise_e=(0.7 * b.read_noise_e, 1.4 * b.read_noise_e),
+            dark_current_e_per_s=(0.5 * b.dark_current_e_per_s, 2.0 * b.dark_current_e_per_s)
+            if b.dark_current_e_per_s > 0 else b.dark_current_e_per_s,
+            prnu_fraction=(0.5 * b.prnu_fraction, min(0.5, 1.5 * b.prnu_fraction)),
+            temperature_c=(b.temperature_c - 10.0, b.temperature_c + 20.0))
     if isp:
         s = sample_isp_params(rng)
         changes["isp"] = dataclasses.replace(
@@ -417,4 +454,5 @@ def sample_camera(rng: np.random.Generator, base: CameraModel | str = "automotiv
 
 
 __all__ = ["CAMERA_PRESETS", "DEFAULT_LUMINANCE_SCALE_CD_M2", "CameraModel", "CaptureResult",
-           "auto_exposure_s", "camera_preset", "capture", "sample_camera"]
+           "ABSOLUTE_MAX_CD_M2", "RelativeRadianceWarning", "auto_exposure_s", "camera_preset",
+           "capture", "sample_camera"]

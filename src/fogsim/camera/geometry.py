@@ -64,10 +64,12 @@ def z_depth_to_distance(z_depth_m: ArrayLike, intrinsics: Intrinsics,
 
 
 def distance_to_z_depth(distance_m: ArrayLike, intrinsics: Intrinsics,
-                        convention: str = "physical") -> np.ndarray:
-    """Inverse of :func:`z_depth_to_distance`."""
+                        convention: str = "physical", *, name: str = "distance") -> np.ndarray:
+    """Inverse of :func:`z_depth_to_distance` (the map's size checked against the camera's
+    calibrated size in the same way)."""
     d = np.asarray(distance_m, dtype=np.float64)
-    _check_depth(d, "distance")
+    _check_depth(d, name)
+    intrinsics.check_shape(d.shape, name)
     return d / distance_factor(d.shape, intrinsics, convention)
 
 

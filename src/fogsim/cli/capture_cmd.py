@@ -46,11 +46,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="seed of the temporal sensor noise (default 0)")
     p.add_argument("--luminance-scale", dest="luminance_scale", type=positive_float("--luminance-scale"),
                    default=None, metavar="CD_M2",
-                   help="luminance of radiance 1.0 in cd/m^2 (default: 1 for absolute renders, "
-                   "3000 for relative images)")
+                   help="luminance of radiance 1.0 in cd/m^2 (default: 3000 with --unprocess; "
+                   "else 1 for an absolute render, one whose log-average exceeds 1 cd/m^2 or "
+                   "with a value above 10 (lamps, sky), and 3000 with a warning for a relative "
+                   "image: give 1 for a dark render in cd/m^2)")
     p.add_argument("--exposure-s", dest="exposure_s", type=positive_float("--exposure-s"),
-                   help="exposure time, s (default: the camera's auto exposure)")
-    p.add_argument("--iso", type=positive_float("--iso"), help="ISO (default: auto)")
+                   help="exposure time, s (default: the camera's auto exposure, for --iso "
+                   "when given)")
+    p.add_argument("--iso", type=positive_float("--iso"), help="ISO (default: auto; below the "
+                   "sensor's base ISO it runs at the base ISO)")
     p.add_argument("--unprocess", action="store_true",
                    help="the input is an 8-bit sRGB photo: unprocess it with the camera's ISP "
                    "first (Brooks et al. 2019)")
@@ -91,6 +95,10 @@ def run_capture_cmd(args: argparse.Namespace) -> int:
 
         radiance = apply_ccm(radiance, np.asarray(camera.isp.ccm_cam_to_srgb)).astype(np.float32)
         radiance = np.maximum(radiance, 0.0)
+        if args.luminance_scale is None:  # relative by construction: no guess, no warning
+            from fogsim.camera.camera_model import DEFAULT_LUMINANCE_SCALE_CD_M2
+
+            args.luminance_scale = DEFAULT_LUMINANCE_SCALE_CD_M2
     else:
         radiance = read_linear_rgb(args.input)
     try:

@@ -48,7 +48,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from fogsim.camera.camera_model import DEFAULT_LUMINANCE_SCALE_CD_M2, CameraModel
+from fogsim.camera.camera_model import ABSOLUTE_MAX_CD_M2, DEFAULT_LUMINANCE_SCALE_CD_M2, CameraModel
 from fogsim.camera.isp import BROOKS_GAMMA, GAMMA_FLOOR, bayer_channel_tile, invert_ccm
 from fogsim.camera.optics import (
     _GLARE_MAX_SIDE,
@@ -142,11 +142,17 @@ def _exposure_per_s(lum: torch.Tensor | float, camera: CameraModel):
     return lum * (math.pi * camera.lens_transmittance / (4.0 * camera.f_number ** 2))
 
 
-def auto_exposure_torch(lum_cd_m2: torch.Tensor, camera: CameraModel) -> tuple[torch.Tensor, torch.Tensor]:
+def auto_exposure_torch(lum_cd_m2: torch.Tensor, camera: CameraModel,
+                        iso: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(B,) exposure times and ISOs of the auto exposure (the formula of
-    :func:`fogsim.camera.camera_model.auto_exposure_s`)."""
+    :func:`fogsim.camera.camera_model.auto_exposure_s`); with ``iso`` (B,) given, the times for
+    those ISOs (at least the sensor's base ISO), at most ``max_exposure_s``."""
     lavg = log_average_luminance(lum_cd_m2).clamp_min(1e-9)
     base = camera.sensor.base_iso if camera.sensor is not None else 100.0
+    if iso is not None:
+        s = iso.to(torch.float64).clamp_min(base) if camera.sensor is not None else iso.to(torch.float64)
+        t = camera.key * (ISO_SATURATION_CONSTANT / s) / _exposure_per_s(lavg, camera)
+        return t.clamp_max(camera.max_exposure_s), s
     t = camera.key * (ISO_SATURATION_CONSTANT / base) / _exposure_per_s(lavg, camera)
     over = t > camera.max_exposure_s
     iso = torch.where(over, (base * t / camera.max_exposure_s).clamp_max(max(camera.max_iso, base)),
@@ -896,8 +902,9 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
         Source of the temporal noise (on the radiance's device); the fixed pattern comes from
         the sensor's ``fixed_pattern_seed`` as in numpy.
     luminance_scale_cd_m2 : float, optional
-        Luminance of radiance 1.0; None: per image, 1 when its log-average is above 1 (absolute),
-        else :data:`~fogsim.camera.camera_model.DEFAULT_LUMINANCE_SCALE_CD_M2`.
+        Luminance of radiance 1.0; None: per image, 1 when its log-average is above 1 or a value
+        above :data:`~fogsim.camera.camera_model.ABSOLUTE_MAX_CD_M2` (absolute), else
+        :data:`~fogsim.camera.camera_model.DEFAULT_LUMINANCE_SCALE_CD_M2` (the numpy rule).
     exposure_s, iso : float or (B,) tensor, optional
         Override the camera's exposure control.
     intrinsics : fogsim.camera.Intrinsics, optional
@@ -932,8 +939,9 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
         return {k: v.to(rad.dtype) if isinstance(v, torch.Tensor) and v.dtype == torch.float32 else v
                 for k, v in out.items()}
     b = rad.shape[0]
-    if luminance_scale_cd_m2 is None:
-        absolute = log_average_luminance(rad) > 1.0
+    if luminance_scale_cd_m2 is None:  # the numpy capture's rule (without its warning: no sync)
+        absolute = (log_average_luminance(rad) > 1.0) | \
+            (rad.detach().flatten(1).amax(1).to(torch.float64) > ABSOLUTE_MAX_CD_M2)
         scale = torch.where(absolute, 1.0, DEFAULT_LUMINANCE_SCALE_CD_M2).to(torch.float64)
     else:
         from fogsim.physics.checks import real_scalar
@@ -952,13 +960,15 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
     iso_over = _per_image("iso", iso, b, rad)
     base = camera.sensor.base_iso if camera.sensor is not None else 100.0
     if camera.exposure == "auto" and t_over is None:
-        t, s_iso = auto_exposure_torch(lum, camera)
+        t, s_iso = auto_exposure_torch(lum, camera, iso=iso_over)
     else:
         t = t_over if t_over is not None else torch.full((b,), float(camera.exposure),
                                                          dtype=torch.float64, device=rad.device)
         s_iso = torch.full((b,), float(camera.iso or base), dtype=torch.float64, device=rad.device)
     if iso_over is not None:
         s_iso = iso_over
+    if camera.sensor is not None:  # the sensor runs at base ISO at least (the bloom too)
+        s_iso = torch.clamp(s_iso, min=camera.sensor.base_iso)
     optics = camera.optics
     thr = None
     if math.isfinite(optics.bloom_threshold):  # relative to the luminance that saturates, per image
