@@ -26,6 +26,8 @@ def test_demo_quick(tmp_path, capsys):
             assert (out / rel).is_file(), rel
     html = (out / "index.html").read_text()
     assert "contact_sheet.png" in html and "MOR" in html
+    # the LiDAR section names the model the scan was fogged with (it said "physical mode")
+    assert "received-signal LiDAR model" in html and "physical-mode LiDAR" not in html
     sheet = read_rgb(out / "contact_sheet.png")
     assert sheet.shape[0] > 100 and sheet.shape[1] > 600
     clear = read_rgb(out / "street/clear.png").astype(int)

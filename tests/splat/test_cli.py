@@ -223,3 +223,22 @@ def test_options_without_effect_say_so(tmp_path, capsys):
                "-o", str(tmp_path / "o")])
     assert rc == 0
     assert "--method has no effect without a fog density" in capsys.readouterr().err
+
+
+def test_png_depth_beyond_its_range_is_none_and_said(tmp_path, capsys):
+    """Distances beyond 255.996 m were clipped to 255.996 m (a wrong depth, no warning)."""
+    out = tmp_path / "out"
+    assert main(["splat", "--procedural", "0", "--size", "128x64", "--frames", "1", "--mor", "100",
+                 "--depth-format", "png", "--no-gif", "--no-progress", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    rec = json.loads((out / "manifest.jsonl").read_text().splitlines()[0])
+    n = rec["depth_beyond_png_range_px"]
+    assert n > 0 and f"{n} pixels farther" in err and "--depth-format npy" in err
+    assert "0 = none" in rec["depth"]
+    png = np.asarray(Image.open(out / "depth" / "frame_0000.png"))
+    assert (png == 65535).sum() == 0
+    assert main(["splat", "--procedural", "0", "--size", "128x64", "--frames", "1", "--mor", "100",
+                 "--no-gif", "--no-progress", "-o", str(tmp_path / "npy")]) == 0
+    d = np.load(tmp_path / "npy" / "depth" / "frame_0000.npy")
+    far = np.isfinite(d) & (d > 65535 / 256)
+    assert int(far.sum()) == n and (png[far] == 0).all()

@@ -80,8 +80,8 @@ def test_contact_sheet_takes_batches_generators_grey_and_alpha():
 
 
 def test_contact_sheet_titles_add_a_white_bar():
-    sheet = contact_sheet([_img(10, 20, 0)], ["MOR 50 m"], thumb_width=40)
-    assert sheet.shape == (22 + 20, 40, 3)
+    sheet = contact_sheet([_img(10, 20, 0)], ["MOR 50 m"], thumb_width=120)  # fits one line
+    assert sheet.shape == (22 + 60, 120, 3)
     assert np.any(sheet[:22] < 255) and np.all(sheet[22:] == 0)  # text in the bar, image below
 
 
@@ -104,3 +104,21 @@ def test_contact_sheet_titles_add_a_white_bar():
 ])
 def test_contact_sheet_refuses_bad_input(call, match):
     refused(call, match=match)
+
+
+def test_a_caption_wider_than_its_tile_is_wrapped_not_cut():
+    cap = "path-traced truth, 64 spp (OIDN-denoised, display only)"
+    img = np.full((40, 80, 3), 128, np.uint8)
+    sheet = contact_sheet([img, img], titles=[cap, "short"], thumb_width=300, ncols=2, gap=4)
+    ink = (sheet[:60, :300] < 128).any(axis=2)  # the first tile's caption bar
+    assert ink.any() and np.flatnonzero(ink.any(axis=0)).max() < 296  # inside the tile
+    rows = np.flatnonzero(ink.any(axis=1))
+    assert rows.max() - rows.min() > 16  # on two lines
+    assert sheet.shape[0] == 22 + 16 + round(300 * 40 / 80)  # both bars as tall as the longest
+
+
+def test_colorize_scalar_over_a_range_near_the_float_limits():
+    v = np.array([[-1e308, 0.0, 1e308]])
+    rgb = colorize_scalar(v, -1e308, 1e308)
+    ends = colorize_scalar(np.array([[0.0, 0.5, 1.0]]), 0.0, 1.0)
+    assert np.array_equal(rgb, ends)

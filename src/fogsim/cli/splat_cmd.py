@@ -120,7 +120,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="output folder")
     o.add_argument("--depth-format", choices=("npy", "png"), default="npy",
                    help="npy: float32 metres, inf for sky (default); png: 16-bit KITTI-style, "
-                   "value = 256 x metres, 0 = none")
+                   "value = 256 x metres, 0 = none (sky, and distances beyond 255.996 m: warned)")
     o.add_argument("--write-ply", metavar="PATH", help="also write the splats (procedural: the "
                    "built ones) as a 3DGS .ply")
     o.add_argument("--no-gif", action="store_true", help="do not write animation.gif")
@@ -146,15 +146,23 @@ def _start_pose(args, scene):
     return CameraPose(tuple(v[:3]), v[3] if len(v) == 4 else 0.0)
 
 
-def _write_depth(path: Path, d, fmt: str) -> Path:
+#: The largest ray distance a ``--depth-format png`` depth holds, m (65535 / 256).
+PNG_DEPTH_MAX_M = 65535.0 / 256.0
+
+
+def _write_depth(path: Path, d, fmt: str) -> tuple[Path, int]:
+    """The frame's depth file, and how many finite distances it could not hold (PNG: beyond
+    :data:`PNG_DEPTH_MAX_M`, written as 0 = none, as the sky; they were clipped to 255.996 m)."""
     import numpy as np
 
     from fogsim.io.images import write_image, write_npy
 
     if fmt == "npy":
-        return write_npy(path.with_suffix(".npy"), d.astype(np.float32))
+        return write_npy(path.with_suffix(".npy"), d.astype(np.float32)), 0
     v = np.where(np.isfinite(d), np.round(d * 256.0), 0.0)
-    return write_image(path.with_suffix(".png"), np.clip(v, 0, 65535).astype(np.uint16))
+    far = v > 65535.0
+    v[far] = 0.0
+    return write_image(path.with_suffix(".png"), v.astype(np.uint16)), int(far.sum())
 
 
 def _forget_previous_run(out: Path) -> None:
@@ -290,6 +298,7 @@ def run(args: argparse.Namespace) -> int:
     airlight = None if args.airlight == "auto" else np.asarray(args.airlight, np.float64)
     gif: list = []
     lines: list[str] = []
+    far_px = 0  # --depth-format png: distances it cannot hold, written as 0
     disable = True if args.no_progress else None
     for i, pose in enumerate(tqdm(poses, desc="splat", unit="frame", disable=disable)):
         t0 = time.perf_counter()
@@ -318,7 +327,9 @@ def run(args: argparse.Namespace) -> int:
         files["image"] = str(write_image(out / "frames" / f"{name}.png", img).relative_to(out))
         if medium is not None:
             files["clear"] = str(write_image(out / "clear" / f"{name}.png", r.rgb_srgb).relative_to(out))
-        files["depth"] = str(_write_depth(out / "depth" / name, r.distance_m, args.depth_format).relative_to(out))
+        dpath, beyond = _write_depth(out / "depth" / name, r.distance_m, args.depth_format)
+        files["depth"] = str(dpath.relative_to(out))
+        far_px += beyond
         if r.label_ids is not None:
             files["labels"] = str(write_image(out / "labels" / f"{name}.png", r.label_ids).relative_to(out))
         gif.append(img)
@@ -333,9 +344,17 @@ def run(args: argparse.Namespace) -> int:
                "max_distance_m": args.max_distance if args.method == "screen_space" and medium is not None
                else None,
                "airlight_linear": None if airlight is None else [float(v) for v in np.broadcast_to(airlight, 3)],
-               "depth": "expected ray distance, metres", "time_s": round(time.perf_counter() - t0, 4)}
+               "depth": ("expected ray distance, metres" if args.depth_format == "npy" else
+                         "expected ray distance: value / 256 m, 0 = none (sky, or beyond "
+                         f"{PNG_DEPTH_MAX_M:.3f} m)"),
+               **({"depth_beyond_png_range_px": beyond} if args.depth_format == "png" else {}),
+               "time_s": round(time.perf_counter() - t0, 4)}
         lines.append(json.dumps(rec))
     atomic_write_text(out / "manifest.jsonl", "\n".join(lines) + "\n")
+    if far_px:
+        print(f"fogsim splat: warning: --depth-format png holds at most {PNG_DEPTH_MAX_M:.3f} m: "
+              f"{far_px} pixels farther than that are written as 0 (none); --depth-format npy "
+              "keeps them", file=sys.stderr)
     if not args.no_gif:
         _write_gif(out / "animation.gif", gif, args.fps)
     if args.mp4 and not _write_mp4(out / "animation.mp4", gif, args.fps):

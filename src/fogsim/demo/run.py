@@ -248,7 +248,8 @@ def run_demo(out_dir: str | Path = "demo_out", *, seed: int = 0, width: int = 10
             sec = DemoSection("Synthetic LiDAR (HDL-64-like) of the same street",
                               "A 64-beam scan ray-cast against the same geometry as the camera "
                               "image (labels and a Lambertian intensity), fogged with the "
-                              "physical-mode LiDAR model (Hahner et al. 2021, corrected): "
+                              "received-signal LiDAR model (fogsim's waveform mode: the pulse's echo and the "
+                              "fog's backscatter on one time axis, after Hahner et al. 2021): "
                               "bird's-eye views coloured by label (unchanged, attenuated, fog "
                               "return, lost), fog-return range histograms, received power.",
                               [(cap, f"lidar/{rel}") for cap, rel in info.get("pictures", {}).items()],

@@ -22,34 +22,49 @@ def _plt():
     return plt
 
 
+def _outside(xy: np.ndarray, extent_m: float) -> int:
+    """Points of a bird's-eye view outside its +-extent_m window (or not finite)."""
+    xy = np.asarray(xy[:, :2], dtype=np.float64)
+    return int(np.sum(~(np.isfinite(xy).all(axis=1) & (np.abs(xy) <= extent_m).all(axis=1))))
+
+
 def plot_fog_result(path: str | os.PathLike[str], before: np.ndarray, result, *,
                     title: str = "", extent_m: float = 60.0) -> None:
-    """BEV of the input, BEV of the output coloured by label, histogram of fog-return ranges."""
+    """BEV of the input, BEV of the output coloured by label, histogram of fog-return ranges.
+
+    The bird's-eye views are drawn as fogsim's other top views: forward (+x) up and left (+y)
+    to the left, the sensor at the centre of a +-``extent_m`` window; points outside it are
+    counted in the panel's title."""
     from fogsim.lidar.simulate import LABEL_NAMES  # noqa: PLC0415
 
     plt = _plt()
     fig, ax = plt.subplots(1, 3, figsize=(16, 5.4))
-    ax[0].scatter(before[:, 0], before[:, 1], s=0.3, c="#444444", linewidths=0)
-    ax[0].set_title(f"input ({before.shape[0]} points)")
+    # screen (horizontal, vertical) = (y on a reversed axis, x): forward up, left to the left
+    ax[0].scatter(before[:, 1], before[:, 0], s=0.3, c="#444444", linewidths=0)
+    out0 = _outside(before, extent_m)
+    ax[0].set_title(f"input ({before.shape[0]} points"
+                    + (f"; {out0} beyond +-{extent_m:g} m not drawn)" if out0 else ")"))
     pts = result.points
     lab = result.labels_out
     for k, col in LABEL_COLOURS.items():
         m = lab == k
         if m.any():
-            ax[1].scatter(pts[m, 0], pts[m, 1], s=0.3 if k != 2 else 1.5, c=col, linewidths=0,
+            ax[1].scatter(pts[m, 1], pts[m, 0], s=0.3 if k != 2 else 1.5, c=col, linewidths=0,
                           label=f"{LABEL_NAMES[k]} ({int(m.sum())})")
     lost = result.labels == 3
     if lost.any() and not result.kept[lost].any():
-        ax[1].scatter(before[lost, 0], before[lost, 1], s=0.3, c=LABEL_COLOURS[3], linewidths=0,
+        ax[1].scatter(before[lost, 1], before[lost, 0], s=0.3, c=LABEL_COLOURS[3], linewidths=0,
                       label=f"lost, dropped ({int(lost.sum())})")
     ax[1].legend(loc="upper right", markerscale=8, fontsize=8)
-    ax[1].set_title("fogged, coloured by label")
+    out1 = _outside(pts, extent_m)
+    ax[1].set_title("fogged, coloured by label"
+                    + (f" ({out1} beyond +-{extent_m:g} m not drawn)" if out1 else ""))
     for a in ax[:2]:
-        a.set_xlim(-extent_m, extent_m)
+        a.set_xlim(extent_m, -extent_m)  # the horizontal axis is y: +y (left) on the left
         a.set_ylim(-extent_m, extent_m)
         a.set_aspect("equal")
-        a.set_xlabel("x [m]")
-        a.set_ylabel("y [m]")
+        a.set_xlabel("y [m] (left +)")
+        a.set_ylabel("x [m] (forward +)")
     fog = lab == 2
     r = np.linalg.norm(pts[fog, :3].astype(np.float64), axis=1)
     if r.size:
@@ -85,7 +100,12 @@ def plot_power(path: str | os.PathLike[str], fog, sensor: SensorPreset, *,
         hard = reflectivity / r0 ** 2 * math.exp(-2 * alpha * r0) * shape
         ax.semilogy(rr, np.maximum(hard, 1e-12), label=f"hard target {r0:g} m, rho={reflectivity}")
     ax.axhline(sensor.noise_floor_per_m2, color="k", ls="--", label="noise floor")
-    ax.set_ylim(1e-7, 1e-1)
+    # down to the faintest curve's peak: a far target in dense fog (1e-9 and below) was in the
+    # legend but below a fixed 1e-7 axis
+    peaks = [float(np.max(soft))] + [reflectivity / r0 ** 2 * math.exp(-2 * alpha * r0)
+                                     for r0 in targets_m]
+    low = min([1e-7, 0.1 * sensor.noise_floor_per_m2] + [0.3 * v for v in peaks if v > 0])
+    ax.set_ylim(max(low, 1e-14), 1e-1)
     ax.set_xlabel("range c t / 2 [m] (raw time of flight)")
     ax.set_ylabel("received power [normalised, 1/m^2]")
     ax.set_title(f"{sensor.model}: MOR {fog.mor_m:.4g} m (alpha {alpha:.4g}/m)")

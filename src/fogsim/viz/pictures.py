@@ -56,7 +56,8 @@ def colorize_scalar(values: np.ndarray, vmin: float = 0.0, vmax: float = 1.0) ->
         raise FogsimInputError(f"colorize_scalar: vmin={lo:g}, vmax={hi:g}: expected vmin < vmax")
     nan = np.isnan(v)
     with np.errstate(invalid="ignore", over="ignore"):
-        n = np.clip((v - lo) / (hi - lo), 0.0, 1.0)
+        # halves: hi - lo of a range near the float limits (-1e308 .. 1e308) overflows to inf
+        n = np.clip((v * 0.5 - lo * 0.5) / (hi * 0.5 - lo * 0.5), 0.0, 1.0)
     u8 = np.where(nan, 0.0, n * 255.0 + 0.5).astype(np.uint8)
     rgb = cv2.applyColorMap(u8, cv2.COLORMAP_TURBO)[..., ::-1].copy()
     rgb[nan] = 0
@@ -89,11 +90,46 @@ def colorize_depth(depth_m: np.ndarray, near_m: float = 1.0) -> np.ndarray:
     return colorize_scalar(inv, 0.0, 1.0)
 
 
-def _label(img: np.ndarray, text: str) -> np.ndarray:
+_FONT_SCALE = 0.45
+_LINE_H = 16
+
+
+def _wrap(text: str, width_px: int) -> list[str]:
+    """``text`` broken into lines of at most ``width_px`` (OpenCV's Hershey font at the caption
+    size), at spaces where it can, inside a word where one word is wider than the tile: a
+    caption wider than its tile was cut off at the tile's edge."""
     import cv2
 
-    bar = np.full((22, img.shape[1], 3), 255, np.uint8)
-    cv2.putText(bar, text, (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    def fits(t: str) -> bool:
+        return cv2.getTextSize(t, cv2.FONT_HERSHEY_SIMPLEX, _FONT_SCALE, 1)[0][0] <= width_px
+
+    lines: list[str] = []
+    cur = ""
+    for word in text.split(" "):
+        cand = word if not cur else f"{cur} {word}"
+        if fits(cand):
+            cur = cand
+            continue
+        if cur:
+            lines.append(cur)
+        cur = word
+        while cur and not fits(cur):  # one word wider than the tile
+            k = len(cur) - 1
+            while k > 1 and not fits(cur[:k]):
+                k -= 1
+            lines.append(cur[:k])
+            cur = cur[k:]
+    lines.append(cur)
+    return lines
+
+
+def _label(img: np.ndarray, lines: list[str], n_lines: int) -> np.ndarray:
+    import cv2
+
+    bar = np.full((22 + _LINE_H * (n_lines - 1), img.shape[1], 3), 255, np.uint8)
+    for k, line in enumerate(lines):
+        cv2.putText(bar, line, (4, 16 + _LINE_H * k), cv2.FONT_HERSHEY_SIMPLEX, _FONT_SCALE,
+                    (0, 0, 0), 1, cv2.LINE_AA)
     return np.concatenate([bar, img], axis=0)
 
 
@@ -129,7 +165,8 @@ def contact_sheet(images: Sequence[np.ndarray], titles: Sequence[str] | None = N
     images : sequence of ndarray (H, W), (H, W, 1), (H, W, 3) or (H, W, 4) uint8
         Or one (N, H, W[, C]) uint8 batch. An alpha channel is ignored.
     titles : sequence of str, optional
-        One caption per image (drawn in a white bar above it; OpenCV's Hershey font, ASCII).
+        One caption per image (drawn in a white bar above it; OpenCV's Hershey font, ASCII;
+        wrapped to the tile's width, every bar as tall as the longest caption's).
     ncols : int
         Tiles per row, at least 1 (at most the number of images: no blank columns).
     thumb_width : int
@@ -174,9 +211,11 @@ def contact_sheet(images: Sequence[np.ndarray], titles: Sequence[str] | None = N
         raise FogsimInputError(f"contact_sheet: the first image ({w0}x{h0}) gives {thumb_width}x{th} "
                                "tiles; expected a height up to 32768 (a smaller thumb_width)")
     tiles = []
+    wrapped = [_wrap(t, thumb_width - 8) for t in titles] if titles else []
+    n_lines = max((len(w) for w in wrapped), default=1)  # one bar height for every tile
     for i, a in enumerate(arrays):
         a = cv2.resize(a, (thumb_width, th), interpolation=cv2.INTER_AREA)
-        tiles.append(_label(a, titles[i]) if titles else a)
+        tiles.append(_label(a, wrapped[i], n_lines) if titles else a)
     rows = []
     tile_h, tile_w = tiles[0].shape[:2]
     blank = np.full((tile_h, tile_w, 3), 255, np.uint8)
