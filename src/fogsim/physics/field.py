@@ -1379,14 +1379,32 @@ class FogField:
         :meth:`to_mitsuba`."""
         return self.to_mitsuba(mi)
 
+    def padded_below(self) -> FogField:
+        """The same field with one more voxel layer under its bottom (a copy of the bottom
+        layer: the same density wherever the field had one, through the clamped trilinear
+        lookup): a box whose bottom face lies on the ground plane makes the path tracer's rays
+        pass the null face and miss the coplanar ground (road pixels showed the sky)."""
+        import dataclasses
+
+        d = self.density
+        dz = (self.bounds_max_m[2] - self.bounds_min_m[2]) / d.shape[0]
+        lo = (self.bounds_min_m[0], self.bounds_min_m[1], self.bounds_min_m[2] - dz)
+        return dataclasses.replace(self, density=np.concatenate([d[:1], d], axis=0), bounds_min_m=lo)
+
     def to_mitsuba(self, mi: Any) -> dict:
         """Mitsuba ``heterogeneous`` medium: a ``gridvolume`` of the relative density (the very
-        float32 bytes of :attr:`density`) over the box, ``scale`` = the reference extinction
-        (grey: the path tracer's fog is grey), the ``hg`` phase."""
+        float32 bytes of :attr:`density`) over the box, ``scale`` = the reference extinction,
+        the ``hg`` phase; a fog with an Angstrom exponent exports three channels, the density
+        times each channel's extinction relative to the reference (``sigma_t_rgb``)."""
         lo, hi = np.asarray(self.bounds_min_m), np.asarray(self.bounds_max_m)
         to_world = mi.ScalarTransform4f().translate(lo.tolist()).scale((hi - lo).tolist())
-        grid = mi.VolumeGrid(self.density[..., None])
         f = self.fog
+        if f.is_grey:
+            grid = mi.VolumeGrid(self.density[..., None])
+        else:
+            rel = np.asarray(f.sigma_t_rgb(), np.float64) / float(f.sigma_t_per_m)
+            grid = mi.VolumeGrid(np.ascontiguousarray(
+                self.density[..., None] * rel.astype(np.float32)[None, None, None, :]))
         return {"type": "heterogeneous", "albedo": float(f.albedo), "scale": float(f.sigma_t_per_m),
                 "sigma_t": {"type": "gridvolume", "grid": grid, "to_world": to_world,
                             "filter_type": "trilinear"},

@@ -321,12 +321,12 @@ class ExponentialHeightFog:
 
     def mitsuba_medium(self, mi: Any, bounds_min_m: tuple, bounds_max_m: tuple, nz: int = 64) -> dict:
         """Mitsuba ``heterogeneous`` medium: the profile on a ``gridvolume`` over the fog volume,
-        ``scale`` = ground-level extinction (grey; the path tracer's fog is grey)."""
-        lo, hi = np.asarray(bounds_min_m, float), np.asarray(bounds_max_m, float)
-        to_world = mi.ScalarTransform4f().translate(lo.tolist()).scale((hi - lo).tolist())
-        grid = mi.VolumeGrid(self.density_grid(bounds_min_m, bounds_max_m, nz)[..., None])
-        return {"type": "heterogeneous", "albedo": float(self.albedo),
-                "scale": float(self.sigma_t_ground_per_m),
-                "sigma_t": {"type": "gridvolume", "grid": grid, "to_world": to_world,
-                            "filter_type": "trilinear"},
-                "phase": {"type": "hg", "g": float(self.hg_g)}}
+        ``scale`` = ground-level extinction; the voxel field's export
+        (:meth:`fogsim.physics.field.FogField.to_mitsuba`: three channels for an Angstrom
+        exponent), one implementation."""
+        from fogsim.physics.field import FogField
+
+        lo = tuple(float(v) for v in bounds_min_m)
+        hi = tuple(float(v) for v in bounds_max_m)
+        return FogField(self.ground_fog(), self.density_grid(lo, hi, nz), lo, hi,
+                        kind="height").to_mitsuba(mi)

@@ -23,6 +23,8 @@ clear: a fog layer has a top (``top_m``) and, far away, sides.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -44,6 +46,8 @@ FOG_KINDS: tuple[str, ...] = ("homogeneous", "height", "banks")
 DEFAULT_EXTENT_M = 3000.0
 #: Default fog-layer top above the ground (m); advection and radiation fog are 50-300 m deep.
 DEFAULT_TOP_M = 200.0
+#: Most voxels along z of a height fog's grid (a step of H / 8 is kept up to this).
+HEIGHT_GRID_MAX_NZ = 4096
 
 
 def _check_fog(fog: Any) -> Fog:
@@ -143,14 +147,17 @@ GridFog = FogField
 
 
 def height_exponential_fog(fog: Fog | ExponentialHeightFog, *, scale_height_m: float = 40.0,
-                           top_m: float = DEFAULT_TOP_M, extent_m: float = DEFAULT_EXTENT_M,
-                           center_xy_m: tuple[float, float] = (0.0, 0.0), nz: int = 64) -> GridFog:
+                           top_m: float | None = None, extent_m: float = DEFAULT_EXTENT_M,
+                           center_xy_m: tuple[float, float] = (0.0, 0.0),
+                           nz: int | None = None) -> GridFog:
     """The fog volume of an :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog` (the one
     height model), voxelised for the path tracer: ``sigma_t(z) = sigma_t0 * exp(-z / H)``.
 
     ``fog`` is the height fog itself, or its ground-level :class:`Fog` with ``scale_height_m``
     (the MOR holds at the ground). The volume ends at ``top_m`` (or the height fog's own finite
-    top, whichever is lower); constant along x and y (two voxels suffice there).
+    top, whichever is lower); without ``top_m`` at the height fog's own top, else at
+    max(:data:`DEFAULT_TOP_M`, 8 H) (density e^-8 there). Constant along x and y (two voxels
+    suffice there).
 
     Parameters
     ----------
@@ -159,8 +166,11 @@ def height_exponential_fog(fog: Fog | ExponentialHeightFog, *, scale_height_m: f
         e-folding height H (m), when ``fog`` is a :class:`Fog`.
     top_m, extent_m, center_xy_m :
         The fog volume, as in :class:`HomogeneousFog`.
-    nz : int
-        Voxels along z.
+    nz : int, optional
+        Voxels along z; default: enough for a step of at most H / 8 and 2 m (at least 64, at
+        most :data:`HEIGHT_GRID_MAX_NZ`): the trilinear profile's optical depth is then within
+        about (dz / H)^2 / 12 = 0.13 % of the exponential's, and the first voxel centre lies
+        below the ground (64 voxels over 200 m gave 10-16 % too little transmittance at H = 2 m).
     """
     from fogsim.physics.heterogeneous import ExponentialHeightFog
 
@@ -168,8 +178,17 @@ def height_exponential_fog(fog: Fog | ExponentialHeightFog, *, scale_height_m: f
         hf = fog
     else:
         hf = ExponentialHeightFog(_check_fog(fog), _positive("scale_height_m", scale_height_m))
-    top = min(_positive("top_m", top_m), hf.top_m)
+    if top_m is None:
+        top = hf.top_m if math.isfinite(hf.top_m) else max(DEFAULT_TOP_M, 8.0 * hf.scale_height_m)
+    else:
+        top = min(_positive("top_m", top_m), hf.top_m)
     ext = _positive("extent_m", extent_m)
+    if nz is None:
+        # a step of at most H / 8, and of 2 m so that the first voxel centre lies below the
+        # ground (the trilinear lookup clamps below it: a 4.9 m step held the first 1.45 m at
+        # the density of 1.45 m, 1.8 % too little fog along a ray to the road at H = 40 m)
+        step = min(hf.scale_height_m / 8.0, 2.0)
+        nz = int(min(HEIGHT_GRID_MAX_NZ, max(64, math.ceil((top + 1.0) / step))))
     nz = _int(nz, "nz", 2)
     cx, cy = _vec2(center_xy_m, "center_xy_m", " (m)")
     lo, hi = (cx - ext, cy - ext, -1.0), (cx + ext, cy + ext, top)

@@ -361,10 +361,12 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         if not (np.all(cam > lo) and np.all(cam < hi)):
             raise FogsimInputError(f"medium: the camera at {tuple(cam)} lies outside the fog volume "
                                    f"{tuple(lo)} .. {tuple(hi)}; the camera must sit inside the fog")
-        gx0, gy0, gx1, gy1 = lo[0] + 1e-3, lo[1] + 1e-3, hi[0] - 1e-3, hi[1] - 1e-3
-    else:
-        e = GROUND_EXTENT_M
-        gx0, gy0, gx1, gy1 = cam[0] - e, cam[1] - e, cam[0] + e, cam[1] + e
+        if abs(lo[2]) < 1e-3 and hasattr(medium, "padded_below"):
+            medium = medium.padded_below()  # a bottom face on the ground plane (z = 0)
+    # the same ground in clear and foggy views (it ended at the fog box: ground the labels and
+    # depth marked at 0.7-2 km rendered as sky in a +-600 m field)
+    e = GROUND_EXTENT_M
+    gx0, gy0, gx1, gy1 = cam[0] - e, cam[1] - e, cam[0] + e, cam[1] + e
 
     if albedo_levels is not None:
         albedo_levels = _int(albedo_levels, "albedo_levels", 2, expected="None or an int >= 2")
