@@ -708,7 +708,8 @@ def demosaic_edge_aware(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Te
     # code of each other picked the other pair, 0.3 of full scale apart at that pixel
     top = p.detach().amax(dim=(2, 3), keepdim=True).clamp(min=1.0)
     k = (65535.0 / top).to(torch.float32)
-    q = torch.floor((p.detach().to(torch.float32) * k).clamp(0.0, 65535.0) + 0.5)
+    q = p.detach().to(torch.float32) * k  # <= 65535 by the choice of k: only negatives clip
+    q.clamp_(min=0.0).add_(0.5).floor_()
     ql, qr = q[:, :, 1:-1, :-2], q[:, :, 1:-1, 2:]
     qu, qd = q[:, :, :-2, 1:-1], q[:, :, 2:, 1:-1]
     g_est = torch.where((ql - qr).abs() > (qd - qu).abs(), vert, horiz)
