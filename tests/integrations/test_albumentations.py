@@ -222,3 +222,16 @@ def test_normalised_depth_is_refused_as_on_the_torch_path():
                     additional_targets={"depth": "mask"}, seed=0)
     with pytest.raises(FogsimInputError, match=r"depth: every finite value is <= 1.*metres"):
         aug(image=img, depth=np.full(img.shape[:2], 0.5))
+
+
+def test_a_depth_in_the_built_in_mask_target_is_not_warned():
+    import warnings
+
+    img, depth = _data(13)
+    aug = A.Compose([A.HorizontalFlip(p=1.0), PhysicalFog(0.02, depth_key="mask",
+                                                          depth_type="distance", p=1.0)], seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = aug(image=img, mask=depth)
+    want = fog_image(np.ascontiguousarray(img[:, ::-1]), distance_m=depth[:, ::-1].copy(), beta=0.02).foggy
+    assert np.array_equal(out["image"], want)

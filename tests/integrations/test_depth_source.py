@@ -168,3 +168,13 @@ def test_one_depth_source_contract_on_every_transform():
     with pytest.raises(FogsimInputError, match=r"batched depth source returned ndarray.*DepthSource\(fn\)"):
         KorniaFog(0.02, intrinsics=K, depth_source=_ramp, p=1.0)(fimg)
     assert pickle.loads(pickle.dumps(DepthSource(_ramp, batched=True)))._batched
+
+
+def test_a_plain_callable_on_thin_and_bfloat16_batches():
+    """(H, W) outputs of a 1-row image were refused (squeezed before the check), and a bfloat16
+    batch raised numpy's TypeError."""
+    torch = pytest.importorskip("torch")
+    src = DepthSource(lambda im: np.full(im.shape[:2], 20.0))
+    for shape in ((1, 3, 1, 5), (1, 3, 1, 1), (2, 3, 4, 1)):
+        assert tuple(src(torch.rand(shape)).shape) == (shape[0], 1, *shape[2:])
+    assert tuple(src(torch.rand(1, 3, 4, 4).to(torch.bfloat16)).shape) == (1, 1, 4, 4)

@@ -353,3 +353,12 @@ def test_grey_images_under_the_default_metrics_say_how_to_score_them(tmp_path, c
     rc, out, err = run(["evaluate", tmp_path / "p", tmp_path / "g", "--metrics", "psnr,ssim",
                         "--no-progress"], capsys)
     assert rc == 0, err
+
+
+def test_dark_8bit_frames_keep_their_stated_range():
+    """The [0, 1]-under-255 refusal is for floats: a near-black uint8 frame or a 0/1 mask with
+    data_range=255 is valid."""
+    g = np.zeros((16, 16), np.uint8)
+    p = g.copy()
+    p[3, 4] = 1
+    assert psnr(p, g, data_range=255) == pytest.approx(psnr(p, g))

@@ -129,3 +129,12 @@ def test_the_ground_is_as_wide_in_fog_as_in_clear_air():
 
     assert ground_x(foggy) == pytest.approx(ground_x(clear))
     assert foggy.scene_dict["fog_volume"]["to_world"] is not None
+
+
+def test_clear_air_with_an_angstrom_exponent_exports_a_clean_grid():
+    from fogsim.physics.field import FogField
+
+    f = FogField(Fog(0.0, angstrom_exponent=1.3), np.ones((2, 2, 2), np.float32), (0, 0, -1), (1, 1, 1))
+    seen: dict = {}
+    d = f.to_mitsuba(_mi(seen))
+    assert np.isfinite(seen["grid"]).all() and d["scale"] == 0.0

@@ -122,3 +122,9 @@ def test_colorize_scalar_over_a_range_near_the_float_limits():
     rgb = colorize_scalar(v, -1e308, 1e308)
     ends = colorize_scalar(np.array([[0.0, 0.5, 1.0]]), 0.0, 1.0)
     assert np.array_equal(rgb, ends)
+
+
+def test_a_tile_narrower_than_one_character_still_gets_its_caption():
+    """The wrap looped forever when one character was wider than the tile."""
+    sheet = contact_sheet([np.zeros((20, 20, 3), np.uint8)], titles=["W"], thumb_width=12)
+    assert sheet.shape[1] == 12

@@ -244,7 +244,9 @@ class PhysicalFog(A.ImageOnlyTransform):
             elif kwargs.get("images") is not None:
                 depth = np.stack([self.depth_source(im) for im in kwargs["images"]])
         elif depth is not None and getattr(self, "_in_compose", False) and \
-                getattr(self, "_depth_target", None) is None and not getattr(self, "_warned", False):
+                getattr(self, "_depth_target", None) is None and \
+                self.depth_key not in ("mask", "masks") and not getattr(self, "_warned", False):
+            # ("mask" / "masks": albumentations' own targets, moved by its spatial transforms)
             # albumentations passes an unregistered key through untouched: a flip or crop before
             # the fog moves the image but not its depth, and the fog follows the wrong depth
             import warnings

@@ -196,11 +196,12 @@ class DepthSource:
         else:
             # the callable sees each image as the numpy path hands it over: (H, W, 3) in the
             # image's own dtype (uint8 0-255, or float sRGB in [0, 1])
-            outs = [np.asarray(self.fn(images[i].permute(1, 2, 0).detach().cpu().numpy()),
+            own = images.float() if images.dtype == torch.bfloat16 else images  # numpy has none
+            outs = [np.asarray(self.fn(own[i].permute(1, 2, 0).detach().cpu().numpy()),
                                dtype=np.float32) for i in range(images.shape[0])]
             hw = tuple(images.shape[2:])
             for o in outs:
-                if o.squeeze().shape != hw:
+                if o.shape not in (hw, (*hw, 1), (1, *hw)):
                     raise FogsimInputError(
                         f"{self.name}: returned depth of shape {o.shape} for one image "
                         f"{(*hw, 3)}; a plain callable takes one (H, W, 3) image and returns "

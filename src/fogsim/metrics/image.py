@@ -12,8 +12,8 @@ same kind of dtype:
   nothing is guessed from the dtype.
 
 Values must lie in ``[0, data_range]``: an image in [0, 255] scored with ``data_range=1`` is
-refused rather than scored wrongly, and so is the reverse, images whose every value lies in
-[0, 1] under a stated ``data_range`` of 2 or more. NaN and infinite values are refused. (For a float
+refused rather than scored wrongly, and so is the reverse, float images whose every value lies
+in [0, 1] under a stated ``data_range`` of 2 or more. NaN and infinite values are refused. (For a float
 image against an 8-bit one, :func:`fogsim.metrics.evaluate_folders` brings the pair to one scale
 first: see its docstring.)
 """
@@ -85,7 +85,8 @@ def _data_range(p: np.ndarray, g: np.ndarray, data_range: float | None) -> float
                          expected="a finite number > 0")
     tol = 1e-6 * dr
     top = max(float(p.max()), float(g.max())) if p.size else 0.0
-    if data_range is not None and dr >= 2.0 and 0.0 < top <= 1.0:
+    if data_range is not None and dr >= 2.0 and 0.0 < top <= 1.0 and p.dtype.kind == "f" \
+            and g.dtype.kind == "f":  # floats only: a dark 8-bit frame or a 0/1 mask is valid
         # the reverse mistake: [0, 1] images under a range of 255 score PSNR 74 dB for 26
         raise FogsimInputError(f"data_range={dr:g}: every value of both images lies in [0, 1] "
                                f"(max {top:.6g}); images in [0, 1] take data_range=1.0")

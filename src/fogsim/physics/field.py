@@ -1399,7 +1399,7 @@ class FogField:
         lo, hi = np.asarray(self.bounds_min_m), np.asarray(self.bounds_max_m)
         to_world = mi.ScalarTransform4f().translate(lo.tolist()).scale((hi - lo).tolist())
         f = self.fog
-        if f.is_grey:
+        if f.is_grey or f.sigma_t_per_m == 0.0:  # clear air: no channel ratio to take
             grid = mi.VolumeGrid(self.density[..., None])
         else:
             rel = np.asarray(f.sigma_t_rgb(), np.float64) / float(f.sigma_t_per_m)

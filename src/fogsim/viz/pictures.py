@@ -113,11 +113,11 @@ def _wrap(text: str, width_px: int) -> list[str]:
         if cur:
             lines.append(cur)
         cur = word
-        while cur and not fits(cur):  # one word wider than the tile
+        while len(cur) > 1 and not fits(cur):  # one word wider than the tile
             k = len(cur) - 1
             while k > 1 and not fits(cur[:k]):
                 k -= 1
-            lines.append(cur[:k])
+            lines.append(cur[:k])  # at least one character: a tile narrower than one is cut
             cur = cur[k:]
     lines.append(cur)
     return lines
