@@ -344,8 +344,7 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
         raw = np.minimum(raw, 1.0) if camera.isp.clip_highlights else raw
         s_iso_out = s_iso
     else:
-        sp = dataclasses.replace(camera.sensor, exposure_s=t,
-                                 iso=max(s_iso, camera.sensor.base_iso))
+        sp = dataclasses.replace(camera.sensor, exposure_s=t, iso=s_iso)  # >= base ISO above
         res = capture_raw(np.asarray(h, np.float32), sp, rng)
         raw, dn = res.raw_normalised, res.dn
         info["clipped_fraction"] = float(np.mean(dn >= sp.white_level_dn))

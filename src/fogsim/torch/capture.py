@@ -986,7 +986,7 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
             raw = torch.clamp(raw, max=1.0)
         iso_out = s_iso
     else:
-        iso_out = torch.clamp(s_iso, min=camera.sensor.base_iso)
+        iso_out = s_iso  # clamped to the base ISO above
         raw = _sensor(h, camera, t, iso_out, generator)
     srgb = process_torch(raw, camera)
     return {"srgb": srgb, "raw": raw, "exposure_s": t, "iso": iso_out}
