@@ -188,3 +188,11 @@ def test_given_airlight_is_checked_at_construction():
         _one_line(e, "airlight")
     np.testing.assert_equal(PhysicalFog(airlight=[0.1, 0.2, 0.3], depth_type="distance").airlight,
                             [0.1, 0.2, 0.3])
+
+
+@pytest.mark.parametrize("q", [100.0, 1e4, -5.0])
+def test_angstrom_exponent_has_the_range_of_fog(q):
+    from fogsim.torch import PhysicalFog
+
+    with pytest.raises(FogsimInputError, match="angstrom_exponent"):
+        PhysicalFog(angstrom_exponent=q)

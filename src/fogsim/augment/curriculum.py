@@ -27,6 +27,7 @@ from typing import Any
 from fogsim.augment.samplers import FixedBeta, FogDensitySampler, as_density_sampler
 from fogsim.errors import FogsimInputError
 from fogsim.physics.checks import int_scalar
+from fogsim.physics.fog import Fog
 
 __all__ = ["Curriculum", "cmada_curriculum"]
 
@@ -62,7 +63,10 @@ class Curriculum(FogDensitySampler):
 
     def __init__(self, stages: Sequence[Any], milestones: Sequence[int] | None = None, *,
                  shared: bool = False, cumulative: bool = False) -> None:
-        if isinstance(stages, (str, bytes)) or len(stages) == 0:
+        if isinstance(stages, (str, bytes)) or not hasattr(stages, "__iter__"):
+            raise FogsimInputError("stages: expected a non-empty sequence of samplers or betas")
+        stages = list(stages)  # a generator too
+        if not stages:
             raise FogsimInputError("stages: expected a non-empty sequence of samplers or betas")
         self.stages = tuple(as_density_sampler(s, name=f"stages[{i}]") for i, s in enumerate(stages))
         contrasts = [float(s.contrast) for s in self.stages]
@@ -75,7 +79,7 @@ class Curriculum(FogDensitySampler):
             if isinstance(milestones, (str, bytes, dict)) or not hasattr(milestones, "__iter__"):
                 raise FogsimInputError(f"milestones={milestones!r}: expected {len(self.stages) - 1} "
                                        "strictly increasing integer epochs")
-            ms = [int_scalar(m, f"milestones[{i}]", expected="an integer epoch")
+            ms = [int_scalar(m, f"milestones[{i}]", lo=0, expected="an integer epoch >= 0")
                   for i, m in enumerate(milestones)]
             if len(ms) != len(self.stages) - 1 or any(b <= a for a, b in zip(ms, ms[1:])):
                 raise FogsimInputError(f"milestones={list(milestones)!r}: expected "
@@ -152,6 +156,18 @@ class Curriculum(FogDensitySampler):
             v = v * (zero + (v >= 0.0))
             out = out + inside * self.stages[j].quantile_beta(v)
         return out
+
+    def fog_from_beta(self, beta_per_m: float, **fog_fields: Any) -> Fog:
+        """The medium stated as the stage that drew it states densities: the current stage's
+        own rule; with ``cumulative`` (any stage 0..s may have drawn), as visibility when every
+        one of those stages states visibility, else as beta."""
+        s = self.stage
+        if not self.cumulative or s == 0:
+            return self.stages[s].fog_from_beta(beta_per_m, **fog_fields)
+        b = float(beta_per_m)
+        if b != 0.0 and all(st.states_visibility for st in self.stages[:s + 1]):
+            return Fog.from_mor(float(self.beta_to_mor(b)), contrast=self.contrast, **fog_fields)
+        return super().fog_from_beta(b, **fog_fields)
 
     def config(self) -> dict:
         return {"distribution": "Curriculum", "stage": self.stage,

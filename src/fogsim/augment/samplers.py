@@ -34,7 +34,7 @@ import numpy as np
 
 from fogsim.augment._checks import as_generator
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import int_scalar, real_scalar
+from fogsim.physics.checks import int_scalar, real_array, real_scalar
 from fogsim.physics.fog import Fog
 from fogsim.physics.visibility import CONTRAST_MOR, FOGGY_CITYSCAPES_BETAS_PER_M, check_contrast
 
@@ -159,12 +159,14 @@ class FogDensitySampler:
         """MOR (metres) of beta at this sampler's contrast; works on numbers, arrays and tensors.
         A beta of 0 (clear air) gives ``inf``, without a warning."""
         k = -math.log(self.contrast)
-        if isinstance(beta_per_m, (int, float, np.integer, np.floating)):
-            b = float(beta_per_m)
+        if isinstance(beta_per_m, (int, float, np.integer, np.floating)) and \
+                not isinstance(beta_per_m, (bool, np.bool_)):
+            b = real_scalar(beta_per_m, "beta_per_m", lo=0, expected="an extinction >= 0 (1/m)")
             return math.inf if b == 0.0 else k / b
-        if isinstance(beta_per_m, (np.ndarray, list, tuple)):
+        if isinstance(beta_per_m, (np.ndarray, list, tuple, bool, np.bool_)):
+            b = real_array(beta_per_m, "beta_per_m", lo=0, expected="extinctions >= 0 (1/m)")
             with np.errstate(divide="ignore"):
-                return k / np.asarray(beta_per_m, dtype=np.float64)
+                return k / b
         return k / beta_per_m  # a tensor: 0 -> inf without a warning
 
     def config(self) -> dict:
@@ -291,8 +293,9 @@ class DiscreteBeta(FogDensitySampler):
 
     def quantile_beta(self, u: Any) -> Any:
         out = u * 0.0 + self.values_per_m[0]
-        for c, lo, hi in zip(self._cum, self.values_per_m[:-1], self.values_per_m[1:]):
-            out = out + (u * 0.0 + (u >= c)) * (hi - lo)  # indicator in u's dtype
+        for c, hi in zip(self._cum, self.values_per_m[1:]):
+            ind = u * 0.0 + (u >= c)  # indicator in u's dtype (numpy or torch)
+            out = out * (1.0 - ind) + ind * hi  # a select: exactly a listed value, no running sum
         return out
 
     def config(self) -> dict:

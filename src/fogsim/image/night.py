@@ -763,7 +763,7 @@ def glow_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.nd
 
     with the normalised APSF :math:`P_T` (:func:`fogsim.physics.apsf.apsf`, 1/sr) at the angle
     :math:`\theta` between a pixel's ray and the light's direction, and the multiply-scattered
-    fraction :math:`m(T) = \varpi(1 - e^{-T} - T e^{-T})`
+    fraction :math:`m(T) = e^{-T}(e^{\varpi T} - 1 - \varpi T)`
     (:func:`fogsim.physics.apsf.multiple_scatter_fraction`; the once-scattered part is in the
     light airlight). A light is visible when it is in front of the camera, inside the image and
     not behind the surface at its pixel. The profiles are interpolated between cached thickness

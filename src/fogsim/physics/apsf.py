@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_array, real_scalar
 
 #: Smallest optical thickness the series is evaluated at (g_m -> exp(-2T) T^-(m+1): it converges only for T > 1).
 APSF_T_MIN = 1.05
@@ -61,7 +62,7 @@ def apsf(theta_rad: ArrayLike, T: ArrayLike, q: float, terms: int = APSF_TERMS) 
     theta_rad : array_like
         Angle from the direction to the source (rad).
     T : float or array_like
-        Optical thickness between source and observer (clamped to :data:`APSF_T_MIN`); an array
+        Optical thickness between source and observer, >= 0 (raised to :data:`APSF_T_MIN`); an array
         evaluates every thickness at once (one Legendre recurrence, a matrix product).
     q : float
         Forward-scattering parameter (HG g; 0.87 for advection fog).
@@ -80,7 +81,8 @@ def apsf(theta_rad: ArrayLike, T: ArrayLike, q: float, terms: int = APSF_TERMS) 
     >>> round(float(np.trapezoid(p * 2 * np.pi * np.sin(th), th)), 3)
     1.0
     """
-    Ta = np.asarray(T, np.float64)
+    Ta = real_array(T, "T", lo=0, expected="an optical thickness >= 0")
+    q = real_scalar(q, "q", lo=0, hi=1, hi_open=True, expected="a forward-scattering parameter in [0, 1)")
     Ts = np.maximum(Ta.reshape(-1), APSF_T_MIN)
     g = np.stack([apsf_coefficients(float(t), q, terms) for t in Ts])  # (nT, terms + 2)
     c = g[:, :-1] + g[:, 1:]  # (g_m + g_{m+1}), m = 0 .. terms
@@ -115,11 +117,27 @@ def apsf_half_energy_angle(T: float, q: float) -> float:
 
 def multiple_scatter_fraction(T: ArrayLike, albedo: float = 1.0) -> np.ndarray:
     r"""Fraction of a source's light that reaches the observer after two or more scatterings,
-    :math:`\varpi\,(1 - e^{-T} - T e^{-T})` (Poisson counts of scattering events along the
-    path: :math:`e^{-T}` arrives unscattered, :math:`T e^{-T}` once scattered, which the
-    single-scattering airlight already holds). An approximation (``docs/night_fog.md#glow-the-atmospheric-point-spread-function``)."""
-    t = np.asarray(T, np.float64)
-    return albedo * (-np.expm1(-t) - t * np.exp(-t))
+
+    .. math:: m(T) = e^{-T}\left(e^{\varpi T} - 1 - \varpi T\right)
+              = e^{-T} \sum_{n \ge 2} \frac{(\varpi T)^n}{n!}
+
+    (Poisson counts of scattering events along the path, each survived with the probability
+    :math:`\varpi`: :math:`e^{-T}` arrives unscattered, :math:`\varpi T e^{-T}` once scattered,
+    which the single-scattering airlight already holds; :math:`1 - e^{-T} - T e^{-T}` at
+    :math:`\varpi = 1`). The same count as :func:`fogsim.physics.multiple_scattering.forward_halo_fraction`
+    with every deflection kept. An approximation
+    (``docs/night_fog.md#glow-the-atmospheric-point-spread-function``).
+
+    >>> round(float(multiple_scatter_fraction(3.0)), 4), round(float(multiple_scatter_fraction(3.0, 0.5)), 4)
+    (0.8009, 0.0987)
+    """
+    from fogsim.physics.multiple_scattering import _poisson_tail2
+
+    t = real_array(T, "T", lo=0, allow_inf=True, expected="an optical thickness >= 0 (inf allowed)")
+    w = real_scalar(albedo, "albedo", lo=0, hi=1, expected="a single-scattering albedo in [0, 1]")
+    with np.errstate(invalid="ignore", over="ignore"):
+        out = _poisson_tail2(w * t, t)
+    return np.where(np.isinf(t), 1.0 if w == 1.0 else 0.0, out)
 
 
 __all__ = ["APSF_TERMS", "APSF_T_MIN", "apsf", "apsf_coefficients", "apsf_half_energy_angle",

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import real_scalar
+from fogsim.physics.checks import real_array, real_scalar
 from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
 from fogsim.physics.medium import angstrom_ratio, as_points, as_rays, check_rng
 from fogsim.physics.visibility import CONTRAST_MOR
@@ -145,9 +145,7 @@ class ExponentialHeightFog:
     def sigma_t_at(self, height_m: ArrayLike) -> np.ndarray:
         """Extinction (1/m) at a height (m) at the reference wavelength: the ground's value below
         the ground (:attr:`ground_height_m`), 0 above the top. NaN heights are refused."""
-        z = np.asarray(height_m, dtype=np.float64)
-        if np.isnan(z).any():
-            raise FogsimInputError("height_m: contains NaN; expected heights in metres")
+        z = real_array(height_m, "height_m", allow_inf=True, expected="heights in metres")
         above = np.maximum(z - self.ground_height_m, 0.0)
         s = self.sigma_t_ground_per_m * np.exp(-above / self.scale_height_m)
         return np.where(z <= self.top_m, s, 0.0) if math.isfinite(self.top_m) else s
@@ -159,16 +157,16 @@ class ExponentialHeightFog:
         allowed): the closed form of the module docstring on the segment below the top, split at
         the ground height (below it the extinction is the ground's, so that part adds
         :math:`\\sigma_0` times its length)."""
-        h0 = np.asarray(origin_height_m, dtype=np.float64)
-        u = np.asarray(up_component, dtype=np.float64)
-        d = np.asarray(distance_m, dtype=np.float64)
-        if np.isnan(d).any() or (d < 0).any():
-            raise FogsimInputError("distance_m: expected distances >= 0 m (inf for sky), no NaN")
-        if not np.isfinite(h0).all():
-            raise FogsimInputError("origin_height_m: expected finite heights in metres (no NaN or inf)")
-        if not (np.abs(u) <= 1 + 1e-9).all():  # NaN fails too
-            raise FogsimInputError("up_component: expected the z-component of unit directions, in [-1, 1]")
-        shape = np.broadcast_shapes(h0.shape, u.shape, d.shape)
+        h0 = real_array(origin_height_m, "origin_height_m", expected="finite heights in metres")
+        u = real_array(up_component, "up_component", lo=-1 - 1e-9, hi=1 + 1e-9,
+                       expected="the z-components of unit directions, in [-1, 1]")
+        d = real_array(distance_m, "distance_m", lo=0.0, allow_inf=True,
+                       expected="distances >= 0 in metres (inf for sky)")
+        try:
+            shape = np.broadcast_shapes(h0.shape, u.shape, d.shape)
+        except ValueError:
+            raise FogsimInputError(f"origin_height_m, up_component and distance_m: shapes {h0.shape}, "
+                                   f"{u.shape} and {d.shape} do not broadcast") from None
         if self.sigma_t_ground_per_m == 0.0:
             return np.zeros(shape)
         s0, s1 = self._segment(h0, u, d)

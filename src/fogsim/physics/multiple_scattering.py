@@ -82,6 +82,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_array, real_scalar
 
 #: Default cut between small-angle (halo) and wide-angle (diffuse) scattering (rad).
 HALO_CUT_RAD = 0.5
@@ -96,12 +97,10 @@ HALO_CHORD_NODES = 4097
 
 
 def _check(g: float, cut_rad: float, albedo: float) -> None:
-    if not (0.0 < g < 1.0):
-        raise FogsimInputError(f"g={g!r}: the small-angle halo needs a forward-scattering HG 0 < g < 1")
-    if not (0.0 < cut_rad <= 1.5):
-        raise FogsimInputError(f"cut_rad={cut_rad!r}: expected a small-angle cut in (0, 1.5] rad")
-    if not (0.0 <= albedo <= 1.0):
-        raise FogsimInputError(f"albedo={albedo!r}: expected a single-scattering albedo in [0, 1]")
+    real_scalar(g, "g", lo=0, hi=1, lo_open=True, hi_open=True,
+                expected="a forward-scattering HG 0 < g < 1 (the small-angle halo)")
+    real_scalar(cut_rad, "cut_rad", lo=0, hi=1.5, lo_open=True, expected="a small-angle cut in (0, 1.5] rad")
+    real_scalar(albedo, "albedo", lo=0, hi=1, expected="a single-scattering albedo in [0, 1]")
 
 
 def hg_small_angle_width(g: float) -> float:
@@ -216,9 +215,12 @@ def forward_halo_fraction(T: ArrayLike, g: float, *, cut_rad: float = HALO_CUT_R
         The fraction, the shape of ``T``.
     """
     _check(g, cut_rad, albedo)
-    T = np.asarray(T, np.float64)
+    T = real_array(T, "T", lo=0, allow_inf=True, expected="an optical thickness >= 0 (inf allowed)")
     w = albedo * hg_cone_fraction(g, cut_rad) * T
-    return _poisson_tail2(w, T)
+    with np.errstate(invalid="ignore", over="ignore"):
+        out = _poisson_tail2(w, T)
+    # T -> inf: 0, every photon ends up scattered wide (albedo F_c < 1 for a cut below pi)
+    return np.where(np.isinf(T), 0.0, out)
 
 
 def _poisson_tail2(w: np.ndarray, T: np.ndarray) -> np.ndarray:

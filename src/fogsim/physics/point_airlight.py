@@ -68,6 +68,7 @@ from numpy.typing import ArrayLike
 
 from fogsim._lazy_jit import LazyKernels
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_array, real_scalar
 
 kernels = LazyKernels(globals())
 
@@ -658,10 +659,7 @@ def sun_f(u: ArrayLike, v: ArrayLike) -> np.ndarray:
 
 
 def _check_beta(beta: float) -> float:
-    b = float(beta)
-    if not (math.isfinite(b) and b >= 0):
-        raise FogsimInputError(f"beta={beta!r}: expected an extinction coefficient >= 0 (1/m)")
-    return b
+    return real_scalar(beta, "beta", lo=0, expected="an extinction coefficient >= 0 (1/m)")
 
 
 def point_light_airlight(beta: float, d_sv: ArrayLike, d_vp: ArrayLike, gamma: ArrayLike,
@@ -702,11 +700,17 @@ def point_light_airlight(beta: float, d_sv: ArrayLike, d_vp: ArrayLike, gamma: A
     0.001089479
     """
     b = _check_beta(beta)
+    who = "point_light_airlight"
+    albedo = real_scalar(albedo, f"{who}: albedo", lo=0, hi=1)
     tab, sq = phase_table(g)
-    dsv, dvp, gam, i0 = np.broadcast_arrays(*(np.asarray(a, np.float64) for a in
-                                              (d_sv, d_vp, gamma, intensity)))
-    if (dsv <= 0).any() or (dvp < 0).any() or (gam <= 0).any() or (gam >= math.pi).any():
-        raise FogsimInputError("point_light_airlight: expected d_sv > 0, d_vp >= 0 and gamma in (0, pi)")
+    parts = (real_array(d_sv, f"{who}: d_sv", lo=0, lo_open=True),
+             real_array(d_vp, f"{who}: d_vp", lo=0, allow_inf=True),
+             real_array(gamma, f"{who}: gamma", lo=0, hi=math.pi, lo_open=True, hi_open=True),
+             real_array(intensity, f"{who}: intensity", lo=0))
+    try:
+        dsv, dvp, gam, i0 = np.broadcast_arrays(*parts)
+    except ValueError as e:  # shapes that do not broadcast
+        raise FogsimInputError(f"{who}: d_sv, d_vp, gamma and intensity do not broadcast ({e})") from None
     if not exact:
         kernels.compile()
         out = np.empty(dsv.shape)
@@ -747,10 +751,21 @@ QUAD_NODES = 64
 QUAD_NODES_MIN = 8
 
 
+def _vectors(value, name: str, who: str) -> np.ndarray:
+    """A finite float64 array of 3-vectors (..., 3), or a one-line error naming ``name``."""
+    a = real_array(value, f"{who}: {name}")
+    if a.ndim == 0 or a.shape[-1] != 3:
+        raise FogsimInputError(f"{who}: {name}: expected 3-vectors, an array of shape (..., 3); "
+                               f"got shape {a.shape}")
+    return a
+
+
 def _prep_rays(light_m, view_dir, d_vp, spot_axis, cone_half_angle_rad, falloff_rad, who):
-    lm = np.asarray(light_m, np.float64)
-    vd = np.asarray(view_dir, np.float64)
-    dv = np.asarray(d_vp, np.float64)
+    lm = _vectors(light_m, "light_m", who)
+    vd = _vectors(view_dir, "view_dir", who)
+    dv = real_array(d_vp, f"{who}: d_vp", lo=0, allow_inf=True)
+    if (np.linalg.norm(vd, axis=-1) <= 0).any():
+        raise FogsimInputError(f"{who}: view_dir: expected non-zero direction vectors")
     shape = np.broadcast_shapes(lm.shape[:-1], vd.shape[:-1], dv.shape)
     lm = np.ascontiguousarray(np.broadcast_to(lm, shape + (3,))).reshape(-1, 3)
     vd = np.broadcast_to(vd, shape + (3,)).reshape(-1, 3)
@@ -764,8 +779,11 @@ def _prep_rays(light_m, view_dir, d_vp, spot_axis, cone_half_angle_rad, falloff_
             raise FogsimInputError(f"{who}: a cone needs spot_axis=")
         ax = np.zeros((dv.size, 3))
     else:
-        ax = np.asarray(spot_axis, np.float64)
-        ax = ax / np.linalg.norm(ax, axis=-1, keepdims=True)
+        ax = _vectors(spot_axis, "spot_axis", who)
+        n_ax = np.linalg.norm(ax, axis=-1, keepdims=True)
+        if (n_ax <= 0).any():
+            raise FogsimInputError(f"{who}: spot_axis: expected a non-zero direction vector")
+        ax = ax / n_ax
         ax = np.ascontiguousarray(np.broadcast_to(ax, shape + (3,))).reshape(-1, 3)
     return shape, lm, vd, dv, ax, co, ci
 
@@ -827,8 +845,9 @@ def airlight_quadrature(beta: float, light_m: ArrayLike, view_dir: ArrayLike, d_
     """
     kernels.compile()
     b = _check_beta(beta)
-    if not (-1.0 < g < 1.0):
-        raise FogsimInputError(f"g={g!r}: expected an HG asymmetry parameter in (-1, 1)")
+    g = real_scalar(g, "g", lo=-1, hi=1, lo_open=True, hi_open=True,
+                    expected="an HG asymmetry parameter in (-1, 1)")
+    albedo = real_scalar(albedo, "airlight_quadrature: albedo", lo=0, hi=1)
     shape, lm, vd, dv, ax, co, ci = _prep_rays(light_m, view_dir, d_vp, spot_axis, cone_half_angle_rad,
                                                falloff_rad, "airlight_quadrature")
     n = int(nodes)
@@ -842,7 +861,13 @@ def airlight_quadrature(beta: float, light_m: ArrayLike, view_dir: ArrayLike, d_
     else:
         glx, glw = _gauss_legendre(n)
         _quad_unsplit_many(b, lm, vd, dv, ax, co, ci, float(g), math.sin(min_gamma_rad), glx, glw, n, out)
-    return (albedo * np.broadcast_to(np.asarray(intensity, np.float64), shape) * out.reshape(shape))
+    i0 = real_array(intensity, "airlight_quadrature: intensity", lo=0)
+    try:
+        i0 = np.broadcast_to(i0, shape)
+    except ValueError:
+        raise FogsimInputError(f"airlight_quadrature: intensity of shape {i0.shape} does not broadcast "
+                               f"to the rays' shape {shape}") from None
+    return albedo * i0 * out.reshape(shape)
 
 
 @kernels.register()

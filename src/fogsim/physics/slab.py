@@ -33,6 +33,7 @@ import math
 import numpy as np
 
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
 
 
 def _eddington(tau: float, albedo: float, g: float, mu0: float) -> tuple[float, float]:
@@ -55,6 +56,18 @@ def _eddington(tau: float, albedo: float, g: float, mu0: float) -> tuple[float, 
     fminus = m[1, 0] * fplus0 + m[1, 2] * s0
     direct = math.exp(-tp / mu0)
     return direct + fminus, fplus0
+
+
+def _checked(tau, albedo, g, mu0) -> tuple[float, float, float, float | None]:
+    """The layer's parameters as floats, or a one-line error naming the first one out of range
+    (g > -1/2: the delta-Eddington scaled asymmetry g / (1 + g) must stay above -1)."""
+    t = real_scalar(tau, "tau", lo=0, expected="an optical thickness >= 0")
+    a = real_scalar(albedo, "albedo", lo=0, hi=1, expected="a single-scattering albedo in [0, 1]")
+    gg = real_scalar(g, "g", lo=-0.5, hi=1, lo_open=True, hi_open=True,
+                     expected="an HG asymmetry parameter in (-0.5, 1) (delta-Eddington)")
+    m = None if mu0 is None else real_scalar(mu0, "mu0", lo=0, hi=1, lo_open=True,
+                                             expected="a cosine in (0, 1]")
+    return t, a, gg, m
 
 
 def slab_transmittance(tau: float, albedo: float = 1.0, g: float = 0.87,
@@ -84,17 +97,11 @@ def slab_transmittance(tau: float, albedo: float = 1.0, g: float = 0.87,
     >>> 0.0 < slab_transmittance(10.0) < slab_transmittance(1.0) < 1.0
     True
     """
-    t = float(tau)
-    if not (math.isfinite(t) and t >= 0):
-        raise FogsimInputError(f"tau={tau!r}: expected an optical thickness >= 0")
-    if not (0.0 <= albedo <= 1.0) or not (-1.0 < g < 1.0):
-        raise FogsimInputError(f"albedo={albedo!r}, g={g!r}: expected albedo in [0, 1], g in (-1, 1)")
+    t, albedo, g, mu0 = _checked(tau, albedo, g, mu0)
     if t == 0:
         return 1.0
     if mu0 is not None:
-        if not (0.0 < mu0 <= 1.0):
-            raise FogsimInputError(f"mu0={mu0!r}: expected a cosine in (0, 1]")
-        return float(min(1.0, _eddington(t, albedo, g, float(mu0))[0]))
+        return float(min(1.0, _eddington(t, albedo, g, mu0)[0]))
     x, w = np.polynomial.legendre.leggauss(16)
     mus = 0.5 * (x + 1.0)
     vals = np.array([_eddington(t, albedo, g, float(m))[0] for m in mus])
@@ -102,8 +109,14 @@ def slab_transmittance(tau: float, albedo: float = 1.0, g: float = 0.87,
 
 
 def slab_reflectance(tau: float, albedo: float = 1.0, g: float = 0.87, mu0: float = 1.0) -> float:
-    """Reflectance of the same layer for a beam at ``mu0`` (for the energy check R + T = 1)."""
-    return float(_eddington(float(tau), albedo, g, float(mu0))[1])
+    """Reflectance of the same layer for a beam at ``mu0`` (for the energy check R + T = 1);
+    the parameters as in :func:`slab_transmittance` (``mu0`` a cosine in (0, 1])."""
+    if mu0 is None:
+        raise FogsimInputError("mu0=None: slab_reflectance needs a beam's cosine in (0, 1]")
+    t, albedo, g, mu0 = _checked(tau, albedo, g, mu0)
+    if t == 0:
+        return 0.0
+    return float(min(1.0, max(0.0, _eddington(t, albedo, g, mu0)[1])))
 
 
 __all__ = ["slab_reflectance", "slab_transmittance"]

@@ -22,11 +22,8 @@ from fogsim.physics.checks import real_array
 def _check(distance_m: ArrayLike, sigma_t_per_m: ArrayLike, name: str) -> tuple[np.ndarray, np.ndarray]:
     """The checks of :func:`transmittance` and :func:`optical_depth`: distances >= 0 (``inf``
     allowed, no NaN), extinction finite >= 0 as a scalar or one value per channel (C,)."""
-    d = np.asarray(distance_m, dtype=np.float64)
-    if np.isnan(d).any():
-        raise FogsimInputError(f"{name}: contains NaN; expected distances in metres (inf for sky)")
-    if (d < 0).any():
-        raise FogsimInputError(f"{name}: contains negative values (min {d.min():g}); expected >= 0 m")
+    d = real_array(distance_m, name, lo=0.0, allow_inf=True,
+                   expected="distances >= 0 in metres (inf for sky)")
     s = real_array(sigma_t_per_m, "sigma_t_per_m", lo=0.0, max_ndim=1,
                    expected="finite extinctions >= 0 in 1/m (a scalar, or one per channel)")
     return d, s

@@ -38,6 +38,8 @@ from fogsim.augment._checks import (
 )
 from fogsim.augment.samplers import FogDensitySampler, density_sampler
 from fogsim.errors import FogsimInputError
+from fogsim.physics.checks import real_scalar
+from fogsim.physics.fog import ANGSTROM_EXPONENT_RANGE
 from fogsim.physics.checks import int_scalar
 from fogsim.physics.fog import REFERENCE_WAVELENGTH_NM, RGB_WAVELENGTHS_NM
 from fogsim.physics.visibility import CONTRAST_MOR
@@ -253,7 +255,10 @@ class PhysicalFog(nn.Module):
             raise FogsimInputError(f"depth_type={depth_type!r}: expected 'z' or 'distance'")
         if output not in ("auto", "uint8", "float"):
             raise FogsimInputError(f"output={output!r}: expected 'auto', 'uint8' or 'float'")
-        angstrom_exponent = check_finite(angstrom_exponent, "angstrom_exponent")
+        q_lo, q_hi = ANGSTROM_EXPONENT_RANGE
+        angstrom_exponent = real_scalar(angstrom_exponent, "angstrom_exponent", lo=q_lo, hi=q_hi,
+                                        expected=f"an Angstrom exponent in [{q_lo:g}, {q_hi:g}] "
+                                                 "(the range of Fog.angstrom_exponent)")
         if isinstance(airlight, str) and airlight not in ("reference", "auto"):
             raise FogsimInputError(f"airlight={airlight!r}: expected 'reference' or R,G,B in [0, 1]")
         if airlight is not None and not isinstance(airlight, str):
