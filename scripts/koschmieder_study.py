@@ -311,14 +311,18 @@ def render_views(args) -> list[dict]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", default="docs/figures")
-    ap.add_argument("--cache", default="/tmp/fogsim_koschmieder_cache")
-    ap.add_argument("--scenes", type=int, default=6)
-    ap.add_argument("--size", type=lambda s: tuple(int(v) for v in s.lower().split("x")), default=(96, 48))
-    ap.add_argument("--spp", type=int, default=1024)
-    ap.add_argument("--mor", type=float, nargs="+", default=[300.0, 100.0, 50.0])
-    ap.add_argument("--lighting", nargs="+", default=["day", "night"])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--out", default="docs/figures", help="figures and the results table")
+    ap.add_argument("--cache", default="/tmp/fogsim_koschmieder_cache",
+                    help="render cache (resumable; delete it to render again)")
+    ap.add_argument("--scenes", type=int, default=6, help="procedural streets")
+    ap.add_argument("--size", type=lambda s: tuple(int(v) for v in s.lower().split("x")), default="96x48",
+                    help="WIDTHxHEIGHT")
+    ap.add_argument("--spp", type=int, default=1024, help="path-tracer samples per pixel")
+    ap.add_argument("--mor", type=float, nargs="+", default=[300.0, 100.0, 50.0], help="fog MORs (m)")
+    ap.add_argument("--lighting", nargs="+", default=["day", "night"], choices=("day", "night"),
+                    help="lightings to render")
     args = ap.parse_args()
 
     from fogsim.io.images import write_image

@@ -228,7 +228,14 @@ def add_fog_arguments(p: argparse.ArgumentParser, *, multiple: bool = True, requ
 def fogs_from_args(args: argparse.Namespace, default: list[Fog] | None = None) -> list[Fog]:
     """The homogeneous fogs (ground level, for height fog) of the density options, as stated."""
     chosen = [n for n in ("mor", "beta", "preset") if getattr(args, n) is not None]
+    if hasattr(args, "fog_seed") and not getattr(args, "fog_field", None):
+        warn_no_effect(args, ["fog_seed"], "without --fog-field")
     if not chosen and default is not None:
+        # the default densities are stated as they are; the medium's colour still applies
+        warn_no_effect(args, ["contrast"], "without --mor, --beta or --preset (it states how a "
+                       "given visibility is read; the default densities are fixed)")
+        if given(args, "angstrom"):
+            return [f.with_(angstrom_exponent=args.angstrom) for f in default]
         return default
     if len(chosen) != 1:
         raise FogsimInputError("give exactly one of --mor, --beta or --preset")

@@ -66,7 +66,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g = p.add_argument_group("model")
     add_mode_argument(g)
     g.add_argument("--refine", choices=("guided", "dbf", "none"), help="transmittance refinement "
-                   "(default: guided in reference mode, none in linear mode; dbf: Foggy "
+                   "(default: guided in reference mode, none in physical mode; dbf: Foggy "
                    "Cityscapes-DBF, needs --instance-ids)")
     g.add_argument("--instance-ids", metavar="PATH", help="Cityscapes gtFine_instanceIds 16-bit "
                    "PNG: the semantic reference of --refine dbf")
@@ -81,9 +81,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB values in [0,1]")
     n = p.add_argument_group("night and dense fog (docs/night_fog.md)")
     n.add_argument("--night", action="store_true",
-                   help="the night model: airlight of the light sources (Sun et al. 2005), APSF glow "
-                   "and multiple-scattering blur; without --lights the lights are detected in the "
-                   "image (bright blobs with depth). Example: --night --mor 60")
+                   help="the night model of the NIGHT config: airlight of the light sources (Sun et "
+                   "al. 2005, the fog's HG phase), the lamps' heads and their small-angle halo; "
+                   "without --lights the lights are detected in the image (bright blobs with "
+                   "depth). Example: --night --mor 60")
+    n.add_argument("--glow", action="store_true",
+                   help="with --night: add the APSF glow (off by default: against the path tracer it "
+                   "lowered the scores, docs/night_fog.md)")
+    n.add_argument("--blur", action="store_true",
+                   help="with --night: add the multiple-scattering blur (off by default, as --glow)")
     n.add_argument("--lights", metavar="L.json", help="light sources (implies --night): a JSON list "
                    "of {\"position_m\": [x, y, z] (camera frame: x right, y down, z forward), "
                    "\"intensity_cd\": 5000, \"kind\": \"point\"|\"spot\", \"direction\", "
@@ -132,13 +138,13 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
     from fogsim.io.depth import read_cityscapes_disparity, read_depth
     from fogsim.io.images import read_rgb
 
-    given = [n for n in ("depth", "disparity", "right") if getattr(args, n)]
+    sources = [n for n in ("depth", "disparity", "right") if getattr(args, n)]
     stereo_completion = args.completion == "stereoscopic"
     if stereo_completion:
         if not (args.disparity and args.right) or args.depth:
             raise FogsimInputError("--completion stereoscopic needs --disparity (Cityscapes PNG) and "
                                    "--right (the right image, for the photo-consistency check)")
-    elif len(given) != 1:
+    elif len(sources) != 1:
         raise FogsimInputError("give exactly one of --depth, --disparity or --right")
     k = _intrinsics(args)
     if args.depth:
@@ -149,7 +155,7 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
         if not (dm.depth_m > 0).any():  # NaN and 0 are holes (no measurement); inf is sky
             raise FogsimInputError(f"{args.depth}: depth has no valid pixel (every value is NaN or "
                                    "0: no measurement) to fill the holes from")
-        if args.depth_kind == "distance":
+        if dm.resolved_kind(args.depth_kind, given(args, "depth_kind")) == "distance":
             return None, dm.depth_m, k, dm.source
         if k is None:
             raise FogsimInputError(f"{args.depth}: z-depth needs intrinsics (--camera J or "
@@ -313,7 +319,7 @@ def _warn_unused_options(args: argparse.Namespace) -> None:
     """One warning per group of options given where they change nothing (a flag must have an
     effect or say that it has none)."""
     if not (args.night or args.lights):
-        warn_no_effect(args, ["white_nits", "light_labels"], "without --night or --lights")
+        warn_no_effect(args, ["white_nits", "light_labels", "glow", "blur"], "without --night or --lights")
     elif args.lights:
         warn_no_effect(args, ["light_labels"], "with --lights (the labels steer the light detection)")
     if not getattr(args, "camera_model", None):
@@ -329,8 +335,6 @@ def _warn_unused_options(args: argparse.Namespace) -> None:
     if args.height_fog is None and not args.fog_field:
         warn_no_effect(args, [("camera_height", "--camera-height"), ("pitch", "--pitch")],
                        "in homogeneous fog (they place the camera in --height-fog or --fog-field)")
-    if not args.fog_field:
-        warn_no_effect(args, ["fog_seed"], "without --fog-field")
 
 
 def camera_mount_from_args(args: argparse.Namespace) -> dict[str, float]:
@@ -366,11 +370,16 @@ def fog_config_from_args(args: argparse.Namespace, airlight_rgb):
     config = config.with_(airlight=airlight_rgb, name=config.name)
     lights = None
     if args.night or args.lights:
-        from fogsim.image.night import NightConfig
+        import dataclasses
+
+        from fogsim.image.pipeline import NIGHT
 
         if args.mode == "reference":
             raise FogsimInputError("--night/--lights: the night model is linear light; use --mode physical")
-        config = config.with_(night=NightConfig(white_nits=args.white_nits), name="night")
+        night = dataclasses.replace(NIGHT.night, white_nits=args.white_nits,
+                                    glow=bool(getattr(args, "glow", False)) or NIGHT.night.glow,
+                                    blur=bool(getattr(args, "blur", False)) or NIGHT.night.blur)
+        config = config.with_(night=night, name="night")
         if args.lights:
             from fogsim.image.lights import read_lights_json
 

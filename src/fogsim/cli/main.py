@@ -223,10 +223,24 @@ def _option_names(msg: str, parser: argparse.ArgumentParser, cmd: str) -> str:
     return (flag if value is None else f"{flag} {value}") + msg[m.end() - 1:]
 
 
+def _stdout_closed() -> int:
+    """Exit status 141 for a reader that closed stdout early (``fogsim --version | head -c 5``):
+    stdout is pointed at /dev/null so the interpreter's final flush stays quiet."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+    return 141
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     _ARGV[:] = list(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)  # --version and --help print while parsing
+    except BrokenPipeError:
+        return _stdout_closed()
     try:
         args.given = _given_options(parser, argv)
     except (Exception, SystemExit):  # noqa: BLE001 - only the no-effect warnings depend on it
@@ -252,12 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"fogsim {cmd}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # e.g. `fogsim ... --json | head -1`
-        try:
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-        except (OSError, ValueError, AttributeError):
-            pass
-        return 141
+        return _stdout_closed()
     except MemoryError:
         print(f"fogsim {cmd}: error: out of memory (input too large for this machine?)", file=sys.stderr)
         return 2

@@ -59,14 +59,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "path tracer, fog from the MOR): for each scene and lighting a clear view and "
                        "one view per MOR, same scene and camera, with linear EXR, display PNG, ray "
                        "distance, Cityscapes labels/instances and camera JSON in a Cityscapes-like "
-                       "layout. Resumable (OUT/manifest.jsonl). Needs pip install 'fogsim[mitsuba]'.",
+                       "layout. Without --mor/--beta/--preset: MOR 600, 300 and 150 m; without --lighting: "
+                       "day. Resumable (OUT/manifest.jsonl). Needs pip install 'fogsim[mitsuba]'.",
                        epilog="example:\n  fogsim render --scenes 10 --mor 600 300 150 --lighting day "
                        "night --spp 64 --size 1024x512 --seed 0 --workers 1 -o out/",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenes", type=nonnegative_int("--scenes", 1), required=True, help="number of streets")
     add_fog_arguments(p, required=False)  # fog levels; default MOR 600 300 150 m
     p.add_argument("--lighting", nargs="+", choices=("day", "night"), default=["day"],
-                   help="day (sun + sky) and/or night (street lamps, headlights)")
+                   help="day (sun + sky) and/or night (street lamps, headlights); default: day")
     p.add_argument("--fog", choices=("homogeneous", "height", "banks"), default="homogeneous",
                    help="fog medium: homogeneous, height-exponential ground fog (scale height "
                    "--height-fog, default 40 m), 3-D noise banks")

@@ -33,8 +33,11 @@ _MAX_TRAVEL_M = 1e6
 
 
 def _fps(text: str) -> float:
-    v = positive_float("--fps")(text)
-    if not _FPS_MIN <= v <= _FPS_MAX:
+    try:
+        v = finite_float("--fps")(text)
+    except argparse.ArgumentTypeError:
+        v = math.nan
+    if not _FPS_MIN <= v <= _FPS_MAX:  # NaN too
         raise argparse.ArgumentTypeError(f"--fps must be in [{_FPS_MIN:g}, {_FPS_MAX:g}] frames per "
                                          f"second (a GIF frame lasts 1/100 s .. 655 s), got {text!r}")
     return v

@@ -62,11 +62,23 @@ class DepthMap:
         Pixels without a measurement (to be filled before fogging).
     source : str
         Where it came from (file name and conversion), for manifests.
+    kind : str or None
+        What the file says the values are, where it says so: ``"distance"`` for an ``.npz``
+        member named ``distance``, ``"z"`` for one named ``z``; None otherwise (the caller's
+        ``depth_kind`` decides).
     """
 
     depth_m: np.ndarray
     invalid: np.ndarray
     source: str
+    kind: str | None = None
+
+    def resolved_kind(self, depth_kind: str, depth_kind_given: bool) -> str:
+        """The depth kind to use: the one the user gave, else the file's own (an ``.npz``
+        member named ``distance`` holds ray distances), else ``depth_kind`` (the default)."""
+        if depth_kind_given or self.kind is None:
+            return depth_kind
+        return self.kind
 
 
 def _check_array_header(where: str, what: str, shape: tuple[int, ...], dtype: np.dtype,
@@ -296,6 +308,7 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
     """
     p = _existing(path, "depth")
     suffix = p.suffix.lower()
+    kind = None
     if scale_m is not None:
         check_depth_scale(scale_m)
     if key is not None and suffix != ".npz":  # a key that is silently ignored hides a mistake
@@ -308,6 +321,7 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
         _integer_needs_scale(p, raw.dtype, scale_m, "array")
         d = np.ascontiguousarray(raw, dtype=np.float64)
         src = f"{p.name}{f'[{name}]' if name else ''} (array)"
+        kind = {"distance": "distance", "z": "z"}.get(name)
     elif suffix in (".png", ".tif", ".tiff"):
         raw = read_image_raw(p, "depth", max_pixels=max_pixels)
         if raw.ndim != 2:
@@ -339,7 +353,7 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
     _check_metric(np.where(invalid, np.nan, d), str(p), scale_m is not None)
     d = d.copy()
     d[invalid] = np.nan
-    return DepthMap(depth_m=d, invalid=invalid, source=src)
+    return DepthMap(depth_m=d, invalid=invalid, source=src, kind=kind)
 
 
 def read_kitti_depth_png(path: str | os.PathLike[str], *, max_pixels: int | None = None) -> DepthMap:

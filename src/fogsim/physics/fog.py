@@ -137,7 +137,7 @@ class Fog:
         150 m, while :attr:`mor_m` is the 5 % MOR of the same fog (114.9 m).
         """
         mor = real_scalar(mor_m, "mor_m", lo=0.0, lo_open=True,
-                          expected="a visibility > 0 in metres")  # never True (read as 1 m)
+                          expected="a finite visibility > 0 in metres (no fog: Fog.clear())")  # never True
         c = check_contrast(contrast)
         sigma = float(mor_to_extinction(mor, c))
         return cls(sigma_t_per_m=sigma, contrast=c, stated_as=("visibility", mor), **kwargs)
@@ -147,7 +147,7 @@ class Fog:
         """Fog with extinction ``beta_per_m`` (the image papers' beta), which must be > 0."""
         beta = real_scalar(beta_per_m, "beta", lo=0.0, lo_open=True,
                            expected="an extinction coefficient > 0 in 1/m (Foggy Cityscapes uses "
-                                    "0.005, 0.01, 0.02)")
+                                    "0.005, 0.01, 0.02; no fog: Fog.clear())")
         return cls(sigma_t_per_m=beta, **kwargs)
 
     @classmethod
