@@ -68,8 +68,9 @@ def test_keyword_shorthands_are_the_same_plan():
     as_dict = fog_image(img, ImageGeometry.from_depth(z, K), {"type": "Fog", "mor_m": 120.0},
                         FOGGY_CITYSCAPES)
     np.testing.assert_array_equal(new.foggy, as_dict.foggy)
-    with pytest.warns(FutureWarning, match='mode="linear"'):
+    with pytest.warns(FutureWarning, match='mode="linear"') as caught:
         lin = fog_image(img, z, intrinsics=K, mor_m=120.0, mode="linear")
+    assert sum(issubclass(w.category, FutureWarning) for w in caught) == 1  # once per call
     np.testing.assert_array_equal(lin.foggy, fog_image(img, ImageGeometry.from_depth(z, K),
                                                        Fog.from_mor(120.0)).foggy)
     with pytest.raises(FogsimInputError, match="not both"):

@@ -481,7 +481,9 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
     else:
         med = resolve_fog(fog, mor_m, beta)
     # -- the config ----------------------------------------------------------------------------
-    if config is None and mode is not None and normalize_mode(mode) == "reference":
+    if mode is not None:
+        mode = normalize_mode(mode)  # once: the deprecation warning of "linear" once per call
+    if config is None and mode == "reference":
         cfg = FOGGY_CITYSCAPES
     else:
         cfg = get_config(config)
@@ -489,7 +491,6 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
                                  ("invalid", invalid), ("guided_radius", guided_radius),
                                  ("guided_eps", guided_eps)) if v is not None}
     if "mode" in changes:
-        changes["mode"] = normalize_mode(changes["mode"])
         if changes["mode"] == cfg.mode:
             del changes["mode"]
         else:  # a mode brings its distance convention
