@@ -88,11 +88,12 @@ def test_empty_and_random_garbage(tmp_path, suffix):
 
 
 def test_an_empty_kitti_bin(tmp_path):
-    # a 0-byte scan is a failed copy or download, not a scan without points (raw float32 has no
-    # header to tell garbage from data, so only the empty file is refused)
+    # raw float32 has no header: a 0-byte .bin is a cloud of 0 points, what the writers make of
+    # an empty cloud (fogsim lidar --beta 1000 loses every point), as a 0-point PCD/PLY/.npy
     p = tmp_path / "000000.bin"
     p.write_bytes(b"")
-    assert "empty file" in _expect_input_error(p)
+    pc = read_points(p)
+    assert pc.points.shape == (0, 4) and pc.points.dtype == np.float32
 
 
 # -- PCD headers -----------------------------------------------------------------------------

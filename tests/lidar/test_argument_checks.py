@@ -56,7 +56,10 @@ def test_integer_fog_returns_match_the_float_result(mode):
 
 def test_integer_coordinates_are_clipped_not_wrapped():
     sensor = dataclasses.replace(get_sensor("hdl64"), range_accuracy_m=50.0, max_range_m=1000.0)
-    q = np.tile(np.array([[120, 0, 0, 1]], np.int8), (200, 1))
+    # 200 distinct points (the noise is keyed by each point's own values: copies of one point
+    # would all get the same draw)
+    k = np.arange(200)
+    q = np.column_stack([np.full(200, 120), k % 20 - 10, k // 20 - 5, np.ones(200)]).astype(np.int8)
     ints = fog_points(q, Fog.from_mor(3000), sensor, intensity_scale="unit", rng=0, lost="keep")
     flts = fog_points(q.astype(np.float32), Fog.from_mor(3000), sensor, intensity_scale="unit", rng=0,
                       lost="keep")

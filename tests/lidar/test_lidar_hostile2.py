@@ -37,8 +37,9 @@ def test_noise_keeps_points_outside_the_nominal_range(mode):
         res = fog_points(OUTSIDE, Fog.from_mor(2000), "hdl64", mode=mode, rng=seed,
                          intensity_scale="unit", lost="keep")
         r_out = np.linalg.norm(res.points[:, :3].astype(float), axis=1)
-        # centimetres at most (3 sigma of a 2 cm accuracy), never metres
-        assert np.all(np.abs(r_out - r_in[res.rows_source]) < 0.2), (mode, seed, r_out)
+        # centimetres (3 sigma of a 2 cm accuracy; the waveform's peak jitter at the low SNR of a
+        # 150 m return: std 4 cm, 0.4 % of beams beyond 0.2 m), never metres
+        assert np.all(np.abs(r_out - r_in[res.rows_source]) < 0.5), (mode, seed, r_out)
 
 
 def test_cli_noise_keeps_points_outside_the_nominal_range(tmp_path):

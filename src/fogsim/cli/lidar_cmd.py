@@ -24,6 +24,7 @@ EPILOG = """examples:
   fogsim lidar lidar/SEGMENT.parquet --frame 0 --mor 50 --sensor hdl64 -o waymo.pcd
   fogsim lidar sensors/lidar/315966265259836000.feather --mor 50 --sensor vlp32c -o foggy.feather
   fogsim lidar 1616343528200.bin --format once --mor 50 -o foggy.bin
+  fogsim lidar stf_scan.bin --columns 5 --intensity-scale uint8 --sensor hdl64-s3d --mor 50 -o foggy.bin
   fogsim lidar seq/lidar/00.pkl.gz --trust-pickle --mor 50 --sensor pandar64 -o foggy.ply
   fogsim lidar-power --mor 50 --sensor hdl64 --plot power.png
 """
@@ -72,18 +73,67 @@ def _sensor_from_args(args):
                                f"{', '.join(sorted(SENSOR_PRESETS))}") from None
 
 
+#: Picture formats matplotlib writes by itself (Agg, PDF, PS, SVG backends): no external tool.
+#: PGF is left out (it needs a TeX installation, xelatex by default), like any format the local
+#: matplotlib does not list.
+PLOT_FORMATS = ("png", "pdf", "svg", "svgz", "jpg", "jpeg", "tif", "tiff", "webp", "eps", "ps",
+                "raw", "rgba")
+
+
 def _check_plot_path(path: str, param: str = "--plot") -> None:
     from matplotlib.figure import Figure  # noqa: PLC0415
 
     from fogsim.io.atomic import check_output_path  # noqa: PLC0415
 
-    kinds = Figure().canvas.get_supported_filetypes()
+    supported = Figure().canvas.get_supported_filetypes()
+    kinds = [k for k in PLOT_FORMATS if k in supported]
     ext = Path(path).suffix.lower().lstrip(".")
     if ext not in kinds:
-        what = f"picture format {ext!r} is not supported by matplotlib" if ext else "no extension"
+        if not ext:
+            what = "no extension"
+        elif ext in supported:
+            what = f"picture format {ext!r} needs tools outside matplotlib (pgf: a TeX installation)"
+        else:
+            what = f"picture format {ext!r} is not supported by matplotlib"
         raise FogsimInputError(f"{param} {path}: {what}; expected a name ending in "
-                               f"{', '.join('.' + k for k in sorted(kinds))}")
+                               f"{', '.join('.' + k for k in kinds)}")
     check_output_path(path, param)
+
+
+#: ``--seed`` when not given: the reference mode draws from the reference's own stream
+#: (``default_rng(42)``, as ``fog_points(..., rng=None)``), the other modes from seed 0.
+REFERENCE_SEED = 42
+DEFAULT_SEED = 0
+
+
+def _seed_used(args) -> int | None:
+    """The seed of the run's noise: None with --no-noise; --seed if given; else 42 (the
+    reference's own stream) in reference mode and 0 in the other modes."""
+    if args.no_noise:
+        return None
+    if args.seed is not None:
+        return int(args.seed)
+    return REFERENCE_SEED if args.mode == "reference" else DEFAULT_SEED
+
+
+#: Raw .bin formats whose column count --columns sets.
+_RAW_BIN_FORMATS = ("kitti", "nuscenes")
+
+
+def _columns_arg(args, fmt: str | None) -> tuple[str, ...] | None:
+    """Column names for ``--columns N`` of a raw .bin: x, y, z, intensity (nuScenes: and ring),
+    then c4, c5, ... up to N; None without --columns."""
+    from fogsim.io.pointcloud import KITTI_COLUMNS, NUSCENES_COLUMNS  # noqa: PLC0415
+
+    n = getattr(args, "columns", None)
+    if n is None:
+        return None
+    if fmt not in _RAW_BIN_FORMATS:
+        raise FogsimInputError(f"--columns {n}: only raw float32 .bin files (--format kitti or "
+                               f"nuscenes) have no column count of their own; {args.input} is "
+                               f"{fmt or 'of unknown format'}")
+    base = NUSCENES_COLUMNS if fmt == "nuscenes" and n >= len(NUSCENES_COLUMNS) else KITTI_COLUMNS
+    return tuple(base) + tuple(f"c{k}" for k in range(len(base), n))
 
 
 def _check_outputs(args) -> str:
@@ -142,8 +192,6 @@ def _run_lidar(args) -> int:
     if isinstance(fog, Fog):
         warn_no_effect(args, ["sensor_position"], "in homogeneous fog (it places the sensor in "
                        "--height-fog or --fog-field)")
-    if not getattr(args, "fog_field", None):
-        warn_no_effect(args, ["fog_seed"], "without --fog-field")
     if args.no_noise:
         warn_no_effect(args, ["seed"], "with --no-noise")
     if args.trust_pickle:
@@ -156,13 +204,22 @@ def _run_lidar(args) -> int:
         if fmt is not None and fmt != "pandaset":
             warn_no_effect(args, ["trust_pickle"], f"for a {fmt} file (only PandaSet .pkl.gz files "
                            "are pickles)")
+    from fogsim.io.pointcloud import detect_format  # noqa: PLC0415
+
+    try:
+        in_fmt = args.format or detect_format(args.input)
+    except FogsimInputError:
+        in_fmt = None  # read_points says why below
     cloud = read_points(args.input, format=args.format, frame=args.frame,
                         timestamp=args.frame_timestamp, trust_pickle=args.trust_pickle,
-                        lasers=args.laser)
+                        lasers=args.laser, columns=_columns_arg(args, in_fmt))
     scale = args.intensity_scale or cloud.intensity_scale
     # the file's own sensor position (Waymo vehicle frame, Argoverse 2 ego frame) unless given
     origin_m = args.sensor_origin if args.sensor_origin is not None else cloud.sensor_origin_m
-    rng = None if args.no_noise else np.random.default_rng(args.seed)
+    seed = _seed_used(args)
+    # reference mode without --seed: None, i.e. the reference's own default_rng(42) stream
+    rng = None if args.no_noise or (args.mode == "reference" and args.seed is None) \
+        else np.random.default_rng(seed)
     # reference mode: its range noise is the reference's v4 noise; --no-noise switches it off
     # (the reference would otherwise draw from its own default_rng(42) stream)
     ref_noise = 0.0 if args.no_noise and args.mode == "reference" else None
@@ -185,7 +242,12 @@ def _run_lidar(args) -> int:
                          reference_noise_m=ref_noise,
                          sensor_to_world=None if isinstance(fog, Fog) else args.sensor_position)
     except FogsimInputError as exc:  # about the file's points: name the file
-        raise FogsimInputError(f"{args.input}: {exc}") from None
+        hint = ""
+        if in_fmt in _RAW_BIN_FORMATS and args.columns is None and "intensit" in str(exc):
+            # a raw .bin of another column count can divide into 4-column records
+            hint = (f"; or, if {args.input} has another number of float32 columns, give "
+                    "--columns N")
+        raise FogsimInputError(f"{args.input}: {exc}{hint}") from None
     # the convention of the fogged intensities: the reference writes 0..255, the other modes
     # the input's (resolved when it was detected); the output is written in its format's
     out_scale = "uint8" if args.mode == "reference" else res.info.get("intensity_scale", scale)
@@ -247,7 +309,7 @@ def _run_lidar(args) -> int:
         info = {k: v for k, v in res.info.items() if k not in ("fog", "medium")}
         rec = {"input": str(args.input), "output": str(args.output), "format": out_fmt,
                "mode": args.mode, "sensor": sensor.name, "fog": fog.stated(),
-               "seed": None if args.no_noise else args.seed, "return_mode": args.return_mode,
+               "seed": seed, "return_mode": args.return_mode,
                "sensor_origin_m": None if origin_m is None else [float(v) for v in origin_m],
                "sensor_position_m": None if isinstance(fog, Fog) else list(args.sensor_position),
                "points_in": int(cloud.points.shape[0]), "points_out": int(res.points.shape[0]),
@@ -311,8 +373,15 @@ def add_parser(subparsers) -> None:
     p.add_argument("--laser", action="append", default=None, metavar="NAME",
                    help="Waymo v2: read only this laser (TOP, FRONT, SIDE_LEFT, SIDE_RIGHT, REAR; "
                         "repeatable); one laser sets the sensor origin for the fog")
-    p.add_argument("--seed", type=nonnegative_int("--seed"), default=0,
-                   help="seed of the range noise (default 0: reproducible runs)")
+    p.add_argument("--seed", type=nonnegative_int("--seed"), default=None,
+                   help="seed of the noise (default: 0, reproducible runs; with --mode reference "
+                        "the reference's own stream default_rng(42), so a plain run reproduces "
+                        "the reference); the --json record states the seed used")
+    p.add_argument("--columns", type=nonnegative_int("--columns", lo=4), default=None,
+                   metavar="N",
+                   help="raw float32 .bin input (--format kitti or nuscenes): N columns per point "
+                        "(x, y, z, intensity[, ring], then c4, c5, ...; e.g. 5 for a "
+                        "SeeingThroughFog .bin); default 4 (KITTI), 5 (.pcd.bin)")
     p.add_argument("--no-noise", action="store_true",
                    help="no range noise (physical mode: fog returns exactly at the soft-return "
                         "peak; reference mode: its noise amplitude set to 0; refused with --mode "
@@ -351,8 +420,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the run's record as one JSON line "
                    "instead of the summary: input, output, the fog as stated (a field's spec, seed "
                    "and digest), sensor, mode, seed, sensor position, counts and the model's numbers")
-    p.add_argument("--plot", help="write a picture (.png, .pdf, .svg, ...): BEV before/after by "
-                                  "label + fog-range histogram")
+    p.add_argument("--plot", help="write a picture (.png, .pdf, .svg, .jpg, ...; not .pgf, which "
+                                  "needs TeX): BEV before/after by label + fog-range histogram")
     p.add_argument("--rerun", metavar="OUT.rrd", help="also write a Rerun recording: the scan "
                    "before and after fog by label, range images (pip install 'fogsim[rerun]'; "
                    "docs/viewer.md)")

@@ -152,11 +152,11 @@ def _read_raw(path: Path, ncol: int, columns: tuple[str, ...]) -> np.ndarray:
     if size % record:  # checked on the byte count: trailing bytes are a truncated record
         raise FogsimInputError(f"{path}: {size} bytes are not a multiple of {ncol} columns of "
                                f"float32 ({record} bytes per point: {', '.join(columns)}); the file "
-                               "is truncated or has another layout (columns=)")
+                               "is truncated or has another layout (read_points columns=, "
+                               "CLI --columns N)")
+    # a 0-byte file is a cloud of 0 points (what the writers make of an empty cloud), as an
+    # empty PCD, PLY or .npy
     raw = np.fromfile(path, dtype="<f4")
-    if raw.size == 0:
-        raise FogsimInputError(f"{path}: empty file (0 points); expected float32 records of "
-                               f"{ncol} columns ({', '.join(columns)})")
     return raw.reshape(-1, ncol).astype(np.float32, copy=False)
 
 

@@ -13,6 +13,8 @@ import math
 import numba
 import numpy as np
 
+from fogsim.lidar._waveform_kernel import _TANH_CAP, _normal, _point_key
+
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _as_int(v, lo, hi):  # pragma: no cover - numba
@@ -21,12 +23,17 @@ def _as_int(v, lo, hi):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True, nogil=True)
-def physical_kernel(arr, scale_max, is_int, int_lo, int_hi, alpha, floor, clear_snr_min, fog_r, fog_s,
-                    fog_possible, sep_m, strongest, min_valid_r, z, range_acc_m, min_range_m,
+def physical_kernel(arr, scale_max, tanh_scale, is_int, int_lo, int_hi, alpha, floor, clear_snr_min,
+                    fog_r, fog_s, fog_possible, sep_m, strongest, min_valid_r, has_noise, seed,
+                    range_acc_m, min_range_m,
                     max_range_m, out, labels, tau_pts, fog_r_pts, fog_s_pts):  # pragma: no cover
     # Homogeneous fog: alpha, fog_r, fog_s are the same for every beam (tau_pts etc. empty).
     # Heterogeneous fog: tau_pts[i] is the one-way optical depth to point i along its beam and
     # fog_r_pts / fog_s_pts its fog-return range and power from the local density.
+    # Range noise (has_noise): one standard normal per point, counter-based and keyed by the seed
+    # and the point's own x, y, z (_waveform_kernel._point_key): independent of the row, the row
+    # order and the other rows. tanh_scale (waymo_tanh): the stored intensity is
+    # tanh(raw); the linear quantity is arctanh(stored) and the output is tanh(linear * att).
     n = arr.shape[0]
     n_bad_xyz = 0
     i_min = math.inf
@@ -34,7 +41,7 @@ def physical_kernel(arr, scale_max, is_int, int_lo, int_hi, alpha, floor, clear_
     n_fog = 0
     n_lost = 0
     n_invalid = 0
-    has_noise = z.shape[0] == n
+    key_buf = np.empty(3, np.float64)
     per_beam = tau_pts.shape[0] == n and n > 0
     fog_r0, fog_s0, possible0 = fog_r, fog_s, fog_possible
     fog_int = min(fog_s * fog_r * fog_r, 1.0)
@@ -66,8 +73,11 @@ def physical_kernel(arr, scale_max, is_int, int_lo, int_hi, alpha, floor, clear_
             labels[i] = 0
             n_invalid += 1
             continue
-        u = inten / scale_max
+        u = math.atanh(min(inten, _TANH_CAP)) if tanh_scale else inten / scale_max
         att = math.exp(-2.0 * tau_pts[i]) if per_beam else math.exp(-2.0 * alpha * r)
+        zi = 0.0
+        if has_noise:
+            zi = min(max(_normal(_point_key(seed, x, y, zz, key_buf), 0, 0), -3.0), 3.0)
         s_clear = max(u / (r * r), clear_snr_min * floor)
         s_hard = s_clear * att
         hard_ok = s_hard >= floor
@@ -80,12 +90,12 @@ def physical_kernel(arr, scale_max, is_int, int_lo, int_hi, alpha, floor, clear_
         if is_fog:
             new_r = fog_r
             if has_noise:
-                new_r = min(max(fog_r + math.sqrt(var_fog) * min(max(np.float64(z[i]), -3.0), 3.0), min_range_m), max_range_m)
+                new_r = min(max(fog_r + math.sqrt(var_fog) * zi, min_range_m), max_range_m)
             f = new_r / r
             out[i, 0] = _as_int(x * f, int_lo, int_hi) if is_int else x * f
             out[i, 1] = _as_int(y * f, int_lo, int_hi) if is_int else y * f
             out[i, 2] = _as_int(zz * f, int_lo, int_hi) if is_int else zz * f
-            v = fog_int * scale_max
+            v = math.tanh(fog_int) if tanh_scale else fog_int * scale_max
             out[i, 3] = _as_int(v, int_lo, int_hi) if is_int else v
             labels[i] = 2
             n_fog += 1
@@ -94,13 +104,16 @@ def physical_kernel(arr, scale_max, is_int, int_lo, int_hi, alpha, floor, clear_
             labels[i] = 3
             n_lost += 1
         else:
-            v = u * att * scale_max
+            if tanh_scale:  # tanh(arctanh(v)) is not always v to the last bit: att 1 keeps v
+                v = math.tanh(u * att) if att != 1.0 else inten
+            else:
+                v = u * att * scale_max
             out[i, 3] = _as_int(v, int_lo, int_hi) if is_int else v
             labels[i] = 1
             if has_noise:
                 var_h = range_acc_m * range_acc_m / 2.0 * (floor / s_hard - floor / s_clear)
                 if var_h > 0:
-                    d = math.sqrt(var_h) * min(max(np.float64(z[i]), -3.0), 3.0)
+                    d = math.sqrt(var_h) * zi
                     # bounded noise: never across the sensor's range limits, and a point
                     # recorded outside them is not pulled to them (as the waveform mode)
                     new_r = min(max(r + d, min(min_range_m, r)), max(max_range_m, r))

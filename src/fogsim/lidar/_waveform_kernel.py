@@ -3,8 +3,10 @@
 One loop over the beams. Each beam's waveform is sampled on the range bins ``k * bin_m`` (raw
 time-of-flight ranges) where something can happen: the fog window (bins whose fog echo can cross
 the threshold or be the fog echo's peak, precomputed per fog state) and the bins of the hard
-echo. Samples get Gaussian noise drawn from a counter-based generator keyed by (seed, beam, bin),
-so a beam's noise does not depend on how the cloud is chunked or on the other beams. Echoes are
+echo. Samples get Gaussian noise drawn from a counter-based generator keyed by (point key, bin),
+the point key a hash of the seed and the point's own x, y, z (:func:`_point_key`), so a beam's
+noise does not depend on its row, the row order, how the cloud is chunked or cropped, or on the
+other beams (two points at the same position get identical noise). Echoes are
 runs of samples above the threshold; an echo's range is its peak sample refined by a parabola
 through the three samples around it, its amplitude the parabola's maximum. Runs closer than one
 pulse length are one echo (the stronger peak).
@@ -23,6 +25,9 @@ import numba
 import numpy as np
 
 _MASK64 = np.uint64(0xFFFFFFFFFFFFFFFF)
+#: waymo_tanh: stored values are clipped to the largest float64 below 1 before arctanh
+#: (arctanh(1) is inf; a float32 tanh of a raw intensity beyond ~9 is stored as 1.0).
+_TANH_CAP = float(np.nextafter(1.0, 0.0))
 
 
 @numba.njit(cache=True, inline="always")
@@ -32,6 +37,35 @@ def _splitmix64(x):  # pragma: no cover
     z = ((z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)) & _MASK64
     z = ((z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)) & _MASK64
     return z ^ (z >> np.uint64(31))
+
+
+@numba.njit(cache=True, inline="always")
+def _point_key(seed, x, y, z, bits_buf):  # pragma: no cover
+    # The counter key of one point: SplitMix64 m chained over the seed and the IEEE-754 bit
+    # patterns b of the point's own x, y, z (as float64, -0.0 taken as 0.0):
+    # key = m(m(m(m(seed) ^ b(x)) ^ b(y)) ^ b(z)). A point's noise then depends on the seed and
+    # its position only: not on its row, the row order, the other rows or its intensity (a
+    # rescaled intensity keeps the noise); points at the same position get the same noise.
+    # bits_buf: a float64 scratch array of 3 (its uint64 view is read).
+    bits_buf[0] = x + 0.0
+    bits_buf[1] = y + 0.0
+    bits_buf[2] = z + 0.0
+    b = bits_buf.view(np.uint64)
+    h = _splitmix64(seed)
+    for j in range(3):
+        h = _splitmix64(h ^ b[j])
+    return h
+
+
+@numba.njit(cache=True)
+def point_keys(seed, arr):  # pragma: no cover
+    """The per-point noise keys of ``arr`` (N, >= 3) for ``seed`` (for tests of the generator)."""
+    out = np.empty(arr.shape[0], np.uint64)
+    buf = np.empty(3, np.float64)
+    for i in range(arr.shape[0]):
+        out[i] = _point_key(np.uint64(seed), np.float64(arr[i, 0]), np.float64(arr[i, 1]),
+                            np.float64(arr[i, 2]), buf)
+    return out
 
 
 @numba.njit(cache=True, inline="always")
@@ -168,7 +202,7 @@ def _precision_m(snr, tab_snr, tab_sig, m):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, seed, tau_pts, alpha, bin_m,
+def waveform_kernel(arr, scale_max, tanh_scale, is_int, int_lo, int_hi, reflectance, raw_k, seed, tau_pts, alpha, bin_m,
                     ctau_m, fog_mu, fog_cls, fog_cum, fog_top, fog_k0, fog_state, xi_tab,
                     xi_step, sigma0, shot_q, thr, clear_snr_min, ret_mode, min_range_m,
                     max_range_m, min_valid_r, apc_gain_max, apc_level, keep_lost, prec_snr,
@@ -201,11 +235,13 @@ def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, 
     prec_n = prec_snr.shape[0]
     # one-point table: sigma(snr) = sigma_ref (snr_ref / snr)^0.62, sigma^2 = prec_c1 snr^-1.24
     prec_c1 = math.exp(2.0 * prec_sig[0] + 1.24 * prec_snr[0]) if prec_n == 1 else 0.0
+    key_buf = np.empty(3, np.float64)
     for i in range(n):
         x = np.float64(arr[i, 0])
         y = np.float64(arr[i, 1])
         zz = np.float64(arr[i, 2])
         inten = np.float64(arr[i, 3])
+        bkey = _point_key(seed, x, y, zz, key_buf)  # this point's noise stream
         r = math.sqrt(x * x + y * y + zz * zz)
         if r < min_valid_r:
             for c in range(ncol):
@@ -217,7 +253,8 @@ def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, 
             nrow += 1
             n_invalid += 1
             continue
-        u = inten / scale_max
+        # the linear intensity (waymo_tanh: stored tanh(raw), linear raw = arctanh)
+        u = math.atanh(min(inten, _TANH_CAP)) if tanh_scale else inten / scale_max
         xi_r = _xi(xi_tab, xi_step, r)
         if reflectance:
             s_clear = u * xi_r / (r * r)
@@ -257,13 +294,13 @@ def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, 
                 mu = fog_mu[st, j] * g_f
                 kbuf[j] = fog_k0 + j
                 if c == 2:
-                    buf[j] = mu + math.sqrt(s0sq + shot_q * mu) * _normal(seed, i, fog_k0 + j)
+                    buf[j] = mu + math.sqrt(s0sq + shot_q * mu) * _normal(bkey, 0, fog_k0 + j)
                 else:
                     buf[j] = mu
             # at most one rare bin crosses: its first-crossing distribution
             c_end = fog_cum[st, nfog - 1]
             if c_end > 0.0:
-                uu = _uniform(seed, i, _RARE_COUNTER)
+                uu = _uniform(bkey, 0, _RARE_COUNTER)
                 if uu < c_end:
                     lo_j = 0
                     hi_j = nfog - 1
@@ -276,19 +313,19 @@ def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, 
                     mu = fog_mu[st, lo_j] * g_f
                     sg = math.sqrt(s0sq + shot_q * mu)
                     pa = _ndtr((thr - mu) / sg)
-                    v = _uniform(seed, i, fog_k0 + lo_j)
+                    v = _uniform(bkey, 0, fog_k0 + lo_j)
                     buf[lo_j] = mu + sg * _ndtri(pa + v * (1.0 - pa))  # above the threshold
                     for jn in (lo_j - 1, lo_j + 1):  # its neighbours, for the parabola
                         if 0 <= jn < nfog and fog_cls[st, jn] != 2:
                             mun = fog_mu[st, jn] * g_f
-                            buf[jn] = mun + math.sqrt(s0sq + shot_q * mun) * _normal(seed, i, fog_k0 + jn)
+                            buf[jn] = mun + math.sqrt(s0sq + shot_q * mun) * _normal(bkey, 0, fog_k0 + jn)
             nb = nfog
         # a strong target echo that the fog cannot reach (no fog sample next to it): detection
         # is certain (SNR > FAST_SNR) and its sampled-peak jitter is far below the datasheet
         # precision added below, so only its peak sample is drawn
         fast = sh > FAST_SNR * sg_h and (nb == 0 or fog_k0 + nb < kh0 - 1)
         if fast:
-            z = _normal(seed, i, kh0)
+            z = _normal(bkey, 0, kh0)
             sc = s_clear * g_c
             a_f = sh + sg_h * z
             a_c = sc + math.sqrt(s0sq + shot_q * sc) * z
@@ -316,7 +353,7 @@ def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, 
                 sn, cs = sn * cos_d + cs * sin_d, cs * cos_d - sn * sin_d  # sin(th + j dth)
                 xk += bin_m
                 sc = s_clear * g_c * h
-                uk = _uniform(seed, i, k)
+                uk = _uniform(bkey, 0, k)
                 z = _ndtri(uk)
                 if k == k_pk:
                     sg_c = math.sqrt(s0sq + shot_q * sc)
@@ -409,7 +446,7 @@ def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, 
                         v_c = _precision_m(snr_c, prec_snr, prec_sig, prec_n)
                         extra = v_f * v_f - v_c * v_c
                     if extra > 0.0:
-                        zr = min(max(_normal(seed, i, _RANGE_COUNTER), -3.0), 3.0)
+                        zr = min(max(_normal(bkey, 0, _RANGE_COUNTER), -3.0), 3.0)
                         new_r += math.sqrt(extra) * zr
                 new_r = min(max(new_r, min(min_range_m, r)), max(max_range_m, r))
                 v = u * ratio
@@ -422,7 +459,12 @@ def waveform_kernel(arr, scale_max, is_int, int_lo, int_hi, reflectance, raw_k, 
                 else:
                     v = echoes[sel, 1] * raw_k
                 lab = 2
-            v = min(max(v, 0.0), 1.0) * scale_max
+            if tanh_scale:  # back to the stored tanh domain (a fog return capped at 1 as below)
+                v = math.tanh(max(v, 0.0) if lab == 1 else min(max(v, 0.0), 1.0))
+                if lab == 1 and ratio == 1.0:
+                    v = inten  # tanh(arctanh(v)) is not always v to the last bit
+            else:
+                v = min(max(v, 0.0), 1.0) * scale_max
             f = new_r / r
             # an integer cloud: rounded and clipped to its dtype [int_lo, int_hi] (nothing wraps)
             out[nrow, 0] = min(max(np.rint(x * f), int_lo), int_hi) if is_int else x * f

@@ -2,7 +2,8 @@
 
 The conventions of the datasets: docs/reference_algorithms.md#dataset-intensity-conventions.
 
-The fog model works in normalised float intensity in [0, 1]. The convention of the input is
+The fog model works in linear float intensity: normalised to [0, 1] for the linear scales, and
+``arctanh`` of the stored value for ``'waymo_tanh'`` (Waymo's raw intensity). The convention of the input is
 declared by the caller (``'unit'``, ``'uint8'``, ``'uint16'``, ``'waymo_tanh'``) or, with
 ``'auto'``, detected from the values **with a warning** naming what was assumed. A value outside the
 declared scale raises :class:`fogsim.errors.FogsimInputError`; nothing is guessed silently.
@@ -55,8 +56,18 @@ def detect_scale(intensity: np.ndarray) -> str:
     return "uint16"
 
 
+#: ``'waymo_tanh'``: stored values are clipped to the largest float64 below 1 before arctanh
+#: (arctanh(1) is inf; float32 stores tanh of a raw intensity beyond ~9 as 1.0).
+TANH_CAP = float(np.nextafter(1.0, 0.0))
+
+
 def to_unit(intensity: np.ndarray, scale: str, *, name: str = "intensity") -> tuple[np.ndarray, str]:
-    """Convert stored intensities to float64 in [0, 1].
+    r"""Convert stored intensities to the model's linear intensity (float64).
+
+    Linear scales: :math:`u = v / v_{max}` in [0, 1]. ``'waymo_tanh'`` stores
+    :math:`v = \tanh(I_{raw})`: the linear quantity is :math:`u = \operatorname{arctanh}(v)`
+    (Waymo's raw intensity, >= 0 and not bounded by 1; v is clipped to :data:`TANH_CAP` first),
+    so attenuating it by a factor a gives :math:`\tanh(a\,\operatorname{arctanh}(v))`.
 
     Parameters
     ----------
@@ -96,14 +107,20 @@ def to_unit(intensity: np.ndarray, scale: str, *, name: str = "intensity") -> tu
             warnings.warn(f"{name}: declared 'uint8' (0..255) but every value is <= 1; is this "
                           "KITTI-style [0, 1] data (intensity_scale='unit')?",
                           IntensityScaleWarning, stacklevel=3)
+    if scale == "waymo_tanh":
+        return np.arctanh(np.minimum(vals, TANH_CAP)), scale
     return vals / mx, scale
 
 
 def from_unit(unit: np.ndarray, scale: str) -> np.ndarray:
-    """Inverse of :func:`to_unit`: float64 [0, 1] back to the stored convention (float64)."""
+    r"""Inverse of :func:`to_unit`: linear intensities back to the stored convention (float64):
+    :math:`v = v_{max}\,\mathrm{clip}(u, 0, 1)`, or :math:`v = \tanh(\max(u, 0))` for
+    ``'waymo_tanh'``."""
     scale = resolve_scale(scale)
     if scale == "auto":
         raise FogsimInputError("scale='auto': from_unit needs the resolved convention")
+    if scale == "waymo_tanh":
+        return np.tanh(np.maximum(np.asarray(unit, dtype=np.float64), 0.0))
     return np.clip(unit, 0.0, 1.0) * INTENSITY_SCALES[scale][0]
 
 

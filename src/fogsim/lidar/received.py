@@ -113,13 +113,13 @@ def _xi_table(geom: ReceiverGeometry, r_end: float) -> np.ndarray:
 
 
 def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None,
-                      sensor_to_world=None, int_range=(-math.inf, math.inf)):
+                      sensor_to_world=None, int_range=(-math.inf, math.inf), tanh_scale=False):
     """Run the received-signal model on a validated cloud (see :func:`fogsim.lidar.fog_points`).
 
     ``int_range``: the (min, max) an integer cloud's dtype holds; written values are clipped to
     it. Returns (out, labels, kept, info, source_rows, return_index, row_labels).
     """
-    from fogsim.lidar._waveform_kernel import waveform_kernel
+    from fogsim.lidar._waveform_kernel import _TANH_CAP, waveform_kernel
     from fogsim.lidar.simulate import MIN_VALID_RANGE_M, _beams_through
 
     from fogsim.errors import FogsimInputError
@@ -178,7 +178,9 @@ def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None
     if not reflectance and n:
         xyz = np.asarray(arr[:, :3], np.float64)
         r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
-        u = np.asarray(arr[:, 3], np.float64) / scale_max
+        u = np.asarray(arr[:, 3], np.float64)
+        # the linear intensity: waymo_tanh stores tanh(raw) (fogsim.lidar.intensity.to_unit)
+        u = np.arctanh(np.clip(u, 0.0, _TANH_CAP)) if tanh_scale else u / scale_max
         ok = (u > 0) & (r > max(full if math.isfinite(full) else 0.0, 1.0))
         if ok.any():
             raw_k = float(np.median(u[ok] * r[ok] ** 2))
@@ -196,7 +198,7 @@ def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None
     prec_snr = np.log(np.array([t[0] for t in table], np.float64))
     prec_sig = np.log(np.array([t[1] for t in table], np.float64))
     nrow, n_fog, n_lost, n_invalid = waveform_kernel(
-        np.ascontiguousarray(arr), float(scale_max), bool(is_int), float(int_range[0]),
+        np.ascontiguousarray(arr), float(scale_max), bool(tanh_scale), bool(is_int), float(int_range[0]),
         float(int_range[1]), reflectance, raw_k, seed,
         np.ascontiguousarray(tau_pts, np.float64), alpha, float(bin_m), float(ctau), fog_tab,
         fog_cls, fog_cum, fog_top, int(k0), np.ascontiguousarray(a_idx),

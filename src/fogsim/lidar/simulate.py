@@ -55,7 +55,7 @@ import numpy as np
 from fogsim.errors import FogsimInputError
 from fogsim.physics.checks import as_generator, real_scalar
 from fogsim.lidar.intensity import resolve_scale, to_unit
-from fogsim.lidar.pulse import SPEED_OF_LIGHT_M_PER_S, soft_return_peak
+from fogsim.lidar.pulse import SPEED_OF_LIGHT_M_PER_S, soft_return, soft_return_peak
 from fogsim.lidar.reference import HAHNER_STALE_BETA, hahner_beta, simulate_fog_reference
 from fogsim.lidar.sensors import SensorPreset, get_sensor
 from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
@@ -291,6 +291,13 @@ def soft_return_strength(alpha_per_m: float, beta_back_per_m_sr: float, sensor: 
     :math:`S_{fog} = g\,\pi\,(c/2)\,\beta\,f_{max}` and :math:`R_{fog}` the peak range
     (Rasshofer 2011 soft target with the hard-target Jacobian, ``docs/reference_algorithms.md#pulse-model`` and ``#physical-mode-design`` item 5).
 
+    Range gate: the receiver reports nothing closer than ``sensor.min_range_m`` (R_min). When
+    the peak range (in ``range_convention``) lies inside it, the gated waveform's maximum is at
+    the gate, because the soft return f(R) is unimodal and decreasing beyond its peak:
+    :math:`R_{fog} = R_{min}` and :math:`S_{fog} = g\,\pi\,(c/2)\,\beta\,f(R_{min} + \delta)`,
+    with :math:`\delta = c\tau_H/2` in the peak-referenced convention (the raw time-of-flight
+    range of a reported R_min) and 0 in the raw convention.
+
     Returns
     -------
     fog_range_m, fog_power_per_m2 : float
@@ -309,9 +316,17 @@ def soft_return_strength(alpha_per_m: float, beta_back_per_m_sr: float, sensor: 
         raise FogsimInputError(f"range_convention={range_convention!r}: expected 'peak' or 'raw'")
     sensor = get_sensor(sensor)
     peak = soft_return_peak(alpha, sensor.tau_h_s, sensor.crossover_r1_m, sensor.crossover_r2_m)
-    s = soft_gain * math.pi * (SPEED_OF_LIGHT_M_PER_S / 2.0) * beta * peak.integral_s_per_m2
-    r = peak.shifted_range_m if range_convention == "peak" else peak.range_m
-    return r, s
+    k = soft_gain * math.pi * (SPEED_OF_LIGHT_M_PER_S / 2.0) * beta
+    peak_conv = range_convention == "peak"
+    shift_m = SPEED_OF_LIGHT_M_PER_S * sensor.tau_h_s / 2.0 if peak_conv else 0.0
+    r = peak.shifted_range_m if peak_conv else peak.range_m
+    if r >= sensor.min_range_m:
+        return r, k * peak.integral_s_per_m2
+    # the peak is inside the minimum range: the gated waveform's maximum is at the gate
+    gate_raw_m = sensor.min_range_m + shift_m
+    f_gate = float(soft_return(np.float64(gate_raw_m), alpha, sensor.tau_h_s,
+                               sensor.crossover_r1_m, sensor.crossover_r2_m))
+    return float(sensor.min_range_m), k * f_gate
 
 
 def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset = "hdl64",
@@ -467,6 +482,8 @@ def fog_points(points: np.ndarray, fog: Fog | float, sensor: str | SensorPreset 
 def _fog_reference(arr, fog, scale, rng, reference_beta, noise_m, variant, gain) -> LidarFogResult:
     n = arr.shape[0]
     unit, scale = to_unit(arr[:, 3], scale)
+    if scale == "waymo_tanh":  # the reference is fed the stored tanh values x 255, as released
+        unit = np.asarray(arr[:, 3], dtype=np.float64)
     fed = arr.astype(np.float32, copy=True) if arr.dtype != np.float64 else arr.copy()
     if scale != "uint8":
         # as pointcloud_viewer.py: intensity * 255, rounded half to even, in the input precision
@@ -625,7 +642,7 @@ def _fog_waveform(arr, fog, sensor, scale, rng, cfg, medium=None, sensor_to_worl
         return LidarFogResult(arr.copy(), np.zeros(n, np.uint8), np.ones(n, bool), base)
     out, labels, kept, info, src, ret, row_labels = fog_waveform_mode(
         arr, fog, sensor, scale_max, np.issubdtype(arr.dtype, np.integer), rng, cfg, medium,
-        sensor_to_world, (int_lo, int_hi))
+        sensor_to_world, (int_lo, int_hi), tanh_scale=scale == "waymo_tanh")
     info.update(base)
     if medium is not None:
         info["medium"] = medium.stated()
@@ -672,18 +689,19 @@ def _fog_physical(arr, fog, sensor, scale, rng, return_mode, lost, range_convent
         fog_r, fog_s, fog_possible = math.nan, math.nan, True  # per beam, in the kernel
     else:
         fog_r, fog_s = soft_return_strength(alpha, beta_back, sensor, soft_gain, range_convention)
+        # soft_return_strength gates the fog return at min_range (fog_r >= min_range_m)
         fog_possible = bool(fog_s >= floor and fog_r >= sensor.min_range_m)
     info.update(fog_range_m=fog_r, fog_power_per_m2=fog_s)
-    z = (rng.standard_normal(n, dtype=np.float32) if rng is not None
-         else np.zeros(0, np.float32))
+    # range noise: counter-based per point, keyed by this seed and the point's own values
+    seed = np.uint64(int(rng.integers(0, 2 ** 63)) if rng is not None else 0)
     src = np.ascontiguousarray(arr)
     out = np.empty_like(src)
     labels = np.empty(n, np.uint8)
     n_bad, i_min, i_max, n_fog, n_lost, n_invalid = physical_kernel(
-        src, scale_max, bool(np.issubdtype(arr.dtype, np.integer)), int_lo, int_hi, alpha, floor,
-        float(clear_snr_min), fog_r, fog_s, fog_possible,
+        src, scale_max, scale == "waymo_tanh", bool(np.issubdtype(arr.dtype, np.integer)), int_lo,
+        int_hi, alpha, floor, float(clear_snr_min), fog_r, fog_s, fog_possible,
         SPEED_OF_LIGHT_M_PER_S * sensor.tau_h_s / 2.0, return_mode == "strongest",
-        MIN_VALID_RANGE_M, z, sensor.range_accuracy_m, sensor.min_range_m, sensor.max_range_m,
+        MIN_VALID_RANGE_M, rng is not None, seed, sensor.range_accuracy_m, sensor.min_range_m, sensor.max_range_m,
         out, labels, *beams)
     if n_bad:
         raise FogsimInputError(f"points: {n_bad} points with NaN/inf coordinates; expected "
