@@ -439,6 +439,39 @@ def _pair_for(rel: str, have: set[str]) -> dict | None:
             if cams:
                 spec["camera"] = cams[0]
             return spec
+    return _folders_pair(p, have)
+
+
+#: Folder names of the ``fogsim folders`` layout: IMAGES/<sub>/x.png beside DEPTH/<sub>/x.npy
+_IMAGE_DIRS = ("images", "image", "rgb", "img", "clear")
+_DEPTH_DIRS = ("depth", "depths", "depth_m", "distance", "distances", "distance_m")
+
+
+def _folders_pair(p: Path, have: set[str]) -> dict | None:
+    """The ``fogsim folders`` layout: an image under a folder named like ``images`` whose sibling
+    folder (``depth``, ``distance``, ...) holds the same relative stem as a metric array or EXR;
+    distances need nothing more, z-depth a ``camera.json`` beside the image, in the sibling depth
+    folder or in their common parent."""
+    parts = p.parts[:-1]
+    for i in range(len(parts) - 1, -1, -1):
+        if parts[i].lower() not in _IMAGE_DIRS:
+            continue
+        top, sub = Path(*parts[:i]), Path(*parts[i + 1:], p.stem)
+        for dname in _DEPTH_DIRS:
+            for suffix in (".npy", ".npz", ".exr"):
+                full = (top / dname / sub).as_posix() + suffix
+                if full not in have:
+                    continue
+                spec = {"rgb": p.as_posix(), "depth": full,
+                        "depth_kind": "distance" if dname.startswith("distance") else "z"}
+                cams = [c for c in ((p.parent / "camera.json").as_posix(),
+                                    (Path(full).parent / "camera.json").as_posix(),
+                                    (top / "camera.json").as_posix()) if c in have]
+                if cams:
+                    spec["camera"] = cams[0]
+                elif spec["depth_kind"] == "z":
+                    continue
+                return spec
     return None
 
 
