@@ -77,3 +77,29 @@ def test_npz_member_named_distance_is_ray_distance(tmp_path):
                         "--depth-kind", "z"])
     assert rc == 0
     assert (np.load(tmp_path / "t.npy") < np.exp(-beta * d) - 1e-6).any()
+
+
+def test_estimate_reads_an_npz_distance_member_as_distance(tmp_path, capsys):
+    import cv2
+
+    from fogsim.image import ImageGeometry, fog_image
+
+    rng = np.random.default_rng(2)
+    d = np.tile(np.linspace(5, 150, 64), (32, 1))
+    clear = (rng.random((32, 64, 3)) * 200).astype(np.uint8)
+    foggy = fog_image(clear, ImageGeometry.from_distance(d), Fog.from_mor(100.0)).foggy
+    cv2.imwrite(str(tmp_path / "f.png"), foggy[..., ::-1])
+    cv2.imwrite(str(tmp_path / "c.png"), clear[..., ::-1])
+    np.savez(tmp_path / "d.npz", distance=d)
+    (tmp_path / "cam.json").write_text(json.dumps({"fx": 30.0, "fy": 30.0, "cx": 32.0, "cy": 16.0}))
+
+    def mor(*extra):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            assert cli_main.main(["estimate", str(tmp_path / "f.png"), "--depth", str(tmp_path / "d.npz"),
+                                  "--clear", str(tmp_path / "c.png"), "--json", *extra]) == 0
+        return json.loads(capsys.readouterr().out)["mor_m"]
+
+    implied, stated = mor(), mor("--depth-kind", "distance")
+    assert implied == stated and abs(implied - 100.0) < 5.0
+    assert abs(mor("--depth-kind", "z", "--camera", str(tmp_path / "cam.json")) - 100.0) > 5.0

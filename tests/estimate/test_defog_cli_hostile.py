@@ -27,14 +27,16 @@ def _foggy_srgb8(clear8: np.ndarray, dist_m: np.ndarray) -> np.ndarray:
 
 @pytest.fixture()
 def single(tmp_path):
-    """foggy.png + dist.npy (3-400 m, fits) + near.npy (5-200 m linear: too few distance bins)
+    """foggy.png + dist.npy (3-400 m, fits) + near.npy (5-7 m: too few distance bins)
     + small.png (a clear image of the wrong size)."""
     g = np.random.default_rng(0)
     clear = (g.random((H, W, 3)) * 200 + 30).astype(np.uint8)
     dist = np.tile(np.geomspace(3.0, 400.0, W), (H, 1)).astype(np.float32)
     write_image(tmp_path / "foggy.png", _foggy_srgb8(clear, dist))
     np.save(tmp_path / "dist.npy", dist)
-    near = np.tile(np.linspace(5.0, 200.0, W), (H, 1)).astype(np.float32)
+    # 5-7 m: two geometric bins of 1.2 (5-200 m linear made too few bins only because the old
+    # fixed 20 px far-side margin left out most of this 64 px wide image)
+    near = np.tile(np.linspace(5.0, 7.0, W), (H, 1)).astype(np.float32)
     write_image(tmp_path / "near.png", _foggy_srgb8(clear, near))
     np.save(tmp_path / "near.npy", near)
     write_image(tmp_path / "small.png", clear[: H // 2, : W // 2])

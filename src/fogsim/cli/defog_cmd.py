@@ -18,6 +18,7 @@ from fogsim.cli.common import (
 )
 from fogsim.datasets.manifest import json_safe
 from fogsim.errors import FogsimInputError
+from fogsim.cli.translate_cmd import mor_type
 
 #: Defaults of the options that matter only for a sequence (None on the namespace: not given).
 _POINTS, _SEED, _GROUND_HEIGHT_M = 6000, 0, 0.0
@@ -123,7 +124,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"seed (>= 0) of the correspondence sample (sequences only; default {_SEED})")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", "--out", dest="out", required=True, metavar="DIR", help="output folder")
-    o.add_argument("--mor-out", type=positive_float("--mor-out"), action="append", default=[],
+    o.add_argument("--mor-out", type=mor_type("--mor-out"), action="append", default=[],
                    metavar="M", help="also render the clear scene back at MOR M metres (repeatable)")
     o.add_argument("--json", action="store_true", help="print the fit as JSON")
     p.set_defaults(func=run)
@@ -167,8 +168,13 @@ def _read_image(path: Path):
     if path.suffix.lower() in (".exr", ".npy", ".npz"):
         return read_linear_rgb(path)
     img = read_image_raw(path)
-    if img.ndim != 3 or img.shape[2] < 3 or img.dtype not in (np.uint8, np.uint16):
-        raise FogsimInputError(f"{path}: expected an 8/16-bit RGB image")
+    if img.dtype not in (np.uint8, np.uint16) or img.ndim not in (2, 3) or \
+            (img.ndim == 3 and img.shape[2] not in (1, 2, 3, 4)):
+        raise FogsimInputError(f"{path}: expected an 8/16-bit RGB or grey image")
+    if img.ndim == 3 and img.shape[2] < 3:  # grey (+ alpha)
+        img = img[..., 0]
+    if img.ndim == 2:  # grey: the same value in R, G and B (a grey airlight), as estimate takes it
+        img = np.repeat(img[..., None], 3, axis=2)
     return img[..., :3]
 
 
@@ -246,7 +252,7 @@ def _load_sequence(path: str) -> list:
         if dm.depth_m.shape != img.shape[:2]:
             raise FogsimInputError(f"{where}: depth shape {dm.depth_m.shape} does not match the image "
                                    f"{img.shape[:2]}")
-        kind = fr.get("depth_kind", "z")
+        kind = fr.get("depth_kind", dm.kind or "z")  # an npz member named "distance" says so
         if kind not in ("z", "distance"):
             raise FogsimInputError(f"{where}: depth_kind {kind!r}: expected 'z' or 'distance'")
         d = np.asarray(dm.depth_m, np.float64)
@@ -378,6 +384,10 @@ def run(args: argparse.Namespace) -> int:
                                  ("--denoise-px", args.denoise_px)) if v is not None]
         if args.sky != "auto":
             unused.append("--sky")
+        if args.depth and args.depth_kind == "distance":
+            warn_no_effect(args, ["intrinsics", "camera"], "with --depth-kind distance on one IMAGE "
+                           "(the one-view fit needs only the ray distance; the intrinsics convert "
+                           "z-depth)")
         if unused:
             import warnings
 

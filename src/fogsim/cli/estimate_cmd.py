@@ -11,6 +11,7 @@ from pathlib import Path
 from fogsim.cli.common import (
     add_depth_arguments,
     finite_float,
+    given,
     nonnegative_int,
     parse_intrinsics,
     parse_rgb,
@@ -146,7 +147,7 @@ def _distance(args: argparse.Namespace, shape: tuple[int, int]):
     if args.depth:
         dm = read_depth(args.depth, scale_m=args.depth_scale, key=args.depth_key)
         src = args.depth
-        kind = args.depth_kind
+        kind = dm.resolved_kind(args.depth_kind, given(args, "depth_kind"))
     elif args.disparity:
         if k is None or k.baseline_m is None:
             raise FogsimInputError("--disparity needs --camera with a stereo baseline")
@@ -190,7 +191,10 @@ def _summary(rec: dict) -> str:
                      f"{rec['beta_per_m']:.4g} 1/m, cnn")
     elif rec.get("mor_m") is not None:
         lo, hi = rec["mor_ci95"]
-        ci = f" (95 % {lo:.4g}-{hi:.4g} m)" if lo is not None and math.isfinite(lo) else ""
+        if lo is not None and math.isfinite(lo):  # an open upper end (no fog seen): None
+            ci = f" (95 % {lo:.4g}-{hi:.4g} m)" if hi is not None else f" (95 % >= {lo:.4g} m)"
+        else:
+            ci = ""
         a = ", ".join(f"{v:.3g}" for v in rec["airlight_rgb"])
         parts.append(f"MOR {rec['mor_m']:.4g} m{ci}, beta {rec['beta_per_m']:.4g} 1/m, airlight "
                      f"({a}) {rec['space']}, {rec['method']}, {rec['n_pixels']} px")
@@ -385,7 +389,7 @@ def _run_directional(args: argparse.Namespace) -> int:
     except FogsimInputError as exc:
         raise _rename(exc, args) from None
     rec: dict = {"file": str(args.image)} | est.to_dict()
-    if not args.no_fade and foggy.dtype == np.uint8:
+    if not args.no_fade and foggy.dtype in (np.uint8, np.uint16):  # sRGB codes, as in --method fit
         from fogsim.estimate.fade import fade_density
 
         rec["fade_density"] = fade_density(foggy)

@@ -16,15 +16,20 @@ from fogsim.learn.translator import MAX_WORK_SIDE, MIN_MOR_M, MOR_RANGE_M  # no 
 MAX_WORK_WIDTH_PX = MAX_WORK_SIDE
 
 
-def _mor_type(text: str) -> float:
-    """argparse type of ``--mor``: a finite number >= :data:`~fogsim.learn.translator.MIN_MOR_M`
-    (below, no fog is that dense and the extinction overflows the network's float32)."""
-    v = finite_float("--mor", positive=True)(text)
-    if v < MIN_MOR_M:
-        raise argparse.ArgumentTypeError(f"--mor must be >= {MIN_MOR_M:g} m (no fog is that "
-                                         f"dense; trained on {MOR_RANGE_M[0]:g}-"
-                                         f"{MOR_RANGE_M[1]:g} m), got {text}")
-    return v
+def mor_type(flag: str):
+    """argparse type of a MOR option (``--mor``, ``defog --mor-out``): a finite number >=
+    :data:`~fogsim.learn.translator.MIN_MOR_M` (below, no fog is that dense and the extinction
+    overflows the network's float32); one bound and one message for every command."""
+    def parse(text: str) -> float:
+        v = finite_float(flag, positive=True)(text)
+        if v < MIN_MOR_M:
+            raise argparse.ArgumentTypeError(f"{flag} must be >= {MIN_MOR_M:g} m (no fog is that "
+                                             f"dense), got {text}")
+        return v
+    return parse
+
+
+_mor_type = mor_type("--mor")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -22,6 +22,8 @@ REPORT_COLUMNS = ("file", "mor_m", "beta_per_m", "beta_ci_low", "beta_ci_high", 
                   "mor_ci_high", "airlight_r", "airlight_g", "airlight_b", "space", "method",
                   "n_pixels", "residual", "flags", "fade_density", "true_mor_m", "mor_error", "error")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
+#: Relative tolerance within which a truth record's MOR and beta columns state the same density.
+TRUTH_RTOL = 1e-6
 _TRUTH_KEYS = ("mor_m", "mor", "visibility_m", "beta_per_m", "beta", "sigma_t_per_m")
 _FILE_KEYS = ("file", "image", "path", "frame", "name")
 
@@ -68,8 +70,12 @@ def _number(rec: dict, key: str, where: str) -> float | None:
 
 
 def _mor_of(rec: dict, where: str) -> float | None:
+    """The MOR a truth record states (None when it states none: every truth column missing,
+    empty or null). A record with several truth columns must state one density: values that
+    differ by more than :data:`TRUTH_RTOL` (relative) are refused, naming the record."""
     from fogsim.physics.visibility import extinction_to_mor, mor_to_extinction
 
+    found: list[tuple[str, float]] = []
     for k in _TRUTH_KEYS:
         v = _number(rec, k, where)
         if v is None:
@@ -77,16 +83,24 @@ def _mor_of(rec: dict, where: str) -> float | None:
         if not (math.isfinite(v) and v > 0):
             raise FogsimInputError(f"{where}: {k}={v!r}: expected a value > 0")
         if k in ("mor_m", "mor"):
-            return v
-        if k == "visibility_m":
+            found.append((f"{k}={v:g}", v))
+        elif k == "visibility_m":
             c = _number(rec, "contrast", where)
             c = 0.05 if c is None else c
             if not (math.isfinite(c) and 0 < c < 1):
                 raise FogsimInputError(f"{where}: contrast={c!r}: expected a contrast threshold in "
                                        "(0, 1), e.g. 0.05")
-            return float(extinction_to_mor(mor_to_extinction(v, c)))
-        return float(extinction_to_mor(v))
-    return None
+            found.append((f"{k}={v:g}", float(extinction_to_mor(mor_to_extinction(v, c)))))
+        else:
+            found.append((f"{k}={v:g}", float(extinction_to_mor(v))))
+    if not found:
+        return None
+    mors = [m for _, m in found]
+    if max(mors) > min(mors) * (1.0 + TRUTH_RTOL):
+        said = ", ".join(f"{t} (MOR {m:.6g} m)" for t, m in found)
+        raise FogsimInputError(f"{where}: conflicting truth: {said}; give one density (or "
+                               "agreeing values)")
+    return found[0][1]
 
 
 def _manifest_truth(path: Path) -> dict[str, float]:
@@ -165,23 +179,37 @@ def read_truth(source: str | Path) -> dict[str, float]:
             raise FogsimInputError(f"--truth {p}: record {i + 1} has no file column "
                                    f"({'/'.join(_FILE_KEYS)})")
         mor = _mor_of(r, f"--truth {p}: record {i + 1}")
-        if mor is None:
-            raise FogsimInputError(f"--truth {p}: record {i + 1} has none of {', '.join(_TRUTH_KEYS)}")
+        if mor is None:  # an empty cell / null: this image has no truth
+            continue
         out[str(key)] = mor
     if not out:
+        if recs:
+            raise FogsimInputError(f"--truth {p}: no record states a truth (every "
+                                   f"{'/'.join(_TRUTH_KEYS)} is missing, empty or null)")
         raise FogsimInputError(f"--truth {p}: no records; expected a CSV with a header row (file, "
                                f"mor_m or beta_per_m) and a row per image, or JSON")
     return out
 
 
+#: A number in a file name: ``150``, ``0.01``, ``.5``, ``1e3``, ``2.5e-2``.
+_NAME_NUMBER = r"(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?)"
+
+
 def truth_from_names(name: str) -> float | None:
-    """MOR stated in a file name: ``mor_150`` / ``mor150`` or ``beta_0.01`` (fogsim's and Foggy
-    Cityscapes' names); None if neither."""
-    m = re.search(r"mor_?(\d+(?:\.\d+)?)", name)
-    if m:
+    """MOR stated in a file name: ``mor_150`` / ``mor150`` / ``mor_1e3`` or ``beta_0.01`` /
+    ``beta_1e-2`` (fogsim's and Foggy Cityscapes' names), each a token of its own: at the start
+    or after a non-letter (``tumor_3``, ``armor2`` state nothing); None if neither.
+
+    >>> truth_from_names("frame_mor_1e3.png"), truth_from_names("armor2_000123.png")
+    (1000.0, None)
+    >>> round(truth_from_names("tumor_3_beta_0.02.png"), 2)
+    149.79
+    """
+    m = re.search(r"(?<![A-Za-z])mor_?" + _NAME_NUMBER, name)
+    if m and 0 < float(m.group(1)) < math.inf:
         return float(m.group(1))
-    m = re.search(r"beta_?(\d*\.\d+|\d+(?:e-?\d+)?)", name)
-    if m and float(m.group(1)) > 0:
+    m = re.search(r"(?<![A-Za-z])beta_?" + _NAME_NUMBER, name)
+    if m and 0 < float(m.group(1)) < math.inf:
         return math.log(20.0) / float(m.group(1))
     return None
 
@@ -502,7 +530,7 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
             if method == "directional":  # any bit depth (16-bit PNGs keep the linear range)
                 raw = read_image_raw(img, "image")
                 shape = raw.shape[:2]
-                rgb = raw if raw.dtype == np.uint8 and raw.ndim == 3 else None  # for FADE
+                rgb = (rgb3(raw) if raw.dtype in (np.uint8, np.uint16) else None)  # for FADE (sRGB codes)
             else:
                 rgb = read_srgb_image(img)
                 shape = rgb.shape[:2]
@@ -607,6 +635,19 @@ def write_report(rows: list[dict], path: str | Path) -> Path:
     return atomic_write_text(p, buf.getvalue())
 
 
+def _log_ticks(ax: Any, span: np.ndarray) -> None:
+    """Plain-number labels on both log axes at 1, 2, 5 x 10^k (1 x 10^k only over more than two
+    decades), no minor labels: matplotlib's default labels the minor ticks of a short span as
+    ``3x10^2``, ``4x10^2``, which overlap."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    subs = (1.0,) if span[1] / span[0] > 100.0 else (1.0, 2.0, 5.0)
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(LogLocator(base=10.0, subs=subs))
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_minor_formatter(NullFormatter())
+
+
 def plot_mor(rows: list[dict], path: str | Path) -> Path:
     """Estimated vs true MOR (log-log) with the 95 % intervals, the identity and +-10 % / +-25 %
     bands; written atomically."""
@@ -639,6 +680,7 @@ def plot_mor(rows: list[dict], path: str | Path) -> Path:
     ax.set_yscale("log")
     ax.set_xlim(*span)
     ax.set_ylim(*span)
+    _log_ticks(ax, span)
     ax.set_xlabel("true MOR (m)")
     ax.set_ylabel("estimated MOR (m)")
     med = float(np.median(np.abs(em / tm - 1)))

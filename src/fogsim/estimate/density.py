@@ -28,7 +28,8 @@ mean :math:`\bar T_k(\beta)` of :math:`e^{-\beta d}` over its distance quantiles
     values, 0.004 in linear light). Bins of a scene without dark pixels lie
     above this lower envelope, so residuals above the model weigh less (``above_weight``);
     pixels next to depth edges (``edge_margin_px``, 2 px) and on the far side of one within the
-    refinement's reach (``far_margin_px``, 20 px; :func:`far_side_of_depth_edges`) are left out:
+    refinement's reach (``far_margin_px``, 20 px from a larger side of 256 px up, less below:
+    :func:`auto_far_margin`; :func:`far_side_of_depth_edges`) are left out:
     a refinement gives them the near side's larger transmittance, they look clearer than their
     distance and would drag the lower envelope down. (:math:`\ln\beta`, :math:`a` [, :math:`m`]) are fitted from a grid
     start with ``scipy.optimize.least_squares`` (``soft_l1``) and a prior :math:`a \approx 1`.
@@ -133,7 +134,9 @@ class FogEstimate:
 
     @property
     def mor_ci95(self) -> tuple:
-        """95 % interval of the MOR, ``ln 20 / beta`` of the beta interval (reversed)."""
+        """95 % interval of the MOR, ``ln 20 / beta`` of the beta interval (reversed); its upper
+        end is ``inf`` when beta sits at the lower end of the search (no fog seen: the beta
+        interval then starts at 0)."""
         lo, hi = self.beta_ci95
         return (_mor(hi), _mor(lo))
 
@@ -298,8 +301,40 @@ def depth_edges(d: np.ndarray, margin_px: int, jump: float = DEPTH_JUMP) -> np.n
 
 #: How far a transmittance refinement reaches across a depth edge (px): the guided filter's
 #: radius (20, a 41 x 41 window) and the DBF's spatial sigma (20 px) of the Foggy Cityscapes
-#: configs, the same at any image width.
+#: configs (2048 x 1024 frames), the same at any image width.
 REFINE_REACH_PX = 20
+#: The image size (larger side, px) from which the automatic far-side margin is the full
+#: :data:`REFINE_REACH_PX`; below it the margin shrinks with the square of the size (5 px at
+#: 128 x 64): a fixed 20 px leaves none of a small image's far pixels and biased the profile
+#: low (street 0 at 128 x 64, linear light: -31 / -41 % at beta 0.02 / 0.06; 5 px: -2 / -9 %).
+#: Empirical (streets 0-3 at 128 x 64 and 256 x 128, docs/estimate.md): 10 px at 256 x 128 was
+#: worse than 20 (street 0: -12 % vs +0.1 % at beta 0.02), 10 px at 128 x 64 no better than 20.
+REFINE_REACH_SIZE_PX = 256
+#: The margins shrink (1 px at a time) until at least this share of the usable pixels remains.
+MIN_KEPT_FRACTION = 0.25
+
+
+def auto_far_margin(shape: tuple) -> int:
+    """The automatic far-side margin (px) for an image of ``shape`` (H, W, ...):
+    :data:`REFINE_REACH_PX` from a larger side of :data:`REFINE_REACH_SIZE_PX` up, times
+    (side / :data:`REFINE_REACH_SIZE_PX`) ** 2 below, at least 1.
+
+    >>> auto_far_margin((64, 128)), auto_far_margin((128, 256)), auto_far_margin((1024, 2048))
+    (5, 20, 20)
+    """
+    side = max(int(shape[0]), int(shape[1]))
+    frac = min(1.0, side / REFINE_REACH_SIZE_PX) ** 2
+    return max(1, min(REFINE_REACH_PX, round(REFINE_REACH_PX * frac)))
+
+
+def _margin_steps(margin: int, far: int):
+    """(edge, far) margins to try, largest first: the far margin shrinks 1 px at a time, then
+    the edge margin (a smooth rule: a few pixels more or less move the margin by 1 px, not by
+    half)."""
+    for f in range(far, -1, -1):
+        yield margin, f
+    for m in range(margin - 1, -1, -1):
+        yield m, 0
 
 
 def far_side_of_depth_edges(d: np.ndarray, margin_px: int, jump: float = DEPTH_JUMP) -> np.ndarray:
@@ -740,8 +775,10 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
     far_margin_px : int or "auto"
         ``dark_channel_profile``: pixels with a nearer surface within this many pixels (the far
         side of a depth edge, :func:`far_side_of_depth_edges`) are left out (``"auto"``:
-        :data:`REFINE_REACH_PX`, 20 px, the reach of the Foggy Cityscapes refinements). Both
-        margins are halved until a quarter of the usable pixels remains.
+        :func:`auto_far_margin`: the reach of the Foggy Cityscapes refinements,
+        :data:`REFINE_REACH_PX` = 20 px, from a larger side of 256 px up, less below: 5 px at
+        128 x 64). The far margin, then the edge margin, shrink 1 px at a time until a
+        quarter of the usable pixels remains.
     prior_error : float
         ``dark_channel_profile``: systematic relative error of the dark-channel prior added to
         the interval (0.10, the spread measured on fogsim's streets, ``docs/estimate.md``).
@@ -844,13 +881,18 @@ def estimate_fog(foggy: Any, distance_m: Any, *, clear: Any = None, sky_mask: An
         return _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixels,
                                     max_bins, fit_dimming, ci, n_boot, rng)
     margin = EDGE_MARGIN_PX if edge_margin_px == "auto" else int(edge_margin_px)
-    far = REFINE_REACH_PX if far_margin_px == "auto" else int(far_margin_px)
-    while margin > 0 or far > 0:  # keep at least a quarter of the pixels (thin structures)
-        away = valid & ~depth_edges(d, margin) & ~far_side_of_depth_edges(d, far)
-        if away.sum() >= 0.25 * valid.sum():
+    far = auto_far_margin(shape) if far_margin_px == "auto" else int(far_margin_px)
+    n_valid = int(valid.sum())
+    edges: dict[int, np.ndarray] = {}
+    for m, f in _margin_steps(margin, far):  # keep at least a quarter of the pixels
+        if m == 0 and f == 0:
+            break
+        if m not in edges:
+            edges[m] = depth_edges(d, m)
+        away = valid & ~edges[m] & ~far_side_of_depth_edges(d, f)
+        if away.sum() >= MIN_KEPT_FRACTION * n_valid:
             valid = away
             break
-        margin, far = margin // 2, far // 2
     return _estimate_profile(I, d, valid, sat, sky & ~bad, fog_raw, space, airlight, percentile,
                              bin_ratio, min_bin_pixels, max_bins, saturation, ci, n_boot, rng,
                              dark_end, above_weight, prior_error)
@@ -894,6 +936,16 @@ def _flags(beta: float, dq: np.ndarray, airlight: np.ndarray | None = None) -> t
     if airlight is not None and (np.asarray(airlight) < AIRLIGHT_ZERO).any():
         out.append("airlight_negative")
     return tuple(out)
+
+
+def _open_at_lower_bound(beta: float, lo_hi: tuple) -> tuple:
+    """An interval of a beta at the lower end of the search (:data:`BETA_BOUNDS`) starts at 0:
+    the fit saw no fog, any lighter fog explains the image as well (the MOR's upper end is
+    then open, ``inf``), not the zero-width ``[bound, bound]`` of the resamples."""
+    lo, hi = lo_hi
+    if beta <= 1.01 * BETA_BOUNDS[0] and math.isfinite(lo) and math.isfinite(hi):
+        return (0.0, max(hi, beta))
+    return lo_hi
 
 
 def _widen(beta: float, lo_hi: tuple, rel: float) -> tuple:
@@ -950,6 +1002,7 @@ def _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixel
         lo_hi = _jacobian_ci(sol, len(t))
     else:
         lo_hi = (math.nan, math.nan)
+    lo_hi = _open_at_lower_bound(beta, lo_hi)
     nk = np.array([len(b) for b in bins])
     return FogEstimate(beta_per_m=beta, mor_m=_mor(beta), airlight_rgb=tuple(float(v) for v in A),
                        beta_ci95=lo_hi, residual=float(np.sqrt(np.mean(resid ** 2))),
@@ -1013,6 +1066,7 @@ def _estimate_profile(I, d, valid, sat, sky, fog_raw, space, airlight, percentil
         lo_hi = (math.nan, math.nan)
     if prior_error > 0 and ci != "none":
         lo_hi = _widen(beta, lo_hi, prior_error)
+    lo_hi = _open_at_lower_bound(beta, lo_hi)
     nk = np.array([len(b) for b in bins])
     return FogEstimate(beta_per_m=beta, mor_m=_mor(beta), airlight_rgb=tuple(float(v) for v in A),
                        beta_ci95=lo_hi, residual=float(np.sqrt(np.mean(r ** 2)) * float(A0.mean())),

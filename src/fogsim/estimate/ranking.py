@@ -19,6 +19,7 @@ import json
 import math
 import os
 import shutil
+import urllib.parse
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -29,13 +30,16 @@ from fogsim.physics.checks import as_generator, real_scalar
 from fogsim.errors import FogsimInputError
 
 __all__ = ["CHOICES", "FORMAT", "agreement", "agreement_report", "beta_from_mor",
-           "draw_pairs", "format_agreement", "read_judgements", "read_trials",
+           "SKIPPED", "draw_pairs", "format_agreement", "read_judgements", "read_trials",
            "write_ranking_page"]
 
 #: The ``format`` tag of the embedded trial list and of the downloaded judgements.
 FORMAT = "fogsim-judgements"
 #: The recorded choices: the left image is foggier, the right one, or the subject can't tell.
 CHOICES = ("left", "right", "cant_tell")
+#: The page's record of a trial whose images did not load (shown blank): no judgement;
+#: :func:`read_judgements` leaves it out.
+SKIPPED = "skipped"
 _TRIALS_ID = "fogsim-trials"
 
 
@@ -186,9 +190,9 @@ def write_ranking_page(images: Sequence[str | Path], out_dir: str | Path, *,
             dst = out / "images" / name
             if not (dst.exists() and dst.resolve() == p.resolve()):
                 shutil.copyfile(p, dst)
-            srcs.append(f"images/{name}")
+            srcs.append(_url("images/" + name))
         else:
-            srcs.append(Path(os.path.relpath(p.resolve(), out.resolve())).as_posix())
+            srcs.append(_url(Path(os.path.relpath(p.resolve(), out.resolve())).as_posix()))
     idx = (_explicit_pairs(pairs, names, paths) if pairs is not None
            else draw_pairs(len(paths), n_pairs, rng))
     imgs = []
@@ -203,9 +207,15 @@ def write_ranking_page(images: Sequence[str | Path], out_dir: str | Path, *,
     body["page_id"] = page_id
     data = json.dumps(body, indent=1).replace("</", "<\\/").replace("<!--", "<\\!--")
     page = _TEMPLATE.replace("@@TITLE@@", html.escape(title)).replace("@@DATA@@", data)
-    index = out / "index.html"
-    index.write_text(page, encoding="utf-8")
-    return index
+    from fogsim.io.atomic import atomic_write_text
+
+    return atomic_write_text(out / "index.html", page)
+
+
+def _url(rel: str) -> str:
+    """A relative POSIX path as a URL path: each component percent-encoded (``#``, ``?``,
+    ``%``, spaces... would otherwise end the path or be decoded by the browser)."""
+    return "/".join(urllib.parse.quote(part, safe="") for part in rel.split("/"))
 
 
 def read_trials(page: str | Path) -> dict:
@@ -236,7 +246,8 @@ def read_judgements(path: str | Path) -> list[dict]:
     Accepts the page's file (``{"format": "fogsim-judgements", "judgements": [...]}``) or a bare
     list. Each judgement must have ``left`` and ``right`` (distinct image ids), ``choice`` in
     :data:`CHOICES` and a non-negative ``rt_ms``. Returns the judgements as dicts with an added
-    ``foggier`` (the chosen image id, ``None`` for can't-tell). Raises a one-line
+    ``foggier`` (the chosen image id, ``None`` for can't-tell); the page's records of trials
+    whose images failed to load (``choice`` :data:`SKIPPED`) are no judgements and left out. Raises a one-line
     :class:`FogsimInputError` naming the file and the problem.
     """
     p = Path(path)
@@ -271,6 +282,8 @@ def read_judgements(path: str | Path) -> list[dict]:
             raise FogsimInputError(f"{where}: 'left' and 'right' must be image ids (strings)")
         if j["left"] == j["right"]:
             raise FogsimInputError(f"{where}: left and right are the same image {j['left']!r}")
+        if j["choice"] == SKIPPED:  # an image did not load: the trial was not judged
+            continue
         if j["choice"] not in CHOICES:
             raise FogsimInputError(f"{where}: choice {j['choice']!r} not one of {list(CHOICES)}")
         rt = j["rt_ms"]
@@ -481,10 +494,25 @@ kbd { border: 1px solid #888; border-radius: 3px; padding: 0 4px; background: #f
       return;
     }
     busy = true;
-    var t = trials[i], pending = 2;
-    function loaded() { pending -= 1; if (pending === 0) { shownAt = performance.now(); busy = false; } }
-    L.onload = R.onload = loaded;
-    L.onerror = R.onerror = loaded;
+    var t = trials[i], pending = 2, failed = [];
+    function settle() {
+      pending -= 1;
+      if (pending !== 0) { return; }
+      if (failed.length) {  // a blank image is no judgement: record the trial as skipped
+        judgements.push({trial: t.trial, left: t.left, right: t.right, choice: "skipped",
+                         reason: "image failed to load: " + failed.join(", "), rt_ms: 0,
+                         time: new Date().toISOString()});
+        document.getElementById("status").textContent =
+          "trial " + t.trial + " skipped: could not load " + failed.join(", ");
+        save();
+        setTimeout(show, 0);
+        return;
+      }
+      shownAt = performance.now(); busy = false;
+    }
+    L.onload = R.onload = settle;
+    L.onerror = function () { failed.push(src[t.left]); settle(); };
+    R.onerror = function () { failed.push(src[t.right]); settle(); };
     L.src = src[t.left]; R.src = src[t.right];
     preload(i + 1);
   }
