@@ -230,7 +230,7 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
         raise FogsimInputError(f"--depth {depth_method}: expected one of {', '.join(DEPTH_METHODS)}")
     betas = [real_scalar(b, "--beta", lo=0, lo_open=True,
                          expected="an extinction coefficient > 0 in 1/m") for b in betas]
-    check_unique_names(betas, beta_str, "--beta")
+    check_unique_names(betas, beta_str, "fog (--mor/--beta/--preset): beta")
     if completion_preset not in ("reference", "physical"):
         raise FogsimInputError(f"--preset {completion_preset}: expected reference or physical")
     seed = int_scalar(seed, "seed", lo=0)  # 1.5 or True would silently be seed 1
@@ -375,6 +375,39 @@ def process_frame(task: dict) -> dict:
             "timings_s": timings}
 
 
+#: The folders of the official layout that a run reads: no output may resolve into them.
+INPUT_FOLDERS = ("leftImg8bit", "rightImg8bit", "disparity", "camera", "gtFine")
+
+
+def _check_outputs_outside_inputs(root: Path, out: Path, frames: list[CityscapesFrame],
+                                  tasks: list[dict], manifest: Path) -> None:
+    """Before any work: refuse an output (folder) that resolves into the input folders (the
+    output root may be the input root itself, the released layout puts the foggy folders beside
+    ``leftImg8bit``; but a symlinked ``leftImg8bit_foggy -> leftImg8bit`` must not let outputs
+    replace inputs); and give each frame those folders, so that a link made during the run is
+    refused when the frame writes (:func:`fogsim.io.atomic.all_or_nothing`)."""
+    from fogsim.io.atomic import check_outputs_outside_inputs, input_areas
+
+    roots = [root / d for d in INPUT_FOLDERS if (root / d).exists()]
+    files = [f for t in tasks for f in t["input_files"].values()]
+    areas = input_areas(roots, files)
+    outputs = [manifest]
+    if tasks:  # every task has the same parameters
+        p = tasks[0]["params"]
+        names = p["betas"]
+        if p.get("media"):
+            from fogsim.physics.medium import medium_from_dict, medium_label
+
+            names = [medium_label(medium_from_dict(m)) for m in p["media"]]
+        cache = "depth_stereoscopic" if p["depth_method"] == "stereoscopic" else "depth_nearest"
+        for f in frames:
+            outputs += [str(out / o) for o in frame_outputs(f, names, p["refinements"])]
+            outputs.append(str(out / f.rel(cache, f"{cache}.npz")))
+    check_outputs_outside_inputs(outputs, areas, files=files)
+    for t in tasks:
+        t["input_areas"] = [str(r) for r in roots]
+
+
 def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
                    refinements=("guided",), splits=("train", "val", "test"), list_file=None,
                    depth_method: str = "stereoscopic", seed: int = 0, workers: int | None = None,
@@ -445,6 +478,7 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
                        depth_method=depth_method, seed=seed, completion_preset=completion_preset,
                        media=hetero)
     manifest = Manifest(out / "manifest.jsonl")
+    _check_outputs_outside_inputs(root, out, frames, tasks, manifest.path)
     previous = manifest.load()
     remove_stale_temporaries(out)  # leftovers of a killed run (never those of a live one)
     todo = [t for t in tasks if not is_frame_done(previous.get(t["frame"]), t, out)]

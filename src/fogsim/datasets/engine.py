@@ -71,12 +71,16 @@ def _safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
     t0 = time.perf_counter()
     try:
         inputs = [(p, f"input {role}") for role, p in (task.get("input_files") or {}).items() if p]
-        with all_or_nothing(inputs):
+        with all_or_nothing(inputs, areas=task.get("input_areas") or ()):
             rec = fn(task)
         rec.setdefault("status", "ok")
+        if rec.get("status") == "ok" and task.get("out"):
+            sizes = output_sizes(task["out"], rec.get("outputs"))
+            if sizes is not None:
+                rec["output_bytes"] = sizes
         worker = _worker_identity()
         if worker:
-            rec.setdefault("worker", worker)
+            rec["worker"] = {**worker, **(rec.get("worker") or {})}
         return rec
     except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the run
         interrupt = pending_interrupt(exc)
@@ -88,6 +92,21 @@ def _safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
             return failed_record(task, str(exc), seconds=time.perf_counter() - t0)
         return failed_record(task, f"{type(exc).__name__}: {exc}", seconds=time.perf_counter() - t0,
                              tb=traceback.format_exc(limit=4))
+
+
+def output_sizes(root, outputs) -> dict[str, int] | None:
+    """``{output: size in bytes}`` of a finished frame's outputs (paths relative to ``root``),
+    recorded in its ``ok`` record so that a resumed run does not take a truncated or emptied file
+    for a finished one (:meth:`fogsim.datasets.manifest.Manifest.is_complete`). None when the
+    record lists no outputs or one cannot be stat'ed (then the old rule, existence, applies)."""
+    import os
+
+    if not isinstance(outputs, list) or not outputs or not all(isinstance(o, str) for o in outputs):
+        return None
+    try:
+        return {o: os.stat(os.path.join(root, o)).st_size for o in outputs}
+    except OSError:
+        return None
 
 
 def pending_interrupt(exc: BaseException) -> KeyboardInterrupt | None:
@@ -300,11 +319,8 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
         it = _iter_local(fn, tasks, min(workers or 1, max(1, len(tasks))))
     else:
         paths = {f"{role}": (str(p), False) for role, p in (input_roots or {}).items()}
-        if output_root is not None:
-            from pathlib import Path
-
-            Path(output_root).mkdir(parents=True, exist_ok=True)
-            paths["output root"] = (str(output_root), True)
+        if output_root is not None:  # created by iter_ray once connected: a refused address or
+            paths["output root"] = (str(output_root), True)  # preflight leaves no empty folder
         from fogsim.datasets.ray_engine import iter_ray
 
         it = iter_ray(fn, tasks, workers, ray_address, paths=paths if tasks else None, env=env)
@@ -314,16 +330,19 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
 
         bar = tqdm(total=len(tasks), desc=desc, unit="frame", dynamic_ncols=True)
     out = []
+    n_failed = 0
     try:
         for rec in it:
             show_raised_warnings(rec)
             out.append(rec)
             if on_result is not None:
                 on_result(rec)
+            if rec.get("status") != "ok":
+                n_failed += 1
             if bar is not None:
                 bar.update(1)
                 if rec.get("status") != "ok":
-                    bar.set_postfix_str(f"failed: {rec.get('frame')}")
+                    bar.set_postfix_str(f"failed: {n_failed} (last {rec.get('frame')})")
         if output_root is not None:  # a worker killed during the run (a lost node) died after the
             # run's first sweep: its half-written frame's temporary files go now
             from fogsim.io.atomic import remove_stale_temporaries

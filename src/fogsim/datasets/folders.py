@@ -80,6 +80,27 @@ def _check_output_outside(out: Path, folder: Path, option: str) -> None:
                                "as input frames. Choose an output folder outside it")
 
 
+def _check_outputs_outside_inputs(tasks: list[dict], out: Path, media: list, transmittance: bool,
+                                  manifest: Path, roots: list[Path]) -> None:
+    """Before any work: refuse an output folder that resolves into IMAGES or DEPTH (a symlinked
+    ``OUT/mor_100 -> ../images/a`` would let one frame's output replace another frame's input),
+    and give each frame the input roots, so that a link made during the run is refused when the
+    frame writes (:func:`fogsim.io.atomic.all_or_nothing`)."""
+    from fogsim.io.atomic import check_outputs_outside_inputs, input_areas
+    from fogsim.physics.medium import medium_label
+
+    files = [f for t in tasks for f in (t["image"], t["depth"]) if f]
+    areas = input_areas(roots, files)
+    labels = [medium_label(m) for m in media]
+    folders = labels + ([f"transmittance_{lab}" for lab in labels] if transmittance else [])
+    cameras = {t["input_files"]["camera"] for t in tasks if t["input_files"].get("camera")}
+    check_outputs_outside_inputs(  # each distinct folder resolved once
+        [manifest] + [str(out / f / f"{t['rel']}.png") for f in folders for t in tasks], areas,
+        files=files + sorted(cameras))
+    for t in tasks:
+        t["input_areas"] = [str(r) for r in roots]
+
+
 def _check_one_depth_storage(depths: list[str], depth_scale: float) -> None:
     """One ``--depth-scale`` cannot suit a DEPTH folder that mixes depth images (integer units,
     e.g. 1/256 m) and arrays or EXR (usually metres already): refused before any frame, naming
@@ -119,6 +140,10 @@ def process_pair(task: dict) -> dict:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     alpha = any(issubclass(w.category, AlphaChannelWarning) for w in caught)
     dm = read_depth(task["depth"], scale_m=p["depth_scale"])
+    if tuple(dm.depth_m.shape[:2]) != tuple(rgb.shape[:2]):  # name the file, not just the frame
+        raise FogsimInputError(f"{task['depth']}: depth of shape {tuple(dm.depth_m.shape)} does not "
+                               f"match the image {task['image']} ({rgb.shape[0]}x{rgb.shape[1]} "
+                               "pixels); expected one depth value per pixel")
     k = read_camera_json(p["camera"]) if p["camera"] else None
     out = Path(task["out"])
     written = []
@@ -241,6 +266,8 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
     if depth_scale is not None:
         _check_one_depth_storage([t["depth"] for t in tasks if t["depth"]], depth_scale)
     manifest = Manifest(out / "manifest.jsonl")
+    _check_outputs_outside_inputs(tasks, out, media, bool(transmittance), manifest.path,
+                                  [images, depth])
     prev = manifest.load()
     remove_stale_temporaries(out)
     todo = [t for t in tasks if not (Manifest.is_complete(prev.get(t["frame"]), ph, out) and

@@ -2,8 +2,10 @@
 
 A record holds ``frame``, ``params_hash``, ``params``, ``outputs`` (paths relative to the output
 root), ``status`` (``ok`` | ``failed``), ``error``, ``timings_s`` and ``fogsim_version``.
+``output_bytes`` maps each output to its size in bytes when the frame finished.
 A re-run skips a frame only if its last record is ``ok``, its parameters hash matches and every
-output it lists exists; everything else is regenerated.
+output it lists exists with the recorded size (older records without sizes: exists); everything
+else is regenerated.
 
 Every line is strict JSON (RFC 8259): a non-finite number (NaN, inf) is written as ``null`` and
 numpy scalars and arrays as plain numbers and lists, so ``json.loads`` with any strict parser (jq,
@@ -12,10 +14,12 @@ JavaScript) reads every record.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
+import stat
 import warnings
 from pathlib import Path
 from typing import Any
@@ -106,20 +110,37 @@ class Manifest:
         """Append one record as one line of strict JSON (:func:`json_safe`: NaN and inf become
         null). A last line left unterminated by an interrupted write is closed first, so the new
         record never glues onto it (it would be lost with it)."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        from fogsim.io.atomic import _write_error_naming
+
         line = json.dumps(json_safe(record), sort_keys=True, default=str, allow_nan=False) + "\n"
-        with open(self.path, "a+b") as f:
-            if f.seek(0, os.SEEK_END) > 0:
-                f.seek(-1, os.SEEK_END)
-                if f.read(1) != b"\n":
-                    line = "\n" + line
-            f.write(line.encode("utf-8"))
-            f.flush()
-            os.fsync(f.fileno())
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.path, "a+b") as f:
+                size = f.seek(0, os.SEEK_END)
+                if size > 0:
+                    f.seek(-1, os.SEEK_END)
+                    if f.read(1) != b"\n":
+                        line = "\n" + line
+                try:
+                    f.write(line.encode("utf-8"))
+                    f.flush()
+                    os.fsync(f.fileno())
+                except OSError:
+                    # a full disk mid-record: cut the file back to its last complete line, so no
+                    # half record is left (the frame has no record and is redone on resume)
+                    with contextlib.suppress(OSError):
+                        f.truncate(size)
+                        os.fsync(f.fileno())
+                    raise
+        except OSError as exc:
+            named = _write_error_naming(exc, self.path, self.path)
+            raise named from exc
 
     @staticmethod
     def is_complete(record: dict | None, phash: str, root: Path) -> bool:
-        """True if ``record`` is an ``ok`` record for ``phash`` whose outputs all exist.
+        """True if ``record`` is an ``ok`` record for ``phash`` whose outputs all exist, each with
+        the size in bytes the record lists (``output_bytes``; records written before sizes were
+        recorded: existence only), so an emptied or truncated output is redone.
 
         ``phash`` covers the parameters *and* the content digests of the frame's inputs
         (:mod:`fogsim.datasets.fingerprint`), so a changed input is regenerated.
@@ -129,9 +150,20 @@ class Manifest:
         outs = record.get("outputs") or []
         if not isinstance(outs, list) or not all(isinstance(o, str) for o in outs):
             return False
+        sizes = record.get("output_bytes")  # absent in older manifests: existence only
+        if sizes is not None and not (isinstance(sizes, dict) and all(o in sizes for o in outs)):
+            return False
         root = Path(root).resolve()
         for o in outs:  # a record can only vouch for files inside the output root
             p = (root / o).resolve()
-            if root not in p.parents or not p.is_file():
+            if root not in p.parents:
+                return False
+            try:
+                st = p.stat()
+            except OSError:
+                return False
+            if not stat.S_ISREG(st.st_mode):
+                return False
+            if sizes is not None and st.st_size != sizes[o]:  # emptied or truncated since
                 return False
         return bool(outs)

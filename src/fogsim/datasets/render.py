@@ -167,7 +167,8 @@ def process_frame(task: dict) -> dict:
 
     night = p["lighting"] == "night"
     kw = dict(width=w, height=h, spp=p["spp"], lighting=p["lighting"], seed=render_seed,
-              max_depth=p["max_depth"], variant=p.get("variant"), threads=p.get("threads"),
+              max_depth=p["max_depth"], variant=p.get("variant"),
+              threads=task.get("threads", p.get("threads")),  # older tasks had it in params
               denoise=dn)
     timings: dict[str, float] = {}
     rel_se: dict[str, float] = {}
@@ -227,6 +228,7 @@ def process_frame(task: dict) -> dict:
             "outputs": sorted(outs.values()), "timings_s": timings, "scene_seed": scene_seed,
             "render_seed": render_seed, "variant": clear.variant, "fogsim_version": __version__,
             "rel_stderr": rel_se, "denoised": dn, "exposure": exposure,
+            "worker": {"threads": task.get("threads", p.get("threads"))},
             **({"camera": cam_name, "camera_exposure_s": camera_exposure[0],
                 "camera_iso": camera_exposure[1]} if cam_name else {})}
 
@@ -288,8 +290,9 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     Returns
     -------
     dict
-        ``{"frames", "done", "rendered", "skipped", "failed", "failures", "out"}`` (``done`` as in
-        the other dataset commands' summaries; ``rendered`` the same number, kept for old callers).
+        ``{"frames", "skipped", "done", "failed", "failures", "seconds", "manifest"}`` like the
+        other dataset commands' summaries, plus ``rendered`` (the same number as ``done``) and
+        ``out`` (the output root), kept for old callers.
     """
     from fogsim.datasets.cityscapes import value_list
     from fogsim.physics.checks import int_scalar, real_scalar
@@ -362,10 +365,11 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
         from fogsim.camera.camera_model import camera_preset
 
         camera = camera_preset(camera).name  # an unknown camera: one error before any frame
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise FogsimInputError(f"{root}: cannot create the output folder ({exc.strerror})") from None
+    if engine != "ray":  # with Ray the engine creates it once the cluster answered (a refused
+        try:  # address leaves no empty folder)
+            root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise FogsimInputError(f"{root}: cannot create the output folder ({exc.strerror})") from None
     manifest = Manifest(root / "manifest.jsonl")
     done = manifest.load()
     remove_stale_temporaries(root)
@@ -385,15 +389,18 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
             if Manifest.is_complete(done.get(fid), ph, root):
                 skipped += 1
                 continue
-            tasks.append({"frame": fid, "out": str(root), "params": {**params, "threads": threads},
+            # the thread count is not a parameter of the outputs (they are the same whatever it
+            # is): it travels beside the params, and is recorded with the worker fields
+            tasks.append({"frame": fid, "out": str(root), "params": params, "threads": threads,
                           "params_hash": ph})
+    t0 = time.perf_counter()
     recs = run_tasks(process_frame, tasks, workers=workers, engine=engine, ray_address=ray_address,
                      env={"FOGSIM_MITSUBA_VARIANT": variant},
                      progress=progress, desc="render", on_result=manifest.append,
                      output_root=str(root))
     failures = [r for r in recs if r.get("status") != "ok"]
-    return {"frames": scenes * len(lightings), "done": len(recs) - len(failures),
-            "rendered": len(recs) - len(failures),
-            "skipped": skipped, "failed": len(failures),
+    return {"frames": scenes * len(lightings), "skipped": skipped, "done": len(recs) - len(failures),
+            "failed": len(failures),
             "failures": [{"frame": r.get("frame"), "error": r.get("error")} for r in failures],
-            "out": str(root)}
+            "seconds": round(time.perf_counter() - t0, 2), "manifest": str(manifest.path),
+            "rendered": len(recs) - len(failures), "out": str(root)}

@@ -81,6 +81,7 @@ class Transaction:
         self.pending: list[tuple[Path, Path, bool]] = []  # (tmp, final, special)
         self.claimed: dict[str, Path] = {}
         self.inputs: list[tuple[Path, str]] = []
+        self.areas: list[str] = []  # resolved input folders no output may resolve inside
         self.created_dirs: list[Path] = []
         self.written: set[str] = set()
         self.removals: list[Path] = []  # files to delete once the outputs are in place
@@ -89,9 +90,16 @@ class Transaction:
     def protect(self, path: str | os.PathLike[str], what: str = "input") -> None:
         self.inputs.append((Path(path), what))
 
+    def protect_area(self, folder: str | os.PathLike[str]) -> None:
+        """Refuse every output that resolves to ``folder`` or inside it (an input tree)."""
+        self.areas.append(os.path.realpath(folder))
+
     def check(self, final: Path, param: str | None = None) -> None:
-        """Refuse ``final`` if it is an input or already an output of this call."""
+        """Refuse ``final`` if it is an input, lies inside a protected input folder (through a
+        symlinked output folder) or is already an output of this call."""
         name = f"{param} {final}" if param else str(final)
+        if self.areas:
+            _refuse_inside(final, os.path.realpath(final.parent), self.areas)
         for inp, what in self.inputs:
             same = os.path.realpath(inp) == os.path.realpath(final) or (
                 inp.exists() and final.exists() and _same_file(inp, final))
@@ -137,18 +145,25 @@ _TX: contextvars.ContextVar[Transaction | None] = contextvars.ContextVar("fogsim
 
 
 @contextlib.contextmanager
-def all_or_nothing(inputs: Iterable[tuple[str | os.PathLike[str], str]] = ()) -> Iterator[Transaction]:
+def all_or_nothing(inputs: Iterable[tuple[str | os.PathLike[str], str]] = (),
+                   areas: Iterable[str | os.PathLike[str]] = ()) -> Iterator[Transaction]:
     """Run a block whose outputs appear together at its end, or not at all.
 
     Parameters
     ----------
     inputs : iterable of (path, what)
         Files the block reads; an output that resolves to one of them is refused.
+    areas : iterable of paths
+        Input folders (a dataset's input roots); an output that resolves to one of them or
+        inside one (a symlinked output folder pointing into the inputs) is refused.
     """
     tx = Transaction()
     for p, what in inputs:
         if p:
             tx.protect(p, what)
+    for a in areas:
+        if a:
+            tx.protect_area(a)
     token = _TX.set(tx)
     try:
         yield tx
@@ -187,6 +202,67 @@ def check_output_folder(folder: str | os.PathLike[str], name: str) -> Path:
     if anc.exists() and not os.access(anc, os.W_OK | os.X_OK):
         raise FogsimInputError(f"{name}: folder {anc} is not writable")
     return Path(folder)
+
+
+def _inside(real: str, areas: Iterable[str]) -> str | None:
+    """The first of ``areas`` (resolved folders) that ``real`` (a resolved path) is or lies in."""
+    for a in areas:
+        if real == a or real.startswith(a.rstrip(os.sep) + os.sep):
+            return a
+    return None
+
+
+def _refuse_inside(path: str | os.PathLike[str], real: str, areas: Iterable[str]) -> None:
+    area = _inside(real, areas)
+    if area is not None:
+        where = "is" if real == area else "lies inside"
+        shown = f"resolves to {real}, which " if os.path.normpath(os.path.abspath(path)) != real else ""
+        raise FogsimInputError(f"{path}: output path {shown}{where} the input folder {area}; "
+                               "refusing to write over inputs (a symlinked output folder?): remove "
+                               "the link or choose another output folder")
+
+
+def input_areas(roots: Iterable[str | os.PathLike[str] | None],
+                files: Iterable[str | os.PathLike[str] | None] = ()) -> list[str]:
+    """The resolved input folders of a dataset run: its input ``roots`` and the real folder of
+    every input file in ``files`` (a symlinked sub-folder of an input tree points elsewhere).
+    Each distinct folder is resolved once, so this is cheap for many files."""
+    areas: dict[str, None] = {}
+    for r in roots:
+        if r:
+            areas[os.path.realpath(r)] = None
+    seen: set[str] = set()
+    for f in files:
+        if not f:
+            continue
+        d = os.path.dirname(os.fspath(f))
+        if d not in seen:
+            seen.add(d)
+            areas[os.path.realpath(d)] = None
+    return list(areas)
+
+
+def check_outputs_outside_inputs(outputs: Iterable[str | os.PathLike[str]], areas: list[str],
+                                 files: Iterable[str | os.PathLike[str]] = ()) -> None:
+    """Refuse, before any work, an output whose folder resolves (through symlinks) to one of the
+    input ``areas`` (:func:`input_areas`) or inside one, or an output file that is a link to one
+    of the input ``files``: one line naming the output. Each distinct folder is resolved once."""
+    checked: set[str] = set()
+    links = []
+    for o in outputs:
+        o = os.fspath(o)
+        d = os.path.dirname(o)
+        if d not in checked:
+            checked.add(d)
+            _refuse_inside(d, os.path.realpath(d), areas)
+        if os.path.islink(o):  # rare: only then are the inputs resolved
+            links.append(o)
+    if links:
+        real_files = {os.path.realpath(f) for f in files if f}
+        for o in links:
+            if os.path.realpath(o) in real_files:
+                raise FogsimInputError(f"{o}: this output is a link to the input "
+                                       f"{os.path.realpath(o)}; refusing to write over inputs")
 
 
 def check_not_a_folder_name(path: str | os.PathLike[str], param: str | None = None) -> None:
@@ -255,6 +331,20 @@ def make_output_folder(folder: str | os.PathLike[str]) -> Path:
     return d
 
 
+def fsync_enabled() -> bool:
+    """Whether outputs are fsync'ed before their rename (default yes; ``FOGSIM_FSYNC=0`` turns it
+    off, e.g. on a scratch filesystem where durability after a power loss does not matter)."""
+    return os.environ.get("FOGSIM_FSYNC", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def _fsync_file(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _finish(tmp: Path, final: Path, special: bool) -> None:
     try:
         if special:  # copy into the FIFO / device, never replace it
@@ -263,6 +353,8 @@ def _finish(tmp: Path, final: Path, special: bool) -> None:
             with contextlib.suppress(OSError):
                 tmp.unlink()
         else:
+            if fsync_enabled():  # the bytes reach the disk before the name does: after a power
+                _fsync_file(tmp)  # loss the output is complete or absent, never empty
             os.replace(tmp, final)
     except OSError as exc:
         named = _write_error_naming(exc, final, tmp)
