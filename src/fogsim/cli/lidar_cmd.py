@@ -216,6 +216,8 @@ def _run_lidar(args) -> int:
     scale = args.intensity_scale or cloud.intensity_scale
     # the file's own sensor position (Waymo vehicle frame, Argoverse 2 ego frame) unless given
     origin_m = args.sensor_origin if args.sensor_origin is not None else cloud.sensor_origin_m
+    # several Waymo lasers: each laser's points are fogged from its own position
+    per_laser = args.sensor_origin is None and len(getattr(cloud, "laser_origins_m", None) or {}) > 1
     seed = _seed_used(args)
     # reference mode without --seed: None, i.e. the reference's own default_rng(42) stream
     rng = None if args.no_noise or (args.mode == "reference" and args.seed is None) \
@@ -234,13 +236,17 @@ def _run_lidar(args) -> int:
     elif args.ambient_lux is not None:
         raise FogsimInputError("--ambient-lux: only the received-signal mode (--mode waveform) "
                                "models background light")
+    fog_kw = dict(sensor=sensor, config=config, mode=args.mode, intensity_scale=scale,
+                  lost="keep" if args.keep_lost else "drop", return_mode=args.return_mode,
+                  reference_noise_m=ref_noise,
+                  sensor_to_world=None if isinstance(fog, Fog) else args.sensor_position)
     try:
-        res = fog_points(cloud.points, fog, sensor=sensor, config=config, mode=args.mode,
-                         intensity_scale=scale,
-                         rng=rng, lost="keep" if args.keep_lost else "drop",
-                         return_mode=args.return_mode, sensor_origin_m=origin_m,
-                         reference_noise_m=ref_noise,
-                         sensor_to_world=None if isinstance(fog, Fog) else args.sensor_position)
+        if per_laser:
+            from fogsim.io.lidar_datasets import fog_per_laser  # noqa: PLC0415
+
+            res = fog_per_laser(cloud, fog, rng=rng, **fog_kw)
+        else:
+            res = fog_points(cloud.points, fog, rng=rng, sensor_origin_m=origin_m, **fog_kw)
     except FogsimInputError as exc:  # about the file's points: name the file
         hint = ""
         if in_fmt in _RAW_BIN_FORMATS and args.columns is None and "intensit" in str(exc):
@@ -372,7 +378,8 @@ def add_parser(subparsers) -> None:
                         "the datasheet's conditions)")
     p.add_argument("--laser", action="append", default=None, metavar="NAME",
                    help="Waymo v2: read only this laser (TOP, FRONT, SIDE_LEFT, SIDE_RIGHT, REAR; "
-                        "repeatable); one laser sets the sensor origin for the fog")
+                        "repeatable; default all five); each laser's points are fogged from its "
+                        "own position (its extrinsic translation) unless --sensor-origin is given")
     p.add_argument("--seed", type=nonnegative_int("--seed"), default=None,
                    help="seed of the noise (default: 0, reproducible runs; with --mode reference "
                         "the reference's own stream default_rng(42), so a plain run reproduces "
@@ -398,8 +405,9 @@ def add_parser(subparsers) -> None:
                    metavar="X,Y,Z",
                    help="sensor position in the cloud's frame, metres (georeferenced clouds, e.g. "
                         "UTM LAS: required when fewer than 1%% of the points lie within 1 km of "
-                        "the origin; default: the file's own where it says, i.e. a one-laser "
-                        "Waymo frame or an Argoverse 2 sweep with its calibration); output stays "
+                        "the origin; default: the file's own where it says, i.e. each Waymo "
+                        "laser's position or an Argoverse 2 sweep's with its calibration); "
+                        "given, it is used for every point; output stays "
                         "in the input frame. Negative X: --sensor-origin=-1,2,3")
     p.add_argument("--format", choices=FORMATS,
                    help="input format (default: from the name; .parquet waymo, .feather "

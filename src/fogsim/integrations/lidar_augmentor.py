@@ -18,13 +18,28 @@ intensity is the first column after x, y, z that is not an attribute (column 4),
 column moves with the z of a fog return; per-point ``pts_semantic_mask`` / ``pts_instance_mask``
 (``mask_keys``) are filtered with the points that are dropped.
 
+Sensor frame: the fog is computed from ranges to the sensor, so the points must be in the
+sensor's frame or ``sensor_origin_m`` must say where the sensor sits in theirs. KITTI (velodyne)
+and nuScenes (``LIDAR_TOP``) clouds are in the sensor frame: leave it None. Waymo (as OpenPCDet
+and mmdetection3d store it) and other vehicle-frame data are not: give the lidar's position in
+the vehicle frame, e.g. Waymo's TOP lidar ``sensor_origin_m=(1.43, 0.0, 2.184)`` (its extrinsic
+translation; ``read_waymo_v2(path, lasers='TOP').sensor_origin_m`` reads the segment's own).
+Without it every fog return lands around the vehicle origin.
+
 Seeding, per DataLoader worker by default: the augmentor owns a ``numpy.random.Generator``; in a
-``torch.utils.data`` worker it is re-derived from ``(seed, worker id, torch.initial_seed())`` at
-the first call in that worker (``torch.initial_seed()`` there is torch's per-worker seed, or what
-a ``worker_init_fn`` such as OpenPCDet's set), so workers draw different fog, every epoch of
-non-persistent workers draws anew, and a run is reproducible when the main process seeds torch.
-In the main process ``seed`` is used as given. A ``numpy.random.Generator`` passed as ``seed``
-is used everywhere as it is; ``worker_seeding=False`` restores one stream for all.
+``torch.utils.data`` worker it is re-derived from ``(seed, worker id, worker seed)`` at the first
+call in that worker, the worker seed being ``torch.utils.data.get_worker_info().seed`` (torch
+draws it per epoch from the main process's generator, and a ``worker_init_fn`` does not change
+it -- OpenPCDet's, which calls ``torch.manual_seed(666 + worker_id)`` in every epoch and on
+every rank, does not make the fog repeat). So workers draw different fog, every epoch of
+non-persistent workers draws anew (persistent workers continue their streams), ranks whose main
+processes are seeded differently (OpenPCDet: ``666 + rank``) draw different fog, and a run is
+reproducible when the main process seeds torch. In the main process ``seed`` is used as given. A
+``numpy.random.Generator`` passed as ``seed`` is used everywhere as it is;
+``worker_seeding=False`` restores one stream for all.
+
+Every option is checked when the augmentor is built (by the validators ``fog_points`` uses), not
+at the first sample inside a worker.
 """
 
 from __future__ import annotations
@@ -38,8 +53,10 @@ import numpy as np
 from fogsim.augment._checks import check_probability
 from fogsim.augment.samplers import density_sampler
 from fogsim.errors import FogsimInputError
+from fogsim.lidar.config import get_lidar_config
+from fogsim.lidar.intensity import resolve_scale
 from fogsim.lidar.sensors import get_sensor
-from fogsim.lidar.simulate import fog_points
+from fogsim.lidar.simulate import LABEL_NAMES, _sensor_to_world, _validate_origin, fog_points
 from fogsim.physics.fog import Fog
 
 __all__ = ["LidarFogAugmentor"]
@@ -59,6 +76,11 @@ class LidarFogAugmentor:
     intensity_scale : str
         Convention of the intensity column: ``unit`` (KITTI), ``uint8`` (nuScenes, STF),
         ``uint16``, ``waymo_tanh``. Declare it; ``auto`` detects and warns.
+    sensor_origin_m : (x, y, z), optional
+        The lidar's position in the frame of the points, metres. None (default): the points are
+        in the sensor frame (KITTI, nuScenes). Vehicle-frame clouds need it: Waymo's TOP lidar
+        sits at about ``(1.43, 0.0, 2.184)`` (see the module docstring). The output stays in the
+        input's frame.
     points_key : str
         Key of the point cloud in the dict.
     label_column : bool
@@ -66,10 +88,13 @@ class LidarFogAugmentor:
     label_key : str or None
         Also store the labels of the output rows under this key (None: do not).
     params_key : str or None
-        Store ``{"beta_per_m", "mor_m", "applied", "counts"}`` under this key (None: do not).
+        Store ``{"beta_per_m", "mor_m", "applied", "fog", "sensor", "counts"}`` under this key
+        (None: do not); ``counts`` always has the four labels (``unchanged``, ``attenuated``,
+        ``fog return``, ``lost``), zeros included. A sample left clear has ``beta_per_m`` 0,
+        ``mor_m`` inf (the physical value) and ``fog`` None.
     p : float
         Probability of fog per call (otherwise the points pass unchanged, labels 0).
-    seed : int, numpy.random.Generator or None
+    seed : int >= 0, numpy.random.Generator or None
         Source of the density draws and of the range noise.
     range_noise : bool
         Pass the generator to :func:`fog_points` for SNR-based range noise (False: none).
@@ -99,7 +124,8 @@ class LidarFogAugmentor:
 
     def __init__(self, beta: Any = None, *, mor_range: Any = None, beta_range: Any = None,
                  sensor: Any = "hdl64",
-                 intensity_scale: str = "unit", points_key: str = "points",
+                 intensity_scale: str = "unit", sensor_origin_m: Any = None,
+                 points_key: str = "points",
                  label_column: bool = False, label_key: str | None = "fog_labels",
                  params_key: str | None = "fog_params", p: float = 1.0,
                  seed: int | np.random.Generator | None = None, range_noise: bool = True,
@@ -116,6 +142,7 @@ class LidarFogAugmentor:
         self.worker_seeding = bool(worker_seeding)
         self.fog_key = fog_key
         self.sensor = get_sensor(sensor)
+        resolve_scale(intensity_scale)  # fog_points' own check, here rather than in a worker
         self.intensity_scale = intensity_scale
         self.points_key = points_key
         self.label_column = bool(label_column)
@@ -139,27 +166,53 @@ class LidarFogAugmentor:
             raise FogsimInputError(f"{unknown[0]}={fog_kwargs[unknown[0]]!r}: not an argument of "
                                    "LidarFogAugmentor or fogsim.lidar.fog_points (its keywords: "
                                    f"{', '.join(sorted(known))})")
+        if sensor_origin_m is not None:
+            fog_kwargs["sensor_origin_m"] = sensor_origin_m
+        self._check_fog_kwargs(fog_kwargs)
         self.fog_kwargs = fog_kwargs
         self.range_noise = bool(range_noise)
         self.reseed(seed)
 
+    def _check_fog_kwargs(self, kw: dict[str, Any]) -> None:
+        """The checks :func:`fog_points` makes of its options, made once when the augmentor is
+        built (one-line errors naming the option)."""
+        _validate_origin(kw.get("sensor_origin_m"))
+        if kw.get("sensor_to_world") is not None:
+            _sensor_to_world(kw["sensor_to_world"])
+        cfg = get_lidar_config(kw.get("config"))
+        overrides = {k: v for k, v in kw.items()
+                     if k not in ("config", "sensor_origin_m", "sensor_to_world") and v is not None
+                     and getattr(cfg, k) != v}
+        if cfg.mode != self.mode:
+            overrides["mode"] = self.mode
+        cfg.with_(**overrides)  # validates every option, as fog_points does
+
     def reseed(self, seed: int | np.random.Generator | None) -> None:
-        """Replace the seed (an int, None) or the generator itself (a ``numpy.random.Generator``,
-        then used in every process as it is)."""
+        """Replace the seed (an int >= 0, None) or the generator itself (a
+        ``numpy.random.Generator``, then used in every process as it is)."""
         if isinstance(seed, bool) or not (seed is None or isinstance(seed, (int, np.integer, np.random.Generator))):
-            raise FogsimInputError(f"seed={seed!r}: expected an int, a numpy.random.Generator or None")
+            raise FogsimInputError(f"seed={seed!r}: expected an int >= 0, a numpy.random.Generator "
+                                   "or None")
+        if isinstance(seed, (int, np.integer)) and seed < 0:
+            raise FogsimInputError(f"seed={seed!r}: expected an int >= 0 (numpy seeds are "
+                                   "non-negative), a numpy.random.Generator or None")
         self._seed = seed
         self._rng = seed if isinstance(seed, np.random.Generator) else None
         self._rng_key: Any = "fixed" if isinstance(seed, np.random.Generator) else None
 
     @staticmethod
     def _stream() -> Any:
-        """("worker", id, torch seed) inside a torch DataLoader worker, else "main"."""
+        """("worker", id, worker seed) inside a torch DataLoader worker, else "main".
+
+        The worker seed is ``get_worker_info().seed``: drawn by the DataLoader from the main
+        process's generator for each epoch (each new iterator), and not changed by a
+        ``worker_init_fn`` -- ``torch.initial_seed()`` is, by OpenPCDet's (``torch.manual_seed(666
+        + worker_id)`` in every epoch and on every rank)."""
         tud = sys.modules.get("torch.utils.data")
         info = tud.get_worker_info() if tud is not None else None
         if info is None:
             return "main"
-        return ("worker", int(info.id), int(sys.modules["torch"].initial_seed()))
+        return ("worker", int(info.id), int(info.seed))
 
     @property
     def rng(self) -> np.random.Generator:
@@ -293,7 +346,8 @@ class LidarFogAugmentor:
             counts = res.counts()
         else:
             out, labels, kept = points.copy(), np.zeros(n, np.uint8), np.arange(n)
-            counts = {"unchanged": int(n)}
+            counts = {name: 0 for name in LABEL_NAMES.values()}  # the same four keys as fogged
+            counts["unchanged"] = int(n)
         for key in self.mask_keys:
             m = data.get(key)
             if m is None or not hasattr(m, "__len__") or len(m) != n:

@@ -13,7 +13,10 @@ reaches it by name::
         ...  # then the global rotation / scaling / flips, PointsRangeFilter, Pack3DDetInputs
     ]
 
-Put it right after the loading steps (the fog needs ranges from the sensor). The points stay a
+Put it right after the loading steps (the fog needs ranges from the sensor). KITTI and nuScenes
+points are in the sensor frame; Waymo points (mmdetection3d keeps the vehicle frame) need the
+lidar's position, ``sensor_origin_m=[1.43, 0.0, 2.184]`` for the TOP lidar (its extrinsic
+translation), or every fog return lands around the vehicle origin. The points stay a
 ``BasePoints`` of the same class with the same ``attribute_dims`` (``shift_height=True`` data:
 the intensity is read from column 4 and the height moves with a fog return's z);
 ``pts_semantic_mask`` and ``pts_instance_mask`` are filtered with the points that are lost, and

@@ -15,21 +15,33 @@ the sensor)::
     - NAME: fogsim_fog
       MOR_RANGE: [30, 300]          # or BETA: {type: LogUniformBeta, low_per_m: 0.01, high_per_m: 0.1}
       SENSOR: hdl64                 # KITTI; vlp32c, os1-64, pandar64, ...
-      INTENSITY_SCALE: unit         # KITTI [0, 1]; uint8 for nuScenes
+      INTENSITY_SCALE: unit         # KITTI [0, 1]; uint8 for nuScenes; waymo_tanh for Waymo
       P: 0.5
+      # SENSOR_ORIGIN_M: [1.43, 0.0, 2.184]   # Waymo (vehicle frame): the TOP lidar's position
+
+``SENSOR_ORIGIN_M`` is the lidar's position in the frame of the points (metres). KITTI and
+nuScenes clouds are in the sensor frame: leave it out. Waymo clouds are in the vehicle frame: give
+the TOP lidar's extrinsic translation (about ``[1.43, 0.0, 2.184]``), or every fog return lands
+around the vehicle origin at z = 0.
 
 Collate-safe by default: no keys are added to the sample (``collate_batch`` stacks every unknown
 key with ``np.stack`` and ``load_data_to_gpu`` turns it into a float tensor, which fails on
 per-point arrays of different lengths and on dicts). ``LOG: true`` adds two per-sample scalars,
-``fog_beta_per_m`` and ``fog_mor_m`` (float32; they collate to ``(B,)``). ``LABEL_COLUMN: true``
+``fog_beta_per_m`` and ``fog_mor_m`` (float32; they collate to ``(B,)``), both finite: a sample
+left clear (``P`` < 1) logs 0 for both (0 means "no fog", never a MOR of 0 m), so an epoch mean of
+``fog_beta_per_m`` is the mean extinction over all samples, and a mean MOR is taken over the
+samples with ``fog_beta_per_m > 0``. ``LABEL_COLUMN: true``
 appends the per-point fog label (0 unchanged, 1 attenuated, 2 fog return, 3 lost) as a last
 point column: add ``fog_label`` to ``POINT_FEATURE_ENCODING.src_feature_list`` (and to
 ``used_feature_list`` if the network should see it); it must come after ``gt_sampling``, whose
 database points have no such column.
 
-Seeding: each DataLoader worker draws its own fog, re-derived from its torch seed (which
-OpenPCDet's ``worker_init_fn`` sets to ``seed + worker_id``), so runs are reproducible with
-``--fix_random_seed`` and workers differ; ``SEED: 7`` mixes a seed of your own in.
+Seeding: each DataLoader worker draws its own fog, re-derived from the worker seed torch draws for
+it in each epoch from the main process's generator (``get_worker_info().seed``, which OpenPCDet's
+``worker_init_fn`` does not change), so with ``--fix_random_seed`` runs are reproducible, workers
+differ, every epoch draws new fog and every GPU rank (main process seeded ``666 + rank``) draws
+its own; ``SEED: 7`` (an int >= 0) mixes a seed of your own in. Every option is checked when the
+augmentor is built, not at the first sample inside a worker.
 """
 
 from __future__ import annotations
@@ -49,12 +61,14 @@ _CONFIG_KEYS = {"BETA": "beta", "MOR_RANGE": "mor_range", "BETA_RANGE": "beta_ra
                 "SENSOR": "sensor", "INTENSITY_SCALE": "intensity_scale", "P": "p",
                 "SEED": "seed", "LABEL_COLUMN": "label_column", "RANGE_NOISE": "range_noise",
                 "LOG": "log", "POINTS_KEY": "points_key", "RETURN_MODE": "return_mode",
-                "LOST": "lost", "SOFT_GAIN": "soft_gain", "WORKER_SEEDING": "worker_seeding"}
+                "LOST": "lost", "SOFT_GAIN": "soft_gain", "WORKER_SEEDING": "worker_seeding",
+                "SENSOR_ORIGIN_M": "sensor_origin_m"}
 
 
 class OpenPCDetFog(LidarFogAugmentor):
     """:class:`LidarFogAugmentor` with OpenPCDet's defaults: called as ``aug(data_dict=...)``,
-    adds no keys unless ``log=True`` (two float32 scalars), labels only as a point column."""
+    adds no keys unless ``log=True`` (two finite float32 scalars, 0 for a clear sample), labels
+    only as a point column; ``sensor_origin_m`` for vehicle-frame (Waymo) clouds."""
 
     def __init__(self, beta: Any = None, *, log: bool = False, **kwargs: Any) -> None:
         for bad in ("label_key", "params_key", "fog_key"):
@@ -79,14 +93,22 @@ class OpenPCDetFog(LidarFogAugmentor):
             if isinstance(val, Mapping):
                 val = dict(val)
             kwargs[_CONFIG_KEYS[k]] = val
-        return cls(**kwargs)
+        try:
+            return cls(**kwargs)
+        except FogsimInputError as exc:  # name the YAML key the message is about
+            msg = str(exc)
+            for key, arg in _CONFIG_KEYS.items():
+                if arg in kwargs and msg.startswith((f"{arg}=", f"{arg}:", f"{arg} ")):
+                    raise FogsimInputError(f"fogsim_fog {key}: {msg}") from None
+            raise
 
     def __call__(self, data: dict | None = None, *, data_dict: dict | None = None) -> dict:
         out = super().__call__(data, data_dict=data_dict)
         if self.log:
             prm = self._last
-            out["fog_beta_per_m"] = np.float32(prm["beta_per_m"])
-            out["fog_mor_m"] = np.float32(prm["mor_m"])
+            applied = bool(prm["applied"])  # a clear sample: 0 for both (finite, "no fog")
+            out["fog_beta_per_m"] = np.float32(prm["beta_per_m"] if applied else 0.0)
+            out["fog_mor_m"] = np.float32(prm["mor_m"] if applied else 0.0)
         return out
 
     def apply(self, data: dict, points: np.ndarray, params: dict[str, Any], wrapper: Any = None) -> dict:

@@ -20,7 +20,9 @@ import math
 import os
 import re
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -256,6 +258,91 @@ def _range_image_points(where: str, ri: np.ndarray, mat: np.ndarray, incl: np.nd
     return xyz, pix[:, 1], pix[:, 2], nlz
 
 
+@dataclass(frozen=True)
+class WaymoPointCloud(PointCloud):
+    """A :class:`~fogsim.io.pointcloud.PointCloud` of a Waymo v2 frame, with the position of each
+    laser read.
+
+    Attributes
+    ----------
+    laser_origins_m : dict
+        ``{laser number (the laser_name column): (x, y, z)}``, each laser's extrinsic
+        translation in the vehicle frame (metres). :func:`fog_per_laser` fogs each laser's points
+        from its own position; ``sensor_origin_m`` is set only when one laser is read.
+    """
+
+    laser_origins_m: dict = field(default_factory=dict)
+
+
+def fog_per_laser(cloud: PointCloud, fog: Any, *, rng: Any = None, **fog_kwargs: Any):
+    """:func:`fogsim.lidar.fog_points` on a cloud of several lasers, each laser's points fogged
+    from its own position.
+
+    A :class:`WaymoPointCloud` of several lasers (``read_waymo_v2``'s default, all five) is split
+    by its ``laser_name`` column, each group fogged with ``sensor_origin_m`` = that laser's
+    extrinsic translation, and the rows put back in the input's order (a dual-return beam's two
+    rows stay together); one :class:`~fogsim.lidar.simulate.LidarFogResult` describes the whole
+    cloud (``info["laser_origins_m"]`` by laser name, ``info["sensor_origin_m"]`` None). Range
+    and receiver noise are keyed by each point's own position and one seed: every group gets the
+    same seed (a copy of ``rng``'s state; the reference mode, whose noise is a plain stream,
+    draws the groups one after the other), so the split changes no point's noise. Any other cloud
+    -- one laser, or ``sensor_origin_m`` given -- is one :func:`fog_points` call with
+    ``sensor_origin_m`` (default the cloud's own).
+    """
+    from fogsim.lidar.simulate import LidarFogResult, fog_points  # noqa: PLC0415
+
+    origins = getattr(cloud, "laser_origins_m", None) or {}
+    if "sensor_origin_m" in fog_kwargs or len(origins) < 2 or "laser_name" not in cloud.columns:
+        fog_kwargs.setdefault("sensor_origin_m", cloud.sensor_origin_m)
+        return fog_points(cloud.points, fog, rng=rng, **fog_kwargs)
+    pts = cloud.points
+    ids = np.asarray(pts[:, cloud.columns.index("laser_name")]).astype(np.int64)
+    unknown = sorted(set(np.unique(ids).tolist()) - set(origins))
+    if unknown:
+        raise FogsimInputError(f"laser_name: laser(s) {unknown} have no position in "
+                               f"laser_origins_m (it has {sorted(origins)})")
+    reference = fog_kwargs.get("mode") == "reference"
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+        rng = np.random.default_rng(int(rng))
+    state = rng.bit_generator.state if isinstance(rng, np.random.Generator) else None
+    n = pts.shape[0]
+    labels, kept = np.zeros(n, np.uint8), np.zeros(n, bool)
+    rows, srcs, rets, rlabels, infos = [], [], [], [], []
+    after = None
+    for laser in sorted(origins):
+        idx = np.flatnonzero(ids == laser)
+        if idx.size == 0:
+            continue
+        g = rng
+        if state is not None and not reference:  # the same seed for every group
+            g = np.random.Generator(type(rng.bit_generator)())
+            g.bit_generator.state = state
+        res = fog_points(pts[idx], fog, rng=g, sensor_origin_m=origins[laser], **fog_kwargs)
+        if g is not rng:
+            after = g.bit_generator.state
+        labels[idx], kept[idx] = res.labels, res.kept
+        rows.append(res.points)
+        srcs.append(idx[res.rows_source])
+        rets.append(res.return_index)
+        rlabels.append(res.labels_out)
+        infos.append((laser, res.info))
+    if after is not None:  # the caller's generator moves on as after one call
+        rng.bit_generator.state = after
+    src = np.concatenate(srcs)
+    order = np.argsort(src, kind="stable")
+    out = np.concatenate(rows)[order]
+    ret = None if any(r is None for r in rets) else np.concatenate(rets)[order]
+    info = dict(infos[0][1])
+    for key, val in infos[0][1].items():  # counters add up over the lasers
+        if key.startswith("num_") and isinstance(val, (int, np.integer)):
+            info[key] = int(sum(i.get(key, 0) for _l, i in infos))
+    info["sensor_origin_m"] = None
+    info["laser_origins_m"] = {_W_LASER_NAMES.get(laser, str(laser)):
+                               tuple(float(v) for v in origins[laser]) for laser, _i in infos}
+    return LidarFogResult(out, labels, kept, info, src[order], ret,
+                          np.concatenate(rlabels)[order])
+
+
 def read_waymo_v2(path: str | os.PathLike[str], *, calibration: str | os.PathLike[str] | None = None,
                   frame: int | None = None, timestamp: int | None = None, lasers=None,
                   returns: Iterable[int] = (1, 2)) -> PointCloud:
@@ -316,7 +403,9 @@ def read_waymo_v2(path: str | os.PathLike[str], *, calibration: str | os.PathLik
         elongation, is_in_nlz (int8: 1 inside a no-label zone, -1 outside), laser_name (int8),
         return_index (uint8: 1 or 2). Rows are grouped by return, then laser (increasing).
         ``sensor_origin_m`` is the laser's position in the vehicle frame when one laser is read
-        (give it to ``fog_points``); None for several lasers.
+        (give it to ``fog_points``); None for several lasers, whose positions are in
+        ``laser_origins_m`` (a :class:`WaymoPointCloud`): fog such a cloud with
+        :func:`fog_per_laser`, each laser from its own position (``fogsim lidar`` does).
 
     Raises
     ------
@@ -438,7 +527,9 @@ def read_waymo_v2(path: str | os.PathLike[str], *, calibration: str | os.PathLik
     origin = None
     if len(used) == 1:
         origin = tuple(float(v) for v in cals[next(iter(used))][0][:3, 3])
-    return PointCloud(pts, WAYMO_COLUMNS, "waymo_tanh", dtypes, origin)
+    return WaymoPointCloud(pts, WAYMO_COLUMNS, "waymo_tanh", dtypes, origin,
+                           {laser: tuple(float(v) for v in cals[laser][0][:3, 3])
+                            for laser in sorted(used)})
 
 
 # -- Argoverse 2 -----------------------------------------------------------------------------
