@@ -95,11 +95,20 @@ MAX_NOISE_LATTICE_POINTS = 100_000_000
 #: At most this many feature points in :func:`worley_patches`.
 MAX_WORLEY_POINTS = 5_000_000
 
+#: Largest size (m) of a generator's box (extent, centre, bottom, top, valley transition): a
+#: bound well beyond any scene, so that huge finite values are refused instead of overflowing.
+MAX_BOX_M = 1e7
 #: LiDAR optical-depth table (FogField.lidar_beams(method="table")): the farthest point is at most
 #: this many voxels (of the smaller horizontal size, and of the vertical size) from a table ray.
 TABLE_LATERAL_VOXELS = 1.0
 #: ... and the range nodes of a table ray are this many (smallest) voxels apart.
 TABLE_STEP_VOXELS = 4.0
+#: ... and at most this many metres apart (coarse grids: a node every 4 voxels of 5 m missed
+#: the kinks of the trilinear field between them).
+TABLE_STEP_M = 4.0
+#: ... and a table cell whose centre ray's optical depth differs from the blend of its four
+#: directions by more than this (at any range node) has its points traced exactly.
+TABLE_TOLERANCE = 1e-3
 #: ... and "auto" uses the table from this many points on (and when the points are at least twice
 #: the table directions).
 TABLE_MIN_POINTS = 4096
@@ -589,10 +598,10 @@ def _k_table_dirs(p, rot, org, geo, pa, pz, pr):
 
 
 @_kernel()
-def _k_table_bins(pa, pz, pr, na, ne, z0, idz, base, rneed):
-    """Table pass 2: per point the table cell (base = row * na + column; pa, pz become the
-    fractional position in it), and the range each table direction must reach (the farthest
-    point in the four cells around it)."""
+def _k_table_bins(pa, pz, pr, na, ne, z0, idz, base, rneed, crange):
+    """Table pass 2: per point the table cell (base = row * (na + 1) + column; pa, pz become
+    the fractional position in it), the range each table direction must reach (the farthest
+    point in the four cells around it) and the farthest point of each cell (crange[base])."""
     sa = na * 0.25
     nc = na + 1  # columns: the last one is the first again (pseudo-azimuth 4 = 0), no wrap
     for i in range(pa.shape[0]):
@@ -605,6 +614,7 @@ def _k_table_bins(pa, pz, pr, na, ne, z0, idz, base, rneed):
         d0 = iz * nc + ia
         base[i] = d0
         r = pr[i]
+        crange[d0] = max(crange[d0], r)
         rneed[d0] = max(rneed[d0], r)
         rneed[d0 + 1] = max(rneed[d0 + 1], r)
         rneed[d0 + nc] = max(rneed[d0 + nc], r)
@@ -616,9 +626,14 @@ def _table_direction(d, na, z0, dz):
     """The world direction of table node d (row d // (na + 1) at z = z0 + row dz, column
     d % (na + 1) at pseudo-azimuth 4 column / na; column na is column 0 again)."""
     row = d // (na + 1)
-    q = 4.0 * (d - row * (na + 1)) / na
+    return _table_direction_at(4.0 * (d - row * (na + 1)) / na, z0 + row * dz)
+
+
+@_kernel()
+def _table_direction_at(q, uz):
+    """The world direction of pseudo-azimuth q in [0, 4] (4 is 0 again) and z component uz."""
     q = q if q < 4.0 else 0.0
-    uz = min(max(z0 + row * dz, -1.0), 1.0)
+    uz = min(max(uz, -1.0), 1.0)
     quad = min(int(q), 3)
     f = q - quad
     if quad == 0:
@@ -720,6 +735,58 @@ def _k_table_lookup(pr, base, fa, fz, na, offs, tab, tend, step, alpha_d, tau, a
                   w10 * _table_tau(d0 + nc, r, offs, tab, tend, step, istep) +
                   w11 * _table_tau(d1 + nc, r, offs, tab, tend, step, istep))
         alpha[i] = w00 * alpha_d[d0] + w01 * alpha_d[d1] + w10 * alpha_d[d0 + nc] + w11 * alpha_d[d1 + nc]
+
+
+@_kernel()
+def _k_table_check(crange, na, z0, dz, org, step, sigma, dens, geo, offs, tab, tend, tol, bad):
+    """Table pass 5 (the error estimate): per table cell that holds points, trace the ray
+    through its centre (the point of the cell farthest from its four directions, where the
+    bilinear blend's error is largest) with the exact DDA up to the cell's farthest point and
+    compare its optical depth at every range node, every midpoint between two (where the cubic
+    Hermite in range errs most) and that point with the blend the lookup gives there; bad[c] = 1 where they differ by more than tol (those points are traced
+    exactly). Returns the number of bad cells."""
+    ox, oy, oz = org[0], org[1], org[2]
+    nz, ny, nx = dens.shape
+    flat = dens.ravel()
+    nc = na + 1
+    istep = 1.0 / step
+    kmax = 2
+    for c in range(crange.shape[0]):
+        if crange[c] > 0.0:
+            kmax = max(kmax, int(math.ceil(2.0 * crange[c] / step)) + 2)
+    rs = np.empty(kmax)
+    rec = np.empty((kmax, 2))
+    nbad = 0
+    for c in range(crange.shape[0]):
+        bad[c] = 0
+        r = crange[c]
+        if not r > 0.0:
+            continue
+        row = c // nc
+        ux, uy, uz = _table_direction_at(4.0 * (c - row * nc + 0.5) / na, z0 + (row + 0.5) * dz)
+        tn, tf = _clip(ox, oy, oz, ux, uy, uz, r, geo)
+        n = 1
+        if tf > tn:  # the range nodes and the midpoints between them (the Hermite's error)
+            n = max(int(math.ceil(2.0 * tf / step)) + 1, 2)
+            for k in range(n):
+                rs[k] = min(0.5 * k * step, tf)
+            _exact_ray(ox, oy, oz, ux, uy, uz, 0.0, tf, flat, nz, ny, nx, geo, -1.0, rs[:n], rec[:n])
+        else:
+            rs[0] = 0.0
+            rec[0, 0] = 0.0
+        worst = 0.0
+        for k in range(n + 1):  # the nodes, then the cell's farthest point (beyond the exit: flat)
+            s = rs[k] if k < n else r
+            exact = sigma * rec[min(k, n - 1), 0]
+            blend = 0.25 * (_table_tau(c, s, offs, tab, tend, step, istep) +
+                            _table_tau(c + 1, s, offs, tab, tend, step, istep) +
+                            _table_tau(c + nc, s, offs, tab, tend, step, istep) +
+                            _table_tau(c + nc + 1, s, offs, tab, tend, step, istep))
+            worst = max(worst, abs(blend - exact))
+        if worst > tol:
+            bad[c] = 1
+            nbad += 1
+    return nbad
 
 
 @_kernel()
@@ -975,6 +1042,49 @@ def _own_grid(a: np.ndarray) -> np.ndarray:
     return dens
 
 
+#: A field's ``kind`` (it goes into output folder and file names, :func:`~fogsim.physics.medium_label`):
+#: letters, digits, ``_`` and ``-``, at most this many characters.
+MAX_KIND_CHARS = 64
+_KIND_RE = None
+
+
+def _check_kind(kind: Any) -> str:
+    import re
+
+    global _KIND_RE
+    if _KIND_RE is None:
+        _KIND_RE = re.compile(r"[A-Za-z0-9_-]{1,%d}" % MAX_KIND_CHARS)
+    if not isinstance(kind, str) or not _KIND_RE.fullmatch(kind):
+        raise FogsimInputError(f"kind={kind!r}: expected a plain name (letters, digits, '_', '-'; at most "
+                               f"{MAX_KIND_CHARS} characters): it names output folders and files")
+    return kind
+
+
+def _check_density_values(d: np.ndarray) -> None:
+    """A one-line error saying what is wrong with a grid's values (NaN, inf, negative, beyond float32)."""
+    a = np.asarray(d)
+    lo, hi = a.min(), a.max()  # NaN propagates
+    big = float(np.finfo(np.float32).max)
+    if np.isfinite(lo) and np.isfinite(hi) and lo >= 0 and float(hi) <= big:
+        return
+    if a.dtype.kind == "f":
+        nan = int(np.count_nonzero(np.isnan(a)))
+        if nan:
+            raise FogsimInputError(f"density: {nan} NaN value(s) in the {a.shape} grid; expected finite "
+                                   "values >= 0")
+        inf = int(np.count_nonzero(np.isinf(a)))
+        if inf:
+            raise FogsimInputError(f"density: {inf} infinite value(s) in the {a.shape} grid; expected "
+                                   "finite values >= 0")
+    if lo < 0:
+        raise FogsimInputError(f"density: negative values in the {a.shape} grid (min {float(lo):g}, "
+                               f"{int(np.count_nonzero(a < 0))} voxel(s)); expected values >= 0")
+    hi = float(hi)
+    if hi > big:
+        raise FogsimInputError(f"density: max {hi:g} is beyond float32 (the grid's storage, max "
+                               f"{big:.4g}); expected relative densities (1 = the reference fog)")
+
+
 def _restore_field(cls: type, state: dict) -> FogField:
     """A pickled or deep-copied :class:`FogField` (:meth:`FogField.__reduce__`)."""
     out = cls.__new__(cls)
@@ -1017,10 +1127,14 @@ class FogField:
         d = np.asarray(self.density)
         if d.dtype.kind not in "fiu":
             raise FogsimInputError(f"density: expected a real numeric (nz, ny, nx) grid, got dtype {d.dtype}")
-        d = np.asarray(d, np.float32)
-        if d.ndim != 3 or min(d.shape) < 2 or not np.isfinite(d).all() or (d < 0).any():
+        if d.ndim != 3 or min(d.shape) < 2:
             raise FogsimInputError(f"density: expected an (nz, ny, nx) grid of finite values >= 0 "
                                    f"with every size >= 2, got shape {d.shape}")
+        if d.dtype != np.float32:
+            _check_density_values(d)  # before the cast: a value beyond float32 would become inf
+            d = np.asarray(d, np.float32)
+        else:
+            _check_density_values(d)
         try:
             lo = tuple(float(v) for v in self.bounds_min_m)
             hi = tuple(float(v) for v in self.bounds_max_m)
@@ -1033,8 +1147,7 @@ class FogField:
         if self.steps is not None and not (isinstance(self.steps, (int, np.integer)) and
                                            not isinstance(self.steps, bool) and 1 <= self.steps <= 1 << 20):
             raise FogsimInputError(f"steps={self.steps!r}: expected None (exact) or an int >= 1")
-        if not isinstance(self.kind, str):
-            raise FogsimInputError(f"kind={self.kind!r}: expected a string")
+        _check_kind(self.kind)
         # A field is a value: it holds its own read-only copy of the grid, so that writing to the
         # caller's array later cannot change its optical depths behind its cached mean and digest
         # (a float32 grid was kept as a view of the caller's array). The grid of another field
@@ -1270,9 +1383,12 @@ class FogField:
           is traced once with the same exact DDA, each up to the farthest point around it,
           recording the optical depth and the extinction every :data:`TABLE_STEP_VOXELS` voxels
           of range and at the box exit; each point blends the four directions around it
-          (bilinear) at its own range (cubic Hermite in range, exact at the exit). Needs the
-          sensor inside the box. Error (``docs/heterogeneous.md#lidar-beams``): on the benchmark
-          field max |tau - exact| 2e-3 (two-way transmittance 1e-3), on white-noise voxels 1e-2;
+          (bilinear) at its own range (cubic Hermite in range, exact at the exit); range nodes
+          at most :data:`TABLE_STEP_M` apart. Each table cell's centre ray is traced too: where
+          the blend misses it by more than :data:`TABLE_TOLERANCE` (at any range node or
+          midpoint) the cell's points are traced exactly. Needs the sensor inside the box. Error
+          (``docs/heterogeneous.md#lidar-beams``): max |tau - exact| 9e-4 on the benchmark field,
+          9e-4 / 1.1e-3 on the fbm_banks / worley_patches defaults (two-way transmittance 1.1e-3);
         * ``"auto"`` (default) -- the table when the sensor is inside the box and there are at
           least twice as many points as table directions (then it is the faster), else exact.
         """
@@ -1320,14 +1436,24 @@ class FogField:
         dz = max((zhi - zlo) / (ne - 1), 1e-12)
         base = np.empty(n, np.int64)
         nd = (na + 1) * ne
-        rneed = np.zeros(nd)
-        _k_table_bins(pa, pz, tau, na, ne, zlo, 1.0 / dz, base, rneed)
+        rneed, crange = np.zeros(nd), np.zeros(nd)
+        _k_table_bins(pa, pz, tau, na, ne, zlo, 1.0 / dz, base, rneed, crange)
         offs = np.empty(nd + 1, np.int64)
         tend, alpha_d = np.empty(nd), np.empty(nd)
-        step = TABLE_STEP_VOXELS * min(self.voxel_size_m)
+        step = min(TABLE_STEP_VOXELS * min(self.voxel_size_m), TABLE_STEP_M)
         tab = _k_table_build(rneed, na, zlo, dz, org, step, float(near_m), sigma, self.density, self._geo,
                              offs, tend, alpha_d)
+        bad = np.empty(nd, np.uint8)
+        nbad = _k_table_check(crange, na, zlo, dz, org, step, sigma, self.density, self._geo, offs, tab,
+                              tend, TABLE_TOLERANCE, bad)
         _k_table_lookup(tau, base, pa, pz, na, offs, tab, tend, step, alpha_d, tau, alpha)
+        if nbad:  # the cells where the blend misses its tolerance: those points traced exactly
+            idx = np.flatnonzero(bad[base])
+            if idx.size:
+                te, ae = np.empty(idx.size), np.empty(idx.size)
+                _k_beams(p[idx], rot, org, float(near_m), sigma, self.density, self._geo, te, ae)
+                tau[idx] = te
+                alpha[idx] = ae
         return tau, alpha
 
     def _table_grid(self, zlo: float, zhi: float, rmax: float) -> tuple[int, int]:
@@ -1487,7 +1613,10 @@ def _read_npz(cls: type, where: str, max_voxels: int) -> FogField:
         if not isinstance(fog, Fog):
             raise TypeError("the reference fog is not a Fog")
         kind, steps = meta.get("kind", "field"), meta.get("steps")
+        _check_kind(kind)
     except FogsimInputError as exc:
+        if str(exc).startswith("kind="):
+            raise FogsimInputError(f"{where}: stored {exc}") from None
         raise FogsimInputError(f"{where}: bad fog record ({exc})") from None
     except (ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
         raise FogsimInputError(f"{where}: bad meta record ({' '.join(str(exc).split())})") from None
@@ -1525,14 +1654,16 @@ def _centres(lo: tuple, hi: tuple, shape: tuple[int, int, int]) -> tuple[np.ndar
 
 def _xy_box(extent_m: float, center_xy_m: tuple[float, float], bottom_m: float,
             top_m: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    ext = real_scalar(extent_m, "extent_m", lo=0.0, lo_open=True)
+    ext = real_scalar(extent_m, "extent_m", lo=0.0, lo_open=True, hi=MAX_BOX_M)
     try:
         cx, cy = (float(v) for v in center_xy_m)
     except (TypeError, ValueError):
         raise FogsimInputError(f"center_xy_m={center_xy_m!r}: expected (x, y) in metres") from None
-    if not (math.isfinite(cx) and math.isfinite(cy)):
-        raise FogsimInputError(f"center_xy_m={center_xy_m!r}: expected finite (x, y)")
-    b, t = real_scalar(bottom_m, "bottom_m"), real_scalar(top_m, "top_m")
+    if not (math.isfinite(cx) and math.isfinite(cy) and max(abs(cx), abs(cy)) <= MAX_BOX_M):
+        raise FogsimInputError(f"center_xy_m={center_xy_m!r}: expected finite (x, y), each within "
+                               f"{MAX_BOX_M:g} m of the origin")
+    b = real_scalar(bottom_m, "bottom_m", lo=-MAX_BOX_M, hi=MAX_BOX_M)
+    t = real_scalar(top_m, "top_m", lo=-MAX_BOX_M, hi=MAX_BOX_M)
     if not t > b:
         raise FogsimInputError(f"top_m={top_m!r}: expected a top above bottom_m={bottom_m!r}")
     return (cx - ext, cy - ext, b), (cx + ext, cy + ext, t)
@@ -1719,7 +1850,12 @@ def ground_fog(fog: Any, scale_height_m: float | None = None, top_m: float | Non
     The trilinear profile is piecewise linear between the cell centres (and constant in the half
     cells at the bottom and the top, so the top is sharp), so the optical depth converges to the
     closed form as :math:`O(\Delta z^2)`; the relative error is about
-    :math:`(\Delta z / H)^2 / 12` (``docs/heterogeneous.md#accuracy``).
+    :math:`(\Delta z / H)^2 / 12` on rays above the lowest cell centre. A ray that ends on the
+    ground crosses the clamped bottom half cell, which holds :math:`e^{-\Delta z/2H}` rather than
+    1: its error is first order, about :math:`\Delta z / 4H` times the share of its optical
+    depth below :math:`\Delta z / 2` (measured 3.9e-3 relative for H = 8 m, top 40 m, nz = 64);
+    ``bottom_m = z_g - (top - z_g) / (2 nz - 1)`` puts the lowest cell centre on the ground and
+    brings that to the second-order error (5.0e-4) (``docs/heterogeneous.md#accuracy``).
     """
     from fogsim.physics.heterogeneous import ExponentialHeightFog
 
@@ -1779,8 +1915,8 @@ def valley_fog(fog: Fog, terrain: Callable[[np.ndarray, np.ndarray], ArrayLike] 
     (less one voxel) to ``top_m`` (default: above the pool and the hill layer).
     """
     _check_fog(fog)
-    zp = real_scalar(pool_height_m, "pool_height_m")
-    tr = real_scalar(transition_m, "transition_m", lo=0.0, lo_open=True)
+    zp = real_scalar(pool_height_m, "pool_height_m", lo=-MAX_BOX_M, hi=MAX_BOX_M)
+    tr = real_scalar(transition_m, "transition_m", lo=0.0, lo_open=True, hi=MAX_BOX_M)
     fh = real_scalar(hill_fog, "hill_fog", lo=0.0, hi=1.0)
     hh = real_scalar(hill_scale_height_m, "hill_scale_height_m", lo=0.0, lo_open=True)
     shape = _check_shape(shape)
@@ -1803,7 +1939,7 @@ def valley_fog(fog: Fog, terrain: Callable[[np.ndarray, np.ndarray], ArrayLike] 
         raise FogsimInputError("terrain: returned non-finite heights")
     zmin, zmax = float(zg.min()), float(zg.max())
     top = max(zp + tr, zmax + (5 * hh if fh > 0 else 0.0)) + 1.0 if top_m is None else \
-        real_scalar(top_m, "top_m")
+        real_scalar(top_m, "top_m", lo=-MAX_BOX_M, hi=MAX_BOX_M)
     bottom = zmin - (top - zmin) / max(nz - 1, 1)
     if not top > bottom:
         raise FogsimInputError(f"top_m={top_m!r}: expected a top above the lowest ground ({zmin:g} m)")
@@ -1849,7 +1985,8 @@ def visibility_gradient(fog_near: Fog, fog_far: Fog, *, direction: Any = "x", st
         if not (math.isfinite(nrm) and nrm > 0):
             raise FogsimInputError(f"direction={direction!r}: expected a non-zero horizontal vector")
         dx, dy = dx / nrm, dy / nrm
-    s0, s1 = real_scalar(start_m, "start_m"), real_scalar(end_m, "end_m")
+    s0 = real_scalar(start_m, "start_m", lo=-MAX_BOX_M, hi=MAX_BOX_M)
+    s1 = real_scalar(end_m, "end_m", lo=-MAX_BOX_M, hi=MAX_BOX_M)
     if not s1 > s0:
         raise FogsimInputError(f"end_m={end_m!r}: expected end_m > start_m={start_m!r}")
     if ramp not in ("log", "linear"):

@@ -6,7 +6,9 @@ field::
     banks                          fbm_banks(fog, rng)
     banks:coverage=0.4,bank_size_m=60
     patches:patch_size_m=40        worley_patches(fog, rng, ...)
-    ground:scale_height_m=8,top_m=30
+    ground:scale_height_m=8,top_m=30   (scale_height_m defaults to 40 m here; top 14 H = 560 m)
+    banks:shape=8x16x16,center_xy_m=10x-20   tuple options: numbers joined by "x"
+    gradient:far_mor_m=inf         clear air at the far end (or far_beta_per_m=0)
     valley:pool_height_m=12
     gradient:far_mor_m=600,end_m=200   visibility_gradient(fog, Fog.from_mor(600), ...)
     fog.npz                        FogField.from_npz("fog.npz")
@@ -28,6 +30,8 @@ Examples
 
 from __future__ import annotations
 
+import math
+import os
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -45,12 +49,37 @@ FIELD_KINDS = ("banks", "patches", "ground", "valley", "gradient")
 NVDB_OPTIONS = {"grid": "grid", "up": "up_axis", "up_axis": "up_axis", "scale_m": "scale_m"}
 
 
-def _value(text: str) -> Any:
+#: Options of the generators that take a tuple: written with ``x`` between the numbers
+#: (``shape=8x16x16``, ``center_xy_m=10x-20``, ``direction=1x1``): no comma (the option
+#: separator), no brackets or ``;`` (a shell would read them).
+TUPLE_OPTIONS = {"shape": 3, "center_xy_m": 2, "direction": 2}
+#: ``ground`` without ``scale_height_m=``: this scale height (m; the box's top 14 H = 560 m).
+GROUND_DEFAULT_SCALE_HEIGHT_M = 40.0
+
+
+def _number(text: str) -> Any:
     for conv in (int, float):
         try:
             return conv(text)
         except ValueError:
             pass
+    return None
+
+
+def _value(text: str, key: str = "") -> Any:
+    if key in TUPLE_OPTIONS and "x" in text.lower():  # direction=x stays the axis name
+        parts = text.lower().split("x")
+        nums = [_number(p.strip()) for p in parts]
+        if len(parts) >= 2 and all(n is not None for n in nums):
+            return tuple(nums)
+        if key != "direction" or text not in ("x", "-x"):
+            n = TUPLE_OPTIONS[key]
+            example = {"shape": "8x16x16", "center_xy_m": "10x-20", "direction": "1x1"}[key]
+            raise FogsimInputError(f"--fog-field {key}={text}: expected {n} numbers joined by 'x' "
+                                   f"(e.g. {key}={example})")
+    num = _number(text)
+    if num is not None:
+        return num
     if text.lower() in ("none", "inf"):
         return None if text.lower() == "none" else float("inf")
     return text
@@ -90,18 +119,79 @@ def _options(spec: str, rest: str) -> dict:
     for item in filter(None, (p.strip() for p in rest.split(","))):
         key, eq, val = item.partition("=")
         if not eq or not key.strip():
-            raise FogsimInputError(f"--fog-field {spec!r}: {item!r} is not key=value")
+            hint = " (tuple options are written with 'x': shape=8x16x16, center_xy_m=10x-20, " \
+                "direction=1x1)" if any(c in rest for c in "()[]") else ""
+            raise FogsimInputError(f"--fog-field {spec!r}: {item!r} is not key=value{hint}")
         if key.strip() in kw:  # the last one silently won
             raise FogsimInputError(f"--fog-field {spec!r}: {key.strip()!r} is given twice")
-        kw[key.strip()] = _value(val.strip())
+        kw[key.strip()] = _value(val.strip(), key.strip())
     return kw
 
 
+def _option_names(kind: str) -> list[str]:
+    """The options a generator's spec takes (with the tuple syntax), for messages."""
+    import inspect
+
+    from fogsim.physics import field as F
+
+    gen = {"banks": F.fbm_banks, "patches": F.worley_patches, "ground": F.ground_fog,
+           "valley": F.valley_fog, "gradient": F.visibility_gradient}[kind]
+    skip = {"fog", "rng", "fog_far", "fog_near", "kind", "terrain"}
+    names = [n for n, p in inspect.signature(gen).parameters.items()
+             if n not in skip and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    if kind == "ground":
+        names = sorted(set(names) | {"scale_height_m"})
+    if kind == "gradient":
+        names = sorted(set(names) | {"far_mor_m", "far_beta_per_m"})
+    show = {"shape": "shape=NZxNYxNX", "center_xy_m": "center_xy_m=XxY", "direction": "direction=x|y|-x|-y|XxY",
+            "scale_height_m": f"scale_height_m (default {GROUND_DEFAULT_SCALE_HEIGHT_M:g})"
+            if kind == "ground" else "scale_height_m"}
+    return [show.get(n, n) for n in names]
+
+
+def _unknown(kind: str, key: str) -> FogsimInputError:
+    return FogsimInputError(f"--fog-field {kind}: unknown option {key!r} (expected "
+                            f"{', '.join(_option_names(kind))})")
+
+
+def _far_fog(kw: dict, fog: Fog) -> Fog:
+    """The far end of a ``gradient`` spec: ``far_mor_m=`` (``inf``: clear air) or
+    ``far_beta_per_m=`` (0: clear air), with the near fog's optics."""
+    far = kw.pop("far_mor_m", None)
+    far_beta = kw.pop("far_beta_per_m", None)
+    if (far is None) == (far_beta is None):
+        raise FogsimInputError("--fog-field gradient: give far_mor_m= or far_beta_per_m= (the "
+                               "fog at the far end; the density options give the near end)")
+    optics = {"albedo": fog.albedo, "hg_g": fog.hg_g, "angstrom_exponent": fog.angstrom_exponent,
+              "backscatter_k": fog.backscatter_k, "reference_wavelength_nm": fog.reference_wavelength_nm}
+    if far is not None:
+        mor = real_scalar(far, "--fog-field gradient: far_mor_m", lo=0.0, lo_open=True, allow_inf=True,
+                          expected="a visibility > 0 m (inf: clear air)")
+        if math.isinf(mor):
+            return Fog.clear().with_(**optics)
+        return Fog.from_mor(mor, contrast=fog.contrast, **optics)
+    beta = real_scalar(far_beta, "--fog-field gradient: far_beta_per_m", lo=0.0,
+                       expected="a finite extinction >= 0 per m (0: clear air)")
+    return Fog.clear().with_(**optics) if beta == 0.0 else Fog.from_beta(beta, **optics)
+
+
 def _build(kind: str, kw: dict, fog: Fog, seed: int):
+    try:
+        return _build_raw(kind, kw, fog, seed)
+    except FogsimInputError as exc:  # a generator's message names its option: say where it came from
+        msg = str(exc)
+        if msg.startswith("--fog-field"):
+            raise
+        raise FogsimInputError(f"--fog-field {msg}") from None
+
+
+def _build_raw(kind: str, kw: dict, fog: Fog, seed: int):
     from fogsim.physics import field as F
 
     rng = np.random.default_rng(seed)
     kw = dict(kw)
+    if kind not in ("file", "nvdb") and "kind" in kw:  # a field's kind names output folders
+        raise _unknown(kind, "kind")
     try:
         if kind == "file":  # the stored grid in the given fog (the file's own fog ignored --mor)
             return replace(F.FogField.from_npz(kw["path"]), fog=fog)
@@ -113,39 +203,18 @@ def _build(kind: str, kw: dict, fog: Fog, seed: int):
             return F.fbm_banks(fog, rng, **kw)
         if kind == "patches":
             return F.worley_patches(fog, rng, **kw)
-        if kind == "ground":
-            return F.ground_fog(fog, kw.pop("scale_height_m", 40.0), **kw)
+        if kind == "ground":  # the API requires scale_height_m; the spec defaults it
+            return F.ground_fog(fog, kw.pop("scale_height_m", GROUND_DEFAULT_SCALE_HEIGHT_M), **kw)
         if kind == "valley":
+            if "terrain" in kw:  # a function: not a spec option
+                raise _unknown(kind, "terrain")
             return F.valley_fog(fog, **kw)
-        far = kw.pop("far_mor_m", None)
-        far_beta = kw.pop("far_beta_per_m", None)
-        if (far is None) == (far_beta is None):
-            raise FogsimInputError("--fog-field gradient: give far_mor_m= or far_beta_per_m= (the "
-                                   "fog at the far end; the density options give the near end)")
-        optics = {"albedo": fog.albedo, "hg_g": fog.hg_g, "angstrom_exponent": fog.angstrom_exponent,
-                  "backscatter_k": fog.backscatter_k, "reference_wavelength_nm": fog.reference_wavelength_nm}
-        far_fog = Fog.from_mor(real_scalar(far, "--fog-field gradient: far_mor_m", lo=0.0, lo_open=True,
-                                           allow_inf=True), contrast=fog.contrast, **optics) \
-            if far is not None else \
-            Fog.from_beta(real_scalar(far_beta, "--fog-field gradient: far_beta_per_m", lo=0.0), **optics)
-        return F.visibility_gradient(fog, far_fog, **kw)
+        return F.visibility_gradient(fog, _far_fog(kw, fog), **kw)
     except TypeError as exc:  # an unknown keyword of the generator: name the ones it takes
-        import inspect
-
-        gen = {"banks": F.fbm_banks, "patches": F.worley_patches, "ground": F.ground_fog,
-               "valley": F.valley_fog, "gradient": F.visibility_gradient}.get(kind)
         m = re.search(r"unexpected keyword argument '(\w+)'", str(exc))
-        if gen is None or m is None:
-            raise FogsimInputError(f"--fog-field {kind}: {exc}") from None
-        skip = {"fog", "rng", "fog_far", "fog_near"}
-        names = [n for n, p in inspect.signature(gen).parameters.items()
-                 if n not in skip and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
-        if kind == "ground":
-            names = sorted(set(names) | {"scale_height_m"})
-        if kind == "gradient":
-            names = sorted(set(names) | {"far_mor_m", "far_beta_per_m"})
-        raise FogsimInputError(f"--fog-field {kind}: unknown option {m[1]!r} (expected "
-                               f"{', '.join(names)})") from None
+        if kind in ("file", "nvdb") or m is None:
+            raise FogsimInputError(f"--fog-field {kind}: {' '.join(str(exc).split())}") from None
+        raise _unknown(kind, m[1]) from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,6 +241,10 @@ def field_from_spec(spec: str | dict, fog: Fog, seed: int = 0):
     field = _build(kind, kw, fog, int(seed))
     if not isinstance(field, FogField):
         raise FogsimInputError(f"--fog-field {spec!r}: the generator did not return a FogField")
+    if kind in ("file", "nvdb"):  # the record names the file by its absolute path (it rebuilds
+        # from any working directory; on another machine, where the same path holds the file)
+        text = spec.strip()
+        spec = os.path.abspath(kw["path"]) + text[len(kw["path"]):]
     cls = globals().get("FieldFromSpec") or __getattr__("FieldFromSpec")
     return cls.of(field, _Spec(spec, int(seed)), fog)
 

@@ -195,10 +195,20 @@ def _spec_label(text: str, field: Any) -> str:
         return f"_{kind}{field.digest()[:8]}"
 
     def show(v: Any) -> str:
+        if isinstance(v, tuple):  # shape=8x16x16
+            return "x".join(show(e) for e in v)
         text = f"{v:.6g}" if isinstance(v, float) else str(v)
         return re.sub(r"[^A-Za-z0-9.+-]", "-", text)
 
     return "".join(f"_{re.sub(r'[^A-Za-z0-9_]', '-', k)}{show(v)}" for k, v in sorted(kw.items()))
+
+
+def _safe_name(text: Any, limit: int = 64) -> str:
+    """A label component safe in a file name: letters, digits, ``.``, ``_``, ``+``, ``-`` (any
+    other character, a path separator included, becomes ``-``), at most ``limit`` characters, no
+    leading dot (defence in depth: a field's kind is checked when it is made)."""
+    out = re.sub(r"[^A-Za-z0-9._+-]", "-", str(text))[:limit]
+    return re.sub(r"^\.+", "-", out) or "-"
 
 
 def medium_label(medium: Any) -> str:
@@ -213,17 +223,23 @@ def medium_label(medium: Any) -> str:
     >>> medium_label(Fog.from_mor(150.0)), medium_label(Fog.from_beta(0.01))
     ('mor_150', 'beta_0.01')
     """
+    label = _medium_label(medium)
+    return re.sub(r"[^A-Za-z0-9._+-]", "-", label)
+
+
+def _medium_label(medium: Any) -> str:
+    """The label of :func:`medium_label`, before the final clean-up."""
     from fogsim.physics.fog import Fog
 
     spec = getattr(medium, "_spec", None)  # a field built from a spec: its fog, kind, options, seed
     if spec is not None:
         given = getattr(medium, "_given_fog", None) or medium.fog
         steps = getattr(medium, "steps", None)
-        return f"{medium_label(given)}_{medium.kind}{_spec_label(spec.text, medium)}_seed{spec.seed}" \
+        return f"{medium_label(given)}_{_safe_name(medium.kind)}{_spec_label(spec.text, medium)}_seed{spec.seed}" \
             + (f"_steps{steps}" if steps else "")
     if hasattr(medium, "density") and isinstance(getattr(medium, "fog", None), Fog):  # a grid
         digest = medium.digest()[:8] if hasattr(medium, "digest") else "grid"
-        return f"{medium_label(medium.fog)}_{getattr(medium, 'kind', 'field')}_{digest}"
+        return f"{medium_label(medium.fog)}_{_safe_name(getattr(medium, 'kind', 'field'))}_{_safe_name(digest)}"
     ground = medium if isinstance(medium, Fog) else getattr(medium, "ground_fog", lambda: None)()
     if not isinstance(ground, Fog):
         raise FogsimInputError(f"medium {medium!r}: no label for this medium type")
