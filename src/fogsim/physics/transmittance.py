@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fogsim.errors import FogsimInputError
 from fogsim.physics.checks import real_array
 
 

@@ -32,7 +32,6 @@ from torch import nn
 from fogsim.augment._checks import (
     check_dark_channel_window,
     check_depth_stats,
-    check_finite,
     check_float_image_stats,
     check_probability,
 )
