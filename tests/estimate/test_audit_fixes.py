@@ -263,3 +263,11 @@ def test_batch_plot_has_no_minor_log_labels(tmp_path, monkeypatch):
     batch.plot_mor(rows, tmp_path / "m.png")
     assert seen["minor"] == []
     assert seen["major"] and all("10^" not in s and "times" not in s for s in seen["major"])
+
+
+def test_truth_columns_rounded_as_printed_agree(tmp_path):
+    from fogsim.estimate.batch import read_truth
+
+    p = tmp_path / "truth.csv"
+    p.write_text("file,mor_m,beta_per_m\na.png,150,0.01997\nb.png,300,0.01\n")
+    assert read_truth(p) == {"a.png": 150.0, "b.png": 300.0}  # the MOR column, as stated

@@ -92,3 +92,34 @@ def test_one_origin_or_a_plain_cloud_is_one_call(tmp_path):
     np.testing.assert_array_equal(
         fog_per_laser(plain, Fog.from_mor(30), intensity_scale="waymo_tanh", rng=1).points,
         fog_points(plain.points, Fog.from_mor(30), intensity_scale="waymo_tanh", rng=1).points)
+
+
+def test_reference_mode_without_rng_is_one_reference_stream(tmp_path):
+    from fogsim.io.lidar_datasets import fog_per_laser
+
+    cloud = _cloud(tmp_path)
+    fog = Fog.from_mor(25)
+    kw = dict(sensor="hdl64", intensity_scale="waymo_tanh", mode="reference")
+    a = fog_per_laser(cloud, fog, rng=None, **kw)
+    b = fog_per_laser(cloud, fog, rng=np.random.default_rng(42), **kw)
+    np.testing.assert_array_equal(a.points, b.points)  # what --seed 42 gives, not a restart per laser
+
+
+def test_merged_info_covers_every_laser_in_height_fog(tmp_path):
+    from fogsim.io.lidar_datasets import fog_per_laser
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    cloud = _cloud(tmp_path)
+    fog = ExponentialHeightFog(Fog.from_mor(50), 5.0)
+    res = fog_per_laser(cloud, fog, sensor="hdl64", intensity_scale="waymo_tanh", rng=np.random.default_rng(1))
+    per = res.info["per_laser"]
+    assert set(per) == {"TOP", "SIDE_LEFT"}
+    tau = [p["optical_depth_max"] for p in per.values()]
+    assert res.info["optical_depth_max"] == max(tau)
+    lo = [p["alpha_near_sensor_per_m"][0] for p in per.values()]
+    hi = [p["alpha_near_sensor_per_m"][1] for p in per.values()]
+    assert res.info["alpha_near_sensor_per_m"] == [min(lo), max(hi)]
+    # each laser sits at its own height in the fog: their near-sensor extinctions differ
+    origins = cloud.laser_origins_m
+    if origins[1][2] != origins[3][2]:
+        assert per["TOP"]["alpha_near_sensor_per_m"] != per["SIDE_LEFT"]["alpha_near_sensor_per_m"]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import finite_float, nonnegative_int, positive_float, warn_no_effect
+from fogsim.cli.common import finite_float, given, nonnegative_int, positive_float, warn_no_effect
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -236,10 +236,12 @@ def _run_lidar(args) -> int:
     elif args.ambient_lux is not None:
         raise FogsimInputError("--ambient-lux: only the received-signal mode (--mode waveform) "
                                "models background light")
+    position = None if isinstance(fog, Fog) else args.sensor_position
+    if per_laser and position is not None and not given(args, "sensor_position"):
+        position = (0.0, 0.0, 0.0)  # the vehicle frame on the ground; each laser at its extrinsic
     fog_kw = dict(sensor=sensor, config=config, mode=args.mode, intensity_scale=scale,
                   lost="keep" if args.keep_lost else "drop", return_mode=args.return_mode,
-                  reference_noise_m=ref_noise,
-                  sensor_to_world=None if isinstance(fog, Fog) else args.sensor_position)
+                  reference_noise_m=ref_noise, sensor_to_world=position)
     try:
         if per_laser:
             from fogsim.io.lidar_datasets import fog_per_laser  # noqa: PLC0415
@@ -317,7 +319,7 @@ def _run_lidar(args) -> int:
                "mode": args.mode, "sensor": sensor.name, "fog": fog.stated(),
                "seed": seed, "return_mode": args.return_mode,
                "sensor_origin_m": None if origin_m is None else [float(v) for v in origin_m],
-               "sensor_position_m": None if isinstance(fog, Fog) else list(args.sensor_position),
+               "sensor_position_m": None if position is None else [float(v) for v in position],
                "points_in": int(cloud.points.shape[0]), "points_out": int(res.points.shape[0]),
                "counts": c, "labels": args.labels, "plot": args.plot, "model": info,
                "fogsim_version": __version__}
@@ -347,7 +349,9 @@ def _add_fog_args(p: argparse.ArgumentParser, heterogeneous: bool = True) -> Non
         p.add_argument("--sensor-position", dest="sensor_position", type=_xyz_option("--sensor-position"),
                        default=(0.0, 0.0, 1.73), metavar="X,Y,Z",
                        help="where the sensor sits in the fog's world frame (z up, ground at 0), "
-                       "for --height-fog / --fog-field (default 0,0,1.73: KITTI's mounting height)")
+                       "for --height-fog / --fog-field (default 0,0,1.73: KITTI's mounting height); "
+                       "for a Waymo cloud of several lasers, where the vehicle frame's origin sits "
+                       "(default 0,0,0: on the ground; each laser at its extrinsic position)")
     # 0.1.0 spelling (the LiDAR papers' alpha), kept for one release
     p.add_argument("--alpha", dest="beta", type=positive_float("--alpha"),
                    action=deprecated_alias("--beta"), help=argparse.SUPPRESS)

@@ -22,8 +22,9 @@ REPORT_COLUMNS = ("file", "mor_m", "beta_per_m", "beta_ci_low", "beta_ci_high", 
                   "mor_ci_high", "airlight_r", "airlight_g", "airlight_b", "space", "method",
                   "n_pixels", "residual", "flags", "fade_density", "true_mor_m", "mor_error", "error")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
-#: Relative tolerance within which a truth record's MOR and beta columns state the same density.
-TRUTH_RTOL = 1e-6
+#: Relative tolerance within which a truth record's MOR and beta columns state the same density
+#: (1 %: printed values such as MOR 150 m with beta 0.01997 /m, or 300 m with 0.01, agree).
+TRUTH_RTOL = 0.01
 _TRUTH_KEYS = ("mor_m", "mor", "visibility_m", "beta_per_m", "beta", "sigma_t_per_m")
 _FILE_KEYS = ("file", "image", "path", "frame", "name")
 

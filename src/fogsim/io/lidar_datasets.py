@@ -274,6 +274,42 @@ class WaymoPointCloud(PointCloud):
     laser_origins_m: dict = field(default_factory=dict)
 
 
+def _merged_info(infos: list[dict]) -> dict:
+    """One info dict for a cloud fogged in groups: counters (``num_*``) add up; a value every
+    group shares is kept; ``*_max`` / ``*_min`` numbers take the max / min; a ``[lo, hi]`` pair
+    the union; anything else that differs between the groups is None (``per_laser`` has it)."""
+    def num(v):
+        return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+    out: dict = {}
+    for key in infos[0]:
+        vals = [i.get(key) for i in infos]
+        first = vals[0]
+        if key.startswith("num_") and all(isinstance(v, (int, np.integer)) for v in vals):
+            out[key] = int(sum(vals))
+        elif all(_same(v, first) for v in vals):
+            out[key] = first
+        elif key.endswith("_max") and all(num(v) for v in vals):
+            out[key] = max(float(v) for v in vals)
+        elif key.endswith("_min") and all(num(v) for v in vals):
+            out[key] = min(float(v) for v in vals)
+        elif all(isinstance(v, (list, tuple)) and len(v) == 2 and all(num(x) for x in v) for v in vals):
+            out[key] = [min(float(v[0]) for v in vals), max(float(v[1]) for v in vals)]
+        else:
+            out[key] = None
+    return out
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and a != a and b != b:
+        return True  # NaN: the same "not defined" in every group
+    try:
+        eq = a == b
+        return bool(np.all(eq)) if isinstance(eq, np.ndarray) else bool(eq)
+    except (TypeError, ValueError):
+        return a is b
+
+
 def fog_per_laser(cloud: PointCloud, fog: Any, *, rng: Any = None, **fog_kwargs: Any):
     """:func:`fogsim.lidar.fog_points` on a cloud of several lasers, each laser's points fogged
     from its own position.
@@ -282,7 +318,11 @@ def fog_per_laser(cloud: PointCloud, fog: Any, *, rng: Any = None, **fog_kwargs:
     by its ``laser_name`` column, each group fogged with ``sensor_origin_m`` = that laser's
     extrinsic translation, and the rows put back in the input's order (a dual-return beam's two
     rows stay together); one :class:`~fogsim.lidar.simulate.LidarFogResult` describes the whole
-    cloud (``info["laser_origins_m"]`` by laser name, ``info["sensor_origin_m"]`` None). Range
+    cloud (``info["laser_origins_m"]`` by laser name, ``info["sensor_origin_m"]`` None, the
+    groups' own infos in ``info["per_laser"]``; counters add up, maxima and ranges are taken
+    over the groups). In a heterogeneous medium ``sensor_to_world`` places the cloud's own
+    (vehicle) frame in the fog's world (default identity: the vehicle frame is the world), and
+    each laser sits at its extrinsic position in it. Range
     and receiver noise are keyed by each point's own position and one seed: every group gets the
     same seed (a copy of ``rng``'s state; the reference mode, whose noise is a plain stream,
     draws the groups one after the other), so the split changes no point's noise. Any other cloud
@@ -302,8 +342,16 @@ def fog_per_laser(cloud: PointCloud, fog: Any, *, rng: Any = None, **fog_kwargs:
         raise FogsimInputError(f"laser_name: laser(s) {unknown} have no position in "
                                f"laser_origins_m (it has {sorted(origins)})")
     reference = fog_kwargs.get("mode") == "reference"
+    if reference and rng is None:  # the reference's own stream, drawn once across the groups
+        rng = np.random.default_rng(42)
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
         rng = np.random.default_rng(int(rng))
+    # a heterogeneous medium: sensor_to_world places the cloud's own (vehicle) frame in the fog's
+    # world; each laser sits at its extrinsic position in it
+    from fogsim.lidar.simulate import _sensor_to_world  # noqa: PLC0415
+    from fogsim.physics.fog import Fog  # noqa: PLC0415
+
+    base = None if isinstance(fog, Fog) else _sensor_to_world(fog_kwargs.pop("sensor_to_world", None))
     state = rng.bit_generator.state if isinstance(rng, np.random.Generator) else None
     n = pts.shape[0]
     labels, kept = np.zeros(n, np.uint8), np.zeros(n, bool)
@@ -317,7 +365,12 @@ def fog_per_laser(cloud: PointCloud, fog: Any, *, rng: Any = None, **fog_kwargs:
         if state is not None and not reference:  # the same seed for every group
             g = np.random.Generator(type(rng.bit_generator)())
             g.bit_generator.state = state
-        res = fog_points(pts[idx], fog, rng=g, sensor_origin_m=origins[laser], **fog_kwargs)
+        kw = dict(fog_kwargs)
+        if base is not None:
+            pose = base.copy()
+            pose[:3, 3] = base[:3, 3] + base[:3, :3] @ np.asarray(origins[laser], np.float64)
+            kw["sensor_to_world"] = pose
+        res = fog_points(pts[idx], fog, rng=g, sensor_origin_m=origins[laser], **kw)
         if g is not rng:
             after = g.bit_generator.state
         labels[idx], kept[idx] = res.labels, res.kept
@@ -332,10 +385,8 @@ def fog_per_laser(cloud: PointCloud, fog: Any, *, rng: Any = None, **fog_kwargs:
     order = np.argsort(src, kind="stable")
     out = np.concatenate(rows)[order]
     ret = None if any(r is None for r in rets) else np.concatenate(rets)[order]
-    info = dict(infos[0][1])
-    for key, val in infos[0][1].items():  # counters add up over the lasers
-        if key.startswith("num_") and isinstance(val, (int, np.integer)):
-            info[key] = int(sum(i.get(key, 0) for _l, i in infos))
+    info = _merged_info([i for _l, i in infos])
+    info["per_laser"] = {_W_LASER_NAMES.get(laser, str(laser)): i for laser, i in infos}
     info["sensor_origin_m"] = None
     info["laser_origins_m"] = {_W_LASER_NAMES.get(laser, str(laser)):
                                tuple(float(v) for v in origins[laser]) for laser, _i in infos}

@@ -751,9 +751,13 @@ def _k_table_check(crange, na, z0, dz, org, step, sigma, dens, geo, offs, tab, t
     nc = na + 1
     istep = 1.0 / step
     kmax = 2
-    for c in range(crange.shape[0]):
+    for c in range(crange.shape[0]):  # sized by the traced length (clipped to the box), not the range
         if crange[c] > 0.0:
-            kmax = max(kmax, int(math.ceil(2.0 * crange[c] / step)) + 2)
+            row = c // nc
+            ux, uy, uz = _table_direction_at(4.0 * (c - row * nc + 0.5) / na, z0 + (row + 0.5) * dz)
+            tn, tf = _clip(ox, oy, oz, ux, uy, uz, crange[c], geo)
+            if tf > tn:
+                kmax = max(kmax, int(math.ceil(2.0 * tf / step)) + 2)
     rs = np.empty(kmax)
     rec = np.empty((kmax, 2))
     nbad = 0
