@@ -87,6 +87,21 @@ def warn_deprecations(args: argparse.Namespace) -> None:
         warnings.warn(note, FutureWarning, stacklevel=2)
 
 
+def mor_type(flag: str):
+    """argparse type of a MOR option (``translate --mor``, ``defog --mor-out``): a finite number
+    >= :data:`~fogsim.learn.translator.MIN_MOR_M` (below, no fog is that dense and the extinction
+    overflows the network's float32); one bound and one message for every command."""
+    def parse(text: str) -> float:
+        from fogsim.learn.translator import MIN_MOR_M  # no torch
+
+        v = finite_float(flag, positive=True)(text)
+        if v < MIN_MOR_M:
+            raise argparse.ArgumentTypeError(f"{flag} must be >= {MIN_MOR_M:g} m (no fog is that "
+                                             f"dense), got {text}")
+        return v
+    return parse
+
+
 def given(args: argparse.Namespace, dest: str) -> bool:
     """Whether the command line gave option ``dest`` (``fogsim.cli.main`` records them; a
     namespace built another way counts nothing as given)."""

@@ -12,13 +12,13 @@ from pathlib import Path
 from fogsim.cli.common import (
     add_depth_arguments,
     finite_float,
+    mor_type,
     nonnegative_int,
     positive_float,
     warn_no_effect,
 )
 from fogsim.datasets.manifest import json_safe
 from fogsim.errors import FogsimInputError
-from fogsim.cli.translate_cmd import mor_type
 
 #: Defaults of the options that matter only for a sequence (None on the namespace: not given).
 _POINTS, _SEED, _GROUND_HEIGHT_M = 6000, 0, 0.0

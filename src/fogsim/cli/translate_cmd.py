@@ -6,7 +6,7 @@ import argparse
 import os
 from pathlib import Path
 
-from fogsim.cli.common import finite_float, nonnegative_int
+from fogsim.cli.common import mor_type, nonnegative_int
 from fogsim.learn.translator import MAX_WORK_SIDE, MIN_MOR_M, MOR_RANGE_M  # no torch
 
 #: Largest ``--work-width`` (px). The U-Net's activations grow with the working area (the
@@ -14,19 +14,6 @@ from fogsim.learn.translator import MAX_WORK_SIDE, MIN_MOR_M, MOR_RANGE_M  # no 
 #: is upsampled to the image anyway (docs/learned_fog.md), so a working width above the image's
 #: own buys nothing.
 MAX_WORK_WIDTH_PX = MAX_WORK_SIDE
-
-
-def mor_type(flag: str):
-    """argparse type of a MOR option (``--mor``, ``defog --mor-out``): a finite number >=
-    :data:`~fogsim.learn.translator.MIN_MOR_M` (below, no fog is that dense and the extinction
-    overflows the network's float32); one bound and one message for every command."""
-    def parse(text: str) -> float:
-        v = finite_float(flag, positive=True)(text)
-        if v < MIN_MOR_M:
-            raise argparse.ArgumentTypeError(f"{flag} must be >= {MIN_MOR_M:g} m (no fog is that "
-                                             f"dense), got {text}")
-        return v
-    return parse
 
 
 _mor_type = mor_type("--mor")

@@ -753,11 +753,9 @@ QUAD_NODES_MIN = 8
 
 def _vectors(value, name: str, who: str) -> np.ndarray:
     """A finite float64 array of 3-vectors (..., 3), or a one-line error naming ``name``."""
-    a = real_array(value, f"{who}: {name}")
-    if a.ndim == 0 or a.shape[-1] != 3:
-        raise FogsimInputError(f"{who}: {name}: expected 3-vectors, an array of shape (..., 3); "
-                               f"got shape {a.shape}")
-    return a
+    from fogsim.physics.medium import as_points
+
+    return as_points(real_array(value, f"{who}: {name}"), f"{who}: {name}")
 
 
 def _prep_rays(light_m, view_dir, d_vp, spot_axis, cone_half_angle_rad, falloff_rad, who):
