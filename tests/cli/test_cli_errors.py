@@ -52,12 +52,19 @@ def test_internal_error_is_one_line_rc1_and_debug_shows_the_traceback(tmp_path, 
 
 
 def test_full_disk_is_one_line_rc2_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "o" / "f.png"
+    real_replace = os.replace
+
     def full(src, dst):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
+        # atomic.os is the os module itself: fail only the output's rename, so that
+        # other writers in the process (numba's cache of a first-time compile, in a
+        # fresh clone) still work
+        if Path(dst).parent == out.parent:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
+        return real_replace(src, dst)
 
     rgb, t = _clear_and_t(tmp_path)
     monkeypatch.setattr(atomic.os, "replace", full)
-    out = tmp_path / "o" / "f.png"
     assert fogsim_main(["compose", str(rgb), str(t), "-o", str(out)]) == 2
     line = _one_line(capsys)
     assert "No space left on device" in line and "f.png" in line
