@@ -9,6 +9,7 @@ arguments by :func:`fogsim.physics.checks.as_generator`).
 
 from __future__ import annotations
 
+import re
 from dataclasses import fields, is_dataclass, replace
 from typing import Any, TypeVar
 
@@ -29,6 +30,37 @@ def plain_numbers(obj: Any, names: Any) -> None:
 
 R = TypeVar("R", bound="NamedRecipe")
 
+#: Where the tags of a recipe name split: a ``+`` or ``,`` followed by ``key=`` or by a bare tag
+#: (``+night``); not inside a value such as ``1e+20``.
+_TAG_SPLIT = re.compile(r"[+,](?=[A-Za-z_]\w*(?:=|[+,]|$))")
+_KEY = re.compile(r"[A-Za-z_]\w*")
+
+
+def _name_tags(name: str) -> tuple[str, dict[str, str], list[str]]:
+    """A recipe name split into its base, its ``key=value`` tags (values as written) and its
+    other tags (``night``), in order: ``"physical+refine=guided+night"`` gives
+    ``("physical", {"refine": "guided"}, ["night"])``."""
+    base, _, tail = name.partition("+")
+    pairs: dict[str, str] = {}
+    bare: list[str] = []
+    for tag in _TAG_SPLIT.split(tail) if tail else []:
+        key, eq, value = tag.partition("=")
+        if eq and _KEY.fullmatch(key):
+            pairs[key] = value
+        elif tag:
+            bare.append(tag)
+    return base, pairs, bare
+
+
+def _plain(v: Any) -> bool:
+    return isinstance(v, (str, int, float, bool))
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    """Whether two name-able values are equal (``True`` is not ``1``; arrays never compare)."""
+    return _plain(a) and _plain(b) and isinstance(a, bool) == isinstance(b, bool) and \
+        isinstance(a, str) == isinstance(b, str) and a == b
+
 
 class NamedRecipe:
     """Mixin for frozen dataclasses with a ``name`` field."""
@@ -36,8 +68,19 @@ class NamedRecipe:
     name: str
 
     def with_(self: R, **changes: Any) -> R:
-        """A copy with some fields changed, named after its base (``base+key=value,...``; values
-        that are arrays or estimates are left out of the name)."""
+        """A copy with some fields changed, named after its base and every change so far
+        (``base+key=value,...``, keys sorted; values that are arrays or estimates are left out
+        of the name, and a change to a field's current value adds nothing).
+
+        The ``key=value`` tags of this recipe's name carry over, updated by ``changes``; other
+        tags (``+night``) are kept after them. ``name=`` in ``changes`` sets the name as given.
+
+        Examples
+        --------
+        >>> from fogsim.image.pipeline import PHYSICAL
+        >>> PHYSICAL.with_(refine="guided").with_(guided_radius=5).name
+        'physical+guided_radius=5,refine=guided'
+        """
         if not changes:
             return self
         if is_dataclass(self):
@@ -46,10 +89,16 @@ class NamedRecipe:
             if unknown:
                 raise FogsimInputError(f"{type(self).__name__}.with_: unknown field(s) "
                                        f"{', '.join(unknown)}; expected one of {', '.join(known)}")
-        base = self.name.split("+")[0]
-        extra = ",".join(f"{k}={v}" for k, v in sorted(changes.items())
-                         if k != "name" and isinstance(v, (str, int, float, bool)))
-        changes.setdefault("name", base + ("+" + extra if extra else ""))
+        if "name" not in changes:
+            base, tags, bare = _name_tags(self.name)
+            for k, v in changes.items():
+                if _same_value(getattr(self, k, None), v):
+                    continue  # unchanged: its tag (if any) still holds
+                tags.pop(k, None)  # an array or estimate is left out of the name
+                if _plain(v):
+                    tags[k] = str(v)
+            extra = ",".join(f"{k}={tags[k]}" for k in sorted(tags))
+            changes["name"] = "+".join([base] + ([extra] if extra else []) + bare)
         return replace(self, **changes)  # type: ignore[type-var]
 
 

@@ -150,11 +150,12 @@ def test_float_or_int32_prediction_against_8bit_gt(mixed_dirs, capsys, folder, o
 
 @pytest.mark.parametrize("folder,opts,needles", [
     ("full", [], ["full/x.npy", "outside [0, 1]", "--data-range", "255"]),
-    ("unit", ["--data-range", "255"], []),  # a [0, 1] image is inside [0, 255]: not refused
+    # a [0, 1] image under a range of 255 against a bright 8-bit partner: the reverse mistake
+    ("unit", ["--data-range", "255"], ["unit/x.npy", "lies in [0, 1]", "data_range=1.0"]),
     ("int", [], ["int/x.npy", "int32", "--data-range"]),
     ("full", ["--data-range", "100"], ["full/x.npy", "outside [0, 100]", "--data-range"]),
 ])
-def test_mixed_pairs_refused_only_when_out_of_range(mixed_dirs, capsys, folder, opts, needles):
+def test_mixed_pairs_refused_when_out_of_range_or_reversed(mixed_dirs, capsys, folder, opts, needles):
     root, _ = mixed_dirs
     rc, _, err = run(["evaluate", root / folder, root / "g", *opts], capsys)
     if needles:

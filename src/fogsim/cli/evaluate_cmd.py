@@ -7,6 +7,7 @@ import csv
 import io
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -23,11 +24,13 @@ EPILOG = """examples:
       --gt-suffix _gtFine_labelIds --pred-suffix _leftImg8bit
   fogsim evaluate detections.json instances_val.json --task detection   # COCO json files
 
-scales (image task): 8-bit files are in [0, 255] and 16-bit ones in [0, 65535]; float (or
+scales (image task): 8-bit files are in [0, 255] and 16-bit ones in [0, 65535], or in
+[0, W] with W = --int-peak (4095 for 12-bit data in 16-bit PNGs, 1023 for 10-bit); float (or
 int32 ...) .npy images are in [0, R], R = --data-range (default 1 for a float against an
 8/16-bit file, which is rescaled to [0, R]; otherwise required). A float prediction in
 [0, 255] against 8-bit ground truth: --data-range 255; in [0, 1]: no option (or --data-range
-1). Two 8-bit (or two 16-bit) files: R replaces their peak. 8-bit against 16-bit is refused.
+1). A float against a 16-bit file that peaks at or below 4095 needs --int-peak. Two 8-bit (or
+two 16-bit) files: R or W replaces their peak. 8-bit against 16-bit is refused.
 
 options of another task (--metrics with --task detection, --num-classes with --task image,
 ...) are refused, not ignored.
@@ -46,6 +49,7 @@ MAX_CLASSES = 4096
 _TASK_OPTIONS = (
     ("metrics", "--metrics", ("image",)),
     ("data_range", "--data-range", ("image",)),
+    ("int_peak", "--int-peak", ("image",)),
     ("num_classes", "--num-classes", ("segmentation",)),
     ("ignore_index", "--ignore-index", ("segmentation",)),
     ("label_ids", "--label-ids", ("segmentation",)),
@@ -98,6 +102,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "rescaled to [0, R] against a float one. Default: 1 for a float against an "
                    "8/16-bit image; otherwise required. For two 8-bit (or two "
                    "16-bit) files it replaces their peak (e.g. 4095 for 12-bit data)"),
+    g.add_argument("--int-peak", type=positive_float("--int-peak"), metavar="W",
+                   help="white level W of the 8-bit and 16-bit files, which are taken in [0, W] "
+                   "(default their dtype's 255, 65535): 4095 for 12-bit data in 16-bit PNGs, "
+                   "1023 for 10-bit. Needed for a float image against a 16-bit file that peaks "
+                   "at or below 4095 (65535 for a dark 16-bit image)")
     s = p.add_argument_group("segmentation task")
     s.add_argument("--num-classes", type=nonnegative_int("--num-classes", 1, MAX_CLASSES),
                    metavar="K", help="number of classes, ids 0..K-1, at most "
@@ -135,6 +144,19 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return "nan" if math.isnan(v) else ("inf" if math.isinf(v) else f"{v:.4f}")
     return str(v)
+
+
+#: Lone surrogates that ``surrogateescape`` cannot turn back into a byte (not U+DC80..U+DCFF).
+_OTHER_SURROGATES = re.compile("[\ud800-\udc7f\udd00-\udfff]")
+
+
+def _csv_bytes(text: str) -> bytes:
+    """The CSV text as UTF-8. A file name that is not valid UTF-8 reaches Python as lone
+    surrogates (``surrogateescape``, PEP 383): they are written back as the name's own bytes,
+    so the column holds the name exactly as the file system has it; any other lone surrogate
+    (from a json string) is written as a ``\\uXXXX`` escape."""
+    text = _OTHER_SURROGATES.sub(lambda m: f"\\u{ord(m.group()):04x}", text)
+    return text.encode("utf-8", "surrogateescape")
 
 
 def _csv_text(rows: list[dict]) -> str:
@@ -183,7 +205,7 @@ def _check_report_path(path: str, option: str, suffix: str) -> None:
 
 
 def _write(args, record: dict, rows: list[dict]) -> None:
-    from fogsim.io.atomic import atomic_write_text
+    from fogsim.io.atomic import atomic_write_bytes, atomic_write_text
     from fogsim.datasets.manifest import json_safe
 
     if args.json is not None:
@@ -193,7 +215,7 @@ def _write(args, record: dict, rows: list[dict]) -> None:
         else:
             atomic_write_text(args.json, text)
     if args.csv is not None:
-        atomic_write_text(args.csv, _csv_text(rows))
+        atomic_write_bytes(args.csv, _csv_bytes(_csv_text(rows)))
 
 
 def _run_detection(args) -> int:
@@ -240,6 +262,7 @@ def run(args: argparse.Namespace) -> int:
         metrics = None
     ignore_index = {None: 255, "none": None}.get(args.ignore_index, args.ignore_index)
     res = evaluate_folders(args.pred, args.gt, metrics, args.task, data_range=args.data_range,
+                           int_peak=args.int_peak,
                            num_classes=19 if args.num_classes is None else args.num_classes,
                            ignore_index=ignore_index, label_ids=args.label_ids or False,
                            pred_suffix=args.pred_suffix or "", gt_suffix=args.gt_suffix or "",

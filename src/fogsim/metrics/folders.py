@@ -236,13 +236,44 @@ def _shape_text(a: np.ndarray) -> str:
     return "x".join(str(s) for s in (a.shape[1], a.shape[0], *a.shape[2:]))
 
 
-def _match_kinds(p: np.ndarray, g: np.ndarray, data_range: float | None, pp: Path, gp: Path):
+#: A 16-bit file whose values all lie at or below this may hold 10- or 12-bit data.
+TWELVE_BIT_PEAK = 4095
+
+#: How far (as a share of its peak) the 8/16-bit partner of a float image in [0, 1] must reach
+#: for a stated ``data_range`` of 2 or more to be refused as the reverse range mistake.
+_REVERSE_RANGE_SHARE = 0.05
+
+
+def _white_level(fixed: np.ndarray, peak: float, int_peak: float | None, path: Path) -> float:
+    """The white level of an 8/16-bit image: ``int_peak`` (checked against its dtype and its
+    values) or the dtype's peak ``peak``."""
+    if int_peak is None:
+        return peak
+    if int_peak > peak:
+        raise FogsimInputError(f"{path}: a {fixed.dtype} file cannot reach int_peak={int_peak:g} "
+                               f"(its dtype's peak is {peak:g}); int_peak is the white level of "
+                               "the 8- and 16-bit files (e.g. 4095 for 12-bit data in 16-bit "
+                               "files)")
+    top = float(fixed.max())
+    if top > int_peak:
+        raise FogsimInputError(f"{path}: values reach {top:g}, above int_peak={int_peak:g} (the "
+                               "white level of the 8- and 16-bit files); give their true white "
+                               "level (--int-peak, e.g. 4095 for 12-bit, 65535 for full 16-bit "
+                               "data)")
+    return float(int_peak)
+
+
+def _match_kinds(p: np.ndarray, g: np.ndarray, data_range: float | None, pp: Path, gp: Path,
+                 int_peak: float | None = None):
     """Bring a pair to one scale (the convention of :func:`evaluate_folders`).
 
-    Returns the two arrays and the data range to score them with. 8- and 16-bit images have
-    the scale of their dtype (255, 65535); other images (floats, other integer types) are as
-    given in ``[0, data_range]``. A mixed pair is returned on [0, 1] (data range 1): PSNR, SSIM
-    (whose constants scale with the data range) and CIEDE2000 do not depend on the scale.
+    Returns the two arrays, the data range to score them with and whether the pair is two
+    16-bit files that both peak at or below 4095 scored with the 16-bit range (10- or 12-bit
+    data scored as 16-bit: the caller warns). 8- and 16-bit images have the scale of their
+    white level, ``int_peak`` or their dtype's (255, 65535); other images (floats, other
+    integer types) are as given in ``[0, data_range]``. A mixed pair is returned on [0, 1]
+    (data range 1): PSNR, SSIM (whose constants scale with the data range) and CIEDE2000 do not
+    depend on the scale.
     """
     from fogsim.metrics.image import default_data_range
 
@@ -252,20 +283,31 @@ def _match_kinds(p: np.ndarray, g: np.ndarray, data_range: float | None, pp: Pat
             raise FogsimInputError(f"{pp} is {p.dtype} but {gp} is {g.dtype}: give both images at "
                                    "the same bit depth (a 16-bit file may hold 10- or 12-bit data, "
                                    "so one is not rescaled to the other)")
-        return p, g, data_range  # same bit depth: data_range (if given) overrides the dtype's
+        if int_peak is None:  # same bit depth: data_range (if given) overrides the dtype's
+            low = (data_range is None and p.dtype.itemsize == 2
+                   and max(float(p.max()), float(g.max())) <= TWELVE_BIT_PEAK)
+            return p, g, data_range, low
+        if data_range is not None and float(data_range) != float(int_peak):
+            raise FogsimInputError(f"data_range={float(data_range):g} and int_peak={int_peak:g}: "
+                                   f"both name the peak of two {p.dtype} files; give one of them "
+                                   "(or the same value)")
+        dr = _white_level(p, peak_p, int_peak, pp)
+        _white_level(g, peak_g, int_peak, gp)
+        return p, g, dr, False
     if peak_p is None and peak_g is None:  # floats (or int32 ...) on both sides
         if data_range is None:
             raise FogsimInputError(f"{pp} ({p.dtype}) and {gp} ({g.dtype}): images that are not "
                                    "8- or 16-bit need an explicit data_range (--data-range: 1 for "
                                    "images in [0, 1], 255 for [0, 255])")
-        return p.astype(np.float64), g.astype(np.float64), data_range
+        return p.astype(np.float64), g.astype(np.float64), data_range, False
     # one 8/16-bit image against a float (or other integer) one
     free_is_pred = peak_g is not None
     free, free_path, fixed, peak = (p, pp, g, peak_g) if free_is_pred else (g, gp, p, peak_p)
+    fixed_path = gp if free_is_pred else pp
     if data_range is None:
         if free.dtype.kind != "f":
             raise FogsimInputError(f"{free_path} ({free.dtype}) against {fixed.dtype} "
-                                   f"({gp if free_is_pred else pp}): give the peak of the "
+                                   f"({fixed_path}): give the peak of the "
                                    f"{free.dtype} image with data_range (--data-range, e.g. 255)")
         dr = 1.0
     else:
@@ -278,10 +320,26 @@ def _match_kinds(p: np.ndarray, g: np.ndarray, data_range: float | None, pp: Pat
                 "says otherwise" if data_range is None else "give the float image's own peak")
         raise FogsimInputError(f"{free_path}: values span [{lo:.6g}, {hi:.6g}], outside [0, {dr:g}]: "
                                f"{hint} (--data-range, e.g. {255 if hi > 1 else 1})")
+    top = float(fixed.max())
+    if int_peak is None and fixed.dtype.itemsize == 2 and top <= TWELVE_BIT_PEAK:
+        # 12-bit data in 16-bit files read as 16-bit: the float side would be 16 times brighter
+        raise FogsimInputError(f"{fixed_path}: a 16-bit file whose values peak at {top:g}, at "
+                               f"most {TWELVE_BIT_PEAK} (10- or 12-bit data?), against a float "
+                               "image: give the white level "
+                               "of the 16-bit files with int_peak (--int-peak: 4095 for 12-bit "
+                               "data, 1023 for 10-bit, 65535 for a dark 16-bit image; data_range "
+                               "is the float image's peak)")
+    white = _white_level(fixed, peak, int_peak, fixed_path)
+    if (data_range is not None and dr >= 2.0 and free.dtype.kind == "f" and 0.0 < hi <= 1.0
+            and top > _REVERSE_RANGE_SHARE * white):
+        # the reverse mistake: a float image in [0, 1] under --data-range 255 (PSNR 4.6 dB)
+        raise FogsimInputError(f"data_range={dr:g}: every value of {free_path} lies in [0, 1] "
+                               f"(max {hi:.6g}) while {fixed_path} reaches {top:g} of {white:g}; "
+                               "images in [0, 1] take data_range=1.0 (or no --data-range)")
     # both on [0, 1] (the metrics do not depend on the scale; equal values stay equal)
-    scaled = fixed.astype(np.float64) / peak
+    scaled = fixed.astype(np.float64) / white
     free = free.astype(np.float64) / dr
-    return (free, scaled, 1.0) if free_is_pred else (scaled, free, 1.0)
+    return ((free, scaled, 1.0, False) if free_is_pred else (scaled, free, 1.0, False))
 
 
 def _as_number(v) -> float:
@@ -313,7 +371,8 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
                      data_range: float | None = None, num_classes: int = 19,
                      ignore_index: int | None = 255, label_ids=False, pred_suffix: str = "",
                      gt_suffix: str = "", match: str = "name", progress: bool | None = False,
-                     max_pixels: int | None = None) -> FolderEvaluation:
+                     max_pixels: int | None = None,
+                     int_peak: float | None = None) -> FolderEvaluation:
     """Score every prediction in ``pred_dir`` against its ground truth in ``gt_dir``.
 
     Files are paired by :func:`pair_by_stem`; unpaired files are reported in the result. The
@@ -323,16 +382,22 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
     ``task="image"``: ``metrics`` from ``psnr``, ``ssim``, ``ciede2000`` (default: all three) and
     ``fog_density`` (no-reference, of the prediction, through ``fogsim.estimate``). The summary
     holds the mean of each metric over the pairs (a PSNR of ``inf``, identical images, makes the
-    mean ``inf``). Scales: each image is read at the scale of its own dtype, 8-bit images in
-    [0, 255], 16-bit ones in [0, 65535], and any other (float, or an integer ``.npy`` such as
-    int32) in ``[0, data_range]``; the pair is then scored on one common scale:
+    mean ``inf``). Scales: each 8- or 16-bit image is read in [0, W], W its white level,
+    ``int_peak`` when given (4095 for 12-bit data in 16-bit files) or its dtype's (255, 65535),
+    and any other (float, or an integer ``.npy`` such as int32) in ``[0, data_range]``; the pair
+    is then scored on one common scale:
 
-    * both 8-bit or both 16-bit: data range 255 or 65535, or ``data_range`` when given (e.g.
-      4095 for 12-bit data in 16-bit files);
-    * a float (or int32 ...) image against an 8- or 16-bit one: the latter is rescaled to
-      ``[0, data_range]`` by its bit depth; ``data_range`` defaults to 1 for a float image,
-      so a float prediction in [0, 1] scores against an 8-bit ground truth as it is, and one in
-      [0, 255] needs ``data_range=255``; values outside ``[0, data_range]`` are refused;
+    * both 8-bit or both 16-bit: data range ``data_range`` or ``int_peak`` when given (the two
+      must then agree), else 255 or 65535; two 16-bit files that both peak at or below 4095
+      scored with 65535 (10- or 12-bit data?) give one warning for the run;
+    * a float (or int32 ...) image against an 8- or 16-bit one: the latter is rescaled from
+      ``[0, W]`` to ``[0, data_range]``; ``data_range`` defaults to 1 for a float image, so a
+      float prediction in [0, 1] scores against an 8-bit ground truth as it is, and one in
+      [0, 255] needs ``data_range=255``; values outside ``[0, data_range]`` are refused, and so
+      is a float image in [0, 1] under a ``data_range`` of 2 or more when its partner reaches
+      more than 5% of W (the reverse mistake); a 16-bit file that peaks at or below 4095 is
+      refused unless ``int_peak`` says its white level (12-bit data read as 16-bit would be
+      16 times too dark);
     * float (or int32 ...) on both sides: ``data_range`` is required;
     * an 8-bit against a 16-bit image is refused (a 16-bit file may hold 10- or 12-bit data).
 
@@ -362,15 +427,22 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
         A tqdm progress bar on stderr (None: only on a terminal).
     max_pixels : int, optional
         Image size limit (:func:`fogsim.io.images.read_image_raw`).
+    int_peak : float, optional
+        Image task: the white level of the 8- and 16-bit files, in (0, 65535] (4095 for 12-bit
+        data in 16-bit PNGs, 1023 for 10-bit); default their dtype's peak. Refused when no pair
+        has an 8- or 16-bit file, and where a file exceeds it.
 
     Returns
     -------
     FolderEvaluation
     """
+    import warnings
+
     from tqdm import tqdm
 
     from fogsim.metrics import image as im
     from fogsim.metrics import segmentation as seg
+    from fogsim.physics.checks import real_scalar
 
     if task not in TASKS:
         raise FogsimInputError(f"task={task!r}: expected one of {', '.join(TASKS)}")
@@ -383,7 +455,14 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
                                    f"expected some of {', '.join(IMAGE_METRICS)}")
         if len(set(names)) != len(names):
             raise FogsimInputError("metrics: a metric is named twice")
+        if int_peak is not None:
+            int_peak = real_scalar(int_peak, "int_peak", lo=0.0, hi=65535.0, lo_open=True,
+                                   expected="the white level of the 8- and 16-bit files, a "
+                                   "number in (0, 65535] (4095 for 12-bit data in 16-bit files)")
     else:
+        if int_peak is not None:
+            raise FogsimInputError("int_peak: only for the image task (the white level of 8- "
+                                   "and 16-bit images); label maps hold classes")
         if metrics not in (None, (), []):
             raise FogsimInputError("metrics: the segmentation task always reports IoU and pixel "
                                    "accuracy; give no metrics")
@@ -403,6 +482,8 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
     rows: list[dict] = []
     conf = None
     empty_gt: list[str] = []
+    low_bit: list[str] = []  # 16-bit pairs that peak <= 4095, scored with 65535
+    int_files = False  # a pair with an 8- or 16-bit file (int_peak applies)
     bar = tqdm(pairs, desc=f"evaluate {task}", unit="file", disable=None if progress is None
                else not progress, dynamic_ncols=True, leave=False)
     try:
@@ -415,7 +496,11 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
             row: dict = {"name": key, "pred": str(pp), "gt": str(gp)}
             try:
                 if task == "image":
-                    pf, gf, dr = _match_kinds(p, g, data_range, pp, gp)
+                    pf, gf, dr, low = _match_kinds(p, g, data_range, pp, gp, int_peak)
+                    if low:
+                        low_bit.append(os.fspath(gp))
+                    int_files = int_files or any(im.default_data_range(a.dtype) is not None
+                                                 for a in (p, g))
                     for m in names:
                         if m == "psnr":
                             row["psnr"] = im.psnr(pf, gf, data_range=dr)
@@ -452,6 +537,15 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
             rows.append(row)
     finally:
         bar.close()
+    if int_peak is not None and not int_files:
+        raise FogsimInputError(f"int_peak={int_peak:g}: no pair has an 8- or 16-bit file (it is "
+                               "their white level); the peak of float images is data_range")
+    if low_bit:
+        more = f" and {len(low_bit) - 1} more" if len(low_bit) > 1 else ""
+        warnings.warn(f"{low_bit[0]}{more}: two 16-bit files that both peak at or below "
+                      f"{TWELVE_BIT_PEAK} (10- or 12-bit data?) are scored with the 16-bit range "
+                      "65535; give their white level with int_peak (--int-peak 4095 for 12-bit, "
+                      "1023 for 10-bit) or data_range", UserWarning, stacklevel=2)
     summary: dict = {"task": task, "files": len(rows), "unpaired_pred": len(lone_pred),
                      "unpaired_gt": len(lone_gt)}
     if task == "image":
