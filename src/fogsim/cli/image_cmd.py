@@ -406,9 +406,11 @@ def run(args: argparse.Namespace) -> int:
         from fogsim.io.images import read_image_raw
 
         light_labels = read_image_raw(args.light_labels, "light labels")
-        if light_labels.shape[:2] != rgb.shape[:2]:
+        # a colour PNG would pick channel values as label ids
+        if light_labels.shape != rgb.shape[:2] or not np.issubdtype(light_labels.dtype, np.integer):
             raise FogsimInputError(f"--light-labels {args.light_labels}: expected a grey "
-                                   f"{rgb.shape[1]}x{rgb.shape[0]} PNG, got shape {light_labels.shape}")
+                                   f"{rgb.shape[1]}x{rgb.shape[0]} PNG of label ids, got "
+                                   f"{light_labels.dtype} shape {light_labels.shape}")
     instance_ids = None
     if args.instance_ids:
         from fogsim.io.images import read_image_raw

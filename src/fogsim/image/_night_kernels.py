@@ -644,21 +644,24 @@ def blur_blend(img, tau, awg2, lv, lmap, small, iy0, iy1, wy, ix0, ix1, wx, out)
 
 
 @kernels.register(inline="always")
-def _lum(img, r, c):  # pragma: no cover - numba
-    return 0.2126 * img[r, c, 0] + 0.7152 * img[r, c, 1] + 0.0722 * img[r, c, 2]
+def _bright(img, clip, r, c, thr):  # pragma: no cover - numba
+    """Whether pixel (r, c) can show a lamp: clipped (clip != 0), or its brightest channel >= thr
+    (a red or green lamp's luminance never reaches a white threshold)."""
+    return clip[r, c] != 0 or max(img[r, c, 0], img[r, c, 1], img[r, c, 2]) >= thr
 
 
 @kernels.register()
-def head_components(img, dist, u, v, dk, rmax, thr, owner, best, stamp, bg):  # pragma: no cover - numba
+def head_components(img, clip, dist, u, v, dk, rmax, thr, owner, best, stamp, bg):  # pragma: no cover - numba
     """The pixels of each light's head (:func:`fogsim.image.night.light_heads`). Light k (dk > 0,
     projection (u[k], v[k]) in array-index coordinates) is hidden when the depth map puts a
     surface in front of it at the pixel holding its projection (dist < 0.9 dk - 0.5 m). Otherwise
-    its eligible pixels are those of luminance (Rec. 709 of img) >= thr, not in front of it
-    (dist >= 0.9 dk - 0.5) and within rmax[k] pixels of its projection; the head is the
-    8-connected set of eligible pixels grown from the one nearest to the projection. A pixel
+    its eligible pixels are the bright ones (clip != 0, or the brightest channel of img >= thr),
+    not in front of it (dist >= 0.9 dk - 0.5) and within rmax[k] pixels of its projection; the
+    head is the 8-connected set of eligible pixels grown from the one nearest to the projection. A pixel
     reached from several lights goes to the one whose projection is nearest (owner = k + 1, 0:
     none; best: that distance in pixels, valid where owner > 0). bg[k] = the per-channel median
-    of img over the 8-neighbours of the head below thr (its surroundings; 0 when it has none).
+    of img over the 8-neighbours of the head that are not bright (its surroundings; 0 when it has
+    none). clip (H, W) uint8: the pixels clipped in the source image (all 0 for linear input).
     stamp (H, W) int64 scratch, no values in 1..K on entry. Only the pixels within rmax + 1 of a
     light are read."""
     h, w = dist.shape
@@ -681,7 +684,7 @@ def head_components(img, dist, u, v, dk, rmax, thr, owner, best, stamp, bg):  # 
         for r in range(r0, r1 + 1):
             for c in range(c0, c1 + 1):
                 dd = (r - vc) ** 2 + (c - uc) ** 2
-                if dd <= rm * rm and dd < sd and dist[r, c] >= dmin and _lum(img, r, c) >= thr:
+                if dd <= rm * rm and dd < sd and dist[r, c] >= dmin and _bright(img, clip, r, c, thr):
                     sr, sc, sd = r, c, dd
         if sr < 0:
             continue
@@ -706,7 +709,7 @@ def head_components(img, dist, u, v, dk, rmax, thr, owner, best, stamp, bg):  # 
                     if cc < c0 or cc > c1 or stamp[rr, cc] == tag:
                         continue
                     if ((rr - vc) ** 2 + (cc - uc) ** 2 <= rm * rm and dist[rr, cc] >= dmin
-                            and _lum(img, rr, cc) >= thr):
+                            and _bright(img, clip, rr, cc, thr)):
                         stamp[rr, cc] = tag
                         qr[m] = rr
                         qc[m] = cc
@@ -725,7 +728,7 @@ def head_components(img, dist, u, v, dk, rmax, thr, owner, best, stamp, bg):  # 
                     continue
                 for dc in range(-1, 2):
                     cc = c + dc
-                    if cc < 0 or cc >= w or stamp[rr, cc] == tag or _lum(img, rr, cc) >= thr:
+                    if cc < 0 or cc >= w or stamp[rr, cc] == tag or _bright(img, clip, rr, cc, thr):
                         continue
                     ring[nr, 0] = img[rr, cc, 0]
                     ring[nr, 1] = img[rr, cc, 1]

@@ -89,7 +89,8 @@ class NightConfig:
         The heads' light scattered two or more times at small angles: the halo of the
         small-angle approximation (:func:`forward_halo_image`).
     head_threshold : float
-        Linear luminance (0..1 of the clear image) of a head's pixels (the detection threshold).
+        Linear value (0..1 of the clear image) a head's pixel needs in its brightest channel (the
+        detection threshold); clipped pixels (a code >= 254 in any channel) always qualify.
     head_size_m : float
         Largest size of a lamp head (m): a head's pixels lie within f * size / (2 distance) + 1
         pixels of the light's projection.
@@ -402,14 +403,15 @@ def light_heads(clear: np.ndarray, distance_m: np.ndarray, intrinsics: Intrinsic
 
     For light k in front of the camera at distance :math:`d_k`: it is hidden when the depth map
     puts a surface in front of it (:math:`D_p < 0.9\,d_k - 0.5` m) at the pixel holding its
-    projection; otherwise its head is the 8-connected set of pixels of luminance >= ``threshold``,
-    not in front of it by the depth map and within :math:`f\,s/(2 d_k) + 1` pixels of its
+    projection; otherwise its head is the 8-connected set of bright pixels (brightest channel >=
+    ``threshold``, or clipped in the 8-bit input: a red or green lamp's luminance may never reach
+    the threshold), not in front of it by the depth map and within :math:`f\,s/(2 d_k) + 1` pixels of its
     projection (:math:`s` = ``head_size_m``: the head's radius and one pixel of mixed border),
     grown from the one nearest to the projection. A head smaller than a pixel leaves the pixel the
     background's depth, which passes. A pixel reached from several lights belongs to the one whose
     projection is nearest. The head's light is what the pixel shows above its surroundings,
-    :math:`H_p = \max(J_p - b_k, 0)` with :math:`b_k` the median of the head's 8-neighbours below
-    the threshold, and its irradiance at the camera
+    :math:`H_p = \max(J_p - b_k, 0)` with :math:`b_k` the median of the head's 8-neighbours that
+    are not bright, and its irradiance at the camera
     :math:`E_k = \sum_p H_p\,\Omega_p` (:func:`pixel_solid_angles`), i.e. the intensity
     :math:`E_k d_k^2` toward the camera that :func:`fogsim.image.light_detection.detect_lights`
     measures.
@@ -425,7 +427,8 @@ def light_heads(clear: np.ndarray, distance_m: np.ndarray, intrinsics: Intrinsic
     lights : list of LightSource
         Camera frame.
     threshold : float
-        Luminance of a head's pixels, in the linear units of ``clear``.
+        Value a head's pixel needs in its brightest channel, in the linear units of ``clear``
+        (uint8 input: of its decoded linear light; its clipped pixels qualify at any threshold).
     head_size_m : float
         Largest size of a head (m).
     saturated_linear : float, optional
@@ -464,15 +467,16 @@ def light_heads(clear: np.ndarray, distance_m: np.ndarray, intrinsics: Intrinsic
     if nkl == 0:
         return empty
     if clear.dtype == np.uint8:
-        img = _decode_boxes(clear, u, v, dk, rmax, saturated_linear)
+        img, clip = _decode_boxes(clear, u, v, dk, rmax, saturated_linear)
     else:
         img = np.ascontiguousarray(clear, np.float64)
+        clip = np.zeros((h, w), np.uint8)  # linear light: nothing is known to be clipped
     owner = np.zeros((h, w), np.int64)  # k + 1; calloc'd: only the lights' surroundings are touched
     best = np.zeros((h, w))
     stamp = np.zeros((h, w), np.int64)
     bg = np.zeros((nkl, 3))
     nk.compile_kernels()
-    nk.head_components(img, dist, u, v, dk, rmax, float(threshold), owner, best, stamp, bg)
+    nk.head_components(img, clip, dist, u, v, dk, rmax, float(threshold), owner, best, stamp, bg)
     rows, cols = _box_nonzero(owner, u, v, dk, rmax)
     if rows.size == 0:
         return LightHeads((h, w), rows, cols, rows.copy(), np.zeros((0, 3)), bg, np.zeros((nkl, 3)), dk)
@@ -495,24 +499,27 @@ def _boxes(h: int, w: int, u: np.ndarray, v: np.ndarray, dk: np.ndarray, rmax: n
             yield r0, r1, c0, c1
 
 
-def _decode_boxes(img8: np.ndarray, u, v, dk, rmax, saturated_linear: float | None) -> np.ndarray:
+def _decode_boxes(img8: np.ndarray, u, v, dk, rmax,
+                  saturated_linear: float | None) -> tuple[np.ndarray, np.ndarray]:
     """The 8-bit image decoded to linear light around the lights only (zeros elsewhere), clipped
-    pixels at ``saturated_linear`` (their chromaticity kept)."""
+    pixels at ``saturated_linear`` (their chromaticity kept); and the clipped pixels (a code >= 254
+    in any channel) as an (H, W) uint8 mask, also only around the lights."""
     from fogsim.physics.color import REC709_LUMINANCE_WEIGHTS as wl
     from fogsim.physics.color import srgb_uint8_to_linear_lut
 
     lut = srgb_uint8_to_linear_lut()
     h, w = img8.shape[:2]
     out = np.zeros((h, w, 3))
+    clip = np.zeros((h, w), np.uint8)
     for r0, r1, c0, c1 in _boxes(h, w, u, v, dk, rmax, 1):
         blk = lut[img8[r0:r1, c0:c1]].astype(np.float64)
-        if saturated_linear is not None:
-            sat = (img8[r0:r1, c0:c1] >= 254).any(axis=2)
-            if sat.any():
-                y = blk[sat] @ np.asarray(wl)
-                blk[sat] *= (float(saturated_linear) / np.maximum(y, 1e-6))[:, None]
+        sat = (img8[r0:r1, c0:c1] >= 254).any(axis=2)
+        clip[r0:r1, c0:c1] = sat
+        if saturated_linear is not None and sat.any():
+            y = blk[sat] @ np.asarray(wl)
+            blk[sat] *= (float(saturated_linear) / np.maximum(y, 1e-6))[:, None]
         out[r0:r1, c0:c1] = blk
-    return out
+    return out, clip
 
 
 def _box_nonzero(owner: np.ndarray, u, v, dk, rmax) -> tuple[np.ndarray, np.ndarray]:
