@@ -36,6 +36,8 @@ from fogsim._lazy_jit import LazyKernels
 from fogsim.camera.isp import ISPParams, check_float32_range, invert_ccm, process
 from fogsim.camera.optics import OpticsParams, _optics
 from fogsim.camera.sensor import (
+    MAX_EXPOSURE_S,
+    MAX_ISO,
     SensorParams,
     capture_raw,
     sensor_exposure_lux_s,
@@ -103,16 +105,22 @@ class CameraModel:
     sources: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
-        for key in ("f_number", "key", "max_exposure_s", "max_iso"):
+        for key in ("f_number", "key"):
             real_scalar(getattr(self, key), key, lo=0.0, lo_open=True)
+        # the sensor's limits (fogsim.camera.sensor.MAX_EXPOSURE_S, MAX_ISO), for every sensor
+        real_scalar(self.max_exposure_s, "max_exposure_s", lo=0.0, lo_open=True, hi=MAX_EXPOSURE_S,
+                    expected=f"a finite exposure time in (0, {MAX_EXPOSURE_S:g}] s")
+        real_scalar(self.max_iso, "max_iso", lo=0.0, lo_open=True, hi=MAX_ISO,
+                    expected=f"a finite ISO in (0, {MAX_ISO:g}]")
         real_scalar(self.lens_transmittance, "lens_transmittance", lo=0.0, hi=1.0, lo_open=True,
                     expected="a share of the light in (0, 1]")
         e = self.exposure
         if not (isinstance(e, str) and e == "auto"):
-            real_scalar(e, "exposure", lo=0.0, lo_open=True,
-                        expected="'auto' or a finite exposure time (s) > 0")
+            real_scalar(e, "exposure", lo=0.0, lo_open=True, hi=MAX_EXPOSURE_S,
+                        expected=f"'auto' or a finite exposure time in (0, {MAX_EXPOSURE_S:g}] s")
         if self.iso is not None:
-            real_scalar(self.iso, "iso", lo=0.0, lo_open=True, expected="None or a finite ISO > 0")
+            real_scalar(self.iso, "iso", lo=0.0, lo_open=True, hi=MAX_ISO,
+                        expected=f"None or a finite ISO in (0, {MAX_ISO:g}]")
         for key, kind in (("optics", OpticsParams), ("isp", ISPParams)):
             if not isinstance(getattr(self, key), kind):
                 raise FogsimInputError(f"{key}={getattr(self, key)!r}: expected a {kind.__name__}")
@@ -180,8 +188,12 @@ kernels = LazyKernels(globals())
 @kernels.register(error_model="numpy")
 def _response_kernel(r, g, b, m, tile, out):  # pragma: no cover - numba
     """``out[y, x] = max(0, m[c] . (r, g, b)[y, x])`` with ``c = tile[y % 2, x % 2]`` (float32) on
-    three (H, W) channel planes (or the strided channel views of one (H, W, 3) image)."""
+    three (H, W) channel planes (or the strided channel views of one (H, W, 3) image). Returns
+    the number of sites whose value is not finite in float32 (NaN or an overflow: the caller
+    refuses them; ``max`` alone would have turned a NaN into black)."""
     h, w = out.shape
+    top = np.float32(np.finfo(np.float32).max)
+    bad = 0
     for y in range(h):
         ca = tile[y % 2, 0]
         cb = tile[y % 2, 1]
@@ -194,21 +206,31 @@ def _response_kernel(r, g, b, m, tile, out):  # pragma: no cover - numba
                 v = rr[x] * a0 + gg[x] * a1 + bb[x] * a2
             else:
                 v = rr[x] * b0 + gg[x] * b1 + bb[x] * b2
+            if not abs(v) <= top:
+                bad += 1
             dst[x] = max(np.float32(0.0), v)
+    return bad
+
+
+def _response_matrix(isp: ISPParams) -> np.ndarray:
+    """(3, 3) float64: linear sRGB -> the raw response of each colour (inverse colour matrix, then
+    inverse white balance)."""
+    return invert_ccm(np.asarray(isp.ccm_cam_to_srgb, np.float64)) / \
+        np.asarray(isp.wb_gains_rgb, np.float64)[:, None]
 
 
 def _camera_response(radiance_cd_m2: np.ndarray | tuple[np.ndarray, ...], isp: ISPParams,
-                     scale: float = 1.0) -> np.ndarray:
+                     scale: float = 1.0) -> tuple[np.ndarray, int]:
     """Linear sRGB radiance -> the raw response of each Bayer site (the inverse of the ISP's
     colour matrix and white balance, no clipping), in the radiance's units times ``scale``
     (the sensor-plane exposure per cd/m^2, folded into the matrix): each site computes
     only its own colour's row of the inverse matrix (the same numbers as ``mosaic(apply_ccm(...)
     / wb)``, a quarter of the work), in one compiled pass. ``radiance_cd_m2`` is (H, W, 3) or
-    its three (H, W) planes."""
+    its three (H, W) planes. Returns the response and the number of its sites that are not
+    finite in float32."""
     from fogsim.camera.isp import bayer_channel_tile
 
-    m = invert_ccm(np.asarray(isp.ccm_cam_to_srgb, np.float64)) / \
-        np.asarray(isp.wb_gains_rgb, np.float64)[:, None] * float(scale)
+    m = _response_matrix(isp) * float(scale)
     tile = np.ascontiguousarray(bayer_channel_tile(isp.bayer_pattern), dtype=np.int64)
     m32 = np.ascontiguousarray(m, np.float32)
     kernels.compile()
@@ -218,8 +240,8 @@ def _camera_response(radiance_cd_m2: np.ndarray | tuple[np.ndarray, ...], isp: I
         rad = np.ascontiguousarray(radiance_cd_m2, dtype=np.float32)
         r, g, b = rad[..., 0], rad[..., 1], rad[..., 2]
     out = np.empty(r.shape, np.float32)
-    _response_kernel(r, g, b, m32, tile, out)
-    return out
+    bad = _response_kernel(r, g, b, m32, tile, out)
+    return out, int(bad)
 
 
 def auto_exposure_s(radiance_cd_m2: np.ndarray, camera: CameraModel) -> tuple[float, float]:
@@ -260,6 +282,54 @@ def _auto_exposure(lavg: float, camera: CameraModel, iso: float | None = None) -
     return camera.max_exposure_s, iso
 
 
+#: Largest finite float32 (the camera's working type).
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+def check_luminance_range(rad_max: float, scale: float, dtype: Any = np.float32) -> None:
+    """Refuse radiance whose luminance ``rad_max * scale`` (cd/m^2) ``dtype`` (the camera's working
+    type) cannot hold (the meter and the lens would see inf), naming ``luminance_scale_cd_m2``."""
+    top = float(np.finfo(dtype).max)
+    lum = rad_max * scale
+    if lum > top:
+        raise FogsimInputError(f"radiance x luminance_scale_cd_m2: luminances up to {lum:.3g} cd/m^2 "
+                               f"(radiance up to {rad_max:.3g} x {scale:.3g}) exceed "
+                               f"{np.dtype(dtype).name} (at most {top:.3g}); expected a lower "
+                               "luminance_scale_cd_m2")
+
+
+def check_exposure_range(rad_max: float, scale: float, t: float, h_per_cd_m2: float,
+                         camera: CameraModel, gain: float = 1.0) -> None:
+    """Refuse an exposure whose sensor-plane exposure (times ``gain``: the ideal sensor's
+    normalisation) float32 cannot hold: at most ``rad_max * scale`` cd/m^2 times ``h_per_cd_m2``
+    (lux-s per cd/m^2 at the exposure ``t``) times the largest row sum of the colour filter."""
+    bound = rad_max * scale * h_per_cd_m2 * gain * float(np.abs(_response_matrix(camera.isp)).sum(1).max())
+    if bound > _F32_MAX:
+        raise FogsimInputError(f"exposure_s={t:.3g}: the sensor-plane exposure of luminances up to "
+                               f"{rad_max * scale:.3g} cd/m^2 (radiance x luminance_scale_cd_m2) over "
+                               f"{t:.3g} s exceeds float32 ({bound:.3g} > {_F32_MAX:.3g}); expected a "
+                               "shorter exposure_s or a lower luminance_scale_cd_m2")
+
+
+#: Longest exposure the angular-velocity motion blur takes (OpticsParams.exposure_s's limit).
+MAX_SHAKE_EXPOSURE_S = 60.0
+
+
+def frame_optics(optics: OpticsParams, exposure_s: float) -> OpticsParams:
+    """``optics`` for a frame exposed ``exposure_s`` seconds: a camera turning at
+    ``optics.angular_velocity_rad_s`` blurs over the frame's exposure, so that exposure replaces
+    ``optics.exposure_s`` (which only :func:`~fogsim.camera.optics.apply_optics` alone reads);
+    ``optics`` itself when the camera does not turn."""
+    if not any(optics.angular_velocity_rad_s):
+        return optics
+    t = float(exposure_s)
+    if t > MAX_SHAKE_EXPOSURE_S:
+        raise FogsimInputError(f"exposure_s={t:.3g}: the motion blur of optics.angular_velocity_rad_s "
+                               f"takes exposures up to {MAX_SHAKE_EXPOSURE_S:g} s; expected a shorter "
+                               "exposure or no angular velocity")
+    return dataclasses.replace(optics, exposure_s=t)
+
+
 def capture(radiance: Any, camera: CameraModel | str = "ideal",
             rng: np.random.Generator | int | None = None, *,
             luminance_scale_cd_m2: float | None = None, intrinsics=None, depth_m=None,
@@ -283,7 +353,13 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
     intrinsics, depth_m : optional
         For vignetting/distortion and depth-dependent defocus (:func:`apply_optics`).
     exposure_s, iso : float, optional
-        Override the camera's exposure control (finite, > 0; a bad value is refused in one line).
+        Override the camera's exposure control (in (0, ``MAX_EXPOSURE_S``] s and (0, ``MAX_ISO``]
+        of :mod:`fogsim.camera.sensor`; a bad value is refused in one line).
+
+    A turning camera (``optics.angular_velocity_rad_s``) blurs over the exposure chosen here
+    (:func:`frame_optics`). Radiance whose luminance or sensor-plane exposure float32 cannot
+    hold, or a response that is not finite after the lens, is refused naming
+    ``luminance_scale_cd_m2`` / ``exposure_s`` (never turned into black).
     """
     if isinstance(camera, str):
         camera = camera_preset(camera)
@@ -295,10 +371,11 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
         real_scalar(luminance_scale_cd_m2, "luminance_scale_cd_m2", lo=0.0, lo_open=True,
                     expected="a finite luminance (cd/m^2) > 0")
     if exposure_s is not None:
-        real_scalar(exposure_s, "exposure_s", lo=0.0, lo_open=True,
-                    expected="a finite exposure time > 0 s")
+        real_scalar(exposure_s, "exposure_s", lo=0.0, lo_open=True, hi=MAX_EXPOSURE_S,
+                    expected=f"a finite exposure time in (0, {MAX_EXPOSURE_S:g}] s")
     if iso is not None:
-        real_scalar(iso, "iso", lo=0.0, lo_open=True, expected="a finite ISO > 0")
+        real_scalar(iso, "iso", lo=0.0, lo_open=True, hi=MAX_ISO,
+                    expected=f"a finite ISO in (0, {MAX_ISO:g}]")
     rad, rad_max = _check_radiance(radiance)
     if luminance_scale_cd_m2 is None:
         lavg = _meter(rad, 1.0)
@@ -315,6 +392,7 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
                           RelativeRadianceWarning, stacklevel=2)
     else:
         scale = float(luminance_scale_cd_m2)
+    check_luminance_range(rad_max, scale)
     # everything but the meter and the bloom threshold is linear in the radiance: the scale to
     # cd/m^2 is folded into the colour filter's matrix and the threshold (no full-frame multiply)
     if camera.exposure == "auto" and exposure_s is None:
@@ -327,15 +405,20 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
         s_iso = float(iso)
     if camera.sensor is not None:  # the sensor runs at base ISO at least (below: raised)
         s_iso = max(s_iso, camera.sensor.base_iso)
-    optics = camera.optics
+    per_cd_m2 = float(sensor_exposure_lux_s(1.0, t, camera.f_number, camera.lens_transmittance))
+    check_exposure_range(rad_max, scale, t, per_cd_m2, camera, s_iso / 78.0 if camera.sensor is None else 1.0)
+    optics = frame_optics(camera.optics, t)  # a turning camera blurs over this frame's exposure
     if math.isfinite(optics.bloom_threshold):  # relative to the luminance that saturates
-        l_sat = (78.0 / s_iso) / float(sensor_exposure_lux_s(1.0, t, camera.f_number,
-                                                             camera.lens_transmittance))
+        l_sat = (78.0 / s_iso) / per_cd_m2
         optics = dataclasses.replace(optics, bloom_threshold=float(optics.bloom_threshold) * l_sat / scale)
     lum = _optics(rad, rad_max, optics, intrinsics=intrinsics, depth_m=depth_m, planar=True)
     # H = pi L t T / (4 N^2) is linear in L: folded into the colour filter's matrix (one pass)
-    h = _camera_response(lum, camera.isp, scale * float(sensor_exposure_lux_s(
-        1.0, t, camera.f_number, camera.lens_transmittance)))
+    h, bad = _camera_response(lum, camera.isp, scale * per_cd_m2)
+    if bad:  # NaN from the lens or an overflow: refused (max(0, NaN) would have been black)
+        raise FogsimInputError(
+            f"radiance: {bad} sensor-plane exposures are not finite in float32 (radiance up to "
+            f"{rad_max:.3g}, luminance_scale_cd_m2 {scale:.3g}, exposure {t:.3g} s); lower "
+            "luminance_scale_cd_m2 or exposure_s")
     info = {"camera": camera.name, "f_number": camera.f_number, "luminance_scale_cd_m2": scale}
     if camera.sensor is None:  # ideal: normalised to the saturation exposure at the ISO
         raw = (np.asarray(h, np.float32) * np.float32(s_iso / 78.0)).astype(np.float32)
@@ -454,4 +537,4 @@ def sample_camera(rng: np.random.Generator, base: CameraModel | str = "automotiv
 
 __all__ = ["CAMERA_PRESETS", "DEFAULT_LUMINANCE_SCALE_CD_M2", "CameraModel", "CaptureResult",
            "ABSOLUTE_MAX_CD_M2", "RelativeRadianceWarning", "auto_exposure_s", "camera_preset",
-           "capture", "sample_camera"]
+           "capture", "frame_optics", "sample_camera"]

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import cv2
@@ -73,6 +73,10 @@ _AIRY_ZEROS = (3.8317, 7.0156, 10.1735, 13.3237, 16.4706)
 _MAX_PX = 512.0  # largest blur radius / sigma / motion accepted (px); beyond it is not a lens
 _GLARE_MAX_SIDE = 256  # the glare tail is convolved where the longer side is at most this (px)
 _MAX_LEVEL = 5  # coarsest pyramid level of the bloom (1/32 resolution)
+#: Radiance above this is scaled down by a power of two before the lens (and back after): the
+#: sums of the FFTs (glare tail, large kernels) over an image would overflow float32 beyond it.
+#: A power of two scales every float32 operation exactly: the result is the same numbers.
+PRESCALE_ABOVE = 2.0 ** 100
 
 
 # ---- validation ---------------------------------------------------------------------------------
@@ -1402,7 +1406,9 @@ class OpticsParams:
         Camera pitch and yaw rates (omega_x, omega_y) in rad/s; with ``exposure_s`` and the focal
         lengths they add :func:`motion_px_from_angular_velocity` to ``motion_px``.
     exposure_s : float
-        Exposure time in seconds (for ``angular_velocity_rad_s``).
+        Exposure time in seconds (for ``angular_velocity_rad_s``) of :func:`apply_optics` alone:
+        :func:`fogsim.camera.capture` and the torch twin blur over the exposure they chose for the
+        frame instead (:func:`fogsim.camera.camera_model.frame_optics`).
     natural_vignetting : bool
         cos^4 falloff (:func:`apply_vignetting`).
     vignetting_k : (float, float, float)
@@ -1594,6 +1600,13 @@ def _optics(a: np.ndarray, hi: float, params: OpticsParams, *, intrinsics: Intri
     if not isinstance(params, OpticsParams):
         raise FogsimInputError(f"params: expected an OpticsParams, got {type(params).__name__}")
     p = params
+    if hi > PRESCALE_ABOVE:  # the FFTs' sums would overflow float32; the lens is linear
+        s = 2.0 ** math.floor(math.log2(hi))  # <= 2^127: finite in float32
+        low = _optics(a * np.float32(1.0 / s), hi / s, replace(p, bloom_threshold=p.bloom_threshold / s),
+                      intrinsics=intrinsics, depth_m=depth_m, planar=planar)
+        if isinstance(low, tuple):
+            return tuple(c * np.float32(s) for c in low)
+        return low * np.float32(s)
     cam = _camera(a.shape, intrinsics)
     z = None if depth_m is None else _check_depth(depth_m, a.shape)
     out = a

@@ -1026,7 +1026,7 @@ def _automotive_imx490() -> SensorPreset:
         dark_current_e_per_s=25.6, dark_current_reference_c=25.0, temperature_c=25.0,
         dark_current_doubling_k=6.5, prnu_fraction=0.01, dsnu_e=0.0, row_noise_e=0.0,
         column_noise_e=0.0, row_fpn_e=0.0, column_fpn_e=0.0, hot_pixel_fraction=0.0,
-        hot_pixel_dark_current_e_per_s=0.0, adc_bits=12, black_level_dn=0, iso=None,
+        hot_pixel_dark_current_e_per_s=0.0, adc_bits=12, black_level_dn=240, iso=None,
         exposure_s=1.0 / 60.0, fixed_pattern_seed=490)
     src = {
         "model": (f"Sony IMX490, large sub-pixel read at low conversion gain, one of its four 12-bit "
@@ -1053,7 +1053,12 @@ def _automotive_imx490() -> SensorPreset:
         "params.column_fpn_e": _ZERO_ASSUMED, "params.hot_pixel_fraction": _ZERO_ASSUMED,
         "params.hot_pixel_dark_current_e_per_s": _ZERO_ASSUMED,
         "params.adc_bits": f"12 bits per channel ({_ISET_IMX490}: 'four 12-bit channels')",
-        "params.black_level_dn": "0 (ISETCam's 'imx490-large' digital black level 0)",
+        "params.black_level_dn": ("assumption: 240 DN, the 12-bit black level of Sony's IMX290 (Linux "
+                                  "drivers/media/i2c/imx290.c, imx290_12bit_settings: '{ IMX290_BLKLEVEL, "
+                                  "240 }'); no IMX490 document read gives its pedestal. ISETCam's "
+                                  "'imx490-large' has digital black level 0, which clips the negative "
+                                  "half of the read noise at the ADC (dark mean 0.24 DN instead of "
+                                  "0.08, 77 % of dark pixels at 0 DN); a real sensor outputs a pedestal"),
         "params.iso": "None: the base ISO",
         "params.exposure_s": "assumption: 1/60 s (ISETCam's default exposure)",
         "params.fixed_pattern_seed": "arbitrary (one sensor unit)",
@@ -1063,7 +1068,7 @@ def _automotive_imx490() -> SensorPreset:
                "params.dark_current_doubling_k", "params.prnu_fraction", "params.dsnu_e",
                "params.row_noise_e", "params.column_noise_e", "params.row_fpn_e",
                "params.column_fpn_e", "params.hot_pixel_fraction",
-               "params.hot_pixel_dark_current_e_per_s", "params.exposure_s")
+               "params.hot_pixel_dark_current_e_per_s", "params.black_level_dn", "params.exposure_s")
     return SensorPreset("automotive-imx490", "Sony IMX490 (large sub-pixel, low conversion gain)",
                         "-", params, 3.0, 0.5, (2880, 1860), 0.0, src, unknown)
 

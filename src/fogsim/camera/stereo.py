@@ -1,8 +1,8 @@
 """Disparity from a rectified stereo pair with OpenCV's semi-global block matching (SGBM).
 
 For users who have only stereo images. The result is a float disparity in pixels, NaN where the
-matcher gives no answer; turn it into depth with
-:func:`fogsim.camera.geometry.disparity_to_depth` and fill holes with
+matcher gives no answer and 0 where it matched at infinity (the sky, far points); turn it into
+depth with :func:`fogsim.camera.geometry.disparity_to_depth` (0 -> inf) and fill holes with
 :func:`fogsim.image.depth_fill.fill_invalid_nearest`.
 
 References
@@ -22,6 +22,10 @@ def disparity_sgbm(left: np.ndarray, right: np.ndarray, *, max_disparity_px: int
                    block_size: int = 5, uniqueness_ratio: int = 10, left_name: str = "left",
                    right_name: str = "right") -> np.ndarray:
     """Disparity (H, W) float32 in pixels of a rectified pair; NaN where invalid.
+
+    OpenCV's marker of no match (a negative disparity: the strip at the left edge that the search
+    cannot reach, occlusions, speckles, ambiguous blocks) becomes NaN; a disparity of 0 is a valid
+    match at infinity and stays 0.
 
     Parameters
     ----------
@@ -88,5 +92,6 @@ def disparity_sgbm(left: np.ndarray, right: np.ndarray, *, max_disparity_px: int
         raise FogsimInputError(f"{pair}: OpenCV SGBM refused the pair with search {n} px and block "
                                f"{bs} ({msg[-160:]})") from None
     raw = disp.astype(np.float32) / 16.0
-    raw[raw <= 0] = np.nan
+    # OpenCV marks no match with (minDisparity - 1) * 16 = -16; 0 is a match at infinity (the sky)
+    raw[raw < 0] = np.nan
     return raw

@@ -204,7 +204,7 @@ def _geometry(args: argparse.Namespace, rgb: np.ndarray):
         return dm.depth_m, None, k, dm.source
     right = read_rgb(args.right, "right image")
     disp = disparity_sgbm(rgb, right, left_name=str(args.rgb), right_name=str(args.right))
-    if np.isnan(disp).all():
+    if not np.any(disp > 0):  # 0 is a match at infinity; nothing nearer: no pair
         raise FogsimInputError(f"stereo pair: left {args.rgb} and right {args.right}: SGBM matched "
                                "no pixel with a disparity > 0 (identical images, or not a "
                                "rectified left/right pair?)")

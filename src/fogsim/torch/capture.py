@@ -12,9 +12,10 @@ batch of linear radiance ``(B, 3, H, W)`` on any torch device, for training-time
    :func:`fogsim.camera.optics.apply_optics`, the kernel builders imported from it): Gaussian PSF
    (separable), diffraction (Airy kernel per channel), defocus (pillbox
    :func:`~fogsim.camera.optics.disc_kernel`, or thin-lens layers of a depth map), motion blur
-   (:func:`~fogsim.camera.optics.motion_kernel`, also from ``angular_velocity_rad_s``) as
-   convolutions (``F.conv2d``, FFT for kernels over 21 x 21); bloom of the radiance above the
-   saturation level and veiling glare (uniform veil and the power-law tail by FFT),
+   (:func:`~fogsim.camera.optics.motion_kernel`, also from ``angular_velocity_rad_s`` over each
+   image's exposure) as convolutions (``F.conv2d``, FFT for kernels over 21 x 21); bloom of the
+   radiance above the saturation level and veiling glare (uniform veil and the power-law tail by
+   FFT, scaled by a power of two per image above 2^100 so that its sums stay finite),
    :math:`L' = (1 - f)[L - bE + b(E * B)] + (1 - a)[f_u \bar L + f_t (L * P)]`, on numpy's
    pyramid with its flux scaling; vignetting
    :math:`V = \cos^4\theta \max(0, 1 + k_1 r^2 + k_2 r^4 + k_3 r^6)`; lateral chromatic
@@ -25,11 +26,11 @@ batch of linear radiance ``(B, 3, H, W)`` on any torch device, for training-time
    (+ hot pixels), Poisson shot noise (``torch.poisson``), full well, read / row / column noise,
    DSNU and row / column offsets (the maps of :func:`fogsim.camera.sensor.fixed_pattern`, the same
    as numpy's), ISO gain, ADC rounding and clipping;
-5. ISP: white balance (clipped when ``clip_highlights``), bilinear or edge-aware demosaic (OpenCV's
-   rule, :func:`demosaic_edge_aware`), colour
-   matrix, tone curve (sRGB / Brooks / none), optional bilateral denoise (OpenCV's filter: a
-   circular window of radius r, space sigma r, range weight on the L1 colour distance), optional
-   unsharp mask, optional JPEG (torchvision's libjpeg on the CPU, bit-exact with OpenCV's here).
+5. ISP: white balance (clipped at 0, and at 1 when ``clip_highlights``), bilinear or edge-aware
+   demosaic (OpenCV's rule, :func:`demosaic_edge_aware`), colour matrix, tone curve (sRGB /
+   Brooks / none), optional bilateral denoise (OpenCV's filter: a circular window of radius r,
+   space sigma r, range weight on the L1 colour distance), optional unsharp mask, optional JPEG
+   (torchvision's libjpeg on the CPU, bit-exact with OpenCV's here).
 
 Everything but the noise draws, the exposure meter and JPEG is differentiable in the radiance
 (the ADC rounding, Poisson noise and JPEG pass the gradient straight through). NL-means denoise
@@ -48,11 +49,19 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from fogsim.camera.camera_model import ABSOLUTE_MAX_CD_M2, DEFAULT_LUMINANCE_SCALE_CD_M2, CameraModel
-from fogsim.camera.isp import BROOKS_GAMMA, GAMMA_FLOOR, bayer_channel_tile, invert_ccm
+from fogsim.camera.camera_model import (
+    ABSOLUTE_MAX_CD_M2,
+    DEFAULT_LUMINANCE_SCALE_CD_M2,
+    CameraModel,
+    _response_matrix,
+    check_luminance_range,
+    frame_optics,
+)
+from fogsim.camera.isp import BROOKS_GAMMA, GAMMA_FLOOR, bayer_channel_tile
 from fogsim.camera.optics import (
     _GLARE_MAX_SIDE,
     _MAX_LEVEL,
+    PRESCALE_ABOVE,
     _camera,
     _glare_otf,
     airy_kernel,
@@ -63,7 +72,7 @@ from fogsim.camera.optics import (
     motion_kernel,
     motion_px_from_angular_velocity,
 )
-from fogsim.camera.sensor import ISO_SATURATION_CONSTANT, fixed_pattern
+from fogsim.camera.sensor import ISO_SATURATION_CONSTANT, MAX_EXPOSURE_S, MAX_ISO, fixed_pattern
 from fogsim.errors import FogsimInputError
 
 _LUMA = (0.2126, 0.7152, 0.0722)
@@ -91,31 +100,37 @@ def torch_supported_camera(camera: CameraModel) -> CameraModel:
     return dataclasses.replace(camera, isp=i)
 
 
-def _check_radiance(radiance: Any) -> torch.Tensor:
+def _check_radiance(radiance: Any) -> tuple[torch.Tensor, torch.Tensor]:
+    """``radiance`` checked, and the (B,) float64 maximum of each image on the host (one sync:
+    the minima and maxima, which show NaN and +-inf)."""
     if not isinstance(radiance, torch.Tensor):
         raise FogsimInputError(f"radiance: expected a torch.Tensor (B, 3, H, W), got "
                                f"{type(radiance).__name__}")
-    if radiance.ndim != 4 or radiance.shape[1] != 3 or radiance.shape[2] < 4 or radiance.shape[3] < 4:
-        raise FogsimInputError(f"radiance: expected a (B, 3, H, W) linear RGB batch with H, W >= 4, "
-                               f"got shape {tuple(radiance.shape)}")
+    if radiance.ndim != 4 or radiance.shape[0] < 1 or radiance.shape[1] != 3 or radiance.shape[2] < 4 \
+            or radiance.shape[3] < 4:
+        raise FogsimInputError(f"radiance: expected a (B, 3, H, W) linear RGB batch with B >= 1 and "
+                               f"H, W >= 4, got shape {tuple(radiance.shape)}")
     if not radiance.is_floating_point():
         raise FogsimInputError(f"radiance: expected linear float radiance, got {radiance.dtype} "
                                "(an sRGB photo? unprocess it first)")
     with torch.no_grad():
-        if not bool(torch.isfinite(radiance).all()) or bool((radiance < 0).any()):
-            raise FogsimInputError("radiance: expected finite values >= 0")
-    return radiance
+        r = radiance.detach()
+        lo_hi = torch.stack([r.amin((1, 2, 3)), r.amax((1, 2, 3))]).double().cpu()
+    if not bool(torch.isfinite(lo_hi).all()) or bool((lo_hi[0] < 0).any()):
+        raise FogsimInputError("radiance: expected finite values >= 0")
+    return radiance, lo_hi[1]
 
 
-def _per_image(name: str, v: Any, b: int, like: torch.Tensor) -> torch.Tensor | None:
-    """None, a float or a (B,) tensor -> a (B,) float64 tensor on ``like``'s device."""
+def _per_image(name: str, v: Any, b: int, like: torch.Tensor, hi: float) -> torch.Tensor | None:
+    """None, a float or a (B,) tensor -> a (B,) float64 tensor on ``like``'s device, each value in
+    (0, ``hi``] (the numpy capture's limits)."""
     if v is None:
         return None
     t = torch.as_tensor(v, dtype=torch.float64, device=like.device).reshape(-1)
     if t.numel() == 1:
         t = t.expand(b).clone()
-    if t.numel() != b or not bool(torch.isfinite(t).all()) or bool((t <= 0).any()):
-        raise FogsimInputError(f"{name}={v!r}: expected a value > 0 or one per image ({b})")
+    if t.numel() != b or not bool(torch.isfinite(t).all()) or bool(((t <= 0) | (t > hi)).any()):
+        raise FogsimInputError(f"{name}={v!r}: expected a value in (0, {hi:g}] or one per image ({b})")
     return t
 
 
@@ -227,8 +242,21 @@ def _correlate(xp: torch.Tensor, kern: torch.Tensor) -> torch.Tensor:
     if kh * kw <= _FFT_TAPS:
         return F.conv2d(xp, kern.flip(-2, -1).unsqueeze(1), groups=c)
     kp = F.pad(kern, (0, wp - kw, 0, hp - kh))
-    z = torch.fft.irfft2(torch.fft.rfft2(xp) * torch.fft.rfft2(kp), s=(hp, wp))
-    return z[..., kh - 1:, kw - 1:]
+    s = _fft_scale(xp)
+    z = torch.fft.irfft2(torch.fft.rfft2(xp / s) * torch.fft.rfft2(kp), s=(hp, wp))
+    return z[..., kh - 1:, kw - 1:] * s
+
+
+def _fft_scale(x: torch.Tensor) -> torch.Tensor:
+    """(B, 1, 1, 1) power of two per image to divide ``x`` by before an FFT (and multiply after):
+    1, or for radiance above :data:`~fogsim.camera.optics.PRESCALE_ABOVE` the power of two at or
+    below its maximum (the FFT's sums would overflow float32 otherwise; a power of two scales
+    exactly). Computed on the device: no sync."""
+    with torch.no_grad():
+        top = x.detach().flatten(1).amax(1).to(torch.float64)
+        s = torch.where(top > PRESCALE_ABOVE, torch.exp2(torch.floor(torch.log2(top.clamp_min(1.0)))),
+                        torch.ones_like(top))
+    return s.to(x.dtype).view(-1, *([1] * (x.ndim - 1)))
 
 
 def _mirror_symmetric(k: np.ndarray) -> bool:
@@ -386,8 +414,9 @@ def _fft_glare(src: torch.Tensor, sy: float, sx: float, n: float, r0: float, bor
         ext = torch.cat([top, top.flip(-2)], -2)
     else:
         ext = F.pad(src, (0, w, 0, h))
-    spec = torch.fft.rfft2(ext)
-    return torch.fft.irfft2(spec * otf.to(spec.dtype), s=(2 * h, 2 * w))[..., :h, :w]
+    s = _fft_scale(src)
+    spec = torch.fft.rfft2(ext / s)
+    return torch.fft.irfft2(spec * otf.to(spec.dtype), s=(2 * h, 2 * w))[..., :h, :w] * s
 
 
 def _scatter(img: torch.Tensor, hi: torch.Tensor, threshold: torch.Tensor | None, p) -> torch.Tensor:
@@ -660,10 +689,7 @@ def _color_matrix(x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
 
 def _camera_response(x: torch.Tensor, camera: CameraModel, masks: torch.Tensor) -> torch.Tensor:
     """Linear sRGB -> raw response of each site (inverse CCM, inverse WB, mosaic): (B, 1, H, W)."""
-    isp = camera.isp
-    m = invert_ccm(np.asarray(isp.ccm_cam_to_srgb, np.float64)) / \
-        np.asarray(isp.wb_gains_rgb, np.float64)[:, None]
-    mt = torch.as_tensor(m, dtype=x.dtype, device=x.device)
+    mt = torch.as_tensor(_response_matrix(camera.isp), dtype=x.dtype, device=x.device)
     cam = _color_matrix(x, mt).clamp_min(0.0)
     return (cam * masks).sum(1, keepdim=True)
 
@@ -816,8 +842,9 @@ def process_torch(raw: torch.Tensor, camera: CameraModel) -> torch.Tensor:
     masks = _site_masks(isp.bayer_pattern, h, w, raw.device, raw.dtype)
     gains = torch.as_tensor(np.asarray(isp.wb_gains_rgb, np.float64), dtype=raw.dtype, device=raw.device)
     x = raw * (masks * gains.view(3, 1, 1)).sum(0)
-    if isp.clip_highlights:
-        x = x.clamp(0.0, 1.0)
+    # no negative light reaches the demosaic (numpy's 16-bit codes clip at 0); with
+    # clip_highlights the white balanced values are also clipped at 1
+    x = x.clamp(0.0, 1.0) if isp.clip_highlights else x.clamp_min(0.0)
     x = (demosaic_edge_aware if isp.demosaic_method == "edge_aware" else demosaic_bilinear)(x, isp.bayer_pattern)
     ccm = torch.as_tensor(np.asarray(isp.ccm_cam_to_srgb, np.float64), dtype=raw.dtype, device=raw.device)
     x = _color_matrix(x, ccm).clamp(0.0, 1.0)
@@ -885,6 +912,53 @@ def _sensor(h_lux_s: torch.Tensor, camera: CameraModel, t: torch.Tensor, iso: to
 
 # -- capture -----------------------------------------------------------------------------------
 
+def _frame_optics(lum: torch.Tensor, optics, t: torch.Tensor, intrinsics, depth_m,
+                  thr: torch.Tensor | None) -> torch.Tensor:
+    """:func:`apply_optics_torch` with each image's exposure ``t`` (B,) for the motion blur of a
+    turning camera (:func:`~fogsim.camera.camera_model.frame_optics`: the frame's exposure, not
+    ``optics.exposure_s``); the images that share an exposure run together."""
+    if not any(optics.angular_velocity_rad_s):
+        return apply_optics_torch(lum, optics, intrinsics=intrinsics, depth_m=depth_m, bloom_threshold=thr)
+    b, _, h, w = lum.shape
+    z = None if depth_m is None else _check_depth(depth_m, b, h, w)
+    groups: dict[float, list[int]] = {}
+    for i, ti in enumerate(t.detach().cpu().tolist()):  # one sync
+        groups.setdefault(ti, []).append(i)
+    if len(groups) == 1:
+        return apply_optics_torch(lum, frame_optics(optics, next(iter(groups))), intrinsics=intrinsics,
+                                  depth_m=z, bloom_threshold=thr)
+    out = torch.zeros_like(lum)
+    for ti, idx in groups.items():
+        sel = torch.as_tensor(idx, device=lum.device)
+        part = apply_optics_torch(lum.index_select(0, sel), frame_optics(optics, ti), intrinsics=intrinsics,
+                                  depth_m=None if z is None else z[idx],
+                                  bloom_threshold=None if thr is None else thr[idx])
+        out = out.index_copy(0, sel, part)
+    return out
+
+
+def _check_sensor_plane(h: torch.Tensor, camera: CameraModel, rad_max: torch.Tensor,
+                        scale: torch.Tensor, t: torch.Tensor, s_iso: torch.Tensor) -> None:
+    """Refuse sensor-plane exposures ``h`` (B, 1, H, W) that are not finite, or whose electrons
+    (the ideal sensor: its normalised raw) overflow ``h``'s type: an overflow of radiance x
+    ``luminance_scale_cd_m2`` x exposure (the lens's NaN too; a Poisson error or a black image
+    otherwise). One sync."""
+    with torch.no_grad():
+        st = torch.stack([h.detach().flatten(1).amax(1).double(), s_iso.double(), t.double(),
+                          scale.double()]).cpu()
+    top_h, iso_h, t_h, sc_h = st
+    factor = float(camera.sensor.electrons_per_lux_s) if camera.sensor is not None else \
+        iso_h / ISO_SATURATION_CONSTANT
+    bad = ~torch.isfinite(top_h) | (top_h * factor > torch.finfo(h.dtype).max)
+    if bool(bad.any()):
+        i = int(torch.nonzero(bad)[0])
+        kind = str(h.dtype).replace("torch.", "")
+        raise FogsimInputError(f"radiance: image {i}: the sensor-plane exposure is not finite in {kind} "
+                               f"(radiance up to {float(rad_max[i]):.3g}, luminance_scale_cd_m2 "
+                               f"{float(sc_h[i]):.3g}, exposure {float(t_h[i]):.3g} s); lower "
+                               "luminance_scale_cd_m2 or exposure_s")
+
+
 def capture_torch(radiance: torch.Tensor, camera: CameraModel,
                   generator: torch.Generator | None = None, *,
                   luminance_scale_cd_m2: float | None = None, exposure_s: Any = None,
@@ -893,8 +967,10 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
 
     Parameters
     ----------
-    radiance : torch.Tensor (B, 3, H, W) float, H, W >= 4
+    radiance : torch.Tensor (B, 3, H, W) float, B >= 1, H, W >= 4
         Linear RGB radiance (Rec. 709 primaries); cd/m^2 when ``luminance_scale_cd_m2`` is 1.
+        Luminances (times ``luminance_scale_cd_m2``) or sensor-plane exposures beyond the working
+        type are refused, naming the scale and the exposure.
     camera : CameraModel
         The camera (its parameter dataclasses are the numpy pipeline's); the effects without a
         torch implementation (NL-means denoise, VNG demosaic) raise
@@ -907,7 +983,10 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
         above :data:`~fogsim.camera.camera_model.ABSOLUTE_MAX_CD_M2` (absolute), else
         :data:`~fogsim.camera.camera_model.DEFAULT_LUMINANCE_SCALE_CD_M2` (the numpy rule).
     exposure_s, iso : float or (B,) tensor, optional
-        Override the camera's exposure control.
+        Override the camera's exposure control: in (0, ``MAX_EXPOSURE_S``] s and (0, ``MAX_ISO``]
+        (:mod:`fogsim.camera.sensor`, numpy's limits). A turning camera
+        (``optics.angular_velocity_rad_s``) blurs over each image's exposure, not
+        ``optics.exposure_s``.
     intrinsics : fogsim.camera.Intrinsics, optional
         For vignetting, CA, distortion and angular-velocity motion (None: principal point at the
         centre, fx = fy = W).
@@ -931,7 +1010,7 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
                                "(camera), or use the numpy fogsim.camera.camera_model.capture)")
     if generator is not None and not isinstance(generator, torch.Generator):
         raise FogsimInputError(f"generator={generator!r}: expected a torch.Generator or None")
-    rad = _check_radiance(radiance)
+    rad, rad_max = _check_radiance(radiance)
     if rad.dtype in (torch.float16, torch.bfloat16):
         # half precision: computed in float32 (torch's FFT and several kernels have no half on
         # CPU), the float32 outputs cast back; differentiable through the casts
@@ -941,8 +1020,8 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
                 for k, v in out.items()}
     b = rad.shape[0]
     if luminance_scale_cd_m2 is None:  # the numpy capture's rule (without its warning: no sync)
-        absolute = (log_average_luminance(rad) > 1.0) | \
-            (rad.detach().flatten(1).amax(1).to(torch.float64) > ABSOLUTE_MAX_CD_M2)
+        # (relative radiance is at most ABSOLUTE_MAX_CD_M2: x 3000 cd/m^2, float32 holds it)
+        absolute = (log_average_luminance(rad) > 1.0) | (rad_max.to(rad.device) > ABSOLUTE_MAX_CD_M2)
         scale = torch.where(absolute, 1.0, DEFAULT_LUMINANCE_SCALE_CD_M2).to(torch.float64)
     else:
         from fogsim.physics.checks import real_scalar
@@ -955,10 +1034,12 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
             v = v.detach().cpu().numpy()
         s = real_scalar(v, "luminance_scale_cd_m2", lo=0.0, lo_open=True,
                         expected="a luminance > 0 in cd/m^2")
+        check_luminance_range(float(rad_max.max()), s,
+                              np.float64 if rad.dtype == torch.float64 else np.float32)
         scale = torch.full((b,), s, dtype=torch.float64, device=rad.device)
     lum = rad * scale.to(rad.dtype).view(b, 1, 1, 1)
-    t_over = _per_image("exposure_s", exposure_s, b, rad)
-    iso_over = _per_image("iso", iso, b, rad)
+    t_over = _per_image("exposure_s", exposure_s, b, rad, MAX_EXPOSURE_S)
+    iso_over = _per_image("iso", iso, b, rad, MAX_ISO)
     base = camera.sensor.base_iso if camera.sensor is not None else 100.0
     if camera.exposure == "auto" and t_over is None:
         t, s_iso = auto_exposure_torch(lum, camera, iso=iso_over)
@@ -975,11 +1056,12 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
     if math.isfinite(optics.bloom_threshold):  # relative to the luminance that saturates, per image
         l_sat = (ISO_SATURATION_CONSTANT / s_iso) / (t * _exposure_per_s(1.0, camera))
         thr = (float(optics.bloom_threshold) * l_sat).cpu()
-    lum = apply_optics_torch(lum, optics, intrinsics=intrinsics, depth_m=depth_m, bloom_threshold=thr)
+    lum = _frame_optics(lum, optics, t, intrinsics, depth_m, thr)
     masks = _site_masks(camera.isp.bayer_pattern, *lum.shape[2:], lum.device, lum.dtype)
     resp = _camera_response(lum, camera, masks)
     per = _exposure_per_s(1.0, camera)
     h = resp * (t * per).to(resp.dtype).view(b, 1, 1, 1)
+    _check_sensor_plane(h, camera, rad_max, scale, t, s_iso)
     if camera.sensor is None:
         raw = h * (s_iso / ISO_SATURATION_CONSTANT).to(h.dtype).view(b, 1, 1, 1)
         if camera.isp.clip_highlights:
