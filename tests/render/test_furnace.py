@@ -4,8 +4,8 @@ A furnace: a uniform sky of radiance 1 all around (below the horizon too), a whi
 ground (albedo 1), no sun, and a fog of single-scattering albedo 1. Nothing absorbs light, so the
 radiance is exactly 1 in every direction at every point, whatever the optical thickness, the phase
 function or the density distribution. A renderer that truncates paths (``max_depth=16``) loses the
-light of long scattering chains and renders the furnace too dark in dense fog (0.89 at optical
-thickness 6, 0.26 at 12); the default unbounded paths with Russian roulette must stay at 1.
+light of long scattering chains and renders the furnace too dark in dense fog (0.84 at optical
+thickness 6, 0.34 at 12); the default unbounded paths with Russian roulette must stay at 1.
 
 The tests go through :func:`fogsim.render.render_view`, the call that ``fogsim render`` makes.
 """
@@ -75,8 +75,8 @@ def test_homogeneous_furnace_is_one_at_any_thickness(tau):
 
 
 def test_truncated_paths_fail_the_furnace():
-    """The test above can fail: a path limit of 16 loses a tenth of the light at thickness 6
-    (what the renderer did before unbounded paths became the default); at 12 it keeps ~1/4."""
+    """The test above can fail: a path limit of 16 loses a sixth of the light at thickness 6
+    (what the renderer did before unbounded paths became the default); at 12 it keeps ~1/3."""
     medium = HomogeneousFog(fog_of_thickness(12.0), top_m=10.0, extent_m=10.0)
     m, se = mean_radiance(medium, max_depth=16)
     assert m + 4 * se < 0.8

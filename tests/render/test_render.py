@@ -276,9 +276,10 @@ def test_bad_fog_arguments(street):
         HomogeneousFog(Fog.from_mor(0.0))
     with pytest.raises(FogsimInputError, match="mor"):
         Fog.from_mor(-150.0)
-    with pytest.raises(FogsimInputError, match="outside the fog volume"):
+    # the camera (1.5 m) on the fog's top surface: its rays would start past it, unfogged
+    with pytest.raises(FogsimInputError, match="from the surface of the fog volume"):
         render_view(street, width=W, height=H, spp=1,
-                    medium=HomogeneousFog(Fog.from_mor(150.0), top_m=1.0))
+                    medium=HomogeneousFog(Fog.from_mor(150.0), top_m=1.5))
     with pytest.raises(FogsimInputError, match="density"):
         GridFog(Fog.from_mor(150.0), np.zeros((1, 2, 2)), (0, 0, 0), (1, 1, 1))
     with pytest.raises(FogsimInputError, match="rng"):

@@ -269,7 +269,11 @@ def fogs_from_args(args: argparse.Namespace, default: list[Fog] | None = None) -
 
 def media_from_args(args: argparse.Namespace, default: list[Fog] | None = None) -> list:
     """The media of the fog options: homogeneous :class:`Fog`, or
-    :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog` with ``--height-fog``."""
+    :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog` with ``--height-fog``.
+
+    ``fogsim render --fog height`` asks for a height fog of the renderer's default scale height
+    without ``--height-fog``: there ``--fog-top`` is taken, and the fogs come back homogeneous for
+    the command to shape (with ``args.fog_top``)."""
     fogs = fogs_from_args(args, default)
     h = getattr(args, "height_fog", None)
     top = getattr(args, "fog_top", None)
@@ -282,8 +286,10 @@ def media_from_args(args: argparse.Namespace, default: list[Fog] | None = None) 
 
         return [field_from_spec(spec, f, seed=args.fog_seed) for f in fogs]
     if h is None:
-        if top is not None:
-            raise FogsimInputError("--fog-top is the top of a height fog: give --height-fog too")
+        kind = getattr(args, "fog", None)  # fogsim render's --fog
+        if top is not None and kind != "height":
+            also = f" or --fog height too (not --fog {kind})" if kind is not None else " too"
+            raise FogsimInputError(f"--fog-top is the top of a height fog: give --height-fog{also}")
         return fogs
     from fogsim.physics.heterogeneous import ExponentialHeightFog
 

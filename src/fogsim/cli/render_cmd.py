@@ -70,7 +70,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="day (sun + sky) and/or night (street lamps, headlights); default: day")
     p.add_argument("--fog", choices=("homogeneous", "height", "banks"), default="homogeneous",
                    help="fog medium: homogeneous, height-exponential ground fog (scale height "
-                   "--height-fog, default 40 m), 3-D noise banks")
+                   "--height-fog, default 40 m; top --fog-top, default none), 3-D noise banks")
     p.add_argument("--spp", type=nonnegative_int("--spp", 1), default=64, help="samples per pixel (default 64)")
     p.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH", help="image size (default 1024x512)")
     p.add_argument("--max-depth", type=_max_depth, default=-1, metavar="N|unlimited",
@@ -118,8 +118,10 @@ def run_render_cmd(args: argparse.Namespace) -> int:
                                "profile; use --fog height (or homogeneous) with --height-fog")
     if args.height_fog is None and args.fog == "height":  # the renderer's default ground fog
         from fogsim.physics.heterogeneous import ExponentialHeightFog
+        from fogsim.render.media import DEFAULT_SCALE_HEIGHT_M
 
-        media = [ExponentialHeightFog(f, 40.0, top_m=args.fog_top or float("inf"))
+        top = args.fog_top if args.fog_top is not None else float("inf")
+        media = [ExponentialHeightFog(f, DEFAULT_SCALE_HEIGHT_M, top_m=top)
                  if isinstance(f, Fog) else f for f in media]  # a --fog-field: refused below
     s = run_render_dataset(args.out, scenes=args.scenes, media=media, lightings=args.lighting,
                            spp=args.spp, width=w, height=h, seed=args.seed, fog=args.fog,

@@ -347,6 +347,10 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     from fogsim.io.atomic import remove_stale_temporaries
 
     check_unique_names(media, medium_label, "fog (--mor/--beta/--preset)")
+    from fogsim.render.media import check_render_extinction
+
+    for m in media:  # a fog too dense for Mitsuba's float32: one error before any frame
+        check_render_extinction(m)
     if len(set(lightings)) != len(lightings):
         raise FogsimInputError(f"lighting={lightings!r}: each lighting once")
     from fogsim.datasets.manifest import check_output_root

@@ -161,6 +161,7 @@ def feature_buffers(scene: Any, intrinsics: Any, pose: Any, width: int, height: 
     from dataclasses import replace
 
     from fogsim.render.media import check_medium
+    from fogsim.render.render import unexported_hits
     from fogsim.scene.model import _check_intrinsics, _check_view, _image_size, _int
     from fogsim.scene.raycast import cast_rays
 
@@ -179,11 +180,13 @@ def feature_buffers(scene: Any, intrinsics: Any, pose: Any, width: int, height: 
             dirs, _ = pose.pixel_rays(k, width, height)
             dirs = dirs.reshape(-1, 3)
             hits = cast_rays(scene, origin, dirs)
-            sky = ~np.isfinite(hits.distance_m)
+            # sky as the path-traced image shows it (no ground beyond the exported square)
+            sky = ~np.isfinite(hits.distance_m) | unexported_hits(hits, pose, dirs)
+            dist = np.where(sky, np.inf, hits.distance_m)
             a = np.where(sky[:, None], 0.0, hits.albedo.astype(np.float64))
             nv = np.where(sky[:, None], 0.0, hits.normal.astype(np.float64))
             if medium is not None:
-                t = fog_transmittance(medium, origin, dirs, hits.distance_m)[:, None]
+                t = fog_transmittance(medium, origin, dirs, dist)[:, None]
                 a = t * a + (1.0 - t) * a_fog
                 nv = t * nv
             alb += a

@@ -17,8 +17,12 @@ Physics (``docs/physics.md#beer-lambert-transmittance``, ``#wavelength-dependenc
   same sign as Mitsuba's ``hg`` plugin -- checked by a unit test).
 
 The medium fills a box, the *fog volume* (``bounds_min_m`` .. ``bounds_max_m``, world metres),
-which the exporter turns into the interface shape that holds the camera. Outside it the air is
-clear: a fog layer has a top (``top_m``) and, far away, sides.
+which the exporter turns into the interface shape with the medium inside; the camera may be inside
+it or above it (a shallow ground fog). Outside it the air is clear: a fog layer has a top
+(``top_m``) and, far away, sides.
+
+Mitsuba holds the extinction in float32; the path tracer takes media whose largest extinction is
+at most :data:`MAX_RENDER_SIGMA_T_PER_M` (:func:`check_render_extinction`).
 """
 
 from __future__ import annotations
@@ -48,6 +52,13 @@ DEFAULT_EXTENT_M = 3000.0
 DEFAULT_TOP_M = 200.0
 #: Most voxels along z of a height fog's grid (a step of H / 8 is kept up to this).
 HEIGHT_GRID_MAX_NZ = 4096
+#: Default e-folding height (m) of the path tracer's height fog (``fogsim render --fog height``).
+DEFAULT_SCALE_HEIGHT_M = 40.0
+#: Largest extinction (1/m) the path tracer renders: MOR ln 20 / 1e3 = 3 mm, far denser than any
+#: fog (MOR >= a few metres). Mitsuba stores sigma_t in float32: beyond ~3e38 /m it is inf and the
+#: image NaN (a voxel fog's tracking never ends), and long before that a free path is below the
+#: float32 spacing of the scene's coordinates.
+MAX_RENDER_SIGMA_T_PER_M = 1.0e3
 
 
 def _check_fog(fog: Any) -> Fog:
@@ -83,6 +94,40 @@ def check_medium(medium: Any) -> Any:
         hint = "see fogsim.render.media"
     raise FogsimInputError(f"medium: expected None, a fogsim.render.HomogeneousFog or a GridFog "
                            f"(fogsim.physics.FogField), got {got}; {hint}")
+
+
+def _reference_fog(medium: Any) -> Fog:
+    if isinstance(medium, Fog):
+        return medium
+    if hasattr(medium, "ground_fog"):  # ExponentialHeightFog: densest at the ground
+        return medium.ground_fog()
+    return medium.fog
+
+
+def peak_sigma_t_per_m(medium: Any) -> float:
+    """Largest extinction (1/m) of a medium over space and the R, G, B channels: the fog's (a
+    :class:`Fog`, a :class:`HomogeneousFog`), the ground level's (an
+    :class:`~fogsim.physics.heterogeneous.ExponentialHeightFog`), or the reference extinction
+    times the grid's largest relative density (a :data:`GridFog`)."""
+    peak = float(np.max(_reference_fog(medium).sigma_t_rgb()))
+    if isinstance(medium, FogField):
+        peak *= float(np.max(medium.density)) if medium.density.size else 0.0
+    return peak
+
+
+def check_render_extinction(medium: Any) -> None:
+    """Raise unless the medium's largest extinction (:func:`peak_sigma_t_per_m`) is at most
+    :data:`MAX_RENDER_SIGMA_T_PER_M` and its reference extinction (a grid's ``scale`` in Mitsuba)
+    is finite in float32. Takes the media of :func:`peak_sigma_t_per_m`."""
+    peak = peak_sigma_t_per_m(medium)
+    ref = float(np.max(_reference_fog(medium).sigma_t_rgb()))
+    worst = peak if ref <= float(np.finfo(np.float32).max) else ref
+    if not worst <= MAX_RENDER_SIGMA_T_PER_M:
+        lim = MAX_RENDER_SIGMA_T_PER_M
+        raise FogsimInputError(
+            f"medium: extinction sigma_t={worst:.6g} /m (beta; MOR {math.log(20.0) / worst:.3g} m): "
+            f"expected at most {lim:g} /m (MOR {1e3 * math.log(20.0) / lim:.2g} mm) in the path "
+            "tracer, which stores it in float32")
 
 
 def _phase(fog: Fog) -> dict:
@@ -146,7 +191,8 @@ class HomogeneousFog:
 GridFog = FogField
 
 
-def height_exponential_fog(fog: Fog | ExponentialHeightFog, *, scale_height_m: float = 40.0,
+def height_exponential_fog(fog: Fog | ExponentialHeightFog, *,
+                           scale_height_m: float = DEFAULT_SCALE_HEIGHT_M,
                            top_m: float | None = None, extent_m: float = DEFAULT_EXTENT_M,
                            center_xy_m: tuple[float, float] = (0.0, 0.0),
                            nz: int | None = None) -> GridFog:
@@ -196,7 +242,8 @@ def height_exponential_fog(fog: Fog | ExponentialHeightFog, *, scale_height_m: f
 
 
 def noise_bank_fog(fog: Fog, rng: np.random.Generator, *, bank_size_m: float = 80.0,
-                   coverage: float = 0.55, scale_height_m: float = 40.0, top_m: float = 120.0,
+                   coverage: float = 0.55, scale_height_m: float = DEFAULT_SCALE_HEIGHT_M,
+                   top_m: float = 120.0,
                    extent_m: float = 1200.0, center_xy_m: tuple[float, float] = (0.0, 0.0),
                    shape: tuple[int, int, int] = (24, 96, 96), background: float = 0.15) -> GridFog:
     """Patchy fog banks: 3-D fBm value noise thresholded into banks, times a height profile

@@ -35,7 +35,11 @@ Units are photometric (docs/rendering.md#light-levels-and-exposure): radiance wi
 cd/m^2, intensities in cd, the sun in lux; Mitsuba is linear, so its output is in the same units.
 
 Fog: the medium fills a box (``medium.bounds_*``) whose surface is a ``null``-BSDF interface with
-the medium inside; the sensor starts in that medium (the camera must lie inside the box).
+the medium inside (its ``interior``; outside is clear air). A camera inside the box starts in the
+medium (the sensor's ``medium``); a camera above a shallow layer (or beside the box) starts in clear
+air and its rays enter the fog where they cross the box. The camera must not lie within the sensor's
+near clip of the box's surface (:func:`check_camera_clear_of_volume`): rays start that far ahead of
+it and would miss the crossing.
 
 Determinism: the dict is a pure function of the scene and the arguments (insertion-ordered, no
 randomness). Load it with ``optimize=False``: Mitsuba's own mesh merging (``optimize=True``) keeps
@@ -77,12 +81,20 @@ LIGHTINGS: tuple[str, ...] = ("day", "night")
 #: Default path length limit of the volumetric path tracer (scattering events + bounces): -1,
 #: unbounded. Paths end by Russian roulette only, so the estimate is unbiased at any optical
 #: thickness. A finite limit truncates multiple scattering: in a white furnace (albedo 1) a limit of
-#: 16 gives 0.89 at optical thickness 6 and 0.26 at 12 instead of 1 (tests/render/test_furnace.py).
+#: 16 gives 0.84 at optical thickness 6 and 0.34 at 12 instead of 1 (tests/render/test_furnace.py).
 DEFAULT_MAX_DEPTH = -1
 #: Path length after which Russian roulette may end a path (unbiased; cheaper in dark streets).
 DEFAULT_RR_DEPTH = 2
-#: Half-size (m) of the ground rectangles around the camera when there is no fog volume.
+#: Half-size (m) of the ground rectangles around the camera, in clear and foggy views alike. The
+#: ray caster's ground is the infinite plane: :func:`fogsim.render.render.surface_aovs` marks its
+#: ground beyond this square as sky, as the image shows it (for a camera 1.5 m up: the rays
+#: less than 0.03 deg below the horizon).
 GROUND_EXTENT_M = 3000.0
+#: Near and far clip (m) of the ``perspective`` sensor. Mitsuba starts each camera ray
+#: ``SENSOR_NEAR_CLIP_M / cos(angle to the optical axis)`` ahead of the camera and ends it at the
+#: planar depth ``SENSOR_FAR_CLIP_M`` (beyond: sky, also in the distance and labels).
+SENSOR_NEAR_CLIP_M = 0.01
+SENSOR_FAR_CLIP_M = 1.0e5
 #: Default sRGB levels per channel that albedos are snapped to (see ``export_scene``).
 ALBEDO_LEVELS = 16
 #: Image block edge (px) of the ``volpath`` integrator in the scalar variant. Mitsuba seeds each
@@ -356,13 +368,14 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
     medium = check_medium(medium)
     fov = camera_fov_deg(intrinsics, width, height)
     cam = np.asarray(pose.position_m)
+    camera_in_fog = False
     if medium is not None:
-        lo, hi = np.asarray(medium.bounds_min_m), np.asarray(medium.bounds_max_m)
-        if not (np.all(cam > lo) and np.all(cam < hi)):
-            raise FogsimInputError(f"medium: the camera at {tuple(cam)} lies outside the fog volume "
-                                   f"{tuple(lo)} .. {tuple(hi)}; the camera must sit inside the fog")
-        if abs(lo[2]) < 1e-3 and hasattr(medium, "padded_below"):
+        from fogsim.render.media import check_render_extinction
+
+        check_render_extinction(medium)
+        if abs(float(medium.bounds_min_m[2])) < 1e-3 and hasattr(medium, "padded_below"):
             medium = medium.padded_below()  # a bottom face on the ground plane (z = 0)
+        camera_in_fog = check_camera_clear_of_volume(cam, medium, intrinsics, width, height)
     # the same ground in clear and foggy views (it ended at the fog box: ground the labels and
     # depth marked at 0.7-2 km rendered as sky in a +-600 m field)
     e = GROUND_EXTENT_M
@@ -376,7 +389,8 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
     _ground(mi, shapes, scene, gx0, gx1, gy0, gy1)
 
     sensor: dict[str, Any] = {
-        "type": "perspective", "fov": fov, "fov_axis": "x", "near_clip": 0.01, "far_clip": 1e5,
+        "type": "perspective", "fov": fov, "fov_axis": "x", "near_clip": SENSOR_NEAR_CLIP_M,
+        "far_clip": SENSOR_FAR_CLIP_M,
         "to_world": camera_to_world(mi, pose),
         "film": {"type": "hdrfilm", "width": int(width), "height": int(height),
                  "rfilter": {"type": "box"}, "pixel_format": "rgb"},
@@ -388,7 +402,8 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         "block_size": SCALAR_BLOCK_SIZE}
     if medium is not None:
         d["fog"] = medium.to_mitsuba(mi)
-        sensor["medium"] = {"type": "ref", "id": "fog"}
+        if camera_in_fog:  # else the rays start in clear air and enter the fog at the box
+            sensor["medium"] = {"type": "ref", "id": "fog"}
         d["fog_volume"] = {**_box_dict(mi, medium.bounds_min_m, medium.bounds_max_m),
                            "bsdf": {"type": "null"}, "interior": {"type": "ref", "id": "fog"}}
     d["sensor"] = sensor
@@ -448,6 +463,46 @@ def _merged(items: dict[str, dict]) -> dict[str, dict]:
         else:
             out[sid] = sh
     return out
+
+
+def _near_start_m(intrinsics: Intrinsics, width: int, height: int) -> float:
+    """Farthest start (m) of a camera ray ahead of the camera: the near clip over the cosine of the
+    image corner's angle to the optical axis (centred principal point)."""
+    tx = width / (2.0 * intrinsics.fx)
+    ty = height / (2.0 * intrinsics.fy)
+    return SENSOR_NEAR_CLIP_M * math.sqrt(1.0 + tx * tx + ty * ty)
+
+
+def check_camera_clear_of_volume(camera_m: Any, medium: Any, intrinsics: Intrinsics, width: int,
+                                 height: int) -> bool:
+    """Whether the camera lies inside the fog volume of ``medium`` (the box ``bounds_min_m`` ..
+    ``bounds_max_m``); raise if it lies within twice the farthest ray start
+    (:data:`SENSOR_NEAR_CLIP_M` over the corner ray's cosine) of the box's surface.
+
+    Camera rays start that far ahead of the camera, so a crossing of the surface nearer than that
+    would be missed: from inside, rays up out of a layer would stay in the fog; from outside, rays
+    down into it would see none.
+
+    Returns
+    -------
+    bool
+        True: inside (the sensor starts in the medium); False: outside (clear air).
+    """
+    p = np.asarray(camera_m, np.float64)
+    lo = np.asarray(medium.bounds_min_m, np.float64)
+    hi = np.asarray(medium.bounds_max_m, np.float64)
+    gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+    inside = not bool(np.any(gap > 0))
+    dist = float(np.min(np.minimum(p - lo, hi - p))) if inside else float(np.linalg.norm(gap))
+    margin = 2.0 * _near_start_m(intrinsics, width, height)
+    if dist < margin:
+        fmt = lambda v: ", ".join(f"{float(c):g}" for c in v)  # noqa: E731
+        raise FogsimInputError(
+            f"medium: the camera at ({fmt(p)}) m lies {dist:.3g} m from the surface of the fog "
+            f"volume ({fmt(lo)}) .. ({fmt(hi)}) m; expected at least {margin:.3g} m (the path "
+            "tracer's rays start that far ahead of the camera and would miss it): move the fog's "
+            "top (top_m) or the camera")
+    return inside
 
 
 def check_size(width: Any, height: Any) -> None:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from fogsim.camera.intrinsics import Intrinsics
-from fogsim.errors import FogsimDependencyError, FogsimInputError
+from fogsim.errors import FogsimDependencyError, FogsimError, FogsimInputError
 from fogsim.io.atomic import atomic_path, atomic_write_text
 from fogsim.io.images import write_image
 from fogsim.physics.color import linear_to_srgb
@@ -247,18 +247,50 @@ def _render_jit(mi: Any, loaded: Any, width: int, height: int, spp: int, seed: i
     return acc / spp, var, max(int(spp) - 1, 0)
 
 
+def unexported_hits(hits: Any, pose: CameraPose, directions: np.ndarray) -> np.ndarray:
+    """Rays (N,) whose ray-caster hit the path-traced image shows as sky: hits on the ground plane
+    (an infinite plane in the ray caster) outside the exporter's ground square
+    (:data:`~fogsim.render.mitsuba_scene.GROUND_EXTENT_M` around the camera), and hits beyond the
+    sensor's far clip (planar depth :data:`~fogsim.render.mitsuba_scene.SENSOR_FAR_CLIP_M`).
+
+    ``hits`` is :func:`fogsim.scene.cast_rays` of the (N, 3) ``directions`` from the camera.
+    """
+    from fogsim.render.mitsuba_scene import GROUND_EXTENT_M, SENSOR_FAR_CLIP_M
+    from fogsim.scene.raycast import GROUND_HIT
+
+    o = np.asarray(pose.position_m, np.float64)
+    d = np.asarray(directions, np.float64).reshape(-1, 3)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    t = np.asarray(hits.distance_m, np.float64)
+    out = np.zeros(t.shape, bool)
+    hit = np.isfinite(t)
+    th = t[hit]
+    planar = th * (d[hit] @ pose.rotation()[:, 2])
+    xy = o[:2] + d[hit, :2] * th[:, None]
+    off_ground = (hits.primitive_index[hit] == GROUND_HIT) & (
+        np.max(np.abs(xy - o[:2]), axis=1) >= GROUND_EXTENT_M)
+    out[hit] = off_ground | (planar >= SENSOR_FAR_CLIP_M)
+    return out
+
+
 def surface_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose, width: int,
                  height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ray distance (m, inf = sky), label ids and instance ids at the pixel centres, from
-    fogsim's ray caster (:func:`fogsim.scene.cast_rays`)."""
+    fogsim's ray caster (:func:`fogsim.scene.cast_rays`), with the ground beyond the exported
+    ground square and anything beyond the far clip as sky (:func:`unexported_hits`): what the
+    path-traced image shows."""
     from fogsim.scene.raycast import cast_rays
 
     pose = _check_view(scene, _check_intrinsics(intrinsics), pose)
     width, height = _image_size(width, height)
     dirs, _ = pose.pixel_rays(intrinsics, width, height)
-    hits = cast_rays(scene, np.asarray(pose.position_m), dirs.reshape(-1, 3))
-    return (hits.distance_m.reshape(height, width), hits.label_id.reshape(height, width),
-            hits.instance_id.reshape(height, width))
+    dirs = dirs.reshape(-1, 3)
+    hits = cast_rays(scene, np.asarray(pose.position_m), dirs)
+    sky = unexported_hits(hits, pose, dirs)
+    dist = np.where(sky, np.inf, hits.distance_m)
+    lab = np.where(sky, L.SKY, hits.label_id).astype(hits.label_id.dtype)
+    inst = np.where(sky, 0, hits.instance_id).astype(hits.instance_id.dtype)
+    return dist.reshape(height, width), lab.reshape(height, width), inst.reshape(height, width)
 
 
 def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
@@ -316,6 +348,15 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     Returns
     -------
     RenderResult
+
+    Raises
+    ------
+    FogsimInputError
+        Bad arguments; a fog whose extinction exceeds
+        :data:`~fogsim.render.media.MAX_RENDER_SIGMA_T_PER_M`; a camera within the near clip of
+        the fog volume's surface.
+    FogsimError
+        The rendered radiance is not finite (NaN or inf) somewhere.
     """
     from fogsim.render._mitsuba import mitsuba_variant
     from fogsim.render.media import check_medium
@@ -357,6 +398,10 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
         mean, var, dof = _render_jit(mi, loaded, width, height, spp, seed, int(samples_per_pass))
     seconds = time.perf_counter() - t0
     rad = mean.astype(np.float32)
+    n_bad = int(np.count_nonzero(~np.isfinite(rad)))
+    if n_bad:  # NaN or inf samples (Mitsuba only warns): never an image, never an "ok" frame
+        raise FogsimError(f"render: {n_bad} of {rad.size} radiance values are not finite (NaN or "
+                          f"inf; variant {mi.variant()}, medium {type(medium).__name__})")
     dist, lab, inst = surface_aovs(scene, intrinsics, pose, width, height)
     res = RenderResult(radiance_linear=rad, distance_m=dist, label_ids=lab, instance_ids=inst,
                        intrinsics=intrinsics, pose=pose, lighting=lighting, spp=int(spp),
