@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -14,8 +15,10 @@ from pathlib import Path
 from fogsim.cli.common import (
     add_fog_arguments,
     finite_float,
+    given,
     media_from_args,
     nonnegative_int,
+    parse_intrinsics,
     positive_float,
     warn_no_effect,
 )
@@ -79,10 +82,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        "Writes frames (PNG), clear frames, depth, labels, manifest.jsonl and an "
                        "animated GIF.",
                        epilog="examples:\n  fogsim splat --procedural 0 --frames 8 --mor 150 -o out/\n"
-                       "  fogsim splat scene.ply --poses poses.json --mor 80 --height-fog 20 -o out/\n"
+                       "  fogsim splat scene.ply --poses cameras.json --up=-y --metres-per-unit 0.4 "
+                       "--mor 80 --height-fog 20 -o out/\n"
                        "  fogsim splat --procedural 3 --write-ply street3.ply --frames 1 -o out/",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("ply", nargs="?", metavar="PLY", help="3DGS .ply (INRIA layout)")
+    p.add_argument("ply", nargs="?", metavar="PLY", help="3DGS .ply (INRIA layout, or SuperSplat's / "
+                   "gsplat's compressed one)")
     src = p.add_argument_group("source and camera")
     src.add_argument("--procedural", type=nonnegative_int("--procedural"), metavar="SEED",
                      help="build splats from the procedural street of this seed instead of a .ply")
@@ -90,7 +95,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="procedural: every K-th pixel of the build view becomes a splat (default 2)")
     src.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH",
                      help="image size (default 1024x512, at most 16384 per side; Cityscapes-like "
-                     "camera, 48.7 deg)")
+                     "camera, 48.7 deg; with a cameras.json: the cameras' size, their focal lengths "
+                     "scaled to a --size given)")
+    src.add_argument("--intrinsics", metavar="fx,fy,cx,cy", help="pinhole camera in pixels (pixel "
+                     "centres at integers) for every frame, instead of the default camera or a "
+                     "cameras.json's")
     src.add_argument("--frames", type=nonnegative_int("--frames", 1), default=1, metavar="N",
                      help="frames along a straight line from the start pose (default 1)")
     src.add_argument("--step", type=finite_float("--step"), default=1.0, metavar="M",
@@ -99,8 +108,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="turn between frames (default 0)")
     src.add_argument("--start", metavar="x,y,z[,yaw]", help="start pose (default: the procedural "
                      "scene's camera, else 0,0,1.5 looking along +x)")
-    src.add_argument("--poses", metavar="JSON", help="camera poses (a list of CameraPose records, "
-                     "docs/splatting.md); replaces --frames/--start")
+    src.add_argument("--poses", metavar="JSON", help="camera poses (a list of CameraPose records in "
+                     "metres, fogsim's frame; or an INRIA 3DGS cameras.json: its cameras' poses, "
+                     "focal lengths and size, moved with --up/--metres-per-unit; docs/splatting.md); "
+                     "replaces --frames/--start")
+    src.add_argument("--up", choices=("x", "y", "z", "-x", "-y", "-z"), metavar="AXIS",
+                     help=".ply: the scene's up axis, x, y, z, -x, -y or -z (write --up=-y), rotated "
+                     "to fogsim's z (height fog, --fog-top and --start are in fogsim's frame; "
+                     "default z; COLMAP scenes: often -y)")
+    src.add_argument("--metres-per-unit", type=positive_float("--metres-per-unit"), metavar="S",
+                     help=".ply: metres per scene unit (default 1; a COLMAP reconstruction has its "
+                     "own scale: fog distances are metres)")
     add_fog_arguments(p, multiple=False, required=False)
     g = p.add_argument_group("fog rendering")
     g.add_argument("--method", choices=("per_splat", "exact", "screen_space"), default="per_splat",
@@ -195,31 +213,99 @@ def _forget_previous_run(out: Path) -> None:
         remove_on_commit(out / name)
 
 
-def _write_gif(path: Path, frames: list, fps: float) -> None:
-    from PIL import Image
+class _GifStream:
+    """An animated GIF written frame by frame (GIF89a, loop forever): each frame is quantised by
+    Pillow's GIF encoder on its own (its own colour table, as Pillow's multi-frame writer gives
+    frames whose palettes differ) and appended, so no frame is kept once it is written (Pillow's
+    ``save_all`` holds every frame until the end)."""
+
+    def __init__(self, f, fps: float) -> None:
+        self.f = f
+        self.delay_cs = max(1, min(65535, round(100.0 / fps)))  # GIF: centiseconds
+        self.frames = 0
+
+    def add(self, frame) -> None:
+        import io
+        import struct
+
+        from PIL import Image
+
+        buf = io.BytesIO()
+        Image.fromarray(frame).save(buf, format="GIF")
+        b = buf.getvalue()
+        w, h, packed = struct.unpack_from("<HHB", b, 6)
+        pos = 13
+        table = b""
+        if packed & 0x80:  # Pillow's single-frame GIF: the palette is the global colour table
+            size = 3 << ((packed & 7) + 1)
+            table, pos = b[pos:pos + size], pos + size
+        while b[pos] == 0x21:  # extensions (none expected): dropped, the delay is ours
+            pos += 2
+            while b[pos]:
+                pos += b[pos] + 1
+            pos += 1
+        if b[pos] != 0x2C or b[-1] != 0x3B:
+            raise RuntimeError("Pillow wrote an unexpected GIF layout")
+        desc = bytearray(b[pos:pos + 10])
+        if table:  # the frame's colour table becomes a local one
+            desc[9] = (desc[9] & 0x40) | 0x80 | (packed & 7)
+        pos += 10
+        if self.frames == 0:  # header: no global colour table; NETSCAPE2.0: loop forever
+            self.f.write(b"GIF89a" + struct.pack("<HHBBB", w, h, 0x70, 0, 0)
+                         + b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00")
+        # graphic control extension: disposal 1 (leave in place), the frame's delay
+        self.f.write(b"\x21\xf9\x04\x04" + struct.pack("<H", self.delay_cs) + b"\x00\x00")
+        self.f.write(bytes(desc) + table + b[pos:-1])
+        self.frames += 1
+
+    def close(self) -> None:
+        self.f.write(b"\x3b")
+        self.f.close()
+
+
+@contextlib.contextmanager
+def _animations(out: Path, width: int, height: int, fps: float, gif: bool, mp4: bool):
+    """Yield ``add(frame)``, which appends an (H, W, 3) uint8 sRGB frame to ``animation.gif``
+    and/or ``animation.mp4`` as it comes (nothing is kept: a run of any length holds one frame);
+    both appear with the run's other files. OpenCV's mp4 writer failing to open is a warning and
+    no ``animation.mp4``."""
+    import numpy as np
 
     from fogsim.io.atomic import atomic_path
 
-    ims = [Image.fromarray(f) for f in frames]
-    with atomic_path(path) as tmp:
-        ims[0].save(tmp, format="GIF", save_all=True, append_images=ims[1:],
-                    duration=round(1000.0 / fps), loop=0)
+    with contextlib.ExitStack() as stack:
+        sinks = []
+        if gif:
+            tmp = stack.enter_context(atomic_path(out / "animation.gif"))
+            g = _GifStream(open(tmp, "wb"), fps)
+            stack.callback(g.f.close)
+            sinks.append(g.add)
+        if mp4:
+            import cv2
+
+            sub = contextlib.ExitStack()
+            stack.enter_context(sub)
+            tmp = sub.enter_context(atomic_path(out / "animation.mp4"))
+            wr = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+            if wr.isOpened():
+                sub.callback(wr.release)  # before the temporary file is renamed
+                sinks.append(lambda f: wr.write(np.ascontiguousarray(f[..., ::-1])))
+            else:  # remove the temporary file; no animation.mp4
+                sub.__exit__(_NoMp4, _NoMp4(), None)
+                print("fogsim splat: warning: OpenCV cannot write mp4 here; animation.mp4 skipped",
+                      file=sys.stderr)
+
+        def add(frame) -> None:
+            for sink in sinks:
+                sink(frame)
+
+        yield add
+        if gif:
+            g.close()
 
 
-def _write_mp4(path: Path, frames: list, fps: float) -> bool:
-    import cv2
-
-    from fogsim.io.atomic import atomic_path
-
-    h, w = frames[0].shape[:2]
-    with atomic_path(path) as tmp:
-        wr = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-        if not wr.isOpened():
-            return False
-        for f in frames:
-            wr.write(f[..., ::-1])
-        wr.release()
-    return True
+class _NoMp4(Exception):
+    """OpenCV's mp4 writer did not open (internal: discards the temporary file)."""
 
 
 def run(args: argparse.Namespace) -> int:
@@ -232,9 +318,10 @@ def run(args: argparse.Namespace) -> int:
     from fogsim.splat.fog import render_fog
     from fogsim.splat.ply import read_ply, write_ply
     from fogsim.splat.render import encode_srgb8, render_splats
+    from fogsim.splat.frame import SceneFrame
     from fogsim.splat.trajectory import (
+        cameras_from_json,
         pose_to_dict,
-        poses_from_json,
         straight_trajectory,
     )
 
@@ -247,6 +334,8 @@ def run(args: argparse.Namespace) -> int:
     medium = media[0] if media else None
     if args.procedural is not None:
         warn_no_effect(args, ["background"], "with --procedural (the scene's own sky is the background)")
+        warn_no_effect(args, ["up", "metres_per_unit"], "with --procedural (the street is in metres, z up)")
+    frame = SceneFrame(up=args.up or "z", metres_per_unit=args.metres_per_unit or 1.0)
     if args.method != "screen_space":
         warn_no_effect(args, ["max_distance"], f"with --method {args.method} (it is screen_space's "
                        "depth clamp)")
@@ -262,6 +351,26 @@ def run(args: argparse.Namespace) -> int:
     _forget_previous_run(out)
     w, h = args.size
     protect_inputs((args.ply, "PLY input"), (args.poses, "--poses input"))
+    given_k = None if args.intrinsics is None else parse_intrinsics(args.intrinsics)
+    cams = None
+    if args.poses is not None:
+        poses, cams = cameras_from_json(args.poses, frame)
+        if cams is not None and not given(args, "size"):  # the cameras' size
+            sizes = sorted({(c.width, c.height) for c in cams})
+            if len(sizes) > 1:
+                raise FogsimInputError(f"--poses {args.poses}: cameras of {len(sizes)} sizes "
+                                       f"({', '.join(f'{a}x{b}' for a, b in sizes[:3])}); give --size "
+                                       "WxH (each camera's focal lengths are scaled to it)")
+            try:
+                w, h = _size(f"{sizes[0][0]}x{sizes[0][1]}")
+            except argparse.ArgumentTypeError:
+                raise FogsimInputError(f"--poses {args.poses}: cameras of {sizes[0][0]}x{sizes[0][1]} px; "
+                                       f"give --size WxH (2 .. {MAX_SIZE_PX} px a side; the focal "
+                                       "lengths are scaled to it)") from None
+    # the build camera and that of every frame: --intrinsics, else the default one, or a
+    # cameras.json's cameras (their focal lengths scaled to the image size)
+    k = given_k if given_k is not None else default_intrinsics(w, h)
+    frame_ks = None if cams is None or given_k is not None else [c.intrinsics(w, h) for c in cams]
     if args.write_ply is not None:
         if not args.write_ply.strip():
             raise FogsimInputError("--write-ply: expected a file name, got an empty string")
@@ -274,24 +383,21 @@ def run(args: argparse.Namespace) -> int:
     if args.poses is None and not abs(args.step) * max(args.frames - 1, 0) <= _MAX_TRAVEL_M:
         raise FogsimInputError(f"--step {args.step:g}: {args.frames} frames would travel more than "
                                f"{_MAX_TRAVEL_M:g} m")
-    k = default_intrinsics(w, h)
     built = scene = None
     if args.procedural is not None:
         from fogsim.scene.street import generate_street_scene
         from fogsim.splat.build import splats_from_scene
 
         scene = generate_street_scene(args.procedural)
-        built = splats_from_scene(scene, intrinsics=k, stride=args.stride)
+        built = splats_from_scene(scene, intrinsics=k, width=w, height=h, stride=args.stride)
         splats = built.splats
     else:
-        splats = read_ply(args.ply)
+        splats = frame.splats(read_ply(args.ply))
         if len(splats) == 0:
             print(f"fogsim splat: warning: {args.ply} holds no splats; the frames show only the "
                   "background" + ("" if args.background is not None else " (black: no --background)"),
                   file=sys.stderr)
-    if args.poses is not None:
-        poses = poses_from_json(args.poses)
-    else:
+    if args.poses is None:
         poses = straight_trajectory(_start_pose(args, scene), args.frames, step_m=args.step,
                                     yaw_step_rad=args.yaw_step)
     if args.write_ply:
@@ -299,69 +405,69 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     airlight = None if args.airlight == "auto" else np.asarray(args.airlight, np.float64)
-    gif: list = []
     lines: list[str] = []
     far_px = 0  # --depth-format png: distances it cannot hold, written as 0
     disable = True if args.no_progress else None
-    for i, pose in enumerate(tqdm(poses, desc="splat", unit="frame", disable=disable)):
-        t0 = time.perf_counter()
-        if built is not None:
-            bg = built.background(pose, k, w, h)
-        else:
-            bg = None if args.background is None else np.asarray(args.background, np.float32)
-        if medium is None:
-            r = render_splats(splats, k, pose, width=w, height=h, background=bg)
-        else:
-            if airlight is None and built is not None:  # the known sky's horizon
-                airlight = built.horizon_radiance()
-            if airlight is None and args.background is not None:  # a .ply's given sky
-                airlight = np.asarray(args.background, np.float64)
-            if airlight is None:  # one airlight for the sequence, from the first clear frame
-                from fogsim.image.airlight import estimate_airlight
-                from fogsim.physics.color import srgb_to_linear
+    with _animations(out, w, h, args.fps, gif=not args.no_gif, mp4=args.mp4) as animate:
+        for i, pose in enumerate(tqdm(poses, desc="splat", unit="frame", disable=disable)):
+            t0 = time.perf_counter()
+            if frame_ks is not None:
+                k = frame_ks[i]
+            if built is not None:
+                bg = built.background(pose, k, w, h)
+            else:
+                bg = None if args.background is None else np.asarray(args.background, np.float32)
+            if medium is None:
+                r = render_splats(splats, k, pose, width=w, height=h, background=bg)
+            else:
+                if airlight is None and built is not None:  # the known sky's horizon
+                    airlight = built.horizon_radiance()
+                if airlight is None and args.background is not None:  # a .ply's given sky
+                    airlight = np.asarray(args.background, np.float64)
+                if airlight is None:  # one airlight for the sequence, from the first clear frame
+                    from fogsim.image.airlight import estimate_airlight
+                    from fogsim.physics.color import srgb_to_linear
 
-                first = render_splats(splats, k, pose, width=w, height=h, background=bg)
-                airlight = srgb_to_linear(estimate_airlight(first.rgb_srgb).value)
-            r = render_fog(splats, medium, k, pose, airlight=airlight, width=w, height=h,
-                           background=bg, method=args.method, max_distance_m=args.max_distance)
-        name = f"frame_{i:04d}"
-        files = {}
-        img = r.rgb_srgb if medium is None else encode_srgb8(r.foggy_rgb_linear)
-        files["image"] = str(write_image(out / "frames" / f"{name}.png", img).relative_to(out))
-        if medium is not None:
-            files["clear"] = str(write_image(out / "clear" / f"{name}.png", r.rgb_srgb).relative_to(out))
-        dpath, beyond = _write_depth(out / "depth" / name, r.distance_m, args.depth_format)
-        files["depth"] = str(dpath.relative_to(out))
-        far_px += beyond
-        if r.label_ids is not None:
-            files["labels"] = str(write_image(out / "labels" / f"{name}.png", r.label_ids).relative_to(out))
-        gif.append(img)
-        rec = {"frame": i, "pose": pose_to_dict(pose), "files": files, "width": w, "height": h,
-               "fx": k.fx, "splats": len(splats), "visible": r.n_visible,
-               "medium": None if medium is None else medium.stated(),
-               "method": None if medium is None else args.method,
-               "source": ({"procedural_seed": args.procedural, "stride": args.stride}
-                          if args.procedural is not None else {"ply": str(args.ply)}),
-               "background_linear": None if args.background is None or args.procedural is not None
-               else [float(v) for v in args.background],
-               "max_distance_m": args.max_distance if args.method == "screen_space" and medium is not None
-               else None,
-               "airlight_linear": None if airlight is None else [float(v) for v in np.broadcast_to(airlight, 3)],
-               "depth": ("expected ray distance, metres" if args.depth_format == "npy" else
-                         "expected ray distance: value / 256 m, 0 = none (sky, or beyond "
-                         f"{PNG_DEPTH_MAX_M:.3f} m)"),
-               **({"depth_beyond_png_range_px": beyond} if args.depth_format == "png" else {}),
-               "time_s": round(time.perf_counter() - t0, 4)}
-        lines.append(json.dumps(rec))
+                    first = render_splats(splats, k, pose, width=w, height=h, background=bg)
+                    airlight = srgb_to_linear(estimate_airlight(first.rgb_srgb).value)
+                r = render_fog(splats, medium, k, pose, airlight=airlight, width=w, height=h,
+                               background=bg, method=args.method, max_distance_m=args.max_distance)
+            name = f"frame_{i:04d}"
+            files = {}
+            img = r.rgb_srgb if medium is None else encode_srgb8(r.foggy_rgb_linear)
+            files["image"] = str(write_image(out / "frames" / f"{name}.png", img).relative_to(out))
+            if medium is not None:
+                files["clear"] = str(write_image(out / "clear" / f"{name}.png", r.rgb_srgb).relative_to(out))
+            dpath, beyond = _write_depth(out / "depth" / name, r.distance_m, args.depth_format)
+            files["depth"] = str(dpath.relative_to(out))
+            far_px += beyond
+            if r.label_ids is not None:
+                files["labels"] = str(write_image(out / "labels" / f"{name}.png", r.label_ids).relative_to(out))
+            animate(img)
+            rec = {"frame": i, "pose": pose_to_dict(pose), "files": files, "width": w, "height": h,
+                   "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "splats": len(splats),
+                   "visible": r.n_visible,
+                   "medium": None if medium is None else medium.stated(),
+                   "method": None if medium is None else args.method,
+                   "source": ({"procedural_seed": args.procedural, "stride": args.stride}
+                              if args.procedural is not None else
+                              {"ply": str(args.ply), "up": frame.up,
+                               "metres_per_unit": frame.metres_per_unit}),
+                   "background_linear": None if args.background is None or args.procedural is not None
+                   else [float(v) for v in args.background],
+                   "max_distance_m": args.max_distance if args.method == "screen_space" and medium is not None
+                   else None,
+                   "airlight_linear": None if airlight is None else [float(v) for v in np.broadcast_to(airlight, 3)],
+                   "depth": ("expected ray distance, metres" if args.depth_format == "npy" else
+                             "expected ray distance: value / 256 m, 0 = none (sky, or beyond "
+                             f"{PNG_DEPTH_MAX_M:.3f} m)"),
+                   **({"depth_beyond_png_range_px": beyond} if args.depth_format == "png" else {}),
+                   "time_s": round(time.perf_counter() - t0, 4)}
+            lines.append(json.dumps(rec))
     atomic_write_text(out / "manifest.jsonl", "\n".join(lines) + "\n")
     if far_px:
         print(f"fogsim splat: warning: --depth-format png holds at most {PNG_DEPTH_MAX_M:.3f} m: "
               f"{far_px} pixels farther than that are written as 0 (none); --depth-format npy "
               "keeps them", file=sys.stderr)
-    if not args.no_gif:
-        _write_gif(out / "animation.gif", gif, args.fps)
-    if args.mp4 and not _write_mp4(out / "animation.mp4", gif, args.fps):
-        print("fogsim splat: warning: OpenCV cannot write mp4 here; animation.mp4 skipped",
-              file=sys.stderr)
     print(json.dumps({"frames": len(poses), "splats": len(splats), "output": str(out)}))
     return 0

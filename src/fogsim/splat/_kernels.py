@@ -19,6 +19,9 @@ from fogsim._lazy_jit import LazyKernels
 kernels = LazyKernels(globals())
 
 TILE = 16
+#: the largest screen radius stored (px; int32): larger splats keep their float radius for the
+#: tiles they cover, so a splat of any finite size is drawn, never wrapped to a negative radius
+RADIUS_MAX_PX = 2.0 ** 31 - 1.0
 #: fog kinds of :func:`_tiles` (FOG_HOMOGENEOUS_RGB: the kernel's own variant for wavelength-
 #: dependent homogeneous fog, chosen by :func:`tiles_kernel`)
 #: FOG_PER_SPLAT: the fog to each splat's centre folded into its colour (``hp`` holds the fogged
@@ -143,16 +146,20 @@ def _k_project(pos, scales, rot, opacity, wc, org, fx, fy, cx, cy, width, height
             continue
         mid = 0.5 * (ca + cc)
         lam1 = mid + math.sqrt(max(0.1, mid * mid - det))
-        rad = math.ceil(3.0 * math.sqrt(lam1))
+        # the radius stays a float until clamped to the tile grid: a splat of 1e8 m would
+        # wrap an integer radius (int32 at 2^31 px) and vanish
+        rad = 3.0 * math.sqrt(lam1)
+        if rad < RADIUS_MAX_PX:
+            rad = float(math.ceil(rad))
         u = fx * x / z + cx
         v = fy * y / z + cy
-        x0 = min(tx_n, max(0, int((u - rad) / TILE)))
-        x1 = min(tx_n, max(0, int((u + rad + TILE - 1) / TILE)))
-        y0 = min(ty_n, max(0, int((v - rad) / TILE)))
-        y1 = min(ty_n, max(0, int((v + rad + TILE - 1) / TILE)))
+        x0 = int(min(float(tx_n), max(0.0, (u - rad) / TILE)))
+        x1 = int(min(float(tx_n), max(0.0, (u + rad + TILE - 1) / TILE)))
+        y0 = int(min(float(ty_n), max(0.0, (v - rad) / TILE)))
+        y1 = int(min(float(ty_n), max(0.0, (v + rad + TILE - 1) / TILE)))
         if (x1 - x0) * (y1 - y0) == 0:
             continue
-        radius[i] = rad
+        radius[i] = int(min(rad, RADIUS_MAX_PX))  # > 0: visible (the tiles are in rect)
         rect[i, 0], rect[i, 1], rect[i, 2], rect[i, 3] = x0, x1, y0, y1
         mean2d[i, 0] = u
         mean2d[i, 1] = v
@@ -602,10 +609,11 @@ def _tiles(starts, lists, mean2d, conic, ext, opacity, color, prec, avec, depth,
                 fc1 = hp[6 * i + 1]
                 fc2 = hp[6 * i + 2]
                 ff = hp[6 * i + 4]
-            xa = max(c0, math.ceil(mx - ext[i, 0]))
-            xb = min(c1 - 1, math.floor(mx + ext[i, 0]))
-            ya = max(r0, math.ceil(my - ext[i, 1]))
-            yb = min(r1 - 1, math.floor(my + ext[i, 1]))
+            # clamped to the tile as floats: ceil/floor of a huge splat's bound would overflow
+            xa = math.ceil(min(float(c1), max(float(c0), mx - ext[i, 0])))
+            xb = math.floor(max(float(c0 - 1), min(float(c1 - 1), mx + ext[i, 0])))
+            ya = math.ceil(min(float(r1), max(float(r0), my - ext[i, 1])))
+            yb = math.floor(max(float(r0 - 1), min(float(r1 - 1), my + ext[i, 1])))
             # grey homogeneous fog: exp(-sigma d) of this splat's previous exact pixel, continued
             tau_ref = -1.0
             f_ref = 1.0

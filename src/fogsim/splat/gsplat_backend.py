@@ -67,6 +67,28 @@ def gsplat_camera(intrinsics: Intrinsics, pose: CameraPose) -> tuple[np.ndarray,
     return view, k
 
 
+def _cuda_device(torch: Any, device: Any) -> Any:
+    """``device`` as a ``torch.device`` of a CUDA device torch can use, else one line: gsplat's
+    kernels exist only for CUDA (on another device gsplat 1.5 fails inside its JIT build)."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise FogsimInputError(f"render_fog_gsplat: device={device!r}: expected a torch CUDA device "
+                               "such as 'cuda' or 'cuda:0'") from None
+    if dev.type != "cuda":
+        raise FogsimInputError(f"render_fog_gsplat: device={device!r}: gsplat's rasteriser runs only on "
+                               "CUDA ('cuda', 'cuda:0'); use render_fog(..., method='per_splat') on "
+                               "the CPU")
+    if not torch.cuda.is_available():
+        raise FogsimInputError("render_fog_gsplat: gsplat's rasteriser needs CUDA, and torch finds no "
+                               "CUDA device here; use render_fog(..., method='per_splat') on the CPU")
+    n = torch.cuda.device_count()
+    if dev.index is not None and not dev.index < n:
+        raise FogsimInputError(f"render_fog_gsplat: device={device!r}: torch finds {n} CUDA "
+                               f"device{'s' if n != 1 else ''} (cuda:0 .. cuda:{n - 1})")
+    return dev
+
+
 def render_fog_gsplat(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None,
                       pose: CameraPose | None = None, *, airlight: Any, width: int | None = None,
                       height: int | None = None, background: ArrayLike | None = None,
@@ -74,12 +96,13 @@ def render_fog_gsplat(splats: Splats, medium: Any, intrinsics: Intrinsics | None
     """The clear and the foggy view (per-splat fog) from one ``gsplat.rasterization`` call.
 
     Parameters as :func:`fogsim.splat.fog.render_fog` (``method="per_splat"``); ``device``: the
-    torch device gsplat runs on (CUDA).
+    torch CUDA device gsplat runs on (``"cuda"``, ``"cuda:1"`` or a ``torch.device``).
 
     Raises
     ------
     FogsimInputError
-        One line when gsplat or CUDA is missing (gsplat's kernels need CUDA).
+        One line when gsplat or CUDA is missing, or ``device`` is not a CUDA device torch has
+        (gsplat's kernels exist only for CUDA).
     """
     from fogsim.splat.fog import _airlight, _medium, background_transmittance, splat_fog_colors
     from fogsim.splat.render import NEAR_M, _background, _camera, splat_colors
@@ -94,9 +117,7 @@ def render_fog_gsplat(splats: Splats, medium: Any, intrinsics: Intrinsics | None
     except ImportError as e:
         raise FogsimInputError(f"render_fog_gsplat needs gsplat and torch (pip install "
                                f"'fogsim[gsplat]' on a machine with CUDA): {e}") from None
-    if str(device).startswith("cuda") and not torch.cuda.is_available():
-        raise FogsimInputError("render_fog_gsplat: gsplat's rasteriser needs CUDA, and torch finds no "
-                               "CUDA device here; use render_fog(..., method='per_splat') on the CPU")
+    device = _cuda_device(torch, device)
     org = np.asarray(pose.position_m, np.float64)
     colors = splat_colors(splats, org).astype(np.float64)
     fogged, _ = splat_fog_colors(colors, splats.positions_m, org, med, air)

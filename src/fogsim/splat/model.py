@@ -44,7 +44,7 @@ SH_COEFFS = {0: 1, 1: 4, 2: 9, 3: 16}
 COLOR_SPACES = ("linear", "srgb")
 
 __all__ = ["COLOR_SPACES", "SH_C0", "SH_C1", "SH_C2", "SH_C3", "Splats", "eval_sh", "quaternion_to_matrix",
-           "rgb_to_sh_dc", "sh_degree"]
+           "rgb_to_sh_dc", "sh_degree", "sh_rotation"]
 
 
 def sh_degree(n_coeffs: int) -> int:
@@ -105,6 +105,50 @@ def eval_sh(sh: ArrayLike, directions: ArrayLike) -> np.ndarray:
                        + SH_C3[5] * z * (xx - yy) * k[:, 14]
                        + SH_C3[6] * x * (xx - 3.0 * yy) * k[:, 15])
     return np.maximum(res + 0.5, 0.0).astype(np.float32)
+
+
+def _sh_basis(directions: np.ndarray, k: int) -> np.ndarray:
+    """(N, k) the real SH basis of :func:`eval_sh` (its signs and constants) at unit
+    ``directions`` (N, 3), float64: ``eval_sh(sh, d) = max(0, 0.5 + basis @ sh)``."""
+    d = np.asarray(directions, dtype=np.float64)
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    xx, yy, zz = x * x, y * y, z * z
+    cols = [np.full_like(x, SH_C0), -SH_C1 * y, SH_C1 * z, -SH_C1 * x,
+            SH_C2[0] * x * y, SH_C2[1] * y * z, SH_C2[2] * (2.0 * zz - xx - yy), SH_C2[3] * x * z,
+            SH_C2[4] * (xx - yy),
+            SH_C3[0] * y * (3.0 * xx - yy), SH_C3[1] * x * y * z, SH_C3[2] * y * (4.0 * zz - xx - yy),
+            SH_C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy), SH_C3[4] * x * (4.0 * zz - xx - yy),
+            SH_C3[5] * z * (xx - yy), SH_C3[6] * x * (xx - 3.0 * yy)]
+    return np.stack(cols[:k], axis=1)
+
+
+def sh_rotation(rotation: ArrayLike, k: int) -> np.ndarray:
+    r"""(k, k) matrix :math:`D` that rotates SH coefficients (``k`` = 1, 4, 9 or 16 per channel)
+    with the scene: coefficients ``D @ sh[i]`` seen along :math:`R\mathbf{d}` give the colour
+    ``sh[i]`` gave along :math:`\mathbf{d}`. Block-diagonal, one block per degree (each degree's
+    functions map onto themselves under a rotation), fitted exactly on 64 fixed directions.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> r = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 deg about z
+    >>> (sh_rotation(r, 4)[1:, 1:].round(12) + 0.0).tolist()  # degree 1: (-y, z, -x), a vector
+    [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]
+    """
+    r = np.asarray(rotation, dtype=np.float64)
+    sh_degree(k)
+    d = np.random.default_rng(0).normal(size=(64, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    b_new = _sh_basis(d @ r.T, k)   # the basis at the rotated directions R d
+    b_old = _sh_basis(d, k)
+    out = np.zeros((k, k))
+    lo = 0
+    for deg in range(sh_degree(k) + 1):
+        hi = (deg + 1) ** 2
+        # b_new[:, lo:hi] @ D = b_old[:, lo:hi]: the new coefficients D @ c give at R d what c gave at d
+        out[lo:hi, lo:hi] = np.linalg.lstsq(b_new[:, lo:hi], b_old[:, lo:hi], rcond=None)[0]
+        lo = hi
+    return out
 
 
 def quaternion_to_matrix(q: ArrayLike) -> np.ndarray:
@@ -284,6 +328,45 @@ class Splats:
         r = quaternion_to_matrix(self.rotations)
         rs = r * self.scales[:, None, :]
         return rs @ np.transpose(rs, (0, 2, 1))
+
+    def transformed(self, rotation: ArrayLike | None = None, scale: float = 1.0) -> Splats:
+        r"""The splats in another frame: :math:`\mu' = s R \mu`, standard deviations times
+        ``s``, orientations :math:`R R_i`, SH colours rotated with the scene
+        (:func:`sh_rotation`), so that a camera moved the same way sees the same image.
+
+        Parameters
+        ----------
+        rotation : (3, 3) array_like or None
+            A proper rotation (orthonormal, determinant +1); ``None``: the identity.
+        scale : float
+            Metres per unit of the splats' frame (> 0), e.g. a COLMAP scene's scale.
+
+        Returns
+        -------
+        Splats
+
+        Examples
+        --------
+        >>> s = Splats([[1.0, 2.0, 3.0]], [[0.1, 0.2, 0.3]], [[1.0, 0, 0, 0]], [0.5], np.zeros((1, 1, 3)))
+        >>> up_y = [[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]  # scene y (up) -> z
+        >>> t = s.transformed(up_y, 2.0); t.positions_m.tolist(), t.scales.tolist()
+        ([[2.0, -6.0, 4.0]], [[0.2, 0.4, 0.6]])
+        """
+        r = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
+        if r.shape != (3, 3) or not np.isfinite(r).all() or not np.allclose(r @ r.T, np.eye(3), atol=1e-6) \
+                or not np.linalg.det(r) > 0:
+            raise FogsimInputError("rotation: expected a proper 3 x 3 rotation matrix (orthonormal, "
+                                   "determinant +1)")
+        if isinstance(scale, bool) or not isinstance(scale, (int, float, np.integer, np.floating)) \
+                or not (np.isfinite(scale) and scale > 0):
+            raise FogsimInputError(f"scale={scale!r}: expected metres per unit > 0 (finite)")
+        k = self.sh.shape[1]
+        sh = self.sh.astype(np.float64)
+        if k > 1:
+            sh = np.einsum("jk,nkc->njc", sh_rotation(r, k), sh)
+        q = matrix_to_quaternion(r @ quaternion_to_matrix(self.rotations)) if len(self) else self.rotations
+        return Splats(self.positions_m @ r.T * float(scale), self.scales * float(scale), q,
+                      self.opacity, sh, self.labels, self.color_space, dict(self.meta))
 
     def subset(self, index: ArrayLike) -> Splats:
         """The splats selected by ``index`` (a boolean mask or indices)."""

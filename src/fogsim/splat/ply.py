@@ -15,8 +15,9 @@ and any numeric type of the vertex properties (found by name), extra properties 
 other elements after the vertices; fogsim's additions are an optional ``label`` property
 (Cityscapes label id, ``uchar``) and a ``comment fogsim color_space linear|srgb`` header line.
 A file without the 3DGS properties but with ``red green blue`` (``uchar`` or float) is read as
-degree-0 splats of that colour. Every problem is one :class:`~fogsim.errors.FogsimInputError`
-naming the file (and the property).
+degree-0 splats of that colour. SuperSplat's / gsplat's compressed PLY (``element chunk`` and
+``packed_*`` vertex properties) is decoded (:func:`_read_compressed`). Every problem is one
+:class:`~fogsim.errors.FogsimInputError` naming the file (and the property).
 
 The PLY format: G. Turk, "The PLY Polygon File Format" (Stanford, 1994).
 """
@@ -128,20 +129,116 @@ def _vertex_table(path: Path, data: bytes) -> tuple[dict[str, np.ndarray], list[
         table = table.reshape(v.count, len(v.props))
         cols = {n: table[:, i] for i, (n, _) in enumerate(v.props)}
         return cols, comments
+    return _binary_element(path, data, fmt, elements, body, v), comments
+
+
+def _binary_element(path: Path, data: bytes, fmt: str, elements: list[_Element], body: int,
+                    el: _Element) -> dict[str, np.ndarray]:
+    """The columns of element ``el`` of a binary PLY (the elements before it: scalar ones)."""
     order = "<" if fmt == "binary_little_endian" else ">"
     offset = body
-    for e in before:
+    for e in elements[:elements.index(el)]:
         if e.has_list:
             raise FogsimInputError(f"{path}: a binary element with list properties ({e.name!r}) "
-                                   "before the vertices is not supported")
+                                   f"before the {el.name!r} element is not supported")
         offset += e.count * int(np.dtype([(n, order + t) for n, t in e.props]).itemsize)
-    dt = np.dtype([(n, order + t) for n, t in v.props])
-    need = v.count * dt.itemsize
+    dt = np.dtype([(n, order + t) for n, t in el.props])
+    if dt.itemsize == 0:  # an element without properties (a compressed PLY's empty 'sh')
+        return {}
+    what = "vertices" if el.name == "vertex" else f"{el.name!r} records"
+    need = el.count * dt.itemsize
     if len(data) - offset < need:
-        raise FogsimInputError(f"{path}: truncated: {max(0, len(data) - offset)} bytes of vertex "
-                               f"data, expected {need} ({v.count} vertices x {dt.itemsize} bytes)")
-    rec = np.frombuffer(data, dtype=dt, count=v.count, offset=offset)
-    return {n: rec[n] for n, _ in v.props}, comments
+        raise FogsimInputError(f"{path}: truncated: {max(0, len(data) - offset)} bytes of {el.name} "
+                               f"data, expected {need} ({el.count} {what} x {dt.itemsize} bytes)")
+    rec = np.frombuffer(data, dtype=dt, count=el.count, offset=offset)
+    return {n: rec[n] for n, _ in el.props}
+
+
+#: a compressed PLY's splats per chunk (SuperSplat and gsplat write 256)
+_CHUNK = 256
+_PACKED = ("packed_position", "packed_rotation", "packed_scale", "packed_color")
+_CHUNK_BOUNDS = ("min_x", "min_y", "min_z", "max_x", "max_y", "max_z", "min_scale_x", "min_scale_y",
+                 "min_scale_z", "max_scale_x", "max_scale_y", "max_scale_z")
+_CHUNK_COLOURS = ("min_r", "min_g", "min_b", "max_r", "max_g", "max_b")
+
+
+def _unorm(v: np.ndarray, shift: int, bits: int) -> np.ndarray:
+    return ((v >> shift) & ((1 << bits) - 1)).astype(np.float64) / ((1 << bits) - 1)
+
+
+def _unpack_111011(v: np.ndarray) -> np.ndarray:
+    return np.stack([_unorm(v, 21, 11), _unorm(v, 11, 10), _unorm(v, 0, 11)], axis=1)
+
+
+def _read_compressed(path: Path, data: bytes, color_space: str) -> Splats:
+    r"""Splats of a compressed PLY (SuperSplat's format, gsplat's ``format="ply_compressed"``):
+    an ``element chunk`` of per-256-splat bounds (floats ``min_x .. max_z``, ``min_scale_x ..
+    max_scale_z`` and, when present, ``min_r .. max_b``), ``element vertex`` of uint
+    ``packed_position`` / ``packed_scale`` (11-10-11 bit unorms between the chunk's bounds; the
+    scales are logs), ``packed_rotation`` (2 bits: the index of the largest quaternion component,
+    dropped; three 10-bit components :math:`(c \sqrt2 / 2 + 1/2)`), ``packed_color`` (8-8-8-8
+    bits: :math:`0.5 + C_0 \mathrm{dc}` between the chunk's colour bounds, or as is without
+    them, then the opacity itself), and an optional ``element sh`` of uchar ``f_rest_*``
+    (:math:`(f / 8 + 1/2) \cdot 256`, truncated: decoded at the middle of the step)."""
+    fmt, elements, body, _ = _header(path, data)
+    if fmt == "ascii":
+        raise FogsimInputError(f"{path}: an ASCII compressed PLY; expected the binary layout "
+                               "SuperSplat and gsplat write")
+    by = {e.name: e for e in elements}
+    v = by["vertex"]
+    ch = by.get("chunk")
+    if ch is None:
+        raise FogsimInputError(f"{path}: compressed PLY (packed_* vertex properties) without its "
+                               "'chunk' element of bounds")
+    cols = _binary_element(path, data, fmt, elements, body, v)
+    missing = [n for n in _PACKED if n not in cols]
+    if missing:
+        raise FogsimInputError(f"{path}: compressed PLY without vertex property {missing[0]!r} "
+                               f"(it needs {', '.join(_PACKED)})")
+    if ch.count != -(-v.count // _CHUNK):
+        raise FogsimInputError(f"{path}: compressed PLY with {ch.count} chunks for {v.count} splats; "
+                               f"expected {-(-v.count // _CHUNK)} (one per {_CHUNK} splats)")
+    bounds = _binary_element(path, data, fmt, elements, body, ch)
+    b = _cols(path, bounds, list(_CHUNK_BOUNDS)).repeat(_CHUNK, axis=0)[:v.count]
+    packed = {n: np.asarray(cols[n]).astype(np.uint32) for n in _PACKED}
+    pos = b[:, 0:3] + _unpack_111011(packed["packed_position"]) * (b[:, 3:6] - b[:, 0:3])
+    log_s = b[:, 6:9] + _unpack_111011(packed["packed_scale"]) * (b[:, 9:12] - b[:, 6:9])
+    r = packed["packed_rotation"]
+    abc = (np.stack([_unorm(r, 20, 10), _unorm(r, 10, 10), _unorm(r, 0, 10)], axis=1) - 0.5) * np.sqrt(2.0)
+    largest = np.sqrt(np.maximum(0.0, 1.0 - (abc * abc).sum(axis=1)))
+    which = (r >> 30).astype(np.int64)
+    rot = np.empty((v.count, 4))
+    others = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])[which]
+    rows = np.arange(v.count)[:, None]
+    rot[rows, others] = abc
+    rot[np.arange(v.count), which] = largest
+    c = packed["packed_color"]
+    rgb = np.stack([_unorm(c, 24, 8), _unorm(c, 16, 8), _unorm(c, 8, 8)], axis=1)
+    if all(n in bounds for n in _CHUNK_COLOURS):
+        cb = _cols(path, bounds, list(_CHUNK_COLOURS)).repeat(_CHUNK, axis=0)[:v.count]
+        rgb = cb[:, 0:3] + rgb * (cb[:, 3:6] - cb[:, 0:3])
+    opacity = _unorm(c, 0, 8)
+    sh_el = by.get("sh")
+    rest = _binary_element(path, data, fmt, elements, body, sh_el) if sh_el is not None else {}
+    m = len(rest)
+    if sh_el is not None and m and sh_el.count != v.count:
+        raise FogsimInputError(f"{path}: compressed PLY with {sh_el.count} 'sh' records for "
+                               f"{v.count} splats")
+    rest_names = [f"f_rest_{i}" for i in range(m)]
+    if m % 3 or m // 3 + 1 not in (1, 4, 9, 16) or sorted(rest) != sorted(rest_names):
+        raise FogsimInputError(f"{path}: compressed PLY 'sh' element with {m} properties; expected "
+                               "f_rest_0 .. f_rest_M-1, M = 0, 9, 24 or 45 (SH degree 0..3)")
+    k = m // 3 + 1
+    sh = np.empty((v.count, k, 3), np.float32)
+    sh[:, 0] = (rgb - 0.5) / SH_C0
+    if m:
+        q = np.stack([np.asarray(rest[n], np.float64) for n in rest_names], axis=1)
+        f = ((q + 0.5) / 256.0 - 0.5) * 8.0
+        sh[:, 1:] = np.transpose(f.reshape(v.count, 3, k - 1), (0, 2, 1))  # channel-major
+    try:
+        return Splats(pos, np.exp(log_s), rot, opacity, sh, None, color_space)
+    except FogsimInputError as exc:
+        raise FogsimInputError(f"{path}: {exc}") from None
 
 
 def _cols(path: Path, cols: dict[str, np.ndarray], names: list[str]) -> np.ndarray:
@@ -189,14 +286,16 @@ def read_ply(path: str | os.PathLike[str], *, color_space: str | None = None) ->
         raise FogsimInputError(f"{p}: no such PLY file")
     data = p.read_bytes()
     cols, comments = _vertex_table(p, data)
-    pos = _cols(p, cols, ["x", "y", "z"])
-    n = pos.shape[0]
     if color_space is None:
         color_space = "srgb"
         for c in comments:
             w = c.split()
             if len(w) == 3 and w[0] == "fogsim" and w[1] == "color_space":
                 color_space = w[2]
+    if "x" not in cols and any(n in cols for n in _PACKED):
+        return _read_compressed(p, data, color_space)
+    pos = _cols(p, cols, ["x", "y", "z"])
+    n = pos.shape[0]
     if "f_dc_0" in cols or "red" not in cols:
         dc = _cols(p, cols, ["f_dc_0", "f_dc_1", "f_dc_2"])
         rest_names = sorted((k for k in cols if k.startswith("f_rest_")), key=lambda k: int(k[7:])

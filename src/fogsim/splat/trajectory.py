@@ -17,7 +17,7 @@ import numpy as np
 from fogsim.errors import FogsimInputError
 from fogsim.scene.model import CameraPose
 
-__all__ = ["pose_to_dict", "poses_from_json", "straight_trajectory"]
+__all__ = ["cameras_from_json", "pose_to_dict", "poses_from_json", "straight_trajectory"]
 
 _FIELDS = ("position_m", "yaw_rad", "pitch_rad", "roll_rad")
 
@@ -82,17 +82,49 @@ def pose_from_dict(rec: Any, where: str) -> CameraPose:
         raise FogsimInputError(f"{where}: {exc}") from None
 
 
-def poses_from_json(path: str | os.PathLike[str]) -> list[CameraPose]:
-    """Poses from a JSON file: a list of CameraPose records, or ``{"poses": [...]}``; a record is
-    ``{"position_m": [x, y, z], "yaw_rad": 0, "pitch_rad": 0, "roll_rad": 0}`` (angles default 0).
-    """
-    p = Path(path)
+def _load(p: Path) -> Any:
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        return json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FogsimInputError(f"{p}: no such poses file") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise FogsimInputError(f"{p}: not a JSON poses file ({exc})") from None
+
+
+def poses_from_json(path: str | os.PathLike[str]) -> list[CameraPose]:
+    """Poses from a JSON file: a list of CameraPose records, or ``{"poses": [...]}``; a record is
+    ``{"position_m": [x, y, z], "yaw_rad": 0, "pitch_rad": 0, "roll_rad": 0}`` (angles default 0).
+    An INRIA 3DGS ``cameras.json`` is :func:`cameras_from_json`'s.
+    """
+    p = Path(path)
+    return _poses(p, _load(p))
+
+
+def cameras_from_json(path: str | os.PathLike[str], frame: Any = None
+                      ) -> tuple[list[CameraPose], list[Any] | None]:
+    """The poses of a ``--poses`` file, and its cameras when it has them: fogsim pose records
+    (:func:`poses_from_json`: metres, fogsim's frame, no cameras) or an INRIA 3DGS
+    ``cameras.json`` (:mod:`fogsim.splat.frame`: each camera's pose brought into fogsim's frame
+    by ``frame``, a :class:`~fogsim.splat.frame.SceneFrame`, default metres and z up; the
+    :class:`~fogsim.splat.frame.InriaCamera` entries for their intrinsics)."""
+    from fogsim.splat.frame import SceneFrame, inria_cameras, is_inria_cameras
+
+    p = Path(path)
+    data = _load(p)
+    if not is_inria_cameras(data):
+        return _poses(p, data), None
+    frame = SceneFrame() if frame is None else frame
+    cams = inria_cameras(data, str(p))
+    poses = []
+    for i, c in enumerate(cams):
+        try:
+            poses.append(frame.pose(c.position, c.rotation))
+        except FogsimInputError as exc:  # a position beyond fogsim's range
+            raise FogsimInputError(f"{p}: camera {i}: {exc}") from None
+    return poses, cams
+
+
+def _poses(p: Path, data: Any) -> list[CameraPose]:
     if isinstance(data, dict):
         data = data.get("poses")
     if not isinstance(data, list) or not data:
