@@ -420,3 +420,51 @@ def test_cli_frame_options_warn_with_procedural(tmp_path, capsys):
     assert main(["splat", "--procedural", "0", "--size", "16x8", "--up=y", "--metres-per-unit", "2",
                  "--no-gif", "--no-progress", "-o", str(tmp_path / "o")]) == 0
     assert "--up, --metres-per-unit have no effect with --procedural" in capsys.readouterr().err
+
+
+# review: the near plane stays 0.2 scene units, and --procedural ignores the frame options
+
+def _near_setup(tmp_path):
+    write_ply(tmp_path / "near.ply", Splats([[0, 0, 0.3]], [[0.02] * 3], [[1, 0, 0, 0]], [0.99],
+                                            np.full((1, 1, 3), 2.0)))
+    (tmp_path / "cam.json").write_text(json.dumps([
+        {"id": 0, "img_name": "a", "width": 64, "height": 48, "fx": 60.0, "fy": 60.0,
+         "position": [0, 0, 0], "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}]))
+
+
+@pytest.mark.parametrize("mpu", ["1", "0.4", "3"])
+def test_metres_per_unit_does_not_change_what_is_drawn(tmp_path, mpu):
+    """A splat 0.3 units ahead of the training camera (3DGS draws it: beyond its 0.2-unit near
+    plane) is drawn at every scale: the near plane scales with the units."""
+    _near_setup(tmp_path)
+    out = tmp_path / f"o{mpu}"
+    assert main(["splat", str(tmp_path / "near.ply"), "--poses", str(tmp_path / "cam.json"),
+                 "--up=-y", "--metres-per-unit", mpu, "-o", str(out), "--no-progress", "--no-gif"]) == 0
+    img = np.asarray(Image.open(out / "frames" / "frame_0000.png"))
+    rec = json.loads((out / "manifest.jsonl").read_text().splitlines()[0])
+    assert rec["visible"] == 1 and img.max() > 200
+
+
+def test_near_plane_is_an_option_of_the_renderers():
+    s = Splats([[0.3, 0, 0]], [[0.02] * 3], [[1, 0, 0, 0]], [0.99], np.full((1, 1, 3), 2.0),
+               color_space="linear")
+    pose = CameraPose((0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+    k = default_intrinsics(32, 16)
+    assert render_splats(s, k, pose).n_visible == 1
+    assert render_splats(s, k, pose, near_m=0.5).n_visible == 0
+    with pytest.raises(FogsimInputError, match="near_m"):
+        render_splats(s, k, pose, near_m=0.0)
+
+
+def test_procedural_ignores_up_for_its_cameras_json(tmp_path, capsys):
+    (tmp_path / "cam1.json").write_text(json.dumps([
+        {"id": 0, "img_name": "a", "width": 64, "height": 32, "fx": 40.0, "fy": 40.0,
+         "position": [0, -1.5, 0], "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}]))
+    poses = []
+    for up in ("z", "-y"):
+        out = tmp_path / f"p{up}"
+        assert main(["splat", "--procedural", "0", "--poses", str(tmp_path / "cam1.json"), f"--up={up}",
+                     "-o", str(out), "--no-progress", "--no-gif"]) == 0
+        poses.append(json.loads((out / "manifest.jsonl").read_text().splitlines()[0])["pose"])
+    assert poses[0] == poses[1]
+    assert "--up has no effect" in capsys.readouterr().err

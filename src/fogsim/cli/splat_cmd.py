@@ -317,7 +317,7 @@ def run(args: argparse.Namespace) -> int:
     from fogsim.scene.raycast import default_intrinsics
     from fogsim.splat.fog import render_fog
     from fogsim.splat.ply import read_ply, write_ply
-    from fogsim.splat.render import encode_srgb8, render_splats
+    from fogsim.splat.render import NEAR_M, encode_srgb8, render_splats
     from fogsim.splat.frame import SceneFrame
     from fogsim.splat.trajectory import (
         cameras_from_json,
@@ -335,7 +335,11 @@ def run(args: argparse.Namespace) -> int:
     if args.procedural is not None:
         warn_no_effect(args, ["background"], "with --procedural (the scene's own sky is the background)")
         warn_no_effect(args, ["up", "metres_per_unit"], "with --procedural (the street is in metres, z up)")
-    frame = SceneFrame(up=args.up or "z", metres_per_unit=args.metres_per_unit or 1.0)
+    # fogsim's own street is in metres, z up: the frame options do not apply to it (nor to
+    # the cameras.json poses given with it)
+    frame = SceneFrame() if args.procedural is not None else \
+        SceneFrame(up=args.up or "z", metres_per_unit=args.metres_per_unit or 1.0)
+    near_m = NEAR_M * frame.metres_per_unit  # 3DGS's near plane: 0.2 of the scene's units
     if args.method != "screen_space":
         warn_no_effect(args, ["max_distance"], f"with --method {args.method} (it is screen_space's "
                        "depth clamp)")
@@ -418,7 +422,7 @@ def run(args: argparse.Namespace) -> int:
             else:
                 bg = None if args.background is None else np.asarray(args.background, np.float32)
             if medium is None:
-                r = render_splats(splats, k, pose, width=w, height=h, background=bg)
+                r = render_splats(splats, k, pose, width=w, height=h, background=bg, near_m=near_m)
             else:
                 if airlight is None and built is not None:  # the known sky's horizon
                     airlight = built.horizon_radiance()
@@ -428,10 +432,12 @@ def run(args: argparse.Namespace) -> int:
                     from fogsim.image.airlight import estimate_airlight
                     from fogsim.physics.color import srgb_to_linear
 
-                    first = render_splats(splats, k, pose, width=w, height=h, background=bg)
+                    first = render_splats(splats, k, pose, width=w, height=h, background=bg,
+                                          near_m=near_m)
                     airlight = srgb_to_linear(estimate_airlight(first.rgb_srgb).value)
                 r = render_fog(splats, medium, k, pose, airlight=airlight, width=w, height=h,
-                               background=bg, method=args.method, max_distance_m=args.max_distance)
+                               background=bg, method=args.method, max_distance_m=args.max_distance,
+                               near_m=near_m)
             name = f"frame_{i:04d}"
             files = {}
             img = r.rgb_srgb if medium is None else encode_srgb8(r.foggy_rgb_linear)

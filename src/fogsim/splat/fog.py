@@ -76,7 +76,7 @@ from fogsim.errors import FogsimInputError
 from fogsim.scene.model import CameraPose
 from fogsim.splat import _kernels as K
 from fogsim.splat.model import Splats
-from fogsim.splat.render import FogTerms, SplatRender, _camera, render_splats
+from fogsim.splat.render import NEAR_M, FogTerms, SplatRender, _camera, near_plane, render_splats
 
 __all__ = ["METHODS", "background_transmittance", "fog_screen_space", "fog_terms", "render_fog",
            "splat_fog_colors"]
@@ -401,7 +401,8 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
                pose: CameraPose | None = None, *, airlight: Any, width: int | None = None,
                height: int | None = None, background: ArrayLike | None = None,
                background_label: int = 23, method: str = "per_splat", max_distance_m: float = 1000.0,
-               table_stride: int | None = None, table_depths: int = 64) -> SplatRender:
+               table_stride: int | None = None, table_depths: int = 64,
+               near_m: float = NEAR_M) -> SplatRender:
     """Render splats in fog: the clear view and the foggy one from one compositing pass.
 
     Parameters
@@ -428,6 +429,8 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
         ``screen_space``: the depth clamp (default 1000 m).
     table_stride, table_depths :
         Optical-depth table of non-homogeneous media (:func:`fog_terms`).
+    near_m : float
+        Near plane (:func:`fogsim.splat.render.render_splats`).
 
     Returns
     -------
@@ -453,10 +456,11 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
     if method not in METHODS:
         raise FogsimInputError(f"method={method!r}: expected one of {', '.join(METHODS)}")
     intrinsics, pose, w, h = _camera(splats, intrinsics, pose, width, height)
+    near_m = near_plane(near_m)
     med = _medium(medium)
     if method == "screen_space":
         clear = render_splats(splats, intrinsics, pose, width=w, height=h, background=background,
-                              background_label=background_label)
+                              background_label=background_label, near_m=near_m)
         foggy, t = fog_screen_space(clear, med, airlight, max_distance_m=max_distance_m)
         from dataclasses import replace
 
@@ -470,4 +474,4 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
         terms = fog_terms(med, intrinsics, pose, w, h, airlight=airlight, table_stride=table_stride,
                           table_depths=table_depths)
     return render_splats(splats, intrinsics, pose, width=w, height=h, background=background,
-                         background_label=background_label, fog=terms)
+                         background_label=background_label, fog=terms, near_m=near_m)

@@ -92,10 +92,11 @@ def _cuda_device(torch: Any, device: Any) -> Any:
 def render_fog_gsplat(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None,
                       pose: CameraPose | None = None, *, airlight: Any, width: int | None = None,
                       height: int | None = None, background: ArrayLike | None = None,
-                      device: str = "cuda") -> GsplatFogRender:
+                      device: str = "cuda", near_m: float = 0.2) -> GsplatFogRender:
     """The clear and the foggy view (per-splat fog) from one ``gsplat.rasterization`` call.
 
-    Parameters as :func:`fogsim.splat.fog.render_fog` (``method="per_splat"``); ``device``: the
+    Parameters as :func:`fogsim.splat.fog.render_fog` (``method="per_splat"``, ``near_m`` its near
+    plane); ``device``: the
     torch CUDA device gsplat runs on (``"cuda"``, ``"cuda:1"`` or a ``torch.device``).
 
     Raises
@@ -105,9 +106,10 @@ def render_fog_gsplat(splats: Splats, medium: Any, intrinsics: Intrinsics | None
         (gsplat's kernels exist only for CUDA).
     """
     from fogsim.splat.fog import _airlight, _medium, background_transmittance, splat_fog_colors
-    from fogsim.splat.render import NEAR_M, _background, _camera, splat_colors
+    from fogsim.splat.render import _background, _camera, near_plane, splat_colors
 
     intrinsics, pose, w, h = _camera(splats, intrinsics, pose, width, height)
+    near_m = near_plane(near_m)
     med = _medium(medium)
     air = np.asarray(_airlight(airlight), np.float64)
     bg = _background(background, h, w).astype(np.float64)
@@ -129,7 +131,7 @@ def render_fog_gsplat(splats: Splats, medium: Any, intrinsics: Intrinsics | None
     out, alphas, _ = gsplat.rasterization(
         t(splats.positions_m), t(splats.rotations), t(splats.scales), t(splats.opacity),
         t(np.concatenate([colors, fogged], axis=1)), t(view[None]), t(k[None]), w, h,
-        near_plane=NEAR_M, eps2d=0.3, sh_degree=None, packed=False, rasterize_mode="classic",
+        near_plane=near_m, eps2d=0.3, sh_degree=None, packed=False, rasterize_mode="classic",
         render_mode="RGB")
     out = out[0].detach().cpu().numpy().astype(np.float64)          # (H, W, 6)
     a = alphas[0, ..., 0].detach().cpu().numpy().astype(np.float64)  # (H, W)

@@ -51,14 +51,16 @@ from numpy.typing import ArrayLike
 
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import int_scalar
+from fogsim.physics.checks import int_scalar, real_scalar
 from fogsim.scene.model import CameraPose
 from fogsim.splat import _kernels as K
 from fogsim.splat.model import Splats
 
 __all__ = ["SplatRender", "render_splats"]
 
-#: 3DGS's near plane (metres).
+#: 3DGS's near plane: 0.2 of the scene's units (metres for fogsim's own scenes; a trained scene
+#: converted to metres, :class:`fogsim.splat.frame.SceneFrame`, keeps its 0.2 units: give
+#: ``near_m=NEAR_M * metres_per_unit``).
 NEAR_M = 0.2
 
 
@@ -115,6 +117,11 @@ class SplatRender:
     def foggy_rgb_srgb(self) -> np.ndarray | None:
         """(H, W, 3) uint8 sRGB encoding of :attr:`foggy_rgb_linear`."""
         return None if self.foggy_rgb_linear is None else encode_srgb8(self.foggy_rgb_linear)
+
+
+def near_plane(near_m: Any) -> float:
+    """``near_m`` checked: a finite distance > 0 in metres."""
+    return real_scalar(near_m, "near_m", lo=0.0, lo_open=True, expected="a near plane > 0 m")
 
 
 def encode_srgb8(linear: np.ndarray) -> np.ndarray:
@@ -203,7 +210,7 @@ def splat_colors(splats: Splats, camera_center_m: ArrayLike, index: ArrayLike | 
 def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: CameraPose | None = None,
                   *, width: int | None = None, height: int | None = None,
                   background: ArrayLike | None = None, background_label: int = 23,
-                  fog: FogTerms | None = None) -> SplatRender:
+                  fog: FogTerms | None = None, near_m: float = NEAR_M) -> SplatRender:
     """Render splats from a pinhole camera (see the module docstring for the equations).
 
     Parameters
@@ -221,6 +228,9 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
         Label id 0..255 (an int) of pixels whose alpha never reaches 0.5 (23: Cityscapes sky).
     fog : FogTerms or None
         Fog terms (use :func:`fogsim.splat.fog.render_fog`, which builds them).
+    near_m : float
+        Near plane (metres, > 0): splats whose centre is nearer in depth are not drawn (3DGS's
+        0.2 scene units; :data:`NEAR_M`).
 
     Returns
     -------
@@ -243,6 +253,7 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     bg = _background(background, h, w)
     background_label = int_scalar(background_label, "background_label", lo=0, hi=255,
                                   expected="a label id 0..255 (an int)")
+    near_m = near_plane(near_m)
     K.kernels.compile()
     n = len(splats)
     rw = pose.rotation()  # camera -> world
@@ -269,7 +280,7 @@ def render_splats(splats: Splats, intrinsics: Intrinsics | None = None, pose: Ca
     rect = np.zeros((n, 4), np.int64)
     ext = np.zeros((n, 2))
     K._k_project(splats.positions_m, splats.scales, splats.rotations, splats.opacity, wc, org, float(k.fx),
-                 float(k.fy), float(cx), float(cy), w, h, limx, limy, NEAR_M,
+                 float(k.fy), float(cx), float(cy), w, h, limx, limy, near_m,
                  mean2d, conic, depth, prec, avec, smax, ext, radius, rect)
     vis = np.flatnonzero(radius > 0)
     order = vis[np.argsort(depth[vis], kind="stable")]
