@@ -4,7 +4,9 @@ function), one core: stereoscopic depth completion, 3 betas x {guided, DBF}, PNG
 Reports seconds per frame (fresh and with the depth cache), frames per hour per core, and the
 speed-up over the reference Octave pipeline, whose per-frame time is assembled from its measured
 stages (docs/reference_algorithms.md#reference-timings: depth completion 136-193 s, guided filter
-1.4-6.5 s and DBF 6.4-34.5 s per beta). Needs the real frame in ../shared/data (else a synthetic frame).
+1.4-6.5 s and DBF 6.4-34.5 s per beta): fixed constants, no baseline measured in the run. Needs
+the real frame (left and right images, disparity, camera) in ../shared/data: without it, it
+prints "skipped" and exits 0 (the stereoscopic completion needs a real stereo pair).
 Run: ``.venv/bin/python bench/bench_cityscapes.py [--repeat 3]``.
 """
 

@@ -1,7 +1,9 @@
-"""Benchmark of LiDAR fog (median of several runs). Not a test; run: python bench/bench_lidar.py"""
+"""Benchmark of LiDAR fog (median of several runs). Not a test; run: python bench/bench_lidar.py
+[--rounds 15]"""
 
 from __future__ import annotations
 
+import argparse
 import platform
 import subprocess
 import time
@@ -31,7 +33,17 @@ def _median_ms(cases, rounds=15):
     return [(name, 1e3 * float(np.median(times[name]))) for name, _, _ in cases]
 
 
-def main() -> None:
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description="Benchmark of LiDAR fog: median of interleaved rounds (not a test).")
+    ap.add_argument("--rounds", type=int, default=15, help="interleaved rounds (the median is reported)")
+    args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error(f"--rounds {args.rounds}: expected an integer >= 1")
+    return args
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
     if DATA.is_file():
         pc = np.fromfile(DATA, np.float32).reshape(-1, 4)
         src = "KITTI 000000"
@@ -74,9 +86,10 @@ def main() -> None:
         ("reference mode (vectorised, v4, gain)",
          lambda: fog_points(pc, fog, mode="reference", intensity_scale="unit"), 3),
     ]
-    rows = _median_ms(cases)
+    rows = _median_ms(cases, args.rounds)
     print(f"# LiDAR fog benchmark: {src}, {n} points, MOR 50 m, HDL-64E preset")
-    print(f"# CPU: {cpu}; numpy {np.__version__}; one thread; cases interleaved, median of 15 rounds")
+    print(f"# CPU: {cpu}; numpy {np.__version__}; one thread; cases interleaved, "
+          f"median of {args.rounds} rounds")
     print(f"{'case':48s} {'ms/scan':>9s} {'Mpoints/s':>10s}")
     for name, ms in rows:
         print(f"{name:48s} {ms:9.2f} {n / ms / 1e3:10.1f}")

@@ -6,7 +6,8 @@ seconds per frame with the local engine (1 and 2 workers) and with Ray (a privat
 with 2 CPUs, the same code path as a cluster: preflight, runtime environment, per-task
 scheduling), plus the engine's fixed costs (input hashing per frame, Ray start + preflight,
 Ray per-task overhead). Frames are the real Cityscapes frame of ../shared/data replicated under
-distinct ids (symlinks in a temporary folder; synthetic frames when the data is absent).
+distinct ids (symlinks in a temporary folder); without the data it prints "skipped" and exits 0.
+No baseline: a cost curve over engines and worker counts.
 The numbers feed docs/scaling.md. Run: ``.venv/bin/python bench/bench_scaling.py [--repeat 3]``.
 """
 

@@ -1,5 +1,5 @@
 """Benchmark of ``fogsim view``'s update (median of interleaved runs). Not a test; run:
-python bench/bench_view.py
+python bench/bench_view.py [--rounds 21]
 
 One update of the frame view at 1024 x 512 (the embedded street) is the request the page sends
 when the MOR slider moves: ``GET /api/frame/image`` (fog + JPEG) over HTTP to the real server
@@ -11,6 +11,7 @@ the same arrays, as ``fogsim image`` calls it.
 
 from __future__ import annotations
 
+import argparse
 import http.client
 import platform
 import time
@@ -34,7 +35,18 @@ def _median_ms(cases, rounds=21):
             for name, _ in cases]
 
 
-def main() -> None:
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description="Benchmark of fogsim view's update: median of interleaved "
+                                 "rounds (not a test).")
+    ap.add_argument("--rounds", type=int, default=21, help="interleaved rounds (median and p90 reported)")
+    args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error(f"--rounds {args.rounds}: expected an integer >= 1")
+    return args
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
     from fogsim.image.airlight import estimate_airlight
     from fogsim.image.pipeline import FOGGY_CITYSCAPES, PHYSICAL, ImageGeometry, fog_image
     from fogsim.io.images import read_rgb
@@ -80,10 +92,10 @@ def main() -> None:
         ("LiDAR scan JSON (embedded HDL-64, 57k points)",
          lambda: get("/api/lidar/scan", mor=new_mor())),
     ]
-    rows = _median_ms(cases)
+    rows = _median_ms(cases, args.rounds)
     srv.stop()
     print(f"fogsim view update, 1024x512 embedded street, {platform.python_implementation()} "
-          f"{platform.python_version()}, {platform.machine()}; median and p90 of 21 interleaved rounds")
+          f"{platform.python_version()}, {platform.machine()}; median and p90 of {args.rounds} interleaved rounds")
     print(f"{'case':48s} {'median ms':>10s} {'p90 ms':>8s}")
     for name, med, p90 in rows:
         print(f"{name:48s} {med:10.1f} {p90:8.1f}")

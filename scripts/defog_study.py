@@ -10,8 +10,10 @@ approximation: the fits with and without the sky, the constant and the direction
 the views as rendered and on their same-surface 3 x 3 means (``denoise_px=1``).
 
 Run: python scripts/defog_study.py [--quick] [--spp 4096] [--pt-size 192x96] [--pt-mor 100 ...] [--pt-views 5]
-[--pt-seeds 4] [--out docs/figures/defog]
-Prints markdown tables; --out writes a picture (foggy / dehazed / truth).
+[--pt-seeds 4] [--cache /tmp/fogsim_defog_cache] [--out docs/figures/defog]
+Prints markdown tables; --out writes a picture (foggy / dehazed / truth). The path-traced views are
+cached in ``--cache`` (written atomically; an unreadable entry is rendered again, with a warning;
+each entry records the Mitsuba variant that rendered it, and a run that mixes variants warns).
 """
 
 from __future__ import annotations
@@ -20,13 +22,57 @@ import argparse
 import dataclasses
 import math
 import time
+import warnings
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 A_TRUE = np.array([0.80, 0.83, 0.88])
-#: the path-traced views (render once, reuse)
+#: the path-traced views (render once, reuse): the default of ``--cache``
 CACHE = Path("/tmp/fogsim_defog_cache")
+#: What reading a damaged cache entry raises: a truncated or overwritten zip (a run killed while an
+#: older version wrote it in place), a bad CRC or deflate stream, a missing array.
+_ENTRY_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
+
+
+def read_entry(path: Path, names: tuple[str, ...]) -> dict | None:
+    """The arrays ``names`` (and the recorded Mitsuba ``variant``, ``None`` for entries written
+    before it was recorded) of one cache entry; ``None`` when the entry is absent or unreadable.
+    An unreadable entry warns once and counts as missing, so it is rendered again."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as z:
+            out = {n: z[n] for n in names}
+            out["variant"] = str(z["variant"]) if "variant" in z.files else None
+    except _ENTRY_ERRORS as exc:
+        warnings.warn(f"{path}: unreadable render cache entry ({type(exc).__name__}: {exc}); "
+                      "rendering it again", RuntimeWarning, stacklevel=2)
+        return None
+    return out
+
+
+def write_entry(path: Path, **arrays) -> None:
+    """Write one cache entry atomically (``fogsim.io.atomic``): a killed run leaves the complete
+    entry or none, never a truncated file."""
+    from fogsim.io.atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+
+
+def warn_mixed_variants(variants: set, cache: Path) -> None:
+    """Warn when one run's views come from renders of different Mitsuba variants: each variant is
+    deterministic for its seeds, but scalar and LLVM draw different random numbers, so the same
+    expected image carries other noise (docs/rendering.md, "Determinism")."""
+    known = sorted(v for v in variants if v)
+    if len(known) > 1:
+        warnings.warn(f"--cache {cache}: the views mix renders of the Mitsuba variants {', '.join(known)} "
+                      "(the same expected image, different noise); to reproduce a run to the digit, "
+                      "render with one variant (FOGSIM_MITSUBA_VARIANT) or delete the cache",
+                      RuntimeWarning, stacklevel=2)
 
 
 def _psnr_srgb(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
@@ -102,14 +148,15 @@ def _view_indices(n_views):
     return sorted(ks[:n_views])
 
 
-def path_traced_rows(streets, spp, size=(192, 96), mor=100.0, n_views=3):
+def path_traced_rows(streets, spp, size=(192, 96), mor=100.0, n_views=3, cache=CACHE):
     from fogsim.estimate.disentangle import View, defog, fit_medium
     from fogsim.physics.fog import Fog
     from fogsim.render import render_view
     from fogsim.render.media import HomogeneousFog
     from fogsim.scene import default_intrinsics, generate_street_scene
 
-    rows, pics = [], []
+    cache = Path(cache)
+    rows, pics, variants = [], [], set()
     fog = Fog.from_mor(mor)
     tag = "" if mor == 100.0 else f"_mor{mor:g}"  # MOR 100 m: the original cache names
     for si in streets:
@@ -123,19 +170,20 @@ def path_traced_rows(streets, spp, size=(192, 96), mor=100.0, n_views=3):
         med = HomogeneousFog(fog, center_xy_m=tuple(poses[mid].position_m[:2]))
         clear, foggy, dist = [], [], []
         for j, p in zip(ks, poses):
-            key = CACHE / f"s{si}{tag}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz"
+            key = cache / f"s{si}{tag}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz"
             # seeds: si * 10 + j (+5 foggy) for the first three views, 1000 + ... for the others
             seed = si * 10 + j if 0 <= j <= 2 else 1000 + si * 10 + (j + 2)
-            if key.is_file():  # renders are deterministic for their seeds: cached
-                z = np.load(key)
+            z = read_entry(key, ("clear", "foggy", "distance_m"))
+            if z is not None:  # renders are deterministic for their seeds (per variant): cached
                 c_rad, f_rad, d = z["clear"], z["foggy"], z["distance_m"]
+                variants.add(z["variant"])
             else:
                 c = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=seed)
                 f = render_view(scene, k, p, width=size[0], height=size[1], spp=spp, seed=seed + 5,
                                 medium=med)
                 c_rad, f_rad, d = c.radiance_linear, f.radiance_linear, c.distance_m
-                CACHE.mkdir(parents=True, exist_ok=True)
-                np.savez_compressed(key, clear=c_rad, foggy=f_rad, distance_m=d)
+                write_entry(key, clear=c_rad, foggy=f_rad, distance_m=d, variant=np.array(f.variant))
+                variants.add(f.variant)
             clear.append(c_rad)
             foggy.append(f_rad)
             dist.append(d)
@@ -163,6 +211,7 @@ def path_traced_rows(streets, spp, size=(192, 96), mor=100.0, n_views=3):
                          "valid": float(m.mean()), "seconds": float("nan"),
                          "airlight_fit": list(fit.airlight_rgb)})
         pics.append((np.asarray(views[mid].image), shown.clear_linear, truth))
+    warn_mixed_variants(variants, cache)
     return rows, pics
 
 
@@ -172,7 +221,7 @@ SEED_OFFSETS = (0, 7919, 15401, 27103, 39113, 51421)
 SEED_VARIANTS = (("directional", 1), ("directional", 2), ("directional", 0), ("constant", 1))
 
 
-def seed_rows(streets, spp, size=(192, 96), n_seeds=2):
+def seed_rows(streets, spp, size=(192, 96), n_seeds=2, cache=CACHE):
     """The multi-view fit on ``n_seeds`` independent renders of the same foggy views (MOR 100 m, 3
     views) and on their mean (``n_seeds`` x ``spp`` samples): the spread between seeds is the
     estimate's Monte Carlo error, the pooled mean its convergence in spp."""
@@ -184,9 +233,10 @@ def seed_rows(streets, spp, size=(192, 96), n_seeds=2):
 
     if not 2 <= n_seeds <= len(SEED_OFFSETS):
         raise SystemExit(f"--pt-seeds {n_seeds}: expected 2 .. {len(SEED_OFFSETS)}")
-    path_traced_rows(streets, spp, size, 100.0, 3)  # renders (or reads) the clear views and seed 0
+    cache = Path(cache)
+    path_traced_rows(streets, spp, size, 100.0, 3, cache)  # renders (or reads) the clear views and seed 0
     fog = Fog.from_mor(100.0)
-    rows = []
+    rows, variants = [], set()
     for si in streets:
         scene = generate_street_scene(si)
         k = default_intrinsics(*size)
@@ -194,17 +244,22 @@ def seed_rows(streets, spp, size=(192, 96), n_seeds=2):
         poses = [dataclasses.replace(base, position_m=(base.position_m[0] + 6.0 * j, *base.position_m[1:]))
                  for j in (0, 1, 2)]
         med = HomogeneousFog(fog, center_xy_m=tuple(poses[1].position_m[:2]))
-        first = [np.load(CACHE / f"s{si}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz") for j in (0, 1, 2)]
+        first = [read_entry(cache / f"s{si}_v{j}_{size[0]}x{size[1]}_spp{spp}.npz",
+                            ("clear", "foggy", "distance_m")) for j in (0, 1, 2)]
+        variants.update(z["variant"] for z in first)
         renders = [[z["foggy"] for z in first]]
         for n in range(1, n_seeds):
             views = []
             for j, p in zip((0, 1, 2), poses):
-                key = CACHE / f"s{si}_v{j}_{size[0]}x{size[1]}_spp{spp}_seed{n}.npz"
-                if not key.is_file():
+                key = cache / f"s{si}_v{j}_{size[0]}x{size[1]}_spp{spp}_seed{n}.npz"
+                z = read_entry(key, ("foggy",))
+                if z is None:
                     f = render_view(scene, k, p, width=size[0], height=size[1], spp=spp,
                                     seed=si * 10 + j + 5 + SEED_OFFSETS[n], medium=med)
-                    np.savez_compressed(key, foggy=f.radiance_linear)
-                views.append(np.load(key)["foggy"])
+                    z = {"foggy": f.radiance_linear, "variant": f.variant}
+                    write_entry(key, foggy=f.radiance_linear, variant=np.array(f.variant))
+                variants.add(z["variant"])
+                views.append(z["foggy"])
             renders.append(views)
         s = 0.18 / float(np.exp(np.mean(np.log(first[0]["clear"].mean(-1) + 1e-4))))
         sets = [(f"seed {n}", r) for n, r in enumerate(renders)]
@@ -224,6 +279,7 @@ def seed_rows(streets, spp, size=(192, 96), n_seeds=2):
                 if first_variant:
                     row["ci"] = [100 * (b / fog.sigma_t_per_m - 1) for b in fit.info["beta_ci95"]]
             rows.append(row)
+    warn_mixed_variants(variants, cache)
     return rows
 
 
@@ -249,7 +305,7 @@ def _table(rows):
     return "\n".join(out)
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="one street, small images, no path tracing")
     ap.add_argument("--spp", type=int, default=1024, help="samples per pixel of the path-traced views")
@@ -262,8 +318,14 @@ def main() -> None:
                     "(MOR 100 m, 3 views; >= 2: the fit per render and on their mean, the estimate's "
                     "Monte Carlo spread and its convergence in spp)")
     ap.add_argument("--no-path-traced", action="store_true")
+    ap.add_argument("--cache", type=Path, default=CACHE, help="render cache of the path-traced views "
+                    f"(resumable; default {CACHE})")
     ap.add_argument("--out", type=Path, help="folder for a picture of the path-traced case")
-    args = ap.parse_args()
+    return ap
+
+
+def main(argv=None) -> None:
+    args = build_parser().parse_args(argv)
     streets = [0] if args.quick else [0, 1, 2, 3]
     size = (128, 64) if args.quick else (256, 128)
     t0 = time.perf_counter()
@@ -278,14 +340,14 @@ def main() -> None:
         pt_size = tuple(int(v) for v in args.pt_size.lower().split("x"))
         prow, pics = [], []
         for mor in args.pt_mor or [100.0]:
-            r, p = path_traced_rows([0, 1], args.spp, pt_size, mor, args.pt_views)
+            r, p = path_traced_rows([0, 1], args.spp, pt_size, mor, args.pt_views, args.cache)
             prow += r
             pics += p
         print(f"\n## path-traced fog (Mitsuba volpath, {pt_size[0]} x {pt_size[1]}, {args.spp} spp)\n")
         print(_table(prow))
         if args.pt_seeds > 1:
             print(f"\n## beta error per independent render (MOR 100 m, sky off, {args.spp} spp each)\n")
-            print(_seed_table(seed_rows([0, 1], args.spp, pt_size, args.pt_seeds)))
+            print(_seed_table(seed_rows([0, 1], args.spp, pt_size, args.pt_seeds, args.cache)))
         for r in prow:
             print(f"street {r['street']}: fitted airlight {np.round(r['airlight_fit'], 3).tolist()}")
         if args.out:

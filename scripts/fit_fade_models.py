@@ -13,7 +13,11 @@ Recipe (seeded, nothing downloaded; ``docs/estimate.md#the-fade-models-recipe``)
 * held out: ``--test`` streets (seeds 1000 ..), clear and fogged at MOR 1000 / 300 / 100 / 50 m
   (physical and Foggy Cityscapes configs): the Spearman rank correlation of the density with the
   fog (clear < 1000 < 300 < 100 < 50) per scene and config; with ``../shared/data`` present, the
-  same on the real Cityscapes frame (printed, never stored: the data's licence).
+  same on the real Cityscapes frame (printed, never stored: the data's licence; ``--json`` leaves
+  it out).
+
+``--write`` and ``--json`` are checked before any work (a missing folder is created, a file in the
+way or a read-only folder is refused) and written atomically.
 
 Usage::
 
@@ -124,7 +128,26 @@ FOGGY_MEAN = {_lit(fg.mean)}
 FOGGY_COV = {_lit(fg.cov)}
 # fmt: on
 '''
-    path.write_text(text, encoding="utf-8")
+    from fogsim.io.atomic import atomic_write_text
+
+    atomic_write_text(path, text)
+
+
+def check_outputs(ap: argparse.ArgumentParser, a: argparse.Namespace) -> None:
+    """Refuse, before any work, a ``--write`` / ``--json`` path that cannot be written (a folder, a
+    file in the way of its folder, a read-only folder) or that both name; a missing folder is fine
+    (the atomic write creates it)."""
+    from fogsim.errors import FogsimInputError
+    from fogsim.io.atomic import check_output_path
+
+    try:
+        for opt, p in (("--write", a.write), ("--json", a.json)):
+            if p:
+                check_output_path(p, opt)
+    except FogsimInputError as exc:
+        ap.error(str(exc))
+    if a.write and a.json and Path(a.write).resolve() == Path(a.json).resolve():
+        ap.error(f"--write {a.write} and --json {a.json}: the same file; expected two names")
 
 
 def main(argv=None) -> int:
@@ -138,6 +161,7 @@ def main(argv=None) -> int:
     ap.add_argument("--write", metavar="PY", help="write the models as this Python module")
     ap.add_argument("--json", metavar="J", help="write the held-out evaluation as JSON")
     a = ap.parse_args(argv)
+    check_outputs(ap, a)
     size = tuple(int(v) for v in a.size.lower().split("x"))
     t0 = time.perf_counter()
     clear_imgs, foggy_imgs, mors = [], [], []
@@ -171,7 +195,10 @@ def main(argv=None) -> int:
         write_module(Path(a.write), ff, fg, recipe, held)
         print(f"wrote {a.write}")
     if a.json:
-        Path(a.json).write_text(json.dumps({"recipe": recipe, "held_out": held, "cityscapes": cs}, indent=1))
+        from fogsim.io.atomic import atomic_write_text
+
+        # the Cityscapes frame's numbers stay out: the data's licence forbids redistributing it
+        atomic_write_text(a.json, json.dumps({"recipe": recipe, "held_out": held}, indent=1) + "\n")
     print(f"total {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -45,6 +45,9 @@ import argparse
 import json
 import math
 import time
+import warnings
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -264,9 +267,54 @@ def exposure_of(clear: np.ndarray) -> float:
 
 # -- renders ---------------------------------------------------------------------------------
 
+#: What reading a damaged cache entry raises: a truncated or overwritten zip (a run killed while an
+#: older version wrote it in place), a bad CRC or deflate stream, a missing array.
+_ENTRY_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
+
+
+def read_entry(path: Path, names: tuple[str, ...]) -> dict | None:
+    """The arrays ``names`` (and the recorded Mitsuba ``variant``, ``None`` for entries written
+    before it was recorded) of one cache entry; ``None`` when the entry is absent or unreadable.
+    An unreadable entry warns once and counts as missing, so it is rendered again."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as z:
+            out = {n: z[n] for n in names}
+            out["variant"] = str(z["variant"]) if "variant" in z.files else None
+    except _ENTRY_ERRORS as exc:
+        warnings.warn(f"{path}: unreadable render cache entry ({type(exc).__name__}: {exc}); "
+                      "rendering it again", RuntimeWarning, stacklevel=2)
+        return None
+    return out
+
+
+def write_entry(path: Path, **arrays) -> None:
+    """Write one cache entry atomically (``fogsim.io.atomic``): a killed run leaves the complete
+    entry or none, never a truncated file."""
+    from fogsim.io.atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+
+
+def warn_mixed_variants(variants: set, cache: Path) -> None:
+    """Warn when the views of one run come from renders of different Mitsuba variants: each
+    variant is deterministic for its seeds, but scalar and LLVM draw different random numbers, so
+    the same expected image carries other noise (docs/rendering.md, "Determinism")."""
+    known = sorted(v for v in variants if v)
+    if len(known) > 1:
+        warnings.warn(f"--cache {cache}: the views mix renders of the Mitsuba variants {', '.join(known)} "
+                      "(the same expected image, different noise); to reproduce a run to the digit, "
+                      "render with one variant (FOGSIM_MITSUBA_VARIANT) or delete the cache",
+                      RuntimeWarning, stacklevel=2)
+
+
 def render_views(args) -> list[dict]:
     """Every (scene, lighting, MOR) view: clear and foggy radiance, distance, standard error;
-    cached in ``args.cache`` (one npz per view, keyed by the render settings)."""
+    cached in ``args.cache`` (one npz per view, keyed by the render settings, written atomically;
+    an unreadable entry is rendered again). Each entry records the Mitsuba variant that rendered
+    it (``variant``); views that mix variants warn (:func:`warn_mixed_variants`)."""
     from fogsim.physics.fog import Fog
     from fogsim.render import HomogeneousFog, render_view
     from fogsim.scene import default_intrinsics, generate_street_scene
@@ -275,47 +323,52 @@ def render_views(args) -> list[dict]:
     k = default_intrinsics(w, h)
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
-    views = []
+    views, variants = [], set()
     for si in range(args.scenes):
         scene = generate_street_scene(si)
         cam_xy = scene.camera.position_m[:2]
         for light in args.lighting:
             ck = cache / f"clear_s{si}_{light}_{w}x{h}_spp{args.spp}.npz"
-            if ck.is_file():
-                z = np.load(ck)
-                J, D = z["radiance"], z["distance_m"]
+            z = read_entry(ck, ("radiance", "distance_m"))
+            if z is not None:
+                J, D, clear_variant = z["radiance"], z["distance_m"], z["variant"]
             else:
                 r = render_view(scene, k, width=w, height=h, spp=args.spp, lighting=light, seed=si)
-                J, D = r.radiance_linear.astype(np.float64), r.distance_m
-                np.savez_compressed(ck, radiance=J, distance_m=D)
+                J, D, clear_variant = r.radiance_linear.astype(np.float64), r.distance_m, r.variant
+                write_entry(ck, radiance=J, distance_m=D, variant=np.array(r.variant))
+            variants.add(clear_variant)
             for mor in args.mor:
                 fk = cache / f"fog_s{si}_{light}_mor{mor:g}_{w}x{h}_spp{args.spp}.npz"
                 t0 = time.perf_counter()
-                if fk.is_file():
-                    z = np.load(fk)
+                z = read_entry(fk, ("radiance", "standard_error", "seconds"))
+                if z is not None:
                     I, se = z["radiance"], z["standard_error"]
-                    secs = float(z["seconds"])
+                    secs, variant = float(z["seconds"]), z["variant"]
                 else:
                     medium = HomogeneousFog(Fog.from_mor(mor), center_xy_m=cam_xy)
                     r = render_view(scene, k, width=w, height=h, spp=args.spp, lighting=light,
                                     seed=si + 7919, medium=medium)
                     I = r.radiance_linear.astype(np.float64)
                     se = np.asarray(r.standard_error, np.float64)
-                    secs = time.perf_counter() - t0
-                    np.savez_compressed(fk, radiance=I, standard_error=se, seconds=secs)
+                    secs, variant = time.perf_counter() - t0, r.variant
+                    write_entry(fk, radiance=I, standard_error=se, seconds=secs, variant=np.array(variant))
+                variants.add(variant)
                 views.append({"scene": si, "lighting": light, "mor_m": mor, "clear": J, "truth": I,
                               "se": se, "distance_m": D, "render_s": secs, "scene_obj": scene,
-                              "intrinsics": k})
+                              "intrinsics": k, "variants": sorted({v or "unrecorded"
+                                                                   for v in (clear_variant, variant)})})
                 print(f"view scene {si} {light} MOR {mor:g}: {secs:.1f} s", flush=True)
+    warn_mixed_variants(variants, cache)
     return views
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--out", default="docs/figures", help="figures and the results table")
     ap.add_argument("--cache", default="/tmp/fogsim_koschmieder_cache",
-                    help="render cache (resumable; delete it to render again)")
+                    help="render cache (resumable: entries are written atomically, an unreadable one is "
+                    "rendered again; delete it to render everything again)")
     ap.add_argument("--scenes", type=int, default=6, help="procedural streets")
     ap.add_argument("--size", type=lambda s: tuple(int(v) for v in s.lower().split("x")), default="96x48",
                     help="WIDTHxHEIGHT")
@@ -323,7 +376,7 @@ def main() -> None:
     ap.add_argument("--mor", type=float, nargs="+", default=[300.0, 100.0, 50.0], help="fog MORs (m)")
     ap.add_argument("--lighting", nargs="+", default=["day", "night"], choices=("day", "night"),
                     help="lightings to render")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
 
     from fogsim.io.images import write_image
     from fogsim.render import tonemap
@@ -370,8 +423,11 @@ def main() -> None:
     res = {"size": list(args.size), "spp": args.spp, "scenes": args.scenes, "mors": args.mor,
            "seconds": round(time.perf_counter() - t_start, 1), "summary": summary,
            "gains": {light: gains(rows, light) for light in args.lighting}, "rows": rows,
-           "figure_columns": columns}
-    (out / "koschmieder_study.json").write_text(json.dumps(res, indent=1))
+           "figure_columns": columns,
+           "mitsuba_variants": sorted({x for v in views for x in v["variants"]})}
+    from fogsim.io.atomic import atomic_write_text
+
+    atomic_write_text(out / "koschmieder_study.json", json.dumps(res, indent=1))
     print(json.dumps(summary, indent=1))
     for light, gm in res["gains"].items():
         for m, gq in gm.items():

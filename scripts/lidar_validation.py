@@ -165,8 +165,26 @@ def figure(rows: list[dict], path: Path) -> None:
         ax.set_xlabel("range of fog returns, m")
         ax.set_ylabel("points per 0.5 m")
         ax.legend(fontsize=8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    from fogsim.io.atomic import atomic_path
+
+    with atomic_path(path) as tmp:  # creates a missing folder; the PNG appears whole or not at all
+        fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".").lower() or "png")
+    plt.close(fig)
+
+
+def check_outputs(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse, before any work, an ``--out`` / ``--figure`` path that cannot be written (a folder,
+    a file in the way of its folder, a read-only folder); a missing folder is created when the
+    file is written (atomically)."""
+    from fogsim.errors import FogsimInputError
+    from fogsim.io.atomic import check_output_path
+
+    try:
+        for opt, p in (("--out", args.out), ("--figure", args.figure)):
+            if p is not None:
+                check_output_path(p, opt)
+    except FogsimInputError as exc:
+        ap.error(str(exc))
 
 
 def main(argv=None) -> int:
@@ -178,6 +196,7 @@ def main(argv=None) -> int:
                     help="SeeingThroughFog root (splits/, lidar_hdl64_strongest/)")
     ap.add_argument("--stf-frames", type=int, default=50)
     args = ap.parse_args(argv)
+    check_outputs(ap, args)
     ch = chamber(args.beams)
     print("| preset | mode | fit | MOR m | reflectivity | fogsim m | chamber fit m | error |")
     print("|---|---|---|---|---|---|---|---|")
@@ -206,7 +225,9 @@ def main(argv=None) -> int:
     if stf:
         print(json.dumps(stf, indent=1))
     if args.out:
-        args.out.write_text(json.dumps({"chamber": ch, "clutter": cl, "stf": stf}, indent=1))
+        from fogsim.io.atomic import atomic_write_text
+
+        atomic_write_text(args.out, json.dumps({"chamber": ch, "clutter": cl, "stf": stf}, indent=1) + "\n")
     return 0
 
 

@@ -629,12 +629,30 @@ def _size(s: str) -> tuple[int, int]:
     return w, h
 
 
+#: What ``--quick`` sets: each value only where the option is not given explicitly.
+QUICK = {"size": (64, 32), "train_scenes": 3, "test_scenes": 1, "steps": 60, "batch": 8, "spp": 4,
+         "seeds": 2, "bank": 3, "log_every": 0, "test_mor": [150.0]}
+_UNSET = object()
+
+
+def _apply_quick(ap: argparse.ArgumentParser, argv, args: argparse.Namespace, quick: dict) -> None:
+    """Set the ``quick`` values on ``args`` for the options the command line does not give (a
+    second parse into a namespace that holds a sentinel for them: argparse sets a default only
+    where the namespace lacks the attribute, so only given options replace the sentinel)."""
+    given = ap.parse_args(argv, namespace=argparse.Namespace(**dict.fromkeys(quick, _UNSET)))
+    for name, value in quick.items():
+        if getattr(given, name) is _UNSET:
+            setattr(args, name, value)
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--out", default="docs/figures/study", help="results.json, table.md, figures")
     ap.add_argument("--cache", default=".cache/study_augmentation", help="cache folder (resumable)")
-    ap.add_argument("--quick", action="store_true", help="tiny end-to-end run (< 30 s), for tests")
+    ap.add_argument("--quick", action="store_true", help="tiny end-to-end run (< 30 s), for tests: "
+                    "64x32, 3 training streets, 1 test street, 60 steps, batch 8, 4 spp, 2 seeds, bank 3, "
+                    "test MOR 150 m; an option given explicitly keeps its value")
     ap.add_argument("--seed", type=int, default=0, help="seed of the fog banks")
     ap.add_argument("--seeds", type=int, default=3, help="training seeds per condition")
     ap.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=CONDITIONS,
@@ -658,9 +676,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--log-every", type=int, default=200, help="log the loss every N steps (0: never)")
     args = ap.parse_args(argv)
     if args.quick:
-        args.size, args.train_scenes, args.test_scenes, args.steps = (64, 32), 3, 1, 60
-        args.batch, args.spp, args.seeds, args.bank, args.log_every = 8, 4, 2, 3, 0
-        args.test_mor = [150.0]
+        _apply_quick(ap, argv, args, QUICK)
     for name in ("seeds", "train_scenes", "test_scenes", "steps", "batch", "spp", "threads", "render_threads"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')}={getattr(args, name)}: expected an integer >= 1")

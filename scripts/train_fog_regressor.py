@@ -355,10 +355,30 @@ def _estimate_with(model, imgs):
 
 # -- output ------------------------------------------------------------------------------------
 
+def check_out(ap: argparse.ArgumentParser, out: str) -> None:
+    """Refuse, before any work, an ``--out`` that is not a writable ``.npz`` file name: the record
+    goes beside it with the suffix ``.json``, so any other suffix (``w.json``) would make the
+    record overwrite the weights."""
+    from fogsim.errors import FogsimInputError
+    from fogsim.io.atomic import check_output_path
+
+    if Path(out).suffix.lower() != ".npz":
+        ap.error(f"--out {out}: expected a .npz file name (the weights; the record is written beside "
+                 "it as .json)")
+    try:
+        check_output_path(out, "--out")
+    except FogsimInputError as exc:
+        ap.error(str(exc))
+
+
 def save(model, path: Path, meta: dict) -> None:
+    from fogsim.errors import FogsimInputError
     from fogsim.estimate.cnn import file_sha256, state_to_arrays
     from fogsim.io.atomic import atomic_path, atomic_write_text
 
+    if path.suffix.lower() != ".npz":  # the record's path would be the weights' own
+        raise FogsimInputError(f"--out {path}: expected a .npz file name (the weights; the record is "
+                               "written beside it as .json)")
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = state_to_arrays(model)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -390,6 +410,23 @@ def table(paths: list[str]) -> str:
             lines.append(f"| {name} | FADE density | - | - | {f['spearman']:.3f} | "
                          f"{f['spearman_per_scene_mean']:.3f} / {f['spearman_per_scene_min']:.3f} | - |")
     return "\n".join(lines)
+
+
+#: What ``--quick`` sets: each value only where the option is not given explicitly.
+QUICK = {"train_scenes": 4, "poses": 1, "fogs": 2, "size": (128, 64), "epochs": 2, "batch": 8,
+         "night_fraction": 0.0, "path_traced": 0, "eval_scenes": 1, "eval_night_scenes": 0,
+         "eval_path_traced": False, "fade": False}
+_UNSET = object()
+
+
+def _apply_quick(ap: argparse.ArgumentParser, argv, args: argparse.Namespace, quick: dict) -> None:
+    """Set the ``quick`` values on ``args`` for the options the command line does not give (a
+    second parse into a namespace that holds a sentinel for them: argparse sets a default only
+    where the namespace lacks the attribute, so only given options replace the sentinel)."""
+    given = ap.parse_args(argv, namespace=argparse.Namespace(**dict.fromkeys(quick, _UNSET)))
+    for name, value in quick.items():
+        if getattr(given, name) is _UNSET:
+            setattr(args, name, value)
 
 
 def main(argv=None) -> int:
@@ -425,7 +462,7 @@ def main(argv=None) -> int:
     ap.add_argument("--render-only", action="store_true", help="render (cache) the path-traced frames, "
                     "then stop")
     ap.add_argument("--quick", action="store_true", help="a tiny run (seconds): 4 day streets at 128x64, "
-                    "2 epochs, one raster held-out street")
+                    "2 epochs, one raster held-out street; an option given explicitly keeps its value")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--table", nargs="+", metavar="JSON", help="print the comparison table of runs' "
                     "JSON records and exit")
@@ -434,9 +471,7 @@ def main(argv=None) -> int:
         print(table(a.table))
         return 0
     if a.quick:
-        a.train_scenes, a.poses, a.fogs, a.size, a.epochs, a.batch = 4, 1, 2, (128, 64), 2, 8
-        a.night_fraction, a.path_traced, a.eval_scenes, a.eval_night_scenes = 0.0, 0, 1, 0
-        a.eval_path_traced, a.fade = False, False
+        _apply_quick(ap, argv, a, QUICK)
     if a.data_source == "overlay":
         a.path_traced = 0
     for n in ("train_scenes", "poses", "fogs", "epochs", "batch", "threads", "spp", "render_threads"):
@@ -447,6 +482,8 @@ def main(argv=None) -> int:
     lo, hi = a.mor_range
     if not 0 < lo < hi:
         ap.error("--mor-range: expected 0 < LO < HI")
+    if a.out:
+        check_out(ap, a.out)
 
     import torch
 

@@ -29,7 +29,10 @@ Usage (the shipped weights and docs/learned_fog.md; 1 CPU thread)::
     python scripts/train_fog_translator.py --model both --seed 0 --out src/fogsim/learn/weights \\
         --figures docs/figures/learned
 
-``--quick`` runs a few steps on a tiny data set (tests).
+``--quick`` runs a few steps on a tiny data set (tests). Seeded, a run that reaches ``--steps``
+gives the same losses and weights on a rerun; ``--max-minutes`` (default: no limit) stops a model's
+training early on the wall clock, so a stopped run depends on the machine's load: its record says
+``"truncated": true`` and the script exits with status 3.
 """
 
 from __future__ import annotations
@@ -39,12 +42,20 @@ import json
 import math
 import sys
 import time
+import warnings
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 EVAL_MORS = (300.0, 100.0, 50.0)
 RAYCAST_SEED0, PT_SEED0, HELDOUT_SEED0 = 1000, 2000, 9000
+#: Exit status of a run whose training stopped at ``--max-minutes`` before ``--steps``.
+EXIT_TRUNCATED = 3
+#: What reading a damaged cache entry raises: a truncated or overwritten zip (a run killed while an
+#: older version wrote it in place), a bad CRC or deflate stream, a missing array.
+_ENTRY_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
 
 
 def _size(s: str) -> tuple[int, int]:
@@ -55,6 +66,28 @@ def _size(s: str) -> tuple[int, int]:
 
 
 # -- data ---------------------------------------------------------------------------------------
+
+def read_entry(path: Path, names: tuple[str, ...]) -> dict | None:
+    """The arrays ``names`` of one cache entry; ``None`` when it is absent or unreadable (an
+    unreadable entry warns once and counts as missing, so it is made again)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as z:
+            return {n: z[n] for n in names}
+    except _ENTRY_ERRORS as exc:
+        warnings.warn(f"{path}: unreadable cache entry ({type(exc).__name__}: {exc}); making it again",
+                      RuntimeWarning, stacklevel=2)
+        return None
+
+
+def write_entry(path: Path, **arrays) -> None:
+    """Write one cache entry atomically (``fogsim.io.atomic``): complete or absent, never truncated."""
+    from fogsim.io.atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+
 
 def jittered_pose(scene, rng: np.random.Generator):
     from fogsim.scene import CameraPose
@@ -72,12 +105,13 @@ def raycast_views(seeds, size, cache: Path, *, jitter: bool, tag: str) -> list[d
     out = []
     for s in seeds:
         f = cache / f"rc_{tag}_s{s}_{w}x{h}.npz"
-        if not f.is_file():
+        z = read_entry(f, ("clear", "distance_m"))
+        if z is None:
             scene = generate_street_scene(int(s))
             pose = jittered_pose(scene, np.random.default_rng([int(s), 1])) if jitter else None
             v = render_camera(scene, pose=pose, width=w, height=h)
-            np.savez_compressed(f, clear=v.rgb_srgb, distance_m=v.distance_m)
-        z = np.load(f)
+            z = {"clear": v.rgb_srgb, "distance_m": v.distance_m}
+            write_entry(f, **z)
         out.append({"seed": int(s), "clear": z["clear"], "distance_m": z["distance_m"]})
     return out
 
@@ -105,7 +139,8 @@ def pt_views(seeds, size, spp, cache: Path, *, mors_of, jitter: bool, tag: str, 
     for s in seeds:
         mors = [float(m) for m in mors_of(s)]
         f = cache / (f"pt_{tag}_s{s}_{w}x{h}_spp{spp}_r{repeats}_" + "_".join(f"{m:.1f}" for m in mors) + ".npz")
-        if not f.is_file():
+        z = read_entry(f, ("clear", "distance_m", "foggy", "mors"))
+        if z is None:
             t0 = time.perf_counter()
             scene = generate_street_scene(int(s))
             pose = jittered_pose(scene, np.random.default_rng([int(s), 1])) if jitter else None
@@ -114,10 +149,9 @@ def pt_views(seeds, size, spp, cache: Path, *, mors_of, jitter: bool, tag: str, 
             foggy = np.stack([np.stack([tonemap(_pt(scene, pose, size, spp, int(s) + 7919 * (1 + k) + 31 * j, m)[0],
                                                 exposure=ex) for k in range(repeats)])
                               for j, m in enumerate(mors)])  # (M, repeats, H, W, 3)
-            np.savez_compressed(f, clear=tonemap(J, exposure=ex), distance_m=D, foggy=foggy,
-                                mors=np.array(mors), exposure=ex)
+            z = {"clear": tonemap(J, exposure=ex), "distance_m": D, "foggy": foggy, "mors": np.array(mors)}
+            write_entry(f, **z, exposure=ex)
             log(f"path-traced {tag} street {s}: {time.perf_counter() - t0:.0f} s")
-        z = np.load(f)
         out.append({"seed": int(s), "clear": z["clear"], "distance_m": z["distance_m"],
                     "foggy": z["foggy"], "mors": z["mors"]})
     return out
@@ -221,7 +255,9 @@ def train(kind: str, sampler: Sampler, args, log=print, unpaired: np.ndarray | N
     losses, t0, steps_done = [], time.perf_counter(), 0
     for step in range(args.steps):
         if args.max_minutes and time.perf_counter() - t0 > 60.0 * args.max_minutes:
-            log(f"{kind}: time budget of {args.max_minutes} min reached after {step} steps")
+            log(f"warning: {kind}: --max-minutes {args.max_minutes:g} reached after {step} of {args.steps} "
+                "steps; the weights are TRUNCATED (recorded as truncated; the run exits with status "
+                f"{EXIT_TRUNCATED}) and depend on the machine's load, not only on the seed")
             break
         c, f, d, b = to_tensors(*sampler.sample(args.batch))
         extra = {}
@@ -268,6 +304,7 @@ def train(kind: str, sampler: Sampler, args, log=print, unpaired: np.ndarray | N
                 " ".join(f"{k} {float(v.detach()):.4f}" for k, v in extra.items()) +
                 f" ({time.perf_counter() - t0:.0f} s)")
     info = {"kind": kind, "parameters": parameter_count(model), "steps": steps_done,
+            "steps_requested": args.steps, "truncated": steps_done < args.steps,
             "train_seconds": round(time.perf_counter() - t0, 1),
             "final_loss_mean_last50": round(float(np.mean(losses[-50:])), 5) if losses else None}
     return model, losses, info
@@ -402,6 +439,22 @@ def _gray_tile(t: np.ndarray) -> np.ndarray:
 
 # -- main ---------------------------------------------------------------------------------------
 
+#: What ``--quick`` sets: each value only where the option is not given explicitly.
+QUICK = {"size": (32, 16), "raycast_scenes": 2, "pt_scenes": 0, "steps": 3, "batch": 2, "no_eval": True,
+         "log_every": 1, "eval_pt_scenes": 0, "eval_rc_scenes": 0}
+_UNSET = object()
+
+
+def _apply_quick(ap: argparse.ArgumentParser, argv, args: argparse.Namespace, quick: dict) -> None:
+    """Set the ``quick`` values on ``args`` for the options the command line does not give (a
+    second parse into a namespace that holds a sentinel for them: argparse sets a default only
+    where the namespace lacks the attribute, so only given options replace the sentinel)."""
+    given = ap.parse_args(argv, namespace=argparse.Namespace(**dict.fromkeys(quick, _UNSET)))
+    for name, value in quick.items():
+        if getattr(given, name) is _UNSET:
+            setattr(args, name, value)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", choices=("structured", "baseline", "both"), default="both")
@@ -415,7 +468,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--eval-rc-scenes", type=int, default=40)
     ap.add_argument("--eval-spp", type=int, default=128)
     ap.add_argument("--steps", type=int, default=1200)
-    ap.add_argument("--max-minutes", type=float, default=12.0, help="stop a model's training after this")
+    ap.add_argument("--max-minutes", type=float, default=0.0,
+                    help="stop a model's training after this many minutes (default 0: no limit); a "
+                    f"stopped run is recorded as truncated and exits with status {EXIT_TRUNCATED}")
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--w-distance", type=float, default=0.05)
@@ -431,19 +486,37 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-eval", action="store_true")
     ap.add_argument("--log-every", type=int, default=50)
     ap.add_argument("--quick", action="store_true",
-                    help="tiny run: 2 ray-cast streets at 32x16, no path tracing, 3 steps, no evaluation")
+                    help="tiny run: 2 ray-cast streets at 32x16, no path tracing, 3 steps, batch 2, no "
+                    "evaluation; an option given explicitly keeps its value")
     return ap
 
 
+def exit_status(result: dict) -> int:
+    """The script's exit status for a :func:`main` result: :data:`EXIT_TRUNCATED` when a model's
+    training stopped at ``--max-minutes`` before ``--steps``, else 0."""
+    return EXIT_TRUNCATED if any(i.get("truncated") for i in result.get("training", {}).values()) else 0
+
+
 def main(argv=None, log=print) -> dict:
-    args = build_parser().parse_args(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.max_minutes < 0:
+        ap.error(f"--max-minutes {args.max_minutes:g}: expected >= 0 (0: no limit)")
+    if args.eval_only and not args.out:
+        ap.error("--eval-only: expected --out, the folder of the weights to score")
+    if args.out:
+        from fogsim.errors import FogsimInputError
+        from fogsim.io.atomic import check_output_folder
+
+        try:  # before any work: a file in the way would fail only after training
+            check_output_folder(args.out, f"--out {args.out}")
+        except FogsimInputError as exc:
+            ap.error(str(exc))
     import torch
 
     torch.set_num_threads(args.threads)
     if args.quick:
-        args.size, args.raycast_scenes, args.pt_scenes = (32, 16), 2, 0
-        args.steps, args.batch, args.no_eval, args.log_every = min(args.steps, 3), 2, True, 1
-        args.eval_pt_scenes = args.eval_rc_scenes = 0
+        _apply_quick(ap, argv, args, QUICK)
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -520,4 +593,4 @@ def main(argv=None, log=print) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(exit_status(main()))
