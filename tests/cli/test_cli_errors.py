@@ -178,8 +178,8 @@ def test_sigterm_stops_a_parallel_run_like_ctrl_c(tmp_path, sig, rc, word):
 
 
 @pytest.mark.parametrize("argv, want", [
-    (["--iso", "1e308"], "--iso 1e+308: expected a finite number in (0, 1e+08]"),        # was ZeroDivisionError
-    (["--exposure-s", "1e308"], "--exposure-s 1e+308: expected a finite number in (0, 1e+06]"),  # was garbage
+    (["--iso", "1e308"], "--iso 1e+308: expected a finite ISO in (0, 1e+08]"),        # was ZeroDivisionError
+    (["--exposure-s", "1e308"], "--exposure-s 1e+308: expected a finite exposure time in (0, 1e+06] s"),  # was garbage
 ])
 def test_library_errors_name_the_option_given(tmp_path, capsys, argv, want):
     # the library says iso=..., exposure_s=...: on the command line the option is named
