@@ -274,11 +274,3 @@ def test_numpy_camera_height_and_pitch():
     for bad in (None, "2", np.nan, True):
         with pytest.raises(FogsimInputError, match="^camera_height_m="):
             fogsim.image.ImageGeometry(distance_m=np.ones((2, 2)), camera_height_m=bad)
-
-
-def test_camera_below_a_raised_ground_sees_the_ground_extinction():
-    hf = ExponentialHeightFog(Fog.from_mor(100.0), 10.0, ground_height_m=20.0)
-    res = fog_image(IMG, distance_m=np.full((8, 8), 40.0), height_fog=hf, intrinsics=K)
-    assert res.info["height_fog_sigma_t_camera_per_m"] == hf.sigma_t_ground_per_m
-    # every ray stays below the ground (pitch 0, at most 22 deg up, 40 m): the ground's fog
-    np.testing.assert_allclose(res.transmittance, np.exp(-hf.sigma_t_ground_per_m * 40.0), rtol=1e-12)

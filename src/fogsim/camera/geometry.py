@@ -10,7 +10,8 @@ X, Y and :math:`f_x` for both axes (docs/physics.md#reference-distance-conventio
 ``convention="reference"`` reproduces that bit for bit, ``convention="physical"`` uses both focal
 lengths and the calibration's own pixel origin (docs/physics.md#z-depth-and-ray-distance).
 
-* **disparity**: :math:`z = B f_x / d`; zero disparity is infinitely far.
+* **disparity**: :math:`z = B f_x / d`; zero disparity is infinitely far, a non-finite disparity
+  (NaN, inf: an unknown pixel) gives NaN.
 """
 
 from __future__ import annotations
@@ -76,15 +77,19 @@ def distance_to_z_depth(distance_m: ArrayLike, intrinsics: Intrinsics,
 def disparity_to_depth(disparity_px: ArrayLike, baseline_m: float, fx_px: float) -> np.ndarray:
     r"""Disparity in pixels -> z-depth in metres, :math:`z = B f_x / d`.
 
-    Zero disparity gives ``inf``; NaN (invalid) stays NaN; negative disparity is an error.
+    ``disparity_px`` is a number or an array (a number gives a NumPy float). Zero disparity gives
+    ``inf``; non-finite disparity (NaN or ``+-inf``, an unknown pixel, as
+    in :func:`middlebury_disparity_to_depth`) gives NaN; negative finite disparity is an error.
     """
     b = real_scalar(baseline_m, "baseline_m", lo=0.0, lo_open=True, expected="a finite baseline > 0 m")
     f = real_scalar(fx_px, "fx_px", lo=0.0, lo_open=True, expected="a finite focal length > 0 px")
     d = _as_disparity(disparity_px)
-    if (d < 0).any():
+    finite = np.isfinite(d)
+    if (d[finite] < 0).any():
         raise FogsimInputError("disparity: contains negative values; expected disparities >= 0 px")
     with np.errstate(divide="ignore", over="ignore"):  # d = 0 or 5e-324 px: inf (the sky)
-        return (b * f) / d
+        out = np.where(finite, (b * f) / np.where(finite, d, 1.0), np.nan)
+    return out if out.ndim else out[()]
 
 
 def _as_disparity(disparity_px: ArrayLike) -> np.ndarray:

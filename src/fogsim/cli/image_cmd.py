@@ -72,8 +72,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "PNG: the semantic reference of --refine dbf")
     g.add_argument("--camera-height", type=finite_float("--camera-height"), default=1.5,
                    metavar="M",
-                   help="camera height above the ground for --height-fog / --fog-field (default: "
-                   "the --camera JSON's extrinsic z, else 1.5 m)")
+                   help="camera height above the fog's ground (its ground_height_m; world z 0 for "
+                   "a field without one) for --height-fog / --fog-field (default: the --camera "
+                   "JSON's extrinsic z, else 1.5 m)")
     g.add_argument("--pitch", type=finite_float("--pitch"), default=0.0, metavar="RAD",
                    help="camera pitch for --height-fog / --fog-field, radians, positive looks up "
                    "(default: the --camera JSON's extrinsic pitch, Cityscapes sign, else 0)")

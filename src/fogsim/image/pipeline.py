@@ -158,23 +158,32 @@ def get_config(config: FogConfig | str | None) -> FogConfig:
     return lookup(config, FogConfig, CONFIGS, PHYSICAL)
 
 
+#: ImageGeometry's camera height without a pose (m above the ground).
+_DEFAULT_CAMERA_HEIGHT_M = 1.5
+
+
 @dataclass(frozen=True, eq=False)
 class ImageGeometry:
     """Where each pixel's ray goes and how far it travels: the camera side of :func:`fog_image`.
 
     Give ``depth_m`` (planar z-depth, needs ``intrinsics``) or ``distance_m`` (camera-to-point ray
     distance), in metres, ``inf`` = sky, NaN = unknown. For a heterogeneous medium the rays are
-    placed in its world frame (``z`` up, ground at the medium's ground height): by default the
-    camera sits at ``(0, 0, camera_height_m)``, looks along ``+x``, pitched up by
-    ``camera_pitch_rad``; ``camera_to_world`` (4, 4) gives any pose instead (rotation from OpenCV
-    camera axes to world axes, and the camera position), e.g. a scene's
-    :meth:`fogsim.scene.CameraPose.to_world` so a 3-D fog field is seen where it is.
+    placed in its world frame (``z`` up): by default the camera sits ``camera_height_m`` above
+    the medium's ground, at ``(0, 0, z_g + camera_height_m)`` (:func:`ground_height_m`: an
+    :class:`ExponentialHeightFog`'s ``ground_height_m``, a ``ground:`` field spec's, else world
+    ``z = 0``), so moving the ground and the camera together gives the same image; it looks along
+    ``+x``, pitched up by ``camera_pitch_rad``. ``camera_to_world`` (4, 4) gives any pose instead
+    (rotation from OpenCV camera axes to world axes, and the camera position in world
+    coordinates, not above the ground), e.g. a scene's :meth:`fogsim.scene.CameraPose.to_world`
+    so a 3-D fog field is seen where it is. A pose and a
+    ``camera_height_m`` / ``camera_pitch_rad`` other than the defaults are refused together; with
+    a pose the records state its pitch (:attr:`pitch_rad`) and height.
     """
 
     depth_m: np.ndarray | None = None
     distance_m: np.ndarray | None = None
     intrinsics: Intrinsics | None = None
-    camera_height_m: float = 1.5
+    camera_height_m: float = _DEFAULT_CAMERA_HEIGHT_M
     camera_pitch_rad: float = 0.0
     camera_to_world: np.ndarray | None = None
 
@@ -195,6 +204,11 @@ class ImageGeometry:
                                                                 expected="a finite height in metres"))
         object.__setattr__(self, "camera_pitch_rad", real_scalar(self.camera_pitch_rad, "camera_pitch_rad",
                                                                  expected="a finite angle in radians"))
+        if self.camera_to_world is not None and (self.camera_height_m != _DEFAULT_CAMERA_HEIGHT_M
+                                                 or self.camera_pitch_rad != 0.0):
+            raise FogsimInputError(f"camera_height_m={self.camera_height_m:g}/camera_pitch_rad="
+                                   f"{self.camera_pitch_rad:g}: not used with camera_to_world= (the "
+                                   "pose gives the camera's position and pitch); give one or the other")
 
     @classmethod
     def from_depth(cls, depth_m: np.ndarray, intrinsics: Intrinsics, **kw: float) -> ImageGeometry:
@@ -230,10 +244,48 @@ class ImageGeometry:
         return cam @ rot.T
 
     @property
-    def origin_m(self) -> np.ndarray:
+    def pitch_rad(self) -> float:
+        """The camera's pitch in the world, radians, positive looking up: ``camera_pitch_rad``, or
+        with ``camera_to_world`` the elevation of the pose's optical axis (``asin`` of its world
+        ``z``)."""
+        if self.camera_to_world is None:
+            return self.camera_pitch_rad
+        return math.asin(min(1.0, max(-1.0, float(self.camera_to_world[2, 2]))))
+
+    def position_m(self, ground_height_m: float = 0.0) -> np.ndarray:
+        """The camera's world position (3,), metres, over a ground at world ``z =
+        ground_height_m``: ``(0, 0, ground_height_m + camera_height_m)``, or the pose's position
+        (world coordinates, whatever the ground)."""
         if self.camera_to_world is not None:
             return self.camera_to_world[:3, 3].copy()
-        return np.array([0.0, 0.0, float(self.camera_height_m)])
+        return np.array([0.0, 0.0, float(ground_height_m) + float(self.camera_height_m)])
+
+    @property
+    def origin_m(self) -> np.ndarray:
+        """The camera's world position over a ground at world ``z = 0`` (:meth:`position_m`)."""
+        return self.position_m(0.0)
+
+
+def ground_height_m(medium: FogMedium) -> float:
+    """World ``z`` (m) of a medium's ground, which :class:`ImageGeometry`'s ``camera_height_m`` is
+    measured from: an :class:`ExponentialHeightFog`'s (or any medium's) ``ground_height_m``, the
+    ``ground_height_m=`` of a ``ground:`` field spec (:func:`fogsim.physics.field_spec.field_from_spec`),
+    else 0 (a homogeneous :class:`Fog` has no ground; a general fog field's ground is world
+    ``z = 0``)."""
+    zg = getattr(medium, "ground_height_m", None)
+    if zg is not None:
+        return float(zg)
+    from fogsim.physics.field import FogField
+
+    if isinstance(medium, FogField):
+        st = medium.stated()
+        if st.get("type") == "FogFieldSpec":  # built from a spec: its options are the record
+            from fogsim.physics.field_spec import parse_field_spec
+
+            kind, kw = parse_field_spec(st["spec"])
+            if kind == "ground":
+                return float(kw.get("ground_height_m", 0.0))
+    return 0.0
 
 
 class FogImageResult:
@@ -528,6 +580,7 @@ def _optical_transmittance(med: FogMedium, geo: ImageGeometry, dist: np.ndarray,
     if isinstance(med, Fog):
         return beer_lambert(dist, _extinction_rgb(med), name=name)
     dirs = geo.world_directions(dist.shape)
+    origin = geo.position_m(ground_height_m(med))
     from fogsim.physics.field import FogField
 
     if isinstance(med, FogField) and med.steps is None:
@@ -537,9 +590,9 @@ def _optical_transmittance(med: FogMedium, geo: ImageGeometry, dist: np.ndarray,
         from fogsim.physics._field_image import optical_depth_image
 
         stride = max(1, min(8, int(0.002 * float(geo.intrinsics.fx))))
-        tau = optical_depth_image(med, geo.origin_m, dirs, dist, stride=stride, samples=64)
+        tau = optical_depth_image(med, origin, dirs, dist, stride=stride, samples=64)
     else:
-        tau = med.optical_depth_along(geo.origin_m, dirs, dist)
+        tau = med.optical_depth_along(origin, dirs, dist)
     if med.angstrom_exponent == 0.0:
         return np.exp(-tau)
     ratios = np.array([angstrom_ratio(med, lam) for lam in RGB_WAVELENGTHS_NM])
@@ -604,13 +657,17 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
     info: dict = {}
     if isinstance(med, Fog) and cfg.refine == "none" and cfg.night is None:
         return _run_fused(img, geo, raw, med, cfg, L, info, out)
-    if isinstance(med, ExponentialHeightFog):
-        info.update({"height_fog_sigma_t_ground_per_m": med.sigma_t_ground_per_m,
-                     "height_fog_scale_height_m": med.scale_height_m,
-                     "height_fog_sigma_t_camera_per_m": float(med.sigma_t_at(geo.origin_m[2])),
-                     "camera_height_m": float(geo.origin_m[2]), "camera_pitch_rad": geo.camera_pitch_rad})
-    elif not isinstance(med, Fog):  # a fog field: the camera's pose in it changes the image too
-        info.update({"camera_height_m": float(geo.origin_m[2]), "camera_pitch_rad": geo.camera_pitch_rad})
+    if not isinstance(med, Fog):  # heterogeneous: the camera's pose in it changes the image too
+        zg = ground_height_m(med)
+        z_cam = float(geo.position_m(zg)[2])
+        if isinstance(med, ExponentialHeightFog):
+            info.update({"height_fog_sigma_t_ground_per_m": med.sigma_t_ground_per_m,
+                         "height_fog_scale_height_m": med.scale_height_m,
+                         "height_fog_sigma_t_camera_per_m": float(med.sigma_t_at(z_cam))})
+        # the height above the ground, and the camera's and the ground's world z
+        height = geo.camera_height_m if geo.camera_to_world is None else z_cam - zg
+        info.update({"camera_height_m": height, "camera_z_m": z_cam, "ground_height_m": zg,
+                     "camera_pitch_rad": geo.pitch_rad})
     d = raw.astype(np.float64)
     if (d < 0).any():
         raise FogsimInputError(f"{geo.name}: contains negative values (min {np.nanmin(d):g}); "
