@@ -76,7 +76,10 @@ class Fog:
         LiDAR backscatter constant k in beta_back = k / MOR (Rasshofer 2011), in (0, 1]; 0.046
         default (plausible range 0.023 .. 0.092).
     reference_wavelength_nm : float
-        Wavelength at which ``sigma_t_per_m`` and the MOR are defined (finite, > 0 nm).
+        Wavelength at which ``sigma_t_per_m`` and the MOR (:attr:`mor_m`, :meth:`from_mor`) are
+        defined (finite, > 0 nm; 550 nm, the default, makes the MOR the visual one; with another
+        one and ``angstrom_exponent`` != 0 the visual MOR is ``ln(20) / sigma_t_at(550)``,
+        docs/physics.md#wavelength-dependence-angstrom-law).
     contrast : float
         The contrast threshold the user's visibility was stated at, in (0, 1) (0.05: MOR, the
         default; 0.02: Koschmieder visual range; values within 1e-7 of these, such as
