@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.lidar import fog_points, get_sensor
+from fogsim.lidar import fog_points
 from fogsim.lidar.validation import detection_range_m, stf_chamber_range_m
 from fogsim.physics import Fog
 

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from fogsim.cli import evaluate_cmd
-from fogsim.cli.main import main
 from fogsim.errors import FogsimInputError
 from fogsim.io.images import write_image
 from fogsim.metrics import confusion_matrix, evaluate_folders, miou, psnr
