@@ -22,57 +22,15 @@ import argparse
 import dataclasses
 import math
 import time
-import warnings
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
 
+from fogsim.render.cache import read_entry, warn_mixed_variants, write_entry
+
 A_TRUE = np.array([0.80, 0.83, 0.88])
 #: the path-traced views (render once, reuse): the default of ``--cache``
 CACHE = Path("/tmp/fogsim_defog_cache")
-#: What reading a damaged cache entry raises: a truncated or overwritten zip (a run killed while an
-#: older version wrote it in place), a bad CRC or deflate stream, a missing array.
-_ENTRY_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
-
-
-def read_entry(path: Path, names: tuple[str, ...]) -> dict | None:
-    """The arrays ``names`` (and the recorded Mitsuba ``variant``, ``None`` for entries written
-    before it was recorded) of one cache entry; ``None`` when the entry is absent or unreadable.
-    An unreadable entry warns once and counts as missing, so it is rendered again."""
-    if not path.is_file():
-        return None
-    try:
-        with np.load(path) as z:
-            out = {n: z[n] for n in names}
-            out["variant"] = str(z["variant"]) if "variant" in z.files else None
-    except _ENTRY_ERRORS as exc:
-        warnings.warn(f"{path}: unreadable render cache entry ({type(exc).__name__}: {exc}); "
-                      "rendering it again", RuntimeWarning, stacklevel=2)
-        return None
-    return out
-
-
-def write_entry(path: Path, **arrays) -> None:
-    """Write one cache entry atomically (``fogsim.io.atomic``): a killed run leaves the complete
-    entry or none, never a truncated file."""
-    from fogsim.io.atomic import atomic_path
-
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
-
-
-def warn_mixed_variants(variants: set, cache: Path) -> None:
-    """Warn when one run's views come from renders of different Mitsuba variants: each variant is
-    deterministic for its seeds, but scalar and LLVM draw different random numbers, so the same
-    expected image carries other noise (docs/rendering.md, "Determinism")."""
-    known = sorted(v for v in variants if v)
-    if len(known) > 1:
-        warnings.warn(f"--cache {cache}: the views mix renders of the Mitsuba variants {', '.join(known)} "
-                      "(the same expected image, different noise); to reproduce a run to the digit, "
-                      "render with one variant (FOGSIM_MITSUBA_VARIANT) or delete the cache",
-                      RuntimeWarning, stacklevel=2)
 
 
 def _psnr_srgb(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:

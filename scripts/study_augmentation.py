@@ -632,17 +632,6 @@ def _size(s: str) -> tuple[int, int]:
 #: What ``--quick`` sets: each value only where the option is not given explicitly.
 QUICK = {"size": (64, 32), "train_scenes": 3, "test_scenes": 1, "steps": 60, "batch": 8, "spp": 4,
          "seeds": 2, "bank": 3, "log_every": 0, "test_mor": [150.0]}
-_UNSET = object()
-
-
-def _apply_quick(ap: argparse.ArgumentParser, argv, args: argparse.Namespace, quick: dict) -> None:
-    """Set the ``quick`` values on ``args`` for the options the command line does not give (a
-    second parse into a namespace that holds a sentinel for them: argparse sets a default only
-    where the namespace lacks the attribute, so only given options replace the sentinel)."""
-    given = ap.parse_args(argv, namespace=argparse.Namespace(**dict.fromkeys(quick, _UNSET)))
-    for name, value in quick.items():
-        if getattr(given, name) is _UNSET:
-            setattr(args, name, value)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -676,7 +665,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--log-every", type=int, default=200, help="log the loss every N steps (0: never)")
     args = ap.parse_args(argv)
     if args.quick:
-        _apply_quick(ap, argv, args, QUICK)
+        from fogsim.cli.common import apply_quick
+
+        apply_quick(ap, argv, args, QUICK)
     for name in ("seeds", "train_scenes", "test_scenes", "steps", "batch", "spp", "threads", "render_threads"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')}={getattr(args, name)}: expected an integer >= 1")

@@ -416,17 +416,6 @@ def table(paths: list[str]) -> str:
 QUICK = {"train_scenes": 4, "poses": 1, "fogs": 2, "size": (128, 64), "epochs": 2, "batch": 8,
          "night_fraction": 0.0, "path_traced": 0, "eval_scenes": 1, "eval_night_scenes": 0,
          "eval_path_traced": False, "fade": False}
-_UNSET = object()
-
-
-def _apply_quick(ap: argparse.ArgumentParser, argv, args: argparse.Namespace, quick: dict) -> None:
-    """Set the ``quick`` values on ``args`` for the options the command line does not give (a
-    second parse into a namespace that holds a sentinel for them: argparse sets a default only
-    where the namespace lacks the attribute, so only given options replace the sentinel)."""
-    given = ap.parse_args(argv, namespace=argparse.Namespace(**dict.fromkeys(quick, _UNSET)))
-    for name, value in quick.items():
-        if getattr(given, name) is _UNSET:
-            setattr(args, name, value)
 
 
 def main(argv=None) -> int:
@@ -471,7 +460,9 @@ def main(argv=None) -> int:
         print(table(a.table))
         return 0
     if a.quick:
-        _apply_quick(ap, argv, a, QUICK)
+        from fogsim.cli.common import apply_quick
+
+        apply_quick(ap, argv, a, QUICK)
     if a.data_source == "overlay":
         a.path_traced = 0
     for n in ("train_scenes", "poses", "fogs", "epochs", "batch", "threads", "spp", "render_threads"):

@@ -42,9 +42,6 @@ import json
 import math
 import sys
 import time
-import warnings
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -53,9 +50,6 @@ EVAL_MORS = (300.0, 100.0, 50.0)
 RAYCAST_SEED0, PT_SEED0, HELDOUT_SEED0 = 1000, 2000, 9000
 #: Exit status of a run whose training stopped at ``--max-minutes`` before ``--steps``.
 EXIT_TRUNCATED = 3
-#: What reading a damaged cache entry raises: a truncated or overwritten zip (a run killed while an
-#: older version wrote it in place), a bad CRC or deflate stream, a missing array.
-_ENTRY_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
 
 
 def _size(s: str) -> tuple[int, int]:
@@ -68,25 +62,17 @@ def _size(s: str) -> tuple[int, int]:
 # -- data ---------------------------------------------------------------------------------------
 
 def read_entry(path: Path, names: tuple[str, ...]) -> dict | None:
-    """The arrays ``names`` of one cache entry; ``None`` when it is absent or unreadable (an
-    unreadable entry warns once and counts as missing, so it is made again)."""
-    if not path.is_file():
-        return None
-    try:
-        with np.load(path) as z:
-            return {n: z[n] for n in names}
-    except _ENTRY_ERRORS as exc:
-        warnings.warn(f"{path}: unreadable cache entry ({type(exc).__name__}: {exc}); making it again",
-                      RuntimeWarning, stacklevel=2)
-        return None
+    """The arrays ``names`` of one cache entry, or ``None`` (:func:`fogsim.render.cache.read_entry`)."""
+    from fogsim.render.cache import read_entry as _read
+
+    return _read(path, names, variant=False)
 
 
 def write_entry(path: Path, **arrays) -> None:
-    """Write one cache entry atomically (``fogsim.io.atomic``): complete or absent, never truncated."""
-    from fogsim.io.atomic import atomic_path
+    """Write one cache entry atomically (:func:`fogsim.render.cache.write_entry`)."""
+    from fogsim.render.cache import write_entry as _write
 
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+    _write(path, **arrays)
 
 
 def jittered_pose(scene, rng: np.random.Generator):
@@ -442,17 +428,6 @@ def _gray_tile(t: np.ndarray) -> np.ndarray:
 #: What ``--quick`` sets: each value only where the option is not given explicitly.
 QUICK = {"size": (32, 16), "raycast_scenes": 2, "pt_scenes": 0, "steps": 3, "batch": 2, "no_eval": True,
          "log_every": 1, "eval_pt_scenes": 0, "eval_rc_scenes": 0}
-_UNSET = object()
-
-
-def _apply_quick(ap: argparse.ArgumentParser, argv, args: argparse.Namespace, quick: dict) -> None:
-    """Set the ``quick`` values on ``args`` for the options the command line does not give (a
-    second parse into a namespace that holds a sentinel for them: argparse sets a default only
-    where the namespace lacks the attribute, so only given options replace the sentinel)."""
-    given = ap.parse_args(argv, namespace=argparse.Namespace(**dict.fromkeys(quick, _UNSET)))
-    for name, value in quick.items():
-        if getattr(given, name) is _UNSET:
-            setattr(args, name, value)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -516,7 +491,9 @@ def main(argv=None, log=print) -> dict:
 
     torch.set_num_threads(args.threads)
     if args.quick:
-        _apply_quick(ap, argv, args, QUICK)
+        from fogsim.cli.common import apply_quick
+
+        apply_quick(ap, argv, args, QUICK)
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()

@@ -364,3 +364,18 @@ def parse_rgb(text: str, option: str) -> list[float]:
     if len(vals) not in (1, 3):
         raise FogsimInputError(f"{option} {text!r}: expected R,G,B (three numbers) or one grey value")
     return vals
+
+
+_UNSET = object()
+
+
+def apply_quick(parser: argparse.ArgumentParser, argv: Sequence[str] | None, args: argparse.Namespace,
+                quick: dict) -> None:
+    """A ``--quick`` preset: set ``quick``'s values on ``args`` for the options the command line
+    ``argv`` does not give (a second parse into a namespace holding a sentinel for them: argparse
+    sets a default only where the namespace lacks the attribute, so only given options replace
+    the sentinel)."""
+    given = parser.parse_args(argv, namespace=argparse.Namespace(**dict.fromkeys(quick, _UNSET)))
+    for name, value in quick.items():
+        if getattr(given, name) is _UNSET:
+            setattr(args, name, value)

@@ -16,7 +16,7 @@ import lazy_loader as _lazy
 # package stays cheap (no numba kernels, SciPy, OpenCV or optional extras until needed).
 __getattr__, __dir__, _ = _lazy.attach(
     __name__,
-    submodules=["_mitsuba", "denoise", "exposure", "media", "mitsuba_scene", "render"],
+    submodules=["_mitsuba", "cache", "denoise", "exposure", "media", "mitsuba_scene", "render"],
     submod_attrs={
         "_mitsuba": [
             "VARIANTS", "llvm_available", "mitsuba_variant",
