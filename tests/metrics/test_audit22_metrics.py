@@ -17,14 +17,7 @@ from fogsim.io.images import write_image
 from fogsim.metrics import evaluate_folders, psnr, ssim
 
 from .test_evaluate_folders_cli import run  # the CLI with its exit code
-
-
-def one_line_error(rc, err, *needles):
-    assert rc == 2, err
-    assert len(err.strip().splitlines()) == 1, err
-    assert "Traceback" not in err and "internal error" not in err, err
-    for n in needles:
-        assert n in err, (n, err)
+from .test_evaluate_hostile import one_line_error
 
 
 @pytest.fixture
