@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fogsim.cli.common import nonnegative_int
 from fogsim.lidar import fog_points
 from fogsim.physics import Fog
 
@@ -35,11 +36,9 @@ def _median_ms(cases, rounds=15):
 
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description="Benchmark of LiDAR fog: median of interleaved rounds (not a test).")
-    ap.add_argument("--rounds", type=int, default=15, help="interleaved rounds (the median is reported)")
-    args = ap.parse_args(argv)
-    if args.rounds < 1:
-        ap.error(f"--rounds {args.rounds}: expected an integer >= 1")
-    return args
+    ap.add_argument("--rounds", type=nonnegative_int("--rounds", 1), default=15,
+                    help="interleaved rounds (the median is reported)")
+    return ap.parse_args(argv)
 
 
 def main(argv=None) -> None:

@@ -19,6 +19,8 @@ from urllib.parse import urlencode, urlparse
 
 import numpy as np
 
+from fogsim.cli.common import nonnegative_int
+
 
 def _median_ms(cases, rounds=21):
     """Median ms of each case, interleaved: every case once per round (after warm-up calls)."""
@@ -38,11 +40,9 @@ def _median_ms(cases, rounds=21):
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description="Benchmark of fogsim view's update: median of interleaved "
                                  "rounds (not a test).")
-    ap.add_argument("--rounds", type=int, default=21, help="interleaved rounds (median and p90 reported)")
-    args = ap.parse_args(argv)
-    if args.rounds < 1:
-        ap.error(f"--rounds {args.rounds}: expected an integer >= 1")
-    return args
+    ap.add_argument("--rounds", type=nonnegative_int("--rounds", 1), default=21,
+                    help="interleaved rounds (median and p90 reported)")
+    return ap.parse_args(argv)
 
 
 def main(argv=None) -> None:
