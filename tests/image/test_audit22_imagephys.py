@@ -105,6 +105,20 @@ def test_camera_height_is_measured_from_a_ground_field_specs_ground():
     assert ground_height_m(field_from_spec("banks", fog)) == 0.0
 
 
+
+def test_camera_height_is_measured_from_an_api_ground_fields_ground():
+    from fogsim import Fog
+    from fogsim.image.pipeline import ImageGeometry, fog_image
+    from fogsim.physics.field import ground_fog
+
+    img, z, k = _scene()
+    geo = ImageGeometry.from_depth(z, k, camera_height_m=1.5)
+    fog = Fog.from_mor(30.0)
+    at0 = fog_image(img, geo, ground_fog(fog, 5.0, 40.0), airlight=0.9)
+    at5 = fog_image(img, geo, ground_fog(fog, 5.0, 45.0, ground_height_m=5.0), airlight=0.9)
+    np.testing.assert_allclose(at5.transmittance, at0.transmittance, atol=1e-9)
+    assert at5.parameters()["camera_z_m"] == 6.5
+
 def test_pose_is_in_world_coordinates_whatever_the_ground():
     from fogsim import Fog
     from fogsim.image.pipeline import ImageGeometry, fog_image

@@ -268,24 +268,11 @@ class ImageGeometry:
 
 def ground_height_m(medium: FogMedium) -> float:
     """World ``z`` (m) of a medium's ground, which :class:`ImageGeometry`'s ``camera_height_m`` is
-    measured from: an :class:`ExponentialHeightFog`'s (or any medium's) ``ground_height_m``, the
-    ``ground_height_m=`` of a ``ground:`` field spec (:func:`fogsim.physics.field_spec.field_from_spec`),
-    else 0 (a homogeneous :class:`Fog` has no ground; a general fog field's ground is world
-    ``z = 0``)."""
+    measured from: its ``ground_height_m`` (an :class:`ExponentialHeightFog`'s, or a
+    :class:`~fogsim.physics.field.FogField` made by ``ground_fog``), else 0 (a homogeneous
+    :class:`Fog` has no ground; a general fog field's ground is world ``z = 0``)."""
     zg = getattr(medium, "ground_height_m", None)
-    if zg is not None:
-        return float(zg)
-    from fogsim.physics.field import FogField
-
-    if isinstance(medium, FogField):
-        st = medium.stated()
-        if st.get("type") == "FogFieldSpec":  # built from a spec: its options are the record
-            from fogsim.physics.field_spec import parse_field_spec
-
-            kind, kw = parse_field_spec(st["spec"])
-            if kind == "ground":
-                return float(kw.get("ground_height_m", 0.0))
-    return 0.0
+    return 0.0 if zg is None else float(zg)
 
 
 class FogImageResult:

@@ -1117,6 +1117,10 @@ class FogField:
         ``None``: exact cell-by-cell integration (DDA + Gauss-Legendre, exact for the trilinear
         field); an int ``n >= 1``: a fixed ``n``-step midpoint march per ray (faster for long
         rays through fine grids; exact for a constant field).
+    ground_height_m : float or None
+        World ``z`` of the ground the field stands on (:func:`ground_fog` sets its ground), from
+        which an image camera's height is measured (:class:`fogsim.image.pipeline.ImageGeometry`);
+        ``None``: world ``z = 0``.
     """
 
     fog: Fog
@@ -1125,6 +1129,7 @@ class FogField:
     bounds_max_m: tuple[float, float, float]
     kind: str = "field"
     steps: int | None = None
+    ground_height_m: float | None = None
 
     def __post_init__(self) -> None:
         _check_fog(self.fog)
@@ -1161,6 +1166,9 @@ class FogField:
         object.__setattr__(self, "bounds_max_m", hi)
         if self.steps is not None:
             object.__setattr__(self, "steps", int(self.steps))
+        if self.ground_height_m is not None:
+            object.__setattr__(self, "ground_height_m", real_scalar(
+                self.ground_height_m, "ground_height_m", expected="a finite height in metres"))
         n = np.asarray(d.shape[::-1], np.float64)
         size = np.asarray(hi) - np.asarray(lo)
         object.__setattr__(self, "_geo", np.concatenate([lo, hi, n / size]).astype(np.float64))
@@ -1881,7 +1889,8 @@ def ground_fog(fog: Any, scale_height_m: float | None = None, top_m: float | Non
     bottom = zg if bottom_m is None else real_scalar(bottom_m, "bottom_m")
     nz = int_scalar(nz, "nz", lo=2)
     lo, hi = _xy_box(extent_m, center_xy_m, bottom, top)
-    return FogField(hf.ground_fog(), hf.density_grid(lo, hi, int(nz)), lo, hi, kind="height")
+    return FogField(hf.ground_fog(), hf.density_grid(lo, hi, int(nz)), lo, hi, kind="height",
+                    ground_height_m=float(zg))
 
 
 def valley_terrain(depth_m: float = 40.0, half_width_m: float = 150.0, along: str = "x",
