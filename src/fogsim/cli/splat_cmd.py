@@ -119,6 +119,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--metres-per-unit", type=positive_float("--metres-per-unit"), metavar="S",
                      help=".ply: metres per scene unit (default 1; a COLMAP reconstruction has its "
                      "own scale: fog distances are metres)")
+    src.add_argument("--ground-height", type=finite_float("--ground-height"), metavar="Z",
+                     help=".ply: fogsim z (metres, after --up/--metres-per-unit) of the ground that "
+                     "--height-fog, --fog-top and a --fog-field stand on (default 0: the scene's "
+                     "origin; a trained scene's ground is seldom there)")
     add_fog_arguments(p, multiple=False, required=False)
     g = p.add_argument_group("fog rendering")
     g.add_argument("--method", choices=("per_splat", "exact", "screen_space"), default="per_splat",
@@ -308,6 +312,25 @@ class _NoMp4(Exception):
     """OpenCV's mp4 writer did not open (internal: discards the temporary file)."""
 
 
+def _on_ground(medium, ground_m: float):
+    """The medium moved up by ``ground_m`` (its ground at fogsim z = ``ground_m`` instead of 0):
+    a height fog's ground and top, a field's box and ground; homogeneous fog as it is."""
+    from dataclasses import replace
+
+    from fogsim.physics.field import FogField
+    from fogsim.physics.heterogeneous import ExponentialHeightFog
+
+    if isinstance(medium, ExponentialHeightFog):
+        return replace(medium, ground_height_m=medium.ground_height_m + ground_m,
+                       top_m=medium.top_m + ground_m)
+    if isinstance(medium, FogField):
+        lo, hi = medium.bounds_min_m, medium.bounds_max_m
+        return replace(medium, bounds_min_m=(lo[0], lo[1], lo[2] + ground_m),
+                       bounds_max_m=(hi[0], hi[1], hi[2] + ground_m),
+                       ground_height_m=(medium.ground_height_m or 0.0) + ground_m)
+    return medium
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -335,6 +358,13 @@ def run(args: argparse.Namespace) -> int:
     if args.procedural is not None:
         warn_no_effect(args, ["background"], "with --procedural (the scene's own sky is the background)")
         warn_no_effect(args, ["up", "metres_per_unit"], "with --procedural (the street is in metres, z up)")
+        warn_no_effect(args, ["ground_height"], "with --procedural (the street's ground is z = 0)")
+    elif args.ground_height is not None:
+        if medium is None or not (args.height_fog or args.fog_field):
+            warn_no_effect(args, ["ground_height"], "without --height-fog or --fog-field (homogeneous "
+                           "fog has no ground)")
+        else:
+            medium = _on_ground(medium, args.ground_height)
     # fogsim's own street is in metres, z up: the frame options do not apply to it (nor to
     # the cameras.json poses given with it)
     frame = SceneFrame() if args.procedural is not None else \
