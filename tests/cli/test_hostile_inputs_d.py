@@ -22,7 +22,7 @@ def script(tmp_path_factory):
 def test_script_names_positional_and_multi_value_choices(script):
     text = script.read_text()
     assert "'bash zsh'" in text  # fogsim completion SHELL
-    assert "cityscapes:--refine) COMPREPLY=($(compgen -W 'guided dbf'" in text
+    assert "cityscapes:--refine) COMPREPLY=($(compgen -W 'guided dbf none'" in text
     assert "render:--camera-model) COMPREPLY=($(compgen -W 'automotive cityscapes ideal phone'" in text
     assert "cityscapes:--refine|" in text or "|cityscapes:--refine" in text  # one or more values
 
@@ -55,8 +55,8 @@ def test_bash_syntax(script):
     (("completion", "bash", ""), {"afile.txt"}),                 # past it: files
     (("render", "--camera-model", ""), {"automotive", "cityscapes", "ideal", "phone"}),
     (("render", "--camera-model", "ph"), {"phone"}),
-    (("cityscapes", "--refine", ""), {"guided", "dbf"}),
-    (("cityscapes", "--refine", "guided", ""), {"guided", "dbf"}),  # one or more values
+    (("cityscapes", "--refine", ""), {"guided", "dbf", "none"}),
+    (("cityscapes", "--refine", "guided", ""), {"guided", "dbf", "none"}),  # one or more values
     (("cityscapes", "--refine", "guided", "dbf", "d"), {"dbf"}),
     (("cityscapes", "root", "--refine", "guided", "--list", ""), {"afile.txt"}),
     (("cityscapes", "--refine", "guided", "--l"), {"--limit", "--list"}),

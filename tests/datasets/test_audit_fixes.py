@@ -76,7 +76,7 @@ def test_cityscapes_output_folder_linked_into_the_inputs_is_refused(tmp_path):
     with pytest.raises(FogsimInputError) as e:
         from fogsim.datasets.cityscapes import run_cityscapes
 
-        run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+        run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert "\n" not in str(e.value) and "leftImg8bit_foggy" in str(e.value)
     assert sorted(str(p) for p in (root / "leftImg8bit").rglob("*")) == listing
     assert not (out / "manifest.jsonl").exists()

@@ -92,20 +92,20 @@ def test_layout_names_and_manifest(tmp_path):
 
 def test_resume_skips_complete_and_redoes_the_rest(tmp_path):
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
-    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     before = digest(out)
     # an interrupted run: one output lost, and a half-written last manifest line
     victim = out / "leftImg8bit_foggy/val/bonn/bonn_000000_000019_leftImg8bit_foggy_beta_0.01.png"
     victim.unlink()
     with open(out / "manifest.jsonl", "a") as f:
         f.write('{"frame": "train/aachen/aach')
-    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert (s["skipped"], s["done"]) == (2, 1)
     assert digest(out) == before  # regenerated identically
-    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert (s["skipped"], s["done"]) == (3, 0)
     # changed parameters: everything is regenerated
-    s = run_cityscapes(root, out, betas=[0.01, 0.005], depth_method="nearest", progress=False)
+    s = run_cityscapes(root, out, betas=[0.01, 0.005], depth_method="nearest", refinements=["guided"], progress=False)
     assert (s["skipped"], s["done"]) == (0, 3)
 
 
@@ -149,7 +149,7 @@ def test_bad_arguments(tmp_path):
         run_cityscapes(tmp_path, tmp_path / "o", progress=False)
     root = make_tree(tmp_path / "cs")
     with pytest.raises(FogsimInputError, match="beta"):
-        run_cityscapes(root, tmp_path / "o", betas=[-1], depth_method="nearest", progress=False)
+        run_cityscapes(root, tmp_path / "o", betas=[-1], depth_method="nearest", refinements=["guided"], progress=False)
     with pytest.raises(FogsimInputError, match="split"):
         run_cityscapes(root, tmp_path / "o", splits=("nope",), progress=False)
 
@@ -203,7 +203,7 @@ def test_cityscapes_cli_fog_field_traces_each_pixel_and_names_by_medium(tmp_path
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
     argv = ["cityscapes", str(root), "-o", str(out), "--mor", "60", "--fog-field",
             "banks:coverage=0.5,bank_size_m=20", "--fog-seed", "2", "--split", "val",
-            "--completion", "nearest", "--no-progress"]
+            "--completion", "nearest", "--refine", "guided", "--no-progress"]
     assert fogsim_main(argv) == 0
     s = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert s["done"] == 1 and s["failed"] == 0
@@ -215,7 +215,7 @@ def test_cityscapes_cli_fog_field_traces_each_pixel_and_names_by_medium(tmp_path
 
     field_img = read_image_raw(out / name).astype(int)
     run_cityscapes(root, tmp_path / "homog", betas=[np.log(20) / 60], splits=("val",),
-                   depth_method="nearest", progress=False)
+                   depth_method="nearest", refinements=["guided"], progress=False)
     homog = read_image_raw(next((tmp_path / "homog" / "leftImg8bit_foggy").rglob("*.png"))).astype(int)
     assert field_img.shape == homog.shape and np.abs(field_img - homog).mean() > 1.0
     assert fogsim_main(argv) == 0

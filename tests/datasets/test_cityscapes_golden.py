@@ -71,7 +71,7 @@ def test_ground_fog_field_on_the_real_frame_clears_the_sky(tmp_path):
         d = root / folder / "train" / "hamburg"
         d.mkdir(parents=True)
         (d / f"{FRAME}_{suffix}").symlink_to(src / f"{FRAME}_{suffix}")
-    common = ["--completion", "nearest", "--mor", "100", "--no-progress"]
+    common = ["--completion", "nearest", "--refine", "guided", "--mor", "100", "--no-progress"]
     assert fogsim_main(["cityscapes", str(root), "-o", str(tmp_path / "g"), *common,
                         "--fog-field", "ground:scale_height_m=8,top_m=20"]) == 0
     assert fogsim_main(["cityscapes", str(root), "-o", str(tmp_path / "h"), *common]) == 0
@@ -81,3 +81,28 @@ def test_ground_fog_field_on_the_real_frame_clears_the_sky(tmp_path):
     top, road = slice(0, 150), (slice(700, 800), slice(400, 1600))  # sky, building tops; road ahead
     assert tg[top].mean() > th[top].mean() + 0.2  # 0.32 vs 0.07 (MOR 100 m, ground fog 8 m, top 20 m)
     assert abs(tg[road].mean() - th[road].mean()) < 0.05
+
+
+def test_cli_nearest_completion_is_the_reference_nearest_baseline(tmp_path):
+    """`fogsim cityscapes --completion nearest` writes the reference's `nearest` variant: nearest
+    fill and no filtering (>= 99.8 % of its transmittance PNG identical, the tie-breaking limit),
+    in its own folder; `--refine guided` on top is a filtered image, not the baseline."""
+    src = shared_path("cityscapes", FRAME)
+    root = tmp_path / "cs"
+    for folder, suffix in (("leftImg8bit", "leftImg8bit.png"), ("disparity", "disparity.png"),
+                           ("camera", "camera.json")):
+        d = root / folder / "train" / "hamburg"
+        d.mkdir(parents=True)
+        (d / f"{FRAME}_{suffix}").symlink_to(src / f"{FRAME}_{suffix}")
+    common = ["--completion", "nearest", "--beta", "0.01", "--no-progress"]
+    assert fogsim_main(["cityscapes", str(root), "-o", str(tmp_path / "n"), *common]) == 0
+    assert fogsim_main(["cityscapes", str(root), "-o", str(tmp_path / "g"), *common, "--refine", "guided"]) == 0
+    name = f"{FRAME}_leftImg8bit_transmittance_beta_0.01.png"
+    ref = read_image_raw(src / "reference" / "transmittance_nearest" / name)
+    assert not (tmp_path / "n" / "leftImg8bit_transmittance").exists()
+    ours = read_image_raw(tmp_path / "n" / "leftImg8bit_transmittanceUnrefined" / "train" / "hamburg" / name)
+    guided = read_image_raw(tmp_path / "g" / "leftImg8bit_transmittance" / "train" / "hamburg" / name)
+    assert (ours == ref).mean() >= 0.998
+    assert (guided == ref).mean() < 0.6
+    foggy = tmp_path / "n" / "leftImg8bit_foggyUnrefined" / "train" / "hamburg" / f"{FRAME}_leftImg8bit_foggy_beta_0.01.png"
+    assert foggy.is_file()

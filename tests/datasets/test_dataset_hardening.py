@@ -32,7 +32,7 @@ def _redone(out):
 @pytest.mark.parametrize("what", ["disparity", "camera", "left"])
 def test_changed_input_content_is_redone_and_the_depth_cache_not_reused(tmp_path, what):
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
-    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     before = digest(out)
     split, city, fid = VICTIM.split("/")
     if what == "disparity":
@@ -49,7 +49,7 @@ def test_changed_input_content_is_redone_and_the_depth_cache_not_reused(tmp_path
         p = root / "leftImg8bit" / split / city / f"{fid}_leftImg8bit.png"
         write_image(p, np.full((48, 96, 3), 90, np.uint8))
     os.utime(p, ns=(0, 0))  # an old modification time must not fool the cache either
-    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert (s["skipped"], s["done"]) == (2, 1)
     after = digest(out)
     changed = {k for k in before if before[k] != after[k]}
@@ -63,34 +63,34 @@ def test_changed_input_content_is_redone_and_the_depth_cache_not_reused(tmp_path
 
 def test_undecodable_manifest_lines_are_skipped_with_a_warning(tmp_path):
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
-    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     with open(out / "manifest.jsonl", "ab") as f:
         f.write(b"\xff\xfe garbage \x00\n[1, 2]\n{\"frame\": null}\n\"text\"\n")
     with pytest.warns(UserWarning, match="skipped 4 unreadable"):
-        s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+        s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert (s["skipped"], s["failed"]) == (3, 0)
 
 
 def test_manifest_outputs_outside_the_root_are_not_trusted(tmp_path):
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
-    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     m = Manifest(out / "manifest.jsonl")
     rec = m.load()[VICTIM]
     rec["outputs"] = ["../cs/leftImg8bit/train/aachen/aachen_000001_000019_leftImg8bit.png"]
     m.append(rec)
-    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert (s["skipped"], s["done"]) == (2, 1)
 
 
 def test_stale_temporaries_are_removed_on_resume(tmp_path):
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
-    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True).stdout.strip()
     leftover = out / "leftImg8bit_foggy" / "train" / "aachen" / \
         f".x_leftImg8bit_foggy_beta_0.01.png.fogsim-{_HOST}-{dead}-k1ll9.tmp.png"
     leftover.write_bytes(b"half a png")
-    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert not leftover.exists()
 
 
@@ -118,7 +118,7 @@ def test_a_frame_that_fails_late_leaves_none_of_its_outputs(tmp_path, monkeypatc
 
     monkeypatch.setattr(compose_mod, "compose_fog", flaky)
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
-    s = run_cityscapes(root, out, betas=[0.01, 0.02], depth_method="nearest", progress=False)
+    s = run_cityscapes(root, out, betas=[0.01, 0.02], depth_method="nearest", refinements=["guided"], progress=False)
     assert (s["done"], s["failed"]) == (2, 1)
     failed = s["failures"][0]["frame"].split("/")[-1]
     assert not [p for p in (out / "leftImg8bit_foggy").rglob("*") if failed in p.name]
@@ -194,7 +194,7 @@ def test_unreachable_ray_address_fails_fast_with_one_line(tmp_path, capsys):
 def test_frames_listed_in_the_manifest_match_the_tree(tmp_path):
     """After a run every ok record's outputs exist and nothing else was written."""
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
-    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     recs = Manifest(out / "manifest.jsonl").load()
     listed = {o for r in recs.values() for o in r["outputs"]} | {r["depth_cache"] for r in recs.values()}
     written = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} - {"manifest.jsonl"}
@@ -205,15 +205,15 @@ def test_resume_does_not_reread_unchanged_inputs_but_rehashes_touched_ones(tmp_p
     import fogsim.datasets.fingerprint as fp
 
     root, out = make_tree(tmp_path / "cs"), tmp_path / "out"
-    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     calls = []
     real = fp.file_digest
     monkeypatch.setattr(fp, "file_digest", lambda p: calls.append(str(p)) or real(p))
-    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert s["skipped"] == 3 and calls == []  # the stat signatures vouch for the content
     cam = root / "camera" / "val" / "bonn" / "bonn_000000_000019_camera.json"
     os.utime(cam)  # touched, same bytes: hashed again, found equal, still skipped
-    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", progress=False)
+    s = run_cityscapes(root, out, betas=[0.01], depth_method="nearest", refinements=["guided"], progress=False)
     assert s["skipped"] == 3 and calls == [str(cam)]
 
 

@@ -31,8 +31,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_fog_arguments(p, required=False,
                       legacy_preset={"dest": "completion_preset", "choices": ("reference", "physical"),
                                      "new": "--completion-preset"})
-    p.add_argument("--refine", nargs="+", choices=("guided", "dbf"), default=["guided"],
-                   help="guided: Foggy Cityscapes (IJCV); dbf: Foggy Cityscapes-DBF (ECCV)")
+    p.add_argument("--refine", nargs="+", choices=("guided", "dbf", "none"), default=None,
+                   help="guided: Foggy Cityscapes (IJCV; the default with --completion "
+                   "stereoscopic); dbf: Foggy Cityscapes-DBF (ECCV); none: t as computed, written "
+                   "to leftImg8bit_foggyUnrefined/ (the default with --completion nearest: the "
+                   "reference's nearest baseline has no filtering)")
     p.add_argument("--split", nargs="+", default=["train", "val", "test"],
                    help="splits to process (train val test train_extra)")
     p.add_argument("--list", metavar="FILE", help="only the frames in this list "
@@ -105,7 +108,8 @@ def run_cityscapes_cmd(args: argparse.Namespace) -> int:
         fogs = media_from_args(args, default=released)  # heterogeneous: traced per pixel
     else:
         fogs = fogs_from_args(args, default=released)
-    return _report(run_cityscapes(args.root, args.out, media=fogs, refinements=args.refine,
+    refine = args.refine or (["none"] if args.depth == "nearest" else ["guided"])
+    return _report(run_cityscapes(args.root, args.out, media=fogs, refinements=refine,
                                   splits=tuple(args.split), list_file=args.list, depth_method=args.depth,
                                   seed=args.seed, workers=args.workers, engine=args.engine,
                                   completion_preset=args.completion_preset,

@@ -11,6 +11,7 @@ Output: the released layout and names (``docs/reference_algorithms.md#output-lay
     leftImg8bit_foggy/<split>/<city>/<id>_leftImg8bit_foggy_beta_<b>.png            (guided)
     leftImg8bit_transmittance/<split>/<city>/<id>_leftImg8bit_transmittance_beta_<b>.png
     leftImg8bit_foggyDBF/..., leftImg8bit_transmittanceDBF/...                        (dbf)
+    leftImg8bit_foggyUnrefined/..., leftImg8bit_transmittanceUnrefined/...            (none)
     depth_stereoscopic/<split>/<city>/<id>_depth_stereoscopic.npz                     (cache)
     manifest.jsonl
 
@@ -33,7 +34,10 @@ from fogsim.io.atomic import atomic_path
 
 SPLITS = ("train", "val", "test", "train_extra")
 REFINE_FOLDERS = {"guided": ("leftImg8bit_foggy", "leftImg8bit_transmittance"),
-                  "dbf": ("leftImg8bit_foggyDBF", "leftImg8bit_transmittanceDBF")}
+                  "dbf": ("leftImg8bit_foggyDBF", "leftImg8bit_transmittanceDBF"),
+                  # t0 as it is: with the nearest completion, the reference's `nearest` baseline
+                  # (its batch driver's variant; not a released dataset, so fogsim names it)
+                  "none": ("leftImg8bit_foggyUnrefined", "leftImg8bit_transmittanceUnrefined")}
 DEPTH_METHODS = ("stereoscopic", "nearest")
 
 
@@ -217,13 +221,13 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
     resumed run redoes a frame whose parameters or input contents changed."""
     from fogsim.physics.checks import int_scalar, real_scalar
 
-    refinements = value_list(refinements, "refinements", "refinements (guided, dbf)")
+    refinements = value_list(refinements, "refinements", "refinements (guided, dbf, none)")
     betas = value_list(betas, "betas", "extinction coefficients (1/m)", allow_empty=media is not None)
     if media is not None:
         media = value_list(media, "media", "fog media")
     for r in refinements:
         if r not in REFINE_FOLDERS:
-            raise FogsimInputError(f"--refine {r}: expected guided or dbf")
+            raise FogsimInputError(f"--refine {r}: expected guided, dbf or none")
     if len(set(refinements)) != len(refinements):
         raise FogsimInputError(f"--refine {' '.join(refinements)}: each refinement once")
     if depth_method not in DEPTH_METHODS:
@@ -350,7 +354,9 @@ def process_frame(task: dict) -> dict:
         geo = ImageGeometry.from_distance(z_depth_to_distance(depth, cam, "reference"))
     L = estimate_airlight_reference(rgb)
     configs = {"guided": FOGGY_CITYSCAPES.with_(airlight=L, name=FOGGY_CITYSCAPES.name),
-               "dbf": FOGGY_CITYSCAPES_DBF.with_(airlight=L, name=FOGGY_CITYSCAPES_DBF.name)}
+               "dbf": FOGGY_CITYSCAPES_DBF.with_(airlight=L, name=FOGGY_CITYSCAPES_DBF.name),
+               "none": FOGGY_CITYSCAPES.with_(refine="none", airlight=L,
+                                              name=f"{FOGGY_CITYSCAPES.name}+refine=none")}
     labels = None
     if "dbf" in p["refinements"]:
         from fogsim.image.dbf import dbf_labels_from_instance_ids
@@ -409,7 +415,7 @@ def _check_outputs_outside_inputs(root: Path, out: Path, frames: list[Cityscapes
 
 
 def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
-                   refinements=("guided",), splits=("train", "val", "test"), list_file=None,
+                   refinements=None, splits=("train", "val", "test"), list_file=None,
                    depth_method: str = "stereoscopic", seed: int = 0, workers: int | None = None,
                    completion_preset: str = "reference",
                    engine: str = "local", ray_address: str | None = None, progress: bool = True,
@@ -423,6 +429,10 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
     world with the camera height and pitch of each frame's camera JSON (:func:`camera_mount`), the
     same refinement and airlight as the released pipeline, and named by
     :func:`~fogsim.physics.medium.medium_label` (``leftImg8bit_foggy_mor_150_banks_seed0.png``).
+
+    ``refinements``: ``"guided"`` (Foggy Cityscapes), ``"dbf"`` (Foggy Cityscapes-DBF) and/or
+    ``"none"`` (t unrefined); default ``["guided"]``, or ``["none"]`` with
+    ``depth_method="nearest"``: the reference's nearest baseline, which has no filtering.
 
     ``betas``, ``media``, ``refinements`` and ``splits`` are lists (a lone string or number is
     refused, not read letter by letter) and may not be empty; ``seed`` is an int >= 0, ``workers``
@@ -461,6 +471,8 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
             betas = []
     if betas is None:
         betas = (0.005, 0.01, 0.02)
+    if refinements is None:
+        refinements = ["none"] if depth_method == "nearest" else ["guided"]
     splits = value_list(splits, "splits", "splits (train, val, test, train_extra)")
     if workers is not None:
         from fogsim.physics.checks import int_scalar
