@@ -149,7 +149,7 @@ def test_cli_columns_option(tmp_path, capsys):
     assert main(["lidar", str(src), "--mor", "50", "--sensor", "hdl64-s3d", "--columns", "5",
                  "--intensity-scale", "uint8", "-o", str(out)]) == 0
     pc = read_points(out)
-    assert pc.points.shape[1] == 5 and pc.columns[4] == "c4"
+    assert pc.points.shape[1] == 5 and pc.columns[4] == "ring"  # STF's fifth column
     # a point count that divides into 4-column records: the hint names --columns too
     src2 = _stf_like(tmp_path / "stf2.bin", 2000)
     assert main(["lidar", str(src2), "--mor", "50", "-o", str(tmp_path / "o2.bin")]) == 2

@@ -278,19 +278,23 @@ def test_return_mode_must_be_one_the_sensor_offers():
                    intensity_scale="unit", rng=0)
 
 
-def test_raw_intensity_kind_scales_fog_returns_with_the_scan():
-    """'raw' datasets: fog-return intensities in the scan's own signal units (median stored value
-    per unit signal), so doubling every stored intensity doubles the fog returns' too."""
+def test_raw_intensity_kind_fog_returns_do_not_follow_the_scan():
+    """'raw' datasets: fog-return intensities in the preset's signal units (one constant K per
+    preset, fogsim.lidar.received.raw_signal_scale_m2), not the scan's: doubling every stored
+    intensity leaves the fog returns' intensities as they are (it used to double them: K was the
+    scan's median stored value per unit signal)."""
     fog = Fog.from_mor(30)
     cfg = LIDAR_WAVEFORM.with_(intensity_kind="raw")
     a = fog_points(SCAN * np.array([1, 1, 1, 0.25], np.float32), fog, "hdl64", cfg,
-                   intensity_scale="unit", rng=2)
+                   intensity_scale="unit", rng=2, lost="keep")
     b = fog_points(SCAN * np.array([1, 1, 1, 0.5], np.float32), fog, "hdl64", cfg,
-                   intensity_scale="unit", rng=2)
-    fa, fb = a.labels_out == 2, b.labels_out == 2
-    assert fa.sum() > 100 and np.array_equal(fa, fb)
-    ratio = b.points[fb, 3] / np.maximum(a.points[fa, 3], 1e-9)
-    assert np.median(ratio) == pytest.approx(2.0, rel=0.02)
+                   intensity_scale="unit", rng=2, lost="keep")
+    both = (a.labels == 2) & (b.labels == 2)
+    assert both.sum() > 100
+    assert a.info["raw_scale_m2"] == b.info["raw_scale_m2"] == pytest.approx(38.15, rel=1e-3)
+    same = a.points[both, 3] == b.points[both, 3]  # a few echoes merge with the target's tail
+    assert same.mean() > 0.99
+    np.testing.assert_allclose(a.points[both, 3], b.points[both, 3], rtol=0.01)
 
 
 def test_range_precision_follows_the_datasheet_at_the_echo_snr():

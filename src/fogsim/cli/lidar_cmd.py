@@ -24,7 +24,7 @@ EPILOG = """examples:
   fogsim lidar lidar/SEGMENT.parquet --frame 0 --mor 50 --sensor hdl64 -o waymo.pcd
   fogsim lidar sensors/lidar/315966265259836000.feather --mor 50 --sensor vlp32c -o foggy.feather
   fogsim lidar 1616343528200.bin --format once --mor 50 -o foggy.bin
-  fogsim lidar stf_scan.bin --columns 5 --intensity-scale uint8 --sensor hdl64-s3d --mor 50 -o foggy.bin
+  fogsim lidar stf_scan.bin --columns 5 --intensity-scale uint8 --sensor hdl64-s3d --mor 50 --out-format nuscenes -o foggy.bin
   fogsim lidar seq/lidar/00.pkl.gz --trust-pickle --mor 50 --sensor pandar64 -o foggy.ply
   fogsim lidar-power --mor 50 --sensor hdl64 --plot power.png
 """
@@ -121,8 +121,9 @@ _RAW_BIN_FORMATS = ("kitti", "nuscenes")
 
 
 def _columns_arg(args, fmt: str | None) -> tuple[str, ...] | None:
-    """Column names for ``--columns N`` of a raw .bin: x, y, z, intensity (nuScenes: and ring),
-    then c4, c5, ... up to N; None without --columns."""
+    """Column names for ``--columns N`` of a raw .bin: x, y, z, intensity, then ring when N >= 5
+    (nuScenes and SeeingThroughFog both store the ring fifth), then c5, c6, ... up to N; None
+    without --columns."""
     from fogsim.io.pointcloud import KITTI_COLUMNS, NUSCENES_COLUMNS  # noqa: PLC0415
 
     n = getattr(args, "columns", None)
@@ -132,8 +133,33 @@ def _columns_arg(args, fmt: str | None) -> tuple[str, ...] | None:
         raise FogsimInputError(f"--columns {n}: only raw float32 .bin files (--format kitti or "
                                f"nuscenes) have no column count of their own; {args.input} is "
                                f"{fmt or 'of unknown format'}")
-    base = NUSCENES_COLUMNS if fmt == "nuscenes" and n >= len(NUSCENES_COLUMNS) else KITTI_COLUMNS
+    base = NUSCENES_COLUMNS if n >= len(NUSCENES_COLUMNS) else KITTI_COLUMNS
     return tuple(base) + tuple(f"c{k}" for k in range(len(base), n))
+
+
+def _check_mode_options(args, sensor) -> None:
+    """The options that depend on --mode and --sensor, checked before the input is read and
+    worded with the CLI's flags: --return-mode against the mode and the sensor's return modes;
+    a warning for each option the chosen mode ignores."""
+    if args.return_mode == "dual" and args.mode != "waveform":
+        raise FogsimInputError(f"--return-mode dual: only --mode waveform (the received-signal "
+                               f"mode) reports two returns per beam, not --mode {args.mode}")
+    modes = tuple(getattr(sensor, "return_modes", ()) or ())
+    if args.mode == "waveform" and modes and args.return_mode not in modes:
+        raise FogsimInputError(f"--return-mode {args.return_mode}: --sensor {args.sensor} "
+                               f"({sensor.model}) reports {' or '.join(modes)} returns only")
+    if args.mode == "reference":
+        # the reference (Hahner et al. 2021) takes the extinction at 550 nm, its own fixed
+        # sensor parameters, reports one return and never loses a point
+        warn_no_effect(args, ["angstrom", "return_mode", "keep_lost", "sensor"],
+                       "with --mode reference (LiDAR_fog_sim's own sensor, extinction at 550 nm, "
+                       "one return, no point lost)")
+    if args.mode != "waveform":
+        warn_no_effect(args, ["raw_scale"], f"with --mode {args.mode} (only --mode waveform "
+                       "models the raw signal)")
+    elif sensor.intensity_kind != "raw":
+        warn_no_effect(args, ["raw_scale"], f"for --sensor {args.sensor}, whose intensities are "
+                       f"{sensor.intensity_kind} (only raw-signal presets use it)")
 
 
 def _check_outputs(args) -> str:
@@ -189,6 +215,7 @@ def _run_lidar(args) -> int:
     out_fmt = _check_outputs(args)
     fog = _fog_from_args(args)
     sensor = _sensor_from_args(args)
+    _check_mode_options(args, sensor)
     if isinstance(fog, Fog):
         warn_no_effect(args, ["sensor_position"], "in homogeneous fog (it places the sensor in "
                        "--height-fog or --fog-field)")
@@ -233,6 +260,11 @@ def _run_lidar(args) -> int:
             config = LIDAR_WAVEFORM.with_(ambient_lux=args.ambient_lux)
         except FogsimInputError as exc:
             raise FogsimInputError(f"--ambient-lux {args.ambient_lux}: {exc}") from None
+        if args.raw_scale is not None and sensor.intensity_kind == "raw":
+            try:
+                config = config.with_(raw_scale_m2=args.raw_scale)
+            except FogsimInputError as exc:
+                raise FogsimInputError(f"--raw-scale {args.raw_scale}: {exc}") from None
     elif args.ambient_lux is not None:
         raise FogsimInputError("--ambient-lux: only the received-signal mode (--mode waveform) "
                                "models background light")
@@ -283,7 +315,9 @@ def _run_lidar(args) -> int:
     write_points(args.output, rows.points, columns=rows.columns, format=out_fmt,
                  intensity_scale=rows.intensity_scale, dtypes=rows.dtypes,
                  # PCD keeps the sensor's position (VIEWPOINT); the other formats have no field
-                 sensor_origin_m=origin_m if out_fmt == "pcd" else None)
+                 sensor_origin_m=origin_m if out_fmt == "pcd" else None,
+                 # a LAS 1.4 input is written back as LAS 1.4 (its classes 32..255, returns 8..15)
+                 las_point_format=cloud.las_point_format if out_fmt == "las" else None)
     if args.labels:
         with atomic_path(args.labels) as tmp:
             with open(tmp, "wb") as fh:
@@ -380,6 +414,12 @@ def add_parser(subparsers) -> None:
                    default=None, metavar="LUX",
                    help="waveform mode: ambient illuminance (background light noise; default: "
                         "the datasheet's conditions)")
+    p.add_argument("--raw-scale", dest="raw_scale", type=positive_float("--raw-scale"),
+                   default=None, metavar="M2",
+                   help="waveform mode, a raw-signal preset (the Ouster presets): stored intensity "
+                        "(on 0-1, the stored value over its full scale) per unit received signal "
+                        "(1/m^2), m^2 (default: the preset's, one uint16 count per photo-electron; "
+                        "30.9 for os1-64; docs/lidar.md)")
     p.add_argument("--laser", action="append", default=None, metavar="NAME",
                    help="Waymo v2: read only this laser (TOP, FRONT, SIDE_LEFT, SIDE_RIGHT, REAR; "
                         "repeatable; default all five); each laser's points are fogged from its "
@@ -391,7 +431,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--columns", type=nonnegative_int("--columns", lo=4), default=None,
                    metavar="N",
                    help="raw float32 .bin input (--format kitti or nuscenes): N columns per point "
-                        "(x, y, z, intensity[, ring], then c4, c5, ...; e.g. 5 for a "
+                        "(x, y, z, intensity, then ring for N >= 5, then c5, c6, ...; e.g. 5 for a "
                         "SeeingThroughFog .bin); default 4 (KITTI), 5 (.pcd.bin)")
     p.add_argument("--no-noise", action="store_true",
                    help="no range noise (physical mode: fog returns exactly at the soft-return "

@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from fogsim.augment.samplers import density_sampler
 from fogsim.errors import FogsimInputError
 from fogsim.integrations.lidar_augmentor import LidarFogAugmentor
 
@@ -93,6 +94,15 @@ class OpenPCDetFog(LidarFogAugmentor):
             if isinstance(val, Mapping):
                 val = dict(val)
             kwargs[_CONFIG_KEYS[k]] = val
+        # the density keys first, one at a time: their samplers' messages name the sampler's
+        # own fields (high_m=30: ...), not the YAML key
+        for key in ("BETA", "MOR_RANGE", "BETA_RANGE"):
+            arg = _CONFIG_KEYS[key]
+            if arg in kwargs:
+                try:
+                    density_sampler(**{arg: kwargs[arg]})
+                except FogsimInputError as exc:
+                    raise FogsimInputError(f"fogsim_fog {key}: {exc}") from None
         try:
             return cls(**kwargs)
         except FogsimInputError as exc:  # name the YAML key the message is about
@@ -100,7 +110,7 @@ class OpenPCDetFog(LidarFogAugmentor):
             for key, arg in _CONFIG_KEYS.items():
                 if arg in kwargs and msg.startswith((f"{arg}=", f"{arg}:", f"{arg} ")):
                     raise FogsimInputError(f"fogsim_fog {key}: {msg}") from None
-            raise
+            raise FogsimInputError(f"fogsim_fog: {msg}") from None
 
     def __call__(self, data: dict | None = None, *, data_dict: dict | None = None) -> dict:
         out = super().__call__(data, data_dict=data_dict)

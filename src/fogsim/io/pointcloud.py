@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +72,10 @@ class PointCloud:
         orientation is not needed, ranges do not depend on it): give it to
         :func:`fogsim.lidar.fog_points` (``sensor_origin_m=``). None: the points are in the
         sensor frame, or the sensor position is unknown.
+    las_point_format : int, optional
+        LAS/LAZ: the file's point data format (0-10; 6-10 are LAS 1.4's). Pass it to
+        :func:`write_points` (``las_point_format=``) to write a LAS 1.4 file back as LAS 1.4
+        (keyword-only). None: not a LAS file.
     """
 
     points: np.ndarray
@@ -79,6 +83,7 @@ class PointCloud:
     intensity_scale: str = "auto"
     dtypes: tuple[np.dtype, ...] | None = None
     sensor_origin_m: tuple[float, float, float] | None = None
+    las_point_format: int | None = field(default=None, kw_only=True)
 
 
 def check_input_file(path: str | os.PathLike[str]) -> None:
@@ -755,13 +760,55 @@ LAS_DIMENSIONS = {"return_number": (0, 7), "number_of_returns": (0, 7), "scan_di
                   "key_point": (0, 1), "withheld": (0, 1), "scan_angle_rank": (-128, 127),
                   "user_data": (0, 255), "point_source_id": (0, 65535), "gps_time": None,
                   "red": (0, 65535), "green": (0, 65535), "blue": (0, 65535)}
+#: LAS 1.4 point format 6's dimensions (bit fields of 4, 1 and 2 bits, a full classification
+#: byte, scan_angle in 0.006 degree steps, ASPRS LAS 1.4 R15 table 23); format 7 adds red, green,
+#: blue and format 8 nir (:data:`LAS14_COLOUR`, :data:`LAS14_NIR`).
+LAS14_DIMENSIONS = {"return_number": (0, 15), "number_of_returns": (0, 15), "synthetic": (0, 1),
+                    "key_point": (0, 1), "withheld": (0, 1), "overlap": (0, 1),
+                    "scanner_channel": (0, 3), "scan_direction_flag": (0, 1),
+                    "edge_of_flight_line": (0, 1), "classification": (0, 255),
+                    "user_data": (0, 255), "scan_angle": (-30000, 30000),
+                    "point_source_id": (0, 65535), "gps_time": None}
+LAS14_COLOUR = {"red": (0, 65535), "green": (0, 65535), "blue": (0, 65535)}
+LAS14_NIR = {"nir": (0, 65535)}
+#: Dimensions that only LAS 1.4's point formats 6-10 have.
+_LAS14_ONLY = ("overlap", "scanner_channel", "scan_angle", "nir")
 
 
-def _las_dimensions(path: Path, arr: np.ndarray, cols: tuple, dts) -> tuple[dict, list]:
-    """The columns after the fourth as LAS data: a column named as a dimension of point format
-    3 (``classification``, ``gps_time``, ``red``, ...) into that dimension, range-checked (a bit
+def _las_point_format(path: Path, cols: tuple, hint) -> int:
+    """The point format a LAS output is written in: 3 (LAS 1.2, as before for every other
+    input), or 6 / 7 (with red, green, blue) / 8 (with nir), LAS 1.4, when the points came from
+    LAS 1.4 (``hint`` >= 6, :attr:`PointCloud.las_point_format`) or a column names a dimension
+    only format 6 has (overlap, scanner_channel, scan_angle, nir). Values beyond format 3's
+    fields (a class above 31, a return number above 7) are refused, not a reason to change the
+    format unasked (as PDAL's LAS writer keeps its 1.2 default). Formats 9 and 10 are written
+    as 6-8: fogsim writes no waveform packets, so their wave-packet fields (read as columns)
+    become extra bytes."""
+    if hint is not None and (isinstance(hint, bool) or not isinstance(hint, (int, np.integer))
+                             or not 0 <= int(hint) <= 10):
+        raise FogsimInputError(f"las_point_format={hint!r}: expected None or a LAS point data "
+                               f"format 0..10 ({path})")
+    lower = [c.lower() for c in cols]
+    wide = hint is not None and int(hint) >= 6
+    wide = wide or any(k in lower[4:] for k in _LAS14_ONLY)
+    if not wide:
+        return 3
+    if "nir" in lower[4:]:
+        return 8
+    return 7 if any(k in lower[4:] for k in LAS14_COLOUR) else 6
+
+
+def _las_dimensions(path: Path, arr: np.ndarray, cols: tuple, dts,
+                    point_format: int = 3) -> tuple[dict, list]:
+    """The columns after the fourth as LAS data: a column named as a dimension of the point
+    format (3: :data:`LAS_DIMENSIONS`, ``classification``, ``gps_time``, ``red``, ...; 6-8:
+    :data:`LAS14_DIMENSIONS`, then colour and nir) into that dimension, range-checked (a bit
     field's width too); any other column as an extra-bytes dimension of its own dtype (float64
     without ``dtypes``). Returns ({dimension: values}, [(extra name, dtype)])."""
+    table = LAS_DIMENSIONS
+    if point_format >= 6:
+        table = {**LAS14_DIMENSIONS, **(LAS14_COLOUR if point_format >= 7 else {}),
+                 **(LAS14_NIR if point_format >= 8 else {})}
     values: dict[str, np.ndarray] = {}
     extra: list[tuple[str, np.dtype]] = []
     seen: set[str] = set()
@@ -773,17 +820,22 @@ def _las_dimensions(path: Path, arr: np.ndarray, cols: tuple, dts) -> tuple[dict
                                    "sensitive); expected unique column names")
         seen.add(key)
         col = np.asarray(arr[:, k])
-        if key in LAS_DIMENSIONS:
-            rng = LAS_DIMENSIONS[key]
+        if key in table:
+            rng = table[key]
             if rng is None:  # gps_time: float64
                 values[key] = _cast_column(path, name, col, np.dtype(np.float64))
                 continue
             lo, hi = rng
-            dt = np.dtype(np.int8) if lo < 0 else np.dtype(np.uint8) if hi <= 255 else np.dtype(np.uint16)
+            dt = (np.dtype(np.int8) if lo >= -128 else np.dtype(np.int16)) if lo < 0 else \
+                np.dtype(np.uint8) if hi <= 255 else np.dtype(np.uint16)
             v = _cast_column(path, name, col, dt)
             if v.size and (int(v.min()) < lo or int(v.max()) > hi):
+                wider = LAS14_DIMENSIONS.get(key) if point_format < 6 else None
+                more = (f"; LAS 1.4 holds {wider[0]}..{wider[1]}: write_points(..., "
+                        f"las_point_format=6)" if wider and wider[1] > hi else "")
                 raise FogsimInputError(f"{path}: column {name!r} has values in [{int(v.min())}, "
-                                       f"{int(v.max())}]; the LAS {key} field holds {lo}..{hi}")
+                                       f"{int(v.max())}]; the LAS {key} field holds {lo}..{hi} "
+                                       f"(point format {point_format}){more}")
             values[key] = v
             continue
         if not name.isascii() or not name or len(name.encode()) > 32:
@@ -1052,7 +1104,8 @@ def _read_points(path, format, columns, frame, timestamp, trust_pickle, lasers) 
         cols.append(name)
         arrs.append(np.asarray(vals, dtype=np.float64))
         dts.append(vals.dtype if vals.dtype.kind in "biuf" else np.dtype(np.float64))
-    return PointCloud(np.stack(arrs, axis=1), tuple(cols), "uint16", tuple(dts))
+    return PointCloud(np.stack(arrs, axis=1), tuple(cols), "uint16", tuple(dts),
+                      las_point_format=int(las.header.point_format.id))
 
 
 def _check_column_names(path: Path, cols: tuple, fmt: str) -> None:
@@ -1081,7 +1134,8 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
                  columns: tuple[str, ...] | None = None, format: str | None = None,
                  binary: bool = True, intensity_scale: str = "auto",
                  dtypes: tuple | list | None = None,
-                 sensor_origin_m: tuple[float, float, float] | None = None) -> Path:
+                 sensor_origin_m: tuple[float, float, float] | None = None,
+                 las_point_format: int | None = None) -> Path:
     """Write a point cloud atomically.
 
     Parameters
@@ -1111,6 +1165,10 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
         PCD only: the sensor's position in the points' frame (:attr:`PointCloud.sensor_origin_m`),
         written as the ``VIEWPOINT`` translation so that :func:`read_points` gives it back; the
         other formats have no place for it (refused).
+    las_point_format : int, optional
+        LAS only: the point format of the LAS file the points came from
+        (:attr:`PointCloud.las_point_format`); 6 or more (LAS 1.4) writes LAS 1.4 (see Notes).
+        Refused for the other formats.
 
     Notes
     -----
@@ -1128,7 +1186,13 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
     * Argoverse 2 ``.feather`` writes each column with its dtype (``pyarrow``).
     * LAS stores millimetre-scaled coordinates (32-bit integers from an offset: finite values,
       each axis spanning at most :data:`LAS_MAX_SPAN_M`, about 2147 km) and a uint16 intensity
-      (``intensity_scale``; rounded, a value outside 0..65535 is refused like any other).
+      (``intensity_scale``; rounded, a value outside 0..65535 is refused like any other), in
+      point format 3 (LAS 1.2), or in LAS 1.4's point format 6 (7 with red/green/blue, 8 with
+      nir) when ``las_point_format`` is 6-10 (the points came from LAS 1.4) or a column names
+      a format-6 dimension (overlap, scanner_channel, scan_angle, nir). LAS 1.4 holds return
+      numbers 0..15 and classes 0..255; in format 3 a value beyond its 3-bit returns or 5-bit
+      classes is refused (``las_point_format=6`` writes it). Wave-packet fields (formats 9, 10)
+      are written as extra bytes.
     * Column names are checked: non-empty strings, unique ignoring case; PCD and PLY field names
       one word of printable ASCII (and not ``_``, PCD's padding).
     """
@@ -1172,6 +1236,9 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
             raise FogsimInputError(f"sensor_origin_m={sensor_origin_m!r}: expected three finite "
                                    "numbers (x, y, z) in metres")
         origin = None if origin == (0.0, 0.0, 0.0) else origin
+    if las_point_format is not None and fmt != "las":
+        raise FogsimInputError(f"las_point_format: {_FORMAT_NAMES[fmt]} is not LAS ({p}); only "
+                               "a LAS/LAZ output has a point format")
     target = FORMAT_INTENSITY_SCALES.get(fmt)
     if fmt == "las" and intensity_scale == "auto":
         raise FogsimInputError(f"intensity_scale={intensity_scale!r}: LAS output needs the "
@@ -1197,7 +1264,9 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
     if fmt == "las":
         laspy = _laspy()
         xyz, offsets, intensity = _las_columns(p, arr, cols)
-        las_values, las_extra = _las_dimensions(p, arr, cols, dts if dtypes is not None else None)
+        las_format = _las_point_format(p, cols, las_point_format)
+        las_values, las_extra = _las_dimensions(p, arr, cols, dts if dtypes is not None else None,
+                                                las_format)
     if fmt == "argoverse2":
         from fogsim.io import lidar_datasets  # noqa: PLC0415
 
@@ -1222,7 +1291,8 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
         elif fmt == "argoverse2":
             lidar_datasets.write_argoverse2(tmp, arr, cols, dts, where=p)
         else:  # las
-            header = laspy.LasHeader(point_format=3, version="1.2")
+            header = laspy.LasHeader(point_format=las_format,
+                                     version="1.4" if las_format >= 6 else "1.2")
             header.scales = np.array([LAS_SCALE_M] * 3)
             header.offsets = offsets
             for name, dt in las_extra:

@@ -66,6 +66,7 @@ class LidarFogConfig(NamedRecipe):
     auto_power_max_gain: float = 4.0
     auto_power_level: float = 10.0
     intensity_kind: str | None = None
+    raw_scale_m2: float | None = None
 
     def __post_init__(self) -> None:
         for key, allowed in (("mode", ("physical", "reference", "waveform")),
@@ -96,6 +97,9 @@ class LidarFogConfig(NamedRecipe):
         if self.range_bin_m is not None:
             real_scalar(self.range_bin_m, "range_bin_m", lo=0.0, lo_open=True,
                         expected="None or a finite bin width > 0 m")
+        if self.raw_scale_m2 is not None:
+            real_scalar(self.raw_scale_m2, "raw_scale_m2", lo=0.0, lo_open=True,
+                        expected="None or a finite raw-signal scale > 0 m^2")
         if self.auto_power is not None and not isinstance(self.auto_power, (bool, np.bool_)):
             raise FogsimInputError(f"auto_power={self.auto_power!r}: expected True, False or None")
         plain_numbers(self, ("soft_gain", "clear_snr_min", "reference_noise_m", "reference_gain",

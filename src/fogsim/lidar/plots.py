@@ -11,6 +11,23 @@ from fogsim.lidar.pulse import SPEED_OF_LIGHT_M_PER_S, soft_return
 from fogsim.lidar.sensors import SensorPreset
 
 LABEL_COLOURS = {0: "#7f7f7f", 1: "#1f77b4", 2: "#d62728", 3: "#ffbf00"}
+#: Colours of the power plot's hard-target curves: matplotlib's tab10 without the fog's red
+#: (LABEL_COLOURS[2]) and the greys and black of the noise floor (cycled for more targets).
+HARD_TARGET_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2",
+                       "#bcbd22", "#17becf")
+#: Smallest span of the fog-range histogram, m: fog returns on one shell (no range noise)
+#: differ by a few ulp, too little for 60 finite-sized bins.
+MIN_HIST_SPAN_M = 0.1
+
+
+def _hist_range(r: np.ndarray) -> tuple[float, float]:
+    """(lo, hi) of the fog-range histogram: the data's range, widened about its middle to
+    :data:`MIN_HIST_SPAN_M` when narrower."""
+    lo, hi = float(np.min(r)), float(np.max(r))
+    if hi - lo < MIN_HIST_SPAN_M:
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - MIN_HIST_SPAN_M / 2, mid + MIN_HIST_SPAN_M / 2
+    return lo, hi
 
 
 def _plt():
@@ -67,8 +84,9 @@ def plot_fog_result(path: str | os.PathLike[str], before: np.ndarray, result, *,
         a.set_ylabel("x [m] (forward +)")
     fog = lab == 2
     r = np.linalg.norm(pts[fog, :3].astype(np.float64), axis=1)
+    r = r[np.isfinite(r)]
     if r.size:
-        ax[2].hist(r, bins=60, color=LABEL_COLOURS[2])
+        ax[2].hist(r, bins=60, range=_hist_range(r), color=LABEL_COLOURS[2])
     ax[2].set_xlabel("fog-return range [m]")
     ax[2].set_ylabel("points")
     ax[2].set_title(f"fog returns: {int(fog.sum())}")
@@ -94,11 +112,13 @@ def plot_power(path: str | os.PathLike[str], fog, sensor: SensorPreset, *,
     fig, ax = plt.subplots(figsize=(9, 5))
     soft = soft_gain * math.pi * (c / 2.0) * beta * soft_return(
         rr, alpha, sensor.tau_h_s, sensor.crossover_r1_m, sensor.crossover_r2_m)
-    ax.semilogy(rr, np.maximum(soft, 1e-12), color="#d62728", label="fog (soft target)")
-    for r0 in targets_m:
+    ax.semilogy(rr, np.maximum(soft, 1e-12), color=LABEL_COLOURS[2], label="fog (soft target)")
+    for k, r0 in enumerate(targets_m):
         shape = np.where((rr >= r0) & (rr <= r0 + ctau), np.sin(np.pi * (rr - r0) / ctau) ** 2, 0)
         hard = reflectivity / r0 ** 2 * math.exp(-2 * alpha * r0) * shape
-        ax.semilogy(rr, np.maximum(hard, 1e-12), label=f"hard target {r0:g} m, rho={reflectivity}")
+        colour = HARD_TARGET_COLOURS[k % len(HARD_TARGET_COLOURS)]
+        ax.semilogy(rr, np.maximum(hard, 1e-12), color=colour,
+                    label=f"hard target {r0:g} m, rho={reflectivity}")
     ax.axhline(sensor.noise_floor_per_m2, color="k", ls="--", label="noise floor")
     # down to the faintest curve's peak: a far target in dense fog (1e-9 and below) was in the
     # legend but below a fixed 1e-7 axis

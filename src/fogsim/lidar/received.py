@@ -112,6 +112,43 @@ def _xi_table(geom: ReceiverGeometry, r_end: float) -> np.ndarray:
     return t
 
 
+#: Photo-electrons of the peak sample at a stored raw intensity of 1 (the full stored value):
+#: the 16-bit photon count of Ouster's ``signal`` field, 2^16 - 1.
+RAW_SIGNAL_FULL_COUNTS = 65535.0
+
+
+def raw_signal_scale_m2(noise) -> float:
+    r"""The default raw-signal scale K, m^2: stored linear intensity per unit received signal.
+
+    For ``intensity_kind='raw'`` (the Ouster presets: a cloud whose intensity column is
+    Ouster's ``signal``, photon counts), a stored intensity u on [0, 1] (the stored value over
+    its scale's full value: uint16 / 65535, ...; ``waymo_tanh``: arctanh of it) is taken as the
+    peak signal S of the beam's echo (normalised units, 1/m^2: rho xi(r) / r^2 for a Lambertian
+    target in clear air) through
+
+    .. math:: u = K S, \qquad K = \frac{1}{q\,N_{full}} = \frac{n_e}{S_{det}\,N_{full}},
+
+    q the receiver's signal per photo-electron (:func:`fogsim.lidar.waveform.receiver_noise`:
+    :math:`q = S_{det}/n_e`, :math:`S_{det} = \rho_{det}/r_{det}^2` the datasheet floor,
+    :math:`n_e` = ``electrons_at_floor``, 100 by default) and :math:`N_{full}` =
+    :data:`RAW_SIGNAL_FULL_COUNTS` photo-electrons at u = 1: a stored uint16 count is one
+    photo-electron of the peak sample, and the datasheet target at the floor stores
+    :math:`n_e` = 100 counts. ``os1-64``/``os1-128`` (10 % at 45 m): K = 30.9 m^2; the Gen1
+    presets (10 % at 40 m): 24.4 m^2. Fog-return intensities are K times their echo's
+    amplitude. The scale is an assumption (Ouster's signal accumulates several shots; how many
+    photons a count is, is unverified): ``raw_scale_m2`` sets it for a dataset of another
+    calibration. It depends on the preset and the receiver model only, never on the scan, so
+    cropping or removing rows changes no other beam's result.
+
+    Parameters
+    ----------
+    noise : ReceiverNoise
+        The receiver noise of the preset (:func:`fogsim.lidar.waveform.receiver_noise`; its
+        ``shot_q``).
+    """
+    return 1.0 / (float(noise.shot_q) * RAW_SIGNAL_FULL_COUNTS)
+
+
 def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None,
                       sensor_to_world=None, int_range=(-math.inf, math.inf), tanh_scale=False):
     """Run the received-signal model on a validated cloud (see :func:`fogsim.lidar.fog_points`).
@@ -119,7 +156,7 @@ def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None
     ``int_range``: the (min, max) an integer cloud's dtype holds; written values are clipped to
     it. Returns (out, labels, kept, info, source_rows, return_index, row_labels).
     """
-    from fogsim.lidar._waveform_kernel import _TANH_CAP, waveform_kernel
+    from fogsim.lidar._waveform_kernel import waveform_kernel
     from fogsim.lidar.simulate import MIN_VALID_RANGE_M, _beams_through
 
     from fogsim.errors import FogsimInputError
@@ -174,16 +211,12 @@ def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None
                                                             300.0)) + 1.0))
     kind = cfg.intensity_kind or sensor.intensity_kind
     reflectance = kind != "raw"
+    # raw signal: one scale per preset (or the caller's), never one from the scan, so that each
+    # beam's result depends on that beam alone
+    override = cfg.raw_scale_m2
     raw_k = 1.0
-    if not reflectance and n:
-        xyz = np.asarray(arr[:, :3], np.float64)
-        r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
-        u = np.asarray(arr[:, 3], np.float64)
-        # the linear intensity: waymo_tanh stores tanh(raw) (fogsim.lidar.intensity.to_unit)
-        u = np.arctanh(np.clip(u, 0.0, _TANH_CAP)) if tanh_scale else u / scale_max
-        ok = (u > 0) & (r > max(full if math.isfinite(full) else 0.0, 1.0))
-        if ok.any():
-            raw_k = float(np.median(u[ok] * r[ok] ** 2))
+    if not reflectance:
+        raw_k = float(override) if override is not None else raw_signal_scale_m2(noise)
     if rng is None:
         rng = np.random.default_rng(0)
     seed = np.uint64(int(rng.integers(0, 2 ** 63)))
@@ -219,8 +252,8 @@ def fog_waveform_mode(arr, fog, sensor, scale_max, is_int, rng, cfg, medium=None
             "fog_window_m": [float(k0 * bin_m), float((k0 + fog_tab.shape[1]) * bin_m)],
             "return_mode": cfg.return_mode, "num_fog": int(n_fog), "num_lost": int(n_lost),
             "num_invalid": int(n_invalid), "num_rows": int(out.shape[0]),
-            "intensity_kind": kind}
+            "intensity_kind": kind, "raw_scale_m2": math.nan if reflectance else raw_k}
     return out, labels, kept, info, src, ret, row_labels
 
 
-__all__ = ["CERTAIN_SIGMA", "fog_waveform_mode"]
+__all__ = ["CERTAIN_SIGMA", "RAW_SIGNAL_FULL_COUNTS", "fog_waveform_mode", "raw_signal_scale_m2"]
