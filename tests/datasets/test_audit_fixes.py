@@ -207,10 +207,11 @@ def test_render_params_do_not_depend_on_workers_and_hash_to_params_hash(tmp_path
     monkeypatch.setattr(render, "run_tasks", fake_run_tasks)
     summaries = {}
     for w in (1, 2):
-        summaries[w] = render.run_render_dataset(tmp_path / f"o{w}", scenes=1, mors=[150],
+        summaries[w] = render.run_render_dataset(tmp_path / f"o{w}", scenes=2, mors=[150],
                                                  lightings=["day"], spp=1, width=8, height=4,
                                                  workers=w, progress=False)
-    (t1,), (t2,) = seen[1], seen[2]
+    # two frames, so that two workers share the cores (one frame left would get them all)
+    (t1, _), (t2, _) = seen[1], seen[2]
     assert t1["params"] == t2["params"] and "threads" not in t1["params"]
     assert params_hash(t1["params"]) == t1["params_hash"] == t2["params_hash"]
     assert t2["threads"] is not None

@@ -72,8 +72,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "PNG/TIFF and integer .npy/.exr depth, and it multiplies float depth too "
                    "(a DEPTH folder mixing the two is refused)")
     q.add_argument("--depth-kind", choices=("z", "distance"), default="z",
-                   help="z: z-depth along the optical axis (default; needs --camera), distance: "
-                   "camera-to-point ray distance")
+                   help="z: z-depth along the optical axis (needs --camera), distance: "
+                   "camera-to-point ray distance, for every file; default: z, except an .npz "
+                   "member named distance (or z) says its kind, as `fogsim image` reads it")
     q.add_argument("--depth-suffix", default="", help="suffix of depth names, e.g. _depth")
     add_mode_argument(q)
     q.add_argument("--refine", choices=("guided", "none"),
@@ -118,10 +119,14 @@ def run_cityscapes_cmd(args: argparse.Namespace) -> int:
 
 
 def run_folders_cmd(args: argparse.Namespace) -> int:
+    from fogsim.cli.common import given
     from fogsim.datasets.folders import run_folders
 
+    # not given: each file's own kind where it states one (an .npz member named `distance`), as
+    # `fogsim image` reads it, else z
+    kind = args.depth_kind if given(args, "depth_kind") else None
     return _report(run_folders(args.images, args.depth, args.out, media=media_from_args(args), camera=args.camera,
-                               depth_scale=args.depth_scale, depth_kind=args.depth_kind,
+                               depth_scale=args.depth_scale, depth_kind=kind,
                                depth_suffix=args.depth_suffix, mode=args.mode, refine=args.refine,
                                transmittance=args.transmittance, workers=args.workers,
                                engine=args.engine, ray_address=args.ray_address,

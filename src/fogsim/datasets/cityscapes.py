@@ -90,6 +90,7 @@ def discover_frames(root: str | Path, splits: tuple[str, ...] = ("train", "val",
     for s in splits:
         if s not in SPLITS:
             raise FogsimInputError(f"--split {s}: expected one of {', '.join(SPLITS)}")
+    splits = tuple(dict.fromkeys(splits))  # `--split train train`: each frame once
     frames = []
     if list_file is not None:
         lp = Path(list_file)
@@ -107,8 +108,9 @@ def discover_frames(root: str | Path, splits: tuple[str, ...] = ("train", "val",
             if not line:
                 continue
             parts = line.split("/")
-            if len(parts) != 4 or not parts[3].endswith("_leftImg8bit.png"):
-                raise FogsimInputError(f"{lp}:{n}: expected leftImg8bit/<split>/<city>/<id>_leftImg8bit.png")
+            if len(parts) != 4 or parts[0] != "leftImg8bit" or not parts[3].endswith("_leftImg8bit.png"):
+                raise FogsimInputError(f"{lp}:{n}: {line[:80]!r}: expected "
+                                       "leftImg8bit/<split>/<city>/<id>_leftImg8bit.png")
             f = CityscapesFrame(parts[1], parts[2], parts[3][: -len("_leftImg8bit.png")])
             if f.split in splits:
                 frames.append(f)
@@ -231,12 +233,14 @@ def make_tasks(root: Path, out: Path, frames: list[CityscapesFrame], *, betas: l
     if len(set(refinements)) != len(refinements):
         raise FogsimInputError(f"--refine {' '.join(refinements)}: each refinement once")
     if depth_method not in DEPTH_METHODS:
-        raise FogsimInputError(f"--depth {depth_method}: expected one of {', '.join(DEPTH_METHODS)}")
+        raise FogsimInputError(f"depth_method={depth_method!r} (--completion): expected one of "
+                               f"{', '.join(DEPTH_METHODS)}")
     betas = [real_scalar(b, "--beta", lo=0, lo_open=True,
                          expected="an extinction coefficient > 0 in 1/m") for b in betas]
     check_unique_names(betas, beta_str, "fog (--mor/--beta/--preset): beta")
     if completion_preset not in ("reference", "physical"):
-        raise FogsimInputError(f"--preset {completion_preset}: expected reference or physical")
+        raise FogsimInputError(f"completion_preset={completion_preset!r} (--completion-preset): "
+                               "expected reference or physical")
     seed = int_scalar(seed, "seed", lo=0)  # 1.5 or True would silently be seed 1
     from fogsim.datasets.manifest import params_hash
 
@@ -437,7 +441,10 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
     ``betas``, ``media``, ``refinements`` and ``splits`` are lists (a lone string or number is
     refused, not read letter by letter) and may not be empty; ``seed`` is an int >= 0, ``workers``
     and ``limit`` ints >= 1 (or None): anything else is a one-line
-    :class:`~fogsim.FogsimInputError` naming the parameter, before any frame.
+    :class:`~fogsim.FogsimInputError` naming the parameter, before any frame. A split given twice
+    counts once. A root (or ``list_file``) without a frame of the splits is refused the same way,
+    naming it, the splits and the layout expected (a resumed run whose frames are all done is not
+    empty: it skips them).
 
     Returns a summary dict: counts of done / skipped / failed frames, the failures and timings.
     """
@@ -484,6 +491,13 @@ def run_cityscapes(root: str | Path, out: str | Path, *, betas=None, media=None,
         limit = int_scalar(limit, "limit", lo=1)  # -1 would silently drop the last frame
     root, out = Path(root).resolve(), check_output_root(out)
     frames = discover_frames(root, tuple(splits), list_file)
+    if not frames:  # a run over nothing "succeeds" silently: most likely the wrong root or split
+        shown = " ".join(dict.fromkeys(splits))
+        raise FogsimInputError(
+            f"--list {list_file}: no line of --split {shown} (expected lines "
+            "leftImg8bit/<split>/<city>/<id>_leftImg8bit.png)" if list_file is not None else
+            f"{root}: no frame of --split {shown} (expected "
+            "leftImg8bit/<split>/<city>/<id>_leftImg8bit.png under it)")
     if limit is not None:
         frames = frames[:limit]
     tasks = make_tasks(root, out, frames, betas=betas, refinements=refinements,

@@ -19,13 +19,37 @@ ENGINES = ("local", "ray")
 
 
 def failed_record(task: dict, error: str, *, seconds: float | None = None,
-                  tb: str | None = None) -> dict:
-    """The manifest record of a frame that failed (any engine, any cause)."""
+                  tb: str | None = None, inputs: dict | None = None) -> dict:
+    """The manifest record of a frame that failed (any engine, any cause).
+
+    It holds the fields of an ``ok`` record that a failure has (:mod:`fogsim.datasets.manifest`):
+    ``frame``, ``params_hash``, ``params``, ``outputs`` (``[]``: a failed frame leaves none),
+    ``fogsim_version`` and, where the worker could read them, ``inputs`` (the content digests of
+    its input files when it failed); plus ``error`` and ``traceback``."""
+    from fogsim import __version__
+
     rec = {"frame": task.get("frame"), "status": "failed", "error": error,
-           "params_hash": task.get("params_hash"), "params": task.get("params"), "traceback": tb}
+           "params_hash": task.get("params_hash"), "params": task.get("params"), "traceback": tb,
+           "outputs": [], "fogsim_version": __version__}
+    if inputs is not None:
+        rec["inputs"] = inputs
     if seconds is not None:
         rec["timings_s"] = {"total": round(seconds, 4)}
     return rec
+
+
+def _failure_inputs(task: dict) -> dict | None:
+    """The content digests of a failed frame's inputs (those that exist; a missing one is
+    ``"missing"``), or None where they cannot be read (the failure may be that very file)."""
+    files = task.get("input_files")
+    if not isinstance(files, dict) or not files:
+        return None
+    from fogsim.datasets.fingerprint import inputs_record
+
+    try:
+        return inputs_record(files)
+    except Exception:  # noqa: BLE001 - bookkeeping only: the frame's own error is what counts
+        return None
 
 
 def safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
@@ -86,12 +110,13 @@ def _safe_call(fn: Callable[[dict], dict], task: dict) -> dict:
         interrupt = pending_interrupt(exc)
         if interrupt is not None:  # Ctrl-C that surfaced wrapped (e.g. inside a numba kernel)
             raise interrupt from None
+        seconds = time.perf_counter() - t0
         if isinstance(exc, MemoryError):
-            return failed_record(task, "out of memory", seconds=time.perf_counter() - t0)
+            return failed_record(task, "out of memory", seconds=seconds)
         if isinstance(exc, FogsimInputError):
-            return failed_record(task, str(exc), seconds=time.perf_counter() - t0)
-        return failed_record(task, f"{type(exc).__name__}: {exc}", seconds=time.perf_counter() - t0,
-                             tb=traceback.format_exc(limit=4))
+            return failed_record(task, str(exc), seconds=seconds, inputs=_failure_inputs(task))
+        return failed_record(task, f"{type(exc).__name__}: {exc}", seconds=seconds,
+                             tb=traceback.format_exc(limit=4), inputs=_failure_inputs(task))
 
 
 def output_sizes(root, outputs) -> dict[str, int] | None:
@@ -282,6 +307,9 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
               env: dict[str, str] | None = None) -> list[dict]:
     """Run ``fn`` over ``tasks`` and return the records (in completion order).
 
+    With no task (a finished run resumed) it returns ``[]`` at once: no process pool, and no Ray
+    cluster connected to or started (a private Ray costs seconds and a warning).
+
     Parameters
     ----------
     fn : callable
@@ -314,6 +342,8 @@ def run_tasks(fn: Callable[[dict], dict], tasks: Iterable[dict], *, workers: int
 
         workers = int_scalar(workers, "workers", lo=1)  # never a bool, a float or a string
     tasks = list(tasks)
+    if not tasks:  # nothing to do (a finished run resumed): no pool, no Ray cluster to start
+        return []
     if engine == "local":
         # more processes than frames would only idle (and a huge count cannot be a pool's size)
         it = _iter_local(fn, tasks, min(workers or 1, max(1, len(tasks))))

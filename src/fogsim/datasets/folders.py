@@ -13,6 +13,8 @@ import time
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 from fogsim import __version__
 from fogsim.errors import FogsimInputError
 
@@ -23,20 +25,59 @@ ALPHA_NOTE = "its alpha channel is ignored (fog is applied to the colour; compos
 
 
 def _files_below(root: Path) -> list[Path]:
-    """Every regular file under ``root``, following symlinked folders (a dataset assembled from
-    links: ``Path.rglob`` skipped them without a word) but each real folder once, so a link to
-    a folder above it does not loop."""
-    seen: set[str] = set()
+    """Every regular file under ``root``, sorted by folder, following symlinked folders (a
+    dataset assembled from links: ``Path.rglob`` skipped them without a word).
+
+    A linked folder is walked under its own name, also when it aliases another folder of the tree
+    (``images/b -> a`` gives frames ``b/...`` beside ``a/...``, as ``ls -R`` shows them); only a
+    real loop is cut: a folder whose real path is the real path of one of its own ancestors
+    (``images/a/up -> ..``), which would otherwise repeat forever."""
     files: list[Path] = []
-    for top, dirs, names in os.walk(root, followlinks=True):
+    stack: list[tuple[Path, frozenset[str]]] = [(root, frozenset())]
+    while stack:  # depth first, each folder's entries in name order
+        top, ancestors = stack.pop()
         real = os.path.realpath(top)
-        if real in seen:
-            dirs[:] = []
+        if real in ancestors:  # a link to a folder above it: a loop
             continue
-        seen.add(real)
-        dirs.sort()
-        files.extend(Path(top) / n for n in names if os.path.isfile(os.path.join(top, n)))
+        try:
+            entries = sorted(os.scandir(top), key=lambda e: e.name)
+        except OSError:  # an unreadable folder: os.walk skipped it the same way
+            continue
+        below = ancestors | {real}
+        subdirs = []
+        for e in entries:
+            try:
+                if e.is_dir():  # follows links
+                    subdirs.append(Path(top) / e.name)
+                elif e.is_file():
+                    files.append(Path(top) / e.name)
+            except OSError:
+                continue
+        stack.extend((d, below) for d in reversed(subdirs))
     return files
+
+
+def _depth_candidates(folder: Path, name: str, cache: dict[Path, dict[str, list[Path]]]) -> list[Path]:
+    """The files ``<name><suffix>`` in ``folder`` for each depth suffix, its case ignored
+    (``F.NPY`` as ``F.npy``, as image suffixes are), in the order of :data:`DEPTH_SUFFIXES`; the
+    name itself is matched exactly (``F`` and ``f`` are two frames)."""
+    if folder not in cache:
+        by_name: dict[str, list[Path]] = {}
+        try:
+            entries = sorted(os.scandir(folder), key=lambda e: e.name)
+        except OSError:  # no such folder: no depth there
+            entries = []
+        for e in entries:
+            stem, dot, suf = e.name.rpartition(".")
+            if dot and f".{suf.lower()}" in DEPTH_SUFFIXES:
+                try:
+                    if e.is_file():
+                        by_name.setdefault(stem, []).append(folder / e.name)
+                except OSError:
+                    continue
+        cache[folder] = by_name
+    found = cache[folder].get(name, [])
+    return sorted(found, key=lambda c: DEPTH_SUFFIXES.index(c.suffix.lower()))
 
 
 def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tuple[str, Path, Path | None]]:
@@ -47,14 +88,19 @@ def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tupl
         raise FogsimInputError(f"{depth}: depth folder not found")
     pairs = []
     stems: dict[str, Path] = {}
+    listed: dict[Path, dict[str, list[Path]]] = {}  # each depth folder listed once
     for img in sorted(p for p in _files_below(images) if p.suffix.lower() in IMAGE_SUFFIXES):
         rel = img.relative_to(images).with_suffix("")
-        found = None
-        for suf in DEPTH_SUFFIXES:
-            cand = depth / rel.parent / f"{rel.name}{depth_suffix}{suf}"
-            if cand.is_file() and cand != img:  # an image is never its own depth
-                found = cand
-                break
+        # an image is never its own depth, nor is its twin in another case (F.png beside F.PNG:
+        # two images, refused below as one name)
+        cands = [c for c in _depth_candidates(depth / rel.parent, f"{rel.name}{depth_suffix}", listed)
+                 if not (c.parent == img.parent and c.stem == img.stem
+                         and c.suffix.lower() == img.suffix.lower())]
+        found = cands[0] if cands else None
+        twins = [c for c in cands if c.suffix.lower() == found.suffix.lower()] if found else []
+        if len(twins) > 1:  # f.npy and f.NPY: which one is meant cannot be told
+            raise FogsimInputError(f"{twins[0]} and {twins[1].name}: two depth files for {img.name} whose "
+                                   "names differ only in the case of the suffix; keep one")
         pairs.append((rel.as_posix(), img, found))
     # images and depth in one folder: a frame's depth PNG (f0_depth.png next to f0.png) is not
     # a frame of its own
@@ -144,10 +190,17 @@ def process_pair(task: dict) -> dict:
         raise FogsimInputError(f"{task['depth']}: depth of shape {tuple(dm.depth_m.shape)} does not "
                                f"match the image {task['image']} ({rgb.shape[0]}x{rgb.shape[1]} "
                                "pixels); expected one depth value per pixel")
+    # as `fogsim image` reads it: the kind stated (--depth-kind), else the file's own (an .npz
+    # member named `distance` or `z`), else z-depth
+    kind = dm.resolved_kind(p["depth_kind"], not p.get("depth_kind_from_file", False))
     k = read_camera_json(p["camera"]) if p["camera"] else None
+    if kind == "z" and k is None:
+        raise FogsimInputError(f"{task['depth']}: holds z-depth ({dm.source}), which needs --camera "
+                               "to become ray distance; give --camera, or --depth-kind distance if "
+                               "the values are camera-to-point distances")
     out = Path(task["out"])
     written = []
-    geo = ImageGeometry(**({"distance_m": dm.depth_m} if p["depth_kind"] == "distance" else
+    geo = ImageGeometry(**({"distance_m": dm.depth_m} if kind == "distance" else
                            {"depth_m": dm.depth_m}), intrinsics=k, **(p.get("mount") or {}))
     base = FOGGY_SYNSCAPES if p["mode"] == "reference" else PHYSICAL  # exact depth: no completion
     config = base.with_(**({"refine": p["refine"]} if p["refine"] and p["refine"] != base.refine else {}))
@@ -163,7 +216,7 @@ def process_pair(task: dict) -> dict:
             write_image(out / trel, res.transmittance_uint8())
             written.append(trel)
     rec = {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
-           "outputs": written, "fogsim_version": __version__, "inputs": inputs,
+           "outputs": written, "fogsim_version": __version__, "inputs": inputs, "depth_kind": kind,
            "timings_s": {"total": round(time.perf_counter() - t0, 4)}}
     if alpha:
         rec["warnings"] = [ALPHA_NOTE]
@@ -171,7 +224,7 @@ def process_pair(task: dict) -> dict:
 
 
 def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
-                media: list | None = None, mors: list[float] | None = None, camera: str | None = None, depth_scale: float | None = None, depth_kind: str = "z",
+                media: list | None = None, mors: list[float] | None = None, camera: str | None = None, depth_scale: float | None = None, depth_kind: str | None = None,
                 depth_suffix: str = "", mode: str = "physical", refine: str | None = None,
                 transmittance: bool = False, workers: int | None = None, engine: str = "local",
                 ray_address: str | None = None, progress: bool = True) -> dict:
@@ -184,8 +237,15 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
 
     Checked before any frame, each a one-line :class:`~fogsim.FogsimInputError` naming the
     parameter: ``mors`` a list of numbers > 0 (not a bool, a string or a lone number),
-    ``depth_kind`` ``"z"`` or ``"distance"``, ``refine`` None, ``"guided"``, ``"dbf"`` or
-    ``"none"``, ``workers`` an int >= 1 (or None), a heterogeneous medium needs ``camera``.
+    ``depth_kind`` None, ``"z"`` or ``"distance"``, ``refine`` None, ``"guided"``, ``"dbf"`` or
+    ``"none"``, ``transmittance`` a bool, ``workers`` an int >= 1 (or None), a heterogeneous
+    medium needs ``camera``.
+
+    ``depth_kind`` says what the depth values are, as ``fogsim image --depth-kind`` does: ``"z"``
+    (planar z-depth along the optical axis; needs ``camera``) or ``"distance"`` (camera-to-point
+    ray distance), for every file. None (the default): each file's own kind where it states one,
+    an ``.npz`` member named ``distance`` (ray distance) or ``z``, else z-depth. Each frame's
+    manifest record names the kind it was read as (``depth_kind``).
 
     Heterogeneous media (height fog, fog fields) see the camera where the camera JSON's
     ``extrinsic`` puts it (:func:`~fogsim.datasets.cityscapes.camera_mount`: height ``z`` above the
@@ -211,8 +271,11 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
 
     if depth_scale is not None:
         check_depth_scale(depth_scale, "--depth-scale")
-    if depth_kind not in ("z", "distance"):  # anything else would silently be read as z-depth
-        raise FogsimInputError(f"depth_kind={depth_kind!r}: expected 'z' or 'distance'")
+    if depth_kind is not None and depth_kind not in ("z", "distance"):  # else silently z-depth
+        raise FogsimInputError(f"depth_kind={depth_kind!r}: expected 'z', 'distance' or None "
+                               "(the file's own kind, else z)")
+    if not isinstance(transmittance, (bool, np.bool_)):  # "no" would be true
+        raise FogsimInputError(f"transmittance={transmittance!r}: expected True or False")
     if not isinstance(depth_suffix, str):
         raise FogsimInputError(f"depth_suffix={depth_suffix!r}: expected a string")
     if refine is not None:
@@ -256,13 +319,26 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
 
         mount = camera_mount(camera)  # the same reading as the cityscapes run's
     params = {"media": [m.stated() for m in media], "camera": camera, "depth_scale": depth_scale,
-              "depth_kind": depth_kind, "depth_suffix": depth_suffix, "mode": mode, "refine": refine,
-              "transmittance": bool(transmittance), **({"mount": mount} if mount else {})}
-    ph = params_hash(params)
-    tasks = [{"frame": rel, "rel": rel, "image": str(img), "depth": None if d is None else str(d),
-              "out": str(out), "params": params, "params_hash": ph,
-              "input_files": {"image": str(img), "depth": None if d is None else str(d), "camera": camera}}
-             for rel, img, d in pair_folders(images, depth, depth_suffix)]
+              "depth_kind": depth_kind or "z", "depth_suffix": depth_suffix, "mode": mode,
+              "refine": refine, "transmittance": bool(transmittance), **({"mount": mount} if mount else {})}
+    # Only an .npz can state its own kind, so only there does it matter whether --depth-kind was
+    # given: those frames carry the flag in their parameters (their resume key); every other
+    # frame keeps the key of earlier versions (their outputs are the same)
+    from_file = {**params, "depth_kind_from_file": True}
+    hashes = {id(params): params_hash(params), id(from_file): params_hash(from_file)}
+    tasks = []
+    for rel, img, d in pair_folders(images, depth, depth_suffix):
+        p = from_file if depth_kind is None and d is not None and d.suffix.lower() == ".npz" else params
+        tasks.append({"frame": rel, "rel": rel, "image": str(img), "depth": None if d is None else str(d),
+                      "out": str(out), "params": p, "params_hash": hashes[id(p)],
+                      "input_files": {"image": str(img), "depth": None if d is None else str(d),
+                                      "camera": camera}})
+    if camera is None and depth_kind is None:  # z-depth frames would all fail with one message
+        z_files = [t["depth"] for t in tasks if t["depth"] and not t["params"].get("depth_kind_from_file")]
+        if z_files:
+            raise FogsimInputError(f"--camera is needed to turn z-depth into ray distance ({len(z_files)} "
+                                   f"depth file(s), e.g. {Path(z_files[0]).name}; or pass --depth-kind "
+                                   "distance)")
     if depth_scale is not None:
         _check_one_depth_storage([t["depth"] for t in tasks if t["depth"]], depth_scale)
     manifest = Manifest(out / "manifest.jsonl")
@@ -270,7 +346,7 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
                                   [images, depth])
     prev = manifest.load()
     remove_stale_temporaries(out)
-    todo = [t for t in tasks if not (Manifest.is_complete(prev.get(t["frame"]), ph, out) and
+    todo = [t for t in tasks if not (Manifest.is_complete(prev.get(t["frame"]), t["params_hash"], out) and
                                      inputs_unchanged(prev[t["frame"]].get("inputs"), t["input_files"]))]
     t0 = time.perf_counter()
     recs = run_tasks(process_pair, todo, workers=workers, engine=engine, ray_address=ray_address,

@@ -1,7 +1,12 @@
 """JSON-lines run manifests: one record per frame attempt; the last record of a frame wins.
 
 A record holds ``frame``, ``params_hash``, ``params``, ``outputs`` (paths relative to the output
-root), ``status`` (``ok`` | ``failed``), ``error``, ``timings_s`` and ``fogsim_version``.
+root; ``[]`` in a failed record), ``status`` (``ok`` | ``failed``), ``timings_s`` (where the
+frame ran) and ``fogsim_version``; ``inputs``, the content digests of the frame's input files
+(:mod:`fogsim.datasets.fingerprint`), in every ``ok`` record of a run that reads files
+(``cityscapes``, ``folders``) and in a failed one where the worker could read them (not for a
+frame whose worker died); a failed record adds ``error`` and
+``traceback`` (:func:`fogsim.datasets.engine.failed_record`).
 ``output_bytes`` maps each output to its size in bytes when the frame finished.
 A re-run skips a frame only if its last record is ``ok``, its parameters hash matches and every
 output it lists exists with the recorded size (older records without sizes: exists); everything

@@ -276,8 +276,9 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
         (fog's darkening and brightening stay visible); recorded as ``exposure`` in the
         manifest record.
     workers, engine, ray_address, progress :
-        As :func:`fogsim.datasets.engine.run_tasks`; each of ``workers`` processes renders with
-        ``cores / workers`` threads.
+        As :func:`fogsim.datasets.engine.run_tasks`; each of the ``min(workers, frames to do)``
+        processes renders with ``cores / min(workers, frames to do)`` threads (one frame left:
+        all the cores).
     denoise : bool
         Also write OIDN-denoised views beside the raw ones (``pip install 'fogsim[denoise]'``;
         biased, see :mod:`fogsim.render.denoise`). Part of the resume key.
@@ -377,7 +378,6 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     manifest = Manifest(root / "manifest.jsonl")
     done = manifest.load()
     remove_stale_temporaries(root)
-    threads = max(1, (os.cpu_count() or 1) // workers) if engine == "local" and (workers or 1) > 1 else None
     tasks, skipped = [], 0
     for i in range(scenes):
         for light in lightings:
@@ -395,8 +395,13 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
                 continue
             # the thread count is not a parameter of the outputs (they are the same whatever it
             # is): it travels beside the params, and is recorded with the worker fields
-            tasks.append({"frame": fid, "out": str(root), "params": params, "threads": threads,
-                          "params_hash": ph})
+            tasks.append({"frame": fid, "out": str(root), "params": params, "params_hash": ph})
+    # the cores are shared by the frames that run at once: never more than there are frames to do
+    # (the last frame of a resumed run gets every core; None: Mitsuba's default, all of them)
+    running = min(workers or 1, len(tasks))
+    threads = max(1, (os.cpu_count() or 1) // running) if engine == "local" and running > 1 else None
+    for t in tasks:
+        t["threads"] = threads
     t0 = time.perf_counter()
     recs = run_tasks(process_frame, tasks, workers=workers, engine=engine, ray_address=ray_address,
                      env={"FOGSIM_MITSUBA_VARIANT": variant},
