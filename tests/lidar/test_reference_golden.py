@@ -2,7 +2,7 @@
 
 Fog mask and kept rows must be bit-identical; fog rows' positions bit-identical; fog intensities
 equal to float64 precision (76 of 84 noise-free runs are bit-identical by sha256; the rest differ
-by 1-2 ulp in the regenerated soft-return integral).
+by up to 3 ulp -- 5 for the raw-intensity runs in float64 -- in the regenerated soft-return integral).
 """
 
 from __future__ import annotations

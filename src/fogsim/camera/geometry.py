@@ -7,8 +7,10 @@ r"""Depth conventions: planar z-depth, ray distance, disparity.
 
 Foggy Cityscapes evaluates :math:`D = z\sqrt{f_x^2 + (X-u_0)^2 + (Y-v_0)^2}/f_x` with 1-based
 X, Y and :math:`f_x` for both axes (docs/physics.md#reference-distance-convention);
-``convention="reference"`` reproduces that bit for bit, ``convention="physical"`` uses both focal
-lengths and the calibration's own pixel origin (docs/physics.md#z-depth-and-ray-distance).
+``convention="reference"`` reproduces that bit for bit, with :math:`(u_0, v_0)` the principal point
+on the 1-based grid (:func:`reference_principal_point`: ``cx + 1 - pixel_origin``, a Cityscapes
+camera's ``u0, v0`` as stored), ``convention="physical"`` uses both focal lengths and the
+calibration's own pixel origin (docs/physics.md#z-depth-and-ray-distance).
 
 * **disparity**: :math:`z = B f_x / d`; zero disparity is infinitely far, a non-finite disparity
   (NaN, inf: an unknown pixel) gives NaN.
@@ -34,16 +36,31 @@ def _check_depth(z: np.ndarray, name: str) -> None:
         raise FogsimInputError(f"{name}: contains negative depth (min {np.nanmin(z):g}); expected >= 0 m")
 
 
+def reference_principal_point(intrinsics: Intrinsics) -> tuple[float, float]:
+    r"""The principal point :math:`(u_0, v_0)` on the reference convention's 1-based pixel grid:
+    :math:`u_0 = c_x + 1 - o`, :math:`v_0 = c_y + 1 - o` with :math:`o` the calibration's
+    ``pixel_origin``. A Cityscapes/Synscapes camera (``pixel_origin=1``) keeps its ``u0, v0``
+    exactly as stored (the reference's own numbers, bit for bit); a 0-based one (OpenCV,
+    ``--intrinsics``) is shifted by one pixel, so one camera gives one image whichever way it
+    is written."""
+    k = intrinsics
+    if k.pixel_origin == 1:
+        return float(k.cx), float(k.cy)
+    return float(k.cx) + 1.0, float(k.cy) + 1.0
+
+
 def distance_factor(shape: tuple[int, int], intrinsics: Intrinsics,
                     convention: str = "physical") -> np.ndarray:
-    """Per-pixel factor D / z, shape (H, W) float64 (see module docstring)."""
+    """Per-pixel factor D / z, shape (H, W) float64 (see module docstring; the reference
+    convention's principal point is :func:`reference_principal_point`)."""
     h, w = int(shape[0]), int(shape[1])
     k = intrinsics
     if convention == "reference":
         x = np.arange(1, w + 1, dtype=np.float64)
         y = np.arange(1, h + 1, dtype=np.float64)
         fx2 = k.fx ** 2
-        return np.sqrt((fx2 + ((x[None, :] - k.cx) ** 2 + (y[:, None] - k.cy) ** 2)) / fx2)
+        u0, v0 = reference_principal_point(k)
+        return np.sqrt((fx2 + ((x[None, :] - u0) ** 2 + (y[:, None] - v0) ** 2)) / fx2)
     if convention == "physical":
         x = np.arange(w, dtype=np.float64) + k.pixel_origin
         y = np.arange(h, dtype=np.float64) + k.pixel_origin

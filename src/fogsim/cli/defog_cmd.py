@@ -28,8 +28,8 @@ _MIN_POINTS = 50
 EPILOG = """examples:
   fogsim defog --sequence seq.json -o defogged/                 # homogeneous fog, every frame
   fogsim defog --sequence seq.json --medium height --mor-out 300 --mor-out 1000 -o defogged/
-  fogsim defog foggy.png --depth dist.npy --depth-kind distance --intrinsics 1000,1000,512,256 \\
-      -o defogged/ --json
+  fogsim defog foggy.png --depth dist.npy --depth-kind distance -o defogged/ --json  # one image
+  fogsim defog foggy.png --depth z.npy --intrinsics 1000,1000,512,256 -o defogged/  # z-depth
 
 seq.json (paths relative to the file):
   {"intrinsics": {"fx": 256, "fy": 256, "cx": 128, "cy": 64},
@@ -409,17 +409,21 @@ def run(args: argparse.Namespace) -> int:
                          ci=args.ci, n_boot=args.n_boot)
     except FogsimInputError as exc:
         raise _rename(exc, args, labels) from None
-    # the exposure of the written images: the airlight (the brightest the fog gets) at 0.9
+    # the exposure of the written images: sRGB inputs as they were, linear ones (any scale) with
+    # the airlight (the brightest the fog gets) at 0.9; recorded as fit.json's "encode_scale"
     a = np.asarray(fit.airlight_rgb)
     encode_scale = 1.0
-    if not all(np.asarray(v.image).dtype.kind == "u" for v in views):
-        encode_scale = 0.9 / max(float(a.max()), 1e-12)
+    if not all(np.asarray(v.image).dtype.kind == "u" for v in views) and float(a.max()) > 0:
+        encode_scale = 0.9 / float(a.max())
 
     def srgb8(lin):
         x = np.nan_to_num(np.asarray(lin, np.float64) * encode_scale, nan=0.0)
         return np.clip(np.rint(linear_to_srgb(np.clip(x, 0, 1)) * 255), 0, 255).astype(np.uint8)
 
     rec = fit.as_dict()
+    # the written PNGs are sRGB(encode_scale x linear): 1 for 8/16-bit sRGB inputs, 0.9 / max(A)
+    # for linear .exr/.npy ones (their scale is arbitrary); linear = decode(png) / encode_scale
+    rec["encode_scale"] = float(encode_scale)
     rec["frames"] = []
     for (name, v, _), stem in zip(named, stems):
         res = defog(v, fit, t_min=args.t_min)

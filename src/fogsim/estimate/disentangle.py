@@ -535,6 +535,20 @@ def _point_rms(kind: str, theta: np.ndarray, a: np.ndarray, c: dict, gh: float) 
     return np.sqrt((r * r).sum((1, 2)) / np.maximum(3 * c["seen"].sum(1), 1))
 
 
+def _image_scale(vs: list) -> float:
+    r"""The robust brightness scale :math:`s` the multi-view fit divides the images by: the
+    power of two nearest the median over views of each view's 99th percentile of its linear
+    values (the brightest pixel where that is 0; 1 for black views). A power of two keeps
+    :math:`I / s` exact, so images that differ by a factor :math:`2^k` give the same fit bit
+    for bit; any other factor changes the fit by no more than its tolerances."""
+    q = float(np.median([np.percentile(img, 99) for img, _, _, _ in vs]))
+    if not q > 0:
+        q = max(float(img.max()) for img, _, _, _ in vs)
+    if not (q > 0 and math.isfinite(q)):
+        return 1.0
+    return math.ldexp(1.0, min(max(round(math.log2(q)), -1000), 1000))
+
+
 def _fit_once(kind: str, c: dict, a_given: np.ndarray | None, gh: float):
     """Grid start on the profiled soft-L1 cost, then soft-L1 least squares over theta with the
     airlight profiled out (least squares for each theta)."""
@@ -608,7 +622,10 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     Parameters
     ----------
     views : sequence of View
-        Two or more views of a static scene in the same fog (a sequence), or one view.
+        Two or more views of a static scene in the same fog (a sequence), or one view. Linear
+        frames of any brightness scale give the same fit: it runs on the frames (and a given
+        airlight) divided by a power of two near their 99th percentile, and scales the airlight
+        and the residual back (:func:`_image_scale`).
     medium : {"homogeneous", "height"}
         Homogeneous fog (beta) or exponential height fog (ground beta and scale height).
     airlight : 3 floats, optional
@@ -719,6 +736,13 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     if ci == "jacobian":
         raise FogsimInputError("ci='jacobian': the single-view estimator's interval; a sequence has "
                                "ci='bootstrap' or 'none'")
+    # the fit in units of the images' own brightness: its tolerances (least_squares' gtol, the
+    # residual floors) are absolute, so radiance x 1e-6 would otherwise stop the refinement at the
+    # start grid; the airlight and the residuals are scaled back below (scale-invariant results)
+    scale = _image_scale(vs)
+    vs = [(img / scale, d, k, p) for img, d, k, p in vs]
+    if a_given is not None:
+        a_given = a_given / scale
     if denoise_px:
         vs = [(same_surface_mean(img, d, int(denoise_px)), d, k, p) for img, d, k, p in vs]
     g = as_generator(rng)
@@ -787,6 +811,7 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     # differences carry no density: e.g. a smooth airlight with t ~ 0 everywhere explaining
     # noisy dense-fog views, docs/defog.md), or beta at an end of the start grid
     t_obs = _transmittance(medium, th, c, gh)[c["seen"]]
+    a_obs, a = a_obs * scale, a * scale
     flags = []
     if float(np.mean((t_obs > 0.05) & (t_obs < 0.95))) < 0.1:
         flags.append("weak_signal")
@@ -795,7 +820,8 @@ def fit_medium(views: Any, *, medium: str = "homogeneous", airlight: Any = None,
     return MediumFit(med, beta, math.log(20.0) / beta,
                      float(math.exp(th[1])) if medium == "height" else None,
                      (float(a_obs[0]), float(a_obs[1]), float(a_obs[2])), P, int(c["seen"].sum()),
-                     float(np.sqrt(np.mean(sol.fun ** 2))), float(np.median(ratio)), "multi_view",
+                     float(np.sqrt(np.mean(sol.fun ** 2)) * scale), float(np.median(ratio)),
+                     "multi_view",
                      {"views": len(vs), "optimizer_status": int(sol.status),
                       "points_rejected": int((~keep).sum()), "points_tried": len(keep),
                       "airlight_model": airlight_model, "airlight_coefficients": a.tolist(),
@@ -912,8 +938,8 @@ def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any, *,
     if j.ndim != 3 or j.shape[2] != 3 or t.shape != j.shape[:2]:
         raise FogsimInputError(f"clear_linear {j.shape}, transmittance {t.shape}: expected (H, W, 3) "
                                "and (H, W)")
-    if np.any((t < 0) | (t > 1)):
-        raise FogsimInputError("transmittance: expected values in [0, 1]")
+    if not np.all((t >= 0) & (t <= 1)):  # NaN fails both: refused as well
+        raise FogsimInputError("transmittance: expected finite values in [0, 1]")
     t = t[..., None]
     a = _airlight_map(airlight, j.shape)  # per pixel (H, W, 3) or one colour
     out = np.where(t > 0, j * t, 0.0) + a * (1 - t)
@@ -925,8 +951,8 @@ def refog(clear_linear: np.ndarray, transmittance: np.ndarray, airlight: Any, *,
         if i_in.shape != j.shape or t_in.shape != j.shape[:2]:
             raise FogsimInputError(f"foggy_linear {i_in.shape}, transmittance_in {t_in.shape}: expected "
                                    f"{j.shape} and {j.shape[:2]}")
-        if np.any((t_in < 0) | (t_in > 1)):
-            raise FogsimInputError("transmittance_in: expected values in [0, 1]")
+        if not np.all((t_in >= 0) & (t_in <= 1)):
+            raise FogsimInputError("transmittance_in: expected finite values in [0, 1]")
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(t_in > 0, np.minimum(t[..., 0] / t_in, 1.0), 0.0)[..., None]
         unknown = np.isnan(out).any(axis=-1, keepdims=True)

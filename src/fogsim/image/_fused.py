@@ -27,6 +27,7 @@ from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 
+from fogsim.camera.geometry import reference_principal_point
 from fogsim.camera.intrinsics import Intrinsics
 from fogsim.errors import FogsimInputError
 from fogsim.image.compose import _BOUNDS, _LUT, _UNIT
@@ -341,8 +342,9 @@ def fog_u8_fused(clear, depth, beta_rgb, airlight_srgb, *, mode, intrinsics=None
         if convention == "reference":
             conv = 1
             fx2 = float(k.fx ** 2)
-            colv = (np.arange(1, W + 1, dtype=np.float64) - k.cx) ** 2
-            rowv = (np.arange(1, H + 1, dtype=np.float64) - k.cy) ** 2
+            u0, v0 = reference_principal_point(k)
+            colv = (np.arange(1, W + 1, dtype=np.float64) - u0) ** 2
+            rowv = (np.arange(1, H + 1, dtype=np.float64) - v0) ** 2
         elif convention == "physical":
             conv = 0
             x = np.arange(W, dtype=np.float64) + k.pixel_origin

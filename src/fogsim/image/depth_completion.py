@@ -784,6 +784,14 @@ def _depth_and_disparity(depth: object, intrinsics: Intrinsics, invalid: np.ndar
     return z, inv, disp
 
 
+def _too_small_for_completion(w: int, h: int) -> FogsimInputError:
+    """The one message of an image too small for the stereoscopic completion (its superpixels)."""
+    return FogsimInputError(f"left: a {w}x{h} image is too small for stereoscopic completion "
+                            f"(its {SLIC_SEGMENTS} superpixels need at least 2 pixels per side, "
+                            f"{(SLIC_SEGMENTS + 3) // 4} pixels and a grid of them); use the "
+                            "nearest completion")
+
+
 def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: object,
                                 intrinsics: Intrinsics, *, invalid: np.ndarray | None = None,
                                 rng: np.random.Generator | int | None = None,
@@ -840,6 +848,8 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
     if R.shape != L.shape:
         raise FogsimInputError(f"right: shape {R.shape} does not match the left image {L.shape}")
     h, w = L.shape[:2]
+    if min(h, w) < 2:  # SLIC's own check, said here in the completion's terms
+        raise _too_small_for_completion(w, h)
     gen = _generator(rng)
     z0, inv, disp = _depth_and_disparity(depth, intrinsics, invalid, (h, w))
     timings: dict[str, float] = {}
@@ -855,10 +865,7 @@ def complete_depth_stereoscopic(left: np.ndarray, right: np.ndarray, depth: obje
         if not str(exc).startswith("n_segments="):
             raise
         # the segment count is fixed by the method, not the caller's: say what is wrong
-        raise FogsimInputError(f"left: a {w}x{h} image is too small for stereoscopic completion "
-                               f"(its {SLIC_SEGMENTS} superpixels need at least "
-                               f"{(SLIC_SEGMENTS + 3) // 4} pixels and a grid of them); use the "
-                               "nearest completion") from None
+        raise _too_small_for_completion(w, h) from None
     k_seg = int(labels.max()) + 1
     timings["slic"], cpu["slic"] = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()

@@ -203,15 +203,20 @@ def distance_factor(height: int, width: int, k: torch.Tensor, origin: torch.Tens
                     convention: str = "physical") -> torch.Tensor:
     """Per-pixel D / z as a float64 ``(B, 1, H, W)`` tensor (see the module docstring).
 
-    ``k`` is ``(B, 4)`` ``[fx, fy, cx, cy]``; ``origin`` the ``(B,)`` pixel origin (physical only).
+    ``k`` is ``(B, 4)`` ``[fx, fy, cx, cy]``; ``origin`` the ``(B,)`` pixel origin. The reference
+    convention's 1-based grid takes the principal point as
+    :func:`fogsim.camera.geometry.reference_principal_point` does (``c + 1 - origin``; a 1-based
+    camera's exactly as given).
     """
     dev = k.device
     fx, fy, cx, cy = (k[:, i].view(-1, 1, 1, 1) for i in range(4))
     if convention == "reference":
         x = torch.arange(1, width + 1, dtype=torch.float64, device=dev).view(1, 1, 1, -1)
         y = torch.arange(1, height + 1, dtype=torch.float64, device=dev).view(1, 1, -1, 1)
+        one_based = origin.view(-1, 1, 1, 1) == 1
+        u0, v0 = torch.where(one_based, cx, cx + 1.0), torch.where(one_based, cy, cy + 1.0)
         fx2 = fx ** 2
-        return torch.sqrt((fx2 + ((x - cx) ** 2 + (y - cy) ** 2)) / fx2)
+        return torch.sqrt((fx2 + ((x - u0) ** 2 + (y - v0) ** 2)) / fx2)
     if convention == "physical":
         o = origin.view(-1, 1, 1, 1)
         x = torch.arange(width, dtype=torch.float64, device=dev).view(1, 1, 1, -1) + o

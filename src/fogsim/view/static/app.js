@@ -29,6 +29,9 @@ function serial(fn) {
   };
   return run;
 }
+// the URL of a served file: every path segment percent-encoded (encodeURI keeps "#" and "?",
+// which would end the path: "a#1.png" must be /files/a%231.png)
+const fileURL = (path) => "/files/" + String(path).split("/").map(encodeURIComponent).join("/");
 function setImage(img, blob) {
   const old = img.dataset.url;
   const url = URL.createObjectURL(blob);
@@ -277,13 +280,13 @@ function showDetail(f, div) {
   const want = $("density-filter").value;
   const pick = f.outputs.find((o) => o.kind === "foggy" && (!want || o.density === want));
   if (pick) sel.value = pick.path;
-  $("compare-clear").src = f.clear ? `/files/${encodeURI(f.clear)}` : "";
+  $("compare-clear").src = f.clear ? fileURL(f.clear) : "";
   $("compare").classList.toggle("hidden", !sel.value);
   updateCompare();
 }
 function updateCompare() {
   const path = $("detail-output").value;
-  if (path) $("compare-foggy").src = `/files/${encodeURI(path)}`;
+  if (path) $("compare-foggy").src = fileURL(path);
   const x = +$("compare-slider").value;
   $("compare-foggy").style.clipPath = `inset(0 0 0 ${x}%)`;
 }
@@ -296,7 +299,7 @@ async function init() {
   $("root-info").textContent = info.root ? `serving ${info.root}` : "embedded demo data (no folder served)";
   for (const p of info.ranking_pages) {
     const a = document.createElement("a");
-    a.href = `/files/${encodeURI(p)}`; a.textContent = `ranking: ${p}`; a.target = "_blank";
+    a.href = fileURL(p); a.textContent = `ranking: ${p}`; a.target = "_blank";
     $("ranking-links").appendChild(a);
   }
   for (const k of info.field_kinds) $("fog-field").add(new Option(k, k));
