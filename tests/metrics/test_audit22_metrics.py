@@ -202,6 +202,6 @@ def test_csv_keeps_a_file_name_that_is_not_utf8(tmp_path, capsys):
 def test_csv_escapes_other_lone_surrogates():
     """A lone surrogate that is no escaped byte (from a json string) cannot be written as a
     byte: it is written as an escape instead of crashing."""
-    from fogsim.cli.evaluate_cmd import _csv_bytes
+    from fogsim.io.csv_text import csv_bytes as _csv_bytes
 
     assert _csv_bytes("a\ud800b\udce9c") == b"a\\ud800b\xe9c"

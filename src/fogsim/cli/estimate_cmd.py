@@ -84,7 +84,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--n-boot", type=nonnegative_int("--n-boot", 10), default=None, metavar="N",
                    help="bootstrap resamples (default 200)")
     m.add_argument("--seed", type=nonnegative_int("--seed"), default=0, help="bootstrap seed (default 0)")
-    m.add_argument("--no-fade", action="store_true", help="skip the FADE density")
+    m.add_argument("--no-fade", action="store_true", help="skip the FADE density (next to a fit "
+                   "or the CNN it is optional: where it fails, a warning and the flag fade_failed)")
     m.add_argument("--method", choices=("fit", "cnn", "directional"), default="fit",
                    help="fit: the physical fit with depth (default); cnn: MOR and a 95 %% interval "
                    "from the image alone by the shipped CNN (docs/estimate_cnn.md; needs torch); "
@@ -191,8 +192,14 @@ def _summary(rec: dict) -> str:
                      f"{rec['beta_per_m']:.4g} 1/m, cnn")
     elif rec.get("mor_m") is not None:
         lo, hi = rec["mor_ci95"]
-        if lo is not None and math.isfinite(lo):  # an open upper end (no fog seen): None
-            ci = f" (95 % {lo:.4g}-{hi:.4g} m)" if hi is not None else f" (95 % >= {lo:.4g} m)"
+        # open ends: the MOR's upper one None (inf: no fog seen, beta at the search's lower
+        # end), its lower one 0 (beta at the upper end: no fog model explains the image)
+        if lo is not None and math.isfinite(lo) and hi is None:
+            ci = f" (95 % >= {lo:.4g} m)"
+        elif lo == 0 and hi is not None:
+            ci = f" (95 % <= {hi:.4g} m)"
+        elif lo is not None and math.isfinite(lo):
+            ci = f" (95 % {lo:.4g}-{hi:.4g} m)"
         else:
             ci = ""
         a = ", ".join(f"{v:.3g}" for v in rec["airlight_rgb"])
@@ -291,7 +298,9 @@ def run(args: argparse.Namespace) -> int:
     elif args.no_fade and args.method != "cnn":
         raise FogsimInputError("nothing to estimate: give --depth/--disparity, or keep the FADE "
                                "density (drop --no-fade)")
-    if not args.no_fade:
+    if not args.no_fade and (dist is not None or args.method == "cnn"):
+        _optional_fade(rec, rgb, args)
+    elif not args.no_fade:  # the FADE density is the only estimate
         try:
             rec["fade_density"] = fade_density(rgb)
         except FogsimInputError as exc:
@@ -313,8 +322,18 @@ def _emit(rec: dict, args: argparse.Namespace) -> int:
 
             atomic_write_text(args.json, text + "\n")
     if args.json != "-":
-        print(_summary(rec))
+        print(_display(_summary(rec)))
     return 0
+
+
+def _display(text: str) -> str:
+    """A line for the terminal: a file name that is not valid UTF-8 (lone surrogates, PEP 383)
+    shows its bytes as ``\\xff`` escapes instead of failing the print on a strict stdout."""
+    try:
+        raw = text.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:  # a lone surrogate that is no byte (from a JSON string)
+        raw = text.encode("utf-8", "backslashreplace")
+    return raw.decode("utf-8", "backslashreplace")
 
 
 def _directional_options(args: argparse.Namespace) -> None:
@@ -354,7 +373,6 @@ def _run_directional(args: argparse.Namespace) -> int:
 
     from fogsim.camera.geometry import ray_directions
     from fogsim.estimate.directional import estimate_fog_directional
-    from fogsim.io.images import read_image_raw
 
     _directional_options(args)
     g = _phase_g_value(args)
@@ -363,10 +381,10 @@ def _run_directional(args: argparse.Namespace) -> int:
         raise FogsimInputError("--method directional needs --clear C, the depth (--depth/--disparity) "
                                "and the camera (--camera J or --intrinsics fx,fy,cx,cy)")
 
-    from fogsim.estimate.batch import rgb3
+    from fogsim.estimate.batch import read_directional_image
 
-    foggy = rgb3(read_image_raw(args.image, "image"))
-    clear = rgb3(read_image_raw(args.clear, "clear image"))
+    foggy = read_directional_image(args.image, "image")  # 8/16-bit sRGB, or linear EXR
+    clear = read_directional_image(args.clear, "clear image")
     k.check_shape(foggy.shape, str(args.image))  # ray directions of another image size are wrong
     dist = _distance(args, foggy.shape[:2])
     if dist is None:
@@ -390,10 +408,22 @@ def _run_directional(args: argparse.Namespace) -> int:
         raise _rename(exc, args) from None
     rec: dict = {"file": str(args.image)} | est.to_dict()
     if not args.no_fade and foggy.dtype in (np.uint8, np.uint16):  # sRGB codes, as in --method fit
-        from fogsim.estimate.fade import fade_density
-
-        rec["fade_density"] = fade_density(foggy)
+        _optional_fade(rec, foggy, args)
     return _emit(rec, args)
+
+
+def _optional_fade(rec: dict, rgb, args: argparse.Namespace) -> None:
+    """The FADE density next to an estimate that succeeded: where it fails (an image smaller
+    than two 8 x 8 patches) the estimate stands, with the flag ``fade_failed`` and a warning."""
+    from fogsim.estimate.batch import FADE_FAILED
+    from fogsim.estimate.fade import fade_density
+
+    try:
+        rec["fade_density"] = fade_density(rgb)
+    except FogsimInputError as exc:
+        rec["flags"] = list(rec.get("flags") or ()) + [FADE_FAILED]
+        print(_display(f"fogsim estimate: warning: no FADE density: {_rename(exc, args)} (the "
+                       "estimate stands; --no-fade skips it)"), file=sys.stderr)
 
 
 def _write_single(rec: dict, path: str) -> None:
@@ -441,7 +471,7 @@ def _run_folder(args: argparse.Namespace) -> int:
     if args.json not in (None, "-"):
         raise FogsimInputError("--json OUT.json is for one image; a folder writes --report OUT.json")
     _check_outputs(args)
-    from fogsim.estimate.batch import estimate_folder, report_record
+    from fogsim.estimate.batch import FADE_FAILED, estimate_folder, median_abs_mor_error, report_record
 
     airlight = _airlight(args)
     if args.depth_key is not None and args.depth_dir is None:
@@ -463,14 +493,20 @@ def _run_folder(args: argparse.Namespace) -> int:
     failed = [r for r in rows if r["error"]]
     if args.json == "-":
         print(json.dumps([report_record(r) for r in rows], indent=1))  # null as in --report r.json
-    errs = [abs(r["mor_error"]) for r in rows if r["mor_error"] != ""]
-    tail = f", median |MOR error| {100 * sorted(errs)[len(errs) // 2]:.1f} %" if errs else ""
-    print(f"{len(rows)} images, {len(rows) - len(failed)} estimated{tail}; report {args.output}"
-          + (f", plot {args.plot}" if args.plot else ""), file=sys.stderr if args.json == "-" else sys.stdout)
+    med = median_abs_mor_error(rows)  # as the plot's title
+    tail = f", median |MOR error| {100 * med:.1f} %" if med is not None else ""
+    print(_display(f"{len(rows)} images, {len(rows) - len(failed)} estimated{tail}; report {args.output}"
+                   + (f", plot {args.plot}" if args.plot else "")),
+          file=sys.stderr if args.json == "-" else sys.stdout)
     for r in failed[:5]:  # naming the image (the library's message may name only a parameter)
         name, e = str(r["file"]), str(r["error"])
-        print(f"fogsim estimate: warning: {e if name in e else f'{name}: {e}'}", file=sys.stderr)
+        print(_display(f"fogsim estimate: warning: {e if name in e else f'{name}: {e}'}"), file=sys.stderr)
     if len(failed) > 5:
         print(f"fogsim estimate: warning: ... and {len(failed) - 5} more failed images "
               "(see the report's error column)", file=sys.stderr)
+    no_fade = [r for r in rows if FADE_FAILED in str(r["flags"]).split(";")]
+    if no_fade:
+        print(_display(f"fogsim estimate: warning: {len(no_fade)} image(s) without a FADE density "
+                       f"(flag {FADE_FAILED}, e.g. {no_fade[0]['file']}: smaller than two 8x8 "
+                       "patches); their estimates stand (--no-fade skips it)"), file=sys.stderr)
     return 1 if failed else 0  # as the dataset commands: 1 when any image failed (reliability.md)

@@ -7,7 +7,6 @@ import csv
 import io
 import json
 import math
-import re
 import sys
 from pathlib import Path
 
@@ -146,19 +145,6 @@ def _fmt(v) -> str:
     return str(v)
 
 
-#: Lone surrogates that ``surrogateescape`` cannot turn back into a byte (not U+DC80..U+DCFF).
-_OTHER_SURROGATES = re.compile("[\ud800-\udc7f\udd00-\udfff]")
-
-
-def _csv_bytes(text: str) -> bytes:
-    """The CSV text as UTF-8. A file name that is not valid UTF-8 reaches Python as lone
-    surrogates (``surrogateescape``, PEP 383): they are written back as the name's own bytes,
-    so the column holds the name exactly as the file system has it; any other lone surrogate
-    (from a json string) is written as a ``\\uXXXX`` escape."""
-    text = _OTHER_SURROGATES.sub(lambda m: f"\\u{ord(m.group()):04x}", text)
-    return text.encode("utf-8", "surrogateescape")
-
-
 def _csv_text(rows: list[dict]) -> str:
     cols: list[str] = []
     for r in rows:
@@ -215,7 +201,9 @@ def _write(args, record: dict, rows: list[dict]) -> None:
         else:
             atomic_write_text(args.json, text)
     if args.csv is not None:
-        atomic_write_bytes(args.csv, _csv_bytes(_csv_text(rows)))
+        from fogsim.io.csv_text import csv_bytes
+
+        atomic_write_bytes(args.csv, csv_bytes(_csv_text(rows)))
 
 
 def _run_detection(args) -> int:

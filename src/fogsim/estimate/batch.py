@@ -22,6 +22,11 @@ REPORT_COLUMNS = ("file", "mor_m", "beta_per_m", "beta_ci_low", "beta_ci_high", 
                   "mor_ci_high", "airlight_r", "airlight_g", "airlight_b", "space", "method",
                   "n_pixels", "residual", "flags", "fade_density", "true_mor_m", "mor_error", "error")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
+#: Linear-light image files that ``method="directional"`` also reads (:func:`read_directional_image`).
+LINEAR_SUFFIXES = (".exr",)
+#: The flag of a report row whose optional FADE density failed (e.g. an image smaller than two
+#: 8 x 8 patches) next to a fit that succeeded: the row keeps its estimate, ``fade_density`` is empty.
+FADE_FAILED = "fade_failed"
 #: Relative tolerance within which a truth record's MOR and beta columns state the same density
 #: (1 %: printed values such as MOR 150 m with beta 0.01997 /m, or 300 m with 0.01, agree).
 TRUTH_RTOL = 0.01
@@ -251,6 +256,19 @@ def read_srgb_image(path: str | Path, what: str = "image") -> np.ndarray:
     return rgb3(img)
 
 
+def read_directional_image(path: str | Path, what: str = "image") -> np.ndarray:
+    """An image for :func:`~fogsim.estimate.directional.estimate_fog_directional` at its own
+    range, as (H, W, 3): linear OpenEXR (:data:`LINEAR_SUFFIXES`, read by
+    :func:`fogsim.io.images.read_linear_rgb`: float32 radiance, ``fogsim[exr]``) or any other image
+    file unchanged (:func:`fogsim.io.images.read_image_raw`: 8/16-bit sRGB codes, which the fit
+    decodes to linear light)."""
+    from fogsim.io.images import read_image_raw, read_linear_rgb
+
+    if Path(path).suffix.lower() in LINEAR_SUFFIXES:
+        return read_linear_rgb(path, what)
+    return rgb3(read_image_raw(path, what))
+
+
 def rename_inputs(exc: FogsimInputError, names: dict[str, Any]) -> FogsimInputError:
     """The library's errors start with its parameter names (``distance_m: ...``); name the files.
 
@@ -417,8 +435,12 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     -------
     list of dict
         One row per image, keys :data:`REPORT_COLUMNS`; a failed image has its one-line error in
-        ``error`` (naming the file) and empty estimates. 8- and 16-bit images are read
-        (:func:`read_srgb_image`).
+        ``error`` (naming the file) and empty estimates (no ``mor_error``: it enters no median or
+        plot). The FADE density next to a fit or the CNN is optional: where it fails (an image
+        smaller than two 8 x 8 patches) the row keeps its estimate, ``fade_density`` stays empty
+        and ``flags`` holds :data:`FADE_FAILED`; without depth (FADE alone) it is the row's error.
+        8- and 16-bit images are read (:func:`read_srgb_image`); with ``method="directional"``
+        also linear OpenEXR (``.exr``, :func:`fogsim.io.images.read_linear_rgb`).
 
     Raises
     ------
@@ -484,7 +506,8 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     elif truth is not None and str(truth) != "filenames":
         truth_map = read_truth(truth)
     skip = {p.resolve() for p in (depth, clear) if p is not None}
-    files = sorted(p for p in images.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+    suffixes = IMAGE_SUFFIXES + (LINEAR_SUFFIXES if method == "directional" else ())
+    files = sorted(p for p in images.rglob("*") if p.is_file() and p.suffix.lower() in suffixes
                    and not any(s == p.resolve() or s in p.resolve().parents for s in skip))
     from fogsim.io.atomic import check_output_folder
 
@@ -494,7 +517,8 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                 raise FogsimInputError(f"{name} {out}: is an existing folder; expected a file name")
             check_output_folder(Path(out).parent, f"{name} {out}")
     if not files:
-        raise FogsimInputError(f"{images}: no image (png, jpg, tif) in this folder")
+        kinds = "png, jpg, tif" + (", exr" if method == "directional" else "")
+        raise FogsimInputError(f"{images}: no image ({kinds}) in this folder")
     from fogsim.datasets.folders import DEPTH_SUFFIXES
 
     frames = []  # (image, relative name, stem, depth, clear, lights) of each image
@@ -503,7 +527,7 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
         stem = Path(rel).with_suffix("")
         frames.append((img, rel, stem,
                        _find(depth, stem, DEPTH_SUFFIXES, depth_suffix) if depth is not None else None,
-                       _find(clear, stem, IMAGE_SUFFIXES) if clear is not None else None,
+                       _find(clear, stem, suffixes) if clear is not None else None,
                        _find(lights, stem, (".json",)) if lights is not None else None))
     named = [(f[0], "input image") for f in frames] + [(f[3], "depth map") for f in frames] + \
         [(f[4], "clear image") for f in frames] + [(f[5], "lights file") for f in frames] + \
@@ -528,10 +552,10 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
         row: dict[str, Any] = {c: "" for c in REPORT_COLUMNS}
         row["file"] = rel
         try:
-            if method == "directional":  # any bit depth (16-bit PNGs keep the linear range)
-                raw = read_image_raw(img, "image")
+            if method == "directional":  # any bit depth, or linear EXR (the linear range)
+                raw = read_directional_image(img, "image")
                 shape = raw.shape[:2]
-                rgb = (rgb3(raw) if raw.dtype in (np.uint8, np.uint16) else None)  # for FADE (sRGB codes)
+                rgb = raw if raw.dtype in (np.uint8, np.uint16) else None  # for FADE (sRGB codes)
             else:
                 rgb = read_srgb_image(img)
                 shape = rgb.shape[:2]
@@ -549,7 +573,8 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                 if clear is not None:
                     if cpath is None:
                         raise FogsimInputError(f"{img}: no clear image {stem}.* in {clear}")
-                    cl = read_image_raw(cpath, "clear image")
+                    cl = (read_directional_image(cpath, "clear image") if method == "directional"
+                          else read_image_raw(cpath, "clear image"))
                 if method == "directional":
                     frame_lights = None
                     if lights is not None:
@@ -582,9 +607,16 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                            beta_ci_high=math.log(20.0) / ce.mor_ci95[0], space="srgb", method="cnn",
                            flags=";".join(ce.flags))
             if fade and rgb is not None:
-                row["fade_density"] = fade_density(rgb)
+                if depth is None and method != "cnn":  # the FADE density is the only estimate
+                    row["fade_density"] = fade_density(rgb)
+                else:  # optional next to a fit: its failure is a flag, not a failed row
+                    try:
+                        row["fade_density"] = fade_density(rgb)
+                    except FogsimInputError:
+                        row["flags"] = ";".join([f for f in (row["flags"], FADE_FAILED) if f])
         except FogsimInputError as exc:
             names = {"distance_m": dpath, "clear": cpath, **{k: img for k in IMAGE_PARAMS}}
+            row.update({c: "" for c in REPORT_COLUMNS if c != "file"})  # a failed row: no estimate
             row["error"] = str(rename_inputs(exc, names))
         if truth is not None:
             tm = truth_from_names(rel) if str(truth) == "filenames" else _lookup(truth_map, img, rel)
@@ -600,6 +632,18 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
     if plot is not None:
         plot_mor(rows, plot)
     return rows
+
+
+def median_abs_mor_error(rows: list[dict]) -> float | None:
+    """The median of ``|mor_error|`` over the rows that have one (``numpy.median``: the mean of
+    the two middle values for an even count), None when none has: the CLI's summary and the
+    plot's title.
+
+    >>> median_abs_mor_error([{"mor_error": 0.1}, {"mor_error": -0.3}, {"mor_error": ""}])
+    0.2
+    """
+    e = [abs(float(r["mor_error"])) for r in rows if r.get("mor_error") not in ("", None)]
+    return float(np.median(e)) if e else None
 
 
 def _fmt(v: Any) -> str:
@@ -622,8 +666,14 @@ def report_record(row: dict) -> dict:
 
 def write_report(rows: list[dict], path: str | Path) -> Path:
     """Write report rows as CSV (columns :data:`REPORT_COLUMNS`) or JSON (a list of records,
-    :func:`report_record`), atomically."""
-    from fogsim.io.atomic import atomic_write_text
+    :func:`report_record`), atomically.
+
+    A file name that is not valid UTF-8 (legal on Linux; Python holds its bytes as lone
+    surrogates, PEP 383) is written as ``fogsim evaluate --csv`` writes it: the CSV cell holds the
+    name's own bytes, the JSON string a ``\\udcXX`` escape (``os.fsencode`` of the value read
+    back gives the bytes)."""
+    from fogsim.io.csv_text import csv_bytes
+    from fogsim.io.atomic import atomic_write_bytes, atomic_write_text
 
     p = Path(path)
     if p.suffix.lower() == ".json":
@@ -633,7 +683,7 @@ def write_report(rows: list[dict], path: str | Path) -> Path:
     w.writerow(REPORT_COLUMNS)
     for r in rows:
         w.writerow([_fmt(r.get(c, "")) for c in REPORT_COLUMNS])
-    return atomic_write_text(p, buf.getvalue())
+    return atomic_write_bytes(p, csv_bytes(buf.getvalue()))
 
 
 def _log_ticks(ax: Any, span: np.ndarray) -> None:
@@ -684,7 +734,7 @@ def plot_mor(rows: list[dict], path: str | Path) -> Path:
     _log_ticks(ax, span)
     ax.set_xlabel("true MOR (m)")
     ax.set_ylabel("estimated MOR (m)")
-    med = float(np.median(np.abs(em / tm - 1)))
+    med = median_abs_mor_error([{"mor_error": e / t - 1.0} for e, t in zip(em, tm)])
     ax.set_title(f"{len(pts)} images, median |error| {100 * med:.1f} %")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()

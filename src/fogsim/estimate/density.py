@@ -32,7 +32,9 @@ mean :math:`\bar T_k(\beta)` of :math:`e^{-\beta d}` over its distance quantiles
     :func:`auto_far_margin`; :func:`far_side_of_depth_edges`) are left out:
     a refinement gives them the near side's larger transmittance, they look clearer than their
     distance and would drag the lower envelope down. (:math:`\ln\beta`, :math:`a` [, :math:`m`]) are fitted from a grid
-    start with ``scipy.optimize.least_squares`` (``soft_l1``) and a prior :math:`a \approx 1`.
+    start with ``scipy.optimize.least_squares`` (the bins under ``soft_l1``) and a Gaussian prior
+    :math:`a \approx 1`; a far tail of bins far below the profile (wrong depth: a stereo
+    disparity of 1-2 px) is left out and the profile refitted (:func:`_far_tail`).
 
 The 95 % interval of :math:`\beta` is a seeded bootstrap over the distance bins (``ci="bootstrap"``)
 or the Jacobian's normal approximation in :math:`\ln\beta` (``ci="jacobian"``); the dark-channel
@@ -111,9 +113,15 @@ class FogEstimate:
         transmittance between 0.05 and 0.95: the fog is too light or too dense for the distances
         seen), ``"airlight_negative"`` (``clear_regression``: the fitted airlight is not above 0
         in some channel -- below :data:`AIRLIGHT_ZERO` of the image's scale --, which is
-        unphysical: e.g. a black foggy image; the estimate is not to be trusted).
+        unphysical: e.g. a black foggy image; the estimate is not to be trusted),
+        ``"airlight_off_prior"`` (``dark_channel_profile``: the fitted airlight lies more than
+        :data:`AIRLIGHT_PRIOR_SD_FLAG` prior standard deviations from the sky's or the
+        estimator's: the sky does not show the fog's airlight, or the profile does not hold).
+        At either bound the interval is open on the bound's side (:func:`_open_at_bound`).
     bins : dict
-        Per-bin arrays (``distance_m``, ``n``, and ``t``, ``t_se`` or ``q``): for plots.
+        Per-bin arrays (``distance_m``, ``n``, and ``t``, ``t_se`` or ``q``): for plots;
+        ``dark_channel_profile`` adds ``dark_end`` and ``n_far_dropped`` (pixels of a far tail
+        of wrong depth left out, :func:`_far_tail`).
     """
 
     beta_per_m: float
@@ -159,8 +167,11 @@ class FogEstimate:
 
 
 def _mor(beta: float) -> float:
-    if not math.isfinite(beta):
+    """``ln 20 / beta``: ``inf`` at beta 0, 0 at beta ``inf`` (an open interval's ends), NaN for NaN."""
+    if math.isnan(beta):
         return math.nan
+    if math.isinf(beta):
+        return 0.0 if beta > 0 else math.nan
     return math.inf if beta <= 0 else LN20 / beta
 
 
@@ -638,8 +649,10 @@ def _airlight_prior(x: np.ndarray, sat: np.ndarray, sky: np.ndarray, raw: np.nda
 
     a = np.asarray(raw)
     if np.issubdtype(a.dtype, np.floating):
-        scale = float(np.nanmax(a)) or 1.0
-        est = estimate_airlight_dcp(np.clip(np.nan_to_num(a) / scale, 0, 1))
+        # the working image ``x``: non-finite pixels (NaN, +-inf in any channel) are 0 there, left
+        # out as everywhere else (a +inf pixel must not set the scale: inf / inf is NaN)
+        scale = float(x.max()) or 1.0
+        est = estimate_airlight_dcp(np.clip(x / scale, 0, 1))
         return np.asarray(est.value, np.float64) * scale, "estimator"
     est = estimate_airlight_dcp(a if a.dtype == np.uint8 else (a / 65535.0))
     val = np.asarray(est.value, np.float64)
@@ -663,22 +676,87 @@ EDGE_MARGIN_PX = 2
 ABOVE_WEIGHT = 0.1
 
 
+#: A far tail of distance bins is left out (:func:`_far_tail`) when it lies this far (units of
+#: the airlight) below both the fitted profile and the dark channel of a nearer bin ...
+FAR_TAIL_DROP = 0.2
+#: ... and holds at most this share of the profile's pixels.
+FAR_TAIL_FRACTION = 0.05
+#: ``airlight_off_prior``: the fitted airlight scale ``a`` lies more than this many prior
+#: standard deviations from 1 (the sky's airlight, or the estimator's). On streets 0-7 (512 x
+#: 256, 4 configs, beta 0.002-0.06: 192 fits) it stays within 1.6; a sky at 0.63 of the fog's
+#: airlight gives 3.3 (docs/estimate.md).
+AIRLIGHT_PRIOR_SD_FLAG = 3.0
+
+
+def _profile_model(x: np.ndarray, dq: np.ndarray, dark_end: float | None) -> np.ndarray:
+    """The dark-channel profile :math:`a (1 - T_k) + m T_k` at the fit's parameters ``x``."""
+    T = _mean_t(math.exp(x[0]), dq)
+    m = x[2] if dark_end is None else dark_end
+    return x[1] * (1 - T) + m * T
+
+
+def _far_tail(q: np.ndarray, model: np.ndarray, n: np.ndarray) -> int:
+    r"""How many distance bins to keep (near to far): all, unless the farthest bins form a tail
+    that lies more than :data:`FAR_TAIL_DROP` below the fitted profile *and* below the dark
+    channel of a nearer bin (:math:`q_k < \max_{j<k} q_j -` :data:`FAR_TAIL_DROP`), holding at most
+    :data:`FAR_TAIL_FRACTION` of the pixels and leaving :data:`MIN_BINS`.
+
+    In fog :math:`q_k \ge a (1 - T_k)` grows with distance; far pixels that look much clearer
+    than nearer ones have a wrong distance: a stereo disparity of 1-2 px (the real Cityscapes
+    frame's 400-560 m, 1.5 % of its pixels, partly near objects matched wrongly: dark channel
+    0.35 where the profile had reached 0.98). The lower envelope takes such a bin at full
+    weight, so one of 40 pixels drove the fit.
+
+    >>> import numpy as np
+    >>> q = np.array([0.2, 0.4, 0.6, 0.8, 0.9, 0.3]); n = np.array([100, 100, 100, 100, 100, 5])
+    >>> _far_tail(q, np.array([0.2, 0.4, 0.6, 0.8, 0.9, 0.95]), n)
+    5
+    """
+    K = len(q)
+    j = K
+    while j > MIN_BINS:
+        k = j - 1
+        if q[k] - model[k] < -FAR_TAIL_DROP and q[k] < float(q[:k].max()) - FAR_TAIL_DROP:
+            j = k
+        else:
+            break
+    if j < K and n[j:].sum() <= FAR_TAIL_FRACTION * n.sum():
+        return j
+    return K
+
+
+def _soft_l1(r: np.ndarray, f_scale: float) -> np.ndarray:
+    r"""Residuals whose squares are the ``soft_l1`` loss: :math:`r' = \operatorname{sign}(r)\,
+    f \sqrt{2 (\sqrt{1 + (r/f)^2} - 1)}`, so that :math:`\tfrac12 \sum r'^2` is
+    ``least_squares``' soft_l1 cost of :math:`r` (:math:`r' \approx r` for :math:`|r| \ll f`,
+    :math:`\sqrt{2 f |r|}` beyond). Lets a fit keep some residuals (a prior) quadratic."""
+    z = (r / f_scale) ** 2
+    return np.sign(r) * f_scale * np.sqrt(2.0 * (np.sqrt(1.0 + z) - 1.0))
+
+
 def _fit_profile(q: np.ndarray, se: np.ndarray, dq: np.ndarray, x0: np.ndarray | None = None,
                  prior_sd: float = 0.1, dark_end: float | None = 0.0,
                  above_weight: float = ABOVE_WEIGHT) -> tuple[np.ndarray, Any]:
-    """Fit of the dark-channel profile q_k = a (1 - T_k) + m T_k (q in units of the prior
+    r"""Fit of the dark-channel profile q_k = a (1 - T_k) + m T_k (q in units of the prior
     airlight); parameters (ln beta, a[, m]) (m fixed at ``dark_end`` unless None); residuals above
-    the model weigh ``above_weight``, the prior a ~ 1 +- prior_sd; soft_l1 loss."""
+    the model weigh ``above_weight``. The bins' residuals take the ``soft_l1`` loss
+    (:func:`_soft_l1`, f_scale 2); the prior :math:`a \approx 1 \pm` ``prior_sd`` stays
+    quadratic, a Gaussian prior: under the robust loss its cost grew only linearly in
+    :math:`|a - 1|` (a constant pull), and one far bin far below the profile (wrong depth) drove the airlight
+    of the real Cityscapes frame from the sky's 0.97 to 0.50 (MOR 81 m for 300 m)."""
     from scipy.optimize import least_squares
 
     free_m = dark_end is None
+    fs = 2.0
 
-    def resid(x):
+    def data_resid(x):
         T = _mean_t(math.exp(x[0]), dq)
         m = x[2] if free_m else dark_end
         r = (q - (x[1] * (1 - T) + m * T)) / se
-        r = np.where(r > 0, above_weight * r, r)
-        return np.append(r, (x[1] - 1.0) / prior_sd)
+        return np.where(r > 0, above_weight * r, r)
+
+    def resid(x):
+        return np.append(_soft_l1(data_resid(x), fs), (x[1] - 1.0) / prior_sd)
 
     if x0 is None:
         grid = np.linspace(math.log(BETA_GRID[0]), math.log(BETA_GRID[1]), 81)
@@ -695,14 +773,16 @@ def _fit_profile(q: np.ndarray, se: np.ndarray, dq: np.ndarray, x0: np.ndarray |
                 X = np.append((1 - T) / se, 1.0 / prior_sd)
                 y = np.append((q - dark_end * T) / se, 1.0 / prior_sd)
                 cand = np.array([g, np.clip(X @ y / (X @ X), 0.3, 3.0)])
-            cost = float(np.sum(np.log1p(resid(cand) ** 2 / 4.0)))
+            # Cauchy-like on the bins (a robust start), the prior quadratic as in the fit
+            cost = float(np.sum(np.log1p(data_resid(cand) ** 2 / 4.0))
+                         + ((cand[1] - 1.0) / prior_sd) ** 2 / 4.0)
             if best is None or cost < best[0]:
                 best = (cost, cand)
         x0 = best[1]
     lo = np.array([math.log(BETA_GRID[0]) - 2, 0.3] + ([0.0] if free_m else []))
     hi = np.array([math.log(BETA_GRID[1]) + 2, 3.0] + ([1.0] if free_m else []))
     x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
-    sol = least_squares(resid, x0, bounds=(lo, hi), loss="soft_l1", f_scale=2.0, x_scale="jac")
+    sol = least_squares(resid, x0, bounds=(lo, hi), loss="linear", x_scale="jac")
     return sol.x, sol
 
 
@@ -938,13 +1018,19 @@ def _flags(beta: float, dq: np.ndarray, airlight: np.ndarray | None = None) -> t
     return tuple(out)
 
 
-def _open_at_lower_bound(beta: float, lo_hi: tuple) -> tuple:
-    """An interval of a beta at the lower end of the search (:data:`BETA_BOUNDS`) starts at 0:
-    the fit saw no fog, any lighter fog explains the image as well (the MOR's upper end is
-    then open, ``inf``), not the zero-width ``[bound, bound]`` of the resamples."""
+def _open_at_bound(beta: float, lo_hi: tuple) -> tuple:
+    """The interval of a beta at an end of the search (:data:`BETA_BOUNDS`) is open on that side,
+    not the zero-width ``[bound, bound]`` of the resamples: at the lower end the fit saw no fog,
+    any lighter fog explains the image as well (beta from 0, the MOR's upper end ``inf``); at
+    the upper end no fog model explains the image and any denser one fits no worse (beta up to
+    ``inf``, the MOR from 0). The bound itself is inside; ``beta_at_bound`` flags both."""
     lo, hi = lo_hi
-    if beta <= 1.01 * BETA_BOUNDS[0] and math.isfinite(lo) and math.isfinite(hi):
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return lo_hi
+    if beta <= 1.01 * BETA_BOUNDS[0]:
         return (0.0, max(hi, beta))
+    if beta >= 0.99 * BETA_BOUNDS[1]:
+        return (min(lo, beta), math.inf)
     return lo_hi
 
 
@@ -1002,7 +1088,7 @@ def _estimate_with_clear(I, J, d, use, space, airlight, bin_ratio, min_bin_pixel
         lo_hi = _jacobian_ci(sol, len(t))
     else:
         lo_hi = (math.nan, math.nan)
-    lo_hi = _open_at_lower_bound(beta, lo_hi)
+    lo_hi = _open_at_bound(beta, lo_hi)
     nk = np.array([len(b) for b in bins])
     return FogEstimate(beta_per_m=beta, mor_m=_mor(beta), airlight_rgb=tuple(float(v) for v in A),
                        beta_ci95=lo_hi, residual=float(np.sqrt(np.mean(resid ** 2))),
@@ -1052,11 +1138,16 @@ def _estimate_profile(I, d, valid, sat, sky, fog_raw, space, airlight, percentil
     prior_sd = 1e-3 if src == "given" else (0.05 if src == "sky" else 0.2)
     fit_kw = {"prior_sd": prior_sd, "dark_end": dark_end, "above_weight": above_weight}
     x, sol = _fit_profile(q, qse, dq, **fit_kw)
+    nk = np.array([len(b) for b in bins])
+    keep = _far_tail(q, _profile_model(x, dq, dark_end), nk)
+    n_dropped = int(nk[keep:].sum())
+    if keep < len(bins):  # an isolated far tail far below the profile: wrong depth there; refit
+        bins, q, qse, dq, nk = bins[:keep], q[:keep], qse[:keep], dq[:keep], nk[:keep]
+        x, sol = _fit_profile(q, qse, dq, **fit_kw)
     beta = math.exp(x[0])
     A = x[1] * A0
     m = float(x[2]) if dark_end is None else float(dark_end)
-    T = _mean_t(beta, dq)
-    r = q - (x[1] * (1 - T) + m * T)
+    r = q - _profile_model(x, dq, dark_end)
     if ci == "bootstrap":
         lo_hi = _bootstrap(lambda ix, x0: _fit_profile(q[ix], qse[ix], dq[ix], x0=x0, **fit_kw)[0],
                            x, len(bins), n_boot, rng)
@@ -1066,12 +1157,16 @@ def _estimate_profile(I, d, valid, sat, sky, fog_raw, space, airlight, percentil
         lo_hi = (math.nan, math.nan)
     if prior_error > 0 and ci != "none":
         lo_hi = _widen(beta, lo_hi, prior_error)
-    lo_hi = _open_at_lower_bound(beta, lo_hi)
-    nk = np.array([len(b) for b in bins])
+    lo_hi = _open_at_bound(beta, lo_hi)
+    flags = _flags(beta, dq)
+    if src != "given" and abs(x[1] - 1.0) > AIRLIGHT_PRIOR_SD_FLAG * prior_sd:
+        flags += ("airlight_off_prior",)
+    used = np.concatenate(bins)
     return FogEstimate(beta_per_m=beta, mor_m=_mor(beta), airlight_rgb=tuple(float(v) for v in A),
                        beta_ci95=lo_hi, residual=float(np.sqrt(np.mean(r ** 2)) * float(A0.mean())),
-                       n_pixels=int(valid.sum()), method="dark_channel_profile", space=space,
-                       ci_method=ci, n_bins=len(bins), distance_range_m=(float(dv.min()), float(dv.max())),
-                       airlight_source=src, flags=_flags(beta, dq),
+                       n_pixels=int(valid.sum()) - n_dropped, method="dark_channel_profile", space=space,
+                       ci_method=ci, n_bins=len(bins),
+                       distance_range_m=(float(dv[used].min()), float(dv[used].max())),
+                       airlight_source=src, flags=flags,
                        bins={"distance_m": np.median(dq, axis=1), "n": nk, "q": q, "q_se": qse,
-                             "dark_end": m})
+                             "dark_end": m, "n_far_dropped": n_dropped})

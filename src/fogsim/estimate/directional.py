@@ -115,7 +115,9 @@ class DirectionalFogEstimate:
         Lights whose heads were found in the clear image (their pixels are left out of the fit).
     beta_ci95, mor_ci95 : (float, float)
         95 % block-bootstrap interval of beta and of the MOR (``ci="bootstrap"``; NaN with
-        ``ci="none"``).
+        ``ci="none"``). With ``at_bound`` it is open on the bound's side: at the lower end of
+        ``beta_range_per_m`` beta from 0 (the MOR up to ``inf``: no fog seen), at the upper end
+        beta up to ``inf`` (the MOR from 0), not the resamples' interval clipped at the bound.
     """
 
     beta_per_m: float
@@ -598,6 +600,12 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         half_lo = math.sqrt(math.log(min(q_lo, 1.0)) ** 2 + z * z)
         half_hi = math.sqrt(math.log(max(q_hi, 1.0)) ** 2 + z * z)
         ci95 = (beta * math.exp(-half_lo), beta * math.exp(half_hi))
+    at_bound = bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3)
+    if at_bound and ci == "bootstrap":  # open on the bound's side (as estimate_fog's interval)
+        ci95 = (0.0, max(ci95[1], beta)) if j == 0 else (min(ci95[0], beta), math.inf)
+    ln_c = -math.log(contrast)
+    mor_ci95 = tuple(math.nan if math.isnan(b) else (math.inf if b == 0 else ln_c / b)
+                     for b in (ci95[1], ci95[0]))
     od_fit = od[keep]
     surf = np.isfinite(od_fit)
     eta_med = float(np.median(eta.ravel()[idx][np.isfinite(od)])) if surf.any() else 1.0
@@ -608,8 +616,7 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         beta_per_m=beta, mor_m=-math.log(contrast) / beta, wide_angle_beta_per_m=beta * eta_med,
         airlight_coeffs=sol[k:4 * k].reshape(3, k).T.copy(), dimming_coeffs=sol[:k].copy(),
         residual=math.sqrt(cost / (3 * n_fit)), n_pixels=n_fit,
-        beta_ci95=ci95, mor_ci95=(-math.log(contrast) / ci95[1], -math.log(contrast) / ci95[0]),
-        at_bound=bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3),
+        beta_ci95=ci95, mor_ci95=mor_ci95, at_bound=at_bound,
         phase_g=None if phase_g is None else float(phase_g),
         view_airlight_rgb=tuple(float(v) for v in (w_air @ air) / max(float(w_air.sum()), 1e-300)),
         weak_signal=not bool(((t_surf > 0.05) & (t_surf < 0.95)).any()), n_lights=len(lights),

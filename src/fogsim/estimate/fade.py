@@ -28,7 +28,10 @@ giving :math:`D_f` (to fog-free) and :math:`D_{ff}` (to foggy), and the density
 :math:`D = D_f / (D_{ff} + 1)`: larger is foggier. The two Gaussians shipped in
 :mod:`fogsim.estimate._fade_models` were fitted by ``scripts/fit_fade_models.py`` on fogsim's
 procedural streets (the recipe is in the module and in ``docs/estimate.md``), not on the
-paper's 500 + 500 photographs, so the scale of :math:`D` is fogsim's own.
+paper's 500 + 500 photographs, so the scale of :math:`D` is fogsim's own. The foggy corpus spans
+MOR 5-80 m (three fogs per street), and the density rises with the fog from MOR 1000 to 20 m on
+the held-out streets; an image far from both corpora -- fog denser than about MOR 10 m, or a
+featureless frame (flat white: 0.92) -- moves away from both and :math:`D` falls back towards 1.
 """
 
 from __future__ import annotations

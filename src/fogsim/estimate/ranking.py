@@ -82,17 +82,34 @@ def draw_pairs(n_images: int, n_pairs: int, rng: Any = 0) -> list[tuple[int, int
     return [out[i] for i in order]
 
 
-def _unique_names(paths: list[Path]) -> list[str]:
-    names: list[str] = []
+def _unique_names(paths: list[Path], keep: Sequence[bool] | None = None) -> list[str]:
+    """Unique ids (file names; ``_1``, ``_2`` suffixes on a clash), in order, except that the
+    paths flagged in ``keep`` (images already in the page's ``images/`` folder) keep their own
+    name whatever precedes them: a rebuild never gives that name, and its file, to another image."""
+    keep = [False] * len(paths) if keep is None else list(keep)
+    names: list[str | None] = [None] * len(paths)
     seen: set[str] = set()
-    for p in paths:
+    for i, p in enumerate(paths):
+        if keep[i] and p.name not in seen:
+            names[i] = p.name
+            seen.add(p.name)
+    for i, p in enumerate(paths):
+        if names[i] is not None:
+            continue
         name, k = p.name, 1
         while name in seen:
             name = f"{p.stem}_{k}{p.suffix}"
             k += 1
         seen.add(name)
-        names.append(name)
-    return names
+        names[i] = name
+    return names  # type: ignore[return-value]
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def _truth_list(truth_mor_m: Any, paths: list[Path], names: list[str]) -> list[float | None]:
@@ -157,7 +174,9 @@ def write_ranking_page(images: Sequence[str | Path], out_dir: str | Path, *,
     ----------
     images : sequence of paths
         The images to compare (PNG/JPEG/WebP... anything a browser shows). Their ids are their file
-        names in ``out_dir/images/`` (made unique with ``_1``, ``_2`` suffixes).
+        names in ``out_dir/images/`` (made unique with ``_1``, ``_2`` suffixes; an image already
+        in ``out_dir/images/``, a rebuild, keeps its name, and the others go around it). The
+        copies are planned first and written through temporary files: no input is overwritten.
     out_dir : path
         Created if needed. The images are copied to ``out_dir/images/`` (``copy=False``: referenced
         by a relative path from ``out_dir`` instead, so the folders must move together).
@@ -180,19 +199,28 @@ def write_ranking_page(images: Sequence[str | Path], out_dir: str | Path, *,
             raise FogsimInputError(f"{p}: image file not found")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    names = _unique_names(paths)
+    img_dir = out / "images"
+    # plan first: an input already in images/ (a rebuild) keeps its name, so that no other
+    # input's copy lands on it; no copy ever replaces an input (in place: the file itself)
+    home = [copy and Path(os.path.abspath(p)).parent == Path(os.path.abspath(img_dir)) for p in paths]
+    names = _unique_names(paths, home)
     mor = _truth_list(truth_mor_m, paths, names)
     srcs = []
     if copy:
-        (out / "images").mkdir(exist_ok=True)
-    for p, name in zip(paths, names):
-        if copy:
-            dst = out / "images" / name
-            if not (dst.exists() and dst.resolve() == p.resolve()):
-                shutil.copyfile(p, dst)
-            srcs.append(_url("images/" + name))
-        else:
-            srcs.append(_url(Path(os.path.relpath(p.resolve(), out.resolve())).as_posix()))
+        img_dir.mkdir(exist_ok=True)
+        from fogsim.io.atomic import atomic_path
+
+        for p, name in zip(paths, names):
+            dst = img_dir / name
+            if dst.exists() and _same_file(dst, p):
+                continue  # the input itself
+            # a temporary file renamed over dst: a link there is replaced, never written
+            # through (its target, perhaps another input, stays as it was)
+            with atomic_path(dst) as tmp:
+                shutil.copyfile(p, tmp)
+        srcs = [_url("images/" + name) for name in names]
+    else:
+        srcs = [_url(Path(os.path.relpath(p.resolve(), out.resolve())).as_posix()) for p in paths]
     idx = (_explicit_pairs(pairs, names, paths) if pairs is not None
            else draw_pairs(len(paths), n_pairs, rng))
     imgs = []
@@ -205,7 +233,10 @@ def write_ranking_page(images: Sequence[str | Path], out_dir: str | Path, *,
     body = {"format": FORMAT, "version": 1, "images": imgs, "trials": trials}
     page_id = hashlib.sha1(json.dumps(body, sort_keys=True).encode()).hexdigest()[:12]
     body["page_id"] = page_id
-    data = json.dumps(body, indent=1).replace("</", "<\\/").replace("<!--", "<\\!--")
+    # inside <script>: "</script" and "<!--" would end or change the script element; "<" as the
+    # JSON escape \u003c keeps the text valid JSON that parses to the same names (ASCII JSON: a
+    # non-UTF-8 file name's lone surrogates are \udcXX escapes)
+    data = json.dumps(body, indent=1).replace("<", "\\u003c")
     page = _TEMPLATE.replace("@@TITLE@@", html.escape(title)).replace("@@DATA@@", data)
     from fogsim.io.atomic import atomic_write_text
 
@@ -214,8 +245,11 @@ def write_ranking_page(images: Sequence[str | Path], out_dir: str | Path, *,
 
 def _url(rel: str) -> str:
     """A relative POSIX path as a URL path: each component percent-encoded (``#``, ``?``,
-    ``%``, spaces... would otherwise end the path or be decoded by the browser)."""
-    return "/".join(urllib.parse.quote(part, safe="") for part in rel.split("/"))
+    ``%``, spaces... would otherwise end the path or be decoded by the browser). A file name that
+    is not valid UTF-8 (its bytes held as lone surrogates, PEP 383) is encoded as its own bytes
+    (``fog\\xff.png`` -> ``fog%FF.png``, the URL the browser requests for that file)."""
+    return "/".join(urllib.parse.quote(part.encode("utf-8", "surrogateescape"), safe="")
+                    for part in rel.split("/"))
 
 
 def read_trials(page: str | Path) -> dict:
