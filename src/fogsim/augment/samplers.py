@@ -35,7 +35,7 @@ import numpy as np
 from fogsim.augment._checks import as_generator
 from fogsim.errors import FogsimInputError
 from fogsim.physics.checks import int_scalar, real_array, real_scalar
-from fogsim.physics.fog import Fog
+from fogsim.physics.fog import OPTICS_FIELDS, Fog
 from fogsim.physics.visibility import CONTRAST_MOR, FOGGY_CITYSCAPES_BETAS_PER_M, check_contrast
 
 __all__ = [
@@ -82,6 +82,20 @@ def _check_size(size: Any) -> Any:
                for n in dims):
         raise FogsimInputError(f"size={size!r}: expected None, an int >= 0 or a tuple of them")
     return tuple(int(n) for n in dims) if isinstance(size, tuple) else int(size)
+
+
+def _check_fog_fields(sampler: Any, fog_fields: dict) -> None:
+    """The ``fog_fields`` of :meth:`FogDensitySampler.sample_fog`: the drawn fogs' optics only
+    (the density is drawn, the contrast is the sampler's); else a one-line error."""
+    if "contrast" in fog_fields:
+        raise FogsimInputError(f"{type(sampler).__name__}.sample_fog: contrast= is the sampler's "
+                               f"({type(sampler).__name__}(..., contrast=...), now "
+                               f"{sampler.contrast:g}); fog fields are {', '.join(OPTICS_FIELDS)}")
+    unknown = sorted(set(fog_fields) - set(OPTICS_FIELDS))
+    if unknown:
+        raise FogsimInputError(f"{type(sampler).__name__}.sample_fog: unknown fog field(s) "
+                               f"{', '.join(unknown)}; expected {', '.join(OPTICS_FIELDS)} (the "
+                               "density is drawn)")
 
 
 def _with_contrast(s: Any, cfg: dict) -> dict:
@@ -131,6 +145,7 @@ class FogDensitySampler:
 
     def fog_from_beta(self, beta_per_m: float, **fog_fields: Any) -> Fog:
         """The medium of one drawn extinction, stated as this distribution states densities."""
+        _check_fog_fields(self, fog_fields)
         b = float(beta_per_m)
         if b == 0.0:
             return Fog(sigma_t_per_m=0.0, contrast=self.contrast, **fog_fields)
@@ -150,6 +165,7 @@ class FogDensitySampler:
         >>> 100.0 <= fog.mor_m <= 300.0, fog.stated()["type"]
         (True, 'Fog')
         """
+        _check_fog_fields(self, fog_fields)  # before drawing: a bad call uses no randomness
         betas = self.sample_beta(rng, size)
         if size is None:
             return self.fog_from_beta(float(betas), **fog_fields)
@@ -198,6 +214,7 @@ class FixedMOR(FixedBeta):
     states_visibility = True
 
     def fog_from_beta(self, beta_per_m: float, **fog_fields: Any) -> Fog:
+        _check_fog_fields(self, fog_fields)
         return Fog.from_mor(self.mor_m, contrast=self.contrast, **fog_fields)  # exactly as stated
 
     def __init__(self, mor_m: float, contrast: float = CONTRAST_MOR) -> None:
@@ -310,6 +327,7 @@ class DiscreteMOR(DiscreteBeta):
 
     def fog_from_beta(self, beta_per_m: float, **fog_fields: Any) -> Fog:
         # the listed visibility whose beta was drawn, exactly as stated
+        _check_fog_fields(self, fog_fields)
         i = int(np.argmin([abs(b - float(beta_per_m)) for b in self.values_per_m]))
         return Fog.from_mor(self.values_m[i], contrast=self.contrast, **fog_fields)
 

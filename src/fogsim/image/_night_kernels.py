@@ -25,11 +25,11 @@ from fogsim.physics import point_airlight as _pa
 kernels = LazyKernels(globals(), depends_on=(_pa, _fused))
 _f_urow = _t_row = _atan = _tan_vhi = _table_airlight = _point_airlight = _ray_airlight = None  # bound by compile()
 _quad_piece = _cone_pieces = _ray_geometry = _phase_bound = _gl_pick = _piece_table = _table_holds = None
+_behind_cancels = None
 _encode_linear = None
 _BOUND = ("_f_urow", "_t_row", "_atan", "_tan_vhi", "_table_airlight", "_point_airlight", "_ray_airlight",
           "_quad_piece", "_cone_pieces", "_ray_geometry", "_phase_bound", "_gl_pick", "_piece_table",
-          "_table_holds")
-_BEHIND_TABLE_MAX = _pa.BEHIND_TABLE_MAX  # a light behind the ray: quadrature, not the table
+          "_table_holds", "_behind_cancels")
 _BEHIND_ZERO = _pa.BEHIND_ZERO  # ... and beyond this, no airlight
 
 
@@ -141,7 +141,8 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
                 if -beta * dsv[k] * cg > _BEHIND_ZERO:  # far behind the ray: nothing reaches it
                     wk[k] = 0.0
                     continue
-                behind = -beta * dsv[k] * cg > _BEHIND_TABLE_MAX  # the table cancels: quadrature
+                # a light (nearly straight) behind the ray: the table cancels, quadrature
+                behind = _behind_cancels(beta, dsv[k], cg, sg)
                 big = g != 0.0 and a1 > 64.0
                 npc[k] = 0
                 if co[k] > -1.0:

@@ -81,9 +81,9 @@ from numpy.typing import ArrayLike
 
 from fogsim._lazy_jit import LazyKernels
 from fogsim.errors import FogsimInputError
-from fogsim.physics.checks import int_scalar, real_scalar
+from fogsim.physics.checks import int_scalar, real_array, real_scalar
 from fogsim.physics.fog import Fog, lidar_backscatter_per_m_sr
-from fogsim.physics.medium import angstrom_ratio, as_points, check_rng
+from fogsim.physics.medium import angstrom_ratio, as_distances, as_points, check_rng, ray_batch
 
 #: Format tag of :meth:`FogField.to_npz` files.
 NPZ_FORMAT = "fogsim.FogField"
@@ -1256,11 +1256,16 @@ class FogField:
         return self.fog.with_(sigma_t_per_m=self.fog.sigma_t_per_m * self.mean_density)
 
     def digest(self) -> str:
-        """Content digest (sha256, 16 hex digits) of the grid's shape and bytes (computed once)."""
+        """Content digest (sha256, 16 hex digits) of what places the fog in the world: the grid's
+        shape and bytes, its box (``bounds_min_m``, ``bounds_max_m``) and ``ground_height_m``
+        (computed once). The reference fog, ``kind`` and ``steps`` are not in it (labels and
+        records name them separately)."""
         cached = self.__dict__.get("_digest")
         if cached is None:
             h = hashlib.sha256(repr(self.shape).encode())
             h.update(memoryview(self.density).cast("B"))
+            h.update(np.asarray(self.bounds_min_m + self.bounds_max_m, "<f8").tobytes())
+            h.update(repr(self.ground_height_m).encode())
             cached = h.hexdigest()[:16]
             object.__setattr__(self, "_digest", cached)
         return cached
@@ -1306,8 +1311,8 @@ class FogField:
         :attr:`steps`)."""
         o = as_points(origins_m, "origins_m")
         u = as_points(directions, "directions")
-        d = np.asarray(distances_m, dtype=np.float64)
-        batch = np.broadcast_shapes(o.shape[:-1], u.shape[:-1], d.shape)
+        d = as_distances(distances_m)
+        batch = ray_batch(o, u, d)
         n = math.prod(batch)
         out = np.empty(n)
         if n == 0:
@@ -1348,7 +1353,8 @@ class FogField:
         if o.shape != (3,):
             raise FogsimInputError(f"origin_m: expected one point (3,), got shape {o.shape}")
         u = as_points(directions, "directions")
-        s = np.ascontiguousarray(np.asarray(distances_m, dtype=np.float64))
+        s = np.ascontiguousarray(real_array(distances_m, "distances_m", allow_inf=True, allow_nan=True,
+                                            expected="distances >= 0 m (inf allowed)"))
         if s.ndim != 1 or s.size == 0 or np.isnan(s).any() or (s < 0).any() or (np.diff(s) < 0).any():
             raise FogsimInputError("distances_m: expected a non-empty 1-D array of non-decreasing "
                                    "distances >= 0 m (inf allowed)")
@@ -1485,7 +1491,7 @@ class FogField:
         the ray leaves the box first."""
         o = as_points(origins_m, "origins_m")
         u = as_points(directions, "directions")
-        batch = np.broadcast_shapes(o.shape[:-1], u.shape[:-1])
+        batch = ray_batch(o, u)
         n = math.prod(batch)
         xi = check_rng(rng).random(batch)
         sigma = self._sigma(wavelength_nm)
@@ -1502,14 +1508,17 @@ class FogField:
 
     def stated(self) -> dict:
         """A description for records: the reference fog, the box, the grid's shape, mean and
-        content digest (a grid is data: this does not rebuild it; :meth:`to_npz` does)."""
+        content digest, ``steps`` (``None``: exact; always recorded, so a record rebuilds the
+        integrator it names, not a file's) and ``ground_height_m`` where set (a grid is data:
+        this does not rebuild it; :meth:`to_npz` does)."""
         out: dict[str, Any] = {"type": "FogField", "kind": self.kind,
                                "fog": {k: v for k, v in self.fog.stated().items() if k != "type"},
                                "shape": list(self.shape), "bounds_min_m": list(self.bounds_min_m),
                                "bounds_max_m": list(self.bounds_max_m),
-                               "mean_density": self.mean_density, "digest": self.digest()}
-        if self.steps is not None:
-            out["steps"] = self.steps
+                               "mean_density": self.mean_density, "digest": self.digest(),
+                               "steps": self.steps}
+        if self.ground_height_m is not None:
+            out["ground_height_m"] = self.ground_height_m
         return out
 
     def mitsuba_medium(self, mi: Any, bounds_min_m: tuple = (), bounds_max_m: tuple = ()) -> dict:
@@ -1550,12 +1559,15 @@ class FogField:
 
     # -- files --------------------------------------------------------------------------------
     def to_npz(self, path: str | os.PathLike[str]) -> None:
-        """Write the field (grid, box, reference fog, kind, steps) to an ``.npz`` file, atomically
-        (:func:`fogsim.io.atomic.atomic_path`); :meth:`from_npz` reads it back equal."""
+        """Write the field (grid, box, reference fog, kind, steps, ground_height_m) to an ``.npz``
+        file, atomically (:func:`fogsim.io.atomic.atomic_path`); :meth:`from_npz` reads it back
+        equal."""
         from fogsim.io.atomic import atomic_path
 
         meta = {"format": NPZ_FORMAT, "version": NPZ_VERSION, "fog": self.fog.stated(),
                 "kind": self.kind, "steps": self.steps}
+        if self.ground_height_m is not None:  # files without it read back as None (world z = 0)
+            meta["ground_height_m"] = self.ground_height_m
         arrays = {"density": self.density, "bounds_min_m": np.asarray(self.bounds_min_m),
                   "bounds_max_m": np.asarray(self.bounds_max_m),
                   "meta": np.frombuffer(json.dumps(meta).encode(), np.uint8)}
@@ -1625,6 +1637,7 @@ def _read_npz(cls: type, where: str, max_voxels: int) -> FogField:
         if not isinstance(fog, Fog):
             raise TypeError("the reference fog is not a Fog")
         kind, steps = meta.get("kind", "field"), meta.get("steps")
+        ground = meta.get("ground_height_m")
         _check_kind(kind)
     except FogsimInputError as exc:
         if str(exc).startswith("kind="):
@@ -1639,7 +1652,7 @@ def _read_npz(cls: type, where: str, max_voxels: int) -> FogField:
         raise FogsimInputError(f"{where}: density contains negative values (min {float(dens.min()):g})")
     try:
         return cls(fog, dens, tuple(arrays["bounds_min_m"].tolist()), tuple(arrays["bounds_max_m"].tolist()),
-                   kind=kind, steps=steps)
+                   kind=kind, steps=steps, ground_height_m=ground)
     except FogsimInputError as exc:
         raise FogsimInputError(f"{where}: {exc}") from None
 
@@ -1655,7 +1668,17 @@ def _check_shape(shape: Any) -> tuple[int, int, int]:
         ok = False
     if not ok:
         raise FogsimInputError(f"shape={shape!r}: expected (nz, ny, nx) ints with every size >= 2")
-    return tuple(int(s) for s in shape)  # type: ignore[return-value]
+    out = tuple(int(s) for s in shape)
+    _check_voxels(math.prod(out), f"shape={'x'.join(map(str, out))}")
+    return out  # type: ignore[return-value]
+
+
+def _check_voxels(n: int, what: str) -> None:
+    """A generator's grid of ``n`` voxels within :data:`MAX_NPZ_VOXELS` (the largest grid a file
+    may hold), refused before anything is allocated."""
+    if n > MAX_NPZ_VOXELS:
+        raise FogsimInputError(f"{what}: {n} voxels; expected at most {MAX_NPZ_VOXELS} (512^3, the "
+                               "largest field fogsim reads from a file)")
 
 
 def _centres(lo: tuple, hi: tuple, shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1886,8 +1909,13 @@ def ground_fog(fog: Any, scale_height_m: float | None = None, top_m: float | Non
     top = hf.top_m if top_m is None else min(real_scalar(top_m, "top_m"), hf.top_m)
     if not math.isfinite(top):
         top = zg + 14.0 * H
+        if not abs(top) <= MAX_BOX_M:  # the default top, not one the user gave
+            raise FogsimInputError(f"scale_height_m={H:g}: the box's default top, ground_height_m + "
+                                   f"14 scale heights = {top:.3g} m, is beyond {MAX_BOX_M:g} m; expected "
+                                   "a smaller scale height, or give top_m=")
     bottom = zg if bottom_m is None else real_scalar(bottom_m, "bottom_m")
     nz = int_scalar(nz, "nz", lo=2)
+    _check_voxels(4 * nz, f"nz={nz} (an nz x 2 x 2 grid)")
     lo, hi = _xy_box(extent_m, center_xy_m, bottom, top)
     return FogField(hf.ground_fog(), hf.density_grid(lo, hi, int(nz)), lo, hi, kind="height",
                     ground_height_m=float(zg))
@@ -2011,6 +2039,11 @@ def visibility_gradient(fog_near: Fog, fog_far: Fog, *, direction: Any = "x", st
     ref = a if a.sigma_t_per_m > 0 else b
     if ref.sigma_t_per_m == 0:
         return FogField(ref, np.zeros(shape, np.float32), lo, hi, kind="gradient")
+    ratio = max(a.sigma_t_per_m, b.sigma_t_per_m) / ref.sigma_t_per_m  # the largest density
+    if not ratio <= float(np.finfo(np.float32).max):
+        raise FogsimInputError(f"fog_far: extinction {b.sigma_t_per_m:.3g}/m is {ratio:.3g} times "
+                               f"fog_near's ({a.sigma_t_per_m:.3g}/m); expected a ratio within float32 "
+                               "(3.4e38: the relative density's storage)")
     x, y, _ = _centres(lo, hi, shape)
     s = dx * x[None, :] + dy * y[:, None]
     t = np.clip((s - s0) / (s1 - s0), 0.0, 1.0)

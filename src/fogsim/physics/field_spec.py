@@ -162,17 +162,30 @@ def _far_fog(kw: dict, fog: Fog) -> Fog:
     if (far is None) == (far_beta is None):
         raise FogsimInputError("--fog-field gradient: give far_mor_m= or far_beta_per_m= (the "
                                "fog at the far end; the density options give the near end)")
-    optics = {"albedo": fog.albedo, "hg_g": fog.hg_g, "angstrom_exponent": fog.angstrom_exponent,
-              "backscatter_k": fog.backscatter_k, "reference_wavelength_nm": fog.reference_wavelength_nm}
+    from fogsim.physics.fog import OPTICS_FIELDS
+
+    optics = {name: getattr(fog, name) for name in OPTICS_FIELDS}
     if far is not None:
+        name = "far_mor_m"
         mor = real_scalar(far, "--fog-field gradient: far_mor_m", lo=0.0, lo_open=True, allow_inf=True,
                           expected="a visibility > 0 m (inf: clear air)")
         if math.isinf(mor):
             return Fog.clear().with_(**optics)
-        return Fog.from_mor(mor, contrast=fog.contrast, **optics)
-    beta = real_scalar(far_beta, "--fog-field gradient: far_beta_per_m", lo=0.0,
-                       expected="a finite extinction >= 0 per m (0: clear air)")
-    return Fog.clear().with_(**optics) if beta == 0.0 else Fog.from_beta(beta, **optics)
+        out = Fog.from_mor(mor, contrast=fog.contrast, **optics)
+    else:
+        name = "far_beta_per_m"
+        beta = real_scalar(far_beta, "--fog-field gradient: far_beta_per_m", lo=0.0,
+                           expected="a finite extinction >= 0 per m (0: clear air)")
+        if beta == 0.0:
+            return Fog.clear().with_(**optics)
+        out = Fog.from_beta(beta, **optics)
+    # the field stores the far density relative to the near fog's extinction (float32)
+    if fog.sigma_t_per_m > 0 and not out.sigma_t_per_m / fog.sigma_t_per_m <= float(np.finfo(np.float32).max):
+        given = far if far is not None else far_beta
+        raise FogsimInputError(f"--fog-field gradient: {name}={given!r}: the far fog is "
+                               f"{out.sigma_t_per_m / fog.sigma_t_per_m:.3g} times denser than the near "
+                               "one; expected a ratio within float32 (3.4e38: the field's storage)")
+    return out
 
 
 def _build(kind: str, kw: dict, fog: Fog, seed: int):
@@ -303,11 +316,13 @@ def rebuild(stated: dict):
     want = stated.get("digest")
     if want is not None and want != field.digest():  # a changed .npz, generator or library
         raise FogsimInputError(f"FogFieldSpec {stated['spec']!r} (seed {seed}): the rebuilt grid has "
-                               f"digest {field.digest()}, the record says {want}; the field is not the "
+                               f"digest {field.digest()} (of its grid, box and ground), the record says "
+                               f"{want}; the field is not the "
                                "one recorded (a changed file, or another fogsim / numpy / scipy)")
-    if stated.get("steps") is None:
+    if "steps" not in stated:  # a record written before steps=None was recorded: the file's
         return field
-    return field.with_steps(int_scalar(stated["steps"], "steps", lo=1))
+    steps = stated["steps"]  # None: the exact integrator, whatever a saved file says
+    return field.with_steps(None if steps is None else int_scalar(steps, "steps", lo=1))
 
 
 __all__ = ["FIELD_KINDS", "field_from_spec", "parse_field_spec", "rebuild"]

@@ -34,6 +34,9 @@ RGB_WAVELENGTHS_NM = (615.0, 550.0, 465.0)
 BACKSCATTER_K_ADVECTION = 0.046
 #: Accepted range of :attr:`Fog.backscatter_k` (Rasshofer's plausible range is 0.023 .. 0.092).
 BACKSCATTER_K_MAX = 1.0
+#: The optical fields of a :class:`Fog` besides its density (``sigma_t_per_m`` and the
+#: ``contrast`` it was stated at): what a derived fog keeps, and what samplers pass on.
+OPTICS_FIELDS = ("albedo", "hg_g", "angstrom_exponent", "backscatter_k", "reference_wavelength_nm")
 #: Accepted range of :attr:`Fog.angstrom_exponent` (the CLI's ``--angstrom`` range). Real
 #: extinction lies in about [-1, 4] (fog ~0, haze 0.3-1.3, Rayleigh 4); the range is wider for
 #: experiments, yet keeps (lambda/550 nm)^-q finite and meaningful for 400-1600 nm.
@@ -159,7 +162,28 @@ class Fog:
         return cls(sigma_t_per_m=0.0)
 
     def with_(self, **changes: float) -> Fog:
-        """A copy with some fields changed (a new density forgets how the old one was stated)."""
+        """A copy with some fields changed (a new density forgets how the old one was stated).
+
+        ``mor_m=`` gives the new density as a visibility instead, as :meth:`from_mor` does (at
+        ``contrast=`` if given, else the 5 % MOR), keeping the other fields. Any other name is a
+        one-line :class:`~fogsim.errors.FogsimInputError` listing the fields.
+
+        >>> Fog.from_mor(80.0, albedo=0.9).with_(mor_m=30.0).stated()
+        {'type': 'Fog', 'mor_m': 30.0, 'albedo': 0.9}
+        """
+        names = ("sigma_t_per_m", "contrast") + OPTICS_FIELDS
+        unknown = sorted(set(changes) - set(names) - {"mor_m", "stated_as"})
+        if unknown:
+            raise FogsimInputError(f"Fog.with_: unknown field(s) {', '.join(unknown)}; expected "
+                                   f"{', '.join(names)} or mor_m (a visibility, as Fog.from_mor)")
+        if "mor_m" in changes:
+            if "sigma_t_per_m" in changes:
+                raise FogsimInputError("Fog.with_: give the density once, mor_m= or sigma_t_per_m=")
+            mor = changes.pop("mor_m")
+            contrast = changes.pop("contrast", CONTRAST_MOR)
+            changes.pop("stated_as", None)
+            optics = {name: changes.pop(name, getattr(self, name)) for name in OPTICS_FIELDS}
+            return type(self).from_mor(mor, contrast=contrast, **optics)
         if "sigma_t_per_m" in changes or "contrast" in changes:
             changes.setdefault("stated_as", None)
         return replace(self, **changes)
@@ -177,7 +201,7 @@ class Fog:
             raise FogsimInputError(f"fog {d!r}: expected exactly one of mor_m, visibility_m, "
                                    "beta_per_m, sigma_t_per_m")
         extra = {k: v for k, v in d.items() if k not in density + ["contrast"]}
-        allowed = {"albedo", "hg_g", "angstrom_exponent", "backscatter_k", "reference_wavelength_nm"}
+        allowed = set(OPTICS_FIELDS)
         if set(extra) - allowed:
             raise FogsimInputError(f"fog: unknown keys {sorted(set(extra) - allowed)}; expected "
                                    f"{', '.join(sorted(allowed))}")

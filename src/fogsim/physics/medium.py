@@ -107,11 +107,40 @@ def angstrom_ratio(medium: Any, wavelength_nm: float | None) -> float:
 
 
 def as_points(points_m: ArrayLike, name: str = "points_m") -> np.ndarray:
-    """``(..., 3)`` float64 world points (or directions)."""
-    p = np.asarray(points_m, dtype=np.float64)
+    """``(..., 3)`` float64 world points (or directions); a string, complex or ragged value, or
+    a wrong shape, is a one-line error naming ``name`` (NaN and inf pass: callers check them)."""
+    p = real_array(points_m, name, allow_inf=True, allow_nan=True,
+                   expected="(..., 3) real coordinates in metres")
     if p.ndim == 0 or p.shape[-1] != 3:
         raise FogsimInputError(f"{name}: expected (..., 3) coordinates in metres, got shape {p.shape}")
     return p
+
+
+def as_distances(distances_m: ArrayLike, name: str = "distances_m") -> np.ndarray:
+    """Ray lengths (...) as float64: real, >= 0, ``inf`` allowed (no surface), no NaN; else a
+    one-line error naming ``name``."""
+    d = real_array(distances_m, name, allow_inf=True, allow_nan=True,
+                   expected="distances >= 0 m (inf for no surface)")
+    if np.isnan(d).any() or (d < 0).any():
+        raise FogsimInputError(f"{name}: expected distances >= 0 m (inf for no surface), no NaN")
+    return d
+
+
+def ray_batch(origins_m: np.ndarray, directions: np.ndarray,
+              distances_m: np.ndarray | None = None) -> tuple[int, ...]:
+    """The broadcast batch shape of origins (..., 3), directions (..., 3) and distances (...), or a
+    one-line error giving their shapes (numpy's broadcasting rules)."""
+    shapes = [origins_m.shape[:-1], directions.shape[:-1]]
+    if distances_m is not None:
+        shapes.append(distances_m.shape)
+    try:
+        return np.broadcast_shapes(*shapes)
+    except ValueError:
+        given = f"origins_m {origins_m.shape}, directions {directions.shape}" + \
+            ("" if distances_m is None else f", distances_m {distances_m.shape}")
+        raise FogsimInputError(f"{given}: the ray batches do not broadcast; expected origins (..., 3) "
+                               "and directions (..., 3)" + ("" if distances_m is None else " and distances (...)")
+                               + " whose batch shapes broadcast") from None
 
 
 def as_rays(origins_m: ArrayLike, directions: ArrayLike,
@@ -125,13 +154,11 @@ def as_rays(origins_m: ArrayLike, directions: ArrayLike,
     norm = np.linalg.norm(u, axis=-1)
     if not np.all(np.abs(norm - 1.0) < 1e-6):  # NaN fails too
         raise FogsimInputError("directions: expected finite unit vectors (|u| = 1)")
-    batch = np.broadcast_shapes(o.shape[:-1], u.shape[:-1])
     if distances_m is None:
+        batch = ray_batch(o, u)
         return np.broadcast_to(o, batch + (3,)), np.broadcast_to(u, batch + (3,)), None
-    d = np.asarray(distances_m, dtype=np.float64)
-    if np.isnan(d).any() or (d < 0).any():
-        raise FogsimInputError("distances_m: expected distances >= 0 m (inf for no surface), no NaN")
-    batch = np.broadcast_shapes(batch, d.shape)
+    d = as_distances(distances_m)
+    batch = ray_batch(o, u, d)
     return (np.broadcast_to(o, batch + (3,)), np.broadcast_to(u, batch + (3,)),
             np.broadcast_to(d, batch))
 
@@ -258,4 +285,5 @@ def _medium_label(medium: Any) -> str:
     return label
 
 
-__all__ = ["FogMedium", "angstrom_ratio", "as_points", "as_rays", "check_rng", "medium_from_dict", "medium_label"]
+__all__ = ["FogMedium", "angstrom_ratio", "as_distances", "as_points", "as_rays", "check_rng", "medium_from_dict",
+           "medium_label", "ray_batch"]

@@ -91,6 +91,17 @@ BEHIND_TABLE_MAX = 0.5
 #: ... and beyond this one its airlight is below e^{-700 / sqrt 2} of the light's (d >= (D_sv +
 #: x) / sqrt 2 along such a ray): 0, where the prefactor e^{-T_sv cos gamma} would overflow.
 BEHIND_ZERO = 700.0
+#: A light nearly straight behind the ray (cos gamma < 0 and sin gamma below this): A0 ~
+#: 1 / (T_sv sin gamma) multiplies G's increment over [gamma / 2, v_vp], an interval narrower
+#: than (pi - gamma) / 2 next to v = pi/2, so the table's bilinear error is amplified by
+#: ~1 / sin gamma (at gamma = 3.14 the closed form gave +94 %). Such rays are integrated by
+#: quadrature too (``docs/night_fog.md#airlight-of-a-point-light``).
+BEHIND_SIN_MIN = 0.2
+#: A point light's ray is read from the table only where G's increment G(A1, v_vp) - G(A1,
+#: gamma / 2) is at least this fraction of G(A1, v_vp); a smaller one is a difference of two
+#: nearly equal tabulated values (a very short ray, a far light in dense fog), integrated by
+#: quadrature instead.
+TABLE_MIN_INCREMENT = 0.05
 _HALF_PI = 0.5 * math.pi
 
 _TABLE: np.ndarray | None = None
@@ -293,16 +304,17 @@ def _tan_vhi(x):  # pragma: no cover - numba
 
 
 @kernels.register(inline="always")
-def _table_airlight(tab, sq, beta, dsv, cosg, sing, dvp):  # pragma: no cover - numba
-    """A point light's airlight per unit intensity and albedo, A0 [G(A1, v_vp) - G(A1, gamma/2)],
+def _table_airlight_cond(tab, sq, beta, dsv, cosg, sing, dvp):  # pragma: no cover - numba
+    """(A point light's airlight per unit intensity and albedo, A0 [G(A1, v_vp) - G(A1, gamma/2)],
     from the table (F: sq False; G_g: sq True, only for A1 <= 64 -- the callers integrate larger
-    A1 by quadrature when g != 0).
+    A1 by quadrature when g != 0); whether it is well conditioned: G's increment at least
+    :data:`TABLE_MIN_INCREMENT` of G(A1, v_vp)).
 
     ``sing`` > 0 (the caller clamps gamma away from 0); ``dvp`` may be inf. Both lookups share
     the table row of u = A1; beyond the table (A1 > 64) F(u, v) = (1 - e^{-u tan v})/u with
-    tan v from the arguments (no trigonometric call)."""
+    tan v from the arguments (no trigonometric call; always well conditioned)."""
     if dvp <= 0.0 or beta <= 0.0:
-        return 0.0
+        return 0.0, True
     tsv = beta * dsv
     a1 = tsv * sing
     inf = dvp == math.inf
@@ -314,12 +326,21 @@ def _table_airlight(tab, sq, beta, dsv, cosg, sing, dvp):  # pragma: no cover - 
         thi = 1e300 if inf else _tan_vhi(x)
         tlo = sing / (1.0 + cosg) if cosg > -1.0 else 1e300  # tan(gamma / 2)
         return (beta * beta * math.exp(-tsv) * -math.expm1(-a1 * max(thi - tlo, 0.0))
-                / (2.0 * math.pi * a1 * a1))
+                / (2.0 * math.pi * a1 * a1)), True
     a0 = beta * beta * math.exp(-tsv * cosg) / (2.0 * math.pi * a1)
     vhi = 1.5707963267948966 if inf else 0.7853981633974483 + 0.5 * _atan(x)
     i, a = _f_urow(tab.shape[0], a1)
     glo = _atan(sing / (1.0 + cosg)) if cosg > -1.0 else 1.5707963267948966  # gamma / 2
-    return a0 * (_t_row(tab, sq, i, a, vhi) - _t_row(tab, sq, i, a, glo))
+    ghi = _t_row(tab, sq, i, a, vhi)
+    dg = ghi - _t_row(tab, sq, i, a, glo)
+    return a0 * dg, dg >= TABLE_MIN_INCREMENT * ghi
+
+
+@kernels.register(inline="always")
+def _table_airlight(tab, sq, beta, dsv, cosg, sing, dvp):  # pragma: no cover - numba
+    """The value of :func:`_table_airlight_cond` (a sky value for culling; callers that need the
+    accurate airlight check its conditioning)."""
+    return _table_airlight_cond(tab, sq, beta, dsv, cosg, sing, dvp)[0]
 
 
 @kernels.register(inline="always")
@@ -533,21 +554,32 @@ def _ray_geometry(lx, ly, lz, ox, oy, oz, min_sin):  # pragma: no cover - numba
 
 
 @kernels.register(inline="always")
+def _behind_cancels(beta, dsv, cosg, sing):  # pragma: no cover - numba
+    """Whether the light is so far behind the ray's start that the table's closed form cancels:
+    -T_sv cos gamma > :data:`BEHIND_TABLE_MAX`, or cos gamma < 0 with sin gamma <
+    :data:`BEHIND_SIN_MIN` (nearly straight behind)."""
+    return -beta * dsv * cosg > BEHIND_TABLE_MAX or (cosg < 0.0 and sing < BEHIND_SIN_MIN)
+
+
+@kernels.register(inline="always")
 def _table_holds(g, beta, dsv, cosg, sing):  # pragma: no cover - numba
     """Whether a point light's ray may be read from the table: g = 0 or A1 <= 64, and the light not
-    behind the ray's start by more than :data:`BEHIND_TABLE_MAX` (-T_sv cos gamma)."""
-    return (g == 0.0 or beta * dsv * sing <= 64.0) and -beta * dsv * cosg <= BEHIND_TABLE_MAX
+    behind the ray's start (:func:`_behind_cancels`)."""
+    return (g == 0.0 or beta * dsv * sing <= 64.0) and not _behind_cancels(beta, dsv, cosg, sing)
 
 
 @kernels.register(inline="always")
 def _point_airlight(tab, sq, use_table, g, beta, dsv, cosg, sing, dvp, glx, glw, lad, dens,
                     nmin):  # pragma: no cover - numba
     """A point light's airlight per unit intensity and albedo: the table (:func:`_table_airlight`)
-    with ``use_table`` where it holds (g = 0 or A1 <= 64), else quadrature over the whole ray."""
+    with ``use_table`` where it holds (:func:`_table_holds`) and is well conditioned, else
+    quadrature over the whole ray."""
     if dvp <= 0.0 or beta <= 0.0 or -beta * dsv * cosg > BEHIND_ZERO:
         return 0.0
     if use_table and _table_holds(g, beta, dsv, cosg, sing):
-        return _table_airlight(tab, sq, beta, dsv, cosg, sing, dvp)
+        la, ok = _table_airlight_cond(tab, sq, beta, dsv, cosg, sing, dvp)
+        if ok:
+            return la
     h = dsv * sing
     lo = -math.atan2(cosg, sing)  # gamma - pi/2
     hi = 1.5707963267948966 if dvp == math.inf else math.atan((dvp - dsv * cosg) / h)
@@ -687,7 +719,9 @@ def point_light_airlight(beta: float, d_sv: ArrayLike, d_vp: ArrayLike, gamma: A
         HG asymmetry parameter (0: isotropic, the closed form with F).
     exact : bool
         Evaluate :math:`F` / :math:`G_g` by adaptive quadrature (:func:`phase_g_exact`) instead of
-        the table.
+        the table. Without it, rays where the table's difference is ill-conditioned (a light
+        behind the ray: :data:`BEHIND_TABLE_MAX`, :data:`BEHIND_SIN_MIN`; an increment below
+        :data:`TABLE_MIN_INCREMENT` of G) are integrated by the ray quadrature.
 
     Returns
     -------
