@@ -357,3 +357,25 @@ def test_directional_reads_linear_exr(tmp_path, capsys):
     assert rc == 0, err
     row = next(csv.DictReader(open(tmp_path / "r.csv")))
     assert row["file"] == "a.exr" and row["error"] == "" and abs(float(row["mor_m"]) / 100 - 1) < 0.05
+
+
+def test_folder_finds_a_depth_file_whose_suffix_is_upper_case(tmp_path):
+    """`fogsim estimate --folder` matched depth suffixes case-sensitively (F.NPY was not found for
+    F.png), unlike `fogsim folders`; the name itself still has to match exactly."""
+    from fogsim.estimate import estimate_folder
+    from fogsim.io.images import write_image
+
+    foggy, v = _physical(1, 128, 100)
+    (tmp_path / "img").mkdir()
+    (tmp_path / "depth").mkdir()
+    write_image(tmp_path / "img" / "a_mor_100.png", foggy)
+    with open(tmp_path / "depth" / "a_mor_100.NPY", "wb") as f:  # np.save would add .npy
+        np.save(f, v.distance_m)
+    write_image(tmp_path / "img" / "b_mor_100.png", foggy)
+    np.save(tmp_path / "depth" / "B_mor_100.npy", v.distance_m)  # another name: not b's depth
+    rows = {r["file"]: r for r in estimate_folder(tmp_path / "img", tmp_path / "depth",
+                                                  depth_kind="distance", truth="filenames",
+                                                  progress=False, ci="none", fade=False)}
+    assert rows["a_mor_100.png"]["error"] == "" and rows["a_mor_100.png"]["mor_m"] != ""
+    assert abs(float(rows["a_mor_100.png"]["mor_error"])) < 0.1
+    assert rows["b_mor_100.png"]["error"] != ""

@@ -8,6 +8,7 @@ import csv
 import io
 import json
 import math
+import os
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -354,7 +355,10 @@ def _refuse_outputs_over_inputs(outputs: list[tuple[Any, str]], inputs: list[tup
 
 def _find(folder: Path, rel: Path, suffixes: tuple[str, ...], suffix: str = "") -> Path | None:
     """``folder/<rel><suffix>.<ext>``; else with the leading folders of ``rel`` dropped one by one
-    (``OUT/mor_150/a/b.png`` of a fogsim run finds the depth ``a/b.npy`` of its clear frame)."""
+    (``OUT/mor_150/a/b.png`` of a fogsim run finds the depth ``a/b.npy`` of its clear frame).
+    The suffix's case is ignored (``F.NPY`` for ``F.png``, as ``fogsim folders`` matches), the
+    name's is not.
+    """
     parts = rel.parts
     for k in range(len(parts)):
         sub = Path(*parts[k:])
@@ -362,6 +366,16 @@ def _find(folder: Path, rel: Path, suffixes: tuple[str, ...], suffix: str = "") 
             c = folder / sub.parent / f"{sub.name}{suffix}{suf}"
             if c.is_file():
                 return c
+        # not found with the suffixes as written: the same name with a suffix in another case
+        d, stem = folder / sub.parent, f"{sub.name}{suffix}"
+        try:
+            names = sorted(e.name for e in os.scandir(d) if e.name.startswith(stem + "."))
+        except OSError:
+            continue
+        for suf in suffixes:
+            for n in names:
+                if n[len(stem):].lower() == suf and (d / n).is_file():
+                    return d / n
     return None
 
 
