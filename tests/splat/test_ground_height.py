@@ -10,7 +10,6 @@ import pytest
 from PIL import Image
 
 from fogsim.cli.main import main
-from fogsim.scene import CameraPose
 from fogsim.splat import write_ply
 
 
