@@ -16,3 +16,16 @@ def refused(fn, *args, match: str, **kw) -> str:
     msg = str(ei.value)
     assert "\n" not in msg and match in msg, msg
     return msg
+
+
+def run_cli(argv, capsys) -> tuple[int, str, str]:
+    """``fogsim ARGV`` in-process: its exit code (argparse's SystemExit included), stdout and
+    stderr (captured by ``capsys``)."""
+    from fogsim.cli.main import main
+
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else 1
+    out = capsys.readouterr()
+    return rc, out.out, out.err

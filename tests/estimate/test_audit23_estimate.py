@@ -11,17 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fogsim.cli.main import main
 from tests.estimate.conftest import street
-
-
-def run(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
+from tests.checks import run_cli as run
 
 
 def _physical(seed, w, mor):

@@ -15,21 +15,12 @@ import numpy as np
 import pytest
 
 from fogsim import Fog
-from fogsim.cli.main import main
 from fogsim.image.pipeline import PHYSICAL, ImageGeometry, fog_image
 from fogsim.io.images import write_image
 from tests.estimate.conftest import street
+from tests.checks import run_cli as run
 
 BETA = 0.02
-
-
-def run(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
 
 
 @pytest.fixture(scope="module")

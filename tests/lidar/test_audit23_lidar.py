@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fogsim.cli.main import main
 from fogsim.errors import FogsimInputError
 from fogsim.io.pointcloud import read_points, write_points
 from fogsim.lidar import fog_points, get_sensor
@@ -21,17 +20,9 @@ from fogsim.lidar.config import LIDAR_WAVEFORM, LidarFogConfig
 from fogsim.physics import Fog
 
 from .helpers import LIDAR_DATA, require_lidar_data, synthetic_cloud
+from tests.checks import run_cli as _run
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
-
-
-def _run(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
 
 
 # -- 1. raw-signal presets: one scale per preset, never one from the scan ---------------------

@@ -10,7 +10,6 @@ import math
 import numpy as np
 import pytest
 
-from fogsim.cli.main import main
 from fogsim.errors import FogsimInputError
 from fogsim.io.images import write_image
 from fogsim.metrics import (
@@ -23,15 +22,7 @@ from fogsim.metrics import (
     psnr,
     ssim,
 )
-
-
-def run(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code if isinstance(exc.code, int) else 1
-    out = capsys.readouterr()
-    return rc, out.out, out.err
+from tests.checks import run_cli as run
 
 
 @pytest.fixture
