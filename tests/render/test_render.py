@@ -231,7 +231,7 @@ def test_write_view_outputs(tmp_path, street):
         rgb = ch["RGB"].pixels if "RGB" in ch else np.stack([ch[c].pixels for c in "RGB"], axis=-1)
     np.testing.assert_allclose(rgb, r.radiance_linear, rtol=1e-6)
     with OpenEXR.File(str(paths["distance"])) as f:
-        dist = np.asarray(f.channels()["Z"].pixels, np.float64)
+        dist = np.asarray(f.channels()["distance"].pixels, np.float64)  # ray distance, stated
     fin = np.isfinite(r.distance_m)
     np.testing.assert_allclose(dist[fin], r.distance_m[fin], rtol=1e-6)
     assert np.isinf(dist[~fin]).all()

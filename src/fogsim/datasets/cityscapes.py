@@ -143,16 +143,33 @@ def frame_outputs(frame: CityscapesFrame, betas: list, refinements: list[str]) -
     return [n for r in refinements for b in betas for n in output_names(frame, r, b)]
 
 
-def camera_mount(path: str | Path) -> dict[str, float]:
-    """Camera height above the road and pitch of a Cityscapes / Synscapes camera JSON, as
-    :class:`fogsim.image.pipeline.ImageGeometry` keywords.
+#: Smallest |roll| (rad) that :func:`camera_mount` treats as a roll (below it: level).
+ROLL_TOLERANCE_RAD = 1e-6
+
+
+def camera_mount(path: str | Path, *, roll: bool = False) -> dict[str, float]:
+    """Camera height above the road, pitch and (with ``roll=True``) roll of a Cityscapes /
+    Synscapes camera JSON, as :class:`fogsim.image.pipeline.ImageGeometry` keywords.
 
     The ``extrinsic`` block gives the camera in the vehicle frame (x forward, y left, z up, metres;
     Cityscapes' csCalibration): ``z`` is the height of the camera above the ground plane the
     vehicle stands on; ``pitch`` is a rotation about the vehicle's y (left) axis, so a positive
     pitch tilts the optical axis *down* (Cityscapes 0.038-0.05 rad: the horizon lies above the
-    image centre). fogsim's ``camera_pitch_rad`` is positive *up*, hence the sign. Missing
-    extrinsics give the defaults (1.5 m, level) -- only heterogeneous fog uses them.
+    image centre). fogsim's ``camera_pitch_rad`` is positive *up*, hence the sign. ``roll`` is a
+    rotation about the vehicle's x (forward) axis, positive lifting the left side (the image turns
+    clockwise as the camera sees it): the sign of :class:`fogsim.scene.CameraPose`'s
+    ``roll_rad``, which ``fogsim render`` writes unchanged. Missing extrinsics give the defaults
+    (1.5 m, level) -- only heterogeneous fog uses them.
+
+    Parameters
+    ----------
+    path : path
+        The camera JSON.
+    roll : bool
+        Also return ``"camera_roll_rad"`` (not an ImageGeometry keyword: the caller builds the
+        pose, ``R = R_z(0) R_y(pitch) R_x(roll)``, as ``fogsim image`` does). Without it a roll
+        with ``|roll| > ROLL_TOLERANCE_RAD`` cannot be applied and is warned about once per file
+        (height fog and fog fields are then seen with a level horizon).
     """
     try:
         obj = json.loads(Path(path).read_text())
@@ -160,15 +177,30 @@ def camera_mount(path: str | Path) -> dict[str, float]:
         raise FogsimInputError(f"{path}: not a readable camera JSON ({exc})") from None
     ext = (obj.get("camera", {}) if isinstance(obj, dict) and "camera" in obj else obj)
     ext = ext.get("extrinsic", {}) if isinstance(ext, dict) else {}
+    if not isinstance(ext, dict):
+        ext = {}
     try:
         z = float(ext.get("z", 1.5))
         pitch = float(ext.get("pitch", 0.0))
+        roll_rad = float(ext.get("roll", 0.0))
     except (TypeError, ValueError):
-        raise FogsimInputError(f"{path}: extrinsic z / pitch must be numbers") from None
+        raise FogsimInputError(f"{path}: extrinsic z / pitch / roll must be numbers") from None
     if not (np.isfinite(z) and 0 < z < 100 and np.isfinite(pitch) and abs(pitch) < 1.5):
         raise FogsimInputError(f"{path}: extrinsic z={z!r} m / pitch={pitch!r} rad out of range "
                                "(expected a camera 0..100 m above the road, |pitch| < 1.5 rad)")
-    return {"camera_height_m": z, "camera_pitch_rad": -pitch}
+    if not (np.isfinite(roll_rad) and abs(roll_rad) <= np.pi):
+        raise FogsimInputError(f"{path}: extrinsic roll={roll_rad!r} rad out of range (expected "
+                               "|roll| <= pi)")
+    out = {"camera_height_m": z, "camera_pitch_rad": -pitch}
+    if roll:
+        out["camera_roll_rad"] = roll_rad
+    elif abs(roll_rad) > ROLL_TOLERANCE_RAD:
+        import warnings
+
+        warnings.warn(f"{path}: extrinsic roll={roll_rad:g} rad is not applied here (height and "
+                      "pitch only: the fog's horizon stays level); fogsim image --camera applies it",
+                      stacklevel=2)
+    return out
 
 
 def value_list(values, name: str, what: str, *, allow_empty: bool = False) -> list:

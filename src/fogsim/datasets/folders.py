@@ -321,14 +321,16 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
     params = {"media": [m.stated() for m in media], "camera": camera, "depth_scale": depth_scale,
               "depth_kind": depth_kind or "z", "depth_suffix": depth_suffix, "mode": mode,
               "refine": refine, "transmittance": bool(transmittance), **({"mount": mount} if mount else {})}
-    # Only an .npz can state its own kind, so only there does it matter whether --depth-kind was
+    # Only an .npz (a "distance"/"z" member) or an EXR (a "distance" channel, as fogsim render
+    # writes) can state its own kind, so only there does it matter whether --depth-kind was
     # given: those frames carry the flag in their parameters (their resume key); every other
     # frame keeps the key of earlier versions (their outputs are the same)
     from_file = {**params, "depth_kind_from_file": True}
     hashes = {id(params): params_hash(params), id(from_file): params_hash(from_file)}
     tasks = []
     for rel, img, d in pair_folders(images, depth, depth_suffix):
-        p = from_file if depth_kind is None and d is not None and d.suffix.lower() == ".npz" else params
+        p = from_file if depth_kind is None and d is not None and d.suffix.lower() in (".npz", ".exr") \
+            else params
         tasks.append({"frame": rel, "rel": rel, "image": str(img), "depth": None if d is None else str(d),
                       "out": str(out), "params": p, "params_hash": hashes[id(p)],
                       "input_files": {"image": str(img), "depth": None if d is None else str(d),

@@ -10,7 +10,7 @@ Layout under ``OUT`` (``<id> = street_<lighting>_<scene:06d>_000000``, city ``st
     leftImg8bit_foggy/train/<city>/<id>_leftImg8bit_foggy_mor_<m>.png  path-traced fog
     leftImg8bitHDR_foggy/train/<city>/<id>_leftImg8bit_foggy_mor_<m>.exr
     gtFine/train/<city>/<id>_gtFine_labelIds.png | _instanceIds.png | _color.png
-    distance/train/<city>/<id>_distance.exr                           ray distance (m), Z channel
+    distance/train/<city>/<id>_distance.exr                           ray distance (m), channel "distance"
     camera/train/<city>/<id>_camera.json
     stderr/train/<city>/<id>_leftImg8bit_stderr.exr                   standard error of each
     stderr/train/<city>/<id>_leftImg8bit_foggy_mor_<m>_stderr.exr       pixel's mean (linear RGB)
@@ -206,7 +206,7 @@ def process_frame(task: dict) -> dict:
     write_image(root / outs["labels"], clear.label_ids)
     write_image(root / outs["instances"], cityscapes_instance_ids(clear.label_ids, clear.instance_ids))
     write_image(root / outs["color"], colorize_labels(clear.label_ids))
-    write_exr_depth(root / outs["distance"], clear.distance_m.astype(np.float32))
+    write_exr_depth(root / outs["distance"], clear.distance_m.astype(np.float32), channel="distance")
     atomic_write_text(root / outs["camera"], json.dumps(camera_json(k, scene.camera, w, h), indent=1))
     cam_xy = scene.camera.position_m[:2]
     for med, lab in zip(media, labels):

@@ -6,8 +6,9 @@ Supported inputs (``read_depth``):
   ``depth``, ``depth_map``, ``distance``, else the only array.
 * 16-bit PNG with a stated scale, ``scale_m`` metres per unit (KITTI depth PNGs: 1/256, with 0 =
   no measurement).
-* OpenEXR (``.exr``, channel ``Z``/``Y``/``R`` or the only one) through the maintained ``OpenEXR``
-  package (extra ``fogsim[exr]``).
+* OpenEXR (``.exr``, channel ``Z``/``Y``/``R``/``depth``/``distance`` or the only one) through
+  the maintained ``OpenEXR`` package (extra ``fogsim[exr]``); a channel named ``distance`` (as
+  ``fogsim render`` writes) reads as ray distance (``DepthMap.kind``).
 * Cityscapes disparity PNG + camera JSON: see :func:`read_cityscapes_disparity`.
 
 A depth that does not look metric is refused unless the caller states its scale: an 8-bit
@@ -64,8 +65,9 @@ class DepthMap:
         Where it came from (file name and conversion), for manifests.
     kind : str or None
         What the file says the values are, where it says so: ``"distance"`` for an ``.npz``
-        member named ``distance``, ``"z"`` for one named ``z``; None otherwise (the caller's
-        ``depth_kind`` decides).
+        member or an EXR channel named ``distance`` (what ``fogsim render`` writes), ``"z"`` for
+        an ``.npz`` member named ``z``; None otherwise, an EXR ``Z`` channel included (third-party
+        tools store z-depth or ray distance there alike; the caller's ``depth_kind`` decides).
     """
 
     depth_m: np.ndarray
@@ -75,7 +77,8 @@ class DepthMap:
 
     def resolved_kind(self, depth_kind: str, depth_kind_given: bool) -> str:
         """The depth kind to use: the one the user gave, else the file's own (an ``.npz``
-        member named ``distance`` holds ray distances), else ``depth_kind`` (the default)."""
+        member or EXR channel named ``distance`` holds ray distances), else ``depth_kind``
+        (the default)."""
         if depth_kind_given or self.kind is None:
             return depth_kind
         return self.kind
@@ -202,17 +205,21 @@ def _integer_needs_scale(p: Path, dtype: np.dtype, scale_m: float | None, what: 
 
 
 def _read_exr(p: Path, max_pixels: int | None = None,
-              scale_m: float | None = None) -> np.ndarray:
+              scale_m: float | None = None) -> tuple[np.ndarray, str | None]:
+    """The depth channel of an EXR and its kind (``"distance"`` for a channel named
+    ``distance``, else None: a ``Z`` channel holds z-depth or ray distance depending on the tool
+    that wrote it)."""
     channels = read_exr_channels(p, "depth EXR", max_pixels=max_pixels)
     chosen = None
-    for name in ("Z", "Y", "R", "depth", "distance"):
-        if name in channels:
-            chosen = channels[name]
+    name = None
+    for candidate in ("Z", "Y", "R", "depth", "distance"):
+        if candidate in channels:
+            name, chosen = candidate, channels[candidate]
             break
     if chosen is not None and name == "R" and "G" in channels and "B" in channels:
         _grey_or_refuse(p, [channels["R"], channels["G"], channels["B"]])
     if chosen is None and len(channels) == 1:
-        chosen = next(iter(channels.values()))
+        name, chosen = next(iter(channels.items()))
     if chosen is None and ("RGB" in channels or "RGBA" in channels):
         chosen = channels["RGB" if "RGB" in channels else "RGBA"]
     if chosen is None:
@@ -226,18 +233,34 @@ def _read_exr(p: Path, max_pixels: int | None = None,
         raise FogsimInputError(f"{p}: expected a single-channel numeric EXR depth, got {raw.dtype} "
                                f"{raw.shape}")
     _integer_needs_scale(p, raw.dtype, scale_m, "EXR channel")
-    return np.ascontiguousarray(quiet_nans(raw), dtype=np.float64)
+    kind = "distance" if name == "distance" else None
+    return np.ascontiguousarray(quiet_nans(raw), dtype=np.float64), kind
 
 
-def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray) -> Path:
-    """Write a float32 single-channel ``Z`` EXR (needs ``fogsim[exr]``), atomically.
+#: Channel names :func:`write_exr_depth` writes: ``Z`` (kind unstated: the reader's caller
+#: decides z-depth vs distance) or ``distance`` (ray distance; :func:`read_depth` reports
+#: ``kind="distance"``).
+EXR_DEPTH_CHANNELS = ("Z", "distance")
+
+
+def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray, *, channel: str = "Z") -> Path:
+    """Write a float32 single-channel depth EXR (needs ``fogsim[exr]``), atomically.
 
     ``depth_m`` is an (H, W) (or (H, W, 1)) real array of at least 1 x 1 pixels: metres >= 0,
     ``+inf`` for sky and NaN for "no measurement" (as :func:`read_depth` reads them back);
     negative values, ``-inf`` and finite values beyond float32 (they would be stored as inf) are
     refused with a one-line :class:`~fogsim.errors.FogsimInputError`, and nothing is written.
+
+    ``channel`` names the EXR channel (:data:`EXR_DEPTH_CHANNELS`): ``"Z"`` (default; states no
+    kind, as in most tools' depth EXRs) or ``"distance"`` for camera-to-point ray distances
+    ``d = z * |K^-1 [u, v, 1]^T|`` (read back with ``DepthMap.kind == "distance"``, so
+    ``fogsim image --depth`` needs no ``--depth-kind distance``).
     """
     from fogsim.io.atomic import atomic_path
+
+    if channel not in EXR_DEPTH_CHANNELS:
+        raise FogsimInputError(f"{path}: channel={channel!r}: expected one of "
+                               f"{', '.join(EXR_DEPTH_CHANNELS)}")
 
     try:
         import OpenEXR
@@ -264,7 +287,7 @@ def write_exr_depth(path: str | os.PathLike[str], depth_m: np.ndarray) -> Path:
                                f"(at most {top:.3g}); EXR stores float32 depth")
     with atomic_path(path) as tmp:
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-        with OpenEXR.File(header, {"Z": np.ascontiguousarray(d, dtype=np.float32)}) as f:
+        with OpenEXR.File(header, {channel: np.ascontiguousarray(d, dtype=np.float32)}) as f:
             f.write(str(tmp))
     return Path(path)
 
@@ -338,7 +361,7 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
             invalid_value = 0.0
         src = f"{p.name} ({raw.dtype} x {scale_m:g} m)"
     elif suffix == ".exr":
-        d = _read_exr(p, max_pixels, scale_m)
+        d, kind = _read_exr(p, max_pixels, scale_m)
         src = f"{p.name} (EXR)"
     else:
         raise FogsimInputError(f"{p}: unsupported depth format {suffix!r}; expected .npy, .npz, "

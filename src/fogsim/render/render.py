@@ -587,7 +587,7 @@ def write_view(result: RenderResult, out_dir: str | Path, stem: str = "view", *,
     """Write every output of a view into ``out_dir`` (atomic writes).
 
     Files: ``{stem}_radiance.exr`` (linear HDR), ``{stem}.png`` (:func:`tonemap`),
-    ``{stem}_distance.exr`` (ray distance, channel ``Z``, m, inf = sky), ``{stem}_labelIds.png``,
+    ``{stem}_distance.exr`` (ray distance, channel ``distance``, m, inf = sky), ``{stem}_labelIds.png``,
     ``{stem}_instanceIds.png`` (:func:`cityscapes_instance_ids`), ``{stem}_camera.json``; with
     a variance, ``{stem}_stderr.exr`` (:attr:`RenderResult.standard_error` of each pixel's mean,
     linear RGB, the radiance's units); when denoised, ``{stem}_denoised_radiance.exr`` and
@@ -602,7 +602,7 @@ def write_view(result: RenderResult, out_dir: str | Path, stem: str = "view", *,
              "instances": out / f"{stem}_instanceIds.png", "camera": out / f"{stem}_camera.json"}
     write_exr_rgb(paths["radiance"], result.radiance_linear)
     write_image(paths["png"], tonemap(result.radiance_linear, exposure=exposure, curve=curve))
-    write_exr_depth(paths["distance"], result.distance_m.astype(np.float32))
+    write_exr_depth(paths["distance"], result.distance_m.astype(np.float32), channel="distance")
     write_image(paths["labels"], result.label_ids.astype(np.uint8))
     write_image(paths["instances"], cityscapes_instance_ids(result.label_ids, result.instance_ids))
     atomic_write_text(paths["camera"], json.dumps(camera_json(result.intrinsics, result.pose, w, h), indent=1))

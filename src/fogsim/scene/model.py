@@ -707,30 +707,55 @@ class StreetScene:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "StreetScene":
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`; a dict of another shape (a missing key, a list or string
+        where a dict of fields belongs, an unknown field) is refused with a one-line
+        :class:`~fogsim.errors.FogsimInputError` naming the key."""
         if not isinstance(data, dict):
             raise FogsimInputError(f"scene: expected a dict, got {type(data).__name__}")
-        try:
-            g = data["ground"]
-            ground = Ground(strips=tuple(GroundStrip(**_tup(s)) for s in g["strips"]),
-                            markings=tuple(LaneMarking(**_tup(m)) for m in g["markings"]),
-                            **_tup({k: v for k, v in g.items() if k not in ("strips", "markings")}))
-            return cls(
-                boxes=tuple(Box(**_tup(b)) for b in data["boxes"]),
-                spheres=tuple(Sphere(**_tup(s)) for s in data["spheres"]),
-                cylinders=tuple(Cylinder(**_tup(c)) for c in data["cylinders"]),
-                ground=ground,
-                point_lights=tuple(PointLight(**_tup(p)) for p in data["point_lights"]),
-                spot_lights=tuple(SpotLight(**_tup(s)) for s in data["spot_lights"]),
-                sun=Sun(**_tup(data["sun"])),
-                sky=Sky(**_tup(data["sky"])),
-                night_sky=Sky(**_tup(data["night_sky"])),
-                camera=CameraPose(**_tup(data["camera"])),
-                length_m=float(data["length_m"]),
-                seed=data["seed"],
-            )
-        except (KeyError, TypeError) as exc:
-            raise FogsimInputError(f"scene: not a fogsim StreetScene dict ({exc})") from None
+
+        def entry(d: dict[str, Any], key: str, where: str) -> Any:
+            if key not in d:
+                raise FogsimInputError(f"scene: {where}{key}: missing; not a fogsim StreetScene dict "
+                                       "(StreetScene.to_dict)")
+            return d[key]
+
+        def one(kind: type, obj: Any, where: str) -> Any:
+            if not isinstance(obj, dict):
+                raise FogsimInputError(f"scene: {where}: expected a dict of {kind.__name__} fields, "
+                                       f"got {type(obj).__name__} {show(obj)}")
+            try:
+                return kind(**_tup(obj))
+            except TypeError as exc:  # a missing or unknown field
+                raise FogsimInputError(f"scene: {where}: not a {kind.__name__} ({exc})") from None
+
+        def many(kind: type, d: dict[str, Any], key: str, where: str = "") -> tuple:
+            items = entry(d, key, where)
+            if not isinstance(items, list | tuple):
+                raise FogsimInputError(f"scene: {where}{key}: expected a list of {kind.__name__} "
+                                       f"dicts, got {type(items).__name__} {show(items)}")
+            return tuple(one(kind, v, f"{where}{key}[{i}]") for i, v in enumerate(items))
+
+        g = entry(data, "ground", "")
+        if not isinstance(g, dict):
+            raise FogsimInputError(f"scene: ground: expected a dict of Ground fields, got "
+                                   f"{type(g).__name__} {show(g)}")
+        rest = {k: v for k, v in g.items() if k not in ("strips", "markings")}
+        ground = one(Ground, {**rest, "strips": many(GroundStrip, g, "strips", "ground."),
+                              "markings": many(LaneMarking, g, "markings", "ground.")}, "ground")
+        return cls(
+            boxes=many(Box, data, "boxes"),
+            spheres=many(Sphere, data, "spheres"),
+            cylinders=many(Cylinder, data, "cylinders"),
+            ground=ground,
+            point_lights=many(PointLight, data, "point_lights"),
+            spot_lights=many(SpotLight, data, "spot_lights"),
+            sun=one(Sun, entry(data, "sun", ""), "sun"),
+            sky=one(Sky, entry(data, "sky", ""), "sky"),
+            night_sky=one(Sky, entry(data, "night_sky", ""), "night_sky"),
+            camera=one(CameraPose, entry(data, "camera", ""), "camera"),
+            length_m=entry(data, "length_m", ""),  # checked (and named) by __post_init__
+            seed=entry(data, "seed", ""),
+        )
 
 
 def _check_intrinsics(intrinsics: Any) -> Intrinsics:

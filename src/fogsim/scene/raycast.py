@@ -359,7 +359,7 @@ def _hit_prim(k, ptype, params, ox, oy, oz, dx, dy, dz, ix, iy, iz, tmin, tbest)
         t1 = (params[k, 3] - ox) * ix
         if t0 > t1:
             t0, t1 = t1, t0
-        tn, tf, ax = t0, t1, 0
+        tn, tf, ax, fax = t0, t1, 0, 0
         t0 = (params[k, 1] - oy) * iy
         t1 = (params[k, 4] - oy) * iy
         if t0 > t1:
@@ -367,7 +367,7 @@ def _hit_prim(k, ptype, params, ox, oy, oz, dx, dy, dz, ix, iy, iz, tmin, tbest)
         if t0 > tn:
             tn, ax = t0, 1
         if t1 < tf:
-            tf = t1
+            tf, fax = t1, 1
         t0 = (params[k, 2] - oz) * iz
         t1 = (params[k, 5] - oz) * iz
         if t0 > t1:
@@ -375,13 +375,20 @@ def _hit_prim(k, ptype, params, ox, oy, oz, dx, dy, dz, ix, iy, iz, tmin, tbest)
         if t0 > tn:
             tn, ax = t0, 2
         if t1 < tf:
-            tf = t1
-        if tn <= tf and tn > tmin and tn < tbest:
+            tf, fax = t1, 2
+        if tn > tf:
+            return _INF, 0.0, 0.0, 0.0
+        # the entry face; past t_min (an origin inside the box, or t_min beyond the entry) the
+        # exit face, as for spheres and cylinders, with its outward normal
+        s = -1.0
+        if tn <= tmin:
+            tn, ax, s = tf, fax, 1.0
+        if tn > tmin and tn < tbest:
             if ax == 0:
-                return tn, (-1.0 if dx > 0 else 1.0), 0.0, 0.0
+                return tn, (s if dx > 0 else -s), 0.0, 0.0
             if ax == 1:
-                return tn, 0.0, (-1.0 if dy > 0 else 1.0), 0.0
-            return tn, 0.0, 0.0, (-1.0 if dz > 0 else 1.0)
+                return tn, 0.0, (s if dy > 0 else -s), 0.0
+            return tn, 0.0, 0.0, (s if dz > 0 else -s)
         return _INF, 0.0, 0.0, 0.0
     if tp == 1:  # sphere
         cx, cy, cz, r = params[k, 0], params[k, 1], params[k, 2], params[k, 3]
@@ -596,7 +603,9 @@ def cast_rays(scene: StreetScene, origins: ArrayLike, directions: ArrayLike, *,
     directions : array_like, (N, 3)
         Ray directions (normalised internally; distances are in metres).
     t_min_m, t_max_m : float
-        Only hits with ``t_min_m < distance < t_max_m`` count (farther ones give sky).
+        Only hits with ``t_min_m < distance < t_max_m`` count (farther ones give sky). Every
+        solid (box, sphere, cylinder) is a closed surface: where ``t_min_m`` lies past a ray's
+        entry (or the origin is inside), the ray hits the exit face, with its outward normal.
     pixel_angle_rad : float
         Angular size of a ray's footprint, used to filter procedural textures (``0``: point
         samples). A camera uses about ``1 / fx``.
