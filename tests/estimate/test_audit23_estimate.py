@@ -370,3 +370,30 @@ def test_folder_finds_a_depth_file_whose_suffix_is_upper_case(tmp_path):
     assert rows["a_mor_100.png"]["error"] == "" and rows["a_mor_100.png"]["mor_m"] != ""
     assert abs(float(rows["a_mor_100.png"]["mor_error"])) < 0.1
     assert rows["b_mor_100.png"]["error"] != ""
+
+
+def test_folder_reads_a_distance_exr_by_its_channel_as_the_single_image_does(tmp_path, capsys):
+    """Review: `estimate --folder` read an EXR `distance` channel (what fogsim render writes) as
+    z-depth when given a camera (MOR 127 for 100), while the single-image command read it right."""
+    import json as _json
+
+    from fogsim.estimate import estimate_folder
+    from fogsim.io.depth import write_exr_depth
+    from fogsim.io.images import write_image
+
+    foggy, v = _physical(1, 128, 100)
+    (tmp_path / "img").mkdir()
+    (tmp_path / "depth").mkdir()
+    write_image(tmp_path / "img" / "a_mor_100.png", foggy)
+    write_exr_depth(tmp_path / "depth" / "a_mor_100.exr", v.distance_m.astype(np.float32), channel="distance")
+    cam = tmp_path / "cam.json"
+    k = v.intrinsics
+    cam.write_text(_json.dumps({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "pixel_origin": k.pixel_origin}))
+    row = estimate_folder(tmp_path / "img", tmp_path / "depth", camera=cam, truth="filenames",
+                          progress=False, ci="none", fade=False)[0]
+    rc, out, err = run(["estimate", tmp_path / "img" / "a_mor_100.png", "--depth", tmp_path / "depth" / "a_mor_100.exr",
+                        "--camera", cam, "--ci", "none", "--no-fade", "--json"], capsys)
+    assert rc == 0, err
+    single = _json.loads(out)["mor_m"]
+    assert abs(float(row["mor_m"]) / single - 1) < 1e-6
+    assert abs(float(row["mor_error"])) < 0.1

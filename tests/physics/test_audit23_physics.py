@@ -282,3 +282,22 @@ def test_spec_messages_name_the_option_the_user_gave():
     with pytest.raises(FogsimInputError, match=r"^--fog-field scale_height_m=1e\+300: the box's default top"):
         field_from_spec("ground:scale_height_m=1e300", fog)
     assert field_from_spec("ground:scale_height_m=1e300,top_m=50", fog).top_m == 50.0
+
+
+def test_a_record_of_the_grid_only_digest_still_rebuilds():
+    """Review: the digest now covers the box and the ground, and rebuilding refused every field
+    record written before it (their digest is the grid's alone, and they carry no `steps`)."""
+    from fogsim.physics import Fog
+    from fogsim.physics.field_spec import field_from_spec, rebuild
+
+    f = field_from_spec("banks:shape=4x8x8", Fog.from_mor(80.0), 0)
+    old = dict(f.stated())
+    old.pop("steps", None)
+    old["digest"] = f.grid_digest()
+    assert old["digest"] != f.digest()
+    assert rebuild(old).digest() == f.digest()
+    # a record of today's form keeps its full check
+    new = dict(f.stated())
+    new["digest"] = f.grid_digest()
+    with pytest.raises(FogsimInputError, match="digest"):
+        rebuild(new)

@@ -49,9 +49,14 @@ def test_lifted_scene_on_its_ground_renders_as_the_scene_at_zero(tmp_path, fog):
     assert np.abs(fa - fb).max() <= 1
     # without it the camera stands 7.5 m up, above the 6 m layer: another (clearer) picture
     assert np.abs(fa - fc).mean() > 5
-    med = json.loads((b / "manifest.jsonl").read_text().splitlines()[0])["medium"]
-    text = json.dumps(med)
-    assert str(lift) in text  # the record says where the fog's ground was
+    rec = json.loads((b / "manifest.jsonl").read_text().splitlines()[0])
+    assert str(lift) in json.dumps(rec["medium"])  # the record says where the fog's ground was
+    assert rec["ground_height_m"] == lift
+    if "--fog-field" in fog:  # the medium as given still rebuilds from its spec
+        from fogsim.physics.medium import medium_from_dict
+
+        assert rec["medium_given"]["type"] == "FogFieldSpec"
+        assert medium_from_dict(rec["medium_given"]).bounds_min_m[2] == rec["medium"]["bounds_min_m"][2] - lift
 
 
 def test_ground_height_without_height_fog_warns(tmp_path, capsys):

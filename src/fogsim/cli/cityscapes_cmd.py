@@ -74,7 +74,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--depth-kind", choices=("z", "distance"), default="z",
                    help="z: z-depth along the optical axis (needs --camera), distance: "
                    "camera-to-point ray distance, for every file; default: z, except an .npz "
-                   "member named distance (or z) says its kind, as `fogsim image` reads it")
+                   "member or EXR channel named distance (or an .npz member z) says its kind, as "
+                   "`fogsim image` reads it")
     q.add_argument("--depth-suffix", default="", help="suffix of depth names, e.g. _depth")
     add_mode_argument(q)
     q.add_argument("--refine", choices=("guided", "none"),

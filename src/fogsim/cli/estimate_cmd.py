@@ -479,7 +479,8 @@ def _run_folder(args: argparse.Namespace) -> int:
     if airlight is not None and args.depth_dir is None:
         raise FogsimInputError("--airlight: a known airlight is for the fit with depth: give --depth-dir")
     rows = estimate_folder(args.folder, args.depth_dir, clear_dir=args.clear_dir, camera=args.camera,
-                           depth_kind=args.depth_kind, depth_scale=args.depth_scale,
+                           depth_kind=args.depth_kind if given(args, "depth_kind") else None,
+                           depth_scale=args.depth_scale,
                            depth_key=args.depth_key, depth_suffix=args.depth_suffix,
                            space=args.space, airlight=airlight, truth=args.truth,
                            report=args.output, plot=args.plot, fade=not args.no_fade, ci=args.ci,

@@ -14,8 +14,9 @@ Exit codes (docs/reliability.md):
 
 A single-call command (image, compose, lidar, ...) runs inside
 :func:`fogsim.io.atomic.all_or_nothing`: all its outputs appear at the end, or none does; the lines
-that report them (:func:`report_after_commit`) are printed after that, so a reader that closes
-stdout early gets exit status 141 with the outputs in place. Dataset
+that report them through :func:`report_after_commit` (``fogsim image`` so far; the other commands
+still print inside the transaction) are printed after that, so a reader that closes stdout early
+gets exit status 141 with the outputs in place. Dataset
 commands (cityscapes, folders, render) get the same guarantee per frame (``per_frame_outputs``).
 A long-running server (view, ``long_running``) runs outside any transaction: what it writes while
 serving must appear at once, not when it stops.

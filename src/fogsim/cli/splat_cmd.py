@@ -355,6 +355,7 @@ def run(args: argparse.Namespace) -> int:
     if not media and (args.height_fog or args.fog_field or args.fog_top):
         raise FogsimInputError("--height-fog/--fog-field need a density: --mor, --beta or --preset")
     medium = media[0] if media else None
+    given_medium = None  # the medium as given, when --ground-height moved it
     if args.procedural is not None:
         warn_no_effect(args, ["background"], "with --procedural (the scene's own sky is the background)")
         warn_no_effect(args, ["up", "metres_per_unit"], "with --procedural (the street is in metres, z up)")
@@ -363,7 +364,8 @@ def run(args: argparse.Namespace) -> int:
         if medium is None or not (args.height_fog or args.fog_field):
             warn_no_effect(args, ["ground_height"], "without --height-fog or --fog-field (homogeneous "
                            "fog has no ground)")
-        else:
+        else:  # the record keeps the medium as given (a spec rebuilds it) and the ground it stood on
+            given_medium = medium.stated()
             medium = _on_ground(medium, args.ground_height)
     # fogsim's own street is in metres, z up: the frame options do not apply to it (nor to
     # the cameras.json poses given with it)
@@ -484,6 +486,8 @@ def run(args: argparse.Namespace) -> int:
                    "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "splats": len(splats),
                    "visible": r.n_visible,
                    "medium": None if medium is None else medium.stated(),
+                   **({"medium_given": given_medium, "ground_height_m": args.ground_height}
+                      if given_medium is not None else {}),
                    "method": None if medium is None else args.method,
                    "source": ({"procedural_seed": args.procedural, "stride": args.stride}
                               if args.procedural is not None else

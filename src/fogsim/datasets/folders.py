@@ -57,27 +57,31 @@ def _files_below(root: Path) -> list[Path]:
     return files
 
 
-def _depth_candidates(folder: Path, name: str, cache: dict[Path, dict[str, list[Path]]]) -> list[Path]:
-    """The files ``<name><suffix>`` in ``folder`` for each depth suffix, its case ignored
-    (``F.NPY`` as ``F.npy``, as image suffixes are), in the order of :data:`DEPTH_SUFFIXES`; the
-    name itself is matched exactly (``F`` and ``f`` are two frames)."""
-    if folder not in cache:
+def files_named(folder: Path, name: str, suffixes: tuple[str, ...] = DEPTH_SUFFIXES,
+                cache: dict | None = None) -> list[Path]:
+    """The files ``<name><suffix>`` in ``folder`` for each of ``suffixes`` (lower case), the
+    suffix's case ignored (``F.NPY`` as ``F.npy``, as image suffixes are), in the order of
+    ``suffixes``; the name itself is matched exactly (``F`` and ``f`` are two frames). ``cache``
+    (a dict) lists each folder once across calls."""
+    cache = {} if cache is None else cache
+    key = (folder, suffixes)
+    if key not in cache:
         by_name: dict[str, list[Path]] = {}
         try:
             entries = sorted(os.scandir(folder), key=lambda e: e.name)
-        except OSError:  # no such folder: no depth there
+        except OSError:  # no such folder: no file there
             entries = []
         for e in entries:
             stem, dot, suf = e.name.rpartition(".")
-            if dot and f".{suf.lower()}" in DEPTH_SUFFIXES:
+            if dot and f".{suf.lower()}" in suffixes:
                 try:
                     if e.is_file():
                         by_name.setdefault(stem, []).append(folder / e.name)
                 except OSError:
                     continue
-        cache[folder] = by_name
-    found = cache[folder].get(name, [])
-    return sorted(found, key=lambda c: DEPTH_SUFFIXES.index(c.suffix.lower()))
+        cache[key] = by_name
+    found = cache[key].get(name, [])
+    return sorted(found, key=lambda c: suffixes.index(c.suffix.lower()))
 
 
 def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tuple[str, Path, Path | None]]:
@@ -88,12 +92,12 @@ def pair_folders(images: Path, depth: Path, depth_suffix: str = "") -> list[tupl
         raise FogsimInputError(f"{depth}: depth folder not found")
     pairs = []
     stems: dict[str, Path] = {}
-    listed: dict[Path, dict[str, list[Path]]] = {}  # each depth folder listed once
+    listed: dict = {}  # each depth folder listed once
     for img in sorted(p for p in _files_below(images) if p.suffix.lower() in IMAGE_SUFFIXES):
         rel = img.relative_to(images).with_suffix("")
         # an image is never its own depth, nor is its twin in another case (F.png beside F.PNG:
         # two images, refused below as one name)
-        cands = [c for c in _depth_candidates(depth / rel.parent, f"{rel.name}{depth_suffix}", listed)
+        cands = [c for c in files_named(depth / rel.parent, f"{rel.name}{depth_suffix}", DEPTH_SUFFIXES, listed)
                  if not (c.parent == img.parent and c.stem == img.stem
                          and c.suffix.lower() == img.suffix.lower())]
         found = cands[0] if cands else None

@@ -8,7 +8,6 @@ import csv
 import io
 import json
 import math
-import os
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -356,32 +355,27 @@ def _refuse_outputs_over_inputs(outputs: list[tuple[Any, str]], inputs: list[tup
 def _find(folder: Path, rel: Path, suffixes: tuple[str, ...], suffix: str = "") -> Path | None:
     """``folder/<rel><suffix>.<ext>``; else with the leading folders of ``rel`` dropped one by one
     (``OUT/mor_150/a/b.png`` of a fogsim run finds the depth ``a/b.npy`` of its clear frame).
-    The suffix's case is ignored (``F.NPY`` for ``F.png``, as ``fogsim folders`` matches), the
-    name's is not.
-    """
+    The suffix's case is ignored, the name's is not, as in ``fogsim folders``
+    (:func:`fogsim.datasets.folders.files_named`); two files that differ only in the suffix's
+    case are refused."""
+    from fogsim.datasets.folders import files_named
+
     parts = rel.parts
     for k in range(len(parts)):
         sub = Path(*parts[k:])
-        for suf in suffixes:
-            c = folder / sub.parent / f"{sub.name}{suffix}{suf}"
-            if c.is_file():
-                return c
-        # not found with the suffixes as written: the same name with a suffix in another case
-        d, stem = folder / sub.parent, f"{sub.name}{suffix}"
-        try:
-            names = sorted(e.name for e in os.scandir(d) if e.name.startswith(stem + "."))
-        except OSError:
-            continue
-        for suf in suffixes:
-            for n in names:
-                if n[len(stem):].lower() == suf and (d / n).is_file():
-                    return d / n
+        cands = files_named(folder / sub.parent, f"{sub.name}{suffix}", tuple(suffixes))
+        if cands:
+            twins = [c for c in cands if c.suffix.lower() == cands[0].suffix.lower()]
+            if len(twins) > 1:
+                raise FogsimInputError(f"{twins[0]} and {twins[1].name}: two files whose names differ "
+                                       "only in the case of the suffix; keep one")
+            return cands[0]
     return None
 
 
 def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None, *,
                     clear_dir: str | Path | None = None, camera: str | Path | None = None,
-                    depth_kind: str = "z", depth_scale: float | None = None, depth_suffix: str = "",
+                    depth_kind: str | None = None, depth_scale: float | None = None, depth_suffix: str = "",
                     depth_key: str | None = None, space: str = "linear", airlight: Any = None,
                     truth: str | Path | dict | None = None,
                     report: str | Path | None = None, plot: str | Path | None = None,
@@ -402,10 +396,13 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
         ``depth_scale``, exr). Without depth only the FADE density is computed.
     depth_key : str, optional
         The array inside ``.npz`` depth files that hold several.
+    depth_kind : {"z", "distance"}, optional
+        What the depth files hold; default: each file's own kind (an ``.npz`` member or EXR
+        channel named ``distance``: ray distance), else z-depth -- as ``fogsim image`` reads them.
     clear_dir : path, optional
         Clear images with the same relative stem: the ``clear_regression`` estimator.
     camera : path, optional
-        Camera JSON (needed for z-depth, ``depth_kind="z"``).
+        Camera JSON (needed for z-depth).
     space : {"linear", "srgb"}
         The estimator's colour space (:func:`~fogsim.estimate.estimate_fog`).
     airlight : float or (3,), optional
@@ -479,7 +476,13 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
         from fogsim.io.depth import read_camera_json
 
         k = read_camera_json(camera)
-    if depth is not None and depth_kind == "z" and k is None:
+    if depth_kind is not None and depth_kind not in ("z", "distance"):
+        raise FogsimInputError(f"depth_kind={depth_kind!r}: expected 'z', 'distance' or None")
+    # files that cannot state their kind (all but .npz members / EXR channels) hold z-depth
+    z_files = depth_kind == "z" or (depth is not None and depth_kind is None and any(
+        f.suffix.lower() in (".npy", ".png", ".tif", ".tiff") and f.is_file()
+        for f in Path(depth).rglob("*")))
+    if depth is not None and k is None and z_files:
         raise FogsimInputError("--camera is needed to turn z-depth into ray distance (or pass "
                                "--depth-kind distance)")
     if method not in ("fit", "cnn", "directional"):
@@ -582,7 +585,10 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                 if dm.depth_m.shape != shape:
                     raise FogsimInputError(f"{dpath}: depth shape {dm.depth_m.shape} does not match "
                                            f"the image {img} {shape}")
-                dist = distance_from_depth(dm.depth_m, k, depth_kind)
+                # as `fogsim image` reads it: the kind given, else the file's own (an .npz member
+                # or EXR channel named `distance`), else z-depth
+                dist = distance_from_depth(dm.depth_m, k, dm.resolved_kind(depth_kind or "z",
+                                                                           depth_kind is not None))
                 cl = None
                 if clear is not None:
                     if cpath is None:

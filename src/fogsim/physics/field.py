@@ -1262,13 +1262,23 @@ class FogField:
         records name them separately)."""
         cached = self.__dict__.get("_digest")
         if cached is None:
-            h = hashlib.sha256(repr(self.shape).encode())
-            h.update(memoryview(self.density).cast("B"))
+            h = self._grid_hash()
             h.update(np.asarray(self.bounds_min_m + self.bounds_max_m, "<f8").tobytes())
             h.update(repr(self.ground_height_m).encode())
             cached = h.hexdigest()[:16]
             object.__setattr__(self, "_digest", cached)
         return cached
+
+    def _grid_hash(self):
+        h = hashlib.sha256(repr(self.shape).encode())
+        h.update(memoryview(self.density).cast("B"))
+        return h
+
+    def grid_digest(self) -> str:
+        """The digest of the grid alone (shape and bytes): :meth:`digest` before 2026-12-17, which
+        records written then carry (:func:`fogsim.physics.field_spec.rebuild` accepts it for
+        them)."""
+        return self._grid_hash().hexdigest()[:16]
 
     # -- the FogMedium protocol (fogsim.physics.medium) --------------------------------------------
     albedo = property(lambda self: self.fog.albedo)

@@ -314,7 +314,10 @@ def rebuild(stated: dict):
     seed = int_scalar(stated.get("seed", 0), "seed", lo=0, expected="an integer seed >= 0")
     field = field_from_spec(stated["spec"], fog, seed)
     want = stated.get("digest")
-    if want is not None and want != field.digest():  # a changed .npz, generator or library
+    # a record written before steps and the box were recorded (no "steps" key) holds the digest of
+    # the grid alone
+    legacy = "steps" not in stated and want == field.grid_digest()
+    if want is not None and want != field.digest() and not legacy:  # a changed .npz, generator or library
         raise FogsimInputError(f"FogFieldSpec {stated['spec']!r} (seed {seed}): the rebuilt grid has "
                                f"digest {field.digest()} (of its grid, box and ground), the record says "
                                f"{want}; the field is not the "
