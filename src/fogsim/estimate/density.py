@@ -1028,10 +1028,18 @@ def _open_at_bound(beta: float, lo_hi: tuple) -> tuple:
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return lo_hi
     if beta <= 1.01 * BETA_BOUNDS[0]:
-        return (0.0, max(hi, beta))
+        return open_interval(beta, lo_hi, "lower")
     if beta >= 0.99 * BETA_BOUNDS[1]:
-        return (min(lo, beta), math.inf)
+        return open_interval(beta, lo_hi, "upper")
     return lo_hi
+
+
+def open_interval(beta: float, lo_hi: tuple, side: str) -> tuple:
+    """The beta interval ``lo_hi`` opened at the ``"lower"`` end of a search (beta from 0, the
+    estimate inside) or the ``"upper"`` one (beta up to ``inf``); one rule for
+    :func:`estimate_fog` and :func:`~fogsim.estimate.estimate_fog_directional`."""
+    lo, hi = lo_hi
+    return (0.0, max(hi, beta)) if side == "lower" else (min(lo, beta), math.inf)
 
 
 def _widen(beta: float, lo_hi: tuple, rel: float) -> tuple:

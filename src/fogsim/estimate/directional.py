@@ -602,7 +602,9 @@ def estimate_fog_directional(foggy: Any, distance_m: Any, clear: Any, directions
         ci95 = (beta * math.exp(-half_lo), beta * math.exp(half_hi))
     at_bound = bool(j in (0, grid.size - 1) and abs(math.log(beta / grid[j])) < 1e-3)
     if at_bound and ci == "bootstrap":  # open on the bound's side (as estimate_fog's interval)
-        ci95 = (0.0, max(ci95[1], beta)) if j == 0 else (min(ci95[0], beta), math.inf)
+        from fogsim.estimate.density import open_interval
+
+        ci95 = open_interval(beta, ci95, "lower" if j == 0 else "upper")
     ln_c = -math.log(contrast)
     mor_ci95 = tuple(math.nan if math.isnan(b) else (math.inf if b == 0 else ln_c / b)
                      for b in (ci95[1], ci95[0]))
