@@ -153,14 +153,18 @@ def test_image_height_fog_honours_the_camera_json_roll(tmp_path, capsys):
     np.testing.assert_allclose(np.load(t), api.transmittance, atol=1e-5)
 
 
-def test_camera_mount_reads_roll_and_warns_where_it_is_not_applied(tmp_path):
+def test_camera_mount_reads_roll(tmp_path):
+    import warnings
+
     from fogsim.datasets.cityscapes import camera_mount
 
     _, _, cam = _rolled_camera(tmp_path, 0.3)
     assert camera_mount(cam, roll=True)["camera_roll_rad"] == pytest.approx(0.3)
-    with pytest.warns(UserWarning, match=r"cam\.json: extrinsic roll=0\.3 rad is not applied"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # applied now, so nothing to warn about
         mount = camera_mount(cam)
-    assert mount == pytest.approx({"camera_height_m": 4.0, "camera_pitch_rad": 0.15})
+    assert mount == pytest.approx({"camera_height_m": 4.0, "camera_pitch_rad": 0.15,
+                                   "camera_roll_rad": 0.3})
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"extrinsic": {"z": 1.5, "pitch": 0.0, "roll": "x"}}))
     with pytest.raises(FogsimInputError, match="bad.json: extrinsic z / pitch / roll must be numbers"):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import deprecated_alias, nonnegative_int, positive_float
+from fogsim.cli.common import deprecated_alias, nonnegative_int, positive_float, report_after_commit
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -123,8 +123,8 @@ def run_capture_cmd(args: argparse.Namespace) -> int:
     rec = {"output": str(args.output), "camera": camera.name, "exposure_s": res.exposure_s,
            "iso": res.iso, **{k: v for k, v in res.info.items() if k not in ("camera", "exposure_s", "iso")}}
     if args.json:
-        print(json.dumps(rec))
+        report_after_commit(args, json.dumps(rec))
     else:
-        print(f"wrote {args.output}  (camera {camera.name}, exposure {res.exposure_s:.3g} s, "
-              f"ISO {res.iso:.0f})")
+        report_after_commit(args, f"wrote {args.output}  (camera {camera.name}, exposure "
+                                  f"{res.exposure_s:.3g} s, ISO {res.iso:.0f})")
     return 0

@@ -379,3 +379,15 @@ def apply_quick(parser: argparse.ArgumentParser, argv: Sequence[str] | None, arg
     for name, value in quick.items():
         if getattr(given, name) is _UNSET:
             setattr(args, name, value)
+
+
+def report_after_commit(args: argparse.Namespace, line: str) -> None:
+    """Print ``line`` (a record of an output the command wrote) once the call's outputs are
+    committed (:func:`fogsim.cli.main._run` keeps ``args.after_commit``); at once where nothing
+    defers it (a command run outside :func:`fogsim.cli.main.main`, or a dataset run whose frames
+    commit as they go)."""
+    pending = getattr(args, "after_commit", None)
+    if pending is None:
+        print(line)
+    else:
+        pending.append(line)

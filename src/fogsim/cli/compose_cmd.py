@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from fogsim.cli.common import add_mode_argument
+from fogsim.cli.common import add_mode_argument, report_after_commit
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -69,5 +69,5 @@ def run(args: argparse.Namespace) -> int:
     airlight = "reference" if args.airlight == "auto" else args.airlight
     foggy = compose(rgb, t, airlight, mode=args.mode)
     write_image(args.output, foggy)
-    print(f"wrote {args.output}")
+    report_after_commit(args, f"wrote {args.output}")
     return 0

@@ -15,6 +15,7 @@ from fogsim.cli.common import (
     mor_type,
     nonnegative_int,
     positive_float,
+    report_after_commit,
     warn_no_effect,
 )
 from fogsim.datasets.manifest import json_safe
@@ -445,16 +446,16 @@ def run(args: argparse.Namespace) -> int:
     rec = json_safe(rec)
     atomic_write_text(out / "fit.json", json.dumps(rec, indent=2) + "\n")
     if args.json:
-        print(json.dumps(rec))
+        report_after_commit(args, json.dumps(rec))
     else:
         h = f", scale height {fit.scale_height_m:.3g} m" if fit.scale_height_m else ""
         ci = fit.info.get("beta_ci95")
         ci_txt = (f", 95 % [{ci[0]:.4g}, {ci[1]:.4g}]" if ci is not None and all(map(math.isfinite, ci))
                   else "")
-        print(f"fog: MOR {fit.mor_m:.4g} m (beta {fit.beta_per_m:.4g} 1/m{ci_txt}{h}), airlight "
+        report_after_commit(args, f"fog: MOR {fit.mor_m:.4g} m (beta {fit.beta_per_m:.4g} 1/m{ci_txt}{h}), airlight "
               f"({', '.join(f'{x:.3g}' for x in fit.airlight_rgb)}), {fit.method}, "
               f"{fit.n_points} points; wrote {len(named)} clear frame(s) to {out}/")
         if fit.info.get("flags"):
-            print(f"flags: {', '.join(fit.info['flags'])} (weak_signal: the frames barely constrain "
+            report_after_commit(args, f"flags: {', '.join(fit.info['flags'])} (weak_signal: the frames barely constrain "
                   "the density; see docs/defog.md)")
     return 0

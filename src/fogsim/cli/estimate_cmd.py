@@ -16,6 +16,7 @@ from fogsim.cli.common import (
     parse_intrinsics,
     parse_rgb,
     positive_float,
+    report_after_commit,
     warn_no_effect,
 )
 from fogsim.datasets.manifest import json_safe
@@ -316,13 +317,13 @@ def _emit(rec: dict, args: argparse.Namespace) -> int:
     if args.json is not None:
         text = json.dumps(rec, indent=1, sort_keys=True)
         if args.json == "-":
-            print(text)
+            report_after_commit(args, text)
         else:
             from fogsim.io.atomic import atomic_write_text
 
             atomic_write_text(args.json, text + "\n")
     if args.json != "-":
-        print(_display(_summary(rec)))
+        report_after_commit(args, _display(_summary(rec)))
     return 0
 
 
@@ -493,7 +494,7 @@ def _run_folder(args: argparse.Namespace) -> int:
                            wide_angle=not args.no_wide_angle)
     failed = [r for r in rows if r["error"]]
     if args.json == "-":
-        print(json.dumps([report_record(r) for r in rows], indent=1))  # null as in --report r.json
+        report_after_commit(args, json.dumps([report_record(r) for r in rows], indent=1))  # null as in --report r.json
     med = median_abs_mor_error(rows)  # as the plot's title
     tail = f", median |MOR error| {100 * med:.1f} %" if med is not None else ""
     print(_display(f"{len(rows)} images, {len(rows) - len(failed)} estimated{tail}; report {args.output}"

@@ -338,41 +338,30 @@ def _warn_unused_options(args: argparse.Namespace) -> None:
                        "in homogeneous fog (they place the camera in --height-fog or --fog-field)")
 
 
-def camera_mount_from_args(args: argparse.Namespace, ground_height_m: float = 0.0) -> dict:
-    """The camera's height and pitch (:class:`~fogsim.image.pipeline.ImageGeometry` keywords) of a
-    parsed ``fogsim image`` command line: ``--camera-height`` / ``--pitch`` where given, else, for
-    a heterogeneous medium, the ``--camera`` JSON's extrinsic
+def camera_mount_from_args(args: argparse.Namespace) -> dict:
+    """The camera's height, pitch and roll (:class:`~fogsim.image.pipeline.ImageGeometry`
+    keywords) of a parsed ``fogsim image`` command line: ``--camera-height`` / ``--pitch`` where
+    given, else, for a heterogeneous medium, the ``--camera`` JSON's extrinsic
     (:func:`~fogsim.datasets.cityscapes.camera_mount`, the reading of ``fogsim cityscapes`` and
-    ``fogsim folders``), else 1.5 m and level.
-
-    A JSON extrinsic ``roll`` (``|roll| > 1e-6`` rad) is applied too: the keywords are then a
-    pose, ``camera_to_world`` = :meth:`fogsim.scene.CameraPose.to_world` of a camera at world
-    ``(0, 0, ground_height_m + h)`` looking along ``+x`` (yaw 0) with that pitch and roll, so
-    ``ground_height_m`` (the medium's, :func:`~fogsim.image.pipeline.ground_height_m`) keeps ``h``
-    above its ground. ``--camera-height`` and ``--pitch`` together replace the JSON's mount, roll
-    included (the file is not read)."""
+    ``fogsim folders``: its roll too, ``camera_roll_rad``), else 1.5 m and level. The height is
+    above the medium's ground (:func:`~fogsim.image.pipeline.ground_height_m`).
+    ``--camera-height`` and ``--pitch`` together replace the JSON's mount, roll included (the
+    file is not read)."""
     mount = {"camera_height_m": args.camera_height, "camera_pitch_rad": args.pitch}
     heterogeneous = args.height_fog is not None or bool(getattr(args, "fog_field", None))
     if heterogeneous and getattr(args, "camera", None) and not (given(args, "camera_height")
                                                                 and given(args, "pitch")):
-        from fogsim.datasets.cityscapes import ROLL_TOLERANCE_RAD, camera_mount
+        from fogsim.datasets.cityscapes import camera_mount
 
         try:
-            from_file = camera_mount(args.camera, roll=True)
+            from_file = camera_mount(args.camera)
         except FogsimInputError as exc:
             raise FogsimInputError(f"{exc}; or give --camera-height and --pitch") from None
-        if not given(args, "camera_height"):
-            mount["camera_height_m"] = from_file["camera_height_m"]
-        if not given(args, "pitch"):
-            mount["camera_pitch_rad"] = from_file["camera_pitch_rad"]
-        roll_rad = from_file["camera_roll_rad"]
-        if abs(roll_rad) > ROLL_TOLERANCE_RAD:
-            from fogsim.scene.model import CameraPose
-
-            z_m = float(ground_height_m) + float(mount["camera_height_m"])
-            pose = CameraPose((0.0, 0.0, z_m), yaw_rad=0.0, pitch_rad=mount["camera_pitch_rad"],
-                              roll_rad=roll_rad)
-            return {"camera_to_world": pose.to_world()}
+        if given(args, "camera_height"):
+            from_file["camera_height_m"] = args.camera_height
+        if given(args, "pitch"):
+            from_file["camera_pitch_rad"] = args.pitch
+        return from_file
     return mount
 
 
@@ -404,9 +393,9 @@ def fog_config_from_args(args: argparse.Namespace, airlight_rgb):
 
 
 def run(args: argparse.Namespace) -> int:
-    from fogsim.cli.main import report_after_commit
+    from fogsim.cli.common import report_after_commit
     from fogsim.image.airlight import estimate_airlight
-    from fogsim.image.pipeline import ImageGeometry, fog_image, ground_height_m
+    from fogsim.image.pipeline import ImageGeometry, fog_image
     from fogsim.io.images import read_rgb, write_image, write_npy
 
     media = media_from_args(args)
@@ -417,10 +406,8 @@ def run(args: argparse.Namespace) -> int:
     mount = camera_mount_from_args(args)
 
     def geometry_for(medium) -> ImageGeometry:
-        """The image geometry; a rolled camera's pose stands over the medium's ground."""
-        zg = ground_height_m(medium) if "camera_to_world" in mount else 0.0
-        return ImageGeometry(depth_m=depth, distance_m=distance, intrinsics=k,
-                             **(mount if zg == 0.0 else camera_mount_from_args(args, zg)))
+        """The image geometry: the camera stands ``camera_height_m`` over the medium's ground."""
+        return ImageGeometry(depth_m=depth, distance_m=distance, intrinsics=k, **mount)
 
     airlight = "reference" if args.airlight == "auto" else args.airlight
     L = estimate_airlight(rgb, airlight)  # once for all densities

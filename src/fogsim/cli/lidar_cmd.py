@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsim.cli.common import finite_float, given, nonnegative_int, positive_float, warn_no_effect
+from fogsim.cli.common import (
+    finite_float, given, nonnegative_int, positive_float, report_after_commit, warn_no_effect,
+)
 from fogsim.errors import FogsimInputError
 
 EPILOG = """examples:
@@ -357,10 +359,10 @@ def _run_lidar(args) -> int:
                "points_in": int(cloud.points.shape[0]), "points_out": int(res.points.shape[0]),
                "counts": c, "labels": args.labels, "plot": args.plot, "model": info,
                "fogsim_version": __version__}
-        print(json.dumps(json_safe(rec), allow_nan=False))
+        report_after_commit(args, json.dumps(json_safe(rec), allow_nan=False))
     else:
-        print(f"{args.output}: {res.points.shape[0]} points; " +
-              ", ".join(f"{k} {v}" for k, v in c.items()))
+        report_after_commit(args, f"{args.output}: {res.points.shape[0]} points; " +
+                            ", ".join(f"{k} {v}" for k, v in c.items()))
     return 0
 
 
@@ -371,7 +373,7 @@ def _run_power(args) -> int:
     _check_plot_path(args.plot)
     fog = _fog_from_args(args)
     plot_power(args.plot, fog, _sensor_from_args(args), soft_gain=DEFAULT_SOFT_GAIN)
-    print(args.plot)
+    report_after_commit(args, str(args.plot))
     return 0
 
 

@@ -14,9 +14,9 @@ Exit codes (docs/reliability.md):
 
 A single-call command (image, compose, lidar, ...) runs inside
 :func:`fogsim.io.atomic.all_or_nothing`: all its outputs appear at the end, or none does; the lines
-that report them through :func:`report_after_commit` (``fogsim image`` so far; the other commands
-still print inside the transaction) are printed after that, so a reader that closes stdout early
-gets exit status 141 with the outputs in place. Dataset
+that report them (``wrote X``, ``--json`` records; :func:`fogsim.cli.common.report_after_commit`)
+are printed after that, so a reader that closes stdout early gets exit status 141 with the
+outputs in place. Dataset
 commands (cityscapes, folders, render) get the same guarantee per frame (``per_frame_outputs``).
 A long-running server (view, ``long_running``) runs outside any transaction: what it writes while
 serving must appear at once, not when it stops.
@@ -176,17 +176,6 @@ def _run(args: argparse.Namespace) -> int:
             print(line)
     sys.stdout.flush()  # a closed stdout shows here, inside the error handling
     return rc
-
-
-def report_after_commit(args: argparse.Namespace, line: str) -> None:
-    """Print ``line`` (a record of an output the command wrote) once the call's outputs are
-    committed (:func:`_run` keeps ``args.after_commit``); at once where nothing defers it (a
-    command run outside :func:`main`, or a dataset run whose frames commit as they go)."""
-    pending = getattr(args, "after_commit", None)
-    if pending is None:
-        print(line)
-    else:
-        pending.append(line)
 
 
 _UNSET = object()

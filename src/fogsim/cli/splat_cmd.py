@@ -20,6 +20,7 @@ from fogsim.cli.common import (
     nonnegative_int,
     parse_intrinsics,
     positive_float,
+    report_after_commit,
     warn_no_effect,
 )
 
@@ -509,5 +510,5 @@ def run(args: argparse.Namespace) -> int:
         print(f"fogsim splat: warning: --depth-format png holds at most {PNG_DEPTH_MAX_M:.3f} m: "
               f"{far_px} pixels farther than that are written as 0 (none); --depth-format npy "
               "keeps them", file=sys.stderr)
-    print(json.dumps({"frames": len(poses), "splats": len(splats), "output": str(out)}))
+    report_after_commit(args, json.dumps({"frames": len(poses), "splats": len(splats), "output": str(out)}))
     return 0

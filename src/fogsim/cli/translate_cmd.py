@@ -6,7 +6,7 @@ import argparse
 import os
 from pathlib import Path
 
-from fogsim.cli.common import mor_type, nonnegative_int
+from fogsim.cli.common import mor_type, nonnegative_int, report_after_commit
 from fogsim.learn.translator import MAX_WORK_SIDE, MIN_MOR_M, MOR_RANGE_M  # no torch
 
 #: Largest ``--work-width`` (px). The U-Net's activations grow with the working area (the
@@ -136,5 +136,5 @@ def run(args: argparse.Namespace) -> int:
     extra = ""
     if res.airlight_linear is not None and all(math.isfinite(v) for v in res.airlight_linear):
         extra = " (airlight linear " + ",".join(f"{v:.3f}" for v in res.airlight_linear) + ")"
-    print(f"wrote {', '.join(written)}{extra}")
+    report_after_commit(args, f"wrote {', '.join(written)}{extra}")
     return 0

@@ -148,8 +148,8 @@ ROLL_TOLERANCE_RAD = 1e-6
 
 
 def camera_mount(path: str | Path, *, roll: bool = False) -> dict[str, float]:
-    """Camera height above the road, pitch and (with ``roll=True``) roll of a Cityscapes /
-    Synscapes camera JSON, as :class:`fogsim.image.pipeline.ImageGeometry` keywords.
+    """Camera height above the road, pitch and roll of a Cityscapes / Synscapes camera JSON, as
+    :class:`fogsim.image.pipeline.ImageGeometry` keywords.
 
     The ``extrinsic`` block gives the camera in the vehicle frame (x forward, y left, z up, metres;
     Cityscapes' csCalibration): ``z`` is the height of the camera above the ground plane the
@@ -166,10 +166,15 @@ def camera_mount(path: str | Path, *, roll: bool = False) -> dict[str, float]:
     path : path
         The camera JSON.
     roll : bool
-        Also return ``"camera_roll_rad"`` (not an ImageGeometry keyword: the caller builds the
-        pose, ``R = R_z(0) R_y(pitch) R_x(roll)``, as ``fogsim image`` does). Without it a roll
-        with ``|roll| > ROLL_TOLERANCE_RAD`` cannot be applied and is warned about once per file
-        (height fog and fog fields are then seen with a level horizon).
+        Always return ``"camera_roll_rad"``; by default it is there only for a roll with
+        ``|roll| > ROLL_TOLERANCE_RAD`` (a level camera's keywords, and so the resume keys of
+        ``fogsim folders`` runs, stay those of earlier versions).
+
+    Returns
+    -------
+    dict
+        ``camera_height_m``, ``camera_pitch_rad`` (and ``camera_roll_rad``): ImageGeometry
+        keywords, so height fog and fog fields are seen with the camera's tilted horizon.
     """
     try:
         obj = json.loads(Path(path).read_text())
@@ -192,14 +197,8 @@ def camera_mount(path: str | Path, *, roll: bool = False) -> dict[str, float]:
         raise FogsimInputError(f"{path}: extrinsic roll={roll_rad!r} rad out of range (expected "
                                "|roll| <= pi)")
     out = {"camera_height_m": z, "camera_pitch_rad": -pitch}
-    if roll:
+    if roll or abs(roll_rad) > ROLL_TOLERANCE_RAD:
         out["camera_roll_rad"] = roll_rad
-    elif abs(roll_rad) > ROLL_TOLERANCE_RAD:
-        import warnings
-
-        warnings.warn(f"{path}: extrinsic roll={roll_rad:g} rad is not applied here (height and "
-                      "pitch only: the fog's horizon stays level); fogsim image --camera applies it",
-                      stacklevel=2)
     return out
 
 

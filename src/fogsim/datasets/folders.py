@@ -253,7 +253,7 @@ def run_folders(images: str | Path, depth: str | Path, out: str | Path, *,
 
     Heterogeneous media (height fog, fog fields) see the camera where the camera JSON's
     ``extrinsic`` puts it (:func:`~fogsim.datasets.cityscapes.camera_mount`: height ``z`` above the
-    ground, Cityscapes pitch; 1.5 m and level where the file has none), as ``fogsim cityscapes``
+    ground, Cityscapes pitch, and roll; 1.5 m and level where the file has none), as ``fogsim cityscapes``
     and ``fogsim image --camera`` do."""
     from fogsim.datasets.cityscapes import check_unique_names
     from fogsim.datasets.engine import run_tasks

@@ -172,12 +172,14 @@ class ImageGeometry:
     the medium's ground, at ``(0, 0, z_g + camera_height_m)`` (:func:`ground_height_m`: an
     :class:`ExponentialHeightFog`'s ``ground_height_m``, a ``ground:`` field spec's, else world
     ``z = 0``), so moving the ground and the camera together gives the same image; it looks along
-    ``+x``, pitched up by ``camera_pitch_rad``. ``camera_to_world`` (4, 4) gives any pose instead
+    ``+x``, pitched up by ``camera_pitch_rad`` and rolled by ``camera_roll_rad`` (about its optical
+    axis, the rotation of :class:`fogsim.scene.CameraPose` with yaw 0:
+    ``R = R_y(pitch) R_0 R_z(roll)``). ``camera_to_world`` (4, 4) gives any pose instead
     (rotation from OpenCV camera axes to world axes, and the camera position in world
     coordinates, not above the ground), e.g. a scene's :meth:`fogsim.scene.CameraPose.to_world`
     so a 3-D fog field is seen where it is. A pose and a
-    ``camera_height_m`` / ``camera_pitch_rad`` other than the defaults are refused together; with
-    a pose the records state its pitch (:attr:`pitch_rad`) and height.
+    ``camera_height_m`` / ``camera_pitch_rad`` / ``camera_roll_rad`` other than the defaults are
+    refused together; with a pose the records state its pitch (:attr:`pitch_rad`) and height.
     """
 
     depth_m: np.ndarray | None = None
@@ -186,6 +188,7 @@ class ImageGeometry:
     camera_height_m: float = _DEFAULT_CAMERA_HEIGHT_M
     camera_pitch_rad: float = 0.0
     camera_to_world: np.ndarray | None = None
+    camera_roll_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if self.camera_to_world is not None:
@@ -204,11 +207,15 @@ class ImageGeometry:
                                                                 expected="a finite height in metres"))
         object.__setattr__(self, "camera_pitch_rad", real_scalar(self.camera_pitch_rad, "camera_pitch_rad",
                                                                  expected="a finite angle in radians"))
+        object.__setattr__(self, "camera_roll_rad", real_scalar(self.camera_roll_rad, "camera_roll_rad",
+                                                                expected="a finite angle in radians"))
         if self.camera_to_world is not None and (self.camera_height_m != _DEFAULT_CAMERA_HEIGHT_M
-                                                 or self.camera_pitch_rad != 0.0):
+                                                 or self.camera_pitch_rad != 0.0
+                                                 or self.camera_roll_rad != 0.0):
             raise FogsimInputError(f"camera_height_m={self.camera_height_m:g}/camera_pitch_rad="
-                                   f"{self.camera_pitch_rad:g}: not used with camera_to_world= (the "
-                                   "pose gives the camera's position and pitch); give one or the other")
+                                   f"{self.camera_pitch_rad:g}/camera_roll_rad={self.camera_roll_rad:g}: "
+                                   "not used with camera_to_world= (the pose gives the camera's "
+                                   "position, pitch and roll); give one or the other")
 
     @classmethod
     def from_depth(cls, depth_m: np.ndarray, intrinsics: Intrinsics, **kw: float) -> ImageGeometry:
@@ -241,6 +248,9 @@ class ImageGeometry:
         cp, sp = math.cos(self.camera_pitch_rad), math.sin(self.camera_pitch_rad)
         # camera axes in the world: right = -y, down = (sp, 0, -cp), forward = (cp, 0, sp)
         rot = np.array([[0.0, sp, cp], [-1.0, 0.0, 0.0], [0.0, -cp, sp]])
+        if self.camera_roll_rad != 0.0:  # about the optical axis, before the pitch (CameraPose)
+            cr, sr = math.cos(self.camera_roll_rad), math.sin(self.camera_roll_rad)
+            rot = rot @ np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
         return cam @ rot.T
 
     @property
@@ -418,9 +428,9 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
               intrinsics: Intrinsics | None = None, fog: Any = None, mor_m: float | None = None,
               beta: float | None = None, height_fog: ExponentialHeightFog | None = None,
               camera_height_m: float | None = None, camera_pitch_rad: float | None = None,
-              mode: str | None = None, refine: str | None = None, airlight: Any = None,
-              invalid: str | None = None, guided_radius: int | None = None,
-              guided_eps: float | None = None, lights: Any = None,
+              camera_roll_rad: float | None = None, mode: str | None = None,
+              refine: str | None = None, airlight: Any = None, invalid: str | None = None,
+              guided_radius: int | None = None, guided_eps: float | None = None, lights: Any = None,
               light_labels: np.ndarray | None = None) -> FogImageResult:
     """Fog a clear image from its geometry: the one plan every entry point runs.
 
@@ -449,7 +459,7 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
 
     Other Parameters
     ----------------
-    depth_m, distance_m, intrinsics, camera_height_m, camera_pitch_rad :
+    depth_m, distance_m, intrinsics, camera_height_m, camera_pitch_rad, camera_roll_rad :
         Shorthands that build the :class:`ImageGeometry`.
     fog, mor_m, beta, height_fog :
         Shorthands for ``medium`` (exactly one): a medium, a MOR (m, 5 % contrast), an
@@ -499,11 +509,13 @@ def fog_image(clear: np.ndarray, geometry: ImageGeometry | np.ndarray | None = N
         geometry, depth_m = None, geometry
     if geometry is None:
         kw = {k: v for k, v in (("camera_height_m", camera_height_m),
-                                ("camera_pitch_rad", camera_pitch_rad)) if v is not None}
+                                ("camera_pitch_rad", camera_pitch_rad),
+                                ("camera_roll_rad", camera_roll_rad)) if v is not None}
         geometry = ImageGeometry(depth_m=depth_m, distance_m=distance_m, intrinsics=intrinsics, **kw)
     elif not isinstance(geometry, ImageGeometry):
         raise FogsimInputError(f"geometry={geometry!r}: expected an ImageGeometry (or a depth array)")
-    elif any(v is not None for v in (depth_m, distance_m, intrinsics, camera_height_m, camera_pitch_rad)):
+    elif any(v is not None for v in (depth_m, distance_m, intrinsics, camera_height_m, camera_pitch_rad,
+                                     camera_roll_rad)):
         raise FogsimInputError("give the geometry either as geometry= or as depth_m=/distance_m=/"
                                "intrinsics=/camera_*=, not both")
     # -- the medium ----------------------------------------------------------------------------
@@ -655,6 +667,8 @@ def _run(img: np.ndarray, geo: ImageGeometry, med: FogMedium, cfg: FogConfig,
         height = geo.camera_height_m if geo.camera_to_world is None else z_cam - zg
         info.update({"camera_height_m": height, "camera_z_m": z_cam, "ground_height_m": zg,
                      "camera_pitch_rad": geo.pitch_rad})
+        if geo.camera_roll_rad != 0.0:
+            info["camera_roll_rad"] = geo.camera_roll_rad
     d = raw.astype(np.float64)
     if (d < 0).any():
         raise FogsimInputError(f"{geo.name}: contains negative values (min {np.nanmin(d):g}); "

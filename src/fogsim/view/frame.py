@@ -363,15 +363,12 @@ class FrameViewer:
         from fogsim.cli.common import media_from_args
         from fogsim.cli.image_cmd import _check_options, camera_mount_from_args, fog_config_from_args
         from fogsim.image.airlight import estimate_airlight
-        from fogsim.image.pipeline import ImageGeometry, fog_image, ground_height_m
+        from fogsim.image.pipeline import ImageGeometry, fog_image
 
         media = media_from_args(args)
         _check_options(args)
         fr = self.load(args)
-        # a rolled camera's pose stands over the medium's ground, as in `fogsim image`
-        mount = camera_mount_from_args(args)
-        if "camera_to_world" in mount and ground_height_m(media[0]) != 0.0:
-            mount = camera_mount_from_args(args, ground_height_m(media[0]))
+        mount = camera_mount_from_args(args)  # over the medium's ground, as in `fogsim image`
         geo = ImageGeometry(depth_m=fr.depth_m, distance_m=fr.distance_m, intrinsics=fr.intrinsics,
                             **mount)
         airlight = "reference" if args.airlight == "auto" else args.airlight
