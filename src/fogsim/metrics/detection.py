@@ -12,9 +12,13 @@ Conventions of COCOeval, which this module keeps:
 * AP is the mean over the 10 IoU thresholds 0.50:0.05:0.95 and over categories of the
   101-point interpolated precision (recall 0:0.01:1, precision made monotone); AP50 and AP75
   at one threshold; at most 100 detections per image (the highest scores);
-* APs/APm/APl: objects of area < 32^2, 32^2-96^2, > 96^2 pixels, where the area of a ground
-  truth is its annotation's ``area`` field (in COCO the *segment* area, not the box's; for
-  arrays given here the box area ``w * h``) and that of a detection its box area;
+* APs/APm/APl: objects whose area ``a`` (pixels) lies in COCOeval's closed ranges
+  ``0 <= a <= 32^2``, ``32^2 <= a <= 96^2`` and ``96^2 <= a <= 1e10`` (``areaRng``), so an
+  object of area exactly ``32^2`` or ``96^2`` counts in both neighbouring sizes, and one above
+  ``1e10`` in none (not even in AP). The area of a ground truth is its annotation's ``area``
+  field (in COCO the *segment* area, not the box's); for arrays given here it is the ``area``
+  entry where that is > 0 and the box area ``w * h`` otherwise (torchmetrics' rule: its
+  default ``area`` is zeros). The area of a detection is its box area;
 * ``iscrowd`` ground truths can be matched by several detections and are never missed;
 * a value COCOeval cannot compute (no ground truth of that size: it prints -1) is NaN here.
 """
@@ -124,8 +128,10 @@ def _from_arrays(preds: Sequence, targets: Sequence, box_format: str, class_name
         tl = _field(t, "labels", f"targets[{i}]", len(tb), "int")
         crowd = (_field(t, "iscrowd", f"targets[{i}]", len(tb), "int") if "iscrowd" in t
                  else np.zeros(len(tb), int))
-        area = (_field(t, "area", f"targets[{i}]", len(tb), "float") if "area" in t
-                else tb[:, 2] * tb[:, 3])
+        area = tb[:, 2] * tb[:, 3]  # the box area, w * h
+        if "area" in t:  # torchmetrics' rule: an area <= 0 (its default, zeros) is the box's
+            given = _field(t, "area", f"targets[{i}]", len(tb), "float").astype(np.float64)
+            area = np.where(given > 0, given, area)
         for b, lab, c, a in zip(tb, tl, crowd, area):
             anns.append({"id": len(anns) + 1, "image_id": img_id, "category_id": int(lab),
                          "bbox": [float(v) for v in b], "area": float(a), "iscrowd": int(c)})
@@ -307,7 +313,8 @@ def coco_ap(predictions, targets, *, box_format: str = "xyxy", class_names=None,
       ``targets`` are lists with one dict per image, ``{"boxes": (N, 4), "scores": (N,),
       "labels": (N,)}`` and ``{"boxes": (M, 4), "labels": (M,)[, "iscrowd": (M,)][, "area":
       (M,)]}``; boxes in ``box_format`` (``"xyxy"`` pixels by default, as torchvision;
-      ``"xywh"`` as COCO; ``"cxcywh"``); images get ids 1, 2, ... in list order;
+      ``"xywh"`` as COCO; ``"cxcywh"``); images get ids 1, 2, ... in list order; a target's
+      area is ``area`` where given and > 0, else its box area ``w * h`` (as torchmetrics);
     * **COCO json**: ``targets`` a COCO annotation file (path) or dict (``images``,
       ``annotations``, ``categories``); ``predictions`` a COCO result file or list
       (``[{"image_id", "category_id", "bbox": [x, y, w, h], "score"}]``).
@@ -339,9 +346,9 @@ def coco_ap(predictions, targets, *, box_format: str = "xyxy", class_names=None,
     FogsimInputError
         A malformed input, before pycocotools sees it: ids that are not integers (or strings),
         a ``bbox`` that is not 4 finite numbers ``[x, y, w, h]`` with ``w, h >= 0`` (booleans
-        are not numbers), an ``area`` that is not a finite number >= 0, an ``iscrowd`` other
-        than 0 or 1, a ``score`` that is not a finite number, unknown image or category ids,
-        repeated image or category ids.
+        are not numbers), an ``area`` that is not a finite number (COCO json: not >= 0 either),
+        an ``iscrowd`` other than 0 or 1, a ``score`` that is not a finite number, unknown image
+        or category ids, repeated image or category ids.
 
     Examples
     --------

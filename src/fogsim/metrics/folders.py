@@ -6,7 +6,10 @@ Pairing rule (:func:`pair_by_stem`):
    images ``.png .jpg .jpeg .tif .tiff .bmp .webp .ppm .pgm`` and arrays ``.npy .npz`` for the
    image task (an ``.npz`` must hold exactly one array); the same without JPEG/WebP (lossy, so
    never label maps) for segmentation. Names starting with ``.`` (hidden files, fogsim's
-   temporary files) are skipped.
+   temporary files) are skipped. When one folder lies inside the other (``gt/`` and
+   ``gt/dehazed/``), the files under the inner folder are candidates of the inner folder only
+   (a prediction is never its own ground truth); a pair whose two paths are one file (a link)
+   is refused.
 2. A file's **key** is its name without the file suffix and without ``pred_suffix`` /
    ``gt_suffix`` at its end; a file whose stem does not end with that suffix is not a candidate
    (so ``gt_suffix="_gtFine_labelIds"`` picks the label-id maps of a Cityscapes ``gtFine``
@@ -82,14 +85,33 @@ class FolderEvaluation:
         return json_safe(d)
 
 
+def _under(d: Path, root: Path, other: os.stat_result, seen: dict[Path, bool]) -> bool:
+    """Whether folder ``d`` (``root`` or a folder below it) is, or lies below, the folder whose
+    ``os.stat`` is ``other``; ``root`` itself never is (``seen`` caches the answers)."""
+    if d == root:
+        return False
+    if d not in seen:
+        try:
+            same = os.path.samestat(os.stat(d), other)
+        except OSError:
+            same = False
+        seen[d] = same or _under(d.parent, root, other, seen)
+    return seen[d]
+
+
 def _candidates(root: Path, suffixes: tuple[str, ...], tag: str, match: str,
-                what: str) -> dict[str, Path]:
+                what: str, skip: os.stat_result | None = None) -> dict[str, Path]:
+    """The candidate files of ``root`` by key (module docstring); files in the folder whose
+    ``os.stat`` is ``skip`` (the other folder, when it lies inside ``root``) are left out."""
     out: dict[str, Path] = {}
+    seen: dict[Path, bool] = {}
     for f in sorted(root.rglob("*")):
         rel = f.relative_to(root)
         if any(part.startswith(".") for part in rel.parts):
             continue
         if f.suffix.lower() not in suffixes or not f.is_file():
+            continue
+        if skip is not None and _under(f.parent, root, skip, seen):
             continue
         stem = f.name[: -len(f.suffix)]
         if tag:
@@ -132,9 +154,19 @@ def pair_by_stem(pred_dir, gt_dir, *, task: str = "image", pred_suffix: str = ""
                                "(every file would pair with itself); give two folders, or tell "
                                "the files apart with pred_suffix/gt_suffix")
     suffixes = (IMAGE_SUFFIXES if task == "image" else LABEL_SUFFIXES) + ARRAY_SUFFIXES
-    preds = _candidates(roots[0], suffixes, pred_suffix, match, "prediction")
-    gts = _candidates(roots[1], suffixes, gt_suffix, match, "ground-truth")
+    stats = [os.stat(r) for r in roots]
+    # one folder inside the other (gt/ and gt/dehazed/): the outer one skips the inner one's files
+    apart = not os.path.samestat(*stats)
+    preds = _candidates(roots[0], suffixes, pred_suffix, match, "prediction",
+                        stats[1] if apart else None)
+    gts = _candidates(roots[1], suffixes, gt_suffix, match, "ground-truth",
+                      stats[0] if apart else None)
     pairs = [(k, preds[k], gts[k]) for k in sorted(preds.keys() & gts.keys())]
+    for k, pf, gf in pairs:
+        if os.path.samefile(pf, gf):
+            raise FogsimInputError(f"{pf} and {gf}: the prediction and its ground truth are the "
+                                   "same file (a link?); a prediction cannot be scored against "
+                                   "itself")
     return (pairs, [preds[k] for k in sorted(preds.keys() - gts.keys())],
             [gts[k] for k in sorted(gts.keys() - preds.keys())])
 
@@ -150,45 +182,86 @@ def _npz_members(path: Path) -> list[str] | None:
         return None
 
 
-def _png_grey_bits(path: Path) -> int | None:
-    """The bit depth of a grey PNG (IHDR colour type 0), None for any other file."""
+def _png_layout(path: Path) -> tuple[int, int, bool] | None:
+    """A PNG's IHDR colour type and bit depth and whether it has an ``eXIf`` chunk (the chunk
+    headers are walked, the data skipped); None for a file that is not a PNG."""
     try:
         with open(path, "rb") as fh:
             head = fh.read(26)
+            if len(head) < 26 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+                return None
+            kind, bits, exif = int(head[25]), int(head[24]), False
+            fh.seek(8)
+            while not exif:
+                chunk = fh.read(8)
+                if len(chunk) < 8 or chunk[4:] == b"IEND":
+                    break
+                exif = chunk[4:] == b"eXIf"
+                fh.seek(int.from_bytes(chunk[:4], "big") + 4, os.SEEK_CUR)
     except OSError:
         return None
-    if len(head) < 26 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR" or head[25] != 0:
-        return None
-    return int(head[24])
+    return kind, bits, exif
 
 
-def _palette_indices(path: Path, shape: tuple[int, ...]) -> np.ndarray | None:
-    """The class indices of a palette image (PNG colour type 3, VOC-style label maps) or the
-    values of a 1-, 2- or 4-bit grey PNG, or None for any other kind of image. OpenCV expands a
-    palette to RGB and low-bit grey to 0..255; Pillow keeps the indices."""
+#: The EXIF orientation that undoes each one (6 and 8 are each other's inverse).
+_UNDO_ORIENTATION = {6: 8, 8: 6}
+
+
+def _stored_labels(path: Path, a: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The pixels of a label-map image file as stored, from ``a``, the image as
+    :func:`fogsim.io.images.read_image_raw` returns it (decoded by OpenCV, turned by its EXIF
+    orientation), and whether the file is a palette image.
+
+    A label map is taken as stored, without its EXIF orientation, as the Cityscapes scripts read
+    it (``np.array(Image.open(path))``), so a prediction and its ground truth are read alike
+    whatever their format. A PNG is read again by Pillow (which never turns a PNG) where its
+    stored pixels differ from ``a``: palette images (VOC-style label maps: OpenCV expands the
+    palette to RGB, Pillow keeps the indices, which are the labels), 1-, 2- and 4-bit grey
+    images (OpenCV, and Pillow for 2 and 4 bits, scale the values to 0..255: class 1 of a 1-bit
+    mask would read as 255, the ignore label) and images with an ``eXIf`` chunk. Other files
+    (TIFF, BMP, PGM) keep OpenCV's decode with their orientation undone (Pillow's TIFF decoder
+    applies the orientation itself, not reliably); a palette one takes Pillow's indices, and is
+    refused when it carries an orientation."""
     from PIL import Image, UnidentifiedImageError
 
-    bits = _png_grey_bits(path)
+    from fogsim.io.images import apply_exif_orientation, exif_orientation
+
+    layout = _png_layout(path)
+    if layout is not None:
+        kind, bits, exif = layout
+        if not (kind == 3 or (kind == 0 and bits < 8) or exif):
+            return a, False
+    else:
+        orientation = exif_orientation(path)
+    s = None
     try:
         with Image.open(path) as img:
-            if bits is not None and bits < 8:
-                # a 1-, 2- or 4-bit grey PNG: OpenCV (and Pillow, for 2 and 4 bits) scale the
-                # values to 0..255, so class 1 of a 1-bit mask read as 255, the ignore label
-                a = np.asarray(img)
-                a = (a.astype(np.uint8) if a.dtype == bool else
-                     (a // (255 // (2 ** bits - 1))).astype(np.uint8))
-                if a.shape != tuple(shape[:2]):  # pragma: no cover - the decoders disagree
-                    raise FogsimInputError(f"{path}: {bits}-bit label map of shape {a.shape}, "
-                                           f"decoded as {shape}")
-                return a
-            if img.mode != "P":
-                return None
-            a = np.asarray(img)
+            palette = img.mode in ("P", "PA")
+            if layout is not None or (palette and orientation == 1):
+                s = np.asarray(img)
     except (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError) as exc:
-        raise FogsimInputError(f"{path}: cannot read the palette indices ({exc})") from None
-    if a.shape != tuple(shape[:2]):  # pragma: no cover - the two decoders disagree
-        raise FogsimInputError(f"{path}: palette image of shape {a.shape}, decoded as {shape}")
-    return np.ascontiguousarray(a, dtype=np.uint8)
+        raise FogsimInputError(f"{path}: cannot read the label map as stored ({exc})") from None
+    if s is None:  # not a PNG
+        if palette:
+            raise FogsimInputError(f"{path}: a palette image with an EXIF orientation "
+                                   f"({orientation}): its indices cannot be read reliably as "
+                                   "stored; save the label map as a PNG, or without the tag")
+        if orientation == 1:
+            return a, False
+        return apply_exif_orientation(a, _UNDO_ORIENTATION.get(orientation, orientation)), False
+    low = layout is not None and layout[0] == 0 and layout[1] < 8
+    if s.dtype == bool:  # 1-bit (mode "1"): 0 and 1
+        s = s.astype(np.uint8)
+    elif low:  # Pillow scales 2- and 4-bit grey to 0..255: back to the stored values
+        s = (s // (255 // (2 ** layout[1] - 1))).astype(np.uint8)
+    if s.ndim == 3 and s.shape[2] in (2, 4):  # grey or colour + alpha: the alpha is no label
+        s = s[..., :-1]
+    if s.ndim == 3 and s.shape[2] == 1:
+        s = s[..., 0]
+    if s.shape[:2] not in (a.shape[:2], a.shape[:2][::-1]):  # pragma: no cover - decoders disagree
+        raise FogsimInputError(f"{path}: label map of shape {s.shape} as stored, decoded as "
+                               f"{a.shape}")
+    return np.ascontiguousarray(s, dtype=s.dtype.newbyteorder("=")), palette
 
 
 def _read(path: Path, what: str, task: str, max_pixels: int | None) -> np.ndarray:
@@ -205,12 +278,26 @@ def _read(path: Path, what: str, task: str, max_pixels: int | None) -> np.ndarra
                           max_pixels=max_pixels)
         if a.ndim == 3 and a.shape[2] == 1:
             a = a[..., 0]
+    elif task == "segmentation":
+        import warnings
+
+        from fogsim.io.images import AlphaChannelWarning
+
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            a = read_image_raw(path, what, max_pixels=max_pixels)  # validates size and structure
+        a, palette = _stored_labels(path, a)
+        for w in said:
+            if issubclass(w.category, AlphaChannelWarning):
+                if palette:  # a palette's transparency: its indices are the labels
+                    continue
+                warnings.warn(f"{path}: its alpha channel is ignored (a label map's labels are "
+                              "its grey values or palette indices)", AlphaChannelWarning,
+                              stacklevel=3)
+            else:
+                warnings.warn(w.message, stacklevel=3)
     else:
         a = read_image_raw(path, what, max_pixels=max_pixels)  # validates size and structure
-        if task == "segmentation":  # a palette's colours are not labels: take its indices
-            idx = _palette_indices(path, a.shape)
-            if idx is not None:
-                a = idx
     if task == "segmentation":
         if a.ndim != 2:
             raise FogsimInputError(f"{path}: expected a single-channel label map (train ids or label "
@@ -408,7 +495,9 @@ def evaluate_folders(pred_dir, gt_dir, metrics=None, task: str = "image", *,
     and pixel accuracy; the summary's mIoU, pixel accuracy and per-class IoU come from the
     confusion matrix summed over all images (the Cityscapes convention), with NaN for classes
     absent from both ground truth and predictions, left out of the mean. Label files may be
-    grey or palette images (VOC-style PNGs: the palette indices are the labels). A ground truth
+    grey or palette images (VOC-style PNGs: the palette indices are the labels, and their
+    transparency is no alpha to warn about), read as stored: an EXIF orientation tag is not
+    applied to a label map (as the Cityscapes scripts read them), on every path. A ground truth
     in which every pixel is ``ignore_index`` is listed in ``gt_without_labels`` (it adds
     nothing); when no ground truth has a labelled pixel the run is refused.
 
