@@ -58,7 +58,7 @@ def main() -> None:
     # 4. a sampler as a plain dict, as in a YAML config
     cfg = {"type": "LogUniformBeta", "low_per_m": 0.002, "high_per_m": 0.05}
     yaml_aug = A.Compose([PhysicalFog(cfg, depth_type="distance", p=1.0)], seed=1,
-                         save_applied_params=True)
+                         additional_targets={"depth": "mask"}, save_applied_params=True)
     out = yaml_aug(image=image, depth=depth)
     print(f"YAML sampler: MOR {dict(out['applied_transforms'])['PhysicalFog']['mor_m']:.0f} m")
 

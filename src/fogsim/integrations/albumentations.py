@@ -48,17 +48,20 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
 
 from fogsim.augment._checks import (
     check_depth_stats,
-    check_finite,
     check_float_image_stats,
     check_probability,
 )
 from fogsim.augment.samplers import density_sampler
 from fogsim.camera.intrinsics import Intrinsics
-from fogsim.image.pipeline import fog_image
+from fogsim.image.airlight import estimate_airlight
+from fogsim.image.pipeline import FogConfig, fog_image
 from fogsim.physics.fog import Fog
 from fogsim.physics.medium import medium_from_dict
 
 __all__ = ["PhysicalFog", "intrinsics_from_spec"]
+
+#: A 1x1 image on which the airlight spec is tried at construction.
+_AIRLIGHT_PROBE = np.zeros((1, 1, 3), np.uint8)
 
 
 def intrinsics_from_spec(spec: Any) -> Intrinsics | None:
@@ -161,7 +164,19 @@ class PhysicalFog(A.ImageOnlyTransform):
             raise FogsimInputError(f"depth_key={depth_key!r}: expected the data key (a str) of the depth")
         if not isinstance(zero_is_invalid, (bool, np.bool_)):
             raise FogsimInputError(f"zero_is_invalid={zero_is_invalid!r}: expected True or False")
-        angstrom_exponent = check_finite(angstrom_exponent, "angstrom_exponent")
+        # the checks fog_image and Fog apply at the first fogged sample, run here, at
+        # construction (not first inside a DataLoader worker): the exponent's range of
+        # Fog.angstrom_exponent, FogConfig's refinements, the airlight's methods or values
+        angstrom_exponent = Fog(0.0, angstrom_exponent=angstrom_exponent).angstrom_exponent
+        if refine is not None:
+            FogConfig(refine=refine)
+            if refine == "dbf":
+                raise FogsimInputError("refine='dbf': needs DBF labels, which the albumentations "
+                                       "transform does not pass; expected 'none' or 'guided'")
+        if airlight is not None:  # (None: fog_image's default estimator)
+            # estimate_airlight's own dispatch (a method name, or one or three values in
+            # [0, 1]) on a 1x1 probe: refused here as the first sample would refuse it
+            estimate_airlight(_AIRLIGHT_PROBE, airlight)
         if depth_type not in ("z", "distance"):
             raise FogsimInputError(f"depth_type={depth_type!r}: expected 'z' or 'distance'")
         if invalid not in ("nearest", "error"):
@@ -337,7 +352,6 @@ class PhysicalFog(A.ImageOnlyTransform):
     def _apply_float(self, img: np.ndarray, depth_m: np.ndarray, fog: Fog) -> tuple[np.ndarray, Any]:
         """float sRGB-encoded [0, 1] in, float out: the steps of fog_image on float values."""
         from fogsim.camera.geometry import z_depth_to_distance
-        from fogsim.image.airlight import estimate_airlight
         from fogsim.image.compose import compose_fog
         from fogsim.image.depth_fill import fill_invalid_nearest
         from fogsim.image.pipeline import refine_transmittance

@@ -74,8 +74,9 @@ class DepthSource:
         Shown in errors and records.
     batched : bool
         ``fn`` takes a torch batch instead: ``(B, 3, H, W)`` float sRGB in [0, 1] on the
-        images' device -> ``(B, 1, H, W)`` metres (a monocular depth network); one image is
-        then handed over as a batch of one. The kornia transform takes a plain callable this
+        images' device -> ``(B, 1, H, W)`` metres (a monocular depth network), checked as
+        above (on a torch batch, plain or batched, with one host read); one image is then
+        handed over as a batch of one. The kornia transform takes a plain callable this
         way (its documented contract).
     """
 
@@ -211,6 +212,12 @@ class DepthSource:
         if tuple(d.shape) != (images.shape[0], 1, *images.shape[2:]):
             raise FogsimInputError(f"{self.name}: depth of shape {tuple(d.shape)} for images "
                                    f"{tuple(images.shape)}")
+        # the check of _checked on the whole batch, one host read: a model's NaN must not be
+        # filled from its neighbours as if it were a sensor hole (a non-float dtype is refused
+        # by the fog's own dtype check)
+        dd = d.detach()
+        if dd.is_floating_point() and bool((torch.isnan(dd) | (dd < 0)).any()):
+            raise FogsimInputError(f"{self.name}: depth with NaN or negative values")
         return d
 
     def _checked(self, d: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -30,7 +30,9 @@ sample or one per batch with ``same_on_batch=True``. ``fog(x, depth=d, params=fo
 
 Geometry: z-depth is turned into ray distance with the camera ``intrinsics`` of the image as the
 fog sees it. A crop or resize before the fog changes the intrinsics: put the fog first, or give
-ray distances (``depth_type="distance"``), which nearest-neighbour warps keep valid.
+ray distances (``depth_type="distance"``), which nearest-neighbour warps keep valid. An
+``Intrinsics`` that states its image size (``width=``, ``height=``) is checked against the batch
+(as :func:`fogsim.image.fog_image`): a crop before a z-depth fog is then refused.
 """
 
 from __future__ import annotations

@@ -25,7 +25,10 @@ usual). ``p`` (default 0.5, as v2's ``Random*`` transforms) is the probability o
 The parameters of the last call are in :attr:`PhysicalFog.last_params`.
 
 A crop or resize before the fog changes the camera intrinsics that turn z-depth into ray
-distance: put the fog first, or give ray distances (``depth_type="distance"``).
+distance: put the fog first, or give ray distances (``depth_type="distance"``). An
+``Intrinsics`` that states its image size (``width=``, ``height=``) is checked against the image
+the fog gets, as in :func:`fogsim.image.fog_image`: a crop before a z-depth fog is then refused
+instead of fogged with the full frame's rays.
 """
 
 from __future__ import annotations
@@ -171,7 +174,9 @@ class PhysicalFog(v2.Transform):
         beta = torch.as_tensor(self.beta.quantile_beta(u), dtype=torch.float64).reshape(bsz)
         applied = (torch.rand(bsz) < self.p) if self.p < 1.0 else torch.ones(bsz, dtype=torch.bool)
         beta = torch.where(applied, beta, torch.zeros_like(beta))
-        return {"depth": depth, "beta_per_m": beta, "applied": applied}
+        # a beta = 0 draw (a clear curriculum stage) is no fog: logged as not applied (as the
+        # kornia and LiDAR augmentors), and the image comes back exactly as it was
+        return {"depth": depth, "beta_per_m": beta, "applied": applied & (beta > 0)}
 
     def transform(self, inpt: Any, params: dict[str, Any]) -> Any:
         depth = params["depth"]

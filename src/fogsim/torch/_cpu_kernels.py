@@ -234,7 +234,12 @@ def _fog_float_chw_dist(img, dist, beta3, L, linear, dec, enc, exact, out):  # p
                     mn = min(mn, r)
                     mx = max(mx, r)
                     t = trow[tc, x]
-                    out[c, y, x] = t * r + (1.0 - t) * Lc
+                    if t == 1.0:  # no fog (beta 0, or 0 m): the value itself, bit for bit
+                        out[c, y, x] = r
+                    elif t == 0.0:  # sky: the airlight itself
+                        out[c, y, x] = Lc
+                    else:
+                        out[c, y, x] = t * r + (1.0 - t) * Lc
             stats[4] = min(stats[4], mn)
             stats[5] = max(stats[5], mx)
             stats[6] += bad
@@ -280,7 +285,9 @@ def _fog_float_chw_backward(img, dist, beta3, L, linear, gout, need_img):  # pra
                     continue
                 d = np.float64(dist[y, x])
                 t = 1.0 if b == 0.0 else np.exp(-b * d)
-                dtdb = -d * t if t > 0.0 else 0.0
+                # dt/dbeta = -d t; sky (d = inf) and unknown (NaN) pixels give 0, also at
+                # beta = 0 where t = 1 (-inf * 1 would make the sum NaN)
+                dtdb = -d * t if (t > 0.0 and d < np.inf) else 0.0
                 r = min(max(np.float64(img[c, y, x]), 0.0), 1.0)
                 if linear:
                     Rl = _dec_exact(r)

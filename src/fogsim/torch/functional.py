@@ -159,13 +159,21 @@ def check_intrinsics_tensor(k: torch.Tensor) -> None:
 
 
 def intrinsics_tensor(intrinsics: Any, batch: int, device: torch.device,
-                      pixel_origin: int = 0, *, check: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+                      pixel_origin: int = 0, *, check: bool = True,
+                      image_hw: tuple[int, int] | None = None,
+                      name: str = "depth") -> tuple[torch.Tensor, torch.Tensor]:
     """Normalise intrinsics to a float64 ``(B, 4)`` tensor ``[fx, fy, cx, cy]`` and ``(B,)`` origins.
 
     Accepts a :class:`fogsim.camera.Intrinsics`, a sequence of ``B`` of them, or a tensor of shape
     ``(4,)`` or ``(B, 4)`` (``[fx, fy, cx, cy]`` in pixels, ``pixel_origin`` as given). A tensor's
     values must be finite with fx, fy > 0; ``check=False`` skips that value check (one host
     read), for callers that fold :func:`intrinsics_stats` into their own.
+
+    ``image_hw``: the ``(H, W)`` of the images the rays are for. An ``Intrinsics`` that states
+    its calibrated size (``width=``, ``height=``) must match it
+    (:meth:`fogsim.camera.Intrinsics.check_shape`, as the numpy pipeline; ``name`` is the input
+    named in the error): a crop or resize changes the rays, so a camera of another image size
+    gives wrong distances. A tensor carries no size and is not checked.
     """
     from fogsim.camera.intrinsics import Intrinsics
 
@@ -174,6 +182,9 @@ def intrinsics_tensor(intrinsics: Any, batch: int, device: torch.device,
     if isinstance(intrinsics, (list, tuple)) and all(isinstance(k, Intrinsics) for k in intrinsics):
         if len(intrinsics) != batch:
             raise FogsimInputError(f"intrinsics: {len(intrinsics)} cameras for a batch of {batch}")
+        if image_hw is not None:
+            for cam in dict.fromkeys(intrinsics):  # each distinct camera once
+                cam.check_shape(tuple(image_hw), name)
         k = torch.tensor([[c.fx, c.fy, c.cx, c.cy] for c in intrinsics], dtype=torch.float64,
                          device=device)
         o = torch.tensor([float(c.pixel_origin) for c in intrinsics], dtype=torch.float64,
@@ -231,7 +242,9 @@ def transmittance(distance_m: torch.Tensor, beta_per_m: torch.Tensor) -> torch.T
     Parameters
     ----------
     distance_m : Tensor (B, 1, H, W)
-        Ray distance in metres; ``inf`` = sky (t = 0; its gradient is 0, not NaN).
+        Ray distance in metres; ``inf`` (or >= :data:`SKY_DISTANCE_M`) = sky: t = 0 for
+        beta > 0, t = 1 for beta = 0, and a zero gradient in beta and distance at every beta
+        (not NaN, and not the :math:`-D\,t = -10^{30}` of the clamped distance at beta = 0).
     beta_per_m : Tensor (B,) or (B, 3)
         Extinction per sample, grey or per channel (1/m). ``0`` gives t = 1.
 
@@ -241,8 +254,10 @@ def transmittance(distance_m: torch.Tensor, beta_per_m: torch.Tensor) -> torch.T
     """
     b = beta_per_m.to(distance_m.dtype)
     b = b.view(b.shape[0], -1, 1, 1)
-    d = torch.clamp(distance_m, max=SKY_DISTANCE_M)  # inf -> 1e30: exp(-beta 1e30) = 0, grad 0
-    return torch.exp(d * (-b))
+    d = torch.clamp(distance_m, max=SKY_DISTANCE_M)  # inf -> 1e30: exp(-beta 1e30) = 0
+    t = torch.exp(d * (-b))
+    # sky: a constant t (dt/dbeta = -D t is 0 for beta > 0, but -1e30 at beta = 0, where t = 1)
+    return torch.where(d >= SKY_DISTANCE_M, t.detach(), t)
 
 
 # -- airlight -----------------------------------------------------------------------------------

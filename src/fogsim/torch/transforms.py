@@ -86,7 +86,9 @@ def _check_given_airlight(airlight: Any, name: str = "airlight") -> Any:
 
 
 def check_depth_dtype(dtype: torch.dtype) -> None:
-    """Refuse an integer (or bool) depth: raw sensor units are not metres."""
+    """Refuse an integer (or bool) depth: raw sensor units are not metres; and a complex one."""
+    if dtype.is_complex:
+        raise FogsimInputError(f"depth: dtype {dtype}; expected float metres")
     if not dtype.is_floating_point:
         raise FogsimInputError(f"depth: integer dtype {dtype}; expected float metres "
                                "(convert raw sensor units first, e.g. KITTI uint16 / 256)")
@@ -146,7 +148,9 @@ class FogParameterSampler:
         dict with ``beta_per_m`` (B,) float64 (0 where not applied), ``mor_m`` (B,) float64
         (the MOR, ln 20 / beta, whatever contrast the sampler states its densities at; inf where
         not applied), ``visibility_m`` (B,) (-ln(contrast) / beta) only for a sampler stated at
-        another contrast than 0.05, and ``applied`` (B,) bool.
+        another contrast than 0.05, and ``applied`` (B,) bool: drawn for fog (probability
+        ``p``) *and* beta > 0, so a beta = 0 draw (a clear curriculum stage) is logged as not
+        applied, as the kornia and LiDAR augmentors log it.
         """
         g = _check_generator(generator)
         bsz = _batch_size(batch_shape)
@@ -159,7 +163,7 @@ class FogParameterSampler:
         else:
             applied = torch.ones(bsz, dtype=torch.bool, device=gdev)
         beta = torch.where(applied, beta, torch.zeros_like(beta)).to(dev)
-        applied = applied.to(dev)
+        applied = applied.to(dev) & (beta > 0)  # a beta = 0 draw (a clear stage) is no fog
         return {"beta_per_m": beta, **_visibility_params(beta, self.beta.contrast), "applied": applied}
 
     def config(self) -> dict:
@@ -309,6 +313,9 @@ class PhysicalFog(nn.Module):
             raise FogsimInputError(f"images: expected uint8 or float in [0, 1], got {images.dtype}")
         if images.shape[0] == 0:
             raise FogsimInputError(f"images: empty batch {tuple(images.shape)}; expected a batch of >= 1")
+        if images.shape[2] == 0 or images.shape[3] == 0:
+            raise FogsimInputError(f"images: shape {tuple(images.shape)} has no pixels; expected "
+                                   "H >= 1 and W >= 1")
         if depth is None:
             raise FogsimInputError("depth: missing; fog needs metric depth or distance in metres, "
                                    "shape (B, 1, H, W)")
@@ -446,7 +453,10 @@ class PhysicalFog(nn.Module):
 
     def _distance_factor(self, depth: torch.Tensor, intrinsics: Any, cdt: torch.dtype,
                          check: bool = True) -> torch.Tensor | None:
-        """Per-pixel D / z, (B, 1, H, W) (None for ``depth_type="distance"``)."""
+        """Per-pixel D / z, (B, 1, H, W) (None for ``depth_type="distance"``). An ``Intrinsics``
+        that states its image size must match the depth's (H, W), as in ``fog_image``: a crop or
+        resize before the fog changes the rays (a cached factor's key holds the size and camera
+        it was checked for)."""
         if self.depth_type == "distance":
             return None
         cam = intrinsics if intrinsics is not None else self.intrinsics
@@ -466,7 +476,7 @@ class PhysicalFog(nn.Module):
         if key is not None and self._factor_cache is not None and self._factor_cache[0] == key:
             return self._factor_cache[1]
         k, origin = F.intrinsics_tensor(cam, b, depth.device, self.pixel_origin,
-                                        check=check and self.check_values)
+                                        check=check and self.check_values, image_hw=(h, w))
         factor = F.distance_factor(h, w, k, origin, conv).to(cdt)
         if key is not None:
             self._factor_cache = (key, factor)
