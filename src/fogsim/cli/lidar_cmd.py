@@ -319,7 +319,9 @@ def _run_lidar(args) -> int:
                  # PCD keeps the sensor's position (VIEWPOINT); the other formats have no field
                  sensor_origin_m=origin_m if out_fmt == "pcd" else None,
                  # a LAS 1.4 input is written back as LAS 1.4 (its classes 32..255, returns 8..15)
-                 las_point_format=cloud.las_point_format if out_fmt == "las" else None)
+                 las_point_format=cloud.las_point_format if out_fmt == "las" else None,
+                 sensor_orientation_wxyz=cloud.sensor_orientation_wxyz if out_fmt == "pcd" else None,
+                 las_header=cloud.las_header if out_fmt == "las" else None)
     if args.labels:
         with atomic_path(args.labels) as tmp:
             with open(tmp, "wb") as fh:

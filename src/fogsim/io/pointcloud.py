@@ -76,6 +76,17 @@ class PointCloud:
         LAS/LAZ: the file's point data format (0-10; 6-10 are LAS 1.4's). Pass it to
         :func:`write_points` (``las_point_format=``) to write a LAS 1.4 file back as LAS 1.4
         (keyword-only). None: not a LAS file.
+    sensor_orientation_wxyz : tuple of 4 floats, optional
+        PCD: the rotation ``qw qx qy qz`` of the ``VIEWPOINT`` line (the sensor's orientation in
+        the cloud's frame) as written in the file, when it is not the identity ``1 0 0 0``. Pass
+        it to :func:`write_points` (``sensor_orientation_wxyz=``) to write it back (keyword-only).
+        None: identity, no VIEWPOINT, or not a PCD file.
+    las_header : LasHeaderState, optional
+        LAS/LAZ: the parts of the file's header that describe the data rather than its layout
+        (the VLRs and EVLRs, e.g. the coordinate reference system; the global encoding, e.g. the
+        GPS time type; file source id, project id, system identifier). Pass it to
+        :func:`write_points` (``las_header=``) to write them back (keyword-only). None: not a LAS
+        file.
     """
 
     points: np.ndarray
@@ -84,6 +95,42 @@ class PointCloud:
     dtypes: tuple[np.dtype, ...] | None = None
     sensor_origin_m: tuple[float, float, float] | None = None
     las_point_format: int | None = field(default=None, kw_only=True)
+    sensor_orientation_wxyz: tuple[float, float, float, float] | None = field(default=None,
+                                                                              kw_only=True)
+    las_header: LasHeaderState | None = field(default=None, kw_only=True, compare=False)
+
+
+@dataclass(frozen=True)
+class LasHeaderState:
+    """What a LAS/LAZ header says about its data, carried from a file read to the file written
+    (:attr:`PointCloud.las_header`, :func:`write_points` ``las_header=``), so that a fogged
+    survey keeps its georeferencing and its time base.
+
+    Attributes
+    ----------
+    vlrs, evlrs : tuple of laspy VLRs
+        The file's (extended) variable-length records, less those the writer makes itself or
+        that would describe data it does not write: the extra-bytes and LASzip records (laspy
+        writes its own), waveform packet descriptors and data (no waveform packets are written)
+        and COPC records (the points are not written in COPC's octree order).
+    global_encoding : int
+        The header's global encoding bits that describe the points: bit 0 (GPS time is adjusted
+        standard GPS time, not GPS week time), bit 3 (synthetic return numbers) and bit 4 (the
+        coordinate reference system is WKT, LAS 1.4); the waveform bits 1 and 2 are cleared.
+    file_source_id : int
+        The file source id (e.g. the flight line).
+    uuid : uuid.UUID, optional
+        The project id (GUID).
+    system_identifier : str
+        The system identifier (the sensor or the process that made the points).
+    """
+
+    vlrs: tuple = ()
+    evlrs: tuple = ()
+    global_encoding: int = 0
+    file_source_id: int = 0
+    uuid: object = None
+    system_identifier: str = ""
 
 
 def check_input_file(path: str | os.PathLike[str]) -> None:
@@ -260,7 +307,8 @@ def _cast_column(path: Path, name: str, values: np.ndarray, dt: np.dtype) -> np.
         out = np.where(at_top, 0.0, vals).astype(dt)
         out[at_top] = info.max
         return out
-    out = values.astype(dt)
+    with np.errstate(over="ignore"):  # an overflow is refused below, with the column's name
+        out = values.astype(dt)
     if dt.kind == "f" and out.size:
         over = np.isinf(out) & ~np.isinf(np.asarray(values, dtype=np.float64))
         if np.any(over):
@@ -363,14 +411,17 @@ def _float_fields(vals: np.ndarray, types: list[str], path: Path | None = None,
     return out
 
 
-def _pcd_viewpoint(path: Path, vals: list[str] | None) -> tuple[float, float, float] | None:
-    """The sensor position of a PCD's ``VIEWPOINT tx ty tz qw qx qy qz`` (the acquisition pose in
-    the cloud's frame, PCL's ``sensor_origin_``/``sensor_orientation_``): its translation, None
-    when it is the origin or the line is absent. The orientation is checked (a finite, non-zero
-    quaternion) but not needed: the fog depends on each point's range from the sensor, which no
-    rotation changes."""
+def _pcd_viewpoint(path: Path, vals: list[str] | None
+                   ) -> tuple[tuple[float, float, float] | None,
+                              tuple[float, float, float, float] | None]:
+    """The sensor pose of a PCD's ``VIEWPOINT tx ty tz qw qx qy qz`` (the acquisition pose in
+    the cloud's frame, PCL's ``sensor_origin_``/``sensor_orientation_``): its translation (None
+    at the origin) and its rotation ``(qw, qx, qy, qz)`` as written (None when it is the
+    identity ``1 0 0 0``); both None when the line is absent. The rotation is checked (a finite,
+    non-zero quaternion) and kept for the writer; the fog does not need it (it depends on each
+    point's range from the sensor, which no rotation changes)."""
     if vals is None:
-        return None
+        return None, None
     nums = None
     if len(vals) == 7:
         try:
@@ -383,8 +434,24 @@ def _pcd_viewpoint(path: Path, vals: list[str] | None) -> tuple[float, float, fl
     if math.hypot(*nums[3:]) < 1e-9:
         raise FogsimInputError(f"{path}: PCD VIEWPOINT quaternion {' '.join(vals[3:])!r} is zero; "
                                "expected a rotation qw qx qy qz (1 0 0 0: none)")
-    origin = tuple(nums[:3])
-    return None if origin == (0.0, 0.0, 0.0) else origin
+    origin, rotation = tuple(nums[:3]), tuple(nums[3:])
+    return (None if origin == (0.0, 0.0, 0.0) else origin,
+            None if rotation == (1.0, 0.0, 0.0, 0.0) else rotation)
+
+
+def _check_orientation(path: Path, q) -> tuple[float, float, float, float] | None:
+    """``sensor_orientation_wxyz`` of :func:`write_points`: None, or four finite numbers (qw, qx,
+    qy, qz) not all zero; the identity ``(1, 0, 0, 0)`` is None."""
+    if q is None:
+        return None
+    try:
+        vals = tuple(float(v) for v in q)
+    except (TypeError, ValueError):
+        vals = ()
+    if len(vals) != 4 or not all(math.isfinite(v) for v in vals) or math.hypot(*vals) < 1e-9:
+        raise FogsimInputError(f"sensor_orientation_wxyz={q!r}: expected four finite numbers qw, "
+                               f"qx, qy, qz, not all zero (a rotation quaternion) ({path})")
+    return None if vals == (1.0, 0.0, 0.0, 0.0) else vals
 
 
 def _no_surplus(path: Path, rest: bytes, sizes: str, layout: str) -> None:
@@ -396,9 +463,24 @@ def _no_surplus(path: Path, rest: bytes, sizes: str, layout: str) -> None:
                                f"expected exactly that size (is the header's {layout} wrong?)")
 
 
-def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype], tuple | None]:
-    """Data (float64), field names, the dtype of each field (padding ``_`` fields dropped) and
-    the sensor position of the VIEWPOINT line (:func:`_pcd_viewpoint`)."""
+#: PCL's packed colour fields: ``rgb`` (``pcl::PointXYZRGB``, 0xAARRGGBB in a float) and ``rgba``.
+#: Declared ``TYPE F SIZE 4``, their four bytes are a uint32 colour, not a float: a colour with
+#: alpha 255 and red >= 128 is a NaN bit pattern. Read as the uint32 value of the bits (as PCL
+#: does), written back as ``F 4`` with the same bits (binary) or as ``U 4`` integers (ascii, as
+#: PCL's ascii writer does).
+PCL_PACKED_COLOUR = ("rgb", "rgba")
+
+
+def _is_packed_colour(name: str, dt: np.dtype) -> bool:
+    """A column that holds PCL's packed colour: named ``rgb``/``rgba``, declared float32."""
+    return name in PCL_PACKED_COLOUR and np.dtype(dt) == np.float32
+
+
+def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype], tuple | None,
+                                   tuple | None]:
+    """Data (float64), field names, the dtype of each field (padding ``_`` fields dropped), and
+    the sensor position and rotation of the VIEWPOINT line (:func:`_pcd_viewpoint`). A packed
+    colour field (:data:`PCL_PACKED_COLOUR`, ``F 4``) holds the uint32 value of its bits."""
     blob = path.read_bytes()
     header: dict[str, list[str]] = {}
     pos, lineno = 0, 0
@@ -503,6 +585,9 @@ def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype], tuple 
         cols = [k for k, (nm, _t) in enumerate(dts) if not nm.startswith("_pad")]
         data = _float_fields(vals[:, cols], [dts[k][1] for k in cols], path,
                              [dts[k][0] for k in cols], "PCD ascii data")
+        for j, k in enumerate(cols):  # a packed colour's text is the float of its bits (PCL)
+            if _is_packed_colour(dts[k][0], np.dtype(dts[k][1])):
+                data[:, j] = data[:, j].astype(np.float32).view(np.uint32)
     elif kind == "binary":
         dt = np.dtype(dts)
         need = npts * dt.itemsize
@@ -511,30 +596,42 @@ def _read_pcd(path: Path) -> tuple[np.ndarray, list[str], list[np.dtype], tuple 
                                    f"{dt.itemsize} bytes = {need} bytes expected, {avail} found")
         _no_surplus(path, blob[pos + need:], f"PCD binary: POINTS {npts} x {dt.itemsize} bytes "
                     f"= {need} bytes expected, {avail} found", "FIELDS/SIZE/COUNT or POINTS")
-        rec = np.frombuffer(blob, dtype=dt, count=npts, offset=pos)
+        # a packed colour's bytes are a uint32 (its bits as a float can be a NaN pattern)
+        rec = np.frombuffer(blob, dtype=np.dtype(
+            [(nm, "<u4" if _is_packed_colour(nm, np.dtype(t)) else t) for nm, t in dts]),
+            count=npts, offset=pos)
         data = np.stack([rec[n].astype(np.float64) for n in names], axis=1) if npts else \
             np.zeros((0, len(names)))
     else:
         raise FogsimInputError(f"{path}: PCD DATA {kind!r} not supported; expected ascii or binary")
     return (data, names, [np.dtype(t[1:]) for nm, t in dts if not nm.startswith("_pad")],
-            _pcd_viewpoint(path, header.get("VIEWPOINT")))
+            *_pcd_viewpoint(path, header.get("VIEWPOINT")))
 
 
 _PCD_CODES = {np.dtype(v).str[1:]: k for k, v in _PCD_TYPES.items()}
 
 
 def _write_pcd(tmp: Path, points: np.ndarray, columns: tuple[str, ...], binary: bool,
-               dts: list[np.dtype], path: Path, origin: tuple | None = None) -> None:
+               dts: list[np.dtype], path: Path, origin: tuple | None = None,
+               rotation: tuple | None = None, packed: list[bool] | None = None) -> None:
     """PCD v0.7 with one field per column in its own dtype (TYPE/SIZE from ``dts``); ``origin``
-    is written as the VIEWPOINT translation (identity rotation)."""
+    and ``rotation`` (qw qx qy qz; None: identity) are written as the VIEWPOINT. A packed colour
+    column (:data:`PCL_PACKED_COLOUR`, declared float32, values the uint32 colours) is written
+    as ``F 4`` holding the colour's bits (binary) or as ``U 4`` integers (ascii, as PCL);
+    ``packed`` says which columns are (default none)."""
     vp = " ".join(repr(float(v)) for v in (origin or (0, 0, 0)))
+    rot = " ".join(repr(float(v)) for v in rotation) if rotation else "1 0 0 0"
     n, f = points.shape
+    packed = packed or [False] * f
+    # a packed colour is converted and held as uint32: its bytes are the F 4 field's bits
+    dts = [np.dtype(np.uint32) if pk else dt for pk, dt in zip(packed, dts)]
     stored = [_for_format(dt) for dt in dts]
-    codes = [_PCD_CODES[dt.str[1:]] for dt in stored]
+    codes = [("F", 4) if pk and binary else _PCD_CODES[dt.str[1:]]
+             for pk, dt in zip(packed, stored)]
     header = ("# .PCD v0.7 - written by fogsim\nVERSION 0.7\n"
               f"FIELDS {' '.join(columns)}\nSIZE {' '.join(str(c[1]) for c in codes)}\n"
               f"TYPE {' '.join(c[0] for c in codes)}\nCOUNT {' '.join(['1'] * f)}\nWIDTH {n}\n"
-              f"HEIGHT 1\nVIEWPOINT {vp if origin else '0 0 0'} 1 0 0 0\nPOINTS {n}\n"
+              f"HEIGHT 1\nVIEWPOINT {vp if origin else '0 0 0'} {rot}\nPOINTS {n}\n"
               f"DATA {'binary' if binary else 'ascii'}\n")
     rec = _records(path, points, columns, dts, stored)
     with open(tmp, "wb") as fh:
@@ -852,6 +949,135 @@ def _las_dimensions(path: Path, arr: np.ndarray, cols: tuple, dts,
     return values, extra
 
 
+def _las_header(laspy, point_format: int, state: LasHeaderState | None):
+    """A new ``laspy.LasHeader`` of ``point_format``: LAS 1.4 for formats 6-10, else 1.2; with
+    ``state`` (:class:`LasHeaderState`) its VLRs, EVLRs, global encoding bits, file source id,
+    project id and system identifier, and LAS 1.4 also when it has EVLRs or a WKT coordinate
+    system (LAS 1.2 has no place for them)."""
+    wide = point_format >= 6 or (state is not None and (
+        bool(state.evlrs) or bool(state.global_encoding & _LAS_WKT_BIT)))
+    header = laspy.LasHeader(point_format=point_format, version="1.4" if wide else "1.2")
+    if state is None:
+        return header
+    from laspy.vlrs.vlrlist import VLRList  # noqa: PLC0415
+
+    # LAS 1.2 defines bit 0 only (GPS time type); 1.4 also bits 3 (synthetic returns) and 4 (WKT)
+    header.global_encoding.value = state.global_encoding & (_LAS_ENCODING_BITS if wide else 1)
+    header.file_source_id = int(state.file_source_id)
+    if state.uuid is not None:
+        header.uuid = state.uuid
+    header.system_identifier = state.system_identifier
+    header.vlrs.extend(state.vlrs)
+    if wide:
+        header.evlrs = VLRList(state.evlrs)
+    return header
+
+
+#: A LAZ file is decompressed in one piece when its header's point count, uncompressed, is at
+#: most this many times the file's size (LASzip compresses real scans 5-15x); a count beyond it
+#: is not trusted for one allocation: the points are decompressed in chunks of
+#: :data:`_LAZ_CHUNK_POINTS` until the data ends, so a forged count costs one chunk of memory.
+_LAZ_MAX_RATIO = 64
+_LAZ_CHUNK_POINTS = 1 << 20
+#: LAS global encoding bits carried to the file written (:class:`LasHeaderState`): GPS time
+#: type (0), synthetic return numbers (3), WKT coordinate system (4, LAS 1.4).
+_LAS_ENCODING_BITS = 0b1_1001
+_LAS_WKT_BIT = 0b1_0000
+
+
+def _laspy_error(path: Path, exc: BaseException) -> FogsimInputError:
+    """One line for an exception laspy (or lazrs) raised; an empty message names its type."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return FogsimInputError(f"{path}: cannot read LAS/LAZ ({text})")
+
+
+def _check_las_evlrs(path: Path, size: int) -> None:
+    """Refuse a LAS 1.4 header whose extended VLRs (start, count, each record's 64-bit length)
+    reach past the end of the file, before laspy allocates a record of the stated length (a
+    forged length is a MemoryError or a silently short record)."""
+    import struct  # noqa: PLC0415
+
+    with open(path, "rb") as fh:
+        head = fh.read(247)
+        if len(head) < 247 or head[:4] != b"LASF" or head[25] < 4:
+            return  # not LAS 1.4 (laspy says what is wrong with the rest)
+        start, count = struct.unpack_from("<QI", head, 235)
+        pos = start
+        for k in range(count):
+            fh.seek(pos)
+            rec = fh.read(60)  # reserved, user id, record id, 64-bit length, description
+            length = struct.unpack_from("<Q", rec, 20)[0] if len(rec) == 60 else None
+            if length is None or pos + 60 + length > size:
+                what = "has no header" if length is None else f"claims {length} bytes"
+                raise FogsimInputError(f"{path}: LAS header declares {count} extended VLRs from "
+                                       f"byte {start}; EVLR {k} at byte {pos} {what}, past the "
+                                       f"end of the {size}-byte file (truncated or corrupt)")
+            pos += 60 + length
+
+
+def _las_carried_vlrs(vlrs) -> tuple:
+    """The (E)VLRs a written file keeps (:class:`LasHeaderState`): all but extra-bytes (LASF_Spec
+    4) and LASzip records (laspy writes its own), waveform packet descriptors (LASF_Spec
+    100-354) and data (65535), and COPC records."""
+    keep = []
+    for v in vlrs or ():
+        user, rid = str(getattr(v, "user_id", "")), int(getattr(v, "record_id", -1))
+        if user == "LASF_Spec" and (rid == 4 or 100 <= rid <= 354 or rid == 65535):
+            continue
+        if user == "laszip encoded" or user.lower() == "copc":
+            continue
+        keep.append(v)
+    return tuple(keep)
+
+
+def _read_las(path: Path):
+    """A LAS/LAZ file as a ``laspy.LasData`` and its :class:`LasHeaderState`, or a one-line
+    refusal. The header's counts are checked against the file before anything of their size is
+    allocated: the extended VLRs (:func:`_check_las_evlrs`), and for uncompressed points the
+    point-data offset + count x record length; LAZ points are decompressed in one piece only
+    when the count is plausible for the file's size (:data:`_LAZ_MAX_RATIO`), else in chunks
+    until the data ends. Every point the header declares must be read."""
+    laspy = _laspy()
+    size = path.stat().st_size
+    _check_las_evlrs(path, size)
+    try:
+        with laspy.open(str(path)) as reader:
+            header = reader.header
+            count = int(header.point_count)
+            rec_len = int(header.point_format.size)
+            if not header.are_points_compressed:
+                start = int(header.offset_to_point_data)
+                need = start + count * rec_len
+                if need > size:
+                    raise FogsimInputError(
+                        f"{path}: LAS header declares {count} points of {rec_len} bytes from byte "
+                        f"{start} ({need} bytes), the file has {size} bytes; truncated or a "
+                        "corrupt point count")
+                las = reader.read()
+            elif count * rec_len <= _LAZ_MAX_RATIO * size:
+                las = reader.read()
+            else:
+                chunks = [c.array for c in reader.chunk_iterator(_LAZ_CHUNK_POINTS)]
+                arr = np.concatenate(chunks) if len(chunks) > 1 else (
+                    chunks[0] if chunks else np.zeros(0, header.point_format.dtype()))
+                las = laspy.LasData(header=header, points=laspy.ScaleAwarePointRecord(
+                    arr, header.point_format, header.scales, header.offsets))
+    except FogsimInputError:
+        raise
+    except Exception as exc:  # laspy and lazrs raise several types (MemoryError included)
+        raise _laspy_error(path, exc) from None
+    got = len(las.points)
+    if got != count:
+        raise FogsimInputError(f"{path}: LAS header declares {count} points, the file holds {got} "
+                               f"(file size {size} bytes); truncated or a corrupt point count")
+    state = LasHeaderState(
+        vlrs=_las_carried_vlrs(header.vlrs), evlrs=_las_carried_vlrs(header.evlrs),
+        global_encoding=int(header.global_encoding.value) & _LAS_ENCODING_BITS,
+        file_source_id=int(header.file_source_id), uuid=header.uuid,
+        system_identifier=str(header.system_identifier))
+    return las, state
+
+
 # -- format conversion -----------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -984,13 +1210,20 @@ def read_points(path: str | os.PathLike[str], *, format: str | None = None,
         ``dtypes``. The dataset formats are read by :mod:`fogsim.io.lidar_datasets` with their
         defaults (Waymo: every laser and both returns, the calibration in the sibling
         ``lidar_calibration`` folder; PandaSet: the sensor frame from the sibling ``poses.json``).
+        A PCD packed colour field (``rgb``/``rgba``, ``F 4``; :data:`PCL_PACKED_COLOUR`) holds
+        the uint32 value of its bits (0xAARRGGBB), its dtype float32 as in the file. Format state
+        the writers take back: ``sensor_origin_m`` and ``sensor_orientation_wxyz`` (PCD
+        VIEWPOINT), ``las_point_format`` and ``las_header`` (LAS VLRs, EVLRs, global encoding).
 
     Raises
     ------
     FogsimInputError
         A missing, truncated or malformed file (one line naming the file and what was expected);
         a header that declares more data than the file holds is refused before anything is
-        allocated. ``.npy`` files must hold a plain (N, F >= 4) float or integer array.
+        allocated (a LAS header's point count x record length, or its EVLR lengths, beyond the
+        file size; a LAZ file is decompressed in bounded chunks when its count is implausible
+        for its size), and a LAS/LAZ file that holds fewer points than its header declares is
+        refused. ``.npy`` files must hold a plain (N, F >= 4) float or integer array.
     FogsimDependencyError
         LAS/LAZ without ``laspy``; a dataset format without ``pyarrow``/``pandas``.
     """
@@ -1063,18 +1296,15 @@ def _read_points(path, format, columns, frame, timestamp, trust_pickle, lasers) 
         cols = columns or (KITTI_COLUMNS + tuple(f"c{k}" for k in range(4, arr.shape[1])))
         return PointCloud(arr, tuple(cols), "auto", (stored,) * arr.shape[1])
     if fmt == "pcd":
-        data, names, dts, origin = _read_pcd(p)
+        data, names, dts, origin, rotation = _read_pcd(p)
         pts, cols, order = _order(p, names, data)
-        return PointCloud(pts, cols, "auto", tuple(dts[k] for k in order), origin)
+        return PointCloud(pts, cols, "auto", tuple(dts[k] for k in order), origin,
+                          sensor_orientation_wxyz=rotation)
     if fmt == "ply":
         data, names, dts = _read_ply(p)
         pts, cols, order = _order(p, names, data)
         return PointCloud(pts, cols, "auto", tuple(dts[k] for k in order))
-    laspy = _laspy()  # fmt == "las"
-    try:
-        las = laspy.read(str(p))
-    except Exception as exc:  # laspy raises several types
-        raise FogsimInputError(f"{p}: cannot read LAS/LAZ ({exc})") from None
+    las, las_header = _read_las(p)  # fmt == "las"
     cols = ["x", "y", "z", "intensity"]
     intensity = np.asarray(las.intensity)
     if intensity.size and int(intensity.max()) <= 255 and bool(np.any(intensity > 0)):
@@ -1105,7 +1335,7 @@ def _read_points(path, format, columns, frame, timestamp, trust_pickle, lasers) 
         arrs.append(np.asarray(vals, dtype=np.float64))
         dts.append(vals.dtype if vals.dtype.kind in "biuf" else np.dtype(np.float64))
     return PointCloud(np.stack(arrs, axis=1), tuple(cols), "uint16", tuple(dts),
-                      las_point_format=int(las.header.point_format.id))
+                      las_point_format=int(las.header.point_format.id), las_header=las_header)
 
 
 def _check_column_names(path: Path, cols: tuple, fmt: str) -> None:
@@ -1135,7 +1365,9 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
                  binary: bool = True, intensity_scale: str = "auto",
                  dtypes: tuple | list | None = None,
                  sensor_origin_m: tuple[float, float, float] | None = None,
-                 las_point_format: int | None = None) -> Path:
+                 las_point_format: int | None = None,
+                 sensor_orientation_wxyz: tuple[float, float, float, float] | None = None,
+                 las_header: LasHeaderState | None = None) -> Path:
     """Write a point cloud atomically.
 
     Parameters
@@ -1169,6 +1401,16 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
         LAS only: the point format of the LAS file the points came from
         (:attr:`PointCloud.las_point_format`); 6 or more (LAS 1.4) writes LAS 1.4 (see Notes).
         Refused for the other formats.
+    sensor_orientation_wxyz : (qw, qx, qy, qz), optional
+        PCD only: the sensor's rotation in the points' frame
+        (:attr:`PointCloud.sensor_orientation_wxyz`), written as the ``VIEWPOINT`` rotation
+        (default the identity ``1 0 0 0``); refused for the other formats.
+    las_header : LasHeaderState, optional
+        LAS only: the header state of the LAS file the points came from
+        (:attr:`PointCloud.las_header`): its VLRs and EVLRs (the coordinate reference system),
+        the global encoding bits (GPS time type, synthetic returns, WKT), file source id, project
+        id and system identifier are written into the new file (see Notes). Refused for the
+        other formats.
 
     Notes
     -----
@@ -1192,7 +1434,14 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
       a format-6 dimension (overlap, scanner_channel, scan_angle, nir). LAS 1.4 holds return
       numbers 0..15 and classes 0..255; in format 3 a value beyond its 3-bit returns or 5-bit
       classes is refused (``las_point_format=6`` writes it). Wave-packet fields (formats 9, 10)
-      are written as extra bytes.
+      are written as extra bytes. With ``las_header`` the file is LAS 1.4 also when the header
+      has EVLRs or a WKT coordinate system (LAS 1.2 has no place for either); the coordinates
+      are written at the millimetre scale from fogsim's offsets (the input's scale and offsets
+      are not kept; the VLRs, e.g. the CRS, are).
+    * A column named ``rgb`` or ``rgba`` declared float32 in ``dtypes`` is PCL's packed colour
+      (:data:`PCL_PACKED_COLOUR`): its values are the uint32 colours (as :func:`read_points`
+      reads them). PCD writes it as ``F 4`` holding those bits (binary) or as ``U 4`` integers
+      (ascii, as PCL's ascii writer); every other format as a uint32 column.
     * Column names are checked: non-empty strings, unique ignoring case; PCD and PLY field names
       one word of printable ASCII (and not ``_``, PCD's padding).
     """
@@ -1223,6 +1472,22 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
                                f"({', '.join(cols)}). fogsim.io.pointcloud.conform_to_format lays a "
                                "cloud out so; .pcd, .ply or .npy keep every column")
     dts = _column_dtypes(p, arr, dtypes, arr.shape[1])
+    # PCL's packed colour (declared by dtypes=): PCD's own; elsewhere the uint32 colour it holds
+    packed = [dtypes is not None and _is_packed_colour(c, dt) for c, dt in zip(cols, dts)]
+    if fmt != "pcd":
+        dts = [np.dtype(np.uint32) if pk else dt for pk, dt in zip(packed, dts)]
+    if sensor_orientation_wxyz is not None and fmt != "pcd":
+        raise FogsimInputError(f"sensor_orientation_wxyz: {_FORMAT_NAMES[fmt]} has no place for "
+                               f"the sensor orientation ({p}); only PCD (its VIEWPOINT) keeps it")
+    rotation = _check_orientation(p, sensor_orientation_wxyz)
+    if las_header is not None:
+        if fmt != "las":
+            raise FogsimInputError(f"las_header: {_FORMAT_NAMES[fmt]} is not LAS ({p}); only a "
+                                   "LAS/LAZ output has LAS VLRs and a global encoding")
+        if not isinstance(las_header, LasHeaderState):
+            raise FogsimInputError(f"las_header={type(las_header).__name__}: expected a "
+                                   "fogsim.io.pointcloud.LasHeaderState (PointCloud.las_header "
+                                   f"of a LAS file read) ({p})")
     origin = None
     if sensor_origin_m is not None:
         if fmt != "pcd":
@@ -1271,9 +1536,13 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
         from fogsim.io import lidar_datasets  # noqa: PLC0415
 
         lidar_datasets.pyarrow_modules()  # the missing dependency is reported before writing
+    if raw_cols is not None:  # float32 rows: a value float32 cannot hold is refused (no inf)
+        raw = np.empty(arr.shape, dtype="<f4")
+        for k, name in enumerate(cols):
+            raw[:, k] = _cast_column(p, name, arr[:, k], np.dtype(np.float32))
     with atomic_path(path) as tmp:  # the name as given: 'out.pcd/' is refused, not 'out.pcd'
         if fmt in ("kitti", "nuscenes", "once"):
-            arr.astype("<f4").tofile(tmp)
+            raw.tofile(tmp)
         elif fmt == "npy":
             out = arr
             if dtypes is not None:
@@ -1285,14 +1554,13 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
             with open(tmp, "wb") as fh:
                 np.save(fh, out)
         elif fmt == "pcd":
-            _write_pcd(tmp, arr, cols, binary, dts, p, origin)
+            _write_pcd(tmp, arr, cols, binary, dts, p, origin, rotation, packed)
         elif fmt == "ply":
             _write_ply(tmp, arr, cols, binary, dts, p)
         elif fmt == "argoverse2":
             lidar_datasets.write_argoverse2(tmp, arr, cols, dts, where=p)
         else:  # las
-            header = laspy.LasHeader(point_format=las_format,
-                                     version="1.4" if las_format >= 6 else "1.2")
+            header = _las_header(laspy, las_format, las_header)
             header.scales = np.array([LAS_SCALE_M] * 3)
             header.offsets = offsets
             for name, dt in las_extra:
