@@ -209,7 +209,7 @@ def test_splat_angstrom_out_of_range(ply, tmp_path, capsys, q):
 
 def test_splat_valid_angstrom_renders(ply, tmp_path, capsys):
     out = tmp_path / "o"
-    rc, _o, err = run(["splat", ply, "--size", "16x8", "--mor", "50", "--angstrom", "1.3",
+    rc, _o, err = run(["splat", ply, "--size", "16x8", "--mor", "50", "--angstrom", "1.3", "--airlight", "0.8",
                        "--no-gif", "--no-progress", "-o", out], capsys)
     assert rc == 0, err
     assert len(list((out / "frames").glob("*.png"))) == 1

@@ -178,7 +178,7 @@ def test_cli_empty_ply_warns(tmp_path, capsys):
     full = splats_from_scene(generate_street_scene(0), width=32, height=16, stride=4).splats
     ply = tmp_path / "empty.ply"
     write_ply(ply, full.subset(np.zeros(len(full), bool)))
-    assert main(["splat", str(ply), "--mor", "100", "--size", "32x16", "--no-gif", "--no-progress",
+    assert main(["splat", str(ply), "--mor", "100", "--airlight", "0.8", "--size", "32x16", "--no-gif", "--no-progress",
                  "-o", str(tmp_path / "o")]) == 0
     assert "holds no splats" in capsys.readouterr().err
 

@@ -34,6 +34,23 @@ _MAX_RADIANCE = 1e9
 _FPS_MIN, _FPS_MAX = 0.01, 100.0
 #: farthest a straight trajectory may travel (metres): beyond it positions lose their meaning
 _MAX_TRAVEL_M = 1e6
+#: largest turn of a straight trajectory (radians, about 160 000 turns): beyond it a float's yaw
+#: loses its precision
+_MAX_TURN_RAD = 1e6
+
+
+def _metres_per_unit(text: str) -> float:
+    from fogsim.splat.frame import METRES_PER_UNIT_RANGE
+
+    lo, hi = METRES_PER_UNIT_RANGE
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not lo <= v <= hi:  # NaN too
+        raise argparse.ArgumentTypeError(f"--metres-per-unit must be metres per scene unit in "
+                                         f"[{lo:g}, {hi:g}], got {text!r}")
+    return v
 
 
 def _fps(text: str) -> float:
@@ -106,7 +123,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--step", type=finite_float("--step"), default=1.0, metavar="M",
                      help="metres between frames along the heading (default 1)")
     src.add_argument("--yaw-step", type=finite_float("--yaw-step"), default=0.0, metavar="RAD",
-                     help="turn between frames (default 0)")
+                     help="turn between frames (default 0; at most 1e6 rad over the trajectory)")
     src.add_argument("--start", metavar="x,y,z[,yaw]", help="start pose (default: the procedural "
                      "scene's camera, else 0,0,1.5 looking along +x)")
     src.add_argument("--poses", metavar="JSON", help="camera poses (a list of CameraPose records in "
@@ -117,9 +134,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help=".ply: the scene's up axis, x, y, z, -x, -y or -z (write --up=-y), rotated "
                      "to fogsim's z (height fog, --fog-top and --start are in fogsim's frame; "
                      "default z; COLMAP scenes: often -y)")
-    src.add_argument("--metres-per-unit", type=positive_float("--metres-per-unit"), metavar="S",
-                     help=".ply: metres per scene unit (default 1; a COLMAP reconstruction has its "
-                     "own scale: fog distances are metres)")
+    src.add_argument("--metres-per-unit", type=_metres_per_unit, metavar="S",
+                     help=".ply: metres per scene unit, 1e-6 .. 1e6 (default 1; a COLMAP "
+                     "reconstruction has its own scale: fog distances are metres)")
     src.add_argument("--ground-height", type=finite_float("--ground-height"), metavar="Z",
                      help=".ply: fogsim z (metres, after --up/--metres-per-unit) of the ground that "
                      "--height-fog, --fog-top and a --fog-field stand on (default 0: the scene's "
@@ -136,8 +153,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--airlight", type=_rgb("--airlight"), default="auto", metavar="auto|R,G,B",
                    help="linear airlight; auto (default): a procedural street's horizon sky "
                    "radiance (Koschmieder's airlight; the scene's sky model); for a .ply scene "
-                   "its --background (the sky it gives), else estimated from the first clear "
-                   "frame (fogsim.image.estimate_airlight); kept for the sequence")
+                   "its --background (the sky it gives), else estimated from the splats of the "
+                   "first clear view (dark channel, at 1024 px on the long side; refused when "
+                   "no splats show or it is near black); kept for the sequence")
     g.add_argument("--background", type=_rgb("--background", allow_auto=False), default=None, metavar="R,G,B",
                    help=".ply: linear background behind the splats (default black; procedural: "
                    "the scene's sky)")
@@ -158,6 +176,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _start_pose(args, scene):
+    """The first pose of a straight trajectory: ``--start x,y,z[,yaw]`` (finite: metres,
+    radians), else the procedural scene's camera, else (0, 0, 1.5) looking along +x."""
     from fogsim.errors import FogsimInputError
     from fogsim.scene.model import CameraPose
 
@@ -167,9 +187,13 @@ def _start_pose(args, scene):
         v = [float(x) for x in args.start.split(",")]
     except ValueError:
         v = []
-    if len(v) not in (3, 4):
-        raise FogsimInputError(f"--start {args.start!r}: expected x,y,z or x,y,z,yaw")
-    return CameraPose(tuple(v[:3]), v[3] if len(v) == 4 else 0.0)
+    if len(v) not in (3, 4) or not all(math.isfinite(x) for x in v):
+        raise FogsimInputError(f"--start {args.start!r}: expected x,y,z or x,y,z,yaw (finite numbers: "
+                               "metres, radians)")
+    try:
+        return CameraPose(tuple(v[:3]), v[3] if len(v) == 4 else 0.0)
+    except FogsimInputError as exc:
+        raise FogsimInputError(f"--start {args.start!r}: {exc}") from None
 
 
 #: The largest ray distance a ``--depth-format png`` depth holds, m (65535 / 256).
@@ -332,6 +356,34 @@ def _on_ground(medium, ground_m: float):
     return medium
 
 
+def _airlight(args, medium, built, splats, poses, k, w: int, h: int, near_m: float):
+    """The sequence's one airlight (linear RGB), where it came from (``"given"``: --airlight;
+    ``"horizon_sky"``: the procedural street's sky; ``"background"``: a .ply's --background;
+    ``"estimated"``: from the splats of the first view) and the estimate's record; all ``None``
+    without fog. A .ply scene's estimate comes from its splats alone
+    (:func:`fogsim.splat.fog.estimate_splat_airlight`), never from the black background: no splats
+    in view, or a near-black estimate, is refused (one line asking for --airlight or --background)."""
+    import numpy as np
+
+    from fogsim.errors import FogsimInputError
+    from fogsim.splat.fog import estimate_splat_airlight
+
+    if medium is None:
+        return None, None, None
+    if args.airlight != "auto":
+        return np.asarray(args.airlight, np.float64), "given", None
+    if built is not None:  # the known sky's horizon
+        return np.asarray(built.horizon_radiance(), np.float64), "horizon_sky", None
+    if args.background is not None:  # a .ply's given sky
+        return np.asarray(args.background, np.float64), "background", None
+    try:
+        est = estimate_splat_airlight(splats, k, poses[0], width=w, height=h, near_m=near_m)
+    except FogsimInputError as exc:
+        raise FogsimInputError(f"{args.ply}: --airlight auto: frame 0: {exc}; give --airlight R,G,B "
+                               "(linear) or --background R,G,B (the sky)") from None
+    return est.airlight_linear, "estimated", {"frame": 0, **est.record()}
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -407,7 +459,14 @@ def run(args: argparse.Namespace) -> int:
     # the build camera and that of every frame: --intrinsics, else the default one, or a
     # cameras.json's cameras (their focal lengths scaled to the image size)
     k = given_k if given_k is not None else default_intrinsics(w, h)
-    frame_ks = None if cams is None or given_k is not None else [c.intrinsics(w, h) for c in cams]
+    frame_ks = None
+    if cams is not None and given_k is None:
+        frame_ks = []
+        for i, c in enumerate(cams):
+            try:
+                frame_ks.append(c.intrinsics(w, h))
+            except FogsimInputError as exc:  # a focal length out of range at this size
+                raise FogsimInputError(f"--poses {args.poses}: camera {i} at {w}x{h} px: {exc}") from None
     if args.write_ply is not None:
         if not args.write_ply.strip():
             raise FogsimInputError("--write-ply: expected a file name, got an empty string")
@@ -420,6 +479,11 @@ def run(args: argparse.Namespace) -> int:
     if args.poses is None and not abs(args.step) * max(args.frames - 1, 0) <= _MAX_TRAVEL_M:
         raise FogsimInputError(f"--step {args.step:g}: {args.frames} frames would travel more than "
                                f"{_MAX_TRAVEL_M:g} m")
+    if args.poses is None and not abs(args.yaw_step) * max(args.frames - 1, 0) <= _MAX_TURN_RAD:
+        raise FogsimInputError(f"--yaw-step {args.yaw_step:g}: {args.frames} frames would turn more "
+                               f"than {_MAX_TURN_RAD:g} rad")
+    if args.poses is None and args.start is not None:
+        _start_pose(args, None)  # checked before the scene is read
     built = scene = None
     if args.procedural is not None:
         from fogsim.scene.street import generate_street_scene
@@ -437,11 +501,12 @@ def run(args: argparse.Namespace) -> int:
     if args.poses is None:
         poses = straight_trajectory(_start_pose(args, scene), args.frames, step_m=args.step,
                                     yaw_step_rad=args.yaw_step)
+    airlight, airlight_source, airlight_estimate = _airlight(args, medium, built, splats, poses,
+                                                             frame_ks[0] if frame_ks else k, w, h, near_m)
     if args.write_ply:
         write_ply(args.write_ply, splats)
     from tqdm import tqdm
 
-    airlight = None if args.airlight == "auto" else np.asarray(args.airlight, np.float64)
     lines: list[str] = []
     far_px = 0  # --depth-format png: distances it cannot hold, written as 0
     disable = True if args.no_progress else None
@@ -457,17 +522,6 @@ def run(args: argparse.Namespace) -> int:
             if medium is None:
                 r = render_splats(splats, k, pose, width=w, height=h, background=bg, near_m=near_m)
             else:
-                if airlight is None and built is not None:  # the known sky's horizon
-                    airlight = built.horizon_radiance()
-                if airlight is None and args.background is not None:  # a .ply's given sky
-                    airlight = np.asarray(args.background, np.float64)
-                if airlight is None:  # one airlight for the sequence, from the first clear frame
-                    from fogsim.image.airlight import estimate_airlight
-                    from fogsim.physics.color import srgb_to_linear
-
-                    first = render_splats(splats, k, pose, width=w, height=h, background=bg,
-                                          near_m=near_m)
-                    airlight = srgb_to_linear(estimate_airlight(first.rgb_srgb).value)
                 r = render_fog(splats, medium, k, pose, airlight=airlight, width=w, height=h,
                                background=bg, method=args.method, max_distance_m=args.max_distance,
                                near_m=near_m)
@@ -499,6 +553,8 @@ def run(args: argparse.Namespace) -> int:
                    "max_distance_m": args.max_distance if args.method == "screen_space" and medium is not None
                    else None,
                    "airlight_linear": None if airlight is None else [float(v) for v in np.broadcast_to(airlight, 3)],
+                   "airlight_source": airlight_source,
+                   **({"airlight_estimate": airlight_estimate} if airlight_estimate is not None else {}),
                    "depth": ("expected ray distance, metres" if args.depth_format == "npy" else
                              "expected ray distance: value / 256 m, 0 = none (sky, or beyond "
                              f"{PNG_DEPTH_MAX_M:.3f} m)"),

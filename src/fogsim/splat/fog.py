@@ -66,6 +66,7 @@ References
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -78,8 +79,8 @@ from fogsim.splat import _kernels as K
 from fogsim.splat.model import Splats
 from fogsim.splat.render import NEAR_M, FogTerms, SplatRender, _camera, near_plane, render_splats
 
-__all__ = ["METHODS", "background_transmittance", "fog_screen_space", "fog_terms", "render_fog",
-           "splat_fog_colors"]
+__all__ = ["METHODS", "SplatAirlight", "background_transmittance", "estimate_splat_airlight",
+           "fog_screen_space", "fog_terms", "render_fog", "splat_fog_colors"]
 
 METHODS = ("exact", "per_splat", "screen_space")
 _TAU_CAP = 1e4
@@ -356,6 +357,14 @@ def background_transmittance(medium: Any, intrinsics: Intrinsics, pose: CameraPo
     return np.ascontiguousarray(np.exp(-np.minimum(tau, _TAU_CAP)[..., None, None] * ratios))
 
 
+def _max_distance(max_distance_m: Any) -> float:
+    """``max_distance_m`` checked: a finite distance > 0 m (a real number, not a string)."""
+    from fogsim.physics.checks import real_scalar
+
+    return real_scalar(max_distance_m, "max_distance_m", lo=0.0, lo_open=True,
+                       expected="a finite distance > 0 m")
+
+
 def fog_screen_space(render: SplatRender, medium: Any, airlight: Any, *,
                      max_distance_m: float = 1000.0) -> tuple[np.ndarray, np.ndarray]:
     r"""The screen-space blend :math:`I = C e^{-\tau(D)} + A(1 - e^{-\tau(D)})` of a clear render
@@ -380,8 +389,7 @@ def fog_screen_space(render: SplatRender, medium: Any, airlight: Any, *,
     """
     med = _medium(medium)
     a = np.asarray(_airlight(airlight), np.float64)
-    if not (math.isfinite(max_distance_m) and max_distance_m > 0):
-        raise FogsimInputError(f"max_distance_m={max_distance_m!r}: expected a finite distance > 0 m")
+    max_distance_m = _max_distance(max_distance_m)
     dist = np.minimum(np.where(np.isfinite(render.distance_m), render.distance_m, max_distance_m),
                       max_distance_m)
     from fogsim.physics.fog import Fog
@@ -459,6 +467,7 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
     near_m = near_plane(near_m)
     med = _medium(medium)
     if method == "screen_space":
+        max_distance_m = _max_distance(max_distance_m)  # before the render
         clear = render_splats(splats, intrinsics, pose, width=w, height=h, background=background,
                               background_label=background_label, near_m=near_m)
         foggy, t = fog_screen_space(clear, med, airlight, max_distance_m=max_distance_m)
@@ -475,3 +484,95 @@ def render_fog(splats: Splats, medium: Any, intrinsics: Intrinsics | None = None
                           table_depths=table_depths)
     return render_splats(splats, intrinsics, pose, width=w, height=h, background=background,
                          background_label=background_label, fog=terms, near_m=near_m)
+
+
+#: accumulated opacity from which a pixel shows splats, not the background (the threshold of the
+#: median distance and the labels, :class:`~fogsim.splat.render.SplatRender`)
+SPLAT_PIXEL_ALPHA = 0.5
+#: long side (px) of the view :func:`estimate_splat_airlight` renders: the estimate is the
+#: view's, not the output size's (the dark channel's window is 15 px)
+AIRLIGHT_VIEW_PX = 1024
+#: an estimated airlight with a channel below this linear value is refused as near black
+MIN_ESTIMATED_AIRLIGHT = 0.01
+
+
+@dataclass(frozen=True)
+class SplatAirlight:
+    """An airlight estimated from a view of the splats (:func:`estimate_splat_airlight`).
+
+    Attributes
+    ----------
+    airlight_linear : numpy.ndarray
+        (3,) float64 linear RGB airlight.
+    view_px : tuple of int
+        ``(width, height)`` of the view it was estimated in.
+    pixel : tuple of int
+        ``(row, col)`` of the view's pixel it was taken from.
+    splat_pixels : int
+        Pixels of the view that show splats (accumulated opacity >= :data:`SPLAT_PIXEL_ALPHA`).
+    """
+
+    airlight_linear: np.ndarray
+    view_px: tuple[int, int]
+    pixel: tuple[int, int]
+    splat_pixels: int
+
+    def record(self) -> dict:
+        """The JSON record of the estimate (a manifest's ``airlight_estimate``)."""
+        return {"method": "dark channel (fogsim.image.estimate_airlight_reference) of the splat "
+                          "pixels", "view_px": list(self.view_px), "pixel_row_col": list(self.pixel),
+                "splat_pixels": self.splat_pixels}
+
+
+def estimate_splat_airlight(splats: Splats, intrinsics: Intrinsics | None = None,
+                            pose: CameraPose | None = None, *, width: int | None = None,
+                            height: int | None = None, near_m: float = NEAR_M) -> SplatAirlight:
+    r"""The airlight of a scene without a sky model, estimated from a clear view of its splats
+    alone (never from the background behind them).
+
+    The camera is rescaled to a view of :data:`AIRLIGHT_VIEW_PX` px on its long side
+    (:meth:`~fogsim.camera.intrinsics.Intrinsics.scaled`: the same field of view), so the
+    estimate does not depend on the output size. Over a black background the view's colour is
+    :math:`C(x) = \sum_i w_i c_i` with accumulated opacity :math:`\alpha(x) = \sum_i w_i`; the
+    splats' own colour is :math:`S(x) = C(x)/\alpha(x)` where :math:`\alpha(x) \ge 0.5`
+    (:data:`SPLAT_PIXEL_ALPHA`) and 0 elsewhere (a background pixel is never a candidate), and
+    the airlight is the dark-channel estimate of :math:`S` (the Foggy Cityscapes estimator,
+    :func:`fogsim.image.estimate_airlight_reference`, on the 8-bit sRGB encoding), decoded to
+    linear.
+
+    Returns
+    -------
+    SplatAirlight
+
+    Raises
+    ------
+    FogsimInputError
+        When no pixel shows splats, when the estimate falls on no splat pixel, or when a channel
+        of the estimate is below :data:`MIN_ESTIMATED_AIRLIGHT` (near black: fog of that airlight
+        would darken the frames, which no fog does); the airlight must then be given.
+    """
+    from dataclasses import replace
+
+    from fogsim.image.airlight import estimate_airlight_reference
+    from fogsim.physics.color import srgb_to_linear
+    from fogsim.splat.render import encode_srgb8
+
+    intrinsics, pose, w, h = _camera(splats, intrinsics, pose, width, height)
+    f = AIRLIGHT_VIEW_PX / max(w, h)
+    vw, vh = max(2, round(w * f)), max(2, round(h * f))
+    k = replace(intrinsics.scaled(f), width=vw, height=vh)
+    r = render_splats(splats, k, pose, width=vw, height=vh, background=0.0, near_m=near_m)
+    mask = r.alpha >= SPLAT_PIXEL_ALPHA
+    n = int(mask.sum())
+    if n == 0:
+        raise FogsimInputError("cannot estimate the airlight: the view shows no splats (no pixel "
+                               f"with accumulated opacity >= {SPLAT_PIXEL_ALPHA:g})")
+    own = np.where(mask[..., None], r.rgb_linear / np.maximum(r.alpha, SPLAT_PIXEL_ALPHA)[..., None], 0.0)
+    est = estimate_airlight_reference(encode_srgb8(own))
+    a = np.asarray(srgb_to_linear(np.asarray(est.value, np.float64)), np.float64)
+    if not mask[est.row, est.col] or a.min() < MIN_ESTIMATED_AIRLIGHT:
+        shown = ", ".join(f"{v:.3g}" for v in a)
+        raise FogsimInputError(f"cannot estimate the airlight: the splats' estimate is near black in "
+                               f"a channel (linear {shown}, below {MIN_ESTIMATED_AIRLIGHT:g}; "
+                               "fog of it would darken the frames)")
+    return SplatAirlight(a, (vw, vh), (int(est.row), int(est.col)), n)

@@ -51,6 +51,9 @@ UP_ROTATIONS: dict[str, tuple] = {
     "-x": ((0, 0, 1), (0, 1, 0), (-1, 0, 0)),    # (z, y, -x)
 }
 UP_AXES = tuple(UP_ROTATIONS)
+#: accepted metres per scene unit (a micrometre .. 1000 km): beyond it a scene is no street
+#: scene, and squared distances of float32 .ply positions could overflow float64
+METRES_PER_UNIT_RANGE = (1e-6, 1e6)
 #: largest deviation from orthonormality accepted in a cameras.json rotation (stored doubles
 #: of an inverted matrix are orthonormal to ~1e-15; a float32 round trip to ~1e-7)
 _ORTHO_TOL = 1e-4
@@ -58,7 +61,8 @@ _ORTHO_TOL = 1e-4
 
 @dataclass(frozen=True)
 class SceneFrame:
-    """A scene's frame: its ``up`` axis (one of :data:`UP_AXES`) and ``metres_per_unit``.
+    """A scene's frame: its ``up`` axis (one of :data:`UP_AXES`) and ``metres_per_unit``
+    (within :data:`METRES_PER_UNIT_RANGE`).
 
     Examples
     --------
@@ -75,9 +79,11 @@ class SceneFrame:
             raise FogsimInputError(f"up={self.up!r}: expected one of {', '.join(UP_AXES)} (the scene's "
                                    "up axis)")
         s = self.metres_per_unit
+        lo, hi = METRES_PER_UNIT_RANGE
         if isinstance(s, bool) or not isinstance(s, (int, float, np.integer, np.floating)) \
-                or not (math.isfinite(s) and s > 0):
-            raise FogsimInputError(f"metres_per_unit={s!r}: expected metres per scene unit > 0 (finite)")
+                or not (math.isfinite(s) and lo <= s <= hi):
+            raise FogsimInputError(f"metres_per_unit={s!r}: expected metres per scene unit in "
+                                   f"[{lo:g}, {hi:g}]")
         object.__setattr__(self, "metres_per_unit", float(s))
 
     @property
@@ -197,9 +203,29 @@ def inria_cameras(data: Any, where: str) -> list[InriaCamera]:
             v = rec[k]
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise FogsimInputError(f"{at}: {k}={v!r}: expected an image size >= 1 px (an integer)")
-        out.append(InriaCamera(np.asarray(pos, np.float64), r, float(rec["fx"]), float(rec["fy"]),
-                               int(rec["width"]), int(rec["height"]), str(rec.get("img_name", ""))))
+        cam = InriaCamera(np.asarray(pos, np.float64), r, float(rec["fx"]), float(rec["fy"]),
+                          int(rec["width"]), int(rec["height"]), str(rec.get("img_name", "")))
+        try:  # its pinhole camera at its own size (focal lengths within Intrinsics' range)
+            cam.intrinsics()
+        except FogsimInputError as exc:
+            raise FogsimInputError(f"{at}: {exc}") from None
+        out.append(cam)
     return out
+
+
+def _read_json(p: Path, what: str) -> Any:
+    """The parsed JSON of ``p`` (a ``what`` file, e.g. "poses"); a missing, unreadable or
+    non-JSON file is one :class:`FogsimInputError` naming it."""
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FogsimInputError(f"{p}: no such {what} file") from None
+    except IsADirectoryError:
+        raise FogsimInputError(f"{p}: expected a JSON {what} file, found a directory") from None
+    except OSError as exc:  # permission denied, a device, ...
+        raise FogsimInputError(f"{p}: cannot read the {what} file ({exc.strerror or exc})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FogsimInputError(f"{p}: not a JSON {what} file ({exc})") from None
 
 
 def read_inria_cameras(path: str | os.PathLike[str]) -> list[InriaCamera]:
@@ -219,10 +245,4 @@ def read_inria_cameras(path: str | os.PathLike[str]) -> list[InriaCamera]:
     ([0.0, 1.0, 0.0], 25.0)
     """
     p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FogsimInputError(f"{p}: no such cameras file") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FogsimInputError(f"{p}: not a JSON cameras file ({exc})") from None
-    return inria_cameras(data, str(p))
+    return inria_cameras(_read_json(p, "cameras"), str(p))

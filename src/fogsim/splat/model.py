@@ -399,15 +399,21 @@ class Splats:
     @staticmethod
     def concatenate(parts: list[Splats]) -> Splats:
         """One set of splats from several (same colour space and SH degree)."""
+        if isinstance(parts, (Splats, str, bytes, dict)) or not hasattr(parts, "__iter__"):
+            raise FogsimInputError(f"concatenate: parts: expected a list of fogsim.splat.Splats, got "
+                                   f"{type(parts).__name__}")
+        parts = list(parts)
         if not parts:
             raise FogsimInputError("concatenate: expected at least one set of splats")
+        bad = [i for i, p in enumerate(parts) if not isinstance(p, Splats)]
+        if bad:
+            raise FogsimInputError(f"concatenate: parts[{bad[0]}]: expected fogsim.splat.Splats, got "
+                                   f"{type(parts[bad[0]]).__name__}")
         cs = {p.color_space for p in parts}
         if len(cs) != 1:
             raise FogsimInputError(f"concatenate: mixed colour spaces {sorted(cs)}")
         k = max(p.sh.shape[1] for p in parts)
         sh = [np.pad(p.sh, ((0, 0), (0, k - p.sh.shape[1]), (0, 0))) for p in parts]
-        if not all(isinstance(p, Splats) for p in parts):
-            raise FogsimInputError("concatenate: expected a list of fogsim.splat.Splats")
         labels = None
         if all(p.labels is not None for p in parts):
             labels = np.concatenate([p.labels for p in parts])

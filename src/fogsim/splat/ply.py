@@ -25,6 +25,8 @@ The PLY format: G. Turk, "The PLY Polygon File Format" (Stanford, 1994).
 from __future__ import annotations
 
 import os
+import re
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +43,8 @@ _TYPES = {
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }
 _MAX_HEADER = 1 << 20
+#: the header's last line: ``end_header`` on a line of its own (not the word in a comment)
+_END_HEADER = re.compile(rb"^[ \t]*end_header[ \t\r]*$", re.MULTILINE)
 _MAX_VERTICES = 200_000_000
 
 
@@ -53,10 +57,11 @@ class _Element:
 
 
 def _header(path: Path, data: bytes) -> tuple[str, list[_Element], int, list[str]]:
-    end = data.find(b"end_header", 0, _MAX_HEADER)
+    m = _END_HEADER.search(data, 0, _MAX_HEADER)
+    end = -1 if m is None else m.start()
     if not data.startswith(b"ply") or end < 0:
         raise FogsimInputError(f"{path}: not a PLY file (no 'ply' magic or no end_header)")
-    nl = data.find(b"\n", end)
+    nl = data.find(b"\n", m.end()) if m.end() < len(data) else -1
     if nl < 0:
         raise FogsimInputError(f"{path}: truncated PLY header (nothing after end_header)")
     try:
@@ -255,12 +260,36 @@ def _cols(path: Path, cols: dict[str, np.ndarray], names: list[str]) -> np.ndarr
     return out
 
 
+def _read_bytes(p: Path) -> bytes:
+    """The bytes of ``p``: a regular file, or a FIFO (a shell's ``<(...)``: read once, to its
+    end); anything else is one :class:`FogsimInputError` saying what it is."""
+    try:
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise FogsimInputError(f"{p}: no such PLY file") from None
+    except OSError as exc:
+        raise FogsimInputError(f"{p}: cannot read the PLY file ({exc.strerror or exc})") from None
+    if stat.S_ISDIR(mode):
+        raise FogsimInputError(f"{p}: expected a .ply file, found a directory")
+    if not (stat.S_ISREG(mode) or stat.S_ISFIFO(mode)):
+        kind = ("a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
+                else "a socket" if stat.S_ISSOCK(mode) else "not a file")
+        raise FogsimInputError(f"{p}: not a regular file ({kind}); expected a .ply file (or a pipe)")
+    try:
+        with open(p, "rb") as f:
+            return f.read()
+    except OSError as exc:
+        raise FogsimInputError(f"{p}: cannot read the PLY file ({exc.strerror or exc})") from None
+
+
 def read_ply(path: str | os.PathLike[str], *, color_space: str | None = None) -> Splats:
     """Read 3DGS splats from a ``.ply`` (see the module docstring for the layout).
 
     Parameters
     ----------
     path : str or PathLike
+        A regular file, or a pipe (a shell's ``<(...)``; its bytes are read once). A directory,
+        a device or a missing file is a one-line :class:`FogsimInputError` saying which.
     color_space : {"srgb", "linear"} or None
         What the colours mean; ``None``: the file's ``comment fogsim color_space`` line, else
         ``"srgb"`` (what 3DGS trains on).
@@ -279,12 +308,11 @@ def read_ply(path: str | os.PathLike[str], *, color_space: str | None = None) ->
     >>> r = read_ply(p); len(r), float(r.opacity[0]), r.scales[0].round(6).tolist()
     (1, 0.5, [0.1, 0.1, 0.1])
     """
+    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
+        raise FogsimInputError(f"path={path!r}: expected a .ply file name (str or os.PathLike), got "
+                               f"{type(path).__name__}")
     p = Path(path)
-    if p.is_dir():
-        raise FogsimInputError(f"{p}: expected a .ply file, found a directory")
-    if not p.is_file():
-        raise FogsimInputError(f"{p}: no such PLY file")
-    data = p.read_bytes()
+    data = _read_bytes(p)
     cols, comments = _vertex_table(p, data)
     if color_space is None:
         color_space = "srgb"

@@ -6,7 +6,6 @@ roll about the optical axis), the pose every fogsim renderer takes.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -37,8 +36,18 @@ def straight_trajectory(start: CameraPose, frames: int, *, step_m: float = 1.0,
         raise FogsimInputError(f"start: expected a CameraPose, got {type(start).__name__}")
     if not (isinstance(frames, (int, np.integer)) and frames >= 1):
         raise FogsimInputError(f"frames={frames!r}: expected an integer >= 1")
-    if not (math.isfinite(step_m) and math.isfinite(yaw_step_rad)):
-        raise FogsimInputError("step_m, yaw_step_rad: expected finite numbers")
+    for name, v in (("step_m", step_m), ("yaw_step_rad", yaw_step_rad)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(v):
+            raise FogsimInputError(f"{name}={v!r}: expected a finite number")
+    turn = abs(float(yaw_step_rad)) * (int(frames) - 1)
+    if not math.isfinite(abs(start.yaw_rad) + turn):
+        raise FogsimInputError(f"yaw_step_rad={yaw_step_rad!r}: {frames} frames would turn the camera "
+                               "to an infinite yaw; expected a turn a float holds")
+    travel = abs(float(step_m)) * (int(frames) - 1)
+    if not math.isfinite(max(abs(v) for v in start.position_m) + travel):
+        raise FogsimInputError(f"step_m={step_m!r}: {frames} frames would travel an infinite "
+                               "distance; expected a finite trajectory")
     out = []
     x, y, z = start.position_m
     yaw = start.yaw_rad
@@ -83,12 +92,9 @@ def pose_from_dict(rec: Any, where: str) -> CameraPose:
 
 
 def _load(p: Path) -> Any:
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FogsimInputError(f"{p}: no such poses file") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FogsimInputError(f"{p}: not a JSON poses file ({exc})") from None
+    from fogsim.splat.frame import _read_json
+
+    return _read_json(p, "poses")
 
 
 def poses_from_json(path: str | os.PathLike[str]) -> list[CameraPose]:
