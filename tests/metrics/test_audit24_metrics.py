@@ -248,3 +248,23 @@ def test_area_ranges_are_closed_as_documented(side, sizes):
     doc = " ".join((REPO / "docs" / "metrics.md").read_text(encoding="utf-8").split())
     assert "small [0, 32^2], medium [32^2, 96^2], large [96^2, 1e10]" in doc
     assert "small < 32^2 <= medium" not in doc
+
+
+# -- a Netpbm picture's white is its header's maxval (image task); label maps keep stored values --
+
+def test_image_task_scales_a_pgm_by_its_maxval(tmp_path):
+    (tmp_path / "p").mkdir()
+    (tmp_path / "g").mkdir()
+    a = np.full((16, 16), 100, np.uint8)
+    (tmp_path / "p" / "x.pgm").write_bytes(b"P5\n16 16\n100\n" + a.tobytes())
+    Image.fromarray(np.full((16, 16), 255, np.uint8)).save(tmp_path / "g" / "x.png")
+    r = evaluate_folders(tmp_path / "p", tmp_path / "g", metrics=["psnr"])
+    assert r.rows[0]["psnr"] == float("inf")  # white vs white (was 4.32 dB: 100/255 vs 1)
+    # a label map in PGM keeps its stored ids (100), not rescaled to 255
+    lab = np.full((16, 16), 7, np.uint8)
+    (tmp_path / "lp").mkdir()
+    (tmp_path / "lg").mkdir()
+    (tmp_path / "lp" / "x.pgm").write_bytes(b"P5\n16 16\n10\n" + lab.tobytes())
+    Image.fromarray(lab).save(tmp_path / "lg" / "x.png")
+    s = evaluate_folders(tmp_path / "lp", tmp_path / "lg", task="segmentation", label_ids=False)
+    assert s.summary["pixel_accuracy"] == 1.0

@@ -40,7 +40,7 @@ def _read_transmittance(path: str, shape: tuple[int, int], image: str):
         if t.ndim == 3 and t.shape[2] == 1:
             t = t[..., 0]
     else:
-        t = read_image_raw(path, "transmittance")
+        t = read_image_raw(path, "transmittance", scale_maxval=True)
         if t.ndim == 3 and (t == t[..., :1]).all():  # grey stored as RGB
             t = t[..., 0]
     if t.shape[:2] != shape:

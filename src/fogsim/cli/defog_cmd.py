@@ -168,7 +168,7 @@ def _read_image(path: Path):
 
     if path.suffix.lower() in (".exr", ".npy", ".npz"):
         return read_linear_rgb(path)
-    img = read_image_raw(path)
+    img = read_image_raw(path, scale_maxval=True)
     if img.dtype not in (np.uint8, np.uint16) or img.ndim not in (2, 3) or \
             (img.ndim == 3 and img.shape[2] not in (1, 2, 3, 4)):
         raise FogsimInputError(f"{path}: expected an 8/16-bit RGB or grey image")

@@ -283,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
         warn_no_effect(args, ["depth_kind", "depth_scale", "depth_key"],
                        "with --disparity (Cityscapes disparity gives z-depth)")
     if dist is not None:
-        clear = read_image_raw(args.clear, "clear image") if args.clear else None
+        clear = read_image_raw(args.clear, "clear image", scale_maxval=True) if args.clear else None
         sky = None
         if args.sky_mask:
             sky = read_image_raw(args.sky_mask, "sky mask")

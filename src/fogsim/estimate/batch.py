@@ -250,7 +250,7 @@ def read_srgb_image(path: str | Path, what: str = "image") -> np.ndarray:
     """
     from fogsim.io.images import read_image_raw
 
-    img = read_image_raw(path, what)
+    img = read_image_raw(path, what, scale_maxval=True)
     if img.dtype not in (np.uint8, np.uint16):
         raise FogsimInputError(f"{path}: expected an 8- or 16-bit sRGB {what}, got {img.dtype} values")
     return rgb3(img)
@@ -266,7 +266,7 @@ def read_directional_image(path: str | Path, what: str = "image") -> np.ndarray:
 
     if Path(path).suffix.lower() in LINEAR_SUFFIXES:
         return read_linear_rgb(path, what)
-    return rgb3(read_image_raw(path, what))
+    return rgb3(read_image_raw(path, what, scale_maxval=True))
 
 
 def rename_inputs(exc: FogsimInputError, names: dict[str, Any]) -> FogsimInputError:
@@ -594,7 +594,7 @@ def estimate_folder(images_dir: str | Path, depth_dir: str | Path | None = None,
                     if cpath is None:
                         raise FogsimInputError(f"{img}: no clear image {stem}.* in {clear}")
                     cl = (read_directional_image(cpath, "clear image") if method == "directional"
-                          else read_image_raw(cpath, "clear image"))
+                          else read_image_raw(cpath, "clear image", scale_maxval=True))
                 if method == "directional":
                     frame_lights = None
                     if lights is not None:

@@ -20,7 +20,11 @@ Guarantees (docs/reliability.md):
   :class:`~fogsim.errors.FogsimInputError` before anything is written;
 * temporary names are ``.<name>.fogsim-<host>-<pid>-<random>.tmp<suffix>``, so that a resumed run
   can remove the leftovers of a killed one (:func:`remove_stale_temporaries`) without touching
-  those of a run still alive.
+  those of a run still alive. ``<host>`` is the start of the host name and a hash of all of it
+  (:func:`host_tag`), so two hosts never share one (pods of one Kubernetes deployment differ
+  only at the end of their names). Where ``<name>`` would make the temporary name longer than
+  the file system allows (``NAME_MAX``, 255 bytes on most), its end is cut, never the rest; a
+  target name that is itself too long is refused naming it (:func:`check_name_length`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import errno
+import hashlib
 import os
 import re
 import shutil
@@ -40,7 +45,26 @@ from pathlib import Path
 
 from fogsim.errors import FogsimInputError
 
-_HOST = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname())[:32] or "host"
+
+def host_tag(hostname: str) -> str:
+    """The ``<host>`` of fogsim's temporary names: the first 16 characters of ``hostname`` (each
+    character outside ``[A-Za-z0-9_]`` as ``_``), ``_``, and 12 hex digits of the BLAKE2b digest of
+    the whole name, so that two hosts share a tag only if 48-bit digests collide (pods of one
+    Kubernetes deployment, ``workers-5f7b9c8d4-abcde`` and ``...-fghij``, differ only at the end)."""
+    readable = re.sub(r"[^A-Za-z0-9_]", "_", hostname)[:16] or "host"
+    digest = hashlib.blake2b(hostname.encode("utf-8", "surrogateescape"), digest_size=6).hexdigest()
+    return f"{readable}_{digest}"
+
+
+_HOSTNAME = socket.gethostname()
+_HOST = host_tag(_HOSTNAME)
+#: The tag fogsim wrote before it hashed the host name: the name cut to 32 characters. A
+#: temporary file of this host carrying it is judged by its pid as before, but only where the
+#: name was not cut (a cut name may be another host's too; those files wait for the age rule).
+_LEGACY_HOST = re.sub(r"[^A-Za-z0-9_]", "_", _HOSTNAME)[:32] or "host"
+_LEGACY_HOST_EXACT = len(_HOSTNAME) <= 32
+#: Characters of the random part ``tempfile.mkstemp`` puts between prefix and suffix.
+_RANDOM_CHARS = 8
 _TMP_RE = re.compile(r"^\.(?P<name>.+)\.fogsim-(?P<host>[A-Za-z0-9_]+)-(?P<pid>\d+)-[^.]*\.tmp(\.[^.]*)?$")
 
 
@@ -274,6 +298,75 @@ def check_not_a_folder_name(path: str | os.PathLike[str], param: str | None = No
                                f"{path[-1]!r}); expected a file name")
 
 
+def name_max(folder: str | os.PathLike[str]) -> int:
+    """The longest file name, in bytes, the file system of ``folder`` (or of its nearest existing
+    ancestor) allows: ``os.pathconf(folder, "PC_NAME_MAX")``, 255 where that cannot be asked."""
+    d = Path(folder)
+    while not os.path.isdir(d) and d != d.parent:  # isdir: False, not an error, for a too long name
+        d = d.parent
+    try:
+        n = int(os.pathconf(d, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):  # no pathconf (Windows), or not answered
+        return 255
+    return n if n > 0 else 255
+
+
+def _name_bytes(name: str) -> int:
+    return len(os.fsencode(name))
+
+
+def check_name_length(path: str | os.PathLike[str], param: str | None = None) -> None:
+    """Refuse an output whose file name, or the name of one of its folders, is longer than the
+    file system allows (:func:`name_max`), with one line that names it and the limit (the OS
+    answers ``File name too long`` to any look at such a path, naming no part of it)."""
+    final = Path(path)
+    limit = name_max(final.parent)
+    name = f"{param} {final}" if param else str(final)
+    n = _name_bytes(final.name)
+    if n > limit:
+        raise FogsimInputError(f"{name}: the file name is {n} bytes long, over the {limit}-byte limit "
+                               f"of the file system in {final.parent}; choose a shorter name")
+    for part in final.parent.parts:
+        n = _name_bytes(part)
+        if n > limit and part not in (final.anchor, os.sep):
+            raise FogsimInputError(f"{name}: the folder name {part[:24]}... is {n} bytes long, over "
+                                   f"the {limit}-byte limit of the file system; choose a shorter name")
+
+
+def _cut_to_bytes(text: str, limit: int) -> str:
+    """The longest start of ``text`` that encodes (``os.fsencode``) to at most ``limit`` bytes,
+    cut between characters, never inside one."""
+    out, n = [], 0
+    for ch in text:
+        b = _name_bytes(ch)
+        if n + b > limit:
+            break
+        out.append(ch)
+        n += b
+    return "".join(out)
+
+
+def temporary_affixes(name: str, suffix: str, limit: int) -> tuple[str, str]:
+    """The ``mkstemp`` prefix and suffix of the temporary file for an output named ``name``
+    (``suffix`` its suffix) in a folder whose names may have ``limit`` bytes.
+
+    The temporary name is ``.<name>.fogsim-<host>-<pid>-<random>.tmp<suffix>`` (the form
+    :func:`remove_stale_temporaries` recognises). Where that would exceed ``limit`` bytes the
+    end of ``<name>`` is cut (at least one character is kept; the random part keeps the names
+    apart); where even that is too long (a suffix of some 200 bytes, which names no format) the
+    suffix is left out too.
+    """
+    tail = f".fogsim-{_HOST}-{os.getpid()}-"
+    for sfx in (f".tmp{suffix}", ".tmp"):
+        room = limit - _name_bytes("." + tail + sfx) - _RANDOM_CHARS
+        if _name_bytes(name) <= room:
+            return f".{name}{tail}", sfx
+        cut = _cut_to_bytes(name, room) if room > 0 else ""
+        if cut:
+            return f".{cut}{tail}", sfx
+    return f".{name[:1]}{tail}", ".tmp"  # a file system of very short names: let the OS say so
+
+
 def check_output_path(path: str | os.PathLike[str], param: str | None = None) -> Path:
     """Validate an output path before any work: not a directory, not an input, not claimed twice.
 
@@ -285,6 +378,7 @@ def check_output_path(path: str | os.PathLike[str], param: str | None = None) ->
     if str(path) in ("", ".", "..") or final.name in ("", ".", ".."):
         raise FogsimInputError(f"{name}: expected a file name, got a folder")
     check_not_a_folder_name(path, param)
+    check_name_length(final, param)  # first: the OS answers ENAMETOOLONG to any look at it
     if final.is_dir():
         raise FogsimInputError(f"{name}: is an existing folder; expected a file name")
     if not _is_special(final):
@@ -368,12 +462,15 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path for ``path``; it becomes ``path`` when the write (or the call) succeeds.
 
     The temporary name keeps the suffix of ``path`` so that format-sniffing writers (OpenCV,
-    numpy, matplotlib) pick the right format. On any exception the temporary file is removed.
+    numpy, matplotlib) pick the right format, and fits the file system's name limit
+    (:func:`temporary_affixes`); a ``path`` whose own name is over that limit is refused
+    (:func:`check_name_length`). On any exception the temporary file is removed.
     Inside :func:`all_or_nothing` the rename waits for the end of the transaction. A name ending
     in a path separator (``out.png/``) is refused (:func:`check_not_a_folder_name`).
     """
     check_not_a_folder_name(path)
     final = Path(path)
+    check_name_length(final)
     tx = _TX.get()
     if tx is not None:
         key = os.path.realpath(final)
@@ -390,9 +487,9 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     folder = Path(tempfile.gettempdir()) if special else final.parent
     if not special:
         _mkdirs(folder, tx)
+    prefix, suffix = temporary_affixes(final.name, final.suffix, name_max(folder))
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.fogsim-{_HOST}-{os.getpid()}-",
-                                   suffix=f".tmp{final.suffix}", dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=folder)
     except OSError as exc:
         raise FogsimInputError(f"{final}: cannot write in {folder} ({exc.strerror})") from None
     try:
@@ -457,7 +554,10 @@ def remove_stale_temporaries(root: str | os.PathLike[str], *, other_host_age_s: 
 
     A temporary file is stale when its process (named in the file name) is gone on this host, or,
     for a file written by another host (a cluster node), when it is older than
-    ``other_host_age_s``. Files of live runs are left alone, so concurrent runs are safe.
+    ``other_host_age_s``. Files of live runs are left alone, so concurrent runs are safe. The
+    host is told by its tag (:func:`host_tag`); a file named by an earlier fogsim, whose tag was
+    the host name cut to 32 characters, counts as this host's only if this host's name is not
+    longer than that (a cut name may be another host's: such a file waits for the age rule).
     """
     removed = []
     root = Path(root)
@@ -470,7 +570,8 @@ def remove_stale_temporaries(root: str | os.PathLike[str], *, other_host_age_s: 
             if not m:
                 continue
             p = Path(dirpath) / fn
-            if m["host"] == _HOST:
+            host = m["host"]
+            if host == _HOST or (host == _LEGACY_HOST and _LEGACY_HOST_EXACT):
                 stale = not _pid_alive(int(m["pid"]))
             else:
                 try:

@@ -4,15 +4,17 @@ Supported inputs (``read_depth``):
 
 * ``.npy`` / ``.npz`` metric arrays (float, metres; integers with ``scale_m``). ``npz``: the ``key`` given, else the first of
   ``depth``, ``depth_map``, ``distance``, else the only array.
-* 16-bit PNG with a stated scale, ``scale_m`` metres per unit (KITTI depth PNGs: 1/256, with 0 =
-  no measurement).
+* 16-bit PNG / TIFF with a stated scale, ``scale_m`` metres per unit (KITTI depth PNGs: 1/256,
+  with 0 = no measurement).
+* float TIFF (32- or 64-bit samples): metres, read as float arrays are (the same rule, 0 = 0 m).
 * OpenEXR (``.exr``, channel ``Z``/``Y``/``R``/``depth``/``distance`` or the only one) through
   the maintained ``OpenEXR`` package (extra ``fogsim[exr]``); a channel named ``distance`` (as
   ``fogsim render`` writes) reads as ray distance (``DepthMap.kind``).
 * Cityscapes disparity PNG + camera JSON: see :func:`read_cityscapes_disparity`.
 
 A depth that does not look metric is refused unless the caller states its scale: an 8-bit
-image, or float values all within [0, 1] (typical of normalised or inverse "depth").
+image, integer values (a 16-bit image, an integer array or EXR channel), or float values all
+within [0, 1] (typical of normalised or inverse "depth"), whatever the file format.
 
 Arrays of any real numeric type are accepted (float16/32/64, integers, either byte order, C or
 Fortran order) and returned as native, C-contiguous float64; integer arrays and integer EXR
@@ -310,15 +312,16 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
     Parameters
     ----------
     path : path
-        ``.npy``, ``.npz``, ``.png`` (16-bit), ``.exr``.
+        ``.npy``, ``.npz``, ``.png`` / ``.tif`` (16-bit; TIFF also float), ``.exr``.
     scale_m : float, optional
-        Metres per stored unit. Required for PNG/TIFF and for integer arrays or EXR channels; for
-        float arrays it multiplies the values (and states that values in [0, 1] are meant).
+        Metres per stored unit. Required for integer PNG/TIFF images and for integer arrays or EXR
+        channels; for float arrays and float TIFFs it multiplies the values (and states that
+        values in [0, 1] are meant).
     key : str, optional
         Array name in an ``.npz`` (refused for any other format).
     invalid_value : float, optional
-        Stored value meaning "no measurement" (default: 0 for PNG, none for float arrays; NaN is
-        always invalid).
+        Stored value meaning "no measurement" (default: 0 for integer PNG/TIFF images, none for
+        float arrays and float TIFFs; NaN is always invalid).
     max_pixels : int, optional
         Largest accepted H x W (default :data:`fogsim.io.images.MAX_IMAGE_PIXELS` or
         ``$FOGSIM_MAX_IMAGE_PIXELS``; 0 = no limit), checked on the header before decoding.
@@ -349,23 +352,27 @@ def read_depth(path: str | os.PathLike[str], *, scale_m: float | None = None,
         raw = read_image_raw(p, "depth", max_pixels=max_pixels)
         if raw.ndim != 2:
             raise FogsimInputError(f"{p}: expected a single-channel depth image, got shape {raw.shape}")
-        if raw.dtype == np.uint8:
-            if scale_m is None:
+        if raw.dtype.kind == "f":  # a float TIFF: metres, under the rule of float arrays
+            d = np.ascontiguousarray(quiet_nans(raw), dtype=np.float64)
+            scaled = f" x {scale_m:g} m" if scale_m is not None else ""
+            src = f"{p.name} ({raw.dtype} image{scaled})"
+        else:
+            if raw.dtype == np.uint8 and scale_m is None:
                 raise FogsimInputError(f"{p}: 8-bit depth image is not metric depth; give its scale "
                                        "(--depth-scale) if it is, or use a 16-bit / float depth")
-        if scale_m is None:
-            raise FogsimInputError(f"{p}: a {raw.dtype} depth image needs its scale in metres per "
-                                   "unit (--depth-scale), e.g. 0.00390625 (1/256) for KITTI")
-        d = np.ascontiguousarray(raw, dtype=np.float64)
-        if invalid_value is None:
-            invalid_value = 0.0
-        src = f"{p.name} ({raw.dtype} x {scale_m:g} m)"
+            if scale_m is None:
+                raise FogsimInputError(f"{p}: a {raw.dtype} depth image needs its scale in metres per "
+                                       "unit (--depth-scale), e.g. 0.00390625 (1/256) for KITTI")
+            d = np.ascontiguousarray(raw, dtype=np.float64)
+            if invalid_value is None:
+                invalid_value = 0.0
+            src = f"{p.name} ({raw.dtype} x {scale_m:g} m)"
     elif suffix == ".exr":
         d, kind = _read_exr(p, max_pixels, scale_m)
         src = f"{p.name} (EXR)"
     else:
         raise FogsimInputError(f"{p}: unsupported depth format {suffix!r}; expected .npy, .npz, "
-                               ".png (16-bit with --depth-scale) or .exr")
+                               ".png / .tif (16-bit with --depth-scale, or a float TIFF) or .exr")
     invalid = np.isnan(d)
     if invalid_value is not None:
         invalid |= d == invalid_value

@@ -14,7 +14,6 @@ own limit of 2^30 pixels still applies to them).
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
 import stat
@@ -25,7 +24,7 @@ import numpy as np
 
 from fogsim.errors import FogsimInputError
 from fogsim.io.atomic import atomic_path, check_not_a_folder_name
-from fogsim.io.native_output import DecoderWarning, NativeOutput, native_output
+from fogsim.io.native_output import DecoderWarning, native_output
 
 #: Default largest image fogsim decodes, in pixels (width x height): 100 megapixels.
 MAX_IMAGE_PIXELS = 100_000_000
@@ -133,15 +132,16 @@ def check_image_pixels(path: str | os.PathLike[str], what: str, size: tuple[int,
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-def _check_png_structure(p: Path, data: np.ndarray, what: str) -> bool:
+def _check_png_structure(p: Path, data: np.ndarray, what: str) -> tuple[bool, bool]:
     """Walk the chunks of a PNG held in memory (no decompression): IHDR first, every chunk
-    complete with a matching CRC, up to IEND; True when it has an ``eXIf`` chunk. Catches truncated and corrupt files with a precise
-    message before libpng sees them (and prints its own lines on stderr)."""
+    complete with a matching CRC, up to IEND; returns whether it has an ``eXIf`` chunk and
+    whether it has a ``tRNS`` chunk (palette or colour-key transparency). Catches truncated and
+    corrupt files with a precise message before libpng sees them."""
     import zlib
 
     buf = memoryview(data)
     n = len(buf)
-    pos, first, saw_exif = 8, True, False
+    pos, first, saw_exif, saw_trns = 8, True, False, False
     while True:
         if pos + 12 > n:
             raise FogsimInputError(f"{p}: cannot decode {what}: truncated PNG (ends after {n} bytes, "
@@ -161,8 +161,9 @@ def _check_png_structure(p: Path, data: np.ndarray, what: str) -> bool:
             raise FogsimInputError(f"{p}: cannot decode {what}: corrupt PNG (CRC error in chunk "
                                    f"{label} at byte {pos})")
         if kind == b"IEND":
-            return saw_exif
+            return saw_exif, saw_trns
         saw_exif = saw_exif or kind == b"eXIf"
+        saw_trns = saw_trns or kind == b"tRNS"
         pos = end
 
 
@@ -187,15 +188,33 @@ def _imdecode_quiet(data: np.ndarray):
 
 
 def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
-                   max_pixels: int | None = None) -> np.ndarray:
+                   max_pixels: int | None = None, scale_maxval: bool = False) -> np.ndarray:
     """Read an image file unchanged (any bit depth); colour images are returned in RGB order.
 
     The header is checked against the pixel limit (see the module docstring; ``max_pixels=``
     overrides it, 0 = no limit) before the image is decoded; a PNG's chunk structure and CRCs are
     checked too (a truncated or corrupt PNG is refused with a precise message). The EXIF
     orientation tag is applied, so the array is the image as viewers display it (OpenCV's
-    ``IMREAD_UNCHANGED`` ignores it). An alpha channel is dropped, with one
-    :class:`AlphaChannelWarning` naming the file.
+    ``IMREAD_UNCHANGED`` ignores it). A grey image is returned as (H, W), with or without an
+    alpha channel (OpenCV expands a grey + alpha PNG to four channels); a colour image as
+    (H, W, 3). An alpha channel, or a palette's or colour key's transparency, is dropped with
+    one :class:`AlphaChannelWarning` naming the file; only an alpha the file really has is
+    warned about (the header says so: PNG colour type and ``tRNS``, Pillow's mode elsewhere), not
+    the fourth channel OpenCV makes of a CMYK TIFF. What libpng, libjpeg or libtiff print about
+    a damaged file goes into the one-line error, or into one :class:`DecoderWarning` when the
+    image still decodes.
+
+    Parameters
+    ----------
+    scale_maxval : bool
+        Read the file as a picture: a Netpbm image (PGM/PPM ``P2``/``P3``/``P5``/``P6``, PAM
+        ``P7``) stores its white level ``maxval`` in its header, and is scaled to the full range
+        of its dtype, ``v' = round(v * full / maxval)`` with ``full = 255`` (uint8) for
+        ``maxval <= 255`` and ``65535`` (uint16) above, as viewers and Pillow show it (a
+        12-bit PGM of maxval 4095 becomes 16-bit white at 65535); a sample above ``maxval`` is
+        refused. False (default): the values as stored, for label maps, masks and other codes
+        (OpenCV itself scales ASCII ``P2``/``P3`` files of ``maxval < 255``, rounding down).
+        Other formats have no such header and are the same either way.
     """
     p = _existing(path, what)
     max_image_pixels(max_pixels)  # a bad limit is refused before any read
@@ -209,33 +228,174 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
     if size is not None:
         check_image_pixels(p, what, size, max_pixels)
     png = data[:8].tobytes() == _PNG_SIGNATURE
-    exif_chunk = _check_png_structure(p, data, what) if png else False
-    # libjpeg ("Corrupt JPEG data: ...") and libtiff print on stderr themselves; a PNG's chunks
-    # were checked above, and its decode is not serialised by the capture
-    with contextlib.nullcontext(NativeOutput()) if png else native_output() as said:
+    exif_chunk, trns = _check_png_structure(p, data, what) if png else (False, False)
+    # libpng ("Not enough image data"), libjpeg ("Corrupt JPEG data: ...") and libtiff print on
+    # stderr themselves: caught here and reported in one line
+    with native_output() as said:
         img = _imdecode_quiet(data)
     if img is None:
         why = f": {said.line()}" if said.text.strip() else ""
         raise FogsimInputError(f"{p}: cannot decode {what} (corrupt or unsupported format{why})")
     if said.text.strip():
-        warnings.warn(f"{p}: the decoder reported damage, the {what} may be corrupt: {said.line()}",
-                      DecoderWarning, stacklevel=2)
+        if png and all(x.startswith("libpng warning:") for x in said.text.strip().splitlines()):
+            warnings.warn(f"{p}: the PNG decoder warned (the {what} was decoded): {said.line()}",
+                          DecoderWarning, stacklevel=2)
+        else:
+            warnings.warn(f"{p}: the decoder reported damage, the {what} may be corrupt: "
+                          f"{said.line()}", DecoderWarning, stacklevel=2)
     if size is None:  # the header could not be read: check what was decoded
         check_image_pixels(p, what, (img.shape[1], img.shape[0]), max_pixels)
+    tiff = data[:4].tobytes() in _TIFF_SIGNATURES
     if size is not None and (not png or exif_chunk):  # a PNG without an eXIf chunk has no tag
         orientation = exif_orientation(p)
-        tiff = data[:4].tobytes() in _TIFF_SIGNATURES
         if orientation != 1 and not (tiff and _decoder_orients_tiff(img.dtype, _channels(img))):
             img = apply_exif_orientation(img, orientation)
+    if scale_maxval:
+        img = _scale_netpbm(p, data, img, what)
+    grey, alpha = _layout(p, data, img, png, trns, tiff)
+    if alpha:
+        warnings.warn(f"{p}: its alpha channel is ignored (only its grey or colour values are "
+                      "read)", AlphaChannelWarning, stacklevel=2)
     if img.ndim == 3:
-        if img.shape[2] in (2, 4):
-            warnings.warn(f"{p}: its alpha channel is ignored (fog is applied to the colour; "
-                          "composite it yourself)", AlphaChannelWarning, stacklevel=2)
-        if img.shape[2] in (1, 2):  # grey (+ alpha)
-            img = img[..., 0]
+        if img.shape[2] in (1, 2) or (grey and _equal_colour_channels(img)):
+            img = img[..., 0]  # grey (+ alpha), also as OpenCV's BGR(A) expansion of it
         else:
             img = img[..., :3][..., ::-1]
     return np.ascontiguousarray(img)
+
+
+def _equal_colour_channels(img: np.ndarray) -> bool:
+    """Whether the first three channels of an (H, W, C >= 3) image are equal (a grey image that
+    the decoder expanded to BGR(A)); a header that says grey over distinct channels is not
+    trusted, the colours are kept."""
+    return bool(np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 0], img[..., 2]))
+
+
+#: Pillow modes of images with an alpha channel (a palette's or colour key's transparency shows
+#: as ``"transparency"`` in the image's ``info`` instead).
+_ALPHA_MODES = frozenset({"LA", "La", "PA", "RGBA", "RGBa"})
+#: Pillow modes of grey images (with or without alpha).
+_GREY_MODES = frozenset({"1", "L", "LA", "La", "I", "I;16", "I;16B", "I;16L", "I;16N", "F"})
+
+
+def _pillow_layout(path: Path) -> tuple[str, bool] | None:
+    """(mode, transparency) of an image file from its header through Pillow: Pillow's mode
+    (``"RGBA"``, ``"LA"``, ``"CMYK"``, ...) and whether ``info`` states a transparency; None where
+    Pillow cannot read the header."""
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with scikit-image
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            with Image.open(path) as im:
+                return str(im.mode), "transparency" in im.info
+        except Exception:  # noqa: BLE001 - not identified, or a corrupt header: unknown
+            return None
+
+
+def _layout(p: Path, data: np.ndarray, img: np.ndarray, png: bool, trns: bool,
+            tiff: bool) -> tuple[bool, bool]:
+    """(grey, alpha) of a decoded image file, from its header where it tells: a PNG's colour
+    type (byte 25 of the file, in IHDR: 0 grey, 2 RGB, 3 palette, 4 grey + alpha, 6 RGBA) and
+    ``tRNS`` chunk; elsewhere Pillow's mode (asked only where OpenCV returned 2 or 4 channels,
+    or for a TIFF, whose alpha OpenCV may drop); else OpenCV's channel count (2 and 4 hold an
+    alpha)."""
+    channels = _channels(img)
+    if png and data.size > 25:
+        colour_type = int(data[25])
+        return colour_type in (0, 4), colour_type in (4, 6) or trns
+    layout = _pillow_layout(p) if channels in (2, 4) or tiff else None
+    if layout is None:
+        return channels in (1, 2), channels in (2, 4)
+    mode, transparency = layout
+    return mode in _GREY_MODES, mode in _ALPHA_MODES or transparency
+
+
+_NETPBM_MAGICS = (b"P2", b"P3", b"P5", b"P6", b"P7")
+_NETPBM_PROBES: dict[tuple[bytes, bool], str] = {}
+
+
+def _netpbm_maxval(data: bytes | np.ndarray) -> tuple[bytes, int] | None:
+    """(magic, maxval) from the header of a Netpbm file held in memory: PGM/PPM (``P2``, ``P3``,
+    ``P5``, ``P6``: magic, width, height, maxval, separated by whitespace, ``#`` comments to the end
+    of a line) or PAM (``P7``: a ``MAXVAL`` line before ``ENDHDR``); None for any other file, a
+    bitmap (``P1``/``P4``, no maxval) or a header that does not parse."""
+    head = bytes(memoryview(data)[:4096])
+    magic = head[:2]
+    if magic not in _NETPBM_MAGICS or len(head) < 3 or not head[2:3].isspace():
+        return None
+    if magic == b"P7":
+        for line in head.split(b"\n")[1:]:
+            words = line.split(b"#", 1)[0].split()
+            if words[:1] == [b"ENDHDR"]:
+                return None
+            if len(words) == 2 and words[0] == b"MAXVAL" and words[1].isdigit():
+                return magic, int(words[1])
+        return None
+    tokens = b" ".join(line.split(b"#", 1)[0] for line in head[2:].split(b"\n")).split()
+    if len(tokens) < 3 or not all(t.isdigit() for t in tokens[:3]):
+        return None
+    return magic, int(tokens[2])
+
+
+def _netpbm_bytes(magic: bytes, maxval: int, values: list[int]) -> bytes:
+    """A one-row Netpbm file of grey ``values`` (every channel alike) with ``maxval``."""
+    depth = 3 if magic in (b"P3", b"P6") else 1
+    samples = [v for v in values for _ in range(depth)]
+    if magic in (b"P2", b"P3"):
+        text = " ".join(map(str, samples))
+        return magic + f"\n{len(values)} 1\n{maxval}\n{text}\n".encode()
+    pixels = np.asarray(samples, ">u2" if maxval > 255 else np.uint8).tobytes()
+    if magic == b"P7":
+        return (f"P7\nWIDTH {len(values)}\nHEIGHT 1\nDEPTH 1\nMAXVAL {maxval}\n"
+                "TUPLTYPE GRAYSCALE\nENDHDR\n").encode() + pixels
+    return magic + f"\n{len(values)} 1\n{maxval}\n".encode() + pixels
+
+
+def _netpbm_decoding(magic: bytes, wide: bool) -> str:
+    """How OpenCV decodes a Netpbm file of this ``magic`` and width (``wide``: maxval > 255,
+    16-bit): ``"raw"`` (the stored values), ``"floor"`` (already scaled to the full range,
+    rounded down: OpenCV's ASCII files of maxval < 255) or ``"other"``; found once by decoding
+    a small file (decoders differ between OpenCV builds)."""
+    key = (magic, wide)
+    if key not in _NETPBM_PROBES:
+        maxval, full = (1000, 65535) if wide else (7, 255)
+        values = [0, 1, 2, 3, 4, 5, 6, 7] if not wide else [0, 1, 3, 499, 500, 501, 999, 1000]
+        got = _imdecode_quiet(np.frombuffer(_netpbm_bytes(magic, maxval, values), np.uint8))
+        got = None if got is None else np.asarray(got).reshape(-1, _channels(got))[:, 0]
+        v = np.asarray(values, np.int64)
+        if got is not None and np.array_equal(got, v):
+            _NETPBM_PROBES[key] = "raw"
+        elif got is not None and np.array_equal(got, v * full // maxval):
+            _NETPBM_PROBES[key] = "floor"
+        else:
+            _NETPBM_PROBES[key] = "other"
+    return _NETPBM_PROBES[key]
+
+
+def _scale_netpbm(p: Path, data: np.ndarray, img: np.ndarray, what: str) -> np.ndarray:
+    """``img`` decoded from a Netpbm file scaled from its header's maxval to the full range of
+    its dtype (see :func:`read_image_raw`, ``scale_maxval``); any other image unchanged."""
+    header = _netpbm_maxval(data)
+    if header is None or img.dtype not in (np.uint8, np.uint16):
+        return img
+    magic, maxval = header
+    full = 255 if maxval <= 255 else 65535
+    if not 1 <= maxval <= 65535 or maxval == full or img.dtype != (np.uint8 if full == 255 else np.uint16):
+        return img  # nothing to scale, or not what OpenCV makes of this maxval
+    how = _netpbm_decoding(magic, full == 65535)
+    v = img.astype(np.int64)
+    if how == "floor":  # undo OpenCV's floor(v * full / maxval): v = ceil(v' * maxval / full)
+        v = (v * maxval + full - 1) // full
+    elif how != "raw":
+        return img
+    top = int(v.max()) if v.size else 0
+    if top > maxval:
+        raise FogsimInputError(f"{p}: {what} has sample values up to {top}, over the maxval {maxval} "
+                               "its Netpbm header declares (a corrupt file)")
+    return ((2 * v * full + maxval) // (2 * maxval)).astype(img.dtype)
 
 
 class AlphaChannelWarning(UserWarning):
@@ -341,8 +501,9 @@ def apply_exif_orientation(img: np.ndarray, orientation: int) -> np.ndarray:
 def read_rgb(path: str | os.PathLike[str], what: str = "image", *,
              max_pixels: int | None = None) -> np.ndarray:
     """Read an 8-bit RGB image (H, W, 3) uint8 (grey images are expanded to 3 channels, an alpha
-    channel is dropped); ``max_pixels`` as in :func:`read_image_raw`."""
-    img = read_image_raw(path, what, max_pixels=max_pixels)
+    channel is dropped); ``max_pixels`` as in :func:`read_image_raw`. A picture: a Netpbm file is
+    scaled by its header's maxval (:func:`read_image_raw` with ``scale_maxval=True``)."""
+    img = read_image_raw(path, what, max_pixels=max_pixels, scale_maxval=True)
     if img.dtype != np.uint8:
         raise FogsimInputError(f"{path}: expected an 8-bit {what}, got {img.dtype} "
                                f"({img.dtype.itemsize * 8}-bit); convert it to 8 bits per channel")

@@ -10,8 +10,7 @@ and hands back what was printed, and report it themselves: in the one-line error
 the read fails, as a one-line :class:`DecoderWarning` naming the file when it succeeds.
 
 The descriptors are process-wide: a lock keeps two captures apart, so captured decodes (JPEG,
-TIFF and the other formats whose decoders print, EXR; not PNG, whose chunks fogsim checks itself)
-run one at a time across the threads of a process; decode in parallel with processes, as fogsim's
+TIFF, PNG and the other formats whose decoders print, EXR) run one at a time across the threads of a process; decode in parallel with processes, as fogsim's
 dataset engine does. Output of another thread during the call (a short decode) lands in the
 capture and is reported with it, not lost.
 """

@@ -296,8 +296,8 @@ def _read(path: Path, what: str, task: str, max_pixels: int | None) -> np.ndarra
                               stacklevel=3)
             else:
                 warnings.warn(w.message, stacklevel=3)
-    else:
-        a = read_image_raw(path, what, max_pixels=max_pixels)  # validates size and structure
+    else:  # a picture: a Netpbm file's white is its maxval
+        a = read_image_raw(path, what, max_pixels=max_pixels, scale_maxval=task == "image")
     if task == "segmentation":
         if a.ndim != 2:
             raise FogsimInputError(f"{path}: expected a single-channel label map (train ids or label "
