@@ -267,3 +267,25 @@ def test_netpbm_pictures_are_scaled_by_their_maxval(tmp_path):
     with pytest.raises(FogsimInputError, match=r"over\.pgm: image has sample values up to 200, over "
                                                r"the maxval 100"):
         read_rgb(bad)
+
+
+def test_rgba_tiff_colours_are_not_premultiplied(tmp_path):
+    """libtiff's RGBA reader (OpenCV's 8-bit TIFF path) premultiplies unassociated alpha:
+    (200, 100, 50) at alpha 128 read as (100, 50, 25); a PNG of the same pixels reads as stored."""
+    import warnings
+
+    from PIL import Image
+
+    from fogsim.io.images import AlphaChannelWarning, read_rgb
+
+    a = np.zeros((4, 6, 4), np.uint8)
+    a[..., 0], a[..., 1], a[..., 2], a[..., 3] = 200, np.arange(6) * 30, 50, 128
+    Image.fromarray(a, "RGBA").save(tmp_path / "x.tif")
+    Image.fromarray(a, "RGBA").save(tmp_path / "x.png")
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        tif = read_rgb(tmp_path / "x.tif")
+        png = read_rgb(tmp_path / "x.png")
+    np.testing.assert_array_equal(tif, a[..., :3])
+    np.testing.assert_array_equal(png, a[..., :3])
+    assert sum(issubclass(w.category, AlphaChannelWarning) for w in said) == 2

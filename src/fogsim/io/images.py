@@ -246,9 +246,15 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
     if size is None:  # the header could not be read: check what was decoded
         check_image_pixels(p, what, (img.shape[1], img.shape[0]), max_pixels)
     tiff = data[:4].tobytes() in _TIFF_SIGNATURES
+    # libtiff's RGBA reader (OpenCV's 8-bit path) premultiplies unassociated alpha: (200, 100, 50)
+    # at alpha 128 came back (100, 50, 25); Pillow's "RGBA" mode keeps the stored colours
+    straight = (tiff and img.dtype == np.uint8 and _channels(img) == 4
+                and (_pillow_layout(p) or ("",))[0] == "RGBA")
+    if straight:
+        img = _pillow_bgra(p, what)
     if size is not None and (not png or exif_chunk):  # a PNG without an eXIf chunk has no tag
         orientation = exif_orientation(p)
-        if orientation != 1 and not (tiff and _decoder_orients_tiff(img.dtype, _channels(img))):
+        if orientation != 1 and (straight or not (tiff and _decoder_orients_tiff(img.dtype, _channels(img)))):
             img = apply_exif_orientation(img, orientation)
     if scale_maxval:
         img = _scale_netpbm(p, data, img, what)
@@ -262,6 +268,20 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
         else:
             img = img[..., :3][..., ::-1]
     return np.ascontiguousarray(img)
+
+
+def _pillow_bgra(p: Path, what: str) -> np.ndarray:
+    """An 8-bit RGBA TIFF with unassociated alpha as stored (H, W, 4) in OpenCV's BGRA order,
+    decoded by Pillow (which, unlike libtiff's RGBA reader, does not premultiply the colours by
+    the alpha; nor does it apply the Orientation tag)."""
+    from PIL import Image
+
+    try:
+        with Image.open(p) as im:
+            rgba = np.asarray(im.convert("RGBA") if im.mode != "RGBA" else im)
+    except Exception as exc:  # noqa: BLE001 - OpenCV decoded it; Pillow could not
+        raise FogsimInputError(f"{p}: cannot decode {what} (its RGBA colours: {exc})") from None
+    return np.ascontiguousarray(rgba[..., [2, 1, 0, 3]])
 
 
 def _equal_colour_channels(img: np.ndarray) -> bool:
