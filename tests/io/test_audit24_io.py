@@ -289,3 +289,22 @@ def test_rgba_tiff_colours_are_not_premultiplied(tmp_path):
     np.testing.assert_array_equal(tif, a[..., :3])
     np.testing.assert_array_equal(png, a[..., :3])
     assert sum(issubclass(w.category, AlphaChannelWarning) for w in said) == 2
+
+
+def test_oriented_rgba_tiff_colours_within_one_code(tmp_path):
+    import warnings
+
+    from PIL import Image
+
+    from fogsim.io.images import read_rgb
+
+    a = np.zeros((4, 6, 4), np.uint8)
+    a[..., 0], a[..., 1], a[..., 2], a[..., 3] = 200, np.arange(6) * 30, 50, 128
+    exif = Image.Exif()
+    exif[0x0112] = 3  # turned 180 degrees: the size stays
+    Image.fromarray(a, "RGBA").save(tmp_path / "x.tif", exif=exif)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        got = read_rgb(tmp_path / "x.tif").astype(int)
+    want = a[::-1, ::-1, :3].astype(int)
+    assert np.abs(got - want).max() <= 1  # was (100, ..., 25): premultiplied by alpha 128

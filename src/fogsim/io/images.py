@@ -248,13 +248,16 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
     tiff = data[:4].tobytes() in _TIFF_SIGNATURES
     # libtiff's RGBA reader (OpenCV's 8-bit path) premultiplies unassociated alpha: (200, 100, 50)
     # at alpha 128 came back (100, 50, 25); Pillow's "RGBA" mode keeps the stored colours
-    straight = (tiff and img.dtype == np.uint8 and _channels(img) == 4
-                and (_pillow_layout(p) or ("",))[0] == "RGBA")
-    if straight:
-        img = _pillow_bgra(p, what)
+    straight = False
+    if (tiff and img.dtype == np.uint8 and _channels(img) == 4
+            and (_pillow_layout(p) or ("",))[0] == "RGBA"):
+        if exif_orientation(p) == 1:
+            img, straight = _pillow_bgra(p, what), True
+        else:  # Pillow misreads oriented TIFFs; OpenCV turned it: undo the premultiplication
+            img = _unpremultiply_bgra(img)
     if size is not None and (not png or exif_chunk):  # a PNG without an eXIf chunk has no tag
         orientation = exif_orientation(p)
-        if orientation != 1 and (straight or not (tiff and _decoder_orients_tiff(img.dtype, _channels(img)))):
+        if orientation != 1 and not (tiff and _decoder_orients_tiff(img.dtype, _channels(img))):
             img = apply_exif_orientation(img, orientation)
     if scale_maxval:
         img = _scale_netpbm(p, data, img, what)
@@ -271,9 +274,9 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
 
 
 def _pillow_bgra(p: Path, what: str) -> np.ndarray:
-    """An 8-bit RGBA TIFF with unassociated alpha as stored (H, W, 4) in OpenCV's BGRA order,
-    decoded by Pillow (which, unlike libtiff's RGBA reader, does not premultiply the colours by
-    the alpha; nor does it apply the Orientation tag)."""
+    """An 8-bit RGBA TIFF with unassociated alpha and no Orientation tag as stored (H, W, 4) in
+    OpenCV's BGRA order, decoded by Pillow (which, unlike libtiff's RGBA reader, does not
+    premultiply the colours by the alpha)."""
     from PIL import Image
 
     try:
@@ -282,6 +285,19 @@ def _pillow_bgra(p: Path, what: str) -> np.ndarray:
     except Exception as exc:  # noqa: BLE001 - OpenCV decoded it; Pillow could not
         raise FogsimInputError(f"{p}: cannot decode {what} (its RGBA colours: {exc})") from None
     return np.ascontiguousarray(rgba[..., [2, 1, 0, 3]])
+
+
+def _unpremultiply_bgra(img: np.ndarray) -> np.ndarray:
+    """Colours divided by their alpha (8-bit BGRA, libtiff's premultiplied RGBA of an
+    unassociated-alpha TIFF): the stored colours to within one code where alpha < 255 (the
+    premultiplication rounded), exact at alpha 255; alpha 0 keeps colour 0."""
+    out = img.copy()
+    a = img[..., 3:4].astype(np.float64)
+    c = img[..., :3].astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        straight = np.where(a > 0, np.rint(c * 255.0 / np.maximum(a, 1.0)), 0.0)
+    out[..., :3] = np.clip(straight, 0, 255).astype(np.uint8)
+    return out
 
 
 def _equal_colour_channels(img: np.ndarray) -> bool:
