@@ -4,7 +4,10 @@ The ISP's step functions (:mod:`fogsim.camera.isp`) stay the reference; these ke
 into three full-frame passes, float32 arithmetic in the order the steps use:
 
 1. :func:`wb_quantise` -- white balance, highlight clip and the integer codes OpenCV's
-   demosaicing reads, written straight into the reflected (BORDER_REFLECT_101) padded frame;
+   demosaicing reads (the codes of the white level's scale: ``v`` in [0, 1] -> ``full v``),
+   written straight into the reflected (BORDER_REFLECT_101) padded frame; a mosaic with values
+   above the white level (no highlight clipping) is demosaicked in float instead
+   (:func:`demosaic_float`, OpenCV's bilinear and edge-aware rules without the codes);
 2. :func:`ccm_tone` -- codes -> linear camera RGB, colour correction, clip to [0, 1] and the tone
    curve: the sRGB OETF's power law as a polynomial in the fourth root (:data:`SRGB_POLY`,
    vectorised), other curves as a display ISP's tone lookup table with linear interpolation
@@ -70,25 +73,28 @@ def tone_lut(curve: str) -> np.ndarray:
 
 
 @kernels.register(inline="always")
-def _code(r, g, clip, k, fullf):  # pragma: no cover - numba
-    """The demosaic's integer code of one site (float32, as :func:`fogsim.camera.isp.demosaic`)."""
+def _code(r, g, hi, k, fullf):  # pragma: no cover - numba
+    """The demosaic's integer code of one site (float32, as :func:`fogsim.camera.isp.demosaic`):
+    the balanced value clipped to [0, ``hi``], times ``k``, clipped to the code range, + 1/2."""
     v = np.float32(r) * g
-    if clip:
-        v = np.float32(0.0) if v < np.float32(0.0) else (min(v, np.float32(1.0)))
+    v = np.float32(0.0) if v < np.float32(0.0) else (min(v, hi))
     q = v * k
     q = np.float32(0.0) if q < np.float32(0.0) else (min(q, fullf))
     return q + np.float32(0.5)
 
 
 @kernels.register(error_model="numpy")
-def wb_quantise(raw, gains, clip, full, out, pad):  # pragma: no cover - numba
-    """codes of ``g_c m`` (clipped to [0, 1] if ``clip``) into ``out`` (H + 2 pad, W + 2 pad).
+def wb_quantise(raw, gains, hi, scan, float_above_white, full, out, pad):  # pragma: no cover - numba
+    """codes of ``g_c m`` clipped to [0, ``hi``] into ``out`` (H + 2 pad, W + 2 pad).
 
-    The codes are ``int(min(max(v k, 0), full) + 0.5)`` with ``k = full / max(1, max v)``, in
-    float32 as :func:`fogsim.camera.isp.demosaic` computes them, then the reflected border.
-    With ``clip`` the maximum is <= 1 (``k = full``): one pass; else a first pass finds it.
-    Returns (number of values that are not finite in float32, max v); with such values ``out``
-    is garbage.
+    The codes are ``int(min(max(v, 0), hi) k + 0.5)`` with ``k = full`` (the white level 1 is the
+    top code), clipped to ``[0, full]``, in float32 as :func:`fogsim.camera.isp.demosaic` computes
+    them, then the reflected border. ``hi``: the highlight clip (``min(1, min g)`` with
+    ``clip_highlights``; 1 for VNG, whose 8-bit codes hold [0, 1] only; inf otherwise).
+    ``scan`` (no highlight clipping): a first pass finds the largest ``v``; when it exceeds 1 and
+    ``float_above_white``, nothing is written (the caller demosaics in float,
+    :func:`demosaic_float`). Returns (number of values that are not finite in float32, max v);
+    with such values ``out`` is garbage.
     """
     h, w = raw.shape
     g00 = np.float32(gains[0, 0])
@@ -97,7 +103,7 @@ def wb_quantise(raw, gains, clip, full, out, pad):  # pragma: no cover - numba
     g11 = np.float32(gains[1, 1])
     bad = 0
     top = 1.0
-    if not clip:
+    if scan:
         top = -np.inf
         for y in range(h):
             ga = g00 if y % 2 == 0 else g10
@@ -111,24 +117,26 @@ def wb_quantise(raw, gains, clip, full, out, pad):  # pragma: no cover - numba
                 top = max(top, v)
         if bad:
             return bad, top
-    scale = max(1.0, top)
-    k = np.float32(full / scale)
+        if float_above_white and top > 1.0:
+            return bad, top
+    k = np.float32(full)
     fullf = np.float32(full)
+    hif = np.float32(hi)
     w2 = w // 2
     for y in range(h):
         ga = g00 if y % 2 == 0 else g10
         gb = g01 if y % 2 == 0 else g11
         src = raw[y]
         row = out[y + pad]
-        if clip:
+        if not scan:
             for x in range(w):
                 bad += not np.isfinite(np.float32(src[x]))
         for x2 in range(w2):
             x = 2 * x2
-            row[x + pad] = int(_code(src[x], ga, clip, k, fullf))
-            row[x + 1 + pad] = int(_code(src[x + 1], gb, clip, k, fullf))
+            row[x + pad] = int(_code(src[x], ga, hif, k, fullf))
+            row[x + 1 + pad] = int(_code(src[x + 1], gb, hif, k, fullf))
         if w % 2:
-            row[w - 1 + pad] = int(_code(src[w - 1], ga, clip, k, fullf))
+            row[w - 1 + pad] = int(_code(src[w - 1], ga, hif, k, fullf))
         for i in range(pad):  # reflect_101 columns
             row[pad - 1 - i] = row[pad + 1 + i]
             row[pad + w + i] = row[pad + w - 2 - i]
@@ -136,6 +144,71 @@ def wb_quantise(raw, gains, clip, full, out, pad):  # pragma: no cover - numba
         out[pad - 1 - i, :] = out[pad + 1 + i, :]
         out[pad + h + i, :] = out[pad + h - 2 - i, :]
     return bad, top
+
+
+@kernels.register(error_model="numpy")
+def demosaic_float(raw, gains, tile, edge_aware, out):  # pragma: no cover - numba
+    """OpenCV's bilinear (``edge_aware`` False) or edge-aware demosaic of ``max(g_c m, 0)`` in
+    float32, without its integer codes: the path for values above the white level, where codes
+    of the mosaic's maximum would posterise the rest of the image.
+
+    ``raw`` (H, W) float, ``gains`` (2, 2) the gain of each site of the 2x2 cell, ``tile`` (2, 2)
+    its colour (0 R, 1 G, 2 B), ``out`` (H, W, 3) float32. Measured sites are kept; at a green
+    site the colour of its row's other sites is the mean of the horizontal pair and the third
+    colour the mean of the vertical pair; red at blue sites and blue at red ones the mean of the 4
+    diagonals; green at a red or blue site the mean of the 4 neighbours (bilinear) or, edge-aware,
+    of the vertical pair where the horizontal difference is larger (compared on the codes
+    ``floor(65535 v + 1/2)``, as OpenCV compares its 16-bit codes), else of the horizontal pair.
+    Reflected border (BORDER_REFLECT_101). The rules of
+    :func:`fogsim.torch.capture.demosaic_bilinear` / ``demosaic_edge_aware``.
+    """
+    h, w = raw.shape
+    half = np.float32(0.5)
+    quarter = np.float32(0.25)
+    zero = np.float32(0.0)
+    # the balanced mosaic with a 1-pixel reflected border, and (edge-aware) its codes
+    p = np.empty((h + 2, w + 2), dtype=np.float32)
+    for yy in range(h + 2):
+        y = yy - 1
+        y = -y if y < 0 else (2 * h - 2 - y if y >= h else y)
+        for xx in range(w + 2):
+            x = xx - 1
+            x = -x if x < 0 else (2 * w - 2 - x if x >= w else x)
+            v = np.float32(raw[y, x]) * np.float32(gains[y % 2, x % 2])
+            p[yy, xx] = zero if v < zero else v
+    q = np.empty((h + 2, w + 2) if edge_aware else (1, 1), dtype=np.float32)
+    if edge_aware:
+        k = np.float32(65535.0)
+        for yy in range(h + 2):
+            pr = p[yy]
+            qr = q[yy]
+            for xx in range(w + 2):
+                qr[xx] = np.floor(pr[xx] * k + half)
+    for y in range(h):
+        yy = y + 1
+        for x in range(w):
+            xx = x + 1
+            c = tile[y % 2, x % 2]
+            v = p[yy, xx]
+            horiz = half * (p[yy, xx - 1] + p[yy, xx + 1])
+            vert = half * (p[yy - 1, xx] + p[yy + 1, xx])
+            if c == 1:
+                ch = tile[y % 2, (x + 1) % 2]  # the colour of this row's other sites
+                out[y, x, 1] = v
+                out[y, x, ch] = horiz
+                out[y, x, 2 - ch] = vert
+            else:
+                diag = quarter * (((p[yy - 1, xx - 1] + p[yy - 1, xx + 1]) + p[yy + 1, xx - 1])
+                                  + p[yy + 1, xx + 1])
+                if edge_aware:
+                    dh = abs(q[yy, xx - 1] - q[yy, xx + 1])
+                    dv = abs(q[yy + 1, xx] - q[yy - 1, xx])
+                    g = vert if dh > dv else horiz
+                else:
+                    g = quarter * (((p[yy - 1, xx] + p[yy + 1, xx]) + p[yy, xx - 1]) + p[yy, xx + 1])
+                out[y, x, c] = v
+                out[y, x, 1] = g
+                out[y, x, 2 - c] = diag
 
 
 @kernels.register(error_model="numpy")

@@ -53,6 +53,8 @@ DEFAULT_LUMINANCE_SCALE_CD_M2 = 3000.0
 #: Without a stated scale, radiance whose largest value exceeds this (or whose log-average
 #: exceeds 1) is taken as absolute cd/m^2: relative radiance lies in [0, 1].
 ABSOLUTE_MAX_CD_M2 = 10.0
+#: SensorParams' default exposure time: a camera's sensor keeps it (the camera sets the time).
+_SENSOR_DEFAULT_EXPOSURE_S = SensorParams.__dataclass_fields__["exposure_s"].default
 
 
 class RelativeRadianceWarning(UserWarning):
@@ -68,9 +70,12 @@ class CameraModel:
     name : str
     optics : OpticsParams
         The lens effects (defaults: none). Its ``bloom_threshold`` is read relative to the
-        luminance that saturates the sensor at the chosen exposure (1: what clips blooms).
+        luminance of a grey that clips the raw mosaic at the chosen exposure and ISO (1: what
+        clips blooms), :func:`bloom_level_cd_m2`.
     sensor : SensorParams or None
-        The sensor; None: an ideal sensor (no noise, no quantisation, no clipping below 1).
+        The sensor; None: an ideal sensor (no noise, no quantisation, no clipping below 1). The
+        camera sets its ISO and exposure time per frame: its ``iso`` must be None and its
+        ``exposure_s`` the default (set ``iso`` and ``exposure`` here instead).
     isp : ISPParams
         The processing from the raw mosaic to sRGB.
     f_number : float
@@ -80,7 +85,10 @@ class CameraModel:
     exposure : 'auto' or float
         ``'auto'``: exposure time (then ISO) from the scene, else the exposure time in s.
     iso : float, optional
-        The ISO with a given exposure time (None: the sensor's base ISO); finite, > 0.
+        The ISO (finite, > 0; below the sensor's base ISO it runs at the base ISO). With
+        ``exposure='auto'`` it fixes the gain and the meter chooses the time for it (as
+        ``capture(iso=...)``); None: the base ISO, raised by the auto exposure once the time
+        reaches ``max_exposure_s``; with a given exposure time, the base ISO.
     key : float
         Auto exposure: the log-average luminance lands at ``key`` of the saturation exposure.
     max_exposure_s : float
@@ -126,6 +134,16 @@ class CameraModel:
                 raise FogsimInputError(f"{key}={getattr(self, key)!r}: expected a {kind.__name__}")
         if self.sensor is not None and not isinstance(self.sensor, SensorParams):
             raise FogsimInputError(f"sensor={self.sensor!r}: expected a SensorParams or None (ideal)")
+        if self.sensor is not None:  # the camera sets both per frame: never silently replaced
+            if self.sensor.iso is not None:
+                raise FogsimInputError(f"sensor.iso={self.sensor.iso:g}: the camera sets the sensor's ISO "
+                                       f"per frame; expected sensor.iso=None and CameraModel(iso="
+                                       f"{self.sensor.iso:g}) (or capture(iso=...))")
+            if self.sensor.exposure_s != _SENSOR_DEFAULT_EXPOSURE_S:
+                raise FogsimInputError(f"sensor.exposure_s={self.sensor.exposure_s:g}: the camera sets "
+                                       "the exposure time per frame; expected the SensorParams default "
+                                       f"and CameraModel(exposure={self.sensor.exposure_s:g}) (or "
+                                       "capture(exposure_s=...))")
         plain_numbers(self, ("f_number", "lens_transmittance", "exposure", "iso", "key",
                              "max_exposure_s", "max_iso"))
 
@@ -149,7 +167,12 @@ class CaptureResult:
         The exposure the camera chose (the ideal camera: the ISO its normalisation to the
         saturation exposure uses, 100 unless given).
     info : dict
-        Camera name, f-number, luminance scale, mean signal electrons, clipped share.
+        The capture record: ``camera`` (name), ``f_number``, ``luminance_scale_cd_m2``,
+        ``exposure_s``, ``iso``; ``clipped_fraction``: the share of the raw sites that clipped
+        (charge at the full well, where read noise may leave the DN just below white, or DN at
+        the white level; the ideal sensor: raw >= 1); ``signal_electrons_mean`` (real sensors):
+        the mean expected photo-electron charge per site, ``min(k H (1 + prnu z), full well)``
+        (dark charge and noise excluded; :class:`~fogsim.camera.sensor.SensorResult`).
     """
 
     srgb: np.ndarray
@@ -298,6 +321,25 @@ def check_luminance_range(rad_max: float, scale: float, dtype: Any = np.float32)
                                "luminance_scale_cd_m2")
 
 
+def bloom_level_cd_m2(camera: CameraModel, exposure_s: float, iso: float) -> float:
+    r"""The luminance (cd/m^2) of a grey that clips the raw mosaic at ``exposure_s`` and ``iso``:
+    what ``optics.bloom_threshold = 1`` means.
+
+    The sensor saturates at :math:`H_{sat} = 78 / S` lux-s (ISO 12232; the ideal sensor is
+    normalised to it); a grey of luminance :math:`L` gives site colour :math:`c` the raw response
+    :math:`L\,\sum_j R_{cj}` (:math:`R` the inverse colour matrix and white balance, whose row sums
+    are :math:`1/g_c` for a colour matrix with rows summing to 1), so the first site clips at
+
+    .. math:: L_{sat} = rac{78 / S}{(\pi t T / 4 N^2)\ \max_c \sum_j R_{cj}}
+
+    (with the default ISP: the luminance that saturates; with white-balance gains ``g``:
+    ``min(g)`` times it, where the least amplified channel clips).
+    """
+    per_cd_m2 = float(sensor_exposure_lux_s(1.0, exposure_s, camera.f_number, camera.lens_transmittance))
+    most = float(_response_matrix(camera.isp).sum(1).max())
+    return (78.0 / float(iso)) / per_cd_m2 / most
+
+
 def check_exposure_range(rad_max: float, scale: float, t: float, h_per_cd_m2: float,
                          camera: CameraModel, gain: float = 1.0) -> None:
     """Refuse an exposure whose sensor-plane exposure (times ``gain``: the ideal sensor's
@@ -367,15 +409,16 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
         raise FogsimInputError(f"camera={camera!r}: expected a CameraModel or one of "
                                f"{', '.join(sorted(CAMERA_PRESETS))}")
     rng = as_generator(rng, default_seed=0)  # None: seed 0
+    # the checked floats are used from here on (a one-element array reads as its number)
     if luminance_scale_cd_m2 is not None:
-        real_scalar(luminance_scale_cd_m2, "luminance_scale_cd_m2", lo=0.0, lo_open=True,
-                    expected="a finite luminance (cd/m^2) > 0")
+        luminance_scale_cd_m2 = real_scalar(luminance_scale_cd_m2, "luminance_scale_cd_m2", lo=0.0,
+                                            lo_open=True, expected="a finite luminance (cd/m^2) > 0")
     if exposure_s is not None:
-        real_scalar(exposure_s, "exposure_s", lo=0.0, lo_open=True, hi=MAX_EXPOSURE_S,
-                    expected=f"a finite exposure time in (0, {MAX_EXPOSURE_S:g}] s")
+        exposure_s = real_scalar(exposure_s, "exposure_s", lo=0.0, lo_open=True, hi=MAX_EXPOSURE_S,
+                                 expected=f"a finite exposure time in (0, {MAX_EXPOSURE_S:g}] s")
     if iso is not None:
-        real_scalar(iso, "iso", lo=0.0, lo_open=True, hi=MAX_ISO,
-                    expected=f"a finite ISO in (0, {MAX_ISO:g}]")
+        iso = real_scalar(iso, "iso", lo=0.0, lo_open=True, hi=MAX_ISO,
+                          expected=f"a finite ISO in (0, {MAX_ISO:g}]")
     rad, rad_max = _check_radiance(radiance)
     if luminance_scale_cd_m2 is None:
         lavg = _meter(rad, 1.0)
@@ -396,8 +439,9 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
     # everything but the meter and the bloom threshold is linear in the radiance: the scale to
     # cd/m^2 is folded into the colour filter's matrix and the threshold (no full-frame multiply)
     if camera.exposure == "auto" and exposure_s is None:
-        # a given ISO fixes the gain: the meter then chooses the time for it
-        t, s_iso = _auto_exposure(_meter(rad, scale), camera, iso=iso)
+        # a given ISO (the call's, else the camera's) fixes the gain: the meter then chooses the
+        # time for it
+        t, s_iso = _auto_exposure(_meter(rad, scale), camera, iso=iso if iso is not None else camera.iso)
     else:
         t = float(exposure_s if exposure_s is not None else camera.exposure)
         s_iso = camera.iso or (camera.sensor.base_iso if camera.sensor is not None else 100.0)
@@ -408,8 +452,8 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
     per_cd_m2 = float(sensor_exposure_lux_s(1.0, t, camera.f_number, camera.lens_transmittance))
     check_exposure_range(rad_max, scale, t, per_cd_m2, camera, s_iso / 78.0 if camera.sensor is None else 1.0)
     optics = frame_optics(camera.optics, t)  # a turning camera blurs over this frame's exposure
-    if math.isfinite(optics.bloom_threshold):  # relative to the luminance that saturates
-        l_sat = (78.0 / s_iso) / per_cd_m2
+    if math.isfinite(optics.bloom_threshold):  # relative to the grey that clips the raw mosaic
+        l_sat = bloom_level_cd_m2(camera, t, s_iso)
         optics = dataclasses.replace(optics, bloom_threshold=float(optics.bloom_threshold) * l_sat / scale)
     lum = _optics(rad, rad_max, optics, intrinsics=intrinsics, depth_m=depth_m, planar=True)
     # H = pi L t T / (4 N^2) is linear in L: folded into the colour filter's matrix (one pass)
@@ -430,8 +474,10 @@ def capture(radiance: Any, camera: CameraModel | str = "ideal",
         sp = dataclasses.replace(camera.sensor, exposure_s=t, iso=s_iso)  # >= base ISO above
         res = capture_raw(np.asarray(h, np.float32), sp, rng)
         raw, dn = res.raw_normalised, res.dn
-        info["clipped_fraction"] = float(np.mean(dn >= sp.white_level_dn))
-        info["signal_electrons_mean"] = float(np.mean(h) * sp.electrons_per_lux_s)
+        # sites at the full well (read noise may leave their DN below white) or at white, and
+        # the expected photo-electrons capped at the full well (SensorResult)
+        info["clipped_fraction"] = res.clipped_fraction
+        info["signal_electrons_mean"] = res.signal_electrons_mean
         s_iso_out = sp.iso_effective
     srgb = process(raw, camera.isp)
     info.update(exposure_s=t, iso=s_iso_out)
@@ -536,5 +582,5 @@ def sample_camera(rng: np.random.Generator, base: CameraModel | str = "automotiv
 
 
 __all__ = ["CAMERA_PRESETS", "DEFAULT_LUMINANCE_SCALE_CD_M2", "CameraModel", "CaptureResult",
-           "ABSOLUTE_MAX_CD_M2", "RelativeRadianceWarning", "auto_exposure_s", "camera_preset",
-           "capture", "frame_optics", "sample_camera"]
+           "ABSOLUTE_MAX_CD_M2", "RelativeRadianceWarning", "auto_exposure_s", "bloom_level_cd_m2",
+           "camera_preset", "capture", "frame_optics", "sample_camera"]

@@ -201,8 +201,10 @@ class ISPParams:
     jpeg_quality : int in [1, 100] or None
         JPEG quality of the final encode/decode (None: no JPEG).
     clip_highlights : bool
-        Clip the white-balanced mosaic to the white level 1 before demosaicing (as cameras and
-        Brooks et al. do), which keeps saturated highlights neutral white. The image is always
+        Clip the white-balanced mosaic at :attr:`highlight_level` ``min(1, min g)`` before
+        demosaicing (as cameras and raw converters do), which keeps saturated highlights neutral:
+        a saturated raw site (1) reaches that level in every channel (white when every gain is
+        >= 1). False keeps values above the white level (demosaicked in float). The image is always
         clipped to [0, 1] after the colour correction, before the tone curve.
 
     Raises
@@ -265,6 +267,17 @@ class ISPParams:
     def wb_gains(self) -> np.ndarray:
         """``wb_gains_rgb`` as a (3,) float64 array."""
         return np.asarray(self.wb_gains_rgb, dtype=np.float64)
+
+    @property
+    def highlight_level(self) -> float:
+        r"""Where ``clip_highlights`` clips the white-balanced mosaic: :math:`\min(1, \min_c g_c)`.
+
+        A saturated raw site (the white level 1) becomes :math:`g_c` after white balance; clipped
+        at this level every colour of it is the same, so a saturated highlight stays neutral
+        (white when every gain is >= 1; an overall digital gain below 1 folded into the gains,
+        as ``sample_isp_params`` draws in about 2 % of cameras, makes it a grey of that level,
+        not magenta). ``docs/camera_isp.md#white-balance``."""
+        return min(1.0, float(min(self.wb_gains_rgb)))
 
     @property
     def ccm(self) -> np.ndarray:
@@ -340,8 +353,8 @@ def white_balance_mosaic(raw_mosaic: np.ndarray, wb_gains_rgb: ArrayLike,
     .. math:: m'(y, x) = g_{c(y, x)}\, m(y, x)
 
     (``docs/camera_isp.md#white-balance``). The exact inverse is the same call with the
-    reciprocal gains (:func:`invert_white_balance_mosaic`). :func:`process` clips the result to
-    the white level 1 when ``clip_highlights`` is set.
+    reciprocal gains (:func:`invert_white_balance_mosaic`). :func:`process` clips the result at
+    ``min(1, min g)`` (:attr:`ISPParams.highlight_level`) when ``clip_highlights`` is set.
 
     Parameters
     ----------
@@ -390,13 +403,17 @@ def demosaic(raw_mosaic: np.ndarray, pattern: str = "RGGB", method: str = "bilin
     * ``"edge_aware"``: OpenCV's edge-aware interpolation (``_EA``), interpolating green along
       the direction of the smaller gradient.
     * ``"vng"``: variable number of gradients (``_VNG``, Chang et al. 1999). OpenCV runs it on
-      8-bit data only, so the mosaic is quantised to 1/255 of its maximum first; use it for
-      visual comparison, not radiometry.
+      8-bit data only, so the mosaic is quantised to 1/255 of the white level first and values
+      above the white level are clipped to it (headroom would coarsen the 8-bit steps of the
+      whole image); use it for visual comparison, not radiometry.
 
-    Bilinear and edge-aware run on 16-bit data: negative values are clipped to 0 and the mosaic
-    is scaled by ``65535 / max(1, max(m))``, so values above the white level survive (rounding
-    error <= 1/131070 of full scale). A 4-pixel reflected border (even, so the colour phase is
-    kept) replaces OpenCV's replicated one-pixel border.
+    Bilinear and edge-aware run on OpenCV's 16-bit codes of the white level's scale: negative
+    values are clipped to 0 and ``m`` in [0, 1] becomes ``round(65535 m)`` (rounding error <=
+    1/131070 of full scale). A mosaic with values above the white level is demosaicked in float
+    instead, by the same rules (:func:`fogsim.camera._isp_kernels.demosaic_float`): scaling the
+    codes by its maximum would posterise the rest of the image (one lamp at 1e4 left 3 levels in
+    a dark ramp). A 4-pixel reflected border (even, so the colour phase is kept) replaces
+    OpenCV's replicated one-pixel border.
 
     Parameters
     ----------
@@ -423,14 +440,20 @@ def demosaic(raw_mosaic: np.ndarray, pattern: str = "RGGB", method: str = "bilin
     p = _check_pattern(pattern)
     if method not in DEMOSAIC_METHODS:
         raise FogsimInputError(f"demosaic_method={method!r}: expected one of {', '.join(DEMOSAIC_METHODS)}")
+    if method != "vng" and float(m.max()) > 1.0:  # above the white level: in float
+        from fogsim.camera import _isp_kernels as K
+
+        K.ensure_compiled()
+        out = np.empty((*m.shape, 3), dtype=np.float32)
+        K.demosaic_float(np.ascontiguousarray(m), np.ones((2, 2)), bayer_channel_tile(p),
+                         method == "edge_aware", out)
+        return out
     code = getattr(cv2, f"COLOR_Bayer{_OPENCV_BAYER[p]}2RGB{_OPENCV_SUFFIX[method]}")
-    top = float(m.max())
-    scale = max(1.0, top)
     if method == "vng":
         full, dtype = 255.0, np.uint8
     else:
         full, dtype = 65535.0, np.uint16
-    k = np.float32(full / scale)
+    k = np.float32(full)  # the white level is the top code (VNG: values above it clip)
     q = np.empty(m.shape, dtype=np.float32)
     np.multiply(m, k, out=q, casting="unsafe")
     np.clip(q, 0.0, full, out=q)
@@ -440,7 +463,7 @@ def demosaic(raw_mosaic: np.ndarray, pattern: str = "RGGB", method: str = "bilin
     codes = cv2.copyMakeBorder(codes, pad, pad, pad, pad, cv2.BORDER_REFLECT_101)
     rgb = cv2.cvtColor(codes, code)[pad:-pad, pad:-pad]
     out = rgb.astype(np.float32)
-    out *= np.float32(scale / full)
+    out *= np.float32(1.0 / full)
     return out
 
 
@@ -709,8 +732,8 @@ def _check_params(params: Any) -> ISPParams:
 
 
 def _check_balanced(top: float, p: ISPParams) -> None:
-    """Without highlight clipping the white-balanced mosaic is scaled by its maximum: refuse one
-    that overflowed float32 (a raw value near the float32 limit times a gain > 1)."""
+    """Without highlight clipping the white-balanced mosaic keeps its values: refuse one that
+    overflowed float32 (a raw value near the float32 limit times a gain > 1)."""
     if not math.isfinite(top):
         raise FogsimInputError(f"raw_mosaic: times the white-balance gains {tuple(p.wb_gains)} the "
                                "values overflow float32 (clip_highlights=False); rescale the values")
@@ -722,8 +745,8 @@ def _pipeline(raw_mosaic: np.ndarray, params: ISPParams, keep: bool) -> dict[str
     steps: dict[str, np.ndarray] = {"raw": m} if keep else {}
     with np.errstate(over="ignore"):  # an overflow is refused just below (or clipped)
         x = white_balance_mosaic(m, p.wb_gains, p.bayer_pattern)
-    if p.clip_highlights:
-        np.clip(x, 0.0, 1.0, out=x)
+    if p.clip_highlights:  # a saturated site stays neutral (ISPParams.highlight_level)
+        np.clip(x, 0.0, p.highlight_level, out=x)
     elif x.size:
         _check_balanced(float(x.max()), p)
     if keep:
@@ -762,10 +785,12 @@ def process(raw_mosaic: np.ndarray, params: ISPParams) -> np.ndarray:
     .. math:: o = J\Big(U\big(D\big(\mathrm{tone}(\mathrm{clip}(M\,
               \mathrm{demosaic}(\mathrm{clip}(g_{c} \cdot m))))\big)\big)\Big)
 
-    white balance with ``params.wb_gains_rgb`` on the mosaic (clipped to the white level when
-    ``clip_highlights``) -> :func:`demosaic` -> :func:`apply_ccm` with ``ccm_cam_to_srgb``
-    (clipped to [0, 1]) -> :func:`tone_map` -> optional :func:`denoise` -> optional
-    :func:`unsharp_mask` -> optional :func:`jpeg_roundtrip`; the output is clipped to [0, 1].
+    white balance with ``params.wb_gains_rgb`` on the mosaic (clipped at
+    ``min(1, min g)``, :attr:`ISPParams.highlight_level`, when ``clip_highlights``: saturated
+    highlights stay neutral) -> :func:`demosaic` (in float for values above the white level)
+    -> :func:`apply_ccm` with ``ccm_cam_to_srgb`` (clipped to [0, 1]) -> :func:`tone_map` ->
+    optional :func:`denoise` -> optional :func:`unsharp_mask` -> optional :func:`jpeg_roundtrip`;
+    the output is clipped to [0, 1].
     Brooks et al.'s ``process`` is this pipeline with the smoothstep tone curve, bilinear
     demosaicing, no denoise/sharpen/JPEG (``docs/camera_isp.md#the-pipeline``).
 
@@ -795,7 +820,9 @@ def process(raw_mosaic: np.ndarray, params: ISPParams) -> np.ndarray:
 def _process_fused(raw_mosaic: Any, params: Any) -> np.ndarray:
     """:func:`process` in three fused passes (:mod:`fogsim.camera._isp_kernels`): validated once,
     white balance + clip + the demosaic's integer codes (with the reflected border) in one pass,
-    OpenCV's demosaicing, then colour correction + clip + the tone curve in one pass (the sRGB
+    OpenCV's demosaicing (a mosaic above the white level without highlight clipping: the float
+    demosaic of the same rules, :func:`fogsim.camera._isp_kernels.demosaic_float`), then colour
+    correction + clip + the tone curve in one pass (the sRGB
     OETF as a polynomial in the fourth root, Brooks et al.'s curve as a 65536-entry lookup table
     with linear interpolation), the unsharp mask as one blur and one fused add + clip. Within
     1e-5 of composing the step functions (tests/camera/test_isp_fast.py checks < 1e-4)."""
@@ -818,18 +845,28 @@ def _process_fused(raw_mosaic: Any, params: Any) -> np.ndarray:
     full, dtype = (255.0, np.uint8) if vng else (65535.0, np.uint16)
     pad = _DEMOSAIC_PAD
     codes = np.empty((h + 2 * pad, w + 2 * pad), dtype=dtype)
-    bad, top = K.wb_quantise(m, gains, bool(p.clip_highlights), full, codes, pad)
+    # the highlight clip: neutral with clip_highlights; VNG's 8-bit codes hold [0, 1] only;
+    # else none, and a mosaic above the white level is demosaicked in float (no codes written)
+    hi = p.highlight_level if p.clip_highlights else (1.0 if vng else math.inf)
+    scan = not p.clip_highlights
+    bad, top = K.wb_quantise(m, gains, hi, scan, not vng, full, codes, pad)
     if bad:
         _check_mosaic(m)  # raises: the count of NaN/inf values, or values beyond float32
     _check_balanced(float(top), p)
-    scale = max(1.0, float(top))
-    code = getattr(cv2, f"COLOR_Bayer{_OPENCV_BAYER[p.bayer_pattern]}2RGB{_OPENCV_SUFFIX[p.demosaic_method]}")
-    rgb_codes = cv2.cvtColor(codes, code)  # padded; ccm_tone reads the interior
     x = np.empty((h, w, 3), dtype=np.float32)
     curve = p.tone_curve
     lut = K.tone_lut("brooks")
-    K.ccm_tone(rgb_codes, pad, np.float32(scale / full), p.ccm.astype(np.float32),
-               {"none": 0, "srgb": 1, "brooks": 2}[curve], lut, K.SRGB_POLY, x)
+    tone = {"none": 0, "srgb": 1, "brooks": 2}[curve]
+    if scan and not vng and float(top) > 1.0:  # above the white level: the float demosaic
+        rgb = np.empty((h, w, 3), dtype=np.float32)
+        K.demosaic_float(m, gains, np.ascontiguousarray(tile, dtype=np.int64),
+                         p.demosaic_method == "edge_aware", rgb)
+        K.ccm_tone(rgb, 0, np.float32(1.0), p.ccm.astype(np.float32), tone, lut, K.SRGB_POLY, x)
+    else:
+        code = getattr(cv2, f"COLOR_Bayer{_OPENCV_BAYER[p.bayer_pattern]}2RGB{_OPENCV_SUFFIX[p.demosaic_method]}")
+        rgb_codes = cv2.cvtColor(codes, code)  # padded; ccm_tone reads the interior
+        K.ccm_tone(rgb_codes, pad, np.float32(1.0 / full), p.ccm.astype(np.float32), tone, lut,
+                   K.SRGB_POLY, x)
     if p.denoise_method is not None:
         x = np.ascontiguousarray(denoise(x, p.denoise_method, p.denoise_strength, p.denoise_radius_px))
     if p.sharpen_amount > 0:  # in place on x (C-contiguous: the flat views are x itself)

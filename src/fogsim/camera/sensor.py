@@ -169,6 +169,9 @@ def sensor_exposure_lux_s(luminance_cd_m2: Any, exposure_s: float, f_number: flo
 #: are hours, the highest ISO settings a few million) and below float overflow in the kernels.
 MAX_EXPOSURE_S = 1e6
 MAX_ISO = 1e8
+#: Most doublings of the dark current the temperature may give, (T - T_ref) / T_d (2^x overflows
+#: float64 past 1024; a real sensor stays within a few tens).
+MAX_DARK_DOUBLINGS = 1000.0
 
 
 @dataclass(frozen=True)
@@ -262,6 +265,20 @@ class SensorParams:
         if self.dark_current_doubling_k is not None:
             object.__setattr__(self, "dark_current_doubling_k",
                                real_scalar(self.dark_current_doubling_k, "dark_current_doubling_k", **pos))
+            doublings = (self.temperature_c - self.dark_current_reference_c) / self.dark_current_doubling_k
+            if doublings > MAX_DARK_DOUBLINGS:  # 2^x overflows float64 past 1024
+                raise _fail("temperature_c", f"{self.temperature_c:g} degC with dark_current_doubling_k="
+                            f"{self.dark_current_doubling_k:g} K doubles the dark current {doublings:.3g} "
+                            f"times from dark_current_reference_c={self.dark_current_reference_c:g} degC; "
+                            f"expected (temperature_c - dark_current_reference_c) / "
+                            f"dark_current_doubling_k <= {MAX_DARK_DOUBLINGS:g}")
+        for rate in ("dark_current_e_per_s", "hot_pixel_dark_current_e_per_s"):
+            charge = getattr(self, rate) * self.dark_current_factor * self.exposure_s
+            if not math.isfinite(charge):
+                raise _fail(rate, f"{getattr(self, rate):g} e-/s x the temperature factor "
+                            f"{self.dark_current_factor:.3g} (temperature_c, dark_current_doubling_k) x "
+                            f"exposure_s {self.exposure_s:g} s overflows float64; expected a finite dark "
+                            "charge")
         bits = int_scalar(self.adc_bits, "adc_bits", lo=8, hi=16)
         object.__setattr__(self, "adc_bits", bits)
         object.__setattr__(self, "black_level_dn",
@@ -566,7 +583,10 @@ def _skewed_normal(z, var, k3_over_6var):  # pragma: no cover - compiled
 def _capture_kernel(h_lux_s, prnu_z, dsnu_z, hot_u, row_off, col_off, k_e, prnu, dsnu, dark_e,
                     hot_frac, hot_e, fw, read_e, thr, inv_gain, black, white, rng,
                     dn, norm, electrons, want_e):  # pragma: no cover - compiled
+    # returns the number of clipped sites: charge at the full well or DN at white (the record
+    # of fogsim.camera.capture)
     hh, ww = h_lux_s.shape
+    clipped = 0
     read2 = read_e * read_e
     # mu + 6 sqrt(mu) < fw  <=>  sqrt(mu) < sqrt(9 + fw) - 3
     mu_far = (math.sqrt(9.0 + fw) - 3.0) ** 2
@@ -579,6 +599,7 @@ def _capture_kernel(h_lux_s, prnu_z, dsnu_z, hot_u, row_off, col_off, k_e, prnu,
             if g < 0.0:  # noqa: PLR1730
                 g = 0.0
             mu = h_lux_s[i, j] * k_e * g + dark_e
+            q = 0.0  # the charge where it can reach the full well (far from it: not drawn)
             if hot_u[i, j] < hot_frac:
                 mu += hot_e
             if mu >= thr:
@@ -589,29 +610,48 @@ def _capture_kernel(h_lux_s, prnu_z, dsnu_z, hot_u, row_off, col_off, k_e, prnu,
                     e = mu + _skewed_normal(rng.standard_normal(), s2, mu / (6.0 * s2))
                 else:
                     q = mu + _skewed_normal(rng.standard_normal(), mu, 1.0 / 6.0)
-                    if q > fw:  # noqa: PLR1730
+                    if q >= fw:
                         q = fw
+                        clipped += 1
                     e = q + read_e * rng.standard_normal()
             else:
                 q = _poisson(mu, rng)
-                if q > fw:  # noqa: PLR1730
+                if q >= fw:
                     q = fw
+                    clipped += 1
                 e = q + read_e * rng.standard_normal()
             e += dsnu * dsnu_z[i, j] + r_off + col_off[j]
             d = math.floor(e * inv_gain + black + 0.5)
             if d < 0.0:
                 d = 0.0
-            elif d > white:
+            elif d >= white:
                 d = white
+                if q < fw:  # not counted at the full well already
+                    clipped += 1
             dn[i, j] = np.uint16(d)
             norm[i, j] = np.float32((d - black) * inv_span)
             if want_e:
                 electrons[i, j] = np.float32(e)
+    return clipped
+
+
+@kernels.register(fastmath=True)
+def _signal_sum(h_lux_s, prnu_z, k_e, prnu, fw):  # pragma: no cover - compiled
+    """Sum over the sites of the expected photo-electrons min(k H max(1 + prnu z, 0), fw)
+    (fastmath: the sum vectorises; float64 partial sums)."""
+    hh, ww = h_lux_s.shape
+    total = 0.0
+    for i in range(hh):
+        for j in range(ww):
+            g = 1.0 + prnu * prnu_z[i, j]
+            photo = h_lux_s[i, j] * k_e * max(g, 0.0)
+            total += min(photo, fw)
+    return total
 
 
 @dataclass(frozen=True)
 class SensorResult:
-    """One captured raw mosaic.
+    r"""One captured raw mosaic.
 
     Attributes
     ----------
@@ -625,12 +665,20 @@ class SensorResult:
         clipping plus offsets and read noise), when asked for.
     params : SensorParams
         The parameters of the capture.
+    clipped_fraction : float
+        Share of the sites that clipped: their charge reached the full well (read noise may
+        then put the DN below white, as at the base ISO) or their DN the white level.
+    signal_electrons_mean : float
+        Mean over the sites of the expected photo-electron charge, capped at the full well:
+        :math:`\min(k H (1 + \sigma_{PRNU} z_p),\ N_{FW})` (dark charge and noise excluded).
     """
 
     dn: np.ndarray
     raw_normalised: np.ndarray
     electrons: np.ndarray | None
     params: SensorParams = field(repr=False)
+    clipped_fraction: float = 0.0
+    signal_electrons_mean: float = 0.0
 
 
 def _exposure_array(exposure_lux_s: Any) -> np.ndarray:
@@ -707,15 +755,19 @@ def capture_raw(exposure_lux_s: Any, params: SensorParams, rng: np.random.Genera
     electrons = np.empty(h.shape if return_electrons else (1, 1), np.float32)
     kernels.compile()
     factor = params.dark_current_factor
-    _capture_kernel(h, pat.prnu_z, pat.dsnu_z, pat.hot_u, row_off, col_off,
-                    float(params.electrons_per_lux_s), float(params.prnu_fraction),
-                    float(params.dsnu_e), float(params.dark_signal_e),
-                    float(params.hot_pixel_fraction),
-                    float(params.hot_pixel_dark_current_e_per_s * factor * params.exposure_s),
-                    float(params.full_well_e), float(params.read_noise_e), float(thr),
-                    float(1.0 / params.gain_e_per_dn), float(params.black_level_dn),
-                    float(params.white_level_dn), rng, dn, norm, electrons, bool(return_electrons))
-    return SensorResult(dn, norm, electrons if return_electrons else None, params)
+    clipped = _capture_kernel(h, pat.prnu_z, pat.dsnu_z, pat.hot_u, row_off, col_off,
+                              float(params.electrons_per_lux_s), float(params.prnu_fraction),
+                              float(params.dsnu_e), float(params.dark_signal_e),
+                              float(params.hot_pixel_fraction),
+                              float(params.hot_pixel_dark_current_e_per_s * factor * params.exposure_s),
+                              float(params.full_well_e), float(params.read_noise_e), float(thr),
+                              float(1.0 / params.gain_e_per_dn), float(params.black_level_dn),
+                              float(params.white_level_dn), rng, dn, norm, electrons, bool(return_electrons))
+    return SensorResult(dn, norm, electrons if return_electrons else None, params,
+                        clipped_fraction=float(clipped) / h.size,
+                        signal_electrons_mean=float(_signal_sum(
+                            h, pat.prnu_z, float(params.electrons_per_lux_s),
+                            float(params.prnu_fraction), float(params.full_well_e))) / h.size)
 
 
 # -- photon transfer ---------------------------------------------------------------------------

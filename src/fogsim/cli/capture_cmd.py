@@ -18,6 +18,32 @@ EPILOG = """examples:
 """
 
 
+#: Inputs that hold linear radiance (read by read_linear_rgb), never an 8-bit photo.
+LINEAR_SUFFIXES = (".exr", ".npy", ".npz")
+
+#: The capture API's parameter names and the flags of this command that set them.
+_FLAGS = (("luminance_scale_cd_m2", "--luminance-scale"), ("exposure_s", "--exposure-s"))
+
+
+def cli_message(msg: str, input_path: str) -> str:
+    """A :func:`~fogsim.camera.camera_model.capture` message in the command's words: a leading
+    ``radiance`` names the input file, the parameters in the text name their flags
+    (``luminance_scale_cd_m2`` -> ``--luminance-scale``, ``exposure_s`` -> ``--exposure-s``); a
+    leading ``param=value:`` is left to the CLI's own rewrite (``--iso 1e+308: ...``)."""
+    head, sep, body = msg.partition(": ")
+    if not sep:
+        return msg
+    if head == "radiance":
+        head = str(input_path)
+    elif head.startswith("radiance x "):  # the luminance check: radiance x luminance_scale_cd_m2
+        head = f"{input_path} x {head[len('radiance x '):]}"
+    for api, flag in _FLAGS:
+        body = body.replace(api, flag)
+        if not head.startswith(f"{api}="):  # ``exposure_s=...:`` stays for the CLI's rewrite
+            head = head.replace(api, flag)
+    return f"{head}{sep}{body}"
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     try:
         from fogsim.camera.camera_model import CAMERA_PRESETS
@@ -53,8 +79,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--exposure-s", dest="exposure_s", type=positive_float("--exposure-s"),
                    help="exposure time, s (default: the camera's auto exposure, for --iso "
                    "when given)")
-    p.add_argument("--iso", type=positive_float("--iso"), help="ISO (default: auto; below the "
-                   "sensor's base ISO it runs at the base ISO)")
+    p.add_argument("--iso", type=positive_float("--iso"), help="ISO (default: the sensor's base "
+                   "ISO, which the auto exposure raises once the exposure time reaches the "
+                   "camera's limit; with --exposure-s it stays at the base ISO; below the base "
+                   "ISO it runs at the base ISO)")
     p.add_argument("--unprocess", action="store_true",
                    help="the input is an 8-bit sRGB photo: unprocess it with the camera's ISP "
                    "first (Brooks et al. 2019)")
@@ -71,13 +99,16 @@ def run_capture_cmd(args: argparse.Namespace) -> int:
 
     protect_inputs((args.input, "input image"))
     outs = [(args.output, "-o")] + [(v, k) for v, k in ((args.raw, "--raw"), (args.dn, "--dn")) if v]
-    seen = set()
-    for path, opt in outs:
-        check_output_path(path, opt)
+    seen: dict[str, tuple[str, str]] = {}
+    for path, opt in outs:  # before the outputs are claimed: name both options
         key = str(Path(path).resolve())
         if key in seen:
-            raise FogsimInputError(f"{opt} {path}: the same file as another output of this call")
-        seen.add(key)
+            other_path, other = seen[key]
+            raise FogsimInputError(f"{opt} {path}: the same file as {other} {other_path}; expected a "
+                                   "different file name for each output")
+        seen[key] = (path, opt)
+    for path, opt in outs:
+        check_output_path(path, opt)
     if not has_image_writer(args.output) or Path(args.output).suffix.lower() == ".npy":
         raise FogsimInputError(f"-o {args.output}: expected an image name (.png, .tif, .jpg)")
     if args.raw and not str(args.raw).lower().endswith(".npy"):
@@ -89,7 +120,11 @@ def run_capture_cmd(args: argparse.Namespace) -> int:
     if args.unprocess:
         from fogsim.camera.unprocess import unprocess_to_linear
 
-        srgb = read_rgb(args.input).astype(np.float32) / 255.0
+        if Path(args.input).suffix.lower() in LINEAR_SUFFIXES:
+            raise FogsimInputError(f"{args.input}: --unprocess expects an 8-bit sRGB photo (.png, "
+                                   f".jpg, .tif), got a linear {Path(args.input).suffix} file; "
+                                   "capture linear radiance without --unprocess")
+        srgb = read_rgb(args.input, "sRGB photo (--unprocess)").astype(np.float32) / 255.0
         radiance = unprocess_to_linear(srgb, camera.isp)
         from fogsim.camera.isp import apply_ccm
 
@@ -105,11 +140,8 @@ def run_capture_cmd(args: argparse.Namespace) -> int:
         res = capture(radiance, camera, np.random.default_rng(args.seed),
                       luminance_scale_cd_m2=args.luminance_scale, exposure_s=args.exposure_s,
                       iso=args.iso)
-    except FogsimInputError as exc:  # the API speaks of "radiance": name the file
-        msg = str(exc)
-        if msg.startswith("radiance: "):
-            raise FogsimInputError(f"{args.input}: {msg[len('radiance: '):]}") from None
-        raise
+    except FogsimInputError as exc:  # the API's "radiance" and parameters: the file and flags
+        raise FogsimInputError(cli_message(str(exc), args.input)) from None
     write_image(args.output, np.clip(np.rint(res.srgb * 255.0), 0, 255).astype(np.uint8))
     if args.raw:
         write_npy(args.raw, res.raw_normalised.astype(np.float32))

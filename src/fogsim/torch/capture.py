@@ -26,11 +26,11 @@ batch of linear radiance ``(B, 3, H, W)`` on any torch device, for training-time
    (+ hot pixels), Poisson shot noise (``torch.poisson``), full well, read / row / column noise,
    DSNU and row / column offsets (the maps of :func:`fogsim.camera.sensor.fixed_pattern`, the same
    as numpy's), ISO gain, ADC rounding and clipping;
-5. ISP: white balance (clipped at 0, and at 1 when ``clip_highlights``), bilinear or edge-aware
-   demosaic (OpenCV's rule, :func:`demosaic_edge_aware`), colour matrix, tone curve (sRGB /
-   Brooks / none), optional bilateral denoise (OpenCV's filter: a circular window of radius r,
-   space sigma r, range weight on the L1 colour distance), optional unsharp mask, optional JPEG
-   (torchvision's libjpeg on the CPU, bit-exact with OpenCV's here).
+5. ISP: white balance (clipped at 0, and at ``min(1, min gain)`` when ``clip_highlights``),
+   bilinear or edge-aware demosaic (OpenCV's rule, :func:`demosaic_edge_aware`), colour matrix,
+   tone curve (sRGB / Brooks / none), optional bilateral denoise (OpenCV's filter: a circular
+   window of radius r, space sigma r, range weight on the L1 colour distance), optional unsharp
+   mask, optional JPEG (torchvision's libjpeg on the CPU, bit-exact with OpenCV's here).
 
 Everything but the noise draws, the exposure meter and JPEG is differentiable in the radiance
 (the ADC rounding, Poisson noise and JPEG pass the gradient straight through). NL-means denoise
@@ -123,10 +123,20 @@ def _check_radiance(radiance: Any) -> tuple[torch.Tensor, torch.Tensor]:
 
 def _per_image(name: str, v: Any, b: int, like: torch.Tensor, hi: float) -> torch.Tensor | None:
     """None, a float or a (B,) tensor -> a (B,) float64 tensor on ``like``'s device, each value in
-    (0, ``hi``] (the numpy capture's limits)."""
+    (0, ``hi``] (the numpy capture's limits). Strings, booleans and non-real arrays are refused
+    in one line (as :func:`fogsim.physics.checks.real_scalar` refuses them)."""
     if v is None:
         return None
-    t = torch.as_tensor(v, dtype=torch.float64, device=like.device).reshape(-1)
+    want = f"expected a value in (0, {hi:g}] or one per image ({b})"
+    kind = v.dtype if isinstance(v, (torch.Tensor, np.ndarray)) else None
+    if isinstance(v, (str, bytes, bool, np.bool_)) or (
+            kind is not None and (kind in (torch.bool, torch.complex64, torch.complex128)
+                                  or (isinstance(kind, np.dtype) and kind.kind not in "fiu"))):
+        raise FogsimInputError(f"{name}={v!r}: {want}, as numbers")
+    try:
+        t = torch.as_tensor(v, dtype=torch.float64, device=like.device).reshape(-1)
+    except (TypeError, ValueError, RuntimeError):
+        raise FogsimInputError(f"{name}={v!r}: {want}, as numbers") from None
     if t.numel() == 1:
         t = t.expand(b).clone()
     if t.numel() != b or not bool(torch.isfinite(t).all()) or bool(((t <= 0) | (t > hi)).any()):
@@ -720,7 +730,9 @@ def demosaic_edge_aware(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Te
     pair; red at blue sites and blue at red ones the mean of the 4 diagonals. Reflected border
     (BORDER_REFLECT_101, as the numpy ISP pads before OpenCV). OpenCV rounds each mean to its
     integer codes (16-bit in the ISP): within 1/65535 of this; the direction of the green pair
-    is chosen on those codes, as OpenCV chooses it."""
+    is chosen on those codes, as OpenCV chooses it (the codes of the white level's scale,
+    ``floor(65535 v + 1/2)``, also above it, where the numpy ISP demosaics in float by this rule:
+    :func:`fogsim.camera._isp_kernels.demosaic_float`)."""
     _, _, h, w = mosaic.shape
     masks = _site_masks(pattern, h, w, mosaic.device, mosaic.dtype)
     r_site, g_site, b_site = masks[0], masks[1], masks[2]
@@ -729,12 +741,11 @@ def demosaic_edge_aware(mosaic: torch.Tensor, pattern: str = "RGGB") -> torch.Te
     up, down = p[:, :, :-2, 1:-1], p[:, :, 2:, 1:-1]
     horiz, vert = 0.5 * (left + right), 0.5 * (up + down)
     diag = 0.25 * (p[:, :, :-2, :-2] + p[:, :, :-2, 2:] + p[:, :, 2:, :-2] + p[:, :, 2:, 2:])
-    # the direction is chosen on the 16-bit codes OpenCV compares (the numpy ISP's scaling,
-    # 65535 / max(1, max), round half up, in float32): compared in float, gradients within one
-    # code of each other picked the other pair, 0.3 of full scale apart at that pixel
-    top = p.detach().amax(dim=(2, 3), keepdim=True).clamp(min=1.0)
-    k = (65535.0 / top).to(torch.float32)
-    q = p.detach().to(torch.float32) * k  # <= 65535 by the choice of k: only negatives clip
+    # the direction is chosen on the 16-bit codes OpenCV compares (the numpy ISP's codes of the
+    # white level's scale, round half up, in float32; not clipped above 1, where numpy's float
+    # demosaic compares the same codes): compared in float, gradients within one code of each
+    # other picked the other pair, 0.3 of full scale apart at that pixel
+    q = p.detach().to(torch.float32) * 65535.0
     q.clamp_(min=0.0).add_(0.5).floor_()
     ql, qr = q[:, :, 1:-1, :-2], q[:, :, 1:-1, 2:]
     qu, qd = q[:, :, :-2, 1:-1], q[:, :, 2:, 1:-1]
@@ -843,8 +854,9 @@ def process_torch(raw: torch.Tensor, camera: CameraModel) -> torch.Tensor:
     gains = torch.as_tensor(np.asarray(isp.wb_gains_rgb, np.float64), dtype=raw.dtype, device=raw.device)
     x = raw * (masks * gains.view(3, 1, 1)).sum(0)
     # no negative light reaches the demosaic (numpy's 16-bit codes clip at 0); with
-    # clip_highlights the white balanced values are also clipped at 1
-    x = x.clamp(0.0, 1.0) if isp.clip_highlights else x.clamp_min(0.0)
+    # clip_highlights the white balanced values are also clipped at min(1, min gain), where a
+    # saturated site stays neutral (ISPParams.highlight_level)
+    x = x.clamp(0.0, isp.highlight_level) if isp.clip_highlights else x.clamp_min(0.0)
     x = (demosaic_edge_aware if isp.demosaic_method == "edge_aware" else demosaic_bilinear)(x, isp.bayer_pattern)
     ccm = torch.as_tensor(np.asarray(isp.ccm_cam_to_srgb, np.float64), dtype=raw.dtype, device=raw.device)
     x = _color_matrix(x, ccm).clamp(0.0, 1.0)
@@ -1042,7 +1054,10 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
     iso_over = _per_image("iso", iso, b, rad, MAX_ISO)
     base = camera.sensor.base_iso if camera.sensor is not None else 100.0
     if camera.exposure == "auto" and t_over is None:
-        t, s_iso = auto_exposure_torch(lum, camera, iso=iso_over)
+        # a given ISO (the call's, else the camera's) fixes the gain (numpy's rule)
+        fixed = iso_over if iso_over is not None or camera.iso is None else \
+            torch.full((b,), float(camera.iso), dtype=torch.float64, device=rad.device)
+        t, s_iso = auto_exposure_torch(lum, camera, iso=fixed)
     else:
         t = t_over if t_over is not None else torch.full((b,), float(camera.exposure),
                                                          dtype=torch.float64, device=rad.device)
@@ -1053,8 +1068,10 @@ def capture_torch(radiance: torch.Tensor, camera: CameraModel,
         s_iso = torch.clamp(s_iso, min=camera.sensor.base_iso)
     optics = camera.optics
     thr = None
-    if math.isfinite(optics.bloom_threshold):  # relative to the luminance that saturates, per image
-        l_sat = (ISO_SATURATION_CONSTANT / s_iso) / (t * _exposure_per_s(1.0, camera))
+    if math.isfinite(optics.bloom_threshold):  # relative to the grey that clips the raw, per image
+        # (numpy's bloom_level_cd_m2: the largest row sum of the colour filter clips first)
+        most = float(_response_matrix(camera.isp).sum(1).max())
+        l_sat = (ISO_SATURATION_CONSTANT / s_iso) / (t * _exposure_per_s(1.0, camera)) / most
         thr = (float(optics.bloom_threshold) * l_sat).cpu()
     lum = _frame_optics(lum, optics, t, intrinsics, depth_m, thr)
     masks = _site_masks(camera.isp.bayer_pattern, *lum.shape[2:], lum.device, lum.dtype)
