@@ -90,7 +90,7 @@ def main() -> None:
     geo = ImageGeometry.from_depth(z, k)
     lin = rng.random((h, w, 3)).astype(np.float32)
     tau = beta * dist
-    cfg = NIGHT.with_(airlight=0.05, night=NightConfig(detect_lights=False))  # every term on
+    cfg = NIGHT.with_(airlight=0.05, night=NightConfig(detect_lights=False, glow=True, blur=True))  # every term on
     preset = NIGHT.with_(airlight=0.05, night=dataclasses.replace(NIGHT.night, detect_lights=False))
 
     def glow_blur():

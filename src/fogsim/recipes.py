@@ -30,10 +30,10 @@ def plain_numbers(obj: Any, names: Any) -> None:
 
 R = TypeVar("R", bound="NamedRecipe")
 
-#: Where the tags of a recipe name split: a ``+`` or ``,`` followed by ``key=`` or by a bare tag
-#: (``+night``); not inside a value such as ``1e+20``.
-_TAG_SPLIT = re.compile(r"[+,](?=[A-Za-z_]\w*(?:=|[+,]|$))")
-_KEY = re.compile(r"[A-Za-z_]\w*")
+#: Where the tags of a recipe name split: a ``+`` or ``,`` followed by ``key=`` (``night.glow=``:
+#: a field of a nested recipe) or by a bare tag (``+night``); not inside a value such as ``1e+20``.
+_TAG_SPLIT = re.compile(r"[+,](?=[A-Za-z_][\w.]*(?:=|[+,]|$))")
+_KEY = re.compile(r"[A-Za-z_][\w.]*")
 
 
 def _name_tags(name: str) -> tuple[str, dict[str, str], list[str]]:
@@ -56,6 +56,25 @@ def _plain(v: Any) -> bool:
     return isinstance(v, (str, int, float, bool))
 
 
+def _nested_changes(key: str, old: Any, new: Any) -> dict[str, Any] | None:
+    """The ``key.field`` tags of a nested recipe value (a dataclass such as a ``NightConfig``):
+    its fields that differ from ``old`` (the current value; None: the type's defaults), plain
+    values only; None when ``new`` is not a dataclass instance (or its defaults cannot be made)."""
+    if not (is_dataclass(new) and not isinstance(new, type)):
+        return None
+    if type(old) is not type(new):
+        try:
+            old = type(new)()
+        except (TypeError, FogsimInputError):
+            return None
+    out: dict[str, Any] = {}
+    for f in fields(new):
+        a, b = getattr(old, f.name), getattr(new, f.name)
+        if not _same_value(a, b):
+            out[f"{key}.{f.name}"] = b
+    return out
+
+
 def _same_value(a: Any, b: Any) -> bool:
     """Whether two name-able values are equal (``True`` is not ``1``; arrays never compare)."""
     return _plain(a) and _plain(b) and isinstance(a, bool) == isinstance(b, bool) and \
@@ -70,7 +89,10 @@ class NamedRecipe:
     def with_(self: R, **changes: Any) -> R:
         """A copy with some fields changed, named after its base and every change so far
         (``base+key=value,...``, keys sorted; values that are arrays or estimates are left out
-        of the name, and a change to a field's current value adds nothing).
+        of the name, and a change to a field's current value adds nothing). A nested recipe
+        value (a dataclass, e.g. ``night=NightConfig(...)``) is named by its fields that differ
+        from the current value (from its defaults when there is none), as ``key.field=value``:
+        ``NIGHT.with_(night=replace(NIGHT.night, glow=True)).name == "night+night.glow=True"``.
 
         The ``key=value`` tags of this recipe's name carry over, updated by ``changes``; other
         tags (``+night``) are kept after them. ``name=`` in ``changes`` sets the name as given.
@@ -92,11 +114,18 @@ class NamedRecipe:
         if "name" not in changes:
             base, tags, bare = _name_tags(self.name)
             for k, v in changes.items():
-                if _same_value(getattr(self, k, None), v):
+                cur = getattr(self, k, None)
+                if _same_value(cur, v):
                     continue  # unchanged: its tag (if any) still holds
                 tags.pop(k, None)  # an array or estimate is left out of the name
                 if _plain(v):
                     tags[k] = str(v)
+                    continue
+                nested = _nested_changes(k, cur, v)
+                for sub, sv in (nested or {}).items():
+                    tags.pop(sub, None)
+                    if _plain(sv):
+                        tags[sub] = str(sv)
             extra = ",".join(f"{k}={tags[k]}" for k in sorted(tags))
             changes["name"] = "+".join([base] + ([extra] if extra else []) + bare)
         return replace(self, **changes)  # type: ignore[type-var]

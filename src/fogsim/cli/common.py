@@ -136,14 +136,22 @@ class _ModeAction(argparse.Action):
         setattr(namespace, self.dest, values)
 
 
-def add_mode_argument(g, default: str = "physical", help_extra: str = "") -> None:
-    """``--mode``: one word for the image modes in every command (``physical`` | ``reference``)."""
+#: What ``--mode`` means in the commands that fog from geometry (``fogsim image``, ``cityscapes``).
+MODE_HELP_GEOMETRY = ("exact geometry, composition in linear light",
+                      "Foggy Cityscapes / Synscapes exactly (sRGB values, 1-based grid, fx for both axes)")
+#: ... and in ``fogsim compose`` (a given transmittance: no geometry).
+MODE_HELP_COMPOSE = ("compose in linear light", "on sRGB code values")
+
+
+def add_mode_argument(g, default: str = "physical", help_extra: str = "",
+                      modes: tuple[str, str] = MODE_HELP_GEOMETRY) -> None:
+    """``--mode``: one word for the image modes in every command (``physical`` | ``reference``);
+    ``modes``: what each means in this command (physical, reference), e.g.
+    :data:`MODE_HELP_COMPOSE` where there is no geometry."""
     g.add_argument("--mode", choices=("physical", "reference", "linear"), default=default,
                    action=_ModeAction, metavar="{physical,reference}",
-                   help="physical: exact geometry, composition in linear light"
-                   f"{' (default)' if default == 'physical' else ''}; reference: Foggy Cityscapes "
-                   "/ Synscapes exactly (sRGB values, 1-based grid, fx for both axes)"
-                   f"{' (default)' if default == 'reference' else ''}{help_extra}")
+                   help=f"physical: {modes[0]}{' (default)' if default == 'physical' else ''}; "
+                   f"reference: {modes[1]}{' (default)' if default == 'reference' else ''}{help_extra}")
 
 
 def output_root(text: str) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from fogsim.cli.common import add_mode_argument, report_after_commit
+from fogsim.cli.common import MODE_HELP_COMPOSE, add_mode_argument, report_after_commit
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "16-bit PNG (t = v/65535), or .npy/.npz: float in [0, 1], uint8 or uint16")
     p.add_argument("--airlight", default="auto", metavar="auto|dcp|R,G,B",
                    help="atmospheric light: auto (Foggy Cityscapes estimator), dcp, or sRGB in [0,1]")
-    add_mode_argument(p, default="reference")
+    add_mode_argument(p, default="reference", modes=MODE_HELP_COMPOSE)
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="foggy image (.png)")
     p.set_defaults(func=run)
 

@@ -88,7 +88,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "depth). Example: --night --mor 60")
     n.add_argument("--glow", action="store_true",
                    help="with --night: add the APSF glow (off by default: against the path tracer it "
-                   "lowered the scores, docs/night_fog.md)")
+                   "lowered the scores, docs/night_fog.md); the lamps' heads then keep a halo only "
+                   "for what they show beyond their light")
     n.add_argument("--blur", action="store_true",
                    help="with --night: add the multiple-scattering blur (off by default, as --glow)")
     n.add_argument("--lights", metavar="L.json", help="light sources (implies --night): a JSON list "
@@ -367,24 +368,26 @@ def camera_mount_from_args(args: argparse.Namespace) -> dict:
 
 def fog_config_from_args(args: argparse.Namespace, airlight_rgb):
     """The image plan's config (mode, refinement, airlight, night) and the given lights of a
-    parsed ``fogsim image`` command line: one definition for the command and for ``fogsim view``."""
-    from fogsim.image.pipeline import FOGGY_CITYSCAPES, PHYSICAL
+    parsed ``fogsim image`` command line: one definition for the command and for ``fogsim view``.
 
-    base = FOGGY_CITYSCAPES if args.mode == "reference" else PHYSICAL
+    With ``--night`` / ``--lights`` the base is ``NIGHT``, named after what differs from it
+    (``night+night.glow=True,refine=guided``; the record's ``night`` entry holds every field)."""
+    from fogsim.image.pipeline import FOGGY_CITYSCAPES, NIGHT, PHYSICAL
+
+    night_on = bool(args.night or getattr(args, "lights", None))
+    if night_on and args.mode == "reference":
+        raise FogsimInputError("--night/--lights: the night model is linear light; use --mode physical")
+    base = NIGHT if night_on else FOGGY_CITYSCAPES if args.mode == "reference" else PHYSICAL
     config = base.with_(**({"refine": args.refine} if args.refine and args.refine != base.refine else {}))
     config = config.with_(airlight=airlight_rgb, name=config.name)
     lights = None
-    if args.night or args.lights:
+    if night_on:
         import dataclasses
 
-        from fogsim.image.pipeline import NIGHT
-
-        if args.mode == "reference":
-            raise FogsimInputError("--night/--lights: the night model is linear light; use --mode physical")
         night = dataclasses.replace(NIGHT.night, white_nits=args.white_nits,
                                     glow=bool(getattr(args, "glow", False)) or NIGHT.night.glow,
                                     blur=bool(getattr(args, "blur", False)) or NIGHT.night.blur)
-        config = config.with_(night=night, name="night")
+        config = config.with_(night=night)
         if args.lights:
             from fogsim.image.lights import read_lights_json
 
@@ -450,6 +453,8 @@ def run(args: argparse.Namespace) -> int:
                 write_image(tpath, res.transmittance_uint8())
         rec = {"output": str(out), "transmittance": str(tpath) if tpath else None,
                "depth_source": source, "seconds": round(secs, 4), **res.parameters()}
+        if args.lights:  # the given lights (their count is night_lights)
+            rec["lights_file"] = str(args.lights)
         if camera_rec is not None:  # the output went through this camera
             rec["camera_model"] = camera_rec
         if args.json:

@@ -8,7 +8,10 @@ at log-spaced ray lengths (only those the pixels around each ray read), summed o
 (lights below a bounded relative threshold culled), and interpolated per pixel (bicubic in the
 image, monotone cubic in log distance). Close to each light's direction (angle < ``g1``) the
 airlight is peaked (~1/gamma) and is evaluated per pixel instead; a smoothstep weight blends the
-two (``docs/night_fog.md#fast-evaluation``). Single-threaded (``parallel=False``).
+two (``docs/night_fog.md#fast-evaluation``). Where a spot's cone weight changes across a cell's
+interpolation stencil (its silhouette or footprint, :func:`edge_flags`), that spot is evaluated
+per pixel in the cell and its share taken out of the table (:func:`edge_cells`).
+Single-threaded (``parallel=False``).
 """
 
 from __future__ import annotations
@@ -56,6 +59,61 @@ def _smooth_w(cg, t0, t1):  # pragma: no cover - numba
 
 
 @kernels.register(inline="always")
+def _node_weight(lx, ly, lz, dsv, ox, oy, oz, c0, c1, t0, t1, min_sin):  # pragma: no cover - numba
+    """(w, cos gamma, sin gamma) of the light at l (distance dsv) on the coarse ray o: the table's
+    blend weight w (0 within g0 of the light's direction, cos gamma >= c0; 1 beyond g1; the
+    smoothstep :func:`_smooth_w` between) and sin gamma at least ``min_sin``."""
+    cg = min(1.0, max(-1.0, (lx * ox + ly * oy + lz * oz) / dsv))
+    if cg >= c0:
+        return 0.0, cg, 0.0
+    w = 1.0 if cg <= c1 else _smooth_w(cg, t0, t1)
+    return w, cg, max(math.sqrt(max(0.0, 1.0 - cg * cg)), min_sin)
+
+
+@kernels.register(inline="always")
+def _spot_nodes(tab, sq, beta, g, pos, axis, co, ci, k, dsv, cg, sg, ox, oy, oz, pcs, m, dnodes, n_a, n_b,
+                glx, glw, lad, dens, nmin, done, cum, lv):  # pragma: no cover - numba
+    """Spot k's airlight per unit intensity and albedo along the coarse ray o at the ray lengths
+    dnodes[n], n_a <= n < n_b, and at the sky (lv[N]), piece by piece over its m pieces ``pcs``
+    (:func:`_cone_pieces`): weight-1 pieces from the table, the soft edge by cumulative
+    Gauss-Legendre quadrature between consecutive lengths (``dens`` nodes per rad of xi', at
+    least nmin; :func:`_gl_pick`). The one spot evaluation of :func:`coarse_table` and
+    :func:`edge_cells`."""
+    nd = dnodes.size
+    tsv = beta * dsv
+    a1 = tsv * sg
+    a0 = beta * beta * math.exp(-tsv * cg) / (2.0 * math.pi * a1)
+    h = dsv * sg
+    pre = 2.0 * math.pi * a0  # beta e^{-T cos gamma} / h
+    tabok = _table_holds(g, beta, dsv, cg, sg)
+    ia, au = _f_urow(tab.shape[0], min(a1, 64.0))
+    for p in range(m):
+        done[p] = pcs[p, 0]
+        cum[p] = 0.0
+    for st in range(n_b - n_a + 1):
+        n = n_a + st if st < n_b - n_a else nd
+        xn = 0.5 * math.pi if n == nd else math.atan((dnodes[n] - dsv * cg) / h)
+        vt = 0.0
+        vq = 0.0
+        for p in range(m):
+            pa = pcs[p, 0]
+            if pa >= xn:
+                break
+            pb = min(pcs[p, 1], xn)
+            kd = pcs[p, 2]
+            if kd == 1.0 and tabok:
+                vt += _piece_table(tab, sq, ia, au, a1, pa, pb)
+            else:
+                if pb > done[p]:
+                    cum[p] += _quad_piece(beta, dsv, cg, sg, pos[k, 0], pos[k, 1], pos[k, 2], ox, oy, oz,
+                                          axis[k, 0], axis[k, 1], axis[k, 2], co[k] if kd == 2.0 else -2.0,
+                                          ci[k], g, done[p], pb, glx, glw, lad, dens, nmin)
+                    done[p] = pb
+                vq += cum[p]
+        lv[n] = pre * vq + a0 * vt
+
+
+@kernels.register(inline="always")
 def _light_at(tab, sq, use_table, beta, pos, axis, co, ci, g, k, ox, oy, oz, dvp, min_sin, glx, glw, lad,
               dens, nmin, pts, pc):  # pragma: no cover
     """Light k's airlight per unit intensity along the unit ray o to dvp (the per-ray physics of
@@ -74,27 +132,67 @@ def _behind_bound(beta, dsv, cg, g):  # pragma: no cover - numba
     return beta * _phase_bound(cg, g) * math.exp(-beta * dsv) / (8.0 * dsv)
 
 
+@kernels.register(inline="always")
+def _sky_value(tab, sq, beta, g, pos, axis, co, ci, k, dsv, cg, sg, ox, oy, oz, pts, pcs):  # pragma: no cover
+    """(L, m): light k's sky airlight per unit intensity on the coarse ray o (the largest over ray
+    lengths), or a bound of it, and how the table evaluates it: m = 0 from the point table, m > 0
+    piece by piece over the m pieces written to ``pcs`` (a spot's :func:`_cone_pieces`, or one
+    piece of quadrature where the table does not hold); m = -1: nothing reaches the ray (far
+    behind it, or a spot whose cone it misses). A spot's value is bounded by the point light's
+    over its pieces; where the table does not hold (g != 0 and A1 > 64) by the leading
+    asymptotic term times the phase's maximum; a light behind the ray's start by
+    :func:`_behind_bound`. The first pass of :func:`coarse_table` and the shares of
+    :func:`edge_flags`."""
+    a1 = beta * dsv * sg
+    if -beta * dsv * cg > _BEHIND_ZERO:  # far behind the ray: nothing reaches it
+        return 0.0, -1
+    # a light (nearly straight) behind the ray: the table cancels, quadrature
+    behind = _behind_cancels(beta, dsv, cg, sg)
+    big = g != 0.0 and a1 > 64.0
+    if co[k] > -1.0:
+        m = _cone_pieces(cg, sg, pos[k, 0], pos[k, 1], pos[k, 2], dsv, ox, oy, oz, axis[k, 0], axis[k, 1],
+                         axis[k, 2], co[k], ci[k], -math.atan2(cg, sg), 0.5 * math.pi, pts, pcs)
+        if m == 0:
+            return 0.0, -1
+        if behind:  # a bound (the cone's weight <= 1): see _behind_bound
+            return _behind_bound(beta, dsv, cg, g), m
+        ia, au = _f_urow(tab.shape[0], min(a1, 64.0))
+        acc = 0.0
+        for p in range(m):
+            acc += _piece_table(tab, sq, ia, au, a1, pcs[p, 0], pcs[p, 1])
+        la = beta * beta * math.exp(-beta * dsv * cg) / (2.0 * math.pi * a1) * acc
+        return (la * _phase_bound(cg, g) if big else la), m
+    if big or behind:  # the table does not hold: quadrature over the ray (one piece)
+        lo = -math.atan2(cg, sg)
+        pcs[0, 0] = lo
+        pcs[0, 1] = 0.5 * math.pi
+        pcs[0, 2] = 3.0
+        if behind:
+            return _behind_bound(beta, dsv, cg, g), 1
+        return (beta * beta * math.exp(-beta * dsv * cg) / (2.0 * math.pi * a1)
+                * _phase_bound(cg, g) * _piece_table(tab, sq, 0, 0.0, a1, lo, 0.5 * math.pi)), 1
+    return _table_airlight(tab, sq, beta, dsv, cg, sg, math.inf), 0
+
+
 @kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
 def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, co, ci, g, dnodes,
-                 g0, g1, min_sin, cull, sat_tol, glx, glw, lad, dens, nmin, nrange, out):  # pragma: no cover
+                 g0, g1, min_sin, cull, sat_tol, glx, glw, lad, dens, nmin, nocull, nrange,
+                 out):  # pragma: no cover - numba
     """out (ny, nx, 3, N+1): sum over lights of w_k * L_k at the coarse rays and the ray lengths
     dnodes (N,) and inf (last).
 
     Per ray, a first pass over the lights takes each one's sky value (the largest over ray
-    lengths): a point light's from the table (``tab``, ``sq`` of
-    :func:`fogsim.physics.point_airlight.phase_table` for this g); a spot's is bounded by the
-    point light's over the ray's pieces inside the cone (:func:`_cone_pieces`; a ray that misses
-    the cone skips the spot); where the table does not hold (g != 0 and A1 > 64) by the
-    leading asymptotic term times the phase's maximum. A light whose value is below ``cull / K``
-    of the sum of all in every channel is skipped (the skipped sum is below ``cull`` of the
-    ray's sky airlight). A kept point light is evaluated from the table at the nodes up to the
-    length past which the rest of its airlight is provably below ``sat_tol`` of its sky value;
-    the later nodes get the sky value (added once, prefix-summed). A spot is evaluated piece by
-    piece: weight-1 pieces from the table, the soft edge by cumulative Gauss-Legendre quadrature
-    between consecutive nodes (``dens`` nodes per rad of xi', at least nmin; :func:`_gl_pick`). Only the nodes
-    nrange[i, j, 0] <= n < nrange[i, j, 1] that the interpolation of the pixels around the ray
-    reads (:func:`node_ranges`) are evaluated (the others hold partial sums, never read), and the
-    sky node always.
+    lengths, or a bound: :func:`_sky_value`, with ``tab``, ``sq`` of
+    :func:`fogsim.physics.point_airlight.phase_table` for this g). A light whose value is below
+    ``cull / K`` of the sum of all in every channel is skipped (the skipped sum is below
+    ``cull`` of the ray's sky airlight), unless ``nocull[k]`` (the spots with edge cells,
+    :func:`edge_cells`, which subtracts their share of the table). A kept point light is
+    evaluated from the table at the nodes up to the length past which the rest of its
+    airlight is provably below ``sat_tol`` of its sky value; the later nodes get the sky value
+    (added once, prefix-summed). A spot is evaluated piece by piece (:func:`_spot_nodes`). Only
+    the nodes nrange[i, j, 0] <= n < nrange[i, j, 1] that the interpolation of the pixels
+    around the ray reads (:func:`node_ranges`) are evaluated (the others hold partial sums,
+    never read), and the sky node always.
     """
     nk = pos.shape[0]
     nd = dnodes.size
@@ -131,52 +229,17 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
             s1 = 0.0
             s2 = 0.0
             for k in range(nk):  # pass 1: blend weights and sky values
-                cg = min(1.0, max(-1.0, (pos[k, 0] * ox + pos[k, 1] * oy + pos[k, 2] * oz) / dsv[k]))
-                if cg >= c0:
+                w, cg, sg = _node_weight(pos[k, 0], pos[k, 1], pos[k, 2], dsv[k], ox, oy, oz, c0, c1, t0, t1,
+                                         min_sin)
+                if w == 0.0:
                     wk[k] = 0.0
                     continue
-                w = 1.0 if cg <= c1 else _smooth_w(cg, t0, t1)
-                sg = max(math.sqrt(max(0.0, 1.0 - cg * cg)), min_sin)
-                a1 = beta * dsv[k] * sg
-                if -beta * dsv[k] * cg > _BEHIND_ZERO:  # far behind the ray: nothing reaches it
+                sky, m = _sky_value(tab, sq, beta, g, pos, axis, co, ci, k, dsv[k], cg, sg, ox, oy, oz, pts, pc[k])
+                if m < 0:
                     wk[k] = 0.0
                     continue
-                # a light (nearly straight) behind the ray: the table cancels, quadrature
-                behind = _behind_cancels(beta, dsv[k], cg, sg)
-                big = g != 0.0 and a1 > 64.0
-                npc[k] = 0
-                if co[k] > -1.0:
-                    m = _cone_pieces(cg, sg, pos[k, 0], pos[k, 1], pos[k, 2], dsv[k], ox, oy, oz, axis[k, 0],
-                                     axis[k, 1], axis[k, 2], co[k], ci[k], -math.atan2(cg, sg),
-                                     0.5 * math.pi, pts, pc[k])
-                    if m == 0:
-                        wk[k] = 0.0
-                        continue
-                    npc[k] = m
-                    if behind:  # a bound (the cone's weight <= 1): see _behind_bound
-                        la = _behind_bound(beta, dsv[k], cg, g)
-                    else:
-                        ia, au = _f_urow(nu, min(a1, 64.0))
-                        acc = 0.0
-                        for p in range(m):
-                            acc += _piece_table(tab, sq, ia, au, a1, pc[k, p, 0], pc[k, p, 1])
-                        la = beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1) * acc
-                        if big:
-                            la *= _phase_bound(cg, g)
-                elif big or behind:  # the table does not hold: quadrature over the ray (one piece)
-                    lo = -math.atan2(cg, sg)
-                    pc[k, 0, 0] = lo
-                    pc[k, 0, 1] = 0.5 * math.pi
-                    pc[k, 0, 2] = 3.0
-                    npc[k] = 1
-                    if behind:
-                        la = _behind_bound(beta, dsv[k], cg, g)
-                    else:
-                        la = (beta * beta * math.exp(-beta * dsv[k] * cg) / (2.0 * math.pi * a1)
-                              * _phase_bound(cg, g) * _piece_table(tab, sq, 0, 0.0, a1, lo, 0.5 * math.pi))
-                else:
-                    la = _table_airlight(tab, sq, beta, dsv[k], cg, sg, math.inf)
-                la *= w
+                npc[k] = m
+                la = sky * w
                 wk[k] = w
                 cgk[k] = cg
                 sgk[k] = sg
@@ -189,7 +252,8 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
                 if w == 0.0:
                     continue
                 la = lk[k]
-                if la * rgb[k, 0] < thr * s0 and la * rgb[k, 1] < thr * s1 and la * rgb[k, 2] < thr * s2:
+                if (nocull[k] == 0 and la * rgb[k, 0] < thr * s0 and la * rgb[k, 1] < thr * s1
+                        and la * rgb[k, 2] < thr * s2):
                     continue
                 cg = cgk[k]
                 sg = sgk[k]
@@ -244,41 +308,16 @@ def coarse_table(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, ax
                     sat[nstop, 1] += r1 * linf
                     sat[nstop, 2] += r2 * linf
                 else:  # piece by piece: the table, and cumulative quadrature between the nodes
-                    lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
-                    h = dsv[k] * sg
-                    pre = 2.0 * math.pi * a0  # beta e^{-T cos gamma} / h
-                    tabok = _table_holds(g, beta, dsv[k], cg, sg)
-                    ia, au = _f_urow(nu, min(a1, 64.0))
-                    m = npc[k]
-                    for p in range(m):
-                        done[p] = pc[k, p, 0]
-                        cum[p] = 0.0
                     n_b = nrange[i, j, 1]
-                    for st in range(n_b - n_a + 1):
-                        n = n_a + st if st < n_b - n_a else nd
-                        xn = 0.5 * math.pi if n == nd else math.atan((dnodes[n] - dsv[k] * cg) / h)
-                        vt = 0.0
-                        vq = 0.0
-                        for p in range(m):
-                            pa = pc[k, p, 0]
-                            if pa >= xn:
-                                break
-                            pb = min(pc[k, p, 1], xn)
-                            kd = pc[k, p, 2]
-                            if kd == 1.0 and tabok:
-                                vt += _piece_table(tab, sq, ia, au, a1, pa, pb)
-                            else:
-                                if pb > done[p]:
-                                    cum[p] += _quad_piece(beta, dsv[k], cg, sg, lx, ly, lz, ox, oy, oz,
-                                                          axis[k, 0], axis[k, 1], axis[k, 2],
-                                                          co[k] if kd == 2.0 else -2.0, ci[k], g, done[p],
-                                                          pb, glx, glw, lad, dens, nmin)
-                                    done[p] = pb
-                                vq += cum[p]
-                        lv = pre * vq + a0 * vt
-                        out[i, j, 0, n] += r0 * lv
-                        out[i, j, 1, n] += r1 * lv
-                        out[i, j, 2, n] += r2 * lv
+                    _spot_nodes(tab, sq, beta, g, pos, axis, co, ci, k, dsv[k], cg, sg, ox, oy, oz, pc[k], npc[k],
+                                dnodes, n_a, n_b, glx, glw, lad, dens, nmin, done, cum, lvb)
+                    for n in range(n_a, n_b):
+                        out[i, j, 0, n] += r0 * lvb[n]
+                        out[i, j, 1, n] += r1 * lvb[n]
+                        out[i, j, 2, n] += r2 * lvb[n]
+                    out[i, j, 0, nd] += r0 * lvb[nd]
+                    out[i, j, 1, nd] += r1 * lvb[nd]
+                    out[i, j, 2, nd] += r2 * lvb[nd]
             q0 = 0.0
             q1 = 0.0
             q2 = 0.0
@@ -445,32 +484,49 @@ def interpolate(table, stride, dnodes, dist, nrange, out):  # pragma: no cover -
                 out[r, c, 0] = 0.0
                 out[r, c, 1] = 0.0
                 out[r, c, 2] = 0.0
-            elif d == math.inf or d <= d0 or d >= dl:
-                if d == math.inf:
-                    n0, n1, f, s0 = nd, nd, 0.0, 1.0
-                elif d <= d0:
-                    n0, n1, f, s0 = 0, 0, 0.0, d / d0
-                else:
-                    n0, n1, f, s0 = nd - 1, nd, 1.0 - dl / d, 1.0
-                for ch in range(3):
-                    v0 = ba * rowt[ja, ch, n0] + bb * rowt[jb, ch, n0] + bc * rowt[jc, ch, n0] + bd * rowt[jd, ch, n0]
-                    v1 = ba * rowt[ja, ch, n1] + bb * rowt[jb, ch, n1] + bc * rowt[jc, ch, n1] + bd * rowt[jd, ch, n1]
-                    out[r, c, ch] = max(s0 * ((1.0 - f) * v0 + f * v1), 0.0)
-            else:
-                x = (math.log(d) - ld0) * ilr
-                n0 = min(int(x), nd - 2)
-                f = x - n0
-                lo = n0 == 0
-                hi = n0 + 2 > nd - 1
-                nm = n0 if lo else n0 - 1
-                n2 = n0 + 1 if hi else n0 + 2
-                n1 = n0 + 1
-                for ch in range(3):
+                continue
+            hermite, n0, n1, nm, n2, f, s0, lo, hi = _d_taps(d, nd, d0, dl, ld0, ilr)
+            for ch in range(3):
+                y0 = ba * rowt[ja, ch, n0] + bb * rowt[jb, ch, n0] + bc * rowt[jc, ch, n0] + bd * rowt[jd, ch, n0]
+                y1 = ba * rowt[ja, ch, n1] + bb * rowt[jb, ch, n1] + bc * rowt[jc, ch, n1] + bd * rowt[jd, ch, n1]
+                if hermite:
                     ym = ba * rowt[ja, ch, nm] + bb * rowt[jb, ch, nm] + bc * rowt[jc, ch, nm] + bd * rowt[jd, ch, nm]
-                    y0 = ba * rowt[ja, ch, n0] + bb * rowt[jb, ch, n0] + bc * rowt[jc, ch, n0] + bd * rowt[jd, ch, n0]
-                    y1 = ba * rowt[ja, ch, n1] + bb * rowt[jb, ch, n1] + bc * rowt[jc, ch, n1] + bd * rowt[jd, ch, n1]
                     y2 = ba * rowt[ja, ch, n2] + bb * rowt[jb, ch, n2] + bc * rowt[jc, ch, n2] + bd * rowt[jd, ch, n2]
-                    out[r, c, ch] = max(_hermite_monotone(ym, y0, y1, y2, f, lo, hi), 0.0)
+                    out[r, c, ch] = _d_value(True, ym, y0, y1, y2, f, s0, lo, hi)
+                else:
+                    out[r, c, ch] = _d_value(False, 0.0, y0, y1, 0.0, f, s0, lo, hi)
+
+
+@kernels.register(inline="always")
+def _d_taps(d, nd, d0, dl, ld0, ilr):  # pragma: no cover - numba
+    """How :func:`interpolate` reads the ray length d > 0 from the nodes (N = nd log-spaced lengths
+    d0 .. dl, node N the sky): (hermite, n0, n1, nm, n2, f, s0, lo, hi). Sky: node N; below d0:
+    s0 = d / d0 times node 0; beyond dl: linear in 1/D from node N-1 to the sky (f = 1 - dl/d);
+    else the monotone cubic in log D between n0 and n1 = n0 + 1 at the fraction f, with the
+    neighbours nm, n2 (``lo`` / ``hi``: missing, :func:`_hermite_monotone`)."""
+    if d == math.inf:
+        return False, nd, nd, nd, nd, 0.0, 1.0, False, False
+    if d <= d0:
+        return False, 0, 0, 0, 0, 0.0, d / d0, False, False
+    if d >= dl:
+        return False, nd - 1, nd, nd - 1, nd, 1.0 - dl / d, 1.0, False, False
+    x = (math.log(d) - ld0) * ilr
+    n0 = min(int(x), nd - 2)
+    f = x - n0
+    lo = n0 == 0
+    hi = n0 + 2 > nd - 1
+    nm = n0 if lo else n0 - 1
+    n2 = n0 + 1 if hi else n0 + 2
+    return True, n0, n0 + 1, nm, n2, f, 1.0, lo, hi
+
+
+@kernels.register(inline="always")
+def _d_value(hermite, ym, y0, y1, y2, f, s0, lo, hi):  # pragma: no cover - numba
+    """The value at a ray length from the (image-interpolated) node values that :func:`_d_taps`
+    named, clipped at 0."""
+    if hermite:
+        return max(_hermite_monotone(ym, y0, y1, y2, f, lo, hi), 0.0)
+    return max(s0 * ((1.0 - f) * y0 + f * y1), 0.0)
 
 
 @kernels.register(error_model="numpy")  # no zero-division branches: loops vectorise
@@ -506,6 +562,246 @@ def near_field(tab, sq, use_table, beta, fx, fy, cx, cy, po, pos, rgb, axis, co,
                 out[r, c, 0] += rgb[k, 0] * la
                 out[r, c, 1] += rgb[k, 1] * la
                 out[r, c, 2] += rgb[k, 2] * la
+
+
+@kernels.register()
+def cell_spans(dist, stride, lo, hi):  # pragma: no cover - numba
+    """lo, hi (ny - 1, nx - 1): the shortest and longest ray length > 0 (sky: inf) of the pixels of
+    each cell of the coarse grid (lo > hi: no such pixel)."""
+    h, w = dist.shape
+    for i in range(lo.shape[0]):
+        for j in range(lo.shape[1]):
+            lo[i, j] = math.inf
+            hi[i, j] = 0.0
+    for r in range(h):
+        i = r // stride
+        for c in range(w):
+            d = dist[r, c]
+            if d > 0.0:  # not NaN
+                j = c // stride
+                lo[i, j] = min(lo[i, j], d)
+                hi[i, j] = max(hi[i, j], d)
+
+
+@kernels.register(inline="always")
+def _cone_max_weight(lx, ly, lz, dsv, ax, ay, az, co, ci, ox, oy, oz, dmax):  # pragma: no cover - numba
+    """The largest cone weight of a spot (at l, axis a, cosines co < ci of its outer and inner
+    cone) over the points x o, 0 <= x <= dmax (inf: the whole ray) of the unit ray o: the
+    smoothstep weight (:func:`_pa_cone`) of the largest cosine c(x) = a.(x o - l) / |x o - l|,
+    at x = 0, at dmax or at the one stationary point x* = (alpha L^2 + c0 b) / (alpha b + c0)
+    (alpha = a.o, c0 = -a.l, b = o.l, L = |l|). A point of the ray at the light counts as 1."""
+    alpha = ax * ox + ay * oy + az * oz
+    c0 = -(ax * lx + ay * ly + az * lz)
+    b = ox * lx + oy * ly + oz * lz
+    l2 = dsv * dsv
+    tiny = 1e-18 * l2
+    cm = c0 / dsv
+    if dmax == math.inf:
+        cm = max(cm, alpha)
+    else:
+        q = dmax * dmax - 2.0 * b * dmax + l2
+        cm = max(cm, (alpha * dmax + c0) / math.sqrt(q)) if q > tiny else 1.0
+    den = alpha * b + c0
+    if den != 0.0:
+        xs = (alpha * l2 + c0 * b) / den
+        if 0.0 < xs < dmax:
+            q = xs * xs - 2.0 * b * xs + l2
+            cm = max(cm, (alpha * xs + c0) / math.sqrt(q)) if q > tiny else 1.0
+    return _pa_cone(min(cm, 1.0), co, ci)
+
+
+@kernels.register(error_model="numpy")
+def edge_flags(tab, sq, beta, g, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, co, ci, g0, g1, min_sin,
+               lo, hi, step, min_share, share, winf, flags):  # pragma: no cover - numba
+    """flags[k, i, j] = 1 where the cone weight of spot k changes by more than ``step`` across
+    the interpolation stencil of cell (i, j) (its 4 x 4 coarse rays, clamped at the border, as
+    :func:`interpolate` reads them): the largest weight along a stencil ray
+    (:func:`_cone_max_weight`) up to the cell's longest ray length ``hi`` minus the smallest
+    up to its shortest ``lo`` (the caller widens both by the ray-length nodes the log-D cubic
+    reads). There the spot's airlight changes faster than the interpolation can follow: a
+    cone's silhouette, or its footprint on a surface, within a few cells. Only where the spot
+    matters: its share of the sky
+    airlight of all lights (:func:`_sky_value`, times the table's blend weight; the largest
+    channel) reaches ``min_share`` at a ray of the stencil. Points (co <= -1) are never
+    flagged. share (K, ny, nx), winf (ny, nx) scratch."""
+    nc_i, nc_j = lo.shape
+    nl = pos.shape[0]
+    c0 = math.cos(g0)
+    c1 = math.cos(g1)
+    t0 = 2.0 * math.tan(0.5 * g0)
+    t1 = 2.0 * math.tan(0.5 * g1)
+    pts = np.empty(8)
+    pc = np.empty((8, 3))
+    lv = np.empty((nl, 3))
+    for i in range(ny):  # each light's share of the sky airlight at the coarse rays
+        yv = (i * stride + po - cy) / fy
+        for j in range(nx):
+            xv = (j * stride + po - cx) / fx
+            nrm = math.sqrt(xv * xv + yv * yv + 1.0)
+            ox, oy, oz = xv / nrm, yv / nrm, 1.0 / nrm
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            for k in range(nl):
+                dsv = math.sqrt(pos[k, 0] ** 2 + pos[k, 1] ** 2 + pos[k, 2] ** 2)
+                w, cg, sg = _node_weight(pos[k, 0], pos[k, 1], pos[k, 2], dsv, ox, oy, oz, c0, c1, t0, t1, min_sin)
+                la = 0.0
+                if w > 0.0:
+                    sky, m = _sky_value(tab, sq, beta, g, pos, axis, co, ci, k, dsv, cg, sg, ox, oy, oz, pts, pc)
+                    if m >= 0:
+                        la = w * sky
+                lv[k, 0] = la * rgb[k, 0]
+                lv[k, 1] = la * rgb[k, 1]
+                lv[k, 2] = la * rgb[k, 2]
+                s0 += lv[k, 0]
+                s1 += lv[k, 1]
+                s2 += lv[k, 2]
+            for k in range(nl):
+                share[k, i, j] = max(lv[k, 0] / s0 if s0 > 0.0 else 0.0, lv[k, 1] / s1 if s1 > 0.0 else 0.0,
+                                     lv[k, 2] / s2 if s2 > 0.0 else 0.0)
+    for k in range(nl):
+        if co[k] <= -1.0:
+            continue
+        lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
+        ax, ay, az = axis[k, 0], axis[k, 1], axis[k, 2]
+        dsv = math.sqrt(lx * lx + ly * ly + lz * lz)
+        for i in range(ny):
+            yv = (i * stride + po - cy) / fy
+            for j in range(nx):
+                xv = (j * stride + po - cx) / fx
+                nrm = math.sqrt(xv * xv + yv * yv + 1.0)
+                winf[i, j] = _cone_max_weight(lx, ly, lz, dsv, ax, ay, az, co[k], ci[k], xv / nrm, yv / nrm,
+                                              1.0 / nrm, math.inf)
+        for i in range(nc_i):
+            i0 = max(i - 1, 0)
+            i3 = min(i + 2, ny - 1)
+            for j in range(nc_j):
+                if not (lo[i, j] <= hi[i, j]):
+                    continue  # no pixel with a ray length > 0
+                j0 = max(j - 1, 0)
+                j3 = min(j + 2, nx - 1)
+                wm = 0.0
+                sh = 0.0
+                for ii in range(i0, i3 + 1):
+                    for jj in range(j0, j3 + 1):
+                        wm = max(wm, winf[ii, jj])
+                        sh = max(sh, share[k, ii, jj])
+                if wm <= step or sh < min_share:
+                    continue  # every weight on the stencil's rays is in [0, wm]; or the spot is negligible
+                wlo = 1.0
+                whi = 0.0
+                for ii in range(i0, i3 + 1):
+                    yv = (ii * stride + po - cy) / fy
+                    for jj in range(j0, j3 + 1):
+                        xv = (jj * stride + po - cx) / fx
+                        nrm = math.sqrt(xv * xv + yv * yv + 1.0)
+                        ox, oy, oz = xv / nrm, yv / nrm, 1.0 / nrm
+                        wlo = min(wlo, _cone_max_weight(lx, ly, lz, dsv, ax, ay, az, co[k], ci[k], ox, oy, oz,
+                                                        lo[i, j]))
+                        whi = max(whi, winf[ii, jj] if hi[i, j] == math.inf else _cone_max_weight(
+                            lx, ly, lz, dsv, ax, ay, az, co[k], ci[k], ox, oy, oz, hi[i, j]))
+                if whi - wlo > step:
+                    flags[k, i, j] = 1
+
+
+@kernels.register(error_model="numpy")
+def edge_cells(tab, sq, beta, fx, fy, cx, cy, po, stride, ny, nx, pos, rgb, axis, co, ci, g, dnodes, g0, g1,
+               min_sin, glx, glw, lad, dens, nmin, nrange, table, cells, ptr, lid, dist,
+               out):  # pragma: no cover - numba
+    """Re-evaluate the pixels of the edge cells (:func:`edge_flags`): cell q = cells[q] (i, j) with
+    its flagged spots lid[ptr[q]:ptr[q + 1]] (never culled in the table, :func:`coarse_table`).
+    Their share w_k L_k of the table at the cell's 16 stencil rays is evaluated again by the
+    table's own code (:func:`_spot_nodes`, the same nodes ``nrange``) and subtracted, the rest is
+    interpolated as :func:`interpolate` does and the spots are added per pixel,
+    w_k(p) L_k(p) (their near field, (1 - w_k) L_k, is :func:`near_field`'s); ``out`` is
+    overwritten at those pixels."""
+    h, w = dist.shape
+    nd = dnodes.size
+    c0 = math.cos(g0)
+    c1 = math.cos(g1)
+    t0 = 2.0 * math.tan(0.5 * g0)
+    t1 = 2.0 * math.tan(0.5 * g1)
+    d0 = dnodes[0]
+    dl = dnodes[nd - 1]
+    ld0 = math.log(d0)
+    ilr = 1.0 / math.log(dnodes[1] / dnodes[0])
+    loc = np.empty((4, 4, 3, nd + 1))
+    lv = np.empty(nd + 1)
+    pts = np.empty(8)
+    pc = np.empty((8, 3))
+    done = np.empty(8)
+    cum = np.empty(8)
+    ri = np.empty(4, np.int64)
+    rj = np.empty(4, np.int64)
+    y = np.empty(4)
+    for q in range(cells.shape[0]):
+        i, j = cells[q, 0], cells[q, 1]
+        ri[0], ri[1], ri[2], ri[3] = max(i - 1, 0), i, i + 1, min(i + 2, ny - 1)
+        rj[0], rj[1], rj[2], rj[3] = max(j - 1, 0), j, j + 1, min(j + 2, nx - 1)
+        for a in range(4):  # the table without the flagged spots, at the stencil's rays
+            ii = ri[a]
+            yv = (ii * stride + po - cy) / fy
+            for b in range(4):
+                jj = rj[b]
+                for ch in range(3):
+                    for n in range(nd + 1):
+                        loc[a, b, ch, n] = table[ii, jj, ch, n]
+                xv = (jj * stride + po - cx) / fx
+                nrm = math.sqrt(xv * xv + yv * yv + 1.0)
+                ox, oy, oz = xv / nrm, yv / nrm, 1.0 / nrm
+                n_a, n_b = nrange[ii, jj, 0], nrange[ii, jj, 1]
+                for e in range(ptr[q], ptr[q + 1]):
+                    k = lid[e]
+                    lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
+                    dsv = math.sqrt(lx * lx + ly * ly + lz * lz)
+                    wk, cg, sg = _node_weight(lx, ly, lz, dsv, ox, oy, oz, c0, c1, t0, t1, min_sin)
+                    if wk == 0.0 or -beta * dsv * cg > _BEHIND_ZERO:
+                        continue
+                    m = _cone_pieces(cg, sg, lx, ly, lz, dsv, ox, oy, oz, axis[k, 0], axis[k, 1], axis[k, 2],
+                                     co[k], ci[k], -math.atan2(cg, sg), 0.5 * math.pi, pts, pc)
+                    if m == 0:
+                        continue
+                    _spot_nodes(tab, sq, beta, g, pos, axis, co, ci, k, dsv, cg, sg, ox, oy, oz, pc, m, dnodes,
+                                n_a, n_b, glx, glw, lad, dens, nmin, done, cum, lv)
+                    for ch in range(3):
+                        r = wk * rgb[k, ch]
+                        for n in range(n_a, n_b):
+                            loc[a, b, ch, n] -= r * lv[n]
+                        loc[a, b, ch, nd] -= r * lv[nd]
+        for r in range(i * stride, min((i + 1) * stride, h)):
+            am, a0, a1, a2 = _cubic_taps((r - i * stride) / stride, i == 0, i + 2 > ny - 1)
+            yv = (r + po - cy) / fy
+            for c in range(j * stride, min((j + 1) * stride, w)):
+                d = dist[r, c]
+                if not (d > 0.0):
+                    continue  # 0 (interpolate)
+                bm, b0, b1, b2 = _cubic_taps((c - j * stride) / stride, j == 0, j + 2 > nx - 1)
+                hermite, n0, n1, nm, n2, f, s0, lo, hi = _d_taps(d, nd, d0, dl, ld0, ilr)
+                for ch in range(3):
+                    for t in range(4 if hermite else 2):
+                        n = n0 if t == 0 else (n1 if t == 1 else (nm if t == 2 else n2))
+                        acc = 0.0
+                        for b in range(4):
+                            bw = bm if b == 0 else (b0 if b == 1 else (b1 if b == 2 else b2))
+                            acc += bw * (am * loc[0, b, ch, n] + a0 * loc[1, b, ch, n] + a1 * loc[2, b, ch, n]
+                                         + a2 * loc[3, b, ch, n])
+                        y[t] = acc
+                    out[r, c, ch] = _d_value(hermite, y[2], y[0], y[1], y[3], f, s0, lo, hi)
+                xv = (c + po - cx) / fx
+                nrm = math.sqrt(xv * xv + yv * yv + 1.0)
+                ox, oy, oz = xv / nrm, yv / nrm, 1.0 / nrm
+                for e in range(ptr[q], ptr[q + 1]):
+                    k = lid[e]
+                    lx, ly, lz = pos[k, 0], pos[k, 1], pos[k, 2]
+                    cg = (lx * ox + ly * oy + lz * oz) / math.sqrt(lx * lx + ly * ly + lz * lz)
+                    if cg >= c0:
+                        continue  # the near field's alone
+                    wp = 1.0 if cg <= c1 else _smooth_w(cg, t0, t1)
+                    la = wp * _light_at(tab, sq, True, beta, pos, axis, co, ci, g, k, ox, oy, oz, d, min_sin,
+                                        glx, glw, lad, dens, nmin, pts, pc)
+                    out[r, c, 0] += rgb[k, 0] * la
+                    out[r, c, 1] += rgb[k, 1] * la
+                    out[r, c, 2] += rgb[k, 2] * la
 
 
 @kernels.register()

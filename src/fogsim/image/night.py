@@ -19,7 +19,8 @@ added to the physical mode's composition.
   the exposure :math:`Y_w` (``white_nits``: the luminance that maps to linear 1.0);
 * :math:`E_k K`: the heads' light scattered two or more times at small angles, the halo of the
   small-angle approximation (:mod:`fogsim.physics.multiple_scattering`; ``multiple_scattering``;
-  :func:`forward_halo_image`), :math:`E_k` the head's irradiance at the camera;
+  :func:`forward_halo_image`), :math:`E_k` the head's irradiance at the camera (with the glow
+  on, only what the head shows beyond its glowing light: :func:`halo_irradiance`);
 * :math:`\rho`: the loss of the lights' illumination on its way to each surface,
   :math:`\sum_k I_k\cos\theta_k e^{-\beta d_k}/d_k^2 / \sum_k I_k\cos\theta_k/d_k^2` with normals
   estimated from the depth map (``surface="attenuate"``; ``"none"``: 1, only airlight), which
@@ -74,7 +75,11 @@ class NightConfig:
         Attenuation of the lights' illumination on the way to each surface (needs intrinsics
         and depth; normals are estimated from the depth map).
     glow, blur : bool
-        The APSF glow around visible lights; the multiple-scattering blur.
+        The APSF glow around visible lights; the multiple-scattering blur. Off by default, as in
+        ``NIGHT`` (``NightConfig()`` is ``NIGHT``'s model): against the path tracer both lowered
+        the scores (``docs/night_fog.md``). With the glow on, the heads' halo keeps only the
+        heads' light beyond the lights' own (:func:`halo_irradiance`): the glow already holds
+        the lights' multiply-scattered light.
     layer_optical_thickness : float
         Vertical optical thickness of a fog layer above the scene; > 0 dims the ambient (sun and
         sky) terms J and A by the slab's delta-Eddington transmittance. 0: off.
@@ -108,8 +113,8 @@ class NightConfig:
     saturated_nits: float = 2.0e5
     phase: str = "hg"
     surface: str = "none"
-    glow: bool = True
-    blur: bool = True
+    glow: bool = False
+    blur: bool = False
     layer_optical_thickness: float = 0.0
     stride: int = 16
     light_heads: bool = True
@@ -160,6 +165,13 @@ SAT_TOL = 1e-5
 #: The fewest Gauss-Legendre nodes on a segment of a spot's soft edge between two ray lengths of
 #: the coarse table (``nodes`` per pi of xi' otherwise).
 SEGMENT_NODES_MIN = 3
+#: Edge cells of a spot: a coarse cell whose interpolation stencil (4 x 4 coarse rays) sees the
+#: spot's largest cone weight along the rays (up to the cell's ray lengths) change by more than
+#: this is evaluated per pixel for that spot (``docs/night_fog.md#fast-evaluation``).
+EDGE_WEIGHT_STEP = 0.3
+#: ... where the spot's share of the coarse ray's sky airlight (all lights) reaches this at a ray
+#: of the stencil (a fainter spot's interpolation error is below this share of the pixel).
+EDGE_SHARE = 0.02
 
 
 def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.ndarray,
@@ -176,9 +188,11 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
     ray and :math:`D_p` its length (``inf`` for sky). ``method="table"`` evaluates the lights on
     every ``stride``-th ray at the log-spaced ray lengths :data:`D_NODES` the pixels around it
     need and interpolates (bicubic in the image, monotone cubic in log D), exactly per pixel near
-    each light's direction, skipping lights below ``cull``
-    (``docs/night_fog.md#fast-evaluation``: relative error against ``"exact"`` median < 1e-3,
-    p99 ~1.5 %, worst ~3 % on the benchmark scene, isotropic or HG); ``method="exact"``
+    each light's direction and, for a spot, in the cells its cone's silhouette or footprint
+    crosses (:data:`EDGE_WEIGHT_STEP`, :data:`EDGE_SHARE`), skipping lights below ``cull``
+    (``docs/night_fog.md#fast-evaluation``: relative error against ``"exact"`` median < 3e-3,
+    p99 < 2.5 %, worst < 5 %, measured 4.1 % isotropic and 2.6 % HG on street scenes, wherever
+    the airlight exceeds 1e-40 cd/m^2); ``method="exact"``
     evaluates every pixel and light (the reference, slow: the closed form for ``g = 0``,
     quadrature over every piece otherwise).
 
@@ -244,33 +258,58 @@ def light_airlight_image(shape: tuple[int, int], intrinsics: Intrinsics, distanc
     table = np.zeros((ny, nx, 3, D_NODES.size + 1))
     nrange = np.empty((ny, nx, 2), np.int64)
     nk.node_ranges(dist, s, ny, nx, D_NODES, nrange)
-    nk.coarse_table(tab, sq, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), s, ny, nx, *args,
+    po = float(k.pixel_origin)
+    flags = np.zeros((len(lights), ny - 1, nx - 1), np.uint8)
+    if (pk["cos_outer"] > -1.0).any():  # spots: the cells their cone's edge crosses
+        lo, hi = np.empty((ny - 1, nx - 1)), np.empty((ny - 1, nx - 1))
+        nk.cell_spans(dist, s, lo, hi)
+        reach = (D_NODES[1] / D_NODES[0]) ** 2  # the log-D cubic reads two nodes either side
+        lo /= reach
+        hi *= reach
+        nk.edge_flags(tab, sq, beta, float(g), k.fx, k.fy, k.cx, k.cy, po, s, ny, nx, pk["pos"], rgb, pk["axis"],
+                      pk["cos_outer"], pk["cos_inner"], g0, g1, min_sin, lo, hi, EDGE_WEIGHT_STEP, EDGE_SHARE,
+                      np.empty((len(lights), ny, nx)), np.empty((ny, nx)), flags)
+    nocull = flags.any(axis=(1, 2)).astype(np.uint8)
+    nk.coarse_table(tab, sq, beta, k.fx, k.fy, k.cx, k.cy, po, s, ny, nx, *args,
                     D_NODES, g0, g1, min_sin, float(cull), SAT_TOL, *rules, dens, SEGMENT_NODES_MIN,
-                    nrange, table)
+                    nocull, nrange, table)
     out = np.empty((h, w, 3))
     nk.interpolate(table, s, D_NODES, dist, nrange, out)
-    boxes = _near_boxes(pk["pos"], k, h, w, g1)
+    if nocull.any():
+        ci, cj, lid = np.nonzero(flags.transpose(1, 2, 0))  # by cell, then light
+        cell = ci * (nx - 1) + cj
+        first, start = np.unique(cell, return_index=True)
+        cells = np.stack([first // (nx - 1), first % (nx - 1)], axis=1).astype(np.int64)
+        ptr = np.append(start, cell.size).astype(np.int64)
+        nk.edge_cells(tab, sq, beta, k.fx, k.fy, k.cx, k.cy, po, s, ny, nx, *args, D_NODES, g0, g1, min_sin,
+                      *rules, dens, min(QUAD_NODES_MIN, n), nrange, table, cells, ptr, lid.astype(np.int64),
+                      dist, out)
+    boxes = _near_boxes(pk["pos"], k, h, w, g1, s)
     nk.near_field(tab, sq, True, beta, k.fx, k.fy, k.cx, k.cy, float(k.pixel_origin), *args, boxes, g0, g1,
                   True, min_sin, *rules, dens, min(QUAD_NODES_MIN, n), dist, out)
     return out
 
 
-def _near_boxes(pos: np.ndarray, k: Intrinsics, h: int, w: int, gam: float) -> np.ndarray:
-    """Pixel boxes (r0, r1, c0, c1) holding every ray within ``gam`` of each light's direction."""
+def _near_boxes(pos: np.ndarray, k: Intrinsics, h: int, w: int, gam: float, stride: int) -> np.ndarray:
+    """Pixel boxes (r0, r1, c0, c1) holding every pixel whose ray is within ``gam`` of each light's
+    direction: the cells around the coarse rays (every ``stride``-th pixel) within
+    ``gam + stride / min(fx, fy)`` of it (a pixel is closer than that margin, half a cell's
+    diagonal, to a corner of its cell), for a light anywhere (also outside the image or behind
+    the camera: the cone of rays of a wide-angle image can reach it); (0, 0, 0, 0): none."""
+    ny, nx = (h - 1) // stride + 2, (w - 1) // stride + 2
+    xv = (np.arange(nx) * stride + k.pixel_origin - k.cx) / k.fx
+    yv = (np.arange(ny) * stride + k.pixel_origin - k.cy) / k.fy
+    o = np.stack(np.broadcast_arrays(xv[None, :], yv[:, None], 1.0), axis=-1)
+    o /= np.linalg.norm(o, axis=-1, keepdims=True)
+    cosang = o @ (pos / np.linalg.norm(pos, axis=1, keepdims=True)).T  # (ny, nx, K)
+    near = cosang > math.cos(min(gam + stride / min(k.fx, k.fy), math.pi))
     boxes = np.zeros((pos.shape[0], 4), np.int64)
-    for i, (x, y, z) in enumerate(pos):
-        d = math.sqrt(x * x + y * y + z * z)
-        if z <= 1e-9 or z / d < math.cos(1.2):
-            continue  # behind or far to the side: the cone of rays misses a normal field of view
-        u = k.fx * x / z + k.cx - k.pixel_origin
-        v = k.fy * y / z + k.cy - k.pixel_origin
-        sec2 = (d / z) ** 2
-        ru = k.fx * gam * sec2 * 1.15 + 2.0
-        rv = k.fy * gam * sec2 * 1.15 + 2.0
-        r0, r1 = int(max(0, math.floor(v - rv))), int(min(h, math.ceil(v + rv) + 1))
-        c0, c1 = int(max(0, math.floor(u - ru))), int(min(w, math.ceil(u + ru) + 1))
-        if r0 < r1 and c0 < c1:
-            boxes[i] = (r0, r1, c0, c1)
+    for i in range(pos.shape[0]):
+        rows = np.flatnonzero(near[:, :, i].any(axis=1))
+        cols = np.flatnonzero(near[:, :, i].any(axis=0))
+        if rows.size:  # the cells on either side of the first and the last such ray
+            boxes[i] = (max(0, (rows[0] - 1) * stride), min(h, (rows[-1] + 1) * stride + 1),
+                        max(0, (cols[0] - 1) * stride), min(w, (cols[-1] + 1) * stride + 1))
     return boxes
 
 
@@ -759,6 +798,35 @@ def _apsf_profiles(Ts: np.ndarray, q: float) -> np.ndarray:
                      for ik, fk in zip(i0, f)])
 
 
+def _glow_sources(shape: tuple[int, int], k: Intrinsics, distance_m: np.ndarray, lights: list[LightSource],
+                  beta: float, albedo: float) -> list[tuple[int, np.ndarray, np.ndarray, float]]:
+    r"""The lights that get a glow (:func:`glow_image`): (index, position, amplitude
+    :math:`\mathbf{I}_k(\psi_k) m(T_k) / D_k^2` (RGB), :math:`T_k`) of each light in front of the
+    camera, inside the image, not behind the surface at its pixel and sending light toward
+    the camera."""
+    from fogsim.physics.apsf import multiple_scatter_fraction
+
+    h, w = int(shape[0]), int(shape[1])
+    out = []
+    for i, li in enumerate(lights):
+        p = np.asarray(li.position_m, np.float64)
+        dsv = float(np.linalg.norm(p))
+        if p[2] <= 0:
+            continue
+        u = k.fx * p[0] / p[2] + k.cx - k.pixel_origin
+        v = k.fy * p[1] / p[2] + k.cy - k.pixel_origin
+        if not (0 <= u <= w - 1 and 0 <= v <= h - 1):
+            continue
+        if distance_m[int(round(v)), int(round(u))] < 0.95 * dsv:
+            continue  # behind a surface
+        T = beta * dsv
+        amp = float(multiple_scatter_fraction(T, albedo)) * _toward_camera(li) / (dsv * dsv)
+        if amp <= 0:
+            continue
+        out.append((i, p, amp * np.asarray(li.intensity_cd, np.float64), T))
+    return out
+
+
 def glow_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.ndarray,
                lights: list[LightSource], beta: float, *, albedo: float = 1.0, q: float = 0.87,
                downsample: int = 4, out: np.ndarray | None = None) -> np.ndarray:
@@ -779,7 +847,6 @@ def glow_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.nd
     ``out`` returned.
     """
     from fogsim.image import _night_kernels as nk
-    from fogsim.physics.apsf import multiple_scatter_fraction
 
     h, w = int(shape[0]), int(shape[1])
     if out is None:
@@ -789,27 +856,12 @@ def glow_image(shape: tuple[int, int], intrinsics: Intrinsics, distance_m: np.nd
     if not lights or beta <= 0:
         return out
     k = intrinsics
-    dirs, amps, Ts = [], [], []
-    for li in lights:
-        p = np.asarray(li.position_m)
-        dsv = float(np.linalg.norm(p))
-        if p[2] <= 0:
-            continue
-        u = k.fx * p[0] / p[2] + k.cx - k.pixel_origin
-        v = k.fy * p[1] / p[2] + k.cy - k.pixel_origin
-        if not (0 <= u <= w - 1 and 0 <= v <= h - 1):
-            continue
-        if distance_m[int(round(v)), int(round(u))] < 0.95 * dsv:
-            continue  # behind a surface
-        T = beta * dsv
-        amp = float(multiple_scatter_fraction(T, albedo)) * _toward_camera(li) / (dsv * dsv)
-        if amp <= 0:
-            continue
-        dirs.append(p / dsv)
-        amps.append(amp * np.asarray(li.intensity_cd, np.float64))
-        Ts.append(T)
-    if not dirs:
+    src = _glow_sources((h, w), k, distance_m, lights, beta, albedo)
+    if not src:
         return out
+    dirs = [p / np.linalg.norm(p) for _, p, _, _ in src]
+    amps = [a for _, _, a, _ in src]
+    Ts = [T for _, _, _, T in src]
     nk.compile_kernels()
     ds = max(1, int(downsample))
     hs, ws = (h + ds - 1) // ds, (w + ds - 1) // ds
@@ -912,7 +964,9 @@ def lights_scattered_image(shape: tuple[int, int], intrinsics: Intrinsics, dista
     the single-scattered airlight of the lights and, with ``heads``, of their heads as isotropic
     point lights (:func:`light_airlight_image` of :func:`lights_with_heads`), the optional APSF
     glow (:func:`glow_image`), both divided by :math:`Y_w` = ``white_nits``, and the heads'
-    small-angle multiple-scattering halo (:func:`forward_halo_image`). The light terms of
+    small-angle multiple-scattering halo (:func:`forward_halo_image`); with the glow, the halo's
+    :math:`E_k` is :func:`halo_irradiance`'s :math:`E'_k` (the heads' light beyond what the
+    glowing lights send toward the camera: no light is multiply scattered twice). The light terms of
     :func:`apply_night` (the ``NIGHT`` model) and of the night fit of
     :func:`fogsim.estimate.estimate_fog_directional` (``lights=``): one implementation.
 
@@ -962,10 +1016,42 @@ def lights_scattered_image(shape: tuple[int, int], intrinsics: Intrinsics, dista
     extra *= 1.0 / float(white_nits)
     out += extra
     if halo and heads is not None and heads.rows.size and hg > 0:
+        irr = heads.irradiance
+        if glow:  # the glow holds the light's own multiply-scattered light: the halo the rest
+            irr = halo_irradiance(heads, lights, distance_m, intrinsics, beta, albedo=albedo,
+                                  nits_per_unit=white_nits)
         forward_halo_image((h, w), intrinsics, np.array([li.position_m for li in lights], np.float64),
-                           heads.irradiance, beta, g=min(hg, 0.99), albedo=albedo, cut_rad=halo_cut_rad,
+                           irr, beta, g=min(hg, 0.99), albedo=albedo, cut_rad=halo_cut_rad,
                            downsample=max(1, min(8, min(h, w) // 128)), out=out)
     return out
+
+
+def halo_irradiance(heads: LightHeads, lights: list[LightSource], distance_m: np.ndarray,
+                    intrinsics: Intrinsics, beta: float, *, albedo: float = 1.0,
+                    nits_per_unit: float = 1.0) -> np.ndarray:
+    r"""The heads' irradiance left for the small-angle halo when the APSF glow is on:
+
+    .. math:: \mathbf{E}'_k = \max\!\big(\mathbf{E}_k - \mathbf{I}_k(\psi_{cam}) / (Y d_k^2),\ 0\big)
+
+    for each light that gets a glow (:func:`glow_image`; :math:`\mathbf{E}_k` otherwise). Both
+    terms are the light scattered two or more times: the glow spreads the light's own
+    intensity toward the camera, :math:`\mathbf{I}_k(\psi_{cam}) m(T)/d^2`, the halo the head's
+    light, so a head that shows the light (a detected light, a lamp facing the camera) counted
+    it twice and the sum passed the probability of two or more scatterings,
+    :math:`1 - e^{-T} - T e^{-T}` of the source (one lamp at T = 2 in a +-76 deg image: 0.708 of
+    it against 0.594). What the head shows beyond the light (:func:`head_light_sources`' extra
+    intensity) keeps its halo: each part of the light is multiply scattered once, by one of the
+    two kernels. (K, 3), in the units of ``heads.irradiance``.
+    """
+    irr = np.array(heads.irradiance, np.float64)
+    glowing = [i for i, *_ in _glow_sources(heads.shape, intrinsics, distance_m, lights, beta, albedo)]
+    if not glowing:
+        return irr
+    extra = _head_extra(heads, lights, nits_per_unit)
+    for i in glowing:
+        d = heads.distance_m[i]
+        irr[i] = extra[i] / (float(nits_per_unit) * d * d) if i in extra else 0.0
+    return irr
 
 
 
@@ -1034,6 +1120,6 @@ def apply_night(img: np.ndarray, t: np.ndarray, airlight_srgb: np.ndarray, dist:
 
 
 __all__ = ["BLUR_LEVELS_T", "D_NODES", "LightHeads", "NightConfig", "apply_night",
-           "forward_halo_image", "glow_image", "head_light_sources", "light_airlight_image",
+           "forward_halo_image", "glow_image", "halo_irradiance", "head_light_sources", "light_airlight_image",
            "light_heads", "light_heads_direct", "lights_scattered_image", "lights_with_heads",
            "multiple_scattering_blur", "normals_from_depth", "pixel_solid_angles", "surface_attenuation"]

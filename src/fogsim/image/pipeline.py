@@ -350,8 +350,14 @@ class FogImageResult:
         return to_uint8(self.transmittance)
 
     def parameters(self) -> dict:
-        """Machine-readable description of what was applied (for manifests and logs)."""
+        """Machine-readable description of what was applied (for manifests and logs): the fog,
+        the config's name, mode, refinement and airlight, ``night`` (the
+        :class:`~fogsim.image.night.NightConfig`'s fields, e.g. ``white_nits``, ``glow``,
+        ``blur``, ``phase``; None without the night terms: every field that changes the image
+        is in the record, whatever the config's name) and what the plan found (``night_lights``,
+        ``lights_detected``, ...)."""
         f = self.fog
+        night = self.config.night
         return {
             "sigma_t_per_m": f.sigma_t_per_m, "mor_m": f.mor_m,
             "contrast": f.contrast, "visibility_m": f.stated_visibility_m,
@@ -359,7 +365,8 @@ class FogImageResult:
             "config": self.config.name, "mode": self.mode,
             "refine": self.refine, "airlight": [float(v) for v in self.airlight.value],
             "airlight_method": self.airlight.method,
-            "airlight_pixel_rc": [self.airlight.row, self.airlight.col], **self.info,
+            "airlight_pixel_rc": [self.airlight.row, self.airlight.col],
+            "night": None if night is None else asdict(night), **self.info,
         }
 
 
