@@ -5,13 +5,17 @@ ground (albedo 1), no sun, and a fog of single-scattering albedo 1. Nothing abso
 radiance is exactly 1 in every direction at every point, whatever the optical thickness, the phase
 function or the density distribution. A renderer that truncates paths (``max_depth=16``) loses the
 light of long scattering chains and renders the furnace too dark in dense fog (0.84 at optical
-thickness 6, 0.34 at 12); the default unbounded paths with Russian roulette must stay at 1.
+thickness 6, 0.34 at 12); the default unbounded paths must stay at 1. So must Russian roulette:
+Mitsuba's ends 5 % of the paths at every event in white fog, and from the 2nd event (the old
+``rr_depth=2``) it left the furnace at 0.55 at thickness 48 and 0.01 in the renderer's default
+fog volume at MOR 10 m; the default ``rr_depth="auto"`` starts it after the fog's light has left.
 
 The tests go through :func:`fogsim.render.render_view`, the call that ``fogsim render`` makes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -69,9 +73,39 @@ def test_clear_furnace_is_one():
     assert_furnace(None)
 
 
-@pytest.mark.parametrize("tau", [1.0, 6.0, 12.0])
+@pytest.mark.parametrize("tau", [1.0, 6.0, 12.0, 24.0, 48.0])
 def test_homogeneous_furnace_is_one_at_any_thickness(tau):
     assert_furnace(HomogeneousFog(fog_of_thickness(tau), top_m=10.0, extent_m=10.0))
+
+
+def default_volume_furnace(mor_m: float, **kw) -> tuple[float, float]:
+    """The furnace in the renderer's default fog volume (200 m layer, +-3 km) around a camera
+    1.5 m up, as ``fogsim render`` places it; 8 x 4 px, 32 spp."""
+    scene = dataclasses.replace(furnace_scene(), camera=CameraPose(position_m=(0.0, -1.75, 1.5)))
+    r = render_view(scene, default_intrinsics(8, 4), width=8, height=4, spp=32, seed=2,
+                    medium=HomogeneousFog(Fog.from_mor(mor_m), center_xy_m=(0.0, -1.75)), **kw)
+    x = r.radiance_linear.astype(np.float64)
+    assert np.isfinite(x).all()
+    return float(x.mean()), float(x.mean(axis=2).std() / math.sqrt(32))
+
+
+@pytest.mark.parametrize("mor_m", [25.0, 10.0])
+def test_default_fog_volume_furnace_is_one_in_dense_fog(mor_m):
+    """MOR 10 m: vertical optical thickness 60 to the layer's top, ~4100 events for the light to
+    get out (fogsim's Fog defaults: albedo 1, g 0.87)."""
+    m, se = default_volume_furnace(mor_m)
+    assert abs(m - 1.0) <= 4 * se + 0.01, f"furnace {m:.4f} +- {se:.4f}, expected 1"
+
+
+def test_early_russian_roulette_fails_the_furnace():
+    """The tests above can fail: roulette from the 2nd event (the old default) keeps almost none
+    of the long paths that carry dense fog's light."""
+    with pytest.warns(RuntimeWarning, match="rr_depth=2"):
+        m, se = mean_radiance(HomogeneousFog(fog_of_thickness(48.0), top_m=10.0, extent_m=10.0), rr_depth=2)
+    assert m + 4 * se < 0.9
+    with pytest.warns(RuntimeWarning, match="rr_depth=2"):
+        m, se = default_volume_furnace(10.0, rr_depth=2)
+    assert m + 4 * se < 0.5
 
 
 def test_truncated_paths_fail_the_furnace():
@@ -118,8 +152,6 @@ def test_light_is_additive_sun_plus_sky_equals_both():
     """Light transport is linear in the sources: the fog lit by the sun alone plus the fog lit by
     the sky alone is the fog lit by both (within the renders' standard errors). A black sky is
     left out of the scene (an all-black envmap has no sampling distribution)."""
-    import dataclasses
-
     from fogsim.scene import generate_street_scene
     from fogsim.scene.sky import Sky
 

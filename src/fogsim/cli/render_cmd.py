@@ -34,7 +34,34 @@ def _max_depth(text: str) -> int:
     except ValueError:
         v = 0
     if v < 1:
-        raise argparse.ArgumentTypeError(f"--max-depth must be an integer >= 1, or -1 / 'unlimited', got {text!r}")
+        raise argparse.ArgumentTypeError(f"--max-depth {text!r}: expected an integer >= 1, or -1 / 'unlimited'")
+    return v
+
+
+def _rr_depth(text: str) -> str | int:
+    t = text.strip().lower()
+    if t == "auto":
+        return "auto"
+    try:
+        v = int(t)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"--rr-depth {text!r}: expected 'auto' or an integer >= 1")
+    return v
+
+
+def _albedo_levels(text: str) -> int | None:
+    t = text.strip().lower()
+    if t in ("exact", "none"):
+        return None
+    try:
+        v = int(t)
+    except ValueError:
+        v = 0
+    if v < 2:
+        raise argparse.ArgumentTypeError(f"--albedo-levels {text!r}: expected 'exact' or an integer "
+                                         ">= 2 (sRGB levels per channel)")
     return v
 
 
@@ -75,8 +102,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=_size, default=(1024, 512), metavar="WxH", help="image size (default 1024x512)")
     p.add_argument("--max-depth", type=_max_depth, default=-1, metavar="N|unlimited",
                    help="path length limit (scattering events + bounces); default unlimited (-1): "
-                   "paths end by Russian roulette only, unbiased in dense fog. A finite N "
-                   "truncates multiple scattering (darker dense fog)")
+                   "unbiased in dense fog. A finite N truncates multiple scattering (darker dense fog)")
+    p.add_argument("--rr-depth", type=_rr_depth, default="auto", metavar="auto|N",
+                   help="path length from which Russian roulette may end paths: 'auto' (default; "
+                   "as late as the fog needs, 2 in clear air, ~4100 at MOR 10 m) or N >= 1. "
+                   "Mitsuba's roulette ends 5 %% of the paths at every event in white fog, so an "
+                   "early start renders dense fog far too dark. Part of the resume key")
+    p.add_argument("--albedo-levels", type=_albedo_levels, default=None, metavar="exact|N",
+                   help="albedos exactly (default) or snapped to N sRGB levels per channel: fewer "
+                   "materials, faster in the vectorised variants, less exact (16 levels: up to "
+                   "-32/+40 %% per channel). Part of the resume key")
     p.add_argument("--exposure", type=_exposure, default="auto", metavar="auto|VALUE",
                    help="PNG exposure: 'auto' (default; the clear view's log-average luminance "
                    "maps to 0.18, one exposure for all fog levels of a frame) or a factor on the "
@@ -128,7 +163,8 @@ def run_render_cmd(args: argparse.Namespace) -> int:
                            max_depth=args.max_depth, exposure=args.exposure, variant=args.variant,
                            workers=args.workers, engine=args.engine, ray_address=args.ray_address,
                            progress=not args.no_progress, denoise=args.denoise,
-                           camera=args.camera)
+                           camera=args.camera, rr_depth=args.rr_depth,
+                           albedo_levels=args.albedo_levels)
     for f in s["failures"]:
         print(f"failed: {f['frame']}: {f['error']}", file=sys.stderr)
     print(json.dumps({k: v for k, v in s.items() if k != "failures"}))

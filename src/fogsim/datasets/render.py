@@ -48,7 +48,8 @@ from fogsim.datasets.manifest import Manifest, params_hash
 from fogsim.datasets.seeding import frame_rng
 from fogsim.errors import FogsimInputError
 from fogsim.render.media import FOG_KINDS
-from fogsim.render.mitsuba_scene import LIGHTINGS, check_depths, check_size, check_spp
+from fogsim.render.mitsuba_scene import (ALBEDO_LEVELS, DEFAULT_RR_DEPTH, LIGHTINGS, check_albedo_levels,
+                                         check_depths, check_size, check_spp)
 
 __all__ = ["SPLIT", "frame_id", "frame_outputs", "mor_str", "process_frame", "run_render_dataset"]
 
@@ -168,6 +169,8 @@ def process_frame(task: dict) -> dict:
     night = p["lighting"] == "night"
     kw = dict(width=w, height=h, spp=p["spp"], lighting=p["lighting"], seed=render_seed,
               max_depth=p["max_depth"], variant=p.get("variant"),
+              # records older than these keys rendered with roulette from 2 and 16 albedo levels
+              rr_depth=p.get("rr_depth", 2), albedo_levels=p.get("albedo_levels", 16),
               threads=task.get("threads", p.get("threads")),  # older tasks had it in params
               denoise=dn)
     timings: dict[str, float] = {}
@@ -183,6 +186,7 @@ def process_frame(task: dict) -> dict:
     write_image(root / outs["clear_png"], tonemap(clear.radiance_linear, **tone))
     write_exr_rgb(root / outs["clear_stderr"], clear.standard_error)
     rel_se["clear"] = _json_float(clear.mean_relative_standard_error)
+    rr_used = {"clear": clear.rr_depth}
     if dn:
         write_exr_rgb(root / outs["clear_exr_denoised"], clear.radiance_denoised)
         write_image(root / outs["clear_png_denoised"], tonemap(clear.radiance_denoised, **tone))
@@ -211,13 +215,14 @@ def process_frame(task: dict) -> dict:
     cam_xy = scene.camera.position_m[:2]
     for med, lab in zip(media, labels):
         t1 = time.perf_counter()
-        medium = frame_fog_medium(p["fog"], med, p["seed"], p["scene"], cam_xy)
+        medium = frame_fog_medium(_medium_kind(p["fog"]), med, p["seed"], p["scene"], cam_xy)
         foggy = render_view(scene, k, medium=medium, **kw)
         timings[lab] = round(time.perf_counter() - t1, 3)
         write_exr_rgb(root / outs[f"foggy_exr_{lab}"], foggy.radiance_linear)
         write_image(root / outs[f"foggy_png_{lab}"], tonemap(foggy.radiance_linear, **tone))
         write_exr_rgb(root / outs[f"foggy_stderr_{lab}"], foggy.standard_error)
         rel_se[lab] = _json_float(foggy.mean_relative_standard_error)
+        rr_used[lab] = foggy.rr_depth
         if cam_name:
             _capture(foggy.radiance_linear, "foggy", lab)
         if dn:
@@ -227,10 +232,35 @@ def process_frame(task: dict) -> dict:
     return {"frame": task["frame"], "status": "ok", "params": p, "params_hash": task["params_hash"],
             "outputs": sorted(outs.values()), "timings_s": timings, "scene_seed": scene_seed,
             "render_seed": render_seed, "variant": clear.variant, "fogsim_version": __version__,
-            "rel_stderr": rel_se, "denoised": dn, "exposure": exposure,
+            "rel_stderr": rel_se, "denoised": dn, "exposure": exposure, "rr_depth": rr_used,
             "worker": {"threads": task.get("threads", p.get("threads"))},
             **({"camera": cam_name, "camera_exposure_s": camera_exposure[0],
                 "camera_iso": camera_exposure[1]} if cam_name else {})}
+
+
+def _medium_kind(fog: str) -> str:
+    """The :func:`~fogsim.render.media.make_fog_medium` kind of a params ``fog``: a run of fog
+    fields records ``"field"`` (each field exports itself, whatever the kind)."""
+    return "homogeneous" if fog == "field" else fog
+
+
+def _check_camera_outside_fog_faces(media: list, fog: str, seed: int, width: int, height: int) -> None:
+    """Refuse, before any frame, a fog volume whose surface lies within the path tracer's near
+    clip of the generator's camera (what every frame's foggy view would refuse after its clear
+    view, e.g. ``--fog height --fog-top 1.5`` at the 1.5 m camera): the volumes of the first
+    street's frame (the generator's camera height is the same in every street, and the volumes
+    of homogeneous, height and bank fog are centred on the camera)."""
+    from fogsim.render.mitsuba_scene import check_camera_clear_of_volume
+    from fogsim.scene import default_intrinsics, generate_street_scene
+
+    scene_seed = int(frame_rng(seed, f"scene{0:06d}").integers(0, 2**31 - 1))  # as process_frame
+    cam = generate_street_scene(scene_seed).camera.position_m
+    k = default_intrinsics(width, height)
+    for m in media:
+        vol = frame_fog_medium(_medium_kind(fog), m, seed, 0, cam[:2])
+        if abs(float(vol.bounds_min_m[2])) < 1e-3 and hasattr(vol, "padded_below"):
+            vol = vol.padded_below()  # as export_scene
+        check_camera_clear_of_volume(cam, vol, k, width, height)
 
 
 def _json_float(x: float) -> float | None:
@@ -244,7 +274,8 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
                        max_depth: int = -1, exposure: float | str = "auto", variant: str | None = None,
                        workers: int | None = None, engine: str = "local", ray_address: str | None = None,
                        progress: bool = True, denoise: bool = False,
-                       camera: str | None = None) -> dict[str, Any]:
+                       camera: str | None = None, rr_depth: int | str | None = DEFAULT_RR_DEPTH,
+                       albedo_levels: int | None = ALBEDO_LEVELS) -> dict[str, Any]:
     """Render ``scenes`` streets x ``lightings``, each clear and at every MOR, into ``out``.
 
     Parameters
@@ -266,9 +297,19 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
         Run seed; scene and sampler seeds derive from it and the frame id.
     fog : {"homogeneous", "height", "banks"}
         Fog medium (:mod:`fogsim.render.media`; ground-level MOR for the heterogeneous ones).
+        Fog fields (``media`` built from a spec) render with their own shape: the manifest records
+        ``"field"``.
     max_depth : int
-        Path length limit of the volumetric path tracer; -1 (default): unlimited, paths end by
-        Russian roulette only (unbiased).
+        Path length limit of the volumetric path tracer; -1 (default): unlimited (unbiased).
+    rr_depth : int, "auto" or None
+        Path length from which Russian roulette may end paths; ``"auto"`` / None (default): as
+        late as each view's fog needs (:func:`~fogsim.render.mitsuba_scene.resolve_rr_depth`;
+        the value used per view is in the record's ``rr_depth``). Part of the resume key
+        (``"auto"`` or the int).
+    albedo_levels : int or None
+        None (default): exact albedos; ``N``: snapped to ``N`` sRGB levels (faster in the
+        vectorised variants, less exact; :func:`~fogsim.render.mitsuba_scene.export_scene`).
+        Part of the resume key.
     exposure : "auto" or float
         Exposure of the display-referred PNGs (radiance is in cd/m^2; night PNGs use the
         Reinhard curve). ``"auto"`` (default): the clear view's
@@ -300,7 +341,8 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
 
     scenes = int_scalar(scenes, "scenes", lo=1)  # never a bool or a float
     seed = int_scalar(seed, "seed", lo=0)  # 1.5 or True would silently be seed 1
-    max_depth = check_depths(max_depth, 1)[0]  # 2.5 would silently be 2
+    max_depth, rr_depth = check_depths(max_depth, rr_depth)  # 2.5 would silently be 2
+    albedo_levels = check_albedo_levels(albedo_levels)
     if workers is not None:
         workers = int_scalar(workers, "workers", lo=1)
     from fogsim.physics.fog import Fog
@@ -328,7 +370,7 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
             raise FogsimInputError(f"media: {type(m).__name__}: expected fogsim.Fog, "
                                    "ExponentialHeightFog or a field built from a spec "
                                    "(fogsim.physics.field_spec.field_from_spec; the workers rebuild it)")
-        elif not isinstance(m, Fog) and fog != "homogeneous":  # the manifest would say `fog`
+        elif not isinstance(m, Fog) and fog not in ("homogeneous", "field"):  # the manifest would say `fog`
             raise FogsimInputError(f"--fog {fog} with --fog-field (fog={fog!r} with a fog field): "
                                    "the field is rendered with its own 3-D shape, not as "
                                    f"{fog} fog; give one of them")
@@ -336,7 +378,13 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
     bad = [x for x in lightings if x not in LIGHTINGS]
     if bad or not lightings:
         raise FogsimInputError(f"lighting={bad or lightings!r}: expected one or more of {', '.join(LIGHTINGS)}")
-    if fog not in FOG_KINDS:
+    fields = [not isinstance(m, (Fog, ExponentialHeightFog)) for m in media]
+    if any(fields) and not all(fields):  # one params "fog" for the run: it must say what each is
+        raise FogsimInputError("media: fog fields mixed with homogeneous or height fog levels: the "
+                               "manifest's fog would not say what was rendered; render them in two runs")
+    if all(fields) and fog in ("homogeneous", "field"):
+        fog = "field"  # the manifest says what was rendered: each field's own 3-D shape
+    elif fog not in FOG_KINDS:
         raise FogsimInputError(f"fog={fog!r}: expected one of {', '.join(FOG_KINDS)}")
     check_size(width, height)
     check_spp(spp)
@@ -352,6 +400,9 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
 
     for m in media:  # a fog too dense for Mitsuba's float32: one error before any frame
         check_render_extinction(m)
+    # a fog volume's face at the camera (--fog-top 1.5): one error before any frame, not one per
+    # frame after its clear view
+    _check_camera_outside_fog_faces(media, fog, seed, int(width), int(height))
     if len(set(lightings)) != len(lightings):
         raise FogsimInputError(f"lighting={lightings!r}: each lighting once")
     from fogsim.datasets.manifest import check_output_root
@@ -384,7 +435,9 @@ def run_render_dataset(out: str | os.PathLike[str], *, scenes: int, mors=None, m
             fid = frame_id(i, light)
             params = {"scene": i, "lighting": light, "media": [m.stated() for m in media], "spp": int(spp), "width": int(width),
                       "height": int(height), "seed": int(seed), "fog": fog, "max_depth": int(max_depth),
-                      "exposure": exposure, "variant": variant}
+                      "exposure": exposure, "variant": variant,
+                      "rr_depth": "auto" if rr_depth is None else int(rr_depth),
+                      "albedo_levels": albedo_levels}
             if denoise:  # only when set: earlier runs keep their resume keys
                 params["denoise"] = True
             if camera:

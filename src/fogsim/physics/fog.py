@@ -329,11 +329,22 @@ class Fog:
         return -np.log1p(-xi) / s
 
     def mitsuba_medium(self, mi: Any, bounds_min_m: tuple = (), bounds_max_m: tuple = ()) -> dict:
-        """Mitsuba 3 ``homogeneous`` medium with the ``hg`` phase (per-channel extinction when the
-        fog is not grey); the bounds are the caller's fog volume (unused: constant inside)."""
-        sig: Any = self.sigma_t_per_m if self.is_grey else \
-            {"type": "rgb", "value": [float(v) for v in self.sigma_t_rgb()]}
-        return {"type": "homogeneous", "sigma_t": sig, "albedo": float(self.albedo), "scale": 1.0,
+        r"""Mitsuba 3 ``homogeneous`` medium with the ``hg`` phase; the bounds are the caller's
+        fog volume (unused: constant inside).
+
+        Grey fog: ``sigma_t`` = :attr:`sigma_t_per_m`, ``scale`` 1. A fog with an Angstrom
+        exponent exports its per-channel extinction as a colour relative to its largest channel
+        times that channel: ``sigma_t = \sigma_c / \max_c \sigma_c`` (in [0, 1]) and ``scale =
+        \max_c \sigma_c``, as :meth:`fogsim.physics.field.FogField.to_mitsuba` exports a grid
+        relative to a reference extinction: Mitsuba reads an RGB ``sigma_t`` as a reflectance
+        spectrum, which must lie in [0, 1] (a raw ``(0.8, 1.0, 1.4)`` /m failed every frame)."""
+        sig: Any = self.sigma_t_per_m
+        scale = 1.0
+        if not self.is_grey:
+            rgb = np.asarray(self.sigma_t_rgb(), np.float64)
+            scale = float(np.max(rgb))
+            sig = {"type": "rgb", "value": [float(v) for v in (rgb / scale if scale > 0 else rgb)]}
+        return {"type": "homogeneous", "sigma_t": sig, "albedo": float(self.albedo), "scale": scale,
                 "phase": {"type": "hg", "g": float(self.hg_g)}}
 
     @property

@@ -130,6 +130,56 @@ def check_render_extinction(medium: Any) -> None:
             "tracer, which stores it in float32")
 
 
+#: Share of a white furnace's light still travelling after :func:`roulette_free_depth` events.
+ROULETTE_LIGHT_LEFT = 1.0e-3
+
+
+def escape_optical_depth(medium: Any) -> float:
+    """Optical depth (largest RGB channel) of the easiest way out of ``medium``'s fog volume: for
+    each axis the largest optical depth of a line through the box along it, the smallest of the
+    three axes. ``sigma_t`` times the box's smallest size for homogeneous fog; a voxel field sums
+    its density along each axis (``sum(density) * step * sigma_t``)."""
+    lo = np.asarray(medium.bounds_min_m, np.float64)
+    hi = np.asarray(medium.bounds_max_m, np.float64)
+    ref = float(np.max(_reference_fog(medium).sigma_t_rgb()))
+    if isinstance(medium, FogField):
+        d = np.asarray(medium.density, np.float64)  # (nz, ny, nx)
+        if d.size == 0:
+            return 0.0
+        out = []
+        for axis, world in ((0, 2), (1, 1), (2, 0)):
+            step = (hi[world] - lo[world]) / d.shape[axis]
+            out.append(float(np.max(d.sum(axis=axis))) * step * ref)
+        return min(out)
+    return ref * float(np.min(hi - lo))
+
+
+def roulette_free_depth(medium: Any) -> float:
+    """Scattering events after which less than :data:`ROULETTE_LIGHT_LEFT` (0.1 %) of the light of
+    a white furnace in ``medium``'s fog volume is still inside it: how late Russian roulette
+    (Mitsuba's, with its 0.95 survival cap) may start without darkening the image in practice.
+
+    Diffusion estimate: a path entering a layer of optical thickness ``tau``
+    (:func:`escape_optical_depth`; reflecting white ground on one side, escape on the other) is
+    ``tau_tr = tau (1 - g)`` transport mean free paths from the way out; the share still inside
+    after ``n`` events decays as ``(4 / pi) exp(-n / n1)`` with ``n1 = 12 tau_tr^2 / (pi^2 (1 - g))
+    = 1.216 tau^2 (1 - g)`` events (slowest diffusion mode, ``D = 1/3`` per transport step), times
+    ``albedo^n`` for absorption. So ``n = ln(4 / (pi 0.001)) / (1 / n1 - ln albedo)``, about
+    ``8.7 tau^2 (1 - g)`` for albedo 1. Conservative for a street: dark ground and absorbing
+    fog end paths sooner. Checked: the furnace in the default 200 m layer at MOR 10 m
+    (``tau`` 60, 4100 events) renders 0.75 with roulette from 1024 and 1.005 +- 0.011 from 4096.
+    """
+    fog = _reference_fog(medium)
+    tau = escape_optical_depth(medium)
+    g = min(max(float(fog.hg_g), -0.999), 0.999)
+    n1 = 12.0 / math.pi ** 2 * tau * tau * (1.0 - g)
+    if n1 <= 0.0:
+        return 0.0
+    albedo = float(fog.albedo)
+    absorb = -math.log(albedo) if albedo > 0.0 else math.inf
+    return math.log(4.0 / (math.pi * ROULETTE_LIGHT_LEFT)) / (1.0 / n1 + absorb)
+
+
 def _phase(fog: Fog) -> dict:
     return {"type": "hg", "g": float(fog.hg_g)}
 

@@ -79,12 +79,28 @@ from fogsim.scene.sky import sky_envmap
 #: Lighting set-ups.
 LIGHTINGS: tuple[str, ...] = ("day", "night")
 #: Default path length limit of the volumetric path tracer (scattering events + bounces): -1,
-#: unbounded. Paths end by Russian roulette only, so the estimate is unbiased at any optical
-#: thickness. A finite limit truncates multiple scattering: in a white furnace (albedo 1) a limit of
-#: 16 gives 0.84 at optical thickness 6 and 0.34 at 12 instead of 1 (tests/render/test_furnace.py).
+#: unbounded. Paths end when they leave the scene, when their throughput is 0, or by Russian
+#: roulette (:func:`resolve_rr_depth`). A finite limit truncates multiple scattering: in
+#: a white furnace (albedo 1) a limit of 16 gives 0.84 at optical thickness 6 and 0.34 at 12
+#: instead of 1 (tests/render/test_furnace.py).
 DEFAULT_MAX_DEPTH = -1
-#: Path length after which Russian roulette may end a path (unbiased; cheaper in dark streets).
-DEFAULT_RR_DEPTH = 2
+#: Default ``rr_depth``: None, "auto" (:func:`resolve_rr_depth`). ``rr_depth`` is the path length
+#: (scattering events + bounces) after which Russian roulette may end a path. Mitsuba's
+#: ``volpath`` keeps a path with probability ``q = min(max(throughput), 0.95)``: in fog of albedo 1
+#: the throughput stays 1, so from ``rr_depth`` on 5 % of the paths end at *every* scattering
+#: event and the survivors carry ``1 / 0.95^n``. Unbiased, but a path that needs ``n`` more events
+#: to leave a dense fog survives with ``0.95^n`` (``5e-23`` for 1000 events): at any practical spp
+#: the mean sits far below the truth. With roulette from the 2nd event (the old fixed default) a
+#: white furnace in the default 200 m fog layer rendered 0.01 at MOR 10 m and 0.77 at 25 m.
+DEFAULT_RR_DEPTH = None
+#: ``rr_depth="auto"`` of a clear view: roulette from the 2nd event. Without fog Mitsuba's
+#: roulette follows the throughput (``q`` = the path's albedo product, below the 0.95 cap for
+#: any real surface) and a path leaves a street in a few bounces.
+RR_DEPTH_CLEAR = 2
+#: Most events before roulette that ``rr_depth="auto"`` gives a foggy view: it bounds the work of a
+#: path (at most this many events plus a roulette tail of 20 on average). Enough for the light of
+#: the default 200 m fog layer (g = 0.87) at MOR >= 2.5 m; a denser fog warns.
+RR_DEPTH_AUTO_MAX = 65536
 #: Half-size (m) of the ground rectangles around the camera, in clear and foggy views alike. The
 #: ray caster's ground is the infinite plane: :func:`fogsim.render.render.surface_aovs` marks its
 #: ground beyond this square as sky, as the image shows it (for a camera 1.5 m up: the rays
@@ -95,8 +111,13 @@ GROUND_EXTENT_M = 3000.0
 #: planar depth ``SENSOR_FAR_CLIP_M`` (beyond: sky, also in the distance and labels).
 SENSOR_NEAR_CLIP_M = 0.01
 SENSOR_FAR_CLIP_M = 1.0e5
-#: Default sRGB levels per channel that albedos are snapped to (see ``export_scene``).
-ALBEDO_LEVELS = 16
+#: Default ``albedo_levels`` of :func:`export_scene`: None, the scene's albedos exactly (BSDFs
+#: with equal albedos are still shared). An int ``N`` snaps each channel to ``N`` sRGB levels
+#: (:func:`quantise_albedo`), which lets the vectorised variants share BSDFs (``N = 16``: ~3x fewer
+#: on a street, ~1.6x faster with ``llvm_ad_rgb``) at the price of the albedo errors that
+#: :func:`albedo_quantisation_error` states (16 levels: -16 % road luminance, a grey road turned
+#: magenta; the default until 0.2).
+ALBEDO_LEVELS = None
 #: Image block edge (px) of the ``volpath`` integrator in the scalar variant. Mitsuba seeds each
 #: pixel's sampler from its block's index and, left alone (``block_size`` 0), halves its 32 px
 #: blocks until there is one per thread -- so the sample sequence of a pixel, and the image, would
@@ -119,12 +140,16 @@ class ExportedScene:
     lighting : str
     medium : object or None
         The fog medium (:mod:`fogsim.render.media`) or None for a clear render.
+    rr_depth : int
+        The integrator's ``rr_depth`` (:func:`resolve_rr_depth` of the argument); 0 with a
+        caller's ``integrator``.
     """
 
     scene_dict: dict
     shape_labels: dict[str, tuple[int, int]] = field(default_factory=dict)
     lighting: str = "day"
     medium: Any = None
+    rr_depth: int = 0
 
 
 def _rgb(v: Any) -> dict:
@@ -184,6 +209,31 @@ def _bsdf(p: Any) -> dict:
     return {"type": "diffuse", "reflectance": alb}
 
 
+def quantise_albedo(albedo: Any, levels: int) -> np.ndarray:
+    """Linear albedo snapped to ``levels`` sRGB levels per channel:
+    ``srgb_to_linear(round(srgb(a) (N - 1)) / (N - 1))`` with ``a`` clipped to [0, 1] (the
+    opt-in ``albedo_levels`` of :func:`export_scene`; :func:`albedo_quantisation_error` gives
+    what it does to the linear albedo)."""
+    enc = linear_to_srgb(np.clip(np.asarray(albedo, float), 0.0, 1.0))
+    return srgb_to_linear(np.round(enc * (levels - 1)) / (levels - 1))
+
+
+def albedo_quantisation_error(levels: int, albedo_min: float = 0.02) -> tuple[float, float]:
+    """Worst relative change ``q(a) / a - 1`` (most negative, most positive) of a linear albedo
+    channel ``a`` in ``[albedo_min, 1]`` under :func:`quantise_albedo` (sampled on 200,001
+    points). The error grows as ``a`` falls (a fixed sRGB step is a larger share of a dark
+    colour): 16 levels -32 % / +40 % over [0.02, 1], 256 levels -2.2 % / +2.2 %; each channel
+    moves by itself, so hue moves with it.
+
+    >>> [round(e, 3) for e in albedo_quantisation_error(256)]
+    [-0.022, 0.022]
+    """
+    levels = _int(levels, "levels", 2, expected="an int >= 2")
+    a = np.linspace(float(albedo_min), 1.0, 200_001)
+    rel = quantise_albedo(a, levels) / a - 1.0
+    return float(rel.min()), float(rel.max())
+
+
 class _Shapes:
     """Shapes with explicit ids; identical BSDFs are declared once and referenced (``ref``), so
     the vectorised variants trace one BSDF per distinct material and Mitsuba can merge the
@@ -198,9 +248,8 @@ class _Shapes:
 
     def _quantise(self, v: Any) -> Any:
         if isinstance(v, dict) and v.get("type") == "rgb" and self.levels:
-            enc = linear_to_srgb(np.clip(np.asarray(v["value"], float), 0.0, 1.0))
-            q = np.round(enc * (self.levels - 1)) / (self.levels - 1)
-            return {"type": "rgb", "value": [round(float(c), 6) for c in srgb_to_linear(q)]}
+            q = quantise_albedo(v["value"], self.levels)
+            return {"type": "rgb", "value": [round(float(c), 6) for c in q]}
         return v
 
     def add(self, shape: dict, label: int, instance: int) -> None:
@@ -312,7 +361,7 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
                  width: int, height: int, spp: int = 64, lighting: str = "day",
                  medium: Any = None, max_depth: int = DEFAULT_MAX_DEPTH,
                  integrator: dict | None = None,
-                 albedo_levels: int | None = ALBEDO_LEVELS, rr_depth: int = DEFAULT_RR_DEPTH,
+                 albedo_levels: int | None = ALBEDO_LEVELS, rr_depth: int | str | None = DEFAULT_RR_DEPTH,
                  merge_meshes: bool = False, mi: Any = None) -> ExportedScene:
     """Build the Mitsuba scene dict of a street view.
 
@@ -333,12 +382,18 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         :class:`~fogsim.physics.Fog` is refused (it has no volume): wrap it in
         ``HomogeneousFog(fog)``.
     max_depth : int
-        Longest path of the ``volpath`` integrator (-1: unlimited, Russian roulette only).
-    rr_depth : int
-        Path length (>= 1) from which Russian roulette may end paths.
+        Longest path of the ``volpath`` integrator (-1: unlimited).
+    rr_depth : int, "auto" or None
+        Path length (>= 1) from which Russian roulette may end paths; None or ``"auto"``
+        (default): :func:`resolve_rr_depth`, as late as the fog needs. An int from which the
+        light of the fog needs many more events to leave it (:func:`warn_roulette_depth`) warns:
+        the image would come out too dark at any practical spp.
     albedo_levels : int or None
-        Snap albedos to this many sRGB levels per channel (fewer distinct BSDFs render faster in
-        the vectorised variants; 16 levels move a colour by at most 1/30 in sRGB); None: exact.
+        None (default): the scene's albedos exactly. An int ``N >= 2`` snaps each channel to
+        ``N`` sRGB levels (:func:`quantise_albedo`): fewer distinct BSDFs, which the vectorised
+        variants render faster, but each channel of the linear albedo (what the light transport
+        uses) moves by up to :func:`albedo_quantisation_error` (16 levels: -32 % / +40 % over
+        albedos 0.02 .. 1, a grey road turned magenta; 256 levels: +-2.2 %).
     integrator : dict or None
         Replace the ``volpath`` integrator (e.g. an ``aov`` integrator for depth / shape ids).
     merge_meshes : bool
@@ -366,6 +421,7 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
     check_spp(spp)
     max_depth, rr_depth = check_depths(max_depth, rr_depth)
     medium = check_medium(medium)
+    given_rr = rr_depth
     fov = camera_fov_deg(intrinsics, width, height)
     cam = np.asarray(pose.position_m)
     camera_in_fog = False
@@ -376,13 +432,16 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
         if abs(float(medium.bounds_min_m[2])) < 1e-3 and hasattr(medium, "padded_below"):
             medium = medium.padded_below()  # a bottom face on the ground plane (z = 0)
         camera_in_fog = check_camera_clear_of_volume(cam, medium, intrinsics, width, height)
+    rr_depth = resolve_rr_depth(rr_depth, medium)
+    if medium is not None and integrator is None:
+        warn_roulette_depth(medium, max_depth, rr_depth, auto=given_rr is None)
+    sky = check_light_levels(scene, lighting)
     # the same ground in clear and foggy views (it ended at the fog box: ground the labels and
     # depth marked at 0.7-2 km rendered as sky in a +-600 m field)
     e = GROUND_EXTENT_M
     gx0, gy0, gx1, gy1 = cam[0] - e, cam[1] - e, cam[0] + e, cam[1] + e
 
-    if albedo_levels is not None:
-        albedo_levels = _int(albedo_levels, "albedo_levels", 2, expected="None or an int >= 2")
+    albedo_levels = check_albedo_levels(albedo_levels)
     shapes = _Shapes(albedo_levels)
     for p in scene.primitives():
         _primitive(mi, shapes, p)
@@ -408,7 +467,6 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
                            "bsdf": {"type": "null"}, "interior": {"type": "ref", "id": "fog"}}
     d["sensor"] = sensor
     n_area = sum(1 for v in shapes.items.values() if "emitter" in v)
-    sky = sky_bitmap(scene, lighting=lighting)
     if float(sky.max()) > 0:  # an all-black envmap has no sampling distribution (NaN in Mitsuba)
         d["sky"] = {"type": "envmap", "bitmap": mi.Bitmap(sky),
                     "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)}
@@ -436,7 +494,8 @@ def export_scene(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose | 
                                   "intensity": _rgb(p.intensity_cd)}
     d.update(shapes.bsdfs)
     d.update(_merged(shapes.items) if merge_meshes else shapes.items)
-    return ExportedScene(scene_dict=d, shape_labels=shapes.labels, lighting=lighting, medium=medium)
+    return ExportedScene(scene_dict=d, shape_labels=shapes.labels, lighting=lighting, medium=medium,
+                         rr_depth=int(rr_depth) if integrator is None else 0)
 
 
 #: Shape plugins that Mitsuba 3 builds as triangle meshes (what its ``merge`` shape can merge).
@@ -515,11 +574,107 @@ def check_spp(spp: Any) -> None:
     _int(spp, "spp", 1, 65536, "samples per pixel, an int from 1 to 65536")
 
 
-def check_depths(max_depth: Any, rr_depth: Any) -> tuple[int, int]:
-    """``max_depth`` (an int >= 1, or -1: unlimited) and ``rr_depth`` (an int >= 1) of the
-    ``volpath`` integrator, as ints."""
+def check_albedo_levels(albedo_levels: Any) -> int | None:
+    """``albedo_levels`` of :func:`export_scene`: None (exact albedos) or an int >= 2."""
+    if albedo_levels is None:
+        return None
+    return _int(albedo_levels, "albedo_levels", 2, expected="None (exact albedos) or an int >= 2 "
+                                                            "(sRGB levels per channel)")
+
+
+def check_depths(max_depth: Any, rr_depth: Any) -> tuple[int, int | None]:
+    """``max_depth`` (an int >= 1, or -1: unlimited) as an int and ``rr_depth`` (an int >= 1, or
+    None / ``"auto"``: :func:`resolve_rr_depth`) as an int or None, of the ``volpath``
+    integrator."""
     md = _int(max_depth, "max_depth", -1, expected="an int >= 1, or -1 (unlimited)")
     if md == 0:
         raise FogsimInputError("max_depth=0: expected an int >= 1, or -1 (unlimited)")
-    return md, _int(rr_depth, "rr_depth", 1, expected="an int >= 1 (the path length from which "
-                                                         "Russian roulette may end paths)")
+    if rr_depth is None or (isinstance(rr_depth, str) and rr_depth == "auto"):
+        return md, None
+    return md, _int(rr_depth, "rr_depth", 1, expected="'auto' or an int >= 1 (the path length from "
+                                                         "which Russian roulette may end paths)")
+
+
+def resolve_rr_depth(rr_depth: int | str | None, medium: Any) -> int:
+    """The ``rr_depth`` a view renders with: an int as given; None or ``"auto"``:
+    :data:`RR_DEPTH_CLEAR` (2) without fog, else the events after which the light of the fog
+    volume has left it, ``ceil(``:func:`fogsim.render.media.roulette_free_depth```)``, between 2
+    and :data:`RR_DEPTH_AUTO_MAX`: 19 at MOR 150 m in the default 200 m layer, 164 at 50 m, 656
+    at 25 m, 4098 at 10 m (roulette from the 2nd event cost the foggy views nothing in expectation
+    but ended the paths of dense fog long before its light came out)."""
+    md, rr = check_depths(-1, rr_depth)
+    if rr is not None:
+        return rr
+    if medium is None:
+        return RR_DEPTH_CLEAR
+    from fogsim.render.media import roulette_free_depth
+
+    need = roulette_free_depth(medium)
+    return int(min(max(math.ceil(need), RR_DEPTH_CLEAR), RR_DEPTH_AUTO_MAX))
+
+
+#: Largest light value the path tracer takes, per RGB channel: sun illuminance (lux), lamp
+#: intensity (cd), sky and emitter radiance (cd/m^2). 10^6 times the luminance of the sun's disk
+#: (1.6e9 cd/m^2), far above any street; Mitsuba holds light in float32 (max 3.4e38), and a light
+#: near that limit overflows on the way (a lamp's ``I / d^2`` at 1 mm is ``1e6 I``; the film adds
+#: up to 65,536 samples), so a sun of 1e39 lux rendered only NaN, after the render.
+MAX_RENDER_LIGHT = 1.0e15
+
+
+def check_light_levels(scene: StreetScene, lighting: str) -> np.ndarray:
+    """Raise unless every light the path tracer exports for ``lighting`` is at most
+    :data:`MAX_RENDER_LIGHT` in every channel: by day the sun (lux) and ``scene.sky`` (cd/m^2), at
+    night the spot and point lights (cd) and ``scene.night_sky``, and always the emissive
+    primitives (cd/m^2). Returns the sky bitmap (:func:`sky_bitmap`), which it checks."""
+    lim = MAX_RENDER_LIGHT
+
+    def check(name: str, value: Any, unit: str) -> None:
+        v = np.asarray(value, np.float64)
+        worst = float(np.max(v)) if v.size else 0.0
+        if not worst <= lim:
+            shown = ", ".join(f"{float(c):.6g}" for c in v.ravel()) if v.size <= 3 else f"max {worst:.6g}"
+            raise FogsimInputError(f"{name}=({shown}) {unit}: expected at most {lim:g} {unit} per "
+                                   "channel in the path tracer (it holds light in float32)")
+
+    with np.errstate(over="ignore", invalid="ignore"):  # a sky of 1e300 cd/m^2 is inf in float32
+        sky = sky_bitmap(scene, lighting=lighting)
+    which = "scene.night_sky" if lighting == "night" else "scene.sky"
+    if not (np.isfinite(sky).all() and float(sky.max(initial=0.0)) <= lim):
+        peak = float(np.max(sky)) if np.isfinite(sky).all() else float("inf")
+        raise FogsimInputError(f"{which}: its radiance reaches {peak:.6g} cd/m^2: expected at most "
+                               f"{lim:g} cd/m^2 in the path tracer (it holds light in float32)")
+    if lighting == "day":
+        if float(scene.sun.direction[2]) > 0:
+            check("scene.sun.illuminance_lux", scene.sun.illuminance_lux, "lux")
+    else:
+        for i, sp in enumerate(scene.spot_lights):
+            check(f"scene.spot_lights[{i}].intensity_cd", sp.intensity_cd, "cd")
+        for i, pt in enumerate(scene.point_lights):
+            check(f"scene.point_lights[{i}].intensity_cd", pt.intensity_cd, "cd")
+    for i, p in enumerate(scene.primitives()):
+        if p.material == "emissive":
+            check(f"scene.primitives()[{i}] ({type(p).__name__}, label {p.label_id}, instance "
+                  f"{p.instance_id}).emission", p.emission, "cd/m^2")
+    return sky
+
+
+def warn_roulette_depth(medium: Any, max_depth: int, rr_depth: int, auto: bool = False) -> None:
+    """Warn (``RuntimeWarning``) when Russian roulette from ``rr_depth`` would end the paths of
+    ``medium`` long before its light has left the fog: when ``rr_depth + 90`` (a path survives 90
+    roulette events of Mitsuba's 0.95 with probability 1 %) is below
+    :func:`fogsim.render.media.roulette_free_depth` and ``max_depth`` does not end the paths
+    first. ``auto``: ``rr_depth`` came from :func:`resolve_rr_depth` (capped at
+    :data:`RR_DEPTH_AUTO_MAX`)."""
+    import warnings
+
+    from fogsim.render.media import roulette_free_depth
+
+    need = roulette_free_depth(medium)
+    if rr_depth + 90 < need and (max_depth < 0 or max_depth > rr_depth + 90):
+        what = f"rr_depth='auto' (capped at {rr_depth})" if auto else f"rr_depth={rr_depth}"
+        warnings.warn(f"{what}: the light of this fog needs about {need:.3g} scattering events to "
+                      "leave its volume (fogsim.render.media.roulette_free_depth); Russian roulette "
+                      "from the given depth keeps almost none of those paths, so the image comes out "
+                      "too dark at any practical spp; pass rr_depth (fogsim render --rr-depth) of at "
+                      f"least {math.ceil(need)} (each path may then take that many events)",
+                      RuntimeWarning, stacklevel=3)

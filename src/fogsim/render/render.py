@@ -31,8 +31,9 @@ from fogsim.errors import FogsimDependencyError, FogsimError, FogsimInputError
 from fogsim.io.atomic import atomic_path, atomic_write_text
 from fogsim.io.images import write_image
 from fogsim.physics.color import linear_to_srgb
-from fogsim.render.mitsuba_scene import (DEFAULT_MAX_DEPTH, DEFAULT_RR_DEPTH, ExportedScene, check_depths,
-                                         check_size, check_spp, export_scene)
+from fogsim.render.mitsuba_scene import (ALBEDO_LEVELS, DEFAULT_MAX_DEPTH, DEFAULT_RR_DEPTH, ExportedScene,
+                                         check_albedo_levels, check_depths, check_size, check_spp,
+                                         export_scene)
 from fogsim.scene import labels as L
 from fogsim.scene.model import CameraPose, StreetScene, _check_intrinsics, _check_view, _image_size, _int
 
@@ -87,6 +88,9 @@ class RenderResult:
     radiance_denoised : numpy.ndarray or None
         (H, W, 3) float32 OIDN-denoised radiance (``render_view(..., denoise=True)``). Biased: for
         viewing and training inputs, not for comparisons with truth.
+    rr_depth : int
+        The path length from which Russian roulette could end paths (``rr_depth`` resolved by
+        :func:`~fogsim.render.mitsuba_scene.resolve_rr_depth`).
     """
 
     radiance_linear: np.ndarray
@@ -106,6 +110,7 @@ class RenderResult:
     albedo: np.ndarray | None = None
     normal: np.ndarray | None = None
     radiance_denoised: np.ndarray | None = None
+    rr_depth: int = 0
 
     @property
     def standard_error(self) -> np.ndarray | None:
@@ -296,15 +301,17 @@ def surface_aovs(scene: StreetScene, intrinsics: Intrinsics, pose: CameraPose, w
 def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
                 pose: CameraPose | None = None, *, width: int = 1024, height: int = 512,
                 medium: Any = None, lighting: str = "day", spp: int = 64, seed: int = 0,
-                max_depth: int = DEFAULT_MAX_DEPTH, rr_depth: int = DEFAULT_RR_DEPTH,
+                max_depth: int = DEFAULT_MAX_DEPTH, rr_depth: int | str | None = DEFAULT_RR_DEPTH,
                 variant: str | None = None, threads: int | None = None, samples_per_pass: int = SAMPLES_PER_PASS,
-                denoise: bool = False, denoise_quality: str = "high") -> RenderResult:
+                denoise: bool = False, denoise_quality: str = "high",
+                albedo_levels: int | None = ALBEDO_LEVELS) -> RenderResult:
     """Path-trace one view of ``scene`` (clear, or inside a fog ``medium``) with Mitsuba 3.
 
     Radiance is the Monte Carlo estimate of the radiative transfer equation (docs/physics.md
     #atmospheric-scattering-model-koschmieder) with the volumetric path tracer: surfaces, sun/sky or lamps, and in the fog
     extinction ``sigma_t``, scattering ``albedo * sigma_t`` and the HG phase function, multiple
-    scattering to any order (``max_depth=-1``, the default: Russian roulette ends paths, unbiased).
+    scattering to any order (``max_depth=-1``, the default: paths end when they leave the scene,
+    or by Russian roulette from ``rr_depth`` events on; unbiased).
 
     Parameters
     ----------
@@ -327,9 +334,15 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
         the thread count, the process or the machine's load (per variant; see "Determinism" in
         ``docs/rendering.md``).
     max_depth : int
-        Longest path (scattering events and bounces); -1: unlimited (Russian roulette).
-    rr_depth : int
-        Path length (an int >= 1) from which Russian roulette may stop paths (unbiased).
+        Longest path (scattering events and bounces); -1: unlimited.
+    rr_depth : int, "auto" or None
+        Path length (an int >= 1) from which Russian roulette may stop paths (unbiased); None or
+        ``"auto"`` (default): as late as the fog needs
+        (:func:`~fogsim.render.mitsuba_scene.resolve_rr_depth`: 2 in clear air, 19 at MOR 150 m,
+        4098 at MOR 10 m in the default fog volume). Mitsuba's roulette ends 5 % of the paths at
+        every event in fog of albedo 1, so an early start (the old fixed 2) renders dense fog far
+        too dark at any practical spp (docs/rendering.md#russian-roulette-rr_depth); a
+        given int that is too small for the fog warns.
     variant : str or None
         Mitsuba variant; default the fastest available (:func:`fogsim.render.mitsuba_variant`).
     threads : int or None
@@ -344,6 +357,11 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
         ``pip install 'fogsim[denoise]'``). The raw radiance is unchanged.
     denoise_quality : {"high", "balanced", "fast"}
         OIDN quality mode when ``denoise``.
+    albedo_levels : int or None
+        None (default): the scene's albedos exactly. ``N``: snap each channel to ``N`` sRGB levels
+        (faster in the vectorised variants, at the albedo errors of
+        :func:`~fogsim.render.mitsuba_scene.albedo_quantisation_error`; see
+        :func:`~fogsim.render.mitsuba_scene.export_scene`).
 
     Returns
     -------
@@ -353,7 +371,8 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     ------
     FogsimInputError
         Bad arguments; a fog whose extinction exceeds
-        :data:`~fogsim.render.media.MAX_RENDER_SIGMA_T_PER_M`; a camera within the near clip of
+        :data:`~fogsim.render.media.MAX_RENDER_SIGMA_T_PER_M`; a light beyond
+        :data:`~fogsim.render.mitsuba_scene.MAX_RENDER_LIGHT`; a camera within the near clip of
         the fog volume's surface.
     FogsimError
         The rendered radiance is not finite (NaN or inf) somewhere.
@@ -369,6 +388,7 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     if threads is not None:
         threads = _int(threads, "threads", 1)
     check_depths(max_depth, rr_depth)
+    albedo_levels = check_albedo_levels(albedo_levels)
     medium = check_medium(medium)
     if intrinsics is None:
         intrinsics = default_intrinsics(width, height)
@@ -383,7 +403,7 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     mi = mitsuba_variant(variant)
     ex = export_scene(scene, intrinsics, pose, width=width, height=height, spp=spp,
                       lighting=lighting, medium=medium, max_depth=max_depth,
-                      rr_depth=rr_depth, merge_meshes=True, mi=mi)
+                      rr_depth=rr_depth, albedo_levels=albedo_levels, merge_meshes=True, mi=mi)
     if threads is not None:
         import drjit as dr
 
@@ -406,7 +426,7 @@ def render_view(scene: StreetScene, intrinsics: Intrinsics | None = None,
     res = RenderResult(radiance_linear=rad, distance_m=dist, label_ids=lab, instance_ids=inst,
                        intrinsics=intrinsics, pose=pose, lighting=lighting, spp=int(spp),
                        seed=int(seed), variant=mi.variant(), seconds=seconds, medium=medium,
-                       variance=var.astype(np.float32), variance_dof=int(dof))
+                       variance=var.astype(np.float32), variance_dof=int(dof), rr_depth=ex.rr_depth)
     if denoise:
         from fogsim.render.denoise import denoise as _denoise, feature_buffers
 

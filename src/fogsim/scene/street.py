@@ -17,6 +17,7 @@ from typing import Any, Final
 import numpy as np
 
 from fogsim.physics.color import srgb_to_linear
+from fogsim.scene.sky import luminance
 from fogsim.scene import labels as L
 from fogsim.scene.model import (
     EMISSIVE_LUMINANCE_CD_M2,
@@ -73,6 +74,51 @@ def _emit(colour: Any, kind: str) -> RGB:
     """Emitted radiance of an emissive part: ``colour`` at the luminance (cd/m^2) of ``kind``
     (:data:`fogsim.scene.model.EMISSIVE_LUMINANCE_CD_M2`)."""
     return _colour_times(colour, EMISSIVE_LUMINANCE_CD_M2[kind], "emission")
+
+
+#: Share of each generated lamp's catalogue light that its glowing part carries (the street
+#: lamp's head, the head- and tail-lamp boxes: Lambertian emitters on every face, which the path
+#: tracer lights the scene with); the lamp's spot carries the rest (:func:`_lamp_glow`). Lumen-
+#: rated lamps (street lamp 12,000 lm, low beam 1,200 lm): a share of the flux, ``pi L A = s
+#: Phi`` over the part's faces ``A`` out of what holds it, so each lamp sends its catalogue flux
+#: (5 %: a street-lamp head of 189 cd/m^2, a headlamp of 362 cd/m^2). The candela-rated tail
+#: lamp (8 cd on its axis, ECE R7 4-12 cd): half of it from the lens's rear face (167 cd/m^2),
+#: half from the spot. The parts used to glow at ``EMISSIVE_LUMINANCE_CD_M2`` on top of the
+#: full spots: 16,200 lm beside a street lamp's 12,000, 2,300 lm from a headlamp's front face
+#: alone beside a 1,200 lm low beam, a tail lamp 17.6 cd on its axis.
+LAMP_GLOW_SHARE: Final[dict[str, float]] = {"street_lamp": 0.05, "headlight": 0.05, "taillight": 0.5}
+
+
+def _area_outside(lo: Any, hi: Any, holder_lo: Any, holder_hi: Any) -> float:
+    """Surface area (m^2) of the box ``lo`` .. ``hi`` outside the box it is set into (``holder``):
+    its faces whose plane lies inside the holder's slab lose their overlap with the holder."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    hlo, hhi = np.asarray(holder_lo, float), np.asarray(holder_hi, float)
+    size = hi - lo
+    area = 2.0 * (size[0] * size[1] + size[1] * size[2] + size[0] * size[2])
+    for ax in range(3):
+        a, b = [i for i in range(3) if i != ax]
+        for v in (lo[ax], hi[ax]):
+            if hlo[ax] < v < hhi[ax]:
+                area -= (max(0.0, min(hi[a], hhi[a]) - max(lo[a], hlo[a]))
+                         * max(0.0, min(hi[b], hhi[b]) - max(lo[b], hlo[b])))
+    return area
+
+
+def _lamp_glow(kind: str, lo: Any, hi: Any, holder_lo: Any, holder_hi: Any, catalogue: float,
+               axis: int = 0) -> tuple[RGB, float]:
+    """Emission of a lamp's glowing box ``lo`` .. ``hi`` (set into ``holder``) and what its spot
+    keeps of the lamp's ``catalogue`` value, with :data:`LAMP_GLOW_SHARE` ``s``: lumen-rated
+    lamps ``L = s Phi / (pi A)`` (``A`` :func:`_area_outside`), the spot ``(1 - s) Phi`` lm; the tail
+    lamp ``L = s I / A_face`` (its face across ``axis``), the spot ``(1 - s) I`` cd."""
+    share = LAMP_GLOW_SHARE[kind]
+    if kind == "taillight":
+        size = np.asarray(hi, float) - np.asarray(lo, float)
+        face = float(np.prod(np.delete(size, axis)))
+        lum = share * catalogue / face
+    else:
+        lum = share * catalogue / (math.pi * _area_outside(lo, hi, holder_lo, holder_hi))
+    return _colour_times(LAMP_COLOURS[kind], lum, "emission"), (1.0 - share) * catalogue
 
 
 def _lin(srgb: Any, jitter: float = 0.0, rng: np.random.Generator | None = None) -> RGB:
@@ -263,13 +309,16 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
         grey = _lin((110, 112, 115), 0.05, rng)
         b.cylinders.append(Cylinder((lamp_x, py), 0.0, ph, 0.09, L.POLE, iid, grey, "metal"))
         arm = 1.8
-        b.box((lamp_x - 0.05, min(py, py - side * arm), ph - 0.15), (lamp_x + 0.05, max(py, py - side * arm), ph - 0.05),
-              L.POLE, instance_id=iid, albedo=grey, material="metal")
+        arm_box = ((lamp_x - 0.05, min(py, py - side * arm), ph - 0.15), (lamp_x + 0.05, max(py, py - side * arm), ph - 0.05))
+        b.box(*arm_box, L.POLE, instance_id=iid, albedo=grey, material="metal")
         hy = py - side * arm
-        b.box((lamp_x - 0.35, hy - 0.18, ph - 0.35), (lamp_x + 0.35, hy + 0.18, ph - 0.1), L.POLE,
-              instance_id=iid, albedo=(0.8, 0.75, 0.6), material="emissive",
-              emission=_emit(LAMP_COLOURS["street_lamp"], "street_lamp"))
-        b.spots.append(SpotLight.street_lamp((lamp_x, hy, ph - 0.4), iid))
+        # the head (the arm set into its top) glows with a share of the lamp's flux, the spot
+        # carries the rest
+        head = ((lamp_x - 0.35, hy - 0.18, ph - 0.35), (lamp_x + 0.35, hy + 0.18, ph - 0.1))
+        spot_pos = (lamp_x, hy, ph - 0.4)
+        glow, spot_lm = _lamp_glow("street_lamp", *head, *arm_box, SpotLight.street_lamp(spot_pos).lumens)
+        b.box(*head, L.POLE, instance_id=iid, albedo=(0.8, 0.75, 0.6), material="emissive", emission=glow)
+        b.spots.append(SpotLight.street_lamp(spot_pos, iid, lumens=spot_lm))
         lamp_x += lamp_sp * float(rng.uniform(0.85, 1.15))
         if rng.random() < 0.5:
             side = -side
@@ -353,21 +402,26 @@ def generate_street_scene(seed: int | np.random.Generator, *, length_m: float = 
         # head- and taillights
         hz = body_lo + 0.35
         on = not parked
+        body = ((x_lo, y_lo, body_lo), (x_hi, y_hi, body_hi))  # the lamps are set into it
         for ly in (y_lo + 0.25, y_hi - 0.25):
+            # a lamp that is on glows with a share of its light, its spot carries the rest
             fo = front + heading * 0.02
-            b.box((min(front - heading * 0.01, fo), ly - 0.15, hz - 0.06), (max(front - heading * 0.01, fo), ly + 0.15, hz + 0.06),
-                  label, iid, (0.8, 0.8, 0.8), "emissive" if on else "glass",
-                  emission=_emit(LAMP_COLOURS["headlight"], "headlight") if on else (0.0, 0.0, 0.0))
+            lamp = ((min(front - heading * 0.01, fo), ly - 0.15, hz - 0.06), (max(front - heading * 0.01, fo), ly + 0.15, hz + 0.06))
+            beam_pos, beam_dir = (front + heading * 0.05, ly, hz), (float(heading), 0.0, -0.03)
+            glow, beam_lm = _lamp_glow("headlight", *lamp, *body, SpotLight.low_beam(beam_pos, beam_dir).lumens)
+            b.box(*lamp, label, iid, (0.8, 0.8, 0.8), "emissive" if on else "glass",
+                  emission=glow if on else (0.0, 0.0, 0.0))
             back = x_lo if heading > 0 else x_hi
             bo = back - heading * 0.02
-            b.box((min(back + heading * 0.01, bo), ly - 0.12, hz - 0.05), (max(back + heading * 0.01, bo), ly + 0.12, hz + 0.05),
-                  label, iid, (0.5, 0.02, 0.02), "emissive" if on else "glass",
-                  emission=_emit(LAMP_COLOURS["taillight"], "taillight") if on else (0.0, 0.0, 0.0))
+            tail = ((min(back + heading * 0.01, bo), ly - 0.12, hz - 0.05), (max(back + heading * 0.01, bo), ly + 0.12, hz + 0.05))
+            tail_pos, tail_dir = (back - heading * 0.05, ly, hz), (-float(heading), 0.0, 0.0)
+            tail_glow, tail_cd = _lamp_glow("taillight", *tail, *body,
+                                            float(luminance(SpotLight.taillight(tail_pos, tail_dir).intensity_cd)))
+            b.box(*tail, label, iid, (0.5, 0.02, 0.02), "emissive" if on else "glass",
+                  emission=tail_glow if on else (0.0, 0.0, 0.0))
             if on:
-                b.spots.append(SpotLight.low_beam((front + heading * 0.05, ly, hz),
-                                                  (float(heading), 0.0, -0.03), iid))
-                b.spots.append(SpotLight.taillight((back - heading * 0.05, ly, hz),
-                                                   (-float(heading), 0.0, 0.0), iid))
+                b.spots.append(SpotLight.low_beam(beam_pos, beam_dir, iid, lumens=beam_lm))
+                b.spots.append(SpotLight.taillight(tail_pos, tail_dir, iid, intensity_cd=tail_cd))
 
     for s in (1, -1):
         yp = s * (half_lanes + park_w / 2)
