@@ -155,37 +155,23 @@ def test_outputs_are_fsynced_before_the_rename_unless_turned_off(tmp_path, monke
 
 # -- 6. a full disk while appending to the manifest ---------------------------------------------
 
-class _HalfWriter:
-    """A file whose write stores half the bytes, then fails as a full disk does."""
-
-    def __init__(self, f):
-        self._f = f
-
-    def write(self, data):
-        self._f.write(data[: len(data) // 2])
-        self._f.flush()
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-    def __getattr__(self, name):
-        return getattr(self._f, name)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *a):
-        self._f.close()
-
-
 def test_full_disk_while_appending_names_the_manifest_and_leaves_no_half_record(tmp_path, monkeypatch):
-    import builtins
-
     import fogsim.datasets.manifest as manifest_mod
 
     m = Manifest(tmp_path / "manifest.jsonl")
     m.append({"frame": "a", "status": "ok"})
     before = m.path.read_bytes()
-    monkeypatch.setattr(manifest_mod, "open", lambda *a, **k: _HalfWriter(builtins.open(*a, **k)),
-                        raising=False)
+    class _HalfOs:  # the manifest module's os, whose write fills the disk halfway (ENOSPC)
+        def __getattr__(self, name):
+            return getattr(os, name)
+
+        @staticmethod
+        def write(fd, data):
+            if len(data) < 16:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            return os.write(fd, bytes(data[: len(data) // 2]))
+
+    monkeypatch.setattr(manifest_mod, "os", _HalfOs())
     with pytest.raises(OSError) as e:
         m.append({"frame": "b", "status": "ok", "outputs": ["x" * 200]})
     assert e.value.filename == str(m.path) and e.value.errno == errno.ENOSPC

@@ -120,23 +120,27 @@ class Manifest:
         line = json.dumps(json_safe(record), sort_keys=True, default=str, allow_nan=False) + "\n"
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            with open(self.path, "a+b") as f:
-                size = f.seek(0, os.SEEK_END)
-                if size > 0:
-                    f.seek(-1, os.SEEK_END)
-                    if f.read(1) != b"\n":
-                        line = "\n" + line
+            # on the raw descriptor: a buffered file reports a full disk only at its flush, and its
+            # truncate flushes the unwritten rest first, fails again and leaves the half line
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o666)
+            try:
+                size = os.lseek(fd, 0, os.SEEK_END)
+                if size > 0 and os.pread(fd, 1, size - 1) != b"\n":
+                    line = "\n" + line
                 try:
-                    f.write(line.encode("utf-8"))
-                    f.flush()
-                    os.fsync(f.fileno())
+                    view = memoryview(line.encode("utf-8"))
+                    while view:  # a short write is followed by the write that raises
+                        view = view[os.write(fd, view):]
+                    os.fsync(fd)
                 except OSError:
                     # a full disk mid-record: cut the file back to its last complete line, so no
                     # half record is left (the frame has no record and is redone on resume)
                     with contextlib.suppress(OSError):
-                        f.truncate(size)
-                        os.fsync(f.fileno())
+                        os.ftruncate(fd, size)
+                        os.fsync(fd)
                     raise
+            finally:
+                os.close(fd)
         except OSError as exc:
             named = _write_error_naming(exc, self.path, self.path)
             raise named from exc

@@ -179,6 +179,7 @@ def read_truth(source: str | Path) -> dict[str, float]:
     else:
         recs = list(csv.DictReader(io.StringIO(text)))
     out: dict[str, float] = {}
+    seen: dict[str, int] = {}  # file -> index of the record that gave its truth
     for i, r in enumerate(recs):
         key = next((r[k] for k in _FILE_KEYS if r.get(k) not in (None, "")), None)
         if key is None:
@@ -187,6 +188,10 @@ def read_truth(source: str | Path) -> dict[str, float]:
         mor = _mor_of(r, f"--truth {p}: record {i + 1}")
         if mor is None:  # an empty cell / null: this image has no truth
             continue
+        if str(key) in seen:
+            raise FogsimInputError(f"--truth {p}: record {i + 1} repeats {key} (record "
+                                   f"{seen[str(key)] + 1} gives it already); one record per image")
+        seen[str(key)] = i
         out[str(key)] = mor
     if not out:
         if recs:

@@ -248,11 +248,10 @@ def read_image_raw(path: str | os.PathLike[str], what: str = "image", *,
     tiff = data[:4].tobytes() in _TIFF_SIGNATURES
     # libtiff's RGBA reader (OpenCV's 8-bit path) premultiplies unassociated alpha: (200, 100, 50)
     # at alpha 128 came back (100, 50, 25); Pillow's "RGBA" mode keeps the stored colours
-    straight = False
     if (tiff and img.dtype == np.uint8 and _channels(img) == 4
             and (_pillow_layout(p) or ("",))[0] == "RGBA"):
         if exif_orientation(p) == 1:
-            img, straight = _pillow_bgra(p, what), True
+            img = _pillow_bgra(p, what)
         else:  # Pillow misreads oriented TIFFs; OpenCV turned it: undo the premultiplication
             img = _unpremultiply_bgra(img)
     if size is not None and (not png or exif_chunk):  # a PNG without an eXIf chunk has no tag
@@ -591,7 +590,10 @@ def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
     if not ok:
         raise FogsimInputError(f"{path}: cannot encode a {a.dtype} image with suffix {ext!r}")
     with atomic_path(path) as tmp:
-        buf.tofile(tmp)
+        # through a Python file: numpy's tofile does not report a short final write (a full disk
+        # or a file-size limit left an empty or truncated PNG under its final name)
+        with open(tmp, "wb") as fh:
+            fh.write(memoryview(buf))
     return Path(path)
 
 

@@ -1542,7 +1542,8 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
             raw[:, k] = _cast_column(p, name, arr[:, k], np.dtype(np.float32))
     with atomic_path(path) as tmp:  # the name as given: 'out.pcd/' is refused, not 'out.pcd'
         if fmt in ("kitti", "nuscenes", "once"):
-            raw.tofile(tmp)
+            with open(tmp, "wb") as fh:  # not tofile: it does not report a short final write
+                fh.write(memoryview(np.ascontiguousarray(raw)).cast("B"))
         elif fmt == "npy":
             out = arr
             if dtypes is not None:

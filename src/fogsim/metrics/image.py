@@ -73,6 +73,11 @@ def _check_pair(pred, gt) -> tuple[np.ndarray, np.ndarray]:
     return p, g
 
 
+#: Largest ``data_range`` taken: beyond it PSNR's and SSIM's squares overflow float64 (an
+#: OverflowError at 1e300, SSIM null from about 1e77); no image format holds such values.
+MAX_DATA_RANGE = 1e30
+
+
 def _data_range(p: np.ndarray, g: np.ndarray, data_range: float | None) -> float:
     """The data range to use (validated), and a check that both images lie inside it."""
     if data_range is None:
@@ -81,8 +86,8 @@ def _data_range(p: np.ndarray, g: np.ndarray, data_range: float | None) -> float
             raise FogsimInputError(f"data_range: {p.dtype} images need an explicit data_range "
                                    "(1.0 for images in [0, 1], 255.0 for images in [0, 255])")
     else:
-        dr = real_scalar(data_range, "data_range", lo=0.0, lo_open=True,
-                         expected="a finite number > 0")
+        dr = real_scalar(data_range, "data_range", lo=0.0, lo_open=True, hi=MAX_DATA_RANGE,
+                         expected=f"a number in (0, {MAX_DATA_RANGE:g}]")
     tol = 1e-6 * dr
     top = max(float(p.max()), float(g.max())) if p.size else 0.0
     if data_range is not None and dr >= 2.0 and 0.0 < top <= 1.0 and p.dtype.kind == "f" \
