@@ -350,7 +350,9 @@ def _unit3(v, name: str) -> Vec3:
     return _vec3(d / n, name)
 
 
-#: Luminances (cd/m^2) of the scene's emissive surfaces. LED street-lantern diffuser ~5e3
+#: Typical luminances (cd/m^2) of emissive surfaces, for scenes built by hand and for traffic
+#: lights; the generator's street lamps, headlamps and tail lamps glow instead with a share of
+#: their lamp's catalogue light (:data:`fogsim.scene.street.LAMP_GLOW_SHARE`). LED street-lantern diffuser ~5e3
 #: (luminaire luminances 1e3-1e5, CIE 150:2017 glare limits), headlamp lens seen off-axis ~2e4
 #: (on-axis a low beam's lens reaches ~1e6), LED signal head (EN 12368 class 2: 200-400 cd over a
 #: 200 mm lens, ~1e4 cd/m^2), tail lamp lens (ECE R7: 4-12 cd over ~0.02 m^2, ~400 cd/m^2).
