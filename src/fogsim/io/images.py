@@ -52,11 +52,16 @@ def _existing(path: str | os.PathLike[str], what: str) -> Path:
     if stat.S_ISDIR(mode):
         raise FogsimInputError(f"{p}: {what}: expected a file, found a directory")
     if not stat.S_ISREG(mode):
-        kind = ("a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
-                else "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
-                else "not a regular file")
-        raise FogsimInputError(f"{p}: {what}: expected a regular file, found {kind}")
+        raise FogsimInputError(f"{p}: {what}: expected a regular file, found {file_kind(mode)}")
     return p
+
+
+def file_kind(mode: int) -> str:
+    """What a non-regular file is, for messages: "a character device", "a FIFO", ... (``mode``:
+    ``os.stat(...).st_mode``)."""
+    return ("a directory" if stat.S_ISDIR(mode) else "a character device" if stat.S_ISCHR(mode)
+            else "a block device" if stat.S_ISBLK(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+            else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
 
 
 def max_image_pixels(max_pixels: int | None = None) -> int | None:

@@ -272,9 +272,10 @@ def _read_bytes(p: Path) -> bytes:
     if stat.S_ISDIR(mode):
         raise FogsimInputError(f"{p}: expected a .ply file, found a directory")
     if not (stat.S_ISREG(mode) or stat.S_ISFIFO(mode)):
-        kind = ("a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
-                else "a socket" if stat.S_ISSOCK(mode) else "not a file")
-        raise FogsimInputError(f"{p}: not a regular file ({kind}); expected a .ply file (or a pipe)")
+        from fogsim.io.images import file_kind
+
+        raise FogsimInputError(f"{p}: not a regular file ({file_kind(mode)}); expected a .ply file "
+                               "(or a pipe)")
     try:
         with open(p, "rb") as f:
             return f.read()
