@@ -93,3 +93,21 @@ def test_evaluate_data_range_beyond_float64_squares_is_refused():
     with pytest.raises(FogsimInputError, match=r"data_range=1e\+300"):
         psnr(a, a + 10.0, data_range=1e300)
     assert np.isfinite(psnr(a, a + 10.0, data_range=1e30))
+
+
+@pytest.mark.parametrize("scale", ["uint8", "uint16"])
+def test_integer_intensity_scale_over_unit_data_warns(tmp_path, capsys, scale):
+    """[0, 1] (KITTI-style) intensities declared uint16 turned nearly every point into a fog
+    return without a word; uint8 warned."""
+    import numpy as np
+
+    from fogsim.cli.main import main
+    from fogsim.io.pointcloud import write_points
+
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-30, 30, (300, 3)), rng.uniform(0, 1, 300)]).astype(np.float32)
+    src = write_points(tmp_path / "in.bin", pts)
+    assert main(["lidar", str(src), "--mor", "50", "--sensor", "hdl64", "--seed", "1",
+                 "--intensity-scale", scale, "-o", str(tmp_path / "out.bin")]) == 0
+    err = capsys.readouterr().err
+    assert f"declared '{scale}'" in err and "every value is <= 1" in err

@@ -103,9 +103,9 @@ def to_unit(intensity: np.ndarray, scale: str, *, name: str = "intensity") -> tu
             raise FogsimInputError(f"{name}: values in [{lo:g}, {hi:g}] are outside the declared "
                                    f"'{scale}' scale [0, {mx:g}]; declare the right "
                                    "intensity_scale")
-        if scale == "uint8" and hi <= 1.0 and np.any(vals > 0):
-            warnings.warn(f"{name}: declared 'uint8' (0..255) but every value is <= 1; is this "
-                          "KITTI-style [0, 1] data (intensity_scale='unit')?",
+        if scale in ("uint8", "uint16") and hi <= 1.0 and np.any(vals > 0):
+            warnings.warn(f"{name}: declared '{scale}' (0..{mx:g}) but every value is <= 1; is "
+                          "this KITTI-style [0, 1] data (intensity_scale='unit')?",
                           IntensityScaleWarning, stacklevel=3)
     if scale == "waymo_tanh":
         return np.arctanh(np.minimum(vals, TANH_CAP)), scale

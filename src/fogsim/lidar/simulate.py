@@ -602,9 +602,9 @@ def _check_intensity_range(i_min: float, i_max: float, scale: str, scale_max: fl
         raise FogsimInputError(f"points: intensities in [{i_min:g}, {i_max:g}] are outside the "
                                f"declared '{scale}' scale [0, {scale_max:g}]; declare the right "
                                "intensity_scale")
-    if scale == "uint8" and 0 < i_max <= 1.0:
-        warnings.warn("intensity: declared 'uint8' (0..255) but every value is <= 1; is this "
-                      "KITTI-style [0, 1] data (intensity_scale='unit')?", stacklevel=4)
+    if scale in ("uint8", "uint16") and 0 < i_max <= 1.0:
+        warnings.warn(f"intensity: declared '{scale}' (0..{scale_max:g}) but every value is <= 1; is "
+                      "this KITTI-style [0, 1] data (intensity_scale='unit')?", stacklevel=4)
 
 
 def _check_integer_scale(arr: np.ndarray, scale: str, scale_max: float) -> tuple[float, float]:
