@@ -1543,7 +1543,7 @@ def write_points(path: str | os.PathLike[str], points: np.ndarray, *,
     with atomic_path(path) as tmp:  # the name as given: 'out.pcd/' is refused, not 'out.pcd'
         if fmt in ("kitti", "nuscenes", "once"):
             with open(tmp, "wb") as fh:  # not tofile: it does not report a short final write
-                fh.write(memoryview(np.ascontiguousarray(raw)).cast("B"))
+                fh.write(np.ascontiguousarray(raw).tobytes())  # an empty cloud too
         elif fmt == "npy":
             out = arr
             if dtypes is not None:
